@@ -1,0 +1,119 @@
+"""Preprocessing of RSSI (dBm) into the model's signal matrix ``Y``.
+
+Every model records the :class:`Preprocessing` it was trained with (in its JSON metadata), so that
+new scans get exactly the same treatment at localization time.
+
+Methods
+-------
+``"uw-classic"``
+    The convention of the UW robot data (GPy/pods ``robot_wireless``, GPmat): an AP not heard
+    reads ``fill_dbm = -92`` dBm, then ``y = (rssi - offset) / scale`` with ``offset = -85``,
+    ``scale = 15``. ``Y`` has no missing values.
+``"nan-floor"``
+    Readings at or below the sensitivity floor (``floor_dbm = -90``, as in GPmat ``mapLoadData``)
+    count as missing, like APs not heard; the rest is scaled as above. ``Y`` keeps ``NaN`` and the
+    models use their missing-data bound (each AP's likelihood over the scans that heard it).
+``"standardize"``
+    Absent readings filled with ``fill_dbm``, then each AP is centred and scaled by its mean and
+    standard deviation on the training scans (learned at ``fit``; a constant AP gets std 1).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+
+from ..errors import WifiSlamError
+
+__all__ = ["Preprocessing", "METHODS"]
+
+METHODS = ("uw-classic", "nan-floor", "standardize")
+
+
+@dataclasses.dataclass
+class Preprocessing:
+    """RSSI -> model signals. ``fit`` learns what it needs from training data, ``transform`` applies it.
+
+    Parameters
+    ----------
+    method : {"uw-classic", "nan-floor", "standardize"}
+    fill_dbm : float
+        Value that stands for "not heard" (methods ``uw-classic`` and ``standardize``).
+    floor_dbm : float
+        Sensitivity floor; readings ``<= floor_dbm`` are missing (method ``nan-floor``).
+    offset, scale : float
+        ``y = (rssi - offset) / scale`` (methods ``uw-classic`` and ``nan-floor``).
+    """
+
+    method: str = "uw-classic"
+    fill_dbm: float = -92.0
+    floor_dbm: float = -90.0
+    offset: float = -85.0
+    scale: float = 15.0
+    mean_: list | None = None
+    std_: list | None = None
+
+    def __post_init__(self):
+        if self.method not in METHODS:
+            raise WifiSlamError(
+                f"unknown preprocessing '{self.method}'; choose one of {', '.join(METHODS)}"
+            )
+        if not self.scale > 0:
+            raise WifiSlamError(f"preprocessing scale must be positive, got {self.scale}")
+
+    @property
+    def has_missing(self) -> bool:
+        """True when ``transform`` can return NaN (the models then use the missing-data bound)."""
+        return self.method == "nan-floor"
+
+    def fit(self, rssi: np.ndarray) -> "Preprocessing":
+        """Learn per-AP statistics (``standardize`` only) from training RSSI (n, p) in dBm."""
+        if self.method == "standardize":
+            filled = np.where(np.isnan(rssi), self.fill_dbm, rssi)
+            std = filled.std(axis=0)
+            self.mean_ = filled.mean(axis=0).tolist()
+            self.std_ = np.where(std > 1e-9, std, 1.0).tolist()
+        return self
+
+    def transform(self, rssi: np.ndarray) -> np.ndarray:
+        """(n, p) dBm with NaN = not heard -> (n, p) model signals."""
+        rssi = np.asarray(rssi, dtype=np.float64)
+        if self.method == "uw-classic":
+            return (np.where(np.isnan(rssi), self.fill_dbm, rssi) - self.offset) / self.scale
+        if self.method == "nan-floor":
+            kept = np.where(rssi <= self.floor_dbm, np.nan, rssi)
+            return (kept - self.offset) / self.scale
+        if self.mean_ is None:
+            raise WifiSlamError("standardize preprocessing must be fitted before transform")
+        if len(self.mean_) != rssi.shape[1]:
+            raise WifiSlamError(
+                f"standardize preprocessing was fitted on {len(self.mean_)} APs, got {rssi.shape[1]}"
+            )
+        filled = np.where(np.isnan(rssi), self.fill_dbm, rssi)
+        return (filled - np.asarray(self.mean_)) / np.asarray(self.std_)
+
+    def fit_transform(self, rssi: np.ndarray) -> np.ndarray:
+        return self.fit(rssi).transform(rssi)
+
+    def inverse_transform(self, y: np.ndarray) -> np.ndarray:
+        """Model signals -> dBm (for signal maps)."""
+        y = np.asarray(y, dtype=np.float64)
+        if self.method == "standardize":
+            return y * np.asarray(self.std_) + np.asarray(self.mean_)
+        return y * self.scale + self.offset
+
+    def dbm_scale(self) -> np.ndarray | float:
+        """Multiplier from model-signal standard deviations to dB."""
+        return np.asarray(self.std_) if self.method == "standardize" else self.scale
+
+    def to_dict(self) -> dict:
+        return dataclasses.asdict(self)
+
+    @classmethod
+    def from_dict(cls, d: dict) -> "Preprocessing":
+        fields = {f.name for f in dataclasses.fields(cls)}
+        unknown = set(d) - fields
+        if unknown:
+            raise WifiSlamError(f"unknown preprocessing fields {sorted(unknown)}")
+        return cls(**d)

@@ -1,0 +1,68 @@
+"""Exceptions raised by wifislam.
+
+Every problem with user input is raised as a subclass of :class:`WifiSlamError`, so callers (and
+the CLI) can catch one type and show a one-line reason. Messages name the file, the line and the
+field where that is known.
+"""
+
+from __future__ import annotations
+
+__all__ = [
+    "WifiSlamError",
+    "DataFormatError",
+    "TraceValidationError",
+    "ModelFileError",
+    "FitError",
+    "FetchError",
+]
+
+
+class WifiSlamError(Exception):
+    """Base class of every error wifislam raises on purpose."""
+
+
+class DataFormatError(WifiSlamError, ValueError):
+    """A scan file cannot be read: unknown format, malformed line, bad field value.
+
+    Parameters
+    ----------
+    message:
+        What is wrong, in words.
+    path:
+        The file, when known.
+    line:
+        1-based line number, when known.
+    field:
+        Name of the offending field (column), when known.
+    """
+
+    def __init__(self, message: str, path=None, line: int | None = None, field: str | None = None):
+        self.path = None if path is None else str(path)
+        self.line = line
+        self.field = field
+        self.reason = message
+        where = []
+        if self.path is not None:
+            where.append(self.path)
+        if line is not None:
+            where.append(f"line {line}")
+        if field is not None:
+            where.append(f"field '{field}'")
+        prefix = ", ".join(where)
+        super().__init__(f"{prefix}: {message}" if prefix else message)
+
+
+class TraceValidationError(WifiSlamError, ValueError):
+    """A :class:`~wifislam.data.trace.ScanTrace` was built from inconsistent arrays."""
+
+
+class ModelFileError(WifiSlamError, ValueError):
+    """A saved model is corrupt, from another schema version, or not a wifislam model."""
+
+
+class FitError(WifiSlamError, RuntimeError):
+    """A fit could not produce finite parameters (e.g. Cholesky failed at every jitter level)."""
+
+
+class FetchError(WifiSlamError, RuntimeError):
+    """A data download failed or did not match its checksum."""
