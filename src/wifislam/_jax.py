@@ -6,7 +6,19 @@ uses ``jax.numpy`` imports ``jnp`` from here, so the setting cannot be forgotten
 
 from __future__ import annotations
 
-import jax
+import os
+import sys
+
+# XLA's CPU thread pool: on small problems (the usual WiFi-SLAM sizes) one intra-op thread is
+# faster than several, and it keeps fits reproducible and polite on shared machines. Only set
+# when the user has not configured XLA and JAX is not yet initialised; WIFISLAM_XLA_THREADS=0
+# leaves XLA's default.
+if "XLA_FLAGS" not in os.environ and "jax" not in sys.modules and os.environ.get(
+    "WIFISLAM_XLA_THREADS", "1"
+) != "0":
+    os.environ["XLA_FLAGS"] = "--xla_cpu_multi_thread_eigen=false intra_op_parallelism_threads=1"
+
+import jax  # noqa: E402
 
 jax.config.update("jax_enable_x64", True)
 

@@ -1,6 +1,8 @@
 """Scan traces, file formats, preprocessing and the building simulator."""
 
+from .info import format_info
+from .loaders import load, load_many
 from .preprocess import Preprocessing
 from .trace import ScanTrace, concatenate
 
-__all__ = ["ScanTrace", "concatenate", "Preprocessing"]
+__all__ = ["ScanTrace", "concatenate", "Preprocessing", "load", "load_many", "format_info"]

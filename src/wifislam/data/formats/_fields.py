@@ -1,0 +1,68 @@
+"""Parsing single fields of a scan file, with errors that name file, line and field.
+
+Each helper takes the raw text of one field and where it came from, and either returns a clean
+value or raises :class:`~wifislam.errors.DataFormatError` saying exactly what is wrong.
+"""
+
+from __future__ import annotations
+
+import math
+
+from ...errors import DataFormatError
+
+__all__ = ["Where", "parse_time", "parse_coord", "parse_rssi", "is_missing", "MISSING_TOKENS"]
+
+#: Cell contents that mean "not heard" in wide files (compared case-insensitively, stripped).
+MISSING_TOKENS = frozenset({"", "nan"})
+
+
+class Where:
+    """The file and line a field comes from; builds the errors for it."""
+
+    __slots__ = ("path", "line")
+
+    def __init__(self, path, line: int | None = None):
+        self.path = path
+        self.line = line
+
+    def error(self, message: str, field: str | None = None) -> DataFormatError:
+        return DataFormatError(message, path=self.path, line=self.line, field=field)
+
+
+def _number(text: str, where: Where, field: str) -> float:
+    try:
+        return float(text)
+    except ValueError:
+        shown = text if len(text) <= 40 else text[:37] + "..."
+        raise where.error(f"not a number: {shown!r}", field) from None
+
+
+def parse_time(text: str, where: Where, field: str = "time", scale: float = 1.0) -> float:
+    """A finite time; ``scale`` converts the file's unit to seconds (e.g. 1e-3 for ms)."""
+    value = _number(text, where, field)
+    if not math.isfinite(value):
+        raise where.error(f"time must be finite, got {text.strip()!r}", field)
+    return value * scale
+
+
+def parse_coord(text: str, where: Where, field: str) -> float:
+    """A finite position coordinate (metres)."""
+    value = _number(text, where, field)
+    if not math.isfinite(value):
+        raise where.error(f"position must be finite, got {text.strip()!r}", field)
+    return value
+
+
+def parse_rssi(text: str, where: Where, field: str = "rssi") -> float:
+    """A heard RSSI reading: finite and negative (dBm)."""
+    value = _number(text, where, field)
+    if not math.isfinite(value):
+        raise where.error(f"RSSI must be finite, got {text.strip()!r}", field)
+    if value >= 0:
+        raise where.error(f"RSSI must be negative dBm, got {value:g}", field)
+    return value
+
+
+def is_missing(text: str) -> bool:
+    """True for an empty or ``NaN`` cell (AP not heard)."""
+    return text.strip().lower() in MISSING_TOKENS

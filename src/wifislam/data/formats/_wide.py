@@ -1,0 +1,86 @@
+"""Reading wide CSV tables (one scan per row), shared by the ``.slam`` and wide-CSV formats.
+
+The header names the columns: ``time``, optionally ``x`` and ``y``, then one column per AP. A cell
+is "not heard" when it is empty, ``NaN`` or equal to the reader's sentinel value (``-100`` in
+``.slam`` files). Rows are sorted by time (with a warning when they were not); two rows with the
+same time are an error. Repeated AP columns are merged, keeping the strongest reading.
+"""
+
+from __future__ import annotations
+
+import csv
+
+import numpy as np
+
+from ._assemble import build_trace, merge_duplicate_columns, order_rows
+from ._fields import Where, is_missing, parse_coord, parse_rssi, parse_time
+
+__all__ = ["read_wide", "split_csv_line"]
+
+
+def split_csv_line(line: str, where: Where) -> list[str]:
+    """The fields of one CSV line (quotes allowed), stripped of surrounding blanks."""
+    try:
+        fields = next(csv.reader([line], strict=True), [])
+    except csv.Error as exc:
+        raise where.error(f"malformed CSV line ({exc})") from None
+    return [f.strip() for f in fields]
+
+
+def _rows(path, lines: list[str]):
+    """(line number, fields) of the non-blank lines."""
+    for k, line in enumerate(lines, start=1):
+        if line.strip():
+            yield k, split_csv_line(line, Where(path, k))
+
+
+def read_wide(path, lines: list[str], fmt: str, name: str, missing: float | None = None,
+              splits="halves"):
+    """Parse the wide table in ``lines`` (header first) into a trace of format ``fmt``.
+
+    ``missing``: a value that means "not heard" besides empty and ``NaN`` cells (None: no such
+    value).
+    """
+    rows = _rows(path, lines)
+    header_line, header = next(rows, (1, []))
+    lowered = [h.lower() for h in header]
+    where = Where(path, header_line)
+    if not lowered or lowered[0] != "time":
+        raise where.error("the header must start with a 'time' column", field="time")
+    has_xy = len(lowered) >= 3 and lowered[1:3] == ["x", "y"]
+    if not has_xy and ("x" in lowered[1:] or "y" in lowered[1:]):
+        raise where.error("'x' and 'y' must be the 2nd and 3rd columns, together", field="x")
+    first_ap = 3 if has_xy else 1
+    ap_ids = header[first_ap:]
+    if any(not a for a in ap_ids):
+        raise where.error(f"empty AP name in column {header.index('', first_ap) + 1}")
+    width = len(header)
+    times, positions, line_numbers, table = [], [], [], []
+    for number, fields in rows:
+        where = Where(path, number)
+        if len(fields) != width:
+            raise where.error(f"expected {width} fields as in the header, found {len(fields)}")
+        times.append(parse_time(fields[0], where))
+        if has_xy:
+            positions.append((parse_coord(fields[1], where, header[1]),
+                              parse_coord(fields[2], where, header[2])))
+        table.append([np.nan if is_missing(cell) else _reading(cell, where, ap, missing)
+                      for ap, cell in zip(ap_ids, fields[first_ap:])])
+        line_numbers.append(number)
+    times = np.array(times, dtype=np.float64)
+    rssi = np.array(table, dtype=np.float64).reshape(len(times), len(ap_ids))
+    order = order_rows(path, times, np.array(line_numbers, dtype=np.int64))
+    rssi, ap_ids = merge_duplicate_columns(path, rssi[order], list(ap_ids))
+    pos = np.array(positions, dtype=np.float64).reshape(-1, 2)[order] if has_xy else None
+    return build_trace(path, fmt, name, rssi, times[order], ap_ids, positions=pos, splits=splits)
+
+
+def _reading(cell: str, where: Where, ap: str, missing: float | None) -> float:
+    """The RSSI in a non-empty cell, NaN when it equals the ``missing`` sentinel."""
+    if missing is not None:
+        try:
+            if float(cell) == missing:
+                return np.nan
+        except ValueError:
+            pass
+    return parse_rssi(cell, where, ap)

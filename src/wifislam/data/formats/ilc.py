@@ -1,0 +1,140 @@
+"""Indoor Location Competition 2.0 trajectory files (Microsoft / location-competition, 2020).
+
+Tab-separated lines ``<unix_ms>\\t<TYPE>\\t<values...>``, with ``#`` header lines. Two types are
+read, all others (IMU, magnetometer, beacons, ...) are ignored:
+
+``TYPE_WIFI  ssid  bssid  rssi  frequency_MHz  last_seen_unix_ms``
+    One entry of a WiFi scan; all entries of a scan share the line timestamp. The SSID is often
+    empty, so fields are taken by position, counted from the end of the line (an SSID holding a
+    tab therefore still parses).
+``TYPE_WAYPOINT  x  y``
+    A surveyor-labelled position in metres in the floor frame.
+
+Rules
+-----
+* Times are converted to seconds (``ScanTrace.times`` = unix seconds).
+* Entries are grouped into scans by timestamp (line order does not matter; a warning says when
+  the WiFi lines were not in time order). Columns are the BSSIDs sorted as strings.
+* ``max_age_s``: Android reports cached results, so an entry whose last-seen time is more than
+  ``max_age_s`` seconds before its scan time can be dropped. **A scan left with no entry is
+  dropped.** ``None`` (default) keeps every entry.
+* An AP listed twice in one scan keeps its strongest reading (one warning per file).
+* Ground truth: waypoints are interpolated linearly in time to the scan times; scans before the
+  first / after the last waypoint are held at the nearest waypoint. ``interpolated`` is True for
+  every scan whose time is not exactly a waypoint time. Waypoints that share a time are averaged.
+  A file without waypoints has no ground truth.
+* Splits: ``train``/``test`` = first/second half of the scans of the trajectory.
+
+:func:`read_floor` reads every trajectory file of a folder (one trace per file).
+"""
+
+from __future__ import annotations
+
+import re
+import warnings
+from pathlib import Path
+
+import numpy as np
+
+from ...errors import DataFormatError
+from ._assemble import ScanCollector, build_trace
+from ._fields import Where, parse_coord, parse_rssi, parse_time
+from ._text import display_name, read_head, read_lines
+
+__all__ = ["NAME", "sniff", "read", "read_floor"]
+
+NAME = "ilc2"
+DESCRIPTION = "Indoor Location Competition 2.0 trajectory: '<unix_ms>\\tTYPE_...\\t...' lines"
+
+_DATA_LINE = re.compile(r"^\d+\tTYPE_[A-Z0-9_]+(\t|$)", re.MULTILINE)
+_WIFI_FIELDS = ("ssid", "bssid", "rssi", "frequency", "last_seen")
+
+
+def sniff(head_text: str) -> bool:
+    """True when the head holds a ``<unix_ms>\\tTYPE_...`` line or starts with ``#\\tstartTime``."""
+    return head_text.startswith("#\tstartTime") or _DATA_LINE.search(head_text) is not None
+
+
+def read(path, max_age_s: float | None = None):
+    """Read one ILC trajectory file into a :class:`~wifislam.data.trace.ScanTrace`.
+
+    Parameters
+    ----------
+    max_age_s : float, optional
+        Drop WiFi entries last seen more than this many seconds before their scan (scans left
+        empty are dropped). None keeps all entries.
+    """
+    max_age_ms = None if max_age_s is None else float(max_age_s) * 1000.0
+    collector = ScanCollector(path)
+    waypoints: dict[float, list[tuple[float, float]]] = {}
+    for number, line in enumerate(read_lines(path), start=1):
+        if not line.strip() or line.startswith("#"):
+            continue
+        where = Where(path, number)
+        fields = line.split("\t")
+        if len(fields) < 2 or not fields[1].startswith("TYPE_"):
+            raise where.error("malformed line: expected '<unix_ms>\\t<TYPE_...>\\t<values>'")
+        kind = fields[1]
+        if kind == "TYPE_WIFI":
+            if len(fields) < 7:
+                raise where.error(f"a TYPE_WIFI line has 7 fields (time, type, "
+                                  f"{', '.join(_WIFI_FIELDS)}), found {len(fields)}")
+            t_ms = parse_time(fields[0], where, "unix_ms")
+            bssid = fields[-4].strip()
+            if not bssid:
+                raise where.error("empty BSSID", field="bssid")
+            rssi = parse_rssi(fields[-3], where)
+            last_seen = parse_time(fields[-1], where, "last_seen")
+            if max_age_ms is not None and t_ms - last_seen > max_age_ms:
+                continue
+            collector.add(t_ms, bssid, rssi, number)
+        elif kind == "TYPE_WAYPOINT":
+            if len(fields) != 4:
+                raise where.error(f"a TYPE_WAYPOINT line has 4 fields (time, type, x, y), "
+                                  f"found {len(fields)}")
+            t_ms = parse_time(fields[0], where, "unix_ms")
+            xy = (parse_coord(fields[2], where, "x"), parse_coord(fields[3], where, "y"))
+            waypoints.setdefault(t_ms, []).append(xy)
+    table = collector.finish(with_positions=False)
+    positions = interpolated = None
+    if waypoints:
+        positions, interpolated = _interpolate(table.times, waypoints)
+    return build_trace(path, NAME, display_name(path), table.rssi, table.times * 1e-3,
+                       table.ap_ids, positions=positions, interpolated=interpolated,
+                       splits="halves")
+
+
+def _interpolate(scan_ms: np.ndarray, waypoints: dict[float, list[tuple[float, float]]]):
+    """Positions at ``scan_ms`` from the waypoints (linear in time, held beyond the ends)."""
+    wp_ms = np.array(sorted(waypoints), dtype=np.float64)
+    wp_xy = np.array([np.mean(waypoints[t], axis=0) for t in wp_ms]).reshape(-1, 2)
+    positions = np.column_stack([np.interp(scan_ms, wp_ms, wp_xy[:, k]) for k in (0, 1)])
+    interpolated = ~np.isin(scan_ms, wp_ms)
+    return positions, interpolated
+
+
+def read_floor(folder, skip_invalid: bool = False, **options) -> list:
+    """Read every ILC trajectory file of ``folder`` (sorted by name), one trace per file.
+
+    Files whose content is not in the ILC format (e.g. ``floor_info.json``) are skipped. With
+    ``skip_invalid``, a trajectory that cannot be made into a trace (e.g. fewer than 3 scans left
+    after ``max_age_s``) is skipped with a warning instead of raising. ``options`` go to
+    :func:`read`.
+    """
+    folder = Path(folder)
+    if not folder.is_dir():
+        raise DataFormatError("not a folder", path=folder)
+    files = sorted(p for p in folder.iterdir() if p.is_file() and not p.name.startswith("."))
+    traces = []
+    for path in files:
+        if not sniff(read_head(path)):
+            continue
+        try:
+            traces.append(read(path, **options))
+        except DataFormatError as exc:
+            if not skip_invalid:
+                raise
+            warnings.warn(f"skipped {exc}", stacklevel=2)
+    if not traces:
+        raise DataFormatError("no readable ILC trajectory file in this folder", path=folder)
+    return traces

@@ -1,0 +1,68 @@
+"""Loading scan files: the public entry points :func:`load` and :func:`load_many`.
+
+``load`` recognises the format of a file from its content (see :mod:`wifislam.data.formats`) and
+returns one :class:`~wifislam.data.trace.ScanTrace`. Given a **folder** it returns a *list*: one
+trace per file of the folder (sorted by name, hidden files skipped), which is how a floor of
+Indoor Location Competition trajectories is read. In a folder, files that are not scan files of
+any known format (``.json`` floor plans, READMEs) are skipped when no ``format`` is forced.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Iterable
+
+from ..errors import DataFormatError
+from .formats import FORMATS, read_trace
+from .formats._text import read_head
+from .trace import ScanTrace
+
+__all__ = ["load", "load_many"]
+
+
+def load(path, format: str | None = None, **options) -> ScanTrace | list[ScanTrace]:
+    """Read the scan file at ``path`` (or every scan file of a folder, as a list).
+
+    Parameters
+    ----------
+    path : path-like
+        A file in any supported format, plain or gzip, or a folder of such files.
+    format : str, optional
+        Force a format (``"uw-floor"``, ``"slam"``, ``"ilc2"``, ``"csv"``, ``"csv-long"``,
+        ``"csv-wide"``) instead of detecting it.
+    **options
+        Passed to the format's reader, e.g. ``max_age_s=2.0`` for ILC files or ``missing=-100``
+        for a wide CSV.
+
+    Raises
+    ------
+    wifislam.errors.DataFormatError
+        For every problem with the file(s), naming file, line and field where known.
+    """
+    path = Path(path)
+    if path.is_dir():
+        return _load_folder(path, format, **options)
+    return read_trace(path, format=format, **options)
+
+
+def _load_folder(folder: Path, format: str | None, **options) -> list[ScanTrace]:
+    files = sorted(p for p in folder.iterdir() if p.is_file() and not p.name.startswith("."))
+    if format is None:
+        files = [p for p in files if _is_scan_file(p)]
+    if not files:
+        raise DataFormatError("no scan file of a supported format in this folder", path=folder)
+    return [read_trace(p, format=format, **options) for p in files]
+
+
+def _is_scan_file(path: Path) -> bool:
+    head = read_head(path)
+    return any(module.sniff(head) for module in FORMATS.values())
+
+
+def load_many(paths: Iterable, format: str | None = None, **options) -> list[ScanTrace]:
+    """Read several files (and folders) into one flat list of traces, in the order given."""
+    traces: list[ScanTrace] = []
+    for path in paths:
+        result = load(path, format=format, **options)
+        traces.extend(result if isinstance(result, list) else [result])
+    return traces

@@ -1,0 +1,25 @@
+"""Evaluation against ground truth: localization errors, alignment, trajectory error."""
+
+from .metrics import (
+    SimilarityTransform,
+    absolute_trajectory_error,
+    align_trajectory,
+    choose_map_dimensions,
+    error_cdf,
+    error_stats,
+    nearest_neighbour_positions,
+    nn_localization_errors,
+    umeyama,
+)
+
+__all__ = [
+    "error_stats",
+    "error_cdf",
+    "nearest_neighbour_positions",
+    "nn_localization_errors",
+    "SimilarityTransform",
+    "umeyama",
+    "align_trajectory",
+    "absolute_trajectory_error",
+    "choose_map_dimensions",
+]

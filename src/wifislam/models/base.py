@@ -1,0 +1,184 @@
+"""What every latent-variable WiFi-SLAM model shares: data preparation and localization.
+
+A model is fitted on one :class:`~wifislam.data.ScanTrace` (several walks are segments of one
+trace, see :func:`wifislam.concatenate`) without using its ground truth, and keeps:
+
+* ``ap_ids_``: the APs it was trained on; ``preprocessing_``: how RSSI became signals;
+* ``latent_mean_`` (n, q), ``latent_var_`` (n, q): the training scans' latent points;
+* ``relevance_`` (q,): how much each latent dimension matters (ARD weight 1 / lengthscale^2 for
+  GP models); ``map_dims_``: the two most relevant dimensions, the 2-D map;
+* ``train_positions_``: the training scans' ground truth *for evaluation only* (None if absent).
+
+Localization follows the paper's protocol (section 5): a new scan's latent point is matched to the
+nearest training latent point, and that training scan's position is the estimate. Distances are
+measured in the model's own metric (each dimension divided by its length scale, so that
+irrelevant dimensions do not swamp the map ones).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import warnings
+
+import numpy as np
+
+from ..data.preprocess import Preprocessing
+from ..data.trace import ScanTrace
+from ..errors import WifiSlamError
+
+__all__ = ["LatentModel", "Localization", "PreparedData"]
+
+
+@dataclasses.dataclass
+class PreparedData:
+    """Signals of a trace in a model's AP order and preprocessing."""
+
+    Y: np.ndarray  # (n, p) signals, NaN where missing (only with NaN-aware preprocessing)
+    heard: np.ndarray  # (n, p) bool, heard in the raw scan
+    times: np.ndarray
+    segment: np.ndarray
+    n_unknown_aps: int  # APs of the trace the model never saw
+    no_overlap: np.ndarray  # (n,) bool: scans sharing no AP with the model
+
+
+@dataclasses.dataclass
+class Localization:
+    """Where the scans of a new trace were placed.
+
+    latent_mean, latent_var : (n, q) inferred q(x*)
+    nearest_scan : (n,) index of the nearest training scan in latent space (-1: not placed)
+    positions : (n, 2) estimate: ground truth of the nearest training scan when the model has
+        training ground truth, else the 2-D map coordinates of the latent point
+    positions_true : (n, 2) ground truth of the new scans, or None
+    placed : (n,) bool; False for scans that share no AP with the model
+    """
+
+    latent_mean: np.ndarray
+    latent_var: np.ndarray
+    nearest_scan: np.ndarray
+    positions: np.ndarray
+    positions_true: np.ndarray | None
+    placed: np.ndarray
+    position_source: str
+
+    @property
+    def errors(self) -> np.ndarray | None:
+        """(n,) metres between estimate and truth (NaN where not placed), or None."""
+        if self.positions_true is None:
+            return None
+        return np.linalg.norm(self.positions - self.positions_true, axis=1)
+
+
+class LatentModel:
+    """Base class: settings in the constructor, ``fit(trace)`` returns self (scikit-learn style)."""
+
+    method: str = "latent"
+    #: the APs heard in fewer training scans than this are dropped before fitting
+    min_ap_scans: int = 1
+
+    # ------------------------------------------------------------------ data
+    def _fit_preprocessing(self, trace: ScanTrace) -> PreparedData:
+        if not isinstance(trace, ScanTrace):
+            raise WifiSlamError(f"fit expects a ScanTrace, got {type(trace).__name__}")
+        trace = trace.select_aps(min_scans=self.min_ap_scans)
+        self.ap_ids_ = list(trace.ap_ids)
+        pre = self.preprocessing
+        pre = Preprocessing(pre) if isinstance(pre, str) else Preprocessing(**pre.to_dict())
+        self.preprocessing_ = pre.fit(trace.rssi)
+        self.train_positions_ = None if trace.positions is None else np.array(trace.positions)
+        self.train_times_ = np.array(trace.times)
+        self.train_segment_ = np.array(trace.segment)
+        self.train_segment_names_ = list(trace.segment_names)
+        self.train_name_ = trace.name
+        return self._prepare(trace)
+
+    def _prepare(self, trace: ScanTrace, warn: bool = False) -> PreparedData:
+        known = set(self.ap_ids_)
+        unknown = sum(1 for a in trace.ap_ids if a not in known)
+        aligned = trace.select_aps(self.ap_ids_)
+        heard = aligned.heard
+        no_overlap = ~heard.any(axis=1)
+        if warn and unknown:
+            warnings.warn(
+                f"{unknown} of {trace.n_aps} APs in '{trace.name}' are unknown to the model and ignored",
+                stacklevel=3,
+            )
+        if warn and no_overlap.any():
+            warnings.warn(
+                f"{int(no_overlap.sum())} scans of '{trace.name}' share no AP with the model; "
+                "they are left unplaced",
+                stacklevel=3,
+            )
+        Y = self.preprocessing_.transform(aligned.rssi)
+        return PreparedData(Y, heard, np.array(trace.times), np.array(trace.segment), unknown, no_overlap)
+
+    # ------------------------------------------------------------------ to override
+    def fit(self, trace: ScanTrace) -> "LatentModel":  # pragma: no cover - abstract
+        raise NotImplementedError
+
+    def _infer(self, data: PreparedData) -> tuple[np.ndarray, np.ndarray]:  # pragma: no cover
+        """Latent mean and variance (k, q) of new scans."""
+        raise NotImplementedError
+
+    # ------------------------------------------------------------------ shared behaviour
+    def _check_fitted(self):
+        if not hasattr(self, "latent_mean_"):
+            raise WifiSlamError(f"this {type(self).__name__} is not fitted yet; call fit(trace) first")
+
+    @property
+    def latent_dim_(self) -> int:
+        return self.latent_mean_.shape[1]
+
+    @property
+    def map_dims_(self) -> tuple[int, int]:
+        """The two most relevant latent dimensions (largest relevance), most relevant first."""
+        order = np.argsort(-np.asarray(self.relevance_), kind="stable")
+        return (int(order[0]), int(order[1])) if len(order) > 1 else (0, 0)
+
+    @property
+    def relevance_order_(self) -> np.ndarray:
+        """Latent dimensions ordered by decreasing relevance."""
+        return np.argsort(-np.asarray(self.relevance_), kind="stable")
+
+    def latent_map(self, latent=None) -> np.ndarray:
+        """(n, 2) map coordinates: the two most relevant dimensions of ``latent`` (default: train)."""
+        latent = self.latent_mean_ if latent is None else np.asarray(latent)
+        i, j = self.map_dims_
+        return latent[:, [i, j]]
+
+    def metric_weights(self) -> np.ndarray:
+        """Per-dimension weights of the localization metric (default: sqrt(relevance))."""
+        return np.sqrt(np.maximum(np.asarray(self.relevance_, float), 0.0))
+
+    def transform(self, trace: ScanTrace) -> tuple[np.ndarray, np.ndarray]:
+        """Infer q(x*) for every scan of ``trace``: (mean (k, q), var (k, q))."""
+        self._check_fitted()
+        return self._infer(self._prepare(trace))
+
+    def localize(self, trace: ScanTrace) -> Localization:
+        """Place every scan of ``trace`` (see the module docstring for the protocol)."""
+        self._check_fitted()
+        data = self._prepare(trace, warn=True)
+        mean, var = self._infer(data)
+        placed = ~data.no_overlap
+        w = self.metric_weights()
+        d = (((mean[:, None, :] - self.latent_mean_[None, :, :]) * w) ** 2).sum(-1)
+        nearest = np.where(placed, np.argmin(d, axis=1), -1)
+        if self.train_positions_ is not None:
+            pos = self.train_positions_[np.maximum(nearest, 0)]
+            source = "nearest training scan's ground truth"
+        else:
+            pos = self.latent_map(mean)
+            source = "latent map coordinates"
+        pos = np.where(placed[:, None], pos, np.nan)
+        mean = np.where(placed[:, None], mean, np.nan)
+        var = np.where(placed[:, None], var, np.nan)
+        return Localization(
+            latent_mean=mean,
+            latent_var=var,
+            nearest_scan=nearest,
+            positions=pos,
+            positions_true=None if trace.positions is None else np.array(trace.positions),
+            placed=placed,
+            position_source=source,
+        )

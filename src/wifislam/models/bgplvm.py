@@ -1,0 +1,375 @@
+"""The Bayesian GPLVM and the Diversified Generative Latent Variable Model (DGLVM).
+
+The DGLVM objective (eq. 6 with the bound of eqs. 18-26) is
+
+    F = sum_j F_j(q(X))  -  KL(q(X) || p(X))  +  lambda * log det R(q(X))
+
+* ``sum_j F_j``: the collapsed sparse-GP bound (:func:`.bound.collapsed_bound`);
+* ``p(X)``: standard normal (eq. 22) or the dynamics prior over scan times
+  (:func:`.priors.kl_dynamics`);
+* ``log det R``: the diversity prior (eq. 13, :func:`.priors.log_det_R`); ``lambda = 0`` gives the
+  plain Bayesian GPLVM (:class:`BayesianGPLVM`).
+
+Parameters optimised jointly by L-BFGS: the variational means (or back-constraint weights) and
+variances, the inducing inputs Z, the kernel variance, ARD length scales, the noise variance and,
+with dynamics, the time scales of the prior. Positive quantities go through softplus.
+"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+
+from .._jax import jax, jnp
+from ..data.trace import ScanTrace
+from ..errors import WifiSlamError
+from . import priors
+from .back_constraints import KernelBackConstraint, signal_sq_distances
+from .base import LatentModel, PreparedData
+from .bound import SparsePosterior, collapsed_bound, predict_f, sparse_posterior
+from .fitting import FitResult, minimize
+from .init import initial_latents, kmeans_inducing
+from .kernels import _psi2_rows, psi1
+from .transforms import inverse_positive, positive
+
+__all__ = ["DGLVM", "BayesianGPLVM", "dglvm_terms"]
+
+_LOG2PI = 1.8378770664093453
+#: smallest noise variance (in squared signal units); keeps the bound away from the degenerate
+#: zero-noise solution
+NOISE_FLOOR = 1e-6
+#: smallest variational variance
+VAR_FLOOR = 1e-8
+
+
+def _unpack(params, K_bc):
+    mu = params["mu"] if K_bc is None else K_bc @ params["A"]
+    return dict(
+        mu=mu,
+        S=positive(params["S"], VAR_FLOOR),
+        Z=params["Z"],
+        variance=positive(params["variance"]),
+        lengthscales=positive(params["lengthscales"]),
+        noise=positive(params["noise"], NOISE_FLOOR),
+        timescale=positive(params["timescale"]) if "timescale" in params else None,
+    )
+
+
+def dglvm_terms(params, data, *, jitter, diversity_jitter, dynamics, use_diversity, blocks=None,
+                K_bc=None, fixed_timescale=None):
+    """The three terms of the DGLVM objective at ``params``.
+
+    Returns ``{"data": sum_j F_j, "kl": KL(q||p), "logdet_R": log det R}``; the objective is
+    ``data - kl + lambda * logdet_R``. ``data`` holds Y, mask (optional), times, segment.
+    """
+    P = _unpack(params, K_bc)
+    F = collapsed_bound(
+        data["Y"], P["mu"], P["S"], P["Z"], P["variance"], P["lengthscales"], P["noise"],
+        jitter * P["variance"], data.get("mask"),
+    )
+    if dynamics:
+        tau = P["timescale"] if fixed_timescale is None else fixed_timescale
+        kl = priors.kl_dynamics(P["mu"], P["S"], data["times"], data["segment"], tau)
+    else:
+        kl = priors.kl_standard_normal(P["mu"], P["S"])
+    if not use_diversity:
+        ld = jnp.zeros(())
+    elif blocks is None:
+        ld = priors.log_det_R(P["mu"], P["S"], diversity_jitter)
+    else:
+        ld = priors.log_det_R_blocks(P["mu"], P["S"], blocks, diversity_jitter)
+    return {"data": F, "kl": kl, "logdet_R": ld}
+
+
+def _negative_objective(params, jm, static, data, hyper, blocks, K_bc, fixed_tau):
+    """-(objective) / (n p), the loss L-BFGS minimises. static = (dynamics, use_diversity);
+    hyper = [jitter, diversity_jitter, lambda, n p]."""
+    dynamics, use_diversity = static
+    t = dglvm_terms(params, data, jitter=hyper[0] * jm, diversity_jitter=hyper[1] * jm,
+                    dynamics=dynamics, use_diversity=use_diversity, blocks=blocks, K_bc=K_bc,
+                    fixed_timescale=fixed_tau)
+    return -(t["data"] - t["kl"] + hyper[2] * t["logdet_R"]) / hyper[3]
+
+
+class DGLVM(LatentModel):
+    """Diversified Generative Latent Variable Model (the paper's section 4).
+
+    Parameters
+    ----------
+    latent_dim : q, latent dimensions (the paper: 10; 2 makes the latent space directly a map)
+    num_inducing : m, inducing points (capped at the number of scans)
+    diversity : lambda, weight of ``log det R`` (the paper: 0.01; 0 = Bayesian GPLVM)
+    dynamics : use the dynamics prior over scan times instead of N(0, I)
+    dynamics_timescale : fixed OU time scale in seconds, or None to learn it per dimension
+        (initialised at a quarter of the walk's duration)
+    back_constraints : latent means as kernel regression on the signals
+    init : "pca" or "isomap" initialisation of the latent means
+    init_variance : initial variational variances (0.5, as the vargplvm demos)
+    preprocessing : a :class:`~wifislam.data.Preprocessing` or its method name
+    jitter : Kuu jitter relative to the kernel variance (``Kuu + jitter * variance * I``)
+    diversity_jitter : added to the unit diagonal of R before its Cholesky
+    diversity_block_size : None = exact log det R when n <= 1500 else random blocks of 256 scans;
+        an int forces blocks of that size; 0 forces the exact term
+    max_iter, time_budget, tol : L-BFGS limits (iterations, seconds, relative reduction)
+    n_restarts : fits from seeds ``seed .. seed + n_restarts - 1``, the highest objective kept
+    seed : seeds k-means of the inducing inputs, the small perturbation of the initial latents,
+        and the diversity blocks
+    callback : ``callback(iteration, objective)`` after every L-BFGS iteration
+    """
+
+    method = "dglvm"
+
+    def __init__(
+        self,
+        latent_dim: int = 10,
+        num_inducing: int = 50,
+        diversity: float = 0.01,
+        dynamics: bool = True,
+        dynamics_timescale: float | None = None,
+        back_constraints: bool = False,
+        init: str = "pca",
+        init_variance: float = 0.5,
+        preprocessing="uw-classic",
+        jitter: float = 1e-6,
+        diversity_jitter: float = priors.DIVERSITY_JITTER,
+        diversity_block_size: int | None = None,
+        max_iter: int = 1000,
+        time_budget: float | None = None,
+        tol: float = 1e-9,
+        n_restarts: int = 1,
+        seed: int = 0,
+        callback=None,
+        min_ap_scans: int = 1,
+    ):
+        self.latent_dim = latent_dim
+        self.num_inducing = num_inducing
+        self.diversity = diversity
+        self.dynamics = dynamics
+        self.dynamics_timescale = dynamics_timescale
+        self.back_constraints = back_constraints
+        self.init = init
+        self.init_variance = init_variance
+        self.preprocessing = preprocessing
+        self.jitter = jitter
+        self.diversity_jitter = diversity_jitter
+        self.diversity_block_size = diversity_block_size
+        self.max_iter = max_iter
+        self.time_budget = time_budget
+        self.tol = tol
+        self.n_restarts = n_restarts
+        self.seed = seed
+        self.callback = callback
+        self.min_ap_scans = min_ap_scans
+
+    # ------------------------------------------------------------------ settings
+    def get_params(self) -> dict:
+        """The constructor settings (JSON-serialisable ones), scikit-learn style."""
+        keys = ["latent_dim", "num_inducing", "diversity", "dynamics", "dynamics_timescale",
+                "back_constraints", "init", "init_variance", "jitter", "diversity_jitter",
+                "diversity_block_size", "max_iter", "time_budget", "tol", "n_restarts", "seed",
+                "min_ap_scans"]
+        out = {k: getattr(self, k) for k in keys}
+        pre = self.preprocessing
+        out["preprocessing"] = pre if isinstance(pre, str) else pre.to_dict()
+        return out
+
+    def _validate(self, n):
+        if int(self.latent_dim) < 1:
+            raise WifiSlamError(f"latent_dim must be >= 1, got {self.latent_dim}")
+        if int(self.num_inducing) < 1:
+            raise WifiSlamError(f"num_inducing must be >= 1, got {self.num_inducing}")
+        if self.diversity < 0:
+            raise WifiSlamError(f"diversity must be >= 0, got {self.diversity}")
+        if not self.init_variance > 0:
+            raise WifiSlamError("init_variance must be positive")
+
+    def _blocks(self, n, seed):
+        b = self.diversity_block_size
+        if self.diversity <= 0 or b == 0 or (b is None and n <= 1500):
+            return None
+        b = 256 if b is None else int(b)
+        return None if b >= n else jnp.asarray(priors.block_partition(n, b, seed))
+
+    # ------------------------------------------------------------------ fitting
+    def fit(self, trace: ScanTrace, init_params: dict | None = None, checkpoint=None, should_stop=None):
+        """Fit on the scans of ``trace`` (ground truth is ignored). Returns self.
+
+        init_params : unconstrained parameters to start from (e.g. a checkpoint, ``--resume``)
+        checkpoint : called with the parameters after every iteration
+        should_stop : polled after every iteration; True stops the fit (result not converged)
+        """
+        prep = self._fit_preprocessing(trace)
+        n, p = prep.Y.shape
+        self._validate(n)
+        best = None
+        start = time.perf_counter()
+        for r in range(max(1, int(self.n_restarts))):
+            seed = int(self.seed) + r
+            budget = None if self.time_budget is None else self.time_budget - (time.perf_counter() - start)
+            res, aux = self._fit_once(prep, seed, init_params if r == 0 else None, budget,
+                                      checkpoint, should_stop)
+            if best is None or res.objective_history[-1] > best[0].objective_history[-1]:
+                best = (res, aux, seed)
+        self._set_fitted(prep, *best)
+        return self
+
+    def _initial_params(self, prep: PreparedData, seed: int, K_bc):
+        Y = prep.Y
+        n, p = Y.shape
+        q = int(self.latent_dim)
+        m = min(int(self.num_inducing), n)
+        rng = np.random.default_rng(seed)
+        X0 = initial_latents(Y, q, self.init) + 0.01 * rng.standard_normal((n, q))
+        Z0 = kmeans_inducing(X0, m, seed)
+        yvar = float(np.nanvar(Y)) if np.isfinite(np.nanvar(Y)) and np.nanvar(Y) > 0 else 1.0
+        params = {
+            "S": inverse_positive(np.full((n, q), self.init_variance), VAR_FLOOR),
+            "Z": Z0,
+            "variance": inverse_positive(yvar),
+            "lengthscales": inverse_positive(np.full(q, 1.0)),
+            "noise": inverse_positive(0.1 * yvar, NOISE_FLOOR),
+        }
+        if K_bc is None:
+            params["mu"] = X0
+        else:
+            params["A"] = self.back_constraint_.initial_weights(np.asarray(K_bc), X0)
+        if self.dynamics and self.dynamics_timescale is None:
+            dur = max(float(np.ptp(prep.times)), 1.0)
+            params["timescale"] = inverse_positive(np.full(q, dur / 4.0))
+        return {k: jnp.asarray(v, dtype=jnp.float64) for k, v in params.items()}
+
+    def _data_dict(self, prep: PreparedData):
+        Y = prep.Y
+        mask = ~np.isnan(Y)
+        d = {
+            "Y": jnp.asarray(np.where(mask, Y, 0.0)),
+            "times": jnp.asarray(prep.times),
+            "segment": jnp.asarray(prep.segment),
+        }
+        if not mask.all():
+            d["mask"] = jnp.asarray(mask.astype(np.float64))
+        return d
+
+    def _fit_once(self, prep, seed, init_params, budget, checkpoint, should_stop):
+        n, p = prep.Y.shape
+        K_bc = None
+        if self.back_constraints:
+            self.back_constraint_ = KernelBackConstraint().fit(prep.Y)
+            K_bc = jnp.asarray(self.back_constraint_.features(prep.Y))
+        data = self._data_dict(prep)
+        blocks = self._blocks(n, seed)
+        fixed_tau = (None if self.dynamics_timescale is None
+                     else jnp.full(int(self.latent_dim), float(self.dynamics_timescale)))
+        static = (bool(self.dynamics), float(self.diversity) > 0)
+        scale = float(n * p)
+        hyper = jnp.array([self.jitter, self.diversity_jitter, float(self.diversity), scale])
+        args = (data, hyper, blocks, K_bc, fixed_tau)
+
+        params0 = init_params if init_params is not None else self._initial_params(prep, seed, K_bc)
+        params0 = {k: jnp.asarray(v, dtype=jnp.float64) for k, v in params0.items()}
+        res = minimize(_negative_objective, params0, args=args, static=static,
+                       max_iter=int(self.max_iter), time_budget=budget, tol=self.tol,
+                       callback=self.callback, should_stop=should_stop,
+                       on_good_params=checkpoint, scale=scale)
+        jm = res.jitter_multiplier
+        params = {k: jnp.asarray(v) for k, v in res.params.items()}
+        terms = dglvm_terms(params, data, jitter=self.jitter * jm,
+                            diversity_jitter=self.diversity_jitter * jm, dynamics=static[0],
+                            use_diversity=static[1], blocks=blocks, K_bc=K_bc,
+                            fixed_timescale=fixed_tau)
+        return res, {"terms": {k: float(v) for k, v in terms.items()}, "K_bc": K_bc,
+                     "fixed_tau": fixed_tau}
+
+    def _set_fitted(self, prep, res: FitResult, aux, seed):
+        P = _unpack({k: jnp.asarray(v) for k, v in res.params.items()}, aux["K_bc"])
+        self.params_ = {k: np.asarray(v) for k, v in res.params.items()}
+        self.latent_mean_ = np.asarray(P["mu"])
+        self.latent_var_ = np.asarray(P["S"])
+        self.inducing_ = np.asarray(P["Z"])
+        self.kernel_variance_ = float(P["variance"])
+        self.lengthscales_ = np.asarray(P["lengthscales"])
+        self.noise_variance_ = float(P["noise"])
+        if self.dynamics:
+            tau = P["timescale"] if aux["fixed_tau"] is None else aux["fixed_tau"]
+            self.timescale_ = np.asarray(tau)
+        self.relevance_ = 1.0 / self.lengthscales_**2
+        self.terms_ = aux["terms"]
+        self.elbo_ = float(res.objective_history[-1])
+        self.fit_result_ = res
+        self.seed_used_ = seed
+        self.effective_jitter_ = self.jitter * res.jitter_multiplier
+        self._posterior = None
+
+    # ------------------------------------------------------------------ prediction
+    @property
+    def posterior_(self) -> SparsePosterior:
+        """The optimal q(U) given the training q(X) (computed once, on demand)."""
+        self._check_fitted()
+        if getattr(self, "_posterior", None) is None:
+            Y = self._train_Y
+            mask = ~np.isnan(Y)
+            self._posterior = sparse_posterior(
+                jnp.asarray(np.where(mask, Y, 0.0)), jnp.asarray(self.latent_mean_),
+                jnp.asarray(self.latent_var_), jnp.asarray(self.inducing_),
+                self.kernel_variance_, jnp.asarray(self.lengthscales_), self.noise_variance_,
+                self.effective_jitter_ * self.kernel_variance_,
+                None if mask.all() else jnp.asarray(mask.astype(float)),
+            )
+        return self._posterior
+
+    @property
+    def _train_Y(self):
+        return self._train_signals
+
+    def _fit_preprocessing(self, trace):
+        prep = super()._fit_preprocessing(trace)
+        self._train_signals = prep.Y
+        return prep
+
+    def predict_signal(self, X, dbm: bool = True):
+        """Predictive mean and standard deviation of every AP's reading at latent points X (k, q).
+
+        With ``dbm`` the values are in dBm (through the inverse preprocessing), else model units.
+        The standard deviation includes the measurement noise.
+        """
+        X = np.asarray(X, float)
+        if X.ndim != 2 or X.shape[1] != self.latent_dim_:
+            raise WifiSlamError(f"X must be (k, {self.latent_dim_}), got {X.shape}")
+        mean, var = predict_f(self.posterior_, jnp.asarray(X))
+        mean, std = np.asarray(mean), np.sqrt(np.asarray(var) + self.noise_variance_)
+        if dbm:
+            mean = self.preprocessing_.inverse_transform(mean)
+            std = std * self.preprocessing_.dbm_scale()
+        return mean, std
+
+    def _infer(self, data: PreparedData, joint: bool | None = None, max_iter: int = 300):
+        """Test-time inference of q(x*) with the model fixed (see :func:`infer_latents`)."""
+        from .inference import infer_latents
+
+        return infer_latents(self, data, joint=self.dynamics if joint is None else joint,
+                             max_iter=max_iter)
+
+    def transform(self, trace: ScanTrace, joint: bool | None = None):
+        """Infer q(x*) for each scan of ``trace``: (mean, var), each (k, q).
+
+        joint : infer the whole trace jointly under the dynamics prior (default: when the model
+            has one); False treats scans independently (vectorised with ``vmap``).
+        """
+        self._check_fitted()
+        return self._infer(self._prepare(trace), joint=joint)
+
+
+class BayesianGPLVM(DGLVM):
+    """The Bayesian GPLVM (Titsias and Lawrence 2010): the DGLVM with ``diversity = 0``.
+
+    Same parameters as :class:`DGLVM`; by default without the dynamics prior (``dynamics=True``
+    gives the dynamical variant).
+    """
+
+    method = "bgplvm"
+
+    def __init__(self, latent_dim: int = 10, num_inducing: int = 50, dynamics: bool = False,
+                 diversity: float = 0.0, **kwargs):
+        super().__init__(latent_dim=latent_dim, num_inducing=num_inducing, diversity=diversity,
+                         dynamics=dynamics, **kwargs)

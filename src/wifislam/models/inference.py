@@ -1,0 +1,103 @@
+"""Test-time inference: q(x*) for new scans with the fitted model held fixed.
+
+For a new scan ``y*`` (observed APs ``O``) and ``q(x*) = N(m*, diag(s*))``, with q(U) fixed at the
+training optimum (``beta``, ``Kuu_inv``, ``Sigma_inv`` of :class:`.bound.SparsePosterior`), the
+bound is
+
+    L(m*, s*) = sum_{j in O} E_{q(x*)} E_{q(u_j)} E_{p(f|u_j)} log N(y*_j | f, sigma2)  -  KL
+
+where, with the single-scan psi statistics (psi0*, psi1*, psi2*),
+
+    E[(y_j - f)^2] = y_j^2 - 2 y_j psi1* beta_j + beta_j^T psi2* beta_j
+                     + psi0* - tr(Kuu_inv psi2*) + tr(Sigma_inv_j psi2*).
+
+The KL is against N(0, I) for independent scans (every scan's problem is separate; the per-scan
+bound is vectorised with ``vmap``) or against the dynamics prior for a whole new trace inferred
+jointly. Each scan starts at the training scan nearest in signal space (its q(x)), or at the
+back-constrained mean when the model has back constraints. The maximiser is L-BFGS.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .._jax import jax, jnp
+from . import priors
+from .back_constraints import signal_sq_distances
+from .bound import SparsePosterior
+from .fitting import minimize
+from .kernels import _psi2_rows, psi1
+from .transforms import inverse_positive, positive
+
+__all__ = ["scan_expected_loglik", "infer_latents"]
+
+_LOG2PI = 1.8378770664093453
+
+
+def scan_expected_loglik(post: SparsePosterior, y, obs, m, s):
+    """Expected log-likelihood of one scan y (p,) with observed mask obs (p,) at q(x) = N(m, s)."""
+    p1 = psi1(m[None], s[None], post.Z, post.variance, post.lengthscales)[0]  # (k,)
+    k = post.Z.shape[0]
+    p2 = _psi2_rows(m[None], s[None], post.Z, post.variance, post.lengthscales)[0].reshape(k, k)
+    B = post.beta  # (k, p)
+    quad = jnp.sum((p2 @ B) * B, axis=0)  # beta_j^T psi2 beta_j, (p,)
+    tr_kuu = jnp.sum(post.Kuu_inv * p2)
+    if post.Sigma_inv.ndim == 2:
+        tr_sig = jnp.sum(post.Sigma_inv * p2)
+    else:
+        tr_sig = jnp.einsum("pab,ab->p", post.Sigma_inv, p2)
+    sq = y**2 - 2.0 * y * (p1 @ B) + quad + post.variance - tr_kuu + tr_sig
+    ll = -0.5 * (_LOG2PI + jnp.log(post.noise)) - 0.5 * sq / post.noise
+    return jnp.sum(jnp.where(obs, ll, 0.0))
+
+
+def _initial_guess(model, Y):
+    if getattr(model, "back_constraint_", None) is not None and "A" in model.params_:
+        K = model.back_constraint_.features(Y)
+        mu0 = K @ model.params_["A"]
+        d = signal_sq_distances(Y, model.back_constraint_.Y_train_)
+        nearest = np.argmin(np.where(np.isfinite(d), d, np.inf), axis=1)
+        return mu0, model.latent_var_[nearest]
+    d = signal_sq_distances(Y, model._train_signals)
+    nearest = np.argmin(np.where(np.isfinite(d), d, np.inf), axis=1)
+    return model.latent_mean_[nearest].copy(), model.latent_var_[nearest].copy()
+
+
+VAR_FLOOR = 1e-8
+
+
+def _negative_new_bound(params, jm, joint, post, Y, obs, times, segment, tau):
+    """-(bound of the new scans) / (k p); ``joint`` selects the dynamics prior over their times."""
+    m = params["mu"]
+    s = positive(params["S"], VAR_FLOOR)
+    per_scan = jax.vmap(scan_expected_loglik, in_axes=(None, 0, 0, 0, 0))
+    ell = jnp.sum(per_scan(post, Y, obs, m, s))
+    kl = priors.kl_dynamics(m, s, times, segment, tau) if joint else priors.kl_standard_normal(m, s)
+    return -(ell - kl) / (Y.shape[0] * Y.shape[1])
+
+
+def infer_latents(model, data, joint: bool = False, max_iter: int = 300):
+    """q(x*) for the scans of ``data`` (a :class:`~.base.PreparedData`): (mean, var) (k, q).
+
+    joint : use the dynamics prior over the new scans' times (the model must have dynamics)
+    """
+    post = model.posterior_
+    Y = np.asarray(data.Y, float)
+    obs = ~np.isnan(Y)
+    ok = obs.any(axis=1) & ~data.no_overlap
+    mean0, var0 = _initial_guess(model, Y)
+    mean0 = np.where(ok[:, None], mean0, 0.0)
+    var0 = np.where(ok[:, None], var0, 1.0)
+    Yj = jnp.asarray(np.where(obs, Y, 0.0))
+    obs_j = jnp.asarray(obs & ok[:, None])
+    n, p = Y.shape
+    joint = bool(joint and getattr(model, "timescale_", None) is not None and n > 1)
+    tau = jnp.asarray(model.timescale_) if joint else None
+    params0 = {"mu": jnp.asarray(mean0),
+               "S": jnp.asarray(inverse_positive(np.maximum(var0, 2e-8), VAR_FLOOR))}
+    args = (post, Yj, obs_j, jnp.asarray(data.times), jnp.asarray(data.segment), tau)
+    res = minimize(_negative_new_bound, params0, args=args, static=joint, max_iter=max_iter,
+                   tol=1e-10)
+    mean = np.asarray(res.params["mu"])
+    var = np.asarray(positive(jnp.asarray(res.params["S"]), VAR_FLOOR))
+    return mean, var

@@ -1,0 +1,67 @@
+"""Initialisation of latent points and inducing inputs."""
+
+from __future__ import annotations
+
+import numpy as np
+
+__all__ = ["fill_missing", "pca_init", "isomap_init", "initial_latents", "kmeans_inducing"]
+
+
+def fill_missing(Y):
+    """Replace NaN by the column mean (or 0 for an all-NaN column), for initialisation only."""
+    Y = np.array(Y, float)
+    col = np.nanmean(np.where(np.isnan(Y).all(0), 0.0, Y), axis=0) if np.isnan(Y).any() else None
+    if col is not None:
+        Y = np.where(np.isnan(Y), col[None, :], Y)
+    return Y
+
+
+def _standardise(X):
+    X = X - X.mean(0)
+    s = X.std(0)
+    return X / np.where(s > 1e-12, s, 1.0)
+
+
+def pca_init(Y, q):
+    """The first q principal components of Y, each scaled to unit variance (GPy's convention)."""
+    Yc = fill_missing(Y)
+    Yc = Yc - Yc.mean(0)
+    U, s, _ = np.linalg.svd(Yc, full_matrices=False)
+    X = U[:, :q] * s[:q]
+    if X.shape[1] < q:  # fewer components than q: pad with small deterministic values
+        extra = np.linspace(-1e-2, 1e-2, X.shape[0])[:, None] * np.ones((1, q - X.shape[1]))
+        X = np.hstack([X, extra])
+    # fix the sign of each component so that the result does not depend on the SVD routine
+    X = X * np.where(X[np.abs(X).argmax(0), range(q)] < 0, -1.0, 1.0)
+    return _standardise(X)
+
+
+def isomap_init(Y, q, n_neighbors=8):
+    """Isomap embedding (scikit-learn) of Y into q dimensions, scaled to unit variance."""
+    from sklearn.manifold import Isomap
+
+    Yc = fill_missing(Y)
+    k = min(n_neighbors, Yc.shape[0] - 1)
+    X = Isomap(n_neighbors=k, n_components=min(q, Yc.shape[0] - 1)).fit_transform(Yc)
+    if X.shape[1] < q:
+        X = np.hstack([X, pca_init(Y, q)[:, X.shape[1]:]])
+    return _standardise(X)
+
+
+def initial_latents(Y, q, method="pca", n_neighbors=8):
+    if method == "pca":
+        return pca_init(Y, q)
+    if method == "isomap":
+        return isomap_init(Y, q, n_neighbors)
+    raise ValueError(f"unknown init '{method}'; choose 'pca' or 'isomap'")
+
+
+def kmeans_inducing(X, m, seed=0):
+    """m inducing inputs: k-means centres of the initial latents (seeded); m >= n gives X itself."""
+    from sklearn.cluster import KMeans
+
+    n = X.shape[0]
+    if m >= n:
+        return np.array(X, float)
+    km = KMeans(n_clusters=m, n_init=4, random_state=seed).fit(X)
+    return np.asarray(km.cluster_centers_, float)

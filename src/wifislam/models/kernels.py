@@ -1,0 +1,114 @@
+"""The RBF-ARD kernel (eq. 3) and its psi statistics under a diagonal Gaussian q(X) (eq. 17).
+
+Notation (shapes in brackets): ``n`` scans, ``m`` inducing points, ``q`` latent dimensions.
+
+* ``k(x, x') = variance * exp(-0.5 * sum_d (x_d - x'_d)^2 / lengthscales_d^2)``; the paper's ARD
+  weights are ``alpha_d = 1 / lengthscales_d^2``.
+* ``q(x_i) = N(mu_i, diag(S_i))``.
+* ``psi0 = sum_i <k(x_i, x_i)>``, ``psi1[i, k] = <k(x_i, z_k)>``,
+  ``psi2 = sum_i <k(z, x_i) k(x_i, z)>`` (Titsias and Lawrence 2010, eqs. 14-15 there; the
+  paper's eq. 26).
+
+psi2 is never formed as an (n, m, m) array: the per-scan terms are weighted and summed in chunks of
+scans (``chunk`` rows at a time), so memory is ``chunk * m^2`` whatever ``n`` is. The exponent of
+psi2 is expanded as ``sum_d c_d mu_d^2 - 2 (c mu) . zbar + c . zbar^2`` so that it comes from two
+matrix products instead of an (n, m, m, q) tensor.
+"""
+
+from __future__ import annotations
+
+from .._jax import jax, jnp
+
+__all__ = ["rbf_ard", "psi0", "psi1", "psi2", "psi_statistics"]
+
+
+def rbf_ard(X1, X2, variance, lengthscales):
+    """Kernel matrix (n1, n2) between X1 (n1, q) and X2 (n2, q) (eq. 3)."""
+    A = X1 / lengthscales
+    B = X2 / lengthscales
+    sq = jnp.sum(A**2, 1)[:, None] + jnp.sum(B**2, 1)[None, :] - 2.0 * A @ B.T
+    return variance * jnp.exp(-0.5 * jnp.maximum(sq, 0.0))
+
+
+def psi0(mu, S, variance, weights=None):
+    """``sum_i <k(x_i, x_i)>`` = ``n * variance`` (or ``weights.T @ 1 * variance`` per column).
+
+    weights: optional (n, k) per-scan weights (e.g. the observed mask of each AP); then (k,).
+    """
+    if weights is None:
+        return mu.shape[0] * variance
+    return variance * jnp.sum(weights, axis=0)
+
+
+def psi1(mu, S, Z, variance, lengthscales):
+    """(n, m): ``<k(x_i, z_k)>_{q(x_i)}``."""
+    l2 = lengthscales**2
+    denom = l2 + S  # (n, q)
+    log_pref = -0.5 * jnp.sum(jnp.log1p(S / l2), axis=1)  # (n,)
+    # sum_d (mu_id - z_kd)^2 / denom_id, expanded to matrix products
+    inv = 1.0 / denom
+    quad = (
+        jnp.sum(mu**2 * inv, 1)[:, None] - 2.0 * (mu * inv) @ Z.T + inv @ (Z**2).T
+    )
+    return variance * jnp.exp(log_pref[:, None] - 0.5 * quad)
+
+
+def _psi2_rows(mu, S, Z, variance, lengthscales):
+    """(n, m*m): the per-scan terms ``<k(z_k, x_i) k(x_i, z_l)>`` flattened over (k, l)."""
+    m = Z.shape[0]
+    l2 = lengthscales**2
+    zbar = 0.5 * (Z[:, None, :] + Z[None, :, :]).reshape(m * m, -1)  # (m^2, q)
+    zdiff2 = ((Z[:, None, :] - Z[None, :, :]) ** 2).reshape(m * m, -1)  # (m^2, q)
+    c = 1.0 / (l2 + 2.0 * S)  # (n, q)
+    log_pref = -0.5 * jnp.sum(jnp.log1p(2.0 * S / l2), axis=1)  # (n,)
+    quad = jnp.sum(c * mu**2, 1)[:, None] - 2.0 * (c * mu) @ zbar.T + c @ (zbar**2).T
+    log_z = -0.25 * jnp.sum(zdiff2 / l2, axis=1)  # (m^2,)
+    return variance**2 * jnp.exp(log_pref[:, None] - quad + log_z[None, :])
+
+
+def psi2(mu, S, Z, variance, lengthscales, weights=None, chunk: int | None = None):
+    """``sum_i w_i <k(z, x_i) k(x_i, z)>``.
+
+    Parameters
+    ----------
+    mu, S : (n, q)
+    Z : (m, q)
+    weights : (n, k), optional
+        Per-scan weights, one column per output group (e.g. the mask of each AP for the
+        missing-data bound). Without weights the result is (m, m); with them (k, m, m).
+    chunk : int, optional
+        Scans per chunk. Default: all scans at once when ``n * m^2 <= 2^22``, else chunks of
+        ``max(1, 2^22 // m^2)`` scans (about 32 MiB of float64 per chunk).
+    """
+    n, m = mu.shape[0], Z.shape[0]
+    squeeze = weights is None
+    W = jnp.ones((n, 1), mu.dtype) if weights is None else weights
+    if chunk is None:
+        chunk = n if n * m * m <= 2**22 else max(1, 2**22 // (m * m))
+    if chunk >= n:
+        out = W.T @ _psi2_rows(mu, S, Z, variance, lengthscales)  # (k, m^2)
+    else:
+        n_chunks = -(-n // chunk)
+        pad = n_chunks * chunk - n
+        # Padded scans get weight zero (and harmless mean/variance values).
+        mu_p = jnp.pad(mu, ((0, pad), (0, 0))).reshape(n_chunks, chunk, -1)
+        S_p = jnp.pad(S, ((0, pad), (0, 0)), constant_values=1.0).reshape(n_chunks, chunk, -1)
+        W_p = jnp.pad(W, ((0, pad), (0, 0))).reshape(n_chunks, chunk, -1)
+
+        def body(acc, xs):
+            mu_c, S_c, W_c = xs
+            return acc + W_c.T @ _psi2_rows(mu_c, S_c, Z, variance, lengthscales), None
+
+        init = jnp.zeros((W.shape[1], m * m), mu.dtype)
+        out, _ = jax.lax.scan(jax.checkpoint(body), init, (mu_p, S_p, W_p))
+    out = out.reshape(-1, m, m)
+    return out[0] if squeeze else out
+
+
+def psi_statistics(mu, S, Z, variance, lengthscales, weights=None):
+    """(psi0, psi1, psi2) in one call; see the functions of the same names."""
+    return (
+        psi0(mu, S, variance, weights),
+        psi1(mu, S, Z, variance, lengthscales),
+        psi2(mu, S, Z, variance, lengthscales, weights),
+    )
