@@ -22,6 +22,22 @@ import jax  # noqa: E402
 
 jax.config.update("jax_enable_x64", True)
 
+
+def enable_compilation_cache(path=None) -> None:
+    """Keep XLA compilations on disk (default ``<wifislam cache>/jax``), so that a second run of
+    the same model sizes starts at once. The CLI turns this on; ``WIFISLAM_JAX_CACHE=0`` stops it."""
+    if os.environ.get("WIFISLAM_JAX_CACHE", "1") == "0":
+        return
+    if path is None:
+        from .data.fetch import cache_dir
+
+        path = cache_dir() / "jax"
+    try:
+        jax.config.update("jax_compilation_cache_dir", str(path))
+        jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.5)
+    except Exception:  # an older JAX without these options: no cache, nothing else changes
+        pass
+
 import jax.numpy as jnp  # noqa: E402  (after the config update on purpose)
 
 __all__ = ["jax", "jnp"]

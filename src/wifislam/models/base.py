@@ -90,7 +90,9 @@ class LatentModel:
         self.train_segment_ = np.array(trace.segment)
         self.train_segment_names_ = list(trace.segment_names)
         self.train_name_ = trace.name
-        return self._prepare(trace)
+        prep = self._prepare(trace)
+        self._train_signals = prep.Y
+        return prep
 
     def _prepare(self, trace: ScanTrace, warn: bool = False) -> PreparedData:
         known = set(self.ap_ids_)
@@ -119,6 +121,73 @@ class LatentModel:
     def _infer(self, data: PreparedData) -> tuple[np.ndarray, np.ndarray]:  # pragma: no cover
         """Latent mean and variance (k, q) of new scans."""
         raise NotImplementedError
+
+    # ------------------------------------------------------------------ persistence
+    def save(self, path):
+        """Save to ``path`` (folder or .npz/.json path); see :mod:`wifislam.models.persistence`."""
+        from .persistence import save_model
+
+        return save_model(self, path)
+
+    def _save_state(self) -> tuple[dict, dict]:
+        """(arrays, metadata) that :meth:`_load_state` turns back into this model."""
+        arrays = {
+            "latent_mean": self.latent_mean_,
+            "latent_var": self.latent_var_,
+            "relevance": np.asarray(self.relevance_, float),
+            "train_times": self.train_times_,
+            "train_segment": self.train_segment_,
+            "train_signals": self._train_signals,
+        }
+        if self.train_positions_ is not None:
+            arrays["train_positions"] = self.train_positions_
+        fr = self.fit_result_
+        meta = {
+            "settings": self.get_params(),
+            "ap_ids": list(self.ap_ids_),
+            "preprocessing": self.preprocessing_.to_dict(),
+            "train_name": self.train_name_,
+            "train_segment_names": list(self.train_segment_names_),
+            "fit": {
+                "objective_history": [float(v) for v in fr.objective_history],
+                "n_iter": int(fr.n_iter),
+                "wall_time": float(fr.wall_time),
+                "converged": bool(fr.converged),
+                "message": str(fr.message),
+                "jitter_multiplier": float(fr.jitter_multiplier),
+            },
+        }
+        return arrays, meta
+
+    @classmethod
+    def _load_state(cls, arrays: dict, meta: dict):
+        from .fitting import FitResult
+
+        settings = dict(meta["settings"])
+        model = cls(**settings)
+        model.ap_ids_ = list(meta["ap_ids"])
+        model.preprocessing_ = Preprocessing.from_dict(meta["preprocessing"])
+        model.train_name_ = meta.get("train_name", "")
+        model.train_segment_names_ = list(meta.get("train_segment_names", []))
+        model.latent_mean_ = np.asarray(arrays["latent_mean"], float)
+        model.latent_var_ = np.asarray(arrays["latent_var"], float)
+        model.relevance_ = np.asarray(arrays["relevance"], float)
+        model.train_times_ = np.asarray(arrays["train_times"], float)
+        model.train_segment_ = np.asarray(arrays["train_segment"], np.int64)
+        model._train_signals = np.asarray(arrays["train_signals"], float)
+        model.train_positions_ = (
+            np.asarray(arrays["train_positions"], float) if "train_positions" in arrays else None
+        )
+        f = meta["fit"]
+        model.fit_result_ = FitResult(params={}, objective_history=list(f["objective_history"]),
+                                      n_iter=f["n_iter"], wall_time=f["wall_time"],
+                                      converged=f["converged"], message=f["message"],
+                                      jitter_multiplier=f.get("jitter_multiplier", 1.0))
+        if model.latent_mean_.shape[0] != model._train_signals.shape[0]:
+            raise ValueError("latent points and training signals differ in length")
+        if model._train_signals.shape[1] != len(model.ap_ids_):
+            raise ValueError("AP list and training signals differ in width")
+        return model
 
     # ------------------------------------------------------------------ shared behaviour
     def _check_fitted(self):

@@ -43,27 +43,30 @@ NOISE_FLOOR = 1e-6
 VAR_FLOOR = 1e-8
 
 
-def _unpack(params, K_bc):
+def _unpack(params, K_bc, fix_noise=False):
+    """Constrained parameters. ``fix_noise`` (a traced bool, so one compilation serves both
+    stages of a fit) holds the noise variance: its gradient is zero."""
     mu = params["mu"] if K_bc is None else K_bc @ params["A"]
+    noise = jnp.where(fix_noise, jax.lax.stop_gradient(params["noise"]), params["noise"])
     return dict(
         mu=mu,
         S=positive(params["S"], VAR_FLOOR),
         Z=params["Z"],
         variance=positive(params["variance"]),
         lengthscales=positive(params["lengthscales"]),
-        noise=positive(params["noise"], NOISE_FLOOR),
+        noise=positive(noise, NOISE_FLOOR),
         timescale=positive(params["timescale"]) if "timescale" in params else None,
     )
 
 
 def dglvm_terms(params, data, *, jitter, diversity_jitter, dynamics, use_diversity, blocks=None,
-                K_bc=None, fixed_timescale=None):
+                K_bc=None, fixed_timescale=None, fix_noise=False):
     """The three terms of the DGLVM objective at ``params``.
 
     Returns ``{"data": sum_j F_j, "kl": KL(q||p), "logdet_R": log det R}``; the objective is
     ``data - kl + lambda * logdet_R``. ``data`` holds Y, mask (optional), times, segment.
     """
-    P = _unpack(params, K_bc)
+    P = _unpack(params, K_bc, fix_noise)
     F = collapsed_bound(
         data["Y"], P["mu"], P["S"], P["Z"], P["variance"], P["lengthscales"], P["noise"],
         jitter * P["variance"], data.get("mask"),
@@ -83,13 +86,29 @@ def dglvm_terms(params, data, *, jitter, diversity_jitter, dynamics, use_diversi
 
 
 def _negative_objective(params, jm, static, data, hyper, blocks, K_bc, fixed_tau):
-    """-(objective) / (n p), the loss L-BFGS minimises. static = (dynamics, use_diversity);
-    hyper = [jitter, diversity_jitter, lambda, n p]."""
+    """-(objective) / (n p), the loss L-BFGS minimises.
+
+    static = (dynamics, use_diversity);
+    hyper = [jitter, diversity_jitter, lambda, n p, fix_noise (0 or 1)].
+    """
     dynamics, use_diversity = static
     t = dglvm_terms(params, data, jitter=hyper[0] * jm, diversity_jitter=hyper[1] * jm,
                     dynamics=dynamics, use_diversity=use_diversity, blocks=blocks, K_bc=K_bc,
-                    fixed_timescale=fixed_tau)
+                    fixed_timescale=fixed_tau, fix_noise=hyper[4] > 0)
     return -(t["data"] - t["kl"] + hyper[2] * t["logdet_R"]) / hyper[3]
+
+
+def _merge_stages(first: FitResult, second: FitResult) -> FitResult:
+    """One FitResult for a two-stage fit (histories joined, iterations and times added)."""
+    return FitResult(
+        params=second.params,
+        objective_history=first.objective_history + second.objective_history[1:],
+        n_iter=first.n_iter + second.n_iter,
+        wall_time=first.wall_time + second.wall_time,
+        converged=second.converged,
+        message=second.message,
+        jitter_multiplier=max(first.jitter_multiplier, second.jitter_multiplier),
+    )
 
 
 class DGLVM(LatentModel):
@@ -106,6 +125,8 @@ class DGLVM(LatentModel):
     back_constraints : latent means as kernel regression on the signals
     init : "pca" or "isomap" initialisation of the latent means
     init_variance : initial variational variances (0.5, as the vargplvm demos)
+    init_noise_iters : first L-BFGS iterations with the noise variance held at its initial value
+        (1 % of the signal variance), as the vargplvm demos do; 0 disables
     preprocessing : a :class:`~wifislam.data.Preprocessing` or its method name
     jitter : Kuu jitter relative to the kernel variance (``Kuu + jitter * variance * I``)
     diversity_jitter : added to the unit diagonal of R before its Cholesky
@@ -130,6 +151,7 @@ class DGLVM(LatentModel):
         back_constraints: bool = False,
         init: str = "pca",
         init_variance: float = 0.5,
+        init_noise_iters: int = 100,
         preprocessing="uw-classic",
         jitter: float = 1e-6,
         diversity_jitter: float = priors.DIVERSITY_JITTER,
@@ -150,6 +172,7 @@ class DGLVM(LatentModel):
         self.back_constraints = back_constraints
         self.init = init
         self.init_variance = init_variance
+        self.init_noise_iters = init_noise_iters
         self.preprocessing = preprocessing
         self.jitter = jitter
         self.diversity_jitter = diversity_jitter
@@ -166,7 +189,7 @@ class DGLVM(LatentModel):
     def get_params(self) -> dict:
         """The constructor settings (JSON-serialisable ones), scikit-learn style."""
         keys = ["latent_dim", "num_inducing", "diversity", "dynamics", "dynamics_timescale",
-                "back_constraints", "init", "init_variance", "jitter", "diversity_jitter",
+                "back_constraints", "init", "init_variance", "init_noise_iters", "jitter", "diversity_jitter",
                 "diversity_block_size", "max_iter", "time_budget", "tol", "n_restarts", "seed",
                 "min_ap_scans"]
         out = {k: getattr(self, k) for k in keys}
@@ -228,7 +251,7 @@ class DGLVM(LatentModel):
             "Z": Z0,
             "variance": inverse_positive(yvar),
             "lengthscales": inverse_positive(np.full(q, 1.0)),
-            "noise": inverse_positive(0.1 * yvar, NOISE_FLOOR),
+            "noise": inverse_positive(0.01 * yvar, NOISE_FLOOR),
         }
         if K_bc is None:
             params["mu"] = X0
@@ -263,15 +286,35 @@ class DGLVM(LatentModel):
                      else jnp.full(int(self.latent_dim), float(self.dynamics_timescale)))
         static = (bool(self.dynamics), float(self.diversity) > 0)
         scale = float(n * p)
-        hyper = jnp.array([self.jitter, self.diversity_jitter, float(self.diversity), scale])
-        args = (data, hyper, blocks, K_bc, fixed_tau)
 
-        params0 = init_params if init_params is not None else self._initial_params(prep, seed, K_bc)
+        def args(fix_noise):
+            hyper = jnp.array([self.jitter, self.diversity_jitter, float(self.diversity), scale,
+                               float(fix_noise)])
+            return (data, hyper, blocks, K_bc, fixed_tau)
+
+        common = dict(static=static, tol=self.tol, callback=self.callback,
+                      should_stop=should_stop, on_good_params=checkpoint, scale=scale)
+
+        t0 = time.perf_counter()
+        warm = None
+        if init_params is None:
+            params0 = self._initial_params(prep, seed, K_bc)
+            n_warm = min(int(self.init_noise_iters), int(self.max_iter))
+            if n_warm > 0:
+                # Stage 1 (as the vargplvm demos): noise held at its initial value (SNR 100), so
+                # that the latent points organise before the noise can explain the data away.
+                warm = minimize(_negative_objective, params0, args=args(True), max_iter=n_warm,
+                                time_budget=budget, **common)
+                params0 = warm.params
+        else:
+            params0 = init_params
         params0 = {k: jnp.asarray(v, dtype=jnp.float64) for k, v in params0.items()}
-        res = minimize(_negative_objective, params0, args=args, static=static,
-                       max_iter=int(self.max_iter), time_budget=budget, tol=self.tol,
-                       callback=self.callback, should_stop=should_stop,
-                       on_good_params=checkpoint, scale=scale)
+        left = None if budget is None else max(budget - (time.perf_counter() - t0), 0.0)
+        res = minimize(_negative_objective, params0, args=args(False),
+                       max_iter=max(int(self.max_iter) - (warm.n_iter if warm else 0), 1),
+                       time_budget=left, **common)
+        if warm is not None:
+            res = _merge_stages(warm, res)
         jm = res.jitter_multiplier
         params = {k: jnp.asarray(v) for k, v in res.params.items()}
         terms = dglvm_terms(params, data, jitter=self.jitter * jm,
@@ -322,10 +365,48 @@ class DGLVM(LatentModel):
     def _train_Y(self):
         return self._train_signals
 
-    def _fit_preprocessing(self, trace):
-        prep = super()._fit_preprocessing(trace)
-        self._train_signals = prep.Y
-        return prep
+    # ------------------------------------------------------------------ persistence
+    def _save_state(self):
+        arrays, meta = super()._save_state()
+        arrays.update({f"params/{k}": v for k, v in self.params_.items()})
+        arrays["inducing"] = self.inducing_
+        arrays["lengthscales"] = self.lengthscales_
+        if getattr(self, "timescale_", None) is not None:
+            arrays["timescale"] = self.timescale_
+        meta["model"] = {
+            "kernel_variance": self.kernel_variance_,
+            "noise_variance": self.noise_variance_,
+            "elbo": self.elbo_,
+            "terms": self.terms_,
+            "effective_jitter": self.effective_jitter_,
+            "seed_used": self.seed_used_,
+            "back_constraint_width": getattr(getattr(self, "back_constraint_", None), "width_", None),
+        }
+        return arrays, meta
+
+    @classmethod
+    def _load_state(cls, arrays, meta):
+        model = super()._load_state(arrays, meta)
+        m = meta["model"]
+        model.params_ = {k.split("/", 1)[1]: np.asarray(v) for k, v in arrays.items()
+                         if k.startswith("params/")}
+        model.inducing_ = np.asarray(arrays["inducing"], float)
+        model.lengthscales_ = np.asarray(arrays["lengthscales"], float)
+        if "timescale" in arrays:
+            model.timescale_ = np.asarray(arrays["timescale"], float)
+        model.kernel_variance_ = float(m["kernel_variance"])
+        model.noise_variance_ = float(m["noise_variance"])
+        model.elbo_ = float(m["elbo"])
+        model.terms_ = dict(m["terms"])
+        model.effective_jitter_ = float(m["effective_jitter"])
+        model.seed_used_ = int(m["seed_used"])
+        if m.get("back_constraint_width") is not None:
+            model.back_constraint_ = KernelBackConstraint(
+                width_=float(m["back_constraint_width"]), Y_train_=model._train_signals)
+        model._posterior = None
+        if not all(np.isfinite(v).all() for v in model.params_.values()):
+            raise ValueError("non-finite parameters")
+        return model
 
     def predict_signal(self, X, dbm: bool = True):
         """Predictive mean and standard deviation of every AP's reading at latent points X (k, q).

@@ -1,0 +1,440 @@
+"""GPLVM-based WiFi-SLAM (Ferris, Fox and Lawrence, IJCAI 2007): the MAP GPLVM with three constraints.
+
+The latent points X (n, q) are point estimates (maximum a posteriori), found together with the
+kernel hyperparameters by maximising
+
+    log p(Y | X, theta) + log p(X)                                                    (eq. 4, MAP)
+
+with the paper's three constraints (section 3):
+
+* **location -> signal strength**: the GP likelihood (eqs. 1-3). Each AP column (centred on its
+  training mean) is ``y_j ~ N(0, K + sigma2 I)`` with the RBF-ARD kernel of eq. 3, so
+  ``log p(Y | X) = sum_j log N(y_j | 0, K + sigma2 I)`` — exact, through one Cholesky, for
+  ``n <= full_gp_max_n``. Above that the Titsias (2009) collapsed SGPR bound replaces it (the
+  Bayesian GPLVM bound :func:`.bound.collapsed_bound` with zero latent variances is exactly that
+  bound for a deterministic X), with learned inducing inputs Z initialised by k-means.
+  Missing readings (NaN-aware preprocessing): each AP's Gaussian is over the scans that heard it.
+* **signal strength -> location**: back constraints (Lawrence and Quinonero-Candela 2006),
+  ``X = K_y(Y, Y_train) A`` (:class:`.back_constraints.KernelBackConstraint`); the weights A are
+  optimised instead of X, and a new scan is placed directly at ``K_y(y*, Y_train) A``.
+* **location -> location**: a dynamics prior over the scan times. Ferris et al. put a Gaussian on
+  consecutive displacements; here the Gauss-Markov (Ornstein-Uhlenbeck) chain of
+  :func:`.priors.dynamics_log_density`, whose increments are, for ``dt << tau``, Gaussian
+  displacements with variance ``~ 2 dt / tau`` (a random walk), and whose N(0, 1) marginals fix the
+  overall scale of X.
+
+Without dynamics, ``gaussian_prior`` puts the usual GPLVM prior N(0, I) on every latent point.
+
+**Scale of X.** The GP likelihood is unchanged when X and the length scales are scaled together,
+so at a point estimate any prior that pulls X towards 0 shrinks the whole map (on the UW lap, X
+shrank to a standard deviation ~0.16 with free length scales), and a fixed-variance dynamics prior
+then becomes relatively weak: the map is jagged. By default (``latent_lengthscale=0.35``) the
+ARD length scales keep a fixed geometric mean and only their ratios are learned, which fixes the
+gauge: X keeps about the unit scale of the OU marginals. 0.35 is the length-scale-to-latent-spread
+ratio that the unconstrained fit finds on the UW training lap (0.34-0.35). ``None`` learns all
+length scales freely (the textbook GPLVM).
+
+The dynamics time scale is **fixed**, not learned: at a point estimate of X, learning it is
+degenerate (shrinking X and the length scales together leaves the GP likelihood unchanged, while
+``tau -> inf`` makes ``log p(X)`` grow without bound). ``dynamics_timescale=None`` uses the mean
+duration of the training walks: the per-step increments then have standard deviation
+``sqrt(2 dt / tau)`` (~0.1 for UW, where dt ~ 1.5 s and a lap takes 322 s).
+
+Hyperparameters (kernel variance, ARD length scales, noise variance) are positive through
+softplus; the Cholesky jitter is relative to the kernel variance (``K + (sigma2 + jitter sf2) I``).
+The optimiser is L-BFGS (:func:`.fitting.minimize`) on ``-(log p(Y|X) + log p(X)) / (n p)``.
+"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+
+from .._jax import jax, jnp
+from ..data.trace import ScanTrace
+from ..errors import WifiSlamError
+from . import priors
+from .back_constraints import KernelBackConstraint, signal_sq_distances
+from .base import LatentModel, PreparedData
+from .bound import collapsed_bound, sparse_posterior
+from .fitting import FitResult, minimize
+from .init import initial_latents, kmeans_inducing
+from .kernels import rbf_ard
+from .transforms import inverse_positive, positive
+
+__all__ = ["GPLVMWiFiSLAM", "gp_log_marginal", "map_objective"]
+
+_LOG2PI = 1.8378770664093453
+#: smallest noise variance (squared signal units)
+NOISE_FLOOR = 1e-6
+
+
+# ---------------------------------------------------------------------------- objective
+def gp_log_marginal(Y, X, variance, lengthscales, noise, jitter, mask=None):
+    """``sum_j log N(y_j | 0, K + (noise + jitter) I)`` (eqs. 1-2), exact, via Cholesky.
+
+    Y : (n, p) centred signals (anything where ``mask`` is 0); X : (n, q);
+    jitter : absolute diagonal jitter; mask : (n, p) 0/1, optional. With a mask, AP j's Gaussian
+    is over its observed scans only: its covariance is ``M_j (K + s I) M_j + (I - M_j)`` with
+    ``y_j`` zeroed where missing, which contributes exactly nothing for the missing rows.
+    """
+    n, p = Y.shape
+    C = rbf_ard(X, X, variance, lengthscales) + (noise + jitter) * jnp.eye(n, dtype=X.dtype)
+    if mask is None:
+        L = jnp.linalg.cholesky(C)
+        a = jax.scipy.linalg.solve_triangular(L, Y, lower=True)
+        return (-0.5 * n * p * _LOG2PI - p * jnp.sum(jnp.log(jnp.diag(L)))
+                - 0.5 * jnp.sum(a**2))
+    M = mask.astype(X.dtype).T  # (p, n)
+    Cj = M[:, :, None] * C[None] * M[:, None, :] + jax.vmap(jnp.diag)(1.0 - M)  # (p, n, n)
+    Lj = jnp.linalg.cholesky(Cj)
+    yj = (jnp.where(mask > 0, Y, 0.0).T)[:, :, None]  # (p, n, 1)
+    a = jax.scipy.linalg.solve_triangular(Lj, yj, lower=True)
+    logdet = jnp.sum(jnp.log(jnp.diagonal(Lj, axis1=1, axis2=2)))
+    return -0.5 * jnp.sum(M) * _LOG2PI - logdet - 0.5 * jnp.sum(a**2)
+
+
+def _lengthscales(raw, tied_scale=None):
+    """ARD length scales from their unconstrained values.
+
+    ``tied_scale`` None: ``softplus(raw)``, all free. A number g: ``g * exp(raw - mean(raw))``, so
+    that their geometric mean is fixed at g and only their ratios are learned (fixes the scale of X,
+    see :class:`GPLVMWiFiSLAM`).
+    """
+    if tied_scale is None:
+        return positive(raw)
+    return tied_scale * jnp.exp(raw - jnp.mean(raw))
+
+
+def _unpack(params, K_bc, tied_scale=None):
+    X = params["X"] if K_bc is None else K_bc @ params["A"]
+    return dict(
+        X=X,
+        Z=params.get("Z"),
+        variance=positive(params["variance"]),
+        lengthscales=_lengthscales(params["lengthscales"], tied_scale),
+        noise=positive(params["noise"], NOISE_FLOOR),
+    )
+
+
+def map_objective(params, data, *, jitter, sparse, prior, K_bc=None, timescale=None,
+                  tied_scale=None):
+    """The terms of the MAP objective: ``{"loglik": log p(Y|X) (or its SGPR bound), "prior": log p(X)}``.
+
+    prior : "dynamics" (:func:`.priors.dynamics_log_density` with ``timescale`` (q,)),
+        "gaussian" (N(0, I)) or "none".
+    """
+    P = _unpack(params, K_bc, tied_scale)
+    X, mask = P["X"], data.get("mask")
+    if sparse:
+        ll = collapsed_bound(data["Y"], X, jnp.zeros_like(X), P["Z"], P["variance"],
+                             P["lengthscales"], P["noise"], jitter * P["variance"], mask)
+    else:
+        ll = gp_log_marginal(data["Y"], X, P["variance"], P["lengthscales"], P["noise"],
+                             jitter * P["variance"], mask)
+    if prior == "dynamics":
+        lp = priors.dynamics_log_density(X, data["times"], data["segment"], timescale)
+    elif prior == "gaussian":
+        lp = -0.5 * jnp.sum(X**2) - 0.5 * X.size * _LOG2PI
+    else:
+        lp = jnp.zeros(())
+    return {"loglik": ll, "prior": lp}
+
+
+def _negative_map(params, jm, static, data, hyper, K_bc, timescale, tied_scale):
+    """-(log p(Y|X) + log p(X)) / (n p). static = (sparse, prior); hyper = [jitter, n p]."""
+    sparse, prior = static
+    t = map_objective(params, data, jitter=hyper[0] * jm, sparse=sparse, prior=prior, K_bc=K_bc,
+                      timescale=timescale, tied_scale=tied_scale)
+    return -(t["loglik"] + t["prior"]) / hyper[1]
+
+
+# ---------------------------------------------------------------------------- prediction
+def _predict(pred, Xs):
+    """GP predictive mean (k, p) and latent variance (k,) at Xs from a predictor dict.
+
+    ``pred``: centres C, weights W, matrix M, variance, lengthscales, so that
+    mean = k(Xs, C) W and var = variance - k(Xs, C) M k(C, Xs). Full GP: C = X,
+    W = (K + s I)^-1 Y, M = (K + s I)^-1; sparse (Titsias 2009): C = Z, W = Sigma^-1 Kuf Y / s,
+    M = Kuu^-1 - Sigma^-1.
+    """
+    k = rbf_ard(Xs, pred["C"], pred["variance"], pred["lengthscales"])
+    mean = k @ pred["W"]
+    var = pred["variance"] - jnp.sum((k @ pred["M"]) * k, axis=1)
+    return mean, jnp.maximum(var, 1e-12)
+
+
+def _negative_predictive(params, jm, static, pred, Ys, obs):
+    """-sum_i log N(y*_i | mean(x*_i), var(x*_i) + s) over observed APs, / (k p).
+
+    Independent scans: the sum separates, so one L-BFGS run on all of them is k small problems.
+    """
+    mean, var = _predict(pred, params["X"])
+    v = var[:, None] + pred["noise"]
+    ll = -0.5 * (_LOG2PI + jnp.log(v)) - 0.5 * (Ys - mean) ** 2 / v
+    return -jnp.sum(jnp.where(obs, ll, 0.0)) / Ys.size
+
+
+# ---------------------------------------------------------------------------- estimator
+class GPLVMWiFiSLAM(LatentModel):
+    """GPLVM WiFi-SLAM (Ferris, Fox and Lawrence 2007): MAP latent points with three constraints.
+
+    Parameters
+    ----------
+    latent_dim : q (2: the latent space is directly the map)
+    back_constraints : signal -> location constraint, ``X = K_y(Y, Y_train) A``
+    dynamics : location -> location constraint, the OU prior over scan times
+    dynamics_timescale : fixed OU time scale in seconds; None = the mean duration of the training
+        walks (see the module docstring for why it is not learned)
+    gaussian_prior : N(0, I) prior on X when ``dynamics`` is off
+    latent_lengthscale : geometric mean of the ARD length scales, held fixed (only their ratios
+        are learned); None = all free (see "Scale of X" in the module docstring)
+    init : "isomap" (default, as in the paper's section 5) or "pca"
+    full_gp_max_n : exact GP likelihood up to this many scans, the SGPR bound above
+    num_inducing : inducing points of the SGPR bound (only when n > full_gp_max_n)
+    preprocessing : a :class:`~wifislam.data.Preprocessing` or its method name
+    jitter : Cholesky jitter relative to the kernel variance
+    max_iter, time_budget, tol : L-BFGS limits
+    seed : seeds the small perturbation of the initial latents and k-means of Z
+    callback : ``callback(iteration, objective)`` after every L-BFGS iteration
+    """
+
+    method = "gplvm"
+
+    def __init__(
+        self,
+        latent_dim: int = 2,
+        back_constraints: bool = True,
+        dynamics: bool = True,
+        dynamics_timescale: float | None = None,
+        gaussian_prior: bool = True,
+        latent_lengthscale: float | None = 0.35,
+        init: str = "isomap",
+        full_gp_max_n: int = 1000,
+        num_inducing: int = 100,
+        preprocessing="uw-classic",
+        jitter: float = 1e-6,
+        max_iter: int = 1000,
+        time_budget: float | None = None,
+        tol: float = 1e-9,
+        seed: int = 0,
+        callback=None,
+        min_ap_scans: int = 1,
+    ):
+        self.latent_dim = latent_dim
+        self.back_constraints = back_constraints
+        self.dynamics = dynamics
+        self.dynamics_timescale = dynamics_timescale
+        self.gaussian_prior = gaussian_prior
+        self.latent_lengthscale = latent_lengthscale
+        self.init = init
+        self.full_gp_max_n = full_gp_max_n
+        self.num_inducing = num_inducing
+        self.preprocessing = preprocessing
+        self.jitter = jitter
+        self.max_iter = max_iter
+        self.time_budget = time_budget
+        self.tol = tol
+        self.seed = seed
+        self.callback = callback
+        self.min_ap_scans = min_ap_scans
+
+    def get_params(self) -> dict:
+        """The constructor settings (JSON-serialisable ones), scikit-learn style."""
+        keys = ["latent_dim", "back_constraints", "dynamics", "dynamics_timescale",
+                "gaussian_prior", "latent_lengthscale", "init", "full_gp_max_n", "num_inducing", "jitter", "max_iter",
+                "time_budget", "tol", "seed", "min_ap_scans"]
+        out = {k: getattr(self, k) for k in keys}
+        pre = self.preprocessing
+        out["preprocessing"] = pre if isinstance(pre, str) else pre.to_dict()
+        return out
+
+    def _validate(self):
+        if int(self.latent_dim) < 1:
+            raise WifiSlamError(f"latent_dim must be >= 1, got {self.latent_dim}")
+        if int(self.num_inducing) < 1:
+            raise WifiSlamError(f"num_inducing must be >= 1, got {self.num_inducing}")
+        if self.init not in ("isomap", "pca"):
+            raise WifiSlamError(f"unknown init '{self.init}'; choose 'isomap' or 'pca'")
+        if self.dynamics_timescale is not None and not float(self.dynamics_timescale) > 0:
+            raise WifiSlamError("dynamics_timescale must be positive")
+        if self.latent_lengthscale is not None and not float(self.latent_lengthscale) > 0:
+            raise WifiSlamError("latent_lengthscale must be positive (or None)")
+
+    # ------------------------------------------------------------------ fitting
+    def _timescale(self, prep: PreparedData) -> float:
+        if self.dynamics_timescale is not None:
+            return float(self.dynamics_timescale)
+        seg = np.asarray(prep.segment)
+        total = sum(float(np.ptp(prep.times[seg == s])) for s in np.unique(seg))
+        return max(total / len(np.unique(seg)), 1e-6)
+
+    def fit(self, trace: ScanTrace) -> "GPLVMWiFiSLAM":
+        """Fit on the scans of ``trace`` (its ground truth is ignored). Returns self."""
+        self._validate()
+        prep = self._fit_preprocessing(trace)
+        Y = prep.Y
+        n, p = Y.shape
+        q = int(self.latent_dim)
+        mask = ~np.isnan(Y)
+        # zero-mean GP per AP: centre each column on its training mean (GPmat's "bias")
+        counts = mask.sum(0)
+        self.y_mean_ = np.where(mask, Y, 0.0).sum(0) / np.maximum(counts, 1)
+        Yc = np.where(mask, Y - self.y_mean_, 0.0)
+        data = {"Y": jnp.asarray(Yc), "times": jnp.asarray(prep.times, dtype=jnp.float64),
+                "segment": jnp.asarray(prep.segment)}
+        if not mask.all():
+            data["mask"] = jnp.asarray(mask.astype(np.float64))
+        self._train_Yc, self._train_mask = Yc, mask
+
+        sparse = n > int(self.full_gp_max_n)
+        tied = None if self.latent_lengthscale is None else float(self.latent_lengthscale)
+        prior = "dynamics" if self.dynamics else ("gaussian" if self.gaussian_prior else "none")
+        tau = jnp.full(q, self._timescale(prep)) if self.dynamics else None
+
+        rng = np.random.default_rng(int(self.seed))
+        # rounded: scikit-learn's ARPACK Isomap differs across processes at ~1e-15, which 1000
+        # L-BFGS iterations amplify; rounding makes fits reproducible from the seed
+        X0 = np.round(initial_latents(Y, q, self.init), 9) + 0.01 * rng.standard_normal((n, q))
+        yvar = float(np.mean(Yc[mask] ** 2)) if mask.any() else 1.0
+        yvar = yvar if yvar > 0 else 1.0
+        params0 = {
+            "variance": inverse_positive(yvar),
+            "lengthscales": (inverse_positive(np.ones(q)) if tied is None else np.zeros(q)),
+            "noise": inverse_positive(0.1 * yvar, NOISE_FLOOR),
+        }
+        K_bc = None
+        self.back_constraint_ = None
+        if self.back_constraints:
+            self.back_constraint_ = KernelBackConstraint().fit(Y)
+            K_np = self.back_constraint_.features(Y)
+            K_bc = jnp.asarray(K_np)
+            params0["A"] = self.back_constraint_.initial_weights(K_np, X0)
+        else:
+            params0["X"] = X0
+        if sparse:
+            params0["Z"] = kmeans_inducing(X0, min(int(self.num_inducing), n), int(self.seed))
+        params0 = {k: jnp.asarray(v, dtype=jnp.float64) for k, v in params0.items()}
+
+        scale = float(max(mask.sum(), 1))
+        hyper = jnp.array([float(self.jitter), scale])
+        static = (sparse, prior)
+        start = time.perf_counter()
+        res = minimize(_negative_map, params0, args=(data, hyper, K_bc, tau, tied), static=static,
+                       max_iter=int(self.max_iter), time_budget=self.time_budget, tol=self.tol,
+                       callback=self.callback, scale=scale)
+        params = {k: jnp.asarray(v) for k, v in res.params.items()}
+        terms = map_objective(params, data, jitter=self.jitter * res.jitter_multiplier,
+                              sparse=sparse, prior=prior, K_bc=K_bc, timescale=tau,
+                              tied_scale=tied)
+
+        P = _unpack(params, K_bc, tied)
+        self.params_ = {k: np.asarray(v) for k, v in res.params.items()}
+        self.latent_mean_ = np.asarray(P["X"])
+        self.latent_var_ = np.zeros_like(self.latent_mean_)
+        self.kernel_variance_ = float(P["variance"])
+        self.lengthscales_ = np.asarray(P["lengthscales"])
+        self.noise_variance_ = float(P["noise"])
+        self.inducing_ = None if P["Z"] is None else np.asarray(P["Z"])
+        self.timescale_ = None if tau is None else np.asarray(tau)
+        self.relevance_ = 1.0 / self.lengthscales_**2
+        self.sparse_ = sparse
+        self.terms_ = {k: float(v) for k, v in terms.items()}
+        self.objective_ = float(res.objective_history[-1])
+        self.fit_result_ = res
+        self.effective_jitter_ = float(self.jitter * res.jitter_multiplier)
+        self.fit_time_ = time.perf_counter() - start
+        self._predictor = None
+        return self
+
+    # ------------------------------------------------------------------ prediction
+    @property
+    def predictor_(self) -> dict:
+        """Arrays of the GP predictive distribution given the training X (see :func:`_predict`)."""
+        self._check_fitted()
+        if getattr(self, "_predictor", None) is None:
+            X = jnp.asarray(self.latent_mean_)
+            var, ls, s = self.kernel_variance_, jnp.asarray(self.lengthscales_), self.noise_variance_
+            jit = self.effective_jitter_ * var
+            Y, mask = jnp.asarray(self._train_Yc), self._train_mask
+            if self.sparse_:
+                post = sparse_posterior(Y, X, jnp.zeros_like(X), jnp.asarray(self.inducing_), var,
+                                        ls, s, jit, None if mask.all() else jnp.asarray(mask * 1.0))
+                if post.Sigma_inv.ndim == 3:  # per-AP posteriors under a mask: average variance
+                    Sig = jnp.mean(post.Sigma_inv, axis=0)
+                else:
+                    Sig = post.Sigma_inv
+                C, W, M = post.Z, post.beta, post.Kuu_inv - Sig
+            else:
+                n = X.shape[0]
+                Kn = rbf_ard(X, X, var, ls) + (s + jit) * jnp.eye(n)
+                Kinv = jnp.linalg.inv(Kn)
+                Kinv = 0.5 * (Kinv + Kinv.T)
+                if mask.all():
+                    W = Kinv @ Y
+                else:  # per AP: solve on the observed scans only
+                    W = jnp.stack([self._masked_weights(Kn, Y[:, j], mask[:, j])
+                                   for j in range(Y.shape[1])], axis=1)
+                C, M = X, Kinv
+            self._predictor = {"C": C, "W": W, "M": M, "variance": jnp.asarray(var),
+                               "lengthscales": ls, "noise": jnp.asarray(s)}
+        return self._predictor
+
+    @staticmethod
+    def _masked_weights(Kn, y, obs):
+        idx = np.flatnonzero(obs)
+        w = np.zeros(Kn.shape[0])
+        if idx.size:
+            w[idx] = np.linalg.solve(np.asarray(Kn)[np.ix_(idx, idx)], np.asarray(y)[idx])
+        return jnp.asarray(w)
+
+    def predict_signal(self, X, dbm: bool = True):
+        """Predictive mean and standard deviation of every AP's reading at latent points X (k, q).
+
+        With ``dbm`` the values are in dBm (through the inverse preprocessing), else model units.
+        The standard deviation includes the measurement noise. (With missing readings the
+        variance uses all training scans, a small approximation.)
+        """
+        self._check_fitted()
+        X = np.asarray(X, float)
+        if X.ndim != 2 or X.shape[1] != self.latent_dim_:
+            raise WifiSlamError(f"X must be (k, {self.latent_dim_}), got {X.shape}")
+        mean, var = _predict(self.predictor_, jnp.asarray(X))
+        mean = np.asarray(mean) + self.y_mean_
+        std = np.sqrt(np.asarray(var) + self.noise_variance_)[:, None] * np.ones_like(mean)
+        if dbm:
+            mean = self.preprocessing_.inverse_transform(mean)
+            std = std * self.preprocessing_.dbm_scale()
+        return mean, std
+
+    def _infer(self, data: PreparedData, max_iter: int = 200):
+        """Latent points of new scans (latent variance zeros).
+
+        With back constraints: ``x* = K_y(y*, Y_train) A``. Without: maximise the GP predictive
+        likelihood of ``y*`` over ``x*`` (all scans at once, L-BFGS), starting at the latent point
+        of the nearest training scan in signal space.
+        """
+        Y = np.asarray(data.Y, float)
+        k, q = Y.shape[0], self.latent_dim_
+        if k == 0:
+            return np.zeros((0, q)), np.zeros((0, q))
+        ok = ~data.no_overlap
+        if self.back_constraint_ is not None:
+            X = self.back_constraint_.features(Y) @ self.params_["A"]
+            return X, np.zeros_like(X)
+        d = signal_sq_distances(Y, self._train_signals)
+        nearest = np.argmin(np.where(np.isfinite(d), d, np.inf), axis=1)
+        X0 = self.latent_mean_[nearest].copy()
+        obs = ~np.isnan(Y) & ok[:, None]
+        Ys = np.where(obs, Y - self.y_mean_, 0.0)
+        res = minimize(_negative_predictive, {"X": jnp.asarray(X0)},
+                       args=(self.predictor_, jnp.asarray(Ys), jnp.asarray(obs)), static=None,
+                       max_iter=max_iter, tol=1e-10)
+        X = np.where(ok[:, None], np.asarray(res.params["X"]), X0)
+        return X, np.zeros_like(X)
+
+    def _fit_preprocessing(self, trace):
+        prep = super()._fit_preprocessing(trace)
+        self._train_signals = prep.Y
+        return prep

@@ -1,0 +1,213 @@
+"""The steps behind the command line: fit a run folder, localize, evaluate, draw maps.
+
+A *run folder* (``wifislam fit --out DIR``) holds:
+
+============================  ================================================================
+``model.npz``, ``model.json``  the fitted model (:mod:`wifislam.models.persistence`)
+``latent.csv``                 one row per training scan: ``trace,scan,time,z1..zq,v1..vq``
+                               (dimensions by decreasing relevance) and ``x_true,y_true``
+``fit.json``                   ELBO history, iterations, wall time, converged, data summary
+``trajectory.png``             latent trajectory coloured by time (+ aligned over the truth)
+``elbo.png``                   the objective per iteration
+``checkpoint.npz/.json``       last good parameters of an interrupted fit (``--resume``)
+``evaluation.json``            written by ``wifislam evaluate``
+``maps/``                      written by ``wifislam map``
+``report.html``                written by ``wifislam report``
+============================  ================================================================
+"""
+
+from __future__ import annotations
+
+import io
+import json
+from pathlib import Path
+
+import numpy as np
+
+from ..data.trace import ScanTrace
+from ..errors import WifiSlamError
+from ..io import atomic_open, write_json, write_text
+from .pipeline import evaluate, training_ate
+
+__all__ = [
+    "write_latent_csv",
+    "write_localization_csv",
+    "write_fit_outputs",
+    "save_checkpoint",
+    "load_checkpoint",
+    "signal_map_grid",
+    "draw_signal_maps",
+]
+
+
+def _num(v) -> str:
+    return "" if v is None or not np.isfinite(v) else f"{v:.6g}"
+
+
+def write_latent_csv(path, model, trace: ScanTrace) -> None:
+    """``latent.csv`` of a fitted model (dimensions ordered by decreasing relevance)."""
+    order = model.relevance_order_
+    q = len(order)
+    cols = ["trace", "scan", "time"] + [f"z{k + 1}" for k in range(q)] + [f"v{k + 1}" for k in range(q)]
+    gt = trace.positions is not None
+    if gt:
+        cols += ["x_true", "y_true"]
+    buf = io.StringIO()
+    buf.write(",".join(cols) + "\n")
+    mean, var = model.latent_mean_[:, order], model.latent_var_[:, order]
+    names = model.train_segment_names_
+    scan_in_seg = _scan_numbers(trace.segment)
+    for i in range(trace.n_scans):
+        row = [names[trace.segment[i]], str(scan_in_seg[i]), f"{trace.times[i]:.6f}"]
+        row += [_num(v) for v in mean[i]] + [_num(v) for v in var[i]]
+        if gt:
+            row += [_num(trace.positions[i, 0]), _num(trace.positions[i, 1])]
+        buf.write(",".join(row) + "\n")
+    write_text(path, buf.getvalue())
+
+
+def _scan_numbers(segment) -> np.ndarray:
+    """0-based scan index within each walk."""
+    out = np.zeros(len(segment), dtype=int)
+    for s in np.unique(segment):
+        idx = np.flatnonzero(segment == s)
+        out[idx] = np.arange(len(idx))
+    return out
+
+
+def write_localization_csv(path, model, trace: ScanTrace, loc) -> None:
+    """``trace,scan,time,z1..zq,nearest_scan,x,y[,x_true,y_true]``; unplaced scans: empty cells."""
+    order = model.relevance_order_
+    q = len(order)
+    cols = ["trace", "scan", "time"] + [f"z{k + 1}" for k in range(q)] + ["nearest_scan", "x", "y"]
+    gt = trace.positions is not None
+    if gt:
+        cols += ["x_true", "y_true"]
+    buf = io.StringIO()
+    buf.write(",".join(cols) + "\n")
+    scan_in_seg = _scan_numbers(trace.segment)
+    mean = loc.latent_mean[:, order]
+    for i in range(trace.n_scans):
+        row = [trace.segment_names[trace.segment[i]], str(scan_in_seg[i]), f"{trace.times[i]:.6f}"]
+        if loc.placed[i]:
+            row += [_num(v) for v in mean[i]] + [str(int(loc.nearest_scan[i]))]
+            row += [_num(loc.positions[i, 0]), _num(loc.positions[i, 1])]
+        else:
+            row += [""] * (q + 3)
+        if gt:
+            row += [_num(trace.positions[i, 0]), _num(trace.positions[i, 1])]
+        buf.write(",".join(row) + "\n")
+    write_text(path, buf.getvalue())
+
+
+def write_fit_outputs(out: Path, model, trace: ScanTrace) -> dict:
+    """Everything ``wifislam fit`` writes besides the model files. Returns the fit summary."""
+    from ..evaluation import figures
+
+    out = Path(out)
+    write_latent_csv(out / "latent.csv", model, trace)
+    fr = model.fit_result_
+    summary = {
+        "method": model.method,
+        "elbo_history": [float(v) for v in fr.objective_history],
+        "iterations": int(fr.n_iter),
+        "wall_time_s": float(fr.wall_time),
+        "converged": bool(fr.converged),
+        "message": str(fr.message),
+        "objective": float(fr.objective_history[-1]) if fr.objective_history else None,
+        "data": trace.summary(),
+        "map_dims": list(model.map_dims_),
+        "ate_m": training_ate(model),
+    }
+    write_json(out / "fit.json", summary)
+    latent = model.latent_map()
+    aligned = None
+    if trace.positions is not None:
+        from ..evaluation.metrics import align_trajectory
+
+        aligned = align_trajectory(latent, trace.positions)[0]
+    title = f"{model.method}: latent trajectory of {trace.name}"
+    fig = figures.plot_trajectory(latent, trace.times, trace.positions, aligned, title=title)
+    figures.save_figure(fig, out / "trajectory.png")
+    if len(fr.objective_history) > 1:
+        label = "ELBO" if model.method in ("bgplvm", "dglvm") else "objective"
+        figures.save_figure(figures.plot_objective_history(fr.objective_history, title=label),
+                            out / "elbo.png")
+    return summary
+
+
+def save_checkpoint(out: Path, params: dict, settings: dict, n_scans: int) -> None:
+    """The last good parameters of a fit, for ``--resume``."""
+    out = Path(out)
+    buf = io.BytesIO()
+    np.savez(buf, **{k: np.asarray(v) for k, v in params.items()})
+    with atomic_open(out / "checkpoint.npz", "wb") as fh:
+        fh.write(buf.getvalue())
+    write_json(out / "checkpoint.json", {"settings": settings, "n_scans": int(n_scans)})
+
+
+def load_checkpoint(out: Path, settings: dict, n_scans: int) -> dict:
+    out = Path(out)
+    npz, meta = out / "checkpoint.npz", out / "checkpoint.json"
+    if not npz.exists() or not meta.exists():
+        raise WifiSlamError(f"{out}: no checkpoint to resume from (checkpoint.npz/.json)")
+    try:
+        info = json.loads(meta.read_text())
+        with np.load(npz, allow_pickle=False) as z:
+            params = {k: z[k] for k in z.files}
+    except (OSError, ValueError) as exc:
+        raise WifiSlamError(f"{npz}: unreadable checkpoint ({exc})") from None
+    if info.get("n_scans") != n_scans:
+        raise WifiSlamError(
+            f"{meta}: the checkpoint was made on {info.get('n_scans')} scans, these traces have "
+            f"{n_scans}; resume with the same data"
+        )
+    keep = ("latent_dim", "num_inducing", "back_constraints", "dynamics", "dynamics_timescale")
+    for k in keep:
+        if info["settings"].get(k) != settings.get(k):
+            raise WifiSlamError(f"{meta}: checkpoint made with {k}={info['settings'].get(k)!r}, "
+                                f"now {settings.get(k)!r}; resume with the same settings")
+    return params
+
+
+def signal_map_grid(model, resolution: int = 60, margin: float = 0.1):
+    """A grid over the 2-D map plane: (gx, gy, X (gy*gx, q)). Other dimensions at their mean."""
+    lat = model.latent_map()
+    lo, hi = lat.min(0), lat.max(0)
+    pad = margin * (hi - lo + 1e-9)
+    gx = np.linspace(lo[0] - pad[0], hi[0] + pad[0], resolution)
+    gy = np.linspace(lo[1] - pad[1], hi[1] + pad[1], resolution)
+    XX, YY = np.meshgrid(gx, gy)
+    X = np.tile(model.latent_mean_.mean(0), (XX.size, 1))
+    i, j = model.map_dims_
+    X[:, i], X[:, j] = XX.ravel(), YY.ravel()
+    return gx, gy, X
+
+
+def draw_signal_maps(model, aps, out_dir: Path, resolution: int = 60) -> list[Path]:
+    """PNG signal maps (predictive mean and std, dBm) of the given AP ids over the latent plane."""
+    from ..evaluation import figures
+
+    if not hasattr(model, "predict_signal"):
+        raise WifiSlamError(f"method '{model.method}' has no signal model to map")
+    gx, gy, X = signal_map_grid(model, resolution)
+    mean, std = model.predict_signal(X)
+    i, j = model.map_dims_
+    paths = []
+    for ap in aps:
+        if ap not in model.ap_ids_:
+            raise WifiSlamError(f"AP '{ap}' is not in the model (it has {len(model.ap_ids_)} APs)")
+        k = model.ap_ids_.index(ap)
+        fig = figures.plot_signal_map(
+            gx, gy, mean[:, k].reshape(len(gy), len(gx)), std[:, k].reshape(len(gy), len(gx)),
+            model.latent_map(), title=f"signal map of {ap}", ap_label=ap,
+            xlabel=f"latent {i + 1}", ylabel=f"latent {j + 1}",
+        )
+        safe = "".join(c if c.isalnum() else "-" for c in ap)
+        path = Path(out_dir) / f"map_{safe}.png"
+        figures.save_figure(fig, path)
+        paths.append(path)
+    return paths
+
+
+__all__ += ["evaluate"]

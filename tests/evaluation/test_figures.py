@@ -1,0 +1,354 @@
+"""Tests of wifislam.evaluation.figures: every figure on a small synthetic square loop."""
+
+from __future__ import annotations
+
+import sys
+
+import numpy as np
+import pytest
+from matplotlib.figure import Figure
+
+from wifislam.evaluation import figures as F
+from wifislam.evaluation.metrics import absolute_trajectory_error
+
+PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
+DPI = 40  # small files, fast tests
+
+
+def square_loop(n: int = 40, side: float = 10.0) -> np.ndarray:
+    """``n`` points walked counter-clockwise around a ``side``-metre square, from the origin."""
+    u = np.linspace(0.0, 4.0, n, endpoint=False)
+    k, f = np.floor(u).astype(int), u - np.floor(u)
+    corners = np.array([[0, 0], [1, 0], [1, 1], [0, 1], [0, 0]], dtype=float)
+    return side * (corners[k] + f[:, None] * (corners[k + 1] - corners[k]))
+
+
+@pytest.fixture
+def loop():
+    rng = np.random.default_rng(0)
+    truth = square_loop()
+    times = 0.5 * np.arange(len(truth))
+    theta = 0.6
+    rot = np.array([[np.cos(theta), -np.sin(theta)], [np.sin(theta), np.cos(theta)]])
+    latent = 0.1 * truth @ rot.T * np.array([1.0, -1.0]) + rng.normal(0, 0.03, truth.shape)
+    var = np.full(truth.shape, 0.002)
+    return truth, times, latent, var
+
+
+def check_png(path) -> None:
+    assert path.is_file()
+    data = path.read_bytes()
+    assert data[:8] == PNG_MAGIC
+    assert len(data) > 2000
+    leftovers = [p.name for p in path.parent.iterdir() if p.name.endswith(".tmp")]
+    assert leftovers == []
+
+
+def save(fig, tmp_path, name: str):
+    assert isinstance(fig, Figure)
+    out = F.save_figure(fig, tmp_path / name, dpi=DPI)
+    assert out == tmp_path / name
+    check_png(out)
+    return out
+
+
+def with_nan_rows(a: np.ndarray, rows=(0, 7)) -> np.ndarray:
+    a = np.array(a, dtype=float)
+    for r in rows:
+        a[r, 0] = np.nan
+    return a
+
+
+# ----------------------------------------------------------------------------- save_figure
+
+
+def test_save_figure_is_atomic_and_creates_parents(tmp_path, loop):
+    truth, times, latent, _ = loop
+    target = tmp_path / "sub" / "dir" / "traj.png"
+    F.save_figure(F.plot_trajectory(latent, times), target, dpi=DPI)
+    check_png(target)
+    assert sorted(p.name for p in target.parent.iterdir()) == ["traj.png"]
+
+
+def test_save_figure_failure_leaves_nothing(tmp_path, loop, monkeypatch):
+    fig = F.plot_objective_history([1.0, 2.0, 3.0])
+
+    def boom(*args, **kwargs):
+        raise RuntimeError("disk full")
+
+    monkeypatch.setattr(fig, "savefig", boom)
+    with pytest.raises(RuntimeError, match="disk full"):
+        F.save_figure(fig, tmp_path / "x.png")
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_save_figure_rejects_non_figure(tmp_path):
+    with pytest.raises(ValueError):
+        F.save_figure("not a figure", tmp_path / "x.png")
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_no_pyplot_figures_leak(tmp_path, loop):
+    truth, times, latent, _ = loop
+    plt = sys.modules.get("matplotlib.pyplot")
+    before = list(plt.get_fignums()) if plt is not None else []
+    F.save_figure(F.plot_trajectory(latent, times, truth), tmp_path / "t.png", dpi=DPI)
+    plt = sys.modules.get("matplotlib.pyplot")
+    after = list(plt.get_fignums()) if plt is not None else []
+    assert after == before
+
+
+def test_errors_are_value_errors_and_wifislam_errors():
+    from wifislam.errors import WifiSlamError
+
+    assert issubclass(F.FigureInputError, ValueError)
+    assert issubclass(F.FigureInputError, WifiSlamError)
+
+
+# ----------------------------------------------------------------------------- fig. 1
+
+
+def signal_grid():
+    gx = np.linspace(-2, 12, 30)
+    gy = np.linspace(-2, 12, 25)
+    xx, yy = np.meshgrid(gx, gy)
+    mean = -40.0 - 20.0 * np.log10(1.0 + np.hypot(xx - 3, yy - 7))
+    std = 1.0 + 0.1 * np.hypot(xx - 5, yy - 5)
+    return gx, gy, mean, std
+
+
+def test_signal_map_mean_std_and_path(tmp_path, loop):
+    truth = loop[0]
+    gx, gy, mean, std = signal_grid()
+    fig = F.plot_signal_map(gx, gy, mean, std, truth, title="AP map", ap_label="ap-1",
+                            xlabel="x (m)", ylabel="y (m)")  # fmt: skip
+    maps = [ax for ax in fig.axes if ax.get_xlabel() == "x (m)"]
+    assert len(maps) == 2
+    assert "ap-1" in fig.get_suptitle()
+    labels = {ax.get_ylabel() for ax in fig.axes}
+    assert "RSSI (dBm)" in labels
+    save(fig, tmp_path, "signal.png")
+
+
+def test_signal_map_mean_only_defaults_and_nan(tmp_path, loop):
+    gx, gy, mean, _ = signal_grid()
+    mean = mean.copy()
+    mean[0, :5] = np.nan  # blank cells
+    fig = F.plot_signal_map(gx, gy, mean, None, with_nan_rows(loop[2]))
+    maps = [ax for ax in fig.axes if ax.get_xlabel() == "latent 1"]
+    assert len(maps) == 1 and maps[0].get_ylabel() == "latent 2"
+    save(fig, tmp_path, "signal_mean.png")
+
+
+def test_signal_map_constant_field(tmp_path):
+    gx, gy = np.arange(4.0), np.arange(3.0)
+    save(F.plot_signal_map(gx, gy, np.full((3, 4), -70.0)), tmp_path, "const.png")
+
+
+@pytest.mark.parametrize(
+    "kwargs",
+    [
+        {"mean": np.zeros((4, 5))},  # transposed
+        {"std": np.zeros((4, 5))},
+        {"mean": np.full((5, 4), np.nan)},
+        {"grid_x": np.array([1.0])},
+        {"path_xy": np.zeros((3, 3))},
+        {"path_xy": np.full((3, 2), np.nan)},
+    ],
+)
+def test_signal_map_bad_input(kwargs):
+    args = {"grid_x": np.arange(4.0), "grid_y": np.arange(5.0), "mean": np.zeros((5, 4))}
+    args.update(kwargs)
+    with pytest.raises(ValueError):
+        F.plot_signal_map(**args)
+
+
+# ----------------------------------------------------------------------------- fig. 2
+
+
+def test_latent_panels(tmp_path, loop):
+    truth, times, latent, var = loop
+    rng = np.random.default_rng(1)
+    panels = [
+        ("(a) no priors", rng.normal(size=latent.shape), times, None),
+        ("(b) dynamics", latent + rng.normal(0, 0.1, latent.shape), times, var),
+        ("(c) dynamics + diversity", latent, times, var),
+    ]
+    fig = F.plot_latent_panels(panels)
+    titles = [ax.get_title() for ax in fig.axes if ax.get_title()]
+    assert titles == [p[0] for p in panels]
+    assert sum(ax.get_ylabel() == "time (s)" for ax in fig.axes) == 3  # one colour bar each
+    save(fig, tmp_path, "latent.png")
+
+
+def test_latent_panels_nan_rows_and_missing_times(tmp_path, loop):
+    _, times, latent, var = loop
+    t = times.copy()
+    t[3] = np.nan
+    fig = F.plot_latent_panels([("nan", with_nan_rows(latent), t, with_nan_rows(var, (9,))),
+                                ("no times", latent, None, None)])  # fmt: skip
+    assert any(ax.get_ylabel() == "scan index" for ax in fig.axes)
+    # Panel 1: 40 rows, minus rows 0, 7 (latent), 3 (time), 9 (variance).
+    scatter = fig.axes[0].collections[-1]
+    assert len(scatter.get_offsets()) == 36
+    save(fig, tmp_path, "latent_nan.png")
+
+
+@pytest.mark.parametrize(
+    "panels",
+    [
+        [],
+        [("x", np.zeros((0, 2)), None, None)],
+        [("x", np.zeros((5, 3)), None, None)],
+        [("x", np.zeros((5, 2)), np.zeros(4), None)],
+        [("x", np.zeros((5, 2)), None, np.zeros((5, 1)))],
+        [("x", np.full((5, 2), np.nan), None, None)],
+        ["not a tuple"],
+    ],
+)
+def test_latent_panels_bad_input(panels):
+    with pytest.raises(ValueError):
+        F.plot_latent_panels(panels)
+
+
+# ----------------------------------------------------------------------------- fig. 3
+
+
+def test_aligned_trajectories(tmp_path, loop):
+    truth, _, latent, _ = loop
+    rng = np.random.default_rng(2)
+    trajs, errs = {}, {}
+    for name, z in [("Isomap", latent + rng.normal(0, 0.2, latent.shape)), ("DGLVM", latent)]:
+        r = absolute_trajectory_error(z, truth)
+        trajs[name], errs[name] = r["aligned"], r["rmse"]
+    errs["Isomap"] = None  # ATE unknown: title without it
+    fig = F.plot_aligned_trajectories(truth, trajs, errs)
+    titles = [ax.get_title() for ax in fig.axes]
+    assert titles[0] == "Isomap"
+    assert titles[1] == f"DGLVM\nATE {errs['DGLVM']:.2f} m"
+    assert titles[-1].strip() == "ground truth"
+    assert all(ax.get_xlabel() == "x (m)" for ax in fig.axes)
+    save(fig, tmp_path, "traj.png")
+
+
+def test_aligned_trajectories_nan_rows(tmp_path, loop):
+    truth, _, latent, _ = loop
+    aligned = absolute_trajectory_error(latent, truth)["aligned"]
+    fig = F.plot_aligned_trajectories(with_nan_rows(truth, (5,)), {"m": with_nan_rows(aligned)})
+    save(fig, tmp_path, "traj_nan.png")
+
+
+def test_aligned_trajectories_bad_input(loop):
+    truth = loop[0]
+    with pytest.raises(ValueError):
+        F.plot_aligned_trajectories(truth, {})
+    with pytest.raises(ValueError):
+        F.plot_aligned_trajectories(truth, {"m": truth[:-1]})
+    with pytest.raises(ValueError):
+        F.plot_aligned_trajectories(truth, {"m": truth}, {"other": 1.0})
+    with pytest.raises(ValueError):
+        F.plot_aligned_trajectories(np.zeros((0, 2)), {"m": np.zeros((0, 2))})
+
+
+# ----------------------------------------------------------------------------- fig. 4
+
+
+def test_method_errors(tmp_path):
+    summary = {
+        "Isomap": {"mean": 4.1, "std": 0.6},
+        "GPLVM": {"mean": 3.2, "std": 0.4},
+        "DGLVM": {"mean": 2.3, "std": None},
+        "broken": {"mean": float("nan"), "std": 1.0},  # dropped
+    }
+    fig = F.plot_method_errors(summary, reference_lines={"kNN": 1.8, "missing": None})
+    ax = fig.axes[0]
+    assert [t.get_text() for t in ax.get_xticklabels()] == ["Isomap", "GPLVM", "DGLVM"]
+    texts = {t.get_text() for t in ax.texts}
+    assert {"4.10", "3.20", "2.30"} <= texts
+    assert [t.get_text() for t in ax.get_legend().get_texts()] == ["kNN (1.80)"]
+    assert ax.get_ylabel() == "mean localization error (m)"
+    save(fig, tmp_path, "errors.png")
+
+
+@pytest.mark.parametrize(
+    "summary",
+    [{}, {"a": {"std": 1.0}}, {"a": 3.0}, {"a": {"mean": float("nan"), "std": 0.1}}],
+)
+def test_method_errors_bad_input(summary):
+    with pytest.raises(ValueError):
+        F.plot_method_errors(summary)
+
+
+# ----------------------------------------------------------------------------- fit trajectory
+
+
+def test_trajectory_latent_only(tmp_path, loop):
+    _, times, latent, _ = loop
+    fig = F.plot_trajectory(latent, times, title="fit")
+    assert fig.axes[0].get_title() == "latent trajectory"
+    assert not any(ax.get_xlabel() == "x (m)" for ax in fig.axes)
+    save(fig, tmp_path, "fit1.png")
+
+
+def test_trajectory_with_truth_and_nan(tmp_path, loop):
+    truth, times, latent, _ = loop
+    r = absolute_trajectory_error(latent, truth)
+    fig = F.plot_trajectory(with_nan_rows(latent), times, truth, r["aligned"], "fit", ate=r["rmse"])
+    assert sum(ax.get_xlabel() == "x (m)" for ax in fig.axes) == 1
+    save(fig, tmp_path, "fit2.png")
+    # Truth without an alignment: aligned internally.
+    save(F.plot_trajectory(latent, None, truth), tmp_path, "fit3.png")
+
+
+def test_trajectory_bad_input(loop):
+    truth, times, latent, _ = loop
+    with pytest.raises(ValueError):
+        F.plot_trajectory(np.zeros((0, 2)), np.zeros(0))
+    with pytest.raises(ValueError):
+        F.plot_trajectory(latent, times[:-1])
+    with pytest.raises(ValueError):
+        F.plot_trajectory(latent, times, None, latent)  # aligned without truth
+    with pytest.raises(ValueError):
+        F.plot_trajectory(latent, times, truth[:-1])
+    with pytest.raises(ValueError):
+        F.plot_trajectory(np.full((4, 2), np.nan), np.arange(4.0))
+
+
+# ----------------------------------------------------------------------------- objective / CDF
+
+
+@pytest.mark.parametrize(
+    "history",
+    [[-5.0], [-100.0, -50.0, float("nan"), -20.0], list(-1000 * np.exp(-np.arange(300) / 30))],
+)
+def test_objective_history(tmp_path, history):
+    fig = F.plot_objective_history(history)
+    ax = fig.axes[0]
+    assert ax.get_title() == "ELBO"
+    assert ax.get_xlabel() == "iteration" and ax.get_ylabel() == "bound"
+    save(fig, tmp_path, "elbo.png")
+
+
+@pytest.mark.parametrize("history", [[], [float("nan")], None])
+def test_objective_history_bad_input(history):
+    with pytest.raises(ValueError):
+        F.plot_objective_history(history)
+
+
+def test_error_cdf(tmp_path):
+    rng = np.random.default_rng(3)
+    errs = {"DGLVM": rng.gamma(2.0, 0.5, 50), "GPLVM": np.r_[rng.gamma(2.0, 1.0, 50), np.nan]}
+    fig = F.plot_error_cdf(errs)
+    ax = fig.axes[0]
+    assert ax.get_xlabel() == "error (m)" and ax.get_ylabel() == "fraction of scans"
+    lines = ax.get_lines()
+    assert len(lines) == 2
+    y = lines[1].get_ydata()
+    assert y[0] == 0.0 and y[-1] == pytest.approx(1.0) and len(y) == 51  # NaN dropped
+    save(fig, tmp_path, "cdf.png")
+
+
+@pytest.mark.parametrize("errors", [{}, {"a": []}, {"a": [np.nan]}])
+def test_error_cdf_bad_input(errors):
+    with pytest.raises(ValueError):
+        F.plot_error_cdf(errors)
