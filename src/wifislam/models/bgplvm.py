@@ -85,6 +85,11 @@ def dglvm_terms(params, data, *, jitter, diversity_jitter, dynamics, use_diversi
     return {"data": F, "kl": kl, "logdet_R": ld}
 
 
+#: the terms, compiled (evaluated once after each fit; eager evaluation would compile every
+#: primitive separately)
+_terms_jit = jax.jit(dglvm_terms, static_argnames=("dynamics", "use_diversity"))
+
+
 def _negative_objective(params, jm, static, data, hyper, blocks, K_bc, fixed_tau):
     """-(objective) / (n p), the loss L-BFGS minimises.
 
@@ -111,6 +116,11 @@ def _merge_stages(first: FitResult, second: FitResult) -> FitResult:
     )
 
 
+_posterior_jit = jax.jit(sparse_posterior)
+_unpack_jit = jax.jit(_unpack, static_argnums=(2,))
+_predict_jit = jax.jit(predict_f)
+
+
 class DGLVM(LatentModel):
     """Diversified Generative Latent Variable Model (the paper's section 4).
 
@@ -121,12 +131,14 @@ class DGLVM(LatentModel):
     diversity : lambda, weight of ``log det R`` (the paper: 0.01; 0 = Bayesian GPLVM)
     dynamics : use the dynamics prior over scan times instead of N(0, I)
     dynamics_timescale : fixed OU time scale in seconds, or None to learn it per dimension
-        (initialised at a quarter of the walk's duration)
+        (initialised at ``init_timescale`` times the walk's duration)
     back_constraints : latent means as kernel regression on the signals
     init : "pca" or "isomap" initialisation of the latent means
     init_variance : initial variational variances (0.5, as the vargplvm demos)
-    init_noise_iters : first L-BFGS iterations with the noise variance held at its initial value
-        (1 % of the signal variance), as the vargplvm demos do; 0 disables
+    init_noise_iters : first L-BFGS iterations with the noise variance held at its initial value,
+        as the vargplvm demos do; 0 disables
+    init_snr : initial signal-to-noise ratio: noise variance = variance of Y / init_snr
+    init_timescale : initial OU time scale as a fraction of the walk's duration
     preprocessing : a :class:`~wifislam.data.Preprocessing` or its method name
     jitter : Kuu jitter relative to the kernel variance (``Kuu + jitter * variance * I``)
     diversity_jitter : added to the unit diagonal of R before its Cholesky
@@ -152,6 +164,8 @@ class DGLVM(LatentModel):
         init: str = "pca",
         init_variance: float = 0.5,
         init_noise_iters: int = 100,
+        init_snr: float = 100.0,
+        init_timescale: float = 0.25,
         preprocessing="uw-classic",
         jitter: float = 1e-6,
         diversity_jitter: float = priors.DIVERSITY_JITTER,
@@ -173,6 +187,8 @@ class DGLVM(LatentModel):
         self.init = init
         self.init_variance = init_variance
         self.init_noise_iters = init_noise_iters
+        self.init_snr = init_snr
+        self.init_timescale = init_timescale
         self.preprocessing = preprocessing
         self.jitter = jitter
         self.diversity_jitter = diversity_jitter
@@ -189,7 +205,7 @@ class DGLVM(LatentModel):
     def get_params(self) -> dict:
         """The constructor settings (JSON-serialisable ones), scikit-learn style."""
         keys = ["latent_dim", "num_inducing", "diversity", "dynamics", "dynamics_timescale",
-                "back_constraints", "init", "init_variance", "init_noise_iters", "jitter", "diversity_jitter",
+                "back_constraints", "init", "init_variance", "init_noise_iters", "init_snr", "init_timescale", "jitter", "diversity_jitter",
                 "diversity_block_size", "max_iter", "time_budget", "tol", "n_restarts", "seed",
                 "min_ap_scans"]
         out = {k: getattr(self, k) for k in keys}
@@ -251,7 +267,7 @@ class DGLVM(LatentModel):
             "Z": Z0,
             "variance": inverse_positive(yvar),
             "lengthscales": inverse_positive(np.full(q, 1.0)),
-            "noise": inverse_positive(0.01 * yvar, NOISE_FLOOR),
+            "noise": inverse_positive(yvar / float(self.init_snr), NOISE_FLOOR),
         }
         if K_bc is None:
             params["mu"] = X0
@@ -259,7 +275,7 @@ class DGLVM(LatentModel):
             params["A"] = self.back_constraint_.initial_weights(np.asarray(K_bc), X0)
         if self.dynamics and self.dynamics_timescale is None:
             dur = max(float(np.ptp(prep.times)), 1.0)
-            params["timescale"] = inverse_positive(np.full(q, dur / 4.0))
+            params["timescale"] = inverse_positive(np.full(q, dur * float(self.init_timescale)))
         return {k: jnp.asarray(v, dtype=jnp.float64) for k, v in params.items()}
 
     def _data_dict(self, prep: PreparedData):
@@ -317,7 +333,7 @@ class DGLVM(LatentModel):
             res = _merge_stages(warm, res)
         jm = res.jitter_multiplier
         params = {k: jnp.asarray(v) for k, v in res.params.items()}
-        terms = dglvm_terms(params, data, jitter=self.jitter * jm,
+        terms = _terms_jit(params, data, jitter=self.jitter * jm,
                             diversity_jitter=self.diversity_jitter * jm, dynamics=static[0],
                             use_diversity=static[1], blocks=blocks, K_bc=K_bc,
                             fixed_timescale=fixed_tau)
@@ -325,7 +341,7 @@ class DGLVM(LatentModel):
                      "fixed_tau": fixed_tau}
 
     def _set_fitted(self, prep, res: FitResult, aux, seed):
-        P = _unpack({k: jnp.asarray(v) for k, v in res.params.items()}, aux["K_bc"])
+        P = _unpack_jit({k: jnp.asarray(v) for k, v in res.params.items()}, aux["K_bc"])
         self.params_ = {k: np.asarray(v) for k, v in res.params.items()}
         self.latent_mean_ = np.asarray(P["mu"])
         self.latent_var_ = np.asarray(P["S"])
@@ -352,7 +368,7 @@ class DGLVM(LatentModel):
         if getattr(self, "_posterior", None) is None:
             Y = self._train_Y
             mask = ~np.isnan(Y)
-            self._posterior = sparse_posterior(
+            self._posterior = _posterior_jit(
                 jnp.asarray(np.where(mask, Y, 0.0)), jnp.asarray(self.latent_mean_),
                 jnp.asarray(self.latent_var_), jnp.asarray(self.inducing_),
                 self.kernel_variance_, jnp.asarray(self.lengthscales_), self.noise_variance_,
@@ -417,7 +433,7 @@ class DGLVM(LatentModel):
         X = np.asarray(X, float)
         if X.ndim != 2 or X.shape[1] != self.latent_dim_:
             raise WifiSlamError(f"X must be (k, {self.latent_dim_}), got {X.shape}")
-        mean, var = predict_f(self.posterior_, jnp.asarray(X))
+        mean, var = _predict_jit(self.posterior_, jnp.asarray(X))
         mean, std = np.asarray(mean), np.sqrt(np.asarray(var) + self.noise_variance_)
         if dbm:
             mean = self.preprocessing_.inverse_transform(mean)
