@@ -183,8 +183,9 @@ def _signal_map_in_metres(model, train, transform, resolution: int = 70) -> dict
     gy = np.linspace(lo[1], hi[1], resolution)
     XX, YY = np.meshgrid(gx, gy)
     P = np.column_stack([XX.ravel(), YY.ravel()])
-    # invert x_metres = s R z + t  =>  z = R^T (x - t) / s
+    # invert x_metres = s R z + t  =>  z = R^T (x - t) / s, then undo the map's metric scaling
     Z = (P - transform.translation) @ transform.rotation / transform.scale
+    Z = Z / model.metric_weights()[list(model.map_dims_)]
     mean, std = model.predict_signal(Z)
     heard = np.isfinite(model._train_signals).sum(0)
     strength = np.nanmean(model._train_signals, 0)

@@ -209,11 +209,17 @@ class LatentModel:
         """Latent dimensions ordered by decreasing relevance."""
         return np.argsort(-np.asarray(self.relevance_), kind="stable")
 
-    def latent_map(self, latent=None) -> np.ndarray:
-        """(n, 2) map coordinates: the two most relevant dimensions of ``latent`` (default: train)."""
+    def latent_map(self, latent=None, metric: bool = True) -> np.ndarray:
+        """(n, 2) map coordinates: the two most relevant dimensions of ``latent`` (default: train).
+
+        With ``metric`` (default) each is multiplied by its metric weight (``1 / lengthscale`` for
+        the GP models): the coordinates in which the kernel measures distance, so that the map's
+        proportions are the model's own. ``metric=False`` gives the raw latent values.
+        """
         latent = self.latent_mean_ if latent is None else np.asarray(latent)
         i, j = self.map_dims_
-        return latent[:, [i, j]]
+        out = latent[:, [i, j]]
+        return out * self.metric_weights()[[i, j]] if metric else out
 
     def metric_weights(self) -> np.ndarray:
         """Per-dimension weights of the localization metric (default: sqrt(relevance))."""
