@@ -202,8 +202,9 @@ def test_masked_bound_ignores_nan_in_missing_entries():
 # ---------------------------------------------------------------------- gradients
 def _fd_check(f, x0, rtol=1e-5, h=1e-6):
     x0 = np.asarray(x0, float)
-    g = np.asarray(jax.jit(jax.grad(f))(jnp.asarray(x0)))
-    f = jax.jit(f)
+    vg = jax.jit(jax.value_and_grad(f))  # one compilation serves values and gradient
+    g = np.asarray(vg(jnp.asarray(x0))[1])
+    f = lambda x: vg(x)[0]  # noqa: E731
     fd = np.empty_like(x0)
     for k in range(x0.size):
         e = np.zeros_like(x0)

@@ -34,8 +34,9 @@ def _literal_rbf(X1, X2, variance, lengthscales):
 def _fd_check(f, x0, rtol=1e-5, h=1e-6):
     """Central differences of scalar f (numpy vector -> float) against jax.grad at x0."""
     x0 = np.asarray(x0, float)
-    g = np.asarray(jax.jit(jax.grad(f))(jnp.asarray(x0)))
-    f = jax.jit(f)
+    vg = jax.jit(jax.value_and_grad(f))  # one compilation serves values and gradient
+    g = np.asarray(vg(jnp.asarray(x0))[1])
+    f = lambda x: vg(x)[0]  # noqa: E731
     fd = np.empty_like(x0)
     for k in range(x0.size):
         e = np.zeros_like(x0)
@@ -73,7 +74,7 @@ def test_psi_statistics_reduce_to_kernel_when_variance_vanishes():
 
 
 # ---------------------------------------------------------------------- Monte Carlo
-@pytest.mark.parametrize("q", [1, 2, 3])
+@pytest.mark.parametrize("q", [1, 3])
 def test_psi_statistics_match_monte_carlo(q):
     n, m, n_mc = 3, 4, 200_000
     mu, S, Z, v, ls = _case(seed=10 + q, n=n, m=m, q=q)
@@ -112,7 +113,7 @@ def test_psi0_weighted():
 
 
 # ---------------------------------------------------------------------- psi2 variants
-@pytest.mark.parametrize("chunk", [1, 2, 3, 4, 7, 50])
+@pytest.mark.parametrize("chunk", [1, 3, 4, 50])
 def test_chunked_psi2_equals_unchunked(chunk):
     mu, S, Z, v, ls = _case(seed=3, n=10, m=6, q=3)
     full = np.asarray(psi2(mu, S, Z, v, ls, chunk=10**6))

@@ -165,6 +165,10 @@ def minimize(
                     options={"maxiter": remaining, "ftol": tol, "gtol": gtol, "maxcor": 20},
                 )
         except _NonFinite:
+            if attempt == max_jitter_raises:
+                # no raise left: keep the last finite iterate (finite at this jitter)
+                message = f"non-finite evaluation at jitter x{jitter:g}; stopped at the last finite point"
+                break
             jitter *= 10.0
             message = f"non-finite evaluation; jitter raised to x{jitter:g}"
             continue

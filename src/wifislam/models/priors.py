@@ -149,7 +149,7 @@ def log_det_R_blocks(mu, S, blocks, jitter=DIVERSITY_JITTER):
     O(n * block_size^2) instead of O(n^3). ``blocks`` comes from :func:`block_partition`; padding
     entries (-1) get an isolated unit diagonal, contributing ``log(1 + jitter)``, removed here.
     """
-    blocks = jnp.asarray(blocks)
+    mu, S, blocks = jnp.asarray(mu), jnp.asarray(S), jnp.asarray(blocks)
     valid = blocks >= 0
     idx = jnp.where(valid, blocks, 0)
 

@@ -1,0 +1,332 @@
+"""Priors on X (wifislam.models.priors): KL terms, the OU dynamics prior, the diversity term.
+
+Independent checks: R (eq. 13) against direct numerical integration of the probability product
+kernel (eq. 8, rho = 1, normalised as eq. 12); log det R against the reference fixture; the OU
+KL against a dense-covariance computation; the dynamics log density against scipy; gradients
+against central differences.
+"""
+
+import json
+
+import numpy as np
+import pytest
+import scipy.integrate
+import scipy.stats
+
+from wifislam._jax import jax, jnp
+from wifislam.models import priors
+from wifislam.models.priors import (
+    DIVERSITY_JITTER,
+    block_partition,
+    kl_standard_normal,
+    ou_coefficients,
+)
+
+# jitted once per shape (op-by-op dispatch of these is slow); the tests share shapes
+log_R = jax.jit(priors.log_R)
+log_det_R = jax.jit(priors.log_det_R)
+log_det_R_blocks = jax.jit(priors.log_det_R_blocks)
+kl_dynamics = jax.jit(priors.kl_dynamics)
+dynamics_log_density = jax.jit(priors.dynamics_log_density)
+
+
+@pytest.fixture(scope="module")
+def reference(shared_data):
+    ref = shared_data.parent / "reference"
+    npz, js = ref / "bgplvm_fixture.npz", ref / "bgplvm_fixture.json"
+    if not (npz.is_file() and js.is_file()):
+        pytest.skip(f"reference fixture not available in {ref}")
+    with np.load(npz) as z:
+        arrays = {k: z[k] for k in z.files}
+    return arrays, json.loads(js.read_text())
+
+
+def _fd_check(f, x0, rtol=1e-5, h=1e-6):
+    x0 = np.asarray(x0, float)
+    vg = jax.jit(jax.value_and_grad(f))  # one compilation serves values and gradient
+    g = np.asarray(vg(jnp.asarray(x0))[1])
+    f = lambda x: vg(x)[0]  # noqa: E731
+    fd = np.empty_like(x0)
+    for k in range(x0.size):
+        e = np.zeros_like(x0)
+        step = h * max(1.0, abs(x0[k]))
+        e[k] = step
+        fd[k] = (float(f(jnp.asarray(x0 + e))) - float(f(jnp.asarray(x0 - e)))) / (2 * step)
+    scale = max(np.abs(g).max(), 1e-12)
+    np.testing.assert_allclose(g, fd, rtol=rtol, atol=rtol * scale)
+    return g
+
+
+def _gauss(x, m, s):
+    return np.exp(-0.5 * (x - m) ** 2 / s) / np.sqrt(2 * np.pi * s)
+
+
+# ---------------------------------------------------------------------- R against eq. 8
+def test_R_matches_numerical_integration_1d():
+    mu = np.array([[0.3], [-0.8]])
+    S = np.array([[0.4], [1.7]])
+
+    def K(i, j):
+        val, _ = scipy.integrate.quad(lambda x: _gauss(x, mu[i, 0], S[i, 0]) * _gauss(x, mu[j, 0], S[j, 0]),
+                                      -30, 30, epsabs=1e-14, epsrel=1e-12, limit=200)
+        return val
+
+    expected = K(0, 1) / np.sqrt(K(0, 0) * K(1, 1))
+    R = np.exp(np.asarray(log_R(mu, S)))
+    assert R[0, 1] == pytest.approx(expected, rel=1e-9)
+    assert R[1, 0] == pytest.approx(expected, rel=1e-9)
+
+
+def test_R_matches_numerical_integration_2d():
+    mu = np.array([[0.2, -0.5], [1.0, 0.4]])
+    S = np.array([[0.3, 0.9], [0.7, 0.25]])
+
+    def dens(i, x, y):
+        return _gauss(x, mu[i, 0], S[i, 0]) * _gauss(y, mu[i, 1], S[i, 1])
+
+    def K(i, j):
+        val, _ = scipy.integrate.dblquad(lambda y, x: dens(i, x, y) * dens(j, x, y), -8, 8, -8, 8,
+                                         epsabs=1e-12, epsrel=1e-10)
+        return val
+
+    expected = K(0, 1) / np.sqrt(K(0, 0) * K(1, 1))
+    R = np.exp(np.asarray(log_R(mu, S)))
+    assert R[0, 1] == pytest.approx(expected, rel=1e-8)
+    # and a fine grid (independent quadrature) agrees
+    g = np.linspace(-10, 10, 801)
+    X, Yg = np.meshgrid(g, g, indexing="ij")
+    d0, d1 = dens(0, X, Yg), dens(1, X, Yg)
+    grid = lambda a: np.trapezoid(np.trapezoid(a, g, axis=1), g)  # noqa: E731
+    assert R[0, 1] == pytest.approx(grid(d0 * d1) / np.sqrt(grid(d0**2) * grid(d1**2)), rel=1e-6)
+
+
+def test_R_closed_form_eq13():
+    rng = np.random.default_rng(0)
+    mu = rng.normal(size=(6, 3))
+    S = rng.uniform(0.1, 2.0, size=(6, 3))
+    R = np.exp(np.asarray(log_R(mu, S)))
+    for i in range(6):
+        for j in range(6):
+            s = S[i] + S[j]
+            e = np.prod(2 * np.sqrt(S[i] * S[j]) / s) ** 0.5 * np.exp(-0.5 * np.sum((mu[i] - mu[j]) ** 2 / s))
+            assert R[i, j] == pytest.approx(e, rel=1e-12)
+
+
+def test_R_unit_diagonal_symmetric_positive_definite():
+    rng = np.random.default_rng(1)
+    mu = rng.normal(size=(20, 2))
+    S = rng.uniform(0.05, 1.0, size=(20, 2))
+    R = np.exp(np.asarray(log_R(mu, S)))
+    np.testing.assert_array_equal(np.diag(R), 1.0)
+    np.testing.assert_allclose(R, R.T, rtol=0, atol=1e-15)
+    assert (R > 0).all() and (R <= 1 + 1e-15).all()
+    assert np.linalg.eigvalsh(R).min() > 0
+    sign, ld = np.linalg.slogdet(R)
+    assert sign > 0
+    assert float(log_det_R(mu, S, jitter=0.0)) == pytest.approx(ld, rel=1e-10)
+    assert float(log_det_R(mu, S, jitter=1e-3)) == pytest.approx(
+        np.linalg.slogdet(R + 1e-3 * np.eye(20))[1], rel=1e-10)
+    assert float(log_det_R(mu, S, jitter=0.0)) <= 0.0  # Hadamard: det R <= prod diag = 1
+
+
+# ---------------------------------------------------------------------- reference
+@pytest.mark.parametrize("q", [2, 10])
+def test_log_det_R_matches_reference(reference, q):
+    """No jitter. At q = 2 R has condition number ~2e11 at this point (the reference states
+    -1552.71464404; measured agreement ~8e-10 relative, while numpy's slogdet of the same R
+    differs from the reference by ~4e-9), so 1e-8 relative is the honest tolerance there; q = 10
+    is well conditioned (~6) and agrees to ~1e-15."""
+    arrays, meta = reference
+    mu, S = arrays[f"q{q}_X_mean"], arrays[f"q{q}_X_var"]
+    got = float(log_det_R(mu, S, jitter=0.0))
+    assert got == pytest.approx(meta[f"q{q}"]["log_det_R"], rel=1e-8 if q == 2 else 1e-12)
+
+
+# ---------------------------------------------------------------------- near-singular regime
+@pytest.fixture(scope="module")
+def dense_q2():
+    """215 dense overlapping q = 2 points, PCA-like (unit-variance, a closed curve), S = 0.5."""
+    rng = np.random.default_rng(2)
+    t = np.linspace(0, 2 * np.pi, 215, endpoint=False)
+    X = np.c_[np.cos(t), np.sin(2 * t)] + 0.05 * rng.normal(size=(215, 2))
+    X = (X - X.mean(0)) / X.std(0)
+    return X, np.full((215, 2), 0.5)
+
+
+def test_log_det_R_near_singular_is_finite_with_default_jitter(dense_q2):
+    mu, S = dense_q2
+    R = np.exp(np.asarray(log_R(mu, S)))
+    assert np.linalg.eigvalsh(R).min() < 1e-10  # the regime really is (numerically) singular
+    ld = float(log_det_R(mu, S))
+    assert np.isfinite(ld)
+    # bounded below by n log(jitter) and above by 0 (plus the jitter on the diagonal)
+    assert 215 * np.log(DIVERSITY_JITTER) <= ld <= 215 * np.log1p(DIVERSITY_JITTER)
+    # agrees with an eigenvalue computation of the same jittered matrix
+    ev = np.linalg.eigvalsh(R + DIVERSITY_JITTER * np.eye(215))
+    assert ld == pytest.approx(np.sum(np.log(ev)), rel=1e-6)
+    gm, gs = jax.jit(jax.grad(priors.log_det_R, argnums=(0, 1)))(mu, S)
+    assert np.isfinite(np.asarray(gm)).all() and np.isfinite(np.asarray(gs)).all()
+    assert np.abs(np.asarray(gm)).max() > 0
+
+
+# ---------------------------------------------------------------------- blocks
+def test_block_partition_is_a_partition():
+    for n, b in [(10, 3), (215, 64), (7, 7), (5, 100)]:
+        B = block_partition(n, b, seed=3)
+        assert B.shape[1] <= b
+        vals = B[B >= 0]
+        assert sorted(vals.tolist()) == list(range(n))
+        assert (B.shape[0] * B.shape[1] - n) < B.shape[0]  # padding < one per block
+    np.testing.assert_array_equal(block_partition(50, 8, seed=1), block_partition(50, 8, seed=1))
+
+
+def test_log_det_R_blocks_accepts_numpy_arrays():
+    rng = np.random.default_rng(4)
+    mu = rng.normal(size=(10, 2))
+    S = rng.uniform(0.05, 0.5, size=(10, 2))
+    assert np.isfinite(float(priors.log_det_R_blocks(mu, S, block_partition(10, 4))))
+
+
+def test_log_det_R_blocks_one_block_equals_exact():
+    rng = np.random.default_rng(4)
+    mu = jnp.asarray(rng.normal(size=(31, 2)))
+    S = jnp.asarray(rng.uniform(0.05, 0.5, size=(31, 2)))
+    one = block_partition(31, 31)
+    assert one.shape == (1, 31)
+    for j in (DIVERSITY_JITTER, 1e-3):
+        assert float(log_det_R_blocks(mu, S, one, j)) == pytest.approx(float(log_det_R(mu, S, j)),
+                                                                      rel=1e-12)
+
+
+def test_log_det_R_blocks_several_blocks_fischer_and_direct():
+    rng = np.random.default_rng(5)
+    n = 31
+    mu = jnp.asarray(rng.normal(size=(n, 2)))
+    S = jnp.asarray(rng.uniform(0.05, 0.5, size=(n, 2)))
+    R = np.exp(np.asarray(log_R(mu, S)))
+    exact = float(log_det_R(mu, S))
+    for b in (4, 8, 16):
+        B = block_partition(n, b, seed=b)
+        assert (B < 0).any() or n % B.shape[1] == 0
+        est = float(log_det_R_blocks(mu, S, B))
+        assert est >= exact - 1e-10  # Fischer's inequality
+        direct = sum(np.linalg.slogdet(R[np.ix_(r[r >= 0], r[r >= 0])]
+                                       + DIVERSITY_JITTER * np.eye(int((r >= 0).sum())))[1] for r in B)
+        assert est == pytest.approx(direct, rel=1e-10, abs=1e-10)
+
+
+# ---------------------------------------------------------------------- gradients
+def test_log_det_R_gradient_matches_finite_differences():
+    rng = np.random.default_rng(6)
+    n, q = 12, 2
+    mu = rng.normal(size=(n, q))
+    S = rng.uniform(0.1, 0.6, size=(n, q))
+    x0 = np.concatenate([mu.ravel(), S.ravel()])
+    for j in (0.0, DIVERSITY_JITTER):
+        _fd_check(lambda x: priors.log_det_R(x[:n * q].reshape(n, q), x[n * q:].reshape(n, q), j), x0)
+
+
+def test_log_det_R_blocks_gradient_matches_finite_differences():
+    rng = np.random.default_rng(7)
+    n, q = 12, 3
+    mu = rng.normal(size=(n, q))
+    S = rng.uniform(0.1, 0.6, size=(n, q))
+    B = block_partition(n, 5, seed=0)
+    x0 = np.concatenate([mu.ravel(), S.ravel()])
+    _fd_check(lambda x: priors.log_det_R_blocks(x[:n * q].reshape(n, q), x[n * q:].reshape(n, q), B), x0)
+
+
+def test_log_det_R_custom_vjp_equals_autodiff():
+    rng = np.random.default_rng(8)
+    mu = rng.normal(size=(15, 2))
+    S = rng.uniform(0.1, 0.6, size=(15, 2))
+
+    def plain(mu, S):
+        R = jnp.exp(priors.log_R(mu, S)) + DIVERSITY_JITTER * jnp.eye(15)
+        return jnp.linalg.slogdet(R)[1]
+
+    g1 = jax.jit(jax.grad(priors.log_det_R, argnums=(0, 1)))(mu, S)
+    g2 = jax.jit(jax.grad(plain, argnums=(0, 1)))(mu, S)
+    for a, b in zip(g1, g2):
+        np.testing.assert_allclose(np.asarray(a), np.asarray(b), rtol=1e-8, atol=1e-10)
+
+
+# ---------------------------------------------------------------------- dynamics
+def _dyn_case():
+    rng = np.random.default_rng(9)
+    n1, n2, q = 6, 5, 2
+    t1 = np.cumsum(rng.uniform(0.2, 3.0, n1))
+    t2 = 100.0 + np.cumsum(rng.uniform(0.2, 3.0, n2))  # irregular, a second walk
+    times = np.r_[t1, t2]
+    segment = np.r_[np.zeros(n1, int), np.ones(n2, int)]
+    mu = rng.normal(size=(n1 + n2, q))
+    S = rng.uniform(0.05, 0.8, size=(n1 + n2, q))
+    tau = np.array([1.7, 4.0])
+    return mu, S, times, segment, tau
+
+
+def _dense_K(times, segment, tau_d):
+    K = np.exp(-np.abs(times[:, None] - times[None, :]) / tau_d)
+    return np.where(segment[:, None] == segment[None, :], K, 0.0)
+
+
+def test_kl_dynamics_equals_dense_gaussian_kl():
+    mu, S, times, segment, tau = _dyn_case()
+    n, q = mu.shape
+    expected = 0.0
+    for d in range(q):
+        K = _dense_K(times, segment, tau[d])
+        Kinv = np.linalg.inv(K)
+        _, ld = np.linalg.slogdet(K)
+        expected += 0.5 * (np.trace(Kinv @ np.diag(S[:, d])) + mu[:, d] @ Kinv @ mu[:, d] - n
+                           + ld - np.sum(np.log(S[:, d])))
+    got = float(kl_dynamics(mu, S, times, segment, tau))
+    assert got == pytest.approx(expected, rel=1e-10)
+
+
+def test_kl_dynamics_reduces_to_standard_normal_for_tiny_timescale():
+    mu, S, times, segment, _ = _dyn_case()
+    got = float(kl_dynamics(mu, S, times, segment, np.array([1e-6, 1e-6])))
+    assert got == pytest.approx(float(kl_standard_normal(mu, S)), rel=1e-12)
+
+
+def test_dynamics_log_density_equals_scipy():
+    mu, _, times, segment, tau = _dyn_case()
+    expected = sum(scipy.stats.multivariate_normal(np.zeros(len(times)), _dense_K(times, segment, tau[d]))
+                   .logpdf(mu[:, d]) for d in range(mu.shape[1]))
+    assert float(dynamics_log_density(mu, times, segment, tau)) == pytest.approx(expected, rel=1e-10)
+
+
+def test_ou_coefficients():
+    _, _, times, segment, tau = _dyn_case()
+    a = np.asarray(ou_coefficients(times, segment, tau))
+    assert a.shape == (len(times), 2)
+    np.testing.assert_array_equal(a[0], 0.0)
+    np.testing.assert_array_equal(a[6], 0.0)  # first scan of the second walk
+    np.testing.assert_allclose(a[3], np.exp(-(times[3] - times[2]) / tau), rtol=1e-14)
+    assert ((a >= 0) & (a < 1)).all()
+
+
+def test_kl_dynamics_gradient_matches_finite_differences():
+    mu, S, times, segment, tau = _dyn_case()
+    n, q = mu.shape
+    x0 = np.concatenate([mu.ravel(), S.ravel(), tau])
+
+    def f(x):
+        return kl_dynamics(x[:n * q].reshape(n, q), x[n * q:2 * n * q].reshape(n, q), times, segment,
+                           x[2 * n * q:])
+
+    g = _fd_check(f, x0)
+    assert np.abs(g[2 * n * q:]).min() > 0  # the time scales get a gradient
+
+
+def test_dynamics_log_density_gradient_matches_finite_differences():
+    mu, _, times, segment, tau = _dyn_case()
+    n, q = mu.shape
+    x0 = np.concatenate([mu.ravel(), tau])
+    _fd_check(lambda x: dynamics_log_density(x[:n * q].reshape(n, q), times, segment, x[n * q:]), x0)
+
+
+def test_module_exports():
+    for name in priors.__all__:
+        assert hasattr(priors, name)
