@@ -42,7 +42,8 @@ def isomap_init(Y, q, n_neighbors=8):
 
     Yc = fill_missing(Y)
     k = min(n_neighbors, Yc.shape[0] - 1)
-    X = Isomap(n_neighbors=k, n_components=min(q, Yc.shape[0] - 1)).fit_transform(Yc)
+    X = Isomap(n_neighbors=k, n_components=min(q, Yc.shape[0] - 1),
+               eigen_solver="dense").fit_transform(Yc)  # dense: deterministic (ARPACK starts at random)
     if X.shape[1] < q:
         X = np.hstack([X, pca_init(Y, q)[:, X.shape[1]:]])
     return _standardise(X)

@@ -13,7 +13,9 @@ with the paper's three constraints (section 3):
   ``n <= full_gp_max_n``. Above that the Titsias (2009) collapsed SGPR bound replaces it (the
   Bayesian GPLVM bound :func:`.bound.collapsed_bound` with zero latent variances is exactly that
   bound for a deterministic X), with learned inducing inputs Z initialised by k-means.
-  Missing readings (NaN-aware preprocessing): each AP's Gaussian is over the scans that heard it.
+  Missing readings (NaN-aware preprocessing): each AP's Gaussian is over the scans that heard it
+  (one n x n Cholesky per AP: ~0.6 s per evaluation at n = 215, p = 30; the sparse bound is
+  much cheaper there).
 * **signal strength -> location**: back constraints (Lawrence and Quinonero-Candela 2006),
   ``X = K_y(Y, Y_train) A`` (:class:`.back_constraints.KernelBackConstraint`); the weights A are
   optimised instead of X, and a new scan is placed directly at ``K_y(y*, Y_train) A``.
@@ -58,7 +60,7 @@ from . import priors
 from .back_constraints import KernelBackConstraint, signal_sq_distances
 from .base import LatentModel, PreparedData
 from .bound import collapsed_bound, sparse_posterior
-from .fitting import FitResult, minimize
+from .fitting import minimize
 from .init import initial_latents, kmeans_inducing
 from .kernels import rbf_ard
 from .transforms import inverse_positive, positive
