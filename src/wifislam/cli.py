@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import re
 import sys
 import textwrap
 import warnings
@@ -29,22 +30,26 @@ EXAMPLES = {
         used by the fit: only to draw the aligned trajectory and in later evaluation.""",
     "localize": """
         examples:
-          wifislam localize runs/uw new-walk.csv --out new-walk-positions.csv
-          wifislam localize runs/uw uw-floor.txt --split test --tum est.tum
+          wifislam localize runs/uw new-walk.csv --out new-walk-positions.csv   # every scan
+          wifislam localize runs/uw uw-floor.txt --tum est.tum     # the fitted file: its test lap
+          wifislam localize runs/uw uw-floor.txt --split all --out all.csv
+
+        APs the model never saw are ignored (a warning counts them); a scan sharing no AP with
+        the model gets a row with empty cells.
 
         x, y are the ground-truth position of the nearest training scan in latent space when
         the model's training data had ground truth, else the 2-D latent map coordinates.""",
     "evaluate": """
         examples:
-          wifislam evaluate runs/uw uw-floor.txt            # the UW test lap
-          wifislam evaluate runs/uw other-walk.slam --split all --json metrics.json
+          wifislam evaluate runs/uw uw-floor.txt            # the fitted file: its test lap
+          wifislam evaluate runs/uw other-walk.slam --json metrics.json   # every scan
 
         nn_error_m: the paper's protocol (nearest training latent point's ground truth).
         ate_m: absolute trajectory error of the 2-D latent trajectory after the best
         similarity transform (Umeyama) onto the ground truth.""",
     "map": """
         examples:
-          wifislam map runs/uw                    # the most often heard AP
+          wifislam map runs/uw                    # the AP with the strongest mean signal
           wifislam map runs/uw --ap 00:0f:04:02:07:f0
           wifislam map runs/uw --all --out runs/uw/maps""",
     "demo": """
@@ -83,6 +88,53 @@ def _fmt(text: str) -> str:
     return textwrap.dedent(text).strip("\n")
 
 
+def _int_at_least(lo: int):
+    def parse(text: str) -> int:
+        try:
+            v = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"expected a whole number, got {text!r}") from None
+        if v < lo:
+            raise argparse.ArgumentTypeError(f"must be at least {lo}, got {v}")
+        return v
+
+    parse.__name__ = f"int>={lo}"
+    return parse
+
+
+_positive_int = _int_at_least(1)
+
+
+def _nonneg_int(text: str) -> int:
+    try:
+        v = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a whole number, got {text!r}") from None
+    if v < 0:
+        raise argparse.ArgumentTypeError(f"must be 0 or more, got {v}")
+    return v
+
+
+def _positive_float(text: str) -> float:
+    try:
+        v = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
+    if not v > 0 or v != v or v == float("inf"):
+        raise argparse.ArgumentTypeError(f"must be a positive number, got {text}")
+    return v
+
+
+def _nonneg_float(text: str) -> float:
+    try:
+        v = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
+    if not v >= 0 or v == float("inf"):
+        raise argparse.ArgumentTypeError(f"must be 0 or a positive number, got {text}")
+    return v
+
+
 # ---------------------------------------------------------------------------- helpers
 def _load_traces(paths, split: str | None = None):
     """Load paths (files or folders) into a flat list of traces; optionally take a split."""
@@ -113,24 +165,61 @@ def _one_trace(paths, split):
 
 
 class _Progress:
-    """tqdm progress bar on a terminal, silent otherwise."""
+    """tqdm progress bar on a terminal, silent otherwise.
 
-    def __init__(self, total: int, enabled: bool, desc: str):
+    Called as ``callback(iteration, objective)`` after each optimiser iteration. Iterations are
+    counted here (a two-stage fit restarts its own count at each stage).
+    """
+
+    def __init__(self, total: int, enabled: bool, desc: str, label: str = "ELBO"):
         self.bar = None
+        self.count = 0
+        self.label = label
         if enabled:
             from tqdm import tqdm
 
-            self.bar = tqdm(total=total, desc=desc, unit="it", leave=True, file=sys.stderr)
+            self.bar = tqdm(total=total or None, desc=desc, unit="it", leave=True, file=sys.stderr)
 
     def __call__(self, iteration: int, objective: float):
+        self.count += 1
         if self.bar is not None:
-            self.bar.n = min(iteration, self.bar.total)
-            self.bar.set_postfix_str(f"ELBO {objective:.4g}", refresh=False)
+            self.bar.n = min(self.count, self.bar.total) if self.bar.total else self.count
+            self.bar.set_postfix_str(f"{self.label} {objective:.4g}", refresh=False)
             self.bar.refresh()
 
     def close(self):
         if self.bar is not None:
             self.bar.close()
+            self.bar = None
+
+
+def _show_warnings(caught):
+    """Print captured warnings as one ``warning:`` line each (duplicates once)."""
+    seen = set()
+    for w in caught:
+        msg = str(w.message).strip().splitlines()[0] if str(w.message).strip() else ""
+        if msg and msg not in seen:
+            seen.add(msg)
+            print(f"warning: {msg}", file=sys.stderr)
+
+
+class _WarningsToStderr:
+    """Context manager: record warnings raised inside, print them as ``warning:`` lines after."""
+
+    def __enter__(self):
+        self._cm = warnings.catch_warnings(record=True)
+        self.caught = self._cm.__enter__()
+        warnings.simplefilter("always")
+        # numerical noise from numpy/scipy (e.g. empty slices) is not news for the user
+        warnings.filterwarnings("ignore", category=RuntimeWarning)
+        warnings.filterwarnings("ignore", category=DeprecationWarning)
+        warnings.filterwarnings("ignore", category=FutureWarning)
+        return self
+
+    def __exit__(self, *exc):
+        self._cm.__exit__(*exc)
+        _show_warnings(self.caught)
+        return False
 
 
 def _say(args, msg: str):
@@ -149,47 +238,62 @@ def cmd_fit(args):
     import inspect
 
     from .slam.pipeline import make_model
-    from .slam.workflow import load_checkpoint, save_checkpoint, write_fit_outputs
+    from .slam.workflow import (load_checkpoint, remove_checkpoint, save_checkpoint,
+                                write_fit_outputs)
 
-    trace = _one_trace(args.paths, None if args.all_scans else "train")
     out = Path(args.out)
+    if out.exists() and not out.is_dir():
+        raise WifiSlamError(f"--out {out}: exists and is not a folder")
     settings = dict(
         latent_dim=args.latent_dim, num_inducing=args.inducing, diversity=args.diversity,
         seed=args.seed, max_iter=args.max_iter, time_budget=args.time_budget, init=args.init,
         preprocessing=args.preprocessing, dynamics=False if args.no_dynamics else None,
     )
     model = make_model(args.method, **settings)
-    iterative = "init_params" in inspect.signature(model.fit).parameters
-    fit_kw, last = {}, {}
+    trace = _one_trace(args.paths, None if args.all_scans else "train")
+    resumable = "init_params" in inspect.signature(model.fit).parameters
+    if args.resume and not resumable:
+        raise WifiSlamError(f"method {args.method} cannot resume an interrupted fit; "
+                            "run it again without --resume")
+    has_callback = hasattr(model, "callback")
+    label = "ELBO" if args.method in ("bgplvm", "dglvm") else "objective"
     progress = _Progress(getattr(model, "max_iter", 0),
-                         iterative and sys.stderr.isatty() and not args.quiet, args.method)
-    if iterative:
-        model.callback = progress
+                         has_callback and sys.stderr.isatty() and not args.quiet, args.method, label)
+    fit_kw, last = {}, {}
+    if resumable:
         fit_kw["checkpoint"] = lambda p: last.__setitem__("params", p)
         if args.resume:
-            fit_kw["init_params"] = load_checkpoint(out, model.get_params(), trace.n_scans)
-    elif args.resume:
-        raise WifiSlamError(f"method {args.method} has nothing to resume (it fits in one step)")
-    _say(args, f"fitting {args.method} on {trace.name}: {trace.n_scans} scans, {trace.n_aps} APs")
+            fit_kw["init_params"] = load_checkpoint(out, model.get_params(), trace.n_scans,
+                                                    trace.ap_ids, args.method)
+    _say(args, f"fitting {args.method} on {trace.name}: {trace.n_scans} scans, {trace.n_aps} APs"
+               + (" (resuming from the checkpoint)" if args.resume else ""))
+    if has_callback:
+        model.callback = progress
     try:
-        model.fit(trace, **fit_kw)
+        with _WarningsToStderr():
+            model.fit(trace, **fit_kw)
     except KeyboardInterrupt:
         progress.close()
         if "params" in last:
-            save_checkpoint(out, last["params"], model.get_params(), trace.n_scans)
-            print(f"\ninterrupted: last good parameters saved in {out / 'checkpoint.npz'}; "
-                  "resume with the same command plus --resume", file=sys.stderr)
-        else:
+            path = save_checkpoint(out, last["params"], model.get_params(), trace.n_scans,
+                                   trace.ap_ids, args.method)
+            print(f"\ninterrupted: last good parameters saved in {path}; resume with the same "
+                  "command plus --resume", file=sys.stderr)
+        elif resumable:
             print("\ninterrupted before the first iteration; nothing saved", file=sys.stderr)
+        else:
+            print(f"\ninterrupted; nothing saved (method {args.method} cannot resume)",
+                  file=sys.stderr)
         return 130
     finally:
         progress.close()
-        if iterative:
+        if has_callback:
             model.callback = None
     model.save(out)
-    summary = write_fit_outputs(out, model, trace)
-    for p in (out / "checkpoint.npz", out / "checkpoint.json"):
-        p.unlink(missing_ok=True)
+    extra = {"input_files": [str(Path(p).resolve()) for p in args.paths],
+             "fit_split": "all" if args.all_scans else "train"}
+    summary = write_fit_outputs(out, model, trace, extra)
+    remove_checkpoint(out)
     conv = "converged" if summary["converged"] else f"not converged ({summary['message']})"
     _say(args, f"{summary['iterations']} iterations in {summary['wall_time_s']:.1f} s, {conv}")
     if summary["objective"] is not None:
@@ -197,33 +301,48 @@ def cmd_fit(args):
     if summary["ate_m"]:
         _say(args, "training trajectory ATE after similarity alignment: "
                    f"{summary['ate_m']['rmse']:.2f} m rmse")
-    _say(args, f"wrote {out}/model.npz, model.json, latent.csv, fit.json, trajectory.png")
+    figs = ", elbo.png" if (out / "elbo.png").exists() else ""
+    _say(args, f"wrote {out}/model.npz, model.json, latent.csv, fit.json, trajectory.png{figs}")
     return 0
 
 
 def cmd_localize(args):
     from .evaluation.tum import write_tum
+    from .slam.pipeline import check_frame, error_summary
     from .slam.workflow import write_localization_csv
 
     model = _load_run(args.run)
-    trace = _one_trace([args.path], args.split)
-    with warnings.catch_warnings(record=True) as caught:
-        warnings.simplefilter("always")
+    trace = _one_trace([args.path], _split_of(args))
+    with _WarningsToStderr():
         loc = model.localize(trace)
-    for w in caught:
-        print(f"warning: {w.message}", file=sys.stderr)
+        reason = check_frame(model, trace.positions)
+        if reason:
+            warnings.warn(reason)
     out = Path(args.out) if args.out else Path(args.run) / f"localized-{_safe(trace.name)}.csv"
     write_localization_csv(out, model, trace, loc)
     if args.tum:
         write_tum(args.tum, trace.times, loc.positions)
     _say(args, f"placed {int(loc.placed.sum())} of {trace.n_scans} scans ({loc.position_source}); "
-               f"wrote {out}")
-    if loc.errors is not None and model.train_positions_ is not None:
-        import numpy as np
-
-        e = loc.errors[loc.placed]
-        _say(args, f"mean error {np.mean(e):.2f} m, median {np.median(e):.2f} m")
+               f"wrote {out}" + (f" and {args.tum}" if args.tum else ""))
+    stats = error_summary(loc) if model.train_positions_ is not None else None
+    if stats is not None:
+        _say(args, f"mean error {stats['mean']:.2f} m, median {stats['median']:.2f} m "
+                   f"({stats['n']} scans with ground truth)")
     return 0
+
+
+def _split_of(args) -> str:
+    """--split, or by default the held-out 'test' part of the file the run was fitted on and
+    every scan of any other file."""
+    if args.split:
+        return args.split
+    from .slam.workflow import default_split
+
+    split = default_split(args.run, args.path)
+    if split == "test" and not getattr(args, "quiet", False):
+        print(f"note: {args.path} is the run's training file: using its 'test' split "
+              "(--split all for every scan)", file=sys.stderr)
+    return split
 
 
 def _safe(name: str) -> str:
@@ -235,9 +354,8 @@ def cmd_evaluate(args):
     from .slam.pipeline import evaluate
 
     model = _load_run(args.run)
-    trace = _one_trace([args.path], args.split)
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
+    trace = _one_trace([args.path], _split_of(args))
+    with _WarningsToStderr():
         result = evaluate(model, trace)
     path = Path(args.json) if args.json else Path(args.run) / "evaluation.json"
     write_json(path, result)
@@ -246,9 +364,7 @@ def cmd_evaluate(args):
 
 
 def cmd_map(args):
-    import numpy as np
-
-    from .slam.workflow import draw_signal_maps
+    from .slam.workflow import default_map_ap, draw_signal_maps
 
     model = _load_run(args.run)
     if args.all:
@@ -256,9 +372,7 @@ def cmd_map(args):
     elif args.ap:
         aps = args.ap
     else:
-        heard = np.isfinite(model._train_signals).sum(0)
-        # the AP with the strongest mean signal among the most often heard
-        aps = [model.ap_ids_[int(np.argmax(np.nanmean(model._train_signals, 0) + 1e-9 * heard))]]
+        aps = [default_map_ap(model)]
     out = Path(args.out) if args.out else Path(args.run) / "maps"
     paths = draw_signal_maps(model, aps, out, resolution=args.resolution)
     _say(args, f"wrote {len(paths)} map(s) into {out}")
@@ -320,9 +434,12 @@ def cmd_demo(args):
     from .evaluation.report import write_report
     from .io import write_json
     from .slam.pipeline import evaluate, make_model
-    from .slam.workflow import draw_signal_maps, write_fit_outputs
+    from .slam.workflow import (default_map_ap, draw_signal_maps, write_fit_outputs,
+                                write_localization_csv)
 
     out = Path(args.out)
+    if out.exists() and not out.is_dir():
+        raise WifiSlamError(f"--out {out}: exists and is not a folder")
     trace = demo_trace(args.seed)
     train, test = trace.train, trace.test
     _say(args, f"simulated floor: {trace.n_scans} scans, {trace.n_aps} APs; "
@@ -331,22 +448,25 @@ def cmd_demo(args):
     progress = _Progress(model.max_iter, sys.stderr.isatty() and not args.quiet, "dglvm")
     model.callback = progress
     try:
-        model.fit(train)
+        with _WarningsToStderr():
+            model.fit(train)
     finally:
         progress.close()
         model.callback = None
     model.save(out)
     write_fit_outputs(out, model, train)
-    result = evaluate(model, test)
+    with _WarningsToStderr():
+        loc = model.localize(test)
+        result = evaluate(model, test, localization=loc)
+    write_localization_csv(out / "localized-lap2.csv", model, test, loc)
     write_json(out / "evaluation.json", result)
-    heard = (~(train.rssi != train.rssi)).sum(0)
-    draw_signal_maps(model, [model.ap_ids_[int(heard.argmax())]], out / "maps")
+    draw_signal_maps(model, [default_map_ap(model)], out / "maps")
     write_report(out)
     nn, ate = result["nn_error_m"], result["ate_m"]
     _say(args, f"lap 2 localization: mean error {nn['mean']:.2f} m (median {nn['median']:.2f} m); "
                f"trajectory ATE {ate['rmse']:.2f} m rmse")
     _say(args, f"figures: {out}/trajectory.png, {out}/elbo.png, {out}/maps/; "
-               f"report: {out}/report.html")
+               f"positions: {out}/localized-lap2.csv; report: {out}/report.html")
     return 0
 
 
@@ -384,7 +504,9 @@ def build_parser() -> argparse.ArgumentParser:
     def add(name, help_, func):
         p = sub.add_parser(name, help=help_, description=help_, epilog=_fmt(EXAMPLES[name]),
                            formatter_class=argparse.RawDescriptionHelpFormatter)
-        p.add_argument("--debug", action="store_true", help="show tracebacks on errors")
+        # SUPPRESS: without the flag here, 'wifislam --debug COMMAND' keeps the top-level value
+        p.add_argument("--debug", action="store_true", default=argparse.SUPPRESS,
+                       help="show tracebacks on errors")
         p.set_defaults(func=func)
         return p
 
@@ -392,18 +514,18 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("paths", nargs="+", metavar="PATH", help="scan files or folders (any format)")
     p.add_argument("--method", choices=["isomap", "gplvm", "bgplvm", "dglvm"], default="dglvm",
                    help="model (default: dglvm)")
-    p.add_argument("--latent-dim", type=int, metavar="Q",
+    p.add_argument("--latent-dim", type=_positive_int, metavar="Q",
                    help="latent dimensions (default: 10 for bgplvm/dglvm as in the paper, 2 otherwise)")
-    p.add_argument("--inducing", type=int, metavar="M", help="inducing points (default 50)")
-    p.add_argument("--diversity", type=float, metavar="LAMBDA",
+    p.add_argument("--inducing", type=_positive_int, metavar="M", help="inducing points (default 50)")
+    p.add_argument("--diversity", type=_nonneg_float, metavar="LAMBDA",
                    help="weight of the diversity prior (dglvm; default 0.01, the paper's)")
     p.add_argument("--no-dynamics", action="store_true", help="drop the dynamics prior over scan times")
     p.add_argument("--init", choices=["pca", "isomap"], help="initialisation of the latent points")
     p.add_argument("--preprocessing", choices=["uw-classic", "nan-floor", "standardize"],
                    help="RSSI preprocessing (default uw-classic: absent = -92 dBm, (rssi+85)/15)")
     p.add_argument("--seed", type=int, help="random seed (default 0)")
-    p.add_argument("--max-iter", type=int, metavar="N", help="L-BFGS iterations (default 1000)")
-    p.add_argument("--time-budget", type=float, metavar="SECONDS", help="stop fitting after this long")
+    p.add_argument("--max-iter", type=_positive_int, metavar="N", help="L-BFGS iterations (default 1000)")
+    p.add_argument("--time-budget", type=_positive_float, metavar="SECONDS", help="stop fitting after this long")
     p.add_argument("--all-scans", action="store_true", help="fit every scan, ignoring a train split")
     p.add_argument("--resume", action="store_true", help="continue an interrupted fit from DIR")
     p.add_argument("--out", required=True, metavar="DIR", help="run folder to write")
@@ -412,15 +534,20 @@ def build_parser() -> argparse.ArgumentParser:
     p = add("localize", "place the scans of a new trace on a fitted model's map", cmd_localize)
     p.add_argument("run", metavar="DIR", help="run folder written by 'wifislam fit'")
     p.add_argument("path", metavar="PATH", help="scan file to localize")
-    p.add_argument("--split", default="test", help="split of PATH to use (default test; 'all' = every scan)")
+    p.add_argument("--split", metavar="NAME",
+                   help="split of PATH to use: train, test or all (default: 'test' when PATH is "
+                        "the file the run was fitted on, else all)")
     p.add_argument("--out", metavar="FILE.csv", help="output CSV (default DIR/localized-<trace>.csv)")
     p.add_argument("--tum", metavar="FILE", help="also write the estimate in the TUM format (for evo)")
-    p.add_argument("--quiet", action="store_true")
+    p.add_argument("--quiet", action="store_true", help="no messages on stdout")
 
     p = add("evaluate", "error metrics of a fitted model on a trace with ground truth", cmd_evaluate)
     p.add_argument("run", metavar="DIR")
     p.add_argument("path", metavar="PATH")
-    p.add_argument("--split", default="test", help="split of PATH (default test; 'all' = every scan)")
+    p.add_argument("--split", metavar="NAME",
+                   help="split of PATH: train, test or all (default: 'test' when PATH is the file "
+                        "the run was fitted on, else all)")
+    p.add_argument("--quiet", action="store_true", help="no notes on stderr")
     p.add_argument("--json", metavar="FILE", help="where to write the metrics (default DIR/evaluation.json)")
 
     p = add("map", "draw signal maps (predictive mean and std) over the latent plane", cmd_map)
@@ -429,18 +556,19 @@ def build_parser() -> argparse.ArgumentParser:
     g.add_argument("--ap", action="append", metavar="ID", help="AP to draw (repeatable)")
     g.add_argument("--all", action="store_true", help="every AP of the model")
     p.add_argument("--out", metavar="DIR", help="output folder (default RUN/maps)")
-    p.add_argument("--resolution", type=int, default=60, help="grid points per axis (default 60)")
-    p.add_argument("--quiet", action="store_true")
+    p.add_argument("--resolution", type=_int_at_least(2), default=60, help="grid points per axis (default 60)")
+    p.add_argument("--quiet", action="store_true", help="no messages on stdout")
 
     p = add("demo", "simulate -> fit -> localize -> evaluate on the embedded default floor", cmd_demo)
     p.add_argument("--out", default="wifislam-demo", metavar="DIR", help="output folder (default ./wifislam-demo)")
     p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--max-iter", type=int, default=300)
-    p.add_argument("--quiet", action="store_true")
+    p.add_argument("--max-iter", type=_positive_int, default=300, metavar="N",
+                   help="L-BFGS iterations (default 300)")
+    p.add_argument("--quiet", action="store_true", help="no messages on stdout")
 
     p = add("report", "write DIR/report.html: one self-contained page with figures and metrics", cmd_report)
     p.add_argument("run", metavar="DIR")
-    p.add_argument("--quiet", action="store_true")
+    p.add_argument("--quiet", action="store_true", help="no messages on stdout")
 
     p = add("info", "summarise scan files: format, scans, APs, duration, RSSI range", cmd_info)
     p.add_argument("paths", nargs="+", metavar="PATH")
@@ -448,13 +576,13 @@ def build_parser() -> argparse.ArgumentParser:
     p = add("simulate", "simulate WiFi scans of walks round a building floor", cmd_simulate)
     p.add_argument("--out", required=True, metavar="FILE|DIR", help="CSV file (.gz ok), or a folder for several walks")
     p.add_argument("--layout", choices=["loop", "two_loops", "grid"], default="loop")
-    p.add_argument("--laps", type=float, default=2.0)
-    p.add_argument("--traces", type=int, default=1, help="number of walks")
-    p.add_argument("--aps", type=int, help="number of access points (default 30)")
-    p.add_argument("--speed", type=float, default=0.385, help="walking speed, m/s (default: the UW robot's)")
-    p.add_argument("--max-aps", type=int, default=15, help="cap on APs reported per scan (0 = none)")
+    p.add_argument("--laps", type=_positive_float, default=2.0, help="laps of the route (default 2)")
+    p.add_argument("--traces", type=_positive_int, default=1, help="number of walks")
+    p.add_argument("--aps", type=_positive_int, help="number of access points (default 30)")
+    p.add_argument("--speed", type=_positive_float, default=0.385, help="walking speed, m/s (default: the UW robot's)")
+    p.add_argument("--max-aps", type=_nonneg_int, default=15, help="cap on APs reported per scan (0 = none)")
     p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--quiet", action="store_true")
+    p.add_argument("--quiet", action="store_true", help="no messages on stdout")
 
     p = add("data", "download public data sets (with checksum) into the user cache", cmd_data)
     dsub = p.add_subparsers(dest="data_command", metavar="ACTION", required=True)
@@ -464,7 +592,8 @@ def build_parser() -> argparse.ArgumentParser:
     f.add_argument("--cache", metavar="DIR", help="cache folder (default ~/.cache/wifislam)")
     f.add_argument("--url", help="download from this URL instead (the checksum still applies)")
     f.add_argument("--force", action="store_true", help="download again even if cached")
-    f.add_argument("--debug", action="store_true")
+    f.add_argument("--debug", action="store_true", default=argparse.SUPPRESS,
+                   help="show tracebacks on errors")
     f.set_defaults(func=cmd_data)
 
     p = add("reproduce", "rerun the paper's experiment (all methods, both directions)", cmd_reproduce)
@@ -472,20 +601,45 @@ def build_parser() -> argparse.ArgumentParser:
     src.add_argument("--data", metavar="PATH", help="uw-floor.txt, a .slam file or any trace with ground truth")
     src.add_argument("--simulated", action="store_true", help="a simulated UW-like floor instead")
     p.add_argument("--out", required=True, metavar="DIR")
-    p.add_argument("--runs", type=int, default=6, help="runs (seeds 0..runs-1), default 6 as the paper")
+    p.add_argument("--runs", type=_positive_int, default=6, help="runs (seeds 0..runs-1), default 6 as the paper")
     p.add_argument("--methods", nargs="+", metavar="NAME", help="subset of methods (default all)")
     p.add_argument("--quick", action="store_true", help="fewer iterations (a smoke test, not the numbers)")
-    p.add_argument("--quiet", action="store_true")
+    p.add_argument("--quiet", action="store_true", help="no messages on stdout")
     return parser
 
 
+_TMP_NAME = re.compile(r"(?P<dir>^|[\\/])\.(?P<name>[^\\/]+?)\.[A-Za-z0-9_]{6,}\.tmp$")
+
+
+def _os_error_text(exc: OSError) -> str:
+    """``reason: path`` of an OSError, naming the final file rather than a temporary one."""
+    name = exc.filename
+    if name is not None:
+        name = _TMP_NAME.sub(lambda m: m.group("dir") + m.group("name"), str(name))
+    reason = exc.strerror or str(exc)
+    return f"{reason}: {name}" if name is not None else reason
+
+
+def _one_line(text: str) -> str:
+    return " ".join(str(text).split()) or "(no message)"
+
+
 def main(argv=None) -> int:
+    """Run the command line with ``argv`` (default ``sys.argv[1:]``); returns the exit status.
+
+    0 = success, 2 = bad usage or bad input (one line on stderr), 130 = interrupted, 1 = an
+    unexpected internal error (one line; ``--debug`` re-raises every error with its traceback).
+    """
     parser = build_parser()
-    args = parser.parse_args(argv)
+    try:
+        args = parser.parse_args(argv)
+    except SystemExit as exc:  # --help/--version (0) or bad usage (2, argparse printed why)
+        return exc.code if isinstance(exc.code, int) else (0 if exc.code is None else 2)
     if not getattr(args, "func", None):
-        parser.print_help()
+        parser.print_help(sys.stderr)
         return 2
     debug = getattr(args, "debug", False)
+    name = args.command + (f" {args.data_command}" if getattr(args, "data_command", None) else "")
     try:
         if args.command in ("fit", "localize", "evaluate", "map", "demo", "reproduce"):
             from ._jax import enable_compilation_cache
@@ -495,15 +649,21 @@ def main(argv=None) -> int:
     except WifiSlamError as exc:
         if debug:
             raise
-        print(f"wifislam {args.command}: error: {exc}", file=sys.stderr)
+        print(f"wifislam {name}: error: {_one_line(exc)}", file=sys.stderr)
         return 2
-    except (FileNotFoundError, IsADirectoryError, PermissionError) as exc:
+    except OSError as exc:  # missing files, permissions, a full disk, a file where a folder goes
         if debug:
             raise
-        print(f"wifislam {args.command}: error: {exc}", file=sys.stderr)
+        print(f"wifislam {name}: error: {_one_line(_os_error_text(exc))}", file=sys.stderr)
         return 2
-    except KeyError as exc:
+    except KeyboardInterrupt:
         if debug:
             raise
-        print(f"wifislam {args.command}: error: {exc.args[0] if exc.args else exc}", file=sys.stderr)
-        return 2
+        print(f"\nwifislam {name}: interrupted", file=sys.stderr)
+        return 130
+    except Exception as exc:  # a bug: still one line, the traceback with --debug
+        if debug:
+            raise
+        print(f"wifislam {name}: internal error ({type(exc).__name__}): {_one_line(exc)}; "
+              "rerun with --debug for the traceback", file=sys.stderr)
+        return 1

@@ -18,7 +18,8 @@ Deterministic methods (kNN, GP regression with fixed restarts, Isomap) give the 
 every seed, so they run once per direction.
 
 Writes ``results.json``, ``results.md`` and the figures ``fig1_signal_map.png``,
-``fig2_latent_priors.png``, ``fig3_trajectories.png``, ``fig4_errors.png``, ``fig_error_cdf.png``.
+``fig2_latent_priors.png``, ``fig3_trajectories.png`` (and ``fig3_trajectories_metric.png``, the
+maps in the kernel's metric), ``fig4_errors.png``, ``fig_error_cdf.png``.
 """
 
 from __future__ import annotations
@@ -118,7 +119,8 @@ def _stats(errors):
 
 
 def _ate(latent, truth):
-    a = absolute_trajectory_error(latent, truth)
+    ok = np.isfinite(latent).all(1) & np.isfinite(truth).all(1)
+    a = absolute_trajectory_error(latent[ok], truth[ok])
     return {k: float(a[k]) for k in ("rmse", "mean", "median", "p90")}
 
 
@@ -147,7 +149,9 @@ def run_one(key: str, train: ScanTrace, test: ScanTrace, seed: int, quick: bool 
         "nn_error_m": _stats(errors),
         "errors": errors.tolist(),
         "ate_train_m": _ate(model.latent_map(), train.positions),
-        "ate_test_m": _ate(loc.latent_mean[:, [i, j]], test.positions),
+        "ate_test_m": _ate(model.latent_map(loc.latent_mean), test.positions),
+        "ate_train_metric_m": _ate(model.latent_map(metric=True), train.positions),
+        "ate_test_metric_m": _ate(model.latent_map(loc.latent_mean, metric=True), test.positions),
         "fit_time_s": fit_time,
         "iterations": int(model.fit_result_.n_iter),
         "converged": bool(model.fit_result_.converged),
@@ -162,6 +166,7 @@ def run_one(key: str, train: ScanTrace, test: ScanTrace, seed: int, quick: bool 
 
 def _figure_data(model, train: ScanTrace) -> dict:
     latent = model.latent_map()
+    aligned_metric = align_trajectory(model.latent_map(metric=True), train.positions)[0]
     i, j = model.map_dims_
     aligned, transform, _ = align_trajectory(latent, train.positions)
     data = {
@@ -169,6 +174,7 @@ def _figure_data(model, train: ScanTrace) -> dict:
         "latent_var": model.latent_var_[:, [i, j]].tolist(),
         "times": train.times.tolist(),
         "aligned": aligned.tolist(),
+        "aligned_metric": aligned_metric.tolist(),
     }
     if hasattr(model, "predict_signal") and model.latent_dim_ == 2:
         data["signal_map"] = _signal_map_in_metres(model, train, transform)
@@ -183,9 +189,8 @@ def _signal_map_in_metres(model, train, transform, resolution: int = 70) -> dict
     gy = np.linspace(lo[1], hi[1], resolution)
     XX, YY = np.meshgrid(gx, gy)
     P = np.column_stack([XX.ravel(), YY.ravel()])
-    # invert x_metres = s R z + t  =>  z = R^T (x - t) / s, then undo the map's metric scaling
+    # invert x_metres = s R z + t  =>  z = R^T (x - t) / s
     Z = (P - transform.translation) @ transform.rotation / transform.scale
-    Z = Z / model.metric_weights()[list(model.map_dims_)]
     mean, std = model.predict_signal(Z)
     heard = np.isfinite(model._train_signals).sum(0)
     strength = np.nanmean(model._train_signals, 0)
@@ -318,8 +323,8 @@ def _summarise(results, keys, runs):
                 "per_run": [{k: v for k, v in r.items() if k not in ("errors", "figure")} for r in rs],
             }
             if spec.label_free:
-                d["ate_train_m"] = _agg([r["ate_train_m"]["rmse"] for r in rs])
-                d["ate_test_m"] = _agg([r["ate_test_m"]["rmse"] for r in rs])
+                for k in ("ate_train_m", "ate_test_m", "ate_train_metric_m", "ate_test_metric_m"):
+                    d[k] = _agg([r[k]["rmse"] for r in rs])
                 d["objective"] = _agg([r.get("objective") for r in rs])
             entry[direction] = d
         out[key] = entry
@@ -346,20 +351,23 @@ def _markdown(payload, keys) -> str:
         "",
         "Metrics (metres, mean ± std over runs). **NN**: the paper's protocol (nearest training "
         "latent point's ground truth), mean error over the test scans. **ATE**: RMS absolute "
-        "trajectory error of the 2-D latent map (the two most relevant dimensions for q > 2) after "
-        "the best similarity transform onto the ground truth (train = the fitted lap; test = the "
-        "inferred other lap). Labelled methods train on ground truth (the ceiling).",
+        "trajectory error of the 2-D latent trajectory (the two most relevant dimensions for "
+        "q > 2) after the best similarity transform onto the ground truth (train = the fitted "
+        "lap; test = the inferred other lap). **ATE metric**: the same for the map in the "
+        "kernel's metric (each dimension divided by its ARD length scale). Labelled methods "
+        "train on ground truth (the ceiling).",
         "",
-        "| method | NN fwd | NN median fwd | NN p90 fwd | ATE train fwd | ATE test fwd "
-        "| NN rev | ATE train rev | fit s |",
-        "|---|---|---|---|---|---|---|---|---|",
+        "| method | NN fwd | NN median fwd | NN p90 fwd | ATE train fwd | ATE metric train fwd "
+        "| ATE test fwd | NN rev | ATE train rev | fit s |",
+        "|---|---|---|---|---|---|---|---|---|---|",
     ]
     for k in keys:
         e = m[k]
         f, r = e.get("forward", {}), e.get("reverse", {})
         lines.append(
             f"| {e['label']} | {_pm(f.get('nn_error_m'))} | {_pm(f.get('nn_median_m'))} | "
-            f"{_pm(f.get('nn_p90_m'))} | {_pm(f.get('ate_train_m'))} | {_pm(f.get('ate_test_m'))} | "
+            f"{_pm(f.get('nn_p90_m'))} | {_pm(f.get('ate_train_m'))} | "
+            f"{_pm(f.get('ate_train_metric_m'))} | {_pm(f.get('ate_test_m'))} | "
             f"{_pm(r.get('nn_error_m'))} | {_pm(r.get('ate_train_m'))} | "
             f"{_pm(f.get('fit_time_s'), 1)} |"
         )
@@ -378,6 +386,7 @@ def _markdown(payload, keys) -> str:
                           f"{_pm(d['ate_train_m'])} vs {_pm(b['ate_train_m'])} m: the diversity "
                           f"prior is **{verdict}** by NN error here."]
     lines += ["", "Figures: fig1_signal_map.png, fig2_latent_priors.png, fig3_trajectories.png, "
+                  "fig3_trajectories_metric.png, "
                   "fig4_errors.png, fig_error_cdf.png.", ""]
     return "\n".join(lines)
 
@@ -404,15 +413,18 @@ def _figures(out: Path, results, summary, lap1: ScanTrace, keys):
             panels.append((title, np.array(d["latent"]), np.array(d["times"]), np.array(d["latent_var"])))
     if panels:
         figures.save_figure(figures.plot_latent_panels(panels), out / "fig2_latent_priors.png")
-    trajs, errs = {}, {}
-    for key in FIG3:
-        d = fig_data(key)
-        if d:
-            trajs[METHODS[key].label] = np.array(d["aligned"])
-            errs[METHODS[key].label] = summary[key]["forward"]["per_run"][0]["ate_train_m"]["rmse"]
-    if trajs:
-        figures.save_figure(figures.plot_aligned_trajectories(lap1.positions, trajs, errs),
-                            out / "fig3_trajectories.png")
+    for suffix, field, fname in (("", "ate_train_m", "fig3_trajectories.png"),
+                                 ("_metric", "ate_train_metric_m", "fig3_trajectories_metric.png")):
+        trajs, errs = {}, {}
+        for key in FIG3:
+            d = fig_data(key)
+            if d:
+                label = METHODS[key].label + (" (metric)" if suffix else "")
+                trajs[label] = np.array(d["aligned" + suffix])
+                errs[label] = summary[key]["forward"]["per_run"][0][field]["rmse"]
+        if trajs:
+            figures.save_figure(figures.plot_aligned_trajectories(lap1.positions, trajs, errs),
+                                out / fname)
     bars = {summary[k]["label"]: summary[k]["forward"]["nn_error_m"] for k in keys
             if "forward" in summary[k] and summary[k]["label_free"]}
     refs = {summary[k]["label"]: summary[k]["forward"]["nn_error_m"]["mean"] for k in keys

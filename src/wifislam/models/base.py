@@ -209,12 +209,13 @@ class LatentModel:
         """Latent dimensions ordered by decreasing relevance."""
         return np.argsort(-np.asarray(self.relevance_), kind="stable")
 
-    def latent_map(self, latent=None, metric: bool = True) -> np.ndarray:
+    def latent_map(self, latent=None, metric: bool = False) -> np.ndarray:
         """(n, 2) map coordinates: the two most relevant dimensions of ``latent`` (default: train).
 
-        With ``metric`` (default) each is multiplied by its metric weight (``1 / lengthscale`` for
-        the GP models): the coordinates in which the kernel measures distance, so that the map's
-        proportions are the model's own. ``metric=False`` gives the raw latent values.
+        By default the raw latent values. With ``metric`` each is multiplied by its metric weight
+        (``1 / lengthscale`` for the GP models): the coordinates in which the kernel measures
+        distance, so that the map's proportions are the model's own rather than the prior's
+        (whose unit variance per dimension favours round maps).
         """
         latent = self.latent_mean_ if latent is None else np.asarray(latent)
         i, j = self.map_dims_

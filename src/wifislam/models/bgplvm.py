@@ -326,11 +326,14 @@ class DGLVM(LatentModel):
             params0 = init_params
         params0 = {k: jnp.asarray(v, dtype=jnp.float64) for k, v in params0.items()}
         left = None if budget is None else max(budget - (time.perf_counter() - t0), 0.0)
-        res = minimize(_negative_objective, params0, args=args(False),
-                       max_iter=max(int(self.max_iter) - (warm.n_iter if warm else 0), 1),
-                       time_budget=left, **common)
-        if warm is not None:
-            res = _merge_stages(warm, res)
+        remaining = int(self.max_iter) - (warm.n_iter if warm else 0)
+        if warm is not None and (remaining <= 0 or (left is not None and left <= 0)):
+            res = warm  # the first stage used every iteration (or the time budget)
+        else:
+            res = minimize(_negative_objective, params0, args=args(False),
+                           max_iter=max(remaining, 1), time_budget=left, **common)
+            if warm is not None:
+                res = _merge_stages(warm, res)
         jm = res.jitter_multiplier
         params = {k: jnp.asarray(v) for k, v in res.params.items()}
         terms = _terms_jit(params, data, jitter=self.jitter * jm,

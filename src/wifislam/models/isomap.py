@@ -95,6 +95,36 @@ class IsomapSLAM(LatentModel):
                                      wall_time=wall, converged=True, message="closed form")
         return self
 
+    # ------------------------------------------------------------------ persistence
+    def _save_state(self):
+        arrays, meta = super()._save_state()
+        arrays["fill_values"] = self.fill_values_
+        arrays["signs"] = self.signs_
+        meta["model"] = {"n_neighbors": int(self.n_neighbors_), "objective": self.objective_}
+        return arrays, meta
+
+    @classmethod
+    def _load_state(cls, arrays, meta):
+        """scikit-learn's Isomap cannot be stored without pickle, so it is refitted on the saved
+        training signals (deterministic with the dense eigen solver) and checked against the
+        saved embedding."""
+        from sklearn.manifold import Isomap
+
+        model = super()._load_state(arrays, meta)
+        model.fill_values_ = np.asarray(arrays["fill_values"], float)
+        model.signs_ = np.asarray(arrays["signs"], float)
+        model.n_neighbors_ = int(meta["model"]["n_neighbors"])
+        model.objective_ = float(meta["model"]["objective"])
+        model.isomap_ = Isomap(n_neighbors=model.n_neighbors_, n_components=model.latent_dim_,
+                               eigen_solver=model.eigen_solver)
+        X = np.asarray(model.isomap_.fit_transform(model._fill(model._train_signals)), float)
+        X = X * model.signs_
+        if not np.allclose(X, model.latent_mean_, atol=1e-6 * (1 + np.abs(X).max())):
+            raise ValueError("refitting Isomap on the saved signals does not reproduce the "
+                             "saved embedding (different scikit-learn version or eigen solver?)")
+        model.latent_mean_ = X
+        return model
+
     def metric_weights(self) -> np.ndarray:
         """Euclidean distance in the embedding (all dimensions in the same units)."""
         return np.ones(self.latent_dim_)

@@ -179,6 +179,11 @@ def _negative_predictive(params, jm, static, pred, Ys, obs):
 
 
 # ---------------------------------------------------------------------------- estimator
+# compiled once per shape (evaluated once after each fit; eagerly every primitive would compile)
+_map_objective_jit = jax.jit(map_objective, static_argnames=("sparse", "prior"))
+_unpack_jit = jax.jit(_unpack)
+
+
 class GPLVMWiFiSLAM(LatentModel):
     """GPLVM WiFi-SLAM (Ferris, Fox and Lawrence 2007): MAP latent points with three constraints.
 
@@ -327,11 +332,11 @@ class GPLVMWiFiSLAM(LatentModel):
                        max_iter=int(self.max_iter), time_budget=self.time_budget, tol=self.tol,
                        callback=self.callback, scale=scale)
         params = {k: jnp.asarray(v) for k, v in res.params.items()}
-        terms = map_objective(params, data, jitter=self.jitter * res.jitter_multiplier,
-                              sparse=sparse, prior=prior, K_bc=K_bc, timescale=tau,
-                              tied_scale=tied)
+        terms = _map_objective_jit(params, data, jitter=self.jitter * res.jitter_multiplier,
+                                   sparse=sparse, prior=prior, K_bc=K_bc, timescale=tau,
+                                   tied_scale=tied)
 
-        P = _unpack(params, K_bc, tied)
+        P = _unpack_jit(params, K_bc, tied)
         self.params_ = {k: np.asarray(v) for k, v in res.params.items()}
         self.latent_mean_ = np.asarray(P["X"])
         self.latent_var_ = np.zeros_like(self.latent_mean_)
@@ -436,7 +441,52 @@ class GPLVMWiFiSLAM(LatentModel):
         X = np.where(ok[:, None], np.asarray(res.params["X"]), X0)
         return X, np.zeros_like(X)
 
-    def _fit_preprocessing(self, trace):
-        prep = super()._fit_preprocessing(trace)
-        self._train_signals = prep.Y
-        return prep
+    # ------------------------------------------------------------------ persistence
+    def _save_state(self):
+        arrays, meta = super()._save_state()
+        arrays.update({f"params/{k}": v for k, v in self.params_.items()})
+        arrays["lengthscales"] = self.lengthscales_
+        arrays["y_mean"] = self.y_mean_
+        if self.inducing_ is not None:
+            arrays["inducing"] = self.inducing_
+        if self.timescale_ is not None:
+            arrays["timescale"] = self.timescale_
+        bc = self.back_constraint_
+        meta["model"] = {
+            "kernel_variance": self.kernel_variance_,
+            "noise_variance": self.noise_variance_,
+            "effective_jitter": self.effective_jitter_,
+            "objective": self.objective_,
+            "terms": self.terms_,
+            "sparse": bool(self.sparse_),
+            "back_constraint_width": None if bc is None else bc.width_,
+        }
+        return arrays, meta
+
+    @classmethod
+    def _load_state(cls, arrays, meta):
+        model = super()._load_state(arrays, meta)
+        m = meta["model"]
+        model.params_ = {k.split("/", 1)[1]: np.asarray(v) for k, v in arrays.items()
+                         if k.startswith("params/")}
+        if not all(np.isfinite(v).all() for v in model.params_.values()):
+            raise ValueError("non-finite parameters")
+        model.lengthscales_ = np.asarray(arrays["lengthscales"], float)
+        model.y_mean_ = np.asarray(arrays["y_mean"], float)
+        model.inducing_ = np.asarray(arrays["inducing"], float) if "inducing" in arrays else None
+        model.timescale_ = np.asarray(arrays["timescale"], float) if "timescale" in arrays else None
+        model.kernel_variance_ = float(m["kernel_variance"])
+        model.noise_variance_ = float(m["noise_variance"])
+        model.effective_jitter_ = float(m["effective_jitter"])
+        model.objective_ = float(m["objective"])
+        model.terms_ = dict(m["terms"])
+        model.sparse_ = bool(m["sparse"])
+        Y = model._train_signals
+        mask = ~np.isnan(Y)
+        model._train_Yc, model._train_mask = np.where(mask, Y - model.y_mean_, 0.0), mask
+        model.back_constraint_ = None
+        if m.get("back_constraint_width") is not None:
+            model.back_constraint_ = KernelBackConstraint(
+                width_=float(m["back_constraint_width"]), Y_train_=Y)
+        model._predictor = None
+        return model

@@ -9,13 +9,15 @@
 
 from __future__ import annotations
 
+import warnings
+
 import numpy as np
 
 from ..data.trace import ScanTrace
 from ..errors import WifiSlamError
 from ..evaluation.metrics import absolute_trajectory_error, error_stats
 
-__all__ = ["METHODS", "make_model", "evaluate", "training_ate"]
+__all__ = ["METHODS", "make_model", "evaluate", "training_ate", "check_frame", "error_summary"]
 
 #: method name -> (class path, default settings). The defaults are the paper's where it gives them.
 METHODS = {
@@ -57,31 +59,90 @@ def _ate(latent_2d, truth):
     }
 
 
-def training_ate(model) -> dict | None:
-    """ATE of the training latent map (two most relevant dimensions) against the training truth."""
+def training_ate(model, metric: bool = False) -> dict | None:
+    """ATE of the training latent map (two most relevant dimensions) against the training truth.
+
+    metric=False: the latent coordinates themselves (a similarity transform of the latent
+    trajectory); metric=True: the map in the kernel's metric (each dimension / lengthscale).
+    """
     if model.train_positions_ is None:
         return None
-    return _ate(model.latent_map(), model.train_positions_)
+    return _ate(model.latent_map(metric=metric), model.train_positions_)
+
+
+def check_frame(model, positions) -> str | None:
+    """A warning text when ``positions`` (a new trace's ground truth) look like another frame.
+
+    The nearest-neighbour error compares a new trace's ground truth with the training scans'
+    ground truth, so both must be in one coordinate frame. Two data sets of one building often
+    share APs but not the frame (e.g. the UW ``uw-floor.txt`` in local metres and the ``.slam``
+    files in a projected frame with offsets of 10^5 m). Returns None when the frames plausibly
+    agree (or nothing can be said), else the reason; the caller decides whether to warn.
+    """
+    train = model.train_positions_
+    if train is None or positions is None:
+        return None
+    train = np.asarray(train, float)
+    test = np.asarray(positions, float)
+    train = train[np.isfinite(train).all(1)]
+    test = test[np.isfinite(test).all(1)]
+    if len(train) < 2 or len(test) < 1:
+        return None
+    lo, hi = train.min(0), train.max(0)
+    diag = float(np.linalg.norm(hi - lo))
+    pad = max(diag, 1.0)  # generous: a new walk may go beyond the training walk
+    outside = np.any((test < lo - pad) | (test > hi + pad), axis=1)
+    if outside.mean() <= 0.5:
+        return None
+    centre_dist = float(np.linalg.norm(np.median(test, 0) - (lo + hi) / 2))
+    return (f"the ground truth of this trace lies {centre_dist:.4g} m from the model's training "
+            f"area ({diag:.3g} m across): probably another coordinate frame, so the "
+            "nearest-scan errors (nn_error_m) are meaningless; ate_m (after alignment) still holds")
+
+
+def error_summary(localization) -> dict | None:
+    """``{"mean", "median", "p90", "n"}`` of the finite errors of the placed scans, or None."""
+    if localization.errors is None:
+        return None
+    e = localization.errors[localization.placed]
+    e = e[np.isfinite(e)]
+    if e.size == 0:
+        return None
+    stats = error_stats(e)
+    return {k: stats[k] for k in ("mean", "median", "p90", "n")}
 
 
 def evaluate(model, trace: ScanTrace, localization=None) -> dict:
     """Metrics of ``model`` on a trace with ground truth (the issue's evaluation).
 
-    * ``nn_error_m``: the paper's protocol (nearest training latent point's ground truth);
+    * ``nn_error_m``: the paper's protocol (nearest training latent point's ground truth) over
+      the placed scans with ground truth; None when the training data had no ground truth;
     * ``ate_m``: absolute trajectory error of the test trace's inferred 2-D latent trajectory
       (the two most relevant dimensions) after the best similarity transform (Umeyama, mirror
       allowed) onto its ground truth;
-    * ``train_ate_m``: the same for the training trajectory.
+    * ``ate_metric_m``: the same for the map in the kernel's metric (dimension / lengthscale);
+    * ``train_ate_m``, ``train_ate_metric_m``: the same for the training trajectory.
+
+    Raises :class:`~wifislam.errors.WifiSlamError` when the trace has no ground truth or when
+    no scan could be placed (none shares an AP with the model). Warns (``UserWarning``) when the
+    trace's ground truth seems to be in another frame than the training data's.
     """
-    if trace.positions is None:
+    if trace.positions is None or not trace.has_ground_truth:
         raise WifiSlamError(f"trace '{trace.name}' has no ground truth; evaluate needs it")
     loc = localization if localization is not None else model.localize(trace)
     placed = loc.placed
-    errors = loc.errors[placed]
+    if not placed.any():
+        raise WifiSlamError(f"none of the {trace.n_scans} scans of '{trace.name}' shares an AP "
+                            "with the model; nothing to evaluate")
+    reason = check_frame(model, trace.positions)
+    if reason:
+        warnings.warn(reason, stacklevel=2)
     if model.train_positions_ is None:
         nn = None
     else:
-        nn = {k: float(v) for k, v in error_stats(errors).items() if k in ("mean", "median", "p90")}
+        nn = error_summary(loc)
+        if nn is not None:
+            nn.pop("n")
     i, j = model.map_dims_
     out = {
         "trace": trace.name,
@@ -89,10 +150,14 @@ def evaluate(model, trace: ScanTrace, localization=None) -> dict:
         "n_scans": int(trace.n_scans),
         "n_placed": int(placed.sum()),
         "nn_error_m": nn,
-        "ate_m": _ate(loc.latent_mean[:, [i, j]], trace.positions),
+        "ate_m": _ate(model.latent_map(loc.latent_mean), trace.positions),
+        "ate_metric_m": _ate(model.latent_map(loc.latent_mean, metric=True), trace.positions),
         "train_ate_m": training_ate(model),
+        "train_ate_metric_m": training_ate(model, metric=True),
         "map_dims": [int(i), int(j)],
         "map_note": (f"2-D map = latent dimensions {i + 1} and {j + 1} (the two most relevant "
                      f"of {model.latent_dim_})" if model.latent_dim_ > 2 else "2-D latent space"),
     }
+    if reason:
+        out["warning"] = reason
     return out

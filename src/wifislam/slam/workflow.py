@@ -20,6 +20,8 @@ from __future__ import annotations
 
 import io
 import json
+import warnings
+import zipfile
 from pathlib import Path
 
 import numpy as np
@@ -35,6 +37,9 @@ __all__ = [
     "write_fit_outputs",
     "save_checkpoint",
     "load_checkpoint",
+    "remove_checkpoint",
+    "default_map_ap",
+    "default_split",
     "signal_map_grid",
     "draw_signal_maps",
 ]
@@ -100,8 +105,12 @@ def write_localization_csv(path, model, trace: ScanTrace, loc) -> None:
     write_text(path, buf.getvalue())
 
 
-def write_fit_outputs(out: Path, model, trace: ScanTrace) -> dict:
-    """Everything ``wifislam fit`` writes besides the model files. Returns the fit summary."""
+def write_fit_outputs(out: Path, model, trace: ScanTrace, extra: dict | None = None) -> dict:
+    """Everything ``wifislam fit`` writes besides the model files. Returns the fit summary.
+
+    ``extra`` is merged into ``fit.json`` (the CLI records the input files and the split used,
+    see :func:`default_split`).
+    """
     from ..evaluation import figures
 
     out = Path(out)
@@ -118,6 +127,7 @@ def write_fit_outputs(out: Path, model, trace: ScanTrace) -> dict:
         "data": trace.summary(),
         "map_dims": list(model.map_dims_),
         "ate_m": training_ate(model),
+        **(extra or {}),
     }
     write_json(out / "fit.json", summary)
     latent = model.latent_map()
@@ -136,43 +146,113 @@ def write_fit_outputs(out: Path, model, trace: ScanTrace) -> dict:
     return summary
 
 
-def save_checkpoint(out: Path, params: dict, settings: dict, n_scans: int) -> None:
-    """The last good parameters of a fit, for ``--resume``."""
+CHECKPOINT_FILES = ("checkpoint.npz", "checkpoint.json")
+#: settings that must agree between a checkpoint and the fit that resumes from it (they fix the
+#: shapes and the meaning of the parameters)
+_RESUME_KEYS = ("latent_dim", "num_inducing", "back_constraints", "dynamics", "dynamics_timescale",
+                "diversity", "preprocessing", "min_ap_scans")
+
+
+def save_checkpoint(out: Path, params: dict, settings: dict, n_scans: int,
+                    ap_ids=None, method: str | None = None) -> Path:
+    """The last good parameters of a fit, for ``--resume``. Returns the ``.npz`` path.
+
+    Both files are written atomically; the ``.json`` (written last) records the settings, the
+    number of scans and the AP list, so that :func:`load_checkpoint` can refuse other data.
+    """
     out = Path(out)
     buf = io.BytesIO()
     np.savez(buf, **{k: np.asarray(v) for k, v in params.items()})
     with atomic_open(out / "checkpoint.npz", "wb") as fh:
         fh.write(buf.getvalue())
-    write_json(out / "checkpoint.json", {"settings": settings, "n_scans": int(n_scans)})
+    meta = {"method": method, "settings": settings, "n_scans": int(n_scans),
+            "ap_ids": None if ap_ids is None else [str(a) for a in ap_ids]}
+    write_json(out / "checkpoint.json", meta)
+    return out / "checkpoint.npz"
 
 
-def load_checkpoint(out: Path, settings: dict, n_scans: int) -> dict:
+def load_checkpoint(out: Path, settings: dict, n_scans: int, ap_ids=None,
+                    method: str | None = None) -> dict:
+    """Parameters saved by :func:`save_checkpoint`, after checking they fit this data and model.
+
+    Raises :class:`~wifislam.errors.WifiSlamError` when there is no checkpoint, it is unreadable,
+    or it was made with other data or settings.
+    """
     out = Path(out)
     npz, meta = out / "checkpoint.npz", out / "checkpoint.json"
     if not npz.exists() or not meta.exists():
-        raise WifiSlamError(f"{out}: no checkpoint to resume from (checkpoint.npz/.json)")
+        raise WifiSlamError(f"{out}: no checkpoint to resume from (checkpoint.npz/.json); "
+                            "run without --resume")
     try:
-        info = json.loads(meta.read_text())
+        info = json.loads(meta.read_text(encoding="utf-8"))
         with np.load(npz, allow_pickle=False) as z:
             params = {k: z[k] for k in z.files}
-    except (OSError, ValueError) as exc:
-        raise WifiSlamError(f"{npz}: unreadable checkpoint ({exc})") from None
+    except (OSError, ValueError, UnicodeDecodeError, zipfile.BadZipFile, EOFError) as exc:
+        raise WifiSlamError(f"{out}: unreadable checkpoint ({exc})") from None
+    if not isinstance(info, dict) or not isinstance(info.get("settings"), dict):
+        raise WifiSlamError(f"{meta}: not a wifislam checkpoint")
+    if method is not None and info.get("method") not in (None, method):
+        raise WifiSlamError(f"{meta}: the checkpoint is of method {info.get('method')!r}, not "
+                            f"{method!r}; resume with the same --method")
     if info.get("n_scans") != n_scans:
         raise WifiSlamError(
             f"{meta}: the checkpoint was made on {info.get('n_scans')} scans, these traces have "
             f"{n_scans}; resume with the same data"
         )
-    keep = ("latent_dim", "num_inducing", "back_constraints", "dynamics", "dynamics_timescale")
-    for k in keep:
-        if info["settings"].get(k) != settings.get(k):
+    if ap_ids is not None and info.get("ap_ids") is not None \
+            and list(info["ap_ids"]) != [str(a) for a in ap_ids]:
+        raise WifiSlamError(f"{meta}: the checkpoint was made with other access points; "
+                            "resume with the same data")
+    for k in _RESUME_KEYS:
+        if k in info["settings"] and info["settings"].get(k) != settings.get(k):
             raise WifiSlamError(f"{meta}: checkpoint made with {k}={info['settings'].get(k)!r}, "
                                 f"now {settings.get(k)!r}; resume with the same settings")
+    bad = [k for k, v in params.items() if not np.isfinite(v).all()]
+    if bad or not params:
+        raise WifiSlamError(f"{npz}: the checkpoint holds no finite parameters")
     return params
+
+
+def remove_checkpoint(out: Path) -> None:
+    """Delete the checkpoint files of a run folder (after a fit completed)."""
+    for name in CHECKPOINT_FILES:
+        (Path(out) / name).unlink(missing_ok=True)
+
+
+def default_split(run_dir, path) -> str:
+    """The split of ``path`` that ``localize``/``evaluate`` use by default.
+
+    ``"test"`` (the held-out part) when ``path`` is a file the run was fitted on with its
+    ``train`` split, else ``"all"``: a new trace is localized in full. The run's ``fit.json``
+    records the fitted files (``input_files``, resolved paths) and ``fit_split``.
+    """
+    try:
+        info = json.loads((Path(run_dir) / "fit.json").read_text(encoding="utf-8"))
+    except (OSError, ValueError):
+        return "all"
+    if not isinstance(info, dict) or info.get("fit_split") != "train":
+        return "all"
+    try:
+        here = str(Path(path).resolve())
+    except OSError:
+        return "all"
+    return "test" if here in set(info.get("input_files") or []) else "all"
+
+
+def default_map_ap(model) -> str:
+    """The AP ``wifislam map`` draws by default: the strongest mean training signal."""
+    Y = np.asarray(model._train_signals, float)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)  # an AP with no finite value
+        mean = np.nanmean(Y, axis=0)
+    heard = np.isfinite(Y).sum(0)
+    score = np.where(heard > 0, np.nan_to_num(mean, nan=-np.inf), -np.inf) + 1e-9 * heard
+    return model.ap_ids_[int(np.argmax(score))]
 
 
 def signal_map_grid(model, resolution: int = 60, margin: float = 0.1):
     """A grid over the 2-D map plane: (gx, gy, X (gy*gx, q)). Other dimensions at their mean."""
-    lat = model.latent_map()
+    lat = model.latent_map(metric=False)
     lo, hi = lat.min(0), lat.max(0)
     pad = margin * (hi - lo + 1e-9)
     gx = np.linspace(lo[0] - pad[0], hi[0] + pad[0], resolution)
@@ -200,7 +280,7 @@ def draw_signal_maps(model, aps, out_dir: Path, resolution: int = 60) -> list[Pa
         k = model.ap_ids_.index(ap)
         fig = figures.plot_signal_map(
             gx, gy, mean[:, k].reshape(len(gy), len(gx)), std[:, k].reshape(len(gy), len(gx)),
-            model.latent_map(), title=f"signal map of {ap}", ap_label=ap,
+            model.latent_map(metric=False), title=f"signal map of {ap}", ap_label=ap,
             xlabel=f"latent {i + 1}", ylabel=f"latent {j + 1}",
         )
         safe = "".join(c if c.isalnum() else "-" for c in ap)
