@@ -125,8 +125,9 @@ def _ate(latent, truth):
 
 
 def run_one(key: str, train: ScanTrace, test: ScanTrace, seed: int, quick: bool = False,
-            keep_figure_data: bool = False) -> dict:
-    """Fit method ``key`` on ``train`` and evaluate it on ``test``."""
+            keep_figure_data: bool = False, max_iter: int | None = None) -> dict:
+    """Fit method ``key`` on ``train`` and evaluate it on ``test`` (``max_iter``: L-BFGS budget
+    of the iterative models, None = their default)."""
     spec = METHODS[key]
     warnings.simplefilter("ignore")
     if not spec.label_free:
@@ -138,6 +139,8 @@ def run_one(key: str, train: ScanTrace, test: ScanTrace, seed: int, quick: bool 
         settings["seed"] = seed
         if quick:
             settings["max_iter"] = 60
+        elif max_iter is not None:
+            settings["max_iter"] = int(max_iter)
     model = make_model(spec.method, **settings)
     t0 = time.perf_counter()
     model.fit(train)
@@ -201,12 +204,12 @@ def _signal_map_in_metres(model, train, transform, resolution: int = 70) -> dict
 
 
 def _task(args):
-    key, direction, seed, train, test, quick, keep = args
+    key, direction, seed, train, test, quick, keep, max_iter = args
     from .._jax import enable_compilation_cache
 
     enable_compilation_cache()
     t0 = time.perf_counter()
-    res = run_one(key, train, test, seed, quick=quick, keep_figure_data=keep)
+    res = run_one(key, train, test, seed, quick=quick, keep_figure_data=keep, max_iter=max_iter)
     res["wall_s"] = time.perf_counter() - t0
     return key, direction, seed, res
 
@@ -230,8 +233,15 @@ def _load(data, simulated):
     return trace
 
 
+#: L-BFGS iterations per fit in the experiment (the models' own default is 1000). 500 keeps the
+#: whole UW comparison (72 iterative fits) near the 5-minute budget on 2 cores; the mean NN error
+#: moves by less than the spread over seeds between 500 and 1000 (see the closing notes).
+REPRODUCE_MAX_ITER = 500
+
+
 def run_experiment(data=None, out="results", runs: int = 6, methods=None, simulated=False,
-                   quick=False, verbose=True, workers: int | None = None) -> dict:
+                   quick=False, verbose=True, workers: int | None = None,
+                   max_iter: int | None = REPRODUCE_MAX_ITER) -> dict:
     """Run the comparison and write results.json, results.md and the figures into ``out``."""
     if runs < 1:
         raise WifiSlamError("--runs must be at least 1")
@@ -251,10 +261,11 @@ def run_experiment(data=None, out="results", runs: int = 6, methods=None, simula
         for direction, (tr, te) in directions.items():
             for seed in range(n_runs):
                 keep = direction == "forward" and seed == 0 and key in fig_keys
-                tasks.append((key, direction, seed, tr, te, quick, keep))
-    # longest first, so that the two workers finish together
+                tasks.append((key, direction, seed, tr, te, quick, keep, max_iter))
+    # seed by seed (each worker meets a new model size once, and the other worker then finds its
+    # compilation in the persistent cache), the slowest methods first within a round
     order = {"dglvm": 0, "dglvm-q2": 1, "bgplvm-dyn": 2, "bgplvm": 3, "gplvm": 4}
-    tasks.sort(key=lambda t: order.get(t[0], 9))
+    tasks.sort(key=lambda t: (t[2], order.get(t[0], 9), t[1]))
     workers = workers or max(1, min(2, os.cpu_count() or 1))
     t_start = time.perf_counter()
     results: dict = {}
@@ -283,6 +294,7 @@ def run_experiment(data=None, out="results", runs: int = 6, methods=None, simula
         "data": trace.summary() | {"train_scans": lap1.n_scans, "test_scans": lap2.n_scans},
         "settings": {
             "runs": runs, "seeds": list(range(runs)), "quick": quick, "workers": workers,
+            "max_iter": None if quick else max_iter,
             "methods": {k: {"label": METHODS[k].label, "method": METHODS[k].method or METHODS[k].kind,
                             **dict(METHODS[k].settings)} for k in keys},
             "protocol": "train on lap 1 (forward) or lap 2 (reverse), localize the other lap; "

@@ -18,6 +18,7 @@ irrelevant dimensions do not swamp the map ones).
 from __future__ import annotations
 
 import dataclasses
+import inspect
 import warnings
 
 import numpy as np
@@ -69,6 +70,17 @@ class Localization:
         return np.linalg.norm(self.positions - self.positions_true, axis=1)
 
 
+def _preprocessing(spec) -> Preprocessing:
+    """A fresh Preprocessing from a method name, a dict (as saved) or a Preprocessing."""
+    if isinstance(spec, str):
+        return Preprocessing(spec)
+    if isinstance(spec, dict):
+        return Preprocessing.from_dict(spec)
+    if isinstance(spec, Preprocessing):
+        return Preprocessing(**spec.to_dict())
+    raise WifiSlamError(f"preprocessing must be a method name or a Preprocessing, got {spec!r}")
+
+
 class LatentModel:
     """Base class: settings in the constructor, ``fit(trace)`` returns self (scikit-learn style)."""
 
@@ -76,15 +88,36 @@ class LatentModel:
     #: the APs heard in fewer training scans than this are dropped before fitting
     min_ap_scans: int = 1
 
+    # ------------------------------------------------------------------ settings
+    @classmethod
+    def _param_names(cls) -> list[str]:
+        """Constructor argument names, following ``**kwargs`` up the class hierarchy."""
+        names: list[str] = []
+        for klass in cls.__mro__:
+            init = klass.__dict__.get("__init__")
+            if init is None:
+                continue
+            params = list(inspect.signature(init).parameters.values())[1:]
+            names += [p.name for p in params
+                      if p.kind not in (p.VAR_KEYWORD, p.VAR_POSITIONAL) and p.name not in names]
+            if not any(p.kind == p.VAR_KEYWORD for p in params):
+                break
+        return names
+
+    def get_params(self) -> dict:
+        """The constructor settings, JSON-serialisable (scikit-learn style; no callback)."""
+        out = {k: getattr(self, k) for k in self._param_names() if k != "callback"}
+        if "preprocessing" in out:
+            out["preprocessing"] = _preprocessing(out["preprocessing"]).to_dict()
+        return out
+
     # ------------------------------------------------------------------ data
     def _fit_preprocessing(self, trace: ScanTrace) -> PreparedData:
         if not isinstance(trace, ScanTrace):
             raise WifiSlamError(f"fit expects a ScanTrace, got {type(trace).__name__}")
         trace = trace.select_aps(min_scans=self.min_ap_scans)
         self.ap_ids_ = list(trace.ap_ids)
-        pre = self.preprocessing
-        pre = Preprocessing(pre) if isinstance(pre, str) else Preprocessing(**pre.to_dict())
-        self.preprocessing_ = pre.fit(trace.rssi)
+        self.preprocessing_ = _preprocessing(self.preprocessing).fit(trace.rssi)
         self.train_positions_ = None if trace.positions is None else np.array(trace.positions)
         self.train_times_ = np.array(trace.times)
         self.train_segment_ = np.array(trace.segment)

@@ -202,17 +202,6 @@ class DGLVM(LatentModel):
         self.min_ap_scans = min_ap_scans
 
     # ------------------------------------------------------------------ settings
-    def get_params(self) -> dict:
-        """The constructor settings (JSON-serialisable ones), scikit-learn style."""
-        keys = ["latent_dim", "num_inducing", "diversity", "dynamics", "dynamics_timescale",
-                "back_constraints", "init", "init_variance", "init_noise_iters", "init_snr", "init_timescale", "jitter", "diversity_jitter",
-                "diversity_block_size", "max_iter", "time_budget", "tol", "n_restarts", "seed",
-                "min_ap_scans"]
-        out = {k: getattr(self, k) for k in keys}
-        pre = self.preprocessing
-        out["preprocessing"] = pre if isinstance(pre, str) else pre.to_dict()
-        return out
-
     def _validate(self, n):
         if int(self.latent_dim) < 1:
             raise WifiSlamError(f"latent_dim must be >= 1, got {self.latent_dim}")

@@ -50,13 +50,6 @@ class IsomapSLAM(LatentModel):
         self.eigen_solver = eigen_solver
         self.min_ap_scans = min_ap_scans
 
-    def get_params(self) -> dict:
-        """The constructor settings (JSON-serialisable), scikit-learn style."""
-        pre = self.preprocessing
-        return {"latent_dim": self.latent_dim, "n_neighbors": self.n_neighbors,
-                "preprocessing": pre if isinstance(pre, str) else pre.to_dict(),
-                "eigen_solver": self.eigen_solver, "min_ap_scans": self.min_ap_scans}
-
     def _fill(self, Y):
         Y = np.asarray(Y, float)
         return np.where(np.isnan(Y), self.fill_values_[None, :], Y)

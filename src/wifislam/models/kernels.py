@@ -10,12 +10,15 @@ Notation (shapes in brackets): ``n`` scans, ``m`` inducing points, ``q`` latent 
   paper's eq. 26).
 
 psi2 is never formed as an (n, m, m) array: the per-scan terms are weighted and summed in chunks of
-scans (``chunk`` rows at a time), so memory is ``chunk * m^2`` whatever ``n`` is. The exponent of
-psi2 is expanded as ``sum_d c_d mu_d^2 - 2 (c mu) . zbar + c . zbar^2`` so that it comes from two
-matrix products instead of an (n, m, m, q) tensor.
+scans (``chunk`` rows at a time), so memory is ``chunk * m^2`` whatever ``n`` is, and only its upper
+triangle is computed (it is symmetric). The exponent of psi2 is expanded as
+``sum_d c_d mu_d^2 - 2 (c mu) . zbar + c . zbar^2`` so that it comes from two matrix products
+instead of an (n, m, m, q) tensor.
 """
 
 from __future__ import annotations
+
+import numpy as np
 
 from .._jax import jax, jnp
 
@@ -66,6 +69,21 @@ def _psi2_rows(mu, S, Z, variance, lengthscales):
     return variance**2 * jnp.exp(log_pref[:, None] - quad + log_z[None, :])
 
 
+def _psi2_rows_upper(mu, S, Z, variance, lengthscales, iu, ju):
+    """(n, P): the per-scan terms of psi2 for the P = m (m + 1) / 2 pairs (iu[k], ju[k]), k <= l.
+
+    psi2 is symmetric, so only its upper triangle is computed (half the work of
+    :func:`_psi2_rows`)."""
+    l2 = lengthscales**2
+    zbar = 0.5 * (Z[iu] + Z[ju])  # (P, q)
+    zdiff2 = (Z[iu] - Z[ju]) ** 2  # (P, q)
+    c = 1.0 / (l2 + 2.0 * S)  # (n, q)
+    log_pref = -0.5 * jnp.sum(jnp.log1p(2.0 * S / l2), axis=1)  # (n,)
+    quad = jnp.sum(c * mu**2, 1)[:, None] - 2.0 * (c * mu) @ zbar.T + c @ (zbar**2).T
+    log_z = -0.25 * jnp.sum(zdiff2 / l2, axis=1)  # (P,)
+    return variance**2 * jnp.exp(log_pref[:, None] - quad + log_z[None, :])
+
+
 def psi2(mu, S, Z, variance, lengthscales, weights=None, chunk: int | None = None):
     """``sum_i w_i <k(z, x_i) k(x_i, z)>``.
 
@@ -77,16 +95,18 @@ def psi2(mu, S, Z, variance, lengthscales, weights=None, chunk: int | None = Non
         Per-scan weights, one column per output group (e.g. the mask of each AP for the
         missing-data bound). Without weights the result is (m, m); with them (k, m, m).
     chunk : int, optional
-        Scans per chunk. Default: all scans at once when ``n * m^2 <= 2^22``, else chunks of
-        ``max(1, 2^22 // m^2)`` scans (about 32 MiB of float64 per chunk).
+        Scans per chunk. Default: all scans at once when ``n * m^2 / 2 <= 2^22``, else chunks of
+        ``max(1, 2^23 // m^2)`` scans (about 32 MiB of float64 per chunk).
     """
     n, m = mu.shape[0], Z.shape[0]
+    iu, ju = np.triu_indices(m)
+    P = iu.size
     squeeze = weights is None
     W = jnp.ones((n, 1), mu.dtype) if weights is None else weights
     if chunk is None:
-        chunk = n if n * m * m <= 2**22 else max(1, 2**22 // (m * m))
+        chunk = n if n * P <= 2**22 else max(1, 2**22 // P)
     if chunk >= n:
-        out = W.T @ _psi2_rows(mu, S, Z, variance, lengthscales)  # (k, m^2)
+        upper = W.T @ _psi2_rows_upper(mu, S, Z, variance, lengthscales, iu, ju)  # (k, P)
     else:
         n_chunks = -(-n // chunk)
         pad = n_chunks * chunk - n
@@ -97,11 +117,14 @@ def psi2(mu, S, Z, variance, lengthscales, weights=None, chunk: int | None = Non
 
         def body(acc, xs):
             mu_c, S_c, W_c = xs
-            return acc + W_c.T @ _psi2_rows(mu_c, S_c, Z, variance, lengthscales), None
+            rows = _psi2_rows_upper(mu_c, S_c, Z, variance, lengthscales, iu, ju)
+            return acc + W_c.T @ rows, None
 
-        init = jnp.zeros((W.shape[1], m * m), mu.dtype)
-        out, _ = jax.lax.scan(jax.checkpoint(body), init, (mu_p, S_p, W_p))
-    out = out.reshape(-1, m, m)
+        init = jnp.zeros((W.shape[1], P), mu.dtype)
+        upper, _ = jax.lax.scan(jax.checkpoint(body), init, (mu_p, S_p, W_p))
+    # symmetric (k, m, m) from the upper triangle
+    out = jnp.zeros((upper.shape[0], m, m), mu.dtype).at[:, iu, ju].set(upper)
+    out = out + jnp.swapaxes(out, 1, 2) - out * jnp.eye(m, dtype=mu.dtype)[None]
     return out[0] if squeeze else out
 
 

@@ -247,16 +247,6 @@ class GPLVMWiFiSLAM(LatentModel):
         self.callback = callback
         self.min_ap_scans = min_ap_scans
 
-    def get_params(self) -> dict:
-        """The constructor settings (JSON-serialisable ones), scikit-learn style."""
-        keys = ["latent_dim", "back_constraints", "dynamics", "dynamics_timescale",
-                "gaussian_prior", "latent_lengthscale", "init", "full_gp_max_n", "num_inducing", "jitter", "max_iter",
-                "time_budget", "tol", "seed", "min_ap_scans"]
-        out = {k: getattr(self, k) for k in keys}
-        pre = self.preprocessing
-        out["preprocessing"] = pre if isinstance(pre, str) else pre.to_dict()
-        return out
-
     def _validate(self):
         if int(self.latent_dim) < 1:
             raise WifiSlamError(f"latent_dim must be >= 1, got {self.latent_dim}")

@@ -91,13 +91,20 @@ def log_R(mu, S):
 
     log R_ij = sum_d [ 0.5 log(2 sqrt(S_id S_jd) / (S_id + S_jd)) - 0.5 (mu_id - mu_jd)^2 / (S_id + S_jd) ]
     """
-    n = mu.shape[0]
-    out = jnp.zeros((n, n), mu.dtype)
-    for d in range(mu.shape[1]):  # q is small; one n x n temporary at a time
-        s = S[:, d][:, None] + S[:, d][None, :]
-        logs = jnp.log(S[:, d])
-        out = out + 0.5 * (np.log(2.0) + 0.5 * (logs[:, None] + logs[None, :]) - jnp.log(s))
-        out = out - 0.5 * (mu[:, d][:, None] - mu[:, d][None, :]) ** 2 / s
+    n, q = mu.shape
+    logS = jnp.log(S)
+    # the parts that separate over i and j: 0.5 q log 2 + 0.25 (sum_d log S_id + sum_d log S_jd)
+    half = 0.25 * jnp.sum(logS, axis=1)
+    out = 0.5 * q * np.log(2.0) + half[:, None] + half[None, :]
+    if n * n * q <= 2**24 and q <= 16:
+        # one (n, n, q) pass; sum_d log(s_d) = log(prod_d s_d) (no underflow for q <= 16, s > 1e-8)
+        s = S[:, None, :] + S[None, :, :]
+        out = out - 0.5 * jnp.log(jnp.prod(s, axis=-1))
+        out = out - 0.5 * jnp.sum((mu[:, None, :] - mu[None, :, :]) ** 2 / s, axis=-1)
+    else:  # large n or q: one n x n temporary per dimension
+        for d in range(q):
+            s = S[:, d][:, None] + S[:, d][None, :]
+            out = out - 0.5 * jnp.log(s) - 0.5 * (mu[:, d][:, None] - mu[:, d][None, :]) ** 2 / s
     return out * (1.0 - jnp.eye(n, dtype=mu.dtype))
 
 

@@ -1,0 +1,74 @@
+"""End-to-end run of the experiment protocol (wifislam.evaluation.protocol) on a simulated floor."""
+
+import json
+
+import numpy as np
+import pytest
+
+from wifislam.data.simulator import make_floor, simulate
+from wifislam.evaluation import protocol
+
+
+@pytest.fixture(scope="module")
+def sim_run(tmp_path_factory):
+    out = tmp_path_factory.mktemp("reproduce")
+    keys = ["knn1", "isomap", "gplvm", "bgplvm-dyn-q2", "dglvm-q2"]
+    payload = protocol.run_experiment(simulated=True, out=out, runs=1, methods=keys,
+                                      workers=1, verbose=False, max_iter=120)
+    return out, payload, keys
+
+
+def _random_placement_error(train_pos, test_pos, seed=0):
+    """Mean error when each test scan is given a random training scan's position."""
+    rng = np.random.default_rng(seed)
+    picks = rng.integers(0, len(train_pos), size=(200, len(test_pos)))
+    return float(np.linalg.norm(train_pos[picks] - test_pos[None], axis=2).mean())
+
+
+def test_outputs_written(sim_run):
+    out, payload, keys = sim_run
+    for name in ("results.json", "results.md", "fig2_latent_priors.png", "fig3_trajectories.png",
+                 "fig4_errors.png", "fig_error_cdf.png", "fig1_signal_map.png"):
+        assert (out / name).stat().st_size > 0, name
+    saved = json.loads((out / "results.json").read_text())
+    assert set(saved["methods"]) == set(keys)
+    for k in keys:
+        for direction in ("forward", "reverse"):
+            d = saved["methods"][k][direction]
+            assert len(d["nn_error_m"]["runs"]) == 1
+            assert np.isfinite(d["nn_error_m"]["mean"])
+    md = (out / "results.md").read_text()
+    assert "DGLVM q=2" in md and "| method |" in md
+
+
+def test_label_free_methods_beat_random_placement(sim_run):
+    _, payload, keys = sim_run
+    trace = simulate(seed=0)
+    random_nn = _random_placement_error(trace.train.positions, trace.test.positions)
+    # a random 2-D "map": ATE of random points against the walk, after the same alignment
+    from wifislam.evaluation.metrics import absolute_trajectory_error
+
+    rng = np.random.default_rng(0)
+    random_ate = np.mean([absolute_trajectory_error(rng.standard_normal((trace.train.n_scans, 2)),
+                                                    trace.train.positions)["rmse"]
+                          for _ in range(5)])
+    for k in keys:
+        if not protocol.METHODS[k].label_free:
+            continue
+        fwd = payload["methods"][k]["forward"]
+        assert fwd["nn_error_m"]["mean"] < 0.5 * random_nn, k
+        assert fwd["ate_train_m"]["mean"] < 0.8 * random_ate, k
+
+
+def test_labelled_reference_is_deterministic_single_run(sim_run):
+    _, payload, _ = sim_run
+    knn = payload["methods"]["knn1"]
+    assert knn["deterministic"] and not knn["label_free"]
+    assert knn["forward"]["nn_error_m"]["std"] == 0.0
+
+
+def test_unknown_method_is_a_clear_error(tmp_path):
+    from wifislam.errors import WifiSlamError
+
+    with pytest.raises(WifiSlamError, match="unknown methods"):
+        protocol.run_experiment(simulated=True, out=tmp_path, methods=["nope"], verbose=False)
