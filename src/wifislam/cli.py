@@ -604,8 +604,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", required=True, metavar="DIR")
     p.add_argument("--runs", type=_positive_int, default=6, help="runs (seeds 0..runs-1), default 6 as the paper")
     p.add_argument("--methods", nargs="+", metavar="NAME", help="subset of methods (default all)")
-    p.add_argument("--max-iter", type=_positive_int, default=500, metavar="N",
-                   help="L-BFGS iterations per fit of the iterative models (default 500)")
+    p.add_argument("--max-iter", type=_positive_int, default=400, metavar="N",
+                   help="L-BFGS iterations per fit of the iterative models (default 400)")
     p.add_argument("--quick", action="store_true", help="fewer iterations (a smoke test, not the numbers)")
     p.add_argument("--quiet", action="store_true", help="no messages on stdout")
     return parser

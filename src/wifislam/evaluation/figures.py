@@ -24,6 +24,7 @@ empty, or of the wrong shape, raise :class:`FigureInputError` (a ``ValueError``)
 from __future__ import annotations
 
 import math
+import textwrap
 import sys
 from collections.abc import Mapping, Sequence
 from pathlib import Path
@@ -513,12 +514,14 @@ def plot_method_errors(
     for j, (label, v) in enumerate(refs):
         ax.axhline(v, ls="--", lw=1.0, color=("0.3", "tab:red", "tab:purple", "tab:brown")[j % 4],
                    label=f"{label} ({v:.2f})", zorder=3)  # fmt: skip
-    ax.set_xticks(x, names, fontsize=_LABEL_SIZE)
+    # long method names: wrapped onto several lines so that neighbouring labels never overlap
+    ax.set_xticks(x, [textwrap.fill(n, 14) for n in names], fontsize=_TICK_SIZE)
     ax.set_xlim(-0.6, len(names) - 0.4)
     lo = min(0.0, min(means) - max(stds) * 1.2)
-    ax.set_ylim(lo, top * 1.15)
+    ax.set_ylim(lo, top * (1.15 + 0.07 * len(refs)))  # head room for the legend above the bars
     if refs:
-        ax.legend(fontsize=_LEGEND_SIZE, loc="upper left", framealpha=0.85)
+        ax.legend(fontsize=_LEGEND_SIZE, loc="upper center", ncol=min(len(refs), 3),
+                  framealpha=0.9)
     _labels(ax, title, None, ylabel)
     return fig
 

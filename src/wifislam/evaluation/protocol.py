@@ -233,10 +233,10 @@ def _load(data, simulated):
     return trace
 
 
-#: L-BFGS iterations per fit in the experiment (the models' own default is 1000). 500 keeps the
+#: L-BFGS iterations per fit in the experiment (the models' own default is 1000). 400 keeps the
 #: whole UW comparison (72 iterative fits) near the 5-minute budget on 2 cores; the mean NN error
-#: moves by less than the spread over seeds between 500 and 1000 (see the closing notes).
-REPRODUCE_MAX_ITER = 500
+#: moves by less than the spread over seeds between 400, 500 and 1000 (see the closing notes).
+REPRODUCE_MAX_ITER = 400
 
 
 def run_experiment(data=None, out="results", runs: int = 6, methods=None, simulated=False,
@@ -386,10 +386,14 @@ def _markdown(payload, keys) -> str:
     free = [k for k in keys if m[k]["label_free"] and "forward" in m[k]]
     if free:
         best_nn = min(free, key=lambda k: m[k]["forward"]["nn_error_m"]["mean"])
-        best_ate = min(free, key=lambda k: m[k]["forward"]["ate_train_m"]["mean"])
+        best = {f: min(free, key=lambda k: m[k]["forward"][f]["mean"])
+                for f in ("ate_train_m", "ate_train_metric_m")}
         lines += ["", f"Best label-free method by NN error (forward): **{m[best_nn]['label']}** "
                       f"({_pm(m[best_nn]['forward']['nn_error_m'])} m); by map ATE: "
-                      f"**{m[best_ate]['label']}** ({_pm(m[best_ate]['forward']['ate_train_m'])} m)."]
+                      f"**{m[best['ate_train_m']]['label']}** "
+                      f"({_pm(m[best['ate_train_m']]['forward']['ate_train_m'])} m); by map ATE in "
+                      f"the kernel metric: **{m[best['ate_train_metric_m']]['label']}** "
+                      f"({_pm(m[best['ate_train_metric_m']]['forward']['ate_train_metric_m'])} m)."]
         if "dglvm" in m and "bgplvm-dyn" in m and "forward" in m["dglvm"]:
             d, b = m["dglvm"]["forward"], m["bgplvm-dyn"]["forward"]
             verdict = "better" if d["nn_error_m"]["mean"] < b["nn_error_m"]["mean"] else "not better"
@@ -415,14 +419,15 @@ def _figures(out: Path, results, summary, lap1: ScanTrace, keys):
         s = sig["signal_map"]
         fig = figures.plot_signal_map(
             np.array(s["gx"]), np.array(s["gy"]), np.array(s["mean"]), np.array(s["std"]),
-            lap1.positions, title=f"GP signal map of AP {s['ap']} (DGLVM q=2, aligned to metres)",
+            lap1.positions, title="GP signal map (DGLVM q=2, latent plane aligned to metres)",
             ap_label=s["ap"], xlabel="x (m)", ylabel="y (m)")
         figures.save_figure(fig, out / "fig1_signal_map.png")
     panels = []
     for key, title in FIG2:
         d = fig_data(key)
         if d:
-            panels.append((title, np.array(d["latent"]), np.array(d["times"]), np.array(d["latent_var"])))
+            t = np.array(d["times"])
+            panels.append((title, np.array(d["latent"]), t - t[0], np.array(d["latent_var"])))
     if panels:
         figures.save_figure(figures.plot_latent_panels(panels), out / "fig2_latent_priors.png")
     for suffix, field, fname in (("", "ate_train_m", "fig3_trajectories.png"),

@@ -432,7 +432,7 @@ class DGLVM(LatentModel):
             std = std * self.preprocessing_.dbm_scale()
         return mean, std
 
-    def _infer(self, data: PreparedData, joint: bool | None = None, max_iter: int = 300):
+    def _infer(self, data: PreparedData, joint: bool | None = None, max_iter: int = 150):
         """Test-time inference of q(x*) with the model fixed (see :func:`infer_latents`)."""
         from .inference import infer_latents
 

@@ -76,7 +76,7 @@ def _negative_new_bound(params, jm, joint, post, Y, obs, times, segment, tau):
     return -(ell - kl) / (Y.shape[0] * Y.shape[1])
 
 
-def infer_latents(model, data, joint: bool = False, max_iter: int = 300):
+def infer_latents(model, data, joint: bool = False, max_iter: int = 150):
     """q(x*) for the scans of ``data`` (a :class:`~.base.PreparedData`): (mean, var) (k, q).
 
     joint : use the dynamics prior over the new scans' times (the model must have dynamics)

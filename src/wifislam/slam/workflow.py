@@ -137,7 +137,8 @@ def write_fit_outputs(out: Path, model, trace: ScanTrace, extra: dict | None = N
 
         aligned = align_trajectory(latent, trace.positions)[0]
     title = f"{model.method}: latent trajectory of {trace.name}"
-    fig = figures.plot_trajectory(latent, trace.times, trace.positions, aligned, title=title)
+    fig = figures.plot_trajectory(latent, trace.times - trace.times[0], trace.positions, aligned,
+                                  title=title)
     figures.save_figure(fig, out / "trajectory.png")
     if len(fr.objective_history) > 1:
         label = "ELBO" if model.method in ("bgplvm", "dglvm") else "objective"
