@@ -15,7 +15,7 @@ initialisation: means, variances 0.5, k-means inducing inputs, kernel and noise 
   ours is the jitted flat function the estimator builds (``fitting._flat_value_and_grad`` on
   ``bgplvm._negative_objective``), called with a numpy vector and converted back to numpy as
   ``fitting.minimize`` does; "bound" is the objective without diversity (lambda = 0, the Bayesian
-  GPLVM), "DGLVM" adds ``lambda log det R`` (lambda = 0.01; exact log det while n <= 1500, else the
+  GPLVM), "DGLVM" adds ``lambda log det R`` (lambda = 0.01; exact log det while n <= 600, else the
   estimator's minibatch estimate with blocks of 256 scans). GPy's is
   ``model._objective_grads(x)`` (sets the parameters, recomputes the bound and its gradient).
   The timers run round-robin (ours bound, ours DGLVM, GPy, ours bound, ...), so that a load change

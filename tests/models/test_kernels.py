@@ -125,10 +125,13 @@ def test_chunked_psi2_equals_unchunked(chunk):
                                rtol=1e-12, atol=1e-14)
 
 
-def test_default_chunking_for_large_n_matches_explicit():
-    # n * m^2 > 2^22 triggers chunking by default
+def test_default_chunking_for_large_n_matches_explicit(monkeypatch):
+    # n * m (m + 1) / 2 > PSI2_CHUNK_ELEMENTS triggers chunking by default (lowered here)
+    import wifislam.models.kernels as kernels
+
+    monkeypatch.setattr(kernels, "PSI2_CHUNK_ELEMENTS", 2**14)
     rng = np.random.default_rng(5)
-    n, m, q = 4200, 32, 2
+    n, m, q = 1200, 32, 2
     mu = rng.normal(size=(n, q))
     S = rng.uniform(0.1, 0.5, size=(n, q))
     Z = rng.normal(size=(m, q))

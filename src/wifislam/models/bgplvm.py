@@ -41,6 +41,8 @@ _LOG2PI = 1.8378770664093453
 NOISE_FLOOR = 1e-6
 #: smallest variational variance
 VAR_FLOOR = 1e-8
+#: above this many scans the diversity term uses the minibatch (block) estimate of log det R
+EXACT_LOGDET_MAX_N = 600
 
 
 def _unpack(params, K_bc, fix_noise=False):
@@ -142,7 +144,8 @@ class DGLVM(LatentModel):
     preprocessing : a :class:`~wifislam.data.Preprocessing` or its method name
     jitter : Kuu jitter relative to the kernel variance (``Kuu + jitter * variance * I``)
     diversity_jitter : added to the unit diagonal of R before its Cholesky
-    diversity_block_size : None = exact log det R when n <= 1500 else random blocks of 256 scans;
+    diversity_block_size : None = exact log det R when n <= 600 (``EXACT_LOGDET_MAX_N``), else
+        random blocks of 256 scans (exact costs O(n^3): ~5 ms at n = 215, ~100 ms at n = 1000);
         an int forces blocks of that size; 0 forces the exact term
     max_iter, time_budget, tol : L-BFGS limits (iterations, seconds, relative reduction)
     n_restarts : fits from seeds ``seed .. seed + n_restarts - 1``, the highest objective kept
@@ -214,7 +217,7 @@ class DGLVM(LatentModel):
 
     def _blocks(self, n, seed):
         b = self.diversity_block_size
-        if self.diversity <= 0 or b == 0 or (b is None and n <= 1500):
+        if self.diversity <= 0 or b == 0 or (b is None and n <= EXACT_LOGDET_MAX_N):
             return None
         b = 256 if b is None else int(b)
         return None if b >= n else jnp.asarray(priors.block_partition(n, b, seed))

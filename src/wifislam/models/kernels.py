@@ -22,7 +22,11 @@ import numpy as np
 
 from .._jax import jax, jnp
 
-__all__ = ["rbf_ard", "psi0", "psi1", "psi2", "psi_statistics"]
+__all__ = ["rbf_ard", "psi0", "psi1", "psi2", "psi_statistics", "PSI2_CHUNK_ELEMENTS"]
+
+#: psi2 sums its per-scan terms in chunks of at most this many (scan, pair) elements
+#: (2^24 float64 = 128 MiB per chunk)
+PSI2_CHUNK_ELEMENTS = 2**24
 
 
 def rbf_ard(X1, X2, variance, lengthscales):
@@ -95,8 +99,8 @@ def psi2(mu, S, Z, variance, lengthscales, weights=None, chunk: int | None = Non
         Per-scan weights, one column per output group (e.g. the mask of each AP for the
         missing-data bound). Without weights the result is (m, m); with them (k, m, m).
     chunk : int, optional
-        Scans per chunk. Default: all scans at once when ``n * m^2 / 2 <= 2^22``, else chunks of
-        ``max(1, 2^23 // m^2)`` scans (about 32 MiB of float64 per chunk).
+        Scans per chunk. Default: all scans at once when ``n * m (m + 1) / 2`` is at most
+        :data:`PSI2_CHUNK_ELEMENTS`, else as many scans as fit in that many elements.
     """
     n, m = mu.shape[0], Z.shape[0]
     iu, ju = np.triu_indices(m)
@@ -104,7 +108,7 @@ def psi2(mu, S, Z, variance, lengthscales, weights=None, chunk: int | None = Non
     squeeze = weights is None
     W = jnp.ones((n, 1), mu.dtype) if weights is None else weights
     if chunk is None:
-        chunk = n if n * P <= 2**22 else max(1, 2**22 // P)
+        chunk = n if n * P <= PSI2_CHUNK_ELEMENTS else max(1, PSI2_CHUNK_ELEMENTS // P)
     if chunk >= n:
         upper = W.T @ _psi2_rows_upper(mu, S, Z, variance, lengthscales, iu, ju)  # (k, P)
     else:
