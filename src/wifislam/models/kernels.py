@@ -25,8 +25,9 @@ from .._jax import jax, jnp
 __all__ = ["rbf_ard", "psi0", "psi1", "psi2", "psi_statistics", "PSI2_CHUNK_ELEMENTS"]
 
 #: psi2 sums its per-scan terms in chunks of at most this many (scan, pair) elements
-#: (2^24 float64 = 128 MiB per chunk)
-PSI2_CHUNK_ELEMENTS = 2**24
+#: (2^20 float64 = 8 MiB per chunk: cache-friendly; measured 1.6-2x faster than one pass at
+#: n = 1000-4000, m = 100)
+PSI2_CHUNK_ELEMENTS = 2**20
 
 
 def rbf_ard(X1, X2, variance, lengthscales):
