@@ -18,6 +18,7 @@ from wifislam.models.bound import collapsed_bound as _collapsed_bound
 from wifislam.models.bound import predict_f as _predict_f
 from wifislam.models.bound import sparse_posterior as _sparse_posterior
 from wifislam.models.priors import kl_standard_normal
+from gradcheck import fd_check as _fd_check
 
 # One compilation per shape instead of op-by-op dispatch (much faster for repeated calls); the
 # tests below share shapes on purpose.
@@ -200,20 +201,6 @@ def test_masked_bound_ignores_nan_in_missing_entries():
 
 
 # ---------------------------------------------------------------------- gradients
-def _fd_check(f, x0, rtol=1e-5, h=1e-6):
-    x0 = np.asarray(x0, float)
-    vg = jax.jit(jax.value_and_grad(f))  # one compilation serves values and gradient
-    g = np.asarray(vg(jnp.asarray(x0))[1])
-    f = lambda x: vg(x)[0]  # noqa: E731
-    fd = np.empty_like(x0)
-    for k in range(x0.size):
-        e = np.zeros_like(x0)
-        step = h * max(1.0, abs(x0[k]))
-        e[k] = step
-        fd[k] = (float(f(jnp.asarray(x0 + e))) - float(f(jnp.asarray(x0 - e)))) / (2 * step)
-    scale = max(np.abs(g).max(), 1e-12)
-    np.testing.assert_allclose(g, fd, rtol=rtol, atol=rtol * scale)
-    return g
 
 
 @pytest.mark.parametrize("masked", [False, True])

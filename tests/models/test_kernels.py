@@ -11,6 +11,7 @@ import pytest
 from wifislam._jax import jax, jnp
 from wifislam.models import kernels
 from wifislam.models.kernels import _psi2_rows, psi0, psi1, psi2, psi_statistics, rbf_ard
+from gradcheck import fd_check as _fd_check
 
 
 def _case(seed=0, n=7, m=5, q=2):
@@ -31,21 +32,6 @@ def _literal_rbf(X1, X2, variance, lengthscales):
     return out
 
 
-def _fd_check(f, x0, rtol=1e-5, h=1e-6):
-    """Central differences of scalar f (numpy vector -> float) against jax.grad at x0."""
-    x0 = np.asarray(x0, float)
-    vg = jax.jit(jax.value_and_grad(f))  # one compilation serves values and gradient
-    g = np.asarray(vg(jnp.asarray(x0))[1])
-    f = lambda x: vg(x)[0]  # noqa: E731
-    fd = np.empty_like(x0)
-    for k in range(x0.size):
-        e = np.zeros_like(x0)
-        step = h * max(1.0, abs(x0[k]))
-        e[k] = step
-        fd[k] = (float(f(jnp.asarray(x0 + e))) - float(f(jnp.asarray(x0 - e)))) / (2 * step)
-    scale = max(np.abs(g).max(), 1e-12)
-    np.testing.assert_allclose(g, fd, rtol=rtol, atol=rtol * scale)
-    return g
 
 
 # ---------------------------------------------------------------------- the kernel itself

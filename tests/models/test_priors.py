@@ -21,6 +21,7 @@ from wifislam.models.priors import (
     kl_standard_normal,
     ou_coefficients,
 )
+from gradcheck import fd_check as _fd_check
 
 # jitted once per shape (op-by-op dispatch of these is slow); the tests share shapes
 log_R = jax.jit(priors.log_R)
@@ -41,20 +42,6 @@ def reference(shared_data):
     return arrays, json.loads(js.read_text())
 
 
-def _fd_check(f, x0, rtol=1e-5, h=1e-6):
-    x0 = np.asarray(x0, float)
-    vg = jax.jit(jax.value_and_grad(f))  # one compilation serves values and gradient
-    g = np.asarray(vg(jnp.asarray(x0))[1])
-    f = lambda x: vg(x)[0]  # noqa: E731
-    fd = np.empty_like(x0)
-    for k in range(x0.size):
-        e = np.zeros_like(x0)
-        step = h * max(1.0, abs(x0[k]))
-        e[k] = step
-        fd[k] = (float(f(jnp.asarray(x0 + e))) - float(f(jnp.asarray(x0 - e)))) / (2 * step)
-    scale = max(np.abs(g).max(), 1e-12)
-    np.testing.assert_allclose(g, fd, rtol=rtol, atol=rtol * scale)
-    return g
 
 
 def _gauss(x, m, s):
