@@ -281,7 +281,7 @@ def draw_signal_maps(model, aps, out_dir: Path, resolution: int = 60) -> list[Pa
         k = model.ap_ids_.index(ap)
         fig = figures.plot_signal_map(
             gx, gy, mean[:, k].reshape(len(gy), len(gx)), std[:, k].reshape(len(gy), len(gx)),
-            model.latent_map(metric=False), title=f"signal map of {ap}", ap_label=ap,
+            model.latent_map(metric=False), title="signal map", ap_label=ap,
             xlabel=f"latent {i + 1}", ylabel=f"latent {j + 1}",
         )
         safe = "".join(c if c.isalnum() else "-" for c in ap)
