@@ -1,5 +1,6 @@
 """Shared test setup: single-threaded numerics and the location of the real data."""
 
+import json
 import os
 from pathlib import Path
 
@@ -20,3 +21,17 @@ def shared_data() -> Path:
     if not SHARED_DATA.is_dir():
         pytest.skip(f"real data not available: {SHARED_DATA.resolve()} does not exist")
     return SHARED_DATA
+
+
+@pytest.fixture(scope="session")
+def bgplvm_reference(shared_data):
+    """(arrays, metadata) of ``../shared/reference/bgplvm_fixture.npz/.json``; skips when absent."""
+    ref = shared_data.parent / "reference"
+    npz, js = ref / "bgplvm_fixture.npz", ref / "bgplvm_fixture.json"
+    if not (npz.is_file() and js.is_file()):
+        pytest.skip(f"reference fixture not available in {ref}")
+    import numpy as np  # here, not at the top: the thread settings above come first
+
+    with np.load(npz) as z:
+        arrays = {k: z[k] for k in z.files}
+    return arrays, json.loads(js.read_text())

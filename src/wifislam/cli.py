@@ -105,37 +105,31 @@ def _int_at_least(lo: int):
 _positive_int = _int_at_least(1)
 
 
-def _nonneg_int(text: str) -> int:
-    try:
-        v = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a whole number, got {text!r}") from None
-    if v < 0:
-        raise argparse.ArgumentTypeError(f"must be 0 or more, got {v}")
-    return v
+_nonneg_int = _int_at_least(0)
 
 
-def _positive_float(text: str) -> float:
-    try:
-        v = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
-    if not v > 0 or v != v or v == float("inf"):
-        raise argparse.ArgumentTypeError(f"must be a positive number, got {text}")
-    return v
+def _float_above(lo: float, inclusive: bool):
+    """An argparse type: a finite float > lo (>= lo when ``inclusive``)."""
+
+    def parse(text: str) -> float:
+        try:
+            v = float(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
+        ok = (v >= lo if inclusive else v > lo) and v != float("inf")  # NaN fails both
+        if not ok:
+            raise argparse.ArgumentTypeError(
+                f"must be {'at least' if inclusive else 'more than'} {lo:g}, got {text}")
+        return v
+
+    parse.__name__ = f"float{'>=' if inclusive else '>'}{lo:g}"
+    return parse
 
 
-def _nonneg_float(text: str) -> float:
-    try:
-        v = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
-    if not v >= 0 or v == float("inf"):
-        raise argparse.ArgumentTypeError(f"must be 0 or a positive number, got {text}")
-    return v
+_positive_float = _float_above(0.0, inclusive=False)
+_nonneg_float = _float_above(0.0, inclusive=True)
 
 
-# ---------------------------------------------------------------------------- helpers
 def _load_traces(paths, split: str | None = None):
     """Load paths (files or folders) into a flat list of traces; optionally take a split."""
     from .data import load

@@ -5,7 +5,7 @@ import json
 import numpy as np
 import pytest
 
-from wifislam.data.simulator import make_floor, simulate
+from wifislam.data.simulator import simulate
 from wifislam.evaluation import protocol
 
 

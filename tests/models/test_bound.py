@@ -8,12 +8,11 @@
 * sparse_posterior/predict_f against exact GP regression in the limit Z = X, S -> 0.
 """
 
-import json
 
 import numpy as np
 import pytest
 
-from wifislam._jax import jax, jnp
+from wifislam._jax import jax
 from wifislam.models.bound import collapsed_bound as _collapsed_bound
 from wifislam.models.bound import predict_f as _predict_f
 from wifislam.models.bound import sparse_posterior as _sparse_posterior
@@ -28,14 +27,8 @@ predict_f = jax.jit(_predict_f)
 
 
 @pytest.fixture(scope="module")
-def reference(shared_data):
-    ref = shared_data.parent / "reference"
-    npz, js = ref / "bgplvm_fixture.npz", ref / "bgplvm_fixture.json"
-    if not (npz.is_file() and js.is_file()):
-        pytest.skip(f"reference fixture not available in {ref}")
-    with np.load(npz) as z:
-        arrays = {k: z[k] for k in z.files}
-    return arrays, json.loads(js.read_text())
+def reference(bgplvm_reference):
+    return bgplvm_reference
 
 
 def _fixture_point(arrays, q):

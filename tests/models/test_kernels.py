@@ -8,7 +8,7 @@ weighted psi2 against per-scan sums, and autodiff gradients against central diff
 import numpy as np
 import pytest
 
-from wifislam._jax import jax, jnp
+from wifislam._jax import jnp
 from wifislam.models import kernels
 from wifislam.models.kernels import _psi2_rows, psi0, psi1, psi2, psi_statistics, rbf_ard
 from gradcheck import fd_check as _fd_check

@@ -6,7 +6,6 @@ KL against a dense-covariance computation; the dynamics log density against scip
 against central differences.
 """
 
-import json
 
 import numpy as np
 import pytest
@@ -32,14 +31,8 @@ dynamics_log_density = jax.jit(priors.dynamics_log_density)
 
 
 @pytest.fixture(scope="module")
-def reference(shared_data):
-    ref = shared_data.parent / "reference"
-    npz, js = ref / "bgplvm_fixture.npz", ref / "bgplvm_fixture.json"
-    if not (npz.is_file() and js.is_file()):
-        pytest.skip(f"reference fixture not available in {ref}")
-    with np.load(npz) as z:
-        arrays = {k: z[k] for k in z.files}
-    return arrays, json.loads(js.read_text())
+def reference(bgplvm_reference):
+    return bgplvm_reference
 
 
 

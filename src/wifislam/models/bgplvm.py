@@ -25,12 +25,11 @@ from .._jax import jax, jnp
 from ..data.trace import ScanTrace
 from ..errors import WifiSlamError
 from . import priors
-from .back_constraints import KernelBackConstraint, signal_sq_distances
+from .back_constraints import KernelBackConstraint
 from .base import LatentModel, PreparedData
 from .bound import SparsePosterior, collapsed_bound, predict_f, sparse_posterior
 from .fitting import FitResult, minimize
 from .init import initial_latents, kmeans_inducing
-from .kernels import _psi2_rows, psi1
 from .transforms import inverse_positive, positive
 
 __all__ = ["DGLVM", "BayesianGPLVM", "dglvm_terms"]
@@ -361,7 +360,7 @@ class DGLVM(LatentModel):
         """The optimal q(U) given the training q(X) (computed once, on demand)."""
         self._check_fitted()
         if getattr(self, "_posterior", None) is None:
-            Y = self._train_Y
+            Y = self._train_signals
             mask = ~np.isnan(Y)
             self._posterior = _posterior_jit(
                 jnp.asarray(np.where(mask, Y, 0.0)), jnp.asarray(self.latent_mean_),
@@ -371,10 +370,6 @@ class DGLVM(LatentModel):
                 None if mask.all() else jnp.asarray(mask.astype(float)),
             )
         return self._posterior
-
-    @property
-    def _train_Y(self):
-        return self._train_signals
 
     # ------------------------------------------------------------------ persistence
     def _save_state(self):

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .._jax import jax, jnp
+from .._jax import jax
 
 __all__ = ["positive", "inverse_positive"]
 

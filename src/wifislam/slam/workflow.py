@@ -29,7 +29,7 @@ import numpy as np
 from ..data.trace import ScanTrace
 from ..errors import WifiSlamError
 from ..io import atomic_open, write_json, write_text
-from .pipeline import evaluate, training_ate
+from .pipeline import training_ate
 
 __all__ = [
     "write_latent_csv",
@@ -290,5 +290,3 @@ def draw_signal_maps(model, aps, out_dir: Path, resolution: int = 60) -> list[Pa
         paths.append(path)
     return paths
 
-
-__all__ += ["evaluate"]
