@@ -122,7 +122,7 @@ class Ours:
     def evaluate(self, x, hyper=None):
         """One value-and-gradient as ``fitting.minimize`` does it (numpy in, numpy out)."""
         args = self.args if hyper is None else (self.data, hyper) + self.args[2:]
-        v, g = self.vg(jnp.asarray(x), 1.0, *args)
+        v, g = self.vg(x, 1.0, *args)
         return float(v), np.asarray(g, dtype=np.float64)
 
     def constrained(self):

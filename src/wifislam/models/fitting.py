@@ -118,7 +118,7 @@ def minimize(
     converged = False
 
     def fun(x, j):
-        v, g = vg(jnp.asarray(x), j)
+        v, g = vg(x, j)  # numpy in: jit converts it on its fast path
         v, g = float(v), np.asarray(g, dtype=np.float64)
         if not (np.isfinite(v) and np.isfinite(g).all()):
             raise _NonFinite

@@ -11,9 +11,10 @@ Notation (shapes in brackets): ``n`` scans, ``m`` inducing points, ``q`` latent 
 
 psi2 is never formed as an (n, m, m) array: the per-scan terms are weighted and summed in chunks of
 scans (``chunk`` rows at a time), so memory is ``chunk * m^2`` whatever ``n`` is, and only its upper
-triangle is computed (it is symmetric). The exponent of psi2 is expanded as
-``sum_d c_d mu_d^2 - 2 (c mu) . zbar + c . zbar^2`` so that it comes from two matrix products
-instead of an (n, m, m, q) tensor.
+triangle is computed (it is symmetric). psi1 and psi2 both have the form
+``exp(a_i + b_k - sum_d w_id (mu_id - z_kd)^2)``; expanding the square turns the whole exponent into
+one matrix product of (n, 2q + 2) by (2q + 2, k) (:func:`_exp_weighted_sqdist`) instead of an
+(n, k, q) tensor, and its gradient into two.
 """
 
 from __future__ import annotations
@@ -24,10 +25,10 @@ from .._jax import jax, jnp
 
 __all__ = ["rbf_ard", "psi0", "psi1", "psi2", "psi_statistics", "PSI2_CHUNK_ELEMENTS"]
 
-#: psi2 sums its per-scan terms in chunks of at most this many (scan, pair) elements
-#: (2^20 float64 = 8 MiB per chunk: cache-friendly; measured 1.6-2x faster than one pass at
-#: n = 1000-4000, m = 100)
-PSI2_CHUNK_ELEMENTS = 2**20
+#: psi2 sums its per-scan terms in (equal) chunks of at most this many (scan, pair) elements
+#: (2^21 float64 = 16 MiB per chunk; measured faster than one pass at n = 4000, m >= 50, and no
+#: slower below)
+PSI2_CHUNK_ELEMENTS = 2**21
 
 
 def rbf_ard(X1, X2, variance, lengthscales):
@@ -48,17 +49,23 @@ def psi0(mu, S, variance, weights=None):
     return variance * jnp.sum(weights, axis=0)
 
 
+def _exp_weighted_sqdist(a, b, w, mu, z):
+    """(n, k): ``exp(a_i + b_k - sum_d w_id (mu_id - z_kd)^2)`` from one matrix product.
+
+    a : (n,), b : (k,), w : (n, q) positive weights, mu : (n, q), z : (k, q).
+    """
+    ones_n, ones_k = jnp.ones_like(a)[:, None], jnp.ones_like(b)[:, None]
+    A = jnp.concatenate([(a - jnp.sum(w * mu**2, 1))[:, None], ones_n, 2.0 * w * mu, -w], axis=1)
+    B = jnp.concatenate([ones_k, b[:, None], z, z**2], axis=1)
+    return jnp.exp(A @ B.T)
+
+
 def psi1(mu, S, Z, variance, lengthscales):
-    """(n, m): ``<k(x_i, z_k)>_{q(x_i)}``."""
+    """(n, m): ``<k(x_i, z_k)>_{q(x_i)}``
+    ``= variance prod_d (1 + S_id / l_d^2)^-1/2 exp(-0.5 (mu_id - z_kd)^2 / (l_d^2 + S_id))``."""
     l2 = lengthscales**2
-    denom = l2 + S  # (n, q)
-    log_pref = -0.5 * jnp.sum(jnp.log1p(S / l2), axis=1)  # (n,)
-    # sum_d (mu_id - z_kd)^2 / denom_id, expanded to matrix products
-    inv = 1.0 / denom
-    quad = (
-        jnp.sum(mu**2 * inv, 1)[:, None] - 2.0 * (mu * inv) @ Z.T + inv @ (Z**2).T
-    )
-    return variance * jnp.exp(log_pref[:, None] - 0.5 * quad)
+    log_pref = jnp.log(variance) - 0.5 * jnp.sum(jnp.log1p(S / l2), axis=1)  # (n,)
+    return _exp_weighted_sqdist(log_pref, jnp.zeros(Z.shape[0], Z.dtype), 0.5 / (l2 + S), mu, Z)
 
 
 def _psi2_rows(mu, S, Z, variance, lengthscales):
@@ -77,16 +84,14 @@ def _psi2_rows(mu, S, Z, variance, lengthscales):
 def _psi2_rows_upper(mu, S, Z, variance, lengthscales, iu, ju):
     """(n, P): the per-scan terms of psi2 for the P = m (m + 1) / 2 pairs (iu[k], ju[k]), k <= l.
 
-    psi2 is symmetric, so only its upper triangle is computed (half the work of
-    :func:`_psi2_rows`)."""
+    ``variance^2 prod_d (1 + 2 S_id / l_d^2)^-1/2 exp(-(z_kd - z_ld)^2 / (4 l_d^2)
+    - (mu_id - zbar_d)^2 / (l_d^2 + 2 S_id))`` with ``zbar = (z_k + z_l) / 2``. psi2 is symmetric,
+    so only its upper triangle is computed (half the work of :func:`_psi2_rows`)."""
     l2 = lengthscales**2
     zbar = 0.5 * (Z[iu] + Z[ju])  # (P, q)
-    zdiff2 = (Z[iu] - Z[ju]) ** 2  # (P, q)
-    c = 1.0 / (l2 + 2.0 * S)  # (n, q)
-    log_pref = -0.5 * jnp.sum(jnp.log1p(2.0 * S / l2), axis=1)  # (n,)
-    quad = jnp.sum(c * mu**2, 1)[:, None] - 2.0 * (c * mu) @ zbar.T + c @ (zbar**2).T
-    log_z = -0.25 * jnp.sum(zdiff2 / l2, axis=1)  # (P,)
-    return variance**2 * jnp.exp(log_pref[:, None] - quad + log_z[None, :])
+    log_pref = 2.0 * jnp.log(variance) - 0.5 * jnp.sum(jnp.log1p(2.0 * S / l2), axis=1)  # (n,)
+    log_z = -0.25 * jnp.sum((Z[iu] - Z[ju]) ** 2 / l2, axis=1)  # (P,)
+    return _exp_weighted_sqdist(log_pref, log_z, 1.0 / (l2 + 2.0 * S), mu, zbar)
 
 
 def psi2(mu, S, Z, variance, lengthscales, weights=None, chunk: int | None = None):
@@ -101,7 +106,7 @@ def psi2(mu, S, Z, variance, lengthscales, weights=None, chunk: int | None = Non
         missing-data bound). Without weights the result is (m, m); with them (k, m, m).
     chunk : int, optional
         Scans per chunk. Default: all scans at once when ``n * m (m + 1) / 2`` is at most
-        :data:`PSI2_CHUNK_ELEMENTS`, else as many scans as fit in that many elements.
+        :data:`PSI2_CHUNK_ELEMENTS`, else the fewest equal chunks that fit in that many elements.
     """
     n, m = mu.shape[0], Z.shape[0]
     iu, ju = np.triu_indices(m)
@@ -109,7 +114,8 @@ def psi2(mu, S, Z, variance, lengthscales, weights=None, chunk: int | None = Non
     squeeze = weights is None
     W = jnp.ones((n, 1), mu.dtype) if weights is None else weights
     if chunk is None:
-        chunk = n if n * P <= PSI2_CHUNK_ELEMENTS else max(1, PSI2_CHUNK_ELEMENTS // P)
+        n_chunks = max(1, -(-n * P // PSI2_CHUNK_ELEMENTS))
+        chunk = -(-n // n_chunks)  # equal chunks: padding stays below one scan per chunk
     if chunk >= n:
         upper = W.T @ _psi2_rows_upper(mu, S, Z, variance, lengthscales, iu, ju)  # (k, P)
     else:
