@@ -145,5 +145,7 @@ def log_det_R_blocks(mu, S, blocks, jitter=DIVERSITY_JITTER):
     w = (blocks >= 0).astype(mu.dtype)
     idx = jnp.where(blocks >= 0, blocks, 0)
     jitter = jnp.asarray(jitter, mu.dtype)
-    one = lambda ix, wb: _masked_log_det_R(mu[ix], S[ix], wb, jitter)
-    return jnp.sum(jax.vmap(one)(idx, w))
+    # one block after the other (lax.map, not vmap): each block's n_b x n_b x q temporaries stay
+    # in cache (measured 1.2-1.7x faster at q = 10, n = 1000-4000, and the same at q = 2)
+    one = lambda blk: _masked_log_det_R(mu[blk[0]], S[blk[0]], blk[1], jitter)
+    return jnp.sum(jax.lax.map(one, (idx, w)))
