@@ -31,7 +31,9 @@ initialisation: means, variances 0.5, k-means inducing inputs, kernel and noise 
 
 It also checks that both compute the same objective: our bound (data term - KL) at GPy's
 parameters with GPy's jitter (1e-8, absolute, on Kuu) against ``model.log_likelihood()``, and the
-gradients with respect to the latent means and inducing inputs.
+gradients with respect to the latent means and inducing inputs. The values must agree to 1e-6
+relative, or to ``10 cond(Kuu) eps`` where Kuu is so ill-conditioned (many inducing points in a
+small 2-D space) that two float64 computations through ``Kuu^-1`` cannot agree better.
 
 Targets (the issue): GPy / ours (bound) >= 3 at every size; GPy's bound / our full DGLVM >= 1 at
 n <= 215 and >= 0.5 (within 2x) above (the issue states 215 and 4000; 1000 is held to the 2x one).
@@ -176,9 +178,16 @@ def same_objective_check(ours_bound: Ours, model):
         a, b = np.asarray(a, float), np.asarray(b, float)
         return float(np.max(np.abs(a - b)) / max(np.max(np.abs(b)), 1e-300))
 
+    Z, ls = np.asarray(P["Z"], float), np.asarray(P["lengthscales"], float)
+    d2 = np.sum(((Z[:, None, :] - Z[None, :, :]) / ls) ** 2, axis=-1)
+    Kuu = float(P["variance"]) * np.exp(-0.5 * d2) + GPY_JITTER * np.eye(Z.shape[0])
+    cond = float(np.linalg.cond(Kuu))
     return {
         "ours": ours_value,
         "gpy": gpy_value,
+        "cond_kuu": cond,
+        # two float64 computations of a bound through Kuu^-1 can differ by ~cond(Kuu) * eps
+        "tolerance": max(1e-6, 10.0 * cond * np.finfo(float).eps),
         "rel_value": abs(ours_value - gpy_value) / abs(gpy_value),
         "rel_grad_mu": rel(grads["mu"], model.X.mean.gradient),
         "rel_grad_Z": rel(grads["Z"], model.Z.gradient),
@@ -429,7 +438,8 @@ def main(argv=None):
                         line = (f"same objective (n={n}, q={q}, m={row['m']}, GPy jitter "
                                 f"{GPY_JITTER:g}): ours {c['ours']:.9f}, GPy {c['gpy']:.9f}, "
                                 f"relative difference {c['rel_value']:.1e} "
-                                f"({'OK' if c['rel_value'] < 1e-6 else 'MISMATCH'} at 1e-6); "
+                                f"({'OK' if c['rel_value'] < c['tolerance'] else 'MISMATCH'} at "
+                                f"{c['tolerance']:.0e}, cond(Kuu) {c['cond_kuu']:.1e}); "
                                 f"gradients: means {c['rel_grad_mu']:.1e}, Z {c['rel_grad_Z']:.1e}")
                         checks.append(line)
                     print(f"  {msg}  [{time.perf_counter() - t0:.1f} s]", file=sys.stderr,
