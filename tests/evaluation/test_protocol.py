@@ -72,3 +72,19 @@ def test_unknown_method_is_a_clear_error(tmp_path):
 
     with pytest.raises(WifiSlamError, match="unknown methods"):
         protocol.run_experiment(simulated=True, out=tmp_path, methods=["nope"], verbose=False)
+
+
+def test_paired_verdict_needs_a_difference_beyond_the_seed_spread():
+    from wifislam.evaluation.protocol import paired_verdict
+
+    # the UW case of a 0.02 m difference with 0.2 m spread: no verdict either way
+    a = [2.10, 2.55, 2.20, 2.05, 2.60, 2.24]
+    b = [2.40, 2.20, 2.50, 2.00, 2.35, 2.41]
+    assert paired_verdict(a, b).startswith("**no different**")
+    # consistently lower by 0.3 m: better; and the other way round: worse
+    lower = [x - 0.3 + 0.01 * i for i, x in enumerate(b)]
+    assert paired_verdict(lower, b).startswith("**better**")
+    assert paired_verdict(b, lower).startswith("**worse**")
+    assert "+0.00" not in paired_verdict(lower, b) and "-0.2" in paired_verdict(lower, b)
+    assert paired_verdict([2.0], [2.5]).startswith("**not judged**")
+    assert paired_verdict([], []).startswith("**not compared**")

@@ -41,7 +41,7 @@ from ..errors import WifiSlamError
 from ..io import write_json, write_text
 from .metrics import absolute_trajectory_error, align_trajectory, error_stats
 
-__all__ = ["MethodSpec", "METHODS", "run_experiment", "run_one"]
+__all__ = ["METHODS", "MethodSpec", "paired_verdict", "run_experiment", "run_one"]
 
 
 @dataclasses.dataclass(frozen=True)
@@ -396,15 +396,37 @@ def _markdown(payload, keys) -> str:
                       f"({_pm(m[best['ate_train_metric_m']]['forward']['ate_train_metric_m'])} m)."]
         if "dglvm" in m and "bgplvm-dyn" in m and "forward" in m["dglvm"]:
             d, b = m["dglvm"]["forward"], m["bgplvm-dyn"]["forward"]
-            verdict = "better" if d["nn_error_m"]["mean"] < b["nn_error_m"]["mean"] else "not better"
+            verdict = paired_verdict(d["nn_error_m"]["runs"], b["nn_error_m"]["runs"])
             lines += ["", f"DGLVM (q=10) vs the Bayesian GPLVM with the same dynamics prior: NN "
                           f"{_pm(d['nn_error_m'])} vs {_pm(b['nn_error_m'])} m, ATE "
-                          f"{_pm(d['ate_train_m'])} vs {_pm(b['ate_train_m'])} m: the diversity "
-                          f"prior is **{verdict}** by NN error here."]
+                          f"{_pm(d['ate_train_m'])} vs {_pm(b['ate_train_m'])} m: by NN error "
+                          f"the diversity prior is {verdict}."]
     lines += ["", "Figures: fig1_signal_map.png, fig2_latent_priors.png, fig3_trajectories.png, "
                   "fig3_trajectories_metric.png, "
                   "fig4_errors.png, fig_error_cdf.png.", ""]
     return "\n".join(lines)
+
+
+def paired_verdict(errors_a, errors_b) -> str:
+    """Whether method a's per-seed errors are lower than b's, by a paired comparison.
+
+    The runs are paired by seed (same seed, same split). With differences ``d = a - b``: "**better**"
+    when ``mean(d) < -2 SE``, "**worse**" when ``mean(d) > 2 SE`` (``SE = std(d) / sqrt(k)``, ddof 1,
+    about a 95 % interval), otherwise "**no different** within the seed spread". Returns the words
+    with the mean difference and its SE.
+    """
+    a, b = np.asarray(errors_a, float), np.asarray(errors_b, float)
+    k = min(a.size, b.size)
+    if k == 0:
+        return "**not compared** (no runs)"
+    d = a[:k] - b[:k]
+    if k < 2:
+        return f"**not judged** (one run; difference {d[0]:+.2f} m)"
+    se = float(d.std(ddof=1) / np.sqrt(k))
+    mean = float(d.mean())
+    words = ("**better**" if mean < -2 * se else "**worse**" if mean > 2 * se
+             else "**no different** within the seed spread")
+    return f"{words} (paired over {k} seeds: {mean:+.2f} ± {se:.2f} m)"
 
 
 def _figures(out: Path, results, summary, lap1: ScanTrace, keys):
