@@ -20,6 +20,12 @@ log_R = jax.jit(diversity.log_R)
 log_det_R = jax.jit(diversity.log_det_R)
 log_det_R_blocks = jax.jit(diversity.log_det_R_blocks)
 
+
+def _random_q(seed, n, q, low=0.1, high=0.6):
+    """Means N(0, 1) and variances U(low, high) of a random diagonal q(X), (n, q) each."""
+    rng = np.random.default_rng(seed)
+    return rng.normal(size=(n, q)), rng.uniform(low, high, size=(n, q))
+
 @pytest.fixture(scope="module")
 def reference(bgplvm_reference):
     return bgplvm_reference
@@ -187,20 +193,16 @@ def test_log_det_R_blocks_several_blocks_fischer_and_direct():
 
 # ---------------------------------------------------------------------- gradients
 def test_log_det_R_gradient_matches_finite_differences():
-    rng = np.random.default_rng(6)
     n, q = 12, 2
-    mu = rng.normal(size=(n, q))
-    S = rng.uniform(0.1, 0.6, size=(n, q))
+    mu, S = _random_q(6, n, q)
     x0 = np.concatenate([mu.ravel(), S.ravel()])
     for j in (0.0, DIVERSITY_JITTER):
         _fd_check(lambda x, j=j: diversity.log_det_R(x[:n * q].reshape(n, q), x[n * q:].reshape(n, q), j), x0)
 
 
 def test_log_det_R_blocks_gradient_matches_finite_differences():
-    rng = np.random.default_rng(7)
     n, q = 12, 3
-    mu = rng.normal(size=(n, q))
-    S = rng.uniform(0.1, 0.6, size=(n, q))
+    mu, S = _random_q(7, n, q)
     B = block_partition(n, 5, seed=0)
     x0 = np.concatenate([mu.ravel(), S.ravel()])
     _fd_check(lambda x: diversity.log_det_R_blocks(x[:n * q].reshape(n, q), x[n * q:].reshape(n, q), B), x0)
@@ -212,32 +214,27 @@ def _plain_log_det(mu, S, jitter=DIVERSITY_JITTER):
     return jnp.linalg.slogdet(R)[1]
 
 
-@pytest.mark.parametrize("q", [2, 10, 20])  # 20: the sum-of-logs path instead of the product
-def test_log_det_R_written_gradient_equals_autodiff(q):
-    rng = np.random.default_rng(8)
-    mu = rng.normal(size=(15, q))
-    S = rng.uniform(0.1, 0.6, size=(15, q))
-    v1, g1 = jax.jit(jax.value_and_grad(diversity.log_det_R, argnums=(0, 1)))(mu, S)
-    v2, g2 = jax.jit(jax.value_and_grad(_plain_log_det, argnums=(0, 1)))(mu, S)
+def _assert_same_value_and_gradient(f1, f2, mu, S):
+    v1, g1 = jax.jit(jax.value_and_grad(f1, argnums=(0, 1)))(mu, S)
+    v2, g2 = jax.jit(jax.value_and_grad(f2, argnums=(0, 1)))(mu, S)
     assert float(v1) == pytest.approx(float(v2), rel=1e-11)
     for a, b in zip(g1, g2):
         np.testing.assert_allclose(np.asarray(a), np.asarray(b), rtol=1e-8, atol=1e-10)
 
 
+@pytest.mark.parametrize("q", [2, 10, 20])  # 20: the sum-of-logs path instead of the product
+def test_log_det_R_written_gradient_equals_autodiff(q):
+    mu, S = _random_q(8, 15, q)
+    _assert_same_value_and_gradient(diversity.log_det_R, _plain_log_det, mu, S)
+
+
 def test_log_det_R_blocks_written_gradient_equals_autodiff_with_padding():
-    rng = np.random.default_rng(9)
     n, q = 23, 10
-    mu = rng.normal(size=(n, q))
-    S = rng.uniform(0.1, 0.6, size=(n, q))
+    mu, S = _random_q(9, n, q)
     B = block_partition(n, 8, seed=2)
     assert (B < 0).any()  # 23 scans in 3 blocks of 8: one padding entry
 
     def plain(mu, S):
         return sum(_plain_log_det(mu[r[r >= 0]], S[r[r >= 0]]) for r in B)
 
-    v1, g1 = jax.jit(jax.value_and_grad(lambda m, s: diversity.log_det_R_blocks(m, s, B),
-                                        argnums=(0, 1)))(mu, S)
-    v2, g2 = jax.jit(jax.value_and_grad(plain, argnums=(0, 1)))(mu, S)
-    assert float(v1) == pytest.approx(float(v2), rel=1e-11)
-    for a, b in zip(g1, g2):
-        np.testing.assert_allclose(np.asarray(a), np.asarray(b), rtol=1e-8, atol=1e-10)
+    _assert_same_value_and_gradient(lambda m, s: diversity.log_det_R_blocks(m, s, B), plain, mu, S)
