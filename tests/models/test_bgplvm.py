@@ -203,3 +203,26 @@ def test_dglvm_terms_decomposition():
                                             rel=1e-6)
     assert float(t["logdet_R"]) == pytest.approx(float(jax.jit(priors.log_det_R)(params["mu"], S, 1e-6)),
                                                  rel=1e-6)
+
+
+def test_time_budget_spent_by_the_first_stage_is_reported_as_such(walk, monkeypatch):
+    # the budget runs out exactly when the fixed-noise stage ends: the fit must say "time budget",
+    # not the first stage's own iteration limit
+    import wifislam.models.bgplvm as mod
+
+    real = mod.minimize
+    calls = []
+
+    def first_stage_spends_the_budget(*a, **kw):
+        res = real(*a, **kw)
+        calls.append(kw.get("max_iter"))
+        if len(calls) == 1:
+            clock = mod.time.perf_counter() + 1e6
+            monkeypatch.setattr(mod.time, "perf_counter", lambda: clock)
+        return res
+
+    monkeypatch.setattr(mod, "minimize", first_stage_spends_the_budget)
+    model = DGLVM(latent_dim=2, num_inducing=10, diversity=0.0, dynamics=False, max_iter=50,
+                  init_noise_iters=5, time_budget=100.0).fit(walk[0])
+    assert calls == [5]  # the second stage never ran
+    assert model.fit_result_.message == "time budget reached" and not model.fit_result_.converged

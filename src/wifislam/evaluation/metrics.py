@@ -341,8 +341,8 @@ def choose_map_dimensions(relevance) -> tuple[int, int]:
     Parameters
     ----------
     relevance : (q,) array, q >= 2
-        ARD relevance of each latent dimension (e.g. inverse squared length scales); larger is more
-        relevant.
+        Relevance of each latent dimension to the map (e.g. the models' ``map_relevance_``: inverse
+        squared length scale times the variance of the latent means); larger is more relevant.
 
     Returns
     -------

@@ -6,7 +6,12 @@ trace, see :func:`wifislam.concatenate`) without using its ground truth, and kee
 * ``ap_ids_``: the APs it was trained on; ``preprocessing_``: how RSSI became signals;
 * ``latent_mean_`` (n, q), ``latent_var_`` (n, q): the training scans' latent points;
 * ``relevance_`` (q,): how much each latent dimension matters (ARD weight 1 / lengthscale^2 for
-  GP models); ``map_dims_``: the two most relevant dimensions, the 2-D map;
+  GP models), whose square root weighs the localization metric;
+* ``map_relevance_`` (q,): how much each dimension spreads the training scans in that metric,
+  ``relevance_ * var(latent_mean_[:, d])``; ``map_dims_``: the two dimensions with the largest, the
+  2-D map. (An ARD weight alone can be large for a dimension the latent points hardly use: seen at
+  q = 10 with the dynamics prior, where the two largest ARD weights gave a map ~2x worse on
+  simulated floors.)
 * ``train_positions_``: the training scans' ground truth *for evaluation only* (None if absent).
 
 Localization follows the paper's protocol (section 5): a new scan's latent point is matched to the
@@ -232,18 +237,25 @@ class LatentModel:
         return self.latent_mean_.shape[1]
 
     @property
+    def map_relevance_(self) -> np.ndarray:
+        """(q,) variance of the training latent means in the model's metric, per dimension."""
+        spread = np.var(np.asarray(self.latent_mean_, float), axis=0)
+        return np.maximum(np.asarray(self.relevance_, float), 0.0) * spread
+
+    @property
     def map_dims_(self) -> tuple[int, int]:
-        """The two most relevant latent dimensions (largest relevance), most relevant first."""
-        order = np.argsort(-np.asarray(self.relevance_), kind="stable")
+        """The two map dimensions (largest :attr:`map_relevance_`), the first first."""
+        order = self.relevance_order_
         return (int(order[0]), int(order[1])) if len(order) > 1 else (0, 0)
 
     @property
     def relevance_order_(self) -> np.ndarray:
-        """Latent dimensions ordered by decreasing relevance."""
-        return np.argsort(-np.asarray(self.relevance_), kind="stable")
+        """Latent dimensions ordered by decreasing :attr:`map_relevance_` (ties: lower index)."""
+        return np.argsort(-self.map_relevance_, kind="stable")
 
     def latent_map(self, latent=None, metric: bool = False) -> np.ndarray:
-        """(n, 2) map coordinates: the two most relevant dimensions of ``latent`` (default: train).
+        """(n, 2) map coordinates: the two map dimensions (:attr:`map_dims_`) of ``latent`` (default:
+        the training scans).
 
         By default the raw latent values. With ``metric`` each is multiplied by its metric weight
         (``1 / lengthscale`` for the GP models): the coordinates in which the kernel measures

@@ -17,6 +17,7 @@ with dynamics, the time scales of the prior. Positive quantities go through soft
 
 from __future__ import annotations
 
+import dataclasses
 import time
 
 import numpy as np
@@ -320,6 +321,8 @@ class DGLVM(LatentModel):
         remaining = int(self.max_iter) - (warm.n_iter if warm else 0)
         if warm is not None and (remaining <= 0 or (left is not None and left <= 0)):
             res = warm  # the first stage used every iteration (or the time budget)
+            if remaining > 0:  # stopped by the budget, not by its own iteration limit
+                res = dataclasses.replace(res, converged=False, message="time budget reached")
         else:
             res = minimize(_negative_objective, params0, args=args(False),
                            max_iter=max(remaining, 1), time_budget=left, **common)

@@ -60,7 +60,7 @@ def _ate(latent_2d, truth):
 
 
 def training_ate(model, metric: bool = False) -> dict | None:
-    """ATE of the training latent map (two most relevant dimensions) against the training truth.
+    """ATE of the training latent map (the two map dimensions) against the training truth.
 
     metric=False: the latent coordinates themselves (a similarity transform of the latent
     trajectory); metric=True: the map in the kernel's metric (each dimension / lengthscale).
@@ -118,7 +118,7 @@ def evaluate(model, trace: ScanTrace, localization=None) -> dict:
     * ``nn_error_m``: the paper's protocol (nearest training latent point's ground truth) over
       the placed scans with ground truth; None when the training data had no ground truth;
     * ``ate_m``: absolute trajectory error of the test trace's inferred 2-D latent trajectory
-      (the two most relevant dimensions) after the best similarity transform (Umeyama, mirror
+      (the two map dimensions) after the best similarity transform (Umeyama, mirror
       allowed) onto its ground truth;
     * ``ate_metric_m``: the same for the map in the kernel's metric (dimension / lengthscale);
     * ``train_ate_m``, ``train_ate_metric_m``: the same for the training trajectory.
@@ -155,8 +155,8 @@ def evaluate(model, trace: ScanTrace, localization=None) -> dict:
         "train_ate_m": training_ate(model),
         "train_ate_metric_m": training_ate(model, metric=True),
         "map_dims": [int(i), int(j)],
-        "map_note": (f"2-D map = latent dimensions {i + 1} and {j + 1} (the two most relevant "
-                     f"of {model.latent_dim_})" if model.latent_dim_ > 2 else "2-D latent space"),
+        "map_note": (f"2-D map = latent dimensions {i + 1} and {j + 1} (the two of {model.latent_dim_} "
+                     f"that spread the scans most in the kernel's metric)" if model.latent_dim_ > 2 else "2-D latent space"),
     }
     if reason:
         out["warning"] = reason
