@@ -11,7 +11,7 @@ from sklearn.decomposition import PCA
 from wifislam._jax import jax, jnp
 from wifislam.data.simulator import simulate
 from wifislam.evaluation.metrics import absolute_trajectory_error
-from wifislam.models import priors
+from wifislam.models import diversity
 from wifislam.models.bgplvm import DGLVM, BayesianGPLVM, dglvm_terms
 
 
@@ -164,7 +164,7 @@ def test_full_dglvm_loss_gradient_matches_finite_differences(blocks):
 
     params, data = _small_problem()
     n = data["Y"].shape[0]
-    B = jnp.asarray(priors.block_partition(n, 5, seed=0)) if blocks else None
+    B = jnp.asarray(diversity.block_partition(n, 5, seed=0)) if blocks else None
     lam = 0.5  # a large lambda to weigh log det R
     flat0, unravel = ravel_pytree(params)
 
@@ -201,7 +201,7 @@ def test_dglvm_terms_decomposition():
     S = np.log1p(np.exp(np.asarray(params["S"]))) + 1e-8  # softplus + floor, as documented
     assert float(t0["kl"]) == pytest.approx(float(0.5 * np.sum(np.asarray(params["mu"]) ** 2 + S - np.log(S) - 1)),
                                             rel=1e-6)
-    assert float(t["logdet_R"]) == pytest.approx(float(jax.jit(priors.log_det_R)(params["mu"], S, 1e-6)),
+    assert float(t["logdet_R"]) == pytest.approx(float(jax.jit(diversity.log_det_R)(params["mu"], S, 1e-6)),
                                                  rel=1e-6)
 
 

@@ -364,8 +364,9 @@ def _markdown(payload, keys) -> str:
         "Metrics (metres, mean ± std over runs). **NN**: the paper's protocol (nearest training "
         "latent point's ground truth), mean error over the test scans. **ATE**: RMS absolute "
         "trajectory error of the 2-D latent trajectory (for q > 2 the two dimensions that "
-        "spread the scans most in the kernel's metric: ARD weight x variance) after the best similarity transform onto the ground truth (train = the fitted "
-        "lap; test = the inferred other lap). **ATE metric**: the same for the map in the "
+        "spread the scans most in the kernel's metric: ARD weight x variance) after the best "
+        "similarity transform onto the ground truth (train = the fitted lap; test = the inferred "
+        "other lap). **ATE metric**: the same for the map in the "
         "kernel's metric (each dimension divided by its ARD length scale). Labelled methods "
         "train on ground truth (the ceiling).",
         "",

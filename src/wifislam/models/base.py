@@ -10,8 +10,8 @@ trace, see :func:`wifislam.concatenate`) without using its ground truth, and kee
 * ``map_relevance_`` (q,): how much each dimension spreads the training scans in that metric,
   ``relevance_ * var(latent_mean_[:, d])``; ``map_dims_``: the two dimensions with the largest, the
   2-D map. (An ARD weight alone can be large for a dimension the latent points hardly use: seen at
-  q = 10 with the dynamics prior, where the two largest ARD weights gave a map ~2x worse on
-  simulated floors.)
+  q = 10 with the dynamics prior, where on one of two simulated floors the two largest ARD weights
+  gave a map with twice the trajectory error, 13.2 vs 6.6 m.)
 * ``train_positions_``: the training scans' ground truth *for evaluation only* (None if absent).
 
 Localization follows the paper's protocol (section 5): a new scan's latent point is matched to the
@@ -244,7 +244,7 @@ class LatentModel:
 
     @property
     def map_dims_(self) -> tuple[int, int]:
-        """The two map dimensions (largest :attr:`map_relevance_`), the first first."""
+        """The two map dimensions: the largest :attr:`map_relevance_`, then the second largest."""
         order = self.relevance_order_
         return (int(order[0]), int(order[1])) if len(order) > 1 else (0, 0)
 

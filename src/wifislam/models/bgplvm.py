@@ -7,7 +7,7 @@ The DGLVM objective (eq. 6 with the bound of eqs. 18-26) is
 * ``sum_j F_j``: the collapsed sparse-GP bound (:func:`.bound.collapsed_bound`);
 * ``p(X)``: standard normal (eq. 22) or the dynamics prior over scan times
   (:func:`.priors.kl_dynamics`);
-* ``log det R``: the diversity prior (eq. 13, :func:`.priors.log_det_R`); ``lambda = 0`` gives the
+* ``log det R``: the diversity prior (eq. 13, :func:`.diversity.log_det_R`); ``lambda = 0`` gives the
   plain Bayesian GPLVM (:class:`BayesianGPLVM`).
 
 Parameters optimised jointly by L-BFGS: the variational means (or back-constraint weights) and
@@ -25,7 +25,7 @@ import numpy as np
 from .._jax import jax, jnp
 from ..data.trace import ScanTrace
 from ..errors import WifiSlamError
-from . import priors
+from . import diversity, priors
 from .back_constraints import KernelBackConstraint
 from .base import LatentModel, PreparedData
 from .bound import SparsePosterior, collapsed_bound, predict_f, sparse_posterior
@@ -81,9 +81,9 @@ def dglvm_terms(params, data, *, jitter, diversity_jitter, dynamics, use_diversi
     if not use_diversity:
         ld = jnp.zeros(())
     elif blocks is None:
-        ld = priors.log_det_R(P["mu"], P["S"], diversity_jitter)
+        ld = diversity.log_det_R(P["mu"], P["S"], diversity_jitter)
     else:
-        ld = priors.log_det_R_blocks(P["mu"], P["S"], blocks, diversity_jitter)
+        ld = diversity.log_det_R_blocks(P["mu"], P["S"], blocks, diversity_jitter)
     return {"data": F, "kl": kl, "logdet_R": ld}
 
 
@@ -171,7 +171,7 @@ class DGLVM(LatentModel):
         init_timescale: float = 0.25,
         preprocessing="uw-classic",
         jitter: float = 1e-6,
-        diversity_jitter: float = priors.DIVERSITY_JITTER,
+        diversity_jitter: float = diversity.DIVERSITY_JITTER,
         diversity_block_size: int | None = None,
         max_iter: int = 1000,
         time_budget: float | None = None,
@@ -220,7 +220,7 @@ class DGLVM(LatentModel):
         if self.diversity <= 0 or b == 0 or (b is None and n <= EXACT_LOGDET_MAX_N):
             return None
         b = 256 if b is None else int(b)
-        return None if b >= n else jnp.asarray(priors.block_partition(n, b, seed))
+        return None if b >= n else jnp.asarray(diversity.block_partition(n, b, seed))
 
     # ------------------------------------------------------------------ fitting
     def fit(self, trace: ScanTrace, init_params: dict | None = None, checkpoint=None, should_stop=None):

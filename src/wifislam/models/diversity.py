@@ -6,7 +6,7 @@ not change the optimum). For diagonal Gaussians (eq. 13)::
 
     log R_ij = sum_d [ 0.5 log(2 sqrt(S_id S_jd) / (S_id + S_jd)) - 0.5 (mu_id - mu_jd)^2 / (S_id + S_jd) ]
 
-* :func:`log_R` is that formula, written for reading and differentiated by JAX (the reference);
+* :func:`log_R` is that formula (one product of the q sums instead of q logs);
 * :func:`log_det_R` is ``log det(R + jitter I)``, exact, O(n^3);
 * :func:`log_det_R_blocks` is the minibatch estimate for large ``n`` over a fixed random partition
   (:func:`block_partition`).
@@ -19,7 +19,7 @@ forward pass. With ``W = R^{-1} * R`` (elementwise; ``d log det R / d log R_ij``
     d/d mu_id = -sum_j W~_ij delta / s
     d/d S_id  = 0.25 / S_id sum_j W~_ij - 0.5 sum_j W~_ij / s + 0.5 sum_j W~_ij delta^2 / s^2
 
-Tests check it against autodiff through :func:`log_R` and against finite differences.
+Tests check it against plain autodiff through :func:`log_R` and against finite differences.
 """
 
 from __future__ import annotations
@@ -41,37 +41,28 @@ _PROD_MAX_Q = 16
 def log_R(mu, S):
     """Elementwise log of R (eq. 13), (n, n); the diagonal is exactly 0.
 
-    mu, S : (n, q) means and variances of the diagonal q(X).
+    mu, S : (n, q) means and variances of the diagonal q(X). One n x n temporary per dimension.
     """
     n, q = mu.shape
     half = 0.25 * jnp.sum(jnp.log(S), axis=1)  # the parts that separate over i and j
     out = 0.5 * q * np.log(2.0) + half[:, None] + half[None, :]
-    for d in range(q):
-        s = S[:, d][:, None] + S[:, d][None, :]
-        out = out - 0.5 * jnp.log(s) - 0.5 * (mu[:, d][:, None] - mu[:, d][None, :]) ** 2 / s
-    return out * (1.0 - jnp.eye(n, dtype=mu.dtype))
-
-
-def _R(mu, S, w):
-    """R (n, n) with the rows and columns of padding entries (w = 0) replaced by the identity."""
-    n, q = mu.shape
-    half = 0.25 * jnp.sum(jnp.log(S), axis=1)
-    out = 0.5 * q * np.log(2.0) + half[:, None] + half[None, :]
-    quad = jnp.zeros((n, n), mu.dtype)
     prod = jnp.ones((n, n), mu.dtype)
     for d in range(q):
         s = S[:, d][:, None] + S[:, d][None, :]
-        quad = quad + (mu[:, d][:, None] - mu[:, d][None, :]) ** 2 / s
+        out = out - 0.5 * (mu[:, d][:, None] - mu[:, d][None, :]) ** 2 / s
         if q <= _PROD_MAX_Q:
             prod = prod * s
         else:
             out = out - 0.5 * jnp.log(s)
     if q <= _PROD_MAX_Q:
         out = out - 0.5 * jnp.log(prod)
-    eye = jnp.eye(n, dtype=mu.dtype)
-    R = jnp.exp((out - 0.5 * quad) * (1.0 - eye))
+    return out * (1.0 - jnp.eye(n, dtype=mu.dtype))
+
+
+def _R(mu, S, w):
+    """R (n, n) with the rows and columns of padding entries (w = 0) replaced by the identity."""
     keep = w[:, None] * w[None, :]
-    return keep * R + (1.0 - keep) * eye
+    return keep * jnp.exp(log_R(mu, S)) + (1.0 - keep) * jnp.eye(mu.shape[0], dtype=mu.dtype)
 
 
 @jax.custom_vjp

@@ -9,31 +9,14 @@
   against the diagonal q(X) in O(n q); :func:`dynamics_log_density` is ``log p(X)`` at a point
   (for the MAP GPLVM). The OU process is the Markov case of the GP dynamics prior of the
   Bayesian GPLVM literature (exponential covariance ``exp(-|t - t'| / tau)``).
-* Diversity (eqs. 7-13): ``log det R``, in :mod:`.diversity` (re-exported here).
+The diversity prior (eqs. 7-13, ``log det R``) is in :mod:`.diversity`.
 """
 
 from __future__ import annotations
 
 from .._jax import jnp
-from .diversity import (
-    DIVERSITY_JITTER,
-    block_partition,
-    log_det_R,
-    log_det_R_blocks,
-    log_R,
-)
 
-__all__ = [
-    "DIVERSITY_JITTER",
-    "block_partition",
-    "dynamics_log_density",
-    "kl_dynamics",
-    "kl_standard_normal",
-    "log_R",
-    "log_det_R",
-    "log_det_R_blocks",
-    "ou_coefficients",
-]
+__all__ = ["dynamics_log_density", "kl_dynamics", "kl_standard_normal", "ou_coefficients"]
 
 _LOG2PI = 1.8378770664093453
 
