@@ -112,6 +112,25 @@ def test_corner_with_too_short_runs_is_skipped():
     assert res["n_corners"] == 1
 
 
+def side_step(step: float = STEP, jog: float = 2.0) -> np.ndarray:
+    """A straight 40 m corridor with a side step of ``jog`` metres (at right angles) in the middle."""
+    u = np.arange(0.0, 40.0 + jog, step)  # arc length
+    x = np.where(u < 20.0, u, np.where(u < 20.0 + jog, 20.0, u - jog))
+    y = np.clip(u - 20.0, 0.0, jog)
+    return np.column_stack([x, y])
+
+
+def test_a_side_step_is_detected_but_is_not_a_corner():
+    truth = side_step()
+    kinks = detect_corners(truth)  # the jog turns by over 50 degrees within 3 m ...
+    assert kinks.size >= 1
+    res = corner_angles(truth, truth)  # ... but the corridor runs either side are parallel
+    assert res["n_corners"] == 0
+    kept = corner_angles(truth, truth, corners=kinks)  # given corners are all kept
+    assert kept["n_corners"] == kinks.size and np.all(kept["true_deg"] < 50.0)
+    assert corner_angles(truth, truth, min_true_deg=0.0)["n_corners"] == kinks.size
+
+
 def test_min_angle_is_passed_on_to_detection():
     truth = rectangle()
     assert corner_angles(truth, truth, min_angle_deg=120.0)["n_corners"] == 0
@@ -129,6 +148,7 @@ def test_min_angle_is_passed_on_to_detection():
         (np.ones((10, 2)), np.ones((10, 2)), {"window_m": -1.0}, "window_m"),
         (np.ones((10, 2)), np.ones((10, 2)), {"gap_m": -0.1}, "gap_m"),
         (np.ones((10, 2)), np.ones((10, 2)), {"corners": [10]}, "corners"),
+        (np.ones((10, 2)), np.ones((10, 2)), {"min_true_deg": 200.0}, "min_true_deg"),
     ],
 )
 def test_bad_input_raises(aligned, truth, kw, word):

@@ -50,7 +50,11 @@ def _angle_deg(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return np.degrees(np.arctan2(np.abs(cross), dot))
 
 
-def detect_corners(truth, window_m: float = 3.0, min_angle_deg: float = 50.0) -> np.ndarray:
+#: default smallest turn (degrees) that counts as a corner
+_MIN_ANGLE_DEG = 50.0
+
+
+def detect_corners(truth, window_m: float = 3.0, min_angle_deg: float = _MIN_ANGLE_DEG) -> np.ndarray:
     """Scan indices of the corners of a ground-truth path.
 
     At scan k with arc length s_k, the incoming direction is ``truth[k] - truth[i]`` and the
@@ -109,7 +113,8 @@ def _direction(points: np.ndarray) -> np.ndarray:
 
 
 def corner_angles(
-    aligned, truth, corners=None, window_m: float = 3.0, gap_m: float = 0.5, **detect_kw
+    aligned, truth, corners=None, window_m: float = 3.0, gap_m: float = 0.5,
+    min_true_deg: float | None = None, **detect_kw
 ) -> dict:
     """Corner angles of the ground truth and of the aligned map, and their differences.
 
@@ -118,7 +123,10 @@ def corner_angles(
     [s_c + gap_m, s_c + gap_m + 2 window_m]. Each run's direction is its principal axis (SVD of
     the centred points), oriented from its first to its last point; the corner angle is the
     unsigned angle between the before and after directions. Corners whose runs have fewer than 3
-    scans are skipped.
+    scans are skipped, and so are corners whose ground-truth angle, measured this way, is below
+    ``min_true_deg``: a kink (an S-bend, a side step) can turn by more than ``min_angle_deg`` over
+    the detection window and yet by only ~10 degrees between the runs, and it is not a corner of
+    the floor plan.
 
     Parameters
     ----------
@@ -133,6 +141,10 @@ def corner_angles(
         Half length of a run (metres), > 0.
     gap_m : float
         Arc length left out on either side of the corner (metres), >= 0.
+    min_true_deg : float or None
+        Smallest ground-truth corner angle between the runs, in [0, 180]; None = the detection
+        threshold (``min_angle_deg``, default 50) when the corners are detected here, 0 (keep
+        every corner) when ``corners`` is given.
 
     Returns
     -------
@@ -147,6 +159,12 @@ def corner_angles(
         raise WifiSlamError(f"aligned {aligned.shape} and truth {truth.shape} differ in length")
     window_m = _check_positive("window_m", window_m)
     gap_m = _check_positive("gap_m", gap_m, allow_zero=True)
+    if min_true_deg is None:
+        min_true_deg = (float(detect_kw.get("min_angle_deg", _MIN_ANGLE_DEG)) if corners is None
+                        else 0.0)
+    min_true_deg = float(min_true_deg)
+    if not 0.0 <= min_true_deg <= 180.0:
+        raise WifiSlamError(f"min_true_deg must lie in [0, 180], got {min_true_deg}")
     if corners is None:
         corners = detect_corners(truth, window_m=window_m, **detect_kw)
     corners = np.asarray(corners)
@@ -162,9 +180,13 @@ def corner_angles(
         after = np.flatnonzero((s >= hi) & (s <= hi + 2.0 * window_m))
         if before.size < 3 or after.size < 3:
             continue
+        true_c, est_c = (float(_angle_deg(_direction(path[before]), _direction(path[after])))
+                         for path in (truth, aligned))
+        if true_c < min_true_deg:
+            continue
         used.append(int(c))
-        for path, out in ((truth, true_deg), (aligned, est_deg)):
-            out.append(float(_angle_deg(_direction(path[before]), _direction(path[after]))))
+        true_deg.append(true_c)
+        est_deg.append(est_c)
     true_arr, est_arr = np.array(true_deg, dtype=float), np.array(est_deg, dtype=float)
     err = np.abs(est_arr - true_arr)
     return {
