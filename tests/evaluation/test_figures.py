@@ -242,6 +242,20 @@ def test_aligned_trajectories_nan_rows(tmp_path, loop):
     save(fig, tmp_path, "traj_nan.png")
 
 
+def test_aligned_trajectories_mark_the_corner_scans(tmp_path, loop):
+    truth, _, latent, _ = loop
+    aligned = absolute_trajectory_error(latent, truth)["aligned"]
+    scans = [3, 10, 20]
+    fig = F.plot_aligned_trajectories(with_nan_rows(truth, (10,)), {"m": aligned},
+                                      corner_scans=scans)
+    marks = [ln for ln in fig.axes[0].lines if ln.get_marker() == "D"]
+    assert len(marks) == 2  # truth corners, map corners
+    np.testing.assert_allclose(marks[1].get_xydata(), aligned[[3, 20]])  # row 10 is NaN: dropped
+    truth_marks = [ln for ln in fig.axes[-1].lines if ln.get_marker() == "D"]
+    assert len(truth_marks) == 1 and len(truth_marks[0].get_xydata()) == 2
+    save(fig, tmp_path, "traj_corners.png")
+
+
 def test_aligned_trajectories_bad_input(loop):
     truth = loop[0]
     with pytest.raises(ValueError):
@@ -254,6 +268,10 @@ def test_aligned_trajectories_bad_input(loop):
         F.plot_aligned_trajectories(truth, {"m": truth}, corners={"other": 10.0})
     with pytest.raises(ValueError):
         F.plot_aligned_trajectories(np.zeros((0, 2)), {"m": np.zeros((0, 2))})
+    with pytest.raises(ValueError, match="corner_scans"):
+        F.plot_aligned_trajectories(truth, {"m": truth}, corner_scans=[len(truth)])
+    with pytest.raises(ValueError, match="corner_scans"):
+        F.plot_aligned_trajectories(truth, {"m": truth}, corner_scans=[1.5])
 
 
 # ----------------------------------------------------------------------------- fig. 4

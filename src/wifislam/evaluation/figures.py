@@ -389,6 +389,7 @@ def plot_aligned_trajectories(
     xlabel: str = "x (m)",
     ylabel: str = "y (m)",
     corners: Mapping | None = None,
+    corner_scans=None,
 ) -> Figure:
     """Aligned trajectory of each method over the ground truth (paper fig. 3).
 
@@ -405,6 +406,11 @@ def plot_aligned_trajectories(
     corners : dict name -> float or None, optional
         Mean corner-angle error (degrees, :func:`~wifislam.evaluation.corners.corner_angles`) per
         method, shown in the panel title.
+    corner_scans : sequence of int, optional
+        Row indices of the ground-truth corners (e.g. ``corner_angles(...)["corners"]``). Each
+        panel marks them on the truth (black diamonds) and the same scans on the map (diamonds in
+        the method's colour), joined by a thin line: where the map puts the scans at which the
+        walk turned.
 
     Rows non-finite in the truth or in a trajectory are dropped from that panel. The last panel
     shows the ground truth alone, titled "ground truth".
@@ -419,6 +425,11 @@ def plot_aligned_trajectories(
         raise FigureInputError(
             f"errors/corners name methods without a trajectory: {sorted(map(str, unknown))}"
         )
+    scans = np.zeros(0, dtype=int) if corner_scans is None else np.asarray(corner_scans)
+    if scans.ndim != 1 or (scans.size and (not np.issubdtype(scans.dtype, np.integer)
+                                           or scans.min() < 0 or scans.max() >= len(truth))):
+        raise FigureInputError(f"corner_scans must be row indices in [0, {len(truth)}), "
+                               f"got {corner_scans!r}")
     prepared = []
     for name, traj in trajectories.items():
         traj = _points(f"trajectory {name!r}", traj)
@@ -429,16 +440,23 @@ def plot_aligned_trajectories(
         keep = _finite_rows(truth, traj)
         if not np.any(keep):
             raise FigureInputError(f"trajectory {name!r} has no finite rows in common with truth")
-        prepared.append((str(name), truth[keep], traj[keep], errors.get(name), corners.get(name)))
+        marks = scans[keep[scans]]
+        prepared.append((str(name), truth[keep], traj[keep], errors.get(name), corners.get(name),
+                         truth[marks], traj[marks]))
     truth_ok = truth[_finite_rows(truth)]
     if truth_ok.shape[0] == 0:
         raise FigureInputError("truth has no finite rows")
 
     n = len(prepared) + 1
     fig, axes = _new_figure(n)
-    for i, (ax, (name, t, traj, ate, corner)) in enumerate(zip(axes, prepared)):
+    for i, (ax, (name, t, traj, ate, corner, t_c, m_c)) in enumerate(zip(axes, prepared)):
         _draw_path(ax, t, _TRUTH_COLOR, "ground truth", lw=1.0)
         _draw_path(ax, traj, _method_color(i), name, lw=1.3)
+        for a, b in zip(t_c, m_c):
+            ax.plot([a[0], b[0]], [a[1], b[1]], "-", color="0.45", lw=0.7, zorder=5)
+        ax.plot(t_c[:, 0], t_c[:, 1], "D", color=_TRUTH_COLOR, ms=5, mec="white", mew=0.6, zorder=6)
+        ax.plot(m_c[:, 0], m_c[:, 1], "D", color=_method_color(i), ms=5, mec="black", mew=0.6,
+                zorder=6)
         notes = []
         if ate is not None and np.isfinite(ate):
             notes.append(f"ATE {float(ate):.2f} m")
@@ -449,6 +467,8 @@ def plot_aligned_trajectories(
         ax.legend(fontsize=_LEGEND_SIZE, loc="best", framealpha=0.8)
     ax = axes[-1]
     _draw_path(ax, truth_ok, _TRUTH_COLOR, None, lw=1.3)
+    t_c = truth[scans[_finite_rows(truth)[scans]]]
+    ax.plot(t_c[:, 0], t_c[:, 1], "D", color=_TRUTH_COLOR, ms=5, mec="white", mew=0.6, zorder=6)
     _labels(ax, "ground truth" + ("\n " if any(p[3] is not None for p in prepared) else ""),
             xlabel, ylabel)  # fmt: skip
     # Same limits everywhere, so the panels compare at one scale.

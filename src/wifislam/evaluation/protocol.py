@@ -396,11 +396,12 @@ def _markdown(payload, keys) -> str:
         "other lap). **ATE metric**: the same for the map in the "
         "kernel's metric (each dimension divided by its ARD length scale). **Corners**: mean "
         "absolute error (degrees) of the turn angles of the aligned training map at the corners "
-        "of the ground-truth path (lines fitted to 6 m before and after each corner; "
-        "`wifislam.evaluation.corners`), for the map and the map in the kernel metric; **corners "
-        "test**: the same for the other lap (the inferred latent trajectory, or the labelled "
-        "methods' position estimates: what WiFi alone gives with labels). Labelled "
-        "methods train on ground truth (the ceiling).",
+        "of the ground-truth path (turns of at least 50 degrees between lines fitted to the 6 m "
+        "before and after; `wifislam.evaluation.corners`), for the map and the map in the kernel "
+        "metric; fig. 3 marks the corner scans on the truth and on each map. **Corners test**: "
+        "the same for the other lap (the inferred latent trajectory, or the labelled methods' "
+        "position estimates; kNN's are training positions, which lie on the true corridors). "
+        "Labelled methods train on ground truth (the ceiling).",
         "",
         "| method | NN fwd | NN median fwd | NN p90 fwd | ATE train fwd | ATE metric train fwd "
         "| corners ° fwd | corners ° metric fwd | ATE test fwd | corners ° test fwd | NN rev "
@@ -498,6 +499,9 @@ def _figures(out: Path, results, summary, lap1: ScanTrace, keys):
             panels.append((title, np.array(d["latent"]), t - t[0], np.array(d["latent_var"])))
     if panels:
         figures.save_figure(figures.plot_latent_panels(panels), out / "fig2_latent_priors.png")
+    ok = np.isfinite(lap1.positions).all(axis=1)
+    true_corners = (np.flatnonzero(ok)[corner_angles(lap1.positions[ok], lap1.positions[ok])["corners"]]
+                    if ok.sum() >= 3 else None)
     for suffix, field, fname in (("", "ate_train_m", "fig3_trajectories.png"),
                                  ("_metric", "ate_train_metric_m", "fig3_trajectories_metric.png")):
         trajs, errs, corners = {}, {}, {}
@@ -511,8 +515,8 @@ def _figures(out: Path, results, summary, lap1: ScanTrace, keys):
                 c = run0.get("corners_train" + suffix)
                 corners[label] = c["mean_abs_error_deg"] if c else None
         if trajs:
-            figures.save_figure(figures.plot_aligned_trajectories(lap1.positions, trajs, errs,
-                                                                  corners=corners), out / fname)
+            figures.save_figure(figures.plot_aligned_trajectories(
+                lap1.positions, trajs, errs, corners=corners, corner_scans=true_corners), out / fname)
     bars = {summary[k]["label"]: summary[k]["forward"]["nn_error_m"] for k in keys
             if "forward" in summary[k] and summary[k]["label_free"]}
     refs = {summary[k]["label"]: summary[k]["forward"]["nn_error_m"]["mean"] for k in keys
