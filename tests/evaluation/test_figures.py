@@ -254,6 +254,8 @@ def test_aligned_trajectories_mark_the_corner_scans(tmp_path, loop):
     truth_marks = [ln for ln in fig.axes[-1].lines if ln.get_marker() == "D"]
     assert len(truth_marks) == 1 and len(truth_marks[0].get_xydata()) == 2
     save(fig, tmp_path, "traj_corners.png")
+    fig = F.plot_aligned_trajectories(truth, {"m": aligned}, corner_scans=[])  # none to mark
+    assert all(len(ln.get_xydata()) == 0 for ln in fig.axes[0].lines if ln.get_marker() == "D")
 
 
 def test_aligned_trajectories_bad_input(loop):

@@ -54,7 +54,8 @@ def _angle_deg(a: np.ndarray, b: np.ndarray) -> np.ndarray:
 _MIN_ANGLE_DEG = 50.0
 
 
-def detect_corners(truth, window_m: float = 3.0, min_angle_deg: float = _MIN_ANGLE_DEG) -> np.ndarray:
+def detect_corners(truth, window_m: float = 3.0,
+                   min_angle_deg: float = _MIN_ANGLE_DEG) -> np.ndarray:
     """Scan indices of the corners of a ground-truth path.
 
     At scan k with arc length s_k, the incoming direction is ``truth[k] - truth[i]`` and the

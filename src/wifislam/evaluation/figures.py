@@ -430,6 +430,7 @@ def plot_aligned_trajectories(
                                            or scans.min() < 0 or scans.max() >= len(truth))):
         raise FigureInputError(f"corner_scans must be row indices in [0, {len(truth)}), "
                                f"got {corner_scans!r}")
+    scans = scans.astype(int)  # an empty list arrives as float
     prepared = []
     for name, traj in trajectories.items():
         traj = _points(f"trajectory {name!r}", traj)

@@ -499,9 +499,11 @@ def _figures(out: Path, results, summary, lap1: ScanTrace, keys):
             panels.append((title, np.array(d["latent"]), t - t[0], np.array(d["latent_var"])))
     if panels:
         figures.save_figure(figures.plot_latent_panels(panels), out / "fig2_latent_priors.png")
-    ok = np.isfinite(lap1.positions).all(axis=1)
-    true_corners = (np.flatnonzero(ok)[corner_angles(lap1.positions[ok], lap1.positions[ok])["corners"]]
-                    if ok.sum() >= 3 else None)
+    ok = np.isfinite(lap1.positions).all(axis=1)  # fig. 3 marks the true corners of lap 1
+    true_corners = None
+    if ok.sum() >= 3:
+        truth = lap1.positions[ok]
+        true_corners = np.flatnonzero(ok)[corner_angles(truth, truth)["corners"]]
     for suffix, field, fname in (("", "ate_train_m", "fig3_trajectories.png"),
                                  ("_metric", "ate_train_metric_m", "fig3_trajectories_metric.png")):
         trajs, errs, corners = {}, {}, {}
@@ -515,8 +517,9 @@ def _figures(out: Path, results, summary, lap1: ScanTrace, keys):
                 c = run0.get("corners_train" + suffix)
                 corners[label] = c["mean_abs_error_deg"] if c else None
         if trajs:
-            figures.save_figure(figures.plot_aligned_trajectories(
-                lap1.positions, trajs, errs, corners=corners, corner_scans=true_corners), out / fname)
+            fig = figures.plot_aligned_trajectories(lap1.positions, trajs, errs, corners=corners,
+                                                    corner_scans=true_corners)
+            figures.save_figure(fig, out / fname)
     bars = {summary[k]["label"]: summary[k]["forward"]["nn_error_m"] for k in keys
             if "forward" in summary[k] and summary[k]["label_free"]}
     refs = {summary[k]["label"]: summary[k]["forward"]["nn_error_m"]["mean"] for k in keys
