@@ -7,9 +7,9 @@ of the turn angle over a fixed arc-length window); at each one, :func:`corner_an
 straight line (principal axis) to the scans just before and just after the corner, in the
 ground truth and in the map, and compares the angles between those lines (a detected corner whose
 true lines turn by less than the detection threshold is a kink, not a corner, and is not scored).
-Angles are invariant to
-rotation, translation, scaling and reflection, so the metric could be computed on the unaligned
-map; we use the aligned one so that every metric is reported on the same coordinates.
+Angles are invariant to rotation, translation, scaling and reflection, so the metric could be
+computed on the unaligned map; we use the aligned one so that every metric is reported on the same
+coordinates.
 """
 
 from __future__ import annotations
