@@ -27,6 +27,7 @@ from __future__ import annotations
 import dataclasses
 
 from .._jax import jax, jnp
+from . import batched
 from .kernels import psi0 as _psi0, psi1 as _psi1, psi2 as _psi2, rbf_ard
 
 __all__ = ["collapsed_bound", "SparsePosterior", "sparse_posterior", "predict_f"]
@@ -46,9 +47,8 @@ def _tri(L, B):
 
 def _batched_whiten(L, P):
     """L^-1 P_k L^-T for every P_k in P (k, m, m), by triangular solves."""
-    Lb = jnp.broadcast_to(L, P.shape)
-    X = jax.scipy.linalg.solve_triangular(Lb, P, lower=True)
-    return jax.scipy.linalg.solve_triangular(Lb, jnp.swapaxes(X, 1, 2), lower=True)
+    X = batched.solve_lower_shared(L, P)
+    return batched.solve_lower_shared(L, jnp.swapaxes(X, 1, 2))
 
 
 def collapsed_bound(Y, mu, S, Z, variance, lengthscales, noise, kuu_jitter, mask=None):
@@ -88,9 +88,9 @@ def collapsed_bound(Y, mu, S, Z, variance, lengthscales, noise, kuu_jitter, mask
     p0 = _psi0(mu, S, variance, M)  # (p,)
     p2 = _psi2(mu, S, Z, variance, lengthscales, weights=M)  # (p, m, m)
     A = _batched_whiten(L, p2) / noise  # (p, m, m)
-    LB = jnp.linalg.cholesky(eye[None] + A)
+    LB = batched.cholesky(eye[None] + A)
     rhs = _tri(L, p1.T @ Ym).T[:, :, None]  # (p, m, 1)
-    c = jax.scipy.linalg.solve_triangular(LB, rhs, lower=True)[..., 0] / noise  # (p, m)
+    c = batched.solve_lower(LB, rhs)[..., 0] / noise  # (p, m)
     logdet_B = 2.0 * jnp.sum(jnp.log(jnp.diagonal(LB, axis1=1, axis2=2)), axis=1)  # (p,)
     per_ap = (
         -0.5 * n_j * (_LOG2PI + jnp.log(noise))
@@ -145,8 +145,8 @@ def sparse_posterior(Y, mu, S, Z, variance, lengthscales, noise, kuu_jitter, mas
         Ym = jnp.where(M > 0, Y, 0.0)
     # Sigma = L (I + A) L^T  =>  Sigma^-1 = L^-T (I + A)^-1 L^-1
     A = _batched_whiten(L, p2) / noise
-    LB = jnp.linalg.cholesky(eye[None] + A)
-    LBinv_Linv = jax.scipy.linalg.solve_triangular(LB, jnp.broadcast_to(Linv, A.shape), lower=True)
+    LB = batched.cholesky(eye[None] + A)
+    LBinv_Linv = batched.solve_lower(LB, jnp.broadcast_to(Linv, A.shape))
     Sigma_inv = jnp.swapaxes(LBinv_Linv, 1, 2) @ LBinv_Linv  # (k, m, m)
     rhs = p1.T @ Ym / noise  # (m, p)
     if mask is None:

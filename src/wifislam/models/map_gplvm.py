@@ -56,7 +56,7 @@ import numpy as np
 from .._jax import jax, jnp
 from ..data.trace import ScanTrace
 from ..errors import WifiSlamError
-from . import priors
+from . import batched, priors
 from .back_constraints import KernelBackConstraint, signal_sq_distances
 from .base import LatentModel, PreparedData, params_from_arrays, params_to_arrays
 from .bound import collapsed_bound, sparse_posterior
@@ -90,9 +90,9 @@ def gp_log_marginal(Y, X, variance, lengthscales, noise, jitter, mask=None):
                 - 0.5 * jnp.sum(a**2))
     M = mask.astype(X.dtype).T  # (p, n)
     Cj = M[:, :, None] * C[None] * M[:, None, :] + jax.vmap(jnp.diag)(1.0 - M)  # (p, n, n)
-    Lj = jnp.linalg.cholesky(Cj)
+    Lj = batched.cholesky(Cj)
     yj = (jnp.where(mask > 0, Y, 0.0).T)[:, :, None]  # (p, n, 1)
-    a = jax.scipy.linalg.solve_triangular(Lj, yj, lower=True)
+    a = batched.solve_lower(Lj, yj)
     logdet = jnp.sum(jnp.log(jnp.diagonal(Lj, axis1=1, axis2=2)))
     return -0.5 * jnp.sum(M) * _LOG2PI - logdet - 0.5 * jnp.sum(a**2)
 
