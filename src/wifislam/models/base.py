@@ -128,6 +128,8 @@ class LatentModel:
         out = {k: getattr(self, k) for k in self._param_names() if k != "callback"}
         if "preprocessing" in out:
             out["preprocessing"] = _preprocessing(out["preprocessing"]).to_dict()
+        if "init" in out and not isinstance(out["init"], str):  # an array of starting points
+            out["init"] = np.asarray(out["init"], dtype=float).tolist()
         return out
 
     # ------------------------------------------------------------------ data

@@ -33,7 +33,7 @@ from .back_constraints import KernelBackConstraint
 from .base import LatentModel, PreparedData, params_from_arrays, params_to_arrays
 from .bound import SparsePosterior, collapsed_bound, predict_f, sparse_posterior
 from .fitting import FitResult, minimize
-from .init import initial_latents, kmeans_inducing
+from .init import check_init, initial_latents, kmeans_inducing
 from .transforms import inverse_positive, positive
 
 __all__ = ["DGLVM", "BayesianGPLVM", "dglvm_terms"]
@@ -140,7 +140,8 @@ class DGLVM(LatentModel):
     dynamics_timescale : fixed OU time scale in seconds, or None to learn it per dimension
         (initialised at ``init_timescale`` times the walk's duration)
     back_constraints : latent means as kernel regression on the signals
-    init : "pca" or "isomap" initialisation of the latent means
+    init : "pca" or "isomap" initialisation of the latent means, or an (n, q) array of starting
+        means, e.g. an earlier map or dead reckoning (see :func:`.init.initial_latents`)
     init_variance : initial variational variances (0.5, as the vargplvm demos)
     init_noise_iters : first L-BFGS iterations with the noise variance held at its initial value,
         as the vargplvm demos do; 0 disables
@@ -225,6 +226,7 @@ class DGLVM(LatentModel):
             raise WifiSlamError(f"diversity must be >= 0, got {self.diversity}")
         if not self.init_variance > 0:
             raise WifiSlamError("init_variance must be positive")
+        check_init(self.init)
         if not float(self.motion_prior) >= 0:
             raise WifiSlamError(f"motion_prior must be >= 0, got {self.motion_prior}")
 

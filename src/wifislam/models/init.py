@@ -4,7 +4,10 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["fill_missing", "pca_init", "isomap_init", "initial_latents", "kmeans_inducing"]
+from ..errors import WifiSlamError
+
+__all__ = ["fill_missing", "pca_init", "isomap_init", "initial_latents", "check_init",
+           "kmeans_inducing"]
 
 
 def fill_missing(Y):
@@ -49,12 +52,50 @@ def isomap_init(Y, q, n_neighbors=8):
     return _standardise(X)
 
 
+def check_init(init, names=("pca", "isomap")):
+    """Validate a model's ``init`` setting: one of ``names``, or an (n, q) array-like of finite
+    starting points (its shape is checked against the data by :func:`initial_latents`)."""
+    if isinstance(init, str):
+        if init not in names:
+            raise WifiSlamError(f"unknown init '{init}'; choose {' or '.join(map(repr, names))}, "
+                                "or pass an (n, q) array of starting points")
+        return
+    try:
+        X = np.asarray(init, dtype=float)
+    except (TypeError, ValueError):
+        raise WifiSlamError("init must be a method name or an (n, q) array of numbers, got "
+                            f"{type(init).__name__}") from None
+    if X.ndim != 2 or not np.isfinite(X).all():
+        raise WifiSlamError(f"an init array must be 2-D (scans x latent dimensions) and finite; "
+                            f"got shape {X.shape}" + ("" if X.ndim != 2 else " with NaN or inf"))
+
+
+def _scale_keeping_shape(X):
+    """Centre X and scale all dimensions by one factor to unit mean variance (the scale of the
+    other initialisations, but with the aspect ratio of the given points kept)."""
+    X = X - X.mean(0)
+    s = np.sqrt(np.mean(X.var(0)))
+    return X / (s if s > 1e-12 else 1.0)
+
+
 def initial_latents(Y, q, method="pca", n_neighbors=8):
-    if method == "pca":
-        return pca_init(Y, q)
-    if method == "isomap":
-        return isomap_init(Y, q, n_neighbors)
-    raise ValueError(f"unknown init '{method}'; choose 'pca' or 'isomap'")
+    """Initial latent points (n, q) for signals Y (n, p).
+
+    method : "pca", "isomap", or an (n, q) array of starting points, e.g. a map from an earlier
+        fit, dead reckoning or a sketch of the walk (in any units: it is centred and scaled as a
+        whole, so its shape is kept; scikit-learn's TSNE and MDS take an ``init`` array likewise).
+    """
+    if isinstance(method, str):
+        if method == "pca":
+            return pca_init(Y, q)
+        if method == "isomap":
+            return isomap_init(Y, q, n_neighbors)
+        raise ValueError(f"unknown init '{method}'; choose 'pca' or 'isomap'")
+    X = np.array(method, dtype=float)
+    if X.shape != (Y.shape[0], q):
+        raise WifiSlamError(f"the init array has shape {X.shape}, but the fit has {Y.shape[0]} "
+                            f"scans and {q} latent dimensions: expected ({Y.shape[0]}, {q})")
+    return _scale_keeping_shape(X)
 
 
 def kmeans_inducing(X, m, seed=0):

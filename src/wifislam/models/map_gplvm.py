@@ -61,7 +61,7 @@ from .back_constraints import KernelBackConstraint, signal_sq_distances
 from .base import LatentModel, PreparedData, params_from_arrays, params_to_arrays
 from .bound import collapsed_bound, sparse_posterior
 from .fitting import minimize
-from .init import initial_latents, kmeans_inducing
+from .init import check_init, initial_latents, kmeans_inducing
 from .kernels import rbf_ard
 from .transforms import inverse_positive, positive
 
@@ -197,7 +197,8 @@ class GPLVMWiFiSLAM(LatentModel):
     gaussian_prior : N(0, I) prior on X when ``dynamics`` is off
     latent_lengthscale : geometric mean of the ARD length scales, held fixed (only their ratios
         are learned); None = all free (see "Scale of X" in the module docstring)
-    init : "isomap" (default, as in the paper's section 5) or "pca"
+    init : "isomap" (default, as in the paper's section 5), "pca", or an (n, q) array of starting
+        points (see :func:`.init.initial_latents`)
     full_gp_max_n : exact GP likelihood up to this many scans, the SGPR bound above
     num_inducing : inducing points of the SGPR bound (only when n > full_gp_max_n)
     preprocessing : a :class:`~wifislam.data.Preprocessing` or its method name
@@ -252,8 +253,7 @@ class GPLVMWiFiSLAM(LatentModel):
             raise WifiSlamError(f"latent_dim must be >= 1, got {self.latent_dim}")
         if int(self.num_inducing) < 1:
             raise WifiSlamError(f"num_inducing must be >= 1, got {self.num_inducing}")
-        if self.init not in ("isomap", "pca"):
-            raise WifiSlamError(f"unknown init '{self.init}'; choose 'isomap' or 'pca'")
+        check_init(self.init, ("isomap", "pca"))
         if self.dynamics_timescale is not None and not float(self.dynamics_timescale) > 0:
             raise WifiSlamError("dynamics_timescale must be positive")
         if self.latent_lengthscale is not None and not float(self.latent_lengthscale) > 0:
