@@ -471,7 +471,7 @@ def cmd_reproduce(args):
     run_experiment(
         data=args.data, out=args.out, runs=args.runs, methods=args.methods,
         simulated=args.simulated, quick=args.quick, verbose=not args.quiet,
-        max_iter=args.max_iter,
+        max_iter=args.max_iter, preprocessing=args.preprocessing,
     )
     return 0
 
@@ -604,6 +604,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--methods", nargs="+", metavar="NAME", help="subset of methods (default all)")
     p.add_argument("--max-iter", type=_positive_int, default=400, metavar="N",
                    help="L-BFGS iterations per fit of the iterative models (default 400)")
+    p.add_argument("--preprocessing", choices=["uw-classic", "nan-floor", "standardize"],
+                   help="RSSI preprocessing of the GP models (GPLVM, Bayesian GPLVM, DGLVM; default "
+                        "uw-classic). Isomap and the labelled references keep uw-classic")
     p.add_argument("--quick", action="store_true", help="fewer iterations (a smoke test, not the numbers)")
     p.add_argument("--quiet", action="store_true", help="no messages on stdout")
     return parser

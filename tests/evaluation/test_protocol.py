@@ -100,3 +100,23 @@ def test_paired_verdict_needs_a_difference_beyond_the_seed_spread():
     assert "+0.00" not in paired_verdict(lower, b) and "-0.2" in paired_verdict(lower, b)
     assert paired_verdict([2.0], [2.5]).startswith("**not judged**")
     assert paired_verdict([], []).startswith("**not compared**")
+
+
+def test_preprocessing_of_the_gp_models_is_set_and_recorded(tmp_path, monkeypatch):
+    from wifislam.errors import WifiSlamError
+    from wifislam.slam import pipeline
+
+    made = []
+    real = pipeline.make_model
+    monkeypatch.setattr(pipeline, "make_model",
+                        lambda method, **kw: made.append((method, kw.get("preprocessing"))) or
+                        real(method, **kw))
+    payload = protocol.run_experiment(simulated=True, out=tmp_path, runs=1, workers=1,
+                                      methods=["knn1", "isomap", "dglvm-q2"], verbose=False,
+                                      max_iter=20, preprocessing="nan-floor")
+    assert sorted(set(made)) == [("dglvm", "nan-floor"), ("isomap", None)]
+    assert payload["settings"]["preprocessing"] == {"gp_models": "nan-floor", "others": "uw-classic"}
+    assert "GP models with `nan-floor` preprocessing" in (tmp_path / "results.md").read_text()
+    assert np.isfinite(payload["methods"]["dglvm-q2"]["forward"]["nn_error_m"]["mean"])
+    with pytest.raises(WifiSlamError, match="unknown preprocessing 'nope'"):
+        protocol.run_experiment(simulated=True, out=tmp_path, preprocessing="nope", verbose=False)

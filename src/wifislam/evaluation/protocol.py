@@ -36,6 +36,7 @@ from pathlib import Path
 import numpy as np
 
 from .. import __version__
+from ..data.preprocess import METHODS as PREPROCESSING_METHODS, Preprocessing
 from ..data.trace import ScanTrace
 from ..errors import WifiSlamError
 from ..io import write_json, write_text
@@ -142,10 +143,17 @@ def _corners(latent, truth):
             "estimated_deg": c["estimated_deg"].round(1).tolist()}
 
 
+#: the methods whose preprocessing ``reproduce --preprocessing`` sets (the GP latent models; the
+#: labelled references and Isomap need filled signals and keep theirs)
+GP_METHODS = ("gplvm", "bgplvm", "dglvm")
+
+
 def run_one(key: str, train: ScanTrace, test: ScanTrace, seed: int, quick: bool = False,
-            keep_figure_data: bool = False, max_iter: int | None = None) -> dict:
+            keep_figure_data: bool = False, max_iter: int | None = None,
+            preprocessing: str | None = None) -> dict:
     """Fit method ``key`` on ``train`` and evaluate it on ``test`` (``max_iter``: L-BFGS budget
-    of the iterative models, None = their default)."""
+    of the iterative models, None = their default; ``preprocessing``: that of the GP models,
+    None = their default)."""
     spec = METHODS[key]
     warnings.simplefilter("ignore")
     if not spec.label_free:
@@ -159,6 +167,8 @@ def run_one(key: str, train: ScanTrace, test: ScanTrace, seed: int, quick: bool 
             settings["max_iter"] = 60
         elif max_iter is not None:
             settings["max_iter"] = int(max_iter)
+    if preprocessing is not None and spec.method in GP_METHODS:
+        settings["preprocessing"] = preprocessing
     model = make_model(spec.method, **settings)
     t0 = time.perf_counter()
     model.fit(train)
@@ -225,12 +235,13 @@ def _signal_map_in_metres(model, train, transform, resolution: int = 70) -> dict
 
 
 def _task(args):
-    key, direction, seed, train, test, quick, keep, max_iter = args
+    key, direction, seed, train, test, quick, keep, max_iter, preprocessing = args
     from .._jax import enable_compilation_cache
 
     enable_compilation_cache()
     t0 = time.perf_counter()
-    res = run_one(key, train, test, seed, quick=quick, keep_figure_data=keep, max_iter=max_iter)
+    res = run_one(key, train, test, seed, quick=quick, keep_figure_data=keep, max_iter=max_iter,
+                  preprocessing=preprocessing)
     res["wall_s"] = time.perf_counter() - t0
     return key, direction, seed, res
 
@@ -260,12 +271,25 @@ def _load(data, simulated):
 REPRODUCE_MAX_ITER = 400
 
 
+def _preprocessing_note(settings) -> str:
+    pp = settings.get("preprocessing") or {}
+    if pp.get("gp_models", pp.get("others")) == pp.get("others"):
+        return ""
+    return (f"; GP models with `{pp['gp_models']}` preprocessing (Isomap and the labelled "
+            f"references with `{pp['others']}`)")
+
+
 def run_experiment(data=None, out="results", runs: int = 6, methods=None, simulated=False,
                    quick=False, verbose=True, workers: int | None = None,
-                   max_iter: int | None = REPRODUCE_MAX_ITER) -> dict:
-    """Run the comparison and write results.json, results.md and the figures into ``out``."""
+                   max_iter: int | None = REPRODUCE_MAX_ITER,
+                   preprocessing: str | None = None) -> dict:
+    """Run the comparison and write results.json, results.md and the figures into ``out``
+    (``preprocessing``: that of the GP models, :data:`GP_METHODS`; None = their default)."""
     if runs < 1:
         raise WifiSlamError("--runs must be at least 1")
+    if preprocessing is not None and preprocessing not in PREPROCESSING_METHODS:
+        raise WifiSlamError(f"unknown preprocessing '{preprocessing}'; choose one of "
+                            f"{', '.join(PREPROCESSING_METHODS)}")
     keys = list(methods) if methods else list(METHODS)
     unknown = [k for k in keys if k not in METHODS]
     if unknown:
@@ -282,7 +306,7 @@ def run_experiment(data=None, out="results", runs: int = 6, methods=None, simula
         for direction, (tr, te) in directions.items():
             for seed in range(n_runs):
                 keep = direction == "forward" and seed == 0 and key in fig_keys
-                tasks.append((key, direction, seed, tr, te, quick, keep, max_iter))
+                tasks.append((key, direction, seed, tr, te, quick, keep, max_iter, preprocessing))
     # seed by seed (each worker meets a new model size once, and the other worker then finds its
     # compilation in the persistent cache), the slowest methods first within a round
     order = {"dglvm": 0, "dglvm-q2": 1, "dglvm-q2-motion": 1, "bgplvm-dyn": 2, "bgplvm": 3,
@@ -317,6 +341,8 @@ def run_experiment(data=None, out="results", runs: int = 6, methods=None, simula
         "settings": {
             "runs": runs, "seeds": list(range(runs)), "quick": quick, "workers": workers,
             "max_iter": None if quick else max_iter,
+            "preprocessing": {"gp_models": preprocessing or Preprocessing().method,
+                              "others": Preprocessing().method},
             "methods": {k: {"label": METHODS[k].label, "method": METHODS[k].method or METHODS[k].kind,
                             **dict(METHODS[k].settings)} for k in keys},
             "protocol": "train on lap 1 (forward) or lap 2 (reverse), localize the other lap; "
@@ -386,7 +412,8 @@ def _markdown(payload, keys) -> str:
         f"{data['scans']} scans x {data['aps']} APs; train {data['train_scans']} / test "
         f"{data['test_scans']} scans; {runs} runs (seeds 0-{runs - 1}); "
         f"{payload['total_time_s']:.0f} s on {payload['machine']['cpus']} CPUs"
-        + (" — QUICK MODE (few iterations): not the real numbers" if payload["settings"]["quick"] else ""),
+        + (" — QUICK MODE (few iterations): not the real numbers" if payload["settings"]["quick"] else "")
+        + _preprocessing_note(payload["settings"]),
         "",
         "Metrics (metres, mean ± std over runs). **NN**: the paper's protocol (nearest training "
         "latent point's ground truth), mean error over the test scans. **ATE**: RMS absolute "
