@@ -272,8 +272,8 @@ REPRODUCE_MAX_ITER = 400
 
 
 def _preprocessing_note(settings) -> str:
-    pp = settings.get("preprocessing") or {}
-    if pp.get("gp_models", pp.get("others")) == pp.get("others"):
+    pp = settings.get("preprocessing")  # absent in results.json files of earlier versions
+    if not pp or pp["gp_models"] == pp["others"]:
         return ""
     return (f"; GP models with `{pp['gp_models']}` preprocessing (Isomap and the labelled "
             f"references with `{pp['others']}`)")

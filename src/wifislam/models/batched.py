@@ -9,7 +9,8 @@ intra-op thread that :mod:`wifislam._jax` sets by default, and with XLA's defaul
 2-core machine: a masked DGLVM fit hung with every thread idle within 100 L-BFGS iterations, and
 a jitted function with two independent batched Cholesky factors (30 x 50 x 50) hung within 3000
 calls. ``jax.lax.map`` runs one unbatched LAPACK call per matrix inside a loop, which uses no
-pool, so these functions do that; on one core the cost is the same, since the work is the same.
+pool, so these functions do that. The arithmetic is the same; only the matrices of one stack are
+no longer factored in parallel (which the one default thread does not do anyway).
 
 A triangular solve against one shared factor needs no batch at all: :func:`solve_lower_shared`
 stacks the right-hand sides into one matrix (one BLAS-3 call).
