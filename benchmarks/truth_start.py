@@ -25,10 +25,10 @@ import os
 import sys
 import time
 
-import numpy as np
+for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):  # before numpy loads
+    os.environ.setdefault(_var, "1")
 
-os.environ.setdefault("OMP_NUM_THREADS", "1")
-
+import numpy as np  # noqa: E402
 from wifislam.data import load  # noqa: E402
 from wifislam.evaluation.corners import corner_angles  # noqa: E402
 from wifislam.evaluation.metrics import align_trajectory  # noqa: E402

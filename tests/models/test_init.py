@@ -30,6 +30,8 @@ def test_array_init_is_centred_and_scaled_as_a_whole():
     np.testing.assert_allclose(X, (X0 - X0.mean(0)) / np.sqrt(np.mean(X0.var(0))))
     with pytest.raises(WifiSlamError, match=r"expected \(4, 3\)"):
         initial_latents(Y, 3, X0)
+    with pytest.raises(WifiSlamError, match="unknown init 'spectral'"):
+        initial_latents(Y, 2, "spectral")
 
 
 @pytest.mark.parametrize("init, match", [

@@ -85,12 +85,9 @@ def initial_latents(Y, q, method="pca", n_neighbors=8):
         fit, dead reckoning or a sketch of the walk (in any units: it is centred and scaled as a
         whole, so its shape is kept; scikit-learn's TSNE and MDS take an ``init`` array likewise).
     """
+    check_init(method)
     if isinstance(method, str):
-        if method == "pca":
-            return pca_init(Y, q)
-        if method == "isomap":
-            return isomap_init(Y, q, n_neighbors)
-        raise ValueError(f"unknown init '{method}'; choose 'pca' or 'isomap'")
+        return pca_init(Y, q) if method == "pca" else isomap_init(Y, q, n_neighbors)
     X = np.array(method, dtype=float)
     if X.shape != (Y.shape[0], q):
         raise WifiSlamError(f"the init array has shape {X.shape}, but the fit has {Y.shape[0]} "
