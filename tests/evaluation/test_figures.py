@@ -135,8 +135,8 @@ def test_signal_map_mean_only_defaults_and_nan(tmp_path, loop):
     mean = mean.copy()
     mean[0, :5] = np.nan  # blank cells
     fig = F.plot_signal_map(gx, gy, mean, None, with_nan_rows(loop[2]))
-    maps = [ax for ax in fig.axes if ax.get_xlabel() == "latent 1"]
-    assert len(maps) == 1 and maps[0].get_ylabel() == "latent 2"
+    maps = [ax for ax in fig.axes if ax.get_xlabel() == "z1"]  # the map dimensions: z1, z2
+    assert len(maps) == 1 and maps[0].get_ylabel() == "z2"
     save(fig, tmp_path, "signal_mean.png")
 
 
@@ -351,7 +351,7 @@ def test_objective_history(tmp_path, history):
     fig = F.plot_objective_history(history)
     ax = fig.axes[0]
     assert ax.get_title() == "ELBO"
-    assert ax.get_xlabel() == "iteration" and ax.get_ylabel() == "bound"
+    assert ax.get_xlabel() == "iteration" and ax.get_ylabel() == "ELBO (nats)"
     save(fig, tmp_path, "elbo.png")
 
 
@@ -378,3 +378,216 @@ def test_error_cdf(tmp_path):
 def test_error_cdf_bad_input(errors):
     with pytest.raises(ValueError):
         F.plot_error_cdf(errors)
+
+
+# ----------------------------------------------------------------------------- several walks
+
+
+def walks_of(n: int, k: int) -> np.ndarray:
+    """Walk index of ``n`` scans cut into ``k`` consecutive walks."""
+    return np.minimum(np.arange(n) * k // n, k - 1)
+
+
+def solid_lines(ax):
+    """The drawn lines (not markers) of an axes, each as an (m, 2) array of its points."""
+    return [ln.get_xydata() for ln in ax.get_lines()
+            if ln.get_linestyle() == "-" and len(ln.get_xydata()) > 1]
+
+
+def assert_one_walk_per_line(lines, points, seg):
+    """Every line joins points of one walk only (no line from one walk's end to the next)."""
+    for xy in lines:
+        rows = [int(np.flatnonzero(np.all(np.isclose(points, p), axis=1))[0]) for p in xy]
+        assert len(set(seg[rows])) == 1
+
+
+def legend_texts(fig) -> list[str]:
+    return [t.get_text() for leg in fig.legends for t in leg.get_texts()]
+
+
+def test_trajectory_draws_each_walk_as_its_own_line(tmp_path, loop):
+    truth, times, latent, _ = loop
+    seg = walks_of(len(truth), 3)
+    r = absolute_trajectory_error(latent, truth)
+    fig = F.plot_trajectory(latent, times, truth, r["aligned"], title="fit", ate=r["rmse"],
+                            segment=seg, segment_names=["lap-a", "lap-b", "lap-c"],
+                            axis_labels=("z1 (latent dim 4)", "z2 (latent dim 1)"))
+    lat_ax, map_ax = fig.axes[0], fig.axes[1]
+    assert len(solid_lines(lat_ax)) == 3  # one line per walk
+    assert_one_walk_per_line(solid_lines(lat_ax), latent, seg)
+    assert len(solid_lines(map_ax)) == 6  # truth and aligned, per walk
+    assert_one_walk_per_line([xy for xy in solid_lines(map_ax)], np.vstack([truth, r["aligned"]]),
+                             np.r_[seg, seg])
+    texts = legend_texts(fig)
+    assert {"start", "end", "ground truth", "lap-a", "lap-b", "lap-c"} <= set(texts)
+    assert "ATE" in fig.get_suptitle() and f"{r['rmse']:.2f} m" in fig.get_suptitle()
+    assert lat_ax.get_xlabel() == "z1 (latent dim 4)"
+    assert lat_ax.get_ylabel() == "z2 (latent dim 1)"
+    assert map_ax.get_xlabel() == "x (m)"
+    save(fig, tmp_path, "walks3.png")
+
+
+def test_trajectory_many_walks_use_a_walk_colour_bar(tmp_path):
+    rng = np.random.default_rng(5)
+    n, k = 26 * 8, 26
+    seg = walks_of(n, k)
+    truth = np.cumsum(rng.normal(0, 1, (n, 2)), axis=0)
+    latent = 0.1 * truth + rng.normal(0, 0.05, truth.shape)
+    fig = F.plot_trajectory(latent, np.arange(n, dtype=float), truth, segment=seg,
+                            segment_names=[f"walk-{i:02d}" for i in range(k)])
+    assert len(solid_lines(fig.axes[0])) == k
+    assert_one_walk_per_line(solid_lines(fig.axes[0]), latent, seg)
+    assert any(ax.get_ylabel() == "walk" for ax in fig.axes)  # the colour bar
+    texts = legend_texts(fig)
+    assert "start" in texts and "end" in texts
+    assert not any(t.startswith("walk-") for t in texts)  # 26 names would not be readable
+    save(fig, tmp_path, "walks26.png")
+
+
+def test_trajectory_one_walk_legend_and_labels(loop):
+    truth, times, latent, _ = loop
+    fig = F.plot_trajectory(latent, times, truth, ate=1.234)
+    assert {"start", "end", "ground truth"} <= set(legend_texts(fig))
+    assert fig.get_suptitle().startswith("ATE 1.23 m")
+    assert (fig.axes[0].get_xlabel(), fig.axes[0].get_ylabel()) == ("z1", "z2")
+    fig = F.plot_trajectory(latent, times)  # no truth: start / end still explained
+    assert {"start", "end"} <= set(legend_texts(fig))
+    assert fig.get_suptitle() == ""
+
+
+def test_trajectory_walk_bad_input(loop):
+    truth, times, latent, _ = loop
+    with pytest.raises(ValueError, match="segment"):
+        F.plot_trajectory(latent, times, segment=np.zeros(3, dtype=int))
+    with pytest.raises(ValueError, match="segment"):
+        F.plot_trajectory(latent, times, segment=np.full(len(latent), 0.5))
+    with pytest.raises(ValueError, match="segment_names"):
+        F.plot_trajectory(latent, times, segment=walks_of(len(latent), 3), segment_names=["a"])
+    with pytest.raises(ValueError, match="axis_labels"):
+        F.plot_trajectory(latent, times, axis_labels=("z1",))
+
+
+def test_signal_map_uses_labels_and_splits_walks(loop):
+    truth = loop[0]
+    gx, gy, mean, std = signal_grid()
+    seg = walks_of(len(truth), 2)
+    fig = F.plot_signal_map(gx, gy, mean, std, truth, xlabel="z1 (latent dim 2)",
+                            ylabel="z2 (latent dim 1)", segment=seg)
+    maps = [ax for ax in fig.axes if ax.get_xlabel() == "z1 (latent dim 2)"]
+    assert len(maps) == 2 and all(ax.get_ylabel() == "z2 (latent dim 1)" for ax in maps)
+    for ax in maps:
+        assert len(solid_lines(ax)) == 2
+        assert_one_walk_per_line(solid_lines(ax), truth, seg)
+    with pytest.raises(ValueError, match="segment"):
+        F.plot_signal_map(gx, gy, mean, segment=seg)  # no path to split
+
+
+# ----------------------------------------------------------------------------- objective scale
+
+
+def test_objective_history_shows_the_converged_part():
+    h = -5000.0 + 4000.0 * (1 - np.exp(-np.arange(300) / 10.0)) + np.log1p(np.arange(300))
+    fig = F.plot_objective_history(h)
+    ax = fig.axes[0]
+    lo, hi = ax.get_ylim()
+    tail = h[30:]
+    assert lo <= tail.min() and hi >= tail.max()  # the last 90 % are in view ...
+    assert hi - lo < 0.5 * (h.max() - h.min())  # ... at a scale that shows them
+    assert ax.child_axes and ax.child_axes[0].get_title() == "all iterations"  # whole history
+    flat = F.plot_objective_history(np.linspace(-10.0, -9.0, 50))  # nothing to hide: no inset
+    assert not flat.axes[0].child_axes
+
+
+def test_objective_history_noise_release_and_names():
+    h = list(-1000 * np.exp(-np.arange(100) / 30))
+    fig = F.plot_objective_history(h, noise_release=40)
+    ax = fig.axes[0]
+    release = [ln for ln in ax.get_lines() if ln.get_linestyle() == "--"]
+    assert len(release) == 1 and np.allclose(release[0].get_xdata(), 40)
+    assert [t.get_text() for t in ax.get_legend().get_texts()] == [
+        "noise variance released (iteration 40)"]
+    assert ax.get_ylabel() == "ELBO (nats)"
+    other = F.plot_objective_history(h, title="objective")
+    assert other.axes[0].get_ylabel() == "objective" and other.axes[0].get_legend() is None
+    for bad in (-1, 100, 2.5, True):
+        with pytest.raises(ValueError, match="noise_release"):
+            F.plot_objective_history(h, noise_release=bad)
+
+
+# ----------------------------------------------------------------------------- CDF styles
+
+
+def test_error_cdf_twelve_methods_look_different(tmp_path):
+    rng = np.random.default_rng(4)
+    errs = {f"method {i}": rng.gamma(2.0, 0.5 + 0.1 * i, 40) for i in range(12)}
+    fig = F.plot_error_cdf(errs)
+    lines = fig.axes[0].get_lines()
+    assert len(lines) == 12
+    styles = {(ln.get_color(), ln.get_linestyle()) for ln in lines}
+    assert len(styles) == 12
+    assert len(legend_texts(fig)) == 12  # beside the axes
+    save(fig, tmp_path, "cdf12.png")
+
+
+# ----------------------------------------------------------------------------- fig. 3 layout
+
+
+def test_aligned_trajectories_two_rows_and_marker_legend(loop):
+    truth, _, latent, _ = loop
+    aligned = absolute_trajectory_error(latent, truth)["aligned"]
+    trajs = {f"m{i}": aligned + 0.1 * i for i in range(5)}
+    fig = F.plot_aligned_trajectories(truth, trajs, corner_scans=[10, 20, 30])
+    assert len(fig.axes) == 6
+    rows = {round(ax.get_position().y0, 3) for ax in fig.axes}
+    cols = {round(ax.get_position().x0, 3) for ax in fig.axes}
+    assert len(rows) == 2 and len(cols) == 3
+    texts = legend_texts(fig)
+    assert "true corners" in texts
+    assert any(t.startswith("the same scans on the map") for t in texts)
+    assert {"start", "end", "ground truth"} <= set(texts)
+    fig = F.plot_aligned_trajectories(truth, {"m": aligned})  # two panels: one row, no diamonds
+    assert len({round(ax.get_position().y0, 3) for ax in fig.axes}) == 1
+    assert "true corners" not in legend_texts(fig)
+
+
+# ----------------------------------------------------------------------------- localization
+
+
+def test_localization(tmp_path, loop):
+    truth = loop[0]
+    rng = np.random.default_rng(6)
+    est = truth + rng.normal(0, 0.5, truth.shape)
+    est[[2, 9]] = np.nan  # not placed
+    seg = walks_of(len(truth), 2)
+    fig = F.plot_localization(est, truth, title="evaluate", segment=seg)
+    ax, ax_cdf = fig.axes[:2]
+    assert fig.get_suptitle() == "evaluate"
+    assert (ax.get_xlabel(), ax.get_ylabel()) == ("x (m)", "y (m)")
+    assert ax.get_aspect() == 1.0
+    assert len(ax.collections[0].get_segments()) == 38  # estimate -> truth, placed scans only
+    assert len(ax.collections[1].get_offsets()) == 38
+    assert len(solid_lines(ax)) == 2  # the truth path, per walk
+    assert_one_walk_per_line(solid_lines(ax), truth, seg)
+    assert "38 of 40 placed" in ax.get_title()
+    err = np.linalg.norm(est - truth, axis=1)
+    texts = [t.get_text() for t in ax_cdf.get_legend().get_texts()]
+    assert f"median {np.nanmedian(err):.2f} m" in texts
+    assert f"mean {np.nanmean(err):.2f} m" in texts
+    assert ax_cdf.get_xlabel() == "error (m)"
+    save(fig, tmp_path, "localization.png")
+    # given errors (e.g. the NN errors) are used for the CDF
+    fig = F.plot_localization(est, truth, errors=np.full(len(truth), 2.0))
+    texts = [t.get_text() for t in fig.axes[1].get_legend().get_texts()]
+    assert "median 2.00 m" in texts and "mean 2.00 m" in texts
+
+
+def test_localization_bad_input(loop):
+    truth = loop[0]
+    with pytest.raises(ValueError):
+        F.plot_localization(truth[:-1], truth)
+    with pytest.raises(ValueError):
+        F.plot_localization(np.full(truth.shape, np.nan), truth)
+    with pytest.raises(ValueError):
+        F.plot_localization(truth, truth, errors=np.zeros(3))
+    with pytest.raises(ValueError):
+        F.plot_localization(truth, truth, errors=np.full(len(truth), np.nan))

@@ -15,7 +15,13 @@ canvas (no pyplot, so no global figure state and no GUI backend), and returns it
 :func:`plot_trajectory`        ``wifislam fit``: latent trajectory, and its alignment
 :func:`plot_objective_history` the ELBO (or any objective) per iteration
 :func:`plot_error_cdf`         empirical CDFs of localization errors
+:func:`plot_localization`      ``wifislam evaluate``: localized scans against ground truth,
+                               and their error CDF
 =============================  ===========================================================
+
+The two dimensions of a 2-D latent map are called z1 and z2 everywhere (axis labels default to
+them). A trace of several walks (*segments*: ``segment`` gives the walk index of each scan) is
+drawn as one line per walk, never with a line from one walk's end to the next walk's start.
 
 Rows with NaN or infinite coordinates are dropped (with their times / variances); inputs left
 empty, or of the wrong shape, raise :class:`FigureInputError` (a ``ValueError``).
@@ -29,11 +35,15 @@ import sys
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 
+import matplotlib
 import numpy as np
 from matplotlib import patheffects
+from matplotlib.cm import ScalarMappable
+from matplotlib.colors import BoundaryNorm
 from matplotlib.backends.backend_agg import FigureCanvasAgg
-from matplotlib.collections import EllipseCollection
+from matplotlib.collections import EllipseCollection, LineCollection
 from matplotlib.figure import Figure
+from matplotlib.lines import Line2D
 from matplotlib.ticker import MaxNLocator
 
 from ..errors import WifiSlamError
@@ -50,6 +60,7 @@ __all__ = [
     "plot_trajectory",
     "plot_objective_history",
     "plot_error_cdf",
+    "plot_localization",
 ]
 
 # Layout and type sizes shared by all figures.
@@ -147,12 +158,85 @@ def _method_color(i: int) -> str:
     return _METHOD_COLORS[i % len(_METHOD_COLORS)]
 
 
-def _draw_path(ax, xy: np.ndarray, color: str, label: str | None, lw: float = 1.3, halo=False):
-    """A trajectory as a line with a start marker (circle) and an end marker (square)."""
+#: Line styles combined with the colours, so that up to 20 curves differ in (colour, style).
+_LINE_STYLES = ("-", "--", ":", "-.")
+
+
+def _method_style(i: int) -> tuple[str, str]:
+    """(colour, line style) of the ``i``-th curve: both change from one curve to the next.
+
+    Colour ``i mod 10`` and style ``i mod 4`` give 20 distinct pairs (lcm(10, 4)), and two
+    neighbouring curves never share either.
+    """
+    return _method_color(i), _LINE_STYLES[i % len(_LINE_STYLES)]
+
+
+def _segment_ids(segment, n: int) -> np.ndarray:
+    """The walk index of each of ``n`` rows as an int array (all 0 when ``segment`` is None)."""
+    if segment is None:
+        return np.zeros(n, dtype=int)
+    s = np.asarray(segment).ravel()
+    if s.shape != (n,):
+        raise FigureInputError(f"segment must have shape ({n},), got {np.asarray(segment).shape}")
+    if not np.issubdtype(s.dtype, np.integer):
+        f = np.asarray(s, dtype=float)
+        if not (np.all(np.isfinite(f)) and np.all(f == np.round(f))):
+            raise FigureInputError("segment must hold whole walk indices")
+        s = f
+    return s.astype(int)
+
+
+def _walk_rows(seg: np.ndarray) -> list[np.ndarray]:
+    """Row indices of each walk of ``seg`` (walks in order of first appearance)."""
+    if seg.size == 0:
+        return []
+    _, first = np.unique(seg, return_index=True)
+    return [np.flatnonzero(seg == seg[i]) for i in np.sort(first)]
+
+
+def _draw_path(ax, xy: np.ndarray, color: str, label: str | None, lw: float = 1.3, halo=False,
+               walks: Sequence[np.ndarray] | None = None, ms: float = 5):
+    """A trajectory as a line with a start marker (circle) and an end marker (square).
+
+    ``walks`` (row indices of each walk, see :func:`_walk_rows`) draws one line per walk, each
+    with its own start and end markers; only the first line carries ``label``.
+    """
     kw = {"path_effects": _HALO} if halo else {}
-    ax.plot(xy[:, 0], xy[:, 1], "-", color=color, lw=lw, label=label, zorder=3, **kw)
-    ax.plot(xy[0, 0], xy[0, 1], "o", color=color, ms=5, mec="white", mew=0.8, zorder=4)
-    ax.plot(xy[-1, 0], xy[-1, 1], "s", color=color, ms=5, mec="white", mew=0.8, zorder=4)
+    for k, rows in enumerate([np.arange(len(xy))] if walks is None else walks):
+        p = xy[rows]
+        if len(p) == 0:
+            continue
+        ax.plot(p[:, 0], p[:, 1], "-", color=color, lw=lw, label=label if k == 0 else None,
+                zorder=3, **kw)  # fmt: skip
+        _draw_ends(ax, p, color, ms)
+
+
+def _draw_ends(ax, xy: np.ndarray, color, ms: float = 5) -> None:
+    """The start marker (circle) and the end marker (square) of one walk ``xy``."""
+    ax.plot(xy[0, 0], xy[0, 1], "o", color=color, ms=ms, mec="white", mew=0.8, zorder=4)
+    ax.plot(xy[-1, 0], xy[-1, 1], "s", color=color, ms=ms, mec="white", mew=0.8, zorder=4)
+
+
+def _start_end_handles() -> list[Line2D]:
+    """Legend entries that explain the start (circle) and end (square) markers."""
+    kw = {"ls": "none", "color": "0.35", "ms": 6, "mec": "white", "mew": 0.8}
+    return [Line2D([], [], marker="o", label="start", **kw),
+            Line2D([], [], marker="s", label="end", **kw)]  # fmt: skip
+
+
+def _line_handle(label: str, color: str = _TRUTH_COLOR, lw: float = 1.2, ls: str = "-"):
+    return Line2D([], [], color=color, lw=lw, ls=ls, label=label)
+
+
+def _figure_legend(fig, handles, ncol: int | None = None) -> None:
+    """One legend for the whole figure, below the panels."""
+    fig.legend(handles=handles, loc="outside lower center", fontsize=_LEGEND_SIZE,
+               ncol=ncol or min(len(handles), 6), frameon=False)  # fmt: skip
+
+
+def _shorten(text: str, width: int = 22) -> str:
+    text = str(text)
+    return text if len(text) <= width else text[: width - 1] + "\u2026"
 
 
 # --------------------------------------------------------------------------- saving
@@ -207,9 +291,10 @@ def plot_signal_map(
     path_xy=None,
     title: str | None = None,
     ap_label: str | None = None,
-    xlabel: str = "latent 1",
-    ylabel: str = "latent 2",
+    xlabel: str = "z1",
+    ylabel: str = "z2",
     levels: int = 20,
+    segment=None,
 ) -> Figure:
     """Signal-strength map of one access point (paper fig. 1).
 
@@ -230,9 +315,13 @@ def plot_signal_map(
     ap_label : str, optional
         Name of the access point (e.g. its BSSID), shown in the title.
     xlabel, ylabel : str
-        Axis labels: "latent 1"/"latent 2" for a latent map, "x (m)"/"y (m)" for a physical one.
+        Axis labels, used as given: "z1"/"z2" (e.g. "z1 (latent dim 4)") for a latent map,
+        "x (m)"/"y (m)" for a physical one.
     levels : int
         Number of filled contour levels.
+    segment : (n,) int array, optional
+        Walk index of each row of ``path_xy``: each walk is drawn as its own line (no line joins
+        one walk's end to the next walk's start). None: one walk.
     """
     gx_ = np.asarray(grid_x, dtype=float).ravel()
     gy_ = np.asarray(grid_y, dtype=float).ravel()
@@ -258,10 +347,16 @@ def plot_signal_map(
         if not np.any(np.isfinite(s)):
             raise FigureInputError("std has no finite values")
     path = _points("path_xy", path_xy, allow_none=True)
+    walks = None
     if path is not None:
-        path = path[_finite_rows(path)]
+        seg = _segment_ids(segment, path.shape[0])
+        keep = _finite_rows(path)
+        path, seg = path[keep], seg[keep]
         if path.shape[0] == 0:
             raise FigureInputError("path_xy has no finite rows")
+        walks = _walk_rows(seg)
+    elif segment is not None:
+        raise FigureInputError("segment needs path_xy")
 
     panels = [("predictive mean", m, "viridis", "RSSI (dBm)")]
     if s is not None:
@@ -276,7 +371,7 @@ def plot_signal_map(
         cs = ax.contourf(gx_, gy_, masked, levels=ticks, cmap=cmap, extend="neither")
         _colorbar(fig, cs, ax, clabel)
         if path is not None:
-            _draw_path(ax, path, _TRUTH_COLOR, "path", lw=1.2, halo=True)
+            _draw_path(ax, path, _TRUTH_COLOR, "path", lw=1.2, halo=True, walks=walks)
         ax.set_xlim(gx_.min(), gx_.max())
         ax.set_ylim(gy_.min(), gy_.max())
         ax.set_aspect("equal", adjustable="box")
@@ -323,8 +418,8 @@ def _draw_latent(fig, ax, z, t, var, time_label: str, norm=None, colorbar: bool 
 
 def plot_latent_panels(
     panels: Sequence,
-    xlabel: str = "latent 1",
-    ylabel: str = "latent 2",
+    xlabel: str = "z1",
+    ylabel: str = "z2",
     suptitle: str | None = None,
 ) -> Figure:
     """Latent points under different priors, one panel each (paper fig. 2).
@@ -410,10 +505,11 @@ def plot_aligned_trajectories(
         Row indices of the ground-truth corners (e.g. ``corner_angles(...)["corners"]``). Each
         panel marks them on the truth (black diamonds) and the same scans on the map (diamonds in
         the method's colour), joined by a thin line: where the map puts the scans at which the
-        walk turned.
+        walk turned. The figure's legend explains the markers.
 
     Rows non-finite in the truth or in a trajectory are dropped from that panel. The last panel
-    shows the ground truth alone, titled "ground truth".
+    shows the ground truth alone, titled "ground truth". Up to 3 panels stand in one row, more in
+    two rows (at most 4 panels a row), all at one scale.
     """
     truth = _points("truth", truth)
     if not trajectories:
@@ -449,7 +545,7 @@ def plot_aligned_trajectories(
         raise FigureInputError("truth has no finite rows")
 
     n = len(prepared) + 1
-    fig, axes = _new_figure(n)
+    fig, axes = _grid_figure(n)
     for i, (ax, (name, t, traj, ate, corner, t_c, m_c)) in enumerate(zip(axes, prepared)):
         _draw_path(ax, t, _TRUTH_COLOR, "ground truth", lw=1.0)
         _draw_path(ax, traj, _method_color(i), name, lw=1.3)
@@ -465,7 +561,6 @@ def plot_aligned_trajectories(
             notes.append(f"corners {float(corner):.0f}° off")
         title = name + ("\n" + ", ".join(notes) if notes else "")
         _labels(ax, title, xlabel, ylabel)
-        ax.legend(fontsize=_LEGEND_SIZE, loc="best", framealpha=0.8)
     ax = axes[-1]
     _draw_path(ax, truth_ok, _TRUTH_COLOR, None, lw=1.3)
     t_c = truth[scans[_finite_rows(truth)[scans]]]
@@ -480,7 +575,38 @@ def plot_aligned_trajectories(
         ax.set_xlim(lo[0] - pad, hi[0] + pad)
         ax.set_ylim(lo[1] - pad, hi[1] + pad)
         ax.set_aspect("equal", adjustable="box")
+    # One legend for all panels: what the lines and markers mean.
+    handles = [_line_handle("ground truth", lw=1.0),
+               _line_handle("aligned map (panel colour)", color=_LINE_GREY, lw=1.3)]
+    handles += _start_end_handles()
+    if scans.size:
+        diamond = {"ls": "none", "marker": "D", "ms": 6, "mew": 0.6}
+        handles += [
+            Line2D([], [], color=_TRUTH_COLOR, mec="white", label="true corners", **diamond),
+            Line2D([], [], color=_LINE_GREY, mec="black",
+                   label="the same scans on the map (panel colour; grey line: which is which)",
+                   **diamond),
+        ]
+    _figure_legend(fig, handles, ncol=min(len(handles), 3 if len(axes) <= 2 else 6))
     return fig
+
+
+def _grid_figure(n_panels: int):
+    """A figure of ``n_panels`` square panels: one row up to 3, else two (or more) rows.
+
+    Returns the figure and the ``n_panels`` axes in reading order (spare cells are removed).
+    """
+    ncols = n_panels if n_panels <= 3 else min(4, math.ceil(n_panels / 2))
+    nrows = math.ceil(n_panels / ncols)
+    fig = Figure(figsize=(_PANEL_W * ncols, _PANEL_H * nrows + 0.5), layout="constrained")
+    FigureCanvasAgg(fig)
+    cells = list(fig.subplots(nrows, ncols, squeeze=False).ravel())
+    for ax in cells[n_panels:]:
+        ax.remove()
+    axes = cells[:n_panels]
+    for ax in axes:
+        _style(ax)
+    return fig, axes
 
 
 # --------------------------------------------------------------------------- fig. 4
@@ -565,15 +691,19 @@ def plot_trajectory(
     aligned=None,
     title: str | None = None,
     ate: float | None = None,
+    *,
+    segment=None,
+    segment_names: Sequence[str] | None = None,
+    axis_labels: tuple[str, str] = ("z1", "z2"),
 ) -> Figure:
     """Latent trajectory of a fit, and its alignment to the ground truth when that is known.
 
     Parameters
     ----------
     latent_2d : (n, 2) array
-        Latent means of the map dimensions.
+        Latent means of the map dimensions (z1, z2).
     times : (n,) array, optional
-        Scan times (seconds); None colours by scan index.
+        Scan times (seconds); None colours by scan index. Used for the colours of a single walk.
     truth : (n, 2) array, optional
         Ground-truth positions (metres). With it a second panel shows the aligned trajectory over
         the ground truth; ``aligned`` defaults to the similarity alignment of ``latent_2d``
@@ -583,7 +713,17 @@ def plot_trajectory(
     title : str, optional
         Figure title.
     ate : float, optional
-        Absolute trajectory error (metres) for the second panel's title.
+        Absolute trajectory error (metres), shown in the figure title as "ATE 2.97 m".
+    segment : (n,) int array, optional
+        Walk index of each scan (a trace of several walks, e.g. ``ScanTrace.segment``). Each walk
+        is drawn as its own line, in its own colour, with its own start and end markers; no line
+        joins one walk's end to the next walk's start. Up to 10 walks are named in the legend
+        (``segment_names``); more are coloured by walk number, read off a colour bar "walk".
+        None: one walk, coloured by time.
+    segment_names : list of str, optional
+        Name of each walk, indexed by the values of ``segment`` (``ScanTrace.segment_names``).
+    axis_labels : (str, str)
+        Labels of the latent panel's axes, e.g. ``("z1 (latent dim 4)", "z2 (latent dim 1)")``.
     """
     z = _points("latent_2d", latent_2d)
     n = z.shape[0]
@@ -601,13 +741,35 @@ def plot_trajectory(
         raise FigureInputError(f"truth has shape {truth.shape}, latent_2d has {z.shape}")
     if aligned is not None and aligned.shape != z.shape:
         raise FigureInputError(f"aligned has shape {aligned.shape}, latent_2d has {z.shape}")
+    seg = _segment_ids(segment, n)
+    if len(axis_labels) != 2:
+        raise FigureInputError(f"axis_labels must be two labels, got {axis_labels!r}")
     keep = _finite_rows(z, t)
     if not np.any(keep):
         raise FigureInputError("latent_2d has no finite rows")
+    walk_ids = [int(seg[r[0]]) for r in _walk_rows(seg[keep])]
+    names = _walk_names(walk_ids, segment_names)
+    colors = _walk_colors(len(walk_ids))
 
-    fig, axes = _new_figure(1 if truth is None else 2, width=4.4 if truth is None else 8.4)
-    _draw_latent(fig, axes[0], z[keep], t[keep], None, time_label)
-    _labels(axes[0], "latent trajectory", "latent 1", "latent 2")
+    fig, axes = _new_figure(1 if truth is None else 2, width=4.6 if truth is None else 8.8,
+                            height=4.6)  # fmt: skip
+    ax = axes[0]
+    handles, walk_handles = [], []  # legend: lines, start / end markers, then the walks
+    if len(walk_ids) == 1:
+        _draw_latent(fig, ax, z[keep], t[keep], None, time_label)
+        _draw_ends(ax, z[keep], "0.25", ms=6)
+    else:
+        walks = [np.flatnonzero(seg[keep] == w) for w in walk_ids]
+        zk = z[keep]
+        for rows, color in zip(walks, colors):
+            ax.scatter(zk[rows, 0], zk[rows, 1], color=color, s=7, lw=0, zorder=2)
+            _draw_path(ax, zk[rows], color, None, lw=0.9)
+        ax.set_aspect("equal", adjustable="datalim")
+        if len(walk_ids) <= _MAX_NAMED_WALKS:
+            walk_handles = [_line_handle(name, color=c) for name, c in zip(names, colors)]
+        else:
+            _walk_colorbar(fig, ax, len(walk_ids))
+    _labels(ax, "latent trajectory", *axis_labels)
     if truth is not None:
         both = _finite_rows(z, truth, aligned)
         if not np.any(both):
@@ -617,25 +779,81 @@ def plot_trajectory(
         else:
             al = aligned[both]
         tr = truth[both]
+        walks = [np.flatnonzero(seg[both] == w) for w in walk_ids]
         ax = axes[1]
-        _draw_path(ax, tr, _TRUTH_COLOR, "ground truth", lw=1.0)
-        _draw_path(ax, al, "tab:blue", "aligned", lw=1.3)
-        head = "aligned to ground truth"
-        if ate is not None and np.isfinite(ate):
-            head += f"\nATE {float(ate):.2f} m"
-        _labels(ax, head, "x (m)", "y (m)")
+        _draw_path(ax, tr, _TRUTH_COLOR, None, lw=1.0, walks=walks, ms=4)
+        if len(walk_ids) == 1:
+            _draw_path(ax, al, "tab:blue", None, lw=1.3, walks=walks)
+            handles.append(_line_handle("aligned latent trajectory", color="tab:blue", lw=1.3))
+        else:
+            for rows, color in zip(walks, colors):
+                _draw_path(ax, al[rows], color, None, lw=1.3)
+            handles.append(_line_handle("aligned latent trajectory (colour = walk)",
+                                        color=_LINE_GREY, lw=1.3))  # fmt: skip
+        handles.insert(0, _line_handle("ground truth", lw=1.0))
+        _labels(ax, "aligned to ground truth", "x (m)", "y (m)")
         ax.set_aspect("equal", adjustable="datalim")
-        ax.legend(fontsize=_LEGEND_SIZE, loc="best", framealpha=0.8)
-    if title:
-        fig.suptitle(title, fontsize=_TITLE_SIZE + 1)
+    handles += _start_end_handles() + walk_handles
+    _figure_legend(fig, handles, ncol=4 if walk_handles else None)
+    head = title or ""
+    if ate is not None and np.isfinite(ate):
+        head += ("\n" if head else "") + f"ATE {float(ate):.2f} m (after similarity alignment)"
+    if head:
+        fig.suptitle(head, fontsize=_TITLE_SIZE + 1)
     return fig
+
+
+#: Walks named in a legend; more are told apart by a colour bar "walk".
+_MAX_NAMED_WALKS = 10
+
+
+def _walk_names(walk_ids: Sequence[int], segment_names) -> list[str]:
+    """Legend names of the walks: ``segment_names[id]`` (shortened), else "walk k"."""
+    if segment_names is None:
+        return [f"walk {w + 1}" for w in walk_ids]
+    names = list(segment_names)
+    if walk_ids and max(walk_ids) >= len(names):
+        raise FigureInputError(
+            f"segment_names has {len(names)} names, segment refers to walk {max(walk_ids)}"
+        )
+    return [_shorten(names[w]) for w in walk_ids]
+
+
+def _walk_colors(n_walks: int) -> list:
+    """One colour per walk: tab10 for a few walks, a continuous colour map for many."""
+    if n_walks <= _MAX_NAMED_WALKS:
+        return [_method_color(k) for k in range(n_walks)]
+    cmap = matplotlib.colormaps[_WALK_CMAP]
+    return [cmap(k / (n_walks - 1)) for k in range(n_walks)]
+
+
+#: Colour map of many walks (walk k of n at k / (n - 1)); read off the colour bar "walk".
+_WALK_CMAP = "turbo"
+
+
+def _walk_colorbar(fig, ax, n_walks: int) -> None:
+    """A colour bar with one band per walk, labelled "walk" (1 .. n_walks)."""
+    cmap = matplotlib.colormaps[_WALK_CMAP].resampled(n_walks)
+    norm = BoundaryNorm(np.arange(0.5, n_walks + 1.5), n_walks)
+    cbar = _colorbar(fig, ScalarMappable(norm=norm, cmap=cmap), ax, "walk")
+    cbar.ax.yaxis.set_major_locator(MaxNLocator(nbins=8, integer=True))
 
 
 # --------------------------------------------------------------------------- objective
 
 
-def plot_objective_history(history, title: str = "ELBO", ylabel: str | None = None) -> Figure:
+def plot_objective_history(
+    history,
+    title: str = "ELBO",
+    ylabel: str | None = None,
+    *,
+    noise_release: int | None = None,
+) -> Figure:
     """The objective (e.g. the evidence lower bound) per iteration.
+
+    The y-range is set by the last 90 % of the iterations, so that the converged part is visible;
+    when the first iterations lie far outside it, an inset shows the whole history (the main
+    panel's y-range shaded).
 
     Parameters
     ----------
@@ -643,7 +861,10 @@ def plot_objective_history(history, title: str = "ELBO", ylabel: str | None = No
         One value per iteration (iteration ``i`` is ``history[i]``); non-finite values leave a gap.
     title : str
     ylabel : str, optional
-        Defaults to "bound" when ``title`` is "ELBO", else "objective".
+        Defaults to "ELBO (nats)" when ``title`` is "ELBO", else "objective".
+    noise_release : int, optional
+        Iteration at which the fit released the noise variance (it was held fixed before): a
+        vertical dashed line, named in the legend.
     """
     h = np.asarray(list(history) if history is not None else [], dtype=float).ravel()
     if h.size == 0:
@@ -651,8 +872,15 @@ def plot_objective_history(history, title: str = "ELBO", ylabel: str | None = No
     finite = np.isfinite(h)
     if not np.any(finite):
         raise FigureInputError("history has no finite values")
+    if noise_release is not None:
+        if isinstance(noise_release, bool) or not isinstance(noise_release, (int, np.integer)):
+            raise FigureInputError(f"noise_release must be an iteration index, got {noise_release!r}")
+        if not 0 <= int(noise_release) < h.size:
+            raise FigureInputError(
+                f"noise_release {noise_release} is outside the history (0 .. {h.size - 1})"
+            )
     it = np.arange(h.size)
-    fig, (ax,) = _new_figure(1, width=5.0, height=3.6)
+    fig, (ax,) = _new_figure(1, width=5.4, height=3.8)
     ax.plot(it, h, "-", color="tab:blue", lw=1.2, marker="o" if h.size <= 40 else None, ms=3)
     last = int(np.flatnonzero(finite)[-1])
     ax.plot(it[last], h[last], "o", color="tab:red", ms=5, zorder=3)
@@ -664,8 +892,49 @@ def plot_objective_history(history, title: str = "ELBO", ylabel: str | None = No
         pad = 0.03 * (h.size - 1)
         ax.set_xlim(-pad, h.size - 1 + pad)
     ax.xaxis.get_major_locator().set_params(integer=True)
-    _labels(ax, title, "iteration", ylabel or ("bound" if title == "ELBO" else "objective"))
+    window = _converged_window(h)
+    if window is not None:
+        ax.set_ylim(*window)
+        _full_history_inset(ax, it, h, window, rising=h[last] >= 0.5 * (window[0] + window[1]))
+    if noise_release is not None:
+        k = int(noise_release)
+        ax.axvline(k, color="0.3", ls="--", lw=1.0, zorder=1,
+                   label=f"noise variance released (iteration {k})")  # fmt: skip
+        ax.legend(fontsize=_LEGEND_SIZE, loc="upper left" if k > 0.5 * h.size else "upper right",
+                  framealpha=0.9)  # fmt: skip
+    default = "ELBO (nats)" if title == "ELBO" else "objective"
+    _labels(ax, title, "iteration", ylabel or default)
     return fig
+
+
+def _converged_window(h: np.ndarray) -> tuple[float, float] | None:
+    """y-limits that show the last 90 % of ``h``; None when the whole history fits them anyway."""
+    tail = h[int(0.1 * h.size):]
+    tail = tail[np.isfinite(tail)]
+    if tail.size < 2:
+        return None
+    lo, hi = float(tail.min()), float(tail.max())
+    span = hi - lo
+    if span <= 0:
+        span = max(abs(hi), 1.0) * 1e-3
+    full = h[np.isfinite(h)]
+    if full.min() >= lo - 0.25 * span and full.max() <= hi + 0.25 * span:
+        return None  # the early iterations are not far off: one scale shows everything
+    return lo - 0.08 * span, hi + 0.12 * span
+
+
+def _full_history_inset(ax, it, h, window, rising: bool) -> None:
+    """A small inset with the whole history, the main panel's y-range shaded."""
+    # an increasing curve leaves the lower right corner free, a decreasing one the upper right
+    box = [0.52, 0.1, 0.44, 0.36] if rising else [0.52, 0.55, 0.44, 0.36]
+    inset = ax.inset_axes(box)
+    inset.plot(it, h, "-", color="tab:blue", lw=0.9)
+    inset.axhspan(*window, color="tab:orange", alpha=0.2, lw=0)
+    inset.set_title("all iterations", fontsize=_TICK_SIZE - 1, pad=2)
+    inset.tick_params(labelsize=_TICK_SIZE - 2)
+    inset.xaxis.get_major_locator().set_params(integer=True, nbins=4)
+    inset.yaxis.set_major_locator(MaxNLocator(nbins=3))
+    inset.set_facecolor("white")
 
 
 # --------------------------------------------------------------------------- CDF
@@ -677,7 +946,8 @@ def plot_error_cdf(errors: Mapping, title: str | None = None, xlabel: str = "err
     Parameters
     ----------
     errors : dict name -> (k,) array
-        Errors in metres; non-finite entries are dropped. The legend gives each median.
+        Errors in metres; non-finite entries are dropped. The legend gives each median. Each
+        curve has its own (colour, line style) pair (distinct for up to 20 methods).
     title : str, optional
     xlabel : str
     """
@@ -691,13 +961,93 @@ def plot_error_cdf(errors: Mapping, title: str | None = None, xlabel: str = "err
             raise FigureInputError(f"errors[{name!r}] has no finite values")
         xs, fs = error_cdf(e)
         curves.append((str(name), xs, fs))
-    fig, (ax,) = _new_figure(1, width=5.0, height=3.8)
+    many = len(curves) > 5  # then the legend goes beside the axes
+    fig, (ax,) = _new_figure(1, width=8.6 if many else 5.4, height=4.2 if many else 3.8)
     for i, (name, xs, fs) in enumerate(curves):
+        color, ls = _method_style(i)
         x0 = min(0.0, float(xs[0]))
-        ax.step(np.r_[x0, xs], np.r_[0.0, fs], where="post", color=_method_color(i), lw=1.4,
+        ax.step(np.r_[x0, xs], np.r_[0.0, fs], where="post", color=color, ls=ls, lw=1.6,
                 label=f"{name} (median {np.median(xs):.2f} m)")  # fmt: skip
     ax.set_ylim(0, 1.02)
     ax.set_xlim(left=min(0.0, min(float(c[1][0]) for c in curves)))
-    ax.legend(fontsize=_LEGEND_SIZE, loc="lower right", framealpha=0.85)
+    if many:
+        fig.legend(*ax.get_legend_handles_labels(), loc="outside right upper",
+                   fontsize=_LEGEND_SIZE, frameon=False)  # fmt: skip
+    else:
+        ax.legend(fontsize=_LEGEND_SIZE, loc="lower right", framealpha=0.85)
     _labels(ax, title, xlabel, "fraction of scans")
+    return fig
+
+
+# --------------------------------------------------------------------------- wifislam evaluate
+
+
+def plot_localization(estimate, truth, errors=None, title: str | None = None,
+                      segment=None) -> Figure:
+    """Localized scans against their ground truth (left) and the CDF of their errors (right).
+
+    Parameters
+    ----------
+    estimate : (n, 2) array
+        Estimated position of each scan (metres); NaN rows are scans that could not be placed
+        and are skipped.
+    truth : (n, 2) array
+        Ground-truth position of each scan (metres), drawn as the walked path (one line per
+        walk) with a thin grey line from each estimate to its truth.
+    errors : (n,) array, optional
+        Localization error of each scan (metres); defaults to the distance between estimate and
+        truth. Non-finite entries (and unplaced scans) are left out of the CDF.
+    title : str, optional
+        Figure title.
+    segment : (n,) int array, optional
+        Walk index of each scan: the truth path is drawn per walk (no line between walks).
+    """
+    est = _points("estimate", estimate)
+    tr = _points("truth", truth)
+    if est.shape != tr.shape:
+        raise FigureInputError(f"estimate has shape {est.shape}, truth has {tr.shape}")
+    n = est.shape[0]
+    seg = _segment_ids(segment, n)
+    placed = _finite_rows(est, tr)
+    if not np.any(placed):
+        raise FigureInputError("no scan has both a finite estimate and a finite truth")
+    if errors is None:
+        err = np.linalg.norm(est - tr, axis=1)
+    else:
+        err = _vector("errors", errors, n)
+    err = err[placed & np.isfinite(err)]
+    if err.size == 0:
+        raise FigureInputError("errors has no finite value at a placed scan")
+
+    fig, (ax, ax_cdf) = _new_figure(2, width=10.0, height=4.6)
+    ok_truth = _finite_rows(tr)
+    _draw_path(ax, tr[ok_truth], _TRUTH_COLOR, None, lw=1.0,
+               walks=_walk_rows(seg[ok_truth]), ms=4)  # fmt: skip
+    links = np.stack([est[placed], tr[placed]], axis=1)  # (k, 2 ends, 2 coordinates)
+    ax.add_collection(LineCollection(links, colors=_LINE_GREY, linewidths=0.6, zorder=2))
+    ax.scatter(est[placed, 0], est[placed, 1], s=10, color="tab:blue", lw=0, zorder=5)
+    ax.set_aspect("equal", adjustable="datalim")
+    ax.autoscale_view()
+    k = int(placed.sum())
+    head = "localized scans" + (f" ({k} of {n} placed)" if k < n else f" ({n})")
+    _labels(ax, head, "x (m)", "y (m)")
+    handles = [
+        _line_handle("ground truth path", lw=1.0),
+        Line2D([], [], ls="none", marker="o", ms=4, color="tab:blue", label="estimate"),
+        _line_handle("estimate to its truth", color=_LINE_GREY, lw=0.8),
+    ]
+    ax.legend(handles=handles, fontsize=_LEGEND_SIZE, loc="best", framealpha=0.85)
+
+    xs, fs = error_cdf(err)
+    ax_cdf.step(np.r_[min(0.0, float(xs[0])), xs], np.r_[0.0, fs], where="post",
+                color="tab:blue", lw=1.6, label="error CDF")  # fmt: skip
+    median, mean = float(np.median(err)), float(np.mean(err))
+    ax_cdf.axvline(median, color="tab:red", ls="--", lw=1.0, label=f"median {median:.2f} m")
+    ax_cdf.axvline(mean, color="0.3", ls=":", lw=1.2, label=f"mean {mean:.2f} m")
+    ax_cdf.set_ylim(0, 1.02)
+    ax_cdf.set_xlim(left=min(0.0, float(xs[0])))
+    ax_cdf.legend(fontsize=_LEGEND_SIZE, loc="lower right", framealpha=0.85)
+    _labels(ax_cdf, f"error CDF of {err.size} scans", "error (m)", "fraction of scans")
+    if title:
+        fig.suptitle(title, fontsize=_TITLE_SIZE + 1)
     return fig
