@@ -516,7 +516,7 @@ def _figures(out: Path, results, summary, lap1: ScanTrace, keys):
         fig = figures.plot_signal_map(
             np.array(s["gx"]), np.array(s["gy"]), np.array(s["mean"]), np.array(s["std"]),
             lap1.positions, title="GP signal map (DGLVM q=2, latent plane aligned to metres)",
-            ap_label=s["ap"], xlabel="x (m)", ylabel="y (m)")
+            ap_label=s["ap"], xlabel="x (m)", ylabel="y (m)", segment=lap1.segment)
         figures.save_figure(fig, out / "fig1_signal_map.png")
     panels = []
     for key, title in FIG2:
