@@ -147,6 +147,100 @@ def test_non_finite_time_and_rssi(tmp_path):
     fails(write(tmp_path, "1 a 0 0 -50\n2 a 0 0 -inf\n"), "RSSI must be finite", line=2)
 
 
+# RSSI values that are numbers but not readings: below the physical floor, NaN, infinite.
+@pytest.mark.parametrize("rssi", ["-300", "-127", "-120.5", "-1e308"])
+@pytest.mark.parametrize("template, name, line, field", [
+    ("1 a 0 0 -50\n2 a 0 0 {}\n3 a 0 0 -50\n", "u.txt", 2, "rssi"),
+    ("time,ap,rssi\n0,a,-50\n1,a,{}\n2,a,-50\n", "l.csv", 3, "rssi"),
+    ("time,x,y,ap1\n0,0,0,-50\n1,0,0,{}\n2,0,0,-50\n", "w.csv", 3, "ap1"),
+    ("time,x,y,m\n0,0,0,-100\n1,0,0,{}\n2,0,0,-50\n", "w.slam", 3, "m"),
+    (ILC_HEAD + wifi(1000, "a", -50) + wifi(3000, "a", "{}") + wifi(5000, "a", -50), "i.txt", 3,
+     "rssi"),
+])
+def test_rssi_below_physical_floor(tmp_path, template, name, line, field, rssi):
+    err = fails(write(tmp_path, template.replace("{}", rssi), name), "below the physical floor",
+                line=line, field=field)
+    assert "-120 dBm" in str(err)
+
+
+@pytest.mark.parametrize("template, name", [
+    ("1 a 0 0 -50\n2 a 0 0 {}\n3 a 0 0 -50\n", "u.txt"),
+    ("time,ap,rssi\n0,a,-50\n1,a,{}\n2,a,-50\n", "l.csv"),
+    (ILC_HEAD + wifi(1000, "a", -50) + wifi(3000, "a", "{}") + wifi(5000, "a", -50), "i.txt"),
+])
+def test_weak_real_readings_are_kept(tmp_path, template, name):
+    # the floor itself and the weakest readings of the real data (-98 dBm, IPIN 2023) are readings
+    for rssi in ("-120", "-98"):
+        trace = load(write(tmp_path, template.replace("{}", rssi), name))
+        assert np.nanmin(trace.rssi) == float(rssi)
+
+
+@pytest.mark.parametrize("text, name, line, field", [
+    ("time,ap,rssi\n0,a,-50\n1,a,NaN\n2,a,-50\n", "l.csv", 3, "rssi"),
+    ("time,ap,rssi\n0,a,-50\n1,a,nan\n2,a,-50\n", "l.csv", 3, "rssi"),
+    ("time,ap,rssi\n0,a,-50\n1,a,-inf\n2,a,-50\n", "l.csv", 3, "rssi"),
+    ("1 a 0 0 -50\n2 a 0 0 nan\n3 a 0 0 -50\n", "u.txt", 2, "rssi"),
+    (ILC_HEAD + wifi(1000, "a", -50) + wifi(3000, "a", "NaN") + wifi(5000, "a", -50), "i.txt", 3,
+     "rssi"),
+    ("time,a\n0,-50\n1,-inf\n2,-50\n", "w.csv", 3, "a"),
+])
+def test_non_finite_rssi_is_an_error(tmp_path, text, name, line, field):
+    # in the long layouts a line is a reading, so NaN is not "not heard" (an empty cell is)
+    fails(write(tmp_path, text, name), "RSSI must be finite", line=line, field=field)
+
+
+def test_wide_nan_and_empty_cells_still_mean_not_heard(tmp_path):
+    trace = load(write(tmp_path, "time,a,b\n0,-50,NaN\n1,,-60\n2,nan,-61\n", "w.csv"))
+    assert trace.heard.tolist() == [[True, False], [False, True], [False, True]]
+
+
+def test_missing_option_is_refused_for_a_long_csv(tmp_path):
+    fails(write(tmp_path, "time,ap,rssi\n0,a,-50\n1,a,-100\n2,a,-50\n", "l.csv"),
+          "wide layout only", missing=-100)
+
+
+# --------------------------------------------------------------------------- malformed headers
+@pytest.mark.parametrize("header, field, match", [
+    ("time,ap,x,y", "rssi", r"'rssi' is missing; the header has 4 columns: time, ap, x, y"),
+    ("time,ap", "rssi", r"'rssi' is missing; the header has 2 columns: time, ap"),
+    ("ap,rssi,x,y", "time", r"'time' is missing; the header has 4 columns: ap, rssi, x, y"),
+    ("time,rssi,x,y", "ap", r"'ap' is missing"),
+    ("time,ap,rssi,rssi", "rssi", r"column 'rssi' appears 2 times \(columns 3, 4\)"),
+    ("time,AP,ap,rssi", "ap", r"column 'ap' appears 2 times"),
+    ("time,ap,rssi,x", "y", r"column 'x' without 'y'"),
+    ("time,ap,rssi,y", "x", r"column 'y' without 'x'"),
+])
+def test_malformed_long_header(tmp_path, header, field, match):
+    rows = "".join(f"{t},aa,-50,1,2\n" for t in range(3))
+    err = fails(write(tmp_path, header + "\n" + rows, "l.csv"), match, line=1, field=field)
+    assert "not a number" not in str(err)
+
+
+@pytest.mark.parametrize("header, field, match", [
+    ("time,x,a,b", "y", r"column 'x' without 'y'.*the header has 4 columns: time, x, a, b"),
+    ("time,a,y,b", "x", r"column 'y' without 'x'"),
+    ("time,a,x,y", "x", r"'x' and 'y' must be the 2nd and 3rd columns"),
+    ("time,a,time", "time", r"column 'time' appears again in column 3"),
+    ("time,x,y,x", "x", r"column 'x' appears again in column 4"),
+])
+def test_malformed_wide_header(tmp_path, header, field, match):
+    width = header.count(",") + 1
+    rows = "".join(f"{t}" + ",-50" * (width - 1) + "\n" for t in range(3))
+    fails(write(tmp_path, header + "\n" + rows, "w.csv"), match, line=1, field=field)
+
+
+def test_forced_wide_layout_without_time_column(tmp_path):
+    fails(write(tmp_path, "a,b\n-50,-60\n-51,-61\n-52,-62\n", "w.csv"),
+          r"must start with a 'time' column; the header has 2 columns: a, b", line=1,
+          field="time", format="csv-wide")
+
+
+def test_long_header_errors_show_at_most_eight_columns(tmp_path):
+    header = "time,ap," + ",".join(f"c{k}" for k in range(20))
+    err = fails(write(tmp_path, header + "\n", "l.csv"), "22 columns: time, ap, c0", line=1)
+    assert "c5, ..." in str(err) and "c6" not in str(err)
+
+
 def test_conflicting_position_in_one_scan(tmp_path):
     fails(write(tmp_path, "1 a 0 0 -50\n1 b 0 5 -60\n"), "differs", line=2, field="x")
 
@@ -166,7 +260,7 @@ def test_too_few_scans(tmp_path, text, name):
 def test_no_access_point(tmp_path):
     fails(write(tmp_path, "time,x,y,a,b\n0,0,0,,\n1,0,0,,\n2,0,0,NaN,\n", "w.csv"), "no access point")
     fails(write(tmp_path, "time,x,y\n0,0,0\n1,0,0\n2,0,0\n", "w.csv"), "no access point")
-    fails(write(tmp_path, "time,ap,rssi\n0,a,\n1,a,\n2,b,nan\n", "l.csv"), "no access point")
+    fails(write(tmp_path, "time,ap,rssi\n0,a,\n1,a,\n2,b,\n", "l.csv"), "no access point")
 
 
 def test_ilc_max_age_can_leave_too_few_scans(tmp_path):

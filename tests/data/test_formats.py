@@ -10,6 +10,9 @@ import pytest
 from wifislam.data import ScanTrace, load, load_many
 from wifislam.data.formats import FORMATS, detect_format, read_trace
 from wifislam.data.formats.ilc import read_floor
+from wifislam.data.formats.slam import CLASSIC_SPLITS
+from wifislam.data.trace import MissingSplitError
+from wifislam.errors import WifiSlamError
 
 UW = "uw_robot_wireless"
 ILC = "ilc2_site2_F4"
@@ -94,10 +97,23 @@ def test_uw_floor_shape_and_classic_split(shared_data):
     np.testing.assert_array_equal(trace.splits["train"], np.arange(215))
     np.testing.assert_array_equal(trace.splits["test"], np.arange(215, 394))
     assert (len(trace.train), len(trace.test)) == (215, 179)
+    assert trace.split_labels == {"train": "lap 1", "test": "lap 2"}
+    assert trace.describe_split("train") == "lap 1 of uw-floor: 215 of 394 scans"
+    assert trace.describe_split("test") == "lap 2 of uw-floor: 179 of 394 scans"
     assert trace.heard.sum() == 5503
     assert np.nanmin(trace.rssi) == -90 and np.nanmax(trace.rssi) == -34
     assert trace.positions[0].tolist() == [23.40, 5.55]
     assert elapsed < 1.0
+
+
+@pytest.mark.realdata
+def test_uw_file_other_than_the_papers_gets_no_split(shared_data, tmp_path):
+    lines = (shared_data / UW / "uw-floor.txt").read_text().splitlines(keepends=True)
+    last_time = lines[-1].split()[0]
+    kept = "".join(line for line in lines if line.split()[0] != last_time)  # drop the last scan
+    shorter = write(tmp_path, "uw-floor.txt", kept)
+    trace = load(shorter)
+    assert trace.n_scans == 393 and trace.splits == {}
 
 
 @pytest.mark.realdata
@@ -108,6 +124,7 @@ def test_slam_files(shared_data, name, n):
     assert trace.format == "slam"
     assert trace.has_ground_truth
     assert (len(trace.train), len(trace.test)) == (n // 2, n - n // 2)
+    assert trace.describe_split("train").startswith(f"first half of {trace.name}: {n // 2} of")
     assert not (trace.rssi == -100).any()
     assert 10 < trace.heard.sum(axis=1).mean() < 16
 
@@ -135,6 +152,7 @@ def test_ilc_floor(shared_data, ilc_floor):
     assert isinstance(traces, list) and len(traces) == 26 == len(same)
     assert all(a.ap_ids == b.ap_ids for a, b in zip(traces, same))
     assert all(isinstance(t, ScanTrace) and t.format == "ilc2" for t in traces)
+    assert all(t.splits == {} for t in traces)  # the competition defines no split in a walk
     assert sum(t.n_scans for t in traces) == 416
     assert all(t.has_ground_truth and t.interpolated.all() for t in traces)
     per_scan = np.concatenate([t.heard.sum(axis=1) for t in traces])
@@ -187,13 +205,49 @@ def test_small_files_every_variant(tmp_path, fmt, variant):
     assert trace.format == fmt
     assert (trace.n_scans, trace.n_aps) == shape
     assert trace.source == str(path)
-    assert not trace.splits  # halves only when each half has 3 scans
+    assert trace.splits == {}
 
 
-def test_halves_split_for_longer_files(tmp_path):
-    lines = "".join(f"{t}.0 aa:00 {t}.0 0.0 -60\n" for t in range(7))
-    trace = load(write(tmp_path, "scans.txt", lines))
-    assert (len(trace.train), len(trace.test)) == (3, 4)
+# --------------------------------------------------------------------------- splits
+LONG_WALKS = {  # 8 scans each: long enough for halves, which no format makes up any more
+    "scans.txt": "".join(f"{t}.0 aa:00 {t}.0 0.0 -60\n" for t in range(8)),
+    "walk.slam": "time,x,y,aa:00,bb:00\n" + "".join(f"{t},{t},0,-60,-100\n" for t in range(8)),
+    "long.csv": "time,ap,rssi\n" + "".join(f"{t},ap1,-60\n" for t in range(8)),
+    "wide.csv": "time,ap1\n" + "".join(f"{t},-60\n" for t in range(8)),
+    "traj.txt": "#\tstartTime:1000\n" + "".join(
+        f"{1000 + 2000 * t}\tTYPE_WIFI\t\taa:01\t-60\t2437\t{1000 + 2000 * t}\n" for t in range(8)),
+}
+
+
+@pytest.mark.parametrize("name", list(LONG_WALKS))
+def test_no_automatic_first_half_second_half_split(tmp_path, name):
+    trace = load(write(tmp_path, name, LONG_WALKS[name]))
+    assert trace.n_scans == 8
+    assert trace.splits == {} and trace.split_labels == {}
+    with pytest.raises(MissingSplitError, match="has no split 'train' \\(known: none\\)"):
+        trace.train
+    with pytest.raises(KeyError):  # code written for the KeyError keeps working
+        trace.test
+    with pytest.raises(WifiSlamError):
+        trace.describe_split("train")
+
+
+@pytest.mark.parametrize("stem", sorted(CLASSIC_SPLITS))
+@pytest.mark.parametrize("gz", [False, True])
+def test_classic_slam_files_get_halves_by_file_name(tmp_path, stem, gz):
+    text = LONG_WALKS["walk.slam"]
+    trace = load(write(tmp_path, f"{stem}.slam" + (".gz" if gz else ""), text, gz=gz))
+    assert trace.name == stem
+    assert (len(trace.train), len(trace.test)) == (4, 4)
+    assert trace.split_labels == {"train": "first half", "test": "second half"}
+    assert trace.describe_split("test") == f"second half of {stem}: 4 of 8 scans"
+    renamed = load(write(tmp_path, f"{stem}-copy.slam", text))
+    assert renamed.splits == {}
+
+
+def test_classic_slam_name_too_short_for_halves(tmp_path):
+    trace = load(write(tmp_path, "TwoLoops.slam", SLAM_TEXT))
+    assert trace.n_scans == 4 and trace.splits == {}
 
 
 def test_gzip_detected_by_content_not_name(tmp_path):
@@ -216,6 +270,8 @@ def test_uw_train_scans_option(tmp_path):
     lines = "".join(f"{t}.0 aa:00 {t}.0 0.0 -60\n" for t in range(8))
     trace = load(write(tmp_path, "scans.txt", lines), train_scans=5)
     assert (len(trace.train), len(trace.test)) == (5, 3)
+    assert trace.describe_split("train") == "scans 1-5 of scans: 5 of 8 scans"
+    assert trace.describe_split("test") == "scans 6-8 of scans: 3 of 8 scans"
     with pytest.raises(ValueError, match="train_scans"):
         load(write(tmp_path, "scans.txt", lines), train_scans=6)
 

@@ -1,5 +1,7 @@
 """format_info: a readable summary block of a trace."""
 
+import warnings
+
 import numpy as np
 import pytest
 
@@ -23,17 +25,23 @@ def test_format_info_facts():
     assert lines["ground truth"].strip() == "yes"
 
 
-def test_format_info_without_ground_truth_and_with_splits(tmp_path):
+def test_format_info_without_ground_truth_or_splits(tmp_path):
     path = tmp_path / "wide.csv"
     path.write_text("time,a\n" + "".join(f"{t},-5{t}\n" for t in range(6)))
     text = format_info(load(path))
-    assert "ground truth:" in text and text.rstrip().endswith("train 3, test 3")
     assert "no" in next(l for l in text.splitlines() if l.startswith("ground truth"))
+    assert "splits" not in text  # a generic CSV has no split
+
+
+def test_format_info_shows_split_labels(tmp_path):
+    path = tmp_path / "TwoLoops.slam"
+    path.write_text("time,x,y,a,b\n" + "".join(f"{t},{t},0,-5{t},-100\n" for t in range(6)))
+    text = format_info(load(path))
+    assert text.rstrip().endswith("train 3 (first half), test 3 (second half)")
 
 
 @pytest.mark.realdata
 def test_format_info_real_ilc(shared_data):
-    import warnings
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         trace = load(shared_data / "ilc2_site2_F4" / "raw")[0]

@@ -17,6 +17,19 @@ def _seconds(value: float) -> str:
     return f"{value:.3g} s"
 
 
+def _key_value_block(rows: list[tuple[str, str]]) -> str:
+    width = max(len(k) for k, _ in rows)
+    return "\n".join(f"{k + ':':<{width + 1}} {v}" for k, v in rows)
+
+
+def _splits_text(trace: ScanTrace) -> str:
+    parts = []
+    for name, index in trace.splits.items():
+        label = trace.split_labels.get(name)
+        parts.append(f"{name} {len(index)}" + (f" ({label})" if label else ""))
+    return ", ".join(parts)
+
+
 def format_info(trace: ScanTrace) -> str:
     """A block of ``key: value`` lines describing ``trace`` (from :meth:`ScanTrace.summary`)."""
     s = trace.summary()
@@ -43,7 +56,6 @@ def format_info(trace: ScanTrace) -> str:
         ("RSSI range", rssi),
         ("ground truth", truth),
     ]
-    if s["splits"]:
-        rows.append(("splits", ", ".join(f"{k} {v}" for k, v in s["splits"].items())))
-    width = max(len(k) for k, _ in rows)
-    return "\n".join(f"{k + ':':<{width + 1}} {v}" for k, v in rows)
+    if trace.splits:
+        rows.append(("splits", _splits_text(trace)))
+    return _key_value_block(rows)

@@ -10,7 +10,10 @@ A :class:`ScanTrace` holds ``n`` scans over ``p`` access points (APs):
 * ``segment`` (n,) int: which recorded walk each scan belongs to. A single walk has all zeros;
   :func:`concatenate` gives each input its own segment, so that the dynamics prior treats them as
   independent chains. ``segment_names`` names them.
-* ``splits``: named index sets, e.g. the classic ``train``/``test`` split of the UW data.
+* ``splits``: named index sets, e.g. the classic ``train``/``test`` split of the UW data, with
+  ``split_labels`` naming them for people (``"lap 1"``). Only a file whose data set defines a
+  protocol split gets one (see :mod:`wifislam.data.formats`); any other trace has ``splits == {}``
+  and :attr:`ScanTrace.train` raises :class:`MissingSplitError`.
 
 Traces are immutable in spirit: every helper returns a new trace.
 """
@@ -23,12 +26,22 @@ from typing import Mapping, Sequence
 
 import numpy as np
 
-from ..errors import TraceValidationError
+from ..errors import TraceValidationError, WifiSlamError
 
-__all__ = ["ScanTrace", "concatenate", "MIN_SCANS"]
+__all__ = ["ScanTrace", "concatenate", "MIN_SCANS", "MissingSplitError"]
 
 #: A trace must hold at least this many scans to be of any use to a latent-variable model.
 MIN_SCANS = 3
+
+
+class MissingSplitError(WifiSlamError, KeyError):
+    """A trace has no split of the requested name (e.g. ``trace.train`` on a file without one).
+
+    A :class:`KeyError` too, so that code written as ``except KeyError`` keeps working.
+    """
+
+    def __str__(self) -> str:  # KeyError would show the message in quotes
+        return str(self.args[0]) if self.args else ""
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
@@ -55,6 +68,9 @@ class ScanTrace:
         One name per segment.
     splits : mapping of str to index arrays, optional
         Named subsets, e.g. ``{"train": ..., "test": ...}``.
+    split_labels : mapping of str to str, optional
+        Names of (some of) the splits for messages, e.g. ``{"train": "lap 1"}``; see
+        :meth:`describe_split`. Every key must be a split.
     """
 
     rssi: np.ndarray
@@ -68,6 +84,7 @@ class ScanTrace:
     segment: np.ndarray | None = None
     segment_names: tuple = ()
     splits: Mapping[str, np.ndarray] = dataclasses.field(default_factory=dict)
+    split_labels: Mapping[str, str] = dataclasses.field(default_factory=dict)
 
     def __post_init__(self):
         set_ = lambda k, v: object.__setattr__(self, k, v)  # noqa: E731  (frozen dataclass)
@@ -138,6 +155,10 @@ class ScanTrace:
             if idx.size and (idx.min() < 0 or idx.max() >= n):
                 raise TraceValidationError(f"{where}: split '{key}' indexes outside 0..{n - 1}")
             splits[str(key)] = idx
+        labels = {str(k): str(v) for k, v in dict(self.split_labels).items()}
+        unknown = sorted(set(labels) - set(splits))
+        if unknown:
+            raise TraceValidationError(f"{where}: split_labels name no split: {unknown}")
         for arr in (rssi, times, segment) + ((positions, interpolated) if positions is not None else ()):
             arr.setflags(write=False)
         set_("rssi", rssi)
@@ -148,6 +169,7 @@ class ScanTrace:
         set_("segment", segment)
         set_("segment_names", names)
         set_("splits", splits)
+        set_("split_labels", labels)
 
     # ------------------------------------------------------------------ basic facts
     @property
@@ -227,43 +249,52 @@ class ScanTrace:
             segment=np.array([remap[int(s)] for s in seg_old], dtype=np.int64),
             segment_names=tuple(self.segment_names[int(s)] for s in used),
             splits={},
+            split_labels={},
             name=name or self.name,
         )
 
     def split(self, name: str) -> "ScanTrace":
-        """The named split, e.g. ``trace.split("train")``."""
+        """The named split, e.g. ``trace.split("train")``.
+
+        Raises :class:`MissingSplitError` (a :class:`KeyError`) when the trace has no such split.
+        """
+        self._check_split(name)
+        return self.subset(self.splits[name], name=f"{self.name}:{name}")
+
+    def _check_split(self, name: str) -> None:
         if name not in self.splits:
             known = ", ".join(sorted(self.splits)) or "none"
-            raise KeyError(f"trace '{self.name}' has no split '{name}' (known: {known})")
-        return self.subset(self.splits[name], name=f"{self.name}:{name}")
+            raise MissingSplitError(
+                f"trace '{self.name}' has no split '{name}' (known: {known}); only files whose "
+                "data set defines a protocol split (the UW paper file, the classic .slam files) "
+                "get one: use the whole trace, or subset() it yourself"
+            )
+
+    def describe_split(self, name: str) -> str:
+        """The split in words, for messages: ``"lap 1 of uw-floor: 215 of 394 scans"``.
+
+        Uses the split's label when it has one (``split_labels``), else ``"split 'name'"``.
+        """
+        self._check_split(name)
+        label = self.split_labels.get(name) or f"split '{name}'"
+        return f"{label} of {self.name}: {len(self.splits[name])} of {self.n_scans} scans"
 
     @property
     def train(self) -> "ScanTrace":
-        """The ``train`` split (UW data: scans 1-215; .slam files: first half)."""
+        """The ``train`` split (UW paper file: lap 1; classic .slam files: first half)."""
         return self.split("train")
 
     @property
     def test(self) -> "ScanTrace":
-        """The ``test`` split (UW data: scans 216-394; .slam files: second half)."""
+        """The ``test`` split (UW paper file: lap 2; classic .slam files: second half)."""
         return self.split("test")
-
-    def split_at(self, index: int) -> tuple["ScanTrace", "ScanTrace"]:
-        """Scans ``[:index]`` and ``[index:]``."""
-        if not 0 < index < self.n_scans:
-            raise ValueError(f"split index must be in 1..{self.n_scans - 1}, got {index}")
-        return (self.subset(np.arange(index), name=f"{self.name}[:{index}]"),
-                self.subset(np.arange(index, self.n_scans), name=f"{self.name}[{index}:]"))
-
-    def split_time(self, t: float) -> tuple["ScanTrace", "ScanTrace"]:
-        """Scans before time ``t`` and at or after it."""
-        before = self.times < t
-        return self.subset(before), self.subset(~before)
 
     def with_halves(self) -> "ScanTrace":
         """The same trace with ``train``/``test`` splits = first/second half of the scans."""
         h = self.n_scans // 2
         return dataclasses.replace(
-            self, splits={"train": np.arange(h), "test": np.arange(h, self.n_scans)}
+            self, splits={"train": np.arange(h), "test": np.arange(h, self.n_scans)},
+            split_labels={"train": "first half", "test": "second half"},
         )
 
     def select_aps(self, ap_ids: Sequence[str] | None = None, min_scans: int = 1) -> "ScanTrace":

@@ -16,7 +16,8 @@ repeated column in a wide one): **the strongest reading is kept**, with one warn
 :func:`build_trace` finally checks that the trace is usable (at least
 :data:`~wifislam.data.trace.MIN_SCANS` scans, at least one AP) and turns any remaining validation
 problem into a :class:`~wifislam.errors.DataFormatError` naming the file. (A wide file may
-have AP columns that are never heard, but not *only* such columns.)
+have AP columns that are never heard, but not *only* such columns.) It makes no ``train``/``test``
+split: only a reader whose data set defines one passes it in.
 """
 
 from __future__ import annotations
@@ -144,12 +145,12 @@ def merge_duplicate_columns(path, rssi: np.ndarray, ap_ids: list[str]) -> tuple[
 
 def build_trace(path, fmt: str, name: str, rssi: np.ndarray, times: np.ndarray, ap_ids,
                 positions: np.ndarray | None = None, interpolated: np.ndarray | None = None,
-                splits: Mapping[str, np.ndarray] | str | None = None) -> ScanTrace:
+                splits: Mapping[str, np.ndarray] | None = None,
+                split_labels: Mapping[str, str] | None = None) -> ScanTrace:
     """A validated trace read from ``path``.
 
-    ``splits="halves"`` gives ``train``/``test`` = first/second half of the scans, but only when
-    each half is itself a usable trace (at least :data:`MIN_SCANS` scans); shorter traces get no
-    splits.
+    ``splits`` (and their human names ``split_labels``) are only given by a reader whose data set
+    defines a protocol split; no split is ever made up here.
     """
     n, p = rssi.shape
     if n < MIN_SCANS:
@@ -157,12 +158,8 @@ def build_trace(path, fmt: str, name: str, rssi: np.ndarray, times: np.ndarray, 
     if p == 0 or np.isnan(rssi).all():
         raise DataFormatError("no access point heard in any scan", path=path)
     try:
-        trace = ScanTrace(rssi=rssi, times=times, ap_ids=tuple(ap_ids), positions=positions,
-                          interpolated=interpolated, name=name, source=str(path), format=fmt,
-                          splits={} if splits is None or isinstance(splits, str) else splits)
+        return ScanTrace(rssi=rssi, times=times, ap_ids=tuple(ap_ids), positions=positions,
+                         interpolated=interpolated, name=name, source=str(path), format=fmt,
+                         splits=splits or {}, split_labels=split_labels or {})
     except TraceValidationError as exc:
         raise DataFormatError(f"not a valid trace: {exc}", path=path) from exc
-    if splits == "halves" and n >= 2 * MIN_SCANS:
-        return trace.with_halves()
-    return trace
-

@@ -10,10 +10,21 @@ import math
 
 from ...errors import DataFormatError
 
-__all__ = ["Where", "parse_time", "parse_coord", "parse_rssi", "is_missing", "MISSING_TOKENS"]
+__all__ = ["Where", "parse_time", "parse_coord", "parse_rssi", "is_missing", "MISSING_TOKENS",
+           "RSSI_FLOOR_DBM"]
 
 #: Cell contents that mean "not heard" in wide files (compared case-insensitively, stripped).
 MISSING_TOKENS = frozenset({"", "nan"})
+
+#: The weakest RSSI (dBm) accepted as a reading; anything below it is a broken value.
+#:
+#: Why -120: the thermal noise of a 20 MHz WiFi channel is about -101 dBm (-174 dBm/Hz + 73 dB),
+#: so receivers report down to about -100..-110 dBm; the weakest readings in the real data are
+#: -90 (UW robot files), -93 (ILC 2.0 site 2) and -98 dBm (IPIN 2023 track 3). Android uses -127
+#: dBm as its "invalid RSSI" value (``WifiInfo.INVALID_RSSI``), which must not pass as a weak
+#: reading, and -300 or -1e308 are unit or export errors. (The "not heard" sentinels of the wide
+#: files, such as -100 in ``.slam`` files, are recognised before this check.)
+RSSI_FLOOR_DBM = -120.0
 
 
 class Where:
@@ -54,12 +65,16 @@ def parse_coord(text: str, where: Where, field: str) -> float:
 
 
 def parse_rssi(text: str, where: Where, field: str = "rssi") -> float:
-    """A heard RSSI reading: finite and negative (dBm)."""
+    """A heard RSSI reading: finite, negative and not below :data:`RSSI_FLOOR_DBM` (dBm)."""
     value = _number(text, where, field)
     if not math.isfinite(value):
         raise where.error(f"RSSI must be finite, got {text.strip()!r}", field)
     if value >= 0:
         raise where.error(f"RSSI must be negative dBm, got {value:g}", field)
+    if value < RSSI_FLOOR_DBM:
+        raise where.error(f"RSSI {value:g} dBm is below the physical floor of "
+                          f"{RSSI_FLOOR_DBM:g} dBm (receivers report down to about -110 dBm; "
+                          "-127 is Android's 'invalid' value)", field)
     return value
 
 

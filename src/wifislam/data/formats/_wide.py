@@ -2,8 +2,11 @@
 
 The header names the columns: ``time``, optionally ``x`` and ``y``, then one column per AP. A cell
 is "not heard" when it is empty, ``NaN`` or equal to the reader's sentinel value (``-100`` in
-``.slam`` files). Rows are sorted by time (with a warning when they were not); two rows with the
-same time are an error. Repeated AP columns are merged, keeping the strongest reading.
+``.slam`` files); any other cell must be a reading (finite, negative, not below the physical
+floor of :data:`~._fields.RSSI_FLOOR_DBM`), so ``-300`` or ``inf`` is an error. Rows are sorted by
+time (with a warning when they were not); two rows with the same time are an error. Repeated AP
+columns are merged, keeping the strongest reading; ``time``, ``x`` or ``y`` repeated among the AP
+columns is an error.
 """
 
 from __future__ import annotations
@@ -15,7 +18,10 @@ import numpy as np
 from ._assemble import build_trace, merge_duplicate_columns, order_rows
 from ._fields import Where, is_missing, parse_coord, parse_rssi, parse_time
 
-__all__ = ["read_wide", "split_csv_line"]
+__all__ = ["read_wide", "split_csv_line", "shown_header"]
+
+#: Column names with a meaning of their own, which cannot also name an AP.
+_RESERVED = ("time", "x", "y")
 
 
 def split_csv_line(line: str, where: Where) -> list[str]:
@@ -27,6 +33,12 @@ def split_csv_line(line: str, where: Where) -> list[str]:
     return [f.strip() for f in fields]
 
 
+def shown_header(header: list[str], limit: int = 8) -> str:
+    """The header's columns for an error message: ``"4 columns: time, ap, x, y"``."""
+    shown = ", ".join(header[:limit]) + (", ..." if len(header) > limit else "")
+    return f"{len(header)} column{'s' if len(header) != 1 else ''}: {shown or '(none)'}"
+
+
 def _rows(path, lines: list[str]):
     """(line number, fields) of the non-blank lines."""
     for k, line in enumerate(lines, start=1):
@@ -34,26 +46,38 @@ def _rows(path, lines: list[str]):
             yield k, split_csv_line(line, Where(path, k))
 
 
-def read_wide(path, lines: list[str], fmt: str, name: str, missing: float | None = None,
-              splits="halves"):
+def read_wide(path, lines: list[str], fmt: str, name: str, missing: float | None = None):
     """Parse the wide table in ``lines`` (header first) into a trace of format ``fmt``.
 
     ``missing``: a value that means "not heard" besides empty and ``NaN`` cells (None: no such
-    value).
+    value). The trace has no splits (a reader may add its data set's protocol split).
     """
     rows = _rows(path, lines)
     header_line, header = next(rows, (1, []))
     lowered = [h.lower() for h in header]
     where = Where(path, header_line)
+
+    def header_error(message: str, field: str | None = None):
+        return where.error(f"{message}; the header has {shown_header(header)}", field)
+
     if not lowered or lowered[0] != "time":
-        raise where.error("the header must start with a 'time' column", field="time")
+        raise header_error("a wide CSV header must start with a 'time' column", field="time")
     has_xy = len(lowered) >= 3 and lowered[1:3] == ["x", "y"]
     if not has_xy and ("x" in lowered[1:] or "y" in lowered[1:]):
-        raise where.error("'x' and 'y' must be the 2nd and 3rd columns, together", field="x")
+        if ("x" in lowered[1:]) != ("y" in lowered[1:]):
+            given, absent = ("x", "y") if "x" in lowered[1:] else ("y", "x")
+            raise header_error(f"column '{given}' without '{absent}': give both (as the 2nd and "
+                               "3rd columns) or neither", field=absent)
+        raise header_error("'x' and 'y' must be the 2nd and 3rd columns", field="x")
     first_ap = 3 if has_xy else 1
     ap_ids = header[first_ap:]
+    for reserved in _RESERVED:
+        where_again = [k + 1 for k in range(first_ap, len(header)) if lowered[k] == reserved]
+        if where_again:
+            raise header_error(f"column '{reserved}' appears again in column {where_again[0]} "
+                               "(an AP cannot be called that)", field=reserved)
     if any(not a for a in ap_ids):
-        raise where.error(f"empty AP name in column {header.index('', first_ap) + 1}")
+        raise header_error(f"empty AP name in column {header.index('', first_ap) + 1}")
     width = len(header)
     times, positions, line_numbers, table = [], [], [], []
     for number, fields in rows:
@@ -72,7 +96,7 @@ def read_wide(path, lines: list[str], fmt: str, name: str, missing: float | None
     order = order_rows(path, times, np.array(line_numbers, dtype=np.int64))
     rssi, ap_ids = merge_duplicate_columns(path, rssi[order], list(ap_ids))
     pos = np.array(positions, dtype=np.float64).reshape(-1, 2)[order] if has_xy else None
-    return build_trace(path, fmt, name, rssi, times[order], ap_ids, positions=pos, splits=splits)
+    return build_trace(path, fmt, name, rssi, times[order], ap_ids, positions=pos)
 
 
 def _reading(cell: str, where: Where, ap: str, missing: float | None) -> float:

@@ -11,16 +11,24 @@ optionally ``x``, ``y`` (in any order; other columns are ignored)::
     1.5,aa:bb:cc:dd:ee:01,-58,2.1,2.0
 
 Rows of one scan share its time (and must agree on ``x, y``); row order does not matter (a
-warning says when the file was not in time order). An empty or ``NaN`` RSSI records a scan in
-which that AP was not heard. An AP given twice in one scan keeps its strongest reading (one
-warning per file). Columns are the AP ids sorted as strings.
+warning says when the file was not in time order). An **empty** RSSI records a scan in which that
+AP was not heard (the way to record a scan that heard nothing); any other RSSI must be a reading,
+so ``NaN``, ``inf`` or a value below the physical floor (-120 dBm) is an error. An AP given twice
+in one scan keeps its strongest reading (one warning per file). Columns are the AP ids sorted as
+strings.
 
 *Wide* (``format="csv-wide"``): one scan per row, header ``time[,x,y],<ap_1>,<ap_2>,...``; an empty
 or ``NaN`` cell means "not heard" (the ``missing`` option adds a sentinel value such as -100).
 Rows are sorted by time (with a warning); two rows with the same time are an error.
 
-Both layouts: ``time`` in seconds, ``x, y`` in metres and finite, RSSI negative dBm; splits
-``train``/``test`` = first/second half of the scans.
+Both layouts: ``time`` in seconds, ``x, y`` in metres and finite, RSSI negative dBm and not below
+:data:`~wifislam.data.formats._fields.RSSI_FLOOR_DBM`. A generic CSV has no ``train``/``test``
+split (no data set protocol defines one).
+
+The header decides the layout: one that names at least two of ``time``, ``ap``, ``rssi`` is
+meant as long (a missing third column is then reported by name), one that starts with ``time``
+is wide. Header problems (a missing or repeated column, ``x`` without ``y``) are errors on the
+header line that show what the header holds.
 """
 
 from __future__ import annotations
@@ -29,9 +37,9 @@ import csv
 
 from ...errors import DataFormatError
 from ._assemble import ScanCollector, build_trace
-from ._fields import Where, is_missing, parse_coord, parse_rssi, parse_time
+from ._fields import Where, parse_coord, parse_rssi, parse_time
 from ._text import display_name, read_lines
-from ._wide import read_wide, split_csv_line
+from ._wide import read_wide, shown_header, split_csv_line
 
 __all__ = ["NAME", "LAYOUTS", "sniff", "layout_of", "read"]
 
@@ -56,8 +64,12 @@ def _header(head_text: str) -> list[str] | None:
 
 
 def layout_of(header: list[str]) -> str | None:
-    """``"csv-long"``, ``"csv-wide"`` or None for a (lower-cased) header."""
-    if len(header) >= 3 and all(name in header for name in _LONG_REQUIRED):
+    """``"csv-long"``, ``"csv-wide"`` or None for a (lower-cased) header.
+
+    A header naming at least two of the long columns (``time``, ``ap``, ``rssi``) is long even
+    when the third is missing, so that the reader can say which one is.
+    """
+    if sum(name in header for name in _LONG_REQUIRED) >= 2:
         return "csv-long"
     if len(header) >= 2 and header[0] == "time":
         return "csv-wide"
@@ -91,24 +103,43 @@ def read(path, layout: str | None = None, missing: float | None = None):
     if layout not in LAYOUTS:
         raise DataFormatError(
             "the header is neither a long CSV header (time,ap,rssi[,x,y]) nor a wide one "
-            "(time[,x,y],<ap>...)" if layout is None else
+            f"(time[,x,y],<ap>...); it has {shown_header(header)}" if layout is None else
             f"unknown CSV layout {layout!r} (known: {', '.join(LAYOUTS)})",
             path=path, line=header_line)
     if layout == "csv-wide":
         return read_wide(path, lines, layout, display_name(path), missing=missing)
+    if missing is not None:
+        raise DataFormatError("the 'missing' option applies to the wide layout only; in a long "
+                              "CSV an empty rssi means 'not heard'", path=path)
     return _read_long(path, lines, header_line, header)
 
 
-def _read_long(path, lines: list[str], header_line: int, header: list[str]):
+def _long_columns(path, header_line: int, header: list[str]) -> dict[str, int]:
+    """The column index of ``time``, ``ap``, ``rssi`` (and ``x``, ``y``) in a long CSV header."""
     lowered = [h.lower() for h in header]
-    for name in _LONG_REQUIRED:
-        if name not in lowered:
-            raise DataFormatError(f"long CSV header lacks a '{name}' column", path=path,
-                                  line=header_line, field=name)
+
+    def error(message: str, field: str) -> DataFormatError:
+        return DataFormatError(f"{message}; the header has {shown_header(header)}", path=path,
+                               line=header_line, field=field)
+
+    missing = [name for name in _LONG_REQUIRED if name not in lowered]
+    if missing:
+        names = " and ".join(f"'{name}'" for name in missing)
+        raise error(f"a long CSV needs the columns time, ap and rssi, but {names} "
+                    f"{'is' if len(missing) == 1 else 'are'} missing", missing[0])
+    for name in _LONG_REQUIRED + ("x", "y"):
+        where = [k + 1 for k, h in enumerate(lowered) if h == name]
+        if len(where) > 1:
+            raise error(f"column '{name}' appears {len(where)} times (columns "
+                        f"{', '.join(map(str, where))})", name)
     if ("x" in lowered) != ("y" in lowered):
-        raise DataFormatError("give both 'x' and 'y' columns or neither", path=path,
-                              line=header_line, field="x" if "x" in lowered else "y")
-    col = {name: lowered.index(name) for name in ("time", "ap", "rssi", "x", "y") if name in lowered}
+        given, absent = ("x", "y") if "x" in lowered else ("y", "x")
+        raise error(f"column '{given}' without '{absent}': give both or neither", absent)
+    return {name: lowered.index(name) for name in _LONG_REQUIRED + ("x", "y") if name in lowered}
+
+
+def _read_long(path, lines: list[str], header_line: int, header: list[str]):
+    col = _long_columns(path, header_line, header)
     has_xy = "x" in col
     width = len(header)
     collector = ScanCollector(path)
@@ -128,10 +159,10 @@ def _read_long(path, lines: list[str], header_line: int, header: list[str]):
         ap = fields[col["ap"]]
         if not ap:
             raise where.error("empty AP id", field="ap")
-        if is_missing(fields[col["rssi"]]):
+        if not fields[col["rssi"]]:  # empty: a scan in which this AP was not heard
             collector.add_scan(t, number, position)
         else:
             collector.add(t, ap, parse_rssi(fields[col["rssi"]], where), number, position)
     table = collector.finish(with_positions=has_xy)
     return build_trace(path, "csv-long", display_name(path), table.rssi, table.times,
-                       table.ap_ids, positions=table.positions, splits="halves")
+                       table.ap_ids, positions=table.positions)

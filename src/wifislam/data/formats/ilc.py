@@ -23,7 +23,8 @@ Rules
   first / after the last waypoint are held at the nearest waypoint. ``interpolated`` is True for
   every scan whose time is not exactly a waypoint time. Waypoints that share a time are averaged.
   A file without waypoints has no ground truth.
-* Splits: ``train``/``test`` = first/second half of the scans of the trajectory.
+* RSSI: finite, negative and not below the physical floor (-120 dBm); anything else is an error.
+* No splits: the competition defines no train/test split within a trajectory.
 
 :func:`read_floor` reads every trajectory file of a folder (one trace per file).
 """
@@ -100,8 +101,7 @@ def read(path, max_age_s: float | None = None):
     if waypoints:
         positions, interpolated = _interpolate(table.times, waypoints)
     return build_trace(path, NAME, display_name(path), table.rssi, table.times * 1e-3,
-                       table.ap_ids, positions=positions, interpolated=interpolated,
-                       splits="halves")
+                       table.ap_ids, positions=positions, interpolated=interpolated)
 
 
 def _interpolate(scan_ms: np.ndarray, waypoints: dict[float, list[tuple[float, float]]]):

@@ -14,10 +14,11 @@ Rules
   read with a warning.
 * An AP that appears twice in one scan keeps its strongest reading (one warning per file).
 * Columns are the MACs sorted as strings.
-* Splits: the file of the paper (394 scans) gets the classic split, ``train`` = scans 1-215 (lap 1)
-  and ``test`` = scans 216-394 (lap 2). Any other file in this format gets first/second half
-  (when each half has at least 3 scans), unless ``train_scans`` says where the training part
-  ends.
+* RSSI: finite, negative and not below the physical floor (-120 dBm); anything else is an error.
+* Splits: the file of the paper (394 scans over 30 APs) gets the classic split, ``train`` =
+  scans 1-215 (labelled "lap 1") and ``test`` = scans 216-394 ("lap 2"), because its walk goes
+  twice round one loop. Any other file in this format gets **no split**, unless ``train_scans``
+  says where a training part ends.
 """
 
 from __future__ import annotations
@@ -29,13 +30,15 @@ from ._assemble import ScanCollector, build_trace
 from ._fields import Where, parse_coord, parse_rssi, parse_time
 from ._text import display_name, read_lines
 
-__all__ = ["NAME", "sniff", "read", "CLASSIC_SCANS", "CLASSIC_TRAIN_SCANS"]
+__all__ = ["NAME", "sniff", "read", "CLASSIC_SCANS", "CLASSIC_APS", "CLASSIC_TRAIN_SCANS"]
 
 NAME = "uw-floor"
 DESCRIPTION = "UW robot long format: 'unix_time_s mac x y rssi' per line"
 
-#: Scan count of the original ``uw-floor.txt`` and the length of its classic training part.
+#: Scan and AP counts of the original ``uw-floor.txt`` and the length of its classic training
+#: part (its first lap).
 CLASSIC_SCANS = 394
+CLASSIC_APS = 30
 CLASSIC_TRAIN_SCANS = 215
 
 _FIELDS = ("time", "mac", "x", "y", "rssi")
@@ -68,9 +71,8 @@ def read(path, train_scans: int | None = None):
     path : path-like
         The file (plain or gzip).
     train_scans : int, optional
-        Number of leading scans in the ``train`` split (the rest is ``test``). Default: 215 for
-        the 394-scan file of the paper, half of the scans otherwise (no splits when a half would
-        have fewer than 3 scans).
+        Number of leading scans in the ``train`` split (the rest is ``test``). Default: 215 (lap
+        1) for the 394-scan file of the paper, no split for any other file.
 
     Raises
     ------
@@ -92,18 +94,19 @@ def read(path, train_scans: int | None = None):
         collector.add(t, parts[1], rssi, number, position=(x, y))
     table = collector.finish(with_positions=True)
     n = len(table.times)
-    if train_scans is None:
-        splits = "halves"
-        if n == CLASSIC_SCANS:
-            splits = _split(CLASSIC_TRAIN_SCANS, n)
-    else:
+    splits = labels = None
+    if train_scans is not None:
         train_scans = int(train_scans)
         if not MIN_SCANS <= train_scans <= n - MIN_SCANS:
             raise ValueError(f"train_scans must leave at least {MIN_SCANS} scans in each part "
                              f"of the {n} scans, got {train_scans}")
         splits = _split(train_scans, n)
+        labels = {"train": f"scans 1-{train_scans}", "test": f"scans {train_scans + 1}-{n}"}
+    elif (n, len(table.ap_ids)) == (CLASSIC_SCANS, CLASSIC_APS):
+        splits = _split(CLASSIC_TRAIN_SCANS, n)
+        labels = {"train": "lap 1", "test": "lap 2"}
     return build_trace(path, NAME, display_name(path), table.rssi, table.times, table.ap_ids,
-                       positions=table.positions, splits=splits)
+                       positions=table.positions, splits=splits, split_labels=labels)
 
 
 def _split(train_scans: int, n: int) -> dict:

@@ -1,0 +1,63 @@
+"""ScanTrace splits: labels, descriptions and the error for a split a trace does not have."""
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+from wifislam.data import ScanTrace
+from wifislam.data.trace import MissingSplitError
+from wifislam.errors import TraceValidationError, WifiSlamError
+
+
+def _trace(n=8, **kw):
+    return ScanTrace(rssi=np.full((n, 2), -60.0), times=np.arange(n, dtype=float),
+                     ap_ids=("a", "b"), name="walk", **kw)
+
+
+def test_split_labels_default_empty_and_describe_without_label():
+    trace = _trace(splits={"train": np.arange(5)})
+    assert trace.split_labels == {}
+    assert trace.describe_split("train") == "split 'train' of walk: 5 of 8 scans"
+
+
+def test_describe_split_with_label():
+    trace = _trace(splits={"train": np.arange(5), "test": np.arange(5, 8)},
+                   split_labels={"train": "lap 1", "test": "lap 2"})
+    assert trace.describe_split("train") == "lap 1 of walk: 5 of 8 scans"
+    assert trace.describe_split("test") == "lap 2 of walk: 3 of 8 scans"
+
+
+def test_split_labels_must_name_splits():
+    with pytest.raises(TraceValidationError, match="split_labels name no split"):
+        _trace(splits={"train": np.arange(5)}, split_labels={"test": "lap 2"})
+
+
+def test_trace_stays_frozen():
+    trace = _trace()
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        trace.split_labels = {}
+
+
+def test_missing_split_error_is_a_key_error_and_a_wifislam_error():
+    trace = _trace()
+    with pytest.raises(MissingSplitError) as info:
+        trace.train
+    assert isinstance(info.value, KeyError) and isinstance(info.value, WifiSlamError)
+    message = str(info.value)
+    assert message.startswith("trace 'walk' has no split 'train' (known: none)")  # no quotes
+    with pytest.raises(KeyError, match="no split 'test'"):
+        trace.split("test")
+
+
+def test_with_halves_labels_and_subset_drops_splits():
+    halves = _trace(n=7).with_halves()
+    assert (len(halves.train), len(halves.test)) == (3, 4)
+    assert halves.describe_split("train") == "first half of walk: 3 of 7 scans"
+    part = halves.subset(np.arange(4))
+    assert part.splits == {} and part.split_labels == {}
+    assert halves.select_aps(["a"]).split_labels == halves.split_labels
+
+
+def test_removed_split_helpers():
+    assert not hasattr(ScanTrace, "split_at") and not hasattr(ScanTrace, "split_time")
