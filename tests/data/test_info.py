@@ -1,11 +1,11 @@
-"""format_info: a readable summary block of a trace."""
+"""format_info and format_folder_info: readable summaries of a trace and of a folder of walks."""
 
 import warnings
 
 import numpy as np
 import pytest
 
-from wifislam.data import ScanTrace, format_info, load
+from wifislam.data import ScanTrace, format_folder_info, format_info, load
 
 
 def test_format_info_facts():
@@ -46,3 +46,74 @@ def test_format_info_real_ilc(shared_data):
         warnings.simplefilter("ignore")
         trace = load(shared_data / "ilc2_site2_F4" / "raw")[0]
     assert "interpolated between waypoints" in format_info(trace)
+
+
+# ---------------------------------------------------------------------------- folders
+def _walk(name, n, p, heard, positions=None, interpolated=None, fmt="csv-wide"):
+    rssi = np.full((n, p), np.nan)
+    rssi[:, :heard] = -60.0
+    return ScanTrace(rssi=rssi, times=np.arange(n) * 2.0, ap_ids=[f"{name}-{k}" for k in range(p)],
+                     positions=positions, interpolated=interpolated, name=name, format=fmt)
+
+
+def _split_summary(text):
+    summary, table = text.split("\n\n")
+    return dict(line.split(":", 1) for line in summary.splitlines()), table.splitlines()
+
+
+def test_format_folder_info_synthetic():
+    walks = [
+        _walk("a", 3, 4, 2, positions=np.zeros((3, 2))),
+        _walk("walk-with-a-long-name", 5, 6, 3),
+        _walk("c", 10, 2, 1, positions=np.zeros((10, 2)), interpolated=np.ones(10, bool),
+              fmt="ilc2"),
+    ]
+    summary, table = _split_summary(format_folder_info(walks, "my-floor"))
+    assert summary["folder"].strip() == "my-floor"
+    assert summary["walks"].strip() == "3"
+    assert summary["scans"].strip() == "18 in all; per walk 3 / 5 / 10 (min / median / max)"
+    assert summary["access points"].strip() == "12 in all walks together"
+    assert summary["duration per walk"].strip() == (
+        "4.0 s / 8.0 s / 18.0 s (min / median / max); 30.0 s in all")
+    assert summary["APs heard per scan"].strip() == "1.7 on average (min 1, max 3)"
+    assert summary["ground truth"].strip() == (
+        "partly: 2 of 3 walks (interpolated between waypoints)")
+    assert summary["formats"].strip() == "csv-wide, ilc2"
+    assert table[0].split() == ["walk", "scans", "APs", "duration", "APs/scan", "ground", "truth"]
+    assert table[1].split() == ["a", "3", "4", "4.0", "s", "2.0", "yes"]
+    assert table[2].split() == ["walk-with-a-long-name", "5", "6", "8.0", "s", "3.0", "no"]
+    assert table[3].split() == ["c", "10", "2", "18.0", "s", "1.0", "interpolated"]
+    # aligned columns: every row puts its ground truth at the same column
+    starts = {line.index(line.split()[-1], len("walk-with-a-long-name")) for line in table[1:]}
+    assert len(starts) == 1
+
+
+def test_format_folder_info_ground_truth_yes_and_no():
+    gt = [_walk(k, 3, 2, 1, positions=np.zeros((3, 2))) for k in "ab"]
+    assert _split_summary(format_folder_info(gt, "f"))[0]["ground truth"].strip() == "yes"
+    none = [_walk(k, 3, 2, 1) for k in "ab"]
+    assert _split_summary(format_folder_info(none, "f"))[0]["ground truth"].strip() == "no"
+
+
+def test_format_folder_info_needs_a_walk():
+    with pytest.raises(ValueError, match="at least one trace"):
+        format_folder_info([], "empty")
+
+
+@pytest.mark.realdata
+def test_format_folder_info_real_ilc_floor(shared_data):
+    folder = shared_data / "ilc2_site2_F4" / "wifi_waypoint_only"
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # a few files repeat a BSSID within one scan
+        traces = load(folder)
+    summary, table = _split_summary(format_folder_info(traces, folder.name))
+    assert summary["walks"].strip() == "26"
+    assert summary["scans"].strip().startswith("416 in all")
+    assert summary["access points"].strip().startswith("1958 ")
+    assert summary["ground truth"].strip() == "yes (interpolated between waypoints)"
+    assert summary["formats"].strip() == "ilc2"
+    assert len(table) == 1 + 26
+    assert [line.split()[0] for line in table[1:]] == [t.name for t in traces]
+    assert all(line.endswith("interpolated") for line in table[1:])
+    assert len({len(line) for line in table[1:]}) == 1  # aligned
+    assert max(len(line) for line in table) < 100

@@ -1,12 +1,19 @@
-"""A short, readable description of a trace, as ``wifislam info`` prints it."""
+"""Short, readable descriptions of traces, as ``wifislam info`` prints them.
+
+:func:`format_info` describes one trace; :func:`format_folder_info` describes the list of walks
+that loading a folder gives (a summary block, then one table row per walk).
+"""
 
 from __future__ import annotations
 
 import math
+from typing import Sequence
+
+import numpy as np
 
 from .trace import ScanTrace
 
-__all__ = ["format_info"]
+__all__ = ["format_info", "format_folder_info"]
 
 
 def _seconds(value: float) -> str:
@@ -15,6 +22,13 @@ def _seconds(value: float) -> str:
     if value >= 120:
         return f"{value:.0f} s ({value / 60:.1f} min)"
     return f"{value:.3g} s"
+
+
+def _short_seconds(value: float) -> str:
+    """A duration in few characters, for tables: ``"58.1 s"``, ``"2.1 min"``."""
+    if not math.isfinite(value):
+        return "n/a"
+    return f"{value:.1f} s" if value < 120 else f"{value / 60:.1f} min"
 
 
 def _key_value_block(rows: list[tuple[str, str]]) -> str:
@@ -59,3 +73,74 @@ def format_info(trace: ScanTrace) -> str:
     if trace.splits:
         rows.append(("splits", _splits_text(trace)))
     return _key_value_block(rows)
+
+
+# ---------------------------------------------------------------------------- folders
+def _truth_of(trace: ScanTrace) -> str:
+    """``"yes"``, ``"interpolated"`` (between waypoints) or ``"no"`` for one walk."""
+    if not trace.has_ground_truth:
+        return "no"
+    return "interpolated" if trace.interpolated is not None and trace.interpolated.any() else "yes"
+
+
+def _min_median_max(values, fmt) -> str:
+    values = np.asarray(values, dtype=float)
+    return " / ".join(fmt(v) for v in (values.min(), np.median(values), values.max()))
+
+
+def _folder_truth(truths: list[str]) -> str:
+    with_truth = [t for t in truths if t != "no"]
+    if not with_truth:
+        return "no"
+    how = " (interpolated between waypoints)" if "interpolated" in with_truth else ""
+    if len(with_truth) == len(truths):
+        return "yes" + how
+    return f"partly: {len(with_truth)} of {len(truths)} walks" + how
+
+
+def _shorten(name: str, width: int = 40) -> str:
+    return name if len(name) <= width else name[: width - 3] + "..."
+
+
+def format_folder_info(traces: Sequence[ScanTrace], title: str) -> str:
+    """A description of the walks of a folder (the list :func:`wifislam.load` returns for one).
+
+    First a summary block (``title``, number of walks, scans, APs in the union of the walks,
+    scans and duration per walk, APs heard per scan, ground truth, formats), then a table with
+    one row per walk: name, scans, APs, duration, mean APs heard per scan and ground truth
+    (``yes``, ``interpolated`` between waypoints, or ``no``).
+    """
+    traces = list(traces)
+    if not traces:
+        raise ValueError("format_folder_info needs at least one trace")
+    scans = [t.n_scans for t in traces]
+    durations = [t.duration for t in traces]
+    per_scan = np.concatenate([t.heard.sum(axis=1) for t in traces])
+    truths = [_truth_of(t) for t in traces]
+    union = set().union(*(t.ap_ids for t in traces))
+    formats = sorted({t.format for t in traces if t.format})
+    summary = _key_value_block([
+        ("folder", title),
+        ("walks", f"{len(traces)}"),
+        ("scans", f"{sum(scans)} in all; per walk {_min_median_max(scans, lambda v: f'{v:g}')} "
+                  "(min / median / max)"),
+        ("access points", f"{len(union)} in all walks together"),
+        ("duration per walk", f"{_min_median_max(durations, _short_seconds)} (min / median / max); "
+                              f"{_short_seconds(sum(durations))} in all"),
+        ("APs heard per scan", f"{per_scan.mean():.1f} on average "
+                               f"(min {per_scan.min()}, max {per_scan.max()})"),
+        ("ground truth", _folder_truth(truths)),
+        ("formats", ", ".join(formats) or "-"),
+    ])
+    header = ("walk", "scans", "APs", "duration", "APs/scan", "ground truth")
+    rows = [(_shorten(t.name), f"{t.n_scans}", f"{t.n_aps}", _short_seconds(t.duration),
+             f"{t.heard.sum(axis=1).mean():.1f}", truth) for t, truth in zip(traces, truths)]
+    widths = [max(len(r[k]) for r in [header, *rows]) for k in range(len(header))]
+
+    def line(cells) -> str:
+        name, *numbers, truth = cells
+        right = [f"{c:>{w}}" for c, w in zip(numbers, widths[1:-1])]
+        return "  ".join([f"{name:<{widths[0]}}", *right, truth]).rstrip()
+
+    table = "\n".join(line(r) for r in [header, *rows])
+    return f"{summary}\n\n{table}"
