@@ -150,3 +150,76 @@ def test_fetch_uw_floor_corrupted_mirror(server, tmp_path, shared_data):
     with pytest.raises(FetchError, match="checksum mismatch"):
         fetch("uw-floor", cache=cache, url=f"{base}/uw-floor.txt")
     assert files_in(cache) == []
+
+
+# --------------------------------------------------------------------------- offline install
+def test_failed_download_says_how_to_install_offline(tmp_path, monkeypatch):
+    monkeypatch.setenv("no_proxy", "*")
+    import socket
+    with socket.socket() as s:  # a port that nothing listens on
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    spec = spec_for(f"http://127.0.0.1:{port}", filename="uw-floor.txt")
+    with pytest.raises(FetchError) as info:
+        fetch("uw-floor", cache=tmp_path / "c", spec=spec, timeout=5)
+    message = str(info.value)
+    assert "--url /path/to/uw-floor.txt" in message
+    assert "--url file:///path/to/uw-floor.txt" in message
+    assert "sha256" in message and spec["url"] in message
+
+
+def test_http_error_says_how_to_install_offline(server, tmp_path):
+    base, _, _ = server
+    with pytest.raises(FetchError, match="HTTP 404.*--url /path/to/missing.txt"):
+        fetch("tiny", cache=tmp_path / "cache", spec=spec_for(base, filename="missing.txt"))
+
+
+@pytest.mark.parametrize("how", ["plain", "relative", "file-url"])
+def test_install_from_a_local_file(tmp_path, monkeypatch, how):
+    source = tmp_path / "downloads" / "tiny.txt"
+    source.parent.mkdir()
+    source.write_bytes(PAYLOAD)
+    monkeypatch.chdir(tmp_path)
+    url = {"plain": str(source), "relative": "downloads/tiny.txt", "file-url": source.as_uri()}[how]
+    cache = tmp_path / "cache"
+    spec = spec_for("https://example.invalid")  # never contacted
+    path = fetch("tiny", cache=cache, url=url, spec=spec)
+    assert path == cache / "tiny.txt" and path.read_bytes() == PAYLOAD
+    assert files_in(cache) == ["tiny.txt"]
+    assert load(path).n_scans == 3
+
+
+def test_install_from_home_relative_path(tmp_path, monkeypatch):
+    monkeypatch.setenv("HOME", str(tmp_path))
+    (tmp_path / "tiny.txt").write_bytes(PAYLOAD)
+    path = fetch("tiny", cache=tmp_path / "cache", url="~/tiny.txt",
+                 spec=spec_for("https://example.invalid"))
+    assert path.read_bytes() == PAYLOAD
+
+
+@pytest.mark.parametrize("how", ["plain", "file-url"])
+def test_local_file_with_wrong_checksum_leaves_nothing(tmp_path, how):
+    source = tmp_path / "tiny.txt"
+    source.write_bytes(PAYLOAD + b"4 a 3 0 -53\n")
+    cache = tmp_path / "cache"
+    url = str(source) if how == "plain" else source.as_uri()
+    with pytest.raises(FetchError, match="checksum mismatch.*expected sha256"):
+        fetch("tiny", cache=cache, url=url, spec=spec_for("https://example.invalid"))
+    assert files_in(cache) == []
+
+
+def test_missing_local_file(tmp_path):
+    cache = tmp_path / "cache"
+    with pytest.raises(FetchError, match="cannot install 'tiny' from .*nope.txt: no such file"):
+        fetch("tiny", cache=cache, url=str(tmp_path / "nope.txt"),
+              spec=spec_for("https://example.invalid"))
+    with pytest.raises(FetchError, match="is a folder"):
+        fetch("tiny", cache=cache, url=str(tmp_path), spec=spec_for("https://example.invalid"))
+    assert files_in(cache) == []
+
+
+@pytest.mark.realdata
+def test_install_uw_floor_from_a_plain_path(tmp_path, shared_data):
+    source = shared_data / "uw_robot_wireless" / "uw-floor.txt"
+    path = fetch("uw-floor", cache=tmp_path / "cache", url=str(source))
+    assert load(path).n_scans == 394

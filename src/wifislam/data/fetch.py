@@ -8,6 +8,12 @@ without downloading; one with a wrong checksum is downloaded again.
 
 The cache folder is ``$WIFISLAM_CACHE`` if set, else ``$XDG_CACHE_HOME/wifislam``, else
 ``~/.cache/wifislam``.
+
+**Without internet**, download the file on another machine and install it from disk: ``url`` may
+be a ``file:///path/to/uw-floor.txt`` URL or a plain path (``/path/to/uw-floor.txt``,
+``~/Downloads/uw-floor.txt``, ``uw-floor.txt``); the file is copied into the cache with the same
+checksum check (``wifislam data fetch uw-floor --url /path/to/uw-floor.txt``). The error of a
+failed download says so.
 """
 
 from __future__ import annotations
@@ -15,6 +21,7 @@ from __future__ import annotations
 import hashlib
 import os
 import urllib.error
+import urllib.parse
 import urllib.request
 from pathlib import Path
 from typing import Mapping
@@ -77,8 +84,8 @@ def fetch(name: str, cache=None, url: str | None = None, force: bool = False,
     cache : path-like, optional
         Cache folder (default :func:`cache_dir`).
     url : str, optional
-        Download from this URL instead of the data set's own (e.g. a mirror); the checksum is the
-        same.
+        Download from this URL instead of the data set's own (e.g. a mirror), or copy a local
+        file: a ``file://`` URL or a plain path. The checksum is the same.
     force : bool
         Download even if a verified copy is cached.
     timeout : float
@@ -89,37 +96,76 @@ def fetch(name: str, cache=None, url: str | None = None, force: bool = False,
     Raises
     ------
     wifislam.errors.FetchError
-        On an HTTP or network error or a checksum mismatch; nothing is left in the cache then.
+        On an HTTP or network error, a missing local file or a checksum mismatch; nothing is left
+        in the cache then. The message of a failed download says how to install the file from
+        disk.
     """
     spec = _spec_for(name, spec)
     expected = spec["sha256"].lower()
     source = url or spec["url"]
+    local = _local_path(source)
     folder = Path(cache) if cache is not None else cache_dir()
     target = folder / spec["filename"]
     if not force and target.is_file() and sha256_of(target) == expected:
         return target
+    if local is not None and not local.is_file():
+        what = "is a folder, not a file" if local.is_dir() else "no such file"
+        raise FetchError(f"cannot install {name!r} from {local}: {what}")
     try:
         folder.mkdir(parents=True, exist_ok=True)
         with atomic_open(target, "wb") as out:
-            got = _download(source, out, timeout)
+            got = _copy_local(local, out) if local is not None else _download(source, out, timeout)
             if got != expected:
                 raise FetchError(f"checksum mismatch for {name!r} from {source}: expected sha256 "
                                  f"{expected}, got {got}; the download was discarded")
     except urllib.error.HTTPError as exc:
-        raise FetchError(f"cannot download {name!r}: HTTP {exc.code} {exc.reason} for {source}") \
-            from None
+        raise FetchError(f"cannot download {name!r}: HTTP {exc.code} {exc.reason} for {source}"
+                         f"{_offline_hint(name, spec)}") from None
     except urllib.error.URLError as exc:
-        raise FetchError(f"cannot download {name!r} from {source}: {exc.reason}") from None
+        raise FetchError(f"cannot download {name!r} from {source}: {exc.reason}"
+                         f"{_offline_hint(name, spec)}") from None
     except (OSError, ValueError) as exc:  # timeouts, resets, disk errors, malformed URLs
-        raise FetchError(f"cannot download {name!r} from {source}: {exc}") from None
+        raise FetchError(f"cannot download {name!r} from {source}: {exc}"
+                         f"{_offline_hint(name, spec)}") from None
     return target
+
+
+def _local_path(source: str) -> Path | None:
+    """The local file that ``source`` names when it is a plain path (not a URL), else None.
+
+    A one-letter "scheme" is a Windows drive (``C:\\data\\uw-floor.txt``), so a path too.
+    ``file://`` URLs are left to :mod:`urllib`, which reads them like any other URL.
+    """
+    scheme = urllib.parse.urlsplit(source).scheme
+    if scheme and len(scheme) > 1:
+        return None
+    return Path(source).expanduser()
+
+
+def _offline_hint(name: str, spec: Mapping[str, str]) -> str:
+    """How to install the file without internet, appended to download errors."""
+    filename = spec["filename"]
+    return (f". Without internet, download {spec['url']} on another machine and install it from "
+            f"disk: wifislam data fetch {name} --url /path/to/{filename} (or --url "
+            f"file:///path/to/{filename}); the sha256 check still applies")
+
+
+def _copy_local(path: Path, out) -> str:
+    """Copy the local file ``path`` into the open binary file ``out``; return its hex SHA-256."""
+    with open(path, "rb") as fh:
+        return _copy(fh, out)
 
 
 def _download(url: str, out, timeout: float) -> str:
     """Copy the body at ``url`` into the open binary file ``out``; return its hex SHA-256."""
-    digest = hashlib.sha256()
     with urllib.request.urlopen(url, timeout=timeout) as response:
-        for chunk in iter(lambda: response.read(_CHUNK), b""):
-            digest.update(chunk)
-            out.write(chunk)
+        return _copy(response, out)
+
+
+def _copy(stream, out) -> str:
+    """Copy the binary ``stream`` into ``out`` in chunks; return the hex SHA-256 of the bytes."""
+    digest = hashlib.sha256()
+    for chunk in iter(lambda: stream.read(_CHUNK), b""):
+        digest.update(chunk)
+        out.write(chunk)
     return digest.hexdigest()
