@@ -15,6 +15,14 @@ uw-floor   UW robot long format ``unix_time_s mac x y rssi`` (:mod:`.uw`)
 slam       GPmat ``.slam`` wide CSV, -100 = not heard (:mod:`.slam`)
 csv        generic CSV, long (``csv-long``) or wide (``csv-wide``) (:mod:`.generic_csv`)
 ========== ===========================================================================
+
+Every reader rejects an RSSI that is not finite, not negative or below the physical floor
+(:data:`._fields.RSSI_FLOOR_DBM`, -120 dBm); the "not heard" markers of each format (a missing
+line, an empty or ``NaN`` wide cell, the ``-100`` of ``.slam`` files) are not readings.
+
+**Splits.** A trace gets a ``train``/``test`` split only where its data set defines one: the UW
+paper file (lap 1 / lap 2, :mod:`.uw`) and the classic ``.slam`` files (first / second half,
+recognised by file name, :data:`.slam.CLASSIC_SPLITS`). Every other file has ``splits == {}``.
 """
 
 from __future__ import annotations
