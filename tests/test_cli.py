@@ -63,10 +63,31 @@ def work(tmp_path_factory):
 
 
 @pytest.fixture(scope="module")
-def sim_csv(work):
+def sim2_csv(work):
+    """Two laps of a simulated floor in one file (no split: a generic CSV defines none)."""
     path = work / "sim.csv"
     assert main(["simulate", "--out", str(path), "--laps", "2", "--quiet"]) == 0
     return path
+
+
+def _write_rows(path, hdr, rows):
+    with open(path, "w", newline="") as fh:
+        csv.writer(fh).writerows([hdr] + rows)
+    return path
+
+
+@pytest.fixture(scope="module")
+def sim_csv(work, sim2_csv):
+    """Lap 1 of the simulated walk (the first half of its scans): what the run is fitted on."""
+    hdr, rows = read_csv(sim2_csv)
+    return _write_rows(work / "lap1.csv", hdr, rows[: len(rows) // 2])
+
+
+@pytest.fixture(scope="module")
+def lap2_csv(work, sim2_csv):
+    """Lap 2 of the same walk: new scans of the same floor, to localize and evaluate."""
+    hdr, rows = read_csv(sim2_csv)
+    return _write_rows(work / "lap2.csv", hdr, rows[len(rows) // 2:])
 
 
 @pytest.fixture(scope="module")
@@ -142,13 +163,13 @@ def test_console_script_and_python_m(tmp_path):
 
 
 # ---------------------------------------------------------------------------- simulate / info
-def test_simulate_reads_back(sim_csv, capsys, tmp_path):
+def test_simulate_reads_back(sim2_csv, capsys, tmp_path):
     from wifislam.data import load
 
-    trace = load(sim_csv)
+    trace = load(sim2_csv)
     assert trace.n_scans > 300 and trace.n_aps == 30
     assert trace.positions is not None
-    assert set(trace.splits) >= {"train", "test"}
+    assert trace.splits == {}  # a generic CSV defines no split: nothing is held out silently
     rc, out, _ = run(capsys, "simulate", "--out", tmp_path / "walks/", "--traces", "2",
                      "--laps", "0.5")
     assert rc == 0
@@ -185,7 +206,7 @@ def test_fit_writes_the_run_folder(run_dir, sim_csv):
     assert hdr == ["trace", "scan", "time", "z1", "z2", "v1", "v2", "x_true", "y_true"]
     from wifislam.data import load
 
-    train = load(sim_csv).train
+    train = load(sim_csv)  # no split in the file: every scan is fitted
     assert len(rows) == train.n_scans
     assert [int(r[1]) for r in rows[:3]] == [0, 1, 2]
     vals = np.array([[float(v) for v in r[2:]] for r in rows])
@@ -217,7 +238,7 @@ def test_fit_messages_and_quiet(sim_csv, tmp_path, capsys):
     assert "fitting dglvm" in out and "wrote" in out
     assert "\r" not in err  # no progress bar when stderr is not a terminal
     rc, out, err = run(capsys, "fit", sim_csv, "--latent-dim", "2", "--inducing", "15",
-                       "--max-iter", "5", "--quiet", "--out", tmp_path / "r")
+                       "--max-iter", "5", "--quiet", "--force", "--out", tmp_path / "r")
     assert rc == 0 and out == ""
 
 
@@ -246,7 +267,7 @@ def test_progress_bar_on_a_terminal(sim_csv, tmp_path, capsys, monkeypatch):
     assert rc == 0, err
     assert "dglvm" in err and "it" in err and "ELBO" in err  # tqdm's line
     rc = main(["fit", str(sim_csv), "--latent-dim", "2", "--inducing", "15", "--max-iter", "5",
-               "--quiet", "--out", str(tmp_path / "r")])
+               "--quiet", "--force", "--out", str(tmp_path / "r")])
     assert rc == 0 and capsys.readouterr().err == ""
 
 
@@ -259,17 +280,17 @@ def test_progress_counts_across_stages(monkeypatch):
 
 
 # ---------------------------------------------------------------------------- localize
-def test_localize(run_dir, sim_csv, tmp_path, capsys):
+def test_localize(run_dir, lap2_csv, tmp_path, capsys):
     out = tmp_path / "loc.csv"
     tum = tmp_path / "est.tum"
-    rc, stdout, err = run(capsys, "localize", run_dir, sim_csv, "--out", out, "--tum", tum)
+    rc, stdout, err = run(capsys, "localize", run_dir, lap2_csv, "--out", out, "--tum", tum)
     assert rc == 0, err
     assert warnings_of(err) == []
     hdr, rows = read_csv(out)
     assert hdr == ["trace", "scan", "time", "z1", "z2", "nearest_scan", "x", "y", "x_true", "y_true"]
     from wifislam.data import load
 
-    test = load(sim_csv).test
+    test = load(lap2_csv)
     assert len(rows) == test.n_scans
     vals = np.array([[float(v) for v in r[2:]] for r in rows])
     assert np.isfinite(vals).all()
@@ -279,28 +300,36 @@ def test_localize(run_dir, sim_csv, tmp_path, capsys):
     assert np.median(err_m) < 5.0  # the simulated floor is 20 x 37 m
     lines = tum.read_text().splitlines()
     assert lines[0].startswith("#") and len(lines) == test.n_scans + 1
-    assert "placed" in stdout and "mean error" in stdout
-    assert "'test' split" in err  # the training file: its held-out lap, with a note
+    assert "placed" in stdout and "mean error" in stdout and "training scans" not in stdout
 
 
-def test_localize_split_defaults(run_dir, sim_csv, tmp_path, capsys):
+def test_localize_the_training_scans_reports_no_error(run_dir, sim_csv, tmp_path, capsys):
+    """The fitted file itself: every scan is placed, but no error is claimed for scans that are
+    matched to themselves (they would score 0 m)."""
     from wifislam.data import load
 
     n_all = load(sim_csv).n_scans
-    rc, _, err = run(capsys, "localize", run_dir, sim_csv, "--split", "all", "--out",
-                     tmp_path / "all.csv")
+    rc, stdout, err = run(capsys, "localize", run_dir, sim_csv, "--out", tmp_path / "all.csv")
     assert rc == 0, err
     assert len(read_csv(tmp_path / "all.csv")[1]) == n_all
-    other = tmp_path / "new-walk.csv"  # another file: every scan by default
-    shutil.copy(sim_csv, other)
-    rc, _, err = run(capsys, "localize", run_dir, other, "--out", tmp_path / "new.csv")
-    assert rc == 0, err
-    assert len(read_csv(tmp_path / "new.csv")[1]) == n_all
+    assert "mean error" not in stdout and "training scans" in stdout
+    rc, _, err = run(capsys, "evaluate", run_dir, sim_csv, "--json", tmp_path / "e.json")
+    assert_usage_error(rc, err, "evaluate")
+    assert "training scans" in err and "held out" in err
 
 
-def test_localize_default_output(run_dir, sim_csv, tmp_path, capsys):
+def test_split_must_exist(run_dir, sim_csv, tmp_path, capsys):
+    """--split NAME on a file without that split is an error, not the whole file."""
+    for command in (["localize", run_dir, sim_csv], ["evaluate", run_dir, sim_csv],
+                    ["fit", sim_csv, *FAST, "--out", tmp_path / "r"]):
+        rc, _, err = run(capsys, *command, "--split", "test")
+        assert_usage_error(rc, err, command[0])
+        assert "no split 'test'" in err and "lap1.csv" in err
+
+
+def test_localize_default_output(run_dir, lap2_csv, tmp_path, capsys):
     run_copy = copy_run(run_dir, tmp_path / "run")
-    rc, _, err = run(capsys, "localize", run_copy, sim_csv, "--quiet")
+    rc, _, err = run(capsys, "localize", run_copy, lap2_csv, "--quiet")
     assert rc == 0, err
     assert len(list(run_copy.glob("localized-*.csv"))) == 1
 
@@ -323,13 +352,12 @@ def test_localize_unknown_ap_and_unshared_scan(run_dir, odd_csvs, tmp_path, caps
 
 
 def test_localize_no_shared_ap_at_all(run_dir, odd_csvs, tmp_path, capsys):
+    """Placing no scan is a failure (exit 2, nothing written), not a success."""
     out = tmp_path / "alien.csv"
     rc, stdout, err = run(capsys, "localize", run_dir, odd_csvs["alien"], "--out", out)
-    assert rc == 0, err
-    assert "Traceback" not in err and "RuntimeWarning" not in err
-    assert "placed 0 of 6" in stdout and "nan" not in stdout
-    _, rows = read_csv(out)
-    assert len(rows) == 6 and all(r[3] == "" and r[6] == "" for r in rows)
+    assert_usage_error(rc, err, "localize")
+    assert "RuntimeWarning" not in err and "none of the 6 scans" in err
+    assert not out.exists()
 
 
 def test_localize_trace_without_ground_truth(run_dir, odd_csvs, tmp_path, capsys):
@@ -342,28 +370,33 @@ def test_localize_trace_without_ground_truth(run_dir, odd_csvs, tmp_path, capsys
 
 
 # ---------------------------------------------------------------------------- evaluate
-def test_evaluate(run_dir, sim_csv, tmp_path, capsys):
+def test_evaluate(run_dir, lap2_csv, tmp_path, capsys):
     path = tmp_path / "metrics.json"
-    rc, out, err = run(capsys, "evaluate", run_dir, sim_csv, "--json", path)
+    rc, out, err = run(capsys, "evaluate", copy_run(run_dir, tmp_path / "run"), lap2_csv,
+                       "--json", path)
     assert rc == 0, err
-    printed = json.loads(out)
     written = json.loads(path.read_text())
-    assert printed == written
+    # a short table on stdout, the JSON in the file
+    assert "NN error" in out and f"{written['nn_error_m']['mean']:.2f} m" in out
+    assert f"{written['ate_metric_m']['rmse']:.2f} m" in out and "{" not in out
+    rc, out, err = run(capsys, "evaluate", run_dir, lap2_csv, "--json", "-")
+    assert rc == 0 and json.loads(out) == written
     for key in ("nn_error_m", "ate_m"):
         assert set(written[key]) >= {"mean", "median", "p90"}
         assert all(np.isfinite(written[key][k]) for k in ("mean", "median", "p90"))
     from wifislam.data import load
 
-    assert written["n_scans"] == load(sim_csv).test.n_scans
+    assert written["n_scans"] == load(lap2_csv).n_scans
     assert written["nn_error_m"]["mean"] < 5.0
     assert "warning" not in written
 
 
-def test_evaluate_default_json(run_dir, sim_csv, tmp_path, capsys):
+def test_evaluate_default_json(run_dir, lap2_csv, tmp_path, capsys):
     run_copy = copy_run(run_dir, tmp_path / "run")
-    rc, _, err = run(capsys, "evaluate", run_copy, sim_csv)
+    rc, _, err = run(capsys, "evaluate", run_copy, lap2_csv)
     assert rc == 0, err
     assert json.loads((run_copy / "evaluation.json").read_text())["n_scans"] > 0
+    assert (run_copy / "localization.png").is_file()
 
 
 def test_evaluate_bad_traces(run_dir, odd_csvs, capsys):
@@ -402,9 +435,9 @@ def test_map(run_dir, tmp_path, capsys, monkeypatch):
     assert_usage_error(rc, err, "map")
 
 
-def test_report(run_dir, sim_csv, tmp_path, capsys):
+def test_report(run_dir, lap2_csv, tmp_path, capsys):
     run_copy = copy_run(run_dir, tmp_path / "run")
-    assert run(capsys, "evaluate", run_copy, sim_csv)[0] == 0
+    assert run(capsys, "evaluate", run_copy, lap2_csv)[0] == 0
     rc, out, err = run(capsys, "report", run_copy)
     assert rc == 0, err
     html = (run_copy / "report.html").read_text()
@@ -520,7 +553,7 @@ def test_unexpected_error_is_one_line(monkeypatch, sim_csv, capsys):
 
 
 # ---------------------------------------------------------------------------- Ctrl-C / resume
-def test_interrupt_then_resume(sim_csv, tmp_path, monkeypatch, capsys):
+def test_interrupt_then_resume(sim_csv, sim2_csv, tmp_path, monkeypatch, capsys):
     out = tmp_path / "r"
     original = cli._Progress.__call__
 
@@ -541,15 +574,24 @@ def test_interrupt_then_resume(sim_csv, tmp_path, monkeypatch, capsys):
     rc, _, err = run(capsys, "fit", sim_csv, *FAST, "--latent-dim", "3", "--out", out, "--resume")
     assert_usage_error(rc, err, "fit")
     assert "latent_dim" in err
-    rc, _, err = run(capsys, "fit", sim_csv, *FAST, "--all-scans", "--out", out, "--resume")
+    rc, _, err = run(capsys, "fit", sim2_csv, *FAST, "--out", out, "--resume")
     assert_usage_error(rc, err, "fit")
     assert "scans" in err
     assert (out / "checkpoint.npz").is_file()
 
-    rc, _, err = run(capsys, "fit", sim_csv, *FAST, "--out", out, "--resume")
+    saved = json.loads((out / "checkpoint.json").read_text())
+    assert saved["iterations"] == 5
+    rc, stdout, err = run(capsys, "fit", sim_csv, *FAST, "--out", out, "--resume")
     assert rc == 0, err
     assert (out / "model.json").is_file() and (out / "latent.csv").is_file()
     assert not (out / "checkpoint.npz").exists() and not (out / "checkpoint.json").exists()
+    # one continuous fit: the same total as an uninterrupted one, one history from iteration 0
+    fit = json.loads((out / "fit.json").read_text())
+    budget = int(FAST[FAST.index("--max-iter") + 1])
+    assert fit["iterations"] == budget and len(fit["elbo_history"]) == budget + 1
+    rc, _, err = run(capsys, "fit", sim_csv, *FAST, "--out", tmp_path / "whole")
+    whole = json.loads((tmp_path / "whole" / "fit.json").read_text())
+    np.testing.assert_allclose(fit["elbo_history"][:6], whole["elbo_history"][:6], rtol=1e-9)
 
 
 def test_corrupt_checkpoint(sim_csv, tmp_path, capsys):
@@ -595,11 +637,11 @@ def _persists(method):
 
 
 @pytest.mark.parametrize("method", ["isomap", "gplvm"])
-def test_localize_evaluate_other_methods(other_runs, sim_csv, tmp_path, capsys, method):
+def test_localize_evaluate_other_methods(other_runs, lap2_csv, tmp_path, capsys, method):
     assert _persists(method)
-    rc, _, err = run(capsys, "localize", other_runs[method], sim_csv, "--out", tmp_path / "l.csv")
+    rc, _, err = run(capsys, "localize", other_runs[method], lap2_csv, "--out", tmp_path / "l.csv")
     assert rc == 0, err
-    rc, out, err = run(capsys, "evaluate", other_runs[method], sim_csv, "--json", tmp_path / "e.json")
+    rc, out, err = run(capsys, "evaluate", other_runs[method], lap2_csv, "--json", "-")
     assert rc == 0, err
     assert json.loads(out)["nn_error_m"]["mean"] < 10
 
@@ -646,12 +688,14 @@ def uw_run(uw, work):
 def test_uw_floor_fit_localize_evaluate(uw, uw_run, tmp_path, capsys):
     _, rows = read_csv(uw_run / "latent.csv")
     assert len(rows) == 215  # the classic training lap
+    fit = json.loads((uw_run / "fit.json").read_text())
+    assert fit["fit_scans"].startswith("lap 1 of uw-floor: 215 of 394 scans")
     rc, _, err = run(capsys, "localize", uw_run, uw / "uw-floor.txt", "--out", tmp_path / "l.csv")
     assert rc == 0, err
     assert warnings_of(err) == []
     _, rows = read_csv(tmp_path / "l.csv")
     assert len(rows) == 179 and all(r[3] != "" for r in rows)  # the test lap by default
-    rc, out, err = run(capsys, "evaluate", uw_run, uw / "uw-floor.txt", "--json", tmp_path / "e.json")
+    rc, out, err = run(capsys, "evaluate", uw_run, uw / "uw-floor.txt", "--json", "-")
     assert rc == 0, err
     result = json.loads(out)
     assert result["n_scans"] == 179
@@ -673,5 +717,5 @@ def test_uw_model_on_another_dataset(uw, uw_run, tmp_path, capsys):
     assert len(rows) == 269 and "x_true" in hdr  # another file: every scan
     rc, out, err = run(capsys, "evaluate", uw_run, path, "--json", tmp_path / "e.json")
     assert rc == 0, err
-    assert "coordinate frame" in json.loads(out)["warning"]
+    assert "coordinate frame" in json.loads((tmp_path / "e.json").read_text())["warning"]
     assert any("coordinate frame" in ln for ln in warnings_of(err))

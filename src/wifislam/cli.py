@@ -7,7 +7,9 @@ stderr (add ``--debug`` for the traceback).
 from __future__ import annotations
 
 import argparse
+import inspect
 import json
+import os
 import re
 import sys
 import textwrap
@@ -15,6 +17,7 @@ import warnings
 from pathlib import Path
 
 from . import __version__
+from .defaults import DEFAULT_MAX_ITER, DEFAULT_PRESET, PRESETS
 from .errors import WifiSlamError
 
 EXAMPLES = {
@@ -130,32 +133,79 @@ _positive_float = _float_above(0.0, inclusive=False)
 _nonneg_float = _float_above(0.0, inclusive=True)
 
 
-def _load_traces(paths, split: str | None = None):
-    """Load paths (files or folders) into a flat list of traces; optionally take a split."""
+def _load_inputs(paths):
+    """``(traces, label)``: every trace of ``paths`` (a folder gives one per walk, in name order)
+    and a short name for messages ("uw-floor", "wifi_waypoint_only/ (26 walks)")."""
     from .data import load
 
     traces = []
     for p in paths:
         t = load(p)
         traces.extend(t if isinstance(t, list) else [t])
-    if split and split != "all":
-        out = []
-        for t in traces:
-            if split in t.splits:
-                out.append(t.split(split))
-            elif split in ("train", "test"):
-                out.append(t)  # no split defined: the whole trace
-            else:
-                raise WifiSlamError(f"{t.source or t.name}: no split '{split}'")
-        traces = out
-    return traces
+    if len(traces) == 1:
+        label = traces[0].name
+    elif len(paths) == 1:
+        label = f"{Path(paths[0]).name}/ ({len(traces)} walks)"
+    else:
+        label = f"{len(traces)} walks from {len(paths)} paths"
+    return traces, label
 
 
-def _one_trace(paths, split):
+def _take_split(traces, split: str):
+    """Each trace's split ``split`` (``all``: the whole trace); an error naming the file when a
+    trace has no such split."""
+    if split == "all":
+        return list(traces)
+    out = []
+    for t in traces:
+        if split not in t.splits:
+            known = ", ".join(sorted(t.splits)) or "none"
+            raise WifiSlamError(f"{t.source or t.name}: no split '{split}' (its splits: {known}); "
+                                "use --split all, or leave --split out")
+        out.append(t.split(split))
+    return out
+
+
+def _join(traces, label):
     from .data import concatenate
 
-    traces = _load_traces(paths, split)
-    return traces[0] if len(traces) == 1 else concatenate(traces)
+    if len(traces) == 1:
+        return traces[0]
+    return concatenate(traces, name=label.split("/")[0] if "/" in label else label)
+
+
+def _split_label(trace, split: str) -> str:
+    """"lap 1 of uw-floor" for a split with a human label, else "split 'train' of NAME"."""
+    describe = getattr(trace, "describe_split", None)
+    if describe is not None:
+        return describe(split)
+    return f"split '{split}' of {trace.name}: {len(trace.splits[split])} of {trace.n_scans} scans"
+
+
+def _fit_selection(traces, label, split: str | None):
+    """The traces ``fit`` uses and the one-line description of them that it prints first.
+
+    ``split`` None: each file's ``train`` split where its data set defines one (the UW paper
+    file, the classic .slam files), else every scan; ``all``: every scan; a name: that split of
+    every file (an error where a file has none). Returns ``(traces, description, fit_split)``.
+    """
+    n_all = sum(t.n_scans for t in traces)
+    if split is None:
+        split = "train" if any("train" in t.splits for t in traces) else "all"
+        if split == "train" and not all("train" in t.splits for t in traces):
+            parts = [t.split("train") if "train" in t.splits else t for t in traces]
+            n = sum(t.n_scans for t in parts)
+            return parts, (f"{label}: {n} of {n_all} scans (the 'train' split of the files that "
+                           "have one, all scans of the others; --all-scans for all)"), "train"
+    parts = _take_split(traces, split)
+    n = sum(t.n_scans for t in parts)
+    if split == "all":
+        return parts, f"{label}: all {n} scans", "all"
+    if len(traces) == 1:
+        desc = _split_label(traces[0], split) + ("; --all-scans for all" if split == "train" else "")
+    else:
+        desc = f"split '{split}' of {label}: {n} of {n_all} scans"
+    return parts, desc, split
 
 
 class _Progress:
@@ -165,14 +215,15 @@ class _Progress:
     counted here (a two-stage fit restarts its own count at each stage).
     """
 
-    def __init__(self, total: int, enabled: bool, desc: str, label: str = "ELBO"):
+    def __init__(self, total: int, enabled: bool, desc: str, label: str = "ELBO", start: int = 0):
         self.bar = None
-        self.count = 0
+        self.count = int(start)
         self.label = label
         if enabled:
             from tqdm import tqdm
 
-            self.bar = tqdm(total=total or None, desc=desc, unit="it", leave=True, file=sys.stderr)
+            self.bar = tqdm(total=total or None, desc=desc, unit="it", leave=True, file=sys.stderr,
+                            initial=self.count)
 
     def __call__(self, iteration: int, objective: float):
         self.count += 1
@@ -216,52 +267,149 @@ class _WarningsToStderr:
         return False
 
 
+def _print_warnings_as_lines():
+    """Show every warning of a command as one ``warning: ...`` line on stderr (no library path,
+    no source line, each text once). Call inside ``warnings.catch_warnings()``."""
+    seen = set()
+
+    def show(message, category, filename, lineno, file=None, line=None):
+        text = str(message).strip()
+        text = text.splitlines()[0] if text else ""
+        if text and text not in seen:
+            seen.add(text)
+            print(f"warning: {text}", file=sys.stderr)
+
+    warnings.showwarning = show
+    warnings.simplefilter("always")
+    for category in (RuntimeWarning, DeprecationWarning, FutureWarning):
+        warnings.filterwarnings("ignore", category=category)
+
+
 def _say(args, msg: str):
     if not getattr(args, "quiet", False):
         print(msg)
 
 
+def _jax_ready():
+    """Set up JAX (its compilation cache) just before the first model is made or loaded, so
+    that bad input is reported before the ~2 s of importing JAX."""
+    from ._jax import enable_compilation_cache
+
+    enable_compilation_cache()
+
+
 def _load_run(run_dir):
+    _jax_ready()
     from .models.persistence import load_model
 
     return load_model(run_dir)
 
 
+def _eval_input(args):
+    """The trace ``localize``/``evaluate`` work on, loaded before the model (bad input first)."""
+    split = _split_of(args)
+    traces, label = _load_inputs([args.path])
+    return _join(_take_split(traces, split), label)
+
+
 # ---------------------------------------------------------------------------- commands
+#: ``fit``'s model flags and the constructor setting each one sets.
+FIT_FLAGS = (("--latent-dim", "latent_dim"), ("--inducing", "num_inducing"),
+             ("--diversity", "diversity"), ("--no-dynamics", "dynamics"),
+             ("--motion-prior", "motion_prior"), ("--init", "init"),
+             ("--preprocessing", "preprocessing"), ("--seed", "seed"), ("--max-iter", "max_iter"),
+             ("--time-budget", "time_budget"))
+
+
+def _fit_settings(args, trace) -> dict:
+    """The model settings the flags give (None = the preset's), checked against the method."""
+    from .slam.pipeline import accepts
+
+    values = dict(latent_dim=args.latent_dim, num_inducing=args.inducing, diversity=args.diversity,
+                  dynamics=False if args.no_dynamics else None, motion_prior=args.motion_prior,
+                  init=args.init, preprocessing=args.preprocessing, seed=args.seed,
+                  max_iter=args.max_iter, time_budget=args.time_budget)
+    for flag, key in FIT_FLAGS:
+        if values[key] is not None and not accepts(args.method, key):
+            raise WifiSlamError(f"{flag} does not apply to --method {args.method}")
+    if args.inducing is not None and args.inducing > trace.n_scans:
+        warnings.warn(f"--inducing {args.inducing} is more than the {trace.n_scans} scans: "
+                      f"capped at {trace.n_scans}")
+    return values
+
+
+def _describe_settings(model) -> str:
+    """A short list of the settings that matter most, e.g. "q=2, motion prior 1, 400 iterations"."""
+    p = model.get_params()
+    bits = [f"q={p['latent_dim']}"] if "latent_dim" in p else []
+    if p.get("diversity"):
+        bits.append(f"diversity {p['diversity']:g}")
+    if "dynamics" in p:
+        bits.append("dynamics prior" if p["dynamics"] else "no dynamics prior")
+    if p.get("motion_prior"):
+        bits.append(f"motion prior {p['motion_prior']:g}")
+    if "max_iter" in p:
+        bits.append(f"{p['max_iter']} iterations")
+    return ", ".join(bits)
+
+
+def _stop_note(summary) -> str:
+    """How the fit ended, and whether stopping at the iteration limit matters."""
+    if summary["converged"]:
+        return "converged"
+    change = summary.get("relative_change_last_50")
+    msg = summary["message"]
+    if change is None or not (change == change):  # NaN: too few iterations to say
+        return f"not converged ({msg})"
+    how = f"the objective moved by {change:.1e} (relative) over the last 50 iterations"
+    if change < SETTLED_CHANGE:
+        return f"not converged ({msg}), but {how}: more iterations would change little"
+    return (f"not converged ({msg}): {how}, so more iterations could still change the map; "
+            "rerun with a larger --max-iter")
+
+
+#: a relative objective change over 50 iterations below this counts as settled
+SETTLED_CHANGE = 1e-4
+
+
 def cmd_fit(args):
-    import inspect
+    from .slam.run_folder import check_run_folder, staged_run
 
+    out = check_run_folder(args.out, force=args.force, resume=args.resume)
+    split = "all" if args.all_scans else args.split
+    if args.all_scans and args.split not in (None, "all"):
+        raise WifiSlamError("--all-scans and --split: give one of them")
+    traces, label = _load_inputs(args.paths)
+    parts, desc, fit_split = _fit_selection(traces, label, split)
+    trace = _join(parts, label)
+    _jax_ready()
     from .slam.pipeline import make_model
-    from .slam.workflow import (load_checkpoint, remove_checkpoint, save_checkpoint,
-                                write_fit_outputs)
+    from .slam.workflow import (load_checkpoint, save_checkpoint, write_fit_outputs)
 
-    out = Path(args.out)
-    if out.exists() and not out.is_dir():
-        raise WifiSlamError(f"--out {out}: exists and is not a folder")
-    settings = dict(
-        latent_dim=args.latent_dim, num_inducing=args.inducing, diversity=args.diversity,
-        seed=args.seed, max_iter=args.max_iter, time_budget=args.time_budget, init=args.init,
-        preprocessing=args.preprocessing, dynamics=False if args.no_dynamics else None,
-        motion_prior=args.motion_prior,
-    )
-    model = make_model(args.method, **settings)
-    trace = _one_trace(args.paths, None if args.all_scans else "train")
-    resumable = "init_params" in inspect.signature(model.fit).parameters
+    with _WarningsToStderr():
+        settings = _fit_settings(args, trace)
+    model = make_model(args.method, args.preset, **settings)
+    resumable = "resume" in inspect.signature(model.fit).parameters
     if args.resume and not resumable:
         raise WifiSlamError(f"method {args.method} cannot resume an interrupted fit; "
                             "run it again without --resume")
-    has_callback = hasattr(model, "callback")
-    label = "ELBO" if args.method in ("bgplvm", "dglvm") else "objective"
-    progress = _Progress(getattr(model, "max_iter", 0),
-                         has_callback and sys.stderr.isatty() and not args.quiet, args.method, label)
     fit_kw, last = {}, {}
+    done = 0
     if resumable:
-        fit_kw["checkpoint"] = lambda p: last.__setitem__("params", p)
+        fit_kw["checkpoint"] = lambda progress: last.__setitem__("progress", progress)
         if args.resume:
-            fit_kw["init_params"] = load_checkpoint(out, model.get_params(), trace.n_scans,
-                                                    trace.ap_ids, args.method)
-    _say(args, f"fitting {args.method} on {trace.name}: {trace.n_scans} scans, {trace.n_aps} APs"
-               + (" (resuming from the checkpoint)" if args.resume else ""))
+            fit_kw["resume"] = load_checkpoint(out, model.get_params(), trace.n_scans,
+                                               trace.ap_ids, args.method)
+            done = fit_kw["resume"].n_iter
+    _say(args, f"fitting {args.method} ({args.preset} settings: {_describe_settings(model)}) on "
+               f"{desc}; {trace.n_aps} APs"
+               + (f" (resuming at iteration {done})" if args.resume else ""))
+    sys.stdout.flush()  # before the progress bar starts on stderr
+    has_callback = hasattr(model, "callback")
+    label_obj = "ELBO" if args.method in ("bgplvm", "dglvm") else "objective"
+    progress = _Progress(getattr(model, "max_iter", 0),
+                         has_callback and sys.stderr.isatty() and not args.quiet, args.method,
+                         label_obj, start=done)
     if has_callback:
         model.callback = progress
     try:
@@ -269,11 +417,12 @@ def cmd_fit(args):
             model.fit(trace, **fit_kw)
     except KeyboardInterrupt:
         progress.close()
-        if "params" in last:
-            path = save_checkpoint(out, last["params"], model.get_params(), trace.n_scans,
+        if "progress" in last:
+            out.mkdir(parents=True, exist_ok=True)
+            path = save_checkpoint(out, last["progress"], model.get_params(), trace.n_scans,
                                    trace.ap_ids, args.method)
-            print(f"\ninterrupted: last good parameters saved in {path}; resume with the same "
-                  "command plus --resume", file=sys.stderr)
+            print(f"\ninterrupted at iteration {last['progress'].n_iter}: last good parameters "
+                  f"saved in {path}; resume with the same command plus --resume", file=sys.stderr)
         elif resumable:
             print("\ninterrupted before the first iteration; nothing saved", file=sys.stderr)
         else:
@@ -284,18 +433,21 @@ def cmd_fit(args):
         progress.close()
         if has_callback:
             model.callback = None
-    model.save(out)
     extra = {"input_files": [str(Path(p).resolve()) for p in args.paths],
-             "fit_split": "all" if args.all_scans else "train"}
-    summary = write_fit_outputs(out, model, trace, extra)
-    remove_checkpoint(out)
-    conv = "converged" if summary["converged"] else f"not converged ({summary['message']})"
-    _say(args, f"{summary['iterations']} iterations in {summary['wall_time_s']:.1f} s, {conv}")
+             "fit_split": fit_split, "fit_scans": desc, "preset": args.preset,
+             "walks": trace.n_segments}
+    with staged_run(out) as stage:
+        model.save(stage)
+        summary = write_fit_outputs(stage, model, trace, extra)
+    _say(args, f"{summary['iterations']} iterations in {summary['wall_time_s']:.1f} s, "
+               f"{_stop_note(summary)}")
     if summary["objective"] is not None:
-        _say(args, f"objective {summary['objective']:.6g}")
+        _say(args, f"{label_obj} {summary['objective']:.6g}")
     if summary["ate_m"]:
-        _say(args, "training trajectory ATE after similarity alignment: "
-                   f"{summary['ate_m']['rmse']:.2f} m rmse")
+        metric = summary.get("ate_metric_m")
+        _say(args, "training map ATE after similarity alignment: "
+                   f"{summary['ate_m']['rmse']:.2f} m rmse (latent coordinates)"
+                   + (f", {metric['rmse']:.2f} m (kernel metric)" if metric else ""))
     figs = ", elbo.png" if (out / "elbo.png").exists() else ""
     _say(args, f"wrote {out}/model.npz, model.json, latent.csv, fit.json, trajectory.png{figs}")
     return 0
@@ -303,26 +455,39 @@ def cmd_fit(args):
 
 def cmd_localize(args):
     from .evaluation.tum import write_tum
-    from .slam.pipeline import check_frame, error_summary
+
+    trace = _eval_input(args)
+    model = _load_run(args.run)
+    from .slam.pipeline import check_frame, error_summary, training_overlap
     from .slam.workflow import write_localization_csv
 
-    model = _load_run(args.run)
-    trace = _one_trace([args.path], _split_of(args))
     with _WarningsToStderr():
         loc = model.localize(trace)
         reason = check_frame(model, trace.positions)
         if reason:
             warnings.warn(reason)
+    n_placed = int(loc.placed.sum())
+    if n_placed == 0:
+        raise WifiSlamError(f"none of the {trace.n_scans} scans of {args.path} shares an access "
+                            f"point with the model ({len(model.ap_ids_)} APs): nothing placed, "
+                            "nothing written")
     out = Path(args.out) if args.out else Path(args.run) / f"localized-{_safe(trace.name)}.csv"
     write_localization_csv(out, model, trace, loc)
     if args.tum:
         write_tum(args.tum, trace.times, loc.positions)
-    _say(args, f"placed {int(loc.placed.sum())} of {trace.n_scans} scans ({loc.position_source}); "
+    _say(args, f"placed {n_placed} of {trace.n_scans} scans ({loc.position_source}); "
                f"wrote {out}" + (f" and {args.tum}" if args.tum else ""))
-    stats = error_summary(loc) if model.train_positions_ is not None else None
-    if stats is not None:
+    if model.train_positions_ is None:
+        return 0
+    overlap = training_overlap(model, trace)
+    stats = error_summary(loc, exclude=overlap)
+    if overlap.all():
+        _say(args, f"no error reported: all {trace.n_scans} scans are the model's training "
+                   "scans (each would be matched to itself); localize another walk to measure")
+    elif stats is not None:
+        left_out = (f"; {int(overlap.sum())} training scans left out" if overlap.any() else "")
         _say(args, f"mean error {stats['mean']:.2f} m, median {stats['median']:.2f} m "
-                   f"({stats['n']} scans with ground truth)")
+                   f"({stats['n']} scans with ground truth{left_out})")
     return 0
 
 
@@ -344,17 +509,54 @@ def _safe(name: str) -> str:
     return "".join(c if c.isalnum() or c in "-_." else "-" for c in name)
 
 
+def _evaluation_table(result) -> str:
+    """The few lines ``wifislam evaluate`` prints (the JSON holds everything)."""
+    rows = [("scans", f"{result['n_placed']} of {result['n_scans']} placed"
+             + (f", {result['n_training_scans_left_out']} training scans left out"
+                if result.get("n_training_scans_left_out") else ""))]
+    nn = result.get("nn_error_m")
+    if nn:
+        rows.append(("NN error (paper protocol)", f"mean {nn['mean']:.2f} m, median "
+                     f"{nn['median']:.2f} m, p90 {nn['p90']:.2f} m"))
+    for key, name in (("ate_m", "map ATE, this trace"), ("ate_metric_m", "  in kernel metric"),
+                      ("train_ate_m", "map ATE, training scans"),
+                      ("train_ate_metric_m", "  in kernel metric")):
+        if result.get(key):
+            rows.append((name, f"{result[key]['rmse']:.2f} m rmse"))
+    width = max(len(k) for k, _ in rows)
+    head = f"{result['method']} on {result['trace']}"
+    return "\n".join([head] + [f"  {k:<{width}}  {v}" for k, v in rows])
+
+
 def cmd_evaluate(args):
     from .io import write_json
-    from .slam.pipeline import evaluate
 
+    trace = _eval_input(args)
     model = _load_run(args.run)
-    trace = _one_trace([args.path], _split_of(args))
+    from .evaluation import figures
+    from .slam.pipeline import evaluate, training_overlap
+
+    overlap = training_overlap(model, trace)
+    if overlap.all():
+        evaluate(model, trace)  # raises: nothing is held out
     with _WarningsToStderr():
-        result = evaluate(model, trace)
-    path = Path(args.json) if args.json else Path(args.run) / "evaluation.json"
+        loc = model.localize(trace)
+        result = evaluate(model, trace, localization=loc)  # leaves out the training scans
+    held_out, loc = trace.subset(~overlap), loc.subset(~overlap)
+    run = Path(args.run)
+    if args.json == "-":
+        print(json.dumps(result, indent=2))
+        return 0
+    path = Path(args.json) if args.json else run / "evaluation.json"
     write_json(path, result)
-    print(json.dumps(result, indent=2))
+    if loc.positions_true is not None and model.train_positions_ is not None:
+        fig = figures.plot_localization(loc.positions, loc.positions_true, loc.errors,
+                                        title=f"{model.method}: {held_out.name} localized",
+                                        segment=held_out.segment)
+        figures.save_figure(fig, run / "localization.png")
+    print(_evaluation_table(result))
+    _say(args, f"wrote {path}" + (" and localization.png" if loc.positions_true is not None
+                                  and model.train_positions_ is not None else ""))
     return 0
 
 
@@ -385,8 +587,14 @@ def cmd_report(args):
 def cmd_info(args):
     from .data import format_info
 
-    for trace in _load_traces(args.paths):
-        print(format_info(trace))
+    for path in args.paths:
+        traces, label = _load_inputs([path])
+        if Path(path).is_dir():
+            from .data import format_folder_info
+
+            print(format_folder_info(traces, title=label))
+        else:
+            print(format_info(traces[0]))
         print()
     return 0
 
@@ -426,20 +634,24 @@ def cmd_data(args):
 
 def cmd_demo(args):
     from .data.simulator import demo_trace
+    from .slam.run_folder import check_run_folder, staged_run
+
+    out = check_run_folder(args.out, force=True)  # the demo's folder: a rerun replaces its run
+    trace = demo_trace(args.seed)
+    train, test = trace.train, trace.test
+    _jax_ready()
+    from .evaluation import figures
     from .evaluation.report import write_report
     from .io import write_json
     from .slam.pipeline import evaluate, make_model
     from .slam.workflow import (default_map_ap, draw_signal_maps, write_fit_outputs,
                                 write_localization_csv)
 
-    out = Path(args.out)
-    if out.exists() and not out.is_dir():
-        raise WifiSlamError(f"--out {out}: exists and is not a folder")
-    trace = demo_trace(args.seed)
-    train, test = trace.train, trace.test
-    _say(args, f"simulated floor: {trace.n_scans} scans, {trace.n_aps} APs; "
-               f"fitting a DGLVM (q = 2) on lap 1 ({train.n_scans} scans)")
-    model = make_model("dglvm", latent_dim=2, num_inducing=30, max_iter=args.max_iter, seed=args.seed)
+    model = make_model("dglvm", "recommended", num_inducing=30, max_iter=args.max_iter,
+                       seed=args.seed)
+    _say(args, f"simulated floor: {trace.n_scans} scans, {trace.n_aps} APs; fitting a DGLVM "
+               f"({_describe_settings(model)}) on lap 1 ({train.n_scans} scans)")
+    sys.stdout.flush()
     progress = _Progress(model.max_iter, sys.stderr.isatty() and not args.quiet, "dglvm")
     model.callback = progress
     try:
@@ -448,20 +660,26 @@ def cmd_demo(args):
     finally:
         progress.close()
         model.callback = None
-    model.save(out)
-    write_fit_outputs(out, model, train)
     with _WarningsToStderr():
         loc = model.localize(test)
         result = evaluate(model, test, localization=loc)
-    write_localization_csv(out / "localized-lap2.csv", model, test, loc)
-    write_json(out / "evaluation.json", result)
-    draw_signal_maps(model, [default_map_ap(model)], out / "maps")
+    with staged_run(out) as stage:
+        model.save(stage)
+        write_fit_outputs(stage, model, train, {"fit_scans": f"lap 1 of the demo floor: "
+                                                f"{train.n_scans} of {trace.n_scans} scans"})
+        write_localization_csv(stage / "localized-lap2.csv", model, test, loc)
+        write_json(stage / "evaluation.json", result)
+        figures.save_figure(
+            figures.plot_localization(loc.positions, loc.positions_true, loc.errors,
+                                      title="demo: lap 2 localized on the lap-1 map"),
+            stage / "localization.png")
+        draw_signal_maps(model, [default_map_ap(model)], stage / "maps")
     write_report(out)
     nn, ate = result["nn_error_m"], result["ate_m"]
     _say(args, f"lap 2 localization: mean error {nn['mean']:.2f} m (median {nn['median']:.2f} m); "
                f"trajectory ATE {ate['rmse']:.2f} m rmse")
-    _say(args, f"figures: {out}/trajectory.png, {out}/elbo.png, {out}/maps/; "
-               f"positions: {out}/localized-lap2.csv; report: {out}/report.html")
+    _say(args, f"figures: {out}/trajectory.png, {out}/elbo.png, {out}/localization.png, "
+               f"{out}/maps/; positions: {out}/localized-lap2.csv; report: {out}/report.html")
     return 0
 
 
@@ -510,24 +728,39 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("paths", nargs="+", metavar="PATH", help="scan files or folders (any format)")
     p.add_argument("--method", choices=["isomap", "gplvm", "bgplvm", "dglvm"], default="dglvm",
                    help="model (default: dglvm)")
+    p.add_argument("--preset", choices=sorted(PRESETS), default=DEFAULT_PRESET,
+                   help="settings of the model: 'recommended' (default; bgplvm/dglvm: q=2 with "
+                        "the motion prior, the best maps measured) or 'paper' (the paper's: q=10, "
+                        "no motion prior; what 'reproduce' runs). Flags below override either")
     p.add_argument("--latent-dim", type=_positive_int, metavar="Q",
-                   help="latent dimensions (default: 10 for bgplvm/dglvm as in the paper, 2 otherwise)")
-    p.add_argument("--inducing", type=_positive_int, metavar="M", help="inducing points (default 50)")
+                   help="latent dimensions (default: 2; 10 with --preset paper for bgplvm/dglvm)")
+    p.add_argument("--inducing", type=_positive_int, metavar="M",
+                   help="inducing points (bgplvm/dglvm; default 50, capped at the number of scans)")
     p.add_argument("--diversity", type=_nonneg_float, metavar="LAMBDA",
                    help="weight of the diversity prior (dglvm; default 0.01, the paper's)")
     p.add_argument("--no-dynamics", action="store_true", help="drop the dynamics prior over scan times")
     p.add_argument("--motion-prior", type=_nonneg_float, metavar="GAMMA",
                    help="bgplvm/dglvm: weight of the motion prior (few sharp turns, steady pace; "
-                        "not in the paper; default 0 = off, 1 = the value chosen on simulated floors)")
+                        "not in the paper; default 1 with --preset recommended, 0 = off)")
     p.add_argument("--init", choices=["pca", "isomap"], help="initialisation of the latent points")
     p.add_argument("--preprocessing", choices=["uw-classic", "nan-floor", "standardize"],
                    help="RSSI preprocessing (default uw-classic: absent = -92 dBm, (rssi+85)/15)")
     p.add_argument("--seed", type=int, help="random seed (default 0)")
-    p.add_argument("--max-iter", type=_positive_int, metavar="N", help="L-BFGS iterations (default 1000)")
+    p.add_argument("--max-iter", type=_positive_int, metavar="N",
+                   help=f"L-BFGS iterations in all (default {DEFAULT_MAX_ITER}, as 'reproduce')")
     p.add_argument("--time-budget", type=_positive_float, metavar="SECONDS", help="stop fitting after this long")
+    p.add_argument("--split", metavar="NAME",
+                   help="fit this split of every file (an error where a file has none); default: "
+                        "a file's 'train' split where its data set defines one (the UW paper "
+                        "file: lap 1), else every scan")
     p.add_argument("--all-scans", action="store_true", help="fit every scan, ignoring a train split")
-    p.add_argument("--resume", action="store_true", help="continue an interrupted fit from DIR")
-    p.add_argument("--out", required=True, metavar="DIR", help="run folder to write")
+    p.add_argument("--resume", action="store_true",
+                   help="continue an interrupted fit from DIR to --max-iter iterations in all")
+    p.add_argument("--force", action="store_true",
+                   help="replace the run already in DIR (its model, evaluation, maps, report; "
+                        "other files are kept)")
+    p.add_argument("--out", required=True, metavar="DIR",
+                   help="run folder to write (new or empty, unless --force or --resume)")
     p.add_argument("--quiet", action="store_true", help="no progress bar or messages")
 
     p = add("localize", "place the scans of a new trace on a fitted model's map", cmd_localize)
@@ -547,7 +780,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="split of PATH: train, test or all (default: 'test' when PATH is the file "
                         "the run was fitted on, else all)")
     p.add_argument("--quiet", action="store_true", help="no notes on stderr")
-    p.add_argument("--json", metavar="FILE", help="where to write the metrics (default DIR/evaluation.json)")
+    p.add_argument("--json", metavar="FILE",
+                   help="where to write the metrics as JSON (default DIR/evaluation.json; "
+                        "'-' prints the JSON instead of the table)")
 
     p = add("map", "draw signal maps (predictive mean and std) over the latent plane", cmd_map)
     p.add_argument("run", metavar="DIR")
@@ -561,8 +796,8 @@ def build_parser() -> argparse.ArgumentParser:
     p = add("demo", "simulate -> fit -> localize -> evaluate on the embedded default floor", cmd_demo)
     p.add_argument("--out", default="wifislam-demo", metavar="DIR", help="output folder (default ./wifislam-demo)")
     p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--max-iter", type=_positive_int, default=300, metavar="N",
-                   help="L-BFGS iterations (default 300)")
+    p.add_argument("--max-iter", type=_positive_int, default=DEFAULT_MAX_ITER, metavar="N",
+                   help=f"L-BFGS iterations (default {DEFAULT_MAX_ITER})")
     p.add_argument("--quiet", action="store_true", help="no messages on stdout")
 
     p = add("report", "write DIR/report.html: one self-contained page with figures and metrics", cmd_report)
@@ -602,8 +837,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", required=True, metavar="DIR")
     p.add_argument("--runs", type=_positive_int, default=6, help="runs (seeds 0..runs-1), default 6 as the paper")
     p.add_argument("--methods", nargs="+", metavar="NAME", help="subset of methods (default all)")
-    p.add_argument("--max-iter", type=_positive_int, default=400, metavar="N",
-                   help="L-BFGS iterations per fit of the iterative models (default 400)")
+    p.add_argument("--max-iter", type=_positive_int, default=DEFAULT_MAX_ITER, metavar="N",
+                   help=f"L-BFGS iterations per fit of the iterative models (default "
+                        f"{DEFAULT_MAX_ITER}, as 'fit')")
     p.add_argument("--preprocessing", choices=["uw-classic", "nan-floor", "standardize"],
                    help="RSSI preprocessing of the GP models (GPLVM, Bayesian GPLVM, DGLVM; default "
                         "uw-classic). Isomap and the labelled references keep uw-classic")
@@ -645,11 +881,15 @@ def main(argv=None) -> int:
     debug = getattr(args, "debug", False)
     name = args.command + (f" {args.data_command}" if getattr(args, "data_command", None) else "")
     try:
-        if args.command in ("fit", "localize", "evaluate", "map", "demo", "reproduce"):
-            from ._jax import enable_compilation_cache
-
-            enable_compilation_cache()
-        return int(args.func(args) or 0)
+        with warnings.catch_warnings():
+            _print_warnings_as_lines()
+            if args.command == "reproduce":
+                _jax_ready()
+            return int(args.func(args) or 0)
+    except BrokenPipeError:  # e.g. 'wifislam info DIR | head': the reader left, stop quietly
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+        return 141
     except WifiSlamError as exc:
         if debug:
             raise

@@ -89,12 +89,14 @@ def test_should_stop_and_callbacks():
     seen, good = [], []
     res = minimize(_rosenbrock, {"x": jnp.full(5, -1.2)}, max_iter=1000,
                    callback=lambda it, obj: seen.append((it, obj)),
-                   on_good_params=lambda p: good.append(np.asarray(p["x"])),
+                   on_good_params=lambda p, h: good.append((np.asarray(p["x"]), list(h))),
                    should_stop=lambda: len(seen) >= 4)
     assert res.n_iter == 4 and len(seen) == 4 and len(good) == 4
     assert [it for it, _ in seen] == [1, 2, 3, 4]
     assert [obj for _, obj in seen] == res.objective_history[1:]
-    np.testing.assert_array_equal(good[-1], res.params["x"])
+    np.testing.assert_array_equal(good[-1][0], res.params["x"])
+    assert [len(h) for _, h in good] == [2, 3, 4, 5]  # the history so far: start + iterations
+    assert good[-1][1] == res.objective_history
     assert not res.converged
 
 

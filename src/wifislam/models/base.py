@@ -74,6 +74,14 @@ class Localization:
             return None
         return np.linalg.norm(self.positions - self.positions_true, axis=1)
 
+    def subset(self, index) -> "Localization":
+        """The placements of the scans at ``index`` (indices or a boolean mask)."""
+        pick = lambda a: None if a is None else np.asarray(a)[index]  # noqa: E731
+        return dataclasses.replace(
+            self, latent_mean=pick(self.latent_mean), latent_var=pick(self.latent_var),
+            nearest_scan=pick(self.nearest_scan), positions=pick(self.positions),
+            positions_true=pick(self.positions_true), placed=pick(self.placed))
+
 
 def params_to_arrays(params: dict) -> dict:
     """A model's unconstrained parameters as ``params/<name>`` arrays for its saved file."""

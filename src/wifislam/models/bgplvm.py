@@ -32,7 +32,7 @@ from . import diversity, priors
 from .back_constraints import KernelBackConstraint
 from .base import LatentModel, PreparedData, params_from_arrays, params_to_arrays
 from .bound import SparsePosterior, collapsed_bound, predict_f, sparse_posterior
-from .fitting import FitResult, minimize
+from .fitting import FitProgress, FitResult, minimize
 from .init import check_init, initial_latents, kmeans_inducing
 from .transforms import inverse_positive, positive
 
@@ -108,19 +108,6 @@ def _negative_objective(params, jm, static, data, hyper, blocks, K_bc, fixed_tau
                     dynamics=dynamics, use_diversity=use_diversity, blocks=blocks, K_bc=K_bc,
                     fixed_timescale=fixed_tau, fix_noise=hyper[4] > 0)
     return -(t["data"] - t["kl"] + hyper[2] * t["logdet_R"] - hyper[5] * t["motion"]) / hyper[3]
-
-
-def _merge_stages(first: FitResult, second: FitResult) -> FitResult:
-    """One FitResult for a two-stage fit (histories joined, iterations and times added)."""
-    return FitResult(
-        params=second.params,
-        objective_history=first.objective_history + second.objective_history[1:],
-        n_iter=first.n_iter + second.n_iter,
-        wall_time=first.wall_time + second.wall_time,
-        converged=second.converged,
-        message=second.message,
-        jitter_multiplier=max(first.jitter_multiplier, second.jitter_multiplier),
-    )
 
 
 _posterior_jit = jax.jit(sparse_posterior)
@@ -238,12 +225,17 @@ class DGLVM(LatentModel):
         return None if b >= n else jnp.asarray(diversity.block_partition(n, b, seed))
 
     # ------------------------------------------------------------------ fitting
-    def fit(self, trace: ScanTrace, init_params: dict | None = None, checkpoint=None, should_stop=None):
+    def fit(self, trace: ScanTrace, init_params: dict | None = None, checkpoint=None,
+            should_stop=None, resume: FitProgress | None = None):
         """Fit on the scans of ``trace`` (ground truth is ignored). Returns self.
 
-        init_params : unconstrained parameters to start from (e.g. a checkpoint, ``--resume``)
-        checkpoint : called with the parameters after every iteration
+        init_params : unconstrained parameters to start the second (noise-released) stage from
+        checkpoint : called with a :class:`~.fitting.FitProgress` after every iteration (the
+            parameters, the objective history so far and the time spent)
         should_stop : polled after every iteration; True stops the fit (result not converged)
+        resume : a :class:`~.fitting.FitProgress` of an interrupted fit of the same data and
+            settings (``--resume``): the fit continues where it stopped, to ``max_iter``
+            iterations in all, with one continuous objective history
         """
         prep = self._fit_preprocessing(trace)
         n, p = prep.Y.shape
@@ -254,7 +246,7 @@ class DGLVM(LatentModel):
             seed = int(self.seed) + r
             budget = None if self.time_budget is None else self.time_budget - (time.perf_counter() - start)
             res, aux = self._fit_once(prep, seed, init_params if r == 0 else None, budget,
-                                      checkpoint, should_stop)
+                                      checkpoint, should_stop, resume if r == 0 else None)
             if best is None or res.objective_history[-1] > best[0].objective_history[-1]:
                 best = (res, aux, seed)
         self._set_fitted(prep, *best)
@@ -297,7 +289,7 @@ class DGLVM(LatentModel):
             d["mask"] = jnp.asarray(mask.astype(np.float64))
         return d
 
-    def _fit_once(self, prep, seed, init_params, budget, checkpoint, should_stop):
+    def _fit_once(self, prep, seed, init_params, budget, checkpoint, should_stop, resume=None):
         n, p = prep.Y.shape
         K_bc = None
         if self.back_constraints:
@@ -315,34 +307,71 @@ class DGLVM(LatentModel):
                                float(fix_noise), float(self.motion_prior)])
             return (data, hyper, blocks, K_bc, fixed_tau)
 
-        common = dict(static=static, tol=self.tol, callback=self.callback,
-                      should_stop=should_stop, on_good_params=checkpoint, scale=scale)
-
         t0 = time.perf_counter()
-        warm = None
-        if init_params is None:
-            params0 = self._initial_params(prep, seed, K_bc)
-            n_warm = min(int(self.init_noise_iters), int(self.max_iter))
-            if n_warm > 0:
-                # Stage 1 (as the vargplvm demos): noise held at its initial value (SNR 100), so
-                # that the latent points organise before the noise can explain the data away.
-                warm = minimize(_negative_objective, params0, args=args(True), max_iter=n_warm,
-                                time_budget=budget, **common)
-                params0 = warm.params
-        else:
+        done_before = resume.n_iter if resume is not None else 0
+        time_before = float(resume.wall_time) if resume is not None else 0.0
+        history = list(resume.objective_history) if resume is not None else []
+
+        def hook():
+            """The checkpoint callback of one stage: the stage's history joined to the earlier."""
+            if checkpoint is None:
+                return None
+            prefix = list(history)
+
+            def on_good(params, stage_history):
+                full = prefix + stage_history[1:] if prefix else list(stage_history)
+                checkpoint(FitProgress({k: np.asarray(v) for k, v in params.items()}, full,
+                                       time_before + time.perf_counter() - t0))
+            return on_good
+
+        def stage(params0, fix_noise, iters, time_left):
+            res = minimize(_negative_objective, params0, args=args(fix_noise), max_iter=iters,
+                           time_budget=time_left, static=static, tol=self.tol,
+                           callback=self.callback, should_stop=should_stop,
+                           on_good_params=hook(), scale=scale)
+            history[:] = history + res.objective_history[1:] if history else res.objective_history
+            return res
+
+        if resume is not None:
+            params0 = resume.params
+        elif init_params is not None:
             params0 = init_params
-        params0 = {k: jnp.asarray(v, dtype=jnp.float64) for k, v in params0.items()}
-        left = None if budget is None else max(budget - (time.perf_counter() - t0), 0.0)
-        remaining = int(self.max_iter) - (warm.n_iter if warm else 0)
-        if warm is not None and (remaining <= 0 or (left is not None and left <= 0)):
-            res = warm  # the first stage used every iteration (or the time budget)
-            if remaining > 0:  # stopped by the budget, not by its own iteration limit
-                res = dataclasses.replace(res, converged=False, message="time budget reached")
         else:
-            res = minimize(_negative_objective, params0, args=args(False),
-                           max_iter=max(remaining, 1), time_budget=left, **common)
-            if warm is not None:
-                res = _merge_stages(warm, res)
+            params0 = self._initial_params(prep, seed, K_bc)
+        params0 = {k: jnp.asarray(v, dtype=jnp.float64) for k, v in params0.items()}
+        # Stage 1 (as the vargplvm demos): noise held at its initial value (SNR 100), so that the
+        # latent points organise before the noise can explain the data away. Not when starting
+        # from given parameters (init_params); a resumed fit finishes the stage it was in.
+        n_warm = 0 if init_params is not None else min(int(self.init_noise_iters), int(self.max_iter))
+        warm_left = max(n_warm - done_before, 0)
+        total_left = int(self.max_iter) - done_before
+        last, stopped_early = None, False
+        if warm_left > 0 and total_left > 0:
+            last = stage(params0, True, min(warm_left, total_left), budget)
+            params0 = {k: jnp.asarray(v) for k, v in last.params.items()}
+            # the stage stopped before its own limit: budget, should_stop or convergence
+            stopped_early = last.n_iter < min(warm_left, total_left) and not last.converged
+        left = None if budget is None else max(budget - (time.perf_counter() - t0), 0.0)
+        remaining = total_left - (last.n_iter if last is not None else 0)
+        jitter_mult = last.jitter_multiplier if last is not None else 1.0
+        if remaining > 0 and not stopped_early and (left is None or left > 0):
+            last2 = stage(params0, False, remaining, left)
+            jitter_mult = max(jitter_mult, last2.jitter_multiplier)
+            last = last2
+        elif last is not None and remaining > 0 and (stopped_early or (left is not None and left <= 0)):
+            last = dataclasses.replace(last, converged=False, message=(
+                "time budget reached" if left is not None and left <= 0 else last.message))
+        if last is None:  # resumed at or beyond max_iter: nothing left to do
+            last = FitResult(params=resume.params, objective_history=history, n_iter=0,
+                             wall_time=0.0, converged=False,
+                             message="maximum number of iterations reached")
+        n_done = len(history) - 1
+        res = FitResult(
+            params=last.params, objective_history=history, n_iter=n_done,
+            wall_time=time_before + time.perf_counter() - t0, converged=last.converged,
+            message=last.message, jitter_multiplier=jitter_mult,
+            noise_release=n_warm if 0 < n_warm < n_done else None,
+        )
         jm = res.jitter_multiplier
         params = {k: jnp.asarray(v) for k, v in res.params.items()}
         terms = _terms_jit(params, data, jitter=self.jitter * jm,

@@ -14,12 +14,14 @@ import warnings
 import numpy as np
 
 from ..data.trace import ScanTrace
+from ..defaults import DEFAULT_MAX_ITER, PRESETS
 from ..errors import WifiSlamError
 from ..evaluation.metrics import absolute_trajectory_error, error_stats
 
-__all__ = ["METHODS", "make_model", "evaluate", "training_ate", "check_frame", "error_summary"]
+__all__ = ["METHODS", "PRESETS", "DEFAULT_MAX_ITER", "make_model", "preset_settings", "evaluate",
+           "training_ate", "check_frame", "error_summary", "training_overlap"]
 
-#: method name -> (class path, default settings). The defaults are the paper's where it gives them.
+#: method name -> (class path, the paper's settings where it gives them).
 METHODS = {
     "isomap": ("wifislam.models.isomap:IsomapSLAM", {"latent_dim": 2}),
     "gplvm": ("wifislam.models.map_gplvm:GPLVMWiFiSLAM", {"latent_dim": 2}),
@@ -27,7 +29,6 @@ METHODS = {
     "dglvm": ("wifislam.models.bgplvm:DGLVM",
               {"latent_dim": 10, "num_inducing": 50, "diversity": 0.01, "dynamics": True}),
 }
-
 
 def _class(method: str):
     if method not in METHODS:
@@ -38,10 +39,28 @@ def _class(method: str):
     return getattr(importlib.import_module(mod), name)
 
 
-def make_model(method: str, **settings):
-    """A model of ``method`` with its defaults, overridden by ``settings`` (None = default)."""
+def preset_settings(method: str, preset: str = "paper") -> dict:
+    """The settings of ``method`` under ``preset`` (``paper`` or ``recommended``)."""
+    if preset not in PRESETS:
+        raise WifiSlamError(f"unknown preset '{preset}'; choose one of {', '.join(PRESETS)}")
+    _class(method)  # a clear error for an unknown method
+    return {**METHODS[method][1], **PRESETS[preset].get(method, {})}
+
+
+def accepts(method: str, setting: str) -> bool:
+    """Whether ``method``'s constructor takes ``setting``."""
+    import inspect
+
+    return setting in inspect.signature(_class(method).__init__).parameters
+
+
+def make_model(method: str, preset: str = "paper", **settings):
+    """A model of ``method`` with the settings of ``preset`` and :data:`DEFAULT_MAX_ITER`
+    iterations, overridden by ``settings`` (None = the preset's value)."""
     cls = _class(method)
-    kw = dict(METHODS[method][1])
+    kw = preset_settings(method, preset)
+    if accepts(method, "max_iter"):
+        kw["max_iter"] = DEFAULT_MAX_ITER
     kw.update({k: v for k, v in settings.items() if v is not None})
     try:
         return cls(**kw)
@@ -100,11 +119,30 @@ def check_frame(model, positions) -> str | None:
             "nearest-scan errors (nn_error_m) are meaningless; ate_m (after alignment) still holds")
 
 
-def error_summary(localization) -> dict | None:
-    """``{"mean", "median", "p90", "n"}`` of the finite errors of the placed scans, or None."""
+def training_overlap(model, trace: ScanTrace) -> np.ndarray:
+    """(n,) bool: the scans of ``trace`` that are among ``model``'s training scans.
+
+    A scan is identified by its walk's name and its time (to the microsecond). Localizing a
+    training scan finds itself (error 0 m by construction), so such scans must not be scored as
+    held-out data.
+    """
+    names = list(getattr(model, "train_segment_names_", []) or [])
+    times = getattr(model, "train_times_", None)
+    seg = getattr(model, "train_segment_", None)
+    if times is None or seg is None or not names:
+        return np.zeros(trace.n_scans, dtype=bool)
+    known = {(names[int(s)], round(float(t), 6)) for s, t in zip(seg, times)}
+    return np.array([(trace.segment_names[int(s)], round(float(t), 6)) in known
+                     for s, t in zip(trace.segment, trace.times)], dtype=bool)
+
+
+def error_summary(localization, exclude=None) -> dict | None:
+    """``{"mean", "median", "p90", "n"}`` of the finite errors of the placed scans (less those
+    where ``exclude`` is True), or None."""
     if localization.errors is None:
         return None
-    e = localization.errors[localization.placed]
+    keep = localization.placed if exclude is None else localization.placed & ~np.asarray(exclude)
+    e = localization.errors[keep]
     e = e[np.isfinite(e)]
     if e.size == 0:
         return None
@@ -123,12 +161,29 @@ def evaluate(model, trace: ScanTrace, localization=None) -> dict:
     * ``ate_metric_m``: the same for the map in the kernel's metric (dimension / lengthscale);
     * ``train_ate_m``, ``train_ate_metric_m``: the same for the training trajectory.
 
-    Raises :class:`~wifislam.errors.WifiSlamError` when the trace has no ground truth or when
-    no scan could be placed (none shares an AP with the model). Warns (``UserWarning``) when the
-    trace's ground truth seems to be in another frame than the training data's.
+    Scans that are among the model's training scans (:func:`training_overlap`) are left out of
+    every test metric: they would be scored against themselves.
+
+    Raises :class:`~wifislam.errors.WifiSlamError` when the trace has no ground truth, when every
+    scan is a training scan, or when no scan could be placed (none shares an AP with the model).
+    Warns (``UserWarning``) when some scans are training scans, and when the trace's ground truth
+    seems to be in another frame than the training data's.
     """
     if trace.positions is None or not trace.has_ground_truth:
         raise WifiSlamError(f"trace '{trace.name}' has no ground truth; evaluate needs it")
+    overlap = training_overlap(model, trace)
+    if overlap.all():
+        raise WifiSlamError(
+            f"all {trace.n_scans} scans of '{trace.name}' are the model's training scans: nothing "
+            "is held out, and each would be scored against itself (0 m). Evaluate another walk, "
+            "or fit on part of the data (a file's 'train' split, or some of the walks)")
+    if overlap.any():
+        warnings.warn(f"{int(overlap.sum())} of the {trace.n_scans} scans of '{trace.name}' are "
+                      "the model's training scans; they are left out of the evaluation",
+                      stacklevel=2)
+        trace = trace.subset(~overlap)
+        if localization is not None:
+            localization = localization.subset(~overlap)
     loc = localization if localization is not None else model.localize(trace)
     placed = loc.placed
     if not placed.any():
@@ -149,6 +204,7 @@ def evaluate(model, trace: ScanTrace, localization=None) -> dict:
         "method": model.method,
         "n_scans": int(trace.n_scans),
         "n_placed": int(placed.sum()),
+        "n_training_scans_left_out": int(overlap.sum()),
         "nn_error_m": nn,
         "ate_m": _ate(model.latent_map(loc.latent_mean), trace.positions),
         "ate_metric_m": _ate(model.latent_map(loc.latent_mean, metric=True), trace.positions),

@@ -29,6 +29,7 @@ import numpy as np
 from ..data.trace import ScanTrace
 from ..errors import WifiSlamError
 from ..io import atomic_open, write_json, write_text
+from ..models.fitting import relative_change
 from .pipeline import training_ate
 
 __all__ = [
@@ -116,35 +117,82 @@ def write_fit_outputs(out: Path, model, trace: ScanTrace, extra: dict | None = N
     out = Path(out)
     write_latent_csv(out / "latent.csv", model, trace)
     fr = model.fit_result_
+    history = [float(v) for v in fr.objective_history]
+    change = relative_change(history, 50)
+    i, j = model.map_dims_
     summary = {
         "method": model.method,
-        "elbo_history": [float(v) for v in fr.objective_history],
+        "settings": model.get_params(),
+        "elbo_history": history,
         "iterations": int(fr.n_iter),
+        "max_iter": getattr(model, "max_iter", None),
         "wall_time_s": float(fr.wall_time),
         "converged": bool(fr.converged),
         "message": str(fr.message),
-        "objective": float(fr.objective_history[-1]) if fr.objective_history else None,
+        "relative_change_last_50": change if np.isfinite(change) else None,
+        "noise_release_iteration": getattr(fr, "noise_release", None),
+        "objective": history[-1] if history else None,
         "data": trace.summary(),
-        "map_dims": list(model.map_dims_),
+        "map_dims": [int(i), int(j)],
+        "latent_columns": latent_column_names(model),
         "ate_m": training_ate(model),
+        "ate_metric_m": training_ate(model, metric=True),
         **(extra or {}),
     }
     write_json(out / "fit.json", summary)
+    draw_fit_figures(out, model, trace, summary)
+    return summary
+
+
+def axis_labels(model) -> tuple[str, str]:
+    """The names of the two map axes in every figure: ``z1``, ``z2`` (and, for q > 2, the model
+    dimensions they are), the first two columns of ``latent.csv``."""
+    if model.latent_dim_ <= 2:
+        return ("z1", "z2")
+    i, j = model.map_dims_
+    return (f"z1 (latent dim {i + 1})", f"z2 (latent dim {j + 1})")
+
+
+def latent_column_names(model) -> dict:
+    """``{"z1": "latent dim 3", ...}``: which model dimension each column of ``latent.csv`` is."""
+    return {f"z{k + 1}": f"latent dim {int(d) + 1}" for k, d in enumerate(model.relevance_order_)}
+
+
+def draw_fit_figures(out: Path, model, trace: ScanTrace, summary: dict) -> None:
+    """``trajectory.png`` (the training map, aligned over the truth when known) and ``elbo.png``."""
+    from ..evaluation import figures
+
     latent = model.latent_map()
     aligned = None
     if trace.positions is not None:
         from ..evaluation.metrics import align_trajectory
 
         aligned = align_trajectory(latent, trace.positions)[0]
-    title = f"{model.method}: latent trajectory of {trace.name}"
-    fig = figures.plot_trajectory(latent, trace.times - trace.times[0], trace.positions, aligned,
-                                  title=title)
+    walks = trace.n_segments
+    what = f"{trace.name} ({walks} walks)" if walks > 1 else trace.name
+    ate = summary["ate_m"]["rmse"] if summary.get("ate_m") else None
+    fig = figures.plot_trajectory(latent, _time_in_walk(trace), trace.positions, aligned,
+                                  title=f"{model.method}: map of {what}", segment=trace.segment,
+                                  segment_names=list(trace.segment_names),
+                                  axis_labels=axis_labels(model), ate=ate)
     figures.save_figure(fig, out / "trajectory.png")
-    if len(fr.objective_history) > 1:
-        label = "ELBO" if model.method in ("bgplvm", "dglvm") else "objective"
-        figures.save_figure(figures.plot_objective_history(fr.objective_history, title=label),
-                            out / "elbo.png")
-    return summary
+    history = summary["elbo_history"]
+    if len(history) > 1:
+        bayes = model.method in ("bgplvm", "dglvm")
+        fig = figures.plot_objective_history(
+            history, title=f"{model.method}: {'ELBO' if bayes else 'objective'} per iteration",
+            ylabel="ELBO (nats)" if bayes else "objective",
+            noise_release=summary.get("noise_release_iteration"))
+        figures.save_figure(fig, out / "elbo.png")
+
+
+def _time_in_walk(trace: ScanTrace) -> np.ndarray:
+    """Seconds since the start of each scan's own walk."""
+    t = np.array(trace.times, dtype=float)
+    for s in np.unique(trace.segment):
+        idx = trace.segment == s
+        t[idx] -= t[idx].min()
+    return t
 
 
 CHECKPOINT_FILES = ("checkpoint.npz", "checkpoint.json")
@@ -154,31 +202,40 @@ _RESUME_KEYS = ("latent_dim", "num_inducing", "back_constraints", "dynamics", "d
                 "diversity", "preprocessing", "min_ap_scans")
 
 
-def save_checkpoint(out: Path, params: dict, settings: dict, n_scans: int,
+def save_checkpoint(out: Path, progress, settings: dict, n_scans: int,
                     ap_ids=None, method: str | None = None) -> Path:
-    """The last good parameters of a fit, for ``--resume``. Returns the ``.npz`` path.
+    """The state of an unfinished fit (a :class:`~wifislam.models.fitting.FitProgress`), for
+    ``--resume``. Returns the ``.npz`` path.
 
-    Both files are written atomically; the ``.json`` (written last) records the settings, the
-    number of scans and the AP list, so that :func:`load_checkpoint` can refuse other data.
+    Both files are written atomically. The ``.npz`` holds the parameters and the objective
+    history (``__history__``); the ``.json`` (written last) records the iterations done, the time
+    spent, the settings, the number of scans and the AP list, so that :func:`load_checkpoint` can
+    refuse other data.
     """
     out = Path(out)
     buf = io.BytesIO()
-    np.savez(buf, **{k: np.asarray(v) for k, v in params.items()})
+    arrays = {k: np.asarray(v) for k, v in progress.params.items()}
+    arrays["__history__"] = np.asarray(progress.objective_history, dtype=np.float64)
+    np.savez(buf, **arrays)
     with atomic_open(out / "checkpoint.npz", "wb") as fh:
         fh.write(buf.getvalue())
     meta = {"method": method, "settings": settings, "n_scans": int(n_scans),
+            "iterations": int(progress.n_iter), "wall_time_s": float(progress.wall_time),
             "ap_ids": None if ap_ids is None else [str(a) for a in ap_ids]}
     write_json(out / "checkpoint.json", meta)
     return out / "checkpoint.npz"
 
 
 def load_checkpoint(out: Path, settings: dict, n_scans: int, ap_ids=None,
-                    method: str | None = None) -> dict:
-    """Parameters saved by :func:`save_checkpoint`, after checking they fit this data and model.
+                    method: str | None = None):
+    """The :class:`~wifislam.models.fitting.FitProgress` saved by :func:`save_checkpoint`, after
+    checking it fits this data and model.
 
     Raises :class:`~wifislam.errors.WifiSlamError` when there is no checkpoint, it is unreadable,
     or it was made with other data or settings.
     """
+    from ..models.fitting import FitProgress
+
     out = Path(out)
     npz, meta = out / "checkpoint.npz", out / "checkpoint.json"
     if not npz.exists() or not meta.exists():
@@ -208,10 +265,15 @@ def load_checkpoint(out: Path, settings: dict, n_scans: int, ap_ids=None,
         if k in info["settings"] and info["settings"].get(k) != settings.get(k):
             raise WifiSlamError(f"{meta}: checkpoint made with {k}={info['settings'].get(k)!r}, "
                                 f"now {settings.get(k)!r}; resume with the same settings")
+    history = params.pop("__history__", None)
     bad = [k for k, v in params.items() if not np.isfinite(v).all()]
     if bad or not params:
         raise WifiSlamError(f"{npz}: the checkpoint holds no finite parameters")
-    return params
+    if history is None or history.ndim != 1 or history.size < 1:
+        raise WifiSlamError(f"{npz}: the checkpoint has no objective history (written by an "
+                            "older wifislam?); run without --resume")
+    return FitProgress(params, [float(v) for v in history],
+                       float(info.get("wall_time_s") or 0.0))
 
 
 def remove_checkpoint(out: Path) -> None:
@@ -273,16 +335,16 @@ def draw_signal_maps(model, aps, out_dir: Path, resolution: int = 60) -> list[Pa
         raise WifiSlamError(f"method '{model.method}' has no signal model to map")
     gx, gy, X = signal_map_grid(model, resolution)
     mean, std = model.predict_signal(X)
-    i, j = model.map_dims_
     paths = []
     for ap in aps:
         if ap not in model.ap_ids_:
             raise WifiSlamError(f"AP '{ap}' is not in the model (it has {len(model.ap_ids_)} APs)")
         k = model.ap_ids_.index(ap)
+        xlabel, ylabel = axis_labels(model)
         fig = figures.plot_signal_map(
             gx, gy, mean[:, k].reshape(len(gy), len(gx)), std[:, k].reshape(len(gy), len(gx)),
             model.latent_map(metric=False), title="signal map", ap_label=ap,
-            xlabel=f"latent {i + 1}", ylabel=f"latent {j + 1}",
+            xlabel=xlabel, ylabel=ylabel,
         )
         safe = "".join(c if c.isalnum() else "-" for c in ap)
         path = Path(out_dir) / f"map_{safe}.png"

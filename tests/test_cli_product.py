@@ -1,0 +1,259 @@
+"""The command line as a user meets it: whole data by default, run folders that never mix two
+runs, honest stop messages, defaults, flags named in errors, one-line warnings.
+
+Each test here failed before the fix it checks (issue 13 of the project).
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from wifislam.cli import main
+
+FAST = ["--inducing", "15", "--max-iter", "30", "--quiet"]
+
+
+def run(capsys, *argv):
+    capsys.readouterr()
+    rc = main([str(a) for a in argv])
+    out, err = capsys.readouterr()
+    return rc, out, err
+
+
+@pytest.fixture(scope="module")
+def work(tmp_path_factory):
+    return tmp_path_factory.mktemp("product")
+
+
+@pytest.fixture(scope="module")
+def walk_csv(work):
+    """A short hand-written walk of 7 scans, long layout, with ground truth."""
+    path = work / "walk.csv"
+    rng = np.random.default_rng(0)
+    rows = [["time", "ap", "rssi", "x", "y"]]
+    for i in range(7):
+        for j in range(4):
+            rows.append([f"{1.5 * i:.1f}", f"aa:bb:cc:dd:ee:0{j}",
+                         f"{-50 - 5 * abs(i - 2 * j) + rng.normal():.1f}", f"{i:.1f}", "0.0"])
+    with open(path, "w", newline="") as fh:
+        csv.writer(fh).writerows(rows)
+    return path
+
+
+@pytest.fixture(scope="module")
+def sim_csv(work):
+    path = work / "sim.csv"
+    assert main(["simulate", "--out", str(path), "--laps", "1", "--quiet"]) == 0
+    return path
+
+
+@pytest.fixture(scope="module")
+def walks_dir(work):
+    d = work / "walks"
+    assert main(["simulate", "--out", str(d) + "/", "--traces", "3", "--laps", "0.4",
+                 "--quiet"]) == 0
+    return d
+
+
+# ---------------------------------------------------------------------------- whole data
+def test_fit_uses_every_scan_of_a_file_without_a_protocol_split(walk_csv, tmp_path, capsys):
+    rc, out, err = run(capsys, "fit", walk_csv, "--method", "isomap", "--out", tmp_path / "r")
+    assert rc == 0, err
+    assert out.splitlines()[0].startswith("fitting isomap") and "all 7 scans" in out
+    fit = json.loads((tmp_path / "r" / "fit.json").read_text())
+    assert fit["fit_split"] == "all" and fit["data"]["scans"] == 7
+
+
+def test_fit_of_a_folder_uses_every_walk_in_full(walks_dir, tmp_path, capsys):
+    from wifislam.data import load
+
+    n = sum(t.n_scans for t in load(walks_dir))
+    rc, out, err = run(capsys, "fit", walks_dir, "--method", "isomap", "--out", tmp_path / "r")
+    assert rc == 0, err
+    assert f"walks/ (3 walks): all {n} scans" in out
+    _, rows = _read(tmp_path / "r" / "latent.csv")
+    assert len(rows) == n and len({r[0] for r in rows}) == 3
+    fit = json.loads((tmp_path / "r" / "fit.json").read_text())
+    assert fit["walks"] == 3 and fit["data"]["name"] == "walks"
+
+
+def _read(path):
+    with open(path, newline="") as fh:
+        rows = list(csv.reader(fh))
+    return rows[0], rows[1:]
+
+
+# ---------------------------------------------------------------------------- run folders
+def test_a_fit_refuses_a_non_empty_folder_without_force(sim_csv, tmp_path, capsys):
+    out = tmp_path / "r"
+    out.mkdir()
+    (out / "notes.txt").write_text("mine")
+    rc, _, err = run(capsys, "fit", sim_csv, *FAST, "--out", out)
+    assert rc == 2 and "--force" in err and "notes.txt" in err
+    assert sorted(p.name for p in out.iterdir()) == ["notes.txt"]
+
+
+def test_a_new_fit_replaces_the_whole_old_run(sim_csv, tmp_path, capsys):
+    """The old evaluation, maps and report go with the old model; the user's files stay."""
+    out = tmp_path / "r"
+    assert run(capsys, "fit", sim_csv, "--method", "isomap", "--out", out)[0] == 0
+    assert run(capsys, "evaluate", out, sim_csv, "--split", "all")[0] == 2  # training scans
+    (out / "evaluation.json").write_text('{"nn_error_m": {"mean": 2.48}}')
+    (out / "maps").mkdir()
+    (out / "maps" / "map_x.png").write_bytes(b"old")
+    (out / "localized-old.csv").write_text("old")
+    (out / "notes.txt").write_text("mine")
+    rc, _, err = run(capsys, "fit", sim_csv, *FAST, "--force", "--out", out)
+    assert rc == 0, err
+    names = sorted(p.name for p in out.iterdir())
+    assert "evaluation.json" not in names and "maps" not in names
+    assert "localized-old.csv" not in names and "notes.txt" in names
+    assert json.loads((out / "model.json").read_text())["method"] == "dglvm"
+    assert not list(tmp_path.glob(".r.*")), "staging folders left behind"
+
+
+def test_a_failed_fit_leaves_the_old_run_untouched(sim_csv, tmp_path, capsys, monkeypatch):
+    out = tmp_path / "r"
+    assert run(capsys, "fit", sim_csv, "--method", "isomap", "--out", out)[0] == 0
+    before = {p.name: p.read_bytes() for p in out.iterdir()}
+    import wifislam.slam.workflow as workflow
+
+    def broken(*a, **k):
+        raise OSError(28, "No space left on device")
+
+    monkeypatch.setattr(workflow, "write_latent_csv", broken)
+    rc, _, err = run(capsys, "fit", sim_csv, *FAST, "--force", "--out", out)
+    assert rc == 2 and "No space left" in err
+    assert {p.name: p.read_bytes() for p in out.iterdir()} == before
+    assert not list(tmp_path.glob(".r.*"))
+
+
+# ---------------------------------------------------------------------------- stop messages
+def test_a_fit_stopped_at_max_iter_says_whether_that_matters(sim_csv, tmp_path, capsys):
+    rc, out, err = run(capsys, "fit", sim_csv, "--inducing", "15", "--max-iter", "20",
+                       "--out", tmp_path / "r")
+    assert rc == 0, err
+    assert "not converged" in out and "over the last 50 iterations" in out
+    fit = json.loads((tmp_path / "r" / "fit.json").read_text())
+    change = fit["relative_change_last_50"]
+    assert change is not None and change > 0
+    assert ("change little" in out) == (change < 1e-4)
+    assert ("--max-iter" in out) == (change >= 1e-4)
+
+
+def test_fit_and_reproduce_share_the_iteration_default(capsys):
+    from wifislam.defaults import DEFAULT_MAX_ITER
+    from wifislam.evaluation.protocol import REPRODUCE_MAX_ITER
+    from wifislam.slam.pipeline import make_model
+
+    assert REPRODUCE_MAX_ITER == DEFAULT_MAX_ITER
+    assert make_model("dglvm").max_iter == DEFAULT_MAX_ITER
+    for command in ("fit", "reproduce"):
+        rc, out, _ = run(capsys, command, "--help")
+        assert f"default {DEFAULT_MAX_ITER}" in " ".join(out.split())
+
+
+# ---------------------------------------------------------------------------- defaults
+def test_default_fit_is_the_recommended_preset_and_paper_is_one_flag(sim_csv, tmp_path, capsys):
+    rc, out, err = run(capsys, "fit", sim_csv, "--max-iter", "3", "--out", tmp_path / "a")
+    assert rc == 0, err
+    settings = json.loads((tmp_path / "a" / "model.json").read_text())["settings"]
+    assert settings["latent_dim"] == 2 and settings["motion_prior"] == 1.0
+    assert "recommended settings" in out
+    rc, out, err = run(capsys, "fit", sim_csv, "--preset", "paper", "--max-iter", "3",
+                       "--out", tmp_path / "b")
+    assert rc == 0, err
+    settings = json.loads((tmp_path / "b" / "model.json").read_text())["settings"]
+    assert settings["latent_dim"] == 10 and settings["motion_prior"] == 0.0
+    assert settings["diversity"] == 0.01 and settings["dynamics"] is True
+
+
+# ---------------------------------------------------------------------------- flags in errors
+def test_inducing_above_the_scans_says_it_was_capped(walk_csv, tmp_path, capsys):
+    rc, _, err = run(capsys, "fit", walk_csv, "--inducing", "50", "--max-iter", "3",
+                     "--out", tmp_path / "r")
+    assert rc == 0, err
+    assert "warning: --inducing 50 is more than the 7 scans: capped at 7" in err
+
+
+def test_errors_name_flags_not_python_arguments(sim_csv, tmp_path, capsys):
+    rc, _, err = run(capsys, "fit", sim_csv, "--method", "isomap", "--inducing", "20",
+                     "--out", tmp_path / "r")
+    assert rc == 2 and "--inducing does not apply to --method isomap" in err
+    assert "num_inducing" not in err
+
+
+# ---------------------------------------------------------------------------- axis naming
+def test_latent_csv_columns_are_named_in_fit_json(sim_csv, tmp_path, capsys):
+    rc, _, err = run(capsys, "fit", sim_csv, "--preset", "paper", "--latent-dim", "3",
+                     *FAST, "--out", tmp_path / "r")
+    assert rc == 0, err
+    fit = json.loads((tmp_path / "r" / "fit.json").read_text())
+    i, j = fit["map_dims"]
+    assert fit["latent_columns"]["z1"] == f"latent dim {i + 1}"
+    assert fit["latent_columns"]["z2"] == f"latent dim {j + 1}"
+    from wifislam.models.persistence import load_model
+
+    model = load_model(tmp_path / "r")
+    _, rows = _read(tmp_path / "r" / "latent.csv")
+    z = np.array([[float(v) for v in r[3:5]] for r in rows])
+    np.testing.assert_allclose(z, model.latent_map(), rtol=1e-5, atol=1e-6)
+
+
+# ---------------------------------------------------------------------------- many walks
+def test_info_on_a_folder_prints_one_summary_then_a_walk_table(walks_dir, capsys):
+    rc, out, err = run(capsys, "info", walks_dir)
+    assert rc == 0, err
+    assert "3 walks" in out or "walks:" in out
+    assert out.count("format:") <= 1  # not three full blocks
+    for k in range(3):
+        assert f"walk{k:02d}" in out
+
+
+# ---------------------------------------------------------------------------- warnings / pipes
+def test_warnings_are_one_line_without_library_paths(tmp_path, capsys, walks_dir):
+    """A warning raised while loading (not only while fitting) is one 'warning:' line."""
+    import shutil
+
+    mixed = tmp_path / "mixed"
+    mixed.mkdir()
+    for p in sorted(walks_dir.glob("*.csv"))[:2]:
+        shutil.copy(p, mixed / p.name)
+    with open(mixed / "walk00.csv") as fh:  # one walk without ground truth
+        hdr, *rows = list(csv.reader(fh))
+    with open(mixed / "walk00.csv", "w", newline="") as fh:
+        csv.writer(fh).writerows([[hdr[0]] + hdr[3:]] + [[r[0]] + r[3:] for r in rows])
+    rc, _, err = run(capsys, "fit", mixed, "--method", "isomap", "--out", tmp_path / "r")
+    assert rc == 0, err
+    lines = [ln for ln in err.splitlines() if ln.strip()]
+    assert lines and all(ln.startswith("warning: ") for ln in lines), err
+    assert ".py" not in err and "UserWarning" not in err
+
+
+def test_broken_pipe_is_silent(walks_dir):
+    r = subprocess.run(f"{sys.executable} -m wifislam info {walks_dir} {walks_dir} | head -1",
+                       shell=True, capture_output=True, text=True, timeout=120)
+    assert "Broken pipe" not in r.stderr and "Traceback" not in r.stderr
+
+
+# ---------------------------------------------------------------------------- real phone data
+def test_ilc_walks_are_not_scored_against_themselves(shared_data, tmp_path, capsys):
+    """ILC walks of 3-5 scans were once in both the train and the test part and scored 0 m."""
+    folder = shared_data / "ilc2_site2_F4" / "wifi_waypoint_only"
+    if not folder.is_dir():
+        pytest.skip("ILC F4 not in the shared data")
+    rc, out, err = run(capsys, "fit", folder, "--method", "isomap", "--out", tmp_path / "r")
+    assert rc == 0, err
+    assert "walks): all" in out
+    rc, out, err = run(capsys, "localize", tmp_path / "r", folder, "--out", tmp_path / "t.csv")
+    assert rc == 0, err
+    assert "mean error" not in out and "training scans" in out
+    rc, _, err = run(capsys, "evaluate", tmp_path / "r", folder)
+    assert rc == 2 and "held out" in err
