@@ -36,6 +36,7 @@ from pathlib import Path
 import numpy as np
 
 from .. import __version__
+from ..defaults import DEFAULT_MAX_ITER
 from ..data.preprocess import METHODS as PREPROCESSING_METHODS, Preprocessing
 from ..data.trace import ScanTrace
 from ..errors import WifiSlamError
@@ -265,10 +266,9 @@ def _load(data, simulated):
     return trace
 
 
-#: L-BFGS iterations per fit in the experiment (the models' own default is 1000). 400 keeps the
-#: whole UW comparison (72 iterative fits) near the 5-minute budget on 2 cores; the mean NN error
-#: moves by less than the spread over seeds between 400, 500 and 1000 (see the closing notes).
-REPRODUCE_MAX_ITER = 400
+#: L-BFGS iterations per fit in the experiment: the package's default, the same as ``wifislam
+#: fit`` (``wifislam.defaults.DEFAULT_MAX_ITER``).
+REPRODUCE_MAX_ITER = DEFAULT_MAX_ITER
 
 
 def _preprocessing_note(settings) -> str:
