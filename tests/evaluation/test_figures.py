@@ -485,14 +485,17 @@ def test_signal_map_uses_labels_and_splits_walks(loop):
 # ----------------------------------------------------------------------------- objective scale
 
 
-def test_objective_history_shows_the_converged_part():
-    h = -5000.0 + 4000.0 * (1 - np.exp(-np.arange(300) / 10.0)) + np.log1p(np.arange(300))
+@pytest.mark.parametrize("n", [30, 300])
+def test_objective_history_shows_the_converged_part(n):
+    it = np.arange(n)
+    h = -5000.0 + 4000.0 * (1 - np.exp(-it / (n / 30))) + 5 * np.log1p(it)
     fig = F.plot_objective_history(h)
     ax = fig.axes[0]
     lo, hi = ax.get_ylim()
-    tail = h[30:]
-    assert lo <= tail.min() and hi >= tail.max()  # the last 90 % are in view ...
-    assert hi - lo < 0.5 * (h.max() - h.min())  # ... at a scale that shows them
+    tail = h[n // 2:]
+    assert lo <= tail.min() and hi >= tail.max()  # at least the last half is in view ...
+    assert hi - lo < 0.1 * (h.max() - h.min())  # ... at a scale that shows its changes
+    assert lo > h[int(0.1 * n)]  # not set by the steep start
     assert ax.child_axes and ax.child_axes[0].get_title() == "all iterations"  # whole history
     flat = F.plot_objective_history(np.linspace(-10.0, -9.0, 50))  # nothing to hide: no inset
     assert not flat.axes[0].child_axes
@@ -509,6 +512,8 @@ def test_objective_history_noise_release_and_names():
     assert ax.get_ylabel() == "ELBO (nats)"
     other = F.plot_objective_history(h, title="objective")
     assert other.axes[0].get_ylabel() == "objective" and other.axes[0].get_legend() is None
+    named = F.plot_objective_history(h, title="dglvm: ELBO per iteration")
+    assert named.axes[0].get_ylabel() == "ELBO (nats)"
     for bad in (-1, 100, 2.5, True):
         with pytest.raises(ValueError, match="noise_release"):
             F.plot_objective_history(h, noise_release=bad)

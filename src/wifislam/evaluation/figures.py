@@ -851,9 +851,10 @@ def plot_objective_history(
 ) -> Figure:
     """The objective (e.g. the evidence lower bound) per iteration.
 
-    The y-range is set by the last 90 % of the iterations, so that the converged part is visible;
-    when the first iterations lie far outside it, an inset shows the whole history (the main
-    panel's y-range shaded).
+    The y-range is set by the converged part of the history (from where the objective stays
+    within 5 % of its range of the final value; at least the last half, at most the last 90 % of
+    the iterations), so that its last changes are visible; when the first iterations lie far
+    outside it, an inset shows the whole history (the main panel's y-range shaded).
 
     Parameters
     ----------
@@ -861,7 +862,7 @@ def plot_objective_history(
         One value per iteration (iteration ``i`` is ``history[i]``); non-finite values leave a gap.
     title : str
     ylabel : str, optional
-        Defaults to "ELBO (nats)" when ``title`` is "ELBO", else "objective".
+        Defaults to "ELBO (nats)" when ``title`` names the ELBO, else "objective".
     noise_release : int, optional
         Iteration at which the fit released the noise variance (it was held fixed before): a
         vertical dashed line, named in the legend.
@@ -902,24 +903,38 @@ def plot_objective_history(
                    label=f"noise variance released (iteration {k})")  # fmt: skip
         ax.legend(fontsize=_LEGEND_SIZE, loc="upper left" if k > 0.5 * h.size else "upper right",
                   framealpha=0.9)  # fmt: skip
-    default = "ELBO (nats)" if title == "ELBO" else "objective"
+    default = "ELBO (nats)" if "ELBO" in (title or "") else "objective"
     _labels(ax, title, "iteration", ylabel or default)
     return fig
 
 
+#: The converged part of a history: from where the objective stays within this fraction of its
+#: whole range of the final value.
+_CONVERGED_BAND = 0.05
+
+
 def _converged_window(h: np.ndarray) -> tuple[float, float] | None:
-    """y-limits that show the last 90 % of ``h``; None when the whole history fits them anyway."""
-    tail = h[int(0.1 * h.size):]
+    """y-limits that show the converged part of ``h``; None when one scale shows it all anyway.
+
+    The window covers the iterations from the first one after which the objective stays within
+    5 % (of its whole range) of the final value, but at least the last half and at most the
+    last 90 % of the iterations.
+    """
+    ok = np.isfinite(h)
+    full = h[ok]
+    final = float(full[-1])
+    band = _CONVERGED_BAND * float(full.max() - full.min())
+    outside = np.flatnonzero(ok & (np.abs(h - final) > band))
+    settled = int(outside[-1]) + 1 if outside.size else 0
+    start = min(max(settled, int(0.1 * h.size)), h.size // 2)
+    tail = h[start:]
     tail = tail[np.isfinite(tail)]
     if tail.size < 2:
         return None
     lo, hi = float(tail.min()), float(tail.max())
-    span = hi - lo
-    if span <= 0:
-        span = max(abs(hi), 1.0) * 1e-3
-    full = h[np.isfinite(h)]
-    if full.min() >= lo - 0.25 * span and full.max() <= hi + 0.25 * span:
-        return None  # the early iterations are not far off: one scale shows everything
+    if hi - lo >= 0.3 * float(full.max() - full.min()):
+        return None  # the converged part spans much of the range: one scale shows everything
+    span = hi - lo if hi > lo else max(abs(hi), 1.0) * 1e-3
     return lo - 0.08 * span, hi + 0.12 * span
 
 
