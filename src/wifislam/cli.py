@@ -28,9 +28,17 @@ EXAMPLES = {
           wifislam fit big.csv.gz --method dglvm --max-iter 2000 --time-budget 600 --out runs/big
           wifislam fit uw-floor.txt --method dglvm --out runs/uw --resume   # after Ctrl-C
 
-        A file with a train/test split (the UW file, .slam files) is fitted on its 'train'
-        part; use --all-scans to fit every scan. Ground truth, when the file has it, is never
-        used by the fit: only to draw the aligned trajectory and in later evaluation.""",
+        Every scan of every file is fitted, except where the data set defines a protocol
+        split: the UW paper file (lap 1 trains, lap 2 tests) and the classic halves of
+        Trace-3rdFloor-01 and TwoLoops. The first line says which scans are fitted;
+        --all-scans fits all of them, --split NAME another split. Ground truth, when the file
+        has it, is never used by the fit: only to draw the aligned map and in evaluation.
+
+        Defaults (--preset recommended): for bgplvm/dglvm a 2-D latent space with the motion
+        prior, the best maps measured (see README, "Defaults"); --preset paper gives the
+        paper's q=10 model, as 'reproduce' runs it. A fit stopped at --max-iter says how much
+        its objective still moved. DIR must be new or empty: --force replaces the run in it,
+        --resume continues an interrupted fit.""",
     "localize": """
         examples:
           wifislam localize runs/uw new-walk.csv --out new-walk-positions.csv   # every scan
@@ -46,6 +54,11 @@ EXAMPLES = {
         examples:
           wifislam evaluate runs/uw uw-floor.txt            # the fitted file: its test lap
           wifislam evaluate runs/uw other-walk.slam --json metrics.json   # every scan
+          wifislam evaluate runs/uw lap2.csv --json - | jq .nn_error_m    # JSON on stdout
+
+        Prints a short table and writes DIR/evaluation.json and DIR/localization.png (the
+        localized scans against their ground truth, and the error CDF). Scans the model was
+        trained on are left out: they would be matched to themselves.
 
         nn_error_m: the paper's protocol (nearest training latent point's ground truth).
         ate_m: absolute trajectory error of the 2-D latent trajectory after the best
@@ -67,15 +80,16 @@ EXAMPLES = {
     "info": """
         examples:
           wifislam info uw-floor.txt TwoLoops.slam
-          wifislam info site2/F4/           # a folder of ILC trajectory files""",
+          wifislam info site2/F4/           # a folder: one summary, then a line per walk""",
     "simulate": """
         examples:
           wifislam simulate --out sim.csv
           wifislam simulate --layout two_loops --laps 3 --seed 4 --out sim.csv.gz
           wifislam simulate --traces 3 --out walks/     # one CSV per walk""",
     "data": """
-        example:
-          wifislam data fetch uw-floor          # into ~/.cache/wifislam (or $WIFISLAM_CACHE)""",
+        examples:
+          wifislam data fetch uw-floor          # into ~/.cache/wifislam (or $WIFISLAM_CACHE)
+          wifislam data fetch uw-floor --url ~/Downloads/uw-floor.txt     # offline""",
     "reproduce": """
         example:
           wifislam reproduce --data uw-floor.txt --out results/uw --runs 6
@@ -824,7 +838,9 @@ def build_parser() -> argparse.ArgumentParser:
                         formatter_class=argparse.RawDescriptionHelpFormatter)
     f.add_argument("name", choices=["uw-floor"])
     f.add_argument("--cache", metavar="DIR", help="cache folder (default ~/.cache/wifislam)")
-    f.add_argument("--url", help="download from this URL instead (the checksum still applies)")
+    f.add_argument("--url", metavar="URL|PATH",
+                   help="download from this URL, or install a file you already have (a plain "
+                        "path or file:///...; offline); the checksum still applies")
     f.add_argument("--force", action="store_true", help="download again even if cached")
     f.add_argument("--debug", action="store_true", default=argparse.SUPPRESS,
                    help="show tracebacks on errors")
