@@ -2,37 +2,52 @@
 
 :func:`write_report` reads what a run left in its folder and writes ``report.html`` beside it:
 a single page with inline CSS and every figure embedded as a ``data:`` URI, so it opens offline
-and can be mailed or archived as one file. Only ``model.json`` is required; each other piece is
-shown when present and otherwise replaced by a one-line note.
+and can be mailed or archived as one file. A run folder of ``wifislam fit`` (``model.json``) or
+of ``wifislam reproduce`` (``results.json``) is reported; each other piece is shown when present
+and otherwise replaced by a one-line note.
 
 ==========================  ===============================================================
 ``model.json``              method, version, settings, AP list, preprocessing, fit summary
-``fit.json``                ELBO history, iterations, wall time, training-data summary, ATE
-``evaluation*.json``        NN localization error and ATE on a trace (one row per file)
-``results.json``            ``wifislam reproduce``: method x (forward, reverse) mean ± std
-``*.png``, ``maps/*.png``   figures, sorted by name, captioned from the file name
+``model.npz``               checked to open as an npz archive holding the arrays model.json
+                            names (not loaded); a corrupt one fails the report
+``fit.json``                ELBO history, iterations, wall time, training-data summary, the
+                            training map's ATE (latent and metric), the scans fitted
+``evaluation*.json``        ``wifislam evaluate``: NN localization error and ATE (latent and
+                            metric) on a trace, one row per file
+``localization*.png``       ``wifislam evaluate``: localized scans against ground truth and
+                            their error CDF, shown with the evaluation
+``results.json``            ``wifislam reproduce``: method x (forward, reverse) mean ± std of
+                            NN error, map ATE (latent, metric), corner angles, fit time
+``*.png``, ``maps/*.png``   figures, with a caption per known file name
 ==========================  ===============================================================
 
-``report.png`` (a screenshot of the report itself, see ``benchmarks/render_report.py``) is never
-embedded.
+Every key read from these files is named once, in the readers below (:func:`read_fit`,
+:func:`read_evaluation`, :data:`RESULT_COLUMNS`). ``report.png`` (a screenshot of the report
+itself, see ``benchmarks/render_report.py``) is never embedded.
 """
 
 from __future__ import annotations
 
 import base64
+import dataclasses
 import datetime as _dt
 import html
 import json
 import math
+import os
+import zipfile
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
+
+import numpy as np
 
 from .. import __version__
 from ..errors import WifiSlamError
 from ..io import write_text
 
-__all__ = ["write_report", "render_report", "REPORT_NAME"]
+__all__ = ["write_report", "render_report", "REPORT_NAME", "read_fit", "read_evaluation",
+           "RESULT_COLUMNS"]
 
 REPORT_NAME = "report.html"
 _SCREENSHOT_NAME = "report.png"
@@ -164,19 +179,231 @@ def _metres(value: Any) -> str:
     return _e(f"{float(value):.2f}")
 
 
-def _mean_std(block: Any) -> str:
-    """Escaped ``mean ± std (n=runs)`` of a results.json block; a dash when there is no mean."""
-    mean = _stat(block, "mean")
-    if not _is_number(mean) or not math.isfinite(mean):
-        return _DASH
-    text = _metres(mean)
-    std = block.get("std") if isinstance(block, Mapping) else None
-    if _is_number(std) and math.isfinite(std):
-        text += f" \u00b1 {_metres(std)}"
-    runs = block.get("runs") if isinstance(block, Mapping) else None
-    if isinstance(runs, list) and runs:
-        text += f' <span class="n">(n={len(runs)})</span>'
-    return text
+# --------------------------------------------------------------------------- readers
+#
+# Every key the report reads from a run's files is named in this section, and only here.
+
+
+@dataclasses.dataclass(frozen=True)
+class FitInfo:
+    """What ``model.json`` (its ``fit`` block) and ``fit.json`` say about the fit.
+
+    ``model.json`` wins where both have a value; every field may be None (or empty).
+    """
+
+    method: str | None
+    n_iter: Any
+    wall_time: Any
+    converged: Any
+    message: Any
+    history: list
+    data: Mapping | None  # fit.json "data": ScanTrace.summary() of the training scans
+    ate: Mapping | None  # training map's ATE, latent coordinates
+    ate_metric: Mapping | None  # the same in the kernel's metric
+    fit_scans: Any  # e.g. "lap 1 of uw-floor: 215 of 394 scans"
+    walks: Any  # a count, or the walks' names
+    input_files: list
+    map_dims: Any
+    latent_columns: Mapping | None  # {"z1": "latent dim 4", "z2": "latent dim 1"}
+    noise_release: Any  # iteration at which the noise variance was released
+    relative_change: Any  # relative objective change over the last 50 iterations
+    max_iter: Any
+    preset: Any
+
+
+def read_fit(model: Mapping | None, fit: Any) -> FitInfo:
+    """The fit's facts from ``model.json`` (may be None) and ``fit.json`` (may be None)."""
+    model = model if isinstance(model, Mapping) else {}
+    mfit = model.get("fit") if isinstance(model.get("fit"), Mapping) else {}
+    history = mfit.get("objective_history")
+    if not isinstance(history, list) or not history:
+        history = _get(fit, "elbo_history")
+    files = _get(fit, "input_files")
+
+    def first(*values):
+        return next((v for v in values if v is not None), None)
+
+    return FitInfo(
+        method=first(model.get("method"), _get(fit, "method")),
+        n_iter=first(mfit.get("n_iter"), _get(fit, "iterations")),
+        wall_time=first(mfit.get("wall_time"), _get(fit, "wall_time_s")),
+        converged=first(mfit.get("converged"), _get(fit, "converged")),
+        message=first(mfit.get("message"), _get(fit, "message")),
+        history=history if isinstance(history, list) else [],
+        data=_mapping(_get(fit, "data")),
+        ate=_mapping(_get(fit, "ate_m")),
+        ate_metric=_mapping(_get(fit, "ate_metric_m")),
+        fit_scans=_get(fit, "fit_scans"),
+        walks=_get(fit, "walks"),
+        input_files=[str(f) for f in files] if isinstance(files, list) else [],
+        map_dims=_get(fit, "map_dims"),
+        latent_columns=_mapping(_get(fit, "latent_columns")),
+        noise_release=_get(fit, "noise_release_iteration"),
+        relative_change=_get(fit, "relative_change_last_50"),
+        max_iter=_get(fit, "max_iter"),
+        preset=_get(fit, "preset"),
+    )
+
+
+@dataclasses.dataclass(frozen=True)
+class Evaluation:
+    """One ``evaluation*.json`` (written by :func:`wifislam.slam.pipeline.evaluate`)."""
+
+    file: str
+    trace: Any
+    n_scans: Any
+    n_placed: Any
+    nn: Mapping | None  # nn_error_m: mean / median / p90 (m); None without training truth
+    ate: Mapping | None  # ate_m: the inferred latent trajectory's ATE (rmse, mean, ...)
+    ate_metric: Mapping | None  # ate_metric_m: the same in the kernel's metric
+    map_dims: Any  # 0-based latent dimensions of z1, z2
+    warning: Any
+
+
+def read_evaluation(file: str, ev: Any) -> Evaluation | None:
+    """The facts of one evaluation file, or None when it is not a JSON object."""
+    if not isinstance(ev, Mapping):
+        return None
+    return Evaluation(
+        file=file,
+        trace=ev.get("trace", file),
+        n_scans=ev.get("n_scans"),
+        n_placed=ev.get("n_placed"),
+        nn=_mapping(ev.get("nn_error_m")),
+        ate=_mapping(ev.get("ate_m")),
+        ate_metric=_mapping(ev.get("ate_metric_m")),
+        map_dims=ev.get("map_dims"),
+        warning=ev.get("warning"),
+    )
+
+
+@dataclasses.dataclass(frozen=True)
+class ResultColumn:
+    """One column of the reproduction table: ``methods[name][direction][key]``."""
+
+    key: str
+    label: str
+    digits: int = 2
+
+
+#: The columns of the reproduction table, per direction (results.json's ``methods`` blocks,
+#: written by :func:`wifislam.evaluation.protocol.run_experiment`). Each value is a
+#: ``{"mean", "std", "runs"}`` block over the seeds (a bare number is accepted too).
+RESULT_COLUMNS = (
+    ResultColumn("nn_error_m", "NN error (m)"),
+    ResultColumn("nn_median_m", "NN median (m)"),
+    ResultColumn("ate_train_m", "Map ATE (m)"),
+    ResultColumn("ate_train_metric_m", "Map ATE, metric (m)"),
+    ResultColumn("ate_test_m", "Test ATE (m)"),
+    ResultColumn("corners_train_deg", "Corners (\u00b0)", 0),
+    ResultColumn("corners_train_metric_deg", "Corners, metric (\u00b0)", 0),
+    ResultColumn("fit_time_s", "Fit time (s)", 2),
+)
+#: The two directions of the experiment: (key in results.json, heading).
+RESULT_DIRECTIONS = (("forward", "lap 1 \u2192 lap 2 (forward)"),
+                     ("reverse", "lap 2 \u2192 lap 1 (reverse)"))
+
+
+def _result_block(entry: Any, direction: str, key: str) -> Any:
+    return _get(entry, direction, key)
+
+
+def _result_label(name: str, entry: Any) -> str:
+    label = _get(entry, "label")
+    return str(label) if isinstance(label, str) and label else str(name)
+
+
+def _label_free(entry: Any) -> bool:
+    return _get(entry, "label_free") is not False
+
+
+def _mapping(value: Any) -> Mapping | None:
+    return value if isinstance(value, Mapping) and value else None
+
+
+def _walk_count(info: FitInfo) -> int | None:
+    """Number of walks fitted: fit.json ``walks`` (a count or a list), else ``data.segments``."""
+    walks = info.walks
+    if _is_number(walks):
+        return int(walks)
+    if isinstance(walks, (list, tuple)):
+        return len(walks)
+    seg = _get(info.data, "segments")
+    return int(seg) if _is_number(seg) else None
+
+
+def _walk_names(info: FitInfo) -> list[str]:
+    walks = info.walks
+    if isinstance(walks, (list, tuple)):
+        return [str(_get(w, "name", default=w)) if isinstance(w, Mapping) else str(w)
+                for w in walks]
+    return []
+
+
+def _folder_of(info: FitInfo, data: Mapping | None) -> str | None:
+    """The folder the walks came from: the one input folder, or the sources' common parent."""
+    paths = list(info.input_files)
+    if len(paths) != 1:
+        source = _get(data, "source")
+        if isinstance(source, str) and ";" in source:
+            paths = [p for p in source.split(";") if p]
+        if len(paths) > 1:
+            try:
+                common = os.path.commonpath(paths)
+            except ValueError:  # mixed absolute / relative paths
+                return None
+            paths = [common]
+    if len(paths) == 1 and paths[0]:
+        return os.path.basename(os.path.normpath(paths[0])) or paths[0]
+    return None
+
+
+def _trace_name(model: Mapping | None, info: FitInfo, results: Any, run_dir: Path) -> str:
+    """What the run was fitted on, in a few words: for many walks the folder and their number."""
+    data = info.data or _mapping(_get(results, "data"))
+    walks = _walk_count(info) if info.data is not None else _get(data, "segments")
+    if _is_number(walks) and walks > 1:
+        folder = _folder_of(info, data)
+        if folder:
+            return f"{folder}, {int(walks)} walks"
+        return f"{int(walks)} walks"
+    train = _get(model, "train_name")
+    return str(train or _get(data, "name") or run_dir.name)
+
+
+# --------------------------------------------------------------------------- model.npz
+
+
+def _check_model_arrays(run_dir: Path, model: Mapping, notes: list[str]) -> None:
+    """Raise :class:`WifiSlamError` when ``model.npz`` is not a readable npz archive.
+
+    A cheap check: the archive's table of contents and CRCs are read, the arrays are not
+    loaded into a model. A missing ``model.npz`` is only noted (the report needs none).
+    """
+    path = run_dir / "model.npz"
+    if not path.exists():
+        notes.append("model.npz not found: the model cannot be loaded from this folder "
+                     "(`wifislam localize`/`evaluate` need it).")
+        return
+    try:
+        archive = np.load(path, allow_pickle=False)
+        if not hasattr(archive, "files"):  # one .npy array
+            raise ValueError("one array, not an archive of arrays")
+        with archive:
+            names = set(archive.files)
+        with zipfile.ZipFile(path) as zf:
+            broken = zf.testzip()  # reads every member and checks its CRC
+    except (OSError, ValueError, zipfile.BadZipFile, EOFError) as exc:
+        raise WifiSlamError(f"{path}: corrupt model arrays, not a readable .npz archive ({exc}); "
+                            "refit the model") from None
+    if broken is not None:
+        raise WifiSlamError(f"{path}: corrupt model arrays ({broken} fails its checksum); "
+                            "refit the model")
+    expected = model.get("arrays")
+    missing = sorted(set(expected) - names) if isinstance(expected, list) else []
+    if missing:
+        raise WifiSlamError(f"{path}: arrays named in model.json are missing: "
+                            f"{', '.join(map(str, missing[:5]))}; refit the model")
 
 
 # --------------------------------------------------------------------------- sections
@@ -186,108 +413,209 @@ def _section(title: str, anchor: str, body: str) -> str:
     return f'<section id="{_e(anchor)}"><h2>{_e(title)}</h2>{body}</section>'
 
 
-def _data_section(model: Mapping, fit: Any) -> str:
-    data = _get(fit, "data")
+def _splits(value: Any) -> str | None:
+    """``{"train": 215, "test": 179}`` as "train 215, test 179"; None when there is none."""
+    if not isinstance(value, Mapping) or not value:
+        return None
+    return ", ".join(f"{k} {_num(v)}" for k, v in value.items())
+
+
+def _source(value: Any) -> str:
+    """A trace's source; several files (joined by ';') as their number and folder."""
+    if isinstance(value, str) and ";" in value:
+        paths = [p for p in value.split(";") if p]
+        try:
+            common = os.path.commonpath(paths)
+        except ValueError:
+            common = ""
+        where = f" in {common}" if common else ""
+        return _e(f"{len(paths)} files{where}")
+    return _value(value)
+
+
+#: Rows of the data table: key of ScanTrace.summary() (fit.json / results.json ``data``)
+#: -> (label, how to show it). Keys not listed are shown after these, by name.
+_DATA_ROWS = {
+    "name": ("Trace", _value),
+    "source": ("Source", _source),
+    "format": ("Format", _value),
+    "scans": ("Scans", _value),
+    "aps": ("Access points", _value),
+    "segments": ("Walks", _value),
+    "duration_s": ("Duration", _seconds),
+    "scan_interval_s": ("Scan interval", _seconds),
+    "mean_aps_per_scan": ("Mean APs per scan", lambda v: _e(_num(v, 2))),
+    "rssi_min_dbm": ("RSSI min", lambda v: _e(f"{_num(v, 1)} dBm")),
+    "rssi_max_dbm": ("RSSI max", lambda v: _e(f"{_num(v, 1)} dBm")),
+    "ground_truth": ("Ground truth", _value),
+    "interpolated_positions": ("Interpolated positions", _value),
+    "splits": ("Splits", lambda v: _e(_splits(v))),
+    "train_scans": ("Training scans", _value),
+    "test_scans": ("Test scans", _value),
+}
+
+
+def _data_section(model: Mapping | None, info: FitInfo, results: Any, name: str) -> str:
+    data = info.data or _mapping(_get(results, "data"))
     pairs: list[tuple[str, str]] = []
-    if isinstance(data, Mapping):
-        fmt = {
-            "name": ("Trace", _value),
-            "format": ("Format", _value),
-            "scans": ("Scans", _value),
-            "aps": ("Access points", _value),
-            "duration_s": ("Duration", _seconds),
-            "scan_interval_s": ("Scan interval", _seconds),
-            "mean_aps_per_scan": ("Mean APs per scan", lambda v: _e(_num(v, 2))),
-            "rssi_min_dbm": ("RSSI min", lambda v: _e(f"{_num(v, 1)} dBm")),
-            "rssi_max_dbm": ("RSSI max", lambda v: _e(f"{_num(v, 1)} dBm")),
-            "ground_truth": ("Ground truth", _value),
-        }
-        for key, (label, show) in fmt.items():
-            if key in data:
-                pairs.append((label, show(data[key])))
-        for key, val in data.items():
-            if key not in fmt:
-                pairs.append((_label(key), _value(val)))
-    ap_ids = model.get("ap_ids")
+    if data is not None:
+        many = _is_number(data.get("segments")) and data["segments"] > 1
+        for key, val in list(_DATA_ROWS.items()) + [(k, None) for k in data if k not in _DATA_ROWS]:
+            if key not in data:
+                continue
+            if key == "splits" and _splits(data[key]) is None:
+                continue  # no split: no row
+            if key == "segments" and not many:
+                continue  # one walk: nothing to say
+            if key == "name" and many:
+                pairs.append(("Trace", _e(name)))  # not the walks' ids joined by '+'
+                continue
+            label, show = val if val is not None else (_label(key), _value)
+            pairs.append((label, show(data[key])))
+    if info.fit_scans is not None:
+        pairs.insert(1 if pairs else 0, ("Fitted on", _value(info.fit_scans)))
+    names = _walk_names(info)
+    if names:
+        shown = ", ".join(names[:6]) + (f" \u2026 (+{len(names) - 6} more)" if len(names) > 6 else "")
+        pairs.append((f"Walks ({len(names)})", f"<code>{_e(shown)}</code>"))
+    elif _is_number(info.walks) and not (data and "segments" in data):
+        pairs.append(("Walks", _value(info.walks)))
+    ap_ids = _get(model, "ap_ids")
     if isinstance(ap_ids, list) and ap_ids:
         shown = ", ".join(str(a) for a in ap_ids[:8])
         more = f" \u2026 (+{len(ap_ids) - 8} more)" if len(ap_ids) > 8 else ""
         pairs.append((f"Model APs ({len(ap_ids)})", f"<code>{_e(shown + more)}</code>"))
     body = _kv_table(pairs) if pairs else ""
-    if not isinstance(data, Mapping):
+    if data is None:
         body += _note("No training-data summary (fit.json is missing or has no 'data').")
     return _section("Data", "data", body)
 
 
-_EVAL_COLS = (
-    ("nn_error_m", "mean", "NN mean"),
-    ("nn_error_m", "median", "NN median"),
-    ("nn_error_m", "p90", "NN p90"),
-    ("ate_m", "rmse", "ATE RMSE"),
-    ("ate_m", "mean", "ATE mean"),
-    ("ate_m", "median", "ATE median"),
-    ("ate_m", "p90", "ATE p90"),
-)
+_ATE_KEYS = ("rmse", "mean", "median", "p90")
 
 
-def _metrics_section(fit: Any, evaluations: list[tuple[str, Any]], results: Any) -> str:
-    parts: list[str] = []
+def _ate_row(title: str, ate: Mapping) -> list[str]:
+    row = [_e(title)] + [_metres(ate.get(k)) for k in _ATE_KEYS]
+    mirrored = ate.get("reflected")
+    row.append(_e("yes" if mirrored else "no") if isinstance(mirrored, bool) else _DASH)
+    return row
 
-    train_ate = _get(fit, "ate_m")
-    if isinstance(train_ate, Mapping) and train_ate:
-        keys = [k for k in ("rmse", "mean", "median", "p90", "max") if k in train_ate]
-        keys += [k for k in train_ate if k not in keys]
-        parts.append("<h3>Training trajectory (ATE after alignment, m)</h3>")
-        cells = [[_metres(train_ate[k]) for k in keys]]
-        parts.append(_table([_label(k) for k in keys], cells, "num values"))
 
-    if evaluations:
-        rows = []
-        for fname, ev in evaluations:
-            if not isinstance(ev, Mapping):
+def _evaluation_table(evaluations: Sequence[Evaluation]) -> str:
+    rows = []
+    for ev in evaluations:
+        scans = _num(ev.n_scans)
+        if _is_number(ev.n_placed) and ev.n_placed != ev.n_scans:
+            scans += f" ({_num(ev.n_placed)} placed)"
+        dims = ev.map_dims
+        dims_text = (", ".join(str(int(d) + 1) for d in dims)
+                     if isinstance(dims, list) and all(_is_number(d) for d in dims) else _DASH)
+        rows.append([
+            _value(ev.trace), _e(scans),
+            _metres(_get(ev.nn, "mean")), _metres(_get(ev.nn, "median")),
+            _metres(_get(ev.nn, "p90")),
+            _metres(_get(ev.ate, "rmse")), _metres(_get(ev.ate_metric, "rmse")),
+            _metres(_get(ev.ate, "median")), _metres(_get(ev.ate_metric, "median")),
+            _e(dims_text), f'<span class="n">{_e(ev.file)}</span>',
+        ])
+    headers = ["Trace", "Scans", "NN mean", "NN median", "NN p90", "ATE RMSE", "ATE metric RMSE",
+               "ATE median", "ATE metric median", "Latent dims of z1, z2", "File"]
+    html_ = _table(headers, rows, "num")
+    for ev in evaluations:
+        if ev.warning:
+            html_ += _note(f"{ev.file}: {ev.warning}")
+    return html_
+
+
+def _cell(block: Any, digits: int) -> str:
+    """``mean ± std`` of a results.json block (no ± for a spread of zero); a dash without one."""
+    mean = _stat(block, "mean")
+    if not _is_number(mean) or not math.isfinite(mean):
+        return _DASH
+    text = f"{float(mean):.{digits}f}"
+    std = block.get("std") if isinstance(block, Mapping) else None
+    if _is_number(std) and math.isfinite(std) and std > 0:
+        text += f" \u00b1 {float(std):.{digits}f}"
+    return _e(text)
+
+
+def _runs(entry: Any, direction: str) -> str:
+    runs = _get(entry, direction, "nn_error_m", "runs")
+    return _e(str(len(runs))) if isinstance(runs, list) and runs else _DASH
+
+
+def _results_tables(methods: Mapping) -> str:
+    """One table per direction; the lowest mean of the label-free methods per column in bold."""
+    parts = []
+    for direction, heading in RESULT_DIRECTIONS:
+        if not any(isinstance(_get(e, direction), Mapping) for e in methods.values()):
+            continue
+        best: dict[str, float] = {}
+        for entry in methods.values():
+            if not _label_free(entry):
                 continue
-            row = [_value(ev.get("trace", fname)), _value(ev.get("n_scans"))]
-            row += [_metres(_get(ev, grp, key)) for grp, key, _ in _EVAL_COLS]
-            dims = ev.get("map_dims")
-            row.append(_e(", ".join(str(d) for d in dims)) if isinstance(dims, list) else _DASH)
-            row.append(f'<span class="n">{_e(fname)}</span>')
-            rows.append(row)
-        headers = ["Trace", "Scans"] + [c[2] for c in _EVAL_COLS] + ["Map dims", "File"]
-        parts.append("<h3>Evaluation (errors in metres)</h3>")
-        parts.append(_table(headers, rows, "num"))
-    else:
-        parts.append(_note("No evaluation*.json in this run (run `wifislam evaluate`)."))
-
-    methods = _get(results, "methods")
-    if isinstance(methods, Mapping) and methods:
-        cols = [
-            ("forward", "nn_error_m", "Forward NN (m)"),
-            ("forward", "ate_m", "Forward ATE (m)"),
-            ("reverse", "nn_error_m", "Reverse NN (m)"),
-            ("reverse", "ate_m", "Reverse ATE (m)"),
-            (None, "fit_time_s", "Fit time (s)"),
-        ]
-        # lowest mean per column is shown in bold
-        best: dict[int, float] = {}
-        for j, (direction, metric, _) in enumerate(cols):
-            for entry in methods.values():
-                block = _get(entry, metric) if direction is None else _get(entry, direction, metric)
-                m = _stat(block)
+            for col in RESULT_COLUMNS:
+                m = _stat(_result_block(entry, direction, col.key))
                 if _is_number(m) and math.isfinite(m):
-                    best[j] = min(best.get(j, math.inf), float(m))
+                    best[col.key] = min(best.get(col.key, math.inf), float(m))
         rows = []
         for name, entry in methods.items():
-            row = [f"<b>{_e(name)}</b>"]
-            for j, (direction, metric, _) in enumerate(cols):
-                block = _get(entry, metric) if direction is None else _get(entry, direction, metric)
-                cell = _mean_std(block)
+            label = _result_label(name, entry)
+            head = f"<b>{_e(label)}</b>"
+            if label != name:
+                head += f' <span class="n">{_e(name)}</span>'
+            row = [head, _runs(entry, direction)]
+            for col in RESULT_COLUMNS:
+                block = _result_block(entry, direction, col.key)
+                cell = _cell(block, col.digits)
                 m = _stat(block)
-                if j in best and _is_number(m) and float(m) == best[j] and len(methods) > 1:
+                if (_label_free(entry) and len(methods) > 1 and _is_number(m)
+                        and float(m) == best.get(col.key)):
                     cell = f'<span class="best">{cell}</span>'
                 row.append(cell)
             rows.append(row)
+        parts.append(f"<h4>{_e(heading)}</h4>")
+        parts.append('<div class="scroll">'
+                     + _table(["Method", "Runs"] + [c.label for c in RESULT_COLUMNS], rows, "num")
+                     + "</div>")
+    return "".join(parts)
+
+
+def _metrics_section(info: FitInfo, evaluations: list[Evaluation], results: Any,
+                     localization: list[str]) -> str:
+    parts: list[str] = []
+
+    ate_rows = [_ate_row(t, a) for t, a in (("latent map", info.ate),
+                                              ("metric map", info.ate_metric)) if a]
+    if ate_rows:
+        parts.append("<h3>Training trajectory (ATE after similarity alignment, m)</h3>")
+        parts.append(_table(["Map"] + [_label(k) for k in _ATE_KEYS] + ["Mirrored"], ate_rows,
+                            "num"))
+        text = "Latent map: the two map dimensions z1, z2 as fitted"
+        if info.ate_metric:
+            text += "; metric map: each divided by its kernel length scale"
+        parts.append(_note(text + "."))
+
+    if evaluations:
+        parts.append("<h3>Evaluation (errors in metres)</h3>")
+        parts.append('<div class="scroll">' + _evaluation_table(evaluations) + "</div>")
+    elif results is None:
+        parts.append(_note("No evaluation*.json in this run (run `wifislam evaluate`)."))
+    if localization:
+        parts.append("<h3>Localized test scans against ground truth, and their error CDF</h3>")
+        parts.extend(localization)
+
+    methods = _get(results, "methods")
+    if isinstance(methods, Mapping) and methods:
         parts.append("<h3>Reproduction (results.json): mean \u00b1 std over runs</h3>")
-        parts.append(_table(["Method"] + [c[2] for c in cols], rows, "num"))
+        if _get(results, "settings", "quick") is True:
+            parts.append(_note("Quick mode (few iterations): a smoke test, not the real numbers."))
+        parts.append(_results_tables(methods))
+        parts.append(_note("NN: the paper's protocol (each test scan takes the ground truth of "
+                           "the nearest training latent point). Map ATE: the training map after "
+                           "similarity alignment (metric: in the kernel's metric). Test ATE: the "
+                           "other lap's inferred trajectory. Corners: mean error of the turn "
+                           "angles at the true corners. Bold: the best label-free method."))
         rsettings = _get(results, "settings")
         if isinstance(rsettings, Mapping) and rsettings:
             parts.append(
@@ -308,38 +636,102 @@ def _png_size(data: bytes) -> tuple[int, int] | None:
     return (w, h) if w > 0 and h > 0 else None
 
 
-def _figures_section(run_dir: Path, notes: list[str]) -> str:
-    groups = [
-        ("", sorted(run_dir.glob("*.png"))),
-        ("Signal maps", sorted((run_dir / "maps").glob("*.png"))),
-    ]
+#: Captions of the figures the wifislam commands write, in the order they are shown.
+CAPTIONS = {
+    "trajectory.png": "Latent trajectory of the training scans (z1, z2), and the same "
+                      "trajectory aligned to the ground truth",
+    "elbo.png": "ELBO per iteration",
+    "localization.png": "Localized scans against ground truth, and their error CDF",
+    "fig1_signal_map.png": "Fig. 1: GP signal map of one access point over the floor "
+                           "(predictive mean and std), with the walked path",
+    "fig2_latent_priors.png": "Fig. 2: latent points of lap 1 under each prior setting, "
+                              "coloured by time",
+    "fig3_trajectories.png": "Fig. 3: each method's map of lap 1 aligned to the ground truth",
+    "fig3_trajectories_metric.png": "Fig. 3, metric: the maps in the kernel's metric, aligned "
+                                    "to the ground truth",
+    "fig4_errors.png": "Fig. 4: mean localization error per method (lap 1 \u2192 lap 2)",
+    "fig_error_cdf.png": "Localization error CDF per method (lap 1 \u2192 lap 2, seed 0)",
+}
+_NON_BAYESIAN_OBJECTIVE = "Objective per iteration"
+
+
+def _caption_of(rel: str, method: str | None, ap_names: Mapping[str, str]) -> str:
+    """The caption of the figure at ``rel`` (a path relative to the run folder)."""
+    name = rel.rsplit("/", 1)[-1]
+    if rel == "elbo.png" and method not in (None, "bgplvm", "dglvm"):
+        return _NON_BAYESIAN_OBJECTIVE
+    if rel in CAPTIONS:
+        return CAPTIONS[rel]
+    if rel.startswith("maps/") and name.startswith("map_"):
+        stem = name[len("map_"):-len(".png")] if name.endswith(".png") else name[len("map_"):]
+        return f"Signal map of AP {ap_names.get(stem, stem)} (predictive mean and std over z1, z2)"
+    if name.startswith("localization"):
+        return CAPTIONS["localization.png"]
+    return _caption(Path(name))
+
+
+def _safe_name(ap: str) -> str:
+    """The file-name form of an AP id used by ``wifislam map`` (``map_<safe>.png``)."""
+    return "".join(c if c.isalnum() else "-" for c in ap)
+
+
+def _figure_html(run_dir: Path, path: Path, caption: str, notes: list[str]) -> str | None:
+    """A ``<figure>`` with the PNG embedded, or None (with a note) when it cannot be shown."""
+    rel = path.relative_to(run_dir).as_posix()
+    try:
+        data = path.read_bytes()
+    except OSError as exc:
+        notes.append(f"{rel} could not be read ({exc}).")
+        return None
+    if not data.startswith(_PNG_MAGIC):
+        notes.append(f"{rel} is not a PNG file; it is left out.")
+        return None
+    b64 = base64.b64encode(data).decode("ascii")
+    size = _png_size(data)
+    wide = size is not None and size[0] > 1.6 * size[1]
+    dims = f' width="{size[0]}" height="{size[1]}"' if size else ""
+    fig_cls = ' class="wide"' if wide else ""
+    return (
+        f"<figure{fig_cls}>"
+        f'<img src="data:image/png;base64,{b64}" alt="{_e(caption)}"{dims}>'
+        f'<figcaption>{_e(caption)} <span class="n">{_e(rel)}</span></figcaption></figure>'
+    )
+
+
+def _is_localization(path: Path, run_dir: Path) -> bool:
+    return path.parent == run_dir and path.name.startswith("localization")
+
+
+def _ordered(paths: list[Path]) -> list[Path]:
+    """Known figures in the order of :data:`CAPTIONS`, then the others by name."""
+    rank = {name: i for i, name in enumerate(CAPTIONS)}
+    return sorted(paths, key=lambda p: (rank.get(p.name, len(rank)), p.name))
+
+
+def _figures_section(run_dir: Path, method: str | None, model: Mapping | None,
+                     notes: list[str]) -> tuple[str, list[str], bool]:
+    """The Figures section, the localization figures (shown with the metrics), and whether
+    ``elbo.png`` was embedded."""
+    ap_ids = _get(model, "ap_ids")
+    ap_names = {_safe_name(str(a)): str(a) for a in ap_ids} if isinstance(ap_ids, list) else {}
+    top = [p for p in _ordered(list(run_dir.glob("*.png"))) if p.name != _SCREENSHOT_NAME]
+    groups = [("", [p for p in top if not _is_localization(p, run_dir)]),
+              ("Signal maps", sorted((run_dir / "maps").glob("*.png")))]
+    localization = []
+    for p in (p for p in top if _is_localization(p, run_dir)):
+        fig = _figure_html(run_dir, p, _caption_of(p.name, method, ap_names), notes)
+        if fig:
+            localization.append(f'<div class="grid">{fig}</div>')
     parts: list[str] = []
-    count = 0
+    count, elbo = 0, False
     for title, paths in groups:
         cells = []
         for p in paths:
-            if p.parent == run_dir and p.name == _SCREENSHOT_NAME:
-                continue
-            try:
-                data = p.read_bytes()
-            except OSError as exc:
-                notes.append(f"{p.name} could not be read ({exc}).")
-                continue
-            if not data.startswith(_PNG_MAGIC):
-                notes.append(f"{p.relative_to(run_dir)} is not a PNG file; it is left out.")
-                continue
-            b64 = base64.b64encode(data).decode("ascii")
-            cap = _caption(p)
-            size = _png_size(data)
-            wide = size is not None and size[0] > 1.6 * size[1]
-            dims = f' width="{size[0]}" height="{size[1]}"' if size else ""
-            fig_cls = ' class="wide"' if wide else ""
-            cells.append(
-                f"<figure{fig_cls}>"
-                f'<img src="data:image/png;base64,{b64}" alt="{_e(cap)}"{dims}>'
-                f'<figcaption>{_e(cap)} <span class="n">{_e(p.relative_to(run_dir).as_posix())}'
-                f"</span></figcaption></figure>"
-            )
+            rel = p.relative_to(run_dir).as_posix()
+            fig = _figure_html(run_dir, p, _caption_of(rel, method, ap_names), notes)
+            if fig:
+                cells.append(fig)
+                elbo = elbo or rel == "elbo.png"
         if cells:
             if title:
                 parts.append(f"<h3>{_e(title)}</h3>")
@@ -347,8 +739,9 @@ def _figures_section(run_dir: Path, notes: list[str]) -> str:
             parts.append(f'<div class="{grid_cls}">{"".join(cells)}</div>')
             count += len(cells)
     if not count:
-        parts.append(_note("No figures (*.png) in this run directory."))
-    return _section("Figures", "figures", "".join(parts))
+        parts.append(_note("No figures (*.png) in this run directory." if not localization
+                           else "No other figures (*.png) in this run directory."))
+    return _section("Figures", "figures", "".join(parts)), localization, elbo
 
 
 def _settings_section(model: Mapping) -> str:
@@ -387,60 +780,74 @@ def _sparkline(values: Sequence[Any], width: int = 640, height: int = 140) -> st
     )
 
 
-def _fit_info(model: Mapping, fit: Any) -> dict[str, Any]:
-    mfit = model.get("fit") if isinstance(model.get("fit"), Mapping) else {}
-    history = mfit.get("objective_history")
-    if not isinstance(history, list) or not history:
-        history = _get(fit, "elbo_history")
-    return {
-        "n_iter": mfit.get("n_iter", _get(fit, "iterations")),
-        "wall_time": mfit.get("wall_time", _get(fit, "wall_time_s")),
-        "converged": mfit.get("converged", _get(fit, "converged")),
-        "message": mfit.get("message"),
-        "history": history if isinstance(history, list) else [],
-    }
-
-
-def _fit_section(info: Mapping[str, Any]) -> str:
-    hist = info["history"]
+def _fit_section(info: FitInfo, has_elbo_png: bool) -> str:
+    hist = info.history
     finite = [float(v) for v in hist if _is_number(v) and math.isfinite(v)]
+    name = "Final ELBO (nats)" if info.method in ("bgplvm", "dglvm") else "Final objective"
     pairs = [
-        ("Iterations", _value(info["n_iter"])),
-        ("Wall time", _seconds(info["wall_time"])),
-        ("Converged", _value(info["converged"])),
-        ("Message", _value(info["message"]) if info["message"] is not None else _DASH),
-        ("Final objective", _e(_num(finite[-1])) if finite else _DASH),
+        ("Iterations", _value(info.n_iter)),
+        ("Wall time", _seconds(info.wall_time)),
+        ("Converged", _value(info.converged)),
+        ("Message", _value(info.message) if info.message is not None else _DASH),
+        (name, _e(_num(finite[-1])) if finite else _DASH),
     ]
-    body = _kv_table(pairs) + _sparkline(hist)
+    optional = (
+        ("Iteration limit", info.max_iter, _value),
+        ("Preset", info.preset, _value),
+        ("Noise variance released at iteration", info.noise_release, _value),
+        ("Relative change over the last 50 iterations", info.relative_change,
+         lambda v: _e(_num(v, 2))),
+        ("Map axes", info.latent_columns,
+         lambda v: _e(", ".join(f"{k} = {d}" for k, d in v.items()))),
+    )
+    pairs += [(label, show(v)) for label, v, show in optional if v is not None]
+    body = _kv_table(pairs)
+    if has_elbo_png:
+        body += _note("The objective per iteration is drawn in elbo.png (Figures).")
+    else:
+        body += _sparkline(hist)
     if not hist:
         body += _note("No objective history recorded.")
     return _section("Fit", "fit", body)
 
 
-def _summary(model: Mapping, fit: Any, info: Mapping, evaluations: list, results: Any) -> str:
+def _summary(info: FitInfo, model: Mapping | None, evaluations: list[Evaluation],
+             results: Any) -> str:
     bits = []
-    data = _get(fit, "data")
+    data = info.data or _mapping(_get(results, "data"))
     scans = _get(data, "scans")
     aps = _get(data, "aps")
-    if aps is None and isinstance(model.get("ap_ids"), list):
+    if aps is None and isinstance(_get(model, "ap_ids"), list):
         aps = len(model["ap_ids"])
     if scans is not None or aps is not None:
         bits.append(f"{_num(scans)} scans, {_num(aps)} APs")
-    if info["n_iter"] is not None:
-        conv = info["converged"]
+    if info.fit_scans is not None:
+        bits.append(f"fitted on {info.fit_scans}")
+    if info.n_iter is not None:
+        conv = info.converged
         state = "" if conv is None else (", converged" if conv else ", not converged")
-        bits.append(f"{_num(info['n_iter'])} iterations in {_seconds(info['wall_time'])}{state}")
-    for fname, ev in evaluations[:1]:
-        nn = _get(ev, "nn_error_m", "mean")
-        ate = _get(ev, "ate_m", "rmse")
+        bits.append(f"{_num(info.n_iter)} iterations in {_seconds(info.wall_time)}{state}")
+    for ev in evaluations[:1]:
+        nn, ate, ate_m = _get(ev.nn, "mean"), _get(ev.ate, "rmse"), _get(ev.ate_metric, "rmse")
         if _is_number(nn) or _is_number(ate):
-            bits.append(
-                f"on {_get(ev, 'trace', default=fname)}: NN error mean {_num(nn, 2)} m, "
-                f"ATE RMSE {_num(ate, 2)} m"
-            )
+            text = f"on {ev.trace}: NN error mean {_num(nn, 2)} m, ATE RMSE {_num(ate, 2)} m"
+            if _is_number(ate_m):
+                text += f" (metric map {_num(ate_m, 2)} m)"
+            bits.append(text)
     methods = _get(results, "methods")
     if isinstance(methods, Mapping) and methods:
-        bits.append(f"reproduction of {len(methods)} method(s)")
+        text = f"reproduction of {len(methods)} method(s)"
+        free = {n: _stat(_result_block(e, "forward", "nn_error_m")) for n, e in methods.items()
+                if _label_free(e)}
+        free = {n: m for n, m in free.items() if _is_number(m) and math.isfinite(m)}
+        total = _get(results, "total_time_s")
+        if _is_number(total):
+            text += f" in {_seconds(total)}"
+        if free:
+            best = min(free, key=free.get)
+            text += (f"; best label-free NN error (forward): {_result_label(best, methods[best])} "
+                     f"{free[best]:.2f} m")
+        bits.append(text)
     return "; ".join(bits) + "." if bits else "No fit summary available."
 
 
@@ -454,6 +861,8 @@ header{border-bottom:3px solid var(--acc);padding-bottom:10px;margin-bottom:8px}
 h1{font-size:1.55em;margin:0 0 4px}
 h2{font-size:1.2em;margin:28px 0 10px;padding-bottom:4px;border-bottom:1px solid var(--line)}
 h3{font-size:1em;margin:18px 0 8px;color:var(--muted)}
+h4{font-size:.95em;margin:12px 0 6px;font-weight:600}
+.scroll{overflow-x:auto;max-width:100%}
 .summary{margin:0;color:var(--muted)}
 nav{margin:8px 0 0;font-size:.9em}
 nav a{color:var(--acc);text-decoration:none;margin-right:14px}
@@ -489,18 +898,15 @@ footer{max-width:1120px;margin:24px auto 0;padding:10px 28px 24px;border-top:1px
 # --------------------------------------------------------------------------- public API
 
 
-def render_report(run_dir) -> str:
-    """The report of ``run_dir`` as one HTML string (see :func:`write_report`)."""
-    run_dir = Path(run_dir)
+def _read_model(run_dir: Path) -> Mapping | None:
+    """model.json as a dict; None when it is absent but results.json is there."""
     model_path = run_dir / "model.json"
-    if not run_dir.is_dir():
-        raise WifiSlamError(
-            f"{run_dir}: not a directory (expected a run directory with model.json)"
-        )
     if not model_path.is_file():
+        if (run_dir / "results.json").is_file():
+            return None  # a `wifislam reproduce` folder
         raise WifiSlamError(
-            f"{run_dir}: no model.json, so this is not a run directory "
-            "(write one with `wifislam fit ... --out DIR`)"
+            f"{run_dir}: no model.json (nor results.json), so this is not a run directory "
+            "(write one with `wifislam fit ... --out DIR` or `wifislam reproduce --out DIR`)"
         )
     try:
         model = json.loads(model_path.read_text(encoding="utf-8"))
@@ -508,31 +914,48 @@ def render_report(run_dir) -> str:
         raise WifiSlamError(f"{model_path}: cannot be read as JSON ({exc})") from None
     if not isinstance(model, Mapping):
         raise WifiSlamError(f"{model_path}: expected a JSON object, got {type(model).__name__}")
+    return model
 
+
+def render_report(run_dir) -> str:
+    """The report of ``run_dir`` as one HTML string (see :func:`write_report`)."""
+    run_dir = Path(run_dir)
+    if not run_dir.is_dir():
+        raise WifiSlamError(
+            f"{run_dir}: not a directory (expected a run directory with model.json)"
+        )
+    model = _read_model(run_dir)
     notes: list[str] = []
+    if model is not None:
+        _check_model_arrays(run_dir, model, notes)
     fit = _read_json(run_dir / "fit.json", notes)
     evaluations = []
     for p in sorted(run_dir.glob("evaluation*.json")):
-        ev = _read_json(p, notes)
+        ev = read_evaluation(p.name, _read_json(p, notes))
         if ev is not None:
-            evaluations.append((p.name, ev))
+            evaluations.append(ev)
     results = _read_json(run_dir / "results.json", notes)
-    if fit is None and not (run_dir / "fit.json").exists():
+    if model is not None and fit is None and not (run_dir / "fit.json").exists():
         notes.append("fit.json not found: data summary and training ATE are left out.")
 
-    method = model.get("method") or "unknown method"
-    train = model.get("train_name") or _get(fit, "data", "name") or run_dir.name
-    info = _fit_info(model, fit)
-    title = f"wifislam report \u2014 {train} ({method})"
+    info = read_fit(model, fit)
+    if model is not None:
+        method = info.method or "unknown method"
+    else:
+        n = len(_get(results, "methods") or {})
+        method = f"reproduce, {n} method{'s' if n != 1 else ''}"
+    name = _trace_name(model, info, results, run_dir)
+    title = f"wifislam report \u2014 {name} ({method})"
 
-    figures = _figures_section(run_dir, notes)
+    figures, localization, has_elbo_png = _figures_section(run_dir, info.method, model, notes)
     sections = [
-        _data_section(model, fit),
-        _metrics_section(fit, evaluations, results),
-        figures,
-        _settings_section(model),
-        _fit_section(info),
+        ("data", "Data", _data_section(model, info, results, name)),
+        ("metrics", "Metrics", _metrics_section(info, evaluations, results, localization)),
+        ("figures", "Figures", figures),
     ]
+    if model is not None:
+        sections += [("settings", "Settings", _settings_section(model)),
+                     ("fit", "Fit", _fit_section(info, has_elbo_png))]
     notes_html = ""
     if notes:
         notes_html = '<section id="notes"><h2>Notes</h2><ul class="note">' + "".join(
@@ -540,25 +963,22 @@ def render_report(run_dir) -> str:
         ) + "</ul></section>"
 
     now = _dt.datetime.now(_dt.timezone.utc).strftime("%Y-%m-%d %H:%M:%S UTC")
-    model_version = model.get("wifislam_version")
+    made_with = _get(model, "wifislam_version") or _get(results, "wifislam_version")
     footer = f"Generated by wifislam {__version__} on {now}"
-    if model_version and model_version != __version__:
-        footer += f"; model fitted with wifislam {model_version}"
+    if made_with and made_with != __version__:
+        footer += f"; {'model fitted' if model is not None else 'results made'} with wifislam " \
+                  f"{made_with}"
     footer += f". Run directory: {run_dir.resolve()}"
-    nav = "".join(
-        f'<a href="#{a}">{t}</a>'
-        for a, t in (("data", "Data"), ("metrics", "Metrics"), ("figures", "Figures"),
-                     ("settings", "Settings"), ("fit", "Fit"))
-    )
+    nav = "".join(f'<a href="#{a}">{t}</a>' for a, t, _ in sections)
     return (
         "<!DOCTYPE html>\n"
         '<html lang="en"><head><meta charset="utf-8">'
         '<meta name="viewport" content="width=device-width, initial-scale=1">'
         f"<title>{_e(title)}</title><style>{_CSS}</style></head><body><main>"
         f"<header><h1>{_e(title)}</h1>"
-        f'<p class="summary">{_e(_summary(model, fit, info, evaluations, results))}</p>'
+        f'<p class="summary">{_e(_summary(info, model, evaluations, results))}</p>'
         f"<nav>{nav}</nav></header>"
-        + "".join(sections)
+        + "".join(body for _, _, body in sections)
         + notes_html
         + f"</main><footer>{_e(footer)}</footer></body></html>\n"
     )
@@ -569,7 +989,8 @@ def write_report(run_dir) -> Path:
 
     The page is self-contained (inline CSS, figures as ``data:image/png;base64`` URIs, no
     scripts, fonts or links to other sites). Raises :class:`~wifislam.errors.WifiSlamError`
-    when ``run_dir`` has no ``model.json``.
+    when ``run_dir`` has neither ``model.json`` nor ``results.json``, when ``model.json`` is not
+    valid JSON, or when ``model.npz`` is corrupt (naming the file).
     """
     run_dir = Path(run_dir)
     text = render_report(run_dir)
