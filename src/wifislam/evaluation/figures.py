@@ -584,10 +584,10 @@ def plot_aligned_trajectories(
         handles += [
             Line2D([], [], color=_TRUTH_COLOR, mec="white", label="true corners", **diamond),
             Line2D([], [], color=_LINE_GREY, mec="black",
-                   label="the same scans on the map (panel colour; grey line: which is which)",
-                   **diamond),
+                   label="the same scans on the map (joined to their corner)", **diamond),
         ]
-    _figure_legend(fig, handles, ncol=min(len(handles), 3 if len(axes) <= 2 else 6))
+    wide = fig.get_figwidth() >= 3 * _PANEL_W  # room for one row of entries
+    _figure_legend(fig, handles, ncol=min(len(handles), 6 if wide else 3))
     return fig
 
 
