@@ -875,7 +875,9 @@ def plot_objective_history(
         raise FigureInputError("history has no finite values")
     if noise_release is not None:
         if isinstance(noise_release, bool) or not isinstance(noise_release, (int, np.integer)):
-            raise FigureInputError(f"noise_release must be an iteration index, got {noise_release!r}")
+            raise FigureInputError(
+                f"noise_release must be an iteration index, got {noise_release!r}"
+            )
         if not 0 <= int(noise_release) < h.size:
             raise FigureInputError(
                 f"noise_release {noise_release} is outside the history (0 .. {h.size - 1})"

@@ -21,9 +21,10 @@ and otherwise replaced by a one-line note.
 ``*.png``, ``maps/*.png``   figures, with a caption per known file name
 ==========================  ===============================================================
 
-Every key read from these files is named once, in the readers below (:func:`read_fit`,
-:func:`read_evaluation`, :data:`RESULT_COLUMNS`). ``report.png`` (a screenshot of the report
-itself, see ``benchmarks/render_report.py``) is never embedded.
+Every key read from these files is named once, in the readers below (:func:`read_model`,
+:func:`read_fit`, :func:`read_evaluation`, :func:`read_results` and :data:`RESULT_COLUMNS`).
+``report.png`` (a screenshot of the report itself, see ``benchmarks/render_report.py``) is
+never embedded.
 """
 
 from __future__ import annotations
@@ -46,8 +47,8 @@ from .. import __version__
 from ..errors import WifiSlamError
 from ..io import write_text
 
-__all__ = ["write_report", "render_report", "REPORT_NAME", "read_fit", "read_evaluation",
-           "RESULT_COLUMNS"]
+__all__ = ["write_report", "render_report", "REPORT_NAME", "read_model", "read_fit",
+           "read_evaluation", "read_results", "RESULT_COLUMNS"]
 
 REPORT_NAME = "report.html"
 _SCREENSHOT_NAME = "report.png"
@@ -185,6 +186,33 @@ def _metres(value: Any) -> str:
 
 
 @dataclasses.dataclass(frozen=True)
+class ModelInfo:
+    """What the report shows of ``model.json`` (:mod:`wifislam.models.persistence`)."""
+
+    method: str | None
+    train_name: str | None
+    ap_ids: list
+    arrays: list | None  # the names model.npz must hold
+    settings: Mapping | None
+    preprocessing: Mapping | None
+    version: str | None  # wifislam version that fitted the model
+
+
+def read_model(model: Mapping) -> ModelInfo:
+    """The facts of a parsed ``model.json``."""
+    ap_ids, arrays = model.get("ap_ids"), model.get("arrays")
+    return ModelInfo(
+        method=model.get("method"),
+        train_name=model.get("train_name"),
+        ap_ids=[str(a) for a in ap_ids] if isinstance(ap_ids, list) else [],
+        arrays=[str(a) for a in arrays] if isinstance(arrays, list) else None,
+        settings=_mapping(model.get("settings")),
+        preprocessing=_mapping(model.get("preprocessing")),
+        version=model.get("wifislam_version"),
+    )
+
+
+@dataclasses.dataclass(frozen=True)
 class FitInfo:
     """What ``model.json`` (its ``fit`` block) and ``fit.json`` say about the fit.
 
@@ -203,7 +231,6 @@ class FitInfo:
     fit_scans: Any  # e.g. "lap 1 of uw-floor: 215 of 394 scans"
     walks: Any  # a count, or the walks' names
     input_files: list
-    map_dims: Any
     latent_columns: Mapping | None  # {"z1": "latent dim 4", "z2": "latent dim 1"}
     noise_release: Any  # iteration at which the noise variance was released
     relative_change: Any  # relative objective change over the last 50 iterations
@@ -236,7 +263,6 @@ def read_fit(model: Mapping | None, fit: Any) -> FitInfo:
         fit_scans=_get(fit, "fit_scans"),
         walks=_get(fit, "walks"),
         input_files=[str(f) for f in files] if isinstance(files, list) else [],
-        map_dims=_get(fit, "map_dims"),
         latent_columns=_mapping(_get(fit, "latent_columns")),
         noise_release=_get(fit, "noise_release_iteration"),
         relative_change=_get(fit, "relative_change_last_50"),
@@ -278,6 +304,33 @@ def read_evaluation(file: str, ev: Any) -> Evaluation | None:
 
 
 @dataclasses.dataclass(frozen=True)
+class Results:
+    """What the report shows of ``results.json`` (``wifislam reproduce``)."""
+
+    methods: Mapping  # method key -> {"label", "label_free", "forward": {...}, "reverse": {...}}
+    settings: Mapping | None
+    data: Mapping | None  # ScanTrace.summary() of the whole trace, plus train/test_scans
+    quick: bool
+    total_time: Any
+    version: str | None
+
+
+def read_results(results: Any) -> Results | None:
+    """The facts of a parsed ``results.json``, or None when it is not a JSON object."""
+    if not isinstance(results, Mapping):
+        return None
+    methods = results.get("methods")
+    return Results(
+        methods=methods if isinstance(methods, Mapping) else {},
+        settings=_mapping(results.get("settings")),
+        data=_mapping(results.get("data")),
+        quick=_get(results, "settings", "quick") is True,
+        total_time=results.get("total_time_s"),
+        version=results.get("wifislam_version"),
+    )
+
+
+@dataclasses.dataclass(frozen=True)
 class ResultColumn:
     """One column of the reproduction table: ``methods[name][direction][key]``."""
 
@@ -306,6 +359,12 @@ RESULT_DIRECTIONS = (("forward", "lap 1 \u2192 lap 2 (forward)"),
 
 def _result_block(entry: Any, direction: str, key: str) -> Any:
     return _get(entry, direction, key)
+
+
+def _result_runs(entry: Any, direction: str) -> int | None:
+    """Number of runs (seeds) behind a method's numbers in one direction."""
+    runs = _get(entry, direction, "nn_error_m", "runs")
+    return len(runs) if isinstance(runs, list) and runs else None
 
 
 def _result_label(name: str, entry: Any) -> str:
@@ -358,23 +417,24 @@ def _folder_of(info: FitInfo, data: Mapping | None) -> str | None:
     return None
 
 
-def _trace_name(model: Mapping | None, info: FitInfo, results: Any, run_dir: Path) -> str:
+def _trace_name(model: ModelInfo | None, info: FitInfo, results: Results | None,
+                run_dir: Path) -> str:
     """What the run was fitted on, in a few words: for many walks the folder and their number."""
-    data = info.data or _mapping(_get(results, "data"))
+    data = info.data or (results.data if results else None)
     walks = _walk_count(info) if info.data is not None else _get(data, "segments")
     if _is_number(walks) and walks > 1:
         folder = _folder_of(info, data)
         if folder:
             return f"{folder}, {int(walks)} walks"
         return f"{int(walks)} walks"
-    train = _get(model, "train_name")
+    train = model.train_name if model else None
     return str(train or _get(data, "name") or run_dir.name)
 
 
 # --------------------------------------------------------------------------- model.npz
 
 
-def _check_model_arrays(run_dir: Path, model: Mapping, notes: list[str]) -> None:
+def _check_model_arrays(run_dir: Path, model: ModelInfo, notes: list[str]) -> None:
     """Raise :class:`WifiSlamError` when ``model.npz`` is not a readable npz archive.
 
     A cheap check: the archive's table of contents and CRCs are read, the arrays are not
@@ -399,8 +459,7 @@ def _check_model_arrays(run_dir: Path, model: Mapping, notes: list[str]) -> None
     if broken is not None:
         raise WifiSlamError(f"{path}: corrupt model arrays ({broken} fails its checksum); "
                             "refit the model")
-    expected = model.get("arrays")
-    missing = sorted(set(expected) - names) if isinstance(expected, list) else []
+    missing = sorted(set(model.arrays) - names) if model.arrays is not None else []
     if missing:
         raise WifiSlamError(f"{path}: arrays named in model.json are missing: "
                             f"{', '.join(map(str, missing[:5]))}; refit the model")
@@ -455,8 +514,9 @@ _DATA_ROWS = {
 }
 
 
-def _data_section(model: Mapping | None, info: FitInfo, results: Any, name: str) -> str:
-    data = info.data or _mapping(_get(results, "data"))
+def _data_section(model: ModelInfo | None, info: FitInfo, results: Results | None,
+                  name: str) -> str:
+    data = info.data or (results.data if results else None)
     pairs: list[tuple[str, str]] = []
     if data is not None:
         many = _is_number(data.get("segments")) and data["segments"] > 1
@@ -476,12 +536,13 @@ def _data_section(model: Mapping | None, info: FitInfo, results: Any, name: str)
         pairs.insert(1 if pairs else 0, ("Fitted on", _value(info.fit_scans)))
     names = _walk_names(info)
     if names:
-        shown = ", ".join(names[:6]) + (f" \u2026 (+{len(names) - 6} more)" if len(names) > 6 else "")
+        more = f" \u2026 (+{len(names) - 6} more)" if len(names) > 6 else ""
+        shown = ", ".join(names[:6]) + more
         pairs.append((f"Walks ({len(names)})", f"<code>{_e(shown)}</code>"))
     elif _is_number(info.walks) and not (data and "segments" in data):
         pairs.append(("Walks", _value(info.walks)))
-    ap_ids = _get(model, "ap_ids")
-    if isinstance(ap_ids, list) and ap_ids:
+    ap_ids = model.ap_ids if model else []
+    if ap_ids:
         shown = ", ".join(str(a) for a in ap_ids[:8])
         more = f" \u2026 (+{len(ap_ids) - 8} more)" if len(ap_ids) > 8 else ""
         pairs.append((f"Model APs ({len(ap_ids)})", f"<code>{_e(shown + more)}</code>"))
@@ -539,11 +600,6 @@ def _cell(block: Any, digits: int) -> str:
     return _e(text)
 
 
-def _runs(entry: Any, direction: str) -> str:
-    runs = _get(entry, direction, "nn_error_m", "runs")
-    return _e(str(len(runs))) if isinstance(runs, list) and runs else _DASH
-
-
 def _results_tables(methods: Mapping) -> str:
     """One table per direction; the lowest mean of the label-free methods per column in bold."""
     parts = []
@@ -564,7 +620,8 @@ def _results_tables(methods: Mapping) -> str:
             head = f"<b>{_e(label)}</b>"
             if label != name:
                 head += f' <span class="n">{_e(name)}</span>'
-            row = [head, _runs(entry, direction)]
+            runs = _result_runs(entry, direction)
+            row = [head, _e(str(runs)) if runs else _DASH]
             for col in RESULT_COLUMNS:
                 block = _result_block(entry, direction, col.key)
                 cell = _cell(block, col.digits)
@@ -581,7 +638,7 @@ def _results_tables(methods: Mapping) -> str:
     return "".join(parts)
 
 
-def _metrics_section(info: FitInfo, evaluations: list[Evaluation], results: Any,
+def _metrics_section(info: FitInfo, evaluations: list[Evaluation], results: Results | None,
                      localization: list[str]) -> str:
     parts: list[str] = []
 
@@ -605,22 +662,20 @@ def _metrics_section(info: FitInfo, evaluations: list[Evaluation], results: Any,
         parts.append("<h3>Localized test scans against ground truth, and their error CDF</h3>")
         parts.extend(localization)
 
-    methods = _get(results, "methods")
-    if isinstance(methods, Mapping) and methods:
+    if results is not None and results.methods:
         parts.append("<h3>Reproduction (results.json): mean \u00b1 std over runs</h3>")
-        if _get(results, "settings", "quick") is True:
+        if results.quick:
             parts.append(_note("Quick mode (few iterations): a smoke test, not the real numbers."))
-        parts.append(_results_tables(methods))
+        parts.append(_results_tables(results.methods))
         parts.append(_note("NN: the paper's protocol (each test scan takes the ground truth of "
                            "the nearest training latent point). Map ATE: the training map after "
                            "similarity alignment (metric: in the kernel's metric). Test ATE: the "
                            "other lap's inferred trajectory. Corners: mean error of the turn "
                            "angles at the true corners. Bold: the best label-free method."))
-        rsettings = _get(results, "settings")
-        if isinstance(rsettings, Mapping) and rsettings:
+        if results.settings:
             parts.append(
                 "<details><summary>Reproduction settings</summary>"
-                + _kv_table([(str(k), _value(v)) for k, v in rsettings.items()])
+                + _kv_table([(str(k), _value(v)) for k, v in results.settings.items()])
                 + "</details>"
             )
     elif results is not None:
@@ -708,12 +763,11 @@ def _ordered(paths: list[Path]) -> list[Path]:
     return sorted(paths, key=lambda p: (rank.get(p.name, len(rank)), p.name))
 
 
-def _figures_section(run_dir: Path, method: str | None, model: Mapping | None,
+def _figures_section(run_dir: Path, method: str | None, model: ModelInfo | None,
                      notes: list[str]) -> tuple[str, list[str], bool]:
     """The Figures section, the localization figures (shown with the metrics), and whether
     ``elbo.png`` was embedded."""
-    ap_ids = _get(model, "ap_ids")
-    ap_names = {_safe_name(str(a)): str(a) for a in ap_ids} if isinstance(ap_ids, list) else {}
+    ap_names = {_safe_name(a): a for a in model.ap_ids} if model else {}
     top = [p for p in _ordered(list(run_dir.glob("*.png"))) if p.name != _SCREENSHOT_NAME]
     groups = [("", [p for p in top if not _is_localization(p, run_dir)]),
               ("Signal maps", sorted((run_dir / "maps").glob("*.png")))]
@@ -744,11 +798,11 @@ def _figures_section(run_dir: Path, method: str | None, model: Mapping | None,
     return _section("Figures", "figures", "".join(parts)), localization, elbo
 
 
-def _settings_section(model: Mapping) -> str:
+def _settings_section(model: ModelInfo) -> str:
     parts = []
-    for key, title in (("settings", "Model settings"), ("preprocessing", "Preprocessing")):
-        block = model.get(key)
-        if isinstance(block, Mapping) and block:
+    for block, title in ((model.settings, "Model settings"),
+                         (model.preprocessing, "Preprocessing")):
+        if block:
             parts.append(f"<h3>{_e(title)}</h3>")
             parts.append(_kv_table([(str(k), _value(v)) for k, v in block.items()]))
         else:
@@ -811,14 +865,14 @@ def _fit_section(info: FitInfo, has_elbo_png: bool) -> str:
     return _section("Fit", "fit", body)
 
 
-def _summary(info: FitInfo, model: Mapping | None, evaluations: list[Evaluation],
-             results: Any) -> str:
+def _summary(info: FitInfo, model: ModelInfo | None, evaluations: list[Evaluation],
+             results: Results | None) -> str:
     bits = []
-    data = info.data or _mapping(_get(results, "data"))
+    data = info.data or (results.data if results else None)
     scans = _get(data, "scans")
     aps = _get(data, "aps")
-    if aps is None and isinstance(_get(model, "ap_ids"), list):
-        aps = len(model["ap_ids"])
+    if aps is None and model and model.ap_ids:
+        aps = len(model.ap_ids)
     if scans is not None or aps is not None:
         bits.append(f"{_num(scans)} scans, {_num(aps)} APs")
     if info.fit_scans is not None:
@@ -834,15 +888,14 @@ def _summary(info: FitInfo, model: Mapping | None, evaluations: list[Evaluation]
             if _is_number(ate_m):
                 text += f" (metric map {_num(ate_m, 2)} m)"
             bits.append(text)
-    methods = _get(results, "methods")
-    if isinstance(methods, Mapping) and methods:
+    methods = results.methods if results else {}
+    if methods:
         text = f"reproduction of {len(methods)} method(s)"
         free = {n: _stat(_result_block(e, "forward", "nn_error_m")) for n, e in methods.items()
                 if _label_free(e)}
         free = {n: m for n, m in free.items() if _is_number(m) and math.isfinite(m)}
-        total = _get(results, "total_time_s")
-        if _is_number(total):
-            text += f" in {_seconds(total)}"
+        if _is_number(results.total_time):
+            text += f" in {_seconds(results.total_time)}"
         if free:
             best = min(free, key=free.get)
             text += (f"; best label-free NN error (forward): {_result_label(best, methods[best])} "
@@ -924,7 +977,8 @@ def render_report(run_dir) -> str:
         raise WifiSlamError(
             f"{run_dir}: not a directory (expected a run directory with model.json)"
         )
-    model = _read_model(run_dir)
+    model_json = _read_model(run_dir)
+    model = read_model(model_json) if model_json is not None else None
     notes: list[str] = []
     if model is not None:
         _check_model_arrays(run_dir, model, notes)
@@ -934,15 +988,15 @@ def render_report(run_dir) -> str:
         ev = read_evaluation(p.name, _read_json(p, notes))
         if ev is not None:
             evaluations.append(ev)
-    results = _read_json(run_dir / "results.json", notes)
+    results = read_results(_read_json(run_dir / "results.json", notes))
     if model is not None and fit is None and not (run_dir / "fit.json").exists():
         notes.append("fit.json not found: data summary and training ATE are left out.")
 
-    info = read_fit(model, fit)
+    info = read_fit(model_json, fit)
     if model is not None:
         method = info.method or "unknown method"
     else:
-        n = len(_get(results, "methods") or {})
+        n = len(results.methods) if results else 0
         method = f"reproduce, {n} method{'s' if n != 1 else ''}"
     name = _trace_name(model, info, results, run_dir)
     title = f"wifislam report \u2014 {name} ({method})"
@@ -963,7 +1017,7 @@ def render_report(run_dir) -> str:
         ) + "</ul></section>"
 
     now = _dt.datetime.now(_dt.timezone.utc).strftime("%Y-%m-%d %H:%M:%S UTC")
-    made_with = _get(model, "wifislam_version") or _get(results, "wifislam_version")
+    made_with = (model.version if model else None) or (results.version if results else None)
     footer = f"Generated by wifislam {__version__} on {now}"
     if made_with and made_with != __version__:
         footer += f"; {'model fitted' if model is not None else 'results made'} with wifislam " \
