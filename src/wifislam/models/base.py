@@ -217,6 +217,7 @@ class LatentModel:
                 "converged": bool(fr.converged),
                 "message": str(fr.message),
                 "jitter_multiplier": float(fr.jitter_multiplier),
+                "noise_release": getattr(fr, "noise_release", None),
             },
         }
         return arrays, meta
@@ -244,7 +245,8 @@ class LatentModel:
         model.fit_result_ = FitResult(params={}, objective_history=list(f["objective_history"]),
                                       n_iter=f["n_iter"], wall_time=f["wall_time"],
                                       converged=f["converged"], message=f["message"],
-                                      jitter_multiplier=f.get("jitter_multiplier", 1.0))
+                                      jitter_multiplier=f.get("jitter_multiplier", 1.0),
+                                      noise_release=f.get("noise_release"))
         if model.latent_mean_.shape[0] != model._train_signals.shape[0]:
             raise ValueError("latent points and training signals differ in length")
         if model._train_signals.shape[1] != len(model.ap_ids_):
