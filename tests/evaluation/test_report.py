@@ -197,6 +197,7 @@ def test_sections_and_tables(run_dir):
     assert "relative ELBO change &lt; 1e-6" in page
     assert "12.34 s" in page
     assert "<svg" in page  # objective sparkline
+    assert "Noise variance released at iteration" not in page  # one-stage fit: no row
     assert "wifislam 0.1.0" in page
 
 
@@ -451,3 +452,19 @@ def test_reproduce_folder_without_model_json(tmp_path):
     assert kv(page)["Splits"] == "train 215, test 179"
     assert "<h2>Settings</h2>" not in page and "<h2>Fit</h2>" not in page
     assert "No evaluation" not in page and "model.npz" not in page
+
+
+def test_fit_section_names_the_noise_release(run_dir):
+    model = json.loads((run_dir / "model.json").read_text())
+    model["fit"]["noise_release"] = 17  # as LatentModel._save_state records it
+    (run_dir / "model.json").write_text(json.dumps(model))
+    fit = json.loads((run_dir / "fit.json").read_text())
+    fit.update(noise_release_iteration=17, relative_change_last_50=0.0123, max_iter=60,
+               latent_columns={"z1": "latent dim 2", "z2": "latent dim 1"})
+    (run_dir / "fit.json").write_text(json.dumps(fit))
+    pairs = kv(write_report(run_dir).read_text(encoding="utf-8"))
+    assert pairs["Noise variance released at iteration"] == "17"
+    assert pairs["Iteration limit"] == "60"
+    assert pairs["Map axes"] == "z1 = latent dim 2, z2 = latent dim 1"
+    last = model["fit"]["objective_history"][-1]
+    assert pairs["Final ELBO (nats)"] == f"{last:,.1f}".replace(",", " ")  # thin space read as " "

@@ -264,7 +264,7 @@ def read_fit(model: Mapping | None, fit: Any) -> FitInfo:
         walks=_get(fit, "walks"),
         input_files=[str(f) for f in files] if isinstance(files, list) else [],
         latent_columns=_mapping(_get(fit, "latent_columns")),
-        noise_release=_get(fit, "noise_release_iteration"),
+        noise_release=first(mfit.get("noise_release"), _get(fit, "noise_release_iteration")),
         relative_change=_get(fit, "relative_change_last_50"),
         max_iter=_get(fit, "max_iter"),
         preset=_get(fit, "preset"),
