@@ -163,16 +163,25 @@ def draw_fit_figures(out: Path, model, trace: ScanTrace, summary: dict) -> None:
     from ..evaluation import figures
 
     latent = model.latent_map()
-    aligned = None
+    walks = trace.n_segments
+    what = f"{trace.name} ({walks} walks)" if walks > 1 else trace.name
+    title = f"{model.method}: map of {what}"
+    aligned, ate = None, None
     if trace.positions is not None:
         from ..evaluation.metrics import align_trajectory
 
-        aligned = align_trajectory(latent, trace.positions)[0]
-    walks = trace.n_segments
-    what = f"{trace.name} ({walks} walks)" if walks > 1 else trace.name
-    ate = summary["ate_m"]["rmse"] if summary.get("ate_m") else None
+        # The aligned panel shows the map in the kernel's metric (each dimension divided by its
+        # length scale), the geometry the GP sees, when that fits the truth better than the raw
+        # latent coordinates (its ATE is then the one in the title).
+        key, metric = "ate_m", False
+        raw, scaled = summary.get("ate_m"), summary.get("ate_metric_m")
+        if raw and scaled and scaled["rmse"] < raw["rmse"]:
+            key, metric = "ate_metric_m", True
+            title += " (aligned panel: the map in the kernel metric)"
+        aligned = align_trajectory(model.latent_map(metric=metric), trace.positions)[0]
+        ate = summary[key]["rmse"] if summary.get(key) else None
     fig = figures.plot_trajectory(latent, _time_in_walk(trace), trace.positions, aligned,
-                                  title=f"{model.method}: map of {what}", segment=trace.segment,
+                                  title=title, segment=trace.segment,
                                   segment_names=list(trace.segment_names),
                                   axis_labels=axis_labels(model), ate=ate)
     figures.save_figure(fig, out / "trajectory.png")
