@@ -683,14 +683,16 @@ def simulate(floor: Floor | None = None, *, laps: float = 2, n_traces: int = 1, 
         n = len(times)
         if lap.max() >= 1:
             splits = {"train": np.flatnonzero(lap == 0), "test": np.flatnonzero(lap >= 1)}
+            labels = {"train": "lap 1", "test": "laps 2+" if lap.max() >= 2 else "lap 2"}
         else:
             splits = {"train": np.arange(n // 2), "test": np.arange(n // 2, n)}
+            labels = {"train": "first half", "test": "second half"}
         traces.append(ScanTrace(
             rssi=rssi, times=times, ap_ids=floor.ap_ids, positions=xy,
             interpolated=np.zeros(n, dtype=bool),
             name=base if n_traces == 1 else f"{base}-w{k}",
             source=f"wifislam.simulate(floor={floor.name!r}, seed={seed})", format="simulated",
-            splits=splits,
+            splits=splits, split_labels=labels,
         ))
     if n_traces == 1:
         return traces[0]
@@ -698,7 +700,8 @@ def simulate(floor: Floor | None = None, *, laps: float = 2, n_traces: int = 1, 
         return traces
     joined = _concatenate(traces, name=base)
     n0 = traces[0].n_scans
-    return dataclasses.replace(joined, splits={"train": np.arange(n0), "test": np.arange(n0, joined.n_scans)})
+    return dataclasses.replace(joined, splits={"train": np.arange(n0), "test": np.arange(n0, joined.n_scans)},
+                               split_labels={"train": "walk 1", "test": "the other walks"})
 
 
 def simulate_readings(floor: Floor | None, points, repeats: int = 1, *, seed: int = 0,

@@ -254,12 +254,13 @@ class ScanTrace:
         )
 
     def split(self, name: str) -> "ScanTrace":
-        """The named split, e.g. ``trace.split("train")``.
+        """The named split, e.g. ``trace.split("train")``, named e.g. "uw-floor, lap 1".
 
         Raises :class:`MissingSplitError` (a :class:`KeyError`) when the trace has no such split.
         """
         self._check_split(name)
-        return self.subset(self.splits[name], name=f"{self.name}:{name}")
+        label = self.split_labels.get(name, f"split {name}")
+        return self.subset(self.splits[name], name=f"{self.name}, {label}")
 
     def _check_split(self, name: str) -> None:
         if name not in self.splits:
