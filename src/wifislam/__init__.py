@@ -27,15 +27,15 @@ from .errors import (
     WifiSlamError,
 )
 
+from .models.registry import exports as _model_exports
+
+#: Names imported on first use (the models load JAX): every registered model class, and these.
 _LAZY = {
-    "DGLVM": "wifislam.models.bgplvm",
-    "BayesianGPLVM": "wifislam.models.bgplvm",
-    "GPLVMWiFiSLAM": "wifislam.models.map_gplvm",
-    "IsomapSLAM": "wifislam.models.isomap",
+    **_model_exports(),
     "load_model": "wifislam.models.persistence",
     "save_model": "wifislam.models.persistence",
     "evaluate": "wifislam.slam.pipeline",
-    "make_model": "wifislam.slam.pipeline",
+    "make_model": "wifislam.models.registry",
     "simulate": "wifislam.data.simulator",
     "demo_trace": "wifislam.data.simulator",
     "fetch": "wifislam.data.fetch",

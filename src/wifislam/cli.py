@@ -17,7 +17,8 @@ import warnings
 from pathlib import Path
 
 from . import __version__
-from .defaults import DEFAULT_MAX_ITER, DEFAULT_PRESET, PRESETS
+from .defaults import DEFAULT_MAX_ITER, DEFAULT_PRESET
+from .models.registry import METHODS, PRESETS
 from .errors import WifiSlamError
 
 EXAMPLES = {
@@ -337,7 +338,7 @@ FIT_FLAGS = (("--latent-dim", "latent_dim"), ("--inducing", "num_inducing"),
 
 def _fit_settings(args, trace) -> dict:
     """The model settings the flags give (None = the preset's), checked against the method."""
-    from .slam.pipeline import accepts
+    from .models.registry import accepts
 
     values = dict(latent_dim=args.latent_dim, num_inducing=args.inducing, diversity=args.diversity,
                   dynamics=False if args.no_dynamics else None, motion_prior=args.motion_prior,
@@ -397,7 +398,7 @@ def cmd_fit(args):
     parts, desc, fit_split = _fit_selection(traces, label, split)
     trace = _join(parts, label)
     _jax_ready()
-    from .slam.pipeline import make_model
+    from .models.registry import make_model
     from .slam.workflow import (load_checkpoint, save_checkpoint, write_fit_outputs)
 
     with _WarningsToStderr():
@@ -420,7 +421,7 @@ def cmd_fit(args):
                + (f" (resuming at iteration {done})" if args.resume else ""))
     sys.stdout.flush()  # before the progress bar starts on stderr
     has_callback = hasattr(model, "callback")
-    label_obj = "ELBO" if args.method in ("bgplvm", "dglvm") else "objective"
+    label_obj = METHODS[args.method].objective
     progress = _Progress(getattr(model, "max_iter", 0),
                          has_callback and sys.stderr.isatty() and not args.quiet, args.method,
                          label_obj, start=done)
@@ -657,7 +658,8 @@ def cmd_demo(args):
     from .evaluation import figures
     from .evaluation.report import write_report
     from .io import write_json
-    from .slam.pipeline import evaluate, make_model
+    from .models.registry import make_model
+    from .slam.pipeline import evaluate
     from .slam.workflow import (default_map_ap, draw_signal_maps, write_fit_outputs,
                                 write_localization_csv)
 
@@ -740,8 +742,8 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = add("fit", "fit a model on one or more traces and write a run folder", cmd_fit)
     p.add_argument("paths", nargs="+", metavar="PATH", help="scan files or folders (any format)")
-    p.add_argument("--method", choices=["isomap", "gplvm", "bgplvm", "dglvm"], default="dglvm",
-                   help="model (default: dglvm)")
+    p.add_argument("--method", choices=[m for m, info in METHODS.items() if info.label_free],
+                   default="dglvm", help="model (default: dglvm)")
     p.add_argument("--preset", choices=sorted(PRESETS), default=DEFAULT_PRESET,
                    help="settings of the model: 'recommended' (default; bgplvm/dglvm: q=2 with "
                         "the motion prior, the best maps measured) or 'paper' (the paper's: q=10, "

@@ -38,14 +38,6 @@ def model_paths(path) -> tuple[Path, Path]:
     return path / "model.npz", path / "model.json"
 
 
-def _registry():
-    from .bgplvm import BayesianGPLVM, DGLVM
-    from .isomap import IsomapSLAM
-    from .map_gplvm import GPLVMWiFiSLAM
-
-    return {cls.method: cls for cls in (DGLVM, BayesianGPLVM, GPLVMWiFiSLAM, IsomapSLAM)}
-
-
 def save_model(model, path) -> tuple[Path, Path]:
     """Write ``model`` to ``path`` (a folder, or a ``.npz``/``.json`` path). Returns both paths."""
     model._check_fitted()
@@ -89,10 +81,12 @@ def load_model(path):
             f"{meta.get('wifislam_version', '?')}); this wifislam ({__version__}) reads version "
             f"{SCHEMA_VERSION}. Refit the model with this version."
         )
-    classes = _registry()
-    cls = classes.get(meta.get("method"))
-    if cls is None:
+    from .registry import METHODS
+
+    info = METHODS.get(meta.get("method"))
+    if info is None or not info.label_free:
         raise ModelFileError(f"{json_path}: unknown method {meta.get('method')!r}")
+    cls = info.model_class()
     try:
         with np.load(npz_path, allow_pickle=False) as z:
             arrays = {k: z[k] for k in z.files}

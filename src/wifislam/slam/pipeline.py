@@ -14,58 +14,14 @@ import warnings
 import numpy as np
 
 from ..data.trace import ScanTrace
-from ..defaults import DEFAULT_MAX_ITER, PRESETS
 from ..errors import WifiSlamError
 from ..evaluation.metrics import absolute_trajectory_error, error_stats
 
-__all__ = ["METHODS", "PRESETS", "DEFAULT_MAX_ITER", "make_model", "preset_settings", "evaluate",
-           "training_ate", "check_frame", "error_summary", "training_overlap"]
+__all__ = ["METHODS", "make_model", "preset_settings", "accepts", "evaluate", "training_ate",
+           "check_frame", "error_summary", "training_overlap"]
 
-#: method name -> (class path, the paper's settings where it gives them).
-METHODS = {
-    "isomap": ("wifislam.models.isomap:IsomapSLAM", {"latent_dim": 2}),
-    "gplvm": ("wifislam.models.map_gplvm:GPLVMWiFiSLAM", {"latent_dim": 2}),
-    "bgplvm": ("wifislam.models.bgplvm:BayesianGPLVM", {"latent_dim": 10, "num_inducing": 50}),
-    "dglvm": ("wifislam.models.bgplvm:DGLVM",
-              {"latent_dim": 10, "num_inducing": 50, "diversity": 0.01, "dynamics": True}),
-}
-
-def _class(method: str):
-    if method not in METHODS:
-        raise WifiSlamError(f"unknown method '{method}'; choose one of {', '.join(METHODS)}")
-    import importlib
-
-    mod, name = METHODS[method][0].split(":")
-    return getattr(importlib.import_module(mod), name)
-
-
-def preset_settings(method: str, preset: str = "paper") -> dict:
-    """The settings of ``method`` under ``preset`` (``paper`` or ``recommended``)."""
-    if preset not in PRESETS:
-        raise WifiSlamError(f"unknown preset '{preset}'; choose one of {', '.join(PRESETS)}")
-    _class(method)  # a clear error for an unknown method
-    return {**METHODS[method][1], **PRESETS[preset].get(method, {})}
-
-
-def accepts(method: str, setting: str) -> bool:
-    """Whether ``method``'s constructor takes ``setting``."""
-    import inspect
-
-    return setting in inspect.signature(_class(method).__init__).parameters
-
-
-def make_model(method: str, preset: str = "paper", **settings):
-    """A model of ``method`` with the settings of ``preset`` and :data:`DEFAULT_MAX_ITER`
-    iterations, overridden by ``settings`` (None = the preset's value)."""
-    cls = _class(method)
-    kw = preset_settings(method, preset)
-    if accepts(method, "max_iter"):
-        kw["max_iter"] = DEFAULT_MAX_ITER
-    kw.update({k: v for k, v in settings.items() if v is not None})
-    try:
-        return cls(**kw)
-    except TypeError as exc:
-        raise WifiSlamError(f"method '{method}' does not take these settings: {exc}") from None
+# The methods, their presets and the model factory live in the one registry of methods.
+from ..models.registry import METHODS, accepts, make_model, model_class as _class, preset_settings  # noqa: E402,F401
 
 
 def _ate(latent_2d, truth):
