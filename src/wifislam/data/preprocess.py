@@ -26,9 +26,10 @@ import numpy as np
 
 from ..errors import WifiSlamError
 
-__all__ = ["Preprocessing", "METHODS"]
+__all__ = ["Preprocessing", "PREPROCESSING_METHODS"]
 
-METHODS = ("uw-classic", "nan-floor", "standardize")
+#: The preprocessing methods, in the order of the module docstring.
+PREPROCESSING_METHODS = ("uw-classic", "nan-floor", "standardize")
 
 
 @dataclasses.dataclass
@@ -55,17 +56,12 @@ class Preprocessing:
     std_: list | None = None
 
     def __post_init__(self):
-        if self.method not in METHODS:
+        if self.method not in PREPROCESSING_METHODS:
             raise WifiSlamError(
-                f"unknown preprocessing '{self.method}'; choose one of {', '.join(METHODS)}"
+                f"unknown preprocessing '{self.method}'; choose one of {', '.join(PREPROCESSING_METHODS)}"
             )
         if not self.scale > 0:
             raise WifiSlamError(f"preprocessing scale must be positive, got {self.scale}")
-
-    @property
-    def has_missing(self) -> bool:
-        """True when ``transform`` can return NaN (the models then use the missing-data bound)."""
-        return self.method == "nan-floor"
 
     def fit(self, rssi: np.ndarray) -> "Preprocessing":
         """Learn per-AP statistics (``standardize`` only) from training RSSI (n, p) in dBm."""
