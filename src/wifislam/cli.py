@@ -17,6 +17,7 @@ import warnings
 from pathlib import Path
 
 from . import __version__
+from .data.preprocess import PREPROCESSING_METHODS
 from .defaults import DEFAULT_MAX_ITER, DEFAULT_PRESET
 from .models.registry import METHODS, PRESETS
 from .errors import WifiSlamError
@@ -369,7 +370,9 @@ def _describe_settings(model) -> str:
 
 
 def _stop_note(summary) -> str:
-    """How the fit ended, and whether stopping at the iteration limit matters."""
+    """How the fit ended, and whether stopping at the iteration limit matters (measured: from
+    400 to 1000 iterations the ELBO still rises, but the maps got no better on the benchmark
+    floors, README "Defaults")."""
     if summary["converged"]:
         return "converged"
     change = summary.get("relative_change_last_50")
@@ -378,9 +381,10 @@ def _stop_note(summary) -> str:
         return f"not converged ({msg})"
     how = f"the objective moved by {change:.1e} (relative) over the last 50 iterations"
     if change < SETTLED_CHANGE:
-        return f"not converged ({msg}), but {how}: more iterations would change little"
-    return (f"not converged ({msg}): {how}, so more iterations could still change the map; "
-            "rerun with a larger --max-iter")
+        return f"stopped at the iteration limit; {how}: settled, more iterations change little"
+    return (f"stopped at the iteration limit; {how}. Longer fits raise the ELBO further, but "
+            "gave no better maps on the benchmark floors (README, 'Defaults'); --max-iter N "
+            "runs longer")
 
 
 #: a relative objective change over 50 iterations below this counts as settled
@@ -759,7 +763,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="bgplvm/dglvm: weight of the motion prior (few sharp turns, steady pace; "
                         "not in the paper; default 1 with --preset recommended, 0 = off)")
     p.add_argument("--init", choices=["pca", "isomap"], help="initialisation of the latent points")
-    p.add_argument("--preprocessing", choices=["uw-classic", "nan-floor", "standardize"],
+    p.add_argument("--preprocessing", choices=list(PREPROCESSING_METHODS),
                    help="RSSI preprocessing (default uw-classic: absent = -92 dBm, (rssi+85)/15)")
     p.add_argument("--seed", type=int, help="random seed (default 0)")
     p.add_argument("--max-iter", type=_positive_int, metavar="N",
@@ -858,7 +862,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--max-iter", type=_positive_int, default=DEFAULT_MAX_ITER, metavar="N",
                    help=f"L-BFGS iterations per fit of the iterative models (default "
                         f"{DEFAULT_MAX_ITER}, as 'fit')")
-    p.add_argument("--preprocessing", choices=["uw-classic", "nan-floor", "standardize"],
+    p.add_argument("--preprocessing", choices=list(PREPROCESSING_METHODS),
                    help="RSSI preprocessing of the GP models (GPLVM, Bayesian GPLVM, DGLVM; default "
                         "uw-classic). Isomap and the labelled references keep uw-classic")
     p.add_argument("--quick", action="store_true", help="fewer iterations (a smoke test, not the numbers)")

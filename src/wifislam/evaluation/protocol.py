@@ -37,7 +37,7 @@ import numpy as np
 
 from .. import __version__
 from ..defaults import DEFAULT_MAX_ITER
-from ..data.preprocess import METHODS as PREPROCESSING_METHODS, Preprocessing
+from ..data.preprocess import PREPROCESSING_METHODS, Preprocessing
 from ..data.trace import ScanTrace
 from ..errors import WifiSlamError
 from ..io import write_json, write_text
