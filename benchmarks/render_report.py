@@ -6,7 +6,7 @@ Usage::
                                        [--no-write]
 
 Writes (or, with ``--no-write``, reuses) ``RUN_DIR/report.html`` via
-:func:`wifislam.evaluation.report.write_report`, then takes a screenshot of it with
+:func:`wifislam.workflow.report.write_report`, then takes a screenshot of it with
 ``chromium --headless`` (networking off, a throw-away profile). The default output is
 ``RUN_DIR/report.png``, a name the report never embeds. Exits 0 with a message, without a
 screenshot, when no Chromium is installed (``apt-get install -y chromium`` on Debian).
@@ -62,7 +62,7 @@ def main(argv: list[str] | None = None) -> int:
     html_path = args.run_dir / "report.html"
     if not args.no_write:
         from wifislam.errors import WifiSlamError
-        from wifislam.evaluation.report import write_report
+        from wifislam.workflow.report import write_report
 
         try:
             html_path = write_report(args.run_dir)

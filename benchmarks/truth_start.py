@@ -32,8 +32,8 @@ import numpy as np  # noqa: E402
 from wifislam.data import load  # noqa: E402
 from wifislam.evaluation.corners import corner_angles  # noqa: E402
 from wifislam.evaluation.metrics import align_trajectory  # noqa: E402
-from wifislam.evaluation.protocol import METHODS  # noqa: E402
-from wifislam.slam.pipeline import make_model  # noqa: E402
+from wifislam.workflow.experiment import METHODS  # noqa: E402
+from wifislam.models.registry import make_model  # noqa: E402
 
 CASES = ("dglvm-q2-motion", "dglvm-q2", "bgplvm-q2")
 

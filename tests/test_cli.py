@@ -422,7 +422,7 @@ def test_map(run_dir, tmp_path, capsys, monkeypatch):
     assert [p.name for p in (tmp_path / "one").glob("*.png")] == [
         "map_" + "".join(c if c.isalnum() else "-" for c in ap) + ".png"]
     # --all: every AP of the model (drawing 30 maps takes ~15 s, so only the call is checked)
-    import wifislam.slam.workflow as workflow
+    import wifislam.workflow.outputs as workflow
 
     calls = []
     monkeypatch.setattr(workflow, "draw_signal_maps",
@@ -630,9 +630,9 @@ def test_fit_other_methods(other_runs, method):
 
 def _persists(method):
     from wifislam.models.base import LatentModel
-    from wifislam.slam.pipeline import _class
+    from wifislam.models.registry import model_class
 
-    cls = _class(method)
+    cls = model_class(method)
     return cls._load_state.__func__ is not LatentModel._load_state.__func__
 
 

@@ -123,7 +123,7 @@ def test_a_failed_fit_leaves_the_old_run_untouched(sim_csv, tmp_path, capsys, mo
     out = tmp_path / "r"
     assert run(capsys, "fit", sim_csv, "--method", "isomap", "--out", out)[0] == 0
     before = {p.name: p.read_bytes() for p in out.iterdir()}
-    import wifislam.slam.workflow as workflow
+    import wifislam.workflow.outputs as workflow
 
     def broken(*a, **k):
         raise OSError(28, "No space left on device")
@@ -151,8 +151,8 @@ def test_a_fit_stopped_at_max_iter_says_whether_that_matters(sim_csv, tmp_path, 
 
 def test_fit_and_reproduce_share_the_iteration_default(capsys):
     from wifislam.defaults import DEFAULT_MAX_ITER
-    from wifislam.evaluation.protocol import REPRODUCE_MAX_ITER
-    from wifislam.slam.pipeline import make_model
+    from wifislam.workflow.experiment import REPRODUCE_MAX_ITER
+    from wifislam.models.registry import make_model
 
     assert REPRODUCE_MAX_ITER == DEFAULT_MAX_ITER
     assert make_model("dglvm").max_iter == DEFAULT_MAX_ITER

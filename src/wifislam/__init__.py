@@ -34,7 +34,7 @@ _LAZY = {
     **_model_exports(),
     "load_model": "wifislam.models.persistence",
     "save_model": "wifislam.models.persistence",
-    "evaluate": "wifislam.slam.pipeline",
+    "evaluate": "wifislam.workflow.scoring",
     "make_model": "wifislam.models.registry",
     "simulate": "wifislam.data.simulator",
     "demo_trace": "wifislam.data.simulator",

@@ -392,7 +392,7 @@ SETTLED_CHANGE = 1e-4
 
 
 def cmd_fit(args):
-    from .slam.run_folder import check_run_folder, staged_run
+    from .workflow.run_folder import check_run_folder, staged_run
 
     out = check_run_folder(args.out, force=args.force, resume=args.resume)
     split = "all" if args.all_scans else args.split
@@ -403,7 +403,7 @@ def cmd_fit(args):
     trace = _join(parts, label)
     _jax_ready()
     from .models.registry import make_model
-    from .slam.workflow import (load_checkpoint, save_checkpoint, write_fit_outputs)
+    from .workflow.outputs import (load_checkpoint, save_checkpoint, write_fit_outputs)
 
     with _WarningsToStderr():
         settings = _fit_settings(args, trace)
@@ -477,8 +477,8 @@ def cmd_localize(args):
 
     trace = _eval_input(args)
     model = _load_run(args.run)
-    from .slam.pipeline import check_frame, error_summary, training_overlap
-    from .slam.workflow import write_localization_csv
+    from .workflow.scoring import check_frame, error_summary, training_overlap
+    from .workflow.outputs import write_localization_csv
 
     with _WarningsToStderr():
         loc = model.localize(trace)
@@ -515,7 +515,7 @@ def _split_of(args) -> str:
     every scan of any other file."""
     if args.split:
         return args.split
-    from .slam.workflow import default_split
+    from .workflow.outputs import default_split
 
     split = default_split(args.run, args.path)
     if split == "test" and not getattr(args, "quiet", False):
@@ -552,8 +552,8 @@ def cmd_evaluate(args):
 
     trace = _eval_input(args)
     model = _load_run(args.run)
-    from .evaluation import figures
-    from .slam.pipeline import evaluate, training_overlap
+    from .workflow import figures
+    from .workflow.scoring import evaluate, training_overlap
 
     overlap = training_overlap(model, trace)
     if overlap.all():
@@ -580,7 +580,7 @@ def cmd_evaluate(args):
 
 
 def cmd_map(args):
-    from .slam.workflow import default_map_ap, draw_signal_maps
+    from .workflow.outputs import default_map_ap, draw_signal_maps
 
     model = _load_run(args.run)
     if args.all:
@@ -596,7 +596,7 @@ def cmd_map(args):
 
 
 def cmd_report(args):
-    from .evaluation.report import write_report
+    from .workflow.report import write_report
 
     path = write_report(args.run)
     _say(args, f"wrote {path}")
@@ -653,18 +653,18 @@ def cmd_data(args):
 
 def cmd_demo(args):
     from .data.simulator import demo_trace
-    from .slam.run_folder import check_run_folder, staged_run
+    from .workflow.run_folder import check_run_folder, staged_run
 
     out = check_run_folder(args.out, force=True)  # the demo's folder: a rerun replaces its run
     trace = demo_trace(args.seed)
     train, test = trace.train, trace.test
     _jax_ready()
-    from .evaluation import figures
-    from .evaluation.report import write_report
+    from .workflow import figures
+    from .workflow.report import write_report
     from .io import write_json
     from .models.registry import make_model
-    from .slam.pipeline import evaluate
-    from .slam.workflow import (default_map_ap, draw_signal_maps, write_fit_outputs,
+    from .workflow.scoring import evaluate
+    from .workflow.outputs import (default_map_ap, draw_signal_maps, write_fit_outputs,
                                 write_localization_csv)
 
     model = make_model("dglvm", "recommended", num_inducing=30, max_iter=args.max_iter,
@@ -704,7 +704,7 @@ def cmd_demo(args):
 
 
 def cmd_reproduce(args):
-    from .evaluation.protocol import run_experiment
+    from .workflow.experiment import run_experiment
 
     run_experiment(
         data=args.data, out=args.out, runs=args.runs, methods=args.methods,

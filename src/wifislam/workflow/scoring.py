@@ -17,12 +17,7 @@ from ..data.trace import ScanTrace
 from ..errors import WifiSlamError
 from ..evaluation.metrics import absolute_trajectory_error, error_stats
 
-__all__ = ["METHODS", "make_model", "preset_settings", "accepts", "evaluate", "training_ate",
-           "check_frame", "error_summary", "training_overlap"]
-
-# The methods, their presets and the model factory live in the one registry of methods.
-from ..models.registry import METHODS, accepts, make_model, model_class as _class, preset_settings  # noqa: E402,F401
-
+__all__ = ["evaluate", "training_ate", "check_frame", "error_summary", "training_overlap"]
 
 def _ate(latent_2d, truth):
     ok = np.isfinite(latent_2d).all(1) & np.isfinite(truth).all(1)

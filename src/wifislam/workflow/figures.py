@@ -48,7 +48,7 @@ from matplotlib.ticker import MaxNLocator
 
 from ..errors import WifiSlamError
 from ..io import atomic_open
-from .metrics import align_trajectory, error_cdf
+from ..evaluation.metrics import align_trajectory, error_cdf
 
 __all__ = [
     "FigureInputError",

@@ -8,7 +8,7 @@ from html.parser import HTMLParser
 
 import pytest
 
-from wifislam.evaluation.report import RESULT_COLUMNS, write_report
+from wifislam.workflow.report import RESULT_COLUMNS, write_report
 
 DASH = "\u2014"
 
@@ -59,7 +59,7 @@ def shown(block, digits: int) -> str:
 
 @pytest.mark.slow
 def test_report_of_a_reproduce_run(tmp_path):
-    from wifislam.evaluation.protocol import run_experiment
+    from wifislam.workflow.experiment import run_experiment
 
     out = tmp_path / "reproduce"
     # what `wifislam reproduce --simulated --quick --runs 1 --methods isomap knn1` runs, in this

@@ -1,4 +1,4 @@
-"""End-to-end run of the experiment protocol (wifislam.evaluation.protocol) on a simulated floor."""
+"""End-to-end run of the experiment protocol (wifislam.workflow.experiment) on a simulated floor."""
 
 import json
 
@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from wifislam.data.simulator import simulate
-from wifislam.evaluation import protocol
+from wifislam.workflow import experiment as protocol
 
 
 @pytest.fixture(scope="module")
@@ -87,7 +87,7 @@ def test_unknown_method_is_a_clear_error(tmp_path):
 
 
 def test_paired_verdict_needs_a_difference_beyond_the_seed_spread():
-    from wifislam.evaluation.protocol import paired_verdict
+    from wifislam.workflow.experiment import paired_verdict
 
     # the UW case of a 0.02 m difference with 0.2 m spread: no verdict either way
     a = [2.10, 2.55, 2.20, 2.05, 2.60, 2.24]
@@ -104,7 +104,7 @@ def test_paired_verdict_needs_a_difference_beyond_the_seed_spread():
 
 def test_preprocessing_of_the_gp_models_is_set_and_recorded(tmp_path, monkeypatch):
     from wifislam.errors import WifiSlamError
-    from wifislam.slam import pipeline
+    from wifislam.models import registry as pipeline
 
     made = []
     real = pipeline.make_model

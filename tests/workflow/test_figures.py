@@ -1,4 +1,4 @@
-"""Tests of wifislam.evaluation.figures: every figure on a small synthetic square loop."""
+"""Tests of wifislam.workflow.figures: every figure on a small synthetic square loop."""
 
 from __future__ import annotations
 
@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 from matplotlib.figure import Figure
 
-from wifislam.evaluation import figures as F
+from wifislam.workflow import figures as F
 from wifislam.evaluation.metrics import absolute_trajectory_error
 
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"

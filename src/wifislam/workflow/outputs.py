@@ -30,7 +30,7 @@ from ..data.trace import ScanTrace
 from ..errors import WifiSlamError
 from ..io import atomic_open, write_json, write_text
 from ..models.fitting import relative_change
-from .pipeline import training_ate
+from .scoring import training_ate
 
 __all__ = [
     "write_latent_csv",
@@ -112,7 +112,7 @@ def write_fit_outputs(out: Path, model, trace: ScanTrace, extra: dict | None = N
     ``extra`` is merged into ``fit.json`` (the CLI records the input files and the split used,
     see :func:`default_split`).
     """
-    from ..evaluation import figures
+    from . import figures
 
     out = Path(out)
     write_latent_csv(out / "latent.csv", model, trace)
@@ -160,7 +160,7 @@ def latent_column_names(model) -> dict:
 
 def draw_fit_figures(out: Path, model, trace: ScanTrace, summary: dict) -> None:
     """``trajectory.png`` (the training map, aligned over the truth when known) and ``elbo.png``."""
-    from ..evaluation import figures
+    from . import figures
 
     latent = model.latent_map()
     walks = trace.n_segments
@@ -338,7 +338,7 @@ def signal_map_grid(model, resolution: int = 60, margin: float = 0.1):
 
 def draw_signal_maps(model, aps, out_dir: Path, resolution: int = 60) -> list[Path]:
     """PNG signal maps (predictive mean and std, dBm) of the given AP ids over the latent plane."""
-    from ..evaluation import figures
+    from . import figures
 
     if not hasattr(model, "predict_signal"):
         raise WifiSlamError(f"method '{model.method}' has no signal model to map")

@@ -35,14 +35,14 @@ from pathlib import Path
 
 import numpy as np
 
-from .. import __version__
-from ..defaults import DEFAULT_MAX_ITER
-from ..data.preprocess import PREPROCESSING_METHODS, Preprocessing
-from ..data.trace import ScanTrace
-from ..errors import WifiSlamError
-from ..io import write_json, write_text
-from .corners import corner_angles
-from .metrics import absolute_trajectory_error, align_trajectory, error_stats
+from ... import __version__
+from ...defaults import DEFAULT_MAX_ITER
+from ...data.preprocess import PREPROCESSING_METHODS, Preprocessing
+from ...data.trace import ScanTrace
+from ...errors import WifiSlamError
+from ...io import write_json, write_text
+from ...evaluation.corners import corner_angles
+from ...evaluation.metrics import absolute_trajectory_error, align_trajectory, error_stats
 
 __all__ = ["METHODS", "MethodSpec", "paired_verdict", "run_experiment", "run_one"]
 
@@ -100,8 +100,8 @@ FIG3 = ("isomap", "gplvm", "dglvm", "dglvm-q2", "dglvm-q2-motion")
 
 # ---------------------------------------------------------------------------- one run
 def _labelled(spec: MethodSpec, train: ScanTrace, test: ScanTrace, seed: int):
-    from ..data.preprocess import Preprocessing
-    from ..slam.fingerprinting import GPRegressionFingerprinting, KNNFingerprinting
+    from ...data.preprocess import Preprocessing
+    from ...slam.fingerprinting import GPRegressionFingerprinting, KNNFingerprinting
 
     pre = Preprocessing("uw-classic")
     aps = [a for a in train.ap_ids if train.heard[:, train.ap_ids.index(a)].any()]
@@ -159,7 +159,7 @@ def run_one(key: str, train: ScanTrace, test: ScanTrace, seed: int, quick: bool 
     warnings.simplefilter("ignore")
     if not spec.label_free:
         return _labelled(spec, train, test, seed)
-    from ..slam.pipeline import make_model
+    from ...models.registry import make_model
 
     settings = dict(spec.settings)
     if spec.method != "isomap":
@@ -237,7 +237,7 @@ def _signal_map_in_metres(model, train, transform, resolution: int = 70) -> dict
 
 def _task(args):
     key, direction, seed, train, test, quick, keep, max_iter, preprocessing = args
-    from .._jax import enable_compilation_cache
+    from ..._jax import enable_compilation_cache
 
     enable_compilation_cache()
     t0 = time.perf_counter()
@@ -250,11 +250,11 @@ def _task(args):
 # ---------------------------------------------------------------------------- experiment
 def _load(data, simulated):
     if simulated:
-        from ..data.simulator import simulate
+        from ...data.simulator import simulate
 
         trace = simulate(seed=0)
     else:
-        from ..data import load
+        from ...data import load
 
         trace = load(data)
         if isinstance(trace, list):
@@ -504,7 +504,7 @@ def paired_verdict(errors_a, errors_b) -> str:
 
 
 def _figures(out: Path, results, summary, lap1: ScanTrace, keys):
-    from . import figures
+    from .. import figures
 
     def fig_data(key):
         r = results.get(key, {}).get("forward", {}).get(0)

@@ -1,4 +1,4 @@
-"""Tests of wifislam.evaluation.report: a self-contained HTML page from a fake run directory."""
+"""Tests of wifislam.workflow.report: a self-contained HTML page from a fake run directory."""
 
 from __future__ import annotations
 
@@ -14,7 +14,7 @@ from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
 from wifislam.errors import WifiSlamError
-from wifislam.evaluation.report import render_report, write_report
+from wifislam.workflow.report import render_report, write_report
 
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
 EVIL = "<script>alert('x')</script>"
@@ -65,7 +65,7 @@ def make_run_dir(root: Path, train_name: str = "loop_a.csv") -> Path:
                  "ground_truth": True, "splits": {}},
         "ate_m": {"rmse": 2.345, "mean": 2.1, "median": 1.9, "p90": 3.8, "reflected": False},
     }
-    # as wifislam.slam.pipeline.evaluate writes it
+    # as wifislam.workflow.scoring.evaluate writes it
     evaluation = {"trace": "loop_b.csv", "method": "dglvm", "n_scans": 470, "n_placed": 470,
                   "nn_error_m": {"mean": 3.21, "median": 2.87, "p90": 6.02},
                   "ate_m": {"rmse": 2.9, "mean": 2.6, "median": 2.3, "p90": 4.7,
@@ -78,7 +78,7 @@ def make_run_dir(root: Path, train_name: str = "loop_a.csv") -> Path:
     def block(mean, std=0.0, runs=None):
         return {"mean": mean, "std": std, "runs": runs or [mean]}
 
-    # as wifislam.evaluation.protocol.run_experiment writes it
+    # as wifislam.workflow.experiment.run_experiment writes it
     results = {
         "methods": {
             "dglvm": {
