@@ -69,12 +69,8 @@ from wifislam.data.simulator import make_floor, simulate  # noqa: E402
 from wifislam.evaluation.corners import corner_angles  # noqa: E402
 from wifislam.evaluation.metrics import align_trajectory  # noqa: E402
 
-try:  # the package's layout since the workflow/ refactor
-    from wifislam.workflow.experiment import paired_verdict  # noqa: E402
-    from wifislam.workflow.scoring import training_ate  # noqa: E402
-except ImportError:  # before it (the commit the README's numbers were measured on)
-    from wifislam.evaluation.protocol import paired_verdict  # noqa: E402
-    from wifislam.slam.pipeline import training_ate  # noqa: E402
+from wifislam.workflow.experiment import paired_verdict  # noqa: E402
+from wifislam.workflow.scoring import training_ate  # noqa: E402
 
 #: key -> (label, model class, settings). The classes are built directly with every setting that
 #: matters given explicitly, so that a change of the package's defaults or presets does not change
