@@ -373,10 +373,10 @@ def _stop_note(summary) -> str:
     """How the fit ended, and whether stopping at the iteration limit matters (measured: from
     400 to 1000 iterations the ELBO still rises, but the maps got no better on the benchmark
     floors, README "Defaults")."""
-    if summary["converged"]:
+    if summary.converged:
         return "converged"
-    change = summary.get("relative_change_last_50")
-    msg = summary["message"]
+    change = summary.relative_change_last_50
+    msg = summary.message
     if change is None or not (change == change):  # NaN: too few iterations to say
         return f"not converged ({msg})"
     how = f"the objective moved by {change:.1e} (relative) over the last 50 iterations"
@@ -458,14 +458,14 @@ def cmd_fit(args):
     with staged_run(out) as stage:
         model.save(stage)
         summary = write_fit_outputs(stage, model, trace, extra)
-    _say(args, f"{summary['iterations']} iterations in {summary['wall_time_s']:.1f} s, "
+    _say(args, f"{summary.iterations} iterations in {summary.wall_time_s:.1f} s, "
                f"{_stop_note(summary)}")
-    if summary["objective"] is not None:
-        _say(args, f"{label_obj} {summary['objective']:.6g}")
-    if summary["ate_m"]:
-        metric = summary.get("ate_metric_m")
+    if summary.objective is not None:
+        _say(args, f"{label_obj} {summary.objective:.6g}")
+    if summary.ate_m:
+        metric = summary.ate_metric_m
         _say(args, "training map ATE after similarity alignment: "
-                   f"{summary['ate_m']['rmse']:.2f} m rmse (latent coordinates)"
+                   f"{summary.ate_m['rmse']:.2f} m rmse (latent coordinates)"
                    + (f", {metric['rmse']:.2f} m (kernel metric)" if metric else ""))
     figs = ", elbo.png" if (out / "elbo.png").exists() else ""
     _say(args, f"wrote {out}/model.npz, model.json, latent.csv, fit.json, trajectory.png{figs}")
@@ -530,25 +530,25 @@ def _safe(name: str) -> str:
 
 def _evaluation_table(result) -> str:
     """The few lines ``wifislam evaluate`` prints (the JSON holds everything)."""
-    rows = [("scans", f"{result['n_placed']} of {result['n_scans']} placed"
-             + (f", {result['n_training_scans_left_out']} training scans left out"
-                if result.get("n_training_scans_left_out") else ""))]
-    nn = result.get("nn_error_m")
+    rows = [("scans", f"{result.n_placed} of {result.n_scans} placed"
+             + (f", {result.n_training_scans_left_out} training scans left out"
+                if result.n_training_scans_left_out else ""))]
+    nn = result.nn_error_m
     if nn:
         rows.append(("NN error (paper protocol)", f"mean {nn['mean']:.2f} m, median "
                      f"{nn['median']:.2f} m, p90 {nn['p90']:.2f} m"))
     for key, name in (("ate_m", "map ATE, this trace"), ("ate_metric_m", "  in kernel metric"),
                       ("train_ate_m", "map ATE, training scans"),
                       ("train_ate_metric_m", "  in kernel metric")):
-        if result.get(key):
-            rows.append((name, f"{result[key]['rmse']:.2f} m rmse"))
+        block = getattr(result, key)
+        if block:
+            rows.append((name, f"{block['rmse']:.2f} m rmse"))
     width = max(len(k) for k, _ in rows)
-    head = f"{result['method']} on {result['trace']}"
+    head = f"{result.method} on {result.trace}"
     return "\n".join([head] + [f"  {k:<{width}}  {v}" for k, v in rows])
 
 
 def cmd_evaluate(args):
-    from .io import write_json
 
     trace = _eval_input(args)
     model = _load_run(args.run)
@@ -564,10 +564,9 @@ def cmd_evaluate(args):
     held_out, loc = trace.subset(~overlap), loc.subset(~overlap)
     run = Path(args.run)
     if args.json == "-":
-        print(json.dumps(result, indent=2))
+        print(json.dumps(result.to_dict(), indent=2))
         return 0
-    path = Path(args.json) if args.json else run / "evaluation.json"
-    write_json(path, result)
+    path = result.write(Path(args.json) if args.json else run / "evaluation.json")
     if loc.positions_true is not None and model.train_positions_ is not None:
         fig = figures.plot_localization(loc.positions, loc.positions_true, loc.errors,
                                         title=f"{model.method}: {held_out.name} localized",
@@ -661,7 +660,6 @@ def cmd_demo(args):
     _jax_ready()
     from .workflow import figures
     from .workflow.report import write_report
-    from .io import write_json
     from .models.registry import make_model
     from .workflow.scoring import evaluate
     from .workflow.outputs import (default_map_ap, draw_signal_maps, write_fit_outputs,
@@ -688,14 +686,14 @@ def cmd_demo(args):
         write_fit_outputs(stage, model, train, {"fit_scans": f"lap 1 of the demo floor: "
                                                 f"{train.n_scans} of {trace.n_scans} scans"})
         write_localization_csv(stage / "localized-lap2.csv", model, test, loc)
-        write_json(stage / "evaluation.json", result)
+        result.write(stage / "evaluation.json")
         figures.save_figure(
             figures.plot_localization(loc.positions, loc.positions_true, loc.errors,
                                       title="demo: lap 2 localized on the lap-1 map"),
             stage / "localization.png")
         draw_signal_maps(model, [default_map_ap(model)], stage / "maps")
     write_report(out)
-    nn, ate = result["nn_error_m"], result["ate_m"]
+    nn, ate = result.nn_error_m, result.ate_m
     _say(args, f"lap 2 localization: mean error {nn['mean']:.2f} m (median {nn['median']:.2f} m); "
                f"trajectory ATE {ate['rmse']:.2f} m rmse")
     _say(args, f"figures: {out}/trajectory.png, {out}/elbo.png, {out}/localization.png, "

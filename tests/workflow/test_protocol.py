@@ -67,14 +67,14 @@ def test_label_free_methods_beat_random_placement(sim_run):
     for k in keys:
         if not protocol.METHODS[k].label_free:
             continue
-        fwd = payload["methods"][k]["forward"]
+        fwd = payload.methods[k]["forward"]
         assert fwd["nn_error_m"]["mean"] < 0.5 * random_nn, k
         assert fwd["ate_train_m"]["mean"] < 0.8 * random_ate, k
 
 
 def test_labelled_reference_is_deterministic_single_run(sim_run):
     _, payload, _ = sim_run
-    knn = payload["methods"]["knn1"]
+    knn = payload.methods["knn1"]
     assert knn["deterministic"] and not knn["label_free"]
     assert knn["forward"]["nn_error_m"]["std"] == 0.0
 
@@ -115,8 +115,8 @@ def test_preprocessing_of_the_gp_models_is_set_and_recorded(tmp_path, monkeypatc
                                       methods=["knn1", "isomap", "dglvm-q2"], verbose=False,
                                       max_iter=20, preprocessing="nan-floor")
     assert sorted(set(made)) == [("dglvm", "nan-floor"), ("isomap", None)]
-    assert payload["settings"]["preprocessing"] == {"gp_models": "nan-floor", "others": "uw-classic"}
+    assert payload.settings["preprocessing"] == {"gp_models": "nan-floor", "others": "uw-classic"}
     assert "GP models with `nan-floor` preprocessing" in (tmp_path / "results.md").read_text()
-    assert np.isfinite(payload["methods"]["dglvm-q2"]["forward"]["nn_error_m"]["mean"])
+    assert np.isfinite(payload.methods["dglvm-q2"]["forward"]["nn_error_m"]["mean"])
     with pytest.raises(WifiSlamError, match="unknown preprocessing 'nope'"):
         protocol.run_experiment(simulated=True, out=tmp_path, preprocessing="nope", verbose=False)

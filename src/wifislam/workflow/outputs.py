@@ -30,6 +30,7 @@ from ..data.trace import ScanTrace
 from ..errors import WifiSlamError
 from ..io import atomic_open, write_json, write_text
 from ..models.fitting import relative_change
+from .records import FitSummary
 from .scoring import training_ate
 
 __all__ = [
@@ -106,23 +107,21 @@ def write_localization_csv(path, model, trace: ScanTrace, loc) -> None:
     write_text(path, buf.getvalue())
 
 
-def write_fit_outputs(out: Path, model, trace: ScanTrace, extra: dict | None = None) -> dict:
+def write_fit_outputs(out: Path, model, trace: ScanTrace, extra: dict | None = None) -> FitSummary:
     """Everything ``wifislam fit`` writes besides the model files. Returns the fit summary.
 
     ``extra`` is merged into ``fit.json`` (the CLI records the input files and the split used,
     see :func:`default_split`).
     """
-    from . import figures
-
     out = Path(out)
     write_latent_csv(out / "latent.csv", model, trace)
     fr = model.fit_result_
     history = [float(v) for v in fr.objective_history]
     change = relative_change(history, 50)
     i, j = model.map_dims_
-    summary = {
+    summary = FitSummary.from_dict({
         "method": model.method,
-        "settings": model.get_params(),
+        "settings": model.get_params(),  # TODO(after the models' contract change): JSON form
         "elbo_history": history,
         "iterations": int(fr.n_iter),
         "max_iter": getattr(model, "max_iter", None),
@@ -137,11 +136,13 @@ def write_fit_outputs(out: Path, model, trace: ScanTrace, extra: dict | None = N
         "latent_columns": latent_column_names(model),
         "ate_m": training_ate(model),
         "ate_metric_m": training_ate(model, metric=True),
+        "walks": int(trace.n_segments),
         **(extra or {}),
-    }
-    write_json(out / "fit.json", summary)
+    })
+    summary.write(out / FitSummary.FILE)
     draw_fit_figures(out, model, trace, summary)
     return summary
+
 
 
 def axis_labels(model) -> tuple[str, str]:
@@ -158,7 +159,7 @@ def latent_column_names(model) -> dict:
     return {f"z{k + 1}": f"latent dim {int(d) + 1}" for k, d in enumerate(model.relevance_order_)}
 
 
-def draw_fit_figures(out: Path, model, trace: ScanTrace, summary: dict) -> None:
+def draw_fit_figures(out: Path, model, trace: ScanTrace, summary: FitSummary) -> None:
     """``trajectory.png`` (the training map, aligned over the truth when known) and ``elbo.png``."""
     from . import figures
 
@@ -173,25 +174,26 @@ def draw_fit_figures(out: Path, model, trace: ScanTrace, summary: dict) -> None:
         # The aligned panel shows the map in the kernel's metric (each dimension divided by its
         # length scale), the geometry the GP sees, when that fits the truth better than the raw
         # latent coordinates (its ATE is then the one in the title).
-        key, metric = "ate_m", False
-        raw, scaled = summary.get("ate_m"), summary.get("ate_metric_m")
+        metric = False
+        raw, scaled = summary.ate_m, summary.ate_metric_m
         if raw and scaled and scaled["rmse"] < raw["rmse"]:
-            key, metric = "ate_metric_m", True
+            metric = True
             title += " (aligned panel: the map in the kernel metric)"
         aligned = align_trajectory(model.latent_map(metric=metric), trace.positions)[0]
-        ate = summary[key]["rmse"] if summary.get(key) else None
+        block = scaled if metric else raw
+        ate = block["rmse"] if block else None
     fig = figures.plot_trajectory(latent, _time_in_walk(trace), trace.positions, aligned,
                                   title=title, segment=trace.segment,
                                   segment_names=list(trace.segment_names),
                                   axis_labels=axis_labels(model), ate=ate)
     figures.save_figure(fig, out / "trajectory.png")
-    history = summary["elbo_history"]
+    history = summary.elbo_history
     if len(history) > 1:
         bayes = model.method in ("bgplvm", "dglvm")
         fig = figures.plot_objective_history(
             history, title=f"{model.method}: {'ELBO' if bayes else 'objective'} per iteration",
             ylabel="ELBO (nats)" if bayes else "objective",
-            noise_release=summary.get("noise_release_iteration"))
+            noise_release=summary.noise_release_iteration)
         figures.save_figure(fig, out / "elbo.png")
 
 

@@ -46,6 +46,8 @@ import numpy as np
 from .. import __version__
 from ..errors import WifiSlamError
 from ..io import write_text
+from .records import Evaluation as EvaluationRecord
+from .records import ExperimentResults, FitSummary
 
 __all__ = ["write_report", "render_report", "REPORT_NAME", "read_model", "read_fit",
            "read_evaluation", "read_results", "RESULT_COLUMNS"]
@@ -239,35 +241,37 @@ class FitInfo:
 
 
 def read_fit(model: Mapping | None, fit: Any) -> FitInfo:
-    """The fit's facts from ``model.json`` (may be None) and ``fit.json`` (may be None)."""
+    """The fit's facts from ``model.json`` (may be None) and ``fit.json`` (a
+    :class:`~wifislam.workflow.records.FitSummary`; may be None)."""
     model = model if isinstance(model, Mapping) else {}
     mfit = model.get("fit") if isinstance(model.get("fit"), Mapping) else {}
+    summary = FitSummary.from_dict(fit) if isinstance(fit, dict) else FitSummary()
     history = mfit.get("objective_history")
     if not isinstance(history, list) or not history:
-        history = _get(fit, "elbo_history")
-    files = _get(fit, "input_files")
+        history = summary.elbo_history
+    files = summary.input_files
 
     def first(*values):
         return next((v for v in values if v is not None), None)
 
     return FitInfo(
-        method=first(model.get("method"), _get(fit, "method")),
-        n_iter=first(mfit.get("n_iter"), _get(fit, "iterations")),
-        wall_time=first(mfit.get("wall_time"), _get(fit, "wall_time_s")),
-        converged=first(mfit.get("converged"), _get(fit, "converged")),
-        message=first(mfit.get("message"), _get(fit, "message")),
+        method=first(model.get("method"), summary.method),
+        n_iter=first(mfit.get("n_iter"), summary.iterations),
+        wall_time=first(mfit.get("wall_time"), summary.wall_time_s),
+        converged=first(mfit.get("converged"), summary.converged),
+        message=first(mfit.get("message"), summary.message),
         history=history if isinstance(history, list) else [],
-        data=_mapping(_get(fit, "data")),
-        ate=_mapping(_get(fit, "ate_m")),
-        ate_metric=_mapping(_get(fit, "ate_metric_m")),
-        fit_scans=_get(fit, "fit_scans"),
-        walks=_get(fit, "walks"),
+        data=_mapping(summary.data),
+        ate=_mapping(summary.ate_m),
+        ate_metric=_mapping(summary.ate_metric_m),
+        fit_scans=summary.fit_scans,
+        walks=summary.walks,
         input_files=[str(f) for f in files] if isinstance(files, list) else [],
-        latent_columns=_mapping(_get(fit, "latent_columns")),
-        noise_release=first(mfit.get("noise_release"), _get(fit, "noise_release_iteration")),
-        relative_change=_get(fit, "relative_change_last_50"),
-        max_iter=_get(fit, "max_iter"),
-        preset=_get(fit, "preset"),
+        latent_columns=_mapping(summary.latent_columns),
+        noise_release=first(mfit.get("noise_release"), summary.noise_release_iteration),
+        relative_change=summary.relative_change_last_50,
+        max_iter=summary.max_iter,
+        preset=summary.preset,
     )
 
 
@@ -287,19 +291,21 @@ class Evaluation:
 
 
 def read_evaluation(file: str, ev: Any) -> Evaluation | None:
-    """The facts of one evaluation file, or None when it is not a JSON object."""
-    if not isinstance(ev, Mapping):
+    """The facts of one evaluation file (a :class:`~wifislam.workflow.records.Evaluation`), or
+    None when it is not a JSON object."""
+    if not isinstance(ev, dict):
         return None
+    rec = EvaluationRecord.from_dict(ev)
     return Evaluation(
         file=file,
-        trace=ev.get("trace", file),
-        n_scans=ev.get("n_scans"),
-        n_placed=ev.get("n_placed"),
-        nn=_mapping(ev.get("nn_error_m")),
-        ate=_mapping(ev.get("ate_m")),
-        ate_metric=_mapping(ev.get("ate_metric_m")),
-        map_dims=ev.get("map_dims"),
-        warning=ev.get("warning"),
+        trace=rec.trace if rec.trace is not None else file,
+        n_scans=rec.n_scans,
+        n_placed=rec.n_placed,
+        nn=_mapping(rec.nn_error_m),
+        ate=_mapping(rec.ate_m),
+        ate_metric=_mapping(rec.ate_metric_m),
+        map_dims=rec.map_dims or None,
+        warning=rec.warning,
     )
 
 
@@ -316,17 +322,18 @@ class Results:
 
 
 def read_results(results: Any) -> Results | None:
-    """The facts of a parsed ``results.json``, or None when it is not a JSON object."""
-    if not isinstance(results, Mapping):
+    """The facts of a parsed ``results.json`` (a
+    :class:`~wifislam.workflow.records.ExperimentResults`), or None when it is not an object."""
+    if not isinstance(results, dict):
         return None
-    methods = results.get("methods")
+    rec = ExperimentResults.from_dict(results)
     return Results(
-        methods=methods if isinstance(methods, Mapping) else {},
-        settings=_mapping(results.get("settings")),
-        data=_mapping(results.get("data")),
-        quick=_get(results, "settings", "quick") is True,
-        total_time=results.get("total_time_s"),
-        version=results.get("wifislam_version"),
+        methods=rec.methods if isinstance(rec.methods, Mapping) else {},
+        settings=_mapping(rec.settings),
+        data=_mapping(rec.data),
+        quick=_get(rec.settings, "quick") is True,
+        total_time=rec.total_time_s,
+        version=rec.wifislam_version,
     )
 
 

@@ -16,6 +16,7 @@ import numpy as np
 from ..data.trace import ScanTrace
 from ..errors import WifiSlamError
 from ..evaluation.metrics import absolute_trajectory_error, error_stats
+from .records import Evaluation
 
 __all__ = ["evaluate", "training_ate", "check_frame", "error_summary", "training_overlap"]
 
@@ -101,8 +102,8 @@ def error_summary(localization, exclude=None) -> dict | None:
     return {k: stats[k] for k in ("mean", "median", "p90", "n")}
 
 
-def evaluate(model, trace: ScanTrace, localization=None) -> dict:
-    """Metrics of ``model`` on a trace with ground truth (the issue's evaluation).
+def evaluate(model, trace: ScanTrace, localization=None) -> Evaluation:
+    """Metrics of ``model`` on a trace with ground truth, as an :class:`~.records.Evaluation`.
 
     * ``nn_error_m``: the paper's protocol (nearest training latent point's ground truth) over
       the placed scans with ground truth; None when the training data had no ground truth;
@@ -150,21 +151,20 @@ def evaluate(model, trace: ScanTrace, localization=None) -> dict:
         if nn is not None:
             nn.pop("n")
     i, j = model.map_dims_
-    out = {
-        "trace": trace.name,
-        "method": model.method,
-        "n_scans": int(trace.n_scans),
-        "n_placed": int(placed.sum()),
-        "n_training_scans_left_out": int(overlap.sum()),
-        "nn_error_m": nn,
-        "ate_m": _ate(model.latent_map(loc.latent_mean), trace.positions),
-        "ate_metric_m": _ate(model.latent_map(loc.latent_mean, metric=True), trace.positions),
-        "train_ate_m": training_ate(model),
-        "train_ate_metric_m": training_ate(model, metric=True),
-        "map_dims": [int(i), int(j)],
-        "map_note": (f"2-D map = latent dimensions {i + 1} and {j + 1} (the two of {model.latent_dim_} "
-                     f"that spread the scans most in the kernel's metric)" if model.latent_dim_ > 2 else "2-D latent space"),
-    }
-    if reason:
-        out["warning"] = reason
-    return out
+    return Evaluation(
+        trace=trace.name,
+        method=model.method,
+        n_scans=int(trace.n_scans),
+        n_placed=int(placed.sum()),
+        n_training_scans_left_out=int(overlap.sum()),
+        nn_error_m=nn,
+        ate_m=_ate(model.latent_map(loc.latent_mean), trace.positions),
+        ate_metric_m=_ate(model.latent_map(loc.latent_mean, metric=True), trace.positions),
+        train_ate_m=training_ate(model),
+        train_ate_metric_m=training_ate(model, metric=True),
+        map_dims=[int(i), int(j)],
+        map_note=(f"2-D map = latent dimensions {i + 1} and {j + 1} (the two of "
+                  f"{model.latent_dim_} that spread the scans most in the kernel's metric)"
+                  if model.latent_dim_ > 2 else "2-D latent space"),
+        warning=reason,
+    )

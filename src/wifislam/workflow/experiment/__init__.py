@@ -1,7 +1,19 @@
-"""The paper's experiment (section 5), rerunnable on any trace with ground truth: ``wifislam
-reproduce``. See :mod:`.protocol`."""
+"""The paper's experiment (section 5), rerunnable on any trace with ground truth:
+``wifislam reproduce``.
 
-from .protocol import METHODS, MethodSpec, REPRODUCE_MAX_ITER, paired_verdict, run_experiment, run_one
+==============  ================================================================
+:mod:`.specs`    the rows of the comparison (methods and their settings)
+:mod:`.runs`     one run: fit on one lap, localize the other, score both
+:mod:`.summary`  means over seeds, the markdown table, paired verdicts
+:mod:`.figures`  the paper's figures from the runs' data
+:mod:`.protocol` :func:`run_experiment`: all runs, then results.json/.md and figures
+==============  ================================================================
+"""
+
+from .protocol import run_experiment
+from .runs import run_one
+from .specs import METHODS, REPRODUCE_MAX_ITER, MethodSpec
+from .summary import paired_verdict
 
 __all__ = ["METHODS", "MethodSpec", "REPRODUCE_MAX_ITER", "paired_verdict", "run_experiment",
            "run_one"]
