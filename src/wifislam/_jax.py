@@ -29,7 +29,7 @@ def enable_compilation_cache(path=None) -> None:
     if os.environ.get("WIFISLAM_JAX_CACHE", "1") == "0":
         return
     if path is None:
-        from .data.fetch import cache_dir
+        from .paths import cache_dir
 
         path = cache_dir() / "jax"
     try:

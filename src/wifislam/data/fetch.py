@@ -19,7 +19,6 @@ failed download says so.
 from __future__ import annotations
 
 import hashlib
-import os
 import urllib.error
 import urllib.parse
 import urllib.request
@@ -28,6 +27,7 @@ from typing import Mapping
 
 from ..errors import FetchError
 from ..io import atomic_open
+from ..paths import cache_dir
 
 __all__ = ["DATASETS", "cache_dir", "fetch", "sha256_of"]
 
@@ -41,16 +41,6 @@ DATASETS: dict[str, dict[str, str]] = {
 }
 
 _CHUNK = 1 << 16
-
-
-def cache_dir() -> Path:
-    """The folder where downloads are kept (see the module docstring); not created here."""
-    env = os.environ.get("WIFISLAM_CACHE")
-    if env:
-        return Path(env).expanduser()
-    xdg = os.environ.get("XDG_CACHE_HOME")
-    base = Path(xdg).expanduser() if xdg else Path.home() / ".cache"
-    return base / "wifislam"
 
 
 def sha256_of(path) -> str:
