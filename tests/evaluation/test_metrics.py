@@ -12,7 +12,6 @@ from wifislam.evaluation import (
     SimilarityTransform,
     absolute_trajectory_error,
     align_trajectory,
-    choose_map_dimensions,
     error_cdf,
     error_stats,
     nearest_neighbour_positions,
@@ -310,16 +309,3 @@ def test_ate_hand_case():
     assert 0 < ate["rmse"] < 0.4 / 2  # alignment spreads the single displacement
     proper_only = absolute_trajectory_error(latent, truth, allow_reflection=False)
     assert proper_only["rmse"] == pytest.approx(ate["rmse"])
-
-
-# ---------------------------------------------------------------------------------------------
-# choose_map_dimensions
-
-
-def test_choose_map_dimensions():
-    assert choose_map_dimensions([0.1, 3.0, 0.5, 2.0]) == (1, 3)
-    assert choose_map_dimensions(np.array([1.0, 1.0, 0.2])) == (0, 1)  # tie: lower index first
-    i, j = choose_map_dimensions(np.array([5.0, 7.0]))
-    assert (i, j) == (1, 0) and type(i) is int
-    with pytest.raises(WifiSlamError):
-        choose_map_dimensions([1.0])

@@ -5,7 +5,6 @@ from .metrics import (
     SimilarityTransform,
     absolute_trajectory_error,
     align_trajectory,
-    choose_map_dimensions,
     error_cdf,
     error_stats,
     nearest_neighbour_positions,
@@ -22,7 +21,6 @@ __all__ = [
     "umeyama",
     "align_trajectory",
     "absolute_trajectory_error",
-    "choose_map_dimensions",
     "corner_angles",
     "detect_corners",
 ]

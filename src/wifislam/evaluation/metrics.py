@@ -35,7 +35,6 @@ __all__ = [
     "umeyama",
     "align_trajectory",
     "absolute_trajectory_error",
-    "choose_map_dimensions",
 ]
 
 # Number of (test x train) distances computed at once by the nearest-neighbour search.
@@ -288,7 +287,7 @@ def align_trajectory(
     Parameters
     ----------
     latent_2d : (n, d) array
-        Latent coordinates (usually the two map dimensions, see :func:`choose_map_dimensions`).
+        Latent coordinates (usually the two map dimensions, a model's ``map_dims_``).
     truth : (n, d) array
         Ground-truth positions of the same scans.
     allow_reflection : bool
@@ -333,26 +332,3 @@ def absolute_trajectory_error(
     out["rmse"] = float(np.sqrt(np.mean(errors**2)))
     out.update(errors=errors, aligned=aligned, transform=transform, reflected=reflected)
     return out
-
-
-def choose_map_dimensions(relevance) -> tuple[int, int]:
-    """The two most relevant latent dimensions, to draw as the map.
-
-    Parameters
-    ----------
-    relevance : (q,) array, q >= 2
-        Relevance of each latent dimension to the map (e.g. the models' ``map_relevance_``: inverse
-        squared length scale times the variance of the latent means); larger is more relevant.
-
-    Returns
-    -------
-    (i, j) : tuple of int
-        ``i`` the most relevant dimension, ``j`` the second; ties go to the lower index.
-    """
-    r = np.asarray(relevance, dtype=float).ravel()
-    if r.size < 2:
-        raise WifiSlamError(f"choose_map_dimensions needs at least 2 dimensions, got {r.size}")
-    if not np.all(np.isfinite(r)):
-        raise WifiSlamError("relevance contains NaN or infinite values")
-    order = np.argsort(-r, kind="stable")
-    return int(order[0]), int(order[1])
