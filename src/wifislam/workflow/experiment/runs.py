@@ -21,7 +21,7 @@ __all__ = ["run_one", "load_experiment_trace"]
 
 def _labelled(spec: MethodSpec, train: ScanTrace, test: ScanTrace, seed: int):
     from ...data.preprocess import Preprocessing
-    from ...slam.fingerprinting import GPRegressionFingerprinting, KNNFingerprinting
+    from ...models.fingerprinting import GPRegressionFingerprinting, KNNFingerprinting
 
     pre = Preprocessing("uw-classic")
     aps = [a for a in train.ap_ids if train.heard[:, train.ap_ids.index(a)].any()]
