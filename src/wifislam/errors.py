@@ -14,6 +14,7 @@ __all__ = [
     "ModelFileError",
     "FitError",
     "FetchError",
+    "NotFittedError",
 ]
 
 
@@ -66,3 +67,17 @@ class FitError(WifiSlamError, RuntimeError):
 
 class FetchError(WifiSlamError, RuntimeError):
     """A data download failed or did not match its checksum."""
+
+
+class NotFittedError(WifiSlamError, ValueError, AttributeError):
+    """A method that needs a fitted model (``localize``, ``transform``, ``predict_signal``,
+    ``latent_map``, ``save``, ``predict``...) was called before ``fit``.
+
+    Like scikit-learn's ``sklearn.exceptions.NotFittedError`` it is both a ``ValueError`` and an
+    ``AttributeError`` (so ``hasattr(model, "latent_dim_")`` is False on an unfitted model), but it
+    is not a subclass of scikit-learn's class: this module is imported when the command line
+    starts, and importing ``sklearn.exceptions`` costs ~0.9 s (it imports scikit-learn). Catch it
+    as :class:`WifiSlamError`, ``ValueError`` or ``AttributeError``; scikit-learn's own
+    ``check_is_fitted(model)`` works on every wifislam estimator (through
+    ``__sklearn_is_fitted__``) and raises scikit-learn's class.
+    """
