@@ -11,7 +11,7 @@ from sklearn.base import clone
 from wifislam.data.preprocess import Preprocessing
 from wifislam.errors import WifiSlamError
 from wifislam.evaluation import error_stats, nn_localization_errors
-from wifislam.slam import GPRegressionFingerprinting, KNNFingerprinting
+from wifislam.models.fingerprinting import GPRegressionFingerprinting, KNNFingerprinting
 
 UW_FILE = Path("/work/shared/data/uw_robot_wireless/uw-floor.txt")
 UW_N_TRAIN = 215  # lap 1 = scans 1-215, lap 2 (test) = scans 216-394

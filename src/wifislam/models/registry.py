@@ -88,9 +88,9 @@ METHODS: dict[str, MethodInfo] = {m.name: m for m in (
     MethodInfo("gplvm", "wifislam.models.map_gplvm:GPLVMWiFiSLAM",
                "GPLVM WiFi-SLAM (Ferris et al.)", paper={"latent_dim": 2}),
     MethodInfo("isomap", "wifislam.models.isomap:IsomapSLAM", "Isomap", paper={"latent_dim": 2}),
-    MethodInfo("knn", "wifislam.slam.fingerprinting:KNNFingerprinting", "kNN (labelled)",
+    MethodInfo("knn", "wifislam.models.fingerprinting:KNNFingerprinting", "kNN (labelled)",
                label_free=False),
-    MethodInfo("gpr", "wifislam.slam.fingerprinting:GPRegressionFingerprinting",
+    MethodInfo("gpr", "wifislam.models.fingerprinting:GPRegressionFingerprinting",
                "GP regression (labelled)", label_free=False),
 )}
 
