@@ -1,6 +1,6 @@
-"""The collapsed variational bound of the Bayesian GPLVM (Titsias and Lawrence 2010).
+"""The collapsed variational bound of the Bayesian GPLVM (Titsias & Lawrence 2010).
 
-The paper's eqs. (20)-(26): with q(U) optimally eliminated, each output (AP) column ``y_j``
+DGLVM paper eqs. 20-26: with q(U) optimally eliminated, each output (AP) column ``y_j``
 contributes
 
     F_j = log N(y_j | 0, sigma2 I + psi1 Kuu^-1 psi1^T) (in its collapsed, psi-statistic form)
@@ -18,8 +18,8 @@ Missing readings: with a mask ``M`` (n, p), column ``j`` uses only the scans tha
 (psi0, psi2 and ``n`` per column; one m x m Cholesky per AP). This is the exact bound for a model
 whose likelihood factorises over observed entries.
 
-``kuu_jitter`` is added to the diagonal of Kuu (absolute; the estimators pass a value relative to
-the signal variance, see :mod:`.parameters`).
+``kuu_jitter`` is added to the diagonal of Kuu (absolute; the estimators pass their ``jitter``
+setting times the kernel variance, see :class:`.bgplvm.DGLVM`).
 """
 
 from __future__ import annotations
@@ -28,11 +28,10 @@ import dataclasses
 
 from .._jax import jax, jnp
 from . import batched
+from .constants import LOG2PI, PREDICTIVE_VAR_FLOOR
 from .kernels import psi0 as _psi0, psi1 as _psi1, psi2 as _psi2, rbf_ard
 
 __all__ = ["collapsed_bound", "SparsePosterior", "sparse_posterior", "predict_f"]
-
-_LOG2PI = 1.8378770664093453
 
 
 def _chol_kuu(Z, variance, lengthscales, kuu_jitter):
@@ -52,7 +51,7 @@ def _batched_whiten(L, P):
 
 
 def collapsed_bound(Y, mu, S, Z, variance, lengthscales, noise, kuu_jitter, mask=None):
-    """The data term ``sum_j F_j`` of the collapsed bound (eqs. 21-26), without the KL.
+    """The data term ``sum_j F_j`` of the collapsed bound (DGLVM paper eqs. 21-26), without the KL.
 
     Parameters
     ----------
@@ -75,7 +74,7 @@ def collapsed_bound(Y, mu, S, Z, variance, lengthscales, noise, kuu_jitter, mask
         LB = jnp.linalg.cholesky(eye + A)
         c = _tri(LB, _tri(L, p1.T @ Y)) / noise  # (m, p)
         return (
-            -0.5 * n * p * (_LOG2PI + jnp.log(noise))
+            -0.5 * n * p * (LOG2PI + jnp.log(noise))
             - p * jnp.sum(jnp.log(jnp.diag(LB)))
             - 0.5 * jnp.sum(Y**2) / noise
             + 0.5 * jnp.sum(c**2)
@@ -93,7 +92,7 @@ def collapsed_bound(Y, mu, S, Z, variance, lengthscales, noise, kuu_jitter, mask
     c = batched.solve_lower(LB, rhs)[..., 0] / noise  # (p, m)
     logdet_B = 2.0 * jnp.sum(jnp.log(jnp.diagonal(LB, axis1=1, axis2=2)), axis=1)  # (p,)
     per_ap = (
-        -0.5 * n_j * (_LOG2PI + jnp.log(noise))
+        -0.5 * n_j * (LOG2PI + jnp.log(noise))
         - 0.5 * logdet_B
         - 0.5 * jnp.sum(Ym**2, axis=0) / noise
         + 0.5 * jnp.sum(c**2, axis=1)
@@ -170,4 +169,4 @@ def predict_f(post: SparsePosterior, Xnew, full_aps: bool = True):
     else:
         q_sig = jnp.einsum("ka,pab,kb->kp", Kxu, post.Sigma_inv, Kxu)
     var = post.variance - q_kuu[:, None] + q_sig
-    return mean, jnp.maximum(var, 1e-12) * jnp.ones_like(mean)
+    return mean, jnp.maximum(var, PREDICTIVE_VAR_FLOOR) * jnp.ones_like(mean)

@@ -1,8 +1,8 @@
-"""The diversity prior ``log det R`` (paper eqs. 7-13).
+"""The diversity prior ``log det R`` (DGLVM paper eqs. 7-13).
 
 ``R_ij`` is the normalised probability product kernel (rho = 1) between ``q(x_i) = N(mu_i, S_i)``
 and ``q(x_j)``, with the prior kernel ``pi = 1`` (a constant ``pi`` only adds ``n log pi`` and does
-not change the optimum). For diagonal Gaussians (eq. 13)::
+not change the optimum). For diagonal Gaussians (DGLVM paper eq. 13)::
 
     log R_ij = sum_d [ 0.5 log(2 sqrt(S_id S_jd) / (S_id + S_jd)) - 0.5 (mu_id - mu_jd)^2 / (S_id + S_jd) ]
 
@@ -39,7 +39,7 @@ _PROD_MAX_Q = 16
 
 
 def log_R(mu, S):
-    """Elementwise log of R (eq. 13), (n, n); the diagonal is exactly 0.
+    """Elementwise log of R (DGLVM paper eq. 13), (n, n); the diagonal is exactly 0.
 
     mu, S : (n, q) means and variances of the diagonal q(X). One n x n temporary per dimension.
     """

@@ -177,12 +177,11 @@ def minimize(
             history.append(-v0 * scale)
 
         def cb(intermediate_result):  # scipy passes an OptimizeResult to this name
-            intermediate = intermediate_result
             nonlocal n_iter
             n_iter += 1
-            x = np.array(intermediate.x, dtype=np.float64)
+            x = np.array(intermediate_result.x, dtype=np.float64)
             best["x"] = x
-            obj = -float(intermediate.fun) * scale
+            obj = -float(intermediate_result.fun) * scale
             history.append(obj)
             if on_good_params is not None:  # first: a callback may end the fit (Ctrl-C)
                 on_good_params(unravel(jnp.asarray(x)), list(history))
@@ -220,8 +219,6 @@ def minimize(
             message = "time budget reached"
             converged = False
         break
-    else:
-        pass
     final = best["x"]
     if not np.isfinite(final).all():
         raise FitError("fit produced non-finite parameters")

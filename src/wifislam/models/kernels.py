@@ -1,13 +1,14 @@
-"""The RBF-ARD kernel (eq. 3) and its psi statistics under a diagonal Gaussian q(X) (eq. 17).
+"""The RBF-ARD kernel (DGLVM paper eq. 3) and its psi statistics under a diagonal Gaussian q(X)
+(DGLVM paper eq. 17).
 
 Notation (shapes in brackets): ``n`` scans, ``m`` inducing points, ``q`` latent dimensions.
 
-* ``k(x, x') = variance * exp(-0.5 * sum_d (x_d - x'_d)^2 / lengthscales_d^2)``; the paper's ARD
-  weights are ``alpha_d = 1 / lengthscales_d^2``.
+* ``k(x, x') = variance * exp(-0.5 * sum_d (x_d - x'_d)^2 / lengthscales_d^2)``; the DGLVM paper's
+  ARD weights are ``alpha_d = 1 / lengthscales_d^2``.
 * ``q(x_i) = N(mu_i, diag(S_i))``.
 * ``psi0 = sum_i <k(x_i, x_i)>``, ``psi1[i, k] = <k(x_i, z_k)>``,
-  ``psi2 = sum_i <k(z, x_i) k(x_i, z)>`` (Titsias and Lawrence 2010, eqs. 14-15 there; the
-  paper's eq. 26).
+  ``psi2 = sum_i <k(z, x_i) k(x_i, z)>`` (Titsias & Lawrence 2010 eqs. 14-15; DGLVM paper
+  eq. 26).
 
 psi2 is never formed as an (n, m, m) array: the per-scan terms are weighted and summed in chunks of
 scans (``chunk`` rows at a time), so memory is ``chunk * m^2`` whatever ``n`` is, and only its upper
@@ -32,7 +33,7 @@ PSI2_CHUNK_ELEMENTS = 2**21
 
 
 def rbf_ard(X1, X2, variance, lengthscales):
-    """Kernel matrix (n1, n2) between X1 (n1, q) and X2 (n2, q) (eq. 3)."""
+    """Kernel matrix (n1, n2) between X1 (n1, q) and X2 (n2, q) (DGLVM paper eq. 3)."""
     A = X1 / lengthscales
     B = X2 / lengthscales
     sq = jnp.sum(A**2, 1)[:, None] + jnp.sum(B**2, 1)[None, :] - 2.0 * A @ B.T

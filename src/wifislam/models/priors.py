@@ -1,10 +1,10 @@
 """Priors on the latent positions X and their terms in the bound.
 
-* :func:`kl_standard_normal`: ``KL(q(X) || N(0, I))`` (eq. 22).
+* :func:`kl_standard_normal`: ``KL(q(X) || N(0, I))`` (DGLVM paper eq. 22).
 * Dynamics: a stationary Ornstein-Uhlenbeck (Gauss-Markov) prior along the scan times, one
   independent chain per walk (segment) and per latent dimension. With time scale ``tau_d``,
   ``x_1 ~ N(0, 1)`` and ``x_k | x_{k-1} ~ N(a_k x_{k-1}, 1 - a_k^2)``, ``a_k = exp(-dt_k / tau_d)``:
-  the marginal of every scan is N(0, 1), as under eq. 22, but consecutive scans are close, and
+  the marginal of every scan is N(0, 1), as under DGLVM paper eq. 22, but consecutive scans are close, and
   irregular intervals are respected through ``dt_k``. :func:`kl_dynamics` is its closed-form KL
   against the diagonal q(X) in O(n q); :func:`dynamics_log_density` is ``log p(X)`` at a point
   (for the MAP GPLVM). The OU process is the Markov case of the GP dynamics prior of the
@@ -12,21 +12,20 @@
 * Motion (not in the paper, off by default): :func:`motion_penalty`, a penalty on the mean walk
   that favours straight runs joined by few sharp turns at a steady pace (what a robot or a person
   in corridors does, and what the Gaussian dynamics priors cannot express: they round corners).
-The diversity prior (eqs. 7-13, ``log det R``) is in :mod:`.diversity`.
+The diversity prior (DGLVM paper eqs. 7-13, ``log det R``) is in :mod:`.diversity`.
 """
 
 from __future__ import annotations
 
 from .._jax import jnp
+from .constants import LOG2PI
 
 __all__ = ["dynamics_log_density", "kl_dynamics", "kl_standard_normal", "motion_penalty",
            "ou_coefficients"]
 
-_LOG2PI = 1.8378770664093453
-
 
 def kl_standard_normal(mu, S):
-    """KL(q(X) || N(0, I)) for diagonal q: 0.5 sum(mu^2 + S - log S - 1) (eq. 22)."""
+    """KL(q(X) || N(0, I)) for diagonal q: 0.5 sum(mu^2 + S - log S - 1) (DGLVM paper eq. 22)."""
     return 0.5 * jnp.sum(mu**2 + S - jnp.log(S) - 1.0)
 
 
@@ -51,7 +50,7 @@ def _ou_expected_log_density(mu, S, a):
     mu_prev = jnp.concatenate([jnp.zeros_like(mu[:1]), mu[:-1]], axis=0)
     S_prev = jnp.concatenate([jnp.zeros_like(S[:1]), S[:-1]], axis=0)
     sq = (mu - a * mu_prev) ** 2 + S + a**2 * S_prev
-    return jnp.sum(-0.5 * (_LOG2PI + jnp.log(v)) - 0.5 * sq / v)
+    return jnp.sum(-0.5 * (LOG2PI + jnp.log(v)) - 0.5 * sq / v)
 
 
 def kl_dynamics(mu, S, times, segment, timescale):
@@ -61,7 +60,7 @@ def kl_dynamics(mu, S, times, segment, timescale):
     E_q[(x_k - a x_{k-1})^2] = (mu_k - a mu_{k-1})^2 + S_k + a^2 S_{k-1}.
     """
     a = ou_coefficients(times, segment, timescale)
-    neg_entropy = -0.5 * jnp.sum(_LOG2PI + 1.0 + jnp.log(S))
+    neg_entropy = -0.5 * jnp.sum(LOG2PI + 1.0 + jnp.log(S))
     return neg_entropy - _ou_expected_log_density(mu, S, a)
 
 
