@@ -46,7 +46,7 @@ def dglvm(walk):
 
 
 def _pca_ate(model, trace):
-    Y = np.asarray(model._train_signals, float)
+    Y = np.asarray(model.train_signals_, float)
     Y = np.where(np.isnan(Y), np.nanmean(Y, 0), Y)
     return absolute_trajectory_error(PCA(2).fit_transform(Y), trace.positions)["rmse"]
 
@@ -65,7 +65,7 @@ def test_bgplvm_raises_elbo_monotonically(bgplvm_static):
     assert m.elbo_ == h[-1]
     assert _params_finite(m)
     assert np.isfinite(m.latent_mean_).all() and (m.latent_var_ > 0).all()
-    assert m.latent_mean_.shape == (m._train_signals.shape[0], 2)
+    assert m.latent_mean_.shape == (m.train_signals_.shape[0], 2)
     assert m.lengthscales_.shape == (2,) and (m.lengthscales_ > 0).all()
     assert m.diversity == 0.0 and not m.dynamics
 
@@ -131,7 +131,7 @@ def test_predict_signal(dglvm):
     assert np.isfinite(mean).all() and (std > 0).all()
     mu, sd = dglvm.predict_signal(X, dbm=False)
     # model-unit predictions near the training signals they were fitted to
-    assert np.sqrt(np.mean((mu - dglvm._train_signals[:5]) ** 2)) < 0.5
+    assert np.sqrt(np.mean((mu - dglvm.train_signals_[:5]) ** 2)) < 0.5
 
 
 # ---------------------------------------------------------------------- the full loss

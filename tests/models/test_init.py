@@ -62,7 +62,7 @@ def test_fit_starts_at_given_points_and_saves_them(lap, cls, kw, tmp_path):
     X = model.latent_mean_
     corr = [abs(np.corrcoef(X[:, d], start[:, d])[0, 1]) for d in range(2)]
     assert min(corr) > 0.98  # two iterations leave it near the start
-    json.dumps(model.get_params())  # the array is saved as a nested list
+    json.dumps(model.settings_json())  # the array is saved as a nested list
     save_model(model, tmp_path / "m")
     again = load_model(tmp_path / "m")
     np.testing.assert_allclose(np.asarray(again.init), start)

@@ -36,7 +36,7 @@ def test_fit_and_beats_random_placement():
     random_ate = np.median([absolute_trajectory_error(rng.standard_normal((80, 2)), tr.positions)["rmse"]
                             for _ in range(5)])
     assert ate < 0.6 * random_ate
-    json.dumps(m.get_params())
+    json.dumps(m.settings_json())
 
 
 def test_deterministic_and_out_of_sample():

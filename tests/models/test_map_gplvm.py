@@ -7,7 +7,7 @@ import pytest
 
 from wifislam.data import ScanTrace
 from wifislam.evaluation.metrics import absolute_trajectory_error, error_stats
-from wifislam.models.map_gplvm import GPLVMWiFiSLAM, _negative_map
+from wifislam.models.map_gplvm import GPLVMWiFiSLAM, MapSettings, _negative_map
 from wifislam._jax import jax, jnp
 
 
@@ -45,12 +45,12 @@ def _flat_loss(model_kw, trace, seed=0):
         params["Z"] = rng.normal(size=(7, q))
     params = {k: jnp.asarray(v, dtype=jnp.float64) for k, v in params.items()}
     data = {"Y": jnp.asarray(Y), "times": jnp.asarray(trace.times), "segment": jnp.asarray(trace.segment)}
-    hyper = jnp.array([1e-6, float(Y.size)])
+    settings = MapSettings(jnp.asarray(1e-6), jnp.asarray(float(Y.size)))
     flat, unravel = ravel_pytree(params)
     tau, tied = jnp.full(q, 30.0), model_kw.get("tied")
 
     def f(x):
-        return _negative_map(unravel(x), 1.0, (sparse, "dynamics"), data, hyper, K_bc, tau, tied)
+        return _negative_map(unravel(x), 1.0, (sparse, "dynamics"), data, settings, K_bc, tau, tied)
 
     return jax.jit(f), flat
 
@@ -82,7 +82,7 @@ def test_fit_improves_objective_and_beats_random_placement():
     random_ate = np.median([absolute_trajectory_error(rng.standard_normal((60, 2)), tr.positions)["rmse"]
                             for _ in range(5)])
     assert ate < 0.6 * random_ate
-    json.dumps(m.get_params())
+    json.dumps(m.settings_json())
 
 
 def test_deterministic_with_seed():

@@ -18,9 +18,7 @@ import dataclasses
 
 import numpy as np
 
-from .._jax import jnp
-
-__all__ = ["KernelBackConstraint", "signal_sq_distances"]
+__all__ = ["KernelBackConstraint", "signal_sq_distances", "nearest_signal"]
 
 
 def signal_sq_distances(Y1, Y2):
@@ -37,6 +35,14 @@ def signal_sq_distances(Y1, Y2):
     with np.errstate(divide="ignore", invalid="ignore"):
         d = np.where(both > 0, d * Y1.shape[1] / both, np.inf)
     return np.maximum(d, 0.0)
+
+
+def nearest_signal(Y, Y_train) -> np.ndarray:
+    """(k,) index of the training scan nearest to each row of Y in signal space (NaN-aware; a
+    scan sharing no AP with any training scan gets index 0). The start point of test-time
+    inference."""
+    d = signal_sq_distances(Y, Y_train)
+    return np.argmin(np.where(np.isfinite(d), d, np.inf), axis=1)
 
 
 @dataclasses.dataclass
@@ -71,8 +77,3 @@ class KernelBackConstraint:
         """Weights A with K A ~= mu0 (ridge least squares), to start from a given embedding."""
         n = K.shape[0]
         return np.linalg.solve(K.T @ K + ridge * np.eye(n), K.T @ mu0)
-
-    @staticmethod
-    def means(K, A):
-        """mu = K A (JAX-traceable)."""
-        return jnp.asarray(K) @ A

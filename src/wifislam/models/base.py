@@ -12,12 +12,24 @@ trace, see :func:`wifislam.concatenate`) without using its ground truth, and kee
   2-D map. (An ARD weight alone can be large for a dimension the latent points hardly use: seen at
   q = 10 with the dynamics prior, where on one of two simulated floors the two largest ARD weights
   gave a map with twice the trajectory error, 13.2 vs 6.6 m.)
+* ``train_signals_`` (n, p): the training scans' signals (preprocessed, in ``ap_ids_`` order);
 * ``train_positions_``: the training scans' ground truth *for evaluation only* (None if absent).
 
-Localization follows the paper's protocol (section 5): a new scan's latent point is matched to the
-nearest training latent point, and that training scan's position is the estimate. Distances are
-measured in the model's own metric (each dimension divided by its length scale, so that
-irrelevant dimensions do not swamp the map ones).
+Every model follows scikit-learn's estimator contract (:class:`sklearn.base.BaseEstimator`): the
+constructor only stores its arguments, ``get_params`` / ``set_params`` / ``clone`` / ``repr`` are
+scikit-learn's, and ``fit(trace, *, checkpoint=None, should_stop=None, resume=None)`` returns
+self. ``fit`` works on a fresh copy of the model and only replaces the fitted attributes once the
+new fit succeeded, so a failed refit leaves the previous fit as it was, and a successful one
+leaves nothing of an earlier fit. A method that needs a fit raises
+:class:`~wifislam.errors.NotFittedError` before it.
+
+Localization follows the protocol of the DGLVM paper's section 5: a new scan's latent point is
+matched to the nearest training latent point, and that training scan's position is the estimate.
+Distances are measured in the model's own metric, ``d^2 = sum_d w_d (a_d - b_d)^2`` with the
+weights of :meth:`LatentModel.metric_weights` (for the GP models ``w_d = 1 / lengthscale_d^2``, so
+that irrelevant dimensions do not swamp the map ones); the search is
+:func:`.neighbours.nearest_points`, whose ``metric_weights`` mean the same as those of
+:func:`wifislam.evaluation.metrics.nearest_neighbour_positions`.
 """
 
 from __future__ import annotations
@@ -27,12 +39,14 @@ import inspect
 import warnings
 
 import numpy as np
+from sklearn.base import BaseEstimator
 
 from ..data.preprocess import Preprocessing
 from ..data.trace import ScanTrace
-from ..errors import WifiSlamError
+from ..errors import NotFittedError, WifiSlamError
+from .neighbours import nearest_points
 
-__all__ = ["LatentModel", "Localization", "PreparedData"]
+__all__ = ["LatentModel", "Localization", "PreparedData", "check_fitted"]
 
 
 @dataclasses.dataclass
@@ -83,18 +97,10 @@ class Localization:
             positions_true=pick(self.positions_true), placed=pick(self.placed))
 
 
-def params_to_arrays(params: dict) -> dict:
-    """A model's unconstrained parameters as ``params/<name>`` arrays for its saved file."""
-    return {f"params/{k}": np.asarray(v) for k, v in params.items()}
-
-
-def params_from_arrays(arrays) -> dict:
-    """The inverse of :func:`params_to_arrays`; non-finite parameters are an error."""
-    params = {k.split("/", 1)[1]: np.asarray(v) for k, v in arrays.items()
-              if k.startswith("params/")}
-    if not all(np.isfinite(v).all() for v in params.values()):
-        raise ValueError("non-finite parameters")
-    return params
+def check_fitted(model, attribute: str, what: str = "fit(trace)") -> None:
+    """Raise :class:`~wifislam.errors.NotFittedError` unless ``model`` has ``attribute``."""
+    if attribute not in vars(model):
+        raise NotFittedError(f"this {type(model).__name__} is not fitted yet; call {what} first")
 
 
 def _preprocessing(spec) -> Preprocessing:
@@ -108,42 +114,102 @@ def _preprocessing(spec) -> Preprocessing:
     raise WifiSlamError(f"preprocessing must be a method name or a Preprocessing, got {spec!r}")
 
 
-class LatentModel:
-    """Base class: settings in the constructor, ``fit(trace)`` returns self (scikit-learn style)."""
+class LatentModel(BaseEstimator):
+    """Base class: settings in the constructor, ``fit(trace)`` returns self (scikit-learn style).
+
+    Subclasses implement :meth:`_fit` (on a fresh instance: it may set attributes as it goes),
+    :meth:`_infer`, and extend :meth:`_validate_params`, :meth:`_save_state` and
+    :meth:`_load_state`.
+    """
 
     method: str = "latent"
+    #: whether ``fit(..., resume=progress)`` can continue an interrupted fit (a
+    #: :class:`~.fitting.FitProgress` from its ``checkpoint`` callback)
+    supports_resume: bool = False
     #: the APs heard in fewer training scans than this are dropped before fitting
     min_ap_scans: int = 1
 
     # ------------------------------------------------------------------ settings
     @classmethod
-    def _param_names(cls) -> list[str]:
-        """Constructor argument names, following ``**kwargs`` up the class hierarchy."""
-        names: list[str] = []
-        for klass in cls.__mro__:
-            init = klass.__dict__.get("__init__")
-            if init is None:
-                continue
-            params = list(inspect.signature(init).parameters.values())[1:]
-            names += [p.name for p in params
-                      if p.kind not in (p.VAR_KEYWORD, p.VAR_POSITIONAL) and p.name not in names]
-            if not any(p.kind == p.VAR_KEYWORD for p in params):
-                break
-        return names
+    def _settings_order(cls) -> list[str]:
+        """Constructor argument names in signature order (scikit-learn's are sorted)."""
+        if cls.__init__ is object.__init__:
+            return []
+        return [p for p in inspect.signature(cls.__init__).parameters if p != "self"]
 
-    def get_params(self) -> dict:
-        """The constructor settings, JSON-serialisable (scikit-learn style; no callback)."""
-        out = {k: getattr(self, k) for k in self._param_names() if k != "callback"}
+    def settings_json(self) -> dict:
+        """The constructor settings in JSON form, as ``model.json`` records them: the
+        preprocessing as its dict, an init array as nested lists, no callback."""
+        out = {k: getattr(self, k) for k in self._settings_order() if k != "callback"}
         if "preprocessing" in out:
             out["preprocessing"] = _preprocessing(out["preprocessing"]).to_dict()
         if "init" in out and not isinstance(out["init"], str):  # an array of starting points
             out["init"] = np.asarray(out["init"], dtype=float).tolist()
         return out
 
-    # ------------------------------------------------------------------ data
-    def _fit_preprocessing(self, trace: ScanTrace) -> PreparedData:
+    @classmethod
+    def _settings_from_json(cls, settings: dict) -> dict:
+        """The inverse of :meth:`settings_json`: constructor arguments (a preprocessing that is
+        its method's default as the method name, an init array as an array)."""
+        out = dict(settings)
+        pre = out.get("preprocessing")
+        if isinstance(pre, dict):
+            spec = Preprocessing.from_dict(pre)
+            out["preprocessing"] = spec.method if spec == Preprocessing(spec.method) else spec
+        if "init" in out and not isinstance(out["init"], str):
+            out["init"] = np.asarray(out["init"], dtype=float)
+        return out
+
+    def _validate_params(self) -> None:
+        """Raise :class:`~wifislam.errors.WifiSlamError` for a bad setting (before any fitting)."""
+        if "preprocessing" in self._get_param_names():
+            _preprocessing(self.preprocessing)
+
+    # ------------------------------------------------------------------ fitting
+    def fit(self, trace: ScanTrace, *, checkpoint=None, should_stop=None, resume=None):
+        """Fit on the scans of ``trace`` (its ground truth is ignored). Returns self.
+
+        checkpoint : called with a :class:`~.fitting.FitProgress` after every iteration, by the
+            models that iterate (ignored by closed-form ones)
+        should_stop : polled after every iteration; True ends the fit early (not converged)
+        resume : a :class:`~.fitting.FitProgress` of an interrupted fit of the same data and
+            settings, for the models with :attr:`supports_resume`; others raise
+            :class:`~wifislam.errors.WifiSlamError`
+
+        The settings and the trace are checked first; the fit itself runs on a fresh copy of
+        the model, whose attributes replace this model's fitted ones only when it succeeded.
+        """
+        if resume is not None and not self.supports_resume:
+            raise WifiSlamError(f"{type(self).__name__} cannot resume an interrupted fit; "
+                                "fit it again without resume")
+        self._validate_params()
         if not isinstance(trace, ScanTrace):
             raise WifiSlamError(f"fit expects a ScanTrace, got {type(trace).__name__}")
+        work = type(self)(**self.get_params(deep=False))
+        work._fit(trace, checkpoint=checkpoint, should_stop=should_stop, resume=resume)
+        self._reset_fitted()
+        params = set(self._get_param_names())
+        vars(self).update({k: v for k, v in vars(work).items() if k not in params})
+        return self
+
+    def _fit(self, trace: ScanTrace, *, checkpoint, should_stop, resume) -> None:
+        """Fit this (fresh) instance; set the fitted attributes."""
+        raise NotImplementedError  # pragma: no cover
+
+    def _reset_fitted(self) -> None:
+        """Remove every fitted attribute (everything but the constructor settings)."""
+        params = set(self._get_param_names())
+        for k in [k for k in vars(self) if k not in params]:
+            delattr(self, k)
+
+    def __sklearn_is_fitted__(self) -> bool:
+        return "latent_mean_" in vars(self)
+
+    def _check_fitted(self) -> None:
+        check_fitted(self, "latent_mean_")
+
+    # ------------------------------------------------------------------ data
+    def _fit_preprocessing(self, trace: ScanTrace) -> PreparedData:
         trace = trace.select_aps(min_scans=self.min_ap_scans)
         self.ap_ids_ = list(trace.ap_ids)
         self.preprocessing_ = _preprocessing(self.preprocessing).fit(trace.rssi)
@@ -153,7 +219,7 @@ class LatentModel:
         self.train_segment_names_ = list(trace.segment_names)
         self.train_name_ = trace.name
         prep = self._prepare(trace)
-        self._train_signals = prep.Y
+        self.train_signals_ = prep.Y
         return prep
 
     def _prepare(self, trace: ScanTrace, warn: bool = False) -> PreparedData:
@@ -176,10 +242,6 @@ class LatentModel:
         Y = self.preprocessing_.transform(aligned.rssi)
         return PreparedData(Y, heard, np.array(trace.times), np.array(trace.segment), unknown, no_overlap)
 
-    # ------------------------------------------------------------------ to override
-    def fit(self, trace: ScanTrace) -> "LatentModel":  # pragma: no cover - abstract
-        raise NotImplementedError
-
     def _infer(self, data: PreparedData) -> tuple[np.ndarray, np.ndarray]:  # pragma: no cover
         """Latent mean and variance (k, q) of new scans."""
         raise NotImplementedError
@@ -199,13 +261,13 @@ class LatentModel:
             "relevance": np.asarray(self.relevance_, float),
             "train_times": self.train_times_,
             "train_segment": self.train_segment_,
-            "train_signals": self._train_signals,
+            "train_signals": self.train_signals_,
         }
         if self.train_positions_ is not None:
             arrays["train_positions"] = self.train_positions_
         fr = self.fit_result_
         meta = {
-            "settings": self.get_params(),
+            "settings": self.settings_json(),
             "ap_ids": list(self.ap_ids_),
             "preprocessing": self.preprocessing_.to_dict(),
             "train_name": self.train_name_,
@@ -226,8 +288,7 @@ class LatentModel:
     def _load_state(cls, arrays: dict, meta: dict):
         from .fitting import FitResult
 
-        settings = dict(meta["settings"])
-        model = cls(**settings)
+        model = cls(**cls._settings_from_json(meta["settings"]))
         model.ap_ids_ = list(meta["ap_ids"])
         model.preprocessing_ = Preprocessing.from_dict(meta["preprocessing"])
         model.train_name_ = meta.get("train_name", "")
@@ -237,7 +298,7 @@ class LatentModel:
         model.relevance_ = np.asarray(arrays["relevance"], float)
         model.train_times_ = np.asarray(arrays["train_times"], float)
         model.train_segment_ = np.asarray(arrays["train_segment"], np.int64)
-        model._train_signals = np.asarray(arrays["train_signals"], float)
+        model.train_signals_ = np.asarray(arrays["train_signals"], float)
         model.train_positions_ = (
             np.asarray(arrays["train_positions"], float) if "train_positions" in arrays else None
         )
@@ -247,24 +308,22 @@ class LatentModel:
                                       converged=f["converged"], message=f["message"],
                                       jitter_multiplier=f.get("jitter_multiplier", 1.0),
                                       noise_release=f.get("noise_release"))
-        if model.latent_mean_.shape[0] != model._train_signals.shape[0]:
+        if model.latent_mean_.shape[0] != model.train_signals_.shape[0]:
             raise ValueError("latent points and training signals differ in length")
-        if model._train_signals.shape[1] != len(model.ap_ids_):
+        if model.train_signals_.shape[1] != len(model.ap_ids_):
             raise ValueError("AP list and training signals differ in width")
         return model
 
     # ------------------------------------------------------------------ shared behaviour
-    def _check_fitted(self):
-        if not hasattr(self, "latent_mean_"):
-            raise WifiSlamError(f"this {type(self).__name__} is not fitted yet; call fit(trace) first")
-
     @property
     def latent_dim_(self) -> int:
+        self._check_fitted()
         return self.latent_mean_.shape[1]
 
     @property
     def map_relevance_(self) -> np.ndarray:
         """(q,) variance of the training latent means in the model's metric, per dimension."""
+        self._check_fitted()
         spread = np.var(np.asarray(self.latent_mean_, float), axis=0)
         return np.maximum(np.asarray(self.relevance_, float), 0.0) * spread
 
@@ -283,19 +342,24 @@ class LatentModel:
         """(n, 2) map coordinates: the two map dimensions (:attr:`map_dims_`) of ``latent`` (default:
         the training scans).
 
-        By default the raw latent values. With ``metric`` each is multiplied by its metric weight
-        (``1 / lengthscale`` for the GP models): the coordinates in which the kernel measures
-        distance, so that the map's proportions are the model's own rather than the prior's
-        (whose unit variance per dimension favours round maps).
+        By default the raw latent values. With ``metric`` each is multiplied by the square root
+        of its metric weight (``1 / lengthscale`` for the GP models): the coordinates in which the
+        kernel measures distance, so that the map's proportions are the model's own rather than
+        the prior's (whose unit variance per dimension favours round maps).
         """
+        self._check_fitted()
         latent = self.latent_mean_ if latent is None else np.asarray(latent)
         i, j = self.map_dims_
         out = latent[:, [i, j]]
-        return out * self.metric_weights()[[i, j]] if metric else out
+        return out * np.sqrt(self.metric_weights())[[i, j]] if metric else out
 
     def metric_weights(self) -> np.ndarray:
-        """Per-dimension weights of the localization metric (default: sqrt(relevance))."""
-        return np.sqrt(np.maximum(np.asarray(self.relevance_, float), 0.0))
+        """(q,) weights of the squared differences in the localization metric,
+        ``d^2 = sum_d w_d (a_d - b_d)^2`` (the meaning of ``metric_weights`` in
+        :func:`~wifislam.evaluation.metrics.nearest_neighbour_positions`); default: the
+        relevance, ``1 / lengthscale^2`` for the GP models (see :mod:`.neighbours`)."""
+        self._check_fitted()
+        return np.maximum(np.asarray(self.relevance_, float), 0.0)
 
     def transform(self, trace: ScanTrace) -> tuple[np.ndarray, np.ndarray]:
         """Infer q(x*) for every scan of ``trace``: (mean (k, q), var (k, q))."""
@@ -308,9 +372,10 @@ class LatentModel:
         data = self._prepare(trace, warn=True)
         mean, var = self._infer(data)
         placed = ~data.no_overlap
-        w = self.metric_weights()
-        d = (((mean[:, None, :] - self.latent_mean_[None, :, :]) * w) ** 2).sum(-1)
-        nearest = np.where(placed, np.argmin(d, axis=1), -1)
+        nearest = np.full(len(placed), -1, dtype=np.intp)
+        if placed.any():
+            nearest[placed] = nearest_points(self.latent_mean_, mean[placed],
+                                             self.metric_weights())
         if self.train_positions_ is not None:
             pos = self.train_positions_[np.maximum(nearest, 0)]
             source = "nearest training scan's ground truth"

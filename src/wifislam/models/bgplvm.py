@@ -1,21 +1,23 @@
 """The Bayesian GPLVM and the Diversified Generative Latent Variable Model (DGLVM).
 
-The DGLVM objective (eq. 6 with the bound of eqs. 18-26) is
+The DGLVM objective (DGLVM paper eq. 6, with the bound of its eqs. 18-26;
+:mod:`.dglvm_objective`) is
 
     F = sum_j F_j(q(X))  -  KL(q(X) || p(X))  +  lambda * log det R(q(X))  [- gamma * M(mu)]
 
 * ``sum_j F_j``: the collapsed sparse-GP bound (:func:`.bound.collapsed_bound`);
-* ``p(X)``: standard normal (eq. 22) or the dynamics prior over scan times
+* ``p(X)``: standard normal (DGLVM paper eq. 22) or the dynamics prior over scan times
   (:func:`.priors.kl_dynamics`);
-* ``log det R``: the diversity prior (eq. 13, :func:`.diversity.log_det_R`); ``lambda = 0`` gives the
-  plain Bayesian GPLVM (:class:`BayesianGPLVM`);
+* ``log det R``: the diversity prior (DGLVM paper eq. 13, :func:`.diversity.log_det_R`);
+  ``lambda = 0`` gives the plain Bayesian GPLVM (:class:`BayesianGPLVM`);
 * ``M``: optional, not in the paper: the motion prior on the mean walk
   (:func:`.priors.motion_penalty`: few sharp turns, steady pace), weight ``gamma = motion_prior``
   (0 by default).
 
 Parameters optimised jointly by L-BFGS: the variational means (or back-constraint weights) and
 variances, the inducing inputs Z, the kernel variance, ARD length scales, the noise variance and,
-with dynamics, the time scales of the prior. Positive quantities go through softplus.
+with dynamics, the time scales of the prior. Positive quantities go through softplus
+(:data:`.gp_base.PARAMS`).
 """
 
 from __future__ import annotations
@@ -28,95 +30,27 @@ import numpy as np
 from .._jax import jax, jnp
 from ..data.trace import ScanTrace
 from ..errors import WifiSlamError
-from . import diversity, priors
-from .back_constraints import KernelBackConstraint
-from .base import LatentModel, PreparedData, params_from_arrays, params_to_arrays
-from .bound import SparsePosterior, collapsed_bound, predict_f, sparse_posterior
+from . import diversity
+from .base import PreparedData
+from .bound import SparsePosterior, predict_f, sparse_posterior
+from .dglvm_objective import (ObjectiveSettings, _negative_objective, _terms_jit, _unpack_jit,
+                              dglvm_terms)
 from .fitting import FitProgress, FitResult, minimize
+from .gp_base import GPLatentModel, unconstrain
 from .init import check_init, initial_latents, kmeans_inducing
-from .transforms import inverse_positive, positive
 
-__all__ = ["DGLVM", "BayesianGPLVM", "dglvm_terms"]
+__all__ = ["DGLVM", "BayesianGPLVM", "ObjectiveSettings", "dglvm_terms"]
 
-_LOG2PI = 1.8378770664093453
-#: smallest noise variance (in squared signal units); keeps the bound away from the degenerate
-#: zero-noise solution
-NOISE_FLOOR = 1e-6
-#: smallest variational variance
-VAR_FLOOR = 1e-8
 #: above this many scans the diversity term uses the minibatch (block) estimate of log det R
 EXACT_LOGDET_MAX_N = 600
 
 
-def _unpack(params, K_bc, fix_noise=False):
-    """Constrained parameters. ``fix_noise`` (a traced bool, so one compilation serves both
-    stages of a fit) holds the noise variance: its gradient is zero."""
-    mu = params["mu"] if K_bc is None else K_bc @ params["A"]
-    noise = jnp.where(fix_noise, jax.lax.stop_gradient(params["noise"]), params["noise"])
-    return dict(
-        mu=mu,
-        S=positive(params["S"], VAR_FLOOR),
-        Z=params["Z"],
-        variance=positive(params["variance"]),
-        lengthscales=positive(params["lengthscales"]),
-        noise=positive(noise, NOISE_FLOOR),
-        timescale=positive(params["timescale"]) if "timescale" in params else None,
-    )
-
-
-def dglvm_terms(params, data, *, jitter, diversity_jitter, dynamics, use_diversity, blocks=None,
-                K_bc=None, fixed_timescale=None, fix_noise=False):
-    """The terms of the DGLVM objective at ``params``.
-
-    Returns ``{"data": sum_j F_j, "kl": KL(q||p), "logdet_R": log det R, "motion": M(mu)}``; the
-    objective is ``data - kl + lambda * logdet_R - gamma * motion``. ``data`` holds Y, mask
-    (optional), times, segment.
-    """
-    P = _unpack(params, K_bc, fix_noise)
-    F = collapsed_bound(
-        data["Y"], P["mu"], P["S"], P["Z"], P["variance"], P["lengthscales"], P["noise"],
-        jitter * P["variance"], data.get("mask"),
-    )
-    if dynamics:
-        tau = P["timescale"] if fixed_timescale is None else fixed_timescale
-        kl = priors.kl_dynamics(P["mu"], P["S"], data["times"], data["segment"], tau)
-    else:
-        kl = priors.kl_standard_normal(P["mu"], P["S"])
-    if not use_diversity:
-        ld = jnp.zeros(())
-    elif blocks is None:
-        ld = diversity.log_det_R(P["mu"], P["S"], diversity_jitter)
-    else:
-        ld = diversity.log_det_R_blocks(P["mu"], P["S"], blocks, diversity_jitter)
-    motion = priors.motion_penalty(P["mu"], data["times"], data["segment"])
-    return {"data": F, "kl": kl, "logdet_R": ld, "motion": motion}
-
-
-#: the terms, compiled (evaluated once after each fit; eager evaluation would compile every
-#: primitive separately)
-_terms_jit = jax.jit(dglvm_terms, static_argnames=("dynamics", "use_diversity"))
-
-
-def _negative_objective(params, jm, static, data, hyper, blocks, K_bc, fixed_tau):
-    """-(objective) / (n p), the loss L-BFGS minimises.
-
-    static = (dynamics, use_diversity);
-    hyper = [jitter, diversity_jitter, lambda, n p, fix_noise (0 or 1), gamma (motion prior)].
-    """
-    dynamics, use_diversity = static
-    t = dglvm_terms(params, data, jitter=hyper[0] * jm, diversity_jitter=hyper[1] * jm,
-                    dynamics=dynamics, use_diversity=use_diversity, blocks=blocks, K_bc=K_bc,
-                    fixed_timescale=fixed_tau, fix_noise=hyper[4] > 0)
-    return -(t["data"] - t["kl"] + hyper[2] * t["logdet_R"] - hyper[5] * t["motion"]) / hyper[3]
-
-
 _posterior_jit = jax.jit(sparse_posterior)
-_unpack_jit = jax.jit(_unpack, static_argnums=(2,))
 _predict_jit = jax.jit(predict_f)
 
 
-class DGLVM(LatentModel):
-    """Diversified Generative Latent Variable Model (the paper's section 4).
+class DGLVM(GPLatentModel):
+    """Diversified Generative Latent Variable Model (DGLVM paper section 4).
 
     Parameters
     ----------
@@ -149,9 +83,16 @@ class DGLVM(LatentModel):
     motion_prior : gamma, weight of the motion prior on the mean walk (not in the paper; 0 = off):
         ``gamma * (total turning / mean step + sum (step / mean step - 1)^2)``, see
         :func:`.priors.motion_penalty`. 1.0 was chosen on simulated floors (train half, 6 seeds)
+
+    ``fit(trace, *, checkpoint=None, should_stop=None, resume=None)`` honours all three hooks: a
+    ``checkpoint`` gets a :class:`~.fitting.FitProgress` after every iteration, which ``resume``
+    continues (:attr:`supports_resume`).
     """
 
     method = "dglvm"
+    supports_resume = True
+    _saved_results = (("kernel_variance", float), ("noise_variance", float), ("elbo", float),
+                      ("terms", dict), ("effective_jitter", float), ("seed_used", int))
 
     def __init__(
         self,
@@ -204,7 +145,8 @@ class DGLVM(LatentModel):
         self.motion_prior = motion_prior
 
     # ------------------------------------------------------------------ settings
-    def _validate(self, n):
+    def _validate_params(self):
+        super()._validate_params()
         if int(self.latent_dim) < 1:
             raise WifiSlamError(f"latent_dim must be >= 1, got {self.latent_dim}")
         if int(self.num_inducing) < 1:
@@ -225,32 +167,23 @@ class DGLVM(LatentModel):
         return None if b >= n else jnp.asarray(diversity.block_partition(n, b, seed))
 
     # ------------------------------------------------------------------ fitting
-    def fit(self, trace: ScanTrace, init_params: dict | None = None, checkpoint=None,
-            should_stop=None, resume: FitProgress | None = None):
-        """Fit on the scans of ``trace`` (ground truth is ignored). Returns self.
-
-        init_params : unconstrained parameters to start the second (noise-released) stage from
-        checkpoint : called with a :class:`~.fitting.FitProgress` after every iteration (the
-            parameters, the objective history so far and the time spent)
-        should_stop : polled after every iteration; True stops the fit (result not converged)
-        resume : a :class:`~.fitting.FitProgress` of an interrupted fit of the same data and
-            settings (``--resume``): the fit continues where it stopped, to ``max_iter``
-            iterations in all, with one continuous objective history
-        """
+    def _fit(self, trace: ScanTrace, *, checkpoint, should_stop, resume):
+        """The fit (see :meth:`.base.LatentModel.fit`); with ``n_restarts`` the highest objective
+        is kept. ``resume`` continues its stage: the fit goes on to ``max_iter`` iterations in
+        all, with one continuous objective history."""
         prep = self._fit_preprocessing(trace)
-        n, p = prep.Y.shape
-        self._validate(n)
+        K_np = self._fit_back_constraint(prep.Y)
+        K_bc = None if K_np is None else jnp.asarray(K_np)
         best = None
         start = time.perf_counter()
         for r in range(max(1, int(self.n_restarts))):
             seed = int(self.seed) + r
             budget = None if self.time_budget is None else self.time_budget - (time.perf_counter() - start)
-            res, aux = self._fit_once(prep, seed, init_params if r == 0 else None, budget,
-                                      checkpoint, should_stop, resume if r == 0 else None)
+            res, aux = self._fit_once(prep, seed, K_bc, budget, checkpoint, should_stop,
+                                      resume if r == 0 else None)
             if best is None or res.objective_history[-1] > best[0].objective_history[-1]:
                 best = (res, aux, seed)
-        self._set_fitted(prep, *best)
-        return self
+        self._set_fitted(*best)
 
     def _initial_params(self, prep: PreparedData, seed: int, K_bc):
         Y = prep.Y
@@ -261,21 +194,16 @@ class DGLVM(LatentModel):
         X0 = initial_latents(Y, q, self.init) + 0.01 * rng.standard_normal((n, q))
         Z0 = kmeans_inducing(X0, m, seed)
         yvar = float(np.nanvar(Y)) if np.isfinite(np.nanvar(Y)) and np.nanvar(Y) > 0 else 1.0
-        params = {
-            "S": inverse_positive(np.full((n, q), self.init_variance), VAR_FLOOR),
-            "Z": Z0,
-            "variance": inverse_positive(yvar),
-            "lengthscales": inverse_positive(np.full(q, 1.0)),
-            "noise": inverse_positive(yvar / float(self.init_snr), NOISE_FLOOR),
-        }
+        values = {"S": np.full((n, q), self.init_variance), "Z": Z0, "variance": yvar,
+                  "lengthscales": np.full(q, 1.0), "noise": yvar / float(self.init_snr)}
         if K_bc is None:
-            params["mu"] = X0
+            values["mu"] = X0
         else:
-            params["A"] = self.back_constraint_.initial_weights(np.asarray(K_bc), X0)
+            values["A"] = self.back_constraint_.initial_weights(np.asarray(K_bc), X0)
         if self.dynamics and self.dynamics_timescale is None:
             dur = max(float(np.ptp(prep.times)), 1.0)
-            params["timescale"] = inverse_positive(np.full(q, dur * float(self.init_timescale)))
-        return {k: jnp.asarray(v, dtype=jnp.float64) for k, v in params.items()}
+            values["timescale"] = np.full(q, dur * float(self.init_timescale))
+        return {k: jnp.asarray(v, dtype=jnp.float64) for k, v in unconstrain(values).items()}
 
     def _data_dict(self, prep: PreparedData):
         Y = prep.Y
@@ -289,12 +217,8 @@ class DGLVM(LatentModel):
             d["mask"] = jnp.asarray(mask.astype(np.float64))
         return d
 
-    def _fit_once(self, prep, seed, init_params, budget, checkpoint, should_stop, resume=None):
+    def _fit_once(self, prep, seed, K_bc, budget, checkpoint, should_stop, resume=None):
         n, p = prep.Y.shape
-        K_bc = None
-        if self.back_constraints:
-            self.back_constraint_ = KernelBackConstraint().fit(prep.Y)
-            K_bc = jnp.asarray(self.back_constraint_.features(prep.Y))
         data = self._data_dict(prep)
         blocks = self._blocks(n, seed)
         fixed_tau = (None if self.dynamics_timescale is None
@@ -303,9 +227,11 @@ class DGLVM(LatentModel):
         scale = float(n * p)
 
         def args(fix_noise):
-            hyper = jnp.array([self.jitter, self.diversity_jitter, float(self.diversity), scale,
-                               float(fix_noise), float(self.motion_prior)])
-            return (data, hyper, blocks, K_bc, fixed_tau)
+            settings = ObjectiveSettings.of(
+                jitter=self.jitter, diversity_jitter=self.diversity_jitter,
+                diversity=self.diversity, scale=scale, fix_noise=fix_noise,
+                motion_prior=self.motion_prior)
+            return (data, settings, blocks, K_bc, fixed_tau)
 
         t0 = time.perf_counter()
         done_before = resume.n_iter if resume is not None else 0
@@ -332,17 +258,12 @@ class DGLVM(LatentModel):
             history[:] = history + res.objective_history[1:] if history else res.objective_history
             return res
 
-        if resume is not None:
-            params0 = resume.params
-        elif init_params is not None:
-            params0 = init_params
-        else:
-            params0 = self._initial_params(prep, seed, K_bc)
+        params0 = resume.params if resume is not None else self._initial_params(prep, seed, K_bc)
         params0 = {k: jnp.asarray(v, dtype=jnp.float64) for k, v in params0.items()}
         # Stage 1 (as the vargplvm demos): noise held at its initial value (SNR 100), so that the
-        # latent points organise before the noise can explain the data away. Not when starting
-        # from given parameters (init_params); a resumed fit finishes the stage it was in.
-        n_warm = 0 if init_params is not None else min(int(self.init_noise_iters), int(self.max_iter))
+        # latent points organise before the noise can explain the data away. A resumed fit
+        # finishes the stage it was in.
+        n_warm = min(int(self.init_noise_iters), int(self.max_iter))
         warm_left = max(n_warm - done_before, 0)
         total_left = int(self.max_iter) - done_before
         last, stopped_early = None, False
@@ -381,7 +302,7 @@ class DGLVM(LatentModel):
         return res, {"terms": {k: float(v) for k, v in terms.items()}, "K_bc": K_bc,
                      "fixed_tau": fixed_tau}
 
-    def _set_fitted(self, prep, res: FitResult, aux, seed):
+    def _set_fitted(self, res: FitResult, aux, seed):
         P = _unpack_jit({k: jnp.asarray(v) for k, v in res.params.items()}, aux["K_bc"])
         self.params_ = {k: np.asarray(v) for k, v in res.params.items()}
         self.latent_mean_ = np.asarray(P["mu"])
@@ -390,6 +311,7 @@ class DGLVM(LatentModel):
         self.kernel_variance_ = float(P["variance"])
         self.lengthscales_ = np.asarray(P["lengthscales"])
         self.noise_variance_ = float(P["noise"])
+        self.timescale_ = None
         if self.dynamics:
             tau = P["timescale"] if aux["fixed_tau"] is None else aux["fixed_tau"]
             self.timescale_ = np.asarray(tau)
@@ -407,7 +329,7 @@ class DGLVM(LatentModel):
         """The optimal q(U) given the training q(X) (computed once, on demand)."""
         self._check_fitted()
         if getattr(self, "_posterior", None) is None:
-            Y = self._train_signals
+            Y = self.train_signals_
             mask = ~np.isnan(Y)
             self._posterior = _posterior_jit(
                 jnp.asarray(np.where(mask, Y, 0.0)), jnp.asarray(self.latent_mean_),
@@ -418,64 +340,20 @@ class DGLVM(LatentModel):
             )
         return self._posterior
 
-    # ------------------------------------------------------------------ persistence
-    def _save_state(self):
-        arrays, meta = super()._save_state()
-        arrays.update(params_to_arrays(self.params_))
-        arrays["inducing"] = self.inducing_
-        arrays["lengthscales"] = self.lengthscales_
-        if getattr(self, "timescale_", None) is not None:
-            arrays["timescale"] = self.timescale_
-        meta["model"] = {
-            "kernel_variance": self.kernel_variance_,
-            "noise_variance": self.noise_variance_,
-            "elbo": self.elbo_,
-            "terms": self.terms_,
-            "effective_jitter": self.effective_jitter_,
-            "seed_used": self.seed_used_,
-            "back_constraint_width": getattr(getattr(self, "back_constraint_", None), "width_", None),
-        }
-        return arrays, meta
+    def _predict_f(self, X):
+        mean, var = _predict_jit(self.posterior_, jnp.asarray(X))
+        return np.asarray(mean), np.asarray(var)
 
+    # ------------------------------------------------------------------ persistence
     @classmethod
     def _load_state(cls, arrays, meta):
         model = super()._load_state(arrays, meta)
-        m = meta["model"]
-        model.params_ = params_from_arrays(arrays)
-        model.inducing_ = np.asarray(arrays["inducing"], float)
-        model.lengthscales_ = np.asarray(arrays["lengthscales"], float)
-        if "timescale" in arrays:
-            model.timescale_ = np.asarray(arrays["timescale"], float)
-        model.kernel_variance_ = float(m["kernel_variance"])
-        model.noise_variance_ = float(m["noise_variance"])
-        model.elbo_ = float(m["elbo"])
-        model.terms_ = dict(m["terms"])
-        model.effective_jitter_ = float(m["effective_jitter"])
-        model.seed_used_ = int(m["seed_used"])
-        if m.get("back_constraint_width") is not None:
-            model.back_constraint_ = KernelBackConstraint(
-                width_=float(m["back_constraint_width"]), Y_train_=model._train_signals)
         model._posterior = None
         return model
 
-    def predict_signal(self, X, dbm: bool = True):
-        """Predictive mean and standard deviation of every AP's reading at latent points X (k, q).
-
-        With ``dbm`` the values are in dBm (through the inverse preprocessing), else model units.
-        The standard deviation includes the measurement noise.
-        """
-        X = np.asarray(X, float)
-        if X.ndim != 2 or X.shape[1] != self.latent_dim_:
-            raise WifiSlamError(f"X must be (k, {self.latent_dim_}), got {X.shape}")
-        mean, var = _predict_jit(self.posterior_, jnp.asarray(X))
-        mean, std = np.asarray(mean), np.sqrt(np.asarray(var) + self.noise_variance_)
-        if dbm:
-            mean = self.preprocessing_.inverse_transform(mean)
-            std = std * self.preprocessing_.dbm_scale()
-        return mean, std
-
+    # ------------------------------------------------------------------ new scans
     def _infer(self, data: PreparedData, joint: bool | None = None, max_iter: int = 150):
-        """Test-time inference of q(x*) with the model fixed (see :func:`infer_latents`)."""
+        """Test-time inference of q(x*) with the model fixed (see :func:`.inference.infer_latents`)."""
         from .inference import infer_latents
 
         return infer_latents(self, data, joint=self.dynamics if joint is None else joint,
@@ -492,7 +370,7 @@ class DGLVM(LatentModel):
 
 
 class BayesianGPLVM(DGLVM):
-    """The Bayesian GPLVM (Titsias and Lawrence 2010): the DGLVM with ``diversity = 0``.
+    """The Bayesian GPLVM (Titsias & Lawrence 2010): the DGLVM with ``diversity = 0``.
 
     Same parameters as :class:`DGLVM`; by default without the dynamics prior (``dynamics=True``
     gives the dynamical variant).
@@ -500,7 +378,33 @@ class BayesianGPLVM(DGLVM):
 
     method = "bgplvm"
 
-    def __init__(self, latent_dim: int = 10, num_inducing: int = 50, dynamics: bool = False,
-                 diversity: float = 0.0, **kwargs):
-        super().__init__(latent_dim=latent_dim, num_inducing=num_inducing, diversity=diversity,
-                         dynamics=dynamics, **kwargs)
+    def __init__(
+        self,
+        latent_dim: int = 10,
+        num_inducing: int = 50,
+        dynamics: bool = False,
+        diversity: float = 0.0,
+        dynamics_timescale: float | None = None,
+        back_constraints: bool = False,
+        init: str = "pca",
+        init_variance: float = 0.5,
+        init_noise_iters: int = 100,
+        init_snr: float = 100.0,
+        init_timescale: float = 0.25,
+        preprocessing="uw-classic",
+        jitter: float = 1e-6,
+        diversity_jitter: float = diversity.DIVERSITY_JITTER,
+        diversity_block_size: int | None = None,
+        max_iter: int = 1000,
+        time_budget: float | None = None,
+        tol: float = 1e-9,
+        n_restarts: int = 1,
+        seed: int = 0,
+        callback=None,
+        min_ap_scans: int = 1,
+        motion_prior: float = 0.0,
+    ):
+        settings = dict(locals())
+        settings.pop("self")
+        settings.pop("__class__", None)  # the cell of super()
+        super().__init__(**settings)

@@ -2,7 +2,8 @@
 
 These are not WiFi-SLAM (they need position labels for the training scans); they give the ceiling
 that a label-free latent map can be compared with. Both follow scikit-learn conventions
-(constructor stores parameters, ``fit`` returns ``self`` and sets attributes ending in ``_``).
+(constructor stores parameters, ``fit`` returns ``self`` and sets attributes ending in ``_``),
+and, like the latent models, raise :class:`~wifislam.errors.NotFittedError` when used unfitted.
 
 * :class:`KNNFingerprinting`: RADAR-style nearest neighbours in signal space (Bahl and
   Padmanabhan 2000): the estimate is the mean of the positions of the ``k`` training scans whose
@@ -24,9 +25,9 @@ from sklearn.base import BaseEstimator
 from sklearn.gaussian_process import GaussianProcessRegressor
 from sklearn.gaussian_process.kernels import RBF, ConstantKernel, WhiteKernel
 from sklearn.neighbors import KNeighborsRegressor
-from sklearn.utils.validation import check_is_fitted
 
 from ..errors import WifiSlamError
+from .base import check_fitted
 
 __all__ = ["KNNFingerprinting", "GPRegressionFingerprinting"]
 
@@ -86,6 +87,9 @@ class KNNFingerprinting(BaseEstimator):
         self.k = k
         self.weights = weights
 
+    def __sklearn_is_fitted__(self) -> bool:
+        return "n_features_in_" in vars(self)
+
     def fit(self, Y, positions) -> "KNNFingerprinting":
         """Store the training fingerprints.
 
@@ -109,12 +113,12 @@ class KNNFingerprinting(BaseEstimator):
 
     def predict(self, Y_new) -> np.ndarray:
         """Positions (m, 2) of new scans ``Y_new`` (m, p)."""
-        check_is_fitted(self, "n_features_in_")
+        check_fitted(self, "n_features_in_", "fit(Y, positions)")
         return self._knn.predict(_check_new(Y_new, self.n_features_in_))
 
     def kneighbors(self, Y_new) -> tuple[np.ndarray, np.ndarray]:
         """Signal distances (m, k) and indices (m, k) of the nearest training scans."""
-        check_is_fitted(self, "n_features_in_")
+        check_fitted(self, "n_features_in_", "fit(Y, positions)")
         return self._knn.kneighbors(_check_new(Y_new, self.n_features_in_))
 
 
@@ -148,6 +152,9 @@ class GPRegressionFingerprinting(BaseEstimator):
         self.ard = ard
         self.n_restarts = n_restarts
 
+    def __sklearn_is_fitted__(self) -> bool:
+        return "n_features_in_" in vars(self)
+
     def fit(self, Y, positions) -> "GPRegressionFingerprinting":
         """Fit the GP hyperparameters on training signals (n, p) and positions (n, 2)."""
         Y, positions = _check_training(Y, positions)
@@ -171,5 +178,5 @@ class GPRegressionFingerprinting(BaseEstimator):
 
         With ``return_std=True`` also the posterior standard deviation (m, 2) of each coordinate.
         """
-        check_is_fitted(self, "n_features_in_")
+        check_fitted(self, "n_features_in_", "fit(Y, positions)")
         return self._gp.predict(_check_new(Y_new, self.n_features_in_), return_std=return_std)

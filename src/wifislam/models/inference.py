@@ -24,15 +24,14 @@ import numpy as np
 
 from .._jax import jax, jnp
 from . import priors
-from .back_constraints import signal_sq_distances
+from .back_constraints import nearest_signal
 from .bound import SparsePosterior
+from .constants import LOG2PI, VAR_FLOOR
 from .fitting import minimize
 from .kernels import _psi2_rows, psi1
 from .transforms import inverse_positive, positive
 
 __all__ = ["scan_expected_loglik", "infer_latents"]
-
-_LOG2PI = 1.8378770664093453
 
 
 def scan_expected_loglik(post: SparsePosterior, y, obs, m, s):
@@ -48,23 +47,17 @@ def scan_expected_loglik(post: SparsePosterior, y, obs, m, s):
     else:
         tr_sig = jnp.einsum("pab,ab->p", post.Sigma_inv, p2)
     sq = y**2 - 2.0 * y * (p1 @ B) + quad + post.variance - tr_kuu + tr_sig
-    ll = -0.5 * (_LOG2PI + jnp.log(post.noise)) - 0.5 * sq / post.noise
+    ll = -0.5 * (LOG2PI + jnp.log(post.noise)) - 0.5 * sq / post.noise
     return jnp.sum(jnp.where(obs, ll, 0.0))
 
 
 def _initial_guess(model, Y):
-    if getattr(model, "back_constraint_", None) is not None and "A" in model.params_:
-        K = model.back_constraint_.features(Y)
-        mu0 = K @ model.params_["A"]
-        d = signal_sq_distances(Y, model.back_constraint_.Y_train_)
-        nearest = np.argmin(np.where(np.isfinite(d), d, np.inf), axis=1)
+    nearest = nearest_signal(Y, model.train_signals_)
+    if model.back_constraint_ is not None:
+        mu0 = model.back_constraint_.features(Y) @ model.params_["A"]
         return mu0, model.latent_var_[nearest]
-    d = signal_sq_distances(Y, model._train_signals)
-    nearest = np.argmin(np.where(np.isfinite(d), d, np.inf), axis=1)
     return model.latent_mean_[nearest].copy(), model.latent_var_[nearest].copy()
 
-
-VAR_FLOOR = 1e-8
 
 
 def _negative_new_bound(params, jm, joint, post, Y, obs, times, segment, tau, motion_weight):

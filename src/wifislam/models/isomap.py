@@ -1,4 +1,4 @@
-"""Isomap WiFi-SLAM: the unsupervised baseline of the paper's section 5 (Tenenbaum et al. 2000).
+"""Isomap WiFi-SLAM: the unsupervised baseline of the DGLVM paper's section 5 (Tenenbaum et al. 2000).
 
 The preprocessed signal vectors of the training scans are embedded with scikit-learn's Isomap:
 a k-nearest-neighbour graph in signal space, geodesic (shortest-path) distances over it, and
@@ -7,9 +7,9 @@ out-of-sample extension (``Isomap.transform``: geodesic distances through their 
 training graph, then the MDS projection).
 
 The embedding's coordinates are distances in one common metric, so localization (nearest
-training latent point, the paper's protocol) uses plain Euclidean distance (``metric_weights``
-are ones); ``relevance_`` is the variance of each embedding dimension (relative to the largest),
-which only orders the dimensions for the 2-D map.
+training latent point, the DGLVM paper's protocol) uses plain Euclidean distance
+(``metric_weights`` are ones); ``relevance_`` is the variance of each embedding dimension
+(relative to the largest), which only orders the dimensions for the 2-D map.
 """
 
 from __future__ import annotations
@@ -28,7 +28,7 @@ __all__ = ["IsomapSLAM"]
 
 
 class IsomapSLAM(LatentModel):
-    """Isomap embedding of the training scans' signals (the paper's Isomap baseline).
+    """Isomap embedding of the training scans' signals (the DGLVM paper's Isomap baseline).
 
     Parameters
     ----------
@@ -38,6 +38,10 @@ class IsomapSLAM(LatentModel):
         (NaN-aware preprocessing) are filled with the AP's training mean
     eigen_solver : scikit-learn's eigen solver; "dense" (default) is exact and deterministic,
         "arpack" starts from a random vector
+    min_ap_scans : drop APs heard in fewer training scans
+
+    The fit is closed-form: ``fit``'s ``checkpoint`` and ``should_stop`` are ignored, and it
+    cannot be resumed (``resume`` raises).
     """
 
     method = "isomap"
@@ -54,14 +58,17 @@ class IsomapSLAM(LatentModel):
         Y = np.asarray(Y, float)
         return np.where(np.isnan(Y), self.fill_values_[None, :], Y)
 
-    def fit(self, trace: ScanTrace) -> "IsomapSLAM":
-        """Embed the scans of ``trace`` (its ground truth is ignored). Returns self."""
-        from sklearn.manifold import Isomap
-
+    def _validate_params(self):
+        super()._validate_params()
         if int(self.latent_dim) < 1:
             raise WifiSlamError(f"latent_dim must be >= 1, got {self.latent_dim}")
         if int(self.n_neighbors) < 1:
             raise WifiSlamError(f"n_neighbors must be >= 1, got {self.n_neighbors}")
+
+    def _fit(self, trace: ScanTrace, *, checkpoint, should_stop, resume):
+        """Embed the scans of ``trace`` (its ground truth is ignored)."""
+        from sklearn.manifold import Isomap
+
         start = time.perf_counter()
         prep = self._fit_preprocessing(trace)
         n = prep.Y.shape[0]
@@ -86,7 +93,6 @@ class IsomapSLAM(LatentModel):
         wall = time.perf_counter() - start
         self.fit_result_ = FitResult(params={}, objective_history=[self.objective_], n_iter=0,
                                      wall_time=wall, converged=True, message="closed form")
-        return self
 
     # ------------------------------------------------------------------ persistence
     def _save_state(self):
@@ -110,7 +116,7 @@ class IsomapSLAM(LatentModel):
         model.objective_ = float(meta["model"]["objective"])
         model.isomap_ = Isomap(n_neighbors=model.n_neighbors_, n_components=model.latent_dim_,
                                eigen_solver=model.eigen_solver)
-        X = np.asarray(model.isomap_.fit_transform(model._fill(model._train_signals)), float)
+        X = np.asarray(model.isomap_.fit_transform(model._fill(model.train_signals_)), float)
         X = X * model.signs_
         if not np.allclose(X, model.latent_mean_, atol=1e-6 * (1 + np.abs(X).max())):
             raise ValueError("refitting Isomap on the saved signals does not reproduce the "
@@ -119,7 +125,7 @@ class IsomapSLAM(LatentModel):
         return model
 
     def metric_weights(self) -> np.ndarray:
-        """Euclidean distance in the embedding (all dimensions in the same units)."""
+        """Ones: Euclidean distance in the embedding (all dimensions in the same units)."""
         return np.ones(self.latent_dim_)
 
     def _infer(self, data: PreparedData) -> tuple[np.ndarray, np.ndarray]:

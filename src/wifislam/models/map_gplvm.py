@@ -3,12 +3,13 @@
 The latent points X (n, q) are point estimates (maximum a posteriori), found together with the
 kernel hyperparameters by maximising
 
-    log p(Y | X, theta) + log p(X)                                                    (eq. 4, MAP)
+    log p(Y | X, theta) + log p(X)                                 (DGLVM paper eq. 4, MAP)
 
-with the paper's three constraints (section 3):
+with the three constraints of Ferris et al. (2007), as the DGLVM paper's section 3 reviews them:
 
-* **location -> signal strength**: the GP likelihood (eqs. 1-3). Each AP column (centred on its
-  training mean) is ``y_j ~ N(0, K + sigma2 I)`` with the RBF-ARD kernel of eq. 3, so
+* **location -> signal strength**: the GP likelihood (DGLVM paper eqs. 1-3). Each AP column
+  (centred on its training mean) is ``y_j ~ N(0, K + sigma2 I)`` with the RBF-ARD kernel of
+  DGLVM paper eq. 3, so
   ``log p(Y | X) = sum_j log N(y_j | 0, K + sigma2 I)`` — exact, through one Cholesky, for
   ``n <= full_gp_max_n``. Above that the Titsias (2009) collapsed SGPR bound replaces it (the
   Bayesian GPLVM bound :func:`.bound.collapsed_bound` with zero latent variances is exactly that
@@ -43,13 +44,15 @@ duration of the training walks: the per-step increments then have standard devia
 ``sqrt(2 dt / tau)`` (~0.1 for UW, where dt ~ 1.5 s and a lap takes 322 s).
 
 Hyperparameters (kernel variance, ARD length scales, noise variance) are positive through
-softplus; the Cholesky jitter is relative to the kernel variance (``K + (sigma2 + jitter sf2) I``).
+softplus (:data:`.gp_base.PARAMS`); the Cholesky jitter is relative to the kernel variance
+(``K + (sigma2 + jitter sf2) I``).
 The optimiser is L-BFGS (:func:`.fitting.minimize`) on ``-(log p(Y|X) + log p(X)) / (n p)``.
 """
 
 from __future__ import annotations
 
 import time
+from typing import NamedTuple
 
 import numpy as np
 
@@ -57,24 +60,22 @@ from .._jax import jax, jnp
 from ..data.trace import ScanTrace
 from ..errors import WifiSlamError
 from . import batched, priors
-from .back_constraints import KernelBackConstraint, signal_sq_distances
-from .base import LatentModel, PreparedData, params_from_arrays, params_to_arrays
+from .back_constraints import nearest_signal
+from .base import PreparedData
 from .bound import collapsed_bound, sparse_posterior
-from .fitting import minimize
+from .constants import LOG2PI, PREDICTIVE_VAR_FLOOR
+from .fitting import FitProgress, minimize
+from .gp_base import PARAMS, GPLatentModel, constrain, latent_means, unconstrain
 from .init import check_init, initial_latents, kmeans_inducing
 from .kernels import rbf_ard
-from .transforms import inverse_positive, positive
 
-__all__ = ["GPLVMWiFiSLAM", "gp_log_marginal", "map_objective"]
-
-_LOG2PI = 1.8378770664093453
-#: smallest noise variance (squared signal units)
-NOISE_FLOOR = 1e-6
+__all__ = ["GPLVMWiFiSLAM", "MapSettings", "gp_log_marginal", "map_objective"]
 
 
 # ---------------------------------------------------------------------------- objective
 def gp_log_marginal(Y, X, variance, lengthscales, noise, jitter, mask=None):
-    """``sum_j log N(y_j | 0, K + (noise + jitter) I)`` (eqs. 1-2), exact, via Cholesky.
+    """``sum_j log N(y_j | 0, K + (noise + jitter) I)`` (DGLVM paper eqs. 1-2), exact, via
+    Cholesky.
 
     Y : (n, p) centred signals (anything where ``mask`` is 0); X : (n, q);
     jitter : absolute diagonal jitter; mask : (n, p) 0/1, optional. With a mask, AP j's Gaussian
@@ -86,7 +87,7 @@ def gp_log_marginal(Y, X, variance, lengthscales, noise, jitter, mask=None):
     if mask is None:
         L = jnp.linalg.cholesky(C)
         a = jax.scipy.linalg.solve_triangular(L, Y, lower=True)
-        return (-0.5 * n * p * _LOG2PI - p * jnp.sum(jnp.log(jnp.diag(L)))
+        return (-0.5 * n * p * LOG2PI - p * jnp.sum(jnp.log(jnp.diag(L)))
                 - 0.5 * jnp.sum(a**2))
     M = mask.astype(X.dtype).T  # (p, n)
     Cj = M[:, :, None] * C[None] * M[:, None, :] + jax.vmap(jnp.diag)(1.0 - M)  # (p, n, n)
@@ -94,30 +95,29 @@ def gp_log_marginal(Y, X, variance, lengthscales, noise, jitter, mask=None):
     yj = (jnp.where(mask > 0, Y, 0.0).T)[:, :, None]  # (p, n, 1)
     a = batched.solve_lower(Lj, yj)
     logdet = jnp.sum(jnp.log(jnp.diagonal(Lj, axis1=1, axis2=2)))
-    return -0.5 * jnp.sum(M) * _LOG2PI - logdet - 0.5 * jnp.sum(a**2)
+    return -0.5 * jnp.sum(M) * LOG2PI - logdet - 0.5 * jnp.sum(a**2)
 
 
 def _lengthscales(raw, tied_scale=None):
     """ARD length scales from their unconstrained values.
 
-    ``tied_scale`` None: ``softplus(raw)``, all free. A number g: ``g * exp(raw - mean(raw))``, so
+    ``tied_scale`` None: ``softplus(raw)`` (:data:`.gp_base.PARAMS`), all free. A number g: ``g * exp(raw - mean(raw))``, so
     that their geometric mean is fixed at g and only their ratios are learned (fixes the scale of X,
     see :class:`GPLVMWiFiSLAM`).
     """
     if tied_scale is None:
-        return positive(raw)
+        return PARAMS["lengthscales"].constrain(raw)
     return tied_scale * jnp.exp(raw - jnp.mean(raw))
 
 
 def _unpack(params, K_bc, tied_scale=None):
-    X = params["X"] if K_bc is None else K_bc @ params["A"]
-    return dict(
-        X=X,
-        Z=params.get("Z"),
-        variance=positive(params["variance"]),
-        lengthscales=_lengthscales(params["lengthscales"], tied_scale),
-        noise=positive(params["noise"], NOISE_FLOOR),
-    )
+    """Constrained parameters (:func:`.gp_base.constrain`), X through the back constraint, the
+    length scales tied or free."""
+    P = constrain({k: v for k, v in params.items() if k != "lengthscales"})
+    P["lengthscales"] = _lengthscales(params["lengthscales"], tied_scale)
+    P["X"] = latent_means(P, K_bc, "X")
+    P.setdefault("Z", None)
+    return P
 
 
 def map_objective(params, data, *, jitter, sparse, prior, K_bc=None, timescale=None,
@@ -138,18 +138,25 @@ def map_objective(params, data, *, jitter, sparse, prior, K_bc=None, timescale=N
     if prior == "dynamics":
         lp = priors.dynamics_log_density(X, data["times"], data["segment"], timescale)
     elif prior == "gaussian":
-        lp = -0.5 * jnp.sum(X**2) - 0.5 * X.size * _LOG2PI
+        lp = -0.5 * jnp.sum(X**2) - 0.5 * X.size * LOG2PI
     else:
         lp = jnp.zeros(())
     return {"loglik": ll, "prior": lp}
 
 
-def _negative_map(params, jm, static, data, hyper, K_bc, timescale, tied_scale):
-    """-(log p(Y|X) + log p(X)) / (n p). static = (sparse, prior); hyper = [jitter, n p]."""
+class MapSettings(NamedTuple):
+    """The scalar settings of the MAP loss, passed traced (a JAX pytree)."""
+
+    jitter: jnp.ndarray  # Cholesky jitter relative to the kernel variance
+    scale: jnp.ndarray  # the number of observed readings: the loss is -objective / scale
+
+
+def _negative_map(params, jm, static, data, settings: MapSettings, K_bc, timescale, tied_scale):
+    """-(log p(Y|X) + log p(X)) / (n p); ``jm`` multiplies the jitter. static = (sparse, prior)."""
     sparse, prior = static
-    t = map_objective(params, data, jitter=hyper[0] * jm, sparse=sparse, prior=prior, K_bc=K_bc,
-                      timescale=timescale, tied_scale=tied_scale)
-    return -(t["loglik"] + t["prior"]) / hyper[1]
+    t = map_objective(params, data, jitter=settings.jitter * jm, sparse=sparse, prior=prior,
+                      K_bc=K_bc, timescale=timescale, tied_scale=tied_scale)
+    return -(t["loglik"] + t["prior"]) / settings.scale
 
 
 # ---------------------------------------------------------------------------- prediction
@@ -164,7 +171,7 @@ def _predict(pred, Xs):
     k = rbf_ard(Xs, pred["C"], pred["variance"], pred["lengthscales"])
     mean = k @ pred["W"]
     var = pred["variance"] - jnp.sum((k @ pred["M"]) * k, axis=1)
-    return mean, jnp.maximum(var, 1e-12)
+    return mean, jnp.maximum(var, PREDICTIVE_VAR_FLOOR)
 
 
 def _negative_predictive(params, jm, static, pred, Ys, obs):
@@ -174,7 +181,7 @@ def _negative_predictive(params, jm, static, pred, Ys, obs):
     """
     mean, var = _predict(pred, params["X"])
     v = var[:, None] + pred["noise"]
-    ll = -0.5 * (_LOG2PI + jnp.log(v)) - 0.5 * (Ys - mean) ** 2 / v
+    ll = -0.5 * (LOG2PI + jnp.log(v)) - 0.5 * (Ys - mean) ** 2 / v
     return -jnp.sum(jnp.where(obs, ll, 0.0)) / Ys.size
 
 
@@ -184,7 +191,7 @@ _map_objective_jit = jax.jit(map_objective, static_argnames=("sparse", "prior"))
 _unpack_jit = jax.jit(_unpack)
 
 
-class GPLVMWiFiSLAM(LatentModel):
+class GPLVMWiFiSLAM(GPLatentModel):
     """GPLVM WiFi-SLAM (Ferris, Fox and Lawrence 2007): MAP latent points with three constraints.
 
     Parameters
@@ -197,7 +204,7 @@ class GPLVMWiFiSLAM(LatentModel):
     gaussian_prior : N(0, I) prior on X when ``dynamics`` is off
     latent_lengthscale : geometric mean of the ARD length scales, held fixed (only their ratios
         are learned); None = all free (see "Scale of X" in the module docstring)
-    init : "isomap" (default, as in the paper's section 5), "pca", or an (n, q) array of starting
+    init : "isomap" (default, as in the DGLVM paper's section 5), "pca", or an (n, q) array of starting
         points (see :func:`.init.initial_latents`)
     full_gp_max_n : exact GP likelihood up to this many scans, the SGPR bound above
     num_inducing : inducing points of the SGPR bound (only when n > full_gp_max_n)
@@ -206,9 +213,17 @@ class GPLVMWiFiSLAM(LatentModel):
     max_iter, time_budget, tol : L-BFGS limits
     seed : seeds the small perturbation of the initial latents and k-means of Z
     callback : ``callback(iteration, objective)`` after every L-BFGS iteration
+    min_ap_scans : drop APs heard in fewer training scans
+
+    ``fit(trace, *, checkpoint=None, should_stop=None, resume=None)``: ``should_stop`` and
+    ``checkpoint`` (a :class:`~.fitting.FitProgress` after every iteration) are honoured, but a
+    fit cannot be resumed (``resume`` raises, :attr:`supports_resume` is False).
     """
 
     method = "gplvm"
+    _saved_results = (("kernel_variance", float), ("noise_variance", float),
+                      ("effective_jitter", float), ("objective", float), ("terms", dict),
+                      ("sparse", bool))
 
     def __init__(
         self,
@@ -248,7 +263,8 @@ class GPLVMWiFiSLAM(LatentModel):
         self.callback = callback
         self.min_ap_scans = min_ap_scans
 
-    def _validate(self):
+    def _validate_params(self):
+        super()._validate_params()
         if int(self.latent_dim) < 1:
             raise WifiSlamError(f"latent_dim must be >= 1, got {self.latent_dim}")
         if int(self.num_inducing) < 1:
@@ -267,9 +283,7 @@ class GPLVMWiFiSLAM(LatentModel):
         total = sum(float(np.ptp(prep.times[seg == s])) for s in np.unique(seg))
         return max(total / len(np.unique(seg)), 1e-6)
 
-    def fit(self, trace: ScanTrace) -> "GPLVMWiFiSLAM":
-        """Fit on the scans of ``trace`` (its ground truth is ignored). Returns self."""
-        self._validate()
+    def _fit(self, trace: ScanTrace, *, checkpoint, should_stop, resume):
         prep = self._fit_preprocessing(trace)
         Y = prep.Y
         n, p = Y.shape
@@ -296,31 +310,33 @@ class GPLVMWiFiSLAM(LatentModel):
         X0 = np.round(initial_latents(Y, q, self.init), 9) + 0.01 * rng.standard_normal((n, q))
         yvar = float(np.mean(Yc[mask] ** 2)) if mask.any() else 1.0
         yvar = yvar if yvar > 0 else 1.0
-        params0 = {
-            "variance": inverse_positive(yvar),
-            "lengthscales": (inverse_positive(np.ones(q)) if tied is None else np.zeros(q)),
-            "noise": inverse_positive(0.1 * yvar, NOISE_FLOOR),
-        }
-        K_bc = None
-        self.back_constraint_ = None
-        if self.back_constraints:
-            self.back_constraint_ = KernelBackConstraint().fit(Y)
-            K_np = self.back_constraint_.features(Y)
-            K_bc = jnp.asarray(K_np)
-            params0["A"] = self.back_constraint_.initial_weights(K_np, X0)
+        values = {"variance": yvar, "lengthscales": np.ones(q), "noise": 0.1 * yvar}
+        K_np = self._fit_back_constraint(Y)
+        if K_np is None:
+            values["X"] = X0
         else:
-            params0["X"] = X0
+            values["A"] = self.back_constraint_.initial_weights(K_np, X0)
         if sparse:
-            params0["Z"] = kmeans_inducing(X0, min(int(self.num_inducing), n), int(self.seed))
+            values["Z"] = kmeans_inducing(X0, min(int(self.num_inducing), n), int(self.seed))
+        params0 = unconstrain(values)
+        if tied is not None:  # only the ratios are free: raw values are log ratios (0 = equal)
+            params0["lengthscales"] = np.zeros(q)
         params0 = {k: jnp.asarray(v, dtype=jnp.float64) for k, v in params0.items()}
+        K_bc = None if K_np is None else jnp.asarray(K_np)
 
         scale = float(max(mask.sum(), 1))
-        hyper = jnp.array([float(self.jitter), scale])
+        settings = MapSettings(jnp.asarray(float(self.jitter)), jnp.asarray(scale))
         static = (sparse, prior)
+
+        def on_good(params, history):
+            checkpoint(FitProgress({k: np.asarray(v) for k, v in params.items()}, list(history),
+                                   time.perf_counter() - start))
+
         start = time.perf_counter()
-        res = minimize(_negative_map, params0, args=(data, hyper, K_bc, tau, tied), static=static,
-                       max_iter=int(self.max_iter), time_budget=self.time_budget, tol=self.tol,
-                       callback=self.callback, scale=scale)
+        res = minimize(_negative_map, params0, args=(data, settings, K_bc, tau, tied),
+                       static=static, max_iter=int(self.max_iter), time_budget=self.time_budget,
+                       tol=self.tol, callback=self.callback, should_stop=should_stop,
+                       on_good_params=None if checkpoint is None else on_good, scale=scale)
         params = {k: jnp.asarray(v) for k, v in res.params.items()}
         terms = _map_objective_jit(params, data, jitter=self.jitter * res.jitter_multiplier,
                                    sparse=sparse, prior=prior, K_bc=K_bc, timescale=tau,
@@ -343,7 +359,6 @@ class GPLVMWiFiSLAM(LatentModel):
         self.effective_jitter_ = float(self.jitter * res.jitter_multiplier)
         self.fit_time_ = time.perf_counter() - start
         self._predictor = None
-        return self
 
     # ------------------------------------------------------------------ prediction
     @property
@@ -386,24 +401,10 @@ class GPLVMWiFiSLAM(LatentModel):
             w[idx] = np.linalg.solve(np.asarray(Kn)[np.ix_(idx, idx)], np.asarray(y)[idx])
         return jnp.asarray(w)
 
-    def predict_signal(self, X, dbm: bool = True):
-        """Predictive mean and standard deviation of every AP's reading at latent points X (k, q).
-
-        With ``dbm`` the values are in dBm (through the inverse preprocessing), else model units.
-        The standard deviation includes the measurement noise. (With missing readings the
-        variance uses all training scans, a small approximation.)
-        """
-        self._check_fitted()
-        X = np.asarray(X, float)
-        if X.ndim != 2 or X.shape[1] != self.latent_dim_:
-            raise WifiSlamError(f"X must be (k, {self.latent_dim_}), got {X.shape}")
+    def _predict_f(self, X):
+        """(With missing readings the variance uses all training scans, a small approximation.)"""
         mean, var = _predict(self.predictor_, jnp.asarray(X))
-        mean = np.asarray(mean) + self.y_mean_
-        std = np.sqrt(np.asarray(var) + self.noise_variance_)[:, None] * np.ones_like(mean)
-        if dbm:
-            mean = self.preprocessing_.inverse_transform(mean)
-            std = std * self.preprocessing_.dbm_scale()
-        return mean, std
+        return np.asarray(mean) + self.y_mean_, np.asarray(var)[:, None]
 
     def _infer(self, data: PreparedData, max_iter: int = 200):
         """Latent points of new scans (latent variance zeros).
@@ -420,9 +421,7 @@ class GPLVMWiFiSLAM(LatentModel):
         if self.back_constraint_ is not None:
             X = self.back_constraint_.features(Y) @ self.params_["A"]
             return X, np.zeros_like(X)
-        d = signal_sq_distances(Y, self._train_signals)
-        nearest = np.argmin(np.where(np.isfinite(d), d, np.inf), axis=1)
-        X0 = self.latent_mean_[nearest].copy()
+        X0 = self.latent_mean_[nearest_signal(Y, self.train_signals_)].copy()
         obs = ~np.isnan(Y) & ok[:, None]
         Ys = np.where(obs, Y - self.y_mean_, 0.0)
         res = minimize(_negative_predictive, {"X": jnp.asarray(X0)},
@@ -434,46 +433,15 @@ class GPLVMWiFiSLAM(LatentModel):
     # ------------------------------------------------------------------ persistence
     def _save_state(self):
         arrays, meta = super()._save_state()
-        arrays.update(params_to_arrays(self.params_))
-        arrays["lengthscales"] = self.lengthscales_
         arrays["y_mean"] = self.y_mean_
-        if self.inducing_ is not None:
-            arrays["inducing"] = self.inducing_
-        if self.timescale_ is not None:
-            arrays["timescale"] = self.timescale_
-        bc = self.back_constraint_
-        meta["model"] = {
-            "kernel_variance": self.kernel_variance_,
-            "noise_variance": self.noise_variance_,
-            "effective_jitter": self.effective_jitter_,
-            "objective": self.objective_,
-            "terms": self.terms_,
-            "sparse": bool(self.sparse_),
-            "back_constraint_width": None if bc is None else bc.width_,
-        }
         return arrays, meta
 
     @classmethod
     def _load_state(cls, arrays, meta):
         model = super()._load_state(arrays, meta)
-        m = meta["model"]
-        model.params_ = params_from_arrays(arrays)
-        model.lengthscales_ = np.asarray(arrays["lengthscales"], float)
         model.y_mean_ = np.asarray(arrays["y_mean"], float)
-        model.inducing_ = np.asarray(arrays["inducing"], float) if "inducing" in arrays else None
-        model.timescale_ = np.asarray(arrays["timescale"], float) if "timescale" in arrays else None
-        model.kernel_variance_ = float(m["kernel_variance"])
-        model.noise_variance_ = float(m["noise_variance"])
-        model.effective_jitter_ = float(m["effective_jitter"])
-        model.objective_ = float(m["objective"])
-        model.terms_ = dict(m["terms"])
-        model.sparse_ = bool(m["sparse"])
-        Y = model._train_signals
+        Y = model.train_signals_
         mask = ~np.isnan(Y)
         model._train_Yc, model._train_mask = np.where(mask, Y - model.y_mean_, 0.0), mask
-        model.back_constraint_ = None
-        if m.get("back_constraint_width") is not None:
-            model.back_constraint_ = KernelBackConstraint(
-                width_=float(m["back_constraint_width"]), Y_train_=Y)
         model._predictor = None
         return model

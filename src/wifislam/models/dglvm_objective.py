@@ -1,0 +1,98 @@
+"""The DGLVM objective (DGLVM paper eq. 6) as pure JAX functions of the unconstrained parameters.
+
+    F = sum_j F_j(q(X))  -  KL(q(X) || p(X))  +  lambda * log det R(q(X))  [- gamma * M(mu)]
+
+:func:`dglvm_terms` evaluates the four terms, :func:`_negative_objective` is the loss L-BFGS
+minimises (its scalar settings in one :class:`ObjectiveSettings`); the estimator is
+:class:`.bgplvm.DGLVM`.
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+from .._jax import jax, jnp
+from . import diversity, priors
+from .bound import collapsed_bound
+from .gp_base import constrain, latent_means
+
+__all__ = ["ObjectiveSettings", "dglvm_terms"]
+
+
+def _unpack(params, K_bc, fix_noise=False):
+    """Constrained parameters (:func:`.gp_base.constrain`), the means through the back
+    constraint. ``fix_noise`` (a traced bool, so one compilation serves both stages of a fit)
+    holds the noise variance: its gradient is zero."""
+    raw = dict(params)
+    raw["noise"] = jnp.where(fix_noise, jax.lax.stop_gradient(raw["noise"]), raw["noise"])
+    P = constrain(raw)
+    P["mu"] = latent_means(P, K_bc, "mu")
+    P.setdefault("timescale", None)
+    return P
+
+
+def dglvm_terms(params, data, *, jitter, diversity_jitter, dynamics, use_diversity, blocks=None,
+                K_bc=None, fixed_timescale=None, fix_noise=False):
+    """The terms of the DGLVM objective at ``params``.
+
+    Returns ``{"data": sum_j F_j, "kl": KL(q||p), "logdet_R": log det R, "motion": M(mu)}``; the
+    objective is ``data - kl + lambda * logdet_R - gamma * motion``. ``data`` holds Y, mask
+    (optional), times, segment.
+    """
+    P = _unpack(params, K_bc, fix_noise)
+    F = collapsed_bound(
+        data["Y"], P["mu"], P["S"], P["Z"], P["variance"], P["lengthscales"], P["noise"],
+        jitter * P["variance"], data.get("mask"),
+    )
+    if dynamics:
+        tau = P["timescale"] if fixed_timescale is None else fixed_timescale
+        kl = priors.kl_dynamics(P["mu"], P["S"], data["times"], data["segment"], tau)
+    else:
+        kl = priors.kl_standard_normal(P["mu"], P["S"])
+    if not use_diversity:
+        ld = jnp.zeros(())
+    elif blocks is None:
+        ld = diversity.log_det_R(P["mu"], P["S"], diversity_jitter)
+    else:
+        ld = diversity.log_det_R_blocks(P["mu"], P["S"], blocks, diversity_jitter)
+    motion = priors.motion_penalty(P["mu"], data["times"], data["segment"])
+    return {"data": F, "kl": kl, "logdet_R": ld, "motion": motion}
+
+
+class ObjectiveSettings(NamedTuple):
+    """The scalar settings of the DGLVM loss, passed traced (a JAX pytree), so that one
+    compilation serves every value and both stages of a fit."""
+
+    jitter: jnp.ndarray  # Kuu jitter relative to the kernel variance
+    diversity_jitter: jnp.ndarray  # added to the unit diagonal of R
+    diversity: jnp.ndarray  # lambda, the weight of log det R
+    scale: jnp.ndarray  # n p: the loss is -objective / scale
+    fix_noise: jnp.ndarray  # bool: hold the noise variance (the first stage of a fit)
+    motion_prior: jnp.ndarray  # gamma, the weight of the motion prior
+
+    @classmethod
+    def of(cls, *, jitter, diversity_jitter, diversity, scale, fix_noise, motion_prior):
+        return cls(jnp.asarray(float(jitter)), jnp.asarray(float(diversity_jitter)),
+                   jnp.asarray(float(diversity)), jnp.asarray(float(scale)),
+                   jnp.asarray(bool(fix_noise)), jnp.asarray(float(motion_prior)))
+
+
+def _negative_objective(params, jm, static, data, settings: ObjectiveSettings, blocks, K_bc,
+                        fixed_tau):
+    """-(objective) / (n p), the loss L-BFGS minimises; ``jm`` multiplies both jitters.
+
+    static = (dynamics, use_diversity).
+    """
+    dynamics, use_diversity = static
+    t = dglvm_terms(params, data, jitter=settings.jitter * jm,
+                    diversity_jitter=settings.diversity_jitter * jm, dynamics=dynamics,
+                    use_diversity=use_diversity, blocks=blocks, K_bc=K_bc,
+                    fixed_timescale=fixed_tau, fix_noise=settings.fix_noise)
+    return -(t["data"] - t["kl"] + settings.diversity * t["logdet_R"]
+             - settings.motion_prior * t["motion"]) / settings.scale
+
+
+#: compiled (each evaluated once after a fit; eager evaluation would compile every primitive
+#: separately)
+_terms_jit = jax.jit(dglvm_terms, static_argnames=("dynamics", "use_diversity"))
+_unpack_jit = jax.jit(_unpack, static_argnums=(2,))

@@ -1,0 +1,159 @@
+"""What the two GP latent models share: the parameter table, back constraints, signal prediction,
+the saved GP state.
+
+Both :class:`~.bgplvm.DGLVM` (a Bayesian GPLVM: q(X) Gaussian) and
+:class:`~.map_gplvm.GPLVMWiFiSLAM` (a MAP GPLVM: X a point) model every AP's signal as a GP over
+the latent space with the RBF-ARD kernel (DGLVM paper eq. 3), and optimise unconstrained
+parameters with L-BFGS. :data:`PARAMS` says how each named parameter is constrained; a model's
+``_unpack`` is :func:`constrain` plus what is its own (back-constrained means, a held noise
+variance, tied length scales).
+
+Fitted attributes of both: ``params_`` (the unconstrained optimum), ``kernel_variance_``,
+``lengthscales_``, ``noise_variance_``, ``inducing_`` (None for the exact MAP GP),
+``timescale_`` (None without the dynamics prior), ``back_constraint_`` (None without back
+constraints), ``terms_``, ``effective_jitter_``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+
+from ..errors import WifiSlamError
+from .back_constraints import KernelBackConstraint
+from .base import LatentModel
+from .constants import NOISE_FLOOR, VAR_FLOOR
+from .transforms import inverse_positive, positive
+
+__all__ = ["ParamSpec", "PARAMS", "constrain", "unconstrain", "latent_means", "GPLatentModel",
+           "params_to_arrays", "params_from_arrays"]
+
+
+@dataclasses.dataclass(frozen=True)
+class ParamSpec:
+    """How one parameter is optimised: as it is (``floor`` None) or as ``softplus(raw) + floor``."""
+
+    floor: float | None = None
+
+    def constrain(self, raw):
+        return raw if self.floor is None else positive(raw, self.floor)
+
+    def unconstrain(self, value):
+        value = np.asarray(value, float)
+        return value if self.floor is None else inverse_positive(value, self.floor)
+
+
+_FREE, _POSITIVE = ParamSpec(), ParamSpec(0.0)
+
+#: Every parameter of the GP models, by name.
+PARAMS: dict[str, ParamSpec] = {
+    "mu": _FREE,  # DGLVM: variational means of q(X)
+    "X": _FREE,  # MAP GPLVM: the latent points
+    "A": _FREE,  # back-constraint weights, instead of mu or X
+    "S": ParamSpec(VAR_FLOOR),  # DGLVM: variational variances of q(X)
+    "Z": _FREE,  # inducing inputs
+    "variance": _POSITIVE,  # kernel signal variance
+    "lengthscales": _POSITIVE,  # ARD length scales (q,)
+    "noise": ParamSpec(NOISE_FLOOR),  # noise variance
+    "timescale": _POSITIVE,  # DGLVM: learned OU time scales (q,) of the dynamics prior
+}
+
+
+def constrain(params: dict) -> dict:
+    """The constrained values of unconstrained ``params`` (JAX-traceable)."""
+    return {k: PARAMS[k].constrain(v) for k, v in params.items()}
+
+
+def unconstrain(values: dict) -> dict:
+    """The unconstrained parameters (numpy) of constrained ``values``: the inverse of
+    :func:`constrain`, for starting points."""
+    return {k: PARAMS[k].unconstrain(v) for k, v in values.items()}
+
+
+def latent_means(params: dict, K_bc, name: str):
+    """The latent means: ``params[name]``, or ``K_bc @ params["A"]`` under back constraints."""
+    return params[name] if K_bc is None else K_bc @ params["A"]
+
+
+def params_to_arrays(params: dict) -> dict:
+    """A model's unconstrained parameters as ``params/<name>`` arrays for its saved file."""
+    return {f"params/{k}": np.asarray(v) for k, v in params.items()}
+
+
+def params_from_arrays(arrays) -> dict:
+    """The inverse of :func:`params_to_arrays`; non-finite parameters are an error."""
+    params = {k.split("/", 1)[1]: np.asarray(v) for k, v in arrays.items()
+              if k.startswith("params/")}
+    if not all(np.isfinite(v).all() for v in params.values()):
+        raise ValueError("non-finite parameters")
+    return params
+
+
+class GPLatentModel(LatentModel):
+    """Base of the GP latent models (see the module docstring)."""
+
+    #: the scalar results saved in ``model.json``'s "model" block, in order: (name, type); each
+    #: is the attribute ``name + "_"``
+    _saved_results: tuple = ()
+
+    # ------------------------------------------------------------------ fitting
+    def _fit_back_constraint(self, Y) -> np.ndarray | None:
+        """Set ``back_constraint_`` (None without back constraints); its features K (n, n)."""
+        if not self.back_constraints:
+            self.back_constraint_ = None
+            return None
+        self.back_constraint_ = KernelBackConstraint().fit(Y)
+        return self.back_constraint_.features(Y)
+
+    # ------------------------------------------------------------------ prediction
+    def _predict_f(self, X) -> tuple[np.ndarray, np.ndarray]:  # pragma: no cover - abstract
+        """Predictive mean (k, p) and variance of the latent signal f (model units) at X."""
+        raise NotImplementedError
+
+    def predict_signal(self, X, dbm: bool = True):
+        """Predictive mean and standard deviation of every AP's reading at latent points X (k, q).
+
+        With ``dbm`` the values are in dBm (through the inverse preprocessing), else model units.
+        The standard deviation includes the measurement noise.
+        """
+        self._check_fitted()
+        X = np.asarray(X, float)
+        if X.ndim != 2 or X.shape[1] != self.latent_dim_:
+            raise WifiSlamError(f"X must be (k, {self.latent_dim_}), got {X.shape}")
+        mean, var = self._predict_f(X)
+        std = np.sqrt(np.asarray(var) + self.noise_variance_) * np.ones_like(mean)
+        if dbm:
+            mean = self.preprocessing_.inverse_transform(mean)
+            std = std * self.preprocessing_.dbm_scale()
+        return mean, std
+
+    # ------------------------------------------------------------------ persistence
+    def _save_state(self):
+        arrays, meta = super()._save_state()
+        arrays.update(params_to_arrays(self.params_))
+        arrays["lengthscales"] = self.lengthscales_
+        for name in ("inducing", "timescale"):
+            if getattr(self, name + "_") is not None:
+                arrays[name] = getattr(self, name + "_")
+        bc = self.back_constraint_
+        meta["model"] = {name: getattr(self, name + "_") for name, _ in self._saved_results}
+        meta["model"]["back_constraint_width"] = None if bc is None else bc.width_
+        return arrays, meta
+
+    @classmethod
+    def _load_state(cls, arrays, meta):
+        model = super()._load_state(arrays, meta)
+        m = meta["model"]
+        model.params_ = params_from_arrays(arrays)
+        model.lengthscales_ = np.asarray(arrays["lengthscales"], float)
+        for name in ("inducing", "timescale"):
+            setattr(model, name + "_",
+                    np.asarray(arrays[name], float) if name in arrays else None)
+        for name, kind in cls._saved_results:
+            setattr(model, name + "_", kind(m[name]))
+        model.back_constraint_ = None
+        if m.get("back_constraint_width") is not None:
+            model.back_constraint_ = KernelBackConstraint(
+                width_=float(m["back_constraint_width"]), Y_train_=model.train_signals_)
+        return model
