@@ -26,6 +26,7 @@ from typing import Mapping, Sequence
 
 import numpy as np
 
+from .inertial import InertialStreams
 from ..errors import TraceValidationError, WifiSlamError
 
 __all__ = ["ScanTrace", "concatenate", "MIN_SCANS", "MissingSplitError"]
@@ -71,6 +72,9 @@ class ScanTrace:
     split_labels : mapping of str to str, optional
         Names of (some of) the splits for messages, e.g. ``{"train": "lap 1"}``; see
         :meth:`describe_split`. Every key must be a split.
+    inertial : sequence of InertialStreams or None, optional
+        The inertial streams of each walk (one entry per segment; None for a walk without them),
+        on the scans' clock; ``()`` when the trace has none (:mod:`wifislam.data.inertial`).
     """
 
     rssi: np.ndarray
@@ -85,6 +89,7 @@ class ScanTrace:
     segment_names: tuple = ()
     splits: Mapping[str, np.ndarray] = dataclasses.field(default_factory=dict)
     split_labels: Mapping[str, str] = dataclasses.field(default_factory=dict)
+    inertial: tuple = ()
 
     def __post_init__(self):
         set_ = lambda k, v: object.__setattr__(self, k, v)  # noqa: E731  (frozen dataclass)
@@ -159,6 +164,13 @@ class ScanTrace:
         unknown = sorted(set(labels) - set(splits))
         if unknown:
             raise TraceValidationError(f"{where}: split_labels name no split: {unknown}")
+        inertial = tuple(self.inertial or ())
+        if inertial and len(inertial) != n_seg:
+            raise TraceValidationError(f"{where}: {len(inertial)} inertial entries for {n_seg} walks")
+        if any(s is not None and not isinstance(s, InertialStreams) for s in inertial):
+            raise TraceValidationError(f"{where}: inertial entries must be InertialStreams or None")
+        if inertial and all(s is None for s in inertial):
+            inertial = ()
         for arr in (rssi, times, segment) + ((positions, interpolated) if positions is not None else ()):
             arr.setflags(write=False)
         set_("rssi", rssi)
@@ -170,6 +182,7 @@ class ScanTrace:
         set_("segment_names", names)
         set_("splits", splits)
         set_("split_labels", labels)
+        set_("inertial", inertial)
 
     # ------------------------------------------------------------------ basic facts
     @property
@@ -216,7 +229,7 @@ class ScanTrace:
         """A dictionary of the facts that ``wifislam info`` prints."""
         heard = self.heard
         vals = self.rssi[heard]
-        return {
+        out = {
             "name": self.name,
             "source": self.source,
             "format": self.format,
@@ -232,6 +245,27 @@ class ScanTrace:
             "interpolated_positions": bool(self.interpolated.any()) if self.interpolated is not None else False,
             "splits": {k: int(len(v)) for k, v in self.splits.items()},
         }
+        if self.inertial:
+            out["inertial"] = self.inertial_summary()
+        return out
+
+    @property
+    def has_inertial(self) -> bool:
+        """True when every walk carries inertial streams."""
+        return bool(self.inertial) and all(s is not None for s in self.inertial)
+
+    def inertial_summary(self) -> dict:
+        """``{"walks": k, "streams": {name: median rate in Hz}}`` over the walks with inertial
+        streams; ``{}`` without any."""
+        walks = [s for s in self.inertial if s is not None]
+        if not walks:
+            return {}
+        rates: dict[str, list] = {}
+        for s in walks:
+            for name, info in s.summary().items():
+                rates.setdefault(name, []).append(info["rate_hz"])
+        return {"walks": len(walks),
+                "streams": {n: float(np.nanmedian(r)) for n, r in rates.items()}}
 
     # ------------------------------------------------------------------ selection
     def subset(self, index, name: str | None = None) -> "ScanTrace":
@@ -250,6 +284,7 @@ class ScanTrace:
             segment_names=tuple(self.segment_names[int(s)] for s in used),
             splits={},
             split_labels={},
+            inertial=tuple(self.inertial[int(s)] for s in used) if self.inertial else (),
             name=name or self.name,
         )
 
@@ -353,4 +388,6 @@ def concatenate(traces: Sequence[ScanTrace], name: str | None = None) -> ScanTra
         format=",".join(sorted({t.format for t in traces if t.format})),
         segment=np.concatenate(seg),
         segment_names=tuple(names),
+        inertial=(tuple(s for t in traces for s in (t.inertial or (None,) * t.n_segments))
+                  if any(t.inertial for t in traces) else ()),
     )
