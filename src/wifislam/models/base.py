@@ -6,7 +6,7 @@ trace, see :func:`wifislam.concatenate`) without using its ground truth, and kee
 * ``ap_ids_``: the APs it was trained on; ``preprocessing_``: how RSSI became signals;
 * ``latent_mean_`` (n, q), ``latent_var_`` (n, q): the training scans' latent points;
 * ``relevance_`` (q,): how much each latent dimension matters (ARD weight 1 / lengthscale^2 for
-  GP models), whose square root weighs the localization metric;
+  GP models), the weight of its squared differences in the localization metric;
 * ``map_relevance_`` (q,): how much each dimension spreads the training scans in that metric,
   ``relevance_ * var(latent_mean_[:, d])``; ``map_dims_``: the two dimensions with the largest, the
   2-D map. (An ARD weight alone can be large for a dimension the latent points hardly use: seen at

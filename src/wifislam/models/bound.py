@@ -156,7 +156,7 @@ def sparse_posterior(Y, mu, S, Z, variance, lengthscales, noise, kuu_jitter, mas
     return SparsePosterior(Z, variance, lengthscales, noise, beta, Linv.T @ Linv, Sigma_inv)
 
 
-def predict_f(post: SparsePosterior, Xnew, full_aps: bool = True):
+def predict_f(post: SparsePosterior, Xnew):
     """Predictive mean and variance of the latent signal f at points Xnew (k, q).
 
     Returns (mean (k, p), var (k, p)); add ``post.noise`` to the variance for a new reading.
