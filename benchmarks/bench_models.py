@@ -13,7 +13,7 @@ initialisation: means, variances 0.5, k-means inducing inputs, kernel and noise 
 
 * **value + gradient** of one evaluation (what L-BFGS calls), median over ``--repeats`` runs:
   ours is the jitted flat function the estimator builds (``fitting._flat_value_and_grad`` on
-  ``bgplvm._negative_objective``), called with a numpy vector and converted back to numpy as
+  ``dglvm_objective._negative_objective``), called with a numpy vector and converted back to numpy as
   ``fitting.minimize`` does; "bound" is the objective without diversity (lambda = 0, the Bayesian
   GPLVM), "DGLVM" adds ``lambda log det R`` (lambda = 0.01; exact log det while n <= 600, else the
   estimator's minibatch estimate with blocks of 256 scans). GPy's is
@@ -69,7 +69,8 @@ from threadpoolctl import threadpool_limits  # noqa: E402
 from wifislam._jax import jax, jnp  # noqa: E402
 from wifislam.data.simulator import simulate  # noqa: E402
 from wifislam.models import fitting  # noqa: E402
-from wifislam.models.bgplvm import DGLVM, _negative_objective, _unpack_jit  # noqa: E402
+from wifislam.models.bgplvm import DGLVM  # noqa: E402
+from wifislam.models.dglvm_objective import ObjectiveSettings, _negative_objective, _unpack_jit  # noqa: E402
 
 GPY_JITTER = 1e-8  # GPy's VarDTC.const_jitter, added to Kuu's diagonal
 SCANS_PER_LAP = 190  # a little under the default floor's ~197, so that enough laps are simulated
@@ -114,8 +115,10 @@ class Ours:
             "exact" if self.blocks is None
             else f"minibatch, {self.blocks.shape[0]} blocks of {self.blocks.shape[1]}")
         self.scale = float(n * p)
-        self.hyper = jnp.array([self.model.jitter, self.model.diversity_jitter, float(diversity),
-                                self.scale, 0.0])
+        self.hyper = ObjectiveSettings.of(jitter=self.model.jitter,
+                                          diversity_jitter=self.model.diversity_jitter,
+                                          diversity=float(diversity), scale=self.scale,
+                                          fix_noise=False, motion_prior=0.0)
         self.args = (self.data, self.hyper, self.blocks, None, None)
         flat0, self.unravel, self.vg = fitting._flat_value_and_grad(
             _negative_objective, self.params0, self.static)
@@ -166,8 +169,9 @@ def gpy_model(GPy, ours: Ours):
 def same_objective_check(ours_bound: Ours, model):
     """Our bound with GPy's jitter against GPy's log likelihood, and two gradient blocks."""
     P = ours_bound.constrained()
-    hyper = jnp.array([GPY_JITTER / float(P["variance"]), ours_bound.model.diversity_jitter, 0.0,
-                       ours_bound.scale, 0.0])
+    hyper = ObjectiveSettings.of(jitter=GPY_JITTER / float(P["variance"]),
+                                 diversity_jitter=ours_bound.model.diversity_jitter, diversity=0.0,
+                                 scale=ours_bound.scale, fix_noise=False, motion_prior=0.0)
     v, g = ours_bound.evaluate(ours_bound.x0, hyper)
     ours_value = -v * ours_bound.scale
     gpy_value = float(np.asarray(model.log_likelihood()).reshape(-1)[0])

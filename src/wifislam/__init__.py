@@ -23,6 +23,7 @@ from .errors import (
     FetchError,
     FitError,
     ModelFileError,
+    NotFittedError,
     TraceValidationError,
     WifiSlamError,
 )
@@ -54,6 +55,7 @@ __all__ = [
     "TraceValidationError",
     "ModelFileError",
     "FitError",
+    "NotFittedError",
     "FetchError",
     *_LAZY,
 ]

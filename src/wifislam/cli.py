@@ -7,7 +7,6 @@ stderr (add ``--debug`` for the traceback).
 from __future__ import annotations
 
 import argparse
-import inspect
 import json
 import os
 import re
@@ -356,7 +355,7 @@ def _fit_settings(args, trace) -> dict:
 
 def _describe_settings(model) -> str:
     """A short list of the settings that matter most, e.g. "q=2, motion prior 1, 400 iterations"."""
-    p = model.get_params()
+    p = model.settings_json()
     bits = [f"q={p['latent_dim']}"] if "latent_dim" in p else []
     if p.get("diversity"):
         bits.append(f"diversity {p['diversity']:g}")
@@ -408,7 +407,7 @@ def cmd_fit(args):
     with _WarningsToStderr():
         settings = _fit_settings(args, trace)
     model = make_model(args.method, args.preset, **settings)
-    resumable = "resume" in inspect.signature(model.fit).parameters
+    resumable = model.supports_resume
     if args.resume and not resumable:
         raise WifiSlamError(f"method {args.method} cannot resume an interrupted fit; "
                             "run it again without --resume")
@@ -417,7 +416,7 @@ def cmd_fit(args):
     if resumable:
         fit_kw["checkpoint"] = lambda progress: last.__setitem__("progress", progress)
         if args.resume:
-            fit_kw["resume"] = load_checkpoint(out, model.get_params(), trace.n_scans,
+            fit_kw["resume"] = load_checkpoint(out, model.settings_json(), trace.n_scans,
                                                trace.ap_ids, args.method)
             done = fit_kw["resume"].n_iter
     _say(args, f"fitting {args.method} ({args.preset} settings: {_describe_settings(model)}) on "
@@ -438,7 +437,7 @@ def cmd_fit(args):
         progress.close()
         if "progress" in last:
             out.mkdir(parents=True, exist_ok=True)
-            path = save_checkpoint(out, last["progress"], model.get_params(), trace.n_scans,
+            path = save_checkpoint(out, last["progress"], model.settings_json(), trace.n_scans,
                                    trace.ap_ids, args.method)
             print(f"\ninterrupted at iteration {last['progress'].n_iter}: last good parameters "
                   f"saved in {path}; resume with the same command plus --resume", file=sys.stderr)

@@ -22,9 +22,9 @@ from __future__ import annotations
 import dataclasses
 
 import numpy as np
-from scipy.spatial.distance import cdist
 
 from ..errors import WifiSlamError
+from ..models.neighbours import nearest_points
 
 __all__ = [
     "error_stats",
@@ -36,9 +36,6 @@ __all__ = [
     "align_trajectory",
     "absolute_trajectory_error",
 ]
-
-# Number of (test x train) distances computed at once by the nearest-neighbour search.
-_CHUNK_ELEMENTS = 4_000_000
 
 
 def _as_matrix(name: str, a, n_cols: int | None = None) -> np.ndarray:
@@ -144,16 +141,8 @@ def nearest_neighbour_positions(
             raise WifiSlamError(f"metric_weights must have shape ({q},), got {w.shape}")
         if not np.all(np.isfinite(w)) or np.any(w < 0):
             raise WifiSlamError("metric_weights must be finite and non-negative")
-        root = np.sqrt(w)
-        train_latent = train_latent * root
-        test_latent = test_latent * root
-
-    n, m = train_latent.shape[0], test_latent.shape[0]
-    index = np.empty(m, dtype=np.intp)
-    chunk = max(1, _CHUNK_ELEMENTS // n)  # test rows per block, bounding the (b, n) distances
-    for start in range(0, m, chunk):
-        d2 = cdist(test_latent[start : start + chunk], train_latent, "sqeuclidean")  # (b, n)
-        index[start : start + chunk] = np.argmin(d2, axis=1)
+    index = nearest_points(train_latent, test_latent,
+                           None if metric_weights is None else w)  # the models' one search
     return train_positions[index], index
 
 

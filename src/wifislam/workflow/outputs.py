@@ -121,7 +121,7 @@ def write_fit_outputs(out: Path, model, trace: ScanTrace, extra: dict | None = N
     i, j = model.map_dims_
     summary = FitSummary.from_dict({
         "method": model.method,
-        "settings": model.get_params(),  # TODO(after the models' contract change): JSON form
+        "settings": model.settings_json(),
         "elbo_history": history,
         "iterations": int(fr.n_iter),
         "max_iter": getattr(model, "max_iter", None),
@@ -315,7 +315,7 @@ def default_split(run_dir, path) -> str:
 
 def default_map_ap(model) -> str:
     """The AP ``wifislam map`` draws by default: the strongest mean training signal."""
-    Y = np.asarray(model._train_signals, float)
+    Y = np.asarray(model.train_signals_, float)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", RuntimeWarning)  # an AP with no finite value
         mean = np.nanmean(Y, axis=0)

@@ -150,8 +150,8 @@ def _signal_map_in_metres(model, train, transform, resolution: int = 70) -> dict
     # invert x_metres = s R z + t  =>  z = R^T (x - t) / s
     Z = (P - transform.translation) @ transform.rotation / transform.scale
     mean, std = model.predict_signal(Z)
-    heard = np.isfinite(model._train_signals).sum(0)
-    strength = np.nanmean(model._train_signals, 0)
+    heard = np.isfinite(model.train_signals_).sum(0)
+    strength = np.nanmean(model.train_signals_, 0)
     k = int(np.argmax(strength + 1e-6 * heard))
     return {"gx": gx.tolist(), "gy": gy.tolist(), "ap": model.ap_ids_[k],
             "mean": mean[:, k].reshape(len(gy), len(gx)).tolist(),
