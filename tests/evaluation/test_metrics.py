@@ -114,9 +114,9 @@ def test_nn_protocol_metric_weights():
 
 
 def test_nn_protocol_matches_brute_force_across_chunks(monkeypatch):
-    import wifislam.evaluation.metrics as metrics
+    import wifislam.models.neighbours as neighbours  # the one search the protocol uses
 
-    monkeypatch.setattr(metrics, "_CHUNK_ELEMENTS", 50)  # forces many blocks
+    monkeypatch.setattr(neighbours, "_CHUNK_ELEMENTS", 50)  # forces many blocks
     rng = np.random.default_rng(3)
     train, test = rng.standard_normal((40, 3)), rng.standard_normal((33, 3))
     _, idx = nearest_neighbour_positions(train, rng.standard_normal((40, 2)), test)
