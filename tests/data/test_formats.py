@@ -50,6 +50,19 @@ ILC_TEXT = (
     "#\tendTime:1008000\n"
 )
 
+IPIN_TEXT = """\
+% LogFile created by the 'GetSensorData' App for Android.
+ACCE;0.010;500.000;0.1;0.2;9.8;3
+WIFI;1.000;501.000;net;aa:01;2437;-60
+WIFI;1.000;501.001;net;bb:01;2412;-70
+POSI;2.000;1;49.4600;11.1100;0;100
+WIFI;3.000;503.000;net;aa:01;2437;-61
+WIFI;5.000;505.000;;cc:01;5220;-80
+WIFI;5.000;505.000;net;bb:01;2412;-72
+POSI;6.000;2;49.4601;11.1100;0;100
+WIFI;7.000;507.000;net;aa:01;2437;-65
+"""
+
 CSV_LONG_TEXT = """\
 time,ap,rssi,x,y
 0.0,ap1,-60,0.0,0.0
@@ -70,6 +83,7 @@ SAMPLES = {
     "uw-floor": ("scans.txt", UW_TEXT, (4, 3)),
     "slam": ("walk.slam", SLAM_TEXT, (4, 3)),
     "ilc2": ("traj.txt", ILC_TEXT, (4, 3)),
+    "ipin": ("log.txt", IPIN_TEXT, (4, 3)),
     "csv-long": ("long.csv", CSV_LONG_TEXT, (3, 3)),
     "csv-wide": ("wide.csv", CSV_WIDE_TEXT, (3, 3)),
 }
@@ -382,7 +396,7 @@ def test_forced_format_and_aliases(tmp_path):
 
 
 def test_registry_order_and_sniffers():
-    assert list(FORMATS) == ["ilc2", "uw-floor", "slam", "csv"]
+    assert list(FORMATS) == ["ilc2", "ipin", "uw-floor", "slam", "csv"]
     for fmt, (_, text, _) in SAMPLES.items():
         hits = [name for name, m in FORMATS.items() if m.sniff(text)]
         assert hits[0] == fmt.split("-")[0] if fmt.startswith("csv") else hits[0] == fmt

@@ -1,7 +1,9 @@
 """Short, readable descriptions of traces, as ``wifislam info`` prints them.
 
 :func:`format_info` describes one trace; :func:`format_folder_info` describes the list of walks
-that loading a folder gives (a summary block, then one table row per walk).
+that loading a folder gives (a summary block, then one table row per walk). Both say which
+inertial streams the walks carry and at what rates (``inertial: accel 50 Hz, gyro 100 Hz, ...``;
+a range such as ``50-100 Hz`` where the walks differ), or ``none``.
 """
 
 from __future__ import annotations
@@ -44,12 +46,43 @@ def _splits_text(trace: ScanTrace) -> str:
     return ", ".join(parts)
 
 
+def _rate(hz: float) -> str:
+    return f"{hz:.0f}" if hz >= 10 else f"{hz:.2g}"
+
+
+def _inertial_text(traces: Sequence[ScanTrace]) -> str:
+    """``"accel 50 Hz, gyro 50-100 Hz, ..."`` over the walks of ``traces`` that have streams,
+    with ``"k of n walks: "`` in front when not all do; ``"none"`` without any."""
+    walks = [s for t in traces for s in (t.inertial or (None,) * t.n_segments)]
+    have = [s for s in walks if s is not None]
+    if not have:
+        return "none"
+    rates: dict[str, list[float]] = {}
+    for s in have:
+        for name, info in s.summary().items():
+            rates.setdefault(name, []).append(info["rate_hz"])
+    parts = []
+    for name, values in rates.items():
+        values = [v for v in values if math.isfinite(v)]
+        if not values:
+            parts.append(f"{name} (1 sample)")
+            continue
+        lo, hi = min(values), max(values)
+        span = _rate(lo) if _rate(lo) == _rate(hi) else f"{_rate(lo)}-{_rate(hi)}"
+        parts.append(f"{name} {span} Hz")
+    text = ", ".join(parts)
+    return text if len(have) == len(walks) else f"{len(have)} of {len(walks)} walks: {text}"
+
+
 def format_info(trace: ScanTrace) -> str:
     """A block of ``key: value`` lines describing ``trace`` (from :meth:`ScanTrace.summary`)."""
     s = trace.summary()
     rate = 1.0 / s["scan_interval_s"] if s["scan_interval_s"] > 0 else float("nan")
     if s["ground_truth"]:
         truth = "yes, interpolated between waypoints" if s["interpolated_positions"] else "yes"
+        known = int(np.isfinite(trace.positions).all(axis=1).sum())
+        if known < trace.n_scans:
+            truth = truth.replace("yes", f"yes for {known} of {trace.n_scans} scans", 1)
     else:
         truth = "no"
     if math.isfinite(s["rssi_min_dbm"]):
@@ -69,6 +102,7 @@ def format_info(trace: ScanTrace) -> str:
                                f"({100 * s['mean_aps_per_scan'] / s['aps']:.0f} %)"),
         ("RSSI range", rssi),
         ("ground truth", truth),
+        ("inertial", _inertial_text([trace])),
     ]
     if trace.splits:
         rows.append(("splits", _splits_text(trace)))
@@ -106,9 +140,10 @@ def format_folder_info(traces: Sequence[ScanTrace], title: str) -> str:
     """A description of the walks of a folder (the list :func:`wifislam.load` returns for one).
 
     First a summary block (``title``, number of walks, scans, APs in the union of the walks,
-    scans and duration per walk, APs heard per scan, ground truth, formats), then a table with
-    one row per walk: name, scans, APs, duration, mean APs heard per scan and ground truth
-    (``yes``, ``interpolated`` between waypoints, or ``no``).
+    scans and duration per walk, APs heard per scan, ground truth, inertial streams and their
+    rates, formats), then a table with one row per walk: name, scans, APs, duration, mean APs
+    heard per scan and ground truth (``yes``, ``interpolated`` between waypoints, or ``no``),
+    and, when some walk has inertial streams, an ``inertial`` column (``yes``/``no``).
     """
     traces = list(traces)
     if not traces:
@@ -130,17 +165,25 @@ def format_folder_info(traces: Sequence[ScanTrace], title: str) -> str:
         ("APs heard per scan", f"{per_scan.mean():.1f} on average "
                                f"(min {per_scan.min()}, max {per_scan.max()})"),
         ("ground truth", _folder_truth(truths)),
+        ("inertial", _inertial_text(traces)),
         ("formats", ", ".join(formats) or "-"),
     ])
-    header = ("walk", "scans", "APs", "duration", "APs/scan", "ground truth")
+    with_inertial = any(t.inertial for t in traces)
+    header = ("walk", "scans", "APs", "duration", "APs/scan", "ground truth") + (
+        ("inertial",) if with_inertial else ())
     rows = [(_shorten(t.name), f"{t.n_scans}", f"{t.n_aps}", _short_seconds(t.duration),
-             f"{t.heard.sum(axis=1).mean():.1f}", truth) for t, truth in zip(traces, truths)]
+             f"{t.heard.sum(axis=1).mean():.1f}", truth)
+            + ((("yes" if t.has_inertial else "partly" if t.inertial else "no"),)
+               if with_inertial else ())
+            for t, truth in zip(traces, truths)]
     widths = [max(len(r[k]) for r in [header, *rows]) for k in range(len(header))]
+    n_text = 2 if with_inertial else 1  # left-aligned text columns at the end
 
     def line(cells) -> str:
-        name, *numbers, truth = cells
-        right = [f"{c:>{w}}" for c, w in zip(numbers, widths[1:-1])]
-        return "  ".join([f"{name:<{widths[0]}}", *right, truth]).rstrip()
+        name, numbers, texts = cells[0], cells[1:-n_text], cells[-n_text:]
+        right = [f"{c:>{w}}" for c, w in zip(numbers, widths[1:-n_text])]
+        left = [f"{c:<{w}}" for c, w in zip(texts, widths[-n_text:])]
+        return "  ".join([f"{name:<{widths[0]}}", *right, *left]).rstrip()
 
     table = "\n".join(line(r) for r in [header, *rows])
     return f"{summary}\n\n{table}"

@@ -4,7 +4,9 @@
 returns one :class:`~wifislam.data.trace.ScanTrace`. Given a **folder** it returns a *list*: one
 trace per file of the folder (sorted by name, hidden files skipped), which is how a floor of
 Indoor Location Competition trajectories is read. In a folder, files that are not scan files of
-any known format (``.json`` floor plans, READMEs) are skipped when no ``format`` is forced.
+any known format (``.json`` floor plans, READMEs) are skipped when no ``format`` is forced, and
+inertial CSVs (``walk.imu.csv``, :mod:`wifislam.data.formats.inertial_csv`) always are: they are
+read with the WiFi file of their walk.
 """
 
 from __future__ import annotations
@@ -13,7 +15,7 @@ from pathlib import Path
 from typing import Iterable
 
 from ..errors import DataFormatError
-from .formats import FORMATS, read_trace
+from .formats import FORMATS, inertial_csv, read_trace
 from .formats._text import read_head
 from .trace import ScanTrace
 
@@ -28,11 +30,12 @@ def load(path, format: str | None = None, **options) -> ScanTrace | list[ScanTra
     path : path-like
         A file in any supported format, plain or gzip, or a folder of such files.
     format : str, optional
-        Force a format (``"uw-floor"``, ``"slam"``, ``"ilc2"``, ``"csv"``, ``"csv-long"``,
-        ``"csv-wide"``) instead of detecting it.
+        Force a format (``"uw-floor"``, ``"slam"``, ``"ilc2"``, ``"ipin"``, ``"csv"``,
+        ``"csv-long"``, ``"csv-wide"``) instead of detecting it.
     **options
-        Passed to the format's reader, e.g. ``max_age_s=2.0`` for ILC files or ``missing=-100``
-        for a wide CSV.
+        Passed to the format's reader, e.g. ``max_age_s=2.0`` for ILC files, ``origin=(lat, lon)``
+        for IPIN logfiles or ``missing=-100`` for a wide CSV. ``inertial=False`` (any format)
+        skips the inertial streams.
 
     Raises
     ------
@@ -47,6 +50,7 @@ def load(path, format: str | None = None, **options) -> ScanTrace | list[ScanTra
 
 def _load_folder(folder: Path, format: str | None, **options) -> list[ScanTrace]:
     files = sorted(p for p in folder.iterdir() if p.is_file() and not p.name.startswith("."))
+    files = [p for p in files if not inertial_csv.sniff(read_head(p, 4096))]
     if format is None:
         files = [p for p in files if _is_scan_file(p)]
     if not files:

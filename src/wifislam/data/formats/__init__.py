@@ -11,6 +11,7 @@ APs and unusable traces (see :mod:`._assemble`); every problem with a file is ra
 name       format
 ========== ===========================================================================
 ilc2       Indoor Location Competition 2.0 trajectory file (:mod:`.ilc`)
+ipin       GetSensorData logfile, IPIN smartphone tracks (:mod:`.ipin`)
 uw-floor   UW robot long format ``unix_time_s mac x y rssi`` (:mod:`.uw`)
 slam       GPmat ``.slam`` wide CSV, -100 = not heard (:mod:`.slam`)
 csv        generic CSV, long (``csv-long``) or wide (``csv-wide``) (:mod:`.generic_csv`)
@@ -19,6 +20,11 @@ csv        generic CSV, long (``csv-long``) or wide (``csv-wide``) (:mod:`.gener
 Every reader rejects an RSSI that is not finite, not negative or below the physical floor
 (:data:`._fields.RSSI_FLOOR_DBM`, -120 dBm); the "not heard" markers of each format (a missing
 line, an empty or ``NaN`` wide cell, the ``-100`` of ``.slam`` files) are not readings.
+
+**Inertial streams** (:mod:`wifislam.data.inertial`): ``ilc2`` and ``ipin`` files carry them
+inline, a generic CSV in a companion file ``walk.imu.csv`` (:mod:`.inertial_csv`); the trace then
+has ``inertial=(InertialStreams,)``, on the scans' clock, and ``()`` without. Every format accepts
+``inertial=False`` (skip them; a no-op for the formats that never have any).
 
 **Splits.** A trace gets a ``train``/``test`` split only where its data set defines one: the UW
 paper file (lap 1 / lap 2, :mod:`.uw`) and the classic ``.slam`` files (first / second half,
@@ -32,13 +38,13 @@ from pathlib import Path
 from types import ModuleType
 
 from ...errors import DataFormatError
-from . import generic_csv, ilc, slam, uw
+from . import generic_csv, ilc, ipin, slam, uw
 from ._text import read_head
 
 __all__ = ["FORMATS", "ALIASES", "detect_format", "read_trace", "supported_formats"]
 
 #: The formats in the order detection tries them (most specific first).
-FORMATS: dict[str, ModuleType] = {m.NAME: m for m in (ilc, uw, slam, generic_csv)}
+FORMATS: dict[str, ModuleType] = {m.NAME: m for m in (ilc, ipin, uw, slam, generic_csv)}
 
 #: Other names accepted by ``format=``: name -> (format, options it implies).
 ALIASES: dict[str, tuple[str, dict]] = {
@@ -46,6 +52,7 @@ ALIASES: dict[str, tuple[str, dict]] = {
     "csv-wide": ("csv", {"layout": "csv-wide"}),
     "uw": ("uw-floor", {}),
     "ilc": ("ilc2", {}),
+    "getsensordata": ("ipin", {}),
 }
 
 
@@ -86,6 +93,8 @@ def read_trace(path, format: str | None = None, **options):
         raise DataFormatError(f"unknown format name {format!r} (known: {known})", path=path)
     reader = FORMATS[format].read
     accepted = set(inspect.signature(reader).parameters) - {"path"}
+    if "inertial" not in accepted and options.get("inertial", True) in (True, False):
+        options.pop("inertial", None)  # this format never has inertial streams
     unknown = sorted(set(options) - accepted)
     if unknown:
         raise DataFormatError(f"format {format!r} has no option {', '.join(unknown)} "

@@ -29,6 +29,7 @@ from typing import Mapping
 import numpy as np
 
 from ...errors import DataFormatError, TraceValidationError
+from ..inertial import InertialStreams
 from ..trace import MIN_SCANS, ScanTrace
 
 __all__ = ["ScanCollector", "LongTable", "order_rows", "merge_duplicate_columns", "build_trace"]
@@ -146,11 +147,13 @@ def merge_duplicate_columns(path, rssi: np.ndarray, ap_ids: list[str]) -> tuple[
 def build_trace(path, fmt: str, name: str, rssi: np.ndarray, times: np.ndarray, ap_ids,
                 positions: np.ndarray | None = None, interpolated: np.ndarray | None = None,
                 splits: Mapping[str, np.ndarray] | None = None,
-                split_labels: Mapping[str, str] | None = None) -> ScanTrace:
+                split_labels: Mapping[str, str] | None = None,
+                inertial: InertialStreams | None = None) -> ScanTrace:
     """A validated trace read from ``path``.
 
     ``splits`` (and their human names ``split_labels``) are only given by a reader whose data set
-    defines a protocol split; no split is ever made up here.
+    defines a protocol split; no split is ever made up here. ``inertial``: the walk's inertial
+    streams, on the scans' clock (None: the file has none; the trace gets ``inertial=()``).
     """
     n, p = rssi.shape
     if n < MIN_SCANS:
@@ -160,6 +163,7 @@ def build_trace(path, fmt: str, name: str, rssi: np.ndarray, times: np.ndarray, 
     try:
         return ScanTrace(rssi=rssi, times=times, ap_ids=tuple(ap_ids), positions=positions,
                          interpolated=interpolated, name=name, source=str(path), format=fmt,
-                         splits=splits or {}, split_labels=split_labels or {})
+                         splits=splits or {}, split_labels=split_labels or {},
+                         inertial=(inertial,) if inertial is not None else ())
     except TraceValidationError as exc:
         raise DataFormatError(f"not a valid trace: {exc}", path=path) from exc

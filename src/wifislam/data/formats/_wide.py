@@ -46,11 +46,13 @@ def _rows(path, lines: list[str]):
             yield k, split_csv_line(line, Where(path, k))
 
 
-def read_wide(path, lines: list[str], fmt: str, name: str, missing: float | None = None):
+def read_wide(path, lines: list[str], fmt: str, name: str, missing: float | None = None,
+              inertial=None):
     """Parse the wide table in ``lines`` (header first) into a trace of format ``fmt``.
 
     ``missing``: a value that means "not heard" besides empty and ``NaN`` cells (None: no such
-    value). The trace has no splits (a reader may add its data set's protocol split).
+    value). ``inertial``: the walk's :class:`~wifislam.data.inertial.InertialStreams`, if any.
+    The trace has no splits (a reader may add its data set's protocol split).
     """
     rows = _rows(path, lines)
     header_line, header = next(rows, (1, []))
@@ -96,7 +98,8 @@ def read_wide(path, lines: list[str], fmt: str, name: str, missing: float | None
     order = order_rows(path, times, np.array(line_numbers, dtype=np.int64))
     rssi, ap_ids = merge_duplicate_columns(path, rssi[order], list(ap_ids))
     pos = np.array(positions, dtype=np.float64).reshape(-1, 2)[order] if has_xy else None
-    return build_trace(path, fmt, name, rssi, times[order], ap_ids, positions=pos)
+    return build_trace(path, fmt, name, rssi, times[order], ap_ids, positions=pos,
+                       inertial=inertial)
 
 
 def _reading(cell: str, where: Where, ap: str, missing: float | None) -> float:

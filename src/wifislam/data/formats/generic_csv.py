@@ -25,6 +25,12 @@ Both layouts: ``time`` in seconds, ``x, y`` in metres and finite, RSSI negative 
 :data:`~wifislam.data.formats._fields.RSSI_FLOOR_DBM`. A generic CSV has no ``train``/``test``
 split (no data set protocol defines one).
 
+**Inertial streams** of the walk may be in a second CSV next to it, ``walk.imu.csv`` for
+``walk.csv`` (layout and pairing in :mod:`.inertial_csv`): it is read automatically when present
+(``inertial=False`` ignores it, ``inertial_path=`` names another file) into
+``trace.inertial``; its times must be on the clock of this file's ``time`` column (a warning
+says when the two do not overlap at all).
+
 The header decides the layout: one that names at least two of ``time``, ``ap``, ``rssi`` is
 meant as long (a missing third column is then reported by name), one that starts with ``time``
 is wide. Header problems (a missing or repeated column, ``x`` without ``y``) are errors on the
@@ -34,8 +40,10 @@ header line that show what the header holds.
 from __future__ import annotations
 
 import csv
+import warnings
 
 from ...errors import DataFormatError
+from . import inertial_csv
 from ._assemble import ScanCollector, build_trace
 from ._fields import Where, parse_coord, parse_rssi, parse_time
 from ._text import display_name, read_lines
@@ -77,12 +85,15 @@ def layout_of(header: list[str]) -> str | None:
 
 
 def sniff(head_text: str) -> bool:
-    """True when the first non-empty line is a long or wide CSV header."""
+    """True when the first non-empty line is a long or wide CSV header (and not the header of an
+    inertial CSV, :mod:`.inertial_csv`)."""
     header = _header(head_text)
-    return header is not None and layout_of(header) is not None
+    return (header is not None and layout_of(header) is not None
+            and not inertial_csv.is_inertial_header(header))
 
 
-def read(path, layout: str | None = None, missing: float | None = None):
+def read(path, layout: str | None = None, missing: float | None = None, inertial: bool = True,
+         inertial_path=None):
     """Read a generic CSV file.
 
     Parameters
@@ -91,12 +102,23 @@ def read(path, layout: str | None = None, missing: float | None = None):
         Force a layout instead of recognising it from the header.
     missing : float, optional
         Wide layout only: an RSSI value that also means "not heard" (e.g. -100).
+    inertial : bool
+        Read the walk's inertial CSV (``walk.imu.csv`` next to ``walk.csv``, or
+        ``inertial_path``) when there is one (default); False ignores it.
+    inertial_path : path-like, optional
+        The inertial CSV of this walk, when it is not named after it.
     """
     lines = read_lines(path)
     header_line = next((k for k, line in enumerate(lines, start=1) if line.strip()), None)
     if header_line is None:
         raise DataFormatError("file is empty", path=path)
     header = split_csv_line(lines[header_line - 1], Where(path, header_line))
+    if inertial_csv.is_inertial_header([h.lower() for h in header]):
+        raise DataFormatError(
+            "this is an inertial CSV (time,sensor,x,y,z[,w]), not a WiFi scan file: it is read "
+            "with the WiFi CSV of its walk (walk.csv next to walk.imu.csv, or inertial_path=)",
+            path=path, line=header_line)
+    streams = _inertial_of(path, inertial, inertial_path)
     found = layout_of([h.lower() for h in header])
     if layout is None:
         layout = found
@@ -107,11 +129,40 @@ def read(path, layout: str | None = None, missing: float | None = None):
             f"unknown CSV layout {layout!r} (known: {', '.join(LAYOUTS)})",
             path=path, line=header_line)
     if layout == "csv-wide":
-        return read_wide(path, lines, layout, display_name(path), missing=missing)
-    if missing is not None:
-        raise DataFormatError("the 'missing' option applies to the wide layout only; in a long "
-                              "CSV an empty rssi means 'not heard'", path=path)
-    return _read_long(path, lines, header_line, header)
+        trace = read_wide(path, lines, layout, display_name(path), missing=missing,
+                          inertial=streams)
+    else:
+        if missing is not None:
+            raise DataFormatError("the 'missing' option applies to the wide layout only; in a "
+                                  "long CSV an empty rssi means 'not heard'", path=path)
+        trace = _read_long(path, lines, header_line, header, streams)
+    if streams is not None:
+        _check_overlap(trace, streams, inertial_path or inertial_csv.companion_path(path))
+    return trace
+
+
+def _inertial_of(path, inertial: bool, inertial_path):
+    """The walk's inertial streams (None without), from ``inertial_path`` or the companion."""
+    if inertial_path is not None:
+        if not inertial:
+            raise DataFormatError("inertial=False and inertial_path= contradict each other",
+                                  path=path)
+        return inertial_csv.read_streams(inertial_path)
+    if not inertial:
+        return None
+    companion = inertial_csv.companion_path(path)
+    return inertial_csv.read_streams(companion) if companion is not None else None
+
+
+def _check_overlap(trace, streams, source) -> None:
+    """Warn when the inertial times and the scan times do not overlap at all (two clocks)."""
+    t0, t1 = float(trace.times.min()), float(trace.times.max())
+    spans = [(float(s.times[0]), float(s.times[-1])) for s in streams.present().values()]
+    lo, hi = min(a for a, _ in spans), max(b for _, b in spans)
+    if hi < t0 or lo > t1:
+        warnings.warn(f"{source}: the inertial samples ({lo:g} to {hi:g} s) do not overlap the "
+                      f"scans of {trace.source} ({t0:g} to {t1:g} s): they must be on the same "
+                      "clock", stacklevel=4)
 
 
 def _long_columns(path, header_line: int, header: list[str]) -> dict[str, int]:
@@ -138,7 +189,7 @@ def _long_columns(path, header_line: int, header: list[str]) -> dict[str, int]:
     return {name: lowered.index(name) for name in _LONG_REQUIRED + ("x", "y") if name in lowered}
 
 
-def _read_long(path, lines: list[str], header_line: int, header: list[str]):
+def _read_long(path, lines: list[str], header_line: int, header: list[str], streams=None):
     col = _long_columns(path, header_line, header)
     has_xy = "x" in col
     width = len(header)
@@ -165,4 +216,4 @@ def _read_long(path, lines: list[str], header_line: int, header: list[str]):
             collector.add(t, ap, parse_rssi(fields[col["rssi"]], where), number, position)
     table = collector.finish(with_positions=has_xy)
     return build_trace(path, "csv-long", display_name(path), table.rssi, table.times,
-                       table.ap_ids, positions=table.positions)
+                       table.ap_ids, positions=table.positions, inertial=streams)
