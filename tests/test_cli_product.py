@@ -258,3 +258,14 @@ def test_ilc_walks_are_not_scored_against_themselves(shared_data, tmp_path, caps
     assert "mean error" not in out and "training scans" in out
     rc, _, err = run(capsys, "evaluate", tmp_path / "r", folder)
     assert rc == 2 and "held out" in err
+
+
+def test_a_phone_log_with_positions_only_between_landmarks_fits(shared_data, tmp_path, capsys):
+    """IPIN logs have no position before the first landmark: the map is aligned on the rest."""
+    logs = shared_data / "ipin2023_track3" / "logfiles"
+    path = logs / "IPIN2023_T3_TrainingTrial23_repetition03.txt.gz"
+    if not path.exists():
+        pytest.skip("IPIN 2023 logfiles not in the shared data")
+    rc, out, err = run(capsys, "fit", path, "--method", "isomap", "--out", tmp_path / "r")
+    assert rc == 0, err
+    assert "training map ATE" in out and (tmp_path / "r" / "trajectory.png").is_file()

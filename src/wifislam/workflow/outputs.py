@@ -179,7 +179,13 @@ def draw_fit_figures(out: Path, model, trace: ScanTrace, summary: FitSummary) ->
         if raw and scaled and scaled["rmse"] < raw["rmse"]:
             metric = True
             title += " (aligned panel: the map in the kernel metric)"
-        aligned = align_trajectory(model.latent_map(metric=metric), trace.positions)[0]
+        # align on the scans with a known position (phone logs have none before the first
+        # landmark); the others stay NaN in the aligned panel
+        ok = np.isfinite(trace.positions).all(axis=1)
+        aligned = np.full((trace.n_scans, 2), np.nan)
+        if ok.sum() >= 3:
+            aligned[ok] = align_trajectory(model.latent_map(metric=metric)[ok],
+                                           trace.positions[ok])[0]
         block = scaled if metric else raw
         ate = block["rmse"] if block else None
     fig = figures.plot_trajectory(latent, _time_in_walk(trace), trace.positions, aligned,
