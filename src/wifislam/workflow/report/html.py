@@ -92,7 +92,9 @@ def _table(headers: Sequence[str], rows: Sequence[Sequence[str]], cls: str = "")
     cls_attr = f' class="{_e(cls)}"' if cls else ""
     head = "".join(f"<th>{_e(h)}</th>" for h in headers)
     body = "".join("<tr>" + "".join(f"<td>{c}</td>" for c in row) + "</tr>" for row in rows)
-    return f"<table{cls_attr}><thead><tr>{head}</tr></thead><tbody>{body}</tbody></table>"
+    # a wide table scrolls sideways inside its box instead of running off the page
+    return (f'<div class="wide-table"><table{cls_attr}><thead><tr>{head}</tr></thead>'
+            f"<tbody>{body}</tbody></table></div>")
 
 
 def _kv_table(pairs: Sequence[tuple[str, str]]) -> str:
@@ -128,6 +130,8 @@ h4{font-size:.95em;margin:12px 0 6px;font-weight:600}
 nav{margin:8px 0 0;font-size:.9em}
 nav a{color:var(--acc);text-decoration:none;margin-right:14px}
 table{border-collapse:collapse;margin:4px 0 12px;font-size:.92em;max-width:100%}
+.wide-table{overflow-x:auto;max-width:100%}
+.wide-table table.num{font-size:.85em}
 th,td{border:1px solid var(--line);padding:5px 10px;text-align:left;vertical-align:top}
 thead th{background:var(--soft);font-weight:600}
 table.kv{min-width:min(36em,100%)}
