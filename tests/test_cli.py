@@ -20,7 +20,7 @@ from wifislam import cli
 from wifislam.cli import main
 
 FAST = ["--latent-dim", "2", "--inducing", "15", "--max-iter", "40", "--quiet"]
-SUBCOMMANDS = ["fit", "localize", "evaluate", "map", "demo", "report", "info", "simulate", "data",
+SUBCOMMANDS = ["fit", "localize", "evaluate", "map", "demo", "report", "info", "simulate", "pdr", "data",
                "reproduce"]
 
 

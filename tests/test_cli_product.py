@@ -269,3 +269,25 @@ def test_a_phone_log_with_positions_only_between_landmarks_fits(shared_data, tmp
     rc, out, err = run(capsys, "fit", path, "--method", "isomap", "--out", tmp_path / "r")
     assert rc == 0, err
     assert "training map ATE" in out and (tmp_path / "r" / "trajectory.png").is_file()
+
+
+# ---------------------------------------------------------------------------- pdr
+def test_pdr_writes_one_row_per_step_and_a_figure(shared_data, tmp_path, capsys):
+    files = sorted((shared_data / "ilc2_site2_F4" / "imu_wifi").glob("*.txt.gz"))[:2]
+    if not files:
+        pytest.skip("ILC F4 imu_wifi not in the shared data")
+    out = tmp_path / "track.csv"
+    rc, stdout, err = run(capsys, "pdr", *files, "--out", out)
+    assert rc == 0, err
+    hdr, rows = _read(out)
+    assert hdr == ["trace", "time", "x", "y", "heading", "x_true", "y_true"]
+    assert len({r[0] for r in rows}) == 2 and len(rows) > 50
+    assert (tmp_path / "track.png").is_file() and "steps" in stdout
+    xy = np.array([[float(r[2]), float(r[3])] for r in rows])
+    step = np.linalg.norm(np.diff(xy, axis=0), axis=1)
+    assert 0.3 < np.median(step) < 1.0  # metres per step
+
+
+def test_pdr_without_inertial_streams_is_an_error(sim_csv, tmp_path, capsys):
+    rc, _, err = run(capsys, "pdr", sim_csv, "--out", tmp_path / "t.csv")
+    assert rc == 2 and "inertial" in err and not (tmp_path / "t.csv").exists()

@@ -87,6 +87,17 @@ EXAMPLES = {
           wifislam simulate --out sim.csv
           wifislam simulate --layout two_loops --laps 3 --seed 4 --out sim.csv.gz
           wifislam simulate --traces 3 --out walks/     # one CSV per walk""",
+    "pdr": """
+        examples:
+          wifislam pdr walk.txt.gz --out track.csv          # an ILC or IPIN log with its IMU lines
+          wifislam pdr site2/F4/imu_wifi/ --out f4-steps.csv --heading gyro
+
+        Pedestrian dead reckoning, no WiFi: steps from the accelerometer, step lengths by
+        Weinberg's model, headings from the orientation sensor and the gyroscope fused
+        (wifislam.data.pdr). One row per step: trace,time,x,y,heading (metres from the walk's
+        start, east/north of magnetic north; heading in degrees counter-clockwise from east),
+        plus x_true,y_true where the file has ground truth. Also writes TRACK.png: the tracks,
+        and each rigidly aligned to its ground truth (the shape the steps alone give).""",
     "data": """
         examples:
           wifislam data fetch uw-floor          # into ~/.cache/wifislam (or $WIFISLAM_CACHE)
@@ -641,6 +652,65 @@ def cmd_simulate(args):
     return 0
 
 
+def cmd_pdr(args):
+    import numpy as np
+
+    from .data.pdr import pdr
+    from .io import write_text
+
+    traces, label = _load_inputs(args.paths)
+    rows, tracks, truths, names = [], [], [], []
+    for trace in traces:
+        for w, streams in enumerate(trace.inertial or (None,) * trace.n_segments):
+            name = trace.segment_names[w]
+            if streams is None:
+                warnings.warn(f"{name}: no inertial streams; left out")
+                continue
+            options = {} if args.weinberg_k is None else {"k": args.weinberg_k}
+            track = pdr(streams, heading=args.heading, **options)
+            at = np.concatenate([[track.start_time], track.step_times])
+            xy = track.positions
+            truth = None
+            if trace.positions is not None:
+                idx = trace.segment == w
+                t, pos = trace.times[idx], trace.positions[idx]
+                ok = np.isfinite(pos).all(axis=1)
+                truth = np.full((len(at), 2), np.nan)
+                if ok.sum() >= 2:
+                    inside = (at >= t[ok][0]) & (at <= t[ok][-1])
+                    for d in range(2):
+                        truth[inside, d] = np.interp(at[inside], t[ok], pos[ok, d])
+            headings = np.concatenate([[np.nan], np.degrees(track.step_headings)])
+            for k in range(1, len(at)):
+                row = [name, f"{at[k]:.3f}", f"{xy[k, 0]:.3f}", f"{xy[k, 1]:.3f}",
+                       f"{headings[k]:.2f}"]
+                if truth is not None:
+                    row += ["" if not np.isfinite(v) else f"{v:.3f}" for v in truth[k]]
+                rows.append(row)
+            tracks.append(xy)
+            truths.append(truth)
+            names.append(name)
+    if not tracks:
+        raise WifiSlamError(f"{label}: no walk has inertial streams (accelerometer, gyroscope, "
+                            "orientation); PDR needs them")
+    has_truth = any(t is not None for t in truths)
+    header = "trace,time,x,y,heading" + (",x_true,y_true" if has_truth else "")
+    body = [",".join(r + ([""] * 2 if has_truth and len(r) == 5 else [])) for r in rows]
+    out = Path(args.out)
+    write_text(out, "\n".join([header] + body) + "\n")
+    from .workflow import figures
+
+    fig = figures.plot_pdr_tracks(tracks, truths if has_truth else None, names,
+                                  title=f"PDR of {label} ({args.heading} heading)")
+    figure = out.with_suffix(".png")
+    figures.save_figure(fig, figure)
+    steps = len(rows)
+    dist = sum(float(np.linalg.norm(np.diff(t, axis=0), axis=1).sum()) for t in tracks)
+    _say(args, f"{len(tracks)} walk(s), {steps} steps, {dist:.0f} m walked; wrote {out} and "
+               f"{figure}")
+    return 0
+
+
 def cmd_data(args):
     from .data.fetch import fetch
 
@@ -833,6 +903,17 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--speed", type=_positive_float, default=0.385, help="walking speed, m/s (default: the UW robot's)")
     p.add_argument("--max-aps", type=_nonneg_int, default=15, help="cap on APs reported per scan (0 = none)")
     p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--quiet", action="store_true", help="no messages on stdout")
+
+    p = add("pdr", "pedestrian dead reckoning: steps and headings from a phone's inertial "
+                   "streams", cmd_pdr)
+    p.add_argument("paths", nargs="+", metavar="PATH",
+                   help="files or folders with inertial streams (ILC, IPIN, CSV + .imu.csv)")
+    p.add_argument("--out", required=True, metavar="TRACK.csv", help="the steps (one row each)")
+    p.add_argument("--heading", choices=["fused", "orientation", "gyro"], default="fused",
+                   help="heading source (default fused: gyro pulled towards the orientation)")
+    p.add_argument("--weinberg-k", type=_positive_float, default=None, metavar="K",
+                   help="Weinberg's step-length constant (default 0.40, fitted on the ILC F4 walks)")
     p.add_argument("--quiet", action="store_true", help="no messages on stdout")
 
     p = add("data", "download public data sets (with checksum) into the user cache", cmd_data)

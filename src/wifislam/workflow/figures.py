@@ -1068,3 +1068,54 @@ def plot_localization(estimate, truth, errors=None, title: str | None = None,
     if title:
         fig.suptitle(title, fontsize=_TITLE_SIZE + 1)
     return fig
+
+
+def plot_pdr_tracks(tracks, truths=None, names=None, title: str | None = None) -> Figure:
+    """Dead-reckoning tracks, one line per walk, each from its own start at (0, 0).
+
+    tracks : list of (k_w, 2) arrays, metres (the PDR positions of each walk)
+    truths : optional list of (k_w, 2) arrays: the ground truth at the same instants (NaN rows
+        allowed); when given, a second panel shows each track rigidly aligned (rotation and
+        translation, no scale) onto its truth, the shape the steps and headings alone give
+    names : optional walk names for the legend (at most 10 are named)
+    """
+    from ..evaluation.metrics import umeyama
+
+    tracks = [_points("tracks", t) for t in tracks]
+    with_truth = truths is not None and any(
+        t is not None and np.isfinite(np.asarray(t, float)).all(axis=1).sum() >= 2 for t in truths)
+    fig, axes = _new_figure(2 if with_truth else 1)
+    axes = np.atleast_1d(axes)
+    named = names is not None and len(tracks) <= 10
+    for k, xy in enumerate(tracks):
+        color = _method_color(k)
+        label = str(names[k]) if named else None
+        axes[0].plot(xy[:, 0], xy[:, 1], color=color, lw=1.3, label=label)
+        axes[0].plot(xy[:1, 0], xy[:1, 1], "o", color=color, ms=4)
+    _labels(axes[0], "dead-reckoning tracks (each from 0, 0)", "east (m)", "north (m)")
+    axes[0].set_aspect("equal", adjustable="datalim")
+    _style(axes[0])
+    if named:
+        axes[0].legend(fontsize=7, loc="best")
+    if with_truth:
+        ax = axes[1]
+        for k, (xy, truth) in enumerate(zip(tracks, truths)):
+            if truth is None:
+                continue
+            truth = np.asarray(truth, float)
+            ok = np.isfinite(truth).all(axis=1) & np.isfinite(xy).all(axis=1)
+            if ok.sum() < 2:
+                continue
+            tf = umeyama(xy[ok], truth[ok], with_scale=False, allow_reflection=False)
+            aligned = tf.apply(xy)
+            color = _method_color(k)
+            ax.plot(truth[ok, 0], truth[ok, 1], color="black", lw=1.0,
+                    label="ground truth" if k == 0 else None)
+            ax.plot(aligned[:, 0], aligned[:, 1], color=color, lw=1.3)
+        _labels(ax, "rigidly aligned to the ground truth", "x (m)", "y (m)")
+        ax.set_aspect("equal", adjustable="datalim")
+        _style(ax)
+        ax.legend(fontsize=7, loc="best")
+    if title:
+        fig.suptitle(title)
+    return fig
