@@ -10,6 +10,9 @@ demos and experiments where the truth must be known. One concept per module:
   (:func:`wall_crossings`) and floor losses, a shadowing field per AP, and the observation (noise,
   rounding, sensitivity floor, strongest-APs cap).
 * :mod:`.walk`: the walk along the route: laps, speed, lateral wander, scan times.
+* :mod:`.imu`: the phone IMU of a walk (``simulate(..., imu=True)``): steps with Weinberg-consistent
+  accelerations, the phone's attitude (flat or upright), a gyroscope with bias and an orientation
+  sensor with a magnetic offset and disturbance; its parameters in :data:`IMU_DEFAULTS`.
 * :mod:`.simulation`: the seeds and the traces: :func:`simulate`, :func:`simulate_readings`,
   :func:`demo_trace`.
 * :mod:`.calibration`: the UW targets (:data:`UW_CALIBRATION`) and :func:`calibration_report`.
@@ -19,6 +22,7 @@ Every name below is importable from ``wifislam.data.simulator`` itself.
 
 from .calibration import UW_CALIBRATION, calibration_report
 from .floor import Floor, default_floor, demo_floor, floor_from_corridors, make_floor
+from .imu import IMU_DEFAULTS
 from .radio import wall_crossings
 from .simulation import demo_trace, simulate, simulate_readings
 
@@ -34,4 +38,5 @@ __all__ = [
     "wall_crossings",
     "calibration_report",
     "UW_CALIBRATION",
+    "IMU_DEFAULTS",
 ]

@@ -5,7 +5,10 @@ radio environment (the shadowing fields), the readings of :func:`simulate_readin
 with its noise, through :func:`numpy.random.default_rng`. So the same seed gives bit-identical
 traces, every walk of one seed sees the same radio environment, and walk ``k`` does not depend on
 how many walks are simulated. The floor (AP positions and powers) has its own ``seed`` in
-:func:`~.floor.make_floor`.
+:func:`~.floor.make_floor`. The simulated IMU (``imu=True``, :mod:`.imu`) draws from generators of
+its own, ``SeedSequence(seed, spawn_key=(_IMU_KEY, j))`` (``j = 0``: the magnetic disturbance field
+of the floor, ``j = 1 + k``: walk ``k``), apart from the WiFi streams: with or without it every
+WiFi reading, time and position is the same.
 
 Splits: a multi-lap walk gets ``train`` = first lap and ``test`` = the other laps, like the UW data;
 a single lap (or less) gets its first and second halves.
@@ -17,8 +20,10 @@ import dataclasses
 
 import numpy as np
 
+from ..inertial import InertialStreams
 from ..trace import ScanTrace, concatenate as _concatenate
 from .floor import Floor, default_floor, demo_floor
+from .imu import _inertial, _MagneticField, imu_params as _imu_params
 from .radio import _OBS_DEFAULTS, _RADIO_DEFAULTS, _Environment, _observe
 from .walk import _walk
 
@@ -30,6 +35,22 @@ def _streams(seed: int, n: int) -> list[np.random.Generator]:
     return [np.random.default_rng(c) for c in np.random.SeedSequence(seed).spawn(2 + n)]
 
 
+#: The first spawn-key word of the IMU generators (module docstring): apart from ``spawn(2 + n)``.
+_IMU_KEY = 0x494D55  # "IMU"
+
+
+def _imu_stream(seed: int, j: int) -> np.random.Generator:
+    """The IMU generator ``j`` (0: the floor's magnetic field; 1 + k: walk k)."""
+    return np.random.default_rng(np.random.SeedSequence(seed, spawn_key=(_IMU_KEY, j)))
+
+
+def _walk_inertial(path, seed: int, k: int, rate_hz: float, params: dict,
+                   field: _MagneticField | None = None) -> tuple[InertialStreams, dict]:
+    """Walk ``k``'s inertial streams and their truth (:func:`.imu._inertial`)."""
+    field = _MagneticField(_imu_stream(seed, 0)) if field is None else field
+    return _inertial(path, field, _imu_stream(seed, 1 + k), rate_hz, params)
+
+
 def simulate(floor: Floor | None = None, *, laps: float = 2, n_traces: int = 1, seed: int = 0,
              scan_interval: float = 1.5, speed: float = 0.385, speed_jitter: float = 0.1,
              interval_jitter: float = 0.01, lateral_std: float = 0.3,
@@ -37,7 +58,8 @@ def simulate(floor: Floor | None = None, *, laps: float = 2, n_traces: int = 1, 
              shadowing_std: float = 5.0, shadowing_length: float = 3.5, noise_std: float = 2.4,
              floor_dbm: float = -90.0, clip_below_db: float = 0.0,
              max_aps_per_scan: int | None = 15, quantize: bool = True,
-             concatenate: bool = False, name: str | None = None) -> ScanTrace | list[ScanTrace]:
+             concatenate: bool = False, name: str | None = None, imu: bool = False,
+             imu_rate_hz: float = 50.0, imu_params: dict | None = None) -> ScanTrace | list[ScanTrace]:
     """Simulate WiFi scans of walks round a floor, with ground truth.
 
     Parameters
@@ -77,6 +99,18 @@ def simulate(floor: Floor | None = None, *, laps: float = 2, n_traces: int = 1, 
         ``test`` = the others) instead of a list of traces.
     name : str, optional
         Trace name (default ``"sim-<floor name>-s<seed>"``; walks of a list get ``-w<k>``).
+    imu : bool
+        Give every walk a simulated phone IMU (:mod:`.imu`): ``trace.inertial`` holds one
+        :class:`~wifislam.data.inertial.InertialStreams` per walk (accelerometer, gyroscope,
+        orientation, magnetometer), from the first to the last scan on the scans' clock, made from
+        the walk's true path. Default False: no streams (and nothing else changes with it). The
+        default ``speed`` is the UW robot's, slower than a person: for a walker use ~0.6-1.3 m/s.
+    imu_rate_hz : float
+        Sampling rate of the streams (default 50 Hz, a phone's usual; at least 10).
+    imu_params : dict, optional
+        Overrides of the IMU model's parameters, :data:`~.imu.IMU_DEFAULTS` (step length and its
+        spread, Weinberg K, heading offset, magnetic disturbance, gyro bias, noise levels, poses;
+        their values and sources are in :mod:`.imu`).
 
     Returns
     -------
@@ -88,6 +122,13 @@ def simulate(floor: Floor | None = None, *, laps: float = 2, n_traces: int = 1, 
         raise ValueError("n_traces must be at least 1")
     if laps <= 0 or speed <= 0 or scan_interval <= 0:
         raise ValueError("laps, speed and scan_interval must be positive")
+    if imu:
+        params = _imu_params(imu_params)
+        if not (np.isfinite(imu_rate_hz) and imu_rate_hz >= 10.0):
+            raise ValueError("imu_rate_hz must be at least 10 Hz")
+        field = _MagneticField(_imu_stream(seed, 0))
+    elif imu_params is not None:
+        _imu_params(imu_params)  # unknown keys are an error even when unused
     rngs = _streams(seed, n_traces)
     env = _Environment(floor, rngs[0], path_loss_exponent=path_loss_exponent, wall_loss_db=wall_loss_db,
                        shadowing_std=shadowing_std, shadowing_length=shadowing_length)
@@ -95,9 +136,9 @@ def simulate(floor: Floor | None = None, *, laps: float = 2, n_traces: int = 1, 
     traces = []
     for k in range(n_traces):
         rng = rngs[2 + k]
-        times, xy, lap = _walk(floor, rng, laps=laps, speed=speed, speed_jitter=speed_jitter,
-                               scan_interval=scan_interval, interval_jitter=interval_jitter,
-                               lateral_std=lateral_std, random_start=k > 0)
+        times, xy, lap, path = _walk(floor, rng, laps=laps, speed=speed, speed_jitter=speed_jitter,
+                                     scan_interval=scan_interval, interval_jitter=interval_jitter,
+                                     lateral_std=lateral_std, random_start=k > 0, path=True)
         rssi = _observe(env.mean_rssi(xy), rng, noise_std=noise_std, floor_dbm=floor_dbm,
                         clip_below_db=clip_below_db, max_aps_per_scan=max_aps_per_scan,
                         quantize=quantize)
@@ -112,8 +153,11 @@ def simulate(floor: Floor | None = None, *, laps: float = 2, n_traces: int = 1, 
             rssi=rssi, times=times, ap_ids=floor.ap_ids, positions=xy,
             interpolated=np.zeros(n, dtype=bool),
             name=base if n_traces == 1 else f"{base}-w{k}",
-            source=f"wifislam.simulate(floor={floor.name!r}, seed={seed})", format="simulated",
-            splits=splits, split_labels=labels,
+            source=(f"wifislam.simulate(floor={floor.name!r}, seed={seed}"
+                    + (", imu=True)" if imu else ")")),
+            format="simulated", splits=splits, split_labels=labels,
+            inertial=((_walk_inertial(path, seed, k, float(imu_rate_hz), params, field)[0],)
+                      if imu else ()),
         ))
     if n_traces == 1:
         return traces[0]
@@ -147,7 +191,8 @@ def simulate_readings(floor: Floor | None, points, repeats: int = 1, *, seed: in
     return _observe(np.broadcast_to(mean, (int(repeats),) + mean.shape), rngs[1], **obs)
 
 
-def demo_trace(seed: int = 0) -> ScanTrace:
+def demo_trace(seed: int = 0, imu: bool = False) -> ScanTrace:
     """A small simulated trace for ``wifislam demo``: two laps of :func:`demo_floor` (12 x 22 m,
-    24 APs) at a walking pace of 0.6 m/s, ~150 scans; ``train`` = lap 1, ``test`` = lap 2."""
-    return simulate(demo_floor(), laps=2, seed=seed, speed=0.6, name=f"demo-s{seed}")
+    24 APs) at a walking pace of 0.6 m/s, ~150 scans; ``train`` = lap 1, ``test`` = lap 2. With
+    ``imu=True`` the walk carries simulated inertial streams at 50 Hz (:mod:`.imu`; ~0.1 s more)."""
+    return simulate(demo_floor(), laps=2, seed=seed, speed=0.6, name=f"demo-s{seed}", imu=imu)
