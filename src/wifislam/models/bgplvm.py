@@ -13,15 +13,22 @@ The DGLVM objective (DGLVM paper eq. 6, with the bound of its eqs. 18-26;
 * ``M``: optional, not in the paper: the motion prior on the mean walk
   (:func:`.priors.motion_penalty`: few sharp turns, steady pace), weight ``gamma = motion_prior``
   (0 by default).
+* odometry (``odometry=True``, q = 2, not in the paper): ``p(X)`` is the odometry prior of
+  :mod:`.odometry`: the latent space is the floor in metres, each walk's positions follow its
+  phone's dead reckoning, rotated by a per-walk heading offset, scaled by a per-walk step-length
+  factor, with a per-walk heading drift; the objective also subtracts ``P``, the prior of those
+  per-walk parameters. The WiFi bound ties the walks together into one map.
 
 Parameters optimised jointly by L-BFGS: the variational means (or back-constraint weights) and
 variances, the inducing inputs Z, the kernel variance, ARD length scales, the noise variance and,
-with dynamics, the time scales of the prior. Positive quantities go through softplus
+with dynamics, the time scales of the prior; with odometry, the per-walk heading offsets, step
+factors and heading drifts. Positive quantities go through softplus
 (:data:`.gp_base.PARAMS`).
 """
 
 from __future__ import annotations
 
+import contextvars
 import dataclasses
 import time
 
@@ -31,6 +38,7 @@ from .._jax import jax, jnp
 from ..data.trace import ScanTrace
 from ..errors import WifiSlamError
 from . import diversity
+from . import odometry as odo_prior
 from .base import PreparedData
 from .bound import SparsePosterior, predict_f, sparse_posterior
 from .dglvm_objective import (ObjectiveSettings, _negative_objective, _terms_jit, _unpack_jit,
@@ -47,6 +55,16 @@ EXACT_LOGDET_MAX_N = 600
 
 _posterior_jit = jax.jit(sparse_posterior)
 _predict_jit = jax.jit(predict_f)
+
+#: the odometry given to :meth:`DGLVM.fit_with_odometry` (it reaches the fresh copy that fits)
+_GIVEN_ODOMETRY: contextvars.ContextVar = contextvars.ContextVar("given_odometry", default=None)
+
+
+@dataclasses.dataclass
+class _OdometryData(PreparedData):
+    """Prepared data with the trace's odometry (for test-time inference of an odometry model)."""
+
+    odometry: odo_prior.Odometry | None = None
 
 
 class DGLVM(GPLatentModel):
@@ -83,6 +101,28 @@ class DGLVM(GPLatentModel):
     motion_prior : gamma, weight of the motion prior on the mean walk (not in the paper; 0 = off):
         ``gamma * (total turning / mean step + sum (step / mean step - 1)^2)``, see
         :func:`.priors.motion_penalty`. 1.0 was chosen on simulated floors (train half, 6 seeds)
+    odometry : the odometry prior (:mod:`.odometry`, needs ``latent_dim=2`` and inertial streams
+        for every walk, ``trace.inertial``): latent positions in metres that follow each walk's
+        pedestrian dead reckoning (:mod:`wifislam.data.pdr`), with a learned heading offset,
+        step-length factor and heading drift per walk. It replaces the dynamics prior (the
+        ``dynamics`` setting is then ignored); diversity and motion priors still apply. The
+        latent means start at the PDR tracks, placed relative to each other by WiFi similarity
+        (:func:`.odometry.place_walks`; a string ``init`` is ignored, an init array is taken in
+        metres, not rescaled), the length scales at :data:`.odometry.LENGTHSCALE` metres, and
+        the fixed-noise first stage is skipped (``init_noise_iters`` is ignored: it bent the walks).
+    odometry_noise : multiplier of the PDR displacement variances (1 = the PDR noise model of
+        :func:`wifislam.data.pdr.displacements_at`, whose heading error of 0.25 rad per scan
+        interval was fitted with each walk only rigidly aligned, so it counts the slowly varying
+        heading error that the per-walk offset and drift now model). 0.1: measured with
+        ``benchmarks/odometry_maps.py``, IPIN 2023 median map ATE 2.6 m against 3.2 m at 1.0
+        (ILC F4 alike); on simulated IMU walks 0.5-0.7 m against 0.55-0.85 m
+
+    With odometry, the fitted attributes ``heading_offset_`` (radians), ``step_scale_``,
+    ``heading_drift_`` (rad/s), each one per walk (segment id), and ``odometry_`` (the
+    :class:`.odometry.Odometry` used) are set; without, they are None. ``transform`` and
+    ``localize`` of a trace with inertial streams infer its walks jointly under their own odometry
+    (each with its own heading offset, step factor and drift); without them, scans are inferred
+    independently under a Gaussian with the training map's mean and spread.
 
     ``fit(trace, *, checkpoint=None, should_stop=None, resume=None)`` honours all three hooks: a
     ``checkpoint`` gets a :class:`~.fitting.FitProgress` after every iteration, which ``resume``
@@ -119,6 +159,8 @@ class DGLVM(GPLatentModel):
         callback=None,
         min_ap_scans: int = 1,
         motion_prior: float = 0.0,
+        odometry: bool = False,
+        odometry_noise: float = 0.1,
     ):
         self.latent_dim = latent_dim
         self.num_inducing = num_inducing
@@ -143,6 +185,8 @@ class DGLVM(GPLatentModel):
         self.callback = callback
         self.min_ap_scans = min_ap_scans
         self.motion_prior = motion_prior
+        self.odometry = odometry
+        self.odometry_noise = odometry_noise
 
     # ------------------------------------------------------------------ settings
     def _validate_params(self):
@@ -158,6 +202,16 @@ class DGLVM(GPLatentModel):
         check_init(self.init)
         if not float(self.motion_prior) >= 0:
             raise WifiSlamError(f"motion_prior must be >= 0, got {self.motion_prior}")
+        if self.odometry and int(self.latent_dim) != 2:
+            raise WifiSlamError(f"odometry needs latent_dim=2 (the latent space is the floor in "
+                                f"metres), got latent_dim={self.latent_dim}")
+        if not float(self.odometry_noise) > 0:
+            raise WifiSlamError(f"odometry_noise must be positive, got {self.odometry_noise}")
+
+    @property
+    def _dynamics_on(self) -> bool:
+        """Whether the dynamics prior is used (odometry replaces it)."""
+        return bool(self.dynamics) and not self.odometry
 
     def _blocks(self, n, seed):
         b = self.diversity_block_size
@@ -167,11 +221,30 @@ class DGLVM(GPLatentModel):
         return None if b >= n else jnp.asarray(diversity.block_partition(n, b, seed))
 
     # ------------------------------------------------------------------ fitting
+    def fit_with_odometry(self, trace: ScanTrace, odometry: odo_prior.Odometry, *,
+                          checkpoint=None, should_stop=None, resume=None):
+        """:meth:`fit` (``odometry=True``) with the given :class:`.odometry.Odometry` of
+        ``trace``'s scans (displacements and variances) instead of the PDR of
+        ``trace.inertial``: another dead-reckoning source, or a simulation. Returns self."""
+        if not self.odometry:
+            raise WifiSlamError("fit_with_odometry needs a model with odometry=True")
+        if not isinstance(odometry, odo_prior.Odometry):
+            raise WifiSlamError(f"odometry must be an Odometry, got {type(odometry).__name__}")
+        token = _GIVEN_ODOMETRY.set(odometry)
+        try:
+            return self.fit(trace, checkpoint=checkpoint, should_stop=should_stop, resume=resume)
+        finally:
+            _GIVEN_ODOMETRY.reset(token)
+
     def _fit(self, trace: ScanTrace, *, checkpoint, should_stop, resume):
         """The fit (see :meth:`.base.LatentModel.fit`); with ``n_restarts`` the highest objective
         is kept. ``resume`` continues its stage: the fit goes on to ``max_iter`` iterations in
         all, with one continuous objective history."""
+        odo = self._fit_odometry(trace) if self.odometry else None
         prep = self._fit_preprocessing(trace)
+        X_odo = None
+        if odo is not None:
+            X_odo = self._odometry_init(trace, prep, odo)
         K_np = self._fit_back_constraint(prep.Y)
         K_bc = None if K_np is None else jnp.asarray(K_np)
         best = None
@@ -180,30 +253,65 @@ class DGLVM(GPLatentModel):
             seed = int(self.seed) + r
             budget = None if self.time_budget is None else self.time_budget - (time.perf_counter() - start)
             res, aux = self._fit_once(prep, seed, K_bc, budget, checkpoint, should_stop,
-                                      resume if r == 0 else None)
+                                      resume if r == 0 else None, odo=odo, X_odo=X_odo)
             if best is None or res.objective_history[-1] > best[0].objective_history[-1]:
                 best = (res, aux, seed)
         self._set_fitted(*best)
 
-    def _initial_params(self, prep: PreparedData, seed: int, K_bc):
+    def _fit_odometry(self, trace: ScanTrace) -> odo_prior.Odometry:
+        """The odometry of the training scans: the one given to :meth:`fit_with_odometry`, else the
+        PDR of the trace's inertial streams (:meth:`.odometry.Odometry.from_trace`)."""
+        odo = _GIVEN_ODOMETRY.get()
+        if odo is None:
+            odo = odo_prior.Odometry.from_trace(trace)
+        if odo.n_scans != trace.n_scans or not np.array_equal(odo.segment, trace.segment):
+            raise WifiSlamError(f"the odometry has {odo.n_scans} scans (or other walks) but trace "
+                                f"'{trace.name}' has {trace.n_scans}: it must be of the same scans")
+        return odo
+
+    def _odometry_init(self, trace: ScanTrace, prep: PreparedData, odo):
+        """Initial latent means in metres and heading offsets (W,): an init array as it is (with
+        offsets 0), else the PDR tracks placed by :func:`.odometry.place_walks_with_rotations`
+        (offsets = the rotations found)."""
+        theta = np.zeros(odo.n_walks)
+        if not isinstance(self.init, str):
+            X = np.array(self.init, dtype=float)
+            if X.shape != (prep.Y.shape[0], 2):
+                raise WifiSlamError(f"the init array has shape {X.shape}, but the fit has "
+                                    f"{prep.Y.shape[0]} scans and 2 latent dimensions")
+            return X, theta
+        rssi = trace.select_aps(self.ap_ids_).rssi
+        X, angles = odo_prior.place_walks_with_rotations(rssi, odo.positions(), odo.segment)
+        for w, a in angles.items():
+            theta[w] = a
+        return X, theta
+
+    def _initial_params(self, prep: PreparedData, seed: int, K_bc, X_odo=None, n_walks=0):
         Y = prep.Y
         n, p = Y.shape
         q = int(self.latent_dim)
         m = min(int(self.num_inducing), n)
         rng = np.random.default_rng(seed)
-        X0 = initial_latents(Y, q, self.init) + 0.01 * rng.standard_normal((n, q))
+        X_start = initial_latents(Y, q, self.init) if X_odo is None else X_odo[0]
+        X0 = X_start + 0.01 * rng.standard_normal((n, q))
         Z0 = kmeans_inducing(X0, m, seed)
         yvar = float(np.nanvar(Y)) if np.isfinite(np.nanvar(Y)) and np.nanvar(Y) > 0 else 1.0
+        ell = 1.0 if X_odo is None else odo_prior.LENGTHSCALE
+        n_ell = q if X_odo is None else 1  # odometry: one length scale, the floor is isotropic
         values = {"S": np.full((n, q), self.init_variance), "Z": Z0, "variance": yvar,
-                  "lengthscales": np.full(q, 1.0), "noise": yvar / float(self.init_snr)}
+                  "lengthscales": np.full(n_ell, ell), "noise": yvar / float(self.init_snr)}
         if K_bc is None:
             values["mu"] = X0
         else:
             values["A"] = self.back_constraint_.initial_weights(np.asarray(K_bc), X0)
-        if self.dynamics and self.dynamics_timescale is None:
+        if self._dynamics_on and self.dynamics_timescale is None:
             dur = max(float(np.ptp(prep.times)), 1.0)
             values["timescale"] = np.full(q, dur * float(self.init_timescale))
-        return {k: jnp.asarray(v, dtype=jnp.float64) for k, v in unconstrain(values).items()}
+        params = unconstrain(values)
+        if X_odo is not None:  # raw per-walk parameters: factor 1, no drift, no signal offset
+            params.update({k: np.zeros(n_walks) for k in odo_prior.PARAM_NAMES})
+            params["odo_heading"] = np.asarray(X_odo[1], float) / odo_prior.HEADING_OFFSET_SD
+        return {k: jnp.asarray(v, dtype=jnp.float64) for k, v in params.items()}
 
     def _data_dict(self, prep: PreparedData):
         Y = prep.Y
@@ -217,13 +325,17 @@ class DGLVM(GPLatentModel):
             d["mask"] = jnp.asarray(mask.astype(np.float64))
         return d
 
-    def _fit_once(self, prep, seed, K_bc, budget, checkpoint, should_stop, resume=None):
+    def _fit_once(self, prep, seed, K_bc, budget, checkpoint, should_stop, resume=None, odo=None,
+                  X_odo=None):
         n, p = prep.Y.shape
         data = self._data_dict(prep)
+        if odo is not None:
+            data["odometry"] = odo_prior.odometry_arrays(
+                odo, self.odometry_noise, odo_prior.heard_mask(self.preprocessing_, prep.Y))
         blocks = self._blocks(n, seed)
-        fixed_tau = (None if self.dynamics_timescale is None
+        fixed_tau = (None if self.dynamics_timescale is None or not self._dynamics_on
                      else jnp.full(int(self.latent_dim), float(self.dynamics_timescale)))
-        static = (bool(self.dynamics), float(self.diversity) > 0)
+        static = (self._dynamics_on, float(self.diversity) > 0)
         scale = float(n * p)
 
         def args(fix_noise):
@@ -258,12 +370,17 @@ class DGLVM(GPLatentModel):
             history[:] = history + res.objective_history[1:] if history else res.objective_history
             return res
 
-        params0 = resume.params if resume is not None else self._initial_params(prep, seed, K_bc)
+        params0 = (resume.params if resume is not None else
+                   self._initial_params(prep, seed, K_bc, X_odo,
+                                        0 if odo is None else odo.n_walks))
         params0 = {k: jnp.asarray(v, dtype=jnp.float64) for k, v in params0.items()}
         # Stage 1 (as the vargplvm demos): noise held at its initial value (SNR 100), so that the
         # latent points organise before the noise can explain the data away. A resumed fit
         # finishes the stage it was in.
-        n_warm = min(int(self.init_noise_iters), int(self.max_iter))
+        # With odometry the latent points have their shape from the start and the stage is not
+        # run: on simulated two-walk floors, holding the noise at SNR 100 let the WiFi term bend
+        # the walks into a worse optimum (map ATE 4.1 m against 0.6 m without the stage).
+        n_warm = 0 if odo is not None else min(int(self.init_noise_iters), int(self.max_iter))
         warm_left = max(n_warm - done_before, 0)
         total_left = int(self.max_iter) - done_before
         last, stopped_early = None, False
@@ -300,7 +417,7 @@ class DGLVM(GPLatentModel):
                             use_diversity=static[1], blocks=blocks, K_bc=K_bc,
                             fixed_timescale=fixed_tau)
         return res, {"terms": {k: float(v) for k, v in terms.items()}, "K_bc": K_bc,
-                     "fixed_tau": fixed_tau}
+                     "fixed_tau": fixed_tau, "odometry": odo}
 
     def _set_fitted(self, res: FitResult, aux, seed):
         P = _unpack_jit({k: jnp.asarray(v) for k, v in res.params.items()}, aux["K_bc"])
@@ -312,9 +429,18 @@ class DGLVM(GPLatentModel):
         self.lengthscales_ = np.asarray(P["lengthscales"])
         self.noise_variance_ = float(P["noise"])
         self.timescale_ = None
-        if self.dynamics:
+        if self._dynamics_on:
             tau = P["timescale"] if aux["fixed_tau"] is None else aux["fixed_tau"]
             self.timescale_ = np.asarray(tau)
+        self.odometry_ = aux.get("odometry")
+        self.heading_offset_ = self.step_scale_ = self.heading_drift_ = None
+        self.signal_offset_ = None
+        if self.odometry_ is not None:
+            walk = odo_prior.walk_parameters(P)
+            self.heading_offset_ = np.asarray(walk["heading_offset"])
+            self.step_scale_ = np.asarray(walk["step_scale"])
+            self.heading_drift_ = np.asarray(walk["heading_drift"])
+            self.signal_offset_ = odo_prior.OFFSET_SD * np.asarray(P["odo_offset"])
         self.relevance_ = 1.0 / self.lengthscales_**2
         self.terms_ = aux["terms"]
         self.elbo_ = float(res.objective_history[-1])
@@ -326,11 +452,15 @@ class DGLVM(GPLatentModel):
     # ------------------------------------------------------------------ prediction
     @property
     def posterior_(self) -> SparsePosterior:
-        """The optimal q(U) given the training q(X) (computed once, on demand)."""
+        """The optimal q(U) given the training q(X) (computed once, on demand); with odometry, of
+        the training signals less each walk's signal offset (:attr:`signal_offset_`)."""
         self._check_fitted()
         if getattr(self, "_posterior", None) is None:
             Y = self.train_signals_
             mask = ~np.isnan(Y)
+            if getattr(self, "signal_offset_", None) is not None:
+                heard = odo_prior.heard_mask(self.preprocessing_, Y)
+                Y = Y - self.signal_offset_[self.train_segment_][:, None] * heard
             self._posterior = _posterior_jit(
                 jnp.asarray(np.where(mask, Y, 0.0)), jnp.asarray(self.latent_mean_),
                 jnp.asarray(self.latent_var_), jnp.asarray(self.inducing_),
@@ -345,25 +475,61 @@ class DGLVM(GPLatentModel):
         return np.asarray(mean), np.asarray(var)
 
     # ------------------------------------------------------------------ persistence
+    _ODOMETRY_ARRAYS = ("heading_offset", "step_scale", "heading_drift", "signal_offset")
+
+    def _save_state(self):
+        arrays, meta = super()._save_state()
+        if getattr(self, "odometry_", None) is not None:
+            for name in self._ODOMETRY_ARRAYS:
+                arrays[name] = getattr(self, name + "_")
+            o = self.odometry_
+            arrays.update({"odometry/displacements": o.displacements,
+                           "odometry/variances": o.variances, "odometry/times": o.times,
+                           "odometry/segment": o.segment})
+        return arrays, meta
+
     @classmethod
     def _load_state(cls, arrays, meta):
         model = super()._load_state(arrays, meta)
         model._posterior = None
+        model.odometry_ = None
+        model.heading_offset_ = model.step_scale_ = model.heading_drift_ = None
+        model.signal_offset_ = None
+        if "odometry/displacements" in arrays:
+            model.odometry_ = odo_prior.Odometry(
+                arrays["odometry/displacements"], arrays["odometry/variances"],
+                arrays["odometry/times"], arrays["odometry/segment"])
+            for name in cls._ODOMETRY_ARRAYS:
+                setattr(model, name + "_", np.asarray(arrays[name], float))
         return model
 
     # ------------------------------------------------------------------ new scans
+    def _prepare(self, trace: ScanTrace, warn: bool = False) -> PreparedData:
+        """As :meth:`.base.LatentModel._prepare`; for a fitted odometry model, with the trace's
+        own odometry when every walk has inertial streams."""
+        data = super()._prepare(trace, warn)
+        if getattr(self, "odometry_", None) is not None and trace.has_inertial:
+            data = _OdometryData(**vars(data), odometry=odo_prior.Odometry.from_trace(trace))
+        return data
+
     def _infer(self, data: PreparedData, joint: bool | None = None, max_iter: int = 150):
-        """Test-time inference of q(x*) with the model fixed (see :func:`.inference.infer_latents`)."""
+        """Test-time inference of q(x*) with the model fixed (see :func:`.inference.infer_latents`;
+        an odometry model: :func:`.odometry.infer_latents_odometry`)."""
+        if getattr(self, "odometry_", None) is not None:
+            odo = getattr(data, "odometry", None) if joint is not False else None
+            return odo_prior.infer_latents_odometry(self, data, odo, max_iter=max_iter)
         from .inference import infer_latents
 
-        return infer_latents(self, data, joint=self.dynamics if joint is None else joint,
+        return infer_latents(self, data, joint=self._dynamics_on if joint is None else joint,
                              max_iter=max_iter)
 
     def transform(self, trace: ScanTrace, joint: bool | None = None):
         """Infer q(x*) for each scan of ``trace``: (mean, var), each (k, q).
 
         joint : infer the whole trace jointly under the dynamics prior (default: when the model
-            has one); False treats scans independently (vectorised with ``vmap``).
+            has one); False treats scans independently (vectorised with ``vmap``). An odometry
+            model infers a trace with inertial streams jointly under its own odometry (unless
+            ``joint=False``), else scan by scan.
         """
         self._check_fitted()
         return self._infer(self._prepare(trace), joint=joint)
@@ -403,6 +569,8 @@ class BayesianGPLVM(DGLVM):
         callback=None,
         min_ap_scans: int = 1,
         motion_prior: float = 0.0,
+        odometry: bool = False,
+        odometry_noise: float = 0.1,
     ):
         settings = dict(locals())
         settings.pop("self")

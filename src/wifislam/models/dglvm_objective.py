@@ -1,9 +1,11 @@
 """The DGLVM objective (DGLVM paper eq. 6) as pure JAX functions of the unconstrained parameters.
 
     F = sum_j F_j(q(X))  -  KL(q(X) || p(X))  +  lambda * log det R(q(X))  [- gamma * M(mu)]
+        [- P(theta, s, omega)]
 
-:func:`dglvm_terms` evaluates the four terms, :func:`_negative_objective` is the loss L-BFGS
-minimises (its scalar settings in one :class:`ObjectiveSettings`); the estimator is
+:func:`dglvm_terms` evaluates the four terms (five with odometry: p(X) is then the odometry
+prior of :mod:`.odometry` and P the prior of its per-walk parameters), :func:`_negative_objective`
+is the loss L-BFGS minimises (its scalar settings in one :class:`ObjectiveSettings`); the estimator is
 :class:`.bgplvm.DGLVM`.
 """
 
@@ -12,7 +14,7 @@ from __future__ import annotations
 from typing import NamedTuple
 
 from .._jax import jax, jnp
-from . import diversity, priors
+from . import diversity, odometry, priors
 from .bound import collapsed_bound
 from .gp_base import constrain, latent_means
 
@@ -24,10 +26,15 @@ def _unpack(params, K_bc, fix_noise=False):
     constraint. ``fix_noise`` (a traced bool, so one compilation serves both stages of a fit)
     holds the noise variance: its gradient is zero."""
     raw = dict(params)
+    walk_raw = {k: raw.pop(k) for k in odometry.PARAM_NAMES if k in raw}  # free, per walk
     raw["noise"] = jnp.where(fix_noise, jax.lax.stop_gradient(raw["noise"]), raw["noise"])
     P = constrain(raw)
     P["mu"] = latent_means(P, K_bc, "mu")
+    q = P["mu"].shape[1]
+    if P["lengthscales"].shape != (q,):  # one length scale for every dimension (odometry)
+        P["lengthscales"] = jnp.broadcast_to(P["lengthscales"], (q,))
     P.setdefault("timescale", None)
+    P.update(walk_raw)
     return P
 
 
@@ -37,14 +44,25 @@ def dglvm_terms(params, data, *, jitter, diversity_jitter, dynamics, use_diversi
 
     Returns ``{"data": sum_j F_j, "kl": KL(q||p), "logdet_R": log det R, "motion": M(mu)}``; the
     objective is ``data - kl + lambda * logdet_R - gamma * motion``. ``data`` holds Y, mask
-    (optional), times, segment.
+    (optional), times, segment, and with odometry the arrays of :func:`.odometry.odometry_arrays`
+    under ``"odometry"``: then ``kl`` is KL(q(X) || p_odometry(X | theta, s, omega)) (the
+    ``dynamics`` flag is ignored) and the terms have ``"odometry_prior"`` = -log p(theta, s,
+    omega) too, subtracted from the objective.
     """
     P = _unpack(params, K_bc, fix_noise)
+    Y = data["Y"]
+    if "odometry" in data:  # per-walk offsets of the heard readings (phones differ)
+        Y = odometry.offset_signals(Y, data["odometry"], P)
     F = collapsed_bound(
-        data["Y"], P["mu"], P["S"], P["Z"], P["variance"], P["lengthscales"], P["noise"],
+        Y, P["mu"], P["S"], P["Z"], P["variance"], P["lengthscales"], P["noise"],
         jitter * P["variance"], data.get("mask"),
     )
-    if dynamics:
+    extra = {}
+    if "odometry" in data:
+        walk = odometry.walk_parameters(P)
+        kl = odometry.kl_odometry(P["mu"], P["S"], data["odometry"], walk)
+        extra["odometry_prior"] = odometry.neg_log_walk_prior(P)
+    elif dynamics:
         tau = P["timescale"] if fixed_timescale is None else fixed_timescale
         kl = priors.kl_dynamics(P["mu"], P["S"], data["times"], data["segment"], tau)
     else:
@@ -56,7 +74,7 @@ def dglvm_terms(params, data, *, jitter, diversity_jitter, dynamics, use_diversi
     else:
         ld = diversity.log_det_R_blocks(P["mu"], P["S"], blocks, diversity_jitter)
     motion = priors.motion_penalty(P["mu"], data["times"], data["segment"])
-    return {"data": F, "kl": kl, "logdet_R": ld, "motion": motion}
+    return {"data": F, "kl": kl, "logdet_R": ld, "motion": motion, **extra}
 
 
 class ObjectiveSettings(NamedTuple):
@@ -88,8 +106,11 @@ def _negative_objective(params, jm, static, data, settings: ObjectiveSettings, b
                     diversity_jitter=settings.diversity_jitter * jm, dynamics=dynamics,
                     use_diversity=use_diversity, blocks=blocks, K_bc=K_bc,
                     fixed_timescale=fixed_tau, fix_noise=settings.fix_noise)
-    return -(t["data"] - t["kl"] + settings.diversity * t["logdet_R"]
-             - settings.motion_prior * t["motion"]) / settings.scale
+    objective = (t["data"] - t["kl"] + settings.diversity * t["logdet_R"]
+                 - settings.motion_prior * t["motion"])
+    if "odometry_prior" in t:
+        objective = objective - t["odometry_prior"]
+    return -objective / settings.scale
 
 
 #: compiled (each evaluated once after a fit; eager evaluation would compile every primitive

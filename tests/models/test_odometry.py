@@ -1,0 +1,316 @@
+"""The odometry prior (wifislam.models.odometry) and the DGLVM / Bayesian GPLVM with odometry=True.
+
+Fits are short (two simulated walks of one lap, ~400 scans, m = 20, <= 200 iterations) and shared
+through module-scoped fixtures. Synthetic odometry: each walk's true steps rotated by a per-walk
+heading bias, scaled by a per-walk step factor, plus noise of a known variance.
+"""
+
+import inspect
+import math
+
+import numpy as np
+import pytest
+
+from wifislam._jax import jnp
+from wifislam.data.simulator import simulate
+from wifislam.errors import WifiSlamError
+from wifislam.evaluation.metrics import absolute_trajectory_error
+from wifislam.models import odometry as odo
+from wifislam.models.bgplvm import DGLVM, BayesianGPLVM, dglvm_terms
+from wifislam.models.constants import LOG2PI
+
+from gradcheck import fd_check
+
+BIAS_DEG = (8.0, -10.0)  # heading bias of each walk's synthetic odometry
+SCALE = (1.0, 1.12)  # step factor of each walk's synthetic odometry
+
+
+def _rot(phi):
+    c, s = math.cos(phi), math.sin(phi)
+    return np.array([[c, -s], [s, c]])
+
+
+def synthetic_odometry(trace, seed=0, length_sd=0.1, heading_sd=0.05):
+    """Each walk's true displacements, rotated by its bias, scaled by its factor, plus noise."""
+    rng = np.random.default_rng(seed)
+    T, seg = trace.positions, trace.segment
+    d = np.zeros_like(T)
+    v = np.full(len(T), 0.01)
+    for i in range(1, len(T)):
+        if seg[i] != seg[i - 1]:
+            continue
+        w = seg[i]
+        step = T[i] - T[i - 1]
+        L2 = float(step @ step)
+        v[i] = 0.5 * (length_sd**2 + heading_sd**2) * L2 + 0.01
+        d[i] = SCALE[w] * _rot(math.radians(BIAS_DEG[w])) @ step + rng.normal(0, math.sqrt(v[i]), 2)
+    return odo.Odometry(d, v, trace.times, seg)
+
+
+def metric_ate(X, T, scale=True):
+    return absolute_trajectory_error(X, T, allow_reflection=False, with_scale=scale)["rmse"]
+
+
+@pytest.fixture(scope="module")
+def walks():
+    return simulate(seed=1, laps=1, n_traces=3, concatenate=True)
+
+
+@pytest.fixture(scope="module")
+def floor(walks):
+    tr = walks.subset(np.flatnonzero(walks.segment < 2))  # walks 0 and 1; 2 is a new walk
+    return tr, synthetic_odometry(tr)
+
+
+@pytest.fixture(scope="module")
+def fitted(floor):
+    tr, o = floor
+    # the synthetic variances are the true ones: no need to shrink them (odometry_noise)
+    return DGLVM(latent_dim=2, num_inducing=20, max_iter=200, seed=0, odometry=True,
+                 odometry_noise=1.0).fit_with_odometry(tr, o)
+
+
+@pytest.fixture(scope="module")
+def wifi_only(floor):
+    return DGLVM(latent_dim=2, num_inducing=20, max_iter=200, seed=0).fit(floor[0])
+
+
+# ---------------------------------------------------------------------- the prior itself
+def _small(n_walks=2, n=7, seed=0):
+    rng = np.random.default_rng(seed)
+    seg = np.repeat(np.arange(n_walks), n)
+    t = np.concatenate([np.cumsum(rng.uniform(1, 3, n)) for _ in range(n_walks)])
+    d = rng.normal(size=(n * n_walks, 2))
+    v = rng.uniform(0.1, 0.5, n * n_walks)
+    o = odo.Odometry(d, v, t, seg)
+    mu = rng.normal(size=(n * n_walks, 2)) * 3
+    S = rng.uniform(0.05, 0.3, (n * n_walks, 2))
+    raw = {"odo_heading": rng.normal(size=n_walks), "odo_log_scale": rng.normal(size=n_walks),
+           "odo_drift": rng.normal(size=n_walks), "odo_offset": rng.normal(size=n_walks)}
+    return o, mu, S, raw
+
+
+def test_expected_log_prior_matches_the_dense_gaussian():
+    # E_q[-log p(X)] from the prior written as one dense Gaussian (precision D^T V^-1 D)
+    o, mu, S, raw = _small()
+    arrays = odo.odometry_arrays(o, noise=1.7)
+    walk = {k: np.asarray(v) for k, v in odo.walk_parameters(raw).items()}
+    n = o.n_scans
+    prev = np.asarray(arrays["prev"])
+    step = np.asarray(arrays["step"]) > 0
+    v = np.where(step, 1.7 * o.variances, odo.START_SD**2)
+    D = np.eye(n)
+    c = np.zeros((n, 2))
+    for i in range(n):
+        if step[i]:
+            D[i, prev[i]] = -1.0
+            w = o.segment[i]
+            phi = walk["heading_offset"][w] + walk["heading_drift"][w] * float(arrays["tau"][i])
+            c[i] = walk["step_scale"][w] * _rot(phi) @ o.displacements[i]
+    Lam = D.T @ np.diag(1 / v) @ D
+    mean = np.linalg.solve(D, c)
+    total = 0.0
+    for k in range(2):
+        r = mu[:, k] - mean[:, k]
+        total += 0.5 * (np.trace(Lam @ np.diag(S[:, k])) + r @ Lam @ r + n * LOG2PI
+                        - np.linalg.slogdet(Lam)[1])
+    got = float(odo.expected_neg_log_prior(jnp.asarray(mu), jnp.asarray(S), arrays,
+                                           odo.walk_parameters(raw)))
+    assert got == pytest.approx(total, rel=1e-12)
+    kl = float(odo.kl_odometry(jnp.asarray(mu), jnp.asarray(S), arrays, odo.walk_parameters(raw)))
+    assert kl == pytest.approx(total - 0.5 * np.sum(LOG2PI + 1 + np.log(S)), rel=1e-12)
+    # the step factors have geometric mean 1; the tau of an interval is its midpoint
+    assert np.exp(np.mean(np.log(walk["step_scale"]))) == pytest.approx(1.0, abs=1e-12)
+    t0 = o.times[:7]
+    assert float(arrays["tau"][1]) == pytest.approx(0.5 * (t0[0] + t0[1]) - 0.5 * (t0[0] + t0[-1]))
+
+
+def test_odometry_terms_gradient_matches_finite_differences():
+    from jax.flatten_util import ravel_pytree
+
+    o, mu, S, raw = _small()
+    arrays = odo.odometry_arrays(o)
+    params = {"mu": mu, "S": S, **raw}
+    flat, unravel = ravel_pytree({k: jnp.asarray(v) for k, v in params.items()})
+
+    def f(x):
+        p = unravel(x)
+        return (odo.kl_odometry(p["mu"], p["S"], arrays, odo.walk_parameters(p))
+                + odo.neg_log_walk_prior(p))
+
+    g = fd_check(f, np.asarray(flat))
+    for name, gg in unravel(jnp.asarray(g)).items():
+        if name != "odo_offset":  # the signal offsets act on the data term only
+            assert np.abs(np.asarray(gg)).max() > 0, name
+
+
+def test_full_loss_with_odometry_gradient_matches_finite_differences():
+    from jax.flatten_util import ravel_pytree
+
+    rng = np.random.default_rng(3)
+    o, mu, S, raw = _small(n=6)
+    n, p, m = o.n_scans, 5, 4
+    Y = rng.normal(size=(n, p))
+    heard = rng.uniform(size=(n, p)) < 0.7
+    data = {"Y": jnp.asarray(Y), "times": jnp.asarray(o.times), "segment": jnp.asarray(o.segment),
+            "odometry": odo.odometry_arrays(o, heard=heard)}
+    params = {"mu": mu, "S": np.log(S), "Z": rng.normal(size=(m, 2)) * 3,
+              "variance": np.array(0.3), "lengthscales": np.array([1.2]),
+              "noise": np.array(-1.0), **raw}
+    flat, unravel = ravel_pytree({k: jnp.asarray(v) for k, v in params.items()})
+
+    def f(x):
+        t = dglvm_terms(unravel(x), data, jitter=1e-6, diversity_jitter=1e-6, dynamics=True,
+                        use_diversity=False)
+        return -(t["data"] - t["kl"] - t["odometry_prior"])
+
+    g = fd_check(f, np.asarray(flat))
+    for name, gg in unravel(jnp.asarray(g)).items():
+        assert np.abs(np.asarray(gg)).max() > 0, name
+
+
+def test_place_walks_recovers_a_translation_and_a_rotation():
+    # two walks over the same straight-then-turning path, the second one's track rotated by 30
+    # degrees and starting elsewhere; the signals are those of the true positions
+    s = np.linspace(0, 30, 40)
+    path = np.c_[np.minimum(s, 15), np.maximum(s - 15, 0)]
+    aps = np.array([[0, 5], [10, -5], [20, 5], [15, 20], [5, 10], [25, 15]], float)
+    rssi = -40 - 20 * np.log10(1 + np.linalg.norm(path[:, None] - aps[None], axis=2))
+    true = np.vstack([path, path[3:-3]])
+    rssi = np.vstack([rssi, rssi[3:-3]])
+    seg = np.repeat([0, 1], [40, 34])
+    tracks = true.copy()
+    tracks[:40] -= tracks[0]
+    tracks[40:] = (true[40:] - true[40]) @ _rot(math.radians(30)).T
+    X, angles = odo.place_walks_with_rotations(rssi, tracks, seg)
+    # (the 5-degree grid and the votes of neighbouring scans leave a few degrees)
+    assert angles[0] == 0.0 and angles[1] == pytest.approx(math.radians(-30), abs=math.radians(6))
+    err = np.linalg.norm((X[40:] - X[0]) - (true[40:] - true[0]), axis=1)
+    assert np.sqrt(np.mean(err**2)) < 1.0
+    X0, angles0 = odo.place_walks_with_rotations(rssi, tracks, seg, max_rotation=0.0)
+    assert angles0[1] == 0.0  # translation only
+    err0 = np.linalg.norm((X0[40:] - X0[0]) - (true[40:] - true[0]), axis=1)
+    assert np.sqrt(np.mean(err0**2)) > 3.0
+    # the first walk (the longest) stays where it was
+    np.testing.assert_allclose(X[:40], tracks[:40])
+
+
+def test_odometry_record_checks_and_positions():
+    o, *_ = _small()
+    P = o.positions()
+    np.testing.assert_allclose(P[1] - P[0], o.displacements[1])
+    assert (P[[0, 7]] == 0).all() and o.n_walks == 2
+    with pytest.raises(WifiSlamError, match="variances must be positive"):
+        odo.Odometry(o.displacements, np.where(np.arange(14) == 3, np.inf, o.variances), o.times,
+                     o.segment)
+    with pytest.raises(WifiSlamError, match=r"\(n, 2\)"):
+        odo.Odometry(np.zeros((14, 3)), o.variances, o.times, o.segment)
+
+
+# ---------------------------------------------------------------------- fits
+def test_odometry_fit_recovers_the_two_walk_floor(floor, fitted, wifi_only):
+    tr, o = floor
+    T = tr.positions
+    ate_odo = metric_ate(fitted.latent_mean_, T)
+    ate_wifi = absolute_trajectory_error(wifi_only.latent_mean_, T)["rmse"]
+    ate_pdr = metric_ate(o.positions(), T)  # both walks from (0, 0), unplaced
+    assert ate_odo < 1.0 and ate_odo < 0.3 * ate_wifi and ate_odo < 0.3 * ate_pdr
+    # in metres: the rigid ATE is close (the step factors' geometric mean is the PDR's, here 1.06)
+    assert metric_ate(fitted.latent_mean_, T, scale=False) < 2.5
+    # each walk's shape is the truth's up to its rotation and step factor
+    for w in (0, 1):
+        k = tr.segment == w
+        assert metric_ate(fitted.latent_mean_[k], T[k]) < 1.0
+    # the walk parameters: relative heading offset and step factor of walk 1 against walk 0
+    rel = fitted.heading_offset_[1] - fitted.heading_offset_[0]
+    assert math.degrees(rel) == pytest.approx(BIAS_DEG[0] - BIAS_DEG[1], abs=6.0)
+    assert fitted.step_scale_[0] / fitted.step_scale_[1] == pytest.approx(SCALE[1], abs=0.06)
+    assert fitted.heading_drift_.shape == (2,) and fitted.signal_offset_.shape == (2,)
+    assert fitted.odometry_ is o and fitted.timescale_ is None
+    assert np.allclose(fitted.lengthscales_[0], fitted.lengthscales_[1])  # one length scale
+    assert set(fitted.terms_) == {"data", "kl", "logdet_R", "motion", "odometry_prior"}
+    assert fitted.elbo_ == pytest.approx(
+        fitted.terms_["data"] - fitted.terms_["kl"] + 0.01 * fitted.terms_["logdet_R"]
+        - fitted.terms_["odometry_prior"], rel=1e-8)
+
+
+def test_without_odometry_nothing_changes(wifi_only):
+    assert wifi_only.heading_offset_ is None and wifi_only.odometry_ is None
+    assert set(wifi_only.terms_) == {"data", "kl", "logdet_R", "motion"}
+    assert "odo_heading" not in wifi_only.params_
+    assert wifi_only.params_["lengthscales"].shape == (2,)
+    for cls in (DGLVM, BayesianGPLVM):
+        sig = inspect.signature(cls.__init__).parameters
+        assert sig["odometry"].default is False and sig["odometry_noise"].default == 0.1
+
+
+def test_odometry_settings_and_data_errors(floor):
+    tr, o = floor
+    with pytest.raises(WifiSlamError, match="latent_dim=2"):
+        DGLVM(latent_dim=3, odometry=True).fit_with_odometry(tr, o)
+    with pytest.raises(WifiSlamError, match="odometry_noise"):
+        BayesianGPLVM(latent_dim=2, odometry=True, odometry_noise=0.0).fit_with_odometry(tr, o)
+    with pytest.raises(WifiSlamError, match="odometry=True"):
+        DGLVM(latent_dim=2).fit_with_odometry(tr, o)
+    with pytest.raises(WifiSlamError, match="no.*inertial|inertial streams"):
+        DGLVM(latent_dim=2, odometry=True, max_iter=2).fit(tr)  # the simulation has no IMU here
+    short = tr.subset(np.arange(tr.n_scans - 5))
+    with pytest.raises(WifiSlamError, match="same scans"):
+        DGLVM(latent_dim=2, odometry=True, max_iter=2).fit_with_odometry(short, o)
+
+
+def test_save_load_and_new_scans(fitted, floor, tmp_path):
+    from wifislam.models.persistence import load_model
+
+    tr, o = floor
+    fitted.save(tmp_path / "m")
+    again = load_model(tmp_path / "m")
+    assert again.odometry and again.odometry_noise == 1.0
+    for name in ("heading_offset_", "step_scale_", "heading_drift_", "signal_offset_",
+                 "latent_mean_"):
+        np.testing.assert_array_equal(getattr(again, name), getattr(fitted, name))
+    np.testing.assert_array_equal(again.odometry_.displacements, o.displacements)
+    # new scans of walk 1 (no inertial streams): placed scan by scan near where they belong
+    idx = np.flatnonzero(tr.segment == 1)[::4]
+    mean, var = again.transform(tr.subset(idx))
+    np.testing.assert_allclose(mean, fitted.transform(tr.subset(idx))[0], atol=1e-8)
+    assert np.median(np.linalg.norm(mean - fitted.latent_mean_[idx], axis=1)) < 2.0
+    assert (var > 0).all()
+
+
+def test_new_walk_inferred_jointly_with_its_own_odometry(fitted, floor, walks):
+    # a third walk of the floor: its own odometry, rotated by 20 degrees and 10 % longer steps
+    idx = np.flatnonzero(walks.segment == 2)
+    tr3 = walks.subset(idx[: int(0.6 * idx.size)])
+    T = tr3.positions
+    d = np.zeros_like(T)
+    d[1:] = 1.1 * (np.diff(T, axis=0) @ _rot(math.radians(20)).T)
+    v = np.full(len(T), 0.02)
+    o3 = odo.Odometry(d, v, tr3.times, tr3.segment)
+    data = fitted._prepare(tr3)
+    joint, _ = odo.infer_latents_odometry(fitted, data, o3)
+    alone, _ = odo.infer_latents_odometry(fitted, data, None)
+    # into the map's frame: the map's similarity transform to the truth of the training scans
+    tf = absolute_trajectory_error(fitted.latent_mean_, floor[0].positions,
+                                   allow_reflection=False)["transform"]
+    err_joint = np.linalg.norm(tf.apply(joint) - T, axis=1)
+    err_alone = np.linalg.norm(tf.apply(alone) - T, axis=1)
+    assert np.sqrt(np.mean(err_joint**2)) < 1.0  # 0.76 m measured
+    assert np.sqrt(np.mean(err_joint**2)) < 0.8 * np.sqrt(np.mean(err_alone**2))  # 1.06 m
+
+
+def test_fit_from_the_simulated_imu():
+    if "imu" not in inspect.signature(simulate).parameters:
+        pytest.skip("the simulator has no IMU")
+    tr = simulate(seed=2, laps=1, n_traces=2, concatenate=True, imu=True, speed=1.0,
+                  scan_interval=2.0)
+    model = DGLVM(latent_dim=2, num_inducing=20, max_iter=200, seed=0, odometry=True).fit(tr)
+    X, T = model.latent_mean_, tr.positions
+    pdr = model.odometry_.positions()
+    per_walk = max(metric_ate(pdr[tr.segment == w], T[tr.segment == w], scale=False)
+                   for w in (0, 1))
+    assert len(model.odometry_.tracks) == 2
+    assert metric_ate(X, T) < 1.5 and metric_ate(X, T) < per_walk
+    # localize a held-out stretch with its own IMU: joint inference under its odometry
+    loc = model.localize(tr.subset(np.flatnonzero(tr.segment == 1)[10:40]))
+    assert np.isfinite(loc.latent_mean).all()
