@@ -200,14 +200,6 @@ def _join(traces, label):
     return concatenate(traces, name=label.split("/")[0] if "/" in label else label)
 
 
-def _split_label(trace, split: str) -> str:
-    """"lap 1 of uw-floor" for a split with a human label, else "split 'train' of NAME"."""
-    describe = getattr(trace, "describe_split", None)
-    if describe is not None:
-        return describe(split)
-    return f"split '{split}' of {trace.name}: {len(trace.splits[split])} of {trace.n_scans} scans"
-
-
 def _fit_selection(traces, label, split: str | None):
     """The traces ``fit`` uses and the one-line description of them that it prints first.
 
@@ -228,7 +220,7 @@ def _fit_selection(traces, label, split: str | None):
     if split == "all":
         return parts, f"{label}: all {n} scans", "all"
     if len(traces) == 1:
-        desc = _split_label(traces[0], split) + ("; --all-scans for all" if split == "train" else "")
+        desc = traces[0].describe_split(split) + ("; --all-scans for all" if split == "train" else "")
     else:
         desc = f"split '{split}' of {label}: {n} of {n_all} scans"
     return parts, desc, split
@@ -264,32 +256,19 @@ class _Progress:
             self.bar = None
 
 
-def _show_warnings(caught):
-    """Print captured warnings as one ``warning:`` line each (duplicates once)."""
-    seen = set()
-    for w in caught:
-        msg = str(w.message).strip().splitlines()[0] if str(w.message).strip() else ""
-        if msg and msg not in seen:
-            seen.add(msg)
-            print(f"warning: {msg}", file=sys.stderr)
-
-
 class _WarningsToStderr:
-    """Context manager: record warnings raised inside, print them as ``warning:`` lines after."""
+    """Context manager: hold back the warnings raised inside (a progress bar may be drawing),
+    then show them through the command's warning printer (:func:`_print_warnings_as_lines`)."""
 
     def __enter__(self):
-        self._cm = warnings.catch_warnings(record=True)
+        self._cm = warnings.catch_warnings(record=True)  # keeps the command's filters
         self.caught = self._cm.__enter__()
-        warnings.simplefilter("always")
-        # numerical noise from numpy/scipy (e.g. empty slices) is not news for the user
-        warnings.filterwarnings("ignore", category=RuntimeWarning)
-        warnings.filterwarnings("ignore", category=DeprecationWarning)
-        warnings.filterwarnings("ignore", category=FutureWarning)
         return self
 
     def __exit__(self, *exc):
         self._cm.__exit__(*exc)
-        _show_warnings(self.caught)
+        for w in self.caught:
+            warnings.showwarning(w.message, w.category, w.filename, w.lineno)
         return False
 
 
