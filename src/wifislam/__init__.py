@@ -8,7 +8,7 @@ and a localizer for new scans. The core model is the Diversified Generative Late
 >>> trace = wifislam.load("uw-floor.txt")                           # doctest: +SKIP
 >>> model = wifislam.DGLVM(latent_dim=2).fit(trace.train)           # doctest: +SKIP
 >>> loc = model.localize(trace.test)                                # doctest: +SKIP
->>> wifislam.evaluate(model, trace.test)["nn_error_m"]              # doctest: +SKIP
+>>> wifislam.evaluate(model, trace.test).nn_error_m                 # doctest: +SKIP
 
 The models (and JAX) are imported on first use, so that reading data stays fast.
 """

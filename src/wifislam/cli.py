@@ -442,8 +442,7 @@ def cmd_fit(args):
         if has_callback:
             model.callback = None
     extra = {"input_files": [str(Path(p).resolve()) for p in args.paths],
-             "fit_split": fit_split, "fit_scans": desc, "preset": args.preset,
-             "walks": trace.n_segments}
+             "fit_split": fit_split, "fit_scans": desc, "preset": args.preset}
     with staged_run(out) as stage:
         model.save(stage)
         summary = write_fit_outputs(stage, model, trace, extra)

@@ -307,16 +307,16 @@ def default_split(run_dir, path) -> str:
     records the fitted files (``input_files``, resolved paths) and ``fit_split``.
     """
     try:
-        info = json.loads((Path(run_dir) / "fit.json").read_text(encoding="utf-8"))
-    except (OSError, ValueError):
+        fit = FitSummary.read(Path(run_dir) / FitSummary.FILE)
+    except WifiSlamError:  # no (readable) fit.json: nothing known about the fitted files
         return "all"
-    if not isinstance(info, dict) or info.get("fit_split") != "train":
+    if fit.fit_split != "train":
         return "all"
     try:
         here = str(Path(path).resolve())
     except OSError:
         return "all"
-    return "test" if here in set(info.get("input_files") or []) else "all"
+    return "test" if here in set(fit.input_files or []) else "all"
 
 
 def default_map_ap(model) -> str:

@@ -1,10 +1,11 @@
-"""The label-free WiFi-SLAM workflow as functions: make a model, fit it, evaluate it.
+"""Scoring a fitted model on a trace with ground truth: NN error and map ATE (:func:`evaluate`),
+and which scans of a trace the model was trained on (:func:`training_overlap`).
 
 >>> import wifislam
 >>> trace = wifislam.load("uw-floor.txt")                           # doctest: +SKIP
 >>> model = wifislam.DGLVM(latent_dim=2).fit(trace.train)           # doctest: +SKIP
 >>> loc = model.localize(trace.test)                                # doctest: +SKIP
->>> wifislam.evaluate(model, trace.test)                            # doctest: +SKIP
+>>> wifislam.evaluate(model, trace.test).nn_error_m                 # doctest: +SKIP
 """
 
 from __future__ import annotations
