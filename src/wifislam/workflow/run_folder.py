@@ -28,8 +28,7 @@ __all__ = ["RUN_FILES", "owned_entries", "check_run_folder", "staged_run"]
 
 #: Files of a run folder written by wifislam commands (a new fit replaces all of them).
 RUN_FILES = ("model.npz", "model.json", "latent.csv", "fit.json", "trajectory.png", "elbo.png",
-             "checkpoint.npz", "checkpoint.json", "evaluation.json", "localization.png",
-             "report.html", "report.png")
+             "checkpoint.npz", "checkpoint.json", "report.html", "report.png")
 #: Name patterns of the other files wifislam commands write into a run folder.
 RUN_PATTERNS = ("evaluation*.json", "localized-*.csv", "localization*.png")
 #: Sub-folders wifislam commands write into a run folder.
