@@ -272,7 +272,7 @@ def test_progress_bar_on_a_terminal(sim_csv, tmp_path, capsys, monkeypatch):
 
 
 def test_progress_counts_across_stages(monkeypatch):
-    p = cli._Progress(10, False, "x")
+    p = cli._common.Progress(10, False, "x")
     for it in (1, 2, 1, 2):  # a two-stage fit restarts its own count
         p(it, -1.0)
     assert p.count == 4
@@ -546,7 +546,7 @@ def test_unexpected_error_is_one_line(monkeypatch, sim_csv, capsys):
     def boom(args):
         raise RuntimeError("something broke\nsecond line")
 
-    monkeypatch.setattr(cli, "cmd_info", boom)
+    monkeypatch.setattr(cli.data_commands, "cmd_info", boom)
     rc, _, err = run(capsys, "info", sim_csv)
     assert rc == 1 and "Traceback" not in err
     assert len(err.strip().splitlines()) == 1 and "--debug" in err
@@ -555,20 +555,20 @@ def test_unexpected_error_is_one_line(monkeypatch, sim_csv, capsys):
 # ---------------------------------------------------------------------------- Ctrl-C / resume
 def test_interrupt_then_resume(sim_csv, sim2_csv, tmp_path, monkeypatch, capsys):
     out = tmp_path / "r"
-    original = cli._Progress.__call__
+    original = cli._common.Progress.__call__
 
     def interrupting(self, iteration, objective):
         original(self, iteration, objective)
         if self.count >= 5:
             raise KeyboardInterrupt
 
-    monkeypatch.setattr(cli._Progress, "__call__", interrupting)
+    monkeypatch.setattr(cli._common.Progress, "__call__", interrupting)
     rc, _, err = run(capsys, "fit", sim_csv, *FAST, "--out", out)
     assert rc == 130
     assert (out / "checkpoint.npz").is_file() and (out / "checkpoint.json").is_file()
     assert "--resume" in err and "Traceback" not in err
     assert not (out / "model.json").exists()
-    monkeypatch.setattr(cli._Progress, "__call__", original)
+    monkeypatch.setattr(cli._common.Progress, "__call__", original)
 
     # another data set or other settings: refused, the checkpoint kept
     rc, _, err = run(capsys, "fit", sim_csv, *FAST, "--latent-dim", "3", "--out", out, "--resume")

@@ -1,0 +1,222 @@
+"""What the subcommands share: argument types, loading the input, progress bars, warnings,
+the run folder a command reads."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import textwrap
+import warnings
+from pathlib import Path
+
+from ..errors import WifiSlamError
+
+def fmt(text: str) -> str:
+    return textwrap.dedent(text).strip("\n")
+
+
+def int_at_least(lo: int):
+    def parse(text: str) -> int:
+        try:
+            v = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"expected a whole number, got {text!r}") from None
+        if v < lo:
+            raise argparse.ArgumentTypeError(f"must be at least {lo}, got {v}")
+        return v
+
+    parse.__name__ = f"int>={lo}"
+    return parse
+
+
+positive_int = int_at_least(1)
+
+
+nonneg_int = int_at_least(0)
+
+
+def float_above(lo: float, inclusive: bool):
+    """An argparse type: a finite float > lo (>= lo when ``inclusive``)."""
+
+    def parse(text: str) -> float:
+        try:
+            v = float(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
+        ok = (v >= lo if inclusive else v > lo) and v != float("inf")  # NaN fails both
+        if not ok:
+            raise argparse.ArgumentTypeError(
+                f"must be {'at least' if inclusive else 'more than'} {lo:g}, got {text}")
+        return v
+
+    parse.__name__ = f"float{'>=' if inclusive else '>'}{lo:g}"
+    return parse
+
+
+positive_float = float_above(0.0, inclusive=False)
+nonneg_float = float_above(0.0, inclusive=True)
+
+
+def load_inputs(paths):
+    """``(traces, label)``: every trace of ``paths`` (a folder gives one per walk, in name order)
+    and a short name for messages ("uw-floor", "wifi_waypoint_only/ (26 walks)")."""
+    from ..data import load
+
+    traces = []
+    for p in paths:
+        t = load(p)
+        traces.extend(t if isinstance(t, list) else [t])
+    if len(traces) == 1:
+        label = traces[0].name
+    elif len(paths) == 1:
+        label = f"{Path(paths[0]).name}/ ({len(traces)} walks)"
+    else:
+        label = f"{len(traces)} walks from {len(paths)} paths"
+    return traces, label
+
+
+def take_split(traces, split: str):
+    """Each trace's split ``split`` (``all``: the whole trace); an error naming the file when a
+    trace has no such split."""
+    if split == "all":
+        return list(traces)
+    out = []
+    for t in traces:
+        if split not in t.splits:
+            known = ", ".join(sorted(t.splits)) or "none"
+            raise WifiSlamError(f"{t.source or t.name}: no split '{split}' (its splits: {known}); "
+                                "use --split all, or leave --split out")
+        out.append(t.split(split))
+    return out
+
+
+def join(traces, label):
+    from ..data import concatenate
+
+    if len(traces) == 1:
+        return traces[0]
+    return concatenate(traces, name=label.split("/")[0] if "/" in label else label)
+
+
+class Progress:
+    """tqdm progress bar on a terminal, silent otherwise.
+
+    Called as ``callback(iteration, objective)`` after each optimiser iteration. Iterations are
+    counted here (a two-stage fit restarts its own count at each stage).
+    """
+
+    def __init__(self, total: int, enabled: bool, desc: str, label: str = "ELBO", start: int = 0):
+        self.bar = None
+        self.count = int(start)
+        self.label = label
+        if enabled:
+            from tqdm import tqdm
+
+            self.bar = tqdm(total=total or None, desc=desc, unit="it", leave=True, file=sys.stderr,
+                            initial=self.count)
+
+    def __call__(self, iteration: int, objective: float):
+        self.count += 1
+        if self.bar is not None:
+            self.bar.n = min(self.count, self.bar.total) if self.bar.total else self.count
+            self.bar.set_postfix_str(f"{self.label} {objective:.4g}", refresh=False)
+            self.bar.refresh()
+
+    def close(self):
+        if self.bar is not None:
+            self.bar.close()
+            self.bar = None
+
+
+class WarningsToStderr:
+    """Context manager: hold back the warnings raised inside (a progress bar may be drawing),
+    then show them through the command's warning printer (:func:`print_warnings_as_lines`)."""
+
+    def __enter__(self):
+        self._cm = warnings.catch_warnings(record=True)  # keeps the command's filters
+        self.caught = self._cm.__enter__()
+        return self
+
+    def __exit__(self, *exc):
+        self._cm.__exit__(*exc)
+        for w in self.caught:
+            warnings.showwarning(w.message, w.category, w.filename, w.lineno)
+        return False
+
+
+def print_warnings_as_lines():
+    """Show every warning of a command as one ``warning: ...`` line on stderr (no library path,
+    no source line, each text once). Call inside ``warnings.catch_warnings()``."""
+    seen = set()
+
+    def show(message, category, filename, lineno, file=None, line=None):
+        text = str(message).strip()
+        text = text.splitlines()[0] if text else ""
+        if text and text not in seen:
+            seen.add(text)
+            print(f"warning: {text}", file=sys.stderr)
+
+    warnings.showwarning = show
+    warnings.simplefilter("always")
+    for category in (RuntimeWarning, DeprecationWarning, FutureWarning):
+        warnings.filterwarnings("ignore", category=category)
+
+
+def say(args, msg: str):
+    if not getattr(args, "quiet", False):
+        print(msg)
+
+
+def jax_ready():
+    """Set up JAX (its compilation cache) just before the first model is made or loaded, so
+    that bad input is reported before the ~2 s of importing JAX."""
+    from .._jax import enable_compilation_cache
+
+    enable_compilation_cache()
+
+
+def load_run(run_dir):
+    jax_ready()
+    from ..models.persistence import load_model
+
+    return load_model(run_dir)
+
+
+def eval_input(args):
+    """The trace ``localize``/``evaluate`` work on, loaded before the model (bad input first)."""
+    split = split_of(args)
+    traces, label = load_inputs([args.path])
+    return join(take_split(traces, split), label)
+
+
+def split_of(args) -> str:
+    """--split, or by default the held-out 'test' part of the file the run was fitted on and
+    every scan of any other file."""
+    if args.split:
+        return args.split
+    from ..workflow.outputs import default_split
+
+    split = default_split(args.run, args.path)
+    if split == "test" and not getattr(args, "quiet", False):
+        print(f"note: {args.path} is the run's training file: using its 'test' split "
+              "(--split all for every scan)", file=sys.stderr)
+    return split
+
+
+def safe_name(name: str) -> str:
+    return "".join(c if c.isalnum() or c in "-_." else "-" for c in name)
+
+
+def describe_settings(model) -> str:
+    """A short list of the settings that matter most, e.g. "q=2, motion prior 1, 400 iterations"."""
+    p = model.settings_json()
+    bits = [f"q={p['latent_dim']}"] if "latent_dim" in p else []
+    if p.get("diversity"):
+        bits.append(f"diversity {p['diversity']:g}")
+    if "dynamics" in p:
+        bits.append("dynamics prior" if p["dynamics"] else "no dynamics prior")
+    if p.get("motion_prior"):
+        bits.append(f"motion prior {p['motion_prior']:g}")
+    if "max_iter" in p:
+        bits.append(f"{p['max_iter']} iterations")
+    return ", ".join(bits)

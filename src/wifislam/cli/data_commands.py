@@ -1,0 +1,187 @@
+"""``wifislam info``, ``simulate``, ``pdr``, ``data fetch``: work on data files, no model."""
+
+from __future__ import annotations
+
+import argparse
+import warnings
+from pathlib import Path
+
+from ..errors import WifiSlamError
+from ._common import (fmt, load_inputs, nonneg_int, positive_float, positive_int, say)
+
+EXAMPLES_INFO = """
+        examples:
+          wifislam info uw-floor.txt TwoLoops.slam
+          wifislam info site2/F4/           # a folder: one summary, then a line per walk"""
+
+EXAMPLES_SIMULATE = """
+        examples:
+          wifislam simulate --out sim.csv
+          wifislam simulate --layout two_loops --laps 3 --seed 4 --out sim.csv.gz
+          wifislam simulate --traces 3 --out walks/     # one CSV per walk"""
+
+EXAMPLES_PDR = """
+        examples:
+          wifislam pdr walk.txt.gz --out track.csv          # an ILC or IPIN log with its IMU lines
+          wifislam pdr site2/F4/imu_wifi/ --out f4-steps.csv --heading gyro
+
+        Pedestrian dead reckoning, no WiFi: steps from the accelerometer, step lengths by
+        Weinberg's model, headings from the orientation sensor and the gyroscope fused
+        (wifislam.data.pdr). One row per step: trace,time,x,y,heading (metres from the walk's
+        start, east/north of magnetic north; heading in degrees counter-clockwise from east),
+        plus x_true,y_true where the file has ground truth. Also writes TRACK.png: the tracks,
+        and each rigidly aligned to its ground truth (the shape the steps alone give)."""
+
+EXAMPLES_DATA = """
+        examples:
+          wifislam data fetch uw-floor          # into ~/.cache/wifislam (or $WIFISLAM_CACHE)
+          wifislam data fetch uw-floor --url ~/Downloads/uw-floor.txt     # offline"""
+
+
+def cmd_info(args):
+    from ..data import format_info
+
+    for path in args.paths:
+        traces, label = load_inputs([path])
+        if Path(path).is_dir():
+            from ..data import format_folder_info
+
+            print(format_folder_info(traces, title=label))
+        else:
+            print(format_info(traces[0]))
+        print()
+    return 0
+
+
+def cmd_simulate(args):
+    from ..data.export import write_wide_csv
+    from ..data.simulator import make_floor, simulate
+
+    floor = make_floor(args.layout, seed=args.seed) if args.layout != "loop" or args.aps else None
+    if args.aps:
+        floor = make_floor(args.layout, n_aps=args.aps, seed=args.seed)
+    result = simulate(floor, laps=args.laps, n_traces=args.traces, seed=args.seed,
+                      speed=args.speed, max_aps_per_scan=args.max_aps or None)
+    traces = result if isinstance(result, list) else [result]
+    out = Path(args.out)
+    if len(traces) == 1 and not args.out.endswith("/") and not out.is_dir():
+        write_wide_csv(traces[0], out)
+        paths = [out]
+    else:
+        paths = []
+        for k, t in enumerate(traces):
+            p = out / f"walk{k:02d}.csv"
+            write_wide_csv(t, p)
+            paths.append(p)
+    for p, t in zip(paths, traces):
+        say(args, f"wrote {p}: {t.n_scans} scans, {t.n_aps} APs, ground truth x,y")
+    return 0
+
+
+def cmd_pdr(args):
+    import numpy as np
+
+    from ..data.pdr import pdr
+    from ..io import write_text
+
+    traces, label = load_inputs(args.paths)
+    rows, tracks, truths, names = [], [], [], []
+    for trace in traces:
+        for w, streams in enumerate(trace.inertial or (None,) * trace.n_segments):
+            name = trace.segment_names[w]
+            if streams is None:
+                warnings.warn(f"{name}: no inertial streams; left out")
+                continue
+            options = {} if args.weinberg_k is None else {"k": args.weinberg_k}
+            track = pdr(streams, heading=args.heading, **options)
+            at = np.concatenate([[track.start_time], track.step_times])
+            xy = track.positions
+            truth = None
+            if trace.positions is not None:
+                idx = trace.segment == w
+                t, pos = trace.times[idx], trace.positions[idx]
+                ok = np.isfinite(pos).all(axis=1)
+                truth = np.full((len(at), 2), np.nan)
+                if ok.sum() >= 2:
+                    inside = (at >= t[ok][0]) & (at <= t[ok][-1])
+                    for d in range(2):
+                        truth[inside, d] = np.interp(at[inside], t[ok], pos[ok, d])
+            headings = np.concatenate([[np.nan], np.degrees(track.step_headings)])
+            for k in range(1, len(at)):
+                row = [name, f"{at[k]:.3f}", f"{xy[k, 0]:.3f}", f"{xy[k, 1]:.3f}",
+                       f"{headings[k]:.2f}"]
+                if truth is not None:
+                    row += ["" if not np.isfinite(v) else f"{v:.3f}" for v in truth[k]]
+                rows.append(row)
+            tracks.append(xy)
+            truths.append(truth)
+            names.append(name)
+    if not tracks:
+        raise WifiSlamError(f"{label}: no walk has inertial streams (accelerometer, gyroscope, "
+                            "orientation); PDR needs them")
+    has_truth = any(t is not None for t in truths)
+    header = "trace,time,x,y,heading" + (",x_true,y_true" if has_truth else "")
+    body = [",".join(r + ([""] * 2 if has_truth and len(r) == 5 else [])) for r in rows]
+    out = Path(args.out)
+    write_text(out, "\n".join([header] + body) + "\n")
+    from ..workflow import figures
+
+    fig = figures.plot_pdr_tracks(tracks, truths if has_truth else None, names,
+                                  title=f"PDR of {label} ({args.heading} heading)")
+    figure = out.with_suffix(".png")
+    figures.save_figure(fig, figure)
+    steps = len(rows)
+    dist = sum(float(np.linalg.norm(np.diff(t, axis=0), axis=1).sum()) for t in tracks)
+    say(args, f"{len(tracks)} walk(s), {steps} steps, {dist:.0f} m walked; wrote {out} and "
+               f"{figure}")
+    return 0
+
+
+def cmd_data(args):
+    from ..data.fetch import fetch
+
+    path = fetch(args.name, cache=args.cache, url=args.url, force=args.force)
+    print(path)
+    return 0
+
+
+def register(add) -> None:
+    """Add this module's subcommands (``add(name, help, func, examples)`` makes one)."""
+    p = add("info", "summarise scan files: format, scans, APs, duration, RSSI range", cmd_info, EXAMPLES_INFO)
+    p.add_argument("paths", nargs="+", metavar="PATH")
+
+    p = add("simulate", "simulate WiFi scans of walks round a building floor", cmd_simulate, EXAMPLES_SIMULATE)
+    p.add_argument("--out", required=True, metavar="FILE|DIR", help="CSV file (.gz ok), or a folder for several walks")
+    p.add_argument("--layout", choices=["loop", "two_loops", "grid"], default="loop")
+    p.add_argument("--laps", type=positive_float, default=2.0, help="laps of the route (default 2)")
+    p.add_argument("--traces", type=positive_int, default=1, help="number of walks")
+    p.add_argument("--aps", type=positive_int, help="number of access points (default 30)")
+    p.add_argument("--speed", type=positive_float, default=0.385, help="walking speed, m/s (default: the UW robot's)")
+    p.add_argument("--max-aps", type=nonneg_int, default=15, help="cap on APs reported per scan (0 = none)")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--quiet", action="store_true", help="no messages on stdout")
+
+    p = add("pdr", "pedestrian dead reckoning: steps and headings from a phone's inertial "
+                   "streams", cmd_pdr, EXAMPLES_PDR)
+    p.add_argument("paths", nargs="+", metavar="PATH",
+                   help="files or folders with inertial streams (ILC, IPIN, CSV + .imu.csv)")
+    p.add_argument("--out", required=True, metavar="TRACK.csv", help="the steps (one row each)")
+    p.add_argument("--heading", choices=["fused", "orientation", "gyro"], default="fused",
+                   help="heading source (default fused: gyro pulled towards the orientation)")
+    p.add_argument("--weinberg-k", type=positive_float, default=None, metavar="K",
+                   help="Weinberg's step-length constant (default 0.40, fitted on the ILC F4 walks)")
+    p.add_argument("--quiet", action="store_true", help="no messages on stdout")
+
+    p = add("data", "download public data sets (with checksum) into the user cache", cmd_data, EXAMPLES_DATA)
+    dsub = p.add_subparsers(dest="data_command", metavar="ACTION", required=True)
+    f = dsub.add_parser("fetch", help="download a data set", epilog=fmt(EXAMPLES_DATA),
+                        formatter_class=argparse.RawDescriptionHelpFormatter)
+    f.add_argument("name", choices=["uw-floor"])
+    f.add_argument("--cache", metavar="DIR", help="cache folder (default ~/.cache/wifislam)")
+    f.add_argument("--url", metavar="URL|PATH",
+                   help="download from this URL, or install a file you already have (a plain "
+                        "path or file:///...; offline); the checksum still applies")
+    f.add_argument("--force", action="store_true", help="download again even if cached")
+    f.add_argument("--debug", action="store_true", default=argparse.SUPPRESS,
+                   help="show tracebacks on errors")
+    f.set_defaults(func=cmd_data)

@@ -1,0 +1,113 @@
+"""``wifislam demo`` and ``reproduce``: whole experiments in one command."""
+
+from __future__ import annotations
+
+import sys
+
+from ..data.preprocess import PREPROCESSING_METHODS
+from ..defaults import DEFAULT_MAX_ITER
+from ._common import (Progress, WarningsToStderr, describe_settings, jax_ready, positive_int, say)
+
+EXAMPLES_DEMO = """
+        example:
+          wifislam demo --out demo-run
+
+        Simulates a small floor, fits a DGLVM on the first lap, localizes the second lap,
+        evaluates it and writes figures and report.html into the folder."""
+
+EXAMPLES_REPRODUCE = """
+        example:
+          wifislam reproduce --data uw-floor.txt --out results/uw --runs 6
+          wifislam reproduce --data TwoLoops.slam --out results/twoloops --runs 2
+          wifislam reproduce --simulated --out results/sim
+
+        Trains on lap 1 (the file's 'train' split), tests on lap 2, and the reverse; every
+        method, seeds 0..runs-1. Writes results.json, results.md and the paper's figures."""
+
+
+def cmd_demo(args):
+    from ..data.simulator import demo_trace
+    from ..workflow.run_folder import check_run_folder, staged_run
+
+    out = check_run_folder(args.out, force=True)  # the demo's folder: a rerun replaces its run
+    trace = demo_trace(args.seed)
+    train, test = trace.train, trace.test
+    jax_ready()
+    from ..workflow import figures
+    from ..workflow.report import write_report
+    from ..models.registry import make_model
+    from ..workflow.scoring import evaluate
+    from ..workflow.outputs import (default_map_ap, draw_signal_maps, write_fit_outputs,
+                                write_localization_csv)
+
+    model = make_model("dglvm", "recommended", num_inducing=30, max_iter=args.max_iter,
+                       seed=args.seed)
+    say(args, f"simulated floor: {trace.n_scans} scans, {trace.n_aps} APs; fitting a DGLVM "
+               f"({describe_settings(model)}) on lap 1 ({train.n_scans} scans)")
+    sys.stdout.flush()
+    progress = Progress(model.max_iter, sys.stderr.isatty() and not args.quiet, "dglvm")
+    model.callback = progress
+    try:
+        with WarningsToStderr():
+            model.fit(train)
+    finally:
+        progress.close()
+        model.callback = None
+    with WarningsToStderr():
+        loc = model.localize(test)
+        result = evaluate(model, test, localization=loc)
+    with staged_run(out) as stage:
+        model.save(stage)
+        write_fit_outputs(stage, model, train, {"fit_scans": f"lap 1 of the demo floor: "
+                                                f"{train.n_scans} of {trace.n_scans} scans"})
+        write_localization_csv(stage / "localized-lap2.csv", model, test, loc)
+        result.write(stage / "evaluation.json")
+        figures.save_figure(
+            figures.plot_localization(loc.positions, loc.positions_true, loc.errors,
+                                      title="demo: lap 2 localized on the lap-1 map"),
+            stage / "localization.png")
+        draw_signal_maps(model, [default_map_ap(model)], stage / "maps")
+    write_report(out)
+    nn, ate = result.nn_error_m, result.ate_m
+    say(args, f"lap 2 localization: mean error {nn['mean']:.2f} m (median {nn['median']:.2f} m); "
+               f"trajectory ATE {ate['rmse']:.2f} m rmse")
+    say(args, f"figures: {out}/trajectory.png, {out}/elbo.png, {out}/localization.png, "
+               f"{out}/maps/; positions: {out}/localized-lap2.csv; report: {out}/report.html")
+    return 0
+
+
+def cmd_reproduce(args):
+    from ..workflow.experiment import run_experiment
+
+    run_experiment(
+        data=args.data, out=args.out, runs=args.runs, methods=args.methods,
+        simulated=args.simulated, quick=args.quick, verbose=not args.quiet,
+        max_iter=args.max_iter, preprocessing=args.preprocessing,
+    )
+    return 0
+
+
+def register(add) -> None:
+    """Add this module's subcommands (``add(name, help, func, examples)`` makes one)."""
+    p = add("demo", "simulate -> fit -> localize -> evaluate on the embedded default floor", cmd_demo, EXAMPLES_DEMO)
+    p.add_argument("--out", default="wifislam-demo", metavar="DIR", help="output folder (default ./wifislam-demo)")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--max-iter", type=positive_int, default=DEFAULT_MAX_ITER, metavar="N",
+                   help=f"L-BFGS iterations (default {DEFAULT_MAX_ITER})")
+    p.add_argument("--quiet", action="store_true", help="no messages on stdout")
+
+    p = add("reproduce", "rerun the paper's experiment (all methods, both directions)", cmd_reproduce, EXAMPLES_REPRODUCE)
+    src = p.add_mutually_exclusive_group(required=True)
+    src.add_argument("--data", metavar="PATH", help="uw-floor.txt, a .slam file or any trace with ground truth")
+    src.add_argument("--simulated", action="store_true", help="a simulated UW-like floor instead")
+    p.add_argument("--out", required=True, metavar="DIR")
+    p.add_argument("--runs", type=positive_int, default=6, help="runs (seeds 0..runs-1), default 6 as the paper")
+    p.add_argument("--methods", nargs="+", metavar="NAME", help="subset of methods (default all)")
+    p.add_argument("--max-iter", type=positive_int, default=DEFAULT_MAX_ITER, metavar="N",
+                   help=f"L-BFGS iterations per fit of the iterative models (default "
+                        f"{DEFAULT_MAX_ITER}, as 'fit')")
+    p.add_argument("--preprocessing", choices=list(PREPROCESSING_METHODS),
+                   help="RSSI preprocessing of the GP models (GPLVM, Bayesian GPLVM, DGLVM; default "
+                        "uw-classic). Isomap and the labelled references keep uw-classic")
+    p.add_argument("--quick", action="store_true", help="fewer iterations (a smoke test, not the numbers)")
+    p.add_argument("--quiet", action="store_true", help="no messages on stdout")

@@ -1,0 +1,228 @@
+"""``wifislam fit``: fit a model on traces and write a run folder."""
+
+from __future__ import annotations
+
+import sys
+import warnings
+from pathlib import Path
+
+from ..data.preprocess import PREPROCESSING_METHODS
+from ..defaults import DEFAULT_MAX_ITER, DEFAULT_PRESET
+from ..errors import WifiSlamError
+from ..models.registry import METHODS, PRESETS
+from ._common import (Progress, WarningsToStderr, describe_settings, jax_ready, join,
+                      load_inputs, nonneg_float, positive_float, positive_int, say, take_split)
+
+EXAMPLES_FIT = """
+        examples:
+          wifislam fit uw-floor.txt --method dglvm --out runs/uw
+          wifislam fit walk1.csv walk2.csv --method bgplvm --latent-dim 2 --out runs/floor3
+          wifislam fit big.csv.gz --method dglvm --max-iter 2000 --time-budget 600 --out runs/big
+          wifislam fit uw-floor.txt --method dglvm --out runs/uw --resume   # after Ctrl-C
+
+        Every scan of every file is fitted, except where the data set defines a protocol
+        split: the UW paper file (lap 1 trains, lap 2 tests) and the classic halves of
+        Trace-3rdFloor-01 and TwoLoops. The first line says which scans are fitted;
+        --all-scans fits all of them, --split NAME another split. Ground truth, when the file
+        has it, is never used by the fit: only to draw the aligned map and in evaluation.
+
+        Defaults (--preset recommended): for bgplvm/dglvm a 2-D latent space with the motion
+        prior, the best maps measured (see README, "Defaults"); --preset paper gives the
+        paper's q=10 model, as 'reproduce' runs it. A fit stopped at --max-iter says how much
+        its objective still moved. DIR must be new or empty: --force replaces the run in it,
+        --resume continues an interrupted fit."""
+
+
+def _fit_selection(traces, label, split: str | None):
+    """The traces ``fit`` uses and the one-line description of them that it prints first.
+
+    ``split`` None: each file's ``train`` split where its data set defines one (the UW paper
+    file, the classic .slam files), else every scan; ``all``: every scan; a name: that split of
+    every file (an error where a file has none). Returns ``(traces, description, fit_split)``.
+    """
+    n_all = sum(t.n_scans for t in traces)
+    if split is None:
+        split = "train" if any("train" in t.splits for t in traces) else "all"
+        if split == "train" and not all("train" in t.splits for t in traces):
+            parts = [t.split("train") if "train" in t.splits else t for t in traces]
+            n = sum(t.n_scans for t in parts)
+            return parts, (f"{label}: {n} of {n_all} scans (the 'train' split of the files that "
+                           "have one, all scans of the others; --all-scans for all)"), "train"
+    parts = take_split(traces, split)
+    n = sum(t.n_scans for t in parts)
+    if split == "all":
+        return parts, f"{label}: all {n} scans", "all"
+    if len(traces) == 1:
+        desc = traces[0].describe_split(split) + ("; --all-scans for all" if split == "train" else "")
+    else:
+        desc = f"split '{split}' of {label}: {n} of {n_all} scans"
+    return parts, desc, split
+
+
+#: ``fit``'s model flags and the constructor setting each one sets.
+FIT_FLAGS = (("--latent-dim", "latent_dim"), ("--inducing", "num_inducing"),
+             ("--diversity", "diversity"), ("--no-dynamics", "dynamics"),
+             ("--motion-prior", "motion_prior"), ("--init", "init"),
+             ("--preprocessing", "preprocessing"), ("--seed", "seed"), ("--max-iter", "max_iter"),
+             ("--time-budget", "time_budget"))
+
+
+def _fit_settings(args, trace) -> dict:
+    """The model settings the flags give (None = the preset's), checked against the method."""
+    from ..models.registry import accepts
+
+    values = dict(latent_dim=args.latent_dim, num_inducing=args.inducing, diversity=args.diversity,
+                  dynamics=False if args.no_dynamics else None, motion_prior=args.motion_prior,
+                  init=args.init, preprocessing=args.preprocessing, seed=args.seed,
+                  max_iter=args.max_iter, time_budget=args.time_budget)
+    for flag, key in FIT_FLAGS:
+        if values[key] is not None and not accepts(args.method, key):
+            raise WifiSlamError(f"{flag} does not apply to --method {args.method}")
+    if args.inducing is not None and args.inducing > trace.n_scans:
+        warnings.warn(f"--inducing {args.inducing} is more than the {trace.n_scans} scans: "
+                      f"capped at {trace.n_scans}")
+    return values
+
+
+def _stop_note(summary) -> str:
+    """How the fit ended, and whether stopping at the iteration limit matters (measured: from
+    400 to 1000 iterations the ELBO still rises, but the maps got no better on the benchmark
+    floors, README "Defaults")."""
+    if summary.converged:
+        return "converged"
+    change = summary.relative_change_last_50
+    msg = summary.message
+    if change is None or not (change == change):  # NaN: too few iterations to say
+        return f"not converged ({msg})"
+    how = f"the objective moved by {change:.1e} (relative) over the last 50 iterations"
+    if change < SETTLED_CHANGE:
+        return f"stopped at the iteration limit; {how}: settled, more iterations change little"
+    return (f"stopped at the iteration limit; {how}. Longer fits raise the ELBO further, but "
+            "gave no better maps on the benchmark floors (README, 'Defaults'); --max-iter N "
+            "runs longer")
+
+
+#: a relative objective change over 50 iterations below this counts as settled
+SETTLED_CHANGE = 1e-4
+
+
+def cmd_fit(args):
+    from ..workflow.run_folder import check_run_folder, staged_run
+
+    out = check_run_folder(args.out, force=args.force, resume=args.resume)
+    split = "all" if args.all_scans else args.split
+    if args.all_scans and args.split not in (None, "all"):
+        raise WifiSlamError("--all-scans and --split: give one of them")
+    traces, label = load_inputs(args.paths)
+    parts, desc, fit_split = _fit_selection(traces, label, split)
+    trace = join(parts, label)
+    jax_ready()
+    from ..models.registry import make_model
+    from ..workflow.outputs import (load_checkpoint, save_checkpoint, write_fit_outputs)
+
+    with WarningsToStderr():
+        settings = _fit_settings(args, trace)
+    model = make_model(args.method, args.preset, **settings)
+    resumable = model.supports_resume
+    if args.resume and not resumable:
+        raise WifiSlamError(f"method {args.method} cannot resume an interrupted fit; "
+                            "run it again without --resume")
+    fit_kw, last = {}, {}
+    done = 0
+    if resumable:
+        fit_kw["checkpoint"] = lambda progress: last.__setitem__("progress", progress)
+        if args.resume:
+            fit_kw["resume"] = load_checkpoint(out, model.settings_json(), trace.n_scans,
+                                               trace.ap_ids, args.method)
+            done = fit_kw["resume"].n_iter
+    say(args, f"fitting {args.method} ({args.preset} settings: {describe_settings(model)}) on "
+               f"{desc}; {trace.n_aps} APs"
+               + (f" (resuming at iteration {done})" if args.resume else ""))
+    sys.stdout.flush()  # before the progress bar starts on stderr
+    has_callback = hasattr(model, "callback")
+    label_obj = METHODS[args.method].objective
+    progress = Progress(getattr(model, "max_iter", 0),
+                         has_callback and sys.stderr.isatty() and not args.quiet, args.method,
+                         label_obj, start=done)
+    if has_callback:
+        model.callback = progress
+    try:
+        with WarningsToStderr():
+            model.fit(trace, **fit_kw)
+    except KeyboardInterrupt:
+        progress.close()
+        if "progress" in last:
+            out.mkdir(parents=True, exist_ok=True)
+            path = save_checkpoint(out, last["progress"], model.settings_json(), trace.n_scans,
+                                   trace.ap_ids, args.method)
+            print(f"\ninterrupted at iteration {last['progress'].n_iter}: last good parameters "
+                  f"saved in {path}; resume with the same command plus --resume", file=sys.stderr)
+        elif resumable:
+            print("\ninterrupted before the first iteration; nothing saved", file=sys.stderr)
+        else:
+            print(f"\ninterrupted; nothing saved (method {args.method} cannot resume)",
+                  file=sys.stderr)
+        return 130
+    finally:
+        progress.close()
+        if has_callback:
+            model.callback = None
+    extra = {"input_files": [str(Path(p).resolve()) for p in args.paths],
+             "fit_split": fit_split, "fit_scans": desc, "preset": args.preset}
+    with staged_run(out) as stage:
+        model.save(stage)
+        summary = write_fit_outputs(stage, model, trace, extra)
+    say(args, f"{summary.iterations} iterations in {summary.wall_time_s:.1f} s, "
+               f"{_stop_note(summary)}")
+    if summary.objective is not None:
+        say(args, f"{label_obj} {summary.objective:.6g}")
+    if summary.ate_m:
+        metric = summary.ate_metric_m
+        say(args, "training map ATE after similarity alignment: "
+                   f"{summary.ate_m['rmse']:.2f} m rmse (latent coordinates)"
+                   + (f", {metric['rmse']:.2f} m (kernel metric)" if metric else ""))
+    figs = ", elbo.png" if (out / "elbo.png").exists() else ""
+    say(args, f"wrote {out}/model.npz, model.json, latent.csv, fit.json, trajectory.png{figs}")
+    return 0
+
+
+def register(add) -> None:
+    """Add this module's subcommands (``add(name, help, func, examples)`` makes one)."""
+    p = add("fit", "fit a model on one or more traces and write a run folder", cmd_fit, EXAMPLES_FIT)
+    p.add_argument("paths", nargs="+", metavar="PATH", help="scan files or folders (any format)")
+    p.add_argument("--method", choices=[m for m, info in METHODS.items() if info.label_free],
+                   default="dglvm", help="model (default: dglvm)")
+    p.add_argument("--preset", choices=sorted(PRESETS), default=DEFAULT_PRESET,
+                   help="settings of the model: 'recommended' (default; bgplvm/dglvm: q=2 with "
+                        "the motion prior, the best maps measured) or 'paper' (the paper's: q=10, "
+                        "no motion prior; what 'reproduce' runs). Flags below override either")
+    p.add_argument("--latent-dim", type=positive_int, metavar="Q",
+                   help="latent dimensions (default: 2; 10 with --preset paper for bgplvm/dglvm)")
+    p.add_argument("--inducing", type=positive_int, metavar="M",
+                   help="inducing points (bgplvm/dglvm; default 50, capped at the number of scans)")
+    p.add_argument("--diversity", type=nonneg_float, metavar="LAMBDA",
+                   help="weight of the diversity prior (dglvm; default 0.01, the paper's)")
+    p.add_argument("--no-dynamics", action="store_true", help="drop the dynamics prior over scan times")
+    p.add_argument("--motion-prior", type=nonneg_float, metavar="GAMMA",
+                   help="bgplvm/dglvm: weight of the motion prior (few sharp turns, steady pace; "
+                        "not in the paper; default 1 with --preset recommended, 0 = off)")
+    p.add_argument("--init", choices=["pca", "isomap"], help="initialisation of the latent points")
+    p.add_argument("--preprocessing", choices=list(PREPROCESSING_METHODS),
+                   help="RSSI preprocessing (default uw-classic: absent = -92 dBm, (rssi+85)/15)")
+    p.add_argument("--seed", type=int, help="random seed (default 0)")
+    p.add_argument("--max-iter", type=positive_int, metavar="N",
+                   help=f"L-BFGS iterations in all (default {DEFAULT_MAX_ITER}, as 'reproduce')")
+    p.add_argument("--time-budget", type=positive_float, metavar="SECONDS", help="stop fitting after this long")
+    p.add_argument("--split", metavar="NAME",
+                   help="fit this split of every file (an error where a file has none); default: "
+                        "a file's 'train' split where its data set defines one (the UW paper "
+                        "file: lap 1), else every scan")
+    p.add_argument("--all-scans", action="store_true", help="fit every scan, ignoring a train split")
+    p.add_argument("--resume", action="store_true",
+                   help="continue an interrupted fit from DIR to --max-iter iterations in all")
+    p.add_argument("--force", action="store_true",
+                   help="replace the run already in DIR (its model, evaluation, maps, report; "
+                        "other files are kept)")
+    p.add_argument("--out", required=True, metavar="DIR",
+                   help="run folder to write (new or empty, unless --force or --resume)")
+    p.add_argument("--quiet", action="store_true", help="no progress bar or messages")
