@@ -7,9 +7,8 @@ import argparse
 import sys
 import textwrap
 import warnings
-from pathlib import Path
 
-from ..errors import WifiSlamError
+from ..workflow.fit_one import join, load_inputs, take_split  # noqa: F401  (shared by the commands)
 
 def fmt(text: str) -> str:
     return textwrap.dedent(text).strip("\n")
@@ -55,47 +54,6 @@ def float_above(lo: float, inclusive: bool):
 
 positive_float = float_above(0.0, inclusive=False)
 nonneg_float = float_above(0.0, inclusive=True)
-
-
-def load_inputs(paths):
-    """``(traces, label)``: every trace of ``paths`` (a folder gives one per walk, in name order)
-    and a short name for messages ("uw-floor", "wifi_waypoint_only/ (26 walks)")."""
-    from ..data import load
-
-    traces = []
-    for p in paths:
-        t = load(p)
-        traces.extend(t if isinstance(t, list) else [t])
-    if len(traces) == 1:
-        label = traces[0].name
-    elif len(paths) == 1:
-        label = f"{Path(paths[0]).name}/ ({len(traces)} walks)"
-    else:
-        label = f"{len(traces)} walks from {len(paths)} paths"
-    return traces, label
-
-
-def take_split(traces, split: str):
-    """Each trace's split ``split`` (``all``: the whole trace); an error naming the file when a
-    trace has no such split."""
-    if split == "all":
-        return list(traces)
-    out = []
-    for t in traces:
-        if split not in t.splits:
-            known = ", ".join(sorted(t.splits)) or "none"
-            raise WifiSlamError(f"{t.source or t.name}: no split '{split}' (its splits: {known}); "
-                                "use --split all, or leave --split out")
-        out.append(t.split(split))
-    return out
-
-
-def join(traces, label):
-    from ..data import concatenate
-
-    if len(traces) == 1:
-        return traces[0]
-    return concatenate(traces, name=label.split("/")[0] if "/" in label else label)
 
 
 class Progress:

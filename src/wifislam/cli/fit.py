@@ -3,15 +3,13 @@
 from __future__ import annotations
 
 import sys
-import warnings
-from pathlib import Path
 
 from ..data.preprocess import PREPROCESSING_METHODS
 from ..defaults import DEFAULT_MAX_ITER, DEFAULT_PRESET
-from ..errors import WifiSlamError
 from ..models.registry import METHODS, PRESETS
-from ._common import (Progress, WarningsToStderr, describe_settings, jax_ready, join,
-                      load_inputs, nonneg_float, positive_float, positive_int, say, take_split)
+from ..workflow.fit_one import DEFAULT_METHOD
+from ._common import (Progress, WarningsToStderr, describe_settings, nonneg_float,
+                      positive_float, positive_int, say)
 
 EXAMPLES_FIT = """
         examples:
@@ -31,57 +29,6 @@ EXAMPLES_FIT = """
         paper's q=10 model, as 'reproduce' runs it. A fit stopped at --max-iter says how much
         its objective still moved. DIR must be new or empty: --force replaces the run in it,
         --resume continues an interrupted fit."""
-
-
-def _fit_selection(traces, label, split: str | None):
-    """The traces ``fit`` uses and the one-line description of them that it prints first.
-
-    ``split`` None: each file's ``train`` split where its data set defines one (the UW paper
-    file, the classic .slam files), else every scan; ``all``: every scan; a name: that split of
-    every file (an error where a file has none). Returns ``(traces, description, fit_split)``.
-    """
-    n_all = sum(t.n_scans for t in traces)
-    if split is None:
-        split = "train" if any("train" in t.splits for t in traces) else "all"
-        if split == "train" and not all("train" in t.splits for t in traces):
-            parts = [t.split("train") if "train" in t.splits else t for t in traces]
-            n = sum(t.n_scans for t in parts)
-            return parts, (f"{label}: {n} of {n_all} scans (the 'train' split of the files that "
-                           "have one, all scans of the others; --all-scans for all)"), "train"
-    parts = take_split(traces, split)
-    n = sum(t.n_scans for t in parts)
-    if split == "all":
-        return parts, f"{label}: all {n} scans", "all"
-    if len(traces) == 1:
-        desc = traces[0].describe_split(split) + ("; --all-scans for all" if split == "train" else "")
-    else:
-        desc = f"split '{split}' of {label}: {n} of {n_all} scans"
-    return parts, desc, split
-
-
-#: ``fit``'s model flags and the constructor setting each one sets.
-FIT_FLAGS = (("--latent-dim", "latent_dim"), ("--inducing", "num_inducing"),
-             ("--diversity", "diversity"), ("--no-dynamics", "dynamics"),
-             ("--motion-prior", "motion_prior"), ("--init", "init"),
-             ("--preprocessing", "preprocessing"), ("--seed", "seed"), ("--max-iter", "max_iter"),
-             ("--time-budget", "time_budget"))
-
-
-def _fit_settings(args, trace) -> dict:
-    """The model settings the flags give (None = the preset's), checked against the method."""
-    from ..models.registry import accepts
-
-    values = dict(latent_dim=args.latent_dim, num_inducing=args.inducing, diversity=args.diversity,
-                  dynamics=False if args.no_dynamics else None, motion_prior=args.motion_prior,
-                  init=args.init, preprocessing=args.preprocessing, seed=args.seed,
-                  max_iter=args.max_iter, time_budget=args.time_budget)
-    for flag, key in FIT_FLAGS:
-        if values[key] is not None and not accepts(args.method, key):
-            raise WifiSlamError(f"{flag} does not apply to --method {args.method}")
-    if args.inducing is not None and args.inducing > trace.n_scans:
-        warnings.warn(f"--inducing {args.inducing} is more than the {trace.n_scans} scans: "
-                      f"capped at {trace.n_scans}")
-    return values
 
 
 def _stop_note(summary) -> str:
@@ -107,57 +54,30 @@ SETTLED_CHANGE = 1e-4
 
 
 def cmd_fit(args):
-    from ..workflow.run_folder import check_run_folder, staged_run
-
-    out = check_run_folder(args.out, force=args.force, resume=args.resume)
-    split = "all" if args.all_scans else args.split
-    if args.all_scans and args.split not in (None, "all"):
-        raise WifiSlamError("--all-scans and --split: give one of them")
-    traces, label = load_inputs(args.paths)
-    parts, desc, fit_split = _fit_selection(traces, label, split)
-    trace = join(parts, label)
-    jax_ready()
-    from ..models.registry import make_model
-    from ..workflow.outputs import (load_checkpoint, save_checkpoint, write_fit_outputs)
+    from ..workflow.fit_one import prepare_fit
 
     with WarningsToStderr():
-        settings = _fit_settings(args, trace)
-    model = make_model(args.method, args.preset, **settings)
-    resumable = model.supports_resume
-    if args.resume and not resumable:
-        raise WifiSlamError(f"method {args.method} cannot resume an interrupted fit; "
-                            "run it again without --resume")
-    fit_kw, last = {}, {}
-    done = 0
-    if resumable:
-        fit_kw["checkpoint"] = lambda progress: last.__setitem__("progress", progress)
-        if args.resume:
-            fit_kw["resume"] = load_checkpoint(out, model.settings_json(), trace.n_scans,
-                                               trace.ap_ids, args.method)
-            done = fit_kw["resume"].n_iter
+        job = prepare_fit(args)
+    model, trace, out = job.model, job.trace, job.out
     say(args, f"fitting {args.method} ({args.preset} settings: {describe_settings(model)}) on "
-               f"{desc}; {trace.n_aps} APs"
-               + (f" (resuming at iteration {done})" if args.resume else ""))
+               f"{job.description}; {trace.n_aps} APs"
+               + (f" (resuming at iteration {job.start_iteration})" if args.resume else ""))
     sys.stdout.flush()  # before the progress bar starts on stderr
     has_callback = hasattr(model, "callback")
     label_obj = METHODS[args.method].objective
     progress = Progress(getattr(model, "max_iter", 0),
                          has_callback and sys.stderr.isatty() and not args.quiet, args.method,
-                         label_obj, start=done)
-    if has_callback:
-        model.callback = progress
+                         label_obj, start=job.start_iteration)
     try:
         with WarningsToStderr():
-            model.fit(trace, **fit_kw)
+            job.run(callback=progress)
     except KeyboardInterrupt:
         progress.close()
-        if "progress" in last:
-            out.mkdir(parents=True, exist_ok=True)
-            path = save_checkpoint(out, last["progress"], model.settings_json(), trace.n_scans,
-                                   trace.ap_ids, args.method)
-            print(f"\ninterrupted at iteration {last['progress'].n_iter}: last good parameters "
+        if job.last_progress is not None:
+            path = job.save_checkpoint()
+            print(f"\ninterrupted at iteration {job.last_progress.n_iter}: last good parameters "
                   f"saved in {path}; resume with the same command plus --resume", file=sys.stderr)
-        elif resumable:
+        elif model.supports_resume:
             print("\ninterrupted before the first iteration; nothing saved", file=sys.stderr)
         else:
             print(f"\ninterrupted; nothing saved (method {args.method} cannot resume)",
@@ -165,13 +85,7 @@ def cmd_fit(args):
         return 130
     finally:
         progress.close()
-        if has_callback:
-            model.callback = None
-    extra = {"input_files": [str(Path(p).resolve()) for p in args.paths],
-             "fit_split": fit_split, "fit_scans": desc, "preset": args.preset}
-    with staged_run(out) as stage:
-        model.save(stage)
-        summary = write_fit_outputs(stage, model, trace, extra)
+    summary = job.write()
     say(args, f"{summary.iterations} iterations in {summary.wall_time_s:.1f} s, "
                f"{_stop_note(summary)}")
     if summary.objective is not None:
@@ -191,7 +105,7 @@ def register(add) -> None:
     p = add("fit", "fit a model on one or more traces and write a run folder", cmd_fit, EXAMPLES_FIT)
     p.add_argument("paths", nargs="+", metavar="PATH", help="scan files or folders (any format)")
     p.add_argument("--method", choices=[m for m, info in METHODS.items() if info.label_free],
-                   default="dglvm", help="model (default: dglvm)")
+                   default=DEFAULT_METHOD, help=f"model (default: {DEFAULT_METHOD})")
     p.add_argument("--preset", choices=sorted(PRESETS), default=DEFAULT_PRESET,
                    help="settings of the model: 'recommended' (default; bgplvm/dglvm: q=2 with "
                         "the motion prior, the best maps measured) or 'paper' (the paper's: q=10, "

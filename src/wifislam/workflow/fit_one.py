@@ -1,0 +1,264 @@
+"""One ``wifislam fit``: the steps behind the command, shared by ``wifislam fit`` and the tasks
+of ``wifislam fit-many`` (:mod:`.fit_many`), so that both fit and write a run folder the same way.
+
+A fit is three steps, each a function of what the one before returned:
+
+1. :func:`prepare_fit` checks the run folder, loads the inputs, picks the scans to fit
+   (:func:`fit_selection`), checks the settings against the method (:func:`fit_settings`) and
+   makes the model: a :class:`FitJob`;
+2. :meth:`FitJob.run` fits it (an optional per-iteration callback draws a progress bar);
+3. :meth:`FitJob.write` writes the run folder through a staging folder
+   (:func:`~wifislam.workflow.run_folder.staged_run`): the model, ``latent.csv``, ``fit.json``,
+   the figures and, on request, ``report.html``.
+
+The options are read as attributes, by the names of ``wifislam fit``'s flags (``latent_dim``,
+``inducing``, ``no_dynamics``, ...): the command line passes its ``argparse`` namespace, other
+callers a :class:`FitOptions`. Messages and progress bars are the caller's: nothing here prints.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import warnings
+from pathlib import Path
+from typing import Any
+
+from ..defaults import DEFAULT_PRESET
+from ..errors import WifiSlamError
+
+__all__ = ["FitOptions", "FitJob", "FIT_FLAGS", "DEFAULT_METHOD", "prepare_fit", "fit_run",
+           "fit_selection", "fit_settings", "load_inputs", "take_split", "join"]
+
+#: ``wifislam fit --method``'s default
+DEFAULT_METHOD = "dglvm"
+
+#: ``fit``'s model flags and the constructor setting each one sets.
+FIT_FLAGS = (("--latent-dim", "latent_dim"), ("--inducing", "num_inducing"),
+             ("--diversity", "diversity"), ("--no-dynamics", "dynamics"),
+             ("--motion-prior", "motion_prior"), ("--init", "init"),
+             ("--preprocessing", "preprocessing"), ("--seed", "seed"), ("--max-iter", "max_iter"),
+             ("--time-budget", "time_budget"))
+
+
+@dataclasses.dataclass(frozen=True)
+class FitOptions:
+    """The options of ``wifislam fit PATH... --out DIR``, with the command's defaults (None = the
+    preset's value). The same attribute names as the command's ``argparse`` namespace."""
+
+    paths: tuple = ()
+    out: str = ""
+    method: str = DEFAULT_METHOD
+    preset: str = DEFAULT_PRESET
+    latent_dim: int | None = None
+    inducing: int | None = None
+    diversity: float | None = None
+    no_dynamics: bool = False
+    motion_prior: float | None = None
+    init: str | None = None
+    preprocessing: str | None = None
+    seed: int | None = None
+    max_iter: int | None = None
+    time_budget: float | None = None
+    split: str | None = None
+    all_scans: bool = False
+    resume: bool = False
+    force: bool = False
+
+
+# ----------------------------------------------------------------------------- the inputs
+def load_inputs(paths):
+    """``(traces, label)``: every trace of ``paths`` (a folder gives one per walk, in name order)
+    and a short name for messages ("uw-floor", "wifi_waypoint_only/ (26 walks)")."""
+    from ..data import load_many
+
+    traces = load_many(paths)
+    if len(traces) == 1:
+        label = traces[0].name
+    elif len(paths) == 1:
+        label = f"{Path(paths[0]).name}/ ({len(traces)} walks)"
+    else:
+        label = f"{len(traces)} walks from {len(paths)} paths"
+    return traces, label
+
+
+def take_split(traces, split: str):
+    """Each trace's split ``split`` (``all``: the whole trace); an error naming the file when a
+    trace has no such split."""
+    if split == "all":
+        return list(traces)
+    out = []
+    for t in traces:
+        if split not in t.splits:
+            known = ", ".join(sorted(t.splits)) or "none"
+            raise WifiSlamError(f"{t.source or t.name}: no split '{split}' (its splits: {known}); "
+                                "use --split all, or leave --split out")
+        out.append(t.split(split))
+    return out
+
+
+def join(traces, label):
+    """One trace of ``traces`` (each its own walk), named after ``label``."""
+    from ..data import concatenate
+
+    if len(traces) == 1:
+        return traces[0]
+    return concatenate(traces, name=label.split("/")[0] if "/" in label else label)
+
+
+def fit_selection(traces, label, split: str | None):
+    """The traces ``fit`` uses and the one-line description of them that it prints first.
+
+    ``split`` None: each file's ``train`` split where its data set defines one (the UW paper
+    file, the classic .slam files), else every scan; ``all``: every scan; a name: that split of
+    every file (an error where a file has none). Returns ``(traces, description, fit_split)``.
+    """
+    n_all = sum(t.n_scans for t in traces)
+    if split is None:
+        split = "train" if any("train" in t.splits for t in traces) else "all"
+        if split == "train" and not all("train" in t.splits for t in traces):
+            parts = [t.split("train") if "train" in t.splits else t for t in traces]
+            n = sum(t.n_scans for t in parts)
+            return parts, (f"{label}: {n} of {n_all} scans (the 'train' split of the files that "
+                           "have one, all scans of the others; --all-scans for all)"), "train"
+    parts = take_split(traces, split)
+    n = sum(t.n_scans for t in parts)
+    if split == "all":
+        return parts, f"{label}: all {n} scans", "all"
+    if len(traces) == 1:
+        desc = traces[0].describe_split(split) + ("; --all-scans for all" if split == "train" else "")
+    else:
+        desc = f"split '{split}' of {label}: {n} of {n_all} scans"
+    return parts, desc, split
+
+
+def fit_settings(opts, trace) -> dict:
+    """The model settings the options give (None = the preset's), checked against the method."""
+    from ..models.registry import accepts
+
+    values = dict(latent_dim=opts.latent_dim, num_inducing=opts.inducing, diversity=opts.diversity,
+                  dynamics=False if opts.no_dynamics else None, motion_prior=opts.motion_prior,
+                  init=opts.init, preprocessing=opts.preprocessing, seed=opts.seed,
+                  max_iter=opts.max_iter, time_budget=opts.time_budget)
+    for flag, key in FIT_FLAGS:
+        if values[key] is not None and not accepts(opts.method, key):
+            raise WifiSlamError(f"{flag} does not apply to --method {opts.method}")
+    if opts.inducing is not None and opts.inducing > trace.n_scans:
+        warnings.warn(f"--inducing {opts.inducing} is more than the {trace.n_scans} scans: "
+                      f"capped at {trace.n_scans}")
+    return values
+
+
+# ----------------------------------------------------------------------------- the fit
+@dataclasses.dataclass
+class FitJob:
+    """A model ready to fit on its trace, and where its run folder goes (:func:`prepare_fit`)."""
+
+    options: Any
+    #: the run folder (checked by :func:`~wifislam.workflow.run_folder.check_run_folder`)
+    out: Path
+    #: the scans fitted, joined into one trace (a segment per walk)
+    trace: Any
+    #: one line saying which scans are fitted ("lap 1 of uw-floor: 215 of 394 scans; ...")
+    description: str
+    #: the split recorded in fit.json: "train", "all" or the one asked for
+    fit_split: str
+    model: Any
+    #: keyword arguments of ``model.fit`` (checkpoint hook, resume state)
+    fit_kw: dict
+    #: the iteration a resumed fit starts at (0 for a new fit)
+    start_iteration: int = 0
+    _last: dict = dataclasses.field(default_factory=dict)
+
+    @property
+    def last_progress(self):
+        """The last good :class:`~wifislam.models.fitting.FitProgress` of the fit (None before
+        the first iteration, or for a method that cannot resume)."""
+        return self._last.get("progress")
+
+    def run(self, callback=None) -> None:
+        """Fit the model; ``callback(iteration, objective)`` after each iteration, for the models
+        that take one (it is detached again afterwards)."""
+        model = self.model
+        has_callback = hasattr(model, "callback")
+        if has_callback and callback is not None:
+            model.callback = callback
+        try:
+            model.fit(self.trace, **self.fit_kw)
+        finally:
+            if has_callback:
+                model.callback = None
+
+    def save_checkpoint(self) -> Path | None:
+        """After an interrupted :meth:`run`: save the last good parameters into the run folder
+        (for ``--resume``) and return the ``.npz`` path; None when there is nothing to save."""
+        from .outputs import save_checkpoint
+
+        progress = self.last_progress
+        if progress is None:
+            return None
+        self.out.mkdir(parents=True, exist_ok=True)
+        return save_checkpoint(self.out, progress, self.model.settings_json(), self.trace.n_scans,
+                               self.trace.ap_ids, self.options.method)
+
+    def write(self, report: bool = False):
+        """Write the run folder (staged: it replaces the old run only once complete) and return
+        its :class:`~wifislam.workflow.records.FitSummary`. ``report``: ``report.html`` too."""
+        from .outputs import write_fit_outputs
+        from .run_folder import staged_run
+
+        opts = self.options
+        extra = {"input_files": [str(Path(p).resolve()) for p in opts.paths],
+                 "fit_split": self.fit_split, "fit_scans": self.description,
+                 "preset": opts.preset}
+        with staged_run(self.out) as stage:
+            self.model.save(stage)
+            summary = write_fit_outputs(stage, self.model, self.trace, extra)
+            if report:
+                from .report import write_report
+
+                write_report(stage)
+        return summary
+
+
+def prepare_fit(opts) -> FitJob:
+    """Everything before the fit itself: the run folder checked, the inputs loaded, the scans to
+    fit chosen, the model made (and, with ``opts.resume``, its checkpoint read).
+
+    Bad input raises :class:`~wifislam.errors.WifiSlamError` before JAX is imported.
+    """
+    from .run_folder import check_run_folder
+
+    out = check_run_folder(opts.out, force=opts.force, resume=opts.resume)
+    split = "all" if opts.all_scans else opts.split
+    if opts.all_scans and opts.split not in (None, "all"):
+        raise WifiSlamError("--all-scans and --split: give one of them")
+    traces, label = load_inputs(opts.paths)
+    parts, desc, fit_split = fit_selection(traces, label, split)
+    trace = join(parts, label)
+    from .._jax import enable_compilation_cache
+
+    enable_compilation_cache()
+    from ..models.registry import make_model
+    from .outputs import load_checkpoint
+
+    settings = fit_settings(opts, trace)
+    model = make_model(opts.method, opts.preset, **settings)
+    if opts.resume and not model.supports_resume:
+        raise WifiSlamError(f"method {opts.method} cannot resume an interrupted fit; "
+                            "run it again without --resume")
+    job = FitJob(opts, out, trace, desc, fit_split, model, {})
+    if model.supports_resume:
+        job.fit_kw["checkpoint"] = lambda progress: job._last.__setitem__("progress", progress)
+        if opts.resume:
+            job.fit_kw["resume"] = load_checkpoint(out, model.settings_json(), trace.n_scans,
+                                                   trace.ap_ids, opts.method)
+            job.start_iteration = job.fit_kw["resume"].n_iter
+    return job
+
+
+def fit_run(opts, report: bool = False):
+    """:func:`prepare_fit`, :meth:`FitJob.run` and :meth:`FitJob.write` in one call, with no
+    progress bar: what ``wifislam fit`` does, without its messages. Returns ``(job, summary)``."""
+    job = prepare_fit(opts)
+    job.run()
+    return job, job.write(report=report)
