@@ -1,0 +1,187 @@
+"""``wifislam.workflow.fit_many``: manifests, and many fits on a Dask LocalCluster.
+
+One LocalCluster of 2 worker processes and one first run over 3 small simulated floors plus a
+broken file are shared by the module (tiny fits: 20 iterations, 10 inducing points).
+"""
+
+from __future__ import annotations
+
+import csv
+import os
+
+import numpy as np
+import pytest
+
+from wifislam.workflow.fit_many import (ERROR_FILE, ManifestError, fit_many, open_client,
+                                        read_manifest, run_complete)
+from wifislam.workflow.fit_one import FitOptions, fit_run
+
+TINY = "max_iter,inducing,latent_dim"
+TINY_VALUES = "20,10,2"
+FLOORS = ("floor-a", "floor-b", "floor-c")
+
+
+def write_floors(folder, n_scans=80):
+    """Three simulated floors (different buildings and walks, the same number of scans so that
+    the workers compile once), a file with a bad number on line 3, and a manifest of all four."""
+    from wifislam.data.export import write_wide_csv
+    from wifislam.data.simulator import make_floor, simulate
+
+    folder.mkdir(parents=True, exist_ok=True)
+    for k, name in enumerate(FLOORS):
+        trace = simulate(make_floor("loop", width=10, height=15, n_aps=12, seed=k), laps=1.2,
+                         seed=k)
+        write_wide_csv(trace.subset(np.arange(n_scans)), folder / f"{name}.csv")
+    (folder / "broken.csv").write_text("time,x,y,ap1\n0.0,1,2,-50\n1.5,abc,2,-60\n")
+    rows = [f"name,paths,seed,{TINY}"] + [f"{n},{n}.csv,{k},{TINY_VALUES}"
+                                           for k, n in enumerate(FLOORS)]
+    rows.insert(2, f"broken,broken.csv,0,{TINY_VALUES}")
+    (folder / "manifest.csv").write_text("\n".join(rows) + "\n")
+    return folder / "manifest.csv"
+
+
+@pytest.fixture(scope="module")
+def client():
+    with open_client(workers=2) as c:
+        yield c
+
+
+@pytest.fixture(scope="module")
+def manifest(tmp_path_factory):
+    return write_floors(tmp_path_factory.mktemp("fit_many") / "data")
+
+
+@pytest.fixture(scope="module")
+def first_run(manifest, client):
+    out = manifest.parent.parent / "out"
+    seen = []
+    results = fit_many(read_manifest(manifest), out, client=client,
+                       on_result=lambda k, n, r: seen.append((k, n, r.name, r.status)))
+    return out, results, seen
+
+
+def test_a_broken_floor_is_reported_and_the_others_are_done(first_run, manifest):
+    out, results, seen = first_run
+    assert [r.name for r in results] == ["floor-a", "broken", "floor-b", "floor-c"]
+    by = {r.name: r for r in results}
+    assert by["broken"].status == "failed"
+    reason = by["broken"].error
+    assert "broken.csv" in reason and "line 3" in reason and "'x'" in reason, reason
+    assert (out / "broken" / ERROR_FILE).read_text().startswith(reason)
+    assert not run_complete(out / "broken")
+    for name in FLOORS:
+        r = by[name]
+        assert r.status == "done", r.error
+        assert (r.scans, r.iterations) == (80, 20)
+        assert r.map_ate_m is not None and r.map_ate_m > 0  # the simulation has ground truth
+        assert run_complete(out / name)
+        for f in ("latent.csv", "trajectory.png", "report.html"):
+            assert (out / name / f).is_file(), f
+        assert not (out / name / ERROR_FILE).exists()
+    assert sorted(k for k, *_ in seen) == [1, 2, 3, 4] and {n for _, n, *_ in seen} == {4}
+
+    with open(out / "summary.csv", newline="") as fh:
+        rows = list(csv.DictReader(fh))
+    assert [r["name"] for r in rows] == [r.name for r in results]
+    assert {r["name"]: r["status"] for r in rows}["broken"] == "failed"
+    assert "line 3" in rows[1]["error"] and rows[0]["scans"] == "80"
+    md = (out / "summary.md").read_text()
+    assert "3 done, 1 failed" in md and md.count("\n| ") == 5
+    index = (out / "index.html").read_text()
+    for name in FLOORS:
+        assert f'href="{name}/report.html"' in index and f'src="{name}/trajectory.png"' in index
+    assert 'href="broken/report.html"' not in index and "line 3" in index
+
+
+def test_the_same_seed_gives_the_same_model_as_fitting_alone(first_run, manifest, tmp_path):
+    out, _, _ = first_run
+    name = "floor-b"  # seed 1
+    options = FitOptions(paths=(str(manifest.parent / f"{name}.csv"),), out=str(tmp_path / "alone"),
+                         seed=1, max_iter=20, inducing=10, latent_dim=2)
+    fit_run(options)
+    alone = np.genfromtxt(tmp_path / "alone" / "latent.csv", delimiter=",", skip_header=1,
+                          usecols=range(2, 9))
+    there = np.genfromtxt(out / name / "latent.csv", delimiter=",", skip_header=1,
+                          usecols=range(2, 9))
+    assert alone.shape == there.shape == (80, 7)
+    np.testing.assert_allclose(there, alone, rtol=0, atol=1e-8)
+    with np.load(tmp_path / "alone" / "model.npz") as a, np.load(out / name / "model.npz") as b:
+        assert sorted(a.files) == sorted(b.files)
+        for k in a.files:
+            if a[k].dtype.kind == "f":
+                np.testing.assert_allclose(b[k], a[k], rtol=0, atol=1e-8, err_msg=k)
+
+
+def test_a_rerun_skips_the_floors_done_and_retries_the_failed_one(first_run, manifest, client):
+    out, _, _ = first_run
+    stamps = {n: os.stat(out / n / "model.npz").st_mtime_ns for n in FLOORS}
+    results = fit_many(read_manifest(manifest), out, client=client)
+    by = {r.name: r for r in results}
+    assert {n: by[n].status for n in FLOORS} == dict.fromkeys(FLOORS, "skipped")
+    assert by["broken"].status == "failed"  # a failed floor is tried again
+    assert {n: os.stat(out / n / "model.npz").st_mtime_ns for n in FLOORS} == stamps
+    assert by["floor-a"].iterations == 20 and by["floor-a"].map_ate_m is not None
+    assert "3 skipped, 1 failed" in (out / "summary.md").read_text()
+
+    # the broken file mended: the next run fits that floor only
+    (manifest.parent / "broken.csv").write_text((manifest.parent / "floor-a.csv").read_text())
+    results = fit_many(read_manifest(manifest), out, client=client)
+    assert [r.status for r in results] == ["skipped", "done", "skipped", "skipped"]
+    assert run_complete(out / "broken") and not (out / "broken" / ERROR_FILE).exists()
+    assert {n: os.stat(out / n / "model.npz").st_mtime_ns for n in FLOORS} == stamps
+
+
+# ----------------------------------------------------------------------------- manifests
+def _manifest(tmp_path, text):
+    path = tmp_path / "m.csv"
+    path.write_text(text)
+    return path
+
+
+def test_manifest_rows_become_fit_options(tmp_path):
+    path = _manifest(tmp_path, "# floors of building 1\nName,Paths,max-iter,all_scans,method\n"
+                               "f1,a.csv; sub/b.csv,50,yes,\n\nf2,/abs/c,,,bgplvm\n")
+    floors = read_manifest(path)
+    assert [(f.name, f.line) for f in floors] == [("f1", 3), ("f2", 5)]
+    assert floors[0].options.paths == (str(tmp_path / "a.csv"), str(tmp_path / "sub" / "b.csv"))
+    assert floors[0].options.max_iter == 50 and floors[0].options.all_scans is True
+    assert floors[0].options.method == "dglvm"  # an empty cell: fit's default
+    assert floors[1].options.paths == ("/abs/c",) and floors[1].options.method == "bgplvm"
+    assert floors[1].options.max_iter is None
+
+
+@pytest.mark.parametrize("text, line, field, words", [
+    ("name,paths,speed\nf1,a.csv,3\n", 1, "speed", "unknown column"),
+    ("name,seed\nf1,3\n", 1, None, "no 'paths' column"),
+    ("name,paths\nf1,a.csv\n,b.csv\n", 3, "name", "no name"),
+    ("name,paths\nf1,a.csv\nf2,b.csv\nF1,c.csv\n", 4, "name", "line 2"),
+    ("name,paths\n../up,a.csv\n", 2, "name", "safe folder name"),
+    ("name,paths\nSummary.csv,a.csv\n", 2, "name", "a file fit-many writes"),
+    ("name,paths,\nf1,a.csv,\n", 1, None, "column 3 has no name"),
+    ("name,paths,max_iter\nf1,a.csv,10\nf2,b.csv,ten\n", 3, "max_iter", "whole number"),
+    ("name,paths,inducing\nf1,a.csv,0\n", 2, "inducing", "at least 1"),
+    ("name,paths,time_budget\nf1,a.csv,nan\n", 2, "time_budget", "more than 0"),
+    ("name,paths,method\nf1,a.csv,knn\n", 2, "method", "expected one of"),
+    ("name,paths,method,inducing\nf1,a.csv,isomap,20\n", 2, "inducing", "does not apply"),
+    ("name,paths,all_scans,split\nf1,a.csv,true,test\n", 2, "split", "give one"),
+    ("name,paths\nf1,\n", 2, "paths", "no paths"),
+    ("name,paths\nf1,a.csv,extra\n", 2, None, "3 fields"),
+    ("name,paths\n", 1, None, "no floors"),
+    ("", None, None, "empty"),
+])
+def test_manifest_errors_name_the_file_line_and_field(tmp_path, text, line, field, words):
+    path = _manifest(tmp_path, text)
+    with pytest.raises(ManifestError) as info:
+        read_manifest(path)
+    exc = info.value
+    assert (exc.line, exc.field) == (line, field)
+    assert str(exc).startswith(str(path)) and words in str(exc), str(exc)
+    if line is not None:
+        assert f"line {line}" in str(exc)
+
+
+def test_every_fit_option_is_a_manifest_column_with_a_parser():
+    """A flag added to ``wifislam fit`` (a FitOptions field) must get a manifest parser too."""
+    from wifislam.workflow.fit_many import SETTING_COLUMNS, _setting_columns
+
+    assert set(_setting_columns()) == set(SETTING_COLUMNS)
