@@ -69,7 +69,10 @@ QUICK = {
     "bgplvm": dict(latent_dim=2, num_inducing=8, max_iter=3, init_noise_iters=1),
     "gplvm": dict(max_iter=3),
     "isomap": dict(),
+    "graphslam": dict(max_iter=20),
 }
+#: the methods that need each walk's inertial streams (PDR): they get a simulated phone walk
+NEEDS_INERTIAL = {"graphslam"}
 
 
 def synthetic_walk(n=40, p=8, seed=0):
@@ -88,6 +91,19 @@ def synthetic_walk(n=40, p=8, seed=0):
 @pytest.fixture(scope="module")
 def walk():
     return synthetic_walk()
+
+
+@pytest.fixture(scope="module")
+def imu_walks():
+    """Two short simulated phone walks with inertial streams (for NEEDS_INERTIAL)."""
+    from wifislam.data.simulator import simulate
+
+    return simulate(seed=0, laps=0.4, speed=1.0, n_traces=2, concatenate=True,
+                    imu=True).select_aps(min_scans=1)
+
+
+def _trace(method, walk, imu_walks):
+    return imu_walks if method in NEEDS_INERTIAL else walk
 
 
 def _quick(method):
@@ -201,10 +217,11 @@ def test_unfitted_fingerprinting_raises_not_fitted_error(method):
 
 # ---------------------------------------------------------------------- fit on a trace
 @pytest.mark.parametrize("method", LATENT)
-def test_fit_contract_on_a_trace(method, walk):
+def test_fit_contract_on_a_trace(method, walk, imu_walks):
     """check_estimators_fit_returns_self, check_fit_check_is_fitted,
     check_estimators_overwrite_params, check_dont_overwrite_parameters, check_fit_idempotent
     and check_estimators_pickle, on a trace."""
+    walk = _trace(method, walk, imu_walks)
     model = _quick(method)
     given = model.get_params()
     shown = {k: repr(v) for k, v in given.items()}
@@ -225,7 +242,8 @@ def test_fit_contract_on_a_trace(method, walk):
 
 
 @pytest.mark.parametrize("method", LATENT)
-def test_failed_refit_leaves_the_previous_fit(method, walk):
+def test_failed_refit_leaves_the_previous_fit(method, walk, imu_walks):
+    walk = _trace(method, walk, imu_walks)
     model = _quick(method).fit(walk)
     loc = model.localize(walk)  # (fills the prediction caches too)
     state = _fitted_state(model)
@@ -278,7 +296,8 @@ def test_isomap_ignores_the_fit_hooks(walk):
 
 
 @pytest.mark.parametrize("method", LATENT)
-def test_saved_settings_come_back_as_given(method, walk, tmp_path):
+def test_saved_settings_come_back_as_given(method, walk, imu_walks, tmp_path):
+    walk = _trace(method, walk, imu_walks)
     model = _quick(method).fit(walk)
     model.save(tmp_path / "m")
     again = load_model(tmp_path / "m")

@@ -8,7 +8,7 @@ exports (``wifislam.DGLVM``) and ``wifislam reproduce`` all read it.
 
 >>> from wifislam.models.registry import METHODS, make_model
 >>> sorted(n for n, m in METHODS.items() if m.label_free)
-['bgplvm', 'dglvm', 'gplvm', 'isomap']
+['bgplvm', 'dglvm', 'gplvm', 'graphslam', 'isomap']
 >>> make_model("dglvm", "recommended").latent_dim                      # doctest: +SKIP
 2
 """
@@ -88,6 +88,8 @@ METHODS: dict[str, MethodInfo] = {m.name: m for m in (
     MethodInfo("gplvm", "wifislam.models.map_gplvm:GPLVMWiFiSLAM",
                "GPLVM WiFi-SLAM (Ferris et al.)", paper={"latent_dim": 2}),
     MethodInfo("isomap", "wifislam.models.isomap:IsomapSLAM", "Isomap", paper={"latent_dim": 2}),
+    MethodInfo("graphslam", "wifislam.models.graphslam:GraphSLAM",
+               "Pose graph (WiFi GraphSLAM, Huang et al. 2011)", label_free=True),
     MethodInfo("knn", "wifislam.models.fingerprinting:KNNFingerprinting", "kNN (labelled)",
                label_free=False),
     MethodInfo("gpr", "wifislam.models.fingerprinting:GPRegressionFingerprinting",

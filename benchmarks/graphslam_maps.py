@@ -1,0 +1,203 @@
+"""Joint maps of phone walks by the pose-graph baseline (``graphslam``, Huang et al. ICRA 2011).
+
+For each data set all its walks are mapped jointly by :class:`wifislam.models.graphslam.GraphSLAM`
+with its default settings (no labels), and the map is compared with the ground truth of the scans
+that have it (the data sets of ``odometry_maps.py``, loaded by its :func:`load_datasets`):
+
+* **IPIN02 ... IPIN26**: IPIN 2023 track 3, each of the 7 routes, its 4 repetitions jointly;
+* **F4**, **F5**: ILC 2.0 site 2 floors, every walk of ``imu_wifi/``.
+
+Columns: ATE after the best similarity and the best rigid transform (no mirroring), the
+no-information level ``nil`` (RMS distance of the truth from its centroid), the ratio
+ATE(similarity) / nil, the same for the starting placement (``init``:
+:func:`wifislam.models.odometry.place_walks`), the closures found and the share accepted
+(placed at most 2 closure_sd apart after the fit), the share of accepted closures that are true
+(their scans' ground truth within 5 m: a diagnostic the fit never sees), and the share of walks
+**joined** to the main map: the walks in the largest connected component (by scans) of the graph
+whose edges are the walk pairs with >= 1 accepted closure (``GraphSLAM.joined_``).
+
+``--simulated`` instead runs the settings check the defaults were chosen with (simulated floors
+only, never the real traces above), phone walks by ``simulate(..., imu=True)`` at 1 m/s, each walk
+with a device offset uniform in +-4 dB, 3 seeds per floor: scenario ``loops``, 6 walks of 0.6 laps
+round the default loop and round the two-loop floor (walks overlap a lot); scenario ``mall``, 12
+walks of 0.12 laps (~58 m) on a 60 x 40 m grid of 3 x 2 corridor loops with 60 APs (walks overlap
+little); scenario ``noisy-mall``, 20 walks of 0.03 laps (~36 m) on a 120 x 80 m grid of 4 x 3 loops
+with 150 APs and a harsher radio (shadowing 10 dB over 6 m, noise 6 dB): the closest the simulator
+comes to the ILC floors (its best match in another walk is a median ~3 m away, against 6-8 m on
+ILC). One line per setting varied from the defaults; median ATE (similarity) over the floors.
+
+Run from the repository root::
+
+    /work/venv/bin/python benchmarks/graphslam_maps.py                 # real data, ~1 min
+    /work/venv/bin/python benchmarks/graphslam_maps.py --datasets IPIN --json out.json
+    /work/venv/bin/python benchmarks/graphslam_maps.py --simulated     # ~5 min
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import os
+import sys
+import time
+from pathlib import Path
+
+for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ.setdefault(_var, "1")
+
+import numpy as np  # noqa: E402
+
+from wifislam.evaluation.metrics import absolute_trajectory_error  # noqa: E402
+from wifislam.models import odometry as odo  # noqa: E402
+from wifislam.models.graphslam import GraphSLAM  # noqa: E402
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from odometry_maps import DATA, load_datasets  # noqa: E402
+
+TRUE_CLOSURE_M = 5.0
+
+
+def ate(X, T):
+    """(similarity, rigid) ATE, no mirroring."""
+    return (absolute_trajectory_error(X, T, allow_reflection=False)["rmse"],
+            absolute_trajectory_error(X, T, allow_reflection=False, with_scale=False)["rmse"])
+
+
+def no_information(T) -> float:
+    return float(np.sqrt(np.mean(np.sum((T - T.mean(0)) ** 2, axis=1))))
+
+
+def evaluate(name, trace, settings=None) -> dict:
+    T = trace.positions
+    ok = np.isfinite(T).all(axis=1)
+    nil = no_information(T[ok])
+    t0 = time.perf_counter()
+    m = GraphSLAM(**(settings or {})).fit(trace)
+    seconds = time.perf_counter() - t0
+    sim, rigid = ate(m.latent_mean_[ok], T[ok])
+    X0 = odo.place_walks(trace.rssi, m.pdr_positions_, trace.segment)
+    sim0, rigid0 = ate(X0[ok], T[ok])
+    pairs, acc = m.closures_, m.closure_accepted_
+    both = ok[pairs[:, 0]] & ok[pairs[:, 1]]
+    d = np.linalg.norm(T[pairs[both, 0]] - T[pairs[both, 1]], axis=1)
+    true_acc = (d[acc[both]] <= TRUE_CLOSURE_M).mean() if acc[both].any() else float("nan")
+    return {"data": name, "scans": trace.n_scans, "walks": trace.n_segments,
+            "ate_sim": sim, "ate_rigid": rigid, "nil": nil, "ratio": sim / nil,
+            "init_sim": sim0, "init_rigid": rigid0, "init_ratio": sim0 / nil,
+            "closures": int(len(pairs)), "accepted": float(acc.mean()) if len(acc) else 0.0,
+            "true_accepted": float(true_acc), "joined": float(m.joined_.mean()),
+            "step_scale": m.step_scale_.round(3).tolist(),
+            "heading_offset_deg": np.degrees(m.heading_offset_).round(1).tolist(),
+            "fit_s": seconds}
+
+
+def fmt(v, digits=2):
+    return "-" if v is None or not np.isfinite(v) else f"{v:.{digits}f}"
+
+
+def real(args):
+    if not DATA.exists():
+        sys.exit(f"no data folder {DATA}")
+    traces = load_datasets(args.datasets)
+    order = sorted(traces, key=lambda k: (not k.startswith("IPIN"), k))
+    rows = []
+    print(f"{'data':7s} {'scans':>5s} {'walks':>5s} {'ATE sim':>8s} {'rigid':>6s} {'nil':>6s} "
+          f"{'ratio':>6s} {'init':>6s} {'i.ratio':>7s} {'clos':>5s} {'acc':>5s} {'true':>5s} "
+          f"{'joined':>6s} {'fit s':>5s}")
+    for name in order:
+        r = evaluate(name, traces[name])
+        rows.append(r)
+        print(f"{name:7s} {r['scans']:5d} {r['walks']:5d} {fmt(r['ate_sim']):>8s} "
+              f"{fmt(r['ate_rigid']):>6s} {fmt(r['nil'], 1):>6s} {fmt(r['ratio']):>6s} "
+              f"{fmt(r['init_sim']):>6s} {fmt(r['init_ratio']):>7s} {r['closures']:5d} "
+              f"{fmt(r['accepted']):>5s} {fmt(r['true_accepted']):>5s} {fmt(r['joined']):>6s} "
+              f"{fmt(r['fit_s'], 1):>5s}", flush=True)
+    ipin = [r for r in rows if r["data"].startswith("IPIN")]
+    if ipin:
+        print(f"\nIPIN median over {len(ipin)} routes: ATE sim "
+              f"{np.median([r['ate_sim'] for r in ipin]):.2f} m, rigid "
+              f"{np.median([r['ate_rigid'] for r in ipin]):.2f} m, ratio "
+              f"{np.median([r['ratio'] for r in ipin]):.2f} (init "
+              f"{np.median([r['init_sim'] for r in ipin]):.2f} m)")
+    return rows
+
+
+#: the simulated scenarios: floor (make_floor arguments), walks per floor, laps per walk, radio
+#: (simulate arguments)
+SCENARIOS = {
+    "loops": [({"layout": "loop"}, 6, 0.6, {}), ({"layout": "two_loops"}, 6, 0.6, {})],
+    "mall": [({"layout": "grid", "width": 60.0, "height": 40.0, "grid_shape": (3, 2),
+               "n_aps": 60}, 12, 0.12, {})],
+    "noisy-mall": [({"layout": "grid", "width": 120.0, "height": 80.0, "grid_shape": (4, 3),
+                     "n_aps": 150}, 20, 0.03,
+                    {"shadowing_std": 10.0, "shadowing_length": 6.0, "noise_std": 6.0})],
+}
+
+
+def phone_walks(floor: dict, seed, n_walks=6, laps=0.6, radio=None, offset_db=4.0):
+    """Simulated phone walks of one floor, each with its own device offset (dB)."""
+    from wifislam.data.simulator import simulate
+    from wifislam.data.simulator.floor import make_floor
+
+    tr = simulate(make_floor(**floor), seed=seed, laps=laps, n_traces=n_walks, concatenate=True,
+                  imu=True, speed=1.0, **(radio or {}))
+    off = np.random.default_rng(seed + 100).uniform(-offset_db, offset_db, tr.n_segments)
+    rssi = np.minimum(tr.rssi + off[tr.segment][:, None], -1.0)
+    return dataclasses.replace(tr, rssi=rssi, splits={}, split_labels={}).select_aps(min_scans=1)
+
+
+#: the settings varied one at a time from the defaults in --simulated
+VARIANTS = [{}, {"closure_sd": 1.0}, {"closure_sd": 3.0}, {"closure_sd": 5.0},
+            {"closure_quantile": 0.0}, {"closure_quantile": 0.8}, {"closure_neighbors": 1},
+            {"closure_neighbors": 3},
+            {"min_common_aps": 5}, {"loss": "soft_l1"}, {"loss": "linear"},
+            {"heading_drift": False}, {"step_scale": False}, {"within_walk_gap_s": 60.0},
+            {"closure_scope": "walk_pairs"}]
+
+
+def simulated(args):
+    rows = []
+    variants = json.loads(args.variants) if args.variants else VARIANTS
+    for scenario in args.scenarios:
+        specs = SCENARIOS[scenario]
+        floors = {f"{spec['layout']}-s{seed}": phone_walks(spec, seed, n_walks, laps, radio)
+                  for spec, n_walks, laps, radio in specs for seed in (0, 1, 2)}
+        print(f"scenario {scenario}: {len(floors)} floors, "
+              f"{np.mean([t.n_segments for t in floors.values()]):.0f} walks each")
+        for variant in variants:
+            res = [evaluate(name, tr, variant) for name, tr in floors.items()]
+            row = {"scenario": scenario, "settings": variant,
+                   "ate_sim": float(np.median([r["ate_sim"] for r in res])),
+                   "ratio": float(np.median([r["ratio"] for r in res])),
+                   "init_sim": float(np.median([r["init_sim"] for r in res])),
+                   "true_accepted": float(np.nanmean([r["true_accepted"] for r in res])),
+                   "joined": float(np.mean([r["joined"] for r in res])), "per_floor": res}
+            rows.append(row)
+            print(f"  {json.dumps(variant):34s} median ATE sim {row['ate_sim']:.2f} m "
+                  f"(ratio {row['ratio']:.3f}; init {row['init_sim']:.2f} m), true accepted "
+                  f"{row['true_accepted']:.2f}, joined {row['joined']:.2f}", flush=True)
+    return rows
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--datasets", nargs="+", default=["IPIN", "F4", "F5"],
+                    choices=["F4", "F5", "IPIN"])
+    ap.add_argument("--simulated", action="store_true",
+                    help="the settings check on simulated floors instead of the real data")
+    ap.add_argument("--scenarios", nargs="+", default=list(SCENARIOS), choices=list(SCENARIOS),
+                    help="with --simulated: the scenarios (default all)")
+    ap.add_argument("--variants", help="with --simulated: a JSON list of settings to try "
+                                       "(default: the built-in list, each varied from the defaults)")
+    ap.add_argument("--json", help="write the rows here")
+    args = ap.parse_args(argv)
+    t0 = time.perf_counter()
+    rows = simulated(args) if args.simulated else real(args)
+    print(f"total {time.perf_counter() - t0:.0f} s")
+    if args.json:
+        Path(args.json).write_text(json.dumps(rows, indent=1))
+
+
+if __name__ == "__main__":
+    main()

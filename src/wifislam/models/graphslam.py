@@ -1,0 +1,686 @@
+"""A pose-graph baseline: rigid PDR walks joined by WiFi loop closures (method ``graphslam``).
+
+The standard alternative to a latent-variable model when the phone also logs its inertial streams:
+WiFi GraphSLAM (J. Huang, D. Millman, M. Quigley, D. Stavens, S. Thrun and A. Aggarwal,
+"Efficient, generalized indoor WiFi GraphSLAM", ICRA 2011), in the simple form used as a baseline
+here. Huang et al. build a pose graph whose odometry edges come from dead reckoning and whose
+WiFi edges join poses with similar signal strength, and solve it by least squares. This module
+keeps every walk's dead-reckoned track as it is, up to a per-walk pose:
+
+* **walk poses.** A walk ``w``'s pedestrian dead reckoning (:mod:`wifislam.data.pdr`, through
+  :meth:`.odometry.Odometry.from_trace`) gives its displacements ``d_i`` between consecutive scans.
+  Its scans are placed at::
+
+      x_i = t_w + s_w sum_{k <= i, k in w} R(theta_w + omega_w tau_k) d_k
+
+  with ``theta_w`` the walk's rotation, ``t_w`` its translation (the position of its first scan),
+  ``s_w`` its step-length factor (``step_scale=True``; prior ``log s_w ~ N(0, STEP_SCALE_SD^2)``,
+  i.e. at 1) and ``omega_w`` an optional heading drift (``heading_drift=True``; rad/s, prior
+  ``N(0, HEADING_DRIFT_SD^2)``, ``tau_k`` as in :mod:`.odometry`: seconds from the walk's midpoint).
+  With neither option a walk is rigid. ``theta_w - theta_anchor ~ N(0, HEADING_OFFSET_SD^2)``
+  (the PDR headings are all in the magnetic frame, so walks need only small rotations relative to
+  each other); ``t_w``
+  has a broad prior (sd :data:`~.odometry.START_SD`) about its starting value, which only keeps a
+  walk without closures where it started. The walk with the most scans carries the **gauge
+  prior** (sd :data:`GAUGE_SD` on its rotation and translation about their starting values): it
+  fixes the frame the problem cannot see.
+* **WiFi loop closures** (:func:`wifi_closures`). Two scans of different walks (and, with
+  ``within_walk_gap_s``, of one walk at least that many seconds apart) are a closure when they are
+  **mutual nearest neighbours** in signal space: each is among the ``closure_neighbors`` most
+  similar of all the scans the other may close with (``closure_scope="global"``; or, with
+  ``"walk_pairs"``, of the scans of the other's walk). Similarity is offset-invariant: every
+  walk's readings are shifted so that its median heard reading is the common median (two phone
+  models differ by ~6 dB), then compared by the weighted Jaccard similarity of
+  :func:`.odometry.signal_similarity`. A pair needs at least ``min_common_aps`` APs heard in both
+  scans, and a similarity at least the ``closure_quantile`` of all the candidate pairs'.
+* **Robust least squares.** A closure ``c = (i, j)`` costs ``rho(q_c)`` of its squared
+  standardised distance ``q_c = |x_i - x_j|^2 / closure_sd^2``, with ``rho`` the ``loss`` of
+  :func:`scipy.optimize.least_squares` (same names and formulas; ``"cauchy"``, ``log(1 + q)``, by
+  default: a false closure a few ``closure_sd`` long stops pulling); the priors cost their
+  standardised squares. The robust loss acts on the distance, not on each coordinate (so the
+  result does not depend on the map's rotation): each closure is the 2-vector residual
+  ``(x_i - x_j) / closure_sd * sqrt(rho(q_c) / q_c)``, whose square is ``rho(q_c)``, and
+  ``least_squares`` (trust-region reflective, Jacobian in closed form) minimises the plain sum of
+  squares. (With the scalar distance as residual and ``least_squares``' own ``loss``, the solver
+  crawled for hundreds of evaluations: a residual that stays non-zero at the optimum.)
+* **Initialisation**: :func:`.odometry.place_walks` (the same WiFi-similarity placement the
+  DGLVM's odometry prior starts from: each walk's PDR track rotated and translated onto the walks
+  already placed by a kernel vote over its matches), or, with ``init`` an (n, 2) array, each
+  walk's track rigidly fitted to those positions.
+
+After the fit, a closure is **accepted** when its placed scans are at most
+:data:`ACCEPT_SDS` ``closure_sd`` apart (where the Cauchy weight has fallen to 1/5). The walks
+with accepted closures between them form connected components; the largest (by scans) is the
+main map, and a walk is **joined** (``joined_``) when it is in it (a walk with no accepted closure
+is a component of its own, joined only when nothing else is larger).
+
+The defaults were chosen on simulated floors only, never on the real phone traces
+(``benchmarks/graphslam_maps.py --simulated``: :func:`wifislam.data.simulator.simulate` with
+``imu=True``, walkers at 1 m/s, a device offset per walk; three scenarios, from walks that overlap
+a lot on a clean radio map to short walks on a large, noisy floor). ``closure_neighbors=2``,
+``closure_quantile=0.5``, ``closure_sd=2`` m, ``min_common_aps=3``, the Cauchy loss and
+``heading_drift=True`` (0.96 against 1.25 m without, 2 loop floors; 2.1 against 2.3 m, the small
+mall); ``step_scale`` matters most (1.6 m without). ``closure_scope="global"``: per pair of walks
+the maps of the overlapping walks are a little better (0.74 against 0.96 m), but on the noisy mall,
+where most walk pairs share no place, every pair still gets its "closures", most of them false,
+and the walks are pulled into one blob (ratio to the no-information level 0.62 against 0.39).
+
+**New scans** (:meth:`GraphSLAM.transform`, :meth:`~.base.LatentModel.localize`) are placed by WiFi
+alone: the similarity-weighted mean of the map positions of their ``n_neighbors`` most similar
+training scans (the same levelled similarity; a new walk is levelled to the training median), with
+the weighted spread of those positions as the variance. ``localize`` then follows the package's
+protocol (the nearest training scan; its ground truth where the model has it). This needs no
+inertial data at test time, and places a scan wherever the map has heard its APs; a new walk's own
+PDR track aligned by its closures would be smoother, but is not done here.
+
+Cost: O(n^2 p) for the similarities (one n x n matrix), then a few Gauss-Newton steps on
+``5 W`` unknowns (under a second for n ~ 300, W = 4; ~10-20 s for the ILC floors, n ~ 400-600 with
+~2,000 APs, W = 26-42).
+
+The map is in metres (``latent_mean_`` (n, 2)), in the frame of the anchor walk's PDR (magnetic
+east-north, rotated by its gauge); the metric weights are ones.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+
+import numpy as np
+
+from ..data.trace import ScanTrace
+from ..errors import WifiSlamError
+from .base import LatentModel, PreparedData
+from .fitting import FitResult
+from .odometry import (HEADING_DRIFT_SD, HEADING_OFFSET_SD, START_SD, STEP_SCALE_SD, Odometry,
+                       place_walks_with_rotations, signal_similarity)
+
+__all__ = ["GraphSLAM", "wifi_closures", "levelled_dbm", "walk_components", "robust_loss",
+           "robust_factor", "GAUGE_SD",
+           "ACCEPT_SDS", "LOSSES"]
+
+#: sd of the gauge prior on the anchor walk's rotation (rad) and translation (m)
+GAUGE_SD = 0.01
+#: a closure is accepted when its scans end up at most this many closure_sd apart
+ACCEPT_SDS = 2.0
+#: smallest variance of a new scan's placement, m^2
+VAR_FLOOR = 0.01
+#: relative tolerances of the solver (the cost's last digits creep on for hundreds of
+#: evaluations with distance residuals, with no visible change in the map)
+FTOL = 1e-6
+#: the robust losses of scipy.optimize.least_squares
+LOSSES = ("linear", "soft_l1", "huber", "cauchy", "arctan")
+#: the walk-pose parameters, in their column order (per walk)
+_PARAMS = ("theta", "tx", "ty", "log_scale", "drift")
+
+
+# ----------------------------------------------------------------------------- closures
+
+
+def levelled_dbm(rssi, segment, target: float | None = None) -> tuple[np.ndarray, float]:
+    """dBm (NaN = not heard) with each walk shifted so that its median heard reading is ``target``
+    (default: the median of all heard readings). Returns (levelled, target).
+
+    Phones differ by a constant (~6 dB between the two IPIN 2023 phone models); after levelling
+    the similarity of two scans no longer depends on it.
+    """
+    out = np.array(rssi, dtype=float)
+    seg = np.asarray(segment).reshape(-1)
+    if target is None:
+        target = float(np.nanmedian(out)) if np.isfinite(out).any() else 0.0
+    for w in np.unique(seg):
+        rows = seg == w
+        if np.isfinite(out[rows]).any():
+            out[rows] += target - np.nanmedian(out[rows])
+    return out, float(target)
+
+
+def _mutual_top(S, k):
+    """(rows, cols) of the entries of ``S`` that are among the ``k`` largest of their row and of
+    their column (entries <= -1 never count)."""
+    na, nb = S.shape
+    if na == 0 or nb == 0:
+        return np.zeros(0, np.int64), np.zeros(0, np.int64)
+    ka, kb = min(k, nb), min(k, na)
+    top_r = np.argsort(-S, axis=1, kind="stable")[:, :ka]
+    in_row = np.zeros(S.shape, dtype=bool)
+    np.put_along_axis(in_row, top_r, True, axis=1)
+    top_c = np.argsort(-S, axis=0, kind="stable")[:kb, :]
+    in_col = np.zeros(S.shape, dtype=bool)
+    np.put_along_axis(in_col, top_c, True, axis=0)
+    r, c = np.nonzero(in_row & in_col & (S > -1))
+    return r, c
+
+
+def wifi_closures(rssi, segment, times=None, *, neighbors: int = 2, min_common_aps: int = 3,
+                  quantile: float = 0.5, within_walk_gap_s: float | None = None,
+                  scope: str = "global"):
+    """WiFi loop closures: pairs of scans that are mutual nearest neighbours in signal space.
+
+    rssi : (n, p) dBm, NaN = not heard; segment : (n,) walk of each scan; times : (n,) seconds
+    (needed only for ``within_walk_gap_s``).
+
+    Similarity: the weighted Jaccard similarity (:func:`.odometry.signal_similarity`) of the
+    walk-levelled readings (:func:`levelled_dbm`), for pairs with at least ``min_common_aps`` APs
+    heard in both scans. The pairs a scan may close with are the scans of the other walks (and,
+    with ``within_walk_gap_s``, the scans of its own walk at least that many seconds away).
+
+    * ``scope="global"`` (default): ``i`` and ``j`` are a candidate when each is among the
+      ``neighbors`` most similar of all the other's possible partners. A walk that shares no place
+      with another then gives it no closure.
+    * ``scope="walk_pairs"``: the same for every pair of walks separately (``j`` among the
+      ``neighbors`` most similar scans of its walk to ``i``, and the other way round): every pair
+      of walks gets candidates, whether the walks overlap or not.
+
+    The candidates with a similarity at least the ``quantile`` of all candidates' are returned:
+    (pairs (m, 2) int, similarity (m,)), pairs with ``i < j``, sorted.
+    """
+    if scope not in ("global", "walk_pairs"):
+        raise WifiSlamError(f"closure scope must be 'global' or 'walk_pairs', got '{scope}'")
+    if within_walk_gap_s is not None and times is None:
+        raise WifiSlamError("within-walk closures need the scan times")
+    seg = np.asarray(segment).reshape(-1)
+    L, _ = levelled_dbm(rssi, seg)
+    H = np.isfinite(L)
+    S = signal_similarity(L, L)
+    common = H.astype(np.float64) @ H.T.astype(np.float64)
+    S = np.where(common >= min_common_aps, S, -1.0)
+    allowed = seg[:, None] != seg[None, :]
+    if within_walk_gap_s is not None:
+        t = np.asarray(times, float).reshape(-1)
+        allowed |= np.abs(t[:, None] - t[None, :]) >= float(within_walk_gap_s)
+    if scope == "global":
+        r, c = _mutual_top(np.where(allowed, S, -1.0), neighbors)
+        return _strongest(np.c_[r, c], S, quantile)
+    walks = np.unique(seg)
+    idx = {int(w): np.flatnonzero(seg == w) for w in walks}
+    pairs = []
+    for a, u in enumerate(walks):
+        ru = idx[int(u)]
+        for v in walks[a + 1:]:
+            rv = idx[int(v)]
+            r, c = _mutual_top(S[np.ix_(ru, rv)], neighbors)
+            pairs.append(np.c_[ru[r], rv[c]])
+        if within_walk_gap_s is not None:
+            block = np.where(allowed[np.ix_(ru, ru)], S[np.ix_(ru, ru)], -1.0)
+            r, c = _mutual_top(block, neighbors)
+            pairs.append(np.c_[ru[r], ru[c]])
+    return _strongest(np.vstack(pairs) if pairs else np.zeros((0, 2), np.int64), S, quantile)
+
+
+def _strongest(pairs, S, quantile):
+    """The distinct pairs (i < j) with a similarity at least the ``quantile`` of theirs."""
+    P = np.sort(np.asarray(pairs, np.int64).reshape(-1, 2), axis=1)
+    P = P[P[:, 0] != P[:, 1]]
+    if P.shape[0] == 0:
+        return P, np.zeros(0)
+    P = np.unique(P, axis=0)
+    sim = S[P[:, 0], P[:, 1]]
+    keep = sim >= np.quantile(sim, quantile)
+    return P[keep], sim[keep]
+
+
+def walk_components(pairs, accepted, segment) -> np.ndarray:
+    """(W,) component label of every walk in the graph of accepted closures between walks
+    (0 = the largest component by scans, then by decreasing size)."""
+    seg = np.asarray(segment).reshape(-1)
+    W = int(seg.max()) + 1
+    parent = list(range(W))
+
+    def find(a):
+        while parent[a] != a:
+            parent[a] = parent[parent[a]]
+            a = parent[a]
+        return a
+
+    for i, j in np.asarray(pairs)[np.asarray(accepted, bool)]:
+        a, b = find(int(seg[i])), find(int(seg[j]))
+        if a != b:
+            parent[max(a, b)] = min(a, b)
+    roots = np.array([find(w) for w in range(W)])
+    sizes = np.bincount(roots[seg], minlength=W)
+    order = sorted(set(roots.tolist()), key=lambda r: (-sizes[r], r))
+    label = {r: k for k, r in enumerate(order)}
+    return np.array([label[r] for r in roots], dtype=np.int64)
+
+
+# ----------------------------------------------------------------------------- the pose graph
+
+#: rho''(0) of each loss (the series of f = sqrt(rho(q) / q) near q = 0)
+_CURVATURE = {"linear": 0.0, "soft_l1": -0.5, "huber": 0.0, "cauchy": -1.0, "arctan": 0.0}
+
+
+def robust_loss(q, loss: str):
+    """(rho(q), rho'(q)): the losses of :func:`scipy.optimize.least_squares` (same formulas,
+    ``f_scale`` 1), of a squared standardised residual ``q >= 0``."""
+    q = np.asarray(q, float)
+    if loss == "linear":
+        return q, np.ones_like(q)
+    if loss == "soft_l1":
+        s = np.sqrt(1.0 + q)
+        return 2.0 * q / (s + 1.0), 1.0 / s  # = 2 (s - 1), without the cancellation
+    if loss == "huber":
+        big = q > 1.0
+        sq = np.sqrt(np.maximum(q, 1.0))
+        return np.where(big, 2.0 * sq - 1.0, q), np.where(big, 1.0 / sq, 1.0)
+    if loss == "cauchy":
+        return np.log1p(q), 1.0 / (1.0 + q)
+    if loss == "arctan":
+        return np.arctan(q), 1.0 / (1.0 + q**2)
+    raise WifiSlamError(f"unknown loss '{loss}'; choose one of {', '.join(LOSSES)}")
+
+
+def robust_factor(q, loss: str):
+    """(f, f'): ``f(q) = sqrt(rho(q) / q)`` (1 at q = 0) and its derivative, so that a residual
+    vector ``v`` with ``|v|^2 = q`` scaled by ``f(q)`` has the squared length ``rho(q)``."""
+    q = np.asarray(q, float)
+    rho, drho = robust_loss(q, loss)
+    small = q < 1e-8
+    qs = np.where(small, 1.0, q)
+    f = np.where(small, 1.0, np.sqrt(np.maximum(rho, 0.0) / qs))
+    fs = np.where(small, 1.0, f)
+    df = np.where(small, 0.25 * _CURVATURE[loss], (drho * qs - rho) / (2.0 * qs**2 * fs))
+    return f, df
+
+
+
+class _Graph:
+    """Scan positions from walk poses, and the residuals of the pose graph."""
+
+    def __init__(self, odo: Odometry, pairs, anchor, start, closure_sd, step_scale, drift,
+                 loss="cauchy"):
+        self.loss = loss
+        self.seg = np.asarray(odo.segment)
+        self.n = self.seg.shape[0]
+        self.W = int(self.seg.max()) + 1
+        prev = np.full(self.n, -1)
+        last: dict[int, int] = {}
+        for i, s in enumerate(self.seg.tolist()):  # previous scan of the walk, in array order
+            prev[i] = last.get(s, -1)
+            last[s] = i
+        self.first = prev < 0
+        self.d = np.where(self.first[:, None], 0.0, np.asarray(odo.displacements, float))
+        t = np.asarray(odo.times, float)
+        tau = np.zeros(self.n)
+        for s in np.unique(self.seg):
+            rows = self.seg == s
+            tau[rows] = t[rows] - 0.5 * (t[rows].min() + t[rows].max())
+        self.tau = tau
+        self.order = np.lexsort((np.arange(self.n), self.seg))  # walk by walk, array order within
+        self.pairs = np.asarray(pairs, np.int64).reshape(-1, 2)
+        self.anchor = int(anchor)
+        self.start = np.asarray(start, float)  # (W, 5) starting values
+        self.sd = float(closure_sd)
+        free = [True, True, True, bool(step_scale), bool(drift)]
+        self.free = np.array(free)
+        self.walks_present = np.isin(np.arange(self.W), self.seg)
+
+    # parameter vector <-> (W, 5) table
+    def pack(self, table):
+        return np.asarray(table, float)[:, self.free].reshape(-1)
+
+    def unpack(self, z):
+        table = self.start.copy()
+        table[:, self.free] = np.asarray(z, float).reshape(self.W, int(self.free.sum()))
+        return table
+
+    def _walk_sums(self, values):
+        """(n, ...) cumulative sums of ``values`` over each walk's scans up to each scan."""
+        o = self.order
+        v = values[o]
+        cum = np.cumsum(v, axis=0)
+        ws = self.seg[o]
+        starts = np.flatnonzero(np.r_[True, ws[1:] != ws[:-1]])
+        base = np.repeat(cum[starts] - v[starts], np.diff(np.r_[starts, len(o)]), axis=0)
+        out = np.empty_like(v)
+        out[o] = cum - base
+        return out
+
+    def _tracks(self, table):
+        """(X (n, 2), C (n, 2), D (n, 2)): the placed scans; each walk's rotated, unscaled
+        cumulative steps ``C_i = sum_k R(phi_k) d_k``; and ``D_i = sum_k tau_k R(phi_k) d_k``."""
+        th, tx, ty, ls, om = (table[:, k] for k in range(5))
+        w = self.seg
+        phi = th[w] + om[w] * self.tau
+        c, s = np.cos(phi), np.sin(phi)
+        rot = np.c_[c * self.d[:, 0] - s * self.d[:, 1], s * self.d[:, 0] + c * self.d[:, 1]]
+        C = self._walk_sums(rot)
+        D = self._walk_sums(self.tau[:, None] * rot) if self.free[4] else np.zeros_like(C)
+        X = np.exp(ls[w])[:, None] * C + np.c_[tx, ty][w]
+        return X, C, D
+
+    def positions(self, table):
+        return self._tracks(table)[0]
+
+    def closure_distances(self, X):
+        i, j = self.pairs[:, 0], self.pairs[:, 1]
+        return np.linalg.norm(X[i] - X[j], axis=1)
+
+    def _priors(self, table):
+        th, tx, ty, ls, om = (table[:, k] for k in range(5))
+        a = self.anchor
+        pri = [(th - th[a]) / HEADING_OFFSET_SD,
+               (tx - self.start[:, 1]) / START_SD, (ty - self.start[:, 2]) / START_SD]
+        if self.free[3]:
+            pri.append(ls / STEP_SCALE_SD)
+        if self.free[4]:
+            pri.append(om / HEADING_DRIFT_SD)
+        gauge = np.array([th[a] - self.start[a, 0], tx[a] - self.start[a, 1],
+                          ty[a] - self.start[a, 2]]) / GAUGE_SD
+        return np.concatenate(pri + [gauge])
+
+    def _closures(self, X):
+        """(residuals (m, 2), delta (m, 2), q (m,), f (m,), f' (m,)): the closures' robust
+        residuals ``delta / sd * f(q)``, ``f = sqrt(rho(q) / q)``, and what their Jacobian needs."""
+        i, j = self.pairs[:, 0], self.pairs[:, 1]
+        delta = X[i] - X[j]
+        q = np.sum(delta**2, axis=1) / self.sd**2
+        f, df = robust_factor(q, self.loss)
+        return delta / self.sd * f[:, None], delta, q, f, df
+
+    def residuals(self, z):
+        table = self.unpack(z)
+        close = self._closures(self.positions(table))[0]
+        return np.concatenate([close.reshape(-1), self._priors(table)])
+
+    def cost_terms(self, z) -> dict:
+        """The cost (half the sum of squares) split into closures and priors."""
+        r = self.residuals(z)
+        m = 2 * self.pairs.shape[0]
+        return {"closures": 0.5 * float(r[:m] @ r[:m]), "priors": 0.5 * float(r[m:] @ r[m:])}
+
+    def jacobian(self, z):
+        """The residuals' Jacobian (dense), in closed form."""
+        table = self.unpack(z)
+        X, C, D = self._tracks(table)
+        w = self.seg
+        scale = np.exp(table[:, 3])[w][:, None]
+        perp = lambda v: np.c_[-v[:, 1], v[:, 0]]  # noqa: E731  d R(phi) / d phi = R' = perp R
+        # dX_i / d(theta, tx, ty, log s, omega) of each scan's own walk: (n, 5, 2)
+        dX = np.zeros((self.n, 5, 2))
+        dX[:, 0] = scale * perp(C)
+        dX[:, 1, 0] = 1.0
+        dX[:, 2, 1] = 1.0
+        dX[:, 3] = scale * C
+        dX[:, 4] = scale * perp(D)
+        dX = dX[:, self.free]
+        k = int(self.free.sum())
+        m = self.pairs.shape[0]
+        i, j = self.pairs[:, 0], self.pairs[:, 1]
+        _, delta, q, f, df = self._closures(X)
+        # d r_c / d X_i = (f I + 2 f'(q) delta delta' / sd^2) / sd (and minus that for X_j)
+        G = (f[:, None, None] * np.eye(2)[None]
+             + (2.0 * df / self.sd**2)[:, None, None] * delta[:, :, None] * delta[:, None, :])
+        G /= self.sd
+        n_pri = len(self._priors(table))
+        J = np.zeros((2 * m + n_pri, self.W * k))
+        gi = np.einsum("cab,ckb->cak", G, dX[i])  # (m, 2, k)
+        gj = np.einsum("cab,ckb->cak", G, dX[j])
+        for a in range(2):
+            rows = 2 * np.arange(m) + a
+            for col in range(k):
+                np.add.at(J, (rows, w[i] * k + col), gi[:, a, col])
+                np.add.at(J, (rows, w[j] * k + col), -gj[:, a, col])
+        # priors: one block of W rows per free parameter, in _PARAMS order; then the gauge
+        sds = [HEADING_OFFSET_SD, START_SD, START_SD, STEP_SCALE_SD, HEADING_DRIFT_SD]
+        row = 2 * m
+        walks = np.arange(self.W)
+        for col, p in enumerate(np.flatnonzero(self.free)):
+            J[row + walks, walks * k + col] += 1.0 / sds[p]
+            if p == 0:  # relative to the anchor's rotation
+                J[row + walks, self.anchor * k] -= 1.0 / sds[p]
+            row += self.W
+        for g_ in range(3):
+            J[row + g_, self.anchor * k + g_] = 1.0 / GAUGE_SD
+        return J
+
+
+def _rigid_fit(P, X):
+    """(theta, t) of the rotation + translation that best maps points P (k, 2) onto X (k, 2)
+    about P's first point: ``X ~ R(theta) (P - P0) + t``."""
+    P0 = P - P[0]
+    mp, mx = P0.mean(0), X.mean(0)
+    A, B = P0 - mp, X - mx
+    theta = math.atan2(float(np.sum(A[:, 0] * B[:, 1] - A[:, 1] * B[:, 0])),
+                       float(np.sum(A * B)))
+    c, s = math.cos(theta), math.sin(theta)
+    t = mx - np.array([[c, -s], [s, c]]) @ mp
+    return theta, t
+
+
+class GraphSLAM(LatentModel):
+    """Pose-graph WiFi-SLAM baseline (Huang et al., "Efficient, generalized indoor WiFi
+    GraphSLAM", ICRA 2011): every walk's PDR track, rigid up to a rotation and translation (and a
+    step factor), joined to the others by WiFi loop closures, robust least squares.
+
+    See the module docstring for the model, the closures and how new scans are placed. Needs the
+    inertial streams of every walk (``trace.inertial``; a clear error otherwise).
+
+    Parameters
+    ----------
+    closure_neighbors : a closure joins mutual ``closure_neighbors``-nearest neighbours (per pair
+        of walks) in signal space
+    min_common_aps : APs both scans of a closure must have heard
+    closure_quantile : keep the candidate closures with a similarity at least this quantile of all
+        candidates' (0 keeps every mutual neighbour pair)
+    closure_sd : metres; a closure's distance is divided by it (and the robust loss acts at ~1)
+    loss : ``scipy.optimize.least_squares`` loss: "cauchy" (default), "soft_l1", "huber",
+        "arctan" or "linear"
+    step_scale : fit a step-length factor per walk (prior at 1, sd 10 %)
+    heading_drift : fit a heading drift per walk (rad/s; bends the walk slightly)
+    within_walk_gap_s : also close loops within a walk between scans at least this many seconds
+        apart (None: only between walks)
+    closure_scope : "global" (mutual neighbours among all the scans a scan may close with) or
+        "walk_pairs" (mutual neighbours per pair of walks; :func:`wifi_closures`)
+    init : "place_walks" (WiFi-similarity placement of the PDR tracks) or an (n, 2) array of
+        starting positions (each walk's track rigidly fitted to them)
+    n_neighbors : training scans whose positions place a new scan (module docstring)
+    max_iter : function evaluations of the least-squares solver (``max_nfev``)
+    preprocessing : how the scans are stored (:class:`~wifislam.data.Preprocessing`); the
+        similarities use the heard readings in dBm whatever it is
+    min_ap_scans : drop APs heard in fewer training scans
+
+    Fitted attributes: ``latent_mean_`` (n, 2) map in metres, ``latent_var_``, ``heading_offset_``
+    (rad), ``translation_`` (W, 2), ``step_scale_``, ``heading_drift_`` (rad/s) per walk,
+    ``closures_`` (m, 2) scan pairs, ``closure_similarity_``, ``closure_distance_`` (m, metres in
+    the fitted map), ``closure_accepted_``, ``walk_component_`` (W,), ``joined_`` (W,) bool,
+    ``anchor_walk_``, ``pdr_positions_`` (each walk's PDR track at its scans).
+    """
+
+    method = "graphslam"
+
+    def __init__(self, closure_neighbors: int = 2, min_common_aps: int = 3,
+                 closure_quantile: float = 0.5, closure_sd: float = 2.0, loss: str = "cauchy",
+                 step_scale: bool = True, heading_drift: bool = True,
+                 within_walk_gap_s: float | None = None, closure_scope: str = "global",
+                 init="place_walks", n_neighbors: int = 3,
+                 max_iter: int = 100, preprocessing="uw-classic", min_ap_scans: int = 1):
+        self.closure_neighbors = closure_neighbors
+        self.min_common_aps = min_common_aps
+        self.closure_quantile = closure_quantile
+        self.closure_sd = closure_sd
+        self.loss = loss
+        self.step_scale = step_scale
+        self.heading_drift = heading_drift
+        self.within_walk_gap_s = within_walk_gap_s
+        self.closure_scope = closure_scope
+        self.init = init
+        self.n_neighbors = n_neighbors
+        self.max_iter = max_iter
+        self.preprocessing = preprocessing
+        self.min_ap_scans = min_ap_scans
+
+    # ------------------------------------------------------------------ settings
+    def _validate_params(self):
+        super()._validate_params()
+        for name in ("closure_neighbors", "n_neighbors", "max_iter"):
+            if int(getattr(self, name)) < 1:
+                raise WifiSlamError(f"{name} must be >= 1, got {getattr(self, name)}")
+        if int(self.min_common_aps) < 0:
+            raise WifiSlamError(f"min_common_aps must be >= 0, got {self.min_common_aps}")
+        if not 0.0 <= float(self.closure_quantile) < 1.0:
+            raise WifiSlamError(f"closure_quantile must be in [0, 1), got {self.closure_quantile}")
+        if not float(self.closure_sd) > 0:
+            raise WifiSlamError(f"closure_sd must be positive, got {self.closure_sd}")
+        if self.loss not in LOSSES:
+            raise WifiSlamError(f"unknown loss '{self.loss}'; choose one of {', '.join(LOSSES)}")
+        if self.within_walk_gap_s is not None and not float(self.within_walk_gap_s) > 0:
+            raise WifiSlamError(f"within_walk_gap_s must be positive or None, "
+                                f"got {self.within_walk_gap_s}")
+        if self.closure_scope not in ("global", "walk_pairs"):
+            raise WifiSlamError(f"closure_scope must be 'global' or 'walk_pairs', "
+                                f"got '{self.closure_scope}'")
+        if isinstance(self.init, str) and self.init != "place_walks":
+            raise WifiSlamError(f"init must be 'place_walks' or an (n, 2) array, got '{self.init}'")
+
+    # ------------------------------------------------------------------ data
+    def _dbm(self, Y, heard):
+        """Heard readings in dBm (NaN where not heard) of signals in the model's preprocessing."""
+        rssi = np.asarray(self.preprocessing_.inverse_transform(np.asarray(Y, float)), float)
+        return np.where(heard, rssi, np.nan)
+
+    @staticmethod
+    def _odometry(trace: ScanTrace) -> Odometry:
+        inertial = tuple(trace.inertial or ())
+        names = list(trace.segment_names)
+        used = np.unique(trace.segment)
+        missing = [names[s] if s < len(names) else str(s) for s in used
+                   if not inertial or s >= len(inertial) or inertial[s] is None]
+        if missing:
+            head = ", ".join(f"'{m}'" for m in missing[:5]) + (" ..." if len(missing) > 5 else "")
+            raise WifiSlamError(
+                f"graphslam needs PDR (the inertial streams: accelerometer, gyroscope and "
+                f"orientation) of every walk; trace '{trace.name}' has none for {len(missing)} of "
+                f"{len(used)} walk(s) ({head}). Load the phone files with their inertial lines, "
+                "or use a WiFi-only method (dglvm, isomap)")
+        return Odometry.from_trace(trace)
+
+    # ------------------------------------------------------------------ fitting
+    def _fit(self, trace: ScanTrace, *, checkpoint, should_stop, resume):
+        """Build and solve the pose graph of ``trace`` (its ground truth is ignored)."""
+        from scipy.optimize import least_squares
+
+        start_clock = time.perf_counter()
+        odo = self._odometry(trace)
+        prep = self._fit_preprocessing(trace)
+        n = prep.Y.shape[0]
+        seg = np.asarray(trace.segment)
+        W = int(seg.max()) + 1
+        rssi = self._dbm(prep.Y, prep.heard)
+        self.train_heard_ = np.array(prep.heard)
+        _, self.level_dbm_ = levelled_dbm(rssi, seg)
+        P = odo.positions()
+        self.pdr_positions_ = P
+        walks, counts = np.unique(seg, return_counts=True)
+        anchor = int(walks[np.argmax(counts)])
+        start = np.zeros((W, 5))
+        if isinstance(self.init, str):  # "place_walks"
+            X0, angles = place_walks_with_rotations(rssi, P, seg, anchor=anchor)
+            for w in walks:
+                first = np.flatnonzero(seg == w)[0]
+                start[w, 0] = angles[int(w)]
+                start[w, 1:3] = X0[first]  # P is 0 at a walk's first scan
+        else:
+            X0 = np.asarray(self.init, float)
+            if X0.shape != (n, 2) or not np.isfinite(X0).all():
+                raise WifiSlamError(f"init: expected a finite ({n}, 2) array of starting "
+                                    f"positions, got shape {X0.shape}")
+            for w in walks:
+                rows = np.flatnonzero(seg == w)
+                theta, t = _rigid_fit(P[rows], X0[rows])
+                start[w, 0], start[w, 1:3] = theta, t
+        pairs, sim = wifi_closures(rssi, seg, trace.times, neighbors=int(self.closure_neighbors),
+                                   min_common_aps=int(self.min_common_aps),
+                                   quantile=float(self.closure_quantile),
+                                   within_walk_gap_s=self.within_walk_gap_s,
+                                   scope=self.closure_scope)
+        graph = _Graph(odo, pairs, anchor, start, float(self.closure_sd), self.step_scale,
+                       self.heading_drift, self.loss)
+        z0 = graph.pack(start)
+        cost0 = 0.5 * float(np.sum(graph.residuals(z0) ** 2))
+        res = least_squares(graph.residuals, z0, jac=graph.jacobian, method="trf",
+                            max_nfev=int(self.max_iter), x_scale="jac", ftol=FTOL, xtol=FTOL,
+                            gtol=FTOL)
+        table = graph.unpack(res.x)
+        X = graph.positions(table)
+        dist = graph.closure_distances(X)
+        accepted = dist <= ACCEPT_SDS * float(self.closure_sd)
+        comp = walk_components(pairs, accepted, seg)
+        self.heading_offset_ = table[:, 0].copy()
+        self.translation_ = table[:, 1:3].copy()
+        self.step_scale_ = np.exp(table[:, 3])
+        self.heading_drift_ = table[:, 4].copy()
+        self.anchor_walk_ = anchor
+        self.closures_ = pairs
+        self.closure_similarity_ = np.asarray(sim, float)
+        self.closure_distance_ = dist
+        self.closure_accepted_ = accepted
+        self.walk_component_ = comp
+        self.joined_ = comp == 0
+        self.latent_mean_ = X
+        self.latent_var_ = np.full_like(X, float(self.closure_sd) ** 2)
+        self.relevance_ = np.ones(2)
+        self.objective_ = -float(res.cost)
+        self.fit_result_ = FitResult(
+            params={}, objective_history=[-cost0, -float(res.cost)], n_iter=int(res.nfev),
+            wall_time=time.perf_counter() - start_clock, converged=bool(res.status > 0),
+            message=str(res.message))
+
+    # ------------------------------------------------------------------ new scans
+    def metric_weights(self) -> np.ndarray:
+        """Ones: the map is in metres."""
+        self._check_fitted()
+        return np.ones(2)
+
+    def _infer(self, data: PreparedData) -> tuple[np.ndarray, np.ndarray]:
+        """Similarity-weighted mean (and spread) of the map positions of the ``n_neighbors``
+        most similar training scans (module docstring)."""
+        k = data.Y.shape[0]
+        if k == 0:
+            return np.zeros((0, 2)), np.zeros((0, 2))
+        train, _ = levelled_dbm(self._dbm(self.train_signals_, self.train_heard_),
+                                self.train_segment_, self.level_dbm_)
+        new, _ = levelled_dbm(self._dbm(data.Y, data.heard), data.segment, self.level_dbm_)
+        S = signal_similarity(new, train)
+        kk = min(int(self.n_neighbors), S.shape[1])
+        top = np.argsort(-S, axis=1, kind="stable")[:, :kk]
+        w = np.take_along_axis(S, top, axis=1)
+        w = np.where(w.sum(1, keepdims=True) > 0, w, 1.0)
+        w = w / w.sum(1, keepdims=True)
+        pts = self.latent_mean_[top]  # (k, kk, 2)
+        mean = np.einsum("ik,ikd->id", w, pts)
+        var = np.einsum("ik,ikd->id", w, (pts - mean[:, None, :]) ** 2) + VAR_FLOOR
+        return mean, var
+
+    # ------------------------------------------------------------------ persistence
+    def _save_state(self):
+        arrays, meta = super()._save_state()
+        arrays.update(train_heard=self.train_heard_, pdr_positions=self.pdr_positions_,
+                      heading_offset=self.heading_offset_, translation=self.translation_,
+                      step_scale=self.step_scale_, heading_drift=self.heading_drift_,
+                      closures=self.closures_, closure_similarity=self.closure_similarity_,
+                      closure_distance=self.closure_distance_,
+                      closure_accepted=self.closure_accepted_,
+                      walk_component=self.walk_component_)
+        meta["model"] = {"level_dbm": float(self.level_dbm_), "anchor_walk": int(self.anchor_walk_),
+                         "objective": float(self.objective_)}
+        return arrays, meta
+
+    @classmethod
+    def _load_state(cls, arrays, meta):
+        model = super()._load_state(arrays, meta)
+        model.train_heard_ = np.asarray(arrays["train_heard"], bool)
+        model.pdr_positions_ = np.asarray(arrays["pdr_positions"], float)
+        for name in ("heading_offset", "translation", "step_scale", "heading_drift",
+                     "closure_similarity", "closure_distance"):
+            setattr(model, name + "_", np.asarray(arrays[name], float))
+        model.closures_ = np.asarray(arrays["closures"], np.int64).reshape(-1, 2)
+        model.closure_accepted_ = np.asarray(arrays["closure_accepted"], bool)
+        model.walk_component_ = np.asarray(arrays["walk_component"], np.int64)
+        model.joined_ = model.walk_component_ == 0
+        model.level_dbm_ = float(meta["model"]["level_dbm"])
+        model.anchor_walk_ = int(meta["model"]["anchor_walk"])
+        model.objective_ = float(meta["model"]["objective"])
+        if model.train_heard_.shape != model.train_signals_.shape:
+            raise ValueError("heard mask and training signals differ in shape")
+        return model
