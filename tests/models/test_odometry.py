@@ -314,3 +314,44 @@ def test_fit_from_the_simulated_imu():
     # localize a held-out stretch with its own IMU: joint inference under its odometry
     loc = model.localize(tr.subset(np.flatnonzero(tr.segment == 1)[10:40]))
     assert np.isfinite(loc.latent_mean).all()
+
+
+# ---------------------------------------------------------------------- anchors
+def _anchors_at(trace, rows):
+    from wifislam.data.anchors import Anchors
+
+    names = [trace.segment_names[s] for s in trace.segment[rows]]
+    return Anchors(tuple(names), trace.times[rows], trace.positions[rows])
+
+
+def test_align_to_anchors_moves_the_start_into_the_anchors_frame():
+    rng = np.random.default_rng(3)
+    T = rng.normal(size=(30, 2)) * 5
+    phi = math.radians(70.0)
+    X = (T - 2.0) @ _rot(-phi).T  # the map, turned and shifted away from the building frame
+    o = odo.Odometry(np.zeros((30, 2)), np.ones(30), np.arange(30.0), np.zeros(30, int))
+    moved, angles = odo.align_to_anchors(X, np.zeros(1), o.with_anchors([0, 10, 20], T[[0, 10, 20]]))
+    assert np.allclose(moved, T, atol=1e-9) and math.degrees(angles[0]) == pytest.approx(70.0)
+    one, _ = odo.align_to_anchors(X, np.zeros(1), o.with_anchors([5], T[[5]]))
+    assert np.allclose(one[5], T[5]) and np.allclose(one - one[5], X - X[5])
+    with pytest.raises(WifiSlamError, match="anchor scan indices"):
+        o.with_anchors([30], [[0.0, 0.0]])
+
+
+def test_anchors_put_the_map_in_the_building_frame(floor, fitted):
+    tr, o = floor
+    T = tr.positions
+
+    def absolute(X):
+        return float(np.sqrt(np.mean(np.sum((X - T) ** 2, axis=1))))
+
+    rows = np.array([0, int(np.flatnonzero(tr.segment == 1)[40]), 150])
+    model = DGLVM(latent_dim=2, num_inducing=20, max_iter=150, seed=0, odometry=True,
+                  odometry_noise=1.0)
+    model.fit_with_odometry(tr, o, anchors=_anchors_at(tr, rows))
+    # with no alignment at all, as good as the anchor-free map after its best rigid alignment
+    assert absolute(model.latent_mean_) < 1.2 * metric_ate(fitted.latent_mean_, T, scale=False)
+    assert absolute(model.latent_mean_) < 2.0 < 5.0 < absolute(fitted.latent_mean_)
+    assert model.odometry_.n_anchors == 3
+    with pytest.raises(WifiSlamError, match="odometry=True"):
+        DGLVM(latent_dim=2).fit(tr, anchors=_anchors_at(tr, rows))

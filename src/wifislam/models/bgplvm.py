@@ -58,6 +58,8 @@ _predict_jit = jax.jit(predict_f)
 
 #: the odometry given to :meth:`DGLVM.fit_with_odometry` (it reaches the fresh copy that fits)
 _GIVEN_ODOMETRY: contextvars.ContextVar = contextvars.ContextVar("given_odometry", default=None)
+#: the anchors given to :meth:`DGLVM.fit`
+_GIVEN_ANCHORS: contextvars.ContextVar = contextvars.ContextVar("given_anchors", default=None)
 
 
 @dataclasses.dataclass
@@ -221,8 +223,30 @@ class DGLVM(GPLatentModel):
         return None if b >= n else jnp.asarray(diversity.block_partition(n, b, seed))
 
     # ------------------------------------------------------------------ fitting
+    def fit(self, trace: ScanTrace, *, anchors=None, checkpoint=None, should_stop=None,
+            resume=None):
+        """Fit on the scans of ``trace`` (see :meth:`.base.LatentModel.fit`). Returns self.
+
+        anchors : optional :class:`~wifislam.data.anchors.Anchors`, a few known positions
+            (``odometry=True`` only): each ties its scan's latent position to its building
+            coordinates (``x_a ~ N(anchor, ANCHOR_SD^2 I)``, :mod:`.odometry`), so that the map
+            comes out in the building's frame (one anchor fixes the translation, two or more
+            the rotation too); the starting map is moved onto them first.
+        """
+        if anchors is None:
+            return super().fit(trace, checkpoint=checkpoint, should_stop=should_stop,
+                               resume=resume)
+        if not self.odometry:
+            raise WifiSlamError("anchors need a model with odometry=True (a map in metres)")
+        token = _GIVEN_ANCHORS.set(anchors)
+        try:
+            return super().fit(trace, checkpoint=checkpoint, should_stop=should_stop,
+                               resume=resume)
+        finally:
+            _GIVEN_ANCHORS.reset(token)
+
     def fit_with_odometry(self, trace: ScanTrace, odometry: odo_prior.Odometry, *,
-                          checkpoint=None, should_stop=None, resume=None):
+                          anchors=None, checkpoint=None, should_stop=None, resume=None):
         """:meth:`fit` (``odometry=True``) with the given :class:`.odometry.Odometry` of
         ``trace``'s scans (displacements and variances) instead of the PDR of
         ``trace.inertial``: another dead-reckoning source, or a simulation. Returns self."""
@@ -232,7 +256,8 @@ class DGLVM(GPLatentModel):
             raise WifiSlamError(f"odometry must be an Odometry, got {type(odometry).__name__}")
         token = _GIVEN_ODOMETRY.set(odometry)
         try:
-            return self.fit(trace, checkpoint=checkpoint, should_stop=should_stop, resume=resume)
+            return self.fit(trace, anchors=anchors, checkpoint=checkpoint,
+                            should_stop=should_stop, resume=resume)
         finally:
             _GIVEN_ODOMETRY.reset(token)
 
@@ -267,6 +292,9 @@ class DGLVM(GPLatentModel):
         if odo.n_scans != trace.n_scans or not np.array_equal(odo.segment, trace.segment):
             raise WifiSlamError(f"the odometry has {odo.n_scans} scans (or other walks) but trace "
                                 f"'{trace.name}' has {trace.n_scans}: it must be of the same scans")
+        anchors = _GIVEN_ANCHORS.get()
+        if anchors is not None:
+            odo = odo.with_anchors(*anchors.match(trace))
         return odo
 
     def _odometry_init(self, trace: ScanTrace, prep: PreparedData, odo):
@@ -284,7 +312,7 @@ class DGLVM(GPLatentModel):
         X, angles = odo_prior.place_walks_with_rotations(rssi, odo.positions(), odo.segment)
         for w, a in angles.items():
             theta[w] = a
-        return X, theta
+        return odo_prior.align_to_anchors(X, theta, odo)
 
     def _initial_params(self, prep: PreparedData, seed: int, K_bc, X_odo=None, n_walks=0):
         Y = prep.Y
@@ -436,7 +464,8 @@ class DGLVM(GPLatentModel):
         self.heading_offset_ = self.step_scale_ = self.heading_drift_ = None
         self.signal_offset_ = None
         if self.odometry_ is not None:
-            walk = odo_prior.walk_parameters(P)
+            walk = odo_prior.walk_parameters(
+                P, centre_scale=self.odometry_.n_anchors < 2)
             self.heading_offset_ = np.asarray(walk["heading_offset"])
             self.step_scale_ = np.asarray(walk["step_scale"])
             self.heading_drift_ = np.asarray(walk["heading_drift"])

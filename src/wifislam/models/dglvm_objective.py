@@ -59,9 +59,10 @@ def dglvm_terms(params, data, *, jitter, diversity_jitter, dynamics, use_diversi
     )
     extra = {}
     if "odometry" in data:
-        walk = odometry.walk_parameters(P)
+        walk = odometry.walk_parameters(
+            P, centre_scale=not odometry.frame_fixed(data["odometry"]))
         kl = odometry.kl_odometry(P["mu"], P["S"], data["odometry"], walk)
-        extra["odometry_prior"] = odometry.neg_log_walk_prior(P)
+        extra["odometry_prior"] = odometry.neg_log_walk_prior(P, data["odometry"])
     elif dynamics:
         tau = P["timescale"] if fixed_timescale is None else fixed_timescale
         kl = priors.kl_dynamics(P["mu"], P["S"], data["times"], data["segment"], tau)

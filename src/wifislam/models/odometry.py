@@ -76,7 +76,8 @@ __all__ = ["Odometry", "kl_odometry", "expected_neg_log_prior", "neg_log_walk_pr
            "walk_parameters", "predicted_steps", "offset_signals", "heard_mask", "place_walks",
            "place_walks_with_rotations", "signal_similarity", "odometry_arrays", "rotate",
            "infer_latents_odometry", "PARAM_NAMES", "HEADING_OFFSET_SD", "STEP_SCALE_SD",
-           "HEADING_DRIFT_SD", "OFFSET_SD", "START_SD", "VARIANCE_FLOOR", "LENGTHSCALE"]
+           "HEADING_DRIFT_SD", "OFFSET_SD", "START_SD", "VARIANCE_FLOOR", "LENGTHSCALE", "ANCHOR_SD",
+           "align_to_anchors", "frame_fixed"]
 
 #: prior sd of a walk's heading offset theta_w, radians (29 degrees: the magnetic heading is a
 #: median 6-12 degrees off the floor frame (reference notes), but on two IPIN 2023 routes the
@@ -94,6 +95,8 @@ START_SD = 100.0
 VARIANCE_FLOOR = 1e-4
 #: initial GP length scale in metres (a GP fitted from xy to RSSI has ~3.5 m, reference notes)
 LENGTHSCALE = 4.0
+#: sd of an anchor's known position, metres (a landmark's position as a user reads it off a plan)
+ANCHOR_SD = 1.0
 #: prior sd of a walk's signal offset b_w, in model units (0.4 = 6 dB in the uw-classic
 #: preprocessing: the two IPIN 2023 phone models differ by ~6 dB)
 OFFSET_SD = 0.4
@@ -137,6 +140,8 @@ class Odometry:
     times: np.ndarray
     segment: np.ndarray
     tracks: tuple = ()
+    anchor_index: np.ndarray | None = None
+    anchor_xy: np.ndarray | None = None
 
     def __post_init__(self):
         d = np.array(self.displacements, dtype=np.float64)
@@ -163,6 +168,27 @@ class Odometry:
             a.setflags(write=False)
             object.__setattr__(self, name, a)
         object.__setattr__(self, "tracks", tuple(self.tracks))
+        if (self.anchor_index is None) != (self.anchor_xy is None):
+            raise WifiSlamError("anchors need both their scan indices and their positions")
+        if self.anchor_index is not None:
+            idx = np.array(self.anchor_index, dtype=np.int64).reshape(-1)
+            xy = np.array(self.anchor_xy, dtype=np.float64).reshape(-1, 2)
+            if idx.shape[0] != xy.shape[0] or not np.isfinite(xy).all():
+                raise WifiSlamError(f"{idx.shape[0]} anchor scans but {xy.shape[0]} positions "
+                                    "(finite x, y each)")
+            if idx.size and (idx.min() < 0 or idx.max() >= n):
+                raise WifiSlamError(f"anchor scan indices must be in 0..{n - 1}")
+            object.__setattr__(self, "anchor_index", idx)
+            object.__setattr__(self, "anchor_xy", xy)
+
+    def with_anchors(self, index, xy) -> "Odometry":
+        """The same odometry with known positions ``xy`` (k, 2), metres in the building frame,
+        of the scans ``index`` (k,) (:class:`~wifislam.data.anchors.Anchors`)."""
+        return dataclasses.replace(self, anchor_index=index, anchor_xy=xy)
+
+    @property
+    def n_anchors(self) -> int:
+        return 0 if self.anchor_index is None else int(self.anchor_index.shape[0])
 
     @classmethod
     def from_trace(cls, trace, **pdr_options) -> "Odometry":
@@ -233,10 +259,21 @@ def odometry_arrays(odo: Odometry, noise: float = 1.0, heard=None) -> dict:
            "tau": jnp.asarray(tau)}
     if heard is not None:
         out["heard"] = jnp.asarray(np.asarray(heard, dtype=np.float64))
+    if odo.n_anchors:
+        out["anchor_index"] = jnp.asarray(odo.anchor_index)
+        out["anchor_xy"] = jnp.asarray(odo.anchor_xy)
     return out
 
 
 # ----------------------------------------------------------------------------- the prior
+
+
+def frame_fixed(arrays: dict | None) -> bool:
+    """Whether anchors fix the map's frame: two or more of them (:func:`odometry_arrays`). Then
+    the map's rotation and scale are the anchors', not magnetic north's and the PDR's: the step
+    factors are not centred (:func:`walk_parameters`) and the heading offsets' prior is centred
+    on their mean (:func:`neg_log_walk_prior`)."""
+    return arrays is not None and "anchor_index" in arrays and arrays["anchor_index"].shape[0] >= 2
 
 
 def walk_parameters(params: dict, centre_scale: bool = True) -> dict:
@@ -289,7 +326,12 @@ def expected_neg_log_prior(mu, S, arrays: dict, walk: dict):
     v = arrays["v"]
     sq = jnp.sum((mu - pred) ** 2 + S + S_prev, axis=1)
     q = mu.shape[1]
-    return jnp.sum(0.5 * sq / v + 0.5 * q * (LOG2PI + jnp.log(v)))
+    total = jnp.sum(0.5 * sq / v + 0.5 * q * (LOG2PI + jnp.log(v)))
+    if "anchor_index" in arrays:  # known positions: x_a ~ N(anchor, ANCHOR_SD^2 I)
+        a = arrays["anchor_index"]
+        sq_a = jnp.sum((mu[a] - arrays["anchor_xy"]) ** 2 + S[a], axis=1)
+        total = total + jnp.sum(0.5 * sq_a / ANCHOR_SD**2 + 0.5 * q * (LOG2PI + 2.0 * math.log(ANCHOR_SD)))
+    return total
 
 
 def kl_odometry(mu, S, arrays: dict, walk: dict):
@@ -298,14 +340,21 @@ def kl_odometry(mu, S, arrays: dict, walk: dict):
     return neg_entropy + expected_neg_log_prior(mu, S, arrays, walk)
 
 
-def neg_log_walk_prior(params: dict):
+def neg_log_walk_prior(params: dict, arrays: dict | None = None):
     """``-log p(theta, log s, omega)`` of every walk (independent zero-mean Gaussians with the
-    module's sds), in terms of the raw standard-normal parameters."""
+    module's sds), in terms of the raw standard-normal parameters.
+
+    With two or more anchors (``arrays``) the map's frame is the building's, which may be turned
+    any way from magnetic north: the heading offsets are then centred on their mean (a common
+    rotation with a flat prior, profiled out) rather than on 0."""
     total = 0.0
+    free_rotation = frame_fixed(arrays)
     for name in PARAM_NAMES:
         if name not in params:
             continue
         r = params[name]
+        if name == "odo_heading" and free_rotation:
+            r = r - jnp.mean(r)
         total = total + jnp.sum(0.5 * r**2 + 0.5 * LOG2PI + math.log(_SDS[name]))
     return total
 
@@ -473,6 +522,28 @@ def place_walks_with_rotations(rssi, tracks, segment, radius=3.0, neighbours=2, 
         angles[int(w)] = float(phi)
         placed[rows] = True
     return X, angles
+
+
+def align_to_anchors(X, angles, odo: Odometry):
+    """A starting map moved into the anchors' frame: ``(X (n, 2), angles (W,))``.
+
+    One anchor: the map is translated onto it. Two or more: rotated and translated (no scale,
+    no mirror: the map is in metres) by the least-squares fit of the anchored scans onto the
+    anchors (Umeyama 1991), and every walk's heading offset turned by the same angle.
+    """
+    X = np.asarray(X, float)
+    angles = np.asarray(angles, float)
+    if not odo.n_anchors:
+        return X, angles
+    A, B = X[odo.anchor_index], odo.anchor_xy
+    if odo.n_anchors == 1:
+        return X + (B[0] - A[0]), angles
+    a0, b0 = A.mean(0), B.mean(0)
+    U, _, Vt = np.linalg.svd((B - b0).T @ (A - a0))
+    D = np.diag([1.0, np.sign(np.linalg.det(U @ Vt))])
+    R = U @ D @ Vt  # B ~ R A
+    phi = math.atan2(R[1, 0], R[0, 0])
+    return (X - a0) @ R.T + b0, angles + phi
 
 
 # ----------------------------------------------------------------------------- new scans
