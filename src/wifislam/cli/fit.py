@@ -127,6 +127,12 @@ def register(add) -> None:
     p.add_argument("--max-iter", type=positive_int, metavar="N",
                    help=f"L-BFGS iterations in all (default {DEFAULT_MAX_ITER}, as 'reproduce')")
     p.add_argument("--time-budget", type=positive_float, metavar="SECONDS", help="stop fitting after this long")
+    p.add_argument("--solver", choices=["auto", "lbfgs", "svi"],
+                   help="bgplvm/dglvm: lbfgs (full batch), svi (stochastic variational, "
+                        "minibatches of walk stretches, memory independent of the number of "
+                        "scans; --max-iter counts epochs) or auto (default: svi from 20000 scans)")
+    p.add_argument("--batch-size", type=positive_int, metavar="B",
+                   help="scans per minibatch of --solver svi (default 512)")
     p.add_argument("--split", metavar="NAME",
                    help="fit this split of every file (an error where a file has none); default: "
                         "a file's 'train' split where its data set defines one (the UW paper "

@@ -119,6 +119,14 @@ class DGLVM(GPLatentModel):
         ``benchmarks/odometry_maps.py``, IPIN 2023 median map ATE 2.6 m against 3.2 m at 1.0
         (ILC F4 alike); on simulated IMU walks 0.5-0.7 m against 0.55-0.85 m
 
+    solver : "lbfgs" (the collapsed bound, full batch, L-BFGS), "svi" (stochastic variational
+        fitting with minibatches of contiguous stretches of walks and an explicit q(U), memory
+        independent of n: :mod:`.svi`; ``max_iter`` and ``init_noise_iters`` then count epochs;
+        no back constraints) or "auto" (default): "svi" from
+        :data:`.svi.AUTO_SVI_MIN_SCANS` training scans on (where it was measured to win,
+        ``benchmarks/scale.py``) unless back constraints are on, else "lbfgs"
+    batch_size : scans per minibatch of the "svi" solver (None: :data:`.svi.DEFAULT_BATCH_SIZE`)
+
     With odometry, the fitted attributes ``heading_offset_`` (radians), ``step_scale_``,
     ``heading_drift_`` (rad/s), each one per walk (segment id), and ``odometry_`` (the
     :class:`.odometry.Odometry` used) are set; without, they are None. ``transform`` and
@@ -163,6 +171,8 @@ class DGLVM(GPLatentModel):
         motion_prior: float = 0.0,
         odometry: bool = False,
         odometry_noise: float = 0.1,
+        solver: str = "auto",
+        batch_size: int | None = None,
     ):
         self.latent_dim = latent_dim
         self.num_inducing = num_inducing
@@ -189,6 +199,8 @@ class DGLVM(GPLatentModel):
         self.motion_prior = motion_prior
         self.odometry = odometry
         self.odometry_noise = odometry_noise
+        self.solver = solver
+        self.batch_size = batch_size
 
     # ------------------------------------------------------------------ settings
     def _validate_params(self):
@@ -209,11 +221,26 @@ class DGLVM(GPLatentModel):
                                 f"metres), got latent_dim={self.latent_dim}")
         if not float(self.odometry_noise) > 0:
             raise WifiSlamError(f"odometry_noise must be positive, got {self.odometry_noise}")
+        if self.solver not in ("auto", "lbfgs", "svi"):
+            raise WifiSlamError(f"unknown solver {self.solver!r}; choose 'auto', 'lbfgs' or 'svi'")
+        if self.solver == "svi" and self.back_constraints:
+            raise WifiSlamError("solver='svi' does not support back constraints (an n x n "
+                                "feature matrix); use solver='lbfgs'")
+        if self.batch_size is not None and int(self.batch_size) < 2:
+            raise WifiSlamError(f"batch_size must be at least 2, got {self.batch_size}")
 
     @property
     def _dynamics_on(self) -> bool:
         """Whether the dynamics prior is used (odometry replaces it)."""
         return bool(self.dynamics) and not self.odometry
+
+    def _solver_for(self, n: int) -> str:
+        """The solver a fit of ``n`` scans uses ("auto" resolved, see the class docstring)."""
+        if self.solver != "auto":
+            return self.solver
+        from .svi import AUTO_SVI_MIN_SCANS
+
+        return "svi" if n >= AUTO_SVI_MIN_SCANS and not self.back_constraints else "lbfgs"
 
     def _blocks(self, n, seed):
         b = self.diversity_block_size
@@ -364,6 +391,10 @@ class DGLVM(GPLatentModel):
         fixed_tau = (None if self.dynamics_timescale is None or not self._dynamics_on
                      else jnp.full(int(self.latent_dim), float(self.dynamics_timescale)))
         static = (self._dynamics_on, float(self.diversity) > 0)
+        if self._solver_for(n) == "svi":
+            res = self._fit_svi(prep, data, seed, budget, checkpoint, should_stop, resume, X_odo,
+                                fixed_tau, 0 if odo is None else odo.n_walks)
+            return res, self._fitted_aux(res, data, blocks, K_bc, fixed_tau, static, odo)
         scale = float(n * p)
 
         def args(fix_noise):
@@ -398,7 +429,8 @@ class DGLVM(GPLatentModel):
             history[:] = history + res.objective_history[1:] if history else res.objective_history
             return res
 
-        params0 = (resume.params if resume is not None else
+        params0 = ({k: v for k, v in resume.params.items() if not k.startswith("svi/")}
+                   if resume is not None else  # (an SVI checkpoint also holds its optimiser's)
                    self._initial_params(prep, seed, K_bc, X_odo,
                                         0 if odo is None else odo.n_walks))
         params0 = {k: jnp.asarray(v, dtype=jnp.float64) for k, v in params0.items()}
@@ -438,14 +470,41 @@ class DGLVM(GPLatentModel):
             message=last.message, jitter_multiplier=jitter_mult,
             noise_release=n_warm if 0 < n_warm < n_done else None,
         )
+        return res, self._fitted_aux(res, data, blocks, K_bc, fixed_tau, static, odo)
+
+    def _fitted_aux(self, res, data, blocks, K_bc, fixed_tau, static, odo):
+        """What :meth:`_set_fitted` needs besides the result: the terms of the objective at the
+        fitted parameters (the collapsed bound, whichever solver fitted them)."""
         jm = res.jitter_multiplier
         params = {k: jnp.asarray(v) for k, v in res.params.items()}
         terms = _terms_jit(params, data, jitter=self.jitter * jm,
                             diversity_jitter=self.diversity_jitter * jm, dynamics=static[0],
                             use_diversity=static[1], blocks=blocks, K_bc=K_bc,
                             fixed_timescale=fixed_tau)
-        return res, {"terms": {k: float(v) for k, v in terms.items()}, "K_bc": K_bc,
-                     "fixed_tau": fixed_tau, "odometry": odo}
+        return {"terms": {k: float(v) for k, v in terms.items()}, "K_bc": K_bc,
+                "fixed_tau": fixed_tau, "odometry": odo}
+
+    def _fit_svi(self, prep, data, seed, budget, checkpoint, should_stop, resume, X_odo,
+                 fixed_tau, n_walks):
+        """The stochastic variational fit (:func:`.svi.fit_svi`) from the same starting point as
+        the L-BFGS fit; ``max_iter`` and ``init_noise_iters`` count epochs."""
+        from . import svi
+
+        params0 = self._initial_params(prep, seed, None, X_odo, n_walks)
+        svi_data = dict(data)
+        if fixed_tau is not None:
+            svi_data["fixed_tau"] = fixed_tau
+        mu0 = np.asarray(params0["mu"])
+        cfg = svi.SviConfig(
+            jitter=self.jitter, diversity_jitter=self.diversity_jitter, diversity=self.diversity,
+            motion_prior=self.motion_prior, dynamics=self._dynamics_on, odometry=X_odo is not None,
+            batch_size=int(self.batch_size or svi.DEFAULT_BATCH_SIZE),
+            latent_scale=float(np.sqrt(np.mean(mu0.var(0)))) or 1.0,
+            warm_epochs=0 if X_odo is not None else min(int(self.init_noise_iters),
+                                                         int(self.max_iter)))
+        return svi.fit_svi(params0, svi_data, cfg, max_epochs=int(self.max_iter), seed=seed,
+                           time_budget=budget, callback=self.callback, should_stop=should_stop,
+                           checkpoint=checkpoint, resume=resume)
 
     def _set_fitted(self, res: FitResult, aux, seed):
         P = _unpack_jit({k: jnp.asarray(v) for k, v in res.params.items()}, aux["K_bc"])
@@ -600,6 +659,8 @@ class BayesianGPLVM(DGLVM):
         motion_prior: float = 0.0,
         odometry: bool = False,
         odometry_noise: float = 0.1,
+        solver: str = "auto",
+        batch_size: int | None = None,
     ):
         settings = dict(locals())
         settings.pop("self")

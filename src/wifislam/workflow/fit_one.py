@@ -37,7 +37,8 @@ FIT_FLAGS = (("--latent-dim", "latent_dim"), ("--inducing", "num_inducing"),
              ("--diversity", "diversity"), ("--no-dynamics", "dynamics"),
              ("--motion-prior", "motion_prior"), ("--init", "init"),
              ("--preprocessing", "preprocessing"), ("--seed", "seed"), ("--max-iter", "max_iter"),
-             ("--time-budget", "time_budget"))
+             ("--time-budget", "time_budget"), ("--solver", "solver"),
+             ("--batch-size", "batch_size"))
 
 
 @dataclasses.dataclass(frozen=True)
@@ -59,6 +60,9 @@ class FitOptions:
     seed: int | None = None
     max_iter: int | None = None
     time_budget: float | None = None
+    #: bgplvm/dglvm: "auto", "lbfgs" or "svi" (:mod:`wifislam.models.svi`); None = the model's
+    solver: str | None = None
+    batch_size: int | None = None
     split: str | None = None
     all_scans: bool = False
     resume: bool = False
@@ -138,7 +142,8 @@ def fit_settings(opts, trace) -> dict:
     values = dict(latent_dim=opts.latent_dim, num_inducing=opts.inducing, diversity=opts.diversity,
                   dynamics=False if opts.no_dynamics else None, motion_prior=opts.motion_prior,
                   init=opts.init, preprocessing=opts.preprocessing, seed=opts.seed,
-                  max_iter=opts.max_iter, time_budget=opts.time_budget)
+                  max_iter=opts.max_iter, time_budget=opts.time_budget,
+                  solver=getattr(opts, "solver", None), batch_size=getattr(opts, "batch_size", None))
     for flag, key in FIT_FLAGS:
         if values[key] is not None and not accepts(opts.method, key):
             raise WifiSlamError(f"{flag} does not apply to --method {opts.method}")

@@ -1,0 +1,275 @@
+"""Scale of the Bayesian GPLVM / DGLVM fit: full-batch L-BFGS against stochastic variational
+fitting (``solver="svi"``, :mod:`wifislam.models.svi`), issue 15 item 1.
+
+Parts (``--part``, several allowed; default ``scale compare``):
+
+* ``scale``: time per epoch (SVI) / per iteration (L-BFGS) and peak memory of a fit against
+  n = 10^3, 10^4, 10^5 (``--sizes``), p = 300 APs, q = 2, m = 100. Every (solver, n) runs in a
+  subprocess of its own that loads the simulated trace from the cache and fits; its peak RSS is
+  ``ru_maxrss`` of that subprocess (``getrusage(RUSAGE_SELF)`` at its exit, the same value as the
+  parent's ``RUSAGE_CHILDREN`` when it is the largest child so far; tracemalloc does not see XLA's
+  buffers). The data alone (signals n x p float64, kept by the model) is listed beside it.
+  Writes ``scale.md`` (table), ``scale.json`` and ``scale.png`` (log-log).
+* ``compare``: n = 4000: map ATE (kernel metric, after similarity alignment) and time of the SVI
+  fit against the L-BFGS fit, same model (Bayesian GPLVM q = 2 with dynamics, m = 100).
+  Writes ``compare.md`` / ``compare.json``.
+* ``large``: the accuracy target: SVI at n = 10^5 within 30 min against L-BFGS at n = 10^4 on the
+  same floor (same APs, walls, route; 10x the walks: the scans per metre of corridor grow 10x).
+  Writes ``large.md`` / ``large.json``. Long: ~10 min of simulation (cached) plus the fits.
+
+The simulated floor (same for every n): a 60 x 40 m grid of 3 x 2 corridor loops with 300 APs
+(``make_floor("grid", rooms=False)``: without the room walls the simulation is ~8x faster), walks
+of one lap (480 m) at 0.8 m/s scanning every second (~600 scans each), every walk from a random
+start; a trace of n scans is the first n scans of ceil(n / 600) walks. Traces are cached as
+``.npz`` in ``--cache`` (default ``<out>/cache``).
+
+Rerun (2-core machine, shared: timings are noisy, the load average is recorded):
+
+    python benchmarks/scale.py --out results/scale --part compare
+    python benchmarks/scale.py --out results/scale --part scale --sizes 1000 10000 100000
+    python benchmarks/scale.py --out results/scale --part large
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import resource
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+P_APS, Q, M = 300, 2, 100
+SCANS_PER_WALK = 600
+
+
+def floor():
+    from wifislam.data.simulator.floor import make_floor
+
+    return make_floor("grid", width=60.0, height=40.0, grid_shape=(3, 2), n_aps=P_APS, seed=0,
+                      rooms=False, name="grid300")
+
+
+def simulated_trace(n: int, cache: Path, seed: int = 0):
+    """The first n scans of ceil(n / 600) one-lap walks on :func:`floor` (cached)."""
+    import wifislam
+    from wifislam.data.trace import ScanTrace
+
+    cache.mkdir(parents=True, exist_ok=True)
+    path = cache / f"grid300-n{n}-s{seed}.npz"
+    if path.exists():
+        z = np.load(path, allow_pickle=False)
+        fl = floor()
+        return ScanTrace(rssi=z["rssi"], times=z["times"], ap_ids=fl.ap_ids,
+                         positions=z["positions"], segment=z["segment"],
+                         name=f"grid300-n{n}", format="simulated")
+    walks = max(1, math.ceil(n / SCANS_PER_WALK))
+    tr = wifislam.simulate(floor(), laps=1, n_traces=walks, seed=seed, speed=0.8,
+                           scan_interval=1.0, concatenate=True, name=f"grid300-n{n}")
+    if walks > 1 or tr.n_scans > n:
+        tr = tr.subset(np.arange(min(n, tr.n_scans)))
+    np.savez(path, rssi=tr.rssi, times=tr.times, positions=tr.positions, segment=tr.segment)
+    return tr
+
+
+def model(solver: str, max_iter: int, time_budget=None, batch_size=None, seed: int = 0):
+    """The benchmark's model: Bayesian GPLVM, q = 2, dynamics prior, m = 100 (no diversity: its
+    exact log det R is not the subject here); the noise held for the first quarter of the
+    iterations or epochs (the default 100 of 400 L-BFGS iterations)."""
+    import wifislam
+
+    return wifislam.BayesianGPLVM(latent_dim=Q, num_inducing=M, dynamics=True, max_iter=max_iter,
+                                  init_noise_iters=max(1, max_iter // 4), time_budget=time_budget,
+                                  solver=solver, batch_size=batch_size, seed=seed)
+
+
+def map_ate(m, trace) -> float:
+    from wifislam.evaluation.metrics import absolute_trajectory_error
+
+    return float(absolute_trajectory_error(m.latent_map(metric=True), trace.positions)["rmse"])
+
+
+def load() -> float:
+    return float(os.getloadavg()[0])
+
+
+# ----------------------------------------------------------------------------- one fit (child)
+
+
+def child(args) -> int:
+    """Fit one (solver, n) and print a JSON line: times and ATE (peak RSS is the parent's)."""
+    trace = simulated_trace(args.n, Path(args.cache))
+    ticks = []
+    m = model(args.solver, args.iters, args.time_budget, args.batch_size)
+    m.callback = lambda i, obj: ticks.append(time.perf_counter())
+    t0 = time.perf_counter()
+    m.fit(trace)
+    total = time.perf_counter() - t0
+    steps = np.diff(ticks)
+    # per iteration/epoch: the median after the first two (compilation)
+    per = float(np.median(steps[2:])) if steps.size > 3 else float("nan")
+    print(json.dumps({"solver": args.solver, "n": args.n, "iters": len(ticks),
+                      "time_total_s": total, "time_per_iter_s": per, "ate_m": map_ate(m, trace),
+                      "message": m.fit_result_.message, "elbo": m.elbo_,
+                      "data_bytes": int(trace.n_scans * trace.n_aps * 8),
+                      "self_maxrss_kb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss}),
+          flush=True)
+    return 0
+
+
+def run_child(solver, n, iters, cache, time_budget=None, batch_size=None) -> dict:
+    cmd = [sys.executable, __file__, "--child", "--solver", solver, "--n", str(n),
+           "--iters", str(iters), "--cache", str(cache)]
+    if time_budget is not None:
+        cmd += ["--time-budget", str(time_budget)]
+    if batch_size is not None:
+        cmd += ["--batch-size", str(batch_size)]
+    before = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss
+    la = load()
+    out = subprocess.run(cmd, capture_output=True, text=True)
+    peak_kb = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss
+    if out.returncode != 0:
+        raise RuntimeError(f"{solver} n={n} failed:\n{out.stderr[-3000:]}")
+    rec = json.loads(out.stdout.strip().splitlines()[-1])
+    # ru_maxrss of RUSAGE_CHILDREN is the largest child's so far, so it is this child's only when
+    # it grew; the child's own RUSAGE_SELF peak (the same quantity, reported at its exit) always is
+    rec["peak_rss_mb"] = rec.pop("self_maxrss_kb") / 1024.0
+    rec["children_maxrss_mb"] = peak_kb / 1024.0 if peak_kb > before else None
+    rec["load_before"] = la
+    rec["load_after"] = load()
+    return rec
+
+
+# ----------------------------------------------------------------------------- parts
+
+
+def part_scale(args, out: Path, cache: Path):
+    for n in args.sizes:  # simulate (cached) first, outside the measured children
+        simulated_trace(n, cache)
+    rows = []
+    for solver in ("svi", "lbfgs"):
+        for n in sorted(args.sizes):
+            if solver == "lbfgs" and n > args.lbfgs_max_n:
+                continue
+            iters = args.scale_epochs if solver == "svi" else args.scale_iters
+            rec = run_child(solver, n, iters, cache)
+            print(f"{solver:5s} n={n:6d}: {rec['time_per_iter_s']:.3f} s per "
+                  f"{'epoch' if solver == 'svi' else 'iteration'}, peak RSS "
+                  f"{rec['peak_rss_mb']:.0f} MB (load {rec['load_before']:.1f})", flush=True)
+            rows.append(rec)
+    (out / "scale.json").write_text(json.dumps(rows, indent=1))
+    lines = ["| solver | n | time per epoch / iteration (s) | fit total (s) | peak RSS (MB) | "
+             "data n x p x 8 B (MB) | load avg |", "|---|---|---|---|---|---|---|"]
+    for r in rows:
+        lines.append(f"| {r['solver']} | {r['n']} | {r['time_per_iter_s']:.3f} | "
+                     f"{r['time_total_s']:.1f} | {r['peak_rss_mb']:.0f} | "
+                     f"{r['data_bytes'] / 2**20:.0f} | {r['load_before']:.1f} |")
+    (out / "scale.md").write_text("\n".join(lines) + "\n")
+    print("\n".join(lines))
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(1, 2, figsize=(9, 3.6))
+    for solver, mk in (("svi", "o-"), ("lbfgs", "s--")):
+        rs = [r for r in rows if r["solver"] == solver]
+        if not rs:
+            continue
+        ns = [r["n"] for r in rs]
+        ax[0].loglog(ns, [r["time_per_iter_s"] for r in rs], mk,
+                     label=f"{solver} ({'epoch' if solver == 'svi' else 'iteration'})")
+        ax[1].loglog(ns, [r["peak_rss_mb"] for r in rs], mk, label=solver)
+    ns = sorted(args.sizes)
+    ax[1].loglog(ns, [n * P_APS * 8 / 2**20 for n in ns], ":", color="grey", label="data n x p")
+    ax[0].set(xlabel="n scans", ylabel="seconds", title="time per epoch / iteration")
+    ax[1].set(xlabel="n scans", ylabel="MB", title="peak RSS of the fitting process")
+    for a in ax:
+        a.legend(fontsize=8)
+        a.grid(True, which="both", alpha=0.3)
+    fig.tight_layout()
+    fig.savefig(out / "scale.png", dpi=120)
+
+
+def part_compare(args, out: Path, cache: Path):
+    n = args.compare_n
+    simulated_trace(n, cache)
+    rows = [run_child("lbfgs", n, args.lbfgs_iters, cache),
+            run_child("svi", n, args.svi_epochs, cache, batch_size=args.batch_size)]
+    ratio = rows[1]["ate_m"] / rows[0]["ate_m"]
+    lines = [f"n = {n}, p = {P_APS}, q = {Q}, m = {M}: Bayesian GPLVM with dynamics", "",
+             "| solver | iterations / epochs | map ATE (m) | fit time (s) | load avg |",
+             "|---|---|---|---|---|"]
+    for r in rows:
+        lines.append(f"| {r['solver']} | {r['iters']} | {r['ate_m']:.2f} | "
+                     f"{r['time_total_s']:.1f} | {r['load_before']:.1f}-{r['load_after']:.1f} |")
+    lines += ["", f"SVI / L-BFGS map ATE: {ratio:.3f} (target <= 1.10)"]
+    (out / "compare.json").write_text(json.dumps({"rows": rows, "ate_ratio": ratio}, indent=1))
+    (out / "compare.md").write_text("\n".join(lines) + "\n")
+    print("\n".join(lines))
+
+
+def part_large(args, out: Path, cache: Path):
+    simulated_trace(10_000, cache)
+    simulated_trace(100_000, cache)
+    ref = run_child("lbfgs", 10_000, args.lbfgs_iters, cache)
+    big = run_child("svi", 100_000, args.large_epochs, cache, time_budget=args.large_budget,
+                    batch_size=args.batch_size)
+    ratio = big["ate_m"] / ref["ate_m"]
+    lines = ["| fit | n | map ATE (m) | fit time (s) | peak RSS (MB) | load avg |",
+             "|---|---|---|---|---|---|",
+             f"| L-BFGS ({ref['iters']} iterations) | 10000 | {ref['ate_m']:.2f} | "
+             f"{ref['time_total_s']:.0f} | {ref['peak_rss_mb']:.0f} | {ref['load_before']:.1f} |",
+             f"| SVI ({big['iters']} epochs) | 100000 | {big['ate_m']:.2f} | "
+             f"{big['time_total_s']:.0f} | {big['peak_rss_mb']:.0f} | {big['load_before']:.1f} |",
+             "", f"ATE ratio {ratio:.3f} (target <= 1.10); SVI time {big['time_total_s'] / 60:.1f} "
+             "min (target <= 30)"]
+    (out / "large.json").write_text(json.dumps({"lbfgs_1e4": ref, "svi_1e5": big,
+                                                "ate_ratio": ratio}, indent=1))
+    (out / "large.md").write_text("\n".join(lines) + "\n")
+    print("\n".join(lines))
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--out", default="results/scale")
+    ap.add_argument("--cache", default=None)
+    ap.add_argument("--part", nargs="+", choices=["scale", "compare", "large"],
+                    default=["scale", "compare"])
+    ap.add_argument("--sizes", nargs="+", type=int, default=[1000, 10_000, 100_000])
+    ap.add_argument("--lbfgs-max-n", type=int, default=10_000,
+                    help="largest n the scale part fits with L-BFGS")
+    ap.add_argument("--scale-epochs", type=int, default=6, help="SVI epochs per scale run")
+    ap.add_argument("--scale-iters", type=int, default=8, help="L-BFGS iterations per scale run")
+    ap.add_argument("--compare-n", type=int, default=4000)
+    ap.add_argument("--lbfgs-iters", type=int, default=400)
+    ap.add_argument("--svi-epochs", type=int, default=200)
+    ap.add_argument("--large-epochs", type=int, default=100)
+    ap.add_argument("--large-budget", type=float, default=1700.0, help="seconds (30 min target)")
+    ap.add_argument("--batch-size", type=int, default=None)
+    # the child
+    ap.add_argument("--child", action="store_true", help=argparse.SUPPRESS)
+    ap.add_argument("--solver", default="svi", help=argparse.SUPPRESS)
+    ap.add_argument("--n", type=int, default=1000, help=argparse.SUPPRESS)
+    ap.add_argument("--iters", type=int, default=5, help=argparse.SUPPRESS)
+    ap.add_argument("--time-budget", type=float, default=None, help=argparse.SUPPRESS)
+    args = ap.parse_args(argv)
+    if args.child:
+        return child(args)
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    cache = Path(args.cache) if args.cache else out / "cache"
+    for part in args.part:
+        t = time.perf_counter()
+        {"scale": part_scale, "compare": part_compare, "large": part_large}[part](args, out, cache)
+        print(f"[{part}: {time.perf_counter() - t:.0f} s, load {load():.1f}]", flush=True)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
