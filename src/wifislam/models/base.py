@@ -210,7 +210,13 @@ class LatentModel(BaseEstimator):
 
     # ------------------------------------------------------------------ data
     def _fit_preprocessing(self, trace: ScanTrace) -> PreparedData:
+        n_aps = trace.n_aps
         trace = trace.select_aps(min_scans=self.min_ap_scans)
+        #: APs of the training trace dropped as heard in fewer than ``min_ap_scans`` scans
+        self.n_aps_dropped_ = n_aps - trace.n_aps
+        if self.n_aps_dropped_ and self.min_ap_scans > 1:
+            warnings.warn(f"dropped {self.n_aps_dropped_:,} of {n_aps:,} APs heard in fewer than "
+                          f"{self.min_ap_scans} training scans (min_ap_scans)", stacklevel=3)
         self.ap_ids_ = list(trace.ap_ids)
         self.preprocessing_ = _preprocessing(self.preprocessing).fit(trace.rssi)
         self.train_positions_ = None if trace.positions is None else np.array(trace.positions)

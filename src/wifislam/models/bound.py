@@ -18,6 +18,16 @@ Missing readings: with a mask ``M`` (n, p), column ``j`` uses only the scans tha
 (psi0, psi2 and ``n`` per column; one m x m Cholesky per AP). This is the exact bound for a model
 whose likelihood factorises over observed entries.
 
+Cost of the masked bound (issue 15; ``benchmarks/many_aps.py`` measures it): the per-AP psi2 stack
+``M^T psi2_rows`` is ``n p m^2 / 2`` multiply-adds as one dense product. When only a few APs are
+heard per scan (a mall: ~200 of 2,000), pass the mask as :class:`MaskBlocks` (made once from the
+concrete mask by :func:`mask_blocks`; a concrete mask array is converted here): scans with similar
+heard sets are grouped into blocks and each block only touches the APs it heard
+(:func:`.kernels.psi2_blocked`), the same sum in another order. The per-AP log determinants and
+quadratic forms go through one ``jax.lax.map`` loop (a Cholesky and a triangular inverse per AP;
+see :mod:`.batched` for why a loop) with a hand-written gradient (:func:`_logdet_quad`), so that
+the gradient needs no further per-AP loop.
+
 ``kuu_jitter`` is added to the diagonal of Kuu (absolute; the estimators pass their ``jitter``
 setting times the kernel variance, see :class:`.bgplvm.DGLVM`).
 """
@@ -26,12 +36,123 @@ from __future__ import annotations
 
 import dataclasses
 
+import numpy as np
+
 from .._jax import jax, jnp
 from . import batched
 from .constants import LOG2PI, PREDICTIVE_VAR_FLOOR
-from .kernels import psi0 as _psi0, psi1 as _psi1, psi2 as _psi2, rbf_ard
+from .kernels import psi0 as _psi0, psi1 as _psi1, psi2 as _psi2, psi2_blocked as _psi2_blocked
+from .kernels import rbf_ard
 
-__all__ = ["collapsed_bound", "SparsePosterior", "sparse_posterior", "predict_f"]
+__all__ = ["collapsed_bound", "MaskBlocks", "mask_blocks", "SparsePosterior", "sparse_posterior",
+           "predict_f", "MASK_BLOCK_SCANS"]
+
+#: scans per block of :func:`mask_blocks` (measured by ``benchmarks/many_aps.py``)
+MASK_BLOCK_SCANS = 32
+
+
+@dataclasses.dataclass(frozen=True)
+class MaskBlocks:
+    """An observed mask (n, p) with its block structure (:func:`mask_blocks`), accepted as the
+    ``mask`` of :func:`collapsed_bound` and :func:`sparse_posterior`. A JAX pytree of arrays, so
+    it can be a (traced) argument of a jitted function; the block sizes are its shapes, hence
+    static (one compilation per data set)."""
+
+    mask: jnp.ndarray  # (n, p) 0/1
+    scan_blocks: tuple  # per bucket: (b, c) int scan indices, padded with n
+    ap_blocks: tuple  # per bucket: (b, K) int AP indices heard in the block, padded with p
+
+
+jax.tree_util.register_dataclass(
+    MaskBlocks, data_fields=["mask", "scan_blocks", "ap_blocks"], meta_fields=[])
+
+
+def mask_blocks(mask, block: int | None = None, buckets: int = 4) -> MaskBlocks:
+    """:class:`MaskBlocks` of a concrete mask (n, p).
+
+    The scans are cut, in their given order, into blocks of ``block`` consecutive scans (default
+    :data:`MASK_BLOCK_SCANS`): consecutive scans of a walk are neighbours, so they hear similar
+    APs (measured on simulated mall floors, 200 of 2,000 APs per scan: blocks of 32 consecutive
+    scans hear ~550 APs in all, and ordering the scans by their heard sets, k-d tree or greedy,
+    gained <10 % on average but made the largest blocks worse). Each block keeps the APs heard in
+    it; the blocks are sorted by that count into ``buckets`` groups, each padded to its largest
+    count, so that a few large blocks do not pad all the others. The bound's value does not depend
+    on the blocks (the same sum in another order, equal to rounding)."""
+    M = np.asarray(mask, dtype=np.float64)
+    n, p = M.shape
+    block = MASK_BLOCK_SCANS if block is None else max(1, int(block))
+    heard = M != 0
+    starts = np.arange(0, n, block)
+    cols = [np.flatnonzero(heard[s:s + block].any(axis=0)) for s in starts]
+    sizes = np.array([x.size for x in cols])
+    order = np.argsort(sizes, kind="stable")
+    scan_b, ap_b = [], []
+    for part in np.array_split(order, min(max(1, buckets), order.size)):
+        K = max(1, int(sizes[part].max()))
+        scans = np.full((part.size, block), n, dtype=np.int32)
+        aps = np.full((part.size, K), p, dtype=np.int32)
+        for r, b in enumerate(part):
+            idx = np.arange(starts[b], min(n, starts[b] + block))
+            scans[r, :idx.size] = idx
+            aps[r, :cols[b].size] = cols[b]
+        scan_b.append(jnp.asarray(scans))
+        ap_b.append(jnp.asarray(aps))
+    return MaskBlocks(jnp.asarray(M), tuple(scan_b), tuple(ap_b))
+
+
+def _as_mask(mask):
+    """(M, blocks or None): a MaskBlocks as it is; a concrete array made into one; a traced array
+    (its structure unknown while tracing) as a dense mask."""
+    if isinstance(mask, MaskBlocks):
+        return mask.mask, mask
+    if isinstance(mask, jax.core.Tracer):
+        return mask, None
+    blocks = mask_blocks(np.asarray(mask))
+    return blocks.mask, blocks
+
+
+def _masked_psi2(mu, S, Z, variance, lengthscales, M, blocks):
+    if blocks is None:
+        return _psi2(mu, S, Z, variance, lengthscales, weights=M)
+    return _psi2_blocked(mu, S, Z, variance, lengthscales, M, blocks.scan_blocks, blocks.ap_blocks)
+
+
+def _chol_and_inverse(B):
+    """Lower Cholesky factors and their inverses of a stack (k, m, m), one loop over the stack."""
+    eye = jnp.eye(B.shape[-1], dtype=B.dtype)
+
+    def one(Bk):
+        Lk = jnp.linalg.cholesky(Bk)
+        return Lk, jax.scipy.linalg.solve_triangular(Lk, eye, lower=True)
+
+    return jax.lax.map(one, B)
+
+
+@jax.custom_vjp
+def _logdet_quad(B, r):
+    """``(log|B_k|, r_k^T B_k^-1 r_k)`` (each (k,)) for SPD ``B`` (k, m, m) and ``r`` (k, m), by
+    Cholesky. Gradient by hand: ``d log|B| = B^-1``, ``d r^T B^-1 r = -a a^T`` (``dB``) and
+    ``2 a`` (``dr``) with ``a = B^-1 r``: no differentiation through the per-AP loop."""
+    return _logdet_quad_fwd(B, r)[0]
+
+
+def _logdet_quad_fwd(B, r):
+    LB, LBinv = _chol_and_inverse(B)
+    logdet = 2.0 * jnp.sum(jnp.log(jnp.diagonal(LB, axis1=1, axis2=2)), axis=1)
+    v = jnp.einsum("kab,kb->ka", LBinv, r)  # L_B^-1 r
+    a = jnp.einsum("kba,kb->ka", LBinv, v)  # B^-1 r
+    return (logdet, jnp.sum(v**2, axis=1)), (LBinv, a)
+
+
+def _logdet_quad_bwd(res, g):
+    LBinv, a = res
+    g_ld, g_q = g
+    Binv = jnp.swapaxes(LBinv, 1, 2) @ LBinv
+    dB = g_ld[:, None, None] * Binv - g_q[:, None, None] * (a[:, :, None] * a[:, None, :])
+    return dB, 2.0 * g_q[:, None] * a
+
+
+_logdet_quad.defvjp(_logdet_quad_fwd, _logdet_quad_bwd)
 
 
 def _chol_kuu(Z, variance, lengthscales, kuu_jitter):
@@ -50,6 +171,18 @@ def _batched_whiten(L, P):
     return batched.solve_lower_shared(L, jnp.swapaxes(X, 1, 2))
 
 
+def _batched_whiten_sym(L, P):
+    """L^-1 P_k L^-T for every symmetric P_k in P (k, m, m): ``L^-1`` once (a triangular solve of
+    the identity), then two (k m, m) by (m, m) products (``T_k = P_k L^-T``;
+    ``T_k^T L^-T = L^-1 P_k L^-T`` as P_k is symmetric). Faster than :func:`_batched_whiten`
+    (matrix products instead of triangular solves, also in the gradient); measured equal to it to
+    ~1e-13 relative at cond(Kuu) ~ 1e6."""
+    k, m, _ = P.shape
+    LinvT = _tri(L, jnp.eye(m, dtype=P.dtype)).T
+    T = (P.reshape(k * m, m) @ LinvT).reshape(k, m, m)
+    return (jnp.swapaxes(T, 1, 2).reshape(k * m, m) @ LinvT).reshape(k, m, m)
+
+
 def collapsed_bound(Y, mu, S, Z, variance, lengthscales, noise, kuu_jitter, mask=None):
     """The data term ``sum_j F_j`` of the collapsed bound (DGLVM paper eqs. 21-26), without the KL.
 
@@ -60,7 +193,9 @@ def collapsed_bound(Y, mu, S, Z, variance, lengthscales, noise, kuu_jitter, mask
     Z : (m, q) inducing inputs
     variance, lengthscales, noise : kernel signal variance, (q,) length scales, noise variance
     kuu_jitter : float, added to the diagonal of Kuu
-    mask : (n, p) of 0/1, optional; 1 where ``Y`` is observed.
+    mask : (n, p) of 0/1, optional; 1 where ``Y`` is observed. Or a :class:`MaskBlocks`
+        (:func:`mask_blocks`), which makes the per-AP psi2 cheaper for sparse masks; a concrete
+        (not traced) array is made into one here, a traced one is used densely.
     """
     n, p = Y.shape
     m = Z.shape[0]
@@ -81,21 +216,20 @@ def collapsed_bound(Y, mu, S, Z, variance, lengthscales, noise, kuu_jitter, mask
             - 0.5 * p * p0 / noise
             + 0.5 * p * jnp.trace(A)
         )
-    M = mask.astype(Y.dtype)
+    M, blocks = _as_mask(mask)
+    M = M.astype(Y.dtype)
     Ym = jnp.where(M > 0, Y, 0.0)
     n_j = jnp.sum(M, axis=0)  # (p,)
     p0 = _psi0(mu, S, variance, M)  # (p,)
-    p2 = _psi2(mu, S, Z, variance, lengthscales, weights=M)  # (p, m, m)
-    A = _batched_whiten(L, p2) / noise  # (p, m, m)
-    LB = batched.cholesky(eye[None] + A)
-    rhs = _tri(L, p1.T @ Ym).T[:, :, None]  # (p, m, 1)
-    c = batched.solve_lower(LB, rhs)[..., 0] / noise  # (p, m)
-    logdet_B = 2.0 * jnp.sum(jnp.log(jnp.diagonal(LB, axis1=1, axis2=2)), axis=1)  # (p,)
+    p2 = _masked_psi2(mu, S, Z, variance, lengthscales, M, blocks)  # (p, m, m)
+    A = _batched_whiten_sym(L, p2) / noise  # (p, m, m)
+    rhs = _tri(L, p1.T @ Ym).T  # (p, m)
+    logdet_B, quad = _logdet_quad(eye[None] + A, rhs)  # (p,), (p,): ||c_j||^2 = quad_j / noise^2
     per_ap = (
         -0.5 * n_j * (LOG2PI + jnp.log(noise))
         - 0.5 * logdet_B
         - 0.5 * jnp.sum(Ym**2, axis=0) / noise
-        + 0.5 * jnp.sum(c**2, axis=1)
+        + 0.5 * quad / noise**2
         - 0.5 * p0 / noise
         + 0.5 * jnp.trace(A, axis1=1, axis2=2)
     )
@@ -139,13 +273,14 @@ def sparse_posterior(Y, mu, S, Z, variance, lengthscales, noise, kuu_jitter, mas
         p2 = _psi2(mu, S, Z, variance, lengthscales)[None]
         Ym = Y
     else:
-        M = mask.astype(Y.dtype)
-        p2 = _psi2(mu, S, Z, variance, lengthscales, weights=M)
+        M, blocks = _as_mask(mask)
+        M = M.astype(Y.dtype)
+        p2 = _masked_psi2(mu, S, Z, variance, lengthscales, M, blocks)
         Ym = jnp.where(M > 0, Y, 0.0)
     # Sigma = L (I + A) L^T  =>  Sigma^-1 = L^-T (I + A)^-1 L^-1
     A = _batched_whiten(L, p2) / noise
-    LB = batched.cholesky(eye[None] + A)
-    LBinv_Linv = batched.solve_lower(LB, jnp.broadcast_to(Linv, A.shape))
+    _, LBinv = _chol_and_inverse(eye[None] + A)
+    LBinv_Linv = LBinv @ Linv
     Sigma_inv = jnp.swapaxes(LBinv_Linv, 1, 2) @ LBinv_Linv  # (k, m, m)
     rhs = p1.T @ Ym / noise  # (m, p)
     if mask is None:

@@ -24,7 +24,8 @@ import numpy as np
 
 from .._jax import jax, jnp
 
-__all__ = ["rbf_ard", "psi0", "psi1", "psi2", "psi_statistics", "PSI2_CHUNK_ELEMENTS"]
+__all__ = ["rbf_ard", "psi0", "psi1", "psi2", "psi2_blocked", "psi_statistics",
+           "PSI2_CHUNK_ELEMENTS"]
 
 #: psi2 sums its per-scan terms in (equal) chunks of at most this many (scan, pair) elements
 #: (2^21 float64 = 16 MiB per chunk; measured faster than one pass at n = 4000, m >= 50, and no
@@ -134,10 +135,53 @@ def psi2(mu, S, Z, variance, lengthscales, weights=None, chunk: int | None = Non
 
         init = jnp.zeros((W.shape[1], P), mu.dtype)
         upper, _ = jax.lax.scan(jax.checkpoint(body), init, (mu_p, S_p, W_p))
-    # symmetric (k, m, m) from the upper triangle
-    out = jnp.zeros((upper.shape[0], m, m), mu.dtype).at[:, iu, ju].set(upper)
-    out = out + jnp.swapaxes(out, 1, 2) - out * jnp.eye(m, dtype=mu.dtype)[None]
+    out = _symmetric_from_upper(upper, m)
     return out[0] if squeeze else out
+
+
+def _symmetric_from_upper(upper, m):
+    """(k, m, m) symmetric matrices from their upper triangles (k, m (m + 1) / 2), in the order of
+    ``np.triu_indices(m)``: one gather (its gradient is one scatter-add)."""
+    iu, ju = np.triu_indices(m)
+    pos = np.empty((m, m), dtype=np.int32)
+    pos[iu, ju] = np.arange(iu.size)
+    pos[ju, iu] = pos[iu, ju]
+    return upper[:, pos]
+
+
+def psi2_blocked(mu, S, Z, variance, lengthscales, weights, scan_blocks, ap_blocks):
+    """``psi2(mu, S, Z, variance, lengthscales, weights)`` (k, m, m) for sparse ``weights``, summing
+    only the (scan block, AP) pairs that can be non-zero.
+
+    scan_blocks : sequence of (b, c) int arrays, the scans of each block (every scan in exactly one
+        block; padding entries hold ``n``, a scan of weight zero)
+    ap_blocks : sequence of (b, K) int arrays (one per array of ``scan_blocks``; K may differ), for
+        each block the columns of ``weights`` non-zero in some scan of it (padding entries hold
+        ``k``, a column that is dropped)
+
+    Each block adds ``W[block, cols]^T @ rows[block]`` (one (K, c) by (c, m (m + 1) / 2) product)
+    to the rows ``cols`` of the result; a column outside a block's ``cols`` must be zero on its
+    scans (it would be ignored). Cost ``sum_blocks K c m^2 / 2`` instead of ``n k m^2 / 2``: for a
+    mask with locality (an AP is heard in one part of the floor; the scans of a block close to
+    each other), ``K`` is a fraction of ``k`` (:func:`wifislam.models.bound.mask_blocks`).
+    """
+    n, m = mu.shape[0], Z.shape[0]
+    k = weights.shape[1]
+    iu, ju = np.triu_indices(m)
+    mu_p = jnp.concatenate([mu, jnp.zeros((1, mu.shape[1]), mu.dtype)])
+    S_p = jnp.concatenate([S, jnp.ones((1, S.shape[1]), S.dtype)])
+    W_p = jnp.zeros((n + 1, k + 1), weights.dtype).at[:n, :k].set(weights)
+
+    def body(acc, xs):
+        scans, cols = xs
+        rows = _psi2_rows_upper(mu_p[scans], S_p[scans], Z, variance, lengthscales, iu, ju)
+        Wb = W_p[scans[:, None], cols[None, :]]  # (c, K)
+        return acc.at[cols].add(Wb.T @ rows), None
+
+    acc = jnp.zeros((k + 1, iu.size), mu.dtype)
+    for scans, cols in zip(scan_blocks, ap_blocks):
+        acc, _ = jax.lax.scan(jax.checkpoint(body), acc, (jnp.asarray(scans), jnp.asarray(cols)))
+    return _symmetric_from_upper(acc[:k], m)
 
 
 def psi_statistics(mu, S, Z, variance, lengthscales, weights=None):
