@@ -4,6 +4,9 @@ from __future__ import annotations
 
 import sys
 
+import textwrap
+
+from ..workflow.fit_many import SETTING_COLUMNS
 from ._common import positive_int, say
 
 EXAMPLES_FIT_MANY = """
@@ -22,8 +25,7 @@ EXAMPLES_FIT_MANY = """
         name: the floor's sub-folder of DIR (unique; letters, digits, '.', '_', '-'). paths:
         scan files or folders separated by ';', relative to the manifest's folder. Optional
         columns set 'wifislam fit' flags for that row (an empty cell: fit's default):
-        method, preset, latent_dim, inducing, diversity, no_dynamics, motion_prior, init,
-        preprocessing, seed, max_iter, time_budget, split, all_scans.
+        {columns}.
 
         Each floor is fitted exactly as 'wifislam fit PATHS --out DIR/NAME' with its
         settings (the same seed gives the same model), and gets its own report.html. A floor
@@ -61,11 +63,12 @@ def _progress_line(k: int, n: int, result) -> str:
 
 
 def cmd_fit_many(args):
-    from ..workflow.fit_many import default_workers, fit_many, read_manifest, run_complete
+    from ..workflow.fit_many import (check_out, default_workers, fit_many, read_manifest,
+                                     run_complete)
 
     floors = read_manifest(args.manifest)
-    todo = len(floors) if args.force else \
-        sum(not run_complete(f"{args.out}/{f.name}") for f in floors)
+    out = check_out(args.out)
+    todo = len(floors) if args.force else sum(not run_complete(out / f.name) for f in floors)
     workers = min(args.workers, todo) if args.workers else default_workers(todo)
     if todo == 0:
         where = "nothing to fit"
@@ -73,7 +76,7 @@ def cmd_fit_many(args):
         where = f"fitting {todo} on the cluster at {args.scheduler}"
     else:
         where = f"fitting {todo} on a LocalCluster of {workers} worker{'s' * (workers != 1)}"
-    say(args, f"{len(floors)} floors in {args.manifest}; {where}")
+    say(args, f"{len(floors)} floor{'s' * (len(floors) != 1)} in {args.manifest}; {where}")
     sys.stdout.flush()
 
     def report(k, n, result):
@@ -97,10 +100,17 @@ def cmd_fit_many(args):
     return 0
 
 
+def _examples() -> str:
+    """:data:`EXAMPLES_FIT_MANY` with the manifest's setting columns (one per ``fit`` option)."""
+    columns = textwrap.fill(", ".join(SETTING_COLUMNS), width=80, initial_indent=" " * 8,
+                            subsequent_indent=" " * 8).strip()
+    return EXAMPLES_FIT_MANY.replace("{columns}", columns)
+
+
 def register(add) -> None:
     """Add this module's subcommand (``add(name, help, func, examples)`` makes one)."""
     p = add("fit-many", "fit many floors or buildings listed in a manifest, in parallel (Dask)",
-            cmd_fit_many, EXAMPLES_FIT_MANY)
+            cmd_fit_many, _examples())
     p.add_argument("manifest", metavar="MANIFEST",
                    help="CSV file: a header, then one row per floor (name, paths, settings)")
     p.add_argument("--out", required=True, metavar="DIR",

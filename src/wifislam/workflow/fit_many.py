@@ -11,10 +11,11 @@ A *manifest* is a CSV file with a header and one row per floor::
   starting with ``.`` or ``-``);
 * ``paths`` (required): one or more scan files or folders separated by ``;``; a relative path is
   read from the manifest's folder;
-* optional settings, each one of ``wifislam fit``'s flags (:data:`SETTING_COLUMNS`): ``method``,
-  ``preset``, ``latent_dim``, ``inducing``, ``diversity``, ``no_dynamics``, ``motion_prior``,
-  ``init``, ``preprocessing``, ``seed``, ``max_iter``, ``time_budget``, ``split``, ``all_scans``
-  (``-`` may stand for ``_``: ``max-iter``). An empty cell is the command's default.
+* optional settings, one column per option of ``wifislam fit`` (:data:`SETTING_COLUMNS`, the
+  fields of :class:`~wifislam.workflow.fit_one.FitOptions`): ``method``, ``preset``,
+  ``latent_dim``, ``inducing``, ``seed``, ``max_iter``, ``time_budget``, ``split``,
+  ``all_scans``, ... (``-`` may stand for ``_``: ``max-iter``). An empty cell is the command's
+  default; a file (``anchors``) is read from the manifest's folder when relative.
 
 Blank lines and lines starting with ``#`` are skipped. A bad manifest raises
 :class:`ManifestError`, naming the file, the line and the field, before anything is fitted.
@@ -56,7 +57,7 @@ from ..io import write_text
 from .fit_one import FIT_FLAGS, FitOptions
 
 __all__ = ["ManifestError", "FloorSpec", "FloorResult", "SETTING_COLUMNS", "read_manifest",
-           "fit_floor", "fit_many", "run_complete", "open_client", "default_workers",
+           "fit_floor", "fit_many", "check_out", "run_complete", "open_client", "default_workers",
            "write_summary", "ERROR_FILE", "SUMMARY_FILES"]
 
 #: a failed floor's reason, in its sub-folder
@@ -123,7 +124,10 @@ def _boolean(text: str) -> bool:
 
 
 def _setting_columns() -> dict:
-    """Column -> parser of each setting; the columns are :class:`FitOptions` fields."""
+    """Column -> parser of each setting, named as :class:`FitOptions` fields (the columns a
+    manifest takes are the fields FitOptions has: :data:`SETTING_COLUMNS`). A parser returns the
+    option's value or raises ValueError; a path (``anchors``) is resolved later, against the
+    manifest's folder."""
     from ..data.preprocess import PREPROCESSING_METHODS
     from ..models.registry import METHODS, PRESETS
 
@@ -136,7 +140,13 @@ def _setting_columns() -> dict:
         "preprocessing": _choice(PREPROCESSING_METHODS), "seed": _int_at_least(-2**63),
         "max_iter": _int_at_least(1), "time_budget": _float_above(0.0, False),
         "split": str, "all_scans": _boolean,
+        "solver": _choice(("auto", "lbfgs", "svi")), "batch_size": _int_at_least(1),
+        "odometry": _choice(("auto", "pdr", "none")), "anchors": str,
     }
+
+
+#: the columns that name a file (read from the manifest's folder when relative)
+_PATH_COLUMNS = ("anchors",)
 
 
 #: the optional columns of a manifest: the options of ``wifislam fit`` (:class:`FitOptions`)
@@ -216,6 +226,8 @@ def read_manifest(path) -> list[FloorSpec]:
                 values[col] = parsers[col](cell)
             except ValueError as exc:
                 raise ManifestError(str(exc), path, line, col) from None
+            if col in _PATH_COLUMNS:
+                values[col] = str(base / Path(values[col]).expanduser())
         options = FitOptions(paths=resolved, **values)
         for col, key in _MODEL_SETTING.items():
             given = values.get(col) is not None and values.get(col) is not False
@@ -395,6 +407,14 @@ def open_client(workers: int | None = None, scheduler: str | None = None) -> Ite
         yield client
 
 
+def check_out(out) -> Path:
+    """``out`` as a Path, after checking it can be the output folder (new, or a folder)."""
+    out = Path(out)
+    if out.exists() and not out.is_dir():
+        raise WifiSlamError(f"--out {out}: exists and is not a folder")
+    return out
+
+
 def fit_many(floors: Sequence[FloorSpec], out, *, client=None, workers: int | None = None,
              scheduler: str | None = None, force: bool = False,
              on_result: Callable[[int, int, FloorResult], None] | None = None) -> list[FloorResult]:
@@ -409,9 +429,7 @@ def fit_many(floors: Sequence[FloorSpec], out, *, client=None, workers: int | No
     """
     from .records import FitSummary
 
-    out = Path(out)
-    if out.exists() and not out.is_dir():
-        raise WifiSlamError(f"--out {out}: exists and is not a folder")
+    out = check_out(out)
     root = str(out.resolve())
     results: dict[str, FloorResult] = {}
     count = 0
@@ -439,7 +457,8 @@ def fit_many(floors: Sequence[FloorSpec], out, *, client=None, workers: int | No
             if pending:
                 _run_tasks(client, pending, root, finished)
         finally:  # also after Ctrl-C: the floors finished so far are in the summary
-            ordered = [results.get(s.name) or FloorResult(s.name, "not run", error="the run stopped before it")
+            stopped = "the run stopped before it finished"
+            ordered = [results.get(s.name) or FloorResult(s.name, "not run", error=stopped)
                        for s in floors]
             write_summary(out, ordered)
     return ordered
