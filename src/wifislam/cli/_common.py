@@ -171,10 +171,12 @@ def describe_settings(model) -> str:
     bits = [f"q={p['latent_dim']}"] if "latent_dim" in p else []
     if p.get("diversity"):
         bits.append(f"diversity {p['diversity']:g}")
-    if "dynamics" in p:
+    if "dynamics" in p and not p.get("odometry"):
         bits.append("dynamics prior" if p["dynamics"] else "no dynamics prior")
     if p.get("motion_prior"):
         bits.append(f"motion prior {p['motion_prior']:g}")
+    if p.get("odometry"):
+        bits.append("PDR odometry (a map in metres)")
     if "max_iter" in p:
         bits.append(f"{p['max_iter']} iterations")
     return ", ".join(bits)

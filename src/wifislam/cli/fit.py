@@ -17,6 +17,8 @@ EXAMPLES_FIT = """
           wifislam fit walk1.csv walk2.csv --method bgplvm --latent-dim 2 --out runs/floor3
           wifislam fit big.csv.gz --method dglvm --max-iter 2000 --time-budget 600 --out runs/big
           wifislam fit uw-floor.txt --method dglvm --out runs/uw --resume   # after Ctrl-C
+          wifislam fit site2/F4/imu_wifi/ --out runs/f4       # phone walks: WiFi + steps, metres
+          wifislam fit logs/*.txt.gz --anchors landmarks.csv --out runs/museum
 
         Every scan of every file is fitted, except where the data set defines a protocol
         split: the UW paper file (lap 1 trains, lap 2 tests) and the classic halves of
@@ -28,7 +30,13 @@ EXAMPLES_FIT = """
         prior, the best maps measured (see README, "Defaults"); --preset paper gives the
         paper's q=10 model, as 'reproduce' runs it. A fit stopped at --max-iter says how much
         its objective still moved. DIR must be new or empty: --force replaces the run in it,
-        --resume continues an interrupted fit."""
+        --resume continues an interrupted fit.
+
+        Phones (--odometry auto, the default): when every walk has its accelerometer,
+        gyroscope and orientation streams (ILC 2.0, IPIN logfiles, CSV + .imu.csv), bgplvm and
+        dglvm fuse the steps and headings of pedestrian dead reckoning with the WiFi map: one
+        map of all walks, in metres (latent.csv's z1, z2 are x, y). --anchors FILE.csv
+        (trace,time,x,y: a few known positions) puts that map in the building's frame."""
 
 
 def _stop_note(summary) -> str:
@@ -90,7 +98,13 @@ def cmd_fit(args):
                f"{_stop_note(summary)}")
     if summary.objective is not None:
         say(args, f"{label_obj} {summary.objective:.6g}")
-    if summary.ate_m:
+    if summary.latent_units == "m" and summary.ate_rigid_m:
+        absolute = summary.ate_absolute_m
+        say(args, "training map ATE (metres): "
+                   f"{summary.ate_rigid_m['rmse']:.2f} m rmse after the best rigid transform"
+                   + (f", {absolute['rmse']:.2f} m with no alignment (anchors)" if absolute
+                      else "") + f", {summary.ate_m['rmse']:.2f} m after a similarity")
+    elif summary.ate_m:
         metric = summary.ate_metric_m
         say(args, "training map ATE after similarity alignment: "
                    f"{summary.ate_m['rmse']:.2f} m rmse (latent coordinates)"
@@ -145,4 +159,12 @@ def register(add) -> None:
                         "other files are kept)")
     p.add_argument("--out", required=True, metavar="DIR",
                    help="run folder to write (new or empty, unless --force or --resume)")
+    p.add_argument("--odometry", choices=["auto", "pdr", "none"], default="auto",
+                   help="bgplvm/dglvm: fuse pedestrian dead reckoning (steps and headings from "
+                        "the phone's inertial streams) into a map in metres. auto (default): when "
+                        "every walk has inertial streams and the latent space is 2-D; pdr: "
+                        "always (an error if it cannot); none: WiFi only")
+    p.add_argument("--anchors", metavar="FILE.csv",
+                   help="a few known positions (trace,time,x,y; metres in the building's frame) "
+                        "that put the odometry map in building coordinates")
     p.add_argument("--quiet", action="store_true", help="no progress bar or messages")

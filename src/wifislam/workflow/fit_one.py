@@ -27,7 +27,8 @@ from ..defaults import DEFAULT_PRESET
 from ..errors import WifiSlamError
 
 __all__ = ["FitOptions", "FitJob", "FIT_FLAGS", "DEFAULT_METHOD", "prepare_fit", "fit_run",
-           "fit_selection", "fit_settings", "load_inputs", "take_split", "join"]
+           "fit_selection", "fit_settings", "odometry_setting", "walks_without_inertial",
+           "load_inputs", "take_split", "join"]
 
 #: ``wifislam fit --method``'s default
 DEFAULT_METHOD = "dglvm"
@@ -67,6 +68,11 @@ class FitOptions:
     all_scans: bool = False
     resume: bool = False
     force: bool = False
+    #: "auto" (PDR odometry when every walk has inertial streams and the model can take it),
+    #: "pdr" or "none"
+    odometry: str = "auto"
+    #: an anchors CSV (``trace,time,x,y``: :mod:`wifislam.data.anchors`), or None
+    anchors: str | None = None
 
 
 # ----------------------------------------------------------------------------- the inputs
@@ -147,10 +153,59 @@ def fit_settings(opts, trace) -> dict:
     for flag, key in FIT_FLAGS:
         if values[key] is not None and not accepts(opts.method, key):
             raise WifiSlamError(f"{flag} does not apply to --method {opts.method}")
+    odometry = odometry_setting(opts, trace)
+    if odometry is not None:
+        values["odometry"] = odometry
     if opts.inducing is not None and opts.inducing > trace.n_scans:
         warnings.warn(f"--inducing {opts.inducing} is more than the {trace.n_scans} scans: "
                       f"capped at {trace.n_scans}")
     return values
+
+
+def walks_without_inertial(trace) -> list[str]:
+    """The names of the walks of ``trace`` that have no inertial streams."""
+    inertial = tuple(getattr(trace, "inertial", ()) or ())
+    names = list(trace.segment_names)
+    return [names[s] for s in range(trace.n_segments)
+            if s >= len(inertial) or inertial[s] is None]
+
+
+def odometry_setting(opts, trace) -> bool | None:
+    """The model's ``odometry`` setting for ``--odometry`` (``opts.odometry``): None when the
+    method has no such setting and the mode is not "pdr".
+
+    ``auto``: on (PDR from the phone's accelerometer, gyroscope and orientation sensor fused with
+    the WiFi map, the latent map in metres) when the method takes odometry (bgplvm, dglvm), its
+    latent space is 2-D and every walk has inertial streams; off otherwise. ``pdr``: on, or an
+    error saying why it cannot be. ``none``: off.
+    """
+    from ..models.registry import accepts, preset_settings
+
+    mode = getattr(opts, "odometry", None) or "auto"
+    if mode not in ("auto", "pdr", "none"):
+        raise WifiSlamError(f"--odometry must be auto, pdr or none, got {mode!r}")
+    takes = accepts(opts.method, "odometry")
+    q = opts.latent_dim or preset_settings(opts.method, opts.preset).get("latent_dim")
+    missing = walks_without_inertial(trace)
+    if mode == "none":
+        return False if takes else None
+    if mode == "pdr":
+        if not takes:
+            raise WifiSlamError(f"--odometry pdr applies to --method bgplvm or dglvm, not "
+                                f"{opts.method}")
+        if q != 2:
+            raise WifiSlamError(f"--odometry pdr needs a 2-D latent space (a map in metres); "
+                                f"got --latent-dim {q}")
+        if missing:
+            shown = ", ".join(missing[:5]) + (" ..." if len(missing) > 5 else "")
+            raise WifiSlamError(f"--odometry pdr: {len(missing)} of {trace.n_segments} walk(s) "
+                                f"have no inertial streams ({shown}); load files with their "
+                                "accelerometer, gyroscope and orientation lines, or use "
+                                "--odometry none")
+        return True
+    if not takes:
+        return None
+    return bool(q == 2 and not missing and trace.n_scans > 1)
 
 
 # ----------------------------------------------------------------------------- the fit
@@ -215,6 +270,9 @@ class FitJob:
         extra = {"input_files": [str(Path(p).resolve()) for p in opts.paths],
                  "fit_split": self.fit_split, "fit_scans": self.description,
                  "preset": opts.preset}
+        if "anchors" in self.fit_kw:
+            extra["anchors"] = {"file": str(Path(opts.anchors).resolve()),
+                                "count": len(self.fit_kw["anchors"])}
         with staged_run(self.out) as stage:
             self.model.save(stage)
             summary = write_fit_outputs(stage, self.model, self.trace, extra)
@@ -247,11 +305,23 @@ def prepare_fit(opts) -> FitJob:
     from .outputs import load_checkpoint
 
     settings = fit_settings(opts, trace)
+    anchors = None
+    if getattr(opts, "anchors", None):
+        from ..data.anchors import read_anchors
+
+        anchors = read_anchors(opts.anchors)
+        if not settings.get("odometry"):
+            raise WifiSlamError("--anchors needs the odometry model (a map in metres): "
+                                "--method bgplvm or dglvm on walks with inertial streams, "
+                                "--odometry auto or pdr")
+        anchors.match(trace)  # an anchor that matches no scan: its line, before the fit
     model = make_model(opts.method, opts.preset, **settings)
     if opts.resume and not model.supports_resume:
         raise WifiSlamError(f"method {opts.method} cannot resume an interrupted fit; "
                             "run it again without --resume")
     job = FitJob(opts, out, trace, desc, fit_split, model, {})
+    if anchors is not None:
+        job.fit_kw["anchors"] = anchors
     if model.supports_resume:
         job.fit_kw["checkpoint"] = lambda progress: job._last.__setitem__("progress", progress)
         if opts.resume:

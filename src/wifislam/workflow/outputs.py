@@ -31,7 +31,7 @@ from ..errors import WifiSlamError
 from ..io import atomic_open, write_json, write_text
 from ..models.fitting import relative_change
 from .records import FitSummary
-from .scoring import training_ate
+from .scoring import training_ate, training_ate_in_metres
 
 __all__ = [
     "write_latent_csv",
@@ -119,6 +119,7 @@ def write_fit_outputs(out: Path, model, trace: ScanTrace, extra: dict | None = N
     history = [float(v) for v in fr.objective_history]
     change = relative_change(history, 50)
     i, j = model.map_dims_
+    metres = training_ate_in_metres(model)
     summary = FitSummary.from_dict({
         "method": model.method,
         "settings": model.settings_json(),
@@ -136,6 +137,9 @@ def write_fit_outputs(out: Path, model, trace: ScanTrace, extra: dict | None = N
         "latent_columns": latent_column_names(model),
         "ate_m": training_ate(model),
         "ate_metric_m": training_ate(model, metric=True),
+        "latent_units": "m" if getattr(model, "odometry", False) else None,
+        "ate_rigid_m": metres.get("rigid"),
+        "ate_absolute_m": metres.get("absolute"),
         "walks": int(trace.n_segments),
         **(extra or {}),
     })

@@ -97,6 +97,14 @@ class FitSummary(Record):
     #: ATE of the training map after similarity alignment: latent coordinates, kernel metric
     ate_m: dict | None = None
     ate_metric_m: dict | None = None
+    #: "m" when the map is in metres (the odometry model), else None (latent units)
+    latent_units: str | None = None
+    #: a map in metres: its ATE after the best rigid transform, and with no alignment when
+    #: anchors put it in the building's frame
+    ate_rigid_m: dict | None = None
+    ate_absolute_m: dict | None = None
+    #: ``{"file", "count"}`` of the anchors the fit used
+    anchors: dict | None = None
     input_files: list = dataclasses.field(default_factory=list)
     fit_split: str | None = None
     #: e.g. "lap 1 of uw-floor: 215 of 394 scans"

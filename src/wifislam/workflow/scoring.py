@@ -19,13 +19,15 @@ from ..errors import WifiSlamError
 from ..evaluation.metrics import absolute_trajectory_error, error_stats
 from .records import Evaluation
 
-__all__ = ["evaluate", "training_ate", "check_frame", "error_summary", "training_overlap"]
+__all__ = ["evaluate", "training_ate", "training_ate_in_metres", "check_frame", "error_summary",
+           "training_overlap"]
 
-def _ate(latent_2d, truth):
+def _ate(latent_2d, truth, allow_reflection=True, with_scale=True):
     ok = np.isfinite(latent_2d).all(1) & np.isfinite(truth).all(1)
     if ok.sum() < 3:
         return None
-    ate = absolute_trajectory_error(latent_2d[ok], truth[ok])
+    ate = absolute_trajectory_error(latent_2d[ok], truth[ok], allow_reflection=allow_reflection,
+                                    with_scale=with_scale)
     return {k: float(ate[k]) for k in ("rmse", "mean", "median", "p90")} | {
         "reflected": bool(ate.get("reflected", False))
     }
@@ -40,6 +42,24 @@ def training_ate(model, metric: bool = False) -> dict | None:
     if model.train_positions_ is None:
         return None
     return _ate(model.latent_map(metric=metric), model.train_positions_)
+
+
+def training_ate_in_metres(model) -> dict:
+    """For a map in metres (``odometry=True``): the training map's ATE after the best rigid
+    transform (rotation and translation: no scale, no mirror image), ``{"rigid": ...}``, and,
+    when anchors put it in the building's frame, with no alignment at all, ``{"absolute": ...}``.
+    Empty without ground truth or for a latent map."""
+    if model.train_positions_ is None or not getattr(model, "odometry", False):
+        return {}
+    X, T = np.asarray(model.latent_mean_, float), np.asarray(model.train_positions_, float)
+    out = {"rigid": _ate(X, T, allow_reflection=False, with_scale=False)}
+    odo = getattr(model, "odometry_", None)
+    if odo is not None and odo.n_anchors:
+        ok = np.isfinite(T).all(1)
+        err = np.linalg.norm(X[ok] - T[ok], axis=1)
+        out["absolute"] = {"rmse": float(np.sqrt(np.mean(err**2))), "mean": float(err.mean()),
+                           "median": float(np.median(err)), "p90": float(np.percentile(err, 90))}
+    return out
 
 
 def check_frame(model, positions) -> str | None:

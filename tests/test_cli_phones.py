@@ -1,0 +1,114 @@
+"""``wifislam fit`` on phone walks: --odometry (PDR fused with WiFi, a map in metres) and
+--anchors (a few known positions put it in the building's frame)."""
+
+from __future__ import annotations
+
+import csv
+import json
+
+import numpy as np
+import pytest
+
+from wifislam.cli import main
+
+FAST = ["--inducing", "15", "--max-iter", "30", "--quiet"]
+
+
+def run(capsys, *argv):
+    capsys.readouterr()
+    rc = main([str(a) for a in argv])
+    out, err = capsys.readouterr()
+    return rc, out, err
+
+
+@pytest.fixture(scope="module")
+def route(shared_data):
+    files = sorted((shared_data / "ipin2023_track3" / "logfiles").glob(
+        "IPIN2023_T3_TrainingTrial05_*.txt.gz"))
+    if len(files) < 2:
+        pytest.skip("IPIN 2023 route 05 logfiles not available")
+    return files[:2]
+
+
+@pytest.fixture(scope="module")
+def sim_csv(tmp_path_factory):
+    path = tmp_path_factory.mktemp("phones") / "sim.csv"
+    assert main(["simulate", "--out", str(path), "--laps", "1", "--quiet"]) == 0
+    return path
+
+
+def _latent(run_dir):
+    with open(run_dir / "latent.csv") as fh:
+        return list(csv.DictReader(fh))
+
+
+@pytest.mark.realdata
+def test_phone_walks_get_odometry_by_default_and_a_map_in_metres(route, tmp_path, capsys):
+    out = tmp_path / "r"
+    rc, text, err = run(capsys, "fit", *route, "--inducing", "15", "--max-iter", "30",
+                        "--out", out)
+    assert rc == 0, err
+    assert "PDR odometry (a map in metres)" in text.splitlines()[0]
+    assert "after the best rigid transform" in text
+    fit = json.loads((out / "fit.json").read_text())
+    assert fit["latent_units"] == "m" and fit["settings"]["odometry"] is True
+    assert fit["ate_rigid_m"]["rmse"] > 0 and fit["ate_absolute_m"] is None
+    # --odometry none: the WiFi-only latent map
+    rc, text, err = run(capsys, "fit", *route, *FAST, "--odometry", "none", "--out",
+                        tmp_path / "wifi")
+    fit = json.loads((tmp_path / "wifi" / "fit.json").read_text())
+    assert rc == 0 and fit["latent_units"] is None and fit["settings"]["odometry"] is False
+
+
+@pytest.mark.realdata
+def test_anchors_put_the_map_in_building_coordinates(route, tmp_path, capsys):
+    base = tmp_path / "base"
+    assert run(capsys, "fit", *route, *FAST, "--out", base)[0] == 0
+    rows = [r for r in _latent(base) if r["x_true"]]  # the scans with ground truth
+    # two anchors far apart, at scans of different walks, from the ground truth
+    first = next(r for r in rows if r["trace"] == rows[0]["trace"])
+    other = [r for r in rows if r["trace"] != first["trace"]]
+    far = max(other, key=lambda r: (float(r["x_true"]) - float(first["x_true"])) ** 2
+              + (float(r["y_true"]) - float(first["y_true"])) ** 2)
+    anchors = tmp_path / "anchors.csv"
+    anchors.write_text("trace,time,x,y\n" + "".join(
+        f"{r['trace']},{r['time']},{r['x_true']},{r['y_true']}\n" for r in (first, far)))
+    out = tmp_path / "anchored"
+    rc, text, err = run(capsys, "fit", *route, "--inducing", "15", "--max-iter", "30",
+                        "--anchors", anchors, "--out", out)
+    assert rc == 0, err
+    assert "with no alignment (anchors)" in text
+    fit = json.loads((out / "fit.json").read_text())
+    assert fit["anchors"]["count"] == 2
+    # in the building's frame: no alignment is needed, and it is not far off the best rigid one
+    absolute, rigid = fit["ate_absolute_m"]["rmse"], fit["ate_rigid_m"]["rmse"]
+    assert absolute < 2.0 * rigid + 1.0
+    known = [r for r in _latent(out) if r["x_true"]]
+    X = np.array([[float(r["z1"]), float(r["z2"])] for r in known])
+    T = np.array([[float(r["x_true"]), float(r["y_true"])] for r in known])
+    assert np.sqrt(np.mean(np.sum((X - T) ** 2, axis=1))) == pytest.approx(absolute, rel=1e-4)  # latent.csv has 6 decimals
+
+
+@pytest.mark.realdata
+def test_bad_anchors_name_their_line(route, tmp_path, capsys):
+    anchors = tmp_path / "a.csv"
+    anchors.write_text("trace,time,x,y\nnowhere,1,0,0\n")
+    rc, _, err = run(capsys, "fit", *route, *FAST, "--anchors", anchors, "--out", tmp_path / "r")
+    assert rc == 2 and "a.csv, line 2" in err and "no walk named 'nowhere'" in err
+    assert not (tmp_path / "r" / "model.json").exists()
+
+
+def test_odometry_needs_inertial_streams(sim_csv, tmp_path, capsys):
+    rc, _, err = run(capsys, "fit", sim_csv, *FAST, "--odometry", "pdr", "--out", tmp_path / "a")
+    assert rc == 2 and "no inertial streams" in err and "--odometry none" in err
+    rc, _, err = run(capsys, "fit", sim_csv, "--method", "isomap", "--odometry", "pdr",
+                     "--out", tmp_path / "b")
+    assert rc == 2 and "applies to --method bgplvm or dglvm" in err
+    anchors = tmp_path / "a.csv"
+    anchors.write_text("trace,time,x,y\nsim,1,0,0\n")
+    rc, _, err = run(capsys, "fit", sim_csv, *FAST, "--anchors", anchors, "--out", tmp_path / "c")
+    assert rc == 2 and "--anchors needs the odometry model" in err
+    # auto on WiFi-only data: the WiFi model, as before
+    rc, text, err = run(capsys, "fit", sim_csv, *FAST, "--out", tmp_path / "d")
+    fit = json.loads((tmp_path / "d" / "fit.json").read_text())
+    assert rc == 0 and fit["settings"]["odometry"] is False and fit["latent_units"] is None
