@@ -36,7 +36,11 @@ else (no data is fetched: everything is simulated here); the CUDA wheel ``jax[cu
 the JAX version in ``pyproject.toml`` (pin it, e.g. ``"jax[cuda12]==0.10.2"``, if pip would
 otherwise upgrade JAX). Without a GPU JAX falls back to the CPU, the script says so and the two
 columns are the same device. Planned to fit in ~8 minutes on an H100 (16 CPU cores) with the
-defaults, compilation included; ``--budget`` and ``--sizes`` shrink it.
+defaults, compilation included (an estimate: never run on one yet; the CPU fit at n = 10^5 is the
+largest part); ``--budget``, ``--fit-budget``, ``--sizes`` and ``--no-fit`` shrink it, and the
+files are rewritten after every (n, device) row, so a run cut off by the ``run`` tool's limit
+(``timeout_s``) still returns the rows it finished. The order is n = 10^4 (device, CPU), then
+n = 10^5 (device, CPU).
 
 The CPU columns use XLA's default CPU thread pool (all cores) unless ``--cpu-one-thread``
 (the package's own default, :mod:`wifislam._jax`): the flag must be decided before JAX is
@@ -195,6 +199,17 @@ def main(argv=None):
         log("no accelerator: JAX's default device is the CPU; only the CPU is timed")
     names = {k: f"{d.platform}: {getattr(d, 'device_kind', '')}" for k, d in devices.items()}
     log(f"devices: {names}; jax {jax.__version__}; XLA_FLAGS='{os.environ.get('XLA_FLAGS', '')}'")
+    out = Path(a.out)
+    out.mkdir(parents=True, exist_ok=True)
+    meta = {"jax": jax.__version__, "devices": names, "xla_flags": os.environ.get("XLA_FLAGS", ""),
+            "platform": platform.platform(), "cpu_count": os.cpu_count(), "settings": vars(a)}
+
+    def write(results):  # after every row: a run cut off by a time limit keeps what it measured
+        md = table(results, a)
+        (out / "gpu_scale.md").write_text(md + "\n")
+        (out / "gpu_scale.json").write_text(json.dumps({"meta": meta, "results": results}, indent=1))
+        return md
+
     results = []
     for n in (int(s) for s in a.sizes.split(",")):
         pos, rssi = floor(n, a.p, a.heard)
@@ -206,18 +221,12 @@ def main(argv=None):
                 row["fit"] = time_fit(dev, pos, rssi, a.m, a.fit_iters, a.fit_budget)
             row["wall_s"] = time.perf_counter() - t0
             results.append(row)
+            write(results)
             log(f"n={n} {names[key]}: " + ", ".join(
                 f"{k} {v['median_s']:.4f} s" for k, v in row.items() if isinstance(v, dict)
                 and "median_s" in v) + (f", fit {row['fit']['times_s'][-1]:.2f} s"
                                         if "fit" in row else "") + f" ({row['wall_s']:.0f} s)")
-    md = table(results, a)
-    print(md)
-    out = Path(a.out)
-    out.mkdir(parents=True, exist_ok=True)
-    (out / "gpu_scale.md").write_text(md + "\n")
-    meta = {"jax": jax.__version__, "devices": names, "xla_flags": os.environ.get("XLA_FLAGS", ""),
-            "platform": platform.platform(), "cpu_count": os.cpu_count(), "settings": vars(a)}
-    (out / "gpu_scale.json").write_text(json.dumps({"meta": meta, "results": results}, indent=1))
+    print(write(results))
     log(f"wrote {out / 'gpu_scale.md'} and {out / 'gpu_scale.json'}")
 
 
