@@ -355,3 +355,15 @@ def test_anchors_put_the_map_in_the_building_frame(floor, fitted):
     assert model.odometry_.n_anchors == 3
     with pytest.raises(WifiSlamError, match="odometry=True"):
         DGLVM(latent_dim=2).fit(tr, anchors=_anchors_at(tr, rows))
+
+
+def test_anchors_with_the_stochastic_solver(floor):
+    tr, o = floor
+    T = tr.positions
+    rows = np.array([0, int(np.flatnonzero(tr.segment == 1)[40]), 150])
+    model = DGLVM(latent_dim=2, num_inducing=20, max_iter=40, seed=0, odometry=True,
+                  odometry_noise=1.0, solver="svi", batch_size=128)
+    model.fit_with_odometry(tr, o, anchors=_anchors_at(tr, rows))
+    assert np.isfinite(model.latent_mean_).all()
+    absolute = float(np.sqrt(np.mean(np.sum((model.latent_mean_ - T) ** 2, axis=1))))
+    assert absolute < 3.0  # in the building's frame without alignment

@@ -330,7 +330,9 @@ def expected_neg_log_prior(mu, S, arrays: dict, walk: dict):
     if "anchor_index" in arrays:  # known positions: x_a ~ N(anchor, ANCHOR_SD^2 I)
         a = arrays["anchor_index"]
         sq_a = jnp.sum((mu[a] - arrays["anchor_xy"]) ** 2 + S[a], axis=1)
-        total = total + jnp.sum(0.5 * sq_a / ANCHOR_SD**2 + 0.5 * q * (LOG2PI + 2.0 * math.log(ANCHOR_SD)))
+        per_anchor = 0.5 * sq_a / ANCHOR_SD**2 + 0.5 * q * (LOG2PI + 2.0 * math.log(ANCHOR_SD))
+        # a minibatch (.svi) holds some anchors only: the others weigh 0
+        total = total + jnp.sum(arrays.get("anchor_weight", 1.0) * per_anchor)
     return total
 
 

@@ -376,6 +376,11 @@ def _batch_odometry(arrays, idx, link):
            "prev": jnp.where(cont, jnp.arange(b) - 1, 0), "step": cont.astype(jnp.float64)}
     if "heard" in arrays:
         out["heard"] = arrays["heard"][idx]
+    if "anchor_index" in arrays:  # the anchors whose scan is in the batch, at their batch row
+        hit = idx[:, None] == arrays["anchor_index"][None, :]  # (b, k)
+        out["anchor_index"] = jnp.argmax(hit, axis=0)
+        out["anchor_xy"] = arrays["anchor_xy"]
+        out["anchor_weight"] = jnp.any(hit, axis=0).astype(jnp.float64)
     return out
 
 
@@ -413,8 +418,10 @@ def _batch_objective(glob, loc, qa, Sv, idx, data, s, static):
     klu = 0.5 * (n_out * jnp.trace(Sv0) + jnp.sum(qa0**2) - n_out * m_ - n_out * logdet_Sv)
     walk_prior = jnp.zeros(())
     if use_odo:
-        klx = odometry.kl_odometry(P["mu"], P["S"], arrays, odometry.walk_parameters(P))
-        walk_prior = odometry.neg_log_walk_prior(P)
+        fixed = odometry.frame_fixed(data["odometry"])
+        klx = odometry.kl_odometry(P["mu"], P["S"], arrays,
+                                   odometry.walk_parameters(P, centre_scale=not fixed))
+        walk_prior = odometry.neg_log_walk_prior(P, data["odometry"])
     elif dynamics:
         tau = data["fixed_tau"] if fixed_tau else P["timescale"]
         klx = priors.kl_dynamics(P["mu"], P["S"], times, seg, tau)
