@@ -16,13 +16,23 @@ EXAMPLES_DEMO = """
         evaluates it and writes figures and report.html into the folder."""
 
 EXAMPLES_REPRODUCE = """
-        example:
+        examples:
           wifislam reproduce --data uw-floor.txt --out results/uw --runs 6
           wifislam reproduce --data TwoLoops.slam --out results/twoloops --runs 2
           wifislam reproduce --simulated --out results/sim
+          wifislam reproduce --data ipin2023_track3/logfiles --out results/ipin
+          wifislam reproduce --data site2/F4/imu_wifi --out results/f4 --methods graphslam dglvm-odometry
 
-        Trains on lap 1 (the file's 'train' split), tests on lap 2, and the reverse; every
-        method, seeds 0..runs-1. Writes results.json, results.md and the paper's figures."""
+        One trace with ground truth (UW robot data, a .slam file): the paper's protocol. Trains
+        on lap 1 (the file's 'train' split), tests on lap 2, and the reverse; every method, seeds
+        0..runs-1. Writes results.json, results.md and the paper's figures.
+
+        Phone walks (a folder or several files whose walks carry inertial streams and ground
+        truth: ILC 2.0 imu_wifi files, IPIN logfiles): every walk mapped jointly, IPIN logfiles
+        one joint map per route. Methods wifi-dglvm, wifi-bgplvm, pdr-walk, graphslam,
+        dglvm-odometry; joint-map ATE (similarity, rigid), its ratio to the no-information
+        level, walks joined, per-walk shape ATE, corners. Writes results.json, results.md and a
+        figure per group (fig_<group>_maps.png)."""
 
 
 def cmd_demo(args):
@@ -77,12 +87,24 @@ def cmd_demo(args):
 
 
 def cmd_reproduce(args):
-    from ..workflow.experiment import run_experiment
+    from ..errors import WifiSlamError
+    from ..workflow.experiment import is_phone_data, run_experiment, run_phone_experiment
 
+    if args.data and is_phone_data(args.data):
+        if args.preprocessing:
+            raise WifiSlamError("--preprocessing is for the UW protocol; the phone experiment "
+                                "uses each model's own")
+        jax_ready()
+        with WarningsToStderr():
+            run_phone_experiment(args.data, args.out, runs=args.runs or 1, methods=args.methods,
+                                 max_iter=args.max_iter, verbose=not args.quiet,
+                                 quick=args.quick)
+        return 0
     run_experiment(
-        data=args.data, out=args.out, runs=args.runs, methods=args.methods,
-        simulated=args.simulated, quick=args.quick, verbose=not args.quiet,
-        max_iter=args.max_iter, preprocessing=args.preprocessing,
+        data=args.data[0] if args.data else None, out=args.out, runs=args.runs or 6,
+        methods=args.methods, simulated=args.simulated, quick=args.quick,
+        verbose=not args.quiet, max_iter=args.max_iter or DEFAULT_MAX_ITER,
+        preprocessing=args.preprocessing,
     )
     return 0
 
@@ -98,14 +120,22 @@ def register(add) -> None:
 
     p = add("reproduce", "rerun the paper's experiment (all methods, both directions)", cmd_reproduce, EXAMPLES_REPRODUCE)
     src = p.add_mutually_exclusive_group(required=True)
-    src.add_argument("--data", metavar="PATH", help="uw-floor.txt, a .slam file or any trace with ground truth")
+    src.add_argument("--data", nargs="+", metavar="PATH",
+                     help="uw-floor.txt, a .slam file or any trace with ground truth (the UW "
+                          "protocol); or phone walks: a folder or files with inertial streams and "
+                          "ground truth (the phone experiment)")
     src.add_argument("--simulated", action="store_true", help="a simulated UW-like floor instead")
     p.add_argument("--out", required=True, metavar="DIR")
-    p.add_argument("--runs", type=positive_int, default=6, help="runs (seeds 0..runs-1), default 6 as the paper")
-    p.add_argument("--methods", nargs="+", metavar="NAME", help="subset of methods (default all)")
-    p.add_argument("--max-iter", type=positive_int, default=DEFAULT_MAX_ITER, metavar="N",
-                   help=f"L-BFGS iterations per fit of the iterative models (default "
-                        f"{DEFAULT_MAX_ITER}, as 'fit')")
+    p.add_argument("--runs", type=positive_int, metavar="N",
+                   help="runs (seeds 0..runs-1); default 6 for the UW protocol (as the paper), "
+                        "1 for phone walks")
+    p.add_argument("--methods", nargs="+", metavar="NAME",
+                   help="subset of methods (default all); phone walks: wifi-dglvm, wifi-bgplvm, "
+                        "pdr-walk, graphslam, dglvm-odometry")
+    p.add_argument("--max-iter", type=positive_int, metavar="N",
+                   help=f"iterations per fit of the iterative models (default {DEFAULT_MAX_ITER}, "
+                        f"as 'fit'; phone walks: each model's default, {DEFAULT_MAX_ITER} for the "
+                        "GP models, 100 for graphslam)")
     p.add_argument("--preprocessing", choices=list(PREPROCESSING_METHODS),
                    help="RSSI preprocessing of the GP models (GPLVM, Bayesian GPLVM, DGLVM; default "
                         "uw-classic). Isomap and the labelled references keep uw-classic")
