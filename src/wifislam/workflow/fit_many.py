@@ -192,7 +192,7 @@ def read_manifest(path) -> list[FloorSpec]:
         if not any(c.strip() for c in row) or row[0].lstrip().startswith("#"):
             continue
         if header is None:
-            header, header_line = _read_header(row, path, line, parsers), line
+            header, header_line = _read_header(row, path, line), line
             continue
         if len(row) > len(header):
             raise ManifestError(f"{len(row)} fields, the header has {len(header)}", path, line)
@@ -243,7 +243,8 @@ def read_manifest(path) -> list[FloorSpec]:
     return floors
 
 
-def _read_header(row, path, line, parsers) -> list[str]:
+def _read_header(row, path, line) -> list[str]:
+    """The column names of the header line (lower case, ``-`` read as ``_``), checked."""
     header = [c.strip().lower().replace("-", "_") for c in row]
     known = ("name", "paths") + SETTING_COLUMNS
     for k, col in enumerate(header):
