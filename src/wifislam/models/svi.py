@@ -108,8 +108,14 @@ LEARNING_RATE = 0.01
 STRETCH = 32
 #: scans per minibatch
 DEFAULT_BATCH_SIZE = 512
-#: ``solver="auto"`` uses SVI from this many training scans on (measured by
-#: ``benchmarks/scale.py``, see its README section)
+#: ``solver="auto"`` uses SVI from this many training scans on. Measured
+#: (``benchmarks/scale.py --part compare``, one simulated 60 x 40 m floor, 300 APs, q = 2,
+#: m = 100, Bayesian GPLVM with dynamics, a 2-core machine at load ~20): at n = 4000 SVI (120
+#: epochs, 380 s) gave a map ATE of 7.6 m against 15.8 m for 400 L-BFGS iterations (853 s),
+#: whose map had collapsed to one dimension; on a 213-scan lap (UW-like) SVI's map was worse
+#: (5.0 m against 3.6 m, DGLVM q = 2 with the motion prior). The crossover between those sizes,
+#: and SVI with odometry or a mask, are not measured yet, so auto stays with L-BFGS well above
+#: the sizes it has been validated on.
 AUTO_SVI_MIN_SCANS = 20000
 #: the largest block of the diversity estimate within a batch
 DIVERSITY_BLOCK = 256
