@@ -26,11 +26,34 @@ with 150 APs and a harsher radio (shadowing 10 dB over 6 m, noise 6 dB): the clo
 comes to the ILC floors (its best match in another walk is a median ~3 m away, against 6-8 m on
 ILC). One line per setting varied from the defaults; median ATE (similarity) over the floors.
 
+Measured (defaults, this repository's 2-core CPU; ATE in metres, ratio = ATE(similarity) / nil)::
+
+    data    walks  ATE sim  rigid   nil  ratio  init ratio  closures  accepted  true  joined
+    IPIN02      4     0.68   3.76  16.2   0.04   2.25  0.14       124      0.89  0.99    1.00
+    IPIN03      4     2.04   4.09  16.6   0.12   5.84  0.35       139      0.92  0.99    1.00
+    IPIN05      4     1.19   1.60   6.8   0.17   1.51  0.22       103      0.77  0.91    1.00
+    IPIN22      4     1.78   2.17   6.6   0.27   1.78  0.27        94      0.74  0.94    1.00
+    IPIN23      4     0.82   1.62   8.1   0.10   1.29  0.16        93      0.77  1.00    1.00
+    IPIN25      4     1.54   2.16   7.1   0.22   1.92  0.27       146      0.82  0.97    1.00
+    IPIN26      4     1.71   2.09   7.2   0.24   1.82  0.25       109      0.81  0.96    1.00
+    F4         26    39.65  43.46  68.4   0.58  42.81  0.63        83      0.82  0.19    0.27
+    F5         42    41.36  46.68  59.5   0.69  43.89  0.74       132      0.68  0.44    0.17
+
+IPIN: median 1.54 m after a similarity transform (ratio 0.17), 2.16 m after a rigid one (the
+map's scale is off: the PDR's steps are ~12 % short on these logs and the step factors have a
+prior at 1), against 1.82 m for the starting placement; better than it on 6 of 7 routes (equal on
+IPIN22). On the ILC floors the pose graph hardly helps: few closures are found (the most similar
+scan of another walk is a median 15 m away on F4), only 19 % (F4) and 44 % (F5) of those it
+accepts are true, and only 27 % / 17 % of the walks end up joined to the main map; the maps are
+0.58 and 0.69 of the no-information level (the start: 0.63, 0.74).
+
 Run from the repository root::
 
-    /work/venv/bin/python benchmarks/graphslam_maps.py                 # real data, ~1 min
+    /work/venv/bin/python benchmarks/graphslam_maps.py                 # real data, ~70 s
     /work/venv/bin/python benchmarks/graphslam_maps.py --datasets IPIN --json out.json
-    /work/venv/bin/python benchmarks/graphslam_maps.py --simulated     # ~5 min
+    /work/venv/bin/python benchmarks/graphslam_maps.py --simulated     # ~15 min (2-core CPU)
+    /work/venv/bin/python benchmarks/graphslam_maps.py --simulated --scenarios noisy-mall \
+        --variants '[{}, {"closure_scope": "walk_pairs"}]'
 """
 
 from __future__ import annotations
@@ -149,7 +172,7 @@ def phone_walks(floor: dict, seed, n_walks=6, laps=0.6, radio=None, offset_db=4.
 
 #: the settings varied one at a time from the defaults in --simulated
 VARIANTS = [{}, {"closure_sd": 1.0}, {"closure_sd": 3.0}, {"closure_sd": 5.0},
-            {"closure_quantile": 0.0}, {"closure_quantile": 0.8}, {"closure_neighbors": 1},
+            {"closure_quantile": 0.5}, {"closure_quantile": 0.8}, {"closure_neighbors": 1},
             {"closure_neighbors": 3},
             {"min_common_aps": 5}, {"loss": "soft_l1"}, {"loss": "linear"},
             {"heading_drift": False}, {"step_scale": False}, {"within_walk_gap_s": 60.0},
@@ -189,7 +212,7 @@ def main(argv=None):
     ap.add_argument("--scenarios", nargs="+", default=list(SCENARIOS), choices=list(SCENARIOS),
                     help="with --simulated: the scenarios (default all)")
     ap.add_argument("--variants", help="with --simulated: a JSON list of settings to try "
-                                       "(default: the built-in list, each varied from the defaults)")
+                    "(default: the built-in list, each varied from the defaults)")
     ap.add_argument("--json", help="write the rows here")
     args = ap.parse_args(argv)
     t0 = time.perf_counter()

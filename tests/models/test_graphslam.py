@@ -212,6 +212,6 @@ def test_ipin_route_joint_map(shared_data):
     assert model.joined_.all()
 
 
-#: the bound of the IPIN route-02 test: benchmarks/graphslam_maps.py measured 1.41 m (similarity
+#: the bound of the IPIN route-02 test: benchmarks/graphslam_maps.py measured 0.68 m (similarity
 #: alignment; no-information level 16.2 m), plus a margin
-BOUND_IPIN02_M = 2.5
+BOUND_IPIN02_M = 1.5

@@ -1,11 +1,12 @@
-"""A pose-graph baseline: rigid PDR walks joined by WiFi loop closures (method ``graphslam``).
+"""A pose-graph baseline: PDR walks joined by WiFi loop closures (method ``graphslam``).
 
 The standard alternative to a latent-variable model when the phone also logs its inertial streams:
 WiFi GraphSLAM (J. Huang, D. Millman, M. Quigley, D. Stavens, S. Thrun and A. Aggarwal,
 "Efficient, generalized indoor WiFi GraphSLAM", ICRA 2011), in the simple form used as a baseline
 here. Huang et al. build a pose graph whose odometry edges come from dead reckoning and whose
 WiFi edges join poses with similar signal strength, and solve it by least squares. This module
-keeps every walk's dead-reckoned track as it is, up to a per-walk pose:
+keeps every walk's dead-reckoned track as it is, up to a per-walk pose (a rotation and a
+translation, a step factor and a slow heading drift):
 
 * **walk poses.** A walk ``w``'s pedestrian dead reckoning (:mod:`wifislam.data.pdr`, through
   :meth:`.odometry.Odometry.from_trace`) gives its displacements ``d_i`` between consecutive scans.
@@ -19,11 +20,10 @@ keeps every walk's dead-reckoned track as it is, up to a per-walk pose:
   ``N(0, HEADING_DRIFT_SD^2)``, ``tau_k`` as in :mod:`.odometry`: seconds from the walk's midpoint).
   With neither option a walk is rigid. ``theta_w - theta_anchor ~ N(0, HEADING_OFFSET_SD^2)``
   (the PDR headings are all in the magnetic frame, so walks need only small rotations relative to
-  each other); ``t_w``
-  has a broad prior (sd :data:`~.odometry.START_SD`) about its starting value, which only keeps a
-  walk without closures where it started. The walk with the most scans carries the **gauge
-  prior** (sd :data:`GAUGE_SD` on its rotation and translation about their starting values): it
-  fixes the frame the problem cannot see.
+  each other); ``t_w`` has a broad prior (sd :data:`~.odometry.START_SD`) about its starting
+  value, which only keeps a walk without closures where it started. The walk with the most scans
+  carries the **gauge prior** (sd :data:`GAUGE_SD` on its rotation and translation about their
+  starting values): it fixes the frame the problem cannot see.
 * **WiFi loop closures** (:func:`wifi_closures`). Two scans of different walks (and, with
   ``within_walk_gap_s``, of one walk at least that many seconds apart) are a closure when they are
   **mutual nearest neighbours** in signal space: each is among the ``closure_neighbors`` most
@@ -56,14 +56,20 @@ is a component of its own, joined only when nothing else is larger).
 
 The defaults were chosen on simulated floors only, never on the real phone traces
 (``benchmarks/graphslam_maps.py --simulated``: :func:`wifislam.data.simulator.simulate` with
-``imu=True``, walkers at 1 m/s, a device offset per walk; three scenarios, from walks that overlap
-a lot on a clean radio map to short walks on a large, noisy floor). ``closure_neighbors=2``,
-``closure_quantile=0.5``, ``closure_sd=2`` m, ``min_common_aps=3``, the Cauchy loss and
-``heading_drift=True`` (0.96 against 1.25 m without, 2 loop floors; 2.1 against 2.3 m, the small
-mall); ``step_scale`` matters most (1.6 m without). ``closure_scope="global"``: per pair of walks
-the maps of the overlapping walks are a little better (0.74 against 0.96 m), but on the noisy mall,
-where most walk pairs share no place, every pair still gets its "closures", most of them false,
-and the walks are pulled into one blob (ratio to the no-information level 0.62 against 0.39).
+``imu=True``, walkers at 1 m/s, a device offset per walk, 3 seeds; scenarios ``loops``: 6 walks
+that overlap a lot on two loop floors, ``mall``: 12 short walks on a 60 x 40 m grid, ``noisy-mall``:
+20 shorter walks on a 120 x 80 m grid with a harsh radio map). Median ATE after a similarity
+transform, defaults: 0.84 / 1.47 / 15.7 m (loops / mall / noisy mall; the starting placement:
+2.1 / 5.2 / 18.7 m). ``closure_quantile=0`` (every mutual-neighbour pair): 0.5 gave 0.96 / 2.12 /
+18.6 m. The Cauchy loss: ``soft_l1`` and ``linear`` are as good where closures are right, worse
+on the noisy mall (16.7, 17.7 m). ``heading_drift=True``: 1.12 / 1.49 / 15.7 m without;
+``step_scale``: 1.45 / 1.97 / 15.6 m without. ``closure_scope="global"``: per pair of walks the
+loop floors' maps are a little better (0.70 m), but where most walk pairs share no place every
+pair still gets its "closures", most of them false, and the walks are pulled into one blob
+(6.9 m on the mall, 30.7 m on the noisy mall). ``closure_neighbors=2``, ``closure_sd=2`` m and
+``min_common_aps=3``: the alternatives tried (1 or 3; 1, 3 or 5 m; 5) were within ~0.1 m on the
+first two scenarios and no better on the third (3 neighbours: 18.3 m; 1 m: 19.2 m; 3-5 m:
+15.0-15.4 m, kept at 2 m).
 
 **New scans** (:meth:`GraphSLAM.transform`, :meth:`~.base.LatentModel.localize`) are placed by WiFi
 alone: the similarity-weighted mean of the map positions of their ``n_neighbors`` most similar
@@ -153,7 +159,7 @@ def _mutual_top(S, k):
 
 
 def wifi_closures(rssi, segment, times=None, *, neighbors: int = 2, min_common_aps: int = 3,
-                  quantile: float = 0.5, within_walk_gap_s: float | None = None,
+                  quantile: float = 0.0, within_walk_gap_s: float | None = None,
                   scope: str = "global"):
     """WiFi loop closures: pairs of scans that are mutual nearest neighbours in signal space.
 
@@ -490,7 +496,7 @@ class GraphSLAM(LatentModel):
     method = "graphslam"
 
     def __init__(self, closure_neighbors: int = 2, min_common_aps: int = 3,
-                 closure_quantile: float = 0.5, closure_sd: float = 2.0, loss: str = "cauchy",
+                 closure_quantile: float = 0.0, closure_sd: float = 2.0, loss: str = "cauchy",
                  step_scale: bool = True, heading_drift: bool = True,
                  within_walk_gap_s: float | None = None, closure_scope: str = "global",
                  init="place_walks", n_neighbors: int = 3,
