@@ -21,7 +21,7 @@ EXAMPLES_REPRODUCE = """
           wifislam reproduce --data TwoLoops.slam --out results/twoloops --runs 2
           wifislam reproduce --simulated --out results/sim
           wifislam reproduce --data ipin2023_track3/logfiles --out results/ipin
-          wifislam reproduce --data site2/F4/imu_wifi --out results/f4 --methods graphslam dglvm-odometry
+          wifislam reproduce --data site2/F4/imu_wifi --out results/f4 --methods pdr-walk graphslam
 
         One trace with ground truth (UW robot data, a .slam file): the paper's protocol. Trains
         on lap 1 (the file's 'train' split), tests on lap 2, and the reverse; every method, seeds

@@ -5,7 +5,8 @@ the joint map is then compared with the ground truth of every scan that has it (
 have none before their first landmark: those scans are fitted but not scored).
 
 Groups (one joint map each)
-    All the walks given form one group (a "floor", named after the folder or the first file),
+    All the walks given form one group (a "floor", named after the folder, or its parent for a
+    folder named ``imu_wifi``, ``logfiles`` and the like, or after the first file),
     except IPIN 2023 GetSensorData logfiles, which are grouped by route (``TrialNN`` in the file
     name; group ``IPINNN``), the repetitions of a route projected about **one** origin, that of
     the route's first file (:func:`wifislam.data.formats.ipin.default_origin` of its first
@@ -57,8 +58,8 @@ from ...data.trace import ScanTrace
 from ...errors import DataFormatError, WifiSlamError
 from ...io import write_json, write_text
 
-__all__ = ["PHONE_METHODS", "PhoneMethod", "is_phone_data", "load_phone_groups", "run_phone_experiment",
-           "run_phone_groups", "score_map", "TARGET_IPIN_M", "TARGET_RATIO"]
+__all__ = ["PHONE_METHODS", "PhoneMethod", "is_phone_data", "load_phone_groups",
+           "run_phone_experiment", "run_phone_groups", "score_map", "TARGET_IPIN_M", "TARGET_RATIO"]
 
 #: targets of project issue 12: the IPIN median over routes of ``dglvm-odometry``'s similarity
 #: ATE, and its ratio to the no-information level on the other (ILC-like) floors
@@ -176,7 +177,7 @@ def load_phone_groups(paths) -> tuple[dict[str, ScanTrace], list[str]]:
             else:
                 floor_files.append(f)
                 if floor_name is None:
-                    floor_name = path.name if is_dir else f.name.split(".")[0]
+                    floor_name = _folder_name(path) if is_dir else f.name.split(".")[0]
     skipped: list[str] = []
     groups: dict[str, list[ScanTrace]] = {}
     explicit = {p.resolve() for p in paths if not p.is_dir()}
@@ -209,6 +210,18 @@ def load_phone_groups(paths) -> tuple[dict[str, ScanTrace], list[str]]:
     _check_walks([t for walks in groups.values() for t in walks])
     return {name: concatenate(walks, name=name) if len(walks) > 1 else walks[0]
             for name, walks in groups.items()}, skipped
+
+
+#: folder names that say what a folder holds, not which floor: a group is named after the parent
+_GENERIC_FOLDERS = {"imu_wifi", "wifi_waypoint_only", "raw", "data", "logfiles", "walks", "traces"}
+
+
+def _folder_name(folder: Path) -> str:
+    """A group's name from its folder (``ilc2_site2_F4/imu_wifi`` -> ``ilc2_site2_F4``)."""
+    folder = folder.resolve()
+    if folder.name.lower() in _GENERIC_FOLDERS and folder.parent.name:
+        return folder.parent.name
+    return folder.name
 
 
 def _group_name(name: str, taken) -> str:
@@ -544,14 +557,16 @@ def markdown(results: dict, keys) -> str:
              f"definition for every method: a walk is joined when its RMS error under the joint "
              f"similarity alignment is at most {JOIN_FACTOR:g} x its own shape error + "
              f"{JOIN_SLACK_M:g} m (graphslam's own label-free share, the walks in its largest "
-             "closure component, in brackets); **walk shape**: median over walks of each walk's "
-             "part of the map rigidly aligned to its own truth (how much the method bent the "
-             "walks); **corners**: mean absolute corner-angle error (degrees) of the aligned map; "
+             "closure component, in brackets; the test is lenient with a map that bent its "
+             "walks, whose own shape error is large too: read it with the walk shape column); "
+             "**walk shape**: median over walks of each walk's part of the map rigidly aligned "
+             "to its own truth (how much the method bent the walks); **corners**: mean absolute "
+             "corner-angle error (degrees) of the aligned map; "
              "**fit s**: seconds per fit. pdr-walk is each walk's PDR track aligned to its own "
              "truth: the shape limit, not a joint map.", ""]
     lines += _summary_lines(summary, keys)
-    head = ("| method | ATE sim m | rigid m | ratio | joined | walk shape m | corners ° | fit s |\n"
-            "|---|---|---|---|---|---|---|---|")
+    head = ("| method | ATE sim m | rigid m | ratio | joined | walk shape m | corners ° | "
+            "fit s |\n|---|---|---|---|---|---|---|---|")
     for name, g in summary.items():
         d = results["data"][name]
         lines += ["", f"## {name}", "",
@@ -588,7 +603,8 @@ def _summary_lines(summary, keys) -> list[str]:
 
     if ipin:
         lines += [f"IPIN: median over {len(ipin)} route(s) ({', '.join(ipin)}).", "",
-                  "| method | median ATE sim m | median ratio | median joined |", "|---|---|---|---|"]
+                  "| method | median ATE sim m | median ratio | median joined |",
+                  "|---|---|---|---|"]
         for key in keys:
             a = np.array([value(n, key, "ate_sim_m") for n in ipin])
             if not np.isfinite(a).any():
