@@ -169,9 +169,10 @@ def test_bayesian_gplvm_defaults():
 def test_uniform_fit_signature_and_resume(method, walk):
     cls = METHODS[method].model_class()
     params = inspect.signature(cls.fit).parameters
-    assert list(params) == ["self", "trace", "checkpoint", "should_stop", "resume"]
+    assert list(params) == ["self", "trace", "anchors", "checkpoint", "should_stop", "resume"]
     assert all(params[k].kind is inspect.Parameter.KEYWORD_ONLY and params[k].default is None
-               for k in ("checkpoint", "should_stop", "resume"))
+               for k in ("anchors", "checkpoint", "should_stop", "resume"))
+    assert cls.supports_anchors is (method in ("dglvm", "bgplvm"))
     assert cls.supports_resume is (method in ("dglvm", "bgplvm"))
     if not cls.supports_resume:
         with pytest.raises(WifiSlamError, match="cannot resume"):

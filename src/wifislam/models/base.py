@@ -126,6 +126,8 @@ class LatentModel(BaseEstimator):
     #: whether ``fit(..., resume=progress)`` can continue an interrupted fit (a
     #: :class:`~.fitting.FitProgress` from its ``checkpoint`` callback)
     supports_resume: bool = False
+    #: whether :meth:`fit` takes ``anchors`` (known positions in the building's frame)
+    supports_anchors: bool = False
     #: the APs heard in fewer training scans than this are dropped before fitting
     min_ap_scans: int = 1
 
@@ -166,8 +168,15 @@ class LatentModel(BaseEstimator):
             _preprocessing(self.preprocessing)
 
     # ------------------------------------------------------------------ fitting
-    def fit(self, trace: ScanTrace, *, checkpoint=None, should_stop=None, resume=None):
+    def fit(self, trace: ScanTrace, *, anchors=None, checkpoint=None, should_stop=None,
+            resume=None):
         """Fit on the scans of ``trace`` (its ground truth is ignored). Returns self.
+
+        anchors : optional :class:`~wifislam.data.anchors.Anchors`, a few known positions, for
+            the models with :attr:`supports_anchors` (the DGLVM / Bayesian GPLVM with
+            ``odometry=True``: each ties its scan's latent position to its building coordinates,
+            so that the map comes out in the building's frame); others raise
+            :class:`~wifislam.errors.WifiSlamError`
 
         checkpoint : called with a :class:`~.fitting.FitProgress` after every iteration, by the
             models that iterate (ignored by closed-form ones)
@@ -182,11 +191,15 @@ class LatentModel(BaseEstimator):
         if resume is not None and not self.supports_resume:
             raise WifiSlamError(f"{type(self).__name__} cannot resume an interrupted fit; "
                                 "fit it again without resume")
+        if anchors is not None and not (self.supports_anchors and getattr(self, "odometry", False)):
+            raise WifiSlamError(f"{type(self).__name__} takes no anchors: they need a map in "
+                                "metres (bgplvm or dglvm with odometry=True)")
         self._validate_params()
         if not isinstance(trace, ScanTrace):
             raise WifiSlamError(f"fit expects a ScanTrace, got {type(trace).__name__}")
         work = type(self)(**self.get_params(deep=False))
-        work._fit(trace, checkpoint=checkpoint, should_stop=should_stop, resume=resume)
+        extra = {} if anchors is None else {"anchors": anchors}  # only models that take them
+        work._fit(trace, checkpoint=checkpoint, should_stop=should_stop, resume=resume, **extra)
         self._reset_fitted()
         params = set(self._get_param_names())
         vars(self).update({k: v for k, v in vars(work).items() if k not in params})

@@ -58,8 +58,6 @@ _predict_jit = jax.jit(predict_f)
 
 #: the odometry given to :meth:`DGLVM.fit_with_odometry` (it reaches the fresh copy that fits)
 _GIVEN_ODOMETRY: contextvars.ContextVar = contextvars.ContextVar("given_odometry", default=None)
-#: the anchors given to :meth:`DGLVM.fit`
-_GIVEN_ANCHORS: contextvars.ContextVar = contextvars.ContextVar("given_anchors", default=None)
 
 
 @dataclasses.dataclass
@@ -141,6 +139,7 @@ class DGLVM(GPLatentModel):
 
     method = "dglvm"
     supports_resume = True
+    supports_anchors = True  # with odometry=True (:mod:`.odometry`)
     _saved_results = (("kernel_variance", float), ("noise_variance", float), ("elbo", float),
                       ("terms", dict), ("effective_jitter", float), ("seed_used", int))
 
@@ -250,28 +249,6 @@ class DGLVM(GPLatentModel):
         return None if b >= n else jnp.asarray(diversity.block_partition(n, b, seed))
 
     # ------------------------------------------------------------------ fitting
-    def fit(self, trace: ScanTrace, *, anchors=None, checkpoint=None, should_stop=None,
-            resume=None):
-        """Fit on the scans of ``trace`` (see :meth:`.base.LatentModel.fit`). Returns self.
-
-        anchors : optional :class:`~wifislam.data.anchors.Anchors`, a few known positions
-            (``odometry=True`` only): each ties its scan's latent position to its building
-            coordinates (``x_a ~ N(anchor, ANCHOR_SD^2 I)``, :mod:`.odometry`), so that the map
-            comes out in the building's frame (one anchor fixes the translation, two or more
-            the rotation too); the starting map is moved onto them first.
-        """
-        if anchors is None:
-            return super().fit(trace, checkpoint=checkpoint, should_stop=should_stop,
-                               resume=resume)
-        if not self.odometry:
-            raise WifiSlamError("anchors need a model with odometry=True (a map in metres)")
-        token = _GIVEN_ANCHORS.set(anchors)
-        try:
-            return super().fit(trace, checkpoint=checkpoint, should_stop=should_stop,
-                               resume=resume)
-        finally:
-            _GIVEN_ANCHORS.reset(token)
-
     def fit_with_odometry(self, trace: ScanTrace, odometry: odo_prior.Odometry, *,
                           anchors=None, checkpoint=None, should_stop=None, resume=None):
         """:meth:`fit` (``odometry=True``) with the given :class:`.odometry.Odometry` of
@@ -288,11 +265,11 @@ class DGLVM(GPLatentModel):
         finally:
             _GIVEN_ODOMETRY.reset(token)
 
-    def _fit(self, trace: ScanTrace, *, checkpoint, should_stop, resume):
+    def _fit(self, trace: ScanTrace, *, checkpoint, should_stop, resume, anchors=None):
         """The fit (see :meth:`.base.LatentModel.fit`); with ``n_restarts`` the highest objective
         is kept. ``resume`` continues its stage: the fit goes on to ``max_iter`` iterations in
         all, with one continuous objective history."""
-        odo = self._fit_odometry(trace) if self.odometry else None
+        odo = self._fit_odometry(trace, anchors) if self.odometry else None
         prep = self._fit_preprocessing(trace)
         X_odo = None
         if odo is not None:
@@ -310,7 +287,7 @@ class DGLVM(GPLatentModel):
                 best = (res, aux, seed)
         self._set_fitted(*best)
 
-    def _fit_odometry(self, trace: ScanTrace) -> odo_prior.Odometry:
+    def _fit_odometry(self, trace: ScanTrace, anchors=None) -> odo_prior.Odometry:
         """The odometry of the training scans: the one given to :meth:`fit_with_odometry`, else the
         PDR of the trace's inertial streams (:meth:`.odometry.Odometry.from_trace`)."""
         odo = _GIVEN_ODOMETRY.get()
@@ -319,7 +296,6 @@ class DGLVM(GPLatentModel):
         if odo.n_scans != trace.n_scans or not np.array_equal(odo.segment, trace.segment):
             raise WifiSlamError(f"the odometry has {odo.n_scans} scans (or other walks) but trace "
                                 f"'{trace.name}' has {trace.n_scans}: it must be of the same scans")
-        anchors = _GIVEN_ANCHORS.get()
         if anchors is not None:
             odo = odo.with_anchors(*anchors.match(trace))
         return odo
