@@ -190,7 +190,8 @@ def load_phone_groups(paths) -> tuple[dict[str, ScanTrace], list[str]]:
         except DataFormatError as exc:
             if f.resolve() in explicit:
                 raise
-            skipped.append(f"{f}: {exc}")
+            text = str(exc)
+            skipped.append(text if text.startswith(str(f)) else f"{f}: {text}")
             return None
 
     if floor_files:
