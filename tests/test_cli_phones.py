@@ -11,15 +11,7 @@ import pytest
 
 from wifislam.cli import main
 
-FAST = ["--inducing", "15", "--max-iter", "30", "--quiet"]
-
-
-def run(capsys, *argv):
-    capsys.readouterr()
-    rc = main([str(a) for a in argv])
-    out, err = capsys.readouterr()
-    return rc, out, err
-
+from test_cli_product import FAST, run  # the same helpers as the other CLI tests
 
 @pytest.fixture(scope="module")
 def route(shared_data):

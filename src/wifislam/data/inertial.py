@@ -27,7 +27,7 @@ import numpy as np
 
 from ..errors import TraceValidationError
 
-__all__ = ["Stream", "InertialStreams", "STREAMS"]
+__all__ = ["Stream", "InertialStreams", "STREAMS", "walks_without_inertial", "require_inertial"]
 
 #: stream name -> number of columns
 STREAMS = {"accel": 3, "gyro": 3, "orientation": 4, "magnet": 3}
@@ -104,3 +104,27 @@ class InertialStreams:
     def between(self, t0: float, t1: float) -> "InertialStreams":
         """Every stream cut to ``t0 <= t <= t1``."""
         return InertialStreams(**{n: s.between(t0, t1) for n, s in self.present().items()})
+
+
+def walks_without_inertial(trace) -> list[str]:
+    """The names of the walks (segments) of a :class:`~wifislam.data.trace.ScanTrace` that have no
+    inertial streams (``trace.inertial`` shorter than the walks, or None for them)."""
+    inertial = tuple(getattr(trace, "inertial", ()) or ())
+    names = list(trace.segment_names)
+    used = np.unique(trace.segment)
+    return [names[s] if s < len(names) else str(s) for s in used
+            if s >= len(inertial) or inertial[s] is None]
+
+
+def require_inertial(trace, needs: str, otherwise: str) -> None:
+    """Raise :class:`~wifislam.errors.WifiSlamError` naming the walks of ``trace`` without inertial
+    streams: "``needs`` ...; trace 'T' has none for k of W walk(s) (...). ``otherwise``"."""
+    from ..errors import WifiSlamError
+
+    missing = walks_without_inertial(trace)
+    if missing:
+        head = ", ".join(f"'{m}'" for m in missing[:5]) + (" ..." if len(missing) > 5 else "")
+        n_walks = len(np.unique(trace.segment))
+        raise WifiSlamError(f"{needs}; trace '{trace.name}' has none for {len(missing)} of "
+                            f"{n_walks} walk(s) ({head}). {otherwise}")
+

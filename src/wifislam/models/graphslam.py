@@ -547,18 +547,12 @@ class GraphSLAM(LatentModel):
 
     @staticmethod
     def _odometry(trace: ScanTrace) -> Odometry:
-        inertial = tuple(trace.inertial or ())
-        names = list(trace.segment_names)
-        used = np.unique(trace.segment)
-        missing = [names[s] if s < len(names) else str(s) for s in used
-                   if not inertial or s >= len(inertial) or inertial[s] is None]
-        if missing:
-            head = ", ".join(f"'{m}'" for m in missing[:5]) + (" ..." if len(missing) > 5 else "")
-            raise WifiSlamError(
-                f"graphslam needs PDR (the inertial streams: accelerometer, gyroscope and "
-                f"orientation) of every walk; trace '{trace.name}' has none for {len(missing)} of "
-                f"{len(used)} walk(s) ({head}). Load the phone files with their inertial lines, "
-                "or use a WiFi-only method (dglvm, isomap)")
+        from ..data.inertial import require_inertial
+
+        require_inertial(trace, "graphslam needs PDR (the inertial streams: accelerometer, "
+                                "gyroscope and orientation) of every walk",
+                         "Load the phone files with their inertial lines, or use a WiFi-only "
+                         "method (dglvm, isomap)")
         return Odometry.from_trace(trace)
 
     # ------------------------------------------------------------------ fitting

@@ -198,19 +198,12 @@ class Odometry:
 
         Raises :class:`~wifislam.errors.WifiSlamError` naming the walks without inertial streams.
         """
+        from ..data.inertial import require_inertial
         from ..data.pdr import displacements_at, pdr_trace
 
-        inertial = tuple(getattr(trace, "inertial", ()) or ())
-        names = list(trace.segment_names)
-        used = np.unique(trace.segment)
-        missing = [names[s] if s < len(names) else str(s) for s in used
-                   if not inertial or s >= len(inertial) or inertial[s] is None]
-        if missing:
-            head = ", ".join(f"'{m}'" for m in missing[:5]) + (" ..." if len(missing) > 5 else "")
-            raise WifiSlamError(
-                f"odometry needs the inertial streams of every walk; trace '{trace.name}' has none "
-                f"for {len(missing)} of {len(used)} walk(s) ({head}). Load the files with their "
-                "accelerometer, gyroscope and orientation samples, or fit without odometry")
+        require_inertial(trace, "odometry needs the inertial streams of every walk",
+                         "Load the files with their accelerometer, gyroscope and orientation "
+                         "samples, or fit without odometry")
         tracks = pdr_trace(trace, **pdr_options)
         d, v = displacements_at(tracks, trace.times, trace.segment)
         return cls(d, v, trace.times, trace.segment, tuple(tracks))

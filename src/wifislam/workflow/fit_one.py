@@ -27,8 +27,7 @@ from ..defaults import DEFAULT_PRESET
 from ..errors import WifiSlamError
 
 __all__ = ["FitOptions", "FitJob", "FIT_FLAGS", "DEFAULT_METHOD", "prepare_fit", "fit_run",
-           "fit_selection", "fit_settings", "odometry_setting", "walks_without_inertial",
-           "load_inputs", "take_split", "join"]
+           "fit_selection", "fit_settings", "odometry_setting", "load_inputs", "take_split", "join"]
 
 #: ``wifislam fit --method``'s default
 DEFAULT_METHOD = "dglvm"
@@ -162,14 +161,6 @@ def fit_settings(opts, trace) -> dict:
     return values
 
 
-def walks_without_inertial(trace) -> list[str]:
-    """The names of the walks of ``trace`` that have no inertial streams."""
-    inertial = tuple(getattr(trace, "inertial", ()) or ())
-    names = list(trace.segment_names)
-    return [names[s] for s in range(trace.n_segments)
-            if s >= len(inertial) or inertial[s] is None]
-
-
 def odometry_setting(opts, trace) -> bool | None:
     """The model's ``odometry`` setting for ``--odometry`` (``opts.odometry``): None when the
     method has no such setting and the mode is not "pdr".
@@ -179,6 +170,7 @@ def odometry_setting(opts, trace) -> bool | None:
     latent space is 2-D and every walk has inertial streams; off otherwise. ``pdr``: on, or an
     error saying why it cannot be. ``none``: off.
     """
+    from ..data.inertial import walks_without_inertial
     from ..models.registry import accepts, preset_settings
 
     mode = getattr(opts, "odometry", None) or "auto"
