@@ -68,9 +68,11 @@ constant for the first half of the epochs, then cosine-decayed to a tenth. As in
 fit, the noise variance can be held for the first ``warm_epochs`` epochs. Back constraints (an n x
 n feature matrix) are not supported.
 
-**Robustness.** A step whose loss or gradient is not finite (a failed Cholesky) is undone: the
-parameters before the previous step are restored and every jitter is multiplied by 10, at most
-``max_jitter_raises`` times (as :func:`.fitting.minimize`); a returned result never holds NaN.
+**Robustness.** A step whose loss or gradient is not finite (a failed Cholesky) changes nothing
+(every update is selected away inside the step); every jitter is then multiplied by 10 and the
+batch tried again, at most ``max_jitter_raises`` times in all (as :func:`.fitting.minimize`),
+after which the fit stops at the last parameters reached by finite steps: a returned result
+never holds NaN.
 
 :func:`fit_svi` returns a :class:`.fitting.FitResult` (the objective history has one estimate per
 epoch: the mean of that epoch's per-batch estimates of the full objective) and reports a
@@ -509,21 +511,27 @@ def _step(state, idx, data, s, lr, lr_local, rho, static):
     finite = jnp.isfinite(obj) & jnp.all(jnp.isfinite(qa)) & jnp.all(jnp.isfinite(prec))
     for leaf in jax.tree_util.tree_leaves((g_glob, g_loc)):
         finite = finite & jnp.all(jnp.isfinite(leaf))
+    keep = lambda a, b: jnp.where(finite, a, b)  # noqa: E731  (a non-finite step changes nothing)
     upd, opt = _ADAM.update(g_glob, state["opt"])
     glob = jax.tree_util.tree_map(lambda p, u: p - lr * u, state["glob"], upd)
-    c = state["count"][idx] + 1.0
-    new = dict(state, glob=glob, opt=opt, qu_mean=qa, qu_prec=prec,
-               count=state["count"].at[idx].set(c))
-    for k in _LOCAL_KEYS:
+    c_old = state["count"][idx]
+    c = c_old + 1.0
+    new = dict(state, glob=jax.tree_util.tree_map(keep, glob, state["glob"]),
+               opt=jax.tree_util.tree_map(keep, opt, state["opt"]), qu_mean=keep(qa, state["qu_mean"]),
+               qu_prec=keep(prec, state["qu_prec"]), count=state["count"].at[idx].set(keep(c, c_old)))
+    for k in _LOCAL_KEYS:  # only the batch's rows are written (in place: the state is donated)
         rate = lr_local[1] if k == "mu" else lr_local[0]
-        x, m, v = _lazy_adam(loc[k], state["m_" + k][idx], state["v_" + k][idx], c, g_loc[k], rate)
-        new[k] = state[k].at[idx].set(x)
-        new["m_" + k] = state["m_" + k].at[idx].set(m)
-        new["v_" + k] = state["v_" + k].at[idx].set(v)
+        m_old, v_old = state["m_" + k][idx], state["v_" + k][idx]
+        x, m, v = _lazy_adam(loc[k], m_old, v_old, c, g_loc[k], rate)
+        new[k] = state[k].at[idx].set(keep(x, loc[k]))
+        new["m_" + k] = state["m_" + k].at[idx].set(keep(m, m_old))
+        new["v_" + k] = state["v_" + k].at[idx].set(keep(v, v_old))
     return new, obj, finite
 
 
-_step_jit = jax.jit(_step, static_argnames=("static",))
+#: the state is donated: the batch's rows are written in place (without donation every step
+#: copied the O(n q) local arrays, which made an epoch O(n^2 / batch))
+_step_jit = jax.jit(_step, static_argnames=("static",), donate_argnums=(0,))
 
 
 # ----------------------------------------------------------------------------- the driver
@@ -564,7 +572,8 @@ def _progress_params(state, jm, model_keys):
 
 def _initial_state(params0, data, cfg, n, masked):
     """The optimiser state at the start, or continued from ``svi/...`` entries of params0."""
-    params0 = {k: jnp.asarray(v, dtype=jnp.float64) for k, v in params0.items()}
+    # copies: the state's buffers are donated to the steps, the caller's arrays must survive
+    params0 = {k: jnp.array(v, dtype=jnp.float64, copy=True) for k, v in params0.items()}
     glob = {k: v for k, v in params0.items()
             if k not in _LOCAL_KEYS and not k.startswith("svi/")}
     jm = float(params0["svi/jitter"]) if "svi/jitter" in params0 else 1.0
@@ -588,9 +597,8 @@ def _initial_state(params0, data, cfg, n, masked):
             treedef, [params0[f"svi/opt/{i}"].astype(np.asarray(leaf).dtype)
                       for i, leaf in enumerate(leaves)])
     state["opt"] = opt
-    zeros = jnp.zeros_like(params0["mu"])
-    for k in ("m_mu", "v_mu", "m_S", "v_S"):
-        state[k] = params0.get("svi/" + k, zeros)
+    for k in ("m_mu", "v_mu", "m_S", "v_S"):  # separate buffers (the state is donated)
+        state[k] = params0.get("svi/" + k, jnp.zeros_like(params0["mu"]))
     state["count"] = params0.get("svi/count", jnp.zeros(n))
     return state, jm
 
@@ -666,7 +674,7 @@ def _fit_svi(
                 "fix_noise": jnp.asarray(epoch < cfg.warm_epochs), "n": jnp.asarray(float(n)),
                 "jm": jnp.asarray(jm)}
 
-    good, prev_good = state, state
+    good = state
     message, raises = "maximum number of iterations reached", 0
     epoch = epoch0
     stop = False
@@ -682,21 +690,19 @@ def _fit_svi(
             s = scalars(epoch)
             new, obj, finite = _step_jit(good, jnp.asarray(batches[k]), data, s, lr,
                                          lr_loc, rho, static)
+            good = new  # a non-finite step left every value as it was (see _step)
             if not bool(finite):
                 if raises >= cfg.max_jitter_raises:
                     message = (f"non-finite evaluation at jitter x{jm:g}; stopped at the last "
                                "finite point")
-                    good = prev_good
                     stop = True
                     break
                 raises += 1
                 jm *= 10.0
-                good = prev_good  # the step that led here may have gone astray: undo it too
                 continue
             if not history:  # the estimate before the first step
                 history.append(float(obj))
             objs.append(float(obj))
-            prev_good, good = good, new
             k += 1
         if stop:
             break
