@@ -23,25 +23,24 @@ of one lap (480 m) at 0.8 m/s scanning every second (~600 scans each), every wal
 start; a trace of n scans is the first n scans of ceil(n / 600) walks. Traces are cached as
 ``.npz`` in ``--cache`` (default ``<out>/cache``).
 
-Measured 2026-12-15 on this repository's 2-core machine while other jobs ran (load average 10-21,
-so times are inflated several-fold and noisy; the column ``load avg`` says which):
+Measured 2026-12-15 on this repository's 2-core machine, shared with other jobs (``load avg``):
 
-| part | solver | n | per epoch / iteration | fit total | peak RSS | map ATE |
-|---|---|---|---|---|---|---|
-| scale | svi (6 epochs, b = 512) | 1000 | 0.71 s | 94 s | 743 MB | |
-| scale | svi (6 epochs) | 10000 | 5.1 s | 126 s | 858 MB | |
-| scale | lbfgs (8 iterations) | 1000 | 0.41 s | 49 s | 598 MB | |
-| scale | lbfgs (8 iterations) | 10000 | 3.9 s | 101 s | 716 MB | |
-| compare | lbfgs, 400 iterations | 4000 | | 853 s | | 15.82 m |
-| compare | svi, 120 epochs | 4000 | | 380 s | | 7.55 m |
+| part | solver | n | per epoch / iteration | fit total | peak RSS | map ATE | load |
+|---|---|---|---|---|---|---|---|
+| scale | svi (6 epochs, b = 512) | 1000 | 0.087 s | 15 s | 716 MB | | 5.3 |
+| scale | svi (6 epochs) | 10000 | 0.85 s | 29 s | 905 MB | | 5.2 |
+| scale | svi (6 epochs) | 100000 | 7.3 s | 104 s | 1882 MB | | 5.7 |
+| scale | lbfgs (8 iterations) | 1000 | 0.060 s | 15 s | 637 MB | | 6.9 |
+| scale | lbfgs (8 iterations) | 10000 | 0.62 s | 27 s | 728 MB | | 7.0 |
+| compare | lbfgs, 400 iterations | 4000 | | 853 s | | 15.82 m | 18-21 |
+| compare | svi, 120 epochs | 4000 | | 380 s | | 7.55 m | 21 |
 
-(scale at load 20 for svi, 10-12 for lbfgs; compare at 18-21.) Time per epoch grows 7x from
-10^3 to 10^4 (a fixed cost per step plus a part linear in n). Peak RSS is dominated by the
-process's fixed ~0.6-0.7 GB (JAX, compiled code) and grows ~115 MB from 10^3 to 10^4 scans for
-both solvers: copies of the n x p signals (raw, preprocessed, on the device), the PCA start and the
-final full-batch evaluation of the terms, not the SVI steps (O(batch m + p m^2)). At n = 4000
+Time per epoch is linear in n (x9.7, x8.7 per decade). Peak RSS is **not** flat: on top of the
+process's fixed ~0.6-0.7 GB (JAX, compiled code) it grows by ~4 copies of the n x p signals
+(229 MB at 10^5: raw RSSI, preprocessed, the device copy, the PCA start's SVD) and the final
+full-batch evaluation of the terms; the SVI steps themselves are O(batch m + p m^2). At n = 4000
 the L-BFGS map collapsed to one dimension (length scales 1.6 and 124); the SVI map did not. The
-n = 10^5 rows (scale, large) were not run yet: the simulation alone takes ~7 min on an idle core.
+``large`` part (n = 10^5 accuracy target) was not run yet; the n = 10^5 simulation takes 9.5 min.
 
 Rerun (2-core machine, shared: timings are noisy, the load average is recorded):
 
