@@ -45,6 +45,10 @@ def test_phone_walks_get_odometry_by_default_and_a_map_in_metres(route, tmp_path
     fit = json.loads((out / "fit.json").read_text())
     assert fit["latent_units"] == "m" and fit["settings"]["odometry"] is True
     assert fit["ate_rigid_m"]["rmse"] > 0 and fit["ate_absolute_m"] is None
+    from wifislam.models.persistence import load_model
+    from wifislam.workflow.outputs import axis_labels
+
+    assert axis_labels(load_model(out)) == ("z1 (m)", "z2 (m)")  # the figures' axes
     # --odometry none: the WiFi-only latent map
     rc, text, err = run(capsys, "fit", *route, *FAST, "--odometry", "none", "--out",
                         tmp_path / "wifi")

@@ -151,7 +151,10 @@ def write_fit_outputs(out: Path, model, trace: ScanTrace, extra: dict | None = N
 
 def axis_labels(model) -> tuple[str, str]:
     """The names of the two map axes in every figure: ``z1``, ``z2`` (and, for q > 2, the model
-    dimensions they are), the first two columns of ``latent.csv``."""
+    dimensions they are; in metres for the odometry model), the first two columns of
+    ``latent.csv``."""
+    if getattr(model, "odometry", False):
+        return ("z1 (m)", "z2 (m)")
     if model.latent_dim_ <= 2:
         return ("z1", "z2")
     i, j = model.map_dims_
