@@ -61,3 +61,19 @@ def test_with_halves_labels_and_subset_drops_splits():
 
 def test_removed_split_helpers():
     assert not hasattr(ScanTrace, "split_at") and not hasattr(ScanTrace, "split_time")
+
+
+def test_a_folder_says_once_which_files_repeat_a_reading(tmp_path):
+    import warnings
+
+    import wifislam
+
+    rows = "time,ap,rssi\n0,aa,-50\n0,aa,-60\n0,bb,-70\n1,aa,-55\n1,bb,-65\n2,aa,-52\n2,bb,-66\n"
+    for name in ("w1.csv", "w2.csv"):
+        (tmp_path / name).write_text(rows)
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        traces = wifislam.load(tmp_path)
+    texts = [str(w.message) for w in caught]
+    assert len(traces) == 2 and len(texts) == 1
+    assert "2 repeated reading(s) of an AP within one scan in 2 of 2 files (w1.csv, w2.csv)" in texts[0]

@@ -11,6 +11,8 @@ read with the WiFi file of their walk.
 
 from __future__ import annotations
 
+import re
+import warnings
 from pathlib import Path
 from typing import Iterable
 
@@ -19,7 +21,7 @@ from .formats import FORMATS, inertial_csv, read_trace
 from .formats._text import read_head
 from .trace import ScanTrace
 
-__all__ = ["load", "load_many"]
+__all__ = ["load", "load_many", "scan_files"]
 
 
 def load(path, format: str | None = None, **options) -> ScanTrace | list[ScanTrace]:
@@ -48,14 +50,42 @@ def load(path, format: str | None = None, **options) -> ScanTrace | list[ScanTra
     return read_trace(path, format=format, **options)
 
 
-def _load_folder(folder: Path, format: str | None, **options) -> list[ScanTrace]:
+def scan_files(folder, format: str | None = None) -> list[Path]:
+    """The files of ``folder`` that :func:`load` reads, in name order: hidden files and inertial
+    sidecar CSVs left out, and, unless a ``format`` is forced, files of no scan format too."""
+    folder = Path(folder)
     files = sorted(p for p in folder.iterdir() if p.is_file() and not p.name.startswith("."))
     files = [p for p in files if not inertial_csv.sniff(read_head(p, 4096))]
     if format is None:
         files = [p for p in files if _is_scan_file(p)]
+    return files
+
+
+def _load_folder(folder: Path, format: str | None, **options) -> list[ScanTrace]:
+    files = scan_files(folder, format)
     if not files:
         raise DataFormatError("no scan file of a supported format in this folder", path=folder)
-    return [read_trace(p, format=format, **options) for p in files]
+    traces, repeated = [], []
+    for p in files:
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always")
+            traces.append(read_trace(p, format=format, **options))
+        for w in caught:
+            match = _REPEATED.search(str(w.message))
+            if match:
+                repeated.append((p.name, int(match.group(1))))
+            else:
+                warnings.warn_explicit(w.message, w.category, w.filename, w.lineno)
+    if repeated:  # one line for the folder, not one per file
+        shown = ", ".join(name for name, _ in repeated[:3]) + (" ..." if len(repeated) > 3 else "")
+        warnings.warn(f"{folder}: {sum(k for _, k in repeated)} repeated reading(s) of an AP "
+                      f"within one scan in {len(repeated)} of {len(files)} files ({shown}); the "
+                      "strongest reading of each was kept", stacklevel=3)
+    return traces
+
+
+#: the per-file warning of :mod:`.formats._assemble` about an AP read twice in one scan
+_REPEATED = re.compile(r"(\d+) repeated reading\(s\) of an AP within one scan")
 
 
 def _is_scan_file(path: Path) -> bool:

@@ -110,17 +110,13 @@ def _files_of(path: Path) -> tuple[list[Path], bool]:
     """The scan files of ``path`` (a file, or a folder's scan files in name order: hidden files,
     inertial sidecar CSVs and files of no scan format, e.g. ``floor_info.json``, left out) and
     whether it was a folder."""
-    from ...data.formats import FORMATS, inertial_csv
-    from ...data.formats._text import read_head
+    from ...data.loaders import scan_files
 
     if not path.exists():
         raise WifiSlamError(f"{path}: no such file or folder")
     if not path.is_dir():
         return [path], False
-    files = sorted(p for p in path.iterdir() if p.is_file() and not p.name.startswith("."))
-    heads = {p: read_head(p, 4096) for p in files}
-    return [p for p in files if not inertial_csv.sniff(heads[p])
-            and any(module.sniff(read_head(p)) for module in FORMATS.values())], True
+    return scan_files(path), True
 
 
 def is_phone_data(paths) -> bool:
@@ -142,8 +138,7 @@ def is_phone_data(paths) -> bool:
 
 
 def _is_ipin(path: Path) -> bool:
-    from ...data.formats import ipin
-    from ...data.formats._text import read_head
+    from ...data.formats import ipin, read_head
 
     return ipin.sniff(read_head(path))
 
