@@ -20,3 +20,16 @@ def fd_check(f, x0, rtol=1e-5, h=1e-6):
     scale = max(np.abs(g).max(), 1e-12)
     np.testing.assert_allclose(g, fd, rtol=rtol, atol=rtol * scale)
     return g
+
+
+def bound_args(x, n, q, m):
+    """``(mu, S, Z, variance, lengthscales, noise)`` of a bound from one flat vector ``x``
+    (``mu`` and ``S`` (n, q), ``Z`` (m, q), ``variance``, ``lengthscales`` (q,), ``noise``):
+    the layout the bound's finite-difference checks perturb."""
+    sizes = [n * q, n * q, m * q, 1, q, 1]
+    parts, o = [], 0
+    for s_ in sizes:
+        parts.append(x[o:o + s_])
+        o += s_
+    return (parts[0].reshape(n, q), parts[1].reshape(n, q), parts[2].reshape(m, q), parts[3][0],
+            parts[4], parts[5][0])

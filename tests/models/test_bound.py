@@ -17,7 +17,7 @@ from wifislam.models.bound import collapsed_bound as _collapsed_bound
 from wifislam.models.bound import predict_f as _predict_f
 from wifislam.models.bound import sparse_posterior as _sparse_posterior
 from wifislam.models.priors import kl_standard_normal
-from gradcheck import fd_check as _fd_check
+from gradcheck import bound_args, fd_check as _fd_check
 
 # One compilation per shape instead of op-by-op dispatch (much faster for repeated calls); the
 # tests below share shapes on purpose.
@@ -205,24 +205,15 @@ def test_bound_gradients_match_finite_differences(masked):
     if masked:
         mask = (np.random.default_rng(31).uniform(size=Y.shape) < 0.7).astype(float)
         mask[:2] = 1
-    sizes = [n * q, n * q, m * q, 1, q, 1]
 
     def f(x):
-        parts, o = [], 0
-        for s_ in sizes:
-            parts.append(x[o:o + s_])
-            o += s_
-        return _collapsed_bound(Y, parts[0].reshape(n, q), parts[1].reshape(n, q),
-                               parts[2].reshape(m, q), parts[3][0], parts[4], parts[5][0], 1e-6,
-                               mask=mask)
+        return _collapsed_bound(Y, *bound_args(x, n, q, m), 1e-6, mask=mask)
 
     x0 = np.concatenate([mu.ravel(), S.ravel(), Z.ravel(), [v], ls, [noise]])
     g = _fd_check(f, x0)
     # every parameter group has a non-trivial gradient
-    o = 0
-    for s_ in sizes:
-        assert np.abs(g[o:o + s_]).max() > 0
-        o += s_
+    for part in bound_args(g, n, q, m):
+        assert np.abs(part).max() > 0
 
 
 def test_kl_standard_normal_value_and_gradient():

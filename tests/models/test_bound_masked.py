@@ -21,7 +21,7 @@ from wifislam._jax import jax, jnp
 from wifislam.models import kernels
 from wifislam.models.bound import collapsed_bound, mask_blocks, sparse_posterior
 from wifislam.models.constants import LOG2PI
-from gradcheck import fd_check
+from gradcheck import bound_args, fd_check
 from test_batched import _batched_linalg
 
 
@@ -135,16 +135,9 @@ def test_blocked_bound_gradient_matches_finite_differences():
     n, q = mu.shape
     m = Z.shape[0]
     B = mask_blocks(mask, block=7, buckets=2)
-    sizes = [n * q, n * q, m * q, 1, q, 1]
 
     def f(x):
-        parts, o = [], 0
-        for s_ in sizes:
-            parts.append(x[o:o + s_])
-            o += s_
-        return collapsed_bound(Y, parts[0].reshape(n, q), parts[1].reshape(n, q),
-                               parts[2].reshape(m, q), parts[3][0], parts[4], parts[5][0], 1e-6,
-                               mask=B)
+        return collapsed_bound(Y, *bound_args(x, n, q, m), 1e-6, mask=B)
 
     x0 = np.concatenate([mu.ravel(), S.ravel(), Z.ravel(), [v], ls, [noise]])
     g = fd_check(f, x0)
