@@ -562,8 +562,11 @@ def _index_html(out: Path, results: Sequence[FloorResult]) -> str:
             thumb = (f'<a href="{src}"><img src="{src}" alt="trajectory of {_e(r.name)}" '
                      'width="220" loading="lazy"></a>')
         cells = [name, thumb] + [_e(_cell(getattr(r, c), c)) for c, _ in SUMMARY_COLUMNS[1:]]
-        if r.error and (folder / ERROR_FILE).is_file():
-            cells[-1] = f'<a href="{quote(r.name)}/{ERROR_FILE}">{cells[-1]}</a>'
+        if r.error:  # a long reason in full in error.txt (linked), its start in the table
+            short = r.error if len(r.error) <= 120 else r.error[:117].rstrip() + "..."
+            cells[-1] = _e(short)
+            if (folder / ERROR_FILE).is_file():
+                cells[-1] = f'<a href="{quote(r.name)}/{ERROR_FILE}">{cells[-1]}</a>'
         rows.append(cells)
     headers = ["floor", "map"] + [h for _, h in SUMMARY_COLUMNS[1:]]
     title = f"wifislam fit-many \u2014 {len(results)} floors"
