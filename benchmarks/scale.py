@@ -40,7 +40,10 @@ process's fixed ~0.6-0.7 GB (JAX, compiled code) it grows by ~4 copies of the n 
 (229 MB at 10^5: raw RSSI, preprocessed, the device copy, the PCA start's SVD) and the final
 full-batch evaluation of the terms; the SVI steps themselves are O(batch m + p m^2). At n = 4000
 the L-BFGS map collapsed to one dimension (length scales 1.6 and 124); the SVI map did not. The
-``large`` part (n = 10^5 accuracy target) was not run yet; the n = 10^5 simulation takes 9.5 min.
+``large`` part (n = 10^5 accuracy target, load ~2-3): L-BFGS at n = 10^4, 400 iterations, map
+ATE 15.47 m in 231 s (785 MB); SVI at n = 10^5, 100 epochs, 6.79 m in 550 s (1695 MB): ratio 0.44
+(target <= 1.10), 9.2 min (target <= 30 min); one seed, one floor. The n = 10^5 simulation takes
+9.5 min (cached in ``--cache``).
 
 Rerun (2-core machine, shared: timings are noisy, the load average is recorded):
 
