@@ -51,3 +51,13 @@ def test_unknown_walk_or_time_far_from_any_scan(tmp_path, walks):
     a = read_anchors(_write(tmp_path, f"trace,time,x,y\n{name},{late},0,0\n"))
     with pytest.raises(DataFormatError, match="line 2.*time.*within 5 s"):
         a.match(walks)
+
+
+def test_two_anchors_on_one_scan_are_refused(tmp_path, walks):
+    from wifislam.errors import WifiSlamError
+
+    name = walks.segment_names[0]
+    t = walks.times[walks.segment == 0][3]
+    a = read_anchors(_write(tmp_path, f"trace,time,x,y\n{name},{t},0,0\n{name},{t + 0.01},1,1\n"))
+    with pytest.raises(WifiSlamError, match="two anchors fall on the same scan"):
+        a.match(walks)

@@ -16,9 +16,10 @@ import csv
 import numpy as np
 
 from ._assemble import build_trace, merge_duplicate_columns, order_rows
+from ...errors import DataFormatError
 from ._fields import Where, is_missing, parse_coord, parse_rssi, parse_time
 
-__all__ = ["read_wide", "split_csv_line", "shown_header"]
+__all__ = ["read_wide", "split_csv_line", "shown_header", "header_error", "named_columns"]
 
 #: Column names with a meaning of their own, which cannot also name an AP.
 _RESERVED = ("time", "x", "y")
@@ -39,6 +40,33 @@ def shown_header(header: list[str], limit: int = 8) -> str:
     return f"{len(header)} column{'s' if len(header) != 1 else ''}: {shown or '(none)'}"
 
 
+def header_error(path, header_line: int, header: list[str], message: str,
+                 field: str | None = None) -> DataFormatError:
+    """A :class:`~wifislam.errors.DataFormatError` about a CSV header: ``message`` and the columns
+    the header has, at the header's line."""
+    return Where(path, header_line).error(f"{message}; the header has {shown_header(header)}",
+                                          field)
+
+
+def named_columns(path, header_line: int, header: list[str], required: tuple, optional: tuple,
+                  needs: str, sep: str = " and ") -> dict[str, int]:
+    """``{name: index}`` of the ``required`` and present ``optional`` columns of a CSV header
+    (case-insensitive). A missing required column or a column named twice is an error naming it:
+    ``"<needs>, but 'a' and 'b' are missing"`` (the names joined by ``sep``)."""
+    lowered = [h.lower() for h in header]
+    missing = [name for name in required if name not in lowered]
+    if missing:
+        names = sep.join(f"'{name}'" for name in missing)
+        raise header_error(path, header_line, header, f"{needs}, but {names} "
+                           f"{'is' if len(missing) == 1 else 'are'} missing", missing[0])
+    for name in required + optional:
+        where = [k + 1 for k, h in enumerate(lowered) if h == name]
+        if len(where) > 1:
+            raise header_error(path, header_line, header, f"column '{name}' appears "
+                               f"{len(where)} times (columns {', '.join(map(str, where))})", name)
+    return {name: lowered.index(name) for name in required + optional if name in lowered}
+
+
 def _rows(path, lines: list[str]):
     """(line number, fields) of the non-blank lines."""
     for k, line in enumerate(lines, start=1):
@@ -57,29 +85,28 @@ def read_wide(path, lines: list[str], fmt: str, name: str, missing: float | None
     rows = _rows(path, lines)
     header_line, header = next(rows, (1, []))
     lowered = [h.lower() for h in header]
-    where = Where(path, header_line)
 
-    def header_error(message: str, field: str | None = None):
-        return where.error(f"{message}; the header has {shown_header(header)}", field)
+    def error(message: str, field: str | None = None):
+        return header_error(path, header_line, header, message, field)
 
     if not lowered or lowered[0] != "time":
-        raise header_error("a wide CSV header must start with a 'time' column", field="time")
+        raise error("a wide CSV header must start with a 'time' column", field="time")
     has_xy = len(lowered) >= 3 and lowered[1:3] == ["x", "y"]
     if not has_xy and ("x" in lowered[1:] or "y" in lowered[1:]):
         if ("x" in lowered[1:]) != ("y" in lowered[1:]):
             given, absent = ("x", "y") if "x" in lowered[1:] else ("y", "x")
-            raise header_error(f"column '{given}' without '{absent}': give both (as the 2nd and "
+            raise error(f"column '{given}' without '{absent}': give both (as the 2nd and "
                                "3rd columns) or neither", field=absent)
-        raise header_error("'x' and 'y' must be the 2nd and 3rd columns", field="x")
+        raise error("'x' and 'y' must be the 2nd and 3rd columns", field="x")
     first_ap = 3 if has_xy else 1
     ap_ids = header[first_ap:]
     for reserved in _RESERVED:
         where_again = [k + 1 for k in range(first_ap, len(header)) if lowered[k] == reserved]
         if where_again:
-            raise header_error(f"column '{reserved}' appears again in column {where_again[0]} "
+            raise error(f"column '{reserved}' appears again in column {where_again[0]} "
                                "(an AP cannot be called that)", field=reserved)
     if any(not a for a in ap_ids):
-        raise header_error(f"empty AP name in column {header.index('', first_ap) + 1}")
+        raise error(f"empty AP name in column {header.index('', first_ap) + 1}")
     width = len(header)
     times, positions, line_numbers, table = [], [], [], []
     for number, fields in rows:

@@ -47,7 +47,7 @@ from . import inertial_csv
 from ._assemble import ScanCollector, build_trace
 from ._fields import Where, parse_coord, parse_rssi, parse_time
 from ._text import display_name, read_lines
-from ._wide import read_wide, shown_header, split_csv_line
+from ._wide import header_error, named_columns, read_wide, shown_header, split_csv_line
 
 __all__ = ["NAME", "LAYOUTS", "sniff", "layout_of", "read"]
 
@@ -167,26 +167,13 @@ def _check_overlap(trace, streams, source) -> None:
 
 def _long_columns(path, header_line: int, header: list[str]) -> dict[str, int]:
     """The column index of ``time``, ``ap``, ``rssi`` (and ``x``, ``y``) in a long CSV header."""
-    lowered = [h.lower() for h in header]
-
-    def error(message: str, field: str) -> DataFormatError:
-        return DataFormatError(f"{message}; the header has {shown_header(header)}", path=path,
-                               line=header_line, field=field)
-
-    missing = [name for name in _LONG_REQUIRED if name not in lowered]
-    if missing:
-        names = " and ".join(f"'{name}'" for name in missing)
-        raise error(f"a long CSV needs the columns time, ap and rssi, but {names} "
-                    f"{'is' if len(missing) == 1 else 'are'} missing", missing[0])
-    for name in _LONG_REQUIRED + ("x", "y"):
-        where = [k + 1 for k, h in enumerate(lowered) if h == name]
-        if len(where) > 1:
-            raise error(f"column '{name}' appears {len(where)} times (columns "
-                        f"{', '.join(map(str, where))})", name)
-    if ("x" in lowered) != ("y" in lowered):
-        given, absent = ("x", "y") if "x" in lowered else ("y", "x")
-        raise error(f"column '{given}' without '{absent}': give both or neither", absent)
-    return {name: lowered.index(name) for name in _LONG_REQUIRED + ("x", "y") if name in lowered}
+    col = named_columns(path, header_line, header, _LONG_REQUIRED, ("x", "y"),
+                        "a long CSV needs the columns time, ap and rssi")
+    if ("x" in col) != ("y" in col):
+        given, absent = ("x", "y") if "x" in col else ("y", "x")
+        raise header_error(path, header_line, header,
+                           f"column '{given}' without '{absent}': give both or neither", absent)
+    return col
 
 
 def _read_long(path, lines: list[str], header_line: int, header: list[str], streams=None):

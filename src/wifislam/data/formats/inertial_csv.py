@@ -44,7 +44,7 @@ from ..inertial import STREAMS, InertialStreams
 from ._fields import Where
 from ._inertial import StreamCollector, build_streams
 from ._text import read_lines
-from ._wide import shown_header, split_csv_line
+from ._wide import named_columns, split_csv_line
 
 __all__ = ["SUFFIX", "is_inertial_header", "sniff", "companion_path", "read_streams"]
 
@@ -83,23 +83,9 @@ def companion_path(path) -> Path | None:
 
 
 def _columns(path, header_line: int, header: list[str]) -> dict[str, int]:
-    lowered = [h.lower() for h in header]
-
-    def error(message: str, field: str) -> DataFormatError:
-        return DataFormatError(f"{message}; the header has {shown_header(header)}", path=path,
-                               line=header_line, field=field)
-
-    missing = [name for name in _REQUIRED if name not in lowered]
-    if missing:
-        raise error("an inertial CSV needs the columns time, sensor, x, y, z (and optionally "
-                    f"w), but {', '.join(repr(m) for m in missing)} "
-                    f"{'is' if len(missing) == 1 else 'are'} missing", missing[0])
-    for name in _REQUIRED + ("w",):
-        where = [k + 1 for k, h in enumerate(lowered) if h == name]
-        if len(where) > 1:
-            raise error(f"column '{name}' appears {len(where)} times (columns "
-                        f"{', '.join(map(str, where))})", name)
-    return {name: lowered.index(name) for name in _REQUIRED + ("w",) if name in lowered}
+    return named_columns(path, header_line, header, _REQUIRED, ("w",),
+                         "an inertial CSV needs the columns time, sensor, x, y, z (and optionally "
+                         "w)", sep=", ")
 
 
 def read_streams(path) -> InertialStreams | None:
