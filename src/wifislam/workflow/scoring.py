@@ -57,8 +57,7 @@ def training_ate_in_metres(model) -> dict:
     if odo is not None and odo.n_anchors:
         ok = np.isfinite(T).all(1)
         err = np.linalg.norm(X[ok] - T[ok], axis=1)
-        out["absolute"] = {"rmse": float(np.sqrt(np.mean(err**2))), "mean": float(err.mean()),
-                           "median": float(np.median(err)), "p90": float(np.percentile(err, 90))}
+        out["absolute"] = {"rmse": float(np.sqrt(np.mean(err**2))), **error_stats(err)}
     return out
 
 
