@@ -86,6 +86,43 @@ def test_anchors_put_the_map_in_building_coordinates(route, tmp_path, capsys):
 
 
 @pytest.mark.realdata
+def test_graphslam_takes_anchors(route, tmp_path, capsys):
+    """--method graphslam --anchors: the pose graph's map in the building's frame (~2 s)."""
+    base = tmp_path / "base"
+    rc, _, err = run(capsys, "fit", *route, "--method", "graphslam", "--quiet", "--out", base)
+    assert rc == 0, err
+    fit = json.loads((base / "fit.json").read_text())
+    assert fit["latent_units"] == "m" and fit["ate_absolute_m"] is None
+    rows = [r for r in _latent(base) if r["x_true"]]
+    first = rows[0]
+    far = max((r for r in rows if r["trace"] != first["trace"]),
+              key=lambda r: (float(r["x_true"]) - float(first["x_true"])) ** 2
+              + (float(r["y_true"]) - float(first["y_true"])) ** 2)
+    anchors = tmp_path / "anchors.csv"
+    anchors.write_text("trace,time,x,y\n" + "".join(
+        f"{r['trace']},{r['time']},{r['x_true']},{r['y_true']}\n" for r in (first, far)))
+    out = tmp_path / "anchored"
+    rc, text, err = run(capsys, "fit", *route, "--method", "graphslam", "--anchors", anchors,
+                        "--out", out)
+    assert rc == 0, err
+    assert "with no alignment (anchors)" in text
+    fit = json.loads((out / "fit.json").read_text())
+    assert fit["anchors"]["count"] == 2 and fit["method"] == "graphslam"
+    absolute = fit["ate_absolute_m"]["rmse"]
+    assert absolute < 2.0 * fit["ate_rigid_m"]["rmse"] + 1.0
+    known = [r for r in _latent(out) if r["x_true"]]
+    X = np.array([[float(r["z1"]), float(r["z2"])] for r in known])
+    T = np.array([[float(r["x_true"]), float(r["y_true"])] for r in known])
+    assert np.sqrt(np.mean(np.sum((X - T) ** 2, axis=1))) == pytest.approx(absolute, rel=1e-4)
+    # an anchor that matches no scan: its line, before the fit
+    bad = tmp_path / "bad.csv"
+    bad.write_text("trace,time,x,y\nnowhere,1,0,0\n")
+    rc, _, err = run(capsys, "fit", *route, "--method", "graphslam", "--anchors", bad,
+                     "--out", tmp_path / "bad")
+    assert rc == 2 and "bad.csv, line 2" in err and "no walk named 'nowhere'" in err
+
+
+@pytest.mark.realdata
 def test_bad_anchors_name_their_line(route, tmp_path, capsys):
     anchors = tmp_path / "a.csv"
     anchors.write_text("trace,time,x,y\nnowhere,1,0,0\n")

@@ -172,7 +172,7 @@ def test_uniform_fit_signature_and_resume(method, walk):
     assert list(params) == ["self", "trace", "anchors", "checkpoint", "should_stop", "resume"]
     assert all(params[k].kind is inspect.Parameter.KEYWORD_ONLY and params[k].default is None
                for k in ("anchors", "checkpoint", "should_stop", "resume"))
-    assert cls.supports_anchors is (method in ("dglvm", "bgplvm"))
+    assert cls.supports_anchors is (method in ("dglvm", "bgplvm", "graphslam"))
     assert cls.supports_resume is (method in ("dglvm", "bgplvm"))
     if not cls.supports_resume:
         with pytest.raises(WifiSlamError, match="cannot resume"):

@@ -6,6 +6,7 @@ against the no-information level (RMS distance of the truth from its centroid). 
 by a module-scoped fixture (~2 s).
 """
 
+import copy
 import dataclasses
 
 import numpy as np
@@ -183,6 +184,149 @@ def test_save_load_round_trip(walks, fitted, tmp_path):
     np.testing.assert_array_equal(again.joined_, fitted.joined_)
     np.testing.assert_array_equal(again.localize(walks).positions,
                                   fitted.localize(walks).positions)
+
+
+# ---------------------------------------------------------------------- anchors
+def anchors_at(trace, rows):
+    from wifislam.data.anchors import Anchors
+
+    rows = np.asarray(rows)
+    names = tuple(trace.segment_names[s] for s in trace.segment[rows])
+    return Anchors(names, trace.times[rows], trace.positions[rows], "test-anchors",
+                   tuple(range(2, 2 + len(rows))))
+
+
+def absolute(X, T):
+    return float(np.sqrt(np.mean(np.sum((X - T) ** 2, axis=1))))
+
+
+def test_anchors_put_the_map_in_the_building_frame(walks, fitted):
+    T = walks.positions
+    far = int(np.flatnonzero(walks.segment == 1)[40])  # another walk, ~20 m from scan 0
+    rigid0 = ate(fitted.latent_mean_, T, scale=False)
+    assert absolute(fitted.latent_mean_, T) > nil(T)  # no anchor: the PDR's own frame (38.9 m)
+    assert fitted.odometry_.n_anchors == 0 and fitted.supports_anchors and fitted.takes_anchors
+    one = GraphSLAM().fit(walks, anchors=anchors_at(walks, [0]))
+    two = GraphSLAM().fit(walks, anchors=anchors_at(walks, [0, far]))
+    three = GraphSLAM().fit(walks, anchors=anchors_at(walks, [0, far, 150]))
+    assert one.odometry_.n_anchors == 1 and three.odometry_.n_anchors == 3
+    # one anchor fixes the translation (the anchored scan is where it was put); the rotation
+    # stays the PDR's, so the error with no alignment is still metres
+    assert np.linalg.norm(one.latent_mean_[0] - T[0]) < 1.0
+    assert absolute(one.latent_mean_, T) < absolute(fitted.latent_mean_, T) / 3
+    # two or more: the building's frame, with no alignment about as good as the anchor-free map
+    # after its best rigid alignment (measured 1.39 and 1.21 m against 0.77 m; nil 16 m)
+    for model in (two, three):
+        err = absolute(model.latent_mean_, T)
+        assert err < 2.5 * rigid0 and err < 0.12 * nil(T), (err, rigid0)
+        assert ate(model.latent_mean_, T, scale=False) < 1.5 * rigid0  # the shape is kept
+    assert absolute(three.latent_mean_, T) <= absolute(two.latent_mean_, T) + 0.2
+
+
+def test_anchors_jacobian_and_gauge():
+    from scipy.optimize._numdiff import approx_derivative
+
+    from wifislam.models.graphslam import _Graph
+    from wifislam.models.odometry import Odometry
+
+    tr = phone_walks(n_walks=3, laps=0.3)
+    pairs, _ = wifi_closures(tr.rssi, tr.segment)
+    start = np.random.default_rng(1).normal(size=(3, 5)) * [0.3, 5, 5, 0.1, 0.002]
+    o = Odometry.from_trace(tr)
+    rows = [3, int(np.flatnonzero(tr.segment == 2)[10])]
+    for k, gauge in ((0, [True] * 3), (1, [True, False, False]), (2, [False] * 3)):
+        oa = o.with_anchors(rows[:k], tr.positions[rows[:k]]) if k else o
+        g = _Graph(oa, pairs, 0, start, 2.0, True, True, "cauchy")
+        assert g.gauge.tolist() == gauge
+        z = g.pack(start)
+        r = g.residuals(z)
+        assert r.shape[0] == 2 * len(pairs) + 2 * k + 3 * 5 + sum(gauge)
+        J, Jn = g.jacobian(z), approx_derivative(g.residuals, z, method="3-point")
+        assert J.shape == Jn.shape and np.abs(J - Jn).max() <= 1e-5 * np.abs(J).max()
+        terms = g.cost_terms(z)
+        assert terms["anchors"] > 0 if k else terms["anchors"] == 0
+        assert sum(terms.values()) == pytest.approx(0.5 * float(r @ r))
+
+
+def test_bad_anchors_are_clear_errors(walks):
+    import dataclasses as dc
+
+    from wifislam.data.anchors import Anchors
+
+    good = anchors_at(walks, [0, 60])
+    bad_name = dc.replace(good, traces=("nowhere", good.traces[1]))
+    with pytest.raises(WifiSlamError, match="test-anchors, line 2.*no walk named 'nowhere'"):
+        GraphSLAM().fit(walks, anchors=bad_name)
+    late = dc.replace(good, times=good.times + np.array([0.0, 1e4]))
+    with pytest.raises(WifiSlamError, match="line 3.*no scan of .* within 5 s"):
+        GraphSLAM().fit(walks, anchors=late)
+    same = Anchors(good.traces[:1] * 2, np.r_[good.times[:1], good.times[:1] + 0.1],
+                   good.xy, "test-anchors")
+    with pytest.raises(WifiSlamError, match="two anchors fall on the same scan"):
+        GraphSLAM().fit(walks, anchors=same)
+    with pytest.raises(WifiSlamError, match="anchors must be an Anchors"):
+        GraphSLAM().fit(walks, anchors=[(0.0, 0.0)])
+
+
+def test_anchored_fit_saves_and_loads_its_anchors(walks, tmp_path):
+    model = GraphSLAM().fit(walks, anchors=anchors_at(walks, [0, 60]))
+    model.save(tmp_path / "m")
+    again = load_model(tmp_path / "m")
+    assert again.odometry_.n_anchors == 2
+    np.testing.assert_array_equal(again.odometry_.anchor_index, model.odometry_.anchor_index)
+    np.testing.assert_array_equal(again.latent_mean_, model.latent_mean_)
+    from wifislam.workflow.scoring import training_ate_in_metres
+
+    scores = training_ate_in_metres(again)
+    assert scores["absolute"]["rmse"] == pytest.approx(absolute(model.latent_mean_,
+                                                                walks.positions))
+
+
+# ---------------------------------------------------------------------- new walks by their PDR
+def test_place_track_recovers_a_rigid_scaled_track_despite_outliers():
+    from wifislam.models.graphslam import place_track
+
+    rng = np.random.default_rng(0)
+    t = np.linspace(0, 1, 60)
+    P = np.c_[30 * t, 8 * np.sin(4 * t)]  # the PDR track
+    c, s = np.cos(0.7), np.sin(0.7)
+    truth = 1.1 * P @ np.array([[c, -s], [s, c]]).T + [5.0, -3.0]
+    X = truth + rng.normal(scale=0.7, size=truth.shape)
+    X[::10] += 25.0  # a few WiFi placements far off
+    var = np.full_like(X, 0.5)
+    placed, v = place_track(P, X, var, scale=1.0)
+    assert np.abs(placed - truth).max() < 0.6
+    assert v.shape == X.shape and (v > 0).all() and v[0, 0] < 2.0
+    fixed, _ = place_track(P, X, var, scale=1.1, scale_sd=None)  # the step factor given
+    assert np.abs(fixed - truth).max() < 0.6
+    with pytest.raises(WifiSlamError, match="at least 2"):
+        place_track(P, X, var, use=np.arange(60) == 0)
+
+
+def test_a_new_walk_is_placed_by_its_own_pdr(walks, fitted):
+    five = phone_walks(seed=0, n_walks=5)
+    new = five.subset(np.flatnonzero(five.segment == 4))
+    align = absolute_trajectory_error(fitted.latent_mean_, walks.positions, allow_reflection=False,
+                                      with_scale=False)["transform"]  # the fit's own alignment
+    wifi = copy.deepcopy(fitted).set_params(localize_pdr=False)  # the same fit, WiFi only
+    err = {}
+    for name, model in (("pdr", fitted), ("wifi", wifi)):
+        mean, var = model.transform(new)
+        assert mean.shape == var.shape == (new.n_scans, 2) and (var > 0).all()
+        err[name] = float(np.mean(np.linalg.norm(align.apply(mean) - new.positions, axis=1)))
+    # measured 0.66 m against 0.93 m (the PDR track keeps the walk's shape)
+    assert err["pdr"] < 0.85 * err["wifi"], err
+    # a walk with its PDR: a smooth track, steps as long as the PDR's
+    mean = fitted.transform(new)[0]
+    steps = np.linalg.norm(np.diff(mean, axis=0), axis=1)
+    assert np.percentile(steps, 95) < 3.0
+    # no inertial streams, or too few scans: the WiFi placement, as with localize_pdr=False
+    plain = dataclasses.replace(new, inertial=())
+    np.testing.assert_array_equal(fitted.transform(plain)[0], wifi.transform(new)[0])
+    short = new.subset(np.arange(4))
+    np.testing.assert_array_equal(fitted.transform(short)[0], wifi.transform(short)[0])
+    loc = fitted.localize(new)
+    assert loc.placed.all() and np.isfinite(loc.latent_mean).all()
 
 
 @pytest.mark.realdata

@@ -36,7 +36,8 @@ EXAMPLES_FIT = """
         gyroscope and orientation streams (ILC 2.0, IPIN logfiles, CSV + .imu.csv), bgplvm and
         dglvm fuse the steps and headings of pedestrian dead reckoning with the WiFi map: one
         map of all walks, in metres (latent.csv's z1, z2 are x, y). --anchors FILE.csv
-        (trace,time,x,y: a few known positions) puts that map in the building's frame."""
+        (trace,time,x,y: a few known positions) puts that map, or the pose graph's (--method
+        graphslam), in the building's frame."""
 
 
 def _stop_note(summary) -> str:
@@ -166,5 +167,5 @@ def register(add) -> None:
                         "always (an error if it cannot); none: WiFi only")
     p.add_argument("--anchors", metavar="FILE.csv",
                    help="a few known positions (trace,time,x,y; metres in the building's frame) "
-                        "that put the odometry map in building coordinates")
+                        "that put the odometry map (or graphslam's) in building coordinates")
     p.add_argument("--quiet", action="store_true", help="no progress bar or messages")

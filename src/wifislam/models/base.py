@@ -126,7 +126,8 @@ class LatentModel(BaseEstimator):
     #: whether ``fit(..., resume=progress)`` can continue an interrupted fit (a
     #: :class:`~.fitting.FitProgress` from its ``checkpoint`` callback)
     supports_resume: bool = False
-    #: whether :meth:`fit` takes ``anchors`` (known positions in the building's frame)
+    #: whether :meth:`fit` takes ``anchors`` (known positions in the building's frame), with
+    #: settings that give a map in metres (:attr:`takes_anchors`)
     supports_anchors: bool = False
     #: the APs heard in fewer training scans than this are dropped before fitting
     min_ap_scans: int = 1
@@ -167,16 +168,29 @@ class LatentModel(BaseEstimator):
         if "preprocessing" in self._get_param_names():
             _preprocessing(self.preprocessing)
 
+    @property
+    def map_in_metres(self) -> bool:
+        """Whether these settings give a latent map that is the floor in metres: a model with
+        ``odometry=True`` (the DGLVM / Bayesian GPLVM fused with PDR); the pose graph
+        (:class:`~.graphslam.GraphSLAM`) always."""
+        return bool(getattr(self, "odometry", False))
+
+    @property
+    def takes_anchors(self) -> bool:
+        """Whether :meth:`fit` takes ``anchors`` with these settings: the model supports them
+        (:attr:`supports_anchors`) and its map is in metres (:attr:`map_in_metres`)."""
+        return bool(self.supports_anchors and self.map_in_metres)
+
     # ------------------------------------------------------------------ fitting
     def fit(self, trace: ScanTrace, *, anchors=None, checkpoint=None, should_stop=None,
             resume=None):
         """Fit on the scans of ``trace`` (its ground truth is ignored). Returns self.
 
         anchors : optional :class:`~wifislam.data.anchors.Anchors`, a few known positions, for
-            the models with :attr:`supports_anchors` (the DGLVM / Bayesian GPLVM with
-            ``odometry=True``: each ties its scan's latent position to its building coordinates,
-            so that the map comes out in the building's frame); others raise
-            :class:`~wifislam.errors.WifiSlamError`
+            the models that take them with their settings (:attr:`takes_anchors`: the DGLVM /
+            Bayesian GPLVM with ``odometry=True``, the pose graph ``graphslam``): each ties its
+            scan's latent position to its building coordinates, so that the map comes out in the
+            building's frame; others raise :class:`~wifislam.errors.WifiSlamError`
 
         checkpoint : called with a :class:`~.fitting.FitProgress` after every iteration, by the
             models that iterate (ignored by closed-form ones)
@@ -191,9 +205,9 @@ class LatentModel(BaseEstimator):
         if resume is not None and not self.supports_resume:
             raise WifiSlamError(f"{type(self).__name__} cannot resume an interrupted fit; "
                                 "fit it again without resume")
-        if anchors is not None and not (self.supports_anchors and getattr(self, "odometry", False)):
+        if anchors is not None and not self.takes_anchors:
             raise WifiSlamError(f"{type(self).__name__} takes no anchors: they need a map in "
-                                "metres (bgplvm or dglvm with odometry=True)")
+                                "metres (bgplvm or dglvm with odometry=True, or graphslam)")
         self._validate_params()
         if not isinstance(trace, ScanTrace):
             raise WifiSlamError(f"fit expects a ScanTrace, got {type(trace).__name__}")

@@ -22,7 +22,7 @@ translation, a step factor and a slow heading drift):
   (the PDR headings are all in the magnetic frame, so walks need only small rotations relative to
   each other); ``t_w`` has a broad prior (sd :data:`~.odometry.START_SD`) about its starting
   value, which only keeps a walk without closures where it started. The walk with the most scans
-  carries the **gauge prior** (sd :data:`GAUGE_SD` on its rotation and translation about their
+  (the reference walk, ``anchor_walk_``) carries the **gauge prior** (sd :data:`GAUGE_SD` on its rotation and translation about their
   starting values): it fixes the frame the problem cannot see.
 * **WiFi loop closures** (:func:`wifi_closures`). Two scans of different walks (and, with
   ``within_walk_gap_s``, of one walk at least that many seconds apart) are a closure when they are
@@ -43,10 +43,23 @@ translation, a step factor and a slow heading drift):
   ``least_squares`` (trust-region reflective, Jacobian in closed form) minimises the plain sum of
   squares. (With the scalar distance as residual and ``least_squares``' own ``loss``, the solver
   crawled for hundreds of evaluations: a residual that stays non-zero at the optimum.)
+* **Anchors** (``fit(trace, anchors=...)``, :class:`~wifislam.data.anchors.Anchors`: a few
+  known positions, each tied to the scan of its walk nearest in time by
+  :meth:`~wifislam.data.anchors.Anchors.match`). As in the DGLVM's odometry model, anchor ``a``
+  at scan ``i`` adds the 2-vector residual ``(x_i - a) / ANCHOR_SD`` (:data:`~.odometry.ANCHOR_SD`,
+  1 m), a plain square, **not robustified**: anchors are few and chosen by the user, and with one
+  or two of them nothing else fixes the frame, so there is no redundancy a robust loss could use
+  to discount a wrong one (it would only make the frame's cost non-convex); a wrong anchor pulls
+  the map, as it does the DGLVM's. One anchor drops the gauge prior on the reference walk's
+  translation, two or more its rotation too (the map's frame is then the anchors', the
+  building's; the walks' heading offsets keep their prior relative to the reference walk, and a
+  walk with no closure keeps its broad prior about its start). The start is moved onto the
+  anchors first (:func:`.odometry.align_to_anchors`: translated onto one anchor, or the rigid
+  least-squares fit of the anchored scans onto two or more, Umeyama 1991).
 * **Initialisation**: :func:`.odometry.place_walks` (the same WiFi-similarity placement the
   DGLVM's odometry prior starts from: each walk's PDR track rotated and translated onto the walks
   already placed by a kernel vote over its matches), or, with ``init`` an (n, 2) array, each
-  walk's track rigidly fitted to those positions.
+  walk's track rigidly fitted to those positions; with anchors, then moved onto them.
 
 After the fit, a closure is **accepted** when its placed scans are at most
 :data:`ACCEPT_SDS` ``closure_sd`` apart (where the Cauchy weight has fallen to 1/5). The walks
@@ -71,24 +84,33 @@ pair still gets its "closures", most of them false, and the walks are pulled int
 first two scenarios and no better on the third (3 neighbours: 18.3 m; 1 m: 19.2 m; 3-5 m:
 15.0-15.4 m, kept at 2 m).
 
-**New scans** (:meth:`GraphSLAM.transform`, :meth:`~.base.LatentModel.localize`) are placed by WiFi
-alone: the similarity-weighted mean of the map positions of their ``n_neighbors`` most similar
-training scans (the same levelled similarity; a new walk is levelled to the training median), with
-the weighted spread of those positions as the variance. ``localize`` then follows the package's
-protocol (the nearest training scan; its ground truth where the model has it). This needs no
-inertial data at test time, and places a scan wherever the map has heard its APs; a new walk's own
-PDR track aligned by its closures would be smoother, but is not done here.
+**New scans** (:meth:`GraphSLAM.transform`, :meth:`~.base.LatentModel.localize`) are first
+placed by WiFi alone: the similarity-weighted mean of the map positions of their ``n_neighbors``
+most similar training scans (the same levelled similarity; a new walk is levelled to the training
+median), with the weighted spread of those positions as the variance. **A new walk with inertial
+streams** (``localize_pdr=True``, the default) is then placed by its own PDR track, as a walk of
+the pose graph is: the track's rotation, translation and step factor (prior at the training
+walks' median factor, sd 10 %) robustly fitted to its scans' WiFi placements (:func:`place_track`:
+Cauchy IRLS, each placement trusted to ``closure_sd`` plus its own spread), the variance from the
+residuals. A walk without inertial streams, whose PDR fails, or with fewer than
+:data:`MIN_TRACK_SCANS` WiFi-placed scans keeps the WiFi placements. ``localize`` then follows the
+package's protocol (the nearest training scan; its ground truth where the model has it). On
+simulated floors (5 walks round the default loop, 3 seeds, each held-out walk of walks 2 and 4)
+the PDR placement's mean error after the training map's rigid alignment was 0.57-1.41 m against
+0.91-3.38 m by WiFi alone (``tests/models/test_graphslam.py``; IPIN: README).
 
 Cost: O(n^2 p) for the similarities (one n x n matrix), then a few Gauss-Newton steps on
 ``5 W`` unknowns (under a second for n ~ 300, W = 4; ~10-20 s for the ILC floors, n ~ 400-600 with
 ~2,000 APs, W = 26-42).
 
-The map is in metres (``latent_mean_`` (n, 2)), in the frame of the anchor walk's PDR (magnetic
-east-north, rotated by its gauge); the metric weights are ones.
+The map is in metres (``latent_mean_`` (n, 2)), in the frame of the reference walk's PDR
+(``anchor_walk_``, the walk with the most scans: magnetic east-north, rotated by its gauge), or,
+with anchors, in the anchors' (building) frame; the metric weights are ones.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import time
 
@@ -98,12 +120,12 @@ from ..data.trace import ScanTrace
 from ..errors import WifiSlamError
 from .base import LatentModel, PreparedData
 from .fitting import FitResult
-from .odometry import (HEADING_DRIFT_SD, HEADING_OFFSET_SD, START_SD, STEP_SCALE_SD, Odometry,
-                       place_walks_with_rotations, signal_similarity)
+from .odometry import (ANCHOR_SD, HEADING_DRIFT_SD, HEADING_OFFSET_SD, START_SD, STEP_SCALE_SD,
+                       Odometry, align_to_anchors, place_walks_with_rotations, signal_similarity)
 
 __all__ = ["GraphSLAM", "wifi_closures", "levelled_dbm", "walk_components", "robust_loss",
-           "robust_factor", "GAUGE_SD",
-           "ACCEPT_SDS", "LOSSES"]
+           "robust_factor", "place_track", "pdr_at_scans", "GAUGE_SD", "ACCEPT_SDS", "LOSSES",
+           "MIN_TRACK_SCANS"]
 
 #: sd of the gauge prior on the anchor walk's rotation (rad) and translation (m)
 GAUGE_SD = 0.01
@@ -295,6 +317,8 @@ class _Graph:
 
     def __init__(self, odo: Odometry, pairs, anchor, start, closure_sd, step_scale, drift,
                  loss="cauchy"):
+        """``anchor``: the reference walk (the gauge prior's); the anchors (known positions) are
+        ``odo``'s (:meth:`.odometry.Odometry.with_anchors`)."""
         self.loss = loss
         self.seg = np.asarray(odo.segment)
         self.n = self.seg.shape[0]
@@ -320,6 +344,12 @@ class _Graph:
         free = [True, True, True, bool(step_scale), bool(drift)]
         self.free = np.array(free)
         self.walks_present = np.isin(np.arange(self.W), self.seg)
+        k = odo.n_anchors
+        self.anchor_index = (np.zeros(0, np.int64) if not k else np.asarray(odo.anchor_index))
+        self.anchor_xy = np.zeros((0, 2)) if not k else np.asarray(odo.anchor_xy, float)
+        # the gauge prior on the reference walk's (rotation, tx, ty): one anchor fixes the
+        # translation, two the rotation too
+        self.gauge = np.array([k < 2, k < 1, k < 1])
 
     # parameter vector <-> (W, 5) table
     def pack(self, table):
@@ -373,7 +403,12 @@ class _Graph:
             pri.append(om / HEADING_DRIFT_SD)
         gauge = np.array([th[a] - self.start[a, 0], tx[a] - self.start[a, 1],
                           ty[a] - self.start[a, 2]]) / GAUGE_SD
-        return np.concatenate(pri + [gauge])
+        return np.concatenate(pri + [gauge[self.gauge]])
+
+    def _anchors(self, X):
+        """(k, 2) the anchors' residuals ``(X_a - a) / ANCHOR_SD`` (plain squares: see the
+        module docstring, "Anchors")."""
+        return (X[self.anchor_index] - self.anchor_xy) / ANCHOR_SD
 
     def _closures(self, X):
         """(residuals (m, 2), delta (m, 2), q (m,), f (m,), f' (m,)): the closures' robust
@@ -385,15 +420,20 @@ class _Graph:
         return delta / self.sd * f[:, None], delta, q, f, df
 
     def residuals(self, z):
+        """Closures (2 m), anchors (2 k), priors and gauge, in that order."""
         table = self.unpack(z)
-        close = self._closures(self.positions(table))[0]
-        return np.concatenate([close.reshape(-1), self._priors(table)])
+        X = self.positions(table)
+        close = self._closures(X)[0]
+        return np.concatenate([close.reshape(-1), self._anchors(X).reshape(-1),
+                               self._priors(table)])
 
     def cost_terms(self, z) -> dict:
-        """The cost (half the sum of squares) split into closures and priors."""
+        """The cost (half the sum of squares) split into closures, anchors and priors."""
         r = self.residuals(z)
         m = 2 * self.pairs.shape[0]
-        return {"closures": 0.5 * float(r[:m] @ r[:m]), "priors": 0.5 * float(r[m:] @ r[m:])}
+        a = m + 2 * self.anchor_index.shape[0]
+        return {"closures": 0.5 * float(r[:m] @ r[:m]), "anchors": 0.5 * float(r[m:a] @ r[m:a]),
+                "priors": 0.5 * float(r[a:] @ r[a:])}
 
     def jacobian(self, z):
         """The residuals' Jacobian (dense), in closed form."""
@@ -419,7 +459,8 @@ class _Graph:
              + (2.0 * df / self.sd**2)[:, None, None] * delta[:, :, None] * delta[:, None, :])
         G /= self.sd
         n_pri = len(self._priors(table))
-        J = np.zeros((2 * m + n_pri, self.W * k))
+        n_anc = self.anchor_index.shape[0]
+        J = np.zeros((2 * m + 2 * n_anc + n_pri, self.W * k))
         gi = np.einsum("cab,ckb->cak", G, dX[i])  # (m, 2, k)
         gj = np.einsum("cab,ckb->cak", G, dX[j])
         for a in range(2):
@@ -427,17 +468,24 @@ class _Graph:
             for col in range(k):
                 np.add.at(J, (rows, w[i] * k + col), gi[:, a, col])
                 np.add.at(J, (rows, w[j] * k + col), -gj[:, a, col])
+        # anchors: d r_a / d z = dX_a / d z / ANCHOR_SD, in the columns of the anchor's walk
+        if n_anc:
+            a_i = self.anchor_index
+            for c in range(2):
+                rows = 2 * m + 2 * np.arange(n_anc) + c
+                for col in range(k):
+                    J[rows, w[a_i] * k + col] = dX[a_i, col, c] / ANCHOR_SD
         # priors: one block of W rows per free parameter, in _PARAMS order; then the gauge
         sds = [HEADING_OFFSET_SD, START_SD, START_SD, STEP_SCALE_SD, HEADING_DRIFT_SD]
-        row = 2 * m
+        row = 2 * m + 2 * n_anc
         walks = np.arange(self.W)
         for col, p in enumerate(np.flatnonzero(self.free)):
             J[row + walks, walks * k + col] += 1.0 / sds[p]
             if p == 0:  # relative to the anchor's rotation
                 J[row + walks, self.anchor * k] -= 1.0 / sds[p]
             row += self.W
-        for g_ in range(3):
-            J[row + g_, self.anchor * k + g_] = 1.0 / GAUGE_SD
+        for r_, g_ in enumerate(np.flatnonzero(self.gauge)):  # theta, tx, ty: columns 0-2
+            J[row + r_, self.anchor * k + g_] = 1.0 / GAUGE_SD
         return J
 
 
@@ -452,6 +500,128 @@ def _rigid_fit(P, X):
     c, s = math.cos(theta), math.sin(theta)
     t = mx - np.array([[c, -s], [s, c]]) @ mp
     return theta, t
+
+
+# ----------------------------------------------------------------------------- new walks
+
+
+@dataclasses.dataclass
+class _WithTrace(PreparedData):
+    """Prepared data with the trace they came from (for the new walks' PDR)."""
+
+    trace: ScanTrace | None = None
+
+
+def pdr_at_scans(trace: ScanTrace) -> np.ndarray:
+    """(n, 2) each walk's PDR track (:func:`wifislam.data.pdr.pdr`) at its scans, NaN for the
+    scans of a walk without inertial streams, or whose streams give no track."""
+    from ..data.pdr import pdr, positions_at
+
+    out = np.full((trace.n_scans, 2), np.nan)
+    for w, streams in enumerate(tuple(getattr(trace, "inertial", ()) or ())):
+        rows = np.flatnonzero(trace.segment == w)
+        if streams is None or rows.size == 0:
+            continue
+        try:
+            track = pdr(streams)
+        except WifiSlamError:
+            continue  # (too short, a stream missing): this walk is placed by WiFi alone
+        out[rows] = positions_at(track, trace.times[rows])
+    return out
+
+
+def _weighted_fit(P, X, u, theta=None, scale=1.0, scale_sd=None):
+    """(theta, s, t): the rotation, scale and translation minimising
+    ``sum u_i |s R P_i + t - X_i|^2 + ((s - scale) / (scale scale_sd))^2`` in closed form
+    (``theta`` given: not fitted; ``scale_sd`` None: ``s = scale``). The best rotation does not
+    depend on the scale (the cross-covariance's angle), so each step is exact."""
+    mp, mx = (u @ P) / u.sum(), (u @ X) / u.sum()
+    A, B = P - mp, X - mx
+    if theta is None:
+        theta = math.atan2(float(np.sum(u * (A[:, 0] * B[:, 1] - A[:, 1] * B[:, 0]))),
+                           float(np.sum(u[:, None] * A * B)))
+    c, s = math.cos(theta), math.sin(theta)
+    R = np.array([[c, -s], [s, c]])
+    scale = float(scale)
+    if scale_sd is not None:
+        prec = 1.0 / (scale * float(scale_sd)) ** 2
+        cross = float(np.sum(u[:, None] * (A @ R.T) * B))
+        scale = max((cross + prec * scale) / (float(np.sum(u[:, None] * A**2)) + prec), 1e-3)
+    return theta, scale, mx - scale * R @ mp
+
+
+def place_track(P, X, var, use=None, *, sd: float = 2.0, loss: str = "cauchy",
+                scale: float = 1.0, scale_sd: float | None = STEP_SCALE_SD,
+                theta0: float | None = None, max_iter: int = 50):
+    """A new walk's PDR track placed on the map: the rotation, translation and step factor of
+    ``P`` onto its scans' WiFi placements ``X``, robust and weighted.
+
+    P : (k, 2) the walk's PDR track at its scans; X : (k, 2) the WiFi placements, ``var`` (k, 2)
+    their variances; ``use`` (k,) bool: the placements fitted to (default all).
+
+    Minimises ``sum_i rho(|s R(theta) P_i + t - X_i|^2 / sigma_i^2)`` over ``(theta, s, t)``
+    plus ``((s - scale) / (scale scale_sd))^2`` (the step factor's prior, as the training walks'
+    :data:`~.odometry.STEP_SCALE_SD`, about ``scale``; ``scale_sd=None`` keeps ``s = scale``),
+    with ``sigma_i^2 = mean(var_i) + sd^2`` (a WiFi placement is trusted to ``sd`` metres however
+    tight its neighbours are) and ``rho`` the robust ``loss`` (:func:`robust_loss`), by
+    iteratively reweighted least squares (weights ``rho'(q_i) / sigma_i^2``, each step in closed
+    form: :func:`_weighted_fit`). Two starts: the plain weighted fit, and the rotation ``theta0``
+    (the training walks' mean heading offset: PDR headings share the magnetic frame) with its
+    best scale and translation; the lower cost wins. As the odometry edges of Huang et al. 2011
+    keep a walk's shape, the track is moved and scaled but not bent.
+
+    Returns ``(positions (k, 2), variance (k, 2))``: the variance per coordinate is the
+    robustly weighted mean squared residual, half of ``sum w_i |r_i|^2 / sum w_i`` (with
+    ``w_i = rho'(q_i)``), times ``1 + 1 / k_eff`` for the transform's own uncertainty
+    (``k_eff``: the effective number of placements), plus :data:`VAR_FLOOR`.
+    """
+    P = np.asarray(P, float)
+    X = np.asarray(X, float)
+    k = P.shape[0]
+    use = np.ones(k, bool) if use is None else np.asarray(use, bool)
+    if P.shape != (k, 2) or X.shape != (k, 2) or not (np.isfinite(P).all()
+                                                        and np.isfinite(X[use]).all()):
+        raise WifiSlamError(f"place_track: expected finite (k, 2) track and placements, got "
+                            f"{P.shape} and {X.shape}")
+    if use.sum() < 2:
+        raise WifiSlamError("place_track needs at least 2 WiFi placements")
+    if not float(scale) > 0:
+        raise WifiSlamError(f"place_track: scale must be positive, got {scale}")
+    Pu, Xu = P[use], X[use]
+    sig2 = np.mean(np.asarray(var, float)[use], axis=1) + float(sd) ** 2
+
+    def cost(theta, s, t):
+        R = np.array([[math.cos(theta), -math.sin(theta)], [math.sin(theta), math.cos(theta)]])
+        q = np.sum((s * Pu @ R.T + t - Xu) ** 2, axis=1) / sig2
+        rho, drho = robust_loss(q, loss)
+        prior = 0.0 if scale_sd is None else ((s - scale) / (scale * scale_sd)) ** 2
+        return float(np.sum(rho)) + prior, drho
+
+    def solve(theta_fixed):
+        fit = _weighted_fit(Pu, Xu, 1.0 / sig2, theta_fixed, scale, scale_sd)
+        for _ in range(int(max_iter)):
+            w = cost(*fit)[1]
+            new = _weighted_fit(Pu, Xu, w / sig2, None, scale, scale_sd)
+            done = (abs(new[0] - fit[0]) < 1e-10 and abs(new[1] - fit[1]) < 1e-10
+                    and np.abs(new[2] - fit[2]).max() < 1e-9)
+            fit = new
+            if done:
+                break
+        return cost(*fit)[0], fit
+
+    fits = [solve(None)] + ([solve(float(theta0))] if theta0 is not None else [])
+    theta, s, t = min(fits, key=lambda f: f[0])[1]
+    R = np.array([[math.cos(theta), -math.sin(theta)], [math.sin(theta), math.cos(theta)]])
+    placed = s * P @ R.T + t
+    r2 = np.sum((placed[use] - Xu) ** 2, axis=1)
+    w = robust_loss(r2 / sig2, loss)[1]
+    k_eff = float(w.sum() ** 2 / np.sum(w**2))
+    v = 0.5 * float(np.sum(w * r2) / w.sum()) * (1.0 + 1.0 / k_eff) + VAR_FLOOR
+    return placed, np.full((k, 2), v)
+
+
+#: the fewest WiFi-placed scans of a new walk for its PDR track to be fitted to them
+MIN_TRACK_SCANS = 5
 
 
 class GraphSLAM(LatentModel):
@@ -481,6 +651,8 @@ class GraphSLAM(LatentModel):
     init : "place_walks" (WiFi-similarity placement of the PDR tracks) or an (n, 2) array of
         starting positions (each walk's track rigidly fitted to them)
     n_neighbors : training scans whose positions place a new scan (module docstring)
+    localize_pdr : place a new walk with inertial streams by its own PDR track, rigidly fitted to
+        its scans' WiFi placements (:func:`place_track`); False: WiFi alone, scan by scan
     max_iter : function evaluations of the least-squares solver (``max_nfev``)
     preprocessing : how the scans are stored (:class:`~wifislam.data.Preprocessing`); the
         similarities use the heard readings in dBm whatever it is
@@ -490,16 +662,27 @@ class GraphSLAM(LatentModel):
     (rad), ``translation_`` (W, 2), ``step_scale_``, ``heading_drift_`` (rad/s) per walk,
     ``closures_`` (m, 2) scan pairs, ``closure_similarity_``, ``closure_distance_`` (m, metres in
     the fitted map), ``closure_accepted_``, ``walk_component_`` (W,), ``joined_`` (W,) bool,
-    ``anchor_walk_``, ``pdr_positions_`` (each walk's PDR track at its scans).
+    ``anchor_walk_`` (the reference walk of the gauge), ``pdr_positions_`` (each walk's PDR
+    track at its scans), ``odometry_`` (the :class:`~.odometry.Odometry` of the training scans,
+    with the anchors' scans and positions when the fit had anchors).
+
+    ``fit(trace, anchors=...)`` takes :class:`~wifislam.data.anchors.Anchors`: the map then comes
+    out in the anchors' (building) frame (module docstring).
     """
 
     method = "graphslam"
+    supports_anchors = True
+
+    @property
+    def map_in_metres(self) -> bool:
+        """True: the map is the walks' PDR, in metres."""
+        return True
 
     def __init__(self, closure_neighbors: int = 2, min_common_aps: int = 3,
                  closure_quantile: float = 0.0, closure_sd: float = 2.0, loss: str = "cauchy",
                  step_scale: bool = True, heading_drift: bool = True,
                  within_walk_gap_s: float | None = None, closure_scope: str = "global",
-                 init="place_walks", n_neighbors: int = 3,
+                 init="place_walks", n_neighbors: int = 3, localize_pdr: bool = True,
                  max_iter: int = 100, preprocessing="uw-classic", min_ap_scans: int = 1):
         self.closure_neighbors = closure_neighbors
         self.min_common_aps = min_common_aps
@@ -512,6 +695,7 @@ class GraphSLAM(LatentModel):
         self.closure_scope = closure_scope
         self.init = init
         self.n_neighbors = n_neighbors
+        self.localize_pdr = localize_pdr
         self.max_iter = max_iter
         self.preprocessing = preprocessing
         self.min_ap_scans = min_ap_scans
@@ -556,12 +740,19 @@ class GraphSLAM(LatentModel):
         return Odometry.from_trace(trace)
 
     # ------------------------------------------------------------------ fitting
-    def _fit(self, trace: ScanTrace, *, checkpoint, should_stop, resume):
-        """Build and solve the pose graph of ``trace`` (its ground truth is ignored)."""
+    def _fit(self, trace: ScanTrace, *, checkpoint, should_stop, resume, anchors=None):
+        """Build and solve the pose graph of ``trace`` (its ground truth is ignored), with the
+        known positions ``anchors`` (:class:`~wifislam.data.anchors.Anchors`) if given."""
         from scipy.optimize import least_squares
 
         start_clock = time.perf_counter()
         odo = self._odometry(trace)
+        if anchors is not None:
+            if not callable(getattr(anchors, "match", None)):
+                raise WifiSlamError(f"anchors must be an Anchors (wifislam.data.anchors), got "
+                                    f"{type(anchors).__name__}")
+            if len(anchors):
+                odo = odo.with_anchors(*anchors.match(trace))
         prep = self._fit_preprocessing(trace)
         n = prep.Y.shape[0]
         seg = np.asarray(trace.segment)
@@ -589,6 +780,11 @@ class GraphSLAM(LatentModel):
                 rows = np.flatnonzero(seg == w)
                 theta, t = _rigid_fit(P[rows], X0[rows])
                 start[w, 0], start[w, 1:3] = theta, t
+        if odo.n_anchors:  # the starting map moved rigidly onto the anchors (Umeyama 1991)
+            placed = _Graph(odo, np.zeros((0, 2), np.int64), anchor, start, 1.0, False, False)
+            X_al, start[:, 0] = align_to_anchors(placed.positions(start), start[:, 0], odo)
+            for w in walks:
+                start[w, 1:3] = X_al[np.flatnonzero(seg == w)[0]]
         pairs, sim = wifi_closures(rssi, seg, trace.times, neighbors=int(self.closure_neighbors),
                                    min_common_aps=int(self.min_common_aps),
                                    quantile=float(self.closure_quantile),
@@ -611,6 +807,7 @@ class GraphSLAM(LatentModel):
         self.step_scale_ = np.exp(table[:, 3])
         self.heading_drift_ = table[:, 4].copy()
         self.anchor_walk_ = anchor
+        self.odometry_ = odo
         self.closures_ = pairs
         self.closure_similarity_ = np.asarray(sim, float)
         self.closure_distance_ = dist
@@ -632,7 +829,40 @@ class GraphSLAM(LatentModel):
         self._check_fitted()
         return np.ones(2)
 
+    def _prepare(self, trace: ScanTrace, warn: bool = False) -> PreparedData:
+        """As :meth:`.base.LatentModel._prepare`, keeping the trace (its inertial streams) for
+        :meth:`_infer`."""
+        data = super()._prepare(trace, warn)
+        if not getattr(trace, "inertial", ()):
+            return data
+        return _WithTrace(**vars(data), trace=trace)
+
     def _infer(self, data: PreparedData) -> tuple[np.ndarray, np.ndarray]:
+        """Each scan placed by WiFi (:meth:`_wifi_placement`); then, with ``localize_pdr``, each
+        walk of the new trace with inertial streams and at least :data:`MIN_TRACK_SCANS` placed
+        scans replaced by its PDR track rigidly fitted to those placements (:func:`place_track`;
+        module docstring)."""
+        mean, var = self._wifi_placement(data)
+        trace = getattr(data, "trace", None)
+        if trace is None or not self.localize_pdr or mean.shape[0] == 0:
+            return mean, var
+        P = pdr_at_scans(trace)
+        seg = np.asarray(data.segment).reshape(-1)
+        placed = ~np.asarray(data.no_overlap, bool)
+        theta0 = math.atan2(float(np.mean(np.sin(self.heading_offset_))),
+                            float(np.mean(np.cos(self.heading_offset_))))
+        scale = float(np.median(self.step_scale_))
+        for w in np.unique(seg):
+            rows = np.flatnonzero(seg == w)
+            use = placed[rows] & np.isfinite(P[rows]).all(axis=1)
+            if not np.isfinite(P[rows]).all() or use.sum() < MIN_TRACK_SCANS:
+                continue  # no track, or too few WiFi placements to fit it to: WiFi alone
+            X, v = place_track(P[rows], mean[rows], var[rows], use, sd=float(self.closure_sd),
+                               loss=self.loss, scale=scale, theta0=theta0)
+            mean[rows], var[rows] = X, v
+        return mean, var
+
+    def _wifi_placement(self, data: PreparedData) -> tuple[np.ndarray, np.ndarray]:
         """Similarity-weighted mean (and spread) of the map positions of the ``n_neighbors``
         most similar training scans (module docstring)."""
         k = data.Y.shape[0]
@@ -662,6 +892,15 @@ class GraphSLAM(LatentModel):
                       closure_distance=self.closure_distance_,
                       closure_accepted=self.closure_accepted_,
                       walk_component=self.walk_component_)
+        odo = self.odometry_
+        if odo is not None:
+            none = not odo.n_anchors
+            arrays.update({"odometry/displacements": odo.displacements,
+                           "odometry/variances": odo.variances, "odometry/times": odo.times,
+                           "odometry/segment": odo.segment,
+                           "odometry/anchor_index": (np.zeros(0, np.int64) if none
+                                                     else odo.anchor_index),
+                           "odometry/anchor_xy": np.zeros((0, 2)) if none else odo.anchor_xy})
         meta["model"] = {"level_dbm": float(self.level_dbm_), "anchor_walk": int(self.anchor_walk_),
                          "objective": float(self.objective_)}
         return arrays, meta
@@ -681,6 +920,14 @@ class GraphSLAM(LatentModel):
         model.level_dbm_ = float(meta["model"]["level_dbm"])
         model.anchor_walk_ = int(meta["model"]["anchor_walk"])
         model.objective_ = float(meta["model"]["objective"])
+        model.odometry_ = None  # (saved before anchors: no odometry in the file)
+        if "odometry/displacements" in arrays:
+            model.odometry_ = Odometry(arrays["odometry/displacements"],
+                                       arrays["odometry/variances"], arrays["odometry/times"],
+                                       arrays["odometry/segment"])
+            if np.asarray(arrays["odometry/anchor_index"]).size:
+                model.odometry_ = model.odometry_.with_anchors(arrays["odometry/anchor_index"],
+                                                               arrays["odometry/anchor_xy"])
         if model.train_heard_.shape != model.train_signals_.shape:
             raise ValueError("heard mask and training signals differ in shape")
         return model

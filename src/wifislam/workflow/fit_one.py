@@ -297,17 +297,17 @@ def prepare_fit(opts) -> FitJob:
     from .outputs import load_checkpoint
 
     settings = fit_settings(opts, trace)
+    model = make_model(opts.method, opts.preset, **settings)
     anchors = None
     if getattr(opts, "anchors", None):
         from ..data.anchors import read_anchors
 
         anchors = read_anchors(opts.anchors)
-        if not settings.get("odometry"):
+        if not model.takes_anchors:
             raise WifiSlamError("--anchors needs the odometry model (a map in metres): "
                                 "--method bgplvm or dglvm on walks with inertial streams, "
-                                "--odometry auto or pdr")
+                                "--odometry auto or pdr; or --method graphslam")
         anchors.match(trace)  # an anchor that matches no scan: its line, before the fit
-    model = make_model(opts.method, opts.preset, **settings)
     if opts.resume and not model.supports_resume:
         raise WifiSlamError(f"method {opts.method} cannot resume an interrupted fit; "
                             "run it again without --resume")

@@ -137,7 +137,7 @@ def write_fit_outputs(out: Path, model, trace: ScanTrace, extra: dict | None = N
         "latent_columns": latent_column_names(model),
         "ate_m": training_ate(model),
         "ate_metric_m": training_ate(model, metric=True),
-        "latent_units": "m" if getattr(model, "odometry", False) else None,
+        "latent_units": "m" if getattr(model, "map_in_metres", False) else None,
         "ate_rigid_m": metres.get("rigid"),
         "ate_absolute_m": metres.get("absolute"),
         "walks": int(trace.n_segments),
@@ -153,7 +153,7 @@ def axis_labels(model) -> tuple[str, str]:
     """The names of the two map axes in every figure: ``z1``, ``z2`` (and, for q > 2, the model
     dimensions they are; in metres for the odometry model), the first two columns of
     ``latent.csv``."""
-    if getattr(model, "odometry", False):
+    if getattr(model, "map_in_metres", False):
         return ("z1 (m)", "z2 (m)")
     if model.latent_dim_ <= 2:
         return ("z1", "z2")

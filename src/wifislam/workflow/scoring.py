@@ -45,11 +45,11 @@ def training_ate(model, metric: bool = False) -> dict | None:
 
 
 def training_ate_in_metres(model) -> dict:
-    """For a map in metres (``odometry=True``): the training map's ATE after the best rigid
-    transform (rotation and translation: no scale, no mirror image), ``{"rigid": ...}``, and,
-    when anchors put it in the building's frame, with no alignment at all, ``{"absolute": ...}``.
-    Empty without ground truth or for a latent map."""
-    if model.train_positions_ is None or not getattr(model, "odometry", False):
+    """For a map in metres (``model.map_in_metres``: ``odometry=True``, graphslam): the training
+    map's ATE after the best rigid transform (rotation and translation: no scale, no mirror
+    image), ``{"rigid": ...}``, and, when anchors put it in the building's frame, with no
+    alignment at all, ``{"absolute": ...}``. Empty without ground truth or for a latent map."""
+    if model.train_positions_ is None or not getattr(model, "map_in_metres", False):
         return {}
     X, T = np.asarray(model.latent_mean_, float), np.asarray(model.train_positions_, float)
     out = {"rigid": _ate(X, T, allow_reflection=False, with_scale=False)}
