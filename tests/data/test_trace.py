@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 
 from wifislam.data import ScanTrace
+from wifislam.data.simulator import demo_trace
 from wifislam.data.trace import MissingSplitError
 from wifislam.errors import TraceValidationError, WifiSlamError
 
@@ -77,3 +78,12 @@ def test_a_folder_says_once_which_files_repeat_a_reading(tmp_path):
     texts = [str(w.message) for w in caught]
     assert len(traces) == 2 and len(texts) == 1
     assert "2 repeated reading(s) of an AP within one scan in 2 of 2 files (w1.csv, w2.csv)" in texts[0]
+
+
+def test_select_aps_keeps_the_readings_without_a_copy_when_nothing_changes():
+    """A building's readings can be GBs: selecting every AP (or the same order) is no copy."""
+    tr = demo_trace(seed=0)
+    assert tr.select_aps(min_scans=1).rssi is tr.rssi
+    assert tr.select_aps(list(tr.ap_ids)).rssi is tr.rssi
+    fewer = tr.select_aps(list(tr.ap_ids)[1:])
+    assert fewer.n_aps == tr.n_aps - 1 and not np.shares_memory(fewer.rssi, tr.rssi)

@@ -68,3 +68,19 @@ def test_fit_starts_at_given_points_and_saves_them(lap, cls, kw, tmp_path):
     np.testing.assert_allclose(np.asarray(again.init), start)
     with pytest.raises(WifiSlamError, match="expected"):
         cls(init=start[:-1], max_iter=2, **kw).fit(lap)
+
+
+def test_pca_init_through_the_gram_matrix_matches_the_svd(monkeypatch):
+    """From GRAM_PCA_MIN_ROWS rows on the principal axes come from the chunked Gram matrix
+    (bounded memory): the same components as the SVD (missing readings, an all-missing AP, more
+    rows than a chunk)."""
+    from wifislam.models import init as init_mod
+
+    rng = np.random.default_rng(1)
+    Y = rng.standard_normal((9000, 12)) @ rng.standard_normal((12, 12))
+    Y[rng.random(Y.shape) < 0.3] = np.nan
+    Y[:, 4] = np.nan
+    svd = init_mod.pca_init(Y, 3)
+    monkeypatch.setattr(init_mod, "GRAM_PCA_MIN_ROWS", 100)
+    gram = init_mod.pca_init(Y, 3)
+    np.testing.assert_allclose(gram, svd, atol=1e-9)

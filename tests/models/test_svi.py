@@ -213,7 +213,7 @@ def test_non_finite_steps_end_at_the_last_good_point(floor):
     prep = m._fit_preprocessing(floor)
     params0 = m._initial_params(prep, 0, None)
     data = m._data_dict(prep)
-    data["Y"] = data["Y"].at[5, 0].set(jnp.nan)
+    data["Y"] = data["Y"].at[5, 0].set(jnp.inf)  # (a NaN would be a missing reading)
     res = svi.fit_svi(params0, data, svi.SviConfig(batch_size=200, dynamics=True), max_epochs=3)
     assert "non-finite" in res.message and res.jitter_multiplier == 1e4
     for k, v in res.params.items():
@@ -234,3 +234,25 @@ def test_solver_setting_validated_and_auto_is_lbfgs_below_the_threshold(floor):
     a = m.fit(floor)
     b = BayesianGPLVM(latent_dim=2, num_inducing=10, max_iter=5, solver="lbfgs").fit(floor)
     np.testing.assert_array_equal(a.latent_mean_, b.latent_mean_)
+
+
+def test_nan_readings_are_missing_and_only_batches_reach_the_device(floor):
+    """The signals stay in host memory: NaN in ``Y`` is a missing reading, the same fit as the
+    zero-filled signals with their mask; a numpy ``Y`` is not copied (the host batch gathers
+    its rows)."""
+    m = _svi(max_iter=2, preprocessing="nan-floor")
+    prep = m._fit_preprocessing(floor)
+    assert np.isnan(prep.Y).any()
+    params0 = m._initial_params(prep, 0, None)
+    cfg = svi.SviConfig(batch_size=64, dynamics=True)
+    base = {"times": prep.times, "segment": prep.segment}
+    with_nan = svi.fit_svi(params0, {"Y": prep.Y, **base}, cfg, max_epochs=2)
+    mask = ~np.isnan(prep.Y)
+    explicit = svi.fit_svi(params0, {"Y": np.where(mask, prep.Y, 0.0), "mask": mask, **base}, cfg,
+                           max_epochs=2)
+    for k, v in with_nan.params.items():
+        np.testing.assert_array_equal(v, explicit.params[k])
+    host, device = svi._host_and_device({"Y": prep.Y, **base})
+    assert host["Y"] is prep.Y and "Y" not in device and host["mask"].dtype == bool
+    batch = svi._host_batch(host, np.arange(5), True)
+    assert batch["Y"].shape == (5, prep.Y.shape[1]) and np.isfinite(np.asarray(batch["Y"])).all()

@@ -74,20 +74,28 @@ class Preprocessing:
 
     def transform(self, rssi: np.ndarray) -> np.ndarray:
         """(n, p) dBm with NaN = not heard -> (n, p) model signals."""
+        # one (n, p) result, computed in place (a building's readings can be GBs: no temporaries)
         rssi = np.asarray(rssi, dtype=np.float64)
         if self.method == "uw-classic":
-            return (np.where(np.isnan(rssi), self.fill_dbm, rssi) - self.offset) / self.scale
+            out = np.where(np.isnan(rssi), self.fill_dbm, rssi)
+            out -= self.offset
+            out /= self.scale
+            return out
         if self.method == "nan-floor":
-            kept = np.where(rssi <= self.floor_dbm, np.nan, rssi)
-            return (kept - self.offset) / self.scale
+            out = np.where(rssi <= self.floor_dbm, np.nan, rssi)
+            out -= self.offset
+            out /= self.scale
+            return out
         if self.mean_ is None:
             raise WifiSlamError("standardize preprocessing must be fitted before transform")
         if len(self.mean_) != rssi.shape[1]:
             raise WifiSlamError(
                 f"standardize preprocessing was fitted on {len(self.mean_)} APs, got {rssi.shape[1]}"
             )
-        filled = np.where(np.isnan(rssi), self.fill_dbm, rssi)
-        return (filled - np.asarray(self.mean_)) / np.asarray(self.std_)
+        out = np.where(np.isnan(rssi), self.fill_dbm, rssi)
+        out -= np.asarray(self.mean_)
+        out /= np.asarray(self.std_)
+        return out
 
     def fit_transform(self, rssi: np.ndarray) -> np.ndarray:
         return self.fit(rssi).transform(rssi)

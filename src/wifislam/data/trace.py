@@ -342,10 +342,14 @@ class ScanTrace:
                 raise TraceValidationError(
                     f"trace '{self.name}': no AP is heard in at least {min_scans} scans"
                 )
+            if keep.size == self.n_aps:  # nothing dropped: no copy of the (n, p) readings
+                return self
             rssi = self.rssi[:, keep]
             ids = tuple(self.ap_ids[k] for k in keep)
         else:
             ids = tuple(str(a) for a in ap_ids)
+            if ids == tuple(self.ap_ids):  # the same columns in the same order: no copy
+                return self
             col = {a: k for k, a in enumerate(self.ap_ids)}
             rssi = np.full((self.n_scans, len(ids)), np.nan)
             for j, a in enumerate(ids):

@@ -356,21 +356,27 @@ class DGLVM(GPLatentModel):
             d["mask"] = jnp.asarray(mask.astype(np.float64))
         return d
 
+    def _full_data(self, prep, odo, heard):
+        """The device arrays of the full-batch objective (:func:`.dglvm_objective.dglvm_terms`)."""
+        data = self._data_dict(prep)
+        if odo is not None:
+            data["odometry"] = odo_prior.odometry_arrays(odo, self.odometry_noise, heard)
+        return data
+
     def _fit_once(self, prep, seed, K_bc, budget, checkpoint, should_stop, resume=None, odo=None,
                   X_odo=None):
         n, p = prep.Y.shape
-        data = self._data_dict(prep)
-        if odo is not None:
-            data["odometry"] = odo_prior.odometry_arrays(
-                odo, self.odometry_noise, odo_prior.heard_mask(self.preprocessing_, prep.Y))
+        heard = None if odo is None else odo_prior.heard_mask(self.preprocessing_, prep.Y)
         blocks = self._blocks(n, seed)
         fixed_tau = (None if self.dynamics_timescale is None or not self._dynamics_on
                      else jnp.full(int(self.latent_dim), float(self.dynamics_timescale)))
         static = (self._dynamics_on, float(self.diversity) > 0)
         if self._solver_for(n) == "svi":
-            res = self._fit_svi(prep, data, seed, budget, checkpoint, should_stop, resume, X_odo,
-                                fixed_tau, 0 if odo is None else odo.n_walks)
-            return res, self._fitted_aux(res, data, blocks, K_bc, fixed_tau, static, odo)
+            res = self._fit_svi(prep, odo, heard, seed, budget, checkpoint, should_stop, resume,
+                                X_odo, fixed_tau)
+            return res, self._fitted_aux(res, self._full_data(prep, odo, heard), blocks, K_bc,
+                                         fixed_tau, static, odo)
+        data = self._full_data(prep, odo, heard)
         scale = float(n * p)
 
         def args(fix_noise):
@@ -460,14 +466,18 @@ class DGLVM(GPLatentModel):
         return {"terms": {k: float(v) for k, v in terms.items()}, "K_bc": K_bc,
                 "fixed_tau": fixed_tau, "odometry": odo}
 
-    def _fit_svi(self, prep, data, seed, budget, checkpoint, should_stop, resume, X_odo,
-                 fixed_tau, n_walks):
+    def _fit_svi(self, prep, odo, heard, seed, budget, checkpoint, should_stop, resume, X_odo,
+                 fixed_tau):
         """The stochastic variational fit (:func:`.svi.fit_svi`) from the same starting point as
-        the L-BFGS fit; ``max_iter`` and ``init_noise_iters`` count epochs."""
+        the L-BFGS fit; ``max_iter`` and ``init_noise_iters`` count epochs. The (n, p) signals
+        (NaN where missing) and ``heard`` stay in host memory: only batches reach the device."""
         from . import svi
 
-        params0 = self._initial_params(prep, seed, None, X_odo, n_walks)
-        svi_data = dict(data)
+        params0 = self._initial_params(prep, seed, None, X_odo, 0 if odo is None else odo.n_walks)
+        svi_data = {"Y": prep.Y, "times": prep.times, "segment": prep.segment}
+        if odo is not None:
+            svi_data["odometry"] = odo_prior.odometry_arrays(odo, self.odometry_noise, None)
+            svi_data["heard"] = heard
         if fixed_tau is not None:
             svi_data["fixed_tau"] = fixed_tau
         mu0 = np.asarray(params0["mu"])

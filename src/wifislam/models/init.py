@@ -25,12 +25,57 @@ def _standardise(X):
     return X / np.where(s > 1e-12, s, 1.0)
 
 
+#: from this many rows on, :func:`pca_init` takes the principal axes from the p x p Gram matrix
+#: accumulated over row chunks (memory O(chunk p + p^2)) instead of the SVD of the whole centred
+#: matrix (several n x p copies: at 10^5 scans x 300 APs each is 240 MB); the stochastic solver's
+#: range (:data:`.svi.AUTO_SVI_MIN_SCANS`)
+GRAM_PCA_MIN_ROWS = 20_000
+_CHUNK_ROWS = 8192
+
+
+def _filled_chunks(Y, col_fill):
+    """Row chunks of Y with NaN replaced by ``col_fill`` (p,), each a fresh (<= chunk, p) array."""
+    for start in range(0, Y.shape[0], _CHUNK_ROWS):
+        c = np.array(Y[start:start + _CHUNK_ROWS], dtype=float)
+        holes = np.isnan(c)
+        if holes.any():
+            c[holes] = np.broadcast_to(col_fill, c.shape)[holes]
+        yield c
+
+
+def _pca_scores_gram(Y, k):
+    """The scores ``U[:, :k] s[:k]`` of the centred, filled Y from the eigenvectors of its Gram
+    matrix ``Yc^T Yc`` (p, p): the same subspace as the SVD, in chunks of rows. (Squaring the
+    condition number costs nothing here: the leading components are separated from the rest.)"""
+    Y = np.asarray(Y)
+    col = np.nanmean(np.where(np.isnan(Y).all(0), 0.0, Y), axis=0) if np.isnan(Y).any() \
+        else Y.mean(0)
+    col = np.where(np.isfinite(col), col, 0.0)
+    mean = np.zeros(Y.shape[1])
+    for c in _filled_chunks(Y, col):
+        mean += c.sum(0)
+    mean /= Y.shape[0]
+    G = np.zeros((Y.shape[1], Y.shape[1]))
+    for c in _filled_chunks(Y, col):
+        c -= mean
+        G += c.T @ c
+    w, V = np.linalg.eigh(G)
+    V = V[:, ::-1][:, :k]  # the k leading eigenvectors
+    return np.concatenate([(c - mean) @ V for c in _filled_chunks(Y, col)])
+
+
 def pca_init(Y, q):
-    """The first q principal components of Y, each scaled to unit variance (GPy's convention)."""
-    Yc = fill_missing(Y)
-    Yc = Yc - Yc.mean(0)
-    U, s, _ = np.linalg.svd(Yc, full_matrices=False)
-    X = U[:, :q] * s[:q]
+    """The first q principal components of Y, each scaled to unit variance (GPy's convention).
+    From :data:`GRAM_PCA_MIN_ROWS` rows on (and more rows than columns) through the Gram matrix
+    in chunks (:func:`_pca_scores_gram`), which bounds the memory."""
+    n, p = np.shape(Y)
+    if n >= GRAM_PCA_MIN_ROWS and n > p:
+        X = _pca_scores_gram(Y, min(q, p))
+    else:
+        Yc = fill_missing(Y)
+        Yc = Yc - Yc.mean(0)
+        U, s, _ = np.linalg.svd(Yc, full_matrices=False)
+        X = U[:, :q] * s[:q]
     if X.shape[1] < q:  # fewer components than q: pad with small deterministic values
         extra = np.linspace(-1e-2, 1e-2, X.shape[0])[:, None] * np.ones((1, q - X.shape[1]))
         X = np.hstack([X, extra])

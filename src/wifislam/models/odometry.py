@@ -580,8 +580,11 @@ def heard_mask(preprocessing, Y) -> np.ndarray:
     Y = np.asarray(Y, float)
     heard = ~np.isnan(Y)
     if preprocessing.method in ("uw-classic", "standardize"):
-        rssi = np.asarray(preprocessing.inverse_transform(np.where(heard, Y, 0.0)), float)
-        heard &= ~(np.abs(rssi - preprocessing.fill_dbm) < 1e-6)
+        for start in range(0, Y.shape[0], 8192):  # in chunks of rows: no (n, p) temporaries
+            rows = slice(start, start + 8192)
+            rssi = np.asarray(preprocessing.inverse_transform(
+                np.where(heard[rows], Y[rows], 0.0)), float)
+            heard[rows] &= ~(np.abs(rssi - preprocessing.fill_dbm) < 1e-6)
     return heard
 
 

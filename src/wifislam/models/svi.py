@@ -293,9 +293,12 @@ def _chunk_stats_dense(Y, w, mu, S, Z, variance, lengthscales):
 
 
 def streaming_qu(Y, mu, S, Z, variance, lengthscales, noise, kuu_jitter, mask=None,
-                 chunk: int = 2048):
+                 chunk: int = 2048, offset=None, heard=None):
     """:func:`optimal_qu` in one streaming pass over chunks of ``chunk`` scans: memory
-    O(chunk (m + p) + p m^2) whatever n is (Y, mu, S may be numpy arrays)."""
+    O(chunk (m + p) + p m^2) whatever n is (Y, mu, S may be numpy arrays; NaN in Y where
+    ``mask`` is 0 are ignored). ``offset`` (n,) with ``heard`` (n, p): the signals are
+    ``Y - offset[:, None] * heard`` (the odometry's per-walk signal offsets,
+    :func:`.odometry.offset_signals`), formed chunk by chunk."""
     n = Y.shape[0]
     chunk = min(int(chunk), n)
     acc = None
@@ -306,14 +309,19 @@ def streaming_qu(Y, mu, S, Z, variance, lengthscales, noise, kuu_jitter, mask=No
 
         def part(a, fill=0.0):
             a = np.asarray(a[sl], float)
-            return jnp.asarray(np.pad(a, ((0, pad), (0, 0)), constant_values=fill)) if pad else \
-                jnp.asarray(a)
+            return np.pad(a, ((0, pad), (0, 0)), constant_values=fill) if pad else a
+        y = part(Y)
+        if mask is not None:
+            y = np.where(part(mask) > 0, y, 0.0)
+        if offset is not None and heard is not None:
+            y = y - part(np.asarray(offset)[:, None]) * part(heard)
         w = jnp.asarray(np.r_[np.ones(k), np.zeros(pad)])
         if mask is None:
-            out = _chunk_stats_dense(part(Y), w, part(mu), part(S, 1.0), Z, variance, lengthscales)
+            out = _chunk_stats_dense(jnp.asarray(y), w, jnp.asarray(part(mu)),
+                                     jnp.asarray(part(S, 1.0)), Z, variance, lengthscales)
         else:
-            out = _chunk_stats(part(Y), part(mask), w, part(mu), part(S, 1.0), Z, variance,
-                               lengthscales)
+            out = _chunk_stats(jnp.asarray(y), jnp.asarray(part(mask)), w, jnp.asarray(part(mu)),
+                               jnp.asarray(part(S, 1.0)), Z, variance, lengthscales)
         acc = out if acc is None else tuple(a + o for a, o in zip(acc, out))
     L = _chol_kuu(jnp.asarray(Z), variance, lengthscales, kuu_jitter)
     if mask is None:
@@ -382,8 +390,6 @@ def _batch_odometry(arrays, idx, link):
     out = {"d": arrays["d"][idx], "walk": arrays["walk"][idx], "tau": arrays["tau"][idx],
            "v": jnp.where(cont, arrays["v"][idx], odometry.START_SD**2),
            "prev": jnp.where(cont, jnp.arange(b) - 1, 0), "step": cont.astype(jnp.float64)}
-    if "heard" in arrays:
-        out["heard"] = arrays["heard"][idx]
     if "anchor_index" in arrays:  # the anchors whose scan is in the batch, at their batch row
         hit = idx[:, None] == arrays["anchor_index"][None, :]  # (b, k)
         out["anchor_index"] = jnp.argmax(hit, axis=0)
@@ -395,12 +401,14 @@ def _batch_odometry(arrays, idx, link):
 # ----------------------------------------------------------------------------- the batch loss
 
 
-def _batch_objective(glob, loc, qa, Sv, idx, data, s, static):
+def _batch_objective(glob, loc, qa, Sv, idx, batch, data, s, static):
     """Estimate of the full objective from the batch ``idx`` (module docstring): ``(loss,
     objective)``, loss = -objective / (n p).
 
     glob : global raw model parameters; loc : raw ``mu``, ``S`` rows of the batch (b, q);
-    qa (m, p), Sv (m, m) : q(U) (whitened means, shared covariance); s : traced scalars (jitter,
+    qa (m, p), Sv (m, m) : q(U) (whitened means, shared covariance); batch : the batch's rows of
+    the (n, p) arrays, gathered on the host (:func:`_host_batch`: ``Y``, ``mask``, ``heard``);
+    data : the O(n) arrays (times, segment, odometry); s : traced scalars (jitter,
     diversity_jitter, diversity, motion_prior, fix_noise, n, jm); static : (dynamics,
     use_diversity, odometry, masked, fixed_tau). The data term (the scaled expected
     log-likelihood) is returned for the natural-gradient step of q(U).
@@ -408,10 +416,12 @@ def _batch_objective(glob, loc, qa, Sv, idx, data, s, static):
     dynamics, use_div, use_odo, masked, fixed_tau = static
     P = _unpack({**glob, **loc}, None, s["fix_noise"])
     n, b = s["n"], idx.shape[0]
-    Y = data["Y"][idx]
-    mask = data["mask"][idx] if masked else None
+    Y = batch["Y"]
+    mask = batch["mask"] if masked else None
     times, seg, link = _batch_times_segment(idx, data["times"], data["segment"])
     arrays = _batch_odometry(data["odometry"], idx, link) if use_odo else None
+    if use_odo and "heard" in batch:
+        arrays["heard"] = batch["heard"]
     if use_odo:
         Y = odometry.offset_signals(Y, arrays, P)
     jit_k = s["jitter"] * s["jm"] * P["variance"]
@@ -446,7 +456,7 @@ def _batch_objective(glob, loc, qa, Sv, idx, data, s, static):
         ld = jnp.zeros(())
     motion = priors.motion_penalty(P["mu"], times, seg)
     obj = ell - klu - walk_prior + r * (-klx + s["diversity"] * ld - s["motion_prior"] * motion)
-    return -obj / (n * data["Y"].shape[1]), obj
+    return -obj / (n * qa.shape[1]), obj
 
 
 def _expected_loglik_cov(Y, mu, S, Z, variance, lengthscales, noise, kuu_jitter, qa, Sv, mask):
@@ -497,15 +507,15 @@ def _prec_to_cov(prec):
     return Li.T @ Li
 
 
-def _step(state, idx, data, s, lr, lr_local, rho, static):
+def _step(state, idx, batch, data, s, lr, lr_local, rho, static):
     """One SVI step on batch ``idx``: (new state, objective estimate, finite). Adam on the
     global parameters, lazy Adam on the batch's q(x_i), a natural-gradient step on q(U)."""
     loc = {k: state[k][idx] for k in _LOCAL_KEYS}
     Sv = _prec_to_cov(state["qu_prec"])
     (_, obj), (g_glob, g_loc, g_a, g_S) = jax.value_and_grad(
         _batch_objective, argnums=(0, 1, 2, 3), has_aux=True)(
-            state["glob"], loc, state["qu_mean"], Sv, idx, data, s, static)
-    to_nats = -s["n"] * data["Y"].shape[1]  # d objective = -(n p) d loss
+            state["glob"], loc, state["qu_mean"], Sv, idx, batch, data, s, static)
+    to_nats = -s["n"] * state["qu_mean"].shape[1]  # d objective = -(n p) d loss
     qa, prec = _natural_step(state["qu_mean"], state["qu_prec"], to_nats * g_a, to_nats * g_S,
                              rho)
     finite = jnp.isfinite(obj) & jnp.all(jnp.isfinite(qa)) & jnp.all(jnp.isfinite(prec))
@@ -570,7 +580,7 @@ def _progress_params(state, jm, model_keys):
     return out
 
 
-def _initial_state(params0, data, cfg, n, masked):
+def _initial_state(params0, host, data, cfg, n, masked):
     """The optimiser state at the start, or continued from ``svi/...`` entries of params0."""
     # copies: the state's buffers are donated to the steps, the caller's arrays must survive
     params0 = {k: jnp.array(v, dtype=jnp.float64, copy=True) for k, v in params0.items()}
@@ -582,12 +592,14 @@ def _initial_state(params0, data, cfg, n, masked):
         state["qu_mean"], state["qu_prec"] = params0["svi/qu_mean"], params0["svi/qu_prec"]
     else:  # the optimal q(U) for the starting q(X), in one streaming pass
         P = _unpack({**glob, "mu": params0["mu"], "S": params0["S"]}, None, False)
-        Y = data["Y"]
-        if cfg.odometry:
-            Y = odometry.offset_signals(Y, data["odometry"], P)
-        qm, qc = streaming_qu(Y, P["mu"], P["S"], P["Z"], P["variance"], P["lengthscales"],
-                              P["noise"], cfg.jitter * jm * P["variance"],
-                              data["mask"] if masked else None)
+        offset = None
+        if cfg.odometry and "heard" in host and "odo_offset" in P:
+            offset = np.asarray(odometry.OFFSET_SD * P["odo_offset"])[
+                np.asarray(data["odometry"]["walk"])]
+        qm, qc = streaming_qu(host["Y"], P["mu"], P["S"], P["Z"], P["variance"],
+                              P["lengthscales"], P["noise"], cfg.jitter * jm * P["variance"],
+                              host["mask"] if masked else None, offset=offset,
+                              heard=host.get("heard"))
         Ci = _tri(qc, jnp.eye(qc.shape[0], dtype=qc.dtype))
         state["qu_mean"], state["qu_prec"] = qm, Ci.T @ Ci
     opt = _ADAM.init(glob)
@@ -621,6 +633,50 @@ def fit_svi(*args, **kwargs) -> FitResult:
         return _fit_svi(*args, **kwargs)
 
 
+_HOST_KEYS = ("Y", "mask", "heard")
+
+
+def _host_and_device(data: dict) -> tuple[dict, dict]:
+    """Split a fit's data: the (n, p) arrays (``Y``, ``mask``, the odometry's ``heard``) stay in
+    host memory as they are (no copy of a numpy array) and only each batch's rows go to the
+    device (:func:`_host_batch`); the O(n) arrays (times, segment, odometry) go to the device.
+    NaN in ``Y`` marks a missing reading when no ``mask`` is given (the mask is then derived, as
+    a bool array: 1/8 of Y)."""
+    Y = np.asarray(data["Y"])
+    host = {"Y": Y}
+    if "mask" in data:
+        host["mask"] = np.asarray(data["mask"])
+    elif np.isnan(Y).any():
+        host["mask"] = ~np.isnan(Y)
+    device = {k: (v if k == "odometry" else jnp.asarray(v)) for k, v in data.items()
+              if k not in _HOST_KEYS}
+    if "odometry" in data:
+        odo = dict(data["odometry"])
+        heard = data.get("heard", odo.pop("heard", None))
+        if heard is not None:
+            host["heard"] = np.asarray(heard)
+        device["odometry"] = odo
+    elif "heard" in data:
+        raise FitError("data has 'heard' (the readings a walk's signal offset applies to) "
+                       "but no 'odometry'")
+    return host, device
+
+
+def _host_batch(host: dict, idx: np.ndarray, masked: bool) -> dict:
+    """The batch's rows of the host arrays as device arrays: ``Y`` (b, p) with 0 where not
+    observed, ``mask`` (b, p) 0/1 (``masked`` only), ``heard`` (b, p) 0/1 (with odometry)."""
+    Y = host["Y"][idx]
+    out = {}
+    if masked:
+        M = host["mask"][idx]
+        out["mask"] = jnp.asarray(M, dtype=jnp.float64)
+        Y = np.where(M > 0, Y, 0.0)
+    out["Y"] = jnp.asarray(Y, dtype=jnp.float64)
+    if "heard" in host:
+        out["heard"] = jnp.asarray(host["heard"][idx], dtype=jnp.float64)
+    return out
+
+
 def _fit_svi(
     params0: dict,
     data: dict,
@@ -638,8 +694,10 @@ def _fit_svi(
     full-batch fit's parameter dict: ``mu``, ``S``, ``Z``, ``variance``, ``lengthscales``,
     ``noise``, optionally ``timescale`` and the odometry's walk parameters).
 
-    data : ``Y`` (n, p) (0 where missing), optional ``mask`` (n, p), ``times``, ``segment`` (n,),
-        optional ``odometry`` (:func:`.odometry.odometry_arrays`) and ``fixed_tau`` (q,)
+    data : ``Y`` (n, p) (0 or NaN where missing), optional ``mask`` (n, p), ``times``,
+        ``segment`` (n,), optional ``odometry`` (:func:`.odometry.odometry_arrays`), its
+        ``heard`` (n, p) (inside it or beside it) and ``fixed_tau`` (q,). The (n, p) arrays stay
+        in host memory, only each batch's rows are sent to the device (:func:`_host_and_device`)
     max_epochs : epochs in all (a resumed fit continues to this many)
     time_budget : seconds for this call; the fit stops after the epoch that exceeds it
     callback : ``callback(epoch, objective)`` after every epoch (a progress bar)
@@ -654,17 +712,17 @@ def _fit_svi(
     mean of its per-batch estimates), continuing the resumed history.
     """
     t0 = time.perf_counter()
-    n, p = data["Y"].shape
-    masked = "mask" in data
+    host, data = _host_and_device(data)
+    n, p = host["Y"].shape
+    masked = "mask" in host
     start_params = resume.params if resume is not None else params0
     model_keys = [k for k in params0 if not k.startswith("svi/")]
-    state, jm = _initial_state(start_params, data, cfg, n, masked)
+    state, jm = _initial_state(start_params, host, data, cfg, n, masked)
     history = list(resume.objective_history) if resume is not None else []
     time_before = float(resume.wall_time) if resume is not None else 0.0
     epoch0 = max(len(history) - 1, 0)
     static = (bool(cfg.dynamics) and not cfg.odometry, float(cfg.diversity) > 0,
               bool(cfg.odometry), masked, "fixed_tau" in data)
-    data = {k: v for k, v in data.items()}
     b = min(int(cfg.batch_size), n)
 
     def scalars(epoch):
@@ -688,7 +746,8 @@ def _fit_svi(
         k = 0
         while k < batches.shape[0]:
             s = scalars(epoch)
-            new, obj, finite = _step_jit(good, jnp.asarray(batches[k]), data, s, lr,
+            new, obj, finite = _step_jit(good, jnp.asarray(batches[k]),
+                                         _host_batch(host, batches[k], masked), data, s, lr,
                                          lr_loc, rho, static)
             good = new  # a non-finite step left every value as it was (see _step)
             if not bool(finite):
