@@ -13,10 +13,18 @@ ILC F4 and F5 floors, as in ``benchmarks/odometry_maps.py``.
 Columns: ``abs`` the RMS error with no alignment (only with anchors), ``rigid`` after the best
 rigid transform, ``sim`` after the best similarity transform, the no-information level ``nil``.
 
+``--method graphslam`` measures the pose-graph baseline (:class:`wifislam.models.graphslam.GraphSLAM`,
+default settings; its anchors are plain residuals of sd 1 m, as the DGLVM's) the same way instead
+of the DGLVM; ``--max-iter`` and ``--seed`` do not apply to it (a deterministic fit of ~1 s per
+IPIN route). Measured (IPIN 2023, median over the 7 routes): 2.16 m after the best rigid alignment
+with no anchor; **2.46 m with 2 anchors and 1.81 m with 5, with no alignment at all** (the DGLVM:
+2.77 / 3.13 / 2.97 m, README).
+
 Run from the repository root (~15 min on one core for everything)::
 
     /work/venv/bin/python benchmarks/anchors.py
     /work/venv/bin/python benchmarks/anchors.py --datasets IPIN --counts 0,2,5 --json out.json
+    /work/venv/bin/python benchmarks/anchors.py --method graphslam --datasets IPIN   # ~1 min
 """
 
 from __future__ import annotations
@@ -56,13 +64,20 @@ def spread_anchors(trace, k: int) -> Anchors:
     return Anchors(names, trace.times[rows], T[rows], "benchmark")
 
 
-def measure(name, trace, counts, max_iter, seed) -> list[dict]:
+def make(method, max_iter, seed):
+    """The model measured: the DGLVM with odometry (default) or the pose graph."""
+    if method == "graphslam":
+        return make_model("graphslam")
+    return make_model("dglvm", "recommended", odometry=True, max_iter=max_iter, seed=seed)
+
+
+def measure(name, trace, counts, max_iter, seed, method="dglvm") -> list[dict]:
     T = trace.positions
     ok = np.isfinite(T).all(axis=1)
     nil = float(np.sqrt(np.mean(np.sum((T[ok] - T[ok].mean(0)) ** 2, axis=1))))
     rows = []
     for k in counts:
-        model = make_model("dglvm", "recommended", odometry=True, max_iter=max_iter, seed=seed)
+        model = make(method, max_iter, seed)
         t0 = time.perf_counter()
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
@@ -71,8 +86,8 @@ def measure(name, trace, counts, max_iter, seed) -> list[dict]:
         sim, rigid = ate(X[ok], T[ok])
         absolute = (float(np.sqrt(np.mean(np.sum((X[ok] - T[ok]) ** 2, axis=1)))) if k
                     else float("nan"))
-        rows.append({"data": name, "anchors": k, "abs": absolute, "rigid": rigid, "sim": sim,
-                     "nil": nil, "fit_s": time.perf_counter() - t0})
+        rows.append({"data": name, "method": method, "anchors": k, "abs": absolute,
+                     "rigid": rigid, "sim": sim, "nil": nil, "fit_s": time.perf_counter() - t0})
         print(f"{name:8s} {k} anchors: abs {absolute:6.2f}  rigid {rigid:6.2f}  sim {sim:6.2f}  "
               f"(nil {nil:.1f} m, {rows[-1]['fit_s']:.0f} s)", flush=True)
     return rows
@@ -82,6 +97,8 @@ def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--datasets", default="IPIN,F4,F5", help="IPIN, F4, F5 (comma-separated)")
     ap.add_argument("--counts", default="0,2,5", help="anchor counts (default 0,2,5)")
+    ap.add_argument("--method", choices=["dglvm", "graphslam"], default="dglvm",
+                    help="dglvm (with odometry; default) or graphslam (the pose graph)")
     ap.add_argument("--max-iter", type=int, default=400)
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--json", help="also write the rows here")
@@ -90,7 +107,7 @@ def main(argv=None):
     data = load_datasets(args.datasets.split(","))
     rows = []
     for name, trace in data.items():
-        rows += measure(name, trace, counts, args.max_iter, args.seed)
+        rows += measure(name, trace, counts, args.max_iter, args.seed, args.method)
     print("\n| data | anchors | no alignment (m) | rigid (m) | similarity (m) | nil (m) |")
     print("|---|---|---|---|---|---|")
     for r in rows:

@@ -47,10 +47,35 @@ scan of another walk is a median 15 m away on F4), only 19 % (F4) and 44 % (F5) 
 accepts are true, and only 27 % / 17 % of the walks end up joined to the main map; the maps are
 0.58 and 0.69 of the no-information level (the start: 0.63, 0.74).
 
+``--leave-one-out`` localizes held-out walks instead: on each IPIN route, each of its 4
+repetitions in turn is left out, the pose graph is fitted on the other 3, and the left-out walk is
+placed on that map (:meth:`GraphSLAM.transform`) twice: by WiFi alone (``localize_pdr=False``) and
+by its own PDR track fitted to those WiFi placements (``localize_pdr=True``, the default). Scored
+after the fit's own alignment to the truth (the best rigid transform of the training map onto the
+training scans' truth, applied to the placements: no label of the new walk is used), mean and
+median error per walk; also the package's protocol (``localize``: the nearest training scan's
+truth), mean error per walk. Measured (defaults, 28 held-out walks; median over the walks of each
+walk's mean error, metres)::
+
+    error of the held-out walk                    WiFi only  PDR-assisted
+    after the fit's rigid alignment                    3.45          2.18
+    after the fit's similarity alignment               3.22          1.51
+    per-walk median error, rigid alignment             3.04          2.33
+    nearest training scan's truth (localize)           3.02          0.85
+
+PDR-assisted is better on 23 of the 28 walks (rigid, mean error); per route (mean of its 4 walks,
+rigid) 3.25 -> 1.66 m (IPIN05), 4.02 -> 2.18 (22), 3.05 -> 1.85 (23), 3.03 -> 2.06 (25), 3.22 ->
+2.06 (26), but 3.88 -> 3.89 (02) and 4.18 -> 5.00 (03): those are the two routes whose joint
+maps are far off in scale (4-walk maps above: rigid ATE 3.8-4.1 m against 0.7-2.0 m after a
+similarity), so the rigid alignment of the training map is poor for both placements (after a
+similarity: 2.3-2.8 -> 1.2-2.3 m on IPIN02), and on IPIN03 repetition 03 the track is placed worse
+than its WiFi scans (6.54 against 4.17 m).
+
 Run from the repository root::
 
     /work/venv/bin/python benchmarks/graphslam_maps.py                 # real data, ~70 s
     /work/venv/bin/python benchmarks/graphslam_maps.py --datasets IPIN --json out.json
+    /work/venv/bin/python benchmarks/graphslam_maps.py --leave-one-out # IPIN, ~1 min
     /work/venv/bin/python benchmarks/graphslam_maps.py --simulated     # ~15 min (2-core CPU)
     /work/venv/bin/python benchmarks/graphslam_maps.py --simulated --scenarios noisy-mall \
         --variants '[{}, {"closure_scope": "walk_pairs"}]'
@@ -64,6 +89,7 @@ import json
 import os
 import sys
 import time
+import warnings
 from pathlib import Path
 
 for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
@@ -146,6 +172,70 @@ def real(args):
     return rows
 
 
+def leave_one_out(trace, name) -> list[dict]:
+    """Each walk of ``trace`` left out in turn: the pose graph fitted on the others, the walk
+    placed by WiFi alone and by its PDR track; errors after the fit's own rigid (and similarity)
+    alignment to the training truth, and by ``localize``'s protocol (nearest training scan's
+    truth). One row per left-out walk."""
+    rows = []
+    for w in range(trace.n_segments):
+        train = trace.subset(np.flatnonzero(trace.segment != w))
+        new = trace.subset(np.flatnonzero(trace.segment == w))
+        T, Tn = train.positions, new.positions
+        ok, okn = np.isfinite(T).all(axis=1), np.isfinite(Tn).all(axis=1)
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")  # the APs of the new walk the map never heard
+            model = GraphSLAM().fit(train)
+        align = {kind: absolute_trajectory_error(model.latent_mean_[ok], T[ok],
+                                                 allow_reflection=False,
+                                                 with_scale=kind == "sim")["transform"]
+                 for kind in ("rigid", "sim")}
+        row = {"data": name, "walk": new.segment_names[0], "scans": int(okn.sum())}
+        for how, pdr in (("wifi", False), ("pdr", True)):
+            model.set_params(localize_pdr=pdr)
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore")
+                mean, _ = model.transform(new)
+                loc = model.localize(new)
+            for kind, tf in align.items():
+                err = np.linalg.norm(tf.apply(mean[okn]) - Tn[okn], axis=1)
+                row[f"{how}_{kind}_mean"] = float(np.mean(err))
+                row[f"{how}_{kind}_median"] = float(np.median(err))
+            row[f"{how}_nn_mean"] = float(np.nanmean(loc.errors[okn]))
+        rows.append(row)
+        print(f"{name:7s} {row['walk'][-28:]:28s} {row['scans']:4d}  rigid: WiFi "
+              f"{row['wifi_rigid_mean']:5.2f} PDR {row['pdr_rigid_mean']:5.2f}   sim: WiFi "
+              f"{row['wifi_sim_mean']:5.2f} PDR {row['pdr_sim_mean']:5.2f}   nearest scan: WiFi "
+              f"{row['wifi_nn_mean']:5.2f} PDR {row['pdr_nn_mean']:5.2f}", flush=True)
+    return rows
+
+
+def held_out(args):
+    if not DATA.exists():
+        sys.exit(f"no data folder {DATA}")
+    traces = load_datasets(["IPIN"])
+    rows = []
+    for name in sorted(traces):
+        rows += leave_one_out(traces[name], name)
+    print("\n| error of the held-out walk (m; median over walks of the per-walk mean) "
+          "| WiFi only | PDR-assisted |\n|---|---|---|")
+    for key, label in (("rigid_mean", "after the fit's rigid alignment"),
+                       ("sim_mean", "after the fit's similarity alignment"),
+                       ("rigid_median", "per-walk median error, rigid alignment"),
+                       ("nn_mean", "nearest training scan's truth (localize)")):
+        print(f"| {label} | {np.median([r['wifi_' + key] for r in rows]):.2f} | "
+              f"{np.median([r['pdr_' + key] for r in rows]):.2f} |")
+    better = sum(r["pdr_rigid_mean"] < r["wifi_rigid_mean"] for r in rows)
+    print(f"PDR-assisted better on {better} of {len(rows)} held-out walks (rigid, mean error)")
+    per_route = {}
+    for r in rows:
+        per_route.setdefault(r["data"], []).append(r)
+    print("per route (mean over its 4 walks, rigid): " + ", ".join(
+        f"{k} {np.mean([r['wifi_rigid_mean'] for r in v]):.2f} -> "
+        f"{np.mean([r['pdr_rigid_mean'] for r in v]):.2f}" for k, v in per_route.items()))
+    return rows
+
+
 #: the simulated scenarios: floor (make_floor arguments), walks per floor, laps per walk, radio
 #: (simulate arguments)
 SCENARIOS = {
@@ -213,10 +303,16 @@ def main(argv=None):
                     help="with --simulated: the scenarios (default all)")
     ap.add_argument("--variants", help="with --simulated: a JSON list of settings to try "
                     "(default: the built-in list, each varied from the defaults)")
+    ap.add_argument("--leave-one-out", action="store_true",
+                    help="IPIN: fit on 3 repetitions of a route, localize the 4th (WiFi only "
+                         "and PDR-assisted)")
     ap.add_argument("--json", help="write the rows here")
     args = ap.parse_args(argv)
     t0 = time.perf_counter()
-    rows = simulated(args) if args.simulated else real(args)
+    if args.leave_one_out:
+        rows = held_out(args)
+    else:
+        rows = simulated(args) if args.simulated else real(args)
     print(f"total {time.perf_counter() - t0:.0f} s")
     if args.json:
         Path(args.json).write_text(json.dumps(rows, indent=1))
