@@ -94,10 +94,15 @@ walks' median factor, sd 10 %) robustly fitted to its scans' WiFi placements (:f
 Cauchy IRLS, each placement trusted to ``closure_sd`` plus its own spread), the variance from the
 residuals. A walk without inertial streams, whose PDR fails, or with fewer than
 :data:`MIN_TRACK_SCANS` WiFi-placed scans keeps the WiFi placements. ``localize`` then follows the
-package's protocol (the nearest training scan; its ground truth where the model has it). On
-simulated floors (5 walks round the default loop, 3 seeds, each held-out walk of walks 2 and 4)
-the PDR placement's mean error after the training map's rigid alignment was 0.57-1.41 m against
-0.91-3.38 m by WiFi alone (``tests/models/test_graphslam.py``; IPIN: README).
+package's protocol (the nearest training scan; its ground truth where the model has it). The
+step factor's freedom matters: the held-out simulated walks' PDR tracks below are 0.85-1.14 times
+the true length, and a rigid fit alone placed 3 of the 6 worse than WiFi did. Measured on simulated
+floors only while building it (5 walks round the default loop, seeds 0-2, walk 2 or 4 held out,
+the others fitted; a one-off check, not a benchmark script): mean error after the training map's
+rigid alignment 0.57-1.41 m with the PDR track against 0.91-3.38 m by WiFi alone (seed 0, walk
+4 is ``tests/models/test_graphslam.py``'s case: 0.66 against 0.93 m). On IPIN (each repetition
+left out in turn, ``benchmarks/graphslam_maps.py --leave-one-out``): median per-walk mean error
+2.18 m against 3.45 m.
 
 Cost: O(n^2 p) for the similarities (one n x n matrix), then a few Gauss-Newton steps on
 ``5 W`` unknowns (under a second for n ~ 300, W = 4; ~10-20 s for the ILC floors, n ~ 400-600 with
