@@ -96,7 +96,7 @@ residuals. A walk without inertial streams, whose PDR fails, or with fewer than
 :data:`MIN_TRACK_SCANS` WiFi-placed scans keeps the WiFi placements. ``localize`` then follows the
 package's protocol (the nearest training scan; its ground truth where the model has it). The
 step factor's freedom matters: the held-out simulated walks' PDR tracks below are 0.85-1.14 times
-the true length, and a rigid fit alone placed 3 of the 6 worse than WiFi did. Measured on simulated
+the true length, and a rigid fit alone placed 4 of the 6 worse than WiFi did. Measured on simulated
 floors only while building it (5 walks round the default loop, seeds 0-2, walk 2 or 4 held out,
 the others fitted; a one-off check, not a benchmark script): mean error after the training map's
 rigid alignment 0.57-1.41 m with the PDR track against 0.91-3.38 m by WiFi alone (seed 0, walk
