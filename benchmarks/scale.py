@@ -116,6 +116,41 @@ def map_ate(m, trace) -> float:
     return float(absolute_trajectory_error(m.latent_map(metric=True), trace.positions)["rmse"])
 
 
+class RssSampler:
+    """Peak resident memory (``/proc/self/statm``, every 20 ms, in a thread) per phase of a fit
+    (``phase(name)`` starts the next): the baseline (process and trace), the setup, the epochs,
+    the final evaluation. Linux only; empty elsewhere."""
+
+    def __init__(self):
+        import threading
+
+        self.peaks: dict[str, float] = {}
+        self._phase, self._run = "baseline", os.path.exists("/proc/self/statm")
+        self._thread = threading.Thread(target=self._loop, daemon=True)
+        if self._run:
+            self._thread.start()
+
+    @staticmethod
+    def _rss_mb() -> float:
+        with open("/proc/self/statm") as f:
+            return int(f.read().split()[1]) * os.sysconf("SC_PAGE_SIZE") / 2**20
+
+    def _loop(self):
+        while self._run:
+            ph = self._phase
+            self.peaks[ph] = max(self.peaks.get(ph, 0.0), self._rss_mb())
+            time.sleep(0.02)
+
+    def phase(self, name: str):
+        if self._run:
+            self.peaks[self._phase] = max(self.peaks.get(self._phase, 0.0), self._rss_mb())
+        self._phase = name
+
+    def stop(self):
+        self.phase("end")
+        self._run = False
+
+
 def load() -> float:
     return float(os.getloadavg()[0])
 
@@ -126,12 +161,24 @@ def load() -> float:
 def child(args) -> int:
     """Fit one (solver, n) and print a JSON line: times and ATE (peak RSS is the parent's)."""
     trace = simulated_trace(args.n, Path(args.cache))
+    rss = RssSampler()
     ticks = []
     m = model(args.solver, args.iters, args.time_budget, args.batch_size)
-    m.callback = lambda i, obj: ticks.append(time.perf_counter())
+
+    def tick(i, obj):
+        ticks.append(time.perf_counter())
+        # from the end of the first epoch / iteration on; after the last one: the fitted
+        # model's full-batch terms (the objective's terms, set by the estimator)
+        rss.phase("final" if i >= args.iters else "epochs")
+
+    m.callback = tick
+    rss.phase("setup")  # trace loaded: the fit's preprocessing, start and compilation
     t0 = time.perf_counter()
     m.fit(trace)
+    rss.phase("posterior")
+    _ = m.posterior_  # the q(U) that prediction uses (computed on demand)
     total = time.perf_counter() - t0
+    rss.stop()
     steps = np.diff(ticks)
     # per iteration/epoch: the median after the first two (compilation)
     per = float(np.median(steps[2:])) if steps.size > 3 else float("nan")
@@ -139,6 +186,7 @@ def child(args) -> int:
                       "time_total_s": total, "time_per_iter_s": per, "ate_m": map_ate(m, trace),
                       "message": m.fit_result_.message, "elbo": m.elbo_,
                       "data_bytes": int(trace.n_scans * trace.n_aps * 8),
+                      "rss_phases_mb": rss.peaks,
                       "self_maxrss_kb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss}),
           flush=True)
     return 0
@@ -186,10 +234,15 @@ def part_scale(args, out: Path, cache: Path):
             rows.append(rec)
     (out / "scale.json").write_text(json.dumps(rows, indent=1))
     lines = ["| solver | n | time per epoch / iteration (s) | fit total (s) | peak RSS (MB) | "
-             "data n x p x 8 B (MB) | load avg |", "|---|---|---|---|---|---|---|"]
+             "RSS with the trace loaded (MB) | peak in setup / epochs / final terms / posterior (MB) | "
+             "data n x p x 8 B (MB) | load avg |", "|---|---|---|---|---|---|---|---|---|"]
     for r in rows:
+        ph = r.get("rss_phases_mb", {})
+        phases = " / ".join(f"{ph[k]:.0f}" if k in ph else "-"
+                           for k in ("setup", "epochs", "final", "posterior"))
         lines.append(f"| {r['solver']} | {r['n']} | {r['time_per_iter_s']:.3f} | "
                      f"{r['time_total_s']:.1f} | {r['peak_rss_mb']:.0f} | "
+                     f"{ph.get('baseline', float('nan')):.0f} | {phases} | "
                      f"{r['data_bytes'] / 2**20:.0f} | {r['load_before']:.1f} |")
     (out / "scale.md").write_text("\n".join(lines) + "\n")
     print("\n".join(lines))
@@ -206,7 +259,10 @@ def part_scale(args, out: Path, cache: Path):
         ns = [r["n"] for r in rs]
         ax[0].loglog(ns, [r["time_per_iter_s"] for r in rs], mk,
                      label=f"{solver} ({'epoch' if solver == 'svi' else 'iteration'})")
-        ax[1].loglog(ns, [r["peak_rss_mb"] for r in rs], mk, label=solver)
+        ax[1].loglog(ns, [r["peak_rss_mb"] for r in rs], mk, label=f"{solver}, whole fit")
+        if solver == "svi" and all("epochs" in r.get("rss_phases_mb", {}) for r in rs):
+            ax[1].loglog(ns, [r["rss_phases_mb"]["epochs"] - r["rss_phases_mb"]["baseline"]
+                              for r in rs], "o:", label="svi epochs, above the loaded trace")
     ns = sorted(args.sizes)
     ax[1].loglog(ns, [n * P_APS * 8 / 2**20 for n in ns], ":", color="grey", label="data n x p")
     ax[0].set(xlabel="n scans", ylabel="seconds", title="time per epoch / iteration")
