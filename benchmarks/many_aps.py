@@ -17,7 +17,40 @@ of
 * ``masked, dense``: the current code with a traced mask array (no block structure: the dense
   psi2, the hand-written per-AP log-det gradient);
 * ``masked, blocks``: the current code with :func:`wifislam.models.bound.mask_blocks` (blocks of
-  consecutive scans, each touching only the APs it heard).
+  consecutive scans, each touching only the APs it heard; the block loop also accumulates
+  psi1^T Y, the counts and ||y_j||^2 per AP, so no (n, p) product is dense);
+* with ``--breakdown``, its two halves: ``blocks: loop`` (:func:`wifislam.models.kernels.
+  masked_psi_blocked`) and ``blocks: per-AP`` (whitening by L, the per-AP Cholesky loop, traces;
+  from the loop's outputs).
+
+Measured (issue 15, item 2; 2 cores shared with other jobs, load average 2-4 during the runs, so
++-30 %; ``--m 50 --breakdown`` and ``--m 100 --breakdown --skip before,dense``)::
+
+    n     p     m    variant          value (s)  value+grad (s)  ratio to unmasked (value / v+g)
+    5000  2000  50   unmasked         0.099      0.150           1.00 / 1.00
+    5000  2000  50   masked, before   1.345      2.548           13.56 / 17.00
+    5000  2000  50   masked, dense    1.228      2.013           12.39 / 13.43
+    5000  2000  50   masked, blocks   0.623      1.235           6.28 / 8.24
+    5000  2000  50   blocks: loop     0.476      0.826           4.80 / 5.51
+    5000  2000  50   blocks: per-AP   0.144      0.354           1.45 / 2.36
+    5000  2000  100  unmasked         0.143      0.201           1.00 / 1.00
+    5000  2000  100  masked, blocks   1.589      3.649           11.10 / 18.17
+    5000  2000  100  blocks: loop     1.217      2.046           8.51 / 10.18
+    5000  2000  100  blocks: per-AP   0.420      1.377           2.94 / 6.85
+
+(blocks of 32 scans, 4 buckets 40x522 .. 39x618 blocks x APs; blocks vs before: value 5.9e-12,
+gradients 8.7e-9 relative at m = 50, cond(Kuu) ~ 2e7.) Side by side with the code before this change
+(commit c895cf5: psi1^T Y as a dense product, per-AP traces), round-robin in one process at m = 50
+(load 2.8): unmasked 0.142 / 0.191 s, before 0.731 / 1.332 s (5.15 / 6.97), now 0.663 / 1.273 s
+(4.67 / 6.66): ~5-10 % faster, within the noise of this machine. The target of issue 15 (masked within 3x of unmasked) is not
+reached. Why, by operation counts: the unmasked bound is one (m, n) by (n, p) product, n m p
+multiply-adds (5e8 at m = 50); the exact masked psi2 needs m (m + 1) / 2 per observed (scan, AP)
+pair, nnz m^2 / 2 = 1.3e9 at m = 50 (2.5x) and 5e9 at m = 100 (5x), before any padding; blocks
+of 32 scans are 36 % dense (so 2.8x that), and smaller blocks, denser, were slower (smaller
+products, one accumulator update per block; see :func:`wifislam.models.bound.mask_blocks`). The
+per-AP part is p (2 m^3 + m^3 / 3) forward (whitening, Cholesky), about n m p itself at m = 50
+and 4 n m p at m = 100, and roughly twice that backward. Factoring Kuu + psi2_j / sigma2 without
+whitening would halve it but was measured 1e-9 relative off (not exact enough).
 
 Median of ``--repeats`` (default 5) calls after a compiling call; the variants run round-robin
 (one call of each in turn) so that a load change hits all alike. The machine these numbers come
@@ -29,6 +62,7 @@ Run from the repository root::
     /work/venv/bin/python benchmarks/many_aps.py                    # ~5-10 min on 2 shared cores
     /work/venv/bin/python benchmarks/many_aps.py --m 50 --repeats 5 --out many_aps.md --json many_aps.json
     /work/venv/bin/python benchmarks/many_aps.py --quick            # n = 1000, p = 400: ~1 min
+    /work/venv/bin/python benchmarks/many_aps.py --m 100 --breakdown --skip before,dense
 
 AP pruning (``--pruning``): the choice of ``min_ap_scans`` (APs heard in fewer training scans are
 dropped before fitting) on simulated floors with many rarely heard APs, never on test data: a 3 x 3
@@ -54,7 +88,7 @@ for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
 import numpy as np  # noqa: E402
 
 from wifislam._jax import jax, jnp  # noqa: E402
-from wifislam.models import kernels  # noqa: E402
+from wifislam.models import bound as _bound, kernels  # noqa: E402
 from wifislam.models.bound import collapsed_bound, mask_blocks  # noqa: E402
 from wifislam.models.constants import LOG2PI  # noqa: E402
 
@@ -179,7 +213,29 @@ def _variants(q):
             "masked, blocks": blocks}
 
 
-def run_size(n, p, m, heard, repeats, skip, log):
+def _parts(q, m):
+    """The two halves of the blocked masked bound, for the cost breakdown: the block loop
+    (:func:`kernels.masked_psi_blocked`: psi2 upper triangles, psi1^T Y, counts, ||y||^2 per AP)
+    and the per-AP part (whitening, the lax.map Cholesky loop, traces) from its outputs."""
+    ls = jnp.ones(q)
+    v, _, noise, jit_ = HYPER
+    eye = jnp.eye(m)
+
+    def loop(Y, B, mu, S, Z):
+        upper, t, cnt, y2 = kernels.masked_psi_blocked(mu, S, Z, v, ls, B.mask, B.scan_blocks,
+                                                       B.ap_blocks, Y=Y)
+        return jnp.sum(upper**2) + jnp.sum(t**2)  # a scalar that uses every output
+
+    def per_ap(upper, t, Z):
+        L = _bound._chol_kuu(Z, v, ls, jit_)
+        A = _bound._batched_whiten_sym(L, kernels._symmetric_from_upper(upper, m)) / noise
+        ld, quad = _bound._logdet_quad(eye[None] + A, _bound._tri(L, t.T).T)
+        return jnp.sum(ld) + jnp.sum(quad) + jnp.trace(jnp.sum(A, axis=0))
+
+    return loop, per_ap
+
+
+def run_size(n, p, m, heard, repeats, skip, log, breakdown=False):
     q = 2
     Y, M, mu, S, Z = mall_floor(n, p, heard, m, q)
     t0 = time.perf_counter()
@@ -195,6 +251,15 @@ def run_size(n, p, m, heard, repeats, skip, log):
             "masked, dense": (jnp.asarray(Y), jnp.asarray(M)), "masked, blocks": (jnp.asarray(Y), B)}
     lat = tuple(jnp.asarray(a) for a in (mu, S, Z))
     fns = {k: f for k, f in _variants(q).items() if k not in skip}
+    if breakdown:
+        loop, per_ap = _parts(q, m)
+        upper, t, _, _ = jax.jit(lambda Y, B, mu, S, Z: kernels.masked_psi_blocked(
+            mu, S, Z, HYPER[0], jnp.ones(q), B.mask, B.scan_blocks, B.ap_blocks, Y=Y))(
+            jnp.asarray(Y), B, *(jnp.asarray(a) for a in (mu, S, Z)))
+        fns["blocks: loop"] = loop
+        fns["blocks: per-AP"] = lambda upper, t, mu, S, Z: per_ap(upper, t, Z)
+        args["blocks: loop"] = (jnp.asarray(Y), B)
+        args["blocks: per-AP"] = (upper, t)
     compiled, values, grads, compile_s = {}, {}, {}, {}
     for name, f in fns.items():
         for mode in ("value", "value+grad"):
@@ -203,7 +268,7 @@ def run_size(n, p, m, heard, repeats, skip, log):
             out = jax.block_until_ready(g(*args[name], *lat))
             compile_s[(name, mode)] = time.perf_counter() - t0
             compiled[(name, mode)] = g
-            if mode == "value+grad":
+            if mode == "value+grad" and not name.startswith("blocks:"):
                 values[name] = float(out[0])
                 grads[name] = [np.asarray(x) for x in out[1]]
         log(f"  compiled {name} ({compile_s[(name, 'value')]:.1f} + "
@@ -219,7 +284,7 @@ def run_size(n, p, m, heard, repeats, skip, log):
     ref = "masked, before" if "masked, before" in values else "masked, dense"
     checks = {}
     for name in values:
-        if name == "unmasked" or name == ref:
+        if name == "unmasked" or name == ref or ref not in values:
             continue
         rel_v = abs(values[name] - values[ref]) / abs(values[ref])
         rel_g = max(float(np.max(np.abs(a - b)) / max(np.max(np.abs(b)), 1e-300))
@@ -240,7 +305,8 @@ def table(results):
     for r in results:
         med = r["median_s"]
         u_v, u_g = med.get("unmasked | value"), med.get("unmasked | value+grad")
-        for name in ("unmasked", "masked, before", "masked, dense", "masked, blocks"):
+        for name in ("unmasked", "masked, before", "masked, dense", "masked, blocks", "blocks: loop",
+                     "blocks: per-AP"):
             if f"{name} | value" not in med:
                 continue
             v, g = med[f"{name} | value"], med[f"{name} | value+grad"]
@@ -308,6 +374,8 @@ def main(argv=None):
     ap.add_argument("--repeats", type=int, default=5)
     ap.add_argument("--skip", default="", help="variants to skip, comma-separated "
                     "(unmasked, 'masked, before', ...); e.g. --skip before")
+    ap.add_argument("--breakdown", action="store_true", help="also time the two halves of the "
+                    "blocked bound (block loop, per-AP part) round-robin with the rest")
     ap.add_argument("--quick", action="store_true", help="n = 1000, p = 400, heard 40, m = 30")
     ap.add_argument("--pruning", action="store_true", help="the min_ap_scans experiment instead")
     ap.add_argument("--pruning-k", default="1,3,5,10,20")
@@ -333,11 +401,13 @@ def main(argv=None):
             with open(a.json, "w") as fh:
                 json.dump({"pruning": rows}, fh, indent=1)
         return
-    results = [run_size(a.n, a.p, int(m), a.heard, a.repeats, skip, log) for m in a.m.split(",")]
+    results = [run_size(a.n, a.p, int(m), a.heard, a.repeats, skip, log, a.breakdown)
+               for m in a.m.split(",")]
     md = table(results)
     md += (f"\n\nMedians of {a.repeats} calls after compilation, variants interleaved; "
            f"jax {jax.__version__} on {jax.devices()[0].device_kind}, XLA_FLAGS="
-           f"'{os.environ.get('XLA_FLAGS', '')}'; shared machine, noisy.")
+           f"'{os.environ.get('XLA_FLAGS', '')}'; shared machine, noisy (load average at the "
+           f"end {', '.join(f'{x:.1f}' for x in os.getloadavg())}).")
     print(md)
     if a.out:
         with open(a.out, "w") as fh:

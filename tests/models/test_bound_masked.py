@@ -190,3 +190,68 @@ def test_jitted_masked_bound_and_gradient_many_calls_do_not_hang():
     assert time.perf_counter() - start < 10.0
     assert np.isfinite(values).all()
     assert values[1] == values[5] and values[2] == values[6]  # same input, same value
+
+
+def test_masked_psi_blocked_statistics_equal_dense():
+    Y, mask, mu, S, Z, v, ls, _ = _walk_case(7)
+    B = mask_blocks(mask, block=8, buckets=3)
+    upper, t, counts, y2 = kernels.masked_psi_blocked(mu, S, Z, v, ls, B.mask, B.scan_blocks,
+                                                      B.ap_blocks, Y=Y)
+    m = Z.shape[0]
+    np.testing.assert_allclose(kernels._symmetric_from_upper(upper, m),
+                               kernels.psi2(mu, S, Z, v, ls, weights=mask), rtol=1e-12, atol=1e-14)
+    Ym = np.where(mask > 0, Y, 0.0)
+    np.testing.assert_allclose(t, (np.asarray(kernels.psi1(mu, S, Z, v, ls)).T @ Ym).T,
+                               rtol=1e-12, atol=1e-12)
+    np.testing.assert_allclose(counts, mask.sum(0), rtol=0, atol=0)
+    np.testing.assert_allclose(y2, (Ym**2).sum(0), rtol=1e-12)
+    upper2, none_t, counts2, none_y = kernels.masked_psi_blocked(mu, S, Z, v, ls, B.mask,
+                                                                 B.scan_blocks, B.ap_blocks)
+    assert none_t is None and none_y is None
+    np.testing.assert_array_equal(upper2, upper)
+    np.testing.assert_array_equal(counts2, counts)
+
+
+def _edge_mask(kind, n, p, rng):
+    if kind == "all observed":
+        return np.ones((n, p))
+    mask = (rng.random((n, p)) < 0.4).astype(float)
+    mask[:, 0] = 0.0
+    mask[5, 0] = 1.0  # AP 0 heard by one scan only
+    mask[3] = 0.0  # scan 3 hears nothing
+    mask[:, 1] = 0.0  # AP 1 never heard
+    return mask
+
+
+@pytest.mark.parametrize("kind", ["all observed", "one scan, silent scan, unheard AP"])
+def test_masked_bound_edge_cases_value_and_gradient(kind):
+    Y, _, mu, S, Z, v, ls, noise = _walk_case(8, n=24, p=9, m=5)
+    mask = _edge_mask(kind, *Y.shape, np.random.default_rng(8))
+    Y = np.where(mask > 0, Y, np.nan)  # missing readings may hold anything
+    ref_v, ref_g = _grads(lambda mu, S, Z: _reference_masked_bound(
+        np.nan_to_num(Y), mu, S, Z, v, ls, noise, 1e-6, mask), mu, S, Z)
+    for block in (1, 5, 100):
+        B = mask_blocks(mask, block=block, buckets=2)
+        val, g = jax.jit(jax.value_and_grad(
+            lambda mu, S, Z, B: collapsed_bound(Y, mu, S, Z, v, ls, noise, 1e-6, mask=B),
+            argnums=(0, 1, 2)))(mu, S, Z, B)
+        assert float(val) == pytest.approx(float(ref_v), rel=1e-10), block
+        for a, b in zip(g, ref_g):
+            np.testing.assert_allclose(a, b, rtol=1e-8, atol=1e-8 * np.abs(b).max())
+    if kind == "all observed":
+        unmasked = collapsed_bound(np.nan_to_num(Y), mu, S, Z, v, ls, noise, 1e-6)
+        assert float(ref_v) == pytest.approx(float(unmasked), rel=1e-10)
+
+
+def test_blocked_bound_gradient_matches_finite_differences_edge_mask():
+    Y, _, mu, S, Z, v, ls, noise = _walk_case(9, n=14, p=6, m=4)
+    mask = _edge_mask("edge", *Y.shape, np.random.default_rng(9))
+    n, q = mu.shape
+    m = Z.shape[0]
+    B = mask_blocks(mask, block=4, buckets=2)
+
+    def f(x):
+        return collapsed_bound(Y, *bound_args(x, n, q, m), 1e-6, mask=B)
+
+    x0 = np.concatenate([mu.ravel(), S.ravel(), Z.ravel(), [v], ls, [noise]])
+    assert np.abs(fd_check(f, x0)).max() > 0

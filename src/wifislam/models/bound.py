@@ -23,10 +23,14 @@ Cost of the masked bound (issue 15; ``benchmarks/many_aps.py`` measures it): the
 heard per scan (a mall: ~200 of 2,000), pass the mask as :class:`MaskBlocks` (made once from the
 concrete mask by :func:`mask_blocks`; a concrete mask array is converted here): scans with similar
 heard sets are grouped into blocks and each block only touches the APs it heard
-(:func:`.kernels.psi2_blocked`), the same sum in another order. The per-AP log determinants and
-quadratic forms go through one ``jax.lax.map`` loop (a Cholesky and a triangular inverse per AP;
-see :mod:`.batched` for why a loop) with a hand-written gradient (:func:`_logdet_quad`), so that
-the gradient needs no further per-AP loop.
+(:func:`.kernels.masked_psi_blocked`, the same sums in another order). That loop also accumulates
+``psi1^T Y``, the counts and ``||y_j||^2`` per AP from the block's gathered readings, so no
+(n, p) array is formed or multiplied densely. Per AP, psi2_j is whitened by ``L`` (two (p m, m)
+products) and ``log|B_j|`` and ``c_j`` come from one ``jax.lax.map`` loop (a Cholesky and a
+triangular solve per AP, plus a triangular inverse under ``jax.grad``; see :mod:`.batched` for
+why a loop) with a hand-written gradient (:func:`_logdet_quad`). Factoring ``Kuu + psi2_j /
+sigma2`` directly instead (no whitening, about half the per-AP work) was measured ~1e-9 relative
+off the whitened value at cond(Kuu) ~ 2e7, so it is not used.
 
 ``kuu_jitter`` is added to the diagonal of Kuu (absolute; the estimators pass their ``jitter``
 setting times the kernel variance, see :class:`.bgplvm.DGLVM`).
@@ -42,6 +46,7 @@ from .._jax import jax, jnp
 from . import batched
 from .constants import LOG2PI, PREDICTIVE_VAR_FLOOR
 from .kernels import psi0 as _psi0, psi1 as _psi1, psi2 as _psi2, psi2_blocked as _psi2_blocked
+from .kernels import masked_psi_blocked as _masked_psi_blocked, _symmetric_from_upper
 from .kernels import rbf_ard
 
 __all__ = ["collapsed_bound", "MaskBlocks", "mask_blocks", "SparsePosterior", "sparse_posterior",
@@ -74,7 +79,13 @@ def mask_blocks(mask, block: int | None = None, buckets: int = 4) -> MaskBlocks:
     :data:`MASK_BLOCK_SCANS`): consecutive scans of a walk are neighbours, so they hear similar
     APs (measured on simulated mall floors, 200 of 2,000 APs per scan: blocks of 32 consecutive
     scans hear ~550 APs in all, and ordering the scans by their heard sets, k-d tree or greedy,
-    gained <10 % on average but made the largest blocks worse). Each block keeps the APs heard in
+    gained <10 % on average but made the largest blocks worse). Smaller blocks are denser (8
+    scans: 60 % of a block's (scan, AP) pairs heard, 16: 47 %, 32: 36 %, 48: 30 %) but their
+    products are smaller and each block adds its result into the (p, m (m + 1) / 2) accumulator:
+    measured at m = 50 (2 shared cores), blocks of 8 took 1.6x and of 16 1.3x the time of blocks
+    of 32, and 48 was no faster than 32. Grouping APs instead (Hilbert order of a spectral
+    embedding of the APs' co-occurrence, every scan that heard one of a group's APs) was sparser
+    still (8 APs: 37 %). Each block keeps the APs heard in
     it; the blocks are sorted by that count into ``buckets`` groups, each padded to its largest
     count, so that a few large blocks do not pad all the others. The bound's value does not depend
     on the blocks (the same sum in another order, equal to rounding)."""
@@ -128,12 +139,22 @@ def _chol_and_inverse(B):
     return jax.lax.map(one, B)
 
 
+def _chol_solve_one(B, r):
+    """Cholesky factor of one SPD ``B`` (m, m) and ``L^-1 r``."""
+    LB = jnp.linalg.cholesky(B)
+    return LB, jax.scipy.linalg.solve_triangular(LB, r, lower=True)
+
+
 @jax.custom_vjp
 def _logdet_quad(B, r):
     """``(log|B_k|, r_k^T B_k^-1 r_k)`` (each (k,)) for SPD ``B`` (k, m, m) and ``r`` (k, m), by
-    Cholesky. Gradient by hand: ``d log|B| = B^-1``, ``d r^T B^-1 r = -a a^T`` (``dB``) and
-    ``2 a`` (``dr``) with ``a = B^-1 r``: no differentiation through the per-AP loop."""
-    return _logdet_quad_fwd(B, r)[0]
+    Cholesky, one matrix at a time (``jax.lax.map``, see :mod:`.batched`). Value only: a Cholesky
+    factor and one triangular solve per matrix. Gradient by hand: ``d log|B| = B^-1``,
+    ``d r^T B^-1 r = -a a^T`` (``dB``) and ``2 a`` (``dr``) with ``a = B^-1 r``: no
+    differentiation through the loop."""
+    LB, v = jax.lax.map(lambda x: _chol_solve_one(*x), (B, r))
+    logdet = 2.0 * jnp.sum(jnp.log(jnp.diagonal(LB, axis1=1, axis2=2)), axis=1)
+    return logdet, jnp.sum(v**2, axis=1)
 
 
 def _logdet_quad_fwd(B, r):
@@ -218,22 +239,32 @@ def collapsed_bound(Y, mu, S, Z, variance, lengthscales, noise, kuu_jitter, mask
         )
     M, blocks = _as_mask(mask)
     M = M.astype(Y.dtype)
-    Ym = jnp.where(M > 0, Y, 0.0)
-    n_j = jnp.sum(M, axis=0)  # (p,)
-    p0 = _psi0(mu, S, variance, M)  # (p,)
-    p2 = _masked_psi2(mu, S, Z, variance, lengthscales, M, blocks)  # (p, m, m)
+    if blocks is None:
+        Ym = jnp.where(M > 0, Y, 0.0)
+        n_j = jnp.sum(M, axis=0)  # (p,)
+        yy = jnp.sum(Ym**2, axis=0)
+        p2 = _psi2(mu, S, Z, variance, lengthscales, weights=M)  # (p, m, m)
+        t = (p1.T @ Ym).T  # (p, m)
+    else:
+        upper, t, n_j, yy = _masked_psi_blocked(mu, S, Z, variance, lengthscales, M,
+                                                blocks.scan_blocks, blocks.ap_blocks, Y=Y)
+        p2 = _symmetric_from_upper(upper, m)
+    # Whitened by Kuu = L L^T before the per-AP Cholesky factors (B_j = I + A_j has eigenvalues
+    # >= 1): factoring Kuu + psi2_j / sigma2 directly instead, and subtracting log|Kuu|, was
+    # measured ~1e-9 relative off on a mall floor (cond(Kuu) ~ 2e7), ~1e3 times the rounding of
+    # this form.
     A = _batched_whiten_sym(L, p2) / noise  # (p, m, m)
-    rhs = _tri(L, p1.T @ Ym).T  # (p, m)
+    rhs = _tri(L, t.T).T  # (p, m): L^-1 psi1^T y_j
     logdet_B, quad = _logdet_quad(eye[None] + A, rhs)  # (p,), (p,): ||c_j||^2 = quad_j / noise^2
-    per_ap = (
-        -0.5 * n_j * (LOG2PI + jnp.log(noise))
-        - 0.5 * logdet_B
-        - 0.5 * jnp.sum(Ym**2, axis=0) / noise
-        + 0.5 * quad / noise**2
-        - 0.5 * p0 / noise
-        + 0.5 * jnp.trace(A, axis1=1, axis2=2)
+    N = jnp.sum(n_j)
+    return (
+        -0.5 * N * (LOG2PI + jnp.log(noise))
+        - 0.5 * jnp.sum(logdet_B)
+        - 0.5 * jnp.sum(yy) / noise
+        + 0.5 * jnp.sum(quad) / noise**2
+        - 0.5 * variance * N / noise
+        + 0.5 * jnp.trace(jnp.sum(A, axis=0))
     )
-    return jnp.sum(per_ap)
 
 
 @dataclasses.dataclass(frozen=True)

@@ -24,7 +24,8 @@ import numpy as np
 
 from .._jax import jax, jnp
 
-__all__ = ["rbf_ard", "psi0", "psi1", "psi2", "psi2_blocked", "psi_statistics",
+__all__ = ["rbf_ard", "psi0", "psi1", "psi2", "psi2_blocked", "masked_psi_blocked",
+           "psi_statistics",
            "PSI2_CHUNK_ELEMENTS"]
 
 #: psi2 sums its per-scan terms in (equal) chunks of at most this many (scan, pair) elements
@@ -149,39 +150,78 @@ def _symmetric_from_upper(upper, m):
     return upper[:, pos]
 
 
-def psi2_blocked(mu, S, Z, variance, lengthscales, weights, scan_blocks, ap_blocks):
-    """``psi2(mu, S, Z, variance, lengthscales, weights)`` (k, m, m) for sparse ``weights``, summing
-    only the (scan block, AP) pairs that can be non-zero.
+def masked_psi_blocked(mu, S, Z, variance, lengthscales, weights, scan_blocks, ap_blocks, Y=None):
+    """The per-column statistics of a sparse 0/1 ``weights`` (n, k), summing only the (scan block,
+    column) pairs that can be non-zero.
+
+    Returns ``(upper, psi1_y, counts, y2)``:
+
+    * ``upper`` (k, m (m + 1) / 2): the upper triangles (``np.triu_indices(m)`` order) of
+      ``psi2(mu, S, Z, variance, lengthscales, weights)``;
+    * ``psi1_y`` (k, m): ``(psi1^T (weights * Y))^T``, ``None`` without ``Y``;
+    * ``counts`` (k,): ``weights`` summed over scans; ``y2`` (k,): ``weights * Y^2`` summed over
+      scans (``None`` without ``Y``).
 
     scan_blocks : sequence of (b, c) int arrays, the scans of each block (every scan in exactly one
-        block; padding entries hold ``n``, a scan of weight zero)
+        block; padding entries hold ``n`` or more, read as a scan of weight zero)
     ap_blocks : sequence of (b, K) int arrays (one per array of ``scan_blocks``; K may differ), for
         each block the columns of ``weights`` non-zero in some scan of it (padding entries hold
-        ``k``, a column that is dropped)
+        ``k`` or more, dropped)
 
-    Each block adds ``W[block, cols]^T @ rows[block]`` (one (K, c) by (c, m (m + 1) / 2) product)
-    to the rows ``cols`` of the result; a column outside a block's ``cols`` must be zero on its
-    scans (it would be ignored). Cost ``sum_blocks K c m^2 / 2`` instead of ``n k m^2 / 2``: for a
-    mask with locality (an AP is heard in one part of the floor; the scans of a block close to
-    each other), ``K`` is a fraction of ``k`` (:func:`wifislam.models.bound.mask_blocks`).
+    Each block computes the psi2 terms of its ``c`` scans (their upper triangles) and adds
+    ``W[block, cols]^T @ rows`` (one (K, c) by (c, m (m + 1) / 2) product) to the rows ``cols`` of
+    the result, and likewise ``(W Y)[block, cols]^T @ psi1[block]``; a column outside a block's
+    ``cols`` must be zero on its scans (it would be ignored). Cost ``sum_blocks K c m^2 / 2``
+    instead of ``n k m^2 / 2``, and no (n, k) array is formed (the weights and readings of a block
+    are gathered). Under ``jax.grad`` the loop body is rematerialised (``jax.checkpoint``): the
+    backward pass recomputes each block's psi terms instead of storing them.
     """
-    n, m = mu.shape[0], Z.shape[0]
+    m = Z.shape[0]
     k = weights.shape[1]
     iu, ju = np.triu_indices(m)
-    mu_p = jnp.concatenate([mu, jnp.zeros((1, mu.shape[1]), mu.dtype)])
-    S_p = jnp.concatenate([S, jnp.ones((1, S.shape[1]), S.dtype)])
-    W_p = jnp.zeros((n + 1, k + 1), weights.dtype).at[:n, :k].set(weights)
+    with_y = Y is not None
+    mu, S, weights = jnp.asarray(mu), jnp.asarray(S), jnp.asarray(weights)
+    Y = jnp.asarray(Y) if with_y else None
 
-    def body(acc, xs):
+    def body(carry, xs):
         scans, cols = xs
-        rows = _psi2_rows_upper(mu_p[scans], S_p[scans], Z, variance, lengthscales, iu, ju)
-        Wb = W_p[scans[:, None], cols[None, :]]  # (c, K)
-        return acc.at[cols].add(Wb.T @ rows), None
+        mu_b = mu.at[scans].get(mode="fill", fill_value=0.0)
+        S_b = S.at[scans].get(mode="fill", fill_value=1.0)
+        Wb = weights.at[scans[:, None], cols[None, :]].get(mode="fill", fill_value=0.0)  # (c, K)
+        rows = _psi2_rows_upper(mu_b, S_b, Z, variance, lengthscales, iu, ju)  # (c, P)
+        tn = (((0,), (0,)), ((), ()))  # contract the scans: Wb^T @ rows
+        acc, cnt = carry[0], carry[1]
+        acc = acc.at[cols].add(jax.lax.dot_general(Wb, rows, tn), mode="drop")
+        cnt = cnt.at[cols].add(jnp.sum(Wb, axis=0), mode="drop")
+        if not with_y:
+            return (acc, cnt), None
+        Yb = Y.at[scans[:, None], cols[None, :]].get(mode="fill", fill_value=0.0)
+        Yb = jnp.where(Wb != 0, Wb * Yb, 0.0)  # missing readings may hold anything (NaN)
+        p1 = psi1(mu_b, S_b, Z, variance, lengthscales)  # (c, m)
+        acc1 = carry[2].at[cols].add(jax.lax.dot_general(Yb, p1, tn), mode="drop")
+        y2 = carry[3].at[cols].add(jnp.sum(Yb * Yb, axis=0), mode="drop")
+        return (acc, cnt, acc1, y2), None
 
-    acc = jnp.zeros((k + 1, iu.size), mu.dtype)
+    dt = mu.dtype
+    carry = (jnp.zeros((k, iu.size), dt), jnp.zeros((k,), dt))
+    if with_y:
+        carry = carry + (jnp.zeros((k, m), dt), jnp.zeros((k,), dt))
     for scans, cols in zip(scan_blocks, ap_blocks):
-        acc, _ = jax.lax.scan(jax.checkpoint(body), acc, (jnp.asarray(scans), jnp.asarray(cols)))
-    return _symmetric_from_upper(acc[:k], m)
+        carry, _ = jax.lax.scan(jax.checkpoint(body), carry, (jnp.asarray(scans), jnp.asarray(cols)))
+    if with_y:
+        return carry[0], carry[2], carry[1], carry[3]
+    return carry[0], None, carry[1], None
+
+
+def psi2_blocked(mu, S, Z, variance, lengthscales, weights, scan_blocks, ap_blocks):
+    """``psi2(mu, S, Z, variance, lengthscales, weights)`` (k, m, m) for sparse ``weights``, summing
+    only the (scan block, AP) pairs that can be non-zero (:func:`masked_psi_blocked`, whose
+    ``scan_blocks`` and ``ap_blocks`` these are; :func:`wifislam.models.bound.mask_blocks` makes
+    them for a mask with locality: an AP is heard in one part of the floor, the scans of a block
+    are close to each other, so a block touches a fraction of the APs)."""
+    upper = masked_psi_blocked(mu, S, Z, variance, lengthscales, weights, scan_blocks,
+                               ap_blocks)[0]
+    return _symmetric_from_upper(upper, Z.shape[0])
 
 
 def psi_statistics(mu, S, Z, variance, lengthscales, weights=None):
