@@ -40,9 +40,10 @@ from ..errors import WifiSlamError
 from . import diversity
 from . import odometry as odo_prior
 from .base import PreparedData
-from .bound import SparsePosterior, predict_f, sparse_posterior
-from .dglvm_objective import (ObjectiveSettings, _negative_objective, _terms_jit, _unpack_jit,
-                              dglvm_terms)
+from .bound import (SparsePosterior, bound_from_stats, posterior_from_stats, predict_f,
+                    streaming_stats)
+from .dglvm_objective import (ObjectiveSettings, _latent_terms_jit, _negative_objective,
+                              _terms_jit, _unpack_jit, dglvm_terms)
 from .fitting import FitProgress, FitResult, minimize
 from .gp_base import GPLatentModel, unconstrain
 from .init import check_init, initial_latents, kmeans_inducing
@@ -53,7 +54,8 @@ __all__ = ["DGLVM", "BayesianGPLVM", "ObjectiveSettings", "dglvm_terms"]
 EXACT_LOGDET_MAX_N = 600
 
 
-_posterior_jit = jax.jit(sparse_posterior)
+_posterior_from_stats_jit = jax.jit(posterior_from_stats)
+_bound_from_stats_jit = jax.jit(bound_from_stats)
 _predict_jit = jax.jit(predict_f)
 
 #: the odometry given to :meth:`DGLVM.fit_with_odometry` (it reaches the fresh copy that fits)
@@ -374,8 +376,7 @@ class DGLVM(GPLatentModel):
         if self._solver_for(n) == "svi":
             res = self._fit_svi(prep, odo, heard, seed, budget, checkpoint, should_stop, resume,
                                 X_odo, fixed_tau)
-            return res, self._fitted_aux(res, self._full_data(prep, odo, heard), blocks, K_bc,
-                                         fixed_tau, static, odo)
+            return res, self._streamed_aux(res, prep, odo, heard, blocks, fixed_tau, static)
         data = self._full_data(prep, odo, heard)
         scale = float(n * p)
 
@@ -466,6 +467,37 @@ class DGLVM(GPLatentModel):
         return {"terms": {k: float(v) for k, v in terms.items()}, "K_bc": K_bc,
                 "fixed_tau": fixed_tau, "odometry": odo}
 
+    def _streamed_aux(self, res, prep, odo, heard, blocks, fixed_tau, static):
+        """:meth:`_fitted_aux` of a stochastic fit without the (n, p) signals on the device: the
+        data term from the bound's statistics streamed over chunks of scans
+        (:func:`.bound.streaming_stats`), the other terms from q(X) (O(n q))."""
+        jm = res.jitter_multiplier
+        P = _unpack_jit({k: jnp.asarray(v) for k, v in res.params.items()}, None)
+        small = {"times": jnp.asarray(prep.times), "segment": jnp.asarray(prep.segment)}
+        if odo is not None:
+            small["odometry"] = odo_prior.odometry_arrays(odo, self.odometry_noise, None)
+        terms = _latent_terms_jit(P, small, diversity_jitter=self.diversity_jitter * jm,
+                                  dynamics=static[0], use_diversity=static[1], blocks=blocks,
+                                  fixed_timescale=fixed_tau)
+        offset = None
+        if odo is not None and "odo_offset" in P:
+            offset = np.asarray(odo_prior.OFFSET_SD * P["odo_offset"])[np.asarray(small["odometry"]["walk"])]
+        st = self._signal_stats(prep.Y, P["mu"], P["S"], P["Z"], P["variance"],
+                                P["lengthscales"], offset, heard)
+        terms["data"] = _bound_from_stats_jit(st, P["Z"], P["variance"], P["lengthscales"],
+                                              P["noise"], self.jitter * jm * P["variance"])
+        return {"terms": {k: float(v) for k, v in terms.items()}, "K_bc": None,
+                "fixed_tau": fixed_tau, "odometry": odo}
+
+    @staticmethod
+    def _signal_stats(Y, mu, S, Z, variance, lengthscales, offset=None, heard=None):
+        """The bound's statistics (:func:`.bound.streaming_stats`) of signals ``Y`` (n, p), NaN
+        where not heard, in chunks: no (n, p) array on the device."""
+        missing = np.isnan(Y)
+        mask = ~missing if missing.any() else None
+        return streaming_stats(Y, np.asarray(mu), np.asarray(S), Z, variance, lengthscales, mask,
+                               offset=offset, heard=heard)
+
     def _fit_svi(self, prep, odo, heard, seed, budget, checkpoint, should_stop, resume, X_odo,
                  fixed_tau):
         """The stochastic variational fit (:func:`.svi.fit_svi`) from the same starting point as
@@ -531,17 +563,18 @@ class DGLVM(GPLatentModel):
         self._check_fitted()
         if getattr(self, "_posterior", None) is None:
             Y = self.train_signals_
-            mask = ~np.isnan(Y)
+            offset = heard = None
             if getattr(self, "signal_offset_", None) is not None:
                 heard = odo_prior.heard_mask(self.preprocessing_, Y)
-                Y = Y - self.signal_offset_[self.train_segment_][:, None] * heard
-            self._posterior = _posterior_jit(
-                jnp.asarray(np.where(mask, Y, 0.0)), jnp.asarray(self.latent_mean_),
-                jnp.asarray(self.latent_var_), jnp.asarray(self.inducing_),
-                self.kernel_variance_, jnp.asarray(self.lengthscales_), self.noise_variance_,
-                self.effective_jitter_ * self.kernel_variance_,
-                None if mask.all() else jnp.asarray(mask.astype(float)),
-            )
+                offset = self.signal_offset_[self.train_segment_]
+            # streamed over chunks of scans: no (n, p) array on the device, whatever n is
+            st = self._signal_stats(Y, self.latent_mean_, self.latent_var_,
+                                    jnp.asarray(self.inducing_), self.kernel_variance_,
+                                    jnp.asarray(self.lengthscales_), offset, heard)
+            self._posterior = _posterior_from_stats_jit(
+                st, jnp.asarray(self.inducing_), self.kernel_variance_,
+                jnp.asarray(self.lengthscales_), self.noise_variance_,
+                self.effective_jitter_ * self.kernel_variance_)
         return self._posterior
 
     def _predict_f(self, X):

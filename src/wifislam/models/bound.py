@@ -49,8 +49,9 @@ from .kernels import psi0 as _psi0, psi1 as _psi1, psi2 as _psi2, psi2_blocked a
 from .kernels import masked_psi_blocked as _masked_psi_blocked, _symmetric_from_upper
 from .kernels import rbf_ard
 
-__all__ = ["collapsed_bound", "MaskBlocks", "mask_blocks", "SparsePosterior", "sparse_posterior",
-           "predict_f", "MASK_BLOCK_SCANS"]
+__all__ = ["collapsed_bound", "BoundStats", "bound_stats", "bound_from_stats", "streaming_stats",
+           "MaskBlocks", "mask_blocks", "SparsePosterior", "sparse_posterior",
+           "posterior_from_stats", "predict_f", "MASK_BLOCK_SCANS"]
 
 #: scans per block of :func:`mask_blocks` (measured by ``benchmarks/many_aps.py``)
 MASK_BLOCK_SCANS = 32
@@ -204,8 +205,85 @@ def _batched_whiten_sym(L, P):
     return (jnp.swapaxes(T, 1, 2).reshape(k * m, m) @ LinvT).reshape(k, m, m)
 
 
+@dataclasses.dataclass(frozen=True)
+class BoundStats:
+    """The sufficient statistics of the collapsed bound over a set of scans, given q(X): every
+    field is a sum over the scans, so the statistics of two sets add (:meth:`__add__`), which is
+    how :func:`streaming_stats` covers any n in chunks.
+
+    ``t`` (p, m): ``psi1^T y_j`` per AP (observed readings only); ``p2`` (m, m): ``sum_i psi2_i``
+    when every reading is observed, else (p, m, m): ``sum_{i observed in j} psi2_i`` per AP;
+    ``yy`` (p,): ``||y_j||^2``; ``n_j`` (p,): the observed readings per AP. (``psi0 = sigma_f^2``
+    per reading for the RBF kernel, so its sum is ``variance * n_j``.)"""
+
+    t: jnp.ndarray
+    p2: jnp.ndarray
+    yy: jnp.ndarray
+    n_j: jnp.ndarray
+
+    def __add__(self, other: "BoundStats") -> "BoundStats":
+        return BoundStats(self.t + other.t, self.p2 + other.p2, self.yy + other.yy,
+                          self.n_j + other.n_j)
+
+
+jax.tree_util.register_dataclass(BoundStats, data_fields=["t", "p2", "yy", "n_j"], meta_fields=[])
+
+
+def bound_stats(Y, mu, S, Z, variance, lengthscales, mask=None) -> BoundStats:
+    """:class:`BoundStats` of the scans given (shapes as :func:`collapsed_bound`)."""
+    n, p = Y.shape
+    m = Z.shape[0]
+    if mask is None:
+        p1 = _psi1(mu, S, Z, variance, lengthscales)  # (n, m)
+        return BoundStats((p1.T @ Y).T, _psi2(mu, S, Z, variance, lengthscales),
+                          jnp.sum(Y**2, axis=0), jnp.full(p, float(n), dtype=Y.dtype))
+    M, blocks = _as_mask(mask)
+    M = M.astype(Y.dtype)
+    if blocks is None:
+        p1 = _psi1(mu, S, Z, variance, lengthscales)
+        Ym = jnp.where(M > 0, Y, 0.0)
+        return BoundStats((p1.T @ Ym).T, _psi2(mu, S, Z, variance, lengthscales, weights=M),
+                          jnp.sum(Ym**2, axis=0), jnp.sum(M, axis=0))
+    upper, t, n_j, yy = _masked_psi_blocked(mu, S, Z, variance, lengthscales, M,
+                                            blocks.scan_blocks, blocks.ap_blocks, Y=Y)
+    return BoundStats(t, _symmetric_from_upper(upper, m), yy, n_j)
+
+
+def bound_from_stats(st: BoundStats, Z, variance, lengthscales, noise, kuu_jitter):
+    """``sum_j F_j`` (DGLVM paper eqs. 21-26) from its statistics (module docstring): with
+    ``A_j = L^-1 psi2_j L^-T / sigma2``, ``B_j = I + A_j`` and ``c_j = L_Bj^-1 L^-1 t_j / sigma2``,
+
+        sum_j [ -n_j/2 log(2 pi sigma2) - 1/2 log|B_j| - ||y_j||^2 / (2 sigma2) + ||c_j||^2 / 2
+                - n_j sigma_f^2 / (2 sigma2) + tr(A_j) / 2 ],
+
+    one ``B`` for every AP when ``st.p2`` is shared (m, m)."""
+    m = Z.shape[0]
+    L = _chol_kuu(Z, variance, lengthscales, kuu_jitter)
+    eye = jnp.eye(m, dtype=st.t.dtype)
+    N = jnp.sum(st.n_j)
+    common = (-0.5 * N * (LOG2PI + jnp.log(noise)) - 0.5 * jnp.sum(st.yy) / noise
+              - 0.5 * variance * N / noise)
+    if st.p2.ndim == 2:
+        p = st.t.shape[0]
+        A = _tri(L, _tri(L, st.p2).T) / noise
+        LB = jnp.linalg.cholesky(eye + A)
+        c = _tri(LB, _tri(L, st.t.T)) / noise  # (m, p)
+        return (common - p * jnp.sum(jnp.log(jnp.diag(LB))) + 0.5 * jnp.sum(c**2)
+                + 0.5 * p * jnp.trace(A))
+    # Whitened by Kuu = L L^T before the per-AP Cholesky factors (B_j = I + A_j has eigenvalues
+    # >= 1): factoring Kuu + psi2_j / sigma2 directly instead, and subtracting log|Kuu|, was
+    # measured ~1e-9 relative off on a mall floor (cond(Kuu) ~ 2e7), ~1e3 times the rounding of
+    # this form.
+    A = _batched_whiten_sym(L, st.p2) / noise  # (p, m, m)
+    rhs = _tri(L, st.t.T).T  # (p, m): L^-1 psi1^T y_j
+    logdet_B, quad = _logdet_quad(eye[None] + A, rhs)  # (p,), (p,): ||c_j||^2 = quad_j / noise^2
+    return (common - 0.5 * jnp.sum(logdet_B) + 0.5 * jnp.sum(quad) / noise**2
+            + 0.5 * jnp.trace(jnp.sum(A, axis=0)))
+
+
 def collapsed_bound(Y, mu, S, Z, variance, lengthscales, noise, kuu_jitter, mask=None):
-    """The data term ``sum_j F_j`` of the collapsed bound (DGLVM paper eqs. 21-26), without the KL.
+    """The data term ``sum_j F_j`` of the collapsed bound (DGLVM paper eqs. 21-26), without the KL:
+    :func:`bound_from_stats` of :func:`bound_stats`.
 
     Parameters
     ----------
@@ -218,53 +296,57 @@ def collapsed_bound(Y, mu, S, Z, variance, lengthscales, noise, kuu_jitter, mask
         (:func:`mask_blocks`), which makes the per-AP psi2 cheaper for sparse masks; a concrete
         (not traced) array is made into one here, a traced one is used densely.
     """
+    return bound_from_stats(bound_stats(Y, mu, S, Z, variance, lengthscales, mask), Z, variance,
+                            lengthscales, noise, kuu_jitter)
+
+
+_bound_stats_jit = jax.jit(bound_stats)
+
+
+@jax.jit
+def _dense_chunk_stats(Y, w, mu, S, Z, variance, lengthscales) -> BoundStats:
+    """:func:`bound_stats` without a mask of a chunk whose rows have weights ``w`` (c,) (0 for
+    padding rows, which then count nowhere)."""
+    p1 = _psi1(mu, S, Z, variance, lengthscales) * w[:, None]
+    p2 = _psi2(mu, S, Z, variance, lengthscales, weights=w[:, None])[0]
+    return BoundStats((p1.T @ Y).T, p2, jnp.sum((w[:, None] * Y) ** 2, axis=0),
+                      jnp.full(Y.shape[1], jnp.sum(w)))
+
+
+def streaming_stats(Y, mu, S, Z, variance, lengthscales, mask=None, chunk: int = 2048,
+                    offset=None, heard=None) -> BoundStats:
+    """:func:`bound_stats` over all n scans in chunks of ``chunk`` rows (the last padded with
+    rows that count nowhere, so one compilation serves every chunk): the device holds
+    O(chunk (m + p) + p m^2) whatever n is; ``Y``, ``mu``, ``S`` may be host (numpy) arrays, NaN in
+    ``Y`` where ``mask`` is 0. ``offset`` (n,) with ``heard`` (n, p): the signals are ``Y -
+    offset[:, None] * heard`` (the odometry's per-walk signal offsets), formed chunk by chunk.
+    Under a mask each chunk's per-AP psi2 is the dense product (``chunk p m^2``)."""
     n, p = Y.shape
-    m = Z.shape[0]
-    L = _chol_kuu(Z, variance, lengthscales, kuu_jitter)
-    p1 = _psi1(mu, S, Z, variance, lengthscales)  # (n, m)
-    eye = jnp.eye(m, dtype=Y.dtype)
-    if mask is None:
-        p0 = _psi0(mu, S, variance)
-        p2 = _psi2(mu, S, Z, variance, lengthscales)  # (m, m)
-        A = _tri(L, _tri(L, p2).T) / noise
-        LB = jnp.linalg.cholesky(eye + A)
-        c = _tri(LB, _tri(L, p1.T @ Y)) / noise  # (m, p)
-        return (
-            -0.5 * n * p * (LOG2PI + jnp.log(noise))
-            - p * jnp.sum(jnp.log(jnp.diag(LB)))
-            - 0.5 * jnp.sum(Y**2) / noise
-            + 0.5 * jnp.sum(c**2)
-            - 0.5 * p * p0 / noise
-            + 0.5 * p * jnp.trace(A)
-        )
-    M, blocks = _as_mask(mask)
-    M = M.astype(Y.dtype)
-    if blocks is None:
-        Ym = jnp.where(M > 0, Y, 0.0)
-        n_j = jnp.sum(M, axis=0)  # (p,)
-        yy = jnp.sum(Ym**2, axis=0)
-        p2 = _psi2(mu, S, Z, variance, lengthscales, weights=M)  # (p, m, m)
-        t = (p1.T @ Ym).T  # (p, m)
-    else:
-        upper, t, n_j, yy = _masked_psi_blocked(mu, S, Z, variance, lengthscales, M,
-                                                blocks.scan_blocks, blocks.ap_blocks, Y=Y)
-        p2 = _symmetric_from_upper(upper, m)
-    # Whitened by Kuu = L L^T before the per-AP Cholesky factors (B_j = I + A_j has eigenvalues
-    # >= 1): factoring Kuu + psi2_j / sigma2 directly instead, and subtracting log|Kuu|, was
-    # measured ~1e-9 relative off on a mall floor (cond(Kuu) ~ 2e7), ~1e3 times the rounding of
-    # this form.
-    A = _batched_whiten_sym(L, p2) / noise  # (p, m, m)
-    rhs = _tri(L, t.T).T  # (p, m): L^-1 psi1^T y_j
-    logdet_B, quad = _logdet_quad(eye[None] + A, rhs)  # (p,), (p,): ||c_j||^2 = quad_j / noise^2
-    N = jnp.sum(n_j)
-    return (
-        -0.5 * N * (LOG2PI + jnp.log(noise))
-        - 0.5 * jnp.sum(logdet_B)
-        - 0.5 * jnp.sum(yy) / noise
-        + 0.5 * jnp.sum(quad) / noise**2
-        - 0.5 * variance * N / noise
-        + 0.5 * jnp.trace(jnp.sum(A, axis=0))
-    )
+    chunk = max(1, min(int(chunk), n))
+    total = None
+    for start in range(0, n, chunk):
+        sl = slice(start, min(start + chunk, n))
+        k = sl.stop - sl.start
+        pad = chunk - k
+
+        def part(a, fill=0.0):
+            a = np.asarray(a[sl], dtype=np.float64)
+            return np.pad(a, ((0, pad), (0, 0)), constant_values=fill) if pad else a
+        y = part(Y)
+        M = None if mask is None else part(mask)
+        if M is not None:
+            y = np.where(M > 0, y, 0.0)
+        if offset is not None and heard is not None:
+            y = y - part(np.asarray(offset, dtype=np.float64)[:, None]) * part(heard)
+        args = (jnp.asarray(part(mu)), jnp.asarray(part(S, 1.0)), jnp.asarray(Z), variance,
+                lengthscales)
+        if M is None:
+            w = jnp.asarray(np.r_[np.ones(k), np.zeros(pad)])
+            st = _dense_chunk_stats(jnp.asarray(y), w, *args)
+        else:
+            st = _bound_stats_jit(jnp.asarray(y), *args, jnp.asarray(M))
+        total = st if total is None else total + st
+    return total
 
 
 @dataclasses.dataclass(frozen=True)
@@ -293,33 +375,34 @@ jax.tree_util.register_dataclass(
 )
 
 
-def sparse_posterior(Y, mu, S, Z, variance, lengthscales, noise, kuu_jitter, mask=None):
-    """Compute :class:`SparsePosterior` from the training q(X) (Cholesky throughout)."""
+def posterior_from_stats(st: BoundStats, Z, variance, lengthscales, noise, kuu_jitter):
+    """:class:`SparsePosterior` from the statistics of the training q(X) (Cholesky throughout):
+    ``Sigma_j = Kuu + psi2_j / sigma2 = L (I + A_j) L^T``, ``beta_j = Sigma_j^-1 t_j / sigma2``."""
     m = Z.shape[0]
-    eye = jnp.eye(m, dtype=Y.dtype)
+    eye = jnp.eye(m, dtype=st.t.dtype)
     L = _chol_kuu(Z, variance, lengthscales, kuu_jitter)
     Linv = _tri(L, eye)
-    p1 = _psi1(mu, S, Z, variance, lengthscales)
-    if mask is None:
-        p2 = _psi2(mu, S, Z, variance, lengthscales)[None]
-        Ym = Y
-    else:
-        M, blocks = _as_mask(mask)
-        M = M.astype(Y.dtype)
-        p2 = _masked_psi2(mu, S, Z, variance, lengthscales, M, blocks)
-        Ym = jnp.where(M > 0, Y, 0.0)
+    shared = st.p2.ndim == 2
+    p2 = st.p2[None] if shared else st.p2
     # Sigma = L (I + A) L^T  =>  Sigma^-1 = L^-T (I + A)^-1 L^-1
     A = _batched_whiten(L, p2) / noise
     _, LBinv = _chol_and_inverse(eye[None] + A)
     LBinv_Linv = LBinv @ Linv
     Sigma_inv = jnp.swapaxes(LBinv_Linv, 1, 2) @ LBinv_Linv  # (k, m, m)
-    rhs = p1.T @ Ym / noise  # (m, p)
-    if mask is None:
+    rhs = st.t.T / noise  # (m, p)
+    if shared:
         beta = Sigma_inv[0] @ rhs
         Sigma_inv = Sigma_inv[0]
     else:
         beta = jnp.einsum("pab,bp->ap", Sigma_inv, rhs)
     return SparsePosterior(Z, variance, lengthscales, noise, beta, Linv.T @ Linv, Sigma_inv)
+
+
+def sparse_posterior(Y, mu, S, Z, variance, lengthscales, noise, kuu_jitter, mask=None):
+    """Compute :class:`SparsePosterior` from the training q(X): :func:`posterior_from_stats` of
+    :func:`bound_stats` (shapes as :func:`collapsed_bound`)."""
+    return posterior_from_stats(bound_stats(Y, mu, S, Z, variance, lengthscales, mask), Z,
+                                variance, lengthscales, noise, kuu_jitter)
 
 
 def predict_f(post: SparsePosterior, Xnew):

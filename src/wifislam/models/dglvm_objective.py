@@ -18,7 +18,7 @@ from . import diversity, odometry, priors
 from .bound import collapsed_bound
 from .gp_base import constrain, latent_means
 
-__all__ = ["ObjectiveSettings", "dglvm_terms"]
+__all__ = ["ObjectiveSettings", "dglvm_terms", "latent_terms"]
 
 
 def _unpack(params, K_bc, fix_noise=False):
@@ -57,6 +57,16 @@ def dglvm_terms(params, data, *, jitter, diversity_jitter, dynamics, use_diversi
         Y, P["mu"], P["S"], P["Z"], P["variance"], P["lengthscales"], P["noise"],
         jitter * P["variance"], data.get("mask"),
     )
+    return {"data": F, **latent_terms(P, data, diversity_jitter=diversity_jitter,
+                                      dynamics=dynamics, use_diversity=use_diversity,
+                                      blocks=blocks, fixed_timescale=fixed_timescale)}
+
+
+def latent_terms(P, data, *, diversity_jitter, dynamics, use_diversity, blocks=None,
+                 fixed_timescale=None):
+    """The terms of :func:`dglvm_terms` other than the data term, from the constrained parameters
+    ``P`` (:func:`_unpack`): functions of q(X) (and the odometry's walk parameters) alone, O(n q)
+    in memory. ``data`` needs only times, segment and, with odometry, ``"odometry"``."""
     extra = {}
     if "odometry" in data:
         walk = odometry.walk_parameters(
@@ -75,7 +85,7 @@ def dglvm_terms(params, data, *, jitter, diversity_jitter, dynamics, use_diversi
     else:
         ld = diversity.log_det_R_blocks(P["mu"], P["S"], blocks, diversity_jitter)
     motion = priors.motion_penalty(P["mu"], data["times"], data["segment"])
-    return {"data": F, "kl": kl, "logdet_R": ld, "motion": motion, **extra}
+    return {"kl": kl, "logdet_R": ld, "motion": motion, **extra}
 
 
 class ObjectiveSettings(NamedTuple):
@@ -117,4 +127,5 @@ def _negative_objective(params, jm, static, data, settings: ObjectiveSettings, b
 #: compiled (each evaluated once after a fit; eager evaluation would compile every primitive
 #: separately)
 _terms_jit = jax.jit(dglvm_terms, static_argnames=("dynamics", "use_diversity"))
+_latent_terms_jit = jax.jit(latent_terms, static_argnames=("dynamics", "use_diversity"))
 _unpack_jit = jax.jit(_unpack, static_argnums=(2,))

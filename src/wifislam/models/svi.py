@@ -97,6 +97,7 @@ from . import diversity, odometry, priors
 from .constants import LOG2PI
 from .dglvm_objective import _unpack
 from .fitting import FitProgress, FitResult
+from .bound import bound_stats, streaming_stats
 from .kernels import psi1 as _psi1, psi2 as _psi2, rbf_ard
 
 __all__ = ["expected_loglik", "kl_qu", "uncollapsed_bound", "optimal_qu", "streaming_qu",
@@ -263,70 +264,29 @@ def _optimal_from_stats(L, noise, p1y, p2, p2n=None, n_out=None):
 
 def optimal_qu(Y, mu, S, Z, variance, lengthscales, noise, kuu_jitter, mask=None):
     """The optimal whitened q(U) for q(X) over all scans given: ``(q_mean (m, p), q_chol (m, m))``
-    (see :func:`_optimal_from_stats`). Shapes as :func:`expected_loglik`."""
+    (see :func:`_optimal_from_stats`), from :func:`.bound.bound_stats`. Shapes as
+    :func:`expected_loglik`."""
     L = _chol_kuu(Z, variance, lengthscales, kuu_jitter)
-    p1 = _psi1(mu, S, Z, variance, lengthscales)
+    st = bound_stats(Y, mu, S, Z, variance, lengthscales,
+                     None if mask is None else jnp.asarray(mask))
     if mask is None:
-        return _optimal_from_stats(L, noise, p1.T @ Y, _psi2(mu, S, Z, variance, lengthscales))
-    M = mask.astype(Y.dtype)
-    Ym = jnp.where(M > 0, Y, 0.0)
-    return _optimal_from_stats(
-        L, noise, p1.T @ Ym, _psi2(mu, S, Z, variance, lengthscales, weights=M),
-        _psi2(mu, S, Z, variance, lengthscales, weights=jnp.sum(M, 1)[:, None])[0], Y.shape[1])
-
-
-@jax.jit
-def _chunk_stats(Y, M, w, mu, S, Z, variance, lengthscales):
-    """Summed statistics of one chunk of scans (w: (c,) 0/1 padding weights; M: (c, p) mask)."""
-    Mw = M * w[:, None]
-    p1 = _psi1(mu, S, Z, variance, lengthscales)
-    p1y = p1.T @ (Mw * Y)
-    p2j = _psi2(mu, S, Z, variance, lengthscales, weights=Mw)
-    p2n = _psi2(mu, S, Z, variance, lengthscales, weights=jnp.sum(Mw, 1)[:, None])[0]
-    return p1y, p2j, p2n
-
-
-@jax.jit
-def _chunk_stats_dense(Y, w, mu, S, Z, variance, lengthscales):
-    p1 = _psi1(mu, S, Z, variance, lengthscales)
-    return p1.T @ (w[:, None] * Y), _psi2(mu, S, Z, variance, lengthscales, weights=w[:, None])[0]
+        return _optimal_from_stats(L, noise, st.t.T, st.p2)
+    return _optimal_from_stats(L, noise, st.t.T, st.p2, jnp.sum(st.p2, axis=0), Y.shape[1])
 
 
 def streaming_qu(Y, mu, S, Z, variance, lengthscales, noise, kuu_jitter, mask=None,
                  chunk: int = 2048, offset=None, heard=None):
-    """:func:`optimal_qu` in one streaming pass over chunks of ``chunk`` scans: memory
-    O(chunk (m + p) + p m^2) whatever n is (Y, mu, S may be numpy arrays; NaN in Y where
-    ``mask`` is 0 are ignored). ``offset`` (n,) with ``heard`` (n, p): the signals are
-    ``Y - offset[:, None] * heard`` (the odometry's per-walk signal offsets,
-    :func:`.odometry.offset_signals`), formed chunk by chunk."""
-    n = Y.shape[0]
-    chunk = min(int(chunk), n)
-    acc = None
-    for start in range(0, n, chunk):
-        sl = slice(start, min(start + chunk, n))
-        k = sl.stop - sl.start
-        pad = chunk - k
-
-        def part(a, fill=0.0):
-            a = np.asarray(a[sl], float)
-            return np.pad(a, ((0, pad), (0, 0)), constant_values=fill) if pad else a
-        y = part(Y)
-        if mask is not None:
-            y = np.where(part(mask) > 0, y, 0.0)
-        if offset is not None and heard is not None:
-            y = y - part(np.asarray(offset)[:, None]) * part(heard)
-        w = jnp.asarray(np.r_[np.ones(k), np.zeros(pad)])
-        if mask is None:
-            out = _chunk_stats_dense(jnp.asarray(y), w, jnp.asarray(part(mu)),
-                                     jnp.asarray(part(S, 1.0)), Z, variance, lengthscales)
-        else:
-            out = _chunk_stats(jnp.asarray(y), jnp.asarray(part(mask)), w, jnp.asarray(part(mu)),
-                               jnp.asarray(part(S, 1.0)), Z, variance, lengthscales)
-        acc = out if acc is None else tuple(a + o for a, o in zip(acc, out))
+    """:func:`optimal_qu` in one streaming pass over chunks of ``chunk`` scans
+    (:func:`.bound.streaming_stats`): memory O(chunk (m + p) + p m^2) whatever n is (Y, mu, S may
+    be numpy arrays; NaN in Y where ``mask`` is 0 are ignored). ``offset`` (n,) with ``heard``
+    (n, p): the signals are ``Y - offset[:, None] * heard`` (the odometry's per-walk signal
+    offsets, :func:`.odometry.offset_signals`), formed chunk by chunk."""
+    st = streaming_stats(Y, mu, S, Z, variance, lengthscales, mask, chunk, offset, heard)
     L = _chol_kuu(jnp.asarray(Z), variance, lengthscales, kuu_jitter)
     if mask is None:
-        return _optimal_from_stats(L, noise, acc[0], acc[1])
-    return _optimal_from_stats(L, noise, acc[0], acc[1], acc[2], Y.shape[1])
+        return _optimal_from_stats(L, noise, st.t.T, st.p2)
+    # sum_i n_i psi2_i = sum_j sum_{i observed in j} psi2_i
+    return _optimal_from_stats(L, noise, st.t.T, st.p2, jnp.sum(st.p2, axis=0), Y.shape[1])
 
 
 # ----------------------------------------------------------------------------- minibatches
