@@ -274,3 +274,26 @@ def test_masked_sparse_posterior_equals_per_ap_posteriors():
         mj, vj = predict_f(pj, Xs)
         np.testing.assert_allclose(np.asarray(mean)[:, j], np.asarray(mj)[:, 0], rtol=1e-9, atol=1e-12)
         np.testing.assert_allclose(np.asarray(var)[:, j], np.asarray(vj)[:, 0], rtol=1e-9, atol=1e-12)
+
+
+@pytest.mark.parametrize("masked", [False, True])
+def test_streamed_statistics_give_the_bound_and_the_posterior(masked):
+    """The bound and the posterior from statistics summed over chunks of scans (the last one
+    padded; NaN where not heard) equal the one-pass functions."""
+    from wifislam.models.bound import bound_from_stats, posterior_from_stats, streaming_stats
+
+    rng = np.random.default_rng(5)
+    n, p, m, q = 90, 5, 7, 2
+    Y, mu = rng.standard_normal((n, p)), rng.standard_normal((n, q))
+    S, Z = 0.1 + rng.random((n, q)), rng.standard_normal((m, q))
+    kern = (1.2, np.array([0.8, 1.3]), 0.3, 1e-6)
+    M = (rng.random((n, p)) < 0.6).astype(float) if masked else None
+    Yn = np.where(M > 0, Y, np.nan) if masked else Y
+    st = streaming_stats(Yn, mu, S, Z, kern[0], kern[1], mask=M, chunk=32)  # 32 + 32 + 26
+    one = float(collapsed_bound(Y, mu, S, Z, *kern, M))
+    assert float(bound_from_stats(st, Z, *kern)) == pytest.approx(one, rel=1e-11)
+    a, b = sparse_posterior(Y, mu, S, Z, *kern, M), posterior_from_stats(st, Z, *kern)
+    np.testing.assert_allclose(np.asarray(b.beta), np.asarray(a.beta), rtol=1e-7, atol=1e-9)
+    Xs = rng.standard_normal((4, q))
+    for u, v in zip(predict_f(a, Xs), predict_f(b, Xs)):
+        np.testing.assert_allclose(np.asarray(v), np.asarray(u), rtol=1e-7, atol=1e-9)

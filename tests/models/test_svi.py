@@ -256,3 +256,22 @@ def test_nan_readings_are_missing_and_only_batches_reach_the_device(floor):
     assert host["Y"] is prep.Y and "Y" not in device and host["mask"].dtype == bool
     batch = svi._host_batch(host, np.arange(5), True)
     assert batch["Y"].shape == (5, prep.Y.shape[1]) and np.isfinite(np.asarray(batch["Y"])).all()
+
+
+@pytest.mark.parametrize("preprocessing", ["uw-classic", "nan-floor"])
+def test_streamed_terms_equal_the_full_batch_terms(floor, preprocessing):
+    """After an SVI fit the objective's terms come from the bound's statistics streamed over
+    chunks of scans (no (n, p) array on the device): the same values as the full-batch terms at
+    the fitted parameters, with and without missing readings."""
+    from wifislam.models.dglvm_objective import dglvm_terms
+
+    m = DGLVM(latent_dim=2, num_inducing=20, solver="svi", batch_size=64, max_iter=3, seed=0,
+              preprocessing=preprocessing).fit(floor)
+    prep = m._prepare(floor)
+    data = m._data_dict(prep)
+    params = {k: jnp.asarray(v) for k, v in m.params_.items()}
+    full = dglvm_terms(params, data, jitter=m.effective_jitter_,
+                       diversity_jitter=m.diversity_jitter * m.fit_result_.jitter_multiplier,
+                       dynamics=True, use_diversity=True)
+    for k, v in full.items():
+        assert m.terms_[k] == pytest.approx(float(v), rel=1e-9, abs=1e-9), k
