@@ -255,3 +255,28 @@ def test_blocked_bound_gradient_matches_finite_differences_edge_mask():
 
     x0 = np.concatenate([mu.ravel(), S.ravel(), Z.ravel(), [v], ls, [noise]])
     assert np.abs(fd_check(f, x0)).max() > 0
+
+
+def test_mask_for_fit_uses_blocks_only_where_they_pay(monkeypatch):
+    """A fit's mask: dense for few scans or where every block hears (nearly) every AP; blocks for
+    many scans that each hear a few of many APs; the bound is the same either way."""
+    import numpy as np
+
+    from wifislam.models import bound
+
+    rng = np.random.default_rng(0)
+    n, p = 400, 60
+    local = np.zeros((n, p))
+    for i in range(n):  # a walk: each scan hears the 6 APs around its place
+        local[i, (i * p // n + np.arange(6)) % p] = 1.0
+    assert not isinstance(bound.mask_for_fit(local), bound.MaskBlocks)  # n < BLOCKS_MIN_SCANS
+    monkeypatch.setattr(bound, "BLOCKS_MIN_SCANS", 100)
+    blocks = bound.mask_for_fit(local)
+    assert isinstance(blocks, bound.MaskBlocks)
+    assert not isinstance(bound.mask_for_fit((rng.random((n, p)) < 0.9).astype(float)),
+                          bound.MaskBlocks)  # every block hears every AP
+    Y, mu = rng.standard_normal((n, p)), rng.standard_normal((n, 2))
+    S, Z = 0.1 + rng.random((n, 2)), rng.standard_normal((8, 2))
+    args = (Y, mu, S, Z, 1.1, np.array([0.9, 1.2]), 0.3, 1e-6)
+    assert float(bound.collapsed_bound(*args, blocks)) == pytest.approx(
+        float(bound.collapsed_bound(*args, bound.jnp.asarray(local))), rel=1e-10)

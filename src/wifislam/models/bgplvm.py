@@ -40,8 +40,8 @@ from ..errors import WifiSlamError
 from . import diversity
 from . import odometry as odo_prior
 from .base import PreparedData
-from .bound import (SparsePosterior, bound_from_stats, posterior_from_stats, predict_f,
-                    streaming_stats)
+from .bound import (SparsePosterior, bound_from_stats, mask_for_fit, posterior_from_stats,
+                    predict_f, streaming_stats)
 from .dglvm_objective import (ObjectiveSettings, _latent_terms_jit, _negative_objective,
                               _terms_jit, _unpack_jit, dglvm_terms)
 from .fitting import FitProgress, FitResult, minimize
@@ -355,7 +355,7 @@ class DGLVM(GPLatentModel):
             "segment": jnp.asarray(prep.segment),
         }
         if not mask.all():
-            d["mask"] = jnp.asarray(mask.astype(np.float64))
+            d["mask"] = mask_for_fit(mask)  # blocks of scans where they pay (many APs)
         return d
 
     def _full_data(self, prep, odo, heard):

@@ -50,7 +50,7 @@ from .kernels import masked_psi_blocked as _masked_psi_blocked, _symmetric_from_
 from .kernels import rbf_ard
 
 __all__ = ["collapsed_bound", "BoundStats", "bound_stats", "bound_from_stats", "streaming_stats",
-           "MaskBlocks", "mask_blocks", "SparsePosterior", "sparse_posterior",
+           "MaskBlocks", "mask_blocks", "mask_for_fit", "SparsePosterior", "sparse_posterior",
            "posterior_from_stats", "predict_f", "MASK_BLOCK_SCANS"]
 
 #: scans per block of :func:`mask_blocks` (measured by ``benchmarks/many_aps.py``)
@@ -110,6 +110,30 @@ def mask_blocks(mask, block: int | None = None, buckets: int = 4) -> MaskBlocks:
         scan_b.append(jnp.asarray(scans))
         ap_b.append(jnp.asarray(aps))
     return MaskBlocks(jnp.asarray(M), tuple(scan_b), tuple(ap_b))
+
+
+#: :func:`mask_for_fit` uses the blocks from this many scans on, when their padded area is at most
+#: :data:`BLOCKS_MAX_AREA` of the dense n x p: measured (value and gradient, 2 shared cores) on the
+#: UW robot data with ``nan-floor`` (n = 394, p = 30: every block hears every AP) the blocks took
+#: 1.3x the dense time, on ILC F4 (n = 416, p = 1958, 244 APs per scan) 0.98-1.04x, on a simulated
+#: mall floor (n = 5000, p = 2000, 200 APs per scan, padded area 36 %) about half of it
+BLOCKS_MIN_SCANS = 2000
+BLOCKS_MAX_AREA = 0.5
+
+
+def mask_for_fit(mask):
+    """The mask a fit passes to :func:`collapsed_bound` (as an argument of its jitted objective):
+    a :class:`MaskBlocks` where blocks pay (:data:`BLOCKS_MIN_SCANS`, :data:`BLOCKS_MAX_AREA`),
+    else the dense 0/1 array (n, p)."""
+    M = np.asarray(mask, dtype=np.float64)
+    n, p = M.shape
+    if n >= BLOCKS_MIN_SCANS:
+        blocks = mask_blocks(M)
+        area = sum(int(s.shape[0]) * int(s.shape[1]) * int(a.shape[1])
+                   for s, a in zip(blocks.scan_blocks, blocks.ap_blocks))
+        if area <= BLOCKS_MAX_AREA * n * p:
+            return blocks
+    return jnp.asarray(M)
 
 
 def _as_mask(mask):

@@ -62,7 +62,7 @@ from ..errors import WifiSlamError
 from . import batched, priors
 from .back_constraints import nearest_signal
 from .base import PreparedData
-from .bound import collapsed_bound, sparse_posterior
+from .bound import collapsed_bound, mask_for_fit, sparse_posterior
 from .constants import LOG2PI, PREDICTIVE_VAR_FLOOR
 from .fitting import FitProgress, minimize
 from .gp_base import PARAMS, GPLatentModel, constrain, latent_means, unconstrain
@@ -300,6 +300,8 @@ class GPLVMWiFiSLAM(GPLatentModel):
         self._train_Yc, self._train_mask = Yc, mask
 
         sparse = n > int(self.full_gp_max_n)
+        if sparse and "mask" in data:  # the sparse bound: blocks of scans where they pay
+            data["mask"] = mask_for_fit(mask)
         tied = None if self.latent_lengthscale is None else float(self.latent_lengthscale)
         prior = "dynamics" if self.dynamics else ("gaussian" if self.gaussian_prior else "none")
         tau = jnp.full(q, self._timescale(prep)) if self.dynamics else None
