@@ -23,27 +23,40 @@ of one lap (480 m) at 0.8 m/s scanning every second (~600 scans each), every wal
 start; a trace of n scans is the first n scans of ceil(n / 600) walks. Traces are cached as
 ``.npz`` in ``--cache`` (default ``<out>/cache``).
 
-Measured 2026-12-15 on this repository's 2-core machine, shared with other jobs (``load avg``):
+Measured 2026-12-15 on this repository's 2-core machine, shared with other jobs (``load avg``).
+After the signals stayed on the host (only each batch's rows on the device; the fitted model's
+terms and posterior streamed over chunks, ``bound.streaming_stats``):
+
+| part | solver | n | per epoch / iteration | fit total | peak RSS | RSS, trace loaded | load |
+|---|---|---|---|---|---|---|---|
+| scale | svi (6 epochs, b = 512) | 1000 | 0.042 s | 7.4 s | 782 MB | 233 MB | 1.3 |
+| scale | svi (6 epochs) | 10000 | 0.78 s | 16 s | 901 MB | 254 MB | 1.3 |
+| scale | svi (6 epochs) | 100000 | 4.6 s | 62 s | 1324 MB | 482 MB | 2.3 |
+| scale | lbfgs (8 iterations) | 1000 | 0.038 s | 5.3 s | 625 MB | 233 MB | 2.8 |
+| scale | lbfgs (8 iterations) | 10000 | 0.30 s | 9.7 s | 714 MB | 254 MB | 2.8 |
+
+Per phase at n = 10^5 (MB): setup 1273 (preprocessing, PCA start, compilation), epochs 1273,
+final terms 1323, posterior 1323. Peak RSS above the loaded trace, less the model's own copy of
+its preprocessed training signals (n x p x 8 bytes: 2, 23, 229 MB; kept for ``save`` and
+prediction): 547, 624, 613 MB at n = 10^3, 10^4, 10^5: **flat**. Before (same day, same
+machine, load 1.0-2.4): peak 779, 868, 1837 MB, the epochs phase at 10^5 included the full-batch
+evaluation of the fitted model on the device (~4 n x p copies in all: the device copy of the
+signals, the padded psi statistics, the PCA start's SVD, the preprocessing's temporaries).
+
+Earlier (load ~5-21):
 
 | part | solver | n | per epoch / iteration | fit total | peak RSS | map ATE | load |
 |---|---|---|---|---|---|---|---|
-| scale | svi (6 epochs, b = 512) | 1000 | 0.087 s | 15 s | 716 MB | | 5.3 |
-| scale | svi (6 epochs) | 10000 | 0.85 s | 29 s | 905 MB | | 5.2 |
-| scale | svi (6 epochs) | 100000 | 7.3 s | 104 s | 1882 MB | | 5.7 |
-| scale | lbfgs (8 iterations) | 1000 | 0.060 s | 15 s | 637 MB | | 6.9 |
-| scale | lbfgs (8 iterations) | 10000 | 0.62 s | 27 s | 728 MB | | 7.0 |
 | compare | lbfgs, 400 iterations | 4000 | | 853 s | | 15.82 m | 18-21 |
 | compare | svi, 120 epochs | 4000 | | 380 s | | 7.55 m | 21 |
 
-Time per epoch is linear in n (x9.7, x8.7 per decade). Peak RSS is **not** flat: on top of the
-process's fixed ~0.6-0.7 GB (JAX, compiled code) it grows by ~4 copies of the n x p signals
-(229 MB at 10^5: raw RSSI, preprocessed, the device copy, the PCA start's SVD) and the final
-full-batch evaluation of the terms; the SVI steps themselves are O(batch m + p m^2). At n = 4000
-the L-BFGS map collapsed to one dimension (length scales 1.6 and 124); the SVI map did not. The
-``large`` part (n = 10^5 accuracy target, load ~2-3): L-BFGS at n = 10^4, 400 iterations, map
-ATE 15.47 m in 231 s (785 MB); SVI at n = 10^5, 100 epochs, 6.79 m in 550 s (1695 MB): ratio 0.44
-(target <= 1.10), 9.2 min (target <= 30 min); one seed, one floor. The n = 10^5 simulation takes
-9.5 min (cached in ``--cache``).
+At n = 4000 the L-BFGS map collapsed to one dimension (length scales 1.6 and 124); the SVI map did
+not. ``--part compare --compare-n 1000 / 2000`` (this session, load 1.5-3.3, SVI 200 epochs):
+n = 1000 L-BFGS 3.85 m (36 s) against SVI 8.03 m (24 s); n = 2000 L-BFGS 14.99 m (47 s, collapsed)
+against SVI 7.37 m (26 s). The ``large`` part (n = 10^5 accuracy target, load ~2-3): L-BFGS at
+n = 10^4, 400 iterations, map ATE 15.47 m in 231 s (785 MB); SVI at n = 10^5, 100 epochs, 6.79 m
+in 550 s (1695 MB): ratio 0.44 (target <= 1.10), 9.2 min (target <= 30 min); one seed, one floor.
+The n = 10^5 simulation takes 9.5 min (cached in ``--cache``).
 
 Rerun (2-core machine, shared: timings are noisy, the load average is recorded):
 
