@@ -202,6 +202,15 @@ class LatentModel(BaseEstimator):
         The settings and the trace are checked first; the fit itself runs on a fresh copy of
         the model, whose attributes replace this model's fitted ones only when it succeeded.
         """
+        return self._fit_with(trace, {"anchors": anchors}, checkpoint=checkpoint,
+                              should_stop=should_stop, resume=resume)
+
+    def _fit_with(self, trace: ScanTrace, inputs: dict, *, checkpoint=None, should_stop=None,
+                  resume=None):
+        """:meth:`fit` with its inputs besides the trace (``anchors``, and for the estimators that
+        take more, e.g. the DGLVM's ``odometry``) as keyword arguments of :meth:`_fit`; an input
+        that is None is not passed."""
+        anchors = inputs.get("anchors")
         if resume is not None and not self.supports_resume:
             raise WifiSlamError(f"{type(self).__name__} cannot resume an interrupted fit; "
                                 "fit it again without resume")
@@ -212,7 +221,7 @@ class LatentModel(BaseEstimator):
         if not isinstance(trace, ScanTrace):
             raise WifiSlamError(f"fit expects a ScanTrace, got {type(trace).__name__}")
         work = type(self)(**self.get_params(deep=False))
-        extra = {} if anchors is None else {"anchors": anchors}  # only models that take them
+        extra = {k: v for k, v in inputs.items() if v is not None}  # only models that take them
         work._fit(trace, checkpoint=checkpoint, should_stop=should_stop, resume=resume, **extra)
         self._reset_fitted()
         params = set(self._get_param_names())

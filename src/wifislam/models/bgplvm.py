@@ -28,7 +28,6 @@ factors and heading drifts. Positive quantities go through softplus
 
 from __future__ import annotations
 
-import contextvars
 import dataclasses
 import time
 
@@ -58,8 +57,6 @@ _posterior_from_stats_jit = jax.jit(posterior_from_stats)
 _bound_from_stats_jit = jax.jit(bound_from_stats)
 _predict_jit = jax.jit(predict_f)
 
-#: the odometry given to :meth:`DGLVM.fit_with_odometry` (it reaches the fresh copy that fits)
-_GIVEN_ODOMETRY: contextvars.ContextVar = contextvars.ContextVar("given_odometry", default=None)
 
 
 @dataclasses.dataclass
@@ -260,18 +257,16 @@ class DGLVM(GPLatentModel):
             raise WifiSlamError("fit_with_odometry needs a model with odometry=True")
         if not isinstance(odometry, odo_prior.Odometry):
             raise WifiSlamError(f"odometry must be an Odometry, got {type(odometry).__name__}")
-        token = _GIVEN_ODOMETRY.set(odometry)
-        try:
-            return self.fit(trace, anchors=anchors, checkpoint=checkpoint,
-                            should_stop=should_stop, resume=resume)
-        finally:
-            _GIVEN_ODOMETRY.reset(token)
+        return self._fit_with(trace, {"anchors": anchors, "odometry": odometry},
+                              checkpoint=checkpoint, should_stop=should_stop, resume=resume)
 
-    def _fit(self, trace: ScanTrace, *, checkpoint, should_stop, resume, anchors=None):
+    def _fit(self, trace: ScanTrace, *, checkpoint, should_stop, resume, anchors=None,
+             odometry=None):
         """The fit (see :meth:`.base.LatentModel.fit`); with ``n_restarts`` the highest objective
         is kept. ``resume`` continues its stage: the fit goes on to ``max_iter`` iterations in
-        all, with one continuous objective history."""
-        odo = self._fit_odometry(trace, anchors) if self.odometry else None
+        all, with one continuous objective history. ``odometry``: from
+        :meth:`fit_with_odometry`."""
+        odo = self._fit_odometry(trace, anchors, odometry) if self.odometry else None
         prep = self._fit_preprocessing(trace)
         X_odo = None
         if odo is not None:
@@ -289,10 +284,9 @@ class DGLVM(GPLatentModel):
                 best = (res, aux, seed)
         self._set_fitted(*best)
 
-    def _fit_odometry(self, trace: ScanTrace, anchors=None) -> odo_prior.Odometry:
-        """The odometry of the training scans: the one given to :meth:`fit_with_odometry`, else the
-        PDR of the trace's inertial streams (:meth:`.odometry.Odometry.from_trace`)."""
-        odo = _GIVEN_ODOMETRY.get()
+    def _fit_odometry(self, trace: ScanTrace, anchors=None, odo=None) -> odo_prior.Odometry:
+        """The odometry of the training scans: ``odo`` (given to :meth:`fit_with_odometry`), else
+        the PDR of the trace's inertial streams (:meth:`.odometry.Odometry.from_trace`)."""
         if odo is None:
             odo = odo_prior.Odometry.from_trace(trace)
         if odo.n_scans != trace.n_scans or not np.array_equal(odo.segment, trace.segment):
