@@ -145,7 +145,7 @@ def register(add) -> None:
     p.add_argument("--solver", choices=["auto", "lbfgs", "svi"],
                    help="bgplvm/dglvm: lbfgs (full batch), svi (stochastic variational, "
                         "minibatches of walk stretches, memory independent of the number of "
-                        "scans; --max-iter counts epochs) or auto (default: svi from 20000 scans)")
+                        "scans; --max-iter counts epochs) or auto (default: svi from 2000 scans)")
     p.add_argument("--batch-size", type=positive_int, metavar="B",
                    help="scans per minibatch of --solver svi (default 512)")
     p.add_argument("--split", metavar="NAME",

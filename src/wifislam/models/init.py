@@ -27,8 +27,7 @@ def _standardise(X):
 
 #: from this many rows on, :func:`pca_init` takes the principal axes from the p x p Gram matrix
 #: accumulated over row chunks (memory O(chunk p + p^2)) instead of the SVD of the whole centred
-#: matrix (several n x p copies: at 10^5 scans x 300 APs each is 240 MB); the stochastic solver's
-#: range (:data:`.svi.AUTO_SVI_MIN_SCANS`)
+#: matrix (several n x p copies: at 10^5 scans x 300 APs each is 240 MB)
 GRAM_PCA_MIN_ROWS = 20_000
 _CHUNK_ROWS = 8192
 

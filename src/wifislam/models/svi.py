@@ -111,15 +111,23 @@ LEARNING_RATE = 0.01
 STRETCH = 32
 #: scans per minibatch
 DEFAULT_BATCH_SIZE = 512
-#: ``solver="auto"`` uses SVI from this many training scans on. Measured
-#: (``benchmarks/scale.py --part compare``, one simulated 60 x 40 m floor, 300 APs, q = 2,
-#: m = 100, Bayesian GPLVM with dynamics, a 2-core machine at load ~20): at n = 4000 SVI (120
-#: epochs, 380 s) gave a map ATE of 7.6 m against 15.8 m for 400 L-BFGS iterations (853 s),
-#: whose map had collapsed to one dimension; on a 213-scan lap (UW-like) SVI's map was worse
-#: (5.0 m against 3.6 m, DGLVM q = 2 with the motion prior). The crossover between those sizes,
-#: and SVI with odometry or a mask, are not measured yet, so auto stays with L-BFGS well above
-#: the sizes it has been validated on.
-AUTO_SVI_MIN_SCANS = 20000
+#: ``solver="auto"`` uses SVI from this many training scans on: the smallest size where it was
+#: measured to win with the defaults. One simulated 60 x 40 m floor (300 APs, walks of 0.8 m/s,
+#: ``benchmarks/scale.py``'s), q = 2, seed 0, 2 shared cores, map ATE (m) L-BFGS (400 iterations)
+#: against SVI:
+#:
+#: * DGLVM, recommended preset, WiFi only (kernel metric, similarity): n = 1000: 4.41 (39 s)
+#:   against 8.18 (200 epochs); n = 2000: 10.04 (64 s) against 7.18 (400 epochs, the default
+#:   max_iter, 33 s); n = 4000: 12.43 (111 s) against 7.38 (200 epochs, 82 s). L-BFGS's maps
+#:   from 2000 scans on have one long length scale (5 and 20-34 m): they fold.
+#: * DGLVM + odometry (short walks with a simulated IMU, rigid ATE): 931 scans: 2.51 against 2.92;
+#:   1833: 2.01 (65 s) against 1.76 (400 epochs, 53 s); 3627: 1.71 (165 s) against 1.32 (200
+#:   epochs, 149 s).
+#: * Bayesian GPLVM with dynamics, m = 100: n = 1000: 3.85 against 8.03; 2000: 14.99 against 7.37;
+#:   4000: 15.82 against 7.55.
+#:
+#: One seed and one floor; on a 213-scan lap (UW-like) SVI's map was worse (5.0 m against 3.6 m).
+AUTO_SVI_MIN_SCANS = 2000
 #: the largest block of the diversity estimate within a batch
 DIVERSITY_BLOCK = 256
 _ADAM_B1, _ADAM_B2, _ADAM_EPS = 0.9, 0.999, 1e-8
