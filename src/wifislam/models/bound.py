@@ -32,6 +32,13 @@ why a loop) with a hand-written gradient (:func:`_logdet_quad`). Factoring ``Kuu
 sigma2`` directly instead (no whitening, about half the per-AP work) was measured ~1e-9 relative
 off the whitened value at cond(Kuu) ~ 2e7, so it is not used.
 
+**Sufficient statistics.** The bound depends on the data and q(X) only through sums over scans
+(:class:`BoundStats`: ``psi1^T y_j``, psi2, ``||y_j||^2`` and the counts, per AP under a mask):
+:func:`collapsed_bound` is :func:`bound_from_stats` of :func:`bound_stats`, and
+:func:`sparse_posterior` is :func:`posterior_from_stats` of the same. Because the statistics add,
+:func:`streaming_stats` covers any number of scans in chunks (the device holds one chunk): the
+stochastic fit (:mod:`.svi`) evaluates its fitted model and its posterior that way.
+
 ``kuu_jitter`` is added to the diagonal of Kuu (absolute; the estimators pass their ``jitter``
 setting times the kernel variance, see :class:`.bgplvm.DGLVM`).
 """
@@ -45,7 +52,7 @@ import numpy as np
 from .._jax import jax, jnp
 from . import batched
 from .constants import LOG2PI, PREDICTIVE_VAR_FLOOR
-from .kernels import psi0 as _psi0, psi1 as _psi1, psi2 as _psi2, psi2_blocked as _psi2_blocked
+from .kernels import psi1 as _psi1, psi2 as _psi2
 from .kernels import masked_psi_blocked as _masked_psi_blocked, _symmetric_from_upper
 from .kernels import rbf_ard
 
@@ -145,12 +152,6 @@ def _as_mask(mask):
         return mask, None
     blocks = mask_blocks(np.asarray(mask))
     return blocks.mask, blocks
-
-
-def _masked_psi2(mu, S, Z, variance, lengthscales, M, blocks):
-    if blocks is None:
-        return _psi2(mu, S, Z, variance, lengthscales, weights=M)
-    return _psi2_blocked(mu, S, Z, variance, lengthscales, M, blocks.scan_blocks, blocks.ap_blocks)
 
 
 def _chol_and_inverse(B):
