@@ -367,3 +367,13 @@ def test_anchors_with_the_stochastic_solver(floor):
     assert np.isfinite(model.latent_mean_).all()
     absolute = float(np.sqrt(np.mean(np.sum((model.latent_mean_ - T) ** 2, axis=1))))
     assert absolute < 3.0  # in the building's frame without alignment
+
+
+def test_a_map_in_metres_keeps_x_then_y(fitted, monkeypatch):
+    """The odometry model's latent map is the floor's x, y in metres: the map dimensions (the
+    columns of latent.csv and the figures) stay in that order whatever the length scales say."""
+    model = fitted
+    assert model.map_in_metres and model.map_dims_ == (0, 1)
+    monkeypatch.setattr(type(model), "relevance_order_", property(lambda self: np.array([1, 0])))
+    assert model.map_dims_ == (0, 1)
+    np.testing.assert_array_equal(model.latent_map(), model.latent_mean_[:, :2])

@@ -371,7 +371,11 @@ class LatentModel(BaseEstimator):
 
     @property
     def map_dims_(self) -> tuple[int, int]:
-        """The two map dimensions: the largest :attr:`map_relevance_`, then the second largest."""
+        """The two map dimensions: the largest :attr:`map_relevance_`, then the second largest; for
+        a map in metres (:attr:`map_in_metres`: x, y of the floor, or of the building with
+        anchors) always ``(0, 1)``, so that ``latent.csv``'s z1, z2 and every figure are x, y."""
+        if self.map_in_metres and np.shape(self.latent_mean_)[1] >= 2:
+            return (0, 1)
         order = self.relevance_order_
         return (int(order[0]), int(order[1])) if len(order) > 1 else (0, 0)
 
