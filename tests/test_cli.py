@@ -242,6 +242,22 @@ def test_fit_messages_and_quiet(sim_csv, tmp_path, capsys):
     assert rc == 0 and out == ""
 
 
+def test_a_stochastic_fit_speaks_of_epochs(sim_csv, tmp_path, capsys):
+    """--solver svi: the messages, fit.json and elbo.png count epochs of a minibatch estimate,
+    not L-BFGS iterations (no convergence advice measured on L-BFGS fits)."""
+    rc, out, err = run(capsys, "fit", sim_csv, "--latent-dim", "2", "--inducing", "15",
+                       "--solver", "svi", "--max-iter", "3", "--out", tmp_path / "r")
+    assert rc == 0, err
+    assert "3 epochs in" in out and "minibatch estimate" in out and "Longer fits" not in out
+    fit = json.loads((tmp_path / "r" / "fit.json").read_text())
+    assert fit["solver"] == "svi" and fit["iterations"] == 3
+    assert (tmp_path / "r" / "elbo.png").exists()
+    rc, out, err = run(capsys, "fit", sim_csv, "--latent-dim", "2", "--inducing", "15",
+                       "--max-iter", "5", "--out", tmp_path / "l")
+    assert rc == 0 and "5 iterations in" in out
+    assert json.loads((tmp_path / "l" / "fit.json").read_text())["solver"] == "lbfgs"
+
+
 def test_max_iter_is_an_upper_bound(run_dir):
     fit = json.loads((run_dir / "fit.json").read_text())
     assert fit["iterations"] <= 40

@@ -48,6 +48,9 @@ def _stop_note(summary) -> str:
         return "converged"
     change = summary.relative_change_last_50
     msg = summary.message
+    if summary.solver == "svi":  # an estimate per epoch, from minibatches: no convergence test
+        return (f"{msg} (stochastic fit: the objective is a minibatch estimate per epoch; "
+                "--max-iter N runs N epochs)")
     if change is None or not (change == change):  # NaN: too few iterations to say
         return f"not converged ({msg})"
     how = f"the objective moved by {change:.1e} (relative) over the last 50 iterations"
@@ -95,7 +98,8 @@ def cmd_fit(args):
     finally:
         progress.close()
     summary = job.write()
-    say(args, f"{summary.iterations} iterations in {summary.wall_time_s:.1f} s, "
+    unit = "epochs" if summary.solver == "svi" else "iterations"
+    say(args, f"{summary.iterations} {unit} in {summary.wall_time_s:.1f} s, "
                f"{_stop_note(summary)}")
     if summary.objective is not None:
         say(args, f"{label_obj} {summary.objective:.6g}")

@@ -240,6 +240,13 @@ class DGLVM(GPLatentModel):
 
         return "svi" if n >= AUTO_SVI_MIN_SCANS and not self.back_constraints else "lbfgs"
 
+    @property
+    def solver_used_(self) -> str:
+        """The solver that fitted this model: "lbfgs" or "svi" (``solver="auto"`` resolved by the
+        number of training scans, :data:`.svi.AUTO_SVI_MIN_SCANS`)."""
+        self._check_fitted()
+        return self._solver_for(int(np.shape(self.latent_mean_)[0]))
+
     def _blocks(self, n, seed):
         b = self.diversity_block_size
         if self.diversity <= 0 or b == 0 or (b is None and n <= EXACT_LOGDET_MAX_N):

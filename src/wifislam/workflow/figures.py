@@ -848,8 +848,9 @@ def plot_objective_history(
     ylabel: str | None = None,
     *,
     noise_release: int | None = None,
+    xlabel: str = "iteration",
 ) -> Figure:
-    """The objective (e.g. the evidence lower bound) per iteration.
+    """The objective (e.g. the evidence lower bound) per iteration (or per epoch: ``xlabel``).
 
     The y-range is set by the converged part of the history (from where the objective stays
     within 5 % of its range of the final value; at least the last half, at most the last 90 % of
@@ -906,7 +907,7 @@ def plot_objective_history(
         ax.legend(fontsize=_LEGEND_SIZE, loc="upper left" if k > 0.5 * h.size else "upper right",
                   framealpha=0.9)  # fmt: skip
     default = "ELBO (nats)" if "ELBO" in (title or "") else "objective"
-    _labels(ax, title, "iteration", ylabel or default)
+    _labels(ax, title, xlabel, ylabel or default)
     return fig
 
 

@@ -125,6 +125,7 @@ def write_fit_outputs(out: Path, model, trace: ScanTrace, extra: dict | None = N
         "settings": model.settings_json(),
         "elbo_history": history,
         "iterations": int(fr.n_iter),
+        "solver": getattr(model, "solver_used_", None),
         "max_iter": getattr(model, "max_iter", None),
         "wall_time_s": float(fr.wall_time),
         "converged": bool(fr.converged),
@@ -203,10 +204,12 @@ def draw_fit_figures(out: Path, model, trace: ScanTrace, summary: FitSummary) ->
     history = summary.elbo_history
     if len(history) > 1:
         bayes = model.method in ("bgplvm", "dglvm")
+        step = "epoch" if summary.solver == "svi" else "iteration"
         fig = figures.plot_objective_history(
-            history, title=f"{model.method}: {'ELBO' if bayes else 'objective'} per iteration",
+            history, title=f"{model.method}: {'ELBO' if bayes else 'objective'} per {step}"
+                           + (" (minibatch estimate)" if step == "epoch" else ""),
             ylabel="ELBO (nats)" if bayes else "objective",
-            noise_release=summary.noise_release_iteration)
+            noise_release=summary.noise_release_iteration, xlabel=step)
         figures.save_figure(fig, out / "elbo.png")
 
 

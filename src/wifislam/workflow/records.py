@@ -80,6 +80,8 @@ class FitSummary(Record):
     #: the objective (ELBO for the Bayesian models) before the first iteration and after each
     elbo_history: list = dataclasses.field(default_factory=list)
     iterations: int | None = None
+    #: the solver of a bgplvm/dglvm fit, "lbfgs" or "svi" (then ``iterations`` count epochs)
+    solver: str | None = None
     max_iter: int | None = None
     wall_time_s: float | None = None
     converged: bool | None = None
