@@ -75,8 +75,10 @@ def cmd_localize(args):
     overlap = training_overlap(model, trace)
     stats = error_summary(loc, exclude=overlap)
     if overlap.all():
+        why = ("its error would not be a new walk's" if getattr(model, "map_in_metres", False)
+               else "each would be matched to itself")
         say(args, f"no error reported: all {trace.n_scans} scans are the model's training "
-                   "scans (each would be matched to itself); localize another walk to measure")
+                   f"scans ({why}); localize another walk to measure")
     elif stats is not None:
         left_out = (f"; {int(overlap.sum())} training scans left out" if overlap.any() else "")
         say(args, f"mean error {stats['mean']:.2f} m, median {stats['median']:.2f} m "
