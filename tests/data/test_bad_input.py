@@ -366,3 +366,16 @@ def test_read_trace_with_forced_wrong_format(tmp_path):
         read_trace(path, format="ilc2")
     with pytest.raises(DataFormatError):
         read_trace(path, format="csv")
+
+
+def test_a_csv_without_a_time_column_names_it(tmp_path):
+    """A CSV header without 'time' (every generic layout has it) is named as such, not as an
+    unknown format."""
+    from wifislam.errors import DataFormatError
+    from wifislam.data.formats import detect_format
+
+    path = tmp_path / "notime.csv"
+    path.write_text("x,y,aa:01,aa:02\n1,2,-50,-60\n")
+    with pytest.raises(DataFormatError, match="needs a 'time' column") as e:
+        detect_format(path)
+    assert e.value.line == 1 and e.value.field == "time"

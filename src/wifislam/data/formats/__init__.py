@@ -73,6 +73,14 @@ def detect_format(path) -> str:
     for name, module in FORMATS.items():
         if module.sniff(head):
             return name
+    first = head.lstrip().splitlines()[0] if head.strip() else ""
+    columns = [c.strip().lower() for c in first.split(",")]
+    if len(columns) > 1 and "time" not in columns:  # a CSV header without the column every layout has
+        raise DataFormatError(
+            "a generic CSV needs a 'time' column (long layout time,ap,rssi[,x,y]; wide layout "
+            f"time[,x,y],<ap_1>,...), but the header has {len(columns)} columns: "
+            f"{', '.join(columns[:8])}{', ...' if len(columns) > 8 else ''}",
+            path=path, line=1, field="time")
     raise DataFormatError(f"unknown file format; supported formats: {supported_formats()}",
                           path=path, line=1)
 
