@@ -173,7 +173,7 @@ def draw_fit_figures(out: Path, model, trace: ScanTrace, summary: FitSummary) ->
 
     latent = model.latent_map()
     walks = trace.n_segments
-    what = f"{trace.name} ({walks} walks)" if walks > 1 else trace.name
+    what = f"{trace.name} ({walks} walks)" if walks > 1 and "walks" not in trace.name else trace.name
     title = f"{model.method}: map of {what}"
     aligned, ate = None, None
     if trace.positions is not None:
@@ -184,7 +184,8 @@ def draw_fit_figures(out: Path, model, trace: ScanTrace, summary: FitSummary) ->
         # latent coordinates (its ATE is then the one in the title).
         metric = False
         raw, scaled = summary.ate_m, summary.ate_metric_m
-        if raw and scaled and scaled["rmse"] < raw["rmse"]:
+        in_metres = getattr(model, "map_in_metres", False)  # the kernel metric is not the map's
+        if not in_metres and raw and scaled and scaled["rmse"] < raw["rmse"]:
             metric = True
             title += " (aligned panel: the map in the kernel metric)"
         # align on the scans with a known position (phone logs have none before the first
