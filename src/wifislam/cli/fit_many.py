@@ -3,8 +3,8 @@
 from __future__ import annotations
 
 import sys
-
 import textwrap
+from pathlib import Path
 
 from ..workflow.fit_many import SETTING_COLUMNS
 from ._common import positive_int, say
@@ -92,7 +92,7 @@ def cmd_fit_many(args):
     results = fit_many(floors, args.out, workers=workers, scheduler=args.scheduler,
                        force=args.force, on_result=report)
     failed = [r for r in results if r.status == "failed"]
-    say(args, f"wrote {args.out}/summary.csv, summary.md, index.html")
+    say(args, f"wrote {Path(args.out) / 'summary.csv'}, summary.md, index.html")
     if failed:
         print(f"wifislam fit-many: {len(failed)} of {len(results)} floors failed: "
               + ", ".join(r.name for r in failed), file=sys.stderr)
