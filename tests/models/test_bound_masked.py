@@ -130,18 +130,25 @@ def test_masked_bound_equals_per_ap_loop_of_unmasked_bounds():
     assert blocked == pytest.approx(per_ap, rel=1e-10)
 
 
-def test_blocked_bound_gradient_matches_finite_differences():
-    Y, mask, mu, S, Z, v, ls, noise = _walk_case(3, n=16, p=10, m=4, heard=4)
+@pytest.mark.parametrize("case", ["walk", "edge"])
+def test_blocked_bound_gradient_matches_finite_differences(case):
+    """The blocked bound's gradient against central differences: a walk's mask (blocks of 7) and
+    the edge-case mask (an AP heard once, a silent scan, an unheard AP; blocks of 4)."""
+    if case == "walk":
+        Y, mask, mu, S, Z, v, ls, noise = _walk_case(3, n=16, p=10, m=4, heard=4)
+        block = 7
+    else:
+        Y, _, mu, S, Z, v, ls, noise = _walk_case(9, n=14, p=6, m=4)
+        mask, block = _edge_mask("edge", *Y.shape, np.random.default_rng(9)), 4
     n, q = mu.shape
     m = Z.shape[0]
-    B = mask_blocks(mask, block=7, buckets=2)
+    B = mask_blocks(mask, block=block, buckets=2)
 
     def f(x):
         return collapsed_bound(Y, *bound_args(x, n, q, m), 1e-6, mask=B)
 
     x0 = np.concatenate([mu.ravel(), S.ravel(), Z.ravel(), [v], ls, [noise]])
-    g = fd_check(f, x0)
-    assert np.abs(g).max() > 0
+    assert np.abs(fd_check(f, x0)).max() > 0
 
 
 def test_masked_posterior_with_blocks_equals_dense():
@@ -243,18 +250,6 @@ def test_masked_bound_edge_cases_value_and_gradient(kind):
         assert float(ref_v) == pytest.approx(float(unmasked), rel=1e-10)
 
 
-def test_blocked_bound_gradient_matches_finite_differences_edge_mask():
-    Y, _, mu, S, Z, v, ls, noise = _walk_case(9, n=14, p=6, m=4)
-    mask = _edge_mask("edge", *Y.shape, np.random.default_rng(9))
-    n, q = mu.shape
-    m = Z.shape[0]
-    B = mask_blocks(mask, block=4, buckets=2)
-
-    def f(x):
-        return collapsed_bound(Y, *bound_args(x, n, q, m), 1e-6, mask=B)
-
-    x0 = np.concatenate([mu.ravel(), S.ravel(), Z.ravel(), [v], ls, [noise]])
-    assert np.abs(fd_check(f, x0)).max() > 0
 
 
 def test_mask_for_fit_uses_blocks_only_where_they_pay(monkeypatch):
