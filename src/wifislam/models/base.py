@@ -374,6 +374,7 @@ class LatentModel(BaseEstimator):
         """The two map dimensions: the largest :attr:`map_relevance_`, then the second largest; for
         a map in metres (:attr:`map_in_metres`: x, y of the floor, or of the building with
         anchors) always ``(0, 1)``, so that ``latent.csv``'s z1, z2 and every figure are x, y."""
+        self._check_fitted()
         if self.map_in_metres and np.shape(self.latent_mean_)[1] >= 2:
             return (0, 1)
         order = self.relevance_order_
