@@ -126,7 +126,10 @@ DEFAULT_BATCH_SIZE = 512
 #: * Bayesian GPLVM with dynamics, m = 100: n = 1000: 3.85 against 8.03; 2000: 14.99 against 7.37;
 #:   4000: 15.82 against 7.55.
 #:
-#: One seed and one floor; on a 213-scan lap (UW-like) SVI's map was worse (5.0 m against 3.6 m).
+#: Other walks on the same floor (trace seed 1; odometry walks seed 2), defaults: DGLVM n = 1000:
+#: 12.54 (folded) against 10.34; n = 2000: 13.53 against 9.88; odometry, 1815 scans: 1.94 against
+#: 1.40. So from 2000 scans SVI won on both seeds, at 1000 on one of two: 2000 is the conservative
+#: choice. One floor; on a 213-scan lap (UW-like) SVI's map was worse (5.0 m against 3.6 m).
 AUTO_SVI_MIN_SCANS = 2000
 #: the largest block of the diversity estimate within a batch
 DIVERSITY_BLOCK = 256
