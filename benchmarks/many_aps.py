@@ -365,6 +365,17 @@ def pruning_table(rows):
     return "\n".join(lines)
 
 
+def _report(md: str, payload: dict, out: str | None, json_path: str | None) -> None:
+    """Print the table; write it to ``out`` and ``payload`` to ``json_path`` when given."""
+    print(md)
+    if out:
+        with open(out, "w") as fh:
+            fh.write(md + "\n")
+    if json_path:
+        with open(json_path, "w") as fh:
+            json.dump(payload, fh, indent=1)
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--n", type=int, default=5000)
@@ -392,14 +403,7 @@ def main(argv=None):
     if a.pruning:
         rows = pruning([int(k) for k in a.pruning_k.split(",")], a.pruning_iters,
                        [int(s) for s in a.pruning_seeds.split(",")], log)
-        md = pruning_table(rows)
-        print(md)
-        if a.out:
-            with open(a.out, "w") as fh:
-                fh.write(md + "\n")
-        if a.json:
-            with open(a.json, "w") as fh:
-                json.dump({"pruning": rows}, fh, indent=1)
+        _report(pruning_table(rows), {"pruning": rows}, a.out, a.json)
         return
     results = [run_size(a.n, a.p, int(m), a.heard, a.repeats, skip, log, a.breakdown)
                for m in a.m.split(",")]
@@ -408,14 +412,8 @@ def main(argv=None):
            f"jax {jax.__version__} on {jax.devices()[0].device_kind}, XLA_FLAGS="
            f"'{os.environ.get('XLA_FLAGS', '')}'; shared machine, noisy (load average at the "
            f"end {', '.join(f'{x:.1f}' for x in os.getloadavg())}).")
-    print(md)
-    if a.out:
-        with open(a.out, "w") as fh:
-            fh.write(md + "\n")
-    if a.json:
-        with open(a.json, "w") as fh:
-            json.dump({"results": results, "jax": jax.__version__,
-                       "xla_flags": os.environ.get("XLA_FLAGS", "")}, fh, indent=1)
+    _report(md, {"results": results, "jax": jax.__version__,
+                 "xla_flags": os.environ.get("XLA_FLAGS", "")}, a.out, a.json)
 
 
 if __name__ == "__main__":

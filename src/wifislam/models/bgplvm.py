@@ -375,9 +375,11 @@ class DGLVM(GPLatentModel):
                      else jnp.full(int(self.latent_dim), float(self.dynamics_timescale)))
         static = (self._dynamics_on, float(self.diversity) > 0)
         if self._solver_for(n) == "svi":
-            res = self._fit_svi(prep, odo, heard, seed, budget, checkpoint, should_stop, resume,
-                                X_odo, fixed_tau)
-            return res, self._streamed_aux(res, prep, odo, heard, blocks, fixed_tau, static)
+            small = self._latent_data(prep, odo)
+            res = self._fit_svi(prep, small, odo, heard, seed, budget, checkpoint, should_stop,
+                                resume, X_odo, fixed_tau)
+            return res, self._streamed_aux(res, prep, small, odo, heard, blocks, fixed_tau,
+                                           static)
         data = self._full_data(prep, odo, heard)
         scale = float(n * p)
 
@@ -468,21 +470,28 @@ class DGLVM(GPLatentModel):
         return {"terms": {k: float(v) for k, v in terms.items()}, "K_bc": K_bc,
                 "fixed_tau": fixed_tau, "odometry": odo}
 
-    def _streamed_aux(self, res, prep, odo, heard, blocks, fixed_tau, static):
-        """:meth:`_fitted_aux` of a stochastic fit without the (n, p) signals on the device: the
-        data term from the bound's statistics streamed over chunks of scans
-        (:func:`.bound.streaming_stats`), the other terms from q(X) (O(n q))."""
-        jm = res.jitter_multiplier
-        P = _unpack_jit({k: jnp.asarray(v) for k, v in res.params.items()}, None)
+    def _latent_data(self, prep, odo) -> dict:
+        """The O(n) arrays of the objective's terms besides the data term (times, segment, the
+        odometry's arrays without ``heard``), on the device."""
         small = {"times": jnp.asarray(prep.times), "segment": jnp.asarray(prep.segment)}
         if odo is not None:
             small["odometry"] = odo_prior.odometry_arrays(odo, self.odometry_noise, None)
+        return small
+
+    def _streamed_aux(self, res, prep, small, odo, heard, blocks, fixed_tau, static):
+        """:meth:`_fitted_aux` of a stochastic fit without the (n, p) signals on the device: the
+        data term from the bound's statistics streamed over chunks of scans
+        (:func:`.bound.streaming_stats`), the other terms from q(X) (O(n q)); ``small``:
+        :meth:`_latent_data`."""
+        jm = res.jitter_multiplier
+        P = _unpack_jit({k: jnp.asarray(v) for k, v in res.params.items()}, None)
         terms = _latent_terms_jit(P, small, diversity_jitter=self.diversity_jitter * jm,
                                   dynamics=static[0], use_diversity=static[1], blocks=blocks,
                                   fixed_timescale=fixed_tau)
         offset = None
         if odo is not None and "odo_offset" in P:
-            offset = np.asarray(odo_prior.OFFSET_SD * P["odo_offset"])[np.asarray(small["odometry"]["walk"])]
+            walk = np.asarray(small["odometry"]["walk"])
+            offset = np.asarray(odo_prior.OFFSET_SD * P["odo_offset"])[walk]
         st = self._signal_stats(prep.Y, P["mu"], P["S"], P["Z"], P["variance"],
                                 P["lengthscales"], offset, heard)
         terms["data"] = _bound_from_stats_jit(st, P["Z"], P["variance"], P["lengthscales"],
@@ -499,17 +508,16 @@ class DGLVM(GPLatentModel):
         return streaming_stats(Y, np.asarray(mu), np.asarray(S), Z, variance, lengthscales, mask,
                                offset=offset, heard=heard)
 
-    def _fit_svi(self, prep, odo, heard, seed, budget, checkpoint, should_stop, resume, X_odo,
-                 fixed_tau):
+    def _fit_svi(self, prep, small, odo, heard, seed, budget, checkpoint, should_stop, resume,
+                 X_odo, fixed_tau):
         """The stochastic variational fit (:func:`.svi.fit_svi`) from the same starting point as
         the L-BFGS fit; ``max_iter`` and ``init_noise_iters`` count epochs. The (n, p) signals
         (NaN where missing) and ``heard`` stay in host memory: only batches reach the device."""
         from . import svi
 
         params0 = self._initial_params(prep, seed, None, X_odo, 0 if odo is None else odo.n_walks)
-        svi_data = {"Y": prep.Y, "times": prep.times, "segment": prep.segment}
+        svi_data = {"Y": prep.Y, **small}  # small: _latent_data
         if odo is not None:
-            svi_data["odometry"] = odo_prior.odometry_arrays(odo, self.odometry_noise, None)
             svi_data["heard"] = heard
         if fixed_tau is not None:
             svi_data["fixed_tau"] = fixed_tau

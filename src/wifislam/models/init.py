@@ -47,20 +47,22 @@ def _pca_scores_gram(Y, k):
     matrix ``Yc^T Yc`` (p, p): the same subspace as the SVD, in chunks of rows. (Squaring the
     condition number costs nothing here: the leading components are separated from the rest.)"""
     Y = np.asarray(Y)
-    col = np.nanmean(np.where(np.isnan(Y).all(0), 0.0, Y), axis=0) if np.isnan(Y).any() \
-        else Y.mean(0)
-    col = np.where(np.isfinite(col), col, 0.0)
-    mean = np.zeros(Y.shape[1])
-    for c in _filled_chunks(Y, col):
-        mean += c.sum(0)
-    mean /= Y.shape[0]
+    # the column means of the observed readings, in chunks (no (n, p) temporary; an AP never
+    # heard gets 0): they fill the holes, so they are also the filled matrix's column means
+    total, count = np.zeros(Y.shape[1]), np.zeros(Y.shape[1])
+    for start in range(0, Y.shape[0], _CHUNK_ROWS):
+        c = np.asarray(Y[start:start + _CHUNK_ROWS], dtype=float)
+        seen = ~np.isnan(c)
+        total += np.where(seen, c, 0.0).sum(0)
+        count += seen.sum(0)
+    mean = np.divide(total, count, out=np.zeros_like(total), where=count > 0)
     G = np.zeros((Y.shape[1], Y.shape[1]))
-    for c in _filled_chunks(Y, col):
+    for c in _filled_chunks(Y, mean):
         c -= mean
         G += c.T @ c
     w, V = np.linalg.eigh(G)
     V = V[:, ::-1][:, :k]  # the k leading eigenvectors
-    return np.concatenate([(c - mean) @ V for c in _filled_chunks(Y, col)])
+    return np.concatenate([(c - mean) @ V for c in _filled_chunks(Y, mean)])
 
 
 def pca_init(Y, q):
