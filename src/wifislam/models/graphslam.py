@@ -497,13 +497,7 @@ class _Graph:
 def _rigid_fit(P, X):
     """(theta, t) of the rotation + translation that best maps points P (k, 2) onto X (k, 2)
     about P's first point: ``X ~ R(theta) (P - P0) + t``."""
-    P0 = P - P[0]
-    mp, mx = P0.mean(0), X.mean(0)
-    A, B = P0 - mp, X - mx
-    theta = math.atan2(float(np.sum(A[:, 0] * B[:, 1] - A[:, 1] * B[:, 0])),
-                       float(np.sum(A * B)))
-    c, s = math.cos(theta), math.sin(theta)
-    t = mx - np.array([[c, -s], [s, c]]) @ mp
+    theta, _, t = _weighted_fit(P - P[0], X, np.ones(len(P)))  # equal weights, no scale
     return theta, t
 
 
