@@ -16,6 +16,12 @@ Parts (``--part``, several allowed; default ``scale compare``):
 * ``large``: the accuracy target: SVI at n = 10^5 within 30 min against L-BFGS at n = 10^4 on the
   same floor (same APs, walls, route; 10x the walks: the scans per metre of corridor grow 10x).
   Writes ``large.md`` / ``large.json``. Long: ~10 min of simulation (cached) plus the fits.
+* ``crossover``: where ``solver="auto"`` switches (``svi.AUTO_SVI_MIN_SCANS``): the CLI's default
+  DGLVM, L-BFGS against SVI (default epochs), WiFi-only at 1000 / 2000 / 4000 scans and with
+  odometry on 6 / 12 / 24 half-lap walks with a simulated IMU, seeds 0 and 1. Writes
+  ``crossover.md`` / ``.json``; ~25 min. (The numbers in ``AUTO_SVI_MIN_SCANS`` came from the same
+  fits run as scripts, with walk seeds 1 and 2 for the odometry fits and some SVI runs with 200
+  epochs instead of the default 400.)
 
 The simulated floor (same for every n): a 60 x 40 m grid of 3 x 2 corridor loops with 300 APs
 (``make_floor("grid", rooms=False)``: without the room walls the simulation is ~8x faster), walks
@@ -63,6 +69,7 @@ Rerun (2-core machine, shared: timings are noisy, the load average is recorded):
     python benchmarks/scale.py --out results/scale --part compare
     python benchmarks/scale.py --out results/scale --part scale --sizes 1000 10000 100000
     python benchmarks/scale.py --out results/scale --part large
+    python benchmarks/scale.py --out results/scale --part crossover
 """
 
 from __future__ import annotations
@@ -326,11 +333,65 @@ def part_large(args, out: Path, cache: Path):
     print("\n".join(lines))
 
 
+def _crossover_fit(kind: str, size: int, solver: str, seed: int, cache: Path) -> dict:
+    """One fit of the crossover part with the CLI's defaults (``make_model("dglvm",
+    "recommended")``; SVI with its default epochs, ``max_iter`` = 400): ``kind`` "wifi" on the
+    first ``size`` scans of :func:`simulated_trace` (trace seed ``seed``), map ATE in the kernel
+    metric after a similarity; "odometry" on ``size`` half-lap walks with a simulated IMU (walk
+    seed ``seed``), ATE after the best rigid transform."""
+    import wifislam
+    from wifislam.data.trace import concatenate
+    from wifislam.evaluation.metrics import umeyama
+    from wifislam.models.registry import make_model
+
+    if kind == "wifi":
+        trace = simulated_trace(size, cache, seed=seed)
+        model = make_model("dglvm", "recommended", solver=solver, seed=0)
+    else:
+        walks = wifislam.simulate(floor(), laps=0.5, n_traces=size, seed=seed, speed=0.8,
+                                  scan_interval=2.0, imu=True)
+        trace = concatenate(walks)
+        model = make_model("dglvm", "recommended", solver=solver, seed=0, odometry=True)
+    t0 = time.perf_counter()
+    model.fit(trace)
+    seconds = time.perf_counter() - t0
+    if kind == "wifi":
+        ate = map_ate(model, trace)
+    else:
+        tf = umeyama(model.latent_mean_, trace.positions, with_scale=False, allow_reflection=False)
+        ate = float(np.sqrt(np.mean(np.sum((tf.apply(model.latent_mean_) - trace.positions) ** 2,
+                                           axis=1))))
+    return {"kind": kind, "size": size, "scans": int(trace.n_scans), "seed": seed,
+            "solver": solver, "ate_m": ate, "fit_s": seconds, "iters": int(model.fit_result_.n_iter)}
+
+
+def part_crossover(args, out: Path, cache: Path):
+    """Where SVI starts to win with the defaults (``svi.AUTO_SVI_MIN_SCANS``): WiFi-only DGLVM
+    at ``--crossover-sizes`` scans and DGLVM + odometry on ``--crossover-walks`` walks, L-BFGS
+    against SVI, for each of ``--crossover-seeds``. Writes ``crossover.md`` / ``.json``."""
+    rows = []
+    for seed in args.crossover_seeds:
+        for kind, sizes in (("wifi", args.crossover_sizes), ("odometry", args.crossover_walks)):
+            for size in sizes:
+                for solver in ("lbfgs", "svi"):
+                    rec = _crossover_fit(kind, size, solver, seed, cache)
+                    print(json.dumps(rec), flush=True)
+                    rows.append(rec)
+    (out / "crossover.json").write_text(json.dumps(rows, indent=1))
+    lines = ["| model | seed | scans | L-BFGS ATE (m) | SVI ATE (m) | L-BFGS s | SVI s |",
+             "|---|---|---|---|---|---|---|"]
+    for a, b in zip(rows[::2], rows[1::2]):
+        lines.append(f"| {a['kind']} | {a['seed']} | {a['scans']} | {a['ate_m']:.2f} | "
+                     f"{b['ate_m']:.2f} | {a['fit_s']:.0f} | {b['fit_s']:.0f} |")
+    (out / "crossover.md").write_text("\n".join(lines) + "\n")
+    print("\n".join(lines))
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--out", default="results/scale")
     ap.add_argument("--cache", default=None)
-    ap.add_argument("--part", nargs="+", choices=["scale", "compare", "large"],
+    ap.add_argument("--part", nargs="+", choices=["scale", "compare", "large", "crossover"],
                     default=["scale", "compare"])
     ap.add_argument("--sizes", nargs="+", type=int, default=[1000, 10_000, 100_000])
     ap.add_argument("--lbfgs-max-n", type=int, default=10_000,
@@ -343,6 +404,11 @@ def main(argv=None) -> int:
     ap.add_argument("--large-epochs", type=int, default=100)
     ap.add_argument("--large-budget", type=float, default=1700.0, help="seconds (30 min target)")
     ap.add_argument("--batch-size", type=int, default=None)
+    ap.add_argument("--crossover-sizes", nargs="+", type=int, default=[1000, 2000, 4000],
+                    help="scans of the WiFi-only fits of the crossover part")
+    ap.add_argument("--crossover-walks", nargs="+", type=int, default=[6, 12, 24],
+                    help="half-lap walks (with an IMU) of the odometry fits of the crossover part")
+    ap.add_argument("--crossover-seeds", nargs="+", type=int, default=[0, 1])
     # the child
     ap.add_argument("--child", action="store_true", help=argparse.SUPPRESS)
     ap.add_argument("--solver", default="svi", help=argparse.SUPPRESS)
@@ -357,7 +423,8 @@ def main(argv=None) -> int:
     cache = Path(args.cache) if args.cache else out / "cache"
     for part in args.part:
         t = time.perf_counter()
-        {"scale": part_scale, "compare": part_compare, "large": part_large}[part](args, out, cache)
+        {"scale": part_scale, "compare": part_compare, "large": part_large,
+         "crossover": part_crossover}[part](args, out, cache)
         print(f"[{part}: {time.perf_counter() - t:.0f} s, load {load():.1f}]", flush=True)
     return 0
 

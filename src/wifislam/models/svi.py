@@ -130,6 +130,7 @@ DEFAULT_BATCH_SIZE = 512
 #: 12.54 (folded) against 10.34; n = 2000: 13.53 against 9.88; odometry, 1815 scans: 1.94 against
 #: 1.40. So from 2000 scans SVI won on both seeds, at 1000 on one of two: 2000 is the conservative
 #: choice. One floor; on a 213-scan lap (UW-like) SVI's map was worse (5.0 m against 3.6 m).
+#: Rerun: ``benchmarks/scale.py --part crossover``.
 AUTO_SVI_MIN_SCANS = 2000
 #: the largest block of the diversity estimate within a batch
 DIVERSITY_BLOCK = 256
