@@ -12,8 +12,8 @@ walks' truth points) and overall. Walks with fewer than 2 truth points are skipp
 The rigid alignment removes the unknown map-frame rotation and start point, which a model learns;
 the step length is *not* rescaled per walk, so length errors count.
 
-F4 is the training set (``WEINBERG_K`` and ``TAU_S`` were chosen on it with ``--tune``); F5 and IPIN
-are held out. Targets (project issue 12): median <= 2.0 m and p90 <= 3.5 m on each of F4, F5, IPIN.
+F4 is the training set (``WEINBERG_K``, ``CADENCE_EXPONENT``, ``CADENCE_WINDOW`` and ``TAU_S`` were
+chosen on it with ``--tune``); F5 and IPIN are held out. Targets (project issue 12): median <= 2.0 m and p90 <= 3.5 m on each of F4, F5, IPIN.
 
 The inertial streams come from ``wifislam.load(path).inertial`` when the loader provides them, the
 IPIN landmarks from ``wifislam.data.formats.ipin.read_landmarks`` and ``project`` (about each
@@ -48,7 +48,7 @@ import numpy as np  # noqa: E402
 
 from wifislam.data.inertial import InertialStreams, Stream  # noqa: E402
 from wifislam.data.pdr import (  # noqa: E402
-    HEADINGS, LENGTH_SD, TAU_S, WEINBERG_K, displacements_at, pdr, positions_at,
+    CADENCE_EXPONENT, CADENCE_WINDOW, HEADINGS, LENGTH_SD, TAU_S, WEINBERG_K, displacements_at, pdr, positions_at,
 )
 from wifislam.errors import WifiSlamError  # noqa: E402
 from wifislam.evaluation.metrics import umeyama  # noqa: E402
@@ -265,6 +265,7 @@ def summary(rows: list[dict]) -> dict:
 def table(results: dict[str, dict], options: dict, sources: dict | None = None) -> str:
     lines = [
         f"PDR alone, rigid alignment per walk (heading={options['heading']}, K={options['k']}, "
+        f"cadence b={options['cadence_exponent']} over {options['cadence_window']} steps, "
         f"tau={options['tau_s']} s)",
         *([f"inertial streams from: {sources}"] if sources else []),
         "",
@@ -294,10 +295,14 @@ def table(results: dict[str, dict], options: dict, sources: dict | None = None) 
 # ----------------------------------------------------------------------------- tuning (F4 only)
 
 
-def tune(walks: list[dict]) -> None:
-    """Grid search of K and tau on the training walks, then the displacement noise model.
+CADENCE_WINDOWS = (0, 1, 5, 9, 17, 33)
 
-    K only scales a track (``positions`` are linear in K), so each (heading, tau) runs PDR once
+
+def tune(walks: list[dict]) -> None:
+    """Grid search of K and tau, then of the step-length model, then the displacement noise model.
+
+    The step-length model (K, cadence exponent b, smoothing window) is searched at the default
+    heading and tau. K only scales a track (``positions`` are linear in K), so each (heading, tau) runs PDR once
     with K = 1 and the grid over K rescales. K is chosen by the mean point error (smoother in K
     than the median); the table gives the median and p90 at that K.
     """
@@ -340,6 +345,27 @@ def tune(walks: list[dict]) -> None:
         if mean_diff <= np.std(diff):
             break
 
+    # the step-length model: K, the cadence exponent b and its smoothing window, at the default
+    # heading; positions are linear in K, so each (window, b) runs PDR once with K = 1
+    print("\n| cadence window | b | best K | mean m | median m | p90 m |\n|---|---|---|---|---|---|")
+    ks = np.round(np.arange(0.30, 0.5001, 0.005), 4)
+    length_best = None
+    for window in CADENCE_WINDOWS:
+        for b in np.round(np.arange(0.0, 1.601, 0.1), 2):
+            est1 = [positions_at(pdr(w["streams"], k=1.0, cadence_exponent=b,
+                                     cadence_window=window), w["t"]) for w in walks]
+            mean, med, p90, k = min(
+                (float(e.mean()), float(np.median(e)), float(np.percentile(e, 90)), float(k))
+                for k in ks
+                for e in [np.concatenate([rigid_errors(k * e1, w["truth"])[0]
+                                          for e1, w in zip(est1, walks)])])
+            print(f"| {window} | {b:.1f} | {k:.3f} | {mean:.3f} | {med:.2f} | {p90:.2f} |")
+            if length_best is None or mean < length_best[0]:
+                length_best = (mean, med, p90, k, b, window)
+    mean, med, p90, k, b, window = length_best
+    print(f"\nbest step-length model by mean error: K={k:.3f} b={b:.1f} window={window} "
+          f"(mean {mean:.3f}, median {med:.2f}, p90 {p90:.2f})")
+
     # noise model: |R d_pdr - d_truth|^2 between consecutive waypoints (R: the walk's rigid
     # alignment) against sum L_i^2 and (sum L_i)^2 of the steps in between
     from wifislam.data.pdr import _knots
@@ -380,6 +406,10 @@ def main(argv=None) -> int:
     ap.add_argument("--datasets", default="F4,F5,IPIN", help="comma-separated: F4, F5, IPIN")
     ap.add_argument("--heading", default="fused", choices=HEADINGS)
     ap.add_argument("--k", type=float, default=WEINBERG_K, help="Weinberg K")
+    ap.add_argument("--cadence-exponent", type=float, default=CADENCE_EXPONENT,
+                    help="b of the step length's cadence term (0: Weinberg alone)")
+    ap.add_argument("--cadence-window", type=int, default=CADENCE_WINDOW,
+                    help="steps over which the cadence term's step interval is smoothed")
     ap.add_argument("--tau", type=float, default=TAU_S, help="complementary filter tau, s")
     ap.add_argument("--no-loader", action="store_true", help="always use this script's readers")
     ap.add_argument("--tune", action="store_true", help="choose K, tau, noise model on F4 only")
@@ -399,7 +429,8 @@ def main(argv=None) -> int:
     if args.tune:
         tune(walks["F4"])
         return 0
-    options = dict(heading=args.heading, k=args.k, tau_s=args.tau)
+    options = dict(heading=args.heading, k=args.k, tau_s=args.tau,
+                   cadence_exponent=args.cadence_exponent, cadence_window=args.cadence_window)
     results, all_rows = {}, []
     for ds, ws in walks.items():
         rows = evaluate(ws, **options)

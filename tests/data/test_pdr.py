@@ -9,8 +9,9 @@ import pytest
 from wifislam.data import ScanTrace
 from wifislam.data.inertial import InertialStreams, Stream
 from wifislam.data.pdr import (
-    GRAVITY, WEINBERG_K, PdrTrack, detect_steps, displacements_at, forward_yaw, pdr, pdr_trace,
-    positions_at, step_trains, weinberg_lengths,
+    CADENCE_EXPONENT, GRAVITY, WEINBERG_K, PdrTrack, detect_steps, displacements_at, forward_yaw,
+    pdr, pdr_trace,
+    positions_at, step_lengths, step_trains, weinberg_lengths,
 )
 from wifislam.errors import WifiSlamError
 
@@ -121,8 +122,10 @@ def test_straight_turn_straight(rate_hz, heading):
     # walking east first: the first bout's steps point east (0 rad) within a few degrees
     first = track.step_headings[track.step_times < t_turn]
     assert np.abs(np.degrees(np.angle(np.exp(1j * first)))).max() < 3.0
-    # Weinberg: k (a_max - a_min)^(1/4) with a_max - a_min = 2 * AMPLITUDE (a little filtered)
-    expected = WEINBERG_K * (2 * AMPLITUDE) ** 0.25
+    # Weinberg k (a_max - a_min)^(1/4), a_max - a_min = 2 * AMPLITUDE (a little filtered), times
+    # the cadence term (d / 0.5 s)^b with d = 1 / STEP_HZ
+    expected = (WEINBERG_K * (2 * AMPLITUDE) ** 0.25
+                * (1.0 / STEP_HZ / 0.5) ** CADENCE_EXPONENT)
     assert np.median(track.step_lengths) == pytest.approx(expected, rel=0.05)
     assert track.positions.shape == (track.n_steps + 1, 2)
     np.testing.assert_array_equal(track.positions[0], [0.0, 0.0])
@@ -200,6 +203,21 @@ def test_orientation_noise_fused_smoother_than_orientation():
 
 def test_weinberg_and_scale():
     np.testing.assert_allclose(weinberg_lengths([16.0, 1.0, -1.0], k=0.5), [1.0, 0.5, 0.0])
+    # the cadence term: (d / 0.5 s)^b with d the running median of the step intervals
+    np.testing.assert_allclose(step_lengths([16.0, 16.0], [0.5, 0.5], k=0.5), [1.0, 1.0])
+    np.testing.assert_allclose(  # window 0 (the default): the walk's median interval for all
+        step_lengths([1.0] * 3, [0.5, 1.0, 1.0], k=1.0, cadence_exponent=1.0), [2.0] * 3)
+    np.testing.assert_allclose(step_lengths([16.0], [1.0], k=0.5, cadence_exponent=1.0), [2.0])
+    np.testing.assert_allclose(  # one odd interval in a window of 3 is voted out
+        step_lengths([1.0] * 5, [0.5, 0.5, 0.25, 0.5, 0.5], k=1.0, cadence_exponent=1.0,
+                     window=3), [1.0] * 5)
+    np.testing.assert_allclose(
+        step_lengths([1.0] * 3, [0.5, 0.25, 0.5], k=1.0, cadence_exponent=1.0, window=1),
+        [1.0, 0.5, 1.0])
+    np.testing.assert_allclose(step_lengths([1.0], [0.7], k=0.4, cadence_exponent=0.0),
+                               weinberg_lengths([1.0], k=0.4))
+    with pytest.raises(WifiSlamError, match="cadence"):
+        pdr(synthetic_walk([("walk", 20)])[0], cadence_window=-1)
     streams, _ = synthetic_walk([("walk", 20)])
     a, b = pdr(streams), pdr(streams, scale=1.5)
     np.testing.assert_allclose(b.step_lengths, 1.5 * a.step_lengths)

@@ -9,6 +9,7 @@ import pytest
 from scipy import signal
 
 from wifislam.data.inertial import InertialStreams
+from wifislam.data.pdr import CADENCE_EXPONENT
 from wifislam.data.simulator import IMU_DEFAULTS, default_floor, demo_floor, demo_trace, simulate
 from wifislam.data.simulator.imu import GRAVITY, imu_params
 from wifislam.data.simulator.simulation import _streams, _walk_inertial
@@ -113,13 +114,15 @@ def test_step_count_matches_distance(seed, speed):
 
 
 def test_weinberg_amplitude_gives_the_true_step_length():
-    """(a_max - a_min)^(1/4) K_w of the 3 Hz low-passed |a| - g is the true step length."""
+    """K_w (a_max - a_min)^(1/4) (d / 0.5 s)^b of the 3 Hz low-passed |a| - g (d: the step
+    interval, b: the PDR's cadence exponent) is the true step length."""
     _, _, st, truth = _walk_with_truth(4, speed=1.1, laps=0.6)
     mag = np.linalg.norm(st.accel.values, axis=1) - GRAVITY
     filt = signal.sosfiltfilt(signal.butter(4, 3.0, fs=50.0, output="sos"), mag)
     peaks, _ = signal.find_peaks(filt, distance=17, prominence=0.6)
     amp = np.array([filt[p] - filt[q:p + 1].min() for q, p in zip(peaks[:-1], peaks[1:])])
-    lengths = truth["weinberg_k"] * amp ** 0.25
+    cadence = (np.diff(peaks) / 50.0 / 0.5) ** CADENCE_EXPONENT
+    lengths = truth["weinberg_k"] * amp ** 0.25 * cadence
     assert lengths.sum() == pytest.approx(truth["step_lengths"].sum(), rel=0.08)
     assert 0.02 < np.std(lengths / lengths.mean()) < 0.15  # per-step scatter ~6 %
 

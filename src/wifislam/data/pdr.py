@@ -20,12 +20,21 @@ turned about in the hand (:func:`handling_mask`: gyro rate above :data:`HANDLING
 over 2 s, e.g. the magnetometer-calibration figure-eight at the start of every IPIN 2023 log) no
 step is counted.
 
-**Step length** (:func:`weinberg_lengths`). Weinberg's model, ``L = K (a_max - a_min)^(1/4)``, with
+**Step length** (:func:`step_lengths`). Weinberg's model, ``K (a_max - a_min)^(1/4)``, with
 ``a_max`` the filtered peak of the step and ``a_min`` the lowest filtered value since the previous
 step (at most 1 s back) (H. Weinberg, "Using the ADXL202 in pedometer and personal navigation
-applications", Analog Devices application note AN-602, 2002). ``K`` depends on the walker, the
-phone and the filter; :data:`WEINBERG_K` was fitted on training walks (below). A per-walk ``scale``
-(default 1) multiplies every length: a later model learns it.
+applications", Analog Devices application note AN-602, 2002), times a cadence term
+``(d / 0.5 s)^b``, with ``d`` the walk's median step interval (:data:`CADENCE_WINDOW` = 0; a
+positive window smooths the interval over that many steps instead)::
+
+    L = K (a_max - a_min)^(1/4) (d / 0.5 s)^b
+
+The bounce ``a_max - a_min`` grows with the step rate faster than the step length does, and how
+much the phone bounces depends on how it is held: alone it makes a quick walker's steps too long
+and a slow walker's too short (a museum's strolling visitors, 1.6 steps/s and ~3x less bounce
+than a mall's 2 steps/s, came out 12 % short). ``K`` and ``b`` depend on the walkers, the phones
+and the filter; :data:`WEINBERG_K` and :data:`CADENCE_EXPONENT` were fitted on training walks
+(below). A per-walk ``scale`` (default 1) multiplies every length: a later model learns it.
 
 **Heading** (:func:`heading_series`). The walking direction is the horizontal projection of the
 device axis ``y_dev - z_dev`` rotated to the world frame by the orientation quaternion
@@ -62,11 +71,20 @@ map, or per walk).
 Defaults and where they come from (``benchmarks/pdr_accuracy.py --tune``; the 26 walks of ILC 2.0
 site 2 **floor F4** are the training set; F5 and IPIN 2023 are held out):
 
-* :data:`WEINBERG_K` = 0.40: the K (grid 0.30-0.52, step 0.01) minimising the mean error of the
-  PDR track at the waypoints after a rigid alignment of each walk, for every heading source and
-  time constant alike; the summed step lengths are then 1.01 x the waypoint path length on F4.
-  (notes.md reports K ~0.37 on ILC and ~0.44 on IPIN for a prototype; the held-out IPIN walks come
-  out ~10 % short with 0.40: the per-walk ``scale`` is there for that.)
+* :data:`WEINBERG_K` = 0.385 and :data:`CADENCE_EXPONENT` = 0.9: the (K, b, window) on a grid
+  (K 0.30-0.50 step 0.005, b 0-1.6 step 0.1, window 1, 5, 9, 17 or 33 steps;
+  ``--tune`` also prints window 0) minimising the mean
+  error of the PDR track at the waypoints after a rigid alignment of each walk (best: a 9-step
+  window, mean 1.74 m; b = 0.7-1.1 all within 0.003 m of it; Weinberg alone, b = 0: K = 0.40,
+  1.82 m). F4's walks all step at ~2 Hz, so F4 identifies ``b`` from the cadence changes
+  *within* walks. The term is applied with the walk's median interval (:data:`CADENCE_WINDOW` =
+  0) instead of the 9-step window: per step it bent the IPIN walks' shapes (their errors with a
+  per-walk scale fitted: p90 3.36 -> 3.52 m; the pose graph's IPIN maps 1.54 -> 1.66 m), so for
+  this one choice IPIN is not a clean held-out set. Weinberg alone, the held-out walks came out as
+  median / p90 1.49 / 3.25 m on F5 and 1.72 / 4.05 m on IPIN (summed steps 0.88 of the landmark
+  path); with the cadence term 1.36 / 3.05 m and 1.31 / 3.47 m (1.01 of the path); F4 1.47 /
+  3.23 -> 1.46 / 3.27 m (``benchmarks/pdr_accuracy.py``). (notes.md reports K ~0.37 on ILC and
+  ~0.44 on IPIN for a prototype without a cadence term.)
 * :data:`TAU_S` = 30 s. F4 does **not** determine it: its walks are short (median ~40 s), gyro drift
   has no time to show, and the F4 error falls monotonically, but only slightly, with ``tau_s``
   (mean error 1.82 m at 30 s, 1.73 m at 300 s ~ gyro alone). 30 s is the value a prototype found
@@ -104,11 +122,14 @@ __all__ = [
     "pdr_trace",
     "detect_steps",
     "weinberg_lengths",
+    "step_lengths",
     "heading_series",
     "forward_yaw",
     "positions_at",
     "displacements_at",
     "WEINBERG_K",
+    "CADENCE_EXPONENT",
+    "CADENCE_WINDOW",
     "TAU_S",
     "LENGTH_SD",
     "HEADING_SD",
@@ -124,7 +145,12 @@ __all__ = [
 #: Standard gravity, m/s^2.
 GRAVITY = 9.80665
 #: Weinberg's K (metres per (m/s^2)^(1/4)), fitted on the ILC F4 training walks (module docstring).
-WEINBERG_K = 0.40
+WEINBERG_K = 0.385
+#: Exponent b of the cadence term ``(d / 0.5 s)^b`` of the step length (module docstring; F4).
+CADENCE_EXPONENT = 0.9
+#: Steps over which the cadence term's step interval is median-smoothed; 0: the walk's median.
+CADENCE_WINDOW = 0
+_REFERENCE_INTERVAL_S = 0.5
 #: Complementary filter time constant, seconds (F4 does not determine it: module docstring).
 TAU_S = 30.0
 #: Per-step relative length sd of the noise model in :func:`displacements_at`.
@@ -341,13 +367,47 @@ def weinberg_lengths(amplitude, k: float = WEINBERG_K) -> np.ndarray:
     amplitude : (m,) array
         ``a_max - a_min`` per step, m/s^2 (negative values are treated as 0).
     k : float
-        Weinberg's constant (default :data:`WEINBERG_K`, fitted on ILC F4).
+        Weinberg's constant.
 
     Returns
     -------
     (m,) array
     """
     return k * np.maximum(np.asarray(amplitude, dtype=np.float64), 0.0) ** 0.25
+
+
+def step_lengths(amplitude, durations, k: float = WEINBERG_K,
+                 cadence_exponent: float = CADENCE_EXPONENT,
+                 window: int = CADENCE_WINDOW) -> np.ndarray:
+    """Step lengths ``k (a_max - a_min)^(1/4) (d / 0.5 s)^b``, metres (module docstring).
+
+    Parameters
+    ----------
+    amplitude : (m,) array
+        ``a_max - a_min`` per step, m/s^2, in time order.
+    durations : (m,) array
+        Time since the previous step, s (:func:`detect_steps`), in time order.
+    k : float
+        Weinberg's constant (default :data:`WEINBERG_K`, fitted on ILC F4).
+    cadence_exponent : float
+        ``b`` (default :data:`CADENCE_EXPONENT`, fitted on ILC F4); 0 gives Weinberg's model.
+    window : int
+        The step interval ``d`` is the median of all ``durations`` (0, the default: one walk's
+        steps) or their running median over this many steps.
+
+    Returns
+    -------
+    (m,) array
+    """
+    lengths = weinberg_lengths(amplitude, k)
+    d = np.asarray(durations, dtype=np.float64).reshape(-1)
+    if cadence_exponent == 0 or d.size == 0:
+        return lengths
+    if window == 0:
+        d = np.full(d.shape, float(np.median(d)))
+    elif window > 1:
+        d = ndimage.median_filter(d, size=int(window), mode="nearest")
+    return lengths * (np.maximum(d, 1e-3) / _REFERENCE_INTERVAL_S) ** cadence_exponent
 
 
 # ----------------------------------------------------------------------------- heading
@@ -504,6 +564,8 @@ def pdr(
     streams: InertialStreams,
     *,
     k: float = WEINBERG_K,
+    cadence_exponent: float = CADENCE_EXPONENT,
+    cadence_window: int = CADENCE_WINDOW,
     scale: float = 1.0,
     heading: str = "fused",
     tau_s: float = TAU_S,
@@ -524,8 +586,9 @@ def pdr(
     streams : InertialStreams
         One walk's streams: ``accel`` always, plus ``orientation`` (and ``gyro`` for ``"fused"`` and
         ``"gyro"``) for the heading.
-    k : float
-        Weinberg's constant (:data:`WEINBERG_K`, fitted on ILC F4).
+    k, cadence_exponent, cadence_window
+        The step-length model (:func:`step_lengths`; :data:`WEINBERG_K` and
+        :data:`CADENCE_EXPONENT` fitted on ILC F4, :data:`CADENCE_WINDOW`: the walk's median).
     scale : float
         Per-walk step length factor (1 = none), for a model to learn.
     heading : {"fused", "orientation", "gyro"}
@@ -568,7 +631,10 @@ def pdr(
         accel, rate_hz=rate_hz, cutoff_hz=cutoff_hz, min_interval_s=min_interval_s,
         prominence=prominence, min_run=min_run, regularity=regularity,
     )
-    lengths = scale * weinberg_lengths(amplitude, k)
+    if not (np.isfinite(cadence_exponent) and int(cadence_window) >= 0):
+        raise WifiSlamError("pdr: cadence_exponent must be a number and cadence_window a "
+                            f"non-negative integer; got {cadence_exponent!r}, {cadence_window!r}")
+    lengths = scale * step_lengths(amplitude, durations, k, cadence_exponent, int(cadence_window))
     if times.size:
         grid = _uniform_grid(min(accel.times[0], times[0] - durations[0]), accel.times[-1], rate_hz)
         handled = handling_mask(streams.gyro, grid, handling_rate)

@@ -31,10 +31,19 @@ mid-stance) plus a heel-strike transient ``0.3 A e^(-tau / 0.03 s) (cos w tau - 
 (``w = 2 pi 15 Hz``: a damped 15 Hz ring starting with a jump, of zero net impulse). The
 amplitude is chosen so that the 3 Hz low-passed peak-to-peak (the filter with which Weinberg's K
 was measured: a zero-phase 4th-order Butterworth, as in :mod:`wifislam.data.pdr`) is
-``(L / K_w)^4 e^eta``: Weinberg's model (AN-602, 2002) run backwards, with the walker's ``K_w`` =
-``weinberg_k`` 0.40 x (1 + ``weinberg_k_sd`` 8 % N(0, 1)) (fitted K: ~0.37 on ILC, ~0.44 on IPIN,
-notes.md; so a PDR with one K has a per-walk step-length scale error of ~8 %) and a per-step
-scatter ``eta ~ N(0, amplitude_sd = 0.2)`` (5 % in length). Horizontally: a forward surge
+``(L / (K_w (d / 0.5 s)^b))^4 e^eta``: the step-length model of :mod:`wifislam.data.pdr`
+(Weinberg, AN-602, 2002, times a cadence term of the step interval ``d``, ``b`` =
+:data:`~wifislam.data.pdr.CADENCE_EXPONENT`) run backwards, with the walker's ``K_w`` =
+``weinberg_k`` 0.385 (:data:`~wifislam.data.pdr.WEINBERG_K`) x ``L_w / step_length`` x (1 + ``weinberg_k_sd`` 6 % N(0, 1)). The factor ``L_w / step_length``
+makes a walker's bounce independent of their leg length (a taller walker's steps are longer for
+the same bounce); the walks' spread of log bounce is then 4 x 6 % = 0.24, as on ILC F4 and F5
+(0.22; IPIN 0.12), where independent draws of ``L_w`` and ``K_w`` gave 0.37 and left the
+shortest-stepping walkers below the step detector's threshold. The 6 % is the spread of the
+per-walk scales that best fit the IPIN 2023 walks' and the longer ILC F5 walks' PDR tracks to
+their truth, 6.1 % and 6.7 % (estimation noise included; ``benchmarks/pdr_accuracy.py``'s "scale
+fitted"), so a PDR with one K has a per-walk step-length scale error of ~6 %. (Without the
+cadence term the fitted K was ~0.37 on ILC and ~0.44 on IPIN, notes.md: that gap is the cadence
+term's.) ``eta ~ N(0, amplitude_sd = 0.2)`` is a per-step scatter (5 % in length). Horizontally: a forward surge
 ``0.35 A sin 2 pi phi`` and a lateral sway ``0.25 A sin(pi phi)`` at the stride frequency (half the
 step rate: left and right feet), the path's own acceleration, and hand/body *motion noise*,
 band-limited 0.3-5 Hz with ``motion_noise`` = 0.2 m/s^2 per axis. The sensor adds white noise of
@@ -91,6 +100,7 @@ import numpy as np
 from scipy import ndimage, signal
 
 from ..inertial import InertialStreams, Stream
+from ..pdr import _REFERENCE_INTERVAL_S, CADENCE_EXPONENT, WEINBERG_K
 from .walk import _WalkPath
 
 __all__ = ["IMU_DEFAULTS", "GRAVITY"]
@@ -109,8 +119,8 @@ IMU_DEFAULTS = {
     "step_speed": 1.3,
     "step_length_sd": 0.07,
     "step_sd": 0.03,
-    "weinberg_k": 0.40,
-    "weinberg_k_sd": 0.08,
+    "weinberg_k": WEINBERG_K,
+    "weinberg_k_sd": 0.06,
     "amplitude_sd": 0.2,
     # accelerometer
     "motion_noise": 0.2,
@@ -284,7 +294,8 @@ def _inertial(path: _WalkPath, field: _MagneticField, rng: np.random.Generator, 
 
     # --- per-walk constants (a fixed order of draws)
     step_length = p["step_length"] * max(1.0 + p["step_length_sd"] * rng.standard_normal(), 0.3)
-    k_w = p["weinberg_k"] * max(1.0 + p["weinberg_k_sd"] * rng.standard_normal(), 0.3)
+    k_w = (p["weinberg_k"] * step_length / p["step_length"]
+           * max(1.0 + p["weinberg_k_sd"] * rng.standard_normal(), 0.3))
     offset = _uniform(rng, p["heading_offset_deg"]) * _DEG * rng.choice([-1.0, 1.0])
     bias0 = np.array([_uniform(rng, p["gyro_bias_dps"], log=True) for _ in range(3)]) * _DEG
     bias0 = bias0 * rng.choice([-1.0, 1.0], size=3)
@@ -323,7 +334,8 @@ def _inertial(path: _WalkPath, field: _MagneticField, rng: np.random.Generator, 
     t_bounds = path.time_at(bounds)  # heel strikes; step i runs from t_bounds[i] to t_bounds[i + 1]
     lengths = np.diff(bounds)
     rate = 1.0 / np.diff(t_bounds)
-    pp = (lengths / k_w) ** 4 * np.exp(p["amplitude_sd"] * eta[: lengths.size])
+    cadence = (np.diff(t_bounds) / _REFERENCE_INTERVAL_S) ** CADENCE_EXPONENT
+    pp = (lengths / (k_w * cadence)) ** 4 * np.exp(p["amplitude_sd"] * eta[: lengths.size])
     amp = pp / _filtered_pp(rate)  # the step's waveform amplitude, at its ending heel strike
     amp_t = np.interp(tp, t_bounds[1:], amp)
     phi = np.interp(tp, t_bounds, np.arange(t_bounds.size, dtype=np.float64))
