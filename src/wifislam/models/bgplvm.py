@@ -45,6 +45,7 @@ from .dglvm_objective import (ObjectiveSettings, _latent_terms_jit, _negative_ob
                               _terms_jit, _unpack_jit, dglvm_terms)
 from .fitting import FitProgress, FitResult, minimize
 from .gp_base import GPLatentModel, unconstrain
+from .placement import PLACEMENTS, place_walks_for_fit
 from .init import check_init, initial_latents, kmeans_inducing
 
 __all__ = ["DGLVM", "BayesianGPLVM", "ObjectiveSettings", "dglvm_terms"]
@@ -106,7 +107,7 @@ class DGLVM(GPLatentModel):
         step-length factor and heading drift per walk. It replaces the dynamics prior (the
         ``dynamics`` setting is then ignored); diversity and motion priors still apply. The
         latent means start at the PDR tracks, placed relative to each other by WiFi similarity
-        (:func:`.odometry.place_walks`; a string ``init`` is ignored, an init array is taken in
+        (``odometry_placement``; a string ``init`` is ignored, an init array is taken in
         metres, not rescaled), the length scales at :data:`.odometry.LENGTHSCALE` metres, and
         the fixed-noise first stage is skipped (``init_noise_iters`` is ignored: it bent the walks).
     odometry_noise : multiplier of the PDR displacement variances (1 = the PDR noise model of
@@ -115,6 +116,11 @@ class DGLVM(GPLatentModel):
         heading error that the per-walk offset and drift now model). 0.1: measured with
         ``benchmarks/odometry_maps.py``, IPIN 2023 median map ATE 2.6 m against 3.2 m at 1.0
         (ILC F4 alike); on simulated IMU walks 0.5-0.7 m against 0.55-0.85 m
+    odometry_placement : how the walks are placed before the fit
+        (:func:`.placement.place_walks_for_fit`): "path_loss" (default: the WiFi-similarity
+        vote, then, unless it joined every walk, each walk moved rigidly by a log-distance
+        path-loss model with unknown APs; ILC F4 / F5 starting maps 0.61 / 0.75 -> 0.37 / 0.48
+        of the no-information level) or "place_walks" (the vote alone)
 
     solver : "lbfgs" (the collapsed bound, full batch, L-BFGS), "svi" (stochastic variational
         fitting with minibatches of contiguous stretches of walks and an explicit q(U), memory
@@ -169,6 +175,7 @@ class DGLVM(GPLatentModel):
         motion_prior: float = 0.0,
         odometry: bool = False,
         odometry_noise: float = 0.1,
+        odometry_placement: str = "path_loss",
         solver: str = "auto",
         batch_size: int | None = None,
     ):
@@ -197,6 +204,7 @@ class DGLVM(GPLatentModel):
         self.motion_prior = motion_prior
         self.odometry = odometry
         self.odometry_noise = odometry_noise
+        self.odometry_placement = odometry_placement
         self.solver = solver
         self.batch_size = batch_size
 
@@ -219,6 +227,9 @@ class DGLVM(GPLatentModel):
                                 f"metres), got latent_dim={self.latent_dim}")
         if not float(self.odometry_noise) > 0:
             raise WifiSlamError(f"odometry_noise must be positive, got {self.odometry_noise}")
+        if self.odometry_placement not in PLACEMENTS:
+            raise WifiSlamError(f"unknown odometry_placement {self.odometry_placement!r}; choose "
+                                f"one of {', '.join(PLACEMENTS)}")
         if self.solver not in ("auto", "lbfgs", "svi"):
             raise WifiSlamError(f"unknown solver {self.solver!r}; choose 'auto', 'lbfgs' or 'svi'")
         if self.solver == "svi" and self.back_constraints:
@@ -305,8 +316,8 @@ class DGLVM(GPLatentModel):
 
     def _odometry_init(self, trace: ScanTrace, prep: PreparedData, odo):
         """Initial latent means in metres and heading offsets (W,): an init array as it is (with
-        offsets 0), else the PDR tracks placed by :func:`.odometry.place_walks_with_rotations`
-        (offsets = the rotations found)."""
+        offsets 0), else the PDR tracks placed by :func:`.path_loss.place_walks_for_fit` with
+        ``odometry_placement`` (offsets = the rotations found)."""
         theta = np.zeros(odo.n_walks)
         if not isinstance(self.init, str):
             X = np.array(self.init, dtype=float)
@@ -315,7 +326,8 @@ class DGLVM(GPLatentModel):
                                     f"{prep.Y.shape[0]} scans and 2 latent dimensions")
             return X, theta
         rssi = trace.select_aps(self.ap_ids_).rssi
-        X, angles = odo_prior.place_walks_with_rotations(rssi, odo.positions(), odo.segment)
+        X, angles = place_walks_for_fit(rssi, odo.positions(), odo.segment,
+                                        self.odometry_placement)
         for w, a in angles.items():
             theta[w] = a
         return odo_prior.align_to_anchors(X, theta, odo)
@@ -687,6 +699,7 @@ class BayesianGPLVM(DGLVM):
         motion_prior: float = 0.0,
         odometry: bool = False,
         odometry_noise: float = 0.1,
+        odometry_placement: str = "path_loss",
         solver: str = "auto",
         batch_size: int | None = None,
     ):

@@ -56,10 +56,15 @@ translation, a step factor and a slow heading drift):
   walk with no closure keeps its broad prior about its start). The start is moved onto the
   anchors first (:func:`.odometry.align_to_anchors`: translated onto one anchor, or the rigid
   least-squares fit of the anchored scans onto two or more, Umeyama 1991).
-* **Initialisation**: :func:`.odometry.place_walks` (the same WiFi-similarity placement the
-  DGLVM's odometry prior starts from: each walk's PDR track rotated and translated onto the walks
-  already placed by a kernel vote over its matches), or, with ``init`` an (n, 2) array, each
-  walk's track rigidly fitted to those positions; with anchors, then moved onto them.
+* **Initialisation** (``init="path_loss"``, the default; :mod:`.placement`, the same start as
+  the DGLVM's odometry prior): :func:`.odometry.place_walks` (each walk's PDR track rotated
+  and translated onto the walks already placed by a kernel vote over its matches), then, unless
+  that joined every walk, every walk moved rigidly so that one log-distance path-loss model with
+  unknown APs explains all the readings, the missed ones included (:mod:`.path_loss`): on
+  floors whose walks share few places the vote misplaces most walks, and the radio model ties
+  walks that hear the same APs at any distance. ``init="place_walks"``: the vote alone; or,
+  with ``init`` an (n, 2) array, each walk's track rigidly fitted to those positions; with
+  anchors, then moved onto them.
 
 After the fit, a closure is **accepted** when its placed scans are at most
 :data:`ACCEPT_SDS` ``closure_sd`` apart (where the Cauchy weight has fallen to 1/5). The walks
@@ -124,9 +129,11 @@ import numpy as np
 from ..data.trace import ScanTrace
 from ..errors import WifiSlamError
 from .base import LatentModel, PreparedData
+from .closures import ACCEPT_SDS, CLOSURE_SD, levelled_dbm, walk_components, wifi_closures
 from .fitting import FitResult
 from .odometry import (ANCHOR_SD, HEADING_DRIFT_SD, HEADING_OFFSET_SD, START_SD, STEP_SCALE_SD,
-                       Odometry, align_to_anchors, place_walks_with_rotations, signal_similarity)
+                       Odometry, align_to_anchors, signal_similarity)
+from .placement import PLACEMENTS, place_walks_for_fit
 
 __all__ = ["GraphSLAM", "wifi_closures", "levelled_dbm", "walk_components", "robust_loss",
            "robust_factor", "place_track", "pdr_at_scans", "GAUGE_SD", "ACCEPT_SDS", "LOSSES",
@@ -134,8 +141,6 @@ __all__ = ["GraphSLAM", "wifi_closures", "levelled_dbm", "walk_components", "rob
 
 #: sd of the gauge prior on the anchor walk's rotation (rad) and translation (m)
 GAUGE_SD = 0.01
-#: a closure is accepted when its scans end up at most this many closure_sd apart
-ACCEPT_SDS = 2.0
 #: smallest variance of a new scan's placement, m^2
 VAR_FLOOR = 0.01
 #: relative tolerances of the solver (the cost's last digits creep on for hundreds of
@@ -145,136 +150,6 @@ FTOL = 1e-6
 LOSSES = ("linear", "soft_l1", "huber", "cauchy", "arctan")
 #: the walk-pose parameters, in their column order (per walk)
 _PARAMS = ("theta", "tx", "ty", "log_scale", "drift")
-
-
-# ----------------------------------------------------------------------------- closures
-
-
-def levelled_dbm(rssi, segment, target: float | None = None) -> tuple[np.ndarray, float]:
-    """dBm (NaN = not heard) with each walk shifted so that its median heard reading is ``target``
-    (default: the median of all heard readings). Returns (levelled, target).
-
-    Phones differ by a constant (~6 dB between the two IPIN 2023 phone models); after levelling
-    the similarity of two scans no longer depends on it.
-    """
-    out = np.array(rssi, dtype=float)
-    seg = np.asarray(segment).reshape(-1)
-    if target is None:
-        target = float(np.nanmedian(out)) if np.isfinite(out).any() else 0.0
-    for w in np.unique(seg):
-        rows = seg == w
-        if np.isfinite(out[rows]).any():
-            out[rows] += target - np.nanmedian(out[rows])
-    return out, float(target)
-
-
-def _mutual_top(S, k):
-    """(rows, cols) of the entries of ``S`` that are among the ``k`` largest of their row and of
-    their column (entries <= -1 never count)."""
-    na, nb = S.shape
-    if na == 0 or nb == 0:
-        return np.zeros(0, np.int64), np.zeros(0, np.int64)
-    ka, kb = min(k, nb), min(k, na)
-    top_r = np.argsort(-S, axis=1, kind="stable")[:, :ka]
-    in_row = np.zeros(S.shape, dtype=bool)
-    np.put_along_axis(in_row, top_r, True, axis=1)
-    top_c = np.argsort(-S, axis=0, kind="stable")[:kb, :]
-    in_col = np.zeros(S.shape, dtype=bool)
-    np.put_along_axis(in_col, top_c, True, axis=0)
-    r, c = np.nonzero(in_row & in_col & (S > -1))
-    return r, c
-
-
-def wifi_closures(rssi, segment, times=None, *, neighbors: int = 2, min_common_aps: int = 3,
-                  quantile: float = 0.0, within_walk_gap_s: float | None = None,
-                  scope: str = "global"):
-    """WiFi loop closures: pairs of scans that are mutual nearest neighbours in signal space.
-
-    rssi : (n, p) dBm, NaN = not heard; segment : (n,) walk of each scan; times : (n,) seconds
-    (needed only for ``within_walk_gap_s``).
-
-    Similarity: the weighted Jaccard similarity (:func:`.odometry.signal_similarity`) of the
-    walk-levelled readings (:func:`levelled_dbm`), for pairs with at least ``min_common_aps`` APs
-    heard in both scans. The pairs a scan may close with are the scans of the other walks (and,
-    with ``within_walk_gap_s``, the scans of its own walk at least that many seconds away).
-
-    * ``scope="global"`` (default): ``i`` and ``j`` are a candidate when each is among the
-      ``neighbors`` most similar of all the other's possible partners. A walk that shares no place
-      with another then gives it no closure.
-    * ``scope="walk_pairs"``: the same for every pair of walks separately (``j`` among the
-      ``neighbors`` most similar scans of its walk to ``i``, and the other way round): every pair
-      of walks gets candidates, whether the walks overlap or not.
-
-    The candidates with a similarity at least the ``quantile`` of all candidates' are returned:
-    (pairs (m, 2) int, similarity (m,)), pairs with ``i < j``, sorted.
-    """
-    if scope not in ("global", "walk_pairs"):
-        raise WifiSlamError(f"closure scope must be 'global' or 'walk_pairs', got '{scope}'")
-    if within_walk_gap_s is not None and times is None:
-        raise WifiSlamError("within-walk closures need the scan times")
-    seg = np.asarray(segment).reshape(-1)
-    L, _ = levelled_dbm(rssi, seg)
-    H = np.isfinite(L)
-    S = signal_similarity(L, L)
-    common = H.astype(np.float64) @ H.T.astype(np.float64)
-    S = np.where(common >= min_common_aps, S, -1.0)
-    allowed = seg[:, None] != seg[None, :]
-    if within_walk_gap_s is not None:
-        t = np.asarray(times, float).reshape(-1)
-        allowed |= np.abs(t[:, None] - t[None, :]) >= float(within_walk_gap_s)
-    if scope == "global":
-        r, c = _mutual_top(np.where(allowed, S, -1.0), neighbors)
-        return _strongest(np.c_[r, c], S, quantile)
-    walks = np.unique(seg)
-    idx = {int(w): np.flatnonzero(seg == w) for w in walks}
-    pairs = []
-    for a, u in enumerate(walks):
-        ru = idx[int(u)]
-        for v in walks[a + 1:]:
-            rv = idx[int(v)]
-            r, c = _mutual_top(S[np.ix_(ru, rv)], neighbors)
-            pairs.append(np.c_[ru[r], rv[c]])
-        if within_walk_gap_s is not None:
-            block = np.where(allowed[np.ix_(ru, ru)], S[np.ix_(ru, ru)], -1.0)
-            r, c = _mutual_top(block, neighbors)
-            pairs.append(np.c_[ru[r], ru[c]])
-    return _strongest(np.vstack(pairs) if pairs else np.zeros((0, 2), np.int64), S, quantile)
-
-
-def _strongest(pairs, S, quantile):
-    """The distinct pairs (i < j) with a similarity at least the ``quantile`` of theirs."""
-    P = np.sort(np.asarray(pairs, np.int64).reshape(-1, 2), axis=1)
-    P = P[P[:, 0] != P[:, 1]]
-    if P.shape[0] == 0:
-        return P, np.zeros(0)
-    P = np.unique(P, axis=0)
-    sim = S[P[:, 0], P[:, 1]]
-    keep = sim >= np.quantile(sim, quantile)
-    return P[keep], sim[keep]
-
-
-def walk_components(pairs, accepted, segment) -> np.ndarray:
-    """(W,) component label of every walk in the graph of accepted closures between walks
-    (0 = the largest component by scans, then by decreasing size)."""
-    seg = np.asarray(segment).reshape(-1)
-    W = int(seg.max()) + 1
-    parent = list(range(W))
-
-    def find(a):
-        while parent[a] != a:
-            parent[a] = parent[parent[a]]
-            a = parent[a]
-        return a
-
-    for i, j in np.asarray(pairs)[np.asarray(accepted, bool)]:
-        a, b = find(int(seg[i])), find(int(seg[j]))
-        if a != b:
-            parent[max(a, b)] = min(a, b)
-    roots = np.array([find(w) for w in range(W)])
-    sizes = np.bincount(roots[seg], minlength=W)
-    order = sorted(set(roots.tolist()), key=lambda r: (-sizes[r], r))
-    label = {r: k for k, r in enumerate(order)}
-    return np.array([label[r] for r in roots], dtype=np.int64)
 
 
 # ----------------------------------------------------------------------------- the pose graph
@@ -647,8 +522,10 @@ class GraphSLAM(LatentModel):
         apart (None: only between walks)
     closure_scope : "global" (mutual neighbours among all the scans a scan may close with) or
         "walk_pairs" (mutual neighbours per pair of walks; :func:`wifi_closures`)
-    init : "place_walks" (WiFi-similarity placement of the PDR tracks) or an (n, 2) array of
-        starting positions (each walk's track rigidly fitted to them)
+    init : "path_loss" (default: the WiFi-similarity placement of the PDR tracks, then each walk
+        moved rigidly by a path-loss model, :func:`.path_loss.place_walks_for_fit`),
+        "place_walks" (the similarity placement alone) or an (n, 2) array of starting positions
+        (each walk's track rigidly fitted to them)
     n_neighbors : training scans whose positions place a new scan (module docstring)
     localize_pdr : place a new walk with inertial streams by its own PDR track, rigidly fitted to
         its scans' WiFi placements (:func:`place_track`); False: WiFi alone, scan by scan
@@ -678,10 +555,10 @@ class GraphSLAM(LatentModel):
         return True
 
     def __init__(self, closure_neighbors: int = 2, min_common_aps: int = 3,
-                 closure_quantile: float = 0.0, closure_sd: float = 2.0, loss: str = "cauchy",
+                 closure_quantile: float = 0.0, closure_sd: float = CLOSURE_SD, loss: str = "cauchy",
                  step_scale: bool = True, heading_drift: bool = True,
                  within_walk_gap_s: float | None = None, closure_scope: str = "global",
-                 init="place_walks", n_neighbors: int = 3, localize_pdr: bool = True,
+                 init="path_loss", n_neighbors: int = 3, localize_pdr: bool = True,
                  max_iter: int = 100, preprocessing="uw-classic", min_ap_scans: int = 1):
         self.closure_neighbors = closure_neighbors
         self.min_common_aps = min_common_aps
@@ -719,8 +596,9 @@ class GraphSLAM(LatentModel):
         if self.closure_scope not in ("global", "walk_pairs"):
             raise WifiSlamError(f"closure_scope must be 'global' or 'walk_pairs', "
                                 f"got '{self.closure_scope}'")
-        if isinstance(self.init, str) and self.init != "place_walks":
-            raise WifiSlamError(f"init must be 'place_walks' or an (n, 2) array, got '{self.init}'")
+        if isinstance(self.init, str) and self.init not in PLACEMENTS:
+            raise WifiSlamError(f"init must be one of {', '.join(PLACEMENTS)} or an (n, 2) array,"
+                                f" got '{self.init}'")
 
     # ------------------------------------------------------------------ data
     def _dbm(self, Y, heard):
@@ -764,8 +642,8 @@ class GraphSLAM(LatentModel):
         walks, counts = np.unique(seg, return_counts=True)
         anchor = int(walks[np.argmax(counts)])
         start = np.zeros((W, 5))
-        if isinstance(self.init, str):  # "place_walks"
-            X0, angles = place_walks_with_rotations(rssi, P, seg, anchor=anchor)
+        if isinstance(self.init, str):  # "path_loss" or "place_walks"
+            X0, angles = place_walks_for_fit(rssi, P, seg, self.init, anchor=anchor)
             for w in walks:
                 first = np.flatnonzero(seg == w)[0]
                 start[w, 0] = angles[int(w)]

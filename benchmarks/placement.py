@@ -1,0 +1,83 @@
+"""Starting maps of phone floors: the WiFi-similarity vote against the vote + path-loss model.
+
+For each data set (``odometry_maps.py``'s: ILC 2.0 site 2 F4, F5, every walk jointly; IPIN 2023
+track 3, each route's 4 repetitions jointly), every walk's PDR track is placed by
+:func:`wifislam.models.odometry.place_walks` (the vote) and by
+:func:`wifislam.models.placement.place_walks_for_fit` (``"path_loss"``, the default start of the
+DGLVM's odometry model and of ``graphslam``), and each map is compared with the ground truth:
+ATE after the best similarity transform (no mirroring) over the no-information level (``nil``),
+ATE after the best rigid transform, the similarity's scale (1: the map is in metres), the
+number of walk groups the vote's closures form (1: the vote stands, nothing moves), the
+path-loss model's median exponent and the seconds taken. No label is used by either placement.
+
+Measured on this repository's 2-core CPU (defaults)::
+
+    data    walks  nil    vote ratio  path-loss ratio  rigid   scale  groups  exponent  s
+    F4      26     68.4   0.61        0.39             27.0    1.03   13       1.7       ~60
+    F5      42     59.5   0.75        0.49             30.4    0.87   24       1.7       ~80
+    IPIN    7 x 4  6.6-16.6  unchanged: every route is one group
+
+Run from the repository root::
+
+    /work/venv/bin/python benchmarks/placement.py                 # F4, F5, IPIN (~3 min)
+    /work/venv/bin/python benchmarks/placement.py --datasets F5
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+import time
+from pathlib import Path
+
+for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ.setdefault(_var, "1")
+
+import numpy as np  # noqa: E402
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from odometry_maps import load_datasets  # noqa: E402
+
+from wifislam.evaluation.metrics import absolute_trajectory_error, umeyama  # noqa: E402
+from wifislam.models import odometry as odo  # noqa: E402
+from wifislam.models.path_loss import place_by_path_loss  # noqa: E402
+from wifislam.models.placement import rigid_bodies  # noqa: E402
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--datasets", nargs="+", default=["F4", "F5", "IPIN"],
+                    choices=["F4", "F5", "IPIN"])
+    args = ap.parse_args(argv)
+    t_all = time.perf_counter()
+    print("data     walks   nil   vote  path-loss  rigid m  scale  groups  exponent  s")
+    for name, trace in load_datasets(args.datasets).items():
+        T = trace.positions
+        ok = np.isfinite(T).all(axis=1)
+        nil = float(np.sqrt(np.mean(np.sum((T[ok] - T[ok].mean(0)) ** 2, axis=1))))
+        seg = np.asarray(trace.segment)
+        tracks = odo.Odometry.from_trace(trace).positions()
+        X0 = odo.place_walks(trace.rssi, tracks, seg)
+        vote = absolute_trajectory_error(X0[ok], T[ok], allow_reflection=False)["rmse"] / nil
+        groups = int(rigid_bodies(trace.rssi, X0, seg).max()) + 1
+        if groups == 1:
+            print(f"{name:8s} {trace.n_segments:5d} {nil:5.1f}  {vote:5.2f}  (one group: the "
+                  f"vote stands)")
+            continue
+        t0 = time.perf_counter()
+        fit = place_by_path_loss(odo._device_levelled(trace.rssi, seg), X0, seg)
+        seconds = time.perf_counter() - t0
+        X = fit.positions
+        sim = absolute_trajectory_error(X[ok], T[ok], allow_reflection=False)["rmse"]
+        rigid = absolute_trajectory_error(X[ok], T[ok], allow_reflection=False,
+                                          with_scale=False)["rmse"]
+        scale = umeyama(X[ok], T[ok], with_scale=True, allow_reflection=False).scale
+        print(f"{name:8s} {trace.n_segments:5d} {nil:5.1f}  {vote:5.2f}  {sim / nil:9.2f}  "
+              f"{rigid:7.1f}  {scale:5.2f}  {groups:6d}  {fit.exponent:8.2f}  {seconds:4.0f}")
+    print(f"total {time.perf_counter() - t_all:.0f} s")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

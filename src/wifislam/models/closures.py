@@ -1,0 +1,149 @@
+"""WiFi loop closures between phone walks: mutual nearest neighbours in signal space.
+
+The closures of the pose-graph baseline (:mod:`.graphslam`, Huang et al. ICRA 2011) and of the
+starting placement of phone walks (:mod:`.placement`): two scans are a closure when each is
+among the other's most similar scans (:func:`wifi_closures`), after every walk's readings are
+levelled to a common median (:func:`levelled_dbm`: phone models differ by a constant). The walks
+joined by accepted closures form connected components (:func:`walk_components`).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ..errors import WifiSlamError
+from .odometry import signal_similarity
+
+__all__ = ["levelled_dbm", "wifi_closures", "walk_components", "ACCEPT_SDS", "CLOSURE_SD"]
+
+#: a closure's scans are trusted to this distance, m (the pose graph's default ``closure_sd``)
+CLOSURE_SD = 2.0
+#: a closure is accepted when its scans are (or end up) at most this many closure_sd apart
+ACCEPT_SDS = 2.0
+
+
+def levelled_dbm(rssi, segment, target: float | None = None) -> tuple[np.ndarray, float]:
+    """dBm (NaN = not heard) with each walk shifted so that its median heard reading is ``target``
+    (default: the median of all heard readings). Returns (levelled, target).
+
+    Phones differ by a constant (~6 dB between the two IPIN 2023 phone models); after levelling
+    the similarity of two scans no longer depends on it.
+    """
+    out = np.array(rssi, dtype=float)
+    seg = np.asarray(segment).reshape(-1)
+    if target is None:
+        target = float(np.nanmedian(out)) if np.isfinite(out).any() else 0.0
+    for w in np.unique(seg):
+        rows = seg == w
+        if np.isfinite(out[rows]).any():
+            out[rows] += target - np.nanmedian(out[rows])
+    return out, float(target)
+
+
+def _mutual_top(S, k):
+    """(rows, cols) of the entries of ``S`` that are among the ``k`` largest of their row and of
+    their column (entries <= -1 never count)."""
+    na, nb = S.shape
+    if na == 0 or nb == 0:
+        return np.zeros(0, np.int64), np.zeros(0, np.int64)
+    ka, kb = min(k, nb), min(k, na)
+    top_r = np.argsort(-S, axis=1, kind="stable")[:, :ka]
+    in_row = np.zeros(S.shape, dtype=bool)
+    np.put_along_axis(in_row, top_r, True, axis=1)
+    top_c = np.argsort(-S, axis=0, kind="stable")[:kb, :]
+    in_col = np.zeros(S.shape, dtype=bool)
+    np.put_along_axis(in_col, top_c, True, axis=0)
+    r, c = np.nonzero(in_row & in_col & (S > -1))
+    return r, c
+
+
+def wifi_closures(rssi, segment, times=None, *, neighbors: int = 2, min_common_aps: int = 3,
+                  quantile: float = 0.0, within_walk_gap_s: float | None = None,
+                  scope: str = "global"):
+    """WiFi loop closures: pairs of scans that are mutual nearest neighbours in signal space.
+
+    rssi : (n, p) dBm, NaN = not heard; segment : (n,) walk of each scan; times : (n,) seconds
+    (needed only for ``within_walk_gap_s``).
+
+    Similarity: the weighted Jaccard similarity (:func:`.odometry.signal_similarity`) of the
+    walk-levelled readings (:func:`levelled_dbm`), for pairs with at least ``min_common_aps`` APs
+    heard in both scans. The pairs a scan may close with are the scans of the other walks (and,
+    with ``within_walk_gap_s``, the scans of its own walk at least that many seconds away).
+
+    * ``scope="global"`` (default): ``i`` and ``j`` are a candidate when each is among the
+      ``neighbors`` most similar of all the other's possible partners. A walk that shares no place
+      with another then gives it no closure.
+    * ``scope="walk_pairs"``: the same for every pair of walks separately (``j`` among the
+      ``neighbors`` most similar scans of its walk to ``i``, and the other way round): every pair
+      of walks gets candidates, whether the walks overlap or not.
+
+    The candidates with a similarity at least the ``quantile`` of all candidates' are returned:
+    (pairs (m, 2) int, similarity (m,)), pairs with ``i < j``, sorted.
+    """
+    if scope not in ("global", "walk_pairs"):
+        raise WifiSlamError(f"closure scope must be 'global' or 'walk_pairs', got '{scope}'")
+    if within_walk_gap_s is not None and times is None:
+        raise WifiSlamError("within-walk closures need the scan times")
+    seg = np.asarray(segment).reshape(-1)
+    L, _ = levelled_dbm(rssi, seg)
+    H = np.isfinite(L)
+    S = signal_similarity(L, L)
+    common = H.astype(np.float64) @ H.T.astype(np.float64)
+    S = np.where(common >= min_common_aps, S, -1.0)
+    allowed = seg[:, None] != seg[None, :]
+    if within_walk_gap_s is not None:
+        t = np.asarray(times, float).reshape(-1)
+        allowed |= np.abs(t[:, None] - t[None, :]) >= float(within_walk_gap_s)
+    if scope == "global":
+        r, c = _mutual_top(np.where(allowed, S, -1.0), neighbors)
+        return _strongest(np.c_[r, c], S, quantile)
+    walks = np.unique(seg)
+    idx = {int(w): np.flatnonzero(seg == w) for w in walks}
+    pairs = []
+    for a, u in enumerate(walks):
+        ru = idx[int(u)]
+        for v in walks[a + 1:]:
+            rv = idx[int(v)]
+            r, c = _mutual_top(S[np.ix_(ru, rv)], neighbors)
+            pairs.append(np.c_[ru[r], rv[c]])
+        if within_walk_gap_s is not None:
+            block = np.where(allowed[np.ix_(ru, ru)], S[np.ix_(ru, ru)], -1.0)
+            r, c = _mutual_top(block, neighbors)
+            pairs.append(np.c_[ru[r], ru[c]])
+    return _strongest(np.vstack(pairs) if pairs else np.zeros((0, 2), np.int64), S, quantile)
+
+
+def _strongest(pairs, S, quantile):
+    """The distinct pairs (i < j) with a similarity at least the ``quantile`` of theirs."""
+    P = np.sort(np.asarray(pairs, np.int64).reshape(-1, 2), axis=1)
+    P = P[P[:, 0] != P[:, 1]]
+    if P.shape[0] == 0:
+        return P, np.zeros(0)
+    P = np.unique(P, axis=0)
+    sim = S[P[:, 0], P[:, 1]]
+    keep = sim >= np.quantile(sim, quantile)
+    return P[keep], sim[keep]
+
+
+def walk_components(pairs, accepted, segment) -> np.ndarray:
+    """(W,) component label of every walk in the graph of accepted closures between walks
+    (0 = the largest component by scans, then by decreasing size)."""
+    seg = np.asarray(segment).reshape(-1)
+    W = int(seg.max()) + 1
+    parent = list(range(W))
+
+    def find(a):
+        while parent[a] != a:
+            parent[a] = parent[parent[a]]
+            a = parent[a]
+        return a
+
+    for i, j in np.asarray(pairs)[np.asarray(accepted, bool)]:
+        a, b = find(int(seg[i])), find(int(seg[j]))
+        if a != b:
+            parent[max(a, b)] = min(a, b)
+    roots = np.array([find(w) for w in range(W)])
+    sizes = np.bincount(roots[seg], minlength=W)
+    order = sorted(set(roots.tolist()), key=lambda r: (-sizes[r], r))
+    label = {r: k for k, r in enumerate(order)}
+    return np.array([label[r] for r in roots], dtype=np.int64)

@@ -1,0 +1,290 @@
+"""Walks placed by a log-distance path-loss model with unknown access points (the phone start).
+
+A floor's walks, each a dead-reckoned track placed roughly by WiFi similarity
+(:func:`.odometry.place_walks`), are moved as rigid bodies (a rotation about the walk's centroid
+and a translation) so that one radio model explains every reading. Each access point ``j`` has an
+unknown position ``a_j``, power ``P_j`` and path-loss exponent ``n_j``; a scan at ``x_i`` hears
+it at::
+
+    r_ij = P_j - 10 n_j log10(|x_i - a_j|^2 + h^2) / 2 + e_ij
+
+the log-distance path-loss model (T. S. Rappaport, *Wireless Communications*, 2nd ed., 2002,
+section 4.9; indoor exponents ~1.6-3.5), with ``h`` the height difference of phone and AP, so
+that a scan under an AP does not hear it at infinite power. The exponents have a prior
+``N(exponent, EXPONENT_SD^2)``; the data determine them, because the walks' lengths are fixed
+by their PDR (one exponent for all APs left the ILC F5 map 1.6x too large, rigid ATE 43 m
+against 30 m with one per AP; the similarity ATE was the same). Solving for the AP parameters and
+the unknown positions together from signal strengths alone is EZ's idea (K. Chintalapudi, A.
+Padmanabha Iyer and V. N. Padmanabhan, "Indoor localization without the pain", MobiCom 2010); here
+the unknowns are only the walks' poses (their shapes come from the PDR), so the problem is small
+and well posed.
+
+Unlike the similarity of two scans, which says only that two places are alike, the model ties
+every pair of walks that hear a common AP at any distance, and it **pushes unlike places apart**:
+a scan that does *not* hear an AP which the model says is loud there costs
+``w softplus((r_pred - tau) / s) s`` (``tau``: the quiet end of the readings, their 2nd
+percentile plus ``miss_margin_db``; ``s`` = 3 dB; ``w`` = ``miss_weight``), a smooth hinge that
+is ~0 where the AP is predicted below the detection level.
+
+Cost: the heard readings' residuals are robust (``soft_l1`` with ``noise_db``: shadowing is
+heavy-tailed), the walks' poses have priors (rotation sd ``rotation_sd`` about the start, centroid
+sd ``start_sd`` m about the start; the walk with the most scans, or ``anchor``, is held at its
+start: the gauge). Solved by :func:`scipy.optimize.least_squares` (trust region, sparse Jacobian
+in closed form, LSMR). APs heard in fewer than ``min_scans`` scans or by a single walk say nothing
+about where walks are relative to each other and are left out.
+
+``exponent``, ``h`` and the weights are physical settings, not fitted to any floor
+(``exponent`` 3, sd 1: a mall or office floor with walls; ``height`` 2 m; ``noise_db`` 6:
+log-normal shadowing ~3-14 dB). On ILC F4 and F5 the fitted exponents come out at a median 1.7.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import numpy as np
+from scipy import sparse
+
+from ..errors import WifiSlamError
+from .odometry import HEADING_OFFSET_SD
+
+__all__ = ["PathLossPlacement", "place_by_path_loss", "EXPONENT", "HEIGHT_M", "NOISE_DB",
+           "MISS_WEIGHT"]
+
+#: path-loss exponent n
+EXPONENT = 3.0
+#: height difference h of phone and AP, m
+HEIGHT_M = 2.0
+#: scale of the robust loss on the heard readings, dB
+NOISE_DB = 6.0
+#: weight of a missed reading's hinge
+MISS_WEIGHT = 1.0
+#: sd of the prior on each AP's exponent about EXPONENT (the data fit them: the PDR fixes the
+#: walks' lengths)
+EXPONENT_SD = 1.0
+_MISS_SOFTNESS_DB = 3.0
+#: a missed reading enters a round of the solver when predicted above tau minus this, dB
+ACTIVE_BELOW_DB = 15.0
+#: function evaluations per round
+ROUND_EVALS = 25
+_LN10 = math.log(10.0)
+_K_PER_N = 10.0 / (2.0 * _LN10)  # r = P - n _K_PER_N ln(d^2 + h^2)
+
+
+@dataclasses.dataclass(frozen=True)
+class PathLossPlacement:
+    """The result of :func:`place_by_path_loss`.
+
+    positions : (n, 2) the scans, metres; rotation : (W,) each walk's rotation (rad) about its
+    centroid relative to the start; ap_positions : (A, 2), ap_power : (A,) dBm and ap_exponent :
+    (A,) of the APs used (``ap_columns``: their columns of ``rssi``); exponent : the median of
+    ``ap_exponent``; cost : the final cost; n_evaluations.
+    """
+
+    positions: np.ndarray
+    rotation: np.ndarray
+    ap_positions: np.ndarray
+    ap_power: np.ndarray
+    ap_exponent: np.ndarray
+    ap_columns: np.ndarray
+    exponent: float
+    cost: float
+    n_evaluations: int
+
+
+class _Problem:
+    """Residuals and their sparse Jacobian; unknowns ``[theta (W), c (W, 2), a (A, 2), P (A),
+    n (A)]`` (``n`` the APs' path-loss exponents, with a prior about ``exponent``)."""
+
+    def __init__(self, R, X0, seg, ref, exponent, height, miss_weight, miss_margin_db,
+                 rotation_sd, start_sd, misses=None):
+        self.seg, self.W, self.A = seg, int(seg.max()) + 1, R.shape[1]
+        counts = np.bincount(seg, minlength=self.W).astype(float)
+        self.c0 = (np.stack([np.bincount(seg, X0[:, k], self.W) for k in (0, 1)], 1)
+                   / np.maximum(counts, 1.0)[:, None])
+        self.Q = X0 - self.c0[seg]  # each walk's track about its centroid
+        heard = np.isfinite(R)
+        self.hi, self.hj = np.nonzero(heard)
+        self.r = R[self.hi, self.hj]
+        if misses is not None:
+            self.mi, self.mj = misses
+        else:
+            self.mi, self.mj = (np.nonzero(~heard) if miss_weight > 0
+                                else (np.zeros(0, np.int64),) * 2)
+        self.tau = float(np.percentile(self.r, 2.0)) + miss_margin_db
+        self.n0 = exponent  # r = P - k ln(d^2 + h^2), k = 10 n / (2 ln 10)
+        self.h2 = height * height
+        self.miss_weight = miss_weight
+        self.ref, self.rotation_sd, self.start_sd = ref, rotation_sd, start_sd
+
+    def split(self, z):
+        W, A = self.W, self.A
+        return (z[:W], z[W:3 * W].reshape(W, 2), z[3 * W:3 * W + 2 * A].reshape(A, 2),
+                z[3 * W + 2 * A:3 * W + 3 * A], z[3 * W + 3 * A:])
+
+    def positions(self, theta, c):
+        cos, sin = np.cos(theta)[self.seg], np.sin(theta)[self.seg]
+        q = self.Q
+        return c[self.seg] + np.stack([cos * q[:, 0] - sin * q[:, 1],
+                                       sin * q[:, 0] + cos * q[:, 1]], 1)
+
+    def active_misses(self, z, below_db: float):
+        """The (scan, AP) pairs not heard whose prediction at ``z`` is above ``tau - below_db``
+        (the others' hinge and gradient are ~0), computed AP by AP."""
+        theta, c, a, P, n = self.split(z)
+        X = self.positions(theta, c)
+        heard = np.zeros((X.shape[0], self.A), dtype=bool)
+        heard[self.hi, self.hj] = True
+        rows, cols = [], []
+        for j in range(self.A):
+            s = np.sum((X - a[j]) ** 2, 1) + self.h2
+            i = np.flatnonzero((P[j] - _K_PER_N * n[j] * np.log(s) > self.tau - below_db)
+                               & ~heard[:, j])
+            rows.append(i)
+            cols.append(np.full(i.size, j, dtype=np.int64))
+        return np.concatenate(rows), np.concatenate(cols)
+
+    def _pred(self, X, a, P, n, i, j):
+        d = X[i] - a[j]
+        s = np.sum(d * d, 1) + self.h2
+        return P[j] - _K_PER_N * n[j] * np.log(s), d, s
+
+    def residuals(self, z):
+        theta, c, a, P, n = self.split(z)
+        X = self.positions(theta, c)
+        heard = self._pred(X, a, P, n, self.hi, self.hj)[0] - self.r
+        pm = self._pred(X, a, P, n, self.mi, self.mj)[0]
+        miss = self.miss_weight * _MISS_SOFTNESS_DB * np.logaddexp(0.0, (pm - self.tau)
+                                                                   / _MISS_SOFTNESS_DB)
+        prior = np.concatenate([theta / self.rotation_sd, ((c - self.c0) / self.start_sd).ravel(),
+                                [theta[self.ref] / 1e-3], (c[self.ref] - self.c0[self.ref]) / 1e-3,
+                                (n - self.n0) / EXPONENT_SD])
+        return np.concatenate([heard, miss, prior])
+
+    def _block(self, X, theta, a, P, n, i, j, scale):
+        """Jacobian rows of readings (i, j) whose d(residual)/d(prediction) is ``scale``."""
+        pred, d, s = self._pred(X, a, P, n, i, j)
+        f = scale(pred)
+        g = (f * -2.0 * _K_PER_N * n[j] / s)[:, None] * d  # d residual / d x_i
+        w = self.seg[i]
+        cos, sin = np.cos(theta)[w], np.sin(theta)[w]
+        q = self.Q[i]
+        dx_dtheta = np.stack([-sin * q[:, 0] - cos * q[:, 1], cos * q[:, 0] - sin * q[:, 1]], 1)
+        W = self.W
+        cols = np.stack([w, W + 2 * w, W + 2 * w + 1, 3 * W + 2 * j, 3 * W + 2 * j + 1,
+                         3 * W + 2 * self.A + j, 3 * W + 3 * self.A + j], 1)
+        vals = np.stack([np.sum(g * dx_dtheta, 1), g[:, 0], g[:, 1], -g[:, 0], -g[:, 1], f,
+                         -f * _K_PER_N * np.log(s)], 1)
+        return cols, vals
+
+    def jacobian(self, z):
+        theta, c, a, P, n = self.split(z)
+        X = self.positions(theta, c)
+        ones = np.ones_like
+        c1, v1 = self._block(X, theta, a, P, n, self.hi, self.hj, ones)
+
+        def hinge(pred):
+            return self.miss_weight / (1.0 + np.exp(-(pred - self.tau) / _MISS_SOFTNESS_DB))
+
+        c2, v2 = self._block(X, theta, a, P, n, self.mi, self.mj, hinge)
+        m, W = c1.shape[0] + c2.shape[0], self.W
+        # the readings' rows have 7 entries each, the priors' one: CSR built directly
+        A = self.A
+        pc = np.concatenate([np.arange(3 * W), [self.ref, W + 2 * self.ref, W + 2 * self.ref + 1],
+                             3 * W + 3 * A + np.arange(A)])
+        pv = np.concatenate([np.full(W, 1.0 / self.rotation_sd),
+                             np.full(2 * W, 1.0 / self.start_sd), [1e3, 1e3, 1e3],
+                             np.full(A, 1.0 / EXPONENT_SD)])
+        indptr = np.concatenate([7 * np.arange(m + 1), 7 * m + 1 + np.arange(3 * W + 3 + A)])
+        return sparse.csr_matrix(
+            (np.concatenate([v1.ravel(), v2.ravel(), pv]),
+             np.concatenate([c1.ravel(), c2.ravel(), pc]), indptr),
+            shape=(m + 3 * W + 3 + A, 3 * W + 4 * A))
+
+
+def place_by_path_loss(rssi, X0, segment, *, exponent: float = EXPONENT,
+                       height: float = HEIGHT_M, noise_db: float = NOISE_DB,
+                       miss_weight: float = MISS_WEIGHT, miss_margin_db: float = 5.0,
+                       rotation_sd: float = HEADING_OFFSET_SD, start_sd: float = 50.0,
+                       anchor: int | None = None, min_scans: int = 3,
+                       max_iter: int = 100) -> PathLossPlacement:
+    """Move each walk of ``X0`` rigidly so that one path-loss model explains all the readings.
+
+    Parameters
+    ----------
+    rssi : (n, p) array
+        dBm, NaN = not heard, each walk levelled to a common median (phones differ by a constant).
+    X0 : (n, 2) array
+        The starting map, metres: every walk's PDR track placed (:func:`.odometry.place_walks`).
+    segment : (n,) int array
+        The walk of each scan, 0 .. W - 1.
+    exponent, height, noise_db, miss_weight, miss_margin_db
+        The radio model and its cost (module docstring).
+    rotation_sd, start_sd : float
+        Priors of each walk's rotation (rad) and centroid (m) about the start.
+    anchor : int, optional
+        The walk held fixed (default: the one with the most scans).
+    min_scans : int
+        An AP is used when heard in at least this many scans, by at least two walks.
+    max_iter : int
+        Function evaluations of the solver.
+
+    Returns
+    -------
+    PathLossPlacement
+    """
+    from scipy.optimize import least_squares
+
+    R = np.asarray(rssi, dtype=np.float64)
+    X0 = np.asarray(X0, dtype=np.float64)
+    seg = np.asarray(segment).reshape(-1).astype(np.int64)
+    n = R.shape[0]
+    if X0.shape != (n, 2) or seg.shape != (n,) or not np.isfinite(X0).all():
+        raise WifiSlamError(f"place_by_path_loss: expected finite X0 ({n}, 2) and segment ({n},),"
+                            f" got {X0.shape} and {seg.shape}")
+    W = int(seg.max()) + 1 if n else 0
+    heard = np.isfinite(R)
+    walks_heard = np.zeros((W, R.shape[1]), dtype=bool)
+    for w in range(W):
+        walks_heard[w] = heard[seg == w].any(0)
+    use = np.flatnonzero((heard.sum(0) >= min_scans) & (walks_heard.sum(0) >= 2))
+    if W < 2 or use.size == 0:
+        return PathLossPlacement(X0.copy(), np.zeros(W), np.zeros((0, 2)), np.zeros(0),
+                                 np.zeros(0), use, float(exponent), 0.0, 0)
+    R = R[:, use]
+    ref = int(np.argmax(np.bincount(seg, minlength=W))) if anchor is None else int(anchor)
+    none = (np.zeros(0, np.int64), np.zeros(0, np.int64))
+    prob = _Problem(R, X0, seg, ref, float(exponent), float(height), float(miss_weight),
+                    float(miss_margin_db), float(rotation_sd), float(start_sd), none)
+    # APs start at the power-weighted centroid of the scans that hear them, with the power that
+    # explains their loudest reading a few metres away
+    w8 = np.where(np.isfinite(R), 10.0 ** ((R - np.nanmax(R, 0)) / 10.0), 0.0)
+    a0 = (w8.T @ X0) / w8.sum(0)[:, None]
+    p0 = np.nanmax(R, 0) + _K_PER_N * float(exponent) * math.log(9.0 + prob.h2)
+    z = np.concatenate([np.zeros(W), prob.c0.ravel(), a0.ravel(), p0,
+                        np.full(R.shape[1], float(exponent))])
+    # the missed readings that matter are those the model predicts loud: solve in rounds of
+    # ROUND_EVALS evaluations, each on the misses predicted above tau - ACTIVE_BELOW_DB at its
+    # start (below that a miss's hinge is < 0.02 dB with a gradient < 0.007; ILC F4: 57 % of the
+    # misses are active, ATE 0.37 of nil as with all of them, in 2/3 of the time)
+    used, cost = 0, float("nan")
+    while used < int(max_iter):
+        misses = prob.active_misses(z, ACTIVE_BELOW_DB) if miss_weight > 0 else none
+        prob = _Problem(R, X0, seg, ref, float(exponent), float(height), float(miss_weight),
+                        float(miss_margin_db), float(rotation_sd), float(start_sd), misses)
+        res = least_squares(prob.residuals, z, jac=prob.jacobian, method="trf", loss="soft_l1",
+                            f_scale=float(noise_db), x_scale="jac", tr_solver="lsmr",
+                            max_nfev=min(ROUND_EVALS, int(max_iter) - used))
+        used += int(res.nfev)
+        step = float(np.max(np.abs(res.x[:3 * W] - z[:3 * W]))) if W else 0.0
+        z, cost = res.x, float(res.cost)
+        if res.status > 0 and step < 1e-3:  # converged on this active set, walks at rest
+            break
+    res_x = z
+    theta, c, a, P, n = prob.split(res_x)
+    if not np.isfinite(res_x).all():
+        raise WifiSlamError("place_by_path_loss: the solver returned non-finite values")
+    return PathLossPlacement(prob.positions(theta, c), theta.copy(), a.copy(), P.copy(),
+                             n.copy(), use, float(np.median(n)), cost, used)
+

@@ -1,0 +1,77 @@
+"""Where phone walks start: the PDR tracks placed relative to each other before a fit.
+
+Every model of many phone walks (the DGLVM's odometry prior, :mod:`.odometry`; the pose graph,
+:mod:`.graphslam`) starts from each walk's dead-reckoned track rotated and translated into one
+frame. Two steps (:func:`place_walks_for_fit`):
+
+1. **The WiFi-similarity vote** (:func:`.odometry.place_walks_with_rotations`): the walks are
+   placed one by one onto those placed before, where most of their most similar scans agree.
+   Where walks share places (the four repetitions of an IPIN 2023 route) this is accurate to a
+   metre or two; where they share few (an ILC mall floor: a walk's most similar scan of another
+   walk is a median 6-8 m away) it puts most walks in the wrong place.
+2. **The path-loss model** (``placement="path_loss"``, the default;
+   :func:`.path_loss.place_by_path_loss`): every walk is moved rigidly so that one log-distance
+   path-loss model with unknown APs explains all the readings, the missed ones included. The
+   radio model places walks that share no place, but it is coarse (a few metres): where the
+   vote has already joined every walk into one map, it is kept as it is. Joined: the walks are
+   one connected component of the WiFi closures (:func:`.closures.wifi_closures`) whose scans
+   the vote put at most ``ACCEPT_SDS x CLOSURE_SD`` = 4 m apart (:func:`rigid_bodies`). Each
+   route of IPIN 2023 is one component (nothing moves); ILC F4 has 13 of its 26 walks, F5 24
+   of 42.
+
+Measured (ATE after a similarity transform over the no-information level, no labels used, the
+settings of :mod:`.path_loss` as they are; ``benchmarks/placement.py``): ILC F4 0.61 -> 0.39,
+F5 0.75 -> 0.49, with the maps' scale right (rigid ATE 27 and 30 m). Tried while building it
+(one exponent for all APs then): moving the components as rigid bodies instead of every walk,
+F4 0.37, F5 0.54 (false closures tie wrong walks together); the main component as one body and
+every other walk alone, 0.38 / 0.50; every walk alone 0.37 / 0.48. On
+IPIN, where every route is one component, moving every walk anyway made the starting maps
+worse (median 1.81 -> 2.56 m) and the DGLVM's maps from them too (2.42 -> 3.30 m); the pose
+graph's own closures brought its maps back to where they were (1.55 m).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ..errors import WifiSlamError
+from .closures import ACCEPT_SDS, CLOSURE_SD, walk_components, wifi_closures
+from .odometry import _device_levelled, place_walks_with_rotations
+from .path_loss import place_by_path_loss
+
+__all__ = ["PLACEMENTS", "place_walks_for_fit", "rigid_bodies"]
+
+#: the ways of placing phone walks before a fit: the similarity vote, then the radio model; or
+#: the vote alone
+PLACEMENTS = ("path_loss", "place_walks")
+
+
+def rigid_bodies(rssi, X, segment, accept_m: float = ACCEPT_SDS * CLOSURE_SD) -> np.ndarray:
+    """(W,) the group of every walk: the connected components of the walks joined by WiFi
+    closures (:func:`.closures.wifi_closures`, defaults) whose scans are at most ``accept_m``
+    apart in the map ``X`` (n, 2). 0 = the largest group (by scans)."""
+    seg = np.asarray(segment).reshape(-1)
+    pairs, _ = wifi_closures(rssi, seg)
+    close = np.linalg.norm(X[pairs[:, 0]] - X[pairs[:, 1]], axis=1) <= accept_m
+    return walk_components(pairs, close, seg)
+
+
+def place_walks_for_fit(rssi, tracks, segment, placement: str = "path_loss", anchor=None):
+    """The starting map of a phone fit and each walk's rotation: ``(X (n, 2), {walk: angle})``.
+
+    ``rssi`` (n, p) dBm (NaN = not heard); ``tracks`` (n, 2) each walk's PDR positions in one
+    heading frame; ``segment`` (n,) walk ids 0 .. W - 1; ``anchor``: the walk that stays where
+    it is (default: the one with the most scans). ``placement``: "path_loss" (default) or
+    "place_walks" (module docstring).
+    """
+    if placement not in PLACEMENTS:
+        raise WifiSlamError(f"unknown placement {placement!r}; choose one of "
+                            f"{', '.join(PLACEMENTS)}")
+    X, angles = place_walks_with_rotations(rssi, tracks, segment, anchor=anchor)
+    if placement == "place_walks" or len(angles) < 2:
+        return X, angles
+    seg = np.asarray(segment).reshape(-1)
+    if rigid_bodies(rssi, X, seg).max() == 0:  # the vote joined every walk: it stands
+        return X, angles
+    fit = place_by_path_loss(_device_levelled(rssi, seg), X, seg, anchor=anchor)
+    return fit.positions, {w: a + float(fit.rotation[w]) for w, a in angles.items()}

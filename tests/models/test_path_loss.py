@@ -1,0 +1,91 @@
+"""The path-loss placement of walks (wifislam.models.path_loss)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from wifislam.data.simulator import simulate
+from wifislam.errors import WifiSlamError
+from wifislam.evaluation.metrics import absolute_trajectory_error
+from wifislam.models.path_loss import _Problem, place_by_path_loss
+
+
+def _ate(X, T):
+    return absolute_trajectory_error(X, T, allow_reflection=False)["rmse"]
+
+
+def test_jacobian_matches_finite_differences():
+    rng = np.random.default_rng(0)
+    n, p = 30, 6
+    seg = np.repeat([0, 1, 2], 10)
+    X0 = rng.normal(size=(n, 2)) * 5
+    R = rng.uniform(-90, -40, size=(n, p))
+    R[rng.uniform(size=(n, p)) < 0.4] = np.nan
+    prob = _Problem(R, X0, seg, 0, 3.0, 2.0, 1.0, 5.0, 0.2, 50.0)
+    z = np.concatenate([rng.normal(size=3) * 0.1, (prob.c0 + rng.normal(size=(3, 2))).ravel(),
+                        rng.normal(size=2 * p) * 5, rng.uniform(-40, -20, p), rng.uniform(2, 4, p)])
+    J = prob.jacobian(z).toarray()
+    eps = 1e-6
+    num = np.stack([(prob.residuals(z + eps * e) - prob.residuals(z - eps * e)) / (2 * eps)
+                    for e in np.eye(z.size)], axis=1)
+    assert J.shape == num.shape
+    np.testing.assert_allclose(J, num, atol=1e-5 * np.abs(num).max())
+
+
+def test_misplaced_walks_are_moved_back():
+    """Walks at their true shape but shifted by 10-15 m are moved back by the radio model."""
+    tr = simulate(seed=2, laps=1.0, n_traces=4, speed=1.0, concatenate=True)
+    T = np.asarray(tr.positions)
+    seg = np.asarray(tr.segment)
+    rng = np.random.default_rng(1)
+    shift = rng.uniform(10.0, 15.0, size=(4, 1)) * np.stack(
+        [np.cos(a := rng.uniform(0, 2 * np.pi, 4)), np.sin(a)], 1)
+    shift[np.bincount(seg).argmax()] = 0.0  # the reference walk stays: the gauge
+    X0 = T + shift[seg]
+    fit = place_by_path_loss(tr.rssi, X0, seg)
+    assert np.isfinite(fit.positions).all()
+    assert _ate(fit.positions, T) < 0.5 * _ate(X0, T)
+    # rigid per walk: each walk's shape is kept
+    for w in range(4):
+        rows = seg == w
+        d0 = np.linalg.norm(X0[rows][:, None] - X0[rows][None], axis=-1)
+        d1 = np.linalg.norm(fit.positions[rows][:, None] - fit.positions[rows][None], axis=-1)
+        np.testing.assert_allclose(d1, d0, atol=1e-8)
+    assert fit.ap_positions.shape == (fit.ap_columns.size, 2)
+    # deterministic
+    np.testing.assert_array_equal(place_by_path_loss(tr.rssi, X0, seg).positions, fit.positions)
+
+
+def test_one_walk_or_no_shared_ap_is_left_as_it_is():
+    tr = simulate(seed=0, laps=0.3, speed=1.0)
+    X0 = np.asarray(tr.positions)
+    fit = place_by_path_loss(tr.rssi, X0, tr.segment)
+    np.testing.assert_array_equal(fit.positions, X0)
+    assert fit.n_evaluations == 0
+
+
+def test_bad_shapes():
+    with pytest.raises(WifiSlamError, match="X0"):
+        place_by_path_loss(np.zeros((5, 2)) - 50.0, np.zeros((4, 2)), np.zeros(5, int))
+
+
+# ----------------------------------------------------------------------------- placement
+
+
+def test_placement_keeps_a_vote_that_joined_every_walk():
+    """Walks that overlap (one component of closures) keep the similarity vote's map."""
+    from wifislam.models.odometry import place_walks_with_rotations
+    from wifislam.models.placement import place_walks_for_fit, rigid_bodies
+
+    tr = simulate(seed=3, laps=0.8, n_traces=3, speed=1.0, concatenate=True)
+    T, seg = np.asarray(tr.positions), np.asarray(tr.segment)
+    firsts = np.r_[0, np.flatnonzero(np.diff(seg)) + 1]
+    tracks = T - T[firsts][seg]  # each walk from (0, 0), as PDR gives them
+    X_vote, a_vote = place_walks_with_rotations(tr.rssi, tracks, seg)
+    assert rigid_bodies(tr.rssi, X_vote, seg).max() == 0
+    X, angles = place_walks_for_fit(tr.rssi, tracks, seg)
+    np.testing.assert_array_equal(X, X_vote)
+    assert angles == a_vote
+    with pytest.raises(WifiSlamError, match="placement"):
+        place_walks_for_fit(tr.rssi, T, seg, "nearest")
