@@ -26,26 +26,30 @@ with 150 APs and a harsher radio (shadowing 10 dB over 6 m, noise 6 dB): the clo
 comes to the ILC floors (its best match in another walk is a median ~3 m away, against 6-8 m on
 ILC). One line per setting varied from the defaults; median ATE (similarity) over the floors.
 
-Measured (defaults, this repository's 2-core CPU; ATE in metres, ratio = ATE(similarity) / nil)::
+Measured (defaults, this repository's 2-core CPU; ATE in metres, ratio = ATE(similarity) / nil;
+``init``: the similarity vote alone, :func:`wifislam.models.odometry.place_walks`; the fit starts
+from the path-loss placement, :mod:`wifislam.models.placement`, which keeps the vote where its
+closures joined every walk, as on every IPIN route)::
 
     data    walks  ATE sim  rigid   nil  ratio  init ratio  closures  accepted  true  joined
-    IPIN02      4     0.68   3.76  16.2   0.04   2.25  0.14       124      0.89  0.99    1.00
-    IPIN03      4     2.04   4.09  16.6   0.12   5.84  0.35       139      0.92  0.99    1.00
-    IPIN05      4     1.19   1.60   6.8   0.17   1.51  0.22       103      0.77  0.91    1.00
-    IPIN22      4     1.78   2.17   6.6   0.27   1.78  0.27        94      0.74  0.94    1.00
-    IPIN23      4     0.82   1.62   8.1   0.10   1.29  0.16        93      0.77  1.00    1.00
-    IPIN25      4     1.54   2.16   7.1   0.22   1.92  0.27       146      0.82  0.97    1.00
-    IPIN26      4     1.71   2.09   7.2   0.24   1.82  0.25       109      0.81  0.96    1.00
-    F4         26    39.65  43.46  68.4   0.58  42.81  0.63        83      0.82  0.19    0.27
-    F5         42    41.36  46.68  59.5   0.69  43.89  0.74       132      0.68  0.44    0.17
+    IPIN02      4     0.75   2.43  16.2   0.05   2.46  0.15       124      0.87  1.00    1.00
+    IPIN03      4     2.00   2.69  16.6   0.12   6.06  0.37       139      0.90  1.00    1.00
+    IPIN05      4     1.16   1.18   6.8   0.17   1.51  0.22       103      0.73  0.98    1.00
+    IPIN22      4     1.73   1.79   6.6   0.26   1.81  0.27        94      0.70  0.94    1.00
+    IPIN23      4     0.77   0.84   8.1   0.10   1.31  0.16        93      0.74  1.00    1.00
+    IPIN25      4     1.55   1.81   7.1   0.22   1.89  0.27       146      0.75  0.99    1.00
+    IPIN26      4     1.72   1.74   7.2   0.24   1.81  0.25       109      0.76  0.98    1.00
+    F4         26    26.93  27.21  68.4   0.39  41.76  0.61        83      0.82  0.19    0.27
+    F5         42    30.09  32.36  59.5   0.51  44.52  0.75       132      0.71  0.45    0.17
 
-IPIN: median 1.54 m after a similarity transform (ratio 0.17), 2.16 m after a rigid one (the
-map's scale is off: the PDR's steps are ~12 % short on these logs and the step factors have a
-prior at 1), against 1.82 m for the starting placement; better than it on 6 of 7 routes (equal on
-IPIN22). On the ILC floors the pose graph hardly helps: few closures are found (the most similar
-scan of another walk is a median 15 m away on F4), only 19 % (F4) and 44 % (F5) of those it
-accepts are true, and only 27 % / 17 % of the walks end up joined to the main map; the maps are
-0.58 and 0.69 of the no-information level (the start: 0.63, 0.74).
+IPIN: median 1.55 m after a similarity transform (ratio 0.17), 1.79 m after a rigid one (with
+Weinberg step lengths alone, 12 % short on these logs: 1.54 and 2.16 m), against 1.81 m for the
+starting placement; better than it on 6 of 7 routes (equal on IPIN22). On the ILC floors few
+closures are found (the most similar scan of another walk is a median 15 m away on F4), only
+19 % (F4) and 45 % (F5) of those it accepts are true, and only 27 % / 17 % of the walks end up
+joined to the main map: the maps, 0.39 and 0.51 of the no-information level, owe their gain over
+the vote (0.61, 0.75) to the path-loss start (0.39, 0.49), not to the closures; from the vote
+alone they were 0.58 and 0.69.
 
 ``--leave-one-out`` localizes held-out walks instead: on each IPIN route, each of its 4
 repetitions in turn is left out, the pose graph is fitted on the other 3, and the left-out walk is
@@ -58,18 +62,16 @@ truth), mean error per walk. Measured (defaults, 28 held-out walks; median over 
 walk's mean error, metres)::
 
     error of the held-out walk                    WiFi only  PDR-assisted
-    after the fit's rigid alignment                    3.45          2.18
-    after the fit's similarity alignment               3.22          1.51
-    per-walk median error, rigid alignment             3.04          2.33
-    nearest training scan's truth (localize)           3.02          0.85
+    after the fit's rigid alignment                    3.23          1.90
+    after the fit's similarity alignment               3.20          1.61
+    per-walk median error, rigid alignment             2.84          1.89
+    nearest training scan's truth (localize)           2.99          0.89
 
 PDR-assisted is better on 23 of the 28 walks (rigid, mean error); per route (mean of its 4 walks,
-rigid) 3.25 -> 1.66 m (IPIN05), 4.02 -> 2.18 (22), 3.05 -> 1.85 (23), 3.03 -> 2.06 (25), 3.22 ->
-2.06 (26), but 3.88 -> 3.89 (02) and 4.18 -> 5.00 (03): those are the two routes whose joint
-maps are far off in scale (4-walk maps above: rigid ATE 3.8-4.1 m against 0.7-2.0 m after a
-similarity), so the rigid alignment of the training map is poor for both placements (after a
-similarity: 2.3-2.8 -> 1.2-2.3 m on IPIN02), and on IPIN03 repetition 03 the track is placed worse
-than its WiFi scans (6.54 against 4.17 m).
+rigid) 3.14 -> 1.33 m (IPIN05), 3.78 -> 1.70 (22), 3.26 -> 1.35 (23), 2.95 -> 1.78 (25), 3.26 ->
+1.66 (26), 3.04 -> 2.90 (02), but 3.31 -> 4.29 (03), whose out-and-back walks the PDR places
+worse than their WiFi scans. (With Weinberg step lengths alone, before the PDR's cadence term:
+3.45 -> 2.18 m after the rigid alignment; IPIN02 and 03 were then far off in scale.)
 
 Run from the repository root::
 

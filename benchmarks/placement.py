@@ -66,7 +66,7 @@ def main(argv=None) -> int:
                   f"vote stands)")
             continue
         t0 = time.perf_counter()
-        fit = place_by_path_loss(odo._device_levelled(trace.rssi, seg), X0, seg)
+        fit = place_by_path_loss(odo.levelled_dbm(trace.rssi, seg)[0], X0, seg)
         seconds = time.perf_counter() - t0
         X = fit.positions
         sim = absolute_trajectory_error(X[ok], T[ok], allow_reflection=False)["rmse"]

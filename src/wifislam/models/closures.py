@@ -12,7 +12,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..errors import WifiSlamError
-from .odometry import signal_similarity
+from .odometry import levelled_dbm, signal_similarity
 
 __all__ = ["levelled_dbm", "wifi_closures", "walk_components", "ACCEPT_SDS", "CLOSURE_SD"]
 
@@ -20,24 +20,6 @@ __all__ = ["levelled_dbm", "wifi_closures", "walk_components", "ACCEPT_SDS", "CL
 CLOSURE_SD = 2.0
 #: a closure is accepted when its scans are (or end up) at most this many closure_sd apart
 ACCEPT_SDS = 2.0
-
-
-def levelled_dbm(rssi, segment, target: float | None = None) -> tuple[np.ndarray, float]:
-    """dBm (NaN = not heard) with each walk shifted so that its median heard reading is ``target``
-    (default: the median of all heard readings). Returns (levelled, target).
-
-    Phones differ by a constant (~6 dB between the two IPIN 2023 phone models); after levelling
-    the similarity of two scans no longer depends on it.
-    """
-    out = np.array(rssi, dtype=float)
-    seg = np.asarray(segment).reshape(-1)
-    if target is None:
-        target = float(np.nanmedian(out)) if np.isfinite(out).any() else 0.0
-    for w in np.unique(seg):
-        rows = seg == w
-        if np.isfinite(out[rows]).any():
-            out[rows] += target - np.nanmedian(out[rows])
-    return out, float(target)
 
 
 def _mutual_top(S, k):

@@ -74,8 +74,8 @@ from .constants import LOG2PI
 
 __all__ = ["Odometry", "kl_odometry", "expected_neg_log_prior", "neg_log_walk_prior",
            "walk_parameters", "predicted_steps", "offset_signals", "heard_mask", "place_walks",
-           "place_walks_with_rotations", "signal_similarity", "odometry_arrays", "rotate",
-           "infer_latents_odometry", "PARAM_NAMES", "HEADING_OFFSET_SD", "STEP_SCALE_SD",
+           "place_walks_with_rotations", "signal_similarity", "levelled_dbm", "odometry_arrays",
+           "rotate", "infer_latents_odometry", "PARAM_NAMES", "HEADING_OFFSET_SD", "STEP_SCALE_SD",
            "HEADING_DRIFT_SD", "OFFSET_SD", "START_SD", "VARIANCE_FLOOR", "LENGTHSCALE", "ANCHOR_SD",
            "align_to_anchors", "frame_fixed"]
 
@@ -402,16 +402,22 @@ def _candidates(rssi, seg, k):
     return index, sim
 
 
-def _device_levelled(rssi, seg):
-    """dBm with each walk's readings shifted so that its median heard reading is the overall
-    median (phones differ by a constant: ~6 dB between the two IPIN 2023 phone models)."""
+def levelled_dbm(rssi, segment, target: float | None = None) -> tuple[np.ndarray, float]:
+    """dBm (NaN = not heard) with each walk shifted so that its median heard reading is ``target``
+    (default: the median of all heard readings). Returns (levelled, target).
+
+    Phones differ by a constant (~6 dB between the two IPIN 2023 phone models); after levelling
+    the similarity of two scans no longer depends on it.
+    """
     out = np.array(rssi, dtype=float)
-    overall = np.nanmedian(out) if np.isfinite(out).any() else 0.0
+    seg = np.asarray(segment).reshape(-1)
+    if target is None:
+        target = float(np.nanmedian(out)) if np.isfinite(out).any() else 0.0
     for w in np.unique(seg):
         rows = seg == w
         if np.isfinite(out[rows]).any():
-            out[rows] += overall - np.nanmedian(out[rows])
-    return out
+            out[rows] += target - np.nanmedian(out[rows])
+    return out, float(target)
 
 
 def _rotation(phi):
@@ -479,7 +485,7 @@ def place_walks_with_rotations(rssi, tracks, segment, radius=3.0, neighbours=2, 
     sd = float(rotation_sd)
     k_rot = int(np.floor(max_rotation / rotation_step + 1e-9)) if rotation_step > 0 else 0
     grid = rotation_step * np.arange(-k_rot, k_rot + 1)
-    index, sim = _candidates(_device_levelled(rssi, seg) if level else rssi, seg, neighbours)
+    index, sim = _candidates(levelled_dbm(rssi, seg)[0] if level else rssi, seg, neighbours)
     valid = sim >= 0
     threshold = float(np.quantile(sim[valid], quantile)) if valid.any() else 0.0
     weight = np.where(valid, np.maximum(sim - threshold, 0.0), 0.0)

@@ -36,7 +36,7 @@ import numpy as np
 
 from ..errors import WifiSlamError
 from .closures import ACCEPT_SDS, CLOSURE_SD, walk_components, wifi_closures
-from .odometry import _device_levelled, place_walks_with_rotations
+from .odometry import levelled_dbm, place_walks_with_rotations
 from .path_loss import place_by_path_loss
 
 __all__ = ["PLACEMENTS", "place_walks_for_fit", "rigid_bodies"]
@@ -73,5 +73,5 @@ def place_walks_for_fit(rssi, tracks, segment, placement: str = "path_loss", anc
     seg = np.asarray(segment).reshape(-1)
     if rigid_bodies(rssi, X, seg).max() == 0:  # the vote joined every walk: it stands
         return X, angles
-    fit = place_by_path_loss(_device_levelled(rssi, seg), X, seg, anchor=anchor)
+    fit = place_by_path_loss(levelled_dbm(rssi, seg)[0], X, seg, anchor=anchor)
     return fit.positions, {w: a + float(fit.rotation[w]) for w, a in angles.items()}
