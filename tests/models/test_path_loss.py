@@ -84,8 +84,8 @@ def test_placement_keeps_a_vote_that_joined_every_walk():
     tracks = T - T[firsts][seg]  # each walk from (0, 0), as PDR gives them
     X_vote, a_vote = place_walks_with_rotations(tr.rssi, tracks, seg)
     assert rigid_bodies(tr.rssi, X_vote, seg).max() == 0
-    X, angles = place_walks_for_fit(tr.rssi, tracks, seg)
+    X, angles, how = place_walks_for_fit(tr.rssi, tracks, seg)
     np.testing.assert_array_equal(X, X_vote)
-    assert angles == a_vote
+    assert angles == a_vote and "joined every walk" in how
     with pytest.raises(WifiSlamError, match="placement"):
         place_walks_for_fit(tr.rssi, T, seg, "nearest")

@@ -98,6 +98,8 @@ def cmd_fit(args):
     finally:
         progress.close()
     summary = job.write()
+    if getattr(model, "placement_", None):  # phone walks: how they were placed before the fit
+        say(args, model.placement_)
     unit = "epochs" if summary.solver == "svi" else "iterations"
     say(args, f"{summary.iterations} {unit} in {summary.wall_time_s:.1f} s, "
                f"{_stop_note(summary)}")

@@ -316,7 +316,7 @@ class DGLVM(GPLatentModel):
 
     def _odometry_init(self, trace: ScanTrace, prep: PreparedData, odo):
         """Initial latent means in metres and heading offsets (W,): an init array as it is (with
-        offsets 0), else the PDR tracks placed by :func:`.path_loss.place_walks_for_fit` with
+        offsets 0), else the PDR tracks placed by :func:`.placement.place_walks_for_fit` with
         ``odometry_placement`` (offsets = the rotations found)."""
         theta = np.zeros(odo.n_walks)
         if not isinstance(self.init, str):
@@ -326,8 +326,10 @@ class DGLVM(GPLatentModel):
                                     f"{prep.Y.shape[0]} scans and 2 latent dimensions")
             return X, theta
         rssi = trace.select_aps(self.ap_ids_).rssi
-        X, angles = place_walks_for_fit(rssi, odo.positions(), odo.segment,
-                                        self.odometry_placement)
+        t0 = time.perf_counter()
+        X, angles, how = place_walks_for_fit(rssi, odo.positions(), odo.segment,
+                                             self.odometry_placement)
+        self.placement_ = f"{odo.n_walks} walks placed {how} in {time.perf_counter() - t0:.1f} s"
         for w, a in angles.items():
             theta[w] = a
         return odo_prior.align_to_anchors(X, theta, odo)

@@ -523,7 +523,7 @@ class GraphSLAM(LatentModel):
     closure_scope : "global" (mutual neighbours among all the scans a scan may close with) or
         "walk_pairs" (mutual neighbours per pair of walks; :func:`wifi_closures`)
     init : "path_loss" (default: the WiFi-similarity placement of the PDR tracks, then each walk
-        moved rigidly by a path-loss model, :func:`.path_loss.place_walks_for_fit`),
+        moved rigidly by a path-loss model, :func:`.placement.place_walks_for_fit`),
         "place_walks" (the similarity placement alone) or an (n, 2) array of starting positions
         (each walk's track rigidly fitted to them)
     n_neighbors : training scans whose positions place a new scan (module docstring)
@@ -643,7 +643,9 @@ class GraphSLAM(LatentModel):
         anchor = int(walks[np.argmax(counts)])
         start = np.zeros((W, 5))
         if isinstance(self.init, str):  # "path_loss" or "place_walks"
-            X0, angles = place_walks_for_fit(rssi, P, seg, self.init, anchor=anchor)
+            t0 = time.perf_counter()
+            X0, angles, how = place_walks_for_fit(rssi, P, seg, self.init, anchor=anchor)
+            self.placement_ = f"{W} walks placed {how} in {time.perf_counter() - t0:.1f} s"
             for w in walks:
                 first = np.flatnonzero(seg == w)[0]
                 start[w, 0] = angles[int(w)]

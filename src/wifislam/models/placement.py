@@ -57,7 +57,9 @@ def rigid_bodies(rssi, X, segment, accept_m: float = ACCEPT_SDS * CLOSURE_SD) ->
 
 
 def place_walks_for_fit(rssi, tracks, segment, placement: str = "path_loss", anchor=None):
-    """The starting map of a phone fit and each walk's rotation: ``(X (n, 2), {walk: angle})``.
+    """The starting map of a phone fit, each walk's rotation and what was done:
+    ``(X (n, 2), {walk: angle}, how)``, ``how`` a phrase for the user ("by WiFi similarity and a
+    path-loss model", ...).
 
     ``rssi`` (n, p) dBm (NaN = not heard); ``tracks`` (n, 2) each walk's PDR positions in one
     heading frame; ``segment`` (n,) walk ids 0 .. W - 1; ``anchor``: the walk that stays where
@@ -69,9 +71,11 @@ def place_walks_for_fit(rssi, tracks, segment, placement: str = "path_loss", anc
                             f"{', '.join(PLACEMENTS)}")
     X, angles = place_walks_with_rotations(rssi, tracks, segment, anchor=anchor)
     if placement == "place_walks" or len(angles) < 2:
-        return X, angles
+        return X, angles, "by WiFi similarity"
     seg = np.asarray(segment).reshape(-1)
     if rigid_bodies(rssi, X, seg).max() == 0:  # the vote joined every walk: it stands
-        return X, angles
+        return X, angles, "by WiFi similarity (its closures joined every walk)"
     fit = place_by_path_loss(levelled_dbm(rssi, seg)[0], X, seg, anchor=anchor)
-    return fit.positions, {w: a + float(fit.rotation[w]) for w, a in angles.items()}
+    return (fit.positions, {w: a + float(fit.rotation[w]) for w, a in angles.items()},
+            f"by WiFi similarity, then a path-loss model ({fit.ap_columns.size} APs, "
+            f"{fit.n_evaluations} evaluations)")
