@@ -88,6 +88,11 @@ pair still gets its "closures", most of them false, and the walks are pulled int
 ``min_common_aps=3``: the alternatives tried (1 or 3; 1, 3 or 5 m; 5) were within ~0.1 m on the
 first two scenarios and no better on the third (3 neighbours: 18.3 m; 1 m: 19.2 m; 3-5 m:
 15.0-15.4 m, kept at 2 m).
+Rechecked with the PDR's cadence term and the path-loss start (defaults 0.88 / 1.71 / 14.4 m, the
+similarity vote 2.09 / 4.67 / 18.1 m): 3 neighbours 0.79 / 1.54 / 19.0 m, still worse on the
+noisy mall (on the IPIN logs it gave 1.19 m against 1.55 m: not chosen there); closures within a
+walk (``within_walk_gap_s`` 30 or 60 s) change nothing on these floors, whose walks do not come
+back to a place (on IPIN, 60 s: 1.30 m, better on 3 routes and worse on 3; not the default).
 
 **New scans** (:meth:`GraphSLAM.transform`, :meth:`~.base.LatentModel.localize`) are first
 placed by WiFi alone: the similarity-weighted mean of the map positions of their ``n_neighbors``
