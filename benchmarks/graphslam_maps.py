@@ -24,7 +24,12 @@ walks of 0.12 laps (~58 m) on a 60 x 40 m grid of 3 x 2 corridor loops with 60 A
 little); scenario ``noisy-mall``, 20 walks of 0.03 laps (~36 m) on a 120 x 80 m grid of 4 x 3 loops
 with 150 APs and a harsher radio (shadowing 10 dB over 6 m, noise 6 dB): the closest the simulator
 comes to the ILC floors (its best match in another walk is a median ~3 m away, against 6-8 m on
-ILC). One line per setting varied from the defaults; median ATE (similarity) over the floors.
+ILC); scenario ``revisits``, 4 walks of 1.3 laps round each loop floor, every walk coming back to
+where it started (as the IPIN routes' out-and-back walks do). One line per setting varied from
+the defaults; median ATE (similarity) over the floors. On ``revisits`` (defaults 1.56 m)
+closures within a walk (``within_walk_gap_s`` 30 or 60 s) gave 1.58 m and 3 closure neighbours
+1.54 m: the simulator does not show the gain these settings give on the IPIN logs (1.30 and
+1.19 m against 1.55 m), so the defaults stay.
 
 Measured (defaults, this repository's 2-core CPU; ATE in metres, ratio = ATE(similarity) / nil;
 ``init``: the similarity vote alone, :func:`wifislam.models.odometry.place_walks`; the fit starts
@@ -247,6 +252,9 @@ SCENARIOS = {
     "noisy-mall": [({"layout": "grid", "width": 120.0, "height": 80.0, "grid_shape": (4, 3),
                      "n_aps": 150}, 20, 0.03,
                     {"shadowing_std": 10.0, "shadowing_length": 6.0, "noise_std": 6.0})],
+    # 4 walks of 1.3 laps each: every walk comes back to where it started (as the IPIN 2023
+    # routes' out-and-back walks do), so loops can be closed within a walk too
+    "revisits": [({"layout": "loop"}, 4, 1.3, {}), ({"layout": "two_loops"}, 4, 1.3, {})],
 }
 
 

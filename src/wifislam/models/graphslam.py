@@ -92,7 +92,9 @@ Rechecked with the PDR's cadence term and the path-loss start (defaults 0.88 / 1
 similarity vote 2.09 / 4.67 / 18.1 m): 3 neighbours 0.79 / 1.54 / 19.0 m, still worse on the
 noisy mall (on the IPIN logs it gave 1.19 m against 1.55 m: not chosen there); closures within a
 walk (``within_walk_gap_s`` 30 or 60 s) change nothing on these floors, whose walks do not come
-back to a place (on IPIN, 60 s: 1.30 m, better on 3 routes and worse on 3; not the default).
+back to a place, and not on walks that do (``benchmarks/graphslam_maps.py`` scenario
+``revisits``: 1.58 m against 1.56 m); on IPIN, 60 s gave 1.30 m, better on 3 routes and worse on
+3: not the default.
 
 **New scans** (:meth:`GraphSLAM.transform`, :meth:`~.base.LatentModel.localize`) are first
 placed by WiFi alone: the similarity-weighted mean of the map positions of their ``n_neighbors``
