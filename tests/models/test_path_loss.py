@@ -89,3 +89,33 @@ def test_placement_keeps_a_vote_that_joined_every_walk():
     assert angles == a_vote and "joined every walk" in how
     with pytest.raises(WifiSlamError, match="placement"):
         place_walks_for_fit(tr.rssi, T, seg, "nearest")
+
+
+def test_missed_readings_are_subsampled_above_the_cap(monkeypatch):
+    """Above MAX_MISSES missed readings a fixed subset is used: finite, deterministic, still
+    moving the walks back."""
+    import wifislam.models.path_loss as pl
+
+    tr = simulate(seed=2, laps=1.0, n_traces=4, speed=1.0, concatenate=True)
+    T, seg = np.asarray(tr.positions), np.asarray(tr.segment)
+    X0 = T + np.where(seg[:, None] == np.bincount(seg).argmax(), 0.0, 12.0)
+    full = place_by_path_loss(tr.rssi, X0, seg)
+    monkeypatch.setattr(pl, "MAX_MISSES", 200)
+    a, b = place_by_path_loss(tr.rssi, X0, seg), place_by_path_loss(tr.rssi, X0, seg)
+    np.testing.assert_array_equal(a.positions, b.positions)
+    assert np.isfinite(a.positions).all()
+    assert _ate(a.positions, T) < 0.7 * _ate(X0, T)
+    assert not np.array_equal(a.positions, full.positions)
+
+
+def test_placement_skips_the_radio_model_on_very_large_floors(monkeypatch):
+    import wifislam.models.placement as placement
+    from wifislam.models.odometry import place_walks_with_rotations
+
+    tr = simulate(seed=2, laps=0.3, n_traces=3, speed=1.0, concatenate=True)
+    seg = np.asarray(tr.segment)
+    tracks = np.asarray(tr.positions) + 30.0 * seg[:, None]  # far apart: the vote cannot join
+    monkeypatch.setattr(placement, "PATH_LOSS_MAX_SCANS", 10)
+    X, _, how = placement.place_walks_for_fit(tr.rssi, tracks, seg)
+    np.testing.assert_array_equal(X, place_walks_with_rotations(tr.rssi, tracks, seg)[0])
+    assert "skipped above 10 scans" in how

@@ -68,6 +68,9 @@ _MISS_SOFTNESS_DB = 3.0
 ACTIVE_BELOW_DB = 15.0
 #: function evaluations per round
 ROUND_EVALS = 25
+#: at most this many missed readings per round (a fixed random subset beyond, weighted up):
+#: memory ~60 bytes each in the Jacobian
+MAX_MISSES = 2_000_000
 _LN10 = math.log(10.0)
 _K_PER_N = 10.0 / (2.0 * _LN10)  # r = P - n _K_PER_N ln(d^2 + h^2)
 
@@ -271,7 +274,13 @@ def place_by_path_loss(rssi, X0, segment, *, exponent: float = EXPONENT,
     used, cost = 0, float("nan")
     while used < int(max_iter):
         misses = prob.active_misses(z, ACTIVE_BELOW_DB) if miss_weight > 0 else none
-        prob = _Problem(R, X0, seg, ref, float(exponent), float(height), float(miss_weight),
+        weight = float(miss_weight)
+        if misses[0].size > MAX_MISSES:  # a fixed random subset, weighted up to the same cost
+            keep = np.sort(np.random.default_rng(0).choice(misses[0].size, MAX_MISSES,
+                                                           replace=False))
+            weight *= math.sqrt(misses[0].size / MAX_MISSES)
+            misses = (misses[0][keep], misses[1][keep])
+        prob = _Problem(R, X0, seg, ref, float(exponent), float(height), weight,
                         float(miss_margin_db), float(rotation_sd), float(start_sd), misses)
         res = least_squares(prob.residuals, z, jac=prob.jacobian, method="trf", loss="soft_l1",
                             f_scale=float(noise_db), x_scale="jac", tr_solver="lsmr",

@@ -44,6 +44,9 @@ __all__ = ["PLACEMENTS", "place_walks_for_fit", "rigid_bodies"]
 #: the ways of placing phone walks before a fit: the similarity vote, then the radio model; or
 #: the vote alone
 PLACEMENTS = ("path_loss", "place_walks")
+#: above this many scans the path-loss stage is skipped (its cost grows with scans x APs, and
+#: the similarity closures are O(n^2): ~1 min at 600 scans x 2,000 APs on 2 cores)
+PATH_LOSS_MAX_SCANS = 20_000
 
 
 def rigid_bodies(rssi, X, segment, accept_m: float = ACCEPT_SDS * CLOSURE_SD) -> np.ndarray:
@@ -73,6 +76,9 @@ def place_walks_for_fit(rssi, tracks, segment, placement: str = "path_loss", anc
     if placement == "place_walks" or len(angles) < 2:
         return X, angles, "by WiFi similarity"
     seg = np.asarray(segment).reshape(-1)
+    if seg.size > PATH_LOSS_MAX_SCANS:
+        return X, angles, (f"by WiFi similarity (the path-loss model is skipped above "
+                           f"{PATH_LOSS_MAX_SCANS:,} scans)")
     if rigid_bodies(rssi, X, seg).max() == 0:  # the vote joined every walk: it stands
         return X, angles, "by WiFi similarity (its closures joined every walk)"
     fit = place_by_path_loss(levelled_dbm(rssi, seg)[0], X, seg, anchor=anchor)
