@@ -42,7 +42,7 @@ from odometry_maps import load_datasets  # noqa: E402
 from wifislam.evaluation.metrics import absolute_trajectory_error, umeyama  # noqa: E402
 from wifislam.models import odometry as odo  # noqa: E402
 from wifislam.models.path_loss import place_by_path_loss  # noqa: E402
-from wifislam.models.placement import rigid_bodies  # noqa: E402
+from wifislam.models.placement import walk_groups  # noqa: E402
 
 
 def main(argv=None) -> int:
@@ -60,7 +60,7 @@ def main(argv=None) -> int:
         tracks = odo.Odometry.from_trace(trace).positions()
         X0 = odo.place_walks(trace.rssi, tracks, seg)
         vote = absolute_trajectory_error(X0[ok], T[ok], allow_reflection=False)["rmse"] / nil
-        groups = int(rigid_bodies(trace.rssi, X0, seg).max()) + 1
+        groups = int(walk_groups(trace.rssi, X0, seg).max()) + 1
         if groups == 1:
             print(f"{name:8s} {trace.n_segments:5d} {nil:5.1f}  {vote:5.2f}  (one group: the "
                   f"vote stands)")

@@ -22,7 +22,7 @@ def test_jacobian_matches_finite_differences():
     X0 = rng.normal(size=(n, 2)) * 5
     R = rng.uniform(-90, -40, size=(n, p))
     R[rng.uniform(size=(n, p)) < 0.4] = np.nan
-    prob = _Problem(R, X0, seg, 0, 3.0, 2.0, 1.0, 5.0, 0.2, 50.0)
+    prob = _Problem(R, X0, seg, 0, 3.0, 2.0, 1.0, 5.0, 0.2, 50.0, np.nonzero(np.isnan(R)))
     z = np.concatenate([rng.normal(size=3) * 0.1, (prob.c0 + rng.normal(size=(3, 2))).ravel(),
                         rng.normal(size=2 * p) * 5, rng.uniform(-40, -20, p), rng.uniform(2, 4, p)])
     J = prob.jacobian(z).toarray()
@@ -76,14 +76,14 @@ def test_bad_shapes():
 def test_placement_keeps_a_vote_that_joined_every_walk():
     """Walks that overlap (one component of closures) keep the similarity vote's map."""
     from wifislam.models.odometry import place_walks_with_rotations
-    from wifislam.models.placement import place_walks_for_fit, rigid_bodies
+    from wifislam.models.placement import place_walks_for_fit, walk_groups
 
     tr = simulate(seed=3, laps=0.8, n_traces=3, speed=1.0, concatenate=True)
     T, seg = np.asarray(tr.positions), np.asarray(tr.segment)
     firsts = np.r_[0, np.flatnonzero(np.diff(seg)) + 1]
     tracks = T - T[firsts][seg]  # each walk from (0, 0), as PDR gives them
     X_vote, a_vote = place_walks_with_rotations(tr.rssi, tracks, seg)
-    assert rigid_bodies(tr.rssi, X_vote, seg).max() == 0
+    assert walk_groups(tr.rssi, X_vote, seg).max() == 0
     X, angles, how = place_walks_for_fit(tr.rssi, tracks, seg)
     np.testing.assert_array_equal(X, X_vote)
     assert angles == a_vote and "joined every walk" in how
@@ -119,3 +119,41 @@ def test_placement_skips_the_radio_model_on_very_large_floors(monkeypatch):
     X, _, how = placement.place_walks_for_fit(tr.rssi, tracks, seg)
     np.testing.assert_array_equal(X, place_walks_with_rotations(tr.rssi, tracks, seg)[0])
     assert "skipped above 10 scans" in how
+
+
+def test_placement_moves_walks_the_vote_could_not_join():
+    """Six short walks on a large, noisy floor (graphslam_maps.py's noisy-mall scenario, seed
+    0): the vote leaves two groups, and the path-loss model moves every walk rigidly, closer to
+    the truth."""
+    from wifislam.data.simulator.floor import make_floor
+    from wifislam.models.odometry import Odometry, place_walks_with_rotations
+    from wifislam.models.placement import place_walks_for_fit, walk_groups
+
+    floor = make_floor(layout="grid", width=120.0, height=80.0, grid_shape=(4, 3), n_aps=150)
+    tr = simulate(floor, seed=0, laps=0.03, n_traces=6, concatenate=True, imu=True, speed=1.0,
+                  shadowing_std=10.0, shadowing_length=6.0, noise_std=6.0)
+    off = np.random.default_rng(100).uniform(-4.0, 4.0, tr.n_segments)  # phones differ
+    rssi = np.minimum(tr.rssi + off[tr.segment][:, None], -1.0)
+    seg, T = np.asarray(tr.segment), np.asarray(tr.positions)
+    tracks = Odometry.from_trace(tr).positions()
+    X_vote, _ = place_walks_with_rotations(rssi, tracks, seg)
+    assert walk_groups(rssi, X_vote, seg).max() > 0
+    X, angles, how = place_walks_for_fit(rssi, tracks, seg)
+    assert "path-loss model" in how and len(angles) == 6
+    for w in range(6):  # rigid per walk
+        rows = seg == w
+        np.testing.assert_allclose(
+            np.linalg.norm(X[rows][:, None] - X[rows][None], axis=-1),
+            np.linalg.norm(X_vote[rows][:, None] - X_vote[rows][None], axis=-1), atol=1e-8)
+    assert _ate(X, T) < _ate(X_vote, T)
+
+
+def test_bad_placement_settings_are_named():
+    from wifislam.models.bgplvm import DGLVM
+    from wifislam.models.graphslam import GraphSLAM
+
+    tr = simulate(seed=0, laps=0.3, speed=1.0, imu=True)
+    with pytest.raises(WifiSlamError, match="odometry_placement"):
+        DGLVM(latent_dim=2, odometry=True, odometry_placement="nearest").fit(tr)
+    with pytest.raises(WifiSlamError, match="init must be one of path_loss, place_walks"):
+        GraphSLAM(init="nearest").fit(tr)

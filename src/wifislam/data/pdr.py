@@ -130,6 +130,7 @@ __all__ = [
     "WEINBERG_K",
     "CADENCE_EXPONENT",
     "CADENCE_WINDOW",
+    "REFERENCE_INTERVAL_S",
     "TAU_S",
     "LENGTH_SD",
     "HEADING_SD",
@@ -150,7 +151,8 @@ WEINBERG_K = 0.385
 CADENCE_EXPONENT = 0.9
 #: Steps over which the cadence term's step interval is median-smoothed; 0: the walk's median.
 CADENCE_WINDOW = 0
-_REFERENCE_INTERVAL_S = 0.5
+#: The step interval at which the cadence term is 1, s.
+REFERENCE_INTERVAL_S = 0.5
 #: Complementary filter time constant, seconds (F4 does not determine it: module docstring).
 TAU_S = 30.0
 #: Per-step relative length sd of the noise model in :func:`displacements_at`.
@@ -407,7 +409,7 @@ def step_lengths(amplitude, durations, k: float = WEINBERG_K,
         d = np.full(d.shape, float(np.median(d)))
     elif window > 1:
         d = ndimage.median_filter(d, size=int(window), mode="nearest")
-    return lengths * (np.maximum(d, 1e-3) / _REFERENCE_INTERVAL_S) ** cadence_exponent
+    return lengths * (np.maximum(d, 1e-3) / REFERENCE_INTERVAL_S) ** cadence_exponent
 
 
 # ----------------------------------------------------------------------------- heading

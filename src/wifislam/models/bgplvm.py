@@ -45,8 +45,8 @@ from .dglvm_objective import (ObjectiveSettings, _latent_terms_jit, _negative_ob
                               _terms_jit, _unpack_jit, dglvm_terms)
 from .fitting import FitProgress, FitResult, minimize
 from .gp_base import GPLatentModel, unconstrain
-from .placement import PLACEMENTS, place_walks_for_fit
 from .init import check_init, initial_latents, kmeans_inducing
+from .placement import PLACEMENTS, place_walks_for_fit
 
 __all__ = ["DGLVM", "BayesianGPLVM", "ObjectiveSettings", "dglvm_terms"]
 
@@ -119,8 +119,8 @@ class DGLVM(GPLatentModel):
     odometry_placement : how the walks are placed before the fit
         (:func:`.placement.place_walks_for_fit`): "path_loss" (default: the WiFi-similarity
         vote, then, unless it joined every walk, each walk moved rigidly by a log-distance
-        path-loss model with unknown APs; ILC F4 / F5 starting maps 0.61 / 0.75 -> 0.37 / 0.48
-        of the no-information level) or "place_walks" (the vote alone)
+        path-loss model with unknown APs; ILC F4 / F5 starting maps 0.61 / 0.75 -> 0.39 / 0.49
+        of the no-information level, ``benchmarks/placement.py``) or "place_walks" (the vote alone)
 
     solver : "lbfgs" (the collapsed bound, full batch, L-BFGS), "svi" (stochastic variational
         fitting with minibatches of contiguous stretches of walks and an explicit q(U), memory

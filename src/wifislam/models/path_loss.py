@@ -64,6 +64,7 @@ MISS_WEIGHT = 1.0
 #: walks' lengths)
 EXPONENT_SD = 1.0
 _MISS_SOFTNESS_DB = 3.0
+_GAUGE_SD = 1e-3  # the reference walk's rotation (rad) and centroid (m) about the start
 #: a missed reading enters a round of the solver when predicted above tau minus this, dB
 ACTIVE_BELOW_DB = 15.0
 #: function evaluations per round
@@ -98,10 +99,11 @@ class PathLossPlacement:
 
 class _Problem:
     """Residuals and their sparse Jacobian; unknowns ``[theta (W), c (W, 2), a (A, 2), P (A),
-    n (A)]`` (``n`` the APs' path-loss exponents, with a prior about ``exponent``)."""
+    n (A)]`` (``n`` the APs' path-loss exponents, with a prior about ``exponent``); ``misses``:
+    the (scan, AP) index arrays of the missed readings scored."""
 
     def __init__(self, R, X0, seg, ref, exponent, height, miss_weight, miss_margin_db,
-                 rotation_sd, start_sd, misses=None):
+                 rotation_sd, start_sd, misses):
         self.seg, self.W, self.A = seg, int(seg.max()) + 1, R.shape[1]
         counts = np.bincount(seg, minlength=self.W).astype(float)
         self.c0 = (np.stack([np.bincount(seg, X0[:, k], self.W) for k in (0, 1)], 1)
@@ -110,11 +112,7 @@ class _Problem:
         heard = np.isfinite(R)
         self.hi, self.hj = np.nonzero(heard)
         self.r = R[self.hi, self.hj]
-        if misses is not None:
-            self.mi, self.mj = misses
-        else:
-            self.mi, self.mj = (np.nonzero(~heard) if miss_weight > 0
-                                else (np.zeros(0, np.int64),) * 2)
+        self.mi, self.mj = misses  # the missed readings (scan, AP) this round scores
         self.tau = float(np.percentile(self.r, 2.0)) + miss_margin_db
         self.n0 = exponent  # r = P - k ln(d^2 + h^2), k = 10 n / (2 ln 10)
         self.h2 = height * height
@@ -161,7 +159,8 @@ class _Problem:
         miss = self.miss_weight * _MISS_SOFTNESS_DB * np.logaddexp(0.0, (pm - self.tau)
                                                                    / _MISS_SOFTNESS_DB)
         prior = np.concatenate([theta / self.rotation_sd, ((c - self.c0) / self.start_sd).ravel(),
-                                [theta[self.ref] / 1e-3], (c[self.ref] - self.c0[self.ref]) / 1e-3,
+                                [theta[self.ref] / _GAUGE_SD],
+                                (c[self.ref] - self.c0[self.ref]) / _GAUGE_SD,
                                 (n - self.n0) / EXPONENT_SD])
         return np.concatenate([heard, miss, prior])
 
@@ -197,7 +196,7 @@ class _Problem:
         pc = np.concatenate([np.arange(3 * W), [self.ref, W + 2 * self.ref, W + 2 * self.ref + 1],
                              3 * W + 3 * A + np.arange(A)])
         pv = np.concatenate([np.full(W, 1.0 / self.rotation_sd),
-                             np.full(2 * W, 1.0 / self.start_sd), [1e3, 1e3, 1e3],
+                             np.full(2 * W, 1.0 / self.start_sd), np.full(3, 1.0 / _GAUGE_SD),
                              np.full(A, 1.0 / EXPONENT_SD)])
         indptr = np.concatenate([7 * np.arange(m + 1), 7 * m + 1 + np.arange(3 * W + 3 + A)])
         return sparse.csr_matrix(
@@ -290,9 +289,8 @@ def place_by_path_loss(rssi, X0, segment, *, exponent: float = EXPONENT,
         z, cost = res.x, float(res.cost)
         if res.status > 0 and step < 1e-3:  # converged on this active set, walks at rest
             break
-    res_x = z
-    theta, c, a, P, n = prob.split(res_x)
-    if not np.isfinite(res_x).all():
+    theta, c, a, P, n = prob.split(z)
+    if not np.isfinite(z).all():
         raise WifiSlamError("place_by_path_loss: the solver returned non-finite values")
     return PathLossPlacement(prob.positions(theta, c), theta.copy(), a.copy(), P.copy(),
                              n.copy(), use, float(np.median(n)), cost, used)

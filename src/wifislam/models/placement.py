@@ -15,7 +15,7 @@ frame. Two steps (:func:`place_walks_for_fit`):
    radio model places walks that share no place, but it is coarse (a few metres): where the
    vote has already joined every walk into one map, it is kept as it is. Joined: the walks are
    one connected component of the WiFi closures (:func:`.closures.wifi_closures`) whose scans
-   the vote put at most ``ACCEPT_SDS x CLOSURE_SD`` = 4 m apart (:func:`rigid_bodies`). Each
+   the vote put at most ``ACCEPT_SDS x CLOSURE_SD`` = 4 m apart (:func:`walk_groups`). Each
    route of IPIN 2023 is one component (nothing moves); ILC F4 has 13 of its 26 walks, F5 24
    of 42.
 
@@ -39,7 +39,7 @@ from .closures import ACCEPT_SDS, CLOSURE_SD, walk_components, wifi_closures
 from .odometry import levelled_dbm, place_walks_with_rotations
 from .path_loss import place_by_path_loss
 
-__all__ = ["PLACEMENTS", "place_walks_for_fit", "rigid_bodies"]
+__all__ = ["PLACEMENTS", "place_walks_for_fit", "walk_groups"]
 
 #: the ways of placing phone walks before a fit: the similarity vote, then the radio model; or
 #: the vote alone
@@ -49,10 +49,11 @@ PLACEMENTS = ("path_loss", "place_walks")
 PATH_LOSS_MAX_SCANS = 20_000
 
 
-def rigid_bodies(rssi, X, segment, accept_m: float = ACCEPT_SDS * CLOSURE_SD) -> np.ndarray:
+def walk_groups(rssi, X, segment, accept_m: float = ACCEPT_SDS * CLOSURE_SD) -> np.ndarray:
     """(W,) the group of every walk: the connected components of the walks joined by WiFi
     closures (:func:`.closures.wifi_closures`, defaults) whose scans are at most ``accept_m``
-    apart in the map ``X`` (n, 2). 0 = the largest group (by scans)."""
+    apart in the map ``X`` (n, 2). 0 = the largest group (by scans); all 0: ``X`` joins every
+    walk."""
     seg = np.asarray(segment).reshape(-1)
     pairs, _ = wifi_closures(rssi, seg)
     close = np.linalg.norm(X[pairs[:, 0]] - X[pairs[:, 1]], axis=1) <= accept_m
@@ -79,7 +80,7 @@ def place_walks_for_fit(rssi, tracks, segment, placement: str = "path_loss", anc
     if seg.size > PATH_LOSS_MAX_SCANS:
         return X, angles, (f"by WiFi similarity (the path-loss model is skipped above "
                            f"{PATH_LOSS_MAX_SCANS:,} scans)")
-    if rigid_bodies(rssi, X, seg).max() == 0:  # the vote joined every walk: it stands
+    if walk_groups(rssi, X, seg).max() == 0:  # the vote joined every walk: it stands
         return X, angles, "by WiFi similarity (its closures joined every walk)"
     fit = place_by_path_loss(levelled_dbm(rssi, seg)[0], X, seg, anchor=anchor)
     return (fit.positions, {w: a + float(fit.rotation[w]) for w, a in angles.items()},

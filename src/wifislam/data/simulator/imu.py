@@ -34,7 +34,8 @@ was measured: a zero-phase 4th-order Butterworth, as in :mod:`wifislam.data.pdr`
 ``(L / (K_w (d / 0.5 s)^b))^4 e^eta``: the step-length model of :mod:`wifislam.data.pdr`
 (Weinberg, AN-602, 2002, times a cadence term of the step interval ``d``, ``b`` =
 :data:`~wifislam.data.pdr.CADENCE_EXPONENT`) run backwards, with the walker's ``K_w`` =
-``weinberg_k`` 0.385 (:data:`~wifislam.data.pdr.WEINBERG_K`) x ``L_w / step_length`` x (1 + ``weinberg_k_sd`` 6 % N(0, 1)). The factor ``L_w / step_length``
+``weinberg_k`` 0.385 (:data:`~wifislam.data.pdr.WEINBERG_K`) x ``L_w / step_length`` x
+(1 + ``weinberg_k_sd`` 6 % N(0, 1)). The factor ``L_w / step_length``
 makes a walker's bounce independent of their leg length (a taller walker's steps are longer for
 the same bounce); the walks' spread of log bounce is then 4 x 6 % = 0.24, as on ILC F4 and F5
 (0.22; IPIN 0.12), where independent draws of ``L_w`` and ``K_w`` gave 0.37 and left the
@@ -43,7 +44,8 @@ per-walk scales that best fit the IPIN 2023 walks' and the longer ILC F5 walks' 
 their truth, 6.1 % and 6.7 % (estimation noise included; ``benchmarks/pdr_accuracy.py``'s "scale
 fitted"), so a PDR with one K has a per-walk step-length scale error of ~6 %. (Without the
 cadence term the fitted K was ~0.37 on ILC and ~0.44 on IPIN, notes.md: that gap is the cadence
-term's.) ``eta ~ N(0, amplitude_sd = 0.2)`` is a per-step scatter (5 % in length). Horizontally: a forward surge
+term's.) ``eta ~ N(0, amplitude_sd = 0.2)`` is a per-step scatter (5 % in length).
+Horizontally: a forward surge
 ``0.35 A sin 2 pi phi`` and a lateral sway ``0.25 A sin(pi phi)`` at the stride frequency (half the
 step rate: left and right feet), the path's own acceleration, and hand/body *motion noise*,
 band-limited 0.3-5 Hz with ``motion_noise`` = 0.2 m/s^2 per axis. The sensor adds white noise of
@@ -100,7 +102,7 @@ import numpy as np
 from scipy import ndimage, signal
 
 from ..inertial import InertialStreams, Stream
-from ..pdr import _REFERENCE_INTERVAL_S, CADENCE_EXPONENT, WEINBERG_K
+from ..pdr import CADENCE_EXPONENT, REFERENCE_INTERVAL_S, WEINBERG_K
 from .walk import _WalkPath
 
 __all__ = ["IMU_DEFAULTS", "GRAVITY"]
@@ -334,7 +336,7 @@ def _inertial(path: _WalkPath, field: _MagneticField, rng: np.random.Generator, 
     t_bounds = path.time_at(bounds)  # heel strikes; step i runs from t_bounds[i] to t_bounds[i + 1]
     lengths = np.diff(bounds)
     rate = 1.0 / np.diff(t_bounds)
-    cadence = (np.diff(t_bounds) / _REFERENCE_INTERVAL_S) ** CADENCE_EXPONENT
+    cadence = (np.diff(t_bounds) / REFERENCE_INTERVAL_S) ** CADENCE_EXPONENT
     pp = (lengths / (k_w * cadence)) ** 4 * np.exp(p["amplitude_sd"] * eta[: lengths.size])
     amp = pp / _filtered_pp(rate)  # the step's waveform amplitude, at its ending heel strike
     amp_t = np.interp(tp, t_bounds[1:], amp)
