@@ -276,7 +276,8 @@ VARIANTS = [{}, {"closure_sd": 1.0}, {"closure_sd": 3.0}, {"closure_sd": 5.0},
             {"closure_neighbors": 3},
             {"min_common_aps": 5}, {"loss": "soft_l1"}, {"loss": "linear"},
             {"heading_drift": False}, {"step_scale": False}, {"within_walk_gap_s": 60.0},
-            {"closure_scope": "walk_pairs"}]
+            {"closure_scope": "walk_pairs"}, {"odometry_noise": None}, {"odometry_noise": 0.3},
+            {"odometry_noise": 4.0}]
 
 
 def simulated(args):

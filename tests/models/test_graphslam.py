@@ -74,6 +74,22 @@ def test_joint_map_is_well_within_the_no_information_level(walks, fitted):
     assert fitted.fit_result_.n_iter >= 1 and np.isfinite(fitted.objective_)
 
 
+def test_flexible_walks_against_rigid_ones(walks, fitted):
+    """The second stage (every scan its own pose, odometry edges: models/pose_graph.py) bends
+    the walks a little and brings the map closer to the truth than the rigid walks alone."""
+    from wifislam.models.graphslam import ODOMETRY_NOISE
+
+    assert fitted.odometry_noise == ODOMETRY_NOISE == 1.0
+    rigid = GraphSLAM(odometry_noise=None).fit(walks)
+    T = walks.positions
+    assert len(fitted.fit_result_.objective_history) == 3
+    assert len(rigid.fit_result_.objective_history) == 2
+    assert np.abs(fitted.latent_mean_ - rigid.latent_mean_).max() > 0.1
+    assert ate(fitted.latent_mean_, T) < ate(rigid.latent_mean_, T)
+    # the walk parameters are the first stage's: the same in both
+    assert np.allclose(fitted.step_scale_, rigid.step_scale_)
+
+
 def test_a_walk_without_inertial_streams_is_a_clear_error(walks):
     plain = simulate(seed=5, laps=0.3, speed=1.0)  # no imu
     mixed = concatenate([walks.subset(np.flatnonzero(walks.segment == 0)), plain])
@@ -159,7 +175,8 @@ def test_init_array_and_its_shape_check(walks):
 
 
 @pytest.mark.parametrize("setting,value", [("closure_sd", 0.0), ("loss", "l3"),
-                                           ("closure_quantile", 1.0), ("n_neighbors", 0)])
+                                           ("closure_quantile", 1.0), ("n_neighbors", 0),
+                                           ("odometry_noise", 0.0), ("odometry_noise", -1.0)])
 def test_bad_settings(walks, setting, value):
     with pytest.raises(WifiSlamError, match=setting if setting != "loss" else "unknown loss"):
         GraphSLAM(**{setting: value}).fit(walks)
@@ -356,6 +373,6 @@ def test_ipin_route_joint_map(shared_data):
     assert model.joined_.all()
 
 
-#: the bound of the IPIN route-02 test: benchmarks/graphslam_maps.py measured 0.68 m (similarity
-#: alignment; no-information level 16.2 m), plus a margin
+#: the bound of the IPIN route-02 test: benchmarks/graphslam_maps.py measured 0.99 m (similarity
+#: alignment; no-information level 16.2 m; 0.75 m with rigid walks), plus a margin
 BOUND_IPIN02_M = 1.5

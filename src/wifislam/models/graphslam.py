@@ -66,6 +66,16 @@ translation, a step factor and a slow heading drift):
   with ``init`` an (n, 2) array, each walk's track rigidly fitted to those positions; with
   anchors, then moved onto them.
 
+* **Flexible walks** (``odometry_noise``, default :data:`ODOMETRY_NOISE` = 1; None: rigid walks
+  only). The walk poses cannot undo the PDR's errors *within* a walk (a heading error that comes
+  and goes, a stretch of short steps). A second stage therefore gives every scan its own position,
+  tied to the previous scan of its walk by an **odometry edge** (Huang et al.'s graph: the fitted
+  step ``s_w R(theta_w + omega_w tau_i) d_i`` with the PDR's own variance of that displacement,
+  :func:`wifislam.data.pdr.displacements_at`, times ``odometry_noise``), the same robust closures
+  and anchors, started from the first stage's map (:func:`.pose_graph.relax_walks`; sparse, O(n)
+  per iteration). The walk parameters (``heading_offset_``, ``step_scale_``, ...) are the first
+  stage's.
+
 After the fit, a closure is **accepted** when its placed scans are at most
 :data:`ACCEPT_SDS` ``closure_sd`` apart (where the Cauchy weight has fallen to 1/5). The walks
 with accepted closures between them form connected components; the largest (by scans) is the
@@ -139,65 +149,27 @@ from .base import LatentModel, PreparedData
 from .closures import ACCEPT_SDS, CLOSURE_SD, levelled_dbm, walk_components, wifi_closures
 from .fitting import FitResult
 from .odometry import (ANCHOR_SD, HEADING_DRIFT_SD, HEADING_OFFSET_SD, START_SD, STEP_SCALE_SD,
-                       Odometry, align_to_anchors, signal_similarity)
+                       Odometry, align_to_anchors, previous_scan, signal_similarity)
 from .placement import PLACEMENTS, place_walks_for_fit
+from .pose_graph import GAUGE_SD, LOSSES, relax_walks, robust_factor, robust_loss
 
 __all__ = ["GraphSLAM", "wifi_closures", "levelled_dbm", "walk_components", "robust_loss",
            "robust_factor", "place_track", "pdr_at_scans", "GAUGE_SD", "ACCEPT_SDS", "LOSSES",
            "MIN_TRACK_SCANS"]
 
-#: sd of the gauge prior on the anchor walk's rotation (rad) and translation (m)
-GAUGE_SD = 0.01
 #: smallest variance of a new scan's placement, m^2
 VAR_FLOOR = 0.01
+#: the default ``odometry_noise``: the flexible walks' odometry edges have the PDR's own
+#: displacement variances (:func:`wifislam.data.pdr.displacements_at`, chosen on ILC F4), unscaled
+ODOMETRY_NOISE = 1.0
 #: relative tolerances of the solver (the cost's last digits creep on for hundreds of
 #: evaluations with distance residuals, with no visible change in the map)
 FTOL = 1e-6
-#: the robust losses of scipy.optimize.least_squares
-LOSSES = ("linear", "soft_l1", "huber", "cauchy", "arctan")
 #: the walk-pose parameters, in their column order (per walk)
 _PARAMS = ("theta", "tx", "ty", "log_scale", "drift")
 
 
 # ----------------------------------------------------------------------------- the pose graph
-
-#: rho''(0) of each loss (the series of f = sqrt(rho(q) / q) near q = 0)
-_CURVATURE = {"linear": 0.0, "soft_l1": -0.5, "huber": 0.0, "cauchy": -1.0, "arctan": 0.0}
-
-
-def robust_loss(q, loss: str):
-    """(rho(q), rho'(q)): the losses of :func:`scipy.optimize.least_squares` (same formulas,
-    ``f_scale`` 1), of a squared standardised residual ``q >= 0``."""
-    q = np.asarray(q, float)
-    if loss == "linear":
-        return q, np.ones_like(q)
-    if loss == "soft_l1":
-        s = np.sqrt(1.0 + q)
-        return 2.0 * q / (s + 1.0), 1.0 / s  # = 2 (s - 1), without the cancellation
-    if loss == "huber":
-        big = q > 1.0
-        sq = np.sqrt(np.maximum(q, 1.0))
-        return np.where(big, 2.0 * sq - 1.0, q), np.where(big, 1.0 / sq, 1.0)
-    if loss == "cauchy":
-        return np.log1p(q), 1.0 / (1.0 + q)
-    if loss == "arctan":
-        return np.arctan(q), 1.0 / (1.0 + q**2)
-    raise WifiSlamError(f"unknown loss '{loss}'; choose one of {', '.join(LOSSES)}")
-
-
-def robust_factor(q, loss: str):
-    """(f, f'): ``f(q) = sqrt(rho(q) / q)`` (1 at q = 0) and its derivative, so that a residual
-    vector ``v`` with ``|v|^2 = q`` scaled by ``f(q)`` has the squared length ``rho(q)``."""
-    q = np.asarray(q, float)
-    rho, drho = robust_loss(q, loss)
-    small = q < 1e-8
-    qs = np.where(small, 1.0, q)
-    f = np.where(small, 1.0, np.sqrt(np.maximum(rho, 0.0) / qs))
-    fs = np.where(small, 1.0, f)
-    df = np.where(small, 0.25 * _CURVATURE[loss], (drho * qs - rho) / (2.0 * qs**2 * fs))
-    return f, df
-
-
 
 class _Graph:
     """Scan positions from walk poses, and the residuals of the pose graph."""
@@ -210,12 +182,7 @@ class _Graph:
         self.seg = np.asarray(odo.segment)
         self.n = self.seg.shape[0]
         self.W = int(self.seg.max()) + 1
-        prev = np.full(self.n, -1)
-        last: dict[int, int] = {}
-        for i, s in enumerate(self.seg.tolist()):  # previous scan of the walk, in array order
-            prev[i] = last.get(s, -1)
-            last[s] = i
-        self.first = prev < 0
+        self.first = previous_scan(self.seg) < 0
         self.d = np.where(self.first[:, None], 0.0, np.asarray(odo.displacements, float))
         t = np.asarray(odo.times, float)
         tau = np.zeros(self.n)
@@ -533,10 +500,13 @@ class GraphSLAM(LatentModel):
         moved rigidly by a path-loss model, :func:`.placement.place_walks_for_fit`),
         "place_walks" (the similarity placement alone) or an (n, 2) array of starting positions
         (each walk's track rigidly fitted to them)
+    odometry_noise : after the rigid walk poses, let every scan move, tied to the previous scan
+        of its walk with this many times the PDR's displacement variance (module docstring,
+        "Flexible walks"); None: the walks stay rigid
     n_neighbors : training scans whose positions place a new scan (module docstring)
     localize_pdr : place a new walk with inertial streams by its own PDR track, rigidly fitted to
         its scans' WiFi placements (:func:`place_track`); False: WiFi alone, scan by scan
-    max_iter : function evaluations of the least-squares solver (``max_nfev``)
+    max_iter : function evaluations of the least-squares solver (``max_nfev``), per stage
     preprocessing : how the scans are stored (:class:`~wifislam.data.Preprocessing`); the
         similarities use the heard readings in dBm whatever it is
     min_ap_scans : drop APs heard in fewer training scans
@@ -565,8 +535,9 @@ class GraphSLAM(LatentModel):
                  closure_quantile: float = 0.0, closure_sd: float = CLOSURE_SD, loss: str = "cauchy",
                  step_scale: bool = True, heading_drift: bool = True,
                  within_walk_gap_s: float | None = None, closure_scope: str = "global",
-                 init="path_loss", n_neighbors: int = 3, localize_pdr: bool = True,
-                 max_iter: int = 100, preprocessing="uw-classic", min_ap_scans: int = 1):
+                 init="path_loss", odometry_noise: float | None = ODOMETRY_NOISE,
+                 n_neighbors: int = 3, localize_pdr: bool = True, max_iter: int = 100,
+                 preprocessing="uw-classic", min_ap_scans: int = 1):
         self.closure_neighbors = closure_neighbors
         self.min_common_aps = min_common_aps
         self.closure_quantile = closure_quantile
@@ -577,6 +548,7 @@ class GraphSLAM(LatentModel):
         self.within_walk_gap_s = within_walk_gap_s
         self.closure_scope = closure_scope
         self.init = init
+        self.odometry_noise = odometry_noise
         self.n_neighbors = n_neighbors
         self.localize_pdr = localize_pdr
         self.max_iter = max_iter
@@ -603,6 +575,9 @@ class GraphSLAM(LatentModel):
         if self.closure_scope not in ("global", "walk_pairs"):
             raise WifiSlamError(f"closure_scope must be 'global' or 'walk_pairs', "
                                 f"got '{self.closure_scope}'")
+        if self.odometry_noise is not None and not float(self.odometry_noise) > 0:
+            raise WifiSlamError(f"odometry_noise must be positive or None, "
+                                f"got {self.odometry_noise}")
         if isinstance(self.init, str) and self.init not in PLACEMENTS:
             raise WifiSlamError(f"init must be one of {', '.join(PLACEMENTS)} or an (n, 2) array,"
                                 f" got '{self.init}'")
@@ -685,6 +660,19 @@ class GraphSLAM(LatentModel):
                             gtol=FTOL)
         table = graph.unpack(res.x)
         X = graph.positions(table)
+        n_eval, converged, message = int(res.nfev), bool(res.status > 0), str(res.message)
+        history = [-cost0, -float(res.cost)]
+        if self.odometry_noise is not None:  # the second stage: every scan its own pose
+            X, res2 = relax_walks(X, seg, odo.variances, pairs, noise=float(self.odometry_noise),
+                                  closure_sd=float(self.closure_sd), loss=self.loss,
+                                  reference=anchor, anchor_index=graph.anchor_index,
+                                  anchor_xy=graph.anchor_xy, max_iter=int(self.max_iter),
+                                  tol=FTOL)
+            res = res2
+            history.append(-float(res2.cost))
+            n_eval += int(res2.nfev)
+            converged = converged and bool(res2.status > 0)
+            message = f"{message}; flexible walks: {res2.message}"
         dist = graph.closure_distances(X)
         accepted = dist <= ACCEPT_SDS * float(self.closure_sd)
         comp = walk_components(pairs, accepted, seg)
@@ -705,9 +693,8 @@ class GraphSLAM(LatentModel):
         self.relevance_ = np.ones(2)
         self.objective_ = -float(res.cost)
         self.fit_result_ = FitResult(
-            params={}, objective_history=[-cost0, -float(res.cost)], n_iter=int(res.nfev),
-            wall_time=time.perf_counter() - start_clock, converged=bool(res.status > 0),
-            message=str(res.message))
+            params={}, objective_history=history, n_iter=n_eval,
+            wall_time=time.perf_counter() - start_clock, converged=converged, message=message)
 
     # ------------------------------------------------------------------ new scans
     def metric_weights(self) -> np.ndarray:

@@ -77,7 +77,7 @@ __all__ = ["Odometry", "kl_odometry", "expected_neg_log_prior", "neg_log_walk_pr
            "place_walks_with_rotations", "signal_similarity", "levelled_dbm", "odometry_arrays",
            "rotate", "infer_latents_odometry", "PARAM_NAMES", "HEADING_OFFSET_SD", "STEP_SCALE_SD",
            "HEADING_DRIFT_SD", "OFFSET_SD", "START_SD", "VARIANCE_FLOOR", "LENGTHSCALE", "ANCHOR_SD",
-           "align_to_anchors", "frame_fixed"]
+           "align_to_anchors", "frame_fixed", "previous_scan"]
 
 #: prior sd of a walk's heading offset theta_w, radians (29 degrees: the magnetic heading is a
 #: median 6-12 degrees off the floor frame (reference notes), but on two IPIN 2023 routes the
@@ -110,7 +110,7 @@ _SDS = {"odo_heading": HEADING_OFFSET_SD, "odo_log_scale": STEP_SCALE_SD,
 # ----------------------------------------------------------------------------- the data
 
 
-def _previous(segment) -> np.ndarray:
+def previous_scan(segment) -> np.ndarray:
     """(n,) index of the previous scan of the same walk (in array order), -1 for a first scan."""
     seg = np.asarray(segment, dtype=np.int64).reshape(-1)
     prev = np.full(seg.shape[0], -1, dtype=np.int64)
@@ -154,7 +154,7 @@ class Odometry:
         if v.shape != (n,) or t.shape != (n,) or seg.shape != (n,):
             raise WifiSlamError(f"odometry: {n} displacements but {v.shape[0]} variances, "
                                 f"{t.shape[0]} times and {seg.shape[0]} segment ids")
-        prev = _previous(seg)
+        prev = previous_scan(seg)
         step = prev >= 0
         if not (np.isfinite(d).all() and np.isfinite(t).all()):
             raise WifiSlamError("odometry displacements and times must be finite")
@@ -219,7 +219,7 @@ class Odometry:
 
     def positions(self) -> np.ndarray:
         """(n, 2) each walk's dead-reckoned track at its scans, from (0, 0) at its first scan."""
-        prev = _previous(self.segment)
+        prev = previous_scan(self.segment)
         out = np.zeros((self.n_scans, 2))
         for i in range(self.n_scans):
             if prev[i] >= 0:
@@ -236,7 +236,7 @@ def odometry_arrays(odo: Odometry, noise: float = 1.0, heard=None) -> dict:
     midpoint time to the interval's midpoint, and ``heard`` (n, p) 1.0 where a reading was heard
     (where the walk's signal offset applies; given as ``heard``, else none).
     """
-    prev = _previous(odo.segment)
+    prev = previous_scan(odo.segment)
     step = prev >= 0
     t = odo.times
     tau = np.zeros(odo.n_scans)
