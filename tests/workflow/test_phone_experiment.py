@@ -70,6 +70,10 @@ def test_writes_results_and_one_figure_per_group(sim_run):
     md = (out / "results.md").read_text()
     assert "## simfloor" in md and "target <= 0.5" in md
     assert "2 x its own shape error + 3 m" in md
+    # the targets are checked for both label-free joint maps, the pose graph and the DGLVM
+    assert saved["settings"]["targets"]["methods"] == ["graphslam", "dglvm-odometry"]
+    for key in ("graphslam", "dglvm-odometry"):
+        assert f"simfloor ratio of {key}: " in md
     for key in SIM_METHODS:
         assert f"| {key} |" in md
 

@@ -61,11 +61,11 @@ from ...io import write_json, write_text
 __all__ = ["PHONE_METHODS", "PhoneMethod", "is_phone_data", "load_phone_groups",
            "run_phone_experiment", "run_phone_groups", "score_map", "TARGET_IPIN_M", "TARGET_RATIO"]
 
-#: targets of project issue 12: the IPIN median over routes of ``dglvm-odometry``'s similarity
-#: ATE, and its ratio to the no-information level on the other (ILC-like) floors
+#: targets of project issue 12 for a label-free joint map: the IPIN median over routes of the
+#: similarity ATE, and the ratio to the no-information level on the other (ILC-like) floors
 TARGET_IPIN_M, TARGET_RATIO = 1.5, 0.5
-#: the method the targets are for
-TARGET_METHOD = "dglvm-odometry"
+#: the joint-map methods checked against the targets (the pose graph and the latent model)
+TARGET_METHODS = ("graphslam", "dglvm-odometry")
 #: a walk is joined to the main map when its RMS error under the joint similarity alignment is at
 #: most JOIN_FACTOR x its own shape error + JOIN_SLACK_M
 JOIN_FACTOR, JOIN_SLACK_M = 2.0, 3.0
@@ -464,7 +464,7 @@ def run_phone_groups(groups: dict[str, ScanTrace], out, runs: int = 1, methods=N
                      "joined": f"RMS error under the joint similarity <= {JOIN_FACTOR:g} x the "
                                f"walk's shape error + {JOIN_SLACK_M:g} m",
                      "targets": {"ipin_median_ate_m": TARGET_IPIN_M, "ilc_ratio": TARGET_RATIO,
-                                 "method": TARGET_METHOD}},
+                                 "methods": list(TARGET_METHODS)}},
         "rows": rows, "summary": summary, "total_time_s": total,
         "wifislam_version": __version__,
         "machine": {"cpus": os.cpu_count(), "platform": platform.platform()},
@@ -589,7 +589,8 @@ def _summary_lines(summary, keys) -> list[str]:
     ipin = [n for n in summary if _is_ipin_group(n)]
     floors = [n for n in summary if not _is_ipin_group(n)]
     lines = ["## Summary", "",
-             f"Targets (project issue 12) for {TARGET_METHOD}: IPIN 2023 median over routes of "
+             f"Targets (project issue 12) for a joint map without labels, checked for "
+             f"{' and '.join(TARGET_METHODS)}: IPIN 2023 median over routes of "
              f"the similarity ATE <= {TARGET_IPIN_M:g} m; other floors (ILC-like) ATE / nil <= "
              f"{TARGET_RATIO:g}.", ""]
 
@@ -609,10 +610,11 @@ def _summary_lines(summary, keys) -> list[str]:
             j = np.array([value(n, key, "joined") for n in ipin])
             lines.append(f"| {key} | {_fmt(np.nanmedian(a))} | {_fmt(np.nanmedian(r))} | "
                          f"{_fmt(np.nanmedian(j))} |")
-        med = np.nanmedian([value(n, TARGET_METHOD, "ate_sim_m") for n in ipin]) \
-            if TARGET_METHOD in keys else float("nan")
-        lines += ["", _verdict(f"IPIN median ATE of {TARGET_METHOD}", med, TARGET_IPIN_M, "m"),
-                  ""]
+        lines.append("")
+        for key in (k for k in TARGET_METHODS if k in keys):
+            med = np.nanmedian([value(n, key, "ate_sim_m") for n in ipin])
+            lines.append(_verdict(f"IPIN median ATE of {key}", med, TARGET_IPIN_M, "m") + "  ")
+        lines.append("")
     if floors:
         lines += ["| method | " + " | ".join(f"{n} ratio (ATE m)" for n in floors) + " |",
                   "|---" * (len(floors) + 1) + "|"]
@@ -622,8 +624,9 @@ def _summary_lines(summary, keys) -> list[str]:
             lines.append(f"| {key} | " + " | ".join(cells) + " |")
         lines.append("")
         for n in floors:
-            r = value(n, TARGET_METHOD, "ratio") if TARGET_METHOD in keys else float("nan")
-            lines.append(_verdict(f"{n} ratio of {TARGET_METHOD}", r, TARGET_RATIO, "") + "  ")
+            for key in (k for k in TARGET_METHODS if k in keys):
+                lines.append(_verdict(f"{n} ratio of {key}", value(n, key, "ratio"), TARGET_RATIO,
+                                      "") + "  ")
     return lines
 
 
