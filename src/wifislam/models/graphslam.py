@@ -105,6 +105,22 @@ walk (``within_walk_gap_s`` 30 or 60 s) change nothing on these floors, whose wa
 back to a place, and not on walks that do (``benchmarks/graphslam_maps.py`` scenario
 ``revisits``: 1.58 m against 1.56 m); on IPIN, 60 s gave 1.30 m, better on 3 routes and worse on
 3: not the default.
+**The flexible walks** (``odometry_noise``), on the same simulated floors (loops / mall / noisy
+mall / revisits; median ATE after a similarity, then after a rigid transform): rigid walks
+(``None``) 0.88 / 1.71 / 14.4 / 1.56 m and 1.01 / 1.84 / 14.5 / 2.67 m; ``odometry_noise`` 0.3:
+0.80 / 1.69 / 14.5 / 0.82 and 0.90 / 1.85 / 14.5 / 2.35 m; **1** (the default): 0.67 / 1.66 /
+14.5 / 0.60 and 0.85 / 1.86 / 14.5 / 2.39 m; 4: 0.58 / 1.58 / 14.2 / 0.47 and 0.98 / 1.97 / 14.5
+/ 2.61 m (2, 8 and 16, on all but the noisy mall: within 0.1 m of 4 after a similarity; 64
+worse). Larger values bend the walks more freely, and the closures, whose scans are in truth a
+metre or two apart, then pull the map smaller: better shapes, a worse scale. The map is in metres
+(and, with anchors, compared with the building's coordinates without any scaling), so the default
+is the value that keeps the rigid ATE best, or within 0.05 m of the best, on every scenario while
+it gains most of the shape: 1, the PDR's own variances unscaled. On IPIN (measured alongside; the
+choice follows the simulated floors): 1.05 / 1.68 m with 1, 1.33 / 1.89 m with 4, 1.55 / 1.79 m
+with rigid walks. The flexible walks shift the balance of the other settings a little: on the
+noisy mall a closure quantile of 0.5 or 0.8 now gives 9.6 / 9.3 m against 14.5 m, but 0.85 /
+2.09 / 0.82 m and 1.31 / 4.23 / 1.20 m on the other three (not changed); 3 closure neighbours give
+0.61 / 1.44 / 19.0 / 0.50 m (still worse on the noisy mall).
 
 **New scans** (:meth:`GraphSLAM.transform`, :meth:`~.base.LatentModel.localize`) are first
 placed by WiFi alone: the similarity-weighted mean of the map positions of their ``n_neighbors``
@@ -124,11 +140,12 @@ the others fitted; a one-off check, not a benchmark script): mean error after th
 rigid alignment 0.57-1.41 m with the PDR track against 0.91-3.38 m by WiFi alone (seed 0, walk
 4 is ``tests/models/test_graphslam.py``'s case: 0.66 against 0.93 m). On IPIN (each repetition
 left out in turn, ``benchmarks/graphslam_maps.py --leave-one-out``): median per-walk mean error
-2.18 m against 3.45 m.
+1.99 m against 3.24 m (on the map with rigid walks: 1.90 against 3.23 m).
 
 Cost: O(n^2 p) for the similarities (one n x n matrix), then a few Gauss-Newton steps on
-``5 W`` unknowns (under a second for n ~ 300, W = 4; ~10-20 s for the ILC floors, n ~ 400-600 with
-~2,000 APs, W = 26-42).
+``5 W`` unknowns and, for the flexible walks, 5-15 sparse ones on ``2 n`` (under a second for
+n ~ 300, W = 4; ~10-20 s for the ILC floors, n ~ 400-600 with ~2,000 APs, W = 26-42, plus the
+path-loss start's 60-80 s).
 
 The map is in metres (``latent_mean_`` (n, 2)), in the frame of the reference walk's PDR
 (``anchor_walk_``, the walk with the most scans: magnetic east-north, rotated by its gauge), or,
