@@ -16,9 +16,10 @@ rigid transform, ``sim`` after the best similarity transform, the no-information
 ``--method graphslam`` measures the pose-graph baseline (:class:`wifislam.models.graphslam.GraphSLAM`,
 default settings; its anchors are plain residuals of sd 1 m, as the DGLVM's) the same way instead
 of the DGLVM; ``--max-iter`` and ``--seed`` do not apply to it (a deterministic fit of ~1 s per
-IPIN route). Measured (IPIN 2023, median over the 7 routes): 2.16 m after the best rigid alignment
-with no anchor; **2.46 m with 2 anchors and 1.81 m with 5, with no alignment at all** (the DGLVM:
-2.77 / 3.13 / 2.97 m, README).
+IPIN route). Measured (IPIN 2023, median over the 7 routes, flexible walks): 1.68 m after the best
+rigid alignment with no anchor; **1.72 m with 2 anchors and 1.32 m with 5, with no alignment at
+all** (with rigid walks 1.79 / 2.05 / 1.39 m; before the PDR's cadence term 2.16 / 2.46 / 1.81 m;
+the DGLVM, before the cadence term: 2.77 / 3.13 / 2.97 m, README).
 
 Run from the repository root (~15 min on one core for everything)::
 
