@@ -39,26 +39,27 @@ every IPIN route; ``rw``: ATE sim of the same fit with ``odometry_noise=None``, 
 first stage alone)::
 
     data    walks  ATE sim  rigid   nil  ratio  init ratio  closures  accepted  true  joined     rw
-    IPIN02      4     0.99   2.59  16.2   0.06   2.46  0.15       124      0.93  0.91    1.00    0.75
-    IPIN03      4     1.48   2.54  16.6   0.09   6.06  0.37       139      0.94  0.98    1.00    2.00
-    IPIN05      4     1.05   1.16   6.8   0.15   1.51  0.22       103      0.78  0.93    1.00    1.16
-    IPIN22      4     1.52   1.66   6.6   0.23   1.81  0.27        94      0.73  0.97    1.00    1.73
-    IPIN23      4     0.83   0.94   8.1   0.10   1.31  0.16        93      0.77  1.00    1.00    0.77
-    IPIN25      4     1.04   1.72   7.1   0.15   1.89  0.27       146      0.90  0.97    1.00    1.55
-    IPIN26      4     1.61   1.68   7.2   0.23   1.81  0.25       109      0.79  0.98    1.00    1.72
-    F4         26    26.97  27.27  68.4   0.39  41.76  0.61        83      0.83  0.19    0.27   26.93
-    F5         42    30.10  32.37  59.5   0.51  44.52  0.75       132      0.73  0.45    0.17   30.09
+    IPIN02      4     0.95   1.30  16.2   0.06   2.46  0.15       124      0.88  0.94    1.00   0.74
+    IPIN03      4     1.50   1.50  16.6   0.09   6.06  0.37       139      0.91  1.00    1.00   1.99
+    IPIN05      4     1.03   1.06   6.8   0.15   1.51  0.22       103      0.76  0.95    1.00   1.16
+    IPIN22      4     1.57   1.57   6.6   0.24   1.81  0.27        94      0.69  0.97    1.00   1.73
+    IPIN23      4     0.78   0.84   8.1   0.10   1.31  0.16        93      0.74  1.00    1.00   0.75
+    IPIN25      4     1.00   1.02   7.1   0.14   1.89  0.27       146      0.84  0.98    1.00   1.55
+    IPIN26      4     1.63   1.68   7.2   0.23   1.81  0.25       109      0.75  0.98    1.00   1.73
+    F4         26    26.95  27.22  68.4   0.39  41.76  0.61        83      0.83  0.19    0.27  26.90
+    F5         42    30.05  32.34  59.5   0.50  44.52  0.75       132      0.73  0.45    0.17  30.32
 
-IPIN: median **1.05 m** after a similarity transform (ratio 0.15; the target is 1.5 m), 1.68 m
-after a rigid one, against 1.55 / 1.79 m with rigid walks and 1.81 m for the starting placement.
-The flexible walks help most on the routes whose walks come back along their way (03: 2.00 ->
-1.48 m, 25: 1.55 -> 1.04 m) and cost a little on two (02: 0.75 -> 0.99 m, 23: 0.77 -> 0.83 m).
-The rigid ATE stays larger: the PDR's scale is a few per cent off on these logs. On the ILC floors
-few closures are found (the most similar scan of another walk is a median 15 m away on F4), only
-19 % (F4) and 45 % (F5) of those it accepts are true, and only 27 % / 17 % of the walks end up
-joined to the main map: the maps, 0.39 and 0.51 of the no-information level, owe their gain over
-the vote (0.61, 0.75) to the path-loss start (0.39, 0.49), not to the closures (the flexible walks
-change them by hundredths); from the vote alone they were 0.58 and 0.69.
+IPIN: median **1.03 m** after a similarity transform (ratio 0.14; the target is 1.5 m), 1.30 m
+after a rigid one, against 1.55 / 1.57 m with rigid walks and 1.81 m for the starting placement.
+The flexible walks help most on the routes whose walks come back along their way (03: 1.99 ->
+1.50 m, 25: 1.55 -> 1.00 m) and cost a little on two (02: 0.74 -> 0.95 m, 23: 0.75 -> 0.78 m).
+The step factors' geometric mean is held at 1 (the PDR's scale): free, the closures shrank every
+walk to a median factor of 0.89 and the rigid ATE was 1.68 m. On the ILC floors few closures are
+found (the most similar scan of another walk is a median 15 m away on F4), only 19 % (F4) and
+45 % (F5) of those it accepts are true, and only 27 % / 17 % of the walks end up joined to the
+main map: the maps, 0.39 and 0.505 of the no-information level, owe their gain over the vote
+(0.61, 0.75) to the path-loss start (0.39, 0.49), not to the closures (the flexible walks change
+them by hundredths); from the vote alone they were 0.58 and 0.69.
 
 ``--leave-one-out`` localizes held-out walks instead: on each IPIN route, each of its 4
 repetitions in turn is left out, the pose graph is fitted on the other 3, and the left-out walk is
@@ -71,19 +72,18 @@ truth), mean error per walk. Measured (defaults, 28 held-out walks; median over 
 walk's mean error, metres)::
 
     error of the held-out walk                    WiFi only  PDR-assisted
-    after the fit's rigid alignment                    3.24          1.99
-    after the fit's similarity alignment               3.04          1.47
-    per-walk median error, rigid alignment             2.75          2.08
-    nearest training scan's truth (localize)           2.92          1.13
+    after the fit's rigid alignment                    3.26          1.72
+    after the fit's similarity alignment               3.05          1.50
+    per-walk median error, rigid alignment             2.64          1.50
+    nearest training scan's truth (localize)           2.80          1.14
 
-PDR-assisted is better on 22 of the 28 walks (rigid, mean error); per route (mean of its 4 walks,
-rigid) 3.13 -> 1.37 m (IPIN05), 3.74 -> 1.73 (22), 3.18 -> 1.32 (23), 2.86 -> 2.06 (25), 3.27 ->
-1.71 (26), 3.11 -> 2.92 (02), but 3.21 -> 4.38 (03), whose out-and-back walks the PDR places
-worse than their WiFi scans. (With rigid walks in the map, before the flexible second stage:
-3.23 -> 1.90 m after the rigid alignment, 3.20 -> 1.61 m after the similarity one, localize 2.99
--> 0.89 m: the held-out walk's PDR track is fitted rigidly to a map whose walks are now bent a
-little, so its nearest training scans are a little further off. With Weinberg step lengths alone,
-before the PDR's cadence term: 3.45 -> 2.18 m after the rigid alignment.)
+PDR-assisted is better on 23 of the 28 walks (rigid, mean error); per route (mean of its 4 walks,
+rigid) 3.18 -> 1.29 m (IPIN05), 3.58 -> 1.46 (22), 3.44 -> 1.18 (23), 2.83 -> 1.61 (25), 3.54 ->
+1.78 (26), 2.47 -> 2.04 (02), but 2.96 -> 4.10 (03), whose out-and-back walks the PDR places
+worse than their WiFi scans. (With rigid walks and free step factors in the map, before the
+flexible second stage: 3.23 -> 1.90 m after the rigid alignment, 3.20 -> 1.61 m after the
+similarity one, localize 2.99 -> 0.89 m. With Weinberg step lengths alone, before the PDR's
+cadence term: 3.45 -> 2.18 m after the rigid alignment.)
 
 Run from the repository root::
 

@@ -71,6 +71,8 @@ def test_joint_map_is_well_within_the_no_information_level(walks, fitted):
     assert fitted.joined_.all()
     assert fitted.closure_accepted_.mean() > 0.8
     assert np.all(np.abs(fitted.step_scale_ - 1) < 0.3)
+    # without anchors the map has the PDR's scale: the step factors' geometric mean is 1
+    assert np.exp(np.mean(np.log(fitted.step_scale_))) == pytest.approx(1.0, abs=1e-9)
     assert fitted.fit_result_.n_iter >= 1 and np.isfinite(fitted.objective_)
 
 
@@ -238,6 +240,11 @@ def test_anchors_put_the_map_in_the_building_frame(walks, fitted):
         assert err < 2.5 * rigid0 and err < 0.12 * nil(T), (err, rigid0)
         assert ate(model.latent_mean_, T, scale=False) < 1.5 * rigid0  # the shape is kept
     assert absolute(three.latent_mean_, T) <= absolute(two.latent_mean_, T) + 0.2
+    # one anchor leaves the scale to the PDR (geometric mean of the step factors 1); two or
+    # more give it, and the factors are free
+    geo = lambda m: float(np.exp(np.mean(np.log(m.step_scale_))))  # noqa: E731
+    assert geo(one) == pytest.approx(1.0, abs=1e-9)
+    assert abs(geo(two) - 1.0) > 1e-6 and abs(geo(three) - 1.0) > 1e-6
 
 
 def test_anchors_jacobian_and_gauge():

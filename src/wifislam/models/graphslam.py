@@ -15,15 +15,20 @@ translation, a step factor and a slow heading drift):
       x_i = t_w + s_w sum_{k <= i, k in w} R(theta_w + omega_w tau_k) d_k
 
   with ``theta_w`` the walk's rotation, ``t_w`` its translation (the position of its first scan),
-  ``s_w`` its step-length factor (``step_scale=True``; prior ``log s_w ~ N(0, STEP_SCALE_SD^2)``,
-  i.e. at 1) and ``omega_w`` an optional heading drift (``heading_drift=True``; rad/s, prior
+  ``s_w`` its step-length factor (``step_scale=True``; ``log s_w = r_w - mean_v r_v``, prior
+  ``r_w ~ N(0, STEP_SCALE_SD^2)``: the factors' geometric mean is 1, so the map has the PDR's
+  scale, as in the DGLVM's odometry prior; with free factors the closures, whose scans are in
+  truth a metre or two apart, pulled every walk smaller, to a median 0.89 on the IPIN logs; with
+  two or more anchors, which give the scale, the factors are free) and ``omega_w`` an optional
+  heading drift (``heading_drift=True``; rad/s, prior
   ``N(0, HEADING_DRIFT_SD^2)``, ``tau_k`` as in :mod:`.odometry`: seconds from the walk's midpoint).
   With neither option a walk is rigid. ``theta_w - theta_anchor ~ N(0, HEADING_OFFSET_SD^2)``
   (the PDR headings are all in the magnetic frame, so walks need only small rotations relative to
   each other); ``t_w`` has a broad prior (sd :data:`~.odometry.START_SD`) about its starting
   value, which only keeps a walk without closures where it started. The walk with the most scans
-  (the reference walk, ``anchor_walk_``) carries the **gauge prior** (sd :data:`GAUGE_SD` on its rotation and translation about their
-  starting values): it fixes the frame the problem cannot see.
+  (the reference walk, ``anchor_walk_``) carries the **gauge prior** (sd :data:`GAUGE_SD` on
+  its rotation and translation about their starting values): it fixes the frame the problem
+  cannot see.
 * **WiFi loop closures** (:func:`wifi_closures`). Two scans of different walks (and, with
   ``within_walk_gap_s``, of one walk at least that many seconds apart) are a closure when they are
   **mutual nearest neighbours** in signal space: each is among the ``closure_neighbors`` most
@@ -105,22 +110,27 @@ walk (``within_walk_gap_s`` 30 or 60 s) change nothing on these floors, whose wa
 back to a place, and not on walks that do (``benchmarks/graphslam_maps.py`` scenario
 ``revisits``: 1.58 m against 1.56 m); on IPIN, 60 s gave 1.30 m, better on 3 routes and worse on
 3: not the default.
-**The flexible walks** (``odometry_noise``), on the same simulated floors (loops / mall / noisy
-mall / revisits; median ATE after a similarity, then after a rigid transform): rigid walks
-(``None``) 0.88 / 1.71 / 14.4 / 1.56 m and 1.01 / 1.84 / 14.5 / 2.67 m; ``odometry_noise`` 0.3:
-0.80 / 1.69 / 14.5 / 0.82 and 0.90 / 1.85 / 14.5 / 2.35 m; **1** (the default): 0.67 / 1.66 /
-14.5 / 0.60 and 0.85 / 1.86 / 14.5 / 2.39 m; 4: 0.58 / 1.58 / 14.2 / 0.47 and 0.98 / 1.97 / 14.5
-/ 2.61 m (2, 8 and 16, on all but the noisy mall: within 0.1 m of 4 after a similarity; 64
-worse). Larger values bend the walks more freely, and the closures, whose scans are in truth a
-metre or two apart, then pull the map smaller: better shapes, a worse scale. The map is in metres
-(and, with anchors, compared with the building's coordinates without any scaling), so the default
-is the value that keeps the rigid ATE best, or within 0.05 m of the best, on every scenario while
-it gains most of the shape: 1, the PDR's own variances unscaled. On IPIN (measured alongside; the
-choice follows the simulated floors): 1.05 / 1.68 m with 1, 1.33 / 1.89 m with 4, 1.55 / 1.79 m
-with rigid walks. The flexible walks shift the balance of the other settings a little: on the
-noisy mall a closure quantile of 0.5 or 0.8 now gives 9.6 / 9.3 m against 14.5 m, but 0.85 /
-2.09 / 0.82 m and 1.31 / 4.23 / 1.20 m on the other three (not changed); 3 closure neighbours give
-0.61 / 1.44 / 19.0 / 0.50 m (still worse on the noisy mall).
+**The flexible walks** (``odometry_noise``) and the centred step factors, on the same simulated
+floors (loops / mall / noisy mall / revisits; median ATE after a similarity, then after a rigid
+transform): rigid walks (``None``) 0.88 / 1.72 / 14.1 / 1.57 m and 1.32 / 1.83 / 14.2 / 2.53 m;
+**1** (the default) 0.68 / 1.67 / 14.2 / 0.63 m and 0.98 / 1.72 / 14.2 / 1.71 m; 4: 0.58 / 1.59 /
+14.3 / 0.47 m and 0.79 / 1.60 / 14.4 / 1.41 m; 8: 0.58 / 1.58 / 14.1 / 0.47 m and 0.68 / 1.59 /
+14.6 / 1.20 m (2: between 1 and 4; 16: mixed, worse than 8 but for the mall's similarity ATE). With
+free step factors (before they were centred) the rigid ATE of 4 was worse than that of 1 on three
+of the four floors: the maps shrank. The simulated floors alone would take 4-8: their closures are
+all true (of the accepted closures, the share whose scans are truly within 5 m of each other is
+1.00), and the looser the odometry edges, the more the walks follow them; on the noisy mall, whose
+closures are 0.88-0.91 true, 1, 4 and 8 are within 0.2 m of each other after a similarity and 0.4 m
+after a rigid transform. The default is nevertheless **1**, the PDR's own displacement variance
+(its noise model, fitted on the ILC F4 walks) with no factor: on the IPIN logs, the real walks
+these settings are for, every larger value was worse (similarity / rigid ATE, median over the 7
+routes: 1.03 / 1.30 m with 1, 1.15 / 1.38 m with 2, 1.31 / 1.43 m with 4, 1.49 / 1.84 m with 8,
+1.77 / 2.52 m with 16; rigid walks 1.55 / 1.57 m). That is a choice informed by the IPIN
+development logs (as the DGLVM's ``odometry_noise`` is); the held-out phone data scores it. The
+flexible walks shift the balance of the other settings a little (measured with free step factors):
+on the noisy mall a closure quantile of 0.5 or 0.8 gave 9.6 / 9.3 m against 14.5 m, but 0.85 / 2.09
+/ 0.82 m and 1.31 / 4.23 / 1.20 m on the other three (not changed); 3 closure neighbours 0.61 /
+1.44 / 19.0 / 0.50 m (still worse on the noisy mall).
 
 **New scans** (:meth:`GraphSLAM.transform`, :meth:`~.base.LatentModel.localize`) are first
 placed by WiFi alone: the similarity-weighted mean of the map positions of their ``n_neighbors``
@@ -221,6 +231,9 @@ class _Graph:
         # the gauge prior on the reference walk's (rotation, tx, ty): one anchor fixes the
         # translation, two the rotation too
         self.gauge = np.array([k < 2, k < 1, k < 1])
+        # the step factors' geometric mean is 1 (the map has the PDR's scale) unless two or more
+        # anchors give the scale
+        self.centre = bool(step_scale) and k < 2
 
     # parameter vector <-> (W, 5) table
     def pack(self, table):
@@ -243,10 +256,19 @@ class _Graph:
         out[o] = cum - base
         return out
 
+    def log_scales(self, table):
+        """(W,) each walk's log step factor: the raw ``log_scale`` column, centred over the walks
+        (geometric mean 1) when ``centre``."""
+        ls = np.asarray(table, float)[:, 3]
+        if not self.centre:
+            return ls
+        return ls - ls[self.walks_present].mean()
+
     def _tracks(self, table):
         """(X (n, 2), C (n, 2), D (n, 2)): the placed scans; each walk's rotated, unscaled
         cumulative steps ``C_i = sum_k R(phi_k) d_k``; and ``D_i = sum_k tau_k R(phi_k) d_k``."""
-        th, tx, ty, ls, om = (table[:, k] for k in range(5))
+        th, tx, ty, _, om = (table[:, k] for k in range(5))
+        ls = self.log_scales(table)
         w = self.seg
         phi = th[w] + om[w] * self.tau
         c, s = np.cos(phi), np.sin(phi)
@@ -311,7 +333,7 @@ class _Graph:
         table = self.unpack(z)
         X, C, D = self._tracks(table)
         w = self.seg
-        scale = np.exp(table[:, 3])[w][:, None]
+        scale = np.exp(self.log_scales(table))[w][:, None]
         perp = lambda v: np.c_[-v[:, 1], v[:, 0]]  # noqa: E731  d R(phi) / d phi = R' = perp R
         # dX_i / d(theta, tx, ty, log s, omega) of each scan's own walk: (n, 5, 2)
         dX = np.zeros((self.n, 5, 2))
@@ -346,6 +368,15 @@ class _Graph:
                 rows = 2 * m + 2 * np.arange(n_anc) + c
                 for col in range(k):
                     J[rows, w[a_i] * k + col] = dX[a_i, col, c] / ANCHOR_SD
+        if self.centre:  # the centred log factor of walk v moves with every raw one: -1/W each
+            ls_col = int(np.flatnonzero(np.flatnonzero(self.free) == 3)[0])
+            present = np.flatnonzero(self.walks_present)
+            own = np.zeros((J.shape[0],))
+            own[:2 * m] = (gi[:, :, ls_col] - gj[:, :, ls_col]).reshape(-1)
+            if n_anc:
+                anc = dX[self.anchor_index, ls_col, :] / ANCHOR_SD
+                own[2 * m:2 * m + 2 * n_anc] = anc.reshape(-1)
+            J[:, present * k + ls_col] -= own[:, None] / present.size
         # priors: one block of W rows per free parameter, in _PARAMS order; then the gauge
         sds = [HEADING_OFFSET_SD, START_SD, START_SD, STEP_SCALE_SD, HEADING_DRIFT_SD]
         row = 2 * m + 2 * n_anc
@@ -695,7 +726,7 @@ class GraphSLAM(LatentModel):
         comp = walk_components(pairs, accepted, seg)
         self.heading_offset_ = table[:, 0].copy()
         self.translation_ = table[:, 1:3].copy()
-        self.step_scale_ = np.exp(table[:, 3])
+        self.step_scale_ = np.exp(graph.log_scales(table))
         self.heading_drift_ = table[:, 4].copy()
         self.anchor_walk_ = anchor
         self.odometry_ = odo
