@@ -19,6 +19,7 @@ EXAMPLES_FIT = """
           wifislam fit uw-floor.txt --method dglvm --out runs/uw --resume   # after Ctrl-C
           wifislam fit site2/F4/imu_wifi/ --out runs/f4       # phone walks: WiFi + steps, metres
           wifislam fit logs/*.txt.gz --anchors landmarks.csv --out runs/museum
+          wifislam fit logs/*.txt.gz --method graphslam --out runs/museum-pg   # the pose graph
 
         Every scan of every file is fitted, except where the data set defines a protocol
         split: the UW paper file (lap 1 trains, lap 2 tests) and the classic halves of
@@ -37,7 +38,10 @@ EXAMPLES_FIT = """
         dglvm fuse the steps and headings of pedestrian dead reckoning with the WiFi map: one
         map of all walks, in metres (latent.csv's z1, z2 are x, y). --anchors FILE.csv
         (trace,time,x,y: a few known positions) puts that map, or the pose graph's (--method
-        graphslam), in the building's frame."""
+        graphslam), in the building's frame. The pose graph (PDR walks joined by WiFi loop
+        closures, then bent by them scan by scan) drew the better maps of the IPIN 2023 logs
+        (1.03 m against 2.58 m, README) and as good ones of the ILC floors; the DGLVM also gives
+        the signal map of every AP."""
 
 
 def _stop_note(summary) -> str:
