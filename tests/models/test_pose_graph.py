@@ -92,3 +92,7 @@ def test_bad_input():
     bad[3, 1] = np.nan
     with pytest.raises(WifiSlamError, match="finite"):
         relax_walks(bad, segment, variances, pairs)
+    with pytest.raises(WifiSlamError, match=r"variances must have shape \(80,\)"):
+        relax_walks(X0, segment, variances[:-1], pairs)
+    with pytest.raises(WifiSlamError, match="closure indices"):
+        relax_walks(X0, segment, variances, pairs + 100)

@@ -181,6 +181,12 @@ def relax_walks(X0, segment, variances, pairs, *, noise: float = 1.0, closure_sd
         raise WifiSlamError(f"relax_walks: expected a finite (n, 2) starting map, got {X0.shape}")
     if not float(noise) > 0:
         raise WifiSlamError(f"relax_walks: noise must be positive, got {noise}")
+    for name, a in (("segment", segment), ("variances", variances)):
+        if np.shape(a) != (n,):
+            raise WifiSlamError(f"relax_walks: {name} must have shape ({n},), got {np.shape(a)}")
+    pairs = np.asarray(pairs, np.int64).reshape(-1, 2)
+    if pairs.size and (pairs.min() < 0 or pairs.max() >= n):
+        raise WifiSlamError(f"relax_walks: closure indices must be in [0, {n})")
     anchor_xy = np.zeros((0, 2)) if anchor_xy is None else anchor_xy
     problem = _Relaxation(X0, segment, variances, pairs, noise, closure_sd, loss, int(reference),
                           anchor_index, anchor_xy)
