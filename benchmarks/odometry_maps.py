@@ -21,11 +21,13 @@ Rows (per data set):
 
 Columns: ATE (RMS error) after the best similarity transform and after the best rigid one (no
 mirroring for the metric maps), the no-information level ``nil`` (RMS distance of the truth from
-its centroid), the ratio ATE(similarity) / nil, and ms per L-BFGS iteration (median interval
-between iterations: compilation excluded). Targets (project issue 12): IPIN median over the 7
-routes <= 1.5 m; ILC F4/F5 <= 0.5 x nil; odometry iterations at most 20 % slower.
+its centroid), the ratio ATE(similarity) / nil, ms per L-BFGS iteration (median interval
+between iterations: compilation excluded) and ms per objective-and-gradient evaluation (median;
+an iteration takes one or more, :class:`EvalTimer`). Targets (project issue 12): IPIN median
+over the 7 routes <= 1.5 m; ILC F4/F5 <= 0.5 x nil; odometry iterations at most 20 % slower
+(single fits are too noisy for that one: ``odometry_speed.py`` checks it).
 
-Run from the repository root (~3.5 min on one core)::
+Run from the repository root (~6 min on this 2-core CPU)::
 
     /work/venv/bin/python benchmarks/odometry_maps.py
     /work/venv/bin/python benchmarks/odometry_maps.py --datasets IPIN --json out.json
@@ -102,16 +104,50 @@ class Clock:
         return 1e3 * float(np.median(np.diff(self.t))) if len(self.t) > 2 else float("nan")
 
 
+class EvalTimer:
+    """Times every objective-and-gradient evaluation of the L-BFGS fits run inside it (a
+    benchmark's instrument: it wraps ``scipy.optimize.minimize``, which
+    :func:`wifislam.models.fitting.minimize` calls, and restores it on exit). An L-BFGS
+    iteration takes one evaluation or more (its line search), so the time per iteration also
+    depends on how hard the problem is; the time per evaluation is what the terms cost."""
+
+    def __init__(self):
+        self.calls: list[float] = []
+
+    def __enter__(self):
+        import scipy.optimize
+
+        self._module, self._minimize = scipy.optimize, scipy.optimize.minimize
+
+        def minimize(fun, x0, *a, **k):
+            def timed(x, *aa):
+                t0 = time.perf_counter()
+                out = fun(x, *aa)
+                self.calls.append(time.perf_counter() - t0)
+                return out
+            return self._minimize(timed, x0, *a, **k)
+
+        self._module.minimize = minimize
+        return self
+
+    def __exit__(self, *exc):
+        self._module.minimize = self._minimize
+
+    def ms_per_eval(self) -> float:
+        return 1e3 * float(np.median(self.calls)) if len(self.calls) > 2 else float("nan")
+
+
 def evaluate(name, trace, args) -> list[dict]:
     T = trace.positions
     ok = np.isfinite(T).all(axis=1)
     nil = float(np.sqrt(np.mean(np.sum((T[ok] - T[ok].mean(0)) ** 2, axis=1))))
     rows = []
 
-    def row(method, sim, rigid, ms=float("nan"), seconds=float("nan"), extra=None):
+    def row(method, sim, rigid, ms=float("nan"), seconds=float("nan"), extra=None,
+            ms_eval=float("nan")):
         rows.append({"data": name, "method": method, "ate_sim": sim, "ate_rigid": rigid,
-                     "nil": nil, "ratio": sim / nil, "ms_per_iter": ms, "fit_s": seconds,
-                     **(extra or {})})
+                     "nil": nil, "ratio": sim / nil, "ms_per_iter": ms, "ms_per_eval": ms_eval,
+                     "fit_s": seconds, **(extra or {})})
 
     o = odo.Odometry.from_trace(trace)
     P = o.positions()
@@ -129,20 +165,22 @@ def evaluate(name, trace, args) -> list[dict]:
     if not args.skip_wifi:
         clock = Clock()
         t0 = time.perf_counter()
-        m = make_model("dglvm", "recommended", callback=clock, **settings).fit(trace)
+        with EvalTimer() as timer:
+            m = make_model("dglvm", "recommended", callback=clock, **settings).fit(trace)
         row("wifi", ate(m.latent_mean_[ok], T[ok], metric=False)[0], float("nan"),
-            clock.ms_per_iter(), time.perf_counter() - t0)
+            clock.ms_per_iter(), time.perf_counter() - t0, ms_eval=timer.ms_per_eval())
     clock = Clock()
     t0 = time.perf_counter()
-    m = make_model("dglvm", "recommended", callback=clock, odometry=True,
-                   odometry_noise=args.odometry_noise, motion_prior=args.motion_prior,
-                   **settings).fit(trace)
+    with EvalTimer() as timer:
+        m = make_model("dglvm", "recommended", callback=clock, odometry=True,
+                       odometry_noise=args.odometry_noise, motion_prior=args.motion_prior,
+                       **settings).fit(trace)
     row("odometry", *ate(m.latent_mean_[ok], T[ok]), clock.ms_per_iter(),
         time.perf_counter() - t0,
         {"heading_offset_deg": np.degrees(m.heading_offset_).round(1).tolist(),
          "step_scale": m.step_scale_.round(3).tolist(),
          "heading_drift_deg_s": np.degrees(m.heading_drift_).round(3).tolist(),
-         "lengthscale_m": float(m.lengthscales_[0])})
+         "lengthscale_m": float(m.lengthscales_[0])}, ms_eval=timer.ms_per_eval())
     return rows
 
 
@@ -170,7 +208,8 @@ def main(argv=None):
     traces = load_datasets(args.datasets)
     rows = []
     head = (f"{'data':7s} {'method':9s} {'scans':>5s} {'walks':>5s} {'ATE sim':>8s} "
-            f"{'ATE rigid':>9s} {'nil':>6s} {'ratio':>6s} {'ms/it':>6s} {'fit s':>6s}")
+            f"{'ATE rigid':>9s} {'nil':>6s} {'ratio':>6s} {'ms/it':>6s} {'ms/ev':>6s} "
+            f"{'fit s':>6s}")
     print(head)
     for name, trace in traces.items():
         for r in evaluate(name, trace, args):
@@ -179,7 +218,7 @@ def main(argv=None):
             print(f"{name:7s} {r['method']:9s} {trace.n_scans:5d} {trace.n_segments:5d} "
                   f"{fmt(r['ate_sim']):>8s} {fmt(r['ate_rigid']):>9s} {fmt(r['nil'], 1):>6s} "
                   f"{fmt(r['ratio']):>6s} {fmt(r['ms_per_iter'], 1):>6s} "
-                  f"{fmt(r['fit_s'], 1):>6s}", flush=True)
+                  f"{fmt(r['ms_per_eval'], 1):>6s} {fmt(r['fit_s'], 1):>6s}", flush=True)
     print()
 
     def pick(method, prefix):
@@ -198,12 +237,16 @@ def main(argv=None):
         for r in pick("odometry", floor):
             print(f"target {floor} ratio <= {TARGET_ILC_RATIO}: "
                   f"{'PASS' if r['ratio'] <= TARGET_ILC_RATIO else 'FAIL'} ({r['ratio']:.2f})")
-    slow = [(o["ms_per_iter"] / w["ms_per_iter"]) for o in rows if o["method"] == "odometry"
-            for w in rows if w["method"] == "wifi" and w["data"] == o["data"]]
-    if slow:
-        print(f"odometry / WiFi-only time per iteration: median {np.median(slow):.2f} "
-              f"(range {min(slow):.2f}-{max(slow):.2f}); target <= {TARGET_SLOWDOWN}: "
-              f"{'PASS' if np.median(slow) <= TARGET_SLOWDOWN else 'FAIL'}")
+    for key, what in (("ms_per_iter", "iteration"), ("ms_per_eval", "evaluation")):
+        slow = {o["data"]: o[key] / w[key] for o in rows if o["method"] == "odometry"
+                for w in rows if w["method"] == "wifi" and w["data"] == o["data"]}
+        if not slow:
+            continue
+        worst = max(slow, key=slow.get)
+        v = list(slow.values())
+        print(f"odometry / WiFi-only time per {what}: median {np.median(v):.2f} (range "
+              f"{min(v):.2f}-{max(v):.2f}, worst {worst}; one fit each, so machine noise: the "
+              f"target <= {TARGET_SLOWDOWN} is checked by odometry_speed.py)")
     print(f"total {time.perf_counter() - t_start:.0f} s")
     if args.json:
         Path(args.json).write_text(json.dumps(rows, indent=1))
