@@ -380,6 +380,6 @@ def test_ipin_route_joint_map(shared_data):
     assert model.joined_.all()
 
 
-#: the bound of the IPIN route-02 test: benchmarks/graphslam_maps.py measured 0.99 m (similarity
-#: alignment; no-information level 16.2 m; 0.75 m with rigid walks), plus a margin
+#: the bound of the IPIN route-02 test: benchmarks/graphslam_maps.py measured 0.95 m (similarity
+#: alignment; no-information level 16.2 m; 0.74 m with rigid walks), plus a margin
 BOUND_IPIN02_M = 1.5
