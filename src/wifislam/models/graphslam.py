@@ -178,7 +178,8 @@ from .fitting import FitResult
 from .odometry import (ANCHOR_SD, HEADING_DRIFT_SD, HEADING_OFFSET_SD, START_SD, STEP_SCALE_SD,
                        Odometry, align_to_anchors, previous_scan, signal_similarity)
 from .placement import PLACEMENTS, place_walks_for_fit
-from .pose_graph import GAUGE_SD, LOSSES, relax_walks, robust_factor, robust_loss
+from .pose_graph import (GAUGE_SD, LOSSES, closure_terms, relax_walks, robust_factor,
+                         robust_loss)
 
 __all__ = ["GraphSLAM", "wifi_closures", "levelled_dbm", "walk_components", "robust_loss",
            "robust_factor", "place_track", "pdr_at_scans", "GAUGE_SD", "ACCEPT_SDS", "LOSSES",
@@ -303,20 +304,11 @@ class _Graph:
         module docstring, "Anchors")."""
         return (X[self.anchor_index] - self.anchor_xy) / ANCHOR_SD
 
-    def _closures(self, X):
-        """(residuals (m, 2), delta (m, 2), q (m,), f (m,), f' (m,)): the closures' robust
-        residuals ``delta / sd * f(q)``, ``f = sqrt(rho(q) / q)``, and what their Jacobian needs."""
-        i, j = self.pairs[:, 0], self.pairs[:, 1]
-        delta = X[i] - X[j]
-        q = np.sum(delta**2, axis=1) / self.sd**2
-        f, df = robust_factor(q, self.loss)
-        return delta / self.sd * f[:, None], delta, q, f, df
-
     def residuals(self, z):
         """Closures (2 m), anchors (2 k), priors and gauge, in that order."""
         table = self.unpack(z)
         X = self.positions(table)
-        close = self._closures(X)[0]
+        close = closure_terms(X, self.pairs, self.sd, self.loss)[0]
         return np.concatenate([close.reshape(-1), self._anchors(X).reshape(-1),
                                self._priors(table)])
 
@@ -346,11 +338,7 @@ class _Graph:
         k = int(self.free.sum())
         m = self.pairs.shape[0]
         i, j = self.pairs[:, 0], self.pairs[:, 1]
-        _, delta, q, f, df = self._closures(X)
-        # d r_c / d X_i = (f I + 2 f'(q) delta delta' / sd^2) / sd (and minus that for X_j)
-        G = (f[:, None, None] * np.eye(2)[None]
-             + (2.0 * df / self.sd**2)[:, None, None] * delta[:, :, None] * delta[:, None, :])
-        G /= self.sd
+        G = closure_terms(X, self.pairs, self.sd, self.loss)[1]  # d r_c / d X_i = -d r_c / d X_j
         n_pri = len(self._priors(table))
         n_anc = self.anchor_index.shape[0]
         J = np.zeros((2 * m + 2 * n_anc + n_pri, self.W * k))
@@ -716,7 +704,6 @@ class GraphSLAM(LatentModel):
                                   reference=anchor, anchor_index=graph.anchor_index,
                                   anchor_xy=graph.anchor_xy, max_iter=int(self.max_iter),
                                   tol=FTOL)
-            res = res2
             history.append(-float(res2.cost))
             n_eval += int(res2.nfev)
             converged = converged and bool(res2.status > 0)
@@ -739,7 +726,7 @@ class GraphSLAM(LatentModel):
         self.latent_mean_ = X
         self.latent_var_ = np.full_like(X, float(self.closure_sd) ** 2)
         self.relevance_ = np.ones(2)
-        self.objective_ = -float(res.cost)
+        self.objective_ = history[-1]  # the last stage's negative cost
         self.fit_result_ = FitResult(
             params={}, objective_history=history, n_iter=n_eval,
             wall_time=time.perf_counter() - start_clock, converged=converged, message=message)

@@ -36,7 +36,7 @@ import scipy.sparse as sparse
 from ..errors import WifiSlamError
 from .odometry import ANCHOR_SD, START_SD, VARIANCE_FLOOR, previous_scan
 
-__all__ = ["relax_walks", "robust_loss", "robust_factor", "GAUGE_SD", "LOSSES"]
+__all__ = ["relax_walks", "closure_terms", "robust_loss", "robust_factor", "GAUGE_SD", "LOSSES"]
 
 #: sd of the gauge prior (the reference walk's rotation, rad, and first position, m)
 GAUGE_SD = 0.01
@@ -80,6 +80,21 @@ def robust_factor(q, loss: str):
     return f, df
 
 
+def closure_terms(X, pairs, sd: float, loss: str):
+    """(residuals (m, 2), G (m, 2, 2)) of the closures ``pairs`` (m, 2) between the points ``X``:
+    the robust 2-vector residuals ``delta / sd * f(q)`` (``delta = x_i - x_j``,
+    ``q = |delta|^2 / sd^2``, ``f`` of :func:`robust_factor`), whose squared length is
+    ``rho(q)``, and their derivative ``G = d r / d x_i = -d r / d x_j
+    = (f I + 2 f'(q) delta delta' / sd^2) / sd``. Both stages of the pose graph use them."""
+    i, j = pairs[:, 0], pairs[:, 1]
+    delta = X[i] - X[j]
+    q = np.sum(delta**2, axis=1) / sd**2
+    f, df = robust_factor(q, loss)
+    G = (f[:, None, None] * np.eye(2)[None]
+         + (2.0 * df / sd**2)[:, None, None] * delta[:, :, None] * delta[:, None, :]) / sd
+    return delta / sd * f[:, None], G
+
+
 class _Relaxation:
     """The residuals and sparse Jacobian of :func:`relax_walks`' problem."""
 
@@ -103,21 +118,13 @@ class _Relaxation:
         self.anchor_index = np.asarray(anchor_index, np.int64).reshape(-1)
         self.anchor_xy = np.asarray(anchor_xy, float).reshape(-1, 2)
 
-    def _closure_terms(self, X):
-        i, j = self.pairs[:, 0], self.pairs[:, 1]
-        delta = X[i] - X[j]
-        q = np.sum(delta**2, axis=1) / self.sd**2
-        f, df = robust_factor(q, self.loss)
-        return delta, f, df
-
     def residuals(self, z):
         """Odometry edges (2 per step), first scans (2 per walk), anchors, closures."""
         X = z.reshape(self.n, 2)
         odo = (X[self.step] - X[self.prev] - self.c) / self.sig[:, None]
         first = (X[self.first] - self.first_xy) / self.first_sd[:, None]
         anchors = (X[self.anchor_index] - self.anchor_xy) / ANCHOR_SD
-        delta, f, _ = self._closure_terms(X)
-        close = delta / self.sd * f[:, None]
+        close = closure_terms(X, self.pairs, self.sd, self.loss)[0]
         return np.concatenate([odo.ravel(), first.ravel(), anchors.ravel(), close.ravel()])
 
     def jacobian(self, z):
@@ -144,11 +151,7 @@ class _Relaxation:
         row += 2 * self.anchor_index.size
         m = self.pairs.shape[0]
         if m:
-            delta, f, df = self._closure_terms(X)
-            # d r_c / d x_i = (f I + 2 f'(q) delta delta' / sd^2) / sd, minus that for x_j
-            G = (f[:, None, None] * np.eye(2)[None]
-                 + (2.0 * df / self.sd**2)[:, None, None] * delta[:, :, None] * delta[:, None, :])
-            G /= self.sd
+            G = closure_terms(X, self.pairs, self.sd, self.loss)[1]
             for a in range(2):
                 for b in range(2):
                     block(row, m, self.pairs[:, 0], G[:, a, b], a, b)
