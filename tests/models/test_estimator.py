@@ -154,7 +154,10 @@ def test_get_params_returns_the_values_given():
     assert list(js) == [k for k in inspect.signature(DGLVM).parameters if k != "callback"]
     back = DGLVM._settings_from_json(js)
     assert back["preprocessing"] == pre and np.array_equal(back["init"], start)
-    assert DGLVM._settings_from_json(DGLVM().settings_json())["preprocessing"] == "uw-classic"
+    assert DGLVM._settings_from_json(DGLVM().settings_json())["preprocessing"] == "auto"
+    # a method name as it was saved before "auto" still loads as that name
+    old = {**DGLVM().settings_json(), "preprocessing": Preprocessing("uw-classic").to_dict()}
+    assert DGLVM._settings_from_json(old)["preprocessing"] == "uw-classic"
 
 
 def test_bayesian_gplvm_defaults():

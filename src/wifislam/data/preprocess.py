@@ -13,6 +13,11 @@ Methods
     Readings at or below the sensitivity floor (``floor_dbm = -90``, as in GPmat ``mapLoadData``)
     count as missing, like APs not heard; the rest is scaled as above. ``Y`` keeps ``NaN`` and the
     models use their missing-data bound (each AP's likelihood over the scans that heard it).
+``"missing"``
+    An AP not heard is missing, and only that: every heard reading is kept, scaled as above.
+    The phone default of the odometry models (:class:`~wifislam.models.bgplvm.DGLVM` with
+    ``odometry=True``): phone models differ in sensitivity (the two IPIN 2023 phones by ~7 dB),
+    so a "not heard" fill value would be a phone-dependent reading.
 ``"standardize"``
     Absent readings filled with ``fill_dbm``, then each AP is centred and scaled by its mean and
     standard deviation on the training scans (learned at ``fit``; a constant AP gets std 1).
@@ -29,7 +34,7 @@ from ..errors import WifiSlamError
 __all__ = ["Preprocessing", "PREPROCESSING_METHODS"]
 
 #: The preprocessing methods, in the order of the module docstring.
-PREPROCESSING_METHODS = ("uw-classic", "nan-floor", "standardize")
+PREPROCESSING_METHODS = ("uw-classic", "nan-floor", "missing", "standardize")
 
 
 @dataclasses.dataclass
@@ -38,13 +43,13 @@ class Preprocessing:
 
     Parameters
     ----------
-    method : {"uw-classic", "nan-floor", "standardize"}
+    method : {"uw-classic", "nan-floor", "missing", "standardize"}
     fill_dbm : float
         Value that stands for "not heard" (methods ``uw-classic`` and ``standardize``).
     floor_dbm : float
         Sensitivity floor; readings ``<= floor_dbm`` are missing (method ``nan-floor``).
     offset, scale : float
-        ``y = (rssi - offset) / scale`` (methods ``uw-classic`` and ``nan-floor``).
+        ``y = (rssi - offset) / scale`` (methods ``uw-classic``, ``nan-floor``, ``missing``).
     """
 
     method: str = "uw-classic"
@@ -81,8 +86,9 @@ class Preprocessing:
             out -= self.offset
             out /= self.scale
             return out
-        if self.method == "nan-floor":
-            out = np.where(rssi <= self.floor_dbm, np.nan, rssi)
+        if self.method in ("nan-floor", "missing"):
+            out = np.where(rssi <= self.floor_dbm, np.nan, rssi) if self.method == "nan-floor" \
+                else np.array(rssi)
             out -= self.offset
             out /= self.scale
             return out

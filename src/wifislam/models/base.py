@@ -144,7 +144,7 @@ class LatentModel(BaseEstimator):
         """The constructor settings in JSON form, as ``model.json`` records them: the
         preprocessing as its dict, an init array as nested lists, no callback."""
         out = {k: getattr(self, k) for k in self._settings_order() if k != "callback"}
-        if "preprocessing" in out:
+        if "preprocessing" in out and out["preprocessing"] != "auto":
             out["preprocessing"] = _preprocessing(out["preprocessing"]).to_dict()
         if "init" in out and not isinstance(out["init"], str):  # an array of starting points
             out["init"] = np.asarray(out["init"], dtype=float).tolist()
@@ -166,7 +166,13 @@ class LatentModel(BaseEstimator):
     def _validate_params(self) -> None:
         """Raise :class:`~wifislam.errors.WifiSlamError` for a bad setting (before any fitting)."""
         if "preprocessing" in self._get_param_names():
-            _preprocessing(self.preprocessing)
+            _preprocessing(self._resolved_preprocessing())
+
+    def _resolved_preprocessing(self):
+        """The preprocessing a fit uses: the ``preprocessing`` setting, with ``"auto"`` (a
+        model's choice by its other settings) as "uw-classic" unless the model says otherwise."""
+        spec = getattr(self, "preprocessing", "uw-classic")
+        return "uw-classic" if isinstance(spec, str) and spec == "auto" else spec
 
     @property
     def map_in_metres(self) -> bool:
@@ -254,7 +260,7 @@ class LatentModel(BaseEstimator):
             warnings.warn(f"dropped {self.n_aps_dropped_:,} of {n_aps:,} APs heard in fewer than "
                           f"{self.min_ap_scans} training scans (min_ap_scans)", stacklevel=3)
         self.ap_ids_ = list(trace.ap_ids)
-        self.preprocessing_ = _preprocessing(self.preprocessing).fit(trace.rssi)
+        self.preprocessing_ = _preprocessing(self._resolved_preprocessing()).fit(trace.rssi)
         self.train_positions_ = None if trace.positions is None else np.array(trace.positions)
         self.train_times_ = np.array(trace.times)
         self.train_segment_ = np.array(trace.segment)

@@ -39,6 +39,7 @@ from ..errors import WifiSlamError
 from . import diversity
 from . import odometry as odo_prior
 from .base import PreparedData
+from .closures import wifi_closures
 from .bound import (SparsePosterior, bound_from_stats, mask_for_fit, posterior_from_stats,
                     predict_f, streaming_stats)
 from .dglvm_objective import (ObjectiveSettings, _latent_terms_jit, _negative_objective,
@@ -86,7 +87,9 @@ class DGLVM(GPLatentModel):
         as the vargplvm demos do; 0 disables
     init_snr : initial signal-to-noise ratio: noise variance = variance of Y / init_snr
     init_timescale : initial OU time scale as a fraction of the walk's duration
-    preprocessing : a :class:`~wifislam.data.Preprocessing` or its method name
+    preprocessing : a :class:`~wifislam.data.Preprocessing` or its method name; "auto"
+        (default): "missing" with odometry (an AP not heard is missing, not a -92 dBm reading:
+        phones differ in sensitivity), else "uw-classic"
     jitter : Kuu jitter relative to the kernel variance (``Kuu + jitter * variance * I``)
     diversity_jitter : added to the unit diagonal of R before its Cholesky
     diversity_block_size : None = exact log det R when n <= 600 (``EXACT_LOGDET_MAX_N``), else
@@ -110,12 +113,20 @@ class DGLVM(GPLatentModel):
         (``odometry_placement``; a string ``init`` is ignored, an init array is taken in
         metres, not rescaled), the length scales at :data:`.odometry.LENGTHSCALE` metres, and
         the fixed-noise first stage is skipped (``init_noise_iters`` is ignored: it bent the walks).
+        Each walk also gets a signal offset on every AP (:data:`.odometry.AP_OFFSET_SD`), and the
+        WiFi loop closures between walks enter the objective (``closure_weight``).
     odometry_noise : multiplier of the PDR displacement variances (1 = the PDR noise model of
         :func:`wifislam.data.pdr.displacements_at`, whose heading error of 0.25 rad per scan
         interval was fitted with each walk only rigidly aligned, so it counts the slowly varying
         heading error that the per-walk offset and drift now model). 0.1: measured with
         ``benchmarks/odometry_maps.py``, IPIN 2023 median map ATE 2.6 m against 3.2 m at 1.0
-        (ILC F4 alike); on simulated IMU walks 0.5-0.7 m against 0.55-0.85 m
+        (ILC F4 alike); on simulated IMU walks 0.5-0.7 m against 0.55-0.85 m. Rechecked with
+        the per-AP signal offsets and missing readings (no closures): 1.55 m at 0.1, 1.69 m at
+        0.3 and at 1.0
+    closure_weight : with odometry, the weight of the WiFi loop closures' robust likelihood in
+        the objective (:func:`.closures.closure_penalty`: the pose graph's closures, Cauchy loss,
+        sd 2 m; evaluated at the latent means; not used by the "svi" solver); 1 = the likelihood
+        as it is, 0 = none. IPIN 2023 median map ATE 1.55 m without, 1.46 m with (README)
     odometry_placement : how the walks are placed before the fit
         (:func:`.placement.place_walks_for_fit`): "path_loss" (default: the WiFi-similarity
         vote, then, unless it joined every walk, each walk moved rigidly by a log-distance
@@ -161,7 +172,7 @@ class DGLVM(GPLatentModel):
         init_noise_iters: int = 100,
         init_snr: float = 100.0,
         init_timescale: float = 0.25,
-        preprocessing="uw-classic",
+        preprocessing="auto",
         jitter: float = 1e-6,
         diversity_jitter: float = diversity.DIVERSITY_JITTER,
         diversity_block_size: int | None = None,
@@ -176,6 +187,7 @@ class DGLVM(GPLatentModel):
         odometry: bool = False,
         odometry_noise: float = 0.1,
         odometry_placement: str = "path_loss",
+        closure_weight: float = 1.0,
         solver: str = "auto",
         batch_size: int | None = None,
     ):
@@ -205,6 +217,7 @@ class DGLVM(GPLatentModel):
         self.odometry = odometry
         self.odometry_noise = odometry_noise
         self.odometry_placement = odometry_placement
+        self.closure_weight = closure_weight
         self.solver = solver
         self.batch_size = batch_size
 
@@ -225,6 +238,8 @@ class DGLVM(GPLatentModel):
         if self.odometry and int(self.latent_dim) != 2:
             raise WifiSlamError(f"odometry needs latent_dim=2 (the latent space is the floor in "
                                 f"metres), got latent_dim={self.latent_dim}")
+        if not float(self.closure_weight) >= 0:
+            raise WifiSlamError(f"closure_weight must be >= 0, got {self.closure_weight}")
         if not float(self.odometry_noise) > 0:
             raise WifiSlamError(f"odometry_noise must be positive, got {self.odometry_noise}")
         if self.odometry_placement not in PLACEMENTS:
@@ -288,6 +303,7 @@ class DGLVM(GPLatentModel):
         prep = self._fit_preprocessing(trace)
         X_odo = None
         if odo is not None:
+            odo = self._with_closures(trace, odo)
             X_odo = self._odometry_init(trace, prep, odo)
         K_np = self._fit_back_constraint(prep.Y)
         K_bc = None if K_np is None else jnp.asarray(K_np)
@@ -313,6 +329,21 @@ class DGLVM(GPLatentModel):
         if anchors is not None:
             odo = odo.with_anchors(*anchors.match(trace))
         return odo
+
+    def _resolved_preprocessing(self):
+        spec = self.preprocessing
+        if isinstance(spec, str) and spec == "auto":
+            return "missing" if self.odometry else "uw-classic"
+        return spec
+
+    def _with_closures(self, trace: ScanTrace, odo):
+        """``odo`` with the WiFi loop closures between its walks
+        (:func:`.closures.wifi_closures`, the pose graph's defaults) when ``closure_weight`` > 0
+        and there are two or more walks."""
+        if not float(self.closure_weight) > 0 or odo.n_walks < 2:
+            return odo
+        pairs, _ = wifi_closures(trace.select_aps(self.ap_ids_).rssi, odo.segment)
+        return odo.with_closures(pairs)
 
     def _odometry_init(self, trace: ScanTrace, prep: PreparedData, odo):
         """Initial latent means in metres and heading offsets (W,): an init array as it is (with
@@ -357,7 +388,7 @@ class DGLVM(GPLatentModel):
             values["timescale"] = np.full(q, dur * float(self.init_timescale))
         params = unconstrain(values)
         if X_odo is not None:  # raw per-walk parameters: factor 1, no drift, no signal offset
-            params.update({k: np.zeros(n_walks) for k in odo_prior.PARAM_NAMES})
+            params.update(odo_prior.initial_walk_params(n_walks, Y.shape[1]))
             params["odo_heading"] = np.asarray(X_odo[1], float) / odo_prior.HEADING_OFFSET_SD
         return {k: jnp.asarray(v, dtype=jnp.float64) for k, v in params.items()}
 
@@ -377,7 +408,8 @@ class DGLVM(GPLatentModel):
         """The device arrays of the full-batch objective (:func:`.dglvm_objective.dglvm_terms`)."""
         data = self._data_dict(prep)
         if odo is not None:
-            data["odometry"] = odo_prior.odometry_arrays(odo, self.odometry_noise, heard)
+            data["odometry"] = odo_prior.odometry_arrays(odo, self.odometry_noise, heard,
+                                                         self.closure_weight)
         return data
 
     def _fit_once(self, prep, seed, K_bc, budget, checkpoint, should_stop, resume=None, odo=None,
@@ -489,7 +521,8 @@ class DGLVM(GPLatentModel):
         odometry's arrays without ``heard``), on the device."""
         small = {"times": jnp.asarray(prep.times), "segment": jnp.asarray(prep.segment)}
         if odo is not None:
-            small["odometry"] = odo_prior.odometry_arrays(odo, self.odometry_noise, None)
+            small["odometry"] = odo_prior.odometry_arrays(odo, self.odometry_noise, None,
+                                                          self.closure_weight)
         return small
 
     def _streamed_aux(self, res, prep, small, odo, heard, blocks, fixed_tau, static):
@@ -505,7 +538,7 @@ class DGLVM(GPLatentModel):
         offset = None
         if odo is not None and "odo_offset" in P:
             walk = np.asarray(small["odometry"]["walk"])
-            offset = np.asarray(odo_prior.OFFSET_SD * P["odo_offset"])[walk]
+            offset = np.asarray(odo_prior.signal_offsets(P))[walk]
         st = self._signal_stats(prep.Y, P["mu"], P["S"], P["Z"], P["variance"],
                                 P["lengthscales"], offset, heard)
         terms["data"] = _bound_from_stats_jit(st, P["Z"], P["variance"], P["lengthscales"],
@@ -569,7 +602,7 @@ class DGLVM(GPLatentModel):
             self.heading_offset_ = np.asarray(walk["heading_offset"])
             self.step_scale_ = np.asarray(walk["step_scale"])
             self.heading_drift_ = np.asarray(walk["heading_drift"])
-            self.signal_offset_ = odo_prior.OFFSET_SD * np.asarray(P["odo_offset"])
+            self.signal_offset_ = np.asarray(odo_prior.signal_offsets(P))
         self.relevance_ = 1.0 / self.lengthscales_**2
         self.terms_ = aux["terms"]
         self.elbo_ = float(res.objective_history[-1])
@@ -687,7 +720,7 @@ class BayesianGPLVM(DGLVM):
         init_noise_iters: int = 100,
         init_snr: float = 100.0,
         init_timescale: float = 0.25,
-        preprocessing="uw-classic",
+        preprocessing="auto",
         jitter: float = 1e-6,
         diversity_jitter: float = diversity.DIVERSITY_JITTER,
         diversity_block_size: int | None = None,
@@ -702,6 +735,7 @@ class BayesianGPLVM(DGLVM):
         odometry: bool = False,
         odometry_noise: float = 0.1,
         odometry_placement: str = "path_loss",
+        closure_weight: float = 1.0,
         solver: str = "auto",
         batch_size: int | None = None,
     ):

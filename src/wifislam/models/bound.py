@@ -343,8 +343,9 @@ def streaming_stats(Y, mu, S, Z, variance, lengthscales, mask=None, chunk: int =
     """:func:`bound_stats` over all n scans in chunks of ``chunk`` rows (the last padded with
     rows that count nowhere, so one compilation serves every chunk): the device holds
     O(chunk (m + p) + p m^2) whatever n is; ``Y``, ``mu``, ``S`` may be host (numpy) arrays, NaN in
-    ``Y`` where ``mask`` is 0. ``offset`` (n,) with ``heard`` (n, p): the signals are ``Y -
-    offset[:, None] * heard`` (the odometry's per-walk signal offsets), formed chunk by chunk.
+    ``Y`` where ``mask`` is 0. ``offset`` (n, p) (or (n,): one per scan) with ``heard`` (n, p):
+    the signals are ``Y - offset * heard`` (the odometry's signal offsets of each scan's walk,
+    :func:`.odometry.signal_offsets`), formed chunk by chunk.
     Under a mask each chunk's per-AP psi2 is the dense product (``chunk p m^2``)."""
     n, p = Y.shape
     chunk = max(1, min(int(chunk), n))
@@ -362,7 +363,8 @@ def streaming_stats(Y, mu, S, Z, variance, lengthscales, mask=None, chunk: int =
         if M is not None:
             y = np.where(M > 0, y, 0.0)
         if offset is not None and heard is not None:
-            y = y - part(np.asarray(offset, dtype=np.float64)[:, None]) * part(heard)
+            o = np.asarray(offset, dtype=np.float64)
+            y = y - part(o[:, None] if o.ndim == 1 else o) * part(heard)
         args = (jnp.asarray(part(mu)), jnp.asarray(part(S, 1.0)), jnp.asarray(Z), variance,
                 lengthscales)
         if M is None:

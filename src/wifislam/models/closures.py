@@ -14,7 +14,8 @@ import numpy as np
 from ..errors import WifiSlamError
 from .odometry import levelled_dbm, signal_similarity
 
-__all__ = ["levelled_dbm", "wifi_closures", "walk_components", "ACCEPT_SDS", "CLOSURE_SD"]
+__all__ = ["levelled_dbm", "wifi_closures", "walk_components", "closure_penalty", "ACCEPT_SDS",
+           "CLOSURE_SD"]
 
 #: a closure's scans are trusted to this distance, m (the pose graph's default ``closure_sd``)
 CLOSURE_SD = 2.0
@@ -129,3 +130,19 @@ def walk_components(pairs, accepted, segment) -> np.ndarray:
     order = sorted(set(roots.tolist()), key=lambda r: (-sizes[r], r))
     label = {r: k for k, r in enumerate(order)}
     return np.array([label[r] for r in roots], dtype=np.int64)
+
+
+def closure_penalty(mu, arrays: dict):
+    """The closures' negative log-likelihood in a latent model (:mod:`.odometry`), at the means
+    ``mu`` (n, 2) in metres: ``w * 0.5 * sum_k log(1 + |mu_i - mu_j|^2 / CLOSURE_SD^2)`` over the
+    closures ``(i, j)`` of ``arrays`` (``closure_i``, ``closure_j``, ``closure_weight`` w; from
+    :func:`.odometry.odometry_arrays`).
+
+    The pose graph's closure edge (:func:`.pose_graph.closure_terms`: the Cauchy loss of
+    :func:`scipy.optimize.least_squares`, the same sd): a true closure's scans are at most a few
+    metres apart, a false one costs only logarithmically. JAX, O(m)."""
+    from .._jax import jnp
+
+    delta = mu[arrays["closure_i"]] - mu[arrays["closure_j"]]
+    q = jnp.sum(delta**2, axis=1) / CLOSURE_SD**2
+    return arrays["closure_weight"] * 0.5 * jnp.sum(jnp.log1p(q))

@@ -1,10 +1,11 @@
 """The DGLVM objective (DGLVM paper eq. 6) as pure JAX functions of the unconstrained parameters.
 
     F = sum_j F_j(q(X))  -  KL(q(X) || p(X))  +  lambda * log det R(q(X))  [- gamma * M(mu)]
-        [- P(theta, s, omega)]
+        [- P(theta, s, omega, b, c)]  [- C(mu)]
 
 :func:`dglvm_terms` evaluates the four terms (five with odometry: p(X) is then the odometry
-prior of :mod:`.odometry` and P the prior of its per-walk parameters), :func:`_negative_objective`
+prior of :mod:`.odometry`, P the prior of its per-walk parameters and C the WiFi closures'
+robust likelihood, :func:`.closures.closure_penalty`), :func:`_negative_objective`
 is the loss L-BFGS minimises (its scalar settings in one :class:`ObjectiveSettings`); the estimator is
 :class:`.bgplvm.DGLVM`.
 """
@@ -14,7 +15,7 @@ from __future__ import annotations
 from typing import NamedTuple
 
 from .._jax import jax, jnp
-from . import diversity, odometry, priors
+from . import closures, diversity, odometry, priors
 from .bound import collapsed_bound
 from .gp_base import constrain, latent_means
 
@@ -47,7 +48,9 @@ def dglvm_terms(params, data, *, jitter, diversity_jitter, dynamics, use_diversi
     (optional), times, segment, and with odometry the arrays of :func:`.odometry.odometry_arrays`
     under ``"odometry"``: then ``kl`` is KL(q(X) || p_odometry(X | theta, s, omega)) (the
     ``dynamics`` flag is ignored) and the terms have ``"odometry_prior"`` = -log p(theta, s,
-    omega) too, subtracted from the objective.
+    omega) too, subtracted from the objective, and with WiFi closures (``closure_i`` in the
+    odometry arrays) ``"closures"``, their negative log-likelihood
+    (:func:`.closures.closure_penalty`), subtracted too.
     """
     P = _unpack(params, K_bc, fix_noise)
     Y = data["Y"]
@@ -73,6 +76,8 @@ def latent_terms(P, data, *, diversity_jitter, dynamics, use_diversity, blocks=N
             P, centre_scale=not odometry.frame_fixed(data["odometry"]))
         kl = odometry.kl_odometry(P["mu"], P["S"], data["odometry"], walk)
         extra["odometry_prior"] = odometry.neg_log_walk_prior(P, data["odometry"])
+        if "closure_i" in data["odometry"]:  # WiFi loop closures, a robust likelihood term
+            extra["closures"] = closures.closure_penalty(P["mu"], data["odometry"])
     elif dynamics:
         tau = P["timescale"] if fixed_timescale is None else fixed_timescale
         kl = priors.kl_dynamics(P["mu"], P["S"], data["times"], data["segment"], tau)
@@ -119,8 +124,9 @@ def _negative_objective(params, jm, static, data, settings: ObjectiveSettings, b
                     fixed_timescale=fixed_tau, fix_noise=settings.fix_noise)
     objective = (t["data"] - t["kl"] + settings.diversity * t["logdet_R"]
                  - settings.motion_prior * t["motion"])
-    if "odometry_prior" in t:
-        objective = objective - t["odometry_prior"]
+    for name in ("odometry_prior", "closures"):
+        if name in t:
+            objective = objective - t[name]
     return -objective / settings.scale
 
 

@@ -45,12 +45,23 @@ marginals, which cannot hold a map in metres, and the odometry random walk alrea
 prior (a first-order Gauss-Markov chain as the OU prior, with a drift known from the phone). The
 diversity and motion priors stay available on top.
 
-Two more things change in the signal model of an odometry model (they are in the objective's
-``data`` term, :mod:`.dglvm_objective`):
+More changes in the signal model of an odometry model (in the objective's ``data`` term,
+:mod:`.dglvm_objective`, and in the estimator's defaults):
 
-* **signal offsets**: a walk's heard readings are ``f(x) + b_w + noise`` with a per-walk offset
-  ``b_w ~ N(0, OFFSET_SD^2)`` (phones differ by a constant: ~6 dB between the two IPIN 2023
-  phone models; a filled "not heard" value is not offset, :func:`heard_mask`);
+* **signal offsets**: walk ``w``'s heard readings of AP ``j`` are ``f_j(x) + b_w + c_wj +
+  noise`` with a per-walk offset ``b_w ~ N(0, OFFSET_SD^2)`` (phones differ by a constant: ~6 dB
+  between the two IPIN 2023 phone models) and a per-walk, per-AP offset
+  ``c_wj ~ N(0, AP_OFFSET_SD^2)`` (:func:`signal_offsets`; a filled "not heard" value is not
+  offset, :func:`heard_mask`). The second is what the real logs asked for: with a GP fitted at
+  the true positions of the IPIN 2023 walks, a walk's mean residual on one AP has 3-7 times the
+  variance independent noise would give, and without ``c`` the fit explains it by moving the
+  walk (started at the truth, it drifted to 2.6 m off, median of 7 routes; with ``c`` 1.4 m);
+* **missing readings**: the estimator's ``preprocessing="auto"`` is "missing" with odometry, an
+  AP not heard is a missing value, not a -92 dBm reading (the IPIN phones differ by ~7 dB in
+  sensitivity, so the fill value would be a phone-dependent reading);
+* **WiFi loop closures**: the pose graph's closures (:func:`.closures.wifi_closures`) enter the
+  objective as a robust likelihood of the latent means (:func:`.closures.closure_penalty`,
+  weight ``closure_weight``);
 * one GP **length scale** for both axes (the floor is isotropic), initialised at
   :data:`LENGTHSCALE` metres.
 
@@ -77,7 +88,8 @@ __all__ = ["Odometry", "kl_odometry", "expected_neg_log_prior", "neg_log_walk_pr
            "place_walks_with_rotations", "signal_similarity", "levelled_dbm", "odometry_arrays",
            "rotate", "infer_latents_odometry", "PARAM_NAMES", "HEADING_OFFSET_SD", "STEP_SCALE_SD",
            "HEADING_DRIFT_SD", "OFFSET_SD", "START_SD", "VARIANCE_FLOOR", "LENGTHSCALE", "ANCHOR_SD",
-           "align_to_anchors", "frame_fixed", "previous_scan"]
+           "align_to_anchors", "frame_fixed", "previous_scan", "AP_OFFSET_SD",
+           "initial_walk_params", "signal_offsets"]
 
 #: prior sd of a walk's heading offset theta_w, radians (29 degrees: the magnetic heading is a
 #: median 6-12 degrees off the floor frame (reference notes), but on two IPIN 2023 routes the
@@ -100,11 +112,27 @@ ANCHOR_SD = 1.0
 #: prior sd of a walk's signal offset b_w, in model units (0.4 = 6 dB in the uw-classic
 #: preprocessing: the two IPIN 2023 phone models differ by ~6 dB)
 OFFSET_SD = 0.4
+#: prior sd of a walk's offset on one AP, c_wj, in model units (0.2 = 3 dB at the uw-classic
+#: scale). Measured on the IPIN 2023 routes with a GP fitted at the true positions: a walk's
+#: mean residual on one AP has 3-7 times the variance that independent noise would give (~1-2 dB:
+#: the phone held differently, people, an AP's power). Without c the GP explains those offsets
+#: by moving the walk: started at the true positions, the fit moved to a map 2.6 m off (median
+#: of the 7 routes), with c 1.4 m; 1.5, 3 and 6 dB gave maps within 0.01 m of each other
+AP_OFFSET_SD = 0.2
 
-#: the raw (standard-normal) per-walk parameters in a model's parameter dict
-PARAM_NAMES = ("odo_heading", "odo_log_scale", "odo_drift", "odo_offset")
+#: the raw (standard-normal) per-walk parameters in a model's parameter dict: (W,) each, but
+#: ``odo_ap_offset`` (W, p)
+PARAM_NAMES = ("odo_heading", "odo_log_scale", "odo_drift", "odo_offset", "odo_ap_offset")
 _SDS = {"odo_heading": HEADING_OFFSET_SD, "odo_log_scale": STEP_SCALE_SD,
-        "odo_drift": HEADING_DRIFT_SD, "odo_offset": OFFSET_SD}
+        "odo_drift": HEADING_DRIFT_SD, "odo_offset": OFFSET_SD, "odo_ap_offset": AP_OFFSET_SD}
+
+
+def initial_walk_params(n_walks: int, n_aps: int) -> dict:
+    """The raw per-walk parameters at their prior mean: step factor 1, no heading offset or
+    drift, no signal offsets; (W,) each, ``odo_ap_offset`` (W, p)."""
+    out = {name: np.zeros(n_walks) for name in PARAM_NAMES}
+    out["odo_ap_offset"] = np.zeros((n_walks, n_aps))
+    return out
 
 
 # ----------------------------------------------------------------------------- the data
@@ -130,6 +158,10 @@ class Odometry:
     times : (n,) scan times, seconds; segment : (n,) int walk of each scan
     tracks : the :class:`~wifislam.data.pdr.PdrTrack` of each walk, when made by
         :meth:`from_trace` (else empty)
+    anchor_index, anchor_xy : known positions (k, 2) of the scans ``anchor_index`` (k,)
+        (:meth:`with_anchors`), or None
+    closures : (m, 2) pairs of scans that WiFi says are at one place
+        (:func:`.closures.wifi_closures`, :meth:`with_closures`), or None
 
     The previous scan of a walk is its previous scan in array order (as in
     :func:`~wifislam.data.pdr.displacements_at`).
@@ -142,6 +174,7 @@ class Odometry:
     tracks: tuple = ()
     anchor_index: np.ndarray | None = None
     anchor_xy: np.ndarray | None = None
+    closures: np.ndarray | None = None
 
     def __post_init__(self):
         d = np.array(self.displacements, dtype=np.float64)
@@ -180,11 +213,21 @@ class Odometry:
                 raise WifiSlamError(f"anchor scan indices must be in 0..{n - 1}")
             object.__setattr__(self, "anchor_index", idx)
             object.__setattr__(self, "anchor_xy", xy)
+        if self.closures is not None:
+            pairs = np.array(self.closures, dtype=np.int64).reshape(-1, 2)
+            if pairs.size and (pairs.min() < 0 or pairs.max() >= n):
+                raise WifiSlamError(f"closure scan indices must be in 0..{n - 1}")
+            object.__setattr__(self, "closures", pairs)
 
     def with_anchors(self, index, xy) -> "Odometry":
         """The same odometry with known positions ``xy`` (k, 2), metres in the building frame,
         of the scans ``index`` (k,) (:class:`~wifislam.data.anchors.Anchors`)."""
         return dataclasses.replace(self, anchor_index=index, anchor_xy=xy)
+
+    def with_closures(self, pairs) -> "Odometry":
+        """The same odometry with WiFi loop closures ``pairs`` (m, 2) of scan indices (the
+        closure term of the objective, :func:`.closures.closure_penalty`)."""
+        return dataclasses.replace(self, closures=pairs)
 
     @property
     def n_anchors(self) -> int:
@@ -227,14 +270,17 @@ class Odometry:
         return out
 
 
-def odometry_arrays(odo: Odometry, noise: float = 1.0, heard=None) -> dict:
+def odometry_arrays(odo: Odometry, noise: float = 1.0, heard=None,
+                    closure_weight: float = 1.0) -> dict:
     """The arrays of the odometry prior (JAX), for a model's data dict.
 
     ``d`` (n, 2), ``v`` (n,) variances (``noise * variances``, :data:`START_SD`^2 at a walk's
     first scan), ``prev`` (n,) previous scan (0 at first scans, masked), ``step`` (n,) 1.0 where
     there is a previous scan, ``walk`` (n,) walk ids, ``tau`` (n,) seconds from the walk's
     midpoint time to the interval's midpoint, and ``heard`` (n, p) 1.0 where a reading was heard
-    (where the walk's signal offset applies; given as ``heard``, else none).
+    (where the walk's signal offset applies; given as ``heard``, else none); with anchors
+    ``anchor_index``, ``anchor_xy``; with closures ``closure_i``, ``closure_j`` (m,) and
+    ``closure_weight`` (the closure term's weight, :func:`.closures.closure_penalty`).
     """
     prev = previous_scan(odo.segment)
     step = prev >= 0
@@ -255,6 +301,10 @@ def odometry_arrays(odo: Odometry, noise: float = 1.0, heard=None) -> dict:
     if odo.n_anchors:
         out["anchor_index"] = jnp.asarray(odo.anchor_index)
         out["anchor_xy"] = jnp.asarray(odo.anchor_xy)
+    if odo.closures is not None and odo.closures.shape[0] and float(closure_weight) > 0:
+        out["closure_i"] = jnp.asarray(odo.closures[:, 0])
+        out["closure_j"] = jnp.asarray(odo.closures[:, 1])
+        out["closure_weight"] = jnp.asarray(float(closure_weight))
     return out
 
 
@@ -287,14 +337,24 @@ def walk_parameters(params: dict, centre_scale: bool = True) -> dict:
             "heading_drift": HEADING_DRIFT_SD * params["odo_drift"]}
 
 
+def signal_offsets(params: dict):
+    """(W, p) the signal offset of every walk on every AP, ``b_w + c_wj``: a walk's offset
+    ``b_w = OFFSET_SD * raw`` (phones differ by a constant) plus its offset on each AP
+    ``c_wj = AP_OFFSET_SD * raw`` ((W, 1) where ``params`` has no ``odo_ap_offset``: a model
+    saved before it existed)."""
+    b = OFFSET_SD * params["odo_offset"][:, None]
+    if "odo_ap_offset" not in params:
+        return b
+    return b + AP_OFFSET_SD * params["odo_ap_offset"]
+
+
 def offset_signals(Y, arrays: dict, params: dict):
-    """``Y - b_w`` on the heard readings (``arrays["heard"]``) of every walk ``w``: the signals
-    the GP explains, with each walk's signal offset ``b_w = OFFSET_SD * raw`` taken out (phones
-    differ by a constant; a filled "not heard" value is not offset)."""
+    """``Y - b_w - c_wj`` on the heard readings (``arrays["heard"]``) of every walk ``w`` and AP
+    ``j``: the signals the GP explains, with the walks' signal offsets
+    (:func:`signal_offsets`) taken out (a filled "not heard" value is not offset)."""
     if "heard" not in arrays or "odo_offset" not in params:
         return Y
-    b = OFFSET_SD * params["odo_offset"]
-    return Y - b[arrays["walk"]][:, None] * arrays["heard"]
+    return Y - signal_offsets(params)[arrays["walk"]] * arrays["heard"]
 
 
 def rotate(d, phi):
@@ -647,7 +707,8 @@ def infer_latents_odometry(model, data, odo: Odometry | None = None, max_iter: i
     if with_odometry:
         arrays = odometry_arrays(odo, getattr(model, "odometry_noise", 1.0),
                                  heard_mask(model.preprocessing_, Y))
-        params0.update({name: jnp.zeros(odo.n_walks) for name in PARAM_NAMES})
+        params0.update({k: jnp.asarray(v) for k, v in
+                        initial_walk_params(odo.n_walks, Y.shape[1]).items()})
     Yj = jnp.asarray(np.where(obs, Y, 0.0))
     obs_j = jnp.asarray(obs & ok[:, None])
     args = (post, Yj, obs_j, arrays, jnp.asarray(centre), jnp.asarray(spread))

@@ -290,9 +290,9 @@ def streaming_qu(Y, mu, S, Z, variance, lengthscales, noise, kuu_jitter, mask=No
                  chunk: int = 2048, offset=None, heard=None):
     """:func:`optimal_qu` in one streaming pass over chunks of ``chunk`` scans
     (:func:`.bound.streaming_stats`): memory O(chunk (m + p) + p m^2) whatever n is (Y, mu, S may
-    be numpy arrays; NaN in Y where ``mask`` is 0 are ignored). ``offset`` (n,) with ``heard``
-    (n, p): the signals are ``Y - offset[:, None] * heard`` (the odometry's per-walk signal
-    offsets, :func:`.odometry.offset_signals`), formed chunk by chunk."""
+    be numpy arrays; NaN in Y where ``mask`` is 0 are ignored). ``offset`` (n, p) or (n,) with
+    ``heard`` (n, p): the signals are ``Y - offset * heard`` (the odometry's signal offsets,
+    :func:`.odometry.offset_signals`), formed chunk by chunk."""
     st = streaming_stats(Y, mu, S, Z, variance, lengthscales, mask, chunk, offset, heard)
     L = _chol_kuu(jnp.asarray(Z), variance, lengthscales, kuu_jitter)
     if mask is None:
@@ -566,8 +566,7 @@ def _initial_state(params0, host, data, cfg, n, masked):
         P = _unpack({**glob, "mu": params0["mu"], "S": params0["S"]}, None, False)
         offset = None
         if cfg.odometry and "heard" in host and "odo_offset" in P:
-            offset = np.asarray(odometry.OFFSET_SD * P["odo_offset"])[
-                np.asarray(data["odometry"]["walk"])]
+            offset = np.asarray(odometry.signal_offsets(P))[np.asarray(data["odometry"]["walk"])]
         qm, qc = streaming_qu(host["Y"], P["mu"], P["S"], P["Z"], P["variance"],
                               P["lengthscales"], P["noise"], cfg.jitter * jm * P["variance"],
                               host["mask"] if masked else None, offset=offset,
