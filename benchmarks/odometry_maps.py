@@ -32,6 +32,12 @@ Run from the repository root (~6 min on this 2-core CPU)::
     /work/venv/bin/python benchmarks/odometry_maps.py
     /work/venv/bin/python benchmarks/odometry_maps.py --datasets IPIN --json out.json
     /work/venv/bin/python benchmarks/odometry_maps.py --odometry-noise 0.3 --skip-wifi
+    /work/venv/bin/python benchmarks/odometry_maps.py --simulated   # ~4 min
+
+``--simulated`` instead fits the odometry model on the simulated phone floors of
+``graphslam_maps.py`` (scenarios loops, mall, revisits; 3 seeds each; each walk with its own
+device offset) and prints the median similarity ATE per scenario: the check that the simulator's
+maps do not get worse when the model changes (run it with the old and the new code).
 """
 
 from __future__ import annotations
@@ -188,6 +194,25 @@ def fmt(v, digits=2):
     return "-" if v is None or not np.isfinite(v) else f"{v:.{digits}f}"
 
 
+def simulated(args) -> list[dict]:
+    """The odometry model on the simulated phone floors (module docstring)."""
+    from graphslam_maps import SCENARIOS, phone_walks
+
+    rows = []
+    for scenario in ("loops", "mall", "revisits"):
+        errs = []
+        for spec, n_walks, laps, radio in SCENARIOS[scenario]:
+            for seed in (0, 1, 2):
+                tr = phone_walks(spec, seed, n_walks, laps, radio)
+                m = make_model("dglvm", "recommended", odometry=True, max_iter=args.max_iter,
+                               seed=args.seed).fit(tr)
+                errs.append(ate(m.latent_mean_, tr.positions)[0])
+        rows.append({"scenario": scenario, "ate_sim": float(np.median(errs)), "floors": errs})
+        print(f"{scenario:9s} median ATE sim {np.median(errs):.2f} m over {len(errs)} floors "
+              f"({', '.join(f'{e:.2f}' for e in errs)})", flush=True)
+    return rows
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--datasets", nargs="+", default=["F4", "F5", "IPIN"],
@@ -201,7 +226,14 @@ def main(argv=None):
                          "keeps the preset's 1.0)")
     ap.add_argument("--skip-wifi", action="store_true", help="no WiFi-only fits")
     ap.add_argument("--json", help="write the rows here")
+    ap.add_argument("--simulated", action="store_true",
+                    help="the odometry model on simulated phone floors instead (docstring)")
     args = ap.parse_args(argv)
+    if args.simulated:
+        rows = simulated(args)
+        if args.json:
+            Path(args.json).write_text(json.dumps(rows, indent=1))
+        return
     if not DATA.exists():
         sys.exit(f"no data folder {DATA}")
     t_start = time.perf_counter()

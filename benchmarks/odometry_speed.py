@@ -7,7 +7,10 @@ odometry fits start from the WiFi-similarity vote (``odometry_placement="place_w
 placement is not what is timed). Every objective-and-gradient evaluation is timed
 (:class:`odometry_maps.EvalTimer`), and each fit's iterations by an L-BFGS callback. Reported:
 the median over the repeats of each fit's median ms per evaluation and per iteration, and the
-ratio odometry / WiFi-only.
+ratio odometry / WiFi-only. By default each fit has its own default preprocessing (the odometry
+model treats an AP not heard as missing, the WiFi-only one as a -92 dBm reading); with
+``--preprocessing uw-classic`` (or ``missing``) both have the same, and the ratio is the cost of
+the odometry terms alone.
 
 Run from the repository root (~3 min on this 2-core CPU)::
 
@@ -32,9 +35,11 @@ from odometry_maps import (DATA, TARGET_SLOWDOWN, Clock, EvalTimer,  # noqa: E40
 from wifislam.models.registry import make_model  # noqa: E402
 
 
-def timed_fit(trace, odometry: bool, max_iter: int, seed: int) -> tuple[float, float]:
+def timed_fit(trace, odometry: bool, max_iter: int, seed: int,
+              preprocessing: str = "auto") -> tuple[float, float]:
     """(ms per evaluation, ms per iteration): medians over one fit."""
     extra = {"odometry": True, "odometry_placement": "place_walks"} if odometry else {}
+    extra["preprocessing"] = preprocessing
     clock = Clock()
     with EvalTimer() as timer:
         make_model("dglvm", "recommended", callback=clock, max_iter=max_iter, seed=seed,
@@ -49,6 +54,10 @@ def main(argv=None):
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--max-iter", type=int, default=150)
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--preprocessing", default="auto",
+                    help="of both fits (default auto: uw-classic for WiFi only, missing with "
+                         "odometry, as a user gets them; one value for both times the odometry "
+                         "terms alone)")
     ap.add_argument("--json", help="write the rows here")
     args = ap.parse_args(argv)
     if not DATA.exists():
@@ -64,7 +73,8 @@ def main(argv=None):
         runs = {False: [], True: []}
         for _ in range(int(args.repeats)):
             for odometry in (False, True):
-                runs[odometry].append(timed_fit(trace, odometry, args.max_iter, args.seed))
+                runs[odometry].append(timed_fit(trace, odometry, args.max_iter, args.seed,
+                                                args.preprocessing))
         w = np.median(np.array(runs[False]), axis=0)
         o = np.median(np.array(runs[True]), axis=0)
         row = {"data": name, "scans": trace.n_scans, "aps": trace.n_aps,

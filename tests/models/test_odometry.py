@@ -279,6 +279,17 @@ def test_signal_offsets_per_walk_and_ap():
     assert init["odo_ap_offset"].shape == (4, 7) and init["odo_heading"].shape == (4,)
 
 
+def test_auto_preprocessing_treats_missed_aps_as_missing_on_few_aps():
+    from wifislam.models.bgplvm import MISSING_MAX_APS
+
+    model = DGLVM(latent_dim=2, odometry=True)
+    assert model._resolved_preprocessing(MISSING_MAX_APS) == "missing"
+    assert model._resolved_preprocessing(MISSING_MAX_APS + 1) == "uw-classic"  # the cost
+    assert DGLVM(latent_dim=2)._resolved_preprocessing(10) == "uw-classic"
+    assert DGLVM(latent_dim=2, odometry=True,
+                 preprocessing="nan-floor")._resolved_preprocessing(10) == "nan-floor"
+
+
 def test_without_odometry_nothing_changes(wifi_only):
     assert wifi_only.preprocessing_.method == "uw-classic"  # "auto" without odometry
     assert wifi_only.heading_offset_ is None and wifi_only.odometry_ is None

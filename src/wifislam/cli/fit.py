@@ -38,10 +38,12 @@ EXAMPLES_FIT = """
         dglvm fuse the steps and headings of pedestrian dead reckoning with the WiFi map: one
         map of all walks, in metres (latent.csv's z1, z2 are x, y). --anchors FILE.csv
         (trace,time,x,y: a few known positions) puts that map, or the pose graph's (--method
-        graphslam), in the building's frame. The pose graph (PDR walks joined by WiFi loop
-        closures, then bent by them scan by scan) drew the better maps of the IPIN 2023 logs
-        (1.03 m against 2.58 m, README) and as good ones of the ILC floors; the DGLVM also gives
-        the signal map of every AP."""
+        graphslam), in the building's frame. Phone walks also get a signal offset per walk and
+        AP, the WiFi loop closures in the objective, and (up to 500 APs) missed APs as missing
+        values. The pose graph (PDR walks joined by WiFi loop closures, then bent by them scan
+        by scan) drew the better maps of the IPIN 2023 logs (1.03 m against 1.45 m, README)
+        and as good ones of the ILC floors, in less time; the DGLVM also gives the signal map
+        of every AP."""
 
 
 def _stop_note(summary) -> str:

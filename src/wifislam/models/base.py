@@ -168,9 +168,10 @@ class LatentModel(BaseEstimator):
         if "preprocessing" in self._get_param_names():
             _preprocessing(self._resolved_preprocessing())
 
-    def _resolved_preprocessing(self):
-        """The preprocessing a fit uses: the ``preprocessing`` setting, with ``"auto"`` (a
-        model's choice by its other settings) as "uw-classic" unless the model says otherwise."""
+    def _resolved_preprocessing(self, n_aps: int | None = None):
+        """The preprocessing a fit of ``n_aps`` APs uses: the ``preprocessing`` setting, with
+        ``"auto"`` (a model's choice by its other settings and the data) as "uw-classic" unless
+        the model says otherwise."""
         spec = getattr(self, "preprocessing", "uw-classic")
         return "uw-classic" if isinstance(spec, str) and spec == "auto" else spec
 
@@ -260,7 +261,8 @@ class LatentModel(BaseEstimator):
             warnings.warn(f"dropped {self.n_aps_dropped_:,} of {n_aps:,} APs heard in fewer than "
                           f"{self.min_ap_scans} training scans (min_ap_scans)", stacklevel=3)
         self.ap_ids_ = list(trace.ap_ids)
-        self.preprocessing_ = _preprocessing(self._resolved_preprocessing()).fit(trace.rssi)
+        self.preprocessing_ = _preprocessing(
+            self._resolved_preprocessing(trace.n_aps)).fit(trace.rssi)
         self.train_positions_ = None if trace.positions is None else np.array(trace.positions)
         self.train_times_ = np.array(trace.times)
         self.train_segment_ = np.array(trace.segment)

@@ -68,6 +68,14 @@ class _OdometryData(PreparedData):
     odometry: odo_prior.Odometry | None = None
 
 
+#: ``preprocessing="auto"`` of an odometry model treats an AP not heard as missing up to this many
+#: APs, and as a -92 dBm reading above: the exact missing-data bound keeps one m x m psi2 and
+#: Cholesky per AP, which on a floor of ~2,000 APs cost 19 times the dense bound per evaluation
+#: (ILC F4: 396 against 21 ms, ``benchmarks/odometry_speed.py``); the IPIN 2023 routes have 38-105
+#: APs, the ILC floors ~2,000
+MISSING_MAX_APS = 500
+
+
 class DGLVM(GPLatentModel):
     """Diversified Generative Latent Variable Model (DGLVM paper section 4).
 
@@ -88,8 +96,11 @@ class DGLVM(GPLatentModel):
     init_snr : initial signal-to-noise ratio: noise variance = variance of Y / init_snr
     init_timescale : initial OU time scale as a fraction of the walk's duration
     preprocessing : a :class:`~wifislam.data.Preprocessing` or its method name; "auto"
-        (default): "missing" with odometry (an AP not heard is missing, not a -92 dBm reading:
-        phones differ in sensitivity), else "uw-classic"
+        (default): "missing" with odometry on at most :data:`MISSING_MAX_APS` APs (an AP not
+        heard is missing, not a -92 dBm reading: phones differ in sensitivity; IPIN 2023 median
+        map ATE 1.55 m against 1.81 m, both with the per-AP signal offsets), else "uw-classic"
+        (the exact missing-data bound costs one m x m Cholesky per AP: 19 times the dense bound
+        on a floor of ~2,000 APs)
     jitter : Kuu jitter relative to the kernel variance (``Kuu + jitter * variance * I``)
     diversity_jitter : added to the unit diagonal of R before its Cholesky
     diversity_block_size : None = exact log det R when n <= 600 (``EXACT_LOGDET_MAX_N``), else
@@ -330,10 +341,13 @@ class DGLVM(GPLatentModel):
             odo = odo.with_anchors(*anchors.match(trace))
         return odo
 
-    def _resolved_preprocessing(self):
+    def _resolved_preprocessing(self, n_aps: int | None = None):
+        """``preprocessing="auto"``: "missing" with odometry on at most :data:`MISSING_MAX_APS`
+        APs (``n_aps``; unknown before the fit: "missing"), else "uw-classic"."""
         spec = self.preprocessing
         if isinstance(spec, str) and spec == "auto":
-            return "missing" if self.odometry else "uw-classic"
+            few = n_aps is None or n_aps <= MISSING_MAX_APS
+            return "missing" if self.odometry and few else "uw-classic"
         return spec
 
     def _with_closures(self, trace: ScanTrace, odo):
