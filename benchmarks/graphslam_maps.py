@@ -265,8 +265,13 @@ SCENARIOS = {
 }
 
 
-def phone_walks(floor: dict, seed, n_walks=6, laps=0.6, radio=None, offset_db=4.0):
-    """Simulated phone walks of one floor, each with its own device offset (dB)."""
+def phone_walks(floor: dict, seed, n_walks=6, laps=0.6, radio=None, offset_db=4.0,
+                sensitivity_dbm=None):
+    """Simulated phone walks of one floor, each with its own device offset (dB). With
+    ``sensitivity_dbm`` a phone hears a reading only when its offset value is at least that (a
+    less sensitive phone misses the weakest APs, as the IPIN 2023 phones do: the one reading
+    ~5-7 dB lower hears 1-3 fewer APs per scan); without, the offset leaves the heard set as
+    the simulator made it."""
     from wifislam.data.simulator import simulate
     from wifislam.data.simulator.floor import make_floor
 
@@ -274,6 +279,8 @@ def phone_walks(floor: dict, seed, n_walks=6, laps=0.6, radio=None, offset_db=4.
                   imu=True, speed=1.0, **(radio or {}))
     off = np.random.default_rng(seed + 100).uniform(-offset_db, offset_db, tr.n_segments)
     rssi = np.minimum(tr.rssi + off[tr.segment][:, None], -1.0)
+    if sensitivity_dbm is not None:
+        rssi = np.where(rssi >= sensitivity_dbm, rssi, np.nan)
     return dataclasses.replace(tr, rssi=rssi, splits={}, split_labels={}).select_aps(min_scans=1)
 
 

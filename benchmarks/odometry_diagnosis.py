@@ -110,6 +110,7 @@ def main(argv=None):
         warnings.simplefilter("ignore")
         traces = load_datasets(["IPIN"])
     rows = {"truth": [], "own": []}
+    warnings.simplefilter("ignore")  # all-NaN columns of the levelling, sklearn's bounds
     for name, trace in traces.items():
         line = [name]
         if both or args.residuals:

@@ -203,9 +203,10 @@ def simulated(args) -> list[dict]:
         errs = []
         for spec, n_walks, laps, radio in SCENARIOS[scenario]:
             for seed in (0, 1, 2):
-                tr = phone_walks(spec, seed, n_walks, laps, radio)
+                tr = phone_walks(spec, seed, n_walks, laps, radio,
+                                 sensitivity_dbm=args.sensitivity)
                 m = make_model("dglvm", "recommended", odometry=True, max_iter=args.max_iter,
-                               seed=args.seed).fit(tr)
+                               seed=args.seed, **json.loads(args.settings)).fit(tr)
                 errs.append(ate(m.latent_mean_, tr.positions)[0])
         rows.append({"scenario": scenario, "ate_sim": float(np.median(errs)), "floors": errs})
         print(f"{scenario:9s} median ATE sim {np.median(errs):.2f} m over {len(errs)} floors "
@@ -226,6 +227,11 @@ def main(argv=None):
                          "keeps the preset's 1.0)")
     ap.add_argument("--skip-wifi", action="store_true", help="no WiFi-only fits")
     ap.add_argument("--json", help="write the rows here")
+    ap.add_argument("--settings", default="{}",
+                    help="with --simulated: JSON settings of the odometry model")
+    ap.add_argument("--sensitivity", type=float, default=None,
+                    help="with --simulated: each phone's sensitivity, dBm (its readings below "
+                         "are not heard; default: the simulator's heard set)")
     ap.add_argument("--simulated", action="store_true",
                     help="the odometry model on simulated phone floors instead (docstring)")
     args = ap.parse_args(argv)
