@@ -235,6 +235,7 @@ def test_odometry_fit_recovers_the_two_walk_floor(floor, fitted, wifi_only):
     pairs = fitted.odometry_.closures
     assert len(pairs) > 10 and (tr.segment[pairs[:, 0]] != tr.segment[pairs[:, 1]]).all()
     assert fitted.preprocessing_.method == "missing"  # "auto" with odometry
+    assert "WiFi loop closures in the objective" in fitted.placement_  # what the CLI prints
     assert np.allclose(fitted.lengthscales_[0], fitted.lengthscales_[1])  # one length scale
     assert set(fitted.terms_) == {"data", "kl", "logdet_R", "motion", "odometry_prior",
                                   "closures"}

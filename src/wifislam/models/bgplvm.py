@@ -375,6 +375,11 @@ class DGLVM(GPLatentModel):
         X, angles, how = place_walks_for_fit(rssi, odo.positions(), odo.segment,
                                              self.odometry_placement)
         self.placement_ = f"{odo.n_walks} walks placed {how} in {time.perf_counter() - t0:.1f} s"
+        if odo.closures is not None:
+            self.placement_ += (f"; {len(odo.closures):,} WiFi loop closures in the objective "
+                                f"(closure_weight {self.closure_weight:g})")
+        if self.preprocessing_.method == "missing":
+            self.placement_ += "; an AP not heard is a missing value (preprocessing 'missing')"
         for w, a in angles.items():
             theta[w] = a
         return odo_prior.align_to_anchors(X, theta, odo)
