@@ -194,6 +194,13 @@ def fmt(v, digits=2):
     return "-" if v is None or not np.isfinite(v) else f"{v:.{digits}f}"
 
 
+def finish(rows, json_path, t_start) -> None:
+    """The closing lines of a benchmark run: the total time, the rows as JSON to ``json_path``."""
+    print(f"total {time.perf_counter() - t_start:.0f} s")
+    if json_path:
+        Path(json_path).write_text(json.dumps(rows, indent=1))
+
+
 def simulated(args) -> list[dict]:
     """The odometry model on the simulated phone floors (module docstring)."""
     from graphslam_maps import SCENARIOS, phone_walks
@@ -235,14 +242,12 @@ def main(argv=None):
     ap.add_argument("--simulated", action="store_true",
                     help="the odometry model on simulated phone floors instead (docstring)")
     args = ap.parse_args(argv)
+    t_start = time.perf_counter()
     if args.simulated:
-        rows = simulated(args)
-        if args.json:
-            Path(args.json).write_text(json.dumps(rows, indent=1))
+        finish(simulated(args), args.json, t_start)
         return
     if not DATA.exists():
         sys.exit(f"no data folder {DATA}")
-    t_start = time.perf_counter()
     traces = load_datasets(args.datasets)
     rows = []
     head = (f"{'data':7s} {'method':9s} {'scans':>5s} {'walks':>5s} {'ATE sim':>8s} "
@@ -285,9 +290,7 @@ def main(argv=None):
         print(f"odometry / WiFi-only time per {what}: median {np.median(v):.2f} (range "
               f"{min(v):.2f}-{max(v):.2f}, worst {worst}; one fit each, so machine noise: the "
               f"target <= {TARGET_SLOWDOWN} is checked by odometry_speed.py)")
-    print(f"total {time.perf_counter() - t_start:.0f} s")
-    if args.json:
-        Path(args.json).write_text(json.dumps(rows, indent=1))
+    finish(rows, args.json, t_start)
 
 
 if __name__ == "__main__":

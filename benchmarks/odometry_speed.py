@@ -21,7 +21,6 @@ Run from the repository root (~3 min on this 2-core CPU)::
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 import time
 from pathlib import Path
@@ -30,7 +29,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from odometry_maps import (DATA, TARGET_SLOWDOWN, Clock, EvalTimer,  # noqa: E402
-                           load_datasets)
+                           finish, load_datasets)
 
 from wifislam.models.registry import make_model  # noqa: E402
 
@@ -90,9 +89,7 @@ def main(argv=None):
     print(f"target: odometry / WiFi-only time per evaluation <= {TARGET_SLOWDOWN} for every "
           f"data set: {'PASS' if worst['ratio_eval'] <= TARGET_SLOWDOWN else 'FAIL'} (worst "
           f"{worst['data']} {worst['ratio_eval']:.2f})")
-    print(f"total {time.perf_counter() - t0:.0f} s")
-    if args.json:
-        Path(args.json).write_text(json.dumps(rows, indent=1))
+    finish(rows, args.json, t0)
 
 
 if __name__ == "__main__":

@@ -289,6 +289,13 @@ def test_auto_preprocessing_treats_missed_aps_as_missing_on_few_aps():
     assert DGLVM(latent_dim=2)._resolved_preprocessing(10) == "uw-classic"
     assert DGLVM(latent_dim=2, odometry=True,
                  preprocessing="nan-floor")._resolved_preprocessing(10) == "nan-floor"
+    # "missing" keeps every heard reading (nan-floor drops those at or below its floor)
+    from wifislam.data import Preprocessing
+
+    rssi = np.array([[-60.0, -95.0, np.nan]])
+    np.testing.assert_allclose(Preprocessing("missing").transform(rssi),
+                               [[25.0 / 15, -10.0 / 15, np.nan]])
+    assert np.isnan(Preprocessing("nan-floor").transform(rssi)[0, 1:]).all()
 
 
 def test_without_odometry_nothing_changes(wifi_only):

@@ -87,6 +87,12 @@ def test_placement_keeps_a_vote_that_joined_every_walk():
     X, angles, how = place_walks_for_fit(tr.rssi, tracks, seg)
     np.testing.assert_array_equal(X, X_vote)
     assert angles == a_vote and "joined every walk" in how
+    # closures handed in (the odometry fit has them already) are the ones used: none join nothing
+    from wifislam.models.closures import wifi_closures
+
+    pairs, _ = wifi_closures(tr.rssi, seg)
+    assert walk_groups(tr.rssi, X_vote, seg, pairs=pairs).max() == 0
+    assert walk_groups(tr.rssi, X_vote, seg, pairs=np.zeros((0, 2), int)).max() == 2
     with pytest.raises(WifiSlamError, match="placement"):
         place_walks_for_fit(tr.rssi, T, seg, "nearest")
 

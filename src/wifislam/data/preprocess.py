@@ -16,8 +16,9 @@ Methods
 ``"missing"``
     An AP not heard is missing, and only that: every heard reading is kept, scaled as above.
     The phone default of the odometry models (:class:`~wifislam.models.bgplvm.DGLVM` with
-    ``odometry=True``): phone models differ in sensitivity (the two IPIN 2023 phones by ~7 dB),
-    so a "not heard" fill value would be a phone-dependent reading.
+    ``odometry=True``) on at most ``MISSING_MAX_APS`` = 500 APs: phone models differ in
+    sensitivity (the two IPIN 2023 phones by ~7 dB), so a "not heard" fill value would be a
+    phone-dependent reading.
 ``"standardize"``
     Absent readings filled with ``fill_dbm``, then each AP is centred and scaled by its mean and
     standard deviation on the training scans (learned at ``fit``; a constant AP gets std 1).
@@ -87,8 +88,9 @@ class Preprocessing:
             out /= self.scale
             return out
         if self.method in ("nan-floor", "missing"):
-            out = np.where(rssi <= self.floor_dbm, np.nan, rssi) if self.method == "nan-floor" \
-                else np.array(rssi)
+            out = np.array(rssi)
+            if self.method == "nan-floor":
+                out[out <= self.floor_dbm] = np.nan
             out -= self.offset
             out /= self.scale
             return out

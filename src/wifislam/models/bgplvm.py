@@ -373,7 +373,7 @@ class DGLVM(GPLatentModel):
         rssi = trace.select_aps(self.ap_ids_).rssi
         t0 = time.perf_counter()
         X, angles, how = place_walks_for_fit(rssi, odo.positions(), odo.segment,
-                                             self.odometry_placement)
+                                             self.odometry_placement, closures=odo.closures)
         self.placement_ = f"{odo.n_walks} walks placed {how} in {time.perf_counter() - t0:.1f} s"
         if odo.closures is not None:
             self.placement_ += (f"; {len(odo.closures):,} WiFi loop closures in the objective "

@@ -56,9 +56,10 @@ More changes in the signal model of an odometry model (in the objective's ``data
   the true positions of the IPIN 2023 walks, a walk's mean residual on one AP has 3-7 times the
   variance independent noise would give, and without ``c`` the fit explains it by moving the
   walk (started at the truth, it drifted to 2.6 m off, median of 7 routes; with ``c`` 1.4 m);
-* **missing readings**: the estimator's ``preprocessing="auto"`` is "missing" with odometry, an
-  AP not heard is a missing value, not a -92 dBm reading (the IPIN phones differ by ~7 dB in
-  sensitivity, so the fill value would be a phone-dependent reading);
+* **missing readings**: the estimator's ``preprocessing="auto"`` is "missing" with odometry on
+  at most :data:`.bgplvm.MISSING_MAX_APS` APs, an AP not heard is a missing value, not a -92 dBm
+  reading (the IPIN phones differ by ~7 dB in sensitivity, so the fill value would be a
+  phone-dependent reading; above, the exact missing-data bound costs too much);
 * **WiFi loop closures**: the pose graph's closures (:func:`.closures.wifi_closures`) enter the
   objective as a robust likelihood of the latent means (:func:`.closures.closure_penalty`,
   weight ``closure_weight``);

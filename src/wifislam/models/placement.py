@@ -49,18 +49,22 @@ PLACEMENTS = ("path_loss", "place_walks")
 PATH_LOSS_MAX_SCANS = 20_000
 
 
-def walk_groups(rssi, X, segment, accept_m: float = ACCEPT_SDS * CLOSURE_SD) -> np.ndarray:
+def walk_groups(rssi, X, segment, accept_m: float = ACCEPT_SDS * CLOSURE_SD,
+                pairs=None) -> np.ndarray:
     """(W,) the group of every walk: the connected components of the walks joined by WiFi
     closures (:func:`.closures.wifi_closures`, defaults) whose scans are at most ``accept_m``
     apart in the map ``X`` (n, 2). 0 = the largest group (by scans); all 0: ``X`` joins every
-    walk."""
+    walk. ``pairs``: those closures, when already computed."""
     seg = np.asarray(segment).reshape(-1)
-    pairs, _ = wifi_closures(rssi, seg)
+    if pairs is None:
+        pairs, _ = wifi_closures(rssi, seg)
+    pairs = np.asarray(pairs, dtype=np.int64).reshape(-1, 2)
     close = np.linalg.norm(X[pairs[:, 0]] - X[pairs[:, 1]], axis=1) <= accept_m
     return walk_components(pairs, close, seg)
 
 
-def place_walks_for_fit(rssi, tracks, segment, placement: str = "path_loss", anchor=None):
+def place_walks_for_fit(rssi, tracks, segment, placement: str = "path_loss", anchor=None,
+                        closures=None):
     """The starting map of a phone fit, each walk's rotation and what was done:
     ``(X (n, 2), {walk: angle}, how)``, ``how`` a phrase for the user ("by WiFi similarity and a
     path-loss model", ...).
@@ -68,7 +72,8 @@ def place_walks_for_fit(rssi, tracks, segment, placement: str = "path_loss", anc
     ``rssi`` (n, p) dBm (NaN = not heard); ``tracks`` (n, 2) each walk's PDR positions in one
     heading frame; ``segment`` (n,) walk ids 0 .. W - 1; ``anchor``: the walk that stays where
     it is (default: the one with the most scans). ``placement``: "path_loss" (default) or
-    "place_walks" (module docstring).
+    "place_walks" (module docstring). ``closures``: the pairs of
+    :func:`.closures.wifi_closures` (defaults) of ``rssi``, when the caller has them already.
     """
     if placement not in PLACEMENTS:
         raise WifiSlamError(f"unknown placement {placement!r}; choose one of "
@@ -80,7 +85,7 @@ def place_walks_for_fit(rssi, tracks, segment, placement: str = "path_loss", anc
     if seg.size > PATH_LOSS_MAX_SCANS:
         return X, angles, (f"by WiFi similarity (the path-loss model is skipped above "
                            f"{PATH_LOSS_MAX_SCANS:,} scans)")
-    if walk_groups(rssi, X, seg).max() == 0:  # the vote joined every walk: it stands
+    if walk_groups(rssi, X, seg, pairs=closures).max() == 0:  # the vote joined every walk
         return X, angles, "by WiFi similarity (its closures joined every walk)"
     fit = place_by_path_loss(levelled_dbm(rssi, seg)[0], X, seg, anchor=anchor)
     return (fit.positions, {w: a + float(fit.rotation[w]) for w, a in angles.items()},
