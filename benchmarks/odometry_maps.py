@@ -180,7 +180,7 @@ def evaluate(name, trace, args) -> list[dict]:
     with EvalTimer() as timer:
         m = make_model("dglvm", "recommended", callback=clock, odometry=True,
                        odometry_noise=args.odometry_noise, motion_prior=args.motion_prior,
-                       **settings).fit(trace)
+                       **settings, **json.loads(args.settings)).fit(trace)
     row("odometry", *ate(m.latent_mean_[ok], T[ok]), clock.ms_per_iter(),
         time.perf_counter() - t0,
         {"heading_offset_deg": np.degrees(m.heading_offset_).round(1).tolist(),
@@ -235,7 +235,8 @@ def main(argv=None):
     ap.add_argument("--skip-wifi", action="store_true", help="no WiFi-only fits")
     ap.add_argument("--json", help="write the rows here")
     ap.add_argument("--settings", default="{}",
-                    help="with --simulated: JSON settings of the odometry model")
+                    help="JSON settings of the odometry model (e.g. '{\"preprocessing\": "
+                         "\"soft-fill\"}')")
     ap.add_argument("--sensitivity", type=float, default=None,
                     help="with --simulated: each phone's sensitivity, dBm (its readings below "
                          "are not heard; default: the simulator's heard set)")

@@ -8,9 +8,9 @@ placement is not what is timed). Every objective-and-gradient evaluation is time
 (:class:`odometry_maps.EvalTimer`), and each fit's iterations by an L-BFGS callback. Reported:
 the median over the repeats of each fit's median ms per evaluation and per iteration, and the
 ratio odometry / WiFi-only. By default each fit has its own default preprocessing (the odometry
-model treats an AP not heard as missing, the WiFi-only one as a -92 dBm reading); with
-``--preprocessing uw-classic`` (or ``missing``) both have the same, and the ratio is the cost of
-the odometry terms alone.
+model on up to 500 APs treats an AP not heard as a censored reading, the WiFi-only one as a
+-92 dBm reading); with ``--preprocessing uw-classic`` (or ``missing``, ``censored``) both have the
+same, and the ratio is the cost of the odometry terms alone.
 
 Run from the repository root (~3 min on this 2-core CPU)::
 
@@ -54,9 +54,9 @@ def main(argv=None):
     ap.add_argument("--max-iter", type=int, default=150)
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--preprocessing", default="auto",
-                    help="of both fits (default auto: uw-classic for WiFi only, missing with "
-                         "odometry, as a user gets them; one value for both times the odometry "
-                         "terms alone)")
+                    help="of both fits (default auto: uw-classic for WiFi only, censored with "
+                         "odometry on up to 500 APs, as a user gets them; one value for both "
+                         "times the odometry terms alone)")
     ap.add_argument("--json", help="write the rows here")
     args = ap.parse_args(argv)
     if not DATA.exists():

@@ -234,8 +234,10 @@ def test_odometry_fit_recovers_the_two_walk_floor(floor, fitted, wifi_only):
     assert fitted.timescale_ is None
     pairs = fitted.odometry_.closures
     assert len(pairs) > 10 and (tr.segment[pairs[:, 0]] != tr.segment[pairs[:, 1]]).all()
-    assert fitted.preprocessing_.method == "missing"  # "auto" with odometry
+    assert fitted.preprocessing_.method == "censored"  # "auto" with odometry
+    assert 0.0 < fitted.miss_rate_ < 0.5 and wifi_only.miss_rate_ is None
     assert "WiFi loop closures in the objective" in fitted.placement_  # what the CLI prints
+    assert "censored reading" in fitted.placement_
     assert np.allclose(fitted.lengthscales_[0], fitted.lengthscales_[1])  # one length scale
     assert set(fitted.terms_) == {"data", "kl", "logdet_R", "motion", "odometry_prior",
                                   "closures"}
@@ -280,11 +282,15 @@ def test_signal_offsets_per_walk_and_ap():
     assert init["odo_ap_offset"].shape == (4, 7) and init["odo_heading"].shape == (4,)
 
 
-def test_auto_preprocessing_treats_missed_aps_as_missing_on_few_aps():
+def test_auto_preprocessing_censors_missed_aps_on_few_aps():
     from wifislam.models.bgplvm import MISSING_MAX_APS
+    from wifislam.models.svi import AUTO_SVI_MIN_SCANS
 
     model = DGLVM(latent_dim=2, odometry=True)
-    assert model._resolved_preprocessing(MISSING_MAX_APS) == "missing"
+    assert model._resolved_preprocessing(MISSING_MAX_APS) == "censored"
+    assert model._resolved_preprocessing(MISSING_MAX_APS, 500) == "censored"
+    # the stochastic solver has no censored term
+    assert model._resolved_preprocessing(MISSING_MAX_APS, AUTO_SVI_MIN_SCANS) == "missing"
     assert model._resolved_preprocessing(MISSING_MAX_APS + 1) == "uw-classic"  # the cost
     assert DGLVM(latent_dim=2)._resolved_preprocessing(10) == "uw-classic"
     assert DGLVM(latent_dim=2, odometry=True,

@@ -39,11 +39,12 @@ EXAMPLES_FIT = """
         map of all walks, in metres (latent.csv's z1, z2 are x, y). --anchors FILE.csv
         (trace,time,x,y: a few known positions) puts that map, or the pose graph's (--method
         graphslam), in the building's frame. Phone walks also get a signal offset per walk and
-        AP, the WiFi loop closures in the objective, and (up to 500 APs) missed APs as missing
-        values. The pose graph (PDR walks joined by WiFi loop closures, then bent by them scan
-        by scan) drew the better maps of the IPIN 2023 logs (1.03 m against 1.45 m, README)
-        and as good ones of the ILC floors, in less time; the DGLVM also gives the signal map
-        of every AP."""
+        AP, the WiFi loop closures in the objective, and (up to 500 APs) an AP not heard read
+        as a censored reading: below the phone's sensitivity, or missed by the scan. The pose
+        graph (PDR walks joined by WiFi loop closures, then bent by them scan by scan) drew
+        the better maps of the IPIN 2023 logs (1.03 m against IPINMED m, README) and as good
+        ones of the ILC floors, in less time; the DGLVM also gives the signal map of every
+        AP."""
 
 
 def _stop_note(summary) -> str:
@@ -106,6 +107,9 @@ def cmd_fit(args):
     summary = job.write()
     if getattr(model, "placement_", None):  # phone walks: how they were placed before the fit
         say(args, model.placement_)
+    if getattr(model, "miss_rate_", None) is not None:  # preprocessing "censored"
+        say(args, f"APs not heard read as censored: a scan missed {100 * model.miss_rate_:.0f} % "
+                   "of the APs it would hear (learned)")
     unit = "epochs" if summary.solver == "svi" else "iterations"
     say(args, f"{summary.iterations} {unit} in {summary.wall_time_s:.1f} s, "
                f"{_stop_note(summary)}")

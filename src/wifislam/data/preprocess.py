@@ -15,10 +15,13 @@ Methods
     models use their missing-data bound (each AP's likelihood over the scans that heard it).
 ``"missing"``
     An AP not heard is missing, and only that: every heard reading is kept, scaled as above.
-    The phone default of the odometry models (:class:`~wifislam.models.bgplvm.DGLVM` with
-    ``odometry=True``) on at most ``MISSING_MAX_APS`` = 500 APs: phone models differ in
-    sensitivity (the two IPIN 2023 phones by ~7 dB), so a "not heard" fill value would be a
-    phone-dependent reading.
+    The stochastic solver's phone default (it has no censored term).
+``"censored"``
+    As ``"missing"`` (``Y`` keeps ``NaN``), and the DGLVM and Bayesian GPLVM read a ``NaN`` as a
+    censored reading: below the phone's sensitivity, or missed by the scan
+    (:mod:`wifislam.models.not_heard`); other methods treat it as missing. The phone default of the odometry models
+    (:class:`~wifislam.models.bgplvm.DGLVM` with ``odometry=True``) on at most
+    ``MISSING_MAX_APS`` = 500 APs.
 ``"standardize"``
     Absent readings filled with ``fill_dbm``, then each AP is centred and scaled by its mean and
     standard deviation on the training scans (learned at ``fit``; a constant AP gets std 1).
@@ -35,7 +38,7 @@ from ..errors import WifiSlamError
 __all__ = ["Preprocessing", "PREPROCESSING_METHODS"]
 
 #: The preprocessing methods, in the order of the module docstring.
-PREPROCESSING_METHODS = ("uw-classic", "nan-floor", "missing", "standardize")
+PREPROCESSING_METHODS = ("uw-classic", "nan-floor", "missing", "censored", "standardize")
 
 
 @dataclasses.dataclass
@@ -44,13 +47,13 @@ class Preprocessing:
 
     Parameters
     ----------
-    method : {"uw-classic", "nan-floor", "missing", "standardize"}
+    method : {"uw-classic", "nan-floor", "missing", "censored", "standardize"}
     fill_dbm : float
         Value that stands for "not heard" (methods ``uw-classic`` and ``standardize``).
     floor_dbm : float
         Sensitivity floor; readings ``<= floor_dbm`` are missing (method ``nan-floor``).
     offset, scale : float
-        ``y = (rssi - offset) / scale`` (methods ``uw-classic``, ``nan-floor``, ``missing``).
+        ``y = (rssi - offset) / scale`` (every method but ``standardize``).
     """
 
     method: str = "uw-classic"
@@ -87,7 +90,7 @@ class Preprocessing:
             out -= self.offset
             out /= self.scale
             return out
-        if self.method in ("nan-floor", "missing"):
+        if self.method in ("nan-floor", "missing", "censored"):
             out = np.array(rssi)
             if self.method == "nan-floor":
                 out[out <= self.floor_dbm] = np.nan

@@ -168,8 +168,9 @@ class LatentModel(BaseEstimator):
         if "preprocessing" in self._get_param_names():
             _preprocessing(self._resolved_preprocessing())
 
-    def _resolved_preprocessing(self, n_aps: int | None = None):
-        """The preprocessing a fit of ``n_aps`` APs uses: the ``preprocessing`` setting, with
+    def _resolved_preprocessing(self, n_aps: int | None = None, n_scans: int | None = None):
+        """The preprocessing a fit of ``n_aps`` APs and ``n_scans`` scans uses: the
+        ``preprocessing`` setting, with
         ``"auto"`` (a model's choice by its other settings and the data) as "uw-classic" unless
         the model says otherwise."""
         spec = getattr(self, "preprocessing", "uw-classic")
@@ -262,7 +263,7 @@ class LatentModel(BaseEstimator):
                           f"{self.min_ap_scans} training scans (min_ap_scans)", stacklevel=3)
         self.ap_ids_ = list(trace.ap_ids)
         self.preprocessing_ = _preprocessing(
-            self._resolved_preprocessing(trace.n_aps)).fit(trace.rssi)
+            self._resolved_preprocessing(trace.n_aps, trace.n_scans)).fit(trace.rssi)
         self.train_positions_ = None if trace.positions is None else np.array(trace.positions)
         self.train_times_ = np.array(trace.times)
         self.train_segment_ = np.array(trace.segment)

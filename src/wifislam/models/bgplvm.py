@@ -36,7 +36,7 @@ import numpy as np
 from .._jax import jax, jnp
 from ..data.trace import ScanTrace
 from ..errors import WifiSlamError
-from . import diversity
+from . import diversity, not_heard
 from . import odometry as odo_prior
 from .base import PreparedData
 from .closures import wifi_closures
@@ -68,8 +68,8 @@ class _OdometryData(PreparedData):
     odometry: odo_prior.Odometry | None = None
 
 
-#: ``preprocessing="auto"`` of an odometry model treats an AP not heard as missing up to this many
-#: APs, and as a -92 dBm reading above: the exact missing-data bound keeps one m x m psi2 and
+#: ``preprocessing="auto"`` of an odometry model treats an AP not heard as a censored reading up
+#: to this many APs, and as a -92 dBm reading above: the per-AP bound keeps one m x m psi2 and
 #: Cholesky per AP, which on a floor of ~2,000 APs cost 19 times the dense bound per evaluation
 #: (ILC F4: 396 against 21 ms, ``benchmarks/odometry_speed.py``); the IPIN 2023 routes have 38-105
 #: APs, the ILC floors ~2,000
@@ -96,11 +96,13 @@ class DGLVM(GPLatentModel):
     init_snr : initial signal-to-noise ratio: noise variance = variance of Y / init_snr
     init_timescale : initial OU time scale as a fraction of the walk's duration
     preprocessing : a :class:`~wifislam.data.Preprocessing` or its method name; "auto"
-        (default): "missing" with odometry on at most :data:`MISSING_MAX_APS` APs (an AP not
-        heard is missing, not a -92 dBm reading: phones differ in sensitivity; IPIN 2023 median
-        map ATE 1.55 m against 1.81 m, both with the per-AP signal offsets), else "uw-classic"
-        (the exact missing-data bound costs one m x m Cholesky per AP: 19 times the dense bound
-        on a floor of ~2,000 APs)
+        (default): "censored" with odometry on at most :data:`MISSING_MAX_APS` APs (an AP not
+        heard is a reading below the walk's sensitivity, or one the scan missed:
+        :mod:`.not_heard`; "missing" where the stochastic solver fits), else "uw-classic" (the
+        per-AP bounds cost one m x m Cholesky per AP: 19 times the dense bound on a floor of
+        ~2,000 APs). Measured with odometry (``benchmarks/odometry_maps.py``), IPIN 2023 median
+        map ATE: -92 dBm fill 1.81 m, missing 1.43 m, censored 1.30 m; simulated mall floors
+        3.10 / 3.36 / 1.96 m
     jitter : Kuu jitter relative to the kernel variance (``Kuu + jitter * variance * I``)
     diversity_jitter : added to the unit diagonal of R before its Cholesky
     diversity_block_size : None = exact log det R when n <= 600 (``EXACT_LOGDET_MAX_N``), else
@@ -341,13 +343,17 @@ class DGLVM(GPLatentModel):
             odo = odo.with_anchors(*anchors.match(trace))
         return odo
 
-    def _resolved_preprocessing(self, n_aps: int | None = None):
-        """``preprocessing="auto"``: "missing" with odometry on at most :data:`MISSING_MAX_APS`
-        APs (``n_aps``; unknown before the fit: "missing"), else "uw-classic"."""
+    def _resolved_preprocessing(self, n_aps: int | None = None, n_scans: int | None = None):
+        """``preprocessing="auto"``: with odometry on at most :data:`MISSING_MAX_APS` APs
+        (``n_aps``; unknown before the fit: at most), "censored" (:mod:`.not_heard`), or
+        "missing" where the stochastic solver fits ``n_scans`` scans (it has no censored
+        term); else "uw-classic"."""
         spec = self.preprocessing
         if isinstance(spec, str) and spec == "auto":
-            few = n_aps is None or n_aps <= MISSING_MAX_APS
-            return "missing" if self.odometry and few else "uw-classic"
+            if not self.odometry or (n_aps is not None and n_aps > MISSING_MAX_APS):
+                return "uw-classic"
+            svi = n_scans is not None and self._solver_for(n_scans) == "svi"
+            return "missing" if svi else "censored"
         return spec
 
     def _with_closures(self, trace: ScanTrace, odo):
@@ -380,6 +386,9 @@ class DGLVM(GPLatentModel):
                                 f"(closure_weight {self.closure_weight:g})")
         if self.preprocessing_.method == "missing":
             self.placement_ += "; an AP not heard is a missing value (preprocessing 'missing')"
+        elif self._censored:
+            self.placement_ += ("; an AP not heard is a censored reading, below the walk's "
+                                "weakest reading or missed (preprocessing 'censored')")
         for w, a in angles.items():
             theta[w] = a
         return odo_prior.align_to_anchors(X, theta, odo)
@@ -406,6 +415,9 @@ class DGLVM(GPLatentModel):
             dur = max(float(np.ptp(prep.times)), 1.0)
             values["timescale"] = np.full(q, dur * float(self.init_timescale))
         params = unconstrain(values)
+        if self._censored:  # the miss rate's logit
+            eps = not_heard.INITIAL_MISS_RATE
+            params[not_heard.PARAM] = np.log(eps / (1.0 - eps))
         if X_odo is not None:  # raw per-walk parameters: factor 1, no drift, no signal offset
             params.update(odo_prior.initial_walk_params(n_walks, Y.shape[1]))
             params["odo_heading"] = np.asarray(X_odo[1], float) / odo_prior.HEADING_OFFSET_SD
@@ -421,7 +433,16 @@ class DGLVM(GPLatentModel):
         }
         if not mask.all():
             d["mask"] = mask_for_fit(mask)  # blocks of scans where they pay (many APs)
+            if self._censored:  # each walk's sensitivity (.not_heard)
+                d["censor_s"] = jnp.asarray(not_heard.sensitivities(Y, prep.segment))
         return d
+
+    @property
+    def _censored(self) -> bool:
+        """Whether the fit reads "not heard" as a censored reading (preprocessing "censored",
+        :mod:`.not_heard`)."""
+        prep = getattr(self, "preprocessing_", None)
+        return prep is not None and prep.method == "censored"
 
     def _full_data(self, prep, odo, heard):
         """The device arrays of the full-batch objective (:func:`.dglvm_objective.dglvm_terms`)."""
@@ -440,6 +461,10 @@ class DGLVM(GPLatentModel):
                      else jnp.full(int(self.latent_dim), float(self.dynamics_timescale)))
         static = (self._dynamics_on, float(self.diversity) > 0)
         if self._solver_for(n) == "svi":
+            if self._censored:
+                raise WifiSlamError(
+                    "preprocessing 'censored' is fitted by the full-batch solver only: pass "
+                    "solver='lbfgs', or preprocessing='missing' for the stochastic solver")
             small = self._latent_data(prep, odo)
             res = self._fit_svi(prep, small, odo, heard, seed, budget, checkpoint, should_stop,
                                 resume, X_odo, fixed_tau)
@@ -652,9 +677,17 @@ class DGLVM(GPLatentModel):
                 self.effective_jitter_ * self.kernel_variance_)
         return self._posterior
 
+    @property
+    def miss_rate_(self) -> float | None:
+        """With preprocessing "censored": the learned rate at which a scan misses an AP it
+        would hear (:mod:`.not_heard`); else None."""
+        self._check_fitted()
+        raw = self.params_.get(not_heard.PARAM)
+        return None if raw is None else float(not_heard.miss_rate(jnp.asarray(raw)))
+
     def _predict_f(self, X):
         mean, var = _predict_jit(self.posterior_, jnp.asarray(X))
-        return np.asarray(mean), np.asarray(var)
+        return np.asarray(mean) + not_heard.signal_level(self), np.asarray(var)
 
     # ------------------------------------------------------------------ persistence
     _ODOMETRY_ARRAYS = ("heading_offset", "step_scale", "heading_drift", "signal_offset")

@@ -15,8 +15,8 @@ from __future__ import annotations
 from typing import NamedTuple
 
 from .._jax import jax, jnp
-from . import closures, diversity, odometry, priors
-from .bound import collapsed_bound
+from . import closures, diversity, not_heard, odometry, priors
+from .bound import MaskBlocks, bound_from_stats, bound_stats
 from .gp_base import constrain, latent_means
 
 __all__ = ["ObjectiveSettings", "dglvm_terms", "latent_terms"]
@@ -56,13 +56,28 @@ def dglvm_terms(params, data, *, jitter, diversity_jitter, dynamics, use_diversi
     Y = data["Y"]
     if "odometry" in data:  # per-walk offsets of the heard readings (phones differ)
         Y = odometry.offset_signals(Y, data["odometry"], P)
-    F = collapsed_bound(
-        Y, P["mu"], P["S"], P["Z"], P["variance"], P["lengthscales"], P["noise"],
-        jitter * P["variance"], data.get("mask"),
-    )
+    kern = (P["Z"], P["variance"], P["lengthscales"])
+    st = bound_stats(Y, P["mu"], P["S"], *kern, data.get("mask"))
+    F = bound_from_stats(st, *kern, P["noise"], jitter * P["variance"])  # collapsed_bound
+    if "censor_s" in data:  # "not heard" as a censored reading (preprocessing "censored")
+        F = F + _censored_term(P, data, st, jitter)
     return {"data": F, **latent_terms(P, data, diversity_jitter=diversity_jitter,
                                       dynamics=dynamics, use_diversity=use_diversity,
                                       blocks=blocks, fixed_timescale=fixed_timescale)}
+
+
+def _censored_term(P, data, st, jitter):
+    """The not-heard readings' expected log-likelihood and the heard ones' ``log(1 - eps)``
+    (:func:`.not_heard.censored_loglik`), at each walk's sensitivity less its signal offsets."""
+    mask = data["mask"]
+    heard = mask.mask if isinstance(mask, MaskBlocks) else mask
+    threshold = jnp.broadcast_to(data["censor_s"][:, None], heard.shape)
+    if "odometry" in data and "odo_offset" in P:
+        threshold = threshold - odometry.signal_offsets(P)[data["odometry"]["walk"]]
+    mean, var = not_heard.f_moments(st, P["mu"], P["S"], P["Z"], P["variance"],
+                                    P["lengthscales"], P["noise"], jitter * P["variance"])
+    return not_heard.censored_loglik(mean, var, threshold, heard, P["noise"],
+                                     not_heard.miss_rate(P[not_heard.PARAM]))
 
 
 def latent_terms(P, data, *, diversity_jitter, dynamics, use_diversity, blocks=None,

@@ -57,6 +57,7 @@ PARAMS: dict[str, ParamSpec] = {
     "lengthscales": _POSITIVE,  # ARD length scales (q,)
     "noise": ParamSpec(NOISE_FLOOR),  # noise variance
     "timescale": _POSITIVE,  # DGLVM: learned OU time scales (q,) of the dynamics prior
+    "miss_logit": _FREE,  # DGLVM "censored": logit of the rate a scan misses an AP (.not_heard)
 }
 
 

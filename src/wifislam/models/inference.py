@@ -23,7 +23,7 @@ from __future__ import annotations
 import numpy as np
 
 from .._jax import jax, jnp
-from . import priors
+from . import not_heard, priors
 from .back_constraints import nearest_signal
 from .bound import SparsePosterior
 from .constants import LOG2PI, VAR_FLOOR
@@ -34,8 +34,10 @@ from .transforms import inverse_positive, positive
 __all__ = ["scan_expected_loglik", "infer_latents"]
 
 
-def scan_expected_loglik(post: SparsePosterior, y, obs, m, s):
-    """Expected log-likelihood of one scan y (p,) with observed mask obs (p,) at q(x) = N(m, s)."""
+def scan_expected_loglik(post: SparsePosterior, y, obs, m, s, threshold=None, eps=None):
+    """Expected log-likelihood of one scan y (p,) with observed mask obs (p,) at q(x) = N(m, s);
+    with ``threshold`` (p,) and ``eps`` (preprocessing "censored"), the APs not heard count too,
+    as readings below ``threshold`` or missed (:func:`.not_heard.censored_loglik`)."""
     p1 = psi1(m[None], s[None], post.Z, post.variance, post.lengthscales)[0]  # (k,)
     k = post.Z.shape[0]
     p2 = _psi2_rows(m[None], s[None], post.Z, post.variance, post.lengthscales)[0].reshape(k, k)
@@ -46,9 +48,26 @@ def scan_expected_loglik(post: SparsePosterior, y, obs, m, s):
         tr_sig = jnp.sum(post.Sigma_inv * p2)
     else:
         tr_sig = jnp.einsum("pab,ab->p", post.Sigma_inv, p2)
-    sq = y**2 - 2.0 * y * (p1 @ B) + quad + post.variance - tr_kuu + tr_sig
+    mean = p1 @ B
+    ef2 = quad + post.variance - tr_kuu + tr_sig  # E f^2
+    sq = y**2 - 2.0 * y * mean + ef2
     ll = -0.5 * (LOG2PI + jnp.log(post.noise)) - 0.5 * sq / post.noise
-    return jnp.sum(jnp.where(obs, ll, 0.0))
+    out = jnp.sum(jnp.where(obs, ll, 0.0))
+    if threshold is None:
+        return out
+    var = jnp.maximum(ef2 - mean**2, 0.0)
+    return out + not_heard.censored_loglik(mean, var, threshold, obs.astype(mean.dtype),
+                                           post.noise, eps)
+
+
+def expected_loglik(post: SparsePosterior, Y, obs, m, s, censor=None):
+    """:func:`scan_expected_loglik` summed over the scans (k, p) of ``Y``; ``censor``: None or
+    ``{"threshold": (k, p), "eps": ()}`` (:func:`.not_heard.new_scan_censoring`)."""
+    if censor is None:
+        per_scan = jax.vmap(scan_expected_loglik, in_axes=(None, 0, 0, 0, 0))
+        return jnp.sum(per_scan(post, Y, obs, m, s))
+    per_scan = jax.vmap(scan_expected_loglik, in_axes=(None, 0, 0, 0, 0, 0, None))
+    return jnp.sum(per_scan(post, Y, obs, m, s, censor["threshold"], censor["eps"]))
 
 
 def _initial_guess(model, Y):
@@ -60,13 +79,13 @@ def _initial_guess(model, Y):
 
 
 
-def _negative_new_bound(params, jm, joint, post, Y, obs, times, segment, tau, motion_weight):
+def _negative_new_bound(params, jm, joint, post, Y, obs, times, segment, tau, motion_weight,
+                        censor):
     """-(bound of the new scans) / (k p); ``joint`` selects the dynamics prior over their times
     (and the fitted model's motion prior, :func:`.priors.motion_penalty`, with its weight)."""
     m = params["mu"]
     s = positive(params["S"], VAR_FLOOR)
-    per_scan = jax.vmap(scan_expected_loglik, in_axes=(None, 0, 0, 0, 0))
-    ell = jnp.sum(per_scan(post, Y, obs, m, s))
+    ell = expected_loglik(post, Y, obs, m, s, censor)
     if joint:
         kl = priors.kl_dynamics(m, s, times, segment, tau)
         kl = kl + motion_weight * priors.motion_penalty(m, times, segment)
@@ -83,11 +102,12 @@ def infer_latents(model, data, joint: bool = False, max_iter: int = 150):
     post = model.posterior_
     Y = np.asarray(data.Y, float)
     obs = ~np.isnan(Y)
+    censor = not_heard.new_scan_censoring(model, Y, data.segment)
     ok = obs.any(axis=1) & ~data.no_overlap
     mean0, var0 = _initial_guess(model, Y)
     mean0 = np.where(ok[:, None], mean0, 0.0)
     var0 = np.where(ok[:, None], var0, 1.0)
-    Yj = jnp.asarray(np.where(obs, Y, 0.0))
+    Yj = jnp.asarray(np.where(obs, Y - not_heard.signal_level(model), 0.0))
     obs_j = jnp.asarray(obs & ok[:, None])
     n, p = Y.shape
     joint = bool(joint and getattr(model, "timescale_", None) is not None and n > 1)
@@ -95,7 +115,8 @@ def infer_latents(model, data, joint: bool = False, max_iter: int = 150):
     params0 = {"mu": jnp.asarray(mean0),
                "S": jnp.asarray(inverse_positive(np.maximum(var0, 2e-8), VAR_FLOOR))}
     motion_weight = jnp.asarray(float(getattr(model, "motion_prior", 0.0) or 0.0))
-    args = (post, Yj, obs_j, jnp.asarray(data.times), jnp.asarray(data.segment), tau, motion_weight)
+    args = (post, Yj, obs_j, jnp.asarray(data.times), jnp.asarray(data.segment), tau, motion_weight,
+            censor)
     res = minimize(_negative_new_bound, params0, args=args, static=joint, max_iter=max_iter,
                    tol=1e-10)
     mean = np.asarray(res.params["mu"])

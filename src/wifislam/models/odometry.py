@@ -56,10 +56,12 @@ More changes in the signal model of an odometry model (in the objective's ``data
   the true positions of the IPIN 2023 walks, a walk's mean residual on one AP has 3-7 times the
   variance independent noise would give, and without ``c`` the fit explains it by moving the
   walk (started at the truth, it drifted to 2.6 m off, median of 7 routes; with ``c`` 1.4 m);
-* **missing readings**: the estimator's ``preprocessing="auto"`` is "missing" with odometry on
-  at most :data:`.bgplvm.MISSING_MAX_APS` APs, an AP not heard is a missing value, not a -92 dBm
-  reading (the IPIN phones differ by ~7 dB in sensitivity, so the fill value would be a
-  phone-dependent reading; above, the exact missing-data bound costs too much);
+* **censored readings**: the estimator's ``preprocessing="auto"`` is "censored" with odometry
+  on at most :data:`.bgplvm.MISSING_MAX_APS` APs: an AP not heard is a reading below the walk's
+  own sensitivity, or one the scan missed (:mod:`.not_heard`), not a -92 dBm reading (the IPIN
+  phones differ by ~7 dB, so the fill value would be a phone-dependent reading) and not nothing
+  (on simulated floors that lost the map information "not heard" carries); above, the per-AP
+  bound costs too much;
 * **WiFi loop closures**: the pose graph's closures (:func:`.closures.wifi_closures`) enter the
   objective as a robust likelihood of the latent means (:func:`.closures.closure_penalty`,
   weight ``closure_weight``);
@@ -616,21 +618,23 @@ def _kl_gaussian(mu, S, centre, var):
     return 0.5 * jnp.sum((S + (mu - centre) ** 2) / var - 1.0 - jnp.log(S / var))
 
 
-def _negative_new_bound(params, jm, with_odometry, post, Y, obs, arrays, centre, spread):
+def _negative_new_bound(params, jm, with_odometry, post, Y, obs, arrays, centre, spread,
+                        censor=None):
     """-(bound of new scans) / (k p) for a fitted odometry model: the expected log-likelihood
     under the fixed q(U) minus the KL against the new walks' own odometry prior (and the prior of
     their walk parameters), or against N(centre, diag spread) scan by scan without odometry."""
-    from .._jax import jax
     from .constants import VAR_FLOOR
-    from .inference import scan_expected_loglik
+    from .inference import expected_loglik
     from .transforms import positive
 
     m = params["mu"]
     s = positive(params["S"], VAR_FLOOR)
     if with_odometry:
         Y = offset_signals(Y, arrays, params)
-    per_scan = jax.vmap(scan_expected_loglik, in_axes=(None, 0, 0, 0, 0))
-    ell = jnp.sum(per_scan(post, Y, obs, m, s))
+        if censor is not None:  # the new walks' signal offsets move their sensitivity too
+            censor = dict(censor, threshold=censor["threshold"]
+                          - signal_offsets(params)[arrays["walk"]])
+    ell = expected_loglik(post, Y, obs, m, s, censor)
     if with_odometry:
         kl = (kl_odometry(m, s, arrays, walk_parameters(params, centre_scale=False))
               + neg_log_walk_prior(params))
@@ -710,9 +714,12 @@ def infer_latents_odometry(model, data, odo: Odometry | None = None, max_iter: i
                                  heard_mask(model.preprocessing_, Y))
         params0.update({k: jnp.asarray(v) for k, v in
                         initial_walk_params(odo.n_walks, Y.shape[1]).items()})
-    Yj = jnp.asarray(np.where(obs, Y, 0.0))
+    from .not_heard import new_scan_censoring, signal_level
+
+    Yj = jnp.asarray(np.where(obs, Y - signal_level(model), 0.0))
     obs_j = jnp.asarray(obs & ok[:, None])
-    args = (post, Yj, obs_j, arrays, jnp.asarray(centre), jnp.asarray(spread))
+    censor = new_scan_censoring(model, Y, data.segment)
+    args = (post, Yj, obs_j, arrays, jnp.asarray(centre), jnp.asarray(spread), censor)
     res = minimize(_negative_new_bound, params0, args=args, static=bool(with_odometry),
                    max_iter=max_iter, tol=1e-10)
     mean = np.asarray(res.params["mu"])
