@@ -42,7 +42,7 @@ EXAMPLES_FIT = """
         AP, the WiFi loop closures in the objective, and (up to 500 APs) an AP not heard read
         as a censored reading: below the phone's sensitivity, or missed by the scan. The pose
         graph (PDR walks joined by WiFi loop closures, then bent by them scan by scan) drew
-        the better maps of the IPIN 2023 logs (1.03 m against IPINMED m, README) and as good
+        the better maps of the IPIN 2023 logs (1.03 m against 1.22 m, README) and as good
         ones of the ILC floors, in less time; the DGLVM also gives the signal map of every
         AP."""
 
