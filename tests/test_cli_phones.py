@@ -43,6 +43,7 @@ def test_phone_walks_get_odometry_by_default_and_a_map_in_metres(route, tmp_path
     assert "PDR odometry (a map in metres)" in text.splitlines()[0]
     assert "after the best rigid transform" in text
     assert "2 walks placed by WiFi similarity" in text  # how the walks started, and how long
+    assert "APs not heard read as censored: a scan missed" in text  # the learned miss rate
     fit = json.loads((out / "fit.json").read_text())
     assert fit["latent_units"] == "m" and fit["settings"]["odometry"] is True
     assert fit["ate_rigid_m"]["rmse"] > 0 and fit["ate_absolute_m"] is None

@@ -101,8 +101,8 @@ class DGLVM(GPLatentModel):
         :mod:`.not_heard`; "missing" where the stochastic solver fits), else "uw-classic" (the
         per-AP bounds cost one m x m Cholesky per AP: 19 times the dense bound on a floor of
         ~2,000 APs). Measured with odometry (``benchmarks/odometry_maps.py``), IPIN 2023 median
-        map ATE: -92 dBm fill 1.81 m, missing 1.43 m, censored 1.30 m; simulated mall floors
-        3.10 / 3.36 / 1.96 m
+        map ATE: -92 dBm fill 1.81 m, missing 1.43 m, censored 1.17 m; simulated mall floors
+        3.10 / 3.36 / 1.82 m
     jitter : Kuu jitter relative to the kernel variance (``Kuu + jitter * variance * I``)
     diversity_jitter : added to the unit diagonal of R before its Cholesky
     diversity_block_size : None = exact log det R when n <= 600 (``EXACT_LOGDET_MAX_N``), else
@@ -345,7 +345,7 @@ class DGLVM(GPLatentModel):
 
     def _resolved_preprocessing(self, n_aps: int | None = None, n_scans: int | None = None):
         """``preprocessing="auto"``: with odometry on at most :data:`MISSING_MAX_APS` APs
-        (``n_aps``; unknown before the fit: at most), "censored" (:mod:`.not_heard`), or
+        (``n_aps``; None, before the fit, counts as at most), "censored" (:mod:`.not_heard`), or
         "missing" where the stochastic solver fits ``n_scans`` scans (it has no censored
         term); else "uw-classic"."""
         spec = self.preprocessing

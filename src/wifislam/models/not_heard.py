@@ -27,7 +27,8 @@ they share against the GP's level; with censored readings that part moves (on tw
 walks by ~36 dB: the GP then falls far below every threshold away from its AP). Measured
 instead, and worse: the offsets held at a mean of zero over the walks (simulated loops 0.79 m
 against 0.54 m), and a free signal level per AP besides (IPIN 2023 median 1.65 m against
-1.30 m). So the offsets stay free, and new scans are read as the average training phone's
+1.30 m; both against free offsets with 16 Gauss-Hermite nodes, which with 32 give 0.53 m and
+1.17 m). So the offsets stay free, and new scans are read as the average training phone's
 (:func:`signal_level`).
 
 The bound: with ``q(U)`` the optimum of the heard readings (the collapsed missing-data bound,
@@ -36,7 +37,10 @@ The bound: with ``q(U)`` the optimum of the heard readings (the collapsed missin
 lower bound; this is the collapsed one's). ``f_j(x_i)`` under ``q(x_i) q(U)`` is replaced by a
 Gaussian of its exact mean and variance (:func:`f_moments`; the psi statistics give both) and
 the expectation of the log is a Gauss-Hermite sum (:data:`GH_NODES` nodes). Cost: one psi2 per
-scan against every AP's ``Sigma_j^-1``, ``n p m^2``, about the missing-data bound's own.
+scan against every AP's ``Sigma_j^-1`` (``n p m^2 / 2``), the posterior q(U) (a second per-AP
+factorisation besides the bound's) and ``GH_NODES`` normal log-CDFs per (scan, AP), each with
+its gradient: measured on IPIN25 (365 scans, 73 APs), 228-268 ms per evaluation against 43-49 ms
+with the missing-data bound alone.
 """
 
 from __future__ import annotations
