@@ -133,3 +133,28 @@ def test_max_jitter_raises_is_a_hard_limit():
         return
     assert res.jitter_multiplier == 1.0
     assert not res.converged and "non-finite" in res.message
+
+
+def _rosenbrock_and_idle(params, jm, static):
+    """Rosenbrock in ``x``; ``idle`` enters as a quadratic around 0 (zero gradient at 0)."""
+    return _rosenbrock({"x": params["x"]}, jm, static) + jnp.sum(params["idle"] ** 2)
+
+
+def test_fixed_parameters_keep_their_value_and_change_nothing_when_idle():
+    p0 = {"x": jnp.array([-1.2, 1.0, 0.5]), "idle": jnp.zeros((2, 3))}
+    full = minimize(_rosenbrock_and_idle, p0, max_iter=200)
+    fixed = {"x": np.zeros(3, bool), "idle": np.ones((2, 3), bool)}
+    part = minimize(_rosenbrock_and_idle, p0, max_iter=200, fixed=fixed)
+    # zero gradient at the start and after: the same fit, iteration for iteration
+    assert part.n_iter == full.n_iter
+    np.testing.assert_allclose(part.params["x"], full.params["x"], rtol=1e-12)
+    np.testing.assert_allclose(part.objective_history, full.objective_history, rtol=1e-12)
+    assert part.params["idle"].shape == (2, 3) and not part.params["idle"].any()
+    # a fixed parameter away from its optimum stays where it was
+    p1 = {"x": p0["x"], "idle": jnp.ones((2, 3))}
+    some = {"x": np.zeros(3, bool), "idle": np.array([[True, False, True], [True, True, True]])}
+    res = minimize(_rosenbrock_and_idle, p1, max_iter=200, fixed=some)
+    want = np.ones((2, 3))
+    want[0, 1] = 0.0
+    np.testing.assert_allclose(res.params["idle"], want, atol=1e-6)
+    np.testing.assert_allclose(res.params["x"], 1.0, atol=1e-4)

@@ -35,6 +35,32 @@ def test_censored_loglik_matches_numerical_integration():
     assert float(got) == pytest.approx(want + np.log1p(-eps), rel=2e-4)
 
 
+
+
+def test_censored_loglik_is_finite_far_in_the_tail_and_equals_the_log_cdf_form():
+    from wifislam._jax import jax
+
+    # an AP predicted 40 sds above the threshold, and a miss rate that went to ~1e-18
+    mean = jnp.asarray([[0.0, 0.0, 3.0]])
+    var = jnp.asarray([[0.0, 0.3, 0.3]])
+    t = jnp.asarray([[-0.5, -0.5, -5.0]])
+    heard = jnp.zeros((1, 3))
+
+    def both(mean, var, t, eps):
+        got = not_heard.censored_loglik(mean, var, t, heard, 0.01, eps)
+        x, w = np.polynomial.hermite.hermgauss(not_heard.GH_NODES)
+        sd = jnp.sqrt(2 * jnp.maximum(var, not_heard.VAR_FLOOR))
+        z = (t[..., None] - mean[..., None] - sd[..., None] * x) / 0.1
+        e = jnp.maximum(eps, not_heard.MISS_RATE_FLOOR)
+        logp = jnp.logaddexp(jnp.log(e), jnp.log1p(-e) + jax.scipy.special.log_ndtr(z))
+        return got, jnp.sum(logp @ (w / np.sqrt(np.pi)))
+
+    for eps in (0.05, 1e-18):
+        got, want = both(mean, var, t, jnp.asarray(eps))
+        assert np.isfinite(float(got)) and float(got) == pytest.approx(float(want), rel=1e-12)
+        g = jax.grad(lambda a, b, c: both(a, b, c, jnp.asarray(eps))[0], argnums=(0, 1, 2))(
+            mean, var, t)
+        assert all(np.isfinite(np.asarray(x)).all() for x in g)
 def test_f_moments_at_a_known_position_are_the_posterior_predictive():
     rng = np.random.default_rng(0)
     n, p, m = 30, 4, 6

@@ -5,6 +5,7 @@ through module-scoped fixtures. Synthetic odometry: each walk's true steps rotat
 heading bias, scaled by a per-walk step factor, plus noise of a known variance.
 """
 
+import dataclasses
 import inspect
 import math
 
@@ -449,3 +450,28 @@ def test_a_map_in_metres_keeps_x_then_y(fitted, monkeypatch):
     monkeypatch.setattr(type(model), "relevance_order_", property(lambda self: np.array([1, 0])))
     assert model.map_dims_ == (0, 1)
     np.testing.assert_array_equal(model.latent_map(), model.latent_mean_[:, :2])
+
+
+def test_offsets_of_aps_a_walk_never_heard_are_not_carried_and_change_nothing(floor,
+                                                                              monkeypatch):
+    tr, o = floor
+    rssi = np.array(tr.rssi, dtype=float)
+    rssi[tr.segment == 1, 0] = np.nan  # walk 1 never hears AP 0
+    tr = dataclasses.replace(tr, rssi=rssi)
+    unheard = odo.unheard_ap_offsets(np.isfinite(rssi), tr.segment, 2)
+    want = np.stack([np.isnan(rssi[tr.segment == w]).all(axis=0) for w in (0, 1)])
+    np.testing.assert_array_equal(unheard, want)
+    assert unheard[1, 0] and not unheard[0, 0]
+
+    def fit():  # a few iterations: L-BFGS on fewer numbers rounds differently, and over
+        # long fits such rounding grows (~1e-2 after 30 iterations, as from any reordered sum)
+        return DGLVM(latent_dim=2, num_inducing=20, max_iter=8, seed=0, odometry=True,
+                     preprocessing="uw-classic").fit_with_odometry(tr, o)
+
+    carried = fit()
+    monkeypatch.setattr(odo, "unheard_ap_offsets", lambda h, w, n: np.zeros((n, h.shape[1]), bool))
+    every = fit()
+    assert float(carried.signal_offset_[1, 0] - carried.signal_offset_[1, 1:].mean()) != 0
+    np.testing.assert_allclose(carried.params_["odo_ap_offset"][1, 0], 0.0, atol=0)
+    np.testing.assert_allclose(carried.latent_mean_, every.latent_mean_, atol=1e-6)
+    np.testing.assert_allclose(carried.signal_offset_, every.signal_offset_, atol=1e-8)

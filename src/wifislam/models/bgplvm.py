@@ -485,6 +485,16 @@ class DGLVM(GPLatentModel):
         time_before = float(resume.wall_time) if resume is not None else 0.0
         history = list(resume.objective_history) if resume is not None else []
 
+        def fixed(params0):
+            """The parameters L-BFGS need not carry: the offsets of APs a walk never heard
+            (:func:`.odometry.unheard_ap_offsets`), while they are still 0."""
+            if odo is None or self._censored or "odo_ap_offset" not in params0:
+                return None
+            out = {k: np.zeros(np.shape(v), dtype=bool) for k, v in params0.items()}
+            out["odo_ap_offset"] = (odo_prior.unheard_ap_offsets(heard, odo.segment, odo.n_walks)
+                                    & (np.asarray(params0["odo_ap_offset"]) == 0.0))
+            return out
+
         def hook():
             """The checkpoint callback of one stage: the stage's history joined to the earlier."""
             if checkpoint is None:
@@ -501,7 +511,7 @@ class DGLVM(GPLatentModel):
             res = minimize(_negative_objective, params0, args=args(fix_noise), max_iter=iters,
                            time_budget=time_left, static=static, tol=self.tol,
                            callback=self.callback, should_stop=should_stop,
-                           on_good_params=hook(), scale=scale)
+                           on_good_params=hook(), scale=scale, fixed=fixed(params0))
             history[:] = history + res.objective_history[1:] if history else res.objective_history
             return res
 

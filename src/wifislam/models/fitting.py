@@ -126,6 +126,7 @@ def minimize(
     should_stop: Callable[[], bool] | None = None,
     on_good_params: Callable[[dict], None] | None = None,
     scale: float = 1.0,
+    fixed=None,
 ) -> FitResult:
     """Minimise ``loss(params, jitter_multiplier)``; report ``-loss`` (the bound) as objective.
 
@@ -144,11 +145,30 @@ def minimize(
         parameters and the objective history so far (for checkpoints)
     scale : the reported objective is ``-loss * scale`` (losses are often normalised by the
         data size so that ``gtol`` means the same at every size)
+    fixed : optional pytree of booleans shaped as ``params0``: True where a parameter keeps its
+        initial value. L-BFGS then sees only the others (its cost per iteration grows with the
+        number it sees): for parameters whose gradient is zero at the start and stays zero (no
+        data touches them, their prior is at its mode) the fit is the same, only cheaper.
     """
-    flat0, unravel, vg_flat = _flat_value_and_grad(loss, params0, static)
+    flat_all, unravel, vg_flat = _flat_value_and_grad(loss, params0, static)
+    flat_all = np.asarray(flat_all, dtype=np.float64)
+    free = (np.ones(flat_all.size, dtype=bool) if fixed is None else
+            ~np.asarray(ravel_pytree(jax.tree_util.tree_map(
+                lambda a: jnp.asarray(a, dtype=jnp.float64), fixed))[0], dtype=bool))
+    everything = bool(free.all())
+    flat0 = flat_all[free]
+
+    def full(x):
+        """The whole flat parameter vector from the free part ``x``."""
+        if everything:
+            return x
+        out = flat_all.copy()
+        out[free] = x
+        return out
 
     def vg(flat, j):
-        return vg_flat(flat, j, *args)
+        v, g = vg_flat(full(flat), j, *args)
+        return (v, g) if everything else (v, np.asarray(g)[free])
     start = time.perf_counter()
     history: list[float] = []
     best = {"x": np.asarray(flat0, dtype=np.float64)}
@@ -184,7 +204,7 @@ def minimize(
             obj = -float(intermediate_result.fun) * scale
             history.append(obj)
             if on_good_params is not None:  # first: a callback may end the fit (Ctrl-C)
-                on_good_params(unravel(jnp.asarray(x)), list(history))
+                on_good_params(unravel(jnp.asarray(full(x))), list(history))
             if callback is not None:
                 callback(n_iter, obj)
             if (
@@ -231,7 +251,7 @@ def minimize(
             "initialisation or seed, or check the data for constant or duplicate columns"
         ) from None
     return FitResult(
-        params=jax.tree_util.tree_map(np.asarray, unravel(jnp.asarray(final))),
+        params=jax.tree_util.tree_map(np.asarray, unravel(jnp.asarray(full(final)))),
         objective_history=history,
         n_iter=n_iter,
         wall_time=time.perf_counter() - start,

@@ -60,6 +60,13 @@ PARAM = "miss_logit"
 #: eps at the start of a fit
 INITIAL_MISS_RATE = 0.05
 
+#: the smallest miss rate the likelihood uses: eps + (1 - eps) Phi(z) is then never below it, so
+#: Phi's underflow (z < -37) cannot reach the log (a learned eps is ~0.05-0.5)
+MISS_RATE_FLOOR = 1e-12
+
+#: the smallest variance of f used by the quadrature, in model units (signals have variance ~1)
+VAR_FLOOR = 1e-12
+
 #: Gauss-Hermite nodes of ``E[log p(not heard | f)]`` (relative error ~1e-4 where the miss
 #: rate bends the integrand, measured against adaptive quadrature: 1e-3 with 16 nodes)
 GH_NODES = 32
@@ -110,9 +117,14 @@ def censored_loglik(mean, var, threshold, heard, noise, eps):
     with ``f ~ N(mean, var)`` (each (n, p)), ``t_ij`` = ``threshold`` (n, p), ``heard`` (n, p)
     0/1; by Gauss-Hermite quadrature."""
     x, w = np.polynomial.hermite.hermgauss(GH_NODES)
-    f = mean[..., None] + jnp.sqrt(2.0 * var)[..., None] * jnp.asarray(x)  # (n, p, K)
-    z = (threshold[..., None] - f) / jnp.sqrt(noise)
-    logp = jnp.logaddexp(jnp.log(eps), jnp.log1p(-eps) + jax.scipy.special.log_ndtr(z))
+    # var >= VAR_FLOOR: sqrt's gradient is finite where f is certain
+    sd = jnp.sqrt(2.0 * jnp.maximum(var, VAR_FLOOR))
+    f = mean[..., None] + sd[..., None] * jnp.asarray(x)  # (n, p, K)
+    # Phi(z) = erfc(-z / sqrt 2) / 2: three times cheaper than log_ndtr with its gradient, and
+    # as exact here, since eps >= MISS_RATE_FLOOR keeps the log away from Phi's deep tail
+    phi = 0.5 * jax.scipy.special.erfc((f - threshold[..., None]) / jnp.sqrt(2.0 * noise))
+    eps = jnp.maximum(eps, MISS_RATE_FLOOR)
+    logp = jnp.log(eps + (1.0 - eps) * phi)
     expected = logp @ jnp.asarray(w / np.sqrt(np.pi))  # (n, p)
     return jnp.sum((1.0 - heard) * expected) + jnp.sum(heard) * jnp.log1p(-eps)
 

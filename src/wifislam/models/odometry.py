@@ -92,7 +92,7 @@ __all__ = ["Odometry", "kl_odometry", "expected_neg_log_prior", "neg_log_walk_pr
            "rotate", "infer_latents_odometry", "PARAM_NAMES", "HEADING_OFFSET_SD", "STEP_SCALE_SD",
            "HEADING_DRIFT_SD", "OFFSET_SD", "START_SD", "VARIANCE_FLOOR", "LENGTHSCALE", "ANCHOR_SD",
            "align_to_anchors", "frame_fixed", "previous_scan", "AP_OFFSET_SD",
-           "initial_walk_params", "signal_offsets"]
+           "initial_walk_params", "signal_offsets", "unheard_ap_offsets"]
 
 #: prior sd of a walk's heading offset theta_w, radians (29 degrees: the magnetic heading is a
 #: median 6-12 degrees off the floor frame (reference notes), but on two IPIN 2023 routes the
@@ -349,6 +349,20 @@ def signal_offsets(params: dict):
     if "odo_ap_offset" not in params:
         return b
     return b + AP_OFFSET_SD * params["odo_ap_offset"]
+
+
+def unheard_ap_offsets(heard, walk, n_walks: int) -> np.ndarray:
+    """(W, p) True where walk ``w`` heard AP ``j`` in none of its scans (``heard`` (n, p),
+    ``walk`` (n,) ids 0..W-1). Such an offset ``c_wj`` offsets no reading
+    (:func:`offset_signals`), so unless "not heard" is a censored reading (whose threshold it
+    moves) its gradient is zero at its prior mean and it stays there: the fit need not carry it
+    (on the ILC floors 83 % of the W x p offsets; :func:`.fitting.minimize`'s ``fixed``)."""
+    heard = np.asarray(heard, dtype=bool)
+    walk = np.asarray(walk)
+    out = np.ones((int(n_walks), heard.shape[1]), dtype=bool)
+    for w in range(int(n_walks)):
+        out[w] = ~heard[walk == w].any(axis=0)
+    return out
 
 
 def offset_signals(Y, arrays: dict, params: dict):
