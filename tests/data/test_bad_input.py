@@ -39,7 +39,8 @@ def fails(path, match, line=None, field=None, **kw):
 
 
 # --------------------------------------------------------------------------- empty / unknown
-@pytest.mark.parametrize("content", ["", "\n\n  \n", "\ufeff", gzip.compress(b"")])
+@pytest.mark.parametrize("content", ["", "\n\n  \n", "\ufeff", gzip.compress(b"", mtime=0)],
+                         ids=["empty", "blank lines", "byte-order mark", "gzip of nothing"])
 def test_empty_file(tmp_path, content):
     fails(write(tmp_path, content), "empty")
 

@@ -155,3 +155,19 @@ def test_new_scans_are_read_as_the_average_training_phone():
                             params_={})
     assert not_heard.signal_level(other) == 0.0 and not_heard.new_scan_censoring(
         other, Y, np.array([0, 0])) is None
+
+
+def test_no_miss_rate_where_every_scan_heard_every_ap():
+    import dataclasses
+
+    from wifislam.data.simulator import simulate
+    from wifislam.models.bgplvm import DGLVM
+
+    tr = simulate(seed=2, laps=0.3, n_traces=2, concatenate=True, imu=True)
+    tr = dataclasses.replace(tr, rssi=np.where(np.isnan(tr.rssi), -85.0, tr.rssi))
+    model = DGLVM(latent_dim=2, odometry=True, preprocessing="censored", num_inducing=10,
+                  max_iter=3).fit(tr)
+    assert model.preprocessing_.method == "censored"
+    assert model.miss_rate_ is None and not_heard.PARAM not in model.params_
+    assert not_heard.new_scan_censoring(model, tr.rssi, tr.segment) is None
+    assert np.isfinite(model.latent_mean_).all()

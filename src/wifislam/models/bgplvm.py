@@ -415,7 +415,8 @@ class DGLVM(GPLatentModel):
             dur = max(float(np.ptp(prep.times)), 1.0)
             values["timescale"] = np.full(q, dur * float(self.init_timescale))
         params = unconstrain(values)
-        if self._censored:  # the miss rate's logit
+        if self._censored and np.isnan(prep.Y).any():  # the miss rate's logit (nothing to
+            # learn it from, and no censored term, where every scan heard every AP)
             eps = not_heard.INITIAL_MISS_RATE
             params[not_heard.PARAM] = np.log(eps / (1.0 - eps))
         if X_odo is not None:  # raw per-walk parameters: factor 1, no drift, no signal offset
@@ -690,7 +691,8 @@ class DGLVM(GPLatentModel):
     @property
     def miss_rate_(self) -> float | None:
         """With preprocessing "censored": the learned rate at which a scan misses an AP it
-        would hear (:mod:`.not_heard`); else None."""
+        would hear (:mod:`.not_heard`); else None, and None too where every training scan heard
+        every AP (nothing was censored, so there was nothing to learn it from)."""
         self._check_fitted()
         raw = self.params_.get(not_heard.PARAM)
         return None if raw is None else float(not_heard.miss_rate(jnp.asarray(raw)))
