@@ -38,10 +38,10 @@ lower bound; this is the collapsed one's). ``f_j(x_i)`` under ``q(x_i) q(U)`` is
 Gaussian of its exact mean and variance (:func:`f_moments`; the psi statistics give both) and
 the expectation of the log is a Gauss-Hermite sum (:data:`GH_NODES` nodes). Cost: one psi2 per
 scan against every AP's ``Sigma_j^-1`` (``n p m^2 / 2``), the posterior q(U) (a second per-AP
-factorisation besides the bound's) and ``GH_NODES`` normal log-CDFs per (scan, AP), each with
-its gradient: measured on IPIN25 (365 scans, 73 APs), alone on a 2-core CPU, 68-70 ms per
-evaluation against 15 ms with the missing-data bound alone (107-111 ms with ``log_ndtr`` in place
-of ``erfc``).
+factorisation besides the bound's) and ``GH_NODES`` normal CDFs (by ``erfc``) per (scan, AP),
+each with its gradient: measured on IPIN25 (365 scans, 73 APs), alone on a 2-core CPU, 68-70 ms
+per evaluation against 15 ms with the missing-data bound alone (107-111 ms with ``log_ndtr`` in
+place of ``erfc``).
 """
 
 from __future__ import annotations
