@@ -35,12 +35,11 @@ def test_censored_loglik_matches_numerical_integration():
     assert float(got) == pytest.approx(want + np.log1p(-eps), rel=2e-4)
 
 
-
-
 def test_censored_loglik_is_finite_far_in_the_tail_and_equals_the_log_cdf_form():
     from wifislam._jax import jax
 
-    # an AP predicted 40 sds above the threshold, and a miss rate that went to ~1e-18
+    # f certain (var 0), an AP predicted 80 noise sds above the threshold, and a miss
+    # rate that went to ~1e-18
     mean = jnp.asarray([[0.0, 0.0, 3.0]])
     var = jnp.asarray([[0.0, 0.3, 0.3]])
     t = jnp.asarray([[-0.5, -0.5, -5.0]])
@@ -61,6 +60,8 @@ def test_censored_loglik_is_finite_far_in_the_tail_and_equals_the_log_cdf_form()
         g = jax.grad(lambda a, b, c: both(a, b, c, jnp.asarray(eps))[0], argnums=(0, 1, 2))(
             mean, var, t)
         assert all(np.isfinite(np.asarray(x)).all() for x in g)
+
+
 def test_f_moments_at_a_known_position_are_the_posterior_predictive():
     rng = np.random.default_rng(0)
     n, p, m = 30, 4, 6

@@ -468,10 +468,20 @@ def test_offsets_of_aps_a_walk_never_heard_are_not_carried_and_change_nothing(fl
         return DGLVM(latent_dim=2, num_inducing=20, max_iter=8, seed=0, odometry=True,
                      preprocessing="uw-classic").fit_with_odometry(tr, o)
 
+    import wifislam.models.bgplvm as bgplvm_module
+
+    seen, minimize = [], bgplvm_module.minimize
+
+    def spy(*a, fixed=None, **k):  # what the fit handed L-BFGS as fixed
+        seen.append(None if fixed is None else int(np.asarray(fixed["odo_ap_offset"]).sum()))
+        return minimize(*a, fixed=fixed, **k)
+
+    monkeypatch.setattr(bgplvm_module, "minimize", spy)
     carried = fit()
+    assert seen == [int(unheard.sum())]
     monkeypatch.setattr(odo, "unheard_ap_offsets", lambda h, w, n: np.zeros((n, h.shape[1]), bool))
     every = fit()
-    assert float(carried.signal_offset_[1, 0] - carried.signal_offset_[1, 1:].mean()) != 0
+    assert seen[-1] == 0
     np.testing.assert_allclose(carried.params_["odo_ap_offset"][1, 0], 0.0, atol=0)
     np.testing.assert_allclose(carried.latent_mean_, every.latent_mean_, atol=1e-6)
     np.testing.assert_allclose(carried.signal_offset_, every.signal_offset_, atol=1e-8)
