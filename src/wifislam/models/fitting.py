@@ -22,6 +22,7 @@ from jax.flatten_util import ravel_pytree
 
 from .._jax import jax, jnp
 from ..errors import FitError
+from ._malloc import keep_freed_memory
 
 __all__ = ["FitResult", "FitProgress", "minimize", "relative_change"]
 
@@ -150,6 +151,7 @@ def minimize(
         number it sees): for parameters whose gradient is zero at the start and stays zero (no
         data touches them, their prior is at its mode) the fit is the same, only cheaper.
     """
+    keep_freed_memory()  # no mmap churn of XLA's temporaries (see ._malloc)
     flat_all, unravel, vg_flat = _flat_value_and_grad(loss, params0, static)
     flat_all = np.asarray(flat_all, dtype=np.float64)
     free = (np.ones(flat_all.size, dtype=bool) if fixed is None else
