@@ -19,9 +19,9 @@ of the DGLVM; ``--max-iter`` and ``--seed`` do not apply to it (a deterministic 
 IPIN route). Measured (IPIN 2023, median over the 7 routes, flexible walks): 1.30 m after the best
 rigid alignment with no anchor; **1.72 m with 2 anchors and 1.32 m with 5, with no alignment at
 all** (with rigid walks and free step factors 1.79 / 2.05 / 1.39 m; before the PDR's cadence term
-2.16 / 2.46 / 1.81 m). The DGLVM (default): 2.83 / 3.07 / 2.86 m (before the cadence term 2.77 /
-3.13 / 2.97 m); on ILC F4 / F5 26.1 / 31.7 m rigid with none, 33.8 / 35.7 m with 2 anchors and
-29.7 / 31.7 m with 5, no alignment.
+2.16 / 2.46 / 1.81 m). The DGLVM (default, censored readings; stop 24): 1.36 / 1.91 / 1.69 m; on
+ILC F4 / F5 25.7 / 30.8 m rigid with none, 33.3 / 34.9 m with 2 anchors and 29.4 / 31.0 m with
+5, no alignment.
 
 Run from the repository root (~15 min on one core for everything)::
 
