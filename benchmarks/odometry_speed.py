@@ -8,13 +8,14 @@ objective-and-gradient evaluation is timed (:class:`odometry_maps.EvalTimer`), a
 iterations by an L-BFGS callback. Reported: the median over the processes of each fit's median ms
 per evaluation and per iteration, and the median of each process's ratio odometry / WiFi-only
 (with its range). A fresh process per repeat because the speed of the same compiled objective
-differs from process to process on this machine: with the code of stop 23, ILC F5's odometry
-evaluation took 29-44 ms in different processes (the WiFi-only one 25-28 ms), while the repeats
-within one process agreed to a few per cent, so repeats in one process are not independent
-samples. By default each fit has its own default preprocessing (the odometry
-model on up to 500 APs treats an AP not heard as a censored reading, the WiFi-only one as a
--92 dBm reading); with ``--preprocessing uw-classic`` (or ``missing``, ``censored``) both have the
-same, and the ratio is the cost of the odometry terms alone.
+differed from process to process on this machine (stop 23's code: ILC F5's odometry evaluation
+29-32 ms in some processes, 36-48 ms in others, the WiFi-only one 25-30 ms; repeats within one
+process agreed to a few per cent). The cause was glibc mmapping XLA's temporaries afresh in
+every evaluation, which fits now prevent (:mod:`wifislam.models._malloc`); the fresh processes
+stay, so that repeats are independent. By default each fit has its own default preprocessing
+(the odometry model on up to 500 APs treats an AP not heard as a censored reading, the WiFi-only
+one as a -92 dBm reading); with ``--preprocessing uw-classic`` (or ``missing``, ``censored``)
+both have the same, and the ratio is the cost of the odometry terms alone.
 
 Run from the repository root (~1 min per repeat on this 2-core CPU)::
 
@@ -53,12 +54,13 @@ def timed_fit(trace, odometry: bool, max_iter: int, seed: int,
 
 
 def one_process(args) -> dict:
-    """``--worker``: one repeat of every data set in this process, ``{name: [wifi, odometry]}``,
-    each (ms per evaluation, ms per iteration)."""
+    """``--worker``: one repeat of every data set in this process, ``{name: {"runs": [wifi,
+    odometry], "scans": n, "aps": p}}``, each run (ms per evaluation, ms per iteration)."""
     groups = sorted({"IPIN" if d.startswith("IPIN") else d for d in args.datasets})
     traces = load_datasets(groups)
-    return {name: [timed_fit(traces[name], odometry, args.max_iter, args.seed,
-                             args.preprocessing) for odometry in (False, True)]
+    return {name: {"runs": [timed_fit(traces[name], odometry, args.max_iter, args.seed,
+                                      args.preprocessing) for odometry in (False, True)],
+                   "scans": traces[name].n_scans, "aps": traces[name].n_aps}
             for name in args.datasets}
 
 
@@ -92,29 +94,28 @@ def main(argv=None):
         if done.returncode != 0:
             sys.exit(f"repeat {r + 1} failed:\n{done.stderr[-3000:]}")
         repeats.append(json.loads(done.stdout.strip().splitlines()[-1]))
+        evals = {name: (v["runs"][0][0], v["runs"][1][0]) for name, v in repeats[-1].items()}
         print(f"repeat {r + 1}/{args.repeats}: " + ", ".join(
-            f"{name} {o[0] / w[0]:.2f} ({w[0]:.1f} / {o[0]:.1f} ms)"
-            for name, (w, o) in repeats[-1].items()), flush=True)
-    traces = load_datasets(sorted({"IPIN" if d.startswith("IPIN") else d
-                                   for d in args.datasets}))
+            f"{name} {o / w:.2f} ({w:.1f} / {o:.1f} ms)" for name, (w, o) in evals.items()),
+            flush=True)
     rows = []
     print(f"{'data':7s} {'scans':>5s} {'APs':>5s} {'wifi ms/ev':>10s} {'odo ms/ev':>9s} "
           f"{'ratio':>6s} {'wifi ms/it':>10s} {'odo ms/it':>9s} {'ratio':>6s} {'range':>11s}")
     for name in args.datasets:
-        trace = traces[name]
-        wifi_runs = np.array([rep[name][0] for rep in repeats])  # (repeats, 2)
-        odo_runs = np.array([rep[name][1] for rep in repeats])
+        scans, aps = repeats[0][name]["scans"], repeats[0][name]["aps"]
+        wifi_runs = np.array([rep[name]["runs"][0] for rep in repeats])  # (repeats, 2)
+        odo_runs = np.array([rep[name]["runs"][1] for rep in repeats])
         ratios = odo_runs / wifi_runs  # each process's own ratio (both models fitted in it)
         w, o = np.median(wifi_runs, axis=0), np.median(odo_runs, axis=0)
         ratio = np.median(ratios, axis=0)
-        row = {"data": name, "scans": trace.n_scans, "aps": trace.n_aps,
+        row = {"data": name, "scans": scans, "aps": aps,
                "wifi_ms_per_eval": float(w[0]), "odometry_ms_per_eval": float(o[0]),
                "ratio_eval": float(ratio[0]), "wifi_ms_per_iter": float(w[1]),
                "odometry_ms_per_iter": float(o[1]), "ratio_iter": float(ratio[1]),
                "ratio_iter_range": [float(ratios[:, 1].min()), float(ratios[:, 1].max())],
                "runs": {"wifi": wifi_runs.tolist(), "odometry": odo_runs.tolist()}}
         rows.append(row)
-        print(f"{name:7s} {trace.n_scans:5d} {trace.n_aps:5d} {w[0]:10.1f} {o[0]:9.1f} "
+        print(f"{name:7s} {scans:5d} {aps:5d} {w[0]:10.1f} {o[0]:9.1f} "
               f"{row['ratio_eval']:6.2f} {w[1]:10.1f} {o[1]:9.1f} {row['ratio_iter']:6.2f} "
               f"{ratios[:, 1].min():5.2f}-{ratios[:, 1].max():.2f}", flush=True)
     worst = max(rows, key=lambda r: r["ratio_iter"])

@@ -158,3 +158,10 @@ def test_fixed_parameters_keep_their_value_and_change_nothing_when_idle():
     want[0, 1] = 0.0
     np.testing.assert_allclose(res.params["idle"], want, atol=1e-6)
     np.testing.assert_allclose(res.params["x"], 1.0, atol=1e-4)
+
+
+def test_a_fixed_tree_unlike_the_parameters_is_refused():
+    p0 = {"x": jnp.array([-1.2, 1.0, 0.5]), "idle": jnp.zeros((2, 3))}
+    for bad in ({"x": np.zeros(3, bool)}, {"x": np.zeros(2, bool), "idle": np.ones((2, 3), bool)}):
+        with pytest.raises(ValueError, match="structure and shapes"):
+            minimize(_rosenbrock_and_idle, p0, max_iter=5, fixed=bad)

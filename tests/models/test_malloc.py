@@ -12,10 +12,12 @@ CODE = ("from wifislam.models._malloc import keep_freed_memory; "
         "print(keep_freed_memory(), keep_freed_memory())")
 
 
-def _run(env_extra):
+def _run(env_extra, code=CODE):
+    """``code``'s output in a fresh Python with ``env_extra`` (and no WIFISLAM_SYSTEM_MALLOC
+    from this process)."""
     env = {k: v for k, v in os.environ.items() if k != "WIFISLAM_SYSTEM_MALLOC"}
     env.update(env_extra)
-    out = subprocess.run([sys.executable, "-c", CODE], capture_output=True, text=True, env=env,
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env,
                          check=True)
     return out.stdout.strip()
 
@@ -53,8 +55,4 @@ print(libc.mallinfo2().hblkhd >= 64 << 20)
 @pytest.mark.parametrize("env,mmapped", [({}, "False"), ({"WIFISLAM_SYSTEM_MALLOC": "1"}, "True")],
                          ids=["kept", "system"])
 def test_a_large_buffer_is_mmapped_only_with_the_system_malloc(env, mmapped):
-    env_all = {k: v for k, v in os.environ.items() if k != "WIFISLAM_SYSTEM_MALLOC"}
-    env_all.update(env)
-    out = subprocess.run([sys.executable, "-c", MMAPPED], capture_output=True, text=True,
-                         env=env_all, check=True)
-    assert out.stdout.strip() == mmapped
+    assert _run(env, MMAPPED) == mmapped

@@ -157,6 +157,9 @@ def minimize(
     free = (np.ones(flat_all.size, dtype=bool) if fixed is None else
             ~np.asarray(ravel_pytree(jax.tree_util.tree_map(
                 lambda a: jnp.asarray(a, dtype=jnp.float64), fixed))[0], dtype=bool))
+    tree = jax.tree_util.tree_structure
+    if fixed is not None and (tree(fixed) != tree(params0) or free.size != flat_all.size):
+        raise ValueError("fixed must have the structure and shapes of params0")
     everything = bool(free.all())
     flat0 = flat_all[free]
 
