@@ -118,7 +118,9 @@ class EvalTimer:
     depends on how hard the problem is; the time per evaluation is what the terms cost."""
 
     def __init__(self):
-        self.calls: list[float] = []
+        self.calls: list[float] = []  # seconds of each evaluation
+        self.ends: list[float] = []  # when each ended (perf_counter)
+        self.last = None  # (fun, x, args) of the last evaluation, for :meth:`replay`
 
     def __enter__(self):
         import scipy.optimize
@@ -129,7 +131,9 @@ class EvalTimer:
             def timed(x, *aa):
                 t0 = time.perf_counter()
                 out = fun(x, *aa)
-                self.calls.append(time.perf_counter() - t0)
+                self.ends.append(time.perf_counter())
+                self.calls.append(self.ends[-1] - t0)
+                self.last = (fun, np.array(x, copy=True), aa)
                 return out
             return self._minimize(timed, x0, *a, **k)
 
@@ -141,6 +145,26 @@ class EvalTimer:
 
     def ms_per_eval(self) -> float:
         return 1e3 * float(np.median(self.calls)) if len(self.calls) > 2 else float("nan")
+
+    def evals_per_iter(self, iterations: int) -> float:
+        return len(self.calls) / iterations if iterations else float("nan")
+
+    def overhead_ms(self, clock: "Clock") -> float:
+        """The optimiser's own ms per iteration: the median over the iterations (the intervals
+        between ``clock``'s callbacks) of the interval less the evaluations in it."""
+        t, ends, calls = np.asarray(clock.t), np.asarray(self.ends), np.asarray(self.calls)
+        if t.size < 3:
+            return float("nan")
+        inside = [calls[(ends > a) & (ends <= b)].sum() for a, b in zip(t[:-1], t[1:])]
+        return 1e3 * float(np.median(np.diff(t) - np.asarray(inside)))
+
+    def replay(self) -> float:
+        """Seconds of one more evaluation of the fit's objective and gradient at its last point
+        (the fit's own function: the compiled objective and the optimiser's conversions)."""
+        fun, x, args = self.last
+        t0 = time.perf_counter()
+        fun(x, *args)
+        return time.perf_counter() - t0
 
 
 def evaluate(name, trace, args) -> list[dict]:
