@@ -424,7 +424,9 @@ def test_anchors_put_the_map_in_the_building_frame(floor, fitted):
     # with no alignment at all, about as good as the anchor-free map after its best rigid
     # alignment (1.85 against 1.53 m with the per-AP signal offsets and the closures)
     assert absolute(model.latent_mean_) < 1.3 * metric_ate(fitted.latent_mean_, T, scale=False)
-    assert absolute(model.latent_mean_) < 2.0 < 5.0 < absolute(fitted.latent_mean_)
+    # without anchors the map is in the PDR's frame, metres from the building's (4.6 m since
+    # the pose-graph placement, 5+ m before)
+    assert absolute(model.latent_mean_) < 2.0 < 4.0 < absolute(fitted.latent_mean_)
     assert model.odometry_.n_anchors == 3
     with pytest.raises(WifiSlamError, match="odometry=True"):
         DGLVM(latent_dim=2).fit(tr, anchors=_anchors_at(tr, rows))

@@ -97,6 +97,43 @@ def test_placement_keeps_a_vote_that_joined_every_walk():
         place_walks_for_fit(tr.rssi, T, seg, "nearest")
 
 
+def test_a_joined_vote_is_refined_by_the_pose_graph():
+    """The DGLVM's default placement ("pose_graph"): where the vote joined every walk, the pose
+    graph of the WiFi closures refines its map (closer to the truth here, each walk's heading
+    from the graph); where it did not, the refinement is not asked for."""
+    from wifislam.models.bgplvm import _pose_graph_start
+    from wifislam.models.closures import wifi_closures
+    from wifislam.models.odometry import Odometry, place_walks_with_rotations
+    from wifislam.models.placement import place_walks_for_fit
+
+    tr = simulate(seed=3, laps=0.8, n_traces=3, speed=1.0, concatenate=True, imu=True)
+    T, seg = np.asarray(tr.positions), np.asarray(tr.segment)
+    pairs, _ = wifi_closures(tr.rssi, seg)
+    odo = Odometry.from_trace(tr).with_closures(pairs)
+    tracks = odo.positions()
+    X_vote, a_vote = place_walks_with_rotations(tr.rssi, tracks, seg)
+    calls = []
+
+    def refine(X, angles):
+        calls.append(1)
+        return _pose_graph_start(odo, X, angles)
+
+    X, angles, how = place_walks_for_fit(tr.rssi, tracks, seg, closures=pairs,
+                                         refine_joined=refine)
+    assert calls == [1] and "joined every walk), then the pose graph of its" in how
+    assert set(angles) == set(a_vote) and np.isfinite(X).all()
+    assert _ate(X, T) < _ate(X_vote, T)
+    # with anchors in the odometry the graph leaves them out (the start is moved onto them later)
+    anchored = odo.with_anchors(np.array([0, 40]), T[[0, 40]])
+    np.testing.assert_array_equal(_pose_graph_start(anchored, X_vote, a_vote)[0],
+                                  _pose_graph_start(odo, X_vote, a_vote)[0])
+    # the vote alone ("place_walks") and an unjoined vote never refine
+    place_walks_for_fit(tr.rssi, tracks, seg, "place_walks", refine_joined=refine)
+    far = tracks + 300.0 * seg[:, None]
+    place_walks_for_fit(tr.rssi, far, seg, closures=np.zeros((0, 2), int), refine_joined=refine)
+    assert calls == [1]
+
+
 def test_missed_readings_are_subsampled_above_the_cap(monkeypatch):
     """Above MAX_MISSES missed readings a fixed subset is used: finite, deterministic, still
     moving the walks back."""
@@ -159,7 +196,7 @@ def test_bad_placement_settings_are_named():
     from wifislam.models.graphslam import GraphSLAM
 
     tr = simulate(seed=0, laps=0.3, speed=1.0, imu=True)
-    with pytest.raises(WifiSlamError, match="odometry_placement"):
+    with pytest.raises(WifiSlamError, match="odometry_placement.*pose_graph, path_loss"):
         DGLVM(latent_dim=2, odometry=True, odometry_placement="nearest").fit(tr)
     with pytest.raises(WifiSlamError, match="init must be one of path_loss, place_walks"):
         GraphSLAM(init="nearest").fit(tr)

@@ -47,18 +47,46 @@ from .dglvm_objective import (ObjectiveSettings, _latent_terms_jit, _negative_ob
 from .fitting import FitProgress, FitResult, minimize
 from .gp_base import GPLatentModel, unconstrain
 from .init import check_init, initial_latents, kmeans_inducing
+from .graphslam import solve_walk_graph
 from .placement import PLACEMENTS, place_walks_for_fit
 
 __all__ = ["DGLVM", "BayesianGPLVM", "ObjectiveSettings", "dglvm_terms"]
 
 #: above this many scans the diversity term uses the minibatch (block) estimate of log det R
 EXACT_LOGDET_MAX_N = 600
+#: ``odometry_placement`` values: "pose_graph" (the default) is "path_loss" with the pose graph
+#: refining the vote's map where the vote joined every walk (:func:`_pose_graph_start`)
+ODOMETRY_PLACEMENTS = ("pose_graph",) + PLACEMENTS
 
 
 _posterior_from_stats_jit = jax.jit(posterior_from_stats)
 _bound_from_stats_jit = jax.jit(bound_from_stats)
 _predict_jit = jax.jit(predict_f)
 
+
+
+def _pose_graph_start(odo: odo_prior.Odometry, X, angles: dict):
+    """The pose graph of ``odo``'s walks and WiFi closures (:func:`.graphslam.solve_walk_graph`,
+    its defaults: rigid walks with a step factor and a heading drift, then every scan its own
+    pose), started at the vote's map ``X`` (n, 2) with its rotations ``angles`` ({walk: rad}):
+    ``(X, angles, phrase)``, the map and each walk's rotation (its heading offset's start).
+    Anchors are left out here (the start is moved onto them afterwards, as the vote's is).
+
+    Measured on the 7 IPIN 2023 routes (4 walks each, one component; ``benchmarks/
+    odometry_maps.py --datasets IPIN``): the DGLVM's map from the vote alone 2.39 / 4.57 m on
+    routes 02 / 03, from the pose graph's 1.10 / 1.74 m (the median over the routes 1.17 m
+    both), the objective at the end higher on 6 of the 7 routes."""
+    seg = np.asarray(odo.segment)
+    walks, counts = np.unique(seg, return_counts=True)
+    start = np.zeros((int(seg.max()) + 1, 5))
+    for w in walks:
+        start[w, 0] = angles[int(w)]
+        start[w, 1:3] = X[np.flatnonzero(seg == w)[0]]
+    free = dataclasses.replace(odo, anchor_index=None, anchor_xy=None)
+    sol = solve_walk_graph(free, odo.closures, int(walks[np.argmax(counts)]), start)
+    return (sol.positions, {w: float(sol.table[w, 0]) for w in angles},
+            f"the pose graph of its {len(odo.closures):,} closures "
+            f"({sol.n_evaluations} evaluations)")
 
 
 @dataclasses.dataclass
@@ -141,10 +169,13 @@ class DGLVM(GPLatentModel):
         sd 2 m; evaluated at the latent means; not used by the "svi" solver); 1 = the likelihood
         as it is, 0 = none. IPIN 2023 median map ATE 1.55 m without, 1.46 m with (README)
     odometry_placement : how the walks are placed before the fit
-        (:func:`.placement.place_walks_for_fit`): "path_loss" (default: the WiFi-similarity
-        vote, then, unless it joined every walk, each walk moved rigidly by a log-distance
-        path-loss model with unknown APs; ILC F4 / F5 starting maps 0.61 / 0.75 -> 0.39 / 0.49
-        of the no-information level, ``benchmarks/placement.py``) or "place_walks" (the vote alone)
+        (:func:`.placement.place_walks_for_fit`): "pose_graph" (default): the WiFi-similarity
+        vote; where it joined every walk (its closures connect them all: the repetitions of a
+        route), then the pose graph of the WiFi closures (:func:`_pose_graph_start`; IPIN 2023
+        routes 02 / 03 2.39 / 4.57 -> 1.10 / 1.74 m), else each walk moved rigidly by a
+        log-distance path-loss model with unknown APs (ILC F4 / F5 starting maps 0.61 / 0.75 ->
+        0.39 / 0.49 of the no-information level, ``benchmarks/placement.py``); "path_loss" (the
+        same without the pose graph) or "place_walks" (the vote alone)
 
     solver : "lbfgs" (the collapsed bound, full batch, L-BFGS), "svi" (stochastic variational
         fitting with minibatches of contiguous stretches of walks and an explicit q(U), memory
@@ -199,7 +230,7 @@ class DGLVM(GPLatentModel):
         motion_prior: float = 0.0,
         odometry: bool = False,
         odometry_noise: float = 0.1,
-        odometry_placement: str = "path_loss",
+        odometry_placement: str = "pose_graph",
         closure_weight: float = 1.0,
         solver: str = "auto",
         batch_size: int | None = None,
@@ -255,9 +286,9 @@ class DGLVM(GPLatentModel):
             raise WifiSlamError(f"closure_weight must be >= 0, got {self.closure_weight}")
         if not float(self.odometry_noise) > 0:
             raise WifiSlamError(f"odometry_noise must be positive, got {self.odometry_noise}")
-        if self.odometry_placement not in PLACEMENTS:
+        if self.odometry_placement not in ODOMETRY_PLACEMENTS:
             raise WifiSlamError(f"unknown odometry_placement {self.odometry_placement!r}; choose "
-                                f"one of {', '.join(PLACEMENTS)}")
+                                f"one of {', '.join(ODOMETRY_PLACEMENTS)}")
         if self.solver not in ("auto", "lbfgs", "svi"):
             raise WifiSlamError(f"unknown solver {self.solver!r}; choose 'auto', 'lbfgs' or 'svi'")
         if self.solver == "svi" and self.back_constraints:
@@ -378,8 +409,12 @@ class DGLVM(GPLatentModel):
             return X, theta
         rssi = trace.select_aps(self.ap_ids_).rssi
         t0 = time.perf_counter()
-        X, angles, how = place_walks_for_fit(rssi, odo.positions(), odo.segment,
-                                             self.odometry_placement, closures=odo.closures)
+        graph = self.odometry_placement == "pose_graph" and odo.closures is not None
+        X, angles, how = place_walks_for_fit(
+            rssi, odo.positions(), odo.segment,
+            "path_loss" if self.odometry_placement == "pose_graph" else self.odometry_placement,
+            closures=odo.closures, refine_joined=(lambda X, a: _pose_graph_start(odo, X, a))
+            if graph else None)
         self.placement_ = f"{odo.n_walks} walks placed {how} in {time.perf_counter() - t0:.1f} s"
         if odo.closures is not None:
             self.placement_ += (f"; {len(odo.closures):,} WiFi loop closures in the objective "
@@ -798,7 +833,7 @@ class BayesianGPLVM(DGLVM):
         motion_prior: float = 0.0,
         odometry: bool = False,
         odometry_noise: float = 0.1,
-        odometry_placement: str = "path_loss",
+        odometry_placement: str = "pose_graph",
         closure_weight: float = 1.0,
         solver: str = "auto",
         batch_size: int | None = None,

@@ -181,7 +181,8 @@ from .placement import PLACEMENTS, place_walks_for_fit
 from .pose_graph import (GAUGE_SD, LOSSES, closure_terms, relax_walks, robust_factor,
                          robust_loss)
 
-__all__ = ["GraphSLAM", "wifi_closures", "levelled_dbm", "walk_components", "robust_loss",
+__all__ = ["GraphSLAM", "solve_walk_graph", "WalkGraphSolution", "wifi_closures", "levelled_dbm",
+           "walk_components", "robust_loss",
            "robust_factor", "place_track", "pdr_at_scans", "GAUGE_SD", "ACCEPT_SDS", "LOSSES",
            "MIN_TRACK_SCANS"]
 
@@ -377,6 +378,51 @@ class _Graph:
         for r_, g_ in enumerate(np.flatnonzero(self.gauge)):  # theta, tx, ty: columns 0-2
             J[row + r_, self.anchor * k + g_] = 1.0 / GAUGE_SD
         return J
+
+
+@dataclasses.dataclass(frozen=True)
+class WalkGraphSolution:
+    """What :func:`solve_walk_graph` found."""
+
+    positions: np.ndarray  # (n, 2) the scans' positions
+    table: np.ndarray  # (W, 5) each walk's pose: theta, tx, ty, log scale (raw), drift
+    graph: "_Graph"  # the first stage's graph (its closure distances, anchors)
+    history: list  # the negative cost: at the start, after each stage
+    n_evaluations: int
+    converged: bool
+    message: str
+
+
+def solve_walk_graph(odo: Odometry, pairs, anchor: int, start, *, closure_sd: float = CLOSURE_SD,
+                     step_scale: bool = True, heading_drift: bool = True, loss: str = "cauchy",
+                     odometry_noise: float | None = ODOMETRY_NOISE,
+                     max_iter: int = 100) -> WalkGraphSolution:
+    """The pose graph (module docstring) of the walks of ``odo`` joined by the closures
+    ``pairs`` (m, 2), started at the walk poses ``start`` (W, 5) (``theta, tx, ty`` of each
+    walk's first scan; 0, 0 for its step factor and drift), with ``anchor`` the reference walk:
+    the walks' poses by robust least squares, then (``odometry_noise`` not None) every scan its
+    own pose (:func:`.pose_graph.relax_walks`)."""
+    from scipy.optimize import least_squares
+
+    graph = _Graph(odo, pairs, anchor, start, float(closure_sd), step_scale, heading_drift, loss)
+    z0 = graph.pack(start)
+    cost0 = 0.5 * float(np.sum(graph.residuals(z0) ** 2))
+    res = least_squares(graph.residuals, z0, jac=graph.jacobian, method="trf",
+                        max_nfev=int(max_iter), x_scale="jac", ftol=FTOL, xtol=FTOL, gtol=FTOL)
+    table = graph.unpack(res.x)
+    X = graph.positions(table)
+    n_eval, converged, message = int(res.nfev), bool(res.status > 0), str(res.message)
+    history = [-cost0, -float(res.cost)]
+    if odometry_noise is not None:  # the second stage: every scan its own pose
+        X, res2 = relax_walks(X, graph.seg, odo.variances, pairs, noise=float(odometry_noise),
+                              closure_sd=float(closure_sd), loss=loss, reference=anchor,
+                              anchor_index=graph.anchor_index, anchor_xy=graph.anchor_xy,
+                              max_iter=int(max_iter), tol=FTOL)
+        history.append(-float(res2.cost))
+        n_eval += int(res2.nfev)
+        converged = converged and bool(res2.status > 0)
+        message = f"{message}; flexible walks: {res2.message}"
+    return WalkGraphSolution(X, table, graph, history, n_eval, converged, message)
 
 
 def _rigid_fit(P, X):
@@ -638,8 +684,6 @@ class GraphSLAM(LatentModel):
     def _fit(self, trace: ScanTrace, *, checkpoint, should_stop, resume, anchors=None):
         """Build and solve the pose graph of ``trace`` (its ground truth is ignored), with the
         known positions ``anchors`` (:class:`~wifislam.data.anchors.Anchors`) if given."""
-        from scipy.optimize import least_squares
-
         start_clock = time.perf_counter()
         odo = self._odometry(trace)
         if anchors is not None:
@@ -687,27 +731,12 @@ class GraphSLAM(LatentModel):
                                    quantile=float(self.closure_quantile),
                                    within_walk_gap_s=self.within_walk_gap_s,
                                    scope=self.closure_scope)
-        graph = _Graph(odo, pairs, anchor, start, float(self.closure_sd), self.step_scale,
-                       self.heading_drift, self.loss)
-        z0 = graph.pack(start)
-        cost0 = 0.5 * float(np.sum(graph.residuals(z0) ** 2))
-        res = least_squares(graph.residuals, z0, jac=graph.jacobian, method="trf",
-                            max_nfev=int(self.max_iter), x_scale="jac", ftol=FTOL, xtol=FTOL,
-                            gtol=FTOL)
-        table = graph.unpack(res.x)
-        X = graph.positions(table)
-        n_eval, converged, message = int(res.nfev), bool(res.status > 0), str(res.message)
-        history = [-cost0, -float(res.cost)]
-        if self.odometry_noise is not None:  # the second stage: every scan its own pose
-            X, res2 = relax_walks(X, seg, odo.variances, pairs, noise=float(self.odometry_noise),
-                                  closure_sd=float(self.closure_sd), loss=self.loss,
-                                  reference=anchor, anchor_index=graph.anchor_index,
-                                  anchor_xy=graph.anchor_xy, max_iter=int(self.max_iter),
-                                  tol=FTOL)
-            history.append(-float(res2.cost))
-            n_eval += int(res2.nfev)
-            converged = converged and bool(res2.status > 0)
-            message = f"{message}; flexible walks: {res2.message}"
+        sol = solve_walk_graph(odo, pairs, anchor, start, closure_sd=float(self.closure_sd),
+                               step_scale=self.step_scale, heading_drift=self.heading_drift,
+                               loss=self.loss, odometry_noise=self.odometry_noise,
+                               max_iter=int(self.max_iter))
+        graph, table, X, history = sol.graph, sol.table, sol.positions, sol.history
+        n_eval, converged, message = sol.n_evaluations, sol.converged, sol.message
         dist = graph.closure_distances(X)
         accepted = dist <= ACCEPT_SDS * float(self.closure_sd)
         comp = walk_components(pairs, accepted, seg)

@@ -17,7 +17,8 @@ frame. Two steps (:func:`place_walks_for_fit`):
    one connected component of the WiFi closures (:func:`.closures.wifi_closures`) whose scans
    the vote put at most ``ACCEPT_SDS x CLOSURE_SD`` = 4 m apart (:func:`walk_groups`). Each
    route of IPIN 2023 is one component (nothing moves); ILC F4 has 13 of its 26 walks, F5 24
-   of 42.
+   of 42. A caller may refine a vote that joined every walk (``refine_joined``): the DGLVM's
+   default placement ("pose_graph") solves the pose graph of the WiFi closures from it there.
 
 Measured (ATE after a similarity transform over the no-information level, no labels used, the
 settings of :mod:`.path_loss` as they are; ``benchmarks/placement.py``): ILC F4 0.61 -> 0.39,
@@ -64,7 +65,7 @@ def walk_groups(rssi, X, segment, accept_m: float = ACCEPT_SDS * CLOSURE_SD,
 
 
 def place_walks_for_fit(rssi, tracks, segment, placement: str = "path_loss", anchor=None,
-                        closures=None):
+                        closures=None, refine_joined=None):
     """The starting map of a phone fit, each walk's rotation and what was done:
     ``(X (n, 2), {walk: angle}, how)``, ``how`` a phrase for the user ("by WiFi similarity and a
     path-loss model", ...).
@@ -74,6 +75,9 @@ def place_walks_for_fit(rssi, tracks, segment, placement: str = "path_loss", anc
     it is (default: the one with the most scans). ``placement``: "path_loss" (default) or
     "place_walks" (module docstring). ``closures``: the pairs of
     :func:`.closures.wifi_closures` (defaults) of ``rssi``, when the caller has them already.
+    ``refine_joined``: where the vote joined every walk (and ``placement`` is "path_loss"),
+    ``refine_joined(X, angles) -> (X, angles, phrase)`` refines its map (the DGLVM's
+    "pose_graph" placement: the pose graph of the closures, :func:`.graphslam.solve_walk_graph`).
     """
     if placement not in PLACEMENTS:
         raise WifiSlamError(f"unknown placement {placement!r}; choose one of "
@@ -86,7 +90,11 @@ def place_walks_for_fit(rssi, tracks, segment, placement: str = "path_loss", anc
         return X, angles, (f"by WiFi similarity (the path-loss model is skipped above "
                            f"{PATH_LOSS_MAX_SCANS:,} scans)")
     if walk_groups(rssi, X, seg, pairs=closures).max() == 0:  # the vote joined every walk
-        return X, angles, "by WiFi similarity (its closures joined every walk)"
+        how = "by WiFi similarity (its closures joined every walk)"
+        if refine_joined is None:
+            return X, angles, how
+        X, angles, more = refine_joined(X, angles)
+        return X, angles, f"{how}, then {more}"
     fit = place_by_path_loss(levelled_dbm(rssi, seg)[0], X, seg, anchor=anchor)
     return (fit.positions, {w: a + float(fit.rotation[w]) for w, a in angles.items()},
             f"by WiFi similarity, then a path-loss model ({fit.ap_columns.size} APs, "
