@@ -46,8 +46,8 @@ from .dglvm_objective import (ObjectiveSettings, _latent_terms_jit, _negative_ob
                               _terms_jit, _unpack_jit, dglvm_terms)
 from .fitting import FitProgress, FitResult, minimize
 from .gp_base import GPLatentModel, unconstrain
-from .init import check_init, initial_latents, kmeans_inducing
 from .graphslam import solve_walk_graph
+from .init import check_init, initial_latents, kmeans_inducing
 from .placement import PLACEMENTS, place_walks_for_fit
 
 __all__ = ["DGLVM", "BayesianGPLVM", "ObjectiveSettings", "dglvm_terms"]
