@@ -57,7 +57,7 @@ from wifislam.models.registry import make_model  # noqa: E402
 def timed_fit(trace, odometry: bool, max_iter: int, seed: int,
               preprocessing: str = "auto") -> tuple[dict, EvalTimer]:
     """One fit: its ms per evaluation and per iteration (medians), evaluations per iteration and
-    the optimiser's own ms per iteration (mean interval less the evaluations), and its timer."""
+    the optimiser's own ms per iteration (:meth:`EvalTimer.overhead_ms`), and its timer."""
     extra = {"odometry": True, "odometry_placement": "place_walks"} if odometry else {}
     extra["preprocessing"] = preprocessing
     clock = Clock()

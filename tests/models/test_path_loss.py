@@ -101,7 +101,7 @@ def test_a_joined_vote_is_refined_by_the_pose_graph():
     """The DGLVM's default placement ("pose_graph"): where the vote joined every walk, the pose
     graph of the WiFi closures refines its map (closer to the truth here, each walk's heading
     from the graph); where it did not, the refinement is not asked for."""
-    from wifislam.models.bgplvm import _pose_graph_start
+    from wifislam.models.graphslam import refine_placement
     from wifislam.models.closures import wifi_closures
     from wifislam.models.odometry import Odometry, place_walks_with_rotations
     from wifislam.models.placement import place_walks_for_fit
@@ -116,7 +116,7 @@ def test_a_joined_vote_is_refined_by_the_pose_graph():
 
     def refine(X, angles):
         calls.append(1)
-        return _pose_graph_start(odo, X, angles)
+        return refine_placement(odo, X, angles)
 
     X, angles, how = place_walks_for_fit(tr.rssi, tracks, seg, closures=pairs,
                                          refine_joined=refine)
@@ -125,13 +125,22 @@ def test_a_joined_vote_is_refined_by_the_pose_graph():
     assert _ate(X, T) < _ate(X_vote, T)
     # with anchors in the odometry the graph leaves them out (the start is moved onto them later)
     anchored = odo.with_anchors(np.array([0, 40]), T[[0, 40]])
-    np.testing.assert_array_equal(_pose_graph_start(anchored, X_vote, a_vote)[0],
-                                  _pose_graph_start(odo, X_vote, a_vote)[0])
+    np.testing.assert_array_equal(refine_placement(anchored, X_vote, a_vote)[0],
+                                  refine_placement(odo, X_vote, a_vote)[0])
     # the vote alone ("place_walks") and an unjoined vote never refine
     place_walks_for_fit(tr.rssi, tracks, seg, "place_walks", refine_joined=refine)
     far = tracks + 300.0 * seg[:, None]
     place_walks_for_fit(tr.rssi, far, seg, closures=np.zeros((0, 2), int), refine_joined=refine)
     assert calls == [1]
+
+
+def test_the_odometry_fit_starts_from_the_pose_graph_by_default():
+    from wifislam.models.bgplvm import DGLVM
+
+    tr = simulate(seed=3, laps=0.8, n_traces=3, speed=1.0, concatenate=True, imu=True)
+    settings = dict(latent_dim=2, odometry=True, num_inducing=10, max_iter=2)
+    assert "then the pose graph of its" in DGLVM(**settings).fit(tr).placement_
+    assert "pose graph" not in DGLVM(odometry_placement="path_loss", **settings).fit(tr).placement_
 
 
 def test_missed_readings_are_subsampled_above_the_cap(monkeypatch):

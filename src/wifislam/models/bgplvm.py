@@ -46,7 +46,7 @@ from .dglvm_objective import (ObjectiveSettings, _latent_terms_jit, _negative_ob
                               _terms_jit, _unpack_jit, dglvm_terms)
 from .fitting import FitProgress, FitResult, minimize
 from .gp_base import GPLatentModel, unconstrain
-from .graphslam import solve_walk_graph
+from .graphslam import refine_placement
 from .init import check_init, initial_latents, kmeans_inducing
 from .placement import PLACEMENTS, place_walks_for_fit
 
@@ -55,7 +55,7 @@ __all__ = ["DGLVM", "BayesianGPLVM", "ObjectiveSettings", "dglvm_terms"]
 #: above this many scans the diversity term uses the minibatch (block) estimate of log det R
 EXACT_LOGDET_MAX_N = 600
 #: ``odometry_placement`` values: "pose_graph" (the default) is "path_loss" with the pose graph
-#: refining the vote's map where the vote joined every walk (:func:`_pose_graph_start`)
+#: refining the vote's map where the vote joined every walk (:func:`.graphslam.refine_placement`)
 ODOMETRY_PLACEMENTS = ("pose_graph",) + PLACEMENTS
 
 
@@ -63,30 +63,6 @@ _posterior_from_stats_jit = jax.jit(posterior_from_stats)
 _bound_from_stats_jit = jax.jit(bound_from_stats)
 _predict_jit = jax.jit(predict_f)
 
-
-
-def _pose_graph_start(odo: odo_prior.Odometry, X, angles: dict):
-    """The pose graph of ``odo``'s walks and WiFi closures (:func:`.graphslam.solve_walk_graph`,
-    its defaults: rigid walks with a step factor and a heading drift, then every scan its own
-    pose), started at the vote's map ``X`` (n, 2) with its rotations ``angles`` ({walk: rad}):
-    ``(X, angles, phrase)``, the map and each walk's rotation (its heading offset's start).
-    Anchors are left out here (the start is moved onto them afterwards, as the vote's is).
-
-    Measured on the 7 IPIN 2023 routes (4 walks each, one component; ``benchmarks/
-    odometry_maps.py --datasets IPIN``): the DGLVM's map from the vote alone 2.39 / 4.57 m on
-    routes 02 / 03, from the pose graph's 1.10 / 1.74 m (the median over the routes 1.17 m
-    both), the objective at the end higher on 6 of the 7 routes."""
-    seg = np.asarray(odo.segment)
-    walks, counts = np.unique(seg, return_counts=True)
-    start = np.zeros((int(seg.max()) + 1, 5))
-    for w in walks:
-        start[w, 0] = angles[int(w)]
-        start[w, 1:3] = X[np.flatnonzero(seg == w)[0]]
-    free = dataclasses.replace(odo, anchor_index=None, anchor_xy=None)
-    sol = solve_walk_graph(free, odo.closures, int(walks[np.argmax(counts)]), start)
-    return (sol.positions, {w: float(sol.table[w, 0]) for w in angles},
-            f"the pose graph of its {len(odo.closures):,} closures "
-            f"({sol.n_evaluations} evaluations)")
 
 
 @dataclasses.dataclass
@@ -171,8 +147,9 @@ class DGLVM(GPLatentModel):
     odometry_placement : how the walks are placed before the fit
         (:func:`.placement.place_walks_for_fit`): "pose_graph" (default): the WiFi-similarity
         vote; where it joined every walk (its closures connect them all: the repetitions of a
-        route), then the pose graph of the WiFi closures (:func:`_pose_graph_start`; IPIN 2023
-        routes 02 / 03 2.39 / 4.57 -> 1.10 / 1.74 m), else each walk moved rigidly by a
+        route), then the pose graph of the WiFi closures (:func:`.graphslam.refine_placement`;
+        IPIN 2023 routes 02 / 03 2.39 / 4.57 -> 1.10 / 1.74 m; not with ``closure_weight=0``,
+        which leaves the fit without closures), else each walk moved rigidly by a
         log-distance path-loss model with unknown APs (ILC F4 / F5 starting maps 0.61 / 0.75 ->
         0.39 / 0.49 of the no-information level, ``benchmarks/placement.py``); "path_loss" (the
         same without the pose graph) or "place_walks" (the vote alone)
@@ -413,8 +390,8 @@ class DGLVM(GPLatentModel):
         X, angles, how = place_walks_for_fit(
             rssi, odo.positions(), odo.segment,
             "path_loss" if self.odometry_placement == "pose_graph" else self.odometry_placement,
-            closures=odo.closures, refine_joined=(lambda X, a: _pose_graph_start(odo, X, a))
-            if graph else None)
+            closures=odo.closures,
+            refine_joined=(lambda X, a: refine_placement(odo, X, a)) if graph else None)
         self.placement_ = f"{odo.n_walks} walks placed {how} in {time.perf_counter() - t0:.1f} s"
         if odo.closures is not None:
             self.placement_ += (f"; {len(odo.closures):,} WiFi loop closures in the objective "

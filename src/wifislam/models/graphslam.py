@@ -181,7 +181,8 @@ from .placement import PLACEMENTS, place_walks_for_fit
 from .pose_graph import (GAUGE_SD, LOSSES, closure_terms, relax_walks, robust_factor,
                          robust_loss)
 
-__all__ = ["GraphSLAM", "solve_walk_graph", "WalkGraphSolution", "wifi_closures", "levelled_dbm",
+__all__ = ["GraphSLAM", "solve_walk_graph", "refine_placement", "WalkGraphSolution",
+           "wifi_closures", "levelled_dbm",
            "walk_components", "robust_loss",
            "robust_factor", "place_track", "pdr_at_scans", "GAUGE_SD", "ACCEPT_SDS", "LOSSES",
            "MIN_TRACK_SCANS"]
@@ -391,6 +392,44 @@ class WalkGraphSolution:
     n_evaluations: int
     converged: bool
     message: str
+
+
+def reference_walk(segment) -> int:
+    """The walk with the most scans: the pose graph's reference (its gauge prior)."""
+    walks, counts = np.unique(np.asarray(segment), return_counts=True)
+    return int(walks[np.argmax(counts)])
+
+
+def start_table(X, angles: dict, segment) -> np.ndarray:
+    """(W, 5) walk poses from a placed map ``X`` (n, 2) of rigid PDR tracks and each walk's
+    rotation ``angles`` ({walk: rad}): ``theta`` and the walk's first scan as its translation
+    (a PDR track is 0 at its first scan), step factor and drift 0."""
+    seg = np.asarray(segment)
+    start = np.zeros((int(seg.max()) + 1, 5))
+    for w in np.unique(seg):
+        start[w, 0] = angles[int(w)]
+        start[w, 1:3] = X[np.flatnonzero(seg == w)[0]]
+    return start
+
+
+def refine_placement(odo: Odometry, X, angles: dict):
+    """The pose graph of ``odo``'s walks and WiFi closures (``odo.closures``;
+    :func:`solve_walk_graph` with its defaults: rigid walks with a step factor and a heading drift, then every scan its
+    own pose), started at a placed map ``X`` (n, 2) with its rotations ``angles``: ``(X, angles,
+    phrase)``. The DGLVM's default placement (``odometry_placement="pose_graph"``,
+    :func:`.placement.place_walks_for_fit`'s ``refine_joined``). Anchors are left out here (the
+    caller moves the start onto them afterwards, as it does the vote's).
+
+    Measured on the 7 IPIN 2023 routes (4 walks each, one component; ``benchmarks/
+    odometry_maps.py --datasets IPIN``): the DGLVM's map from the vote alone 2.39 / 4.57 m on
+    routes 02 / 03, from this start 1.10 / 1.74 m (the median over the routes 1.17 m both), the
+    objective at the end higher on 6 of the 7 routes."""
+    free = dataclasses.replace(odo, anchor_index=None, anchor_xy=None)
+    sol = solve_walk_graph(free, odo.closures, reference_walk(odo.segment),
+                           start_table(X, angles, odo.segment))
+    return (sol.positions, {w: float(sol.table[w, 0]) for w in angles},
+            f"the pose graph of its {len(odo.closures):,} closures "
+            f"({sol.n_evaluations} evaluations)")
 
 
 def solve_walk_graph(odo: Odometry, pairs, anchor: int, start, *, closure_sd: float = CLOSURE_SD,
@@ -701,17 +740,14 @@ class GraphSLAM(LatentModel):
         _, self.level_dbm_ = levelled_dbm(rssi, seg)
         P = odo.positions()
         self.pdr_positions_ = P
-        walks, counts = np.unique(seg, return_counts=True)
-        anchor = int(walks[np.argmax(counts)])
+        walks = np.unique(seg)
+        anchor = reference_walk(seg)
         start = np.zeros((W, 5))
         if isinstance(self.init, str):  # "path_loss" or "place_walks"
             t0 = time.perf_counter()
             X0, angles, how = place_walks_for_fit(rssi, P, seg, self.init, anchor=anchor)
             self.placement_ = f"{W} walks placed {how} in {time.perf_counter() - t0:.1f} s"
-            for w in walks:
-                first = np.flatnonzero(seg == w)[0]
-                start[w, 0] = angles[int(w)]
-                start[w, 1:3] = X0[first]  # P is 0 at a walk's first scan
+            start = start_table(X0, angles, seg)
         else:
             X0 = np.asarray(self.init, float)
             if X0.shape != (n, 2) or not np.isfinite(X0).all():
