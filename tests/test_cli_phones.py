@@ -116,6 +116,15 @@ def test_graphslam_takes_anchors(route, tmp_path, capsys):
     X = np.array([[float(r["z1"]), float(r["z2"])] for r in known])
     T = np.array([[float(r["x_true"]), float(r["y_true"])] for r in known])
     assert np.sqrt(np.mean(np.sum((X - T) ** 2, axis=1))) == pytest.approx(absolute, rel=1e-4)
+    # localize on the anchored map: positions are the map's coordinates (the building's frame),
+    # for every placed scan, not the nearest training scan's truth (NaN where it has none)
+    loc = tmp_path / "loc.csv"
+    rc, text, err = run(capsys, "localize", out, route[0], "--out", loc)
+    assert rc == 0, err
+    with open(loc) as fh:
+        placed = [r for r in csv.DictReader(fh) if r["nearest_scan"]]
+    assert placed and all(r["x"] and r["y"] for r in placed)
+    assert all(float(r["x"]) == pytest.approx(float(r["z1"]), abs=1e-5) for r in placed)
     # an anchor that matches no scan: its line, before the fit
     bad = tmp_path / "bad.csv"
     bad.write_text("trace,time,x,y\nnowhere,1,0,0\n")

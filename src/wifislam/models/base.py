@@ -394,6 +394,33 @@ class LatentModel(BaseEstimator):
         """Latent dimensions ordered by decreasing :attr:`map_relevance_` (ties: lower index)."""
         return np.argsort(-self.map_relevance_, kind="stable")
 
+    @property
+    def column_order_(self) -> np.ndarray:
+        """The order of the latent dimensions in every output (``latent.csv``'s z1..zq, the
+        localization CSV, the figures): the two map dimensions (:attr:`map_dims_`) first, then
+        the others by decreasing relevance. For a latent map this is :attr:`relevance_order_`;
+        for a map in metres it is x, y as the model holds them (swapping the two would mirror
+        the map)."""
+        i, j = self.map_dims_
+        order = self.relevance_order_
+        if i == j:
+            return order
+        return np.array([i, j] + [int(d) for d in order if d not in (i, j)], dtype=int)
+
+    @property
+    def allows_mirror(self) -> bool:
+        """Whether the map may be scored after a reflection: True for a latent map (defined up to
+        rotation and mirroring), False for a map in metres (:attr:`map_in_metres`), which has
+        the floor's handedness."""
+        return not self.map_in_metres
+
+    @property
+    def anchored_(self) -> bool:
+        """True when anchors (known positions given to ``fit``) put the map in the building's
+        frame: its coordinates are then positions, with no alignment."""
+        odo = getattr(self, "odometry_", None)
+        return bool(self.map_in_metres and odo is not None and odo.n_anchors)
+
     def latent_map(self, latent=None, metric: bool = False) -> np.ndarray:
         """(n, 2) map coordinates: the two map dimensions (:attr:`map_dims_`) of ``latent`` (default:
         the training scans).
@@ -432,7 +459,10 @@ class LatentModel(BaseEstimator):
         if placed.any():
             nearest[placed] = nearest_points(self.latent_mean_, mean[placed],
                                              self.metric_weights())
-        if self.train_positions_ is not None:
+        if self.anchored_:  # the map is in the building's frame already
+            pos = self.latent_map(mean)
+            source = "map coordinates (anchored: the building's frame)"
+        elif self.train_positions_ is not None:
             pos = self.train_positions_[np.maximum(nearest, 0)]
             source = "nearest training scan's ground truth"
         else:

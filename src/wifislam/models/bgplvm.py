@@ -725,6 +725,9 @@ class DGLVM(GPLatentModel):
             arrays.update({"odometry/displacements": o.displacements,
                            "odometry/variances": o.variances, "odometry/times": o.times,
                            "odometry/segment": o.segment})
+            if o.n_anchors:  # the map is in the building's frame (LatentModel.anchored_)
+                arrays.update({"odometry/anchor_index": np.asarray(o.anchor_index, np.int64),
+                               "odometry/anchor_xy": np.asarray(o.anchor_xy, float)})
         return arrays, meta
 
     @classmethod
@@ -738,6 +741,9 @@ class DGLVM(GPLatentModel):
             model.odometry_ = odo_prior.Odometry(
                 arrays["odometry/displacements"], arrays["odometry/variances"],
                 arrays["odometry/times"], arrays["odometry/segment"])
+            if "odometry/anchor_index" in arrays:
+                model.odometry_ = model.odometry_.with_anchors(arrays["odometry/anchor_index"],
+                                                               arrays["odometry/anchor_xy"])
             for name in cls._ODOMETRY_ARRAYS:
                 setattr(model, name + "_", np.asarray(arrays[name], float))
         return model

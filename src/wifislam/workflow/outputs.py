@@ -52,8 +52,9 @@ def _num(v) -> str:
 
 
 def write_latent_csv(path, model, trace: ScanTrace) -> None:
-    """``latent.csv`` of a fitted model (dimensions ordered by decreasing relevance)."""
-    order = model.relevance_order_
+    """``latent.csv`` of a fitted model (dimensions in :attr:`column_order_`: the map's two
+    first; x, y for a map in metres)."""
+    order = model.column_order_
     q = len(order)
     cols = ["trace", "scan", "time"] + [f"z{k + 1}" for k in range(q)] + [f"v{k + 1}" for k in range(q)]
     gt = trace.positions is not None
@@ -83,8 +84,9 @@ def _scan_numbers(segment) -> np.ndarray:
 
 
 def write_localization_csv(path, model, trace: ScanTrace, loc) -> None:
-    """``trace,scan,time,z1..zq,nearest_scan,x,y[,x_true,y_true]``; unplaced scans: empty cells."""
-    order = model.relevance_order_
+    """``trace,scan,time,z1..zq,nearest_scan,x,y[,x_true,y_true]``; unplaced scans: empty cells.
+    z1..zq in the model's :attr:`column_order_` (as ``latent.csv``)."""
+    order = model.column_order_
     q = len(order)
     cols = ["trace", "scan", "time"] + [f"z{k + 1}" for k in range(q)] + ["nearest_scan", "x", "y"]
     gt = trace.positions is not None
@@ -164,7 +166,7 @@ def axis_labels(model) -> tuple[str, str]:
 
 def latent_column_names(model) -> dict:
     """``{"z1": "latent dim 3", ...}``: which model dimension each column of ``latent.csv`` is."""
-    return {f"z{k + 1}": f"latent dim {int(d) + 1}" for k, d in enumerate(model.relevance_order_)}
+    return {f"z{k + 1}": f"latent dim {int(d) + 1}" for k, d in enumerate(model.column_order_)}
 
 
 def draw_fit_figures(out: Path, model, trace: ScanTrace, summary: FitSummary) -> None:
@@ -194,7 +196,8 @@ def draw_fit_figures(out: Path, model, trace: ScanTrace, summary: FitSummary) ->
         aligned = np.full((trace.n_scans, 2), np.nan)
         if ok.sum() >= 3:
             aligned[ok] = align_trajectory(model.latent_map(metric=metric)[ok],
-                                           trace.positions[ok])[0]
+                                           trace.positions[ok],
+                                           allow_reflection=model.allows_mirror)[0]
         block = scaled if metric else raw
         ate = block["rmse"] if block else None
     fig = figures.plot_trajectory(latent, _time_in_walk(trace), trace.positions, aligned,

@@ -38,10 +38,12 @@ def training_ate(model, metric: bool = False) -> dict | None:
 
     metric=False: the latent coordinates themselves (a similarity transform of the latent
     trajectory); metric=True: the map in the kernel's metric (each dimension / lengthscale).
+    The mirror image is considered only for a latent map, never for a map in metres.
     """
     if model.train_positions_ is None:
         return None
-    return _ate(model.latent_map(metric=metric), model.train_positions_)
+    return _ate(model.latent_map(metric=metric), model.train_positions_,
+                allow_reflection=model.allows_mirror)
 
 
 def training_ate_in_metres(model) -> dict:
@@ -178,8 +180,10 @@ def evaluate(model, trace: ScanTrace, localization=None) -> Evaluation:
         n_placed=int(placed.sum()),
         n_training_scans_left_out=int(overlap.sum()),
         nn_error_m=nn,
-        ate_m=_ate(model.latent_map(loc.latent_mean), trace.positions),
-        ate_metric_m=_ate(model.latent_map(loc.latent_mean, metric=True), trace.positions),
+        ate_m=_ate(model.latent_map(loc.latent_mean), trace.positions,
+                   allow_reflection=model.allows_mirror),
+        ate_metric_m=_ate(model.latent_map(loc.latent_mean, metric=True), trace.positions,
+                          allow_reflection=model.allows_mirror),
         train_ate_m=training_ate(model),
         train_ate_metric_m=training_ate(model, metric=True),
         map_dims=[int(i), int(j)],

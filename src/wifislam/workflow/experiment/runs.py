@@ -45,9 +45,9 @@ def _stats(errors):
     return {k: float(s[k]) for k in ("mean", "median", "p90")}
 
 
-def _ate(latent, truth):
+def _ate(latent, truth, allow_reflection=True):
     ok = np.isfinite(latent).all(1) & np.isfinite(truth).all(1)
-    a = absolute_trajectory_error(latent[ok], truth[ok])
+    a = absolute_trajectory_error(latent[ok], truth[ok], allow_reflection=allow_reflection)
     return {k: float(a[k]) for k in ("rmse", "mean", "median", "p90")}
 
 
@@ -100,13 +100,14 @@ def _run_one(key, train, test, seed, quick, keep_figure_data, max_iter, preproce
     fit_time = time.perf_counter() - t0
     errors = loc.errors
     i, j = model.map_dims_
+    mirror = model.allows_mirror  # a map in metres is never scored as its mirror image
     out = {
         "nn_error_m": _stats(errors),
         "errors": errors.tolist(),
-        "ate_train_m": _ate(model.latent_map(), train.positions),
-        "ate_test_m": _ate(model.latent_map(loc.latent_mean), test.positions),
-        "ate_train_metric_m": _ate(model.latent_map(metric=True), train.positions),
-        "ate_test_metric_m": _ate(model.latent_map(loc.latent_mean, metric=True), test.positions),
+        "ate_train_m": _ate(model.latent_map(), train.positions, mirror),
+        "ate_test_m": _ate(model.latent_map(loc.latent_mean), test.positions, mirror),
+        "ate_train_metric_m": _ate(model.latent_map(metric=True), train.positions, mirror),
+        "ate_test_metric_m": _ate(model.latent_map(loc.latent_mean, metric=True), test.positions, mirror),
         "corners_train": _corners(model.latent_map(), train.positions),
         "corners_train_metric": _corners(model.latent_map(metric=True), train.positions),
         "corners_test": _corners(model.latent_map(loc.latent_mean), test.positions),
