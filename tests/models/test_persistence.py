@@ -135,3 +135,83 @@ def test_uw_fit_save_load_localize(shared_data, tmp_path):
     err = loc.errors
     assert np.isfinite(err[loc.placed]).all()
     assert np.nanmean(err) < 5.0  # the notes: labelled kNN k = 1 gets 2.58 m on this split
+
+
+# ---------------------------------------------------------------------- hostile model files
+def _rewrite_npz(d, **replace):
+    """Rewrite ``d/model.npz`` with members replaced (a value of None drops one); any extra
+    member is added as given (raw bytes are written as the member's .npy content)."""
+    import zipfile
+
+    src = (d / "model.npz").read_bytes()
+    import io
+
+    out = io.BytesIO()
+    with zipfile.ZipFile(io.BytesIO(src)) as zin, zipfile.ZipFile(out, "w") as zout:
+        for info in zin.infolist():
+            key = info.filename[:-4]
+            if key in replace:
+                continue
+            zout.writestr(info, zin.read(info))
+        for key, value in replace.items():
+            if value is None:
+                continue
+            if isinstance(value, bytes):
+                zout.writestr(key + ".npy", value, compress_type=zipfile.ZIP_DEFLATED)
+            else:
+                buf = io.BytesIO()
+                np.save(buf, value, allow_pickle=True)
+                zout.writestr(key + ".npy", buf.getvalue())
+    (d / "model.npz").write_bytes(out.getvalue())
+
+
+def test_saved_json_declares_dtype_and_shape(fitted, saved):
+    meta = json.loads(model_paths(saved)[1].read_text())
+    assert set(meta["array_specs"]) == set(meta["arrays"])
+    spec = meta["array_specs"]["latent_mean"]
+    assert spec == {"dtype": "<f8", "shape": list(fitted.latent_mean_.shape)}
+
+
+def test_undeclared_members_are_not_read(saved, tmp_path):
+    d = _copy(saved, tmp_path)
+    # an object array (needs pickle) and a deflate bomb header: neither is in model.json
+    _rewrite_npz(d, evil=np.array([{"a": 1}], dtype=object),
+                 bomb=_npy_header((10**12,)) + bytes(1000))
+    assert type(load_model(d)) is DGLVM
+
+
+def _npy_header(shape, dtype="<f8") -> bytes:
+    import io
+
+    buf = io.BytesIO()
+    np.lib.format.write_array_header_1_0(buf, {"descr": dtype, "fortran_order": False,
+                                               "shape": shape})
+    return buf.getvalue()
+
+
+def test_declared_member_of_other_shape_is_refused(saved, tmp_path):
+    d = _copy(saved, tmp_path)
+    _rewrite_npz(d, latent_mean=np.zeros((3, 7)))
+    with pytest.raises(ModelFileError, match="latent_mean.*shape") as exc:
+        load_model(d)
+    assert "model.npz" in str(exc.value)
+
+
+def test_declared_member_claiming_more_than_it_holds_is_refused(saved, tmp_path):
+    d = _copy(saved, tmp_path)
+    meta = json.loads((d / "model.json").read_text())
+    meta["array_specs"]["latent_mean"]["shape"] = [10**6, 10**6]  # model.json agrees: 8 TB
+    (d / "model.json").write_text(json.dumps(meta))
+    _rewrite_npz(d, latent_mean=_npy_header((10**6, 10**6)) + bytes(800))
+    with pytest.raises(ModelFileError, match="latent_mean"):
+        load_model(d)
+
+
+def test_object_member_declared_is_refused(saved, tmp_path):
+    d = _copy(saved, tmp_path)
+    meta = json.loads((d / "model.json").read_text())
+    del meta["array_specs"]  # a file written without specs: the header checks still apply
+    (d / "model.json").write_text(json.dumps(meta))
+    _rewrite_npz(d, latent_mean=np.array([{"a": 1}], dtype=object))
+    with pytest.raises(ModelFileError, match="latent_mean.*object"):
+        load_model(d)
