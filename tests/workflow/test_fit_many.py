@@ -185,3 +185,23 @@ def test_every_fit_option_is_a_manifest_column_with_a_parser():
     from wifislam.workflow.fit_many import SETTING_COLUMNS, _setting_columns
 
     assert set(SETTING_COLUMNS) <= set(_setting_columns())
+
+
+# ----------------------------------------------------------------------------- summary.md
+def test_summary_md_escapes_html_and_markdown_from_names_and_data(tmp_path):
+    """Text from file names or data (a floor's error names its file) cannot inject HTML or
+    Markdown (links, code, emphasis, table cells) into summary.md."""
+    from wifislam.workflow.fit_many import FloorResult, write_summary
+
+    evil = ("/data/<img src=x onerror=alert(1)>.csv, line 3: |cell| [click](javascript:x) "
+            "`code` *em* __strong__ ~~del~~ a\\b & c")
+    write_summary(tmp_path, [FloorResult("floor_a", "failed", error=evil),
+                             FloorResult("b", "done", scans=80)])
+    md = (tmp_path / "summary.md").read_text()
+    row = next(line for line in md.splitlines() if line.startswith("| floor\\_a "))
+    for raw in ("<img", "<", ">", "[click](", "`code`", "*em*", "__strong__", "~~del~~"):
+        assert raw not in row, raw
+    assert "&lt;img src=x onerror=alert(1)&gt;" in row and "&amp; c" in row
+    assert "\\|cell\\|" in row and "\\[click\\]" in row and "\\`code\\`" in row
+    assert "\\*em\\*" in row and "\\_\\_strong\\_\\_" in row and "a\\\\b" in row
+    assert row.count(" | ") == md.splitlines()[2].count(" | ")  # no extra table cells

@@ -42,6 +42,7 @@ from __future__ import annotations
 import contextlib
 import csv
 import dataclasses
+import html
 import io
 import os
 import re
@@ -516,9 +517,22 @@ def _counts(results: Sequence[FloorResult]) -> str:
     return ", ".join(f"{n} {s}" for s, n in by.items())
 
 
+#: the characters that Markdown (CommonMark and GitHub's tables) gives a meaning: code, emphasis,
+#: strike-through, links and images, table cells, the escape itself
+_MD_SPECIAL = re.compile(r"([\\`*_\[\]|~!#])")
+
+
+def _md(text: str) -> str:
+    """``text`` (from file names or data) as literal text in a Markdown table cell: on one line,
+    HTML-escaped (``<``, ``>``, ``&``: no raw HTML) and every Markdown metacharacter
+    backslash-escaped (no links, images, code, emphasis or extra cells)."""
+    return _MD_SPECIAL.sub(r"\\\1", html.escape(_one_line(text) if text else "", quote=False))
+
+
 def write_summary(out, results: Sequence[FloorResult]) -> list[Path]:
     """``summary.csv``, ``summary.md`` and ``index.html`` of ``out`` (atomically), one row per
-    floor. Returns their paths."""
+    floor; in the Markdown and the HTML, every text from names or data is escaped. Returns their
+    paths."""
     out = Path(out)
     cols = [c for c, _ in SUMMARY_COLUMNS]
     buf = io.StringIO()
@@ -528,14 +542,11 @@ def write_summary(out, results: Sequence[FloorResult]) -> list[Path]:
         writer.writerow([_cell(getattr(r, c), c) for c in cols])
     paths = [write_text(out / "summary.csv", buf.getvalue())]
 
-    def md(text: str) -> str:
-        return text.replace("|", "\\|")
-
     lines = [f"# wifislam fit-many: {len(results)} floors ({_counts(results)})", "",
              "| " + " | ".join(h for _, h in SUMMARY_COLUMNS) + " |",
              "|" + "---|" * len(SUMMARY_COLUMNS)]
     for r in results:
-        lines.append("| " + " | ".join(md(_cell(getattr(r, c), c)) for c in cols) + " |")
+        lines.append("| " + " | ".join(_md(_cell(getattr(r, c), c)) for c in cols) + " |")
     lines += ["", "map ATE: RMSE of the training map after similarity alignment (latent "
               "coordinates; metric: in the kernel's metric), where the data have ground truth."]
     paths.append(write_text(out / "summary.md", "\n".join(lines) + "\n"))
