@@ -187,6 +187,60 @@ def test_every_fit_option_is_a_manifest_column_with_a_parser():
     assert set(SETTING_COLUMNS) <= set(_setting_columns())
 
 
+# ----------------------------------------------------------------------------- the local cluster
+def _listening_ports(pids):
+    """The TCP ports on which the processes ``pids`` listen."""
+    import psutil
+
+    ports = set()
+    for pid in pids:
+        for conn in psutil.Process(pid).net_connections(kind="tcp"):
+            if conn.status == psutil.CONN_LISTEN:
+                ports.add(conn.laddr.port)
+    return ports
+
+
+def _answers_http(port) -> bool:
+    """True when a plain HTTP request to 127.0.0.1:``port`` gets an HTTP answer."""
+    import socket
+
+    try:
+        with socket.create_connection(("127.0.0.1", port), timeout=5) as sock:
+            sock.sendall(b"GET / HTTP/1.0\r\nHost: localhost\r\n\r\n")
+            sock.settimeout(5)
+            return sock.recv(5) == b"HTTP/"
+    except OSError:
+        return False
+
+
+def test_the_local_cluster_speaks_tls_and_serves_no_http(client):
+    """No dashboard, no HTTP routes: none of the ports the scheduler, nannies and workers listen
+    on answers HTTP, and every comm address is tls://."""
+    import os
+
+    pids = [os.getpid()] + list(client.run(os.getpid).values())
+    ports = _listening_ports(pids)
+    assert ports, "the cluster listens somewhere"
+    assert not [p for p in ports if _answers_http(p)]
+    assert not client.cluster.scheduler.services  # no dashboard service
+    assert client.scheduler.address.startswith("tls://")
+    workers = client.scheduler_info()["workers"]
+    assert workers and all(a.startswith("tls://") for a in workers)
+
+
+def test_an_outsider_cannot_connect_to_the_local_cluster(client):
+    """A client without the cluster's credentials (plain TCP, or TLS with a certificate of its
+    own) is refused, so it cannot run code on the workers."""
+    from distributed import Client
+    from distributed.security import Security
+
+    host_port = client.scheduler.address.split("://", 1)[1]
+    for address, security in ((f"tcp://{host_port}", None),
+                              (f"tls://{host_port}", Security.temporary())):
+        with pytest.raises((OSError, TimeoutError)):
+            Client(address, security=security, timeout="3s")
+
+
 # ----------------------------------------------------------------------------- summary.md
 def test_summary_md_escapes_html_and_markdown_from_names_and_data(tmp_path):
     """Text from file names or data (a floor's error names its file) cannot inject HTML or
@@ -205,3 +259,82 @@ def test_summary_md_escapes_html_and_markdown_from_names_and_data(tmp_path):
     assert "\\|cell\\|" in row and "\\[click\\]" in row and "\\`code\\`" in row
     assert "\\*em\\*" in row and "\\_\\_strong\\_\\_" in row and "a\\\\b" in row
     assert row.count(" | ") == md.splitlines()[2].count(" | ")  # no extra table cells
+
+
+# ----------------------------------------------------------------------------- changed settings
+def _copy_floor(out, name, dest):
+    import shutil
+
+    shutil.copytree(out / name, dest / name)
+    return dest
+
+
+def _with_row(manifest, name, **changes):
+    """A copy of ``manifest`` (same folder) of its row ``name`` only, with ``changes``."""
+    with open(manifest, newline="") as fh:
+        rows = list(csv.DictReader(fh))
+    row = next(r for r in rows if r["name"] == name)
+    row.update({k: str(v) for k, v in changes.items()})
+    path = manifest.parent / f"only-{name}-{abs(hash(str(changes)))}.csv"
+    with open(path, "w", newline="") as fh:
+        writer = csv.DictWriter(fh, fieldnames=list(row))
+        writer.writeheader()
+        writer.writerow(row)
+    return path
+
+
+def test_a_rerun_refits_a_floor_whose_settings_changed(first_run, manifest, client, tmp_path):
+    from wifislam.workflow.fit_many import floors_to_fit
+
+    out, _, _ = first_run
+    dest = _copy_floor(out, "floor-b", tmp_path)
+    same = read_manifest(_with_row(manifest, "floor-b"))
+    assert floors_to_fit(same, dest) == {}  # the same settings: nothing to fit
+    changed = read_manifest(_with_row(manifest, "floor-b", max_iter=21, seed=5))
+    reasons = floors_to_fit(changed, dest)
+    assert list(reasons) == ["floor-b"]
+    assert "max_iter 20 -> 21" in reasons["floor-b"] and "seed 1 -> 5" in reasons["floor-b"]
+    assert "latent_dim" not in reasons["floor-b"]  # only what differs
+    results = fit_many(changed, dest, client=client)
+    assert [(r.status, r.iterations) for r in results] == [("done", 21)]
+    assert floors_to_fit(changed, dest) == {}  # now done with these settings
+    assert list(floors_to_fit(same, dest)) == ["floor-b"]
+    assert floors_to_fit(same, dest, force=True) == floors_to_fit(changed, dest, force=True) \
+        == {"floor-b": "--force"}
+
+
+@pytest.mark.parametrize("change, words", [
+    ({"method": "bgplvm"}, "method dglvm -> bgplvm"),
+    ({"preset": "other"}, "preset "),
+    ({"inducing": ""}, "inducing 10 -> default"),
+    ({"paths": "floor-a.csv"}, "paths "),
+])
+def test_any_setting_or_input_that_differs_is_named(first_run, manifest, tmp_path, change,
+                                                     words):
+    from wifislam.defaults import DEFAULT_PRESET
+    from wifislam.models.registry import PRESETS
+    from wifislam.workflow.fit_many import floors_to_fit
+
+    if change.get("preset") == "other":
+        change = {"preset": next(p for p in PRESETS if p != DEFAULT_PRESET)}
+    out, _, _ = first_run
+    dest = _copy_floor(out, "floor-c", tmp_path)
+    reasons = floors_to_fit(read_manifest(_with_row(manifest, "floor-c", **change)), dest)
+    assert words in reasons["floor-c"], reasons
+
+
+def test_a_run_replaced_or_without_a_record_is_refitted(first_run, manifest, tmp_path):
+    """A complete run that fit-many did not fit (no record of its settings) or that another fit
+    replaced since (the record is of another fit.json) is not taken as done."""
+    from wifislam.workflow.fit_many import SETTINGS_FILE, floors_to_fit
+
+    out, _, _ = first_run
+    dest = _copy_floor(out, "floor-a", tmp_path)
+    floors = read_manifest(_with_row(manifest, "floor-a"))
+    assert floors_to_fit(floors, dest) == {}
+    fit_json = dest / "floor-a" / "fit.json"
+    fit_json.write_text(fit_json.read_text().replace("{", "{\n", 1))
+    assert "replaced" in floors_to_fit(floors, dest)["floor-a"]
+    (dest / "floor-a" / SETTINGS_FILE).unlink()
+    assert "no record" in floors_to_fit(floors, dest)["floor-a"]
+    assert run_complete(dest / "floor-a")

@@ -14,6 +14,8 @@ EXAMPLES_FIT_MANY = """
           wifislam fit-many buildings.csv --out runs/campus              # a LocalCluster
           wifislam fit-many buildings.csv --out runs/campus --workers 2
           wifislam fit-many buildings.csv --out runs/campus --scheduler tcp://10.0.0.5:8786
+          wifislam fit-many buildings.csv --out runs/campus --scheduler tls://10.0.0.5:8786 \\
+              --tls-ca-file ca.pem --tls-cert client.pem --tls-key client-key.pem
           wifislam fit-many buildings.csv --out runs/campus --force      # refit every floor
 
         MANIFEST is a CSV file with a header and one row per floor:
@@ -29,18 +31,26 @@ EXAMPLES_FIT_MANY = """
 
         Each floor is fitted exactly as 'wifislam fit PATHS --out DIR/NAME' with its
         settings (the same seed gives the same model), and gets its own report.html. A floor
-        that fails is reported (DIR/NAME/error.txt) and the others go on. A rerun skips the
-        floors already done (DIR/NAME/fit.json and the model); --force refits them all.
-        DIR/summary.csv, summary.md and index.html (one page for all floors) are written at
-        the end, also after failures.
+        that fails is reported (DIR/NAME/error.txt) and the others go on. A rerun skips a
+        floor only when it is done (DIR/NAME/fit.json and the model) with the settings its
+        row asks for now (method, preset, every option, the paths; recorded in
+        DIR/NAME/fit-many.json); a floor done with other settings is refitted, replacing its
+        run, and what differs is printed first. --force refits them all (also after editing
+        an input file: its contents are not compared). DIR/summary.csv, summary.md and
+        index.html (one page for all floors) are written at the end, also after failures.
 
         Without --scheduler the fits run on a LocalCluster of --workers single-threaded
-        processes on this machine. With --scheduler, the cluster's workers need wifislam
-        installed and must see the input files and DIR by the same absolute paths.
+        processes on this machine, listening on 127.0.0.1 only, with TLS credentials made
+        for this run (other users of the machine cannot connect to it) and no dashboard or
+        other HTTP server. With --scheduler (tcp://host:port or tls://host:port), the
+        cluster's workers need wifislam installed and must see the input files and DIR by
+        the same absolute paths; a tls:// scheduler takes --tls-ca-file, --tls-cert and
+        --tls-key (PEM files; or Dask's distributed.comm.tls configuration). A tcp://
+        scheduler is unauthenticated: anyone who can reach it can run code on its workers.
 
         Exit status: 0 when every floor is done (fitted now or earlier), 3 when one or more
-        floors failed (everything else written), 2 for a bad manifest or bad usage (nothing
-        fitted)."""
+        floors failed (everything else written), 2 for a bad manifest, bad usage or a
+        --scheduler that cannot be used (nothing fitted)."""
 
 #: exit status of a run in which one or more floors failed
 EXIT_FLOOR_FAILED = 3
@@ -52,7 +62,7 @@ def _progress_line(k: int, n: int, result) -> str:
     if result.status == "failed":
         return head + f"failed: {result.error}"
     if result.status == "skipped":
-        text = head + "skipped (done by an earlier run; --force refits)"
+        text = head + "skipped (done by an earlier run with these settings; --force refits)"
     else:
         text = head + f"done in {result.wall_time_s:.1f} s"
     if result.map_ate_m is not None:
@@ -63,12 +73,24 @@ def _progress_line(k: int, n: int, result) -> str:
 
 
 def cmd_fit_many(args):
-    from ..workflow.fit_many import (check_out, default_workers, fit_many, read_manifest,
-                                     run_complete)
+    from ..errors import WifiSlamError
+    from ..workflow.fit_many import (check_out, check_scheduler_address, default_workers,
+                                     fit_many, floors_to_fit, read_manifest, scheduler_security)
 
+    tls = {"--tls-ca-file": args.tls_ca_file, "--tls-cert": args.tls_cert,
+           "--tls-key": args.tls_key}
+    security = None
+    if args.scheduler:
+        check_scheduler_address(args.scheduler)
+        security = scheduler_security(args.scheduler, args.tls_ca_file, args.tls_cert,
+                                      args.tls_key)
+    elif any(tls.values()):
+        flags = ", ".join(flag for flag, value in tls.items() if value)
+        raise WifiSlamError(f"{flags}: for a tls:// --scheduler (the LocalCluster makes its own)")
     floors = read_manifest(args.manifest)
     out = check_out(args.out)
-    todo = len(floors) if args.force else sum(not run_complete(out / f.name) for f in floors)
+    reasons = floors_to_fit(floors, out, args.force)
+    todo = len(reasons)
     workers = min(args.workers, todo) if args.workers else default_workers(todo)
     if todo == 0:
         where = "nothing to fit"
@@ -77,6 +99,9 @@ def cmd_fit_many(args):
     else:
         where = f"fitting {todo} on a LocalCluster of {workers} worker{'s' * (workers != 1)}"
     say(args, f"{len(floors)} floor{'s' * (len(floors) != 1)} in {args.manifest}; {where}")
+    for name, why in reasons.items():
+        if why and why != "--force":
+            say(args, f"{name}: {why}: refitting it, replacing its run")
     sys.stdout.flush()
 
     def report(k, n, result):
@@ -90,7 +115,7 @@ def cmd_fit_many(args):
         sys.stdout.flush()
 
     results = fit_many(floors, args.out, workers=workers, scheduler=args.scheduler,
-                       force=args.force, on_result=report)
+                       security=security, force=args.force, on_result=report)
     failed = [r for r in results if r.status == "failed"]
     say(args, f"wrote {Path(args.out) / 'summary.csv'}, summary.md, index.html")
     if failed:
@@ -119,8 +144,16 @@ def register(add) -> None:
                    help="worker processes of the LocalCluster (default: the CPU count, at most "
                         "16 and at most the floors to fit)")
     p.add_argument("--scheduler", metavar="ADDRESS",
-                   help="run on this Dask scheduler (e.g. tcp://host:8786) instead of a "
-                        "LocalCluster")
+                   help="run on this Dask scheduler (tcp://host:port or tls://host:port; IPv6 "
+                        "in brackets) instead of a LocalCluster")
+    p.add_argument("--tls-ca-file", metavar="PEM",
+                   help="with a tls:// --scheduler: the certificate authority that signed the "
+                        "cluster's certificates")
+    p.add_argument("--tls-cert", metavar="PEM",
+                   help="with a tls:// --scheduler: this client's certificate, signed by that "
+                        "authority")
+    p.add_argument("--tls-key", metavar="PEM",
+                   help="with a tls:// --scheduler: the key of --tls-cert (if not in its file)")
     p.add_argument("--force", action="store_true",
                    help="refit every floor, also those already done")
     p.add_argument("--quiet", action="store_true",

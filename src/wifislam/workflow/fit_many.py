@@ -25,16 +25,27 @@ code path (:mod:`.fit_one`) into ``OUT/<name>/`` and also writes that floor's ``
 The run folder is staged, so ``OUT/<name>/fit.json`` (with ``model.json`` and ``model.npz``)
 appears only once the floor is complete: that is the floor's "done" record. A floor that fails
 gets ``OUT/<name>/error.txt`` (its reason; the traceback too for an unexpected error) and a
-``failed`` row in the summary; the other floors go on. A rerun skips the floors that are done
-(``force=True`` refits all). :func:`write_summary` writes ``OUT/summary.csv``,
-``OUT/summary.md`` and ``OUT/index.html`` (one page linking each floor's report, with its
-trajectory figure as a thumbnail).
+``failed`` row in the summary; the other floors go on. A finished floor also gets
+``OUT/<name>/fit-many.json`` (:data:`SETTINGS_FILE`): the settings its row asked for (method,
+preset, every model option, the input paths) and a digest of the ``fit.json`` they made. A rerun
+skips a floor only when it is done with the settings its row asks for now; a floor that failed,
+was never fitted, or is done with other settings (or by another fit than fit-many's) is fitted
+again, replacing its run (:func:`floors_to_fit` says why; ``force=True`` refits all).
+:func:`write_summary` writes ``OUT/summary.csv``, ``OUT/summary.md`` and ``OUT/index.html`` (one
+page linking each floor's report, with its trajectory figure as a thumbnail); text from file
+names or data is escaped in both.
 
 :func:`fit_many` runs the tasks on a Dask client: an in-process ``LocalCluster`` of ``workers``
 single-threaded worker processes by default, or the scheduler at ``scheduler`` (whose workers
-must have wifislam installed and see the same files, by the same absolute paths). Each task sets
-up JAX itself (float64, one XLA thread unless ``XLA_FLAGS`` says otherwise) and runs with BLAS
-limited to one thread, so W workers use W cores.
+must have wifislam installed and see the same files, by the same absolute paths). The
+LocalCluster listens on 127.0.0.1 only, speaks TLS with credentials made for it alone (mutual
+TLS: a client without them cannot connect, so other local users cannot run code on its
+workers) and serves no HTTP (no dashboard, no routes; the HTTP servers Dask starts are closed).
+A ``scheduler`` address is checked (:func:`check_scheduler_address`) and probed before Dask
+connects, so that an endpoint that is not a Dask scheduler is a clear error; ``security``
+(:func:`scheduler_security`) gives its TLS credentials. Each task sets up JAX itself (float64,
+one XLA thread unless ``XLA_FLAGS`` says otherwise) and runs with BLAS limited to one thread, so
+W workers use W cores.
 """
 
 from __future__ import annotations
@@ -42,10 +53,16 @@ from __future__ import annotations
 import contextlib
 import csv
 import dataclasses
+import hashlib
 import html
 import io
+import ipaddress
+import json
 import os
 import re
+import socket
+import ssl
+import struct
 import time
 import traceback
 import uuid
@@ -58,11 +75,16 @@ from ..io import write_text
 from .fit_one import FIT_FLAGS, FitOptions
 
 __all__ = ["ManifestError", "FloorSpec", "FloorResult", "SETTING_COLUMNS", "read_manifest",
-           "fit_floor", "fit_many", "check_out", "run_complete", "open_client", "default_workers",
-           "write_summary", "ERROR_FILE", "SUMMARY_FILES"]
+           "fit_floor", "fit_many", "check_out", "run_complete", "settings_changes",
+           "floors_to_fit", "open_client", "check_scheduler_address", "scheduler_security",
+           "default_workers", "write_summary", "ERROR_FILE", "SETTINGS_FILE", "SUMMARY_FILES"]
 
 #: a failed floor's reason, in its sub-folder
 ERROR_FILE = "error.txt"
+#: a finished floor's record of the settings it was fitted with, in its sub-folder
+SETTINGS_FILE = "fit-many.json"
+#: seconds to wait for a ``--scheduler`` to answer (the probe, then Dask's own connect)
+CONNECT_TIMEOUT_S = 20.0
 #: what :func:`write_summary` writes into the output folder (no floor may have these names)
 SUMMARY_FILES = ("summary.csv", "summary.md", "index.html")
 #: the most workers the default (the CPU count) gives
@@ -150,9 +172,12 @@ def _setting_columns() -> dict:
 _PATH_COLUMNS = ("anchors",)
 
 
+#: the :class:`FitOptions` fields that say where and how a run is written, not what is fitted
+#: (a task sets them; a rerun refits rather than resumes, so checkpoints are not a setting)
+_RUN_CONTROL = ("out", "force", "resume", "checkpoint_every")
 #: the optional columns of a manifest: the options of ``wifislam fit`` (:class:`FitOptions`)
 SETTING_COLUMNS = tuple(f.name for f in dataclasses.fields(FitOptions)
-                        if f.name not in ("paths", "out", "resume", "force"))
+                        if f.name != "paths" and f.name not in _RUN_CONTROL)
 #: the model setting each column sets (``--latent-dim`` -> latent_dim -> ``latent_dim``), to check
 #: that it applies to the row's method
 _MODEL_SETTING = {flag[2:].replace("-", "_"): key for flag, key in FIT_FLAGS}
@@ -318,6 +343,98 @@ def run_complete(folder) -> bool:
     return True
 
 
+def _requested_settings(options: FitOptions) -> dict:
+    """What a floor's row asks for, as recorded in :data:`SETTINGS_FILE`: every
+    :class:`FitOptions` field but the run control (:data:`_RUN_CONTROL`), paths as a list."""
+    record = dataclasses.asdict(options)
+    for key in _RUN_CONTROL:
+        record.pop(key, None)
+    record["paths"] = list(record["paths"])
+    return record
+
+
+def _digest(path: Path) -> str:
+    return hashlib.sha256(path.read_bytes()).hexdigest()
+
+
+def _write_settings(folder: Path, options: FitOptions) -> None:
+    """Record, beside the run just written, the settings that made it and its fit.json's digest
+    (a later fit that replaces the run makes the record stale: see :func:`settings_changes`)."""
+    from .records import FitSummary
+
+    record = {"settings": _requested_settings(options),
+              "fit_json_sha256": _digest(folder / FitSummary.FILE)}
+    write_text(folder / SETTINGS_FILE, json.dumps(record, indent=1, sort_keys=True) + "\n")
+
+
+def _shown(value) -> str:
+    return "default" if value is None else str(value)
+
+
+def settings_changes(folder, spec: FloorSpec) -> str | None:
+    """For a complete run in ``folder`` (:func:`run_complete`): None when fit-many fitted it with
+    exactly the settings ``spec`` asks for (method, preset, every model option, the input paths
+    and anchors file), else why not, one line: ``its settings changed (max_iter 20 -> 21, seed
+    0 -> 1)``, ``it has no record ...`` (fit-many did not fit it), ``its run was replaced ...``
+    (another fit replaced it since). An option the record lacks counts as its default; one that
+    ``fit`` no longer has is ignored. The input files' contents are not compared: ``force``
+    refits after editing one."""
+    from .records import FitSummary
+
+    folder = Path(folder)
+    try:
+        record = json.loads((folder / SETTINGS_FILE).read_text(encoding="utf-8"))
+        recorded, digest = record["settings"], record["fit_json_sha256"]
+        if not isinstance(recorded, dict):
+            raise TypeError
+    except FileNotFoundError:
+        return f"it has no record of the settings it was fitted with ({SETTINGS_FILE})"
+    except (OSError, ValueError, KeyError, TypeError):
+        return f"its record of the settings it was fitted with ({SETTINGS_FILE}) is unreadable"
+    try:
+        if _digest(folder / FitSummary.FILE) != digest:
+            return (f"its run was replaced by another fit since fit-many fitted it "
+                    f"({SETTINGS_FILE} is of another fit.json)")
+    except OSError:
+        return "its fit.json cannot be read"
+    wanted = _requested_settings(spec.options)
+    defaults = _requested_settings(FitOptions())
+    changes = []
+    for key, new in wanted.items():
+        # an option added to fit since the record was written: as if it had its default then
+        old = recorded.get(key, defaults[key])
+        if old == new:
+            continue
+        if key == "paths":
+            changes.append(f"paths {';'.join(map(str, old or []))} -> {';'.join(new or [])}")
+        else:
+            changes.append(f"{key} {_shown(old)} -> {_shown(new)}")
+    return f"its settings changed ({', '.join(changes)})" if changes else None
+
+
+def floors_to_fit(floors: Sequence[FloorSpec], out, force: bool = False) -> dict[str, str]:
+    """The floors of ``floors`` a run into ``out`` fits, in order: name -> why.
+
+    A floor is left out (skipped) only when ``out/<name>`` holds a complete run
+    (:func:`run_complete`) fitted with the settings its row asks for (:func:`settings_changes`
+    is None). The reason is ``""`` for a floor with no complete run (new, failed, interrupted),
+    ``"--force"`` with ``force``, else what differs from the complete run there (which the new
+    fit replaces, as ``wifislam fit --force`` would)."""
+    out = Path(out)
+    todo = {}
+    for spec in floors:
+        folder = out / spec.name
+        if force:
+            todo[spec.name] = "--force"
+        elif not run_complete(folder):
+            todo[spec.name] = ""
+        else:
+            changes = settings_changes(folder, spec)
+            if changes is not None:
+                todo[spec.name] = changes
+    return todo
+
+
 def _one_line(text) -> str:
     return " ".join(str(text).split()) or "(no message)"
 
@@ -334,8 +451,9 @@ def _reason(exc: BaseException) -> str:
 
 def fit_floor(spec: FloorSpec, out_root: str) -> FloorResult:
     """The task of one floor: ``wifislam fit`` of its row into ``out_root/<name>/`` (replacing
-    the run there), with ``report.html``. Never raises: a failure is returned as a ``failed``
-    :class:`FloorResult` and its reason written to ``<name>/error.txt``."""
+    the run there), with ``report.html`` and the record of its settings (:data:`SETTINGS_FILE`).
+    Never raises: a failure is returned as a ``failed`` :class:`FloorResult` and its reason
+    written to ``<name>/error.txt``."""
     from threadpoolctl import threadpool_limits
 
     from .. import _jax  # noqa: F401  (float64 and one XLA thread, before any JAX array)
@@ -349,6 +467,7 @@ def fit_floor(spec: FloorSpec, out_root: str) -> FloorResult:
         try:
             with threadpool_limits(1):
                 _, summary = fit_run(options, report=True)
+            _write_settings(out, spec.options)
         except Exception as exc:  # reported, and the other floors go on
             reason = _reason(exc)
             detail = "" if isinstance(exc, (WifiSlamError, OSError)) else \
@@ -386,27 +505,209 @@ def default_workers(n_tasks: int | None = None) -> int:
     return max(1, min(n, n_tasks) if n_tasks else n)
 
 
-@contextlib.contextmanager
-def open_client(workers: int | None = None, scheduler: str | None = None) -> Iterator:
-    """A ``dask.distributed.Client``: of the scheduler at ``scheduler``, else of an in-process
-    ``LocalCluster`` of ``workers`` single-threaded worker processes (closed afterwards)."""
-    import logging
+_HOST_NAME = re.compile(r"^(?=.{1,253}$)[A-Za-z0-9](?:[A-Za-z0-9-]{0,61}[A-Za-z0-9])?"
+                        r"(?:\.[A-Za-z0-9](?:[A-Za-z0-9-]{0,61}[A-Za-z0-9])?)*\.?$")
+_PORT = re.compile(r"^[0-9]{1,5}$")
+_ADDRESS_FORM = "expected tcp://host:port or tls://host:port (IPv6 in brackets: tcp://[::1]:8786)"
+#: the largest greeting (the length of a Dask scheduler's first message) the probe accepts
+_MAX_GREETING = 1 << 20
 
-    from distributed import Client, LocalCluster
+
+def check_scheduler_address(address: str) -> str:
+    """``address`` as a Dask scheduler address ``tcp://host:port`` or ``tls://host:port``
+    (``host:port`` alone is tcp://); raises :class:`WifiSlamError` naming ``--scheduler`` for
+    any other form: another protocol, no port, a port outside 1..65535, a host that is not a
+    host name or IP address, an IPv6 address without its brackets, anything after the port."""
+    def bad(why: str) -> WifiSlamError:
+        return WifiSlamError(f"--scheduler {address}: {why}; {_ADDRESS_FORM}")
+
+    scheme, sep, rest = address.strip().partition("://")
+    if not sep:
+        scheme, rest = "tcp", address.strip()
+    scheme = scheme.lower()
+    if scheme not in ("tcp", "tls"):
+        raise bad(f"the protocol must be tcp:// or tls://, not {scheme}://")
+    if rest.startswith("["):
+        close = rest.find("]")
+        if close < 0:
+            raise bad("no closing bracket ']' after the IPv6 address")
+        host, after = rest[1:close], rest[close + 1:]
+        try:
+            ipaddress.IPv6Address(host)
+        except ValueError:
+            raise bad(f"{host!r} is not an IPv6 address") from None
+        if not after.startswith(":"):
+            raise bad("no :port after the host" if not after else f"{after!r} after the host")
+        shown, port = f"[{host}]", after[1:]
+    else:
+        if rest.count(":") > 1:
+            raise bad("an IPv6 address goes in brackets")
+        host, colon, port = rest.partition(":")
+        if not colon:
+            raise bad("no :port after the host")
+        if not _HOST_NAME.match(host):
+            raise bad(f"{host!r} is not a host name or IP address")
+        shown = host
+    if not _PORT.match(port) or not 1 <= int(port) <= 65535:
+        raise bad(f"the port must be a number from 1 to 65535, got {port!r}")
+    return f"{scheme}://{shown}:{int(port)}"
+
+
+def scheduler_security(address: str, ca_file=None, cert=None, key=None):
+    """The ``distributed.security.Security`` of a ``tls://`` ``--scheduler`` from the files of
+    ``--tls-ca-file`` (the certificate authority that signed the cluster's certificates),
+    ``--tls-cert`` and ``--tls-key`` (this client's certificate and key, PEM; the key may be in
+    the certificate's file); None when none is given (Dask's own configuration then applies).
+    Raises :class:`WifiSlamError` for a file that is missing, a key without a certificate, or
+    TLS files with a tcp:// address."""
+    given = {"--tls-ca-file": ca_file, "--tls-cert": cert, "--tls-key": key}
+    if not any(given.values()):
+        return None
+    if key and not cert:
+        raise WifiSlamError("--tls-key needs --tls-cert (the certificate of that key)")
+    for flag, path in given.items():
+        if path and not Path(path).is_file():
+            raise WifiSlamError(f"{flag} {path}: no such file")
+    if not check_scheduler_address(address).startswith("tls://"):
+        raise WifiSlamError(f"--tls-ca-file, --tls-cert and --tls-key are for a tls:// "
+                            f"--scheduler address, not {address}")
+    from distributed.security import Security
+
+    return Security(tls_ca_file=ca_file and str(ca_file), tls_client_cert=cert and str(cert),
+                    tls_client_key=key and str(key), require_encryption=True)
+
+
+class _NotDask(Exception):
+    """The endpoint answered, but not as a Dask scheduler does."""
+
+
+def _read_exactly(sock, n: int) -> bytes:
+    data = bytearray()
+    while len(data) < n:
+        chunk = sock.recv(n - len(data))
+        if not chunk:
+            raise _NotDask(f"it closed the connection after {len(data)} bytes" if data else
+                           "it closed the connection without a word")
+        data += chunk
+    return bytes(data)
+
+
+def _probe_scheduler(address: str, security, timeout: float) -> None:
+    """Check that a Dask scheduler answers at ``address`` (checked), before Dask's client
+    connects: a Dask server sends its handshake first, a length-prefixed message of a few
+    hundred bytes. Raises :class:`WifiSlamError` naming ``--scheduler`` when nothing listens,
+    nothing answers within ``timeout`` seconds, TLS fails, or what answers is not Dask (whose
+    client would read its first bytes as a message length, and try to allocate that much)."""
+    scheme, rest = address.split("://", 1)
+    host, port = rest.rsplit(":", 1)
+    host = host.strip("[]")
+    context = None
+
+    def error(why: str) -> WifiSlamError:
+        return WifiSlamError(f"--scheduler {address}: {why}")
+
+    if scheme == "tls":
+        from distributed.security import Security
+
+        try:
+            context = (security or Security()).get_connection_args("client").get("ssl_context")
+        except (OSError, ValueError, ssl.SSLError) as exc:
+            raise error(f"cannot load the TLS files ({_one_line(exc)})") from None
+        if context is None:
+            raise error("a tls:// scheduler needs TLS credentials: --tls-ca-file, --tls-cert "
+                        "and --tls-key (or Dask's distributed.comm.tls configuration)")
+    try:
+        with socket.create_connection((host, int(port)), timeout=timeout) as raw:
+            with (context.wrap_socket(raw, server_hostname=host) if context else raw) as sock:
+                (size,) = struct.unpack("Q", _read_exactly(sock, 8))
+                if not 16 <= size <= _MAX_GREETING:
+                    raise _NotDask(f"its first bytes are not a Dask message (a length of {size})")
+                body = _read_exactly(sock, size)
+                (frames,) = struct.unpack_from("Q", body)
+                if not 1 <= frames <= 64 or 8 * (frames + 1) > size:
+                    raise _NotDask("its first message is not a Dask one")
+    except _NotDask as exc:
+        raise error(f"not a Dask scheduler: {exc}") from None
+    except (socket.timeout, TimeoutError):
+        raise error(f"no answer within {timeout:g} s; is it a Dask scheduler?") from None
+    except ssl.SSLError as exc:
+        raise error(f"TLS failed ({exc.reason or _one_line(exc)}); check --tls-ca-file, "
+                    "--tls-cert and --tls-key") from None
+    except OSError as exc:
+        raise error(f"cannot connect ({_one_line(exc.strerror or exc)})") from None
+
+
+@contextlib.contextmanager
+def open_client(workers: int | None = None, scheduler: str | None = None, security=None,
+                timeout: float = CONNECT_TIMEOUT_S) -> Iterator:
+    """A ``dask.distributed.Client``: of the scheduler at ``scheduler`` (checked by
+    :func:`check_scheduler_address` and probed, within ``timeout`` seconds, with the TLS
+    credentials ``security`` of :func:`scheduler_security`), else of an in-process
+    ``LocalCluster`` of ``workers`` single-threaded worker processes (:func:`_local_cluster`:
+    TLS, no HTTP; closed afterwards). An unusable scheduler raises :class:`WifiSlamError`."""
+    from distributed import Client
 
     if scheduler:
+        address = check_scheduler_address(scheduler)
+        _probe_scheduler(address, security, timeout)
         try:
-            client = Client(scheduler, timeout="20s")
+            client = Client(address, security=security, timeout=f"{timeout}s")
         except OSError as exc:
             raise WifiSlamError(f"--scheduler {scheduler}: cannot connect ({_one_line(exc)})") \
                 from None
         with client:
             yield client
         return
-    with LocalCluster(n_workers=workers or default_workers(), threads_per_worker=1,
-                      processes=True, dashboard_address=None, silence_logs=logging.ERROR) \
-            as cluster, Client(cluster) as client:
+    with _local_cluster(workers or default_workers()) as cluster, Client(cluster) as client:
+        _close_http_servers(cluster, client)
         yield client
+
+
+@contextlib.contextmanager
+def _local_cluster(workers: int) -> Iterator:
+    """A LocalCluster of ``workers`` single-threaded processes that only this process can use:
+    on 127.0.0.1, mutual TLS with credentials made for it (``Security.temporary()``, in memory
+    only: a client without them cannot connect), no dashboard and no HTTP routes."""
+    import logging
+
+    import dask
+    from distributed import LocalCluster
+    from distributed.security import Security
+
+    # Dask starts an HTTP server on the scheduler and on each worker whatever the arguments;
+    # without routes it serves nothing, and _close_http_servers closes it
+    no_http = {"distributed.scheduler.http.routes": [], "distributed.worker.http.routes": []}
+    with dask.config.set(no_http):  # the nannies keep this config for the workers they start
+        cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
+                               host="127.0.0.1", security=Security.temporary(),
+                               dashboard_address=None, worker_dashboard_address=None,
+                               scheduler_kwargs={"dashboard": False,
+                                                 "dashboard_address": "127.0.0.1:0"},
+                               silence_logs=logging.ERROR)
+    with cluster:
+        yield cluster
+
+
+def _stop_http(server) -> None:
+    """Close the HTTP server of a Dask scheduler or worker (on its event loop)."""
+    http = getattr(server, "http_server", None)
+    if http is not None:
+        http.stop()
+    getattr(server, "services", {}).pop("dashboard", None)
+
+
+async def _stop_http_async(server) -> None:
+    _stop_http(server)
+
+
+def _close_http_servers(cluster, client) -> None:
+    """Close the (route-less) HTTP servers of the LocalCluster's scheduler and workers."""
+    cluster.sync(_stop_http_async, cluster.scheduler)
+    client.run(_stop_worker_http)
+
+
+def _stop_worker_http(dask_worker) -> None:
+    _stop_http(dask_worker)
 
 
 def check_out(out) -> Path:
@@ -418,14 +719,15 @@ def check_out(out) -> Path:
 
 
 def fit_many(floors: Sequence[FloorSpec], out, *, client=None, workers: int | None = None,
-             scheduler: str | None = None, force: bool = False,
+             scheduler: str | None = None, security=None, force: bool = False,
              on_result: Callable[[int, int, FloorResult], None] | None = None) -> list[FloorResult]:
     """Fit every floor into ``out/<name>/`` and write the summary; returns a result per floor,
     in the order of ``floors``.
 
-    Floors whose folder holds a complete run (:func:`run_complete`) are ``skipped`` unless
-    ``force``. The others run as Dask tasks on ``client`` (or on a client of
-    :func:`open_client`\\ ``(workers, scheduler)``, opened only when there is something to fit).
+    Floors whose folder holds a complete run fitted with the settings their row asks for are
+    ``skipped``, unless ``force`` (:func:`floors_to_fit`). The others run as Dask tasks on
+    ``client`` (or on a client of :func:`open_client`\\ ``(workers, scheduler, security)``,
+    opened only when there is something to fit), each replacing the run in its folder.
     ``on_result(k, n, result)`` is called as each floor finishes (k = 1..n, skipped ones
     first). On Ctrl-C the floors not yet finished are cancelled and written as ``not run``.
     """
@@ -443,18 +745,18 @@ def fit_many(floors: Sequence[FloorSpec], out, *, client=None, workers: int | No
         if on_result is not None:
             on_result(count, len(floors), result)
 
+    todo = floors_to_fit(floors, out, force)
     pending = []
     for spec in floors:
-        folder = out / spec.name
-        if not force and run_complete(folder):
-            finished(FloorResult.from_summary(spec.name, "skipped",
-                                              FitSummary.read(folder / FitSummary.FILE)))
-        else:
+        if spec.name in todo:
             pending.append(spec)
+        else:
+            finished(FloorResult.from_summary(spec.name, "skipped",
+                                              FitSummary.read(out / spec.name / FitSummary.FILE)))
     with contextlib.ExitStack() as stack:
         if pending and client is None:  # a scheduler that cannot be reached: nothing written
             n = min(workers, len(pending)) if workers else default_workers(len(pending))
-            client = stack.enter_context(open_client(n, scheduler))
+            client = stack.enter_context(open_client(n, scheduler, security))
         try:
             if pending:
                 _run_tasks(client, pending, root, finished)
