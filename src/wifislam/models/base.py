@@ -114,6 +114,27 @@ def _preprocessing(spec) -> Preprocessing:
     raise WifiSlamError(f"preprocessing must be a method name or a Preprocessing, got {spec!r}")
 
 
+def _check_signal_varies(trace: ScanTrace) -> None:
+    """Raise :class:`~wifislam.errors.WifiSlamError` when the scans of ``trace`` (two or more)
+    cannot differ under any preprocessing: every scan hears the same APs and each AP reads one
+    value in every scan. Then no map can be learned: every scan is the same point."""
+    if trace.n_scans < 2 or trace.n_aps == 0:
+        return
+    heard = trace.heard
+    if not heard.any() or not (heard == heard[0]).all():
+        return
+    readings = trace.rssi[:, heard[0]]
+    if not (readings == readings[0]).all():
+        return
+    levels, k = np.unique(readings), readings.shape[1]
+    aps = f"{k:,} AP" + ("s" if k != 1 else "")
+    what = (f"every reading is the same value ({levels[0]:g} dBm, {trace.n_scans:,} scans x "
+            f"{aps})" if len(levels) == 1 else
+            f"every scan has the same readings (each of its {aps} reads one value in every scan)")
+    raise WifiSlamError(f"'{trace.name}': {what}: there is nothing to map; a map needs scans "
+                        "whose readings differ")
+
+
 class LatentModel(BaseEstimator):
     """Base class: settings in the constructor, ``fit(trace)`` returns self (scikit-learn style).
 
@@ -261,6 +282,7 @@ class LatentModel(BaseEstimator):
         if self.n_aps_dropped_ and self.min_ap_scans > 1:
             warnings.warn(f"dropped {self.n_aps_dropped_:,} of {n_aps:,} APs heard in fewer than "
                           f"{self.min_ap_scans} training scans (min_ap_scans)", stacklevel=3)
+        _check_signal_varies(trace)
         self.ap_ids_ = list(trace.ap_ids)
         self.preprocessing_ = _preprocessing(
             self._resolved_preprocessing(trace.n_aps, trace.n_scans)).fit(trace.rssi)
@@ -270,6 +292,11 @@ class LatentModel(BaseEstimator):
         self.train_segment_names_ = list(trace.segment_names)
         self.train_name_ = trace.name
         prep = self._prepare(trace)
+        if self.preprocessing_.method == "nan-floor" and not np.isfinite(prep.Y).any():
+            raise WifiSlamError(
+                f"'{trace.name}': every reading is at or below the sensitivity floor "
+                f"({self.preprocessing_.floor_dbm:g} dBm), which preprocessing 'nan-floor' reads "
+                "as not heard: there is nothing to map; choose another preprocessing")
         self.train_signals_ = prep.Y
         return prep
 

@@ -30,6 +30,7 @@ from __future__ import annotations
 
 import dataclasses
 import time
+import warnings
 
 import numpy as np
 
@@ -45,7 +46,7 @@ from .bound import (SparsePosterior, bound_from_stats, mask_for_fit, posterior_f
 from .dglvm_objective import (ObjectiveSettings, _latent_terms_jit, _negative_objective,
                               _terms_jit, _unpack_jit, dglvm_terms)
 from .fitting import FitProgress, FitResult, minimize
-from .gp_base import GPLatentModel, unconstrain
+from .gp_base import GPLatentModel, initial_variances, unconstrain
 from .graphslam import refine_placement
 from .init import check_init, initial_latents, kmeans_inducing
 from .placement import PLACEMENTS, place_walks_for_fit
@@ -414,11 +415,13 @@ class DGLVM(GPLatentModel):
         X_start = initial_latents(Y, q, self.init) if X_odo is None else X_odo[0]
         X0 = X_start + 0.01 * rng.standard_normal((n, q))
         Z0 = kmeans_inducing(X0, m, seed)
-        yvar = float(np.nanvar(Y)) if np.isfinite(np.nanvar(Y)) and np.nanvar(Y) > 0 else 1.0
+        with warnings.catch_warnings():  # every reading NaN: no spread (a unit start)
+            warnings.simplefilter("ignore", RuntimeWarning)
+            yvar, noise = initial_variances(np.nanvar(Y), lambda v: v / float(self.init_snr))
         ell = 1.0 if X_odo is None else odo_prior.LENGTHSCALE
         n_ell = q if X_odo is None else 1  # odometry: one length scale, the floor is isotropic
         values = {"S": np.full((n, q), self.init_variance), "Z": Z0, "variance": yvar,
-                  "lengthscales": np.full(n_ell, ell), "noise": yvar / float(self.init_snr)}
+                  "lengthscales": np.full(n_ell, ell), "noise": noise}
         if K_bc is None:
             values["mu"] = X0
         else:

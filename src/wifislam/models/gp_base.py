@@ -27,7 +27,7 @@ from .constants import NOISE_FLOOR, VAR_FLOOR
 from .transforms import inverse_positive, positive
 
 __all__ = ["ParamSpec", "PARAMS", "constrain", "unconstrain", "latent_means", "GPLatentModel",
-           "params_to_arrays", "params_from_arrays"]
+           "params_to_arrays", "params_from_arrays", "initial_variances", "MIN_SIGNAL_SPREAD"]
 
 
 @dataclasses.dataclass(frozen=True)
@@ -70,6 +70,24 @@ def unconstrain(values: dict) -> dict:
     """The unconstrained parameters (numpy) of constrained ``values``: the inverse of
     :func:`constrain`, for starting points."""
     return {k: PARAMS[k].unconstrain(v) for k, v in values.items()}
+
+
+#: a signal variance (model units) at or below this is a zero spread: constant signals, whose
+#: computed variance is rounding error
+MIN_SIGNAL_SPREAD = 1e-12
+
+
+def initial_variances(spread: float, noise_of) -> tuple[float, float]:
+    """The starting (kernel variance, noise variance) for signals of variance ``spread``.
+
+    The kernel variance is ``spread``, or 1 (the preprocessing's unit) where ``spread`` is not
+    finite or at most :data:`MIN_SIGNAL_SPREAD`; the noise variance is ``noise_of(variance)``
+    (a model's own ratio), kept above twice :data:`~.constants.NOISE_FLOOR` so that its positive
+    transform can be inverted. Neither bound moves a start computed from signals that vary.
+    """
+    spread = float(spread)
+    variance = spread if np.isfinite(spread) and spread > MIN_SIGNAL_SPREAD else 1.0
+    return variance, max(float(noise_of(variance)), 2.0 * NOISE_FLOOR)
 
 
 def latent_means(params: dict, K_bc, name: str):

@@ -65,7 +65,8 @@ from .base import PreparedData
 from .bound import collapsed_bound, mask_for_fit, sparse_posterior
 from .constants import LOG2PI, PREDICTIVE_VAR_FLOOR
 from .fitting import FitProgress, minimize
-from .gp_base import PARAMS, GPLatentModel, constrain, latent_means, unconstrain
+from .gp_base import (PARAMS, GPLatentModel, constrain, initial_variances, latent_means,
+                      unconstrain)
 from .init import check_init, initial_latents, kmeans_inducing
 from .kernels import rbf_ard
 
@@ -310,9 +311,9 @@ class GPLVMWiFiSLAM(GPLatentModel):
         # rounded: scikit-learn's ARPACK Isomap differs across processes at ~1e-15, which 1000
         # L-BFGS iterations amplify; rounding makes fits reproducible from the seed
         X0 = np.round(initial_latents(Y, q, self.init), 9) + 0.01 * rng.standard_normal((n, q))
-        yvar = float(np.mean(Yc[mask] ** 2)) if mask.any() else 1.0
-        yvar = yvar if yvar > 0 else 1.0
-        values = {"variance": yvar, "lengthscales": np.ones(q), "noise": 0.1 * yvar}
+        yvar, noise = initial_variances(np.mean(Yc[mask] ** 2) if mask.any() else np.nan,
+                                        lambda v: 0.1 * v)
+        values = {"variance": yvar, "lengthscales": np.ones(q), "noise": noise}
         K_np = self._fit_back_constraint(Y)
         if K_np is None:
             values["X"] = X0

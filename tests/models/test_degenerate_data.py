@@ -1,0 +1,74 @@
+"""Data with nothing (or little) to map: constant signals, collapsed maps."""
+
+import warnings
+
+import numpy as np
+import pytest
+
+from wifislam.data import ScanTrace
+from wifislam.errors import WifiSlamError
+from wifislam.models.bgplvm import DGLVM, BayesianGPLVM
+from wifislam.models.map_gplvm import GPLVMWiFiSLAM
+
+FAST = {"dglvm": lambda **kw: DGLVM(latent_dim=2, num_inducing=8, max_iter=5,
+                                    init_noise_iters=2, **kw),
+        "bgplvm": lambda **kw: BayesianGPLVM(latent_dim=2, num_inducing=8, max_iter=5,
+                                             init_noise_iters=2, **kw),
+        "gplvm": lambda **kw: GPLVMWiFiSLAM(max_iter=5, **kw)}
+
+
+def _trace(rssi, name="flat"):
+    rssi = np.asarray(rssi, float)
+    n = rssi.shape[0]
+    pos = np.c_[0.5 * np.arange(n), np.ones(n)]
+    return ScanTrace(rssi=rssi, times=1.5 * np.arange(n), ap_ids=[f"ap{j}" for j in range(rssi.shape[1])],
+                     positions=pos, name=name)
+
+
+@pytest.mark.parametrize("method", sorted(FAST))
+@pytest.mark.parametrize("preprocessing", ["uw-classic", "missing", "censored"])
+@pytest.mark.parametrize("level, p", [(-60.0, 1), (-90.0, 3), (-120.0, 3)])
+def test_every_reading_the_same_is_a_clear_error(method, preprocessing, level, p):
+    trace = _trace(np.full((20, p), level))
+    with pytest.raises(WifiSlamError, match="every reading is the same value.*nothing to map"):
+        FAST[method](preprocessing=preprocessing).fit(trace)
+
+
+def test_every_ap_at_its_own_constant_level_is_a_clear_error():
+    trace = _trace(np.tile([-60.0, -70.0, -80.0], (20, 1)))
+    with pytest.raises(WifiSlamError, match="nothing to map"):
+        FAST["dglvm"]().fit(trace)
+
+
+@pytest.mark.parametrize("method, preprocessing", [("gplvm", "missing"), ("bgplvm", "censored")])
+def test_readings_of_one_level_heard_in_different_places_still_fit(method, preprocessing):
+    # every heard reading is -60 dBm: the signal is only in which APs each scan hears (the
+    # censored reading of the DGLVM; the -92 dBm fill of uw-classic); the spread of the heard
+    # values is zero up to rounding, which must not reach the positive transforms' inverse
+    n, p = 30, 4
+    rssi = np.full((n, p), np.nan)
+    for j in range(p):
+        rssi[(np.arange(n) // 5 + j) % p < 2, j] = -60.0
+    trace = _trace(rssi)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        model = FAST[method](preprocessing=preprocessing).fit(trace)
+    assert np.isfinite(model.latent_mean_).all()
+    assert model.noise_variance_ > 0
+
+
+def test_a_constant_ap_among_varying_ones_fits_as_without_it_carrying_signal():
+    rng = np.random.default_rng(0)
+    n = 30
+    rssi = np.c_[np.full(n, -60.0), -60 + 10 * np.sin(np.arange(n) / 4.0)[:, None]
+                 + rng.normal(size=(n, 3))]
+    model = FAST["dglvm"]().fit(_trace(rssi))
+    assert np.isfinite(model.latent_mean_).all()
+
+
+def test_nothing_above_the_nan_floor_is_a_clear_error():
+    rssi = np.full((20, 3), np.nan)
+    rssi[np.arange(20) % 3 == 0, 0] = -90.0
+    rssi[np.arange(20) % 3 != 0, 1] = -95.0
+    with pytest.raises(WifiSlamError, match="at or below the sensitivity floor.*nothing to map"):
+        FAST["gplvm"](preprocessing="nan-floor").fit(_trace(rssi))
