@@ -100,22 +100,62 @@ def test_a_fit_refuses_a_non_empty_folder_without_force(sim_csv, tmp_path, capsy
 
 
 def test_a_new_fit_replaces_the_whole_old_run(sim_csv, tmp_path, capsys):
-    """The old evaluation, maps and report go with the old model; the user's files stay."""
+    """The old evaluation, maps, positions and report go with the old model; the user's stay."""
     out = tmp_path / "r"
-    assert run(capsys, "fit", sim_csv, "--method", "isomap", "--out", out)[0] == 0
+    other = tmp_path / "other.csv"
+    assert main(["simulate", "--out", str(other), "--laps", "1", "--seed", "3", "--quiet"]) == 0
+    assert run(capsys, "fit", sim_csv, *FAST, "--out", out)[0] == 0
     assert run(capsys, "evaluate", out, sim_csv, "--split", "all")[0] == 2  # training scans
-    (out / "evaluation.json").write_text('{"nn_error_m": {"mean": 2.48}}')
-    (out / "maps").mkdir()
-    (out / "maps" / "map_x.png").write_bytes(b"old")
-    (out / "localized-old.csv").write_text("old")
+    for command in (("evaluate", out, other), ("localize", out, other), ("map", out),
+                    ("report", out)):
+        rc, _, err = run(capsys, *command)
+        assert rc == 0, (command, err)
+    written = {p.name for p in out.iterdir()}
+    assert {"evaluation.json", "maps", "report.html"} <= written
+    assert any(n.startswith("localized-") for n in written)
     (out / "notes.txt").write_text("mine")
-    rc, _, err = run(capsys, "fit", sim_csv, *FAST, "--force", "--out", out)
+    rc, _, err = run(capsys, "fit", sim_csv, "--method", "isomap", "--force", "--out", out)
     assert rc == 0, err
-    names = sorted(p.name for p in out.iterdir())
+    names = sorted(p.name for p in out.iterdir() if not p.name.startswith("."))
     assert "evaluation.json" not in names and "maps" not in names
-    assert "localized-old.csv" not in names and "notes.txt" in names
-    assert json.loads((out / "model.json").read_text())["method"] == "dglvm"
+    assert "report.html" not in names and not any(n.startswith("localized-") for n in names)
+    assert "notes.txt" in names
+    assert json.loads((out / "model.json").read_text())["method"] == "isomap"
+    assert not [p for p in out.iterdir() if "staging" in p.name or "-old-" in p.name]
     assert not list(tmp_path.glob(".r.*")), "staging folders left behind"
+
+
+def test_force_never_deletes_files_it_did_not_write(sim_csv, tmp_path, capsys, monkeypatch):
+    """--force into a folder that is not a run: the user's maps/, report.html, evaluation.json and
+    localized-*.csv (names wifislam also writes) all stay."""
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "maps").mkdir()
+    (tmp_path / "maps" / "floor.png").write_text("plan")
+    mine = {"report.html": "mine", "evaluation.json": "{}", "localized-walk.csv": "x,y"}
+    for name, text in mine.items():
+        (tmp_path / name).write_text(text)
+    rc, _, err = run(capsys, "fit", sim_csv, *FAST, "--out", ".", "--force")
+    assert rc == 0, err
+    assert (tmp_path / "maps" / "floor.png").read_text() == "plan"
+    assert {n: (tmp_path / n).read_text() for n in mine} == mine
+    # and a command that would write over one of them refuses, naming it
+    rc, _, err = run(capsys, "report", ".")
+    assert rc == 2 and "report.html" in err and "not written by wifislam" in err
+    assert (tmp_path / "report.html").read_text() == "mine"
+    rc, _, err = run(capsys, "map", ".")
+    assert rc == 2 and "maps" in err
+    # a second forced fit replaces the first one's files only
+    rc, _, err = run(capsys, "fit", sim_csv, "--method", "isomap", "--out", ".", "--force")
+    assert rc == 0, err
+    assert {n: (tmp_path / n).read_text() for n in mine} == mine
+    assert json.loads((tmp_path / "model.json").read_text())["method"] == "isomap"
+    # a file of the user's under a name the fit writes: refused before the fit, kept
+    (tmp_path / "model.json").unlink()
+    (tmp_path / ".wifislam-run.json").unlink()
+    (tmp_path / "latent.csv").write_text("mine")
+    rc, _, err = run(capsys, "fit", sim_csv, *FAST, "--out", ".", "--force")
+    assert rc == 2 and "latent.csv" in err and "not written by wifislam" in err
+    assert (tmp_path / "latent.csv").read_text() == "mine"
 
 
 def test_a_failed_fit_leaves_the_old_run_untouched(sim_csv, tmp_path, capsys, monkeypatch):
@@ -130,8 +170,19 @@ def test_a_failed_fit_leaves_the_old_run_untouched(sim_csv, tmp_path, capsys, mo
     monkeypatch.setattr(workflow, "write_latent_csv", broken)
     rc, _, err = run(capsys, "fit", sim_csv, *FAST, "--force", "--out", out)
     assert rc == 2 and "No space left" in err
-    assert {p.name: p.read_bytes() for p in out.iterdir()} == before
+    after = {p.name: p.read_bytes() for p in out.iterdir()}
+    # the old run as it was; the finished fit kept as a checkpoint (--resume writes it)
+    assert {n: after[n] for n in before if not n.startswith(".")} == \
+        {n: b for n, b in before.items() if not n.startswith(".")}
+    assert set(after) - set(before) == {"checkpoint.npz", "checkpoint.json"}
+    assert "--resume finishes it" in err
+    assert not [n for n in after if "staging" in n or "-old-" in n]
     assert not list(tmp_path.glob(".r.*"))
+    monkeypatch.undo()
+    rc, _, err = run(capsys, "fit", sim_csv, *FAST, "--force", "--resume", "--out", out)
+    assert rc == 0, err
+    assert json.loads((out / "model.json").read_text())["method"] == "dglvm"
+    assert not (out / "checkpoint.npz").exists()
 
 
 # ---------------------------------------------------------------------------- stop messages

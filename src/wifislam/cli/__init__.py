@@ -20,7 +20,7 @@ import warnings
 from .. import __version__
 from ..errors import WifiSlamError
 from . import data_commands, experiments, fit, fit_many, results
-from ._common import fmt, jax_ready, print_warnings_as_lines
+from ._common import fmt, jax_ready, print_warnings_as_lines, sigterm_as_interrupt
 
 __all__ = ["main", "build_parser"]
 
@@ -77,8 +77,9 @@ def _one_line(text: str) -> str:
 def main(argv=None) -> int:
     """Run the command line with ``argv`` (default ``sys.argv[1:]``); returns the exit status.
 
-    0 = success, 2 = bad usage or bad input (one line on stderr), 130 = interrupted, 1 = an
-    unexpected internal error (one line; ``--debug`` re-raises every error with its traceback).
+    0 = success, 2 = bad usage or bad input (one line on stderr), 130 = interrupted (Ctrl-C),
+    143 = terminated (SIGTERM, SIGHUP), 1 = an unexpected internal error (one line; ``--debug``
+    re-raises every error with its traceback).
     """
     parser = build_parser()
     try:
@@ -91,7 +92,7 @@ def main(argv=None) -> int:
     debug = getattr(args, "debug", False)
     name = args.command + (f" {args.data_command}" if getattr(args, "data_command", None) else "")
     try:
-        with warnings.catch_warnings():
+        with warnings.catch_warnings(), sigterm_as_interrupt():
             print_warnings_as_lines()
             if args.command == "reproduce":
                 jax_ready()
@@ -110,11 +111,11 @@ def main(argv=None) -> int:
             raise
         print(f"wifislam {name}: error: {_one_line(_os_error_text(exc))}", file=sys.stderr)
         return 2
-    except KeyboardInterrupt:
+    except KeyboardInterrupt as exc:  # Ctrl-C, or SIGTERM/SIGHUP (Terminated)
         if debug:
             raise
         print(f"\nwifislam {name}: interrupted", file=sys.stderr)
-        return 130
+        return getattr(exc, "exit_status", 130)
     except Exception as exc:  # a bug: still one line, the traceback with --debug
         if debug:
             raise

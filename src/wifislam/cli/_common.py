@@ -4,9 +4,13 @@ the run folder a command reads."""
 from __future__ import annotations
 
 import argparse
+import contextlib
+import signal
 import sys
 import textwrap
+import threading
 import warnings
+from pathlib import Path
 
 from ..workflow.fit_one import join, load_inputs, take_split  # noqa: F401  (shared by the commands)
 
@@ -134,10 +138,56 @@ def jax_ready():
 
 
 def load_run(run_dir):
+    """The model of a run folder, after finishing any commit a killed command left there."""
+    from ..workflow.run_folder import recover
+
+    recover(run_dir)
     jax_ready()
     from ..models.persistence import load_model
 
     return load_model(run_dir)
+
+
+@contextlib.contextmanager
+def writing_into_run(run_dir, *paths):
+    """Around a command's writes of ``paths``: refuses first to replace a file of the user's in
+    the run folder ``run_dir``, then records the new entries in the run's manifest (paths
+    outside the run folder are the user's choice and are left alone)."""
+    from ..workflow.run_folder import check_may_write, record_written
+
+    run_dir = Path(run_dir)
+    inside = [Path(p) for p in paths if Path(p).parent.resolve() == run_dir.resolve()]
+    check_may_write(run_dir, *(p.name for p in inside))
+    yield
+    record_written(run_dir, [p for p in inside if p.exists()])
+
+
+class Terminated(KeyboardInterrupt):
+    """SIGTERM (or SIGHUP) arrived: what ``timeout``, Slurm, Kubernetes and systemd send. Handled
+    as Ctrl-C is (a fit saves its checkpoint), with exit status 143 (128 + 15)."""
+
+    exit_status = 143
+
+
+@contextlib.contextmanager
+def sigterm_as_interrupt():
+    """In the ``with`` block (main thread only), SIGTERM and SIGHUP raise :class:`Terminated`."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    sigs = [getattr(signal, n) for n in ("SIGTERM", "SIGHUP") if hasattr(signal, n)]
+    old = {s: signal.getsignal(s) for s in sigs}
+
+    def raise_terminated(num, frame):
+        raise Terminated(signal.Signals(num).name)
+
+    for s in sigs:
+        signal.signal(s, raise_terminated)
+    try:
+        yield
+    finally:
+        for s in sigs:
+            signal.signal(s, old[s])
 
 
 def eval_input(args):

@@ -77,7 +77,7 @@ def cmd_demo(args):
                                       title="demo: lap 2 localized on the lap-1 map"),
             stage / "localization.png")
         draw_signal_maps(model, [default_map_ap(model)], stage / "maps")
-    write_report(out)
+        write_report(stage)  # the report is part of the run
     nn, ate = result.nn_error_m, result.ate_m
     say(args, f"lap 2 localization: mean error {nn['mean']:.2f} m (median {nn['median']:.2f} m); "
                f"trajectory ATE {ate['rmse']:.2f} m rmse")

@@ -2,10 +2,12 @@
 
 from __future__ import annotations
 
+import contextlib
 import sys
 
 from ..data.preprocess import PREPROCESSING_METHODS
 from ..defaults import DEFAULT_MAX_ITER, DEFAULT_PRESET
+from ..errors import WifiSlamError
 from ..models.registry import METHODS, PRESETS
 from ..workflow.fit_one import DEFAULT_METHOD
 from ._common import (Progress, WarningsToStderr, describe_settings, nonneg_float,
@@ -77,34 +79,71 @@ def cmd_fit(args):
 
     with WarningsToStderr():
         job = prepare_fit(args)
-    model, trace, out = job.model, job.trace, job.out
+    with job:  # the run folder is this process's until the run is written
+        summary = _fit_and_write(args, job)
+    if summary is None or isinstance(summary, int):
+        return summary
+    return _report_fit(args, job, summary)
+
+
+def _interrupted(args, job, exc) -> int:
+    """Ctrl-C, SIGTERM or SIGHUP during the fit: save the last good parameters for --resume."""
+    status = getattr(exc, "exit_status", 130)
+    how = "terminated" if status != 130 else "interrupted"
+    if job.committed:
+        print(f"\n{how} after the run was written to {job.out}", file=sys.stderr)
+        return status
+    if job.last_progress is not None:
+        path = job.save_checkpoint()
+        print(f"\n{how} at iteration {job.last_progress.n_iter}: last good parameters "
+              f"saved in {path}; resume with the same command plus --resume", file=sys.stderr)
+    elif job.model.supports_resume:
+        print(f"\n{how} before the first iteration; nothing saved", file=sys.stderr)
+    else:
+        print(f"\n{how}; nothing saved (method {args.method} cannot resume)", file=sys.stderr)
+    return status
+
+
+def _fit_and_write(args, job):
+    """Fit, then write the run; the summary, or the exit status of an interruption."""
+    model, trace = job.model, job.trace
     say(args, f"fitting {args.method} ({args.preset} settings: {describe_settings(model)}) on "
                f"{job.description}; {trace.n_aps} APs"
                + (f" (resuming at iteration {job.start_iteration})" if args.resume else ""))
     sys.stdout.flush()  # before the progress bar starts on stderr
     has_callback = hasattr(model, "callback")
-    label_obj = METHODS[args.method].objective
     progress = Progress(getattr(model, "max_iter", 0),
                          has_callback and sys.stderr.isatty() and not args.quiet, args.method,
-                         label_obj, start=job.start_iteration)
+                         METHODS[args.method].objective, start=job.start_iteration)
+
+    def finishing(signum):
+        print("\nwriting the finished run; it stops once the run folder is complete",
+              file=sys.stderr)
+
     try:
         with WarningsToStderr():
             job.run(callback=progress)
-    except KeyboardInterrupt:
         progress.close()
-        if job.last_progress is not None:
-            path = job.save_checkpoint()
-            print(f"\ninterrupted at iteration {job.last_progress.n_iter}: last good parameters "
-                  f"saved in {path}; resume with the same command plus --resume", file=sys.stderr)
-        elif model.supports_resume:
-            print("\ninterrupted before the first iteration; nothing saved", file=sys.stderr)
-        else:
-            print(f"\ninterrupted; nothing saved (method {args.method} cannot resume)",
-                  file=sys.stderr)
-        return 130
+        try:
+            return job.write(on_signal=finishing)
+        except (WifiSlamError, OSError):  # e.g. a full disk: keep the fit for --resume
+            if not job.committed and job.last_progress is not None:
+                with contextlib.suppress(OSError, WifiSlamError):
+                    path = job.save_checkpoint()
+                    print(f"the run could not be written; the fitted parameters are saved in "
+                          f"{path} (--resume finishes it)", file=sys.stderr)
+            raise
+    except KeyboardInterrupt as exc:  # Ctrl-C, or SIGTERM/SIGHUP (cli._common.Terminated)
+        progress.close()
+        return _interrupted(args, job, exc)
     finally:
         progress.close()
-    summary = job.write()
+
+
+def _report_fit(args, job, summary) -> int:
+    """The lines ``fit`` prints after a fit."""
+    model, out = job.model, job.out
+    label_obj = METHODS[args.method].objective
     if getattr(model, "placement_", None):  # phone walks: how they were placed before the fit
         say(args, model.placement_)
     if getattr(model, "miss_rate_", None) is not None:  # preprocessing "censored"
@@ -184,4 +223,8 @@ def register(add) -> None:
     p.add_argument("--anchors", metavar="FILE.csv",
                    help="a few known positions (trace,time,x,y; metres in the building's frame) "
                         "that put the odometry map (or graphslam's) in building coordinates")
+    p.add_argument("--checkpoint-every", type=nonneg_float, default=60.0, metavar="SECONDS",
+                   help="save the fit's state into DIR this often, so that --resume continues "
+                        "it after a kill (SIGKILL, the OOM killer); default 60, 0 = only when "
+                        "interrupted (Ctrl-C, SIGTERM)")
     p.add_argument("--quiet", action="store_true", help="no progress bar or messages")

@@ -7,7 +7,8 @@ import warnings
 from pathlib import Path
 
 from ..errors import WifiSlamError
-from ._common import (WarningsToStderr, eval_input, int_at_least, load_run, safe_name, say)
+from ._common import (WarningsToStderr, eval_input, int_at_least, load_run, safe_name, say,
+                      writing_into_run)
 
 EXAMPLES_LOCALIZE = """
         examples:
@@ -65,7 +66,8 @@ def cmd_localize(args):
                             f"point with the model ({len(model.ap_ids_)} APs): nothing placed, "
                             "nothing written")
     out = Path(args.out) if args.out else Path(args.run) / f"localized-{safe_name(trace.name)}.csv"
-    write_localization_csv(out, model, trace, loc)
+    with writing_into_run(args.run, out):
+        write_localization_csv(out, model, trace, loc)
     if args.tum:
         write_tum(args.tum, trace.times, loc.positions)
     say(args, f"placed {n_placed} of {trace.n_scans} scans ({loc.position_source}); "
@@ -124,12 +126,14 @@ def cmd_evaluate(args):
     if args.json == "-":
         print(json.dumps(result.to_dict(), indent=2))
         return 0
-    path = result.write(Path(args.json) if args.json else run / "evaluation.json")
-    if loc.positions_true is not None and model.train_positions_ is not None:
-        fig = figures.plot_localization(loc.positions, loc.positions_true, loc.errors,
-                                        title=f"{model.method}: {held_out.name} localized",
-                                        segment=held_out.segment)
-        figures.save_figure(fig, run / "localization.png")
+    path = Path(args.json) if args.json else run / "evaluation.json"
+    with writing_into_run(run, path, run / "localization.png"):
+        path = result.write(path)
+        if loc.positions_true is not None and model.train_positions_ is not None:
+            fig = figures.plot_localization(loc.positions, loc.positions_true, loc.errors,
+                                            title=f"{model.method}: {held_out.name} localized",
+                                            segment=held_out.segment)
+            figures.save_figure(fig, run / "localization.png")
     print(_evaluation_table(result))
     say(args, f"wrote {path}" + (" and localization.png" if loc.positions_true is not None
                                   and model.train_positions_ is not None else ""))
@@ -147,15 +151,19 @@ def cmd_map(args):
     else:
         aps = [default_map_ap(model)]
     out = Path(args.out) if args.out else Path(args.run) / "maps"
-    paths = draw_signal_maps(model, aps, out, resolution=args.resolution)
+    with writing_into_run(args.run, out):
+        paths = draw_signal_maps(model, aps, out, resolution=args.resolution)
     say(args, f"wrote {len(paths)} map(s) into {out}")
     return 0
 
 
 def cmd_report(args):
-    from ..workflow.report import write_report
+    from ..workflow.report import REPORT_NAME, write_report
+    from ..workflow.run_folder import recover
 
-    path = write_report(args.run)
+    recover(args.run)  # a commit a killed command left half done: finished first
+    with writing_into_run(args.run, Path(args.run) / REPORT_NAME):
+        path = write_report(args.run)
     say(args, f"wrote {path}")
     return 0
 

@@ -18,7 +18,9 @@ callers a :class:`FitOptions`. Messages and progress bars are the caller's: noth
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
+import time
 import warnings
 from pathlib import Path
 from typing import Any
@@ -72,6 +74,9 @@ class FitOptions:
     odometry: str = "auto"
     #: an anchors CSV (``trace,time,x,y``: :mod:`wifislam.data.anchors`), or None
     anchors: str | None = None
+    #: seconds between checkpoints of a running fit (for ``--resume`` after a kill); 0 = only
+    #: when interrupted (SIGINT, SIGTERM)
+    checkpoint_every: float = 60.0
 
 
 # ----------------------------------------------------------------------------- the inputs
@@ -219,7 +224,30 @@ class FitJob:
     fit_kw: dict
     #: the iteration a resumed fit starts at (0 for a new fit)
     start_iteration: int = 0
+    #: True once :meth:`write` has committed the run (an interrupt after that loses nothing)
+    committed: bool = False
     _last: dict = dataclasses.field(default_factory=dict)
+    #: holds the run folder's writer lock from :func:`prepare_fit` to :meth:`close`
+    _stack: contextlib.ExitStack = dataclasses.field(default_factory=contextlib.ExitStack)
+    _saved_at: float = dataclasses.field(default_factory=time.monotonic)
+
+    def __enter__(self) -> "FitJob":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+    def close(self) -> None:
+        """Release the run folder (its writer lock); :meth:`write` does it too."""
+        self._stack.close()
+
+    def _on_iteration(self, progress) -> None:
+        """The fit's checkpoint hook: keep the last good state; save it every
+        ``checkpoint_every`` seconds, so that a killed fit (SIGKILL, the OOM killer) can resume."""
+        self._last["progress"] = progress
+        every = float(getattr(self.options, "checkpoint_every", 0) or 0)
+        if every > 0 and time.monotonic() - self._saved_at >= every:
+            self.save_checkpoint()
 
     @property
     def last_progress(self):
@@ -245,18 +273,29 @@ class FitJob:
         (for ``--resume``) and return the ``.npz`` path; None when there is nothing to save."""
         from .outputs import save_checkpoint
 
+        from .outputs import CHECKPOINT_FILES
+        from .run_folder import record_written
+
         progress = self.last_progress
         if progress is None:
             return None
         self.out.mkdir(parents=True, exist_ok=True)
-        return save_checkpoint(self.out, progress, self.model.settings_json(), self.trace.n_scans,
-                               self.trace.ap_ids, self.options.method)
+        path = save_checkpoint(self.out, progress, self.model.settings_json(), self.trace.n_scans,
+                               self.trace.ap_ids, self.options.method,
+                               data_hash=data_fingerprint(self.trace))
+        record_written(self.out, [self.out / n for n in CHECKPOINT_FILES])
+        self._saved_at = time.monotonic()
+        return path
 
-    def write(self, report: bool = False):
+    def write(self, report: bool = False, on_signal=None):
         """Write the run folder (staged: it replaces the old run only once complete) and return
-        its :class:`~wifislam.workflow.records.FitSummary`. ``report``: ``report.html`` too."""
+        its :class:`~wifislam.workflow.records.FitSummary`. ``report``: ``report.html`` too.
+
+        SIGINT and SIGTERM wait until the run is committed (``on_signal(signum)`` is called when
+        one arrives, e.g. to say so), then act; :attr:`committed` tells the handler whether the
+        run was written. Releases the run folder."""
         from .outputs import write_fit_outputs
-        from .run_folder import staged_run
+        from .run_folder import deferred_signals, staged_run
 
         opts = self.options
         extra = {"input_files": [str(Path(p).resolve()) for p in opts.paths],
@@ -265,13 +304,20 @@ class FitJob:
         if "anchors" in self.fit_kw:
             extra["anchors"] = {"file": str(Path(opts.anchors).resolve()),
                                 "count": len(self.fit_kw["anchors"])}
-        with staged_run(self.out) as stage:
-            self.model.save(stage)
-            summary = write_fit_outputs(stage, self.model, self.trace, extra)
-            if report:
-                from .report import write_report
+        try:
+            # a fitted model is not thrown away by a Ctrl-C or SIGTERM while the figures are
+            # drawn: the signal acts once the run is committed
+            with deferred_signals(on_signal):
+                with staged_run(self.out) as stage:
+                    self.model.save(stage)
+                    summary = write_fit_outputs(stage, self.model, self.trace, extra)
+                    if report:
+                        from .report import write_report
 
-                write_report(stage)
+                        write_report(stage)
+                self.committed = True
+        finally:
+            self.close()
         return summary
 
 
@@ -281,12 +327,33 @@ def prepare_fit(opts) -> FitJob:
 
     Bad input raises :class:`~wifislam.errors.WifiSlamError` before JAX is imported.
     """
-    from .run_folder import check_run_folder
+    from .run_folder import check_run_folder, writer_lock
 
     out = check_run_folder(opts.out, force=opts.force, resume=opts.resume)
-    split = "all" if opts.all_scans else opts.split
     if opts.all_scans and opts.split not in (None, "all"):
         raise WifiSlamError("--all-scans and --split: give one of them")
+    stack = contextlib.ExitStack()
+    stack.enter_context(writer_lock(out))  # one writer per run folder, from here to the commit
+    try:
+        job = _prepare_locked(opts, out)
+    except BaseException:
+        stack.close()
+        raise
+    job._stack = stack
+    return job
+
+
+#: what a fit writes into its run folder (each must be wifislam's there, or absent)
+FIT_FILES = ("model.npz", "model.json", "latent.csv", "fit.json", "trajectory.png", "elbo.png",
+             "checkpoint.npz", "checkpoint.json")
+
+
+def _prepare_locked(opts, out: Path) -> FitJob:
+    """:func:`prepare_fit` once the run folder is this process's."""
+    from .run_folder import check_may_write
+
+    check_may_write(out, *FIT_FILES)  # before the fit: a file of the user's is never replaced
+    split = "all" if opts.all_scans else opts.split
     traces, label = load_inputs(opts.paths)
     parts, desc, fit_split = fit_selection(traces, label, split)
     trace = join(parts, label)
@@ -315,17 +382,45 @@ def prepare_fit(opts) -> FitJob:
     if anchors is not None:
         job.fit_kw["anchors"] = anchors
     if model.supports_resume:
-        job.fit_kw["checkpoint"] = lambda progress: job._last.__setitem__("progress", progress)
+        job.fit_kw["checkpoint"] = job._on_iteration
         if opts.resume:
-            job.fit_kw["resume"] = load_checkpoint(out, model.settings_json(), trace.n_scans,
-                                                   trace.ap_ids, opts.method)
-            job.start_iteration = job.fit_kw["resume"].n_iter
+            resume = load_checkpoint(out, model.settings_json(), trace.n_scans, trace.ap_ids,
+                                     opts.method, data_hash=data_fingerprint(trace))
+            max_iter = getattr(model, "max_iter", None)
+            if max_iter is not None and max_iter < resume.n_iter:
+                raise WifiSlamError(f"--resume: the checkpoint in {out} is at iteration "
+                                    f"{resume.n_iter}, past --max-iter {max_iter}; give "
+                                    f"--max-iter above {resume.n_iter} (iterations in all)")
+            job.fit_kw["resume"] = resume
+            job.start_iteration = resume.n_iter
     return job
+
+
+def data_fingerprint(trace) -> str:
+    """sha256 of what a fit sees of ``trace``: its scan times, readings, AP ids and walks (not
+    its ground truth). Two traces with the same fingerprint give the same fit."""
+    import hashlib
+
+    import numpy as np
+
+    h = hashlib.sha256()
+    for array in (trace.times, trace.rssi, trace.segment):
+        a = np.ascontiguousarray(np.asarray(array, dtype=np.float64))
+        h.update(str(a.shape).encode())
+        h.update(a.tobytes())
+    for names in (trace.ap_ids, trace.segment_names):
+        h.update("\x1f".join(map(str, names)).encode("utf-8", "surrogatepass") + b"\x1e")
+    for walk in getattr(trace, "inertial", ()) or ():  # the steps and headings come from these
+        for name, stream in (walk.present().items() if walk is not None else ()):
+            h.update(name.encode())
+            h.update(np.ascontiguousarray(stream.times).tobytes())
+            h.update(np.ascontiguousarray(stream.values).tobytes())
+    return h.hexdigest()
 
 
 def fit_run(opts, report: bool = False):
     """:func:`prepare_fit`, :meth:`FitJob.run` and :meth:`FitJob.write` in one call, with no
     progress bar: what ``wifislam fit`` does, without its messages. Returns ``(job, summary)``."""
-    job = prepare_fit(opts)
-    job.run()
-    return job, job.write(report=report)
+    with prepare_fit(opts) as job:
+        job.run()
+        return job, job.write(report=report)

@@ -234,14 +234,15 @@ _RESUME_KEYS = ("latent_dim", "num_inducing", "back_constraints", "dynamics", "d
 
 
 def save_checkpoint(out: Path, progress, settings: dict, n_scans: int,
-                    ap_ids=None, method: str | None = None) -> Path:
+                    ap_ids=None, method: str | None = None, data_hash: str | None = None) -> Path:
     """The state of an unfinished fit (a :class:`~wifislam.models.fitting.FitProgress`), for
     ``--resume``. Returns the ``.npz`` path.
 
     Both files are written atomically. The ``.npz`` holds the parameters and the objective
     history (``__history__``); the ``.json`` (written last) records the iterations done, the time
-    spent, the settings, the number of scans and the AP list, so that :func:`load_checkpoint` can
-    refuse other data.
+    spent, the settings, the number of scans, the AP list and ``data_hash`` (the fitted data's
+    fingerprint, :func:`~wifislam.workflow.fit_one.data_fingerprint`), so that
+    :func:`load_checkpoint` can refuse other data.
     """
     out = Path(out)
     buf = io.BytesIO()
@@ -252,15 +253,16 @@ def save_checkpoint(out: Path, progress, settings: dict, n_scans: int,
         fh.write(buf.getvalue())
     meta = {"method": method, "settings": settings, "n_scans": int(n_scans),
             "iterations": int(progress.n_iter), "wall_time_s": float(progress.wall_time),
-            "ap_ids": None if ap_ids is None else [str(a) for a in ap_ids]}
+            "ap_ids": None if ap_ids is None else [str(a) for a in ap_ids],
+            "data_sha256": data_hash}
     write_json(out / "checkpoint.json", meta)
     return out / "checkpoint.npz"
 
 
 def load_checkpoint(out: Path, settings: dict, n_scans: int, ap_ids=None,
-                    method: str | None = None):
+                    method: str | None = None, data_hash: str | None = None):
     """The :class:`~wifislam.models.fitting.FitProgress` saved by :func:`save_checkpoint`, after
-    checking it fits this data and model.
+    checking it fits this data (its fingerprint ``data_hash``, where both have one) and model.
 
     Raises :class:`~wifislam.errors.WifiSlamError` when there is no checkpoint, it is unreadable,
     or it was made with other data or settings.
@@ -292,6 +294,12 @@ def load_checkpoint(out: Path, settings: dict, n_scans: int, ap_ids=None,
             and list(info["ap_ids"]) != [str(a) for a in ap_ids]:
         raise WifiSlamError(f"{meta}: the checkpoint was made with other access points; "
                             "resume with the same data")
+    saved_hash = info.get("data_sha256")
+    if data_hash is not None and saved_hash is not None and saved_hash != data_hash:
+        raise WifiSlamError(f"{meta}: the checkpoint was made on other data (the scans' times "
+                            "or readings differ, sha256 "
+                            f"{str(saved_hash)[:12]}... against {data_hash[:12]}...); resume "
+                            "with the same files")
     for k in _RESUME_KEYS:
         if k in info["settings"] and info["settings"].get(k) != settings.get(k):
             raise WifiSlamError(f"{meta}: checkpoint made with {k}={info['settings'].get(k)!r}, "
