@@ -66,9 +66,62 @@ def test_a_constant_ap_among_varying_ones_fits_as_without_it_carrying_signal():
     assert np.isfinite(model.latent_mean_).all()
 
 
+def test_readings_that_the_preprocessing_makes_alike_are_a_clear_error():
+    # every heard reading is -92 dBm, uw-classic's value for an AP not heard
+    rssi = np.full((20, 3), np.nan)
+    rssi[np.arange(20) % 2 == 0, 0] = -92.0
+    rssi[np.arange(20) % 2 == 1, 1] = -92.0
+    with pytest.raises(WifiSlamError, match="every reading is the same value.*make no difference"):
+        FAST["gplvm"](preprocessing="uw-classic").fit(_trace(rssi))
+
+
 def test_nothing_above_the_nan_floor_is_a_clear_error():
     rssi = np.full((20, 3), np.nan)
     rssi[np.arange(20) % 3 == 0, 0] = -90.0
     rssi[np.arange(20) % 3 != 0, 1] = -95.0
     with pytest.raises(WifiSlamError, match="at or below the sensitivity floor.*nothing to map"):
         FAST["gplvm"](preprocessing="nan-floor").fit(_trace(rssi))
+
+
+def _one_informative_scan(n=30):
+    rssi = np.full((n, 3), -70.0)
+    rssi[n // 3] = [-50.0, -60.0, -80.0]
+    return _trace(rssi, name="one-scan")
+
+
+def test_a_map_collapsed_to_a_point_warns_and_is_recorded(tmp_path):
+    from wifislam.models.persistence import load_model
+
+    with pytest.warns(UserWarning, match="the map collapsed to a point: the scans carry no signal "
+                                         r"differences \(.*\)"):
+        model = FAST["gplvm"]().fit(_one_informative_scan())
+    assert model.degenerate_.startswith("the map collapsed to a point")
+    model.save(tmp_path)
+    assert load_model(tmp_path).degenerate_ == model.degenerate_
+
+
+def test_a_map_that_spreads_gives_no_collapse_warning():
+    rng = np.random.default_rng(0)
+    n = 30
+    rssi = -60 + 10 * np.sin(np.arange(n)[:, None] / 4.0 + np.arange(3)) + rng.normal(size=(n, 3))
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", UserWarning)
+        model = FAST["gplvm"]().fit(_trace(rssi))
+    assert model.degenerate_ is None
+
+
+def test_map_collapse_is_relative_to_the_start_for_a_latent_map_and_in_cm_for_metres():
+    from wifislam.models.base import map_collapse
+
+    rng = np.random.default_rng(1)
+    spread = rng.normal(size=(50, 2))
+    assert map_collapse(spread, in_metres=False) is None
+    assert "collapsed to a point" in map_collapse(1e-8 * spread, in_metres=False)
+    one_off = np.zeros((50, 2))
+    one_off[7] = [3.0, 4.0]  # every scan but one in one spot
+    assert "collapsed to a point" in map_collapse(one_off, in_metres=False)
+    half = np.r_[np.zeros((25, 2)), spread[:25]]  # half the scans standing still: a map
+    assert map_collapse(half, in_metres=False) is None
+    assert map_collapse(1e-3 * spread, in_metres=False) is None  # small, but a latent map
+    assert "collapsed to a point" in map_collapse(1e-3 * spread, in_metres=True)  # 1 mm
+    assert map_collapse(0.5 * spread, in_metres=True) is None

@@ -13,7 +13,9 @@ trace, see :func:`wifislam.concatenate`) without using its ground truth, and kee
   q = 10 with the dynamics prior, where on one of two simulated floors the two largest ARD weights
   gave a map with twice the trajectory error, 13.2 vs 6.6 m.)
 * ``train_signals_`` (n, p): the training scans' signals (preprocessed, in ``ap_ids_`` order);
-* ``train_positions_``: the training scans' ground truth *for evaluation only* (None if absent).
+* ``train_positions_``: the training scans' ground truth *for evaluation only* (None if absent);
+* ``degenerate_``: why the map is degenerate (:func:`map_collapse`: nearly every scan in one
+  spot), or None; ``fit`` warns with it.
 
 Every model follows scikit-learn's estimator contract (:class:`sklearn.base.BaseEstimator`): the
 constructor only stores its arguments, ``get_params`` / ``set_params`` / ``clone`` / ``repr`` are
@@ -46,7 +48,19 @@ from ..data.trace import ScanTrace
 from ..errors import NotFittedError, WifiSlamError
 from .neighbours import nearest_points
 
-__all__ = ["LatentModel", "Localization", "PreparedData", "check_fitted"]
+__all__ = ["LatentModel", "Localization", "PreparedData", "check_fitted", "map_collapse",
+           "COLLAPSE_RELATIVE", "COLLAPSE_METRES", "COLLAPSE_SHARE"]
+
+#: a latent map has collapsed when nearly all its scans (:data:`COLLAPSE_SHARE`) lie closer to one
+#: point than this fraction of the spread the latent models start from: every initialisation
+#: (PCA, Isomap, an init array) is scaled to unit variance per dimension, RMS distance sqrt(q)
+#: from its centre
+COLLAPSE_RELATIVE = 1e-6
+#: a map in metres has collapsed when nearly all its scans lie within this many metres of one point
+COLLAPSE_METRES = 0.01
+#: the share of the scans that "nearly all" means (a walk that stands still for half its scans
+#: still gives a map)
+COLLAPSE_SHARE = 0.9
 
 
 @dataclasses.dataclass
@@ -114,25 +128,70 @@ def _preprocessing(spec) -> Preprocessing:
     raise WifiSlamError(f"preprocessing must be a method name or a Preprocessing, got {spec!r}")
 
 
-def _check_signal_varies(trace: ScanTrace) -> None:
-    """Raise :class:`~wifislam.errors.WifiSlamError` when the scans of ``trace`` (two or more)
-    cannot differ under any preprocessing: every scan hears the same APs and each AP reads one
-    value in every scan. Then no map can be learned: every scan is the same point."""
-    if trace.n_scans < 2 or trace.n_aps == 0:
+def _rows_all_equal(Y, chunk: int = 4096) -> bool:
+    """Whether every row of Y (n, p) equals the first, NaN equal to NaN (in chunks of rows: it
+    stops at the first chunk that differs)."""
+    first = Y[0]
+    nan_first = np.isnan(first)
+    for start in range(0, Y.shape[0], chunk):
+        block = Y[start:start + chunk]
+        if not ((block == first) | (np.isnan(block) & nan_first)).all():
+            return False
+    return True
+
+
+def _check_signals_differ(trace: ScanTrace, Y, preprocessing: Preprocessing) -> None:
+    """Raise :class:`~wifislam.errors.WifiSlamError` when the model signals ``Y`` of the scans of
+    ``trace`` (two or more) are the same in every scan: every scan is then the same point, and
+    there is no map to learn. The message names why: every reading one value, the preprocessing
+    erasing what differs (e.g. a reading of the "not heard" fill, or all at or below the
+    ``nan-floor``), or each AP reading one value in every scan."""
+    if trace.n_scans < 2 or trace.n_aps == 0 or not _rows_all_equal(Y):
         return
     heard = trace.heard
-    if not heard.any() or not (heard == heard[0]).all():
-        return
-    readings = trace.rssi[:, heard[0]]
-    if not (readings == readings[0]).all():
-        return
-    levels, k = np.unique(readings), readings.shape[1]
+    levels = np.unique(trace.rssi[heard])
+    k = trace.n_aps
     aps = f"{k:,} AP" + ("s" if k != 1 else "")
-    what = (f"every reading is the same value ({levels[0]:g} dBm, {trace.n_scans:,} scans x "
-            f"{aps})" if len(levels) == 1 else
-            f"every scan has the same readings (each of its {aps} reads one value in every scan)")
+    if preprocessing.method == "nan-floor" and np.isnan(Y).all():
+        what = (f"every reading is at or below the sensitivity floor ({preprocessing.floor_dbm:g} "
+                "dBm), which preprocessing 'nan-floor' reads as not heard")
+    elif len(levels) == 1:
+        what = f"every reading is the same value ({levels[0]:g} dBm, {trace.n_scans:,} scans x {aps})"
+        if not _rows_all_equal(heard):
+            what += (f", and under preprocessing '{preprocessing.method}' the APs a scan did not "
+                     "hear make no difference")
+    else:
+        what = f"every scan has the same readings (each of its {aps} reads one value in every scan)"
     raise WifiSlamError(f"'{trace.name}': {what}: there is nothing to map; a map needs scans "
                         "whose readings differ")
+
+
+def map_collapse(latent, in_metres: bool) -> str | None:
+    """Why the map ``latent`` (n, q) is degenerate, or None when it is not.
+
+    It is degenerate when :data:`COLLAPSE_SHARE` of its (finite) scans lie within a radius of
+    one point (their coordinate-wise median): :data:`COLLAPSE_METRES` for a map in metres, else
+    :data:`COLLAPSE_RELATIVE` times sqrt(q), the spread a latent fit starts from. Such a map gives
+    every scan (nearly) the same place: its positions and errors mean nothing.
+    """
+    X = np.asarray(latent, float)
+    X = X[np.isfinite(X).all(axis=1)]
+    if X.ndim != 2 or len(X) < 2:
+        return None
+    radius = float(np.quantile(np.linalg.norm(X - np.median(X, axis=0), axis=1), COLLAPSE_SHARE))
+    share = f"{COLLAPSE_SHARE:.0%} of the {len(X):,} scans lie within"
+    if in_metres:
+        if radius >= COLLAPSE_METRES:
+            return None
+        where = f"{share} {100 * radius:.2g} cm of one point"
+    else:
+        start = float(np.sqrt(X.shape[1]))
+        if radius >= COLLAPSE_RELATIVE * start:
+            return None
+        where = (f"{share} {radius:.2g} of one point, where the fit started from a spread of "
+                 f"{start:.3g}")
+    return (f"the map collapsed to a point: the scans carry no signal differences ({where}); "
+            "its positions and errors are meaningless")
 
 
 class LatentModel(BaseEstimator):
@@ -252,6 +311,11 @@ class LatentModel(BaseEstimator):
         work = type(self)(**self.get_params(deep=False))
         extra = {k: v for k, v in inputs.items() if v is not None}  # only models that take them
         work._fit(trace, checkpoint=checkpoint, should_stop=should_stop, resume=resume, **extra)
+        #: why the fitted map is degenerate (:func:`map_collapse`), or None
+        work.degenerate_ = map_collapse(work.latent_mean_, work.map_in_metres)
+        if work.degenerate_:
+            warnings.warn(f"{type(self).__name__} on '{trace.name}': {work.degenerate_}",
+                          stacklevel=3)
         self._reset_fitted()
         params = set(self._get_param_names())
         vars(self).update({k: v for k, v in vars(work).items() if k not in params})
@@ -282,7 +346,6 @@ class LatentModel(BaseEstimator):
         if self.n_aps_dropped_ and self.min_ap_scans > 1:
             warnings.warn(f"dropped {self.n_aps_dropped_:,} of {n_aps:,} APs heard in fewer than "
                           f"{self.min_ap_scans} training scans (min_ap_scans)", stacklevel=3)
-        _check_signal_varies(trace)
         self.ap_ids_ = list(trace.ap_ids)
         self.preprocessing_ = _preprocessing(
             self._resolved_preprocessing(trace.n_aps, trace.n_scans)).fit(trace.rssi)
@@ -292,11 +355,7 @@ class LatentModel(BaseEstimator):
         self.train_segment_names_ = list(trace.segment_names)
         self.train_name_ = trace.name
         prep = self._prepare(trace)
-        if self.preprocessing_.method == "nan-floor" and not np.isfinite(prep.Y).any():
-            raise WifiSlamError(
-                f"'{trace.name}': every reading is at or below the sensitivity floor "
-                f"({self.preprocessing_.floor_dbm:g} dBm), which preprocessing 'nan-floor' reads "
-                "as not heard: there is nothing to map; choose another preprocessing")
+        _check_signals_differ(trace, prep.Y, self.preprocessing_)
         self.train_signals_ = prep.Y
         return prep
 
@@ -350,6 +409,7 @@ class LatentModel(BaseEstimator):
             "preprocessing": self.preprocessing_.to_dict(),
             "train_name": self.train_name_,
             "train_segment_names": list(self.train_segment_names_),
+            "degenerate": getattr(self, "degenerate_", None),
             "fit": {
                 "objective_history": [float(v) for v in fr.objective_history],
                 "n_iter": int(fr.n_iter),
@@ -371,6 +431,7 @@ class LatentModel(BaseEstimator):
         model.preprocessing_ = Preprocessing.from_dict(meta["preprocessing"])
         model.train_name_ = meta.get("train_name", "")
         model.train_segment_names_ = list(meta.get("train_segment_names", []))
+        model.degenerate_ = meta.get("degenerate")
         model.latent_mean_ = np.asarray(arrays["latent_mean"], float)
         model.latent_var_ = np.asarray(arrays["latent_var"], float)
         model.relevance_ = np.asarray(arrays["relevance"], float)
