@@ -14,6 +14,9 @@ trace, see :func:`wifislam.concatenate`) without using its ground truth, and kee
   gave a map with twice the trajectory error, 13.2 vs 6.6 m.)
 * ``train_signals_`` (n, p): the training scans' signals (preprocessed, in ``ap_ids_`` order);
 * ``train_positions_``: the training scans' ground truth *for evaluation only* (None if absent);
+* ``train_scan_hashes_`` (n,): each training scan's content hash (:func:`scan_hashes`), that
+  tells a training scan in any file (:func:`wifislam.workflow.scoring.training_overlap`); None
+  for a model saved without them;
 * ``degenerate_``: why the map is degenerate (:func:`map_collapse`: nearly every scan in one
   spot), or None; ``fit`` warns with it.
 
@@ -37,6 +40,7 @@ that irrelevant dimensions do not swamp the map ones); the search is
 from __future__ import annotations
 
 import dataclasses
+import hashlib
 import inspect
 import warnings
 
@@ -49,6 +53,7 @@ from ..errors import NotFittedError, WifiSlamError
 from .neighbours import nearest_points
 
 __all__ = ["LatentModel", "Localization", "PreparedData", "check_fitted", "map_collapse",
+           "scan_hashes",
            "COLLAPSE_RELATIVE", "COLLAPSE_METRES", "COLLAPSE_SHARE"]
 
 #: a latent map has collapsed when nearly all its scans (:data:`COLLAPSE_SHARE`) lie closer to one
@@ -164,6 +169,30 @@ def _check_signals_differ(trace: ScanTrace, Y, preprocessing: Preprocessing) -> 
         what = f"every scan has the same readings (each of its {aps} reads one value in every scan)"
     raise WifiSlamError(f"'{trace.name}': {what}: there is nothing to map; a map needs scans "
                         "whose readings differ")
+
+
+_NOT_HEARD = np.iinfo(np.int64).min
+
+
+def scan_hashes(rssi, times) -> np.ndarray:
+    """(n,) int64: one content hash per scan, of its time (to the microsecond) and its readings
+    ``rssi`` (n, p) (to the thousandth of a dB, NaN = not heard), the columns in a fixed AP order
+    (a model's ``ap_ids_``). Two scans get the same hash when (and, up to 64-bit collisions, only
+    when) they have the same time and the same readings; the trace's and walk's names play no
+    part."""
+    rssi = np.asarray(rssi, dtype=np.float64)
+    times = np.asarray(times, dtype=np.float64)
+    out = np.empty(len(times), dtype=np.int64)
+    for start in range(0, len(times), 4096):  # in chunks of rows: no (n, p) temporaries
+        block = rssi[start:start + 4096]
+        cells = np.where(np.isnan(block), _NOT_HEARD,
+                         np.round(np.nan_to_num(block) * 1000.0)).astype(np.int64)
+        stamps = np.round(times[start:start + 4096] * 1e6).astype(np.int64)
+        for i, (stamp, row) in enumerate(zip(stamps, cells)):
+            h = hashlib.blake2b(stamp.tobytes(), digest_size=8)
+            h.update(row.tobytes())
+            out[start + i] = np.frombuffer(h.digest(), dtype=np.int64)[0]
+    return out
 
 
 def map_collapse(latent, in_metres: bool) -> str | None:
@@ -354,6 +383,7 @@ class LatentModel(BaseEstimator):
         self.train_segment_ = np.array(trace.segment)
         self.train_segment_names_ = list(trace.segment_names)
         self.train_name_ = trace.name
+        self.train_scan_hashes_ = scan_hashes(trace.rssi, trace.times)  # in ap_ids_ order
         prep = self._prepare(trace)
         _check_signals_differ(trace, prep.Y, self.preprocessing_)
         self.train_signals_ = prep.Y
@@ -402,6 +432,8 @@ class LatentModel(BaseEstimator):
         }
         if self.train_positions_ is not None:
             arrays["train_positions"] = self.train_positions_
+        if getattr(self, "train_scan_hashes_", None) is not None:
+            arrays["train_scan_hashes"] = np.asarray(self.train_scan_hashes_, np.int64)
         fr = self.fit_result_
         meta = {
             "settings": self.settings_json(),
@@ -441,6 +473,8 @@ class LatentModel(BaseEstimator):
         model.train_positions_ = (
             np.asarray(arrays["train_positions"], float) if "train_positions" in arrays else None
         )
+        model.train_scan_hashes_ = (np.asarray(arrays["train_scan_hashes"], np.int64)
+                                    if "train_scan_hashes" in arrays else None)
         f = meta["fit"]
         model.fit_result_ = FitResult(params={}, objective_history=list(f["objective_history"]),
                                       n_iter=f["n_iter"], wall_time=f["wall_time"],

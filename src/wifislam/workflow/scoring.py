@@ -96,10 +96,19 @@ def check_frame(model, positions) -> str | None:
 def training_overlap(model, trace: ScanTrace) -> np.ndarray:
     """(n,) bool: the scans of ``trace`` that are among ``model``'s training scans.
 
-    A scan is identified by its walk's name and its time (to the microsecond). Localizing a
-    training scan finds itself (error 0 m by construction), so such scans must not be scored as
-    held-out data.
+    A scan is identified by its content: its time and its readings of the model's APs (the hash
+    of :func:`wifislam.models.base.scan_hashes`, kept in ``train_scan_hashes_`` at fit time), so
+    a renamed copy of the training file, or its scans in another AP order, are recognised. A
+    model saved without the hashes identifies a scan by its walk's name and its time (to the
+    microsecond). Localizing a training scan finds itself (error 0 m by construction), so such
+    scans must not be scored as held-out data.
     """
+    hashes = getattr(model, "train_scan_hashes_", None)
+    if hashes is not None:
+        from ..models.base import scan_hashes
+
+        aligned = trace.select_aps(model.ap_ids_)
+        return np.isin(scan_hashes(aligned.rssi, aligned.times), np.asarray(hashes))
     names = list(getattr(model, "train_segment_names_", []) or [])
     times = getattr(model, "train_times_", None)
     seg = getattr(model, "train_segment_", None)
