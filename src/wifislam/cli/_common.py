@@ -5,10 +5,8 @@ from __future__ import annotations
 
 import argparse
 import contextlib
-import signal
 import sys
 import textwrap
-import threading
 import warnings
 from pathlib import Path
 
@@ -169,25 +167,16 @@ class Terminated(KeyboardInterrupt):
     exit_status = 143
 
 
-@contextlib.contextmanager
 def sigterm_as_interrupt():
-    """In the ``with`` block (main thread only), SIGTERM and SIGHUP raise :class:`Terminated`."""
-    if threading.current_thread() is not threading.main_thread():
-        yield
-        return
-    sigs = [getattr(signal, n) for n in ("SIGTERM", "SIGHUP") if hasattr(signal, n)]
-    old = {s: signal.getsignal(s) for s in sigs}
+    """In the ``with`` block, SIGTERM and SIGHUP raise :class:`Terminated` (main thread only)."""
+    import signal
+
+    from ..workflow.signals import STOP_SIGNALS, handled_signals
 
     def raise_terminated(num, frame):
         raise Terminated(signal.Signals(num).name)
 
-    for s in sigs:
-        signal.signal(s, raise_terminated)
-    try:
-        yield
-    finally:
-        for s in sigs:
-            signal.signal(s, old[s])
+    return handled_signals(raise_terminated, [s for s in STOP_SIGNALS if s != signal.SIGINT])
 
 
 def eval_input(args):

@@ -295,7 +295,8 @@ class FitJob:
         one arrives, e.g. to say so), then act; :attr:`committed` tells the handler whether the
         run was written. Releases the run folder."""
         from .outputs import write_fit_outputs
-        from .run_folder import deferred_signals, staged_run
+        from .run_folder import staged_run
+        from .signals import deferred_signals
 
         opts = self.options
         extra = {"input_files": [str(Path(p).resolve()) for p in opts.paths],

@@ -36,14 +36,13 @@ import os
 import re
 import secrets
 import shutil
-import signal
-import threading
 import time
 from pathlib import Path
 from typing import Iterable, Iterator
 
 from ..errors import WifiSlamError
 from ..io import write_json
+from .signals import deferred_signals
 
 try:  # POSIX advisory locks
     import fcntl
@@ -51,7 +50,7 @@ except ImportError:  # pragma: no cover - Windows
     fcntl = None
 
 __all__ = ["RUN_FILES", "MANIFEST", "owned_entries", "check_run_folder", "check_may_write",
-           "record_written", "recover", "staged_run", "writer_lock", "deferred_signals"]
+           "record_written", "recover", "staged_run", "writer_lock"]
 
 #: Files of a run folder written by wifislam commands (legacy ownership, before manifests).
 RUN_FILES = ("model.npz", "model.json", "latent.csv", "fit.json", "trajectory.png", "elbo.png",
@@ -252,38 +251,6 @@ def _holder(lock: Path) -> str:
         return lock.read_text(encoding="utf-8").strip() or "pid unknown"
     except OSError:
         return "pid unknown"
-
-
-# ----------------------------------------------------------------------------- signals
-@contextlib.contextmanager
-def deferred_signals(on_signal=None) -> Iterator[None]:
-    """SIGINT and SIGTERM (and SIGHUP) wait until the ``with`` block ends, then act as usual;
-    ``on_signal(signum)``, if given, is called when one arrives.
-
-    Only in the main thread (elsewhere Python delivers no signals and this does nothing).
-    """
-    if threading.current_thread() is not threading.main_thread():
-        yield
-        return
-    caught: list[int] = []
-    names = [s for s in ("SIGINT", "SIGTERM", "SIGHUP") if hasattr(signal, s)]
-    sigs = [getattr(signal, s) for s in names]
-    old = {s: signal.getsignal(s) for s in sigs}
-
-    def record(num, frame):
-        caught.append(num)
-        if on_signal is not None:
-            on_signal(num)
-
-    for s in sigs:
-        signal.signal(s, record)
-    try:
-        yield
-    finally:
-        for s in sigs:
-            signal.signal(s, old[s])
-        for s in dict.fromkeys(caught):  # each signal once, in the order they came
-            signal.raise_signal(s)
 
 
 # ----------------------------------------------------------------------------- the commit
