@@ -19,7 +19,7 @@ import warnings
 
 from .. import __version__
 from ..errors import WifiSlamError
-from . import data_commands, experiments, fit, fit_many, results
+from . import data_commands, experiments, export, fit, fit_many, results
 from ._common import fmt, jax_ready, print_warnings_as_lines, sigterm_as_interrupt
 
 __all__ = ["main", "build_parser"]
@@ -53,7 +53,7 @@ def build_parser() -> argparse.ArgumentParser:
         p.set_defaults(func=func)
         return p
 
-    for module in (fit, fit_many, results, data_commands, experiments):
+    for module in (fit, fit_many, results, export, data_commands, experiments):
         module.register(add)
     return parser
 
