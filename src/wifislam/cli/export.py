@@ -82,7 +82,8 @@ def register(add) -> None:
                    help="geographic origin of the map's x-east, y-north metre frame: write "
                         "WGS-84 lon/lat. Default auto (WGS-84 for IPIN logfiles anchored at "
                         "their landmarks, else the map's frame); 'ipin': the IPIN loader's "
-                        "origin of the input logfiles; 'local': never convert")
+                        "origin of the input logfiles; 'local': never convert. A southern or "
+                        "western origin: --origin=-33.87,151.21")
     p.add_argument("--floor-plan", metavar="PLAN.geojson",
                    help="draw this plan's polygons under the trajectory in OUT_plan.png")
     p.add_argument("--plan-frame", choices=["wgs84", "map"], default="wgs84",
