@@ -1,0 +1,116 @@
+"""Signal-strength maps of one access point (paper fig. 1, ``wifislam map``)."""
+
+from __future__ import annotations
+
+import numpy as np
+from matplotlib.figure import Figure
+from matplotlib.ticker import MaxNLocator
+
+from ._base import (
+    FigureInputError, _TITLE_SIZE, _TRUTH_COLOR, _colorbar, _draw_path, _finite_rows, _labels,
+    _new_figure, _points, _segment_ids, _walk_rows,
+)
+
+
+# --------------------------------------------------------------------------- fig. 1
+
+
+def plot_signal_map(
+    grid_x,
+    grid_y,
+    mean,
+    std=None,
+    path_xy=None,
+    title: str | None = None,
+    ap_label: str | None = None,
+    xlabel: str = "z1",
+    ylabel: str = "z2",
+    levels: int = 20,
+    segment=None,
+) -> Figure:
+    """Signal-strength map of one access point (paper fig. 1).
+
+    Parameters
+    ----------
+    grid_x : (gx,) array
+        Increasing x coordinates of the grid columns.
+    grid_y : (gy,) array
+        Increasing y coordinates of the grid rows.
+    mean : (gy, gx) array
+        Predictive mean RSSI (dBm) at ``(grid_x[j], grid_y[i])``; NaN cells are left blank.
+    std : (gy, gx) array, optional
+        Predictive standard deviation (dB); drawn in a second panel.
+    path_xy : (n, 2) array, optional
+        The walked path, drawn on top in black (NaN rows dropped).
+    title : str, optional
+        Figure title; defaults to "signal strength map" (with ``ap_label`` appended).
+    ap_label : str, optional
+        Name of the access point (e.g. its BSSID), shown in the title.
+    xlabel, ylabel : str
+        Axis labels, used as given: "z1"/"z2" (e.g. "z1 (latent dim 4)") for a latent map,
+        "x (m)"/"y (m)" for a physical one.
+    levels : int
+        Number of filled contour levels.
+    segment : (n,) int array, optional
+        Walk index of each row of ``path_xy``: each walk is drawn as its own line (no line joins
+        one walk's end to the next walk's start). None: one walk.
+    """
+    gx_ = np.asarray(grid_x, dtype=float).ravel()
+    gy_ = np.asarray(grid_y, dtype=float).ravel()
+    if gx_.size < 2 or gy_.size < 2:
+        raise FigureInputError(
+            f"grid_x and grid_y need at least 2 values each, got {gx_.size} and {gy_.size}"
+        )
+    if not (np.all(np.isfinite(gx_)) and np.all(np.isfinite(gy_))):
+        raise FigureInputError("grid_x and grid_y must be finite")
+    shape = (gy_.size, gx_.size)
+    m = np.asarray(mean, dtype=float)
+    if m.shape != shape:
+        raise FigureInputError(
+            f"mean must have shape (len(grid_y), len(grid_x)) = {shape}, got {m.shape}"
+        )
+    if not np.any(np.isfinite(m)):
+        raise FigureInputError("mean has no finite values")
+    s = None
+    if std is not None:
+        s = np.asarray(std, dtype=float)
+        if s.shape != shape:
+            raise FigureInputError(f"std must have shape {shape}, got {s.shape}")
+        if not np.any(np.isfinite(s)):
+            raise FigureInputError("std has no finite values")
+    path = _points("path_xy", path_xy, allow_none=True)
+    walks = None
+    if path is not None:
+        seg = _segment_ids(segment, path.shape[0])
+        keep = _finite_rows(path)
+        path, seg = path[keep], seg[keep]
+        if path.shape[0] == 0:
+            raise FigureInputError("path_xy has no finite rows")
+        walks = _walk_rows(seg)
+    elif segment is not None:
+        raise FigureInputError("segment needs path_xy")
+
+    panels = [("predictive mean", m, "viridis", "RSSI (dBm)")]
+    if s is not None:
+        panels.append(("predictive std", s, "YlOrRd", "std (dB)"))
+    fig, axes = _new_figure(len(panels), width=4.6 * len(panels), height=4.0)
+    for ax, (name, field, cmap, clabel) in zip(axes, panels):
+        masked = np.ma.masked_invalid(field)
+        lo, hi = float(masked.min()), float(masked.max())
+        if hi - lo < 1e-9:  # a constant field: contourf needs a non-empty range
+            lo, hi = lo - 0.5, hi + 0.5
+        ticks = MaxNLocator(nbins=levels, steps=[1, 2, 2.5, 5, 10]).tick_values(lo, hi)
+        cs = ax.contourf(gx_, gy_, masked, levels=ticks, cmap=cmap, extend="neither")
+        _colorbar(fig, cs, ax, clabel)
+        if path is not None:
+            _draw_path(ax, path, _TRUTH_COLOR, "path", lw=1.2, halo=True, walks=walks)
+        ax.set_xlim(gx_.min(), gx_.max())
+        ax.set_ylim(gy_.min(), gy_.max())
+        ax.set_aspect("equal", adjustable="box")
+        ax.grid(False)
+        _labels(ax, name if len(panels) > 1 else None, xlabel, ylabel)
+    head = title or "signal strength map"
+    if ap_label:
+        head = f"{head}: {ap_label}"
+    fig.suptitle(head, fontsize=_TITLE_SIZE + 1)
+    return fig
