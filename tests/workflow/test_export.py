@@ -8,6 +8,7 @@ import shutil
 
 import numpy as np
 import pytest
+from test_cli_product import run  # the same helpers as the other CLI tests
 
 from wifislam.cli import main
 from wifislam.data.formats import ipin
@@ -17,14 +18,6 @@ from wifislam.workflow.export import (MapFrame, export_geojson, export_signal_ma
 
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
 IPIN_WALKS = ("IPIN2023_T3_TrainingTrial02_repetition01", "IPIN2023_T3_TrainingTrial02_repetition02")
-
-
-def run(capsys, *argv):
-    """``main(argv)`` -> (exit code, stdout, stderr)."""
-    capsys.readouterr()
-    rc = main([str(a) for a in argv])
-    out, err = capsys.readouterr()
-    return rc, out, err
 
 
 def latent_rows(run_dir):
