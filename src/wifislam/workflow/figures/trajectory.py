@@ -146,7 +146,7 @@ def plot_pdr_tracks(tracks, truths=None, names=None, title: str | None = None) -
         translation, no scale) onto its truth, the shape the steps and headings alone give
     names : optional walk names for the legend (at most 10 are named)
     """
-    from ..evaluation.metrics import umeyama
+    from ...evaluation.metrics import umeyama
 
     tracks = [_points("tracks", t) for t in tracks]
     with_truth = truths is not None and any(
