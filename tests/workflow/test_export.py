@@ -1,4 +1,4 @@
-"""Tests of ``wifislam export`` (wifislam.workflow.export): GeoJSON, signal-map grids, plan overlay."""
+"""Tests of ``wifislam export`` (wifislam.workflow.export): GeoJSON, signal maps, plan overlay."""
 
 from __future__ import annotations
 
@@ -17,7 +17,8 @@ from wifislam.workflow.export import (MapFrame, export_geojson, export_signal_ma
                                       plan_path_for)
 
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
-IPIN_WALKS = ("IPIN2023_T3_TrainingTrial02_repetition01", "IPIN2023_T3_TrainingTrial02_repetition02")
+IPIN_WALKS = ("IPIN2023_T3_TrainingTrial02_repetition01",
+              "IPIN2023_T3_TrainingTrial02_repetition02")
 
 
 def latent_rows(run_dir):

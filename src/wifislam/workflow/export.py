@@ -36,9 +36,10 @@ import csv
 import dataclasses
 import json
 import math
+import os
 import warnings
 from pathlib import Path
-from typing import Sequence
+from typing import Sequence, Union
 
 import numpy as np
 
@@ -46,10 +47,14 @@ from ..errors import WifiSlamError
 from ..io import atomic_open, write_text
 from .records import FitSummary
 
-__all__ = ["MapFrame", "map_frame", "read_latent_csv", "export_geojson", "export_signal_maps",
-           "draw_floor_plan", "read_floor_plan", "plan_path_for", "LANDMARK_MATCH_M",
-           "SIGNAL_MAPS_NPZ"]
+__all__ = ["MapFrame", "map_frame", "LatentTable", "read_latent_csv", "geojson_features",
+           "export_geojson", "export_signal_maps", "read_floor_plan", "draw_floor_plan",
+           "plan_path_for", "LANDMARK_MATCH_M", "SIGNAL_MAPS_NPZ"]
 
+#: a file path
+PathLike = Union[str, "os.PathLike[str]"]
+#: what ``origin=`` takes: None or "auto", "ipin", "local", (lat, lon) or "LAT,LON" degrees
+Origin = Union[None, str, Sequence[float]]
 #: an anchor this close (metres) to a projected IPIN landmark counts as taken from it
 LANDMARK_MATCH_M = 0.5
 #: the NPZ of all exported signal maps, in ``export_signal_maps``'s folder
@@ -188,7 +193,7 @@ def _ipin_origin(summary: FitSummary, check_anchors: bool) -> tuple[tuple[float,
     return origin, f"{how}; the {len(xy)} anchors lie on the logfiles' landmarks"
 
 
-def map_frame(run_dir, origin=None) -> MapFrame:
+def map_frame(run_dir: PathLike, origin: Origin = None) -> MapFrame:
     """The frame of the map of the run folder ``run_dir`` (module docstring).
 
     ``origin``: None or "auto" (WGS-84 when the run's inputs are IPIN logfiles anchored at
@@ -239,7 +244,7 @@ def _cell(text: str) -> float:
     return float(text) if text.strip() else math.nan
 
 
-def read_latent_csv(path) -> LatentTable:
+def read_latent_csv(path: PathLike) -> LatentTable:
     """Read a run's ``latent.csv`` (``trace,scan,time,z1,z2,...,v1,v2,...``)."""
     path = Path(path)
     try:
@@ -327,13 +332,14 @@ def geojson_features(table: LatentTable, frame: MapFrame) -> dict:
     return out
 
 
-def plan_path_for(geojson_path) -> Path:
+def plan_path_for(geojson_path: PathLike) -> Path:
     """Where the floor-plan overlay of ``OUT.geojson`` goes: ``OUT_plan.png``."""
     p = Path(geojson_path)
     return p.with_name(p.stem + "_plan.png")
 
 
-def export_geojson(run_dir, path, origin=None, floor_plan=None, plan_frame: str = "wgs84",
+def export_geojson(run_dir: PathLike, path: PathLike, origin: Origin = None,
+                   floor_plan: PathLike | None = None, plan_frame: str = "wgs84",
                    force: bool = False) -> Path:
     """Write the run's trajectory and scans as GeoJSON (:func:`geojson_features`) to ``path``.
 
@@ -376,7 +382,8 @@ def _rings(geometry) -> list[tuple[str, np.ndarray]]:
     return []
 
 
-def read_floor_plan(path, plan_frame: str, frame: MapFrame) -> list[tuple[str, np.ndarray]]:
+def read_floor_plan(path: PathLike, plan_frame: str,
+                    frame: MapFrame) -> list[tuple[str, np.ndarray]]:
     """The polygons and lines of a GeoJSON floor plan, in the map's metre frame.
 
     ``plan_frame``: "wgs84" (RFC 7946 lon, lat degrees: converted with the frame's origin, so the
@@ -426,7 +433,8 @@ def _bbox_overlap(a: np.ndarray, b: np.ndarray) -> bool:
     return bool((lo <= hi).all())
 
 
-def draw_floor_plan(table: LatentTable, frame: MapFrame, plan, path, title: str = "") -> Path:
+def draw_floor_plan(table: LatentTable, frame: MapFrame, plan: Sequence[tuple[str, np.ndarray]],
+                    path: PathLike, title: str = "") -> Path:
     """PNG of the plan's polygons (filled) and lines under the walks of ``table``, in the map's
     metre frame (x east, y north for a georeferenced map). Warns when the plan and the
     trajectory do not overlap at all (a plan in another frame). Returns ``path``."""
@@ -478,8 +486,8 @@ def _safe(ap: str) -> str:
     return "".join(c if c.isalnum() else "-" for c in ap)
 
 
-def export_signal_maps(run_dir, out_dir, aps=None, resolution: int = 60,
-                       force: bool = False) -> list[Path]:
+def export_signal_maps(run_dir: PathLike, out_dir: PathLike, aps: Sequence[str] | None = None,
+                       resolution: int = 60, force: bool = False) -> list[Path]:
     """Write the signal map of each AP of ``aps`` (default: every AP of the model) as a grid.
 
     The grid is :func:`~wifislam.workflow.outputs.signal_map_grid`'s over the map plane (x, y in
