@@ -125,3 +125,13 @@ def test_map_collapse_is_relative_to_the_start_for_a_latent_map_and_in_cm_for_me
     assert map_collapse(1e-3 * spread, in_metres=False) is None  # small, but a latent map
     assert "collapsed to a point" in map_collapse(1e-3 * spread, in_metres=True)  # 1 mm
     assert map_collapse(0.5 * spread, in_metres=True) is None
+
+
+def test_the_ate_of_a_map_of_one_point_is_undefined_not_an_error():
+    from wifislam.workflow.scoring import training_ate
+
+    model = FAST["gplvm"]()
+    model.latent_mean_ = np.zeros((10, 2))
+    model.relevance_ = np.ones(2)
+    model.train_positions_ = np.c_[np.arange(10.0), np.zeros(10)]
+    assert training_ate(model) is None

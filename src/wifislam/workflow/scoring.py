@@ -23,8 +23,11 @@ __all__ = ["evaluate", "training_ate", "training_ate_in_metres", "check_frame", 
            "training_overlap"]
 
 def _ate(latent_2d, truth, allow_reflection=True, with_scale=True):
+    """The ATE block of ``latent_2d`` against ``truth``, or None where it is undefined: fewer than
+    3 scans with both, or, for an alignment with scale, a map whose points all coincide
+    (collapsed: no scale exists; the model's ``degenerate_`` says why)."""
     ok = np.isfinite(latent_2d).all(1) & np.isfinite(truth).all(1)
-    if ok.sum() < 3:
+    if ok.sum() < 3 or (with_scale and not np.ptp(latent_2d[ok], axis=0).any()):
         return None
     ate = absolute_trajectory_error(latent_2d[ok], truth[ok], allow_reflection=allow_reflection,
                                     with_scale=with_scale)
