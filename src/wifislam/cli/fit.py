@@ -49,31 +49,6 @@ EXAMPLES_FIT = """
         AP."""
 
 
-def _stop_note(summary) -> str:
-    """How the fit ended, and whether stopping at the iteration limit matters (measured: from
-    400 to 1000 iterations the ELBO still rises, but the maps got no better on the benchmark
-    floors, README "Defaults")."""
-    if summary.converged:
-        return "converged"
-    change = summary.relative_change_last_50
-    msg = summary.message
-    if summary.solver == "svi":  # an estimate per epoch, from minibatches: no convergence test
-        return (f"{msg} (stochastic fit: the objective is a minibatch estimate per epoch; "
-                "--max-iter N runs N epochs)")
-    if change is None or not (change == change):  # NaN: too few iterations to say
-        return f"not converged ({msg})"
-    how = f"the objective moved by {change:.1e} (relative) over the last 50 iterations"
-    if change < SETTLED_CHANGE:
-        return f"stopped at the iteration limit; {how}: settled, more iterations change little"
-    return (f"stopped at the iteration limit; {how}. Longer fits raise the ELBO further, but "
-            "gave no better maps on the benchmark floors (README, 'Defaults'); --max-iter N "
-            "runs longer")
-
-
-#: a relative objective change over 50 iterations below this counts as settled
-SETTLED_CHANGE = 1e-4
-
-
 def cmd_fit(args):
     from ..workflow.fit_one import prepare_fit
 
@@ -151,7 +126,7 @@ def _report_fit(args, job, summary) -> int:
                    "of the APs it would hear (learned)")
     unit = "epochs" if summary.solver == "svi" else "iterations"
     say(args, f"{summary.iterations} {unit} in {summary.wall_time_s:.1f} s, "
-               f"{_stop_note(summary)}")
+               f"{summary.stop_note()}")
     if summary.objective is not None:
         say(args, f"{label_obj} {summary.objective:.6g}")
     if summary.latent_units == "m" and summary.ate_rigid_m:

@@ -27,7 +27,10 @@ from typing import Any, ClassVar
 from ..errors import WifiSlamError
 from ..io import write_json
 
-__all__ = ["FitSummary", "Evaluation", "ExperimentResults", "Record"]
+__all__ = ["FitSummary", "Evaluation", "ExperimentResults", "Record", "SETTLED_CHANGE"]
+
+#: a relative objective change over the last 50 iterations below this counts as settled
+SETTLED_CHANGE = 1e-4
 
 
 class Record:
@@ -114,6 +117,33 @@ class FitSummary(Record):
     preset: str | None = None
     walks: int | None = None
     extra: dict = dataclasses.field(default_factory=dict)
+
+    def stop_note(self) -> str:
+        """How the fit ended, in the words ``wifislam fit`` prints and the report shows.
+
+        "converged" when the solver's test passed; for a stochastic (``svi``) fit, its message
+        and why there is no convergence test; "not converged (message)" when too few
+        iterations ran to measure the change; otherwise "stopped at the iteration limit" with
+        the objective's relative change over the last 50 iterations, called settled below
+        :data:`SETTLED_CHANGE`, and otherwise the note that longer fits are available
+        (``--max-iter``) but did not give better maps on the benchmark floors (README,
+        "Defaults").
+        """
+        if self.converged:
+            return "converged"
+        change = self.relative_change_last_50
+        msg = self.message
+        if self.solver == "svi":  # an estimate per epoch, from minibatches: no convergence test
+            return (f"{msg} (stochastic fit: the objective is a minibatch estimate per epoch; "
+                    "--max-iter N runs N epochs)")
+        if change is None or not (change == change):  # NaN: too few iterations to say
+            return f"not converged ({msg})"
+        how = f"the objective moved by {change:.1e} (relative) over the last 50 iterations"
+        if change < SETTLED_CHANGE:
+            return f"stopped at the iteration limit; {how}: settled, more iterations change little"
+        return (f"stopped at the iteration limit; {how}. Longer fits raise the ELBO further, but "
+                "gave no better maps on the benchmark floors (README, 'Defaults'); --max-iter N "
+                "runs longer")
 
 
 @dataclasses.dataclass
