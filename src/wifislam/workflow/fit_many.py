@@ -857,37 +857,80 @@ def write_summary(out, results: Sequence[FloorResult]) -> list[Path]:
 
 
 def _index_html(out: Path, results: Sequence[FloorResult]) -> str:
-    """One page for all floors: the summary table, each floor linked to its own report and
-    shown by its trajectory figure (relative links: the page stays valid if ``out`` moves)."""
+    """One page for all floors: a card per floor (its trajectory figure, large enough to read,
+    linked to the floor's own report, with the floor's name and key number under it), then the
+    summary table. The key number is the map's ATE: after the best rigid transform for a map in
+    metres (and with no alignment when anchors placed it), else after a similarity; a failed
+    floor shows its reason. Relative links: the page stays valid if ``out`` moves."""
     from urllib.parse import quote
 
+    from .records import FitSummary
     from .report.html import _CSS, _e, _table
 
-    rows = []
+    def key_number(r: FloorResult) -> str:
+        if r.status == "failed":
+            return "failed" + (f": {r.error}" if r.error else "")
+        try:
+            summary = FitSummary.read(out / r.name / FitSummary.FILE)
+        except WifiSlamError:
+            summary = None
+        rmse = (lambda b: b.get("rmse") if isinstance(b, dict) else None)
+        if summary is not None and summary.latent_units == "m" and rmse(summary.ate_rigid_m):
+            text = f"map ATE {rmse(summary.ate_rigid_m):.2f} m (rigid, metres)"
+            if rmse(summary.ate_absolute_m) is not None:
+                text += f", {rmse(summary.ate_absolute_m):.2f} m as anchored"
+            return text
+        if r.map_ate_m is not None:
+            text = f"map ATE {r.map_ate_m:.2f} m (similarity)"
+            if r.map_ate_metric_m is not None:
+                text += f", {r.map_ate_metric_m:.2f} m in the kernel metric"
+            return text
+        return r.status + (", no ground truth to score the map" if r.status != "not run" else "")
+
+    cards, rows = [], []
     for r in results:
         folder = out / r.name
-        name = _e(r.name)
-        if (folder / "report.html").is_file():
-            name = f'<a href="{quote(r.name)}/report.html">{name}</a>'
-        thumb = ""
+        href = f"{quote(r.name)}/report.html" if (folder / "report.html").is_file() else None
+        name = f'<a href="{href}">{_e(r.name)}</a>' if href else _e(r.name)
+        img = ""
         if (folder / "trajectory.png").is_file():
             src = f"{quote(r.name)}/trajectory.png"
-            thumb = (f'<a href="{src}"><img src="{src}" alt="trajectory of {_e(r.name)}" '
-                     'width="220" loading="lazy"></a>')
-        cells = [name, thumb] + [_e(_cell(getattr(r, c), c)) for c, _ in SUMMARY_COLUMNS[1:]]
+            img = (f'<img src="{src}" alt="map of {_e(r.name)}" loading="lazy">')
+            img = f'<a href="{href or src}">{img}</a>'
+        facts = ", ".join(x for x in (
+            f"{r.scans} scans" if r.scans is not None else "",
+            f"{r.walks} walks" if isinstance(r.walks, int) and r.walks > 1 else "",
+            f"{r.iterations} iterations" if r.iterations is not None else "") if x)
+        key = key_number(r)
+        if len(key) > 160:
+            key = key[:157].rstrip() + "..."
+        cards.append(f'<figure class="floor">{img}<figcaption><b>{name}</b>'
+                     f'<span class="key">{_e(key)}</span>'
+                     + (f'<span class="n">{_e(facts)}</span>' if facts else "")
+                     + "</figcaption></figure>")
+        cells = [name] + [_e(_cell(getattr(r, c), c)) for c, _ in SUMMARY_COLUMNS[1:]]
         if r.error:  # a long reason in full in error.txt (linked), its start in the table
             short = r.error if len(r.error) <= 120 else r.error[:117].rstrip() + "..."
             cells[-1] = _e(short)
             if (folder / ERROR_FILE).is_file():
                 cells[-1] = f'<a href="{quote(r.name)}/{ERROR_FILE}">{cells[-1]}</a>'
         rows.append(cells)
-    headers = ["floor", "map"] + [h for _, h in SUMMARY_COLUMNS[1:]]
+    headers = ["floor"] + [h for _, h in SUMMARY_COLUMNS[1:]]
     title = f"wifislam fit-many \u2014 {len(results)} floors"
+    css = _CSS + (
+        ".floors{display:grid;grid-template-columns:repeat(auto-fill,minmax(340px,1fr));"
+        "gap:16px;margin:16px 0 24px}"
+        "figure.floor img{width:100%;height:auto}"
+        "figure.floor figcaption{text-align:left;font-size:.95em}"
+        "figure.floor figcaption span{display:block}"
+        ".key{font-size:1.05em;font-variant-numeric:tabular-nums}")
     return ("<!DOCTYPE html>\n<html lang=\"en\"><head><meta charset=\"utf-8\">"
             f"<meta name=\"viewport\" content=\"width=device-width, initial-scale=1\">"
-            f"<title>{_e(title)}</title><style>{_CSS}</style></head><body><main>"
+            f"<title>{_e(title)}</title><style>{css}</style></head><body><main>"
             f"<header><h1>{_e(title)}</h1><p class=\"summary\">{_e(_counts(results))}; each "
-            "floor's name links to its own report. Map ATE: RMSE of the training map after "
-            "similarity alignment (latent coordinates; metric: the kernel's metric), where the "
-            "data have ground truth.</p></header>"
-            f"{_table(headers, rows)}</main></body></html>\n")
+            "floor's map links to its own report. Map ATE: RMSE of the training map against "
+            "the ground truth, where the data have it: after the best rigid transform for a "
+            "map in metres (phone walks with their inertial streams), after a similarity for a "
+            "map in latent coordinates (metric: in the kernel's metric).</p></header>"
+            f'<div class="floors">{"".join(cards)}</div>'
+            f"<h2>Summary</h2>{_table(headers, rows)}</main></body></html>\n")
