@@ -10,20 +10,26 @@ and otherwise replaced by a one-line note.
 ``model.json``              method, version, settings, AP list, preprocessing, fit summary
 ``model.npz``               checked to open as an npz archive holding the arrays model.json
                             names (not loaded); a corrupt one fails the report
-``fit.json``                ELBO history, iterations, wall time, training-data summary, the
-                            training map's ATE (latent and metric), the scans fitted
+``fit.json``                ELBO history, iterations, how the fit ended (in ``wifislam fit``'s
+                            words), training-data summary and its inertial streams, the
+                            scans fitted, the training map's ATE: latent and metric, or for
+                            a map in metres rigid, with no alignment (anchors) and similarity
 ``evaluation*.json``        ``wifislam evaluate``: NN localization error and ATE (latent and
                             metric) on a trace, one row per file
 ``localization*.png``       ``wifislam evaluate``: localized scans against ground truth and
                             their error CDF, shown with the evaluation
 ``results.json``            ``wifislam reproduce``: method x (forward, reverse) mean ± std of
-                            NN error, map ATE (latent, metric), corner angles, fit time
+                            NN error, map ATE (latent, metric), corner angles, fit time; or,
+                            for phone walks, per group method x joint-map ATE (similarity,
+                            rigid), ratio to no-information, walks joined, walk shape ATE,
+                            and each walk's shape ATE
+``fig_<group>_maps.png``    the phone experiment's maps of a group, shown full width
 ``*.png``, ``maps/*.png``   figures, with a caption per known file name
 ==========================  ===============================================================
 
 Every key read from these files is named once, in the readers of :mod:`.readers`
-(:func:`read_model`, :func:`read_fit`, :func:`read_evaluation`, :func:`read_results` and
-:data:`RESULT_COLUMNS`). ``report.png`` (a screenshot of the report itself, see
+(:func:`read_model`, :func:`read_fit`, :func:`read_evaluation`, :func:`read_results`,
+:data:`RESULT_COLUMNS` and :data:`PHONE_COLUMNS`). ``report.png`` (a screenshot of the report itself, see
 ``benchmarks/render_report.py``) is never embedded.
 """
 
@@ -73,12 +79,14 @@ def render_report(run_dir) -> str:
     if model is not None:
         method = info.method or "unknown method"
     else:
-        n = len(results.methods) if results else 0
-        method = f"reproduce, {n} method{'s' if n != 1 else ''}"
+        phone = results.phone if results else None
+        n = len(phone.labels) if phone else len(results.methods) if results else 0
+        method = f"{'phone ' if phone else ''}reproduce, {n} method{'s' if n != 1 else ''}"
     name = _trace_name(model, info, results, run_dir)
     title = f"wifislam report \u2014 {name} ({method})"
 
-    figures, localization, has_elbo_png = _figures_section(run_dir, info.method, model, notes)
+    figures, localization, has_elbo_png = _figures_section(run_dir, info.method, model, notes,
+                                                           metres=info.latent_units == "m")
     sections = [
         ("data", "Data", _data_section(model, info, results, name)),
         ("metrics", "Metrics", _metrics_section(info, evaluations, results, localization)),

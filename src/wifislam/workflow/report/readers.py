@@ -99,6 +99,11 @@ class FitInfo:
     relative_change: Any  # relative objective change over the last 50 iterations
     max_iter: Any
     preset: Any
+    latent_units: Any  # "m" for a map in metres (the odometry model, the pose graph)
+    ate_rigid: Mapping | None  # a map in metres: ATE after the best rigid transform
+    ate_absolute: Mapping | None  # ... and with no alignment, when anchors placed it
+    anchors: Mapping | None  # {"file", "count"} of the anchors the fit used
+    stop_note: str | None  # how the fit ended, in wifislam fit's words (FitSummary.stop_note)
 
 
 def read_fit(model: Mapping | None, fit: Any) -> FitInfo:
@@ -115,6 +120,8 @@ def read_fit(model: Mapping | None, fit: Any) -> FitInfo:
     def first(*values):
         return next((v for v in values if v is not None), None)
 
+    ended = dataclasses.replace(summary, converged=first(mfit.get("converged"), summary.converged),
+                                message=first(mfit.get("message"), summary.message))
     return FitInfo(
         method=first(model.get("method"), summary.method),
         n_iter=first(mfit.get("n_iter"), summary.iterations),
@@ -125,7 +132,7 @@ def read_fit(model: Mapping | None, fit: Any) -> FitInfo:
         data=_mapping(summary.data),
         ate=_mapping(summary.ate_m),
         ate_metric=_mapping(summary.ate_metric_m),
-        fit_scans=summary.fit_scans,
+        fit_scans=_without_flags(summary.fit_scans),
         walks=summary.walks,
         input_files=[str(f) for f in files] if isinstance(files, list) else [],
         latent_columns=_mapping(summary.latent_columns),
@@ -133,7 +140,20 @@ def read_fit(model: Mapping | None, fit: Any) -> FitInfo:
         relative_change=summary.relative_change_last_50,
         max_iter=summary.max_iter,
         preset=summary.preset,
+        latent_units=summary.latent_units,
+        ate_rigid=_mapping(summary.ate_rigid_m),
+        ate_absolute=_mapping(summary.ate_absolute_m),
+        anchors=_mapping(summary.anchors),
+        stop_note=ended.stop_note() if ended.converged is not None else None,
     )
+
+
+def _without_flags(text: Any) -> Any:
+    """fit.json's ``fit_scans`` without the command-line hint ``wifislam fit`` adds to it
+    ("...: 215 of 394 scans; --all-scans for all")."""
+    if isinstance(text, str) and "; --" in text:
+        return text[:text.index("; --")]
+    return text
 
 
 @dataclasses.dataclass(frozen=True)
@@ -171,8 +191,38 @@ def read_evaluation(file: str, ev: Any) -> Evaluation | None:
 
 
 @dataclasses.dataclass(frozen=True)
+class PhoneGroup:
+    """One group (a floor, an IPIN route) of the phone experiment's ``results.json``: one
+    joint map per method (:func:`wifislam.workflow.experiment.phones.run_phone_groups`)."""
+
+    name: str
+    walks: Any  # walks in the group
+    scans: Any
+    scans_with_truth: Any
+    aps: Any
+    nil: Any  # the no-information level (m)
+    #: method key -> {number: {"mean", "sd", "n"}} over the seeds (:data:`PHONE_COLUMNS` keys)
+    methods: Mapping
+    #: method key -> the first seed's walks: [{"walk", "shape_m", "joint_m", "joined"}, ...]
+    per_walk: Mapping
+
+
+@dataclasses.dataclass(frozen=True)
+class PhoneResults:
+    """The phone experiment's ``results.json`` (``wifislam reproduce --data`` on phone walks)."""
+
+    groups: list  # of PhoneGroup, in the file's order
+    labels: Mapping  # method key -> label, in table order
+    joint: frozenset  # the method keys that map without labels (pdr-walk is aligned to truth)
+    skipped: list  # files left out, with their reasons
+    joined_rule: Any  # settings "joined": when a walk counts as joined
+
+
+@dataclasses.dataclass(frozen=True)
 class Results:
-    """What the report shows of ``results.json`` (``wifislam reproduce``)."""
+    """What the report shows of ``results.json`` (``wifislam reproduce``): the UW protocol's
+    ``methods`` table, or (``phone`` not None, then ``methods`` is empty and ``data`` None)
+    the phone experiment's groups."""
 
     methods: Mapping  # method key -> {"label", "label_free", "forward": {...}, "reverse": {...}}
     settings: Mapping | None
@@ -180,22 +230,86 @@ class Results:
     quick: bool
     total_time: Any
     version: str | None
+    phone: PhoneResults | None = None
 
 
 def read_results(results: Any) -> Results | None:
     """The facts of a parsed ``results.json`` (a
-    :class:`~wifislam.workflow.records.ExperimentResults`), or None when it is not an object."""
+    :class:`~wifislam.workflow.records.ExperimentResults`, or the phone experiment's layout:
+    ``rows`` and a per-group ``summary``), or None when it is not an object."""
     if not isinstance(results, dict):
         return None
     rec = ExperimentResults.from_dict(results)
+    phone = _read_phone(rec)
     return Results(
-        methods=rec.methods if isinstance(rec.methods, Mapping) else {},
+        methods=rec.methods if isinstance(rec.methods, Mapping) and phone is None else {},
         settings=_mapping(rec.settings),
-        data=_mapping(rec.data),
+        data=_mapping(rec.data) if phone is None else None,
         quick=_get(rec.settings, "quick") is True,
         total_time=rec.total_time_s,
         version=rec.wifislam_version,
+        phone=phone,
     )
+
+
+def _read_phone(rec: ExperimentResults) -> PhoneResults | None:
+    """The phone layout of ``results.json``, or None when it has another."""
+    summary = rec.extra.get("summary")
+    if rec.methods or not isinstance(summary, Mapping) or not summary \
+            or not all(isinstance(_get(g, "methods"), Mapping) for g in summary.values()):
+        return None
+    specs = _get(rec.settings, "methods")
+    specs = specs if isinstance(specs, Mapping) else {}
+    keys = list(specs) + [k for g in summary.values() for k in g["methods"] if k not in specs]
+    labels = {k: str(_get(specs, k, "label", default=k) or k) for k in dict.fromkeys(keys)}
+    # a method with no model (pdr-walk, "method": null) is aligned to each walk's truth
+    joint = frozenset(k for k in labels if k not in specs or _get(specs, k, "method") is not None)
+    rows = rec.extra.get("rows")
+    rows = [r for r in rows if isinstance(r, Mapping)] if isinstance(rows, list) else []
+    groups = []
+    for name, g in summary.items():
+        data = _get(rec.data, name)
+        per_walk = {}
+        for r in rows:  # the first seed's row of each method
+            walks = r.get("walks")
+            if r.get("group") == name and r.get("method") not in per_walk \
+                    and isinstance(walks, list):
+                per_walk[r.get("method")] = [w for w in walks if isinstance(w, Mapping)]
+        groups.append(PhoneGroup(
+            name=str(name), walks=_get(data, "walks"), scans=_get(data, "scans"),
+            scans_with_truth=_get(data, "scans_with_truth"), aps=_get(data, "aps"),
+            nil=g.get("nil_m"), methods=g["methods"], per_walk=per_walk,
+        ))
+    skipped = rec.extra.get("skipped")
+    return PhoneResults(groups=groups, labels=labels, joint=joint,
+                        skipped=[str(x) for x in skipped] if isinstance(skipped, list) else [],
+                        joined_rule=_get(rec.settings, "joined"))
+
+
+@dataclasses.dataclass(frozen=True)
+class PhoneColumn:
+    """One column of a phone group's table: ``summary[group]["methods"][method][key]``, a
+    ``{"mean", "sd", "n"}`` block over the seeds; ``best``: the lowest joint map is in bold."""
+
+    key: str
+    label: str
+    digits: int = 2
+    best: bool = True
+
+
+#: The columns of the phone experiment's table (results.json's per-group ``summary``, written
+#: by :func:`wifislam.workflow.experiment.phones.summarise`); ``joined`` is a share of walks,
+#: ``joined_graph`` the pose graph's own share, shown with it.
+PHONE_COLUMNS = (
+    PhoneColumn("ate_sim_m", "Joint map ATE, similarity (m)"),
+    PhoneColumn("ate_rigid_m", "Joint map ATE, rigid (m)"),
+    PhoneColumn("ratio", "Ratio to no-information"),
+    PhoneColumn("joined", "Walks joined", best=False),
+    PhoneColumn("walk_shape_m", "Walk shape ATE, median (m)"),
+    PhoneColumn("corner_deg", "Corners (\u00b0)", 0),
+    PhoneColumn("fit_s", "Fit time (s)", 1, best=False),
+)
+PHONE_JOINED_GRAPH = "joined_graph"
 
 
 @dataclasses.dataclass(frozen=True)
@@ -244,6 +358,29 @@ def _label_free(entry: Any) -> bool:
     return _get(entry, "label_free") is not False
 
 
+@dataclasses.dataclass(frozen=True)
+class Inertial:
+    """The training data's inertial streams (``data.inertial`` of fit.json:
+    :meth:`wifislam.data.trace.ScanTrace.inertial_summary`)."""
+
+    walks: Any  # walks that have inertial streams
+    streams: list  # (name, median rate in Hz, samples or None), in the file's order
+
+
+def read_inertial(block: Any) -> Inertial | None:
+    """The view of a ``data.inertial`` block, or None when it is not one. A stream's value is
+    its rate in Hz, or ``{"rate_hz", "samples"}``."""
+    if not isinstance(block, Mapping) or not block:
+        return None
+    streams = block.get("streams")
+    rows = []
+    for name, v in (streams.items() if isinstance(streams, Mapping) else ()):
+        rate = _get(v, "rate_hz") if isinstance(v, Mapping) else v
+        rows.append((str(name), rate if _is_number(rate) else None,
+                     _get(v, "samples") if isinstance(v, Mapping) else None))
+    return Inertial(walks=block.get("walks"), streams=rows)
+
+
 def _mapping(value: Any) -> Mapping | None:
     return value if isinstance(value, Mapping) and value else None
 
@@ -287,7 +424,12 @@ def _folder_of(info: FitInfo, data: Mapping | None) -> str | None:
 
 def _trace_name(model: ModelInfo | None, info: FitInfo, results: Results | None,
                 run_dir: Path) -> str:
-    """What the run was fitted on, in a few words: for many walks the folder and their number."""
+    """What the run was fitted on, in a few words: for many walks the folder and their number;
+    for the phone experiment its groups."""
+    if results is not None and results.phone is not None and results.phone.groups:
+        names = [g.name for g in results.phone.groups]
+        more = f" (+{len(names) - 3} more)" if len(names) > 3 else ""
+        return ", ".join(names[:3]) + more
     data = info.data or (results.data if results else None)
     walks = _walk_count(info) if info.data is not None else _get(data, "segments")
     if _is_number(walks) and walks > 1:
