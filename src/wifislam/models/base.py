@@ -46,6 +46,7 @@ import warnings
 
 import numpy as np
 from sklearn.base import BaseEstimator
+from threadpoolctl import threadpool_limits
 
 from ..data.preprocess import Preprocessing
 from ..data.trace import ScanTrace
@@ -339,7 +340,9 @@ class LatentModel(BaseEstimator):
             raise WifiSlamError(f"fit expects a ScanTrace, got {type(trace).__name__}")
         work = type(self)(**self.get_params(deep=False))
         extra = {k: v for k, v in inputs.items() if v is not None}  # only models that take them
-        work._fit(trace, checkpoint=checkpoint, should_stop=should_stop, resume=resume, **extra)
+        with threadpool_limits(1):  # one BLAS thread: the same result whatever the machine's
+            work._fit(trace, checkpoint=checkpoint, should_stop=should_stop, resume=resume,
+                      **extra)
         #: why the fitted map is degenerate (:func:`map_collapse`), or None
         work.degenerate_ = map_collapse(work.latent_mean_, work.map_in_metres)
         if work.degenerate_:
