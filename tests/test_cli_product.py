@@ -341,3 +341,32 @@ def test_pdr_writes_one_row_per_step_and_a_figure(shared_data, tmp_path, capsys)
 def test_pdr_without_inertial_streams_is_an_error(sim_csv, tmp_path, capsys):
     rc, _, err = run(capsys, "pdr", sim_csv, "--out", tmp_path / "t.csv")
     assert rc == 2 and "inertial" in err and not (tmp_path / "t.csv").exists()
+
+
+# ---------------------------------------------------------------------------- messages
+def test_outputs_and_messages_a_user_meets(sim_csv, tmp_path, capsys):
+    """--tum never overwrites, --out under a file fails before the fit, fit-many words a missing
+    manifest as every command does, the positional arguments have descriptions."""
+    run_dir = tmp_path / "r"
+    assert run(capsys, "fit", sim_csv, "--method", "isomap", "--quiet", "--out", run_dir)[0] == 0
+    tum = tmp_path / "est.tum"
+    tum.write_text("mine")
+    rc, _, err = run(capsys, "localize", run_dir, sim_csv, "--tum", tum)
+    assert rc == 2 and "exists" in err and tum.read_text() == "mine"
+    blocker = tmp_path / "file"
+    blocker.write_text("x")
+    rc, _, err = run(capsys, "fit", sim_csv, *FAST, "--out", blocker / "sub")
+    assert rc == 2 and "is a file" in err
+    rc, _, err = run(capsys, "fit-many", tmp_path / "missing.csv", "--out", tmp_path / "fm")
+    assert rc == 2 and err.strip().endswith("missing.csv: no such file")
+    for command in ("evaluate", "map", "report", "localize"):
+        rc, text, _ = run(capsys, command, "--help")
+        positional = text.split("positional arguments:")[1].split("options:")[0]
+        assert all(len(line.split()) > 1 for line in positional.strip().splitlines()), command
+
+
+def test_the_pdr_help_states_the_default_in_use(capsys):
+    from wifislam.data.pdr import WEINBERG_K
+
+    rc, text, _ = run(capsys, "pdr", "--help")
+    assert rc == 0 and f"default {WEINBERG_K:g}" in " ".join(text.split())

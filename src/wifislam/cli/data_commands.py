@@ -6,6 +6,7 @@ import argparse
 import warnings
 from pathlib import Path
 
+from ..data import pdr as pdr_defaults
 from ..errors import WifiSlamError
 from ._common import (fmt, load_inputs, nonneg_int, positive_float, positive_int, say)
 
@@ -169,7 +170,9 @@ def register(add) -> None:
     p.add_argument("--heading", choices=["fused", "orientation", "gyro"], default="fused",
                    help="heading source (default fused: gyro pulled towards the orientation)")
     p.add_argument("--weinberg-k", type=positive_float, default=None, metavar="K",
-                   help="Weinberg's step-length constant (default 0.40, fitted on the ILC F4 walks)")
+                   help="Weinberg's step-length constant (default "
+                        f"{pdr_defaults.WEINBERG_K:g}, fitted on training walks: see "
+                        "wifislam.data.pdr)")
     p.add_argument("--quiet", action="store_true", help="no messages on stdout")
 
     p = add("data", "download public data sets (with checksum) into the user cache", cmd_data, EXAMPLES_DATA)

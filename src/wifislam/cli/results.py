@@ -50,6 +50,8 @@ EXAMPLES_REPORT = """
 def cmd_localize(args):
     from ..evaluation.tum import write_tum
 
+    if args.tum and Path(args.tum).exists():  # before any work: a file of the user's stays
+        raise WifiSlamError(f"--tum {args.tum}: exists; remove it or choose another file")
     trace = eval_input(args)
     model = load_run(args.run)
     from ..workflow.scoring import check_frame, error_summary, training_overlap
@@ -181,8 +183,8 @@ def register(add) -> None:
     p.add_argument("--quiet", action="store_true", help="no messages on stdout")
 
     p = add("evaluate", "error metrics of a fitted model on a trace with ground truth", cmd_evaluate, EXAMPLES_EVALUATE)
-    p.add_argument("run", metavar="DIR")
-    p.add_argument("path", metavar="PATH")
+    p.add_argument("run", metavar="DIR", help="run folder written by 'wifislam fit'")
+    p.add_argument("path", metavar="PATH", help="scan file with ground truth to evaluate on")
     p.add_argument("--split", metavar="NAME",
                    help="split of PATH: train, test or all (default: 'test' when PATH is the file "
                         "the run was fitted on, else all)")
@@ -192,7 +194,7 @@ def register(add) -> None:
                         "'-' prints the JSON instead of the table)")
 
     p = add("map", "draw signal maps (predictive mean and std) over the latent plane", cmd_map, EXAMPLES_MAP)
-    p.add_argument("run", metavar="DIR")
+    p.add_argument("run", metavar="DIR", help="run folder written by 'wifislam fit'")
     g = p.add_mutually_exclusive_group()
     g.add_argument("--ap", action="append", metavar="ID", help="AP to draw (repeatable)")
     g.add_argument("--all", action="store_true", help="every AP of the model")
@@ -201,5 +203,5 @@ def register(add) -> None:
     p.add_argument("--quiet", action="store_true", help="no messages on stdout")
 
     p = add("report", "write DIR/report.html: one self-contained page with figures and metrics", cmd_report, EXAMPLES_REPORT)
-    p.add_argument("run", metavar="DIR")
+    p.add_argument("run", metavar="DIR", help="run folder written by 'wifislam fit'")
     p.add_argument("--quiet", action="store_true", help="no messages on stdout")

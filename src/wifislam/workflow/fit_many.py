@@ -207,6 +207,11 @@ def read_manifest(path) -> list[FloorSpec]:
         text = path.read_text(encoding="utf-8-sig")
     except UnicodeDecodeError as exc:
         raise ManifestError(f"not UTF-8 text ({exc.reason})", path) from None
+    except FileNotFoundError:  # worded as every other command's missing input
+        raise WifiSlamError(f"{path}: no such file") from None
+    except IsADirectoryError:
+        raise WifiSlamError(f"{path}: a folder, not a manifest (a CSV with one row per floor: "
+                            "name,paths[,method,...])") from None
     base = path.resolve().parent
     reader = csv.reader(io.StringIO(text, newline=""))
     header, header_line = None, 0
@@ -918,7 +923,7 @@ def _index_html(out: Path, results: Sequence[FloorResult]) -> str:
     headers = ["floor"] + [h for _, h in SUMMARY_COLUMNS[1:]]
     title = f"wifislam fit-many \u2014 {len(results)} floors"
     css = _CSS + (
-        ".floors{display:grid;grid-template-columns:repeat(auto-fill,minmax(340px,1fr));"
+        ".floors{display:grid;grid-template-columns:repeat(auto-fill,minmax(480px,1fr));"
         "gap:16px;margin:16px 0 24px}"
         "figure.floor img{width:100%;height:auto}"
         "figure.floor figcaption{text-align:left;font-size:.95em}"
@@ -927,10 +932,11 @@ def _index_html(out: Path, results: Sequence[FloorResult]) -> str:
     return ("<!DOCTYPE html>\n<html lang=\"en\"><head><meta charset=\"utf-8\">"
             f"<meta name=\"viewport\" content=\"width=device-width, initial-scale=1\">"
             f"<title>{_e(title)}</title><style>{css}</style></head><body><main>"
-            f"<header><h1>{_e(title)}</h1><p class=\"summary\">{_e(_counts(results))}; each "
-            "floor's map links to its own report. Map ATE: RMSE of the training map against "
-            "the ground truth, where the data have it: after the best rigid transform for a "
-            "map in metres (phone walks with their inertial streams), after a similarity for a "
-            "map in latent coordinates (metric: in the kernel's metric).</p></header>"
+            f"<header><h1>{_e(title)}</h1><p class=\"summary\">{_e(_counts(results))}. Each "
+            "floor's map links to its own report; under it, the map's ATE (RMSE of the training "
+            "map against the ground truth, where the data have it): after the best rigid "
+            "transform for a map in metres (phone walks with their inertial streams), after a "
+            "similarity for a map in latent coordinates. The table's map ATE is after a "
+            "similarity for every floor (metric: in the kernel's metric).</p></header>"
             f'<div class="floors">{"".join(cards)}</div>'
             f"<h2>Summary</h2>{_table(headers, rows)}</main></body></html>\n")
