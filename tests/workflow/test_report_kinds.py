@@ -202,7 +202,7 @@ def test_fit_many_index_shows_readable_cards_linked_to_each_report(tmp_path):
     assert len(cards) == 3
     # the map links to the floor's report and is drawn large, its key number under it
     assert '<a href="phone/report.html"><img src="phone/trajectory.png"' in cards[0]
-    assert 'width="220"' not in index and "minmax(340px" in index
+    assert 'width="220"' not in index and "minmax(480px" in index
     assert "map ATE 1.20 m (rigid, metres), 3.59 m as anchored" in cards[0]
     assert "map ATE 2.35 m (similarity)" in cards[1]
     assert "failed: bad.csv, line 3: &lt;em&gt;x" in cards[2] and "<img" not in cards[2]
