@@ -108,7 +108,8 @@ def _phone_group(walks: int = 2, n: int = 30) -> ScanTrace:
     """A group of ``walks`` walks, each an L-shaped path with ground truth."""
     t = np.arange(walks * n, dtype=float)
     s = np.tile(np.arange(n, dtype=float), walks)
-    pos = np.c_[np.minimum(s, n / 2), np.maximum(s - n / 2, 0)] + np.repeat(np.arange(walks), n)[:, None]
+    shift = np.repeat(np.arange(walks), n)[:, None]
+    pos = np.c_[np.minimum(s, n / 2), np.maximum(s - n / 2, 0)] + shift
     rng = np.random.default_rng(0)
     return ScanTrace(rssi=rng.uniform(-90, -40, (len(t), 4)), times=t,
                      ap_ids=tuple(f"ap{i}" for i in range(4)), positions=pos, name="simfloor",
@@ -148,11 +149,12 @@ def test_phone_reproduce_renders_its_table_per_group(phone_reproduce):
     for wrong in ("0 methods", "No fit summary available", "has no &#x27;methods&#x27; table",
                   "'methods' table", EVIL):
         assert wrong not in page
-    groups = [t for t in tables(page) if t and t[0][:2] == ["Method", "Joint map ATE, similarity (m)"]]
+    sim = "Joint map ATE, similarity (m)"
+    groups = [t for t in tables(page) if t and t[0][:2] == ["Method", sim]]
     assert len(groups) == 2
     summary = res["summary"]["simfloor"]["methods"]
     graph = row_of(groups[0], "Pose graph (GraphSLAM)")
-    assert graph["Joint map ATE, similarity (m)"] == f"{summary['graphslam']['ate_sim_m']['mean']:.2f}"
+    assert graph[sim] == f"{summary['graphslam']['ate_sim_m']['mean']:.2f}"
     assert graph["Joint map ATE, rigid (m)"] == f"{summary['graphslam']['ate_rigid_m']['mean']:.2f}"
     assert graph["Ratio to no-information"] == f"{summary['graphslam']['ratio']['mean']:.2f}"
     assert graph["Walks joined"] == "2 of 2 (own: 2 of 2)"

@@ -29,8 +29,8 @@ and otherwise replaced by a one-line note.
 
 Every key read from these files is named once, in the readers of :mod:`.readers`
 (:func:`read_model`, :func:`read_fit`, :func:`read_evaluation`, :func:`read_results`,
-:data:`RESULT_COLUMNS` and :data:`PHONE_COLUMNS`). ``report.png`` (a screenshot of the report itself, see
-``benchmarks/render_report.py``) is never embedded.
+:data:`RESULT_COLUMNS` and :data:`PHONE_COLUMNS`). ``report.png`` (a screenshot of the report
+itself, see ``benchmarks/render_report.py``) is never embedded.
 """
 
 from __future__ import annotations
