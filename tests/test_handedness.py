@@ -110,3 +110,33 @@ def test_metre_map_is_not_mirrored_ilc(method, ilc_f4, shared_data, tmp_path, ca
                      "--out", out)
     assert rc == 0, err
     _check_run(out, ilc_f4, shared_data)
+
+
+@pytest.mark.realdata
+def test_evaluate_a_metre_map_in_its_own_frame(ipin03, shared_data, tmp_path, capsys):
+    """The headline of a map in metres: the localized walk's error in the map's frame, after the
+    training map's rigid alignment (never the new walk aligned on its own), no kernel metric."""
+    out = tmp_path / "g"
+    assert run(capsys, "fit", *ipin03[:3], "--method", "graphslam", "--quiet",
+               "--out", out)[0] == 0
+    rc, text, err = run(capsys, "evaluate", out, ipin03[3])
+    assert rc == 0, err
+    assert "position error (map frame)" in text and "kernel metric" not in text
+    assert "NN error" not in text
+    result = json.loads((out / "evaluation.json").read_text())
+    assert result["ate_metric_m"] is None and result["train_ate_metric_m"] is None
+    # the same number from the localized positions and the training map's own alignment
+    loc = tmp_path / "loc.csv"
+    assert run(capsys, "localize", out, ipin03[3], "--out", loc)[0] == 0
+    X, T = _columns(out / "latent.csv", "z1", "z2", "x_true", "y_true")
+    tf = umeyama_rigid(X, T)
+    P, Q = _columns(loc, "z1", "z2", "x_true", "y_true")
+    err = np.linalg.norm(tf.apply(P) - Q, axis=1)
+    assert result["map_error_m"]["mean"] == pytest.approx(err.mean(), rel=1e-3, abs=1e-3)
+    assert result["map_error_m"]["n"] == len(err)
+
+
+def umeyama_rigid(X, T):
+    from wifislam.evaluation.metrics import umeyama
+
+    return umeyama(X, T, with_scale=False, allow_reflection=False)

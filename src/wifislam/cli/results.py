@@ -95,11 +95,16 @@ def _evaluation_table(result) -> str:
     rows = [("scans", f"{result.n_placed} of {result.n_scans} placed"
              + (f", {result.n_training_scans_left_out} training scans left out"
                 if result.n_training_scans_left_out else ""))]
-    nn = result.nn_error_m
-    if nn:
+    nn, pos = result.nn_error_m, result.map_error_m
+    if pos:  # a map in metres: where the scans were placed on it, in its own frame
+        rows.append(("position error (map frame)", f"mean {pos['mean']:.2f} m, median "
+                     f"{pos['median']:.2f} m, p90 {pos['p90']:.2f} m ({pos['n']} scans; "
+                     f"{result.map_frame})"))
+    elif nn:
         rows.append(("NN error (paper protocol)", f"mean {nn['mean']:.2f} m, median "
                      f"{nn['median']:.2f} m, p90 {nn['p90']:.2f} m"))
-    for key, name in (("ate_m", "map ATE, this trace"), ("ate_metric_m", "  in kernel metric"),
+    this = "shape ATE, this trace alone" if pos or result.map_frame else "map ATE, this trace"
+    for key, name in (("ate_m", this), ("ate_metric_m", "  in kernel metric"),
                       ("train_ate_m", "map ATE, training scans"),
                       ("train_ate_metric_m", "  in kernel metric")):
         block = getattr(result, key)

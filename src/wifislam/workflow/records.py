@@ -165,6 +165,10 @@ class Evaluation(Record):
     ate_metric_m: dict | None = None
     train_ate_m: dict | None = None
     train_ate_metric_m: dict | None = None
+    #: a map in metres: the localized scans' error in the map's own frame, and that frame
+    #: (:func:`~wifislam.workflow.scoring.map_position_error`)
+    map_error_m: dict | None = None
+    map_frame: str | None = None
     map_dims: list = dataclasses.field(default_factory=list)
     map_note: str | None = None
     warning: str | None = None

@@ -19,8 +19,8 @@ from ..errors import WifiSlamError
 from ..evaluation.metrics import absolute_trajectory_error, error_stats
 from .records import Evaluation
 
-__all__ = ["evaluate", "training_ate", "training_ate_in_metres", "check_frame", "error_summary",
-           "training_overlap"]
+__all__ = ["evaluate", "map_position_error", "training_ate", "training_ate_in_metres",
+           "check_frame", "error_summary", "training_overlap"]
 
 def _ate(latent_2d, truth, allow_reflection=True, with_scale=True):
     """The ATE block of ``latent_2d`` against ``truth``, or None where it is undefined: fewer than
@@ -136,6 +136,40 @@ def error_summary(localization, exclude=None) -> dict | None:
     return {k: stats[k] for k in ("mean", "median", "p90", "n")}
 
 
+def map_position_error(model, localization, truth) -> tuple[dict | None, str]:
+    """For a map in metres: the error of the localized scans' map positions against ``truth``
+    (n, 2) metres, in the map's own frame, and how that frame meets the truth's.
+
+    With anchors the map is in the building's frame: no alignment. Otherwise the map is put
+    in the truth's frame by the one rigid transform (rotation and translation, no scale, no
+    mirror) that best aligns the *training* map onto the training truth, never by aligning the
+    new scans themselves. Returns ``({"rmse", "mean", "median", "p90", "n"} or None, frame)``.
+    """
+    from ..evaluation.metrics import umeyama
+
+    xy = model.latent_map(localization.latent_mean)
+    if model.anchored_:
+        frame = "the building's frame (anchors): no alignment"
+    else:
+        X = model.latent_map()
+        T = np.asarray(model.train_positions_, float) if model.train_positions_ is not None \
+            else np.full_like(X, np.nan)
+        ok = np.isfinite(X).all(1) & np.isfinite(T).all(1)
+        if ok.sum() < 3:
+            return None, "no training truth to put the map in the truth's frame"
+        xy = umeyama(X[ok], T[ok], with_scale=False, allow_reflection=False).apply(xy)
+        frame = "the training map's rigid alignment onto its truth (no scale, no mirror)"
+    truth = np.asarray(truth, float)
+    keep = localization.placed & np.isfinite(xy).all(1) & np.isfinite(truth).all(1)
+    if not keep.any():
+        return None, frame
+    err = np.linalg.norm(xy[keep] - truth[keep], axis=1)
+    stats = error_stats(err)
+    return ({"rmse": float(np.sqrt(np.mean(err ** 2))),
+             **{k: float(stats[k]) for k in ("mean", "median", "p90")}, "n": int(err.size)},
+            frame)
+
+
 def evaluate(model, trace: ScanTrace, localization=None) -> Evaluation:
     """Metrics of ``model`` on a trace with ground truth, as an :class:`~.records.Evaluation`.
 
@@ -145,7 +179,9 @@ def evaluate(model, trace: ScanTrace, localization=None) -> Evaluation:
       (the two map dimensions) after the best similarity transform (Umeyama, mirror
       allowed) onto its ground truth;
     * ``ate_metric_m``: the same for the map in the kernel's metric (dimension / lengthscale);
-    * ``train_ate_m``, ``train_ate_metric_m``: the same for the training trajectory.
+    * ``train_ate_m``, ``train_ate_metric_m``: the same for the training trajectory;
+    * for a map in metres, ``map_error_m`` (:func:`map_position_error`): the localized scans'
+      error in the map's own frame, the headline; the kernel-metric ATEs are None there.
 
     Scans that are among the model's training scans (:func:`training_overlap`) are left out of
     every test metric: they would be scored against themselves.
@@ -185,6 +221,9 @@ def evaluate(model, trace: ScanTrace, localization=None) -> Evaluation:
         if nn is not None:
             nn.pop("n")
     i, j = model.map_dims_
+    metres = bool(getattr(model, "map_in_metres", False))
+    map_error, map_frame = map_position_error(model, loc, trace.positions) if metres \
+        else (None, None)
     return Evaluation(
         trace=trace.name,
         method=model.method,
@@ -194,12 +233,15 @@ def evaluate(model, trace: ScanTrace, localization=None) -> Evaluation:
         nn_error_m=nn,
         ate_m=_ate(model.latent_map(loc.latent_mean), trace.positions,
                    allow_reflection=model.allows_mirror),
-        ate_metric_m=_ate(model.latent_map(loc.latent_mean, metric=True), trace.positions,
-                          allow_reflection=model.allows_mirror),
+        ate_metric_m=None if metres else _ate(model.latent_map(loc.latent_mean, metric=True),
+                                              trace.positions),
         train_ate_m=training_ate(model),
-        train_ate_metric_m=training_ate(model, metric=True),
+        train_ate_metric_m=None if metres else training_ate(model, metric=True),
+        map_error_m=map_error,
+        map_frame=map_frame,
         map_dims=[int(i), int(j)],
-        map_note=(f"2-D map = latent dimensions {i + 1} and {j + 1} (the two of "
+        map_note=("a map in metres (x, y)" if metres else
+                  f"2-D map = latent dimensions {i + 1} and {j + 1} (the two of "
                   f"{model.latent_dim_} that spread the scans most in the kernel's metric)"
                   if model.latent_dim_ > 2 else "2-D latent space"),
         warning=reason,
