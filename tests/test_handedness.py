@@ -134,6 +134,10 @@ def test_evaluate_a_metre_map_in_its_own_frame(ipin03, shared_data, tmp_path, ca
     err = np.linalg.norm(tf.apply(P) - Q, axis=1)
     assert result["map_error_m"]["mean"] == pytest.approx(err.mean(), rel=1e-3, abs=1e-3)
     assert result["map_error_m"]["n"] == len(err)
+    # the report gives the same headline
+    assert run(capsys, "report", out)[0] == 0
+    html = (out / "report.html").read_text()
+    assert "Position error (map frame)" in html and "position error mean" in html
 
 
 def umeyama_rigid(X, T):

@@ -169,6 +169,8 @@ class Evaluation:
     ate_metric: Mapping | None  # ate_metric_m: the same in the kernel's metric
     map_dims: Any  # 0-based latent dimensions of z1, z2
     warning: Any
+    #: map_error_m (a map in metres): the localized scans' error in the map's frame
+    map_error: Mapping | None = None
 
 
 def read_evaluation(file: str, ev: Any) -> Evaluation | None:
@@ -187,6 +189,7 @@ def read_evaluation(file: str, ev: Any) -> Evaluation | None:
         ate_metric=_mapping(rec.ate_metric_m),
         map_dims=rec.map_dims or None,
         warning=rec.warning,
+        map_error=_mapping(rec.map_error_m),
     )
 
 

@@ -166,10 +166,12 @@ def _evaluation_table(evaluations: Sequence[Evaluation], metres: bool = False) -
         dims = ev.map_dims
         dims_text = (", ".join(str(int(d) + 1) for d in dims)
                      if isinstance(dims, list) and all(_is_number(d) for d in dims) else _DASH)
+        # a map in metres: the scans' error in the map's own frame, where the file has it
+        err = ev.map_error if metres and ev.map_error else ev.nn
         rows.append([
             _value(ev.trace), _e(scans),
-            _metres(_get(ev.nn, "mean")), _metres(_get(ev.nn, "median")),
-            _metres(_get(ev.nn, "p90")),
+            _metres(_get(err, "mean")), _metres(_get(err, "median")),
+            _metres(_get(err, "p90")),
             _metres(_get(ev.ate, "rmse")), _metres(_get(ev.ate_metric, "rmse")),
             _metres(_get(ev.ate, "median")), _metres(_get(ev.ate_metric, "median")),
             _e(dims_text), f'<span class="n">{_e(ev.file)}</span>',
@@ -180,6 +182,8 @@ def _evaluation_table(evaluations: Sequence[Evaluation], metres: bool = False) -
         keep = [i for i, h in enumerate(headers) if "metric" not in h]
         headers = [headers[i] for i in keep]
         rows = [[row[i] for i in keep] for row in rows]
+        if any(ev.map_error for ev in evaluations):
+            headers = [h.replace("NN", "Position error (map frame)") for h in headers]
     html_ = _table(headers, rows, "num")
     for ev in evaluations:
         if ev.warning:
@@ -690,7 +694,10 @@ def _summary(info: FitInfo, model: ModelInfo | None, evaluations: list[Evaluatio
         bits.append(headline)
     for ev in evaluations[:1]:
         nn, ate, ate_m = _get(ev.nn, "mean"), _get(ev.ate, "rmse"), _get(ev.ate_metric, "rmse")
-        if _is_number(nn) or _is_number(ate):
+        pos = _get(ev.map_error, "mean")
+        if _is_number(pos):  # a map in metres: where its scans were placed, in its frame
+            bits.append(f"on {ev.trace}: position error mean {_num(pos, 2)} m in the map's frame")
+        elif _is_number(nn) or _is_number(ate):
             text = f"on {ev.trace}: NN error mean {_num(nn, 2)} m, ATE RMSE {_num(ate, 2)} m"
             if _is_number(ate_m) and not _in_metres(info):
                 text += f" (metric map {_num(ate_m, 2)} m)"
