@@ -190,13 +190,22 @@ def test_a_fit_stopped_at_max_iter_says_whether_that_matters(sim_csv, tmp_path, 
     rc, out, err = run(capsys, "fit", sim_csv, "--inducing", "15", "--max-iter", "20",
                        "--out", tmp_path / "r")
     assert rc == 0, err
-    assert "stopped at the iteration limit" in out and "over the last 50 iterations" in out
+    # 20 iterations ran: the change is over those 20, and it says so
+    assert "stopped at the iteration limit" in out and "over the last 20 iterations" in out
     fit = json.loads((tmp_path / "r" / "fit.json").read_text())
     change = fit["relative_change_last_50"]
     assert change is not None and change > 0
     assert f"{change:.1e}" in out
     assert ("change little" in out) == (change < 1e-4)
     assert ("--max-iter N runs longer" in out) == (change >= 1e-4)
+
+
+def test_a_fit_stopped_by_its_time_budget_says_so(sim_csv, tmp_path, capsys):
+    rc, out, err = run(capsys, "fit", sim_csv, "--inducing", "15", "--time-budget", "0.5",
+                       "--max-iter", "100000", "--out", tmp_path / "r")
+    assert rc == 0, err
+    assert "stopped at the time budget (--time-budget)" in out
+    assert "iteration limit" not in out
 
 
 def test_fit_and_reproduce_share_the_iteration_default(capsys):

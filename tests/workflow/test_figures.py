@@ -394,6 +394,12 @@ def solid_lines(ax):
             if ln.get_linestyle() == "-" and len(ln.get_xydata()) > 1]
 
 
+def dashed_lines(ax):
+    """The dashed lines of an axes (the walks' ground truth), as (m, 2) arrays."""
+    return [ln.get_xydata() for ln in ax.get_lines()
+            if ln.get_linestyle() == "--" and len(ln.get_xydata()) > 1]
+
+
 def assert_one_walk_per_line(lines, points, seg):
     """Every line joins points of one walk only (no line from one walk's end to the next)."""
     for xy in lines:
@@ -415,11 +421,14 @@ def test_trajectory_draws_each_walk_as_its_own_line(tmp_path, loop):
     lat_ax, map_ax = fig.axes[0], fig.axes[1]
     assert len(solid_lines(lat_ax)) == 3  # one line per walk
     assert_one_walk_per_line(solid_lines(lat_ax), latent, seg)
-    assert len(solid_lines(map_ax)) == 6  # truth and aligned, per walk
-    assert_one_walk_per_line([xy for xy in solid_lines(map_ax)], np.vstack([truth, r["aligned"]]),
-                             np.r_[seg, seg])
+    assert len(solid_lines(map_ax)) == 3  # aligned, per walk
+    assert len(dashed_lines(map_ax)) == 3  # truth, per walk
+    assert_one_walk_per_line(solid_lines(map_ax) + dashed_lines(map_ax),
+                             np.vstack([truth, r["aligned"]]), np.r_[seg, seg])
     texts = legend_texts(fig)
-    assert {"start", "end", "ground truth", "lap-a", "lap-b", "lap-c"} <= set(texts)
+    assert {"start", "end"} <= set(texts)
+    assert any(t.startswith("ground truth") for t in texts)
+    assert [t.split(":")[0] for t in texts if t[:2] in ("a:", "b:", "c:")] == ["a", "b", "c"]
     assert "ATE" in fig.get_suptitle() and f"{r['rmse']:.2f} m" in fig.get_suptitle()
     assert lat_ax.get_xlabel() == "z1 (latent dim 4)"
     assert lat_ax.get_ylabel() == "z2 (latent dim 1)"
@@ -437,7 +446,7 @@ def test_trajectory_many_walks_use_a_walk_colour_bar(tmp_path):
                             segment_names=[f"walk-{i:02d}" for i in range(k)])
     assert len(solid_lines(fig.axes[0])) == k
     assert_one_walk_per_line(solid_lines(fig.axes[0]), latent, seg)
-    assert any(ax.get_ylabel() == "walk" for ax in fig.axes)  # the colour bar
+    assert any(ax.get_ylabel().startswith("walk") for ax in fig.axes)  # the colour bar
     texts = legend_texts(fig)
     assert "start" in texts and "end" in texts
     assert not any(t.startswith("walk-") for t in texts)  # 26 names would not be readable
@@ -596,3 +605,137 @@ def test_localization_bad_input(loop):
         F.plot_localization(truth, truth, errors=np.zeros(3))
     with pytest.raises(ValueError):
         F.plot_localization(truth, truth, errors=np.full(len(truth), np.nan))
+
+
+# ----------------------------------------------------------------------------- many walks (issue 29)
+
+from types import SimpleNamespace  # noqa: E402
+
+from wifislam.workflow.figures._walks import lighter, short_walk_names  # noqa: E402
+
+IPIN = [f"IPIN2023_T3_TrainingTrial{r:02d}_repetition{k:02d}" for r in (2, 3, 5, 22, 23, 25, 26)
+        for k in (1, 2, 3, 4)]
+ILC = ["5dd3a32544333f00067aa5ab", "5dd3a33227889b0006b76d2d", "5dd3a34c44333f00067aa5c0",
+       "5dd3abef27889b0006b76daf", "5dd5205350e04e0006f5645c", "5dd52058d48f840006f149d1"]
+
+
+def walks_data(k: int, per: int = 10, seed: int = 5):
+    """``k`` random walks of ``per`` scans: (segment, truth, latent)."""
+    rng = np.random.default_rng(seed)
+    n = k * per
+    truth = np.cumsum(rng.normal(0, 1, (n, 2)), axis=0)
+    latent = 0.1 * truth + rng.normal(0, 0.05, truth.shape)
+    return walks_of(n, k), truth, latent
+
+
+def colorbar_labels(fig) -> list[str]:
+    """The tick labels of the walk colour bar (the axes labelled "walk ...")."""
+    bars = [ax for ax in fig.axes if ax.get_ylabel().startswith("walk")]
+    assert len(bars) == 1
+    return [t.get_text() for t in bars[0].get_yticklabels()]
+
+
+def test_short_walk_names_drop_the_common_parts():
+    names, common = short_walk_names(IPIN[4:8])  # one route, four repetitions
+    assert names == ["01", "02", "03", "04"]
+    assert common == "IPIN2023_T3_TrainingTrial03_repetition\u2026"
+    names, common = short_walk_names(IPIN)  # seven routes
+    assert names[0] == "02_repetition01" and names[-1] == "26_repetition04"
+    assert len(set(names)) == len(IPIN) and common == "IPIN2023_T3_TrainingTrial\u2026"
+    names, _ = short_walk_names(ILC)  # ids: cut to a unique tail
+    assert len(set(names)) == len(ILC) and all(len(s) <= 16 for s in names)
+    assert names[0].endswith("5ab")
+    assert short_walk_names(["lap", "lap"])[0] == ["lap (1)", "lap (2)"]
+    assert short_walk_names(["one"]) == (["one"], "")
+
+
+def test_trajectory_few_walks_short_names_errors_and_truth_colours():
+    seg, truth, latent = walks_data(4)
+    r = absolute_trajectory_error(latent, truth)
+    fig = F.plot_trajectory(latent, None, truth, r["aligned"], segment=seg,
+                            segment_names=IPIN[4:8])
+    texts = legend_texts(fig)
+    walk_labels = [t for t in texts if t[:3] in ("01:", "02:", "03:", "04:")]
+    assert len(walk_labels) == 4 and not any("IPIN" in t for t in walk_labels)
+    for k, label in enumerate(walk_labels):  # each walk's rmse in the aligned panel
+        rows = seg == k
+        rmse = np.sqrt(np.mean(np.sum((r["aligned"][rows] - truth[rows]) ** 2, axis=1)))
+        assert label == f"0{k + 1}: {rmse:.1f} m"
+    titles = [leg.get_title().get_text() for leg in fig.legends]
+    assert any("TrainingTrial03_repetition" in t and "rmse" in t for t in titles)
+    map_ax = fig.axes[1]
+    estimates = [ln.get_color() for ln in map_ax.get_lines()
+                 if ln.get_linestyle() == "-" and len(ln.get_xydata()) > 1]
+    truths = [ln.get_color() for ln in map_ax.get_lines() if ln.get_linestyle() == "--"]
+    assert len(truths) == 4  # no black truth: each in its walk's colour, lighter
+    assert [tuple(np.round(c, 6)) for c in truths] == \
+        [tuple(np.round(lighter(c), 6)) for c in estimates]
+
+
+def test_trajectory_many_walks_name_every_walk_on_the_colour_bar(tmp_path):
+    seg, truth, latent = walks_data(26)
+    names = ILC * 4 + ILC[:2]
+    names = [f"{s}-{i:02d}" for i, s in enumerate(names)]
+    fig = F.plot_trajectory(latent, None, truth, segment=seg, segment_names=names)
+    labels = colorbar_labels(fig)
+    assert len(labels) == 26 and len(set(labels)) == 26
+    assert labels[0].startswith("1 ") and labels[0].endswith(" m")  # number, name, error
+    numbers = [t.get_text() for ax in fig.axes[:2] for t in ax.texts if t.get_gid() == "walk number"]
+    assert sorted(numbers, key=int) == sorted([str(k + 1) for k in range(26)] * 2, key=int)
+    colors = {tuple(np.round(ln.get_color(), 4)) for ln in fig.axes[0].get_lines()
+              if ln.get_linestyle() == "-"}
+    assert len(colors) == 26  # no colour repeated
+    save(fig, tmp_path, "walks26-key.png")
+
+
+def test_trajectory_draws_anchors(tmp_path, loop):
+    truth, times, latent, _ = loop
+    seg = walks_of(len(truth), 2)
+    index = np.array([0, 25])
+    fig = F.plot_trajectory(latent, times, truth, segment=seg, anchors=(index, truth[index]))
+    for ax in fig.axes[:2]:
+        marks = [ln for ln in ax.get_lines() if ln.get_gid() == "anchor"]
+        assert len(marks) == 1 and np.allclose(marks[0].get_xydata(), truth[index])
+    assert "anchor (2 known positions given to the fit)" in legend_texts(fig)
+    fig = F.plot_trajectory(latent, times, anchors=(np.zeros(0, int), np.zeros((0, 2))))
+    assert not any(ln.get_gid() == "anchor" for ln in fig.axes[0].get_lines())
+    with pytest.raises(ValueError, match="anchor"):
+        F.plot_trajectory(latent, times, anchors=(np.array([99]), np.zeros((1, 2))))
+    save(fig, tmp_path, "anchors.png")
+
+
+def test_draw_fit_figures_passes_the_anchors(tmp_path, monkeypatch):
+    from wifislam.workflow import outputs
+
+    seen = {}
+    monkeypatch.setattr(F, "plot_trajectory", lambda *a, **kw: seen.update(kw) or Figure())
+    monkeypatch.setattr(F, "save_figure", lambda fig, path: path)
+    odo = SimpleNamespace(n_anchors=2, anchor_index=np.array([0, 3]),
+                          anchor_xy=np.array([[1.0, 2.0], [3.0, 4.0]]))
+    model = SimpleNamespace(latent_map=lambda metric=False: np.zeros((5, 2)), method="graphslam",
+                            odometry_=odo, map_in_metres=True)
+    trace = SimpleNamespace(name="t", n_segments=1, positions=None, n_scans=5,
+                            segment=np.zeros(5, int), segment_names=["w"], times=np.arange(5.0))
+    summary = SimpleNamespace(elbo_history=[], ate_m=None, ate_metric_m=None)
+    outputs.draw_fit_figures(tmp_path, model, trace, summary)
+    index, xy = seen["anchors"]
+    assert list(index) == [0, 3] and xy.shape == (2, 2)
+
+
+def test_pdr_tracks_many_walks_distinct_colours_and_rigid_errors(tmp_path):
+    rng = np.random.default_rng(2)
+    tracks = [np.cumsum(rng.normal(0, 1, (15, 2)), axis=0) for _ in IPIN]
+    truths = [t + rng.normal(0, 0.3, t.shape) for t in tracks]
+    fig = F.plot_pdr_tracks(tracks, truths, IPIN)
+    left, right = fig.axes[:2]
+    colors = [tuple(np.round(ln.get_color(), 4)) for ln in left.get_lines()
+              if len(ln.get_xydata()) > 1]
+    assert len(set(colors)) == len(IPIN)  # 28 walks, 28 colours
+    labels = colorbar_labels(fig)
+    assert labels[0].startswith("1 02_repetition01: ") and labels[0].endswith(" m")
+    assert "rigid" in [ax for ax in fig.axes if ax.get_ylabel().startswith("walk")][0].get_ylabel()
+    assert not any(ln.get_color() == "black" for ln in right.get_lines())
+    assert len([ln for ln in right.get_lines() if ln.get_linestyle() == "--"]) == len(IPIN)
+    save(fig, tmp_path, "pdr28.png")
+    few = F.plot_pdr_tracks(tracks[:3], truths[:3], IPIN[:3])
+    assert {"01", "02", "03"} <= {t.split(":")[0] for t in legend_texts(few)}

@@ -170,7 +170,8 @@ def latent_column_names(model) -> dict:
 
 
 def draw_fit_figures(out: Path, model, trace: ScanTrace, summary: FitSummary) -> None:
-    """``trajectory.png`` (the training map, aligned over the truth when known) and ``elbo.png``."""
+    """``trajectory.png`` (the training map, aligned over the truth when known, with the fit's
+    anchors when it had any: ``odometry_.anchor_index``, ``anchor_xy``) and ``elbo.png``."""
     from . import figures
 
     latent = model.latent_map()
@@ -200,10 +201,12 @@ def draw_fit_figures(out: Path, model, trace: ScanTrace, summary: FitSummary) ->
                                            allow_reflection=model.allows_mirror)[0]
         block = scaled if metric else raw
         ate = block["rmse"] if block else None
+    odo = getattr(model, "odometry_", None)  # anchors, when the fit had known positions
+    anchors = (odo.anchor_index, odo.anchor_xy) if odo is not None and odo.n_anchors else None
     fig = figures.plot_trajectory(latent, _time_in_walk(trace), trace.positions, aligned,
                                   title=title, segment=trace.segment,
                                   segment_names=list(trace.segment_names),
-                                  axis_labels=axis_labels(model), ate=ate)
+                                  axis_labels=axis_labels(model), ate=ate, anchors=anchors)
     figures.save_figure(fig, out / "trajectory.png")
     history = summary.elbo_history
     if len(history) > 1:

@@ -123,8 +123,9 @@ class FitSummary(Record):
 
         "converged" when the solver's test passed; for a stochastic (``svi``) fit, its message
         and why there is no convergence test; "not converged (message)" when too few
-        iterations ran to measure the change; otherwise "stopped at the iteration limit" with
-        the objective's relative change over the last 50 iterations, called settled below
+        iterations ran to measure the change; otherwise "stopped at the iteration limit" (or "at
+        the time budget") with the objective's relative change over the last 50 iterations (or
+        all of them, when fewer ran), called settled below
         :data:`SETTLED_CHANGE`, and otherwise the note that longer fits are available
         (``--max-iter``) but did not give better maps on the benchmark floors (README,
         "Defaults").
@@ -138,12 +139,17 @@ class FitSummary(Record):
                     "--max-iter N runs N epochs)")
         if change is None or not (change == change):  # NaN: too few iterations to say
             return f"not converged ({msg})"
-        how = f"the objective moved by {change:.1e} (relative) over the last 50 iterations"
+        span = min(50, len(self.elbo_history) - 1) if self.elbo_history else 50
+        how = (f"the objective moved by {change:.1e} (relative) over the last "
+               + (f"{span} iterations" if span != 1 else "iteration"))
+        if "time budget" in str(msg):
+            limit, more = "the time budget (--time-budget)", "--time-budget S runs longer"
+        else:
+            limit, more = "the iteration limit", "--max-iter N runs longer"
         if change < SETTLED_CHANGE:
-            return f"stopped at the iteration limit; {how}: settled, more iterations change little"
-        return (f"stopped at the iteration limit; {how}. Longer fits raise the ELBO further, but "
-                "gave no better maps on the benchmark floors (README, 'Defaults'); --max-iter N "
-                "runs longer")
+            return f"stopped at {limit}; {how}: settled, more iterations change little"
+        return (f"stopped at {limit}; {how}. Longer fits raise the ELBO further, but gave no "
+                f"better maps on the benchmark floors (README, 'Defaults'); {more}")
 
 
 @dataclasses.dataclass

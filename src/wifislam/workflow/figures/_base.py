@@ -147,9 +147,11 @@ def _walk_rows(seg: np.ndarray) -> list[np.ndarray]:
     return [np.flatnonzero(seg == seg[i]) for i in np.sort(first)]
 
 
-def _draw_path(ax, xy: np.ndarray, color: str, label: str | None, lw: float = 1.3, halo=False,
-               walks: Sequence[np.ndarray] | None = None, ms: float = 5):
-    """A trajectory as a line with a start marker (circle) and an end marker (square).
+def _draw_path(ax, xy: np.ndarray, color, label: str | None, lw: float = 1.3, halo=False,
+               walks: Sequence[np.ndarray] | None = None, ms: float = 5, ls: str = "-",
+               ends: bool = True, zorder: float = 3):
+    """A trajectory as a line (style ``ls``) with a start marker (circle) and an end marker
+    (square) unless ``ends`` is False.
 
     ``walks`` (row indices of each walk, see :func:`_walk_rows`) draws one line per walk, each
     with its own start and end markers; only the first line carries ``label``.
@@ -159,9 +161,10 @@ def _draw_path(ax, xy: np.ndarray, color: str, label: str | None, lw: float = 1.
         p = xy[rows]
         if len(p) == 0:
             continue
-        ax.plot(p[:, 0], p[:, 1], "-", color=color, lw=lw, label=label if k == 0 else None,
-                zorder=3, **kw)  # fmt: skip
-        _draw_ends(ax, p, color, ms)
+        ax.plot(p[:, 0], p[:, 1], ls=ls, color=color, lw=lw, label=label if k == 0 else None,
+                zorder=zorder, **kw)  # fmt: skip
+        if ends:
+            _draw_ends(ax, p, color, ms)
 
 
 def _draw_ends(ax, xy: np.ndarray, color, ms: float = 5) -> None:
@@ -185,11 +188,6 @@ def _figure_legend(fig, handles, ncol: int | None = None) -> None:
     """One legend for the whole figure, below the panels."""
     fig.legend(handles=handles, loc="outside lower center", fontsize=_LEGEND_SIZE,
                ncol=ncol or min(len(handles), 6), frameon=False)  # fmt: skip
-
-
-def _shorten(text: str, width: int = 22) -> str:
-    text = str(text)
-    return text if len(text) <= width else text[: width - 1] + "\u2026"
 
 
 def _draw_latent(fig, ax, z, t, var, time_label: str, norm=None, colorbar: bool = True):
