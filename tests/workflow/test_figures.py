@@ -739,3 +739,60 @@ def test_pdr_tracks_many_walks_distinct_colours_and_rigid_errors(tmp_path):
     save(fig, tmp_path, "pdr28.png")
     few = F.plot_pdr_tracks(tracks[:3], truths[:3], IPIN[:3])
     assert {"01", "02", "03"} <= {t.split(":")[0] for t in legend_texts(few)}
+
+
+def far_field():
+    """A 30 x 30 grid, a path along its bottom-left diagonal and an sd growing away from it."""
+    gx = np.linspace(0.0, 10.0, 30)
+    gy = np.linspace(0.0, 10.0, 30)
+    XX, YY = np.meshgrid(gx, gy)
+    path = np.c_[np.linspace(0, 5, 40), np.linspace(0, 5, 40)]
+    d = np.min(np.hypot(XX[..., None] - path[:, 0], YY[..., None] - path[:, 1]), axis=-1)
+    return gx, gy, -60.0 - 3.0 * d, 3.0 + 2.0 * d, path
+
+
+def test_signal_map_fades_where_the_sd_is_large(tmp_path):
+    gx, gy, mean, std, path = far_field()
+    fig = F.plot_signal_map(gx, gy, mean, std, path, fade_above=8.0, fade_note="why")
+    for ax in [ax for ax in fig.axes if ax.get_xlabel() == "z1"]:
+        faded = [c for c in ax.collections if c.get_gid() == "faded"]
+        assert len(faded) == 1
+        region = faded[0].get_paths()[0]
+        assert region.contains_point((9.5, 9.5))  # far from every scan
+        assert not region.contains_point((2.0, 2.0))  # on the path
+    assert "faded: predictive sd above 8.0 dB\n(why)" in legend_texts(fig)
+    save(fig, tmp_path, "faded.png")
+    with pytest.raises(ValueError, match="fade_above"):
+        F.plot_signal_map(gx, gy, mean, None, path, fade_above=8.0)
+
+
+def test_signal_map_many_walks_no_markers_and_a_line_each():
+    gx, gy, mean, std, _ = far_field()
+    seg, truth, _ = walks_data(6)
+    fig = F.plot_signal_map(gx, gy, mean, std, truth / 5 + 5, segment=seg)
+    ax = fig.axes[0]
+    assert len(solid_lines(ax)) == 6
+    assert not [ln for ln in ax.get_lines() if ln.get_marker() in ("o", "s")]
+    assert "walked path (6 walks, one line each)" in legend_texts(fig)
+    fig = F.plot_signal_map(gx, gy, mean, std, truth[seg < 2] / 5 + 5, segment=seg[seg < 2])
+    assert len([ln for ln in fig.axes[0].get_lines() if ln.get_marker() == "o"]) == 2
+
+
+def test_draw_signal_maps_draws_the_walks_and_fades(tmp_path, monkeypatch):
+    from wifislam.workflow import outputs
+
+    seen = {}
+    monkeypatch.setattr(F, "plot_signal_map", lambda *a, **kw: seen.update(kw) or Figure())
+    monkeypatch.setattr(F, "save_figure", lambda fig, path: path)
+    lat = np.c_[np.arange(6.0), np.zeros(6)]
+    model = SimpleNamespace(
+        method="dglvm", ap_ids_=["a", "b"], latent_mean_=lat, map_dims_=(0, 1), latent_dim_=2,
+        map_in_metres=True, train_segment_=np.array([0, 0, 0, 1, 1, 1]),
+        kernel_variance_=0.5, noise_variance_=0.1,
+        preprocessing_=SimpleNamespace(dbm_scale=lambda: 10.0),
+        latent_map=lambda metric=False: lat,
+        predict_signal=lambda X: (np.zeros((len(X), 2)), np.ones((len(X), 2))))
+    outputs.draw_signal_maps(model, ["b"], tmp_path, resolution=5)
+    assert list(seen["segment"]) == [0, 0, 0, 1, 1, 1]
+    assert seen["fade_above"] == pytest.approx(10.0 * np.sqrt(0.1 + 0.25))
+    assert "prior sd" in seen["fade_note"]

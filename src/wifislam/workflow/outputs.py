@@ -370,27 +370,45 @@ def signal_map_grid(model, resolution: int = 60, margin: float = 0.1):
 
 
 def draw_signal_maps(model, aps, out_dir: Path, resolution: int = 60) -> list[Path]:
-    """PNG signal maps (predictive mean and std, dBm) of the given AP ids over the latent plane."""
+    """PNG signal maps (predictive mean and std, dBm) of the given AP ids over the latent plane.
+
+    The training walks are drawn one line each (``train_segment_``). Where the scans explain
+    less than half of the signal's prior variance (the latent function's predictive variance is
+    above half the kernel variance: predictive sd above ``sqrt(noise + kernel / 2)`` in dB),
+    the maps are faded and the figure says so; models without a kernel variance fade nothing.
+    """
     from . import figures
 
     if not hasattr(model, "predict_signal"):
         raise WifiSlamError(f"method '{model.method}' has no signal model to map")
     gx, gy, X = signal_map_grid(model, resolution)
     mean, std = model.predict_signal(X)
+    kernel, noise = (getattr(model, name, None) for name in ("kernel_variance_", "noise_variance_"))
+    limits = None
+    if kernel is not None and noise is not None:  # model units, then dB per AP
+        scale = np.broadcast_to(np.asarray(model.preprocessing_.dbm_scale(), float),
+                                (len(model.ap_ids_),))
+        limits = np.sqrt(noise + 0.5 * kernel) * scale
+        prior = np.sqrt(noise + kernel) * scale
+    segment = getattr(model, "train_segment_", None)
     paths = []
     for ap in aps:
         if ap not in model.ap_ids_:
             raise WifiSlamError(f"AP '{ap}' is not in the model (it has {len(model.ap_ids_)} APs)")
         k = model.ap_ids_.index(ap)
         xlabel, ylabel = axis_labels(model)
+        fade = {}
+        if limits is not None and np.isfinite(limits[k]) and limits[k] > 0:
+            fade = {"fade_above": float(limits[k]),
+                    "fade_note": f"half the prior variance unexplained; prior sd "
+                                 f"{prior[k]:.1f} dB"}
         fig = figures.plot_signal_map(
             gx, gy, mean[:, k].reshape(len(gy), len(gx)), std[:, k].reshape(len(gy), len(gx)),
             model.latent_map(metric=False), title="signal map", ap_label=ap,
-            xlabel=xlabel, ylabel=ylabel,
+            xlabel=xlabel, ylabel=ylabel, segment=segment, **fade,
         )
         safe = "".join(c if c.isalnum() else "-" for c in ap)
         path = Path(out_dir) / f"map_{safe}.png"
         figures.save_figure(fig, path)
         paths.append(path)
     return paths
-

@@ -7,6 +7,7 @@ canvas (no pyplot, so no global figure state and no GUI backend), and returns it
 =============================  ===========================================================
 :func:`plot_signal_map`        paper fig. 1: GP signal-strength map of one access point,
                                optionally its predictive std, with the walked path in black
+                               (a line per walk), faded where the predictive sd is large
 :func:`plot_latent_panels`     paper fig. 2: latent points, one panel per prior setting,
                                coloured by time, optionally with sqrt-variance ellipses
 :func:`plot_aligned_trajectories`  paper fig. 3: each method's aligned trajectory over the

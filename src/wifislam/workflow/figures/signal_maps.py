@@ -1,15 +1,30 @@
-"""Signal-strength maps of one access point (paper fig. 1, ``wifislam map``)."""
+"""Signal-strength maps of one access point (paper fig. 1, ``wifislam map``).
+
+The walked path is drawn one line per walk (no line joins one walk's end to the next walk's
+start), with start and end markers per walk for up to :data:`_MAX_MARKED_WALKS` walks and none
+for more. Where the predictive standard deviation is above a limit (``fade_above``: where the
+map knows little, far from every scan), the map is faded and hatched, and a note under the
+panels says what is faded.
+"""
 
 from __future__ import annotations
 
 import numpy as np
 from matplotlib.figure import Figure
+from matplotlib.patches import Patch
 from matplotlib.ticker import MaxNLocator
 
 from ._base import (
-    FigureInputError, _TITLE_SIZE, _TRUTH_COLOR, _colorbar, _draw_path, _finite_rows, _labels,
-    _new_figure, _points, _segment_ids, _walk_rows,
+    FigureInputError, _TITLE_SIZE, _TRUTH_COLOR, _colorbar, _draw_path,
+    _figure_legend, _finite_rows, _labels, _line_handle, _new_figure, _points, _segment_ids,
+    _start_end_handles, _walk_rows,
 )
+
+#: Walks whose start and end are marked on a signal map; more are drawn as plain lines.
+_MAX_MARKED_WALKS = 4
+#: How the cells where the map knows little are drawn: white at this opacity, then hatched.
+_FADE_ALPHA = 0.6
+_FADE_HATCH = "////"
 
 
 # --------------------------------------------------------------------------- fig. 1
@@ -27,6 +42,8 @@ def plot_signal_map(
     ylabel: str = "z2",
     levels: int = 20,
     segment=None,
+    fade_above: float | None = None,
+    fade_note: str | None = None,
 ) -> Figure:
     """Signal-strength map of one access point (paper fig. 1).
 
@@ -53,7 +70,16 @@ def plot_signal_map(
         Number of filled contour levels.
     segment : (n,) int array, optional
         Walk index of each row of ``path_xy``: each walk is drawn as its own line (no line joins
-        one walk's end to the next walk's start). None: one walk.
+        one walk's end to the next walk's start), with its own start and end markers for up to
+        4 walks, none for more. None: one walk.
+    fade_above : float, optional
+        Standard deviation (dB, needs ``std``) above which a cell is faded (white at 60 %) and
+        hatched in every panel, and marked on the std colour bar: where the map is little more
+        than its prior. The faded region is a filled contour with gid "faded" around those
+        cells. The legend under the panels says "faded: predictive sd above X dB" followed by
+        ``fade_note`` (why that limit, e.g. in terms of the prior sd).
+    fade_note : str, optional
+        The reason for ``fade_above``, appended to the note.
     """
     gx_ = np.asarray(grid_x, dtype=float).ravel()
     gy_ = np.asarray(grid_y, dtype=float).ravel()
@@ -78,6 +104,11 @@ def plot_signal_map(
             raise FigureInputError(f"std must have shape {shape}, got {s.shape}")
         if not np.any(np.isfinite(s)):
             raise FigureInputError("std has no finite values")
+    if fade_above is not None:
+        if s is None:
+            raise FigureInputError("fade_above needs std")
+        if not np.isfinite(fade_above) or fade_above <= 0:
+            raise FigureInputError(f"fade_above must be a positive sd (dB), got {fade_above!r}")
     path = _points("path_xy", path_xy, allow_none=True)
     walks = None
     if path is not None:
@@ -93,7 +124,9 @@ def plot_signal_map(
     panels = [("predictive mean", m, "viridis", "RSSI (dBm)")]
     if s is not None:
         panels.append(("predictive std", s, "YlOrRd", "std (dB)"))
-    fig, axes = _new_figure(len(panels), width=4.6 * len(panels), height=4.0)
+    faded = None if fade_above is None else np.isfinite(s) & (s > fade_above)
+    marked = walks is not None and len(walks) <= _MAX_MARKED_WALKS
+    fig, axes = _new_figure(len(panels), width=4.6 * len(panels), height=4.4)
     for ax, (name, field, cmap, clabel) in zip(axes, panels):
         masked = np.ma.masked_invalid(field)
         lo, hi = float(masked.min()), float(masked.max())
@@ -101,16 +134,45 @@ def plot_signal_map(
             lo, hi = lo - 0.5, hi + 0.5
         ticks = MaxNLocator(nbins=levels, steps=[1, 2, 2.5, 5, 10]).tick_values(lo, hi)
         cs = ax.contourf(gx_, gy_, masked, levels=ticks, cmap=cmap, extend="neither")
-        _colorbar(fig, cs, ax, clabel)
+        cbar = _colorbar(fig, cs, ax, clabel)
+        if faded is not None and faded.any():
+            _fade(ax, gx_, gy_, faded)
+            if field is s:
+                cbar.ax.axhline(fade_above, color="black", lw=1.2)
+                cbar.ax.axhspan(fade_above, hi, facecolor="white", alpha=_FADE_ALPHA, lw=0)
         if path is not None:
-            _draw_path(ax, path, _TRUTH_COLOR, "path", lw=1.2, halo=True, walks=walks)
+            _draw_path(ax, path, _TRUTH_COLOR, "path", lw=1.2, halo=True, walks=walks,
+                       ends=marked)  # fmt: skip
         ax.set_xlim(gx_.min(), gx_.max())
         ax.set_ylim(gy_.min(), gy_.max())
         ax.set_aspect("equal", adjustable="box")
         ax.grid(False)
         _labels(ax, name if len(panels) > 1 else None, xlabel, ylabel)
+    handles = []
+    if path is not None:
+        k = len(walks)
+        handles.append(_line_handle("walked path" + (f" ({k} walks, one line each)" if k > 1
+                                                    else ""), lw=1.2))  # fmt: skip
+        if marked:
+            handles += _start_end_handles()
+    if faded is not None:
+        note = f"faded: predictive sd above {fade_above:.1f} dB" + (
+            f"\n({fade_note})" if fade_note else "")
+        handles.append(Patch(facecolor="white", edgecolor="0.3", hatch=_FADE_HATCH, lw=0.6,
+                             label=note))
+    if handles:
+        _figure_legend(fig, handles, ncol=len(handles))
     head = title or "signal strength map"
     if ap_label:
         head = f"{head}: {ap_label}"
     fig.suptitle(head, fontsize=_TITLE_SIZE + 1)
     return fig
+
+
+def _fade(ax, gx: np.ndarray, gy: np.ndarray, faded: np.ndarray) -> None:
+    """White, then hatching, over the cells ``faded`` (gy, gx) of a map on the grid gx, gy: one
+    filled contour (gid "faded") around them."""
+    ax.contourf(gx, gy, faded.astype(float), levels=[0.5, 1.5], colors="white",
+                alpha=_FADE_ALPHA, zorder=1.5).set_gid("faded")  # fmt: skip
+    ax.contourf(gx, gy, faded.astype(float), levels=[0.5, 1.5], colors="none",
+                hatches=[_FADE_HATCH], zorder=1.6)  # fmt: skip
