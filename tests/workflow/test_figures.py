@@ -796,3 +796,25 @@ def test_draw_signal_maps_draws_the_walks_and_fades(tmp_path, monkeypatch):
     assert list(seen["segment"]) == [0, 0, 0, 1, 1, 1]
     assert seen["fade_above"] == pytest.approx(10.0 * np.sqrt(0.1 + 0.25))
     assert "prior sd" in seen["fade_note"]
+
+
+def test_localization_counts_agree_with_the_command_line(loop):
+    truth = np.array(loop[0])
+    rng = np.random.default_rng(6)
+    est = truth + rng.normal(0, 0.5, truth.shape)
+    truth[:10] = np.nan  # scans without ground truth (a phone log before its first landmark)
+    fig = F.plot_localization(est, truth)
+    ax = fig.axes[0]
+    assert ax.get_title() == "localized scans (40 placed, 30 scored against ground truth)"
+    assert len(ax.collections[2].get_offsets()) == 10  # the estimates without truth, hollow
+    # placed on the map, but the nearest training scan has no ground truth: no position
+    est[30:35] = np.nan
+    fig = F.plot_localization(est, truth, placed=np.ones(40, bool),
+                              position_source="nearest training scan's ground truth")
+    ax = fig.axes[0]
+    assert ax.get_title().splitlines() == [
+        "localized scans (40 placed, 25 scored against ground truth)",
+        "5 without a position (nearest training scan's ground truth unknown)"]
+    texts = [t.get_text() for t in ax.get_legend().get_texts()]
+    assert "estimate: nearest training scan's ground truth" in texts
+    assert fig.axes[1].get_title() == "error CDF of 25 scans with ground truth"
