@@ -607,7 +607,7 @@ def test_localization_bad_input(loop):
         F.plot_localization(truth, truth, errors=np.full(len(truth), np.nan))
 
 
-# ----------------------------------------------------------------------------- many walks (issue 29)
+# ----------------------------------------------------------------------------- many walks
 
 from types import SimpleNamespace  # noqa: E402
 
@@ -680,7 +680,8 @@ def test_trajectory_many_walks_name_every_walk_on_the_colour_bar(tmp_path):
     labels = colorbar_labels(fig)
     assert len(labels) == 26 and len(set(labels)) == 26
     assert labels[0].startswith("1 ") and labels[0].endswith(" m")  # number, name, error
-    numbers = [t.get_text() for ax in fig.axes[:2] for t in ax.texts if t.get_gid() == "walk number"]
+    numbers = [t.get_text() for ax in fig.axes[:2] for t in ax.texts
+               if t.get_gid() == "walk number"]
     assert sorted(numbers, key=int) == sorted([str(k + 1) for k in range(26)] * 2, key=int)
     colors = {tuple(np.round(ln.get_color(), 4)) for ln in fig.axes[0].get_lines()
               if ln.get_linestyle() == "-"}

@@ -96,6 +96,14 @@ def _vector(name: str, a, n: int) -> np.ndarray:
     return arr
 
 
+def _times(name: str, times, n: int) -> tuple[np.ndarray, str]:
+    """(t, colour-bar label) of ``n`` points: ``times`` in seconds ("time (s)"), or the scan
+    index ("scan index") when ``times`` is None."""
+    if times is None:
+        return np.arange(n, dtype=float), "scan index"
+    return _vector(name, times, n), "time (s)"
+
+
 def _finite_rows(*arrays) -> np.ndarray:
     """Boolean mask of the rows finite in every given array (None entries are ignored)."""
     mask = None

@@ -1,4 +1,5 @@
-"""Figures of the DGLVM paper: latent panels (fig. 2), aligned trajectories (fig. 3), method errors (fig. 4)."""
+"""Figures of the DGLVM paper: latent panels (fig. 2), aligned trajectories (fig. 3) and method
+errors (fig. 4)."""
 
 from __future__ import annotations
 
@@ -10,10 +11,11 @@ import numpy as np
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 from matplotlib.lines import Line2D
+
 from ._base import (
     FigureInputError, _LABEL_SIZE, _LEGEND_SIZE, _LINE_GREY, _PANEL_H, _PANEL_W, _TICK_SIZE,
     _TITLE_SIZE, _TRUTH_COLOR, _draw_latent, _draw_path, _figure_legend, _finite_rows, _labels,
-    _line_handle, _method_color, _new_figure, _points, _start_end_handles, _style, _vector,
+    _line_handle, _method_color, _new_figure, _points, _start_end_handles, _style, _times,
 )
 
 
@@ -49,12 +51,7 @@ def plot_latent_panels(
         title, z, t, var = (tuple(entry) + (None, None))[:4]
         z = _points(f"panel {k} latent_2d", z)
         n = z.shape[0]
-        time_label = "time (s)"
-        if t is None:
-            t = np.arange(n, dtype=float)
-            time_label = "scan index"
-        else:
-            t = _vector(f"panel {k} times", t, n)
+        t, time_label = _times(f"panel {k} times", t, n)
         if var is not None:
             var = np.asarray(var, dtype=float)
             if var.shape != (n, 2):

@@ -19,7 +19,7 @@ from ...evaluation.metrics import align_trajectory
 from ._base import (
     FigureInputError, _LINE_GREY, _TITLE_SIZE, _TRUTH_COLOR, _draw_ends, _draw_latent,
     _draw_path, _figure_legend, _finite_rows, _labels, _line_handle, _new_figure, _points,
-    _segment_ids, _start_end_handles, _style, _vector, _walk_rows,
+    _segment_ids, _start_end_handles, _style, _times, _walk_rows,
 )
 from ._walks import walk_key
 
@@ -128,12 +128,7 @@ def plot_trajectory(
     """
     z = _points("latent_2d", latent_2d)
     n = z.shape[0]
-    time_label = "time (s)"
-    if times is None:
-        t = np.arange(n, dtype=float)
-        time_label = "scan index"
-    else:
-        t = _vector("times", times, n)
+    t, time_label = _times("times", times, n)
     truth = _points("truth", truth, allow_none=True)
     aligned = _points("aligned", aligned, allow_none=True)
     if aligned is not None and truth is None:
