@@ -156,3 +156,12 @@ def test_odometry_needs_inertial_streams(sim_csv, tmp_path, capsys):
     rc, text, err = run(capsys, "fit", sim_csv, *FAST, "--out", tmp_path / "d")
     fit = json.loads((tmp_path / "d" / "fit.json").read_text())
     assert rc == 0 and fit["settings"]["odometry"] is False and fit["latent_units"] is None
+
+
+@pytest.mark.realdata
+def test_odometry_off_for_a_mix_says_why(route, sim_csv, tmp_path, capsys):
+    rc, _, err = run(capsys, "fit", route[0], sim_csv, "--max-iter", "3", "--inducing", "10",
+                     "--quiet", "--out", tmp_path / "mix")
+    assert rc == 0, err
+    assert "odometry off: 1 of 2 walks have no inertial streams" in err
+    assert "share no access point" in err  # a simulated floor and a museum

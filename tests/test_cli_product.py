@@ -379,3 +379,19 @@ def test_the_pdr_help_states_the_default_in_use(capsys):
 
     rc, text, _ = run(capsys, "pdr", "--help")
     assert rc == 0 and f"default {WEINBERG_K:g}" in " ".join(text.split())
+
+
+def test_walks_that_share_no_ap_are_named(sim_csv, walks_dir, tmp_path, capsys):
+    """Unrelated traces fitted together: a warning that their parts of the map are unrelated."""
+    other = tmp_path / "elsewhere.csv"
+    text = sim_csv.read_text().split("\n", 1)
+    other.write_text(text[0].replace("02:00:5e", "06:11:aa") + "\n" + text[1])
+    rc, out, err = run(capsys, "fit", sim_csv, other, "--method", "isomap", "--quiet",
+                       "--out", tmp_path / "r")
+    assert rc == 0, err
+    assert "fall into 2 groups that share no access point" in err
+    # walks that do share APs: no such warning
+    rc, _, err = run(capsys, "fit", walks_dir, "--method", "isomap", "--quiet",
+                     "--out", tmp_path / "same")
+    assert rc == 0, err
+    assert "share no access point" not in err

@@ -202,7 +202,51 @@ def odometry_setting(opts, trace) -> bool | None:
         return True
     if not takes:
         return None
+    if missing and q == 2 and len(missing) < trace.n_segments:  # some walks have them, not all
+        shown = ", ".join(missing[:3]) + (" ..." if len(missing) > 3 else "")
+        warnings.warn(f"odometry off: {len(missing)} of {trace.n_segments} walks have no inertial "
+                      f"streams ({shown}), so the map is WiFi only (latent units, not metres); "
+                      "fit the walks with inertial streams apart for a map in metres")
     return bool(q == 2 and not missing and trace.n_scans > 1)
+
+
+def unconnected_walks(trace) -> list[list[str]]:
+    """The walks of ``trace`` grouped by the access points they share: two walks are in one
+    group when a chain of walks, each sharing an AP with the next, joins them. One group (or
+    one walk) is the normal case; more mean walks that no signal can place relative to the
+    others (e.g. files of different buildings fitted together)."""
+    import numpy as np
+    from scipy.sparse import csr_matrix
+    from scipy.sparse.csgraph import connected_components
+
+    heard = np.isfinite(np.asarray(trace.rssi, float))
+    seg = np.asarray(trace.segment)
+    walks = np.unique(seg)
+    if len(walks) < 2:
+        return [list(trace.segment_names)] if len(walks) else []
+    index = {w: k for k, w in enumerate(walks)}
+    rows, cols = np.nonzero(heard)
+    # a bipartite graph of walks and APs: walks are joined through the APs they heard
+    n_w = len(walks)
+    graph = csr_matrix((np.ones(rows.size), ([index[w] for w in seg[rows]], n_w + cols)),
+                       shape=(n_w + heard.shape[1],) * 2)
+    _, label = connected_components(graph, directed=False)
+    names = list(trace.segment_names)
+    groups: dict[int, list[str]] = {}
+    for w in walks:
+        groups.setdefault(int(label[index[w]]), []).append(names[w] if w < len(names) else str(w))
+    return sorted(groups.values(), key=len, reverse=True)
+
+
+def _warn_unconnected(trace) -> None:
+    groups = unconnected_walks(trace)
+    if len(groups) > 1:
+        sizes = ", ".join(str(len(g)) for g in groups[:5]) + (" ..." if len(groups) > 5 else "")
+        example = f"'{groups[1][0]}' shares none with '{groups[0][0]}'"
+        warnings.warn(f"the {trace.n_segments} walks fall into {len(groups)} groups that share no "
+                      f"access point ({sizes} walks; {example}): no signal places one group "
+                      "relative to another, so their parts of the map are unrelated; fit each "
+                      "group (building, floor) apart")
 
 
 # ----------------------------------------------------------------------------- the fit
@@ -358,6 +402,7 @@ def _prepare_locked(opts, out: Path) -> FitJob:
     traces, label = load_inputs(opts.paths)
     parts, desc, fit_split = fit_selection(traces, label, split)
     trace = join(parts, label)
+    _warn_unconnected(trace)
     from .._jax import enable_compilation_cache
 
     enable_compilation_cache()
