@@ -271,8 +271,6 @@ GOOD = "ACCE;0.0000;999.6;0.1;0.2;9.8;3"
     ("GYRO;0.0000;999.7;0.1;0.2;3", "a GYRO line has 7 fields", None),
     ("MAGN;0.0000;999.7;0.1;0.2;0.3;3;4", "a MAGN line has 7 fields", None),
     ("AHRS;0.0000;999.7;1;2;3;0.1;0.2;3", "an AHRS line has 10 fields", None),
-    ("AHRS;0.0000;999.7;1;2;3;0.9;0.9;0.1;3", "norm 1.277", "q2"),
-    ("AHRS;0.0000;999.7;1;2;3;0.1;nan;0.3;3", "must be finite", "q3"),
     ("ACCE;0.5000;999.0;0.1;0.2;9.8;3", "goes backwards", "SensorTimestamp"),
     ("ACCE;0.0000;abc;0.1;0.2;9.8;3", "not a number", "SensorTimestamp"),
     ("ACCE;zz;999.7;0.1;0.2;9.8;3", "not a number", "AppTimestamp"),
@@ -299,6 +297,25 @@ def test_bad_lines_name_file_line_and_field(tmp_path, bad, message, field):
     assert err.path == str(path)
     assert err.line == text.splitlines().index(bad) + 1
     assert err.field == field
+
+
+@pytest.mark.parametrize("bad, message, field", [
+    ("AHRS;0.0000;999.7;1;2;3;0.9;0.9;0.1;3", "norm 1.277", "q2"),
+    ("AHRS;0.0000;999.7;1;2;3;0.1;nan;0.3;3", "must be finite", "q3"),
+    ("ACCE;0.0000;999.7;0.1;1e20;9.8;3", "beyond what a phone measures", "acc_y"),
+])
+def test_one_impossible_inertial_sample_is_dropped_with_a_warning(tmp_path, bad, message, field):
+    text = ipin_text(extra=[GOOD, bad] if bad.startswith("ACCE") else [bad])
+    path = write(tmp_path, text)
+    clean = load(write(tmp_path, ipin_text(extra=[GOOD] if bad.startswith("ACCE") else []),
+                       "clean.txt"))
+    with pytest.warns(UserWarning, match="dropped 1 inertial sample") as caught:
+        trace = load(path)
+    text_of = str(caught[0].message)
+    line = text.splitlines().index(bad) + 1
+    assert str(path) in text_of and message in text_of and f"line {line}, {field}:" in text_of
+    stream = "orientation" if bad.startswith("AHRS") else "accel"
+    assert len(getattr(trace.inertial[0], stream)) == len(getattr(clean.inertial[0], stream))
 
 
 def test_bad_inertial_lines_do_not_matter_with_inertial_false(tmp_path):

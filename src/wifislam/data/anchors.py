@@ -29,7 +29,7 @@ import numpy as np
 
 from ..errors import DataFormatError, WifiSlamError
 from .formats._fields import Where, parse_coord, parse_time
-from .formats._text import read_lines
+from .formats._text import iter_lines
 
 __all__ = ["Anchors", "read_anchors", "MAX_GAP_S"]
 
@@ -86,9 +86,7 @@ class Anchors:
 def read_anchors(path) -> Anchors:
     """Read an anchors CSV (module docstring); clear errors naming file, line and field."""
     path = Path(path)
-    lines = read_lines(path)
-    rows = [(k, line) for k, line in enumerate(lines, start=1)
-            if line.strip() and not line.lstrip().startswith("#")]
+    rows = [(k, line) for k, line in iter_lines(path) if not line.lstrip().startswith("#")]
     if not rows:
         raise DataFormatError("empty anchors file: expected a header 'trace,time,x,y' and rows",
                               path=path)

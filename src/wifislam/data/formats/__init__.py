@@ -39,7 +39,7 @@ from types import ModuleType
 
 from ...errors import DataFormatError
 from . import generic_csv, ilc, ipin, slam, uw
-from ._text import read_head
+from ._text import read_head, reading_session
 
 __all__ = ["FORMATS", "ALIASES", "detect_format", "read_trace", "supported_formats"]
 
@@ -87,8 +87,15 @@ def detect_format(path) -> str:
 
 def read_trace(path, format: str | None = None, **options):
     """Read one scan file; ``format`` (a name of :data:`FORMATS` or :data:`ALIASES`) skips
-    detection. ``options`` go to the format's ``read`` (e.g. ``max_age_s`` for ``ilc2``)."""
+    detection. ``options`` go to the format's ``read`` (e.g. ``max_age_s`` for ``ilc2``).
+
+    The file is read once even when it is a pipe (see :func:`._text.reading_session`)."""
     path = Path(path)
+    with reading_session():
+        return _read_trace(path, format, options)
+
+
+def _read_trace(path: Path, format: str | None, options: dict):
     if format is None:
         format = detect_format(path)
     elif not read_head(path).strip():

@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import dataclasses
 import warnings
+from array import array
 from typing import Mapping
 
 import numpy as np
@@ -31,6 +32,7 @@ import numpy as np
 from ...errors import DataFormatError, TraceValidationError
 from ..inertial import InertialStreams
 from ..trace import MIN_SCANS, ScanTrace
+from ._fields import check_times
 
 __all__ = ["ScanCollector", "LongTable", "order_rows", "merge_duplicate_columns", "build_trace"]
 
@@ -47,69 +49,109 @@ class LongTable:
 
 
 class ScanCollector:
-    """Collects the readings of a long file and groups them into scans by timestamp."""
+    """Collects the readings of a long file and groups them into scans by timestamp.
+
+    Memory: each reading is kept as three numbers (scan, AP, RSSI: 16 bytes) in typed arrays,
+    each scan as its time, position and first line, each AP id once; the dense ``(scans, APs)``
+    table is only built by :meth:`finish`.
+    """
 
     def __init__(self, path):
         self.path = path
-        self._scans: dict[float, dict[str, float]] = {}
-        self._first_line: dict[float, int] = {}
-        self._position: dict[float, tuple[float, float]] = {}
+        self._scan_of: dict[float, int] = {}  # time -> scan number (in order of appearance)
+        self._times = array("d")
+        self._first_line = array("q")
+        self._xy = array("d")  # (x, y) per scan, NaN when the scan has none
+        self._ap_of: dict[str, int] = {}
+        self._r_scan = array("i")
+        self._r_ap = array("i")
+        self._r_rssi = array("d")
         self._last_time = -np.inf
         self._out_of_order = False
-        self._duplicates = 0
 
-    def add_scan(self, time: float, line: int, position: tuple[float, float] | None = None) -> dict:
-        """Register the scan at ``time`` (if new) and return its readings dict."""
+    def add_scan(self, time: float, line: int, position: tuple[float, float] | None = None) -> int:
+        """Register the scan at ``time`` (if new) and return its number."""
         if time < self._last_time:
             self._out_of_order = True
-        self._last_time = max(self._last_time, time)
-        scan = self._scans.get(time)
-        if scan is None:
-            scan = self._scans[time] = {}
-            self._first_line[time] = line
-            if position is not None:
-                self._position[time] = position
-        elif position is not None and self._position.get(time) != position:
-            first = self._first_line[time]
+        elif time > self._last_time:
+            self._last_time = time
+        k = self._scan_of.get(time)
+        if k is None:
+            k = self._scan_of[time] = len(self._times)
+            self._times.append(time)
+            self._first_line.append(line)
+            self._xy.extend(position if position is not None else (np.nan, np.nan))
+        elif position is not None and (self._xy[2 * k], self._xy[2 * k + 1]) != tuple(position):
+            first = self._first_line[k]
+            known = (self._xy[2 * k], self._xy[2 * k + 1])
             raise DataFormatError(
-                f"position {position} differs from {self._position.get(time)} given on line "
-                f"{first} for the same scan (time {time:g})",
-                path=self.path, line=line, field="x",
+                f"position {tuple(position)} differs from "
+                f"{None if np.isnan(known[0]) else known} given on line {first} for the same "
+                f"scan (time {time:g})", path=self.path, line=line, field="x",
             )
-        return scan
+        return k
 
     def add(self, time: float, ap: str, rssi: float, line: int,
             position: tuple[float, float] | None = None) -> None:
         """One reading: AP ``ap`` heard at ``rssi`` dBm in the scan at ``time``."""
-        scan = self.add_scan(time, line, position)
-        old = scan.get(ap)
-        if old is not None:
-            self._duplicates += 1
-            if rssi <= old:
-                return
-        scan[ap] = rssi
+        k = self.add_scan(time, line, position)
+        j = self._ap_of.get(ap)
+        if j is None:
+            j = self._ap_of[ap] = len(self._ap_of)
+        self._r_scan.append(k)
+        self._r_ap.append(j)
+        self._r_rssi.append(rssi)
 
     def finish(self, with_positions: bool) -> LongTable:
-        """The scans in time order, as arrays; emits this file's warnings."""
+        """The scans in time order, as arrays; emits this file's warnings.
+
+        An AP read more than once in one scan keeps its strongest reading. Raises when the table
+        would be far larger than the readings (:data:`MAX_CELLS_PER_READING`).
+        """
         if self._out_of_order:
             warnings.warn(f"{self.path}: lines are not in time order; readings were grouped by "
                           "timestamp and the scans sorted by time", stacklevel=3)
-        if self._duplicates:
-            warnings.warn(f"{self.path}: {self._duplicates} repeated reading(s) of an AP within one "
-                          "scan; the strongest reading of each was kept", stacklevel=3)
-        times = sorted(self._scans)
-        ap_ids = sorted({ap for scan in self._scans.values() for ap in scan})
-        column = {ap: j for j, ap in enumerate(ap_ids)}
-        rssi = np.full((len(times), len(ap_ids)), np.nan)
-        for i, t in enumerate(times):
-            scan = self._scans[t]
-            if scan:
-                rssi[i, [column[a] for a in scan]] = list(scan.values())
+        times = np.frombuffer(self._times, dtype=np.float64) if self._times else np.zeros(0)
+        order = np.argsort(times, kind="stable")
+        row = np.empty(order.size, dtype=np.int64)
+        row[order] = np.arange(order.size)
+        names = list(self._ap_of)
+        ap_order = sorted(range(len(names)), key=names.__getitem__)
+        column = np.empty(len(names), dtype=np.int64)
+        column[ap_order] = np.arange(len(names))
+        n, p = order.size, len(names)
+        readings = len(self._r_rssi)
+        if n * p > max(MIN_CELLS, MAX_CELLS_PER_READING * readings):
+            raise DataFormatError(
+                f"{n} scans x {p} access points would make a table of {n * p:.3g} cells for "
+                f"only {readings} readings: not a scan file (or one scan per reading?)",
+                path=self.path)
+        rssi = np.full((n, p), np.nan)
+        if readings:
+            cell = (row[np.frombuffer(self._r_scan, dtype=np.int32)] * p
+                    + column[np.frombuffer(self._r_ap, dtype=np.int32)])
+            values = np.frombuffer(self._r_rssi, dtype=np.float64)
+            by = np.lexsort((values, cell))  # by cell, the strongest reading last
+            cell, values = cell[by], values[by]
+            last = np.ones(cell.size, dtype=bool)
+            last[:-1] = cell[1:] != cell[:-1]
+            duplicates = int(cell.size - last.sum())
+            if duplicates:
+                warnings.warn(f"{self.path}: {duplicates} repeated reading(s) of an AP within one "
+                              "scan; the strongest reading of each was kept", stacklevel=3)
+            rssi.reshape(-1)[cell[last]] = values[last]
         positions = None
         if with_positions:
-            positions = np.array([self._position[t] for t in times], dtype=np.float64).reshape(-1, 2)
-        lines = np.array([self._first_line[t] for t in times], dtype=np.int64)
-        return LongTable(np.array(times, dtype=np.float64), rssi, ap_ids, positions, lines)
+            positions = np.frombuffer(self._xy, dtype=np.float64).reshape(-1, 2)[order].copy()
+        lines = np.frombuffer(self._first_line, dtype=np.int64)[order].copy()
+        return LongTable(times[order].copy(), rssi, [names[j] for j in ap_order], positions,
+                         lines)
+
+
+#: :meth:`ScanCollector.finish` refuses a ``(scans, APs)`` table of more cells than this many
+#: per reading (and more than :data:`MIN_CELLS`): real files hear 5-50 % of their APs per scan.
+MAX_CELLS_PER_READING = 1000
+MIN_CELLS = 10**7
 
 
 def order_rows(path, times: np.ndarray, lines: np.ndarray) -> np.ndarray:
@@ -148,13 +190,17 @@ def build_trace(path, fmt: str, name: str, rssi: np.ndarray, times: np.ndarray, 
                 positions: np.ndarray | None = None, interpolated: np.ndarray | None = None,
                 splits: Mapping[str, np.ndarray] | None = None,
                 split_labels: Mapping[str, str] | None = None,
-                inertial: InertialStreams | None = None) -> ScanTrace:
+                inertial: InertialStreams | None = None, lines=None,
+                time_field: str = "time") -> ScanTrace:
     """A validated trace read from ``path``.
 
     ``splits`` (and their human names ``split_labels``) are only given by a reader whose data set
     defines a protocol split; no split is ever made up here. ``inertial``: the walk's inertial
     streams, on the scans' clock (None: the file has none; the trace gets ``inertial=()``).
+    ``times`` are seconds and checked by :func:`~._fields.check_times` (``lines``: the line of each
+    scan, ``time_field``: the name of the time field in the file, for the error).
     """
+    check_times(path, times, lines, time_field)
     n, p = rssi.shape
     if n < MIN_SCANS:
         raise DataFormatError(f"{n} scan(s); a trace needs at least {MIN_SCANS}", path=path)

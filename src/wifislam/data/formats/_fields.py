@@ -8,10 +8,12 @@ from __future__ import annotations
 
 import math
 
+import numpy as np
+
 from ...errors import DataFormatError
 
 __all__ = ["Where", "parse_time", "parse_coord", "parse_rssi", "is_missing", "MISSING_TOKENS",
-           "RSSI_FLOOR_DBM"]
+           "RSSI_FLOOR_DBM", "MAX_COORD_M", "MAX_ABS_TIME_S", "MAX_TIME_SPREAD_S", "check_times"]
 
 #: Cell contents that mean "not heard" in wide files (compared case-insensitively, stripped).
 MISSING_TOKENS = frozenset({"", "nan"})
@@ -25,6 +27,18 @@ MISSING_TOKENS = frozenset({"", "nan"})
 #: reading, and -300 or -1e308 are unit or export errors. (The "not heard" sentinels of the wide
 #: files, such as -100 in ``.slam`` files, are recognised before this check.)
 RSSI_FLOOR_DBM = -120.0
+
+#: The largest position coordinate accepted, metres (a building's frame, or a projected frame
+#: such as the ``.slam`` files' ~4e5 m offsets; 1e7 m is Earth's scale).
+MAX_COORD_M = 1e7
+
+#: The largest time accepted, seconds (after the format's unit conversion): unix time is ~1.7e9
+#: s, app-relative clocks start at 0; 1e13 s is 300,000 years.
+MAX_ABS_TIME_S = 1e13
+
+#: How far (seconds) a time may lie from the median time of its file (about 116 days: one file
+#: records one walk or one survey).
+MAX_TIME_SPREAD_S = 1e7
 
 
 class Where:
@@ -57,10 +71,13 @@ def parse_time(text: str, where: Where, field: str = "time", scale: float = 1.0)
 
 
 def parse_coord(text: str, where: Where, field: str) -> float:
-    """A finite position coordinate (metres)."""
+    """A finite position coordinate (metres), at most :data:`MAX_COORD_M` in magnitude."""
     value = _number(text, where, field)
     if not math.isfinite(value):
         raise where.error(f"position must be finite, got {text.strip()!r}", field)
+    if abs(value) > MAX_COORD_M:
+        raise where.error(f"position {value:g} m is out of any plausible range (|{field}| <= "
+                          f"{MAX_COORD_M:g} m)", field)
     return value
 
 
@@ -81,3 +98,31 @@ def parse_rssi(text: str, where: Where, field: str = "rssi") -> float:
 def is_missing(text: str) -> bool:
     """True for an empty or ``NaN`` cell (AP not heard)."""
     return text.strip().lower() in MISSING_TOKENS
+
+
+def check_times(path, times, lines=None, field: str = "time") -> None:
+    """Raise for a time (seconds, ``(k,)``) that is not finite, beyond :data:`MAX_ABS_TIME_S`, or
+    more than :data:`MAX_TIME_SPREAD_S` from the median of ``times``; ``lines`` ``(k,)``: the
+    line of each time, for the error (the earliest offending line is named)."""
+    t = np.asarray(times, dtype=np.float64)
+    if t.size == 0:
+        return
+    with np.errstate(invalid="ignore"):
+        finite = np.isfinite(t)
+        median = float(np.median(t[finite])) if finite.any() else 0.0
+        bad = ~finite | (np.abs(t) > MAX_ABS_TIME_S) | (np.abs(t - median) > MAX_TIME_SPREAD_S)
+    if not bad.any():
+        return
+    candidates = np.flatnonzero(bad)
+    k = int(candidates[np.argmin(np.asarray(lines)[candidates])] if lines is not None
+            else candidates[0])
+    line = None if lines is None else int(lines[k])
+    value = t[k]
+    if not finite[k]:
+        why = f"time must be finite, got {value}"
+    elif abs(value) > MAX_ABS_TIME_S:
+        why = f"time {value:g} s is out of any plausible range (|t| <= {MAX_ABS_TIME_S:g} s)"
+    else:
+        why = (f"time {value:g} s is {abs(value - median):.3g} s from the median time of the file "
+               f"({median:g} s); a file's times lie within {MAX_TIME_SPREAD_S:g} s of it")
+    raise DataFormatError(why, path=path, line=line, field=field)

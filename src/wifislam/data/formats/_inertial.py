@@ -3,38 +3,75 @@
 A reader makes one :class:`StreamCollector` per stream (``accel``, ``gyro``, ``orientation``,
 ``magnet``), hands it the raw text fields of each sample line (:meth:`StreamCollector.add`) and
 finally asks :func:`build_streams` for the :class:`~wifislam.data.inertial.InertialStreams`.
-Parsing is plain Python (``float`` on each field into preallocated-by-append lists, one
-``np.array`` at the end): about 1 us per field, so the ~10^5 sample lines of a phone walk take a
-fraction of a second. The checks, all raised as :class:`~wifislam.errors.DataFormatError` naming
-file, line and field:
+Parsing is plain Python (``float`` on each field, kept in typed arrays: 8 bytes a number, plus
+the line number), one numpy view at the end: about 1 us per field, so the ~10^5 sample lines of
+a phone walk take a fraction of a second. The checks, raised as
+:class:`~wifislam.errors.DataFormatError` naming file, line and field:
 
-* every value is a number (a non-number names its field) and finite;
+* every value is a number (a non-number names its field);
 * the line has the stream's field count (the reader checks it, it knows the layout);
-* the stream's times never go backwards (equal times are allowed);
-* an orientation is a unit quaternion: ``w, x, y, z`` given, or ``x, y, z`` only, in which case
-  ``w = sqrt(max(0, 1 - x^2 - y^2 - z^2))`` (Android's convention for a rotation vector without
-  its 4th value, so ``w >= 0``). A norm within :data:`UNIT_TOLERANCE` of 1 is normalised;
-  further off is an error (the values are not a quaternion: wrong columns, or Euler angles).
+* the stream's times never go backwards (equal times are allowed), are finite and plausible
+  (:func:`~._fields.check_times`).
+
+**Outliers.** A sample that no phone can measure is dropped and counted: a value that is not
+finite, an acceleration component beyond :data:`ACCEL_LIMIT` (16 g, the largest accelerometer
+range of phones), an angular rate component beyond :data:`GYRO_LIMIT` (35 rad/s = 2000 deg/s,
+the largest gyroscope range), a magnetic field component beyond :data:`MAGNET_LIMIT` (10,000 uT;
+phone magnetometers saturate near 4,900 uT, the Earth's field is 25-65 uT), or an orientation
+that is not a unit quaternion. An orientation is ``w, x, y, z`` given, or ``x, y, z`` only, in
+which case ``w = sqrt(max(0, 1 - x^2 - y^2 - z^2))`` (Android's convention for a rotation vector
+without its 4th value, so ``w >= 0``); a norm within :data:`UNIT_TOLERANCE` of 1 is normalised,
+further off (including a vector part longer than ``1 + UNIT_TOLERANCE``) is an outlier.
+:func:`build_streams` warns once per file with the counts; when more than
+:data:`MAX_OUTLIER_FRACTION` of a stream's samples are outliers the file is refused instead,
+naming the first outlier's line and field (the values are then wrong columns or units, not
+glitches).
 """
 
 from __future__ import annotations
 
 import math
+import warnings
+from array import array
 
 import numpy as np
 
 from ..inertial import STREAMS, InertialStreams, Stream
-from ._fields import Where
+from ._fields import Where, check_times
 
-__all__ = ["StreamCollector", "build_streams", "UNIT_TOLERANCE", "fit_clock", "ClockFit"]
+__all__ = ["StreamCollector", "build_streams", "UNIT_TOLERANCE", "fit_clock", "ClockFit",
+           "ACCEL_LIMIT", "GYRO_LIMIT", "MAGNET_LIMIT", "MAX_OUTLIER_FRACTION"]
 
-#: How far from 1 the norm of a file's orientation quaternion may be before it is an error
+#: How far from 1 the norm of a file's orientation quaternion may be before it is an outlier
 #: (within it, the quaternion is normalised).
 UNIT_TOLERANCE = 1e-2
+
+#: The largest acceleration component accepted, m/s^2 (16 g).
+ACCEL_LIMIT = 16 * 9.80665
+#: The largest angular rate component accepted, rad/s (about 2000 deg/s).
+GYRO_LIMIT = 35.0
+#: The largest magnetic field component accepted, uT.
+MAGNET_LIMIT = 1e4
+#: A stream with more outliers than this fraction of its samples makes the file an error.
+MAX_OUTLIER_FRACTION = 0.1
+
+_LIMITS = {"accel": (ACCEL_LIMIT, "16 g"), "gyro": (GYRO_LIMIT, f"{GYRO_LIMIT:g} rad/s"),
+           "magnet": (MAGNET_LIMIT, f"{MAGNET_LIMIT:g} uT")}
 
 
 def _shown(text: str) -> str:
     return text if len(text) <= 40 else text[:37] + "..."
+
+
+class Outliers:
+    """The samples :meth:`StreamCollector.stream` dropped: how many of how many, and the first
+    one's line, field and reason."""
+
+    __slots__ = ("name", "count", "total", "line", "field", "reason")
+
+    def __init__(self, name, count, total, line, field, reason):
+        self.name, self.count, self.total = name, count, total
+        self.line, self.field, self.reason = line, field, reason
 
 
 class StreamCollector:
@@ -42,10 +79,11 @@ class StreamCollector:
 
     ``add(time_text, value_texts, line)``; for ``orientation`` the value texts are ``x, y, z`` or
     ``x, y, z, w`` (note the order: ``w`` last, as Android and the IPIN logs write it) and the
-    stream holds ``w, x, y, z``.
+    stream holds ``w, x, y, z``. After :meth:`stream`, ``outliers`` says what was dropped.
     """
 
-    __slots__ = ("path", "name", "fields", "time_field", "times", "values", "lines", "_last")
+    __slots__ = ("path", "name", "fields", "time_field", "times", "values", "lines", "_last",
+                 "outliers")
 
     def __init__(self, path, name: str, fields: tuple[str, ...], time_field: str = "time"):
         if name not in STREAMS:
@@ -56,10 +94,11 @@ class StreamCollector:
             fields = (*fields, "w")
         self.fields = tuple(fields)  #: names of the value fields, for errors
         self.time_field = time_field
-        self.times: list[float] = []
-        self.values: list[list[float]] = []
-        self.lines: list[int] = []
+        self.times = array("d")
+        self.values = array("d")  # STREAMS[name] values per sample; orientation: x, y, z, w
+        self.lines = array("q")
         self._last = -math.inf
+        self.outliers: Outliers | None = None
 
     def __len__(self) -> int:
         return len(self.times)
@@ -82,9 +121,12 @@ class StreamCollector:
                              self.time_field)
         self._last = t
         if self.name == "orientation" and len(values) == 3:
-            values.append(math.nan)  # w: from the unit norm, in build_streams
+            values.append(math.nan)  # w: from the unit norm, in stream()
+        if len(values) != STREAMS[self.name]:
+            raise self.error(line, f"{self.name} needs {STREAMS[self.name]} values, got "
+                             f"{len(values)}")
         self.times.append(t)
-        self.values.append(values)
+        self.values.extend(values)
         self.lines.append(line)
 
     def _raise_not_a_number(self, time_text, value_texts, line):
@@ -96,59 +138,94 @@ class StreamCollector:
         raise AssertionError("unreachable")  # pragma: no cover
 
     def stream(self, times: np.ndarray | None = None) -> Stream | None:
-        """The samples as a :class:`Stream` (None when there are none), after the checks;
-        ``times`` replaces the file's times (e.g. mapped onto another clock)."""
+        """The samples as a :class:`Stream` (None when there are none), after the checks and
+        without the outliers; ``times`` replaces the file's times (e.g. mapped onto another
+        clock). Raises when more than :data:`MAX_OUTLIER_FRACTION` of the samples are outliers."""
         if not self.times:
             return None
-        t = np.array(self.times if times is None else times, dtype=np.float64)
-        v = np.array(self.values, dtype=np.float64)
-        self._check_finite(t, v)
+        t = np.frombuffer(self.times, dtype=np.float64) if times is None else \
+            np.asarray(times, dtype=np.float64)
+        v = np.frombuffer(self.values, dtype=np.float64).reshape(t.size, -1)
+        lines = np.frombuffer(self.lines, dtype=np.int64)
+        check_times(self.path, t, lines, self.time_field)
         if self.name == "orientation":
-            v = self._quaternions(v)
-        return Stream(t, v)
-
-    def _check_finite(self, t: np.ndarray, v: np.ndarray) -> None:
-        bad_t = ~np.isfinite(t)
-        bad_v = ~np.isfinite(v)
-        if self.name == "orientation":
-            bad_v[:, 3] &= ~np.isnan(v[:, 3])  # a missing w is NaN on purpose
-        bad = bad_t | bad_v.any(axis=1)
+            v, bad, why = self._quaternions(v)
+        else:
+            bad, why = self._out_of_range(v)
+        self.outliers = None
         if bad.any():
             k = int(np.argmax(bad))
-            if bad_t[k]:
-                raise self.error(self.lines[k], f"time must be finite, got {t[k]}", self.time_field)
-            j = int(np.argmax(bad_v[k]))
-            field = self.fields[j]
-            raise self.error(self.lines[k], f"{self.name} value must be finite, got {v[k, j]}",
-                             field)
+            field, reason = why(k)
+            self.outliers = Outliers(self.name, int(bad.sum()), t.size, int(lines[k]), field,
+                                     reason)
+            if bad.sum() > MAX_OUTLIER_FRACTION * t.size:
+                raise self.error(int(lines[k]), f"{reason} ({int(bad.sum())} of {t.size} "
+                                 f"{self.name} samples are outliers, more than "
+                                 f"{MAX_OUTLIER_FRACTION:.0%}: wrong columns or units?)", field)
+            t, v = t[~bad], v[~bad]
+        return Stream(t, v)
 
-    def _quaternions(self, xyzw: np.ndarray) -> np.ndarray:
-        """(k, 4) ``x, y, z, w`` (w NaN = not given) -> unit ``w, x, y, z``."""
+    def _out_of_range(self, v: np.ndarray):
+        """(k,) outlier mask of accel / gyro / magnet values, and the reason of sample k."""
+        limit, shown = _LIMITS[self.name]
+        with np.errstate(invalid="ignore"):
+            bad_v = ~(np.abs(v) <= limit)  # NaN, inf and beyond the limit
+
+        def why(k):
+            j = int(np.argmax(bad_v[k]))
+            value = v[k, j]
+            if not math.isfinite(value):
+                return self.fields[j], f"{self.name} value must be finite, got {value}"
+            return self.fields[j], (f"{self.name} value {value:g} is beyond what a phone "
+                                    f"measures (|value| <= {shown})")
+        return bad_v.any(axis=1), why
+
+    def _quaternions(self, xyzw: np.ndarray):
+        """(k, 4) ``x, y, z, w`` (w NaN = not given) -> unit ``w, x, y, z``, the outlier mask
+        and the reason of sample k."""
         xyz = xyzw[:, :3]
-        s = np.einsum("ij,ij->i", xyz, xyz)
         given = ~np.isnan(xyzw[:, 3])
-        w = np.where(given, xyzw[:, 3], np.sqrt(np.maximum(0.0, 1.0 - s)))
-        norm = np.sqrt(s + w * w)
-        off = np.abs(norm - 1.0) > UNIT_TOLERANCE
-        if off.any():
-            k = int(np.argmax(off))
+        with np.errstate(invalid="ignore", over="ignore"):
+            s = np.einsum("ij,ij->i", xyz, xyz)
+            w = np.where(given, xyzw[:, 3], np.sqrt(np.maximum(0.0, 1.0 - s)))
+            norm = np.sqrt(s + w * w)
+            finite = np.isfinite(xyz).all(axis=1) & np.isfinite(w)
+            off = ~finite | ~(np.abs(norm - 1.0) <= UNIT_TOLERANCE)
+
+        def why(k):
+            if not finite[k]:
+                j = int(np.argmax(~np.isfinite(xyzw[k])))
+                return self.fields[j], f"{self.name} value must be finite, got {xyzw[k, j]}"
             x, y, z = xyz[k]
             if given[k]:
                 what = f"the quaternion (x, y, z, w) = ({x:g}, {y:g}, {z:g}, {w[k]:g}) has norm"
             else:
                 what = f"the rotation vector (x, y, z) = ({x:g}, {y:g}, {z:g}) has norm"
-            raise self.error(self.lines[k], f"{what} {norm[k]:.4g}; an orientation must be a "
-                             f"unit quaternion (within {UNIT_TOLERANCE:g})",
-                             self.fields[3] if given[k] else self.fields[0])
-        q = np.column_stack([w, xyz])
-        return q / norm[:, None]
+            return (self.fields[3] if given[k] else self.fields[0],
+                    f"{what} {norm[k]:.4g}; an orientation must be a unit quaternion (within "
+                    f"{UNIT_TOLERANCE:g})")
+        keep = ~off
+        q = np.zeros_like(xyzw)
+        q[keep, 0] = w[keep]
+        q[keep, 1:] = xyz[keep]
+        q[keep] /= norm[keep, None]
+        return q, off, why
 
 
 def build_streams(collectors, times: dict | None = None) -> InertialStreams | None:
     """The :class:`InertialStreams` of the collectors (by stream name), None when all are empty;
-    ``times``: stream name -> times replacing the file's (see :meth:`StreamCollector.stream`)."""
+    ``times``: stream name -> times replacing the file's (see :meth:`StreamCollector.stream`).
+    Warns once (one line) when outliers were dropped, with their count per stream."""
     times = times or {}
+    collectors = list(collectors)
     streams = {c.name: c.stream(times.get(c.name)) for c in collectors}
+    dropped = [c.outliers for c in collectors if c.outliers is not None]
+    if dropped:
+        path = collectors[0].path
+        parts = "; ".join(f"{o.name} {o.count} of {o.total} (first: line {o.line}, {o.field}: "
+                          f"{o.reason})" for o in dropped)
+        warnings.warn(f"{path}: dropped {sum(o.count for o in dropped)} inertial sample(s) with "
+                      f"values no phone measures: {parts}", stacklevel=3)
     if all(s is None for s in streams.values()):
         return None
     return InertialStreams(**streams)

@@ -67,16 +67,16 @@ def named_columns(path, header_line: int, header: list[str], required: tuple, op
     return {name: lowered.index(name) for name in required + optional if name in lowered}
 
 
-def _rows(path, lines: list[str]):
-    """(line number, fields) of the non-blank lines."""
-    for k, line in enumerate(lines, start=1):
-        if line.strip():
-            yield k, split_csv_line(line, Where(path, k))
+def _rows(path, lines):
+    """(line number, fields) of the (line number, text) pairs of non-blank lines."""
+    for k, line in lines:
+        yield k, split_csv_line(line, Where(path, k))
 
 
-def read_wide(path, lines: list[str], fmt: str, name: str, missing: float | None = None,
+def read_wide(path, lines, fmt: str, name: str, missing: float | None = None,
               inertial=None):
-    """Parse the wide table in ``lines`` (header first) into a trace of format ``fmt``.
+    """Parse the wide table in ``lines`` (``(line number, text)`` of the non-blank lines, header
+    first, as :func:`~._text.iter_lines` gives them) into a trace of format ``fmt``.
 
     ``missing``: a value that means "not heard" besides empty and ``NaN`` cells (None: no such
     value). ``inertial``: the walk's :class:`~wifislam.data.inertial.InertialStreams`, if any.
@@ -126,7 +126,7 @@ def read_wide(path, lines: list[str], fmt: str, name: str, missing: float | None
     rssi, ap_ids = merge_duplicate_columns(path, rssi[order], list(ap_ids))
     pos = np.array(positions, dtype=np.float64).reshape(-1, 2)[order] if has_xy else None
     return build_trace(path, fmt, name, rssi, times[order], ap_ids, positions=pos,
-                       inertial=inertial)
+                       inertial=inertial, lines=np.array(line_numbers, dtype=np.int64)[order])
 
 
 def _reading(cell: str, where: Where, ap: str, missing: float | None) -> float:

@@ -40,13 +40,14 @@ header line that show what the header holds.
 from __future__ import annotations
 
 import csv
+import itertools
 import warnings
 
 from ...errors import DataFormatError
 from . import inertial_csv
 from ._assemble import ScanCollector, build_trace
 from ._fields import Where, parse_coord, parse_rssi, parse_time
-from ._text import display_name, read_lines
+from ._text import display_name, iter_lines
 from ._wide import header_error, named_columns, read_wide, shown_header, split_csv_line
 
 __all__ = ["NAME", "LAYOUTS", "sniff", "layout_of", "read"]
@@ -108,11 +109,11 @@ def read(path, layout: str | None = None, missing: float | None = None, inertial
     inertial_path : path-like, optional
         The inertial CSV of this walk, when it is not named after it.
     """
-    lines = read_lines(path)
-    header_line = next((k for k, line in enumerate(lines, start=1) if line.strip()), None)
+    lines = iter_lines(path)
+    header_line, header_text = next(lines, (None, ""))
     if header_line is None:
         raise DataFormatError("file is empty", path=path)
-    header = split_csv_line(lines[header_line - 1], Where(path, header_line))
+    header = split_csv_line(header_text, Where(path, header_line))
     if inertial_csv.is_inertial_header([h.lower() for h in header]):
         raise DataFormatError(
             "this is an inertial CSV (time,sensor,x,y,z[,w]), not a WiFi scan file: it is read "
@@ -129,7 +130,7 @@ def read(path, layout: str | None = None, missing: float | None = None, inertial
             f"unknown CSV layout {layout!r} (known: {', '.join(LAYOUTS)})",
             path=path, line=header_line)
     if layout == "csv-wide":
-        trace = read_wide(path, lines, layout, display_name(path), missing=missing,
+        trace = read_wide(path, itertools.chain([(header_line, header_text)], lines), layout, display_name(path), missing=missing,
                           inertial=streams)
     else:
         if missing is not None:
@@ -176,15 +177,13 @@ def _long_columns(path, header_line: int, header: list[str]) -> dict[str, int]:
     return col
 
 
-def _read_long(path, lines: list[str], header_line: int, header: list[str], streams=None):
+def _read_long(path, lines, header_line: int, header: list[str], streams=None):
+    """The long table in ``lines``: the ``(line number, text)`` pairs after the header."""
     col = _long_columns(path, header_line, header)
     has_xy = "x" in col
     width = len(header)
     collector = ScanCollector(path)
-    for number in range(header_line + 1, len(lines) + 1):
-        line = lines[number - 1]
-        if not line.strip():
-            continue
+    for number, line in lines:
         where = Where(path, number)
         fields = split_csv_line(line, where)
         if len(fields) != width:
@@ -203,4 +202,4 @@ def _read_long(path, lines: list[str], header_line: int, header: list[str], stre
             collector.add(t, ap, parse_rssi(fields[col["rssi"]], where), number, position)
     table = collector.finish(with_positions=has_xy)
     return build_trace(path, "csv-long", display_name(path), table.rssi, table.times,
-                       table.ap_ids, positions=table.positions, inertial=streams)
+                       table.ap_ids, positions=table.positions, inertial=streams, lines=table.lines)

@@ -21,7 +21,7 @@ are read, all others (``_UNCALIBRATED`` duplicates, beacons, ...) are ignored:
     or ``w`` when it is not an integer (a phone writing ``values[3]``; an integer-valued ``w``
     can only be 0 or +-1, where both readings give the same rotation); two or three values are
     ``w accuracy`` or ``w heading_accuracy accuracy`` (Android's ``values[3]``, ``values[4]``
-    and the status). A norm within 1e-2 of 1 is normalised, further off is an error.
+    and the status). A norm within 1e-2 of 1 is normalised, further off is an outlier.
 
 Rules
 -----
@@ -41,8 +41,10 @@ Rules
 * Inertial (``inertial=True``, the default): the four streams become the trace's
   ``inertial=(InertialStreams,)``; a file without inertial lines (e.g. ``wifi_waypoint_only``)
   gives ``inertial=()``. ``inertial=False`` skips those lines (faster). A non-number, a wrong
-  field count, a non-finite value, a time earlier than the stream's previous sample or a
-  rotation vector that is not (nearly) unit is an error naming file, line and field.
+  field count or a time earlier than the stream's previous sample is an error naming file,
+  line and field; a sample no phone can measure (a non-finite value, beyond 16 g or 35 rad/s,
+  a rotation vector that is not (nearly) unit) is dropped with a warning, or the file refused
+  when more than 10 % of a stream are such (:mod:`._inertial`).
 * No splits: the competition defines no train/test split within a trajectory.
 
 :func:`read_floor` reads every trajectory file of a folder (one trace per file).
@@ -58,9 +60,9 @@ import numpy as np
 
 from ...errors import DataFormatError
 from ._assemble import ScanCollector, build_trace
-from ._fields import Where, parse_coord, parse_rssi, parse_time
+from ._fields import Where, check_times, parse_coord, parse_rssi, parse_time
 from ._inertial import StreamCollector, build_streams
-from ._text import display_name, read_head, read_lines
+from ._text import display_name, iter_lines, read_head
 
 __all__ = ["NAME", "sniff", "read", "read_floor"]
 
@@ -99,10 +101,11 @@ def read(path, max_age_s: float | None = None, inertial: bool = True):
     max_age_ms = None if max_age_s is None else float(max_age_s) * 1000.0
     collector = ScanCollector(path)
     waypoints: dict[float, list[tuple[float, float]]] = {}
+    waypoint_lines: dict[float, int] = {}
     streams = {kind: StreamCollector(path, name, ("x", "y", "z"), time_field="unix_ms")
                for kind, name in INERTIAL_TYPES.items()} if inertial else {}
-    for number, line in enumerate(read_lines(path), start=1):
-        if not line.strip() or line.startswith("#"):
+    for number, line in iter_lines(path):
+        if line.startswith("#"):
             continue
         fields = line.split("\t")
         if len(fields) < 2 or not fields[1].startswith("TYPE_"):
@@ -141,13 +144,17 @@ def read(path, max_age_s: float | None = None, inertial: bool = True):
             t_ms = parse_time(fields[0], where, "unix_ms")
             xy = (parse_coord(fields[2], where, "x"), parse_coord(fields[3], where, "y"))
             waypoints.setdefault(t_ms, []).append(xy)
+            waypoint_lines.setdefault(t_ms, number)
     table = collector.finish(with_positions=False)
     positions = interpolated = None
     if waypoints:
+        check_times(path, np.array(list(waypoint_lines)) / 1000.0,
+                    np.array(list(waypoint_lines.values())), "unix_ms")
         positions, interpolated = _interpolate(table.times, waypoints)
     return build_trace(path, NAME, display_name(path), table.rssi, table.times / 1000.0,
                        table.ap_ids, positions=positions, interpolated=interpolated,
-                       inertial=build_streams(streams.values()) if streams else None)
+                       inertial=build_streams(streams.values()) if streams else None,
+                       lines=table.lines, time_field="unix_ms")
 
 
 def _rotation_values(fields: list[str], path, number: int) -> list[str]:

@@ -24,9 +24,11 @@ columns, e.g. ``accuracy``, are ignored)::
 =============== ======================================================================
 
 Rows of the sensors may interleave in any way, but each sensor's times must not go backwards.
-A quaternion whose norm is within 1e-2 of 1 is normalised; further off is an error, as are a
-non-number, a non-finite value, a wrong field count and an unknown sensor name (each naming
-file, line and field).
+A quaternion whose norm is within 1e-2 of 1 is normalised. A non-number, a wrong field count
+and an unknown sensor name are errors naming file, line and field; a sample no phone can
+measure (a non-finite value, beyond 16 g or 35 rad/s, a quaternion that is not (nearly) unit)
+is dropped with a warning, or the file refused when more than 10 % of a stream are such
+(:mod:`._inertial`).
 
 **Pairing.** The inertial file of ``walk.csv`` is ``walk.imu.csv`` (or ``walk.imu.csv.gz``) in
 the same folder: the WiFi file's name without ``.gz`` and without its last suffix, plus
@@ -43,7 +45,7 @@ from ...errors import DataFormatError
 from ..inertial import STREAMS, InertialStreams
 from ._fields import Where
 from ._inertial import StreamCollector, build_streams
-from ._text import read_lines
+from ._text import iter_lines
 from ._wide import named_columns, split_csv_line
 
 __all__ = ["SUFFIX", "is_inertial_header", "sniff", "companion_path", "read_streams"]
@@ -90,21 +92,18 @@ def _columns(path, header_line: int, header: list[str]) -> dict[str, int]:
 
 def read_streams(path) -> InertialStreams | None:
     """The inertial streams of the CSV at ``path`` (None when it has no sample)."""
-    lines = read_lines(path)
-    header_line = next((k for k, line in enumerate(lines, start=1) if line.strip()), None)
+    lines = iter_lines(path)
+    header_line, header_text = next(lines, (None, ""))
     if header_line is None:
         raise DataFormatError("inertial CSV is empty (it needs a header: time,sensor,x,y,z,w)",
                               path=path)
-    header = split_csv_line(lines[header_line - 1], Where(path, header_line))
+    header = split_csv_line(header_text, Where(path, header_line))
     col = _columns(path, header_line, header)
     width = len(header)
     it, isens, ix, iy, iz = (col[n] for n in _REQUIRED)
     iw = col.get("w")
     streams = {name: StreamCollector(path, name, ("x", "y", "z")) for name in STREAMS}
-    for number in range(header_line + 1, len(lines) + 1):
-        line = lines[number - 1]
-        if not line.strip():
-            continue
+    for number, line in lines:
         fields = (split_csv_line(line, Where(path, number)) if '"' in line
                   else [f.strip() for f in line.split(",")])
         if len(fields) != width:

@@ -61,9 +61,11 @@ Rules
   intervals and sit on the scans' clock (in the 28 IPIN 2023 logs: slope within 2e-5 of 1, the
   fit straight to 1 ms over the whole walk, residuals with a robust spread of 2-4 ms, p99 12-47
   ms and a few app stalls of up to 0.33 s, all from the app's read delays). A non-number, a
-  wrong field count, a non-finite value, a ``SensorTimestamp`` earlier than the sensor's
-  previous one, or an orientation that is not (nearly) unit is an error naming file, line and
-  field. ``inertial=False`` skips these lines (faster).
+  wrong field count or a ``SensorTimestamp`` earlier than the sensor's previous one is an
+  error naming file, line and field; a sample no phone can measure (a non-finite value, beyond
+  16 g or 35 rad/s, an orientation that is not (nearly) unit) is dropped with a warning, or the
+  file refused when more than 10 % of a stream are such (:mod:`._inertial`).
+  ``inertial=False`` skips these lines (faster).
 * RSSI: finite, negative and not below the physical floor (-120 dBm). No splits.
 """
 
@@ -78,9 +80,9 @@ import numpy as np
 
 from ...errors import DataFormatError
 from ._assemble import ScanCollector, build_trace
-from ._fields import Where, parse_rssi, parse_time
+from ._fields import Where, check_times, parse_rssi, parse_time
 from ._inertial import StreamCollector, build_streams, fit_clock
-from ._text import display_name, read_lines
+from ._text import display_name, iter_lines
 
 __all__ = ["NAME", "sniff", "read", "read_landmarks", "Landmarks", "default_origin", "project",
            "ORIGIN_ROUNDING_DEG"]
@@ -210,7 +212,7 @@ def _landmarks(rows: list[tuple]) -> Landmarks:
 def read_landmarks(path) -> Landmarks:
     """The ground-truth landmarks (``POSI`` lines) of a logfile, sorted by time."""
     rows = []
-    for number, line in enumerate(read_lines(path), start=1):
+    for number, line in iter_lines(path):
         if line.startswith("POSI;"):
             rows.append(_posi(_fields_of(line), Where(path, number)))
     return _landmarks(rows)
@@ -258,8 +260,8 @@ def read(path, origin=None, scan_gap_s: float = 0.5, floor: int | None = None,
             app[kind] = []
     wifi: list[tuple[float, int, str, str]] = []  # app time, line, bssid, rss text
     posi: list[tuple] = []
-    for number, line in enumerate(read_lines(path), start=1):
-        if not line or line[0] == "%" or not line.strip():
+    for number, line in iter_lines(path):
+        if line[0] == "%":
             continue
         if line[4:5] != ";":
             raise Where(path, number).error(
@@ -290,7 +292,9 @@ def read(path, origin=None, scan_gap_s: float = 0.5, floor: int | None = None,
             posi.append(_posi(_fields_of(line), Where(path, number)))
     table = _scans(path, wifi, scan_gap_s)
     times = table.times
+    check_times(path, times, table.lines, "AppTimestamp")
     landmarks = _landmarks(posi)
+    check_times(path, landmarks.times, landmarks.lines, "AppTimestamp")
     positions = interpolated = None
     keep = None
     if landmarks.times.size:

@@ -20,7 +20,7 @@ Detection tells a ``.slam`` file from a generic wide CSV by its content: the hea
 from __future__ import annotations
 
 from ..trace import MIN_SCANS, ScanTrace
-from ._text import display_name, read_lines
+from ._text import display_name, iter_lines
 from ._wide import read_wide
 
 __all__ = ["NAME", "sniff", "read", "NOT_HEARD_DBM", "CLASSIC_SPLITS"]
@@ -64,7 +64,7 @@ def read(path, missing: float | None = NOT_HEARD_DBM):
 
     The classic files of :data:`CLASSIC_SPLITS` get their ``train``/``test`` split.
     """
-    trace = read_wide(path, read_lines(path), NAME, display_name(path), missing=missing)
+    trace = read_wide(path, iter_lines(path), NAME, display_name(path), missing=missing)
     return _with_classic_split(trace)
 
 

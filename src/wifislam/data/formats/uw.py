@@ -28,7 +28,7 @@ import numpy as np
 from ..trace import MIN_SCANS
 from ._assemble import ScanCollector, build_trace
 from ._fields import Where, parse_coord, parse_rssi, parse_time
-from ._text import display_name, read_lines
+from ._text import display_name, iter_lines
 
 __all__ = ["NAME", "sniff", "read", "CLASSIC_SCANS", "CLASSIC_APS", "CLASSIC_TRAIN_SCANS"]
 
@@ -80,10 +80,8 @@ def read(path, train_scans: int | None = None):
         When ``train_scans`` leaves fewer than 3 scans in the train or the test part.
     """
     collector = ScanCollector(path)
-    for number, line in enumerate(read_lines(path), start=1):
+    for number, line in iter_lines(path):
         parts = line.split()
-        if not parts:
-            continue
         where = Where(path, number)
         if len(parts) != 5:
             raise where.error(f"expected 5 fields ({' '.join(_FIELDS)}), found {len(parts)}")
@@ -106,7 +104,8 @@ def read(path, train_scans: int | None = None):
         splits = _split(CLASSIC_TRAIN_SCANS, n)
         labels = {"train": "lap 1", "test": "lap 2"}
     return build_trace(path, NAME, display_name(path), table.rssi, table.times, table.ap_ids,
-                       positions=table.positions, splits=splits, split_labels=labels)
+                       positions=table.positions, splits=splits, split_labels=labels,
+                       lines=table.lines)
 
 
 def _split(train_scans: int, n: int) -> dict:
