@@ -395,3 +395,19 @@ def test_walks_that_share_no_ap_are_named(sim_csv, walks_dir, tmp_path, capsys):
                      "--out", tmp_path / "same")
     assert rc == 0, err
     assert "share no access point" not in err
+
+
+def test_a_collapsed_map_is_said_and_recorded(tmp_path, capsys):
+    """One informative scan among identical ones: the map collapses, and fit says so."""
+    path = tmp_path / "flat.csv"
+    rows = ["time,ap,rssi"]
+    for i in range(30):
+        levels = (-50, -60, -80) if i == 10 else (-70, -70, -70)
+        rows += [f"{1.5 * i:.1f},aa:bb:cc:dd:ee:0{j},{v}" for j, v in enumerate(levels)]
+    path.write_text("\n".join(rows) + "\n")
+    rc, out, err = run(capsys, "fit", path, "--method", "gplvm", "--latent-dim", "2",
+                       "--max-iter", "20", "--out", tmp_path / "r")
+    assert rc == 0, err
+    assert "the map collapsed to a point" in err and "degenerate map:" in out
+    fit = json.loads((tmp_path / "r" / "fit.json").read_text())
+    assert fit["degenerate"].startswith("the map collapsed to a point")

@@ -127,6 +127,8 @@ def _report_fit(args, job, summary) -> int:
     unit = "epochs" if summary.solver == "svi" else "iterations"
     say(args, f"{summary.iterations} {unit} in {summary.wall_time_s:.1f} s, "
                f"{summary.stop_note()}")
+    if summary.degenerate:  # said as a warning too; here beside the stop note it qualifies
+        say(args, f"degenerate map: {summary.degenerate}")
     if summary.objective is not None:
         say(args, f"{label_obj} {summary.objective:.6g}")
     if summary.latent_units == "m" and summary.ate_rigid_m:

@@ -144,6 +144,7 @@ def write_fit_outputs(out: Path, model, trace: ScanTrace, extra: dict | None = N
         "ate_rigid_m": metres.get("rigid"),
         "ate_absolute_m": metres.get("absolute"),
         "walks": int(trace.n_segments),
+        "degenerate": getattr(model, "degenerate_", None),
         **(extra or {}),
     })
     summary.write(out / FitSummary.FILE)

@@ -110,6 +110,9 @@ class FitSummary(Record):
     ate_absolute_m: dict | None = None
     #: ``{"file", "count"}`` of the anchors the fit used
     anchors: dict | None = None
+    #: why the fitted map is degenerate (every scan in one spot), or None
+    #: (:func:`~wifislam.models.base.map_collapse`)
+    degenerate: str | None = None
     input_files: list = dataclasses.field(default_factory=list)
     fit_split: str | None = None
     #: e.g. "lap 1 of uw-floor: 215 of 394 scans"
