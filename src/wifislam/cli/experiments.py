@@ -74,7 +74,8 @@ def cmd_demo(args):
         result.write(stage / "evaluation.json")
         figures.save_figure(
             figures.plot_localization(loc.positions, loc.positions_true, loc.errors,
-                                      title="demo: lap 2 localized on the lap-1 map"),
+                                      title="demo: lap 2 localized on the lap-1 map",
+                                      placed=loc.placed, position_source=loc.position_source),
             stage / "localization.png")
         draw_signal_maps(model, [default_map_ap(model)], stage / "maps")
         write_report(stage)  # the report is part of the run

@@ -139,7 +139,8 @@ def cmd_evaluate(args):
         if loc.positions_true is not None and model.train_positions_ is not None:
             fig = figures.plot_localization(loc.positions, loc.positions_true, loc.errors,
                                             title=f"{model.method}: {held_out.name} localized",
-                                            segment=held_out.segment)
+                                            segment=held_out.segment, placed=loc.placed,
+                                            position_source=loc.position_source)
             figures.save_figure(fig, run / "localization.png")
     print(_evaluation_table(result))
     say(args, f"wrote {path}" + (" and localization.png" if loc.positions_true is not None

@@ -196,18 +196,22 @@ def draw_fit_figures(out: Path, model, trace: ScanTrace, summary: FitSummary) ->
         # landmark); the others stay NaN in the aligned panel
         ok = np.isfinite(trace.positions).all(axis=1)
         aligned = np.full((trace.n_scans, 2), np.nan)
-        if ok.sum() >= 3:
+        if ok.sum() >= 3:  # a map in metres: its rigid alignment, the headline (no scale)
             aligned[ok] = align_trajectory(model.latent_map(metric=metric)[ok],
                                            trace.positions[ok],
-                                           allow_reflection=model.allows_mirror)[0]
-        block = scaled if metric else raw
+                                           allow_reflection=model.allows_mirror,
+                                           with_scale=not in_metres)[0]
+        block = summary.ate_rigid_m if in_metres else (scaled if metric else raw)
         ate = block["rmse"] if block else None
     odo = getattr(model, "odometry_", None)  # anchors, when the fit had known positions
     anchors = (odo.anchor_index, odo.anchor_xy) if odo is not None and odo.n_anchors else None
     fig = figures.plot_trajectory(latent, _time_in_walk(trace), trace.positions, aligned,
                                   title=title, segment=trace.segment,
                                   segment_names=list(trace.segment_names),
-                                  axis_labels=axis_labels(model), ate=ate, anchors=anchors)
+                                  axis_labels=axis_labels(model), ate=ate, anchors=anchors,
+                                  **(dict(map_label="map (metres)",
+                                          alignment="after the best rigid transform, no mirror")
+                                     if getattr(model, "map_in_metres", False) else {}))
     figures.save_figure(fig, out / "trajectory.png")
     history = summary.elbo_history
     if len(history) > 1:

@@ -89,6 +89,8 @@ def plot_trajectory(
     segment_names: Sequence[str] | None = None,
     axis_labels: tuple[str, str] = ("z1", "z2"),
     anchors=None,
+    map_label: str = "latent trajectory",
+    alignment: str = "after similarity alignment",
 ) -> Figure:
     """Latent trajectory of a fit, and its alignment to the ground truth when that is known.
 
@@ -120,6 +122,12 @@ def plot_trajectory(
         Name of each walk, indexed by the values of ``segment`` (``ScanTrace.segment_names``).
     axis_labels : (str, str)
         Labels of the latent panel's axes, e.g. ``("z1 (latent dim 4)", "z2 (latent dim 1)")``.
+    map_label : str
+        What the first panel shows, in its title and the legend ("latent trajectory"; a map in
+        metres: "map (metres)").
+    alignment : str
+        How ``aligned`` was aligned, said after the ATE in the title ("after similarity
+        alignment"; a map in metres: "after the best rigid transform, no mirror").
     anchors : (index (k,) int array, xy (k, 2) array), optional
         Known positions the fit was given (``odometry_.anchor_index``, ``anchor_xy``): row
         ``index[i]`` of ``latent_2d`` was anchored at ``xy[i]`` (the map's frame, which is then
@@ -164,7 +172,7 @@ def plot_trajectory(
         ax.set_aspect("equal", adjustable="datalim")
     if anchor is not None:
         _draw_anchors(ax, anchor[1], z[anchor[0]])
-    _labels(ax, "latent trajectory", *axis_labels)
+    _labels(ax, map_label, *axis_labels)
     errors = None
     if truth is not None:
         both = _finite_rows(z, truth, aligned)
@@ -180,7 +188,7 @@ def plot_trajectory(
             _draw_path(ax, truth[both], _TRUTH_COLOR, None, lw=1.0, ms=4)
             _draw_path(ax, al_all[both], "tab:blue", None, lw=1.3)
             handles += [_line_handle("ground truth", lw=1.0),
-                        _line_handle("aligned latent trajectory", color="tab:blue", lw=1.3)]
+                        _line_handle(f"aligned {map_label}", color="tab:blue", lw=1.3)]
         else:
             errors = np.full(key.n, np.nan)
             paths = []
@@ -197,7 +205,7 @@ def plot_trajectory(
             if key.many:
                 key.number_walks(ax, paths)
             handles += [_line_handle(_TRUTH_LABEL, color=_LINE_GREY, lw=_TRUTH_LW, ls="--"),
-                        _line_handle("aligned latent trajectory (the walk's colour)",
+                        _line_handle(f"aligned {map_label} (the walk's colour)",
                                      color=_LINE_GREY, lw=1.3)]  # fmt: skip
         if anchor is not None:
             _draw_anchors(ax, anchor[1], al_all[anchor[0]])
@@ -210,7 +218,7 @@ def plot_trajectory(
     _figure_legend(fig, handles, ncol=3 if len(handles) > 4 else None)
     head = title or ""
     if ate is not None and np.isfinite(ate):
-        head += ("\n" if head else "") + f"ATE {float(ate):.2f} m (after similarity alignment)"
+        head += ("\n" if head else "") + f"ATE {float(ate):.2f} m ({alignment})"
     if head:
         fig.suptitle(head, fontsize=_TITLE_SIZE + 1)
     return fig
