@@ -4,7 +4,7 @@ Kept in a module of its own with no imports, so that ``wifislam --help`` can sho
 loading the models.
 """
 
-__all__ = ["DEFAULT_MAX_ITER", "DEFAULT_PRESET"]
+__all__ = ["DEFAULT_MAX_ITER", "DEFAULT_PRESET", "WEINBERG_K"]
 
 #: L-BFGS iterations of a fit, the same for ``wifislam fit`` and ``wifislam reproduce`` (so the
 #: tutorial's numbers are the table's). Between 400 and 1000 iterations the maps move by less
@@ -16,3 +16,8 @@ DEFAULT_MAX_ITER = 400
 #: that gave the best maps (``wifislam.models.registry`` holds the presets of each method;
 #: ``benchmarks/choose_defaults.py`` measured them, README "Defaults"). ``paper`` is the paper's.
 DEFAULT_PRESET = "recommended"
+
+#: Weinberg's step-length constant K of pedestrian dead reckoning (metres per (m/s^2)^(1/4)),
+#: fitted on the ILC F4 training walks (:mod:`wifislam.data.pdr`, which uses it; ``wifislam pdr
+#: --help`` shows it)
+WEINBERG_K = 0.385

@@ -6,7 +6,7 @@ import argparse
 import warnings
 from pathlib import Path
 
-from ..data import pdr as pdr_defaults
+from ..defaults import WEINBERG_K
 from ..errors import WifiSlamError
 from ._common import (fmt, load_inputs, nonneg_int, positive_float, positive_int, say)
 
@@ -171,7 +171,7 @@ def register(add) -> None:
                    help="heading source (default fused: gyro pulled towards the orientation)")
     p.add_argument("--weinberg-k", type=positive_float, default=None, metavar="K",
                    help="Weinberg's step-length constant (default "
-                        f"{pdr_defaults.WEINBERG_K:g}, fitted on training walks: see "
+                        f"{WEINBERG_K:g}, fitted on training walks: see "
                         "wifislam.data.pdr)")
     p.add_argument("--quiet", action="store_true", help="no messages on stdout")
 

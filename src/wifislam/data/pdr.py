@@ -113,6 +113,7 @@ from collections.abc import Sequence
 import numpy as np
 from scipy import ndimage, signal
 
+from ..defaults import WEINBERG_K as _DEFAULT_K
 from ..errors import WifiSlamError
 from .inertial import InertialStreams, Stream
 
@@ -145,8 +146,9 @@ __all__ = [
 
 #: Standard gravity, m/s^2.
 GRAVITY = 9.80665
-#: Weinberg's K (metres per (m/s^2)^(1/4)), fitted on the ILC F4 training walks (module docstring).
-WEINBERG_K = 0.385
+#: Weinberg's K (metres per (m/s^2)^(1/4)), fitted on the ILC F4 training walks (module
+#: docstring); kept in :mod:`wifislam.defaults` so that the command line shows it cheaply
+WEINBERG_K = _DEFAULT_K
 #: Exponent b of the cadence term ``(d / 0.5 s)^b`` of the step length (module docstring; F4).
 CADENCE_EXPONENT = 0.9
 #: Steps over which the cadence term's step interval is median-smoothed; 0: the walk's median.
