@@ -10,6 +10,7 @@ from __future__ import annotations
 __all__ = [
     "WifiSlamError",
     "DataFormatError",
+    "ShortWalkError",
     "TraceValidationError",
     "ModelFileError",
     "FitError",
@@ -51,6 +52,28 @@ class DataFormatError(WifiSlamError, ValueError):
             where.append(f"field '{field}'")
         prefix = ", ".join(where)
         super().__init__(f"{prefix}: {message}" if prefix else message)
+
+
+class ShortWalkError(DataFormatError):
+    """A walk's file holds too few WiFi scans to be a trace (none at all: ``n_scans`` 0).
+
+    A folder of walks skips such a file and says so once for the folder
+    (:func:`wifislam.data.load`); ``inertial`` keeps the walk's inertial streams (or None), which
+    dead reckoning can use without any scan.
+    """
+
+    def __init__(self, message: str, path=None, *, n_scans: int = 0, min_scans: int = 3,
+                 inertial=None, name=None):
+        super().__init__(message, path=path)
+        self.n_scans = int(n_scans)
+        self.min_scans = int(min_scans)
+        self.inertial = inertial
+        self.name = name
+
+    @property
+    def kind(self) -> str:
+        """The reason in a few words, the same for every walk skipped for it."""
+        return "no WiFi scan" if self.n_scans == 0 else f"fewer than {self.min_scans} scans"
 
 
 class TraceValidationError(WifiSlamError, ValueError):

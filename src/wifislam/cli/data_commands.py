@@ -79,44 +79,65 @@ def cmd_simulate(args):
     return 0
 
 
+def _pdr_walks(args):
+    """``(walks, label)``: every walk of the inputs with its inertial streams, WiFi or not, as
+    ``(trace or None, walk index, streams or None, name)``; walks with too few WiFi scans for a
+    trace come with no trace (no ground truth)."""
+    short: list = []  # PDR needs no WiFi scan
+    traces, label = load_inputs(args.paths, skipped=short)
+    walks = [(trace, w, streams, trace.segment_names[w]) for trace in traces
+             for w, streams in enumerate(trace.inertial or (None,) * trace.n_segments)]
+    walks += [(None, 0, exc.inertial, exc.name or Path(exc.path).name) for exc in short]
+    if short:
+        say(args, f"{len(short)} walk(s) with too few WiFi scans for a map: dead reckoning "
+                   "only, no ground truth to score them")
+    return walks, label
+
+
+def _truth_at(trace, w, at):
+    """The walk's ground truth interpolated at the step times ``at`` (None without any)."""
+    import numpy as np
+
+    if trace is None or trace.positions is None:
+        return None
+    idx = trace.segment == w
+    t, pos = trace.times[idx], trace.positions[idx]
+    ok = np.isfinite(pos).all(axis=1)
+    truth = np.full((len(at), 2), np.nan)
+    if ok.sum() >= 2:
+        inside = (at >= t[ok][0]) & (at <= t[ok][-1])
+        for d in range(2):
+            truth[inside, d] = np.interp(at[inside], t[ok], pos[ok, d])
+    return truth
+
+
 def cmd_pdr(args):
     import numpy as np
 
     from ..data.pdr import pdr
     from ..io import write_text
 
-    traces, label = load_inputs(args.paths)
+    walks, label = _pdr_walks(args)
     rows, tracks, truths, names = [], [], [], []
-    for trace in traces:
-        for w, streams in enumerate(trace.inertial or (None,) * trace.n_segments):
-            name = trace.segment_names[w]
-            if streams is None:
-                warnings.warn(f"{name}: no inertial streams; left out")
-                continue
-            options = {} if args.weinberg_k is None else {"k": args.weinberg_k}
-            track = pdr(streams, heading=args.heading, **options)
-            at = np.concatenate([[track.start_time], track.step_times])
-            xy = track.positions
-            truth = None
-            if trace.positions is not None:
-                idx = trace.segment == w
-                t, pos = trace.times[idx], trace.positions[idx]
-                ok = np.isfinite(pos).all(axis=1)
-                truth = np.full((len(at), 2), np.nan)
-                if ok.sum() >= 2:
-                    inside = (at >= t[ok][0]) & (at <= t[ok][-1])
-                    for d in range(2):
-                        truth[inside, d] = np.interp(at[inside], t[ok], pos[ok, d])
-            headings = np.concatenate([[np.nan], np.degrees(track.step_headings)])
-            for k in range(1, len(at)):
-                row = [name, f"{at[k]:.3f}", f"{xy[k, 0]:.3f}", f"{xy[k, 1]:.3f}",
-                       f"{headings[k]:.2f}"]
-                if truth is not None:
-                    row += ["" if not np.isfinite(v) else f"{v:.3f}" for v in truth[k]]
-                rows.append(row)
-            tracks.append(xy)
-            truths.append(truth)
-            names.append(name)
+    for trace, w, streams, name in walks:
+        if streams is None:
+            warnings.warn(f"{name}: no inertial streams; left out")
+            continue
+        options = {} if args.weinberg_k is None else {"k": args.weinberg_k}
+        track = pdr(streams, heading=args.heading, **options)
+        at = np.concatenate([[track.start_time], track.step_times])
+        xy = track.positions
+        truth = _truth_at(trace, w, at)
+        headings = np.concatenate([[np.nan], np.degrees(track.step_headings)])
+        for k in range(1, len(at)):
+            row = [name, f"{at[k]:.3f}", f"{xy[k, 0]:.3f}", f"{xy[k, 1]:.3f}",
+                   f"{headings[k]:.2f}"]
+            if truth is not None:
+                row += ["" if not np.isfinite(v) else f"{v:.3f}" for v in truth[k]]
+            rows.append(row)
+        tracks.append(xy)
+        truths.append(truth)
+        names.append(name)
     if not tracks:
         raise WifiSlamError(f"{label}: no walk has inertial streams (accelerometer, gyroscope, "
                             "orientation); PDR needs them")

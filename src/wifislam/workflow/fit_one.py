@@ -80,12 +80,13 @@ class FitOptions:
 
 
 # ----------------------------------------------------------------------------- the inputs
-def load_inputs(paths):
+def load_inputs(paths, skipped: list | None = None):
     """``(traces, label)``: every trace of ``paths`` (a folder gives one per walk, in name order)
-    and a short name for messages ("uw-floor", "wifi_waypoint_only/ (26 walks)")."""
+    and a short name for messages ("uw-floor", "wifi_waypoint_only/ (26 walks)"). Walks with
+    too few WiFi scans: see :func:`wifislam.data.load_many` (``skipped``)."""
     from ..data import load_many
 
-    traces = load_many(paths)
+    traces = load_many(paths, skipped=skipped)
     if len(traces) == 1:
         label = traces[0].name
     elif len(paths) == 1:

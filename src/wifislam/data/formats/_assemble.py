@@ -29,7 +29,7 @@ from typing import Mapping
 
 import numpy as np
 
-from ...errors import DataFormatError, TraceValidationError
+from ...errors import DataFormatError, ShortWalkError, TraceValidationError
 from ..inertial import InertialStreams
 from ..trace import MIN_SCANS, ScanTrace
 from ._fields import check_times
@@ -203,7 +203,8 @@ def build_trace(path, fmt: str, name: str, rssi: np.ndarray, times: np.ndarray, 
     check_times(path, times, lines, time_field)
     n, p = rssi.shape
     if n < MIN_SCANS:
-        raise DataFormatError(f"{n} scan(s); a trace needs at least {MIN_SCANS}", path=path)
+        raise ShortWalkError(f"{n} scan(s); a trace needs at least {MIN_SCANS}", path=path,
+                             n_scans=n, min_scans=MIN_SCANS, inertial=inertial, name=name)
     if p == 0 or np.isnan(rssi).all():
         raise DataFormatError("no access point heard in any scan", path=path)
     try:
