@@ -13,10 +13,11 @@ initialisation: means, variances 0.5, k-means inducing inputs, kernel and noise 
 
 * **value + gradient** of one evaluation (what L-BFGS calls), median over ``--repeats`` runs:
   ours is the jitted flat function the estimator builds (``fitting._flat_value_and_grad`` on
-  ``dglvm_objective._negative_objective``), called with a numpy vector and converted back to numpy as
-  ``fitting.minimize`` does; "bound" is the objective without diversity (lambda = 0, the Bayesian
-  GPLVM), "DGLVM" adds ``lambda log det R`` (lambda = 0.01; exact log det while n <= 600, else the
-  estimator's minibatch estimate with blocks of 256 scans). GPy's is
+  ``wifislam.models.gp.negative_objective`` of the model's ``build_objective()``), called with a
+  numpy vector and converted back to numpy as ``fitting.minimize`` does; "bound" is the objective
+  without diversity (lambda = 0, the Bayesian GPLVM), "DGLVM" adds ``lambda log det R``
+  (lambda = 0.01; exact log det while n <= 600, else the estimator's minibatch estimate with
+  blocks of 256 scans). GPy's is
   ``model._objective_grads(x)`` (sets the parameters, recomputes the bound and its gradient).
   The timers run round-robin (ours bound, ours DGLVM, GPy, ours bound, ...), so that a load change
   on the machine hits all of them alike; each repeat loops a call enough times to last >= 50 ms.
@@ -70,7 +71,7 @@ from wifislam._jax import jax, jnp  # noqa: E402
 from wifislam.data.simulator import simulate  # noqa: E402
 from wifislam.models import fitting  # noqa: E402
 from wifislam.models.bgplvm import DGLVM  # noqa: E402
-from wifislam.models.dglvm_objective import ObjectiveSettings, _negative_objective, _unpack_jit  # noqa: E402
+from wifislam.models import gp  # noqa: E402
 
 GPY_JITTER = 1e-8  # GPy's VarDTC.const_jitter, added to Kuu's diagonal
 SCANS_PER_LAP = 190  # a little under the default floor's ~197, so that enough laps are simulated
@@ -110,29 +111,27 @@ class Ours:
         self.params0 = self.model._initial_params(self.prep, seed, None)
         self.data = self.model._data_dict(self.prep)
         self.blocks = self.model._blocks(n, seed)
-        self.static = (False, diversity > 0)
+        self.static = None
         self.logdet = "none" if diversity <= 0 else (
             "exact" if self.blocks is None
             else f"minibatch, {self.blocks.shape[0]} blocks of {self.blocks.shape[1]}")
         self.scale = float(n * p)
-        self.hyper = ObjectiveSettings.of(jitter=self.model.jitter,
-                                          diversity_jitter=self.model.diversity_jitter,
-                                          diversity=float(diversity), scale=self.scale,
-                                          fix_noise=False, motion_prior=0.0)
-        self.args = (self.data, self.hyper, self.blocks, None, None)
+        self.objective = self.model.build_objective(blocks=self.blocks)
+        self.args = (self.objective, self.data, jnp.asarray(self.scale), jnp.asarray(False), None)
         flat0, self.unravel, self.vg = fitting._flat_value_and_grad(
-            _negative_objective, self.params0, self.static)
+            gp.negative_objective, self.params0, self.static)
         self.x0 = np.asarray(flat0, dtype=np.float64)
 
-    def evaluate(self, x, hyper=None):
-        """One value-and-gradient as ``fitting.minimize`` does it (numpy in, numpy out)."""
-        args = self.args if hyper is None else (self.data, hyper) + self.args[2:]
+    def evaluate(self, x, objective=None):
+        """One value-and-gradient as ``fitting.minimize`` does it (numpy in, numpy out), of the
+        model's objective or of ``objective`` (a :class:`wifislam.models.gp.Objective`)."""
+        args = self.args if objective is None else (objective,) + self.args[1:]
         v, g = self.vg(x, 1.0, *args)
         return float(v), np.asarray(g, dtype=np.float64)
 
     def constrained(self):
         return {k: (None if v is None else np.asarray(v))
-                for k, v in _unpack_jit(self.params0, None).items()}
+                for k, v in jax.jit(gp.unpack)(self.params0).items()}
 
     def fit(self, iters):
         """``fitting.minimize`` for ``iters`` iterations; (FitResult, evaluations)."""
@@ -145,7 +144,7 @@ class Ours:
 
         fitting._COMPILED[key] = counting
         try:
-            res = fitting.minimize(_negative_objective, self.params0, args=self.args,
+            res = fitting.minimize(gp.negative_objective, self.params0, args=self.args,
                                    static=self.static, max_iter=iters, tol=0.0, gtol=0.0,
                                    scale=self.scale)
         finally:
@@ -169,10 +168,9 @@ def gpy_model(GPy, ours: Ours):
 def same_objective_check(ours_bound: Ours, model):
     """Our bound with GPy's jitter against GPy's log likelihood, and two gradient blocks."""
     P = ours_bound.constrained()
-    hyper = ObjectiveSettings.of(jitter=GPY_JITTER / float(P["variance"]),
-                                 diversity_jitter=ours_bound.model.diversity_jitter, diversity=0.0,
-                                 scale=ours_bound.scale, fix_noise=False, motion_prior=0.0)
-    v, g = ours_bound.evaluate(ours_bound.x0, hyper)
+    bound = gp.Objective(gp.Gaussian(jnp.asarray(GPY_JITTER / float(P["variance"]))),
+                         gp.StandardNormal())
+    v, g = ours_bound.evaluate(ours_bound.x0, bound)
     ours_value = -v * ours_bound.scale
     gpy_value = float(np.asarray(model.log_likelihood()).reshape(-1)[0])
     grads = ours_bound.unravel(jnp.asarray(-g * ours_bound.scale))

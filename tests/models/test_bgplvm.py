@@ -12,8 +12,8 @@ from wifislam._jax import jax, jnp
 from wifislam.data.simulator import simulate
 from wifislam.evaluation.metrics import absolute_trajectory_error
 from wifislam.errors import WifiSlamError
-from wifislam.models import diversity
-from wifislam.models.bgplvm import DGLVM, BayesianGPLVM, dglvm_terms
+from wifislam.models import diversity, gp
+from wifislam.models.bgplvm import DGLVM, BayesianGPLVM
 
 
 def _monotone(h, rtol=1e-8):
@@ -169,10 +169,11 @@ def test_full_dglvm_loss_gradient_matches_finite_differences(blocks):
     lam = 0.5  # a large lambda to weigh log det R
     flat0, unravel = ravel_pytree(params)
 
+    objective = gp.Objective(gp.Gaussian(1e-6), gp.Dynamics(),
+                             (gp.Diversity(lam, 1e-6, B),))
+
     def f(x):  # the DGLVM loss (negative objective of eq. 6) in the unconstrained parameters
-        t = dglvm_terms(unravel(x), data, jitter=1e-6, diversity_jitter=1e-6, dynamics=True,
-                        use_diversity=True, blocks=B)
-        return -(t["data"] - t["kl"] + lam * t["logdet_R"])
+        return -objective.value(gp.unpack(unravel(x)), data)
 
     vg = jax.jit(jax.value_and_grad(f))  # one compilation serves values and gradient
     g = np.asarray(vg(flat0)[1])
@@ -192,12 +193,13 @@ def test_full_dglvm_loss_gradient_matches_finite_differences(blocks):
 
 def test_dglvm_terms_decomposition():
     params, data = _small_problem(masked=False)
-    terms = jax.jit(dglvm_terms, static_argnames=("dynamics", "use_diversity"))
-    t = terms(params, data, jitter=1e-6, diversity_jitter=1e-6, dynamics=True,
-                    use_diversity=True)
-    t0 = terms(params, data, jitter=1e-6, diversity_jitter=1e-6, dynamics=False,
-                     use_diversity=False)
-    assert float(t0["logdet_R"]) == 0.0
+    terms = jax.jit(lambda objective, params: objective.terms(gp.unpack(params), data))
+    full = gp.Objective(gp.Gaussian(1e-6), gp.Dynamics(), (gp.Diversity(0.01, 1e-6),))
+    t = terms(full, params)
+    t0 = terms(gp.Objective(gp.Gaussian(1e-6), gp.StandardNormal()), params)
+    assert set(t0) == {"data", "kl"} and set(t) == {"data", "kl", "logdet_R"}
+    assert float(full.combine(t)) == pytest.approx(
+        float(t["data"] - t["kl"] + 0.01 * t["logdet_R"]), rel=1e-14)
     assert float(t0["data"]) == pytest.approx(float(t["data"]), rel=1e-14)
     S = np.log1p(np.exp(np.asarray(params["S"]))) + 1e-8  # softplus + floor, as documented
     assert float(t0["kl"]) == pytest.approx(float(0.5 * np.sum(np.asarray(params["mu"]) ** 2 + S - np.log(S) - 1)),

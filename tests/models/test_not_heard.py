@@ -7,7 +7,7 @@ from scipy import integrate, stats
 from wifislam._jax import jnp
 from wifislam.models import not_heard
 from wifislam.models import odometry as odo
-from wifislam.models.bgplvm import dglvm_terms
+from wifislam.models import gp
 from wifislam.models.bound import bound_stats, posterior_from_stats, predict_f
 
 from gradcheck import fd_check
@@ -108,21 +108,18 @@ def test_loss_with_censored_readings_gradient_matches_finite_differences():
     params["odo_ap_offset"] = rng.normal(size=(2, p)) * 0.3
     flat, unravel = ravel_pytree({k: jnp.asarray(v, dtype=jnp.float64) for k, v in params.items()})
 
+    censored = gp.Objective(gp.Censored(1e-6, walk_offsets=True), gp.Odometry())
+
     def f(x):
-        t = dglvm_terms(unravel(x), data, jitter=1e-6, diversity_jitter=1e-6, dynamics=True,
-                        use_diversity=False)
-        return -(t["data"] - t["kl"] - t["odometry_prior"])
+        return -censored.value(gp.unpack(unravel(x)), data)
 
     g = fd_check(f, np.asarray(flat))
     grads = unravel(jnp.asarray(g))
     assert abs(float(grads[not_heard.PARAM])) > 0
     # the censored term is there: without it the data term is the heard readings' bound alone
-    base = dict(data)
-    base.pop("censor_s")
-    t1 = dglvm_terms(unravel(flat), data, jitter=1e-6, diversity_jitter=1e-6, dynamics=True,
-                     use_diversity=False)
-    t0 = dglvm_terms(unravel(flat), base, jitter=1e-6, diversity_jitter=1e-6, dynamics=True,
-                     use_diversity=False)
+    gaussian = gp.Objective(gp.Gaussian(1e-6, walk_offsets=True), gp.Odometry())
+    t1 = censored.terms(gp.unpack(unravel(flat)), data)
+    t0 = gaussian.terms(gp.unpack(unravel(flat)), data)
     assert float(t1["data"]) < float(t0["data"])  # log-probabilities of the not heard < 0
 
 

@@ -16,8 +16,9 @@ from wifislam._jax import jnp
 from wifislam.data.simulator import simulate
 from wifislam.errors import WifiSlamError
 from wifislam.evaluation.metrics import absolute_trajectory_error
+from wifislam.models import gp
 from wifislam.models import odometry as odo
-from wifislam.models.bgplvm import DGLVM, BayesianGPLVM, dglvm_terms
+from wifislam.models.bgplvm import DGLVM, BayesianGPLVM
 from wifislam.models.constants import LOG2PI
 
 from gradcheck import fd_check
@@ -162,9 +163,12 @@ def test_full_loss_with_odometry_gradient_matches_finite_differences():
               "noise": np.array(-1.0), **raw, "odo_ap_offset": rng.normal(size=(2, p))}
     flat, unravel = ravel_pytree({k: jnp.asarray(v) for k, v in params.items()})
 
+    objective = gp.Objective(gp.Gaussian(1e-6, walk_offsets=True), gp.Odometry(),
+                             (gp.Closures.of(o, 0.7),))
+
     def f(x):
-        t = dglvm_terms(unravel(x), data, jitter=1e-6, diversity_jitter=1e-6, dynamics=True,
-                        use_diversity=False)
+        t = objective.terms(gp.unpack(unravel(x)), data)
+        assert set(t) == {"data", "kl", "odometry_prior", "closures"}
         return -(t["data"] - t["kl"] - t["odometry_prior"] - t["closures"])
 
     g = fd_check(f, np.asarray(flat))

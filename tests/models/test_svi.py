@@ -11,7 +11,7 @@ from wifislam._jax import jnp
 from wifislam.data.simulator import demo_trace
 from wifislam.errors import WifiSlamError
 from wifislam.evaluation.metrics import absolute_trajectory_error
-from wifislam.models import svi
+from wifislam.models import gp, svi
 from wifislam.models.bgplvm import DGLVM, BayesianGPLVM
 from wifislam.models.bound import collapsed_bound
 from wifislam.models.fitting import FitProgress
@@ -214,7 +214,8 @@ def test_non_finite_steps_end_at_the_last_good_point(floor):
     params0 = m._initial_params(prep, 0, None)
     data = m._data_dict(prep)
     data["Y"] = data["Y"].at[5, 0].set(jnp.inf)  # (a NaN would be a missing reading)
-    res = svi.fit_svi(params0, data, svi.SviConfig(batch_size=200, dynamics=True), max_epochs=3)
+    objective = gp.Objective(gp.Gaussian(1e-6), gp.Dynamics())
+    res = svi.fit_svi(params0, data, objective, svi.SviConfig(batch_size=200), max_epochs=3)
     assert "non-finite" in res.message and res.jitter_multiplier == 1e4
     for k, v in res.params.items():
         np.testing.assert_array_equal(v, np.asarray(params0[k]))
@@ -244,12 +245,13 @@ def test_nan_readings_are_missing_and_only_batches_reach_the_device(floor):
     prep = m._fit_preprocessing(floor)
     assert np.isnan(prep.Y).any()
     params0 = m._initial_params(prep, 0, None)
-    cfg = svi.SviConfig(batch_size=64, dynamics=True)
+    cfg = svi.SviConfig(batch_size=64)
+    objective = gp.Objective(gp.Gaussian(1e-6), gp.Dynamics())
     base = {"times": prep.times, "segment": prep.segment}
-    with_nan = svi.fit_svi(params0, {"Y": prep.Y, **base}, cfg, max_epochs=2)
+    with_nan = svi.fit_svi(params0, {"Y": prep.Y, **base}, objective, cfg, max_epochs=2)
     mask = ~np.isnan(prep.Y)
-    explicit = svi.fit_svi(params0, {"Y": np.where(mask, prep.Y, 0.0), "mask": mask, **base}, cfg,
-                           max_epochs=2)
+    explicit = svi.fit_svi(params0, {"Y": np.where(mask, prep.Y, 0.0), "mask": mask, **base},
+                           objective, cfg, max_epochs=2)
     for k, v in with_nan.params.items():
         np.testing.assert_array_equal(v, explicit.params[k])
     host, device = svi._host_and_device({"Y": prep.Y, **base})
@@ -263,15 +265,15 @@ def test_streamed_terms_equal_the_full_batch_terms(floor, preprocessing):
     """After an SVI fit the objective's terms come from the bound's statistics streamed over
     chunks of scans (no (n, p) array on the device): the same values as the full-batch terms at
     the fitted parameters, with and without missing readings."""
-    from wifislam.models.dglvm_objective import dglvm_terms
+    from wifislam.models.gp.objective import terms_at
 
     m = DGLVM(latent_dim=2, num_inducing=20, solver="svi", batch_size=64, max_iter=3, seed=0,
               preprocessing=preprocessing).fit(floor)
     prep = m._prepare(floor)
     data = m._data_dict(prep)
     params = {k: jnp.asarray(v) for k, v in m.params_.items()}
-    full = dglvm_terms(params, data, jitter=m.effective_jitter_,
-                       diversity_jitter=m.diversity_jitter * m.fit_result_.jitter_multiplier,
-                       dynamics=True, use_diversity=True)
+    objective = m.build_objective().scaled_jitter(m.fit_result_.jitter_multiplier)
+    full = terms_at(objective, params, data)
+    assert set(full) == set(m.terms_) == {"data", "kl", "logdet_R", "motion"}
     for k, v in full.items():
         assert m.terms_[k] == pytest.approx(float(v), rel=1e-9, abs=1e-9), k

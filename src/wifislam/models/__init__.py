@@ -5,11 +5,11 @@ Estimators (scikit-learn's contract, :mod:`.base`): :class:`~.bgplvm.DGLVM`,
 (all :class:`~.base.LatentModel`, fitted on a :class:`~wifislam.data.ScanTrace`) and
 :class:`~.fingerprinting.KNNFingerprinting`, :class:`~.fingerprinting.GPRegressionFingerprinting`
 (fitted on signal and position arrays). :mod:`.registry` lists them; :mod:`.gp_base` holds what
-the two GP models share, :mod:`.constants` their numerical constants, :mod:`.dglvm_objective` the
-DGLVM's objective; the GP building blocks are :mod:`.kernels`, :mod:`.bound`, :mod:`.priors`,
-:mod:`.diversity`, :mod:`.back_constraints`, :mod:`.inference`, :mod:`.init`, :mod:`.fitting` and
-:mod:`.transforms`; :mod:`.neighbours` is the nearest-neighbour search of localization;
-:mod:`.persistence` saves and loads fitted models.
+the two GP models share, :mod:`.constants` their numerical constants, :mod:`.gp` the DGLVM's
+objective as a composition of typed terms; the GP building blocks are :mod:`.kernels`,
+:mod:`.bound`, :mod:`.priors`, :mod:`.diversity`, :mod:`.back_constraints`, :mod:`.inference`,
+:mod:`.init`, :mod:`.fitting` and :mod:`.transforms`; :mod:`.neighbours` is the
+nearest-neighbour search of localization; :mod:`.persistence` saves and loads fitted models.
 
 Equations are cited with the paper they come from: "DGLVM paper eq. 13" (*A Diversified
 Generative Latent Variable Model for WiFi-SLAM*, AAAI, the paper the package implements; "the

@@ -1,7 +1,7 @@
 """The Bayesian GPLVM and the Diversified Generative Latent Variable Model (DGLVM).
 
-The DGLVM objective (DGLVM paper eq. 6, with the bound of its eqs. 18-26;
-:mod:`.dglvm_objective`) is
+The DGLVM objective (DGLVM paper eq. 6, with the bound of its eqs. 18-26; the terms of
+:mod:`.gp`, composed once per fit by :meth:`DGLVM.build_objective`) is
 
     F = sum_j F_j(q(X))  -  KL(q(X) || p(X))  +  lambda * log det R(q(X))  [- gamma * M(mu)]
 
@@ -37,21 +37,21 @@ import numpy as np
 from .._jax import jax, jnp
 from ..data.trace import ScanTrace
 from ..errors import WifiSlamError
-from . import diversity, not_heard
+from . import diversity, gp, not_heard
 from . import odometry as odo_prior
 from .base import PreparedData
 from .closures import wifi_closures
 from .bound import (SparsePosterior, bound_from_stats, mask_for_fit, posterior_from_stats,
                     predict_f, streaming_stats)
-from .dglvm_objective import (ObjectiveSettings, _latent_terms_jit, _negative_objective,
-                              _terms_jit, _unpack_jit, dglvm_terms)
+from .gp.objective import negative_objective, prior_terms_jit, terms_at
+from .gp.parameters import unpack_jit
 from .fitting import FitProgress, FitResult, minimize
 from .gp_base import GPLatentModel, initial_variances, unconstrain
 from .graphslam import refine_placement
 from .init import check_init, initial_latents, kmeans_inducing
 from .placement import PLACEMENTS, place_walks_for_fit
 
-__all__ = ["DGLVM", "BayesianGPLVM", "ObjectiveSettings", "dglvm_terms"]
+__all__ = ["DGLVM", "BayesianGPLVM"]
 
 #: above this many scans the diversity term uses the minibatch (block) estimate of log det R
 EXACT_LOGDET_MAX_N = 600
@@ -143,7 +143,8 @@ class DGLVM(GPLatentModel):
         0.3 and at 1.0
     closure_weight : with odometry, the weight of the WiFi loop closures' robust likelihood in
         the objective (:func:`.closures.closure_penalty`: the pose graph's closures, Cauchy loss,
-        sd 2 m; evaluated at the latent means; not used by the "svi" solver); 1 = the likelihood
+        sd 2 m; evaluated at the latent means; the "svi" solver estimates it per batch,
+        :class:`.gp.MinibatchClosures`); 1 = the likelihood
         as it is, 0 = none. IPIN 2023 median map ATE 1.55 m without, 1.46 m with (README)
     odometry_placement : how the walks are placed before the fit
         (:func:`.placement.place_walks_for_fit`): "pose_graph" (default): the WiFi-similarity
@@ -460,8 +461,47 @@ class DGLVM(GPLatentModel):
         prep = getattr(self, "preprocessing_", None)
         return prep is not None and prep.method == "censored"
 
+    def build_objective(self, *, odometry=None, blocks=None, fixed_timescale=None,
+                        censored: bool = False) -> gp.Objective:
+        """The objective this model fits (DGLVM paper eq. 6): where its settings become terms.
+
+        * likelihood: :class:`.gp.Censored` where ``censored`` (preprocessing "censored" and
+          readings not heard), else :class:`.gp.Gaussian`; with ``odometry``, each walk's signal
+          offsets are taken out of its readings;
+        * latent prior: :class:`.gp.Odometry` with ``odometry`` (its frame fixed by two or more
+          anchors), else :class:`.gp.Dynamics` (``dynamics``; ``fixed_timescale`` (q,) or None),
+          else :class:`.gp.StandardNormal`;
+        * penalties: :class:`.gp.Diversity` (``diversity`` > 0; ``blocks`` (k, b) or None:
+          exact), :class:`.gp.Motion` (``motion_prior``, reported at 0 too) and, with
+          ``odometry`` that has closures and ``closure_weight`` > 0, :class:`.gp.Closures`.
+
+        odometry : the fit's :class:`.odometry.Odometry` (with its closures), or None
+
+        A subclass may extend the result (:meth:`.gp.Objective.with_penalty`) to fit more terms.
+        """
+        walk_offsets = odometry is not None
+        jitter = jnp.asarray(float(self.jitter))
+        likelihood = (gp.Censored if censored else gp.Gaussian)(jitter, walk_offsets)
+        if odometry is not None:
+            fixed = odometry.n_anchors >= 2  # the map is in the building's frame
+            prior = gp.Odometry(centre_scale=not fixed, free_rotation=fixed)
+        elif self._dynamics_on:
+            prior = gp.Dynamics(fixed_timescale)
+        else:
+            prior = gp.StandardNormal()
+        penalties = []
+        if float(self.diversity) > 0:
+            penalties.append(gp.Diversity(jnp.asarray(float(self.diversity)),
+                                          jnp.asarray(float(self.diversity_jitter)), blocks))
+        penalties.append(gp.Motion(jnp.asarray(float(self.motion_prior))))
+        closures = None if odometry is None else gp.Closures.of(odometry, self.closure_weight)
+        if closures is not None:
+            penalties.append(closures)
+        return gp.Objective(likelihood, prior, tuple(penalties))
+
     def _full_data(self, prep, odo, heard):
-        """The device arrays of the full-batch objective (:func:`.dglvm_objective.dglvm_terms`)."""
+        """The device arrays of the full-batch objective (what the terms of
+        :meth:`build_objective` read)."""
         data = self._data_dict(prep)
         if odo is not None:
             data["odometry"] = odo_prior.odometry_arrays(odo, self.odometry_noise, heard,
@@ -475,26 +515,19 @@ class DGLVM(GPLatentModel):
         blocks = self._blocks(n, seed)
         fixed_tau = (None if self.dynamics_timescale is None or not self._dynamics_on
                      else jnp.full(int(self.latent_dim), float(self.dynamics_timescale)))
-        static = (self._dynamics_on, float(self.diversity) > 0)
+        objective = self.build_objective(
+            odometry=odo, blocks=blocks, fixed_timescale=fixed_tau,
+            censored=self._censored and bool(np.isnan(prep.Y).any()))
         if self._solver_for(n) == "svi":
-            if self._censored:
-                raise WifiSlamError(
-                    "preprocessing 'censored' is fitted by the full-batch solver only: pass "
-                    "solver='lbfgs', or preprocessing='missing' for the stochastic solver")
             small = self._latent_data(prep, odo)
             res = self._fit_svi(prep, small, odo, heard, seed, budget, checkpoint, should_stop,
-                                resume, X_odo, fixed_tau)
-            return res, self._streamed_aux(res, prep, small, odo, heard, blocks, fixed_tau,
-                                           static)
+                                resume, X_odo, objective)
+            return res, self._streamed_aux(res, prep, small, odo, heard, objective, fixed_tau)
         data = self._full_data(prep, odo, heard)
         scale = float(n * p)
 
         def args(fix_noise):
-            settings = ObjectiveSettings.of(
-                jitter=self.jitter, diversity_jitter=self.diversity_jitter,
-                diversity=self.diversity, scale=scale, fix_noise=fix_noise,
-                motion_prior=self.motion_prior)
-            return (data, settings, blocks, K_bc, fixed_tau)
+            return (objective, data, jnp.asarray(scale), jnp.asarray(bool(fix_noise)), K_bc)
 
         t0 = time.perf_counter()
         done_before = resume.n_iter if resume is not None else 0
@@ -524,8 +557,8 @@ class DGLVM(GPLatentModel):
             return on_good
 
         def stage(params0, fix_noise, iters, time_left):
-            res = minimize(_negative_objective, params0, args=args(fix_noise), max_iter=iters,
-                           time_budget=time_left, static=static, tol=self.tol,
+            res = minimize(negative_objective, params0, args=args(fix_noise), max_iter=iters,
+                           time_budget=time_left, tol=self.tol,
                            callback=self.callback, should_stop=should_stop,
                            on_good_params=hook(), scale=scale, fixed=fixed(params0))
             history[:] = history + res.objective_history[1:] if history else res.objective_history
@@ -572,17 +605,13 @@ class DGLVM(GPLatentModel):
             message=last.message, jitter_multiplier=jitter_mult,
             noise_release=n_warm if 0 < n_warm < n_done else None,
         )
-        return res, self._fitted_aux(res, data, blocks, K_bc, fixed_tau, static, odo)
+        return res, self._fitted_aux(res, data, objective, K_bc, fixed_tau, odo)
 
-    def _fitted_aux(self, res, data, blocks, K_bc, fixed_tau, static, odo):
+    def _fitted_aux(self, res, data, objective, K_bc, fixed_tau, odo):
         """What :meth:`_set_fitted` needs besides the result: the terms of the objective at the
         fitted parameters (the collapsed bound, whichever solver fitted them)."""
-        jm = res.jitter_multiplier
         params = {k: jnp.asarray(v) for k, v in res.params.items()}
-        terms = _terms_jit(params, data, jitter=self.jitter * jm,
-                            diversity_jitter=self.diversity_jitter * jm, dynamics=static[0],
-                            use_diversity=static[1], blocks=blocks, K_bc=K_bc,
-                            fixed_timescale=fixed_tau)
+        terms = terms_at(objective.scaled_jitter(res.jitter_multiplier), params, data, K_bc)
         return {"terms": {k: float(v) for k, v in terms.items()}, "K_bc": K_bc,
                 "fixed_tau": fixed_tau, "odometry": odo}
 
@@ -595,16 +624,14 @@ class DGLVM(GPLatentModel):
                                                           self.closure_weight)
         return small
 
-    def _streamed_aux(self, res, prep, small, odo, heard, blocks, fixed_tau, static):
+    def _streamed_aux(self, res, prep, small, odo, heard, objective, fixed_tau):
         """:meth:`_fitted_aux` of a stochastic fit without the (n, p) signals on the device: the
         data term from the bound's statistics streamed over chunks of scans
         (:func:`.bound.streaming_stats`), the other terms from q(X) (O(n q)); ``small``:
         :meth:`_latent_data`."""
         jm = res.jitter_multiplier
-        P = _unpack_jit({k: jnp.asarray(v) for k, v in res.params.items()}, None)
-        terms = _latent_terms_jit(P, small, diversity_jitter=self.diversity_jitter * jm,
-                                  dynamics=static[0], use_diversity=static[1], blocks=blocks,
-                                  fixed_timescale=fixed_tau)
+        P = unpack_jit({k: jnp.asarray(v) for k, v in res.params.items()}, None)
+        terms = prior_terms_jit(objective.scaled_jitter(jm), P, small)
         offset = None
         if odo is not None and "odo_offset" in P:
             walk = np.asarray(small["odometry"]["walk"])
@@ -626,7 +653,7 @@ class DGLVM(GPLatentModel):
                                offset=offset, heard=heard)
 
     def _fit_svi(self, prep, small, odo, heard, seed, budget, checkpoint, should_stop, resume,
-                 X_odo, fixed_tau):
+                 X_odo, objective):
         """The stochastic variational fit (:func:`.svi.fit_svi`) from the same starting point as
         the L-BFGS fit; ``max_iter`` and ``init_noise_iters`` count epochs. The (n, p) signals
         (NaN where missing) and ``heard`` stay in host memory: only batches reach the device."""
@@ -636,22 +663,18 @@ class DGLVM(GPLatentModel):
         svi_data = {"Y": prep.Y, **small}  # small: _latent_data
         if odo is not None:
             svi_data["heard"] = heard
-        if fixed_tau is not None:
-            svi_data["fixed_tau"] = fixed_tau
         mu0 = np.asarray(params0["mu"])
         cfg = svi.SviConfig(
-            jitter=self.jitter, diversity_jitter=self.diversity_jitter, diversity=self.diversity,
-            motion_prior=self.motion_prior, dynamics=self._dynamics_on, odometry=X_odo is not None,
             batch_size=int(self.batch_size or svi.DEFAULT_BATCH_SIZE),
             latent_scale=float(np.sqrt(np.mean(mu0.var(0)))) or 1.0,
             warm_epochs=0 if X_odo is not None else min(int(self.init_noise_iters),
                                                          int(self.max_iter)))
-        return svi.fit_svi(params0, svi_data, cfg, max_epochs=int(self.max_iter), seed=seed,
-                           time_budget=budget, callback=self.callback, should_stop=should_stop,
-                           checkpoint=checkpoint, resume=resume)
+        return svi.fit_svi(params0, svi_data, objective, cfg, max_epochs=int(self.max_iter),
+                           seed=seed, time_budget=budget, callback=self.callback,
+                           should_stop=should_stop, checkpoint=checkpoint, resume=resume)
 
     def _set_fitted(self, res: FitResult, aux, seed):
-        P = _unpack_jit({k: jnp.asarray(v) for k, v in res.params.items()}, aux["K_bc"])
+        P = unpack_jit({k: jnp.asarray(v) for k, v in res.params.items()}, aux["K_bc"])
         self.params_ = {k: np.asarray(v) for k, v in res.params.items()}
         self.latent_mean_ = np.asarray(P["mu"])
         self.latent_var_ = np.asarray(P["S"])

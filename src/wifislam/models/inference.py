@@ -13,9 +13,12 @@ where, with the single-scan psi statistics (psi0*, psi1*, psi2*),
 
 The KL is against N(0, I) for independent scans (every scan's problem is separate; the per-scan
 bound is vectorised with ``vmap``) or against the dynamics prior for a whole new trace inferred
-jointly (with the model's motion prior, if it has one). Each scan starts at the training scan
-nearest in signal space (its q(x)), or at the back-constrained mean when the model has back
-constraints. The maximiser is L-BFGS.
+jointly (with the model's motion prior, if it has one). The bound is a :class:`.gp.Objective`
+(likelihood :class:`.gp.Predictive`, the latent prior, the penalties) and
+:func:`negative_new_bound` the loss, shared with the odometry model's inference
+(:func:`.odometry.infer_latents_odometry`). Each scan starts at the training scan nearest in
+signal space (its q(x)), or at the back-constrained mean when the model has back constraints.
+The maximiser is L-BFGS.
 """
 
 from __future__ import annotations
@@ -23,7 +26,7 @@ from __future__ import annotations
 import numpy as np
 
 from .._jax import jax, jnp
-from . import not_heard, priors
+from . import gp, not_heard
 from .back_constraints import nearest_signal
 from .bound import SparsePosterior
 from .constants import LOG2PI, VAR_FLOOR
@@ -31,7 +34,7 @@ from .fitting import minimize
 from .kernels import _psi2_rows, psi1
 from .transforms import inverse_positive, positive
 
-__all__ = ["scan_expected_loglik", "infer_latents"]
+__all__ = ["scan_expected_loglik", "expected_loglik", "negative_new_bound", "infer_latents"]
 
 
 def scan_expected_loglik(post: SparsePosterior, y, obs, m, s, threshold=None, eps=None):
@@ -79,19 +82,16 @@ def _initial_guess(model, Y):
 
 
 
-def _negative_new_bound(params, jm, joint, post, Y, obs, times, segment, tau, motion_weight,
-                        censor):
-    """-(bound of the new scans) / (k p); ``joint`` selects the dynamics prior over their times
-    (and the fitted model's motion prior, :func:`.priors.motion_penalty`, with its weight)."""
-    m = params["mu"]
-    s = positive(params["S"], VAR_FLOOR)
-    ell = expected_loglik(post, Y, obs, m, s, censor)
-    if joint:
-        kl = priors.kl_dynamics(m, s, times, segment, tau)
-        kl = kl + motion_weight * priors.motion_penalty(m, times, segment)
-    else:
-        kl = priors.kl_standard_normal(m, s)
-    return -(ell - kl) / (Y.shape[0] * Y.shape[1])
+def negative_new_bound(params, jm, static, objective: gp.Objective, data: dict):
+    """-(bound of new scans) / (k p), the loss of test-time inference: ``params`` raw ``mu``,
+    ``S`` (k, q) (softplus above :data:`.constants.VAR_FLOOR`) and any walk parameters of the
+    new walks, ``objective`` the new scans' (:class:`.gp.Predictive` likelihood), ``data`` its
+    arrays (``Y`` (k, p), ``obs`` (k, p), ``times``, ``segment``, ...). ``jm`` and ``static`` are
+    unused (no jitter: q(U) is fixed)."""
+    del jm, static
+    P = dict(params, S=positive(params["S"], VAR_FLOOR))
+    Y = data["Y"]
+    return -objective.grouped_value(P, data) / (Y.shape[0] * Y.shape[1])
 
 
 def infer_latents(model, data, joint: bool = False, max_iter: int = 150):
@@ -114,10 +114,15 @@ def infer_latents(model, data, joint: bool = False, max_iter: int = 150):
     tau = jnp.asarray(model.timescale_) if joint else None
     params0 = {"mu": jnp.asarray(mean0),
                "S": jnp.asarray(inverse_positive(np.maximum(var0, 2e-8), VAR_FLOOR))}
-    motion_weight = jnp.asarray(float(getattr(model, "motion_prior", 0.0) or 0.0))
-    args = (post, Yj, obs_j, jnp.asarray(data.times), jnp.asarray(data.segment), tau, motion_weight,
-            censor)
-    res = minimize(_negative_new_bound, params0, args=args, static=joint, max_iter=max_iter,
+    if joint:  # the dynamics prior over the new scans' times, with the model's motion prior
+        motion_weight = jnp.asarray(float(getattr(model, "motion_prior", 0.0) or 0.0))
+        objective = gp.Objective(gp.Predictive(post, censor), gp.Dynamics(tau),
+                                 (gp.Motion(motion_weight),))
+    else:
+        objective = gp.Objective(gp.Predictive(post, censor), gp.StandardNormal())
+    data = {"Y": Yj, "obs": obs_j, "times": jnp.asarray(data.times),
+            "segment": jnp.asarray(data.segment)}
+    res = minimize(negative_new_bound, params0, args=(objective, data), max_iter=max_iter,
                    tol=1e-10)
     mean = np.asarray(res.params["mu"])
     var = np.asarray(positive(jnp.asarray(res.params["S"]), VAR_FLOOR))

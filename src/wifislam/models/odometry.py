@@ -46,7 +46,7 @@ prior (a first-order Gauss-Markov chain as the OU prior, with a drift known from
 diversity and motion priors stay available on top.
 
 More changes in the signal model of an odometry model (in the objective's ``data`` term,
-:mod:`.dglvm_objective`, and in the estimator's defaults):
+:mod:`.gp.likelihoods`, and in the estimator's defaults):
 
 * **signal offsets**: walk ``w``'s heard readings of AP ``j`` are ``f_j(x) + b_w + c_wj +
   noise`` with a per-walk offset ``b_w ~ N(0, OFFSET_SD^2)`` (phones differ by a constant: ~6 dB
@@ -412,15 +412,17 @@ def kl_odometry(mu, S, arrays: dict, walk: dict):
     return neg_entropy + expected_neg_log_prior(mu, S, arrays, walk)
 
 
-def neg_log_walk_prior(params: dict, arrays: dict | None = None):
+def neg_log_walk_prior(params: dict, arrays: dict | None = None, *,
+                       free_rotation: bool | None = None):
     """``-log p(theta, log s, omega)`` of every walk (independent zero-mean Gaussians with the
     module's sds), in terms of the raw standard-normal parameters.
 
-    With two or more anchors (``arrays``) the map's frame is the building's, which may be turned
-    any way from magnetic north: the heading offsets are then centred on their mean (a common
-    rotation with a flat prior, profiled out) rather than on 0."""
+    With two or more anchors (``arrays``, or ``free_rotation=True``) the map's frame is the
+    building's, which may be turned any way from magnetic north: the heading offsets are then
+    centred on their mean (a common rotation with a flat prior, profiled out) rather than on 0."""
     total = 0.0
-    free_rotation = frame_fixed(arrays)
+    if free_rotation is None:
+        free_rotation = frame_fixed(arrays)
     for name in PARAM_NAMES:
         if name not in params:
             continue
@@ -627,36 +629,6 @@ def align_to_anchors(X, angles, odo: Odometry):
 # ----------------------------------------------------------------------------- new scans
 
 
-def _kl_gaussian(mu, S, centre, var):
-    """KL(N(mu, diag S) || N(centre, diag var)), summed."""
-    return 0.5 * jnp.sum((S + (mu - centre) ** 2) / var - 1.0 - jnp.log(S / var))
-
-
-def _negative_new_bound(params, jm, with_odometry, post, Y, obs, arrays, centre, spread,
-                        censor=None):
-    """-(bound of new scans) / (k p) for a fitted odometry model: the expected log-likelihood
-    under the fixed q(U) minus the KL against the new walks' own odometry prior (and the prior of
-    their walk parameters), or against N(centre, diag spread) scan by scan without odometry."""
-    from .constants import VAR_FLOOR
-    from .inference import expected_loglik
-    from .transforms import positive
-
-    m = params["mu"]
-    s = positive(params["S"], VAR_FLOOR)
-    if with_odometry:
-        Y = offset_signals(Y, arrays, params)
-        if censor is not None:  # the new walks' signal offsets move their sensitivity too
-            censor = dict(censor, threshold=censor["threshold"]
-                          - signal_offsets(params)[arrays["walk"]])
-    ell = expected_loglik(post, Y, obs, m, s, censor)
-    if with_odometry:
-        kl = (kl_odometry(m, s, arrays, walk_parameters(params, centre_scale=False))
-              + neg_log_walk_prior(params))
-    else:
-        kl = _kl_gaussian(m, s, centre, spread)
-    return -(ell - kl) / (Y.shape[0] * Y.shape[1])
-
-
 def heard_mask(preprocessing, Y) -> np.ndarray:
     """(n, p) bool: the readings of signals ``Y`` (a model's preprocessing) that were heard: not
     NaN and, for the preprocessings that fill "not heard" with a value, not that value (a reading
@@ -690,9 +662,11 @@ def infer_latents_odometry(model, data, odo: Odometry | None = None, max_iter: i
     scan is inferred on its own under ``N(centre, diag spread)`` (the training map's mean and
     variance: the analogue of N(0, I)), from the training scan nearest in signal space.
     """
+    from . import gp
     from .back_constraints import nearest_signal
     from .constants import VAR_FLOOR
     from .fitting import minimize
+    from .inference import negative_new_bound
     from .transforms import inverse_positive, positive
 
     post = model.posterior_
@@ -733,8 +707,13 @@ def infer_latents_odometry(model, data, odo: Odometry | None = None, max_iter: i
     Yj = jnp.asarray(np.where(obs, Y - signal_level(model), 0.0))
     obs_j = jnp.asarray(obs & ok[:, None])
     censor = new_scan_censoring(model, Y, data.segment)
-    args = (post, Yj, obs_j, arrays, jnp.asarray(centre), jnp.asarray(spread), censor)
-    res = minimize(_negative_new_bound, params0, args=args, static=bool(with_odometry),
+    likelihood = gp.Predictive(post, censor, walk_offsets=with_odometry)
+    if with_odometry:  # each new walk's own parameters; the fitted map fixes the frame
+        prior = gp.Odometry(centre_scale=False, free_rotation=False)
+    else:
+        prior = gp.DiagonalNormal(jnp.asarray(centre), jnp.asarray(spread))
+    new = {"Y": Yj, "obs": obs_j} if arrays is None else {"Y": Yj, "obs": obs_j, "odometry": arrays}
+    res = minimize(negative_new_bound, params0, args=(gp.Objective(likelihood, prior), new),
                    max_iter=max_iter, tol=1e-10)
     mean = np.asarray(res.params["mu"])
     var = np.asarray(positive(jnp.asarray(res.params["S"]), VAR_FLOOR))

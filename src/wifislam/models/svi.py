@@ -53,7 +53,14 @@ filled with random stretches again), seeded by (seed, epoch). Per batch:
 * the diversity term is the block estimate of log det R (:func:`.diversity.log_det_R_blocks`)
   on the batch, in blocks of at most 256 of its scans (each block a few contiguous stretches, so
   neighbouring scans repel each other more than under the random blocks of the full-batch fit),
-  scaled by ``n / batch``.
+  scaled by ``n / batch``;
+* the WiFi loop closures (odometry) count where one of their ends is in the batch, the other end
+  held at its current mean, scaled by ``n / batch`` (:class:`.gp.MinibatchClosures`).
+
+These per-batch forms are the terms' own (:meth:`.gp.Objective.for_minibatch`): the batch loss
+evaluates the model's :class:`.gp.Objective` with the data term replaced by the expected
+log-likelihood under the explicit q(U). The censored likelihood has no such form
+(:class:`.gp.Censored`: a :class:`~wifislam.errors.WifiSlamError` says so).
 
 **Optimiser.** Adam (optax's ``scale_by_adam``) on the global model parameters (inducing inputs,
 kernel and noise variances, length scales, time scales, the odometry's walk parameters); the local
@@ -93,10 +100,12 @@ from threadpoolctl import threadpool_limits
 
 from .._jax import jax, jnp
 from ..errors import FitError
-from . import diversity, odometry, priors
+from . import odometry
 from .constants import LOG2PI
-from .dglvm_objective import _unpack
 from .fitting import FitProgress, FitResult
+from .gp.objective import Objective
+from .gp.parameters import unpack
+from .gp.penalties import MINIBATCH_BLOCK
 from .bound import bound_stats, streaming_stats
 from .kernels import psi1 as _psi1, psi2 as _psi2, rbf_ard
 
@@ -132,8 +141,8 @@ DEFAULT_BATCH_SIZE = 512
 #: choice. One floor; on a 213-scan lap (UW-like) SVI's map was worse (5.0 m against 3.6 m).
 #: Rerun: ``benchmarks/scale.py --part crossover``.
 AUTO_SVI_MIN_SCANS = 2000
-#: the largest block of the diversity estimate within a batch
-DIVERSITY_BLOCK = 256
+#: the largest block of the diversity estimate within a batch (:class:`.gp.Diversity`)
+DIVERSITY_BLOCK = MINIBATCH_BLOCK
 _ADAM_B1, _ADAM_B2, _ADAM_EPS = 0.9, 0.999, 1e-8
 #: Adam step size of the local q(x_i) (the means: times the latent scale); larger than the
 #: global one because each scan's q(x_i) is updated once per epoch only
@@ -373,61 +382,54 @@ def _batch_odometry(arrays, idx, link):
 # ----------------------------------------------------------------------------- the batch loss
 
 
-def _batch_objective(glob, loc, qa, Sv, idx, batch, data, s, static):
+def _batch_data(idx, batch, data, mu_all):
+    """The arrays the terms of the objective read on batch ``idx``: ``times``, ``segment``
+    (one chain per run of linked scans, :func:`_batch_times_segment`), ``index`` (b,) and
+    ``mu_all`` (n, q) every scan's current mean (the other ends of the WiFi closures,
+    :class:`.gp.MinibatchClosures`) and, where the fit has them, the odometry's arrays
+    restricted to the batch (:func:`_batch_odometry`) with the batch's ``heard`` rows."""
+    times, seg, link = _batch_times_segment(idx, data["times"], data["segment"])
+    out = {"times": times, "segment": seg, "index": idx, "mu_all": mu_all}
+    if "odometry" in data:
+        arrays = _batch_odometry(data["odometry"], idx, link)
+        if "heard" in batch:
+            arrays["heard"] = batch["heard"]
+        out["odometry"] = arrays
+    return out
+
+
+def _batch_objective(glob, loc, qa, Sv, idx, batch, data, objective, s, masked, mu_all):
     """Estimate of the full objective from the batch ``idx`` (module docstring): ``(loss,
     objective)``, loss = -objective / (n p).
 
     glob : global raw model parameters; loc : raw ``mu``, ``S`` rows of the batch (b, q);
     qa (m, p), Sv (m, m) : q(U) (whitened means, shared covariance); batch : the batch's rows of
     the (n, p) arrays, gathered on the host (:func:`_host_batch`: ``Y``, ``mask``, ``heard``);
-    data : the O(n) arrays (times, segment, odometry); s : traced scalars (jitter,
-    diversity_jitter, diversity, motion_prior, fix_noise, n, jm); static : (dynamics,
-    use_diversity, odometry, masked, fixed_tau). The data term (the scaled expected
-    log-likelihood) is returned for the natural-gradient step of q(U).
+    data : the O(n) arrays (times, segment, odometry); objective : the
+    :class:`.gp.Objective` for a minibatch (:meth:`.gp.Objective.for_minibatch`): its latent
+    prior and penalties are evaluated on the batch (:meth:`.gp.Objective.prior_value`), its
+    likelihood's data term as the expected log-likelihood under q(U), scaled by n / b; s :
+    traced scalars (fix_noise, n, jm); masked : static. The data term is returned for the
+    natural-gradient step of q(U); mu_all : (n, q) every scan's mean (no gradient).
     """
-    dynamics, use_div, use_odo, masked, fixed_tau = static
-    P = _unpack({**glob, **loc}, None, s["fix_noise"])
+    P = unpack({**glob, **loc}, None, s["fix_noise"])
+    objective = objective.scaled_jitter(s["jm"])
     n, b = s["n"], idx.shape[0]
+    bdata = _batch_data(idx, batch, data, jax.lax.stop_gradient(mu_all))
     Y = batch["Y"]
-    mask = batch["mask"] if masked else None
-    times, seg, link = _batch_times_segment(idx, data["times"], data["segment"])
-    arrays = _batch_odometry(data["odometry"], idx, link) if use_odo else None
-    if use_odo and "heard" in batch:
-        arrays["heard"] = batch["heard"]
-    if use_odo:
-        Y = odometry.offset_signals(Y, arrays, P)
-    jit_k = s["jitter"] * s["jm"] * P["variance"]
+    if objective.likelihood.walk_offsets:
+        Y = odometry.offset_signals(Y, bdata["odometry"], P)
     r = n / b
     ell = r * _expected_loglik_cov(Y, P["mu"], P["S"], P["Z"], P["variance"], P["lengthscales"],
-                                   P["noise"], jit_k, qa, Sv, mask)
+                                   P["noise"], objective.likelihood.jitter * P["variance"], qa,
+                                   Sv, batch["mask"] if masked else None)
     m_, n_out = qa.shape
     # KL(q(U)) held out of the gradient: the gradient with respect to (qa, Sv) is then that of
     # the data term, which the natural-gradient step needs (and nothing else depends on q(U))
     qa0, Sv0 = jax.lax.stop_gradient(qa), jax.lax.stop_gradient(Sv)
     logdet_Sv = 2.0 * jnp.sum(jnp.log(jnp.diag(jnp.linalg.cholesky(Sv0))))
     klu = 0.5 * (n_out * jnp.trace(Sv0) + jnp.sum(qa0**2) - n_out * m_ - n_out * logdet_Sv)
-    walk_prior = jnp.zeros(())
-    if use_odo:
-        fixed = odometry.frame_fixed(data["odometry"])
-        klx = odometry.kl_odometry(P["mu"], P["S"], arrays,
-                                   odometry.walk_parameters(P, centre_scale=not fixed))
-        walk_prior = odometry.neg_log_walk_prior(P, data["odometry"])
-    elif dynamics:
-        tau = data["fixed_tau"] if fixed_tau else P["timescale"]
-        klx = priors.kl_dynamics(P["mu"], P["S"], times, seg, tau)
-    else:
-        klx = priors.kl_standard_normal(P["mu"], P["S"])
-    if use_div:
-        nb = -(-b // DIVERSITY_BLOCK)
-        size = -(-b // nb)
-        blocks = -np.ones(nb * size, dtype=np.int64)
-        blocks[:b] = np.arange(b)
-        ld = diversity.log_det_R_blocks(P["mu"], P["S"], jnp.asarray(blocks.reshape(nb, size)),
-                                        s["diversity_jitter"] * s["jm"])
-    else:
-        ld = jnp.zeros(())
-    motion = priors.motion_penalty(P["mu"], times, seg)
-    obj = ell - klu - walk_prior + r * (-klx + s["diversity"] * ld - s["motion_prior"] * motion)
+    obj = ell - klu + objective.prior_value(objective.prior_terms(P, bdata), r)
     return -obj / (n * qa.shape[1]), obj
 
 
@@ -479,14 +481,15 @@ def _prec_to_cov(prec):
     return Li.T @ Li
 
 
-def _step(state, idx, batch, data, s, lr, lr_local, rho, static):
+def _step(state, idx, batch, data, objective, s, lr, lr_local, rho, masked):
     """One SVI step on batch ``idx``: (new state, objective estimate, finite). Adam on the
     global parameters, lazy Adam on the batch's q(x_i), a natural-gradient step on q(U)."""
     loc = {k: state[k][idx] for k in _LOCAL_KEYS}
     Sv = _prec_to_cov(state["qu_prec"])
     (_, obj), (g_glob, g_loc, g_a, g_S) = jax.value_and_grad(
         _batch_objective, argnums=(0, 1, 2, 3), has_aux=True)(
-            state["glob"], loc, state["qu_mean"], Sv, idx, batch, data, s, static)
+            state["glob"], loc, state["qu_mean"], Sv, idx, batch, data, objective, s, masked,
+            state["mu"])
     to_nats = -s["n"] * state["qu_mean"].shape[1]  # d objective = -(n p) d loss
     qa, prec = _natural_step(state["qu_mean"], state["qu_prec"], to_nats * g_a, to_nats * g_S,
                              rho)
@@ -513,7 +516,7 @@ def _step(state, idx, batch, data, s, lr, lr_local, rho, static):
 
 #: the state is donated: the batch's rows are written in place (without donation every step
 #: copied the O(n q) local arrays, which made an epoch O(n^2 / batch))
-_step_jit = jax.jit(_step, static_argnames=("static",), donate_argnums=(0,))
+_step_jit = jax.jit(_step, static_argnames=("masked",), donate_argnums=(0,))
 
 
 # ----------------------------------------------------------------------------- the driver
@@ -521,14 +524,9 @@ _step_jit = jax.jit(_step, static_argnames=("static",), donate_argnums=(0,))
 
 @dataclasses.dataclass(frozen=True)
 class SviConfig:
-    """Settings of :func:`fit_svi` (model weights and jitters, optimiser and batches)."""
+    """Settings of :func:`fit_svi`: the optimiser and the batches (the model is the
+    :class:`.gp.Objective` given beside)."""
 
-    jitter: float = 1e-6
-    diversity_jitter: float = diversity.DIVERSITY_JITTER
-    diversity: float = 0.0
-    motion_prior: float = 0.0
-    dynamics: bool = False
-    odometry: bool = False
     batch_size: int = DEFAULT_BATCH_SIZE
     stretch: int = STRETCH
     learning_rate: float = LEARNING_RATE
@@ -552,7 +550,7 @@ def _progress_params(state, jm, model_keys):
     return out
 
 
-def _initial_state(params0, host, data, cfg, n, masked):
+def _initial_state(params0, host, data, objective, n, masked):
     """The optimiser state at the start, or continued from ``svi/...`` entries of params0."""
     # copies: the state's buffers are donated to the steps, the caller's arrays must survive
     params0 = {k: jnp.array(v, dtype=jnp.float64, copy=True) for k, v in params0.items()}
@@ -563,12 +561,13 @@ def _initial_state(params0, host, data, cfg, n, masked):
     if "svi/qu_mean" in params0:
         state["qu_mean"], state["qu_prec"] = params0["svi/qu_mean"], params0["svi/qu_prec"]
     else:  # the optimal q(U) for the starting q(X), in one streaming pass
-        P = _unpack({**glob, "mu": params0["mu"], "S": params0["S"]}, None, False)
+        P = unpack({**glob, "mu": params0["mu"], "S": params0["S"]}, None, False)
         offset = None
-        if cfg.odometry and "heard" in host and "odo_offset" in P:
+        lik = objective.likelihood
+        if lik.walk_offsets and "heard" in host and "odo_offset" in P:
             offset = np.asarray(odometry.signal_offsets(P))[np.asarray(data["odometry"]["walk"])]
         qm, qc = streaming_qu(host["Y"], P["mu"], P["S"], P["Z"], P["variance"],
-                              P["lengthscales"], P["noise"], cfg.jitter * jm * P["variance"],
+                              P["lengthscales"], P["noise"], lik.jitter * jm * P["variance"],
                               host["mask"] if masked else None, offset=offset,
                               heard=host.get("heard"))
         Ci = _tri(qc, jnp.eye(qc.shape[0], dtype=qc.dtype))
@@ -651,6 +650,7 @@ def _host_batch(host: dict, idx: np.ndarray, masked: bool) -> dict:
 def _fit_svi(
     params0: dict,
     data: dict,
+    objective: Objective,
     cfg: SviConfig,
     *,
     max_epochs: int,
@@ -666,9 +666,12 @@ def _fit_svi(
     ``noise``, optionally ``timescale`` and the odometry's walk parameters).
 
     data : ``Y`` (n, p) (0 or NaN where missing), optional ``mask`` (n, p), ``times``,
-        ``segment`` (n,), optional ``odometry`` (:func:`.odometry.odometry_arrays`), its
-        ``heard`` (n, p) (inside it or beside it) and ``fixed_tau`` (q,). The (n, p) arrays stay
-        in host memory, only each batch's rows are sent to the device (:func:`_host_and_device`)
+        ``segment`` (n,), optional ``odometry`` (:func:`.odometry.odometry_arrays`) and its
+        ``heard`` (n, p) (inside it or beside it). The (n, p) arrays stay in host memory, only
+        each batch's rows are sent to the device (:func:`_host_and_device`)
+    objective : the model (:class:`.gp.Objective`, as the full-batch fit's); a term without a
+        minibatch form raises a :class:`~wifislam.errors.WifiSlamError` here
+        (:meth:`.gp.Objective.check_minibatch`)
     max_epochs : epochs in all (a resumed fit continues to this many)
     time_budget : seconds for this call; the fit stops after the epoch that exceeds it
     callback : ``callback(epoch, objective)`` after every epoch (a progress bar)
@@ -682,25 +685,22 @@ def _fit_svi(
     whose ``objective_history`` holds the estimate before the first epoch and one per epoch (the
     mean of its per-batch estimates), continuing the resumed history.
     """
+    objective.check_minibatch()
     t0 = time.perf_counter()
     host, data = _host_and_device(data)
     n, p = host["Y"].shape
     masked = "mask" in host
     start_params = resume.params if resume is not None else params0
     model_keys = [k for k in params0 if not k.startswith("svi/")]
-    state, jm = _initial_state(start_params, host, data, cfg, n, masked)
+    state, jm = _initial_state(start_params, host, data, objective, n, masked)
     history = list(resume.objective_history) if resume is not None else []
     time_before = float(resume.wall_time) if resume is not None else 0.0
     epoch0 = max(len(history) - 1, 0)
-    static = (bool(cfg.dynamics) and not cfg.odometry, float(cfg.diversity) > 0,
-              bool(cfg.odometry), masked, "fixed_tau" in data)
     b = min(int(cfg.batch_size), n)
+    batch_objective = objective.for_minibatch(b)
 
     def scalars(epoch):
-        return {"jitter": jnp.asarray(cfg.jitter), "diversity_jitter": jnp.asarray(cfg.diversity_jitter),
-                "diversity": jnp.asarray(float(cfg.diversity)),
-                "motion_prior": jnp.asarray(float(cfg.motion_prior)),
-                "fix_noise": jnp.asarray(epoch < cfg.warm_epochs), "n": jnp.asarray(float(n)),
+        return {"fix_noise": jnp.asarray(epoch < cfg.warm_epochs), "n": jnp.asarray(float(n)),
                 "jm": jnp.asarray(jm)}
 
     good = state
@@ -718,8 +718,8 @@ def _fit_svi(
         while k < batches.shape[0]:
             s = scalars(epoch)
             new, obj, finite = _step_jit(good, jnp.asarray(batches[k]),
-                                         _host_batch(host, batches[k], masked), data, s, lr,
-                                         lr_loc, rho, static)
+                                         _host_batch(host, batches[k], masked), data,
+                                         batch_objective, s, lr, lr_loc, rho, masked)
             good = new  # a non-finite step left every value as it was (see _step)
             if not bool(finite):
                 if raises >= cfg.max_jitter_raises:

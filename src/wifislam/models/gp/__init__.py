@@ -1,0 +1,31 @@
+"""The DGLVM objective as a composition of typed terms (DGLVM paper eq. 6).
+
+    F = likelihood  -  KL(q(X) || p(X))  +  penalties
+
+* :mod:`.objective`: :class:`Objective` (``likelihood``, ``latent_prior``, ``penalties``), its
+  ``terms``, ``value``, and :func:`negative_objective` (the L-BFGS loss);
+* :mod:`.likelihoods`: :class:`Gaussian`, :class:`Censored`, :class:`Predictive`;
+* :mod:`.latent_priors`: :class:`StandardNormal`, :class:`Dynamics`, :class:`Odometry`,
+  :class:`DiagonalNormal`;
+* :mod:`.penalties`: :class:`Diversity`, :class:`Motion`, :class:`Closures` (on a minibatch
+  :class:`MinibatchClosures`);
+* :mod:`.terms`: the base :class:`Term` and the :func:`term` decorator (frozen dataclass + JAX
+  pytree: arrays and weights as leaves, configuration as static aux data);
+* :mod:`.parameters`: :func:`unpack`, the constrained parameters every term reads.
+
+A new term is one new module defining a :func:`term` class and one line below exporting it;
+:meth:`~wifislam.models.bgplvm.DGLVM.build_objective` is where an estimator's settings become
+terms (a subclass may add its own).
+"""
+
+from .latent_priors import DiagonalNormal, Dynamics, Odometry, StandardNormal
+from .likelihoods import Censored, Gaussian, Predictive
+from .objective import Objective, negative_objective
+from .parameters import unpack
+from .penalties import Closures, Diversity, MinibatchClosures, Motion
+from .terms import Term, static, term
+
+__all__ = ["Objective", "negative_objective", "unpack", "Term", "term", "static",
+           "Gaussian", "Censored", "Predictive",
+           "StandardNormal", "Dynamics", "Odometry", "DiagonalNormal",
+           "Diversity", "Motion", "Closures", "MinibatchClosures"]
