@@ -165,3 +165,22 @@ def test_odometry_off_for_a_mix_says_why(route, sim_csv, tmp_path, capsys):
     assert rc == 0, err
     assert "odometry off: 1 of 2 walks have no inertial streams" in err
     assert "share no access point" in err  # a simulated floor and a museum
+
+
+@pytest.mark.realdata
+@pytest.mark.parametrize("method", ["graphslam", "dglvm"])
+def test_the_fit_says_which_walks_it_joined(method, route, tmp_path, capsys):
+    """Self-diagnosis with no ground truth: fit.json, walks.csv and the output line agree."""
+    out = tmp_path / method
+    extra = ["--inducing", "10", "--max-iter", "10"] if method == "dglvm" else []
+    rc, text, err = run(capsys, "fit", *route, "--method", method, *extra, "--out", out)
+    assert rc == 0, err
+    fit = json.loads((out / "fit.json").read_text())
+    with open(out / "walks.csv") as fh:
+        rows = list(csv.DictReader(fh))
+    assert len(rows) == fit["walks"] == 2
+    joined = [r["walk"] for r in rows if r["joined"] == "1"]
+    assert fit["walks_joined"] == len(joined) >= 1
+    assert sorted(fit["walks_not_joined"]) == sorted(r["walk"] for r in rows if r["joined"] == "0")
+    assert f"{len(joined)} of 2 walks joined into one map" in text
+    assert all(float(r["shape_ate_m"]) < 10 for r in rows)  # each walk's own shape

@@ -127,6 +127,12 @@ def _report_fit(args, job, summary) -> int:
     unit = "epochs" if summary.solver == "svi" else "iterations"
     say(args, f"{summary.iterations} {unit} in {summary.wall_time_s:.1f} s, "
                f"{summary.stop_note()}")
+    if summary.walks_joined is not None:  # a map in metres of several walks
+        missing = summary.walks_not_joined or []
+        shown = ", ".join(missing[:4]) + (" ..." if len(missing) > 4 else "")
+        say(args, f"{summary.walks_joined} of {summary.walks} walks joined into one map by WiFi "
+                   "closures the map agrees with" + (f"; not joined (placed by their radio "
+                   f"model alone, their place a guess): {shown} (walks.csv)" if missing else ""))
     if summary.degenerate:  # said as a warning too; here beside the stop note it qualifies
         say(args, f"degenerate map: {summary.degenerate}")
     if summary.objective is not None:
@@ -143,7 +149,9 @@ def _report_fit(args, job, summary) -> int:
                    f"{summary.ate_m['rmse']:.2f} m rmse (latent coordinates)"
                    + (f", {metric['rmse']:.2f} m (kernel metric)" if metric else ""))
     figs = ", elbo.png" if (out / "elbo.png").exists() else ""
-    say(args, f"wrote {out}/model.npz, model.json, latent.csv, fit.json, trajectory.png{figs}")
+    walks = ", walks.csv" if (out / "walks.csv").exists() else ""
+    say(args, f"wrote {out}/model.npz, model.json, latent.csv, fit.json{walks}, "
+               f"trajectory.png{figs}")
     return 0
 
 

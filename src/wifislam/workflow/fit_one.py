@@ -390,8 +390,8 @@ def prepare_fit(opts) -> FitJob:
 
 
 #: what a fit writes into its run folder (each must be wifislam's there, or absent)
-FIT_FILES = ("model.npz", "model.json", "latent.csv", "fit.json", "trajectory.png", "elbo.png",
-             "checkpoint.npz", "checkpoint.json")
+FIT_FILES = ("model.npz", "model.json", "latent.csv", "fit.json", "walks.csv", "trajectory.png",
+             "elbo.png", "checkpoint.npz", "checkpoint.json")
 
 
 def _prepare_locked(opts, out: Path) -> FitJob:

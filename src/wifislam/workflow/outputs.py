@@ -115,8 +115,13 @@ def write_fit_outputs(out: Path, model, trace: ScanTrace, extra: dict | None = N
     ``extra`` is merged into ``fit.json`` (the CLI records the input files and the split used,
     see :func:`default_split`).
     """
+    from .diagnosis import walk_diagnosis, write_walks_csv
+
     out = Path(out)
     write_latent_csv(out / "latent.csv", model, trace)
+    joined = walk_diagnosis(model, trace)  # which walks are joined into one map
+    if joined is not None:
+        write_walks_csv(out / "walks.csv", joined, model, trace)
     fr = model.fit_result_
     history = [float(v) for v in fr.objective_history]
     change = relative_change(history, 50)
@@ -145,10 +150,12 @@ def write_fit_outputs(out: Path, model, trace: ScanTrace, extra: dict | None = N
         "ate_absolute_m": metres.get("absolute"),
         "walks": int(trace.n_segments),
         "degenerate": getattr(model, "degenerate_", None),
+        "walks_joined": None if joined is None else int(joined.joined.sum()),
+        "walks_not_joined": None if joined is None else joined.not_joined,
         **(extra or {}),
     })
     summary.write(out / FitSummary.FILE)
-    draw_fit_figures(out, model, trace, summary)
+    draw_fit_figures(out, model, trace, summary, joined)
     return summary
 
 
@@ -170,7 +177,8 @@ def latent_column_names(model) -> dict:
     return {f"z{k + 1}": f"latent dim {int(d) + 1}" for k, d in enumerate(model.column_order_)}
 
 
-def draw_fit_figures(out: Path, model, trace: ScanTrace, summary: FitSummary) -> None:
+def draw_fit_figures(out: Path, model, trace: ScanTrace, summary: FitSummary,
+                     diagnosis=None) -> None:
     """``trajectory.png`` (the training map, aligned over the truth when known, with the fit's
     anchors when it had any: ``odometry_.anchor_index``, ``anchor_xy``) and ``elbo.png``."""
     from . import figures
@@ -209,6 +217,8 @@ def draw_fit_figures(out: Path, model, trace: ScanTrace, summary: FitSummary) ->
                                   title=title, segment=trace.segment,
                                   segment_names=list(trace.segment_names),
                                   axis_labels=axis_labels(model), ate=ate, anchors=anchors,
+                                  unjoined=() if diagnosis is None else
+                                  np.flatnonzero(~diagnosis.joined).tolist(),
                                   **(dict(map_label="map (metres)",
                                           alignment="after the best rigid transform, no mirror")
                                      if getattr(model, "map_in_metres", False) else {}))

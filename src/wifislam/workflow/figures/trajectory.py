@@ -91,6 +91,7 @@ def plot_trajectory(
     anchors=None,
     map_label: str = "latent trajectory",
     alignment: str = "after similarity alignment",
+    unjoined=(),
 ) -> Figure:
     """Latent trajectory of a fit, and its alignment to the ground truth when that is known.
 
@@ -128,6 +129,10 @@ def plot_trajectory(
     alignment : str
         How ``aligned`` was aligned, said after the ATE in the title ("after similarity
         alignment"; a map in metres: "after the best rigid transform, no mirror").
+    unjoined : collection of int
+        Walks (values of ``segment``) the fit could not join to the map
+        (:mod:`~wifislam.workflow.diagnosis`): drawn dotted and thin in the map panel, so that
+        they do not read as placed, and named in the legend.
     anchors : (index (k,) int array, xy (k, 2) array), optional
         Known positions the fit was given (``odometry_.anchor_index``, ``anchor_xy``): row
         ``index[i]`` of ``latent_2d`` was anchored at ``xy[i]`` (the map's frame, which is then
@@ -164,9 +169,17 @@ def plot_trajectory(
     else:
         zk = z[keep]
         paths = [zk[seg[keep] == w] for w in key.ids]
-        for xy, color in zip(paths, key.colors):
+        apart = {int(w) for w in unjoined}
+        for w, xy, color in zip(key.ids, paths, key.colors):
+            if w in apart:  # not joined to the map: its place is a guess
+                _draw_path(ax, xy, color, None, lw=0.7, ls=":", ends=False, zorder=1)
+                continue
             ax.scatter(xy[:, 0], xy[:, 1], color=color, s=7, lw=0, zorder=2)
             _draw_path(ax, xy, color, None, lw=0.9, ms=4 if key.many else 5)
+        if apart & set(key.ids):
+            handles.append(_line_handle(f"not joined to the map ({len(apart & set(key.ids))} "
+                                        "walks, dotted): placed alone", color=_LINE_GREY,
+                                        lw=0.7, ls=":"))
         if key.many:
             key.number_walks(ax, paths)
         ax.set_aspect("equal", adjustable="datalim")

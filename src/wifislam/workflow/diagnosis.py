@@ -1,0 +1,91 @@
+"""What a fit of many walks can say about itself without ground truth: which walks it joined into
+one map.
+
+A walk is **joined** when WiFi loop closures that the fitted map agrees with (the two scans at
+most ``ACCEPT_SDS x CLOSURE_SD`` = 4 m apart in the map, :func:`~wifislam.models.placement.
+walk_groups`) chain it to the map's largest group of walks. A walk that is not joined was placed
+by its radio model or the similarity vote alone: its place on the map is a guess, and it is said
+so (``fit.json``, ``walks.csv``, the figure), not drawn as if placed. The pose graph
+(``graphslam``) records its own groups (``joined_``); for the odometry DGLVM they are found
+from the closures of its objective and the fitted map. A WiFi-only latent map has no such
+notion (every scan is in one latent space): :func:`walk_diagnosis` returns None for it.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import io
+
+import numpy as np
+
+from ..io import write_text
+
+__all__ = ["WalkDiagnosis", "walk_diagnosis", "write_walks_csv"]
+
+
+@dataclasses.dataclass(frozen=True)
+class WalkDiagnosis:
+    """Per walk (W,): its name, its number of scans, its group (0 = the main map) and whether it
+    is joined (in group 0)."""
+
+    names: tuple
+    scans: np.ndarray
+    group: np.ndarray
+
+    @property
+    def joined(self) -> np.ndarray:
+        return self.group == 0
+
+    @property
+    def not_joined(self) -> list[str]:
+        return [n for n, j in zip(self.names, self.joined) if not j]
+
+
+def walk_diagnosis(model, trace) -> WalkDiagnosis | None:
+    """The groups of the walks of ``trace`` (the fitted trace) in ``model``'s map in metres, or
+    None (one walk, or a map that is not in metres)."""
+    seg = np.asarray(trace.segment).reshape(-1)
+    W = int(seg.max()) + 1 if seg.size else 0
+    if W < 2 or not getattr(model, "map_in_metres", False):
+        return None
+    if getattr(model, "walk_component_", None) is not None:  # the pose graph's own groups
+        group = np.asarray(model.walk_component_, np.int64)
+    else:
+        odo = getattr(model, "odometry_", None)
+        pairs = None if odo is None else getattr(odo, "closures", None)
+        if pairs is None or not len(pairs):  # no closure joins any walk to another
+            order = np.argsort(-np.bincount(seg, minlength=W), kind="stable")
+            group = np.empty(W, np.int64)
+            group[order] = np.arange(W)  # each walk its own group, 0 the one with most scans
+        else:
+            from ..models.placement import walk_groups
+
+            rssi = trace.select_aps(model.ap_ids_).rssi
+            group = walk_groups(rssi, np.asarray(model.latent_mean_[:, :2], float), seg,
+                                pairs=pairs)
+    names = tuple(trace.segment_names[w] if w < len(trace.segment_names) else str(w)
+                  for w in range(W))
+    return WalkDiagnosis(names, np.bincount(seg, minlength=W), group)
+
+
+def write_walks_csv(path, diagnosis: WalkDiagnosis, model, trace) -> None:
+    """``walks.csv``: ``walk,scans,group,joined[,shape_ate_m]`` (``shape_ate_m``: the walk's own
+    rigid ATE against its ground truth, when the trace has it: its shape, not its place)."""
+    from ..evaluation.metrics import absolute_trajectory_error
+
+    seg = np.asarray(trace.segment).reshape(-1)
+    X = np.asarray(model.latent_mean_[:, :2], float)
+    truth = None if trace.positions is None else np.asarray(trace.positions, float)
+    cols = ["walk", "scans", "group", "joined"] + (["shape_ate_m"] if truth is not None else [])
+    buf = io.StringIO()
+    buf.write(",".join(cols) + "\n")
+    for w, name in enumerate(diagnosis.names):
+        row = [name, str(int(diagnosis.scans[w])), str(int(diagnosis.group[w])),
+               "1" if diagnosis.joined[w] else "0"]
+        if truth is not None:
+            k = (seg == w) & np.isfinite(truth).all(1)
+            ate = (absolute_trajectory_error(X[k], truth[k], allow_reflection=False,
+                                             with_scale=False)["rmse"] if k.sum() >= 3 else None)
+            row.append("" if ate is None else f"{ate:.3f}")
+        buf.write(",".join(row) + "\n")
+    write_text(path, buf.getvalue())
