@@ -171,6 +171,9 @@ class DGLVM(GPLatentModel):
     (each with its own heading offset, step factor and drift); without them, scans are inferred
     independently under a Gaussian with the training map's mean and spread.
 
+    The objective a fit maximises is composed from these settings by :meth:`build_objective`
+    (a :class:`.gp.Objective`; a subclass may add terms there).
+
     ``fit(trace, *, checkpoint=None, should_stop=None, resume=None)`` honours all three hooks: a
     ``checkpoint`` gets a :class:`~.fitting.FitProgress` after every iteration, which ``resume``
     continues (:attr:`supports_resume`).
