@@ -507,8 +507,11 @@ def _rotation(phi):
 def _vote(cand, weight, radius):
     """(score, translation) of the kernel vote over translation proposals (k, 2), then mean
     shift from the best proposal."""
-    d2 = ((cand[:, None, :] - cand[None, :, :]) ** 2).sum(-1)
-    score = (np.exp(-0.5 * d2 / radius**2) * weight[None, :]).sum(1)
+    x, y = cand[:, 0], cand[:, 1]  # squared distances coordinate by coordinate: no (k, k, 2)
+    d2 = np.subtract.outer(x, x) ** 2
+    d2 += np.subtract.outer(y, y) ** 2
+    d2 *= -0.5 / radius**2
+    score = np.exp(d2, out=d2) @ weight
     b = int(np.argmax(score))
     t = cand[b]
     for _ in range(50):

@@ -118,6 +118,10 @@ class _Problem:
         self.h2 = height * height
         self.miss_weight = miss_weight
         self.ref, self.rotation_sd, self.start_sd = ref, rotation_sd, start_sd
+        # the Jacobian's sparsity is fixed for a round: its column indices are built once
+        self._indices = np.concatenate([self._columns(self.hi, self.hj).ravel(),
+                                        self._columns(self.mi, self.mj).ravel(),
+                                        self._prior_columns()])
 
     def split(self, z):
         W, A = self.W, self.A
@@ -164,45 +168,55 @@ class _Problem:
                                 (n - self.n0) / EXPONENT_SD])
         return np.concatenate([heard, miss, prior])
 
-    def _block(self, X, theta, a, P, n, i, j, scale):
-        """Jacobian rows of readings (i, j) whose d(residual)/d(prediction) is ``scale``."""
+    def _columns(self, i, j):
+        """(m, 7) the unknowns a reading (i, j) depends on: its walk's theta and c, its AP's a,
+        P and n."""
+        w, W, A = self.seg[i], self.W, self.A
+        return np.stack([w, W + 2 * w, W + 2 * w + 1, 3 * W + 2 * j, 3 * W + 2 * j + 1,
+                         3 * W + 2 * A + j, 3 * W + 3 * A + j], 1)
+
+    def _prior_columns(self):
+        W, A = self.W, self.A
+        return np.concatenate([np.arange(3 * W), [self.ref, W + 2 * self.ref, W + 2 * self.ref + 1],
+                               3 * W + 3 * A + np.arange(A)])
+
+    def _block(self, X, theta, a, P, n, i, j, scale, out):
+        """Jacobian entries (into ``out`` (m, 7), in :meth:`_columns`' order) of the readings
+        (i, j) whose d(residual)/d(prediction) is ``scale``."""
         pred, d, s = self._pred(X, a, P, n, i, j)
         f = scale(pred)
         g = (f * -2.0 * _K_PER_N * n[j] / s)[:, None] * d  # d residual / d x_i
         w = self.seg[i]
         cos, sin = np.cos(theta)[w], np.sin(theta)[w]
         q = self.Q[i]
-        dx_dtheta = np.stack([-sin * q[:, 0] - cos * q[:, 1], cos * q[:, 0] - sin * q[:, 1]], 1)
-        W = self.W
-        cols = np.stack([w, W + 2 * w, W + 2 * w + 1, 3 * W + 2 * j, 3 * W + 2 * j + 1,
-                         3 * W + 2 * self.A + j, 3 * W + 3 * self.A + j], 1)
-        vals = np.stack([np.sum(g * dx_dtheta, 1), g[:, 0], g[:, 1], -g[:, 0], -g[:, 1], f,
-                         -f * _K_PER_N * np.log(s)], 1)
-        return cols, vals
+        # d residual / d theta = g . dx/dtheta, dx/dtheta = (-sin q0 - cos q1, cos q0 - sin q1)
+        out[:, 0] = g[:, 0] * (-sin * q[:, 0] - cos * q[:, 1]) + g[:, 1] * (cos * q[:, 0]
+                                                                            - sin * q[:, 1])
+        out[:, 1], out[:, 2] = g[:, 0], g[:, 1]
+        out[:, 3], out[:, 4] = -g[:, 0], -g[:, 1]
+        out[:, 5] = f
+        out[:, 6] = -f * _K_PER_N * np.log(s)
 
     def jacobian(self, z):
         theta, c, a, P, n = self.split(z)
         X = self.positions(theta, c)
-        ones = np.ones_like
-        c1, v1 = self._block(X, theta, a, P, n, self.hi, self.hj, ones)
+        m1, m2, W, A = self.hi.size, self.mi.size, self.W, self.A
+        m = m1 + m2
+        data = np.empty(7 * m + 3 * W + 3 + A)
+        rows = data[:7 * m].reshape(m, 7)
+        self._block(X, theta, a, P, n, self.hi, self.hj, np.ones_like, rows[:m1])
 
         def hinge(pred):
             return self.miss_weight / (1.0 + np.exp(-(pred - self.tau) / _MISS_SOFTNESS_DB))
 
-        c2, v2 = self._block(X, theta, a, P, n, self.mi, self.mj, hinge)
-        m, W = c1.shape[0] + c2.shape[0], self.W
+        self._block(X, theta, a, P, n, self.mi, self.mj, hinge, rows[m1:])
+        data[7 * m:] = np.concatenate([np.full(W, 1.0 / self.rotation_sd),
+                                       np.full(2 * W, 1.0 / self.start_sd),
+                                       np.full(3, 1.0 / _GAUGE_SD), np.full(A, 1.0 / EXPONENT_SD)])
         # the readings' rows have 7 entries each, the priors' one: CSR built directly
-        A = self.A
-        pc = np.concatenate([np.arange(3 * W), [self.ref, W + 2 * self.ref, W + 2 * self.ref + 1],
-                             3 * W + 3 * A + np.arange(A)])
-        pv = np.concatenate([np.full(W, 1.0 / self.rotation_sd),
-                             np.full(2 * W, 1.0 / self.start_sd), np.full(3, 1.0 / _GAUGE_SD),
-                             np.full(A, 1.0 / EXPONENT_SD)])
         indptr = np.concatenate([7 * np.arange(m + 1), 7 * m + 1 + np.arange(3 * W + 3 + A)])
-        return sparse.csr_matrix(
-            (np.concatenate([v1.ravel(), v2.ravel(), pv]),
-             np.concatenate([c1.ravel(), c2.ravel(), pc]), indptr),
-            shape=(m + 3 * W + 3 + A, 3 * W + 4 * A))
+        return sparse.csr_matrix((data, self._indices, indptr),
+                                 shape=(m + 3 * W + 3 + A, 3 * W + 4 * A))
 
 
 def place_by_path_loss(rssi, X0, segment, *, exponent: float = EXPONENT,
