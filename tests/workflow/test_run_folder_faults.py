@@ -203,9 +203,8 @@ def _wait_for(path: Path, proc, timeout=120.0) -> None:
 @pytest.mark.slow
 def test_sigterm_saves_a_checkpoint_and_resume_continues(sim_csv, tmp_path, capsys):
     out = tmp_path / "r"
-    proc = _start_fit(sim_csv, out, "--checkpoint-every", "0")
-    _wait_for(out / ".wifislam.lock", proc)
-    time.sleep(6.0)  # into the iterations (JAX imported, compiled)
+    proc = _start_fit(sim_csv, out, "--checkpoint-every", "0.2")
+    _wait_for(out / "checkpoint.json", proc)  # into the iterations (JAX imported, compiled)
     proc.send_signal(signal.SIGTERM)
     _, err = proc.communicate(timeout=60)
     assert proc.returncode == 143, err
