@@ -44,6 +44,10 @@ def test_phone_walks_get_odometry_by_default_and_a_map_in_metres(route, tmp_path
     assert "after the best rigid transform" in text
     assert "2 walks placed by WiFi similarity" in text  # how the walks started, and how long
     assert "APs not heard read as censored: a scan missed" in text  # the learned miss rate
+    # the stages before the first iteration are said, on a terminal or not
+    for what in ("dead reckoning (PDR) of 2 walk(s)", "WiFi loop closures", "placing the walks",
+                 "fitting the DGLVM"):
+        assert f"] {what}" in err, what
     fit = json.loads((out / "fit.json").read_text())
     assert fit["latent_units"] == "m" and fit["settings"]["odometry"] is True
     assert fit["ate_rigid_m"]["rmse"] > 0 and fit["ate_absolute_m"] is None

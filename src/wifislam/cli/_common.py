@@ -82,6 +82,13 @@ class Progress:
             self.bar.set_postfix_str(f"{self.label} {objective:.4g}", refresh=False)
             self.bar.refresh()
 
+    def note(self, text: str) -> None:
+        """A line on stderr that does not break the bar (above it, on a terminal)."""
+        if self.bar is not None:
+            self.bar.write(text, file=sys.stderr)
+        else:
+            print(text, file=sys.stderr, flush=True)
+
     def close(self):
         if self.bar is not None:
             self.bar.close()

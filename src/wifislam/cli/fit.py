@@ -8,6 +8,7 @@ import sys
 from ..data.preprocess import PREPROCESSING_METHODS
 from ..defaults import DEFAULT_MAX_ITER, DEFAULT_PRESET
 from ..errors import WifiSlamError
+from ..models import stages
 from ..models.registry import METHODS, PRESETS
 from ..workflow.fit_one import DEFAULT_METHOD
 from ._common import (Progress, WarningsToStderr, describe_settings, nonneg_float,
@@ -96,7 +97,7 @@ def _fit_and_write(args, job):
               file=sys.stderr)
 
     try:
-        with WarningsToStderr():
+        with WarningsToStderr(), stages.listening(_stage_printer(args, progress)):
             job.run(callback=progress)
         progress.close()
         try:
@@ -113,6 +114,21 @@ def _fit_and_write(args, job):
         return _interrupted(args, job, exc)
     finally:
         progress.close()
+
+
+def _stage_printer(args, progress):
+    """What runs before and during the fit, one line per stage on stderr with the seconds since
+    the fit started (a TTY or not; nothing with --quiet): a floor's placement can take minutes
+    before the first iteration."""
+    import time
+
+    t0 = time.perf_counter()
+
+    def said(name: str) -> None:
+        if not args.quiet:
+            progress.note(f"[{time.perf_counter() - t0:6.1f} s] {name}")
+
+    return said
 
 
 def _report_fit(args, job, summary) -> int:

@@ -50,6 +50,7 @@ from .gp_base import GPLatentModel, initial_variances, unconstrain
 from .graphslam import refine_placement
 from .init import check_init, initial_latents, kmeans_inducing
 from .placement import PLACEMENTS, place_walks_for_fit
+from .stages import stage
 
 __all__ = ["DGLVM", "BayesianGPLVM"]
 
@@ -329,12 +330,22 @@ class DGLVM(GPLatentModel):
         prep = self._fit_preprocessing(trace)
         X_odo = None
         if odo is not None:
-            odo = self._with_closures(trace, odo)
-            X_odo = self._odometry_init(trace, prep, odo)
+            with stage("WiFi loop closures between the walks"):
+                odo = self._with_closures(trace, odo)
+            with stage("placing the walks (similarity vote, then radio model or pose graph)"):
+                X_odo = self._odometry_init(trace, prep, odo)
         K_np = self._fit_back_constraint(prep.Y)
         K_bc = None if K_np is None else jnp.asarray(K_np)
         best = None
         start = time.perf_counter()
+        with stage(f"fitting the {type(self).__name__} ({self._solver_for(prep.Y.shape[0])}, "
+                   f"{prep.Y.shape[0]} scans x {prep.Y.shape[1]} APs)"):
+            best = self._restarts(prep, K_bc, start, checkpoint, should_stop, resume, odo, X_odo)
+        self._set_fitted(*best)
+
+    def _restarts(self, prep, K_bc, start, checkpoint, should_stop, resume, odo, X_odo):
+        """The fit from ``n_restarts`` seeds: ``(result, aux, seed)`` of the highest objective."""
+        best = None
         for r in range(max(1, int(self.n_restarts))):
             seed = int(self.seed) + r
             budget = None if self.time_budget is None else self.time_budget - (time.perf_counter() - start)
@@ -342,13 +353,14 @@ class DGLVM(GPLatentModel):
                                       resume if r == 0 else None, odo=odo, X_odo=X_odo)
             if best is None or res.objective_history[-1] > best[0].objective_history[-1]:
                 best = (res, aux, seed)
-        self._set_fitted(*best)
+        return best
 
     def _fit_odometry(self, trace: ScanTrace, anchors=None, odo=None) -> odo_prior.Odometry:
         """The odometry of the training scans: ``odo`` (given to :meth:`fit_with_odometry`), else
         the PDR of the trace's inertial streams (:meth:`.odometry.Odometry.from_trace`)."""
         if odo is None:
-            odo = odo_prior.Odometry.from_trace(trace)
+            with stage(f"dead reckoning (PDR) of {trace.n_segments} walk(s)"):
+                odo = odo_prior.Odometry.from_trace(trace)
         if odo.n_scans != trace.n_scans or not np.array_equal(odo.segment, trace.segment):
             raise WifiSlamError(f"the odometry has {odo.n_scans} scans (or other walks) but trace "
                                 f"'{trace.name}' has {trace.n_scans}: it must be of the same scans")

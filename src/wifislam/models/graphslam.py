@@ -180,6 +180,7 @@ from .odometry import (ANCHOR_SD, HEADING_DRIFT_SD, HEADING_OFFSET_SD, START_SD,
 from .placement import PLACEMENTS, place_walks_for_fit
 from .pose_graph import (GAUGE_SD, LOSSES, closure_terms, relax_walks, robust_factor,
                          robust_loss)
+from .stages import stage
 
 __all__ = ["GraphSLAM", "solve_walk_graph", "refine_placement", "WalkGraphSolution",
            "wifi_closures", "levelled_dbm",
@@ -724,7 +725,8 @@ class GraphSLAM(LatentModel):
         """Build and solve the pose graph of ``trace`` (its ground truth is ignored), with the
         known positions ``anchors`` (:class:`~wifislam.data.anchors.Anchors`) if given."""
         start_clock = time.perf_counter()
-        odo = self._odometry(trace)
+        with stage(f"dead reckoning (PDR) of {trace.n_segments} walk(s)"):
+            odo = self._odometry(trace)
         if anchors is not None:
             if not callable(getattr(anchors, "match", None)):
                 raise WifiSlamError(f"anchors must be an Anchors (wifislam.data.anchors), got "
@@ -745,7 +747,8 @@ class GraphSLAM(LatentModel):
         start = np.zeros((W, 5))
         if isinstance(self.init, str):  # "path_loss" or "place_walks"
             t0 = time.perf_counter()
-            X0, angles, how = place_walks_for_fit(rssi, P, seg, self.init, anchor=anchor)
+            with stage("placing the walks (similarity vote, then radio model)"):
+                X0, angles, how = place_walks_for_fit(rssi, P, seg, self.init, anchor=anchor)
             self.placement_ = f"{W} walks placed {how} in {time.perf_counter() - t0:.1f} s"
             start = start_table(X0, angles, seg)
         else:
@@ -762,15 +765,18 @@ class GraphSLAM(LatentModel):
             X_al, start[:, 0] = align_to_anchors(placed.positions(start), start[:, 0], odo)
             for w in walks:
                 start[w, 1:3] = X_al[np.flatnonzero(seg == w)[0]]
-        pairs, sim = wifi_closures(rssi, seg, trace.times, neighbors=int(self.closure_neighbors),
-                                   min_common_aps=int(self.min_common_aps),
-                                   quantile=float(self.closure_quantile),
-                                   within_walk_gap_s=self.within_walk_gap_s,
-                                   scope=self.closure_scope)
-        sol = solve_walk_graph(odo, pairs, anchor, start, closure_sd=float(self.closure_sd),
-                               step_scale=self.step_scale, heading_drift=self.heading_drift,
-                               loss=self.loss, odometry_noise=self.odometry_noise,
-                               max_iter=int(self.max_iter))
+        with stage("WiFi loop closures"):
+            pairs, sim = wifi_closures(rssi, seg, trace.times,
+                                       neighbors=int(self.closure_neighbors),
+                                       min_common_aps=int(self.min_common_aps),
+                                       quantile=float(self.closure_quantile),
+                                       within_walk_gap_s=self.within_walk_gap_s,
+                                       scope=self.closure_scope)
+        with stage(f"solving the pose graph ({len(pairs)} closures)"):
+            sol = solve_walk_graph(odo, pairs, anchor, start, closure_sd=float(self.closure_sd),
+                                   step_scale=self.step_scale, heading_drift=self.heading_drift,
+                                   loss=self.loss, odometry_noise=self.odometry_noise,
+                                   max_iter=int(self.max_iter))
         graph, table, X, history = sol.graph, sol.table, sol.positions, sol.history
         n_eval, converged, message = sol.n_evaluations, sol.converged, sol.message
         dist = graph.closure_distances(X)
