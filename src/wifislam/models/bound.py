@@ -18,7 +18,7 @@ Missing readings: with a mask ``M`` (n, p), column ``j`` uses only the scans tha
 (psi0, psi2 and ``n`` per column; one m x m Cholesky per AP). This is the exact bound for a model
 whose likelihood factorises over observed entries.
 
-Cost of the masked bound (issue 15; ``benchmarks/many_aps.py`` measures it): the per-AP psi2 stack
+Cost of the masked bound (``benchmarks/many_aps.py`` measures it): the per-AP psi2 stack
 ``M^T psi2_rows`` is ``n p m^2 / 2`` multiply-adds as one dense product. When only a few APs are
 heard per scan (a mall: ~200 of 2,000), pass the mask as :class:`MaskBlocks` (made once from the
 concrete mask by :func:`mask_blocks`; a concrete mask array is converted here): scans with similar

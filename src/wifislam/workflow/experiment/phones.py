@@ -61,7 +61,7 @@ from ...io import write_json, write_text
 __all__ = ["PHONE_METHODS", "PhoneMethod", "is_phone_data", "load_phone_groups",
            "run_phone_experiment", "run_phone_groups", "score_map", "TARGET_IPIN_M", "TARGET_RATIO"]
 
-#: targets of project issue 12 for a label-free joint map: the IPIN median over routes of the
+#: the targets a label-free joint map is checked against: the IPIN median over routes of the
 #: similarity ATE, and the ratio to the no-information level on the other (ILC-like) floors
 TARGET_IPIN_M, TARGET_RATIO = 1.5, 0.5
 #: the joint-map methods checked against the targets (the pose graph and the latent model)
@@ -589,7 +589,7 @@ def _summary_lines(summary, keys) -> list[str]:
     ipin = [n for n in summary if _is_ipin_group(n)]
     floors = [n for n in summary if not _is_ipin_group(n)]
     lines = ["## Summary", "",
-             f"Targets (project issue 12) for a joint map without labels, checked for "
+             f"Targets for a joint map without labels, checked for "
              f"{' and '.join(TARGET_METHODS)}: IPIN 2023 median over routes of "
              f"the similarity ATE <= {TARGET_IPIN_M:g} m; other floors (ILC-like) ATE / nil <= "
              f"{TARGET_RATIO:g}.", ""]
