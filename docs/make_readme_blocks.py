@@ -57,11 +57,14 @@ BEGIN = "<!-- begin: {name} -->"
 END = "<!-- end -->"
 
 _TIME = re.compile(r"\bin \d+(?:\.\d+)? ?(?:ms|s|min|h)\b")
+#: the time stamp of a fit's stage line, ``[   0.1 s] fitting ...``
+_STAGE = re.compile(r"^\[ *\d+(?:\.\d+)? s\]", re.MULTILINE)
 
 
 def normalise_times(text: str) -> str:
-    """``in 8.9 s`` -> ``in <time>``: the run times of a command, which differ between machines."""
-    return _TIME.sub("in <time>", text)
+    """``in 8.9 s`` -> ``in <time>`` and a stage line's ``[   0.1 s]`` -> ``[<time>]``: the run
+    times of a command, which differ between machines."""
+    return _STAGE.sub("[<time>]", _TIME.sub("in <time>", text))
 
 
 def _environment() -> dict[str, str]:

@@ -33,6 +33,7 @@ def test_normalise_times_keeps_everything_but_run_times():
     text = "400 iterations in 8.9 s, stopped; duration: 591 s (9.8 min); in 12 ms"
     assert blocks.normalise_times(text) == ("400 iterations in <time>, stopped; duration: 591 s "
                                             "(9.8 min); in <time>")
+    assert blocks.normalise_times("[  12.5 s] fitting\nx [1 s]") == "[<time>] fitting\nx [1 s]"
 
 
 def test_every_block_has_its_markers():
