@@ -77,13 +77,7 @@ def _load_folder(folder: Path, format: str | None, skipped: list | None = None,
         raise DataFormatError("no scan file of a supported format in this folder", path=folder)
     traces, short, caught_all = [], [], []
     for p in files:
-        with warnings.catch_warnings(record=True) as caught:
-            warnings.simplefilter("always")
-            try:
-                traces.append(read_trace(p, format=format, **options))
-            except ShortWalkError as exc:
-                short.append(exc)
-        caught_all += [(p, w) for w in caught]
+        _read_walk(p, format, options, traces, short, caught_all)
     _folder_warnings(folder, len(files), caught_all)
     if skipped is not None:  # load_many says them, once for all its inputs
         skipped.extend(short)
@@ -104,6 +98,18 @@ def _say_skipped(where: Path, short: list, n_walks: int, fail: bool) -> None:
                               path=where)
     warnings.warn(f"{where}: skipped {len(short)} of {n_walks} walks: {shown} ({names})",
                   stacklevel=4)
+
+
+def _read_walk(path: Path, format, options, traces: list, short: list, caught_all: list) -> None:
+    """Read one walk's file into ``traces`` (or, too short, into ``short``), its warnings held
+    back into ``caught_all`` as ``(path, warning)`` to be said once per kind."""
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        try:
+            traces.append(read_trace(path, format=format, **options))
+        except ShortWalkError as exc:
+            short.append(exc)
+    caught_all += [(path, w) for w in caught]
 
 
 def _folder_warnings(folder: Path, n_files: int, caught) -> None:
@@ -176,13 +182,7 @@ def load_many(paths: Iterable, format: str | None = None, *, skipped: list | Non
         if path.is_dir():  # a folder says its own warnings, once for the folder
             traces.extend(_load_folder(path, format, short, **options))
             continue
-        with warnings.catch_warnings(record=True) as caught:
-            warnings.simplefilter("always")
-            try:
-                traces.append(read_trace(path, format=format, **options))
-            except ShortWalkError as exc:
-                short.append(exc)
-        caught_all += [(path, w) for w in caught]
+        _read_walk(path, format, options, traces, short, caught_all)
     where = _common_folder(paths)
     _folder_warnings(where, len(traces) + len(short), caught_all)
     if skipped is None:
