@@ -69,17 +69,17 @@ def wifi_closures(rssi, segment, times=None, *, neighbors: int = 2, min_common_a
         raise WifiSlamError("within-walk closures need the scan times")
     seg = np.asarray(segment).reshape(-1)
     L, _ = levelled_dbm(rssi, seg)
+    t = None if within_walk_gap_s is None else np.asarray(times, float).reshape(-1)
+    if scope == "global":
+        return _global_closures(L, seg, t, within_walk_gap_s, neighbors, min_common_aps,
+                                quantile)
     H = np.isfinite(L)
     S = signal_similarity(L, L)
     common = H.astype(np.float64) @ H.T.astype(np.float64)
     S = np.where(common >= min_common_aps, S, -1.0)
     allowed = seg[:, None] != seg[None, :]
-    if within_walk_gap_s is not None:
-        t = np.asarray(times, float).reshape(-1)
+    if t is not None:
         allowed |= np.abs(t[:, None] - t[None, :]) >= float(within_walk_gap_s)
-    if scope == "global":
-        r, c = _mutual_top(np.where(allowed, S, -1.0), neighbors)
-        return _strongest(np.c_[r, c], S, quantile)
     walks = np.unique(seg)
     idx = {int(w): np.flatnonzero(seg == w) for w in walks}
     pairs = []
@@ -96,14 +96,60 @@ def wifi_closures(rssi, segment, times=None, *, neighbors: int = 2, min_common_a
     return _strongest(np.vstack(pairs) if pairs else np.zeros((0, 2), np.int64), S, quantile)
 
 
-def _strongest(pairs, S, quantile):
-    """The distinct pairs (i < j) with a similarity at least the ``quantile`` of theirs."""
+#: rows of the similarity matrix computed at once by the global scope: memory O(block x n)
+_BLOCK_ROWS = 512
+
+
+def _candidate_block(L, H, seg, t, gap, min_common_aps, rows):
+    """The rows ``rows`` of the matrix the global scope ranks: the similarity where a pair may
+    close (other walk, or its own ``gap`` s away) with ``min_common_aps`` APs in common, else
+    -1."""
+    S = signal_similarity(L[rows], L)
+    common = H[rows].astype(np.float64) @ H.T.astype(np.float64)
+    allowed = seg[rows][:, None] != seg[None, :]
+    if t is not None:
+        allowed |= np.abs(t[rows][:, None] - t[None, :]) >= float(gap)
+    return np.where(allowed & (common >= min_common_aps), S, -1.0)
+
+
+def _global_closures(L, seg, t, gap, k, min_common_aps, quantile):
+    """The global scope of :func:`wifi_closures`, row block by row block. The ranked matrix is
+    symmetric, so an entry in the ``k`` largest of its column is one in the ``k`` largest of
+    its row read the other way: the mutual pairs are those each row's top ``k`` hold both ways
+    (the same pairs as :func:`_mutual_top` of the whole matrix, ties broken the same way)."""
+    n = L.shape[0]
+    H = np.isfinite(L)
+    kk = min(int(k), n)
+    top = np.zeros((n, kk), np.int64)
+    val = np.zeros((n, kk))
+    for start in range(0, n, _BLOCK_ROWS):
+        rows = np.arange(start, min(n, start + _BLOCK_ROWS))
+        M = _candidate_block(L, H, seg, t, gap, min_common_aps, rows)
+        order = np.argsort(-M, axis=1, kind="stable")[:, :kk]
+        top[rows], val[rows] = order, np.take_along_axis(M, order, axis=1)
+    i = np.repeat(np.arange(n), kk)
+    j, v = top.ravel(), val.ravel()
+    keep = v > -1
+    i, j, v = i[keep], j[keep], v[keep]
+    mutual = (top[j] == i[:, None]).any(axis=1)  # i is among j's top k as well
+    pairs = np.c_[i[mutual], j[mutual]]
+    return _strongest(pairs, None, quantile, values=v[mutual])
+
+
+def _strongest(pairs, S, quantile, values=None):
+    """The distinct pairs (i < j) with a similarity at least the ``quantile`` of theirs (from
+    the matrix ``S``, or ``values``, one per row of ``pairs``)."""
     P = np.sort(np.asarray(pairs, np.int64).reshape(-1, 2), axis=1)
-    P = P[P[:, 0] != P[:, 1]]
+    distinct = P[:, 0] != P[:, 1]
+    P = P[distinct]
     if P.shape[0] == 0:
         return P, np.zeros(0)
-    P = np.unique(P, axis=0)
-    sim = S[P[:, 0], P[:, 1]]
+    if values is None:
+        P = np.unique(P, axis=0)
+        sim = S[P[:, 0], P[:, 1]]
+    else:
+        P, first = np.unique(P, axis=0, return_index=True)
+        sim = np.asarray(values, float)[distinct][first]
     keep = sim >= np.quantile(sim, quantile)
     return P[keep], sim[keep]
 
