@@ -44,10 +44,11 @@ EXAMPLES_FIT = """
         graphslam), in the building's frame. Phone walks also get a signal offset per walk and
         AP, the WiFi loop closures in the objective, and (up to 500 APs) an AP not heard read
         as a censored reading: below the phone's sensitivity, or missed by the scan. The pose
-        graph (PDR walks joined by WiFi loop closures, then bent by them scan by scan) drew
-        the better maps of the IPIN 2023 logs (1.03 m against 1.22 m, README) and as good
-        ones of the ILC floors, in less time; the DGLVM also gives the signal map of every
-        AP."""
+        graph (PDR walks joined by WiFi loop closures, then bent by them scan by scan) is
+        faster; its maps were better on the IPIN routes and about as good on the ILC floors
+        (README, "Results"); the DGLVM also gives the signal map of every AP. A folder of walks fits every walk
+        with enough scans (the others are named in one line), says each stage as it starts,
+        and reports which walks WiFi closures joined into one map (walks.csv)."""
 
 
 def cmd_fit(args):
