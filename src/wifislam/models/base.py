@@ -459,7 +459,7 @@ class LatentModel(BaseEstimator):
 
     @classmethod
     def _load_state(cls, arrays: dict, meta: dict):
-        from .fitting import FitResult
+        from .fit_records import FitResult
 
         model = cls(**cls._settings_from_json(meta["settings"]))
         model.ap_ids_ = list(meta["ap_ids"])

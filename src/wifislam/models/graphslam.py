@@ -174,7 +174,7 @@ from ..data.trace import ScanTrace
 from ..errors import WifiSlamError
 from .base import LatentModel, PreparedData
 from .closures import ACCEPT_SDS, CLOSURE_SD, levelled_dbm, walk_components, wifi_closures
-from .fitting import FitResult
+from .fit_records import FitResult
 from .odometry import (ANCHOR_SD, HEADING_DRIFT_SD, HEADING_OFFSET_SD, START_SD, STEP_SCALE_SD,
                        Odometry, align_to_anchors, previous_scan, signal_similarity)
 from .placement import PLACEMENTS, place_walks_for_fit

@@ -82,7 +82,6 @@ import math
 
 import numpy as np
 
-from .._jax import jnp
 from ..errors import WifiSlamError
 from .constants import LOG2PI
 
@@ -285,6 +284,7 @@ def odometry_arrays(odo: Odometry, noise: float = 1.0, heard=None,
     ``anchor_index``, ``anchor_xy``; with closures ``closure_i``, ``closure_j`` (m,) and
     ``closure_weight`` (the closure term's weight, :func:`.closures.closure_penalty`).
     """
+    from .._jax import jnp  # here: the walks' numpy code needs no JAX
     prev = previous_scan(odo.segment)
     step = prev >= 0
     t = odo.times
@@ -332,6 +332,7 @@ def walk_parameters(params: dict, centre_scale: bool = True) -> dict:
     IPIN 2023, deformations being cheaper in a smaller map). New walks placed on a fitted map are
     not centred (the map fixes their scale).
     """
+    from .._jax import jnp  # here: the walks' numpy code needs no JAX
     r = params["odo_log_scale"]
     if centre_scale:
         r = r - jnp.mean(r)
@@ -376,6 +377,7 @@ def offset_signals(Y, arrays: dict, params: dict):
 
 def rotate(d, phi):
     """Rotate rows of ``d`` (n, 2) counter-clockwise by ``phi`` (n,) radians."""
+    from .._jax import jnp  # here: the walks' numpy code needs no JAX
     c, s = jnp.cos(phi), jnp.sin(phi)
     return jnp.stack([c * d[:, 0] - s * d[:, 1], s * d[:, 0] + c * d[:, 1]], axis=1)
 
@@ -389,6 +391,7 @@ def predicted_steps(arrays: dict, walk: dict):
 
 def expected_neg_log_prior(mu, S, arrays: dict, walk: dict):
     """``E_q[-log p(X | theta, s, omega)]`` for q(X) = N(mu, diag S) (module docstring), O(n)."""
+    from .._jax import jnp  # here: the walks' numpy code needs no JAX
     step = arrays["step"]
     prev = arrays["prev"]
     pred = step[:, None] * (mu[prev] + predicted_steps(arrays, walk))
@@ -408,6 +411,7 @@ def expected_neg_log_prior(mu, S, arrays: dict, walk: dict):
 
 def kl_odometry(mu, S, arrays: dict, walk: dict):
     """KL(q(X) || p(X | theta, s, omega)) in closed form (module docstring), O(n q)."""
+    from .._jax import jnp  # here: the walks' numpy code needs no JAX
     neg_entropy = -0.5 * jnp.sum(LOG2PI + 1.0 + jnp.log(S))
     return neg_entropy + expected_neg_log_prior(mu, S, arrays, walk)
 
@@ -420,6 +424,7 @@ def neg_log_walk_prior(params: dict, arrays: dict | None = None, *,
     With two or more anchors (``arrays``, or ``free_rotation=True``) the map's frame is the
     building's, which may be turned any way from magnetic north: the heading offsets are then
     centred on their mean (a common rotation with a flat prior, profiled out) rather than on 0."""
+    from .._jax import jnp  # here: the walks' numpy code needs no JAX
     total = 0.0
     if free_rotation is None:
         free_rotation = frame_fixed(arrays)
@@ -665,6 +670,7 @@ def infer_latents_odometry(model, data, odo: Odometry | None = None, max_iter: i
     scan is inferred on its own under ``N(centre, diag spread)`` (the training map's mean and
     variance: the analogue of N(0, I)), from the training scan nearest in signal space.
     """
+    from .._jax import jnp  # here: the walks' numpy code needs no JAX
     from . import gp
     from .back_constraints import nearest_signal
     from .constants import VAR_FLOOR

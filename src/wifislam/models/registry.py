@@ -42,6 +42,7 @@ class MethodInfo:
     presets : preset name -> settings on top of ``paper``
     label_free : False for the labelled fingerprinting references (they train on positions)
     objective : what its fit maximises, for messages and plots (``"ELBO"``, ``"objective"``)
+    jax : whether its fit uses JAX
     """
 
     name: str
@@ -51,6 +52,8 @@ class MethodInfo:
     presets: dict = dataclasses.field(default_factory=dict)
     label_free: bool = True
     objective: str = "objective"
+    #: False when its fit needs no JAX (the command line then does not set JAX up)
+    jax: bool = True
 
     @property
     def export(self) -> str:
@@ -89,7 +92,7 @@ METHODS: dict[str, MethodInfo] = {m.name: m for m in (
                "GPLVM WiFi-SLAM (Ferris et al.)", paper={"latent_dim": 2}),
     MethodInfo("isomap", "wifislam.models.isomap:IsomapSLAM", "Isomap", paper={"latent_dim": 2}),
     MethodInfo("graphslam", "wifislam.models.graphslam:GraphSLAM",
-               "Pose graph (WiFi GraphSLAM, Huang et al. 2011)", label_free=True),
+               "Pose graph (WiFi GraphSLAM, Huang et al. 2011)", label_free=True, jax=False),
     MethodInfo("knn", "wifislam.models.fingerprinting:KNNFingerprinting", "kNN (labelled)",
                label_free=False),
     MethodInfo("gpr", "wifislam.models.fingerprinting:GPRegressionFingerprinting",

@@ -404,10 +404,12 @@ def _prepare_locked(opts, out: Path) -> FitJob:
     parts, desc, fit_split = fit_selection(traces, label, split)
     trace = join(parts, label)
     _warn_unconnected(trace)
-    from .._jax import enable_compilation_cache
+    from ..models.registry import METHODS, make_model
 
-    enable_compilation_cache()
-    from ..models.registry import make_model
+    if METHODS[opts.method].jax:  # the pose graph needs no JAX: its fit does not load it
+        from .._jax import enable_compilation_cache
+
+        enable_compilation_cache()
     from .outputs import load_checkpoint
 
     settings = fit_settings(opts, trace)

@@ -29,7 +29,7 @@ import numpy as np
 from ..data.trace import ScanTrace
 from ..errors import WifiSlamError
 from ..io import atomic_open, write_json, write_text
-from ..models.fitting import relative_change
+from ..models.fit_records import relative_change
 from .records import FitSummary
 from .scoring import training_ate, training_ate_in_metres
 
@@ -285,7 +285,7 @@ def load_checkpoint(out: Path, settings: dict, n_scans: int, ap_ids=None,
     Raises :class:`~wifislam.errors.WifiSlamError` when there is no checkpoint, it is unreadable,
     or it was made with other data or settings.
     """
-    from ..models.fitting import FitProgress
+    from ..models.fit_records import FitProgress
 
     out = Path(out)
     npz, meta = out / "checkpoint.npz", out / "checkpoint.json"
