@@ -188,3 +188,17 @@ def test_the_fit_says_which_walks_it_joined(method, route, tmp_path, capsys):
     assert sorted(fit["walks_not_joined"]) == sorted(r["walk"] for r in rows if r["joined"] == "0")
     assert f"{len(joined)} of 2 walks joined into one map" in text
     assert all(float(r["shape_ate_m"]) < 10 for r in rows)  # each walk's own shape
+
+
+@pytest.mark.realdata
+def test_the_pose_graph_fit_loads_no_jax(route, tmp_path):
+    """Memory: the pose graph needs no JAX, and its fit does not import it (~120 MB)."""
+    import subprocess
+    import sys
+
+    code = ("import sys; from wifislam.cli import main; "
+            f"rc = main(['fit', {str(route[0])!r}, {str(route[1])!r}, '--method', 'graphslam', "
+            f"'--quiet', '--out', {str(tmp_path / 'g')!r}]); "
+            "print(rc, 'jax' in sys.modules)")
+    res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    assert res.stdout.split() == ["0", "False"], res.stderr
