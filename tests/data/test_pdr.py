@@ -135,6 +135,20 @@ def test_straight_turn_straight(rate_hz, heading):
     assert end[1] == pytest.approx(20 * expected, rel=0.1)
 
 
+@pytest.mark.parametrize("heading", ["fused", "orientation", "gyro"])
+def test_blocks_do_not_change_the_track(monkeypatch, heading):
+    """The heading runs over blocks of rows (memory O(block) on a walk of hours): any block size
+    gives the same track, to the bit."""
+    from wifislam.data import pdr as pdr_module
+
+    streams, _ = synthetic_walk(PLAN, rate_hz=50.0)
+    whole = pdr(streams, heading=heading)
+    monkeypatch.setattr(pdr_module, "_BLOCK", 97)  # many blocks, a ragged last one
+    blocked = pdr(streams, heading=heading)
+    np.testing.assert_array_equal(blocked.step_headings, whole.step_headings)
+    np.testing.assert_array_equal(blocked.positions, whole.positions)
+
+
 def test_upright_phone_gives_the_same_heading():
     flat, events = synthetic_walk(PLAN, phone="flat")
     upright, _ = synthetic_walk(PLAN, phone="upright")

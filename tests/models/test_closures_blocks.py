@@ -31,7 +31,7 @@ def test_blocks_give_the_pairs_of_the_whole_matrix(monkeypatch, gap, k, quantile
     seg = np.sort(rng.integers(0, 6, n))
     t = 2.0 * np.arange(n)
     want = _whole_matrix(rssi, seg, t, gap, k, 3, quantile)
-    monkeypatch.setattr(closures, "_BLOCK_ROWS", 37)  # several blocks, a ragged last one
+    monkeypatch.setattr(closures, "_BLOCK_ENTRIES", 37 * n)  # blocks of 37 rows, a ragged last
     got = closures.wifi_closures(rssi, seg, t, neighbors=k, within_walk_gap_s=gap,
                                  quantile=quantile)
     assert len(want[0]) > 10

@@ -433,11 +433,32 @@ def _continuous(q) -> np.ndarray:
     return q * np.concatenate([[1.0], np.cumprod(flips)])[:, None]
 
 
+#: Rows per block where a long series goes through (T, 3) and (T, 4) temporaries: memory
+#: O(block), not O(T), on a walk of hours (results do not depend on it: the work is row by row).
+_BLOCK = 1 << 16
+
+
+def _blocks(n: int):
+    """Slices of ``range(n)``, :data:`_BLOCK` rows each."""
+    return (slice(s, min(n, s + _BLOCK)) for s in range(0, n, _BLOCK))
+
+
+def _nlerp(orientation: Stream):
+    """The orientation (k, 4) as a function of time: ``at(times)`` (T,) -> (T, 4), normalised
+    linear interpolation ('nlerp') of the sign-continuous quaternions."""
+    t, keep = np.unique(orientation.times, return_index=True)  # drop repeated timestamps
+    q = _continuous(orientation.values)[keep]
+
+    def at(times) -> np.ndarray:
+        out = np.stack([np.interp(times, t, q[:, j]) for j in range(4)], axis=1)
+        return out / np.linalg.norm(out, axis=1, keepdims=True)
+
+    return at
+
+
 def _quaternions_at(orientation: Stream, times) -> np.ndarray:
     """Orientation (k, 4) interpolated to ``times`` (T,) -> (T, 4) (normalised linear, 'nlerp')."""
-    q = _continuous(orientation.values)
-    q = _resample(Stream(orientation.times, q), times)
-    return q / np.linalg.norm(q, axis=1, keepdims=True)
+    return _nlerp(orientation)(np.asarray(times, dtype=np.float64))
 
 
 def forward_yaw(quaternions) -> np.ndarray:
@@ -496,12 +517,18 @@ def heading_series(
     grid = np.asarray(grid, dtype=np.float64)
     need = ("orientation",) if heading == "orientation" else ("orientation", "gyro")
     _need(streams, need, f"heading='{heading}'")
-    psi = np.unwrap(forward_yaw(_quaternions_at(streams.orientation, grid)))
+    orientation_at = _nlerp(streams.orientation)
+    psi = np.empty(grid.shape[0])
+    for rows in _blocks(grid.shape[0]):
+        psi[rows] = forward_yaw(orientation_at(grid[rows]))
+    psi = np.unwrap(psi)
     if heading == "orientation":
         return psi
     gyro = streams.gyro
     t, keep = np.unique(gyro.times, return_index=True)
-    rate = _yaw_rate(_quaternions_at(streams.orientation, t), gyro.values[keep])
+    rate = np.empty(t.shape[0])
+    for rows in _blocks(t.shape[0]):
+        rate[rows] = _yaw_rate(orientation_at(t[rows]), gyro.values[keep[rows]])
     integral = np.concatenate([[0.0], np.cumsum(0.5 * (rate[1:] + rate[:-1]) * np.diff(t))])
     g = np.interp(grid, t, integral)  # integrated at the gyro's own times: no aliasing
     offset = np.angle(np.exp(1j * (psi - g)))  # the orientation's yaw minus the gyro's, wrapped
@@ -530,15 +557,19 @@ def _complementary(offset, alpha) -> np.ndarray:
 
     The complementary filter's correction term (module docstring), on the wrapped difference
     between the orientation's and the integrated gyro's yaw (so that a 2 pi jump of either does
-    not make the filter turn a full circle). A plain loop, ~20 ms per 100 000 samples.
+    not make the filter turn a full circle). A plain loop, ~20 ms per 100 000 samples, over
+    blocks of :data:`_BLOCK` samples (Python floats for a block at a time, not for the walk).
     """
     two_pi, pi = 2.0 * math.pi, math.pi
-    out = [0.0] * offset.shape[0]
+    out = np.empty(offset.shape[0])
     e = float(offset[0])
-    for k, (o, a) in enumerate(zip(offset.tolist(), alpha.tolist())):
-        e += a * ((o - e + pi) % two_pi - pi)
-        out[k] = e
-    return np.asarray(out)
+    for rows in _blocks(offset.shape[0]):
+        block = []
+        for o, a in zip(offset[rows].tolist(), alpha[rows].tolist()):
+            e += a * ((o - e + pi) % two_pi - pi)
+            block.append(e)
+        out[rows] = block
+    return out
 
 
 def handling_mask(gyro: Stream | None, grid, rate: float | None = HANDLING_RATE,

@@ -12,7 +12,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..errors import WifiSlamError
-from .odometry import levelled_dbm, signal_similarity
+from .odometry import levelled_dbm, signal_similarity, signal_weights, weighted_jaccard
 
 __all__ = ["levelled_dbm", "wifi_closures", "walk_components", "closure_penalty", "ACCEPT_SDS",
            "CLOSURE_SD"]
@@ -96,20 +96,23 @@ def wifi_closures(rssi, segment, times=None, *, neighbors: int = 2, min_common_a
     return _strongest(np.vstack(pairs) if pairs else np.zeros((0, 2), np.int64), S, quantile)
 
 
-#: rows of the similarity matrix computed at once by the global scope: memory O(block x n)
-_BLOCK_ROWS = 512
+#: entries of the similarity matrix computed at once by the global scope (a block of rows):
+#: each of the block's few (rows, n) temporaries is 2 MB, whatever the number of scans n
+_BLOCK_ENTRIES = 1 << 18
 
 
-def _candidate_block(L, H, seg, t, gap, min_common_aps, rows):
+def _candidate_block(W, H, seg, t, gap, min_common_aps, rows):
     """The rows ``rows`` of the matrix the global scope ranks: the similarity where a pair may
     close (other walk, or its own ``gap`` s away) with ``min_common_aps`` APs in common, else
-    -1."""
-    S = signal_similarity(L[rows], L)
-    common = H[rows].astype(np.float64) @ H.T.astype(np.float64)
-    allowed = seg[rows][:, None] != seg[None, :]
+    -1. ``W``: the scans' :func:`.odometry.signal_weights`; ``H``: heard, as float32 (exact
+    counts)."""
+    S = weighted_jaccard(W[rows], W)
+    may_close = seg[rows][:, None] != seg[None, :]
     if t is not None:
-        allowed |= np.abs(t[rows][:, None] - t[None, :]) >= float(gap)
-    return np.where(allowed & (common >= min_common_aps), S, -1.0)
+        may_close |= np.abs(t[rows][:, None] - t[None, :]) >= gap
+    may_close &= (H[rows] @ H.T) >= min_common_aps
+    S[~may_close] = -1.0
+    return S
 
 
 def _global_closures(L, seg, t, gap, k, min_common_aps, quantile):
@@ -118,13 +121,16 @@ def _global_closures(L, seg, t, gap, k, min_common_aps, quantile):
     its row read the other way: the mutual pairs are those each row's top ``k`` hold both ways
     (the same pairs as :func:`_mutual_top` of the whole matrix, ties broken the same way)."""
     n = L.shape[0]
-    H = np.isfinite(L)
+    W = signal_weights(L)
+    H = np.isfinite(L).astype(np.float32)
+    gap = None if t is None else float(gap)
     kk = min(int(k), n)
     top = np.zeros((n, kk), np.int64)
     val = np.zeros((n, kk))
-    for start in range(0, n, _BLOCK_ROWS):
-        rows = np.arange(start, min(n, start + _BLOCK_ROWS))
-        M = _candidate_block(L, H, seg, t, gap, min_common_aps, rows)
+    step = max(1, _BLOCK_ENTRIES // max(n, 1))
+    for start in range(0, n, step):
+        rows = np.arange(start, min(n, start + step))
+        M = _candidate_block(W, H, seg, t, gap, min_common_aps, rows)
         order = np.argsort(-M, axis=1, kind="stable")[:, :kk]
         top[rows], val[rows] = order, np.take_along_axis(M, order, axis=1)
     i = np.repeat(np.arange(n), kk)

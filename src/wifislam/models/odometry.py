@@ -87,7 +87,8 @@ from .constants import LOG2PI
 
 __all__ = ["Odometry", "kl_odometry", "expected_neg_log_prior", "neg_log_walk_prior",
            "walk_parameters", "predicted_steps", "offset_signals", "heard_mask", "place_walks",
-           "place_walks_with_rotations", "signal_similarity", "levelled_dbm", "odometry_arrays",
+           "place_walks_with_rotations", "signal_similarity", "signal_weights",
+           "weighted_jaccard", "levelled_dbm", "odometry_arrays",
            "rotate", "infer_latents_odometry", "PARAM_NAMES", "HEADING_OFFSET_SD", "STEP_SCALE_SD",
            "HEADING_DRIFT_SD", "OFFSET_SD", "START_SD", "VARIANCE_FLOOR", "LENGTHSCALE", "ANCHOR_SD",
            "align_to_anchors", "frame_fixed", "previous_scan", "AP_OFFSET_SD",
@@ -451,10 +452,21 @@ def signal_similarity(rssi_a, rssi_b) -> np.ndarray:
     closer in truth than the Euclidean distance of the uw-classic signals (module docstring of
     :func:`place_walks`).
     """
+    return weighted_jaccard(signal_weights(rssi_a), signal_weights(rssi_b))
+
+
+def signal_weights(rssi) -> np.ndarray:
+    """The weights of :func:`signal_similarity`: (n, p) dBm (NaN = not heard) -> (n, p)
+    ``exp((rssi + 100) / 10)``, 0 where not heard."""
+    rssi = np.asarray(rssi, float)
+    return np.where(np.isnan(rssi), 0.0, np.exp((rssi + 100.0) / 10.0))
+
+
+def weighted_jaccard(A, B) -> np.ndarray:
+    """:func:`signal_similarity` of scans given as weights (:func:`signal_weights`): (na, p) and
+    (nb, p) -> (na, nb)."""
     from scipy.spatial.distance import cdist
 
-    A = np.where(np.isnan(rssi_a), 0.0, np.exp((np.asarray(rssi_a, float) + 100.0) / 10.0))
-    B = np.where(np.isnan(rssi_b), 0.0, np.exp((np.asarray(rssi_b, float) + 100.0) / 10.0))
     l1 = cdist(A, B, "cityblock")
     tot = A.sum(1)[:, None] + B.sum(1)[None, :]
     with np.errstate(invalid="ignore", divide="ignore"):
@@ -495,12 +507,14 @@ def levelled_dbm(rssi, segment, target: float | None = None) -> tuple[np.ndarray
     """
     out = np.array(rssi, dtype=float)
     seg = np.asarray(segment).reshape(-1)
+    heard = np.isfinite(out)
     if target is None:
-        target = float(np.nanmedian(out)) if np.isfinite(out).any() else 0.0
+        target = float(np.median(out[heard])) if heard.any() else 0.0
     for w in np.unique(seg):
-        rows = seg == w
-        if np.isfinite(out[rows]).any():
-            out[rows] += target - np.nanmedian(out[rows])
+        rows = np.flatnonzero(seg == w)
+        values = out[rows][heard[rows]]
+        if values.size:
+            out[rows] += target - np.median(values)
     return out, float(target)
 
 
