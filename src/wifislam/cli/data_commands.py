@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import sys
 import warnings
 from pathlib import Path
 
@@ -35,8 +36,17 @@ EXAMPLES_PDR = """
 
 EXAMPLES_DATA = """
         examples:
-          wifislam data fetch uw-floor          # into ~/.cache/wifislam (or $WIFISLAM_CACHE)
-          wifislam data fetch uw-floor --url ~/Downloads/uw-floor.txt     # offline"""
+          wifislam data fetch --list                      # the data sets, sizes, sources, licences
+          wifislam data fetch uw-floor                    # into ~/.cache/wifislam (or $WIFISLAM_CACHE)
+          wifislam data fetch ilc2_site2_F4 ipin2023_track3 --dest data    # data/ilc2_site2_F4/ ...
+          wifislam data fetch ipin2023_track3 --from ../shared/data --dest data   # a local copy
+          wifislam data fetch uw-floor --url ~/Downloads/uw-floor.txt     # offline
+
+        A phone data set lands in DEST/NAME/ (walks in imu_wifi/ or logfiles/, gzip, with the
+        lines wifislam reads), each file checked against the registry's size and sha256, written
+        to a temporary file and renamed when complete: a rerun skips the files already there.
+        --from DIR installs from a local copy: a mirror in this layout (DIR/NAME/...) or a clone
+        of the upstream repository."""
 
 
 def cmd_info(args):
@@ -160,11 +170,61 @@ def cmd_pdr(args):
 
 
 def cmd_data(args):
-    from ..data.fetch import fetch
+    from ..data.datasets import datasets, fetch_dataset
+    from ..data.fetch import DATASETS, fetch
 
-    path = fetch(args.name, cache=args.cache, url=args.url, force=args.force)
-    print(path)
+    phone = datasets()
+    if args.list:
+        _list_datasets(DATASETS, phone)
+        return 0
+    if not args.names:
+        raise WifiSlamError("data fetch: give a data set NAME (wifislam data fetch --list shows "
+                            "them)")
+    known = sorted(DATASETS) + list(phone)
+    unknown = [n for n in args.names if n not in known]
+    if unknown:
+        raise WifiSlamError(f"data fetch: unknown data set {unknown[0]!r} (known: "
+                            f"{', '.join(known)})")
+    for name in args.names:
+        if name in DATASETS:
+            url = args.url
+            if args.source is not None and url is None:
+                url = str(_single_file_in(Path(args.source).expanduser(), name,
+                                          DATASETS[name]["filename"]))
+            print(fetch(name, cache=args.dest, url=url, force=args.force))
+            continue
+        report = fetch_dataset(name, dest=args.dest, source=args.source, base_url=args.url,
+                               force=args.force,
+                               progress=None if args.quiet else
+                               (lambda line: print(line, file=sys.stderr, flush=True)))
+        print(report.summary(name))
     return 0
+
+
+def _single_file_in(folder: Path, name: str, filename: str) -> Path:
+    """The single-file data set ``name`` in the local copy ``folder`` (``folder/filename``, or
+    in one of its sub-folders, as ``../shared/data/uw_robot_wireless/uw-floor.txt``)."""
+    if (folder / filename).is_file():
+        return folder / filename
+    hits = sorted(folder.glob(f"*/{filename}")) if folder.is_dir() else []
+    if not hits:
+        raise WifiSlamError(f"data fetch: no {filename} in {folder} or its sub-folders "
+                            f"(the file of {name!r})")
+    return hits[0]
+
+
+def _list_datasets(single, phone) -> None:
+    for name, spec in single.items():
+        print(f"{name:<17} {spec['filename']}: the UW robot trace (Ferris, Fox & Lawrence 2007); "
+              f"sha256 {spec['sha256'][:12]}...")
+        print(f"{'':<17} {spec['url']}")
+    for name, ds in phone.items():
+        walks = sum(f.filter is not None for f in ds.files)
+        print(f"{name:<17} {ds.title}: {walks} walks + {len(ds.files) - walks} files, "
+              f"{ds.size / 1e6:.0f} MB uncompressed")
+        print(f"{'':<17} from {ds.homepage}")
+        print(f"{'':<17} licence: {ds.licence}")
+        print(f"{'':<17} cite: {ds.citation}")
 
 
 def register(add) -> None:
@@ -196,16 +256,26 @@ def register(add) -> None:
                         "wifislam.data.pdr)")
     p.add_argument("--quiet", action="store_true", help="no messages on stdout")
 
-    p = add("data", "download public data sets (with checksum) into the user cache", cmd_data, EXAMPLES_DATA)
+    p = add("data", "download public data sets (checked by sha256) into the cache or a folder", cmd_data, EXAMPLES_DATA)
     dsub = p.add_subparsers(dest="data_command", metavar="ACTION", required=True)
     f = dsub.add_parser("fetch", help="download a data set", epilog=fmt(EXAMPLES_DATA),
                         formatter_class=argparse.RawDescriptionHelpFormatter)
-    f.add_argument("name", choices=["uw-floor"])
-    f.add_argument("--cache", metavar="DIR", help="cache folder (default ~/.cache/wifislam)")
+    f.add_argument("names", nargs="*", metavar="NAME",
+                   help="data sets to install (--list shows them)")
+    f.add_argument("--list", action="store_true", help="list the data sets and exit")
+    f.add_argument("--dest", "--cache", dest="dest", metavar="DIR",
+                   help="folder that gets the data (default ~/.cache/wifislam or "
+                        "$WIFISLAM_CACHE); a phone set goes into DIR/NAME/")
+    f.add_argument("--from", dest="source", metavar="DIR",
+                   help="install from a local copy, no network: a folder in this layout "
+                        "(e.g. ../shared/data) or a clone of the upstream repository")
     f.add_argument("--url", metavar="URL|PATH",
-                   help="download from this URL, or install a file you already have (a plain "
-                        "path or file:///...; offline); the checksum still applies")
-    f.add_argument("--force", action="store_true", help="download again even if cached")
+                   help="uw-floor: download from this URL, or install a file you already have "
+                        "(a plain path or file:///...; offline). A phone set: the base URL of a "
+                        "mirror of its upstream repository. The checksums still apply")
+    f.add_argument("--quiet", action="store_true", help="no line per file on stderr")
+    f.add_argument("--force", action="store_true",
+                   help="install again even files already there and complete")
     f.add_argument("--debug", action="store_true", default=argparse.SUPPRESS,
                    help="show tracebacks on errors")
     f.set_defaults(func=cmd_data)
