@@ -49,11 +49,13 @@ from __future__ import annotations
 import numpy as np
 
 from .._jax import jax, jnp
-from .bound import BoundStats, posterior_from_stats
-from .kernels import _psi2_rows_upper, psi1
+from .bound import BoundStats, _chol_kuu, _tri, posterior_from_stats
+from .constants import LOG2PI
+from .kernels import _psi2_rows_upper, psi1, psi2
 
-__all__ = ["PARAM", "INITIAL_MISS_RATE", "GH_NODES", "sensitivities", "miss_rate", "f_moments",
-           "censored_loglik", "new_scan_censoring", "signal_level"]
+__all__ = ["PARAM", "INITIAL_MISS_RATE", "GH_NODES", "AUGMENTED_SWEEPS", "sensitivities",
+           "miss_rate", "f_moments", "censored_loglik", "augmented_bound", "new_scan_censoring",
+           "signal_level"]
 
 #: the parameter of the miss rate, ``eps = sigmoid(miss_logit)`` (free, :data:`.gp_base.PARAMS`)
 PARAM = "miss_logit"
@@ -71,6 +73,11 @@ VAR_FLOOR = 1e-12
 #: Gauss-Hermite nodes of ``E[log p(not heard | f)]`` (relative error ~1e-4 where the miss
 #: rate bends the integrand, measured against adaptive quadrature: 1e-3 with 16 nodes)
 GH_NODES = 32
+
+#: sweeps of :func:`augmented_bound`: each one moves every not-heard reading's q towards its
+#: coordinate-ascent optimum (any number gives a lower bound; more is tighter and costs two
+#: (n, m) by (m, p) products more)
+AUGMENTED_SWEEPS = 1
 
 
 def sensitivities(Y, segment) -> np.ndarray:
@@ -128,6 +135,98 @@ def censored_loglik(mean, var, threshold, heard, noise, eps):
     logp = jnp.log(eps + (1.0 - eps) * phi)
     expected = logp @ jnp.asarray(w / np.sqrt(np.pi))  # (n, p)
     return jnp.sum((1.0 - heard) * expected) + jnp.sum(heard) * jnp.log1p(-eps)
+
+
+def _two_piece(a, threshold, sigma, eps):
+    """The normaliser and moments of ``q(y) ∝ N(y | a, sigma^2) (eps + (1 - eps) 1[y < t])``:
+    ``(log Z, mean, var, r)`` with ``z = (t - a) / sigma``, ``Z = eps + (1 - eps) Phi(z)``,
+    ``r = (1 - eps) phi(z) / Z``, ``mean = a - sigma r``, ``var = sigma^2 (1 - r z - r^2)``
+    (the moments of a normal truncated above, mixed with its upper tail at weight ``eps``)."""
+    z = (threshold - a) / sigma
+    Phi = 0.5 * jax.scipy.special.erfc(-z / np.sqrt(2.0))
+    Z = eps + (1.0 - eps) * Phi
+    r = (1.0 - eps) * jnp.exp(-0.5 * z**2) / np.sqrt(2.0 * np.pi) / Z
+    var = sigma**2 * (1.0 - r * z - r**2)  # >= 0; rounding can take it below where z >> 1
+    return jnp.log(Z), a - sigma * r, jnp.maximum(var, 0.0), r
+
+
+def augmented_bound(Y, heard, threshold, mu, S, Z, variance, lengthscales, noise, kuu_jitter,
+                    eps, sweeps: int = AUGMENTED_SWEEPS):
+    """The censored readings' ELBO by data augmentation: a lower bound on the same model as
+    :func:`censored_loglik` with the collapsed bound (module docstring), at the cost of the
+    dense, unmasked bound (the -92 dBm fill's form) plus a few (n, m) by (m, p) products.
+
+    Every AP a scan did not hear has a latent reading ``y*_ij = f_j(x_i) + e`` (``e ~ N(0,
+    sigma2)``, offsets taken out) with ``p(not heard | y*) = eps + (1 - eps) 1[y* < t_ij]``:
+    integrating ``y*`` out gives this module's ``eps + (1 - eps) Phi((t - f) / sigma)``. With a
+    variational ``q(y*_ij)`` for each not-heard (scan, AP) (the augmentation of Albert & Chib
+    1993 for probit and of Chib 1992 for Tobit models, used variationally with GP priors by
+    Girolami & Rogers 2006, Neural Computation 18(8)), Jensen's inequality gives
+
+        log p(Y_heard, not heard) >= E_q(y*)[ F(Y_heard, y*) ] + E_q log p(not heard | y*)
+                                     + H[q(y*)] + N_heard log(1 - eps)
+
+    where ``F`` is the collapsed bound (Titsias & Lawrence 2010) of the *completed* matrix, every
+    (scan, AP) a reading: one shared psi2, no per-AP factorisation. ``F`` is quadratic in the
+    readings, so with ``q`` independent over cells of mean ``ybar`` and variance ``v``,
+    ``E_q F(Y) = F(Ybar) - sum v / (2 sigma2) + sum_ij v_ij g_i / (2 sigma2^2)``, with
+    ``g_i = ||L_B^-1 L^-1 psi1_i^T||^2`` (``Kuu = L L^T``, ``B = I + L^-1 psi2 L^-T / sigma2 =
+    L_B L_B^T``, as :func:`.bound.bound_from_stats`). The family of ``q``: given a Gaussian
+    ``q(f)``, the coordinate-ascent optimum of ``q(y*_ij)`` is
+    ``N(y | a_ij, sigma2) (eps + (1 - eps) 1[y < t_ij]) / Z_ij`` with ``a_ij = E f_ij``, for which
+    ``E_q log p(not heard | y*) + H[q] = log Z_ij + log(2 pi sigma2) / 2 + E_q (y - a)^2 /
+    (2 sigma2)`` (:func:`_two_piece` gives ``log Z``, the mean and the variance). So, per
+    not-heard cell, with ``r`` of :func:`_two_piece`,
+
+        F(Ybar) + sum_{not heard} [ log Z_ij + log(2 pi sigma2) / 2 + r_ij^2 / 2
+                                    + v_ij g_i / (2 sigma2^2) ] + N_heard log(1 - eps).
+
+    ``a`` is the mean of ``f`` under the collapsed ``q(U)`` of the completed matrix,
+    ``E f = psi1 Sigma^-1 psi1^T Ybar / sigma2 = G^T G Ybar / sigma2`` (``G = L_B^-1 L^-1
+    psi1^T``), found by ``sweeps`` fixed-point sweeps from the fill ``Ybar = t`` (each sweep a
+    coordinate-ascent step of the uncollapsed ELBO in ``q(y*)`` followed by the optimal
+    ``q(U)``: the bound does not decrease from one sweep to the next); ``a`` is a function of the
+    parameters and the gradient goes through the sweeps, so the objective is one smooth lower
+    bound for any ``sweeps >= 1``. The bound is looser than the per-AP one (``q(y*)`` is
+    independent of ``q(f)``, where the per-AP bound integrates ``y*`` exactly), and its ``q(U)``
+    is the completed matrix's, not the heard readings' alone.
+
+    Y : (n, p) readings (anything where not heard), offsets taken out
+    heard : (n, p) 0/1
+    threshold : (n, p) ``t_ij``, each scan's sensitivity less its offsets
+    mu, S, Z, variance, lengthscales, noise, kuu_jitter : as :func:`.bound.collapsed_bound`
+    eps : the miss rate (floored at :data:`MISS_RATE_FLOOR`)
+
+    Cost: psi1, one psi2 (m, m), ``2 sweeps + 1`` products of (m, n) by (n, p) and (n, m) by
+    (m, p), and one ``erfc`` and ``exp`` per (scan, AP).
+    """
+    if sweeps < 1:
+        raise ValueError("augmented_bound needs sweeps >= 1")
+    n, p = Y.shape
+    m = Z.shape[0]
+    heard = jnp.asarray(heard, dtype=Y.dtype)
+    eps = jnp.maximum(eps, MISS_RATE_FLOOR)
+    sigma = jnp.sqrt(noise)
+    p1 = psi1(mu, S, Z, variance, lengthscales)  # (n, m)
+    L = _chol_kuu(Z, variance, lengthscales, kuu_jitter)
+    A = _tri(L, _tri(L, psi2(mu, S, Z, variance, lengthscales)).T) / noise
+    LB = jnp.linalg.cholesky(jnp.eye(m, dtype=Y.dtype) + A)
+    G = _tri(LB, _tri(L, p1.T))  # (m, n)
+    g = jnp.sum(G**2, axis=0)  # (n,)
+    is_heard = heard > 0
+    Yh = jnp.where(is_heard, Y, 0.0)
+    Ybar = jnp.where(is_heard, Yh, threshold)
+    for _ in range(sweeps):
+        a = (G.T @ (G @ Ybar)) / noise  # E f under the completed matrix's q(U)
+        logZ, mean, var, r = _two_piece(a, threshold, sigma, eps)
+        Ybar = jnp.where(is_heard, Yh, mean)
+    c = (G @ Ybar) / noise  # (m, p): L_B^-1 L^-1 psi1^T Ybar / sigma2
+    N = n * p
+    F = (-0.5 * N * (LOG2PI + jnp.log(noise)) - 0.5 * jnp.sum(Ybar**2) / noise
+         - 0.5 * variance * N / noise + 0.5 * jnp.sum(c**2)
+         - p * jnp.sum(jnp.log(jnp.diag(LB))) + 0.5 * p * jnp.trace(A))
+    cell = logZ + 0.5 * (LOG2PI + jnp.log(noise)) + 0.5 * r**2 + var * g[:, None] / (2.0 * noise**2)
+    return F + jnp.sum(jnp.where(is_heard, 0.0, cell)) + jnp.sum(heard) * jnp.log1p(-eps)
 
 
 def new_scan_censoring(model, Y, segment):

@@ -4,7 +4,8 @@
 
 * :mod:`.objective`: :class:`Objective` (``likelihood``, ``latent_prior``, ``penalties``), its
   ``terms``, ``value``, and :func:`negative_objective` (the L-BFGS loss);
-* :mod:`.likelihoods`: :class:`Gaussian`, :class:`Censored`, :class:`Predictive`;
+* :mod:`.likelihoods`: :class:`Gaussian`, :class:`Censored`, :class:`CensoredAugmented`,
+  :class:`Predictive`;
 * :mod:`.latent_priors`: :class:`StandardNormal`, :class:`Dynamics`, :class:`Odometry`,
   :class:`DiagonalNormal`;
 * :mod:`.penalties`: :class:`Diversity`, :class:`Motion`, :class:`Closures` (on a minibatch
@@ -19,13 +20,13 @@ terms (a subclass may add its own).
 """
 
 from .latent_priors import DiagonalNormal, Dynamics, Odometry, StandardNormal
-from .likelihoods import Censored, Gaussian, Predictive
+from .likelihoods import Censored, CensoredAugmented, Gaussian, Predictive
 from .objective import Objective, negative_objective
 from .parameters import unpack
 from .penalties import Closures, Diversity, MinibatchClosures, Motion
 from .terms import Term, static, term
 
 __all__ = ["Objective", "negative_objective", "unpack", "Term", "term", "static",
-           "Gaussian", "Censored", "Predictive",
+           "Gaussian", "Censored", "CensoredAugmented", "Predictive",
            "StandardNormal", "Dynamics", "Odometry", "DiagonalNormal",
            "Diversity", "Motion", "Closures", "MinibatchClosures"]

@@ -5,6 +5,9 @@
   from the statistics of :func:`..bound.bound_stats`, per AP where readings are missing.
 * :class:`Censored`: :class:`Gaussian` plus the APs a scan did not hear, each a reading below
   its walk's sensitivity or a miss (:func:`..not_heard.censored_loglik`, :mod:`..not_heard`).
+* :class:`CensoredAugmented`: the same model as :class:`Censored`, its not-heard readings as
+  latent ones with a variational q (:func:`..not_heard.augmented_bound`): the dense bound's cost,
+  for floors with thousands of APs.
 * :class:`Predictive`: new scans' expected log-likelihood under the fitted q(U) held fixed
   (:func:`..inference.expected_loglik`), with the censored not-heard term when the model has it:
   the data term of new-scan inference.
@@ -21,7 +24,7 @@ from .. import not_heard, odometry
 from ..bound import MaskBlocks, SparsePosterior, bound_from_stats, bound_stats
 from .terms import Term, static, term
 
-__all__ = ["Gaussian", "Censored", "Predictive"]
+__all__ = ["Gaussian", "Censored", "CensoredAugmented", "Predictive"]
 
 
 def _signals(Y, P, data, walk_offsets):
@@ -87,14 +90,59 @@ class Censored(_Collapsed):
         st, F = self._bound(P, data)
         mask = data["mask"]
         heard = mask.mask if isinstance(mask, MaskBlocks) else mask
-        threshold = jnp.broadcast_to(data["censor_s"][:, None], heard.shape)
-        if self.walk_offsets and "odo_offset" in P:
-            threshold = threshold - odometry.signal_offsets(P)[data["odometry"]["walk"]]
+        threshold = _censor_threshold(P, data, heard, self.walk_offsets)
         mean, var = not_heard.f_moments(st, P["mu"], P["S"], P["Z"], P["variance"],
                                         P["lengthscales"], P["noise"],
                                         self.jitter * P["variance"])
         return {"data": F + not_heard.censored_loglik(
             mean, var, threshold, heard, P["noise"], not_heard.miss_rate(P[not_heard.PARAM]))}
+
+
+def _censor_threshold(P, data, heard, walk_offsets):
+    """(n, p) each not-heard reading's threshold: the walk's sensitivity ``data["censor_s"]``
+    less its signal offsets (odometry models)."""
+    threshold = jnp.broadcast_to(data["censor_s"][:, None], heard.shape)
+    if walk_offsets and "odo_offset" in P:
+        threshold = threshold - odometry.signal_offsets(P)[data["odometry"]["walk"]]
+    return threshold
+
+
+@term
+class CensoredAugmented(Term):
+    """The model of :class:`Censored` by data augmentation (:func:`..not_heard.augmented_bound`):
+    each not-heard reading a latent one below the walk's sensitivity (or missed), with a
+    variational q; the collapsed bound of the completed matrix (one psi2 shared by every AP, as
+    the -92 dBm fill's) in place of the per-AP bound and the Gauss-Hermite sums. A lower bound on
+    the same marginal likelihood, looser than :class:`Censored`'s, at a fraction of its cost when
+    there are thousands of APs (``benchmarks/censored_many_aps.py``).
+
+    jitter : Kuu jitter relative to the kernel variance
+    walk_offsets : take each walk's signal offsets out of its readings and thresholds
+    sweeps : fixed-point sweeps of the not-heard readings' q (:data:`..not_heard.AUGMENTED_SWEEPS`)
+
+    Reads ``data`` as :class:`Censored`. ``terms`` -> ``{"data": bound}``.
+    """
+
+    jitter: object = 1e-6
+    walk_offsets: bool = static(False)
+    sweeps: int = static(not_heard.AUGMENTED_SWEEPS)
+
+    minibatch_unsupported = (
+        "the augmented censored term is fitted by the full-batch solver only (its q(U) is the "
+        "collapsed optimum of all the scans); pass solver='lbfgs'")
+
+    def terms(self, P, data):
+        Y = _signals(data["Y"], P, data, self.walk_offsets)
+        mask = data["mask"]
+        heard = mask.mask if isinstance(mask, MaskBlocks) else mask
+        threshold = _censor_threshold(P, data, heard, self.walk_offsets)
+        return {"data": not_heard.augmented_bound(
+            Y, heard, threshold, P["mu"], P["S"], P["Z"], P["variance"], P["lengthscales"],
+            P["noise"], self.jitter * P["variance"], not_heard.miss_rate(P[not_heard.PARAM]),
+            self.sweeps)}
+
+    def add_to(self, F, t):
+        return F + t["data"]
 
 
 @term
