@@ -14,7 +14,7 @@ from ._common import (fmt, load_inputs, nonneg_int, positive_float, positive_int
 EXAMPLES_INFO = """
         examples:
           wifislam info uw-floor.txt TwoLoops.slam
-          wifislam info site2/F4/           # a folder: one summary, then a line per walk"""
+          wifislam info $DATA/ilc2_site2_F4/imu_wifi/   # a folder: one summary, then a line per walk"""
 
 EXAMPLES_SIMULATE = """
         examples:
@@ -25,7 +25,7 @@ EXAMPLES_SIMULATE = """
 EXAMPLES_PDR = """
         examples:
           wifislam pdr walk.txt.gz --out track.csv          # an ILC or IPIN log with its IMU lines
-          wifislam pdr site2/F4/imu_wifi/ --out f4-steps.csv --heading gyro
+          wifislam pdr $DATA/ilc2_site2_F4/imu_wifi/ --out f4-steps.csv --heading gyro
 
         Pedestrian dead reckoning, no WiFi: steps from the accelerometer, step lengths by
         Weinberg's model, headings from the orientation sensor and the gyroscope fused

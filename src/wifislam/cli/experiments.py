@@ -20,8 +20,8 @@ EXAMPLES_REPRODUCE = """
           wifislam reproduce --data uw-floor.txt --out results/uw --runs 6
           wifislam reproduce --data TwoLoops.slam --out results/twoloops --runs 2
           wifislam reproduce --simulated --out results/sim
-          wifislam reproduce --data ipin2023_track3/logfiles --out results/ipin
-          wifislam reproduce --data site2/F4/imu_wifi --out results/f4 --methods pdr-walk graphslam
+          wifislam reproduce --data $DATA/ipin2023_track3/logfiles --out results/ipin
+          wifislam reproduce --data $DATA/ilc2_site2_F4/imu_wifi --out results/f4 --methods pdr-walk graphslam
 
         One trace with ground truth (UW robot data, a .slam file): the paper's protocol. Trains
         on lap 1 (the file's 'train' split), tests on lap 2, and the reverse; every method, seeds

@@ -20,9 +20,12 @@ EXAMPLES_FIT = """
           wifislam fit walk1.csv walk2.csv --method bgplvm --latent-dim 2 --out runs/floor3
           wifislam fit big.csv.gz --method dglvm --max-iter 2000 --time-budget 600 --out runs/big
           wifislam fit uw-floor.txt --method dglvm --out runs/uw --resume   # after Ctrl-C
-          wifislam fit site2/F4/imu_wifi/ --out runs/f4       # phone walks: WiFi + steps, metres
-          wifislam fit logs/*.txt.gz --anchors landmarks.csv --out runs/museum
-          wifislam fit logs/*.txt.gz --method graphslam --out runs/museum-pg   # the pose graph
+          wifislam fit $DATA/ilc2_site2_F4/imu_wifi/ --out runs/f4   # phone walks: WiFi + steps, metres
+          wifislam fit $DATA/ipin2023_track3/logfiles/*Trial02_repetition0[123].txt.gz \\
+              --anchors examples/ipin-route02-anchors.csv --out runs/route02   # building frame
+          wifislam fit $DATA/ipin2023_track3/logfiles/ --method graphslam --out runs/museum-pg
+
+        ($DATA: where 'wifislam data fetch NAME --dest DIR' put the public data sets.)
 
         Every scan of every file is fitted, except where the data set defines a protocol
         split: the UW paper file (lap 1 trains, lap 2 tests) and the classic halves of
