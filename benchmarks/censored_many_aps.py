@@ -22,10 +22,12 @@ Only the timing depends on the point, not on fitting anything (no test data is u
 anything). Median of ``--repeats`` calls after a compiling call, the variants round-robin (one
 call of each in turn) so that a change of load hits all alike.
 
-Run from the repository root (2 shared cores: ~5 min; ``--skip censored`` ~1 min)::
+Run from the repository root (2 shared cores under load: ~15 min, the censored gradients take
+~30 s a call; without them ~2 min)::
 
     OMP_NUM_THREADS=1 /work/venv/bin/python benchmarks/censored_many_aps.py --repeats 3
-    OMP_NUM_THREADS=1 /work/venv/bin/python benchmarks/censored_many_aps.py --skip "censored, blocks"
+    OMP_NUM_THREADS=1 /work/venv/bin/python benchmarks/censored_many_aps.py --repeats 5 \
+        --skip "censored;censored, blocks"
 """
 
 from __future__ import annotations

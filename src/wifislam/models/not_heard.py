@@ -42,6 +42,12 @@ factorisation besides the bound's) and ``GH_NODES`` normal CDFs (by ``erfc``) pe
 each with its gradient: measured on IPIN25 (365 scans, 73 APs), alone on a 2-core CPU, 68-70 ms
 per evaluation against 15 ms with the missing-data bound alone (107-111 ms with ``log_ndtr`` in
 place of ``erfc``).
+
+**Many APs.** That cost grows as ``n p m^2``: on ILC F1 (1,686 scans, 2,477 APs, m = 50) one
+value took ~70x and one value with its gradient ~100-160x the -92 dBm fill's dense bound
+(``benchmarks/censored_many_aps.py``). :func:`augmented_bound` is a lower bound on the same
+model in the dense bound's form (each not-heard reading a latent one with a variational q): ~6-9x
+the fill there (value and gradient). It is :class:`.gp.CensoredAugmented`; no fit uses it by default yet.
 """
 
 from __future__ import annotations
