@@ -12,7 +12,7 @@ from ._common import (WarningsToStderr, eval_input, int_at_least, load_run, safe
 
 EXAMPLES_LOCALIZE = """
         examples:
-          wifislam localize runs/uw new-walk.csv --out new-walk-positions.csv   # every scan
+          wifislam localize runs/uw another-walk.csv --out positions.csv   # every scan of a file
           wifislam localize runs/uw uw-floor.txt --tum est.tum     # the fitted file: its test lap
           wifislam localize runs/uw uw-floor.txt --split all --out all.csv
 
