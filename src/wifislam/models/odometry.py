@@ -482,14 +482,17 @@ def _candidates(rssi, seg, k):
     width = max(1, k * (walks.size - 1))
     index = np.zeros((n, width), dtype=np.int64)
     sim = np.full((n, width), -1.0)
+    weights = signal_weights(rssi)
+    members = {int(v): np.flatnonzero(seg == v) for v in walks}
     for w in walks:
-        rows = np.flatnonzero(seg == w)
+        rows = members[int(w)]
+        S_all = weighted_jaccard(weights[rows], weights)  # (rows, n): one walk against all
         col = 0
         for v in walks:
             if v == w:
                 continue
-            other = np.flatnonzero(seg == v)
-            S = signal_similarity(rssi[rows], rssi[other])
+            other = members[int(v)]
+            S = S_all[:, other]
             kk = min(k, other.size)
             top = np.argsort(-S, axis=1, kind="stable")[:, :kk]
             index[rows, col:col + kk] = other[top]
