@@ -73,9 +73,10 @@ def load_datasets(names) -> dict:
     out = {}
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        for floor in ("F4", "F5"):
+        for floor, site in (("F4", "ilc2_site2"), ("F5", "ilc2_site2"), ("F1", "ilc1_site1"),
+                            ("F2", "ilc1_site1")):
             if floor in names:
-                folder = DATA / f"ilc2_site2_{floor}" / "imu_wifi"
+                folder = DATA / f"{site}_{floor}" / "imu_wifi"
                 out[floor] = wifislam.concatenate(ilc.read_floor(folder, skip_invalid=True),
                                                   name=floor)
         if "IPIN" in names:
@@ -248,7 +249,7 @@ def simulated(args) -> list[dict]:
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--datasets", nargs="+", default=["F4", "F5", "IPIN"],
-                    choices=["F4", "F5", "IPIN"])
+                    choices=["F4", "F5", "F1", "F2", "IPIN"])
     ap.add_argument("--max-iter", type=int, default=400)
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--odometry-noise", type=float, default=None,

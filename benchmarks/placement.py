@@ -16,11 +16,14 @@ Measured on this repository's 2-core CPU (defaults)::
     F4      26     68.4   0.61        0.39             27.0    1.03   13       1.7       ~60
     F5      42     59.5   0.75        0.49             30.4    0.87   24       1.7       ~80
     IPIN    7 x 4  6.6-16.6  unchanged: every route is one group
+    F1      104    60.5   0.42        0.24             15.0    0.93   44      2.25      105
+    F2      96     56.6   0.79        0.69             43.7    0.68   41      1.72      121
 
 Run from the repository root::
 
     /work/venv/bin/python benchmarks/placement.py                 # F4, F5, IPIN (~3 min)
     /work/venv/bin/python benchmarks/placement.py --datasets F5
+    /work/venv/bin/python benchmarks/placement.py --datasets F1 F2 --max-misses 2000000
 """
 
 from __future__ import annotations
@@ -48,8 +51,12 @@ from wifislam.models.placement import walk_groups  # noqa: E402
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--datasets", nargs="+", default=["F4", "F5", "IPIN"],
-                    choices=["F4", "F5", "IPIN"])
+                    choices=["F4", "F5", "F1", "F2", "IPIN"])
+    ap.add_argument("--max-misses", type=int, help="path_loss.MAX_MISSES for this run")
     args = ap.parse_args(argv)
+    if args.max_misses:
+        import wifislam.models.path_loss as path_loss
+        path_loss.MAX_MISSES = args.max_misses
     t_all = time.perf_counter()
     print("data     walks   nil   vote  path-loss  rigid m  scale  groups  exponent  s")
     for name, trace in load_datasets(args.datasets).items():

@@ -69,9 +69,12 @@ _GAUGE_SD = 1e-3  # the reference walk's rotation (rad) and centroid (m) about t
 ACTIVE_BELOW_DB = 15.0
 #: function evaluations per round
 ROUND_EVALS = 25
-#: at most this many missed readings per round (a fixed random subset beyond, weighted up):
-#: memory ~60 bytes each in the Jacobian
-MAX_MISSES = 2_000_000
+#: at most this many missed readings per round (a fixed random subset beyond, weighted up so
+#: that their cost is the same in expectation): memory ~60 bytes each in the Jacobian. Chosen on
+#: ILC F1, F2 and F5 (``benchmarks/placement.py --max-misses N``; ATE / no-information, seconds
+#: on 2 cores): 2 million: F1 0.24 in 169 s, F2 0.684, F5 0.48; **1 million**: F1 0.24 in 105 s,
+#: F2 0.69, F5 0.48; 500,000: F1 0.249, F2 0.674, F5 0.51 (F4 has fewer active misses)
+MAX_MISSES = 1_000_000
 _LN10 = math.log(10.0)
 _K_PER_N = 10.0 / (2.0 * _LN10)  # r = P - n _K_PER_N ln(d^2 + h^2)
 
