@@ -4,11 +4,17 @@ Every model of many phone walks (the DGLVM's odometry prior, :mod:`.odometry`; t
 :mod:`.graphslam`) starts from each walk's dead-reckoned track rotated and translated into one
 frame. Two steps (:func:`place_walks_for_fit`):
 
-1. **The WiFi-similarity vote** (:func:`.odometry.place_walks_with_rotations`): the walks are
-   placed one by one onto those placed before, where most of their most similar scans agree.
-   Where walks share places (the four repetitions of an IPIN 2023 route) this is accurate to a
-   metre or two; where they share few (an ILC mall floor: a walk's most similar scan of another
-   walk is a median 6-8 m away) it puts most walks in the wrong place.
+1. **The WiFi-similarity vote.** Every pair of walks gets its relative pose by a kernel vote
+   over its most similar scans, and the walks are placed along the maximum spanning tree of
+   those votes' scores (:mod:`.walk_pairs`): a global start, not one grown from one walk. Where
+   that already joins every walk (walks that overlap along their length, as the four
+   repetitions of an IPIN 2023 route), the one-at-a-time vote is used instead
+   (:func:`.odometry.place_walks_with_rotations`: each walk placed onto all the walks placed
+   before at once, accurate to a metre or two there: IPIN median 1.81 m against the tree's
+   2.33 m). Where walks share few places (an ILC mall floor: a walk's most similar scan of
+   another walk is a median 6-8 m away) both put many walks in the wrong place; the tree fewer
+   (ILC F1 0.325 against 0.42 of the no-information level, F2 0.60 against 0.79, F4 0.605
+   against 0.61, F5 0.62 against 0.75) and in a third of the time (F1 ~20 s against ~60 s).
 2. **The path-loss model** (``placement="path_loss"``, the default;
    :func:`.path_loss.place_by_path_loss`): every walk is moved rigidly so that one log-distance
    path-loss model with unknown APs explains all the readings, the missed ones included. The
@@ -21,8 +27,11 @@ frame. Two steps (:func:`place_walks_for_fit`):
    default placement ("pose_graph") solves the pose graph of the WiFi closures from it there.
 
 Measured (ATE after a similarity transform over the no-information level, no labels used, the
-settings of :mod:`.path_loss` as they are; ``benchmarks/placement.py``): ILC F4 0.61 -> 0.39,
-F5 0.75 -> 0.49, with the maps' scale right (rigid ATE 27 and 30 m). Tried while building it
+settings of :mod:`.path_loss` as they are; ``benchmarks/placement.py``): the path-loss model from
+the one-at-a-time vote, ILC F4 0.61 -> 0.39, F5 0.75 -> 0.48, site 1 F1 0.42 -> 0.24, F2 0.79 ->
+0.69; from the spanning tree of the walk pairs' votes (the start now where the tree does not join
+every walk), F4 0.605 -> 0.371, F5 0.62 -> 0.52, F1 0.325 -> 0.178, F2 0.60 -> 0.49 (one floor
+worse, three better; the dense floors most). Tried while building it
 (one exponent for all APs then): moving the components as rigid bodies instead of every walk,
 F4 0.37, F5 0.54 (false closures tie wrong walks together); the main component as one body and
 every other walk alone, 0.38 / 0.50; every walk alone 0.37 / 0.48. On
@@ -39,6 +48,7 @@ from ..errors import WifiSlamError
 from .closures import ACCEPT_SDS, CLOSURE_SD, walk_components, wifi_closures
 from .odometry import levelled_dbm, place_walks_with_rotations
 from .path_loss import place_by_path_loss
+from .walk_pairs import pair_poses, spanning_tree_start
 
 __all__ = ["PLACEMENTS", "place_walks_for_fit", "walk_groups"]
 
@@ -82,20 +92,26 @@ def place_walks_for_fit(rssi, tracks, segment, placement: str = "path_loss", anc
     if placement not in PLACEMENTS:
         raise WifiSlamError(f"unknown placement {placement!r}; choose one of "
                             f"{', '.join(PLACEMENTS)}")
-    X, angles = place_walks_with_rotations(rssi, tracks, segment, anchor=anchor)
-    if placement == "place_walks" or len(angles) < 2:
-        return X, angles, "by WiFi similarity"
     seg = np.asarray(segment).reshape(-1)
-    if seg.size > PATH_LOSS_MAX_SCANS:
+    if (placement == "place_walks" or np.unique(seg).size < 2
+            or seg.size > PATH_LOSS_MAX_SCANS):
+        X, angles = place_walks_with_rotations(rssi, tracks, segment, anchor=anchor)
+        if placement == "place_walks" or len(angles) < 2:
+            return X, angles, "by WiFi similarity"
         return X, angles, (f"by WiFi similarity (the path-loss model is skipped above "
                            f"{PATH_LOSS_MAX_SCANS:,} scans)")
-    if walk_groups(rssi, X, seg, pairs=closures).max() == 0:  # the vote joined every walk
-        how = "by WiFi similarity (its closures joined every walk)"
-        if refine_joined is None:
-            return X, angles, how
-        X, angles, more = refine_joined(X, angles)
-        return X, angles, f"{how}, then {more}"
+    X, angles = spanning_tree_start(tracks, seg, pair_poses(rssi, tracks, seg), anchor=anchor)
+    how = "by WiFi similarity of walk pairs"
+    if walk_groups(rssi, X, seg, pairs=closures).max() == 0:  # walks that overlap: the vote
+        X, angles = place_walks_with_rotations(rssi, tracks, segment, anchor=anchor)
+        how = "by WiFi similarity"
+        if walk_groups(rssi, X, seg, pairs=closures).max() == 0:  # the vote joined every walk
+            how = "by WiFi similarity (its closures joined every walk)"
+            if refine_joined is None:
+                return X, angles, how
+            X, angles, more = refine_joined(X, angles)
+            return X, angles, f"{how}, then {more}"
     fit = place_by_path_loss(levelled_dbm(rssi, seg)[0], X, seg, anchor=anchor)
     return (fit.positions, {w: a + float(fit.rotation[w]) for w, a in angles.items()},
-            f"by WiFi similarity, then a path-loss model ({fit.ap_columns.size} APs, "
+            f"{how}, then a path-loss model ({fit.ap_columns.size} APs, "
             f"{fit.n_evaluations} evaluations)")
