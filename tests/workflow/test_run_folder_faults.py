@@ -200,20 +200,31 @@ def _wait_for(path: Path, proc, timeout=120.0) -> None:
         time.sleep(0.1)
 
 
+def _checkpoint_iterations(out: Path) -> int:
+    """The iterations of the run's checkpoint so far (0 while it is being replaced)."""
+    try:
+        return int(json.loads((out / "checkpoint.json").read_text())["iterations"])
+    except (OSError, ValueError, KeyError):
+        return 0
+
+
 @pytest.mark.slow
 def test_sigterm_saves_a_checkpoint_and_resume_continues(sim_csv, tmp_path, capsys):
     out = tmp_path / "r"
     proc = _start_fit(sim_csv, out, "--checkpoint-every", "0.2")
     _wait_for(out / "checkpoint.json", proc)  # into the iterations (JAX imported, compiled)
+    t0 = time.monotonic()  # at least 2 iterations done, so that a --max-iter below them exists
+    while _checkpoint_iterations(out) < 2 and proc.poll() is None and time.monotonic() - t0 < 120:
+        time.sleep(0.05)
     proc.send_signal(signal.SIGTERM)
     _, err = proc.communicate(timeout=60)
     assert proc.returncode == 143, err
     assert "terminated at iteration" in err and "--resume" in err
     saved = json.loads((out / "checkpoint.json").read_text())
     done = saved["iterations"]
-    assert done >= 1
+    assert done >= 2
     # a --max-iter below what is done, or other data of the same shape: refused, named
-    rc, _, err = run(capsys, "fit", sim_csv, "--inducing", "15", "--max-iter", str(done - 1 or 1),
+    rc, _, err = run(capsys, "fit", sim_csv, "--inducing", "15", "--max-iter", str(done - 1),
                      "--quiet", "--out", out, "--resume")
     assert rc == 2 and ("--max-iter" in err or "other data" in err)
     rc, _, err = run(capsys, "fit", sim_csv, "--inducing", "15", "--max-iter", str(done + 5),
