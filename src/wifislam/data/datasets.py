@@ -48,7 +48,6 @@ import json
 import os
 import shutil
 import tempfile
-import urllib.error
 import urllib.parse
 import urllib.request
 from pathlib import Path
@@ -56,6 +55,7 @@ from typing import Callable, Iterator
 
 from ..errors import FetchError
 from ..paths import cache_dir
+from .fetch import download_errors
 
 __all__ = ["DataFile", "Dataset", "FetchReport", "REGISTRY", "datasets", "fetch_dataset",
            "filter_lines", "content_sha256"]
@@ -323,20 +323,11 @@ def _install(ds: Dataset, folder: Path, local, found, base_url, force, timeout, 
                 _check(tmp, item, name, origin)
         else:
             origin = _url(base_url or ds.base_url, item.source)
-            try:
+            with download_errors(name, origin, _offline_hint(ds)):
                 with _staged(target) as tmp:
                     with _open_url(origin, timeout) as response:
                         _write_filtered(response, tmp, item)
                     _check(tmp, item, name, origin)
-            except urllib.error.HTTPError as exc:
-                raise FetchError(f"cannot download {name!r}: HTTP {exc.code} {exc.reason} for "
-                                 f"{origin}{_offline_hint(ds)}") from None
-            except urllib.error.URLError as exc:
-                raise FetchError(f"cannot download {name!r} from {origin}: {exc.reason}"
-                                 f"{_offline_hint(ds)}") from None
-            except (OSError, ValueError, EOFError) as exc:  # timeouts, resets, disk errors
-                raise FetchError(f"cannot download {name!r} from {origin}: {exc}"
-                                 f"{_offline_hint(ds)}") from None
         installed.append(item.path)
         if progress is not None:
             progress(f"[{n}/{len(ds.files)}] {item.path} <- {origin}")

@@ -18,6 +18,7 @@ failed download says so.
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import urllib.error
 import urllib.parse
@@ -101,23 +102,30 @@ def fetch(name: str, cache=None, url: str | None = None, force: bool = False,
     if local is not None and not local.is_file():
         what = "is a folder, not a file" if local.is_dir() else "no such file"
         raise FetchError(f"cannot install {name!r} from {local}: {what}")
-    try:
+    with download_errors(name, source, _offline_hint(name, spec)):
         folder.mkdir(parents=True, exist_ok=True)
         with atomic_open(target, "wb") as out:
             got = _copy_local(local, out) if local is not None else _download(source, out, timeout)
             if got != expected:
                 raise FetchError(f"checksum mismatch for {name!r} from {source}: expected sha256 "
                                  f"{expected}, got {got}; the download was discarded")
+    return target
+
+
+@contextlib.contextmanager
+def download_errors(name: str, source: str, hint: str = ""):
+    """Turn what downloading ``source`` may raise (HTTP errors, no network, timeouts, resets, disk
+    errors, malformed URLs) into one :class:`~wifislam.errors.FetchError` naming the data set
+    ``name`` and the URL, followed by ``hint``."""
+    try:
+        yield
     except urllib.error.HTTPError as exc:
         raise FetchError(f"cannot download {name!r}: HTTP {exc.code} {exc.reason} for {source}"
-                         f"{_offline_hint(name, spec)}") from None
+                         f"{hint}") from None
     except urllib.error.URLError as exc:
-        raise FetchError(f"cannot download {name!r} from {source}: {exc.reason}"
-                         f"{_offline_hint(name, spec)}") from None
-    except (OSError, ValueError) as exc:  # timeouts, resets, disk errors, malformed URLs
-        raise FetchError(f"cannot download {name!r} from {source}: {exc}"
-                         f"{_offline_hint(name, spec)}") from None
-    return target
+        raise FetchError(f"cannot download {name!r} from {source}: {exc.reason}{hint}") from None
+    except (OSError, ValueError, EOFError) as exc:
+        raise FetchError(f"cannot download {name!r} from {source}: {exc}{hint}") from None
 
 
 def _local_path(source: str) -> Path | None:
