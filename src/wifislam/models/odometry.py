@@ -87,8 +87,8 @@ from .constants import LOG2PI
 
 __all__ = ["Odometry", "kl_odometry", "expected_neg_log_prior", "neg_log_walk_prior",
            "walk_parameters", "predicted_steps", "offset_signals", "heard_mask", "place_walks",
-           "place_walks_with_rotations", "candidate_matches", "signal_similarity", "signal_weights",
-           "weighted_jaccard", "levelled_dbm", "odometry_arrays",
+           "place_walks_with_rotations", "candidate_matches", "signal_similarity",
+           "signal_weights", "weighted_jaccard", "levelled_dbm", "odometry_arrays",
            "rotate", "infer_latents_odometry", "PARAM_NAMES", "HEADING_OFFSET_SD", "STEP_SCALE_SD",
            "HEADING_DRIFT_SD", "OFFSET_SD", "START_SD", "VARIANCE_FLOOR", "LENGTHSCALE", "ANCHOR_SD",
            "align_to_anchors", "frame_fixed", "previous_scan", "AP_OFFSET_SD",
