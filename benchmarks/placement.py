@@ -10,7 +10,9 @@ ATE after the best rigid transform, the similarity's scale (1: the map is in met
 number of walk groups the vote's closures form (1: the vote stands, nothing moves), the
 path-loss model's median exponent and the seconds taken. No label is used by either placement.
 
-Measured on this repository's 2-core CPU (defaults)::
+Measured on this repository's 2-core CPU (``--start vote``, the path-loss model from the
+one-at-a-time vote, as before the walk pairs' start; the default ``--start tree``: benchmarks
+README, section ``floor_stages.py``)::
 
     data    walks  nil    vote ratio  path-loss ratio  rigid   scale  groups  exponent  s
     F4      26     68.4   0.61        0.39             27.0    1.03   13       1.7       ~60
@@ -24,6 +26,7 @@ Run from the repository root::
     /work/venv/bin/python benchmarks/placement.py                 # F4, F5, IPIN (~3 min)
     /work/venv/bin/python benchmarks/placement.py --datasets F5
     /work/venv/bin/python benchmarks/placement.py --datasets F1 F2 --max-misses 2000000
+    /work/venv/bin/python benchmarks/placement.py --datasets F1 F2 F4 F5 --start vote  # before
 """
 
 from __future__ import annotations
@@ -46,6 +49,7 @@ from wifislam.evaluation.metrics import absolute_trajectory_error, umeyama  # no
 from wifislam.models import odometry as odo  # noqa: E402
 from wifislam.models.path_loss import place_by_path_loss  # noqa: E402
 from wifislam.models.placement import walk_groups  # noqa: E402
+from wifislam.models.walk_pairs import pair_poses, spanning_tree_start  # noqa: E402
 
 
 def main(argv=None) -> int:
@@ -53,12 +57,17 @@ def main(argv=None) -> int:
     ap.add_argument("--datasets", nargs="+", default=["F4", "F5", "IPIN"],
                     choices=["F4", "F5", "F1", "F2", "IPIN"])
     ap.add_argument("--max-misses", type=int, help="path_loss.MAX_MISSES for this run")
+    ap.add_argument("--start", choices=["vote", "tree"], default="tree",
+                    help="the path-loss model's start: the one-at-a-time vote, or the walk "
+                         "pairs' spanning tree (the default of place_walks_for_fit where it "
+                         "does not join every walk)")
     args = ap.parse_args(argv)
     if args.max_misses:
         import wifislam.models.path_loss as path_loss
         path_loss.MAX_MISSES = args.max_misses
     t_all = time.perf_counter()
-    print("data     walks   nil   vote  path-loss  rigid m  scale  groups  exponent  s")
+    print(f"start: {args.start}")
+    print("data     walks   nil   vote  tree   path-loss  rigid m  scale  groups  exponent  s")
     for name, trace in load_datasets(args.datasets).items():
         T = trace.positions
         ok = np.isfinite(T).all(axis=1)
@@ -68,19 +77,23 @@ def main(argv=None) -> int:
         X0 = odo.place_walks(trace.rssi, tracks, seg)
         vote = absolute_trajectory_error(X0[ok], T[ok], allow_reflection=False)["rmse"] / nil
         groups = int(walk_groups(trace.rssi, X0, seg).max()) + 1
+        Xt = spanning_tree_start(tracks, seg, pair_poses(trace.rssi, tracks, seg))[0]
+        tree = absolute_trajectory_error(Xt[ok], T[ok], allow_reflection=False)["rmse"] / nil
         if groups == 1:
-            print(f"{name:8s} {trace.n_segments:5d} {nil:5.1f}  {vote:5.2f}  (one group: the "
-                  f"vote stands)")
+            print(f"{name:8s} {trace.n_segments:5d} {nil:5.1f}  {vote:5.2f}  {tree:5.2f}  (one "
+                  f"group: the vote stands)")
             continue
         t0 = time.perf_counter()
-        fit = place_by_path_loss(odo.levelled_dbm(trace.rssi, seg)[0], X0, seg)
+        fit = place_by_path_loss(odo.levelled_dbm(trace.rssi, seg)[0],
+                                 X0 if args.start == "vote" else Xt, seg)
         seconds = time.perf_counter() - t0
         X = fit.positions
         sim = absolute_trajectory_error(X[ok], T[ok], allow_reflection=False)["rmse"]
         rigid = absolute_trajectory_error(X[ok], T[ok], allow_reflection=False,
                                           with_scale=False)["rmse"]
         scale = umeyama(X[ok], T[ok], with_scale=True, allow_reflection=False).scale
-        print(f"{name:8s} {trace.n_segments:5d} {nil:5.1f}  {vote:5.2f}  {sim / nil:9.2f}  "
+        print(f"{name:8s} {trace.n_segments:5d} {nil:5.1f}  {vote:5.2f}  {tree:5.2f}  "
+              f"{sim / nil:9.2f}  "
               f"{rigid:7.1f}  {scale:5.2f}  {groups:6d}  {fit.exponent:8.2f}  {seconds:4.0f}")
     print(f"total {time.perf_counter() - t_all:.0f} s")
     return 0
