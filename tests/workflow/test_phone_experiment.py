@@ -186,3 +186,19 @@ def test_cli_routes_a_phone_folder_to_the_phone_experiment(sim_folder, tmp_path,
     write_wide_csv(simulate(laps=0.3, seed=1, speed=1.0), plain / "walk.csv")
     rc = main(["reproduce", "--data", str(plain), "--out", str(tmp_path / "y")])
     assert rc != 0 and "walk.csv" in capsys.readouterr().err
+
+
+def test_short_walks_of_a_folder_are_skipped_in_one_line(sim_folder, tmp_path, capsys):
+    import shutil
+
+    folder = tmp_path / "floor"
+    shutil.copytree(sim_folder, folder)
+    for k in range(4):  # walks of 2 scans: not a trace, left out with their reason
+        (folder / f"short{k}.csv").write_text("time,x,y,aa:bb\n0,0,0,-60\n1,0,0,-61\n")
+    rc = main(["reproduce", "--data", str(folder), "--out", str(tmp_path / "out"), "--quick",
+               "--methods", "pdr-walk"])
+    text = capsys.readouterr().out
+    assert rc == 0
+    lines = [line for line in text.splitlines() if line.startswith("skipped")]
+    assert len(lines) == 1 and lines[0].startswith("skipped 4 walk(s): ")
+    assert "short0.csv" in lines[0] and "1 more (results.md)" in lines[0]

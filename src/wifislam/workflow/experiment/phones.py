@@ -392,8 +392,9 @@ def run_phone_experiment(paths, out, runs: int = 1, methods=None, max_iter: int 
     if verbose:
         for name, t in groups.items():
             print(f"{name}: {t.n_segments} walk(s), {t.n_scans} scans, {t.n_aps} APs")
-        for s in skipped:
-            print(f"skipped {s}")
+        if skipped:  # one line for all (results.md lists every one)
+            more = f"; ... and {len(skipped) - 3} more (results.md)" if len(skipped) > 3 else ""
+            print(f"skipped {len(skipped)} walk(s): {'; '.join(skipped[:3])}{more}")
     return run_phone_groups(groups, out, runs=runs, methods=methods, max_iter=max_iter,
                             verbose=verbose, quick=quick, skipped=skipped,
                             sources=[str(p) for p in ([paths] if isinstance(paths, (str, Path))
