@@ -100,6 +100,8 @@ def place_walks_for_fit(rssi, tracks, segment, placement: str = "path_loss", anc
             return X, angles, "by WiFi similarity"
         return X, angles, (f"by WiFi similarity (the path-loss model is skipped above "
                            f"{PATH_LOSS_MAX_SCANS:,} scans)")
+    if closures is None:  # once, for both joined-every-walk tests below
+        closures, _ = wifi_closures(rssi, seg)
     X, angles = spanning_tree_start(tracks, seg, pair_poses(rssi, tracks, seg), anchor=anchor)
     how = "by WiFi similarity of walk pairs"
     if walk_groups(rssi, X, seg, pairs=closures).max() == 0:  # walks that overlap: the vote
