@@ -79,3 +79,20 @@ def test_a_walk_without_matches_is_centred_on_the_placed_ones():
     poses = pair_poses(R, tracks, seg)
     X, _ = spanning_tree_start(tracks, seg, poses)
     np.testing.assert_allclose(X[seg == 1].mean(0), X[seg == 0].mean(0), atol=1e-9)
+
+
+def test_candidates_computed_once_give_the_same_poses_and_vote():
+    from wifislam.models.odometry import place_walks_with_rotations, weighted_candidates
+
+    path, rssi = _floor(seed=3)
+    parts = [path[:40], path[25:]]
+    tracks = np.vstack([parts[0], _walk_in_own_frame(parts[1], 0.2, np.array([2.0, 1.0]))])
+    seg = np.r_[np.zeros(len(parts[0]), int), np.ones(len(parts[1]), int)]
+    R = rssi(np.vstack(parts))
+    shared = weighted_candidates(R, seg)
+    alone, given = pair_poses(R, tracks, seg), pair_poses(R, tracks, seg, candidates=shared)
+    for key in alone:
+        np.testing.assert_array_equal(alone[key], given[key])
+    np.testing.assert_array_equal(place_walks_with_rotations(R, tracks, seg)[0],
+                                  place_walks_with_rotations(R, tracks, seg,
+                                                             candidates=shared)[0])

@@ -456,11 +456,6 @@ def _nlerp(orientation: Stream):
     return at
 
 
-def _quaternions_at(orientation: Stream, times) -> np.ndarray:
-    """Orientation (k, 4) interpolated to ``times`` (T,) -> (T, 4) (normalised linear, 'nlerp')."""
-    return _nlerp(orientation)(np.asarray(times, dtype=np.float64))
-
-
 def forward_yaw(quaternions) -> np.ndarray:
     """Yaw of the walking direction, (k, 4) ``(w, x, y, z)`` -> (k,) radians from east (ENU).
 

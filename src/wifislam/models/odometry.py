@@ -87,7 +87,7 @@ from .constants import LOG2PI
 
 __all__ = ["Odometry", "kl_odometry", "expected_neg_log_prior", "neg_log_walk_prior",
            "walk_parameters", "predicted_steps", "offset_signals", "heard_mask", "place_walks",
-           "place_walks_with_rotations", "candidate_matches", "signal_similarity",
+           "place_walks_with_rotations", "weighted_candidates", "signal_similarity",
            "signal_weights", "weighted_jaccard", "levelled_dbm", "odometry_arrays",
            "rotate", "infer_latents_odometry", "PARAM_NAMES", "HEADING_OFFSET_SD", "STEP_SCALE_SD",
            "HEADING_DRIFT_SD", "OFFSET_SD", "START_SD", "VARIANCE_FLOOR", "LENGTHSCALE", "ANCHOR_SD",
@@ -501,28 +501,20 @@ def _candidates(rssi, seg, k):
     return index, sim
 
 
-def _weighted_candidates(rssi, seg, neighbours, quantile, level=True):
-    """:func:`_candidates` of the (levelled) signals and their weights: (index (n, K), weight
-    (n, K)), a candidate's similarity less the ``quantile`` of all the candidates' (0 below it,
-    and where a walk has fewer scans)."""
+def weighted_candidates(rssi, segment, neighbours: int = 2, quantile: float = 0.5,
+                        level: bool = True) -> tuple[np.ndarray, np.ndarray]:
+    """The weighted matches of :func:`place_walks`: ``(index (n, K), weight (n, K))``, for every
+    scan its ``neighbours`` most similar scans of every other walk (:func:`_candidates` of the
+    signals, each walk levelled first with ``level``: :func:`levelled_dbm`) and their weights,
+    the similarity less the ``quantile`` of all the candidates' (0 below it, and where a walk
+    has fewer scans). Shared by both votes (:func:`place_walks_with_rotations`,
+    :func:`.walk_pairs.pair_poses`): compute it once and pass it to each as ``candidates``."""
     rssi = np.asarray(rssi, float)
+    seg = np.asarray(segment).reshape(-1)
     index, sim = _candidates(levelled_dbm(rssi, seg)[0] if level else rssi, seg, neighbours)
     valid = sim >= 0
     threshold = float(np.quantile(sim[valid], quantile)) if valid.any() else 0.0
     return index, np.where(valid, np.maximum(sim - threshold, 0.0), 0.0)
-
-
-def candidate_matches(rssi, segment, neighbours: int = 2, quantile: float = 0.5,
-                      level: bool = True) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """The weighted matches of :func:`place_walks`: (i, j, weight), each (m,): scan ``j`` is among
-    the ``neighbours`` most similar scans of its walk to scan ``i`` (of another walk), with the
-    weight ``similarity - quantile of all the candidates'`` > 0. ``level``: each walk's readings
-    levelled first (:func:`levelled_dbm`)."""
-    seg = np.asarray(segment).reshape(-1)
-    index, weight = _weighted_candidates(rssi, seg, neighbours, quantile, level)
-    i = np.repeat(np.arange(seg.size), index.shape[1])
-    keep = weight.ravel() > 0
-    return i[keep], index.ravel()[keep], weight.ravel()[keep]
 
 
 def levelled_dbm(rssi, segment, target: float | None = None) -> tuple[np.ndarray, float]:
@@ -600,8 +592,11 @@ def place_walks(rssi, tracks, segment, radius: float = 3.0, neighbours: int = 2,
 
 def place_walks_with_rotations(rssi, tracks, segment, radius=3.0, neighbours=2, quantile=0.5,
                                anchor=None, max_rotation=math.radians(90.0),
-                               rotation_step=math.radians(5.0), rotation_sd=1.0, level=True):
-    """:func:`place_walks` and the rotation of each walk: ``(X (n, 2), {walk: angle})``."""
+                               rotation_step=math.radians(5.0), rotation_sd=1.0, level=True,
+                               candidates=None):
+    """:func:`place_walks` and the rotation of each walk: ``(X (n, 2), {walk: angle})``.
+    ``candidates``: :func:`weighted_candidates` of ``rssi`` (same ``neighbours``, ``quantile``,
+    ``level``), when the caller has them already."""
     rssi = np.asarray(rssi, float)
     P = np.asarray(tracks, float)
     seg = np.asarray(segment).reshape(-1)
@@ -613,7 +608,8 @@ def place_walks_with_rotations(rssi, tracks, segment, radius=3.0, neighbours=2, 
     sd = float(rotation_sd)
     k_rot = int(np.floor(max_rotation / rotation_step + 1e-9)) if rotation_step > 0 else 0
     grid = rotation_step * np.arange(-k_rot, k_rot + 1)
-    index, weight = _weighted_candidates(rssi, seg, neighbours, quantile, level)
+    index, weight = (weighted_candidates(rssi, seg, neighbours, quantile, level)
+                     if candidates is None else candidates)
     placed = np.zeros(seg.shape[0], dtype=bool)
     first = walks[np.argmax(counts)] if anchor is None else anchor
     placed[seg == first] = True

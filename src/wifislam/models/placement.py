@@ -46,7 +46,7 @@ import numpy as np
 
 from ..errors import WifiSlamError
 from .closures import ACCEPT_SDS, CLOSURE_SD, walk_components, wifi_closures
-from .odometry import levelled_dbm, place_walks_with_rotations
+from .odometry import levelled_dbm, place_walks_with_rotations, weighted_candidates
 from .path_loss import place_by_path_loss
 from .walk_pairs import pair_poses, spanning_tree_start
 
@@ -102,10 +102,13 @@ def place_walks_for_fit(rssi, tracks, segment, placement: str = "path_loss", anc
                            f"{PATH_LOSS_MAX_SCANS:,} scans)")
     if closures is None:  # once, for both joined-every-walk tests below
         closures, _ = wifi_closures(rssi, seg)
-    X, angles = spanning_tree_start(tracks, seg, pair_poses(rssi, tracks, seg), anchor=anchor)
+    candidates = weighted_candidates(rssi, seg)  # once, for both votes
+    poses = pair_poses(rssi, tracks, seg, candidates=candidates)
+    X, angles = spanning_tree_start(tracks, seg, poses, anchor=anchor)
     how = "by WiFi similarity of walk pairs"
     if walk_groups(rssi, X, seg, pairs=closures).max() == 0:  # walks that overlap: the vote
-        X, angles = place_walks_with_rotations(rssi, tracks, segment, anchor=anchor)
+        X, angles = place_walks_with_rotations(rssi, tracks, segment, anchor=anchor,
+                                               candidates=candidates)
         how = "by WiFi similarity"
         if walk_groups(rssi, X, seg, pairs=closures).max() == 0:  # the vote joined every walk
             how = "by WiFi similarity (its closures joined every walk)"

@@ -30,7 +30,7 @@ import math
 import numpy as np
 
 from ..errors import WifiSlamError
-from .odometry import HEADING_OFFSET_SD, candidate_matches
+from .odometry import HEADING_OFFSET_SD, weighted_candidates
 
 __all__ = ["pair_poses", "spanning_tree_start"]
 
@@ -74,13 +74,15 @@ def _vote_pair(Pi, Pj, w, grid, prior, radius):
 def pair_poses(rssi, tracks, segment, *, radius: float = 3.0, neighbours: int = 2,
                quantile: float = 0.5, max_rotation: float = math.radians(90.0),
                rotation_step: float = math.radians(5.0),
-               rotation_sd: float = HEADING_OFFSET_SD, min_matches: int = 3) -> dict:
+               rotation_sd: float = HEADING_OFFSET_SD, min_matches: int = 3,
+               candidates=None) -> dict:
     """The relative pose of every pair of walks that has at least ``min_matches`` weighted
     matches (module docstring).
 
     rssi : (n, p) dBm, NaN = not heard; tracks : (n, 2) each walk's PDR positions in one heading
     frame (:meth:`.odometry.Odometry.positions`); segment : (n,) walk ids 0 .. W - 1. The other
-    parameters are :func:`.odometry.place_walks`'.
+    parameters are :func:`.odometry.place_walks`'; ``candidates``: their
+    :func:`.odometry.weighted_candidates` of ``rssi``, when the caller has them already.
 
     A pair whose vote is ~0 (:data:`_MIN_SCORE`: matches of rounding-residue weight) has no pose.
     Returns ``{"a", "b"}`` (m,) walk ids (a < b), ``"rotation"`` (m,) radians and
@@ -92,7 +94,11 @@ def pair_poses(rssi, tracks, segment, *, radius: float = 3.0, neighbours: int = 
     if P.shape != (seg.size, 2):
         raise WifiSlamError(f"pair_poses: expected tracks ({seg.size}, 2), got {P.shape}")
     W = int(seg.max()) + 1 if seg.size else 0
-    i, j, w = candidate_matches(rssi, seg, neighbours, quantile)
+    index, weight = (weighted_candidates(rssi, seg, neighbours, quantile)
+                     if candidates is None else candidates)
+    i = np.repeat(np.arange(seg.size), index.shape[1])
+    keep = weight.ravel() > 0
+    i, j, w = i[keep], index.ravel()[keep], weight.ravel()[keep]
     a, b = np.minimum(seg[i], seg[j]), np.maximum(seg[i], seg[j])
     i, j = np.where(seg[i] == a, i, j), np.where(seg[i] == a, j, i)  # i in walk a, j in walk b
     key = a * W + b
