@@ -66,11 +66,10 @@ import wifislam  # noqa: E402
 from wifislam import BayesianGPLVM, DGLVM, evaluate, load  # noqa: E402
 from wifislam._jax import enable_compilation_cache  # noqa: E402
 from wifislam.data.simulator import make_floor, simulate  # noqa: E402
+from wifislam.evaluation.comparison import paired_verdict  # noqa: E402
 from wifislam.evaluation.corners import corner_angles  # noqa: E402
 from wifislam.evaluation.metrics import align_trajectory  # noqa: E402
-
-from wifislam.workflow.experiment import paired_verdict  # noqa: E402
-from wifislam.workflow.scoring import training_ate  # noqa: E402
+from wifislam.evaluation.scoring import training_ate  # noqa: E402
 
 #: key -> (label, model class, settings). The classes are built directly with every setting that
 #: matters given explicitly, so that a change of the package's defaults or presets does not change

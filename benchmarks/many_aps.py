@@ -330,7 +330,7 @@ def pruning(ks, iters, seeds, log):
 
     from wifislam.data.simulator import make_floor, simulate
     from wifislam.models.registry import make_model
-    from wifislam.workflow.scoring import training_ate
+    from wifislam.evaluation.scoring import training_ate
 
     rows = []
     for seed in seeds:

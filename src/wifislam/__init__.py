@@ -35,7 +35,7 @@ _LAZY = {
     **_model_exports(),
     "load_model": "wifislam.models.persistence",
     "save_model": "wifislam.models.persistence",
-    "evaluate": "wifislam.workflow.scoring",
+    "evaluate": "wifislam.workflow.evaluate",
     "make_model": "wifislam.models.registry",
     "simulate": "wifislam.data.simulator",
     "demo_trace": "wifislam.data.simulator",

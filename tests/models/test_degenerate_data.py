@@ -128,7 +128,7 @@ def test_map_collapse_is_relative_to_the_start_for_a_latent_map_and_in_cm_for_me
 
 
 def test_the_ate_of_a_map_of_one_point_is_undefined_not_an_error():
-    from wifislam.workflow.scoring import training_ate
+    from wifislam.evaluation.scoring import training_ate
 
     model = FAST["gplvm"]()
     model.latent_mean_ = np.zeros((10, 2))

@@ -299,7 +299,7 @@ def test_anchored_fit_saves_and_loads_its_anchors(walks, tmp_path):
     assert again.odometry_.n_anchors == 2
     np.testing.assert_array_equal(again.odometry_.anchor_index, model.odometry_.anchor_index)
     np.testing.assert_array_equal(again.latent_mean_, model.latent_mean_)
-    from wifislam.workflow.scoring import training_ate_in_metres
+    from wifislam.evaluation.scoring import training_ate_in_metres
 
     scores = training_ate_in_metres(again)
     assert scores["absolute"]["rmse"] == pytest.approx(absolute(model.latent_mean_,

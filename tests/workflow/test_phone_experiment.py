@@ -13,9 +13,10 @@ from wifislam.cli import main
 from wifislam.data.export import write_wide_csv
 from wifislam.data.simulator import simulate
 from wifislam.errors import WifiSlamError
+from wifislam.evaluation.map_scores import score_map
 from wifislam.workflow.experiment import (PHONE_METHODS, is_phone_data, run_phone_experiment,
                                           run_phone_groups)
-from wifislam.workflow.experiment.phones import load_phone_groups, score_map
+from wifislam.workflow.experiment.phones import load_phone_groups
 
 #: the methods of the simulated run: one WiFi-only GP model, the no-fit shape limit, the pose
 #: graph and the fused model (wifi-bgplvm is the same code path as wifi-dglvm; left out for time)

@@ -87,7 +87,7 @@ def test_unknown_method_is_a_clear_error(tmp_path):
 
 
 def test_paired_verdict_needs_a_difference_beyond_the_seed_spread():
-    from wifislam.workflow.experiment import paired_verdict
+    from wifislam.evaluation.comparison import paired_verdict
 
     # the UW case of a 0.02 m difference with 0.2 m spread: no verdict either way
     a = [2.10, 2.55, 2.20, 2.05, 2.60, 2.24]

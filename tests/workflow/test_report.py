@@ -65,7 +65,7 @@ def make_run_dir(root: Path, train_name: str = "loop_a.csv") -> Path:
                  "ground_truth": True, "splits": {}},
         "ate_m": {"rmse": 2.345, "mean": 2.1, "median": 1.9, "p90": 3.8, "reflected": False},
     }
-    # as wifislam.workflow.scoring.evaluate writes it
+    # as wifislam.workflow.evaluate.evaluate writes it
     evaluation = {"trace": "loop_b.csv", "method": "dglvm", "n_scans": 470, "n_placed": 470,
                   "nn_error_m": {"mean": 3.21, "median": 2.87, "p90": 6.02},
                   "ate_m": {"rmse": 2.9, "mean": 2.6, "median": 2.3, "p90": 4.7,

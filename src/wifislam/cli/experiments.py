@@ -46,7 +46,7 @@ def cmd_demo(args):
     from ..workflow import figures
     from ..workflow.report import write_report
     from ..models.registry import make_model
-    from ..workflow.scoring import evaluate
+    from ..workflow.evaluate import evaluate
     from ..workflow.outputs import (default_map_ap, draw_signal_maps, write_fit_outputs,
                                 write_localization_csv)
 

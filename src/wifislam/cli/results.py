@@ -54,7 +54,8 @@ def cmd_localize(args):
         raise WifiSlamError(f"--tum {args.tum}: exists; remove it or choose another file")
     trace = eval_input(args)
     model = load_run(args.run)
-    from ..workflow.scoring import check_frame, error_summary, training_overlap
+    from ..evaluation.overlap import training_overlap
+    from ..evaluation.scoring import check_frame, error_summary
     from ..workflow.outputs import write_localization_csv
 
     with WarningsToStderr():
@@ -120,7 +121,8 @@ def cmd_evaluate(args):
     trace = eval_input(args)
     model = load_run(args.run)
     from ..workflow import figures
-    from ..workflow.scoring import evaluate, training_overlap
+    from ..evaluation.overlap import training_overlap
+    from ..workflow.evaluate import evaluate
 
     overlap = training_overlap(model, trace)
     if overlap.all():

@@ -23,19 +23,25 @@ import json
 import warnings
 import zipfile
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from ..data.trace import ScanTrace
 from ..errors import WifiSlamError
+from ..evaluation.metrics import absolute_trajectory_error
+from ..evaluation.scoring import training_ate, training_ate_in_metres
 from ..io import atomic_open, write_json, write_text
 from ..models.fit_records import relative_change
 from .records import FitSummary
-from .scoring import training_ate, training_ate_in_metres
+
+if TYPE_CHECKING:
+    from ..evaluation.diagnosis import WalkDiagnosis
 
 __all__ = [
     "write_latent_csv",
     "write_localization_csv",
+    "write_walks_csv",
     "write_fit_outputs",
     "save_checkpoint",
     "load_checkpoint",
@@ -109,13 +115,36 @@ def write_localization_csv(path, model, trace: ScanTrace, loc) -> None:
     write_text(path, buf.getvalue())
 
 
+def write_walks_csv(path, diagnosis: WalkDiagnosis, model, trace: ScanTrace) -> None:
+    """``walks.csv``: ``walk,scans,group,joined[,shape_ate_m]`` (``diagnosis``:
+    :func:`~wifislam.evaluation.diagnosis.walk_diagnosis` of ``model`` on its fitted ``trace``;
+    ``shape_ate_m``: the walk's own rigid ATE against its ground truth, when the trace has it:
+    its shape, not its place)."""
+    seg = np.asarray(trace.segment).reshape(-1)
+    X = np.asarray(model.latent_mean_[:, :2], float)
+    truth = None if trace.positions is None else np.asarray(trace.positions, float)
+    cols = ["walk", "scans", "group", "joined"] + (["shape_ate_m"] if truth is not None else [])
+    buf = io.StringIO()
+    buf.write(",".join(cols) + "\n")
+    for w, name in enumerate(diagnosis.names):
+        row = [name, str(int(diagnosis.scans[w])), str(int(diagnosis.group[w])),
+               "1" if diagnosis.joined[w] else "0"]
+        if truth is not None:
+            k = (seg == w) & np.isfinite(truth).all(1)
+            ate = (absolute_trajectory_error(X[k], truth[k], allow_reflection=False,
+                                             with_scale=False)["rmse"] if k.sum() >= 3 else None)
+            row.append("" if ate is None else f"{ate:.3f}")
+        buf.write(",".join(row) + "\n")
+    write_text(path, buf.getvalue())
+
+
 def write_fit_outputs(out: Path, model, trace: ScanTrace, extra: dict | None = None) -> FitSummary:
     """Everything ``wifislam fit`` writes besides the model files. Returns the fit summary.
 
     ``extra`` is merged into ``fit.json`` (the CLI records the input files and the split used,
     see :func:`default_split`).
     """
-    from .diagnosis import walk_diagnosis, write_walks_csv
+    from ..evaluation.diagnosis import walk_diagnosis
 
     out = Path(out)
     write_latent_csv(out / "latent.csv", model, trace)

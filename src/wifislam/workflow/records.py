@@ -4,7 +4,7 @@
 record                        file, and who writes it
 ============================  =====================================================================
 :class:`FitSummary`           ``fit.json``: :func:`wifislam.workflow.outputs.write_fit_outputs`
-:class:`Evaluation`           ``evaluation.json``: :func:`wifislam.workflow.scoring.evaluate`
+:class:`Evaluation`           ``evaluation.json``: :func:`wifislam.workflow.evaluate.evaluate`
 :class:`ExperimentResults`    ``results.json``: :func:`wifislam.workflow.experiment.run_experiment`
 ============================  =====================================================================
 
@@ -111,7 +111,7 @@ class FitSummary(Record):
     #: ``{"file", "count"}`` of the anchors the fit used
     anchors: dict | None = None
     #: walks joined into the main map by closures the map agrees with, and the names of those
-    #: not joined (a map in metres of several walks; :mod:`~wifislam.workflow.diagnosis`)
+    #: not joined (a map in metres of several walks; :mod:`~wifislam.evaluation.diagnosis`)
     walks_joined: int | None = None
     walks_not_joined: list | None = None
     #: why the fitted map is degenerate (every scan in one spot), or None
@@ -179,7 +179,7 @@ class Evaluation(Record):
     train_ate_m: dict | None = None
     train_ate_metric_m: dict | None = None
     #: a map in metres: the localized scans' error in the map's own frame, and that frame
-    #: (:func:`~wifislam.workflow.scoring.map_position_error`)
+    #: (:func:`~wifislam.evaluation.scoring.map_position_error`)
     map_error_m: dict | None = None
     map_frame: str | None = None
     map_dims: list = dataclasses.field(default_factory=list)

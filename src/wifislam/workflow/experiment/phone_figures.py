@@ -32,7 +32,8 @@ def _runs(mask: np.ndarray) -> list[np.ndarray]:
 def draw_group_maps(path, group: str, truth, segment, maps: dict) -> Path:
     """Write ``path``: one panel per entry of ``maps`` (label -> ``(aligned (n, 2), metrics)``,
     the map after the joint similarity alignment, NaN where not scored, and its row of
-    :func:`.phones.score_map`), each walk its own colour, the truth of every walk in grey."""
+    :func:`~wifislam.evaluation.map_scores.score_map`), each walk its own colour, the truth of
+    every walk in grey."""
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
 

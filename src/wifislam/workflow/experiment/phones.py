@@ -19,22 +19,12 @@ Methods (the rows; :data:`PHONE_METHODS`)
     perfectly); ``graphslam``: the pose-graph baseline; ``dglvm-odometry``: the DGLVM fused
     with the PDR steps (a map in metres).
 
-Metrics (per group, method and seed; :func:`score_map`)
-    * ``ate_sim_m``: RMS error of the joint map after the best similarity transform (mirroring
-      allowed for the latent-unit WiFi-only maps only); ``ate_rigid_m``: after the best rigid
-      transform (metric maps only);
-    * ``nil_m``: the no-information level, RMS distance of the truth from its centroid; ``ratio``
-      = ``ate_sim_m / nil_m`` (1 = no better than putting every scan at the centre);
-    * ``walk_shape_m``: median over walks of each walk's part of the map rigidly aligned to its
-      own truth (how much the method bent the walks; the latent-unit maps are first scaled by
-      the joint similarity);
-    * ``joined``: share of walks **joined** to the main map, by one definition for every method:
-      a walk is joined when its RMS error under the joint similarity alignment is at most
-      ``2 x`` its own shape error ``+ 3 m``; ``joined_graph`` for ``graphslam``: its own
-      label-free share (``GraphSLAM.joined_``);
-    * ``corner_deg``: mean absolute corner-angle error of the aligned map, corners detected on
-      each walk's truth (:func:`wifislam.evaluation.corners.corner_angles`);
-    * ``fit_s``: seconds of the fit.
+Metrics (per group, method and seed)
+    :func:`wifislam.evaluation.map_scores.score_map`: the similarity and rigid ATE of the joint
+    map (``ate_sim_m``, ``ate_rigid_m``), the no-information level and the ratio (``nil_m``,
+    ``ratio``), the walks' shapes (``walk_shape_m``), the share of walks joined (``joined``) and
+    the corner-angle error (``corner_deg``); ``joined_graph`` for ``graphslam``: its own
+    label-free share (``GraphSLAM.joined_``); ``fit_s``: seconds of the fit.
 
 Writes ``results.json`` (every row, the per-group summary, the settings), ``results.md`` and a
 figure per group, ``fig_<group>_maps.png`` (:mod:`.phone_figures`).
@@ -56,19 +46,17 @@ import numpy as np
 from ... import __version__
 from ...data.trace import ScanTrace
 from ...errors import DataFormatError, WifiSlamError
+from ...evaluation.map_scores import JOIN_FACTOR, JOIN_SLACK_M, score_map
 from ...io import write_json, write_text
 
 __all__ = ["PHONE_METHODS", "PhoneMethod", "is_phone_data", "load_phone_groups",
-           "run_phone_experiment", "run_phone_groups", "score_map", "TARGET_IPIN_M", "TARGET_RATIO"]
+           "run_phone_experiment", "run_phone_groups", "TARGET_IPIN_M", "TARGET_RATIO"]
 
 #: the targets a label-free joint map is checked against: the IPIN median over routes of the
 #: similarity ATE, and the ratio to the no-information level on the other (ILC-like) floors
 TARGET_IPIN_M, TARGET_RATIO = 1.5, 0.5
 #: the joint-map methods checked against the targets (the pose graph and the latent model)
 TARGET_METHODS = ("graphslam", "dglvm-odometry")
-#: a walk is joined to the main map when its RMS error under the joint similarity alignment is at
-#: most JOIN_FACTOR x its own shape error + JOIN_SLACK_M
-JOIN_FACTOR, JOIN_SLACK_M = 2.0, 3.0
 #: iterations of the iterative methods with ``quick`` (a smoke test, not the numbers)
 QUICK_MAX_ITER = 10
 
@@ -258,76 +246,6 @@ def _check_group(name: str, trace: ScanTrace) -> None:
     if missing:
         raise WifiSlamError(f"group '{name}': walk(s) {', '.join(missing[:5])} have no inertial "
                             "streams; the phone experiment needs them (PDR)")
-
-
-# ---------------------------------------------------------------------------- scoring
-def _rms(e) -> float:
-    e = np.asarray(e, float)
-    return float(np.sqrt(np.mean(e**2))) if e.size else float("nan")
-
-
-def _rigid_errors(X, T) -> np.ndarray:
-    from ...evaluation.metrics import absolute_trajectory_error
-
-    if len(X) == 0:
-        return np.zeros(0)
-    return absolute_trajectory_error(X, T, allow_reflection=False, with_scale=False)["errors"]
-
-
-def score_map(X, truth, segment, metric: bool, walk_names=None) -> dict:
-    """The metrics of one joint map ``X`` (n, 2) against ``truth`` (n, 2, NaN rows = no truth)
-    with walks ``segment`` (n,); ``metric``: the map is in metres (module docstring).
-
-    Returns a dict of the row's numbers plus ``aligned`` (n, 2; NaN where no truth), the map
-    after the joint similarity alignment, for the figures.
-    """
-    from ...evaluation.corners import corner_angles
-    from ...evaluation.metrics import absolute_trajectory_error
-
-    X, T = np.asarray(X, float), np.asarray(truth, float)
-    seg = np.asarray(segment).reshape(-1)
-    ok = np.isfinite(T).all(axis=1) & np.isfinite(X).all(axis=1)
-    if ok.sum() < 3:
-        raise WifiSlamError(f"only {int(ok.sum())} scans with ground truth; at least 3 are needed")
-    Tk = T[ok]
-    nil = _rms(np.linalg.norm(Tk - Tk.mean(0), axis=1))
-    sim = absolute_trajectory_error(X[ok], Tk, allow_reflection=not metric)
-    rigid = (absolute_trajectory_error(X[ok], Tk, allow_reflection=False, with_scale=False)["rmse"]
-             if metric else float("nan"))
-    aligned = np.full_like(X, np.nan)
-    aligned[ok] = sim["aligned"]
-    err = np.full(len(X), np.nan)
-    err[ok] = sim["errors"]
-    # shapes in metres: a metric map as it is, a latent one scaled by the joint similarity
-    Xm = X if metric else aligned
-    names = list(walk_names) if walk_names is not None else []
-    walks, shapes, joint, joined, corner_err, n_corners = [], [], [], [], [], 0
-    for w in np.unique(seg):
-        k = ok & (seg == w)
-        if not k.any():
-            continue
-        shape = _rms(_rigid_errors(Xm[k], T[k]))
-        rms_w = _rms(err[k])
-        walks.append(names[w] if w < len(names) else str(int(w)))
-        shapes.append(shape)
-        joint.append(rms_w)
-        joined.append(bool(rms_w <= JOIN_FACTOR * shape + JOIN_SLACK_M))
-        if k.sum() >= 3:
-            c = corner_angles(aligned[k], T[k])
-            corner_err.extend(c["abs_error_deg"].tolist())
-            n_corners += c["n_corners"]
-    return {
-        "ate_sim_m": float(sim["rmse"]), "ate_rigid_m": float(rigid), "nil_m": nil,
-        "ratio": float(sim["rmse"]) / nil if nil > 0 else float("nan"),
-        "reflected": bool(sim["reflected"]),
-        "joined": float(np.mean(joined)) if joined else float("nan"),
-        "walk_shape_m": float(np.median(shapes)) if shapes else float("nan"),
-        "corner_deg": float(np.mean(corner_err)) if corner_err else float("nan"),
-        "n_corners": int(n_corners), "n_scored": int(ok.sum()),
-        "walks": [{"walk": n, "shape_m": s, "joint_m": j, "joined": b}
-                  for n, s, j, b in zip(walks, shapes, joint, joined)],
-        "aligned": aligned,
-    }
 
 
 def pdr_walk_map(trace: ScanTrace) -> np.ndarray:

@@ -1,4 +1,5 @@
-"""One run of the experiment: fit a method on one lap, localize the other, score both.
+"""One run of the experiment: fit a method on one lap, localize the other, score both (the score
+blocks: :mod:`wifislam.evaluation.run_scores`).
 
 Ground truth is used only in the scores, never by a label-free fit.
 """
@@ -12,8 +13,8 @@ import numpy as np
 
 from ...data.trace import ScanTrace
 from ...errors import WifiSlamError
-from ...evaluation.corners import corner_angles
-from ...evaluation.metrics import absolute_trajectory_error, align_trajectory, error_stats
+from ...evaluation.metrics import align_trajectory
+from ...evaluation.run_scores import ate_block, corner_block, nn_error_block
 from .specs import GP_METHODS, METHODS, MethodSpec
 
 __all__ = ["run_one", "load_experiment_trace"]
@@ -36,34 +37,8 @@ def _labelled(spec: MethodSpec, train: ScanTrace, test: ScanTrace, seed: int):
     pred = est.predict(Yte)
     fit_time = time.perf_counter() - t0
     errors = np.linalg.norm(pred - test.positions, axis=1)
-    return {"nn_error_m": _stats(errors), "errors": errors.tolist(), "fit_time_s": fit_time,
-            "corners_test": _corners(pred, test.positions)}
-
-
-def _stats(errors):
-    s = error_stats(errors)
-    return {k: float(s[k]) for k in ("mean", "median", "p90")}
-
-
-def _ate(latent, truth, allow_reflection=True):
-    ok = np.isfinite(latent).all(1) & np.isfinite(truth).all(1)
-    a = absolute_trajectory_error(latent[ok], truth[ok], allow_reflection=allow_reflection)
-    return {k: float(a[k]) for k in ("rmse", "mean", "median", "p90")}
-
-
-def _corners(latent, truth):
-    """Corner-angle error of the aligned map (:func:`.corners.corner_angles`), None if no corners."""
-    ok = np.isfinite(latent).all(1) & np.isfinite(truth).all(1)
-    aligned = align_trajectory(latent[ok], truth[ok])[0]
-    c = corner_angles(aligned, truth[ok])
-    if c["n_corners"] == 0:
-        return None
-    return {"mean_abs_error_deg": float(c["mean_abs_error_deg"]), "n_corners": int(c["n_corners"]),
-            "n_within_20deg": int(c["n_within_20deg"]),
-            "true_deg": c["true_deg"].round(1).tolist(),
-            "estimated_deg": c["estimated_deg"].round(1).tolist()}
-
-
+    return {"nn_error_m": nn_error_block(errors), "errors": errors.tolist(),
+            "fit_time_s": fit_time, "corners_test": corner_block(pred, test.positions)}
 
 
 def run_one(key: str, train: ScanTrace, test: ScanTrace, seed: int, quick: bool = False,
@@ -102,15 +77,15 @@ def _run_one(key, train, test, seed, quick, keep_figure_data, max_iter, preproce
     i, j = model.map_dims_
     mirror = model.allows_mirror  # a map in metres is never scored as its mirror image
     out = {
-        "nn_error_m": _stats(errors),
+        "nn_error_m": nn_error_block(errors),
         "errors": errors.tolist(),
-        "ate_train_m": _ate(model.latent_map(), train.positions, mirror),
-        "ate_test_m": _ate(model.latent_map(loc.latent_mean), test.positions, mirror),
-        "ate_train_metric_m": _ate(model.latent_map(metric=True), train.positions, mirror),
-        "ate_test_metric_m": _ate(model.latent_map(loc.latent_mean, metric=True), test.positions, mirror),
-        "corners_train": _corners(model.latent_map(), train.positions),
-        "corners_train_metric": _corners(model.latent_map(metric=True), train.positions),
-        "corners_test": _corners(model.latent_map(loc.latent_mean), test.positions),
+        "ate_train_m": ate_block(model.latent_map(), train.positions, mirror),
+        "ate_test_m": ate_block(model.latent_map(loc.latent_mean), test.positions, mirror),
+        "ate_train_metric_m": ate_block(model.latent_map(metric=True), train.positions, mirror),
+        "ate_test_metric_m": ate_block(model.latent_map(loc.latent_mean, metric=True), test.positions, mirror),
+        "corners_train": corner_block(model.latent_map(), train.positions),
+        "corners_train_metric": corner_block(model.latent_map(metric=True), train.positions),
+        "corners_test": corner_block(model.latent_map(loc.latent_mean), test.positions),
         "fit_time_s": fit_time,
         "iterations": int(model.fit_result_.n_iter),
         "converged": bool(model.fit_result_.converged),

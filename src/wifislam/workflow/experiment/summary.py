@@ -1,12 +1,14 @@
-"""The experiment's summary: means over seeds, the markdown table and the paired verdicts."""
+"""The experiment's summary: means over seeds and the markdown table, with the paired verdicts
+of :func:`wifislam.evaluation.comparison.paired_verdict`."""
 
 from __future__ import annotations
 
 import numpy as np
 
+from ...evaluation.comparison import paired_verdict
 from .specs import METHODS
 
-__all__ = ["summarise", "markdown", "paired_verdict", "preprocessing_note"]
+__all__ = ["summarise", "markdown", "preprocessing_note"]
 
 
 def preprocessing_note(settings) -> str:
@@ -134,27 +136,3 @@ def markdown(payload, keys) -> str:
                   "fig3_trajectories_metric.png, "
                   "fig4_errors.png, fig_error_cdf.png.", ""]
     return "\n".join(lines)
-
-
-def paired_verdict(errors_a, errors_b) -> str:
-    """Whether method a's per-seed errors are lower than b's, by a paired comparison.
-
-    The runs are paired by seed (same seed, same split). With differences ``d = a - b``: "**better**"
-    when ``mean(d) < -2 SE``, "**worse**" when ``mean(d) > 2 SE`` (``SE = std(d) / sqrt(k)``, ddof 1,
-    about a 95 % interval), otherwise "**no different** within the seed spread". Returns the words
-    with the mean difference and its SE.
-    """
-    a, b = np.asarray(errors_a, float), np.asarray(errors_b, float)
-    k = min(a.size, b.size)
-    if k == 0:
-        return "**not compared** (no runs)"
-    d = a[:k] - b[:k]
-    if k < 2:
-        return f"**not judged** (one run; difference {d[0]:+.2f} m)"
-    se = float(d.std(ddof=1) / np.sqrt(k))
-    mean = float(d.mean())
-    words = ("**better**" if mean < -2 * se else "**worse**" if mean > 2 * se
-             else "**no different** within the seed spread")
-    return f"{words} (paired over {k} seeds: {mean:+.2f} ± {se:.2f} m)"
-
-

@@ -131,7 +131,7 @@ def plot_trajectory(
         alignment"; a map in metres: "after the best rigid transform, no mirror").
     unjoined : collection of int
         Walks (values of ``segment``) the fit could not join to the map
-        (:mod:`~wifislam.workflow.diagnosis`): drawn dotted and thin in the map panel, so that
+        (:mod:`~wifislam.evaluation.diagnosis`): drawn dotted and thin in the map panel, so that
         they do not read as placed, and named in the legend.
     anchors : (index (k,) int array, xy (k, 2) array), optional
         Known positions the fit was given (``odometry_.anchor_index``, ``anchor_xy``): row

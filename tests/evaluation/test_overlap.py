@@ -1,4 +1,5 @@
-"""Which scans of a trace a model was trained on (workflow.scoring.training_overlap): by content."""
+"""Which scans of a trace a model was trained on (evaluation.overlap.training_overlap): by content,
+and evaluate leaving them out."""
 
 import dataclasses
 
@@ -7,9 +8,10 @@ import pytest
 
 from wifislam.data import ScanTrace
 from wifislam.errors import WifiSlamError
+from wifislam.evaluation.overlap import training_overlap
 from wifislam.models.isomap import IsomapSLAM
 from wifislam.models.persistence import load_model
-from wifislam.workflow.scoring import evaluate, training_overlap
+from wifislam.workflow.evaluate import evaluate
 
 
 def _walk(n=40, p=5, seed=0, name="walk"):

@@ -1,26 +1,23 @@
-"""Scoring a fitted model on a trace with ground truth: NN error and map ATE (:func:`evaluate`),
-and which scans of a trace the model was trained on (:func:`training_overlap`).
+"""Scores of a fitted model against ground truth: the training map's ATE, the held-out scans'
+errors (:func:`held_out_scores`), and the guard that the truth is in the training data's frame.
 
->>> import wifislam
->>> trace = wifislam.load("uw-floor.txt")                           # doctest: +SKIP
->>> model = wifislam.DGLVM(latent_dim=2).fit(trace.train)           # doctest: +SKIP
->>> loc = model.localize(trace.test)                                # doctest: +SKIP
->>> wifislam.evaluate(model, trace.test).nn_error_m                 # doctest: +SKIP
+Every error is in metres; every error block is a small dictionary (``{"rmse", "mean", "median",
+"p90", ...}``, the keys of :func:`~wifislam.evaluation.metrics.absolute_trajectory_error` and
+:func:`~wifislam.evaluation.metrics.error_stats`), as the JSON records hold it. A model here is a
+fitted estimator of :mod:`wifislam.models` (``latent_map``, ``train_positions_``, ``map_dims_``,
+``allows_mirror``, ``map_in_metres``); a localization is its
+:class:`~wifislam.models.base.Localization` of a trace.
 """
 
 from __future__ import annotations
 
-import warnings
-
 import numpy as np
 
-from ..data.trace import ScanTrace
-from ..errors import WifiSlamError
-from ..evaluation.metrics import absolute_trajectory_error, error_stats
-from .records import Evaluation
+from .metrics import absolute_trajectory_error, error_stats, umeyama
 
-__all__ = ["evaluate", "map_position_error", "training_ate", "training_ate_in_metres",
-           "check_frame", "error_summary", "training_overlap"]
+__all__ = ["held_out_scores", "map_position_error", "training_ate", "training_ate_in_metres",
+           "check_frame", "error_summary"]
+
 
 def _ate(latent_2d, truth, allow_reflection=True, with_scale=True):
     """The ATE block of ``latent_2d`` against ``truth``, or None where it is undefined: fewer than
@@ -96,32 +93,6 @@ def check_frame(model, positions) -> str | None:
             "nearest-scan errors (nn_error_m) are meaningless; ate_m (after alignment) still holds")
 
 
-def training_overlap(model, trace: ScanTrace) -> np.ndarray:
-    """(n,) bool: the scans of ``trace`` that are among ``model``'s training scans.
-
-    A scan is identified by its content: its time and its readings of the model's APs (the hash
-    of :func:`wifislam.models.base.scan_hashes`, kept in ``train_scan_hashes_`` at fit time), so
-    a renamed copy of the training file, or its scans in another AP order, are recognised. A
-    model saved without the hashes identifies a scan by its walk's name and its time (to the
-    microsecond). Localizing a training scan finds itself (error 0 m by construction), so such
-    scans must not be scored as held-out data.
-    """
-    hashes = getattr(model, "train_scan_hashes_", None)
-    if hashes is not None:
-        from ..models.base import scan_hashes
-
-        aligned = trace.select_aps(model.ap_ids_)
-        return np.isin(scan_hashes(aligned.rssi, aligned.times), np.asarray(hashes))
-    names = list(getattr(model, "train_segment_names_", []) or [])
-    times = getattr(model, "train_times_", None)
-    seg = getattr(model, "train_segment_", None)
-    if times is None or seg is None or not names:
-        return np.zeros(trace.n_scans, dtype=bool)
-    known = {(names[int(s)], round(float(t), 6)) for s, t in zip(seg, times)}
-    return np.array([(trace.segment_names[int(s)], round(float(t), 6)) in known
-                     for s, t in zip(trace.segment, trace.times)], dtype=bool)
-
-
 def error_summary(localization, exclude=None) -> dict | None:
     """``{"mean", "median", "p90", "n"}`` of the finite errors of the placed scans (less those
     where ``exclude`` is True), or None."""
@@ -145,8 +116,6 @@ def map_position_error(model, localization, truth) -> tuple[dict | None, str]:
     mirror) that best aligns the *training* map onto the training truth, never by aligning the
     new scans themselves. Returns ``({"rmse", "mean", "median", "p90", "n"} or None, frame)``.
     """
-    from ..evaluation.metrics import umeyama
-
     xy = model.latent_map(localization.latent_mean)
     if model.anchored_:
         frame = "the building's frame (anchors): no alignment"
@@ -170,79 +139,51 @@ def map_position_error(model, localization, truth) -> tuple[dict | None, str]:
             frame)
 
 
-def evaluate(model, trace: ScanTrace, localization=None) -> Evaluation:
-    """Metrics of ``model`` on a trace with ground truth, as an :class:`~.records.Evaluation`.
+def held_out_scores(model, trace, localization) -> dict:
+    """The scores of ``localization`` (``model``'s localization of ``trace``, a trace of held-out
+    scans with ground truth ``trace.positions`` (n, 2) metres), keyed as the fields of
+    :class:`~wifislam.workflow.records.Evaluation`:
 
     * ``nn_error_m``: the paper's protocol (nearest training latent point's ground truth) over
-      the placed scans with ground truth; None when the training data had no ground truth;
-    * ``ate_m``: absolute trajectory error of the test trace's inferred 2-D latent trajectory
-      (the two map dimensions) after the best similarity transform (Umeyama, mirror
-      allowed) onto its ground truth;
+      the placed scans with ground truth, ``{"mean", "median", "p90"}``; None when the training
+      data had no ground truth;
+    * ``ate_m``: absolute trajectory error of the trace's inferred 2-D latent trajectory (the two
+      map dimensions) after the best similarity transform (Umeyama; the mirror image allowed
+      where ``model.allows_mirror``) onto its ground truth;
     * ``ate_metric_m``: the same for the map in the kernel's metric (dimension / lengthscale);
     * ``train_ate_m``, ``train_ate_metric_m``: the same for the training trajectory;
-    * for a map in metres, ``map_error_m`` (:func:`map_position_error`): the localized scans'
-      error in the map's own frame, the headline; the kernel-metric ATEs are None there.
+    * for a map in metres, ``map_error_m`` and ``map_frame`` (:func:`map_position_error`): the
+      localized scans' error in the map's own frame, the headline; the kernel-metric ATEs are
+      None there;
+    * ``map_dims`` (the two latent dimensions drawn as the map) and ``map_note`` (in words).
 
-    Scans that are among the model's training scans (:func:`training_overlap`) are left out of
-    every test metric: they would be scored against themselves.
-
-    Raises :class:`~wifislam.errors.WifiSlamError` when the trace has no ground truth, when every
-    scan is a training scan, or when no scan could be placed (none shares an AP with the model).
-    Warns (``UserWarning``) when some scans are training scans, and when the trace's ground truth
-    seems to be in another frame than the training data's.
+    The caller leaves the training scans out of ``trace`` first
+    (:func:`~wifislam.evaluation.overlap.training_overlap`): they would be scored against
+    themselves.
     """
-    if trace.positions is None or not trace.has_ground_truth:
-        raise WifiSlamError(f"trace '{trace.name}' has no ground truth; evaluate needs it")
-    overlap = training_overlap(model, trace)
-    if overlap.all():
-        raise WifiSlamError(
-            f"all {trace.n_scans} scans of '{trace.name}' are the model's training scans: nothing "
-            "is held out, and each would be scored against itself (0 m). Evaluate another walk, "
-            "or fit on part of the data (a file's 'train' split, or some of the walks)")
-    if overlap.any():
-        warnings.warn(f"{int(overlap.sum())} of the {trace.n_scans} scans of '{trace.name}' are "
-                      "the model's training scans; they are left out of the evaluation",
-                      stacklevel=2)
-        trace = trace.subset(~overlap)
-        if localization is not None:
-            localization = localization.subset(~overlap)
-    loc = localization if localization is not None else model.localize(trace)
-    placed = loc.placed
-    if not placed.any():
-        raise WifiSlamError(f"none of the {trace.n_scans} scans of '{trace.name}' shares an AP "
-                            "with the model; nothing to evaluate")
-    reason = check_frame(model, trace.positions)
-    if reason:
-        warnings.warn(reason, stacklevel=2)
     if model.train_positions_ is None:
         nn = None
     else:
-        nn = error_summary(loc)
+        nn = error_summary(localization)
         if nn is not None:
             nn.pop("n")
     i, j = model.map_dims_
     metres = bool(getattr(model, "map_in_metres", False))
-    map_error, map_frame = map_position_error(model, loc, trace.positions) if metres \
+    map_error, map_frame = map_position_error(model, localization, trace.positions) if metres \
         else (None, None)
-    return Evaluation(
-        trace=trace.name,
-        method=model.method,
-        n_scans=int(trace.n_scans),
-        n_placed=int(placed.sum()),
-        n_training_scans_left_out=int(overlap.sum()),
-        nn_error_m=nn,
-        ate_m=_ate(model.latent_map(loc.latent_mean), trace.positions,
-                   allow_reflection=model.allows_mirror),
-        ate_metric_m=None if metres else _ate(model.latent_map(loc.latent_mean, metric=True),
-                                              trace.positions),
-        train_ate_m=training_ate(model),
-        train_ate_metric_m=None if metres else training_ate(model, metric=True),
-        map_error_m=map_error,
-        map_frame=map_frame,
-        map_dims=[int(i), int(j)],
-        map_note=("a map in metres (x, y)" if metres else
-                  f"2-D map = latent dimensions {i + 1} and {j + 1} (the two of "
-                  f"{model.latent_dim_} that spread the scans most in the kernel's metric)"
-                  if model.latent_dim_ > 2 else "2-D latent space"),
-        warning=reason,
-    )
+    return {
+        "nn_error_m": nn,
+        "ate_m": _ate(model.latent_map(localization.latent_mean), trace.positions,
+                      allow_reflection=model.allows_mirror),
+        "ate_metric_m": None if metres else _ate(model.latent_map(localization.latent_mean,
+                                                                  metric=True), trace.positions),
+        "train_ate_m": training_ate(model),
+        "train_ate_metric_m": None if metres else training_ate(model, metric=True),
+        "map_error_m": map_error,
+        "map_frame": map_frame,
+        "map_dims": [int(i), int(j)],
+        "map_note": ("a map in metres (x, y)" if metres else
+                     f"2-D map = latent dimensions {i + 1} and {j + 1} (the two of "
+                     f"{model.latent_dim_} that spread the scans most in the kernel's metric)"
+                     if model.latent_dim_ > 2 else "2-D latent space"),
+    }

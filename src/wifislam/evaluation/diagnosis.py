@@ -14,13 +14,10 @@ notion (every scan is in one latent space): :func:`walk_diagnosis` returns None 
 from __future__ import annotations
 
 import dataclasses
-import io
 
 import numpy as np
 
-from ..io import write_text
-
-__all__ = ["WalkDiagnosis", "walk_diagnosis", "write_walks_csv"]
+__all__ = ["WalkDiagnosis", "walk_diagnosis"]
 
 
 @dataclasses.dataclass(frozen=True)
@@ -66,26 +63,3 @@ def walk_diagnosis(model, trace) -> WalkDiagnosis | None:
     names = tuple(trace.segment_names[w] if w < len(trace.segment_names) else str(w)
                   for w in range(W))
     return WalkDiagnosis(names, np.bincount(seg, minlength=W), group)
-
-
-def write_walks_csv(path, diagnosis: WalkDiagnosis, model, trace) -> None:
-    """``walks.csv``: ``walk,scans,group,joined[,shape_ate_m]`` (``shape_ate_m``: the walk's own
-    rigid ATE against its ground truth, when the trace has it: its shape, not its place)."""
-    from ..evaluation.metrics import absolute_trajectory_error
-
-    seg = np.asarray(trace.segment).reshape(-1)
-    X = np.asarray(model.latent_mean_[:, :2], float)
-    truth = None if trace.positions is None else np.asarray(trace.positions, float)
-    cols = ["walk", "scans", "group", "joined"] + (["shape_ate_m"] if truth is not None else [])
-    buf = io.StringIO()
-    buf.write(",".join(cols) + "\n")
-    for w, name in enumerate(diagnosis.names):
-        row = [name, str(int(diagnosis.scans[w])), str(int(diagnosis.group[w])),
-               "1" if diagnosis.joined[w] else "0"]
-        if truth is not None:
-            k = (seg == w) & np.isfinite(truth).all(1)
-            ate = (absolute_trajectory_error(X[k], truth[k], allow_reflection=False,
-                                             with_scale=False)["rmse"] if k.sum() >= 3 else None)
-            row.append("" if ate is None else f"{ate:.3f}")
-        buf.write(",".join(row) + "\n")
-    write_text(path, buf.getvalue())
