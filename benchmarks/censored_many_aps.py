@@ -12,7 +12,13 @@ inducing inputs), all at the same point (below), q = 2 (the odometry DGLVM on ph
   this n (:func:`wifislam.models.bound.mask_for_fit`: the dense 0/1 array below 2,000 scans);
   ``censored, blocks`` the same with the mask's blocks (:func:`~wifislam.models.bound.mask_blocks`);
 * ``augmented``: :class:`wifislam.models.gp.CensoredAugmented` (the same model by data
-  augmentation, :func:`wifislam.models.not_heard.augmented_bound`), with 1 and 2 sweeps.
+  augmentation, :func:`wifislam.models.not_heard.augmented_bound`), with 1 and 2 sweeps, and
+  ``augmented, q(U) held``: 1 sweep with ``refit=False`` (q(U) the threshold fill's optimum, not
+  re-optimised: one product fewer);
+* ``local``: ``CensoredAugmented(local_depth=not_heard.FAR_DEPTH)``
+  (:func:`wifislam.models.not_heard.local_bound`): the held form with the not-heard cells
+  outside their scan's block of 32 (APs no scan of the block heard) held at a fixed q
+  (:func:`~wifislam.models.not_heard.local_cells`), so the per-cell work is on 27 % of the cells.
 
 The point: signals by preprocessing "censored" ((rssi + 85) / 15), each walk's sensitivity
 (:func:`~wifislam.models.not_heard.sensitivities`); latent means the scans' ground-truth positions
@@ -22,11 +28,12 @@ Only the timing depends on the point, not on fitting anything (no test data is u
 anything). Median of ``--repeats`` calls after a compiling call, the variants round-robin (one
 call of each in turn) so that a change of load hits all alike.
 
-Run from the repository root (2 shared cores under load: ~15 min, the censored gradients take
-~30 s a call; without them ~2 min)::
+Target: ``value`` and ``value + grad`` each within 3x of the fill's. Run from the repository
+root (2 shared cores under load: ~8-15 min, the censored gradients take ~30 s a call; without
+them ~2-3 min; measured tables in ``benchmarks/README.md``)::
 
     OMP_NUM_THREADS=1 /work/venv/bin/python benchmarks/censored_many_aps.py --repeats 3
-    OMP_NUM_THREADS=1 /work/venv/bin/python benchmarks/censored_many_aps.py --repeats 5 \
+    OMP_NUM_THREADS=1 /work/venv/bin/python benchmarks/censored_many_aps.py --repeats 7 \
         --skip "censored;censored, blocks"
 """
 
@@ -109,6 +116,11 @@ def variants(P, data, heard, Y_fill):
                       dict(data, mask=jnp.asarray(heard, dtype=jnp.float64))),
         "augmented, 2 sweeps": (term_fn(gp.CensoredAugmented(JITTER, sweeps=2)),
                                 dict(data, mask=jnp.asarray(heard, dtype=jnp.float64))),
+        "augmented, q(U) held": (term_fn(gp.CensoredAugmented(JITTER, sweeps=1, refit=False)),
+                                 dict(data, mask=jnp.asarray(heard, dtype=jnp.float64))),
+        "local": (term_fn(gp.CensoredAugmented(JITTER, local_depth=not_heard.FAR_DEPTH)),
+                  dict(data, mask=jnp.asarray(heard, dtype=jnp.float64),
+                       censor_cells=not_heard.local_cells(heard))),
     }, rest
 
 

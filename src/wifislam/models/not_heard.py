@@ -43,11 +43,17 @@ each with its gradient: measured on IPIN25 (365 scans, 73 APs), alone on a 2-cor
 per evaluation against 15 ms with the missing-data bound alone (107-111 ms with ``log_ndtr`` in
 place of ``erfc``).
 
-**Many APs.** That cost grows as ``n p m^2``: on ILC F1 (1,686 scans, 2,477 APs, m = 50) one
-value took ~70x and one value with its gradient ~100-160x the -92 dBm fill's dense bound
-(``benchmarks/censored_many_aps.py``). :func:`augmented_bound` is a lower bound on the same
-model in the dense bound's form (each not-heard reading a latent one with a variational q): ~6-9x
-the fill there (value and gradient). It is :class:`.gp.CensoredAugmented`; no fit uses it by default yet.
+**Many APs.** That cost grows as ``n p m^2``, and no form of this bound escapes it: the
+heard readings' ``q(U_j)`` has a covariance of its own per AP, and the variance of ``f_j(x_i)``
+under ``q(x_i)`` has the per-(scan, AP) term ``beta_j^T psi2_i beta_j``. The forms for floors
+with thousands of APs share one ``q(U)`` covariance, that of the completed matrix (every
+not-heard reading a latent one with a variational q: :func:`augmented_bound`, a lower bound on
+the same model), so ``E f`` costs one (n, m) by (m, p) product and the variances cancel from the
+not-heard terms. :func:`local_bound` (``augmented_bound(sweeps=1, refit=False)`` with the
+not-heard cells far from where their AP was heard held at a fixed q, :func:`local_cells`) does
+per-cell work on the cells near the heard ones alone: at ``n p`` ~ 4e6 with 14 % heard about 27 %
+of the cells, and one dense product, as the -92 dBm fill's bound
+(``benchmarks/censored_many_aps.py`` times them). They are :class:`.gp.CensoredAugmented`.
 """
 
 from __future__ import annotations
@@ -59,9 +65,9 @@ from .bound import BoundStats, _chol_kuu, _tri, posterior_from_stats
 from .constants import LOG2PI
 from .kernels import _psi2_rows_upper, psi1, psi2
 
-__all__ = ["PARAM", "INITIAL_MISS_RATE", "GH_NODES", "AUGMENTED_SWEEPS", "sensitivities",
-           "miss_rate", "f_moments", "censored_loglik", "augmented_bound", "new_scan_censoring",
-           "signal_level"]
+__all__ = ["PARAM", "INITIAL_MISS_RATE", "GH_NODES", "AUGMENTED_SWEEPS", "FAR_DEPTH",
+           "sensitivities", "miss_rate", "f_moments", "censored_loglik", "augmented_bound",
+           "local_cells", "local_bound", "new_scan_censoring", "signal_level"]
 
 #: the parameter of the miss rate, ``eps = sigmoid(miss_logit)`` (free, :data:`.gp_base.PARAMS`)
 PARAM = "miss_logit"
@@ -79,6 +85,10 @@ VAR_FLOOR = 1e-12
 #: Gauss-Hermite nodes of ``E[log p(not heard | f)]`` (relative error ~1e-4 where the miss
 #: rate bends the integrand, measured against adaptive quadrature: 1e-3 with 16 nodes)
 GH_NODES = 32
+
+#: :func:`local_bound`: how far below its threshold, in noise standard deviations, the q of a
+#: not-heard reading far from where its AP was heard is centred
+FAR_DEPTH = 1.0
 
 #: sweeps of :func:`augmented_bound`: each one moves every not-heard reading's q towards its
 #: coordinate-ascent optimum (any number gives a lower bound; more is tighter and costs two
@@ -156,8 +166,14 @@ def _two_piece(a, threshold, sigma, eps):
     return jnp.log(Z), a - sigma * r, jnp.maximum(var, 0.0), r
 
 
+def _log_Z(a, threshold, sigma, eps):
+    """``log Z`` of :func:`_two_piece` alone: ``log(eps + (1 - eps) Phi((t - a) / sigma))``."""
+    Phi = 0.5 * jax.scipy.special.erfc((a - threshold) / (np.sqrt(2.0) * sigma))
+    return jnp.log(eps + (1.0 - eps) * Phi)
+
+
 def augmented_bound(Y, heard, threshold, mu, S, Z, variance, lengthscales, noise, kuu_jitter,
-                    eps, sweeps: int = AUGMENTED_SWEEPS):
+                    eps, sweeps: int = AUGMENTED_SWEEPS, refit: bool = True):
     """The censored readings' ELBO by data augmentation: a lower bound on the same model as
     :func:`censored_loglik` with the collapsed bound (module docstring), at the cost of the
     dense, unmasked bound (the -92 dBm fill's form) plus a few (n, m) by (m, p) products.
@@ -197,14 +213,33 @@ def augmented_bound(Y, heard, threshold, mu, S, Z, variance, lengthscales, noise
     independent of ``q(f)``, where the per-AP bound integrates ``y*`` exactly), and its ``q(U)``
     is the completed matrix's, not the heard readings' alone.
 
+    ``refit=False``: the last sweep's ``q(y*)`` is kept but ``q(U)`` is not re-optimised for it;
+    it stays the collapsed optimum ``q_0(U)`` of the previous readings ``Y_0`` (the fill ``t``
+    at ``sweeps = 1``). The uncollapsed ELBO at a fixed ``q_0(U)`` is quadratic in the readings
+    with Hessian ``-I / sigma2`` and equals ``F(Y_0)`` at ``Y_0``, and ``q(y*)`` is its optimum
+    at ``q_0(U)``, so the bound is
+
+        F(Y_0) + sum_{not heard} [ log Z_ij + log(2 pi sigma2) / 2
+                                   + (y_0,ij - a_ij)^2 / (2 sigma2) ] + N_heard log(1 - eps),
+
+    ``a = E f`` under ``q_0(U)``: a lower bound on the same marginal likelihood, below the
+    ``refit=True`` one with the same ``sweeps`` (which maximises over ``q(U)`` where this fixes
+    it), and cheaper by one (m, n) by (n, p) product and by the moments of ``q(y*)`` (only
+    ``log Z``: one ``erfc`` and one ``log`` per not-heard cell). Far below the threshold
+    (``a_ij << t_ij``) a cell costs nothing (``log Z -> 0`` and the last term cancels the cell's
+    squared error in ``F(Y_0)``); above it, ``log Z`` is the probit penalty of a not-heard AP.
+
     Y : (n, p) readings (anything where not heard), offsets taken out
     heard : (n, p) 0/1
     threshold : (n, p) ``t_ij``, each scan's sensitivity less its offsets
     mu, S, Z, variance, lengthscales, noise, kuu_jitter : as :func:`.bound.collapsed_bound`
     eps : the miss rate (floored at :data:`MISS_RATE_FLOOR`)
+    sweeps : >= 1
+    refit : re-optimise ``q(U)`` after the last sweep (above)
 
-    Cost: psi1, one psi2 (m, m), ``2 sweeps + 1`` products of (m, n) by (n, p) and (n, m) by
-    (m, p), and one ``erfc`` and ``exp`` per (scan, AP).
+    Cost: psi1, one psi2 (m, m), and ``2 sweeps + 1`` (``refit``) or ``2 sweeps`` products of
+    (m, n) by (n, p) and (n, m) by (m, p); one ``erfc`` and ``log`` per (scan, AP), and an
+    ``exp`` per (scan, AP) and sweep but the last without ``refit``.
     """
     if sweeps < 1:
         raise ValueError("augmented_bound needs sweeps >= 1")
@@ -218,21 +253,162 @@ def augmented_bound(Y, heard, threshold, mu, S, Z, variance, lengthscales, noise
     A = _tri(L, _tri(L, psi2(mu, S, Z, variance, lengthscales)).T) / noise
     LB = jnp.linalg.cholesky(jnp.eye(m, dtype=Y.dtype) + A)
     G = _tri(LB, _tri(L, p1.T))  # (m, n)
-    g = jnp.sum(G**2, axis=0)  # (n,)
     is_heard = heard > 0
     Yh = jnp.where(is_heard, Y, 0.0)
     Ybar = jnp.where(is_heard, Yh, threshold)
-    for _ in range(sweeps):
-        a = (G.T @ (G @ Ybar)) / noise  # E f under the completed matrix's q(U)
+    c = (G @ Ybar) / noise  # (m, p): L_B^-1 L^-1 psi1^T Ybar / sigma2
+    for s in range(sweeps):
+        a = G.T @ c  # E f under the completed matrix's q(U)
+        if s == sweeps - 1 and not refit:
+            break
         logZ, mean, var, r = _two_piece(a, threshold, sigma, eps)
         Ybar = jnp.where(is_heard, Yh, mean)
-    c = (G @ Ybar) / noise  # (m, p): L_B^-1 L^-1 psi1^T Ybar / sigma2
+        c = (G @ Ybar) / noise
     N = n * p
     F = (-0.5 * N * (LOG2PI + jnp.log(noise)) - 0.5 * jnp.sum(Ybar**2) / noise
          - 0.5 * variance * N / noise + 0.5 * jnp.sum(c**2)
          - p * jnp.sum(jnp.log(jnp.diag(LB))) + 0.5 * p * jnp.trace(A))
-    cell = logZ + 0.5 * (LOG2PI + jnp.log(noise)) + 0.5 * r**2 + var * g[:, None] / (2.0 * noise**2)
+    if refit:
+        g = jnp.sum(G**2, axis=0)  # (n,)
+        cell = (logZ + 0.5 * (LOG2PI + jnp.log(noise)) + 0.5 * r**2
+                + var * g[:, None] / (2.0 * noise**2))
+    else:
+        cell = (_log_Z(a, threshold, sigma, eps) + 0.5 * (LOG2PI + jnp.log(noise))
+                + (Ybar - a) ** 2 / (2.0 * noise))
     return F + jnp.sum(jnp.where(is_heard, 0.0, cell)) + jnp.sum(heard) * jnp.log1p(-eps)
+
+
+def _cells_value(a, t, w, sigma, eps):
+    """``sum w (log Z + z^2 / 2)``, ``z = (t - a) / sigma``, ``Z = eps + (1 - eps) Phi(z)``."""
+    z = (t - a) / sigma
+    return jnp.sum(w * (jnp.log(eps + (1.0 - eps) * 0.5 * jax.scipy.special.erfc(
+        -z / np.sqrt(2.0))) + 0.5 * z**2))
+
+
+@jax.custom_vjp
+def _cells_sum(a, t, w, sigma, eps):
+    """:func:`_cells_value`, its gradient by hand: one pass over the cells gives the value and
+    ``d/dz = (1 - eps) phi(z) / Z + z``, kept for the backward pass (``t`` may be broadcast
+    along the last axis, ``w`` is data: no gradient)."""
+    return _cells_value(a, t, w, sigma, eps)
+
+
+def _cells_sum_fwd(a, t, w, sigma, eps):
+    z = (t - a) / sigma
+    Phi = 0.5 * jax.scipy.special.erfc(-z / np.sqrt(2.0))
+    Zc = eps + (1.0 - eps) * Phi
+    value = jnp.sum(w * (jnp.log(Zc) + 0.5 * z**2))
+    dz = w * ((1.0 - eps) * jnp.exp(-0.5 * z**2) / np.sqrt(2.0 * np.pi) / Zc + z)
+    d_eps = jnp.sum(w * (1.0 - Phi) / Zc)
+    d_sigma = -jnp.sum(dz * z) / sigma
+    return value, (dz / sigma, d_sigma, d_eps, t.shape, w)
+
+
+def _cells_sum_bwd(res, g):
+    da_neg, d_sigma, d_eps, t_shape, w = res
+    dt = g * da_neg
+    if t_shape != da_neg.shape:
+        axes = tuple(k for k, (a, b) in enumerate(zip(t_shape, da_neg.shape)) if a != b)
+        dt = jnp.sum(dt, axis=axes, keepdims=True)
+    return -g * da_neg, dt, jnp.zeros_like(w), g * d_sigma, g * d_eps
+
+
+_cells_sum.defvjp(_cells_sum_fwd, _cells_sum_bwd)
+
+
+def local_cells(heard, block: int | None = None) -> dict:
+    """The near and far not-heard cells of :func:`local_bound` from a concrete ``heard`` (n, p)
+    0/1, made once per data set (a pytree of arrays, an argument of the jitted objective):
+    ``scan_blocks``, ``ap_blocks`` (per bucket, as :func:`.bound.mask_blocks` with ``block``
+    scans per block: each block's scans, padded with n, and the APs heard in it, padded with p),
+    ``near`` (per bucket (b, s, K) 0/1: the block's not-heard cells, 0 on the padding),
+    ``kind`` (n, p) int8 (0 heard, 1 near, 2 far: not heard and outside its scan's block) and
+    the counts ``n_heard``, ``n_far``."""
+    from .bound import mask_blocks
+
+    H = np.asarray(heard, dtype=np.float64) != 0
+    n, p = H.shape
+    blocks = mask_blocks(H, block)
+    nh = np.pad(~H, ((0, 1), (0, 1))).astype(np.float64)
+    inside = np.zeros((n + 1, p + 1), dtype=bool)
+    near = []
+    for sb, ab in zip(blocks.scan_blocks, blocks.ap_blocks):
+        idx = (np.asarray(sb)[:, :, None], np.asarray(ab)[:, None, :])
+        inside[idx] = True
+        near.append(jnp.asarray(nh[idx]))
+    kind = np.where(H, 0, np.where(inside[:n, :p], 1, 2)).astype(np.int8)
+    return {"scan_blocks": blocks.scan_blocks, "ap_blocks": blocks.ap_blocks,
+            "near": tuple(near), "kind": jnp.asarray(kind),
+            "n_heard": jnp.asarray(float(H.sum())), "n_far": jnp.asarray(float((kind == 2).sum()))}
+
+
+def local_bound(Y, threshold, mu, S, Z, variance, lengthscales, noise, kuu_jitter, eps, cells,
+                depth: float = FAR_DEPTH):
+    """:func:`augmented_bound` with ``sweeps=1, refit=False``, each not-heard reading's
+    ``q(y*)`` adapted only near where its AP was heard: a lower bound on the same marginal
+    likelihood whose per-(scan, AP) work beyond the dense bound's is on the near cells alone.
+
+    ``cells`` (:func:`local_cells`) cuts the scans into blocks of consecutive scans, each with
+    the APs heard in it. A not-heard cell inside its scan's block (the AP heard by a scan close
+    by) is *near*: its ``q(y*)`` is :func:`augmented_bound`'s, ``N(y | a_ij, sigma2) (eps +
+    (1 - eps) 1[y < t_ij]) / Z_ij`` with ``a = E f`` under ``q_0(U)``. Every other not-heard
+    cell is *far*: its ``q(y*)`` is the same two-piece density centred ``depth`` noise standard
+    deviations below its threshold, ``b_ij = t_ij - depth sigma``, whatever the map says there
+    (any ``q(y*)`` gives a lower bound). ``q_0(U)`` is the collapsed optimum of ``Y_0``: the
+    heard readings, ``t_ij`` at near cells and the far ``q``'s mean ``t_ij - sigma (depth + r)``
+    at far ones (``r`` of :func:`_two_piece` at ``z = depth``). With ``F`` the collapsed bound of
+    the completed matrix,
+
+        F(Y_0) + sum_{near} [ log Z_ij + log(2 pi sigma2) / 2 + (t_ij - a_ij)^2 / (2 sigma2) ]
+               + N_far [ log Z(depth) + log(2 pi sigma2) / 2 + r^2 / 2 ] + N_heard log(1 - eps),
+
+    ``Z(depth) = eps + (1 - eps) Phi(depth)``: a far cell is a reading of ``F(Y_0)`` at its
+    ``q``'s mean plus a constant (its ``q``'s variance cancels: the uncollapsed ELBO at a fixed
+    ``q_0(U)`` has Hessian ``-I / sigma2`` in the readings). Where every not-heard cell is near
+    this is :func:`augmented_bound` (``sweeps=1, refit=False``). Far cells pull the map towards
+    ``t - sigma (depth + r)``, as the -92 dBm fill pulls it to -92 dBm; near ones only below ``t``.
+
+    Y, mu, S, Z, variance, lengthscales, noise, kuu_jitter, eps : as :func:`augmented_bound`
+    threshold : (n,) each scan's threshold, shared by its APs, or (n, p)
+    cells : :func:`local_cells` of the heard readings' mask (n, p)
+    depth : the far cells' ``(t - b) / sigma`` (:data:`FAR_DEPTH`)
+
+    Cost: the dense bound of ``Y_0`` (psi1, one psi2, one (m, n) by (n, p) product) plus, on
+    the blocks' cells, ``E f`` (an (s, m) by (m, K) product per block) and one ``erfc`` and one
+    ``log`` per cell.
+    """
+    n, p = Y.shape
+    m = Z.shape[0]
+    eps = jnp.maximum(eps, MISS_RATE_FLOOR)
+    sigma = jnp.sqrt(noise)
+    p1 = psi1(mu, S, Z, variance, lengthscales)  # (n, m)
+    L = _chol_kuu(Z, variance, lengthscales, kuu_jitter)
+    A = _tri(L, _tri(L, psi2(mu, S, Z, variance, lengthscales)).T) / noise
+    LB = jnp.linalg.cholesky(jnp.eye(m, dtype=Y.dtype) + A)
+    G = _tri(LB, _tri(L, p1.T))  # (m, n)
+    per_scan = threshold.ndim == 1
+    t_full = threshold[:, None] if per_scan else threshold
+    kind = cells["kind"]
+    logZ_far, _, _, r_far = _two_piece(-depth * sigma, 0.0, sigma, eps)
+    Y0 = jnp.where(kind == 0, Y, jnp.where(kind == 2, t_full - sigma * (depth + r_far), t_full))
+    c = (G @ Y0) / noise  # (m, p)
+    N = n * p
+    F = (-0.5 * N * (LOG2PI + jnp.log(noise)) - 0.5 * jnp.sum(Y0**2) / noise
+         - 0.5 * variance * N / noise + 0.5 * jnp.sum(c**2)
+         - p * jnp.sum(jnp.log(jnp.diag(LB))) + 0.5 * p * jnp.trace(A))
+    Gp = jnp.concatenate([G, jnp.zeros((m, 1), G.dtype)], axis=1).T  # (n + 1, m)
+    cp = jnp.concatenate([c, jnp.zeros((m, 1), c.dtype)], axis=1).T  # (p + 1, m)
+    tp = jnp.pad(threshold, (0, 1)) if per_scan else jnp.pad(threshold, ((0, 1), (0, 1)))
+    near_sum, n_near = 0.0, 0.0
+    for sb, ab, w in zip(cells["scan_blocks"], cells["ap_blocks"], cells["near"]):
+        a = jnp.einsum("bsm,bkm->bsk", Gp[sb], cp[ab])  # E f of the block's cells
+        t = tp[sb][:, :, None] if per_scan else tp[sb[:, :, None], ab[:, None, :]]
+        near_sum = near_sum + _cells_sum(a, t, w, sigma, eps)  # log Z + (t - a)^2 / (2 sigma2)
+        n_near = n_near + jnp.sum(w)
+    half_log = 0.5 * (LOG2PI + jnp.log(noise))
+    return (F + near_sum + n_near * half_log
+            + cells["n_far"] * (logZ_far + half_log + 0.5 * r_far**2)
+            + cells["n_heard"] * jnp.log1p(-eps))
 
 
 def new_scan_censoring(model, Y, segment):

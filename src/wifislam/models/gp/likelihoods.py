@@ -6,8 +6,9 @@
 * :class:`Censored`: :class:`Gaussian` plus the APs a scan did not hear, each a reading below
   its walk's sensitivity or a miss (:func:`..not_heard.censored_loglik`, :mod:`..not_heard`).
 * :class:`CensoredAugmented`: the same model as :class:`Censored`, its not-heard readings as
-  latent ones with a variational q (:func:`..not_heard.augmented_bound`): the dense bound's cost,
-  for floors with thousands of APs.
+  latent ones with a variational q (:func:`..not_heard.augmented_bound`, and with
+  ``local_depth`` :func:`..not_heard.local_bound`): one shared q(U) covariance, about the dense
+  bound's cost, for floors with thousands of APs.
 * :class:`Predictive`: new scans' expected log-likelihood under the fitted q(U) held fixed
   (:func:`..inference.expected_loglik`), with the censored not-heard term when the model has it:
   the data term of new-scan inference.
@@ -119,13 +120,24 @@ class CensoredAugmented(Term):
     jitter : Kuu jitter relative to the kernel variance
     walk_offsets : take each walk's signal offsets out of its readings and thresholds
     sweeps : fixed-point sweeps of the not-heard readings' q (:data:`..not_heard.AUGMENTED_SWEEPS`)
+    refit : re-optimise q(U) after the last sweep (the default); False keeps the q(U) of the
+        previous readings (the threshold fill at one sweep): a looser bound, one (m, n) by
+        (n, p) product and the moments of q(y*) cheaper (:func:`..not_heard.augmented_bound`)
+    local_depth : None, or the depth (noise standard deviations below the threshold) of the
+        fixed q(y*) of the not-heard readings far from where their AP was heard, the others'
+        q adapted as with ``sweeps=1, refit=False`` (:func:`..not_heard.local_bound`; reads
+        ``data["censor_cells"]``, :func:`..not_heard.local_cells`; ``sweeps`` and ``refit``
+        are not read)
 
-    Reads ``data`` as :class:`Censored`. ``terms`` -> ``{"data": bound}``.
+    Reads ``data`` as :class:`Censored` (any ``mask``: only its 0/1 array is read), and
+    ``censor_cells`` with ``local_depth``. ``terms`` -> ``{"data": bound}``.
     """
 
     jitter: object = 1e-6
     walk_offsets: bool = static(False)
     sweeps: int = static(not_heard.AUGMENTED_SWEEPS)
+    refit: bool = static(True)
+    local_depth: object = static(None)
 
     minibatch_unsupported = (
         "the augmented censored term is fitted by the full-batch solver only (its q(U) is the "
@@ -135,11 +147,19 @@ class CensoredAugmented(Term):
         Y = _signals(data["Y"], P, data, self.walk_offsets)
         mask = data["mask"]
         heard = mask.mask if isinstance(mask, MaskBlocks) else mask
+        if self.local_depth is not None:
+            threshold = data["censor_s"]  # (n,): per scan, unless the offsets move it per AP
+            if self.walk_offsets and "odo_offset" in P:
+                threshold = _censor_threshold(P, data, heard, self.walk_offsets)
+            return {"data": not_heard.local_bound(
+                Y, threshold, P["mu"], P["S"], P["Z"], P["variance"], P["lengthscales"],
+                P["noise"], self.jitter * P["variance"],
+                not_heard.miss_rate(P[not_heard.PARAM]), data["censor_cells"], self.local_depth)}
         threshold = _censor_threshold(P, data, heard, self.walk_offsets)
         return {"data": not_heard.augmented_bound(
             Y, heard, threshold, P["mu"], P["S"], P["Z"], P["variance"], P["lengthscales"],
             P["noise"], self.jitter * P["variance"], not_heard.miss_rate(P[not_heard.PARAM]),
-            self.sweeps)}
+            self.sweeps, self.refit)}
 
     def add_to(self, F, t):
         return F + t["data"]
