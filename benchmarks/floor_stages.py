@@ -40,8 +40,9 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from odometry_maps import load_datasets  # noqa: E402
 
 from wifislam.evaluation.metrics import absolute_trajectory_error, umeyama  # noqa: E402
-from wifislam.models import odometry as odo  # noqa: E402
-from wifislam.models.placement import place_walks_for_fit  # noqa: E402
+from wifislam.walks.odometry import Odometry  # noqa: E402
+from wifislam.walks.vote import place_walks  # noqa: E402
+from wifislam.walks.placement import place_walks_for_fit
 from wifislam.models.registry import make_model  # noqa: E402
 
 
@@ -73,9 +74,9 @@ def main(argv=None) -> int:
         def ratio(X):
             return absolute_trajectory_error(X[ok], T[ok], allow_reflection=False)["rmse"] / nil
 
-        tracks = odo.Odometry.from_trace(trace).positions()
+        tracks = Odometry.from_trace(trace).positions()
         oracle = oracle_start(tracks, T, seg)
-        vote = odo.place_walks(trace.rssi, tracks, seg)
+        vote = place_walks(trace.rssi, tracks, seg)
         start = place_walks_for_fit(trace.rssi, tracks, seg)[0]
         t0 = time.perf_counter()
         own = make_model("graphslam", "recommended").fit(trace)

@@ -10,7 +10,7 @@ that have it (the data sets of ``odometry_maps.py``, loaded by its :func:`load_d
 Columns: ATE after the best similarity and the best rigid transform (no mirroring), the
 no-information level ``nil`` (RMS distance of the truth from its centroid), the ratio
 ATE(similarity) / nil, the same for the starting placement (``init``:
-:func:`wifislam.models.odometry.place_walks`), the closures found and the share accepted
+:func:`wifislam.walks.vote.place_walks`), the closures found and the share accepted
 (placed at most 2 closure_sd apart after the fit), the share of accepted closures that are true
 (their scans' ground truth within 5 m: a diagnostic the fit never sees), and the share of walks
 **joined** to the main map: the walks in the largest connected component (by scans) of the graph
@@ -33,8 +33,8 @@ closures within a walk (``within_walk_gap_s`` 30 or 60 s) gave 1.58 m and 3 clos
 
 Measured (defaults: flexible walks, ``odometry_noise=1``; this repository's 2-core CPU; ATE in
 metres, ratio = ATE(similarity) / nil; ``init``: the similarity vote alone,
-:func:`wifislam.models.odometry.place_walks`; the fit starts from the path-loss placement,
-:mod:`wifislam.models.placement`, which keeps the vote where its closures joined every walk, as on
+:func:`wifislam.walks.vote.place_walks`; the fit starts from the path-loss placement,
+:mod:`wifislam.walks.placement`, which keeps the vote where its closures joined every walk, as on
 every IPIN route; ``rw``: ATE sim of the same fit with ``odometry_noise=None``, rigid walks, the
 first stage alone)::
 
@@ -112,7 +112,7 @@ for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
 import numpy as np  # noqa: E402
 
 from wifislam.evaluation.metrics import absolute_trajectory_error  # noqa: E402
-from wifislam.models import odometry as odo  # noqa: E402
+from wifislam.walks.vote import place_walks  # noqa: E402
 from wifislam.models.graphslam import GraphSLAM  # noqa: E402
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
@@ -139,7 +139,7 @@ def evaluate(name, trace, settings=None) -> dict:
     m = GraphSLAM(**(settings or {})).fit(trace)
     seconds = time.perf_counter() - t0
     sim, rigid = ate(m.latent_mean_[ok], T[ok])
-    X0 = odo.place_walks(trace.rssi, m.pdr_positions_, trace.segment)
+    X0 = place_walks(trace.rssi, m.pdr_positions_, trace.segment)
     sim0, rigid0 = ate(X0[ok], T[ok])
     pairs, acc = m.closures_, m.closure_accepted_
     both = ok[pairs[:, 0]] & ok[pairs[:, 1]]

@@ -42,7 +42,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from odometry_maps import DATA, load_datasets  # noqa: E402
 
 from wifislam.evaluation.metrics import absolute_trajectory_error  # noqa: E402
-from wifislam.models import odometry as odo  # noqa: E402
+from wifislam.walks.odometry import Odometry  # noqa: E402
 from wifislam.models.registry import make_model  # noqa: E402
 
 
@@ -74,7 +74,7 @@ def truth_start(trace) -> np.ndarray:
     """(n, 2) the true positions in the PDR's magnetic frame (module docstring)."""
     T = trace.positions
     ok = np.isfinite(T).all(axis=1)
-    P = odo.Odometry.from_trace(trace).positions()
+    P = Odometry.from_trace(trace).positions()
     X = np.zeros_like(P)
     angles = []
     for s in np.unique(trace.segment):

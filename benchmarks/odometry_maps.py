@@ -15,7 +15,7 @@ Rows (per data set):
 * ``pdr/walk``: each walk's PDR track aligned to its own truth by a rigid transform (the shape
   limit: what a perfect placement of undeformed PDR walks would give);
 * ``init``: the odometry model's starting map: the PDR tracks rotated and translated onto each
-  other by WiFi similarity (:func:`wifislam.models.odometry.place_walks`), no GP;
+  other by WiFi similarity (:func:`wifislam.walks.vote.place_walks`), no GP;
 * ``odometry``: the same DGLVM with ``odometry=True`` (latent space in metres, PDR from
   ``trace.inertial``, per-walk heading offset, step factor, heading drift and signal offset).
 
@@ -59,7 +59,8 @@ import numpy as np  # noqa: E402
 import wifislam  # noqa: E402
 from wifislam.data.formats import ilc, ipin  # noqa: E402
 from wifislam.evaluation.metrics import absolute_trajectory_error  # noqa: E402
-from wifislam.models import odometry as odo  # noqa: E402
+from wifislam.walks.odometry import Odometry  # noqa: E402
+from wifislam.walks.vote import place_walks  # noqa: E402
 from wifislam.models.registry import make_model  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -180,7 +181,7 @@ def evaluate(name, trace, args) -> list[dict]:
                      "nil": nil, "ratio": sim / nil, "ms_per_iter": ms, "ms_per_eval": ms_eval,
                      "fit_s": seconds, **(extra or {})})
 
-    o = odo.Odometry.from_trace(trace)
+    o = Odometry.from_trace(trace)
     P = o.positions()
     err = []
     for s in np.unique(trace.segment):
@@ -190,7 +191,7 @@ def evaluate(name, trace, args) -> list[dict]:
                                                  with_scale=False)["errors"])
     e = np.concatenate(err)
     row("pdr/walk", float("nan"), float(np.sqrt(np.mean(e**2))))
-    X0 = odo.place_walks(trace.rssi, P, trace.segment)
+    X0 = place_walks(trace.rssi, P, trace.segment)
     row("init", *ate(X0[ok], T[ok]))
     settings = dict(max_iter=args.max_iter, seed=args.seed)
     if not args.skip_wifi:

@@ -1,7 +1,7 @@
-"""Accuracy of pedestrian dead reckoning alone (``wifislam.data.pdr``) on the shared phone data.
+"""Accuracy of pedestrian dead reckoning alone (``wifislam.walks.pdr``) on the shared phone data.
 
 For every walk of ILC 2.0 site 2 floors F4 and F5 (``imu_wifi/*.txt.gz``) and of IPIN 2023 track 3
-(``logfiles/*.txt.gz``): run :func:`wifislam.data.pdr.pdr` on the walk's inertial streams, take the
+(``logfiles/*.txt.gz``): run :func:`wifislam.walks.pdr.pdr` on the walk's inertial streams, take the
 track's positions at the ground-truth times (ILC ``TYPE_WAYPOINT`` lines; IPIN ``POSI`` landmarks,
 converted to local metres by an equirectangular projection about the walk's first landmark, Earth
 radius 6 371 008.8 m), align them to the truth by the best **rigid** transform (rotation and
@@ -47,9 +47,8 @@ for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
 import numpy as np  # noqa: E402
 
 from wifislam.data.inertial import InertialStreams, Stream  # noqa: E402
-from wifislam.data.pdr import (  # noqa: E402
-    CADENCE_EXPONENT, CADENCE_WINDOW, HEADINGS, LENGTH_SD, TAU_S, WEINBERG_K, displacements_at, pdr, positions_at,
-)
+from wifislam.walks.pdr import (CADENCE_EXPONENT, CADENCE_WINDOW, HEADINGS, LENGTH_SD, TAU_S,
+                                WEINBERG_K, displacements_at, pdr, positions_at)
 from wifislam.errors import WifiSlamError  # noqa: E402
 from wifislam.evaluation.metrics import umeyama  # noqa: E402
 
@@ -368,7 +367,7 @@ def tune(walks: list[dict]) -> None:
 
     # noise model: |R d_pdr - d_truth|^2 between consecutive waypoints (R: the walk's rigid
     # alignment) against sum L_i^2 and (sum L_i)^2 of the steps in between
-    from wifislam.data.pdr import _knots
+    from wifislam.walks.pdr import _knots
 
     rows = []
     for w in walks:

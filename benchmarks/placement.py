@@ -2,8 +2,8 @@
 
 For each data set (``odometry_maps.py``'s: ILC 2.0 site 2 F4, F5, every walk jointly; IPIN 2023
 track 3, each route's 4 repetitions jointly), every walk's PDR track is placed by
-:func:`wifislam.models.odometry.place_walks` (the vote) and by
-:func:`wifislam.models.placement.place_walks_for_fit` (``"path_loss"``, the default start of the
+:func:`wifislam.walks.vote.place_walks` (the vote) and by
+:func:`wifislam.walks.placement.place_walks_for_fit` (``"path_loss"``, the default start of the
 DGLVM's odometry model and of ``graphslam``), and each map is compared with the ground truth:
 ATE after the best similarity transform (no mirroring) over the no-information level (``nil``),
 ATE after the best rigid transform, the similarity's scale (1: the map is in metres), the
@@ -46,10 +46,12 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from odometry_maps import load_datasets  # noqa: E402
 
 from wifislam.evaluation.metrics import absolute_trajectory_error, umeyama  # noqa: E402
-from wifislam.models import odometry as odo  # noqa: E402
-from wifislam.models.path_loss import place_by_path_loss  # noqa: E402
-from wifislam.models.placement import walk_groups  # noqa: E402
-from wifislam.models.walk_pairs import pair_poses, spanning_tree_start  # noqa: E402
+from wifislam.walks.odometry import Odometry  # noqa: E402
+from wifislam.walks.similarity import levelled_dbm  # noqa: E402
+from wifislam.walks.vote import place_walks  # noqa: E402
+from wifislam.walks.path_loss import place_by_path_loss
+from wifislam.walks.placement import walk_groups
+from wifislam.walks.pairs import pair_poses, spanning_tree_start
 
 
 def main(argv=None) -> int:
@@ -63,7 +65,7 @@ def main(argv=None) -> int:
                          "does not join every walk)")
     args = ap.parse_args(argv)
     if args.max_misses:
-        import wifislam.models.path_loss as path_loss
+        import wifislam.walks.path_loss as path_loss
         path_loss.MAX_MISSES = args.max_misses
     t_all = time.perf_counter()
     print(f"start: {args.start}")
@@ -73,8 +75,8 @@ def main(argv=None) -> int:
         ok = np.isfinite(T).all(axis=1)
         nil = float(np.sqrt(np.mean(np.sum((T[ok] - T[ok].mean(0)) ** 2, axis=1))))
         seg = np.asarray(trace.segment)
-        tracks = odo.Odometry.from_trace(trace).positions()
-        X0 = odo.place_walks(trace.rssi, tracks, seg)
+        tracks = Odometry.from_trace(trace).positions()
+        X0 = place_walks(trace.rssi, tracks, seg)
         vote = absolute_trajectory_error(X0[ok], T[ok], allow_reflection=False)["rmse"] / nil
         groups = int(walk_groups(trace.rssi, X0, seg).max()) + 1
         Xt = spanning_tree_start(tracks, seg, pair_poses(trace.rssi, tracks, seg))[0]
@@ -84,7 +86,7 @@ def main(argv=None) -> int:
                   f"group: the vote stands)")
             continue
         t0 = time.perf_counter()
-        fit = place_by_path_loss(odo.levelled_dbm(trace.rssi, seg)[0],
+        fit = place_by_path_loss(levelled_dbm(trace.rssi, seg)[0],
                                  X0 if args.start == "vote" else Xt, seg)
         seconds = time.perf_counter() - t0
         X = fit.positions

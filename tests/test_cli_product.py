@@ -375,7 +375,7 @@ def test_outputs_and_messages_a_user_meets(sim_csv, tmp_path, capsys):
 
 
 def test_the_pdr_help_states_the_default_in_use(capsys):
-    from wifislam.data.pdr import WEINBERG_K
+    from wifislam.walks.pdr import WEINBERG_K
 
     rc, text, _ = run(capsys, "pdr", "--help")
     assert rc == 0 and f"default {WEINBERG_K:g}" in " ".join(text.split())

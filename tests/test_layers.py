@@ -1,6 +1,6 @@
 """The package's layers depend in one direction only:
 
-    base (errors, io, paths, defaults, _jax) -> data -> models -> evaluation -> workflow -> cli
+    base (errors, io, paths, defaults, _jax) -> data -> walks -> models -> evaluation -> workflow -> cli
 
 A module may import from its own layer and the layers to its left, never to its right; imports
 inside functions count too (a lazy import is still a dependency). This test reads every module's
@@ -16,7 +16,7 @@ import wifislam
 
 PACKAGE = Path(wifislam.__file__).parent
 #: layer order; the top-level modules not named here are the base layer
-LAYERS = ["base", "data", "models", "evaluation", "workflow", "cli"]
+LAYERS = ["base", "data", "walks", "models", "evaluation", "workflow", "cli"]
 
 
 def _layer(module: str) -> str:
@@ -25,7 +25,7 @@ def _layer(module: str) -> str:
     if len(parts) == 1:
         return "package"
     top = parts[1]
-    if top in ("data", "models", "evaluation", "workflow"):
+    if top in ("data", "walks", "models", "evaluation", "workflow"):
         return top
     if top in ("cli", "__main__"):
         return "cli"
@@ -89,3 +89,15 @@ def test_the_checker_sees_an_upward_import(tmp_path):
     found = [t for _, t in _imports(fake, "wifislam.models.x")]
     assert found == ["wifislam.workflow"]
     assert LAYERS.index(_layer(found[0])) > LAYERS.index(_layer("wifislam.models.x"))
+
+
+def test_walks_need_no_jax():
+    """The walks layer is numpy and scipy: no module of it imports JAX, optax or the models."""
+    bad = []
+    for path, module in _modules():
+        if _layer(module) != "walks":
+            continue
+        for line, target in _imports(path, module):
+            if target.split(".")[0] in ("jax", "optax") or target == "wifislam._jax":
+                bad.append(f"{path.relative_to(PACKAGE)}:{line} imports {target}")
+    assert not bad, "the walks layer imports JAX:\n" + "\n".join(bad)

@@ -18,6 +18,12 @@ DEFAULT_MAX_ITER = 400
 DEFAULT_PRESET = "recommended"
 
 #: Weinberg's step-length constant K of pedestrian dead reckoning (metres per (m/s^2)^(1/4)),
-#: fitted on the ILC F4 training walks (:mod:`wifislam.data.pdr`, which uses it; ``wifislam pdr
+#: fitted on the ILC F4 training walks (:mod:`wifislam.walks.pdr`, which uses it; ``wifislam pdr
 #: --help`` shows it)
 WEINBERG_K = 0.385
+#: Exponent b of the step length's cadence term ``(d / REFERENCE_INTERVAL_S)^b`` (fitted on the
+#: ILC F4 training walks with ``WEINBERG_K``; :mod:`wifislam.walks.pdr`, and the inertial
+#: simulator, which runs the model backwards)
+CADENCE_EXPONENT = 0.9
+#: The step interval at which the cadence term is 1, seconds
+REFERENCE_INTERVAL_S = 0.5

@@ -15,7 +15,7 @@ import pytest
 
 from wifislam.cli import main
 from wifislam.data import load
-from wifislam.data.pdr import pdr
+from wifislam.walks.pdr import pdr
 from wifislam.data.simulator import simulate
 from wifislam.errors import DataFormatError
 

@@ -1,4 +1,4 @@
-"""Pedestrian dead reckoning (wifislam.data.pdr) on synthetic IMU signals and one real ILC walk."""
+"""Pedestrian dead reckoning (wifislam.walks.pdr) on synthetic IMU signals and one real ILC walk."""
 
 import gzip
 import math
@@ -8,11 +8,9 @@ import pytest
 
 from wifislam.data import ScanTrace
 from wifislam.data.inertial import InertialStreams, Stream
-from wifislam.data.pdr import (
-    CADENCE_EXPONENT, GRAVITY, WEINBERG_K, PdrTrack, detect_steps, displacements_at, forward_yaw,
-    pdr, pdr_trace,
-    positions_at, step_lengths, step_trains, weinberg_lengths,
-)
+from wifislam.walks.pdr import (CADENCE_EXPONENT, GRAVITY, WEINBERG_K, PdrTrack, detect_steps,
+                                displacements_at, forward_yaw, pdr, pdr_trace, positions_at,
+                                step_lengths, step_trains, weinberg_lengths)
 from wifislam.errors import WifiSlamError
 
 STEP_HZ = 1.8  # cadence of the synthetic walker
@@ -139,7 +137,7 @@ def test_straight_turn_straight(rate_hz, heading):
 def test_blocks_do_not_change_the_track(monkeypatch, heading):
     """The heading runs over blocks of rows (memory O(block) on a walk of hours): any block size
     gives the same track, to the bit."""
-    from wifislam.data import pdr as pdr_module
+    from wifislam.walks import pdr as pdr_module
 
     streams, _ = synthetic_walk(PLAN, rate_hz=50.0)
     whole = pdr(streams, heading=heading)

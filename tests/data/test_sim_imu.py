@@ -9,7 +9,7 @@ import pytest
 from scipy import signal
 
 from wifislam.data.inertial import InertialStreams
-from wifislam.data.pdr import CADENCE_EXPONENT
+from wifislam.walks.pdr import CADENCE_EXPONENT
 from wifislam.data.simulator import IMU_DEFAULTS, default_floor, demo_floor, demo_trace, simulate
 from wifislam.data.simulator.imu import GRAVITY, imu_params
 from wifislam.data.simulator.simulation import _streams, _walk_inertial
@@ -218,9 +218,9 @@ def test_bad_options():
 
 
 def test_pdr_recovers_the_walk_like_a_phone():
-    """The PDR of wifislam.data.pdr on simulated walks: its steps within 10 %, and realistic, not
+    """The PDR of wifislam.walks.pdr on simulated walks: its steps within 10 %, and realistic, not
     perfect, errors after a rigid alignment (phones: 1.5-2.1 m median, notes.md)."""
-    pdr_mod = pytest.importorskip("wifislam.data.pdr")
+    pdr_mod = pytest.importorskip("wifislam.walks.pdr")
     from wifislam.evaluation.metrics import umeyama
 
     errors = []

@@ -6,8 +6,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from wifislam.models import closures
-from wifislam.models.odometry import levelled_dbm, signal_similarity
+from wifislam.walks import closures
+from wifislam.walks.similarity import levelled_dbm, signal_similarity
 
 
 def _whole_matrix(rssi, seg, t, gap, k, min_common, quantile):

@@ -16,9 +16,10 @@ from wifislam.data import concatenate
 from wifislam.data.simulator import simulate
 from wifislam.errors import WifiSlamError
 from wifislam.evaluation.metrics import absolute_trajectory_error
-from wifislam.models import odometry as odo
-from wifislam.models.graphslam import (LOSSES, GraphSLAM, robust_factor, robust_loss,
-                                       walk_components, wifi_closures)
+from wifislam.walks.vote import place_walks
+from wifislam.walks.pose_graph import LOSSES, robust_factor, robust_loss
+from wifislam.models.graphslam import GraphSLAM
+from wifislam.walks.closures import walk_components, wifi_closures
 from wifislam.models.persistence import load_model
 from wifislam.models.registry import METHODS, make_model
 
@@ -65,7 +66,7 @@ def test_joint_map_is_well_within_the_no_information_level(walks, fitted):
     assert sim < 0.2 * level, (sim, level)
     assert rigid < 0.25 * level, (rigid, level)
     # no worse than the WiFi-similarity placement it starts from
-    start = odo.place_walks(walks.rssi, fitted.pdr_positions_, walks.segment)
+    start = place_walks(walks.rssi, fitted.pdr_positions_, walks.segment)
     assert sim <= ate(start, T) + 0.2
     # every walk closes onto the main map here; step factors stay near 1
     assert fitted.joined_.all()
@@ -77,9 +78,9 @@ def test_joint_map_is_well_within_the_no_information_level(walks, fitted):
 
 
 def test_flexible_walks_against_rigid_ones(walks, fitted):
-    """The second stage (every scan its own pose, odometry edges: models/pose_graph.py) bends
+    """The second stage (every scan its own pose, odometry edges: walks/pose_graph.py) bends
     the walks a little and brings the map closer to the truth than the rigid walks alone."""
-    from wifislam.models.graphslam import ODOMETRY_NOISE
+    from wifislam.walks.graph import ODOMETRY_NOISE
 
     assert fitted.odometry_noise == ODOMETRY_NOISE == 1.0
     rigid = GraphSLAM(odometry_noise=None).fit(walks)
@@ -143,13 +144,13 @@ def test_robust_factor_gives_the_loss_of_the_squared_distance(loss):
     # the closed-form Jacobian of the pose graph agrees with finite differences
     from scipy.optimize._numdiff import approx_derivative
 
-    from wifislam.models.graphslam import _Graph
-    from wifislam.models.odometry import Odometry
+    from wifislam.walks.graph import WalkGraph
+    from wifislam.walks.odometry import Odometry
 
     tr = phone_walks(n_walks=3, laps=0.3)
     pairs, _ = wifi_closures(tr.rssi, tr.segment)
     start = np.random.default_rng(0).normal(size=(3, 5)) * [0.3, 5, 5, 0.1, 0.002]
-    g = _Graph(Odometry.from_trace(tr), pairs, 0, start, 2.0, True, True, loss)
+    g = WalkGraph(Odometry.from_trace(tr), pairs, 0, start, 2.0, True, True, loss)
     z = g.pack(start)
     J, Jn = g.jacobian(z), approx_derivative(g.residuals, z, method="3-point")
     assert np.abs(J - Jn).max() <= 1e-5 * np.abs(J).max()
@@ -250,8 +251,8 @@ def test_anchors_put_the_map_in_the_building_frame(walks, fitted):
 def test_anchors_jacobian_and_gauge():
     from scipy.optimize._numdiff import approx_derivative
 
-    from wifislam.models.graphslam import _Graph
-    from wifislam.models.odometry import Odometry
+    from wifislam.walks.graph import WalkGraph
+    from wifislam.walks.odometry import Odometry
 
     tr = phone_walks(n_walks=3, laps=0.3)
     pairs, _ = wifi_closures(tr.rssi, tr.segment)
@@ -260,7 +261,7 @@ def test_anchors_jacobian_and_gauge():
     rows = [3, int(np.flatnonzero(tr.segment == 2)[10])]
     for k, gauge in ((0, [True] * 3), (1, [True, False, False]), (2, [False] * 3)):
         oa = o.with_anchors(rows[:k], tr.positions[rows[:k]]) if k else o
-        g = _Graph(oa, pairs, 0, start, 2.0, True, True, "cauchy")
+        g = WalkGraph(oa, pairs, 0, start, 2.0, True, True, "cauchy")
         assert g.gauge.tolist() == gauge
         z = g.pack(start)
         r = g.residuals(z)
@@ -308,7 +309,7 @@ def test_anchored_fit_saves_and_loads_its_anchors(walks, tmp_path):
 
 # ---------------------------------------------------------------------- new walks by their PDR
 def test_place_track_recovers_a_rigid_scaled_track_despite_outliers():
-    from wifislam.models.graphslam import place_track
+    from wifislam.walks.tracks import place_track
 
     rng = np.random.default_rng(0)
     t = np.linspace(0, 1, 60)

@@ -7,6 +7,7 @@ from scipy import integrate, stats
 from wifislam._jax import jnp
 from wifislam.models import not_heard
 from wifislam.models import odometry as odo
+from wifislam.walks.odometry import Odometry
 from wifislam.models import gp
 from wifislam.models.bound import bound_stats, posterior_from_stats, predict_f
 
@@ -93,7 +94,7 @@ def test_loss_with_censored_readings_gradient_matches_finite_differences():
     times = np.r_[np.arange(6.0), np.arange(6.0)]
     steps = rng.normal(size=(n, 2))
     steps[[0, 6]] = 0
-    o = odo.Odometry(steps, np.full(n, 0.1), times, seg)
+    o = Odometry(steps, np.full(n, 0.1), times, seg)
     Y = rng.normal(size=(n, p))
     heard = rng.uniform(size=(n, p)) < 0.6
     data = {"Y": jnp.asarray(np.where(heard, Y, 0.0)), "mask": jnp.asarray(heard.astype(float)),

@@ -18,6 +18,8 @@ from wifislam.errors import WifiSlamError
 from wifislam.evaluation.metrics import absolute_trajectory_error
 from wifislam.models import gp
 from wifislam.models import odometry as odo
+from wifislam.walks.odometry import Odometry, START_SD
+from wifislam.walks.vote import align_to_anchors, place_walks_with_rotations
 from wifislam.models.bgplvm import DGLVM, BayesianGPLVM
 from wifislam.models.constants import LOG2PI
 
@@ -46,7 +48,7 @@ def synthetic_odometry(trace, seed=0, length_sd=0.1, heading_sd=0.05):
         L2 = float(step @ step)
         v[i] = 0.5 * (length_sd**2 + heading_sd**2) * L2 + 0.01
         d[i] = SCALE[w] * _rot(math.radians(BIAS_DEG[w])) @ step + rng.normal(0, math.sqrt(v[i]), 2)
-    return odo.Odometry(d, v, trace.times, seg)
+    return Odometry(d, v, trace.times, seg)
 
 
 def metric_ate(X, T, scale=True):
@@ -84,7 +86,7 @@ def _small(n_walks=2, n=7, seed=0):
     t = np.concatenate([np.cumsum(rng.uniform(1, 3, n)) for _ in range(n_walks)])
     d = rng.normal(size=(n * n_walks, 2))
     v = rng.uniform(0.1, 0.5, n * n_walks)
-    o = odo.Odometry(d, v, t, seg)
+    o = Odometry(d, v, t, seg)
     mu = rng.normal(size=(n * n_walks, 2)) * 3
     S = rng.uniform(0.05, 0.3, (n * n_walks, 2))
     raw = {"odo_heading": rng.normal(size=n_walks), "odo_log_scale": rng.normal(size=n_walks),
@@ -100,7 +102,7 @@ def test_expected_log_prior_matches_the_dense_gaussian():
     n = o.n_scans
     prev = np.asarray(arrays["prev"])
     step = np.asarray(arrays["step"]) > 0
-    v = np.where(step, 1.7 * o.variances, odo.START_SD**2)
+    v = np.where(step, 1.7 * o.variances, START_SD**2)
     D = np.eye(n)
     c = np.zeros((n, 2))
     for i in range(n):
@@ -157,7 +159,7 @@ def test_full_loss_with_odometry_gradient_matches_finite_differences():
     # closures between the walks, one of them false (far apart): the Cauchy term's gradient too
     o = o.with_closures([[1, 8], [3, 10], [0, 11]])
     data = {"Y": jnp.asarray(Y), "times": jnp.asarray(o.times), "segment": jnp.asarray(o.segment),
-            "odometry": odo.odometry_arrays(o, heard=heard, closure_weight=0.7)}
+            "odometry": odo.odometry_arrays(o, heard=heard)}
     params = {"mu": mu, "S": np.log(S), "Z": rng.normal(size=(m, 2)) * 3,
               "variance": np.array(0.3), "lengthscales": np.array([1.2]),
               "noise": np.array(-1.0), **raw, "odo_ap_offset": rng.normal(size=(2, p))}
@@ -189,12 +191,12 @@ def test_place_walks_recovers_a_translation_and_a_rotation():
     tracks = true.copy()
     tracks[:40] -= tracks[0]
     tracks[40:] = (true[40:] - true[40]) @ _rot(math.radians(30)).T
-    X, angles = odo.place_walks_with_rotations(rssi, tracks, seg)
+    X, angles = place_walks_with_rotations(rssi, tracks, seg)
     # (the 5-degree grid and the votes of neighbouring scans leave a few degrees)
     assert angles[0] == 0.0 and angles[1] == pytest.approx(math.radians(-30), abs=math.radians(6))
     err = np.linalg.norm((X[40:] - X[0]) - (true[40:] - true[0]), axis=1)
     assert np.sqrt(np.mean(err**2)) < 1.0
-    X0, angles0 = odo.place_walks_with_rotations(rssi, tracks, seg, max_rotation=0.0)
+    X0, angles0 = place_walks_with_rotations(rssi, tracks, seg, max_rotation=0.0)
     assert angles0[1] == 0.0  # translation only
     err0 = np.linalg.norm((X0[40:] - X0[0]) - (true[40:] - true[0]), axis=1)
     assert np.sqrt(np.mean(err0**2)) > 3.0
@@ -208,10 +210,10 @@ def test_odometry_record_checks_and_positions():
     np.testing.assert_allclose(P[1] - P[0], o.displacements[1])
     assert (P[[0, 7]] == 0).all() and o.n_walks == 2
     with pytest.raises(WifiSlamError, match="variances must be positive"):
-        odo.Odometry(o.displacements, np.where(np.arange(14) == 3, np.inf, o.variances), o.times,
+        Odometry(o.displacements, np.where(np.arange(14) == 3, np.inf, o.variances), o.times,
                      o.segment)
     with pytest.raises(WifiSlamError, match=r"\(n, 2\)"):
-        odo.Odometry(np.zeros((14, 3)), o.variances, o.times, o.segment)
+        Odometry(np.zeros((14, 3)), o.variances, o.times, o.segment)
 
 
 # ---------------------------------------------------------------------- fits
@@ -251,22 +253,22 @@ def test_odometry_fit_recovers_the_two_walk_floor(floor, fitted, wifi_only):
         - fitted.terms_["odometry_prior"] - fitted.terms_["closures"], rel=1e-8)
 
 
-def test_closure_penalty_is_the_pose_graphs_cauchy_edge():
-    from wifislam.models.closures import CLOSURE_SD, closure_penalty
-    from wifislam.models.pose_graph import closure_terms
+def test_closure_term_is_the_pose_graphs_cauchy_edge():
+    from wifislam.walks.closures import CLOSURE_SD
+    from wifislam.walks.pose_graph import closure_terms
 
     o, mu, _, _ = _small()
     pairs = np.array([[0, 7], [2, 9], [5, 13]])
-    arrays = odo.odometry_arrays(o.with_closures(pairs), closure_weight=2.0)
-    got = float(closure_penalty(jnp.asarray(mu), arrays))
+    term = gp.Closures.of(o.with_closures(pairs), 2.0)
+    got = float(term.terms({"mu": jnp.asarray(mu)}, {})["closures"])
     q = np.sum((mu[pairs[:, 0]] - mu[pairs[:, 1]]) ** 2, axis=1) / CLOSURE_SD**2
     assert got == pytest.approx(2.0 * 0.5 * np.sum(np.log1p(q)), rel=1e-12)
     # the pose graph's robust closure residuals have the same squared length, rho(q)
     r, _ = closure_terms(mu, pairs, CLOSURE_SD, "cauchy")
     assert got == pytest.approx(2.0 * 0.5 * np.sum(r**2), rel=1e-10)
     # weight 0, or no closures: no term
-    assert "closure_i" not in odo.odometry_arrays(o.with_closures(pairs), closure_weight=0.0)
-    assert "closure_i" not in odo.odometry_arrays(o)
+    assert gp.Closures.of(o.with_closures(pairs), 0.0) is None
+    assert gp.Closures.of(o, 1.0) is None
     with pytest.raises(WifiSlamError, match="closure scan indices"):
         o.with_closures([[0, 99]])
 
@@ -362,7 +364,7 @@ def test_new_walk_inferred_jointly_with_its_own_odometry(fitted, floor, walks):
     d = np.zeros_like(T)
     d[1:] = 1.1 * (np.diff(T, axis=0) @ _rot(math.radians(20)).T)
     v = np.full(len(T), 0.02)
-    o3 = odo.Odometry(d, v, tr3.times, tr3.segment)
+    o3 = Odometry(d, v, tr3.times, tr3.segment)
     data = fitted._prepare(tr3)
     joint, _ = odo.infer_latents_odometry(fitted, data, o3)
     alone, _ = odo.infer_latents_odometry(fitted, data, None)
@@ -405,10 +407,10 @@ def test_align_to_anchors_moves_the_start_into_the_anchors_frame():
     T = rng.normal(size=(30, 2)) * 5
     phi = math.radians(70.0)
     X = (T - 2.0) @ _rot(-phi).T  # the map, turned and shifted away from the building frame
-    o = odo.Odometry(np.zeros((30, 2)), np.ones(30), np.arange(30.0), np.zeros(30, int))
-    moved, angles = odo.align_to_anchors(X, np.zeros(1), o.with_anchors([0, 10, 20], T[[0, 10, 20]]))
+    o = Odometry(np.zeros((30, 2)), np.ones(30), np.arange(30.0), np.zeros(30, int))
+    moved, angles = align_to_anchors(X, np.zeros(1), o.with_anchors([0, 10, 20], T[[0, 10, 20]]))
     assert np.allclose(moved, T, atol=1e-9) and math.degrees(angles[0]) == pytest.approx(70.0)
-    one, _ = odo.align_to_anchors(X, np.zeros(1), o.with_anchors([5], T[[5]]))
+    one, _ = align_to_anchors(X, np.zeros(1), o.with_anchors([5], T[[5]]))
     assert np.allclose(one[5], T[5]) and np.allclose(one - one[5], X - X[5])
     with pytest.raises(WifiSlamError, match="anchor scan indices"):
         o.with_anchors([30], [[0.0, 0.0]])

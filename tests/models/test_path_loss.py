@@ -1,4 +1,4 @@
-"""The path-loss placement of walks (wifislam.models.path_loss)."""
+"""The path-loss placement of walks (wifislam.walks.path_loss)."""
 
 from __future__ import annotations
 
@@ -8,7 +8,7 @@ import pytest
 from wifislam.data.simulator import simulate
 from wifislam.errors import WifiSlamError
 from wifislam.evaluation.metrics import absolute_trajectory_error
-from wifislam.models.path_loss import _Problem, place_by_path_loss
+from wifislam.walks.path_loss import _Problem, place_by_path_loss
 
 
 def _ate(X, T):
@@ -75,8 +75,8 @@ def test_bad_shapes():
 
 def test_placement_keeps_a_vote_that_joined_every_walk():
     """Walks that overlap (one component of closures) keep the similarity vote's map."""
-    from wifislam.models.odometry import place_walks_with_rotations
-    from wifislam.models.placement import place_walks_for_fit, walk_groups
+    from wifislam.walks.vote import place_walks_with_rotations
+    from wifislam.walks.placement import place_walks_for_fit, walk_groups
 
     tr = simulate(seed=3, laps=0.8, n_traces=3, speed=1.0, concatenate=True)
     T, seg = np.asarray(tr.positions), np.asarray(tr.segment)
@@ -88,7 +88,7 @@ def test_placement_keeps_a_vote_that_joined_every_walk():
     np.testing.assert_array_equal(X, X_vote)
     assert angles == a_vote and "joined every walk" in how
     # closures handed in (the odometry fit has them already) are the ones used: none join nothing
-    from wifislam.models.closures import wifi_closures
+    from wifislam.walks.closures import wifi_closures
 
     pairs, _ = wifi_closures(tr.rssi, seg)
     assert walk_groups(tr.rssi, X_vote, seg, pairs=pairs).max() == 0
@@ -101,10 +101,11 @@ def test_a_joined_vote_is_refined_by_the_pose_graph():
     """The DGLVM's default placement ("pose_graph"): where the vote joined every walk, the pose
     graph of the WiFi closures refines its map (closer to the truth here, each walk's heading
     from the graph); where it did not, the refinement is not asked for."""
-    from wifislam.models.graphslam import refine_placement
-    from wifislam.models.closures import wifi_closures
-    from wifislam.models.odometry import Odometry, place_walks_with_rotations
-    from wifislam.models.placement import place_walks_for_fit
+    from wifislam.walks.graph import refine_placement
+    from wifislam.walks.closures import wifi_closures
+    from wifislam.walks.odometry import Odometry
+    from wifislam.walks.vote import place_walks_with_rotations
+    from wifislam.walks.placement import place_walks_for_fit
 
     tr = simulate(seed=3, laps=0.8, n_traces=3, speed=1.0, concatenate=True, imu=True)
     T, seg = np.asarray(tr.positions), np.asarray(tr.segment)
@@ -146,7 +147,7 @@ def test_the_odometry_fit_starts_from_the_pose_graph_by_default():
 def test_missed_readings_are_subsampled_above_the_cap(monkeypatch):
     """Above MAX_MISSES missed readings a fixed subset is used: finite, deterministic, still
     moving the walks back."""
-    import wifislam.models.path_loss as pl
+    import wifislam.walks.path_loss as pl
 
     tr = simulate(seed=2, laps=1.0, n_traces=4, speed=1.0, concatenate=True)
     T, seg = np.asarray(tr.positions), np.asarray(tr.segment)
@@ -161,8 +162,8 @@ def test_missed_readings_are_subsampled_above_the_cap(monkeypatch):
 
 
 def test_placement_skips_the_radio_model_on_very_large_floors(monkeypatch):
-    import wifislam.models.placement as placement
-    from wifislam.models.odometry import place_walks_with_rotations
+    import wifislam.walks.placement as placement
+    from wifislam.walks.vote import place_walks_with_rotations
 
     tr = simulate(seed=2, laps=0.3, n_traces=3, speed=1.0, concatenate=True)
     seg = np.asarray(tr.segment)
@@ -178,8 +179,9 @@ def test_placement_moves_walks_the_vote_could_not_join():
     0): the vote leaves two groups, and the path-loss model moves every walk rigidly, closer to
     the truth."""
     from wifislam.data.simulator.floor import make_floor
-    from wifislam.models.odometry import Odometry, place_walks_with_rotations
-    from wifislam.models.placement import place_walks_for_fit, walk_groups
+    from wifislam.walks.odometry import Odometry
+    from wifislam.walks.vote import place_walks_with_rotations
+    from wifislam.walks.placement import place_walks_for_fit, walk_groups
 
     floor = make_floor(layout="grid", width=120.0, height=80.0, grid_shape=(4, 3), n_aps=150)
     tr = simulate(floor, seed=0, laps=0.03, n_traces=6, concatenate=True, imu=True, speed=1.0,

@@ -1,10 +1,10 @@
-"""Flexible walks (wifislam.models.pose_graph.relax_walks), the pose graph's second stage."""
+"""Flexible walks (wifislam.walks.pose_graph.relax_walks), the pose graph's second stage."""
 
 import numpy as np
 import pytest
 
 from wifislam.errors import WifiSlamError
-from wifislam.models.pose_graph import GAUGE_SD, _Relaxation, relax_walks
+from wifislam.walks.pose_graph import GAUGE_SD, _Relaxation, relax_walks
 
 
 def bent_walks():

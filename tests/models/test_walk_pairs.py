@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from wifislam.models.walk_pairs import pair_poses, spanning_tree_start
+from wifislam.walks.pairs import pair_poses, spanning_tree_start
 
 
 def _rot(phi):
@@ -82,7 +82,8 @@ def test_a_walk_without_matches_is_centred_on_the_placed_ones():
 
 
 def test_candidates_computed_once_give_the_same_poses_and_vote():
-    from wifislam.models.odometry import place_walks_with_rotations, weighted_candidates
+    from wifislam.walks.vote import place_walks_with_rotations
+    from wifislam.walks.similarity import weighted_candidates
 
     path, rssi = _floor(seed=3)
     parts = [path[:40], path[25:]]

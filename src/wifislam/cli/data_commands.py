@@ -29,7 +29,7 @@ EXAMPLES_PDR = """
 
         Pedestrian dead reckoning, no WiFi: steps from the accelerometer, step lengths by
         Weinberg's model, headings from the orientation sensor and the gyroscope fused
-        (wifislam.data.pdr). One row per step: trace,time,x,y,heading (metres from the walk's
+        (wifislam.walks.pdr). One row per step: trace,time,x,y,heading (metres from the walk's
         start, east/north of magnetic north; heading in degrees counter-clockwise from east),
         plus x_true,y_true where the file has ground truth. Also writes TRACK.png: the tracks,
         and each rigidly aligned to its ground truth (the shape the steps alone give)."""
@@ -124,7 +124,7 @@ def _truth_at(trace, w, at):
 def cmd_pdr(args):
     import numpy as np
 
-    from ..data.pdr import pdr
+    from ..walks.pdr import pdr
     from ..io import write_text
 
     walks, label = _pdr_walks(args)
@@ -253,7 +253,7 @@ def register(add) -> None:
     p.add_argument("--weinberg-k", type=positive_float, default=None, metavar="K",
                    help="Weinberg's step-length constant (default "
                         f"{WEINBERG_K:g}, fitted on training walks: see "
-                        "wifislam.data.pdr)")
+                        "wifislam.walks.pdr)")
     p.add_argument("--quiet", action="store_true", help="no messages on stdout")
 
     p = add("data", "download public data sets (checked by sha256) into the cache or a folder", cmd_data, EXAMPLES_DATA)

@@ -2,7 +2,7 @@
 one map.
 
 A walk is **joined** when WiFi loop closures that the fitted map agrees with (the two scans at
-most ``ACCEPT_SDS x CLOSURE_SD`` = 4 m apart in the map, :func:`~wifislam.models.placement.
+most ``ACCEPT_SDS x CLOSURE_SD`` = 4 m apart in the map, :func:`~wifislam.walks.placement.
 walk_groups`) chain it to the map's largest group of walks. A walk that is not joined was placed
 by its radio model or the similarity vote alone: its place on the map is a guess, and it is said
 so (``fit.json``, ``walks.csv``, the figure), not drawn as if placed. The pose graph
@@ -55,7 +55,7 @@ def walk_diagnosis(model, trace) -> WalkDiagnosis | None:
             group = np.empty(W, np.int64)
             group[order] = np.arange(W)  # each walk its own group, 0 the one with most scans
         else:
-            from ..models.placement import walk_groups
+            from ..walks.placement import walk_groups
 
             rssi = trace.select_aps(model.ap_ids_).rssi
             group = walk_groups(rssi, np.asarray(model.latent_mean_[:, :2], float), seg,

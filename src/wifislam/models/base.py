@@ -15,7 +15,7 @@ trace, see :func:`wifislam.concatenate`) without using its ground truth, and kee
 * ``train_signals_`` (n, p): the training scans' signals (preprocessed, in ``ap_ids_`` order);
 * ``train_positions_``: the training scans' ground truth *for evaluation only* (None if absent);
 * ``train_scan_hashes_`` (n,): each training scan's content hash (:func:`scan_hashes`), that
-  tells a training scan in any file (:func:`wifislam.workflow.scoring.training_overlap`); None
+  tells a training scan in any file (:func:`wifislam.evaluation.overlap.training_overlap`); None
   for a model saved without them;
 * ``degenerate_``: why the map is degenerate (:func:`map_collapse`: nearly every scan in one
   spot), or None; ``fit`` warns with it.

@@ -37,19 +37,21 @@ import numpy as np
 from .._jax import jax, jnp
 from ..data.trace import ScanTrace
 from ..errors import WifiSlamError
+from ..walks.closures import wifi_closures
+from ..walks.graph import refine_placement
+from ..walks.odometry import HEADING_OFFSET_SD, Odometry
+from ..walks.placement import PLACEMENTS, place_walks_for_fit
+from ..walks.vote import align_to_anchors
 from . import diversity, gp, not_heard
 from . import odometry as odo_prior
 from .base import PreparedData
-from .closures import wifi_closures
 from .bound import (SparsePosterior, bound_from_stats, mask_for_fit, posterior_from_stats,
                     predict_f, streaming_stats)
 from .gp.objective import negative_objective, prior_terms_jit, terms_at
 from .gp.parameters import unpack_jit
 from .fitting import FitProgress, FitResult, minimize
 from .gp_base import GPLatentModel, initial_variances, unconstrain
-from .graphslam import refine_placement
 from .init import check_init, initial_latents, kmeans_inducing
-from .placement import PLACEMENTS, place_walks_for_fit
 from .stages import stage
 
 __all__ = ["DGLVM", "BayesianGPLVM"]
@@ -57,7 +59,7 @@ __all__ = ["DGLVM", "BayesianGPLVM"]
 #: above this many scans the diversity term uses the minibatch (block) estimate of log det R
 EXACT_LOGDET_MAX_N = 600
 #: ``odometry_placement`` values: "pose_graph" (the default) is "path_loss" with the pose graph
-#: refining the vote's map where the vote joined every walk (:func:`.graphslam.refine_placement`)
+#: refining the vote's map where the vote joined every walk (:func:`wifislam.walks.graph.refine_placement`)
 ODOMETRY_PLACEMENTS = ("pose_graph",) + PLACEMENTS
 
 
@@ -71,7 +73,7 @@ _predict_jit = jax.jit(predict_f)
 class _OdometryData(PreparedData):
     """Prepared data with the trace's odometry (for test-time inference of an odometry model)."""
 
-    odometry: odo_prior.Odometry | None = None
+    odometry: Odometry | None = None
 
 
 #: ``preprocessing="auto"`` of an odometry model treats an AP not heard as a censored reading up
@@ -125,7 +127,7 @@ class DGLVM(GPLatentModel):
         :func:`.priors.motion_penalty`. 1.0 was chosen on simulated floors (train half, 6 seeds)
     odometry : the odometry prior (:mod:`.odometry`, needs ``latent_dim=2`` and inertial streams
         for every walk, ``trace.inertial``): latent positions in metres that follow each walk's
-        pedestrian dead reckoning (:mod:`wifislam.data.pdr`), with a learned heading offset,
+        pedestrian dead reckoning (:mod:`wifislam.walks.pdr`), with a learned heading offset,
         step-length factor and heading drift per walk. It replaces the dynamics prior (the
         ``dynamics`` setting is then ignored); diversity and motion priors still apply. The
         latent means start at the PDR tracks, placed relative to each other by WiFi similarity
@@ -135,7 +137,7 @@ class DGLVM(GPLatentModel):
         Each walk also gets a signal offset on every AP (:data:`.odometry.AP_OFFSET_SD`), and the
         WiFi loop closures between walks enter the objective (``closure_weight``).
     odometry_noise : multiplier of the PDR displacement variances (1 = the PDR noise model of
-        :func:`wifislam.data.pdr.displacements_at`, whose heading error of 0.25 rad per scan
+        :func:`wifislam.walks.pdr.displacements_at`, whose heading error of 0.25 rad per scan
         interval was fitted with each walk only rigidly aligned, so it counts the slowly varying
         heading error that the per-walk offset and drift now model). 0.1: measured with
         ``benchmarks/odometry_maps.py``, IPIN 2023 median map ATE 2.6 m against 3.2 m at 1.0
@@ -143,14 +145,14 @@ class DGLVM(GPLatentModel):
         the per-AP signal offsets and missing readings (no closures): 1.55 m at 0.1, 1.69 m at
         0.3 and at 1.0
     closure_weight : with odometry, the weight of the WiFi loop closures' robust likelihood in
-        the objective (:func:`.closures.closure_penalty`: the pose graph's closures, Cauchy loss,
+        the objective (:class:`.gp.Closures`: the pose graph's closures, Cauchy loss,
         sd 2 m; evaluated at the latent means; the "svi" solver estimates it per batch,
         :class:`.gp.MinibatchClosures`); 1 = the likelihood
         as it is, 0 = none. IPIN 2023 median map ATE 1.55 m without, 1.46 m with (README)
     odometry_placement : how the walks are placed before the fit
-        (:func:`.placement.place_walks_for_fit`): "pose_graph" (default): the WiFi-similarity
+        (:func:`wifislam.walks.placement.place_walks_for_fit`): "pose_graph" (default): the WiFi-similarity
         vote; where it joined every walk (its closures connect them all: the repetitions of a
-        route), then the pose graph of the WiFi closures (:func:`.graphslam.refine_placement`;
+        route), then the pose graph of the WiFi closures (:func:`wifislam.walks.graph.refine_placement`;
         IPIN 2023 routes 02 / 03 2.39 / 4.57 -> 1.10 / 1.74 m; not with ``closure_weight=0``,
         which leaves the fit without closures), else each walk moved rigidly by a
         log-distance path-loss model with unknown APs (ILC F4 / F5 starting maps 0.61 / 0.75 ->
@@ -167,7 +169,7 @@ class DGLVM(GPLatentModel):
 
     With odometry, the fitted attributes ``heading_offset_`` (radians), ``step_scale_``,
     ``heading_drift_`` (rad/s), each one per walk (segment id), and ``odometry_`` (the
-    :class:`.odometry.Odometry` used) are set; without, they are None. ``transform`` and
+    :class:`wifislam.walks.odometry.Odometry` used) are set; without, they are None. ``transform`` and
     ``localize`` of a trace with inertial streams infer its walks jointly under their own odometry
     (each with its own heading offset, step factor and drift); without them, scans are inferred
     independently under a Gaussian with the training map's mean and spread.
@@ -308,14 +310,14 @@ class DGLVM(GPLatentModel):
         return None if b >= n else jnp.asarray(diversity.block_partition(n, b, seed))
 
     # ------------------------------------------------------------------ fitting
-    def fit_with_odometry(self, trace: ScanTrace, odometry: odo_prior.Odometry, *,
+    def fit_with_odometry(self, trace: ScanTrace, odometry: Odometry, *,
                           anchors=None, checkpoint=None, should_stop=None, resume=None):
-        """:meth:`fit` (``odometry=True``) with the given :class:`.odometry.Odometry` of
+        """:meth:`fit` (``odometry=True``) with the given :class:`wifislam.walks.odometry.Odometry` of
         ``trace``'s scans (displacements and variances) instead of the PDR of
         ``trace.inertial``: another dead-reckoning source, or a simulation. Returns self."""
         if not self.odometry:
             raise WifiSlamError("fit_with_odometry needs a model with odometry=True")
-        if not isinstance(odometry, odo_prior.Odometry):
+        if not isinstance(odometry, Odometry):
             raise WifiSlamError(f"odometry must be an Odometry, got {type(odometry).__name__}")
         return self._fit_with(trace, {"anchors": anchors, "odometry": odometry},
                               checkpoint=checkpoint, should_stop=should_stop, resume=resume)
@@ -355,12 +357,12 @@ class DGLVM(GPLatentModel):
                 best = (res, aux, seed)
         return best
 
-    def _fit_odometry(self, trace: ScanTrace, anchors=None, odo=None) -> odo_prior.Odometry:
+    def _fit_odometry(self, trace: ScanTrace, anchors=None, odo=None) -> Odometry:
         """The odometry of the training scans: ``odo`` (given to :meth:`fit_with_odometry`), else
-        the PDR of the trace's inertial streams (:meth:`.odometry.Odometry.from_trace`)."""
+        the PDR of the trace's inertial streams (:meth:`wifislam.walks.odometry.Odometry.from_trace`)."""
         if odo is None:
             with stage(f"dead reckoning (PDR) of {trace.n_segments} walk(s)"):
-                odo = odo_prior.Odometry.from_trace(trace)
+                odo = Odometry.from_trace(trace)
         if odo.n_scans != trace.n_scans or not np.array_equal(odo.segment, trace.segment):
             raise WifiSlamError(f"the odometry has {odo.n_scans} scans (or other walks) but trace "
                                 f"'{trace.name}' has {trace.n_scans}: it must be of the same scans")
@@ -383,7 +385,7 @@ class DGLVM(GPLatentModel):
 
     def _with_closures(self, trace: ScanTrace, odo):
         """``odo`` with the WiFi loop closures between its walks
-        (:func:`.closures.wifi_closures`, the pose graph's defaults) when ``closure_weight`` > 0
+        (:func:`wifislam.walks.closures.wifi_closures`, the pose graph's defaults) when ``closure_weight`` > 0
         and there are two or more walks."""
         if not float(self.closure_weight) > 0 or odo.n_walks < 2:
             return odo
@@ -392,7 +394,7 @@ class DGLVM(GPLatentModel):
 
     def _odometry_init(self, trace: ScanTrace, prep: PreparedData, odo):
         """Initial latent means in metres and heading offsets (W,): an init array as it is (with
-        offsets 0), else the PDR tracks placed by :func:`.placement.place_walks_for_fit` with
+        offsets 0), else the PDR tracks placed by :func:`wifislam.walks.placement.place_walks_for_fit` with
         ``odometry_placement`` (offsets = the rotations found)."""
         theta = np.zeros(odo.n_walks)
         if not isinstance(self.init, str):
@@ -420,7 +422,7 @@ class DGLVM(GPLatentModel):
                                 "weakest reading or missed (preprocessing 'censored')")
         for w, a in angles.items():
             theta[w] = a
-        return odo_prior.align_to_anchors(X, theta, odo)
+        return align_to_anchors(X, theta, odo)
 
     def _initial_params(self, prep: PreparedData, seed: int, K_bc, X_odo=None, n_walks=0):
         Y = prep.Y
@@ -452,7 +454,7 @@ class DGLVM(GPLatentModel):
             params[not_heard.PARAM] = np.log(eps / (1.0 - eps))
         if X_odo is not None:  # raw per-walk parameters: factor 1, no drift, no signal offset
             params.update(odo_prior.initial_walk_params(n_walks, Y.shape[1]))
-            params["odo_heading"] = np.asarray(X_odo[1], float) / odo_prior.HEADING_OFFSET_SD
+            params["odo_heading"] = np.asarray(X_odo[1], float) / HEADING_OFFSET_SD
         return {k: jnp.asarray(v, dtype=jnp.float64) for k, v in params.items()}
 
     def _data_dict(self, prep: PreparedData):
@@ -490,7 +492,7 @@ class DGLVM(GPLatentModel):
           exact), :class:`.gp.Motion` (``motion_prior``, reported at 0 too) and, with
           ``odometry`` that has closures and ``closure_weight`` > 0, :class:`.gp.Closures`.
 
-        odometry : the fit's :class:`.odometry.Odometry` (with its closures), or None
+        odometry : the fit's :class:`wifislam.walks.odometry.Odometry` (with its closures), or None
 
         A subclass may extend the result (:meth:`.gp.Objective.with_penalty`) to fit more terms.
         """
@@ -519,8 +521,7 @@ class DGLVM(GPLatentModel):
         :meth:`build_objective` read)."""
         data = self._data_dict(prep)
         if odo is not None:
-            data["odometry"] = odo_prior.odometry_arrays(odo, self.odometry_noise, heard,
-                                                         self.closure_weight)
+            data["odometry"] = odo_prior.odometry_arrays(odo, self.odometry_noise, heard)
         return data
 
     def _fit_once(self, prep, seed, K_bc, budget, checkpoint, should_stop, resume=None, odo=None,
@@ -635,8 +636,7 @@ class DGLVM(GPLatentModel):
         odometry's arrays without ``heard``), on the device."""
         small = {"times": jnp.asarray(prep.times), "segment": jnp.asarray(prep.segment)}
         if odo is not None:
-            small["odometry"] = odo_prior.odometry_arrays(odo, self.odometry_noise, None,
-                                                          self.closure_weight)
+            small["odometry"] = odo_prior.odometry_arrays(odo, self.odometry_noise, None)
         return small
 
     def _streamed_aux(self, res, prep, small, odo, heard, objective, fixed_tau):
@@ -779,7 +779,7 @@ class DGLVM(GPLatentModel):
         model.heading_offset_ = model.step_scale_ = model.heading_drift_ = None
         model.signal_offset_ = None
         if "odometry/displacements" in arrays:
-            model.odometry_ = odo_prior.Odometry(
+            model.odometry_ = Odometry(
                 arrays["odometry/displacements"], arrays["odometry/variances"],
                 arrays["odometry/times"], arrays["odometry/segment"])
             if "odometry/anchor_index" in arrays:
@@ -795,7 +795,7 @@ class DGLVM(GPLatentModel):
         own odometry when every walk has inertial streams."""
         data = super()._prepare(trace, warn)
         if getattr(self, "odometry_", None) is not None and trace.has_inertial:
-            data = _OdometryData(**vars(data), odometry=odo_prior.Odometry.from_trace(trace))
+            data = _OdometryData(**vars(data), odometry=Odometry.from_trace(trace))
         return data
 
     def _infer(self, data: PreparedData, joint: bool | None = None, max_iter: int = 150):

@@ -8,8 +8,8 @@ WiFi edges join poses with similar signal strength, and solve it by least square
 keeps every walk's dead-reckoned track as it is, up to a per-walk pose (a rotation and a
 translation, a step factor and a slow heading drift):
 
-* **walk poses.** A walk ``w``'s pedestrian dead reckoning (:mod:`wifislam.data.pdr`, through
-  :meth:`.odometry.Odometry.from_trace`) gives its displacements ``d_i`` between consecutive scans.
+* **walk poses.** A walk ``w``'s pedestrian dead reckoning (:mod:`wifislam.walks.pdr`, through
+  :meth:`wifislam.walks.odometry.Odometry.from_trace`) gives its displacements ``d_i`` between consecutive scans.
   Its scans are placed at::
 
       x_i = t_w + s_w sum_{k <= i, k in w} R(theta_w + omega_w tau_k) d_k
@@ -24,7 +24,7 @@ translation, a step factor and a slow heading drift):
   ``N(0, HEADING_DRIFT_SD^2)``, ``tau_k`` as in :mod:`.odometry`: seconds from the walk's midpoint).
   With neither option a walk is rigid. ``theta_w - theta_anchor ~ N(0, HEADING_OFFSET_SD^2)``
   (the PDR headings are all in the magnetic frame, so walks need only small rotations relative to
-  each other); ``t_w`` has a broad prior (sd :data:`~.odometry.START_SD`) about its starting
+  each other); ``t_w`` has a broad prior (sd :data:`~wifislam.walks.odometry.START_SD`) about its starting
   value, which only keeps a walk without closures where it started. The walk with the most scans
   (the reference walk, ``anchor_walk_``) carries the **gauge prior** (sd :data:`GAUGE_SD` on
   its rotation and translation about their starting values): it fixes the frame the problem
@@ -36,7 +36,7 @@ translation, a step factor and a slow heading drift):
   ``"walk_pairs"``, of the scans of the other's walk). Similarity is offset-invariant: every
   walk's readings are shifted so that its median heard reading is the common median (two phone
   models differ by ~6 dB), then compared by the weighted Jaccard similarity of
-  :func:`.odometry.signal_similarity`. A pair needs at least ``min_common_aps`` APs heard in both
+  :func:`wifislam.walks.similarity.signal_similarity`. A pair needs at least ``min_common_aps`` APs heard in both
   scans, and a similarity at least the ``closure_quantile`` of all the candidate pairs'.
 * **Robust least squares.** A closure ``c = (i, j)`` costs ``rho(q_c)`` of its squared
   standardised distance ``q_c = |x_i - x_j|^2 / closure_sd^2``, with ``rho`` the ``loss`` of
@@ -51,7 +51,7 @@ translation, a step factor and a slow heading drift):
 * **Anchors** (``fit(trace, anchors=...)``, :class:`~wifislam.data.anchors.Anchors`: a few
   known positions, each tied to the scan of its walk nearest in time by
   :meth:`~wifislam.data.anchors.Anchors.match`). As in the DGLVM's odometry model, anchor ``a``
-  at scan ``i`` adds the 2-vector residual ``(x_i - a) / ANCHOR_SD`` (:data:`~.odometry.ANCHOR_SD`,
+  at scan ``i`` adds the 2-vector residual ``(x_i - a) / ANCHOR_SD`` (:data:`~wifislam.walks.odometry.ANCHOR_SD`,
   1 m), a plain square, **not robustified**: anchors are few and chosen by the user, and with one
   or two of them nothing else fixes the frame, so there is no redundancy a robust loss could use
   to discount a wrong one (it would only make the frame's cost non-convex); a wrong anchor pulls
@@ -59,13 +59,13 @@ translation, a step factor and a slow heading drift):
   translation, two or more its rotation too (the map's frame is then the anchors', the
   building's; the walks' heading offsets keep their prior relative to the reference walk, and a
   walk with no closure keeps its broad prior about its start). The start is moved onto the
-  anchors first (:func:`.odometry.align_to_anchors`: translated onto one anchor, or the rigid
+  anchors first (:func:`wifislam.walks.vote.align_to_anchors`: translated onto one anchor, or the rigid
   least-squares fit of the anchored scans onto two or more, Umeyama 1991).
-* **Initialisation** (``init="path_loss"``, the default; :mod:`.placement`, the same start as
-  the DGLVM's odometry prior): :func:`.odometry.place_walks` (each walk's PDR track rotated
+* **Initialisation** (``init="path_loss"``, the default; :mod:`wifislam.walks.placement`, the same start as
+  the DGLVM's odometry prior): :func:`wifislam.walks.vote.place_walks` (each walk's PDR track rotated
   and translated onto the walks already placed by a kernel vote over its matches), then, unless
   that joined every walk, every walk moved rigidly so that one log-distance path-loss model with
-  unknown APs explains all the readings, the missed ones included (:mod:`.path_loss`): on
+  unknown APs explains all the readings, the missed ones included (:mod:`wifislam.walks.path_loss`): on
   floors whose walks share few places the vote misplaces most walks, and the radio model ties
   walks that hear the same APs at any distance. ``init="place_walks"``: the vote alone; or,
   with ``init`` an (n, 2) array, each walk's track rigidly fitted to those positions; with
@@ -76,8 +76,8 @@ translation, a step factor and a slow heading drift):
   and goes, a stretch of short steps). A second stage therefore gives every scan its own position,
   tied to the previous scan of its walk by an **odometry edge** (Huang et al.'s graph: the fitted
   step ``s_w R(theta_w + omega_w tau_i) d_i`` with the PDR's own variance of that displacement,
-  :func:`wifislam.data.pdr.displacements_at`, times ``odometry_noise``), the same robust closures
-  and anchors, started from the first stage's map (:func:`.pose_graph.relax_walks`; sparse, O(n)
+  :func:`wifislam.walks.pdr.displacements_at`, times ``odometry_noise``), the same robust closures
+  and anchors, started from the first stage's map (:func:`wifislam.walks.pose_graph.relax_walks`; sparse, O(n)
   per iteration). The walk parameters (``heading_offset_``, ``step_scale_``, ...) are the first
   stage's.
 
@@ -86,51 +86,6 @@ After the fit, a closure is **accepted** when its placed scans are at most
 with accepted closures between them form connected components; the largest (by scans) is the
 main map, and a walk is **joined** (``joined_``) when it is in it (a walk with no accepted closure
 is a component of its own, joined only when nothing else is larger).
-
-The defaults were chosen on simulated floors only, never on the real phone traces
-(``benchmarks/graphslam_maps.py --simulated``: :func:`wifislam.data.simulator.simulate` with
-``imu=True``, walkers at 1 m/s, a device offset per walk, 3 seeds; scenarios ``loops``: 6 walks
-that overlap a lot on two loop floors, ``mall``: 12 short walks on a 60 x 40 m grid, ``noisy-mall``:
-20 shorter walks on a 120 x 80 m grid with a harsh radio map). Median ATE after a similarity
-transform, defaults: 0.84 / 1.47 / 15.7 m (loops / mall / noisy mall; the starting placement:
-2.1 / 5.2 / 18.7 m). ``closure_quantile=0`` (every mutual-neighbour pair): 0.5 gave 0.96 / 2.12 /
-18.6 m. The Cauchy loss: ``soft_l1`` and ``linear`` are as good where closures are right, worse
-on the noisy mall (16.7, 17.7 m). ``heading_drift=True``: 1.12 / 1.49 / 15.7 m without;
-``step_scale``: 1.45 / 1.97 / 15.6 m without. ``closure_scope="global"``: per pair of walks the
-loop floors' maps are a little better (0.70 m), but where most walk pairs share no place every
-pair still gets its "closures", most of them false, and the walks are pulled into one blob
-(6.9 m on the mall, 30.7 m on the noisy mall). ``closure_neighbors=2``, ``closure_sd=2`` m and
-``min_common_aps=3``: the alternatives tried (1 or 3; 1, 3 or 5 m; 5) were within ~0.1 m on the
-first two scenarios and no better on the third (3 neighbours: 18.3 m; 1 m: 19.2 m; 3-5 m:
-15.0-15.4 m, kept at 2 m).
-Rechecked with the PDR's cadence term and the path-loss start (defaults 0.88 / 1.71 / 14.4 m, the
-similarity vote 2.09 / 4.67 / 18.1 m): 3 neighbours 0.79 / 1.54 / 19.0 m, still worse on the
-noisy mall (on the IPIN logs it gave 1.19 m against 1.55 m: not chosen there); closures within a
-walk (``within_walk_gap_s`` 30 or 60 s) change nothing on these floors, whose walks do not come
-back to a place, and not on walks that do (``benchmarks/graphslam_maps.py`` scenario
-``revisits``: 1.58 m against 1.56 m); on IPIN, 60 s gave 1.30 m, better on 3 routes and worse on
-3: not the default.
-**The flexible walks** (``odometry_noise``) and the centred step factors, on the same simulated
-floors (loops / mall / noisy mall / revisits; median ATE after a similarity, then after a rigid
-transform): rigid walks (``None``) 0.88 / 1.72 / 14.1 / 1.57 m and 1.32 / 1.83 / 14.2 / 2.53 m;
-**1** (the default) 0.68 / 1.67 / 14.2 / 0.63 m and 0.98 / 1.72 / 14.2 / 1.71 m; 4: 0.58 / 1.59 /
-14.3 / 0.47 m and 0.79 / 1.60 / 14.4 / 1.41 m; 8: 0.58 / 1.58 / 14.1 / 0.47 m and 0.68 / 1.59 /
-14.6 / 1.20 m (2: between 1 and 4; 16: mixed, worse than 8 but for the mall's similarity ATE). With
-free step factors (before they were centred) the rigid ATE of 4 was worse than that of 1 on three
-of the four floors: the maps shrank. The simulated floors alone would take 4-8: their closures are
-all true (of the accepted closures, the share whose scans are truly within 5 m of each other is
-1.00), and the looser the odometry edges, the more the walks follow them; on the noisy mall, whose
-closures are 0.88-0.91 true, 1, 4 and 8 are within 0.2 m of each other after a similarity and 0.4 m
-after a rigid transform. The default is nevertheless **1**, the PDR's own displacement variance
-(its noise model, fitted on the ILC F4 walks) with no factor: on the IPIN logs, the real walks
-these settings are for, every larger value was worse (similarity / rigid ATE, median over the 7
-routes: 1.03 / 1.30 m with 1, 1.15 / 1.38 m with 2, 1.31 / 1.43 m with 4, 1.49 / 1.84 m with 8,
-1.77 / 2.52 m with 16; rigid walks 1.55 / 1.57 m). That is a choice informed by the IPIN
-development logs (as the DGLVM's ``odometry_noise`` is); the held-out phone data scores it. The
-flexible walks shift the balance of the other settings a little (measured with free step factors):
-on the noisy mall a closure quantile of 0.5 or 0.8 gave 9.6 / 9.3 m against 14.5 m, but 0.85 / 2.09
-/ 0.82 m and 1.31 / 4.23 / 1.20 m on the other three (not changed); 3 closure neighbours 0.61 /
-1.44 / 19.0 / 0.50 m (still worse on the noisy mall).
 
 **New scans** (:meth:`GraphSLAM.transform`, :meth:`~.base.LatentModel.localize`) are first
 placed by WiFi alone: the similarity-weighted mean of the map positions of their ``n_neighbors``
@@ -142,15 +97,7 @@ walks' median factor, sd 10 %) robustly fitted to its scans' WiFi placements (:f
 Cauchy IRLS, each placement trusted to ``closure_sd`` plus its own spread), the variance from the
 residuals. A walk without inertial streams, whose PDR fails, or with fewer than
 :data:`MIN_TRACK_SCANS` WiFi-placed scans keeps the WiFi placements. ``localize`` then follows the
-package's protocol (the nearest training scan; its ground truth where the model has it). The
-step factor's freedom matters: the held-out simulated walks' PDR tracks below are 0.85-1.14 times
-the true length, and a rigid fit alone placed 4 of the 6 worse than WiFi did. Measured on simulated
-floors only while building it (5 walks round the default loop, seeds 0-2, walk 2 or 4 held out,
-the others fitted; a one-off check, not a benchmark script): mean error after the training map's
-rigid alignment 0.57-1.41 m with the PDR track against 0.91-3.38 m by WiFi alone (seed 0, walk
-4 is ``tests/models/test_graphslam.py``'s case: 0.66 against 0.93 m). On IPIN (each repetition
-left out in turn, ``benchmarks/graphslam_maps.py --leave-one-out``): median per-walk mean error
-1.99 m against 3.24 m (on the map with rigid walks: 1.90 against 3.23 m).
+package's protocol (the nearest training scan; its ground truth where the model has it).
 
 Cost: O(n^2 p) for the similarities (one n x n matrix), then a few Gauss-Newton steps on
 ``5 W`` unknowns and, for the flexible walks, 5-15 sparse ones on ``2 n`` (under a second for
@@ -172,304 +119,21 @@ import numpy as np
 
 from ..data.trace import ScanTrace
 from ..errors import WifiSlamError
+from ..walks.closures import ACCEPT_SDS, CLOSURE_SD, walk_components, wifi_closures
+from ..walks.graph import (ODOMETRY_NOISE, WalkGraph, reference_walk, solve_walk_graph,
+                           start_table)
+from ..walks.odometry import Odometry
+from ..walks.placement import PLACEMENTS, place_walks_for_fit
+from ..walks.pose_graph import LOSSES
+from ..walks.similarity import levelled_dbm, signal_similarity
+from ..walks.tracks import MIN_TRACK_SCANS, VAR_FLOOR, pdr_at_scans, place_track, rigid_fit
+from ..walks.vote import align_to_anchors
 from .base import LatentModel, PreparedData
-from .closures import ACCEPT_SDS, CLOSURE_SD, levelled_dbm, walk_components, wifi_closures
 from .fit_records import FitResult
-from .odometry import (ANCHOR_SD, HEADING_DRIFT_SD, HEADING_OFFSET_SD, START_SD, STEP_SCALE_SD,
-                       Odometry, align_to_anchors, previous_scan, signal_similarity)
-from .placement import PLACEMENTS, place_walks_for_fit
-from .pose_graph import (GAUGE_SD, LOSSES, closure_terms, relax_walks, robust_factor,
-                         robust_loss)
 from .stages import stage
 
-__all__ = ["GraphSLAM", "solve_walk_graph", "refine_placement", "WalkGraphSolution",
-           "wifi_closures", "levelled_dbm",
-           "walk_components", "robust_loss",
-           "robust_factor", "place_track", "pdr_at_scans", "GAUGE_SD", "ACCEPT_SDS", "LOSSES",
-           "MIN_TRACK_SCANS"]
+__all__ = ["GraphSLAM"]
 
-#: smallest variance of a new scan's placement, m^2
-VAR_FLOOR = 0.01
-#: the default ``odometry_noise``: the flexible walks' odometry edges have the PDR's own
-#: displacement variances (:func:`wifislam.data.pdr.displacements_at`, chosen on ILC F4), unscaled
-ODOMETRY_NOISE = 1.0
-#: relative tolerances of the solver (the cost's last digits creep on for hundreds of
-#: evaluations with distance residuals, with no visible change in the map)
-FTOL = 1e-6
-#: the walk-pose parameters, in their column order (per walk)
-_PARAMS = ("theta", "tx", "ty", "log_scale", "drift")
-
-
-# ----------------------------------------------------------------------------- the pose graph
-
-class _Graph:
-    """Scan positions from walk poses, and the residuals of the pose graph."""
-
-    def __init__(self, odo: Odometry, pairs, anchor, start, closure_sd, step_scale, drift,
-                 loss="cauchy"):
-        """``anchor``: the reference walk (the gauge prior's); the anchors (known positions) are
-        ``odo``'s (:meth:`.odometry.Odometry.with_anchors`)."""
-        self.loss = loss
-        self.seg = np.asarray(odo.segment)
-        self.n = self.seg.shape[0]
-        self.W = int(self.seg.max()) + 1
-        self.first = previous_scan(self.seg) < 0
-        self.d = np.where(self.first[:, None], 0.0, np.asarray(odo.displacements, float))
-        t = np.asarray(odo.times, float)
-        tau = np.zeros(self.n)
-        for s in np.unique(self.seg):
-            rows = self.seg == s
-            tau[rows] = t[rows] - 0.5 * (t[rows].min() + t[rows].max())
-        self.tau = tau
-        self.order = np.lexsort((np.arange(self.n), self.seg))  # walk by walk, array order within
-        self.pairs = np.asarray(pairs, np.int64).reshape(-1, 2)
-        self.anchor = int(anchor)
-        self.start = np.asarray(start, float)  # (W, 5) starting values
-        self.sd = float(closure_sd)
-        free = [True, True, True, bool(step_scale), bool(drift)]
-        self.free = np.array(free)
-        self.walks_present = np.isin(np.arange(self.W), self.seg)
-        k = odo.n_anchors
-        self.anchor_index = (np.zeros(0, np.int64) if not k else np.asarray(odo.anchor_index))
-        self.anchor_xy = np.zeros((0, 2)) if not k else np.asarray(odo.anchor_xy, float)
-        # the gauge prior on the reference walk's (rotation, tx, ty): one anchor fixes the
-        # translation, two the rotation too
-        self.gauge = np.array([k < 2, k < 1, k < 1])
-        # the step factors' geometric mean is 1 (the map has the PDR's scale) unless two or more
-        # anchors give the scale
-        self.centre = bool(step_scale) and k < 2
-
-    # parameter vector <-> (W, 5) table
-    def pack(self, table):
-        return np.asarray(table, float)[:, self.free].reshape(-1)
-
-    def unpack(self, z):
-        table = self.start.copy()
-        table[:, self.free] = np.asarray(z, float).reshape(self.W, int(self.free.sum()))
-        return table
-
-    def _walk_sums(self, values):
-        """(n, ...) cumulative sums of ``values`` over each walk's scans up to each scan."""
-        o = self.order
-        v = values[o]
-        cum = np.cumsum(v, axis=0)
-        ws = self.seg[o]
-        starts = np.flatnonzero(np.r_[True, ws[1:] != ws[:-1]])
-        base = np.repeat(cum[starts] - v[starts], np.diff(np.r_[starts, len(o)]), axis=0)
-        out = np.empty_like(v)
-        out[o] = cum - base
-        return out
-
-    def log_scales(self, table):
-        """(W,) each walk's log step factor: the raw ``log_scale`` column, centred over the walks
-        (geometric mean 1) when ``centre``."""
-        ls = np.asarray(table, float)[:, 3]
-        if not self.centre:
-            return ls
-        return ls - ls[self.walks_present].mean()
-
-    def _tracks(self, table):
-        """(X (n, 2), C (n, 2), D (n, 2)): the placed scans; each walk's rotated, unscaled
-        cumulative steps ``C_i = sum_k R(phi_k) d_k``; and ``D_i = sum_k tau_k R(phi_k) d_k``."""
-        th, tx, ty, _, om = (table[:, k] for k in range(5))
-        ls = self.log_scales(table)
-        w = self.seg
-        phi = th[w] + om[w] * self.tau
-        c, s = np.cos(phi), np.sin(phi)
-        rot = np.c_[c * self.d[:, 0] - s * self.d[:, 1], s * self.d[:, 0] + c * self.d[:, 1]]
-        C = self._walk_sums(rot)
-        D = self._walk_sums(self.tau[:, None] * rot) if self.free[4] else np.zeros_like(C)
-        X = np.exp(ls[w])[:, None] * C + np.c_[tx, ty][w]
-        return X, C, D
-
-    def positions(self, table):
-        return self._tracks(table)[0]
-
-    def closure_distances(self, X):
-        i, j = self.pairs[:, 0], self.pairs[:, 1]
-        return np.linalg.norm(X[i] - X[j], axis=1)
-
-    def _priors(self, table):
-        th, tx, ty, ls, om = (table[:, k] for k in range(5))
-        a = self.anchor
-        pri = [(th - th[a]) / HEADING_OFFSET_SD,
-               (tx - self.start[:, 1]) / START_SD, (ty - self.start[:, 2]) / START_SD]
-        if self.free[3]:
-            pri.append(ls / STEP_SCALE_SD)
-        if self.free[4]:
-            pri.append(om / HEADING_DRIFT_SD)
-        gauge = np.array([th[a] - self.start[a, 0], tx[a] - self.start[a, 1],
-                          ty[a] - self.start[a, 2]]) / GAUGE_SD
-        return np.concatenate(pri + [gauge[self.gauge]])
-
-    def _anchors(self, X):
-        """(k, 2) the anchors' residuals ``(X_a - a) / ANCHOR_SD`` (plain squares: see the
-        module docstring, "Anchors")."""
-        return (X[self.anchor_index] - self.anchor_xy) / ANCHOR_SD
-
-    def residuals(self, z):
-        """Closures (2 m), anchors (2 k), priors and gauge, in that order."""
-        table = self.unpack(z)
-        X = self.positions(table)
-        close = closure_terms(X, self.pairs, self.sd, self.loss)[0]
-        return np.concatenate([close.reshape(-1), self._anchors(X).reshape(-1),
-                               self._priors(table)])
-
-    def cost_terms(self, z) -> dict:
-        """The cost (half the sum of squares) split into closures, anchors and priors."""
-        r = self.residuals(z)
-        m = 2 * self.pairs.shape[0]
-        a = m + 2 * self.anchor_index.shape[0]
-        return {"closures": 0.5 * float(r[:m] @ r[:m]), "anchors": 0.5 * float(r[m:a] @ r[m:a]),
-                "priors": 0.5 * float(r[a:] @ r[a:])}
-
-    def jacobian(self, z):
-        """The residuals' Jacobian (dense), in closed form."""
-        table = self.unpack(z)
-        X, C, D = self._tracks(table)
-        w = self.seg
-        scale = np.exp(self.log_scales(table))[w][:, None]
-        perp = lambda v: np.c_[-v[:, 1], v[:, 0]]  # noqa: E731  d R(phi) / d phi = R' = perp R
-        # dX_i / d(theta, tx, ty, log s, omega) of each scan's own walk: (n, 5, 2)
-        dX = np.zeros((self.n, 5, 2))
-        dX[:, 0] = scale * perp(C)
-        dX[:, 1, 0] = 1.0
-        dX[:, 2, 1] = 1.0
-        dX[:, 3] = scale * C
-        dX[:, 4] = scale * perp(D)
-        dX = dX[:, self.free]
-        k = int(self.free.sum())
-        m = self.pairs.shape[0]
-        i, j = self.pairs[:, 0], self.pairs[:, 1]
-        G = closure_terms(X, self.pairs, self.sd, self.loss)[1]  # d r_c / d X_i = -d r_c / d X_j
-        n_pri = len(self._priors(table))
-        n_anc = self.anchor_index.shape[0]
-        J = np.zeros((2 * m + 2 * n_anc + n_pri, self.W * k))
-        gi = np.einsum("cab,ckb->cak", G, dX[i])  # (m, 2, k)
-        gj = np.einsum("cab,ckb->cak", G, dX[j])
-        for a in range(2):
-            rows = 2 * np.arange(m) + a
-            for col in range(k):
-                np.add.at(J, (rows, w[i] * k + col), gi[:, a, col])
-                np.add.at(J, (rows, w[j] * k + col), -gj[:, a, col])
-        # anchors: d r_a / d z = dX_a / d z / ANCHOR_SD, in the columns of the anchor's walk
-        if n_anc:
-            a_i = self.anchor_index
-            for c in range(2):
-                rows = 2 * m + 2 * np.arange(n_anc) + c
-                for col in range(k):
-                    J[rows, w[a_i] * k + col] = dX[a_i, col, c] / ANCHOR_SD
-        if self.centre:  # the centred log factor of walk v moves with every raw one: -1/W each
-            ls_col = int(np.flatnonzero(np.flatnonzero(self.free) == 3)[0])
-            present = np.flatnonzero(self.walks_present)
-            own = np.zeros((J.shape[0],))
-            own[:2 * m] = (gi[:, :, ls_col] - gj[:, :, ls_col]).reshape(-1)
-            if n_anc:
-                anc = dX[self.anchor_index, ls_col, :] / ANCHOR_SD
-                own[2 * m:2 * m + 2 * n_anc] = anc.reshape(-1)
-            J[:, present * k + ls_col] -= own[:, None] / present.size
-        # priors: one block of W rows per free parameter, in _PARAMS order; then the gauge
-        sds = [HEADING_OFFSET_SD, START_SD, START_SD, STEP_SCALE_SD, HEADING_DRIFT_SD]
-        row = 2 * m + 2 * n_anc
-        walks = np.arange(self.W)
-        for col, p in enumerate(np.flatnonzero(self.free)):
-            J[row + walks, walks * k + col] += 1.0 / sds[p]
-            if p == 0:  # relative to the anchor's rotation
-                J[row + walks, self.anchor * k] -= 1.0 / sds[p]
-            row += self.W
-        for r_, g_ in enumerate(np.flatnonzero(self.gauge)):  # theta, tx, ty: columns 0-2
-            J[row + r_, self.anchor * k + g_] = 1.0 / GAUGE_SD
-        return J
-
-
-@dataclasses.dataclass(frozen=True)
-class WalkGraphSolution:
-    """What :func:`solve_walk_graph` found."""
-
-    positions: np.ndarray  # (n, 2) the scans' positions
-    table: np.ndarray  # (W, 5) each walk's pose: theta, tx, ty, log scale (raw), drift
-    graph: "_Graph"  # the first stage's graph (its closure distances, anchors)
-    history: list  # the negative cost: at the start, after each stage
-    n_evaluations: int
-    converged: bool
-    message: str
-
-
-def reference_walk(segment) -> int:
-    """The walk with the most scans: the pose graph's reference (its gauge prior)."""
-    walks, counts = np.unique(np.asarray(segment), return_counts=True)
-    return int(walks[np.argmax(counts)])
-
-
-def start_table(X, angles: dict, segment) -> np.ndarray:
-    """(W, 5) walk poses from a placed map ``X`` (n, 2) of rigid PDR tracks and each walk's
-    rotation ``angles`` ({walk: rad}): ``theta`` and the walk's first scan as its translation
-    (a PDR track is 0 at its first scan), step factor and drift 0."""
-    seg = np.asarray(segment)
-    start = np.zeros((int(seg.max()) + 1, 5))
-    for w in np.unique(seg):
-        start[w, 0] = angles[int(w)]
-        start[w, 1:3] = X[np.flatnonzero(seg == w)[0]]
-    return start
-
-
-def refine_placement(odo: Odometry, X, angles: dict):
-    """The pose graph of ``odo``'s walks and WiFi closures (``odo.closures``;
-    :func:`solve_walk_graph` with its defaults: rigid walks with a step factor and a heading drift, then every scan its
-    own pose), started at a placed map ``X`` (n, 2) with its rotations ``angles``: ``(X, angles,
-    phrase)``. The DGLVM's default placement (``odometry_placement="pose_graph"``,
-    :func:`.placement.place_walks_for_fit`'s ``refine_joined``). Anchors are left out here (the
-    caller moves the start onto them afterwards, as it does the vote's).
-
-    Measured on the 7 IPIN 2023 routes (4 walks each, one component; ``benchmarks/
-    odometry_maps.py --datasets IPIN``): the DGLVM's map from the vote alone 2.39 / 4.57 m on
-    routes 02 / 03, from this start 1.10 / 1.74 m (the median over the routes 1.17 m both), the
-    objective at the end higher on 6 of the 7 routes."""
-    free = dataclasses.replace(odo, anchor_index=None, anchor_xy=None)
-    sol = solve_walk_graph(free, odo.closures, reference_walk(odo.segment),
-                           start_table(X, angles, odo.segment))
-    return (sol.positions, {w: float(sol.table[w, 0]) for w in angles},
-            f"the pose graph of its {len(odo.closures):,} closures "
-            f"({sol.n_evaluations} evaluations)")
-
-
-def solve_walk_graph(odo: Odometry, pairs, anchor: int, start, *, closure_sd: float = CLOSURE_SD,
-                     step_scale: bool = True, heading_drift: bool = True, loss: str = "cauchy",
-                     odometry_noise: float | None = ODOMETRY_NOISE,
-                     max_iter: int = 100) -> WalkGraphSolution:
-    """The pose graph (module docstring) of the walks of ``odo`` joined by the closures
-    ``pairs`` (m, 2), started at the walk poses ``start`` (W, 5) (``theta, tx, ty`` of each
-    walk's first scan; 0, 0 for its step factor and drift), with ``anchor`` the reference walk:
-    the walks' poses by robust least squares, then (``odometry_noise`` not None) every scan its
-    own pose (:func:`.pose_graph.relax_walks`)."""
-    from scipy.optimize import least_squares
-
-    graph = _Graph(odo, pairs, anchor, start, float(closure_sd), step_scale, heading_drift, loss)
-    z0 = graph.pack(start)
-    cost0 = 0.5 * float(np.sum(graph.residuals(z0) ** 2))
-    res = least_squares(graph.residuals, z0, jac=graph.jacobian, method="trf",
-                        max_nfev=int(max_iter), x_scale="jac", ftol=FTOL, xtol=FTOL, gtol=FTOL)
-    table = graph.unpack(res.x)
-    X = graph.positions(table)
-    n_eval, converged, message = int(res.nfev), bool(res.status > 0), str(res.message)
-    history = [-cost0, -float(res.cost)]
-    if odometry_noise is not None:  # the second stage: every scan its own pose
-        X, res2 = relax_walks(X, graph.seg, odo.variances, pairs, noise=float(odometry_noise),
-                              closure_sd=float(closure_sd), loss=loss, reference=anchor,
-                              anchor_index=graph.anchor_index, anchor_xy=graph.anchor_xy,
-                              max_iter=int(max_iter), tol=FTOL)
-        history.append(-float(res2.cost))
-        n_eval += int(res2.nfev)
-        converged = converged and bool(res2.status > 0)
-        message = f"{message}; flexible walks: {res2.message}"
-    return WalkGraphSolution(X, table, graph, history, n_eval, converged, message)
-
-
-def _rigid_fit(P, X):
-    """(theta, t) of the rotation + translation that best maps points P (k, 2) onto X (k, 2)
-    about P's first point: ``X ~ R(theta) (P - P0) + t``."""
-    theta, _, t = _weighted_fit(P - P[0], X, np.ones(len(P)))  # equal weights, no scale
-    return theta, t
 
 
 # ----------------------------------------------------------------------------- new walks
@@ -480,118 +144,6 @@ class _WithTrace(PreparedData):
     """Prepared data with the trace they came from (for the new walks' PDR)."""
 
     trace: ScanTrace | None = None
-
-
-def pdr_at_scans(trace: ScanTrace) -> np.ndarray:
-    """(n, 2) each walk's PDR track (:func:`wifislam.data.pdr.pdr`) at its scans, NaN for the
-    scans of a walk without inertial streams, or whose streams give no track."""
-    from ..data.pdr import pdr, positions_at
-
-    out = np.full((trace.n_scans, 2), np.nan)
-    for w, streams in enumerate(tuple(getattr(trace, "inertial", ()) or ())):
-        rows = np.flatnonzero(trace.segment == w)
-        if streams is None or rows.size == 0:
-            continue
-        try:
-            track = pdr(streams)
-        except WifiSlamError:
-            continue  # (too short, a stream missing): this walk is placed by WiFi alone
-        out[rows] = positions_at(track, trace.times[rows])
-    return out
-
-
-def _weighted_fit(P, X, u, theta=None, scale=1.0, scale_sd=None):
-    """(theta, s, t): the rotation, scale and translation minimising
-    ``sum u_i |s R P_i + t - X_i|^2 + ((s - scale) / (scale scale_sd))^2`` in closed form
-    (``theta`` given: not fitted; ``scale_sd`` None: ``s = scale``). The best rotation does not
-    depend on the scale (the cross-covariance's angle), so each step is exact."""
-    mp, mx = (u @ P) / u.sum(), (u @ X) / u.sum()
-    A, B = P - mp, X - mx
-    if theta is None:
-        theta = math.atan2(float(np.sum(u * (A[:, 0] * B[:, 1] - A[:, 1] * B[:, 0]))),
-                           float(np.sum(u[:, None] * A * B)))
-    c, s = math.cos(theta), math.sin(theta)
-    R = np.array([[c, -s], [s, c]])
-    scale = float(scale)
-    if scale_sd is not None:
-        prec = 1.0 / (scale * float(scale_sd)) ** 2
-        cross = float(np.sum(u[:, None] * (A @ R.T) * B))
-        scale = max((cross + prec * scale) / (float(np.sum(u[:, None] * A**2)) + prec), 1e-3)
-    return theta, scale, mx - scale * R @ mp
-
-
-def place_track(P, X, var, use=None, *, sd: float = 2.0, loss: str = "cauchy",
-                scale: float = 1.0, scale_sd: float | None = STEP_SCALE_SD,
-                theta0: float | None = None, max_iter: int = 50):
-    """A new walk's PDR track placed on the map: the rotation, translation and step factor of
-    ``P`` onto its scans' WiFi placements ``X``, robust and weighted.
-
-    P : (k, 2) the walk's PDR track at its scans; X : (k, 2) the WiFi placements, ``var`` (k, 2)
-    their variances; ``use`` (k,) bool: the placements fitted to (default all).
-
-    Minimises ``sum_i rho(|s R(theta) P_i + t - X_i|^2 / sigma_i^2)`` over ``(theta, s, t)``
-    plus ``((s - scale) / (scale scale_sd))^2`` (the step factor's prior, as the training walks'
-    :data:`~.odometry.STEP_SCALE_SD`, about ``scale``; ``scale_sd=None`` keeps ``s = scale``),
-    with ``sigma_i^2 = mean(var_i) + sd^2`` (a WiFi placement is trusted to ``sd`` metres however
-    tight its neighbours are) and ``rho`` the robust ``loss`` (:func:`robust_loss`), by
-    iteratively reweighted least squares (weights ``rho'(q_i) / sigma_i^2``, each step in closed
-    form: :func:`_weighted_fit`). Two starts: the plain weighted fit, and the rotation ``theta0``
-    (the training walks' mean heading offset: PDR headings share the magnetic frame) with its
-    best scale and translation; the lower cost wins. As the odometry edges of Huang et al. 2011
-    keep a walk's shape, the track is moved and scaled but not bent.
-
-    Returns ``(positions (k, 2), variance (k, 2))``: the variance per coordinate is the
-    robustly weighted mean squared residual, half of ``sum w_i |r_i|^2 / sum w_i`` (with
-    ``w_i = rho'(q_i)``), times ``1 + 1 / k_eff`` for the transform's own uncertainty
-    (``k_eff``: the effective number of placements), plus :data:`VAR_FLOOR`.
-    """
-    P = np.asarray(P, float)
-    X = np.asarray(X, float)
-    k = P.shape[0]
-    use = np.ones(k, bool) if use is None else np.asarray(use, bool)
-    if P.shape != (k, 2) or X.shape != (k, 2) or not (np.isfinite(P).all()
-                                                        and np.isfinite(X[use]).all()):
-        raise WifiSlamError(f"place_track: expected finite (k, 2) track and placements, got "
-                            f"{P.shape} and {X.shape}")
-    if use.sum() < 2:
-        raise WifiSlamError("place_track needs at least 2 WiFi placements")
-    if not float(scale) > 0:
-        raise WifiSlamError(f"place_track: scale must be positive, got {scale}")
-    Pu, Xu = P[use], X[use]
-    sig2 = np.mean(np.asarray(var, float)[use], axis=1) + float(sd) ** 2
-
-    def cost(theta, s, t):
-        R = np.array([[math.cos(theta), -math.sin(theta)], [math.sin(theta), math.cos(theta)]])
-        q = np.sum((s * Pu @ R.T + t - Xu) ** 2, axis=1) / sig2
-        rho, drho = robust_loss(q, loss)
-        prior = 0.0 if scale_sd is None else ((s - scale) / (scale * scale_sd)) ** 2
-        return float(np.sum(rho)) + prior, drho
-
-    def solve(theta_fixed):
-        fit = _weighted_fit(Pu, Xu, 1.0 / sig2, theta_fixed, scale, scale_sd)
-        for _ in range(int(max_iter)):
-            w = cost(*fit)[1]
-            new = _weighted_fit(Pu, Xu, w / sig2, None, scale, scale_sd)
-            done = (abs(new[0] - fit[0]) < 1e-10 and abs(new[1] - fit[1]) < 1e-10
-                    and np.abs(new[2] - fit[2]).max() < 1e-9)
-            fit = new
-            if done:
-                break
-        return cost(*fit)[0], fit
-
-    fits = [solve(None)] + ([solve(float(theta0))] if theta0 is not None else [])
-    theta, s, t = min(fits, key=lambda f: f[0])[1]
-    R = np.array([[math.cos(theta), -math.sin(theta)], [math.sin(theta), math.cos(theta)]])
-    placed = s * P @ R.T + t
-    r2 = np.sum((placed[use] - Xu) ** 2, axis=1)
-    w = robust_loss(r2 / sig2, loss)[1]
-    k_eff = float(w.sum() ** 2 / np.sum(w**2))
-    v = 0.5 * float(np.sum(w * r2) / w.sum()) * (1.0 + 1.0 / k_eff) + VAR_FLOOR
-    return placed, np.full((k, 2), v)
-
-
-#: the fewest WiFi-placed scans of a new walk for its PDR track to be fitted to them
-MIN_TRACK_SCANS = 5
 
 
 class GraphSLAM(LatentModel):
@@ -619,7 +171,7 @@ class GraphSLAM(LatentModel):
     closure_scope : "global" (mutual neighbours among all the scans a scan may close with) or
         "walk_pairs" (mutual neighbours per pair of walks; :func:`wifi_closures`)
     init : "path_loss" (default: the WiFi-similarity placement of the PDR tracks, then each walk
-        moved rigidly by a path-loss model, :func:`.placement.place_walks_for_fit`),
+        moved rigidly by a path-loss model, :func:`wifislam.walks.placement.place_walks_for_fit`),
         "place_walks" (the similarity placement alone) or an (n, 2) array of starting positions
         (each walk's track rigidly fitted to them)
     odometry_noise : after the rigid walk poses, let every scan move, tied to the previous scan
@@ -638,7 +190,7 @@ class GraphSLAM(LatentModel):
     ``closures_`` (m, 2) scan pairs, ``closure_similarity_``, ``closure_distance_`` (m, metres in
     the fitted map), ``closure_accepted_``, ``walk_component_`` (W,), ``joined_`` (W,) bool,
     ``anchor_walk_`` (the reference walk of the gauge), ``pdr_positions_`` (each walk's PDR
-    track at its scans), ``odometry_`` (the :class:`~.odometry.Odometry` of the training scans,
+    track at its scans), ``odometry_`` (the :class:`~wifislam.walks.odometry.Odometry` of the training scans,
     with the anchors' scans and positions when the fit had anchors).
 
     ``fit(trace, anchors=...)`` takes :class:`~wifislam.data.anchors.Anchors`: the map then comes
@@ -758,10 +310,10 @@ class GraphSLAM(LatentModel):
                                     f"positions, got shape {X0.shape}")
             for w in walks:
                 rows = np.flatnonzero(seg == w)
-                theta, t = _rigid_fit(P[rows], X0[rows])
+                theta, t = rigid_fit(P[rows], X0[rows])
                 start[w, 0], start[w, 1:3] = theta, t
         if odo.n_anchors:  # the starting map moved rigidly onto the anchors (Umeyama 1991)
-            placed = _Graph(odo, np.zeros((0, 2), np.int64), anchor, start, 1.0, False, False)
+            placed = WalkGraph(odo, np.zeros((0, 2), np.int64), anchor, start, 1.0, False, False)
             X_al, start[:, 0] = align_to_anchors(placed.positions(start), start[:, 0], odo)
             for w in walks:
                 start[w, 1:3] = X_al[np.flatnonzero(seg == w)[0]]

@@ -1,9 +1,9 @@
 """The odometry prior: latent positions in metres that follow each walk's dead reckoning.
 
 With ``q = 2`` the latent space can be the floor itself, in metres. A phone's pedestrian dead
-reckoning (PDR, :mod:`wifislam.data.pdr`) gives, for consecutive scans ``i-1, i`` of walk ``w``,
+reckoning (PDR, :mod:`wifislam.walks.pdr`) gives, for consecutive scans ``i-1, i`` of walk ``w``,
 the displacement ``d_i`` (metres, in the magnetic east-north frame) with a variance ``var_i`` that
-grows with the steps taken between them (:func:`wifislam.data.pdr.displacements_at`). The prior
+grows with the steps taken between them (:func:`wifislam.walks.pdr.displacements_at`). The prior
 on the latent positions is a random walk driven by those displacements::
 
     x_i - x_{i-1} = s_w R(theta_w + omega_w tau_i) d_i + e_i,   e_i ~ N(0, v_i I_2)
@@ -62,8 +62,8 @@ More changes in the signal model of an odometry model (in the objective's ``data
   phones differ by ~7 dB, so the fill value would be a phone-dependent reading) and not nothing
   (on simulated floors that lost the map information "not heard" carries); above, the per-AP
   bound costs too much;
-* **WiFi loop closures**: the pose graph's closures (:func:`.closures.wifi_closures`) enter the
-  objective as a robust likelihood of the latent means (:func:`.closures.closure_penalty`,
+* **WiFi loop closures**: the pose graph's closures (:func:`wifislam.walks.closures.wifi_closures`) enter the
+  objective as a robust likelihood of the latent means (:class:`.gp.Closures`,
   weight ``closure_weight``);
 * one GP **length scale** for both axes (the floor is isotropic), initialised at
   :data:`LENGTHSCALE` metres.
@@ -77,41 +77,23 @@ translated onto the walks already placed by WiFi similarity; its rotation is the
 
 from __future__ import annotations
 
-import dataclasses
 import math
 
 import numpy as np
 
-from ..errors import WifiSlamError
+from .._jax import jnp
+from ..walks.odometry import (ANCHOR_SD, HEADING_DRIFT_SD, HEADING_OFFSET_SD, START_SD,
+                              STEP_SCALE_SD, VARIANCE_FLOOR, Odometry, previous_scan)
+from ..walks.vote import place_walks
 from .constants import LOG2PI
 
-__all__ = ["Odometry", "kl_odometry", "expected_neg_log_prior", "neg_log_walk_prior",
-           "walk_parameters", "predicted_steps", "offset_signals", "heard_mask", "place_walks",
-           "place_walks_with_rotations", "weighted_candidates", "signal_similarity",
-           "signal_weights", "weighted_jaccard", "levelled_dbm", "odometry_arrays",
-           "rotate", "infer_latents_odometry", "PARAM_NAMES", "HEADING_OFFSET_SD", "STEP_SCALE_SD",
-           "HEADING_DRIFT_SD", "OFFSET_SD", "START_SD", "VARIANCE_FLOOR", "LENGTHSCALE", "ANCHOR_SD",
-           "align_to_anchors", "frame_fixed", "previous_scan", "AP_OFFSET_SD",
-           "initial_walk_params", "signal_offsets", "unheard_ap_offsets"]
+__all__ = ["kl_odometry", "expected_neg_log_prior", "neg_log_walk_prior", "walk_parameters",
+           "predicted_steps", "offset_signals", "heard_mask", "odometry_arrays", "rotate",
+           "infer_latents_odometry", "PARAM_NAMES", "OFFSET_SD", "LENGTHSCALE", "AP_OFFSET_SD",
+           "frame_fixed", "initial_walk_params", "signal_offsets", "unheard_ap_offsets"]
 
-#: prior sd of a walk's heading offset theta_w, radians (29 degrees: the magnetic heading is a
-#: median 6-12 degrees off the floor frame (reference notes), but on two IPIN 2023 routes the
-#: walks of one phone model are 40-55 degrees off those of the other)
-HEADING_OFFSET_SD = 0.5
-#: prior sd of a walk's log step-length factor (10 %: Weinberg's K differs by ~10 % between the
-#: ILC and IPIN walkers)
-STEP_SCALE_SD = 0.1
-#: prior sd of a walk's heading drift omega_w, rad/s (0.1 degree/s: with the fused heading a gyro
-#: bias becomes a constant offset, not a drift; 15 degrees at the ends of a 5-minute walk)
-HEADING_DRIFT_SD = math.radians(0.1)
-#: prior sd of a walk's first position, metres (broad: the WiFi bound places the walks)
-START_SD = 100.0
-#: smallest displacement variance used, m^2
-VARIANCE_FLOOR = 1e-4
 #: initial GP length scale in metres (a GP fitted from xy to RSSI has ~3.5 m, reference notes)
 LENGTHSCALE = 4.0
-#: sd of an anchor's known position, metres (a landmark's position as a user reads it off a plan)
-ANCHOR_SD = 1.0
 #: prior sd of a walk's signal offset b_w, in model units (0.4 = 6 dB in the uw-classic
 #: preprocessing: the two IPIN 2023 phone models differ by ~6 dB)
 OFFSET_SD = 0.4
@@ -141,140 +123,7 @@ def initial_walk_params(n_walks: int, n_aps: int) -> dict:
 # ----------------------------------------------------------------------------- the data
 
 
-def previous_scan(segment) -> np.ndarray:
-    """(n,) index of the previous scan of the same walk (in array order), -1 for a first scan."""
-    seg = np.asarray(segment, dtype=np.int64).reshape(-1)
-    prev = np.full(seg.shape[0], -1, dtype=np.int64)
-    last: dict[int, int] = {}
-    for i, s in enumerate(seg.tolist()):
-        prev[i] = last.get(s, -1)
-        last[s] = i
-    return prev
-
-
-@dataclasses.dataclass(frozen=True, eq=False)
-class Odometry:
-    """Each scan's displacement from the previous scan of its walk, with a variance.
-
-    displacements : (n, 2) metres, x east, y north (the magnetic frame); 0 for a walk's first scan
-    variances : (n,) m^2 per coordinate (ignored for a walk's first scan)
-    times : (n,) scan times, seconds; segment : (n,) int walk of each scan
-    tracks : the :class:`~wifislam.data.pdr.PdrTrack` of each walk, when made by
-        :meth:`from_trace` (else empty)
-    anchor_index, anchor_xy : known positions (k, 2) of the scans ``anchor_index`` (k,)
-        (:meth:`with_anchors`), or None
-    closures : (m, 2) pairs of scans that WiFi says are at one place
-        (:func:`.closures.wifi_closures`, :meth:`with_closures`), or None
-
-    The previous scan of a walk is its previous scan in array order (as in
-    :func:`~wifislam.data.pdr.displacements_at`).
-    """
-
-    displacements: np.ndarray
-    variances: np.ndarray
-    times: np.ndarray
-    segment: np.ndarray
-    tracks: tuple = ()
-    anchor_index: np.ndarray | None = None
-    anchor_xy: np.ndarray | None = None
-    closures: np.ndarray | None = None
-
-    def __post_init__(self):
-        d = np.array(self.displacements, dtype=np.float64)
-        n = d.shape[0] if d.ndim == 2 else -1
-        if d.ndim != 2 or d.shape[1] != 2:
-            raise WifiSlamError(f"odometry displacements must be (n, 2), got {d.shape}")
-        v = np.array(self.variances, dtype=np.float64).reshape(-1)
-        t = np.array(self.times, dtype=np.float64).reshape(-1)
-        seg = np.array(self.segment, dtype=np.int64).reshape(-1)
-        if v.shape != (n,) or t.shape != (n,) or seg.shape != (n,):
-            raise WifiSlamError(f"odometry: {n} displacements but {v.shape[0]} variances, "
-                                f"{t.shape[0]} times and {seg.shape[0]} segment ids")
-        prev = previous_scan(seg)
-        step = prev >= 0
-        if not (np.isfinite(d).all() and np.isfinite(t).all()):
-            raise WifiSlamError("odometry displacements and times must be finite")
-        if not (np.isfinite(v[step]).all() and (v[step] > 0).all()):
-            bad = sorted({int(s) for s in seg[step & ~(np.isfinite(v) & (v > 0))]})
-            raise WifiSlamError(f"odometry variances must be positive and finite (walks {bad[:5]}: "
-                                "a walk without inertial streams has no odometry)")
-        if (seg < 0).any():
-            raise WifiSlamError("odometry segment ids must be non-negative")
-        for name, a in (("displacements", d), ("variances", v), ("times", t), ("segment", seg)):
-            a.setflags(write=False)
-            object.__setattr__(self, name, a)
-        object.__setattr__(self, "tracks", tuple(self.tracks))
-        if (self.anchor_index is None) != (self.anchor_xy is None):
-            raise WifiSlamError("anchors need both their scan indices and their positions")
-        if self.anchor_index is not None:
-            idx = np.array(self.anchor_index, dtype=np.int64).reshape(-1)
-            xy = np.array(self.anchor_xy, dtype=np.float64).reshape(-1, 2)
-            if idx.shape[0] != xy.shape[0] or not np.isfinite(xy).all():
-                raise WifiSlamError(f"{idx.shape[0]} anchor scans but {xy.shape[0]} positions "
-                                    "(finite x, y each)")
-            if idx.size and (idx.min() < 0 or idx.max() >= n):
-                raise WifiSlamError(f"anchor scan indices must be in 0..{n - 1}")
-            object.__setattr__(self, "anchor_index", idx)
-            object.__setattr__(self, "anchor_xy", xy)
-        if self.closures is not None:
-            pairs = np.array(self.closures, dtype=np.int64).reshape(-1, 2)
-            if pairs.size and (pairs.min() < 0 or pairs.max() >= n):
-                raise WifiSlamError(f"closure scan indices must be in 0..{n - 1}")
-            object.__setattr__(self, "closures", pairs)
-
-    def with_anchors(self, index, xy) -> "Odometry":
-        """The same odometry with known positions ``xy`` (k, 2), metres in the building frame,
-        of the scans ``index`` (k,) (:class:`~wifislam.data.anchors.Anchors`)."""
-        return dataclasses.replace(self, anchor_index=index, anchor_xy=xy)
-
-    def with_closures(self, pairs) -> "Odometry":
-        """The same odometry with WiFi loop closures ``pairs`` (m, 2) of scan indices (the
-        closure term of the objective, :func:`.closures.closure_penalty`)."""
-        return dataclasses.replace(self, closures=pairs)
-
-    @property
-    def n_anchors(self) -> int:
-        return 0 if self.anchor_index is None else int(self.anchor_index.shape[0])
-
-    @classmethod
-    def from_trace(cls, trace, **pdr_options) -> "Odometry":
-        """The PDR displacements of every walk of ``trace`` (``trace.inertial``), between its
-        scans (:func:`~wifislam.data.pdr.pdr_trace`, :func:`~wifislam.data.pdr.displacements_at`;
-        ``pdr_options`` go to :func:`~wifislam.data.pdr.pdr`).
-
-        Raises :class:`~wifislam.errors.WifiSlamError` naming the walks without inertial streams.
-        """
-        from ..data.inertial import require_inertial
-        from ..data.pdr import displacements_at, pdr_trace
-
-        require_inertial(trace, "odometry needs the inertial streams of every walk",
-                         "Load the files with their accelerometer, gyroscope and orientation "
-                         "samples, or fit without odometry")
-        tracks = pdr_trace(trace, **pdr_options)
-        d, v = displacements_at(tracks, trace.times, trace.segment)
-        return cls(d, v, trace.times, trace.segment, tuple(tracks))
-
-    @property
-    def n_scans(self) -> int:
-        return self.displacements.shape[0]
-
-    @property
-    def n_walks(self) -> int:
-        """Walk ids run 0 .. n_walks - 1 (a model has one set of walk parameters per id)."""
-        return int(self.segment.max()) + 1 if self.n_scans else 0
-
-    def positions(self) -> np.ndarray:
-        """(n, 2) each walk's dead-reckoned track at its scans, from (0, 0) at its first scan."""
-        prev = previous_scan(self.segment)
-        out = np.zeros((self.n_scans, 2))
-        for i in range(self.n_scans):
-            if prev[i] >= 0:
-                out[i] = out[prev[i]] + self.displacements[i]
-        return out
-
-
-def odometry_arrays(odo: Odometry, noise: float = 1.0, heard=None,
-                    closure_weight: float = 1.0) -> dict:
+def odometry_arrays(odo: Odometry, noise: float = 1.0, heard=None) -> dict:
     """The arrays of the odometry prior (JAX), for a model's data dict.
 
     ``d`` (n, 2), ``v`` (n,) variances (``noise * variances``, :data:`START_SD`^2 at a walk's
@@ -282,10 +131,9 @@ def odometry_arrays(odo: Odometry, noise: float = 1.0, heard=None,
     there is a previous scan, ``walk`` (n,) walk ids, ``tau`` (n,) seconds from the walk's
     midpoint time to the interval's midpoint, and ``heard`` (n, p) 1.0 where a reading was heard
     (where the walk's signal offset applies; given as ``heard``, else none); with anchors
-    ``anchor_index``, ``anchor_xy``; with closures ``closure_i``, ``closure_j`` (m,) and
-    ``closure_weight`` (the closure term's weight, :func:`.closures.closure_penalty`).
+    ``anchor_index``, ``anchor_xy``. (The closures are a term of their own,
+    :class:`.gp.Closures`.)
     """
-    from .._jax import jnp  # here: the walks' numpy code needs no JAX
     prev = previous_scan(odo.segment)
     step = prev >= 0
     t = odo.times
@@ -305,10 +153,6 @@ def odometry_arrays(odo: Odometry, noise: float = 1.0, heard=None,
     if odo.n_anchors:
         out["anchor_index"] = jnp.asarray(odo.anchor_index)
         out["anchor_xy"] = jnp.asarray(odo.anchor_xy)
-    if odo.closures is not None and odo.closures.shape[0] and float(closure_weight) > 0:
-        out["closure_i"] = jnp.asarray(odo.closures[:, 0])
-        out["closure_j"] = jnp.asarray(odo.closures[:, 1])
-        out["closure_weight"] = jnp.asarray(float(closure_weight))
     return out
 
 
@@ -333,7 +177,6 @@ def walk_parameters(params: dict, centre_scale: bool = True) -> dict:
     IPIN 2023, deformations being cheaper in a smaller map). New walks placed on a fitted map are
     not centred (the map fixes their scale).
     """
-    from .._jax import jnp  # here: the walks' numpy code needs no JAX
     r = params["odo_log_scale"]
     if centre_scale:
         r = r - jnp.mean(r)
@@ -378,7 +221,6 @@ def offset_signals(Y, arrays: dict, params: dict):
 
 def rotate(d, phi):
     """Rotate rows of ``d`` (n, 2) counter-clockwise by ``phi`` (n,) radians."""
-    from .._jax import jnp  # here: the walks' numpy code needs no JAX
     c, s = jnp.cos(phi), jnp.sin(phi)
     return jnp.stack([c * d[:, 0] - s * d[:, 1], s * d[:, 0] + c * d[:, 1]], axis=1)
 
@@ -392,7 +234,6 @@ def predicted_steps(arrays: dict, walk: dict):
 
 def expected_neg_log_prior(mu, S, arrays: dict, walk: dict):
     """``E_q[-log p(X | theta, s, omega)]`` for q(X) = N(mu, diag S) (module docstring), O(n)."""
-    from .._jax import jnp  # here: the walks' numpy code needs no JAX
     step = arrays["step"]
     prev = arrays["prev"]
     pred = step[:, None] * (mu[prev] + predicted_steps(arrays, walk))
@@ -412,7 +253,6 @@ def expected_neg_log_prior(mu, S, arrays: dict, walk: dict):
 
 def kl_odometry(mu, S, arrays: dict, walk: dict):
     """KL(q(X) || p(X | theta, s, omega)) in closed form (module docstring), O(n q)."""
-    from .._jax import jnp  # here: the walks' numpy code needs no JAX
     neg_entropy = -0.5 * jnp.sum(LOG2PI + 1.0 + jnp.log(S))
     return neg_entropy + expected_neg_log_prior(mu, S, arrays, walk)
 
@@ -425,7 +265,6 @@ def neg_log_walk_prior(params: dict, arrays: dict | None = None, *,
     With two or more anchors (``arrays``, or ``free_rotation=True``) the map's frame is the
     building's, which may be turned any way from magnetic north: the heading offsets are then
     centred on their mean (a common rotation with a flat prior, profiled out) rather than on 0."""
-    from .._jax import jnp  # here: the walks' numpy code needs no JAX
     total = 0.0
     if free_rotation is None:
         free_rotation = frame_fixed(arrays)
@@ -437,235 +276,6 @@ def neg_log_walk_prior(params: dict, arrays: dict | None = None, *,
             r = r - jnp.mean(r)
         total = total + jnp.sum(0.5 * r**2 + 0.5 * LOG2PI + math.log(_SDS[name]))
     return total
-
-
-# ----------------------------------------------------------------------------- initialisation
-
-
-def signal_similarity(rssi_a, rssi_b) -> np.ndarray:
-    """Weighted Jaccard similarity (na, nb) of scans in dBm (NaN = not heard), in [0, 1].
-
-    ``sum_k min(w_ak, w_bk) / sum_k max(w_ak, w_bk)`` with ``w = exp((rssi + 100) / 10)`` (0 when
-    not heard): the strong APs dominate, an AP heard in one scan only counts against the pair, and
-    no fill value is needed. Computed through the L1 distance (``min = (a + b - |a - b|) / 2``),
-    without a (na, nb, p) temporary. On ILC F4 its best match of a scan in another walk was
-    closer in truth than the Euclidean distance of the uw-classic signals (module docstring of
-    :func:`place_walks`).
-    """
-    return weighted_jaccard(signal_weights(rssi_a), signal_weights(rssi_b))
-
-
-def signal_weights(rssi) -> np.ndarray:
-    """The weights of :func:`signal_similarity`: (n, p) dBm (NaN = not heard) -> (n, p)
-    ``exp((rssi + 100) / 10)``, 0 where not heard."""
-    rssi = np.asarray(rssi, float)
-    return np.where(np.isnan(rssi), 0.0, np.exp((rssi + 100.0) / 10.0))
-
-
-def weighted_jaccard(A, B) -> np.ndarray:
-    """:func:`signal_similarity` of scans given as weights (:func:`signal_weights`): (na, p) and
-    (nb, p) -> (na, nb)."""
-    from scipy.spatial.distance import cdist
-
-    l1 = cdist(A, B, "cityblock")
-    tot = A.sum(1)[:, None] + B.sum(1)[None, :]
-    with np.errstate(invalid="ignore", divide="ignore"):
-        sim = (tot - l1) / (tot + l1)
-    return np.where(tot > 0, np.clip(sim, 0.0, 1.0), 0.0)
-
-
-def _candidates(rssi, seg, k):
-    """For every scan, its ``k`` most similar scans of every other walk: (index (n, k (W - 1)),
-    sim (n, k (W - 1)), -1 where a walk has fewer scans)."""
-    n = rssi.shape[0]
-    walks = np.unique(seg)
-    width = max(1, k * (walks.size - 1))
-    index = np.zeros((n, width), dtype=np.int64)
-    sim = np.full((n, width), -1.0)
-    weights = signal_weights(rssi)
-    members = {int(v): np.flatnonzero(seg == v) for v in walks}
-    for w in walks:
-        rows = members[int(w)]
-        S_all = weighted_jaccard(weights[rows], weights)  # (rows, n): one walk against all
-        col = 0
-        for v in walks:
-            if v == w:
-                continue
-            other = members[int(v)]
-            S = S_all[:, other]
-            kk = min(k, other.size)
-            top = np.argsort(-S, axis=1, kind="stable")[:, :kk]
-            index[rows, col:col + kk] = other[top]
-            sim[rows, col:col + kk] = np.take_along_axis(S, top, axis=1)
-            col += k
-    return index, sim
-
-
-def weighted_candidates(rssi, segment, neighbours: int = 2, quantile: float = 0.5,
-                        level: bool = True) -> tuple[np.ndarray, np.ndarray]:
-    """The weighted matches of :func:`place_walks`: ``(index (n, K), weight (n, K))``, for every
-    scan its ``neighbours`` most similar scans of every other walk (:func:`_candidates` of the
-    signals, each walk levelled first with ``level``: :func:`levelled_dbm`) and their weights,
-    the similarity less the ``quantile`` of all the candidates' (0 below it, and where a walk
-    has fewer scans). Shared by both votes (:func:`place_walks_with_rotations`,
-    :func:`.walk_pairs.pair_poses`): compute it once and pass it to each as ``candidates``."""
-    rssi = np.asarray(rssi, float)
-    seg = np.asarray(segment).reshape(-1)
-    index, sim = _candidates(levelled_dbm(rssi, seg)[0] if level else rssi, seg, neighbours)
-    valid = sim >= 0
-    threshold = float(np.quantile(sim[valid], quantile)) if valid.any() else 0.0
-    return index, np.where(valid, np.maximum(sim - threshold, 0.0), 0.0)
-
-
-def levelled_dbm(rssi, segment, target: float | None = None) -> tuple[np.ndarray, float]:
-    """dBm (NaN = not heard) with each walk shifted so that its median heard reading is ``target``
-    (default: the median of all heard readings). Returns (levelled, target).
-
-    Phones differ by a constant (~6 dB between the two IPIN 2023 phone models); after levelling
-    the similarity of two scans no longer depends on it.
-    """
-    out = np.array(rssi, dtype=float)
-    seg = np.asarray(segment).reshape(-1)
-    heard = np.isfinite(out)
-    if target is None:
-        target = float(np.median(out[heard])) if heard.any() else 0.0
-    for w in np.unique(seg):
-        rows = np.flatnonzero(seg == w)
-        values = out[rows][heard[rows]]
-        if values.size:
-            out[rows] += target - np.median(values)
-    return out, float(target)
-
-
-def _rotation(phi):
-    c, s = math.cos(phi), math.sin(phi)
-    return np.array([[c, -s], [s, c]])
-
-
-def _vote(cand, weight, radius):
-    """(score, translation) of the kernel vote over translation proposals (k, 2), then mean
-    shift from the best proposal."""
-    x, y = cand[:, 0], cand[:, 1]  # squared distances coordinate by coordinate: no (k, k, 2)
-    d2 = np.subtract.outer(x, x) ** 2
-    d2 += np.subtract.outer(y, y) ** 2
-    d2 *= -0.5 / radius**2
-    score = np.exp(d2, out=d2) @ weight
-    b = int(np.argmax(score))
-    t = cand[b]
-    for _ in range(50):
-        kw = weight * np.exp(-0.5 * ((cand - t) ** 2).sum(1) / radius**2)
-        t_new = (kw[:, None] * cand).sum(0) / max(kw.sum(), 1e-300)
-        done = np.abs(t_new - t).max() < 1e-6
-        t = t_new
-        if done:
-            break
-    return float(score[b]), t
-
-
-def place_walks(rssi, tracks, segment, radius: float = 3.0, neighbours: int = 2,
-                quantile: float = 0.5, anchor=None, max_rotation: float = math.radians(90.0),
-                rotation_step: float = math.radians(5.0), rotation_sd: float = 1.0,
-                level: bool = True):
-    """Initial latent means (n, 2) in metres: each walk's own track, rotated and translated into
-    one frame.
-
-    rssi : (n, p) dBm, NaN = not heard; tracks : (n, 2) each walk's dead-reckoned position at its
-    scans, in one common heading frame (e.g. :meth:`Odometry.positions`); segment : (n,) walks.
-
-    Each scan's ``neighbours`` most similar scans of other walks (:func:`signal_similarity`) are
-    candidate matches, weighted by how much their similarity exceeds the ``quantile`` of all the
-    candidates' similarities. The walk with the most scans (or ``anchor``) stays where it is.
-    Then, repeatedly, the unplaced walk with the largest total weight of matches to the placed
-    walks is placed: for every rotation about its first scan within ``max_rotation`` (steps of
-    ``rotation_step``), each match proposes the translation that puts the scan onto its partner;
-    the rotation and translation that most weighted proposals agree on within ``radius`` metres
-    (a kernel vote, times a Gaussian in the angle of sd ``rotation_sd``, default
-    :data:`HEADING_OFFSET_SD`; then mean shift) are taken. A walk with no match is centred on the
-    placed walks. The rotation is the walk's initial heading offset
-    (:func:`place_walks_with_rotations` returns them).
-
-    Cost O(n^2 p) for the similarities; memory O(n k) beyond one walk's similarities.
-    """
-    return place_walks_with_rotations(rssi, tracks, segment, radius, neighbours, quantile,
-                                      anchor, max_rotation, rotation_step, rotation_sd, level)[0]
-
-
-def place_walks_with_rotations(rssi, tracks, segment, radius=3.0, neighbours=2, quantile=0.5,
-                               anchor=None, max_rotation=math.radians(90.0),
-                               rotation_step=math.radians(5.0), rotation_sd=1.0, level=True,
-                               candidates=None):
-    """:func:`place_walks` and the rotation of each walk: ``(X (n, 2), {walk: angle})``.
-    ``candidates``: :func:`weighted_candidates` of ``rssi`` (same ``neighbours``, ``quantile``,
-    ``level``), when the caller has them already."""
-    rssi = np.asarray(rssi, float)
-    P = np.asarray(tracks, float)
-    seg = np.asarray(segment).reshape(-1)
-    walks, counts = np.unique(seg, return_counts=True)
-    X = P.copy()
-    angles = {int(w): 0.0 for w in walks}
-    if walks.size <= 1:
-        return X, angles
-    sd = float(rotation_sd)
-    k_rot = int(np.floor(max_rotation / rotation_step + 1e-9)) if rotation_step > 0 else 0
-    grid = rotation_step * np.arange(-k_rot, k_rot + 1)
-    index, weight = (weighted_candidates(rssi, seg, neighbours, quantile, level)
-                     if candidates is None else candidates)
-    placed = np.zeros(seg.shape[0], dtype=bool)
-    first = walks[np.argmax(counts)] if anchor is None else anchor
-    placed[seg == first] = True
-    left = [w for w in walks if w != first]
-
-    def matches(w):
-        rows = np.flatnonzero(seg == w)
-        r, c = np.nonzero(placed[index[rows]] & (weight[rows] > 0))
-        return rows[r], index[rows[r], c], weight[rows[r], c]
-
-    while left:
-        totals = [matches(w)[2].sum() for w in left]
-        if max(totals) <= 0:  # no walk left shares a match with the placed ones: centre them
-            for w in left:
-                rows = seg == w
-                X[rows] = P[rows] - P[rows].mean(0) + X[placed].mean(0)
-            break
-        w = left.pop(int(np.argmax(totals)))
-        i, j, wt = matches(w)
-        rows = seg == w
-        origin = P[np.flatnonzero(rows)[0]]
-        best = None
-        for phi in grid:
-            R = _rotation(phi)
-            cand = X[j] - (P[i] - origin) @ R.T
-            score, t = _vote(cand, wt, radius)
-            score *= math.exp(-0.5 * (phi / sd) ** 2)
-            if best is None or score > best[0]:
-                best = (score, phi, t)
-        _, phi, t = best
-        X[rows] = (P[rows] - origin) @ _rotation(phi).T + t
-        angles[int(w)] = float(phi)
-        placed[rows] = True
-    return X, angles
-
-
-def align_to_anchors(X, angles, odo: Odometry):
-    """A starting map moved into the anchors' frame: ``(X (n, 2), angles (W,))``.
-
-    One anchor: the map is translated onto it. Two or more: rotated and translated (no scale,
-    no mirror: the map is in metres) by the least-squares fit of the anchored scans onto the
-    anchors (Umeyama 1991), and every walk's heading offset turned by the same angle.
-    """
-    X = np.asarray(X, float)
-    angles = np.asarray(angles, float)
-    if not odo.n_anchors:
-        return X, angles
-    A, B = X[odo.anchor_index], odo.anchor_xy
-    if odo.n_anchors == 1:
-        return X + (B[0] - A[0]), angles
-    a0, b0 = A.mean(0), B.mean(0)
-    U, _, Vt = np.linalg.svd((B - b0).T @ (A - a0))
-    D = np.diag([1.0, np.sign(np.linalg.det(U @ Vt))])
-    R = U @ D @ Vt  # B ~ R A
-    phi = math.atan2(R[1, 0], R[0, 0])
-    return (X - a0) @ R.T + b0, angles + phi
 
 
 # ----------------------------------------------------------------------------- new scans
@@ -704,7 +314,6 @@ def infer_latents_odometry(model, data, odo: Odometry | None = None, max_iter: i
     scan is inferred on its own under ``N(centre, diag spread)`` (the training map's mean and
     variance: the analogue of N(0, I)), from the training scan nearest in signal space.
     """
-    from .._jax import jnp  # here: the walks' numpy code needs no JAX
     from . import gp
     from .back_constraints import nearest_signal
     from .constants import VAR_FLOOR

@@ -100,6 +100,7 @@ from threadpoolctl import threadpool_limits
 
 from .._jax import jax, jnp
 from ..errors import FitError
+from ..walks.odometry import START_SD
 from . import odometry
 from .constants import LOG2PI
 from .fitting import FitProgress, FitResult
@@ -369,7 +370,7 @@ def _batch_odometry(arrays, idx, link):
         [idx[:1] - 1, idx[:-1]]))
     b = idx.shape[0]
     out = {"d": arrays["d"][idx], "walk": arrays["walk"][idx], "tau": arrays["tau"][idx],
-           "v": jnp.where(cont, arrays["v"][idx], odometry.START_SD**2),
+           "v": jnp.where(cont, arrays["v"][idx], START_SD**2),
            "prev": jnp.where(cont, jnp.arange(b) - 1, 0), "step": cont.astype(jnp.float64)}
     if "anchor_index" in arrays:  # the anchors whose scan is in the batch, at their batch row
         hit = idx[:, None] == arrays["anchor_index"][None, :]  # (b, k)

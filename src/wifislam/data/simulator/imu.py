@@ -30,11 +30,11 @@ along the walk's arc length, so their times follow the walk's own speed changes.
 mid-stance) plus a heel-strike transient ``0.3 A e^(-tau / 0.03 s) (cos w tau - sin w tau / (w 0.03 s))``
 (``w = 2 pi 15 Hz``: a damped 15 Hz ring starting with a jump, of zero net impulse). The
 amplitude is chosen so that the 3 Hz low-passed peak-to-peak (the filter with which Weinberg's K
-was measured: a zero-phase 4th-order Butterworth, as in :mod:`wifislam.data.pdr`) is
-``(L / (K_w (d / 0.5 s)^b))^4 e^eta``: the step-length model of :mod:`wifislam.data.pdr`
+was measured: a zero-phase 4th-order Butterworth, as in :mod:`wifislam.walks.pdr`) is
+``(L / (K_w (d / 0.5 s)^b))^4 e^eta``: the step-length model of :mod:`wifislam.walks.pdr`
 (Weinberg, AN-602, 2002, times a cadence term of the step interval ``d``, ``b`` =
-:data:`~wifislam.data.pdr.CADENCE_EXPONENT`) run backwards, with the walker's ``K_w`` =
-``weinberg_k`` 0.385 (:data:`~wifislam.data.pdr.WEINBERG_K`) x ``L_w / step_length`` x
+:data:`~wifislam.walks.pdr.CADENCE_EXPONENT`) run backwards, with the walker's ``K_w`` =
+``weinberg_k`` 0.385 (:data:`~wifislam.walks.pdr.WEINBERG_K`) x ``L_w / step_length`` x
 (1 + ``weinberg_k_sd`` 6 % N(0, 1)). The factor ``L_w / step_length``
 makes a walker's bounce independent of their leg length (a taller walker's steps are longer for
 the same bounce); the walks' spread of log bounce is then 4 x 6 % = 0.24, as on ILC F4 and F5
@@ -102,7 +102,7 @@ import numpy as np
 from scipy import ndimage, signal
 
 from ..inertial import InertialStreams, Stream
-from ..pdr import CADENCE_EXPONENT, REFERENCE_INTERVAL_S, WEINBERG_K
+from ...defaults import CADENCE_EXPONENT, REFERENCE_INTERVAL_S, WEINBERG_K
 from .walk import _WalkPath
 
 __all__ = ["IMU_DEFAULTS", "GRAVITY"]

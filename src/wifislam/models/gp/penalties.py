@@ -6,7 +6,7 @@ the KL, each a function of q(X) alone.
 * :class:`Motion`: ``- gamma * M(mu)``, the motion prior on the mean walk (not in the paper:
   few sharp turns, steady pace; :func:`..priors.motion_penalty`);
 * :class:`Closures`: ``- C(mu)``, the WiFi loop closures' robust negative log-likelihood at the
-  latent means (metres; :func:`..closures.closure_penalty`); on a minibatch
+  latent means (metres; the pose graph's closure factor, :mod:`wifislam.walks.graph`); on a minibatch
   :class:`MinibatchClosures`.
 """
 
@@ -15,7 +15,8 @@ from __future__ import annotations
 import numpy as np
 
 from ..._jax import jax, jnp
-from .. import closures, diversity, priors
+from ...walks import closures
+from .. import diversity, priors
 from .terms import Term, term
 
 __all__ = ["Diversity", "Motion", "Closures", "MinibatchClosures"]
@@ -81,7 +82,9 @@ class Motion(Term):
 @term
 class Closures(Term):
     """``C = w * 0.5 * sum_k log(1 + |mu_i - mu_j|^2 / sd^2)`` over the closures (i, j): the
-    pose graph's Cauchy edge (:func:`..closures.closure_penalty`).
+    pose graph's Cauchy edge (:func:`wifislam.walks.pose_graph.closure_terms`, the same sd
+    :data:`wifislam.walks.closures.CLOSURE_SD`): a true closure's scans are at most a few metres
+    apart, a false one costs only logarithmically. O(k).
 
     i, j : (k,) scan indices of the closures' ends; weight : w
 
@@ -95,15 +98,16 @@ class Closures(Term):
 
     @classmethod
     def of(cls, odo, weight: float) -> "Closures | None":
-        """The closures of an :class:`..odometry.Odometry` (None without any, or weight 0)."""
+        """The closures of an :class:`wifislam.walks.odometry.Odometry` (None without any, or weight 0)."""
         pairs = odo.closures
         if pairs is None or not pairs.shape[0] or not float(weight) > 0:
             return None
         return cls(jnp.asarray(pairs[:, 0]), jnp.asarray(pairs[:, 1]), jnp.asarray(float(weight)))
 
     def terms(self, P, data):
-        arrays = {"closure_i": self.i, "closure_j": self.j, "closure_weight": self.weight}
-        return {"closures": closures.closure_penalty(P["mu"], arrays)}
+        delta = P["mu"][self.i] - P["mu"][self.j]
+        q = jnp.sum(delta**2, axis=1) / closures.CLOSURE_SD**2
+        return {"closures": self.weight * 0.5 * jnp.sum(jnp.log1p(q))}
 
     def add_to(self, F, t):
         return F - t["closures"]

@@ -252,7 +252,7 @@ def pdr_walk_map(trace: ScanTrace) -> np.ndarray:
     """Each walk's PDR track rigidly aligned to its own ground truth (walks with no truth keep
     their dead-reckoned track): the shape limit of undeformed PDR walks."""
     from ...evaluation.metrics import umeyama
-    from ...models.odometry import Odometry
+    from ...walks.odometry import Odometry
 
     P = Odometry.from_trace(trace).positions()
     T = trace.positions

@@ -1,6 +1,6 @@
 """WiFi loop closures between phone walks: mutual nearest neighbours in signal space.
 
-The closures of the pose-graph baseline (:mod:`.graphslam`, Huang et al. ICRA 2011) and of the
+The closures of the pose-graph baseline (:mod:`wifislam.models.graphslam`, Huang et al. ICRA 2011) and of the
 starting placement of phone walks (:mod:`.placement`): two scans are a closure when each is
 among the other's most similar scans (:func:`wifi_closures`), after every walk's readings are
 levelled to a common median (:func:`levelled_dbm`: phone models differ by a constant). The walks
@@ -12,9 +12,9 @@ from __future__ import annotations
 import numpy as np
 
 from ..errors import WifiSlamError
-from .odometry import levelled_dbm, signal_similarity, signal_weights, weighted_jaccard
+from .similarity import levelled_dbm, signal_similarity, signal_weights, weighted_jaccard
 
-__all__ = ["levelled_dbm", "wifi_closures", "walk_components", "closure_penalty", "ACCEPT_SDS",
+__all__ = ["levelled_dbm", "wifi_closures", "walk_components", "ACCEPT_SDS",
            "CLOSURE_SD"]
 
 #: a closure's scans are trusted to this distance, m (the pose graph's default ``closure_sd``)
@@ -48,7 +48,7 @@ def wifi_closures(rssi, segment, times=None, *, neighbors: int = 2, min_common_a
     rssi : (n, p) dBm, NaN = not heard; segment : (n,) walk of each scan; times : (n,) seconds
     (needed only for ``within_walk_gap_s``).
 
-    Similarity: the weighted Jaccard similarity (:func:`.odometry.signal_similarity`) of the
+    Similarity: the weighted Jaccard similarity (:func:`.similarity.signal_similarity`) of the
     walk-levelled readings (:func:`levelled_dbm`), for pairs with at least ``min_common_aps`` APs
     heard in both scans. The pairs a scan may close with are the scans of the other walks (and,
     with ``within_walk_gap_s``, the scans of its own walk at least that many seconds away).
@@ -104,7 +104,7 @@ _BLOCK_ENTRIES = 1 << 18
 def _candidate_block(W, H, seg, t, gap, min_common_aps, rows):
     """The rows ``rows`` of the matrix the global scope ranks: the similarity where a pair may
     close (other walk, or its own ``gap`` s away) with ``min_common_aps`` APs in common, else
-    -1. ``W``: the scans' :func:`.odometry.signal_weights`; ``H``: heard, as float32 (exact
+    -1. ``W``: the scans' :func:`.similarity.signal_weights`; ``H``: heard, as float32 (exact
     counts)."""
     S = weighted_jaccard(W[rows], W)
     may_close = seg[rows][:, None] != seg[None, :]
@@ -182,19 +182,3 @@ def walk_components(pairs, accepted, segment) -> np.ndarray:
     order = sorted(set(roots.tolist()), key=lambda r: (-sizes[r], r))
     label = {r: k for k, r in enumerate(order)}
     return np.array([label[r] for r in roots], dtype=np.int64)
-
-
-def closure_penalty(mu, arrays: dict):
-    """The closures' negative log-likelihood in a latent model (:mod:`.odometry`), at the means
-    ``mu`` (n, 2) in metres: ``w * 0.5 * sum_k log(1 + |mu_i - mu_j|^2 / CLOSURE_SD^2)`` over the
-    closures ``(i, j)`` of ``arrays`` (``closure_i``, ``closure_j``, ``closure_weight`` w; from
-    :func:`.odometry.odometry_arrays`).
-
-    The pose graph's closure edge (:func:`.pose_graph.closure_terms`: the Cauchy loss of
-    :func:`scipy.optimize.least_squares`, the same sd): a true closure's scans are at most a few
-    metres apart, a false one costs only logarithmically. JAX, O(m)."""
-    from .._jax import jnp
-
-    delta = mu[arrays["closure_i"]] - mu[arrays["closure_j"]]
-    q = jnp.sum(delta**2, axis=1) / CLOSURE_SD**2
-    return arrays["closure_weight"] * 0.5 * jnp.sum(jnp.log1p(q))

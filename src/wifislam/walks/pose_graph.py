@@ -1,4 +1,4 @@
-"""Flexible walks: the pose graph with one pose per scan (the second stage of :mod:`.graphslam`).
+"""Flexible walks: the pose graph with one pose per scan (the second stage of :mod:`.graph`).
 
 The first stage of the pose-graph baseline moves every walk's PDR track as a whole (a rotation,
 a translation, a step factor and a slow heading drift). What it cannot undo is the PDR's error
@@ -11,7 +11,7 @@ a translation, a step factor and a slow heading drift). What it cannot undo is t
   ``(x_i - x_p(i) - c_i) / sigma_i``, with ``c_i`` the walk's fitted step (the first stage's
   ``s_w R(theta_w + omega_w tau_i) d_i``, i.e. its map's ``X0_i - X0_p(i)``) and
   ``sigma_i^2 = noise * var_i`` the PDR's own variance of that displacement
-  (:func:`wifislam.data.pdr.displacements_at`: step-length and heading errors, chosen on ILC F4)
+  (:func:`wifislam.walks.pdr.displacements_at`: step-length and heading errors, chosen on ILC F4)
   times ``noise``, at least :data:`~.odometry.VARIANCE_FLOOR`;
 * **closures**: as in the first stage, the robust 2-vector residual
   ``(x_i - x_j) / sd * sqrt(rho(q) / q)``, ``q = |x_i - x_j|^2 / sd^2`` (:func:`robust_factor`;

@@ -1,10 +1,10 @@
 """Walk-pair relative poses by the WiFi-similarity vote, and a start from their spanning tree.
 
-:func:`.odometry.place_walks` places a floor's walks one at a time onto those placed before: a
+:func:`.vote.place_walks` places a floor's walks one at a time onto those placed before: a
 walk placed wrongly early misplaces every walk placed onto it, and the map depends on which walk
 it starts from. Here every **pair** of walks gets its own vote instead (:func:`pair_poses`): each
 scan's ``neighbours`` most similar scans of the other walk (the candidates of
-:func:`.odometry.place_walks`, weighted by how much their similarity exceeds the ``quantile`` of
+:func:`.vote.place_walks`, weighted by how much their similarity exceeds the ``quantile`` of
 all the candidates') each propose the translation that puts the one scan onto the other, for
 every relative rotation on a grid; the rotation and translation most weighted proposals agree on
 within ``radius`` metres (a Gaussian kernel vote times a Gaussian prior on the rotation, then mean
@@ -30,7 +30,8 @@ import math
 import numpy as np
 
 from ..errors import WifiSlamError
-from .odometry import HEADING_OFFSET_SD, weighted_candidates
+from .odometry import HEADING_OFFSET_SD
+from .similarity import weighted_candidates
 
 __all__ = ["pair_poses", "spanning_tree_start"]
 
@@ -81,8 +82,8 @@ def pair_poses(rssi, tracks, segment, *, radius: float = 3.0, neighbours: int = 
 
     rssi : (n, p) dBm, NaN = not heard; tracks : (n, 2) each walk's PDR positions in one heading
     frame (:meth:`.odometry.Odometry.positions`); segment : (n,) walk ids 0 .. W - 1. The other
-    parameters are :func:`.odometry.place_walks`'; ``candidates``: their
-    :func:`.odometry.weighted_candidates` of ``rssi``, when the caller has them already.
+    parameters are :func:`.vote.place_walks`'; ``candidates``: their
+    :func:`.similarity.weighted_candidates` of ``rssi``, when the caller has them already.
 
     A pair whose vote is ~0 (:data:`_MIN_SCORE`: matches of rounding-residue weight) has no pose.
     Returns ``{"a", "b"}`` (m,) walk ids (a < b), ``"rotation"`` (m,) radians and
@@ -130,7 +131,7 @@ def spanning_tree_start(tracks, segment, poses: dict, anchor: int | None = None)
     """The walks placed along the maximum spanning tree of ``poses`` (:func:`pair_poses`):
     ``(X (n, 2), {walk: angle})``, the walk ``anchor`` (default: the one with the most scans)
     where its track is. A walk the tree does not reach is centred on the placed walks, turned
-    by nothing (as :func:`.odometry.place_walks` does with a walk that has no match)."""
+    by nothing (as :func:`.vote.place_walks` does with a walk that has no match)."""
     from scipy import sparse
     from scipy.sparse.csgraph import breadth_first_order, minimum_spanning_tree
 

@@ -1,7 +1,7 @@
 """Walks placed by a log-distance path-loss model with unknown access points (the phone start).
 
 A floor's walks, each a dead-reckoned track placed roughly by WiFi similarity
-(:func:`.odometry.place_walks`), are moved as rigid bodies (a rotation about the walk's centroid
+(:func:`.vote.place_walks`), are moved as rigid bodies (a rotation about the walk's centroid
 and a translation) so that one radio model explains every reading. Each access point ``j`` has an
 unknown position ``a_j``, power ``P_j`` and path-loss exponent ``n_j``; a scan at ``x_i`` hears
 it at::
@@ -235,7 +235,7 @@ def place_by_path_loss(rssi, X0, segment, *, exponent: float = EXPONENT,
     rssi : (n, p) array
         dBm, NaN = not heard, each walk levelled to a common median (phones differ by a constant).
     X0 : (n, 2) array
-        The starting map, metres: every walk's PDR track placed (:func:`.odometry.place_walks`).
+        The starting map, metres: every walk's PDR track placed (:func:`.vote.place_walks`).
     segment : (n,) int array
         The walk of each scan, 0 .. W - 1.
     exponent, height, noise_db, miss_weight, miss_margin_db

@@ -113,9 +113,10 @@ from collections.abc import Sequence
 import numpy as np
 from scipy import ndimage, signal
 
+from ..defaults import CADENCE_EXPONENT, REFERENCE_INTERVAL_S
 from ..defaults import WEINBERG_K as _DEFAULT_K
 from ..errors import WifiSlamError
-from .inertial import InertialStreams, Stream
+from ..data.inertial import InertialStreams, Stream
 
 __all__ = [
     "PdrTrack",
@@ -149,12 +150,8 @@ GRAVITY = 9.80665
 #: Weinberg's K (metres per (m/s^2)^(1/4)), fitted on the ILC F4 training walks (module
 #: docstring); kept in :mod:`wifislam.defaults` so that the command line shows it cheaply
 WEINBERG_K = _DEFAULT_K
-#: Exponent b of the cadence term ``(d / 0.5 s)^b`` of the step length (module docstring; F4).
-CADENCE_EXPONENT = 0.9
 #: Steps over which the cadence term's step interval is median-smoothed; 0: the walk's median.
 CADENCE_WINDOW = 0
-#: The step interval at which the cadence term is 1, s.
-REFERENCE_INTERVAL_S = 0.5
 #: Complementary filter time constant, seconds (F4 does not determine it: module docstring).
 TAU_S = 30.0
 #: Per-step relative length sd of the noise model in :func:`displacements_at`.

@@ -1,43 +1,27 @@
 """Where phone walks start: the PDR tracks placed relative to each other before a fit.
 
-Every model of many phone walks (the DGLVM's odometry prior, :mod:`.odometry`; the pose graph,
-:mod:`.graphslam`) starts from each walk's dead-reckoned track rotated and translated into one
-frame. Two steps (:func:`place_walks_for_fit`):
+Every model of many phone walks (the DGLVM's odometry prior, :mod:`wifislam.models.odometry`;
+the pose graph, :mod:`wifislam.models.graphslam`) starts from each walk's dead-reckoned track
+rotated and translated into one frame. Two steps (:func:`place_walks_for_fit`):
 
 1. **The WiFi-similarity vote.** Every pair of walks gets its relative pose by a kernel vote
    over its most similar scans, and the walks are placed along the maximum spanning tree of
-   those votes' scores (:mod:`.walk_pairs`): a global start, not one grown from one walk. Where
-   that already joins every walk (walks that overlap along their length, as the four
-   repetitions of an IPIN 2023 route), the one-at-a-time vote is used instead
-   (:func:`.odometry.place_walks_with_rotations`: each walk placed onto all the walks placed
-   before at once, accurate to a metre or two there: IPIN median 1.81 m against the tree's
-   2.33 m). Where walks share few places (an ILC mall floor: a walk's most similar scan of
-   another walk is a median 6-8 m away) both put many walks in the wrong place; the tree fewer
-   (ILC F1 0.325 against 0.42 of the no-information level, F2 0.60 against 0.79, F4 0.605
-   against 0.61, F5 0.62 against 0.75) and in a third of the time (F1 ~20 s against ~60 s).
+   those votes' scores (:mod:`.pairs`): a global start, not one grown from one walk. Where that
+   already joins every walk (walks that overlap along their length, as the repetitions of one
+   route), the one-at-a-time vote is used instead (:func:`.vote.place_walks_with_rotations`:
+   each walk placed onto all the walks placed before it at once), which is more accurate there.
 2. **The path-loss model** (``placement="path_loss"``, the default;
    :func:`.path_loss.place_by_path_loss`): every walk is moved rigidly so that one log-distance
    path-loss model with unknown APs explains all the readings, the missed ones included. The
    radio model places walks that share no place, but it is coarse (a few metres): where the
    vote has already joined every walk into one map, it is kept as it is. Joined: the walks are
    one connected component of the WiFi closures (:func:`.closures.wifi_closures`) whose scans
-   the vote put at most ``ACCEPT_SDS x CLOSURE_SD`` = 4 m apart (:func:`walk_groups`). Each
-   route of IPIN 2023 is one component (nothing moves); ILC F4 has 13 of its 26 walks, F5 24
-   of 42. A caller may refine a vote that joined every walk (``refine_joined``): the DGLVM's
-   default placement ("pose_graph") solves the pose graph of the WiFi closures from it there.
+   the vote put at most ``ACCEPT_SDS x CLOSURE_SD`` = 4 m apart (:func:`walk_groups`). A caller
+   may refine a vote that joined every walk (``refine_joined``): the DGLVM's default placement
+   ("pose_graph") solves the pose graph of the WiFi closures from it there
+   (:func:`.graph.refine_placement`).
 
-Measured (ATE after a similarity transform over the no-information level, no labels used, the
-settings of :mod:`.path_loss` as they are; ``benchmarks/placement.py``): the path-loss model from
-the one-at-a-time vote, ILC F4 0.61 -> 0.39, F5 0.75 -> 0.48, site 1 F1 0.42 -> 0.24, F2 0.79 ->
-0.69; from the spanning tree of the walk pairs' votes (the start now where the tree does not join
-every walk), F4 0.605 -> 0.371, F5 0.62 -> 0.52, F1 0.325 -> 0.178, F2 0.60 -> 0.49 (one floor
-worse, three better; the dense floors most). Tried while building it
-(one exponent for all APs then): moving the components as rigid bodies instead of every walk,
-F4 0.37, F5 0.54 (false closures tie wrong walks together); the main component as one body and
-every other walk alone, 0.38 / 0.50; every walk alone 0.37 / 0.48. On
-IPIN, where every route is one component, moving every walk anyway made the starting maps
-worse (median 1.81 -> 2.56 m) and the DGLVM's maps from them too (2.42 -> 3.30 m); the pose
-graph's own closures brought its maps back to where they were (1.55 m).
+The measurements behind these choices: ``docs/decisions.md``, "The start of phone fits".
 """
 
 from __future__ import annotations
@@ -46,9 +30,10 @@ import numpy as np
 
 from ..errors import WifiSlamError
 from .closures import ACCEPT_SDS, CLOSURE_SD, walk_components, wifi_closures
-from .odometry import levelled_dbm, place_walks_with_rotations, weighted_candidates
+from .pairs import pair_poses, spanning_tree_start
 from .path_loss import place_by_path_loss
-from .walk_pairs import pair_poses, spanning_tree_start
+from .similarity import levelled_dbm, weighted_candidates
+from .vote import place_walks_with_rotations
 
 __all__ = ["PLACEMENTS", "place_walks_for_fit", "walk_groups"]
 
@@ -87,7 +72,7 @@ def place_walks_for_fit(rssi, tracks, segment, placement: str = "path_loss", anc
     :func:`.closures.wifi_closures` (defaults) of ``rssi``, when the caller has them already.
     ``refine_joined``: where the vote joined every walk (and ``placement`` is "path_loss"),
     ``refine_joined(X, angles) -> (X, angles, phrase)`` refines its map (the DGLVM's
-    "pose_graph" placement: the pose graph of the closures, :func:`.graphslam.solve_walk_graph`).
+    "pose_graph" placement: the pose graph of the closures, :func:`.graph.solve_walk_graph`).
     """
     if placement not in PLACEMENTS:
         raise WifiSlamError(f"unknown placement {placement!r}; choose one of "

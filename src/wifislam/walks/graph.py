@@ -1,0 +1,307 @@
+"""The walk graph: every walk's PDR track, up to a pose, joined to the others by WiFi loop closures.
+
+The model (Huang et al., "Efficient, generalized indoor WiFi GraphSLAM", ICRA 2011, in the
+simple form of the ``graphslam`` baseline, :mod:`wifislam.models.graphslam`): walk ``w``'s scans
+are placed at::
+
+    x_i = t_w + s_w sum_{k <= i, k in w} R(theta_w + omega_w tau_k) d_k
+
+with ``theta_w`` its rotation, ``t_w`` its translation (its first scan), ``s_w`` its step factor
+(``log s_w = r_w - mean_v r_v``, prior ``r_w ~ N(0, STEP_SCALE_SD^2)``; free when two or more
+anchors give the scale) and ``omega_w`` a heading drift (rad/s, prior ``N(0,
+HEADING_DRIFT_SD^2)``, ``tau_k`` seconds from the walk's midpoint). Factors, each a residual with
+its noise model:
+
+* **closure** ``(i, j)``: ``(x_i - x_j) / closure_sd``, robustified on the distance
+  (:func:`.pose_graph.closure_terms`: the 2-vector whose square is ``rho(q)``);
+* **anchor** ``(i, a)``: ``(x_i - a) / ANCHOR_SD``, a plain square (anchors are few and chosen by
+  the user: there is no redundancy a robust loss could use);
+* **priors**: ``(theta_w - theta_ref) / HEADING_OFFSET_SD``, ``(t_w - t_w^0) / START_SD``,
+  ``r_w / STEP_SCALE_SD``, ``omega_w / HEADING_DRIFT_SD``;
+* **gauge**: the reference walk's rotation and translation about their start, sd
+  :data:`~.pose_graph.GAUGE_SD` (dropped where one anchor fixes the translation, two the rotation).
+
+:func:`solve_walk_graph` solves it by trust-region least squares with the Jacobian in closed
+form, then (``odometry_noise``) gives every scan its own pose (:func:`.pose_graph.relax_walks`).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+
+from .closures import CLOSURE_SD
+from .odometry import (ANCHOR_SD, HEADING_DRIFT_SD, HEADING_OFFSET_SD, START_SD, STEP_SCALE_SD,
+                       Odometry, previous_scan)
+from .pose_graph import GAUGE_SD, closure_terms, relax_walks
+
+__all__ = ["WalkGraph", "WalkGraphSolution", "solve_walk_graph", "refine_placement",
+           "reference_walk", "start_table", "ODOMETRY_NOISE", "FTOL"]
+
+#: the default ``odometry_noise``: the flexible walks' odometry edges have the PDR's own
+#: displacement variances (:func:`wifislam.walks.pdr.displacements_at`, chosen on ILC F4), unscaled
+ODOMETRY_NOISE = 1.0
+#: relative tolerances of the solver (the cost's last digits creep on for hundreds of
+#: evaluations with distance residuals, with no visible change in the map)
+FTOL = 1e-6
+#: the walk-pose parameters, in their column order (per walk)
+_PARAMS = ("theta", "tx", "ty", "log_scale", "drift")
+
+
+class WalkGraph:
+    """Scan positions from walk poses, and the residuals of the pose graph."""
+
+    def __init__(self, odo: Odometry, pairs, anchor, start, closure_sd, step_scale, drift,
+                 loss="cauchy"):
+        """``anchor``: the reference walk (the gauge prior's); the anchors (known positions) are
+        ``odo``'s (:meth:`.odometry.Odometry.with_anchors`)."""
+        self.loss = loss
+        self.seg = np.asarray(odo.segment)
+        self.n = self.seg.shape[0]
+        self.W = int(self.seg.max()) + 1
+        self.first = previous_scan(self.seg) < 0
+        self.d = np.where(self.first[:, None], 0.0, np.asarray(odo.displacements, float))
+        t = np.asarray(odo.times, float)
+        tau = np.zeros(self.n)
+        for s in np.unique(self.seg):
+            rows = self.seg == s
+            tau[rows] = t[rows] - 0.5 * (t[rows].min() + t[rows].max())
+        self.tau = tau
+        self.order = np.lexsort((np.arange(self.n), self.seg))  # walk by walk, array order within
+        self.pairs = np.asarray(pairs, np.int64).reshape(-1, 2)
+        self.anchor = int(anchor)
+        self.start = np.asarray(start, float)  # (W, 5) starting values
+        self.sd = float(closure_sd)
+        free = [True, True, True, bool(step_scale), bool(drift)]
+        self.free = np.array(free)
+        self.walks_present = np.isin(np.arange(self.W), self.seg)
+        k = odo.n_anchors
+        self.anchor_index = (np.zeros(0, np.int64) if not k else np.asarray(odo.anchor_index))
+        self.anchor_xy = np.zeros((0, 2)) if not k else np.asarray(odo.anchor_xy, float)
+        # the gauge prior on the reference walk's (rotation, tx, ty): one anchor fixes the
+        # translation, two the rotation too
+        self.gauge = np.array([k < 2, k < 1, k < 1])
+        # the step factors' geometric mean is 1 (the map has the PDR's scale) unless two or more
+        # anchors give the scale
+        self.centre = bool(step_scale) and k < 2
+
+    # parameter vector <-> (W, 5) table
+    def pack(self, table):
+        return np.asarray(table, float)[:, self.free].reshape(-1)
+
+    def unpack(self, z):
+        table = self.start.copy()
+        table[:, self.free] = np.asarray(z, float).reshape(self.W, int(self.free.sum()))
+        return table
+
+    def _walk_sums(self, values):
+        """(n, ...) cumulative sums of ``values`` over each walk's scans up to each scan."""
+        o = self.order
+        v = values[o]
+        cum = np.cumsum(v, axis=0)
+        ws = self.seg[o]
+        starts = np.flatnonzero(np.r_[True, ws[1:] != ws[:-1]])
+        base = np.repeat(cum[starts] - v[starts], np.diff(np.r_[starts, len(o)]), axis=0)
+        out = np.empty_like(v)
+        out[o] = cum - base
+        return out
+
+    def log_scales(self, table):
+        """(W,) each walk's log step factor: the raw ``log_scale`` column, centred over the walks
+        (geometric mean 1) when ``centre``."""
+        ls = np.asarray(table, float)[:, 3]
+        if not self.centre:
+            return ls
+        return ls - ls[self.walks_present].mean()
+
+    def _tracks(self, table):
+        """(X (n, 2), C (n, 2), D (n, 2)): the placed scans; each walk's rotated, unscaled
+        cumulative steps ``C_i = sum_k R(phi_k) d_k``; and ``D_i = sum_k tau_k R(phi_k) d_k``."""
+        th, tx, ty, _, om = (table[:, k] for k in range(5))
+        ls = self.log_scales(table)
+        w = self.seg
+        phi = th[w] + om[w] * self.tau
+        c, s = np.cos(phi), np.sin(phi)
+        rot = np.c_[c * self.d[:, 0] - s * self.d[:, 1], s * self.d[:, 0] + c * self.d[:, 1]]
+        C = self._walk_sums(rot)
+        D = self._walk_sums(self.tau[:, None] * rot) if self.free[4] else np.zeros_like(C)
+        X = np.exp(ls[w])[:, None] * C + np.c_[tx, ty][w]
+        return X, C, D
+
+    def positions(self, table):
+        return self._tracks(table)[0]
+
+    def closure_distances(self, X):
+        i, j = self.pairs[:, 0], self.pairs[:, 1]
+        return np.linalg.norm(X[i] - X[j], axis=1)
+
+    def _priors(self, table):
+        th, tx, ty, ls, om = (table[:, k] for k in range(5))
+        a = self.anchor
+        pri = [(th - th[a]) / HEADING_OFFSET_SD,
+               (tx - self.start[:, 1]) / START_SD, (ty - self.start[:, 2]) / START_SD]
+        if self.free[3]:
+            pri.append(ls / STEP_SCALE_SD)
+        if self.free[4]:
+            pri.append(om / HEADING_DRIFT_SD)
+        gauge = np.array([th[a] - self.start[a, 0], tx[a] - self.start[a, 1],
+                          ty[a] - self.start[a, 2]]) / GAUGE_SD
+        return np.concatenate(pri + [gauge[self.gauge]])
+
+    def _anchors(self, X):
+        """(k, 2) the anchors' residuals ``(X_a - a) / ANCHOR_SD`` (plain squares: see the
+        module docstring, "Anchors")."""
+        return (X[self.anchor_index] - self.anchor_xy) / ANCHOR_SD
+
+    def residuals(self, z):
+        """Closures (2 m), anchors (2 k), priors and gauge, in that order."""
+        table = self.unpack(z)
+        X = self.positions(table)
+        close = closure_terms(X, self.pairs, self.sd, self.loss)[0]
+        return np.concatenate([close.reshape(-1), self._anchors(X).reshape(-1),
+                               self._priors(table)])
+
+    def cost_terms(self, z) -> dict:
+        """The cost (half the sum of squares) split into closures, anchors and priors."""
+        r = self.residuals(z)
+        m = 2 * self.pairs.shape[0]
+        a = m + 2 * self.anchor_index.shape[0]
+        return {"closures": 0.5 * float(r[:m] @ r[:m]), "anchors": 0.5 * float(r[m:a] @ r[m:a]),
+                "priors": 0.5 * float(r[a:] @ r[a:])}
+
+    def jacobian(self, z):
+        """The residuals' Jacobian (dense), in closed form."""
+        table = self.unpack(z)
+        X, C, D = self._tracks(table)
+        w = self.seg
+        scale = np.exp(self.log_scales(table))[w][:, None]
+        perp = lambda v: np.c_[-v[:, 1], v[:, 0]]  # noqa: E731  d R(phi) / d phi = R' = perp R
+        # dX_i / d(theta, tx, ty, log s, omega) of each scan's own walk: (n, 5, 2)
+        dX = np.zeros((self.n, 5, 2))
+        dX[:, 0] = scale * perp(C)
+        dX[:, 1, 0] = 1.0
+        dX[:, 2, 1] = 1.0
+        dX[:, 3] = scale * C
+        dX[:, 4] = scale * perp(D)
+        dX = dX[:, self.free]
+        k = int(self.free.sum())
+        m = self.pairs.shape[0]
+        i, j = self.pairs[:, 0], self.pairs[:, 1]
+        G = closure_terms(X, self.pairs, self.sd, self.loss)[1]  # d r_c / d X_i = -d r_c / d X_j
+        n_pri = len(self._priors(table))
+        n_anc = self.anchor_index.shape[0]
+        J = np.zeros((2 * m + 2 * n_anc + n_pri, self.W * k))
+        gi = np.einsum("cab,ckb->cak", G, dX[i])  # (m, 2, k)
+        gj = np.einsum("cab,ckb->cak", G, dX[j])
+        for a in range(2):
+            rows = 2 * np.arange(m) + a
+            for col in range(k):
+                np.add.at(J, (rows, w[i] * k + col), gi[:, a, col])
+                np.add.at(J, (rows, w[j] * k + col), -gj[:, a, col])
+        # anchors: d r_a / d z = dX_a / d z / ANCHOR_SD, in the columns of the anchor's walk
+        if n_anc:
+            a_i = self.anchor_index
+            for c in range(2):
+                rows = 2 * m + 2 * np.arange(n_anc) + c
+                for col in range(k):
+                    J[rows, w[a_i] * k + col] = dX[a_i, col, c] / ANCHOR_SD
+        if self.centre:  # the centred log factor of walk v moves with every raw one: -1/W each
+            ls_col = int(np.flatnonzero(np.flatnonzero(self.free) == 3)[0])
+            present = np.flatnonzero(self.walks_present)
+            own = np.zeros((J.shape[0],))
+            own[:2 * m] = (gi[:, :, ls_col] - gj[:, :, ls_col]).reshape(-1)
+            if n_anc:
+                anc = dX[self.anchor_index, ls_col, :] / ANCHOR_SD
+                own[2 * m:2 * m + 2 * n_anc] = anc.reshape(-1)
+            J[:, present * k + ls_col] -= own[:, None] / present.size
+        # priors: one block of W rows per free parameter, in _PARAMS order; then the gauge
+        sds = [HEADING_OFFSET_SD, START_SD, START_SD, STEP_SCALE_SD, HEADING_DRIFT_SD]
+        row = 2 * m + 2 * n_anc
+        walks = np.arange(self.W)
+        for col, p in enumerate(np.flatnonzero(self.free)):
+            J[row + walks, walks * k + col] += 1.0 / sds[p]
+            if p == 0:  # relative to the anchor's rotation
+                J[row + walks, self.anchor * k] -= 1.0 / sds[p]
+            row += self.W
+        for r_, g_ in enumerate(np.flatnonzero(self.gauge)):  # theta, tx, ty: columns 0-2
+            J[row + r_, self.anchor * k + g_] = 1.0 / GAUGE_SD
+        return J
+
+
+@dataclasses.dataclass(frozen=True)
+class WalkGraphSolution:
+    """What :func:`solve_walk_graph` found."""
+
+    positions: np.ndarray  # (n, 2) the scans' positions
+    table: np.ndarray  # (W, 5) each walk's pose: theta, tx, ty, log scale (raw), drift
+    graph: "WalkGraph"  # the first stage's graph (its closure distances, anchors)
+    history: list  # the negative cost: at the start, after each stage
+    n_evaluations: int
+    converged: bool
+    message: str
+
+
+def reference_walk(segment) -> int:
+    """The walk with the most scans: the pose graph's reference (its gauge prior)."""
+    walks, counts = np.unique(np.asarray(segment), return_counts=True)
+    return int(walks[np.argmax(counts)])
+
+
+def start_table(X, angles: dict, segment) -> np.ndarray:
+    """(W, 5) walk poses from a placed map ``X`` (n, 2) of rigid PDR tracks and each walk's
+    rotation ``angles`` ({walk: rad}): ``theta`` and the walk's first scan as its translation
+    (a PDR track is 0 at its first scan), step factor and drift 0."""
+    seg = np.asarray(segment)
+    start = np.zeros((int(seg.max()) + 1, 5))
+    for w in np.unique(seg):
+        start[w, 0] = angles[int(w)]
+        start[w, 1:3] = X[np.flatnonzero(seg == w)[0]]
+    return start
+
+
+def refine_placement(odo: Odometry, X, angles: dict):
+    """The pose graph of ``odo``'s walks and WiFi closures (``odo.closures``;
+    :func:`solve_walk_graph` with its defaults: rigid walks with a step factor and a heading drift, then every scan its
+    own pose), started at a placed map ``X`` (n, 2) with its rotations ``angles``: ``(X, angles,
+    phrase)``. The DGLVM's default placement (``odometry_placement="pose_graph"``,
+    :func:`.placement.place_walks_for_fit`'s ``refine_joined``). Anchors are left out here (the
+    caller moves the start onto them afterwards, as it does the vote's)."""
+    free = dataclasses.replace(odo, anchor_index=None, anchor_xy=None)
+    sol = solve_walk_graph(free, odo.closures, reference_walk(odo.segment),
+                           start_table(X, angles, odo.segment))
+    return (sol.positions, {w: float(sol.table[w, 0]) for w in angles},
+            f"the pose graph of its {len(odo.closures):,} closures "
+            f"({sol.n_evaluations} evaluations)")
+
+
+def solve_walk_graph(odo: Odometry, pairs, anchor: int, start, *, closure_sd: float = CLOSURE_SD,
+                     step_scale: bool = True, heading_drift: bool = True, loss: str = "cauchy",
+                     odometry_noise: float | None = ODOMETRY_NOISE,
+                     max_iter: int = 100) -> WalkGraphSolution:
+    """The pose graph (module docstring) of the walks of ``odo`` joined by the closures
+    ``pairs`` (m, 2), started at the walk poses ``start`` (W, 5) (``theta, tx, ty`` of each
+    walk's first scan; 0, 0 for its step factor and drift), with ``anchor`` the reference walk:
+    the walks' poses by robust least squares, then (``odometry_noise`` not None) every scan its
+    own pose (:func:`.pose_graph.relax_walks`)."""
+    from scipy.optimize import least_squares
+
+    graph = WalkGraph(odo, pairs, anchor, start, float(closure_sd), step_scale, heading_drift, loss)
+    z0 = graph.pack(start)
+    cost0 = 0.5 * float(np.sum(graph.residuals(z0) ** 2))
+    res = least_squares(graph.residuals, z0, jac=graph.jacobian, method="trf",
+                        max_nfev=int(max_iter), x_scale="jac", ftol=FTOL, xtol=FTOL, gtol=FTOL)
+    table = graph.unpack(res.x)
+    X = graph.positions(table)
+    n_eval, converged, message = int(res.nfev), bool(res.status > 0), str(res.message)
+    history = [-cost0, -float(res.cost)]
+    if odometry_noise is not None:  # the second stage: every scan its own pose
+        X, res2 = relax_walks(X, graph.seg, odo.variances, pairs, noise=float(odometry_noise),
+                              closure_sd=float(closure_sd), loss=loss, reference=anchor,
+                              anchor_index=graph.anchor_index, anchor_xy=graph.anchor_xy,
+                              max_iter=int(max_iter), tol=FTOL)
+        history.append(-float(res2.cost))
+        n_eval += int(res2.nfev)
+        converged = converged and bool(res2.status > 0)
+        message = f"{message}; flexible walks: {res2.message}"
+    return WalkGraphSolution(X, table, graph, history, n_eval, converged, message)
