@@ -40,8 +40,8 @@ from ..errors import WifiSlamError
 from ..walks.closures import wifi_closures
 from ..walks.graph import refine_placement
 from ..walks.odometry import HEADING_OFFSET_SD, Odometry
-from ..walks.placement import PLACEMENTS, place_walks_for_fit
-from ..walks.vote import align_to_anchors
+from ..walks.placement import PLACEMENTS
+from ..walks.prepare import prepare_walks
 from . import diversity, gp, not_heard
 from . import odometry as odo_prior
 from .base import PreparedData
@@ -404,14 +404,13 @@ class DGLVM(GPLatentModel):
                                     f"{prep.Y.shape[0]} scans and 2 latent dimensions")
             return X, theta
         rssi = trace.select_aps(self.ap_ids_).rssi
-        t0 = time.perf_counter()
         graph = self.odometry_placement == "pose_graph" and odo.closures is not None
-        X, angles, how = place_walks_for_fit(
-            rssi, odo.positions(), odo.segment,
+        setup = prepare_walks(
+            rssi, odo,
             "path_loss" if self.odometry_placement == "pose_graph" else self.odometry_placement,
             closures=odo.closures,
             refine_joined=(lambda X, a: refine_placement(odo, X, a)) if graph else None)
-        self.placement_ = f"{odo.n_walks} walks placed {how} in {time.perf_counter() - t0:.1f} s"
+        self.placement_ = setup.summary
         if odo.closures is not None:
             self.placement_ += (f"; {len(odo.closures):,} WiFi loop closures in the objective "
                                 f"(closure_weight {self.closure_weight:g})")
@@ -420,9 +419,7 @@ class DGLVM(GPLatentModel):
         elif self._censored:
             self.placement_ += ("; an AP not heard is a censored reading, below the walk's "
                                 "weakest reading or missed (preprocessing 'censored')")
-        for w, a in angles.items():
-            theta[w] = a
-        return align_to_anchors(X, theta, odo)
+        return setup.start, setup.heading
 
     def _initial_params(self, prep: PreparedData, seed: int, K_bc, X_odo=None, n_walks=0):
         Y = prep.Y

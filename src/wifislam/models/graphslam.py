@@ -123,8 +123,9 @@ from ..walks.closures import ACCEPT_SDS, CLOSURE_SD, walk_components, wifi_closu
 from ..walks.graph import (ODOMETRY_NOISE, WalkGraph, reference_walk, solve_walk_graph,
                            start_table)
 from ..walks.odometry import Odometry
-from ..walks.placement import PLACEMENTS, place_walks_for_fit
+from ..walks.placement import PLACEMENTS
 from ..walks.pose_graph import LOSSES
+from ..walks.prepare import prepare_walks
 from ..walks.similarity import levelled_dbm, signal_similarity
 from ..walks.tracks import MIN_TRACK_SCANS, VAR_FLOOR, pdr_at_scans, place_track, rigid_fit
 from ..walks.vote import align_to_anchors
@@ -297,12 +298,11 @@ class GraphSLAM(LatentModel):
         walks = np.unique(seg)
         anchor = reference_walk(seg)
         start = np.zeros((W, 5))
-        if isinstance(self.init, str):  # "path_loss" or "place_walks"
-            t0 = time.perf_counter()
+        if isinstance(self.init, str):  # "path_loss" or "place_walks"; onto the anchors too
             with stage("placing the walks (similarity vote, then radio model)"):
-                X0, angles, how = place_walks_for_fit(rssi, P, seg, self.init, anchor=anchor)
-            self.placement_ = f"{W} walks placed {how} in {time.perf_counter() - t0:.1f} s"
-            start = start_table(X0, angles, seg)
+                setup = prepare_walks(rssi, odo, self.init, anchor=anchor)
+            self.placement_ = setup.summary
+            start = start_table(setup.start, dict(enumerate(setup.heading)), seg)
         else:
             X0 = np.asarray(self.init, float)
             if X0.shape != (n, 2) or not np.isfinite(X0).all():
@@ -312,7 +312,7 @@ class GraphSLAM(LatentModel):
                 rows = np.flatnonzero(seg == w)
                 theta, t = rigid_fit(P[rows], X0[rows])
                 start[w, 0], start[w, 1:3] = theta, t
-        if odo.n_anchors:  # the starting map moved rigidly onto the anchors (Umeyama 1991)
+        if odo.n_anchors and not isinstance(self.init, str):  # onto the anchors (Umeyama 1991)
             placed = WalkGraph(odo, np.zeros((0, 2), np.int64), anchor, start, 1.0, False, False)
             X_al, start[:, 0] = align_to_anchors(placed.positions(start), start[:, 0], odo)
             for w in walks:
