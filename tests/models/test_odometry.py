@@ -493,3 +493,25 @@ def test_offsets_of_aps_a_walk_never_heard_are_not_carried_and_change_nothing(fl
     np.testing.assert_allclose(carried.params_["odo_ap_offset"][1, 0], 0.0, atol=0)
     np.testing.assert_allclose(carried.latent_mean_, every.latent_mean_, atol=1e-6)
     np.testing.assert_allclose(carried.signal_offset_, every.signal_offset_, atol=1e-8)
+
+
+def test_a_resumed_fit_does_not_place_the_walks_again(monkeypatch):
+    """--resume of a phone fit starts where it stopped: the walks' placement (minutes on a
+    floor of a hundred walks) is not run again, and the fit goes on from the checkpoint."""
+    import wifislam.models.bgplvm as bgplvm
+
+    tr = simulate(seed=2, laps=1, n_traces=2, concatenate=True, imu=True, speed=1.0,
+                  scan_interval=2.0)
+    saved = []
+    settings = dict(latent_dim=2, num_inducing=10, seed=0, odometry=True)
+    first = DGLVM(max_iter=4, **settings).fit(tr, checkpoint=saved.append)
+    assert "placed" in first.placement_ and "not placed again" not in first.placement_
+
+    def placed_again(*args, **kwargs):
+        raise AssertionError("the walks were placed again")
+
+    monkeypatch.setattr(bgplvm, "prepare_walks", placed_again)
+    resumed = DGLVM(max_iter=7, **settings).fit(tr, resume=saved[-1])
+    assert "not placed again" in resumed.placement_
+    assert len(resumed.fit_result_.objective_history) > len(saved[-1].objective_history)
+    assert np.isfinite(resumed.latent_mean_).all()

@@ -335,7 +335,9 @@ class DGLVM(GPLatentModel):
             with stage("WiFi loop closures between the walks"):
                 odo = self._with_closures(trace, odo)
             with stage("placing the walks (similarity vote, then radio model or pose graph)"):
-                X_odo = self._odometry_init(trace, prep, odo)
+                X_odo = self._odometry_init(trace, prep, odo, resume)
+            if isinstance(self.init, str):
+                self.placement_ += self._describe_terms(odo)
         K_np = self._fit_back_constraint(prep.Y)
         K_bc = None if K_np is None else jnp.asarray(K_np)
         best = None
@@ -392,11 +394,19 @@ class DGLVM(GPLatentModel):
         pairs, _ = wifi_closures(trace.select_aps(self.ap_ids_).rssi, odo.segment)
         return odo.with_closures(pairs)
 
-    def _odometry_init(self, trace: ScanTrace, prep: PreparedData, odo):
+    def _odometry_init(self, trace: ScanTrace, prep: PreparedData, odo, resume=None):
         """Initial latent means in metres and heading offsets (W,): an init array as it is (with
-        offsets 0), else the PDR tracks placed by :func:`wifislam.walks.placement.place_walks_for_fit` with
-        ``odometry_placement`` (offsets = the rotations found)."""
+        offsets 0), else the PDR tracks placed by :func:`wifislam.walks.prepare.prepare_walks`
+        with ``odometry_placement`` (offsets = the rotations found). A resumed fit of one restart
+        starts where it stopped, so the walks are not placed again: the checkpoint's means and
+        heading offsets."""
         theta = np.zeros(odo.n_walks)
+        if (resume is not None and int(self.n_restarts) <= 1
+                and {"mu", "odo_heading"} <= set(resume.params)):
+            self.placement_ = (f"{odo.n_walks} walks where the interrupted fit left them (not "
+                               "placed again)")
+            return (np.asarray(resume.params["mu"], float),
+                    HEADING_OFFSET_SD * np.asarray(resume.params["odo_heading"], float))
         if not isinstance(self.init, str):
             X = np.array(self.init, dtype=float)
             if X.shape != (prep.Y.shape[0], 2):
@@ -411,15 +421,21 @@ class DGLVM(GPLatentModel):
             closures=odo.closures,
             refine_joined=(lambda X, a: refine_placement(odo, X, a)) if graph else None)
         self.placement_ = setup.summary
-        if odo.closures is not None:
-            self.placement_ += (f"; {len(odo.closures):,} WiFi loop closures in the objective "
-                                f"(closure_weight {self.closure_weight:g})")
-        if self.preprocessing_.method == "missing":
-            self.placement_ += "; an AP not heard is a missing value (preprocessing 'missing')"
-        elif self._censored:
-            self.placement_ += ("; an AP not heard is a censored reading, below the walk's "
-                                "weakest reading or missed (preprocessing 'censored')")
         return setup.start, setup.heading
+
+    def _describe_terms(self, odo) -> str:
+        """What the objective adds to the placement line: the closures, the reading of "not
+        heard"."""
+        out = ""
+        if odo.closures is not None:
+            out += (f"; {len(odo.closures):,} WiFi loop closures in the objective "
+                    f"(closure_weight {self.closure_weight:g})")
+        if self.preprocessing_.method == "missing":
+            out += "; an AP not heard is a missing value (preprocessing 'missing')"
+        elif self._censored:
+            out += ("; an AP not heard is a censored reading, below the walk's "
+                    "weakest reading or missed (preprocessing 'censored')")
+        return out
 
     def _initial_params(self, prep: PreparedData, seed: int, K_bc, X_odo=None, n_walks=0):
         Y = prep.Y
@@ -466,6 +482,8 @@ class DGLVM(GPLatentModel):
             d["mask"] = mask_for_fit(mask)  # blocks of scans where they pay (many APs)
             if self._censored:  # each walk's sensitivity (.not_heard)
                 d["censor_s"] = jnp.asarray(not_heard.sensitivities(Y, prep.segment))
+                if Y.shape[1] > MISSING_MAX_APS:  # the local censored bound's cells
+                    d["censor_cells"] = not_heard.local_cells(mask)
         return d
 
     @property
@@ -476,11 +494,13 @@ class DGLVM(GPLatentModel):
         return prep is not None and prep.method == "censored"
 
     def build_objective(self, *, odometry=None, blocks=None, fixed_timescale=None,
-                        censored: bool = False) -> gp.Objective:
+                        censored: bool = False, n_aps: int = 0) -> gp.Objective:
         """The objective this model fits (DGLVM paper eq. 6): where its settings become terms.
 
-        * likelihood: :class:`.gp.Censored` where ``censored`` (preprocessing "censored" and
-          readings not heard), else :class:`.gp.Gaussian`; with ``odometry``, each walk's signal
+        * likelihood: where ``censored`` (preprocessing "censored" and readings not heard),
+          :class:`.gp.Censored`, or above :data:`MISSING_MAX_APS` APs (``n_aps``) its local
+          bound (:class:`.gp.CensoredAugmented` with :data:`.not_heard.FAR_DEPTH`: the cost of
+          the dense bound); else :class:`.gp.Gaussian`; with ``odometry``, each walk's signal
           offsets are taken out of its readings;
         * latent prior: :class:`.gp.Odometry` with ``odometry`` (its frame fixed by two or more
           anchors), else :class:`.gp.Dynamics` (``dynamics``; ``fixed_timescale`` (q,) or None),
@@ -495,7 +515,11 @@ class DGLVM(GPLatentModel):
         """
         walk_offsets = odometry is not None
         jitter = jnp.asarray(float(self.jitter))
-        likelihood = (gp.Censored if censored else gp.Gaussian)(jitter, walk_offsets)
+        if censored and int(n_aps) > MISSING_MAX_APS:
+            likelihood = gp.CensoredAugmented(jitter, walk_offsets,
+                                              local_depth=not_heard.FAR_DEPTH)
+        else:
+            likelihood = (gp.Censored if censored else gp.Gaussian)(jitter, walk_offsets)
         if odometry is not None:
             fixed = odometry.n_anchors >= 2  # the map is in the building's frame
             prior = gp.Odometry(centre_scale=not fixed, free_rotation=fixed)
@@ -530,7 +554,7 @@ class DGLVM(GPLatentModel):
                      else jnp.full(int(self.latent_dim), float(self.dynamics_timescale)))
         objective = self.build_objective(
             odometry=odo, blocks=blocks, fixed_timescale=fixed_tau,
-            censored=self._censored and bool(np.isnan(prep.Y).any()))
+            censored=self._censored and bool(np.isnan(prep.Y).any()), n_aps=p)
         if self._solver_for(n) == "svi":
             small = self._latent_data(prep, odo)
             res = self._fit_svi(prep, small, odo, heard, seed, budget, checkpoint, should_stop,
