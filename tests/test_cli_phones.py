@@ -202,3 +202,31 @@ def test_the_pose_graph_fit_loads_no_jax(route, tmp_path):
             "print(rc, 'jax' in sys.modules)")
     res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
     assert res.stdout.split() == ["0", "False"], res.stderr
+
+
+def test_an_interrupt_before_the_first_iteration_names_the_stage(sim_csv, tmp_path, capsys,
+                                                                 monkeypatch):
+    """Ctrl-C before the optimiser's first iteration (the placement of a floor's walks takes
+    minutes): the message says which stage ran and that nothing is fitted yet."""
+    import wifislam.models.bgplvm as bgplvm
+
+    def interrupted(*args, **kwargs):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(bgplvm.DGLVM, "_restarts", interrupted)
+    rc, _, err = run(capsys, "fit", sim_csv, *FAST, "--out", tmp_path / "r")
+    assert rc == 130
+    assert "at the stage 'fitting the DGLVM" in err and "nothing is fitted yet" in err
+
+
+@pytest.mark.realdata
+def test_an_interrupt_during_the_placement_names_it(route, tmp_path, capsys, monkeypatch):
+    import wifislam.models.bgplvm as bgplvm
+
+    def interrupted(*args, **kwargs):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(bgplvm, "prepare_walks", interrupted)
+    rc, _, err = run(capsys, "fit", *route, *FAST, "--out", tmp_path / "r")
+    assert rc == 130
+    assert "at the stage 'placing the walks" in err and "nothing is fitted yet" in err

@@ -66,8 +66,10 @@ def cmd_fit(args):
     return _report_fit(args, job, summary)
 
 
-def _interrupted(args, job, exc) -> int:
-    """Ctrl-C, SIGTERM or SIGHUP during the fit: save the last good parameters for --resume."""
+def _interrupted(args, job, exc, stage: str | None = None) -> int:
+    """Ctrl-C, SIGTERM or SIGHUP during the fit: save the last good parameters for --resume.
+    ``stage``: the stage of the fit that was running (:mod:`wifislam.models.stages`), said when
+    nothing could be saved."""
     status = getattr(exc, "exit_status", 130)
     how = "terminated" if status != 130 else "interrupted"
     if job.committed:
@@ -77,10 +79,14 @@ def _interrupted(args, job, exc) -> int:
         path = job.save_checkpoint()
         print(f"\n{how} at iteration {job.last_progress.n_iter}: last good parameters "
               f"saved in {path}; resume with the same command plus --resume", file=sys.stderr)
-    elif job.model.supports_resume:
-        print(f"\n{how} before the first iteration; nothing saved", file=sys.stderr)
+        return status
+    during = f" at the stage {stage}" if stage else ""
+    if job.model.supports_resume:
+        print(f"\n{how}{during}, before the first iteration: nothing is fitted yet, so nothing "
+              "is saved (the same command starts over)", file=sys.stderr)
     else:
-        print(f"\n{how}; nothing saved (method {args.method} cannot resume)", file=sys.stderr)
+        print(f"\n{how}{during}; nothing saved (method {args.method} cannot resume)",
+              file=sys.stderr)
     return status
 
 
@@ -100,8 +106,9 @@ def _fit_and_write(args, job):
         print("\nwriting the finished run; it stops once the run folder is complete",
               file=sys.stderr)
 
+    running: list[str] = []  # the stage that runs now, for the message of an interruption
     try:
-        with WarningsToStderr(), stages.listening(_stage_printer(args, progress)):
+        with WarningsToStderr(), stages.listening(_stage_printer(args, progress, running)):
             job.run(callback=progress)
         progress.close()
         try:
@@ -115,12 +122,12 @@ def _fit_and_write(args, job):
             raise
     except KeyboardInterrupt as exc:  # Ctrl-C, or SIGTERM/SIGHUP (cli._common.Terminated)
         progress.close()
-        return _interrupted(args, job, exc)
+        return _interrupted(args, job, exc, running[-1] if running else None)
     finally:
         progress.close()
 
 
-def _stage_printer(args, progress):
+def _stage_printer(args, progress, running: list | None = None):
     """What runs before and during the fit, one line per stage on stderr with the seconds since
     the fit started (a TTY or not; nothing with --quiet): a floor's placement can take minutes
     before the first iteration."""
@@ -129,6 +136,8 @@ def _stage_printer(args, progress):
     t0 = time.perf_counter()
 
     def said(name: str) -> None:
+        if running is not None:
+            running.append(f"'{name}' ({time.perf_counter() - t0:.0f} s into the fit)")
         if not args.quiet:
             progress.note(f"[{time.perf_counter() - t0:6.1f} s] {name}")
 
