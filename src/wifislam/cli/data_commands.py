@@ -121,6 +121,28 @@ def _truth_at(trace, w, at):
     return truth
 
 
+def _floor_at(trace, w, at):
+    """The walk's floor at the step times ``at`` (None without floors): the floor of the scans
+    with a known floor before and after each time when both are on the same floor, NaN
+    elsewhere (between floors, before the first or after the last of them)."""
+    import numpy as np
+
+    if trace is None or trace.floor is None:
+        return None
+    idx = trace.segment == w
+    t, fl = trace.times[idx], trace.floor[idx]
+    known = ~np.isnan(fl)
+    t, fl = t[known], fl[known]
+    out = np.full(len(at), np.nan)
+    if t.size:
+        before = np.searchsorted(t, at, side="right") - 1
+        after = np.searchsorted(t, at, side="left")
+        ok = (before >= 0) & (after < t.size)
+        b, a = before[ok], after[ok]
+        out[np.flatnonzero(ok)] = np.where(fl[b] == fl[a], fl[b], np.nan)
+    return out
+
+
 def cmd_pdr(args):
     import numpy as np
 
@@ -128,7 +150,7 @@ def cmd_pdr(args):
     from ..io import write_text
 
     walks, label = _pdr_walks(args)
-    rows, tracks, truths, names = [], [], [], []
+    rows, tracks, truths, names, floors = [], [], [], [], []
     for trace, w, streams, name in walks:
         if streams is None:
             warnings.warn(f"{name}: no inertial streams; left out")
@@ -148,6 +170,7 @@ def cmd_pdr(args):
         tracks.append(xy)
         truths.append(truth)
         names.append(name)
+        floors.append(_floor_at(trace, w, at))
     if not tracks:
         raise WifiSlamError(f"{label}: no walk has inertial streams (accelerometer, gyroscope, "
                             "orientation); PDR needs them")
@@ -159,7 +182,8 @@ def cmd_pdr(args):
     from ..workflow import figures
 
     fig = figures.plot_pdr_tracks(tracks, truths if has_truth else None, names,
-                                  title=f"PDR of {label} ({args.heading} heading)")
+                                  title=f"PDR of {label} ({args.heading} heading)",
+                                  floors=floors if any(f is not None for f in floors) else None)
     figure = out.with_suffix(".png")
     figures.save_figure(fig, figure)
     steps = len(rows)

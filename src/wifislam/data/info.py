@@ -74,6 +74,19 @@ def _inertial_text(traces: Sequence[ScanTrace]) -> str:
     return text if len(have) == len(walks) else f"{len(have)} of {len(walks)} walks: {text}"
 
 
+def _floors_text(trace: ScanTrace) -> str:
+    """``"-2 (98 scans), 0 (120 scans); 20 scans on no known floor"`` (each floor's scans, then
+    the scans without a floor); ``"unknown"`` when no scan has a known floor."""
+    if not trace.floors:
+        return "unknown"
+    parts = [f"{f} ({int((trace.floor == f).sum())} scans)" for f in trace.floors]
+    text = ", ".join(parts)
+    unknown = int(np.isnan(trace.floor).sum())
+    if unknown:
+        text += f"; {unknown} scan{'s' if unknown != 1 else ''} on no known floor"
+    return text
+
+
 def format_info(trace: ScanTrace) -> str:
     """A block of ``key: value`` lines describing ``trace`` (from :meth:`ScanTrace.summary`)."""
     s = trace.summary()
@@ -102,8 +115,10 @@ def format_info(trace: ScanTrace) -> str:
                                f"({100 * s['mean_aps_per_scan'] / s['aps']:.0f} %)"),
         ("RSSI range", rssi),
         ("ground truth", truth),
-        ("inertial", _inertial_text([trace])),
     ]
+    if trace.floor is not None:
+        rows.append(("floors", _floors_text(trace)))
+    rows.append(("inertial", _inertial_text([trace])))
     if trace.splits:
         rows.append(("splits", _splits_text(trace)))
     return _key_value_block(rows)
@@ -130,6 +145,19 @@ def _folder_truth(truths: list[str]) -> str:
     if len(with_truth) == len(truths):
         return "yes" + how
     return f"partly: {len(with_truth)} of {len(truths)} walks" + how
+
+
+def _folder_floors(traces: Sequence[ScanTrace]) -> str:
+    """``"-2 (4 walks), 0 (4 walks)"``: each known floor and the walks with scans on it, then
+    how many walks have no floor information."""
+    floors = sorted({f for t in traces for f in t.floors})
+    parts = [f"{f} ({n} walk{'s' if n != 1 else ''})"
+             for f in floors for n in [sum(f in t.floors for t in traces)]]
+    text = ", ".join(parts) or "unknown"
+    unknown = sum(not t.floors for t in traces)
+    if unknown and floors:
+        text += f"; {unknown} walk{'s' if unknown != 1 else ''} without"
+    return text
 
 
 def _shorten(name: str, width: int = 40) -> str:
@@ -165,6 +193,8 @@ def format_folder_info(traces: Sequence[ScanTrace], title: str) -> str:
         ("APs heard per scan", f"{per_scan.mean():.1f} on average "
                                f"(min {per_scan.min()}, max {per_scan.max()})"),
         ("ground truth", _folder_truth(truths)),
+        *([("floors", _folder_floors(traces))] if any(t.floor is not None for t in traces)
+          else []),
         ("inertial", _inertial_text(traces)),
         ("formats", ", ".join(formats) or "-"),
     ])

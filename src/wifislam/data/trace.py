@@ -7,6 +7,9 @@ A :class:`ScanTrace` holds ``n`` scans over ``p`` access points (APs):
 * ``ap_ids`` (p,) AP identifiers (MAC/BSSID strings);
 * ``positions`` (n, 2) metres, optional ground truth, with ``interpolated`` (n,) flags for
   positions interpolated in time between surveyed waypoints;
+* ``floor`` (n,) float64, optional: the floor number of each scan where the file gives it
+  (whole numbers, ``NaN`` where unknown, e.g. on the stairs between two floors); ``None`` when
+  the file gives no floor at all. :attr:`ScanTrace.floors` lists the floors that occur.
 * ``segment`` (n,) int: which recorded walk each scan belongs to. A single walk has all zeros;
   :func:`concatenate` gives each input its own segment, so that the dynamics prior treats them as
   independent chains. ``segment_names`` names them.
@@ -75,6 +78,10 @@ class ScanTrace:
     inertial : sequence of InertialStreams or None, optional
         The inertial streams of each walk (one entry per segment; None for a walk without them),
         on the scans' clock; ``()`` when the trace has none (:mod:`wifislam.data.inertial`).
+    floor : (n,) array, optional
+        Floor number of each scan (whole numbers as the data set numbers its floors, e.g. 0 for
+        the ground floor and -2 two below it; ``NaN`` or None entries where unknown). Stored as
+        float64; None (default): no floor information.
     """
 
     rssi: np.ndarray
@@ -90,6 +97,7 @@ class ScanTrace:
     splits: Mapping[str, np.ndarray] = dataclasses.field(default_factory=dict)
     split_labels: Mapping[str, str] = dataclasses.field(default_factory=dict)
     inertial: tuple = ()
+    floor: np.ndarray | None = None
 
     def __post_init__(self):
         set_ = lambda k, v: object.__setattr__(self, k, v)  # noqa: E731  (frozen dataclass)
@@ -171,7 +179,19 @@ class ScanTrace:
             raise TraceValidationError(f"{where}: inertial entries must be InertialStreams or None")
         if inertial and all(s is None for s in inertial):
             inertial = ()
-        for arr in (rssi, times, segment) + ((positions, interpolated) if positions is not None else ()):
+        floor = None
+        if self.floor is not None:
+            try:
+                floor = np.array(self.floor, dtype=np.float64).reshape(-1)
+            except (TypeError, ValueError) as exc:
+                raise TraceValidationError(f"{where}: floor is not numeric ({exc})") from None
+            if floor.shape != (n,):
+                raise TraceValidationError(f"{where}: {floor.shape[0]} floors for {n} scans")
+            known = floor[~np.isnan(floor)]
+            if not (np.isfinite(known).all() and (known == np.round(known)).all()):
+                raise TraceValidationError(f"{where}: floor must hold whole floor numbers or NaN")
+        truth = (positions, interpolated) if positions is not None else ()
+        for arr in (rssi, times, segment) + truth + ((floor,) if floor is not None else ()):
             arr.setflags(write=False)
         set_("rssi", rssi)
         set_("times", times)
@@ -183,6 +203,7 @@ class ScanTrace:
         set_("splits", splits)
         set_("split_labels", labels)
         set_("inertial", inertial)
+        set_("floor", floor)
 
     # ------------------------------------------------------------------ basic facts
     @property
@@ -201,6 +222,14 @@ class ScanTrace:
     @property
     def has_ground_truth(self) -> bool:
         return self.positions is not None and bool(np.isfinite(self.positions).all(axis=1).any())
+
+    @property
+    def floors(self) -> tuple[int, ...]:
+        """The distinct known floor numbers of the scans, ascending; ``()`` without any."""
+        if self.floor is None:
+            return ()
+        known = self.floor[~np.isnan(self.floor)]
+        return tuple(int(f) for f in np.unique(known))
 
     @property
     def n_segments(self) -> int:
@@ -245,6 +274,8 @@ class ScanTrace:
             "interpolated_positions": bool(self.interpolated.any()) if self.interpolated is not None else False,
             "splits": {k: int(len(v)) for k, v in self.splits.items()},
         }
+        if self.floor is not None:
+            out["floors"] = list(self.floors)
         if self.inertial:
             out["inertial"] = self.inertial_summary()
         return out
@@ -280,6 +311,7 @@ class ScanTrace:
             times=self.times[idx],
             positions=None if self.positions is None else self.positions[idx],
             interpolated=None if self.interpolated is None else self.interpolated[idx],
+            floor=None if self.floor is None else self.floor[idx],
             segment=np.array([remap[int(s)] for s in seg_old], dtype=np.int64),
             segment_names=tuple(self.segment_names[int(s)] for s in used),
             splits={},
@@ -362,7 +394,8 @@ def concatenate(traces: Sequence[ScanTrace], name: str | None = None) -> ScanTra
     """Join traces into one, each input becoming its own segment (walk).
 
     The AP set is the union of the inputs' APs (in order of first appearance); readings of APs a
-    trace never heard are NaN. Ground truth is kept only when every input has it.
+    trace never heard are NaN. Ground truth is kept only when every input has it; floors are
+    kept when any input has them (NaN for the scans of an input without).
     """
     traces = list(traces)
     if not traces:
@@ -392,6 +425,9 @@ def concatenate(traces: Sequence[ScanTrace], name: str | None = None) -> ScanTra
         format=",".join(sorted({t.format for t in traces if t.format})),
         segment=np.concatenate(seg),
         segment_names=tuple(names),
+        floor=(np.concatenate([t.floor if t.floor is not None else np.full(t.n_scans, np.nan)
+                               for t in traces])
+               if any(t.floor is not None for t in traces) else None),
         inertial=(tuple(s for t in traces for s in (t.inertial or (None,) * t.n_segments))
                   if any(t.inertial for t in traces) else ()),
     )

@@ -191,14 +191,15 @@ def build_trace(path, fmt: str, name: str, rssi: np.ndarray, times: np.ndarray, 
                 splits: Mapping[str, np.ndarray] | None = None,
                 split_labels: Mapping[str, str] | None = None,
                 inertial: InertialStreams | None = None, lines=None,
-                time_field: str = "time") -> ScanTrace:
+                time_field: str = "time", floor: np.ndarray | None = None) -> ScanTrace:
     """A validated trace read from ``path``.
 
     ``splits`` (and their human names ``split_labels``) are only given by a reader whose data set
     defines a protocol split; no split is ever made up here. ``inertial``: the walk's inertial
     streams, on the scans' clock (None: the file has none; the trace gets ``inertial=()``).
     ``times`` are seconds and checked by :func:`~._fields.check_times` (``lines``: the line of each
-    scan, ``time_field``: the name of the time field in the file, for the error).
+    scan, ``time_field``: the name of the time field in the file, for the error). ``floor``:
+    (n,) floor number of each scan (NaN where unknown), when the file gives floors.
     """
     check_times(path, times, lines, time_field)
     n, p = rssi.shape
@@ -211,6 +212,6 @@ def build_trace(path, fmt: str, name: str, rssi: np.ndarray, times: np.ndarray, 
         return ScanTrace(rssi=rssi, times=times, ap_ids=tuple(ap_ids), positions=positions,
                          interpolated=interpolated, name=name, source=str(path), format=fmt,
                          splits=splits or {}, split_labels=split_labels or {},
-                         inertial=(inertial,) if inertial is not None else ())
+                         inertial=(inertial,) if inertial is not None else (), floor=floor)
     except TraceValidationError as exc:
         raise DataFormatError(f"not a valid trace: {exc}", path=path) from exc

@@ -45,6 +45,10 @@ Rules
   line and field; a sample no phone can measure (a non-finite value, beyond 16 g or 35 rad/s,
   a rotation vector that is not (nearly) unit) is dropped with a warning, or the file refused
   when more than 10 % of a stream are such (:mod:`._inertial`).
+* Floor: a file is one floor, named in its header (``#\t...\tFloorName:F4``): every scan gets
+  ``trace.floor`` = that floor's number, ``Fk`` (or ``kF``) = ``k`` and ``Bk`` (or ``kB``) =
+  ``-k`` (F1 the ground floor, B1 the one below); a file without a ``FloorName``, or with a name
+  of another form, gives ``floor=None``.
 * No splits: the competition defines no train/test split within a trajectory.
 
 :func:`read_floor` reads every trajectory file of a folder (one trace per file).
@@ -64,12 +68,13 @@ from ._fields import Where, check_times, parse_coord, parse_rssi, parse_time
 from ._inertial import StreamCollector, build_streams
 from ._text import display_name, iter_lines, read_head
 
-__all__ = ["NAME", "sniff", "read", "read_floor"]
+__all__ = ["NAME", "sniff", "read", "read_floor", "floor_number"]
 
 NAME = "ilc2"
 DESCRIPTION = "Indoor Location Competition 2.0 trajectory: '<unix_ms>\\tTYPE_...\\t...' lines"
 
 _DATA_LINE = re.compile(r"^\d+\tTYPE_[A-Z0-9_]+(\t|$)", re.MULTILINE)
+_FLOOR_NAME = re.compile(r"^(?:([FB])(\d+)|(\d+)([FB]))$", re.IGNORECASE)
 _WIFI_FIELDS = ("ssid", "bssid", "rssi", "frequency", "last_seen")
 
 #: line type -> inertial stream
@@ -104,8 +109,11 @@ def read(path, max_age_s: float | None = None, inertial: bool = True):
     waypoint_lines: dict[float, int] = {}
     streams = {kind: StreamCollector(path, name, ("x", "y", "z"), time_field="unix_ms")
                for kind, name in INERTIAL_TYPES.items()} if inertial else {}
+    floor = None
     for number, line in iter_lines(path):
         if line.startswith("#"):
+            if floor is None and "FloorName:" in line:
+                floor = floor_number(line.split("FloorName:", 1)[1].split("\t", 1)[0])
             continue
         fields = line.split("\t")
         if len(fields) < 2 or not fields[1].startswith("TYPE_"):
@@ -154,7 +162,18 @@ def read(path, max_age_s: float | None = None, inertial: bool = True):
     return build_trace(path, NAME, display_name(path), table.rssi, table.times / 1000.0,
                        table.ap_ids, positions=positions, interpolated=interpolated,
                        inertial=build_streams(streams.values()) if streams else None,
-                       lines=table.lines, time_field="unix_ms")
+                       lines=table.lines, time_field="unix_ms",
+                       floor=None if floor is None else np.full(len(table.times), float(floor)))
+
+
+def floor_number(name: str) -> int | None:
+    """The number of an ILC floor name: ``"F4"`` or ``"4F"`` -> 4, ``"B1"`` or ``"1B"`` -> -1;
+    None for a name of another form."""
+    m = _FLOOR_NAME.match(name.strip())
+    if m is None:
+        return None
+    letter, digits = (m.group(1), m.group(2)) if m.group(1) else (m.group(4), m.group(3))
+    return int(digits) * (-1 if letter.upper() == "B" else 1)
 
 
 def _rotation_values(fields: list[str], path, number: int) -> list[str]:

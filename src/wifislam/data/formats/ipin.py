@@ -47,8 +47,12 @@ Rules
   landmark is two landmarks at one place); ``interpolated`` is True there and False at a
   landmark's exact time. Scans before the first or after the last landmark, and between two
   landmarks on different floors, get NaN positions. Landmarks that share a time are averaged.
-* **Floors.** A scan trace has no floor field: the floor numbers are checked and available from
-  :func:`read_landmarks`. When one file's landmarks are on several floors, a warning says so
+* **Floors.** ``trace.floor`` is each scan's floor number: the floor of the landmark at its
+  time or of the two same-floor landmarks it lies between; before the first landmark the first
+  landmark's floor, after the last the last's (the walk starts and ends there); ``NaN``
+  between two landmarks on different floors (the stairs). A file without landmarks gives
+  ``floor=None``. :func:`read_landmarks` gives the floor of each landmark. When one file's
+  landmarks are on several floors, a warning says so
   and ``floor=F`` keeps only the scans between (and at) consecutive landmarks of floor ``F``
   (and the inertial samples from its first to its last kept scan). ``trim=True`` keeps only the
   scans with a position (between the first and the last landmark), likewise: for tools that
@@ -111,6 +115,9 @@ _LAYOUT = {
     "MAGN": "MAGN;AppTimestamp;SensorTimestamp;x;y;z;accuracy",
     "AHRS": "AHRS;AppTimestamp;SensorTimestamp;pitch;roll;yaw;q2;q3;q4;accuracy",
 }
+
+#: The floor of a scan outside the landmarks, or between landmarks of two floors (no floor).
+_NO_FLOOR = -10**9
 
 # WGS-84
 _A = 6378137.0
@@ -295,11 +302,14 @@ def read(path, origin=None, scan_gap_s: float = 0.5, floor: int | None = None,
     check_times(path, times, table.lines, "AppTimestamp")
     landmarks = _landmarks(posi)
     check_times(path, landmarks.times, landmarks.lines, "AppTimestamp")
-    positions = interpolated = None
+    positions = interpolated = scan_floor = None
     keep = None
     if landmarks.times.size:
         xy = project(landmarks.lat, landmarks.lon, _resolve_origin(origin, landmarks, path))
         positions, interpolated, floor_of = _interpolate(times, landmarks, xy)
+        scan_floor = np.where(floor_of == _NO_FLOOR, np.nan, floor_of.astype(np.float64))
+        scan_floor[times < landmarks.times[0]] = landmarks.floor[0]
+        scan_floor[times > landmarks.times[-1]] = landmarks.floor[-1]
         floors = sorted(set(landmarks.floor.tolist()))
         if len(floors) > 1:
             warnings.warn(f"{path}: the landmarks are on {len(floors)} floors "
@@ -320,7 +330,7 @@ def read(path, origin=None, scan_gap_s: float = 0.5, floor: int | None = None,
             floors = ", ".join(map(str, sorted(set(landmarks.floor.tolist()))))
             raise DataFormatError(f"no scan {what} (floors: {floors})", path=path)
         table.rssi, times = table.rssi[keep], times[keep]
-        positions, interpolated = positions[keep], interpolated[keep]
+        positions, interpolated, scan_floor = positions[keep], interpolated[keep], scan_floor[keep]
         heard = ~np.isnan(table.rssi).all(axis=0)
         table.rssi = table.rssi[:, heard]
         table.ap_ids = [a for a, h in zip(table.ap_ids, heard) if h]
@@ -328,7 +338,8 @@ def read(path, origin=None, scan_gap_s: float = 0.5, floor: int | None = None,
     if keep is not None and streams_out is not None:
         streams_out = streams_out.between(times[0], times[-1])
     return build_trace(path, NAME, display_name(path), table.rssi, times, table.ap_ids,
-                       positions=positions, interpolated=interpolated, inertial=streams_out)
+                       positions=positions, interpolated=interpolated, inertial=streams_out,
+                       floor=scan_floor)
 
 
 def _scans(path, wifi: list[tuple], gap: float):
@@ -349,18 +360,18 @@ def _scans(path, wifi: list[tuple], gap: float):
 
 def _interpolate(times: np.ndarray, lm: Landmarks, xy: np.ndarray):
     """Positions at ``times`` (linear in time between landmarks, NaN outside them and between
-    landmarks of different floors), the interpolated flags and the floor of each scan (a number
-    that is no floor, ``-10**9``, where it is unknown)."""
+    landmarks of different floors), the interpolated flags and the floor of each scan
+    (:data:`_NO_FLOOR` where it is unknown)."""
     t_u, inverse = np.unique(lm.times, return_inverse=True)
     k = t_u.size
     pts = np.zeros((k, 2))
     np.add.at(pts, inverse, xy)
     pts /= np.bincount(inverse, minlength=k)[:, None]
-    fl = np.full(k, -10**9, dtype=np.int64)
+    fl = np.full(k, _NO_FLOOR, dtype=np.int64)
     fl[inverse] = lm.floor  # (landmarks sharing a time share a floor, or the segment is unknown)
     positions = np.full((times.size, 2), np.nan)
     interpolated = np.zeros(times.size, dtype=bool)
-    floor_of = np.full(times.size, -10**9, dtype=np.int64)
+    floor_of = np.full(times.size, _NO_FLOOR, dtype=np.int64)
     seg = np.searchsorted(t_u, times, side="right") - 1  # landmark at or before each scan
     exact = (seg >= 0) & (t_u[np.clip(seg, 0, k - 1)] == times)
     positions[exact] = pts[seg[exact]]

@@ -1,5 +1,6 @@
 """The figures of the phone experiment (:mod:`.phones`): one per group, one panel per method,
-each walk of the aligned joint map drawn as its own coloured line over the grey ground truth."""
+each walk of the aligned joint map drawn as its own coloured line over the grey ground truth.
+A group whose truth is on several floors gets one row per method and one panel per floor."""
 
 from __future__ import annotations
 
@@ -29,34 +30,49 @@ def _runs(mask: np.ndarray) -> list[np.ndarray]:
     return np.split(idx, np.flatnonzero(np.diff(idx) > 1) + 1)
 
 
-def draw_group_maps(path, group: str, truth, segment, maps: dict) -> Path:
+def draw_group_maps(path, group: str, truth, segment, maps: dict, floor=None) -> Path:
     """Write ``path``: one panel per entry of ``maps`` (label -> ``(aligned (n, 2), metrics)``,
     the map after the joint similarity alignment, NaN where not scored, and its row of
     :func:`~wifislam.evaluation.map_scores.score_map`), each walk its own colour, the truth of
-    every walk in grey."""
+    every walk in grey.
+
+    ``floor`` (n,), optional: the floor number of each scan (``ScanTrace.floor``, NaN where
+    unknown). When the scans with a truth are on two or more floors, each method gets a row of
+    panels, one per floor (ascending, titled "floor k: method"), each with the scans of that
+    floor; all panels then share their limits. One floor, or None: one panel per method.
+    """
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
 
     from ..figures import save_figure
+    from ..figures._base import _floor_values, _floors_drawn, _share_limits
 
     T = np.asarray(truth, float)
     seg = np.asarray(segment).reshape(-1)
     walks = list(dict.fromkeys(seg.tolist()))
+    okT = np.isfinite(T).all(axis=1)
+    fl = _floor_values(floor, len(T))
+    floors = _floors_drawn(fl, okT)
     n = max(len(maps), 1)
-    cols = min(_COLUMNS, n)
-    rows = math.ceil(n / cols)
+    if floors:
+        cols, rows = len(floors), n
+    else:
+        cols = min(_COLUMNS, n)
+        rows = math.ceil(n / cols)
     fig = Figure(figsize=(_PANEL_IN * cols, _PANEL_IN * rows + 0.4), layout="constrained")
     FigureCanvasAgg(fig)
     axes = fig.subplots(rows, cols, squeeze=False).ravel()
-    for ax in axes[len(maps):]:
+    panels = [(label, entry, None) for label, entry in maps.items()] if not floors else [
+        (label, entry, f) for label, entry in maps.items() for f in floors]
+    for ax in axes[len(panels):]:
         ax.set_axis_off()
-    okT = np.isfinite(T).all(axis=1)
-    for ax, (label, (aligned, m)) in zip(axes, maps.items()):
+    for ax, (label, (aligned, m), f) in zip(axes, panels):
         A = np.asarray(aligned, float)
-        okA = okT & np.isfinite(A).all(axis=1)
+        on = okT if f is None else okT & (fl == f)
+        okA = on & np.isfinite(A).all(axis=1)
         for k, w in enumerate(walks):
             rows_w = seg == w
-            for r in _runs(rows_w & okT):
+            for r in _runs(rows_w & on):
                 ax.plot(T[r, 0], T[r, 1], "-", color="0.75", lw=2.2, zorder=1)
             colour = _walk_colour(k, len(walks))
             for r in _runs(rows_w & okA):
@@ -64,14 +80,17 @@ def draw_group_maps(path, group: str, truth, segment, maps: dict) -> Path:
                 ax.plot(A[r[0], 0], A[r[0], 1], "o", color=colour, ms=3, zorder=4)
         ate = m.get("ate_sim_m")
         joined = m.get("joined")
-        ax.set_title(f"{label}\nATE {ate:.2f} m (ratio {m.get('ratio', float('nan')):.2f}), "
-                     f"joined {joined:.0%}" if ate is not None and np.isfinite(ate) else label,
+        head = label if f is None else f"floor {f}: {label}"
+        ax.set_title(f"{head}\nATE {ate:.2f} m (ratio {m.get('ratio', float('nan')):.2f}), "
+                     f"joined {joined:.0%}" if ate is not None and np.isfinite(ate) else head,
                      fontsize=9)
         ax.set_aspect("equal", adjustable="datalim")
         ax.tick_params(labelsize=7)
         ax.grid(True, color="0.9", linewidth=0.5)
         ax.set_xlabel("x (m)", fontsize=8)
         ax.set_ylabel("y (m)", fontsize=8)
+    if floors:
+        _share_limits(axes[:len(panels)])
     fig.suptitle(f"{group}: {len(walks)} walk(s), each its own colour (aligned map) over the "
                  "ground truth (grey)", fontsize=10)
     return save_figure(fig, path)

@@ -24,6 +24,8 @@ canvas (no pyplot, so no global figure state and no GUI backend), and returns it
 The two dimensions of a 2-D latent map are called z1 and z2 everywhere (axis labels default to
 them). A trace of several walks (*segments*: ``segment`` gives the walk index of each scan) is
 drawn as one line per walk, never with a line from one walk's end to the next walk's start.
+Scans on several floors (``floor``: ``ScanTrace.floor``) are drawn one panel per floor by
+:func:`plot_trajectory` and :func:`plot_pdr_tracks`, titled "floor k"; one floor, one frame.
 
 Rows with NaN or infinite coordinates are dropped (with their times / variances); inputs left
 empty, or of the wrong shape, raise :class:`FigureInputError` (a ``ValueError``).

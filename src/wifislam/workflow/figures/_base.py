@@ -52,6 +52,69 @@ def _new_figure(n_panels: int = 1, width: float | None = None, height: float = _
     return fig, list(axes)
 
 
+def _new_grid(rows: int, cols: int, width: float | None = None,
+              height: float | None = None):
+    """A figure with ``rows`` x ``cols`` axes, constrained layout, Agg canvas; returns the
+    figure and the (rows, cols) array of axes."""
+    fig = Figure(figsize=(width or _PANEL_W * cols, height or _PANEL_H * rows),
+                 layout="constrained")
+    FigureCanvasAgg(fig)
+    axes = fig.subplots(rows, cols, squeeze=False)
+    for ax in axes.ravel():
+        _style(ax)
+    return fig, axes
+
+
+def _floor_values(floor, n: int) -> np.ndarray | None:
+    """``floor`` (n,) as float (NaN where unknown; None entries allowed), or None."""
+    if floor is None:
+        return None
+    try:
+        f = np.array(floor, dtype=float).reshape(-1)
+    except (TypeError, ValueError):
+        raise FigureInputError("floor must hold floor numbers (NaN or None where unknown)") \
+            from None
+    if f.shape != (n,):
+        raise FigureInputError(f"floor must have shape ({n},), got {np.shape(floor)}")
+    known = f[~np.isnan(f)]
+    if not (np.isfinite(known).all() and (known == np.round(known)).all()):
+        raise FigureInputError("floor must hold whole floor numbers (NaN where unknown)")
+    return f
+
+
+def _floors_drawn(floor: np.ndarray | None, rows: np.ndarray) -> list[int]:
+    """The floors (ascending) of the scans ``rows`` (a boolean mask) when there are two or
+    more; ``[]`` when there are fewer (one frame then) or no floors at all."""
+    if floor is None:
+        return []
+    known = floor[rows & ~np.isnan(floor)]
+    floors = [int(v) for v in np.unique(known)]
+    return floors if len(floors) > 1 else []
+
+
+def _runs(mask: np.ndarray) -> list[np.ndarray]:
+    """Index runs of consecutive True entries of ``mask``."""
+    idx = np.flatnonzero(mask)
+    if idx.size == 0:
+        return []
+    return np.split(idx, np.flatnonzero(np.diff(idx) > 1) + 1)
+
+
+def _share_limits(axes) -> None:
+    """Give every axis of ``axes`` the data limits of all of them together (the panels of
+    one row then show the same stretch of the plane, at the same scale)."""
+    axes = list(axes)
+    boxes = [ax.dataLim for ax in axes if np.all(np.isfinite(ax.dataLim.get_points()))
+             and ax.has_data()]
+    if not boxes:
+        return
+    lo = np.min([b.get_points()[0] for b in boxes], axis=0)
+    hi = np.max([b.get_points()[1] for b in boxes], axis=0)
+    for ax in axes:
+        ax.update_datalim(np.array([lo, hi]))
+        ax.autoscale_view()
+
+
 def _style(ax, grid: bool = True) -> None:
     ax.tick_params(labelsize=_TICK_SIZE)
     if grid:

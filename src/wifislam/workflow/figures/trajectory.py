@@ -4,7 +4,9 @@
 Both draw a trace of several walks one line per walk, each walk in its own colour and named by
 its short name (:mod:`._walks`): in a legend for a few walks, on a colour bar for many (each
 walk's number written at its start). A walk's ground truth is dashed, in a lighter version of
-the walk's colour, and its error against that truth is written after its name.
+the walk's colour, and its error against that truth is written after its name. Scans on two or
+more floors (``floor=``) are drawn one panel per floor, titled "floor k", the panels of a row
+sharing their limits; a walk's line breaks where it leaves a floor.
 """
 
 from __future__ import annotations
@@ -12,14 +14,16 @@ from __future__ import annotations
 from collections.abc import Sequence
 
 import numpy as np
+from matplotlib.colors import Normalize
 from matplotlib.figure import Figure
 from matplotlib.lines import Line2D
 
 from ...evaluation.metrics import align_trajectory
 from ._base import (
-    FigureInputError, _LINE_GREY, _TITLE_SIZE, _TRUTH_COLOR, _draw_ends, _draw_latent,
-    _draw_path, _figure_legend, _finite_rows, _labels, _line_handle, _new_figure, _points,
-    _segment_ids, _start_end_handles, _style, _times, _walk_rows,
+    FigureInputError, _LINE_GREY, _TITLE_SIZE, _TRUTH_COLOR, _colorbar, _draw_ends,
+    _draw_latent, _draw_path, _figure_legend, _finite_rows, _floor_values, _floors_drawn,
+    _labels, _line_handle, _new_figure, _new_grid, _points, _runs, _segment_ids,
+    _share_limits, _start_end_handles, _style, _times, _walk_rows,
 )
 from ._walks import walk_key
 
@@ -92,6 +96,7 @@ def plot_trajectory(
     map_label: str = "latent trajectory",
     alignment: str = "after similarity alignment",
     unjoined=(),
+    floor=None,
 ) -> Figure:
     """Latent trajectory of a fit, and its alignment to the ground truth when that is known.
 
@@ -138,6 +143,14 @@ def plot_trajectory(
         ``index[i]`` of ``latent_2d`` was anchored at ``xy[i]`` (the map's frame, which is then
         the truth's). Drawn as black crosses in both panels, each joined to its scan's estimate,
         and named in the legend. None or empty: no anchors.
+    floor : (n,) array, optional
+        Floor number of each scan (``ScanTrace.floor``; NaN or None where unknown). When the
+        drawn scans are on two or more floors, each panel becomes one panel per floor (ascending,
+        titled "floor k: ..."; the map panels in one row, the aligned panels in a second row
+        below), each showing the scans of that floor (their estimate and their truth); the
+        panels of a row share their limits. A walk's line breaks where it leaves a floor, and
+        its start and end markers mark each stretch on a floor. Scans on no known floor are
+        left out (the legend says how many). One floor, or None: one frame, as without it.
     """
     z = _points("latent_2d", latent_2d)
     n = z.shape[0]
@@ -158,6 +171,16 @@ def plot_trajectory(
     if not np.any(keep):
         raise FigureInputError("latent_2d has no finite rows")
     key = walk_key([int(seg[r[0]]) for r in _walk_rows(seg[keep])], segment_names)
+    floor = _floor_values(floor, n)
+    floors = _floors_drawn(floor, keep)
+    if floors:
+        both = al_all = None
+        if truth is not None:
+            both, al_all = _aligned_rows(z, truth, aligned)
+        fig, axes, handles, errors = _trajectory_by_floor(
+            z, t, time_label, truth, al_all, both, seg, key, floor, floors, keep, axis_labels,
+            map_label, anchor, unjoined)
+        return _finish_trajectory(fig, axes, handles, key, errors, anchor, title, ate, alignment)
 
     fig, axes = _new_figure(1 if truth is None else 2, width=4.6 if truth is None else 8.8,
                             height=4.6)  # fmt: skip
@@ -188,14 +211,7 @@ def plot_trajectory(
     _labels(ax, map_label, *axis_labels)
     errors = None
     if truth is not None:
-        both = _finite_rows(z, truth, aligned)
-        if not np.any(both):
-            raise FigureInputError("latent_2d and truth have no finite rows in common")
-        if aligned is None:
-            al_all = np.full_like(z, np.nan)
-            al_all[both] = align_trajectory(z[both], truth[both])[0]
-        else:
-            al_all = aligned
+        both, al_all = _aligned_rows(z, truth, aligned)
         ax = axes[1]
         if key.n == 1:
             _draw_path(ax, truth[both], _TRUTH_COLOR, None, lw=1.0, ms=4)
@@ -224,6 +240,24 @@ def plot_trajectory(
             _draw_anchors(ax, anchor[1], al_all[anchor[0]])
         _labels(ax, "aligned to ground truth", "x (m)", "y (m)")
         ax.set_aspect("equal", adjustable="datalim")
+    return _finish_trajectory(fig, axes, handles, key, errors, anchor, title, ate, alignment)
+
+
+def _aligned_rows(z: np.ndarray, truth: np.ndarray, aligned: np.ndarray | None):
+    """(rows finite in all three (n,) bool, the aligned trajectory (n, 2)): ``aligned``, or the
+    similarity alignment of ``z`` onto ``truth`` over those rows (NaN elsewhere)."""
+    both = _finite_rows(z, truth, aligned)
+    if not np.any(both):
+        raise FigureInputError("latent_2d and truth have no finite rows in common")
+    if aligned is not None:
+        return both, aligned
+    al_all = np.full_like(z, np.nan)
+    al_all[both] = align_trajectory(z[both], truth[both])[0]
+    return both, al_all
+
+
+def _finish_trajectory(fig, axes, handles, key, errors, anchor, title, ate, alignment) -> Figure:
+    """The legends, the walk key and the title of :func:`plot_trajectory`."""
     handles += _start_end_handles()
     if anchor is not None:
         handles.append(_anchor_handle(len(anchor[0])))
@@ -237,10 +271,105 @@ def plot_trajectory(
     return fig
 
 
+def _unknown_floor_handle(count: int) -> Line2D:
+    return Line2D([], [], ls="none",
+                  label=f"{count} scan{'s' if count != 1 else ''} on no known floor: not drawn")
+
+
+def _trajectory_by_floor(z, t, time_label, truth, al_all, both, seg, key, floor, floors, keep,
+                         axis_labels, map_label, anchor, unjoined):
+    """The panels of :func:`plot_trajectory` split by floor: (figure, axes, legend handles,
+    each walk's rmse in the aligned panels or None)."""
+    n_rows = 1 if truth is None else 2
+    fig, grid = _new_grid(n_rows, len(floors), width=4.3 * len(floors) + 0.6,
+                          height=4.2 * n_rows + 0.6)
+    handles: list = []
+    apart = {int(w) for w in unjoined}
+    on_floor = [floor == f for f in floors]
+    norm = Normalize(float(np.min(t[keep])), float(np.max(t[keep])))
+    sc = None
+    for ax, f, on in zip(grid[0], floors, on_floor):
+        rows = keep & on
+        if key.n == 1:
+            for r in _runs(rows):
+                ax.plot(z[r, 0], z[r, 1], "-", color=_LINE_GREY, lw=0.6, zorder=1)
+                _draw_ends(ax, z[r], "0.25", ms=6)
+            sc = ax.scatter(z[rows, 0], z[rows, 1], c=t[rows], cmap="viridis", norm=norm, s=9,
+                            lw=0, zorder=2)  # fmt: skip
+        else:
+            firsts = []
+            for k, w in enumerate(key.ids):
+                runs = _runs(rows & (seg == w))
+                firsts.append(z[runs[0]] if runs else None)
+                for r in runs:
+                    if w in apart:  # not joined to the map: its place is a guess
+                        _draw_path(ax, z[r], key.colors[k], None, lw=0.7, ls=":", ends=False,
+                                   zorder=1)  # fmt: skip
+                        continue
+                    ax.scatter(z[r, 0], z[r, 1], color=key.colors[k], s=7, lw=0, zorder=2)
+                    _draw_path(ax, z[r], key.colors[k], None, lw=0.9, ms=4 if key.many else 5)
+            if key.many:
+                key.number_walks(ax, firsts)
+        if anchor is not None:
+            sel = floor[anchor[0]] == f
+            if sel.any():
+                _draw_anchors(ax, anchor[1][sel], z[anchor[0][sel]])
+        _labels(ax, f"floor {f}: {map_label}", *axis_labels)
+        ax.set_aspect("equal", adjustable="datalim")
+    _share_limits(grid[0])
+    if key.n == 1 and sc is not None:
+        _colorbar(fig, sc, list(grid[0]), time_label)
+    elif apart & set(key.ids):
+        handles.append(_line_handle(f"not joined to the map ({len(apart & set(key.ids))} "
+                                    "walks, dotted): placed alone", color=_LINE_GREY,
+                                    lw=0.7, ls=":"))
+    errors = None
+    if truth is not None:
+        if key.n > 1:
+            errors = np.array([_rmse(al_all[both & (seg == w)], truth[both & (seg == w)])
+                               for w in key.ids])
+        for ax, f, on in zip(grid[1], floors, on_floor):
+            rows = both & on
+            starts = []
+            for k, w in enumerate(key.ids):
+                runs = _runs(rows & (seg == w))
+                starts.append(al_all[runs[0]] if runs else None)
+                for r in runs:
+                    if key.n == 1:
+                        _draw_path(ax, truth[r], _TRUTH_COLOR, None, lw=1.0, ms=4)
+                        _draw_path(ax, al_all[r], "tab:blue", None, lw=1.3)
+                        continue
+                    _draw_path(ax, truth[r], key.truth_color(k), None, lw=_TRUTH_LW, ls="--",
+                               ends=False, zorder=2)  # fmt: skip
+                    _draw_path(ax, al_all[r], key.colors[k], None, lw=1.1,
+                               ms=4 if key.many else 5)  # fmt: skip
+            if key.many:
+                key.number_walks(ax, starts)
+            if anchor is not None:
+                sel = floor[anchor[0]] == f
+                if sel.any():
+                    _draw_anchors(ax, anchor[1][sel], al_all[anchor[0][sel]])
+            _labels(ax, f"floor {f}: aligned to ground truth", "x (m)", "y (m)")
+            ax.set_aspect("equal", adjustable="datalim")
+        _share_limits(grid[1])
+        if key.n == 1:
+            handles += [_line_handle("ground truth", lw=1.0),
+                        _line_handle(f"aligned {map_label}", color="tab:blue", lw=1.3)]
+        else:
+            handles += [_line_handle(_TRUTH_LABEL, color=_LINE_GREY, lw=_TRUTH_LW, ls="--"),
+                        _line_handle(f"aligned {map_label} (the walk's colour)",
+                                     color=_LINE_GREY, lw=1.3)]  # fmt: skip
+    unknown = int(np.sum(keep & np.isnan(floor)))
+    if unknown:
+        handles.append(_unknown_floor_handle(unknown))
+    return fig, list(grid.ravel()), handles, errors
+
+
 # --------------------------------------------------------------------------- wifislam pdr
 
 
-def plot_pdr_tracks(tracks, truths=None, names=None, title: str | None = None) -> Figure:
+def plot_pdr_tracks(tracks, truths=None, names=None, title: str | None = None,
+                    floors=None) -> Figure:
     """Dead-reckoning tracks, one line per walk, each from its own start at (0, 0).
 
     tracks : list of (k_w, 2) arrays, metres (the PDR positions of each walk)
@@ -253,6 +382,11 @@ def plot_pdr_tracks(tracks, truths=None, names=None, title: str | None = None) -
         (:func:`._walks.short_walk_names`): in a legend right of the panels for up to 10
         walks, else on a colour bar with one band per walk, each walk's number written at the
         end of its track (left panel, where all start at 0, 0) and at its start (right panel).
+    floors : optional list of (k_w,) arrays (or None), one per track: the floor number at each
+        of the track's instants (NaN where unknown). When the aligned points are on two or more
+        floors, the aligned panel becomes one panel per floor (ascending, titled "floor k: ..."
+        and sharing their limits), each with the stretches of the tracks on that floor; points
+        on no known floor are left out (the legend says how many). The left panel stays one.
     """
     from ...evaluation.metrics import umeyama
 
@@ -263,6 +397,10 @@ def plot_pdr_tracks(tracks, truths=None, names=None, title: str | None = None) -
         raise FigureInputError(f"{len(truths)} truths for {len(tracks)} tracks")
     if names is not None and len(names) != len(tracks):
         raise FigureInputError(f"{len(names)} names for {len(tracks)} tracks")
+    if floors is not None and len(floors) != len(tracks):
+        raise FigureInputError(f"{len(floors)} floor arrays for {len(tracks)} tracks")
+    floor_of = [None if floors is None or floors[k] is None
+                else _floor_values(floors[k], len(xy)) for k, xy in enumerate(tracks)]
     key = walk_key(range(len(tracks)), names)
     aligned, errors = [None] * len(tracks), np.full(len(tracks), np.nan)
     for k, xy in enumerate(tracks):
@@ -278,7 +416,10 @@ def plot_pdr_tracks(tracks, truths=None, names=None, title: str | None = None) -
         aligned[k] = (tf.apply(xy), truth, ok)
         errors[k] = _rmse(aligned[k][0][ok], truth[ok])
     with_truth = any(a is not None for a in aligned)
-    fig, axes = _new_figure(2 if with_truth else 1)
+    drawn = [(f, a[2]) for f, a in zip(floor_of, aligned) if f is not None and a is not None]
+    by_floor = _floors_drawn(np.concatenate([f for f, _ in drawn]),
+                             np.concatenate([ok for _, ok in drawn])) if drawn else []
+    fig, axes = _new_figure((1 + max(1, len(by_floor))) if with_truth else 1)
     for k, xy in enumerate(tracks):
         axes[0].plot(xy[:, 0], xy[:, 1], color=key.colors[k], lw=1.3)
         axes[0].plot(xy[:1, 0], xy[:1, 1], "o", color=key.colors[k], ms=4)
@@ -288,7 +429,9 @@ def plot_pdr_tracks(tracks, truths=None, names=None, title: str | None = None) -
     axes[0].set_aspect("equal", adjustable="datalim")
     _style(axes[0])
     handles = [Line2D([], [], ls="none", marker="o", color="0.35", ms=4, label="start")]
-    if with_truth:
+    if with_truth and by_floor:
+        _pdr_panels_by_floor(axes[1:], aligned, floor_of, by_floor, key, errors, handles)
+    elif with_truth:
         ax = axes[1]
         starts = []
         for k, entry in enumerate(aligned):
@@ -317,3 +460,36 @@ def plot_pdr_tracks(tracks, truths=None, names=None, title: str | None = None) -
     if title:
         fig.suptitle(title, fontsize=_TITLE_SIZE + 1)
     return fig
+
+
+def _pdr_panels_by_floor(axes, aligned, floor_of, floors, key, errors, handles) -> None:
+    """The aligned panel of :func:`plot_pdr_tracks`, one per floor of ``floors`` (on ``axes``);
+    appends to ``handles``."""
+    for ax, f in zip(axes, floors):
+        starts = []
+        for k, entry in enumerate(aligned):
+            runs = ([] if entry is None or floor_of[k] is None
+                    else _runs(entry[2] & (floor_of[k] == f)))
+            starts.append(entry[0][runs[0]] if runs else None)
+            for r in runs:
+                al, truth = entry[0][r], entry[1][r]
+                ax.plot(truth[:, 0], truth[:, 1], ls="--", color=key.truth_color(k),
+                        lw=_TRUTH_LW, zorder=2)  # fmt: skip
+                ax.plot(al[:, 0], al[:, 1], color=key.colors[k], lw=1.1, zorder=3)
+                ax.plot(al[:1, 0], al[:1, 1], "o", color=key.colors[k], ms=4, zorder=4)
+        if key.many:
+            key.number_walks(ax, starts)
+        head = f"floor {f}: rigidly aligned to the ground truth"
+        if key.n == 1:  # no key to carry the error
+            head += f"\nrmse {errors[0]:.2f} m (all floors)"
+        _labels(ax, head, "x (m)", "y (m)")
+        ax.set_aspect("equal", adjustable="datalim")
+        _style(ax)
+    _share_limits(axes)
+    handles.append(_line_handle(_TRUTH_LABEL if key.n > 1 else "ground truth (dashed)",
+                                color=_LINE_GREY, lw=_TRUTH_LW, ls="--"))  # fmt: skip
+    unknown = sum(int(np.sum(a[2] & np.isnan(f))) for a, f in zip(aligned, floor_of)
+                  if a is not None and f is not None)
+    if unknown:
+        points = f"{unknown} point{'s' if unknown != 1 else ''}"
+        handles.append(Line2D([], [], ls="none", label=f"{points} on no known floor: not drawn"))
