@@ -246,6 +246,7 @@ def draw_fit_figures(out: Path, model, trace: ScanTrace, summary: FitSummary,
                                   title=title, segment=trace.segment,
                                   segment_names=list(trace.segment_names),
                                   axis_labels=axis_labels(model), ate=ate, anchors=anchors,
+                                  floor=getattr(trace, "floor", None),
                                   unjoined=() if diagnosis is None else
                                   np.flatnonzero(~diagnosis.joined).tolist(),
                                   **(dict(map_label="map (metres)",

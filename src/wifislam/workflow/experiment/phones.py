@@ -366,7 +366,8 @@ def run_phone_groups(groups: dict[str, ScanTrace], out, runs: int = 1, methods=N
                     log(f"{name} {key} seed {seed}: ATE {s['ate_sim_m']:.2f} m (ratio "
                         f"{s['ratio']:.2f}), {seconds:.0f} s")
         draw_group_maps(out / f"fig_{name}_maps.png", name, trace.positions, trace.segment,
-                        {PHONE_METHODS[k].label: v for k, v in figure_maps.items()})
+                        {PHONE_METHODS[k].label: v for k, v in figure_maps.items()},
+                        trace.floor)  # the floors: a panel per floor
     total = time.perf_counter() - t_start
     summary = summarise(rows, groups, keys)
     results = {
