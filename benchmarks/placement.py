@@ -1,4 +1,4 @@
-"""Starting maps of phone floors: the WiFi-similarity vote against the vote + path-loss model.
+"""Starting maps of phone floors: the similarity vote, the walk pairs' tree, the path-loss model.
 
 For each data set (``odometry_maps.py``'s: ILC 2.0 site 2 F4, F5, every walk jointly; IPIN 2023
 track 3, each route's 4 repetitions jointly), every walk's PDR track is placed by
@@ -8,16 +8,26 @@ DGLVM's odometry model and of ``graphslam``), and each map is compared with the 
 ATE after the best similarity transform (no mirroring) over the no-information level (``nil``),
 ATE after the best rigid transform, the similarity's scale (1: the map is in metres), the
 number of walk groups the vote's closures form (1: the vote stands, nothing moves), the
-path-loss model's median exponent and the seconds taken. No label is used by either placement.
+path-loss model's median exponent and the seconds taken; and the map after every walk is
+re-placed by the vote against all the others (:func:`wifislam.walks.vote.replace_walks`, the last
+step of ``place_walks_for_fit``). No label is used by any placement.
 
-Measured on this repository's 2-core CPU (``--start vote``, the path-loss model from the
-one-at-a-time vote, as before the walk pairs' start; the default ``--start tree``: benchmarks
-README, section ``floor_stages.py``)::
+Measured on this repository's 2-core CPU (under load; the seconds are the path-loss model and
+the re-placement together). ``--start tree`` (the default; ratios of nil)::
+
+    data    walks  nil    vote   tree   path-loss  re-placed (the start of a fit now)
+    F4      26     68.4   0.61   0.605  0.371      0.363
+    F5      42     59.5   0.75   0.621  0.520      0.428
+    F1      104    60.5   0.42   0.325  0.178      0.174
+    F2      96     56.6   0.79   0.598  0.490      0.507
+    IPIN    7 x 4  6.6-16.6  unchanged: every route is one group (the vote stands)
+
+``--start vote`` (the path-loss model from the one-at-a-time vote, the start before the walk
+pairs' tree)::
 
     data    walks  nil    vote ratio  path-loss ratio  rigid   scale  groups  exponent  s
     F4      26     68.4   0.61        0.39             27.0    1.03   13       1.7       ~60
     F5      42     59.5   0.75        0.49             30.4    0.87   24       1.7       ~80
-    IPIN    7 x 4  6.6-16.6  unchanged: every route is one group
     F1      104    60.5   0.42        0.24             15.0    0.93   44      2.25      105
     F2      96     56.6   0.79        0.69             43.7    0.68   41      1.72      121
 
@@ -47,11 +57,11 @@ from odometry_maps import load_datasets  # noqa: E402
 
 from wifislam.evaluation.metrics import absolute_trajectory_error, umeyama  # noqa: E402
 from wifislam.walks.odometry import Odometry  # noqa: E402
-from wifislam.walks.similarity import levelled_dbm  # noqa: E402
-from wifislam.walks.vote import place_walks  # noqa: E402
-from wifislam.walks.path_loss import place_by_path_loss
-from wifislam.walks.placement import walk_groups
-from wifislam.walks.pairs import pair_poses, spanning_tree_start
+from wifislam.walks.pairs import pair_poses, spanning_tree_start  # noqa: E402
+from wifislam.walks.path_loss import place_by_path_loss  # noqa: E402
+from wifislam.walks.placement import walk_groups  # noqa: E402
+from wifislam.walks.similarity import levelled_dbm, weighted_candidates  # noqa: E402
+from wifislam.walks.vote import place_walks, replace_walks  # noqa: E402
 
 
 def main(argv=None) -> int:
@@ -69,7 +79,8 @@ def main(argv=None) -> int:
         path_loss.MAX_MISSES = args.max_misses
     t_all = time.perf_counter()
     print(f"start: {args.start}")
-    print("data     walks   nil   vote  tree   path-loss  rigid m  scale  groups  exponent  s")
+    print("data     walks   nil   vote  tree   path-loss  re-placed  rigid m  scale  groups  "
+          "exponent  s")
     for name, trace in load_datasets(args.datasets).items():
         T = trace.positions
         ok = np.isfinite(T).all(axis=1)
@@ -88,14 +99,16 @@ def main(argv=None) -> int:
         t0 = time.perf_counter()
         fit = place_by_path_loss(levelled_dbm(trace.rssi, seg)[0],
                                  X0 if args.start == "vote" else Xt, seg)
+        pl = absolute_trajectory_error(fit.positions[ok], T[ok],
+                                       allow_reflection=False)["rmse"] / nil
+        X, _ = replace_walks(fit.positions, tracks, seg, weighted_candidates(trace.rssi, seg))
         seconds = time.perf_counter() - t0
-        X = fit.positions
         sim = absolute_trajectory_error(X[ok], T[ok], allow_reflection=False)["rmse"]
         rigid = absolute_trajectory_error(X[ok], T[ok], allow_reflection=False,
                                           with_scale=False)["rmse"]
         scale = umeyama(X[ok], T[ok], with_scale=True, allow_reflection=False).scale
         print(f"{name:8s} {trace.n_segments:5d} {nil:5.1f}  {vote:5.2f}  {tree:5.2f}  "
-              f"{sim / nil:9.2f}  "
+              f"{pl:9.2f}  {sim / nil:9.2f}  "
               f"{rigid:7.1f}  {scale:5.2f}  {groups:6d}  {fit.exponent:8.2f}  {seconds:4.0f}")
     print(f"total {time.perf_counter() - t_all:.0f} s")
     return 0

@@ -97,3 +97,27 @@ def test_candidates_computed_once_give_the_same_poses_and_vote():
     np.testing.assert_array_equal(place_walks_with_rotations(R, tracks, seg)[0],
                                   place_walks_with_rotations(R, tracks, seg,
                                                              candidates=shared)[0])
+
+
+def test_replace_walks_puts_a_misplaced_walk_back():
+    from wifislam.walks.similarity import weighted_candidates
+    from wifislam.walks.vote import replace_walks
+
+    path, rssi = _floor(seed=5)
+    parts = [path[:50], path[15:55], path[25:]]
+    frames = [(0.0, np.zeros(2)), (math.radians(-15.0), np.array([3.0, 5.0])),
+              (math.radians(30.0), np.array([-6.0, 2.0]))]
+    tracks = np.vstack([_walk_in_own_frame(p, phi, t) for p, (phi, t) in zip(parts, frames)])
+    seg = np.concatenate([np.full(len(p), k) for k, p in enumerate(parts)])
+    truth = np.vstack(parts)
+    start = truth.copy()
+    far = seg == 2  # the last walk 9 m off and turned by 20 degrees about its first scan
+    start[far] = (truth[far] - truth[far][0]) @ _rot(math.radians(20.0)).T + truth[far][0] + 9.0
+    X, angles = replace_walks(start, tracks, seg, weighted_candidates(rssi(truth), seg))
+    assert np.sqrt(np.mean(np.sum((X[far] - truth[far]) ** 2, 1))) < 2.0
+    np.testing.assert_array_equal(X[seg == 0], start[seg == 0])  # the largest walk stays
+    assert math.degrees(angles[2]) == pytest.approx(30.0, abs=10.0)
+    for w, phi in angles.items():  # each walk is its track turned by its angle
+        rows = seg == w
+        moved = (tracks[rows] - tracks[rows][0]) @ _rot(phi).T + X[rows][0]
+        np.testing.assert_allclose(moved, X[rows], atol=1e-9)

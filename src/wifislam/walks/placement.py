@@ -2,7 +2,8 @@
 
 Every model of many phone walks (the DGLVM's odometry prior, :mod:`wifislam.models.odometry`;
 the pose graph, :mod:`wifislam.models.graphslam`) starts from each walk's dead-reckoned track
-rotated and translated into one frame. Two steps (:func:`place_walks_for_fit`):
+rotated and translated into one frame. Two steps and a refinement
+(:func:`place_walks_for_fit`):
 
 1. **The WiFi-similarity vote.** Every pair of walks gets its relative pose by a kernel vote
    over its most similar scans, and the walks are placed along the maximum spanning tree of
@@ -20,6 +21,11 @@ rotated and translated into one frame. Two steps (:func:`place_walks_for_fit`):
    may refine a vote that joined every walk (``refine_joined``): the DGLVM's default placement
    ("pose_graph") solves the pose graph of the WiFi closures from it there
    (:func:`.graph.refine_placement`).
+3. **Every walk re-placed** after the path-loss model (:func:`.vote.replace_walks`): each walk
+   in turn voted onto all the other walks where the radio model put them, by its scans'
+   strongest similarity matches (two sweeps). The radio model places walks to a few metres; the
+   vote then snaps a walk onto the walks it shares places with, where it has such matches. Not
+   done without the path-loss model (a vote that joined every walk is kept as it is).
 
 The measurements behind these choices: ``docs/decisions.md``, "The start of phone fits".
 """
@@ -33,7 +39,7 @@ from .closures import ACCEPT_SDS, CLOSURE_SD, walk_components, wifi_closures
 from .pairs import pair_poses, spanning_tree_start
 from .path_loss import place_by_path_loss
 from .similarity import levelled_dbm, weighted_candidates
-from .vote import place_walks_with_rotations
+from .vote import place_walks_with_rotations, replace_walks
 
 __all__ = ["PLACEMENTS", "place_walks_for_fit", "walk_groups"]
 
@@ -102,6 +108,6 @@ def place_walks_for_fit(rssi, tracks, segment, placement: str = "path_loss", anc
             X, angles, more = refine_joined(X, angles)
             return X, angles, f"{how}, then {more}"
     fit = place_by_path_loss(levelled_dbm(rssi, seg)[0], X, seg, anchor=anchor)
-    return (fit.positions, {w: a + float(fit.rotation[w]) for w, a in angles.items()},
-            f"{how}, then a path-loss model ({fit.ap_columns.size} APs, "
-            f"{fit.n_evaluations} evaluations)")
+    X, angles = replace_walks(fit.positions, tracks, seg, candidates, anchor=anchor)
+    return (X, angles, f"{how}, then a path-loss model ({fit.ap_columns.size} APs, "
+            f"{fit.n_evaluations} evaluations), then every walk re-placed by WiFi similarity")

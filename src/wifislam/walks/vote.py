@@ -2,7 +2,8 @@
 
 :func:`place_walks_with_rotations` places a floor's walks one at a time by a kernel vote over
 their most similar scans (:func:`.similarity.weighted_candidates`); :func:`align_to_anchors`
-moves a placed map onto known positions.
+moves a placed map onto known positions; :func:`replace_walks` refines a placed map by voting
+every walk in turn onto all the others where they are.
 """
 
 from __future__ import annotations
@@ -11,10 +12,11 @@ import math
 
 import numpy as np
 
+from ..errors import WifiSlamError
 from .odometry import Odometry
 from .similarity import weighted_candidates
 
-__all__ = ["place_walks", "place_walks_with_rotations", "align_to_anchors"]
+__all__ = ["place_walks", "place_walks_with_rotations", "replace_walks", "align_to_anchors"]
 
 
 def _rotation(phi):
@@ -146,3 +148,98 @@ def align_to_anchors(X, angles, odo: Odometry):
     R = U @ D @ Vt  # B ~ R A
     phi = math.atan2(R[1, 0], R[0, 0])
     return (X - a0) @ R.T + b0, angles + phi
+
+
+def _grid_vote(cand, w, radius, cell):
+    """(score, t) of the weighted Gaussian kernel density (sd ``radius``) of the translation
+    proposals ``cand`` (k, 2) with weights ``w`` (k,): its peak on a grid of ``cell`` metres (a
+    blurred histogram, O(k + area)), refined by mean shift; ``score`` the density at ``t``."""
+    from scipy.ndimage import gaussian_filter
+
+    lo = cand.min(0) - 3.0 * radius
+    ij = np.floor((cand - lo) / cell).astype(np.int64)
+    shape = ij.max(0) + 1 + int(math.ceil(3.0 * radius / cell))
+    H = np.bincount(ij[:, 0] * shape[1] + ij[:, 1], w, int(shape[0] * shape[1]))
+    G = gaussian_filter(H.reshape(shape), radius / cell, mode="constant", truncate=3.0)
+    t = lo + (np.array(np.unravel_index(int(np.argmax(G)), G.shape)) + 0.5) * cell
+    scale = -0.5 / radius**2
+    for _ in range(30):
+        kw = w * np.exp(scale * ((cand - t) ** 2).sum(1))
+        t_new = kw @ cand / max(kw.sum(), 1e-300)
+        done = np.abs(t_new - t).max() < 1e-4
+        t = t_new
+        if done:
+            break
+    return float(w @ np.exp(scale * ((cand - t) ** 2).sum(1))), t
+
+
+def replace_walks(X, tracks, segment, candidates, *, matches: int = 2, sweeps: int = 2,
+                  radius: float = 3.0, cell: float = 1.0, rotation_sd: float = 1.0,
+                  max_rotation: float = math.radians(90.0),
+                  rotation_step: float = math.radians(5.0), anchor: int | None = None):
+    """A map of rigidly placed walks refined by re-placing every walk in turn onto all the others
+    where they are now: ``(X (n, 2), {walk: angle})``.
+
+    X : (n, 2) metres, every walk's track ``tracks`` (n, 2) rotated and translated (a start);
+    segment : (n,) walk ids; candidates : :func:`.similarity.weighted_candidates` of the readings.
+    Each scan's ``matches`` candidates of largest weight (over all the other walks) propose, for
+    every rotation of the walk's track on the grid of :func:`place_walks` (prior sd
+    ``rotation_sd`` about 0, as there), the translation that puts the scan onto its partner; the
+    pose with the largest kernel vote (sd ``radius`` m, on a grid of ``cell`` m, then mean shift)
+    replaces the walk's pose when its vote exceeds that of the pose it has. Walks in id order,
+    ``sweeps`` times over the floor (Gauss-Seidel: each walk against the others' latest poses);
+    the walk ``anchor`` (default: the one with the most scans) stays. ``angle``: each walk's
+    rotation of its track into the map, radians.
+    """
+    P = np.asarray(tracks, float)
+    X = np.array(X, dtype=float)
+    seg = np.asarray(segment).reshape(-1)
+    if P.shape != (seg.size, 2) or X.shape != P.shape:
+        raise WifiSlamError(f"replace_walks: expected X and tracks ({seg.size}, 2), got "
+                            f"{X.shape} and {P.shape}")
+    walks, counts = np.unique(seg, return_counts=True)
+    ref = int(walks[np.argmax(counts)]) if anchor is None else int(anchor)
+    index, weight = candidates
+    top = np.argsort(-weight, axis=1, kind="stable")[:, :max(int(matches), 1)]
+    mw = np.take_along_axis(weight, top, 1).ravel()
+    mi = np.repeat(np.arange(seg.size), top.shape[1])
+    mj = np.take_along_axis(index, top, 1).ravel()
+    keep = mw > 0
+    mi, mj, mw = mi[keep], mj[keep], mw[keep]
+    mi, mj, mw = np.r_[mi, mj], np.r_[mj, mi], np.r_[mw, mw]  # a match moves both its walks
+    k_rot = int(np.floor(max_rotation / rotation_step + 1e-9)) if rotation_step > 0 else 0
+    grid = rotation_step * np.arange(-k_rot, k_rot + 1)
+    prior = np.exp(-0.5 * (grid / float(rotation_sd)) ** 2)
+    scale = -0.5 / float(radius) ** 2
+    rows_of = {int(w): np.flatnonzero(seg == w) for w in walks}
+    angles = {}
+    for w, rows in rows_of.items():  # the rotation each walk has now (X is rigid per walk)
+        A, B = P[rows] - P[rows].mean(0), X[rows] - X[rows].mean(0)
+        angles[w] = math.atan2(float((A[:, 0] * B[:, 1] - A[:, 1] * B[:, 0]).sum()),
+                               float((A * B).sum()))
+    of_walk = {w: np.flatnonzero(seg[mi] == w) for w in rows_of}
+    for _ in range(int(sweeps)):
+        moved = 0
+        for w, rows in rows_of.items():
+            sel = of_walk[w]
+            if w == ref or sel.size < 3:
+                continue
+            origin = P[rows[0]]
+            Q, target, wt = P[mi[sel]] - origin, X[mj[sel]], mw[sel]
+            phi = angles[w]
+            t = X[rows[0]]
+            prop = target - Q @ _rotation(phi).T
+            best = (float(wt @ np.exp(scale * ((prop - t) ** 2).sum(1)))
+                    * math.exp(-0.5 * (phi / float(rotation_sd)) ** 2), phi, t)
+            for g, p in zip(grid, prior):
+                score, t_g = _grid_vote(target - Q @ _rotation(g).T, wt, float(radius), float(cell))
+                if score * p > best[0]:
+                    best = (score * p, float(g), t_g)
+            _, phi_new, t_new = best
+            if phi_new != phi or np.abs(t_new - t).max() > 0:
+                X[rows] = (P[rows] - origin) @ _rotation(phi_new).T + t_new
+                angles[w] = phi_new
+                moved += 1
+        if not moved:
+            break
+    return X, {int(w): float(angles[int(w)]) for w in walks}
