@@ -70,7 +70,7 @@ from threadpoolctl import threadpool_limits  # noqa: E402
 from wifislam._jax import jax, jnp  # noqa: E402
 from wifislam.data.simulator import simulate  # noqa: E402
 from wifislam.models import fitting  # noqa: E402
-from wifislam.models.bgplvm import DGLVM  # noqa: E402
+from wifislam.models.dglvm import DGLVM
 from wifislam.models import gp  # noqa: E402
 
 GPY_JITTER = 1e-8  # GPy's VarDTC.const_jitter, added to Kuu's diagonal

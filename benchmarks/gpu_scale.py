@@ -69,7 +69,7 @@ import numpy as np  # noqa: E402
 
 from wifislam._jax import jax, jnp  # noqa: E402
 from wifislam.data.trace import ScanTrace  # noqa: E402
-from wifislam.models.bgplvm import DGLVM  # noqa: E402
+from wifislam.models.dglvm import DGLVM
 from wifislam.models.bound import collapsed_bound, mask_blocks  # noqa: E402
 
 

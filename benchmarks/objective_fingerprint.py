@@ -35,7 +35,7 @@ import numpy as np  # noqa: E402
 import wifislam  # noqa: E402
 from wifislam._jax import jnp  # noqa: E402
 from wifislam.models import fitting  # noqa: E402
-from wifislam.models.bgplvm import DGLVM  # noqa: E402
+from wifislam.models.dglvm import DGLVM
 
 DATA = pathlib.Path(__file__).resolve().parents[1].parent / "shared" / "data"
 if not DATA.is_dir():

@@ -208,12 +208,12 @@ def test_an_interrupt_before_the_first_iteration_names_the_stage(sim_csv, tmp_pa
                                                                  monkeypatch):
     """Ctrl-C before the optimiser's first iteration (the placement of a floor's walks takes
     minutes): the message says which stage ran and that nothing is fitted yet."""
-    import wifislam.models.bgplvm as bgplvm
+    import wifislam.models.dglvm as dglvm
 
     def interrupted(*args, **kwargs):
         raise KeyboardInterrupt
 
-    monkeypatch.setattr(bgplvm.DGLVM, "_restarts", interrupted)
+    monkeypatch.setattr(dglvm.DGLVM, "_restarts", interrupted)
     rc, _, err = run(capsys, "fit", sim_csv, *FAST, "--out", tmp_path / "r")
     assert rc == 130
     assert "at the stage 'fitting the DGLVM" in err and "nothing is fitted yet" in err
@@ -221,12 +221,12 @@ def test_an_interrupt_before_the_first_iteration_names_the_stage(sim_csv, tmp_pa
 
 @pytest.mark.realdata
 def test_an_interrupt_during_the_placement_names_it(route, tmp_path, capsys, monkeypatch):
-    import wifislam.models.bgplvm as bgplvm
+    import wifislam.models.dglvm as dglvm
 
     def interrupted(*args, **kwargs):
         raise KeyboardInterrupt
 
-    monkeypatch.setattr(bgplvm, "prepare_walks", interrupted)
+    monkeypatch.setattr(dglvm, "prepare_walks", interrupted)
     rc, _, err = run(capsys, "fit", *route, *FAST, "--out", tmp_path / "r")
     assert rc == 130
     assert "at the stage 'placing the walks" in err and "nothing is fitted yet" in err

@@ -1,4 +1,4 @@
-"""Bayesian GPLVM and DGLVM fits on simulated walks (wifislam.models.bgplvm).
+"""Bayesian GPLVM and DGLVM fits on simulated walks (wifislam.models.dglvm).
 
 Fits are short (q = 2, m = 20-30, <= 300 L-BFGS iterations on one ~200-scan lap) and shared
 across tests through module-scoped fixtures.
@@ -13,7 +13,7 @@ from wifislam.data.simulator import simulate
 from wifislam.evaluation.metrics import absolute_trajectory_error
 from wifislam.errors import WifiSlamError
 from wifislam.models import diversity, gp
-from wifislam.models.bgplvm import DGLVM, BayesianGPLVM
+from wifislam.models.dglvm import DGLVM, BayesianGPLVM
 
 
 def _monotone(h, rtol=1e-8):
@@ -211,7 +211,7 @@ def test_dglvm_terms_decomposition():
 def test_time_budget_spent_by_the_first_stage_is_reported_as_such(walk, monkeypatch):
     # the budget runs out exactly when the fixed-noise stage ends: the fit must say "time budget",
     # not the first stage's own iteration limit
-    import wifislam.models.bgplvm as mod
+    import wifislam.models.dglvm as mod
 
     real = mod.minimize
     calls = []

@@ -127,7 +127,7 @@ def test_loss_with_censored_readings_gradient_matches_finite_differences():
 def test_censored_needs_the_full_batch_solver():
     from wifislam.data.simulator import simulate
     from wifislam.errors import WifiSlamError
-    from wifislam.models.bgplvm import DGLVM
+    from wifislam.models.dglvm import DGLVM
 
     tr = simulate(seed=2, laps=0.3, n_traces=2, concatenate=True, imu=True)
     model = DGLVM(latent_dim=2, odometry=True, preprocessing="censored", solver="svi",
@@ -160,7 +160,7 @@ def test_no_miss_rate_where_every_scan_heard_every_ap():
     import dataclasses
 
     from wifislam.data.simulator import simulate
-    from wifislam.models.bgplvm import DGLVM
+    from wifislam.models.dglvm import DGLVM
 
     tr = simulate(seed=2, laps=0.3, n_traces=2, concatenate=True, imu=True)
     tr = dataclasses.replace(tr, rssi=np.where(np.isnan(tr.rssi), -85.0, tr.rssi))

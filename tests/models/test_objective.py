@@ -12,7 +12,7 @@ from wifislam._jax import jax, jnp
 from wifislam.data.simulator import demo_trace
 from wifislam.errors import WifiSlamError
 from wifislam.models import gp
-from wifislam.models.bgplvm import DGLVM
+from wifislam.models.dglvm import DGLVM
 
 
 @gp.term

@@ -20,7 +20,7 @@ from wifislam.models import gp
 from wifislam.models import odometry as odo
 from wifislam.walks.odometry import Odometry, START_SD
 from wifislam.walks.vote import align_to_anchors, place_walks_with_rotations
-from wifislam.models.bgplvm import DGLVM, BayesianGPLVM
+from wifislam.models.dglvm import DGLVM, BayesianGPLVM
 from wifislam.models.constants import LOG2PI
 
 from gradcheck import fd_check
@@ -290,7 +290,7 @@ def test_signal_offsets_per_walk_and_ap():
 
 
 def test_auto_preprocessing_censors_missed_aps_on_few_aps():
-    from wifislam.models.bgplvm import MISSING_MAX_APS
+    from wifislam.models.dglvm import MISSING_MAX_APS
     from wifislam.models.svi import AUTO_SVI_MIN_SCANS
 
     model = DGLVM(latent_dim=2, odometry=True)
@@ -476,15 +476,15 @@ def test_offsets_of_aps_a_walk_never_heard_are_not_carried_and_change_nothing(fl
         return DGLVM(latent_dim=2, num_inducing=20, max_iter=8, seed=0, odometry=True,
                      preprocessing="uw-classic").fit_with_odometry(tr, o)
 
-    import wifislam.models.bgplvm as bgplvm_module
+    import wifislam.models.dglvm as dglvm_module
 
-    seen, minimize = [], bgplvm_module.minimize
+    seen, minimize = [], dglvm_module.minimize
 
     def spy(*a, fixed=None, **k):  # what the fit handed L-BFGS as fixed
         seen.append(None if fixed is None else int(np.asarray(fixed["odo_ap_offset"]).sum()))
         return minimize(*a, fixed=fixed, **k)
 
-    monkeypatch.setattr(bgplvm_module, "minimize", spy)
+    monkeypatch.setattr(dglvm_module, "minimize", spy)
     carried = fit()
     assert seen == [int(unheard.sum())]
     monkeypatch.setattr(odo, "unheard_ap_offsets", lambda h, w, n: np.zeros((n, h.shape[1]), bool))
@@ -498,7 +498,7 @@ def test_offsets_of_aps_a_walk_never_heard_are_not_carried_and_change_nothing(fl
 def test_a_resumed_fit_does_not_place_the_walks_again(monkeypatch):
     """--resume of a phone fit starts where it stopped: the walks' placement (minutes on a
     floor of a hundred walks) is not run again, and the fit goes on from the checkpoint."""
-    import wifislam.models.bgplvm as bgplvm
+    import wifislam.models.dglvm as dglvm
 
     tr = simulate(seed=2, laps=1, n_traces=2, concatenate=True, imu=True, speed=1.0,
                   scan_interval=2.0)
@@ -510,7 +510,7 @@ def test_a_resumed_fit_does_not_place_the_walks_again(monkeypatch):
     def placed_again(*args, **kwargs):
         raise AssertionError("the walks were placed again")
 
-    monkeypatch.setattr(bgplvm, "prepare_walks", placed_again)
+    monkeypatch.setattr(dglvm, "prepare_walks", placed_again)
     resumed = DGLVM(max_iter=7, **settings).fit(tr, resume=saved[-1])
     assert "not placed again" in resumed.placement_
     assert len(resumed.fit_result_.objective_history) > len(saved[-1].objective_history)

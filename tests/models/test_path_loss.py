@@ -136,7 +136,7 @@ def test_a_joined_vote_is_refined_by_the_pose_graph():
 
 
 def test_the_odometry_fit_starts_from_the_pose_graph_by_default():
-    from wifislam.models.bgplvm import DGLVM
+    from wifislam.models.dglvm import DGLVM
 
     tr = simulate(seed=3, laps=0.8, n_traces=3, speed=1.0, concatenate=True, imu=True)
     settings = dict(latent_dim=2, odometry=True, num_inducing=10, max_iter=2)
@@ -203,7 +203,7 @@ def test_placement_moves_walks_the_vote_could_not_join():
 
 
 def test_bad_placement_settings_are_named():
-    from wifislam.models.bgplvm import DGLVM
+    from wifislam.models.dglvm import DGLVM
     from wifislam.models.graphslam import GraphSLAM
 
     tr = simulate(seed=0, laps=0.3, speed=1.0, imu=True)

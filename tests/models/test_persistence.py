@@ -8,7 +8,7 @@ import pytest
 from wifislam.data import load
 from wifislam.data.simulator import simulate
 from wifislam.errors import ModelFileError
-from wifislam.models.bgplvm import DGLVM
+from wifislam.models.dglvm import DGLVM
 from wifislam.models.persistence import SCHEMA_VERSION, load_model, model_paths, save_model
 
 

@@ -12,7 +12,7 @@ from wifislam.data.simulator import demo_trace
 from wifislam.errors import WifiSlamError
 from wifislam.evaluation.metrics import absolute_trajectory_error
 from wifislam.models import gp, svi
-from wifislam.models.bgplvm import DGLVM, BayesianGPLVM
+from wifislam.models.dglvm import DGLVM, BayesianGPLVM
 from wifislam.models.bound import collapsed_bound
 from wifislam.models.fitting import FitProgress
 

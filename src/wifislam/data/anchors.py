@@ -2,7 +2,7 @@
 
 A label-free map is only defined up to a rotation and a translation (and, without odometry, a
 scale). A handful of places whose building coordinates are known fixes that: the odometry model
-(:class:`~wifislam.models.bgplvm.DGLVM` with ``odometry=True``) then puts the map in building
+(:class:`~wifislam.models.dglvm.DGLVM` with ``odometry=True``) then puts the map in building
 coordinates, with no alignment afterwards.
 
 File layout (CSV, optionally gzipped; ``#`` lines are comments)::

@@ -40,7 +40,7 @@ off the whitened value at cond(Kuu) ~ 2e7, so it is not used.
 stochastic fit (:mod:`.svi`) evaluates its fitted model and its posterior that way.
 
 ``kuu_jitter`` is added to the diagonal of Kuu (absolute; the estimators pass their ``jitter``
-setting times the kernel variance, see :class:`.bgplvm.DGLVM`).
+setting times the kernel variance, see :class:`.dglvm.DGLVM`).
 """
 
 from __future__ import annotations

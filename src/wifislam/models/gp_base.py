@@ -1,7 +1,7 @@
 """What the two GP latent models share: the parameter table, back constraints, signal prediction,
 the saved GP state.
 
-Both :class:`~.bgplvm.DGLVM` (a Bayesian GPLVM: q(X) Gaussian) and
+Both :class:`~.dglvm.DGLVM` (a Bayesian GPLVM: q(X) Gaussian) and
 :class:`~.map_gplvm.GPLVMWiFiSLAM` (a MAP GPLVM: X a point) model every AP's signal as a GP over
 the latent space with the RBF-ARD kernel (DGLVM paper eq. 3), and optimise unconstrained
 parameters with L-BFGS. :data:`PARAMS` says how each named parameter is constrained; a model's

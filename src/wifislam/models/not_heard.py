@@ -429,7 +429,7 @@ def new_scan_censoring(model, Y, segment):
 def signal_level(model) -> np.ndarray | float:
     """(p,) what a new phone's readings are less, for a model fitted with preprocessing
     "censored": the mean over the training walks of their signal offsets
-    (:attr:`~.bgplvm.DGLVM.signal_offset_`; 0.0 for other models). A new walk is taken to be
+    (:attr:`~.dglvm.DGLVM.signal_offset_`; 0.0 for other models). A new walk is taken to be
     like the average training phone, and its own offsets (with odometry) are relative to that.
     Censored readings need it: the offsets of every walk move together with the GP's level
     (nothing but their prior holds that common part), and with censored readings they do move,

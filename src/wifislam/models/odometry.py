@@ -57,7 +57,7 @@ More changes in the signal model of an odometry model (in the objective's ``data
   variance independent noise would give, and without ``c`` the fit explains it by moving the
   walk (started at the truth, it drifted to 2.6 m off, median of 7 routes; with ``c`` 1.4 m);
 * **censored readings**: the estimator's ``preprocessing="auto"`` is "censored" with odometry
-  on at most :data:`.bgplvm.MISSING_MAX_APS` APs: an AP not heard is a reading below the walk's
+  on at most :data:`.dglvm.MISSING_MAX_APS` APs: an AP not heard is a reading below the walk's
   own sensitivity, or one the scan missed (:mod:`.not_heard`), not a -92 dBm reading (the IPIN
   phones differ by ~7 dB, so the fill value would be a phone-dependent reading) and not nothing
   (on simulated floors that lost the map information "not heard" carries); above, the per-AP
@@ -71,8 +71,8 @@ More changes in the signal model of an odometry model (in the objective's ``data
 Initialisation (:func:`place_walks`): every walk's PDR track (step factor 1), rotated and
 translated onto the walks already placed by WiFi similarity; its rotation is the initial
 ``theta_w``. Test-time inference of new walks with their own odometry:
-:func:`infer_latents_odometry`. The estimators are :class:`.bgplvm.DGLVM` and
-:class:`.bgplvm.BayesianGPLVM` with ``odometry=True``.
+:func:`infer_latents_odometry`. The estimators are :class:`.dglvm.DGLVM` and
+:class:`.dglvm.BayesianGPLVM` with ``odometry=True``.
 """
 
 from __future__ import annotations

@@ -82,10 +82,10 @@ _RECOMMENDED_GP = {"latent_dim": 2, "motion_prior": 1.0}
 
 #: Every method, in the order the CLI lists them.
 METHODS: dict[str, MethodInfo] = {m.name: m for m in (
-    MethodInfo("dglvm", "wifislam.models.bgplvm:DGLVM", "DGLVM",
+    MethodInfo("dglvm", "wifislam.models.dglvm:DGLVM", "DGLVM",
                paper={"latent_dim": 10, "num_inducing": 50, "diversity": 0.01, "dynamics": True},
                presets={"recommended": _RECOMMENDED_GP}, objective="ELBO"),
-    MethodInfo("bgplvm", "wifislam.models.bgplvm:BayesianGPLVM", "Bayesian GPLVM",
+    MethodInfo("bgplvm", "wifislam.models.dglvm:BayesianGPLVM", "Bayesian GPLVM",
                paper={"latent_dim": 10, "num_inducing": 50},
                presets={"recommended": {**_RECOMMENDED_GP, "dynamics": True}}, objective="ELBO"),
     MethodInfo("gplvm", "wifislam.models.map_gplvm:GPLVMWiFiSLAM",

@@ -20,7 +20,7 @@ AP, so the shared S_v loses nothing: at the optimal q(U) this bound *equals* the
 shared S_v is then a restriction (the bound is looser than with per-AP covariances), chosen
 because per-AP covariances cost ``batch * p * m^2`` more per step and ``p m^2`` parameters more;
 the means stay per AP. Prediction never uses S_v: after the fit the estimators recompute the
-optimal collapsed q(U) (per AP under a mask) from the fitted q(X) (:attr:`.bgplvm.DGLVM.posterior_`).
+optimal collapsed q(U) (per AP under a mask) from the fitted q(X) (:attr:`.dglvm.DGLVM.posterior_`).
 
 **The expected log-likelihood** of a batch B (:func:`expected_loglik`), with the batch's psi
 statistics ``psi1_B`` (b, m) and ``psi2_i`` (m, m) per scan, ``Psi2~_i = L^-1 psi2_i L^-T`` and

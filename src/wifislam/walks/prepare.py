@@ -1,6 +1,6 @@
 """The walks of a phone fit, prepared: their odometry and the starting map, in one frame.
 
-:func:`prepare_walks` is the step that the DGLVM's odometry prior (:mod:`wifislam.models.bgplvm`)
+:func:`prepare_walks` is the step that the DGLVM's odometry prior (:mod:`wifislam.models.dglvm`)
 and the pose graph (:mod:`wifislam.models.graphslam`) share before they fit anything: each
 walk's PDR track placed by :func:`.placement.place_walks_for_fit`, then the whole map moved
 onto the anchors, if any (:func:`.vote.align_to_anchors`).

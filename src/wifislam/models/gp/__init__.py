@@ -15,7 +15,7 @@
 * :mod:`.parameters`: :func:`unpack`, the constrained parameters every term reads.
 
 A new term is one new module defining a :func:`term` class and one line below exporting it;
-:meth:`~wifislam.models.bgplvm.DGLVM.build_objective` is where an estimator's settings become
+:meth:`~wifislam.models.dglvm.DGLVM.build_objective` is where an estimator's settings become
 terms (a subclass may add its own).
 """
 

@@ -9,14 +9,14 @@ An :class:`Objective` holds one likelihood (:mod:`.likelihoods`), one latent pri
 dataclass registered as a JAX pytree (:mod:`.terms`), so an Objective is itself a pytree: it
 goes into jitted functions as an argument, its weights and arrays traced, its configuration
 static. :meth:`Objective.terms` gives every term's value, :meth:`Objective.value` their sum,
-:func:`negative_objective` the loss L-BFGS minimises (:class:`..bgplvm.DGLVM`, new-scan
+:func:`negative_objective` the loss L-BFGS minimises (:class:`..dglvm.DGLVM`, new-scan
 inference), and the stochastic solver (:mod:`..svi`) evaluates the same composition on its
 minibatches (:meth:`Objective.for_minibatch`, :meth:`Objective.prior_value`) with its own
 estimate of the data term.
 
 To add a term: a new module with a :func:`.terms.term` class (``terms``, ``add_to``; see
 :class:`.terms.Term`) and its line in ``wifislam.models.gp``'s exports; an estimator adds it to
-the Objective it builds (:meth:`..bgplvm.DGLVM.build_objective`).
+the Objective it builds (:meth:`..dglvm.DGLVM.build_objective`).
 """
 
 from __future__ import annotations
