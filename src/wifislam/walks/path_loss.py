@@ -121,10 +121,16 @@ class _Problem:
         self.h2 = height * height
         self.miss_weight = miss_weight
         self.ref, self.rotation_sd, self.start_sd = ref, rotation_sd, start_sd
-        # the Jacobian's sparsity is fixed for a round: its column indices are built once
+        # the Jacobian's sparsity is fixed for a round: its column indices are built once, and
+        # so are the readings' walks and track points
         self._indices = np.concatenate([self._columns(self.hi, self.hj).ravel(),
                                         self._columns(self.mi, self.mj).ravel(),
                                         self._prior_columns()])
+        self._rows = {"heard": (self.seg[self.hi], self.Q[self.hi]),
+                      "missed": (self.seg[self.mi], self.Q[self.mi])}
+        # the predictions at the last z of residuals(), for jacobian() at the same z (the
+        # solver asks for both at every accepted point)
+        self._last = None
 
     def split(self, z):
         W, A = self.W, self.A
@@ -158,11 +164,23 @@ class _Problem:
         s = np.sum(d * d, 1) + self.h2
         return P[j] - _K_PER_N * n[j] * np.log(s), d, s
 
-    def residuals(self, z):
+    def _predictions(self, z):
+        """``(X, {"heard": _pred of the heard readings, "missed": of the missed ones})`` at
+        ``z``, kept for the next call at the same ``z``."""
+        if self._last is not None and np.array_equal(self._last[0], z):
+            return self._last[1], self._last[2]
         theta, c, a, P, n = self.split(z)
         X = self.positions(theta, c)
-        heard = self._pred(X, a, P, n, self.hi, self.hj)[0] - self.r
-        pm = self._pred(X, a, P, n, self.mi, self.mj)[0]
+        preds = {"heard": self._pred(X, a, P, n, self.hi, self.hj),
+                 "missed": self._pred(X, a, P, n, self.mi, self.mj)}
+        self._last = (np.array(z, copy=True), X, preds)
+        return X, preds
+
+    def residuals(self, z):
+        theta, c, a, P, n = self.split(z)
+        _, preds = self._predictions(z)
+        heard = preds["heard"][0] - self.r
+        pm = preds["missed"][0]
         miss = self.miss_weight * _MISS_SOFTNESS_DB * np.logaddexp(0.0, (pm - self.tau)
                                                                    / _MISS_SOFTNESS_DB)
         prior = np.concatenate([theta / self.rotation_sd, ((c - self.c0) / self.start_sd).ravel(),
@@ -183,15 +201,15 @@ class _Problem:
         return np.concatenate([np.arange(3 * W), [self.ref, W + 2 * self.ref, W + 2 * self.ref + 1],
                                3 * W + 3 * A + np.arange(A)])
 
-    def _block(self, X, theta, a, P, n, i, j, scale, out):
+    def _block(self, theta, n, j, kind, predicted, scale, out):
         """Jacobian entries (into ``out`` (m, 7), in :meth:`_columns`' order) of the readings
-        (i, j) whose d(residual)/d(prediction) is ``scale``."""
-        pred, d, s = self._pred(X, a, P, n, i, j)
+        ``kind`` ("heard" or "missed", APs ``j``) with their :meth:`_pred` ``predicted``, whose
+        d(residual)/d(prediction) is ``scale``."""
+        pred, d, s = predicted
         f = scale(pred)
         g = (f * -2.0 * _K_PER_N * n[j] / s)[:, None] * d  # d residual / d x_i
-        w = self.seg[i]
+        w, q = self._rows[kind]
         cos, sin = np.cos(theta)[w], np.sin(theta)[w]
-        q = self.Q[i]
         # d residual / d theta = g . dx/dtheta, dx/dtheta = (-sin q0 - cos q1, cos q0 - sin q1)
         out[:, 0] = g[:, 0] * (-sin * q[:, 0] - cos * q[:, 1]) + g[:, 1] * (cos * q[:, 0]
                                                                             - sin * q[:, 1])
@@ -202,17 +220,17 @@ class _Problem:
 
     def jacobian(self, z):
         theta, c, a, P, n = self.split(z)
-        X = self.positions(theta, c)
+        _, preds = self._predictions(z)
         m1, m2, W, A = self.hi.size, self.mi.size, self.W, self.A
         m = m1 + m2
         data = np.empty(7 * m + 3 * W + 3 + A)
         rows = data[:7 * m].reshape(m, 7)
-        self._block(X, theta, a, P, n, self.hi, self.hj, np.ones_like, rows[:m1])
+        self._block(theta, n, self.hj, "heard", preds["heard"], np.ones_like, rows[:m1])
 
         def hinge(pred):
             return self.miss_weight / (1.0 + np.exp(-(pred - self.tau) / _MISS_SOFTNESS_DB))
 
-        self._block(X, theta, a, P, n, self.mi, self.mj, hinge, rows[m1:])
+        self._block(theta, n, self.mj, "missed", preds["missed"], hinge, rows[m1:])
         data[7 * m:] = np.concatenate([np.full(W, 1.0 / self.rotation_sd),
                                        np.full(2 * W, 1.0 / self.start_sd),
                                        np.full(3, 1.0 / _GAUGE_SD), np.full(A, 1.0 / EXPONENT_SD)])
