@@ -3,13 +3,13 @@ the run folder a command reads."""
 
 from __future__ import annotations
 
-import argparse
 import contextlib
 import sys
 import textwrap
 import warnings
 from pathlib import Path
 
+from ..workflow import settings
 from ..workflow.fit_one import join, load_inputs, take_split  # noqa: F401  (shared by the commands)
 
 def fmt(text: str) -> str:
@@ -17,41 +17,18 @@ def fmt(text: str) -> str:
 
 
 def int_at_least(lo: int):
-    def parse(text: str) -> int:
-        try:
-            v = int(text)
-        except ValueError:
-            raise argparse.ArgumentTypeError(f"expected a whole number, got {text!r}") from None
-        if v < lo:
-            raise argparse.ArgumentTypeError(f"must be at least {lo}, got {v}")
-        return v
-
-    parse.__name__ = f"int>={lo}"
-    return parse
+    """An argparse type: a whole number >= lo (:func:`wifislam.workflow.settings.int_at_least`)."""
+    return settings.argparse_type(settings.int_at_least(lo))
 
 
 positive_int = int_at_least(1)
-
-
 nonneg_int = int_at_least(0)
 
 
 def float_above(lo: float, inclusive: bool):
-    """An argparse type: a finite float > lo (>= lo when ``inclusive``)."""
-
-    def parse(text: str) -> float:
-        try:
-            v = float(text)
-        except ValueError:
-            raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
-        ok = (v >= lo if inclusive else v > lo) and v != float("inf")  # NaN fails both
-        if not ok:
-            raise argparse.ArgumentTypeError(
-                f"must be {'at least' if inclusive else 'more than'} {lo:g}, got {text}")
-        return v
-
-    parse.__name__ = f"float{'>=' if inclusive else '>'}{lo:g}"
-    return parse
+    """An argparse type: a finite float > lo (>= lo when ``inclusive``;
+    :func:`wifislam.workflow.settings.float_above`)."""
+    return settings.argparse_type(settings.float_above(lo, inclusive))
 
 
 positive_float = float_above(0.0, inclusive=False)

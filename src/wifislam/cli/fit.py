@@ -5,14 +5,11 @@ from __future__ import annotations
 import contextlib
 import sys
 
-from ..data.preprocess import PREPROCESSING_METHODS
-from ..defaults import DEFAULT_MAX_ITER, DEFAULT_PRESET
 from ..errors import WifiSlamError
 from ..models import stages
-from ..models.registry import METHODS, PRESETS
-from ..workflow.fit_one import DEFAULT_METHOD
-from ._common import (Progress, WarningsToStderr, describe_settings, nonneg_float,
-                      positive_float, positive_int, say)
+from ..models.registry import METHODS
+from ..workflow.settings import add_fit_arguments
+from ._common import Progress, WarningsToStderr, describe_settings, say
 
 EXAMPLES_FIT = """
         examples:
@@ -188,57 +185,5 @@ def register(add) -> None:
     """Add this module's subcommands (``add(name, help, func, examples)`` makes one)."""
     p = add("fit", "fit a model on one or more traces and write a run folder", cmd_fit, EXAMPLES_FIT)
     p.add_argument("paths", nargs="+", metavar="PATH", help="scan files or folders (any format)")
-    p.add_argument("--method", choices=[m for m, info in METHODS.items() if info.label_free],
-                   default=DEFAULT_METHOD, help=f"model (default: {DEFAULT_METHOD})")
-    p.add_argument("--preset", choices=sorted(PRESETS), default=DEFAULT_PRESET,
-                   help="settings of the model: 'recommended' (default; bgplvm/dglvm: q=2 with "
-                        "the motion prior, the best maps measured) or 'paper' (the paper's: q=10, "
-                        "no motion prior; what 'reproduce' runs). Flags below override either")
-    p.add_argument("--latent-dim", type=positive_int, metavar="Q",
-                   help="latent dimensions (default: 2; 10 with --preset paper for bgplvm/dglvm)")
-    p.add_argument("--inducing", type=positive_int, metavar="M",
-                   help="inducing points (bgplvm/dglvm; default 50, capped at the number of scans)")
-    p.add_argument("--diversity", type=nonneg_float, metavar="LAMBDA",
-                   help="weight of the diversity prior (dglvm; default 0.01, the paper's)")
-    p.add_argument("--no-dynamics", action="store_true", help="drop the dynamics prior over scan times")
-    p.add_argument("--motion-prior", type=nonneg_float, metavar="GAMMA",
-                   help="bgplvm/dglvm: weight of the motion prior (few sharp turns, steady pace; "
-                        "not in the paper; default 1 with --preset recommended, 0 = off)")
-    p.add_argument("--init", choices=["pca", "isomap"], help="initialisation of the latent points")
-    p.add_argument("--preprocessing", choices=list(PREPROCESSING_METHODS),
-                   help="RSSI preprocessing (default uw-classic: absent = -92 dBm, (rssi+85)/15)")
-    p.add_argument("--seed", type=int, help="random seed (default 0)")
-    p.add_argument("--max-iter", type=positive_int, metavar="N",
-                   help=f"L-BFGS iterations in all (default {DEFAULT_MAX_ITER}, as 'reproduce')")
-    p.add_argument("--time-budget", type=positive_float, metavar="SECONDS", help="stop fitting after this long")
-    p.add_argument("--solver", choices=["auto", "lbfgs", "svi"],
-                   help="bgplvm/dglvm: lbfgs (full batch), svi (stochastic variational, "
-                        "minibatches of walk stretches, memory independent of the number of "
-                        "scans; --max-iter counts epochs) or auto (default: svi from 2000 scans)")
-    p.add_argument("--batch-size", type=positive_int, metavar="B",
-                   help="scans per minibatch of --solver svi (default 512)")
-    p.add_argument("--split", metavar="NAME",
-                   help="fit this split of every file (an error where a file has none); default: "
-                        "a file's 'train' split where its data set defines one (the UW paper "
-                        "file: lap 1), else every scan")
-    p.add_argument("--all-scans", action="store_true", help="fit every scan, ignoring a train split")
-    p.add_argument("--resume", action="store_true",
-                   help="continue an interrupted fit from DIR to --max-iter iterations in all")
-    p.add_argument("--force", action="store_true",
-                   help="replace the run already in DIR (its model, evaluation, maps, report; "
-                        "other files are kept)")
-    p.add_argument("--out", required=True, metavar="DIR",
-                   help="run folder to write (new or empty, unless --force or --resume)")
-    p.add_argument("--odometry", choices=["auto", "pdr", "none"], default="auto",
-                   help="bgplvm/dglvm: fuse pedestrian dead reckoning (steps and headings from "
-                        "the phone's inertial streams) into a map in metres. auto (default): when "
-                        "every walk has inertial streams and the latent space is 2-D; pdr: "
-                        "always (an error if it cannot); none: WiFi only")
-    p.add_argument("--anchors", metavar="FILE.csv",
-                   help="a few known positions (trace,time,x,y; metres in the building's frame) "
-                        "that put the odometry map (or graphslam's) in building coordinates")
-    p.add_argument("--checkpoint-every", type=nonneg_float, default=60.0, metavar="SECONDS",
-                   help="save the fit's state into DIR this often, so that --resume continues "
-                        "it after a kill (SIGKILL, the OOM killer); default 60, 0 = only when "
-                        "interrupted (Ctrl-C, SIGTERM)")
+    add_fit_arguments(p)  # the options of FIT_SETTINGS (wifislam.workflow.settings)
     p.add_argument("--quiet", action="store_true", help="no progress bar or messages")

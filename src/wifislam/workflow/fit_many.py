@@ -72,7 +72,8 @@ from typing import Callable, Iterator, Sequence
 
 from ..errors import DataFormatError, WifiSlamError
 from ..io import write_text
-from .fit_one import FIT_FLAGS, FitOptions
+from .fit_one import FitOptions
+from .settings import FIT_SETTINGS, manifest_parsers
 
 __all__ = ["ManifestError", "FloorSpec", "FloorResult", "SETTING_COLUMNS", "read_manifest",
            "fit_floor", "fit_many", "check_out", "run_complete", "settings_changes",
@@ -91,8 +92,6 @@ SUMMARY_FILES = ("summary.csv", "summary.md", "index.html")
 MAX_DEFAULT_WORKERS = 16
 
 _SAFE_NAME = re.compile(r"^[A-Za-z0-9_][A-Za-z0-9._-]{0,99}$")
-_BOOL = {"": False, "0": False, "false": False, "no": False, "n": False,
-         "1": True, "true": True, "yes": True, "y": True}
 
 
 #: names a floor cannot have: the files written beside the floors' folders
@@ -104,68 +103,11 @@ class ManifestError(DataFormatError):
 
 
 # ----------------------------------------------------------------------------- the manifest
-def _int_at_least(lo: int):
-    def parse(text: str) -> int:
-        try:
-            v = int(text)
-        except ValueError:
-            raise ValueError(f"expected a whole number, got {text!r}") from None
-        if v < lo:
-            raise ValueError(f"must be at least {lo}, got {v}")
-        return v
-    return parse
-
-
-def _float_above(lo: float, inclusive: bool):
-    def parse(text: str) -> float:
-        try:
-            v = float(text)
-        except ValueError:
-            raise ValueError(f"expected a number, got {text!r}") from None
-        if not ((v >= lo if inclusive else v > lo) and v != float("inf")):  # NaN fails both
-            raise ValueError(f"must be {'at least' if inclusive else 'more than'} {lo:g}, "
-                             f"got {text}")
-        return v
-    return parse
-
-
-def _choice(options):
-    options = tuple(options)
-
-    def parse(text: str) -> str:
-        if text not in options:
-            raise ValueError(f"expected one of {', '.join(options)}, got {text!r}")
-        return text
-    return parse
-
-
-def _boolean(text: str) -> bool:
-    try:
-        return _BOOL[text.lower()]
-    except KeyError:
-        raise ValueError(f"expected true or false (or 1/0, yes/no), got {text!r}") from None
-
-
 def _setting_columns() -> dict:
     """Column -> parser of each setting, named as :class:`FitOptions` fields (the columns a
-    manifest takes are the fields FitOptions has: :data:`SETTING_COLUMNS`). A parser returns the
-    option's value or raises ValueError; a path (``anchors``) is resolved later, against the
-    manifest's folder."""
-    from ..data.preprocess import PREPROCESSING_METHODS
-    from ..models.registry import METHODS, PRESETS
-
-    return {
-        "method": _choice(m for m, info in METHODS.items() if info.label_free),
-        "preset": _choice(sorted(PRESETS)),
-        "latent_dim": _int_at_least(1), "inducing": _int_at_least(1),
-        "diversity": _float_above(0.0, True), "no_dynamics": _boolean,
-        "motion_prior": _float_above(0.0, True), "init": _choice(("pca", "isomap")),
-        "preprocessing": _choice(PREPROCESSING_METHODS), "seed": _int_at_least(-2**63),
-        "max_iter": _int_at_least(1), "time_budget": _float_above(0.0, False),
-        "split": str, "all_scans": _boolean,
-        "solver": _choice(("auto", "lbfgs", "svi")), "batch_size": _int_at_least(1),
-        "odometry": _choice(("auto", "pdr", "none")), "anchors": str,
-    }
+    manifest takes: :func:`.settings.manifest_parsers`). A parser returns the option's value or
+    raises ValueError; a path (``anchors``) is resolved later, against the manifest's folder."""
+    return manifest_parsers()
 
 
 #: the columns that name a file (read from the manifest's folder when relative)
@@ -174,13 +116,12 @@ _PATH_COLUMNS = ("anchors",)
 
 #: the :class:`FitOptions` fields that say where and how a run is written, not what is fitted
 #: (a task sets them; a rerun refits rather than resumes, so checkpoints are not a setting)
-_RUN_CONTROL = ("out", "force", "resume", "checkpoint_every")
-#: the optional columns of a manifest: the options of ``wifislam fit`` (:class:`FitOptions`)
-SETTING_COLUMNS = tuple(f.name for f in dataclasses.fields(FitOptions)
-                        if f.name != "paths" and f.name not in _RUN_CONTROL)
-#: the model setting each column sets (``--latent-dim`` -> latent_dim -> ``latent_dim``), to check
-#: that it applies to the row's method
-_MODEL_SETTING = {flag[2:].replace("-", "_"): key for flag, key in FIT_FLAGS}
+_RUN_CONTROL = tuple(s.name for s in FIT_SETTINGS if not s.manifest)
+#: the optional columns of a manifest: the options of ``wifislam fit`` but the run control
+SETTING_COLUMNS = tuple(s.name for s in FIT_SETTINGS if s.manifest)
+#: the model setting each column sets (``inducing`` -> ``num_inducing``), to check that it
+#: applies to the row's method
+_MODEL_SETTING = {s.name: s.model_key for s in FIT_SETTINGS if s.model_key is not None}
 
 
 @dataclasses.dataclass(frozen=True)

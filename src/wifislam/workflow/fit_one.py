@@ -27,20 +27,13 @@ from typing import Any
 
 from ..defaults import DEFAULT_PRESET
 from ..errors import WifiSlamError
+from .settings import DEFAULT_METHOD, MODEL_FLAGS, model_values
 
 __all__ = ["FitOptions", "FitJob", "FIT_FLAGS", "DEFAULT_METHOD", "prepare_fit", "fit_run",
            "fit_selection", "fit_settings", "odometry_setting", "load_inputs", "take_split", "join"]
 
-#: ``wifislam fit --method``'s default
-DEFAULT_METHOD = "dglvm"
-
-#: ``fit``'s model flags and the constructor setting each one sets.
-FIT_FLAGS = (("--latent-dim", "latent_dim"), ("--inducing", "num_inducing"),
-             ("--diversity", "diversity"), ("--no-dynamics", "dynamics"),
-             ("--motion-prior", "motion_prior"), ("--init", "init"),
-             ("--preprocessing", "preprocessing"), ("--seed", "seed"), ("--max-iter", "max_iter"),
-             ("--time-budget", "time_budget"), ("--solver", "solver"),
-             ("--batch-size", "batch_size"))
+#: ``fit``'s model flags and the constructor setting each one sets
+FIT_FLAGS = MODEL_FLAGS
 
 
 @dataclasses.dataclass(frozen=True)
@@ -150,11 +143,7 @@ def fit_settings(opts, trace) -> dict:
     """The model settings the options give (None = the preset's), checked against the method."""
     from ..models.registry import accepts
 
-    values = dict(latent_dim=opts.latent_dim, num_inducing=opts.inducing, diversity=opts.diversity,
-                  dynamics=False if opts.no_dynamics else None, motion_prior=opts.motion_prior,
-                  init=opts.init, preprocessing=opts.preprocessing, seed=opts.seed,
-                  max_iter=opts.max_iter, time_budget=opts.time_budget,
-                  solver=getattr(opts, "solver", None), batch_size=getattr(opts, "batch_size", None))
+    values = model_values(opts)
     for flag, key in FIT_FLAGS:
         if values[key] is not None and not accepts(opts.method, key):
             raise WifiSlamError(f"{flag} does not apply to --method {opts.method}")
