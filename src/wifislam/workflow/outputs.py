@@ -206,6 +206,15 @@ def latent_column_names(model) -> dict:
     return {f"z{k + 1}": f"latent dim {int(d) + 1}" for k, d in enumerate(model.column_order_)}
 
 
+
+def _objective_name(method: str) -> str:
+    """What ``method``'s fit maximises, for titles (the registry's ``objective``: "ELBO", ...)."""
+    from ..models.registry import METHODS
+
+    info = METHODS.get(method)
+    return "objective" if info is None else info.objective
+
+
 def draw_fit_figures(out: Path, model, trace: ScanTrace, summary: FitSummary,
                      diagnosis=None) -> None:
     """``trajectory.png`` (the training map, aligned over the truth when known, with the fit's
@@ -255,12 +264,11 @@ def draw_fit_figures(out: Path, model, trace: ScanTrace, summary: FitSummary,
     figures.save_figure(fig, out / "trajectory.png")
     history = summary.elbo_history
     if len(history) > 1:
-        bayes = model.method in ("bgplvm", "dglvm")
         step = "epoch" if summary.solver == "svi" else "iteration"
         fig = figures.plot_objective_history(
-            history, title=f"{model.method}: {'ELBO' if bayes else 'objective'} per {step}"
+            history, title=f"{model.method}: {_objective_name(model.method)} per {step}"
                            + (" (minibatch estimate)" if step == "epoch" else ""),
-            ylabel="ELBO (nats)" if bayes else "objective",
+            ylabel="ELBO (nats)" if _objective_name(model.method) == "ELBO" else "objective",
             noise_release=summary.noise_release_iteration, xlabel=step)
         figures.save_figure(fig, out / "elbo.png")
 

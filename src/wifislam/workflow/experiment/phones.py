@@ -273,7 +273,10 @@ def _make(spec: PhoneMethod, seed: int, max_iter: int | None):
     kw = {k: v for k, v in spec.settings if accepts(spec.method, k)}
     if accepts(spec.method, "seed"):
         kw["seed"] = seed
-    preset = "recommended" if spec.method in ("dglvm", "bgplvm") else "paper"
+    from ...models.registry import METHODS
+
+    # the GP models' recommended settings (q = 2, the motion prior); the others have one preset
+    preset = "recommended" if "recommended" in METHODS[spec.method].presets else "paper"
     return make_model(spec.method, preset, max_iter=max_iter, **kw)
 
 

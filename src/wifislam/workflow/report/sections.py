@@ -468,7 +468,7 @@ def _caption_of(rel: str, method: str | None, ap_names: Mapping[str, str],
     """The caption of the figure at ``rel`` (a path relative to the run folder); ``metres``:
     the run's map is in metres."""
     name = rel.rsplit("/", 1)[-1]
-    if rel == "elbo.png" and method not in (None, "bgplvm", "dglvm"):
+    if rel == "elbo.png" and method is not None and _registry_objective(method) != "ELBO":
         return _NON_BAYESIAN_OBJECTIVE
     if rel == "trajectory.png" and metres:
         return _METRES_TRAJECTORY
@@ -600,10 +600,20 @@ def _sparkline(values: Sequence[Any], width: int = 640, height: int = 140) -> st
     )
 
 
+
+def _registry_objective(method) -> str:
+    """What ``method``'s fit maximises (the registry's ``objective``; "objective" when unknown)."""
+    from ...models.registry import METHODS
+
+    info = METHODS.get(method) if isinstance(method, str) else None
+    return "objective" if info is None else info.objective
+
+
 def _fit_section(info: FitInfo, has_elbo_png: bool) -> str:
     hist = info.history
     finite = [float(v) for v in hist if _is_number(v) and math.isfinite(v)]
-    name = "Final ELBO (nats)" if info.method in ("bgplvm", "dglvm") else "Final objective"
+    name = ("Final ELBO (nats)" if _registry_objective(info.method) == "ELBO"
+            else "Final objective")
     pairs = [
         ("Iterations", _value(info.n_iter)),
         ("Wall time", _seconds(info.wall_time)),
