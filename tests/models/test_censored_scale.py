@@ -12,20 +12,9 @@ from wifislam.models.bound import collapsed_bound, sparse_posterior
 from wifislam.models.kernels import psi1, psi2, rbf_ard
 
 from gradcheck import bound_args, fd_check
+from test_censored_augmented import _case  # the same small censored problem
 
 JIT = 1e-6
-
-
-def _case(n=7, p=4, m=3, q=2, seed=0):
-    rng = np.random.default_rng(seed)
-    mu = rng.standard_normal((n, q))
-    S = 0.05 + 0.1 * rng.random((n, q))
-    Z = rng.standard_normal((m, q))
-    Y = rng.standard_normal((n, p))
-    heard = (rng.random((n, p)) < 0.5).astype(float)
-    heard[0] = 1.0  # every AP heard somewhere
-    t = np.full((n, p), -0.8) + 0.1 * rng.standard_normal((n, 1))
-    return Y, heard, t, mu, S, Z
 
 
 def _bound(Y, heard, t, mu, S, Z, variance, ls, noise, eps, sweeps=1, refit=False):

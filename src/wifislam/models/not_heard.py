@@ -172,6 +172,19 @@ def _log_Z(a, threshold, sigma, eps):
     return jnp.log(eps + (1.0 - eps) * Phi)
 
 
+def _collapsed_factors(mu, S, Z, variance, lengthscales, noise, kuu_jitter):
+    """The factors of the collapsed bound that every AP shares: ``psi1`` (n, m), ``L`` =
+    chol(Kuu) (m, m), ``A`` = L^-1 psi2 L^-T / noise (m, m), ``LB`` = chol(I + A) (m, m) and
+    ``G`` = LB^-1 L^-1 psi1^T (m, n)."""
+    m = Z.shape[0]
+    p1 = psi1(mu, S, Z, variance, lengthscales)  # (n, m)
+    L = _chol_kuu(Z, variance, lengthscales, kuu_jitter)
+    A = _tri(L, _tri(L, psi2(mu, S, Z, variance, lengthscales)).T) / noise
+    LB = jnp.linalg.cholesky(jnp.eye(m, dtype=mu.dtype) + A)
+    G = _tri(LB, _tri(L, p1.T))  # (m, n)
+    return p1, L, A, LB, G
+
+
 def augmented_bound(Y, heard, threshold, mu, S, Z, variance, lengthscales, noise, kuu_jitter,
                     eps, sweeps: int = AUGMENTED_SWEEPS, refit: bool = True):
     """The censored readings' ELBO by data augmentation: a lower bound on the same model as
@@ -248,11 +261,7 @@ def augmented_bound(Y, heard, threshold, mu, S, Z, variance, lengthscales, noise
     heard = jnp.asarray(heard, dtype=Y.dtype)
     eps = jnp.maximum(eps, MISS_RATE_FLOOR)
     sigma = jnp.sqrt(noise)
-    p1 = psi1(mu, S, Z, variance, lengthscales)  # (n, m)
-    L = _chol_kuu(Z, variance, lengthscales, kuu_jitter)
-    A = _tri(L, _tri(L, psi2(mu, S, Z, variance, lengthscales)).T) / noise
-    LB = jnp.linalg.cholesky(jnp.eye(m, dtype=Y.dtype) + A)
-    G = _tri(LB, _tri(L, p1.T))  # (m, n)
+    p1, L, A, LB, G = _collapsed_factors(mu, S, Z, variance, lengthscales, noise, kuu_jitter)
     is_heard = heard > 0
     Yh = jnp.where(is_heard, Y, 0.0)
     Ybar = jnp.where(is_heard, Yh, threshold)
@@ -381,11 +390,7 @@ def local_bound(Y, threshold, mu, S, Z, variance, lengthscales, noise, kuu_jitte
     m = Z.shape[0]
     eps = jnp.maximum(eps, MISS_RATE_FLOOR)
     sigma = jnp.sqrt(noise)
-    p1 = psi1(mu, S, Z, variance, lengthscales)  # (n, m)
-    L = _chol_kuu(Z, variance, lengthscales, kuu_jitter)
-    A = _tri(L, _tri(L, psi2(mu, S, Z, variance, lengthscales)).T) / noise
-    LB = jnp.linalg.cholesky(jnp.eye(m, dtype=Y.dtype) + A)
-    G = _tri(LB, _tri(L, p1.T))  # (m, n)
+    p1, L, A, LB, G = _collapsed_factors(mu, S, Z, variance, lengthscales, noise, kuu_jitter)
     per_scan = threshold.ndim == 1
     t_full = threshold[:, None] if per_scan else threshold
     kind = cells["kind"]
