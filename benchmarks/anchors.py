@@ -1,4 +1,4 @@
-"""How the error of a phone map falls with 0, 2 and 5 anchors (issue 12, item 5).
+"""How the error of a phone map falls with 0, 2 and 5 anchors.
 
 An anchor is a known position of one scan (an entrance, a landmark read off a plan:
 ``wifislam fit ... --anchors FILE.csv``). With anchors the odometry map (DGLVM, ``odometry=True``,
@@ -19,7 +19,7 @@ of the DGLVM; ``--max-iter`` and ``--seed`` do not apply to it (a deterministic 
 IPIN route). Measured (IPIN 2023, median over the 7 routes, flexible walks): 1.30 m after the best
 rigid alignment with no anchor; **1.72 m with 2 anchors and 1.32 m with 5, with no alignment at
 all** (with rigid walks and free step factors 1.79 / 2.05 / 1.39 m; before the PDR's cadence term
-2.16 / 2.46 / 1.81 m). The DGLVM (default, censored readings; stop 24): 1.36 / 1.91 / 1.69 m; on
+2.16 / 2.46 / 1.81 m). The DGLVM (default, censored readings): 1.36 / 1.91 / 1.69 m; on
 ILC F4 / F5 25.7 / 30.8 m rigid with none, 33.3 / 34.9 m with 2 anchors and 29.4 / 31.0 m with
 5, no alignment.
 

@@ -1,4 +1,4 @@
-"""Censored readings on a floor with thousands of APs (issue 30, item 5): what each treatment of
+"""Censored readings on a floor with thousands of APs: what each treatment of
 "not heard" costs against the -92 dBm fill, on the real ILC site 1 floor F1 (1,686 scans of 104
 walks, 2,477 APs; a scan hears 353 APs on average, 14 %).
 

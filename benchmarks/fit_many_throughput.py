@@ -1,5 +1,5 @@
 """Throughput of ``wifislam fit-many`` on a LocalCluster against fitting the floors one after
-another (project issue 15, item 3).
+another.
 
 Eight simulated floors (the package's simulator: loop, two-loop and grid layouts, 30 APs,
 310-580 scans each) are fitted with ``wifislam fit``'s defaults (DGLVM, recommended preset, 400

@@ -1,4 +1,4 @@
-"""The same code on an accelerator (issue 15, item 4): the bound and a short fit, GPU against CPU.
+"""The same code on an accelerator: the bound and a short fit, GPU against CPU.
 
 For n in ``--sizes`` (default 10^4 and 10^5 scans; p = 300 APs, q = 2, m = 100 inducing points)
 this times, on JAX's default device (the GPU where one is installed) and on the CPU

@@ -1,4 +1,4 @@
-"""Many APs (issue 15, item 2): the masked collapsed bound against the unmasked one, before and after.
+"""Many APs: the masked collapsed bound against the unmasked one, before and after.
 
 A simulated mall-like floor: ``p`` APs (default 2,000) spread over 200 m x 100 m, one walk of ``n``
 scans (default 5,000, 1 m apart, bouncing off the walls), log-distance path loss with a spatially
@@ -11,7 +11,7 @@ Timed, for each m in ``--m`` (default 50 and 100): value, and value + gradient (
 of
 
 * ``unmasked``: :func:`wifislam.models.bound.collapsed_bound` without a mask (dense Y, same n, p);
-* ``masked, before``: the implementation before issue 15 (kept below as :func:`_old_masked_bound`:
+* ``masked, before``: the implementation before the masked bound's rewrite (kept below as :func:`_old_masked_bound`:
   the dense per-AP psi2 ``M^T psi2_rows``, ``jax.lax.map`` Choleskies and solves, differentiated
   by JAX through the loops);
 * ``masked, dense``: the current code with a traced mask array (no block structure: the dense
@@ -23,7 +23,7 @@ of
   masked_psi_blocked`) and ``blocks: per-AP`` (whitening by L, the per-AP Cholesky loop, traces;
   from the loop's outputs).
 
-Measured (issue 15, item 2; 2 cores shared with other jobs, load average 2-4 during the runs, so
+Measured (2 cores shared with other jobs, load average 2-4 during the runs, so
 +-30 %; ``--m 50 --breakdown`` and ``--m 100 --breakdown --skip before,dense``)::
 
     n     p     m    variant          value (s)  value+grad (s)  ratio to unmasked (value / v+g)
@@ -42,7 +42,7 @@ Measured (issue 15, item 2; 2 cores shared with other jobs, load average 2-4 dur
 gradients 8.7e-9 relative at m = 50, cond(Kuu) ~ 2e7.) Side by side with the code before this change
 (commit c895cf5: psi1^T Y as a dense product, per-AP traces), round-robin in one process at m = 50
 (load 2.8): unmasked 0.142 / 0.191 s, before 0.731 / 1.332 s (5.15 / 6.97), now 0.663 / 1.273 s
-(4.67 / 6.66): ~5-10 % faster, within the noise of this machine. The target of issue 15 (masked within 3x of unmasked) is not
+(4.67 / 6.66): ~5-10 % faster, within the noise of this machine. The target (masked within 3x of unmasked) is not
 reached. Why, by operation counts: the unmasked bound is one (m, n) by (n, p) product, n m p
 multiply-adds (5e8 at m = 50); the exact masked psi2 needs m (m + 1) / 2 per observed (scan, AP)
 pair, nnz m^2 / 2 = 1.3e9 at m = 50 (2.5x) and 5e9 at m = 100 (5x), before any padding; blocks
@@ -133,7 +133,7 @@ def mall_floor(n, p, heard=200, m=50, q=2, seed=0):
 
 # ------------------------------------------------------------------ the old implementation
 def _old_psi2(mu, S, Z, variance, lengthscales, weights):
-    """kernels.psi2 with weights as before issue 15 (chunked dense product, scatter to (k, m, m))."""
+    """kernels.psi2 with weights as before the masked bound's rewrite (chunked dense product, scatter to (k, m, m))."""
     n, m = mu.shape[0], Z.shape[0]
     iu, ju = np.triu_indices(m)
     P = iu.size
@@ -160,7 +160,7 @@ def _old_psi2(mu, S, Z, variance, lengthscales, weights):
 
 
 def _old_masked_bound(Y, mu, S, Z, variance, lengthscales, noise, kuu_jitter, mask):
-    """The masked collapsed bound as it was before issue 15 (commit 45cee9b)."""
+    """The masked collapsed bound as it was before the masked bound's rewrite (commit 45cee9b)."""
     tri = lambda L, B: jax.scipy.linalg.solve_triangular(L, B, lower=True)  # noqa: E731
     m = Z.shape[0]
     Kuu = kernels.rbf_ard(Z, Z, variance, lengthscales) + kuu_jitter * jnp.eye(m, dtype=Z.dtype)

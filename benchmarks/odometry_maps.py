@@ -23,7 +23,7 @@ Columns: ATE (RMS error) after the best similarity transform and after the best 
 mirroring for the metric maps), the no-information level ``nil`` (RMS distance of the truth from
 its centroid), the ratio ATE(similarity) / nil, ms per L-BFGS iteration (median interval
 between iterations: compilation excluded) and ms per objective-and-gradient evaluation (median;
-an iteration takes one or more, :class:`EvalTimer`). Targets (project issue 12): IPIN median
+an iteration takes one or more, :class:`EvalTimer`). Targets: IPIN median
 over the 7 routes <= 1.5 m; ILC F4/F5 <= 0.5 x nil; odometry iterations at most 20 % slower
 (single fits are too noisy for that one: ``odometry_speed.py`` checks it).
 

@@ -1,4 +1,4 @@
-"""What the odometry terms cost per L-BFGS evaluation and iteration (issue 12: <= 20 % more).
+"""What the odometry terms cost per L-BFGS evaluation and iteration (<= 20 % more).
 
 Each of ``--repeats`` fresh processes fits, for each data set, the WiFi-only DGLVM
 (``make_model("dglvm", "recommended")``) and then the same model with ``odometry=True``,
@@ -17,12 +17,12 @@ process's own ratio (with its range):
   time per iteration (measured in the fit: the iteration's interval less its evaluations; it
   grows with the number of free parameters, ~0.15 us each on this CPU);
 * **fits**: the medians of the fits' own intervals between iterations. On this shared 2-core
-  machine the same fit's median varies by +-20 % between fits and processes (stop 25: IPIN25's
+  machine the same fit's median varies by +-20 % between fits and processes (IPIN25's
   WiFi-only fit 8.7-9.9 ms per evaluation in one process), which this ratio of two fits run
   minutes apart takes in full.
 
 A fresh process per repeat because the speed of the same compiled objective once differed from
-process to process (stop 23's code: ILC F5's odometry evaluation 29-32 ms in some processes,
+process to process (an older version of the code: ILC F5's odometry evaluation 29-32 ms in some processes,
 36-48 ms in others): glibc mmapped XLA's temporaries afresh in every evaluation, which fits now
 prevent (:mod:`wifislam.models._malloc`); the fresh processes stay, so that repeats are
 independent. By default each fit has its own default preprocessing (the odometry model on up to

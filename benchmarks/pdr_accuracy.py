@@ -13,7 +13,7 @@ The rigid alignment removes the unknown map-frame rotation and start point, whic
 the step length is *not* rescaled per walk, so length errors count.
 
 F4 is the training set (``WEINBERG_K``, ``CADENCE_EXPONENT``, ``CADENCE_WINDOW`` and ``TAU_S`` were
-chosen on it with ``--tune``); F5 and IPIN are held out. Targets (project issue 12): median <= 2.0 m and p90 <= 3.5 m on each of F4, F5, IPIN.
+chosen on it with ``--tune``); F5 and IPIN are held out. Targets: median <= 2.0 m and p90 <= 3.5 m on each of F4, F5, IPIN.
 
 The inertial streams come from ``wifislam.load(path).inertial`` when the loader provides them, the
 IPIN landmarks from ``wifislam.data.formats.ipin.read_landmarks`` and ``project`` (about each

@@ -1,5 +1,5 @@
 """Scale of the Bayesian GPLVM / DGLVM fit: full-batch L-BFGS against stochastic variational
-fitting (``solver="svi"``, :mod:`wifislam.models.svi`), issue 15 item 1.
+fitting (``solver="svi"``, :mod:`wifislam.models.svi`).
 
 Parts (``--part``, several allowed; default ``scale compare``):
 
