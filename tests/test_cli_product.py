@@ -1,7 +1,7 @@
 """The command line as a user meets it: whole data by default, run folders that never mix two
 runs, honest stop messages, defaults, flags named in errors, one-line warnings.
 
-Each test here failed before the fix it checks (issue 13 of the project).
+Each test here failed before the fix it checks.
 """
 
 from __future__ import annotations

@@ -1,4 +1,4 @@
-"""AP pruning before a fit (issue 15): ``min_ap_scans`` drops the APs heard in fewer training scans,
+"""AP pruning before a fit: ``min_ap_scans`` drops the APs heard in fewer training scans,
 the model records how many (``n_aps_dropped_``) and says so in a warning (the CLI prints warnings
 as ``warning: ...`` lines); dropping the never-heard APs of the default ``min_ap_scans=1`` is
 silent."""

@@ -1,9 +1,9 @@
-"""The masked collapsed bound for many APs (issue 15): the faster code computes the same numbers.
+"""The masked collapsed bound for many APs: the faster code computes the same numbers.
 
 * :func:`kernels.psi2_blocked` equals the dense weighted ``psi2``; :func:`bound.mask_blocks` puts
   every scan in one block and every heard AP of a block in its columns.
 * The masked bound, dense (traced mask), blocked (:class:`bound.MaskBlocks`, any block size) and
-  from a concrete mask, equals the formula before issue 15 (kept below as the reference) and a
+  from a concrete mask, equals the formula before its rewrite (kept below as the reference) and a
   per-AP loop over unmasked bounds, value to 1e-10 and gradients to 1e-8 relative; the gradient
   of the blocked bound against central differences; the masked posterior likewise.
 * The blocked bound holds no batched Cholesky or triangular solve outside a loop body (the jaxlib
@@ -26,7 +26,7 @@ from test_batched import _batched_linalg
 
 
 def _reference_masked_bound(Y, mu, S, Z, variance, lengthscales, noise, kuu_jitter, mask):
-    """The masked bound as written before issue 15: the per-AP psi2 as an explicit weighted sum
+    """The masked bound as written before its rewrite: the per-AP psi2 as an explicit weighted sum
     of the (n, m, m) per-scan terms, whitened by triangular solves, one Cholesky and one solve per
     AP in a ``jax.lax.map`` loop, plain autodiff."""
     tri = lambda L, B: jax.scipy.linalg.solve_triangular(L, B, lower=True)  # noqa: E731
