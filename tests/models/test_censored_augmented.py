@@ -95,11 +95,12 @@ def test_sweeps_never_lower_the_bound():
     assert vals[-1] > vals[0]
 
 
-def test_is_a_lower_bound_on_the_exact_censored_likelihood():
+def one_ap_exact():
     """One AP, latent points known (S -> 0) and inducing inputs at them (the collapsed bound is
     then the exact GP likelihood): scans 0-1 heard, scan 2 not. The exact marginal is
-    N(y_h | 0, K_hh + s2 I) (eps + (1 - eps) Phi((t - m) / sqrt(v + s2))), (m, v) the GP
-    posterior at scan 2; both today's Censored bound and the augmented one are below it."""
+    N(y_h | 0, K_hh + s2 I) (eps + (1 - eps) Phi((t - m) / sqrt(v + s2))) (1 - eps)^2, (m, v)
+    the GP posterior at scan 2. Returns ``(X, S, variance, ls, noise, eps, t, Y (3, 1), heard
+    (3, 1), exact)``."""
     X = np.array([[0.0, 0.0], [0.7, 0.2], [0.4, 0.9]])
     S = np.full_like(X, 1e-12)
     variance, ls, noise, eps, t = 1.0, np.ones(2), 0.1, 0.05, -0.3
@@ -113,6 +114,13 @@ def test_is_a_lower_bound_on_the_exact_censored_likelihood():
     exact += 2 * np.log1p(-eps)
     Y = np.array([[y[0]], [y[1]], [0.0]])
     heard = np.array([[1.0], [1.0], [0.0]])
+    return X, S, variance, ls, noise, eps, t, Y, heard, exact
+
+
+def test_is_a_lower_bound_on_the_exact_censored_likelihood():
+    """Both today's Censored bound and the augmented one are below the exact marginal
+    (:func:`one_ap_exact`)."""
+    X, S, variance, ls, noise, eps, t, Y, heard, exact = one_ap_exact()
     thr = np.full((3, 1), t)
     aug = float(not_heard.augmented_bound(jnp.asarray(Y), jnp.asarray(heard), jnp.asarray(thr),
                                           X, S, X, variance, ls, noise, 1e-9, eps, sweeps=4))

@@ -12,7 +12,7 @@ from wifislam.models.bound import collapsed_bound, sparse_posterior
 from wifislam.models.kernels import psi1, psi2, rbf_ard
 
 from gradcheck import bound_args, fd_check
-from test_censored_augmented import _case  # the same small censored problem
+from test_censored_augmented import _case, one_ap_exact  # the same small problems
 
 JIT = 1e-6
 
@@ -165,20 +165,9 @@ def test_the_term_is_the_function():
 
 
 def test_is_a_lower_bound_on_the_exact_censored_likelihood():
-    """One AP, latent points known (S -> 0), inducing inputs at them: scans 0-1 heard, 2 not
-    (the exact marginal as in test_censored_augmented)."""
-    X = np.array([[0.0, 0.0], [0.7, 0.2], [0.4, 0.9]])
-    S = np.full_like(X, 1e-12)
-    variance, ls, noise, eps, t = 1.0, np.ones(2), 0.1, 0.05, -0.3
-    y = np.array([0.8, 0.5])
-    K = variance * np.exp(-0.5 * ((X[:, None] - X[None]) ** 2).sum(-1))
-    Khh = K[:2, :2] + noise * np.eye(2)
-    m_ = K[2, :2] @ np.linalg.solve(Khh, y)
-    v_ = K[2, 2] - K[2, :2] @ np.linalg.solve(Khh, K[:2, 2])
-    exact = (stats.multivariate_normal(np.zeros(2), Khh).logpdf(y) + 2 * np.log1p(-eps)
-             + np.log(eps + (1 - eps) * stats.norm.cdf((t - m_) / np.sqrt(v_ + noise))))
-    Y = np.array([[y[0]], [y[1]], [0.0]])
-    heard = np.array([[1.0], [1.0], [0.0]])
+    """The held form is below the exact one-AP censored likelihood
+    (:func:`test_censored_augmented.one_ap_exact`)."""
+    X, S, variance, ls, noise, eps, t, Y, heard, exact = one_ap_exact()
     for k in (1, 4):
         held = float(not_heard.augmented_bound(
             jnp.asarray(Y), jnp.asarray(heard), jnp.full((3, 1), t), X, S, X, variance, ls,
