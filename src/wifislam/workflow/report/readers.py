@@ -158,7 +158,7 @@ def _without_flags(text: Any) -> Any:
 
 @dataclasses.dataclass(frozen=True)
 class Evaluation:
-    """One ``evaluation*.json`` (written by :func:`wifislam.slam.pipeline.evaluate`)."""
+    """One ``evaluation*.json`` (written by :func:`wifislam.workflow.evaluate.evaluate`)."""
 
     file: str
     trace: Any
@@ -325,7 +325,7 @@ class ResultColumn:
 
 
 #: The columns of the reproduction table, per direction (results.json's ``methods`` blocks,
-#: written by :func:`wifislam.evaluation.protocol.run_experiment`). Each value is a
+#: written by :func:`wifislam.workflow.experiment.run_experiment`). Each value is a
 #: ``{"mean", "std", "runs"}`` block over the seeds (a bare number is accepted too).
 RESULT_COLUMNS = (
     ResultColumn("nn_error_m", "NN error (m)"),
