@@ -37,6 +37,7 @@ Run from the repository root::
     /work/venv/bin/python benchmarks/placement.py --datasets F5
     /work/venv/bin/python benchmarks/placement.py --datasets F1 F2 --max-misses 2000000
     /work/venv/bin/python benchmarks/placement.py --datasets F1 F2 F4 F5 --start vote  # before
+    /work/venv/bin/python benchmarks/placement.py --datasets F1 F2 F4 F5 --evaluations 100
 """
 
 from __future__ import annotations
@@ -69,6 +70,9 @@ def main(argv=None) -> int:
     ap.add_argument("--datasets", nargs="+", default=["F4", "F5", "IPIN"],
                     choices=["F4", "F5", "F1", "F2", "IPIN"])
     ap.add_argument("--max-misses", type=int, help="path_loss.MAX_MISSES for this run")
+    ap.add_argument("--evaluations", type=int, default=None,
+                    help="the path-loss model's function evaluations in all (default "
+                         "path_loss.MAX_EVALUATIONS)")
     ap.add_argument("--start", choices=["vote", "tree"], default="tree",
                     help="the path-loss model's start: the one-at-a-time vote, or the walk "
                          "pairs' spanning tree (the default of place_walks_for_fit where it "
@@ -97,8 +101,9 @@ def main(argv=None) -> int:
                   f"group: the vote stands)")
             continue
         t0 = time.perf_counter()
+        more = {} if args.evaluations is None else {"max_iter": int(args.evaluations)}
         fit = place_by_path_loss(levelled_dbm(trace.rssi, seg)[0],
-                                 X0 if args.start == "vote" else Xt, seg)
+                                 X0 if args.start == "vote" else Xt, seg, **more)
         pl = absolute_trajectory_error(fit.positions[ok], T[ok],
                                        allow_reflection=False)["rmse"] / nil
         X, _ = replace_walks(fit.positions, tracks, seg, weighted_candidates(trace.rssi, seg))

@@ -69,6 +69,10 @@ _GAUGE_SD = 1e-3  # the reference walk's rotation (rad) and centroid (m) about t
 ACTIVE_BELOW_DB = 15.0
 #: function evaluations per round
 ROUND_EVALS = 25
+#: function evaluations in all (three rounds). Chosen on ILC F1, F2, F4 and F5 (starting maps
+#: after the re-placement, of nil, 75 against 100 evaluations: 0.172 / 0.174, 0.511 / 0.507,
+#: 0.362 / 0.363, 0.429 / 0.428), a quarter less time (``docs/decisions.md``)
+MAX_EVALUATIONS = 75
 #: at most this many missed readings per round (a fixed random subset beyond, weighted up so
 #: that their cost is the same in expectation): memory ~60 bytes each in the Jacobian. Chosen on
 #: ILC F1, F2 and F5 (``benchmarks/placement.py --max-misses N``; ATE / no-information, seconds
@@ -245,7 +249,7 @@ def place_by_path_loss(rssi, X0, segment, *, exponent: float = EXPONENT,
                        miss_weight: float = MISS_WEIGHT, miss_margin_db: float = 5.0,
                        rotation_sd: float = HEADING_OFFSET_SD, start_sd: float = 50.0,
                        anchor: int | None = None, min_scans: int = 3,
-                       max_iter: int = 100) -> PathLossPlacement:
+                       max_iter: int = MAX_EVALUATIONS) -> PathLossPlacement:
     """Move each walk of ``X0`` rigidly so that one path-loss model explains all the readings.
 
     Parameters
@@ -265,7 +269,7 @@ def place_by_path_loss(rssi, X0, segment, *, exponent: float = EXPONENT,
     min_scans : int
         An AP is used when heard in at least this many scans, by at least two walks.
     max_iter : int
-        Function evaluations of the solver.
+        Function evaluations of the solver in all (:data:`MAX_EVALUATIONS`).
 
     Returns
     -------
