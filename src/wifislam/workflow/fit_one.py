@@ -29,11 +29,8 @@ from ..defaults import DEFAULT_PRESET
 from ..errors import WifiSlamError
 from .settings import DEFAULT_METHOD, MODEL_FLAGS, model_values
 
-__all__ = ["FitOptions", "FitJob", "FIT_FLAGS", "DEFAULT_METHOD", "prepare_fit", "fit_run",
+__all__ = ["FitOptions", "FitJob", "DEFAULT_METHOD", "prepare_fit", "fit_run",
            "fit_selection", "fit_settings", "odometry_setting", "load_inputs", "take_split", "join"]
-
-#: ``fit``'s model flags and the constructor setting each one sets
-FIT_FLAGS = MODEL_FLAGS
 
 
 @dataclasses.dataclass(frozen=True)
@@ -144,7 +141,7 @@ def fit_settings(opts, trace) -> dict:
     from ..models.registry import accepts
 
     values = model_values(opts)
-    for flag, key in FIT_FLAGS:
+    for flag, key in MODEL_FLAGS:
         if values[key] is not None and not accepts(opts.method, key):
             raise WifiSlamError(f"{flag} does not apply to --method {opts.method}")
     odometry = odometry_setting(opts, trace)

@@ -92,7 +92,7 @@ class FitSetting:
         None for an option of the run (the data, the output, the odometry's mode)
     model_value : the constructor value of the option's value (default: the value itself;
         ``--no-dynamics`` sets ``dynamics=False``); None = the preset's
-    metavar, default : as ``argparse`` takes them
+    metavar, default, required : as ``argparse`` takes them
     manifest : whether a ``fit-many`` manifest may set it (not the run folder's controls)
     """
 
@@ -104,6 +104,7 @@ class FitSetting:
     model_value: Callable[[Any], Any] | None = None
     metavar: str | None = None
     default: Any = None
+    required: bool = False
     manifest: bool = True
 
     @property
@@ -176,7 +177,7 @@ FIT_SETTINGS: tuple[FitSetting, ...] = (
                "are kept)", manifest=False),
     FitSetting("out", "--out", str,
                "run folder to write (new or empty, unless --force or --resume)", metavar="DIR",
-               manifest=False),
+               required=True, manifest=False),
     FitSetting("odometry", "--odometry", choice(("auto", "pdr", "none")),
                "bgplvm/dglvm: fuse pedestrian dead reckoning (steps and headings from the phone's "
                "inertial streams) into a map in metres. auto (default): when every walk has "
@@ -222,7 +223,7 @@ def add_fit_arguments(parser: argparse.ArgumentParser) -> None:
                 kw["metavar"] = s.metavar
             if s.default is not None:
                 kw["default"] = s.default
-        if s.name == "out":
+        if s.required:
             kw["required"] = True
         parser.add_argument(s.flag, dest=s.name, **kw)
 
