@@ -17,7 +17,7 @@ from wifislam.data.simulator import simulate
 from wifislam.errors import WifiSlamError
 from wifislam.evaluation.metrics import absolute_trajectory_error
 from wifislam.walks.vote import place_walks
-from wifislam.walks.pose_graph import LOSSES, robust_factor, robust_loss
+from wifislam.walks.factors import LOSSES, robust_factor, robust_loss
 from wifislam.models.graphslam import GraphSLAM
 from wifislam.walks.closures import walk_components, wifi_closures
 from wifislam.models.persistence import load_model

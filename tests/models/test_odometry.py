@@ -255,7 +255,7 @@ def test_odometry_fit_recovers_the_two_walk_floor(floor, fitted, wifi_only):
 
 def test_closure_term_is_the_pose_graphs_cauchy_edge():
     from wifislam.walks.closures import CLOSURE_SD
-    from wifislam.walks.pose_graph import closure_terms
+    from wifislam.walks.factors import Between
 
     o, mu, _, _ = _small()
     pairs = np.array([[0, 7], [2, 9], [5, 13]])
@@ -264,7 +264,7 @@ def test_closure_term_is_the_pose_graphs_cauchy_edge():
     q = np.sum((mu[pairs[:, 0]] - mu[pairs[:, 1]]) ** 2, axis=1) / CLOSURE_SD**2
     assert got == pytest.approx(2.0 * 0.5 * np.sum(np.log1p(q)), rel=1e-12)
     # the pose graph's robust closure residuals have the same squared length, rho(q)
-    r, _ = closure_terms(mu, pairs, CLOSURE_SD, "cauchy")
+    r, _ = Between(pairs[:, 0], pairs[:, 1], CLOSURE_SD, loss="cauchy").terms(mu)
     assert got == pytest.approx(2.0 * 0.5 * np.sum(r**2), rel=1e-10)
     # weight 0, or no closures: no term
     assert gp.Closures.of(o.with_closures(pairs), 0.0) is None

@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from wifislam.errors import WifiSlamError
-from wifislam.walks.pose_graph import GAUGE_SD, _Relaxation, relax_walks
+from wifislam.walks.pose_graph import GAUGE_SD, FactorGraph, relax_walks, relaxation_factors
 
 
 def bent_walks():
@@ -39,14 +39,17 @@ def test_jacobian_matches_finite_differences():
     for anchors in ((), (5, 60)):
         anchor_xy = truth[list(anchors)] if anchors else np.zeros((0, 2))
         for loss in ("cauchy", "soft_l1", "linear"):
-            p = _Relaxation(X0, segment, variances, pairs, 0.5, 2.0, loss, 0, anchors, anchor_xy)
+            factors = relaxation_factors(X0, segment, variances, pairs, noise=0.5,
+                                         closure_sd=2.0, loss=loss, reference=0,
+                                         anchor_index=anchors, anchor_xy=anchor_xy)
+            p = FactorGraph(factors, len(X0))
             J = p.jacobian(z).toarray()
             Jn = approx_derivative(p.residuals, z, method="3-point")
             assert J.shape == Jn.shape == (2 * (len(X0) - 2) + 4 + 2 * len(anchors)
                                            + 2 * len(pairs), X0.size)
             assert np.abs(J - Jn).max() <= 1e-6 * np.abs(J).max(), loss
             # the gauge: the reference walk's first scan without anchors, nothing with them
-            assert (p.first_sd == GAUGE_SD).sum() == (0 if anchors else 1)
+            assert (np.asarray(factors[1].sd) == GAUGE_SD).sum() == (0 if anchors else 1)
 
 
 def test_closures_straighten_a_bent_walk():

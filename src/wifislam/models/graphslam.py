@@ -124,7 +124,7 @@ from ..walks.graph import (ODOMETRY_NOISE, WalkGraph, reference_walk, solve_walk
                            start_table)
 from ..walks.odometry import Odometry
 from ..walks.placement import PLACEMENTS
-from ..walks.pose_graph import LOSSES
+from ..walks.factors import LOSSES
 from ..walks.prepare import prepare_walks
 from ..walks.similarity import levelled_dbm, signal_similarity
 from ..walks.tracks import MIN_TRACK_SCANS, VAR_FLOOR, pdr_at_scans, place_track, rigid_fit

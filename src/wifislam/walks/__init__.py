@@ -14,7 +14,9 @@ The layer between the data (:mod:`wifislam.data`: traces and inertial streams) a
 * :mod:`.path_loss`: walks moved rigidly so that one log-distance path-loss model explains
   every reading;
 * :mod:`.placement`: the starting map of a phone fit (the steps above in order);
-* :mod:`.pose_graph`: robust closure factors and the per-scan relaxation of the walks;
+* :mod:`.factors`: the graph's factors (priors, odometry edges, robust closures) with their noise
+  models and sparse Jacobians;
+* :mod:`.pose_graph`: the per-scan relaxation of the walks (the graph's second stage);
 * :mod:`.graph`: the walk graph (walk poses, closures, anchors, priors) by least squares;
 * :mod:`.tracks`: a walk's track fitted to positions (new walks on a fitted map).
 """

@@ -13,7 +13,7 @@ HEADING_DRIFT_SD^2)``, ``tau_k`` seconds from the walk's midpoint). Factors, eac
 its noise model:
 
 * **closure** ``(i, j)``: ``(x_i - x_j) / closure_sd``, robustified on the distance
-  (:func:`.pose_graph.closure_terms`: the 2-vector whose square is ``rho(q)``);
+  (a robust :class:`.factors.Between`: the 2-vector whose square is ``rho(q)``);
 * **anchor** ``(i, a)``: ``(x_i - a) / ANCHOR_SD``, a plain square (anchors are few and chosen by
   the user: there is no redundancy a robust loss could use);
 * **priors**: ``(theta_w - theta_ref) / HEADING_OFFSET_SD``, ``(t_w - t_w^0) / START_SD``,
@@ -21,8 +21,10 @@ its noise model:
 * **gauge**: the reference walk's rotation and translation about their start, sd
   :data:`~.pose_graph.GAUGE_SD` (dropped where one anchor fixes the translation, two the rotation).
 
-:func:`solve_walk_graph` solves it by trust-region least squares with the Jacobian in closed
-form, then (``odometry_noise``) gives every scan its own pose (:func:`.pose_graph.relax_walks`).
+:class:`WalkGraph` writes these as :mod:`.factors` (:meth:`WalkGraph.position_factors`,
+:meth:`WalkGraph.parameter_factors`), their Jacobians sparse and in closed form, chained through
+``d X / d z`` (each scan moves with its own walk's five parameters). :func:`solve_walk_graph`
+solves it by trust-region least squares, then (``odometry_noise``) gives every scan its own pose (:func:`.pose_graph.relax_walks`).
 """
 
 from __future__ import annotations
@@ -30,11 +32,13 @@ from __future__ import annotations
 import dataclasses
 
 import numpy as np
+import scipy.sparse as sparse
 
 from .closures import CLOSURE_SD
 from .odometry import (ANCHOR_SD, HEADING_DRIFT_SD, HEADING_OFFSET_SD, START_SD, STEP_SCALE_SD,
                        Odometry, previous_scan)
-from .pose_graph import GAUGE_SD, closure_terms, relax_walks
+from .factors import Between, ParameterPrior, Prior, stack
+from .pose_graph import GAUGE_SD, relax_walks
 
 __all__ = ["WalkGraph", "WalkGraphSolution", "solve_walk_graph", "refine_placement",
            "reference_walk", "start_table", "ODOMETRY_NOISE", "FTOL"]
@@ -45,6 +49,9 @@ ODOMETRY_NOISE = 1.0
 #: relative tolerances of the solver (the cost's last digits creep on for hundreds of
 #: evaluations with distance residuals, with no visible change in the map)
 FTOL = 1e-6
+#: the most unknowns (walks x free pose parameters) for which the Jacobian is returned dense
+#: and the trust-region subproblem solved exactly; above, sparse with LSMR (memory O(m W))
+DENSE_MAX_UNKNOWNS = 4000
 #: the walk-pose parameters, in their column order (per walk)
 _PARAMS = ("theta", "tx", "ty", "log_scale", "drift")
 
@@ -136,96 +143,93 @@ class WalkGraph:
         i, j = self.pairs[:, 0], self.pairs[:, 1]
         return np.linalg.norm(X[i] - X[j], axis=1)
 
-    def _priors(self, table):
-        th, tx, ty, ls, om = (table[:, k] for k in range(5))
-        a = self.anchor
-        pri = [(th - th[a]) / HEADING_OFFSET_SD,
-               (tx - self.start[:, 1]) / START_SD, (ty - self.start[:, 2]) / START_SD]
-        if self.free[3]:
-            pri.append(ls / STEP_SCALE_SD)
-        if self.free[4]:
-            pri.append(om / HEADING_DRIFT_SD)
-        gauge = np.array([th[a] - self.start[a, 0], tx[a] - self.start[a, 1],
-                          ty[a] - self.start[a, 2]]) / GAUGE_SD
-        return np.concatenate(pri + [gauge[self.gauge]])
+    # ------------------------------------------------------------------ the factors
+    def position_factors(self) -> list:
+        """The factors on the scans' positions: the closures (robust), then the anchors."""
+        return [Between(self.pairs[:, 0], self.pairs[:, 1], self.sd, loss=self.loss),
+                Prior(self.anchor_index, self.anchor_xy, ANCHOR_SD)]
 
-    def _anchors(self, X):
-        """(k, 2) the anchors' residuals ``(X_a - a) / ANCHOR_SD`` (plain squares: see the
-        module docstring, "Anchors")."""
-        return (X[self.anchor_index] - self.anchor_xy) / ANCHOR_SD
+    def parameter_factors(self) -> list:
+        """The priors on the walk poses (one factor per free parameter, in :data:`_PARAMS`
+        order: rotations relative to the reference walk's, translations about their start, log
+        step factors and drifts about 0), then the gauge on the reference walk."""
+        k = int(self.free.sum())
+        cols = {p: c for c, p in enumerate(np.flatnonzero(self.free))}  # parameter -> column
+        walks, a = np.arange(self.W), self.anchor
+        sds = (HEADING_OFFSET_SD, START_SD, START_SD, STEP_SCALE_SD, HEADING_DRIFT_SD)
+        factors = []
+        for p, c in cols.items():
+            mean = self.start[:, p] if p in (1, 2) else 0.0
+            factors.append(ParameterPrior(walks * k + c, mean, sds[p],
+                                          relative_to=a * k if p == 0 else None))
+        gauge = np.flatnonzero(self.gauge)  # theta, tx, ty: columns 0-2
+        factors.append(ParameterPrior(a * k + gauge, self.start[a, gauge], GAUGE_SD))
+        return factors
 
-    def residuals(self, z):
-        """Closures (2 m), anchors (2 k), priors and gauge, in that order."""
-        table = self.unpack(z)
-        X = self.positions(table)
-        close = closure_terms(X, self.pairs, self.sd, self.loss)[0]
-        return np.concatenate([close.reshape(-1), self._anchors(X).reshape(-1),
-                               self._priors(table)])
-
-    def cost_terms(self, z) -> dict:
-        """The cost (half the sum of squares) split into closures, anchors and priors."""
-        r = self.residuals(z)
-        m = 2 * self.pairs.shape[0]
-        a = m + 2 * self.anchor_index.shape[0]
-        return {"closures": 0.5 * float(r[:m] @ r[:m]), "anchors": 0.5 * float(r[m:a] @ r[m:a]),
-                "priors": 0.5 * float(r[a:] @ r[a:])}
-
-    def jacobian(self, z):
-        """The residuals' Jacobian (dense), in closed form."""
-        table = self.unpack(z)
+    def _position_jacobian(self, table):
+        """d vec(X) / d z (2n x W k, sparse) through each scan's own walk's pose (the raw log
+        step factor's column; :meth:`jacobian` adds the centring)."""
         X, C, D = self._tracks(table)
         w = self.seg
         scale = np.exp(self.log_scales(table))[w][:, None]
         perp = lambda v: np.c_[-v[:, 1], v[:, 0]]  # noqa: E731  d R(phi) / d phi = R' = perp R
-        # dX_i / d(theta, tx, ty, log s, omega) of each scan's own walk: (n, 5, 2)
-        dX = np.zeros((self.n, 5, 2))
+        dX = np.zeros((self.n, 5, 2))  # dX_i / d(theta, tx, ty, log s, omega) of its own walk
         dX[:, 0] = scale * perp(C)
         dX[:, 1, 0] = 1.0
         dX[:, 2, 1] = 1.0
         dX[:, 3] = scale * C
         dX[:, 4] = scale * perp(D)
-        dX = dX[:, self.free]
-        k = int(self.free.sum())
-        m = self.pairs.shape[0]
-        i, j = self.pairs[:, 0], self.pairs[:, 1]
-        G = closure_terms(X, self.pairs, self.sd, self.loss)[1]  # d r_c / d X_i = -d r_c / d X_j
-        n_pri = len(self._priors(table))
-        n_anc = self.anchor_index.shape[0]
-        J = np.zeros((2 * m + 2 * n_anc + n_pri, self.W * k))
-        gi = np.einsum("cab,ckb->cak", G, dX[i])  # (m, 2, k)
-        gj = np.einsum("cab,ckb->cak", G, dX[j])
-        for a in range(2):
-            rows = 2 * np.arange(m) + a
-            for col in range(k):
-                np.add.at(J, (rows, w[i] * k + col), gi[:, a, col])
-                np.add.at(J, (rows, w[j] * k + col), -gj[:, a, col])
-        # anchors: d r_a / d z = dX_a / d z / ANCHOR_SD, in the columns of the anchor's walk
-        if n_anc:
-            a_i = self.anchor_index
-            for c in range(2):
-                rows = 2 * m + 2 * np.arange(n_anc) + c
-                for col in range(k):
-                    J[rows, w[a_i] * k + col] = dX[a_i, col, c] / ANCHOR_SD
+        free = np.flatnonzero(self.free)
+        k = free.size
+        rows = np.tile(2 * np.arange(self.n)[:, None, None] + np.arange(2)[None, None, :],
+                       (1, k, 1))  # (n, k, 2)
+        cols = np.broadcast_to((w * k)[:, None, None] + np.arange(k)[None, :, None], rows.shape)
+        return sparse.csr_matrix((dX[:, free].ravel(), (rows.ravel(), cols.ravel())),
+                                 shape=(2 * self.n, self.W * k))
+
+    def _linearize(self, z):
+        table = self.unpack(z)
+        X = self.positions(table)
+        z = np.asarray(z, float)
+        return ([f.linearize(X) for f in self.position_factors()],
+                [f.linearize(z) for f in self.parameter_factors()], table)
+
+    def residuals(self, z):
+        """Closures (2 m), anchors (2 k), priors and gauge, in that order."""
+        on_x, on_z, _ = self._linearize(z)
+        return np.concatenate([f.r for f in on_x + on_z])
+
+    def cost_terms(self, z) -> dict:
+        """The cost (half the sum of squares) split into closures, anchors and priors."""
+        on_x, on_z, _ = self._linearize(z)
+        half = lambda fs: 0.5 * float(sum(f.r @ f.r for f in fs))  # noqa: E731
+        return {"closures": half(on_x[:1]), "anchors": half(on_x[1:]), "priors": half(on_z)}
+
+    def jacobian(self, z):
+        """The residuals' Jacobian: the position factors' (sparse) times ``d vec(X) / d z``,
+        above the parameter factors'. Dense up to :data:`DENSE_MAX_UNKNOWNS` unknowns (the
+        trust region is then solved exactly), else sparse (CSR; solved by LSMR)."""
+        on_x, on_z, table = self._linearize(z)
+        n_z = np.asarray(z).size
+        J_x = stack(on_x, 2 * self.n)[1] @ self._position_jacobian(table)
+        centring = None
         if self.centre:  # the centred log factor of walk v moves with every raw one: -1/W each
-            ls_col = int(np.flatnonzero(np.flatnonzero(self.free) == 3)[0])
+            k = int(self.free.sum())
+            c = int(np.flatnonzero(np.flatnonzero(self.free) == 3)[0])
             present = np.flatnonzero(self.walks_present)
-            own = np.zeros((J.shape[0],))
-            own[:2 * m] = (gi[:, :, ls_col] - gj[:, :, ls_col]).reshape(-1)
-            if n_anc:
-                anc = dX[self.anchor_index, ls_col, :] / ANCHOR_SD
-                own[2 * m:2 * m + 2 * n_anc] = anc.reshape(-1)
-            J[:, present * k + ls_col] -= own[:, None] / present.size
-        # priors: one block of W rows per free parameter, in _PARAMS order; then the gauge
-        sds = [HEADING_OFFSET_SD, START_SD, START_SD, STEP_SCALE_SD, HEADING_DRIFT_SD]
-        row = 2 * m + 2 * n_anc
-        walks = np.arange(self.W)
-        for col, p in enumerate(np.flatnonzero(self.free)):
-            J[row + walks, walks * k + col] += 1.0 / sds[p]
-            if p == 0:  # relative to the anchor's rotation
-                J[row + walks, self.anchor * k] -= 1.0 / sds[p]
-            row += self.W
-        for r_, g_ in enumerate(np.flatnonzero(self.gauge)):  # theta, tx, ty: columns 0-2
-            J[row + r_, self.anchor * k + g_] = 1.0 / GAUGE_SD
+            own = np.asarray(J_x[:, c::k].sum(axis=1)).ravel() / present.size  # (rows,)
+            centring = (own, present * k + c)
+        J = sparse.vstack([J_x, stack(on_z, n_z)[1]], format="csr")
+        if n_z <= DENSE_MAX_UNKNOWNS:
+            J = J.toarray()
+            if centring is not None:
+                J[:own.size, centring[1]] -= centring[0][:, None]
+            return J
+        if centring is not None:
+            own, cols = centring
+            rows = np.repeat(np.arange(own.size), cols.size)
+            J = J - sparse.csr_matrix((np.repeat(own, cols.size), (rows, np.tile(cols, own.size))),
+                                      shape=J.shape)
         return J
 
 

@@ -14,7 +14,7 @@ import numpy as np
 from ..data.trace import ScanTrace
 from ..errors import WifiSlamError
 from .odometry import STEP_SCALE_SD
-from .pose_graph import robust_loss
+from .factors import robust_loss
 
 __all__ = ["place_track", "pdr_at_scans", "rigid_fit", "VAR_FLOOR", "MIN_TRACK_SCANS"]
 

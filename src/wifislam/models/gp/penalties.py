@@ -82,7 +82,7 @@ class Motion(Term):
 @term
 class Closures(Term):
     """``C = w * 0.5 * sum_k log(1 + |mu_i - mu_j|^2 / sd^2)`` over the closures (i, j): the
-    pose graph's Cauchy edge (:func:`wifislam.walks.pose_graph.closure_terms`, the same sd
+    pose graph's Cauchy edge (:class:`wifislam.walks.factors.Between`, the same sd
     :data:`wifislam.walks.closures.CLOSURE_SD`): a true closure's scans are at most a few metres
     apart, a false one costs only logarithmically. O(k).
 
