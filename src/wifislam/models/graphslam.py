@@ -1,112 +1,35 @@
 """A pose-graph baseline: PDR walks joined by WiFi loop closures (method ``graphslam``).
 
-The standard alternative to a latent-variable model when the phone also logs its inertial streams:
 WiFi GraphSLAM (J. Huang, D. Millman, M. Quigley, D. Stavens, S. Thrun and A. Aggarwal,
-"Efficient, generalized indoor WiFi GraphSLAM", ICRA 2011), in the simple form used as a baseline
-here. Huang et al. build a pose graph whose odometry edges come from dead reckoning and whose
-WiFi edges join poses with similar signal strength, and solve it by least squares. This module
-keeps every walk's dead-reckoned track as it is, up to a per-walk pose (a rotation and a
-translation, a step factor and a slow heading drift):
+"Efficient, generalized indoor WiFi GraphSLAM", ICRA 2011) in the simple form of a baseline: a
+pose graph whose odometry comes from pedestrian dead reckoning and whose WiFi edges join scans
+with similar signals, solved by robust least squares. The pieces are the walks layer's:
 
-* **walk poses.** A walk ``w``'s pedestrian dead reckoning (:mod:`wifislam.walks.pdr`, through
-  :meth:`wifislam.walks.odometry.Odometry.from_trace`) gives its displacements ``d_i`` between consecutive scans.
-  Its scans are placed at::
+* each walk's PDR displacements (:meth:`wifislam.walks.odometry.Odometry.from_trace`);
+* the starting map (``init``; :func:`wifislam.walks.prepare.prepare_walks`, the DGLVM's own
+  start): the similarity vote, then every walk moved rigidly by a path-loss model;
+* the WiFi loop closures: mutual nearest neighbours in the levelled weighted-Jaccard similarity
+  (:func:`wifislam.walks.closures.wifi_closures`);
+* the walk graph (:mod:`wifislam.walks.graph`): every walk's track up to a rotation, translation,
+  step factor and heading drift, with robust closures, anchors and priors written as factors
+  (:mod:`wifislam.walks.factors`); then every scan its own pose, tied to the previous scan of its
+  walk by the PDR's own displacement variance times ``odometry_noise``
+  (:func:`wifislam.walks.pose_graph.relax_walks`).
 
-      x_i = t_w + s_w sum_{k <= i, k in w} R(theta_w + omega_w tau_k) d_k
+After the fit a closure is **accepted** when its scans are at most :data:`ACCEPT_SDS`
+``closure_sd`` apart; the walks joined by accepted closures form components, the largest (by
+scans) is the map, and a walk is ``joined_`` when it is in it.
 
-  with ``theta_w`` the walk's rotation, ``t_w`` its translation (the position of its first scan),
-  ``s_w`` its step-length factor (``step_scale=True``; ``log s_w = r_w - mean_v r_v``, prior
-  ``r_w ~ N(0, STEP_SCALE_SD^2)``: the factors' geometric mean is 1, so the map has the PDR's
-  scale, as in the DGLVM's odometry prior; with free factors the closures, whose scans are in
-  truth a metre or two apart, pulled every walk smaller, to a median 0.89 on the IPIN logs; with
-  two or more anchors, which give the scale, the factors are free) and ``omega_w`` an optional
-  heading drift (``heading_drift=True``; rad/s, prior
-  ``N(0, HEADING_DRIFT_SD^2)``, ``tau_k`` as in :mod:`.odometry`: seconds from the walk's midpoint).
-  With neither option a walk is rigid. ``theta_w - theta_anchor ~ N(0, HEADING_OFFSET_SD^2)``
-  (the PDR headings are all in the magnetic frame, so walks need only small rotations relative to
-  each other); ``t_w`` has a broad prior (sd :data:`~wifislam.walks.odometry.START_SD`) about its starting
-  value, which only keeps a walk without closures where it started. The walk with the most scans
-  (the reference walk, ``anchor_walk_``) carries the **gauge prior** (sd :data:`GAUGE_SD` on
-  its rotation and translation about their starting values): it fixes the frame the problem
-  cannot see.
-* **WiFi loop closures** (:func:`wifi_closures`). Two scans of different walks (and, with
-  ``within_walk_gap_s``, of one walk at least that many seconds apart) are a closure when they are
-  **mutual nearest neighbours** in signal space: each is among the ``closure_neighbors`` most
-  similar of all the scans the other may close with (``closure_scope="global"``; or, with
-  ``"walk_pairs"``, of the scans of the other's walk). Similarity is offset-invariant: every
-  walk's readings are shifted so that its median heard reading is the common median (two phone
-  models differ by ~6 dB), then compared by the weighted Jaccard similarity of
-  :func:`wifislam.walks.similarity.signal_similarity`. A pair needs at least ``min_common_aps`` APs heard in both
-  scans, and a similarity at least the ``closure_quantile`` of all the candidate pairs'.
-* **Robust least squares.** A closure ``c = (i, j)`` costs ``rho(q_c)`` of its squared
-  standardised distance ``q_c = |x_i - x_j|^2 / closure_sd^2``, with ``rho`` the ``loss`` of
-  :func:`scipy.optimize.least_squares` (same names and formulas; ``"cauchy"``, ``log(1 + q)``, by
-  default: a false closure a few ``closure_sd`` long stops pulling); the priors cost their
-  standardised squares. The robust loss acts on the distance, not on each coordinate (so the
-  result does not depend on the map's rotation): each closure is the 2-vector residual
-  ``(x_i - x_j) / closure_sd * sqrt(rho(q_c) / q_c)``, whose square is ``rho(q_c)``, and
-  ``least_squares`` (trust-region reflective, Jacobian in closed form) minimises the plain sum of
-  squares. (With the scalar distance as residual and ``least_squares``' own ``loss``, the solver
-  crawled for hundreds of evaluations: a residual that stays non-zero at the optimum.)
-* **Anchors** (``fit(trace, anchors=...)``, :class:`~wifislam.data.anchors.Anchors`: a few
-  known positions, each tied to the scan of its walk nearest in time by
-  :meth:`~wifislam.data.anchors.Anchors.match`). As in the DGLVM's odometry model, anchor ``a``
-  at scan ``i`` adds the 2-vector residual ``(x_i - a) / ANCHOR_SD`` (:data:`~wifislam.walks.odometry.ANCHOR_SD`,
-  1 m), a plain square, **not robustified**: anchors are few and chosen by the user, and with one
-  or two of them nothing else fixes the frame, so there is no redundancy a robust loss could use
-  to discount a wrong one (it would only make the frame's cost non-convex); a wrong anchor pulls
-  the map, as it does the DGLVM's. One anchor drops the gauge prior on the reference walk's
-  translation, two or more its rotation too (the map's frame is then the anchors', the
-  building's; the walks' heading offsets keep their prior relative to the reference walk, and a
-  walk with no closure keeps its broad prior about its start). The start is moved onto the
-  anchors first (:func:`wifislam.walks.vote.align_to_anchors`: translated onto one anchor, or the rigid
-  least-squares fit of the anchored scans onto two or more, Umeyama 1991).
-* **Initialisation** (``init="path_loss"``, the default; :mod:`wifislam.walks.placement`, the same start as
-  the DGLVM's odometry prior): :func:`wifislam.walks.vote.place_walks` (each walk's PDR track rotated
-  and translated onto the walks already placed by a kernel vote over its matches), then, unless
-  that joined every walk, every walk moved rigidly so that one log-distance path-loss model with
-  unknown APs explains all the readings, the missed ones included (:mod:`wifislam.walks.path_loss`): on
-  floors whose walks share few places the vote misplaces most walks, and the radio model ties
-  walks that hear the same APs at any distance. ``init="place_walks"``: the vote alone; or,
-  with ``init`` an (n, 2) array, each walk's track rigidly fitted to those positions; with
-  anchors, then moved onto them.
-
-* **Flexible walks** (``odometry_noise``, default :data:`ODOMETRY_NOISE` = 1; None: rigid walks
-  only). The walk poses cannot undo the PDR's errors *within* a walk (a heading error that comes
-  and goes, a stretch of short steps). A second stage therefore gives every scan its own position,
-  tied to the previous scan of its walk by an **odometry edge** (Huang et al.'s graph: the fitted
-  step ``s_w R(theta_w + omega_w tau_i) d_i`` with the PDR's own variance of that displacement,
-  :func:`wifislam.walks.pdr.displacements_at`, times ``odometry_noise``), the same robust closures
-  and anchors, started from the first stage's map (:func:`wifislam.walks.pose_graph.relax_walks`; sparse, O(n)
-  per iteration). The walk parameters (``heading_offset_``, ``step_scale_``, ...) are the first
-  stage's.
-
-After the fit, a closure is **accepted** when its placed scans are at most
-:data:`ACCEPT_SDS` ``closure_sd`` apart (where the Cauchy weight has fallen to 1/5). The walks
-with accepted closures between them form connected components; the largest (by scans) is the
-main map, and a walk is **joined** (``joined_``) when it is in it (a walk with no accepted closure
-is a component of its own, joined only when nothing else is larger).
-
-**New scans** (:meth:`GraphSLAM.transform`, :meth:`~.base.LatentModel.localize`) are first
-placed by WiFi alone: the similarity-weighted mean of the map positions of their ``n_neighbors``
-most similar training scans (the same levelled similarity; a new walk is levelled to the training
-median), with the weighted spread of those positions as the variance. **A new walk with inertial
-streams** (``localize_pdr=True``, the default) is then placed by its own PDR track, as a walk of
-the pose graph is: the track's rotation, translation and step factor (prior at the training
-walks' median factor, sd 10 %) robustly fitted to its scans' WiFi placements (:func:`place_track`:
-Cauchy IRLS, each placement trusted to ``closure_sd`` plus its own spread), the variance from the
-residuals. A walk without inertial streams, whose PDR fails, or with fewer than
-:data:`MIN_TRACK_SCANS` WiFi-placed scans keeps the WiFi placements. ``localize`` then follows the
-package's protocol (the nearest training scan; its ground truth where the model has it).
-
-Cost: O(n^2 p) for the similarities (one n x n matrix), then a few Gauss-Newton steps on
-``5 W`` unknowns and, for the flexible walks, 5-15 sparse ones on ``2 n`` (under a second for
-n ~ 300, W = 4; ~10-20 s for the ILC floors, n ~ 400-600 with ~2,000 APs, W = 26-42, plus the
-path-loss start's 60-80 s).
+**New scans** (:meth:`GraphSLAM.transform`, :meth:`~.base.LatentModel.localize`) are placed by
+their ``n_neighbors`` most similar training scans (:func:`wifislam.walks.similarity.neighbour_placement`);
+a new walk with inertial streams (``localize_pdr``) is then its own PDR track robustly fitted to
+those placements (:func:`wifislam.walks.tracks.place_walk_tracks`).
 
 The map is in metres (``latent_mean_`` (n, 2)), in the frame of the reference walk's PDR
-(``anchor_walk_``, the walk with the most scans: magnetic east-north, rotated by its gauge), or,
-with anchors, in the anchors' (building) frame; the metric weights are ones.
+(``anchor_walk_``, the walk with the most scans), or, with anchors, in the anchors' (building)
+frame. Cost: one n x n similarity matrix, then a few trust-region steps on ``5 W`` unknowns and
+5-15 sparse ones on ``2 n``. How it was chosen and what it gives: ``docs/phones.md``, "The pose
+graph".
 """
 
 from __future__ import annotations
@@ -126,15 +49,14 @@ from ..walks.odometry import Odometry
 from ..walks.placement import PLACEMENTS
 from ..walks.factors import LOSSES
 from ..walks.prepare import prepare_walks
-from ..walks.similarity import levelled_dbm, signal_similarity
-from ..walks.tracks import MIN_TRACK_SCANS, VAR_FLOOR, pdr_at_scans, place_track, rigid_fit
+from ..walks.similarity import levelled_dbm, neighbour_placement, signal_similarity
+from ..walks.tracks import VAR_FLOOR, pdr_at_scans, place_walk_tracks, rigid_fit
 from ..walks.vote import align_to_anchors
 from .base import LatentModel, PreparedData
 from .fit_records import FitResult
 from .stages import stage
 
 __all__ = ["GraphSLAM"]
-
 
 
 # ----------------------------------------------------------------------------- new walks
@@ -148,12 +70,10 @@ class _WithTrace(PreparedData):
 
 
 class GraphSLAM(LatentModel):
-    """Pose-graph WiFi-SLAM baseline (Huang et al., "Efficient, generalized indoor WiFi
-    GraphSLAM", ICRA 2011): every walk's PDR track, rigid up to a rotation and translation (and a
-    step factor), joined to the others by WiFi loop closures, robust least squares.
-
-    See the module docstring for the model, the closures and how new scans are placed. Needs the
-    inertial streams of every walk (``trace.inertial``; a clear error otherwise).
+    """Pose-graph WiFi-SLAM baseline (Huang et al. 2011; module docstring): every walk's PDR
+    track, up to a pose, a step factor and a drift, joined to the others by robust WiFi loop
+    closures. Needs the inertial streams of every walk (``trace.inertial``; a clear error
+    otherwise).
 
     Parameters
     ----------
@@ -176,11 +96,12 @@ class GraphSLAM(LatentModel):
         "place_walks" (the similarity placement alone) or an (n, 2) array of starting positions
         (each walk's track rigidly fitted to them)
     odometry_noise : after the rigid walk poses, let every scan move, tied to the previous scan
-        of its walk with this many times the PDR's displacement variance (module docstring,
-        "Flexible walks"); None: the walks stay rigid
+        of its walk with this many times the PDR's displacement variance
+        (:func:`~wifislam.walks.pose_graph.relax_walks`); None: the walks stay rigid
     n_neighbors : training scans whose positions place a new scan (module docstring)
     localize_pdr : place a new walk with inertial streams by its own PDR track, rigidly fitted to
-        its scans' WiFi placements (:func:`place_track`); False: WiFi alone, scan by scan
+        its scans' WiFi placements (:func:`~wifislam.walks.tracks.place_track`); False: WiFi
+        alone, scan by scan
     max_iter : function evaluations of the least-squares solver (``max_nfev``), per stage
     preprocessing : how the scans are stored (:class:`~wifislam.data.Preprocessing`); the
         similarities use the heard readings in dBm whatever it is
@@ -195,7 +116,7 @@ class GraphSLAM(LatentModel):
     with the anchors' scans and positions when the fit had anchors).
 
     ``fit(trace, anchors=...)`` takes :class:`~wifislam.data.anchors.Anchors`: the map then comes
-    out in the anchors' (building) frame (module docstring).
+    out in the anchors' (building) frame.
     """
 
     method = "graphslam"
@@ -370,48 +291,30 @@ class GraphSLAM(LatentModel):
 
     def _infer(self, data: PreparedData) -> tuple[np.ndarray, np.ndarray]:
         """Each scan placed by WiFi (:meth:`_wifi_placement`); then, with ``localize_pdr``, each
-        walk of the new trace with inertial streams and at least :data:`MIN_TRACK_SCANS` placed
-        scans replaced by its PDR track rigidly fitted to those placements (:func:`place_track`;
-        module docstring)."""
+        walk of the new trace with inertial streams placed by its PDR track
+        (:func:`~wifislam.walks.tracks.place_walk_tracks`)."""
         mean, var = self._wifi_placement(data)
         trace = getattr(data, "trace", None)
         if trace is None or not self.localize_pdr or mean.shape[0] == 0:
             return mean, var
-        P = pdr_at_scans(trace)
-        seg = np.asarray(data.segment).reshape(-1)
-        placed = ~np.asarray(data.no_overlap, bool)
         theta0 = math.atan2(float(np.mean(np.sin(self.heading_offset_))),
                             float(np.mean(np.cos(self.heading_offset_))))
-        scale = float(np.median(self.step_scale_))
-        for w in np.unique(seg):
-            rows = np.flatnonzero(seg == w)
-            use = placed[rows] & np.isfinite(P[rows]).all(axis=1)
-            if not np.isfinite(P[rows]).all() or use.sum() < MIN_TRACK_SCANS:
-                continue  # no track, or too few WiFi placements to fit it to: WiFi alone
-            X, v = place_track(P[rows], mean[rows], var[rows], use, sd=float(self.closure_sd),
-                               loss=self.loss, scale=scale, theta0=theta0)
-            mean[rows], var[rows] = X, v
-        return mean, var
+        return place_walk_tracks(pdr_at_scans(trace), mean, var,
+                                 ~np.asarray(data.no_overlap, bool), data.segment,
+                                 sd=float(self.closure_sd), loss=self.loss,
+                                 scale=float(np.median(self.step_scale_)), theta0=theta0)
 
     def _wifi_placement(self, data: PreparedData) -> tuple[np.ndarray, np.ndarray]:
-        """Similarity-weighted mean (and spread) of the map positions of the ``n_neighbors``
-        most similar training scans (module docstring)."""
-        k = data.Y.shape[0]
-        if k == 0:
+        """The new scans placed by their ``n_neighbors`` most similar training scans (levelled
+        to the training median; :func:`~wifislam.walks.similarity.neighbour_placement`)."""
+        if data.Y.shape[0] == 0:
             return np.zeros((0, 2)), np.zeros((0, 2))
         train, _ = levelled_dbm(self._dbm(self.train_signals_, self.train_heard_),
                                 self.train_segment_, self.level_dbm_)
         new, _ = levelled_dbm(self._dbm(data.Y, data.heard), data.segment, self.level_dbm_)
-        S = signal_similarity(new, train)
-        kk = min(int(self.n_neighbors), S.shape[1])
-        top = np.argsort(-S, axis=1, kind="stable")[:, :kk]
-        w = np.take_along_axis(S, top, axis=1)
-        w = np.where(w.sum(1, keepdims=True) > 0, w, 1.0)
-        w = w / w.sum(1, keepdims=True)
-        pts = self.latent_mean_[top]  # (k, kk, 2)
-        mean = np.einsum("ik,ikd->id", w, pts)
-        var = np.einsum("ik,ikd->id", w, (pts - mean[:, None, :]) ** 2) + VAR_FLOOR
-        return mean, var
+        mean, spread = neighbour_placement(signal_similarity(new, train), self.latent_mean_,
+                                           int(self.n_neighbors))
+        return mean, spread + VAR_FLOOR
 
     # ------------------------------------------------------------------ persistence
     def _save_state(self):
@@ -423,15 +326,8 @@ class GraphSLAM(LatentModel):
                       closure_distance=self.closure_distance_,
                       closure_accepted=self.closure_accepted_,
                       walk_component=self.walk_component_)
-        odo = self.odometry_
-        if odo is not None:
-            none = not odo.n_anchors
-            arrays.update({"odometry/displacements": odo.displacements,
-                           "odometry/variances": odo.variances, "odometry/times": odo.times,
-                           "odometry/segment": odo.segment,
-                           "odometry/anchor_index": (np.zeros(0, np.int64) if none
-                                                     else odo.anchor_index),
-                           "odometry/anchor_xy": np.zeros((0, 2)) if none else odo.anchor_xy})
+        if self.odometry_ is not None:
+            arrays.update(self.odometry_.to_arrays())
         meta["model"] = {"level_dbm": float(self.level_dbm_), "anchor_walk": int(self.anchor_walk_),
                          "objective": float(self.objective_)}
         return arrays, meta
@@ -451,14 +347,7 @@ class GraphSLAM(LatentModel):
         model.level_dbm_ = float(meta["model"]["level_dbm"])
         model.anchor_walk_ = int(meta["model"]["anchor_walk"])
         model.objective_ = float(meta["model"]["objective"])
-        model.odometry_ = None  # (saved before anchors: no odometry in the file)
-        if "odometry/displacements" in arrays:
-            model.odometry_ = Odometry(arrays["odometry/displacements"],
-                                       arrays["odometry/variances"], arrays["odometry/times"],
-                                       arrays["odometry/segment"])
-            if np.asarray(arrays["odometry/anchor_index"]).size:
-                model.odometry_ = model.odometry_.with_anchors(arrays["odometry/anchor_index"],
-                                                               arrays["odometry/anchor_xy"])
+        model.odometry_ = Odometry.from_arrays(arrays)  # None in files saved before anchors
         if model.train_heard_.shape != model.train_signals_.shape:
             raise ValueError("heard mask and training signals differ in shape")
         return model

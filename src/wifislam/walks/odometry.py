@@ -130,6 +130,27 @@ class Odometry:
         closure term of the objective, :class:`wifislam.models.gp.Closures`)."""
         return dataclasses.replace(self, closures=pairs)
 
+    def to_arrays(self, prefix: str = "odometry/") -> dict:
+        """The arrays a saved model keeps (``prefix`` + field name), read by
+        :meth:`from_arrays`: displacements, variances, times, segment, and the anchors."""
+        arrays = {"displacements": self.displacements, "variances": self.variances,
+                  "times": self.times, "segment": self.segment}
+        if self.n_anchors:
+            arrays.update(anchor_index=self.anchor_index, anchor_xy=self.anchor_xy)
+        return {prefix + k: np.asarray(v) for k, v in arrays.items()}
+
+    @classmethod
+    def from_arrays(cls, arrays, prefix: str = "odometry/") -> "Odometry | None":
+        """The odometry :meth:`to_arrays` wrote into ``arrays`` (a mapping), or None where there
+        is none (no PDR tracks: they are not saved)."""
+        if prefix + "displacements" not in arrays:
+            return None
+        odo = cls(*(arrays[prefix + k] for k in ("displacements", "variances", "times",
+                                                 "segment")))
+        if prefix + "anchor_index" in arrays and np.asarray(arrays[prefix + "anchor_index"]).size:
+            odo = odo.with_anchors(arrays[prefix + "anchor_index"], arrays[prefix + "anchor_xy"])
+        return odo
+
     @property
     def n_anchors(self) -> int:
         return 0 if self.anchor_index is None else int(self.anchor_index.shape[0])

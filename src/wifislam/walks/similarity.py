@@ -106,3 +106,19 @@ def levelled_dbm(rssi, segment, target: float | None = None) -> tuple[np.ndarray
         if values.size:
             out[rows] += target - np.median(values)
     return out, float(target)
+
+
+def neighbour_placement(S, positions, k: int) -> tuple[np.ndarray, np.ndarray]:
+    """New scans placed by their ``k`` most similar training scans: ``S`` (r, n) similarities
+    of the new scans to the training scans, ``positions`` (n, 2) the training scans' map.
+    Returns the similarity-weighted mean (r, 2) of those scans' positions and their weighted
+    spread per coordinate (r, 2) (equal weights where all ``k`` similarities are 0)."""
+    S = np.asarray(S, float)
+    kk = min(int(k), S.shape[1])
+    top = np.argsort(-S, axis=1, kind="stable")[:, :kk]
+    w = np.take_along_axis(S, top, axis=1)
+    w = np.where(w.sum(1, keepdims=True) > 0, w, 1.0)
+    w = w / w.sum(1, keepdims=True)
+    pts = np.asarray(positions, float)[top]  # (r, kk, 2)
+    mean = np.einsum("ik,ikd->id", w, pts)
+    return mean, np.einsum("ik,ikd->id", w, (pts - mean[:, None, :]) ** 2)

@@ -1,8 +1,8 @@
 """A walk's PDR track fitted to positions: rigidly, or robustly with a step factor.
 
 :func:`place_track` places a new walk's track on a fitted map through its scans' WiFi placements
-(Cauchy IRLS, each step in closed form); :func:`pdr_at_scans` gives each walk's track at its
-scans.
+(Cauchy IRLS, each step in closed form), :func:`place_walk_tracks` every walk of a new trace
+so; :func:`pdr_at_scans` gives each walk's track at its scans.
 """
 
 from __future__ import annotations
@@ -137,3 +137,21 @@ def place_track(P, X, var, use=None, *, sd: float = 2.0, loss: str = "cauchy",
     k_eff = float(w.sum() ** 2 / np.sum(w**2))
     v = 0.5 * float(np.sum(w * r2) / w.sum()) * (1.0 + 1.0 / k_eff) + VAR_FLOOR
     return placed, np.full((k, 2), v)
+
+
+def place_walk_tracks(P, mean, var, placed, segment, *, sd: float, loss: str, scale: float,
+                      theta0: float | None):
+    """Every walk of a new trace with a finite PDR track ``P`` (n, 2) and at least
+    :data:`MIN_TRACK_SCANS` WiFi-placed scans (``placed`` (n,) bool) moved onto its scans'
+    WiFi placements ``mean``, ``var`` (n, 2) by :func:`place_track`; the other walks keep the
+    WiFi placements. Returns new ``(mean, var)``."""
+    mean, var = np.array(mean, float), np.array(var, float)
+    seg = np.asarray(segment).reshape(-1)
+    for w in np.unique(seg):
+        rows = np.flatnonzero(seg == w)
+        use = placed[rows] & np.isfinite(P[rows]).all(axis=1)
+        if not np.isfinite(P[rows]).all() or use.sum() < MIN_TRACK_SCANS:
+            continue  # no track, or too few WiFi placements to fit it to: WiFi alone
+        mean[rows], var[rows] = place_track(P[rows], mean[rows], var[rows], use, sd=sd,
+                                            loss=loss, scale=scale, theta0=theta0)
+    return mean, var
