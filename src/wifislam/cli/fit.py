@@ -78,6 +78,11 @@ def _interrupted(args, job, exc, stage: str | None = None) -> int:
               f"saved in {path}; resume with the same command plus --resume", file=sys.stderr)
         return status
     during = f" at the stage {stage}" if stage else ""
+    placed = job.placement.describe() if job.placement is not None else ""
+    if placed:
+        print(f"\n{how}{during}: {placed} saved in {job.placement.path}; the same command "
+              "plus --resume goes on from there", file=sys.stderr)
+        return status
     if job.model.supports_resume:
         print(f"\n{how}{during}, before the first iteration: nothing is fitted yet, so nothing "
               "is saved (the same command starts over)", file=sys.stderr)
@@ -87,12 +92,20 @@ def _interrupted(args, job, exc, stage: str | None = None) -> int:
     return status
 
 
+def _resuming(args, job) -> str:
+    if not args.resume:
+        return ""
+    if "resume" in job.fit_kw:
+        return f" (resuming at iteration {job.start_iteration})"
+    return " (resuming the placement of its walks)"
+
+
 def _fit_and_write(args, job):
     """Fit, then write the run; the summary, or the exit status of an interruption."""
     model, trace = job.model, job.trace
     say(args, f"fitting {args.method} ({args.preset} settings: {describe_settings(model)}) on "
                f"{job.description}; {trace.n_aps} APs"
-               + (f" (resuming at iteration {job.start_iteration})" if args.resume else ""))
+               + _resuming(args, job))
     sys.stdout.flush()  # before the progress bar starts on stderr
     has_callback = hasattr(model, "callback")
     progress = Progress(getattr(model, "max_iter", 0),

@@ -249,7 +249,7 @@ def place_by_path_loss(rssi, X0, segment, *, exponent: float = EXPONENT,
                        miss_weight: float = MISS_WEIGHT, miss_margin_db: float = 5.0,
                        rotation_sd: float = HEADING_OFFSET_SD, start_sd: float = 50.0,
                        anchor: int | None = None, min_scans: int = 3,
-                       max_iter: int = MAX_EVALUATIONS) -> PathLossPlacement:
+                       max_iter: int = MAX_EVALUATIONS, steps=None) -> PathLossPlacement:
     """Move each walk of ``X0`` rigidly so that one path-loss model explains all the readings.
 
     Parameters
@@ -270,6 +270,9 @@ def place_by_path_loss(rssi, X0, segment, *, exponent: float = EXPONENT,
         An AP is used when heard in at least this many scans, by at least two walks.
     max_iter : int
         Function evaluations of the solver in all (:data:`MAX_EVALUATIONS`).
+    steps : :class:`~.steps.Steps`, optional
+        Where the solver's state is recorded after each round (step ``"path_loss"``), and
+        resumed from when it holds one: the same result as an uninterrupted solve.
 
     Returns
     -------
@@ -309,8 +312,12 @@ def place_by_path_loss(rssi, X0, segment, *, exponent: float = EXPONENT,
     # ROUND_EVALS evaluations, each on the misses predicted above tau - ACTIVE_BELOW_DB at its
     # start (below that a miss's hinge is < 0.02 dB with a gradient < 0.007; ILC F4: 57 % of the
     # misses are active, ATE 0.37 of nil as with all of them, in 2/3 of the time)
-    used, cost = 0, float("nan")
-    while used < int(max_iter):
+    used, cost, finished = 0, float("nan"), False
+    saved = steps.get("path_loss") if steps is not None else None
+    if saved is not None and saved["z"].shape == z.shape:
+        z, used, cost, finished = (saved["z"].copy(), int(saved["used"]), float(saved["cost"]),
+                                   bool(saved["finished"]))
+    while used < int(max_iter) and not finished:
         misses = prob.active_misses(z, ACTIVE_BELOW_DB) if miss_weight > 0 else none
         weight = float(miss_weight)
         if misses[0].size > MAX_MISSES:  # a fixed random subset, weighted up to the same cost
@@ -326,8 +333,9 @@ def place_by_path_loss(rssi, X0, segment, *, exponent: float = EXPONENT,
         used += int(res.nfev)
         step = float(np.max(np.abs(res.x[:3 * W] - z[:3 * W]))) if W else 0.0
         z, cost = res.x, float(res.cost)
-        if res.status > 0 and step < 1e-3:  # converged on this active set, walks at rest
-            break
+        finished = bool(res.status > 0 and step < 1e-3)  # converged on this set, walks at rest
+        if steps is not None:
+            steps.record("path_loss", z=z, used=used, cost=cost, finished=finished)
     theta, c, a, P, n = prob.split(z)
     if not np.isfinite(z).all():
         raise WifiSlamError("place_by_path_loss: the solver returned non-finite values")

@@ -66,7 +66,7 @@ def walk_groups(rssi, X, segment, accept_m: float = ACCEPT_SDS * CLOSURE_SD,
 
 
 def place_walks_for_fit(rssi, tracks, segment, placement: str = "path_loss", anchor=None,
-                        closures=None, refine_joined=None):
+                        closures=None, refine_joined=None, steps=None):
     """The starting map of a phone fit, each walk's rotation and what was done:
     ``(X (n, 2), {walk: angle}, how)``, ``how`` a phrase for the user ("by WiFi similarity and a
     path-loss model", ...).
@@ -79,6 +79,8 @@ def place_walks_for_fit(rssi, tracks, segment, placement: str = "path_loss", anc
     ``refine_joined``: where the vote joined every walk (and ``placement`` is "path_loss"),
     ``refine_joined(X, angles) -> (X, angles, phrase)`` refines its map (the DGLVM's
     "pose_graph" placement: the pose graph of the closures, :func:`.graph.solve_walk_graph`).
+    ``steps``: a :class:`~.steps.Steps` that records the start before the path-loss model
+    (``"start"``) and the model's rounds, and resumes from them.
     """
     if placement not in PLACEMENTS:
         raise WifiSlamError(f"unknown placement {placement!r}; choose one of "
@@ -91,23 +93,40 @@ def place_walks_for_fit(rssi, tracks, segment, placement: str = "path_loss", anc
             return X, angles, "by WiFi similarity"
         return X, angles, (f"by WiFi similarity (the path-loss model is skipped above "
                            f"{PATH_LOSS_MAX_SCANS:,} scans)")
+    candidates = weighted_candidates(rssi, seg)  # once, for both votes
+    saved = steps.get("start") if steps is not None else None
+    if saved is not None:  # an interrupted placement got as far as the path-loss model
+        X, how = saved["X"], str(saved["how"])
+    else:
+        joined = _joined_by_vote(rssi, tracks, seg, anchor, closures, candidates, refine_joined)
+        if joined[3]:
+            return joined[:3]
+        X, _, how, _ = joined
+        if steps is not None:
+            steps.record("start", X=X, how=how)
+    fit = place_by_path_loss(levelled_dbm(rssi, seg)[0], X, seg, anchor=anchor, steps=steps)
+    X, angles = replace_walks(fit.positions, tracks, seg, candidates, anchor=anchor)
+    return (X, angles, f"{how}, then a path-loss model ({fit.ap_columns.size} APs, "
+            f"{fit.n_evaluations} evaluations), then every walk re-placed by WiFi similarity")
+
+
+def _joined_by_vote(rssi, tracks, seg, anchor, closures, candidates, refine_joined):
+    """The walk-pairs' tree start, or the one-at-a-time vote where the tree joins every walk:
+    ``(X, angles, how, final)``, ``final`` True where the vote joined every walk (then refined
+    by ``refine_joined``, if given): the placement ends there."""
     if closures is None:  # once, for both joined-every-walk tests below
         closures, _ = wifi_closures(rssi, seg)
-    candidates = weighted_candidates(rssi, seg)  # once, for both votes
     poses = pair_poses(rssi, tracks, seg, candidates=candidates)
     X, angles = spanning_tree_start(tracks, seg, poses, anchor=anchor)
     how = "by WiFi similarity of walk pairs"
     if walk_groups(rssi, X, seg, pairs=closures).max() == 0:  # walks that overlap: the vote
-        X, angles = place_walks_with_rotations(rssi, tracks, segment, anchor=anchor,
+        X, angles = place_walks_with_rotations(rssi, tracks, seg, anchor=anchor,
                                                candidates=candidates)
         how = "by WiFi similarity"
         if walk_groups(rssi, X, seg, pairs=closures).max() == 0:  # the vote joined every walk
             how = "by WiFi similarity (its closures joined every walk)"
-            if refine_joined is None:
-                return X, angles, how
-            X, angles, more = refine_joined(X, angles)
-            return X, angles, f"{how}, then {more}"
-    fit = place_by_path_loss(levelled_dbm(rssi, seg)[0], X, seg, anchor=anchor)
-    X, angles = replace_walks(fit.positions, tracks, seg, candidates, anchor=anchor)
-    return (X, angles, f"{how}, then a path-loss model ({fit.ap_columns.size} APs, "
-            f"{fit.n_evaluations} evaluations), then every walk re-placed by WiFi similarity")
+            if refine_joined is not None:
+                X, angles, more = refine_joined(X, angles)
+                how = f"{how}, then {more}"
+            return X, angles, how, True
+    return X, angles, how, False

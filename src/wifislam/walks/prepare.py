@@ -3,7 +3,8 @@
 :func:`prepare_walks` is the step that the DGLVM's odometry prior (:mod:`wifislam.models.dglvm`)
 and the pose graph (:mod:`wifislam.models.graphslam`) share before they fit anything: each
 walk's PDR track placed by :func:`.placement.place_walks_for_fit`, then the whole map moved
-onto the anchors, if any (:func:`.vote.align_to_anchors`).
+onto the anchors, if any (:func:`.vote.align_to_anchors`). What it has done is kept as it goes
+(:mod:`.steps`), so that an interrupted placement resumes.
 """
 
 from __future__ import annotations
@@ -15,6 +16,7 @@ import numpy as np
 
 from .odometry import Odometry
 from .placement import place_walks_for_fit
+from .steps import open_steps, placement_key
 from .vote import align_to_anchors
 
 __all__ = ["WalkSetup", "prepare_walks"]
@@ -52,12 +54,24 @@ def prepare_walks(rssi, odo: Odometry, placement: str = "path_loss", *, anchor=N
     gives the walks, ``odo.positions()`` each walk's PDR track; its anchors, if any, fix the
     frame). ``placement``, ``anchor`` (the walk that stays put), ``closures`` (the WiFi
     closures, when already computed) and ``refine_joined`` are
-    :func:`.placement.place_walks_for_fit`'s.
+    :func:`.placement.place_walks_for_fit`'s. Its steps are kept where the caller keeps them
+    (:func:`.steps.keeping_steps`), and an interrupted placement resumes from them.
     """
     t0 = time.perf_counter()
-    X, angles, how = place_walks_for_fit(rssi, odo.positions(), odo.segment, placement,
-                                         anchor=anchor, closures=closures,
-                                         refine_joined=refine_joined)
+    tracks = odo.positions()
+    steps = open_steps(placement_key(
+        rssi, tracks, odo.segment, np.zeros((0, 2)) if closures is None else closures,
+        placement=placement, anchor=anchor, refine=refine_joined is not None))
+    placed = steps.get("placed")
+    if placed is not None:
+        X, how = placed["X"], str(placed["how"])
+        angles = dict(zip(placed["walks"].tolist(), placed["angles"].tolist()))
+    else:
+        X, angles, how = place_walks_for_fit(rssi, tracks, odo.segment, placement,
+                                             anchor=anchor, closures=closures,
+                                             refine_joined=refine_joined, steps=steps)
+        steps.record("placed", X=X, how=how, walks=np.array(list(angles), np.int64),
+                     angles=np.array(list(angles.values()), float))
     heading = np.zeros(odo.n_walks)
     for w, a in angles.items():
         heading[w] = a

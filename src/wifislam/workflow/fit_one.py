@@ -257,6 +257,9 @@ class FitJob:
     start_iteration: int = 0
     #: True once :meth:`write` has committed the run (an interrupt after that loses nothing)
     committed: bool = False
+    #: where the placement of phone walks keeps its steps as it goes
+    #: (:class:`~wifislam.workflow.placement_file.PlacementFile`), or None
+    placement: Any = None
     _last: dict = dataclasses.field(default_factory=dict)
     #: holds the run folder's writer lock from :func:`prepare_fit` to :meth:`close`
     _stack: contextlib.ExitStack = dataclasses.field(default_factory=contextlib.ExitStack)
@@ -289,12 +292,15 @@ class FitJob:
     def run(self, callback=None) -> None:
         """Fit the model; ``callback(iteration, objective)`` after each iteration, for the models
         that take one (it is detached again afterwards)."""
+        from ..walks.steps import keeping_steps
+
         model = self.model
         has_callback = hasattr(model, "callback")
         if has_callback and callback is not None:
             model.callback = callback
         try:
-            model.fit(self.trace, **self.fit_kw)
+            with keeping_steps(self.placement) if self.placement else contextlib.nullcontext():
+                model.fit(self.trace, **self.fit_kw)
         finally:
             if has_callback:
                 model.callback = None
@@ -377,7 +383,7 @@ def prepare_fit(opts) -> FitJob:
 
 #: what a fit writes into its run folder (each must be wifislam's there, or absent)
 FIT_FILES = ("model.npz", "model.json", "latent.csv", "fit.json", "walks.csv", "trajectory.png",
-             "elbo.png", "checkpoint.npz", "checkpoint.json")
+             "elbo.png", "checkpoint.npz", "checkpoint.json", "placement.npz")
 
 
 def _prepare_locked(opts, out: Path) -> FitJob:
@@ -410,15 +416,23 @@ def _prepare_locked(opts, out: Path) -> FitJob:
                                 "--method bgplvm or dglvm on walks with inertial streams, "
                                 "--odometry auto or pdr; or --method graphslam")
         anchors.match(trace)  # an anchor that matches no scan: its line, before the fit
-    if opts.resume and not model.supports_resume:
+    from .outputs import CHECKPOINT_FILES
+    from .placement_file import PLACEMENT_FILE, PlacementFile
+
+    # a fit interrupted while placing the walks resumes with its placement (any method);
+    # one interrupted later, from its checkpoint (the methods that can resume)
+    placed_only = opts.resume and (out / PLACEMENT_FILE).exists() and not all(
+        (out / name).exists() for name in CHECKPOINT_FILES)
+    if opts.resume and not model.supports_resume and not placed_only:
         raise WifiSlamError(f"method {opts.method} cannot resume an interrupted fit; "
                             "run it again without --resume")
-    job = FitJob(opts, out, trace, desc, fit_split, model, {})
+    job = FitJob(opts, out, trace, desc, fit_split, model, {},
+                 placement=PlacementFile(out, resume=opts.resume))
     if anchors is not None:
         job.fit_kw["anchors"] = anchors
     if model.supports_resume:
         job.fit_kw["checkpoint"] = job._on_iteration
-        if opts.resume:
+        if opts.resume and not placed_only:
             resume = load_checkpoint(out, model.settings_json(), trace.n_scans, trace.ap_ids,
                                      opts.method, data_hash=data_fingerprint(trace))
             max_iter = getattr(model, "max_iter", None)

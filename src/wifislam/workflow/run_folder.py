@@ -54,7 +54,8 @@ __all__ = ["RUN_FILES", "MANIFEST", "owned_entries", "check_run_folder", "check_
 
 #: Files of a run folder written by wifislam commands (legacy ownership, before manifests).
 RUN_FILES = ("model.npz", "model.json", "latent.csv", "fit.json", "walks.csv", "trajectory.png",
-             "elbo.png", "checkpoint.npz", "checkpoint.json", "report.html", "report.png")
+             "elbo.png", "checkpoint.npz", "checkpoint.json", "placement.npz", "report.html",
+             "report.png")
 #: Name patterns of the other files wifislam commands write into a run folder.
 RUN_PATTERNS = ("evaluation*.json", "localized-*.csv", "localization*.png")
 #: Sub-folders wifislam commands write into a run folder.

@@ -170,7 +170,8 @@ FIT_SETTINGS: tuple[FitSetting, ...] = (
                "every scan", metavar="NAME"),
     FitSetting("all_scans", "--all-scans", None, "fit every scan, ignoring a train split"),
     FitSetting("resume", "--resume", None,
-               "continue an interrupted fit from DIR to --max-iter iterations in all",
+               "continue an interrupted fit from DIR to --max-iter iterations in all (or "
+               "its placement of phone walks, where it stopped there)",
                manifest=False),
     FitSetting("force", "--force", None,
                "replace the run already in DIR (its model, evaluation, maps, report; other files "
