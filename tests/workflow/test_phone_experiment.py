@@ -69,12 +69,10 @@ def test_writes_results_and_one_figure_per_group(sim_run):
     assert [r["method"] for r in saved["rows"]] == SIM_METHODS
     assert saved["data"]["simfloor"]["walks"] == 3
     md = (out / "results.md").read_text()
-    assert "## simfloor" in md and "target <= 0.5" in md
+    assert "## simfloor" in md and "## Summary" in md
     assert "2 x its own shape error + 3 m" in md
-    # the targets are checked for both label-free joint maps, the pose graph and the DGLVM
-    assert saved["settings"]["targets"]["methods"] == ["graphslam", "dglvm-odometry"]
-    for key in ("graphslam", "dglvm-odometry"):
-        assert f"simfloor ratio of {key}: " in md
+    # the summary states what it scores, not a project's targets
+    assert "target" not in md and "targets" not in saved["settings"]
     for key in SIM_METHODS:
         assert f"| {key} |" in md
 

@@ -43,6 +43,11 @@ class MethodInfo:
     label_free : False for the labelled fingerprinting references (they train on positions)
     objective : what its fit maximises, for messages and plots (``"ELBO"``, ``"objective"``)
     jax : whether its fit uses JAX
+    gp : a GP latent-variable model (its likelihood takes missing readings, so ``reproduce
+        --preprocessing`` sets its preprocessing; the others need filled signals)
+    resume_settings : the settings that must agree between a checkpoint and the fit resuming
+        from it (they fix the shapes and the meaning of the parameters); empty where the
+        method cannot resume
     """
 
     name: str
@@ -54,6 +59,8 @@ class MethodInfo:
     objective: str = "objective"
     #: False when its fit needs no JAX (the command line then does not set JAX up)
     jax: bool = True
+    gp: bool = False
+    resume_settings: tuple = ()
 
     @property
     def export(self) -> str:
@@ -79,17 +86,23 @@ class MethodInfo:
 
 
 _RECOMMENDED_GP = {"latent_dim": 2, "motion_prior": 1.0}
+#: what fixes a Bayesian GPLVM's parameters: their shapes (q, m, APs kept, odometry's per-walk
+#: parameters) and what they mean (priors, preprocessing)
+_GP_RESUME = ("latent_dim", "num_inducing", "back_constraints", "dynamics", "dynamics_timescale",
+              "diversity", "preprocessing", "min_ap_scans", "odometry")
 
 #: Every method, in the order the CLI lists them.
 METHODS: dict[str, MethodInfo] = {m.name: m for m in (
     MethodInfo("dglvm", "wifislam.models.dglvm:DGLVM", "DGLVM",
                paper={"latent_dim": 10, "num_inducing": 50, "diversity": 0.01, "dynamics": True},
-               presets={"recommended": _RECOMMENDED_GP}, objective="ELBO"),
+               presets={"recommended": _RECOMMENDED_GP}, objective="ELBO", gp=True,
+               resume_settings=_GP_RESUME),
     MethodInfo("bgplvm", "wifislam.models.dglvm:BayesianGPLVM", "Bayesian GPLVM",
                paper={"latent_dim": 10, "num_inducing": 50},
-               presets={"recommended": {**_RECOMMENDED_GP, "dynamics": True}}, objective="ELBO"),
+               presets={"recommended": {**_RECOMMENDED_GP, "dynamics": True}}, objective="ELBO",
+               gp=True, resume_settings=_GP_RESUME),
     MethodInfo("gplvm", "wifislam.models.map_gplvm:GPLVMWiFiSLAM",
-               "GPLVM WiFi-SLAM (Ferris et al.)", paper={"latent_dim": 2}),
+               "GPLVM WiFi-SLAM (Ferris et al.)", paper={"latent_dim": 2}, gp=True),
     MethodInfo("isomap", "wifislam.models.isomap:IsomapSLAM", "Isomap", paper={"latent_dim": 2}),
     MethodInfo("graphslam", "wifislam.models.graphslam:GraphSLAM",
                "Pose graph (WiFi GraphSLAM, Huang et al. 2011)", label_free=True, jax=False),

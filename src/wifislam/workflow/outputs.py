@@ -283,10 +283,6 @@ def _time_in_walk(trace: ScanTrace) -> np.ndarray:
 
 
 CHECKPOINT_FILES = ("checkpoint.npz", "checkpoint.json")
-#: settings that must agree between a checkpoint and the fit that resumes from it (they fix the
-#: shapes and the meaning of the parameters)
-_RESUME_KEYS = ("latent_dim", "num_inducing", "back_constraints", "dynamics", "dynamics_timescale",
-                "diversity", "preprocessing", "min_ap_scans")
 
 
 def save_checkpoint(out: Path, progress, settings: dict, n_scans: int,
@@ -356,7 +352,10 @@ def load_checkpoint(out: Path, settings: dict, n_scans: int, ap_ids=None,
                             "or readings differ, sha256 "
                             f"{str(saved_hash)[:12]}... against {data_hash[:12]}...); resume "
                             "with the same files")
-    for k in _RESUME_KEYS:
+    from ..models.registry import METHODS
+
+    must_agree = METHODS[method].resume_settings if method in METHODS else ()
+    for k in must_agree:
         if k in info["settings"] and info["settings"].get(k) != settings.get(k):
             raise WifiSlamError(f"{meta}: checkpoint made with {k}={info['settings'].get(k)!r}, "
                                 f"now {settings.get(k)!r}; resume with the same settings")

@@ -50,13 +50,8 @@ from ...evaluation.map_scores import JOIN_FACTOR, JOIN_SLACK_M, score_map
 from ...io import write_json, write_text
 
 __all__ = ["PHONE_METHODS", "PhoneMethod", "is_phone_data", "load_phone_groups",
-           "run_phone_experiment", "run_phone_groups", "TARGET_IPIN_M", "TARGET_RATIO"]
+           "run_phone_experiment", "run_phone_groups"]
 
-#: the targets a label-free joint map is checked against: the IPIN median over routes of the
-#: similarity ATE, and the ratio to the no-information level on the other (ILC-like) floors
-TARGET_IPIN_M, TARGET_RATIO = 1.5, 0.5
-#: the joint-map methods checked against the targets (the pose graph and the latent model)
-TARGET_METHODS = ("graphslam", "dglvm-odometry")
 #: iterations of the iterative methods with ``quick`` (a smoke test, not the numbers)
 QUICK_MAX_ITER = 10
 
@@ -385,9 +380,7 @@ def run_phone_groups(groups: dict[str, ScanTrace], out, runs: int = 1, methods=N
                                      "method": PHONE_METHODS[k].method,
                                      **dict(PHONE_METHODS[k].settings)} for k in keys},
                      "joined": f"RMS error under the joint similarity <= {JOIN_FACTOR:g} x the "
-                               f"walk's shape error + {JOIN_SLACK_M:g} m",
-                     "targets": {"ipin_median_ate_m": TARGET_IPIN_M, "ilc_ratio": TARGET_RATIO,
-                                 "methods": list(TARGET_METHODS)}},
+                               f"walk's shape error + {JOIN_SLACK_M:g} m"},
         "rows": rows, "summary": summary, "total_time_s": total,
         "wifislam_version": __version__,
         "machine": {"cpus": os.cpu_count(), "platform": platform.platform()},
@@ -460,7 +453,8 @@ def _is_ipin_group(name: str) -> bool:
 
 
 def markdown(results: dict, keys) -> str:
-    """results.md: the summary (targets stated, met or not), then a table per group."""
+    """results.md: the summary (IPIN medians over routes, the other floors' ratios), then a
+    table per group."""
     s = results["settings"]
     summary = results["summary"]
     lines = ["# Joint maps of phone walks", "",
@@ -512,10 +506,9 @@ def _summary_lines(summary, keys) -> list[str]:
     ipin = [n for n in summary if _is_ipin_group(n)]
     floors = [n for n in summary if not _is_ipin_group(n)]
     lines = ["## Summary", "",
-             f"Targets for a joint map without labels, checked for "
-             f"{' and '.join(TARGET_METHODS)}: IPIN 2023 median over routes of "
-             f"the similarity ATE <= {TARGET_IPIN_M:g} m; other floors (ILC-like) ATE / nil <= "
-             f"{TARGET_RATIO:g}.", ""]
+             "The joint maps without labels: ATE after a similarity transform (no mirror for a "
+             "map in metres), and its ratio to the no-information level (the truth's RMS "
+             "distance from its centroid).", ""]
 
     def value(name, key, num):
         cell = summary[name]["methods"].get(key, {}).get(num)
@@ -534,10 +527,6 @@ def _summary_lines(summary, keys) -> list[str]:
             lines.append(f"| {key} | {_fmt(np.nanmedian(a))} | {_fmt(np.nanmedian(r))} | "
                          f"{_fmt(np.nanmedian(j))} |")
         lines.append("")
-        for key in (k for k in TARGET_METHODS if k in keys):
-            med = np.nanmedian([value(n, key, "ate_sim_m") for n in ipin])
-            lines.append(_verdict(f"IPIN median ATE of {key}", med, TARGET_IPIN_M, "m") + "  ")
-        lines.append("")
     if floors:
         lines += ["| method | " + " | ".join(f"{n} ratio (ATE m)" for n in floors) + " |",
                   "|---" * (len(floors) + 1) + "|"]
@@ -546,16 +535,4 @@ def _summary_lines(summary, keys) -> list[str]:
                      for n in floors]
             lines.append(f"| {key} | " + " | ".join(cells) + " |")
         lines.append("")
-        for n in floors:
-            for key in (k for k in TARGET_METHODS if k in keys):
-                lines.append(_verdict(f"{n} ratio of {key}", value(n, key, "ratio"), TARGET_RATIO,
-                                      "") + "  ")
     return lines
-
-
-def _verdict(what: str, value: float, target: float, unit: str) -> str:
-    if not np.isfinite(value):
-        return f"{what}: not measured (target <= {target:g}{' ' + unit if unit else ''})."
-    met = "**met**" if value <= target else "**not met**"
-    u = f" {unit}" if unit else ""
-    return f"{what}: {value:.2f}{u} against the target <= {target:g}{u}: {met}."

@@ -9,6 +9,7 @@ from __future__ import annotations
 import dataclasses
 
 from ...defaults import DEFAULT_MAX_ITER
+from ...models.registry import METHODS as REGISTRY
 
 __all__ = ["MethodSpec", "METHODS", "FIG2", "FIG3", "GP_METHODS", "REPRODUCE_MAX_ITER"]
 
@@ -64,9 +65,10 @@ FIG2 = (("bgplvm-q2", "(a) no dynamics, no diversity"), ("bgplvm-dyn-q2", "(b) d
 FIG3 = ("isomap", "gplvm", "dglvm", "dglvm-q2", "dglvm-q2-motion")
 
 
-#: the methods whose preprocessing ``reproduce --preprocessing`` sets (the GP latent models; the
-#: labelled references and Isomap need filled signals and keep theirs)
-GP_METHODS = ("gplvm", "bgplvm", "dglvm")
+#: the methods whose preprocessing ``reproduce --preprocessing`` sets (the GP latent models of
+#: the registry, :attr:`~wifislam.models.registry.MethodInfo.gp`; the labelled references and
+#: Isomap need filled signals and keep theirs)
+GP_METHODS = tuple(name for name, info in REGISTRY.items() if info.gp)
 
 
 #: L-BFGS iterations per fit in the experiment: the package's default, the same as ``wifislam
