@@ -14,6 +14,7 @@ The layer between the data (:mod:`wifislam.data`: traces and inertial streams) a
 * :mod:`.path_loss`: walks moved rigidly so that one log-distance path-loss model explains
   every reading;
 * :mod:`.placement`: the starting map of a phone fit (the steps above in order);
+* :mod:`.steps`: what a placement has done so far, kept so that an interrupted one resumes;
 * :mod:`.factors`: the graph's factors (priors, odometry edges, robust closures) with their noise
   models and sparse Jacobians;
 * :mod:`.pose_graph`: the per-scan relaxation of the walks (the graph's second stage);
