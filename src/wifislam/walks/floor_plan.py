@@ -441,7 +441,7 @@ def _robust(d, cap):
     return d * d / q, 2 * d * cap * cap / (q * q)
 
 
-def register_to_plan(points, plan: FloorPlan, *, scale: bool = True, max_scale_change: float = 0.1,
+def register_to_plan(points, plan: FloorPlan, *, scale: bool = True, max_scale_change: float = 0.2,
                      angle_step_deg: float = 3.0, coarse_resolution: float = 1.0,
                      cap: float = 3.0, candidates: int = 8, weights=None) -> PlanRegistration:
     """Put a fitted map into the plan's frame: the rotation (no mirror), translation and

@@ -1,0 +1,328 @@
+"""A phone floor's joint map put into the floor plan's frame: its error with no alignment at all.
+
+The ILC floors come with a floor plan (``geojson_map.json``, read by
+:func:`wifislam.walks.floor_plan.read_floor_plan` into the waypoints' metre frame). A label-free
+map has an arbitrary rotation and translation; registered onto the plan's walkable space
+(:func:`wifislam.walks.floor_plan.register_to_plan`: rotation without mirror, translation and
+scale, chosen so that the map's tracks lie on walkable space; no ground truth) it is in the
+building's frame, and its error can be measured against the raw waypoints **with no alignment**.
+
+For each floor the default fit is run by the command line (``wifislam fit FOLDER --out RUN
+[--method graphslam]``; kept in ``--runs`` and reused when its ``latent.csv`` is there), its
+``latent.csv`` read (``trace, time, z1, z2`` only: its ``x_true, y_true`` are never read), its
+track points (the scans and the midpoints between consecutive scans of a walk) registered onto
+the plan, and the map scored against truth that this script interpolates from the raw
+``TYPE_WAYPOINT`` lines with the functions of the independent scorer
+``../shared/tools/score_raw.py`` (linear in time between waypoints; scans outside a walk's first
+..last waypoint left out). The scorer has no no-alignment mode, so ``abs`` is computed here
+from its truth interpolation; ``sim`` and ``rigid`` are its own alignments (no mirror).
+
+Columns: ``sim`` ATE (m) of the fitted map after the best similarity transform, ``rigid`` after
+the best rigid one (both need the truth; the fitted map, before the registration's scale), ``abs`` the registered map with no alignment, ``nil`` the
+no-information level (RMS distance of the truth from its centroid), ``walk`` the share of the
+registered scans on walkable space, ``angle`` and ``scale`` the registration, ``reg_s`` its
+seconds. The registered map is written to ``RUN/latent_plan.csv`` (same columns as
+``latent.csv`` less the truth), which ``score_raw.py`` also scores.
+
+``--penalty W`` (a prototype, graphslam only): after the registration, the pose graph's first
+stage (walk poses, :func:`wifislam.walks.graph.solve_walk_graph`) is solved again from the
+registered map with one more residual per scan, ``sqrt(W) d / sqrt(d^2 + c^2)`` of its distance
+``d`` to walkable space (``c`` = 3 m: a robust penalty, at most ``W / 2`` per scan), without the
+gauge prior (the plan fixes the frame), and then every scan its own pose as in the default fit
+(:func:`wifislam.walks.pose_graph.relax_walks`, no penalty there), from the command line's
+graphslam run (its ``model.npz`` holds the odometry, the closures and the walk poses).
+
+Run from the repository root (one fit at a time; graphslam ~3 min a floor on this 2-core
+machine, the default DGLVM ~4 min)::
+
+    /work/venv/bin/python benchmarks/floor_plan.py --method graphslam --runs /tmp/fp_runs
+    /work/venv/bin/python benchmarks/floor_plan.py --method dglvm --floors F1,F2
+    /work/venv/bin/python benchmarks/floor_plan.py --method graphslam --penalty 1,4
+
+Measured: ``benchmarks/README.md``, "floor_plan.py".
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import dataclasses
+import importlib.util
+import json
+import math
+import os
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ.setdefault(_var, "1")
+
+import numpy as np  # noqa: E402
+
+from wifislam.walks.floor_plan import FloorPlan, read_floor_plan, register_to_plan  # noqa: E402
+
+ROOT = Path(__file__).resolve().parents[1]
+SHARED = ROOT / ".." / "shared"
+DATA = SHARED / "data"
+FLOORS = {"F1": "ilc1_site1_F1", "F2": "ilc1_site1_F2", "F4": "ilc2_site2_F4",
+          "F5": "ilc2_site2_F5"}
+#: the robust penalty's scale (metres): about half a corridor's width on these plans
+PENALTY_CAP = 3.0
+
+
+def scorer(path=None):
+    """The independent scorer (``../shared/tools/score_raw.py`` by default) as a module."""
+    path = Path(path) if path else SHARED / "tools" / "score_raw.py"
+    if not path.is_file():
+        sys.exit(f"the independent scorer is not available: {path} (give --scorer)")
+    spec = importlib.util.spec_from_file_location("score_raw", path)
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+def truth_at(sr, folder: Path, names, times) -> np.ndarray:
+    """(n, 2) truth at each row (trace name, time in s), NaN outside a walk's waypoints: the
+    scorer's matching and interpolation (``score_raw.main``)."""
+    truth = {sr.stem(str(p)): sr.truth_points(str(p)) for p in sorted(folder.glob("*.txt.gz"))}
+    G = np.full((len(names), 2), np.nan)
+    for i, (tr, t) in enumerate(zip(names, times)):
+        key = next((k for k in truth if k == tr), None) or next(
+            (k for k in truth if tr and (tr in k or k in tr)), None)
+        if key is None:
+            continue
+        T = truth[key]
+        if len(T) < 2 or not (T[0, 0] <= t <= T[-1, 0]):
+            continue
+        G[i] = np.interp(t, T[:, 0], T[:, 1]), np.interp(t, T[:, 0], T[:, 2])
+    return G
+
+
+def scores(sr, X, G) -> dict:
+    """ATE (m) with no alignment, after the best rigid and similarity transforms, and nil."""
+    ok = np.isfinite(G).all(axis=1) & np.isfinite(X).all(axis=1)
+    Xo, Go = X[ok], G[ok]
+    rms = lambda e: float(np.sqrt(np.mean(e ** 2)))  # noqa: E731
+    return {"abs": rms(np.linalg.norm(Xo - Go, axis=1)),
+            "rigid": rms(sr.align(Xo, Go, True, False)),
+            "sim": rms(sr.align(Xo, Go, False, False)),
+            "nil": rms(np.linalg.norm(Go - Go.mean(0), axis=1)), "n": int(ok.sum())}
+
+
+def track_points(names, times, X) -> np.ndarray:
+    """The scans and the midpoints between consecutive scans of each walk: (m, 2)."""
+    names, times = np.asarray(names), np.asarray(times, float)
+    out = []
+    for w in np.unique(names):
+        rows = np.flatnonzero(names == w)
+        P = X[rows[np.argsort(times[rows])]]
+        P = P[np.isfinite(P).all(axis=1)]
+        out.append(P)
+        if len(P) > 1:
+            out.append(0.5 * (P[1:] + P[:-1]))
+    return np.concatenate(out)
+
+
+def read_latent(path: Path):
+    """(rows, names, times, X) of a run's latent.csv: its trace, time, z1, z2 columns only."""
+    with open(path, newline="") as fh:
+        rows = list(csv.DictReader(fh))
+    names = [r["trace"] for r in rows]
+    times = np.array([float(r["time"]) for r in rows])
+    X = np.array([[float(r["z1"]), float(r["z2"])] for r in rows])
+    return rows, names, times, X
+
+
+def write_latent(path: Path, rows, X) -> None:
+    with open(path, "w", newline="") as fh:
+        w = csv.writer(fh)
+        w.writerow(["trace", "scan", "time", "z1", "z2"])
+        for r, x in zip(rows, X):
+            w.writerow([r["trace"], r["scan"], r["time"], f"{x[0]:.4f}", f"{x[1]:.4f}"])
+
+
+def fit_cli(folder: Path, run: Path, method: str) -> float:
+    """Run ``wifislam fit`` (defaults) into ``run`` unless its latent.csv exists; seconds."""
+    if (run / "latent.csv").is_file():
+        return float("nan")
+    cmd = [sys.executable, "-m", "wifislam", "fit", str(folder), "--out", str(run)]
+    if method != "dglvm":
+        cmd += ["--method", method]
+    t0 = time.perf_counter()
+    subprocess.run(cmd, check=True, stdout=subprocess.DEVNULL)
+    return time.perf_counter() - t0
+
+
+def register_run(sr, floor: str, run: Path, method: str) -> dict:
+    folder = DATA / FLOORS[floor]
+    fit_s = fit_cli(folder / "imu_wifi", run, method)
+    plan = read_floor_plan(folder / "geojson_map.json")
+    rows, names, times, X = read_latent(run / "latent.csv")
+    t0 = time.perf_counter()
+    reg = register_to_plan(track_points(names, times, X), plan)
+    reg_s = time.perf_counter() - t0
+    Xp = reg.apply(X)
+    write_latent(run / "latent_plan.csv", rows, Xp)
+    G = truth_at(sr, folder / "imu_wifi", names, times)
+    # sim and rigid of the map as fitted (the registration's scale changes its rigid ATE)
+    out = {"floor": floor, "method": method, **scores(sr, X, G), "abs": scores(sr, Xp, G)["abs"],
+           "walk": float(plan.walkable(Xp).mean()), "angle": math.degrees(reg.angle),
+           "scale": reg.scale, "reg_s": reg_s, "fit_s": fit_s}
+    return out
+
+
+# -- the prototype: a walkable-space penalty in the pose graph -------------------------------
+
+def plan_graph_class():
+    """:class:`~wifislam.walks.graph.WalkGraph` with one walkable-space residual per scan."""
+    from wifislam.walks.graph import WalkGraph
+
+    class PlanGraph(WalkGraph):
+        def __init__(self, *args, plan: FloorPlan, weight: float, cap: float = PENALTY_CAP, **kw):
+            super().__init__(*args, **kw)
+            self.plan, self.weight, self.cap = plan, float(weight), float(cap)
+            self.gauge = np.zeros(3, bool)  # the plan fixes the frame
+
+        def _penalty(self, X):
+            d, g = self.plan.distance(X)
+            q = np.sqrt(d * d + self.cap ** 2)
+            a = math.sqrt(self.weight)
+            return a * d / q, (a * self.cap ** 2 / q ** 3)[:, None] * g
+
+        def residuals(self, z):
+            X = self.positions(self.unpack(z))
+            return np.concatenate([super().residuals(z), self._penalty(X)[0]])
+
+        def jacobian(self, z):
+            J = super().jacobian(z)
+            table = self.unpack(z)
+            X, C, D = self._tracks(table)
+            w = self.seg
+            scale = np.exp(self.log_scales(table))[w][:, None]
+            perp = lambda v: np.c_[-v[:, 1], v[:, 0]]  # noqa: E731
+            dX = np.zeros((self.n, 5, 2))
+            dX[:, 0] = scale * perp(C)
+            dX[:, 1, 0] = 1.0
+            dX[:, 2, 1] = 1.0
+            dX[:, 3] = scale * C
+            dX[:, 4] = scale * perp(D)
+            dX = dX[:, self.free]
+            k = int(self.free.sum())
+            _, G = self._penalty(X)
+            own = np.einsum("nc,nkc->nk", G, dX)  # (n, k): d r_i / d (own walk's parameters)
+            Jp = np.zeros((self.n, self.W * k))
+            for col in range(k):
+                Jp[np.arange(self.n), w * k + col] = own[:, col]
+            if self.centre:
+                ls_col = int(np.flatnonzero(np.flatnonzero(self.free) == 3)[0])
+                present = np.flatnonzero(self.walks_present)
+                Jp[:, present * k + ls_col] -= own[:, ls_col][:, None] / present.size
+            return np.vstack([J, Jp])
+
+    return PlanGraph
+
+
+def penalised_fit(sr, floor: str, run: Path, weights) -> list[dict]:
+    """The default GraphSLAM fit of ``run`` (its model.npz: odometry, closures, walk poses),
+    registered onto the plan, then re-solved with the walkable penalty of each weight (module
+    docstring); rows for the registration alone (penalty 0) and each weight."""
+    from scipy.optimize import least_squares
+
+    from wifislam.models.persistence import load_model
+    from wifislam.walks.graph import FTOL
+    from wifislam.walks.pose_graph import relax_walks
+
+    folder = DATA / FLOORS[floor]
+    fit_cli(folder / "imu_wifi", run, "graphslam")
+    plan = read_floor_plan(folder / "geojson_map.json")
+    model = load_model(run / "model.npz")
+    _, names, times, X = read_latent(run / "latent.csv")
+    if not np.allclose(X, model.latent_mean_, atol=1e-3):
+        raise SystemExit(f"{run}: latent.csv is not the model's map in its scans' order")
+    G = truth_at(sr, folder / "imu_wifi", names, times)
+    reg = register_to_plan(track_points(names, times, X), plan)
+    Xr = reg.apply(X)
+    base = {"floor": floor, "method": "graphslam"}
+    rows = [{**base, "penalty": 0.0, **scores(sr, Xr, G), "walk": float(plan.walkable(Xr).mean())}]
+    odo = model.odometry_
+    odo = dataclasses.replace(odo, displacements=np.asarray(odo.displacements) * reg.scale,
+                              variances=np.asarray(odo.variances) * reg.scale ** 2)
+    table = np.c_[model.heading_offset_, model.translation_, np.log(model.step_scale_),
+                  model.heading_drift_]
+    table[:, 0] += reg.angle
+    table[:, 1:3] = reg.apply(table[:, 1:3])
+    PlanGraph = plan_graph_class()
+    for wgt in weights:
+        t0 = time.perf_counter()
+        graph = PlanGraph(odo, model.closures_, model.anchor_walk_, table, float(model.closure_sd),
+                          model.step_scale, model.heading_drift, model.loss, plan=plan,
+                          weight=wgt)
+        res = least_squares(graph.residuals, graph.pack(table), jac=graph.jacobian, method="trf",
+                            max_nfev=int(model.max_iter), x_scale="jac", ftol=FTOL, xtol=FTOL,
+                            gtol=FTOL)
+        X1 = graph.positions(graph.unpack(res.x))
+        X2 = X1
+        if model.odometry_noise is not None:  # every scan its own pose, as the default fit
+            X2, _ = relax_walks(X1, graph.seg, odo.variances, model.closures_,
+                                noise=float(model.odometry_noise),
+                                closure_sd=float(model.closure_sd), loss=model.loss,
+                                reference=model.anchor_walk_, max_iter=int(model.max_iter),
+                                tol=FTOL)
+        s = time.perf_counter() - t0
+        for stage, Y in (("walk poses", X1), ("relaxed", X2)):
+            rows.append({**base, "penalty": wgt, "stage": stage, **scores(sr, Y, G),
+                         "walk": float(plan.walkable(Y).mean()), "pen_s": s, "nfev": int(res.nfev)})
+    return rows
+
+
+def fmt(v, digits=2):
+    return "-" if v is None or (isinstance(v, float) and not math.isfinite(v)) else f"{v:.{digits}f}"
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--floors", default="F1,F2,F4,F5")
+    ap.add_argument("--method", default="graphslam", choices=["graphslam", "dglvm"])
+    ap.add_argument("--runs", default="/tmp/wifislam_floor_plan_runs",
+                    help="folder of the fits' run folders (METHOD_FLOOR), reused when there")
+    ap.add_argument("--penalty", default=None,
+                    help="comma-separated penalty weights: the walkable-penalty prototype "
+                         "(graphslam, fitted in Python) instead of the registration of CLI runs")
+    ap.add_argument("--scorer", default=None,
+                    help="score_raw.py (default: ../shared/tools/score_raw.py)")
+    ap.add_argument("--json", default=None)
+    args = ap.parse_args(argv)
+    if not DATA.is_dir():
+        sys.exit(f"the real data is not available: {DATA.resolve()} does not exist")
+    sr = scorer(args.scorer)
+    floors = [f.strip() for f in args.floors.split(",") if f.strip()]
+    out = []
+    if args.penalty is None:
+        print(f"{'floor':6} {'method':9} {'sim':>6} {'rigid':>6} {'abs':>6} {'nil':>6} "
+              f"{'walk':>5} {'angle':>6} {'scale':>6} {'reg_s':>5}")
+        for floor in floors:
+            r = register_run(sr, floor, Path(args.runs) / f"{args.method}_{floor}", args.method)
+            out.append(r)
+            print(f"{floor:6} {args.method:9} {fmt(r['sim']):>6} {fmt(r['rigid']):>6} "
+                  f"{fmt(r['abs']):>6} {fmt(r['nil']):>6} {fmt(r['walk']):>5} "
+                  f"{fmt(r['angle'], 1):>6} {fmt(r['scale'], 3):>6} {fmt(r['reg_s'], 1):>5}",
+                  flush=True)
+    else:
+        weights = [float(w) for w in args.penalty.split(",")]
+        print(f"{'floor':6} {'penalty':>7} {'stage':11} {'sim':>6} {'rigid':>6} {'abs':>6} "
+              f"{'nil':>6} {'walk':>5}")
+        for floor in floors:
+            run = Path(args.runs) / f"graphslam_{floor}"
+            for r in penalised_fit(sr, floor, run, weights):
+                out.append(r)
+                print(f"{floor:6} {fmt(r['penalty'], 1):>7} {r.get('stage', 'registered'):11} "
+                      f"{fmt(r['sim']):>6} {fmt(r['rigid']):>6} {fmt(r['abs']):>6} "
+                      f"{fmt(r['nil']):>6} {fmt(r['walk']):>5}", flush=True)
+    if args.json:
+        Path(args.json).write_text(json.dumps(out, indent=1))
+
+
+if __name__ == "__main__":
+    main()
