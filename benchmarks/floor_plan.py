@@ -29,7 +29,8 @@ stage (walk poses, :func:`wifislam.walks.graph.solve_walk_graph`) is solved agai
 registered map with one more residual per scan, ``sqrt(W) d / sqrt(d^2 + c^2)`` of its distance
 ``d`` to walkable space (``c`` = 3 m: a robust penalty, at most ``W / 2`` per scan), without the
 gauge prior (the plan fixes the frame), and then every scan its own pose as in the default fit
-(:func:`wifislam.walks.pose_graph.relax_walks`, no penalty there), from the command line's
+(:func:`wifislam.walks.pose_graph.relax_walks`: ``relaxed`` with no penalty there,
+``relax+pen`` with the penalty there too and no gauge prior), from the command line's
 graphslam run (its ``model.npz`` holds the odometry, the closures and the walk poses).
 
 Run from the repository root (one fit at a time; graphslam ~3 min a floor on this 2-core
@@ -111,11 +112,26 @@ def scores(sr, X, G) -> dict:
             "nil": rms(np.linalg.norm(Go - Go.mean(0), axis=1)), "n": int(ok.sum())}
 
 
-def track_points(names, times, X) -> np.ndarray:
-    """The scans and the midpoints between consecutive scans of each walk: (m, 2)."""
+def joined_walks(run: Path):
+    """The walks the fit joined into its main map (``walks.csv``'s ``joined`` column), or None."""
+    path = run / "walks.csv"
+    if not path.is_file():
+        return None
+    with open(path, newline="") as fh:
+        rows = list(csv.DictReader(fh))
+    if not rows or "joined" not in rows[0]:
+        return None
+    return {r["walk"] for r in rows if r["joined"] in ("1", "True", "true")}
+
+
+def track_points(names, times, X, walks=None) -> np.ndarray:
+    """The scans and the midpoints between consecutive scans of each walk (of ``walks`` only,
+    when given): (m, 2)."""
     names, times = np.asarray(names), np.asarray(times, float)
     out = []
     for w in np.unique(names):
+        if walks is not None and w not in walks:
+            continue
         rows = np.flatnonzero(names == w)
         P = X[rows[np.argsort(times[rows])]]
         P = P[np.isfinite(P).all(axis=1)]
@@ -155,13 +171,16 @@ def fit_cli(folder: Path, run: Path, method: str) -> float:
     return time.perf_counter() - t0
 
 
-def register_run(sr, floor: str, run: Path, method: str) -> dict:
+def register_run(sr, floor: str, run: Path, method: str, max_rotation=None,
+                 joined_only=False) -> dict:
     folder = DATA / FLOORS[floor]
     fit_s = fit_cli(folder / "imu_wifi", run, method)
     plan = read_floor_plan(folder / "geojson_map.json")
     rows, names, times, X = read_latent(run / "latent.csv")
+    walks = joined_walks(run) if joined_only else None
     t0 = time.perf_counter()
-    reg = register_to_plan(track_points(names, times, X), plan)
+    reg = register_to_plan(track_points(names, times, X, walks), plan,
+                           max_rotation_deg=max_rotation)
     reg_s = time.perf_counter() - t0
     Xp = reg.apply(X)
     write_latent(run / "latent_plan.csv", rows, Xp)
@@ -224,7 +243,45 @@ def plan_graph_class():
     return PlanGraph
 
 
-def penalised_fit(sr, floor: str, run: Path, weights) -> list[dict]:
+def relax_on_plan(X0, odo, model, plan: FloorPlan, weight: float, cap: float = PENALTY_CAP):
+    """The second stage (every scan its own pose, :func:`wifislam.walks.pose_graph.relax_walks`'
+    problem) with the walkable penalty of each scan as well, and no gauge prior: (X, result)."""
+    import scipy.sparse as sparse
+    from scipy.optimize import least_squares
+
+    from wifislam.walks.graph import FTOL
+    from wifislam.walks.odometry import START_SD
+    from wifislam.walks.pose_graph import _Relaxation
+
+    prob = _Relaxation(X0, odo.segment, odo.variances, model.closures_,
+                       float(model.odometry_noise), float(model.closure_sd), model.loss,
+                       int(model.anchor_walk_), np.zeros(0, np.int64), np.zeros((0, 2)))
+    prob.first_sd = np.full_like(prob.first_sd, START_SD)  # the plan fixes the frame
+    a = math.sqrt(weight)
+    n = X0.shape[0]
+
+    def penalty(z):
+        d, g = plan.distance(z.reshape(n, 2))
+        q = np.sqrt(d * d + cap ** 2)
+        return a * d / q, (a * cap ** 2 / q ** 3)[:, None] * g
+
+    def residuals(z):
+        return np.concatenate([prob.residuals(z), penalty(z)[0]])
+
+    def jacobian(z):
+        G = penalty(z)[1]
+        rows = np.repeat(np.arange(n), 2)
+        Jp = sparse.csr_matrix((G.reshape(-1), (rows, np.arange(2 * n))), shape=(n, 2 * n))
+        return sparse.vstack([prob.jacobian(z), Jp], format="csr")
+
+    res = least_squares(residuals, X0.reshape(-1), jac=jacobian, method="trf", tr_solver="lsmr",
+                        max_nfev=int(model.max_iter), x_scale="jac", ftol=FTOL, xtol=FTOL,
+                        gtol=FTOL)
+    return res.x.reshape(n, 2), res
+
+
+def penalised_fit(sr, floor: str, run: Path, weights, max_rotation=None,
+                  joined_only=False) -> list[dict]:
     """The default GraphSLAM fit of ``run`` (its model.npz: odometry, closures, walk poses),
     registered onto the plan, then re-solved with the walkable penalty of each weight (module
     docstring); rows for the registration alone (penalty 0) and each weight."""
@@ -242,7 +299,9 @@ def penalised_fit(sr, floor: str, run: Path, weights) -> list[dict]:
     if not np.allclose(X, model.latent_mean_, atol=1e-3):
         raise SystemExit(f"{run}: latent.csv is not the model's map in its scans' order")
     G = truth_at(sr, folder / "imu_wifi", names, times)
-    reg = register_to_plan(track_points(names, times, X), plan)
+    walks = joined_walks(run) if joined_only else None
+    reg = register_to_plan(track_points(names, times, X, walks), plan,
+                           max_rotation_deg=max_rotation)
     Xr = reg.apply(X)
     base = {"floor": floor, "method": "graphslam"}
     rows = [{**base, "penalty": 0.0, **scores(sr, Xr, G), "walk": float(plan.walkable(Xr).mean())}]
@@ -254,11 +313,11 @@ def penalised_fit(sr, floor: str, run: Path, weights) -> list[dict]:
     table[:, 0] += reg.angle
     table[:, 1:3] = reg.apply(table[:, 1:3])
     PlanGraph = plan_graph_class()
-    for wgt in weights:
+    for wgt, cap in weights:
         t0 = time.perf_counter()
         graph = PlanGraph(odo, model.closures_, model.anchor_walk_, table, float(model.closure_sd),
                           model.step_scale, model.heading_drift, model.loss, plan=plan,
-                          weight=wgt)
+                          weight=wgt, cap=cap)
         res = least_squares(graph.residuals, graph.pack(table), jac=graph.jacobian, method="trf",
                             max_nfev=int(model.max_iter), x_scale="jac", ftol=FTOL, xtol=FTOL,
                             gtol=FTOL)
@@ -270,9 +329,11 @@ def penalised_fit(sr, floor: str, run: Path, weights) -> list[dict]:
                                 closure_sd=float(model.closure_sd), loss=model.loss,
                                 reference=model.anchor_walk_, max_iter=int(model.max_iter),
                                 tol=FTOL)
+        X3 = (relax_on_plan(X1, odo, model, plan, wgt, cap)[0] if model.odometry_noise is not None
+              else X1)
         s = time.perf_counter() - t0
-        for stage, Y in (("walk poses", X1), ("relaxed", X2)):
-            rows.append({**base, "penalty": wgt, "stage": stage, **scores(sr, Y, G),
+        for stage, Y in (("walk poses", X1), ("relaxed", X2), ("relax+pen", X3)):
+            rows.append({**base, "penalty": wgt, "cap": cap, "stage": stage, **scores(sr, Y, G),
                          "walk": float(plan.walkable(Y).mean()), "pen_s": s, "nfev": int(res.nfev)})
     return rows
 
@@ -288,10 +349,17 @@ def main(argv=None):
     ap.add_argument("--runs", default="/tmp/wifislam_floor_plan_runs",
                     help="folder of the fits' run folders (METHOD_FLOOR), reused when there")
     ap.add_argument("--penalty", default=None,
-                    help="comma-separated penalty weights: the walkable-penalty prototype "
+                    help="comma-separated penalty weights, each W or W@CAP (metres, default 3): "
+                         "the walkable-penalty prototype "
                          "(graphslam, fitted in Python) instead of the registration of CLI runs")
     ap.add_argument("--scorer", default=None,
                     help="score_raw.py (default: ../shared/tools/score_raw.py)")
+    ap.add_argument("--max-rotation", type=float, default=None,
+                    help="search rotations within this many degrees of the map's own (magnetic) "
+                         "frame (default: all)")
+    ap.add_argument("--joined-only", action="store_true",
+                    help="register on the walks the fit joined into its main map only "
+                         "(walks.csv's joined column)")
     ap.add_argument("--json", default=None)
     args = ap.parse_args(argv)
     if not DATA.is_dir():
@@ -303,21 +371,24 @@ def main(argv=None):
         print(f"{'floor':6} {'method':9} {'sim':>6} {'rigid':>6} {'abs':>6} {'nil':>6} "
               f"{'walk':>5} {'angle':>6} {'scale':>6} {'reg_s':>5}")
         for floor in floors:
-            r = register_run(sr, floor, Path(args.runs) / f"{args.method}_{floor}", args.method)
+            r = register_run(sr, floor, Path(args.runs) / f"{args.method}_{floor}", args.method,
+                             args.max_rotation, args.joined_only)
             out.append(r)
             print(f"{floor:6} {args.method:9} {fmt(r['sim']):>6} {fmt(r['rigid']):>6} "
                   f"{fmt(r['abs']):>6} {fmt(r['nil']):>6} {fmt(r['walk']):>5} "
                   f"{fmt(r['angle'], 1):>6} {fmt(r['scale'], 3):>6} {fmt(r['reg_s'], 1):>5}",
                   flush=True)
     else:
-        weights = [float(w) for w in args.penalty.split(",")]
-        print(f"{'floor':6} {'penalty':>7} {'stage':11} {'sim':>6} {'rigid':>6} {'abs':>6} "
+        weights = [(float(w.split("@")[0]), float(w.split("@")[1]) if "@" in w else PENALTY_CAP)
+                   for w in args.penalty.split(",")]
+        print(f"{'floor':6} {'penalty':>7} {'cap':>4} {'stage':11} {'sim':>6} {'rigid':>6} {'abs':>6} "
               f"{'nil':>6} {'walk':>5}")
         for floor in floors:
             run = Path(args.runs) / f"graphslam_{floor}"
-            for r in penalised_fit(sr, floor, run, weights):
+            for r in penalised_fit(sr, floor, run, weights, args.max_rotation, args.joined_only):
                 out.append(r)
-                print(f"{floor:6} {fmt(r['penalty'], 1):>7} {r.get('stage', 'registered'):11} "
+                print(f"{floor:6} {fmt(r['penalty'], 1):>7} {fmt(r.get('cap'), 0):>4} "
+                      f"{r.get('stage', 'registered'):11} "
                       f"{fmt(r['sim']):>6} {fmt(r['rigid']):>6} {fmt(r['abs']):>6} "
                       f"{fmt(r['nil']):>6} {fmt(r['walk']):>5}", flush=True)
     if args.json:

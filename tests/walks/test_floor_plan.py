@@ -196,6 +196,22 @@ def test_register_to_plan_recovers_a_rotated_shifted_map(angle_deg, scale):
     assert rigid.scale == 1.0
 
 
+def test_register_to_plan_searches_only_the_rotations_allowed():
+    rng = np.random.default_rng(2)
+    plan = corridor_plan()
+    truth = corridor_walk(rng)
+    for angle_deg, found in ((30.0, True), (150.0, False)):
+        a = math.radians(angle_deg)
+        R = np.array([[math.cos(a), -math.sin(a)], [math.sin(a), math.cos(a)]])
+        mapped = truth @ R.T  # the plan is the map turned by -angle
+        reg = register_to_plan(mapped, plan, max_rotation_deg=90.0, scale=False)
+        assert abs(reg.angle) <= math.radians(90.0) + 1e-9
+        err = np.sqrt(np.mean(np.sum((reg.apply(mapped) - truth) ** 2, axis=1)))
+        assert (err < 1.0) == found
+        if found:
+            assert reg.angle == pytest.approx(-a, abs=math.radians(2.0))
+
+
 def test_register_to_plan_needs_points():
     with pytest.raises(WifiSlamError, match="at least 3"):
         register_to_plan(np.full((5, 2), np.nan), ring_plan())

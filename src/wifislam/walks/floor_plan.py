@@ -407,7 +407,7 @@ class PlanRegistration:
     Attributes
     ----------
     angle:
-        Rotation (radians, counter-clockwise; never a mirror).
+        Rotation (radians in [-pi, pi), counter-clockwise; never a mirror).
     scale:
         Scale factor (1 for a rigid registration).
     translation:
@@ -443,7 +443,8 @@ def _robust(d, cap):
 
 def register_to_plan(points, plan: FloorPlan, *, scale: bool = True, max_scale_change: float = 0.2,
                      angle_step_deg: float = 3.0, coarse_resolution: float = 1.0,
-                     cap: float = 3.0, candidates: int = 8, weights=None) -> PlanRegistration:
+                     cap: float = 3.0, candidates: int = 8, weights=None,
+                     max_rotation_deg: float | None = None) -> PlanRegistration:
     """Put a fitted map into the plan's frame: the rotation (no mirror), translation and
     (optionally) scale that put its points on walkable space.
 
@@ -467,6 +468,12 @@ def register_to_plan(points, plan: FloorPlan, *, scale: bool = True, max_scale_c
         The :class:`FloorPlan`.
     weights:
         Optional (n,) non-negative weights of the points (default equal).
+    max_rotation_deg:
+        When given, rotations are searched only within this many degrees of the map's own frame
+        (default: all rotations). A phone map's frame is the magnetic one (x east, y north, from
+        the rotation vector's yaw) and an ILC plan's frame the geographic one, so they differ by
+        the declination plus the indoor magnetic bias of the map's walks: ``90`` rules out the
+        half-turned maps a free search can prefer on a poor map.
 
     Returns
     -------
@@ -495,7 +502,11 @@ def register_to_plan(points, plan: FloorPlan, *, scale: bool = True, max_scale_c
     C = cost_fine.reshape(ny // f, f, nx // f, f).mean(axis=(1, 3))
     cny, cnx = C.shape
     best = []  # (cost, angle, tx, ty)
-    for ang in np.deg2rad(np.arange(0.0, 360.0, angle_step_deg)):
+    grid = np.arange(0.0, 360.0, angle_step_deg)
+    if max_rotation_deg is not None:
+        lim = float(max_rotation_deg)
+        grid = np.arange(-lim, lim + 1e-9, angle_step_deg) if lim < 180 else grid
+    for ang in np.deg2rad(grid):
         c, s = math.cos(ang), math.sin(ang)
         X = Q @ np.array([[c, -s], [s, c]]).T
         lo = X.min(0)
@@ -543,12 +554,14 @@ def register_to_plan(points, plan: FloorPlan, *, scale: bool = True, max_scale_c
     results = []
     for ang, t in starts:
         x0 = np.array([ang, t[0], t[1], 0.0])
-        bounds = [(None, None), (None, None), (None, None), (-ls_bound, ls_bound)]
+        ab = ((None, None) if max_rotation_deg is None or max_rotation_deg >= 180 else
+              (-math.radians(max_rotation_deg), math.radians(max_rotation_deg)))
+        bounds = [ab, (None, None), (None, None), (-ls_bound, ls_bound)]
         res = minimize(objective, x0, jac=True, method="L-BFGS-B", bounds=bounds,
                        options={"maxiter": 200})
         results.append((float(res.fun), res.x))
     fun, x = min(results, key=lambda r: r[0])
-    reg = PlanRegistration(float(x[0] % (2 * math.pi)), float(math.exp(x[3])), np.array(x[1:3]),
+    reg = PlanRegistration(float((x[0] + math.pi) % (2 * math.pi) - math.pi), float(math.exp(x[3])), np.array(x[1:3]),
                            centre, fun, 0.0)
     on = float(np.average(plan.walkable(reg.apply(P)), weights=w))
     return PlanRegistration(reg.angle, reg.scale, reg.translation, centre, fun, on)
