@@ -172,7 +172,7 @@ def fit_cli(folder: Path, run: Path, method: str) -> float:
 
 
 def register_run(sr, floor: str, run: Path, method: str, max_rotation=None,
-                 joined_only=False) -> dict:
+                 joined_only=False, max_scale_change=0.2) -> dict:
     folder = DATA / FLOORS[floor]
     fit_s = fit_cli(folder / "imu_wifi", run, method)
     plan = read_floor_plan(folder / "geojson_map.json")
@@ -180,7 +180,7 @@ def register_run(sr, floor: str, run: Path, method: str, max_rotation=None,
     walks = joined_walks(run) if joined_only else None
     t0 = time.perf_counter()
     reg = register_to_plan(track_points(names, times, X, walks), plan,
-                           max_rotation_deg=max_rotation)
+                           max_rotation_deg=max_rotation, max_scale_change=max_scale_change)
     reg_s = time.perf_counter() - t0
     Xp = reg.apply(X)
     write_latent(run / "latent_plan.csv", rows, Xp)
@@ -205,10 +205,9 @@ def plan_graph_class():
             self.gauge = np.zeros(3, bool)  # the plan fixes the frame
 
         def _penalty(self, X):
-            d, g = self.plan.distance(X)
-            q = np.sqrt(d * d + self.cap ** 2)
+            r, dr = self.plan.penalty(X, self.cap)
             a = math.sqrt(self.weight)
-            return a * d / q, (a * self.cap ** 2 / q ** 3)[:, None] * g
+            return a * r, a * dr
 
         def residuals(self, z):
             X = self.positions(self.unpack(z))
@@ -261,9 +260,8 @@ def relax_on_plan(X0, odo, model, plan: FloorPlan, weight: float, cap: float = P
     n = X0.shape[0]
 
     def penalty(z):
-        d, g = plan.distance(z.reshape(n, 2))
-        q = np.sqrt(d * d + cap ** 2)
-        return a * d / q, (a * cap ** 2 / q ** 3)[:, None] * g
+        r, dr = plan.penalty(z.reshape(n, 2), cap)
+        return a * r, a * dr
 
     def residuals(z):
         return np.concatenate([prob.residuals(z), penalty(z)[0]])
@@ -354,12 +352,14 @@ def main(argv=None):
                          "(graphslam, fitted in Python) instead of the registration of CLI runs")
     ap.add_argument("--scorer", default=None,
                     help="score_raw.py (default: ../shared/tools/score_raw.py)")
-    ap.add_argument("--max-rotation", type=float, default=None,
+    ap.add_argument("--max-rotation", type=float, default=90.0,
                     help="search rotations within this many degrees of the map's own (magnetic) "
-                         "frame (default: all)")
+                         "frame (default 90; 180: all)")
     ap.add_argument("--joined-only", action="store_true",
                     help="register on the walks the fit joined into its main map only "
                          "(walks.csv's joined column)")
+    ap.add_argument("--max-scale-change", type=float, default=0.2,
+                    help="the registration's scale within 1 / (1 + this) .. 1 + this")
     ap.add_argument("--json", default=None)
     args = ap.parse_args(argv)
     if not DATA.is_dir():
@@ -372,7 +372,7 @@ def main(argv=None):
               f"{'walk':>5} {'angle':>6} {'scale':>6} {'reg_s':>5}")
         for floor in floors:
             r = register_run(sr, floor, Path(args.runs) / f"{args.method}_{floor}", args.method,
-                             args.max_rotation, args.joined_only)
+                             args.max_rotation, args.joined_only, args.max_scale_change)
             out.append(r)
             print(f"{floor:6} {args.method:9} {fmt(r['sim']):>6} {fmt(r['rigid']):>6} "
                   f"{fmt(r['abs']):>6} {fmt(r['nil']):>6} {fmt(r['walk']):>5} "

@@ -76,6 +76,18 @@ def test_distance_gradient_is_the_derivative_of_the_distance():
         assert np.mean(np.abs(fd - g[:, k]) < 1e-4) > 0.95
 
 
+def test_penalty_is_a_bounded_residual_with_its_gradient():
+    plan = ring_plan()
+    P = np.array([[2.5, 10.0], [8.0, 10.0], [-3.0, 10.0], [-500.0, 10.0]])
+    r, dr = plan.penalty(P, cap=3.0)
+    d, g = plan.distance(P)
+    np.testing.assert_allclose(r, d / np.sqrt(d ** 2 + 9.0))
+    assert r[0] == 0.0 and 0 < r[1] < 1 and r[3] == pytest.approx(1.0, abs=1e-4)
+    h = 1e-5
+    fd = (plan.penalty(P + [h, 0], 3.0)[0] - plan.penalty(P - [h, 0], 3.0)[0]) / (2 * h)
+    np.testing.assert_allclose(dr[:, 0], fd, atol=1e-6)
+
+
 def test_a_plan_needs_a_floor_and_a_walkable_cell():
     with pytest.raises(WifiSlamError):
         FloorPlan(floor=())

@@ -245,6 +245,28 @@ class FloorPlan:
         grad[bad] = np.nan
         return d, grad
 
+    def penalty(self, points, cap: float = 3.0) -> tuple[np.ndarray, np.ndarray]:
+        """A robust least-squares residual of each position's distance to walkable space.
+
+        ``r = d / sqrt(d^2 + cap^2)`` with ``d`` from :meth:`distance`: 0 on walkable space,
+        ``d / cap`` close to it, tending to 1 far off (so a badly placed scan costs at most 1 in
+        a sum of squares); ``r^2`` is the cost :func:`register_to_plan` minimises.
+
+        Parameters
+        ----------
+        points:
+            (n, 2) positions in metres in the plan's frame.
+        cap:
+            The distance (metres) where the cost is half its maximum.
+
+        Returns
+        -------
+        (r (n,), dr (n, 2)): the residuals and their gradients with respect to the positions.
+        """
+        d, g = self.distance(points)
+        q = np.sqrt(d * d + cap * cap)
+        return d / q, (cap * cap / q ** 3)[:, None] * g
+
 
 def _as_number(v, path, what):
     try:
