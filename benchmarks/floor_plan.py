@@ -18,11 +18,14 @@ the plan, and the map scored against truth that this script interpolates from th
 from its truth interpolation; ``sim`` and ``rigid`` are its own alignments (no mirror).
 
 Columns: ``sim`` ATE (m) of the fitted map after the best similarity transform, ``rigid`` after
-the best rigid one (both need the truth; the fitted map, before the registration's scale), ``abs`` the registered map with no alignment, ``nil`` the
+the best rigid one (both need the truth; the fitted map, before the registration's scale),
+``abs`` the registered map with no alignment, ``nil`` the
 no-information level (RMS distance of the truth from its centroid), ``walk`` the share of the
 registered scans on walkable space, ``angle`` and ``scale`` the registration, ``reg_s`` its
 seconds. The registered map is written to ``RUN/latent_plan.csv`` (same columns as
-``latent.csv`` less the truth), which ``score_raw.py`` also scores.
+``latent.csv`` less the truth), which ``score_raw.py`` also scores. ``--max-rotation`` (default
+90 degrees) bounds the rotation searched about the map's own frame, the magnetic one of the
+rotation vector (``register_to_plan``'s ``max_rotation_deg``); ``180`` searches all.
 
 ``--penalty W`` (a prototype, graphslam only): after the registration, the pose graph's first
 stage (walk poses, :func:`wifislam.walks.graph.solve_walk_graph`) is solved again from the
@@ -31,7 +34,8 @@ registered map with one more residual per scan, ``sqrt(W) d / sqrt(d^2 + c^2)`` 
 gauge prior (the plan fixes the frame), and then every scan its own pose as in the default fit
 (:func:`wifislam.walks.pose_graph.relax_walks`: ``relaxed`` with no penalty there,
 ``relax+pen`` with the penalty there too and no gauge prior), from the command line's
-graphslam run (its ``model.npz`` holds the odometry, the closures and the walk poses).
+graphslam run (its ``model.npz`` holds the odometry, the closures and the walk poses). In these
+rows ``rigid`` is that of the map in the plan's frame (after the registration's scale).
 
 Run from the repository root (one fit at a time; graphslam ~3 min a floor on this 2-core
 machine, the default DGLVM ~4 min)::
@@ -337,7 +341,9 @@ def penalised_fit(sr, floor: str, run: Path, weights, max_rotation=None,
 
 
 def fmt(v, digits=2):
-    return "-" if v is None or (isinstance(v, float) and not math.isfinite(v)) else f"{v:.{digits}f}"
+    if v is None or (isinstance(v, float) and not math.isfinite(v)):
+        return "-"
+    return f"{v:.{digits}f}"
 
 
 def main(argv=None):
@@ -381,7 +387,8 @@ def main(argv=None):
     else:
         weights = [(float(w.split("@")[0]), float(w.split("@")[1]) if "@" in w else PENALTY_CAP)
                    for w in args.penalty.split(",")]
-        print(f"{'floor':6} {'penalty':>7} {'cap':>4} {'stage':11} {'sim':>6} {'rigid':>6} {'abs':>6} "
+        print(f"{'floor':6} {'penalty':>7} {'cap':>4} {'stage':11} {'sim':>6} {'rigid':>6} "
+              f"{'abs':>6} "
               f"{'nil':>6} {'walk':>5}")
         for floor in floors:
             run = Path(args.runs) / f"graphslam_{floor}"

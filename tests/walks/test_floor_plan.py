@@ -112,7 +112,8 @@ def lonlat(xy):
 def write_plan(tmp_path, width=60.0, height=40.0, info=True):
     feats = [
         {"type": "Feature", "properties": {"type": "floor"},
-         "geometry": {"type": "MultiPolygon", "coordinates": [[lonlat(square(0, 0, width, height))]]}},
+         "geometry": {"type": "MultiPolygon",
+                      "coordinates": [[lonlat(square(0, 0, width, height))]]}},
         {"type": "Feature", "properties": {"name": "shop"},
          "geometry": {"type": "Polygon", "coordinates": [lonlat(square(10, 10, 30, 30))]}},
         {"type": "Feature", "properties": {"name": "sign"},
@@ -138,7 +139,8 @@ def test_read_floor_plan_puts_the_outline_on_the_floor_frame(tmp_path):
     assert plan.walkable(np.array([[5, 20], [20, 20], [50, 35]])).tolist() == [True, False, True]
     # without floor_info.json the projected extent is used as it is
     plan = read_floor_plan(path, floor_info=False)
-    assert plan.width == pytest.approx(60.0, abs=1e-4) and plan.height == pytest.approx(40.0, abs=1e-4)
+    assert plan.width == pytest.approx(60.0, abs=1e-4)
+    assert plan.height == pytest.approx(40.0, abs=1e-4)
 
 
 @pytest.mark.parametrize("content, message", [

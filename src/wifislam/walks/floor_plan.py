@@ -16,7 +16,7 @@ south edge, **no flip of either axis**: the outline's extent is then ``floor_inf
 ``map_info`` width and height to 1e-6 on site 1 F1, F2 and site 2 F4, F5, and every waypoint of
 those four floors (742, 699, 193, 278) lies inside the outline; outside every other polygon lie
 100 %, 98.4 %, 100 %, 100 % of them (F2's exceptions stand in polygons named as rest areas and one
-shop). Mirrored x, flipped y or a 2 m shift put 10-77 % of them on walkable space
+shop). Mirrored x, flipped y, both, or a 2 m shift east put 4-77 % of them on walkable space
 (``tests/walks/test_floor_plan.py`` checks it on the real files). Where ``floor_info.json`` is
 given, the plan is scaled per axis onto its ``[0, width] x [0, height]`` (a no-op on those floors),
 and a plan whose projected extent is more than 2 % off it is refused.
@@ -93,7 +93,8 @@ def _polygon_area(rings) -> float:
     total = 0.0
     for i, ring in enumerate(rings):
         R = np.asarray(ring, float)
-        a = 0.5 * abs(float(np.dot(R[:, 0], np.roll(R[:, 1], -1)) - np.dot(R[:, 1], np.roll(R[:, 0], -1))))
+        a = 0.5 * abs(float(np.dot(R[:, 0], np.roll(R[:, 1], -1))
+                            - np.dot(R[:, 1], np.roll(R[:, 0], -1))))
         total += a if i == 0 else -a
     return total
 
@@ -129,14 +130,16 @@ class FloorPlan:
         if not self.floor:
             raise WifiSlamError("a floor plan needs at least one floor polygon")
         if not (self.resolution > 0 and math.isfinite(self.resolution)):
-            raise WifiSlamError(f"a floor plan's raster resolution must be > 0 m, not {self.resolution}")
+            raise WifiSlamError("a floor plan's raster resolution must be > 0 m, not "
+                                f"{self.resolution}")
         if not (self.width > 0 and self.height > 0):
             lo, hi = self._bounds()
             object.__setattr__(self, "width", float(max(hi[0], 0.0)))
             object.__setattr__(self, "height", float(max(hi[1], 0.0)))
 
     def _bounds(self):
-        pts = np.concatenate([np.asarray(r, float).reshape(-1, 2) for poly in self.floor for r in poly])
+        pts = np.concatenate([np.asarray(r, float).reshape(-1, 2)
+                              for poly in self.floor for r in poly])
         return pts.min(0), pts.max(0)
 
     @property
@@ -283,12 +286,14 @@ def _read_floor_info(path: Path) -> tuple[float, float]:
     try:
         info = json.loads(Path(path).read_text(encoding="utf-8"))
     except OSError as exc:
-        raise DataFormatError(f"cannot read the floor info: {exc.strerror or exc}", path=path) from None
+        raise DataFormatError(f"cannot read the floor info: {exc.strerror or exc}",
+                              path=path) from None
     except (json.JSONDecodeError, UnicodeDecodeError) as exc:
         raise DataFormatError(f"not a JSON file: {exc}", path=path) from None
     mi = info.get("map_info") if isinstance(info, dict) else None
     if not isinstance(mi, dict) or "width" not in mi or "height" not in mi:
-        raise DataFormatError("expected {'map_info': {'width': metres, 'height': metres}}", path=path)
+        raise DataFormatError("expected {'map_info': {'width': metres, 'height': metres}}",
+                              path=path)
     w = _as_number(mi["width"], path, "map_info.width")
     h = _as_number(mi["height"], path, "map_info.height")
     if w <= 0 or h <= 0:
@@ -364,7 +369,8 @@ def read_floor_plan(path, floor_info=None, *, resolution: float = 0.5) -> FloorP
     except FileNotFoundError:
         raise DataFormatError("no such floor plan file", path=path) from None
     except OSError as exc:
-        raise DataFormatError(f"cannot read the floor plan: {exc.strerror or exc}", path=path) from None
+        raise DataFormatError(f"cannot read the floor plan: {exc.strerror or exc}",
+                              path=path) from None
     except UnicodeDecodeError:
         raise DataFormatError("not a GeoJSON text file (not UTF-8)", path=path) from None
     try:
@@ -550,8 +556,8 @@ def register_to_plan(points, plan: FloorPlan, *, scale: bool = True, max_scale_c
     best.sort(key=lambda b: b[0])
     starts, used = [], []
     for cst, ang, t in best:
-        if all(abs((ang - u + math.pi) % (2 * math.pi) - math.pi) > math.radians(2.5 * angle_step_deg)
-               for u in used):
+        apart = math.radians(2.5 * angle_step_deg)
+        if all(abs((ang - u + math.pi) % (2 * math.pi) - math.pi) > apart for u in used):
             starts.append((ang, t))
             used.append(ang)
         if len(starts) >= candidates:
@@ -583,7 +589,8 @@ def register_to_plan(points, plan: FloorPlan, *, scale: bool = True, max_scale_c
                        options={"maxiter": 200})
         results.append((float(res.fun), res.x))
     fun, x = min(results, key=lambda r: r[0])
-    reg = PlanRegistration(float((x[0] + math.pi) % (2 * math.pi) - math.pi), float(math.exp(x[3])), np.array(x[1:3]),
+    reg = PlanRegistration(float((x[0] + math.pi) % (2 * math.pi) - math.pi),
+                           float(math.exp(x[3])), np.array(x[1:3]),
                            centre, fun, 0.0)
     on = float(np.average(plan.walkable(reg.apply(P)), weights=w))
     return PlanRegistration(reg.angle, reg.scale, reg.translation, centre, fun, on)
