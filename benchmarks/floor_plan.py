@@ -27,22 +27,19 @@ seconds. The registered map is written to ``RUN/latent_plan.csv`` (same columns 
 90 degrees) bounds the rotation searched about the map's own frame, the magnetic one of the
 rotation vector (``register_to_plan``'s ``max_rotation_deg``); ``180`` searches all.
 
-``--penalty W`` (a prototype, graphslam only): after the registration, the pose graph's first
-stage (walk poses, :func:`wifislam.walks.graph.solve_walk_graph`) is solved again from the
-registered map with one more residual per scan, ``sqrt(W) d / sqrt(d^2 + c^2)`` of its distance
-``d`` to walkable space (``c`` = 3 m: a robust penalty, at most ``W / 2`` per scan), without the
-gauge prior (the plan fixes the frame), and then every scan its own pose as in the default fit
-(:func:`wifislam.walks.pose_graph.relax_walks`: ``relaxed`` with no penalty there,
-``relax+pen`` with the penalty there too and no gauge prior), from the command line's
-graphslam run (its ``model.npz`` holds the odometry, the closures and the walk poses). In these
-rows ``rigid`` is that of the map in the plan's frame (after the registration's scale).
+``--on-plan`` (graphslam): the fit with the plan, ``wifislam fit FOLDER --method graphslam
+--floor-plan geojson_map.json``: the map registered as above, then both stages of the walk graph
+solved again with a walkable-space factor on every scan (:class:`wifislam.walks.factors.Walkable`,
+``d / sqrt(d^2 + 3^2)`` of its distance ``d`` to walkable space) in place of the gauge
+(:func:`wifislam.walks.graph.solve_on_plan`); its ``latent.csv`` is in the plan's frame, scored
+with no alignment (``abs``).
 
 Run from the repository root (one fit at a time; graphslam ~3 min a floor on this 2-core
 machine, the default DGLVM ~4 min)::
 
     /work/venv/bin/python benchmarks/floor_plan.py --method graphslam --runs /tmp/fp_runs
     /work/venv/bin/python benchmarks/floor_plan.py --method dglvm --floors F1,F2
-    /work/venv/bin/python benchmarks/floor_plan.py --method graphslam --penalty 1,4
+    /work/venv/bin/python benchmarks/floor_plan.py --on-plan --runs /tmp/fp_runs
 
 Measured: ``benchmarks/README.md``, "floor_plan.py".
 """
@@ -51,7 +48,6 @@ from __future__ import annotations
 
 import argparse
 import csv
-import dataclasses
 import importlib.util
 import json
 import math
@@ -66,15 +62,13 @@ for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
 
 import numpy as np  # noqa: E402
 
-from wifislam.walks.floor_plan import FloorPlan, read_floor_plan, register_to_plan  # noqa: E402
+from wifislam.walks.floor_plan import read_floor_plan, register_to_plan  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 SHARED = ROOT / ".." / "shared"
 DATA = SHARED / "data"
 FLOORS = {"F1": "ilc1_site1_F1", "F2": "ilc1_site1_F2", "F4": "ilc2_site2_F4",
           "F5": "ilc2_site2_F5"}
-#: the robust penalty's scale (metres): about half a corridor's width on these plans
-PENALTY_CAP = 3.0
 
 
 def scorer(path=None):
@@ -163,11 +157,12 @@ def write_latent(path: Path, rows, X) -> None:
             w.writerow([r["trace"], r["scan"], r["time"], f"{x[0]:.4f}", f"{x[1]:.4f}"])
 
 
-def fit_cli(folder: Path, run: Path, method: str) -> float:
-    """Run ``wifislam fit`` (defaults) into ``run`` unless its latent.csv exists; seconds."""
+def fit_cli(folder: Path, run: Path, method: str, extra=()) -> float:
+    """Run ``wifislam fit`` (defaults, plus ``extra``) into ``run`` unless its latent.csv
+    exists; seconds."""
     if (run / "latent.csv").is_file():
         return float("nan")
-    cmd = [sys.executable, "-m", "wifislam", "fit", str(folder), "--out", str(run)]
+    cmd = [sys.executable, "-m", "wifislam", "fit", str(folder), "--out", str(run), *extra]
     if method != "dglvm":
         cmd += ["--method", method]
     t0 = time.perf_counter()
@@ -196,148 +191,20 @@ def register_run(sr, floor: str, run: Path, method: str, max_rotation=None,
     return out
 
 
-# -- the prototype: a walkable-space penalty in the pose graph -------------------------------
+# -- the fit on the plan: ``wifislam fit --method graphslam --floor-plan PLAN`` -------------
 
-def plan_graph_class():
-    """:class:`~wifislam.walks.graph.WalkGraph` with one walkable-space residual per scan."""
-    from wifislam.walks.graph import WalkGraph
-
-    class PlanGraph(WalkGraph):
-        def __init__(self, *args, plan: FloorPlan, weight: float, cap: float = PENALTY_CAP, **kw):
-            super().__init__(*args, **kw)
-            self.plan, self.weight, self.cap = plan, float(weight), float(cap)
-            self.gauge = np.zeros(3, bool)  # the plan fixes the frame
-
-        def _penalty(self, X):
-            r, dr = self.plan.penalty(X, self.cap)
-            a = math.sqrt(self.weight)
-            return a * r, a * dr
-
-        def residuals(self, z):
-            X = self.positions(self.unpack(z))
-            return np.concatenate([super().residuals(z), self._penalty(X)[0]])
-
-        def jacobian(self, z):
-            J = super().jacobian(z)
-            table = self.unpack(z)
-            X, C, D = self._tracks(table)
-            w = self.seg
-            scale = np.exp(self.log_scales(table))[w][:, None]
-            perp = lambda v: np.c_[-v[:, 1], v[:, 0]]  # noqa: E731
-            dX = np.zeros((self.n, 5, 2))
-            dX[:, 0] = scale * perp(C)
-            dX[:, 1, 0] = 1.0
-            dX[:, 2, 1] = 1.0
-            dX[:, 3] = scale * C
-            dX[:, 4] = scale * perp(D)
-            dX = dX[:, self.free]
-            k = int(self.free.sum())
-            _, G = self._penalty(X)
-            own = np.einsum("nc,nkc->nk", G, dX)  # (n, k): d r_i / d (own walk's parameters)
-            Jp = np.zeros((self.n, self.W * k))
-            for col in range(k):
-                Jp[np.arange(self.n), w * k + col] = own[:, col]
-            if self.centre:
-                ls_col = int(np.flatnonzero(np.flatnonzero(self.free) == 3)[0])
-                present = np.flatnonzero(self.walks_present)
-                Jp[:, present * k + ls_col] -= own[:, ls_col][:, None] / present.size
-            return np.vstack([J, Jp])
-
-    return PlanGraph
-
-
-def relax_on_plan(X0, odo, model, plan: FloorPlan, weight: float, cap: float = PENALTY_CAP):
-    """The second stage (every scan its own pose, :func:`wifislam.walks.pose_graph.relax_walks`'
-    problem) with the walkable penalty of each scan as well, and no gauge prior: (X, result)."""
-    import scipy.sparse as sparse
-    from scipy.optimize import least_squares
-
-    from wifislam.walks.graph import FTOL
-    from wifislam.walks.odometry import START_SD
-    from wifislam.walks.pose_graph import _Relaxation
-
-    prob = _Relaxation(X0, odo.segment, odo.variances, model.closures_,
-                       float(model.odometry_noise), float(model.closure_sd), model.loss,
-                       int(model.anchor_walk_), np.zeros(0, np.int64), np.zeros((0, 2)))
-    prob.first_sd = np.full_like(prob.first_sd, START_SD)  # the plan fixes the frame
-    a = math.sqrt(weight)
-    n = X0.shape[0]
-
-    def penalty(z):
-        r, dr = plan.penalty(z.reshape(n, 2), cap)
-        return a * r, a * dr
-
-    def residuals(z):
-        return np.concatenate([prob.residuals(z), penalty(z)[0]])
-
-    def jacobian(z):
-        G = penalty(z)[1]
-        rows = np.repeat(np.arange(n), 2)
-        Jp = sparse.csr_matrix((G.reshape(-1), (rows, np.arange(2 * n))), shape=(n, 2 * n))
-        return sparse.vstack([prob.jacobian(z), Jp], format="csr")
-
-    res = least_squares(residuals, X0.reshape(-1), jac=jacobian, method="trf", tr_solver="lsmr",
-                        max_nfev=int(model.max_iter), x_scale="jac", ftol=FTOL, xtol=FTOL,
-                        gtol=FTOL)
-    return res.x.reshape(n, 2), res
-
-
-def penalised_fit(sr, floor: str, run: Path, weights, max_rotation=None,
-                  joined_only=False) -> list[dict]:
-    """The default GraphSLAM fit of ``run`` (its model.npz: odometry, closures, walk poses),
-    registered onto the plan, then re-solved with the walkable penalty of each weight (module
-    docstring); rows for the registration alone (penalty 0) and each weight."""
-    from scipy.optimize import least_squares
-
-    from wifislam.models.persistence import load_model
-    from wifislam.walks.graph import FTOL
-    from wifislam.walks.pose_graph import relax_walks
-
+def plan_fit(sr, floor: str, run: Path) -> dict:
+    """The graphslam fit with the floor plan (the command line's ``--floor-plan``: the map
+    registered onto the plan, then the walk graph solved again with every scan held to the
+    walkable space, :func:`wifislam.walks.graph.solve_on_plan`), scored with no alignment."""
     folder = DATA / FLOORS[floor]
-    fit_cli(folder / "imu_wifi", run, "graphslam")
-    plan = read_floor_plan(folder / "geojson_map.json")
-    model = load_model(run / "model.npz")
+    plan_file = folder / "geojson_map.json"
+    fit_s = fit_cli(folder / "imu_wifi", run, "graphslam", ["--floor-plan", str(plan_file)])
+    plan = read_floor_plan(plan_file)
     _, names, times, X = read_latent(run / "latent.csv")
-    if not np.allclose(X, model.latent_mean_, atol=1e-3):
-        raise SystemExit(f"{run}: latent.csv is not the model's map in its scans' order")
     G = truth_at(sr, folder / "imu_wifi", names, times)
-    walks = joined_walks(run) if joined_only else None
-    reg = register_to_plan(track_points(names, times, X, walks), plan,
-                           max_rotation_deg=max_rotation)
-    Xr = reg.apply(X)
-    base = {"floor": floor, "method": "graphslam"}
-    rows = [{**base, "penalty": 0.0, **scores(sr, Xr, G), "walk": float(plan.walkable(Xr).mean())}]
-    odo = model.odometry_
-    odo = dataclasses.replace(odo, displacements=np.asarray(odo.displacements) * reg.scale,
-                              variances=np.asarray(odo.variances) * reg.scale ** 2)
-    table = np.c_[model.heading_offset_, model.translation_, np.log(model.step_scale_),
-                  model.heading_drift_]
-    table[:, 0] += reg.angle
-    table[:, 1:3] = reg.apply(table[:, 1:3])
-    PlanGraph = plan_graph_class()
-    for wgt, cap in weights:
-        t0 = time.perf_counter()
-        graph = PlanGraph(odo, model.closures_, model.anchor_walk_, table, float(model.closure_sd),
-                          model.step_scale, model.heading_drift, model.loss, plan=plan,
-                          weight=wgt, cap=cap)
-        res = least_squares(graph.residuals, graph.pack(table), jac=graph.jacobian, method="trf",
-                            max_nfev=int(model.max_iter), x_scale="jac", ftol=FTOL, xtol=FTOL,
-                            gtol=FTOL)
-        X1 = graph.positions(graph.unpack(res.x))
-        X2 = X1
-        if model.odometry_noise is not None:  # every scan its own pose, as the default fit
-            X2, _ = relax_walks(X1, graph.seg, odo.variances, model.closures_,
-                                noise=float(model.odometry_noise),
-                                closure_sd=float(model.closure_sd), loss=model.loss,
-                                reference=model.anchor_walk_, max_iter=int(model.max_iter),
-                                tol=FTOL)
-        X3 = (relax_on_plan(X1, odo, model, plan, wgt, cap)[0] if model.odometry_noise is not None
-              else X1)
-        s = time.perf_counter() - t0
-        for stage, Y in (("walk poses", X1), ("relaxed", X2), ("relax+pen", X3)):
-            rows.append({**base, "penalty": wgt, "cap": cap, "stage": stage, **scores(sr, Y, G),
-                         "walk": float(plan.walkable(Y).mean()), "pen_s": s, "nfev": int(res.nfev)})
-    return rows
+    return {"floor": floor, "method": "graphslam --floor-plan", **scores(sr, X, G),
+            "walk": float(plan.walkable(X).mean()), "fit_s": fit_s}
 
 
 def fmt(v, digits=2):
@@ -352,10 +219,9 @@ def main(argv=None):
     ap.add_argument("--method", default="graphslam", choices=["graphslam", "dglvm"])
     ap.add_argument("--runs", default="/tmp/wifislam_floor_plan_runs",
                     help="folder of the fits' run folders (METHOD_FLOOR), reused when there")
-    ap.add_argument("--penalty", default=None,
-                    help="comma-separated penalty weights, each W or W@CAP (metres, default 3): "
-                         "the walkable-penalty prototype "
-                         "(graphslam, fitted in Python) instead of the registration of CLI runs")
+    ap.add_argument("--on-plan", action="store_true",
+                    help="fit graphslam with --floor-plan (the map held to the plan's walkable "
+                         "space) instead of registering the default fits")
     ap.add_argument("--scorer", default=None,
                     help="score_raw.py (default: ../shared/tools/score_raw.py)")
     ap.add_argument("--max-rotation", type=float, default=90.0,
@@ -373,7 +239,7 @@ def main(argv=None):
     sr = scorer(args.scorer)
     floors = [f.strip() for f in args.floors.split(",") if f.strip()]
     out = []
-    if args.penalty is None:
+    if not args.on_plan:
         print(f"{'floor':6} {'method':9} {'sim':>6} {'rigid':>6} {'abs':>6} {'nil':>6} "
               f"{'walk':>5} {'angle':>6} {'scale':>6} {'reg_s':>5}")
         for floor in floors:
@@ -385,19 +251,13 @@ def main(argv=None):
                   f"{fmt(r['angle'], 1):>6} {fmt(r['scale'], 3):>6} {fmt(r['reg_s'], 1):>5}",
                   flush=True)
     else:
-        weights = [(float(w.split("@")[0]), float(w.split("@")[1]) if "@" in w else PENALTY_CAP)
-                   for w in args.penalty.split(",")]
-        print(f"{'floor':6} {'penalty':>7} {'cap':>4} {'stage':11} {'sim':>6} {'rigid':>6} "
-              f"{'abs':>6} "
-              f"{'nil':>6} {'walk':>5}")
+        print(f"{'floor':6} {'sim':>6} {'rigid':>6} {'abs':>6} {'nil':>6} {'walk':>5} "
+              f"{'fit_s':>6}")
         for floor in floors:
-            run = Path(args.runs) / f"graphslam_{floor}"
-            for r in penalised_fit(sr, floor, run, weights, args.max_rotation, args.joined_only):
-                out.append(r)
-                print(f"{floor:6} {fmt(r['penalty'], 1):>7} {fmt(r.get('cap'), 0):>4} "
-                      f"{r.get('stage', 'registered'):11} "
-                      f"{fmt(r['sim']):>6} {fmt(r['rigid']):>6} {fmt(r['abs']):>6} "
-                      f"{fmt(r['nil']):>6} {fmt(r['walk']):>5}", flush=True)
+            r = plan_fit(sr, floor, Path(args.runs) / f"graphslam_plan_{floor}")
+            out.append(r)
+            print(f"{floor:6} {fmt(r['sim']):>6} {fmt(r['rigid']):>6} {fmt(r['abs']):>6} "
+                  f"{fmt(r['nil']):>6} {fmt(r['walk']):>5} {fmt(r['fit_s'], 0):>6}", flush=True)
     if args.json:
         Path(args.json).write_text(json.dumps(out, indent=1))
 

@@ -230,3 +230,18 @@ def test_an_interrupt_during_the_placement_names_it(route, tmp_path, capsys, mon
     rc, _, err = run(capsys, "fit", *route, *FAST, "--out", tmp_path / "r")
     assert rc == 130
     assert "at the stage 'placing the walks" in err and "nothing is fitted yet" in err
+
+
+def test_floor_plan_errors_come_before_the_fit(sim_csv, tmp_path, capsys):
+    missing = tmp_path / "nothere.json"
+    rc, _, err = run(capsys, "fit", sim_csv, "--method", "graphslam", "--floor-plan", missing,
+                     "--out", tmp_path / "a")
+    assert rc != 0 and "nothere.json" in err and "Traceback" not in err
+    bad = tmp_path / "plan.json"
+    bad.write_text("{not json")
+    rc, _, err = run(capsys, "fit", sim_csv, "--method", "graphslam", "--floor-plan", bad,
+                     "--out", tmp_path / "b")
+    assert rc != 0 and "plan.json" in err and "Traceback" not in err
+    rc, _, err = run(capsys, "fit", sim_csv, "--floor-plan", bad, "--out", tmp_path / "c")
+    assert rc != 0 and "--floor-plan does not apply to --method dglvm" in err
+    assert not (tmp_path / "a").exists() or not any((tmp_path / "a").iterdir())

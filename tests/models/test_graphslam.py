@@ -384,3 +384,28 @@ def test_ipin_route_joint_map(shared_data):
 #: the bound of the IPIN route-02 test: benchmarks/graphslam_maps.py measured 0.95 m (similarity
 #: alignment; no-information level 16.2 m; 0.74 m with rigid walks), plus a margin
 BOUND_IPIN02_M = 1.5
+
+
+def test_a_floor_plan_puts_the_map_in_its_frame(walks):
+    """With the floor plan (here the simulated loop's corridor, 6 m wide) the map comes out in
+    the plan's frame: near the truth with no alignment, its shape as good as without."""
+    from wifislam.walks.floor_plan import FloorPlan
+
+    T = np.asarray(walks.positions)
+    lo, hi = T.min(0), T.max(0)
+    sq = lambda a, b: np.array([[a[0], a[1]], [b[0], a[1]], [b[0], b[1]], [a[0], b[1]],  # noqa
+                                [a[0], a[1]]], float)
+    plan = FloorPlan(floor=((sq(lo - 3, hi + 3),),), obstacles=((sq(lo + 3, hi - 3),),),
+                     width=float(hi[0] + 5), height=float(hi[1] + 5))
+    plain = GraphSLAM().fit(walks)
+    on_plan = GraphSLAM(floor_plan=plan).fit(walks)
+    rms = lambda X: float(np.sqrt(np.mean(np.sum((X - T) ** 2, axis=1))))  # noqa: E731
+    assert rms(on_plan.latent_mean_) < 3.0 < 10.0 < rms(plain.latent_mean_)
+    assert ate(on_plan.latent_mean_, T) < ate(plain.latent_mean_, T) + 0.3
+    assert "put on the floor plan" in on_plan.placement_
+    assert plan.walkable(on_plan.latent_mean_).mean() > 0.9
+    with pytest.raises(WifiSlamError, match="anchors and a floor plan"):
+        from wifislam.data.anchors import Anchors
+
+        GraphSLAM(floor_plan=plan).fit(walks, anchors=Anchors(
+            (walks.segment_names[0],), walks.times[:1], np.zeros((1, 2))))

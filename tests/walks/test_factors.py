@@ -91,3 +91,18 @@ def test_walk_graph_sparse_jacobian_equals_the_dense(monkeypatch):
     assert np.abs(sparse_J.toarray() - dense).max() <= 1e-12 * np.abs(dense).max()
     sol = walk_graph.solve_walk_graph(odo, pairs, 0, start, odometry_noise=None)
     assert np.isfinite(sol.positions).all() and sol.history[-1] >= sol.history[0]
+
+
+def test_walkable_jacobian_matches_finite_differences():
+    from wifislam.walks.factors import Walkable
+    from wifislam.walks.floor_plan import FloorPlan
+
+    sq = lambda a, b: np.array([[a, a], [b, a], [b, b], [a, b], [a, a]], float)  # noqa: E731
+    plan = FloorPlan(floor=((sq(0, 20),),), obstacles=((sq(5, 15),),), width=20.0, height=20.0)
+    X = np.array([[2.0, 2.0], [8.3, 9.1], [12.2, 6.4], [25.0, 3.0], [10.0, 13.7]])
+    f = Walkable(np.array([1, 2, 3, 4]), plan, cap=3.0, weight=2.0)
+    lin = f.linearize(X)
+    assert lin.r.shape == (4,) and np.all(lin.r > 0) and np.all(lin.r < np.sqrt(2.0))
+    J = _dense(lin, X.size)
+    assert np.abs(J - _numeric(f, X, X.shape)).max() <= 1e-5 * np.abs(J).max()
+    assert Walkable(np.array([0]), plan).linearize(X).r == pytest.approx([0.0])

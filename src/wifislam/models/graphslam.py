@@ -43,8 +43,8 @@ import numpy as np
 from ..data.trace import ScanTrace
 from ..errors import WifiSlamError
 from ..walks.closures import ACCEPT_SDS, CLOSURE_SD, walk_components, wifi_closures
-from ..walks.graph import (ODOMETRY_NOISE, WalkGraph, reference_walk, solve_walk_graph,
-                           start_table)
+from ..walks.graph import (ODOMETRY_NOISE, WalkGraph, reference_walk, solve_on_plan,
+                           solve_walk_graph, start_table)
 from ..walks.odometry import Odometry
 from ..walks.placement import PLACEMENTS
 from ..walks.factors import LOSSES
@@ -106,6 +106,10 @@ class GraphSLAM(LatentModel):
     preprocessing : how the scans are stored (:class:`~wifislam.data.Preprocessing`); the
         similarities use the heard readings in dBm whatever it is
     min_ap_scans : drop APs heard in fewer training scans
+    floor_plan : the floor's plan, a GeoJSON file (:func:`~wifislam.walks.floor_plan.read_floor_plan`)
+        or a :class:`~wifislam.walks.floor_plan.FloorPlan`, or None: the map is registered onto
+        its walkable space and solved again with every scan held to it
+        (:func:`~wifislam.walks.graph.solve_on_plan`), so it comes out in the plan's frame
 
     Fitted attributes: ``latent_mean_`` (n, 2) map in metres, ``latent_var_``, ``heading_offset_``
     (rad), ``translation_`` (W, 2), ``step_scale_``, ``heading_drift_`` (rad/s) per walk,
@@ -133,7 +137,7 @@ class GraphSLAM(LatentModel):
                  within_walk_gap_s: float | None = None, closure_scope: str = "global",
                  init="path_loss", odometry_noise: float | None = ODOMETRY_NOISE,
                  n_neighbors: int = 3, localize_pdr: bool = True, max_iter: int = 100,
-                 preprocessing="uw-classic", min_ap_scans: int = 1):
+                 preprocessing="uw-classic", min_ap_scans: int = 1, floor_plan=None):
         self.closure_neighbors = closure_neighbors
         self.min_common_aps = min_common_aps
         self.closure_quantile = closure_quantile
@@ -150,6 +154,7 @@ class GraphSLAM(LatentModel):
         self.max_iter = max_iter
         self.preprocessing = preprocessing
         self.min_ap_scans = min_ap_scans
+        self.floor_plan = floor_plan
 
     # ------------------------------------------------------------------ settings
     def _validate_params(self):
@@ -201,6 +206,9 @@ class GraphSLAM(LatentModel):
         start_clock = time.perf_counter()
         with stage(f"dead reckoning (PDR) of {trace.n_segments} walk(s)"):
             odo = self._odometry(trace)
+        if anchors is not None and len(anchors) and self.floor_plan is not None:
+            raise WifiSlamError("anchors and a floor plan each fix the map's frame: give one "
+                                "of them")
         if anchors is not None:
             if not callable(getattr(anchors, "match", None)):
                 raise WifiSlamError(f"anchors must be an Anchors (wifislam.data.anchors), got "
@@ -250,6 +258,15 @@ class GraphSLAM(LatentModel):
                                    step_scale=self.step_scale, heading_drift=self.heading_drift,
                                    loss=self.loss, odometry_noise=self.odometry_noise,
                                    max_iter=int(self.max_iter))
+        if self.floor_plan is not None:
+            with stage("putting the map on the floor plan"):
+                sol, odo, reg = solve_on_plan(
+                    odo, pairs, anchor, sol, self._plan(), closure_sd=float(self.closure_sd),
+                    step_scale=self.step_scale, heading_drift=self.heading_drift, loss=self.loss,
+                    odometry_noise=self.odometry_noise, max_iter=int(self.max_iter))
+            self.placement_ = (f"{getattr(self, 'placement_', '') or ''}; put on the floor plan "
+                               f"(rotated {math.degrees(reg.angle):.0f} deg, scale "
+                               f"{reg.scale:.3f})").lstrip("; ")
         graph, table, X, history = sol.graph, sol.table, sol.positions, sol.history
         n_eval, converged, message = sol.n_evaluations, sol.converged, sol.message
         dist = graph.closure_distances(X)
@@ -274,6 +291,19 @@ class GraphSLAM(LatentModel):
         self.fit_result_ = FitResult(
             params={}, objective_history=history, n_iter=n_eval,
             wall_time=time.perf_counter() - start_clock, converged=converged, message=message)
+
+    def _plan(self):
+        from ..walks.floor_plan import FloorPlan, read_floor_plan
+
+        plan = self.floor_plan
+        return plan if isinstance(plan, FloorPlan) else read_floor_plan(plan)
+
+    def settings_json(self) -> dict:
+        out = super().settings_json()
+        plan = out.get("floor_plan")
+        if plan is not None and not isinstance(plan, str):  # a path, or a FloorPlan's file
+            out["floor_plan"] = str(getattr(plan, "source", None) or plan)
+        return out
 
     # ------------------------------------------------------------------ new scans
     def metric_weights(self) -> np.ndarray:

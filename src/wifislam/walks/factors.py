@@ -11,7 +11,9 @@ graph of thousands of scans never forms a dense matrix. Factors on **scan positi
   that keeps a walk's first scan near its start;
 * :class:`Between` ``(x_i - x_j - measured_ij) / sd_ij``: the odometry edges (a PDR step,
   ``loss="linear"``) and the WiFi loop closures (``measured = 0``: the two scans were at the same
-  place, robust: a look-alike place makes a wrong closure).
+  place, robust: a look-alike place makes a wrong closure);
+* :class:`Walkable` ``sqrt(weight) d_i / sqrt(d_i^2 + cap^2)``: a scan is on the floor plan's
+  walkable space (``d_i`` its distance from it; a user's plan, :mod:`.floor_plan`).
 
 Factors on **walk parameters** ``z`` (a flat vector; :mod:`.graph` keeps five per walk):
 
@@ -36,7 +38,7 @@ import scipy.sparse as sparse
 
 from ..errors import WifiSlamError
 
-__all__ = ["Linearized", "Prior", "Between", "ParameterPrior", "stack", "robust_loss",
+__all__ = ["Linearized", "Prior", "Between", "Walkable", "ParameterPrior", "stack", "robust_loss",
            "robust_factor", "LOSSES"]
 
 #: the robust losses of scipy.optimize.least_squares
@@ -161,6 +163,27 @@ class Between:
         parts = [p for a in range(2) for b in range(2)
                  for p in (_entries(self.i, G[:, a, b], b, a), _entries(self.j, -G[:, a, b], b, a))]
         return _join(r.reshape(-1), parts)
+
+
+@dataclasses.dataclass(frozen=True)
+class Walkable:
+    """``sqrt(weight) d(x_i) / sqrt(d(x_i)^2 + cap^2)`` on scan positions: index (k,) scans,
+    ``plan`` a :class:`~.floor_plan.FloorPlan` (``d`` the distance to its walkable space,
+    metres; :meth:`~.floor_plan.FloorPlan.penalty`), ``cap`` metres. Robust by its form: 0 on
+    walkable space, ``d / cap`` near it, at most ``sqrt(weight)`` far off (a plan is coarse, and
+    a scan may be where the plan draws a shop)."""
+
+    index: np.ndarray
+    plan: object
+    cap: float = 3.0
+    weight: float = 1.0
+
+    def linearize(self, X) -> Linearized:
+        index = np.asarray(self.index, np.int64).reshape(-1)
+        r, dr = self.plan.penalty(X[index], float(self.cap))
+        a = float(np.sqrt(self.weight))
+        rows = np.arange(index.size)
+        return _join(a * r, [(rows, 2 * index + b, a * dr[:, b]) for b in range(2)])
 
 
 @dataclasses.dataclass(frozen=True)

@@ -41,7 +41,7 @@ import numpy as np
 from ..errors import DataFormatError, WifiSlamError
 
 __all__ = ["FloorPlan", "read_floor_plan", "points_in_polygon", "PlanRegistration",
-           "register_to_plan", "EARTH_RADIUS_M"]
+           "register_to_plan", "EARTH_RADIUS_M", "WALKABLE_WEIGHT", "WALKABLE_CAP_M"]
 
 #: WGS-84 equatorial radius (metres) of the local projection of :func:`read_floor_plan`
 EARTH_RADIUS_M = 6378137.0
@@ -49,6 +49,10 @@ EARTH_RADIUS_M = 6378137.0
 EXTENT_TOLERANCE = 0.02
 #: margin (metres) of the distance raster beyond the plan's extent on every side
 RASTER_MARGIN_M = 30.0
+#: weight and cap (metres) of the walkable-space factor of a map on a plan
+#: (:class:`wifislam.walks.factors.Walkable`): the first setting tried on ILC F1 (weights 0.25-16
+#: and caps 3-10 m were no better there; F2, F4, F5 unchanged; benchmarks/floor_plan.py)
+WALKABLE_WEIGHT, WALKABLE_CAP_M = 1.0, 3.0
 
 
 def points_in_polygon(points, rings) -> np.ndarray:

@@ -37,11 +37,12 @@ import scipy.sparse as sparse
 from .closures import CLOSURE_SD
 from .odometry import (ANCHOR_SD, HEADING_DRIFT_SD, HEADING_OFFSET_SD, START_SD, STEP_SCALE_SD,
                        Odometry, previous_scan)
-from .factors import Between, ParameterPrior, Prior, stack
+from .factors import Between, ParameterPrior, Prior, Walkable, stack
 from .pose_graph import GAUGE_SD, relax_walks
 
 __all__ = ["WalkGraph", "WalkGraphSolution", "solve_walk_graph", "refine_placement",
-           "reference_walk", "start_table", "ODOMETRY_NOISE", "FTOL"]
+           "reference_walk", "start_table", "solve_on_plan", "track_points", "ODOMETRY_NOISE",
+           "FTOL", "PLAN_MAX_ROTATION_DEG"]
 
 #: the default ``odometry_noise``: the flexible walks' odometry edges have the PDR's own
 #: displacement variances (:func:`wifislam.walks.pdr.displacements_at`, chosen on ILC F4), unscaled
@@ -52,6 +53,10 @@ FTOL = 1e-6
 #: the most unknowns (walks x free pose parameters) for which the Jacobian is returned dense
 #: and the trust-region subproblem solved exactly; above, sparse with LSMR (memory O(m W))
 DENSE_MAX_UNKNOWNS = 4000
+#: a floor plan's rotation is searched within this many degrees of the map's own frame (the
+#: magnetic one of the PDR headings; the plan's is geographic: -38 to +7 degrees apart on the
+#: ILC floors; a free search half-turned poor maps there, benchmarks/floor_plan.py)
+PLAN_MAX_ROTATION_DEG = 90.0
 #: the walk-pose parameters, in their column order (per walk)
 _PARAMS = ("theta", "tx", "ty", "log_scale", "drift")
 
@@ -60,9 +65,11 @@ class WalkGraph:
     """Scan positions from walk poses, and the residuals of the pose graph."""
 
     def __init__(self, odo: Odometry, pairs, anchor, start, closure_sd, step_scale, drift,
-                 loss="cauchy"):
+                 loss="cauchy", walkable=None):
         """``anchor``: the reference walk (the gauge prior's); the anchors (known positions) are
-        ``odo``'s (:meth:`.odometry.Odometry.with_anchors`)."""
+        ``odo``'s (:meth:`.odometry.Odometry.with_anchors`); ``walkable``: a
+        :class:`.factors.Walkable` (a floor plan: it fixes the frame, so there is no gauge)."""
+        self.walkable = walkable
         self.loss = loss
         self.seg = np.asarray(odo.segment)
         self.n = self.seg.shape[0]
@@ -88,7 +95,7 @@ class WalkGraph:
         self.anchor_xy = np.zeros((0, 2)) if not k else np.asarray(odo.anchor_xy, float)
         # the gauge prior on the reference walk's (rotation, tx, ty): one anchor fixes the
         # translation, two the rotation too
-        self.gauge = np.array([k < 2, k < 1, k < 1])
+        self.gauge = np.array([k < 2, k < 1, k < 1]) & (walkable is None)
         # the step factors' geometric mean is 1 (the map has the PDR's scale) unless two or more
         # anchors give the scale
         self.centre = bool(step_scale) and k < 2
@@ -145,9 +152,11 @@ class WalkGraph:
 
     # ------------------------------------------------------------------ the factors
     def position_factors(self) -> list:
-        """The factors on the scans' positions: the closures (robust), then the anchors."""
+        """The factors on the scans' positions: the closures (robust), the anchors, then the
+        floor plan's walkable space (where there is one)."""
         return [Between(self.pairs[:, 0], self.pairs[:, 1], self.sd, loss=self.loss),
-                Prior(self.anchor_index, self.anchor_xy, ANCHOR_SD)]
+                Prior(self.anchor_index, self.anchor_xy, ANCHOR_SD)] + (
+                    [] if self.walkable is None else [self.walkable])
 
     def parameter_factors(self) -> list:
         """The priors on the walk poses (one factor per free parameter, in :data:`_PARAMS`
@@ -203,7 +212,8 @@ class WalkGraph:
         """The cost (half the sum of squares) split into closures, anchors and priors."""
         on_x, on_z, _ = self._linearize(z)
         half = lambda fs: 0.5 * float(sum(f.r @ f.r for f in fs))  # noqa: E731
-        return {"closures": half(on_x[:1]), "anchors": half(on_x[1:]), "priors": half(on_z)}
+        return {"closures": half(on_x[:1]), "anchors": half(on_x[1:2]), "plan": half(on_x[2:]),
+                "priors": half(on_z)}
 
     def jacobian(self, z):
         """The residuals' Jacobian: the position factors' (sparse) times ``d vec(X) / d z``,
@@ -282,15 +292,17 @@ def refine_placement(odo: Odometry, X, angles: dict):
 def solve_walk_graph(odo: Odometry, pairs, anchor: int, start, *, closure_sd: float = CLOSURE_SD,
                      step_scale: bool = True, heading_drift: bool = True, loss: str = "cauchy",
                      odometry_noise: float | None = ODOMETRY_NOISE,
-                     max_iter: int = 100) -> WalkGraphSolution:
+                     max_iter: int = 100, walkable=None) -> WalkGraphSolution:
     """The pose graph (module docstring) of the walks of ``odo`` joined by the closures
     ``pairs`` (m, 2), started at the walk poses ``start`` (W, 5) (``theta, tx, ty`` of each
     walk's first scan; 0, 0 for its step factor and drift), with ``anchor`` the reference walk:
     the walks' poses by robust least squares, then (``odometry_noise`` not None) every scan its
-    own pose (:func:`.pose_graph.relax_walks`)."""
+    own pose (:func:`.pose_graph.relax_walks`). ``walkable``: a :class:`.factors.Walkable` of
+    a floor plan in both stages (``start`` then in the plan's frame)."""
     from scipy.optimize import least_squares
 
-    graph = WalkGraph(odo, pairs, anchor, start, float(closure_sd), step_scale, heading_drift, loss)
+    graph = WalkGraph(odo, pairs, anchor, start, float(closure_sd), step_scale, heading_drift, loss,
+                      walkable)
     z0 = graph.pack(start)
     cost0 = 0.5 * float(np.sum(graph.residuals(z0) ** 2))
     res = least_squares(graph.residuals, z0, jac=graph.jacobian, method="trf",
@@ -303,9 +315,46 @@ def solve_walk_graph(odo: Odometry, pairs, anchor: int, start, *, closure_sd: fl
         X, res2 = relax_walks(X, graph.seg, odo.variances, pairs, noise=float(odometry_noise),
                               closure_sd=float(closure_sd), loss=loss, reference=anchor,
                               anchor_index=graph.anchor_index, anchor_xy=graph.anchor_xy,
-                              max_iter=int(max_iter), tol=FTOL)
+                              max_iter=int(max_iter), tol=FTOL, walkable=walkable)
         history.append(-float(res2.cost))
         n_eval += int(res2.nfev)
         converged = converged and bool(res2.status > 0)
         message = f"{message}; flexible walks: {res2.message}"
     return WalkGraphSolution(X, table, graph, history, n_eval, converged, message)
+
+
+def track_points(X, segment) -> np.ndarray:
+    """(m, 2) the scans of a map ``X`` (n, 2) and the midpoints between consecutive scans of
+    each walk (``segment`` (n,); array order): what a floor plan registers."""
+    seg = np.asarray(segment).reshape(-1)
+    out = []
+    for w in np.unique(seg):
+        P = X[seg == w]
+        out += [P, 0.5 * (P[1:] + P[:-1])]
+    return np.concatenate(out)
+
+
+def solve_on_plan(odo: Odometry, pairs, anchor: int, solution: WalkGraphSolution, plan, *,
+                  max_rotation_deg: float = PLAN_MAX_ROTATION_DEG, **solver):
+    """A solved walk graph put onto a floor plan (a :class:`~.floor_plan.FloorPlan`, the
+    user's): its map registered to the plan's walkable space
+    (:func:`~.floor_plan.register_to_plan`: a rotation within ``max_rotation_deg`` of the
+    map's own (magnetic) frame, a translation and a scale, no mirror), then the graph solved
+    again from there with a :class:`.factors.Walkable` factor on every scan (weight
+    :data:`~.floor_plan.WALKABLE_WEIGHT`, cap :data:`~.floor_plan.WALKABLE_CAP_M`) in place of
+    the gauge. ``solver``: :func:`solve_walk_graph`'s settings.
+
+    Returns ``(solution, odometry, registration)``: the map in the plan's frame, the odometry
+    scaled by the registration's scale, the :class:`~.floor_plan.PlanRegistration`.
+    """
+    from .floor_plan import WALKABLE_CAP_M, WALKABLE_WEIGHT, register_to_plan
+
+    reg = register_to_plan(track_points(solution.positions, odo.segment), plan,
+                           max_rotation_deg=max_rotation_deg)
+    odo = dataclasses.replace(odo, displacements=np.asarray(odo.displacements) * reg.scale,
+                              variances=np.asarray(odo.variances) * reg.scale**2)
+    table = np.array(solution.table, dtype=float)
+    table[:, 0] += reg.angle
+    table[:, 1:3] = reg.apply(table[:, 1:3])
+    walkable = Walkable(np.arange(odo.n_scans), plan, WALKABLE_CAP_M, WALKABLE_WEIGHT)
+    return solve_walk_graph(odo, pairs, anchor, table, walkable=walkable, **solver), odo, reg

@@ -41,21 +41,24 @@ __all__ = ["relax_walks", "relaxation_factors", "FactorGraph", "GAUGE_SD"]
 #: sd of the gauge prior (the reference walk's rotation, rad, and first position, m)
 GAUGE_SD = 0.01
 def relaxation_factors(X0, segment, variances, pairs, *, noise: float, closure_sd: float,
-                       loss: str, reference: int, anchor_index, anchor_xy) -> list:
+                       loss: str, reference: int, anchor_index, anchor_xy,
+                       walkable=None) -> list:
     """The factors of :func:`relax_walks`' graph (module docstring), on the scans' positions:
-    odometry edges, first scans, anchors, closures, in that order."""
+    odometry edges, first scans, anchors, closures, in that order; then ``walkable`` (a
+    :class:`.factors.Walkable`: a floor plan, which fixes the frame instead of the gauge)."""
     seg = np.asarray(segment).reshape(-1)
     prev = previous_scan(seg)
     step = np.flatnonzero(prev >= 0)
     first = np.flatnonzero(prev < 0)
     sig = np.sqrt(np.maximum(float(noise) * np.asarray(variances, float)[step], VARIANCE_FLOOR))
     anchor_index = np.asarray(anchor_index, np.int64).reshape(-1)
-    gauge = (seg[first] == reference) & (anchor_index.size == 0)
+    gauge = (seg[first] == reference) & (anchor_index.size == 0) & (walkable is None)
     pairs = np.asarray(pairs, np.int64).reshape(-1, 2)
     return [Between(step, prev[step], sig, measured=X0[step] - X0[prev[step]]),
             Prior(first, X0[first], np.where(gauge, GAUGE_SD, START_SD)),
             Prior(anchor_index, np.asarray(anchor_xy, float).reshape(-1, 2), ANCHOR_SD),
-            Between(pairs[:, 0], pairs[:, 1], float(closure_sd), loss=loss)]
+            Between(pairs[:, 0], pairs[:, 1], float(closure_sd), loss=loss)] + (
+                [] if walkable is None else [walkable])
 
 
 class FactorGraph:
@@ -77,7 +80,7 @@ class FactorGraph:
 
 def relax_walks(X0, segment, variances, pairs, *, noise: float = 1.0, closure_sd: float = 2.0,
                 loss: str = "cauchy", reference: int = 0, anchor_index=(), anchor_xy=None,
-                max_iter: int = 100, tol: float = 1e-6):
+                max_iter: int = 100, tol: float = 1e-6, walkable=None):
     """Every scan's own position, from the rigid walks' map ``X0`` (module docstring).
 
     X0 : (n, 2) the first stage's map (each walk's fitted track); segment : (n,) walk of each
@@ -85,7 +88,7 @@ def relax_walks(X0, segment, variances, pairs, *, noise: float = 1.0, closure_sd
     previous scan of its walk (:class:`.odometry.Odometry`'s ``variances``); pairs : (m, 2) the
     closures; ``noise`` scales the variances; ``reference``: the walk whose first scan carries the
     gauge prior (without anchors); ``anchor_index`` (k,) scans with known positions
-    ``anchor_xy`` (k, 2).
+    ``anchor_xy`` (k, 2); ``walkable``: a floor plan's :class:`.factors.Walkable` factor.
 
     Returns ``(X (n, 2), result)``, ``result`` the :func:`scipy.optimize.least_squares` result.
     """
@@ -106,7 +109,8 @@ def relax_walks(X0, segment, variances, pairs, *, noise: float = 1.0, closure_sd
     anchor_xy = np.zeros((0, 2)) if anchor_xy is None else anchor_xy
     problem = FactorGraph(relaxation_factors(
         X0, segment, variances, pairs, noise=noise, closure_sd=closure_sd, loss=loss,
-        reference=int(reference), anchor_index=anchor_index, anchor_xy=anchor_xy), n)
+        reference=int(reference), anchor_index=anchor_index, anchor_xy=anchor_xy,
+        walkable=walkable), n)
     res = least_squares(problem.residuals, X0.reshape(-1), jac=problem.jacobian, method="trf",
                         tr_solver="lsmr", max_nfev=int(max_iter), x_scale="jac", ftol=tol,
                         xtol=tol, gtol=tol)

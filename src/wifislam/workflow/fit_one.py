@@ -64,6 +64,8 @@ class FitOptions:
     odometry: str = "auto"
     #: an anchors CSV (``trace,time,x,y``: :mod:`wifislam.data.anchors`), or None
     anchors: str | None = None
+    #: graphslam: a floor plan (GeoJSON, :func:`wifislam.walks.floor_plan.read_floor_plan`)
+    floor_plan: str | None = None
     #: seconds between checkpoints of a running fit (for ``--resume`` after a kill); 0 = only
     #: when interrupted (SIGINT, SIGTERM)
     checkpoint_every: float = 60.0
@@ -405,6 +407,11 @@ def _prepare_locked(opts, out: Path) -> FitJob:
     from .outputs import load_checkpoint
 
     settings = fit_settings(opts, trace)
+    if settings.get("floor_plan") is not None:  # a bad plan fails here, before the fit
+        from ..walks.floor_plan import read_floor_plan
+
+        settings["floor_plan"] = str(Path(settings["floor_plan"]).resolve())
+        read_floor_plan(settings["floor_plan"])
     model = make_model(opts.method, opts.preset, **settings)
     anchors = None
     if getattr(opts, "anchors", None):
