@@ -3,7 +3,7 @@
 The ILC floors come with a floor plan (``geojson_map.json``, read by
 :func:`wifislam.walks.floor_plan.read_floor_plan` into the waypoints' metre frame). A label-free
 map has an arbitrary rotation and translation; registered onto the plan's walkable space
-(:func:`wifislam.walks.floor_plan.register_to_plan`: rotation without mirror, translation and
+(:func:`wifislam.walks.plan_registration.register_to_plan`: rotation without mirror, translation and
 scale, chosen so that the map's tracks lie on walkable space; no ground truth) it is in the
 building's frame, and its error can be measured against the raw waypoints **with no alignment**.
 
@@ -62,7 +62,8 @@ for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
 
 import numpy as np  # noqa: E402
 
-from wifislam.walks.floor_plan import read_floor_plan, register_to_plan  # noqa: E402
+from wifislam.walks.floor_plan import read_floor_plan  # noqa: E402
+from wifislam.walks.plan_registration import register_to_plan  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 SHARED = ROOT / ".." / "shared"

@@ -173,7 +173,7 @@ def test_init_array_and_its_shape_check(walks):
         GraphSLAM(init=np.zeros((3, 2))).fit(walks)
     with pytest.raises(WifiSlamError, match="init must be"):
         GraphSLAM(init="pca").fit(walks)
-    with pytest.raises(WifiSlamError, match="closure_scope must be"):
+    with pytest.raises(WifiSlamError, match="unknown closure_scope"):
         GraphSLAM(closure_scope="all").fit(walks)
 
 

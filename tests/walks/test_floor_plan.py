@@ -12,8 +12,8 @@ import numpy as np
 import pytest
 
 from wifislam.errors import DataFormatError, WifiSlamError
-from wifislam.walks.floor_plan import (EARTH_RADIUS_M, FloorPlan, points_in_polygon,
-                                       read_floor_plan, register_to_plan)
+from wifislam.walks.floor_plan import EARTH_RADIUS_M, FloorPlan, points_in_polygon, read_floor_plan
+from wifislam.walks.plan_registration import register_to_plan
 
 FLOORS = ["ilc1_site1_F1", "ilc1_site1_F2", "ilc2_site2_F4", "ilc2_site2_F5"]
 

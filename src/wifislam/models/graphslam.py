@@ -43,15 +43,14 @@ import numpy as np
 from ..data.trace import ScanTrace
 from ..errors import WifiSlamError
 from ..walks.closures import ACCEPT_SDS, CLOSURE_SD, walk_components, wifi_closures
-from ..walks.graph import (ODOMETRY_NOISE, WalkGraph, reference_walk, solve_on_plan,
-                           solve_walk_graph, start_table)
+from ..walks.graph import (ODOMETRY_NOISE, reference_walk, solve_on_plan, solve_walk_graph,
+                           start_from_positions, start_table)
 from ..walks.odometry import Odometry
 from ..walks.placement import PLACEMENTS
 from ..walks.factors import LOSSES
 from ..walks.prepare import prepare_walks
 from ..walks.similarity import levelled_dbm, neighbour_placement, signal_similarity
-from ..walks.tracks import VAR_FLOOR, pdr_at_scans, place_walk_tracks, rigid_fit
-from ..walks.vote import align_to_anchors
+from ..walks.tracks import VAR_FLOOR, pdr_at_scans, place_walk_tracks
 from .base import LatentModel, PreparedData
 from .fit_records import FitResult
 from .stages import stage
@@ -162,23 +161,20 @@ class GraphSLAM(LatentModel):
         for name in ("closure_neighbors", "n_neighbors", "max_iter"):
             if int(getattr(self, name)) < 1:
                 raise WifiSlamError(f"{name} must be >= 1, got {getattr(self, name)}")
-        if int(self.min_common_aps) < 0:
-            raise WifiSlamError(f"min_common_aps must be >= 0, got {self.min_common_aps}")
-        if not 0.0 <= float(self.closure_quantile) < 1.0:
-            raise WifiSlamError(f"closure_quantile must be in [0, 1), got {self.closure_quantile}")
-        if not float(self.closure_sd) > 0:
-            raise WifiSlamError(f"closure_sd must be positive, got {self.closure_sd}")
-        if self.loss not in LOSSES:
-            raise WifiSlamError(f"unknown loss '{self.loss}'; choose one of {', '.join(LOSSES)}")
-        if self.within_walk_gap_s is not None and not float(self.within_walk_gap_s) > 0:
-            raise WifiSlamError(f"within_walk_gap_s must be positive or None, "
-                                f"got {self.within_walk_gap_s}")
-        if self.closure_scope not in ("global", "walk_pairs"):
-            raise WifiSlamError(f"closure_scope must be 'global' or 'walk_pairs', "
-                                f"got '{self.closure_scope}'")
-        if self.odometry_noise is not None and not float(self.odometry_noise) > 0:
-            raise WifiSlamError(f"odometry_noise must be positive or None, "
-                                f"got {self.odometry_noise}")
+        for name, ok, need in (
+                ("min_common_aps", int(self.min_common_aps) >= 0, ">= 0"),
+                ("closure_quantile", 0.0 <= float(self.closure_quantile) < 1.0, "in [0, 1)"),
+                ("closure_sd", float(self.closure_sd) > 0, "positive"),
+                ("within_walk_gap_s", self.within_walk_gap_s is None
+                 or float(self.within_walk_gap_s) > 0, "positive or None"),
+                ("odometry_noise", self.odometry_noise is None or float(self.odometry_noise) > 0,
+                 "positive or None")):
+            if not ok:
+                raise WifiSlamError(f"{name} must be {need}, got {getattr(self, name)}")
+        for name, options in (("loss", LOSSES), ("closure_scope", ("global", "walk_pairs"))):
+            if getattr(self, name) not in options:
+                raise WifiSlamError(f"unknown {name} '{getattr(self, name)}'; choose one of "
+                                    f"{', '.join(options)}")
         if isinstance(self.init, str) and self.init not in PLACEMENTS:
             raise WifiSlamError(f"init must be one of {', '.join(PLACEMENTS)} or an (n, 2) array,"
                                 f" got '{self.init}'")
@@ -218,15 +214,11 @@ class GraphSLAM(LatentModel):
         prep = self._fit_preprocessing(trace)
         n = prep.Y.shape[0]
         seg = np.asarray(trace.segment)
-        W = int(seg.max()) + 1
         rssi = self._dbm(prep.Y, prep.heard)
         self.train_heard_ = np.array(prep.heard)
         _, self.level_dbm_ = levelled_dbm(rssi, seg)
-        P = odo.positions()
-        self.pdr_positions_ = P
-        walks = np.unique(seg)
+        self.pdr_positions_ = odo.positions()
         anchor = reference_walk(seg)
-        start = np.zeros((W, 5))
         if isinstance(self.init, str):  # "path_loss" or "place_walks"; onto the anchors too
             with stage("placing the walks (similarity vote, then radio model)"):
                 setup = prepare_walks(rssi, odo, self.init, anchor=anchor)
@@ -237,15 +229,7 @@ class GraphSLAM(LatentModel):
             if X0.shape != (n, 2) or not np.isfinite(X0).all():
                 raise WifiSlamError(f"init: expected a finite ({n}, 2) array of starting "
                                     f"positions, got shape {X0.shape}")
-            for w in walks:
-                rows = np.flatnonzero(seg == w)
-                theta, t = rigid_fit(P[rows], X0[rows])
-                start[w, 0], start[w, 1:3] = theta, t
-        if odo.n_anchors and not isinstance(self.init, str):  # onto the anchors (Umeyama 1991)
-            placed = WalkGraph(odo, np.zeros((0, 2), np.int64), anchor, start, 1.0, False, False)
-            X_al, start[:, 0] = align_to_anchors(placed.positions(start), start[:, 0], odo)
-            for w in walks:
-                start[w, 1:3] = X_al[np.flatnonzero(seg == w)[0]]
+            start = start_from_positions(odo, X0, anchor)
         with stage("WiFi loop closures"):
             pairs, sim = wifi_closures(rssi, seg, trace.times,
                                        neighbors=int(self.closure_neighbors),
@@ -261,7 +245,7 @@ class GraphSLAM(LatentModel):
         if self.floor_plan is not None:
             with stage("putting the map on the floor plan"):
                 sol, odo, reg = solve_on_plan(
-                    odo, pairs, anchor, sol, self._plan(), closure_sd=float(self.closure_sd),
+                    odo, pairs, anchor, sol, self.floor_plan, closure_sd=float(self.closure_sd),
                     step_scale=self.step_scale, heading_drift=self.heading_drift, loss=self.loss,
                     odometry_noise=self.odometry_noise, max_iter=int(self.max_iter))
             self.placement_ = (f"{getattr(self, 'placement_', '') or ''}; put on the floor plan "
@@ -291,12 +275,6 @@ class GraphSLAM(LatentModel):
         self.fit_result_ = FitResult(
             params={}, objective_history=history, n_iter=n_eval,
             wall_time=time.perf_counter() - start_clock, converged=converged, message=message)
-
-    def _plan(self):
-        from ..walks.floor_plan import FloorPlan, read_floor_plan
-
-        plan = self.floor_plan
-        return plan if isinstance(plan, FloorPlan) else read_floor_plan(plan)
 
     def settings_json(self) -> dict:
         out = super().settings_json()
@@ -347,15 +325,15 @@ class GraphSLAM(LatentModel):
         return mean, spread + VAR_FLOOR
 
     # ------------------------------------------------------------------ persistence
+    #: the fitted arrays a saved model keeps (name without the trailing _, dtype)
+    _SAVED = (("train_heard", bool), ("pdr_positions", float), ("heading_offset", float),
+              ("translation", float), ("step_scale", float), ("heading_drift", float),
+              ("closures", np.int64), ("closure_similarity", float), ("closure_distance", float),
+              ("closure_accepted", bool), ("walk_component", np.int64))
+
     def _save_state(self):
         arrays, meta = super()._save_state()
-        arrays.update(train_heard=self.train_heard_, pdr_positions=self.pdr_positions_,
-                      heading_offset=self.heading_offset_, translation=self.translation_,
-                      step_scale=self.step_scale_, heading_drift=self.heading_drift_,
-                      closures=self.closures_, closure_similarity=self.closure_similarity_,
-                      closure_distance=self.closure_distance_,
-                      closure_accepted=self.closure_accepted_,
-                      walk_component=self.walk_component_)
+        arrays.update({name: getattr(self, name + "_") for name, _ in self._SAVED})
         if self.odometry_ is not None:
             arrays.update(self.odometry_.to_arrays())
         meta["model"] = {"level_dbm": float(self.level_dbm_), "anchor_walk": int(self.anchor_walk_),
@@ -365,14 +343,9 @@ class GraphSLAM(LatentModel):
     @classmethod
     def _load_state(cls, arrays, meta):
         model = super()._load_state(arrays, meta)
-        model.train_heard_ = np.asarray(arrays["train_heard"], bool)
-        model.pdr_positions_ = np.asarray(arrays["pdr_positions"], float)
-        for name in ("heading_offset", "translation", "step_scale", "heading_drift",
-                     "closure_similarity", "closure_distance"):
-            setattr(model, name + "_", np.asarray(arrays[name], float))
-        model.closures_ = np.asarray(arrays["closures"], np.int64).reshape(-1, 2)
-        model.closure_accepted_ = np.asarray(arrays["closure_accepted"], bool)
-        model.walk_component_ = np.asarray(arrays["walk_component"], np.int64)
+        for name, dtype in cls._SAVED:
+            setattr(model, name + "_", np.asarray(arrays[name], dtype))
+        model.closures_ = model.closures_.reshape(-1, 2)
         model.joined_ = model.walk_component_ == 0
         model.level_dbm_ = float(meta["model"]["level_dbm"])
         model.anchor_walk_ = int(meta["model"]["anchor_walk"])

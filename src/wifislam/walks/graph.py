@@ -41,7 +41,7 @@ from .factors import Between, ParameterPrior, Prior, Walkable, stack
 from .pose_graph import GAUGE_SD, relax_walks
 
 __all__ = ["WalkGraph", "WalkGraphSolution", "solve_walk_graph", "refine_placement",
-           "reference_walk", "start_table", "solve_on_plan", "track_points", "ODOMETRY_NOISE",
+           "reference_walk", "start_table", "start_from_positions", "solve_on_plan", "track_points", "ODOMETRY_NOISE",
            "FTOL", "PLAN_MAX_ROTATION_DEG"]
 
 #: the default ``odometry_noise``: the flexible walks' odometry edges have the PDR's own
@@ -274,6 +274,28 @@ def start_table(X, angles: dict, segment) -> np.ndarray:
     return start
 
 
+def start_from_positions(odo: Odometry, X0, anchor: int) -> np.ndarray:
+    """(W, 5) walk poses from starting positions ``X0`` (n, 2): each walk's PDR track rigidly
+    fitted to them (:func:`.tracks.rigid_fit`), then, where ``odo`` has anchors, the whole map
+    moved onto them (:func:`.vote.align_to_anchors`, Umeyama 1991)."""
+    from .tracks import rigid_fit
+    from .vote import align_to_anchors
+
+    seg = np.asarray(odo.segment)
+    P = odo.positions()
+    start = np.zeros((odo.n_walks, 5))
+    walks = np.unique(seg)
+    for w in walks:
+        rows = np.flatnonzero(seg == w)
+        start[w, 0], start[w, 1:3] = rigid_fit(P[rows], X0[rows])
+    if odo.n_anchors:
+        placed = WalkGraph(odo, np.zeros((0, 2), np.int64), anchor, start, 1.0, False, False)
+        X, start[:, 0] = align_to_anchors(placed.positions(start), start[:, 0], odo)
+        for w in walks:
+            start[w, 1:3] = X[np.flatnonzero(seg == w)[0]]
+    return start
+
+
 def refine_placement(odo: Odometry, X, angles: dict):
     """The pose graph of ``odo``'s walks and WiFi closures (``odo.closures``;
     :func:`solve_walk_graph` with its defaults: rigid walks with a step factor and a heading drift, then every scan its
@@ -336,19 +358,21 @@ def track_points(X, segment) -> np.ndarray:
 
 def solve_on_plan(odo: Odometry, pairs, anchor: int, solution: WalkGraphSolution, plan, *,
                   max_rotation_deg: float = PLAN_MAX_ROTATION_DEG, **solver):
-    """A solved walk graph put onto a floor plan (a :class:`~.floor_plan.FloorPlan`, the
-    user's): its map registered to the plan's walkable space
-    (:func:`~.floor_plan.register_to_plan`: a rotation within ``max_rotation_deg`` of the
+    """A solved walk graph put onto a floor plan (a :class:`~.floor_plan.FloorPlan` or its
+    file, the user's): its map registered to the plan's walkable space
+    (:func:`~.plan_registration.register_to_plan`: a rotation within ``max_rotation_deg`` of the
     map's own (magnetic) frame, a translation and a scale, no mirror), then the graph solved
     again from there with a :class:`.factors.Walkable` factor on every scan (weight
     :data:`~.floor_plan.WALKABLE_WEIGHT`, cap :data:`~.floor_plan.WALKABLE_CAP_M`) in place of
     the gauge. ``solver``: :func:`solve_walk_graph`'s settings.
 
     Returns ``(solution, odometry, registration)``: the map in the plan's frame, the odometry
-    scaled by the registration's scale, the :class:`~.floor_plan.PlanRegistration`.
+    scaled by the registration's scale, the :class:`~.plan_registration.PlanRegistration`.
     """
-    from .floor_plan import WALKABLE_CAP_M, WALKABLE_WEIGHT, register_to_plan
+    from .floor_plan import WALKABLE_CAP_M, WALKABLE_WEIGHT, as_floor_plan
+    from .plan_registration import register_to_plan
 
+    plan = as_floor_plan(plan)
     reg = register_to_plan(track_points(solution.positions, odo.segment), plan,
                            max_rotation_deg=max_rotation_deg)
     odo = dataclasses.replace(odo, displacements=np.asarray(odo.displacements) * reg.scale,
