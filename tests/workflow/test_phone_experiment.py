@@ -18,6 +18,8 @@ from wifislam.workflow.experiment import (PHONE_METHODS, is_phone_data, run_phon
                                           run_phone_groups)
 from wifislam.workflow.experiment.phones import load_phone_groups
 
+from phone_files import write_inertial  # simulated walks as a user's files
+
 #: the methods of the simulated run: one WiFi-only GP model, the no-fit shape limit, the pose
 #: graph and the fused model (wifi-bgplvm is the same code path as wifi-dglvm; left out for time)
 SIM_METHODS = ["wifi-dglvm", "pdr-walk", "graphslam", "dglvm-odometry"]
@@ -27,17 +29,6 @@ def _walks():
     return simulate(laps=0.6, n_traces=3, seed=0, imu=True, speed=1.0, concatenate=False)
 
 
-def _write_inertial(streams, path):
-    lines = ["time,sensor,x,y,z,w"]
-    for name, s in streams.present().items():
-        for t, v in zip(s.times, s.values):
-            if name == "orientation":  # stored (w, x, y, z); the CSV has x, y, z, w
-                lines.append(f"{t:.17g},{name},{v[1]:.17g},{v[2]:.17g},{v[3]:.17g},{v[0]:.17g}")
-            else:
-                lines.append(f"{t:.17g},{name},{v[0]:.17g},{v[1]:.17g},{v[2]:.17g},")
-    path.write_text("\n".join(lines) + "\n")
-
-
 @pytest.fixture(scope="module")
 def sim_folder(tmp_path_factory):
     """A folder of 3 simulated phone walks: walk.csv (WiFi, truth) + walk.imu.csv each."""
@@ -45,7 +36,7 @@ def sim_folder(tmp_path_factory):
     folder.mkdir()
     for k, walk in enumerate(_walks()):
         write_wide_csv(walk, folder / f"walk{k}.csv")
-        _write_inertial(walk.inertial[0], folder / f"walk{k}.imu.csv")
+        write_inertial(walk.inertial[0], folder / f"walk{k}.imu.csv")
     return folder
 
 

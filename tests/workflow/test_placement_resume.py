@@ -12,18 +12,9 @@ from wifislam.data.export import write_wide_csv
 from wifislam.data.simulator import simulate
 from wifislam.workflow import placement_file
 
+from phone_files import write_inertial  # simulated walks as a user's files
+
 FAST = ["--inducing", "15", "--max-iter", "20", "--quiet"]
-
-
-def _write_inertial(streams, path):
-    lines = ["time,sensor,x,y,z,w"]
-    for name, s in streams.present().items():
-        for t, v in zip(s.times, s.values):
-            if name == "orientation":  # stored (w, x, y, z); the CSV has x, y, z, w
-                lines.append(f"{t:.17g},{name},{v[1]:.17g},{v[2]:.17g},{v[3]:.17g},{v[0]:.17g}")
-            else:
-                lines.append(f"{t:.17g},{name},{v[0]:.17g},{v[1]:.17g},{v[2]:.17g},")
-    path.write_text("\n".join(lines) + "\n")
 
 
 @pytest.fixture(scope="module")
@@ -35,7 +26,7 @@ def floor(tmp_path_factory):
     for k, walk in enumerate(simulate(seed=1, laps=0.15, n_traces=6, imu=True, speed=1.0,
                                       concatenate=False)):
         write_wide_csv(walk, folder / f"walk{k}.csv")
-        _write_inertial(walk.inertial[0], folder / f"walk{k}.imu.csv")
+        write_inertial(walk.inertial[0], folder / f"walk{k}.imu.csv")
     return folder
 
 
