@@ -269,3 +269,29 @@ def test_ipin_walks_anchored_at_landmarks_land_on_the_building(shared_data, tmp_
 
     rc, _, err = run(capsys, "export", run_dir, "--signal-maps", tmp_path / "g")
     assert rc == 2 and "no signal model" in err and "graphslam" in err
+
+
+def test_a_plan_in_its_floor_frame(tmp_path):
+    """--plan-frame floor reads the plan as ``fit --floor-plan`` does (the floor's own metre
+    frame), the default for a run fitted on a plan."""
+    import math
+
+    from wifislam.walks.floor_plan import EARTH_RADIUS_M
+    from wifislam.workflow.export import MapFrame, _fitted_on_plan, read_floor_plan
+
+    deg = math.degrees(1.0 / EARTH_RADIUS_M)  # degrees of latitude per metre
+    lon = lambda x: 10.0 + x * deg / math.cos(math.radians(50.0 + 20 * deg))  # noqa: E731
+    ring = [[lon(x), 50.0 + y * deg] for x, y in ((0, 0), (60, 0), (60, 40), (0, 40), (0, 0))]
+    plan = tmp_path / "geojson_map.json"
+    plan.write_text(json.dumps({"type": "FeatureCollection", "features": [
+        {"type": "Feature", "properties": {},
+         "geometry": {"type": "Polygon", "coordinates": [ring]}}]}))
+    rings = read_floor_plan(plan, "floor", MapFrame("local", "m"))
+    assert len(rings) == 1 and rings[0][0] == "polygon"
+    assert rings[0][1].min(0) == pytest.approx([0, 0], abs=0.05)
+    assert rings[0][1].max(0) == pytest.approx([60, 40], abs=0.05)
+    run = tmp_path / "run"
+    run.mkdir()
+    assert not _fitted_on_plan(run)
+    (run / "model.json").write_text(json.dumps({"settings": {"floor_plan": str(plan)}}))
+    assert _fitted_on_plan(run)

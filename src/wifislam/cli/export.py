@@ -25,9 +25,11 @@ EXAMPLES_EXPORT = """
         "local" or "latent"): a GIS will not place them. --origin local never converts.
 
         Floor plan (--floor-plan, with --geojson): its polygons are drawn under the walks in
-        OUT_plan.png. Supported frames only: WGS-84 lon/lat (--plan-frame wgs84, the default;
-        the map must be georeferenced as above) or already in the map's metres (--plan-frame
-        map). No fitting of a plan onto a map: a warning says when the two do not overlap.
+        OUT_plan.png. Supported frames only: WGS-84 lon/lat (--plan-frame wgs84; the map must be
+        georeferenced as above), already in the map's metres (--plan-frame map), or the plan's
+        own floor frame (--plan-frame floor, the default for a run fitted with 'fit
+        --floor-plan', whose map is in that frame). No fitting of a plan onto a map here: a
+        warning says when the two do not overlap.
 
         --signal-maps DIR (bgplvm, dglvm): per AP map_<AP>.csv (x,y,mean_dbm,sd_dbm per cell)
         and map_<AP>.png, and signal_maps.npz (x (gx,), y (gy,), mean, sd (n_aps, gy, gx),
@@ -86,9 +88,10 @@ def register(add) -> None:
                         "western origin: --origin=-33.87,151.21")
     p.add_argument("--floor-plan", metavar="PLAN.geojson",
                    help="draw this plan's polygons under the trajectory in OUT_plan.png")
-    p.add_argument("--plan-frame", choices=["wgs84", "map"], default="wgs84",
-                   help="the plan's coordinates: wgs84 lon/lat (default; needs a georeferenced "
-                        "map) or map (the map's metre frame)")
+    p.add_argument("--plan-frame", choices=["wgs84", "map", "floor"], default=None,
+                   help="the plan's coordinates: wgs84 lon/lat (needs a georeferenced map), map "
+                        "(the map's metre frame) or floor (the plan's own floor frame, that of a "
+                        "run fitted with --floor-plan); default floor for such a run, else wgs84")
     p.add_argument("--signal-maps", metavar="DIR",
                    help="write each AP's signal map as CSV + PNG, and all in one NPZ, into DIR")
     p.add_argument("--ap", nargs="+", action="extend", metavar="ID",

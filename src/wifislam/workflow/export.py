@@ -339,13 +339,14 @@ def plan_path_for(geojson_path: PathLike) -> Path:
 
 
 def export_geojson(run_dir: PathLike, path: PathLike, origin: Origin = None,
-                   floor_plan: PathLike | None = None, plan_frame: str = "wgs84",
+                   floor_plan: PathLike | None = None, plan_frame: str | None = None,
                    force: bool = False) -> Path:
     """Write the run's trajectory and scans as GeoJSON (:func:`geojson_features`) to ``path``.
 
     ``origin``: the frame, as :func:`map_frame` takes it (None: automatic). ``floor_plan``: a
     GeoJSON plan to draw under the trajectory in ``OUT_plan.png`` (:func:`draw_floor_plan`,
-    ``plan_frame`` "wgs84" or "map"). Written atomically; an existing output is an error unless
+    ``plan_frame`` "wgs84", "map" or "floor"; None: "floor" for a run fitted on a floor plan,
+    ``fit --floor-plan``, else "wgs84"). Written atomically; an existing output is an error unless
     ``force``. Returns ``path``.
     """
     from .run_folder import recover
@@ -356,6 +357,8 @@ def export_geojson(run_dir: PathLike, path: PathLike, origin: Origin = None,
     _refuse_existing(outputs, force)
     frame = map_frame(run_dir, origin)
     table = read_latent_csv(run_dir / "latent.csv")
+    if plan_frame is None:
+        plan_frame = "floor" if _fitted_on_plan(run_dir) else "wgs84"
     plan = read_floor_plan(floor_plan, plan_frame, frame) if floor_plan is not None else None
     write_text(path, json.dumps(geojson_features(table, frame), allow_nan=False) + "\n")
     if plan is not None:
@@ -382,20 +385,38 @@ def _rings(geometry) -> list[tuple[str, np.ndarray]]:
     return []
 
 
+def _fitted_on_plan(run_dir: Path) -> bool:
+    """Whether the run's model was fitted on a floor plan (its ``floor_plan`` setting)."""
+    try:
+        settings = json.loads((run_dir / "model.json").read_text(encoding="utf-8"))["settings"]
+    except (OSError, ValueError, KeyError, TypeError):
+        return False
+    return isinstance(settings, dict) and settings.get("floor_plan") is not None
+
+
 def read_floor_plan(path: PathLike, plan_frame: str,
                     frame: MapFrame) -> list[tuple[str, np.ndarray]]:
     """The polygons and lines of a GeoJSON floor plan, in the map's metre frame.
 
     ``plan_frame``: "wgs84" (RFC 7946 lon, lat degrees: converted with the frame's origin, so the
-    map must be georeferenced) or "map" (already in the map's x, y metres). Only a map in metres
-    can take a plan. Returns ``[(kind "polygon" | "line", (k, 2) metres)]``.
+    map must be georeferenced), "map" (already in the map's x, y metres) or "floor" (the floor's
+    own frame of :func:`wifislam.walks.floor_plan.read_floor_plan`, the frame of a map fitted
+    with ``fit --floor-plan``). Only a map in metres can take a plan. Returns
+    ``[(kind "polygon" | "line", (k, 2) metres)]``.
     """
     path = Path(path)
-    if plan_frame not in ("wgs84", "map"):
-        raise WifiSlamError(f"the plan's frame must be 'wgs84' or 'map', got {plan_frame!r}")
+    if plan_frame not in ("wgs84", "map", "floor"):
+        raise WifiSlamError(f"the plan's frame must be 'wgs84', 'map' or 'floor', got "
+                            f"{plan_frame!r}")
     if frame.units != "m":
         raise WifiSlamError("the run's map is in latent units, not metres: a floor plan cannot "
                             "be put under it")
+    if plan_frame == "floor":
+        from ..walks.floor_plan import read_floor_plan as read_plan
+
+        plan = read_plan(path)
+        return [("polygon", ring) for polygons in (plan.floor, plan.obstacles)
+                for rings in polygons for ring in rings]
     if plan_frame == "wgs84" and frame.kind != "wgs84":
         raise WifiSlamError(f"the plan {path.name} is in WGS-84 but the map is not "
                             f"georeferenced ({frame.source}): give --origin LAT,LON, the map "
