@@ -819,3 +819,16 @@ def test_localization_counts_agree_with_the_command_line(loop):
     texts = [t.get_text() for t in ax.get_legend().get_texts()]
     assert "estimate: nearest training scan's ground truth" in texts
     assert fig.axes[1].get_title() == "error CDF of 25 scans with ground truth"
+
+
+def test_trajectory_draws_the_floor_plan_under_the_map(loop):
+    truth, t, z, _ = loop
+    square = np.array([[-50.0, -50], [50, -50], [50, 50], [-50, 50], [-50, -50]])
+    shop = square / 5.0
+    fig = F.plot_trajectory(z, t, truth, plan=[square, shop])
+    ax = fig.axes[0]
+    drawn = [p for p in ax.patches if p.get_zorder() == 0]
+    assert len(drawn) == 2  # both rings, under the walk (zorder 0)
+    assert not [p for p in fig.axes[1].patches if p.get_zorder() == 0]  # not on the truth panel
+    assert len([p for p in F.plot_trajectory(z, t, truth).axes[0].patches
+                if p.get_zorder() == 0]) == 0

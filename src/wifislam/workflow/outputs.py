@@ -215,6 +215,18 @@ def _objective_name(method: str) -> str:
     return "objective" if info is None else info.objective
 
 
+def _plan_rings(model):
+    """The rings of the floor plan the model was fitted on (``floor_plan``), or None."""
+    path = getattr(model, "floor_plan", None)
+    if path is None:
+        return None
+    from ..walks.floor_plan import as_floor_plan
+
+    plan = as_floor_plan(path)
+    return [ring for polygons in (plan.floor, plan.obstacles) for rings in polygons
+            for ring in rings]
+
+
 def draw_fit_figures(out: Path, model, trace: ScanTrace, summary: FitSummary,
                      diagnosis=None) -> None:
     """``trajectory.png`` (the training map, aligned over the truth when known, with the fit's
@@ -255,7 +267,7 @@ def draw_fit_figures(out: Path, model, trace: ScanTrace, summary: FitSummary,
                                   title=title, segment=trace.segment,
                                   segment_names=list(trace.segment_names),
                                   axis_labels=axis_labels(model), ate=ate, anchors=anchors,
-                                  floor=getattr(trace, "floor", None),
+                                  floor=getattr(trace, "floor", None), plan=_plan_rings(model),
                                   unjoined=() if diagnosis is None else
                                   np.flatnonzero(~diagnosis.joined).tolist(),
                                   **(dict(map_label="map (metres)",

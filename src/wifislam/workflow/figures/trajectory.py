@@ -97,6 +97,7 @@ def plot_trajectory(
     alignment: str = "after similarity alignment",
     unjoined=(),
     floor=None,
+    plan=None,
 ) -> Figure:
     """Latent trajectory of a fit, and its alignment to the ground truth when that is known.
 
@@ -143,6 +144,9 @@ def plot_trajectory(
         ``index[i]`` of ``latent_2d`` was anchored at ``xy[i]`` (the map's frame, which is then
         the truth's). Drawn as black crosses in both panels, each joined to its scan's estimate,
         and named in the legend. None or empty: no anchors.
+    plan : list of (k, 2) arrays, optional
+        The polygon rings of a floor plan in the map's frame (a map fitted on the plan), drawn
+        under the map panel. None: no plan.
     floor : (n,) array, optional
         Floor number of each scan (``ScanTrace.floor``; NaN or None where unknown). When the
         drawn scans are on two or more floors, each panel becomes one panel per floor (ascending,
@@ -185,6 +189,8 @@ def plot_trajectory(
     fig, axes = _new_figure(1 if truth is None else 2, width=4.6 if truth is None else 8.8,
                             height=4.6)  # fmt: skip
     ax = axes[0]
+    for ring in plan or ():  # the floor plan under the map (a map in its frame)
+        ax.fill(ring[:, 0], ring[:, 1], facecolor="0.93", edgecolor="0.6", lw=0.4, zorder=0)
     handles = []  # legend below the panels: lines, markers; the walks have their own key
     if key.n == 1:
         _draw_latent(fig, ax, z[keep], t[keep], None, time_label)
