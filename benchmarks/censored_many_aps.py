@@ -6,22 +6,22 @@ Timed (jitted; value, and value + gradient w.r.t. the latent means and variances
 inducing inputs), all at the same point (below), q = 2 (the odometry DGLVM on phones), m = 50:
 
 * ``fill``: the dense, unmasked collapsed bound with "not heard" filled with -92 dBm
-  (preprocessing "uw-classic"; :func:`wifislam.models.bound.collapsed_bound` without a mask);
+  (preprocessing "uw-classic"; :func:`wifislam.models.gp.bound.collapsed_bound` without a mask);
 * ``censored``: today's :class:`wifislam.models.gp.Censored` (the per-AP masked bound and the
-  Gauss-Hermite not-heard term of :mod:`wifislam.models.not_heard`), with the mask a fit passes at
-  this n (:func:`wifislam.models.bound.mask_for_fit`: the dense 0/1 array below 2,000 scans);
-  ``censored, blocks`` the same with the mask's blocks (:func:`~wifislam.models.bound.mask_blocks`);
+  Gauss-Hermite not-heard term of :mod:`wifislam.models.gp.not_heard`), with the mask a fit passes at
+  this n (:func:`wifislam.models.gp.bound.mask_for_fit`: the dense 0/1 array below 2,000 scans);
+  ``censored, blocks`` the same with the mask's blocks (:func:`~wifislam.models.gp.bound.mask_blocks`);
 * ``augmented``: :class:`wifislam.models.gp.CensoredAugmented` (the same model by data
-  augmentation, :func:`wifislam.models.not_heard.augmented_bound`), with 1 and 2 sweeps, and
+  augmentation, :func:`wifislam.models.gp.not_heard.augmented_bound`), with 1 and 2 sweeps, and
   ``augmented, q(U) held``: 1 sweep with ``refit=False`` (q(U) the threshold fill's optimum, not
   re-optimised: one product fewer);
 * ``local``: ``CensoredAugmented(local_depth=not_heard.FAR_DEPTH)``
-  (:func:`wifislam.models.not_heard.local_bound`): the held form with the not-heard cells
+  (:func:`wifislam.models.gp.not_heard.local_bound`): the held form with the not-heard cells
   outside their scan's block of 32 (APs no scan of the block heard) held at a fixed q
-  (:func:`~wifislam.models.not_heard.local_cells`), so the per-cell work is on 27 % of the cells.
+  (:func:`~wifislam.models.gp.not_heard.local_cells`), so the per-cell work is on 27 % of the cells.
 
 The point: signals by preprocessing "censored" ((rssi + 85) / 15), each walk's sensitivity
-(:func:`~wifislam.models.not_heard.sensitivities`); latent means the scans' ground-truth positions
+(:func:`~wifislam.models.gp.not_heard.sensitivities`); latent means the scans' ground-truth positions
 (interpolated between waypoints) standardised, variances 0.05-0.1, inducing inputs at 50 random
 scans; kernel variance 1, length scales 1, noise 0.1, miss rate 0.05, Kuu jitter 1e-6 (relative).
 Only the timing depends on the point, not on fitting anything (no test data is used to choose
@@ -56,8 +56,9 @@ jax.config.update("jax_enable_x64", True)
 
 from wifislam import data as wdata  # noqa: E402
 from wifislam.data.preprocess import Preprocessing  # noqa: E402
-from wifislam.models import gp, not_heard  # noqa: E402
-from wifislam.models.bound import collapsed_bound, mask_blocks, mask_for_fit  # noqa: E402
+from wifislam.models import gp
+from wifislam.models.gp import not_heard  # noqa: E402
+from wifislam.models.gp.bound import collapsed_bound, mask_blocks, mask_for_fit  # noqa: E402
 
 FLOOR = "/work/shared/data/ilc1_site1_F1/imu_wifi"
 JITTER = 1e-6

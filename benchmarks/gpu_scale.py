@@ -5,9 +5,9 @@ this times, on JAX's default device (the GPU where one is installed) and on the 
 (``jax.devices("cpu")``):
 
 * ``bound v+g``: jitted value and gradient (w.r.t. mu, S, Z) of the unmasked collapsed bound
-  (:func:`wifislam.models.bound.collapsed_bound`), median of ``--repeats`` calls after compiling;
+  (:func:`wifislam.models.gp.bound.collapsed_bound`), median of ``--repeats`` calls after compiling;
 * ``masked v+g``: the same with a mask (a simulated floor: each scan hears its ``--heard``
-  strongest APs, default 60 of 300) as :func:`wifislam.models.bound.mask_blocks`;
+  strongest APs, default 60 of 300) as :func:`wifislam.models.gp.bound.mask_blocks`;
 * ``fit``: a DGLVM fit of ``--fit-iters`` L-BFGS iterations (default 20; ``latent_dim=2``,
   ``num_inducing=100``, dynamics prior, diversity (minibatch estimate), ``solver="lbfgs"``,
   ``init_noise_iters=0``, ``tol=0``) on the same floor's full RSSI matrix (``uw-classic``: not
@@ -70,7 +70,7 @@ import numpy as np  # noqa: E402
 from wifislam._jax import jax, jnp  # noqa: E402
 from wifislam.data.trace import ScanTrace  # noqa: E402
 from wifislam.models.dglvm import DGLVM
-from wifislam.models.bound import collapsed_bound, mask_blocks  # noqa: E402
+from wifislam.models.gp.bound import collapsed_bound, mask_blocks  # noqa: E402
 
 
 def floor(n, p, heard, seed=0):

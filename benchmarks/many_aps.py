@@ -10,16 +10,16 @@ functions (closing over them lets XLA constant-fold the products at compile time
 Timed, for each m in ``--m`` (default 50 and 100): value, and value + gradient (w.r.t. mu, S, Z),
 of
 
-* ``unmasked``: :func:`wifislam.models.bound.collapsed_bound` without a mask (dense Y, same n, p);
+* ``unmasked``: :func:`wifislam.models.gp.bound.collapsed_bound` without a mask (dense Y, same n, p);
 * ``masked, before``: the implementation before the masked bound's rewrite (kept below as :func:`_old_masked_bound`:
   the dense per-AP psi2 ``M^T psi2_rows``, ``jax.lax.map`` Choleskies and solves, differentiated
   by JAX through the loops);
 * ``masked, dense``: the current code with a traced mask array (no block structure: the dense
   psi2, the hand-written per-AP log-det gradient);
-* ``masked, blocks``: the current code with :func:`wifislam.models.bound.mask_blocks` (blocks of
+* ``masked, blocks``: the current code with :func:`wifislam.models.gp.bound.mask_blocks` (blocks of
   consecutive scans, each touching only the APs it heard; the block loop also accumulates
   psi1^T Y, the counts and ||y_j||^2 per AP, so no (n, p) product is dense);
-* with ``--breakdown``, its two halves: ``blocks: loop`` (:func:`wifislam.models.kernels.
+* with ``--breakdown``, its two halves: ``blocks: loop`` (:func:`wifislam.models.gp.kernels.
   masked_psi_blocked`) and ``blocks: per-AP`` (whitening by L, the per-AP Cholesky loop, traces;
   from the loop's outputs).
 
@@ -47,7 +47,7 @@ reached. Why, by operation counts: the unmasked bound is one (m, n) by (n, p) pr
 multiply-adds (5e8 at m = 50); the exact masked psi2 needs m (m + 1) / 2 per observed (scan, AP)
 pair, nnz m^2 / 2 = 1.3e9 at m = 50 (2.5x) and 5e9 at m = 100 (5x), before any padding; blocks
 of 32 scans are 36 % dense (so 2.8x that), and smaller blocks, denser, were slower (smaller
-products, one accumulator update per block; see :func:`wifislam.models.bound.mask_blocks`). The
+products, one accumulator update per block; see :func:`wifislam.models.gp.bound.mask_blocks`). The
 per-AP part is p (2 m^3 + m^3 / 3) forward (whitening, Cholesky), about n m p itself at m = 50
 and 4 n m p at m = 100, and roughly twice that backward. Factoring Kuu + psi2_j / sigma2 without
 whitening would halve it but was measured 1e-9 relative off (not exact enough).
@@ -88,8 +88,8 @@ for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
 import numpy as np  # noqa: E402
 
 from wifislam._jax import jax, jnp  # noqa: E402
-from wifislam.models import bound as _bound, kernels  # noqa: E402
-from wifislam.models.bound import collapsed_bound, mask_blocks  # noqa: E402
+from wifislam.models.gp import bound as _bound, kernels  # noqa: E402
+from wifislam.models.gp.bound import collapsed_bound, mask_blocks  # noqa: E402
 from wifislam.models.constants import LOG2PI  # noqa: E402
 
 

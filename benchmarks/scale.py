@@ -31,7 +31,7 @@ start; a trace of n scans is the first n scans of ceil(n / 600) walks. Traces ar
 
 Measured 2026-12-15 on this repository's 2-core machine, shared with other jobs (``load avg``).
 After the signals stayed on the host (only each batch's rows on the device; the fitted model's
-terms and posterior streamed over chunks, ``bound.streaming_stats``):
+terms and posterior streamed over chunks, ``gp.bound.streaming_stats``):
 
 | part | solver | n | per epoch / iteration | fit total | peak RSS | RSS, trace loaded | load |
 |---|---|---|---|---|---|---|---|

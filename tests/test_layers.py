@@ -32,8 +32,9 @@ def _layer(module: str) -> str:
     return "base"
 
 
-def _imports(path: Path, module: str):
-    """(line, imported module) of every import statement in the file, resolved to absolute."""
+def _imports(path: Path, module: str, names: bool = False):
+    """(line, imported module) of every import statement in the file, resolved to absolute;
+    ``names``: ``from a import b`` also yields ``a.b`` (b may be a module)."""
     tree = ast.parse(path.read_text(encoding="utf-8"))
     is_pkg = path.name == "__init__.py"
     for node in ast.walk(tree):
@@ -53,6 +54,9 @@ def _imports(path: Path, module: str):
                     yield node.lineno, f"{target}.{alias.name}"
             else:
                 yield node.lineno, target
+                if names:
+                    for alias in node.names:
+                        yield node.lineno, f"{target}.{alias.name}"
 
 
 def _modules():
@@ -101,3 +105,41 @@ def test_walks_need_no_jax():
             if target.split(".")[0] in ("jax", "optax") or target == "wifislam._jax":
                 bad.append(f"{path.relative_to(PACKAGE)}:{line} imports {target}")
     assert not bad, "the walks layer imports JAX:\n" + "\n".join(bad)
+
+
+#: the estimators and solvers of the models layer: :mod:`wifislam.models.gp` (the GP
+#: mathematics and the objective's terms) sits below them and imports none of them
+ESTIMATORS = ["dglvm", "map_gplvm", "isomap", "graphslam", "fingerprinting", "base", "svi",
+              "fitting", "fit"]
+
+
+def _estimator_imports(path: Path, module: str) -> list[str]:
+    """The estimator or solver modules (:data:`ESTIMATORS`) that a module imports."""
+    out = []
+    for line, target in _imports(path, module, names=True):
+        parts = target.split(".")
+        if parts[:2] == ["wifislam", "models"] and len(parts) > 2 and parts[2] in ESTIMATORS:
+            found = f"{path.name}:{line} imports wifislam.models.{parts[2]}"
+            out += [] if found in out else [found]
+    return out
+
+
+def test_gp_below_estimators():
+    """No module of ``wifislam.models.gp`` imports an estimator or a solver (lazily neither)."""
+    bad = []
+    for path, module in _modules():
+        if module == "wifislam.models.gp" or module.startswith("wifislam.models.gp."):
+            bad += _estimator_imports(path, module)
+    assert not bad, "the GP layer imports an estimator or solver:\n" + "\n".join(bad)
+
+
+def test_the_checker_sees_gp_importing_an_estimator(tmp_path):
+    """The check itself can fail: gp modules importing the DGLVM and the solvers are caught."""
+    fake = tmp_path / "wifislam" / "models" / "gp" / "x.py"
+    fake.parent.mkdir(parents=True)
+    fake.write_text("from .. import dglvm\nfrom ..fit.lbfgs import minimize\n"
+                    "from . import bound\nfrom ..odometry import rotate\n"
+                    "def f():\n    from ...models import svi\n")
+    found = _estimator_imports(fake, "wifislam.models.gp.x")
+    assert [f.split(" imports ")[1] for f in found] == [
+        "wifislam.models.dglvm", "wifislam.models.fit", "wifislam.models.svi"]

@@ -12,7 +12,7 @@ import pytest
 
 from wifislam._jax import jax, jnp
 from wifislam.models import batched
-from wifislam.models.bound import collapsed_bound, sparse_posterior
+from wifislam.models.gp.bound import collapsed_bound, sparse_posterior
 from wifislam.models.map_gplvm import gp_log_marginal
 
 

@@ -12,7 +12,8 @@ from wifislam._jax import jax, jnp
 from wifislam.data.simulator import simulate
 from wifislam.evaluation.metrics import absolute_trajectory_error
 from wifislam.errors import WifiSlamError
-from wifislam.models import diversity, gp
+from wifislam.models import gp
+from wifislam.models.gp import diversity
 from wifislam.models.dglvm import DGLVM, BayesianGPLVM
 
 
@@ -232,7 +233,7 @@ def test_time_budget_spent_by_the_first_stage_is_reported_as_such(walk, monkeypa
 
 
 def test_motion_prior_straightens_the_walk(walk, dglvm, tmp_path):
-    from wifislam.models import priors
+    from wifislam.models.gp import priors
     from wifislam.models.persistence import load_model, save_model
 
     model = DGLVM(latent_dim=2, num_inducing=30, diversity=0.01, dynamics=True, max_iter=300,

@@ -1,4 +1,4 @@
-"""The collapsed Bayesian GPLVM bound (wifislam.models.bound).
+"""The collapsed Bayesian GPLVM bound (wifislam.models.gp.bound).
 
 * Against GPy 1.15 at the reference fixture (q = 2 and q = 10, jitter 1e-8 absolute on Kuu).
 * Against an independent numpy implementation of the Titsias-Lawrence form on small cases.
@@ -13,10 +13,10 @@ import numpy as np
 import pytest
 
 from wifislam._jax import jax
-from wifislam.models.bound import collapsed_bound as _collapsed_bound
-from wifislam.models.bound import predict_f as _predict_f
-from wifislam.models.bound import sparse_posterior as _sparse_posterior
-from wifislam.models.priors import kl_standard_normal
+from wifislam.models.gp.bound import collapsed_bound as _collapsed_bound
+from wifislam.models.gp.bound import predict_f as _predict_f
+from wifislam.models.gp.bound import sparse_posterior as _sparse_posterior
+from wifislam.models.gp.priors import kl_standard_normal
 from gradcheck import bound_args, fd_check as _fd_check
 
 # One compilation per shape instead of op-by-op dispatch (much faster for repeated calls); the
@@ -280,7 +280,7 @@ def test_masked_sparse_posterior_equals_per_ap_posteriors():
 def test_streamed_statistics_give_the_bound_and_the_posterior(masked):
     """The bound and the posterior from statistics summed over chunks of scans (the last one
     padded; NaN where not heard) equal the one-pass functions."""
-    from wifislam.models.bound import bound_from_stats, posterior_from_stats, streaming_stats
+    from wifislam.models.gp.bound import bound_from_stats, posterior_from_stats, streaming_stats
 
     rng = np.random.default_rng(5)
     n, p, m, q = 90, 5, 7, 2

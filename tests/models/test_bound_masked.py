@@ -18,8 +18,8 @@ import numpy as np
 import pytest
 
 from wifislam._jax import jax, jnp
-from wifislam.models import kernels
-from wifislam.models.bound import collapsed_bound, mask_blocks, sparse_posterior
+from wifislam.models.gp import kernels
+from wifislam.models.gp.bound import collapsed_bound, mask_blocks, sparse_posterior
 from wifislam.models.constants import LOG2PI
 from gradcheck import bound_args, fd_check
 from test_batched import _batched_linalg
@@ -257,7 +257,7 @@ def test_mask_for_fit_uses_blocks_only_where_they_pay(monkeypatch):
     many scans that each hear a few of many APs; the bound is the same either way."""
     import numpy as np
 
-    from wifislam.models import bound
+    from wifislam.models.gp import bound
 
     rng = np.random.default_rng(0)
     n, p = 400, 60

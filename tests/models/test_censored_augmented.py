@@ -5,9 +5,10 @@ import pytest
 from scipy import integrate, stats
 
 from wifislam._jax import jax, jnp
-from wifislam.models import gp, not_heard
-from wifislam.models.bound import collapsed_bound, sparse_posterior
-from wifislam.models.kernels import psi1
+from wifislam.models import gp
+from wifislam.models.gp import not_heard
+from wifislam.models.gp.bound import collapsed_bound, sparse_posterior
+from wifislam.models.gp.kernels import psi1
 
 from gradcheck import bound_args, fd_check
 

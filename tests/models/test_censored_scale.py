@@ -7,9 +7,10 @@ import pytest
 from scipy import integrate, stats
 
 from wifislam._jax import jax, jnp
-from wifislam.models import gp, not_heard
-from wifislam.models.bound import collapsed_bound, sparse_posterior
-from wifislam.models.kernels import psi1, psi2, rbf_ard
+from wifislam.models import gp
+from wifislam.models.gp import not_heard
+from wifislam.models.gp.bound import collapsed_bound, sparse_posterior
+from wifislam.models.gp.kernels import psi1, psi2, rbf_ard
 
 from gradcheck import bound_args, fd_check
 from test_censored_augmented import _case, one_ap_exact  # the same small problems

@@ -1,4 +1,4 @@
-"""The diversity prior (wifislam.models.diversity): R (eq. 13) and log det R.
+"""The diversity prior (wifislam.models.gp.diversity): R (eq. 13) and log det R.
 
 Independent checks: R against direct numerical integration of the probability product kernel
 (eq. 8, rho = 1, normalised as eq. 12); log det R against the reference fixture and eigenvalues;
@@ -12,8 +12,8 @@ import scipy.integrate
 from gradcheck import fd_check as _fd_check
 
 from wifislam._jax import jax, jnp
-from wifislam.models import diversity
-from wifislam.models.diversity import DIVERSITY_JITTER, block_partition
+from wifislam.models.gp import diversity
+from wifislam.models.gp.diversity import DIVERSITY_JITTER, block_partition
 
 # jitted once per shape (op-by-op dispatch of these is slow); the tests share shapes
 log_R = jax.jit(diversity.log_R)

@@ -1,4 +1,4 @@
-"""The RBF-ARD kernel and its psi statistics (wifislam.models.kernels).
+"""The RBF-ARD kernel and its psi statistics (wifislam.models.gp.kernels).
 
 Independent checks: the kernel against the literal formula (eq. 3), psi0/psi1/psi2 against Monte
 Carlo estimates under q(X) (tolerance from the Monte Carlo standard error), the chunked and
@@ -9,8 +9,8 @@ import numpy as np
 import pytest
 
 from wifislam._jax import jnp
-from wifislam.models import kernels
-from wifislam.models.kernels import _psi2_rows, psi0, psi1, psi2, psi_statistics, rbf_ard
+from wifislam.models.gp import kernels
+from wifislam.models.gp.kernels import _psi2_rows, psi0, psi1, psi2, psi_statistics, rbf_ard
 from gradcheck import fd_check as _fd_check
 
 
@@ -113,7 +113,7 @@ def test_chunked_psi2_equals_unchunked(chunk):
 
 def test_default_chunking_for_large_n_matches_explicit(monkeypatch):
     # n * m (m + 1) / 2 > PSI2_CHUNK_ELEMENTS triggers chunking by default (lowered here)
-    import wifislam.models.kernels as kernels
+    import wifislam.models.gp.kernels as kernels
 
     monkeypatch.setattr(kernels, "PSI2_CHUNK_ELEMENTS", 2**14)
     rng = np.random.default_rng(5)

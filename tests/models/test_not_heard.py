@@ -1,15 +1,15 @@
-"""The censored "not heard" likelihood (wifislam.models.not_heard, preprocessing "censored")."""
+"""The censored "not heard" likelihood (wifislam.models.gp.not_heard, preprocessing "censored")."""
 
 import numpy as np
 import pytest
 from scipy import integrate, stats
 
 from wifislam._jax import jnp
-from wifislam.models import not_heard
+from wifislam.models.gp import not_heard
 from wifislam.models import odometry as odo
 from wifislam.walks.odometry import Odometry
 from wifislam.models import gp
-from wifislam.models.bound import bound_stats, posterior_from_stats, predict_f
+from wifislam.models.gp.bound import bound_stats, posterior_from_stats, predict_f
 
 from gradcheck import fd_check
 

@@ -1,4 +1,4 @@
-"""Priors on X (wifislam.models.priors): the KL to N(0, I) and the OU dynamics prior.
+"""Priors on X (wifislam.models.gp.priors): the KL to N(0, I) and the OU dynamics prior.
 
 Independent checks: the OU KL against a dense-covariance computation; the dynamics log density
 against scipy; gradients against central differences. The diversity term: test_diversity.py.
@@ -10,8 +10,8 @@ import scipy.stats
 from gradcheck import fd_check as _fd_check
 
 from wifislam._jax import jax
-from wifislam.models import priors
-from wifislam.models.priors import kl_standard_normal, ou_coefficients
+from wifislam.models.gp import priors
+from wifislam.models.gp.priors import kl_standard_normal, ou_coefficients
 
 # jitted once per shape (op-by-op dispatch of these is slow); the tests share shapes
 kl_dynamics = jax.jit(priors.kl_dynamics)

@@ -13,7 +13,7 @@ from wifislam.errors import WifiSlamError
 from wifislam.evaluation.metrics import absolute_trajectory_error
 from wifislam.models import gp, svi
 from wifislam.models.dglvm import DGLVM, BayesianGPLVM
-from wifislam.models.bound import collapsed_bound
+from wifislam.models.gp.bound import collapsed_bound
 from wifislam.models.fitting import FitProgress
 
 from gradcheck import fd_check

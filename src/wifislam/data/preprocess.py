@@ -19,7 +19,7 @@ Methods
 ``"censored"``
     As ``"missing"`` (``Y`` keeps ``NaN``), and the DGLVM and Bayesian GPLVM read a ``NaN`` as a
     censored reading: below the phone's sensitivity, or missed by the scan
-    (:mod:`wifislam.models.not_heard`); other methods treat it as missing. The phone default of
+    (:mod:`wifislam.models.gp.not_heard`); other methods treat it as missing. The phone default of
     the odometry models (:class:`~wifislam.models.dglvm.DGLVM` with ``odometry=True``) on at
     most ``MISSING_MAX_APS`` = 500 APs.
 ``"standardize"``

@@ -5,13 +5,13 @@ The DGLVM objective (DGLVM paper eq. 6, with the bound of its eqs. 18-26; the te
 
     F = sum_j F_j(q(X))  -  KL(q(X) || p(X))  +  lambda * log det R(q(X))  [- gamma * M(mu)]
 
-* ``sum_j F_j``: the collapsed sparse-GP bound (:func:`.bound.collapsed_bound`);
+* ``sum_j F_j``: the collapsed sparse-GP bound (:func:`.gp.bound.collapsed_bound`);
 * ``p(X)``: standard normal (DGLVM paper eq. 22) or the dynamics prior over scan times
-  (:func:`.priors.kl_dynamics`);
-* ``log det R``: the diversity prior (DGLVM paper eq. 13, :func:`.diversity.log_det_R`);
+  (:func:`.gp.priors.kl_dynamics`);
+* ``log det R``: the diversity prior (DGLVM paper eq. 13, :func:`.gp.diversity.log_det_R`);
   ``lambda = 0`` gives the plain Bayesian GPLVM (:class:`BayesianGPLVM`);
 * ``M``: optional, not in the paper: the motion prior on the mean walk
-  (:func:`.priors.motion_penalty`: few sharp turns, steady pace), weight ``gamma = motion_prior``
+  (:func:`.gp.priors.motion_penalty`: few sharp turns, steady pace), weight ``gamma = motion_prior``
   (0 by default).
 * odometry (``odometry=True``, q = 2, not in the paper): ``p(X)`` is the odometry prior of
   :mod:`.odometry`: the latent space is the floor in metres, each walk's positions follow its
@@ -42,10 +42,11 @@ from ..walks.graph import refine_placement
 from ..walks.odometry import HEADING_OFFSET_SD, Odometry
 from ..walks.placement import PLACEMENTS
 from ..walks.prepare import prepare_walks
-from . import diversity, gp, not_heard
+from . import gp
 from . import odometry as odo_prior
 from .base import PreparedData
-from .bound import (SparsePosterior, bound_from_stats, mask_for_fit, posterior_from_stats,
+from .gp import diversity, not_heard
+from .gp.bound import (SparsePosterior, bound_from_stats, mask_for_fit, posterior_from_stats,
                     predict_f, streaming_stats)
 from .gp.objective import negative_objective, prior_terms_jit, terms_at
 from .gp.parameters import unpack_jit
@@ -106,7 +107,7 @@ class DGLVM(GPLatentModel):
     preprocessing : a :class:`~wifislam.data.Preprocessing` or its method name; "auto"
         (default): "censored" with odometry on at most :data:`MISSING_MAX_APS` APs (an AP not
         heard is a reading below the walk's sensitivity, or one the scan missed:
-        :mod:`.not_heard`; "missing" where the stochastic solver fits), else "uw-classic" (the
+        :mod:`.gp.not_heard`; "missing" where the stochastic solver fits), else "uw-classic" (the
         per-AP bounds cost one m x m Cholesky per AP: 19 times the dense bound on a floor of
         ~2,000 APs). Measured with odometry (``benchmarks/odometry_maps.py``), IPIN 2023 median
         map ATE: -92 dBm fill 1.81 m, missing 1.43 m, censored 1.17 m; simulated mall floors
@@ -124,7 +125,7 @@ class DGLVM(GPLatentModel):
     min_ap_scans : drop APs heard in fewer training scans
     motion_prior : gamma, weight of the motion prior on the mean walk (not in the paper; 0 = off):
         ``gamma * (total turning / mean step + sum (step / mean step - 1)^2)``, see
-        :func:`.priors.motion_penalty`. 1.0 was chosen on simulated floors (train half, 6 seeds)
+        :func:`.gp.priors.motion_penalty`. 1.0 was chosen on simulated floors (train half, 6 seeds)
     odometry : the odometry prior (:mod:`.odometry`, needs ``latent_dim=2`` and inertial streams
         for every walk, ``trace.inertial``): latent positions in metres that follow each walk's
         pedestrian dead reckoning (:mod:`wifislam.walks.pdr`), with a learned heading offset,
@@ -374,7 +375,7 @@ class DGLVM(GPLatentModel):
 
     def _resolved_preprocessing(self, n_aps: int | None = None, n_scans: int | None = None):
         """``preprocessing="auto"``: with odometry on at most :data:`MISSING_MAX_APS` APs
-        (``n_aps``; None, before the fit, counts as at most), "censored" (:mod:`.not_heard`), or
+        (``n_aps``; None, before the fit, counts as at most), "censored" (:mod:`.gp.not_heard`), or
         "missing" where the stochastic solver fits ``n_scans`` scans (it has no censored
         term); else "uw-classic"."""
         spec = self.preprocessing
@@ -489,7 +490,7 @@ class DGLVM(GPLatentModel):
     @property
     def _censored(self) -> bool:
         """Whether the fit reads "not heard" as a censored reading (preprocessing "censored",
-        :mod:`.not_heard`)."""
+        :mod:`.gp.not_heard`)."""
         prep = getattr(self, "preprocessing_", None)
         return prep is not None and prep.method == "censored"
 
@@ -499,7 +500,7 @@ class DGLVM(GPLatentModel):
 
         * likelihood: where ``censored`` (preprocessing "censored" and readings not heard),
           :class:`.gp.Censored`, or above :data:`MISSING_MAX_APS` APs (``n_aps``) its local
-          bound (:class:`.gp.CensoredAugmented` with :data:`.not_heard.FAR_DEPTH`: the cost of
+          bound (:class:`.gp.CensoredAugmented` with :data:`.gp.not_heard.FAR_DEPTH`: the cost of
           the dense bound); else :class:`.gp.Gaussian`; with ``odometry``, each walk's signal
           offsets are taken out of its readings;
         * latent prior: :class:`.gp.Odometry` with ``odometry`` (its frame fixed by two or more
@@ -663,7 +664,7 @@ class DGLVM(GPLatentModel):
     def _streamed_aux(self, res, prep, small, odo, heard, objective, fixed_tau):
         """:meth:`_fitted_aux` of a stochastic fit without the (n, p) signals on the device: the
         data term from the bound's statistics streamed over chunks of scans
-        (:func:`.bound.streaming_stats`), the other terms from q(X) (O(n q)); ``small``:
+        (:func:`.gp.bound.streaming_stats`), the other terms from q(X) (O(n q)); ``small``:
         :meth:`_latent_data`."""
         jm = res.jitter_multiplier
         P = unpack_jit({k: jnp.asarray(v) for k, v in res.params.items()}, None)
@@ -681,7 +682,7 @@ class DGLVM(GPLatentModel):
 
     @staticmethod
     def _signal_stats(Y, mu, S, Z, variance, lengthscales, offset=None, heard=None):
-        """The bound's statistics (:func:`.bound.streaming_stats`) of signals ``Y`` (n, p), NaN
+        """The bound's statistics (:func:`.gp.bound.streaming_stats`) of signals ``Y`` (n, p), NaN
         where not heard, in chunks: no (n, p) array on the device."""
         missing = np.isnan(Y)
         mask = ~missing if missing.any() else None
@@ -765,7 +766,7 @@ class DGLVM(GPLatentModel):
     @property
     def miss_rate_(self) -> float | None:
         """With preprocessing "censored": the learned rate at which a scan misses an AP it
-        would hear (:mod:`.not_heard`); else None, and None too where every training scan heard
+        would hear (:mod:`.gp.not_heard`); else None, and None too where every training scan heard
         every AP (nothing was censored, so there was nothing to learn it from)."""
         self._check_fitted()
         raw = self.params_.get(not_heard.PARAM)

@@ -1,7 +1,7 @@
 """Test-time inference: q(x*) for new scans with the fitted model held fixed.
 
 For a new scan ``y*`` (observed APs ``O``) and ``q(x*) = N(m*, diag(s*))``, with q(U) fixed at the
-training optimum (``beta``, ``Kuu_inv``, ``Sigma_inv`` of :class:`.bound.SparsePosterior`), the
+training optimum (``beta``, ``Kuu_inv``, ``Sigma_inv`` of :class:`.gp.bound.SparsePosterior`), the
 bound is
 
     L(m*, s*) = sum_{j in O} E_{q(x*)} E_{q(u_j)} E_{p(f|u_j)} log N(y*_j | f, sigma2)  -  KL
@@ -26,12 +26,13 @@ from __future__ import annotations
 import numpy as np
 
 from .._jax import jax, jnp
-from . import gp, not_heard
+from . import gp
 from .back_constraints import nearest_signal
-from .bound import SparsePosterior
+from .gp import not_heard
+from .gp.bound import SparsePosterior
 from .constants import LOG2PI, VAR_FLOOR
 from .fitting import minimize
-from .kernels import _psi2_rows, psi1
+from .gp.kernels import _psi2_rows, psi1
 from .transforms import inverse_positive, positive
 
 __all__ = ["scan_expected_loglik", "expected_loglik", "negative_new_bound", "infer_latents"]
@@ -40,7 +41,7 @@ __all__ = ["scan_expected_loglik", "expected_loglik", "negative_new_bound", "inf
 def scan_expected_loglik(post: SparsePosterior, y, obs, m, s, threshold=None, eps=None):
     """Expected log-likelihood of one scan y (p,) with observed mask obs (p,) at q(x) = N(m, s);
     with ``threshold`` (p,) and ``eps`` (preprocessing "censored"), the APs not heard count too,
-    as readings below ``threshold`` or missed (:func:`.not_heard.censored_loglik`)."""
+    as readings below ``threshold`` or missed (:func:`.gp.not_heard.censored_loglik`)."""
     p1 = psi1(m[None], s[None], post.Z, post.variance, post.lengthscales)[0]  # (k,)
     k = post.Z.shape[0]
     p2 = _psi2_rows(m[None], s[None], post.Z, post.variance, post.lengthscales)[0].reshape(k, k)
@@ -65,7 +66,7 @@ def scan_expected_loglik(post: SparsePosterior, y, obs, m, s, threshold=None, ep
 
 def expected_loglik(post: SparsePosterior, Y, obs, m, s, censor=None):
     """:func:`scan_expected_loglik` summed over the scans (k, p) of ``Y``; ``censor``: None or
-    ``{"threshold": (k, p), "eps": ()}`` (:func:`.not_heard.new_scan_censoring`)."""
+    ``{"threshold": (k, p), "eps": ()}`` (:func:`.gp.not_heard.new_scan_censoring`)."""
     if censor is None:
         per_scan = jax.vmap(scan_expected_loglik, in_axes=(None, 0, 0, 0, 0))
         return jnp.sum(per_scan(post, Y, obs, m, s))

@@ -12,7 +12,7 @@ with the three constraints of Ferris et al. (2007), as the DGLVM paper's section
   DGLVM paper eq. 3, so
   ``log p(Y | X) = sum_j log N(y_j | 0, K + sigma2 I)`` — exact, through one Cholesky, for
   ``n <= full_gp_max_n``. Above that the Titsias (2009) collapsed SGPR bound replaces it (the
-  Bayesian GPLVM bound :func:`.bound.collapsed_bound` with zero latent variances is exactly that
+  Bayesian GPLVM bound :func:`.gp.bound.collapsed_bound` with zero latent variances is exactly that
   bound for a deterministic X), with learned inducing inputs Z initialised by k-means.
   Missing readings (NaN-aware preprocessing): each AP's Gaussian is over the scans that heard it
   (one n x n Cholesky per AP: ~0.6 s per evaluation at n = 215, p = 30; the sparse bound is
@@ -22,7 +22,7 @@ with the three constraints of Ferris et al. (2007), as the DGLVM paper's section
   optimised instead of X, and a new scan is placed directly at ``K_y(y*, Y_train) A``.
 * **location -> location**: a dynamics prior over the scan times. Ferris et al. put a Gaussian on
   consecutive displacements; here the Gauss-Markov (Ornstein-Uhlenbeck) chain of
-  :func:`.priors.dynamics_log_density`, whose increments are, for ``dt << tau``, Gaussian
+  :func:`.gp.priors.dynamics_log_density`, whose increments are, for ``dt << tau``, Gaussian
   displacements with variance ``~ 2 dt / tau`` (a random walk), and whose N(0, 1) marginals fix the
   overall scale of X.
 
@@ -59,16 +59,17 @@ import numpy as np
 from .._jax import jax, jnp
 from ..data.trace import ScanTrace
 from ..errors import WifiSlamError
-from . import batched, priors
+from . import batched
+from .gp import priors
 from .back_constraints import nearest_signal
 from .base import PreparedData
-from .bound import collapsed_bound, mask_for_fit, sparse_posterior
+from .gp.bound import collapsed_bound, mask_for_fit, sparse_posterior
 from .constants import LOG2PI, PREDICTIVE_VAR_FLOOR
 from .fitting import FitProgress, minimize
 from .gp_base import (PARAMS, GPLatentModel, constrain, initial_variances, latent_means,
                       unconstrain)
 from .init import check_init, initial_latents, kmeans_inducing
-from .kernels import rbf_ard
+from .gp.kernels import rbf_ard
 
 __all__ = ["GPLVMWiFiSLAM", "MapSettings", "gp_log_marginal", "map_objective"]
 
@@ -125,7 +126,7 @@ def map_objective(params, data, *, jitter, sparse, prior, K_bc=None, timescale=N
                   tied_scale=None):
     """The terms of the MAP objective: ``{"loglik": log p(Y|X) (or its SGPR bound), "prior": log p(X)}``.
 
-    prior : "dynamics" (:func:`.priors.dynamics_log_density` with ``timescale`` (q,)),
+    prior : "dynamics" (:func:`.gp.priors.dynamics_log_density` with ``timescale`` (q,)),
         "gaussian" (N(0, I)) or "none".
     """
     P = _unpack(params, K_bc, tied_scale)

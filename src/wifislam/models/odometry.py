@@ -58,7 +58,7 @@ More changes in the signal model of an odometry model (in the objective's ``data
   walk (started at the truth, it drifted to 2.6 m off, median of 7 routes; with ``c`` 1.4 m);
 * **censored readings**: the estimator's ``preprocessing="auto"`` is "censored" with odometry
   on at most :data:`.dglvm.MISSING_MAX_APS` APs: an AP not heard is a reading below the walk's
-  own sensitivity, or one the scan missed (:mod:`.not_heard`), not a -92 dBm reading (the IPIN
+  own sensitivity, or one the scan missed (:mod:`.gp.not_heard`), not a -92 dBm reading (the IPIN
   phones differ by ~7 dB, so the fill value would be a phone-dependent reading) and not nothing
   (on simulated floors that lost the map information "not heard" carries); above, the per-AP
   bound costs too much;
@@ -354,7 +354,7 @@ def infer_latents_odometry(model, data, odo: Odometry | None = None, max_iter: i
                                  heard_mask(model.preprocessing_, Y))
         params0.update({k: jnp.asarray(v) for k, v in
                         initial_walk_params(odo.n_walks, Y.shape[1]).items()})
-    from .not_heard import new_scan_censoring, signal_level
+    from .gp.not_heard import new_scan_censoring, signal_level
 
     Yj = jnp.asarray(np.where(obs, Y - signal_level(model), 0.0))
     obs_j = jnp.asarray(obs & ok[:, None])

@@ -1,7 +1,7 @@
 """Stochastic variational fitting of the Bayesian GPLVM / DGLVM: minibatches of scans, memory
 independent of n.
 
-The collapsed bound (:mod:`.bound`) eliminates q(U) optimally, which couples every scan: each
+The collapsed bound (:mod:`.gp.bound`) eliminates q(U) optimally, which couples every scan: each
 L-BFGS step touches all n of them. Keeping q(U) explicit (Hensman, Fusi & Lawrence 2013,
 "Gaussian processes for big data", eqs. 3-4, applied to the Bayesian GPLVM's psi statistics of
 Titsias & Lawrence 2010) makes the bound a sum over scans, which a minibatch estimates without
@@ -30,7 +30,7 @@ statistics ``psi1_B`` (b, m) and ``psi2_i`` (m, m) per scan, ``Psi2~_i = L^-1 ps
                          + a_j^T Psi2~_i a_j + tr(Psi2~_i S_v)
 
 Summed over the batch without a mask this needs only ``sum_i psi2_i`` (m, m) (computed in chunks,
-:func:`.kernels.psi2`); with a mask, ``sum_i M_ij psi2_i`` per AP (p, m, m), ``batch * p * m^2``
+:func:`.gp.kernels.psi2`); with a mask, ``sum_i M_ij psi2_i`` per AP (p, m, m), ``batch * p * m^2``
 flops, and ``sum_i n_i psi2_i`` (``n_i`` the APs scan i heard) for the S_v term. Memory per step:
 O(batch * m + p * m^2) (plus the chunk of psi2 rows), independent of n.
 
@@ -41,16 +41,16 @@ filled with random stretches again), seeded by (seed, epoch). Per batch:
 
 * the data term is scaled by ``n / batch_size``; KL(q(U)) and the prior of the odometry's per-walk
   parameters enter once per step (they are global);
-* the dynamics prior (the OU chain, :func:`.priors.kl_dynamics`) and the odometry prior
+* the dynamics prior (the OU chain, :func:`.gp.priors.kl_dynamics`) and the odometry prior
   (:func:`.odometry.kl_odometry`) are evaluated on the batch's stretches, scaled by ``n / batch``.
   **Approximation:** each stretch is a chain of its own, so the transitions across stretch
   boundaries are dropped. For the OU prior, a stretch's first scan then has the stationary N(0, I)
   marginal, which is the exact marginal prior of the stretch (Markov chain); for the odometry
   random walk, a stretch's first scan gets the walk-start prior N(0, START_SD^2 I) (broad: 100 m).
   About one transition in ``stretch`` is lost per epoch, at a different place every epoch;
-* the motion prior (:func:`.priors.motion_penalty`) is the batch's penalty (its mean step length
+* the motion prior (:func:`.gp.priors.motion_penalty`) is the batch's penalty (its mean step length
   from the batch), scaled by ``n / batch``;
-* the diversity term is the block estimate of log det R (:func:`.diversity.log_det_R_blocks`)
+* the diversity term is the block estimate of log det R (:func:`.gp.diversity.log_det_R_blocks`)
   on the batch, in blocks of at most 256 of its scans (each block a few contiguous stretches, so
   neighbouring scans repel each other more than under the random blocks of the full-batch fit),
   scaled by ``n / batch``;
@@ -107,8 +107,8 @@ from .fitting import FitProgress, FitResult
 from .gp.objective import Objective
 from .gp.parameters import unpack
 from .gp.penalties import MINIBATCH_BLOCK
-from .bound import bound_stats, streaming_stats
-from .kernels import psi1 as _psi1, psi2 as _psi2, rbf_ard
+from .gp.bound import bound_stats, streaming_stats
+from .gp.kernels import psi1 as _psi1, psi2 as _psi2, rbf_ard
 
 __all__ = ["expected_loglik", "kl_qu", "uncollapsed_bound", "optimal_qu", "streaming_qu",
            "qu_from_chol", "chol_to_raw", "epoch_batches", "batch_links", "SviConfig", "fit_svi",
@@ -157,7 +157,7 @@ _LOCAL_KEYS = ("mu", "S")
 
 
 def _chol_kuu(Z, variance, lengthscales, kuu_jitter):
-    """Lower Cholesky factor of ``Kuu + kuu_jitter I`` (as :mod:`.bound` uses)."""
+    """Lower Cholesky factor of ``Kuu + kuu_jitter I`` (as :mod:`.gp.bound` uses)."""
     Kuu = rbf_ard(Z, Z, variance, lengthscales)
     return jnp.linalg.cholesky(Kuu + kuu_jitter * jnp.eye(Z.shape[0], dtype=Kuu.dtype))
 
@@ -243,7 +243,7 @@ def uncollapsed_bound(Y, mu, S, Z, variance, lengthscales, noise, kuu_jitter, q_
                       mask=None):
     """The data term of the uncollapsed bound over all scans given: expected log-likelihood minus
     KL(q(U) || p(U)) (Hensman, Fusi & Lawrence 2013 eq. 4 with psi statistics). It is at most
-    :func:`.bound.collapsed_bound` and equals it at the optimal q(U) without a mask
+    :func:`.gp.bound.collapsed_bound` and equals it at the optimal q(U) without a mask
     (:func:`optimal_qu`). Shapes as :func:`expected_loglik`."""
     return (expected_loglik(Y, mu, S, Z, variance, lengthscales, noise, kuu_jitter, q_mean,
                             q_chol, mask) - kl_qu(q_mean, q_chol))
@@ -286,7 +286,7 @@ def _optimal_from_stats(L, noise, p1y, p2, p2n=None, n_out=None):
 
 def optimal_qu(Y, mu, S, Z, variance, lengthscales, noise, kuu_jitter, mask=None):
     """The optimal whitened q(U) for q(X) over all scans given: ``(q_mean (m, p), q_chol (m, m))``
-    (see :func:`_optimal_from_stats`), from :func:`.bound.bound_stats`. Shapes as
+    (see :func:`_optimal_from_stats`), from :func:`.gp.bound.bound_stats`. Shapes as
     :func:`expected_loglik`."""
     L = _chol_kuu(Z, variance, lengthscales, kuu_jitter)
     st = bound_stats(Y, mu, S, Z, variance, lengthscales,
@@ -299,7 +299,7 @@ def optimal_qu(Y, mu, S, Z, variance, lengthscales, noise, kuu_jitter, mask=None
 def streaming_qu(Y, mu, S, Z, variance, lengthscales, noise, kuu_jitter, mask=None,
                  chunk: int = 2048, offset=None, heard=None):
     """:func:`optimal_qu` in one streaming pass over chunks of ``chunk`` scans
-    (:func:`.bound.streaming_stats`): memory O(chunk (m + p) + p m^2) whatever n is (Y, mu, S may
+    (:func:`.gp.bound.streaming_stats`): memory O(chunk (m + p) + p m^2) whatever n is (Y, mu, S may
     be numpy arrays; NaN in Y where ``mask`` is 0 are ignored). ``offset`` (n, p) or (n,) with
     ``heard`` (n, p): the signals are ``Y - offset * heard`` (the odometry's signal offsets,
     :func:`.odometry.offset_signals`), formed chunk by chunk."""

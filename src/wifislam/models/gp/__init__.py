@@ -14,6 +14,17 @@
   pytree: arrays and weights as leaves, configuration as static aux data);
 * :mod:`.parameters`: :func:`unpack`, the constrained parameters every term reads.
 
+The GP mathematics the terms are made of (functions of arrays, no estimator):
+
+* :mod:`.kernels`: the ARD RBF kernel and its psi statistics under q(X);
+* :mod:`.bound`: the collapsed sparse-GP bound (Titsias & Lawrence 2010) and the optimal q(U);
+* :mod:`.not_heard`: an AP not heard as a censored reading (the censored likelihood and bounds);
+* :mod:`.priors`: the KL terms of the latent priors and the motion penalty;
+* :mod:`.diversity`: the diversity prior ``log det R`` (DGLVM paper eq. 13).
+
+Nothing here imports an estimator (:mod:`wifislam.models.dglvm` and the others) or a solver
+(:mod:`wifislam.models.fit`): the estimators compose these terms, the solvers optimise them.
+
 A new term is one new module defining a :func:`term` class and one line below exporting it;
 :meth:`~wifislam.models.dglvm.DGLVM.build_objective` is where an estimator's settings become
 terms (a subclass may add its own).

@@ -3,9 +3,9 @@
 q(X) = prod_i N(mu_i, diag S_i) (``P["mu"]``, ``P["S"]``, each (n, q)). Each prior's
 ``terms`` gives ``{"kl": KL(q(X) || p(X))}`` (nats), subtracted from the objective:
 
-* :class:`StandardNormal`: p(X) = N(0, I) (DGLVM paper eq. 22; :func:`..priors.kl_standard_normal`);
+* :class:`StandardNormal`: p(X) = N(0, I) (DGLVM paper eq. 22; :func:`.priors.kl_standard_normal`);
 * :class:`Dynamics`: the Ornstein-Uhlenbeck prior over the scan times of each walk, time scales
-  learned (``P["timescale"]``) or fixed (:func:`..priors.kl_dynamics`);
+  learned (``P["timescale"]``) or fixed (:func:`.priors.kl_dynamics`);
 * :class:`Odometry`: each walk's positions (metres) follow its dead reckoning, rotated, scaled
   and drifting by the walk's parameters (:func:`..odometry.kl_odometry`); also
   ``"odometry_prior"`` = ``-log p(theta, s, omega)`` of those parameters
@@ -17,7 +17,8 @@ q(X) = prod_i N(mu_i, diag S_i) (``P["mu"]``, ``P["S"]``, each (n, q)). Each pri
 from __future__ import annotations
 
 from ..._jax import jnp
-from .. import odometry, priors
+from .. import odometry
+from . import priors
 from .terms import Term, static, term
 
 __all__ = ["StandardNormal", "Dynamics", "Odometry", "DiagonalNormal"]
@@ -40,7 +41,7 @@ class StandardNormal(_KL):
 
 @term
 class Dynamics(_KL):
-    """The OU dynamics prior over scan times (:func:`..priors.kl_dynamics`).
+    """The OU dynamics prior over scan times (:func:`.priors.kl_dynamics`).
 
     timescale : (q,) fixed time scales in seconds, or None for the learned ``P["timescale"]``
 

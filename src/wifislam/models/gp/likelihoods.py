@@ -2,12 +2,12 @@
 
 * :class:`Gaussian`: every heard reading ``y_ij = f_j(x_i) + e``, ``e ~ N(0, sigma2)``; the
   term is the collapsed sparse-GP bound (Titsias & Lawrence 2010 eq. 14; DGLVM paper eqs. 18-26)
-  from the statistics of :func:`..bound.bound_stats`, per AP where readings are missing.
+  from the statistics of :func:`.bound.bound_stats`, per AP where readings are missing.
 * :class:`Censored`: :class:`Gaussian` plus the APs a scan did not hear, each a reading below
-  its walk's sensitivity or a miss (:func:`..not_heard.censored_loglik`, :mod:`..not_heard`).
+  its walk's sensitivity or a miss (:func:`.not_heard.censored_loglik`, :mod:`.not_heard`).
 * :class:`CensoredAugmented`: the same model as :class:`Censored`, its not-heard readings as
-  latent ones with a variational q (:func:`..not_heard.augmented_bound`, and with
-  ``local_depth`` :func:`..not_heard.local_bound`): one shared q(U) covariance, about the dense
+  latent ones with a variational q (:func:`.not_heard.augmented_bound`, and with
+  ``local_depth`` :func:`.not_heard.local_bound`): one shared q(U) covariance, about the dense
   bound's cost, for floors with thousands of APs.
 * :class:`Predictive`: new scans' expected log-likelihood under the fitted q(U) held fixed
   (:func:`..inference.expected_loglik`), with the censored not-heard term when the model has it:
@@ -21,8 +21,9 @@ censoring threshold too.
 from __future__ import annotations
 
 from ..._jax import jnp
-from .. import not_heard, odometry
-from ..bound import MaskBlocks, SparsePosterior, bound_from_stats, bound_stats
+from .. import odometry
+from . import not_heard
+from .bound import MaskBlocks, SparsePosterior, bound_from_stats, bound_stats
 from .terms import Term, static, term
 
 __all__ = ["Gaussian", "Censored", "CensoredAugmented", "Predictive"]
@@ -38,7 +39,7 @@ class _Collapsed(Term):
     """What :class:`Gaussian` and :class:`Censored` share: the collapsed bound."""
 
     def _bound(self, P, data):
-        """(statistics, bound) of the heard readings (:func:`..bound.bound_stats`)."""
+        """(statistics, bound) of the heard readings (:func:`.bound.bound_stats`)."""
         Y = _signals(data["Y"], P, data, self.walk_offsets)
         kern = (P["Z"], P["variance"], P["lengthscales"])
         st = bound_stats(Y, P["mu"], P["S"], *kern, data.get("mask"))
@@ -56,7 +57,7 @@ class Gaussian(_Collapsed):
     walk_offsets : take each walk's signal offsets out of its readings (odometry models)
 
     Reads ``data``: ``Y`` (n, p) (0 where not heard), optional ``mask`` (n, p) 0/1 or a
-    :class:`..bound.MaskBlocks`, and with ``walk_offsets`` ``odometry`` (``walk``, ``heard``).
+    :class:`.bound.MaskBlocks`, and with ``walk_offsets`` ``odometry`` (``walk``, ``heard``).
     ``terms`` -> ``{"data": F}`` (nats), added to the objective.
     """
 
@@ -71,11 +72,11 @@ class Gaussian(_Collapsed):
 class Censored(_Collapsed):
     """:class:`Gaussian` plus the not-heard readings as censored ones: their expected
     log-likelihood ``E log(eps + (1 - eps) Phi((s_i - f_ij) / sigma))`` and ``log(1 - eps)`` for
-    each heard one (:func:`..not_heard.censored_loglik`), ``s_i`` the walk's sensitivity (less its
+    each heard one (:func:`.not_heard.censored_loglik`), ``s_i`` the walk's sensitivity (less its
     signal offsets), ``eps`` the learned miss rate (``P[not_heard.PARAM]``).
 
     Reads ``data`` as :class:`Gaussian` plus ``mask`` (required) and ``censor_s`` (n,) each scan's
-    walk sensitivity (:func:`..not_heard.sensitivities`). ``terms`` -> ``{"data": F + censored}``.
+    walk sensitivity (:func:`.not_heard.sensitivities`). ``terms`` -> ``{"data": F + censored}``.
     """
 
     jitter: object = 1e-6
@@ -110,7 +111,7 @@ def _censor_threshold(P, data, heard, walk_offsets):
 
 @term
 class CensoredAugmented(Term):
-    """The model of :class:`Censored` by data augmentation (:func:`..not_heard.augmented_bound`):
+    """The model of :class:`Censored` by data augmentation (:func:`.not_heard.augmented_bound`):
     each not-heard reading a latent one below the walk's sensitivity (or missed), with a
     variational q; the collapsed bound of the completed matrix (one psi2 shared by every AP, as
     the -92 dBm fill's) in place of the per-AP bound and the Gauss-Hermite sums. A lower bound on
@@ -119,14 +120,14 @@ class CensoredAugmented(Term):
 
     jitter : Kuu jitter relative to the kernel variance
     walk_offsets : take each walk's signal offsets out of its readings and thresholds
-    sweeps : fixed-point sweeps of the not-heard readings' q (:data:`..not_heard.AUGMENTED_SWEEPS`)
+    sweeps : fixed-point sweeps of the not-heard readings' q (:data:`.not_heard.AUGMENTED_SWEEPS`)
     refit : re-optimise q(U) after the last sweep (the default); False keeps the q(U) of the
         previous readings (the threshold fill at one sweep): a looser bound, one (m, n) by
-        (n, p) product and the moments of q(y*) cheaper (:func:`..not_heard.augmented_bound`)
+        (n, p) product and the moments of q(y*) cheaper (:func:`.not_heard.augmented_bound`)
     local_depth : None, or the depth (noise standard deviations below the threshold) of the
         fixed q(y*) of the not-heard readings far from where their AP was heard, the others'
-        q adapted as with ``sweeps=1, refit=False`` (:func:`..not_heard.local_bound`; reads
-        ``data["censor_cells"]``, :func:`..not_heard.local_cells`; ``sweeps`` and ``refit``
+        q adapted as with ``sweeps=1, refit=False`` (:func:`.not_heard.local_bound`; reads
+        ``data["censor_cells"]``, :func:`.not_heard.local_cells`; ``sweeps`` and ``refit``
         are not read)
 
     Reads ``data`` as :class:`Censored` (any ``mask``: only its 0/1 array is read), and
@@ -169,8 +170,8 @@ class CensoredAugmented(Term):
 class Predictive(Term):
     """New scans' expected log-likelihood with the fitted q(U) (``posterior``) held fixed.
 
-    posterior : the fitted model's :class:`..bound.SparsePosterior`
-    censor : None, or ``{"threshold": (k, p), "eps": ()}`` (:func:`..not_heard.new_scan_censoring`)
+    posterior : the fitted model's :class:`.bound.SparsePosterior`
+    censor : None, or ``{"threshold": (k, p), "eps": ()}`` (:func:`.not_heard.new_scan_censoring`)
     walk_offsets : the new walks' own signal offsets (``P["odo_offset"]``, ...) are taken out of
         their readings and thresholds
 

@@ -2,9 +2,9 @@
 the KL, each a function of q(X) alone.
 
 * :class:`Diversity`: ``+ lambda * log det R(q(X))``, the diversity prior (DGLVM paper eq. 13;
-  :func:`..diversity.log_det_R`, or its block estimate :func:`..diversity.log_det_R_blocks`);
+  :func:`.diversity.log_det_R`, or its block estimate :func:`.diversity.log_det_R_blocks`);
 * :class:`Motion`: ``- gamma * M(mu)``, the motion prior on the mean walk (not in the paper:
-  few sharp turns, steady pace; :func:`..priors.motion_penalty`);
+  few sharp turns, steady pace; :func:`.priors.motion_penalty`);
 * :class:`Closures`: ``- C(mu)``, the WiFi loop closures' robust negative log-likelihood at the
   latent means (metres; the pose graph's closure factor, :mod:`wifislam.walks.graph`); on a minibatch
   :class:`MinibatchClosures`.
@@ -16,7 +16,7 @@ import numpy as np
 
 from ..._jax import jax, jnp
 from ...walks import closures
-from .. import diversity, priors
+from . import diversity, priors
 from .terms import Term, term
 
 __all__ = ["Diversity", "Motion", "Closures", "MinibatchClosures"]
@@ -32,7 +32,7 @@ class Diversity(Term):
     weight : lambda (the paper: 0.01)
     jitter : added to the unit diagonal of R before its Cholesky
     blocks : None (exact, O(n^3)) or (k, b) scan indices of random blocks, -1 padding
-        (:func:`..diversity.block_partition`): the block estimate
+        (:func:`.diversity.block_partition`): the block estimate
 
     ``terms`` -> ``{"logdet_R": log det R}``. On a minibatch of b scans: blocks of at most
     :data:`MINIBATCH_BLOCK` of its scans (contiguous stretches), scaled by n / b.
@@ -63,7 +63,7 @@ class Diversity(Term):
 @term
 class Motion(Term):
     """``gamma * M(mu)``: ``M = total turning / mean step + sum (step / mean step - 1)^2`` of
-    each walk's mean path (:func:`..priors.motion_penalty`).
+    each walk's mean path (:func:`.priors.motion_penalty`).
 
     weight : gamma (0 keeps the term reported but out of the objective)
 

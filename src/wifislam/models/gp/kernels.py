@@ -22,7 +22,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .._jax import jax, jnp
+from ..._jax import jax, jnp
 
 __all__ = ["rbf_ard", "psi0", "psi1", "psi2", "psi2_blocked", "masked_psi_blocked",
            "psi_statistics",
@@ -216,7 +216,7 @@ def masked_psi_blocked(mu, S, Z, variance, lengthscales, weights, scan_blocks, a
 def psi2_blocked(mu, S, Z, variance, lengthscales, weights, scan_blocks, ap_blocks):
     """``psi2(mu, S, Z, variance, lengthscales, weights)`` (k, m, m) for sparse ``weights``, summing
     only the (scan block, AP) pairs that can be non-zero (:func:`masked_psi_blocked`, whose
-    ``scan_blocks`` and ``ap_blocks`` these are; :func:`wifislam.models.bound.mask_blocks` makes
+    ``scan_blocks`` and ``ap_blocks`` these are; :func:`wifislam.models.gp.bound.mask_blocks` makes
     them for a mask with locality: an AP is heard in one part of the floor, the scans of a block
     are close to each other, so a block touches a fraction of the APs)."""
     upper = masked_psi_blocked(mu, S, Z, variance, lengthscales, weights, scan_blocks,

@@ -27,7 +27,7 @@ heard sets are grouped into blocks and each block only touches the APs it heard
 ``psi1^T Y``, the counts and ``||y_j||^2`` per AP from the block's gathered readings, so no
 (n, p) array is formed or multiplied densely. Per AP, psi2_j is whitened by ``L`` (two (p m, m)
 products) and ``log|B_j|`` and ``c_j`` come from one ``jax.lax.map`` loop (a Cholesky and a
-triangular solve per AP, plus a triangular inverse under ``jax.grad``; see :mod:`.batched` for
+triangular solve per AP, plus a triangular inverse under ``jax.grad``; see :mod:`..batched` for
 why a loop) with a hand-written gradient (:func:`_logdet_quad`). Factoring ``Kuu + psi2_j /
 sigma2`` directly instead (no whitening, about half the per-AP work) was measured ~1e-9 relative
 off the whitened value at cond(Kuu) ~ 2e7, so it is not used.
@@ -37,10 +37,10 @@ off the whitened value at cond(Kuu) ~ 2e7, so it is not used.
 :func:`collapsed_bound` is :func:`bound_from_stats` of :func:`bound_stats`, and
 :func:`sparse_posterior` is :func:`posterior_from_stats` of the same. Because the statistics add,
 :func:`streaming_stats` covers any number of scans in chunks (the device holds one chunk): the
-stochastic fit (:mod:`.svi`) evaluates its fitted model and its posterior that way.
+stochastic fit (:mod:`..svi`) evaluates its fitted model and its posterior that way.
 
 ``kuu_jitter`` is added to the diagonal of Kuu (absolute; the estimators pass their ``jitter``
-setting times the kernel variance, see :class:`.dglvm.DGLVM`).
+setting times the kernel variance, see :class:`..dglvm.DGLVM`).
 """
 
 from __future__ import annotations
@@ -49,9 +49,9 @@ import dataclasses
 
 import numpy as np
 
-from .._jax import jax, jnp
-from . import batched
-from .constants import LOG2PI, PREDICTIVE_VAR_FLOOR
+from ..._jax import jax, jnp
+from .. import batched
+from ..constants import LOG2PI, PREDICTIVE_VAR_FLOOR
 from .kernels import psi1 as _psi1, psi2 as _psi2
 from .kernels import masked_psi_blocked as _masked_psi_blocked, _symmetric_from_upper
 from .kernels import rbf_ard
@@ -174,7 +174,7 @@ def _chol_solve_one(B, r):
 @jax.custom_vjp
 def _logdet_quad(B, r):
     """``(log|B_k|, r_k^T B_k^-1 r_k)`` (each (k,)) for SPD ``B`` (k, m, m) and ``r`` (k, m), by
-    Cholesky, one matrix at a time (``jax.lax.map``, see :mod:`.batched`). Value only: a Cholesky
+    Cholesky, one matrix at a time (``jax.lax.map``, see :mod:`..batched`). Value only: a Cholesky
     factor and one triangular solve per matrix. Gradient by hand: ``d log|B| = B^-1``,
     ``d r^T B^-1 r = -a a^T`` (``dB``) and ``2 a`` (``dr``) with ``a = B^-1 r``: no
     differentiation through the loop."""
@@ -345,7 +345,7 @@ def streaming_stats(Y, mu, S, Z, variance, lengthscales, mask=None, chunk: int =
     O(chunk (m + p) + p m^2) whatever n is; ``Y``, ``mu``, ``S`` may be host (numpy) arrays, NaN in
     ``Y`` where ``mask`` is 0. ``offset`` (n, p) (or (n,): one per scan) with ``heard`` (n, p):
     the signals are ``Y - offset * heard`` (the odometry's signal offsets of each scan's walk,
-    :func:`.odometry.signal_offsets`), formed chunk by chunk.
+    :func:`..odometry.signal_offsets`), formed chunk by chunk.
     Under a mask each chunk's per-AP psi2 is the dense product (``chunk p m^2``)."""
     n, p = Y.shape
     chunk = max(1, min(int(chunk), n))

@@ -17,8 +17,8 @@ The diversity prior (DGLVM paper eqs. 7-13, ``log det R``) is in :mod:`.diversit
 
 from __future__ import annotations
 
-from .._jax import jnp
-from .constants import LOG2PI
+from ..._jax import jnp
+from ..constants import LOG2PI
 
 __all__ = ["dynamics_log_density", "kl_dynamics", "kl_standard_normal", "motion_penalty",
            "ou_coefficients"]

@@ -12,7 +12,7 @@ than a reading does. The two classic treatments are the ends of one scale:
 
 ``"censored"`` says what "not heard" is: the reading the phone would have made fell below its
 sensitivity, or the scan missed the AP. With ``y_ij = f_j(x_i) + o_ij + e``, ``e ~ N(0, sigma2)``
-(``o_ij`` the walk's signal offsets, :func:`.odometry.signal_offsets`, zero without odometry):
+(``o_ij`` the walk's signal offsets, :func:`..odometry.signal_offsets`, zero without odometry):
 
     p(not heard_ij) = eps + (1 - eps) Phi((s_i - o_ij - f_j(x_i)) / sigma)
     p(y_ij heard)   = (1 - eps) N(y_ij | f_j(x_i) + o_ij, sigma2)
@@ -53,23 +53,23 @@ not-heard terms. :func:`local_bound` (``augmented_bound(sweeps=1, refit=False)``
 not-heard cells far from where their AP was heard held at a fixed q, :func:`local_cells`) does
 per-cell work on the cells near the heard ones alone: at ``n p`` ~ 4e6 with 14 % heard about 27 %
 of the cells, and one dense product, as the -92 dBm fill's bound
-(``benchmarks/censored_many_aps.py`` times them). They are :class:`.gp.CensoredAugmented`.
+(``benchmarks/censored_many_aps.py`` times them). They are :class:`..gp.CensoredAugmented`.
 """
 
 from __future__ import annotations
 
 import numpy as np
 
-from .._jax import jax, jnp
+from ..._jax import jax, jnp
 from .bound import BoundStats, _chol_kuu, _tri, posterior_from_stats
-from .constants import LOG2PI
+from ..constants import LOG2PI
 from .kernels import _psi2_rows_upper, psi1, psi2
 
 __all__ = ["PARAM", "INITIAL_MISS_RATE", "GH_NODES", "AUGMENTED_SWEEPS", "FAR_DEPTH",
            "sensitivities", "miss_rate", "f_moments", "censored_loglik", "augmented_bound",
            "local_cells", "local_bound", "new_scan_censoring", "signal_level"]
 
-#: the parameter of the miss rate, ``eps = sigmoid(miss_logit)`` (free, :data:`.gp_base.PARAMS`)
+#: the parameter of the miss rate, ``eps = sigmoid(miss_logit)`` (free, :data:`..gp_base.PARAMS`)
 PARAM = "miss_logit"
 
 #: eps at the start of a fit
@@ -121,7 +121,7 @@ def f_moments(st: BoundStats, mu, S, Z, variance, lengthscales, noise, kuu_jitte
     """(mean, var), each (n, p): the mean and variance of ``f_j(x_i)`` under ``q(x_i) q(U_j)``,
     ``q(U)`` the optimum of the heard readings' statistics ``st`` (per AP, :mod:`.bound`):
     ``E f = psi1_i beta_j``, ``E f^2 = psi0 - tr(Kuu^-1 psi2_i) + tr(Sigma_j^-1 psi2_i)
-    + beta_j^T psi2_i beta_j`` (as :func:`.inference.scan_expected_loglik`)."""
+    + beta_j^T psi2_i beta_j`` (as :func:`..inference.scan_expected_loglik`)."""
     post = posterior_from_stats(st, Z, variance, lengthscales, noise, kuu_jitter)
     m = Z.shape[0]
     mean = psi1(mu, S, Z, variance, lengthscales) @ post.beta  # (n, p)
@@ -434,7 +434,7 @@ def new_scan_censoring(model, Y, segment):
 def signal_level(model) -> np.ndarray | float:
     """(p,) what a new phone's readings are less, for a model fitted with preprocessing
     "censored": the mean over the training walks of their signal offsets
-    (:attr:`~.dglvm.DGLVM.signal_offset_`; 0.0 for other models). A new walk is taken to be
+    (:attr:`~..dglvm.DGLVM.signal_offset_`; 0.0 for other models). A new walk is taken to be
     like the average training phone, and its own offsets (with odometry) are relative to that.
     Censored readings need it: the offsets of every walk move together with the GP's level
     (nothing but their prior holds that common part), and with censored readings they do move,

@@ -26,7 +26,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .._jax import jax, jnp
+from ..._jax import jax, jnp
 
 __all__ = ["DIVERSITY_JITTER", "block_partition", "log_R", "log_det_R", "log_det_R_blocks"]
 
