@@ -12,9 +12,9 @@ For every (n, q, m) it measures, on the same synthetic data (the package's simul
 initialisation: means, variances 0.5, k-means inducing inputs, kernel and noise variances):
 
 * **value + gradient** of one evaluation (what L-BFGS calls), median over ``--repeats`` runs:
-  ours is the jitted flat function the estimator builds (``fitting._flat_value_and_grad`` on
+  ours is the jitted flat function the estimator builds (``lbfgs._flat_value_and_grad`` on
   ``wifislam.models.gp.negative_objective`` of the model's ``build_objective()``), called with a
-  numpy vector and converted back to numpy as ``fitting.minimize`` does; "bound" is the objective
+  numpy vector and converted back to numpy as ``lbfgs.minimize`` does; "bound" is the objective
   without diversity (lambda = 0, the Bayesian GPLVM), "DGLVM" adds ``lambda log det R``
   (lambda = 0.01; exact log det while n <= 600, else the estimator's minibatch estimate with
   blocks of 256 scans). GPy's is
@@ -22,7 +22,7 @@ initialisation: means, variances 0.5, k-means inducing inputs, kernel and noise 
   The timers run round-robin (ours bound, ours DGLVM, GPy, ours bound, ...), so that a load change
   on the machine hits all of them alike; each repeat loops a call enough times to last >= 50 ms.
 * **a fit** of ``--fit-iters`` L-BFGS iterations (``--fit-iters-large`` for n > 2000): ours through
-  ``fitting.minimize`` with the estimator's objects (what ``DGLVM._fit_once`` runs with
+  ``lbfgs.minimize`` with the estimator's objects (what ``DGLVM._fit_once`` runs with
   ``init_noise_iters = 0``) and ``tol = gtol = 0`` so that it runs all iterations; GPy's through
   scipy's L-BFGS-B on ``model._objective_grads`` with the same options (``maxcor = 20``, ``ftol =
   gtol = 0``). (``model.optimize('lbfgsb', max_iters=K)`` passes ``maxfun = K`` as well, so it stops
@@ -69,7 +69,7 @@ from threadpoolctl import threadpool_limits  # noqa: E402
 
 from wifislam._jax import jax, jnp  # noqa: E402
 from wifislam.data.simulator import simulate  # noqa: E402
-from wifislam.models import fitting  # noqa: E402
+from wifislam.models.fit import lbfgs  # noqa: E402
 from wifislam.models.dglvm import DGLVM
 from wifislam.models import gp  # noqa: E402
 
@@ -118,12 +118,12 @@ class Ours:
         self.scale = float(n * p)
         self.objective = self.model.build_objective(blocks=self.blocks)
         self.args = (self.objective, self.data, jnp.asarray(self.scale), jnp.asarray(False), None)
-        flat0, self.unravel, self.vg = fitting._flat_value_and_grad(
+        flat0, self.unravel, self.vg = lbfgs._flat_value_and_grad(
             gp.negative_objective, self.params0, self.static)
         self.x0 = np.asarray(flat0, dtype=np.float64)
 
     def evaluate(self, x, objective=None):
-        """One value-and-gradient as ``fitting.minimize`` does it (numpy in, numpy out), of the
+        """One value-and-gradient as ``lbfgs.minimize`` does it (numpy in, numpy out), of the
         model's objective or of ``objective`` (a :class:`wifislam.models.gp.Objective`)."""
         args = self.args if objective is None else (objective,) + self.args[1:]
         v, g = self.vg(x, 1.0, *args)
@@ -134,21 +134,21 @@ class Ours:
                 for k, v in jax.jit(gp.unpack)(self.params0).items()}
 
     def fit(self, iters):
-        """``fitting.minimize`` for ``iters`` iterations; (FitResult, evaluations)."""
-        key = next(k for k, f in fitting._COMPILED.items() if f is self.vg)
+        """``lbfgs.minimize`` for ``iters`` iterations; (FitResult, evaluations)."""
+        key = next(k for k, f in lbfgs._COMPILED.items() if f is self.vg)
         count = [0]
 
         def counting(*a):
             count[0] += 1
             return self.vg(*a)
 
-        fitting._COMPILED[key] = counting
+        lbfgs._COMPILED[key] = counting
         try:
-            res = fitting.minimize(gp.negative_objective, self.params0, args=self.args,
+            res = lbfgs.minimize(gp.negative_objective, self.params0, args=self.args,
                                    static=self.static, max_iter=iters, tol=0.0, gtol=0.0,
                                    scale=self.scale)
         finally:
-            fitting._COMPILED[key] = self.vg
+            lbfgs._COMPILED[key] = self.vg
         return res, count[0]
 
 

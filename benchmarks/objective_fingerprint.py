@@ -9,7 +9,7 @@ simulated data; ``transform`` of new scans) it records
   started with, at its starting parameters and after 5 L-BFGS iterations from there;
 * the final objective, terms and latent means of a short fit, and what ``transform`` returns.
 
-The losses are caught where the estimators hand them to :func:`wifislam.models.fitting.minimize`,
+The losses are caught where the estimators hand them to :func:`wifislam.models.fit.lbfgs.minimize`,
 so the script does not depend on how the objective is written. Usage::
 
     python benchmarks/objective_fingerprint.py record OUT.npz
@@ -34,13 +34,13 @@ import numpy as np  # noqa: E402
 
 import wifislam  # noqa: E402
 from wifislam._jax import jnp  # noqa: E402
-from wifislam.models import fitting  # noqa: E402
+from wifislam.models.fit import lbfgs  # noqa: E402
 from wifislam.models.dglvm import DGLVM
 
 DATA = pathlib.Path(__file__).resolve().parents[1].parent / "shared" / "data"
 if not DATA.is_dir():
     DATA = pathlib.Path("/work/shared/data")
-_ORIGINAL = fitting.minimize
+_ORIGINAL = lbfgs.minimize
 _CALLS: list = []
 
 
@@ -59,13 +59,13 @@ def _loss_points(out: dict, prefix: str, max_calls: int = 3):
     """The value and gradient of each recorded L-BFGS loss at its start and 5 iterations on."""
     for c, (loss, params0, kw) in enumerate(_CALLS[:max_calls]):
         args, static = kw.get("args", ()), kw.get("static")
-        flat0, unravel, vg = fitting._flat_value_and_grad(loss, params0, static)
+        flat0, unravel, vg = lbfgs._flat_value_and_grad(loss, params0, static)
         v, g = vg(flat0, 1.0, *args)
         out[f"{prefix}/call{c}/value0"] = np.asarray(float(v))
         out[f"{prefix}/call{c}/grad0"] = np.asarray(g)
         res = _ORIGINAL(loss, params0, args=args, static=static, max_iter=5, tol=0.0,
                         fixed=kw.get("fixed"))
-        x5 = fitting._flat_value_and_grad(loss, res.params, static)[0]
+        x5 = lbfgs._flat_value_and_grad(loss, res.params, static)[0]
         v, g = vg(x5, 1.0, *args)
         out[f"{prefix}/call{c}/value5"] = np.asarray(float(v))
         out[f"{prefix}/call{c}/grad5"] = np.asarray(g)

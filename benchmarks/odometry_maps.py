@@ -115,7 +115,7 @@ class Clock:
 class EvalTimer:
     """Times every objective-and-gradient evaluation of the L-BFGS fits run inside it (a
     benchmark's instrument: it wraps ``scipy.optimize.minimize``, which
-    :func:`wifislam.models.fitting.minimize` calls, and restores it on exit). An L-BFGS
+    :func:`wifislam.models.fit.lbfgs.minimize` calls, and restores it on exit). An L-BFGS
     iteration takes one evaluation or more (its line search), so the time per iteration also
     depends on how hard the problem is; the time per evaluation is what the terms cost."""
 
@@ -198,15 +198,15 @@ def evaluate(name, trace, args) -> list[dict]:
         clock = Clock()
         t0 = time.perf_counter()
         with EvalTimer() as timer:
-            m = make_model("dglvm", "recommended", callback=clock, **settings).fit(trace)
+            m = make_model("dglvm", "recommended", **settings).fit(trace, callback=clock)
         row("wifi", ate(m.latent_mean_[ok], T[ok], metric=False)[0], float("nan"),
             clock.ms_per_iter(), time.perf_counter() - t0, ms_eval=timer.ms_per_eval())
     clock = Clock()
     t0 = time.perf_counter()
     with EvalTimer() as timer:
-        m = make_model("dglvm", "recommended", callback=clock, odometry=True,
+        m = make_model("dglvm", "recommended", odometry=True,
                        odometry_noise=args.odometry_noise, motion_prior=args.motion_prior,
-                       **settings, **json.loads(args.settings)).fit(trace)
+                       **settings, **json.loads(args.settings)).fit(trace, callback=clock)
     row("odometry", *ate(m.latent_mean_[ok], T[ok]), clock.ms_per_iter(),
         time.perf_counter() - t0,
         {"heading_offset_deg": np.degrees(m.heading_offset_).round(1).tolist(),

@@ -24,7 +24,7 @@ process's own ratio (with its range):
 A fresh process per repeat because the speed of the same compiled objective once differed from
 process to process (an older version of the code: ILC F5's odometry evaluation 29-32 ms in some processes,
 36-48 ms in others): glibc mmapped XLA's temporaries afresh in every evaluation, which fits now
-prevent (:mod:`wifislam.models._malloc`); the fresh processes stay, so that repeats are
+prevent (:mod:`wifislam.models.fit._malloc`); the fresh processes stay, so that repeats are
 independent. By default each fit has its own default preprocessing (the odometry model on up to
 500 APs treats an AP not heard as a censored reading, the WiFi-only one as a -92 dBm reading);
 with ``--preprocessing uw-classic`` (or ``missing``, ``censored``) both have the same, and the
@@ -62,8 +62,8 @@ def timed_fit(trace, odometry: bool, max_iter: int, seed: int,
     extra["preprocessing"] = preprocessing
     clock = Clock()
     with EvalTimer() as timer:
-        make_model("dglvm", "recommended", callback=clock, max_iter=max_iter, seed=seed,
-                   **extra).fit(trace)
+        make_model("dglvm", "recommended", max_iter=max_iter, seed=seed,
+                   **extra).fit(trace, callback=clock)
     return {"ms_per_eval": timer.ms_per_eval(), "ms_per_iter": clock.ms_per_iter(),
             "evals_per_iter": timer.evals_per_iter(len(clock.t)),
             "overhead_ms": timer.overhead_ms(clock)}, timer

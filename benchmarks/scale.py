@@ -1,5 +1,5 @@
 """Scale of the Bayesian GPLVM / DGLVM fit: full-batch L-BFGS against stochastic variational
-fitting (``solver="svi"``, :mod:`wifislam.models.svi`).
+fitting (``solver="svi"``, :mod:`wifislam.models.fit.svi`).
 
 Parts (``--part``, several allowed; default ``scale compare``):
 
@@ -16,7 +16,7 @@ Parts (``--part``, several allowed; default ``scale compare``):
 * ``large``: the accuracy target: SVI at n = 10^5 within 30 min against L-BFGS at n = 10^4 on the
   same floor (same APs, walls, route; 10x the walks: the scans per metre of corridor grow 10x).
   Writes ``large.md`` / ``large.json``. Long: ~10 min of simulation (cached) plus the fits.
-* ``crossover``: where ``solver="auto"`` switches (``svi.AUTO_SVI_MIN_SCANS``): the CLI's default
+* ``crossover``: where ``solver="auto"`` switches (``fit.svi.AUTO_SVI_MIN_SCANS``): the CLI's default
   DGLVM, L-BFGS against SVI (default epochs), WiFi-only at 1000 / 2000 / 4000 scans and with
   odometry on 6 / 12 / 24 half-lap walks with a simulated IMU, seeds 0 and 1. Writes
   ``crossover.md`` / ``.json``; ~25 min. (The numbers in ``AUTO_SVI_MIN_SCANS`` came from the same
@@ -191,10 +191,9 @@ def child(args) -> int:
         # model's full-batch terms (the objective's terms, set by the estimator)
         rss.phase("final" if i >= args.iters else "epochs")
 
-    m.callback = tick
     rss.phase("setup")  # trace loaded: the fit's preprocessing, start and compilation
     t0 = time.perf_counter()
-    m.fit(trace)
+    m.fit(trace, callback=tick)
     rss.phase("posterior")
     _ = m.posterior_  # the q(U) that prediction uses (computed on demand)
     total = time.perf_counter() - t0
@@ -366,7 +365,7 @@ def _crossover_fit(kind: str, size: int, solver: str, seed: int, cache: Path) ->
 
 
 def part_crossover(args, out: Path, cache: Path):
-    """Where SVI starts to win with the defaults (``svi.AUTO_SVI_MIN_SCANS``): WiFi-only DGLVM
+    """Where SVI starts to win with the defaults (``fit.svi.AUTO_SVI_MIN_SCANS``): WiFi-only DGLVM
     at ``--crossover-sizes`` scans and DGLVM + odometry on ``--crossover-walks`` walks, L-BFGS
     against SVI, for each of ``--crossover-seeds``. Writes ``crossover.md`` / ``.json``."""
     rows = []

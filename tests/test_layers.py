@@ -109,8 +109,7 @@ def test_walks_need_no_jax():
 
 #: the estimators and solvers of the models layer: :mod:`wifislam.models.gp` (the GP
 #: mathematics and the objective's terms) sits below them and imports none of them
-ESTIMATORS = ["dglvm", "map_gplvm", "isomap", "graphslam", "fingerprinting", "base", "svi",
-              "fitting", "fit"]
+ESTIMATORS = ["dglvm", "map_gplvm", "isomap", "graphslam", "fingerprinting", "base", "fit"]
 
 
 def _estimator_imports(path: Path, module: str) -> list[str]:
@@ -139,7 +138,7 @@ def test_the_checker_sees_gp_importing_an_estimator(tmp_path):
     fake.parent.mkdir(parents=True)
     fake.write_text("from .. import dglvm\nfrom ..fit.lbfgs import minimize\n"
                     "from . import bound\nfrom ..odometry import rotate\n"
-                    "def f():\n    from ...models import svi\n")
+                    "def f():\n    from ...models.fit import svi\n")
     found = _estimator_imports(fake, "wifislam.models.gp.x")
     assert [f.split(" imports ")[1] for f in found] == [
-        "wifislam.models.dglvm", "wifislam.models.fit", "wifislam.models.svi"]
+        "wifislam.models.dglvm", "wifislam.models.fit", "wifislam.models.fit"]

@@ -140,7 +140,7 @@ def test_get_params_returns_the_values_given():
     start = np.zeros((40, 2))
     model = DGLVM(latent_dim=2, preprocessing=pre, init=start)
     p = model.get_params()
-    assert p["preprocessing"] is pre and p["init"] is start and p["callback"] is None
+    assert p["preprocessing"] is pre and p["init"] is start and "callback" not in p
     assert repr(BayesianGPLVM(latent_dim=2)) == "BayesianGPLVM(latent_dim=2)"
     assert model.set_params(latent_dim=3, motion_prior=1.0) is model
     assert model.latent_dim == 3 and model.motion_prior == 1.0
@@ -150,8 +150,7 @@ def test_get_params_returns_the_values_given():
     js = model.settings_json()
     json.dumps(js)
     assert js["preprocessing"] == pre.to_dict() and js["init"] == start.tolist()
-    assert "callback" not in js
-    assert list(js) == [k for k in inspect.signature(DGLVM).parameters if k != "callback"]
+    assert list(js) == list(inspect.signature(DGLVM).parameters)
     back = DGLVM._settings_from_json(js)
     assert back["preprocessing"] == pre and np.array_equal(back["init"], start)
     assert DGLVM._settings_from_json(DGLVM().settings_json())["preprocessing"] == "auto"
@@ -172,9 +171,12 @@ def test_bayesian_gplvm_defaults():
 def test_uniform_fit_signature_and_resume(method, walk):
     cls = METHODS[method].model_class()
     params = inspect.signature(cls.fit).parameters
-    assert list(params) == ["self", "trace", "anchors", "checkpoint", "should_stop", "resume"]
+    assert list(params) == ["self", "trace", "anchors", "checkpoint", "should_stop", "resume",
+                            "callback"]
     assert all(params[k].kind is inspect.Parameter.KEYWORD_ONLY and params[k].default is None
-               for k in ("anchors", "checkpoint", "should_stop", "resume"))
+               for k in ("anchors", "checkpoint", "should_stop", "resume", "callback"))
+    assert "callback" not in inspect.signature(cls).parameters  # a fit's input, not a setting
+    assert cls.supports_callback is (method in ("dglvm", "bgplvm", "gplvm"))
     assert cls.supports_anchors is (method in ("dglvm", "bgplvm", "graphslam"))
     assert cls.supports_resume is (method in ("dglvm", "bgplvm"))
     if not cls.supports_resume:
@@ -294,8 +296,18 @@ def test_map_gplvm_honours_should_stop_and_checkpoint(walk):
     np.testing.assert_array_equal(seen[-1].params["A"], model.params_["A"])
 
 
+@pytest.mark.parametrize("method", ["dglvm", "gplvm"])
+def test_fit_calls_its_callback_after_every_iteration(method, walk):
+    seen = []
+    model = _quick(method).fit(walk, callback=lambda it, obj: seen.append((it, obj)))
+    history = model.fit_result_.objective_history
+    assert len(seen) == model.fit_result_.n_iter == len(history) - 1 > 0
+    assert [obj for _, obj in seen] == history[1:]
+
+
 def test_isomap_ignores_the_fit_hooks(walk):
-    a = IsomapSLAM().fit(walk, checkpoint=lambda p: None, should_stop=lambda: True)
+    a = IsomapSLAM().fit(walk, checkpoint=lambda p: None, should_stop=lambda: True,
+                         callback=lambda it, obj: None)
     np.testing.assert_array_equal(a.latent_mean_, IsomapSLAM().fit(walk).latent_mean_)
 
 

@@ -1,4 +1,4 @@
-"""The L-BFGS driver with jitter recovery (wifislam.models.fitting.minimize)."""
+"""The L-BFGS driver with jitter recovery (wifislam.models.fit.lbfgs.minimize)."""
 
 import time
 
@@ -7,7 +7,7 @@ import pytest
 
 from wifislam._jax import jnp
 from wifislam.errors import FitError
-from wifislam.models.fitting import FitResult, minimize
+from wifislam.models.fit.lbfgs import FitResult, minimize
 
 
 # Losses must be module-level (their compilation is cached per function).

@@ -1,4 +1,4 @@
-"""glibc's malloc settings during fits (wifislam.models._malloc), each in a fresh process (they
+"""glibc's malloc settings during fits (wifislam.models.fit._malloc), each in a fresh process (they
 are set once per process)."""
 
 import os
@@ -8,7 +8,7 @@ import sys
 
 import pytest
 
-CODE = ("from wifislam.models._malloc import keep_freed_memory; "
+CODE = ("from wifislam.models.fit._malloc import keep_freed_memory; "
         "print(keep_freed_memory(), keep_freed_memory())")
 
 
@@ -34,7 +34,7 @@ def test_the_environment_variable_leaves_malloc_alone():
 
 MMAPPED = """
 import ctypes
-from wifislam.models._malloc import keep_freed_memory
+from wifislam.models.fit._malloc import keep_freed_memory
 
 class MallInfo2(ctypes.Structure):
     _fields_ = [(name, ctypes.c_size_t) for name in (

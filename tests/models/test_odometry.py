@@ -291,7 +291,7 @@ def test_signal_offsets_per_walk_and_ap():
 
 def test_auto_preprocessing_censors_missed_aps_on_few_aps():
     from wifislam.models.dglvm import MISSING_MAX_APS
-    from wifislam.models.svi import AUTO_SVI_MIN_SCANS
+    from wifislam.models.fit.svi import AUTO_SVI_MIN_SCANS
 
     model = DGLVM(latent_dim=2, odometry=True)
     assert model._resolved_preprocessing(MISSING_MAX_APS) == "censored"

@@ -1,4 +1,4 @@
-"""Stochastic variational fitting (wifislam.models.svi) and the ``solver`` setting of the DGLVM.
+"""Stochastic variational fitting (wifislam.models.fit.svi) and the ``solver`` setting of the DGLVM.
 
 The bound tests are on small random problems; the fits on the demo floor (~150 scans, 24 APs)
 with m = 20 and a few dozen epochs, shared through module-scoped fixtures.
@@ -14,7 +14,7 @@ from wifislam.evaluation.metrics import absolute_trajectory_error
 from wifislam.models import gp, svi
 from wifislam.models.dglvm import DGLVM, BayesianGPLVM
 from wifislam.models.gp.bound import collapsed_bound
-from wifislam.models.fitting import FitProgress
+from wifislam.models.fit.lbfgs import FitProgress
 
 from gradcheck import fd_check
 

@@ -56,13 +56,11 @@ def cmd_demo(args):
                f"({describe_settings(model)}) on lap 1 ({train.n_scans} scans)")
     sys.stdout.flush()
     progress = Progress(model.max_iter, sys.stderr.isatty() and not args.quiet, "dglvm")
-    model.callback = progress
     try:
         with WarningsToStderr():
-            model.fit(train)
+            model.fit(train, callback=progress)
     finally:
         progress.close()
-        model.callback = None
     with WarningsToStderr():
         loc = model.localize(test)
         result = evaluate(model, test, localization=loc)

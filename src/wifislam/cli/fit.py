@@ -94,10 +94,9 @@ def _fit_and_write(args, job):
                f"{job.description}; {trace.n_aps} APs"
                + (f" (resuming at iteration {job.start_iteration})" if args.resume else ""))
     sys.stdout.flush()  # before the progress bar starts on stderr
-    has_callback = hasattr(model, "callback")
     progress = Progress(getattr(model, "max_iter", 0),
-                         has_callback and sys.stderr.isatty() and not args.quiet, args.method,
-                         METHODS[args.method].objective, start=job.start_iteration)
+                         model.supports_callback and sys.stderr.isatty() and not args.quiet,
+                         args.method, METHODS[args.method].objective, start=job.start_iteration)
 
     def finishing(signum):
         print("\nwriting the finished run; it stops once the run folder is complete",

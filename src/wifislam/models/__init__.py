@@ -7,9 +7,9 @@ Estimators (scikit-learn's contract, :mod:`.base`): :class:`~.dglvm.DGLVM`,
 (fitted on signal and position arrays). :mod:`.registry` lists them; :mod:`.gp_base` holds what
 the two GP models share, :mod:`.constants` their numerical constants, :mod:`.gp` the GP
 mathematics (:mod:`.gp.kernels`, :mod:`.gp.bound`, :mod:`.gp.not_heard`, :mod:`.gp.priors`,
-:mod:`.gp.diversity`) and the DGLVM's objective as a composition of typed terms; the other
-building blocks are :mod:`.back_constraints`, :mod:`.inference`, :mod:`.init`, :mod:`.fitting`
-and :mod:`.transforms`; :mod:`.neighbours` is the
+:mod:`.gp.diversity`) and the DGLVM's objective as a composition of typed terms, :mod:`.fit`
+the solvers that optimise it (:mod:`.fit.lbfgs`, :mod:`.fit.svi`); the other building blocks
+are :mod:`.back_constraints`, :mod:`.inference`, :mod:`.init` and :mod:`.transforms`; :mod:`.neighbours` is the
 nearest-neighbour search of localization; :mod:`.persistence` saves and loads fitted models.
 
 Equations are cited with the paper they come from: "DGLVM paper eq. 13" (*A Diversified

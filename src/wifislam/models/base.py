@@ -234,8 +234,10 @@ class LatentModel(BaseEstimator):
 
     method: str = "latent"
     #: whether ``fit(..., resume=progress)`` can continue an interrupted fit (a
-    #: :class:`~.fitting.FitProgress` from its ``checkpoint`` callback)
+    #: :class:`~.fit.records.FitProgress` from its ``checkpoint`` callback)
     supports_resume: bool = False
+    #: whether :meth:`fit` calls its ``callback`` (the models fitted by an iterative solver)
+    supports_callback: bool = False
     #: whether :meth:`fit` takes ``anchors`` (known positions in the building's frame), with
     #: settings that give a map in metres (:attr:`takes_anchors`)
     supports_anchors: bool = False
@@ -252,8 +254,8 @@ class LatentModel(BaseEstimator):
 
     def settings_json(self) -> dict:
         """The constructor settings in JSON form, as ``model.json`` records them: the
-        preprocessing as its dict, an init array as nested lists, no callback."""
-        out = {k: getattr(self, k) for k in self._settings_order() if k != "callback"}
+        preprocessing as its dict, an init array as nested lists."""
+        out = {k: getattr(self, k) for k in self._settings_order()}
         if "preprocessing" in out and out["preprocessing"] != "auto":
             out["preprocessing"] = _preprocessing(out["preprocessing"]).to_dict()
         if "init" in out and not isinstance(out["init"], str):  # an array of starting points
@@ -301,7 +303,7 @@ class LatentModel(BaseEstimator):
 
     # ------------------------------------------------------------------ fitting
     def fit(self, trace: ScanTrace, *, anchors=None, checkpoint=None, should_stop=None,
-            resume=None):
+            resume=None, callback=None):
         """Fit on the scans of ``trace`` (its ground truth is ignored). Returns self.
 
         anchors : optional :class:`~wifislam.data.anchors.Anchors`, a few known positions, for
@@ -310,10 +312,12 @@ class LatentModel(BaseEstimator):
             scan's latent position to its building coordinates, so that the map comes out in the
             building's frame; others raise :class:`~wifislam.errors.WifiSlamError`
 
-        checkpoint : called with a :class:`~.fitting.FitProgress` after every iteration, by the
+        checkpoint : called with a :class:`~.fit.records.FitProgress` after every iteration, by the
             models that iterate (ignored by closed-form ones)
         should_stop : polled after every iteration; True ends the fit early (not converged)
-        resume : a :class:`~.fitting.FitProgress` of an interrupted fit of the same data and
+        callback : ``callback(iteration, objective)`` after every iteration (a progress bar), by
+            the models with :attr:`supports_callback` (ignored by the others)
+        resume : a :class:`~.fit.records.FitProgress` of an interrupted fit of the same data and
             settings, for the models with :attr:`supports_resume`; others raise
             :class:`~wifislam.errors.WifiSlamError`
 
@@ -321,10 +325,10 @@ class LatentModel(BaseEstimator):
         the model, whose attributes replace this model's fitted ones only when it succeeded.
         """
         return self._fit_with(trace, {"anchors": anchors}, checkpoint=checkpoint,
-                              should_stop=should_stop, resume=resume)
+                              should_stop=should_stop, resume=resume, callback=callback)
 
     def _fit_with(self, trace: ScanTrace, inputs: dict, *, checkpoint=None, should_stop=None,
-                  resume=None):
+                  resume=None, callback=None):
         """:meth:`fit` with its inputs besides the trace (``anchors``, and for the estimators that
         take more, e.g. the DGLVM's ``odometry``) as keyword arguments of :meth:`_fit`; an input
         that is None is not passed."""
@@ -340,6 +344,8 @@ class LatentModel(BaseEstimator):
             raise WifiSlamError(f"fit expects a ScanTrace, got {type(trace).__name__}")
         work = type(self)(**self.get_params(deep=False))
         extra = {k: v for k, v in inputs.items() if v is not None}  # only models that take them
+        if callback is not None and self.supports_callback:
+            extra["callback"] = callback
         with threadpool_limits(1):  # one BLAS thread: the same result whatever the machine's
             work._fit(trace, checkpoint=checkpoint, should_stop=should_stop, resume=resume,
                       **extra)
@@ -459,7 +465,7 @@ class LatentModel(BaseEstimator):
 
     @classmethod
     def _load_state(cls, arrays: dict, meta: dict):
-        from .fit_records import FitResult
+        from .fit.records import FitResult
 
         model = cls(**cls._settings_from_json(meta["settings"]))
         model.ap_ids_ = list(meta["ap_ids"])

@@ -50,7 +50,8 @@ from .gp.bound import (SparsePosterior, bound_from_stats, mask_for_fit, posterio
                     predict_f, streaming_stats)
 from .gp.objective import negative_objective, prior_terms_jit, terms_at
 from .gp.parameters import unpack_jit
-from .fitting import FitProgress, FitResult, minimize
+from .fit import lbfgs
+from .fit.records import FitResult
 from .gp_base import GPLatentModel, initial_variances, unconstrain
 from .init import check_init, initial_latents, kmeans_inducing
 from .stages import stage
@@ -121,7 +122,6 @@ class DGLVM(GPLatentModel):
     n_restarts : fits from seeds ``seed .. seed + n_restarts - 1``, the highest objective kept
     seed : seeds k-means of the inducing inputs, the small perturbation of the initial latents,
         and the diversity blocks
-    callback : ``callback(iteration, objective)`` after every L-BFGS iteration
     min_ap_scans : drop APs heard in fewer training scans
     motion_prior : gamma, weight of the motion prior on the mean walk (not in the paper; 0 = off):
         ``gamma * (total turning / mean step + sum (step / mean step - 1)^2)``, see
@@ -162,11 +162,11 @@ class DGLVM(GPLatentModel):
 
     solver : "lbfgs" (the collapsed bound, full batch, L-BFGS), "svi" (stochastic variational
         fitting with minibatches of contiguous stretches of walks and an explicit q(U), memory
-        independent of n: :mod:`.svi`; ``max_iter`` and ``init_noise_iters`` then count epochs;
+        independent of n: :mod:`.fit.svi`; ``max_iter`` and ``init_noise_iters`` then count epochs;
         no back constraints) or "auto" (default): "svi" from
-        :data:`.svi.AUTO_SVI_MIN_SCANS` training scans on (where it was measured to win,
+        :data:`.fit.svi.AUTO_SVI_MIN_SCANS` training scans on (where it was measured to win,
         ``benchmarks/scale.py``) unless back constraints are on, else "lbfgs"
-    batch_size : scans per minibatch of the "svi" solver (None: :data:`.svi.DEFAULT_BATCH_SIZE`)
+    batch_size : scans per minibatch of the "svi" solver (None: :data:`.fit.svi.DEFAULT_BATCH_SIZE`)
 
     With odometry, the fitted attributes ``heading_offset_`` (radians), ``step_scale_``,
     ``heading_drift_`` (rad/s), each one per walk (segment id), and ``odometry_`` (the
@@ -178,13 +178,15 @@ class DGLVM(GPLatentModel):
     The objective a fit maximises is composed from these settings by :meth:`build_objective`
     (a :class:`.gp.Objective`; a subclass may add terms there).
 
-    ``fit(trace, *, checkpoint=None, should_stop=None, resume=None)`` honours all three hooks: a
-    ``checkpoint`` gets a :class:`~.fitting.FitProgress` after every iteration, which ``resume``
-    continues (:attr:`supports_resume`).
+    ``fit(trace, *, checkpoint=None, should_stop=None, resume=None, callback=None)`` honours all
+    four hooks: a ``checkpoint`` gets a :class:`~.fit.records.FitProgress` after every iteration,
+    which ``resume`` continues (:attr:`supports_resume`); ``callback(iteration, objective)`` is
+    called after every L-BFGS iteration (every epoch of the "svi" solver).
     """
 
     method = "dglvm"
     supports_resume = True
+    supports_callback = True
     supports_anchors = True  # with odometry=True (:mod:`.odometry`)
     _saved_results = (("kernel_variance", float), ("noise_variance", float), ("elbo", float),
                       ("terms", dict), ("effective_jitter", float), ("seed_used", int))
@@ -211,7 +213,6 @@ class DGLVM(GPLatentModel):
         tol: float = 1e-9,
         n_restarts: int = 1,
         seed: int = 0,
-        callback=None,
         min_ap_scans: int = 1,
         motion_prior: float = 0.0,
         odometry: bool = False,
@@ -241,7 +242,6 @@ class DGLVM(GPLatentModel):
         self.tol = tol
         self.n_restarts = n_restarts
         self.seed = seed
-        self.callback = callback
         self.min_ap_scans = min_ap_scans
         self.motion_prior = motion_prior
         self.odometry = odometry
@@ -292,14 +292,14 @@ class DGLVM(GPLatentModel):
         """The solver a fit of ``n`` scans uses ("auto" resolved, see the class docstring)."""
         if self.solver != "auto":
             return self.solver
-        from .svi import AUTO_SVI_MIN_SCANS
+        from .fit.svi import AUTO_SVI_MIN_SCANS
 
         return "svi" if n >= AUTO_SVI_MIN_SCANS and not self.back_constraints else "lbfgs"
 
     @property
     def solver_used_(self) -> str:
         """The solver that fitted this model: "lbfgs" or "svi" (``solver="auto"`` resolved by the
-        number of training scans, :data:`.svi.AUTO_SVI_MIN_SCANS`)."""
+        number of training scans, :data:`.fit.svi.AUTO_SVI_MIN_SCANS`)."""
         self._check_fitted()
         return self._solver_for(int(np.shape(self.latent_mean_)[0]))
 
@@ -311,8 +311,8 @@ class DGLVM(GPLatentModel):
         return None if b >= n else jnp.asarray(diversity.block_partition(n, b, seed))
 
     # ------------------------------------------------------------------ fitting
-    def fit_with_odometry(self, trace: ScanTrace, odometry: Odometry, *,
-                          anchors=None, checkpoint=None, should_stop=None, resume=None):
+    def fit_with_odometry(self, trace: ScanTrace, odometry: Odometry, *, anchors=None,
+                          checkpoint=None, should_stop=None, resume=None, callback=None):
         """:meth:`fit` (``odometry=True``) with the given :class:`wifislam.walks.odometry.Odometry` of
         ``trace``'s scans (displacements and variances) instead of the PDR of
         ``trace.inertial``: another dead-reckoning source, or a simulation. Returns self."""
@@ -321,10 +321,11 @@ class DGLVM(GPLatentModel):
         if not isinstance(odometry, Odometry):
             raise WifiSlamError(f"odometry must be an Odometry, got {type(odometry).__name__}")
         return self._fit_with(trace, {"anchors": anchors, "odometry": odometry},
-                              checkpoint=checkpoint, should_stop=should_stop, resume=resume)
+                              checkpoint=checkpoint, should_stop=should_stop, resume=resume,
+                              callback=callback)
 
-    def _fit(self, trace: ScanTrace, *, checkpoint, should_stop, resume, anchors=None,
-             odometry=None):
+    def _fit(self, trace: ScanTrace, *, checkpoint, should_stop, resume, callback=None,
+             anchors=None, odometry=None):
         """The fit (see :meth:`.base.LatentModel.fit`); with ``n_restarts`` the highest objective
         is kept. ``resume`` continues its stage: the fit goes on to ``max_iter`` iterations in
         all, with one continuous objective history. ``odometry``: from
@@ -341,20 +342,20 @@ class DGLVM(GPLatentModel):
                 self.placement_ += self._describe_terms(odo)
         K_np = self._fit_back_constraint(prep.Y)
         K_bc = None if K_np is None else jnp.asarray(K_np)
-        best = None
         start = time.perf_counter()
         with stage(f"fitting the {type(self).__name__} ({self._solver_for(prep.Y.shape[0])}, "
                    f"{prep.Y.shape[0]} scans x {prep.Y.shape[1]} APs)"):
-            best = self._restarts(prep, K_bc, start, checkpoint, should_stop, resume, odo, X_odo)
+            hooks = {"callback": callback, "checkpoint": checkpoint, "should_stop": should_stop}
+            best = self._restarts(prep, K_bc, start, hooks, resume, odo, X_odo)
         self._set_fitted(*best)
 
-    def _restarts(self, prep, K_bc, start, checkpoint, should_stop, resume, odo, X_odo):
+    def _restarts(self, prep, K_bc, start, hooks, resume, odo, X_odo):
         """The fit from ``n_restarts`` seeds: ``(result, aux, seed)`` of the highest objective."""
         best = None
         for r in range(max(1, int(self.n_restarts))):
             seed = int(self.seed) + r
             budget = None if self.time_budget is None else self.time_budget - (time.perf_counter() - start)
-            res, aux = self._fit_once(prep, seed, K_bc, budget, checkpoint, should_stop,
+            res, aux = self._fit_once(prep, seed, K_bc, budget, hooks,
                                       resume if r == 0 else None, odo=odo, X_odo=X_odo)
             if best is None or res.objective_history[-1] > best[0].objective_history[-1]:
                 best = (res, aux, seed)
@@ -546,8 +547,9 @@ class DGLVM(GPLatentModel):
             data["odometry"] = odo_prior.odometry_arrays(odo, self.odometry_noise, heard)
         return data
 
-    def _fit_once(self, prep, seed, K_bc, budget, checkpoint, should_stop, resume=None, odo=None,
-                  X_odo=None):
+    def _fit_once(self, prep, seed, K_bc, budget, hooks: dict, resume=None, odo=None, X_odo=None):
+        """One fit from ``seed`` by the model's solver: ``(result, aux)`` (:meth:`_fitted_aux`);
+        ``hooks``: ``callback``, ``checkpoint``, ``should_stop`` (see :meth:`fit`)."""
         n, p = prep.Y.shape
         heard = None if odo is None else odo_prior.heard_mask(self.preprocessing_, prep.Y)
         blocks = self._blocks(n, seed)
@@ -558,92 +560,32 @@ class DGLVM(GPLatentModel):
             censored=self._censored and bool(np.isnan(prep.Y).any()), n_aps=p)
         if self._solver_for(n) == "svi":
             small = self._latent_data(prep, odo)
-            res = self._fit_svi(prep, small, odo, heard, seed, budget, checkpoint, should_stop,
-                                resume, X_odo, objective)
+            res = self._fit_svi(prep, small, odo, heard, seed, budget, hooks, resume, X_odo,
+                                objective)
             return res, self._streamed_aux(res, prep, small, odo, heard, objective, fixed_tau)
         data = self._full_data(prep, odo, heard)
-        scale = float(n * p)
-
-        def args(fix_noise):
-            return (objective, data, jnp.asarray(scale), jnp.asarray(bool(fix_noise)), K_bc)
-
-        t0 = time.perf_counter()
-        done_before = resume.n_iter if resume is not None else 0
-        time_before = float(resume.wall_time) if resume is not None else 0.0
-        history = list(resume.objective_history) if resume is not None else []
-
-        def fixed(params0):
-            """The parameters L-BFGS need not carry: the offsets of APs a walk never heard
-            (:func:`.odometry.unheard_ap_offsets`), while they are still 0."""
-            if odo is None or self._censored or "odo_ap_offset" not in params0:
-                return None
-            out = {k: np.zeros(np.shape(v), dtype=bool) for k, v in params0.items()}
-            out["odo_ap_offset"] = (odo_prior.unheard_ap_offsets(heard, odo.segment, odo.n_walks)
-                                    & (np.asarray(params0["odo_ap_offset"]) == 0.0))
-            return out
-
-        def hook():
-            """The checkpoint callback of one stage: the stage's history joined to the earlier."""
-            if checkpoint is None:
-                return None
-            prefix = list(history)
-
-            def on_good(params, stage_history):
-                full = prefix + stage_history[1:] if prefix else list(stage_history)
-                checkpoint(FitProgress({k: np.asarray(v) for k, v in params.items()}, full,
-                                       time_before + time.perf_counter() - t0))
-            return on_good
-
-        def stage(params0, fix_noise, iters, time_left):
-            res = minimize(negative_objective, params0, args=args(fix_noise), max_iter=iters,
-                           time_budget=time_left, tol=self.tol,
-                           callback=self.callback, should_stop=should_stop,
-                           on_good_params=hook(), scale=scale, fixed=fixed(params0))
-            history[:] = history + res.objective_history[1:] if history else res.objective_history
-            return res
-
-        params0 = ({k: v for k, v in resume.params.items() if not k.startswith("svi/")}
-                   if resume is not None else  # (an SVI checkpoint also holds its optimiser's)
-                   self._initial_params(prep, seed, K_bc, X_odo,
-                                        0 if odo is None else odo.n_walks))
-        params0 = {k: jnp.asarray(v, dtype=jnp.float64) for k, v in params0.items()}
-        # Stage 1 (as the vargplvm demos): noise held at its initial value (SNR 100), so that the
-        # latent points organise before the noise can explain the data away. A resumed fit
-        # finishes the stage it was in.
-        # With odometry the latent points have their shape from the start and the stage is not
-        # run: on simulated two-walk floors, holding the noise at SNR 100 let the WiFi term bend
-        # the walks into a worse optimum (map ATE 4.1 m against 0.6 m without the stage).
-        n_warm = 0 if odo is not None else min(int(self.init_noise_iters), int(self.max_iter))
-        warm_left = max(n_warm - done_before, 0)
-        total_left = int(self.max_iter) - done_before
-        last, stopped_early = None, False
-        if warm_left > 0 and total_left > 0:
-            last = stage(params0, True, min(warm_left, total_left), budget)
-            params0 = {k: jnp.asarray(v) for k, v in last.params.items()}
-            # the stage stopped before its own limit: budget, should_stop or convergence
-            stopped_early = last.n_iter < min(warm_left, total_left) and not last.converged
-        left = None if budget is None else max(budget - (time.perf_counter() - t0), 0.0)
-        remaining = total_left - (last.n_iter if last is not None else 0)
-        jitter_mult = last.jitter_multiplier if last is not None else 1.0
-        if remaining > 0 and not stopped_early and (left is None or left > 0):
-            last2 = stage(params0, False, remaining, left)
-            jitter_mult = max(jitter_mult, last2.jitter_multiplier)
-            last = last2
-        elif last is not None and remaining > 0 and (stopped_early or (left is not None and left <= 0)):
-            last = dataclasses.replace(last, converged=False, message=(
-                "time budget reached" if left is not None and left <= 0 else last.message))
-        if last is None:  # resumed at or beyond max_iter: nothing left to do
-            last = FitResult(params=resume.params, objective_history=history, n_iter=0,
-                             wall_time=0.0, converged=False,
-                             message="maximum number of iterations reached")
-        n_done = len(history) - 1
-        res = FitResult(
-            params=last.params, objective_history=history, n_iter=n_done,
-            wall_time=time_before + time.perf_counter() - t0, converged=last.converged,
-            message=last.message, jitter_multiplier=jitter_mult,
-            noise_release=n_warm if 0 < n_warm < n_done else None,
-        )
+        params0 = None if resume is not None else self._initial_params(
+            prep, seed, K_bc, X_odo, 0 if odo is None else odo.n_walks)
+        # With odometry the latent points have their shape from the start and the fixed-noise
+        # stage is not run: on simulated two-walk floors, holding the noise at SNR 100 let the
+        # WiFi term bend the walks into a worse optimum (map ATE 4.1 m against 0.6 m without).
+        warm = 0 if odo is not None else min(int(self.init_noise_iters), int(self.max_iter))
+        res = lbfgs.fit_in_stages(
+            objective, data, params0, scale=float(n * p), max_iter=int(self.max_iter),
+            warm_iters=warm, K_bc=K_bc, time_budget=budget, tol=self.tol,
+            fixed=lambda params: self._fixed_offsets(params, odo, heard), resume=resume, **hooks)
         return res, self._fitted_aux(res, data, objective, K_bc, fixed_tau, odo)
+
+    def _fixed_offsets(self, params0, odo, heard):
+        """The parameters L-BFGS need not carry: the offsets of APs a walk never heard
+        (:func:`.odometry.unheard_ap_offsets`), while they are still 0; None where there are
+        none (without odometry, or with preprocessing "censored")."""
+        if odo is None or self._censored or "odo_ap_offset" not in params0:
+            return None
+        out = {k: np.zeros(np.shape(v), dtype=bool) for k, v in params0.items()}
+        out["odo_ap_offset"] = (odo_prior.unheard_ap_offsets(heard, odo.segment, odo.n_walks)
+                                & (np.asarray(params0["odo_ap_offset"]) == 0.0))
+        return out
 
     def _fitted_aux(self, res, data, objective, K_bc, fixed_tau, odo):
         """What :meth:`_set_fitted` needs besides the result: the terms of the objective at the
@@ -689,12 +631,11 @@ class DGLVM(GPLatentModel):
         return streaming_stats(Y, np.asarray(mu), np.asarray(S), Z, variance, lengthscales, mask,
                                offset=offset, heard=heard)
 
-    def _fit_svi(self, prep, small, odo, heard, seed, budget, checkpoint, should_stop, resume,
-                 X_odo, objective):
-        """The stochastic variational fit (:func:`.svi.fit_svi`) from the same starting point as
+    def _fit_svi(self, prep, small, odo, heard, seed, budget, hooks, resume, X_odo, objective):
+        """The stochastic variational fit (:func:`.fit.svi.fit_svi`) from the same starting point as
         the L-BFGS fit; ``max_iter`` and ``init_noise_iters`` count epochs. The (n, p) signals
         (NaN where missing) and ``heard`` stay in host memory: only batches reach the device."""
-        from . import svi
+        from .fit import svi
 
         params0 = self._initial_params(prep, seed, None, X_odo, 0 if odo is None else odo.n_walks)
         svi_data = {"Y": prep.Y, **small}  # small: _latent_data
@@ -707,8 +648,7 @@ class DGLVM(GPLatentModel):
             warm_epochs=0 if X_odo is not None else min(int(self.init_noise_iters),
                                                          int(self.max_iter)))
         return svi.fit_svi(params0, svi_data, objective, cfg, max_epochs=int(self.max_iter),
-                           seed=seed, time_budget=budget, callback=self.callback,
-                           should_stop=should_stop, checkpoint=checkpoint, resume=resume)
+                           seed=seed, time_budget=budget, resume=resume, **hooks)
 
     def _set_fitted(self, res: FitResult, aux, seed):
         P = unpack_jit({k: jnp.asarray(v) for k, v in res.params.items()}, aux["K_bc"])
@@ -874,7 +814,6 @@ class BayesianGPLVM(DGLVM):
         tol: float = 1e-9,
         n_restarts: int = 1,
         seed: int = 0,
-        callback=None,
         min_ap_scans: int = 1,
         motion_prior: float = 0.0,
         odometry: bool = False,

@@ -130,7 +130,7 @@ from ..walks.similarity import levelled_dbm, signal_similarity
 from ..walks.tracks import MIN_TRACK_SCANS, VAR_FLOOR, pdr_at_scans, place_track, rigid_fit
 from ..walks.vote import align_to_anchors
 from .base import LatentModel, PreparedData
-from .fit_records import FitResult
+from .fit.records import FitResult
 from .stages import stage
 
 __all__ = ["GraphSLAM"]

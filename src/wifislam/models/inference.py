@@ -31,7 +31,7 @@ from .back_constraints import nearest_signal
 from .gp import not_heard
 from .gp.bound import SparsePosterior
 from .constants import LOG2PI, VAR_FLOOR
-from .fitting import minimize
+from .fit.lbfgs import minimize
 from .gp.kernels import _psi2_rows, psi1
 from .transforms import inverse_positive, positive
 

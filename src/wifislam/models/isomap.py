@@ -21,7 +21,7 @@ import numpy as np
 from ..data.trace import ScanTrace
 from ..errors import WifiSlamError
 from .base import LatentModel, PreparedData
-from .fit_records import FitResult
+from .fit.records import FitResult
 from .init import fill_missing
 
 __all__ = ["IsomapSLAM"]

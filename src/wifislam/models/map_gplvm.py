@@ -46,7 +46,7 @@ duration of the training walks: the per-step increments then have standard devia
 Hyperparameters (kernel variance, ARD length scales, noise variance) are positive through
 softplus (:data:`.gp_base.PARAMS`); the Cholesky jitter is relative to the kernel variance
 (``K + (sigma2 + jitter sf2) I``).
-The optimiser is L-BFGS (:func:`.fitting.minimize`) on ``-(log p(Y|X) + log p(X)) / (n p)``.
+The optimiser is L-BFGS (:func:`.fit.lbfgs.minimize`) on ``-(log p(Y|X) + log p(X)) / (n p)``.
 """
 
 from __future__ import annotations
@@ -65,7 +65,7 @@ from .back_constraints import nearest_signal
 from .base import PreparedData
 from .gp.bound import collapsed_bound, mask_for_fit, sparse_posterior
 from .constants import LOG2PI, PREDICTIVE_VAR_FLOOR
-from .fitting import FitProgress, minimize
+from .fit.lbfgs import FitProgress, minimize
 from .gp_base import (PARAMS, GPLatentModel, constrain, initial_variances, latent_means,
                       unconstrain)
 from .init import check_init, initial_latents, kmeans_inducing
@@ -214,15 +214,16 @@ class GPLVMWiFiSLAM(GPLatentModel):
     jitter : Cholesky jitter relative to the kernel variance
     max_iter, time_budget, tol : L-BFGS limits
     seed : seeds the small perturbation of the initial latents and k-means of Z
-    callback : ``callback(iteration, objective)`` after every L-BFGS iteration
     min_ap_scans : drop APs heard in fewer training scans
 
-    ``fit(trace, *, checkpoint=None, should_stop=None, resume=None)``: ``should_stop`` and
-    ``checkpoint`` (a :class:`~.fitting.FitProgress` after every iteration) are honoured, but a
-    fit cannot be resumed (``resume`` raises, :attr:`supports_resume` is False).
+    ``fit(trace, *, checkpoint=None, should_stop=None, resume=None, callback=None)``:
+    ``should_stop``, ``checkpoint`` (a :class:`~.fit.records.FitProgress` after every iteration)
+    and ``callback(iteration, objective)`` (after every L-BFGS iteration) are honoured, but a fit
+    cannot be resumed (``resume`` raises, :attr:`supports_resume` is False).
     """
 
     method = "gplvm"
+    supports_callback = True
     _saved_results = (("kernel_variance", float), ("noise_variance", float),
                       ("effective_jitter", float), ("objective", float), ("terms", dict),
                       ("sparse", bool))
@@ -244,7 +245,6 @@ class GPLVMWiFiSLAM(GPLatentModel):
         time_budget: float | None = None,
         tol: float = 1e-9,
         seed: int = 0,
-        callback=None,
         min_ap_scans: int = 1,
     ):
         self.latent_dim = latent_dim
@@ -262,7 +262,6 @@ class GPLVMWiFiSLAM(GPLatentModel):
         self.time_budget = time_budget
         self.tol = tol
         self.seed = seed
-        self.callback = callback
         self.min_ap_scans = min_ap_scans
 
     def _validate_params(self):
@@ -285,7 +284,7 @@ class GPLVMWiFiSLAM(GPLatentModel):
         total = sum(float(np.ptp(prep.times[seg == s])) for s in np.unique(seg))
         return max(total / len(np.unique(seg)), 1e-6)
 
-    def _fit(self, trace: ScanTrace, *, checkpoint, should_stop, resume):
+    def _fit(self, trace: ScanTrace, *, checkpoint, should_stop, resume, callback=None):
         prep = self._fit_preprocessing(trace)
         Y = prep.Y
         n, p = Y.shape
@@ -339,7 +338,7 @@ class GPLVMWiFiSLAM(GPLatentModel):
         start = time.perf_counter()
         res = minimize(_negative_map, params0, args=(data, settings, K_bc, tau, tied),
                        static=static, max_iter=int(self.max_iter), time_budget=self.time_budget,
-                       tol=self.tol, callback=self.callback, should_stop=should_stop,
+                       tol=self.tol, callback=callback, should_stop=should_stop,
                        on_good_params=None if checkpoint is None else on_good, scale=scale)
         params = {k: jnp.asarray(v) for k, v in res.params.items()}
         terms = _map_objective_jit(params, data, jitter=self.jitter * res.jitter_multiplier,

@@ -201,7 +201,7 @@ def unheard_ap_offsets(heard, walk, n_walks: int) -> np.ndarray:
     ``walk`` (n,) ids 0..W-1). Such an offset ``c_wj`` offsets no reading
     (:func:`offset_signals`), so unless "not heard" is a censored reading (whose threshold it
     moves) its gradient is zero at its prior mean and it stays there: the fit need not carry it
-    (on the ILC floors 83 % of the W x p offsets; :func:`.fitting.minimize`'s ``fixed``)."""
+    (on the ILC floors 83 % of the W x p offsets; :func:`.fit.lbfgs.minimize`'s ``fixed``)."""
     heard = np.asarray(heard, dtype=bool)
     walk = np.asarray(walk)
     out = np.ones((int(n_walks), heard.shape[1]), dtype=bool)
@@ -317,7 +317,7 @@ def infer_latents_odometry(model, data, odo: Odometry | None = None, max_iter: i
     from . import gp
     from .back_constraints import nearest_signal
     from .constants import VAR_FLOOR
-    from .fitting import minimize
+    from .fit.lbfgs import minimize
     from .inference import negative_new_bound
     from .transforms import inverse_positive, positive
 

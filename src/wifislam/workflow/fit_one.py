@@ -52,7 +52,7 @@ class FitOptions:
     seed: int | None = None
     max_iter: int | None = None
     time_budget: float | None = None
-    #: bgplvm/dglvm: "auto", "lbfgs" or "svi" (:mod:`wifislam.models.svi`); None = the model's
+    #: bgplvm/dglvm: "auto", "lbfgs" or "svi" (:mod:`wifislam.models.fit.svi`); None = the model's
     solver: str | None = None
     batch_size: int | None = None
     split: str | None = None
@@ -282,22 +282,14 @@ class FitJob:
 
     @property
     def last_progress(self):
-        """The last good :class:`~wifislam.models.fitting.FitProgress` of the fit (None before
+        """The last good :class:`~wifislam.models.fit.records.FitProgress` of the fit (None before
         the first iteration, or for a method that cannot resume)."""
         return self._last.get("progress")
 
     def run(self, callback=None) -> None:
         """Fit the model; ``callback(iteration, objective)`` after each iteration, for the models
-        that take one (it is detached again afterwards)."""
-        model = self.model
-        has_callback = hasattr(model, "callback")
-        if has_callback and callback is not None:
-            model.callback = callback
-        try:
-            model.fit(self.trace, **self.fit_kw)
-        finally:
-            if has_callback:
-                model.callback = None
+        that call one (:attr:`~wifislam.models.base.LatentModel.supports_callback`)."""
+        self.model.fit(self.trace, **self.fit_kw, callback=callback)
 
     def save_checkpoint(self) -> Path | None:
         """After an interrupted :meth:`run`: save the last good parameters into the run folder

@@ -32,7 +32,7 @@ from ..errors import WifiSlamError
 from ..evaluation.metrics import absolute_trajectory_error
 from ..evaluation.scoring import training_ate, training_ate_in_metres
 from ..io import atomic_open, write_json, write_text
-from ..models.fit_records import relative_change
+from ..models.fit.records import relative_change
 from .records import FitSummary
 
 if TYPE_CHECKING:
@@ -291,7 +291,7 @@ _RESUME_KEYS = ("latent_dim", "num_inducing", "back_constraints", "dynamics", "d
 
 def save_checkpoint(out: Path, progress, settings: dict, n_scans: int,
                     ap_ids=None, method: str | None = None, data_hash: str | None = None) -> Path:
-    """The state of an unfinished fit (a :class:`~wifislam.models.fitting.FitProgress`), for
+    """The state of an unfinished fit (a :class:`~wifislam.models.fit.records.FitProgress`), for
     ``--resume``. Returns the ``.npz`` path.
 
     Both files are written atomically. The ``.npz`` holds the parameters and the objective
@@ -317,13 +317,13 @@ def save_checkpoint(out: Path, progress, settings: dict, n_scans: int,
 
 def load_checkpoint(out: Path, settings: dict, n_scans: int, ap_ids=None,
                     method: str | None = None, data_hash: str | None = None):
-    """The :class:`~wifislam.models.fitting.FitProgress` saved by :func:`save_checkpoint`, after
+    """The :class:`~wifislam.models.fit.records.FitProgress` saved by :func:`save_checkpoint`, after
     checking it fits this data (its fingerprint ``data_hash``, where both have one) and model.
 
     Raises :class:`~wifislam.errors.WifiSlamError` when there is no checkpoint, it is unreadable,
     or it was made with other data or settings.
     """
-    from ..models.fit_records import FitProgress
+    from ..models.fit.records import FitProgress
 
     out = Path(out)
     npz, meta = out / "checkpoint.npz", out / "checkpoint.json"

@@ -37,7 +37,7 @@ off the whitened value at cond(Kuu) ~ 2e7, so it is not used.
 :func:`collapsed_bound` is :func:`bound_from_stats` of :func:`bound_stats`, and
 :func:`sparse_posterior` is :func:`posterior_from_stats` of the same. Because the statistics add,
 :func:`streaming_stats` covers any number of scans in chunks (the device holds one chunk): the
-stochastic fit (:mod:`..svi`) evaluates its fitted model and its posterior that way.
+stochastic fit (:mod:`..fit.svi`) evaluates its fitted model and its posterior that way.
 
 ``kuu_jitter`` is added to the diagonal of Kuu (absolute; the estimators pass their ``jitter``
 setting times the kernel variance, see :class:`..dglvm.DGLVM`).

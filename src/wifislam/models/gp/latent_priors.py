@@ -46,7 +46,7 @@ class Dynamics(_KL):
     timescale : (q,) fixed time scales in seconds, or None for the learned ``P["timescale"]``
 
     Reads ``data``: ``times`` (n,) seconds, ``segment`` (n,) walk ids (a chain per walk; in a
-    minibatch, per run of linked scans, :func:`..svi.batch_links`).
+    minibatch, per run of linked scans, :func:`..fit.svi.batch_links`).
     """
 
     timescale: object = None

@@ -10,7 +10,7 @@ dataclass registered as a JAX pytree (:mod:`.terms`), so an Objective is itself 
 goes into jitted functions as an argument, its weights and arrays traced, its configuration
 static. :meth:`Objective.terms` gives every term's value, :meth:`Objective.value` their sum,
 :func:`negative_objective` the loss L-BFGS minimises (:class:`..dglvm.DGLVM`, new-scan
-inference), and the stochastic solver (:mod:`..svi`) evaluates the same composition on its
+inference), and the stochastic solver (:mod:`..fit.svi`) evaluates the same composition on its
 minibatches (:meth:`Objective.for_minibatch`, :meth:`Objective.prior_value`) with its own
 estimate of the data term.
 
@@ -55,7 +55,7 @@ class Objective:
         return dataclasses.replace(self, penalties=(*self.penalties, penalty))
 
     def scaled_jitter(self, factor) -> "Objective":
-        """Every term's jitter multiplied by ``factor`` (:func:`..fitting.minimize`'s raises)."""
+        """Every term's jitter multiplied by ``factor`` (:func:`..fit.lbfgs.minimize`'s raises)."""
         return Objective(*(c.scaled_jitter(factor) for c in (self.likelihood, self.latent_prior)),
                          tuple(c.scaled_jitter(factor) for c in self.penalties))
 
@@ -121,7 +121,7 @@ jax.tree_util.register_dataclass(Objective, data_fields=["likelihood", "latent_p
 
 def negative_objective(params, jm, static, objective: Objective, data: dict, scale, fix_noise,
                        K_bc=None):
-    """``-F / scale`` at the raw parameters ``params``, the loss :func:`..fitting.minimize`
+    """``-F / scale`` at the raw parameters ``params``, the loss :func:`..fit.lbfgs.minimize`
     minimises: ``jm`` multiplies every jitter, ``scale`` is n p, ``fix_noise`` (traced bool)
     holds the noise variance, ``K_bc`` (n, n) is the back constraint's kernel matrix or None;
     ``static`` is unused (the objective's configuration is its pytree structure)."""

@@ -14,8 +14,8 @@ Every term has
 * ``add_to(F, t) -> F``: the running objective ``F`` with the term's part of ``t`` (the dict of
   every term's values) added, with its sign and weight: ``F + lambda * t["logdet_R"]``;
 * ``scaled_jitter(factor)``: the term with its jitter (if it has one) multiplied by ``factor``
-  (the jitter recovery of :func:`..fitting.minimize`);
-* ``for_minibatch(b)``: the term as a stochastic fit (:mod:`..svi`) evaluates it on a batch of
+  (the jitter recovery of :func:`..fit.lbfgs.minimize`);
+* ``for_minibatch(b)``: the term as a stochastic fit (:mod:`..fit.svi`) evaluates it on a batch of
   ``b`` scans, whose ``data`` are the batch's rows; the values named in ``global_names`` are
   counted once per batch, the others are scaled by ``n / b``
   (:meth:`.objective.Objective.prior_value`). A term that has no such form sets

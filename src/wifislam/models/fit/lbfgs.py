@@ -7,6 +7,9 @@ is a multiplier for every jitter of the model (Kuu, R). When an evaluation is no
 point with the jitter multiplied by 10, at most ``max_jitter_raises`` times; after that a
 :class:`~wifislam.errors.FitError` says so. A returned result therefore never holds NaN
 parameters.
+
+:func:`fit_in_stages` is the schedule of the GP models' fits on a :class:`..gp.Objective`: a first
+stage with the noise variance held at its initial value, then the rest with it free.
 """
 
 from __future__ import annotations
@@ -20,12 +23,13 @@ import scipy.optimize
 from threadpoolctl import threadpool_limits
 from jax.flatten_util import ravel_pytree
 
-from .._jax import jax, jnp
-from ..errors import FitError
+from ..._jax import jax, jnp
+from ...errors import FitError
+from ..gp.objective import Objective, negative_objective
 from ._malloc import keep_freed_memory
-from .fit_records import FitProgress, FitResult, relative_change
+from .records import FitProgress, FitResult, relative_change
 
-__all__ = ["FitResult", "FitProgress", "minimize", "relative_change"]
+__all__ = ["FitResult", "FitProgress", "minimize", "fit_in_stages", "relative_change"]
 
 
 class _NonFinite(Exception):
@@ -201,4 +205,109 @@ def minimize(
         converged=converged,
         message=message,
         jitter_multiplier=jitter,
+    )
+
+
+def _stage_checkpoint(checkpoint, history: list, time_before: float, t0: float):
+    """The ``on_good_params`` of one stage of :func:`fit_in_stages`: a :class:`FitProgress` with the
+    stage's history joined to the earlier stages' (``history``, as it stands when the stage
+    starts), or None without a ``checkpoint``."""
+    if checkpoint is None:
+        return None
+    prefix = list(history)
+
+    def on_good(params, stage_history):
+        full = prefix + stage_history[1:] if prefix else list(stage_history)
+        checkpoint(FitProgress({k: np.asarray(v) for k, v in params.items()}, full,
+                               time_before + time.perf_counter() - t0))
+    return on_good
+
+
+def fit_in_stages(
+    objective: Objective,
+    data: dict,
+    params0: dict,
+    *,
+    scale: float,
+    max_iter: int,
+    warm_iters: int,
+    K_bc=None,
+    time_budget: float | None = None,
+    tol: float = 1e-9,
+    fixed: Callable[[dict], dict | None] | None = None,
+    callback: Callable[[int, float], None] | None = None,
+    should_stop: Callable[[], bool] | None = None,
+    checkpoint: Callable[[FitProgress], None] | None = None,
+    resume: FitProgress | None = None,
+) -> FitResult:
+    """Maximise ``objective`` by :func:`minimize` in two stages: ``warm_iters`` iterations with
+    the noise variance held at its initial value (as the vargplvm demos do: the latent points
+    organise before the noise can explain the data away), then the rest with it free, up to
+    ``max_iter`` iterations in all.
+
+    objective, data : the :class:`..gp.Objective` and the arrays its terms read; the loss is
+        :func:`..gp.objective.negative_objective` at ``scale`` (n p) and back-constraint kernel
+        ``K_bc`` (n, n) or None
+    params0 : the unconstrained starting parameters (ignored with ``resume``: its parameters,
+        without the stochastic solver's ``svi/...`` entries, are the start)
+    warm_iters : iterations of the first stage (0: one stage, the noise free)
+    time_budget : seconds for both stages; the second does not start when it is spent
+    fixed : None, or ``fixed(params) -> pytree or None``: :func:`minimize`'s ``fixed`` for a
+        stage that starts at ``params``
+    callback : ``callback(iteration, objective)`` after every iteration; the iterations are
+        counted from 1 in each stage
+    checkpoint : gets a :class:`FitProgress` after every iteration (one continuous history)
+    resume : a :class:`FitProgress` of an interrupted fit: it finishes the stage it was in and
+        goes on to ``max_iter`` iterations in all
+
+    Returns a :class:`FitResult` with the history of both stages (and of ``resume``), the
+    larger jitter multiplier of the two and ``noise_release`` (the iteration at which the noise
+    was freed, None with one stage).
+    """
+    t0 = time.perf_counter()
+    done_before = resume.n_iter if resume is not None else 0
+    time_before = float(resume.wall_time) if resume is not None else 0.0
+    history = list(resume.objective_history) if resume is not None else []
+    if resume is not None:  # (an SVI checkpoint also holds its optimiser's state)
+        params0 = {k: v for k, v in resume.params.items() if not k.startswith("svi/")}
+    params0 = {k: jnp.asarray(v, dtype=jnp.float64) for k, v in params0.items()}
+
+    def stage(params0, fix_noise, iters, time_left):
+        args = (objective, data, jnp.asarray(scale), jnp.asarray(bool(fix_noise)), K_bc)
+        res = minimize(negative_objective, params0, args=args, max_iter=iters,
+                       time_budget=time_left, tol=tol, callback=callback,
+                       should_stop=should_stop, scale=scale,
+                       fixed=None if fixed is None else fixed(params0),
+                       on_good_params=_stage_checkpoint(checkpoint, history, time_before, t0))
+        history[:] = history + res.objective_history[1:] if history else res.objective_history
+        return res
+
+    warm_left = max(int(warm_iters) - done_before, 0)
+    total_left = int(max_iter) - done_before
+    last, stopped_early = None, False
+    if warm_left > 0 and total_left > 0:
+        last = stage(params0, True, min(warm_left, total_left), time_budget)
+        params0 = {k: jnp.asarray(v) for k, v in last.params.items()}
+        # the stage stopped before its own limit: budget, should_stop or convergence
+        stopped_early = last.n_iter < min(warm_left, total_left) and not last.converged
+    left = None if time_budget is None else max(time_budget - (time.perf_counter() - t0), 0.0)
+    remaining = total_left - (last.n_iter if last is not None else 0)
+    jitter_mult = last.jitter_multiplier if last is not None else 1.0
+    if remaining > 0 and not stopped_early and (left is None or left > 0):
+        last2 = stage(params0, False, remaining, left)
+        jitter_mult = max(jitter_mult, last2.jitter_multiplier)
+        last = last2
+    elif last is not None and remaining > 0 and (stopped_early or (left is not None and left <= 0)):
+        last = dataclasses.replace(last, converged=False, message=(
+            "time budget reached" if left is not None and left <= 0 else last.message))
+    if last is None:  # resumed at or beyond max_iter: nothing left to do
+        last = FitResult(params=resume.params, objective_history=history, n_iter=0,
+                         wall_time=0.0, converged=False,
+                         message="maximum number of iterations reached")
+    n_done = len(history) - 1
+    return FitResult(
+        params=last.params, objective_history=history, n_iter=n_done,
+        wall_time=time_before + time.perf_counter() - t0, converged=last.converged,
+        message=last.message, jitter_multiplier=jitter_mult,
+        noise_release=int(warm_iters) if 0 < int(warm_iters) < n_done else None,
     )

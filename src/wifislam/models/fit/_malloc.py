@@ -8,7 +8,7 @@ depends on the process's allocation history. Measured on ILC F5 with odometry (5
 APs, 2 cores, ``benchmarks/odometry_speed.py``, fresh processes): 36-48 ms per evaluation in most
 processes and 29-32 ms in some before, 28-30 ms in each of 5 with these settings; the kernel time
 of a process fitting F5 twice fell from 5-23 s to 1.1-1.8 s. :func:`keep_freed_memory`
-(called by :func:`.fitting.minimize`) therefore turns glibc's mmap off (``M_MMAP_MAX = 0``) and
+(called by :func:`.lbfgs.minimize`) therefore turns glibc's mmap off (``M_MMAP_MAX = 0``) and
 raises its trim threshold (``M_TRIM_THRESHOLD``) to 2 GiB: a fit's process then keeps the memory
 of its largest evaluation until it exits (F5: a peak of 945 against 864 MB). Set the environment
 variable ``WIFISLAM_SYSTEM_MALLOC=1`` to leave malloc as it is (unset, empty or 0: the settings

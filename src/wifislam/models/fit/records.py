@@ -1,5 +1,5 @@
 """What a fit did and where an unfinished one stands: plain records (numpy only), so that the
-models and writers that report on fits need not load the optimiser (:mod:`.fitting`, JAX)."""
+models and writers that report on fits need not load the optimiser (:mod:`.lbfgs`, JAX)."""
 
 from __future__ import annotations
 

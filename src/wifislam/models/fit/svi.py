@@ -1,7 +1,7 @@
 """Stochastic variational fitting of the Bayesian GPLVM / DGLVM: minibatches of scans, memory
 independent of n.
 
-The collapsed bound (:mod:`.gp.bound`) eliminates q(U) optimally, which couples every scan: each
+The collapsed bound (:mod:`..gp.bound`) eliminates q(U) optimally, which couples every scan: each
 L-BFGS step touches all n of them. Keeping q(U) explicit (Hensman, Fusi & Lawrence 2013,
 "Gaussian processes for big data", eqs. 3-4, applied to the Bayesian GPLVM's psi statistics of
 Titsias & Lawrence 2010) makes the bound a sum over scans, which a minibatch estimates without
@@ -20,7 +20,7 @@ AP, so the shared S_v loses nothing: at the optimal q(U) this bound *equals* the
 shared S_v is then a restriction (the bound is looser than with per-AP covariances), chosen
 because per-AP covariances cost ``batch * p * m^2`` more per step and ``p m^2`` parameters more;
 the means stay per AP. Prediction never uses S_v: after the fit the estimators recompute the
-optimal collapsed q(U) (per AP under a mask) from the fitted q(X) (:attr:`.dglvm.DGLVM.posterior_`).
+optimal collapsed q(U) (per AP under a mask) from the fitted q(X) (:attr:`..dglvm.DGLVM.posterior_`).
 
 **The expected log-likelihood** of a batch B (:func:`expected_loglik`), with the batch's psi
 statistics ``psi1_B`` (b, m) and ``psi2_i`` (m, m) per scan, ``Psi2~_i = L^-1 psi2_i L^-T`` and
@@ -30,7 +30,7 @@ statistics ``psi1_B`` (b, m) and ``psi2_i`` (m, m) per scan, ``Psi2~_i = L^-1 ps
                          + a_j^T Psi2~_i a_j + tr(Psi2~_i S_v)
 
 Summed over the batch without a mask this needs only ``sum_i psi2_i`` (m, m) (computed in chunks,
-:func:`.gp.kernels.psi2`); with a mask, ``sum_i M_ij psi2_i`` per AP (p, m, m), ``batch * p * m^2``
+:func:`..gp.kernels.psi2`); with a mask, ``sum_i M_ij psi2_i`` per AP (p, m, m), ``batch * p * m^2``
 flops, and ``sum_i n_i psi2_i`` (``n_i`` the APs scan i heard) for the S_v term. Memory per step:
 O(batch * m + p * m^2) (plus the chunk of psi2 rows), independent of n.
 
@@ -41,26 +41,26 @@ filled with random stretches again), seeded by (seed, epoch). Per batch:
 
 * the data term is scaled by ``n / batch_size``; KL(q(U)) and the prior of the odometry's per-walk
   parameters enter once per step (they are global);
-* the dynamics prior (the OU chain, :func:`.gp.priors.kl_dynamics`) and the odometry prior
-  (:func:`.odometry.kl_odometry`) are evaluated on the batch's stretches, scaled by ``n / batch``.
+* the dynamics prior (the OU chain, :func:`..gp.priors.kl_dynamics`) and the odometry prior
+  (:func:`..odometry.kl_odometry`) are evaluated on the batch's stretches, scaled by ``n / batch``.
   **Approximation:** each stretch is a chain of its own, so the transitions across stretch
   boundaries are dropped. For the OU prior, a stretch's first scan then has the stationary N(0, I)
   marginal, which is the exact marginal prior of the stretch (Markov chain); for the odometry
   random walk, a stretch's first scan gets the walk-start prior N(0, START_SD^2 I) (broad: 100 m).
   About one transition in ``stretch`` is lost per epoch, at a different place every epoch;
-* the motion prior (:func:`.gp.priors.motion_penalty`) is the batch's penalty (its mean step length
+* the motion prior (:func:`..gp.priors.motion_penalty`) is the batch's penalty (its mean step length
   from the batch), scaled by ``n / batch``;
-* the diversity term is the block estimate of log det R (:func:`.gp.diversity.log_det_R_blocks`)
+* the diversity term is the block estimate of log det R (:func:`..gp.diversity.log_det_R_blocks`)
   on the batch, in blocks of at most 256 of its scans (each block a few contiguous stretches, so
   neighbouring scans repel each other more than under the random blocks of the full-batch fit),
   scaled by ``n / batch``;
 * the WiFi loop closures (odometry) count where one of their ends is in the batch, the other end
-  held at its current mean, scaled by ``n / batch`` (:class:`.gp.MinibatchClosures`).
+  held at its current mean, scaled by ``n / batch`` (:class:`..gp.MinibatchClosures`).
 
-These per-batch forms are the terms' own (:meth:`.gp.Objective.for_minibatch`): the batch loss
-evaluates the model's :class:`.gp.Objective` with the data term replaced by the expected
+These per-batch forms are the terms' own (:meth:`..gp.Objective.for_minibatch`): the batch loss
+evaluates the model's :class:`..gp.Objective` with the data term replaced by the expected
 log-likelihood under the explicit q(U). The censored likelihood has no such form
-(:class:`.gp.Censored`: a :class:`~wifislam.errors.WifiSlamError` says so).
+(:class:`..gp.Censored`: a :class:`~wifislam.errors.WifiSlamError` says so).
 
 **Optimiser.** Adam (optax's ``scale_by_adam``) on the global model parameters (inducing inputs,
 kernel and noise variances, length scales, time scales, the odometry's walk parameters); the local
@@ -77,13 +77,13 @@ n feature matrix) are not supported.
 
 **Robustness.** A step whose loss or gradient is not finite (a failed Cholesky) changes nothing
 (every update is selected away inside the step); every jitter is then multiplied by 10 and the
-batch tried again, at most ``max_jitter_raises`` times in all (as :func:`.fitting.minimize`),
+batch tried again, at most ``max_jitter_raises`` times in all (as :func:`.lbfgs.minimize`),
 after which the fit stops at the last parameters reached by finite steps: a returned result
 never holds NaN.
 
-:func:`fit_svi` returns a :class:`.fitting.FitResult` (the objective history has one estimate per
+:func:`fit_svi` returns a :class:`.records.FitResult` (the objective history has one estimate per
 epoch: the mean of that epoch's per-batch estimates of the full objective) and reports a
-:class:`.fitting.FitProgress` after every epoch, whose parameters include the optimiser's state
+:class:`.records.FitProgress` after every epoch, whose parameters include the optimiser's state
 (keys ``svi/...``), so a resumed fit continues exactly where it stopped.
 """
 
@@ -98,17 +98,17 @@ import numpy as np
 import optax
 from threadpoolctl import threadpool_limits
 
-from .._jax import jax, jnp
-from ..errors import FitError
-from ..walks.odometry import START_SD
-from . import odometry
-from .constants import LOG2PI
-from .fitting import FitProgress, FitResult
-from .gp.objective import Objective
-from .gp.parameters import unpack
-from .gp.penalties import MINIBATCH_BLOCK
-from .gp.bound import bound_stats, streaming_stats
-from .gp.kernels import psi1 as _psi1, psi2 as _psi2, rbf_ard
+from ..._jax import jax, jnp
+from ...errors import FitError
+from ...walks.odometry import START_SD
+from .. import odometry
+from ..constants import LOG2PI
+from .records import FitProgress, FitResult
+from ..gp.objective import Objective
+from ..gp.parameters import unpack
+from ..gp.penalties import MINIBATCH_BLOCK
+from ..gp.bound import bound_stats, streaming_stats
+from ..gp.kernels import psi1 as _psi1, psi2 as _psi2, rbf_ard
 
 __all__ = ["expected_loglik", "kl_qu", "uncollapsed_bound", "optimal_qu", "streaming_qu",
            "qu_from_chol", "chol_to_raw", "epoch_batches", "batch_links", "SviConfig", "fit_svi",
@@ -142,7 +142,7 @@ DEFAULT_BATCH_SIZE = 512
 #: choice. One floor; on a 213-scan lap (UW-like) SVI's map was worse (5.0 m against 3.6 m).
 #: Rerun: ``benchmarks/scale.py --part crossover``.
 AUTO_SVI_MIN_SCANS = 2000
-#: the largest block of the diversity estimate within a batch (:class:`.gp.Diversity`)
+#: the largest block of the diversity estimate within a batch (:class:`..gp.Diversity`)
 DIVERSITY_BLOCK = MINIBATCH_BLOCK
 _ADAM_B1, _ADAM_B2, _ADAM_EPS = 0.9, 0.999, 1e-8
 #: Adam step size of the local q(x_i) (the means: times the latent scale); larger than the
@@ -157,7 +157,7 @@ _LOCAL_KEYS = ("mu", "S")
 
 
 def _chol_kuu(Z, variance, lengthscales, kuu_jitter):
-    """Lower Cholesky factor of ``Kuu + kuu_jitter I`` (as :mod:`.gp.bound` uses)."""
+    """Lower Cholesky factor of ``Kuu + kuu_jitter I`` (as :mod:`..gp.bound` uses)."""
     Kuu = rbf_ard(Z, Z, variance, lengthscales)
     return jnp.linalg.cholesky(Kuu + kuu_jitter * jnp.eye(Z.shape[0], dtype=Kuu.dtype))
 
@@ -168,7 +168,7 @@ def _tri(L, B):
 
 def _whiten_stack(L, P):
     """L^-1 P_k L^-T for every P_k in P (k, m, m), by triangular solves against the one L."""
-    from .batched import solve_lower_shared
+    from ..batched import solve_lower_shared
 
     X = solve_lower_shared(L, P)
     return solve_lower_shared(L, jnp.swapaxes(X, 1, 2))
@@ -243,7 +243,7 @@ def uncollapsed_bound(Y, mu, S, Z, variance, lengthscales, noise, kuu_jitter, q_
                       mask=None):
     """The data term of the uncollapsed bound over all scans given: expected log-likelihood minus
     KL(q(U) || p(U)) (Hensman, Fusi & Lawrence 2013 eq. 4 with psi statistics). It is at most
-    :func:`.gp.bound.collapsed_bound` and equals it at the optimal q(U) without a mask
+    :func:`..gp.bound.collapsed_bound` and equals it at the optimal q(U) without a mask
     (:func:`optimal_qu`). Shapes as :func:`expected_loglik`."""
     return (expected_loglik(Y, mu, S, Z, variance, lengthscales, noise, kuu_jitter, q_mean,
                             q_chol, mask) - kl_qu(q_mean, q_chol))
@@ -260,7 +260,7 @@ def _optimal_from_stats(L, noise, p1y, p2, p2n=None, n_out=None):
     without a mask (optimal); with one, the best shared one, ``I + L^-1 (sum_i n_i psi2_i) L^-T /
     (p sigma2)``.
     """
-    from . import batched
+    from .. import batched
 
     m = L.shape[0]
     eye = jnp.eye(m, dtype=L.dtype)
@@ -286,7 +286,7 @@ def _optimal_from_stats(L, noise, p1y, p2, p2n=None, n_out=None):
 
 def optimal_qu(Y, mu, S, Z, variance, lengthscales, noise, kuu_jitter, mask=None):
     """The optimal whitened q(U) for q(X) over all scans given: ``(q_mean (m, p), q_chol (m, m))``
-    (see :func:`_optimal_from_stats`), from :func:`.gp.bound.bound_stats`. Shapes as
+    (see :func:`_optimal_from_stats`), from :func:`..gp.bound.bound_stats`. Shapes as
     :func:`expected_loglik`."""
     L = _chol_kuu(Z, variance, lengthscales, kuu_jitter)
     st = bound_stats(Y, mu, S, Z, variance, lengthscales,
@@ -299,10 +299,10 @@ def optimal_qu(Y, mu, S, Z, variance, lengthscales, noise, kuu_jitter, mask=None
 def streaming_qu(Y, mu, S, Z, variance, lengthscales, noise, kuu_jitter, mask=None,
                  chunk: int = 2048, offset=None, heard=None):
     """:func:`optimal_qu` in one streaming pass over chunks of ``chunk`` scans
-    (:func:`.gp.bound.streaming_stats`): memory O(chunk (m + p) + p m^2) whatever n is (Y, mu, S may
+    (:func:`..gp.bound.streaming_stats`): memory O(chunk (m + p) + p m^2) whatever n is (Y, mu, S may
     be numpy arrays; NaN in Y where ``mask`` is 0 are ignored). ``offset`` (n, p) or (n,) with
     ``heard`` (n, p): the signals are ``Y - offset * heard`` (the odometry's signal offsets,
-    :func:`.odometry.offset_signals`), formed chunk by chunk."""
+    :func:`..odometry.offset_signals`), formed chunk by chunk."""
     st = streaming_stats(Y, mu, S, Z, variance, lengthscales, mask, chunk, offset, heard)
     L = _chol_kuu(jnp.asarray(Z), variance, lengthscales, kuu_jitter)
     if mask is None:
@@ -364,7 +364,7 @@ def _batch_times_segment(idx, times, segment):
 
 
 def _batch_odometry(arrays, idx, link):
-    """The odometry arrays of :func:`.odometry.odometry_arrays` restricted to a batch: a scan
+    """The odometry arrays of :func:`..odometry.odometry_arrays` restricted to a batch: a scan
     whose predecessor is not just before it in the batch starts a chain (the walk-start prior)."""
     cont = link & (arrays["step"][idx] > 0) & (arrays["prev"][idx] == jnp.concatenate(
         [idx[:1] - 1, idx[:-1]]))
@@ -387,7 +387,7 @@ def _batch_data(idx, batch, data, mu_all):
     """The arrays the terms of the objective read on batch ``idx``: ``times``, ``segment``
     (one chain per run of linked scans, :func:`_batch_times_segment`), ``index`` (b,) and
     ``mu_all`` (n, q) every scan's current mean (the other ends of the WiFi closures,
-    :class:`.gp.MinibatchClosures`) and, where the fit has them, the odometry's arrays
+    :class:`..gp.MinibatchClosures`) and, where the fit has them, the odometry's arrays
     restricted to the batch (:func:`_batch_odometry`) with the batch's ``heard`` rows."""
     times, seg, link = _batch_times_segment(idx, data["times"], data["segment"])
     out = {"times": times, "segment": seg, "index": idx, "mu_all": mu_all}
@@ -407,8 +407,8 @@ def _batch_objective(glob, loc, qa, Sv, idx, batch, data, objective, s, masked, 
     qa (m, p), Sv (m, m) : q(U) (whitened means, shared covariance); batch : the batch's rows of
     the (n, p) arrays, gathered on the host (:func:`_host_batch`: ``Y``, ``mask``, ``heard``);
     data : the O(n) arrays (times, segment, odometry); objective : the
-    :class:`.gp.Objective` for a minibatch (:meth:`.gp.Objective.for_minibatch`): its latent
-    prior and penalties are evaluated on the batch (:meth:`.gp.Objective.prior_value`), its
+    :class:`..gp.Objective` for a minibatch (:meth:`..gp.Objective.for_minibatch`): its latent
+    prior and penalties are evaluated on the batch (:meth:`..gp.Objective.prior_value`), its
     likelihood's data term as the expected log-likelihood under q(U), scaled by n / b; s :
     traced scalars (fix_noise, n, jm); masked : static. The data term is returned for the
     natural-gradient step of q(U); mu_all : (n, q) every scan's mean (no gradient).
@@ -526,7 +526,7 @@ _step_jit = jax.jit(_step, static_argnames=("masked",), donate_argnums=(0,))
 @dataclasses.dataclass(frozen=True)
 class SviConfig:
     """Settings of :func:`fit_svi`: the optimiser and the batches (the model is the
-    :class:`.gp.Objective` given beside)."""
+    :class:`..gp.Objective` given beside)."""
 
     batch_size: int = DEFAULT_BATCH_SIZE
     stretch: int = STRETCH
@@ -599,7 +599,7 @@ def _learning_rate(cfg, epoch, max_epochs):
 def fit_svi(*args, **kwargs) -> FitResult:
     """:func:`_fit_svi` (documented there) with BLAS held to one thread: jaxlib's CPU triangular
     solves call the BLAS (``dtrsm``), and with OpenBLAS's own threads on a busy 2-core machine
-    one m = 50 solve took 20 ms instead of 0.2 ms (as :func:`.fitting.minimize` does)."""
+    one m = 50 solve took 20 ms instead of 0.2 ms (as :func:`.lbfgs.minimize` does)."""
     with threadpool_limits(1, "blas"):
         return _fit_svi(*args, **kwargs)
 
@@ -667,22 +667,22 @@ def _fit_svi(
     ``noise``, optionally ``timescale`` and the odometry's walk parameters).
 
     data : ``Y`` (n, p) (0 or NaN where missing), optional ``mask`` (n, p), ``times``,
-        ``segment`` (n,), optional ``odometry`` (:func:`.odometry.odometry_arrays`) and its
+        ``segment`` (n,), optional ``odometry`` (:func:`..odometry.odometry_arrays`) and its
         ``heard`` (n, p) (inside it or beside it). The (n, p) arrays stay in host memory, only
         each batch's rows are sent to the device (:func:`_host_and_device`)
-    objective : the model (:class:`.gp.Objective`, as the full-batch fit's); a term without a
+    objective : the model (:class:`..gp.Objective`, as the full-batch fit's); a term without a
         minibatch form raises a :class:`~wifislam.errors.WifiSlamError` here
-        (:meth:`.gp.Objective.check_minibatch`)
+        (:meth:`..gp.Objective.check_minibatch`)
     max_epochs : epochs in all (a resumed fit continues to this many)
     time_budget : seconds for this call; the fit stops after the epoch that exceeds it
     callback : ``callback(epoch, objective)`` after every epoch (a progress bar)
     should_stop : polled after every epoch; True ends the fit (e.g. Ctrl-C)
-    checkpoint : gets a :class:`.fitting.FitProgress` after every epoch (parameters include the
+    checkpoint : gets a :class:`.records.FitProgress` after every epoch (parameters include the
         optimiser's state, ``svi/...``)
     resume : a FitProgress from ``checkpoint`` (or from a full-batch fit: q(U) is then
         initialised optimally) to continue
 
-    Returns a :class:`.fitting.FitResult` whose params are the model's (no ``svi/`` entries) and
+    Returns a :class:`.records.FitResult` whose params are the model's (no ``svi/`` entries) and
     whose ``objective_history`` holds the estimate before the first epoch and one per epoch (the
     mean of its per-batch estimates), continuing the resumed history.
     """
