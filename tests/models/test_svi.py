@@ -11,10 +11,11 @@ from wifislam._jax import jnp
 from wifislam.data.simulator import demo_trace
 from wifislam.errors import WifiSlamError
 from wifislam.evaluation.metrics import absolute_trajectory_error
-from wifislam.models import gp, svi
+from wifislam.models import gp
+from wifislam.models.fit import svi
 from wifislam.models.dglvm import DGLVM, BayesianGPLVM
 from wifislam.models.gp.bound import collapsed_bound
-from wifislam.models.fit.lbfgs import FitProgress
+from wifislam.models.fit.records import FitProgress
 
 from gradcheck import fd_check
 
