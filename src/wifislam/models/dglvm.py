@@ -28,7 +28,6 @@ factors and heading drifts. Positive quantities go through softplus
 
 from __future__ import annotations
 
-import dataclasses
 import time
 import warnings
 
@@ -37,18 +36,16 @@ import numpy as np
 from .._jax import jax, jnp
 from ..data.trace import ScanTrace
 from ..errors import WifiSlamError
-from ..walks.closures import wifi_closures
-from ..walks.graph import refine_placement
 from ..walks.odometry import HEADING_OFFSET_SD, Odometry
 from ..walks.placement import PLACEMENTS
-from ..walks.prepare import prepare_walks
+from . import dglvm_odometry as odo_fit
 from . import gp
 from . import odometry as odo_prior
 from .base import PreparedData
 from .gp import diversity, not_heard
 from .gp.bound import (SparsePosterior, bound_from_stats, mask_for_fit, posterior_from_stats,
                     predict_f, streaming_stats)
-from .gp.objective import negative_objective, prior_terms_jit, terms_at
+from .gp.objective import prior_terms_jit, terms_at
 from .gp.parameters import unpack_jit
 from .fit import lbfgs
 from .fit.records import FitResult
@@ -70,19 +67,9 @@ _bound_from_stats_jit = jax.jit(bound_from_stats)
 _predict_jit = jax.jit(predict_f)
 
 
-
-@dataclasses.dataclass
-class _OdometryData(PreparedData):
-    """Prepared data with the trace's odometry (for test-time inference of an odometry model)."""
-
-    odometry: Odometry | None = None
-
-
 #: ``preprocessing="auto"`` of an odometry model treats an AP not heard as a censored reading up
-#: to this many APs, and as a -92 dBm reading above: the per-AP bound keeps one m x m psi2 and
-#: Cholesky per AP, which on a floor of ~2,000 APs cost 19 times the dense bound per evaluation
-#: (ILC F4: 396 against 21 ms, ``benchmarks/odometry_speed.py``); the IPIN 2023 routes have 38-105
-#: APs, the ILC floors ~2,000
+#: to this many APs, and as a -92 dBm reading above (the per-AP bound keeps one m x m psi2 and
+#: Cholesky per AP; its cost: docs/decisions.md, "Preprocessing")
 MISSING_MAX_APS = 500
 
 
@@ -108,16 +95,12 @@ class DGLVM(GPLatentModel):
     preprocessing : a :class:`~wifislam.data.Preprocessing` or its method name; "auto"
         (default): "censored" with odometry on at most :data:`MISSING_MAX_APS` APs (an AP not
         heard is a reading below the walk's sensitivity, or one the scan missed:
-        :mod:`.gp.not_heard`; "missing" where the stochastic solver fits), else "uw-classic" (the
-        per-AP bounds cost one m x m Cholesky per AP: 19 times the dense bound on a floor of
-        ~2,000 APs). Measured with odometry (``benchmarks/odometry_maps.py``), IPIN 2023 median
-        map ATE: -92 dBm fill 1.81 m, missing 1.43 m, censored 1.17 m; simulated mall floors
-        3.10 / 3.36 / 1.82 m
+        :mod:`.gp.not_heard`; "missing" where the stochastic solver fits), else "uw-classic"
     jitter : Kuu jitter relative to the kernel variance (``Kuu + jitter * variance * I``)
     diversity_jitter : added to the unit diagonal of R before its Cholesky
     diversity_block_size : None = exact log det R when n <= 600 (``EXACT_LOGDET_MAX_N``), else
-        random blocks of 256 scans (exact costs O(n^3): ~5 ms at n = 215, ~100 ms at n = 1000);
-        an int forces blocks of that size; 0 forces the exact term
+        random blocks of 256 scans (exact costs O(n^3)); an int forces blocks of that size; 0
+        forces the exact term
     max_iter, time_budget, tol : L-BFGS limits (iterations, seconds, relative reduction)
     n_restarts : fits from seeds ``seed .. seed + n_restarts - 1``, the highest objective kept
     seed : seeds k-means of the inducing inputs, the small perturbation of the initial latents,
@@ -125,7 +108,7 @@ class DGLVM(GPLatentModel):
     min_ap_scans : drop APs heard in fewer training scans
     motion_prior : gamma, weight of the motion prior on the mean walk (not in the paper; 0 = off):
         ``gamma * (total turning / mean step + sum (step / mean step - 1)^2)``, see
-        :func:`.gp.priors.motion_penalty`. 1.0 was chosen on simulated floors (train half, 6 seeds)
+        :func:`.gp.priors.motion_penalty`
     odometry : the odometry prior (:mod:`.odometry`, needs ``latent_dim=2`` and inertial streams
         for every walk, ``trace.inertial``): latent positions in metres that follow each walk's
         pedestrian dead reckoning (:mod:`wifislam.walks.pdr`), with a learned heading offset,
@@ -134,38 +117,31 @@ class DGLVM(GPLatentModel):
         latent means start at the PDR tracks, placed relative to each other by WiFi similarity
         (``odometry_placement``; a string ``init`` is ignored, an init array is taken in
         metres, not rescaled), the length scales at :data:`.odometry.LENGTHSCALE` metres, and
-        the fixed-noise first stage is skipped (``init_noise_iters`` is ignored: it bent the walks).
+        the fixed-noise first stage is skipped (``init_noise_iters`` is ignored).
         Each walk also gets a signal offset on every AP (:data:`.odometry.AP_OFFSET_SD`), and the
         WiFi loop closures between walks enter the objective (``closure_weight``).
     odometry_noise : multiplier of the PDR displacement variances (1 = the PDR noise model of
         :func:`wifislam.walks.pdr.displacements_at`, whose heading error of 0.25 rad per scan
         interval was fitted with each walk only rigidly aligned, so it counts the slowly varying
-        heading error that the per-walk offset and drift now model). 0.1: measured with
-        ``benchmarks/odometry_maps.py``, IPIN 2023 median map ATE 2.6 m against 3.2 m at 1.0
-        (ILC F4 alike); on simulated IMU walks 0.5-0.7 m against 0.55-0.85 m. Rechecked with
-        the per-AP signal offsets and missing readings (no closures): 1.55 m at 0.1, 1.69 m at
-        0.3 and at 1.0
+        heading error that the per-walk offset and drift now model)
     closure_weight : with odometry, the weight of the WiFi loop closures' robust likelihood in
         the objective (:class:`.gp.Closures`: the pose graph's closures, Cauchy loss,
         sd 2 m; evaluated at the latent means; the "svi" solver estimates it per batch,
-        :class:`.gp.MinibatchClosures`); 1 = the likelihood
-        as it is, 0 = none. IPIN 2023 median map ATE 1.55 m without, 1.46 m with (README)
+        :class:`.gp.MinibatchClosures`); 1 = the likelihood as it is, 0 = none
     odometry_placement : how the walks are placed before the fit
         (:func:`wifislam.walks.placement.place_walks_for_fit`): "pose_graph" (default): the WiFi-similarity
         vote; where it joined every walk (its closures connect them all: the repetitions of a
         route), then the pose graph of the WiFi closures (:func:`wifislam.walks.graph.refine_placement`;
-        IPIN 2023 routes 02 / 03 2.39 / 4.57 -> 1.10 / 1.74 m; not with ``closure_weight=0``,
-        which leaves the fit without closures), else each walk moved rigidly by a
-        log-distance path-loss model with unknown APs (ILC F4 / F5 starting maps 0.61 / 0.75 ->
-        0.39 / 0.49 of the no-information level, ``benchmarks/placement.py``); "path_loss" (the
-        same without the pose graph) or "place_walks" (the vote alone)
+        not with ``closure_weight=0``, which leaves the fit without closures), else each walk
+        moved rigidly by a log-distance path-loss model with unknown APs; "path_loss" (the same
+        without the pose graph) or "place_walks" (the vote alone)
 
     solver : "lbfgs" (the collapsed bound, full batch, L-BFGS), "svi" (stochastic variational
         fitting with minibatches of contiguous stretches of walks and an explicit q(U), memory
         independent of n: :mod:`.fit.svi`; ``max_iter`` and ``init_noise_iters`` then count epochs;
         no back constraints) or "auto" (default): "svi" from
-        :data:`.fit.svi.AUTO_SVI_MIN_SCANS` training scans on (where it was measured to win,
-        ``benchmarks/scale.py``) unless back constraints are on, else "lbfgs"
+        :data:`.fit.svi.AUTO_SVI_MIN_SCANS` training scans on unless back constraints are on,
+        else "lbfgs"
     batch_size : scans per minibatch of the "svi" solver (None: :data:`.fit.svi.DEFAULT_BATCH_SIZE`)
 
     With odometry, the fitted attributes ``heading_offset_`` (radians), ``step_scale_``,
@@ -176,7 +152,8 @@ class DGLVM(GPLatentModel):
     independently under a Gaussian with the training map's mean and spread.
 
     The objective a fit maximises is composed from these settings by :meth:`build_objective`
-    (a :class:`.gp.Objective`; a subclass may add terms there).
+    (a :class:`.gp.Objective`; a subclass may add terms there) and optimised by the solvers of
+    :mod:`.fit`. The measurements behind the defaults: docs/decisions.md.
 
     ``fit(trace, *, checkpoint=None, should_stop=None, resume=None, callback=None)`` honours all
     four hooks: a ``checkpoint`` gets a :class:`~.fit.records.FitProgress` after every iteration,
@@ -330,16 +307,11 @@ class DGLVM(GPLatentModel):
         is kept. ``resume`` continues its stage: the fit goes on to ``max_iter`` iterations in
         all, with one continuous objective history. ``odometry``: from
         :meth:`fit_with_odometry`."""
-        odo = self._fit_odometry(trace, anchors, odometry) if self.odometry else None
+        odo = odo_fit.training_odometry(trace, anchors, odometry) if self.odometry else None
         prep = self._fit_preprocessing(trace)
         X_odo = None
         if odo is not None:
-            with stage("WiFi loop closures between the walks"):
-                odo = self._with_closures(trace, odo)
-            with stage("placing the walks (similarity vote, then radio model or pose graph)"):
-                X_odo = self._odometry_init(trace, prep, odo, resume)
-            if isinstance(self.init, str):
-                self.placement_ += self._describe_terms(odo)
+            odo, X_odo = self._place_walks(trace, odo, resume)
         K_np = self._fit_back_constraint(prep.Y)
         K_bc = None if K_np is None else jnp.asarray(K_np)
         start = time.perf_counter()
@@ -361,18 +333,22 @@ class DGLVM(GPLatentModel):
                 best = (res, aux, seed)
         return best
 
-    def _fit_odometry(self, trace: ScanTrace, anchors=None, odo=None) -> Odometry:
-        """The odometry of the training scans: ``odo`` (given to :meth:`fit_with_odometry`), else
-        the PDR of the trace's inertial streams (:meth:`wifislam.walks.odometry.Odometry.from_trace`)."""
-        if odo is None:
-            with stage(f"dead reckoning (PDR) of {trace.n_segments} walk(s)"):
-                odo = Odometry.from_trace(trace)
-        if odo.n_scans != trace.n_scans or not np.array_equal(odo.segment, trace.segment):
-            raise WifiSlamError(f"the odometry has {odo.n_scans} scans (or other walks) but trace "
-                                f"'{trace.name}' has {trace.n_scans}: it must be of the same scans")
-        if anchors is not None:
-            odo = odo.with_anchors(*anchors.match(trace))
-        return odo
+    def _place_walks(self, trace: ScanTrace, odo: Odometry, resume):
+        """``(odo with its WiFi closures, (means, heading offsets))``: where the walks start
+        (:func:`.dglvm_odometry.starting_walks`); sets :attr:`placement_`."""
+        rssi = trace.select_aps(self.ap_ids_).rssi
+        with stage("WiFi loop closures between the walks"):
+            odo = odo_fit.with_wifi_closures(rssi, odo, self.closure_weight)
+        with stage("placing the walks (similarity vote, then radio model or pose graph)"):
+            X, heading, summary = odo_fit.starting_walks(
+                rssi, odo, self.odometry_placement, self.init, resume=resume,
+                n_restarts=self.n_restarts)
+        if summary is not None:
+            self.placement_ = summary
+        if isinstance(self.init, str):
+            self.placement_ += odo_fit.describe_terms(odo, self.closure_weight,
+                                                    self.preprocessing_.method, self._censored)
+        return odo, (X, heading)
 
     def _resolved_preprocessing(self, n_aps: int | None = None, n_scans: int | None = None):
         """``preprocessing="auto"``: with odometry on at most :data:`MISSING_MAX_APS` APs
@@ -386,58 +362,6 @@ class DGLVM(GPLatentModel):
             svi = n_scans is not None and self._solver_for(n_scans) == "svi"
             return "missing" if svi else "censored"
         return spec
-
-    def _with_closures(self, trace: ScanTrace, odo):
-        """``odo`` with the WiFi loop closures between its walks
-        (:func:`wifislam.walks.closures.wifi_closures`, the pose graph's defaults) when ``closure_weight`` > 0
-        and there are two or more walks."""
-        if not float(self.closure_weight) > 0 or odo.n_walks < 2:
-            return odo
-        pairs, _ = wifi_closures(trace.select_aps(self.ap_ids_).rssi, odo.segment)
-        return odo.with_closures(pairs)
-
-    def _odometry_init(self, trace: ScanTrace, prep: PreparedData, odo, resume=None):
-        """Initial latent means in metres and heading offsets (W,): an init array as it is (with
-        offsets 0), else the PDR tracks placed by :func:`wifislam.walks.prepare.prepare_walks`
-        with ``odometry_placement`` (offsets = the rotations found). A resumed fit of one restart
-        starts where it stopped, so the walks are not placed again: the checkpoint's means and
-        heading offsets."""
-        theta = np.zeros(odo.n_walks)
-        if (resume is not None and int(self.n_restarts) <= 1
-                and {"mu", "odo_heading"} <= set(resume.params)):
-            self.placement_ = (f"{odo.n_walks} walks where the interrupted fit left them (not "
-                               "placed again)")
-            return (np.asarray(resume.params["mu"], float),
-                    HEADING_OFFSET_SD * np.asarray(resume.params["odo_heading"], float))
-        if not isinstance(self.init, str):
-            X = np.array(self.init, dtype=float)
-            if X.shape != (prep.Y.shape[0], 2):
-                raise WifiSlamError(f"the init array has shape {X.shape}, but the fit has "
-                                    f"{prep.Y.shape[0]} scans and 2 latent dimensions")
-            return X, theta
-        rssi = trace.select_aps(self.ap_ids_).rssi
-        graph = self.odometry_placement == "pose_graph" and odo.closures is not None
-        setup = prepare_walks(
-            rssi, odo,
-            "path_loss" if self.odometry_placement == "pose_graph" else self.odometry_placement,
-            closures=odo.closures,
-            refine_joined=(lambda X, a: refine_placement(odo, X, a)) if graph else None)
-        self.placement_ = setup.summary
-        return setup.start, setup.heading
-
-    def _describe_terms(self, odo) -> str:
-        """What the objective adds to the placement line: the closures, the reading of "not
-        heard"."""
-        out = ""
-        if odo.closures is not None:
-            out += (f"; {len(odo.closures):,} WiFi loop closures in the objective "
-                    f"(closure_weight {self.closure_weight:g})")
-        if self.preprocessing_.method == "missing":
-            out += "; an AP not heard is a missing value (preprocessing 'missing')"
-        elif self._censored:
-            out += ("; an AP not heard is a censored reading, below the walk's "
-                    "weakest reading or missed (preprocessing 'censored')")
-        return out
 
     def _initial_params(self, prep: PreparedData, seed: int, K_bc, X_odo=None, n_walks=0):
         Y = prep.Y
@@ -566,26 +490,15 @@ class DGLVM(GPLatentModel):
         data = self._full_data(prep, odo, heard)
         params0 = None if resume is not None else self._initial_params(
             prep, seed, K_bc, X_odo, 0 if odo is None else odo.n_walks)
-        # With odometry the latent points have their shape from the start and the fixed-noise
-        # stage is not run: on simulated two-walk floors, holding the noise at SNR 100 let the
-        # WiFi term bend the walks into a worse optimum (map ATE 4.1 m against 0.6 m without).
+        # with odometry the latent points have their shape from the start: no fixed-noise stage
+        # (docs/decisions.md, "The odometry model's settings")
         warm = 0 if odo is not None else min(int(self.init_noise_iters), int(self.max_iter))
         res = lbfgs.fit_in_stages(
             objective, data, params0, scale=float(n * p), max_iter=int(self.max_iter),
             warm_iters=warm, K_bc=K_bc, time_budget=budget, tol=self.tol,
-            fixed=lambda params: self._fixed_offsets(params, odo, heard), resume=resume, **hooks)
+            fixed=lambda P0: odo_fit.fixed_offsets(P0, odo, heard, self._censored), resume=resume,
+            **hooks)
         return res, self._fitted_aux(res, data, objective, K_bc, fixed_tau, odo)
-
-    def _fixed_offsets(self, params0, odo, heard):
-        """The parameters L-BFGS need not carry: the offsets of APs a walk never heard
-        (:func:`.odometry.unheard_ap_offsets`), while they are still 0; None where there are
-        none (without odometry, or with preprocessing "censored")."""
-        if odo is None or self._censored or "odo_ap_offset" not in params0:
-            return None
-        out = {k: np.zeros(np.shape(v), dtype=bool) for k, v in params0.items()}
-        out["odo_ap_offset"] = (odo_prior.unheard_ap_offsets(heard, odo.segment, odo.n_walks)
-                                & (np.asarray(params0["odo_ap_offset"]) == 0.0))
-        return out
 
     def _fitted_aux(self, res, data, objective, K_bc, fixed_tau, odo):
         """What :meth:`_set_fitted` needs besides the result: the terms of the objective at the
@@ -664,15 +577,7 @@ class DGLVM(GPLatentModel):
             tau = P["timescale"] if aux["fixed_tau"] is None else aux["fixed_tau"]
             self.timescale_ = np.asarray(tau)
         self.odometry_ = aux.get("odometry")
-        self.heading_offset_ = self.step_scale_ = self.heading_drift_ = None
-        self.signal_offset_ = None
-        if self.odometry_ is not None:
-            walk = odo_prior.walk_parameters(
-                P, centre_scale=self.odometry_.n_anchors < 2)
-            self.heading_offset_ = np.asarray(walk["heading_offset"])
-            self.step_scale_ = np.asarray(walk["step_scale"])
-            self.heading_drift_ = np.asarray(walk["heading_drift"])
-            self.signal_offset_ = np.asarray(odo_prior.signal_offsets(P))
+        vars(self).update(odo_fit.fitted_walks(P, self.odometry_))
         self.relevance_ = 1.0 / self.lengthscales_**2
         self.terms_ = aux["terms"]
         self.elbo_ = float(res.objective_history[-1])
@@ -717,38 +622,16 @@ class DGLVM(GPLatentModel):
         return np.asarray(mean) + not_heard.signal_level(self), np.asarray(var)
 
     # ------------------------------------------------------------------ persistence
-    _ODOMETRY_ARRAYS = ("heading_offset", "step_scale", "heading_drift", "signal_offset")
-
     def _save_state(self):
         arrays, meta = super()._save_state()
-        if getattr(self, "odometry_", None) is not None:
-            for name in self._ODOMETRY_ARRAYS:
-                arrays[name] = getattr(self, name + "_")
-            o = self.odometry_
-            arrays.update({"odometry/displacements": o.displacements,
-                           "odometry/variances": o.variances, "odometry/times": o.times,
-                           "odometry/segment": o.segment})
-            if o.n_anchors:  # the map is in the building's frame (LatentModel.anchored_)
-                arrays.update({"odometry/anchor_index": np.asarray(o.anchor_index, np.int64),
-                               "odometry/anchor_xy": np.asarray(o.anchor_xy, float)})
+        arrays.update(odo_fit.save_arrays(self))
         return arrays, meta
 
     @classmethod
     def _load_state(cls, arrays, meta):
         model = super()._load_state(arrays, meta)
         model._posterior = None
-        model.odometry_ = None
-        model.heading_offset_ = model.step_scale_ = model.heading_drift_ = None
-        model.signal_offset_ = None
-        if "odometry/displacements" in arrays:
-            model.odometry_ = Odometry(
-                arrays["odometry/displacements"], arrays["odometry/variances"],
-                arrays["odometry/times"], arrays["odometry/segment"])
-            if "odometry/anchor_index" in arrays:
-                model.odometry_ = model.odometry_.with_anchors(arrays["odometry/anchor_index"],
-                                                               arrays["odometry/anchor_xy"])
-            for name in cls._ODOMETRY_ARRAYS:
-                setattr(model, name + "_", np.asarray(arrays[name], float))
+        vars(model).update(odo_fit.load_attributes(arrays))
         return model
 
     # ------------------------------------------------------------------ new scans
@@ -757,7 +640,7 @@ class DGLVM(GPLatentModel):
         own odometry when every walk has inertial streams."""
         data = super()._prepare(trace, warn)
         if getattr(self, "odometry_", None) is not None and trace.has_inertial:
-            data = _OdometryData(**vars(data), odometry=Odometry.from_trace(trace))
+            data = odo_fit.OdometryData(**vars(data), odometry=Odometry.from_trace(trace))
         return data
 
     def _infer(self, data: PreparedData, joint: bool | None = None, max_iter: int = 150):
