@@ -43,9 +43,8 @@ from . import gp
 from . import odometry as odo_prior
 from .base import PreparedData
 from .gp import diversity, not_heard
-from .gp.bound import (SparsePosterior, bound_from_stats, mask_for_fit, posterior_from_stats,
-                    predict_f, streaming_stats)
-from .gp.objective import prior_terms_jit, terms_at
+from .gp.bound import SparsePosterior, mask_for_fit, posterior_from_stats, predict_f, signal_stats
+from .gp.objective import streamed_terms, terms_at
 from .gp.parameters import unpack_jit
 from .fit import lbfgs
 from .fit.records import FitResult
@@ -63,7 +62,6 @@ ODOMETRY_PLACEMENTS = ("pose_graph",) + PLACEMENTS
 
 
 _posterior_from_stats_jit = jax.jit(posterior_from_stats)
-_bound_from_stats_jit = jax.jit(bound_from_stats)
 _predict_jit = jax.jit(predict_f)
 
 
@@ -517,32 +515,13 @@ class DGLVM(GPLatentModel):
         return small
 
     def _streamed_aux(self, res, prep, small, odo, heard, objective, fixed_tau):
-        """:meth:`_fitted_aux` of a stochastic fit without the (n, p) signals on the device: the
-        data term from the bound's statistics streamed over chunks of scans
-        (:func:`.gp.bound.streaming_stats`), the other terms from q(X) (O(n q)); ``small``:
-        :meth:`_latent_data`."""
-        jm = res.jitter_multiplier
+        """:meth:`_fitted_aux` of a stochastic fit without the (n, p) signals on the device
+        (:func:`.gp.objective.streamed_terms`); ``small``: :meth:`_latent_data`."""
         P = unpack_jit({k: jnp.asarray(v) for k, v in res.params.items()}, None)
-        terms = prior_terms_jit(objective.scaled_jitter(jm), P, small)
-        offset = None
-        if odo is not None and "odo_offset" in P:
-            walk = np.asarray(small["odometry"]["walk"])
-            offset = np.asarray(odo_prior.signal_offsets(P))[walk]
-        st = self._signal_stats(prep.Y, P["mu"], P["S"], P["Z"], P["variance"],
-                                P["lengthscales"], offset, heard)
-        terms["data"] = _bound_from_stats_jit(st, P["Z"], P["variance"], P["lengthscales"],
-                                              P["noise"], self.jitter * jm * P["variance"])
+        terms = streamed_terms(objective.scaled_jitter(res.jitter_multiplier), P, prep.Y, small,
+                               heard)
         return {"terms": {k: float(v) for k, v in terms.items()}, "K_bc": None,
                 "fixed_tau": fixed_tau, "odometry": odo}
-
-    @staticmethod
-    def _signal_stats(Y, mu, S, Z, variance, lengthscales, offset=None, heard=None):
-        """The bound's statistics (:func:`.gp.bound.streaming_stats`) of signals ``Y`` (n, p), NaN
-        where not heard, in chunks: no (n, p) array on the device."""
-        missing = np.isnan(Y)
-        mask = ~missing if missing.any() else None
-        return streaming_stats(Y, np.asarray(mu), np.asarray(S), Z, variance, lengthscales, mask,
-                               offset=offset, heard=heard)
 
     def _fit_svi(self, prep, small, odo, heard, seed, budget, hooks, resume, X_odo, objective):
         """The stochastic variational fit (:func:`.fit.svi.fit_svi`) from the same starting point as
@@ -599,9 +578,8 @@ class DGLVM(GPLatentModel):
                 heard = odo_prior.heard_mask(self.preprocessing_, Y)
                 offset = self.signal_offset_[self.train_segment_]
             # streamed over chunks of scans: no (n, p) array on the device, whatever n is
-            st = self._signal_stats(Y, self.latent_mean_, self.latent_var_,
-                                    jnp.asarray(self.inducing_), self.kernel_variance_,
-                                    jnp.asarray(self.lengthscales_), offset, heard)
+            st = signal_stats(Y, self.latent_mean_, self.latent_var_, jnp.asarray(self.inducing_),
+                              self.kernel_variance_, jnp.asarray(self.lengthscales_), offset, heard)
             self._posterior = _posterior_from_stats_jit(
                 st, jnp.asarray(self.inducing_), self.kernel_variance_,
                 jnp.asarray(self.lengthscales_), self.noise_variance_,

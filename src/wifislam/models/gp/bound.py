@@ -402,6 +402,15 @@ jax.tree_util.register_dataclass(
 )
 
 
+
+def signal_stats(Y, mu, S, Z, variance, lengthscales, offset=None, heard=None) -> BoundStats:
+    """:func:`streaming_stats` of signals ``Y`` (n, p) with NaN where not heard (the mask is
+    theirs; none where every reading is there): no (n, p) array on the device."""
+    missing = np.isnan(Y)
+    mask = ~missing if missing.any() else None
+    return streaming_stats(Y, np.asarray(mu), np.asarray(S), Z, variance, lengthscales, mask,
+                           offset=offset, heard=heard)
+
 def posterior_from_stats(st: BoundStats, Z, variance, lengthscales, noise, kuu_jitter):
     """:class:`SparsePosterior` from the statistics of the training q(X) (Cholesky throughout):
     ``Sigma_j = Kuu + psi2_j / sigma2 = L (I + A_j) L^T``, ``beta_j = Sigma_j^-1 t_j / sigma2``."""

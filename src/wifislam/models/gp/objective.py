@@ -23,12 +23,16 @@ from __future__ import annotations
 
 import dataclasses
 
+import numpy as np
+
 from ..._jax import jax, jnp
 from ...errors import WifiSlamError
+from .. import odometry
+from .bound import bound_from_stats, signal_stats
 from .parameters import unpack
 from .terms import Term
 
-__all__ = ["Objective", "negative_objective"]
+__all__ = ["Objective", "negative_objective", "streamed_terms"]
 
 
 @dataclasses.dataclass(frozen=True)
@@ -135,3 +139,21 @@ prior_terms_jit = jax.jit(lambda objective, P, data: objective.prior_terms(P, da
 #: every term at the raw parameters (``unpack`` with the noise free)
 terms_at = jax.jit(lambda objective, params, data, K_bc=None:
                    objective.terms(unpack(params, K_bc), data))
+
+_bound_from_stats_jit = jax.jit(bound_from_stats)
+
+
+def streamed_terms(objective: Objective, P: dict, Y, data: dict, heard=None) -> dict:
+    """:meth:`Objective.terms` of a Gaussian likelihood without the (n, p) signals on the
+    device: the data term (:func:`.bound.bound_from_stats`) from the statistics of ``Y`` (n, p),
+    NaN where not heard, streamed over chunks of scans (:func:`.bound.signal_stats`; with the
+    odometry's signal offsets where ``P`` has them, on the readings ``heard`` (n, p)), the other
+    terms from ``data``, the O(n) arrays (times, segment, odometry). ``P``: constrained."""
+    terms = prior_terms_jit(objective, P, data)
+    offset = None
+    if "odometry" in data and "odo_offset" in P:
+        offset = np.asarray(odometry.signal_offsets(P))[np.asarray(data["odometry"]["walk"])]
+    st = signal_stats(Y, P["mu"], P["S"], P["Z"], P["variance"], P["lengthscales"], offset, heard)
+    terms["data"] = _bound_from_stats_jit(st, P["Z"], P["variance"], P["lengthscales"],
+                                          P["noise"], objective.likelihood.jitter * P["variance"])
+    return terms
