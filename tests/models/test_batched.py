@@ -13,7 +13,7 @@ import pytest
 from wifislam._jax import jax, jnp
 from wifislam.models import batched
 from wifislam.models.gp.bound import collapsed_bound, sparse_posterior
-from wifislam.models.map_gplvm import gp_log_marginal
+from wifislam.models.gp.map_objective import gp_log_marginal
 
 
 def _spd_stack(rng, k, m):

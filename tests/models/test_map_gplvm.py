@@ -7,7 +7,8 @@ import pytest
 
 from wifislam.data import ScanTrace
 from wifislam.evaluation.metrics import absolute_trajectory_error, error_stats
-from wifislam.models.map_gplvm import GPLVMWiFiSLAM, MapSettings, _negative_map
+from wifislam.models.gp.map_objective import MapSettings, negative_map
+from wifislam.models.map_gplvm import GPLVMWiFiSLAM
 from wifislam._jax import jax, jnp
 
 
@@ -50,7 +51,7 @@ def _flat_loss(model_kw, trace, seed=0):
     tau, tied = jnp.full(q, 30.0), model_kw.get("tied")
 
     def f(x):
-        return _negative_map(unravel(x), 1.0, (sparse, "dynamics"), data, settings, K_bc, tau, tied)
+        return negative_map(unravel(x), 1.0, (sparse, "dynamics"), data, settings, K_bc, tau, tied)
 
     return jax.jit(f), flat
 

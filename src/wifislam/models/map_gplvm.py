@@ -46,151 +46,37 @@ duration of the training walks: the per-step increments then have standard devia
 Hyperparameters (kernel variance, ARD length scales, noise variance) are positive through
 softplus (:data:`.gp_base.PARAMS`); the Cholesky jitter is relative to the kernel variance
 (``K + (sigma2 + jitter sf2) I``).
-The optimiser is L-BFGS (:func:`.fit.lbfgs.minimize`) on ``-(log p(Y|X) + log p(X)) / (n p)``.
+The objective is :mod:`.gp.map_objective`'s; the optimiser L-BFGS (:func:`.fit.lbfgs.minimize`) on
+``-(log p(Y|X) + log p(X)) / (n p)``.
 """
 
 from __future__ import annotations
 
 import time
-from typing import NamedTuple
 
 import numpy as np
 
 from .._jax import jax, jnp
 from ..data.trace import ScanTrace
 from ..errors import WifiSlamError
-from . import batched
-from .gp import priors
 from .back_constraints import nearest_signal
 from .base import PreparedData
-from .gp.bound import collapsed_bound, mask_for_fit, sparse_posterior
-from .constants import LOG2PI, PREDICTIVE_VAR_FLOOR
-from .fit.lbfgs import FitProgress, minimize
-from .gp_base import (PARAMS, GPLatentModel, constrain, initial_variances, latent_means,
-                      unconstrain)
-from .init import check_init, initial_latents, kmeans_inducing
+from .fit.lbfgs import minimize
+from .fit.records import FitProgress
+from .gp.bound import mask_for_fit, sparse_posterior
 from .gp.kernels import rbf_ard
+from .gp.map_objective import (MapSettings, map_objective, negative_map, negative_predictive,
+                               predict, unpack_map)
+from .gp_base import GPLatentModel, initial_variances, unconstrain
+from .init import check_init, initial_latents, kmeans_inducing
 
-__all__ = ["GPLVMWiFiSLAM", "MapSettings", "gp_log_marginal", "map_objective"]
-
-
-# ---------------------------------------------------------------------------- objective
-def gp_log_marginal(Y, X, variance, lengthscales, noise, jitter, mask=None):
-    """``sum_j log N(y_j | 0, K + (noise + jitter) I)`` (DGLVM paper eqs. 1-2), exact, via
-    Cholesky.
-
-    Y : (n, p) centred signals (anything where ``mask`` is 0); X : (n, q);
-    jitter : absolute diagonal jitter; mask : (n, p) 0/1, optional. With a mask, AP j's Gaussian
-    is over its observed scans only: its covariance is ``M_j (K + s I) M_j + (I - M_j)`` with
-    ``y_j`` zeroed where missing, which contributes exactly nothing for the missing rows.
-    """
-    n, p = Y.shape
-    C = rbf_ard(X, X, variance, lengthscales) + (noise + jitter) * jnp.eye(n, dtype=X.dtype)
-    if mask is None:
-        L = jnp.linalg.cholesky(C)
-        a = jax.scipy.linalg.solve_triangular(L, Y, lower=True)
-        return (-0.5 * n * p * LOG2PI - p * jnp.sum(jnp.log(jnp.diag(L)))
-                - 0.5 * jnp.sum(a**2))
-    M = mask.astype(X.dtype).T  # (p, n)
-    Cj = M[:, :, None] * C[None] * M[:, None, :] + jax.vmap(jnp.diag)(1.0 - M)  # (p, n, n)
-    Lj = batched.cholesky(Cj)
-    yj = (jnp.where(mask > 0, Y, 0.0).T)[:, :, None]  # (p, n, 1)
-    a = batched.solve_lower(Lj, yj)
-    logdet = jnp.sum(jnp.log(jnp.diagonal(Lj, axis1=1, axis2=2)))
-    return -0.5 * jnp.sum(M) * LOG2PI - logdet - 0.5 * jnp.sum(a**2)
-
-
-def _lengthscales(raw, tied_scale=None):
-    """ARD length scales from their unconstrained values.
-
-    ``tied_scale`` None: ``softplus(raw)`` (:data:`.gp_base.PARAMS`), all free. A number g: ``g * exp(raw - mean(raw))``, so
-    that their geometric mean is fixed at g and only their ratios are learned (fixes the scale of X,
-    see :class:`GPLVMWiFiSLAM`).
-    """
-    if tied_scale is None:
-        return PARAMS["lengthscales"].constrain(raw)
-    return tied_scale * jnp.exp(raw - jnp.mean(raw))
-
-
-def _unpack(params, K_bc, tied_scale=None):
-    """Constrained parameters (:func:`.gp_base.constrain`), X through the back constraint, the
-    length scales tied or free."""
-    P = constrain({k: v for k, v in params.items() if k != "lengthscales"})
-    P["lengthscales"] = _lengthscales(params["lengthscales"], tied_scale)
-    P["X"] = latent_means(P, K_bc, "X")
-    P.setdefault("Z", None)
-    return P
-
-
-def map_objective(params, data, *, jitter, sparse, prior, K_bc=None, timescale=None,
-                  tied_scale=None):
-    """The terms of the MAP objective: ``{"loglik": log p(Y|X) (or its SGPR bound), "prior": log p(X)}``.
-
-    prior : "dynamics" (:func:`.gp.priors.dynamics_log_density` with ``timescale`` (q,)),
-        "gaussian" (N(0, I)) or "none".
-    """
-    P = _unpack(params, K_bc, tied_scale)
-    X, mask = P["X"], data.get("mask")
-    if sparse:
-        ll = collapsed_bound(data["Y"], X, jnp.zeros_like(X), P["Z"], P["variance"],
-                             P["lengthscales"], P["noise"], jitter * P["variance"], mask)
-    else:
-        ll = gp_log_marginal(data["Y"], X, P["variance"], P["lengthscales"], P["noise"],
-                             jitter * P["variance"], mask)
-    if prior == "dynamics":
-        lp = priors.dynamics_log_density(X, data["times"], data["segment"], timescale)
-    elif prior == "gaussian":
-        lp = -0.5 * jnp.sum(X**2) - 0.5 * X.size * LOG2PI
-    else:
-        lp = jnp.zeros(())
-    return {"loglik": ll, "prior": lp}
-
-
-class MapSettings(NamedTuple):
-    """The scalar settings of the MAP loss, passed traced (a JAX pytree)."""
-
-    jitter: jnp.ndarray  # Cholesky jitter relative to the kernel variance
-    scale: jnp.ndarray  # the number of observed readings: the loss is -objective / scale
-
-
-def _negative_map(params, jm, static, data, settings: MapSettings, K_bc, timescale, tied_scale):
-    """-(log p(Y|X) + log p(X)) / (n p); ``jm`` multiplies the jitter. static = (sparse, prior)."""
-    sparse, prior = static
-    t = map_objective(params, data, jitter=settings.jitter * jm, sparse=sparse, prior=prior,
-                      K_bc=K_bc, timescale=timescale, tied_scale=tied_scale)
-    return -(t["loglik"] + t["prior"]) / settings.scale
-
-
-# ---------------------------------------------------------------------------- prediction
-def _predict(pred, Xs):
-    """GP predictive mean (k, p) and latent variance (k,) at Xs from a predictor dict.
-
-    ``pred``: centres C, weights W, matrix M, variance, lengthscales, so that
-    mean = k(Xs, C) W and var = variance - k(Xs, C) M k(C, Xs). Full GP: C = X,
-    W = (K + s I)^-1 Y, M = (K + s I)^-1; sparse (Titsias 2009): C = Z, W = Sigma^-1 Kuf Y / s,
-    M = Kuu^-1 - Sigma^-1.
-    """
-    k = rbf_ard(Xs, pred["C"], pred["variance"], pred["lengthscales"])
-    mean = k @ pred["W"]
-    var = pred["variance"] - jnp.sum((k @ pred["M"]) * k, axis=1)
-    return mean, jnp.maximum(var, PREDICTIVE_VAR_FLOOR)
-
-
-def _negative_predictive(params, jm, static, pred, Ys, obs):
-    """-sum_i log N(y*_i | mean(x*_i), var(x*_i) + s) over observed APs, / (k p).
-
-    Independent scans: the sum separates, so one L-BFGS run on all of them is k small problems.
-    """
-    mean, var = _predict(pred, params["X"])
-    v = var[:, None] + pred["noise"]
-    ll = -0.5 * (LOG2PI + jnp.log(v)) - 0.5 * (Ys - mean) ** 2 / v
-    return -jnp.sum(jnp.where(obs, ll, 0.0)) / Ys.size
+__all__ = ["GPLVMWiFiSLAM"]
 
 
 # ---------------------------------------------------------------------------- estimator
 # compiled once per shape (evaluated once after each fit; eagerly every primitive would compile)
 _map_objective_jit = jax.jit(map_objective, static_argnames=("sparse", "prior"))
-_unpack_jit = jax.jit(_unpack)
+_unpack_jit = jax.jit(unpack_map)
 
 
 class GPLVMWiFiSLAM(GPLatentModel):
@@ -336,7 +222,7 @@ class GPLVMWiFiSLAM(GPLatentModel):
                                    time.perf_counter() - start))
 
         start = time.perf_counter()
-        res = minimize(_negative_map, params0, args=(data, settings, K_bc, tau, tied),
+        res = minimize(negative_map, params0, args=(data, settings, K_bc, tau, tied),
                        static=static, max_iter=int(self.max_iter), time_budget=self.time_budget,
                        tol=self.tol, callback=callback, should_stop=should_stop,
                        on_good_params=None if checkpoint is None else on_good, scale=scale)
@@ -366,7 +252,7 @@ class GPLVMWiFiSLAM(GPLatentModel):
     # ------------------------------------------------------------------ prediction
     @property
     def predictor_(self) -> dict:
-        """Arrays of the GP predictive distribution given the training X (see :func:`_predict`)."""
+        """Arrays of the GP predictive distribution given the training X (see :func:`.gp.map_objective.predict`)."""
         self._check_fitted()
         if getattr(self, "_predictor", None) is None:
             X = jnp.asarray(self.latent_mean_)
@@ -406,7 +292,7 @@ class GPLVMWiFiSLAM(GPLatentModel):
 
     def _predict_f(self, X):
         """(With missing readings the variance uses all training scans, a small approximation.)"""
-        mean, var = _predict(self.predictor_, jnp.asarray(X))
+        mean, var = predict(self.predictor_, jnp.asarray(X))
         return np.asarray(mean) + self.y_mean_, np.asarray(var)[:, None]
 
     def _infer(self, data: PreparedData, max_iter: int = 200):
@@ -427,7 +313,7 @@ class GPLVMWiFiSLAM(GPLatentModel):
         X0 = self.latent_mean_[nearest_signal(Y, self.train_signals_)].copy()
         obs = ~np.isnan(Y) & ok[:, None]
         Ys = np.where(obs, Y - self.y_mean_, 0.0)
-        res = minimize(_negative_predictive, {"X": jnp.asarray(X0)},
+        res = minimize(negative_predictive, {"X": jnp.asarray(X0)},
                        args=(self.predictor_, jnp.asarray(Ys), jnp.asarray(obs)), static=None,
                        max_iter=max_iter, tol=1e-10)
         X = np.where(ok[:, None], np.asarray(res.params["X"]), X0)
