@@ -13,6 +13,7 @@ from wifislam.errors import WifiSlamError
 from wifislam.evaluation.metrics import absolute_trajectory_error
 from wifislam.models import gp
 from wifislam.models.fit import svi
+from wifislam.models.gp import uncollapsed
 from wifislam.models.dglvm import DGLVM, BayesianGPLVM
 from wifislam.models.gp.bound import collapsed_bound
 from wifislam.models.fit.records import FitProgress
@@ -41,11 +42,11 @@ def _args(pb):
 
 def test_uncollapsed_at_optimal_qu_equals_collapsed(problem):
     c = float(collapsed_bound(*_args(problem)))
-    qm, qc = svi.optimal_qu(*_args(problem))
-    u = float(svi.uncollapsed_bound(*_args(problem), qm, qc))
+    qm, qc = uncollapsed.optimal_qu(*_args(problem))
+    u = float(uncollapsed.uncollapsed_bound(*_args(problem), qm, qc))
     assert u == pytest.approx(c, rel=1e-11, abs=1e-9)
     # any other q(U) is worse (the collapsed bound is the maximum over q(U))
-    worse = float(svi.uncollapsed_bound(*_args(problem), qm + 0.05, qc * 1.1))
+    worse = float(uncollapsed.uncollapsed_bound(*_args(problem), qm + 0.05, qc * 1.1))
     assert worse < c
 
 
@@ -55,8 +56,8 @@ def test_masked_bound_equal_when_aps_share_the_mask_and_below_otherwise(problem)
     for mask, equal in ((rows, True), (problem["mask"], False)):
         Mj = jnp.asarray(mask)
         c = float(collapsed_bound(*_args(problem), Mj))
-        qm, qc = svi.optimal_qu(*_args(problem), mask=Mj)
-        u = float(svi.uncollapsed_bound(*_args(problem), qm, qc, Mj))
+        qm, qc = uncollapsed.optimal_qu(*_args(problem), mask=Mj)
+        u = float(uncollapsed.uncollapsed_bound(*_args(problem), qm, qc, Mj))
         if equal:
             assert u == pytest.approx(c, rel=1e-11)
         else:  # a shared covariance for APs with different masks: a looser bound
@@ -65,8 +66,8 @@ def test_masked_bound_equal_when_aps_share_the_mask_and_below_otherwise(problem)
 
 def test_streaming_qu_matches_one_pass(problem):
     for mask in (None, jnp.asarray(problem["mask"])):
-        a = svi.optimal_qu(*_args(problem), mask=mask)
-        b = svi.streaming_qu(*_args(problem), mask=mask, chunk=13)  # 40 = 3 x 13 + a padded chunk
+        a = uncollapsed.optimal_qu(*_args(problem), mask=mask)
+        b = uncollapsed.streaming_qu(*_args(problem), mask=mask, chunk=13)  # 40 = 3 x 13 + a padded chunk
         for x, y in zip(a, b):
             np.testing.assert_allclose(np.asarray(y), np.asarray(x), rtol=1e-9, atol=1e-11)
 
@@ -74,7 +75,7 @@ def test_streaming_qu_matches_one_pass(problem):
 @pytest.mark.parametrize("masked", [False, True])
 def test_batch_bound_gradient_against_finite_differences(problem, masked):
     pb = problem
-    qm, qc = svi.optimal_qu(*_args(pb))
+    qm, qc = uncollapsed.optimal_qu(*_args(pb))
     qm = np.asarray(qm) + 0.1
     qc = np.asarray(qc)
     mask = jnp.asarray(pb["mask"]) if masked else None
@@ -85,12 +86,12 @@ def test_batch_bound_gradient_against_finite_differences(problem, masked):
         mu, logS, Z, qa, qraw = (parts[0].reshape(N, Q), parts[1].reshape(N, Q),
                                  parts[2].reshape(M, Q), parts[3].reshape(M, P),
                                  parts[4].reshape(M, M))
-        return svi.uncollapsed_bound(pb["Y"], mu, jnp.exp(logS), Z, pb["variance"],
+        return uncollapsed.uncollapsed_bound(pb["Y"], mu, jnp.exp(logS), Z, pb["variance"],
                                      pb["lengthscales"], pb["noise"], pb["kuu_jitter"], qa,
-                                     svi.qu_from_chol(qraw), mask)
+                                     uncollapsed.qu_from_chol(qraw), mask)
 
     x0 = np.concatenate([np.ravel(pb["mu"]), np.log(np.ravel(pb["S"])), np.ravel(pb["Z"]),
-                         qm.ravel(), np.asarray(svi.chol_to_raw(qc)).ravel()])
+                         qm.ravel(), np.asarray(uncollapsed.chol_to_raw(qc)).ravel()])
     fd_check(f, x0, rtol=1e-5)
 
 
@@ -99,10 +100,10 @@ def test_natural_step_of_one_on_the_full_batch_gives_the_optimal_qu(problem):
     from wifislam._jax import jax
 
     pb = problem
-    qm, qc = svi.optimal_qu(*_args(pb))
+    qm, qc = uncollapsed.optimal_qu(*_args(pb))
     a0 = jnp.zeros_like(qm)
     Sv0 = jnp.eye(M)
-    ell = lambda a, Sv: svi.expected_loglik(*_args(pb), a, None, Sv=Sv)  # noqa: E731
+    ell = lambda a, Sv: uncollapsed.expected_loglik(*_args(pb), a, None, Sv=Sv)  # noqa: E731
     g_a, g_S = jax.grad(ell, argnums=(0, 1))(a0, Sv0)
     a1, prec1 = svi._natural_step(a0, jnp.eye(M), g_a, g_S, 1.0)
     np.testing.assert_allclose(np.asarray(a1), np.asarray(qm), rtol=1e-8, atol=1e-10)

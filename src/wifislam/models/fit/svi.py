@@ -10,29 +10,8 @@ bias:
     L = sum_{i, j observed} E_{q(x_i)} E_{q(u_j)} E_{p(f | u_j)} log N(y_ij | f_j(x_i), sigma2)
         - sum_j KL(q(u_j) || p(u_j))  -  KL(q(X) || p(X))  [+ lambda log det R - gamma M - P]
 
-**q(U), whitened.** ``u_j = L v_j`` with ``Kuu = L L^T`` (m, m) and ``q(v_j) = N(a_j, S_v)``:
-means ``a`` (m, p), one covariance ``S_v = C C^T`` (m, m) shared by every AP (``C`` lower
-triangular, its diagonal through ``exp``). ``p(v_j) = N(0, I)``, so ``KL(q(U) || p(U)) =
-0.5 (p tr S_v + ||a||^2 - p m - p log|S_v|)``, whatever the kernel parameters. Without a mask
-the optimal q(v_j) of the collapsed bound has one covariance ``(I + Psi2~ / sigma2)^-1`` for every
-AP, so the shared S_v loses nothing: at the optimal q(U) this bound *equals* the collapsed one
-(tested). With a mask (phones hear subsets of the APs) the optimal covariances differ per AP; a
-shared S_v is then a restriction (the bound is looser than with per-AP covariances), chosen
-because per-AP covariances cost ``batch * p * m^2`` more per step and ``p m^2`` parameters more;
-the means stay per AP. Prediction never uses S_v: after the fit the estimators recompute the
-optimal collapsed q(U) (per AP under a mask) from the fitted q(X) (:attr:`..dglvm.DGLVM.posterior_`).
-
-**The expected log-likelihood** of a batch B (:func:`expected_loglik`), with the batch's psi
-statistics ``psi1_B`` (b, m) and ``psi2_i`` (m, m) per scan, ``Psi2~_i = L^-1 psi2_i L^-T`` and
-``E[f_ij] = psi1_i L^-T a_j``::
-
-    E[(y_ij - f_ij)^2] = y_ij^2 - 2 y_ij E[f_ij] + psi0_i - tr(Psi2~_i)
-                         + a_j^T Psi2~_i a_j + tr(Psi2~_i S_v)
-
-Summed over the batch without a mask this needs only ``sum_i psi2_i`` (m, m) (computed in chunks,
-:func:`..gp.kernels.psi2`); with a mask, ``sum_i M_ij psi2_i`` per AP (p, m, m), ``batch * p * m^2``
-flops, and ``sum_i n_i psi2_i`` (``n_i`` the APs scan i heard) for the S_v term. Memory per step:
-O(batch * m + p * m^2) (plus the chunk of psi2 rows), independent of n.
+**q(U)**, whitened and shared by every AP, and the batch's expected log-likelihood are
+:mod:`..gp.uncollapsed`'s (:func:`..gp.uncollapsed.expected_loglik`).
 
 **Minibatches** (:func:`epoch_batches`) are contiguous stretches of the scans in array order (walks
 are contiguous there), ``stretch`` scans long, cut at a random offset each epoch, shuffled, and
@@ -68,7 +47,7 @@ q(x_i) (means and variances, O(n q) in memory) are updated only when their scan 
 by a lazy Adam with per-scan moments and step counts (a scan's moments do not decay while it is
 not in a batch); q(U) by natural-gradient steps (:func:`_natural_step`, step
 :data:`NATURAL_STEP`), started at the optimal q(U) of the initial q(X) (one streaming pass,
-:func:`streaming_qu`). Learning rates: :data:`LEARNING_RATE` (global),
+:func:`..gp.uncollapsed.streaming_qu`). Learning rates: :data:`LEARNING_RATE` (global),
 :data:`LOCAL_LEARNING_RATE` (local variances) and ``LOCAL_LEARNING_RATE * latent_scale`` (local
 means; latent_scale is the spread of the initial means: 1 after PCA, metres with odometry), all
 constant for the first half of the epochs, then cosine-decayed to a tenth. As in the full-batch
@@ -102,16 +81,13 @@ from ..._jax import jax, jnp
 from ...errors import FitError
 from ...walks.odometry import START_SD
 from .. import odometry
-from ..constants import LOG2PI
 from .records import FitProgress, FitResult
 from ..gp.objective import Objective
 from ..gp.parameters import unpack
 from ..gp.penalties import MINIBATCH_BLOCK
-from ..gp.bound import bound_stats, streaming_stats
-from ..gp.kernels import psi1 as _psi1, psi2 as _psi2, rbf_ard
+from ..gp.uncollapsed import expected_loglik, streaming_qu
 
-__all__ = ["expected_loglik", "kl_qu", "uncollapsed_bound", "optimal_qu", "streaming_qu",
-           "qu_from_chol", "chol_to_raw", "epoch_batches", "batch_links", "SviConfig", "fit_svi",
+__all__ = ["epoch_batches", "batch_links", "SviConfig", "fit_svi",
            "LEARNING_RATE", "LOCAL_LEARNING_RATE", "NATURAL_STEP", "STRETCH", "DEFAULT_BATCH_SIZE", "AUTO_SVI_MIN_SCANS",
            "DIVERSITY_BLOCK"]
 
@@ -151,164 +127,6 @@ LOCAL_LEARNING_RATE = 0.05
 #: natural-gradient step size of q(U) (decayed with the learning rate)
 NATURAL_STEP = 0.1
 _LOCAL_KEYS = ("mu", "S")
-
-
-# ----------------------------------------------------------------------------- q(U)
-
-
-def _chol_kuu(Z, variance, lengthscales, kuu_jitter):
-    """Lower Cholesky factor of ``Kuu + kuu_jitter I`` (as :mod:`..gp.bound` uses)."""
-    Kuu = rbf_ard(Z, Z, variance, lengthscales)
-    return jnp.linalg.cholesky(Kuu + kuu_jitter * jnp.eye(Z.shape[0], dtype=Kuu.dtype))
-
-
-def _tri(L, B):
-    return jax.scipy.linalg.solve_triangular(L, B, lower=True)
-
-
-def _whiten_stack(L, P):
-    """L^-1 P_k L^-T for every P_k in P (k, m, m), by triangular solves against the one L."""
-    from ..batched import solve_lower_shared
-
-    X = solve_lower_shared(L, P)
-    return solve_lower_shared(L, jnp.swapaxes(X, 1, 2))
-
-
-def qu_from_chol(raw):
-    """The lower Cholesky factor C (m, m) of S_v from its raw parameter: strict lower triangle
-    as it is, diagonal through ``exp``."""
-    return jnp.tril(raw, -1) + jnp.diag(jnp.exp(jnp.diag(raw)))
-
-
-def chol_to_raw(C):
-    """The inverse of :func:`qu_from_chol` (numpy or JAX)."""
-    C = jnp.asarray(C)
-    return jnp.tril(C, -1) + jnp.diag(jnp.log(jnp.diag(C)))
-
-
-def kl_qu(q_mean, q_chol, p=None):
-    """KL(q(U) || p(U)) = sum_j KL(N(a_j, S_v) || N(0, I)) in the whitened coordinates.
-
-    q_mean : (m, p) means a_j; q_chol : (m, m) lower Cholesky factor C of the shared S_v = C C^T.
-    """
-    m, n_out = q_mean.shape
-    logdet = 2.0 * jnp.sum(jnp.log(jnp.abs(jnp.diag(q_chol))))
-    return 0.5 * (n_out * jnp.sum(q_chol**2) + jnp.sum(q_mean**2) - n_out * m - n_out * logdet)
-
-
-def expected_loglik(Y, mu, S, Z, variance, lengthscales, noise, kuu_jitter, q_mean, q_chol,
-                    mask=None, Sv=None):
-    """``sum_{i, j} M_ij E_q log N(y_ij | f_j(x_i), sigma2)`` over a batch (module docstring).
-
-    Parameters
-    ----------
-    Y : (b, p) signals of the batch (anything where ``mask`` is 0)
-    mu, S : (b, q) means and variances of q(x_i)
-    Z : (m, q) inducing inputs; variance, lengthscales (q,), noise : kernel and noise
-    kuu_jitter : float, added to the diagonal of Kuu
-    q_mean : (m, p) whitened means a_j of q(v_j); q_chol : (m, m) lower factor of the shared S_v
-    mask : (b, p) of 0/1, optional; 1 where observed
-    Sv : (m, m), optional: S_v itself instead of its factor ``q_chol`` (which is then ignored)
-
-    Returns a scalar. Without a mask: O(b m^2 + b m p) time, the psi2 sum in chunks; with one,
-    O(b p m^2) for the per-AP psi2 sums (p, m, m).
-    """
-    b, p = Y.shape
-    L = _chol_kuu(Z, variance, lengthscales, kuu_jitter)
-    p1 = _psi1(mu, S, Z, variance, lengthscales)  # (b, m)
-    A1 = _tri(L, p1.T)  # (m, b): L^-1 psi1^T
-    F = A1.T @ q_mean  # (b, p): E[f_ij]
-    Sv = q_chol @ q_chol.T if Sv is None else Sv
-    if mask is None:
-        p2 = _psi2(mu, S, Z, variance, lengthscales)  # (m, m), summed over the batch
-        T = _tri(L, _tri(L, p2).T)  # L^-1 psi2 L^-T
-        quad = jnp.sum(T * (q_mean @ q_mean.T)) + p * jnp.sum(T * Sv) - p * jnp.trace(T)
-        sq = jnp.sum(Y**2) - 2.0 * jnp.sum(Y * F) + p * b * variance + quad
-        return -0.5 * b * p * (LOG2PI + jnp.log(noise)) - 0.5 * sq / noise
-    M = mask.astype(Y.dtype)
-    Ym = jnp.where(M > 0, Y, 0.0)
-    n_i = jnp.sum(M, axis=1)  # (b,) APs heard per scan
-    n_obs = jnp.sum(n_i)
-    p2n = _psi2(mu, S, Z, variance, lengthscales, weights=n_i[:, None])[0]  # sum_i n_i psi2_i
-    Tn = _tri(L, _tri(L, p2n).T)
-    W = jax.scipy.linalg.solve_triangular(L.T, q_mean, lower=False)  # (m, p): L^-T a_j
-    p2j = _psi2(mu, S, Z, variance, lengthscales, weights=M)  # (p, m, m): sum_i M_ij psi2_i
-    quad_mean = jnp.einsum("jab,aj,bj->", p2j, W, W)
-    sq = (jnp.sum(Ym**2) - 2.0 * jnp.sum(M * Ym * F) + variance * n_obs - jnp.trace(Tn)
-          + quad_mean + jnp.sum(Tn * Sv))
-    return -0.5 * n_obs * (LOG2PI + jnp.log(noise)) - 0.5 * sq / noise
-
-
-def uncollapsed_bound(Y, mu, S, Z, variance, lengthscales, noise, kuu_jitter, q_mean, q_chol,
-                      mask=None):
-    """The data term of the uncollapsed bound over all scans given: expected log-likelihood minus
-    KL(q(U) || p(U)) (Hensman, Fusi & Lawrence 2013 eq. 4 with psi statistics). It is at most
-    :func:`..gp.bound.collapsed_bound` and equals it at the optimal q(U) without a mask
-    (:func:`optimal_qu`). Shapes as :func:`expected_loglik`."""
-    return (expected_loglik(Y, mu, S, Z, variance, lengthscales, noise, kuu_jitter, q_mean,
-                            q_chol, mask) - kl_qu(q_mean, q_chol))
-
-
-def _optimal_from_stats(L, noise, p1y, p2, p2n=None, n_out=None):
-    """The optimal whitened q(U) (means (m, p), lower factor (m, m)) from summed statistics.
-
-    p1y : (m, p) ``psi1^T (M * Y)``; p2 : (m, m) ``sum_i psi2_i`` without a mask, or (p, m, m)
-    ``sum_i M_ij psi2_i`` with one; p2n : (m, m) ``sum_i n_i psi2_i`` (mask only).
-
-    Means: ``a_j = (I + L^-1 P_j L^-T / sigma2)^-1 L^-1 psi1^T y_j / sigma2`` with ``P_j`` the
-    AP's psi2 sum (optimal for any S_v). Shared covariance: ``S_v^-1 = I + L^-1 P L^-T / sigma2``
-    without a mask (optimal); with one, the best shared one, ``I + L^-1 (sum_i n_i psi2_i) L^-T /
-    (p sigma2)``.
-    """
-    from .. import batched
-
-    m = L.shape[0]
-    eye = jnp.eye(m, dtype=L.dtype)
-    rhs = _tri(L, p1y) / noise  # (m, p)
-    if p2.ndim == 2:
-        B = eye + _tri(L, _tri(L, p2).T) / noise
-        LB = jnp.linalg.cholesky(B)
-        mean = jax.scipy.linalg.cho_solve((LB, True), rhs)
-        prec = B
-    else:
-        Bj = eye[None] + _whiten_stack(L, p2) / noise  # (p, m, m)
-        LBj = batched.cholesky(Bj)
-        half = batched.solve_lower(LBj, rhs.T[:, :, None])  # (p, m, 1)
-        mean = jax.lax.map(lambda ab: jax.scipy.linalg.solve_triangular(ab[0].T, ab[1], lower=False),
-                           (LBj, half))[..., 0].T  # (m, p)
-        prec = eye + _tri(L, _tri(L, p2n).T) / (n_out * noise)
-    Lp = jnp.linalg.cholesky(prec)
-    # S_v = prec^-1 = Lp^-T Lp^-1; its lower factor: the Cholesky of that
-    Lp_inv = _tri(Lp, eye)
-    Sv = Lp_inv.T @ Lp_inv
-    return mean, jnp.linalg.cholesky(0.5 * (Sv + Sv.T))
-
-
-def optimal_qu(Y, mu, S, Z, variance, lengthscales, noise, kuu_jitter, mask=None):
-    """The optimal whitened q(U) for q(X) over all scans given: ``(q_mean (m, p), q_chol (m, m))``
-    (see :func:`_optimal_from_stats`), from :func:`..gp.bound.bound_stats`. Shapes as
-    :func:`expected_loglik`."""
-    L = _chol_kuu(Z, variance, lengthscales, kuu_jitter)
-    st = bound_stats(Y, mu, S, Z, variance, lengthscales,
-                     None if mask is None else jnp.asarray(mask))
-    if mask is None:
-        return _optimal_from_stats(L, noise, st.t.T, st.p2)
-    return _optimal_from_stats(L, noise, st.t.T, st.p2, jnp.sum(st.p2, axis=0), Y.shape[1])
-
-
-def streaming_qu(Y, mu, S, Z, variance, lengthscales, noise, kuu_jitter, mask=None,
-                 chunk: int = 2048, offset=None, heard=None):
-    """:func:`optimal_qu` in one streaming pass over chunks of ``chunk`` scans
-    (:func:`..gp.bound.streaming_stats`): memory O(chunk (m + p) + p m^2) whatever n is (Y, mu, S may
-    be numpy arrays; NaN in Y where ``mask`` is 0 are ignored). ``offset`` (n, p) or (n,) with
-    ``heard`` (n, p): the signals are ``Y - offset * heard`` (the odometry's signal offsets,
-    :func:`..odometry.offset_signals`), formed chunk by chunk."""
-    st = streaming_stats(Y, mu, S, Z, variance, lengthscales, mask, chunk, offset, heard)
-    L = _chol_kuu(jnp.asarray(Z), variance, lengthscales, kuu_jitter)
-    if mask is None:
-        return _optimal_from_stats(L, noise, st.t.T, st.p2)
-    # sum_i n_i psi2_i = sum_j sum_{i observed in j} psi2_i
-    return _optimal_from_stats(L, noise, st.t.T, st.p2, jnp.sum(st.p2, axis=0), Y.shape[1])
 
 
 # ----------------------------------------------------------------------------- minibatches
@@ -435,7 +253,7 @@ def _batch_objective(glob, loc, qa, Sv, idx, batch, data, objective, s, masked, 
 
 
 def _expected_loglik_cov(Y, mu, S, Z, variance, lengthscales, noise, kuu_jitter, qa, Sv, mask):
-    """:func:`expected_loglik` with q(U)'s shared covariance given as S_v itself (m, m)."""
+    """:func:`..gp.uncollapsed.expected_loglik` with q(U)'s shared covariance given as S_v itself (m, m)."""
     return expected_loglik(Y, mu, S, Z, variance, lengthscales, noise, kuu_jitter, qa, None,
                            mask, Sv=Sv)
 
@@ -463,7 +281,7 @@ def _natural_step(qa, prec, g_a, g_S, rho):
     ``Lambda a <- (1 - rho) Lambda a + rho (g_a + (Lhat - I) a)``. Without a mask this is
     Hensman et al.'s update (``rho = 1`` on the full batch gives the optimal q(U)); with one its
     fixed point is still every AP's optimal mean (the gradient is zero there), and the shared
-    precision that of :func:`_optimal_from_stats`.
+    precision that of :func:`..gp.uncollapsed.optimal_qu`.
     """
     m, n_out = qa.shape
     eye = jnp.eye(m, dtype=qa.dtype)
@@ -478,7 +296,7 @@ def _natural_step(qa, prec, g_a, g_S, rho):
 def _prec_to_cov(prec):
     m = prec.shape[0]
     Lc = jnp.linalg.cholesky(prec)
-    Li = _tri(Lc, jnp.eye(m, dtype=prec.dtype))
+    Li = jax.scipy.linalg.solve_triangular(Lc, jnp.eye(m, dtype=prec.dtype), lower=True)
     return Li.T @ Li
 
 
@@ -571,7 +389,8 @@ def _initial_state(params0, host, data, objective, n, masked):
                               P["lengthscales"], P["noise"], lik.jitter * jm * P["variance"],
                               host["mask"] if masked else None, offset=offset,
                               heard=host.get("heard"))
-        Ci = _tri(qc, jnp.eye(qc.shape[0], dtype=qc.dtype))
+        Ci = jax.scipy.linalg.solve_triangular(qc, jnp.eye(qc.shape[0], dtype=qc.dtype),
+                                               lower=True)
         state["qu_mean"], state["qu_prec"] = qm, Ci.T @ Ci
     opt = _ADAM.init(glob)
     if "svi/opt/0" in params0:
@@ -648,6 +467,42 @@ def _host_batch(host: dict, idx: np.ndarray, masked: bool) -> dict:
     return out
 
 
+def _epoch(state, host, data, objective, cfg, epoch, max_epochs, seed, jm, raises, history):
+    """The steps of one epoch, on the batches of :func:`epoch_batches`, from ``state``:
+    ``(state, the batches' objective estimates, jm, raises, finished)``.
+
+    A non-finite step changes nothing (:func:`_step`): the jitter multiplier ``jm`` is raised
+    tenfold and the batch tried again, ``raises`` counting the raises of the whole fit; once
+    ``cfg.max_jitter_raises`` are spent the epoch ends unfinished. ``objective``: the model's
+    :meth:`..gp.Objective.for_minibatch`; ``history``, the fit's objective history, gets the
+    first estimate where it is empty (the estimate before the first step)."""
+    n = host["Y"].shape[0]
+    masked = "mask" in host
+    batches = epoch_batches(n, min(int(cfg.batch_size), n), cfg.stretch, seed, epoch)
+    lr = _learning_rate(cfg, epoch, max_epochs)
+    decay = lr / cfg.learning_rate
+    rho = cfg.natural_step * decay
+    lr_loc = (cfg.local_learning_rate * decay, cfg.local_learning_rate * decay * cfg.latent_scale)
+    objs, k = [], 0
+    while k < batches.shape[0]:
+        s = {"fix_noise": jnp.asarray(epoch < cfg.warm_epochs), "n": jnp.asarray(float(n)),
+             "jm": jnp.asarray(jm)}
+        state, obj, finite = _step_jit(state, jnp.asarray(batches[k]),
+                                       _host_batch(host, batches[k], masked), data, objective, s,
+                                       lr, lr_loc, rho, masked)
+        if not bool(finite):
+            if raises >= cfg.max_jitter_raises:
+                return state, objs, jm, raises, False
+            raises += 1
+            jm *= 10.0
+            continue
+        if not history:
+            history.append(float(obj))
+        objs.append(float(obj))
+        k += 1
+    return state, objs, jm, raises, True
+
+
 def _fit_svi(
     params0: dict,
     data: dict,
@@ -689,53 +544,20 @@ def _fit_svi(
     objective.check_minibatch()
     t0 = time.perf_counter()
     host, data = _host_and_device(data)
-    n, p = host["Y"].shape
-    masked = "mask" in host
+    n = host["Y"].shape[0]
     start_params = resume.params if resume is not None else params0
     model_keys = [k for k in params0 if not k.startswith("svi/")]
-    state, jm = _initial_state(start_params, host, data, objective, n, masked)
+    good, jm = _initial_state(start_params, host, data, objective, n, "mask" in host)
     history = list(resume.objective_history) if resume is not None else []
     time_before = float(resume.wall_time) if resume is not None else 0.0
-    epoch0 = max(len(history) - 1, 0)
-    b = min(int(cfg.batch_size), n)
-    batch_objective = objective.for_minibatch(b)
-
-    def scalars(epoch):
-        return {"fix_noise": jnp.asarray(epoch < cfg.warm_epochs), "n": jnp.asarray(float(n)),
-                "jm": jnp.asarray(jm)}
-
-    good = state
+    epoch0 = epoch = max(len(history) - 1, 0)
+    batch_objective = objective.for_minibatch(min(int(cfg.batch_size), n))
     message, raises = "maximum number of iterations reached", 0
-    epoch = epoch0
-    stop = False
-    while epoch < max_epochs and not stop:
-        batches = epoch_batches(n, b, cfg.stretch, seed, epoch)
-        lr = _learning_rate(cfg, epoch, max_epochs)
-        decay = lr / cfg.learning_rate
-        rho = cfg.natural_step * decay
-        lr_loc = (cfg.local_learning_rate * decay, cfg.local_learning_rate * decay * cfg.latent_scale)
-        objs = []
-        k = 0
-        while k < batches.shape[0]:
-            s = scalars(epoch)
-            new, obj, finite = _step_jit(good, jnp.asarray(batches[k]),
-                                         _host_batch(host, batches[k], masked), data,
-                                         batch_objective, s, lr, lr_loc, rho, masked)
-            good = new  # a non-finite step left every value as it was (see _step)
-            if not bool(finite):
-                if raises >= cfg.max_jitter_raises:
-                    message = (f"non-finite evaluation at jitter x{jm:g}; stopped at the last "
-                               "finite point")
-                    stop = True
-                    break
-                raises += 1
-                jm *= 10.0
-                continue
-            if not history:  # the estimate before the first step
-                history.append(float(obj))
-            objs.append(float(obj))
-            k += 1
-        if stop:
+    while epoch < max_epochs:
+        good, objs, jm, raises, finished = _epoch(good, host, data, batch_objective, cfg, epoch,
+                                                  max_epochs, seed, jm, raises, history)
+        if not finished:
+            message = f"non-finite evaluation at jitter x{jm:g}; stopped at the last finite point"
             break
         epoch += 1
         history.append(float(np.mean(objs)))
@@ -745,9 +567,11 @@ def _fit_svi(
         if callback is not None:
             callback(epoch, history[-1])
         if time_budget is not None and time.perf_counter() - t0 > time_budget:
-            message, stop = "time budget reached", True
-        elif should_stop is not None and should_stop():
-            message, stop = "stopped on request", True
+            message = "time budget reached"
+            break
+        if should_stop is not None and should_stop():
+            message = "stopped on request"
+            break
     final = _progress_params(good, jm, model_keys)
     params = {k: final[k] for k in model_keys}
     if not all(np.isfinite(v).all() for v in params.values()):

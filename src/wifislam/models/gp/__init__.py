@@ -18,9 +18,12 @@ The GP mathematics the terms are made of (functions of arrays, no estimator):
 
 * :mod:`.kernels`: the ARD RBF kernel and its psi statistics under q(X);
 * :mod:`.bound`: the collapsed sparse-GP bound (Titsias & Lawrence 2010) and the optimal q(U);
+* :mod:`.uncollapsed`: the bound with q(U) explicit (Hensman, Fusi & Lawrence 2013), a sum over
+  scans that minibatches estimate;
 * :mod:`.not_heard`: an AP not heard as a censored reading (the censored likelihood and bounds);
 * :mod:`.priors`: the KL terms of the latent priors and the motion penalty;
-* :mod:`.diversity`: the diversity prior ``log det R`` (DGLVM paper eq. 13).
+* :mod:`.diversity`: the diversity prior ``log det R`` (DGLVM paper eq. 13);
+* :mod:`.map_objective`: the MAP GPLVM's objective (exact GP marginal likelihood) and predictive.
 
 Nothing here imports an estimator (:mod:`wifislam.models.dglvm` and the others) or a solver
 (:mod:`wifislam.models.fit`): the estimators compose these terms, the solvers optimise them.
