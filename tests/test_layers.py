@@ -107,38 +107,70 @@ def test_walks_need_no_jax():
     assert not bad, "the walks layer imports JAX:\n" + "\n".join(bad)
 
 
-#: the estimators and solvers of the models layer: :mod:`wifislam.models.gp` (the GP
-#: mathematics and the objective's terms) sits below them and imports none of them
-ESTIMATORS = ["dglvm", "map_gplvm", "isomap", "graphslam", "fingerprinting", "base", "fit"]
+#: the estimators, their test-time inference and the solvers of the models layer:
+#: :mod:`wifislam.models.gp` (the GP mathematics and the objective's terms) sits below them and
+#: imports none of them, directly or through another module
+ESTIMATORS = ["dglvm", "map_gplvm", "isomap", "graphslam", "fingerprinting", "base", "fit",
+              "inference"]
 
 
-def _estimator_imports(path: Path, module: str) -> list[str]:
-    """The estimator or solver modules (:data:`ESTIMATORS`) that a module imports."""
+def _model_imports(path: Path, module: str, known) -> list[tuple[int, str]]:
+    """(line, module) of every ``wifislam.models`` module that a module imports, ``from a
+    import b`` resolved to ``a.b`` where that is a module of ``known``."""
     out = []
     for line, target in _imports(path, module, names=True):
-        parts = target.split(".")
-        if parts[:2] == ["wifislam", "models"] and len(parts) > 2 and parts[2] in ESTIMATORS:
-            found = f"{path.name}:{line} imports wifislam.models.{parts[2]}"
-            out += [] if found in out else [found]
+        while target and target not in known and "." in target:
+            target = target.rsplit(".", 1)[0]
+        if target in known and target.startswith("wifislam.models.") and target != module:
+            out.append((line, target))
     return out
 
 
+def _estimator_imports(paths: dict, roots) -> list[str]:
+    """The estimator or solver modules (:data:`ESTIMATORS`) that the modules ``roots`` import,
+    directly or through other modules of ``paths`` (module -> file): one chain each."""
+    bad, seen = [], {}
+    stack = [(m, f"{m}") for m in roots]
+    while stack:
+        module, chain = stack.pop()
+        for line, target in _model_imports(paths[module], module, paths):
+            if target.split(".")[2] in ESTIMATORS:
+                bad.append(f"{chain}:{line} imports {target}")
+            elif target not in seen and not target.startswith("wifislam.models.gp"):
+                seen[target] = True
+                stack.append((target, f"{chain}:{line} -> {target}"))
+    return sorted(set(bad))
+
+
 def test_gp_below_estimators():
-    """No module of ``wifislam.models.gp`` imports an estimator or a solver (lazily neither)."""
-    bad = []
-    for path, module in _modules():
-        if module == "wifislam.models.gp" or module.startswith("wifislam.models.gp."):
-            bad += _estimator_imports(path, module)
+    """No module of ``wifislam.models.gp`` imports an estimator or a solver, directly or through
+    another models module, lazily neither."""
+    paths = {module: path for path, module in _modules()}
+    gp = [m for m in paths if m == "wifislam.models.gp" or m.startswith("wifislam.models.gp.")]
+    bad = _estimator_imports(paths, gp)
     assert not bad, "the GP layer imports an estimator or solver:\n" + "\n".join(bad)
 
 
 def test_the_checker_sees_gp_importing_an_estimator(tmp_path):
-    """The check itself can fail: gp modules importing the DGLVM and the solvers are caught."""
-    fake = tmp_path / "wifislam" / "models" / "gp" / "x.py"
-    fake.parent.mkdir(parents=True)
-    fake.write_text("from .. import dglvm\nfrom ..fit.lbfgs import minimize\n"
-                    "from . import bound\nfrom ..odometry import rotate\n"
-                    "def f():\n    from ...models.fit import svi\n")
-    found = _estimator_imports(fake, "wifislam.models.gp.x")
-    assert [f.split(" imports ")[1] for f in found] == [
-        "wifislam.models.dglvm", "wifislam.models.fit", "wifislam.models.fit"]
+    """The check itself can fail: a gp module importing the DGLVM, a solver (lazily), or a
+    helper that imports an estimator is caught; the GP layer's own imports are not."""
+    root = tmp_path / "wifislam" / "models"
+    (root / "gp").mkdir(parents=True)
+    files = {"wifislam.models.gp.x": ("gp/x.py", "from .. import dglvm, helper\n"
+                                       "from . import y\n"
+                                       "def f():\n    from ..fit.lbfgs import minimize\n"),
+             "wifislam.models.gp.y": ("gp/y.py", "from ..constants import LOG2PI\n"),
+             "wifislam.models.helper": ("helper.py", "from .base import LatentModel\n"),
+             "wifislam.models.constants": ("constants.py", ""),
+             "wifislam.models.dglvm": ("dglvm.py", ""), "wifislam.models.base": ("base.py", ""),
+             "wifislam.models.fit.lbfgs": ("fit/lbfgs.py", "")}
+    paths = {}
+    for module, (rel, text) in files.items():
+        path = root / rel
+        path.parent.mkdir(parents=True, exist_ok=True)
+        path.write_text(text)
+        paths[module] = path
+    found = _estimator_imports(paths, ["wifislam.models.gp.x", "wifislam.models.gp.y"])
+    assert found == ["wifislam.models.gp.x:1 -> wifislam.models.helper:1 imports wifislam.models.base",
+                     "wifislam.models.gp.x:1 imports wifislam.models.dglvm",
+                     "wifislam.models.gp.x:4 imports wifislam.models.fit.lbfgs"]

@@ -20,6 +20,7 @@ from wifislam.models import gp
 from wifislam.models import odometry as odo
 from wifislam.walks.odometry import Odometry, START_SD
 from wifislam.walks.vote import align_to_anchors, place_walks_with_rotations
+from wifislam.models.inference import infer_latents_odometry
 from wifislam.models.dglvm import DGLVM, BayesianGPLVM
 from wifislam.models.constants import LOG2PI
 
@@ -366,8 +367,8 @@ def test_new_walk_inferred_jointly_with_its_own_odometry(fitted, floor, walks):
     v = np.full(len(T), 0.02)
     o3 = Odometry(d, v, tr3.times, tr3.segment)
     data = fitted._prepare(tr3)
-    joint, _ = odo.infer_latents_odometry(fitted, data, o3)
-    alone, _ = odo.infer_latents_odometry(fitted, data, None)
+    joint, _ = infer_latents_odometry(fitted, data, o3)
+    alone, _ = infer_latents_odometry(fitted, data, None)
     # into the map's frame: the map's similarity transform to the truth of the training scans
     tf = absolute_trajectory_error(fitted.latent_mean_, floor[0].positions,
                                    allow_reflection=False)["transform"]

@@ -22,8 +22,8 @@ trace, see :func:`wifislam.concatenate`) without using its ground truth, and kee
 
 Every model follows scikit-learn's estimator contract (:class:`sklearn.base.BaseEstimator`): the
 constructor only stores its arguments, ``get_params`` / ``set_params`` / ``clone`` / ``repr`` are
-scikit-learn's, and ``fit(trace, *, checkpoint=None, should_stop=None, resume=None)`` returns
-self. ``fit`` works on a fresh copy of the model and only replaces the fitted attributes once the
+scikit-learn's, and ``fit(trace, *, anchors=None, checkpoint=None, should_stop=None,
+resume=None, callback=None)`` returns self. ``fit`` works on a fresh copy of the model and only replaces the fitted attributes once the
 new fit succeeded, so a failed refit leaves the previous fit as it was, and a successful one
 leaves nothing of an earlier fit. A method that needs a fit raises
 :class:`~wifislam.errors.NotFittedError` before it.

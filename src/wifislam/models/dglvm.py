@@ -23,7 +23,7 @@ Parameters optimised jointly by L-BFGS: the variational means (or back-constrain
 variances, the inducing inputs Z, the kernel variance, ARD length scales, the noise variance and,
 with dynamics, the time scales of the prior; with odometry, the per-walk heading offsets, step
 factors and heading drifts. Positive quantities go through softplus
-(:data:`.gp_base.PARAMS`).
+(:data:`.gp.parameters.PARAMS`).
 """
 
 from __future__ import annotations
@@ -45,10 +45,10 @@ from .base import PreparedData
 from .gp import diversity, not_heard
 from .gp.bound import SparsePosterior, mask_for_fit, posterior_from_stats, predict_f, signal_stats
 from .gp.objective import streamed_terms, terms_at
-from .gp.parameters import unpack_jit
+from .gp.parameters import unconstrain, unpack_jit
 from .fit import lbfgs
 from .fit.records import FitResult
-from .gp_base import GPLatentModel, initial_variances, unconstrain
+from .gp_base import GPLatentModel, initial_variances
 from .init import check_init, initial_latents, kmeans_inducing
 from .stages import stage
 
@@ -623,11 +623,12 @@ class DGLVM(GPLatentModel):
 
     def _infer(self, data: PreparedData, joint: bool | None = None, max_iter: int = 150):
         """Test-time inference of q(x*) with the model fixed (see :func:`.inference.infer_latents`;
-        an odometry model: :func:`.odometry.infer_latents_odometry`)."""
+        an odometry model: :func:`.inference.infer_latents_odometry`)."""
+        from .inference import infer_latents, infer_latents_odometry
+
         if getattr(self, "odometry_", None) is not None:
             odo = getattr(data, "odometry", None) if joint is not False else None
-            return odo_prior.infer_latents_odometry(self, data, odo, max_iter=max_iter)
-        from .inference import infer_latents
+            return infer_latents_odometry(self, data, odo, max_iter=max_iter)
 
         return infer_latents(self, data, joint=self._dynamics_on if joint is None else joint,
                              max_iter=max_iter)

@@ -4,9 +4,9 @@ the saved GP state.
 Both :class:`~.dglvm.DGLVM` (a Bayesian GPLVM: q(X) Gaussian) and
 :class:`~.map_gplvm.GPLVMWiFiSLAM` (a MAP GPLVM: X a point) model every AP's signal as a GP over
 the latent space with the RBF-ARD kernel (DGLVM paper eq. 3), and optimise unconstrained
-parameters with L-BFGS. :data:`PARAMS` says how each named parameter is constrained; a model's
-``_unpack`` is :func:`constrain` plus what is its own (back-constrained means, a held noise
-variance, tied length scales).
+parameters with L-BFGS. :data:`.gp.parameters.PARAMS` says how each named parameter is
+constrained; a model's unpacking is :func:`.gp.parameters.constrain` plus what is its own
+(back-constrained means, a held noise variance, tied length scales).
 
 Fitted attributes of both: ``params_`` (the unconstrained optimum), ``kernel_variance_``,
 ``lengthscales_``, ``noise_variance_``, ``inducing_`` (None for the exact MAP GP),
@@ -16,60 +16,15 @@ constraints), ``terms_``, ``effective_jitter_``.
 
 from __future__ import annotations
 
-import dataclasses
-
 import numpy as np
 
 from ..errors import WifiSlamError
 from .back_constraints import KernelBackConstraint
 from .base import LatentModel
-from .constants import NOISE_FLOOR, VAR_FLOOR
-from .transforms import inverse_positive, positive
+from .constants import NOISE_FLOOR
 
-__all__ = ["ParamSpec", "PARAMS", "constrain", "unconstrain", "latent_means", "GPLatentModel",
-           "params_to_arrays", "params_from_arrays", "initial_variances", "MIN_SIGNAL_SPREAD"]
-
-
-@dataclasses.dataclass(frozen=True)
-class ParamSpec:
-    """How one parameter is optimised: as it is (``floor`` None) or as ``softplus(raw) + floor``."""
-
-    floor: float | None = None
-
-    def constrain(self, raw):
-        return raw if self.floor is None else positive(raw, self.floor)
-
-    def unconstrain(self, value):
-        value = np.asarray(value, float)
-        return value if self.floor is None else inverse_positive(value, self.floor)
-
-
-_FREE, _POSITIVE = ParamSpec(), ParamSpec(0.0)
-
-#: Every parameter of the GP models, by name.
-PARAMS: dict[str, ParamSpec] = {
-    "mu": _FREE,  # DGLVM: variational means of q(X)
-    "X": _FREE,  # MAP GPLVM: the latent points
-    "A": _FREE,  # back-constraint weights, instead of mu or X
-    "S": ParamSpec(VAR_FLOOR),  # DGLVM: variational variances of q(X)
-    "Z": _FREE,  # inducing inputs
-    "variance": _POSITIVE,  # kernel signal variance
-    "lengthscales": _POSITIVE,  # ARD length scales (q,)
-    "noise": ParamSpec(NOISE_FLOOR),  # noise variance
-    "timescale": _POSITIVE,  # DGLVM: learned OU time scales (q,) of the dynamics prior
-    "miss_logit": _FREE,  # DGLVM "censored": logit of the rate a scan misses an AP (.not_heard)
-}
-
-
-def constrain(params: dict) -> dict:
-    """The constrained values of unconstrained ``params`` (JAX-traceable)."""
-    return {k: PARAMS[k].constrain(v) for k, v in params.items()}
-
-
-def unconstrain(values: dict) -> dict:
-    """The unconstrained parameters (numpy) of constrained ``values``: the inverse of
-    :func:`constrain`, for starting points."""
-    return {k: PARAMS[k].unconstrain(v) for k, v in values.items()}
+__all__ = ["GPLatentModel", "params_to_arrays", "params_from_arrays", "initial_variances",
+           "MIN_SIGNAL_SPREAD"]
 
 
 #: a signal variance (model units) at or below this is a zero spread: constant signals, whose
@@ -88,11 +43,6 @@ def initial_variances(spread: float, noise_of) -> tuple[float, float]:
     spread = float(spread)
     variance = spread if np.isfinite(spread) and spread > MIN_SIGNAL_SPREAD else 1.0
     return variance, max(float(noise_of(variance)), 2.0 * NOISE_FLOOR)
-
-
-def latent_means(params: dict, K_bc, name: str):
-    """The latent means: ``params[name]``, or ``K_bc @ params["A"]`` under back constraints."""
-    return params[name] if K_bc is None else K_bc @ params["A"]
 
 
 def params_to_arrays(params: dict) -> dict:

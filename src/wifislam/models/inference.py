@@ -1,77 +1,32 @@
 """Test-time inference: q(x*) for new scans with the fitted model held fixed.
 
-For a new scan ``y*`` (observed APs ``O``) and ``q(x*) = N(m*, diag(s*))``, with q(U) fixed at the
-training optimum (``beta``, ``Kuu_inv``, ``Sigma_inv`` of :class:`.gp.bound.SparsePosterior`), the
-bound is
-
-    L(m*, s*) = sum_{j in O} E_{q(x*)} E_{q(u_j)} E_{p(f|u_j)} log N(y*_j | f, sigma2)  -  KL
-
-where, with the single-scan psi statistics (psi0*, psi1*, psi2*),
-
-    E[(y_j - f)^2] = y_j^2 - 2 y_j psi1* beta_j + beta_j^T psi2* beta_j
-                     + psi0* - tr(Kuu_inv psi2*) + tr(Sigma_inv_j psi2*).
-
-The KL is against N(0, I) for independent scans (every scan's problem is separate; the per-scan
+The bound of new scans is the expected log-likelihood under the fitted q(U)
+(:func:`.gp.predictive.expected_loglik`, the likelihood :class:`.gp.Predictive`) minus the KL of
+q(x*): against N(0, I) for independent scans (every scan's problem is separate; the per-scan
 bound is vectorised with ``vmap``) or against the dynamics prior for a whole new trace inferred
-jointly (with the model's motion prior, if it has one). The bound is a :class:`.gp.Objective`
-(likelihood :class:`.gp.Predictive`, the latent prior, the penalties) and
-:func:`negative_new_bound` the loss, shared with the odometry model's inference
-(:func:`.odometry.infer_latents_odometry`). Each scan starts at the training scan nearest in
-signal space (its q(x)), or at the back-constrained mean when the model has back constraints.
-The maximiser is L-BFGS.
+jointly (with the model's motion prior, if it has one) (:func:`infer_latents`); an odometry model
+infers new walks under their own odometry (:func:`infer_latents_odometry`). The bound is a
+:class:`.gp.Objective` and :func:`negative_new_bound` the loss. Each scan starts at the training
+scan nearest in signal space (its q(x)), or at the back-constrained mean when the model has back
+constraints. The maximiser is L-BFGS (:func:`.fit.lbfgs.minimize`).
 """
 
 from __future__ import annotations
 
 import numpy as np
 
-from .._jax import jax, jnp
+from .._jax import jnp
+from ..walks.odometry import Odometry
+from ..walks.vote import place_walks
 from . import gp
 from .back_constraints import nearest_signal
-from .gp import not_heard
-from .gp.bound import SparsePosterior
-from .constants import LOG2PI, VAR_FLOOR
+from .constants import VAR_FLOOR
 from .fit.lbfgs import minimize
-from .gp.kernels import _psi2_rows, psi1
+from .gp import not_heard
+from .odometry import heard_mask, initial_walk_params, odometry_arrays
 from .transforms import inverse_positive, positive
 
-__all__ = ["scan_expected_loglik", "expected_loglik", "negative_new_bound", "infer_latents"]
-
-
-def scan_expected_loglik(post: SparsePosterior, y, obs, m, s, threshold=None, eps=None):
-    """Expected log-likelihood of one scan y (p,) with observed mask obs (p,) at q(x) = N(m, s);
-    with ``threshold`` (p,) and ``eps`` (preprocessing "censored"), the APs not heard count too,
-    as readings below ``threshold`` or missed (:func:`.gp.not_heard.censored_loglik`)."""
-    p1 = psi1(m[None], s[None], post.Z, post.variance, post.lengthscales)[0]  # (k,)
-    k = post.Z.shape[0]
-    p2 = _psi2_rows(m[None], s[None], post.Z, post.variance, post.lengthscales)[0].reshape(k, k)
-    B = post.beta  # (k, p)
-    quad = jnp.sum((p2 @ B) * B, axis=0)  # beta_j^T psi2 beta_j, (p,)
-    tr_kuu = jnp.sum(post.Kuu_inv * p2)
-    if post.Sigma_inv.ndim == 2:
-        tr_sig = jnp.sum(post.Sigma_inv * p2)
-    else:
-        tr_sig = jnp.einsum("pab,ab->p", post.Sigma_inv, p2)
-    mean = p1 @ B
-    ef2 = quad + post.variance - tr_kuu + tr_sig  # E f^2
-    sq = y**2 - 2.0 * y * mean + ef2
-    ll = -0.5 * (LOG2PI + jnp.log(post.noise)) - 0.5 * sq / post.noise
-    out = jnp.sum(jnp.where(obs, ll, 0.0))
-    if threshold is None:
-        return out
-    var = jnp.maximum(ef2 - mean**2, 0.0)
-    return out + not_heard.censored_loglik(mean, var, threshold, obs.astype(mean.dtype),
-                                           post.noise, eps)
-
-
-def expected_loglik(post: SparsePosterior, Y, obs, m, s, censor=None):
-    """:func:`scan_expected_loglik` summed over the scans (k, p) of ``Y``; ``censor``: None or
-    ``{"threshold": (k, p), "eps": ()}`` (:func:`.gp.not_heard.new_scan_censoring`)."""
-    if censor is None:
-        per_scan = jax.vmap(scan_expected_loglik, in_axes=(None, 0, 0, 0, 0))
-        return jnp.sum(per_scan(post, Y, obs, m, s))
-    per_scan = jax.vmap(scan_expected_loglik, in_axes=(None, 0, 0, 0, 0, 0, None))
-    return jnp.sum(per_scan(post, Y, obs, m, s, censor["threshold"], censor["eps"]))
+__all__ = ["negative_new_bound", "infer_latents", "infer_latents_odometry"]
 
 
 def _initial_guess(model, Y):
@@ -80,7 +35,6 @@ def _initial_guess(model, Y):
         mu0 = model.back_constraint_.features(Y) @ model.params_["A"]
         return mu0, model.latent_var_[nearest]
     return model.latent_mean_[nearest].copy(), model.latent_var_[nearest].copy()
-
 
 
 def negative_new_bound(params, jm, static, objective: gp.Objective, data: dict):
@@ -125,6 +79,72 @@ def infer_latents(model, data, joint: bool = False, max_iter: int = 150):
             "segment": jnp.asarray(data.segment)}
     res = minimize(negative_new_bound, params0, args=(objective, data), max_iter=max_iter,
                    tol=1e-10)
+    mean = np.asarray(res.params["mu"])
+    var = np.asarray(positive(jnp.asarray(res.params["S"]), VAR_FLOOR))
+    return mean, var
+
+
+def _signals_dbm(model, Y):
+    """dBm of signals in a model's preprocessing, NaN where not heard (:func:`.odometry.heard_mask`)."""
+    Y = np.asarray(Y, float)
+    rssi = np.asarray(model.preprocessing_.inverse_transform(Y), float)
+    return np.where(heard_mask(model.preprocessing_, Y), rssi, np.nan)
+
+
+def infer_latents_odometry(model, data, odo: Odometry | None = None, max_iter: int = 150):
+    """q(x*) (mean, var) (k, 2) of new scans under a fitted odometry model, the model fixed.
+
+    With ``odo`` (the new trace's own :class:`~wifislam.walks.odometry.Odometry`), its walks are inferred jointly under
+    their odometry prior, each with its own heading offset, step factor and drift (optimised
+    too, from 0): each walk starts at its PDR track translated onto the training map by WiFi
+    similarity (:func:`wifislam.walks.vote.place_walks` with the training scans as the fixed anchor). Without, each
+    scan is inferred on its own under ``N(centre, diag spread)`` (the training map's mean and
+    variance: the analogue of N(0, I)), from the training scan nearest in signal space.
+    """
+    post = model.posterior_
+    Y = np.asarray(data.Y, float)
+    obs = ~np.isnan(Y)
+    ok = obs.any(axis=1) & ~np.asarray(data.no_overlap)
+    k, p = Y.shape
+    X_train = np.asarray(model.latent_mean_, float)
+    centre = X_train.mean(0)
+    spread = X_train.var(0) + np.asarray(model.latent_var_, float).mean(0)
+    nearest = nearest_signal(Y, model.train_signals_)
+    var0 = np.asarray(model.latent_var_, float)[nearest]
+    with_odometry = odo is not None and k > 1
+    if with_odometry:
+        if odo.n_scans != k:
+            raise ValueError(f"odometry of {odo.n_scans} scans for {k} scans")
+        seg = np.asarray(odo.segment)
+        anchor = int(seg.max()) + 1
+        rssi = np.vstack([_signals_dbm(model, model.train_signals_), _signals_dbm(model, Y)])
+        tracks = np.vstack([X_train, odo.positions()])
+        X0 = place_walks(rssi, tracks, np.concatenate([np.full(X_train.shape[0], anchor), seg]),
+                         anchor=anchor)
+        mean0 = X0[X_train.shape[0]:]
+    else:
+        mean0 = X_train[nearest].copy()
+    mean0 = np.where(ok[:, None], mean0, centre)
+    var0 = np.where(ok[:, None], var0, spread)
+    params0 = {"mu": jnp.asarray(mean0),
+               "S": jnp.asarray(inverse_positive(np.maximum(var0, 2e-8), VAR_FLOOR))}
+    arrays = None
+    if with_odometry:
+        arrays = odometry_arrays(odo, getattr(model, "odometry_noise", 1.0),
+                                 heard_mask(model.preprocessing_, Y))
+        params0.update({k: jnp.asarray(v) for k, v in
+                        initial_walk_params(odo.n_walks, Y.shape[1]).items()})
+    Yj = jnp.asarray(np.where(obs, Y - not_heard.signal_level(model), 0.0))
+    obs_j = jnp.asarray(obs & ok[:, None])
+    censor = not_heard.new_scan_censoring(model, Y, data.segment)
+    likelihood = gp.Predictive(post, censor, walk_offsets=with_odometry)
+    if with_odometry:  # each new walk's own parameters; the fitted map fixes the frame
+        prior = gp.Odometry(centre_scale=False, free_rotation=False)
+    else:
+        prior = gp.DiagonalNormal(jnp.asarray(centre), jnp.asarray(spread))
+    new = {"Y": Yj, "obs": obs_j} if arrays is None else {"Y": Yj, "obs": obs_j, "odometry": arrays}
+    res = minimize(negative_new_bound, params0, args=(gp.Objective(likelihood, prior), new),
+                   max_iter=max_iter, tol=1e-10)
     mean = np.asarray(res.params["mu"])
     var = np.asarray(positive(jnp.asarray(res.params["S"]), VAR_FLOOR))
     return mean, var

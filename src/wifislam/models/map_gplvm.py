@@ -44,7 +44,7 @@ duration of the training walks: the per-step increments then have standard devia
 ``sqrt(2 dt / tau)`` (~0.1 for UW, where dt ~ 1.5 s and a lap takes 322 s).
 
 Hyperparameters (kernel variance, ARD length scales, noise variance) are positive through
-softplus (:data:`.gp_base.PARAMS`); the Cholesky jitter is relative to the kernel variance
+softplus (:data:`.gp.parameters.PARAMS`); the Cholesky jitter is relative to the kernel variance
 (``K + (sigma2 + jitter sf2) I``).
 The objective is :mod:`.gp.map_objective`'s; the optimiser L-BFGS (:func:`.fit.lbfgs.minimize`) on
 ``-(log p(Y|X) + log p(X)) / (n p)``.
@@ -67,7 +67,8 @@ from .gp.bound import mask_for_fit, sparse_posterior
 from .gp.kernels import rbf_ard
 from .gp.map_objective import (MapSettings, map_objective, negative_map, negative_predictive,
                                predict, unpack_map)
-from .gp_base import GPLatentModel, initial_variances, unconstrain
+from .gp.parameters import unconstrain
+from .gp_base import GPLatentModel, initial_variances
 from .init import check_init, initial_latents, kmeans_inducing
 
 __all__ = ["GPLVMWiFiSLAM"]

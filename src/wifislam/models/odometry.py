@@ -68,10 +68,10 @@ More changes in the signal model of an odometry model (in the objective's ``data
 * one GP **length scale** for both axes (the floor is isotropic), initialised at
   :data:`LENGTHSCALE` metres.
 
-Initialisation (:func:`place_walks`): every walk's PDR track (step factor 1), rotated and
+Initialisation (:func:`wifislam.walks.vote.place_walks`): every walk's PDR track (step factor 1), rotated and
 translated onto the walks already placed by WiFi similarity; its rotation is the initial
 ``theta_w``. Test-time inference of new walks with their own odometry:
-:func:`infer_latents_odometry`. The estimators are :class:`.dglvm.DGLVM` and
+:func:`.inference.infer_latents_odometry`. The estimators are :class:`.dglvm.DGLVM` and
 :class:`.dglvm.BayesianGPLVM` with ``odometry=True``.
 """
 
@@ -84,12 +84,11 @@ import numpy as np
 from .._jax import jnp
 from ..walks.odometry import (ANCHOR_SD, HEADING_DRIFT_SD, HEADING_OFFSET_SD, START_SD,
                               STEP_SCALE_SD, VARIANCE_FLOOR, Odometry, previous_scan)
-from ..walks.vote import place_walks
 from .constants import LOG2PI
 
 __all__ = ["kl_odometry", "expected_neg_log_prior", "neg_log_walk_prior", "walk_parameters",
            "predicted_steps", "offset_signals", "heard_mask", "odometry_arrays", "rotate",
-           "infer_latents_odometry", "PARAM_NAMES", "OFFSET_SD", "LENGTHSCALE", "AP_OFFSET_SD",
+           "PARAM_NAMES", "OFFSET_SD", "LENGTHSCALE", "AP_OFFSET_SD",
            "frame_fixed", "initial_walk_params", "signal_offsets", "unheard_ap_offsets"]
 
 #: initial GP length scale in metres (a GP fitted from xy to RSSI has ~3.5 m, reference notes)
@@ -295,78 +294,3 @@ def heard_mask(preprocessing, Y) -> np.ndarray:
                 np.where(heard[rows], Y[rows], 0.0)), float)
             heard[rows] &= ~(np.abs(rssi - preprocessing.fill_dbm) < 1e-6)
     return heard
-
-
-def _signals_dbm(model, Y):
-    """dBm of signals in a model's preprocessing, NaN where not heard (:func:`heard_mask`)."""
-    Y = np.asarray(Y, float)
-    rssi = np.asarray(model.preprocessing_.inverse_transform(Y), float)
-    return np.where(heard_mask(model.preprocessing_, Y), rssi, np.nan)
-
-
-def infer_latents_odometry(model, data, odo: Odometry | None = None, max_iter: int = 150):
-    """q(x*) (mean, var) (k, 2) of new scans under a fitted odometry model, the model fixed.
-
-    With ``odo`` (the new trace's own :class:`Odometry`), its walks are inferred jointly under
-    their odometry prior, each with its own heading offset, step factor and drift (optimised
-    too, from 0): each walk starts at its PDR track translated onto the training map by WiFi
-    similarity (:func:`place_walks` with the training scans as the fixed anchor). Without, each
-    scan is inferred on its own under ``N(centre, diag spread)`` (the training map's mean and
-    variance: the analogue of N(0, I)), from the training scan nearest in signal space.
-    """
-    from . import gp
-    from .back_constraints import nearest_signal
-    from .constants import VAR_FLOOR
-    from .fit.lbfgs import minimize
-    from .inference import negative_new_bound
-    from .transforms import inverse_positive, positive
-
-    post = model.posterior_
-    Y = np.asarray(data.Y, float)
-    obs = ~np.isnan(Y)
-    ok = obs.any(axis=1) & ~np.asarray(data.no_overlap)
-    k, p = Y.shape
-    X_train = np.asarray(model.latent_mean_, float)
-    centre = X_train.mean(0)
-    spread = X_train.var(0) + np.asarray(model.latent_var_, float).mean(0)
-    nearest = nearest_signal(Y, model.train_signals_)
-    var0 = np.asarray(model.latent_var_, float)[nearest]
-    with_odometry = odo is not None and k > 1
-    if with_odometry:
-        if odo.n_scans != k:
-            raise ValueError(f"odometry of {odo.n_scans} scans for {k} scans")
-        seg = np.asarray(odo.segment)
-        anchor = int(seg.max()) + 1
-        rssi = np.vstack([_signals_dbm(model, model.train_signals_), _signals_dbm(model, Y)])
-        tracks = np.vstack([X_train, odo.positions()])
-        X0 = place_walks(rssi, tracks, np.concatenate([np.full(X_train.shape[0], anchor), seg]),
-                         anchor=anchor)
-        mean0 = X0[X_train.shape[0]:]
-    else:
-        mean0 = X_train[nearest].copy()
-    mean0 = np.where(ok[:, None], mean0, centre)
-    var0 = np.where(ok[:, None], var0, spread)
-    params0 = {"mu": jnp.asarray(mean0),
-               "S": jnp.asarray(inverse_positive(np.maximum(var0, 2e-8), VAR_FLOOR))}
-    arrays = None
-    if with_odometry:
-        arrays = odometry_arrays(odo, getattr(model, "odometry_noise", 1.0),
-                                 heard_mask(model.preprocessing_, Y))
-        params0.update({k: jnp.asarray(v) for k, v in
-                        initial_walk_params(odo.n_walks, Y.shape[1]).items()})
-    from .gp.not_heard import new_scan_censoring, signal_level
-
-    Yj = jnp.asarray(np.where(obs, Y - signal_level(model), 0.0))
-    obs_j = jnp.asarray(obs & ok[:, None])
-    censor = new_scan_censoring(model, Y, data.segment)
-    likelihood = gp.Predictive(post, censor, walk_offsets=with_odometry)
-    if with_odometry:  # each new walk's own parameters; the fitted map fixes the frame
-        prior = gp.Odometry(centre_scale=False, free_rotation=False)
-    else:
-        prior = gp.DiagonalNormal(jnp.asarray(centre), jnp.asarray(spread))
-    new = {"Y": Yj, "obs": obs_j} if arrays is None else {"Y": Yj, "obs": obs_j, "odometry": arrays}
-    res = minimize(negative_new_bound, params0, args=(gp.Objective(likelihood, prior), new),
-                   max_iter=max_iter, tol=1e-10)
-    mean = np.asarray(res.params["mu"])
-    var = np.asarray(positive(jnp.asarray(res.params["S"]), VAR_FLOOR))
-    return mean, var

@@ -1,4 +1,4 @@
-"""The DGLVM objective as a composition of typed terms (DGLVM paper eq. 6).
+"""The GP mathematics, and the DGLVM objective as a composition of typed terms (DGLVM paper eq. 6).
 
     F = likelihood  -  KL(q(X) || p(X))  +  penalties
 
@@ -12,7 +12,8 @@
   :class:`MinibatchClosures`);
 * :mod:`.terms`: the base :class:`Term` and the :func:`term` decorator (frozen dataclass + JAX
   pytree: arrays and weights as leaves, configuration as static aux data);
-* :mod:`.parameters`: :func:`unpack`, the constrained parameters every term reads.
+* :mod:`.parameters`: :data:`.parameters.PARAMS` (how each parameter is optimised) and
+  :func:`unpack`, the constrained parameters every term reads.
 
 The GP mathematics the terms are made of (functions of arrays, no estimator):
 
@@ -23,6 +24,7 @@ The GP mathematics the terms are made of (functions of arrays, no estimator):
 * :mod:`.not_heard`: an AP not heard as a censored reading (the censored likelihood and bounds);
 * :mod:`.priors`: the KL terms of the latent priors and the motion penalty;
 * :mod:`.diversity`: the diversity prior ``log det R`` (DGLVM paper eq. 13);
+* :mod:`.predictive`: the expected log-likelihood of new scans under a fitted q(U);
 * :mod:`.map_objective`: the MAP GPLVM's objective (exact GP marginal likelihood) and predictive.
 
 Nothing here imports an estimator (:mod:`wifislam.models.dglvm` and the others) or a solver

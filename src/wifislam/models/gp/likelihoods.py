@@ -10,7 +10,7 @@
   ``local_depth`` :func:`.not_heard.local_bound`): one shared q(U) covariance, about the dense
   bound's cost, for floors with thousands of APs.
 * :class:`Predictive`: new scans' expected log-likelihood under the fitted q(U) held fixed
-  (:func:`..inference.expected_loglik`), with the censored not-heard term when the model has it:
+  (:func:`.predictive.expected_loglik`), with the censored not-heard term when the model has it:
   the data term of new-scan inference.
 
 With ``walk_offsets`` (the odometry model), each walk's signal offsets (``b_w + c_wj``,
@@ -24,6 +24,7 @@ from ..._jax import jnp
 from .. import odometry
 from . import not_heard
 from .bound import MaskBlocks, SparsePosterior, bound_from_stats, bound_stats
+from .predictive import expected_loglik
 from .terms import Term, static, term
 
 __all__ = ["Gaussian", "Censored", "CensoredAugmented", "Predictive"]
@@ -184,8 +185,6 @@ class Predictive(Term):
     walk_offsets: bool = static(False)
 
     def terms(self, P, data):
-        from ..inference import expected_loglik
-
         Y = _signals(data["Y"], P, data, self.walk_offsets)
         censor = self.censor
         if self.walk_offsets and censor is not None:  # the new walks' offsets move it too

@@ -19,7 +19,7 @@ from typing import NamedTuple
 from ..._jax import jax, jnp
 from .. import batched
 from ..constants import LOG2PI, PREDICTIVE_VAR_FLOOR
-from ..gp_base import PARAMS, constrain, latent_means
+from .parameters import PARAMS, constrain, latent_means
 from . import priors
 from .bound import collapsed_bound
 from .kernels import rbf_ard
@@ -56,7 +56,7 @@ def gp_log_marginal(Y, X, variance, lengthscales, noise, jitter, mask=None):
 def _lengthscales(raw, tied_scale=None):
     """ARD length scales from their unconstrained values.
 
-    ``tied_scale`` None: ``softplus(raw)`` (:data:`..gp_base.PARAMS`), all free. A number g: ``g * exp(raw - mean(raw))``, so
+    ``tied_scale`` None: ``softplus(raw)`` (:data:`.parameters.PARAMS`), all free. A number g: ``g * exp(raw - mean(raw))``, so
     that their geometric mean is fixed at g and only their ratios are learned (fixes the scale of X,
     see :class:`..map_gplvm.GPLVMWiFiSLAM`).
     """
@@ -66,7 +66,7 @@ def _lengthscales(raw, tied_scale=None):
 
 
 def unpack_map(params, K_bc, tied_scale=None):
-    """Constrained parameters (:func:`..gp_base.constrain`), X through the back constraint, the
+    """Constrained parameters (:func:`.parameters.constrain`), X through the back constraint, the
     length scales tied or free."""
     P = constrain({k: v for k, v in params.items() if k != "lengthscales"})
     P["lengthscales"] = _lengthscales(params["lengthscales"], tied_scale)

@@ -69,7 +69,7 @@ __all__ = ["PARAM", "INITIAL_MISS_RATE", "GH_NODES", "AUGMENTED_SWEEPS", "FAR_DE
            "sensitivities", "miss_rate", "f_moments", "censored_loglik", "augmented_bound",
            "local_cells", "local_bound", "new_scan_censoring", "signal_level"]
 
-#: the parameter of the miss rate, ``eps = sigmoid(miss_logit)`` (free, :data:`..gp_base.PARAMS`)
+#: the parameter of the miss rate, ``eps = sigmoid(miss_logit)`` (free, :data:`.parameters.PARAMS`)
 PARAM = "miss_logit"
 
 #: eps at the start of a fit
@@ -121,7 +121,7 @@ def f_moments(st: BoundStats, mu, S, Z, variance, lengthscales, noise, kuu_jitte
     """(mean, var), each (n, p): the mean and variance of ``f_j(x_i)`` under ``q(x_i) q(U_j)``,
     ``q(U)`` the optimum of the heard readings' statistics ``st`` (per AP, :mod:`.bound`):
     ``E f = psi1_i beta_j``, ``E f^2 = psi0 - tr(Kuu^-1 psi2_i) + tr(Sigma_j^-1 psi2_i)
-    + beta_j^T psi2_i beta_j`` (as :func:`..inference.scan_expected_loglik`)."""
+    + beta_j^T psi2_i beta_j`` (as :func:`.predictive.scan_expected_loglik`)."""
     post = posterior_from_stats(st, Z, variance, lengthscales, noise, kuu_jitter)
     m = Z.shape[0]
     mean = psi1(mu, S, Z, variance, lengthscales) @ post.beta  # (n, p)

@@ -1,6 +1,8 @@
-"""The constrained parameters of the DGLVM objective from the unconstrained ones L-BFGS sees.
+"""The constrained parameters of the GP models from the unconstrained ones L-BFGS sees.
 
-:func:`unpack` is :func:`..gp_base.constrain` (softplus of the positive parameters) plus the
+:data:`PARAMS` says how each named parameter of the GP models is optimised (as it is, or through
+softplus above a floor); :func:`constrain` and :func:`unconstrain` map a dict of them both ways.
+:func:`unpack` is :func:`constrain` (softplus of the positive parameters) plus the
 DGLVM's own: the latent means through the back constraint, a held noise variance, one length
 scale broadcast to every latent dimension, and the odometry's raw per-walk parameters passed on
 as they are. Every term of :mod:`.objective` reads this ``P``.
@@ -8,11 +10,64 @@ as they are. Every term of :mod:`.objective` reads this ``P``.
 
 from __future__ import annotations
 
+import dataclasses
+
+import numpy as np
+
 from ..._jax import jax, jnp
 from .. import odometry
-from ..gp_base import constrain, latent_means
+from ..constants import NOISE_FLOOR, VAR_FLOOR
+from ..transforms import inverse_positive, positive
 
-__all__ = ["unpack", "unpack_jit"]
+__all__ = ["ParamSpec", "PARAMS", "constrain", "unconstrain", "latent_means", "unpack",
+           "unpack_jit"]
+
+
+@dataclasses.dataclass(frozen=True)
+class ParamSpec:
+    """How one parameter is optimised: as it is (``floor`` None) or as ``softplus(raw) + floor``."""
+
+    floor: float | None = None
+
+    def constrain(self, raw):
+        return raw if self.floor is None else positive(raw, self.floor)
+
+    def unconstrain(self, value):
+        value = np.asarray(value, float)
+        return value if self.floor is None else inverse_positive(value, self.floor)
+
+
+_FREE, _POSITIVE = ParamSpec(), ParamSpec(0.0)
+
+#: Every parameter of the GP models, by name.
+PARAMS: dict[str, ParamSpec] = {
+    "mu": _FREE,  # DGLVM: variational means of q(X)
+    "X": _FREE,  # MAP GPLVM: the latent points
+    "A": _FREE,  # back-constraint weights, instead of mu or X
+    "S": ParamSpec(VAR_FLOOR),  # DGLVM: variational variances of q(X)
+    "Z": _FREE,  # inducing inputs
+    "variance": _POSITIVE,  # kernel signal variance
+    "lengthscales": _POSITIVE,  # ARD length scales (q,)
+    "noise": ParamSpec(NOISE_FLOOR),  # noise variance
+    "timescale": _POSITIVE,  # DGLVM: learned OU time scales (q,) of the dynamics prior
+    "miss_logit": _FREE,  # DGLVM "censored": logit of the rate a scan misses an AP (.not_heard)
+}
+
+
+def constrain(params: dict) -> dict:
+    """The constrained values of unconstrained ``params`` (JAX-traceable)."""
+    return {k: PARAMS[k].constrain(v) for k, v in params.items()}
+
+
+def unconstrain(values: dict) -> dict:
+    """The unconstrained parameters (numpy) of constrained ``values``: the inverse of
+    :func:`constrain`, for starting points."""
+    return {k: PARAMS[k].unconstrain(v) for k, v in values.items()}
+
+
+def latent_means(params: dict, K_bc, name: str):
+    """The latent means: ``params[name]``, or ``K_bc @ params["A"]`` under back constraints."""
+    return params[name] if K_bc is None else K_bc @ params["A"]
 
 
 def unpack(params: dict, K_bc=None, fix_noise=False) -> dict:
