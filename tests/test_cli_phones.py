@@ -221,12 +221,12 @@ def test_an_interrupt_before_the_first_iteration_names_the_stage(sim_csv, tmp_pa
 
 @pytest.mark.realdata
 def test_an_interrupt_during_the_placement_names_it(route, tmp_path, capsys, monkeypatch):
-    import wifislam.models.dglvm as dglvm
+    import wifislam.models.dglvm_odometry as dglvm_odometry
 
     def interrupted(*args, **kwargs):
         raise KeyboardInterrupt
 
-    monkeypatch.setattr(dglvm, "prepare_walks", interrupted)
+    monkeypatch.setattr(dglvm_odometry, "prepare_walks", interrupted)
     rc, _, err = run(capsys, "fit", *route, *FAST, "--out", tmp_path / "r")
     assert rc == 130
     assert "at the stage 'placing the walks" in err and "nothing is fitted yet" in err

@@ -212,7 +212,7 @@ def test_dglvm_terms_decomposition():
 def test_time_budget_spent_by_the_first_stage_is_reported_as_such(walk, monkeypatch):
     # the budget runs out exactly when the fixed-noise stage ends: the fit must say "time budget",
     # not the first stage's own iteration limit
-    import wifislam.models.dglvm as mod
+    import wifislam.models.fit.lbfgs as mod  # the solver of the two stages
 
     real = mod.minimize
     calls = []

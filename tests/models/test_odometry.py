@@ -477,15 +477,15 @@ def test_offsets_of_aps_a_walk_never_heard_are_not_carried_and_change_nothing(fl
         return DGLVM(latent_dim=2, num_inducing=20, max_iter=8, seed=0, odometry=True,
                      preprocessing="uw-classic").fit_with_odometry(tr, o)
 
-    import wifislam.models.dglvm as dglvm_module
+    import wifislam.models.fit.lbfgs as lbfgs
 
-    seen, minimize = [], dglvm_module.minimize
+    seen, minimize = [], lbfgs.minimize
 
     def spy(*a, fixed=None, **k):  # what the fit handed L-BFGS as fixed
         seen.append(None if fixed is None else int(np.asarray(fixed["odo_ap_offset"]).sum()))
         return minimize(*a, fixed=fixed, **k)
 
-    monkeypatch.setattr(dglvm_module, "minimize", spy)
+    monkeypatch.setattr(lbfgs, "minimize", spy)
     carried = fit()
     assert seen == [int(unheard.sum())]
     monkeypatch.setattr(odo, "unheard_ap_offsets", lambda h, w, n: np.zeros((n, h.shape[1]), bool))
@@ -499,7 +499,7 @@ def test_offsets_of_aps_a_walk_never_heard_are_not_carried_and_change_nothing(fl
 def test_a_resumed_fit_does_not_place_the_walks_again(monkeypatch):
     """--resume of a phone fit starts where it stopped: the walks' placement (minutes on a
     floor of a hundred walks) is not run again, and the fit goes on from the checkpoint."""
-    import wifislam.models.dglvm as dglvm
+    import wifislam.models.dglvm_odometry as dglvm_odometry
 
     tr = simulate(seed=2, laps=1, n_traces=2, concatenate=True, imu=True, speed=1.0,
                   scan_interval=2.0)
@@ -511,7 +511,7 @@ def test_a_resumed_fit_does_not_place_the_walks_again(monkeypatch):
     def placed_again(*args, **kwargs):
         raise AssertionError("the walks were placed again")
 
-    monkeypatch.setattr(dglvm, "prepare_walks", placed_again)
+    monkeypatch.setattr(dglvm_odometry, "prepare_walks", placed_again)
     resumed = DGLVM(max_iter=7, **settings).fit(tr, resume=saved[-1])
     assert "not placed again" in resumed.placement_
     assert len(resumed.fit_result_.objective_history) > len(saved[-1].objective_history)
