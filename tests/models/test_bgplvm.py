@@ -12,7 +12,8 @@ from wifislam._jax import jax, jnp
 from wifislam.data.simulator import simulate
 from wifislam.evaluation.metrics import absolute_trajectory_error
 from wifislam.errors import WifiSlamError
-from wifislam.models import diversity, gp
+from wifislam.models import gp
+from wifislam.models.gp import diversity
 from wifislam.models.dglvm import DGLVM, BayesianGPLVM
 
 
@@ -211,7 +212,7 @@ def test_dglvm_terms_decomposition():
 def test_time_budget_spent_by_the_first_stage_is_reported_as_such(walk, monkeypatch):
     # the budget runs out exactly when the fixed-noise stage ends: the fit must say "time budget",
     # not the first stage's own iteration limit
-    import wifislam.models.dglvm as mod
+    import wifislam.models.fit.lbfgs as mod  # the solver of the two stages
 
     real = mod.minimize
     calls = []
@@ -232,7 +233,7 @@ def test_time_budget_spent_by_the_first_stage_is_reported_as_such(walk, monkeypa
 
 
 def test_motion_prior_straightens_the_walk(walk, dglvm, tmp_path):
-    from wifislam.models import priors
+    from wifislam.models.gp import priors
     from wifislam.models.persistence import load_model, save_model
 
     model = DGLVM(latent_dim=2, num_inducing=30, diversity=0.01, dynamics=True, max_iter=300,

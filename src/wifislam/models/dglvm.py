@@ -5,13 +5,13 @@ The DGLVM objective (DGLVM paper eq. 6, with the bound of its eqs. 18-26; the te
 
     F = sum_j F_j(q(X))  -  KL(q(X) || p(X))  +  lambda * log det R(q(X))  [- gamma * M(mu)]
 
-* ``sum_j F_j``: the collapsed sparse-GP bound (:func:`.bound.collapsed_bound`);
+* ``sum_j F_j``: the collapsed sparse-GP bound (:func:`.gp.bound.collapsed_bound`);
 * ``p(X)``: standard normal (DGLVM paper eq. 22) or the dynamics prior over scan times
-  (:func:`.priors.kl_dynamics`);
-* ``log det R``: the diversity prior (DGLVM paper eq. 13, :func:`.diversity.log_det_R`);
+  (:func:`.gp.priors.kl_dynamics`);
+* ``log det R``: the diversity prior (DGLVM paper eq. 13, :func:`.gp.diversity.log_det_R`);
   ``lambda = 0`` gives the plain Bayesian GPLVM (:class:`BayesianGPLVM`);
 * ``M``: optional, not in the paper: the motion prior on the mean walk
-  (:func:`.priors.motion_penalty`: few sharp turns, steady pace), weight ``gamma = motion_prior``
+  (:func:`.gp.priors.motion_penalty`: few sharp turns, steady pace), weight ``gamma = motion_prior``
   (0 by default).
 * odometry (``odometry=True``, q = 2, not in the paper): ``p(X)`` is the odometry prior of
   :mod:`.odometry`: the latent space is the floor in metres, each walk's positions follow its
@@ -23,12 +23,11 @@ Parameters optimised jointly by L-BFGS: the variational means (or back-constrain
 variances, the inducing inputs Z, the kernel variance, ARD length scales, the noise variance and,
 with dynamics, the time scales of the prior; with odometry, the per-walk heading offsets, step
 factors and heading drifts. Positive quantities go through softplus
-(:data:`.gp_base.PARAMS`).
+(:data:`.gp.parameters.PARAMS`).
 """
 
 from __future__ import annotations
 
-import dataclasses
 import time
 import warnings
 
@@ -37,20 +36,19 @@ import numpy as np
 from .._jax import jax, jnp
 from ..data.trace import ScanTrace
 from ..errors import WifiSlamError
-from ..walks.closures import wifi_closures
-from ..walks.graph import refine_placement
 from ..walks.odometry import HEADING_OFFSET_SD, Odometry
 from ..walks.placement import PLACEMENTS
-from ..walks.prepare import prepare_walks
-from . import diversity, gp, not_heard
+from . import dglvm_odometry as odo_fit
+from . import gp
 from . import odometry as odo_prior
 from .base import PreparedData
-from .bound import (SparsePosterior, bound_from_stats, mask_for_fit, posterior_from_stats,
-                    predict_f, streaming_stats)
-from .gp.objective import negative_objective, prior_terms_jit, terms_at
-from .gp.parameters import unpack_jit
-from .fitting import FitProgress, FitResult, minimize
-from .gp_base import GPLatentModel, initial_variances, unconstrain
+from .gp import diversity, not_heard
+from .gp.bound import SparsePosterior, mask_for_fit, posterior_from_stats, predict_f, signal_stats
+from .gp.objective import streamed_terms, terms_at
+from .gp.parameters import unconstrain, unpack_jit
+from .fit import lbfgs
+from .fit.records import FitResult
+from .gp_base import GPLatentModel, initial_variances
 from .init import check_init, initial_latents, kmeans_inducing
 from .stages import stage
 
@@ -64,23 +62,12 @@ ODOMETRY_PLACEMENTS = ("pose_graph",) + PLACEMENTS
 
 
 _posterior_from_stats_jit = jax.jit(posterior_from_stats)
-_bound_from_stats_jit = jax.jit(bound_from_stats)
 _predict_jit = jax.jit(predict_f)
 
 
-
-@dataclasses.dataclass
-class _OdometryData(PreparedData):
-    """Prepared data with the trace's odometry (for test-time inference of an odometry model)."""
-
-    odometry: Odometry | None = None
-
-
 #: ``preprocessing="auto"`` of an odometry model treats an AP not heard as a censored reading up
-#: to this many APs, and as a -92 dBm reading above: the per-AP bound keeps one m x m psi2 and
-#: Cholesky per AP, which on a floor of ~2,000 APs cost 19 times the dense bound per evaluation
-#: (ILC F4: 396 against 21 ms, ``benchmarks/odometry_speed.py``); the IPIN 2023 routes have 38-105
-#: APs, the ILC floors ~2,000
+#: to this many APs, and as a -92 dBm reading above (the per-AP bound keeps one m x m psi2 and
+#: Cholesky per AP; its cost: docs/decisions.md, "Preprocessing")
 MISSING_MAX_APS = 500
 
 
@@ -106,25 +93,20 @@ class DGLVM(GPLatentModel):
     preprocessing : a :class:`~wifislam.data.Preprocessing` or its method name; "auto"
         (default): "censored" with odometry on at most :data:`MISSING_MAX_APS` APs (an AP not
         heard is a reading below the walk's sensitivity, or one the scan missed:
-        :mod:`.not_heard`; "missing" where the stochastic solver fits), else "uw-classic" (the
-        per-AP bounds cost one m x m Cholesky per AP: 19 times the dense bound on a floor of
-        ~2,000 APs). Measured with odometry (``benchmarks/odometry_maps.py``), IPIN 2023 median
-        map ATE: -92 dBm fill 1.81 m, missing 1.43 m, censored 1.17 m; simulated mall floors
-        3.10 / 3.36 / 1.82 m
+        :mod:`.gp.not_heard`; "missing" where the stochastic solver fits), else "uw-classic"
     jitter : Kuu jitter relative to the kernel variance (``Kuu + jitter * variance * I``)
     diversity_jitter : added to the unit diagonal of R before its Cholesky
     diversity_block_size : None = exact log det R when n <= 600 (``EXACT_LOGDET_MAX_N``), else
-        random blocks of 256 scans (exact costs O(n^3): ~5 ms at n = 215, ~100 ms at n = 1000);
-        an int forces blocks of that size; 0 forces the exact term
+        random blocks of 256 scans (exact costs O(n^3)); an int forces blocks of that size; 0
+        forces the exact term
     max_iter, time_budget, tol : L-BFGS limits (iterations, seconds, relative reduction)
     n_restarts : fits from seeds ``seed .. seed + n_restarts - 1``, the highest objective kept
     seed : seeds k-means of the inducing inputs, the small perturbation of the initial latents,
         and the diversity blocks
-    callback : ``callback(iteration, objective)`` after every L-BFGS iteration
     min_ap_scans : drop APs heard in fewer training scans
     motion_prior : gamma, weight of the motion prior on the mean walk (not in the paper; 0 = off):
         ``gamma * (total turning / mean step + sum (step / mean step - 1)^2)``, see
-        :func:`.priors.motion_penalty`. 1.0 was chosen on simulated floors (train half, 6 seeds)
+        :func:`.gp.priors.motion_penalty`
     odometry : the odometry prior (:mod:`.odometry`, needs ``latent_dim=2`` and inertial streams
         for every walk, ``trace.inertial``): latent positions in metres that follow each walk's
         pedestrian dead reckoning (:mod:`wifislam.walks.pdr`), with a learned heading offset,
@@ -133,39 +115,32 @@ class DGLVM(GPLatentModel):
         latent means start at the PDR tracks, placed relative to each other by WiFi similarity
         (``odometry_placement``; a string ``init`` is ignored, an init array is taken in
         metres, not rescaled), the length scales at :data:`.odometry.LENGTHSCALE` metres, and
-        the fixed-noise first stage is skipped (``init_noise_iters`` is ignored: it bent the walks).
+        the fixed-noise first stage is skipped (``init_noise_iters`` is ignored).
         Each walk also gets a signal offset on every AP (:data:`.odometry.AP_OFFSET_SD`), and the
         WiFi loop closures between walks enter the objective (``closure_weight``).
     odometry_noise : multiplier of the PDR displacement variances (1 = the PDR noise model of
         :func:`wifislam.walks.pdr.displacements_at`, whose heading error of 0.25 rad per scan
         interval was fitted with each walk only rigidly aligned, so it counts the slowly varying
-        heading error that the per-walk offset and drift now model). 0.1: measured with
-        ``benchmarks/odometry_maps.py``, IPIN 2023 median map ATE 2.6 m against 3.2 m at 1.0
-        (ILC F4 alike); on simulated IMU walks 0.5-0.7 m against 0.55-0.85 m. Rechecked with
-        the per-AP signal offsets and missing readings (no closures): 1.55 m at 0.1, 1.69 m at
-        0.3 and at 1.0
+        heading error that the per-walk offset and drift now model)
     closure_weight : with odometry, the weight of the WiFi loop closures' robust likelihood in
         the objective (:class:`.gp.Closures`: the pose graph's closures, Cauchy loss,
         sd 2 m; evaluated at the latent means; the "svi" solver estimates it per batch,
-        :class:`.gp.MinibatchClosures`); 1 = the likelihood
-        as it is, 0 = none. IPIN 2023 median map ATE 1.55 m without, 1.46 m with (README)
+        :class:`.gp.MinibatchClosures`); 1 = the likelihood as it is, 0 = none
     odometry_placement : how the walks are placed before the fit
         (:func:`wifislam.walks.placement.place_walks_for_fit`): "pose_graph" (default): the WiFi-similarity
         vote; where it joined every walk (its closures connect them all: the repetitions of a
         route), then the pose graph of the WiFi closures (:func:`wifislam.walks.graph.refine_placement`;
-        IPIN 2023 routes 02 / 03 2.39 / 4.57 -> 1.10 / 1.74 m; not with ``closure_weight=0``,
-        which leaves the fit without closures), else each walk moved rigidly by a
-        log-distance path-loss model with unknown APs (ILC F4 / F5 starting maps 0.61 / 0.75 ->
-        0.39 / 0.49 of the no-information level, ``benchmarks/placement.py``); "path_loss" (the
-        same without the pose graph) or "place_walks" (the vote alone)
+        not with ``closure_weight=0``, which leaves the fit without closures), else each walk
+        moved rigidly by a log-distance path-loss model with unknown APs; "path_loss" (the same
+        without the pose graph) or "place_walks" (the vote alone)
 
     solver : "lbfgs" (the collapsed bound, full batch, L-BFGS), "svi" (stochastic variational
         fitting with minibatches of contiguous stretches of walks and an explicit q(U), memory
-        independent of n: :mod:`.svi`; ``max_iter`` and ``init_noise_iters`` then count epochs;
+        independent of n: :mod:`.fit.svi`; ``max_iter`` and ``init_noise_iters`` then count epochs;
         no back constraints) or "auto" (default): "svi" from
-        :data:`.svi.AUTO_SVI_MIN_SCANS` training scans on (where it was measured to win,
-        ``benchmarks/scale.py``) unless back constraints are on, else "lbfgs"
-    batch_size : scans per minibatch of the "svi" solver (None: :data:`.svi.DEFAULT_BATCH_SIZE`)
+        :data:`.fit.svi.AUTO_SVI_MIN_SCANS` training scans on unless back constraints are on,
+        else "lbfgs"
+    batch_size : scans per minibatch of the "svi" solver (None: :data:`.fit.svi.DEFAULT_BATCH_SIZE`)
 
     With odometry, the fitted attributes ``heading_offset_`` (radians), ``step_scale_``,
     ``heading_drift_`` (rad/s), each one per walk (segment id), and ``odometry_`` (the
@@ -175,15 +150,18 @@ class DGLVM(GPLatentModel):
     independently under a Gaussian with the training map's mean and spread.
 
     The objective a fit maximises is composed from these settings by :meth:`build_objective`
-    (a :class:`.gp.Objective`; a subclass may add terms there).
+    (a :class:`.gp.Objective`; a subclass may add terms there) and optimised by the solvers of
+    :mod:`.fit`. The measurements behind the defaults: docs/decisions.md.
 
-    ``fit(trace, *, checkpoint=None, should_stop=None, resume=None)`` honours all three hooks: a
-    ``checkpoint`` gets a :class:`~.fitting.FitProgress` after every iteration, which ``resume``
-    continues (:attr:`supports_resume`).
+    ``fit(trace, *, checkpoint=None, should_stop=None, resume=None, callback=None)`` honours all
+    four hooks: a ``checkpoint`` gets a :class:`~.fit.records.FitProgress` after every iteration,
+    which ``resume`` continues (:attr:`supports_resume`); ``callback(iteration, objective)`` is
+    called after every L-BFGS iteration (every epoch of the "svi" solver).
     """
 
     method = "dglvm"
     supports_resume = True
+    supports_callback = True
     supports_anchors = True  # with odometry=True (:mod:`.odometry`)
     _saved_results = (("kernel_variance", float), ("noise_variance", float), ("elbo", float),
                       ("terms", dict), ("effective_jitter", float), ("seed_used", int))
@@ -210,7 +188,6 @@ class DGLVM(GPLatentModel):
         tol: float = 1e-9,
         n_restarts: int = 1,
         seed: int = 0,
-        callback=None,
         min_ap_scans: int = 1,
         motion_prior: float = 0.0,
         odometry: bool = False,
@@ -240,7 +217,6 @@ class DGLVM(GPLatentModel):
         self.tol = tol
         self.n_restarts = n_restarts
         self.seed = seed
-        self.callback = callback
         self.min_ap_scans = min_ap_scans
         self.motion_prior = motion_prior
         self.odometry = odometry
@@ -291,14 +267,14 @@ class DGLVM(GPLatentModel):
         """The solver a fit of ``n`` scans uses ("auto" resolved, see the class docstring)."""
         if self.solver != "auto":
             return self.solver
-        from .svi import AUTO_SVI_MIN_SCANS
+        from .fit.svi import AUTO_SVI_MIN_SCANS
 
         return "svi" if n >= AUTO_SVI_MIN_SCANS and not self.back_constraints else "lbfgs"
 
     @property
     def solver_used_(self) -> str:
         """The solver that fitted this model: "lbfgs" or "svi" (``solver="auto"`` resolved by the
-        number of training scans, :data:`.svi.AUTO_SVI_MIN_SCANS`)."""
+        number of training scans, :data:`.fit.svi.AUTO_SVI_MIN_SCANS`)."""
         self._check_fitted()
         return self._solver_for(int(np.shape(self.latent_mean_)[0]))
 
@@ -310,8 +286,8 @@ class DGLVM(GPLatentModel):
         return None if b >= n else jnp.asarray(diversity.block_partition(n, b, seed))
 
     # ------------------------------------------------------------------ fitting
-    def fit_with_odometry(self, trace: ScanTrace, odometry: Odometry, *,
-                          anchors=None, checkpoint=None, should_stop=None, resume=None):
+    def fit_with_odometry(self, trace: ScanTrace, odometry: Odometry, *, anchors=None,
+                          checkpoint=None, should_stop=None, resume=None, callback=None):
         """:meth:`fit` (``odometry=True``) with the given :class:`wifislam.walks.odometry.Odometry` of
         ``trace``'s scans (displacements and variances) instead of the PDR of
         ``trace.inertial``: another dead-reckoning source, or a simulation. Returns self."""
@@ -320,61 +296,61 @@ class DGLVM(GPLatentModel):
         if not isinstance(odometry, Odometry):
             raise WifiSlamError(f"odometry must be an Odometry, got {type(odometry).__name__}")
         return self._fit_with(trace, {"anchors": anchors, "odometry": odometry},
-                              checkpoint=checkpoint, should_stop=should_stop, resume=resume)
+                              checkpoint=checkpoint, should_stop=should_stop, resume=resume,
+                              callback=callback)
 
-    def _fit(self, trace: ScanTrace, *, checkpoint, should_stop, resume, anchors=None,
-             odometry=None):
+    def _fit(self, trace: ScanTrace, *, checkpoint, should_stop, resume, callback=None,
+             anchors=None, odometry=None):
         """The fit (see :meth:`.base.LatentModel.fit`); with ``n_restarts`` the highest objective
         is kept. ``resume`` continues its stage: the fit goes on to ``max_iter`` iterations in
         all, with one continuous objective history. ``odometry``: from
         :meth:`fit_with_odometry`."""
-        odo = self._fit_odometry(trace, anchors, odometry) if self.odometry else None
+        odo = odo_fit.training_odometry(trace, anchors, odometry) if self.odometry else None
         prep = self._fit_preprocessing(trace)
         X_odo = None
         if odo is not None:
-            with stage("WiFi loop closures between the walks"):
-                odo = self._with_closures(trace, odo)
-            with stage("placing the walks (similarity vote, then radio model or pose graph)"):
-                X_odo = self._odometry_init(trace, prep, odo, resume)
-            if isinstance(self.init, str):
-                self.placement_ += self._describe_terms(odo)
+            odo, X_odo = self._place_walks(trace, odo, resume)
         K_np = self._fit_back_constraint(prep.Y)
         K_bc = None if K_np is None else jnp.asarray(K_np)
-        best = None
         start = time.perf_counter()
         with stage(f"fitting the {type(self).__name__} ({self._solver_for(prep.Y.shape[0])}, "
                    f"{prep.Y.shape[0]} scans x {prep.Y.shape[1]} APs)"):
-            best = self._restarts(prep, K_bc, start, checkpoint, should_stop, resume, odo, X_odo)
+            hooks = {"callback": callback, "checkpoint": checkpoint, "should_stop": should_stop}
+            best = self._restarts(prep, K_bc, start, hooks, resume, odo, X_odo)
         self._set_fitted(*best)
 
-    def _restarts(self, prep, K_bc, start, checkpoint, should_stop, resume, odo, X_odo):
+    def _restarts(self, prep, K_bc, start, hooks, resume, odo, X_odo):
         """The fit from ``n_restarts`` seeds: ``(result, aux, seed)`` of the highest objective."""
         best = None
         for r in range(max(1, int(self.n_restarts))):
             seed = int(self.seed) + r
             budget = None if self.time_budget is None else self.time_budget - (time.perf_counter() - start)
-            res, aux = self._fit_once(prep, seed, K_bc, budget, checkpoint, should_stop,
+            res, aux = self._fit_once(prep, seed, K_bc, budget, hooks,
                                       resume if r == 0 else None, odo=odo, X_odo=X_odo)
             if best is None or res.objective_history[-1] > best[0].objective_history[-1]:
                 best = (res, aux, seed)
         return best
 
-    def _fit_odometry(self, trace: ScanTrace, anchors=None, odo=None) -> Odometry:
-        """The odometry of the training scans: ``odo`` (given to :meth:`fit_with_odometry`), else
-        the PDR of the trace's inertial streams (:meth:`wifislam.walks.odometry.Odometry.from_trace`)."""
-        if odo is None:
-            with stage(f"dead reckoning (PDR) of {trace.n_segments} walk(s)"):
-                odo = Odometry.from_trace(trace)
-        if odo.n_scans != trace.n_scans or not np.array_equal(odo.segment, trace.segment):
-            raise WifiSlamError(f"the odometry has {odo.n_scans} scans (or other walks) but trace "
-                                f"'{trace.name}' has {trace.n_scans}: it must be of the same scans")
-        if anchors is not None:
-            odo = odo.with_anchors(*anchors.match(trace))
-        return odo
+    def _place_walks(self, trace: ScanTrace, odo: Odometry, resume):
+        """``(odo with its WiFi closures, (means, heading offsets))``: where the walks start
+        (:func:`.dglvm_odometry.starting_walks`); sets :attr:`placement_`."""
+        rssi = trace.select_aps(self.ap_ids_).rssi
+        with stage("WiFi loop closures between the walks"):
+            odo = odo_fit.with_wifi_closures(rssi, odo, self.closure_weight)
+        with stage("placing the walks (similarity vote, then radio model or pose graph)"):
+            X, heading, summary = odo_fit.starting_walks(
+                rssi, odo, self.odometry_placement, self.init, resume=resume,
+                n_restarts=self.n_restarts)
+        if summary is not None:
+            self.placement_ = summary
+        if isinstance(self.init, str):
+            self.placement_ += odo_fit.describe_terms(odo, self.closure_weight,
+                                                    self.preprocessing_.method, self._censored)
+        return odo, (X, heading)
 
     def _resolved_preprocessing(self, n_aps: int | None = None, n_scans: int | None = None):
         """``preprocessing="auto"``: with odometry on at most :data:`MISSING_MAX_APS` APs
-        (``n_aps``; None, before the fit, counts as at most), "censored" (:mod:`.not_heard`), or
+        (``n_aps``; None, before the fit, counts as at most), "censored" (:mod:`.gp.not_heard`), or
         "missing" where the stochastic solver fits ``n_scans`` scans (it has no censored
         term); else "uw-classic"."""
         spec = self.preprocessing
@@ -384,58 +360,6 @@ class DGLVM(GPLatentModel):
             svi = n_scans is not None and self._solver_for(n_scans) == "svi"
             return "missing" if svi else "censored"
         return spec
-
-    def _with_closures(self, trace: ScanTrace, odo):
-        """``odo`` with the WiFi loop closures between its walks
-        (:func:`wifislam.walks.closures.wifi_closures`, the pose graph's defaults) when ``closure_weight`` > 0
-        and there are two or more walks."""
-        if not float(self.closure_weight) > 0 or odo.n_walks < 2:
-            return odo
-        pairs, _ = wifi_closures(trace.select_aps(self.ap_ids_).rssi, odo.segment)
-        return odo.with_closures(pairs)
-
-    def _odometry_init(self, trace: ScanTrace, prep: PreparedData, odo, resume=None):
-        """Initial latent means in metres and heading offsets (W,): an init array as it is (with
-        offsets 0), else the PDR tracks placed by :func:`wifislam.walks.prepare.prepare_walks`
-        with ``odometry_placement`` (offsets = the rotations found). A resumed fit of one restart
-        starts where it stopped, so the walks are not placed again: the checkpoint's means and
-        heading offsets."""
-        theta = np.zeros(odo.n_walks)
-        if (resume is not None and int(self.n_restarts) <= 1
-                and {"mu", "odo_heading"} <= set(resume.params)):
-            self.placement_ = (f"{odo.n_walks} walks where the interrupted fit left them (not "
-                               "placed again)")
-            return (np.asarray(resume.params["mu"], float),
-                    HEADING_OFFSET_SD * np.asarray(resume.params["odo_heading"], float))
-        if not isinstance(self.init, str):
-            X = np.array(self.init, dtype=float)
-            if X.shape != (prep.Y.shape[0], 2):
-                raise WifiSlamError(f"the init array has shape {X.shape}, but the fit has "
-                                    f"{prep.Y.shape[0]} scans and 2 latent dimensions")
-            return X, theta
-        rssi = trace.select_aps(self.ap_ids_).rssi
-        graph = self.odometry_placement == "pose_graph" and odo.closures is not None
-        setup = prepare_walks(
-            rssi, odo,
-            "path_loss" if self.odometry_placement == "pose_graph" else self.odometry_placement,
-            closures=odo.closures,
-            refine_joined=(lambda X, a: refine_placement(odo, X, a)) if graph else None)
-        self.placement_ = setup.summary
-        return setup.start, setup.heading
-
-    def _describe_terms(self, odo) -> str:
-        """What the objective adds to the placement line: the closures, the reading of "not
-        heard"."""
-        out = ""
-        if odo.closures is not None:
-            out += (f"; {len(odo.closures):,} WiFi loop closures in the objective "
-                    f"(closure_weight {self.closure_weight:g})")
-        if self.preprocessing_.method == "missing":
-            out += "; an AP not heard is a missing value (preprocessing 'missing')"
-        elif self._censored:
-            out += ("; an AP not heard is a censored reading, below the walk's "
-                    "weakest reading or missed (preprocessing 'censored')")
-        return out
 
     def _initial_params(self, prep: PreparedData, seed: int, K_bc, X_odo=None, n_walks=0):
         Y = prep.Y
@@ -489,7 +413,7 @@ class DGLVM(GPLatentModel):
     @property
     def _censored(self) -> bool:
         """Whether the fit reads "not heard" as a censored reading (preprocessing "censored",
-        :mod:`.not_heard`)."""
+        :mod:`.gp.not_heard`)."""
         prep = getattr(self, "preprocessing_", None)
         return prep is not None and prep.method == "censored"
 
@@ -499,7 +423,7 @@ class DGLVM(GPLatentModel):
 
         * likelihood: where ``censored`` (preprocessing "censored" and readings not heard),
           :class:`.gp.Censored`, or above :data:`MISSING_MAX_APS` APs (``n_aps``) its local
-          bound (:class:`.gp.CensoredAugmented` with :data:`.not_heard.FAR_DEPTH`: the cost of
+          bound (:class:`.gp.CensoredAugmented` with :data:`.gp.not_heard.FAR_DEPTH`: the cost of
           the dense bound); else :class:`.gp.Gaussian`; with ``odometry``, each walk's signal
           offsets are taken out of its readings;
         * latent prior: :class:`.gp.Odometry` with ``odometry`` (its frame fixed by two or more
@@ -545,8 +469,9 @@ class DGLVM(GPLatentModel):
             data["odometry"] = odo_prior.odometry_arrays(odo, self.odometry_noise, heard)
         return data
 
-    def _fit_once(self, prep, seed, K_bc, budget, checkpoint, should_stop, resume=None, odo=None,
-                  X_odo=None):
+    def _fit_once(self, prep, seed, K_bc, budget, hooks: dict, resume=None, odo=None, X_odo=None):
+        """One fit from ``seed`` by the model's solver: ``(result, aux)`` (:meth:`_fitted_aux`);
+        ``hooks``: ``callback``, ``checkpoint``, ``should_stop`` (see :meth:`fit`)."""
         n, p = prep.Y.shape
         heard = None if odo is None else odo_prior.heard_mask(self.preprocessing_, prep.Y)
         blocks = self._blocks(n, seed)
@@ -557,91 +482,20 @@ class DGLVM(GPLatentModel):
             censored=self._censored and bool(np.isnan(prep.Y).any()), n_aps=p)
         if self._solver_for(n) == "svi":
             small = self._latent_data(prep, odo)
-            res = self._fit_svi(prep, small, odo, heard, seed, budget, checkpoint, should_stop,
-                                resume, X_odo, objective)
+            res = self._fit_svi(prep, small, odo, heard, seed, budget, hooks, resume, X_odo,
+                                objective)
             return res, self._streamed_aux(res, prep, small, odo, heard, objective, fixed_tau)
         data = self._full_data(prep, odo, heard)
-        scale = float(n * p)
-
-        def args(fix_noise):
-            return (objective, data, jnp.asarray(scale), jnp.asarray(bool(fix_noise)), K_bc)
-
-        t0 = time.perf_counter()
-        done_before = resume.n_iter if resume is not None else 0
-        time_before = float(resume.wall_time) if resume is not None else 0.0
-        history = list(resume.objective_history) if resume is not None else []
-
-        def fixed(params0):
-            """The parameters L-BFGS need not carry: the offsets of APs a walk never heard
-            (:func:`.odometry.unheard_ap_offsets`), while they are still 0."""
-            if odo is None or self._censored or "odo_ap_offset" not in params0:
-                return None
-            out = {k: np.zeros(np.shape(v), dtype=bool) for k, v in params0.items()}
-            out["odo_ap_offset"] = (odo_prior.unheard_ap_offsets(heard, odo.segment, odo.n_walks)
-                                    & (np.asarray(params0["odo_ap_offset"]) == 0.0))
-            return out
-
-        def hook():
-            """The checkpoint callback of one stage: the stage's history joined to the earlier."""
-            if checkpoint is None:
-                return None
-            prefix = list(history)
-
-            def on_good(params, stage_history):
-                full = prefix + stage_history[1:] if prefix else list(stage_history)
-                checkpoint(FitProgress({k: np.asarray(v) for k, v in params.items()}, full,
-                                       time_before + time.perf_counter() - t0))
-            return on_good
-
-        def stage(params0, fix_noise, iters, time_left):
-            res = minimize(negative_objective, params0, args=args(fix_noise), max_iter=iters,
-                           time_budget=time_left, tol=self.tol,
-                           callback=self.callback, should_stop=should_stop,
-                           on_good_params=hook(), scale=scale, fixed=fixed(params0))
-            history[:] = history + res.objective_history[1:] if history else res.objective_history
-            return res
-
-        params0 = ({k: v for k, v in resume.params.items() if not k.startswith("svi/")}
-                   if resume is not None else  # (an SVI checkpoint also holds its optimiser's)
-                   self._initial_params(prep, seed, K_bc, X_odo,
-                                        0 if odo is None else odo.n_walks))
-        params0 = {k: jnp.asarray(v, dtype=jnp.float64) for k, v in params0.items()}
-        # Stage 1 (as the vargplvm demos): noise held at its initial value (SNR 100), so that the
-        # latent points organise before the noise can explain the data away. A resumed fit
-        # finishes the stage it was in.
-        # With odometry the latent points have their shape from the start and the stage is not
-        # run: on simulated two-walk floors, holding the noise at SNR 100 let the WiFi term bend
-        # the walks into a worse optimum (map ATE 4.1 m against 0.6 m without the stage).
-        n_warm = 0 if odo is not None else min(int(self.init_noise_iters), int(self.max_iter))
-        warm_left = max(n_warm - done_before, 0)
-        total_left = int(self.max_iter) - done_before
-        last, stopped_early = None, False
-        if warm_left > 0 and total_left > 0:
-            last = stage(params0, True, min(warm_left, total_left), budget)
-            params0 = {k: jnp.asarray(v) for k, v in last.params.items()}
-            # the stage stopped before its own limit: budget, should_stop or convergence
-            stopped_early = last.n_iter < min(warm_left, total_left) and not last.converged
-        left = None if budget is None else max(budget - (time.perf_counter() - t0), 0.0)
-        remaining = total_left - (last.n_iter if last is not None else 0)
-        jitter_mult = last.jitter_multiplier if last is not None else 1.0
-        if remaining > 0 and not stopped_early and (left is None or left > 0):
-            last2 = stage(params0, False, remaining, left)
-            jitter_mult = max(jitter_mult, last2.jitter_multiplier)
-            last = last2
-        elif last is not None and remaining > 0 and (stopped_early or (left is not None and left <= 0)):
-            last = dataclasses.replace(last, converged=False, message=(
-                "time budget reached" if left is not None and left <= 0 else last.message))
-        if last is None:  # resumed at or beyond max_iter: nothing left to do
-            last = FitResult(params=resume.params, objective_history=history, n_iter=0,
-                             wall_time=0.0, converged=False,
-                             message="maximum number of iterations reached")
-        n_done = len(history) - 1
-        res = FitResult(
-            params=last.params, objective_history=history, n_iter=n_done,
-            wall_time=time_before + time.perf_counter() - t0, converged=last.converged,
-            message=last.message, jitter_multiplier=jitter_mult,
-            noise_release=n_warm if 0 < n_warm < n_done else None,
-        )
+        params0 = None if resume is not None else self._initial_params(
+            prep, seed, K_bc, X_odo, 0 if odo is None else odo.n_walks)
+        # with odometry the latent points have their shape from the start: no fixed-noise stage
+        # (docs/decisions.md, "The odometry model's settings")
+        warm = 0 if odo is not None else min(int(self.init_noise_iters), int(self.max_iter))
+        res = lbfgs.fit_in_stages(
+            objective, data, params0, scale=float(n * p), max_iter=int(self.max_iter),
+            warm_iters=warm, K_bc=K_bc, time_budget=budget, tol=self.tol,
+            fixed=lambda P0: odo_fit.fixed_offsets(P0, odo, heard, self._censored), resume=resume,
+            **hooks)
         return res, self._fitted_aux(res, data, objective, K_bc, fixed_tau, odo)
 
     def _fitted_aux(self, res, data, objective, K_bc, fixed_tau, odo):
@@ -661,39 +515,19 @@ class DGLVM(GPLatentModel):
         return small
 
     def _streamed_aux(self, res, prep, small, odo, heard, objective, fixed_tau):
-        """:meth:`_fitted_aux` of a stochastic fit without the (n, p) signals on the device: the
-        data term from the bound's statistics streamed over chunks of scans
-        (:func:`.bound.streaming_stats`), the other terms from q(X) (O(n q)); ``small``:
-        :meth:`_latent_data`."""
-        jm = res.jitter_multiplier
+        """:meth:`_fitted_aux` of a stochastic fit without the (n, p) signals on the device
+        (:func:`.gp.objective.streamed_terms`); ``small``: :meth:`_latent_data`."""
         P = unpack_jit({k: jnp.asarray(v) for k, v in res.params.items()}, None)
-        terms = prior_terms_jit(objective.scaled_jitter(jm), P, small)
-        offset = None
-        if odo is not None and "odo_offset" in P:
-            walk = np.asarray(small["odometry"]["walk"])
-            offset = np.asarray(odo_prior.signal_offsets(P))[walk]
-        st = self._signal_stats(prep.Y, P["mu"], P["S"], P["Z"], P["variance"],
-                                P["lengthscales"], offset, heard)
-        terms["data"] = _bound_from_stats_jit(st, P["Z"], P["variance"], P["lengthscales"],
-                                              P["noise"], self.jitter * jm * P["variance"])
+        terms = streamed_terms(objective.scaled_jitter(res.jitter_multiplier), P, prep.Y, small,
+                               heard)
         return {"terms": {k: float(v) for k, v in terms.items()}, "K_bc": None,
                 "fixed_tau": fixed_tau, "odometry": odo}
 
-    @staticmethod
-    def _signal_stats(Y, mu, S, Z, variance, lengthscales, offset=None, heard=None):
-        """The bound's statistics (:func:`.bound.streaming_stats`) of signals ``Y`` (n, p), NaN
-        where not heard, in chunks: no (n, p) array on the device."""
-        missing = np.isnan(Y)
-        mask = ~missing if missing.any() else None
-        return streaming_stats(Y, np.asarray(mu), np.asarray(S), Z, variance, lengthscales, mask,
-                               offset=offset, heard=heard)
-
-    def _fit_svi(self, prep, small, odo, heard, seed, budget, checkpoint, should_stop, resume,
-                 X_odo, objective):
-        """The stochastic variational fit (:func:`.svi.fit_svi`) from the same starting point as
+    def _fit_svi(self, prep, small, odo, heard, seed, budget, hooks, resume, X_odo, objective):
+        """The stochastic variational fit (:func:`.fit.svi.fit_svi`) from the same starting point as
         the L-BFGS fit; ``max_iter`` and ``init_noise_iters`` count epochs. The (n, p) signals
         (NaN where missing) and ``heard`` stay in host memory: only batches reach the device."""
-        from . import svi
+        from .fit import svi
 
         params0 = self._initial_params(prep, seed, None, X_odo, 0 if odo is None else odo.n_walks)
         svi_data = {"Y": prep.Y, **small}  # small: _latent_data
@@ -706,8 +540,7 @@ class DGLVM(GPLatentModel):
             warm_epochs=0 if X_odo is not None else min(int(self.init_noise_iters),
                                                          int(self.max_iter)))
         return svi.fit_svi(params0, svi_data, objective, cfg, max_epochs=int(self.max_iter),
-                           seed=seed, time_budget=budget, callback=self.callback,
-                           should_stop=should_stop, checkpoint=checkpoint, resume=resume)
+                           seed=seed, time_budget=budget, resume=resume, **hooks)
 
     def _set_fitted(self, res: FitResult, aux, seed):
         P = unpack_jit({k: jnp.asarray(v) for k, v in res.params.items()}, aux["K_bc"])
@@ -723,15 +556,7 @@ class DGLVM(GPLatentModel):
             tau = P["timescale"] if aux["fixed_tau"] is None else aux["fixed_tau"]
             self.timescale_ = np.asarray(tau)
         self.odometry_ = aux.get("odometry")
-        self.heading_offset_ = self.step_scale_ = self.heading_drift_ = None
-        self.signal_offset_ = None
-        if self.odometry_ is not None:
-            walk = odo_prior.walk_parameters(
-                P, centre_scale=self.odometry_.n_anchors < 2)
-            self.heading_offset_ = np.asarray(walk["heading_offset"])
-            self.step_scale_ = np.asarray(walk["step_scale"])
-            self.heading_drift_ = np.asarray(walk["heading_drift"])
-            self.signal_offset_ = np.asarray(odo_prior.signal_offsets(P))
+        vars(self).update(odo_fit.fitted_walks(P, self.odometry_))
         self.relevance_ = 1.0 / self.lengthscales_**2
         self.terms_ = aux["terms"]
         self.elbo_ = float(res.objective_history[-1])
@@ -753,9 +578,8 @@ class DGLVM(GPLatentModel):
                 heard = odo_prior.heard_mask(self.preprocessing_, Y)
                 offset = self.signal_offset_[self.train_segment_]
             # streamed over chunks of scans: no (n, p) array on the device, whatever n is
-            st = self._signal_stats(Y, self.latent_mean_, self.latent_var_,
-                                    jnp.asarray(self.inducing_), self.kernel_variance_,
-                                    jnp.asarray(self.lengthscales_), offset, heard)
+            st = signal_stats(Y, self.latent_mean_, self.latent_var_, jnp.asarray(self.inducing_),
+                              self.kernel_variance_, jnp.asarray(self.lengthscales_), offset, heard)
             self._posterior = _posterior_from_stats_jit(
                 st, jnp.asarray(self.inducing_), self.kernel_variance_,
                 jnp.asarray(self.lengthscales_), self.noise_variance_,
@@ -765,7 +589,7 @@ class DGLVM(GPLatentModel):
     @property
     def miss_rate_(self) -> float | None:
         """With preprocessing "censored": the learned rate at which a scan misses an AP it
-        would hear (:mod:`.not_heard`); else None, and None too where every training scan heard
+        would hear (:mod:`.gp.not_heard`); else None, and None too where every training scan heard
         every AP (nothing was censored, so there was nothing to learn it from)."""
         self._check_fitted()
         raw = self.params_.get(not_heard.PARAM)
@@ -776,38 +600,16 @@ class DGLVM(GPLatentModel):
         return np.asarray(mean) + not_heard.signal_level(self), np.asarray(var)
 
     # ------------------------------------------------------------------ persistence
-    _ODOMETRY_ARRAYS = ("heading_offset", "step_scale", "heading_drift", "signal_offset")
-
     def _save_state(self):
         arrays, meta = super()._save_state()
-        if getattr(self, "odometry_", None) is not None:
-            for name in self._ODOMETRY_ARRAYS:
-                arrays[name] = getattr(self, name + "_")
-            o = self.odometry_
-            arrays.update({"odometry/displacements": o.displacements,
-                           "odometry/variances": o.variances, "odometry/times": o.times,
-                           "odometry/segment": o.segment})
-            if o.n_anchors:  # the map is in the building's frame (LatentModel.anchored_)
-                arrays.update({"odometry/anchor_index": np.asarray(o.anchor_index, np.int64),
-                               "odometry/anchor_xy": np.asarray(o.anchor_xy, float)})
+        arrays.update(odo_fit.save_arrays(self))
         return arrays, meta
 
     @classmethod
     def _load_state(cls, arrays, meta):
         model = super()._load_state(arrays, meta)
         model._posterior = None
-        model.odometry_ = None
-        model.heading_offset_ = model.step_scale_ = model.heading_drift_ = None
-        model.signal_offset_ = None
-        if "odometry/displacements" in arrays:
-            model.odometry_ = Odometry(
-                arrays["odometry/displacements"], arrays["odometry/variances"],
-                arrays["odometry/times"], arrays["odometry/segment"])
-            if "odometry/anchor_index" in arrays:
-                model.odometry_ = model.odometry_.with_anchors(arrays["odometry/anchor_index"],
-                                                               arrays["odometry/anchor_xy"])
-            for name in cls._ODOMETRY_ARRAYS:
-                setattr(model, name + "_", np.asarray(arrays[name], float))
+        vars(model).update(odo_fit.load_attributes(arrays))
         return model
 
     # ------------------------------------------------------------------ new scans
@@ -816,16 +618,17 @@ class DGLVM(GPLatentModel):
         own odometry when every walk has inertial streams."""
         data = super()._prepare(trace, warn)
         if getattr(self, "odometry_", None) is not None and trace.has_inertial:
-            data = _OdometryData(**vars(data), odometry=Odometry.from_trace(trace))
+            data = odo_fit.OdometryData(**vars(data), odometry=Odometry.from_trace(trace))
         return data
 
     def _infer(self, data: PreparedData, joint: bool | None = None, max_iter: int = 150):
         """Test-time inference of q(x*) with the model fixed (see :func:`.inference.infer_latents`;
-        an odometry model: :func:`.odometry.infer_latents_odometry`)."""
+        an odometry model: :func:`.inference.infer_latents_odometry`)."""
+        from .inference import infer_latents, infer_latents_odometry
+
         if getattr(self, "odometry_", None) is not None:
             odo = getattr(data, "odometry", None) if joint is not False else None
-            return odo_prior.infer_latents_odometry(self, data, odo, max_iter=max_iter)
-        from .inference import infer_latents
+            return infer_latents_odometry(self, data, odo, max_iter=max_iter)
 
         return infer_latents(self, data, joint=self._dynamics_on if joint is None else joint,
                              max_iter=max_iter)
@@ -873,7 +676,6 @@ class BayesianGPLVM(DGLVM):
         tol: float = 1e-9,
         n_restarts: int = 1,
         seed: int = 0,
-        callback=None,
         min_ap_scans: int = 1,
         motion_prior: float = 0.0,
         odometry: bool = False,

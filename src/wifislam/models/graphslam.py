@@ -52,7 +52,7 @@ from ..walks.prepare import prepare_walks
 from ..walks.similarity import levelled_dbm, neighbour_placement, signal_similarity
 from ..walks.tracks import VAR_FLOOR, pdr_at_scans, place_walk_tracks
 from .base import LatentModel, PreparedData
-from .fit_records import FitResult
+from .fit.records import FitResult
 from .stages import stage
 
 __all__ = ["GraphSLAM"]

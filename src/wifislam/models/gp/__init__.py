@@ -1,4 +1,4 @@
-"""The DGLVM objective as a composition of typed terms (DGLVM paper eq. 6).
+"""The GP mathematics, and the DGLVM objective as a composition of typed terms (DGLVM paper eq. 6).
 
     F = likelihood  -  KL(q(X) || p(X))  +  penalties
 
@@ -12,7 +12,23 @@
   :class:`MinibatchClosures`);
 * :mod:`.terms`: the base :class:`Term` and the :func:`term` decorator (frozen dataclass + JAX
   pytree: arrays and weights as leaves, configuration as static aux data);
-* :mod:`.parameters`: :func:`unpack`, the constrained parameters every term reads.
+* :mod:`.parameters`: :data:`.parameters.PARAMS` (how each parameter is optimised) and
+  :func:`unpack`, the constrained parameters every term reads.
+
+The GP mathematics the terms are made of (functions of arrays, no estimator):
+
+* :mod:`.kernels`: the ARD RBF kernel and its psi statistics under q(X);
+* :mod:`.bound`: the collapsed sparse-GP bound (Titsias & Lawrence 2010) and the optimal q(U);
+* :mod:`.uncollapsed`: the bound with q(U) explicit (Hensman, Fusi & Lawrence 2013), a sum over
+  scans that minibatches estimate;
+* :mod:`.not_heard`: an AP not heard as a censored reading (the censored likelihood and bounds);
+* :mod:`.priors`: the KL terms of the latent priors and the motion penalty;
+* :mod:`.diversity`: the diversity prior ``log det R`` (DGLVM paper eq. 13);
+* :mod:`.predictive`: the expected log-likelihood of new scans under a fitted q(U);
+* :mod:`.map_objective`: the MAP GPLVM's objective (exact GP marginal likelihood) and predictive.
+
+Nothing here imports an estimator (:mod:`wifislam.models.dglvm` and the others) or a solver
+(:mod:`wifislam.models.fit`): the estimators compose these terms, the solvers optimise them.
 
 A new term is one new module defining a :func:`term` class and one line below exporting it;
 :meth:`~wifislam.models.dglvm.DGLVM.build_objective` is where an estimator's settings become

@@ -10,7 +10,7 @@ dataclass registered as a JAX pytree (:mod:`.terms`), so an Objective is itself 
 goes into jitted functions as an argument, its weights and arrays traced, its configuration
 static. :meth:`Objective.terms` gives every term's value, :meth:`Objective.value` their sum,
 :func:`negative_objective` the loss L-BFGS minimises (:class:`..dglvm.DGLVM`, new-scan
-inference), and the stochastic solver (:mod:`..svi`) evaluates the same composition on its
+inference), and the stochastic solver (:mod:`..fit.svi`) evaluates the same composition on its
 minibatches (:meth:`Objective.for_minibatch`, :meth:`Objective.prior_value`) with its own
 estimate of the data term.
 
@@ -23,12 +23,16 @@ from __future__ import annotations
 
 import dataclasses
 
+import numpy as np
+
 from ..._jax import jax, jnp
 from ...errors import WifiSlamError
+from .. import odometry
+from .bound import bound_from_stats, signal_stats
 from .parameters import unpack
 from .terms import Term
 
-__all__ = ["Objective", "negative_objective"]
+__all__ = ["Objective", "negative_objective", "streamed_terms"]
 
 
 @dataclasses.dataclass(frozen=True)
@@ -55,7 +59,7 @@ class Objective:
         return dataclasses.replace(self, penalties=(*self.penalties, penalty))
 
     def scaled_jitter(self, factor) -> "Objective":
-        """Every term's jitter multiplied by ``factor`` (:func:`..fitting.minimize`'s raises)."""
+        """Every term's jitter multiplied by ``factor`` (:func:`..fit.lbfgs.minimize`'s raises)."""
         return Objective(*(c.scaled_jitter(factor) for c in (self.likelihood, self.latent_prior)),
                          tuple(c.scaled_jitter(factor) for c in self.penalties))
 
@@ -121,7 +125,7 @@ jax.tree_util.register_dataclass(Objective, data_fields=["likelihood", "latent_p
 
 def negative_objective(params, jm, static, objective: Objective, data: dict, scale, fix_noise,
                        K_bc=None):
-    """``-F / scale`` at the raw parameters ``params``, the loss :func:`..fitting.minimize`
+    """``-F / scale`` at the raw parameters ``params``, the loss :func:`..fit.lbfgs.minimize`
     minimises: ``jm`` multiplies every jitter, ``scale`` is n p, ``fix_noise`` (traced bool)
     holds the noise variance, ``K_bc`` (n, n) is the back constraint's kernel matrix or None;
     ``static`` is unused (the objective's configuration is its pytree structure)."""
@@ -135,3 +139,21 @@ prior_terms_jit = jax.jit(lambda objective, P, data: objective.prior_terms(P, da
 #: every term at the raw parameters (``unpack`` with the noise free)
 terms_at = jax.jit(lambda objective, params, data, K_bc=None:
                    objective.terms(unpack(params, K_bc), data))
+
+_bound_from_stats_jit = jax.jit(bound_from_stats)
+
+
+def streamed_terms(objective: Objective, P: dict, Y, data: dict, heard=None) -> dict:
+    """:meth:`Objective.terms` of a Gaussian likelihood without the (n, p) signals on the
+    device: the data term (:func:`.bound.bound_from_stats`) from the statistics of ``Y`` (n, p),
+    NaN where not heard, streamed over chunks of scans (:func:`.bound.signal_stats`; with the
+    odometry's signal offsets where ``P`` has them, on the readings ``heard`` (n, p)), the other
+    terms from ``data``, the O(n) arrays (times, segment, odometry). ``P``: constrained."""
+    terms = prior_terms_jit(objective, P, data)
+    offset = None
+    if "odometry" in data and "odo_offset" in P:
+        offset = np.asarray(odometry.signal_offsets(P))[np.asarray(data["odometry"]["walk"])]
+    st = signal_stats(Y, P["mu"], P["S"], P["Z"], P["variance"], P["lengthscales"], offset, heard)
+    terms["data"] = _bound_from_stats_jit(st, P["Z"], P["variance"], P["lengthscales"],
+                                          P["noise"], objective.likelihood.jitter * P["variance"])
+    return terms
