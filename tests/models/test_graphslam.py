@@ -403,6 +403,14 @@ def test_a_floor_plan_puts_the_map_in_its_frame(walks):
     assert rms(on_plan.latent_mean_) < 3.0 < 10.0 < rms(plain.latent_mean_)
     assert ate(on_plan.latent_mean_, T) < ate(plain.latent_mean_, T) + 0.3
     assert "put on the floor plan" in on_plan.placement_
+    # in the building's frame: scored with no alignment, and said so
+    from wifislam.evaluation.scoring import training_ate_in_metres
+
+    assert on_plan.anchored_ and on_plan.frame_source_ == "floor plan"
+    assert not plain.anchored_ and plain.frame_source_ is None
+    absolute = training_ate_in_metres(on_plan)["absolute"]
+    assert absolute["frame"] == "floor plan" and absolute["rmse"] == pytest.approx(
+        rms(on_plan.latent_mean_), rel=1e-9)
     assert plan.walkable(on_plan.latent_mean_).mean() > 0.9
     with pytest.raises(WifiSlamError, match="anchors and a floor plan"):
         from wifislam.data.anchors import Anchors

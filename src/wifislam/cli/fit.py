@@ -179,7 +179,8 @@ def _report_fit(args, job, summary) -> int:
         absolute = summary.ate_absolute_m
         say(args, "training map ATE (metres): "
                    f"{summary.ate_rigid_m['rmse']:.2f} m rmse after the best rigid transform"
-                   + (f", {absolute['rmse']:.2f} m with no alignment (anchors)" if absolute
+                   + (f", {absolute['rmse']:.2f} m with no alignment "
+                      f"({job.model.frame_source_})" if absolute
                       else "") + f", {summary.ate_m['rmse']:.2f} m after a similarity")
     elif summary.ate_m:
         metric = summary.ate_metric_m

@@ -49,17 +49,17 @@ def training_ate(model, metric: bool = False) -> dict | None:
 def training_ate_in_metres(model) -> dict:
     """For a map in metres (``model.map_in_metres``: ``odometry=True``, graphslam): the training
     map's ATE after the best rigid transform (rotation and translation: no scale, no mirror
-    image), ``{"rigid": ...}``, and, when anchors put it in the building's frame, with no
-    alignment at all, ``{"absolute": ...}``. Empty without ground truth or for a latent map."""
+    image), ``{"rigid": ...}``, and, when anchors or a floor plan put it in the building's
+    frame, with no alignment at all, ``{"absolute": ...}`` (its ``frame``: what placed it). Empty without ground truth or for a latent map."""
     if model.train_positions_ is None or not getattr(model, "map_in_metres", False):
         return {}
     X, T = np.asarray(model.latent_mean_, float), np.asarray(model.train_positions_, float)
     out = {"rigid": _ate(X, T, allow_reflection=False, with_scale=False)}
-    odo = getattr(model, "odometry_", None)
-    if odo is not None and odo.n_anchors:
+    if model.anchored_:  # in the building's frame (anchors, a floor plan)
         ok = np.isfinite(T).all(1)
         err = np.linalg.norm(X[ok] - T[ok], axis=1)
-        out["absolute"] = {"rmse": float(np.sqrt(np.mean(err**2))), **error_stats(err)}
+        out["absolute"] = {"rmse": float(np.sqrt(np.mean(err**2))), **error_stats(err),
+                           "frame": model.frame_source_}
     return out
 
 
@@ -118,7 +118,7 @@ def map_position_error(model, localization, truth) -> tuple[dict | None, str]:
     """
     xy = model.latent_map(localization.latent_mean)
     if model.anchored_:
-        frame = "the building's frame (anchors): no alignment"
+        frame = f"the building's frame ({model.frame_source_}): no alignment"
     else:
         X = model.latent_map()
         T = np.asarray(model.train_positions_, float) if model.train_positions_ is not None \

@@ -546,11 +546,17 @@ class LatentModel(BaseEstimator):
         return not self.map_in_metres
 
     @property
-    def anchored_(self) -> bool:
-        """True when anchors (known positions given to ``fit``) put the map in the building's
-        frame: its coordinates are then positions, with no alignment."""
+    def frame_source_(self) -> str | None:
+        """What put the map in the building's frame ("anchors": known positions given to
+        ``fit``; a model may have others), or None."""
         odo = getattr(self, "odometry_", None)
-        return bool(self.map_in_metres and odo is not None and odo.n_anchors)
+        return "anchors" if odo is not None and odo.n_anchors else None
+
+    @property
+    def anchored_(self) -> bool:
+        """True when the map is in the building's frame (:attr:`frame_source_`): its
+        coordinates are then positions, with no alignment."""
+        return bool(self.map_in_metres and self.frame_source_)
 
     def latent_map(self, latent=None, metric: bool = False) -> np.ndarray:
         """(n, 2) map coordinates: the two map dimensions (:attr:`map_dims_`) of ``latent`` (default:
@@ -592,7 +598,7 @@ class LatentModel(BaseEstimator):
                                              self.metric_weights())
         if self.anchored_:  # the map is in the building's frame already
             pos = self.latent_map(mean)
-            source = "map coordinates (anchored: the building's frame)"
+            source = f"map coordinates (the building's frame, by its {self.frame_source_})"
         elif self.train_positions_ is not None:
             pos = self.train_positions_[np.maximum(nearest, 0)]
             source = "nearest training scan's ground truth"

@@ -276,6 +276,13 @@ class GraphSLAM(LatentModel):
             params={}, objective_history=history, n_iter=n_eval,
             wall_time=time.perf_counter() - start_clock, converged=converged, message=message)
 
+    @property
+    def frame_source_(self) -> str | None:
+        """"floor plan" for a map fitted on one (in the plan's frame), else as the base's."""
+        if self.floor_plan is not None and hasattr(self, "latent_mean_"):
+            return "floor plan"
+        return super().frame_source_
+
     def settings_json(self) -> dict:
         out = super().settings_json()
         plan = out.get("floor_plan")

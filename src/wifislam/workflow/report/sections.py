@@ -249,20 +249,23 @@ def _in_metres(info: FitInfo) -> bool:
 
 def _training_ate(info: FitInfo) -> str:
     """The training map's ATE table. A map in metres: after the best rigid transform first
-    (its headline), then with no alignment (anchors), then after a similarity; a map in latent
+    (its headline), then with no alignment (anchors, a floor plan), then after a similarity; a map in latent
     units: after a similarity, as fitted and in the kernel's metric."""
     headers = ["Map"] + [_label(k) for k in _ATE_KEYS] + ["Mirrored"]
     if _in_metres(info):
         rows = [_ate_row(t, a) for t, a in (
             ("rigid (rotation, translation)", info.ate_rigid),
-            ("no alignment (anchors)", info.ate_absolute),
+            (f"no alignment ({_get(info.ate_absolute, 'frame') or 'anchors'})",
+             info.ate_absolute),
             ("similarity (rotation, translation, scale)", info.ate)) if a]
         if not rows:
             return ""
         text = ("The map is in metres (PDR odometry or the pose graph), so it is scored as "
                 "it is: after the best rigid transform")
         if info.ate_absolute:
-            text += "; with no alignment at all, as the anchors placed it in the building's frame"
+            text += (f"; with no alignment at all, as the "
+                     f"{_get(info.ate_absolute, 'frame') or 'anchors'} placed it in the "
+                     "building's frame")
         text += "; and after a similarity, which may also rescale it"
         count, file = _get(info.anchors, "count"), _get(info.anchors, "file")
         if _is_number(count):
@@ -655,7 +658,8 @@ def _training_headline(info: FitInfo) -> str | None:
     if _in_metres(info) and _is_number(rigid):
         text = f"training map ATE {_num(rigid, 2)} m after a rigid transform"
         if _is_number(absolute):
-            text += f", {_num(absolute, 2)} m with no alignment (anchors)"
+            text += (f", {_num(absolute, 2)} m with no alignment "
+                     f"({_get(info.ate_absolute, 'frame') or 'anchors'})")
         return text + (f", {_num(sim, 2)} m after a similarity" if _is_number(sim) else "")
     if _is_number(sim):
         metric = _get(info.ate_metric, "rmse")
