@@ -22,7 +22,7 @@ initialisation: means, variances 0.5, k-means inducing inputs, kernel and noise 
   The timers run round-robin (ours bound, ours DGLVM, GPy, ours bound, ...), so that a load change
   on the machine hits all of them alike; each repeat loops a call enough times to last >= 50 ms.
 * **a fit** of ``--fit-iters`` L-BFGS iterations (``--fit-iters-large`` for n > 2000): ours through
-  ``lbfgs.minimize`` with the estimator's objects (what ``DGLVM._fit_once`` runs with
+  ``lbfgs.minimize`` with the estimator's objects (what ``dglvm_fitting.fit_once`` runs with
   ``init_noise_iters = 0``) and ``tol = gtol = 0`` so that it runs all iterations; GPy's through
   scipy's L-BFGS-B on ``model._objective_grads`` with the same options (``maxcor = 20``, ``ftol =
   gtol = 0``). (``model.optimize('lbfgsb', max_iters=K)`` passes ``maxfun = K`` as well, so it stops
@@ -100,7 +100,7 @@ def make_trace(n_max, seed=0):
 
 
 class Ours:
-    """The objects ``DGLVM._fit_once`` builds, for one (n, q, m) and diversity."""
+    """The objects ``dglvm_fitting.fit_once`` builds, for one (n, q, m) and diversity."""
 
     def __init__(self, trace, q, m, diversity, seed=0):
         self.model = DGLVM(latent_dim=q, num_inducing=m, diversity=diversity, dynamics=False,

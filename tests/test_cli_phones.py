@@ -208,12 +208,12 @@ def test_an_interrupt_before_the_first_iteration_names_the_stage(sim_csv, tmp_pa
                                                                  monkeypatch):
     """Ctrl-C before the optimiser's first iteration (the placement of a floor's walks takes
     minutes): the message says which stage ran and that nothing is fitted yet."""
-    import wifislam.models.dglvm as dglvm
+    import wifislam.models.dglvm_fitting as dglvm_fitting
 
     def interrupted(*args, **kwargs):
         raise KeyboardInterrupt
 
-    monkeypatch.setattr(dglvm.DGLVM, "_restarts", interrupted)
+    monkeypatch.setattr(dglvm_fitting, "restarts", interrupted)
     rc, _, err = run(capsys, "fit", sim_csv, *FAST, "--out", tmp_path / "r")
     assert rc == 130
     assert "at the stage 'fitting the DGLVM" in err and "nothing is fitted yet" in err

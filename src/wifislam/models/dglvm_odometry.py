@@ -8,6 +8,7 @@ this module holds the estimator's side of it:
 * :func:`with_wifi_closures`: the WiFi loop closures between the walks
   (:func:`wifislam.walks.closures.wifi_closures`) that :class:`.gp.Closures` scores;
 * :func:`starting_walks`: the latent means (metres) and heading offsets a fit starts from;
+* :func:`place_walks`: both for a model's fit (the closures, then the placement);
 * :func:`describe_terms`: the summary line's part about the closures and "not heard";
 * :func:`fixed_offsets`: the signal offsets L-BFGS need not carry;
 * :func:`fitted_walks`, :func:`save_arrays`, :func:`load_attributes`: the fitted per-walk
@@ -32,8 +33,8 @@ from .base import PreparedData
 from .stages import stage
 
 __all__ = ["OdometryData", "training_odometry", "with_wifi_closures", "starting_walks",
-           "describe_terms", "fixed_offsets", "fitted_walks", "save_arrays", "load_attributes",
-           "WALK_ARRAYS"]
+           "place_walks", "describe_terms", "fixed_offsets", "fitted_walks", "save_arrays",
+           "load_attributes", "WALK_ARRAYS"]
 
 #: the fitted per-walk attributes (each ``name + "_"``, one value per walk; signal offsets per
 #: walk and AP)
@@ -99,6 +100,25 @@ def starting_walks(rssi, odo: Odometry, placement: str, init, *, resume=None,
         closures=odo.closures,
         refine_joined=(lambda X, a: refine_placement(odo, X, a)) if graph else None)
     return setup.start, setup.heading, setup.summary
+
+
+def place_walks(model, trace: ScanTrace, odo: Odometry, resume):
+    """``(odo with its WiFi closures, (means, heading offsets))``: where the walks of ``model``'s
+    fit of ``trace`` start (:func:`with_wifi_closures`, :func:`starting_walks`); sets
+    ``model.placement_``."""
+    rssi = trace.select_aps(model.ap_ids_).rssi
+    with stage("WiFi loop closures between the walks"):
+        odo = with_wifi_closures(rssi, odo, model.closure_weight)
+    with stage("placing the walks (similarity vote, then radio model or pose graph)"):
+        X, heading, summary = starting_walks(
+            rssi, odo, model.odometry_placement, model.init, resume=resume,
+            n_restarts=model.n_restarts)
+    if summary is not None:
+        model.placement_ = summary
+    if isinstance(model.init, str):
+        model.placement_ += describe_terms(odo, model.closure_weight,
+                                           model.preprocessing_.method, model._censored)
+    return odo, (X, heading)
 
 
 def describe_terms(odo: Odometry, closure_weight: float, method: str, censored: bool) -> str:
