@@ -162,30 +162,21 @@ def fitted_walks(P: dict, odo: Odometry | None) -> dict:
 
 
 def save_arrays(model) -> dict:
-    """The arrays a saved odometry model adds: its per-walk attributes and its odometry (with
-    the anchors, whose map is in the building's frame); none without odometry."""
+    """The arrays a saved odometry model adds: its per-walk attributes and its odometry
+    (:meth:`wifislam.walks.odometry.Odometry.to_arrays`, with the anchors, whose map is in the
+    building's frame); none without odometry."""
     o = getattr(model, "odometry_", None)
     if o is None:
         return {}
-    arrays = {name: getattr(model, name + "_") for name in WALK_ARRAYS}
-    arrays.update({"odometry/displacements": o.displacements, "odometry/variances": o.variances,
-                   "odometry/times": o.times, "odometry/segment": o.segment})
-    if o.n_anchors:  # the map is in the building's frame (LatentModel.anchored_)
-        arrays.update({"odometry/anchor_index": np.asarray(o.anchor_index, np.int64),
-                       "odometry/anchor_xy": np.asarray(o.anchor_xy, float)})
-    return arrays
+    return {**{name: getattr(model, name + "_") for name in WALK_ARRAYS}, **o.to_arrays()}
 
 
 def load_attributes(arrays) -> dict:
-    """The inverse of :func:`save_arrays`: ``odometry_`` and the per-walk attributes (None where
-    the saved model has no odometry)."""
-    out = {"odometry_": None, **{name + "_": None for name in WALK_ARRAYS}}
-    if "odometry/displacements" not in arrays:
-        return out
-    odo = Odometry(arrays["odometry/displacements"], arrays["odometry/variances"],
-                   arrays["odometry/times"], arrays["odometry/segment"])
-    if "odometry/anchor_index" in arrays:
-        odo = odo.with_anchors(arrays["odometry/anchor_index"], arrays["odometry/anchor_xy"])
-    out["odometry_"] = odo
-    out.update({name + "_": np.asarray(arrays[name], float) for name in WALK_ARRAYS})
-    return out
+    """The inverse of :func:`save_arrays`: ``odometry_``
+    (:meth:`wifislam.walks.odometry.Odometry.from_arrays`) and the per-walk attributes (None
+    where the saved model has no odometry)."""
+    odo = Odometry.from_arrays(arrays)
+    if odo is None:
+        return {"odometry_": None, **{name + "_": None for name in WALK_ARRAYS}}
+    walks = {name + "_": np.asarray(arrays[name], float) for name in WALK_ARRAYS}
+    return {"odometry_": odo, **walks}
