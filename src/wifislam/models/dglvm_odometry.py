@@ -8,6 +8,7 @@ this module holds the estimator's side of it:
 * :func:`with_wifi_closures`: the WiFi loop closures between the walks
   (:func:`wifislam.walks.closures.wifi_closures`) that :class:`.gp.Closures` scores;
 * :func:`starting_walks`: the latent means (metres) and heading offsets a fit starts from;
+* :func:`place_walks`: both for a model's fit (the closures, then the placement);
 * :func:`describe_terms`: the summary line's part about the closures and "not heard";
 * :func:`fixed_offsets`: the signal offsets L-BFGS need not carry;
 * :func:`fitted_walks`, :func:`save_arrays`, :func:`load_attributes`: the fitted per-walk
@@ -32,8 +33,8 @@ from .base import PreparedData
 from .stages import stage
 
 __all__ = ["OdometryData", "training_odometry", "with_wifi_closures", "starting_walks",
-           "describe_terms", "fixed_offsets", "fitted_walks", "save_arrays", "load_attributes",
-           "WALK_ARRAYS"]
+           "place_walks", "describe_terms", "fixed_offsets", "fitted_walks", "save_arrays",
+           "load_attributes", "WALK_ARRAYS"]
 
 #: the fitted per-walk attributes (each ``name + "_"``, one value per walk; signal offsets per
 #: walk and AP)
@@ -101,6 +102,25 @@ def starting_walks(rssi, odo: Odometry, placement: str, init, *, resume=None,
     return setup.start, setup.heading, setup.summary
 
 
+def place_walks(model, trace: ScanTrace, odo: Odometry, resume):
+    """``(odo with its WiFi closures, (means, heading offsets))``: where the walks of ``model``'s
+    fit of ``trace`` start (:func:`with_wifi_closures`, :func:`starting_walks`); sets
+    ``model.placement_``."""
+    rssi = trace.select_aps(model.ap_ids_).rssi
+    with stage("WiFi loop closures between the walks"):
+        odo = with_wifi_closures(rssi, odo, model.closure_weight)
+    with stage("placing the walks (similarity vote, then radio model or pose graph)"):
+        X, heading, summary = starting_walks(
+            rssi, odo, model.odometry_placement, model.init, resume=resume,
+            n_restarts=model.n_restarts)
+    if summary is not None:
+        model.placement_ = summary
+    if isinstance(model.init, str):
+        model.placement_ += describe_terms(odo, model.closure_weight,
+                                           model.preprocessing_.method, model._censored)
+    return odo, (X, heading)
+
+
 def describe_terms(odo: Odometry, closure_weight: float, method: str, censored: bool) -> str:
     """What the objective adds to the placement line: the closures, the reading of "not heard"
     (preprocessing ``method``; ``censored``: it is read as a censored reading)."""
@@ -142,30 +162,21 @@ def fitted_walks(P: dict, odo: Odometry | None) -> dict:
 
 
 def save_arrays(model) -> dict:
-    """The arrays a saved odometry model adds: its per-walk attributes and its odometry (with
-    the anchors, whose map is in the building's frame); none without odometry."""
+    """The arrays a saved odometry model adds: its per-walk attributes and its odometry
+    (:meth:`wifislam.walks.odometry.Odometry.to_arrays`, with the anchors, whose map is in the
+    building's frame); none without odometry."""
     o = getattr(model, "odometry_", None)
     if o is None:
         return {}
-    arrays = {name: getattr(model, name + "_") for name in WALK_ARRAYS}
-    arrays.update({"odometry/displacements": o.displacements, "odometry/variances": o.variances,
-                   "odometry/times": o.times, "odometry/segment": o.segment})
-    if o.n_anchors:  # the map is in the building's frame (LatentModel.anchored_)
-        arrays.update({"odometry/anchor_index": np.asarray(o.anchor_index, np.int64),
-                       "odometry/anchor_xy": np.asarray(o.anchor_xy, float)})
-    return arrays
+    return {**{name: getattr(model, name + "_") for name in WALK_ARRAYS}, **o.to_arrays()}
 
 
 def load_attributes(arrays) -> dict:
-    """The inverse of :func:`save_arrays`: ``odometry_`` and the per-walk attributes (None where
-    the saved model has no odometry)."""
-    out = {"odometry_": None, **{name + "_": None for name in WALK_ARRAYS}}
-    if "odometry/displacements" not in arrays:
-        return out
-    odo = Odometry(arrays["odometry/displacements"], arrays["odometry/variances"],
-                   arrays["odometry/times"], arrays["odometry/segment"])
-    if "odometry/anchor_index" in arrays:
-        odo = odo.with_anchors(arrays["odometry/anchor_index"], arrays["odometry/anchor_xy"])
-    out["odometry_"] = odo
-    out.update({name + "_": np.asarray(arrays[name], float) for name in WALK_ARRAYS})
-    return out
+    """The inverse of :func:`save_arrays`: ``odometry_``
+    (:meth:`wifislam.walks.odometry.Odometry.from_arrays`) and the per-walk attributes (None
+    where the saved model has no odometry)."""
+    odo = Odometry.from_arrays(arrays)
+    if odo is None:
+        return {"odometry_": None, **{name + "_": None for name in WALK_ARRAYS}}
+    walks = {name + "_": np.asarray(arrays[name], float) for name in WALK_ARRAYS}
+    return {"odometry_": odo, **walks}
