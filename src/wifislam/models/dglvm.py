@@ -166,10 +166,6 @@ class DGLVM(GPLatentModel):
     # ------------------------------------------------------------------ settings
     def _validate_params(self):
         super()._validate_params()
-        if int(self.latent_dim) < 1:
-            raise WifiSlamError(f"latent_dim must be >= 1, got {self.latent_dim}")
-        if int(self.num_inducing) < 1:
-            raise WifiSlamError(f"num_inducing must be >= 1, got {self.num_inducing}")
         if self.diversity < 0:
             raise WifiSlamError(f"diversity must be >= 0, got {self.diversity}")
         if not self.init_variance > 0:

@@ -66,6 +66,14 @@ class GPLatentModel(LatentModel):
     #: is the attribute ``name + "_"``
     _saved_results: tuple = ()
 
+    def _validate_params(self):
+        """The settings every GP latent model has: q and m at least 1."""
+        super()._validate_params()
+        if int(self.latent_dim) < 1:
+            raise WifiSlamError(f"latent_dim must be >= 1, got {self.latent_dim}")
+        if int(self.num_inducing) < 1:
+            raise WifiSlamError(f"num_inducing must be >= 1, got {self.num_inducing}")
+
     # ------------------------------------------------------------------ fitting
     def _fit_back_constraint(self, Y) -> np.ndarray | None:
         """Set ``back_constraint_`` (None without back constraints); its features K (n, n)."""

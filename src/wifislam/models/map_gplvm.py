@@ -153,10 +153,6 @@ class GPLVMWiFiSLAM(GPLatentModel):
 
     def _validate_params(self):
         super()._validate_params()
-        if int(self.latent_dim) < 1:
-            raise WifiSlamError(f"latent_dim must be >= 1, got {self.latent_dim}")
-        if int(self.num_inducing) < 1:
-            raise WifiSlamError(f"num_inducing must be >= 1, got {self.num_inducing}")
         check_init(self.init, ("isomap", "pca"))
         if self.dynamics_timescale is not None and not float(self.dynamics_timescale) > 0:
             raise WifiSlamError("dynamics_timescale must be positive")
