@@ -321,3 +321,10 @@ def test_saved_settings_come_back_as_given(method, walk, imu_walks, tmp_path):
     assert again.settings_json() == model.settings_json()
     np.testing.assert_array_equal(again.train_signals_, model.train_signals_)
     assert isinstance(again, LatentModel)
+
+
+@pytest.mark.parametrize("cls", [DGLVM, BayesianGPLVM, GPLVMWiFiSLAM])
+@pytest.mark.parametrize("setting", ["latent_dim", "num_inducing"])
+def test_gp_models_refuse_an_empty_latent_space_or_no_inducing_points(cls, setting):
+    with pytest.raises(WifiSlamError, match=f"{setting} must be >= 1, got 0"):
+        cls(**{setting: 0})._validate_params()
