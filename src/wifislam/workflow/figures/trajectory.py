@@ -156,6 +156,41 @@ def plot_trajectory(
         its start and end markers mark each stretch on a floor. Scans on no known floor are
         left out (the legend says how many). One floor, or None: one frame, as without it.
     """
+    z, t, time_label, truth, aligned, seg, anchor = _trajectory_inputs(
+        latent_2d, times, truth, aligned, segment, axis_labels, anchors)
+    keep = _finite_rows(z, t)
+    if not np.any(keep):
+        raise FigureInputError("latent_2d has no finite rows")
+    key = walk_key([int(seg[r[0]]) for r in _walk_rows(seg[keep])], segment_names)
+    floor = _floor_values(floor, z.shape[0])
+    floors = _floors_drawn(floor, keep)
+    if floors:
+        both = al_all = None
+        if truth is not None:
+            both, al_all = _aligned_rows(z, truth, aligned)
+        fig, axes, handles, errors = _trajectory_by_floor(
+            z, t, time_label, truth, al_all, both, seg, key, floor, floors, keep, axis_labels,
+            map_label, anchor, unjoined)
+        return _finish_trajectory(fig, axes, handles, key, errors, anchor, title, ate, alignment)
+
+    fig, axes = _new_figure(1 if truth is None else 2, width=4.6 if truth is None else 8.8,
+                            height=4.6)  # fmt: skip
+    # legend below the panels: lines, markers; the walks have their own key
+    handles = _draw_map_panel(fig, axes[0], z, t, time_label, keep, seg, key, unjoined, plan)
+    if anchor is not None:
+        _draw_anchors(axes[0], anchor[1], z[anchor[0]])
+    _labels(axes[0], map_label, *axis_labels)
+    errors = None
+    if truth is not None:
+        both, al_all = _aligned_rows(z, truth, aligned)
+        errors = _draw_aligned_panel(axes[1], truth, al_all, both, seg, key, anchor)
+        handles += _aligned_handles(key, map_label)
+    return _finish_trajectory(fig, axes, handles, key, errors, anchor, title, ate, alignment)
+
+
+def _trajectory_inputs(latent_2d, times, truth, aligned, segment, axis_labels, anchors):
+    """The checked inputs of :func:`plot_trajectory`: (z (n, 2), t (n,), time label,
+    truth (n, 2) or None, aligned (n, 2) or None, walk index (n,) int, anchors or None)."""
     z = _points("latent_2d", latent_2d)
     n = z.shape[0]
     t, time_label = _times("times", times, n)
@@ -170,83 +205,99 @@ def plot_trajectory(
     seg = _segment_ids(segment, n)
     if len(axis_labels) != 2:
         raise FigureInputError(f"axis_labels must be two labels, got {axis_labels!r}")
-    anchor = _anchor_arrays(anchors, n)
-    keep = _finite_rows(z, t)
-    if not np.any(keep):
-        raise FigureInputError("latent_2d has no finite rows")
-    key = walk_key([int(seg[r[0]]) for r in _walk_rows(seg[keep])], segment_names)
-    floor = _floor_values(floor, n)
-    floors = _floors_drawn(floor, keep)
-    if floors:
-        both = al_all = None
-        if truth is not None:
-            both, al_all = _aligned_rows(z, truth, aligned)
-        fig, axes, handles, errors = _trajectory_by_floor(
-            z, t, time_label, truth, al_all, both, seg, key, floor, floors, keep, axis_labels,
-            map_label, anchor, unjoined)
-        return _finish_trajectory(fig, axes, handles, key, errors, anchor, title, ate, alignment)
+    return z, t, time_label, truth, aligned, seg, _anchor_arrays(anchors, n)
 
-    fig, axes = _new_figure(1 if truth is None else 2, width=4.6 if truth is None else 8.8,
-                            height=4.6)  # fmt: skip
-    ax = axes[0]
+
+def _draw_walk_stretch(ax, xy: np.ndarray, color, unjoined: bool, many: bool) -> None:
+    """One stretch ``xy`` (m, 2) of a walk in the map panel: points and a line with start and
+    end markers, or (a walk not joined to the map, its place a guess) a thin dotted line."""
+    if unjoined:
+        _draw_path(ax, xy, color, None, lw=0.7, ls=":", ends=False, zorder=1)
+        return
+    ax.scatter(xy[:, 0], xy[:, 1], color=color, s=7, lw=0, zorder=2)
+    _draw_path(ax, xy, color, None, lw=0.9, ms=4 if many else 5)
+
+
+def _unjoined_handles(apart: set, key) -> list:
+    """The legend entry of the walks ``apart`` that the fit could not join (none drawn: [])."""
+    placed = apart & set(key.ids)
+    if not placed:
+        return []
+    return [_line_handle(f"not joined to the map ({len(placed)} walks, dotted): placed alone",
+                         color=_LINE_GREY, lw=0.7, ls=":")]  # fmt: skip
+
+
+def _draw_map_panel(fig, ax, z, t, time_label, keep, seg, key, unjoined, plan) -> list:
+    """The map panel of one frame: the plan's rings under the finite rows ``keep`` (n,) of
+    ``z`` (n, 2), one walk coloured by time ``t`` (n,) with a colour bar, or one line per walk
+    of ``key``; returns its legend handles."""
     for ring in plan or ():  # the floor plan under the map (a map in its frame)
         ax.fill(ring[:, 0], ring[:, 1], facecolor="0.93", edgecolor="0.6", lw=0.4, zorder=0)
-    handles = []  # legend below the panels: lines, markers; the walks have their own key
     if key.n == 1:
         _draw_latent(fig, ax, z[keep], t[keep], None, time_label)
         _draw_ends(ax, z[keep], "0.25", ms=6)
+        return []
+    zk = z[keep]
+    paths = [zk[seg[keep] == w] for w in key.ids]
+    apart = {int(w) for w in unjoined}
+    for w, xy, color in zip(key.ids, paths, key.colors):
+        _draw_walk_stretch(ax, xy, color, w in apart, key.many)
+    handles = _unjoined_handles(apart, key)
+    if key.many:
+        key.number_walks(ax, paths)
+    ax.set_aspect("equal", adjustable="datalim")
+    return handles
+
+
+def _draw_truth_stretch(ax, tr: np.ndarray, al: np.ndarray, key, k: int) -> None:
+    """One stretch of walk ``k``: its truth ``tr`` and its aligned estimate ``al`` ((m, 2)
+    metres, the same scans). One walk: truth black, estimate blue; several: the truth dashed
+    and wide in the walk's colour lighter, the estimate over it in the walk's colour."""
+    if key.n == 1:
+        _draw_path(ax, tr, _TRUTH_COLOR, None, lw=1.0, ms=4)
+        _draw_path(ax, al, "tab:blue", None, lw=1.3)
+        return
+    _draw_path(ax, tr, key.truth_color(k), None, lw=_TRUTH_LW, ls="--", ends=False, zorder=2)
+    _draw_path(ax, al, key.colors[k], None, lw=1.1, ms=4 if key.many else 5)
+
+
+def _walk_errors(truth, al_all, both, seg, key) -> np.ndarray:
+    """Each walk's rmse (metres, (key.n,); NaN: no scan) of ``al_all`` against ``truth``
+    ((n, 2)) over the rows ``both`` (n,)."""
+    return np.array([_rmse(al_all[both & (seg == w)], truth[both & (seg == w)])
+                     for w in key.ids])  # fmt: skip
+
+
+def _aligned_handles(key, map_label: str) -> list:
+    """The legend entries of the aligned panels: the truth and the aligned estimate."""
+    if key.n == 1:
+        return [_line_handle("ground truth", lw=1.0),
+                _line_handle(f"aligned {map_label}", color="tab:blue", lw=1.3)]
+    return [_line_handle(_TRUTH_LABEL, color=_LINE_GREY, lw=_TRUTH_LW, ls="--"),
+            _line_handle(f"aligned {map_label} (the walk's colour)", color=_LINE_GREY,
+                         lw=1.3)]  # fmt: skip
+
+
+def _draw_aligned_panel(ax, truth, al_all, both, seg, key, anchor):
+    """The aligned panel of one frame: each walk's truth and aligned estimate (n, 2) over the
+    rows ``both``, the anchors; returns each walk's rmse (m, (key.n,)), None for one walk."""
+    errors = None
+    if key.n == 1:
+        _draw_truth_stretch(ax, truth[both], al_all[both], key, 0)
     else:
-        zk = z[keep]
-        paths = [zk[seg[keep] == w] for w in key.ids]
-        apart = {int(w) for w in unjoined}
-        for w, xy, color in zip(key.ids, paths, key.colors):
-            if w in apart:  # not joined to the map: its place is a guess
-                _draw_path(ax, xy, color, None, lw=0.7, ls=":", ends=False, zorder=1)
-                continue
-            ax.scatter(xy[:, 0], xy[:, 1], color=color, s=7, lw=0, zorder=2)
-            _draw_path(ax, xy, color, None, lw=0.9, ms=4 if key.many else 5)
-        if apart & set(key.ids):
-            handles.append(_line_handle(f"not joined to the map ({len(apart & set(key.ids))} "
-                                        "walks, dotted): placed alone", color=_LINE_GREY,
-                                        lw=0.7, ls=":"))
+        paths = []
+        for k, w in enumerate(key.ids):
+            rows = both & (seg == w)
+            paths.append(al_all[rows])
+            _draw_truth_stretch(ax, truth[rows], al_all[rows], key, k)
         if key.many:
             key.number_walks(ax, paths)
-        ax.set_aspect("equal", adjustable="datalim")
+        errors = _walk_errors(truth, al_all, both, seg, key)
     if anchor is not None:
-        _draw_anchors(ax, anchor[1], z[anchor[0]])
-    _labels(ax, map_label, *axis_labels)
-    errors = None
-    if truth is not None:
-        both, al_all = _aligned_rows(z, truth, aligned)
-        ax = axes[1]
-        if key.n == 1:
-            _draw_path(ax, truth[both], _TRUTH_COLOR, None, lw=1.0, ms=4)
-            _draw_path(ax, al_all[both], "tab:blue", None, lw=1.3)
-            handles += [_line_handle("ground truth", lw=1.0),
-                        _line_handle(f"aligned {map_label}", color="tab:blue", lw=1.3)]
-        else:
-            errors = np.full(key.n, np.nan)
-            paths = []
-            for k, w in enumerate(key.ids):
-                rows = both & (seg == w)
-                tr, al = truth[rows], al_all[rows]
-                paths.append(al)
-                if not len(al):
-                    continue
-                _draw_path(ax, tr, key.truth_color(k), None, lw=_TRUTH_LW, ls="--", ends=False,
-                           zorder=2)  # fmt: skip
-                _draw_path(ax, al, key.colors[k], None, lw=1.1, ms=4 if key.many else 5)
-                errors[k] = _rmse(al, tr)
-            if key.many:
-                key.number_walks(ax, paths)
-            handles += [_line_handle(_TRUTH_LABEL, color=_LINE_GREY, lw=_TRUTH_LW, ls="--"),
-                        _line_handle(f"aligned {map_label} (the walk's colour)",
-                                     color=_LINE_GREY, lw=1.3)]  # fmt: skip
-        if anchor is not None:
-            _draw_anchors(ax, anchor[1], al_all[anchor[0]])
-        _labels(ax, "aligned to ground truth", "x (m)", "y (m)")
-        ax.set_aspect("equal", adjustable="datalim")
-    return _finish_trajectory(fig, axes, handles, key, errors, anchor, title, ate, alignment)
+        _draw_anchors(ax, anchor[1], al_all[anchor[0]])
+    _labels(ax, "aligned to ground truth", "x (m)", "y (m)")
+    ax.set_aspect("equal", adjustable="datalim")
+    return errors
 
 
 def _aligned_rows(z: np.ndarray, truth: np.ndarray, aligned: np.ndarray | None):
@@ -289,86 +340,93 @@ def _trajectory_by_floor(z, t, time_label, truth, al_all, both, seg, key, floor,
     n_rows = 1 if truth is None else 2
     fig, grid = _new_grid(n_rows, len(floors), width=4.3 * len(floors) + 0.6,
                           height=4.2 * n_rows + 0.6)
-    handles: list = []
-    apart = {int(w) for w in unjoined}
-    on_floor = [floor == f for f in floors]
-    norm = Normalize(float(np.min(t[keep])), float(np.max(t[keep])))
-    sc = None
-    for ax, f, on in zip(grid[0], floors, on_floor):
-        rows = keep & on
-        if key.n == 1:
-            for r in _runs(rows):
-                ax.plot(z[r, 0], z[r, 1], "-", color=_LINE_GREY, lw=0.6, zorder=1)
-                _draw_ends(ax, z[r], "0.25", ms=6)
-            sc = ax.scatter(z[rows, 0], z[rows, 1], c=t[rows], cmap="viridis", norm=norm, s=9,
-                            lw=0, zorder=2)  # fmt: skip
-        else:
-            firsts = []
-            for k, w in enumerate(key.ids):
-                runs = _runs(rows & (seg == w))
-                firsts.append(z[runs[0]] if runs else None)
-                for r in runs:
-                    if w in apart:  # not joined to the map: its place is a guess
-                        _draw_path(ax, z[r], key.colors[k], None, lw=0.7, ls=":", ends=False,
-                                   zorder=1)  # fmt: skip
-                        continue
-                    ax.scatter(z[r, 0], z[r, 1], color=key.colors[k], s=7, lw=0, zorder=2)
-                    _draw_path(ax, z[r], key.colors[k], None, lw=0.9, ms=4 if key.many else 5)
-            if key.many:
-                key.number_walks(ax, firsts)
-        if anchor is not None:
-            sel = floor[anchor[0]] == f
-            if sel.any():
-                _draw_anchors(ax, anchor[1][sel], z[anchor[0][sel]])
-        _labels(ax, f"floor {f}: {map_label}", *axis_labels)
-        ax.set_aspect("equal", adjustable="datalim")
-    _share_limits(grid[0])
-    if key.n == 1 and sc is not None:
-        _colorbar(fig, sc, list(grid[0]), time_label)
-    elif apart & set(key.ids):
-        handles.append(_line_handle(f"not joined to the map ({len(apart & set(key.ids))} "
-                                    "walks, dotted): placed alone", color=_LINE_GREY,
-                                    lw=0.7, ls=":"))
+    handles = _floor_map_row(fig, grid[0], z, t, time_label, keep, seg, key, floor, floors,
+                             anchor, unjoined, map_label, axis_labels)  # fmt: skip
     errors = None
     if truth is not None:
-        if key.n > 1:
-            errors = np.array([_rmse(al_all[both & (seg == w)], truth[both & (seg == w)])
-                               for w in key.ids])
-        for ax, f, on in zip(grid[1], floors, on_floor):
-            rows = both & on
-            starts = []
-            for k, w in enumerate(key.ids):
-                runs = _runs(rows & (seg == w))
-                starts.append(al_all[runs[0]] if runs else None)
-                for r in runs:
-                    if key.n == 1:
-                        _draw_path(ax, truth[r], _TRUTH_COLOR, None, lw=1.0, ms=4)
-                        _draw_path(ax, al_all[r], "tab:blue", None, lw=1.3)
-                        continue
-                    _draw_path(ax, truth[r], key.truth_color(k), None, lw=_TRUTH_LW, ls="--",
-                               ends=False, zorder=2)  # fmt: skip
-                    _draw_path(ax, al_all[r], key.colors[k], None, lw=1.1,
-                               ms=4 if key.many else 5)  # fmt: skip
-            if key.many:
-                key.number_walks(ax, starts)
-            if anchor is not None:
-                sel = floor[anchor[0]] == f
-                if sel.any():
-                    _draw_anchors(ax, anchor[1][sel], al_all[anchor[0][sel]])
-            _labels(ax, f"floor {f}: aligned to ground truth", "x (m)", "y (m)")
-            ax.set_aspect("equal", adjustable="datalim")
-        _share_limits(grid[1])
-        if key.n == 1:
-            handles += [_line_handle("ground truth", lw=1.0),
-                        _line_handle(f"aligned {map_label}", color="tab:blue", lw=1.3)]
-        else:
-            handles += [_line_handle(_TRUTH_LABEL, color=_LINE_GREY, lw=_TRUTH_LW, ls="--"),
-                        _line_handle(f"aligned {map_label} (the walk's colour)",
-                                     color=_LINE_GREY, lw=1.3)]  # fmt: skip
+        errors = _floor_aligned_row(grid[1], truth, al_all, both, seg, key, floor, floors,
+                                    anchor)  # fmt: skip
+        handles += _aligned_handles(key, map_label)
     unknown = int(np.sum(keep & np.isnan(floor)))
     if unknown:
         handles.append(_unknown_floor_handle(unknown))
     return fig, list(grid.ravel()), handles, errors
+
+
+def _runs_by_walk(rows: np.ndarray, seg: np.ndarray, key) -> list[list[np.ndarray]]:
+    """For each walk of ``key``: the index runs (consecutive scans) of its scans among the
+    rows ``rows`` (n,) bool; a walk that leaves the rows and comes back has several."""
+    return [_runs(rows & (seg == w)) for w in key.ids]
+
+
+def _run_starts(xy: np.ndarray, runs_of: list) -> list:
+    """Each walk's first point of ``xy`` (n, 2) in its first run, None where it has no run."""
+    return [xy[runs[0]] if runs else None for runs in runs_of]
+
+
+def _draw_floor_anchors(ax, anchor, floor: np.ndarray, f: int, est: np.ndarray) -> None:
+    """The anchors on floor ``f`` (if any), each joined to its scan's estimate in ``est``."""
+    if anchor is None:
+        return
+    sel = floor[anchor[0]] == f
+    if sel.any():
+        _draw_anchors(ax, anchor[1][sel], est[anchor[0][sel]])
+
+
+def _draw_time_runs(ax, z: np.ndarray, t: np.ndarray, rows: np.ndarray, norm):
+    """One walk's scans ``rows`` (n,) bool of ``z`` (n, 2), coloured by ``t`` (n,) under
+    ``norm``, a grey line with start and end markers per run; returns the scatter."""
+    for r in _runs(rows):
+        ax.plot(z[r, 0], z[r, 1], "-", color=_LINE_GREY, lw=0.6, zorder=1)
+        _draw_ends(ax, z[r], "0.25", ms=6)
+    return ax.scatter(z[rows, 0], z[rows, 1], c=t[rows], cmap="viridis", norm=norm, s=9, lw=0,
+                      zorder=2)  # fmt: skip
+
+
+def _floor_map_row(fig, axes, z, t, time_label, keep, seg, key, floor, floors, anchor,
+                   unjoined, map_label, axis_labels) -> list:
+    """The map panels of :func:`_trajectory_by_floor`, one per floor of ``floors`` (on
+    ``axes``), sharing their limits; returns their legend handles."""
+    apart = {int(w) for w in unjoined}
+    norm = Normalize(float(np.min(t[keep])), float(np.max(t[keep])))
+    sc = None
+    for ax, f in zip(axes, floors):
+        rows = keep & (floor == f)
+        if key.n == 1:
+            sc = _draw_time_runs(ax, z, t, rows, norm)
+        else:
+            runs_of = _runs_by_walk(rows, seg, key)
+            for k, (w, runs) in enumerate(zip(key.ids, runs_of)):
+                for r in runs:
+                    _draw_walk_stretch(ax, z[r], key.colors[k], w in apart, key.many)
+            if key.many:
+                key.number_walks(ax, _run_starts(z, runs_of))
+        _draw_floor_anchors(ax, anchor, floor, f, z)
+        _labels(ax, f"floor {f}: {map_label}", *axis_labels)
+        ax.set_aspect("equal", adjustable="datalim")
+    _share_limits(axes)
+    if key.n == 1 and sc is not None:
+        _colorbar(fig, sc, list(axes), time_label)
+        return []
+    return _unjoined_handles(apart, key)
+
+
+def _floor_aligned_row(axes, truth, al_all, both, seg, key, floor, floors, anchor):
+    """The aligned panels of :func:`_trajectory_by_floor`, one per floor (on ``axes``),
+    sharing their limits; returns each walk's rmse (m, all floors), None for one walk."""
+    errors = _walk_errors(truth, al_all, both, seg, key) if key.n > 1 else None
+    for ax, f in zip(axes, floors):
+        runs_of = _runs_by_walk(both & (floor == f), seg, key)
+        for k, runs in enumerate(runs_of):
+            for r in runs:
+                _draw_truth_stretch(ax, truth[r], al_all[r], key, k)
+        if key.many:
+            key.number_walks(ax, _run_starts(al_all, runs_of))
+        _draw_floor_anchors(ax, anchor, floor, f, al_all)
+        _labels(ax, f"floor {f}: aligned to ground truth", "x (m)", "y (m)")
+        ax.set_aspect("equal", adjustable="datalim")
+    _share_limits(axes)
+    return errors
 
 
 # --------------------------------------------------------------------------- wifislam pdr
