@@ -452,8 +452,6 @@ def plot_pdr_tracks(tracks, truths=None, names=None, title: str | None = None,
         and sharing their limits), each with the stretches of the tracks on that floor; points
         on no known floor are left out (the legend says how many). The left panel stays one.
     """
-    from ...evaluation.metrics import umeyama
-
     tracks = [_points("tracks", t) for t in tracks]
     if not tracks:
         raise FigureInputError("plot_pdr_tracks needs at least one track")
@@ -466,6 +464,33 @@ def plot_pdr_tracks(tracks, truths=None, names=None, title: str | None = None,
     floor_of = [None if floors is None or floors[k] is None
                 else _floor_values(floors[k], len(xy)) for k, xy in enumerate(tracks)]
     key = walk_key(range(len(tracks)), names)
+    aligned, errors = _rigid_alignments(tracks, truths)
+    with_truth = any(a is not None for a in aligned)
+    drawn = [(f, a[2]) for f, a in zip(floor_of, aligned) if f is not None and a is not None]
+    by_floor = _floors_drawn(np.concatenate([f for f, _ in drawn]),
+                             np.concatenate([ok for _, ok in drawn])) if drawn else []
+    fig, axes = _new_figure((1 + max(1, len(by_floor))) if with_truth else 1)
+    _draw_pdr_tracks(axes[0], tracks, key)
+    handles = [Line2D([], [], ls="none", marker="o", color="0.35", ms=4, label="start")]
+    if with_truth and by_floor:
+        _pdr_panels_by_floor(axes[1:], aligned, floor_of, by_floor, key, errors, handles)
+    elif with_truth:
+        _pdr_panel(axes[1], aligned, key, errors, handles)
+    key.key(fig, axes, errors if with_truth else None,
+            _RIGID_ERROR_NOTE if with_truth else None)  # fmt: skip
+    _figure_legend(fig, handles)
+    if title:
+        fig.suptitle(title, fontsize=_TITLE_SIZE + 1)
+    return fig
+
+
+def _rigid_alignments(tracks: list, truths) -> tuple[list, np.ndarray]:
+    """Each track (k_w, 2) rigidly aligned onto its truth (rotation and translation, no
+    scale), over the rows finite in both: (per track (aligned (k_w, 2), truth (k_w, 2), those
+    rows (k_w,) bool) or None where there is no truth or fewer than 2 such rows, each track's
+    rmse after the alignment (metres, NaN: none))."""
+    from ...evaluation.metrics import umeyama
+
     aligned, errors = [None] * len(tracks), np.full(len(tracks), np.nan)
     for k, xy in enumerate(tracks):
         truth = None if truths is None or truths[k] is None else np.asarray(truths[k], float)
@@ -479,51 +504,61 @@ def plot_pdr_tracks(tracks, truths=None, names=None, title: str | None = None,
         tf = umeyama(xy[ok], truth[ok], with_scale=False, allow_reflection=False)
         aligned[k] = (tf.apply(xy), truth, ok)
         errors[k] = _rmse(aligned[k][0][ok], truth[ok])
-    with_truth = any(a is not None for a in aligned)
-    drawn = [(f, a[2]) for f, a in zip(floor_of, aligned) if f is not None and a is not None]
-    by_floor = _floors_drawn(np.concatenate([f for f, _ in drawn]),
-                             np.concatenate([ok for _, ok in drawn])) if drawn else []
-    fig, axes = _new_figure((1 + max(1, len(by_floor))) if with_truth else 1)
+    return aligned, errors
+
+
+def _draw_pdr_tracks(ax, tracks: list, key) -> None:
+    """The left panel of :func:`plot_pdr_tracks`: each track (k_w, 2) metres, from its own
+    start at (0, 0), in its walk's colour with its start marked."""
     for k, xy in enumerate(tracks):
-        axes[0].plot(xy[:, 0], xy[:, 1], color=key.colors[k], lw=1.3)
-        axes[0].plot(xy[:1, 0], xy[:1, 1], "o", color=key.colors[k], ms=4)
+        ax.plot(xy[:, 0], xy[:, 1], color=key.colors[k], lw=1.3)
+        ax.plot(xy[:1, 0], xy[:1, 1], "o", color=key.colors[k], ms=4)
     if key.many:
-        key.number_walks(axes[0], tracks, at="end")
-    _labels(axes[0], "dead-reckoning tracks (each from 0, 0)", "east (m)", "north (m)")
-    axes[0].set_aspect("equal", adjustable="datalim")
-    _style(axes[0])
-    handles = [Line2D([], [], ls="none", marker="o", color="0.35", ms=4, label="start")]
-    if with_truth and by_floor:
-        _pdr_panels_by_floor(axes[1:], aligned, floor_of, by_floor, key, errors, handles)
-    elif with_truth:
-        ax = axes[1]
-        starts = []
-        for k, entry in enumerate(aligned):
-            if entry is None:
-                starts.append(None)
-                continue
-            al, truth, ok = entry
-            ax.plot(truth[ok, 0], truth[ok, 1], ls="--", color=key.truth_color(k),
-                    lw=_TRUTH_LW, zorder=2)  # fmt: skip
-            ax.plot(al[:, 0], al[:, 1], color=key.colors[k], lw=1.1, zorder=3)
-            ax.plot(al[:1, 0], al[:1, 1], "o", color=key.colors[k], ms=4, zorder=4)
-            starts.append(al)
-        if key.many:
-            key.number_walks(ax, starts)
-        head = "rigidly aligned to the ground truth"
-        if key.n == 1:  # no key to carry the error
-            head += f"\nrmse {errors[0]:.2f} m"
-        _labels(ax, head, "x (m)", "y (m)")
-        ax.set_aspect("equal", adjustable="datalim")
-        _style(ax)
-        handles.append(_line_handle(_TRUTH_LABEL if key.n > 1 else "ground truth (dashed)",
-                                    color=_LINE_GREY, lw=_TRUTH_LW, ls="--"))  # fmt: skip
-    key.key(fig, axes, errors if with_truth else None,
-            _RIGID_ERROR_NOTE if with_truth else None)  # fmt: skip
-    _figure_legend(fig, handles)
-    if title:
-        fig.suptitle(title, fontsize=_TITLE_SIZE + 1)
-    return fig
+        key.number_walks(ax, tracks, at="end")
+    _labels(ax, "dead-reckoning tracks (each from 0, 0)", "east (m)", "north (m)")
+    ax.set_aspect("equal", adjustable="datalim")
+    _style(ax)
+
+
+def _draw_rigid_stretch(ax, tr: np.ndarray, al: np.ndarray, key, k: int) -> None:
+    """One stretch of track ``k`` in an aligned panel: its truth ``tr`` dashed in the walk's
+    colour lighter, under the aligned track ``al`` ((m, 2) metres) with its start marked."""
+    ax.plot(tr[:, 0], tr[:, 1], ls="--", color=key.truth_color(k), lw=_TRUTH_LW, zorder=2)
+    ax.plot(al[:, 0], al[:, 1], color=key.colors[k], lw=1.1, zorder=3)
+    ax.plot(al[:1, 0], al[:1, 1], "o", color=key.colors[k], ms=4, zorder=4)
+
+
+def _finish_rigid_panel(ax, head: str, key, errors: np.ndarray, scope: str = "") -> None:
+    """Title an aligned panel ``head`` (one walk: with its rmse, metres, and ``scope``, as
+    no key carries it), label its axes in metres, equal aspect."""
+    if key.n == 1:  # no key to carry the error
+        head += f"\nrmse {errors[0]:.2f} m{scope}"
+    _labels(ax, head, "x (m)", "y (m)")
+    ax.set_aspect("equal", adjustable="datalim")
+    _style(ax)
+
+
+def _rigid_truth_handle(key) -> Line2D:
+    """The legend entry of the dashed truth in the aligned panels."""
+    return _line_handle(_TRUTH_LABEL if key.n > 1 else "ground truth (dashed)",
+                        color=_LINE_GREY, lw=_TRUTH_LW, ls="--")  # fmt: skip
+
+
+def _pdr_panel(ax, aligned: list, key, errors: np.ndarray, handles: list) -> None:
+    """The one aligned panel of :func:`plot_pdr_tracks` (on ``ax``): each aligned track over
+    its truth (``aligned`` from :func:`_rigid_alignments`); appends to ``handles``."""
+    starts = []
+    for k, entry in enumerate(aligned):
+        if entry is None:
+            starts.append(None)
+            continue
+        al, truth, ok = entry
+        _draw_rigid_stretch(ax, truth[ok], al, key, k)
+        starts.append(al)
+    if key.many:
+        key.number_walks(ax, starts)
+    _finish_rigid_panel(ax, "rigidly aligned to the ground truth", key, errors)
+    handles.append(_rigid_truth_handle(key))
 
 
 def _pdr_panels_by_floor(axes, aligned, floor_of, floors, key, errors, handles) -> None:
@@ -536,22 +571,13 @@ def _pdr_panels_by_floor(axes, aligned, floor_of, floors, key, errors, handles) 
                     else _runs(entry[2] & (floor_of[k] == f)))
             starts.append(entry[0][runs[0]] if runs else None)
             for r in runs:
-                al, truth = entry[0][r], entry[1][r]
-                ax.plot(truth[:, 0], truth[:, 1], ls="--", color=key.truth_color(k),
-                        lw=_TRUTH_LW, zorder=2)  # fmt: skip
-                ax.plot(al[:, 0], al[:, 1], color=key.colors[k], lw=1.1, zorder=3)
-                ax.plot(al[:1, 0], al[:1, 1], "o", color=key.colors[k], ms=4, zorder=4)
+                _draw_rigid_stretch(ax, entry[1][r], entry[0][r], key, k)
         if key.many:
             key.number_walks(ax, starts)
-        head = f"floor {f}: rigidly aligned to the ground truth"
-        if key.n == 1:  # no key to carry the error
-            head += f"\nrmse {errors[0]:.2f} m (all floors)"
-        _labels(ax, head, "x (m)", "y (m)")
-        ax.set_aspect("equal", adjustable="datalim")
-        _style(ax)
+        _finish_rigid_panel(ax, f"floor {f}: rigidly aligned to the ground truth", key, errors,
+                            " (all floors)")  # fmt: skip
     _share_limits(axes)
-    handles.append(_line_handle(_TRUTH_LABEL if key.n > 1 else "ground truth (dashed)",
-                                color=_LINE_GREY, lw=_TRUTH_LW, ls="--"))  # fmt: skip
+    handles.append(_rigid_truth_handle(key))
     unknown = sum(int(np.sum(a[2] & np.isnan(f))) for a, f in zip(aligned, floor_of)
                   if a is not None and f is not None)
     if unknown:
