@@ -81,6 +81,48 @@ def plot_signal_map(
     fade_note : str, optional
         The reason for ``fade_above``, appended to the note.
     """
+    gx_, gy_ = _grid_coords(grid_x, grid_y)
+    m, s = _map_fields(mean, std, (gy_.size, gx_.size))
+    if fade_above is not None:
+        if s is None:
+            raise FigureInputError("fade_above needs std")
+        if not np.isfinite(fade_above) or fade_above <= 0:
+            raise FigureInputError(f"fade_above must be a positive sd (dB), got {fade_above!r}")
+    path, walks = _walked_path(path_xy, segment)
+
+    panels = [("predictive mean", m, "viridis", "RSSI (dBm)")]
+    if s is not None:
+        panels.append(("predictive std", s, "YlOrRd", "std (dB)"))
+    faded = None if fade_above is None else np.isfinite(s) & (s > fade_above)
+    marked = walks is not None and len(walks) <= _MAX_MARKED_WALKS
+    fig, axes = _new_figure(len(panels), width=4.6 * len(panels), height=4.4)
+    for ax, (name, field, cmap, clabel) in zip(axes, panels):
+        cbar, hi = _draw_field(fig, ax, gx_, gy_, field, cmap, clabel, levels)
+        if faded is not None and faded.any():
+            _fade(ax, gx_, gy_, faded)
+            if field is s:
+                cbar.ax.axhline(fade_above, color="black", lw=1.2)
+                cbar.ax.axhspan(fade_above, hi, facecolor="white", alpha=_FADE_ALPHA, lw=0)
+        if path is not None:
+            _draw_path(ax, path, _TRUTH_COLOR, "path", lw=1.2, halo=True, walks=walks,
+                       ends=marked)  # fmt: skip
+        ax.set_xlim(gx_.min(), gx_.max())
+        ax.set_ylim(gy_.min(), gy_.max())
+        ax.set_aspect("equal", adjustable="box")
+        ax.grid(False)
+        _labels(ax, name if len(panels) > 1 else None, xlabel, ylabel)
+    handles = _signal_map_handles(walks, marked, faded, fade_above, fade_note)
+    if handles:
+        _figure_legend(fig, handles, ncol=len(handles))
+    head = title or "signal strength map"
+    if ap_label:
+        head = f"{head}: {ap_label}"
+    fig.suptitle(head, fontsize=_TITLE_SIZE + 1)
+    return fig
+
+
+def _grid_coords(grid_x, grid_y) -> tuple[np.ndarray, np.ndarray]:
+    """The grid's column (gx,) and row (gy,) coordinates as finite float arrays, 2+ each."""
     gx_ = np.asarray(grid_x, dtype=float).ravel()
     gy_ = np.asarray(grid_y, dtype=float).ravel()
     if gx_.size < 2 or gy_.size < 2:
@@ -89,7 +131,12 @@ def plot_signal_map(
         )
     if not (np.all(np.isfinite(gx_)) and np.all(np.isfinite(gy_))):
         raise FigureInputError("grid_x and grid_y must be finite")
-    shape = (gy_.size, gx_.size)
+    return gx_, gy_
+
+
+def _map_fields(mean, std, shape: tuple[int, int]):
+    """The mean (dBm) and std (dB, or None) maps as float arrays of ``shape`` (gy, gx), each
+    with at least one finite cell."""
     m = np.asarray(mean, dtype=float)
     if m.shape != shape:
         raise FigureInputError(
@@ -104,52 +151,43 @@ def plot_signal_map(
             raise FigureInputError(f"std must have shape {shape}, got {s.shape}")
         if not np.any(np.isfinite(s)):
             raise FigureInputError("std has no finite values")
-    if fade_above is not None:
-        if s is None:
-            raise FigureInputError("fade_above needs std")
-        if not np.isfinite(fade_above) or fade_above <= 0:
-            raise FigureInputError(f"fade_above must be a positive sd (dB), got {fade_above!r}")
-    path = _points("path_xy", path_xy, allow_none=True)
-    walks = None
-    if path is not None:
-        seg = _segment_ids(segment, path.shape[0])
-        keep = _finite_rows(path)
-        path, seg = path[keep], seg[keep]
-        if path.shape[0] == 0:
-            raise FigureInputError("path_xy has no finite rows")
-        walks = _walk_rows(seg)
-    elif segment is not None:
-        raise FigureInputError("segment needs path_xy")
+    return m, s
 
-    panels = [("predictive mean", m, "viridis", "RSSI (dBm)")]
-    if s is not None:
-        panels.append(("predictive std", s, "YlOrRd", "std (dB)"))
-    faded = None if fade_above is None else np.isfinite(s) & (s > fade_above)
-    marked = walks is not None and len(walks) <= _MAX_MARKED_WALKS
-    fig, axes = _new_figure(len(panels), width=4.6 * len(panels), height=4.4)
-    for ax, (name, field, cmap, clabel) in zip(axes, panels):
-        masked = np.ma.masked_invalid(field)
-        lo, hi = float(masked.min()), float(masked.max())
-        if hi - lo < 1e-9:  # a constant field: contourf needs a non-empty range
-            lo, hi = lo - 0.5, hi + 0.5
-        ticks = MaxNLocator(nbins=levels, steps=[1, 2, 2.5, 5, 10]).tick_values(lo, hi)
-        cs = ax.contourf(gx_, gy_, masked, levels=ticks, cmap=cmap, extend="neither")
-        cbar = _colorbar(fig, cs, ax, clabel)
-        if faded is not None and faded.any():
-            _fade(ax, gx_, gy_, faded)
-            if field is s:
-                cbar.ax.axhline(fade_above, color="black", lw=1.2)
-                cbar.ax.axhspan(fade_above, hi, facecolor="white", alpha=_FADE_ALPHA, lw=0)
-        if path is not None:
-            _draw_path(ax, path, _TRUTH_COLOR, "path", lw=1.2, halo=True, walks=walks,
-                       ends=marked)  # fmt: skip
-        ax.set_xlim(gx_.min(), gx_.max())
-        ax.set_ylim(gy_.min(), gy_.max())
-        ax.set_aspect("equal", adjustable="box")
-        ax.grid(False)
-        _labels(ax, name if len(panels) > 1 else None, xlabel, ylabel)
+
+def _walked_path(path_xy, segment):
+    """(the finite rows (m, 2) of ``path_xy``, each walk's row indices into them), or
+    (None, None) without a path."""
+    path = _points("path_xy", path_xy, allow_none=True)
+    if path is None:
+        if segment is not None:
+            raise FigureInputError("segment needs path_xy")
+        return None, None
+    seg = _segment_ids(segment, path.shape[0])
+    keep = _finite_rows(path)
+    path, seg = path[keep], seg[keep]
+    if path.shape[0] == 0:
+        raise FigureInputError("path_xy has no finite rows")
+    return path, _walk_rows(seg)
+
+
+def _draw_field(fig, ax, gx, gy, field: np.ndarray, cmap: str, clabel: str, levels: int):
+    """``field`` (gy, gx) as filled contours of about ``levels`` round levels (NaN cells
+    blank) with a colour bar labelled ``clabel``; returns (the colour bar, the top level's
+    value: the field's maximum, or half a unit above a constant field)."""
+    masked = np.ma.masked_invalid(field)
+    lo, hi = float(masked.min()), float(masked.max())
+    if hi - lo < 1e-9:  # a constant field: contourf needs a non-empty range
+        lo, hi = lo - 0.5, hi + 0.5
+    ticks = MaxNLocator(nbins=levels, steps=[1, 2, 2.5, 5, 10]).tick_values(lo, hi)
+    cs = ax.contourf(gx, gy, masked, levels=ticks, cmap=cmap, extend="neither")
+    return _colorbar(fig, cs, ax, clabel), hi
+
+
+def _signal_map_handles(walks, marked: bool, faded, fade_above, fade_note) -> list:
+    """The legend entries under a signal map: the walked path (``walks``: each walk's rows,
+    None without a path), its start and end markers when ``marked``, the faded cells."""
     handles = []
-    if path is not None:
+    if walks is not None:
         k = len(walks)
         handles.append(_line_handle("walked path" + (f" ({k} walks, one line each)" if k > 1
                                                     else ""), lw=1.2))  # fmt: skip
@@ -160,13 +198,7 @@ def plot_signal_map(
             f"\n({fade_note})" if fade_note else "")
         handles.append(Patch(facecolor="white", edgecolor="0.3", hatch=_FADE_HATCH, lw=0.6,
                              label=note))
-    if handles:
-        _figure_legend(fig, handles, ncol=len(handles))
-    head = title or "signal strength map"
-    if ap_label:
-        head = f"{head}: {ap_label}"
-    fig.suptitle(head, fontsize=_TITLE_SIZE + 1)
-    return fig
+    return handles
 
 
 def _fade(ax, gx: np.ndarray, gy: np.ndarray, faded: np.ndarray) -> None:
