@@ -122,74 +122,105 @@ def plot_aligned_trajectories(
         raise FigureInputError(
             f"errors/corners name methods without a trajectory: {sorted(map(str, unknown))}"
         )
-    scans = np.zeros(0, dtype=int) if corner_scans is None else np.asarray(corner_scans)
-    if scans.ndim != 1 or (scans.size and (not np.issubdtype(scans.dtype, np.integer)
-                                           or scans.min() < 0 or scans.max() >= len(truth))):
-        raise FigureInputError(f"corner_scans must be row indices in [0, {len(truth)}), "
-                               f"got {corner_scans!r}")
-    scans = scans.astype(int)  # an empty list arrives as float
-    prepared = []
-    for name, traj in trajectories.items():
-        traj = _points(f"trajectory {name!r}", traj)
-        if traj.shape != truth.shape:
-            raise FigureInputError(
-                f"trajectory {name!r} has shape {traj.shape}, truth has {truth.shape}"
-            )
-        keep = _finite_rows(truth, traj)
-        if not np.any(keep):
-            raise FigureInputError(f"trajectory {name!r} has no finite rows in common with truth")
-        marks = scans[keep[scans]]
-        prepared.append((str(name), truth[keep], traj[keep], errors.get(name), corners.get(name),
-                         truth[marks], traj[marks]))
+    scans = _corner_rows(corner_scans, len(truth))
+    prepared = [_method_panel_data(truth, name, traj, errors.get(name), corners.get(name), scans)
+                for name, traj in trajectories.items()]  # fmt: skip
     truth_ok = truth[_finite_rows(truth)]
     if truth_ok.shape[0] == 0:
         raise FigureInputError("truth has no finite rows")
 
     n = len(prepared) + 1
     fig, axes = _grid_figure(n)
-    for i, (ax, (name, t, traj, ate, corner, t_c, m_c)) in enumerate(zip(axes, prepared)):
-        _draw_path(ax, t, _TRUTH_COLOR, "ground truth", lw=1.0)
-        _draw_path(ax, traj, _method_color(i), name, lw=1.3)
-        for a, b in zip(t_c, m_c):
-            ax.plot([a[0], b[0]], [a[1], b[1]], "-", color="0.45", lw=0.7, zorder=5)
-        ax.plot(t_c[:, 0], t_c[:, 1], "D", color=_TRUTH_COLOR, ms=5, mec="white", mew=0.6, zorder=6)
-        ax.plot(m_c[:, 0], m_c[:, 1], "D", color=_method_color(i), ms=5, mec="black", mew=0.6,
-                zorder=6)
-        notes = []
-        if ate is not None and np.isfinite(ate):
-            notes.append(f"ATE {float(ate):.2f} m")
-        if corner is not None and np.isfinite(corner):
-            notes.append(f"corners {float(corner):.0f}° off")
-        title = name + ("\n" + ", ".join(notes) if notes else "")
-        _labels(ax, title, xlabel, ylabel)
+    for i, (ax, entry) in enumerate(zip(axes, prepared)):
+        _draw_method_panel(ax, i, entry, xlabel, ylabel)
     ax = axes[-1]
     _draw_path(ax, truth_ok, _TRUTH_COLOR, None, lw=1.3)
-    t_c = truth[scans[_finite_rows(truth)[scans]]]
-    ax.plot(t_c[:, 0], t_c[:, 1], "D", color=_TRUTH_COLOR, ms=5, mec="white", mew=0.6, zorder=6)
+    _draw_true_corners(ax, truth[scans[_finite_rows(truth)[scans]]])
     _labels(ax, "ground truth" + ("\n " if any(p[3] is not None for p in prepared) else ""),
             xlabel, ylabel)  # fmt: skip
-    # Same limits everywhere, so the panels compare at one scale.
-    allpts = np.vstack([truth_ok] + [p[2] for p in prepared])
-    lo, hi = allpts.min(axis=0), allpts.max(axis=0)
+    _one_scale(axes, np.vstack([truth_ok] + [p[2] for p in prepared]))
+    handles = _aligned_trajectory_handles(scans.size > 0)
+    wide = fig.get_figwidth() >= 3 * _PANEL_W  # room for one row of entries
+    _figure_legend(fig, handles, ncol=min(len(handles), 6 if wide else 3))
+    return fig
+
+
+def _corner_rows(corner_scans, n: int) -> np.ndarray:
+    """``corner_scans`` as an int array of row indices in [0, n) (empty for None)."""
+    scans = np.zeros(0, dtype=int) if corner_scans is None else np.asarray(corner_scans)
+    if scans.ndim != 1 or (scans.size and (not np.issubdtype(scans.dtype, np.integer)
+                                           or scans.min() < 0 or scans.max() >= n)):
+        raise FigureInputError(f"corner_scans must be row indices in [0, {n}), "
+                               f"got {corner_scans!r}")
+    return scans.astype(int)  # an empty list arrives as float
+
+
+def _method_panel_data(truth: np.ndarray, name, traj, ate, corner, scans: np.ndarray) -> tuple:
+    """One method's panel of :func:`plot_aligned_trajectories`: (name, truth (m, 2), its
+    trajectory (m, 2) over the rows finite in both, ATE (m) or None, corner error (degrees) or
+    None, the true corners (c, 2), the same scans of the trajectory (c, 2))."""
+    traj = _points(f"trajectory {name!r}", traj)
+    if traj.shape != truth.shape:
+        raise FigureInputError(
+            f"trajectory {name!r} has shape {traj.shape}, truth has {truth.shape}"
+        )
+    keep = _finite_rows(truth, traj)
+    if not np.any(keep):
+        raise FigureInputError(f"trajectory {name!r} has no finite rows in common with truth")
+    marks = scans[keep[scans]]
+    return (str(name), truth[keep], traj[keep], ate, corner, truth[marks], traj[marks])
+
+
+def _draw_true_corners(ax, t_c: np.ndarray) -> None:
+    """The true corners ``t_c`` (c, 2) as black diamonds."""
+    ax.plot(t_c[:, 0], t_c[:, 1], "D", color=_TRUTH_COLOR, ms=5, mec="white", mew=0.6, zorder=6)
+
+
+def _draw_method_panel(ax, i: int, entry: tuple, xlabel: str, ylabel: str) -> None:
+    """Method ``i``'s panel (``entry`` from :func:`_method_panel_data`): its trajectory over
+    the truth, its corner scans joined to the true corners, its errors in the title."""
+    name, t, traj, ate, corner, t_c, m_c = entry
+    _draw_path(ax, t, _TRUTH_COLOR, "ground truth", lw=1.0)
+    _draw_path(ax, traj, _method_color(i), name, lw=1.3)
+    for a, b in zip(t_c, m_c):
+        ax.plot([a[0], b[0]], [a[1], b[1]], "-", color="0.45", lw=0.7, zorder=5)
+    _draw_true_corners(ax, t_c)
+    ax.plot(m_c[:, 0], m_c[:, 1], "D", color=_method_color(i), ms=5, mec="black", mew=0.6,
+            zorder=6)
+    notes = []
+    if ate is not None and np.isfinite(ate):
+        notes.append(f"ATE {float(ate):.2f} m")
+    if corner is not None and np.isfinite(corner):
+        notes.append(f"corners {float(corner):.0f}° off")
+    title = name + ("\n" + ", ".join(notes) if notes else "")
+    _labels(ax, title, xlabel, ylabel)
+
+
+def _one_scale(axes, points: np.ndarray) -> None:
+    """The same limits on every panel, around all ``points`` (k, 2) with a 5 % margin, equal
+    aspect: the panels compare at one scale."""
+    lo, hi = points.min(axis=0), points.max(axis=0)
     pad = 0.05 * max(float(np.max(hi - lo)), 1e-9)
     for ax in axes:
         ax.set_xlim(lo[0] - pad, hi[0] + pad)
         ax.set_ylim(lo[1] - pad, hi[1] + pad)
         ax.set_aspect("equal", adjustable="box")
-    # One legend for all panels: what the lines and markers mean.
+
+
+def _aligned_trajectory_handles(with_corners: bool) -> list:
+    """One legend for all panels: what the lines and markers mean (the corner diamonds when
+    ``with_corners``)."""
     handles = [_line_handle("ground truth", lw=1.0),
                _line_handle("aligned map (panel colour)", color=_LINE_GREY, lw=1.3)]
     handles += _start_end_handles()
-    if scans.size:
+    if with_corners:
         diamond = {"ls": "none", "marker": "D", "ms": 6, "mew": 0.6}
         handles += [
             Line2D([], [], color=_TRUTH_COLOR, mec="white", label="true corners", **diamond),
             Line2D([], [], color=_LINE_GREY, mec="black",
                    label="the same scans on the map (joined to their corner)", **diamond),
         ]
-    wide = fig.get_figwidth() >= 3 * _PANEL_W  # room for one row of entries
-    _figure_legend(fig, handles, ncol=min(len(handles), 6 if wide else 3))
-    return fig
+    return handles
 
 
 def _grid_figure(n_panels: int):
