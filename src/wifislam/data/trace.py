@@ -100,110 +100,26 @@ class ScanTrace:
     floor: np.ndarray | None = None
 
     def __post_init__(self):
-        set_ = lambda k, v: object.__setattr__(self, k, v)  # noqa: E731  (frozen dataclass)
         where = f"trace '{self.name}'" + (f" ({self.source})" if self.source else "")
-        try:
-            rssi = np.array(self.rssi, dtype=np.float64)
-        except (TypeError, ValueError) as exc:
-            raise TraceValidationError(f"{where}: rssi is not numeric ({exc})") from None
-        if rssi.ndim != 2:
-            raise TraceValidationError(f"{where}: rssi must be 2-D (scans x APs), got shape {rssi.shape}")
+        rssi = _checked_rssi(self.rssi, where)
         n, p = rssi.shape
-        if n < MIN_SCANS:
-            raise TraceValidationError(f"{where}: {n} scans; at least {MIN_SCANS} are needed")
-        if p == 0:
-            raise TraceValidationError(f"{where}: no access point")
-        if np.isinf(rssi).any():
-            raise TraceValidationError(f"{where}: rssi contains infinite values")
-        if (rssi[~np.isnan(rssi)] >= 0).any():
-            i, j = np.argwhere(rssi >= 0)[0]
-            raise TraceValidationError(
-                f"{where}: RSSI must be negative dBm, scan {i} AP {j} has {rssi[i, j]:g}"
-            )
-        ap_ids = tuple(str(a) for a in self.ap_ids)
-        if len(ap_ids) != p:
-            raise TraceValidationError(f"{where}: {len(ap_ids)} AP ids for {p} rssi columns")
-        if len(set(ap_ids)) != p:
-            dup = sorted({a for a in ap_ids if ap_ids.count(a) > 1})
-            raise TraceValidationError(f"{where}: duplicate AP ids {dup[:5]}")
-        times = np.array(self.times, dtype=np.float64).reshape(-1)
-        if times.shape != (n,):
-            raise TraceValidationError(f"{where}: {times.shape[0]} times for {n} scans")
-        if not np.isfinite(times).all():
-            raise TraceValidationError(f"{where}: scan times must be finite")
-        segment = (
-            np.zeros(n, dtype=np.int64)
-            if self.segment is None
-            else np.asarray(self.segment, dtype=np.int64).reshape(-1)
-        )
-        if segment.shape != (n,):
-            raise TraceValidationError(f"{where}: segment must have one entry per scan")
-        for s in np.unique(segment):
-            t = times[segment == s]
-            if (np.diff(t) <= 0).any():
-                raise TraceValidationError(
-                    f"{where}: scan times must be strictly increasing within a walk (segment {s})"
-                )
+        ap_ids = _checked_ap_ids(self.ap_ids, p, where)
+        times = _checked_times(self.times, n, where)
+        segment = _checked_segment(self.segment, times, where)
         n_seg = int(segment.max()) + 1 if n else 0
-        names = tuple(str(s) for s in self.segment_names) or (
-            (self.name,) if n_seg == 1 else tuple(f"{self.name}[{k}]" for k in range(n_seg))
-        )
-        if len(names) < n_seg:
-            raise TraceValidationError(f"{where}: {len(names)} segment names for {n_seg} segments")
-        positions = interpolated = None
-        if self.positions is not None:
-            positions = np.array(self.positions, dtype=np.float64)
-            if positions.shape != (n, 2):
-                raise TraceValidationError(f"{where}: positions must be (n, 2), got {positions.shape}")
-            interpolated = (
-                np.zeros(n, dtype=bool)
-                if self.interpolated is None
-                else np.asarray(self.interpolated, dtype=bool).reshape(-1)
-            )
-            if interpolated.shape != (n,):
-                raise TraceValidationError(f"{where}: interpolated must have one flag per scan")
-        splits = {}
-        for key, idx in dict(self.splits).items():
-            idx = np.asarray(idx, dtype=np.int64).reshape(-1)
-            if idx.size and (idx.min() < 0 or idx.max() >= n):
-                raise TraceValidationError(f"{where}: split '{key}' indexes outside 0..{n - 1}")
-            splits[str(key)] = idx
-        labels = {str(k): str(v) for k, v in dict(self.split_labels).items()}
-        unknown = sorted(set(labels) - set(splits))
-        if unknown:
-            raise TraceValidationError(f"{where}: split_labels name no split: {unknown}")
-        inertial = tuple(self.inertial or ())
-        if inertial and len(inertial) != n_seg:
-            raise TraceValidationError(f"{where}: {len(inertial)} inertial entries for {n_seg} walks")
-        if any(s is not None and not isinstance(s, InertialStreams) for s in inertial):
-            raise TraceValidationError(f"{where}: inertial entries must be InertialStreams or None")
-        if inertial and all(s is None for s in inertial):
-            inertial = ()
-        floor = None
-        if self.floor is not None:
-            try:
-                floor = np.array(self.floor, dtype=np.float64).reshape(-1)
-            except (TypeError, ValueError) as exc:
-                raise TraceValidationError(f"{where}: floor is not numeric ({exc})") from None
-            if floor.shape != (n,):
-                raise TraceValidationError(f"{where}: {floor.shape[0]} floors for {n} scans")
-            known = floor[~np.isnan(floor)]
-            if not (np.isfinite(known).all() and (known == np.round(known)).all()):
-                raise TraceValidationError(f"{where}: floor must hold whole floor numbers or NaN")
+        names = _checked_segment_names(self.segment_names, self.name, n_seg, where)
+        positions, interpolated = _checked_truth(self.positions, self.interpolated, n, where)
+        splits, labels = _checked_splits(self.splits, self.split_labels, n, where)
+        inertial = _checked_inertial(self.inertial, n_seg, where)
+        floor = _checked_floor(self.floor, n, where)
         truth = (positions, interpolated) if positions is not None else ()
         for arr in (rssi, times, segment) + truth + ((floor,) if floor is not None else ()):
             arr.setflags(write=False)
-        set_("rssi", rssi)
-        set_("times", times)
-        set_("ap_ids", ap_ids)
-        set_("positions", positions)
-        set_("interpolated", interpolated)
-        set_("segment", segment)
-        set_("segment_names", names)
-        set_("splits", splits)
-        set_("split_labels", labels)
-        set_("inertial", inertial)
-        set_("floor", floor)
+        checked = dict(rssi=rssi, times=times, ap_ids=ap_ids, positions=positions,
+                       interpolated=interpolated, segment=segment, segment_names=names,
+                       splits=splits, split_labels=labels, inertial=inertial, floor=floor)
+        for key, value in checked.items():
+            object.__setattr__(self, key, value)  # (a frozen dataclass)
 
     # ------------------------------------------------------------------ basic facts
     @property
@@ -388,6 +304,150 @@ class ScanTrace:
                 if a in col:
                     rssi[:, j] = self.rssi[:, col[a]]
         return dataclasses.replace(self, rssi=rssi, ap_ids=ids)
+
+
+# ---------------------------------------------------------------------- validation of the fields
+# The checks of ScanTrace.__post_init__, in the order it runs them (the first failing one raises).
+# ``where`` names the trace in every message: "trace 'NAME' (SOURCE)".
+
+
+def _checked_rssi(values, where: str) -> np.ndarray:
+    """``rssi`` as an (n, p) float64 array (a copy) of at least :data:`MIN_SCANS` scans and one AP,
+    every reading a negative dBm or NaN (not heard)."""
+    try:
+        rssi = np.array(values, dtype=np.float64)
+    except (TypeError, ValueError) as exc:
+        raise TraceValidationError(f"{where}: rssi is not numeric ({exc})") from None
+    if rssi.ndim != 2:
+        raise TraceValidationError(f"{where}: rssi must be 2-D (scans x APs), got shape {rssi.shape}")
+    n, p = rssi.shape
+    if n < MIN_SCANS:
+        raise TraceValidationError(f"{where}: {n} scans; at least {MIN_SCANS} are needed")
+    if p == 0:
+        raise TraceValidationError(f"{where}: no access point")
+    if np.isinf(rssi).any():
+        raise TraceValidationError(f"{where}: rssi contains infinite values")
+    if (rssi[~np.isnan(rssi)] >= 0).any():
+        i, j = np.argwhere(rssi >= 0)[0]
+        raise TraceValidationError(
+            f"{where}: RSSI must be negative dBm, scan {i} AP {j} has {rssi[i, j]:g}"
+        )
+    return rssi
+
+
+def _checked_ap_ids(ap_ids, p: int, where: str) -> tuple:
+    """``ap_ids`` as a tuple of ``p`` distinct strings (one per rssi column)."""
+    ap_ids = tuple(str(a) for a in ap_ids)
+    if len(ap_ids) != p:
+        raise TraceValidationError(f"{where}: {len(ap_ids)} AP ids for {p} rssi columns")
+    if len(set(ap_ids)) != p:
+        dup = sorted({a for a in ap_ids if ap_ids.count(a) > 1})
+        raise TraceValidationError(f"{where}: duplicate AP ids {dup[:5]}")
+    return ap_ids
+
+
+def _checked_times(values, n: int, where: str) -> np.ndarray:
+    """``times`` as (n,) finite float64 seconds (a copy, flattened)."""
+    times = np.array(values, dtype=np.float64).reshape(-1)
+    if times.shape != (n,):
+        raise TraceValidationError(f"{where}: {times.shape[0]} times for {n} scans")
+    if not np.isfinite(times).all():
+        raise TraceValidationError(f"{where}: scan times must be finite")
+    return times
+
+
+def _checked_segment(values, times: np.ndarray, where: str) -> np.ndarray:
+    """``segment`` as (n,) int64 walk indices (None: all zeros), the ``times`` (n,) strictly
+    increasing within each walk."""
+    n = times.shape[0]
+    segment = (
+        np.zeros(n, dtype=np.int64)
+        if values is None
+        else np.asarray(values, dtype=np.int64).reshape(-1)
+    )
+    if segment.shape != (n,):
+        raise TraceValidationError(f"{where}: segment must have one entry per scan")
+    for s in np.unique(segment):
+        t = times[segment == s]
+        if (np.diff(t) <= 0).any():
+            raise TraceValidationError(
+                f"{where}: scan times must be strictly increasing within a walk (segment {s})"
+            )
+    return segment
+
+
+def _checked_segment_names(values, name: str, n_seg: int, where: str) -> tuple:
+    """``segment_names`` as a tuple of strings, at least one per segment; when none are given,
+    the trace's ``name`` for a single walk, else ``name[k]`` for walk ``k``."""
+    names = tuple(str(s) for s in values) or (
+        (name,) if n_seg == 1 else tuple(f"{name}[{k}]" for k in range(n_seg))
+    )
+    if len(names) < n_seg:
+        raise TraceValidationError(f"{where}: {len(names)} segment names for {n_seg} segments")
+    return names
+
+
+def _checked_truth(positions, interpolated, n: int, where: str):
+    """``(positions, interpolated)``: (n, 2) float64 metres (a copy) and (n,) bool flags (None:
+    all False), or ``(None, None)`` without positions (any ``interpolated`` is then dropped)."""
+    if positions is None:
+        return None, None
+    positions = np.array(positions, dtype=np.float64)
+    if positions.shape != (n, 2):
+        raise TraceValidationError(f"{where}: positions must be (n, 2), got {positions.shape}")
+    interpolated = (
+        np.zeros(n, dtype=bool)
+        if interpolated is None
+        else np.asarray(interpolated, dtype=bool).reshape(-1)
+    )
+    if interpolated.shape != (n,):
+        raise TraceValidationError(f"{where}: interpolated must have one flag per scan")
+    return positions, interpolated
+
+
+def _checked_splits(splits, split_labels, n: int, where: str) -> tuple[dict, dict]:
+    """``(splits, labels)``: ``{str: (k,) int64 indices within 0..n-1}`` and ``{str: str}``, every
+    label naming a split."""
+    checked = {}
+    for key, idx in dict(splits).items():
+        idx = np.asarray(idx, dtype=np.int64).reshape(-1)
+        if idx.size and (idx.min() < 0 or idx.max() >= n):
+            raise TraceValidationError(f"{where}: split '{key}' indexes outside 0..{n - 1}")
+        checked[str(key)] = idx
+    labels = {str(k): str(v) for k, v in dict(split_labels).items()}
+    unknown = sorted(set(labels) - set(checked))
+    if unknown:
+        raise TraceValidationError(f"{where}: split_labels name no split: {unknown}")
+    return checked, labels
+
+
+def _checked_inertial(inertial, n_seg: int, where: str) -> tuple:
+    """``inertial`` as a tuple of one :class:`InertialStreams` or None per walk, or ``()`` when
+    none is given or every entry is None."""
+    inertial = tuple(inertial or ())
+    if inertial and len(inertial) != n_seg:
+        raise TraceValidationError(f"{where}: {len(inertial)} inertial entries for {n_seg} walks")
+    if any(s is not None and not isinstance(s, InertialStreams) for s in inertial):
+        raise TraceValidationError(f"{where}: inertial entries must be InertialStreams or None")
+    if inertial and all(s is None for s in inertial):
+        inertial = ()
+    return inertial
+
+
+def _checked_floor(values, n: int, where: str) -> np.ndarray | None:
+    """``floor`` as (n,) float64 whole floor numbers or NaN (a copy, flattened), or None."""
+    if values is None:
+        return None
+    try:
+        floor = np.array(values, dtype=np.float64).reshape(-1)
+    except (TypeError, ValueError) as exc:
+        raise TraceValidationError(f"{where}: floor is not numeric ({exc})") from None
+    if floor.shape != (n,):
+        raise TraceValidationError(f"{where}: {floor.shape[0]} floors for {n} scans")
+    known = floor[~np.isnan(floor)]
+    if not (np.isfinite(known).all() and (known == np.round(known)).all()):
+        raise TraceValidationError(f"{where}: floor must hold whole floor numbers or NaN")
+    return floor
 
 
 def concatenate(traces: Sequence[ScanTrace], name: str | None = None) -> ScanTrace:
