@@ -259,6 +259,32 @@ def read(path, origin=None, scan_gap_s: float = 0.5, floor: int | None = None,
     """
     if not scan_gap_s > 0:
         raise DataFormatError(f"scan_gap_s must be positive, got {scan_gap_s!r}", path=path)
+    wifi, posi, streams, app = _parse_lines(path, inertial)
+    table = _scans(path, wifi, scan_gap_s)
+    times = table.times
+    check_times(path, times, table.lines, "AppTimestamp")
+    landmarks = _landmarks(posi)
+    check_times(path, landmarks.times, landmarks.lines, "AppTimestamp")
+    truth = _ground_truth(path, times, landmarks, origin, floor, trim)
+    if truth.keep is not None:
+        times, truth = _keep_scans(path, table, times, truth, floor, landmarks)
+    streams_out = _inertial_streams(path, streams, app) if streams else None
+    if truth.keep is not None and streams_out is not None:
+        streams_out = streams_out.between(times[0], times[-1])
+    return build_trace(path, NAME, display_name(path), table.rssi, times, table.ap_ids,
+                       positions=truth.positions, interpolated=truth.interpolated,
+                       inertial=streams_out, floor=truth.floor)
+
+
+def _parse_lines(path, inertial: bool):
+    """One pass over the file: ``(wifi, posi, streams, app)``.
+
+    ``wifi``: one ``(AppTimestamp s, line number, bssid, rss text)`` per WIFI line, in file order;
+    ``posi``: one :func:`_posi` row per POSI line; with ``inertial``, ``streams`` holds one
+    :class:`StreamCollector` per type of :data:`_INERTIAL` (samples on the sensor clock) and
+    ``app`` the ``AppTimestamp`` texts of its samples, else both are ``{}``. A line that is not
+    ``TYPE;...``, or a WIFI or inertial line of the wrong field count, is an error naming its line.
+    """
     app: dict[str, list[str]] = {}
     streams: dict[str, StreamCollector] = {}
     if inertial:
@@ -276,70 +302,96 @@ def read(path, origin=None, scan_gap_s: float = 0.5, floor: int | None = None,
         kind = line[:4]
         stream = streams.get(kind)
         if stream is not None:
-            fields = _fields_of(line)
-            if len(fields) != _INERTIAL[kind][2]:
-                article = "an" if kind[0] in "AEIOU" else "a"
-                raise Where(path, number).error(
-                    f"{article} {kind} line has {_INERTIAL[kind][2]} fields ({_LAYOUT[kind]}), "
-                    f"found {len(fields)}")
-            stream.add(fields[2], fields[3:6] if kind != "AHRS" else fields[6:9], number)
-            app[kind].append(fields[1])
+            _add_sample(stream, app[kind], kind, _fields_of(line), path, number)
         elif kind == "WIFI":
-            fields = _fields_of(line)
-            where = Where(path, number)
-            if len(fields) < 7:
-                raise where.error("a WIFI line has 7 fields (WIFI;AppTimestamp;SensorTimestamp;"
-                                  f"ssid;bssid;frequency;rss), found {len(fields)}")
-            bssid = fields[-3].strip()
-            if not bssid:
-                raise where.error("empty BSSID", field="bssid")
-            wifi.append((parse_time(fields[1], where, "AppTimestamp"), number, bssid,
-                         fields[-1]))
+            wifi.append(_wifi(_fields_of(line), Where(path, number)))
         elif kind == "POSI":
             posi.append(_posi(_fields_of(line), Where(path, number)))
-    table = _scans(path, wifi, scan_gap_s)
-    times = table.times
-    check_times(path, times, table.lines, "AppTimestamp")
-    landmarks = _landmarks(posi)
-    check_times(path, landmarks.times, landmarks.lines, "AppTimestamp")
-    positions = interpolated = scan_floor = None
+    return wifi, posi, streams, app
+
+
+def _add_sample(stream: StreamCollector, app: list[str], kind: str, fields: list[str], path,
+                number: int) -> None:
+    """Add one ACCE/GYRO/MAGN/AHRS line's ``fields`` to its ``stream`` (the SensorTimestamp and
+    the three values: x, y, z or the AHRS q2, q3, q4) and its AppTimestamp text to ``app``."""
+    if len(fields) != _INERTIAL[kind][2]:
+        article = "an" if kind[0] in "AEIOU" else "a"
+        raise Where(path, number).error(
+            f"{article} {kind} line has {_INERTIAL[kind][2]} fields ({_LAYOUT[kind]}), "
+            f"found {len(fields)}")
+    stream.add(fields[2], fields[3:6] if kind != "AHRS" else fields[6:9], number)
+    app.append(fields[1])
+
+
+def _wifi(fields: list[str], where: Where) -> tuple[float, int, str, str]:
+    """A WIFI line's ``(AppTimestamp s, line number, bssid, rss text)``; the BSSID and the RSS
+    are counted from the end of the line (an SSID may hold ``;``)."""
+    if len(fields) < 7:
+        raise where.error("a WIFI line has 7 fields (WIFI;AppTimestamp;SensorTimestamp;"
+                          f"ssid;bssid;frequency;rss), found {len(fields)}")
+    bssid = fields[-3].strip()
+    if not bssid:
+        raise where.error("empty BSSID", field="bssid")
+    return (parse_time(fields[1], where, "AppTimestamp"), where.line, bssid, fields[-1])
+
+
+class _Truth(NamedTuple):
+    """The ground truth at the scans: ``positions`` (n, 2) metres, ``interpolated`` (n,) bool and
+    ``floor`` (n,) float64 (all None without landmarks), and ``keep``: the (n,) bool mask of the
+    scans that ``floor=`` / ``trim=True`` keep, or None to keep them all."""
+
+    positions: np.ndarray | None
+    interpolated: np.ndarray | None
+    floor: np.ndarray | None
+    keep: np.ndarray | None
+
+
+def _ground_truth(path, times: np.ndarray, landmarks: Landmarks, origin, floor: int | None,
+                  trim: bool) -> _Truth:
+    """The positions, flags and floors at the scan ``times`` (n,) from the ``landmarks`` (module
+    docstring: Ground truth, Floors) and the scans that ``floor`` and ``trim`` keep; warns when
+    the landmarks are on several floors."""
+    if not landmarks.times.size:
+        if floor is not None or trim:
+            raise DataFormatError(f"{'floor=' if floor is not None else 'trim=True'} needs "
+                                  "landmarks (POSI lines), and this file has none", path=path)
+        return _Truth(None, None, None, None)
+    xy = project(landmarks.lat, landmarks.lon, _resolve_origin(origin, landmarks, path))
+    positions, interpolated, floor_of = _interpolate(times, landmarks, xy)
+    scan_floor = np.where(floor_of == _NO_FLOOR, np.nan, floor_of.astype(np.float64))
+    scan_floor[times < landmarks.times[0]] = landmarks.floor[0]
+    scan_floor[times > landmarks.times[-1]] = landmarks.floor[-1]
+    floors = sorted(set(landmarks.floor.tolist()))
+    if len(floors) > 1:
+        warnings.warn(f"{path}: the landmarks are on {len(floors)} floors "
+                      f"({', '.join(map(str, floors))}); positions between landmarks of two "
+                      "floors are NaN; floor=F keeps the scans of one floor", stacklevel=4)
     keep = None
-    if landmarks.times.size:
-        xy = project(landmarks.lat, landmarks.lon, _resolve_origin(origin, landmarks, path))
-        positions, interpolated, floor_of = _interpolate(times, landmarks, xy)
-        scan_floor = np.where(floor_of == _NO_FLOOR, np.nan, floor_of.astype(np.float64))
-        scan_floor[times < landmarks.times[0]] = landmarks.floor[0]
-        scan_floor[times > landmarks.times[-1]] = landmarks.floor[-1]
-        floors = sorted(set(landmarks.floor.tolist()))
-        if len(floors) > 1:
-            warnings.warn(f"{path}: the landmarks are on {len(floors)} floors "
-                          f"({', '.join(map(str, floors))}); positions between landmarks of two "
-                          "floors are NaN; floor=F keeps the scans of one floor", stacklevel=3)
-        if floor is not None:
-            keep = floor_of == int(floor)
-        if trim:
-            known = np.isfinite(positions).all(axis=1)
-            keep = known if keep is None else keep & known
-    elif floor is not None or trim:
-        raise DataFormatError(f"{'floor=' if floor is not None else 'trim=True'} needs landmarks "
-                              "(POSI lines), and this file has none", path=path)
-    if keep is not None:
-        if not keep.any():
-            what = (f"between landmarks of floor {floor}" if floor is not None
-                    else "with a position")
-            floors = ", ".join(map(str, sorted(set(landmarks.floor.tolist()))))
-            raise DataFormatError(f"no scan {what} (floors: {floors})", path=path)
-        table.rssi, times = table.rssi[keep], times[keep]
-        positions, interpolated, scan_floor = positions[keep], interpolated[keep], scan_floor[keep]
-        heard = ~np.isnan(table.rssi).all(axis=0)
-        table.rssi = table.rssi[:, heard]
-        table.ap_ids = [a for a, h in zip(table.ap_ids, heard) if h]
-    streams_out = _inertial_streams(path, streams, app) if streams else None
-    if keep is not None and streams_out is not None:
-        streams_out = streams_out.between(times[0], times[-1])
-    return build_trace(path, NAME, display_name(path), table.rssi, times, table.ap_ids,
-                       positions=positions, interpolated=interpolated, inertial=streams_out,
-                       floor=scan_floor)
+    if floor is not None:
+        keep = floor_of == int(floor)
+    if trim:
+        known = np.isfinite(positions).all(axis=1)
+        keep = known if keep is None else keep & known
+    return _Truth(positions, interpolated, scan_floor, keep)
+
+
+def _keep_scans(path, table, times: np.ndarray, truth: _Truth, floor: int | None,
+                landmarks: Landmarks) -> tuple[np.ndarray, _Truth]:
+    """The scans of ``truth.keep`` only: ``table``'s readings (in place, dropping the APs no kept
+    scan heard), and the kept ``times`` and ``truth``; an error when no scan is kept."""
+    keep = truth.keep
+    if not keep.any():
+        what = (f"between landmarks of floor {floor}" if floor is not None
+                else "with a position")
+        floors = ", ".join(map(str, sorted(set(landmarks.floor.tolist()))))
+        raise DataFormatError(f"no scan {what} (floors: {floors})", path=path)
+    table.rssi = table.rssi[keep]
+    heard = ~np.isnan(table.rssi).all(axis=0)
+    table.rssi = table.rssi[:, heard]
+    table.ap_ids = [a for a, h in zip(table.ap_ids, heard) if h]
+    return times[keep], truth._replace(positions=truth.positions[keep],
+                                       interpolated=truth.interpolated[keep],
+                                       floor=truth.floor[keep])
 
 
 def _scans(path, wifi: list[tuple], gap: float):
