@@ -97,6 +97,7 @@ WiFi reading or position); the draws of a walk are made in a fixed order.
 from __future__ import annotations
 
 import math
+from typing import NamedTuple
 
 import numpy as np
 from scipy import ndimage, signal
@@ -275,26 +276,27 @@ def _uniform(rng: np.random.Generator, value, log: bool = False) -> float:
 # ----------------------------------------------------------------------------- one walk
 
 
-def _inertial(path: _WalkPath, field: _MagneticField, rng: np.random.Generator, rate_hz: float,
-              params: dict) -> tuple[InertialStreams, dict]:
-    """The inertial streams of one walk and the truth they were made from (for tests).
+class _Walker(NamedTuple):
+    """The per-walk constants of :func:`_draw_walker`: ``step_length`` (``L_w``, m),
+    ``weinberg_k`` (``K_w``), ``heading_offset`` (rad), ``gyro_bias`` (3,) rad/s and
+    ``accel_bias`` (3,) m/s^2 (phone axes), ``upright`` (the starting pose), ``step_phase0``
+    (the phase of the first step at the start, 0..1), ``foot`` (+-1: the side of the first
+    sway) and ``sway_phase`` (3,) rad (yaw, pitch, roll sway)."""
 
-    The truth: ``step_times`` (ends of the steps), ``step_lengths``, ``heading_offset`` (rad),
-    ``gyro_bias`` (rad/s, phone axes, at the start), ``weinberg_k``, ``step_length`` (``L_w``),
-    ``heading`` (the direction of travel, rad, at the sample times) and ``xy`` (the smoothed path).
-    """
-    p = params
-    dt = 1.0 / rate_hz
-    t_first, t_last = float(path.times[0]), float(path.times[-1])
-    n = int(math.floor((t_last - t_first) * rate_hz + 1e-9)) + 1
-    if n > 1 and t_first + (n - 1) / rate_hz > t_last:
-        n -= 1  # no sample after the last scan
-    pad = int(math.ceil(_PAD_S * rate_hz))
-    tp = t_first + np.arange(-pad, n + pad) / rate_hz
-    m = tp.size
-    inner = slice(pad, pad + n)
+    step_length: float
+    weinberg_k: float
+    heading_offset: float
+    gyro_bias: np.ndarray
+    accel_bias: np.ndarray
+    upright: bool
+    step_phase0: float
+    foot: float
+    sway_phase: np.ndarray
 
-    # --- per-walk constants (a fixed order of draws)
+
+def _draw_walker(rng: np.random.Generator, p: dict) -> _Walker:
+    """The walk's constants, drawn from ``rng`` in a fixed order (module docstring: Steps,
+    Accelerometer, Gyroscope, Orientation)."""
     step_length = p["step_length"] * max(1.0 + p["step_length_sd"] * rng.standard_normal(), 0.3)
     k_w = (p["weinberg_k"] * step_length / p["step_length"]
            * max(1.0 + p["weinberg_k_sd"] * rng.standard_normal(), 0.3))
@@ -306,15 +308,43 @@ def _inertial(path: _WalkPath, field: _MagneticField, rng: np.random.Generator, 
     step_phase0 = rng.uniform()
     foot = rng.choice([-1.0, 1.0])
     sway_phase = rng.uniform(0.0, 2 * np.pi, 3)
+    return _Walker(step_length, k_w, offset, bias0, accel_bias, upright, step_phase0, foot,
+                   sway_phase)
 
-    # --- the smoothed path
+
+def _sample_grid(path: _WalkPath, rate_hz: float) -> tuple[np.ndarray, slice, int]:
+    """``(tp, inner, pad)``: the (m,) sample times (s, the scans' clock) at ``rate_hz`` from
+    :data:`_PAD_S` before the first scan to as long after the last, ``tp[inner]`` the samples
+    from the first scan to the last (none after it) and ``pad`` the samples before them."""
+    t_first, t_last = float(path.times[0]), float(path.times[-1])
+    n = int(math.floor((t_last - t_first) * rate_hz + 1e-9)) + 1
+    if n > 1 and t_first + (n - 1) / rate_hz > t_last:
+        n -= 1  # no sample after the last scan
+    pad = int(math.ceil(_PAD_S * rate_hz))
+    tp = t_first + np.arange(-pad, n + pad) / rate_hz
+    return tp, slice(pad, pad + n), pad
+
+
+def _smoothed_path(path: _WalkPath, tp: np.ndarray, rate_hz: float, turn_s: float):
+    """``(arc, xy, acc_h, theta)`` at the (m,) times ``tp``: the arc length (m,) m, the path
+    (m, 2) m smoothed with a Gaussian of ``turn_s`` seconds, its horizontal acceleration (m, 2)
+    m/s^2 and the direction of travel (m,) rad (unwrapped)."""
+    dt = 1.0 / rate_hz
     arc = path.arc_at(tp)
-    xy = ndimage.gaussian_filter1d(path.xy(arc), p["turn_s"] * rate_hz, axis=0, mode="nearest")
+    xy = ndimage.gaussian_filter1d(path.xy(arc), turn_s * rate_hz, axis=0, mode="nearest")
     vel = np.gradient(xy, dt, axis=0)
     acc_h = np.gradient(vel, dt, axis=0)
     theta = np.unwrap(np.arctan2(vel[:, 1], vel[:, 0]))
+    return arc, xy, acc_h, theta
 
-    # --- steps along the arc length: L = L_w sqrt(v / step_speed) (1 + step_sd eps)
+
+def _step_bounds(path: _WalkPath, arc: np.ndarray, walker: _Walker, rng: np.random.Generator,
+                 p: dict) -> tuple[np.ndarray, np.ndarray]:
+    """``(bounds, eta)``: the arc lengths (k + 1,) m of the heel strikes over ``arc`` (step ``i``
+    from ``bounds[i]`` to ``bounds[i + 1]``, ``L = L_w sqrt(v / step_speed) (1 + step_sd eps)``
+    at the walk's speed ``v`` there) and the per-step amplitude scatter draws ``eta`` (at least
+    k,), N(0, 1) clipped to +-3; the first step starts ``step_phase0`` of a step before ``arc[0]``."""
+    step_length = walker.step_length
     arc0, arc1 = float(arc[0]), float(arc[-1])
     v_min = float(np.min(np.diff(path.arc) / np.diff(path.times)))
     l_min = 0.5 * step_length * math.sqrt(v_min / p["step_speed"])
@@ -323,7 +353,7 @@ def _inertial(path: _WalkPath, field: _MagneticField, rng: np.random.Generator, 
     eta = np.clip(rng.standard_normal(n_max), -3.0, 3.0)
     knots_s, knots_t = path.arc, path.times
     speeds = np.diff(knots_s) / np.diff(knots_t)
-    s = arc0 - step_phase0 * step_length * math.sqrt(speeds[0] / p["step_speed"])
+    s = arc0 - walker.step_phase0 * step_length * math.sqrt(speeds[0] / p["step_speed"])
     bounds = [s]
     k = 0
     while s <= arc1 and k < n_max:
@@ -332,12 +362,18 @@ def _inertial(path: _WalkPath, field: _MagneticField, rng: np.random.Generator, 
         s += length
         bounds.append(s)
         k += 1
-    bounds = np.asarray(bounds)
-    t_bounds = path.time_at(bounds)  # heel strikes; step i runs from t_bounds[i] to t_bounds[i + 1]
-    lengths = np.diff(bounds)
+    return np.asarray(bounds), eta
+
+
+def _step_accelerations(tp: np.ndarray, t_bounds: np.ndarray, lengths: np.ndarray,
+                        eta: np.ndarray, walker: _Walker, p: dict):
+    """``(phi, a_vert, a_fwd, a_lat)`` at the (m,) times ``tp``: the step phase (m,) (step ``i``
+    from ``i`` at heel strike ``t_bounds[i]`` to ``i + 1``) and the step's vertical, forward and
+    lateral accelerations (m,) m/s^2, whose amplitude gives each step of ``lengths`` (k,) m its
+    Weinberg bounce (module docstring: Accelerometer)."""
     rate = 1.0 / np.diff(t_bounds)
     cadence = (np.diff(t_bounds) / REFERENCE_INTERVAL_S) ** CADENCE_EXPONENT
-    pp = (lengths / (k_w * cadence)) ** 4 * np.exp(p["amplitude_sd"] * eta[: lengths.size])
+    pp = (lengths / (walker.weinberg_k * cadence)) ** 4 * np.exp(p["amplitude_sd"] * eta[: lengths.size])
     amp = pp / _filtered_pp(rate)  # the step's waveform amplitude, at its ending heel strike
     amp_t = np.interp(tp, t_bounds[1:], amp)
     phi = np.interp(tp, t_bounds, np.arange(t_bounds.size, dtype=np.float64))
@@ -348,26 +384,42 @@ def _inertial(path: _WalkPath, field: _MagneticField, rng: np.random.Generator, 
                                                                                    * _HEEL_TAU))
     a_vert = amp_t * (np.cos(2 * np.pi * phi) + _HARMONIC * np.cos(4 * np.pi * phi)) + heel
     a_fwd = _SURGE * amp_t * np.sin(2 * np.pi * phi)
-    a_lat = foot * _SWAY * amp_t * np.sin(np.pi * phi)
+    a_lat = walker.foot * _SWAY * amp_t * np.sin(np.pi * phi)
+    return phi, a_vert, a_fwd, a_lat
 
-    # --- the phone's attitude: pose (pitch), wobble, misalignment, sway
+
+def _attitude(rng: np.random.Generator, tp: np.ndarray, phi: np.ndarray, theta: np.ndarray,
+              walker: _Walker, rate_hz: float, p: dict):
+    """``(psi, pitch, roll, q_true)``: the phone's true yaw, pitch and roll (m,) rad at the times
+    ``tp`` (pose, wobble, misalignment against the direction of travel ``theta`` and the sway of
+    the step phase ``phi``) and its attitude ``R_F = Rz(psi) Rx(pitch) Ry(roll)`` as (m, 4)
+    quaternions, phone -> floor frame (module docstring: Attitude)."""
+    m = tp.size
     duration = tp[-1] - tp[0]
     n_switch = int(math.ceil(3 * duration / max(p["pose_dwell_s"], 1e-9))) + 3
     switches = tp[0] + np.cumsum(rng.exponential(p["pose_dwell_s"], n_switch))
-    state = (np.searchsorted(switches, tp, side="right") + int(upright)) % 2
+    state = (np.searchsorted(switches, tp, side="right") + int(walker.upright)) % 2
     state = ndimage.gaussian_filter1d(state.astype(np.float64), 0.4 * rate_hz, mode="nearest")
     pitch = (p["flat_pitch_deg"] + (p["upright_pitch_deg"] - p["flat_pitch_deg"]) * state) * _DEG
     pitch = pitch + p["attitude_wobble_deg"] * _DEG * _smooth_noise(rng, m, 5.0 * rate_hz)
     roll = p["attitude_wobble_deg"] * _DEG * _smooth_noise(rng, m, 5.0 * rate_hz)
     misalign = p["yaw_misalignment_deg"] * _DEG * _smooth_noise(rng, m, 20.0 * rate_hz)
     sway = p["sway_deg"] * _DEG
+    sway_phase = walker.sway_phase
     yaw_sway = sway * np.sin(np.pi * phi + sway_phase[0])
     pitch = pitch + 0.5 * sway * np.sin(2 * np.pi * phi + sway_phase[1])
     roll = roll + (2.0 / 3.0) * sway * np.sin(np.pi * phi + sway_phase[2])
     psi = theta + misalign + yaw_sway - np.pi / 2  # the phone's yaw: its y axis points ahead
     q_true = _q_mul(_q_mul(_q_axis(psi, 2), _q_axis(pitch, 0)), _q_axis(roll, 1))
+    return psi, pitch, roll, q_true
 
-    # --- gyroscope: body rate of Rz(psi) Rx(pitch) Ry(roll), bias, noise
+
+def _gyroscope(rng: np.random.Generator, psi: np.ndarray, pitch: np.ndarray, roll: np.ndarray,
+               walker: _Walker, pad: int, rate_hz: float, p: dict) -> np.ndarray:
+    """(m, 3) rad/s, phone axes: the body rate of ``Rz(psi) Rx(pitch) Ry(roll)`` (m,) rad plus
+    the walker's bias (at sample ``pad``, the first scan), its random walk and white noise."""
+    dt = 1.0 / rate_hz
+    m = psi.size
     zeros = np.zeros(m)
     d_psi, d_pitch, d_roll = (np.gradient(a, dt) for a in (psi, pitch, roll))
     omega = (_rot_y(roll, _rot_x(pitch, np.stack([zeros, zeros, d_psi], axis=1)))
@@ -377,37 +429,81 @@ def _inertial(path: _WalkPath, field: _MagneticField, rng: np.random.Generator, 
                                                                    * math.sqrt(dt))
     bias_walk -= bias_walk[pad]
     gyro_sd = p["gyro_noise_density_dps"] * _DEG * math.sqrt(rate_hz / 2.0)
-    gyro = omega + bias0 + bias_walk + gyro_sd * rng.standard_normal((m, 3))
+    return omega + walker.gyro_bias + bias_walk + gyro_sd * rng.standard_normal((m, 3))
 
-    # --- accelerometer: R_F^T (a + g z), bias, noise
+
+def _accelerometer(rng: np.random.Generator, q_true: np.ndarray, theta: np.ndarray,
+                   acc_h: np.ndarray, steps, walker: _Walker, rate_hz: float,
+                   p: dict) -> np.ndarray:
+    """(m, 3) m/s^2, phone axes: ``R_F^T (a + g z)`` for the attitude ``q_true`` (m, 4), with
+    ``a`` the path's acceleration ``acc_h`` (m, 2), the ``steps``' ``(a_vert, a_fwd, a_lat)``
+    (m,) each, forward along ``theta`` (m,) rad, and the motion noise; plus bias and white noise."""
+    a_vert, a_fwd, a_lat = steps
+    m = theta.size
     c, sn = np.cos(theta), np.sin(theta)
     motion = p["motion_noise"] * _band_noise(rng, (m, 3), rate_hz, 0.3, 5.0)
     a_world = np.stack([acc_h[:, 0] + a_fwd * c - a_lat * sn, acc_h[:, 1] + a_fwd * sn + a_lat * c,
                         a_vert + GRAVITY], axis=1) + motion
     accel_sd = p["accel_noise_density"] * math.sqrt(rate_hz / 2.0)
-    accel = _rotate(q_true, a_world, inverse=True) + accel_bias + accel_sd * rng.standard_normal((m, 3))
+    return (_rotate(q_true, a_world, inverse=True) + walker.accel_bias
+            + accel_sd * rng.standard_normal((m, 3)))
 
-    # --- orientation: Rtilt Rz(delta + d + noise) R_F
+
+def _orientation(rng: np.random.Generator, field: _MagneticField, xy: np.ndarray,
+                 q_true: np.ndarray, walker: _Walker, rate_hz: float, p: dict) -> np.ndarray:
+    """(m, 4) unit quaternions (w >= 0), phone -> magnetic east-north-up: ``Rtilt Rz(delta + d +
+    noise) R_F`` for the attitude ``q_true`` (m, 4), the walker's offset ``delta`` and the lagged
+    disturbance ``d`` of ``field`` along the path ``xy`` (m, 2) m (module docstring: Orientation)."""
+    dt = 1.0 / rate_hz
+    m = xy.shape[0]
     d = p["magnetic_disturbance_deg"] * _DEG * field(xy, p["magnetic_length_m"])
     lag = max(p["orientation_lag_s"], 0.0)
     if lag > 0:
         alpha = 1.0 - math.exp(-dt / lag)
         d = signal.lfilter([alpha], [1.0, alpha - 1.0], d, zi=[(1.0 - alpha) * d[0]])[0]
-    yaw_err = offset + d + p["orientation_noise_deg"] * _DEG * rng.standard_normal(m)
+    yaw_err = walker.heading_offset + d + p["orientation_noise_deg"] * _DEG * rng.standard_normal(m)
     tilt = p["tilt_noise_deg"] * _DEG * np.stack([_smooth_noise(rng, m, 2.0 * rate_hz)
                                                   for _ in range(2)], axis=1)
     q_err = _q_mul(_q_mul(_q_axis(tilt[:, 0], 0), _q_axis(tilt[:, 1], 1)), _q_axis(yaw_err, 2))
     q_rep = _q_mul(q_err, q_true)
     q_rep /= np.linalg.norm(q_rep, axis=1, keepdims=True)
     q_rep *= np.where(q_rep[:, :1] < 0, -1.0, 1.0)  # w >= 0, like Android's rotation vector
+    return q_rep
 
-    # --- magnetometer: Earth's field in the reported frame, seen in the phone frame
-    magnet = None
+
+def _magnetometer(rng: np.random.Generator, q_rep: np.ndarray, p: dict) -> np.ndarray | None:
+    """(m, 3) uT, phone axes: Earth's field in the reported frame ``q_rep`` (m, 4) plus white
+    noise; None when ``p["magnet"]`` is off (the noise is drawn either way)."""
+    m = q_rep.shape[0]
     mag_noise = rng.standard_normal((m, 3))
-    if p["magnet"]:
-        inc = p["inclination_deg"] * _DEG
-        b_world = np.broadcast_to(p["field_ut"] * np.array([0.0, math.cos(inc), -math.sin(inc)]), (m, 3))
-        magnet = _rotate(q_rep, b_world, inverse=True) + p["magnet_noise_ut"] * mag_noise
+    if not p["magnet"]:
+        return None
+    inc = p["inclination_deg"] * _DEG
+    b_world = np.broadcast_to(p["field_ut"] * np.array([0.0, math.cos(inc), -math.sin(inc)]), (m, 3))
+    return _rotate(q_rep, b_world, inverse=True) + p["magnet_noise_ut"] * mag_noise
+
+
+def _inertial(path: _WalkPath, field: _MagneticField, rng: np.random.Generator, rate_hz: float,
+              params: dict) -> tuple[InertialStreams, dict]:
+    """The inertial streams of one walk and the truth they were made from (for tests).
+
+    The truth: ``step_times`` (ends of the steps), ``step_lengths``, ``heading_offset`` (rad),
+    ``gyro_bias`` (rad/s, phone axes, at the start), ``weinberg_k``, ``step_length`` (``L_w``),
+    ``heading`` (the direction of travel, rad, at the sample times) and ``xy`` (the smoothed path).
+    """
+    p = params
+    tp, inner, pad = _sample_grid(path, rate_hz)
+    walker = _draw_walker(rng, p)  # the per-walk constants first (a fixed order of draws)
+    arc, xy, acc_h, theta = _smoothed_path(path, tp, rate_hz, p["turn_s"])
+    bounds, eta = _step_bounds(path, arc, walker, rng, p)
+    t_bounds = path.time_at(bounds)  # heel strikes; step i runs from t_bounds[i] to t_bounds[i + 1]
+    lengths = np.diff(bounds)
+    phi, a_vert, a_fwd, a_lat = _step_accelerations(tp, t_bounds, lengths, eta, walker, p)
+    psi, pitch, roll, q_true = _attitude(rng, tp, phi, theta, walker, rate_hz, p)
+    gyro = _gyroscope(rng, psi, pitch, roll, walker, pad, rate_hz, p)
+    accel = _accelerometer(rng, q_true, theta, acc_h, (a_vert, a_fwd, a_lat), walker, rate_hz, p)
+    q_rep = _orientation(rng, field, xy, q_true, walker, rate_hz, p)
+    magnet = _magnetometer(rng, q_rep, p)
 
     t = tp[inner]
     streams = InertialStreams(
@@ -417,6 +513,7 @@ def _inertial(path: _WalkPath, field: _MagneticField, rng: np.random.Generator, 
     )
     within = (t_bounds[1:] >= t[0]) & (t_bounds[1:] <= t[-1])
     truth = dict(step_times=t_bounds[1:][within], step_lengths=lengths[within],
-                 heading_offset=float(offset), gyro_bias=bias0, weinberg_k=float(k_w),
-                 step_length=float(step_length), heading=theta[inner], xy=xy[inner], upright=bool(upright))
+                 heading_offset=float(walker.heading_offset), gyro_bias=walker.gyro_bias,
+                 weinberg_k=float(walker.weinberg_k), step_length=float(walker.step_length),
+                 heading=theta[inner], xy=xy[inner], upright=bool(walker.upright))
     return streams, truth
