@@ -94,9 +94,23 @@ def register_to_plan(points, plan: FloorPlan, *, scale: bool = True, max_scale_c
     -------
     :class:`PlanRegistration`.
     """
-    from scipy.optimize import minimize
-    from scipy.signal import fftconvolve
+    P, w = _finite_weighted(points, weights)
+    centre = np.average(P, axis=0, weights=w)
+    Q = P - centre
+    origin, rc, C = _coarse_cost(plan, coarse_resolution, cap)
+    best = _coarse_poses(Q, w, C, origin, rc, _angle_grid(angle_step_deg, max_rotation_deg))
+    starts = _distinct_starts(best, angle_step_deg, candidates)
+    fun, x = _refine(starts, Q, w, plan, cap, scale, max_scale_change, max_rotation_deg)
+    reg = PlanRegistration(float((x[0] + math.pi) % (2 * math.pi) - math.pi),
+                           float(math.exp(x[3])), np.array(x[1:3]),
+                           centre, fun, 0.0)
+    on = float(np.average(plan.walkable(reg.apply(P)), weights=w))
+    return PlanRegistration(reg.angle, reg.scale, reg.translation, centre, fun, on)
 
+
+def _finite_weighted(points, weights) -> tuple[np.ndarray, np.ndarray]:
+    """``(P, w)``: the (k, 2) points with finite coordinates and a finite positive weight, and
+    their (k,) weights normalised to sum 1 (``weights`` None: equal); at least 3 of them."""
     P = np.asarray(points, float).reshape(-1, 2)
     w = np.ones(len(P)) if weights is None else np.asarray(weights, float).reshape(-1)
     if w.shape != (len(P),):
@@ -104,24 +118,44 @@ def register_to_plan(points, plan: FloorPlan, *, scale: bool = True, max_scale_c
     ok = np.isfinite(P).all(axis=1) & np.isfinite(w) & (w > 0)
     if ok.sum() < 3:
         raise WifiSlamError("registering a map onto a floor plan needs at least 3 finite points")
-    P, w = P[ok], w[ok] / w[ok].sum()
-    centre = np.average(P, axis=0, weights=w)
-    Q = P - centre
+    return P[ok], w[ok] / w[ok].sum()
 
-    # stage 1: coarse cost raster (robust cost of the distance), block-averaged to coarse cells
+
+def _coarse_cost(plan: FloorPlan, coarse_resolution: float, cap: float):
+    """``(origin, rc, C)``: the plan raster's robust cost (:func:`_robust` of the distance to
+    walkable space, ``cap`` m) block-averaged to cells of ``rc`` m (the multiple of the plan's
+    resolution nearest ``coarse_resolution``); ``C[i, j]`` covers ``origin + (j, i) rc`` onwards
+    (x by columns, y by rows)."""
     origin, _, dist = plan._raster()
     f = max(1, int(round(coarse_resolution / plan.resolution)))
     rc = plan.resolution * f
     ny, nx = (dist.shape[0] // f) * f, (dist.shape[1] // f) * f
     cost_fine = _robust(dist[:ny, :nx], cap)[0]
     C = cost_fine.reshape(ny // f, f, nx // f, f).mean(axis=(1, 3))
-    cny, cnx = C.shape
-    best = []  # (cost, angle, tx, ty)
+    return origin, rc, C
+
+
+def _angle_grid(angle_step_deg: float, max_rotation_deg: float | None) -> np.ndarray:
+    """The rotations (degrees) of the coarse search: every ``angle_step_deg`` over the full turn,
+    or within +-``max_rotation_deg`` of 0 when that is below 180."""
     grid = np.arange(0.0, 360.0, angle_step_deg)
     if max_rotation_deg is not None:
         lim = float(max_rotation_deg)
         grid = np.arange(-lim, lim + 1e-9, angle_step_deg) if lim < 180 else grid
-    for ang in np.deg2rad(grid):
+    return grid
+
+
+def _coarse_poses(Q: np.ndarray, w: np.ndarray, C: np.ndarray, origin, rc: float,
+                  grid_deg: np.ndarray) -> list[tuple]:
+    """The best translation at scale 1 for each rotation of ``grid_deg`` (degrees) at which the
+    centred points ``Q`` (k, 2) fit into the cost raster ``C`` (:func:`_coarse_cost`): a list of
+    ``(mean cost, angle rad, (2,) translation m)``, by FFT correlation of the points' histogram
+    (weights ``w`` (k,)) with ``C``; an error when they fit at no rotation."""
+    from scipy.signal import fftconvolve
+
+    cny, cnx = C.shape
+    best = []  # (cost, angle, tx, ty)
+    for ang in np.deg2rad(grid_deg):
         c, s = math.cos(ang), math.sin(ang)
         X = Q @ np.array([[c, -s], [s, c]]).T
         lo = X.min(0)
@@ -140,7 +174,13 @@ def register_to_plan(points, plan: FloorPlan, *, scale: bool = True, max_scale_c
         best.append((float(S[a, b]), float(ang), t))
     if not best:
         raise WifiSlamError("the map is larger than the floor plan's raster at every rotation")
-    best.sort(key=lambda b: b[0])
+    return best
+
+
+def _distinct_starts(best: list[tuple], angle_step_deg: float, candidates: int) -> list[tuple]:
+    """Up to ``candidates`` ``(angle rad, translation)`` of the coarse poses ``best``, cheapest
+    first, each more than 2.5 angle steps from the angles of those before it."""
+    best = sorted(best, key=lambda b: b[0])
     starts, used = [], []
     for cst, ang, t in best:
         apart = math.radians(2.5 * angle_step_deg)
@@ -149,21 +189,34 @@ def register_to_plan(points, plan: FloorPlan, *, scale: bool = True, max_scale_c
             used.append(ang)
         if len(starts) >= candidates:
             break
+    return starts
 
-    def objective(theta):
-        ang, tx, ty, ls = theta
-        sc = math.exp(ls)
-        c, s = math.cos(ang), math.sin(ang)
-        R = np.array([[c, -s], [s, c]])
-        RQ = Q @ R.T
-        X = sc * RQ + (tx, ty)
-        d, g = plan.distance(X)
-        rho, drho = _robust(d, cap)
-        G = (w * drho)[:, None] * g  # d cost / d X
-        dR = np.array([[-s, -c], [c, -s]])
-        return float(w @ rho), np.array([
-            float(np.sum(G * (sc * Q @ dR.T))), float(G[:, 0].sum()), float(G[:, 1].sum()),
-            float(np.sum(G * (sc * RQ)))])
+
+def _pose_cost(theta, Q: np.ndarray, w: np.ndarray, plan: FloorPlan, cap: float):
+    """The mean robust cost (weights ``w`` (k,)) of the centred points ``Q`` (k, 2) put at the
+    pose ``theta = (angle rad, tx m, ty m, log scale)`` on the plan, and its (4,) gradient."""
+    ang, tx, ty, ls = theta
+    sc = math.exp(ls)
+    c, s = math.cos(ang), math.sin(ang)
+    R = np.array([[c, -s], [s, c]])
+    RQ = Q @ R.T
+    X = sc * RQ + (tx, ty)
+    d, g = plan.distance(X)
+    rho, drho = _robust(d, cap)
+    G = (w * drho)[:, None] * g  # d cost / d X
+    dR = np.array([[-s, -c], [c, -s]])
+    return float(w @ rho), np.array([
+        float(np.sum(G * (sc * Q @ dR.T))), float(G[:, 0].sum()), float(G[:, 1].sum()),
+        float(np.sum(G * (sc * RQ)))])
+
+
+def _refine(starts: list[tuple], Q: np.ndarray, w: np.ndarray, plan: FloorPlan, cap: float,
+            scale: bool, max_scale_change: float, max_rotation_deg: float | None):
+    """``(cost, x)``: the best of the L-BFGS-B refinements of :func:`_pose_cost` from each start
+    ``(angle rad, translation)``, ``x = (angle rad, tx m, ty m, log scale)``; the log-scale
+    bounded by ``log1p(max_scale_change)`` (0 without ``scale``), the angle by
+    ``max_rotation_deg`` when that is below 180."""
+    from scipy.optimize import minimize
 
     ls_bound = math.log1p(max_scale_change) if scale else 0.0
     results = []
@@ -172,12 +225,7 @@ def register_to_plan(points, plan: FloorPlan, *, scale: bool = True, max_scale_c
         ab = ((None, None) if max_rotation_deg is None or max_rotation_deg >= 180 else
               (-math.radians(max_rotation_deg), math.radians(max_rotation_deg)))
         bounds = [ab, (None, None), (None, None), (-ls_bound, ls_bound)]
-        res = minimize(objective, x0, jac=True, method="L-BFGS-B", bounds=bounds,
-                       options={"maxiter": 200})
+        res = minimize(_pose_cost, x0, args=(Q, w, plan, cap), jac=True, method="L-BFGS-B",
+                       bounds=bounds, options={"maxiter": 200})
         results.append((float(res.fun), res.x))
-    fun, x = min(results, key=lambda r: r[0])
-    reg = PlanRegistration(float((x[0] + math.pi) % (2 * math.pi) - math.pi),
-                           float(math.exp(x[3])), np.array(x[1:3]),
-                           centre, fun, 0.0)
-    on = float(np.average(plan.walkable(reg.apply(P)), weights=w))
-    return PlanRegistration(reg.angle, reg.scale, reg.translation, centre, fun, on)
+    return min(results, key=lambda r: r[0])
