@@ -24,7 +24,7 @@ def training_overlap(model, trace: ScanTrace) -> np.ndarray:
     """
     hashes = getattr(model, "train_scan_hashes_", None)
     if hashes is not None:
-        from ..models.base import scan_hashes
+        from ..models.prepared import scan_hashes
 
         aligned = trace.select_aps(model.ap_ids_)
         return np.isin(scan_hashes(aligned.rssi, aligned.times), np.asarray(hashes))

@@ -39,8 +39,6 @@ that irrelevant dimensions do not swamp the map ones); the search is
 
 from __future__ import annotations
 
-import dataclasses
-import hashlib
 import inspect
 import warnings
 
@@ -51,71 +49,14 @@ from threadpoolctl import threadpool_limits
 from ..data.preprocess import Preprocessing
 from ..data.trace import ScanTrace
 from ..errors import NotFittedError, WifiSlamError
+from .collapse import COLLAPSE_METRES, COLLAPSE_RELATIVE, COLLAPSE_SHARE, map_collapse
+from .localization import Localization
 from .neighbours import nearest_points
+from .prepared import PreparedData, check_signals_differ, scan_hashes
 
 __all__ = ["LatentModel", "Localization", "PreparedData", "check_fitted", "map_collapse",
            "scan_hashes",
            "COLLAPSE_RELATIVE", "COLLAPSE_METRES", "COLLAPSE_SHARE"]
-
-#: a latent map has collapsed when nearly all its scans (:data:`COLLAPSE_SHARE`) lie closer to one
-#: point than this fraction of the spread the latent models start from: every initialisation
-#: (PCA, Isomap, an init array) is scaled to unit variance per dimension, RMS distance sqrt(q)
-#: from its centre
-COLLAPSE_RELATIVE = 1e-6
-#: a map in metres has collapsed when nearly all its scans lie within this many metres of one point
-COLLAPSE_METRES = 0.01
-#: the share of the scans that "nearly all" means (a walk that stands still for half its scans
-#: still gives a map)
-COLLAPSE_SHARE = 0.9
-
-
-@dataclasses.dataclass
-class PreparedData:
-    """Signals of a trace in a model's AP order and preprocessing."""
-
-    Y: np.ndarray  # (n, p) signals, NaN where missing (only with NaN-aware preprocessing)
-    heard: np.ndarray  # (n, p) bool, heard in the raw scan
-    times: np.ndarray
-    segment: np.ndarray
-    n_unknown_aps: int  # APs of the trace the model never saw
-    no_overlap: np.ndarray  # (n,) bool: scans sharing no AP with the model
-
-
-@dataclasses.dataclass
-class Localization:
-    """Where the scans of a new trace were placed.
-
-    latent_mean, latent_var : (n, q) inferred q(x*)
-    nearest_scan : (n,) index of the nearest training scan in latent space (-1: not placed)
-    positions : (n, 2) estimate: ground truth of the nearest training scan when the model has
-        training ground truth, else the 2-D map coordinates of the latent point
-    positions_true : (n, 2) ground truth of the new scans, or None
-    placed : (n,) bool; False for scans that share no AP with the model
-    """
-
-    latent_mean: np.ndarray
-    latent_var: np.ndarray
-    nearest_scan: np.ndarray
-    positions: np.ndarray
-    positions_true: np.ndarray | None
-    placed: np.ndarray
-    position_source: str
-
-    @property
-    def errors(self) -> np.ndarray | None:
-        """(n,) metres between estimate and truth (NaN where not placed), or None."""
-        if self.positions_true is None:
-            return None
-        return np.linalg.norm(self.positions - self.positions_true, axis=1)
-
-    def subset(self, index) -> "Localization":
-        """The placements of the scans at ``index`` (indices or a boolean mask)."""
-        pick = lambda a: None if a is None else np.asarray(a)[index]  # noqa: E731
-        return dataclasses.replace(
-            self, latent_mean=pick(self.latent_mean), latent_var=pick(self.latent_var),
-            nearest_scan=pick(self.nearest_scan), positions=pick(self.positions),
-            positions_true=pick(self.positions_true), placed=pick(self.placed))
-
 
 def check_fitted(model, attribute: str, what: str = "fit(trace)") -> None:
     """Raise :class:`~wifislam.errors.NotFittedError` unless ``model`` has ``attribute``."""
@@ -132,96 +73,6 @@ def _preprocessing(spec) -> Preprocessing:
     if isinstance(spec, Preprocessing):
         return Preprocessing(**spec.to_dict())
     raise WifiSlamError(f"preprocessing must be a method name or a Preprocessing, got {spec!r}")
-
-
-def _rows_all_equal(Y, chunk: int = 4096) -> bool:
-    """Whether every row of Y (n, p) equals the first, NaN equal to NaN (in chunks of rows: it
-    stops at the first chunk that differs)."""
-    first = Y[0]
-    nan_first = np.isnan(first)
-    for start in range(0, Y.shape[0], chunk):
-        block = Y[start:start + chunk]
-        if not ((block == first) | (np.isnan(block) & nan_first)).all():
-            return False
-    return True
-
-
-def _check_signals_differ(trace: ScanTrace, Y, preprocessing: Preprocessing) -> None:
-    """Raise :class:`~wifislam.errors.WifiSlamError` when the model signals ``Y`` of the scans of
-    ``trace`` (two or more) are the same in every scan: every scan is then the same point, and
-    there is no map to learn. The message names why: every reading one value, the preprocessing
-    erasing what differs (e.g. a reading of the "not heard" fill, or all at or below the
-    ``nan-floor``), or each AP reading one value in every scan."""
-    if trace.n_scans < 2 or trace.n_aps == 0 or not _rows_all_equal(Y):
-        return
-    heard = trace.heard
-    levels = np.unique(trace.rssi[heard])
-    k = trace.n_aps
-    aps = f"{k:,} AP" + ("s" if k != 1 else "")
-    if preprocessing.method == "nan-floor" and np.isnan(Y).all():
-        what = (f"every reading is at or below the sensitivity floor ({preprocessing.floor_dbm:g} "
-                "dBm), which preprocessing 'nan-floor' reads as not heard")
-    elif len(levels) == 1:
-        what = f"every reading is the same value ({levels[0]:g} dBm, {trace.n_scans:,} scans x {aps})"
-        if not _rows_all_equal(heard):
-            what += (f", and under preprocessing '{preprocessing.method}' the APs a scan did not "
-                     "hear make no difference")
-    else:
-        what = f"every scan has the same readings (each of its {aps} reads one value in every scan)"
-    raise WifiSlamError(f"'{trace.name}': {what}: there is nothing to map; a map needs scans "
-                        "whose readings differ")
-
-
-_NOT_HEARD = np.iinfo(np.int64).min
-
-
-def scan_hashes(rssi, times) -> np.ndarray:
-    """(n,) int64: one content hash per scan, of its time (to the microsecond) and its readings
-    ``rssi`` (n, p) (to the thousandth of a dB, NaN = not heard), the columns in a fixed AP order
-    (a model's ``ap_ids_``). Two scans get the same hash when (and, up to 64-bit collisions, only
-    when) they have the same time and the same readings; the trace's and walk's names play no
-    part."""
-    rssi = np.asarray(rssi, dtype=np.float64)
-    times = np.asarray(times, dtype=np.float64)
-    out = np.empty(len(times), dtype=np.int64)
-    for start in range(0, len(times), 4096):  # in chunks of rows: no (n, p) temporaries
-        block = rssi[start:start + 4096]
-        cells = np.where(np.isnan(block), _NOT_HEARD,
-                         np.round(np.nan_to_num(block) * 1000.0)).astype(np.int64)
-        stamps = np.round(times[start:start + 4096] * 1e6).astype(np.int64)
-        for i, (stamp, row) in enumerate(zip(stamps, cells)):
-            h = hashlib.blake2b(stamp.tobytes(), digest_size=8)
-            h.update(row.tobytes())
-            out[start + i] = np.frombuffer(h.digest(), dtype=np.int64)[0]
-    return out
-
-
-def map_collapse(latent, in_metres: bool) -> str | None:
-    """Why the map ``latent`` (n, q) is degenerate, or None when it is not.
-
-    It is degenerate when :data:`COLLAPSE_SHARE` of its (finite) scans lie within a radius of
-    one point (their coordinate-wise median): :data:`COLLAPSE_METRES` for a map in metres, else
-    :data:`COLLAPSE_RELATIVE` times sqrt(q), the spread a latent fit starts from. Such a map gives
-    every scan (nearly) the same place: its positions and errors mean nothing.
-    """
-    X = np.asarray(latent, float)
-    X = X[np.isfinite(X).all(axis=1)]
-    if X.ndim != 2 or len(X) < 2:
-        return None
-    radius = float(np.quantile(np.linalg.norm(X - np.median(X, axis=0), axis=1), COLLAPSE_SHARE))
-    share = f"{COLLAPSE_SHARE:.0%} of the {len(X):,} scans lie within"
-    if in_metres:
-        if radius >= COLLAPSE_METRES:
-            return None
-        where = f"{share} {100 * radius:.2g} cm of one point"
-    else:
-        start = float(np.sqrt(X.shape[1]))
-        if radius >= COLLAPSE_RELATIVE * start:
-            return None
-        where = (f"{share} {radius:.2g} of one point, where the fit started from a spread of "
-                 f"{start:.3g}")
-    return (f"the map collapsed to a point: the scans carry no signal differences ({where}); "
-            "its positions and errors are meaningless")
 
 
 class LatentModel(BaseEstimator):
@@ -394,7 +245,7 @@ class LatentModel(BaseEstimator):
         self.train_name_ = trace.name
         self.train_scan_hashes_ = scan_hashes(trace.rssi, trace.times)  # in ap_ids_ order
         prep = self._prepare(trace)
-        _check_signals_differ(trace, prep.Y, self.preprocessing_)
+        check_signals_differ(trace, prep.Y, self.preprocessing_)
         self.train_signals_ = prep.Y
         return prep
 

@@ -29,7 +29,7 @@ from ..walks.graph import refine_placement
 from ..walks.odometry import HEADING_OFFSET_SD, Odometry
 from ..walks.prepare import prepare_walks
 from . import odometry as odo_prior
-from .base import PreparedData
+from .prepared import PreparedData
 from .stages import stage
 
 __all__ = ["OdometryData", "training_odometry", "with_wifi_closures", "starting_walks",

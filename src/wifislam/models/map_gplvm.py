@@ -60,7 +60,7 @@ from .._jax import jax, jnp
 from ..data.trace import ScanTrace
 from ..errors import WifiSlamError
 from .back_constraints import nearest_signal
-from .base import PreparedData
+from .prepared import PreparedData
 from .fit.lbfgs import minimize
 from .fit.records import FitProgress
 from .gp.bound import mask_for_fit, sparse_posterior
