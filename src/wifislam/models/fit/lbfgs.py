@@ -95,117 +95,157 @@ def minimize(
     """
     keep_freed_memory()  # no mmap churn of XLA's temporaries (see ._malloc)
     flat_all, unravel, vg_flat = _flat_value_and_grad(loss, params0, static)
-    flat_all = np.asarray(flat_all, dtype=np.float64)
-    free = (np.ones(flat_all.size, dtype=bool) if fixed is None else
-            ~np.asarray(ravel_pytree(jax.tree_util.tree_map(
-                lambda a: jnp.asarray(a, dtype=jnp.float64), fixed))[0], dtype=bool))
-    tree = jax.tree_util.tree_structure
-    if fixed is not None and (tree(fixed) != tree(params0) or free.size != flat_all.size):
-        raise ValueError("fixed must have the structure and shapes of params0")
-    everything = bool(free.all())
-    flat0 = flat_all[free]
+    space = _FreeParameters(np.asarray(flat_all, dtype=np.float64), params0, fixed)
 
-    def full(x):
-        """The whole flat parameter vector from the free part ``x``."""
-        if everything:
-            return x
-        out = flat_all.copy()
-        out[free] = x
-        return out
-
-    def vg(flat, j):
-        v, g = vg_flat(full(flat), j, *args)
-        return (v, g) if everything else (v, np.asarray(g)[free])
-    start = time.perf_counter()
-    history: list[float] = []
-    best = {"x": np.asarray(flat0, dtype=np.float64)}
-    jitter = 1.0
-    n_iter = 0
-    message = ""
-    converged = False
-
-    def fun(x, j):
-        v, g = vg(x, j)  # numpy in: jit converts it on its fast path
-        v, g = float(v), np.asarray(g, dtype=np.float64)
+    def value_and_grad(x, jitter):
+        """Loss and gradient at the free parameters ``x``; :class:`_NonFinite` if not finite."""
+        v, g = vg_flat(space.full(x), jitter, *args)  # numpy in: jit converts it on its fast path
+        v, g = float(v), np.asarray(space.free_part(g), dtype=np.float64)
         if not (np.isfinite(v) and np.isfinite(g).all()):
             raise _NonFinite
         return v, g
 
-    for attempt in range(max_jitter_raises + 1):
-        x0 = best["x"]
-        try:
-            v0, _ = fun(x0, jitter)
-        except _NonFinite:
-            if attempt == max_jitter_raises:
+    run = _Run(value_and_grad, space, unravel, max_iter=max_iter, time_budget=time_budget,
+               tol=tol, gtol=gtol, scale=scale, callback=callback, should_stop=should_stop,
+               on_good_params=on_good_params)
+    run.run(max_jitter_raises)
+    return run.result(max_jitter_raises)
+
+
+class _FreeParameters:
+    """The part of the flat parameter vector that L-BFGS sees: all of it, or the entries that
+    :func:`minimize`'s ``fixed`` does not hold at their initial values."""
+
+    def __init__(self, flat_all: np.ndarray, params0, fixed):
+        self.flat_all = flat_all
+        self.free = (np.ones(flat_all.size, dtype=bool) if fixed is None else
+                     ~np.asarray(ravel_pytree(jax.tree_util.tree_map(
+                         lambda a: jnp.asarray(a, dtype=jnp.float64), fixed))[0], dtype=bool))
+        tree = jax.tree_util.tree_structure
+        if fixed is not None and (tree(fixed) != tree(params0) or self.free.size != flat_all.size):
+            raise ValueError("fixed must have the structure and shapes of params0")
+        self.everything = bool(self.free.all())
+        self.x0 = np.asarray(flat_all[self.free], dtype=np.float64)
+
+    def full(self, x: np.ndarray) -> np.ndarray:
+        """The whole flat parameter vector from the free part ``x``."""
+        if self.everything:
+            return x
+        out = self.flat_all.copy()
+        out[self.free] = x
+        return out
+
+    def free_part(self, g):
+        """The free entries of a whole flat vector (a gradient)."""
+        return g if self.everything else np.asarray(g)[self.free]
+
+
+class _Run:
+    """One :func:`minimize` call: scipy's L-BFGS-B from the last finite iterate, again with the
+    jitter raised tenfold after a non-finite evaluation; the iterate, history and iteration count
+    carry over between the attempts."""
+
+    def __init__(self, fun, space: _FreeParameters, unravel, *, max_iter, time_budget, tol, gtol,
+                 scale, callback, should_stop, on_good_params):
+        self.fun, self.space, self.unravel = fun, space, unravel
+        self.max_iter, self.time_budget, self.tol, self.gtol = max_iter, time_budget, tol, gtol
+        self.scale, self.callback, self.should_stop = scale, callback, should_stop
+        self.on_good_params = on_good_params
+        self.start = time.perf_counter()
+        self.history: list[float] = []
+        self.x = space.x0  # the last finite iterate
+        self.jitter = 1.0
+        self.n_iter = 0
+        self.message = ""
+        self.converged = False
+
+    def _over_budget(self) -> bool:
+        return self.time_budget is not None and time.perf_counter() - self.start > self.time_budget
+
+    def _on_iteration(self, intermediate_result):  # scipy passes an OptimizeResult to this name
+        """scipy's callback: record the iterate; StopIteration ends the run (budget, stop)."""
+        self.n_iter += 1
+        x = np.array(intermediate_result.x, dtype=np.float64)
+        self.x = x
+        obj = -float(intermediate_result.fun) * self.scale
+        self.history.append(obj)
+        if self.on_good_params is not None:  # first: a callback may end the fit (Ctrl-C)
+            self.on_good_params(self.unravel(jnp.asarray(self.space.full(x))), list(self.history))
+        if self.callback is not None:
+            self.callback(self.n_iter, obj)
+        if self._over_budget() or (self.should_stop is not None and self.should_stop()):
+            raise StopIteration
+
+    def _lbfgs(self, x0, iterations: int):
+        with threadpool_limits(1, "blas"):  # multi-threaded BLAS on tiny L-BFGS vectors is slow
+            return scipy.optimize.minimize(
+                self.fun, x0, args=(self.jitter,), jac=True, method="L-BFGS-B",
+                callback=self._on_iteration,
+                options={"maxiter": iterations, "ftol": self.tol, "gtol": self.gtol, "maxcor": 20},
+            )
+
+    def run(self, max_jitter_raises: int) -> None:
+        """Up to ``max_jitter_raises + 1`` attempts, each at ten times the last one's jitter."""
+        for attempt in range(max_jitter_raises + 1):
+            x0 = self.x
+            try:
+                v0, _ = self.fun(x0, self.jitter)
+            except _NonFinite:
+                if attempt == max_jitter_raises:
+                    break
+                self.jitter *= 10.0
+                continue
+            if not self.history:
+                self.history.append(-v0 * self.scale)
+            remaining = self.max_iter - self.n_iter
+            if remaining <= 0:
+                self.message = "maximum number of iterations reached"
                 break
-            jitter *= 10.0
-            continue
-        if not history:
-            history.append(-v0 * scale)
-
-        def cb(intermediate_result):  # scipy passes an OptimizeResult to this name
-            nonlocal n_iter
-            n_iter += 1
-            x = np.array(intermediate_result.x, dtype=np.float64)
-            best["x"] = x
-            obj = -float(intermediate_result.fun) * scale
-            history.append(obj)
-            if on_good_params is not None:  # first: a callback may end the fit (Ctrl-C)
-                on_good_params(unravel(jnp.asarray(full(x))), list(history))
-            if callback is not None:
-                callback(n_iter, obj)
-            if (
-                (time_budget is not None and time.perf_counter() - start > time_budget)
-                or (should_stop is not None and should_stop())
-            ):
-                raise StopIteration
-
-        remaining = max_iter - n_iter
-        if remaining <= 0:
-            message = "maximum number of iterations reached"
+            try:
+                res = self._lbfgs(x0, remaining)
+            except _NonFinite:
+                if attempt == max_jitter_raises:
+                    # no raise left: keep the last finite iterate (finite at this jitter)
+                    self.message = (f"non-finite evaluation at jitter x{self.jitter:g}; stopped "
+                                    "at the last finite point")
+                    break
+                self.jitter *= 10.0
+                self.message = f"non-finite evaluation; jitter raised to x{self.jitter:g}"
+                continue
+            if res.success and np.isfinite(res.fun):
+                self.x = np.asarray(res.x, dtype=np.float64)
+            self.message = str(res.message)
+            self.converged = (bool(res.success) and self.n_iter < self.max_iter
+                              and "STOP" not in self.message.upper())
+            if self._over_budget():
+                self.message = "time budget reached"
+                self.converged = False
             break
+
+    def result(self, max_jitter_raises: int) -> FitResult:
+        """The :class:`FitResult` at the last finite iterate; :class:`FitError` if there is none."""
+        final = self.x
+        if not np.isfinite(final).all():
+            raise FitError("fit produced non-finite parameters")
         try:
-            with threadpool_limits(1, "blas"):  # multi-threaded BLAS on tiny L-BFGS vectors is slow
-                res = scipy.optimize.minimize(
-                    fun, x0, args=(jitter,), jac=True, method="L-BFGS-B", callback=cb,
-                    options={"maxiter": remaining, "ftol": tol, "gtol": gtol, "maxcor": 20},
-                )
+            self.fun(final, self.jitter)
         except _NonFinite:
-            if attempt == max_jitter_raises:
-                # no raise left: keep the last finite iterate (finite at this jitter)
-                message = f"non-finite evaluation at jitter x{jitter:g}; stopped at the last finite point"
-                break
-            jitter *= 10.0
-            message = f"non-finite evaluation; jitter raised to x{jitter:g}"
-            continue
-        if res.success and np.isfinite(res.fun):
-            best["x"] = np.asarray(res.x, dtype=np.float64)
-        message = str(res.message)
-        converged = bool(res.success) and n_iter < max_iter and "STOP" not in message.upper()
-        if time_budget is not None and time.perf_counter() - start > time_budget:
-            message = "time budget reached"
-            converged = False
-        break
-    final = best["x"]
-    if not np.isfinite(final).all():
-        raise FitError("fit produced non-finite parameters")
-    try:
-        fun(final, jitter)
-    except _NonFinite:
-        raise FitError(
-            "the objective is not finite even with the jitter raised "
-            f"{max_jitter_raises} times (x{jitter:g}); try fewer inducing points, a different "
-            "initialisation or seed, or check the data for constant or duplicate columns"
-        ) from None
-    return FitResult(
-        params=jax.tree_util.tree_map(np.asarray, unravel(jnp.asarray(full(final)))),
-        objective_history=history,
-        n_iter=n_iter,
-        wall_time=time.perf_counter() - start,
-        converged=converged,
-        message=message,
-        jitter_multiplier=jitter,
-    )
+            raise FitError(
+                "the objective is not finite even with the jitter raised "
+                f"{max_jitter_raises} times (x{self.jitter:g}); try fewer inducing points, a "
+                "different initialisation or seed, or check the data for constant or duplicate "
+                "columns"
+            ) from None
+        return FitResult(
+            params=jax.tree_util.tree_map(np.asarray,
+                                          self.unravel(jnp.asarray(self.space.full(final)))),
+            objective_history=self.history,
+            n_iter=self.n_iter,
+            wall_time=time.perf_counter() - self.start,
+            converged=self.converged,
+            message=self.message,
+            jitter_multiplier=self.jitter,
+        )
 
 
 def _stage_checkpoint(checkpoint, history: list, time_before: float, t0: float):
