@@ -70,7 +70,8 @@ from threadpoolctl import threadpool_limits  # noqa: E402
 from wifislam._jax import jax, jnp  # noqa: E402
 from wifislam.data.simulator import simulate  # noqa: E402
 from wifislam.models.fit import lbfgs  # noqa: E402
-from wifislam.models.dglvm import DGLVM
+from wifislam.models import dglvm_setup  # noqa: E402
+from wifislam.models.dglvm import DGLVM  # noqa: E402
 from wifislam.models import gp  # noqa: E402
 
 GPY_JITTER = 1e-8  # GPy's VarDTC.const_jitter, added to Kuu's diagonal
@@ -108,9 +109,9 @@ class Ours:
         self.prep = self.model._fit_preprocessing(trace)
         n, p = self.prep.Y.shape
         self.n, self.p = n, p
-        self.params0 = self.model._initial_params(self.prep, seed, None)
-        self.data = self.model._data_dict(self.prep)
-        self.blocks = self.model._blocks(n, seed)
+        self.params0 = dglvm_setup.initial_params(self.model, self.prep, seed, None)
+        self.data = dglvm_setup.data_dict(self.model, self.prep)
+        self.blocks = dglvm_setup.diversity_blocks(self.model, n, seed)
         self.static = None
         self.logdet = "none" if diversity <= 0 else (
             "exact" if self.blocks is None

@@ -110,7 +110,7 @@ def test_walks_need_no_jax():
 #: the estimators, their test-time inference and the solvers of the models layer:
 #: :mod:`wifislam.models.gp` (the GP mathematics and the objective's terms) sits below them and
 #: imports none of them, directly or through another module
-ESTIMATORS = ["dglvm", "map_gplvm", "isomap", "graphslam", "fingerprinting", "base", "fit",
+ESTIMATORS = ["dglvm", "bgplvm", "map_gplvm", "isomap", "graphslam", "fingerprinting", "base", "fit",
               "inference"]
 
 

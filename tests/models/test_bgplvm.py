@@ -14,7 +14,8 @@ from wifislam.evaluation.metrics import absolute_trajectory_error
 from wifislam.errors import WifiSlamError
 from wifislam.models import gp
 from wifislam.models.gp import diversity
-from wifislam.models.dglvm import DGLVM, BayesianGPLVM
+from wifislam.models.bgplvm import BayesianGPLVM
+from wifislam.models.dglvm import DGLVM
 
 
 def _monotone(h, rtol=1e-8):

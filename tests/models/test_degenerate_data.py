@@ -7,7 +7,8 @@ import pytest
 
 from wifislam.data import ScanTrace
 from wifislam.errors import WifiSlamError
-from wifislam.models.dglvm import DGLVM, BayesianGPLVM
+from wifislam.models.bgplvm import BayesianGPLVM
+from wifislam.models.dglvm import DGLVM
 from wifislam.models.map_gplvm import GPLVMWiFiSLAM
 
 FAST = {"dglvm": lambda **kw: DGLVM(latent_dim=2, num_inducing=8, max_iter=5,

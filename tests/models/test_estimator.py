@@ -43,7 +43,8 @@ from sklearn.utils.validation import check_is_fitted
 from wifislam.data import Preprocessing, ScanTrace
 from wifislam.errors import NotFittedError, WifiSlamError
 from wifislam.models.base import LatentModel
-from wifislam.models.dglvm import DGLVM, BayesianGPLVM
+from wifislam.models.bgplvm import BayesianGPLVM
+from wifislam.models.dglvm import DGLVM
 from wifislam.models.isomap import IsomapSLAM
 from wifislam.models.map_gplvm import GPLVMWiFiSLAM
 from wifislam.models.persistence import load_model

@@ -7,7 +7,7 @@ import pytest
 
 from wifislam.data.simulator import simulate
 from wifislam.errors import WifiSlamError
-from wifislam.models.dglvm import BayesianGPLVM
+from wifislam.models.bgplvm import BayesianGPLVM
 from wifislam.models.init import check_init, initial_latents
 from wifislam.models.map_gplvm import GPLVMWiFiSLAM
 from wifislam.models.persistence import load_model, save_model

@@ -21,7 +21,8 @@ from wifislam.models import odometry as odo
 from wifislam.walks.odometry import Odometry, START_SD
 from wifislam.walks.vote import align_to_anchors, place_walks_with_rotations
 from wifislam.models.inference import infer_latents_odometry
-from wifislam.models.dglvm import DGLVM, BayesianGPLVM
+from wifislam.models.bgplvm import BayesianGPLVM
+from wifislam.models.dglvm import DGLVM
 from wifislam.models.constants import LOG2PI
 
 from gradcheck import fd_check

@@ -14,7 +14,9 @@ from wifislam.evaluation.metrics import absolute_trajectory_error
 from wifislam.models import gp
 from wifislam.models.fit import svi
 from wifislam.models.gp import uncollapsed
-from wifislam.models.dglvm import DGLVM, BayesianGPLVM
+from wifislam.models.bgplvm import BayesianGPLVM
+from wifislam.models import dglvm_setup
+from wifislam.models.dglvm import DGLVM
 from wifislam.models.gp.bound import collapsed_bound
 from wifislam.models.fit.records import FitProgress
 
@@ -213,8 +215,8 @@ def test_non_finite_steps_end_at_the_last_good_point(floor):
     starting parameters (finite), never NaN."""
     m = _svi(max_iter=3)
     prep = m._fit_preprocessing(floor)
-    params0 = m._initial_params(prep, 0, None)
-    data = m._data_dict(prep)
+    params0 = dglvm_setup.initial_params(m, prep, 0, None)
+    data = dglvm_setup.data_dict(m, prep)
     data["Y"] = data["Y"].at[5, 0].set(jnp.inf)  # (a NaN would be a missing reading)
     objective = gp.Objective(gp.Gaussian(1e-6), gp.Dynamics())
     res = svi.fit_svi(params0, data, objective, svi.SviConfig(batch_size=200), max_epochs=3)
@@ -246,7 +248,7 @@ def test_nan_readings_are_missing_and_only_batches_reach_the_device(floor):
     m = _svi(max_iter=2, preprocessing="nan-floor")
     prep = m._fit_preprocessing(floor)
     assert np.isnan(prep.Y).any()
-    params0 = m._initial_params(prep, 0, None)
+    params0 = dglvm_setup.initial_params(m, prep, 0, None)
     cfg = svi.SviConfig(batch_size=64)
     objective = gp.Objective(gp.Gaussian(1e-6), gp.Dynamics())
     base = {"times": prep.times, "segment": prep.segment}
@@ -272,7 +274,7 @@ def test_streamed_terms_equal_the_full_batch_terms(floor, preprocessing):
     m = DGLVM(latent_dim=2, num_inducing=20, solver="svi", batch_size=64, max_iter=3, seed=0,
               preprocessing=preprocessing).fit(floor)
     prep = m._prepare(floor)
-    data = m._data_dict(prep)
+    data = dglvm_setup.data_dict(m, prep)
     params = {k: jnp.asarray(v) for k, v in m.params_.items()}
     objective = m.build_objective().scaled_jitter(m.fit_result_.jitter_multiplier)
     full = terms_at(objective, params, data)

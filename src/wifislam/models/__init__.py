@@ -1,7 +1,7 @@
 """The models: label-free latent-variable WiFi-SLAM and the labelled fingerprinting references.
 
 Estimators (scikit-learn's contract, :mod:`.base`): :class:`~.dglvm.DGLVM`,
-:class:`~.dglvm.BayesianGPLVM`, :class:`~.map_gplvm.GPLVMWiFiSLAM`, :class:`~.isomap.IsomapSLAM`
+:class:`~.bgplvm.BayesianGPLVM`, :class:`~.map_gplvm.GPLVMWiFiSLAM`, :class:`~.isomap.IsomapSLAM`
 (all :class:`~.base.LatentModel`, fitted on a :class:`~wifislam.data.ScanTrace`) and
 :class:`~.fingerprinting.KNNFingerprinting`, :class:`~.fingerprinting.GPRegressionFingerprinting`
 (fitted on signal and position arrays). :mod:`.registry` lists them; :mod:`.gp_base` holds what

@@ -9,7 +9,7 @@ The DGLVM objective (DGLVM paper eq. 6, with the bound of its eqs. 18-26; the te
 * ``p(X)``: standard normal (DGLVM paper eq. 22) or the dynamics prior over scan times
   (:func:`.gp.priors.kl_dynamics`);
 * ``log det R``: the diversity prior (DGLVM paper eq. 13, :func:`.gp.diversity.log_det_R`);
-  ``lambda = 0`` gives the plain Bayesian GPLVM (:class:`BayesianGPLVM`);
+  ``lambda = 0`` gives the plain Bayesian GPLVM (:class:`.bgplvm.BayesianGPLVM`);
 * ``M``: optional, not in the paper: the motion prior on the mean walk
   (:func:`.gp.priors.motion_penalty`: few sharp turns, steady pace), weight ``gamma = motion_prior``
   (0 by default).
@@ -36,27 +36,28 @@ from .._jax import jax, jnp
 from ..data.trace import ScanTrace
 from ..errors import WifiSlamError
 from ..walks.odometry import Odometry
-from ..walks.placement import PLACEMENTS
 from . import dglvm_fitting as fitting
 from . import dglvm_odometry as odo_fit
 from . import dglvm_setup as setup
 from . import gp
-from .base import PreparedData
-from .dglvm_setup import EXACT_LOGDET_MAX_N, MISSING_MAX_APS  # noqa: F401 (documented here)
+from .prepared import PreparedData
+from .dglvm_setup import (  # noqa: F401 (documented here)
+    EXACT_LOGDET_MAX_N, MISSING_MAX_APS, ODOMETRY_PLACEMENTS,
+)
 from .gp import diversity, not_heard
 from .gp.bound import SparsePosterior, predict_f
 from .gp_base import GPLatentModel
-from .init import check_init
 from .stages import stage
 
-__all__ = ["DGLVM", "BayesianGPLVM"]
-
-#: ``odometry_placement`` values: "pose_graph" (the default) is "path_loss" with the pose graph
-#: refining the vote's map where the vote joined every walk (:func:`wifislam.walks.graph.refine_placement`)
-ODOMETRY_PLACEMENTS = ("pose_graph",) + PLACEMENTS
+__all__ = ["DGLVM"]
 
 
 _predict_jit = jax.jit(predict_f)
+
+#: starting values that were constructor settings once, now fixed (:mod:`.dglvm_setup`)
+RETIRED_SETTINGS = {"init_variance": setup.INIT_VARIANCE, "init_snr": setup.INIT_SNR,
+                    "init_timescale": setup.INIT_TIMESCALE,
+                    "diversity_jitter": diversity.DIVERSITY_JITTER}
 
 
 class DGLVM(GPLatentModel):
@@ -70,17 +71,14 @@ class DGLVM(GPLatentModel):
     dynamics : the dynamics prior over scan times instead of N(0, I)
     dynamics_timescale : fixed OU time scale (s), or None to learn one per dimension
     back_constraints : latent means as kernel regression on the signals ("lbfgs" only)
-    init : "pca", "isomap" or an (n, q) array of starting means (:func:`.init.initial_latents`)
-    init_variance : initial variational variances
+    init : "pca", "isomap" or an (n, q) array of starting means (:func:`.init.initial_latents`;
+        the other starting values: :mod:`.dglvm_setup`)
     init_noise_iters : first iterations (epochs for "svi") with the noise variance held at its
         initial value; 0 disables
-    init_snr : initial noise variance = variance of Y / ``init_snr``
-    init_timescale : initial OU time scale, a fraction of the walk's duration
     preprocessing : a :class:`~wifislam.data.Preprocessing` or its method name; "auto": with
         odometry on at most :data:`MISSING_MAX_APS` APs "censored" (:mod:`.gp.not_heard`;
         "missing" where the "svi" solver fits), else "uw-classic"
-    jitter : Kuu jitter relative to the kernel variance
-    diversity_jitter : added to the unit diagonal of R before its Cholesky
+    jitter : Kuu jitter relative to the kernel variance (R's: :data:`.gp.diversity.DIVERSITY_JITTER`)
     diversity_block_size : None: exact log det R up to :data:`EXACT_LOGDET_MAX_N` scans, else
         random blocks of 256 scans; an int: blocks of that size; 0: exact
     max_iter, time_budget, tol : solver limits (iterations, seconds, relative reduction)
@@ -137,13 +135,9 @@ class DGLVM(GPLatentModel):
         dynamics_timescale: float | None = None,
         back_constraints: bool = False,
         init: str = "pca",
-        init_variance: float = 0.5,
         init_noise_iters: int = 100,
-        init_snr: float = 100.0,
-        init_timescale: float = 0.25,
         preprocessing="auto",
         jitter: float = 1e-6,
-        diversity_jitter: float = diversity.DIVERSITY_JITTER,
         diversity_block_size: int | None = None,
         max_iter: int = 1000,
         time_budget: float | None = None,
@@ -166,30 +160,19 @@ class DGLVM(GPLatentModel):
     # ------------------------------------------------------------------ settings
     def _validate_params(self):
         super()._validate_params()
-        if self.diversity < 0:
-            raise WifiSlamError(f"diversity must be >= 0, got {self.diversity}")
-        if not self.init_variance > 0:
-            raise WifiSlamError("init_variance must be positive")
-        check_init(self.init)
-        if not float(self.motion_prior) >= 0:
-            raise WifiSlamError(f"motion_prior must be >= 0, got {self.motion_prior}")
-        if self.odometry and int(self.latent_dim) != 2:
-            raise WifiSlamError(f"odometry needs latent_dim=2 (the latent space is the floor in "
-                                f"metres), got latent_dim={self.latent_dim}")
-        if not float(self.closure_weight) >= 0:
-            raise WifiSlamError(f"closure_weight must be >= 0, got {self.closure_weight}")
-        if not float(self.odometry_noise) > 0:
-            raise WifiSlamError(f"odometry_noise must be positive, got {self.odometry_noise}")
-        if self.odometry_placement not in ODOMETRY_PLACEMENTS:
-            raise WifiSlamError(f"unknown odometry_placement {self.odometry_placement!r}; choose "
-                                f"one of {', '.join(ODOMETRY_PLACEMENTS)}")
-        if self.solver not in ("auto", "lbfgs", "svi"):
-            raise WifiSlamError(f"unknown solver {self.solver!r}; choose 'auto', 'lbfgs' or 'svi'")
-        if self.solver == "svi" and self.back_constraints:
-            raise WifiSlamError("solver='svi' does not support back constraints (an n x n "
-                                "feature matrix); use solver='lbfgs'")
-        if self.batch_size is not None and int(self.batch_size) < 2:
-            raise WifiSlamError(f"batch_size must be at least 2, got {self.batch_size}")
+        setup.validate(self)
+
+    @classmethod
+    def _settings_from_json(cls, settings: dict) -> dict:
+        """As :meth:`.base.LatentModel._settings_from_json`, without the starting values that
+        were settings once (:data:`RETIRED_SETTINGS`) where a saved model holds them at the
+        value they now have; another value cannot be honoured and is refused."""
+        out = super()._settings_from_json(settings)
+        for name, value in RETIRED_SETTINGS.items():
+            if name in out and out.pop(name) != value:
+                raise WifiSlamError(f"this model was saved with {name}={settings[name]!r}, a "
+                                    f"setting the DGLVM no longer takes (now fixed at {value})")
+        return out
 
     @property
     def _dynamics_on(self) -> bool:
@@ -210,10 +193,6 @@ class DGLVM(GPLatentModel):
         number of training scans, :data:`.fit.svi.AUTO_SVI_MIN_SCANS`)."""
         self._check_fitted()
         return self._solver_for(int(np.shape(self.latent_mean_)[0]))
-
-    def _blocks(self, n, seed):
-        """The diversity term's blocks (:func:`.dglvm_setup.diversity_blocks`)."""
-        return setup.diversity_blocks(self, n, seed)
 
     # ------------------------------------------------------------------ fitting
     def fit_with_odometry(self, trace: ScanTrace, odometry: Odometry, *, anchors=None,
@@ -250,25 +229,8 @@ class DGLVM(GPLatentModel):
         fitting.set_fitted(self, *best)
 
     def _resolved_preprocessing(self, n_aps: int | None = None, n_scans: int | None = None):
-        """``preprocessing="auto"``: with odometry on at most :data:`MISSING_MAX_APS` APs
-        (``n_aps``; None, before the fit, counts as at most), "censored" (:mod:`.gp.not_heard`), or
-        "missing" where the stochastic solver fits ``n_scans`` scans (it has no censored
-        term); else "uw-classic"."""
-        spec = self.preprocessing
-        if isinstance(spec, str) and spec == "auto":
-            if not self.odometry or (n_aps is not None and n_aps > MISSING_MAX_APS):
-                return "uw-classic"
-            svi = n_scans is not None and self._solver_for(n_scans) == "svi"
-            return "missing" if svi else "censored"
-        return spec
-
-    def _initial_params(self, prep: PreparedData, seed: int, K_bc, X_odo=None, n_walks=0):
-        """The parameters a fit starts from (:func:`.dglvm_setup.initial_params`)."""
-        return setup.initial_params(self, prep, seed, K_bc, X_odo, n_walks)
-
-    def _data_dict(self, prep: PreparedData):
-        """The objective's device arrays (:func:`.dglvm_setup.data_dict`)."""
-        return setup.data_dict(self, prep)
+        """``preprocessing="auto"`` resolved (:func:`.dglvm_setup.resolved_preprocessing`)."""
+        return setup.resolved_preprocessing(self, n_aps, n_scans)
 
     @property
     def _censored(self) -> bool:
@@ -314,7 +276,7 @@ class DGLVM(GPLatentModel):
         penalties = []
         if float(self.diversity) > 0:
             penalties.append(gp.Diversity(jnp.asarray(float(self.diversity)),
-                                          jnp.asarray(float(self.diversity_jitter)), blocks))
+                                          jnp.asarray(diversity.DIVERSITY_JITTER), blocks))
         penalties.append(gp.Motion(jnp.asarray(float(self.motion_prior))))
         closures = None if odometry is None else gp.Closures.of(odometry, self.closure_weight)
         if closures is not None:
@@ -389,48 +351,3 @@ class DGLVM(GPLatentModel):
         self._check_fitted()
         return self._infer(self._prepare(trace), joint=joint)
 
-
-class BayesianGPLVM(DGLVM):
-    """The Bayesian GPLVM (Titsias & Lawrence 2010): the DGLVM with ``diversity = 0``.
-
-    Same parameters as :class:`DGLVM`; by default without the dynamics prior (``dynamics=True``
-    gives the dynamical variant).
-    """
-
-    method = "bgplvm"
-
-    def __init__(
-        self,
-        latent_dim: int = 10,
-        num_inducing: int = 50,
-        dynamics: bool = False,
-        diversity: float = 0.0,
-        dynamics_timescale: float | None = None,
-        back_constraints: bool = False,
-        init: str = "pca",
-        init_variance: float = 0.5,
-        init_noise_iters: int = 100,
-        init_snr: float = 100.0,
-        init_timescale: float = 0.25,
-        preprocessing="auto",
-        jitter: float = 1e-6,
-        diversity_jitter: float = diversity.DIVERSITY_JITTER,
-        diversity_block_size: int | None = None,
-        max_iter: int = 1000,
-        time_budget: float | None = None,
-        tol: float = 1e-9,
-        n_restarts: int = 1,
-        seed: int = 0,
-        min_ap_scans: int = 1,
-        motion_prior: float = 0.0,
-        odometry: bool = False,
-        odometry_noise: float = 0.1,
-        odometry_placement: str = "pose_graph",
-        closure_weight: float = 1.0,
-        solver: str = "auto",
-        batch_size: int | None = None,
-    ):
-        settings = dict(locals())
-        settings.pop("self")
-        settings.pop("__class__", None)  # the cell of super()
-        super().__init__(**settings)

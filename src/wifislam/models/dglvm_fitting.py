@@ -54,7 +54,7 @@ def fit_once(model, prep, seed, K_bc, budget, hooks: dict, resume=None, odo=None
     ``hooks``: ``callback``, ``checkpoint``, ``should_stop`` (see :meth:`.dglvm.DGLVM.fit`)."""
     n, p = prep.Y.shape
     heard = None if odo is None else odo_prior.heard_mask(model.preprocessing_, prep.Y)
-    blocks = model._blocks(n, seed)
+    blocks = setup.diversity_blocks(model, n, seed)
     fixed_tau = (None if model.dynamics_timescale is None or not model._dynamics_on
                  else jnp.full(int(model.latent_dim), float(model.dynamics_timescale)))
     objective = model.build_objective(
@@ -66,8 +66,8 @@ def fit_once(model, prep, seed, K_bc, budget, hooks: dict, resume=None, odo=None
                       objective)
         return res, streamed_aux(res, prep, small, odo, heard, objective, fixed_tau)
     data = setup.full_data(model, prep, odo, heard)
-    params0 = None if resume is not None else model._initial_params(
-        prep, seed, K_bc, X_odo, 0 if odo is None else odo.n_walks)
+    params0 = None if resume is not None else setup.initial_params(
+        model, prep, seed, K_bc, X_odo, 0 if odo is None else odo.n_walks)
     # with odometry the latent points have their shape from the start: no fixed-noise stage
     # (docs/decisions.md, "The odometry model's settings")
     warm = 0 if odo is not None else min(int(model.init_noise_iters), int(model.max_iter))
@@ -104,7 +104,8 @@ def fit_svi(model, prep, small, odo, heard, seed, budget, hooks, resume, X_odo, 
     (NaN where missing) and ``heard`` stay in host memory: only batches reach the device."""
     from .fit import svi
 
-    params0 = model._initial_params(prep, seed, None, X_odo, 0 if odo is None else odo.n_walks)
+    params0 = setup.initial_params(model, prep, seed, None, X_odo,
+                                   0 if odo is None else odo.n_walks)
     svi_data = {"Y": prep.Y, **small}  # small: latent_data
     if odo is not None:
         svi_data["heard"] = heard

@@ -72,7 +72,7 @@ Initialisation (:func:`wifislam.walks.vote.place_walks`): every walk's PDR track
 translated onto the walks already placed by WiFi similarity; its rotation is the initial
 ``theta_w``. Test-time inference of new walks with their own odometry:
 :func:`.inference.infer_latents_odometry`. The estimators are :class:`.dglvm.DGLVM` and
-:class:`.dglvm.BayesianGPLVM` with ``odometry=True``.
+:class:`.bgplvm.BayesianGPLVM` with ``odometry=True``.
 """
 
 from __future__ import annotations

@@ -97,7 +97,7 @@ METHODS: dict[str, MethodInfo] = {m.name: m for m in (
                paper={"latent_dim": 10, "num_inducing": 50, "diversity": 0.01, "dynamics": True},
                presets={"recommended": _RECOMMENDED_GP}, objective="ELBO", gp=True,
                resume_settings=_GP_RESUME),
-    MethodInfo("bgplvm", "wifislam.models.dglvm:BayesianGPLVM", "Bayesian GPLVM",
+    MethodInfo("bgplvm", "wifislam.models.bgplvm:BayesianGPLVM", "Bayesian GPLVM",
                paper={"latent_dim": 10, "num_inducing": 50},
                presets={"recommended": {**_RECOMMENDED_GP, "dynamics": True}}, objective="ELBO",
                gp=True, resume_settings=_GP_RESUME),

@@ -147,11 +147,11 @@ def streamed_terms(objective: Objective, P: dict, Y, data: dict, heard=None) -> 
     """:meth:`Objective.terms` of a Gaussian likelihood without the (n, p) signals on the
     device: the data term (:func:`.bound.bound_from_stats`) from the statistics of ``Y`` (n, p),
     NaN where not heard, streamed over chunks of scans (:func:`.bound.signal_stats`; with the
-    odometry's signal offsets where ``P`` has them, on the readings ``heard`` (n, p)), the other
+    odometry's signal offsets where the likelihood takes them out (``walk_offsets``), on the readings ``heard`` (n, p)), the other
     terms from ``data``, the O(n) arrays (times, segment, odometry). ``P``: constrained."""
     terms = prior_terms_jit(objective, P, data)
     offset = None
-    if "odometry" in data and "odo_offset" in P:
+    if objective.likelihood.walk_offsets and "odo_offset" in P:
         offset = np.asarray(odometry.signal_offsets(P))[np.asarray(data["odometry"]["walk"])]
     st = signal_stats(Y, P["mu"], P["S"], P["Z"], P["variance"], P["lengthscales"], offset, heard)
     terms["data"] = _bound_from_stats_jit(st, P["Z"], P["variance"], P["lengthscales"],
