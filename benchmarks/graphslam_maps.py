@@ -11,7 +11,7 @@ Columns: ATE after the best similarity and the best rigid transform (no mirrorin
 no-information level ``nil`` (RMS distance of the truth from its centroid), the ratio
 ATE(similarity) / nil, the same for the starting placement (``init``:
 :func:`wifislam.walks.vote.place_walks`), the closures found and the share accepted
-(placed at most 2 closure_sd apart after the fit), the share of accepted closures that are true
+(placed at most 2 closures.sd apart after the fit), the share of accepted closures that are true
 (their scans' ground truth within 5 m: a diagnostic the fit never sees), and the share of walks
 **joined** to the main map: the walks in the largest connected component (by scans) of the graph
 whose edges are the walk pairs with >= 1 accepted closure (``GraphSLAM.joined_``).
@@ -92,7 +92,7 @@ Run from the repository root::
     /work/venv/bin/python benchmarks/graphslam_maps.py --leave-one-out # IPIN, ~1 min
     /work/venv/bin/python benchmarks/graphslam_maps.py --simulated     # ~15 min (2-core CPU)
     /work/venv/bin/python benchmarks/graphslam_maps.py --simulated --scenarios noisy-mall \
-        --variants '[{}, {"closure_scope": "walk_pairs"}]'
+        --variants '[{}, {"closures": {"scope": "walk_pairs"}}]'
 """
 
 from __future__ import annotations
@@ -285,13 +285,13 @@ def phone_walks(floor: dict, seed, n_walks=6, laps=0.6, radio=None, offset_db=4.
 
 
 #: the settings varied one at a time from the defaults in --simulated
-VARIANTS = [{}, {"closure_sd": 1.0}, {"closure_sd": 3.0}, {"closure_sd": 5.0},
-            {"closure_quantile": 0.5}, {"closure_quantile": 0.8}, {"closure_neighbors": 1},
-            {"closure_neighbors": 3},
-            {"min_common_aps": 5}, {"loss": "soft_l1"}, {"loss": "linear"},
-            {"heading_drift": False}, {"step_scale": False}, {"within_walk_gap_s": 60.0},
-            {"closure_scope": "walk_pairs"}, {"odometry_noise": None}, {"odometry_noise": 0.3},
-            {"odometry_noise": 4.0}]
+VARIANTS = [{}, {"closures": {"sd": 1.0}}, {"closures": {"sd": 3.0}}, {"closures": {"sd": 5.0}},
+            {"closures": {"quantile": 0.5}}, {"closures": {"quantile": 0.8}},
+            {"closures": {"neighbors": 1}}, {"closures": {"neighbors": 3}},
+            {"closures": {"min_common_aps": 5}}, {"closures": {"loss": "soft_l1"}},
+            {"closures": {"loss": "linear"}}, {"heading_drift": False}, {"step_scale": False},
+            {"closures": {"within_walk_gap_s": 60.0}}, {"closures": {"scope": "walk_pairs"}},
+            {"odometry_noise": None}, {"odometry_noise": 0.3}, {"odometry_noise": 4.0}]
 
 
 def simulated(args):

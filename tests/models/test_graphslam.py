@@ -19,7 +19,7 @@ from wifislam.evaluation.metrics import absolute_trajectory_error
 from wifislam.walks.vote import place_walks
 from wifislam.walks.factors import LOSSES, robust_factor, robust_loss
 from wifislam.models.graphslam import GraphSLAM
-from wifislam.walks.closures import walk_components, wifi_closures
+from wifislam.walks.closures import ClosureConfig, walk_components, wifi_closures
 from wifislam.models.persistence import load_model
 from wifislam.models.registry import METHODS, make_model
 
@@ -173,16 +173,37 @@ def test_init_array_and_its_shape_check(walks):
         GraphSLAM(init=np.zeros((3, 2))).fit(walks)
     with pytest.raises(WifiSlamError, match="init must be"):
         GraphSLAM(init="pca").fit(walks)
-    with pytest.raises(WifiSlamError, match="unknown closure_scope"):
-        GraphSLAM(closure_scope="all").fit(walks)
+    with pytest.raises(WifiSlamError, match=r"unknown closures\.scope 'all'"):
+        GraphSLAM(closures=ClosureConfig(scope="all")).fit(walks)
 
 
-@pytest.mark.parametrize("setting,value", [("closure_sd", 0.0), ("loss", "l3"),
-                                           ("closure_quantile", 1.0), ("n_neighbors", 0),
-                                           ("odometry_noise", 0.0), ("odometry_noise", -1.0)])
-def test_bad_settings(walks, setting, value):
-    with pytest.raises(WifiSlamError, match=setting if setting != "loss" else "unknown loss"):
+@pytest.mark.parametrize("setting,value,message", [
+    ("closures", ClosureConfig(sd=0.0), r"closures\.sd must be positive"),
+    ("closures", ClosureConfig(loss="l3"), r"unknown closures\.loss 'l3'"),
+    ("closures", ClosureConfig(quantile=1.0), r"closures\.quantile must be in \[0, 1\)"),
+    ("closures", ClosureConfig(neighbors=0), r"closures\.neighbors must be >= 1"),
+    ("closures", {"sdd": 1.0}, "closures: .*sdd.*the fields are neighbors"),
+    ("closures", 2.0, "closures must be a ClosureConfig"),
+    ("n_neighbors", 0, "n_neighbors must be >= 1"),
+    ("odometry_noise", 0.0, "odometry_noise must be positive"),
+    ("odometry_noise", -1.0, "odometry_noise must be positive")])
+def test_bad_settings(walks, setting, value, message):
+    with pytest.raises(WifiSlamError, match=message):
         GraphSLAM(**{setting: value}).fit(walks)
+
+
+def test_closure_settings_as_a_dict_and_from_a_model_saved_one_by_one(walks):
+    """``closures`` takes a dict of its fields; a model.json that holds the closure settings one
+    by one (as saved before they were grouped) reads them into the ClosureConfig."""
+    assert GraphSLAM(closures={"sd": 3.0}).closure_config == ClosureConfig(sd=3.0)
+    old = {"closure_neighbors": 3, "closure_sd": 1.5, "loss": "linear", "closure_scope":
+           "walk_pairs", "max_iter": 7}
+    settings = GraphSLAM._settings_from_json(old)
+    assert settings == {"max_iter": 7, "closures": ClosureConfig(
+        neighbors=3, sd=1.5, loss="linear", scope="walk_pairs")}
+    saved = GraphSLAM(closures=ClosureConfig(quantile=0.5)).settings_json()
+    assert saved["closures"]["quantile"] == 0.5
+    assert GraphSLAM._settings_from_json(saved)["closures"] == ClosureConfig(quantile=0.5)
 
 
 def test_new_walk_is_placed_on_the_map(walks, fitted):

@@ -17,7 +17,7 @@ with similar signals, solved by robust least squares. The pieces are the walks l
   (:func:`wifislam.walks.pose_graph.relax_walks`).
 
 After the fit a closure is **accepted** when its scans are at most :data:`ACCEPT_SDS`
-``closure_sd`` apart; the walks joined by accepted closures form components, the largest (by
+``closures.sd`` apart; the walks joined by accepted closures form components, the largest (by
 scans) is the map, and a walk is ``joined_`` when it is in it.
 
 **New scans** (:meth:`GraphSLAM.transform`, :meth:`~.base.LatentModel.localize`) are placed by
@@ -42,12 +42,11 @@ import numpy as np
 
 from ..data.trace import ScanTrace
 from ..errors import WifiSlamError
-from ..walks.closures import ACCEPT_SDS, CLOSURE_SD, walk_components, wifi_closures
+from ..walks.closures import ACCEPT_SDS, ClosureConfig, walk_components
 from ..walks.graph import (ODOMETRY_NOISE, reference_walk, solve_on_plan, solve_walk_graph,
                            start_from_positions, start_table)
 from ..walks.odometry import Odometry
 from ..walks.placement import PLACEMENTS
-from ..walks.factors import LOSSES
 from ..walks.prepare import prepare_walks
 from ..walks.similarity import levelled_dbm, neighbour_placement, signal_similarity
 from ..walks.tracks import VAR_FLOOR, pdr_at_scans, place_walk_tracks
@@ -68,6 +67,12 @@ class _WithTrace(PreparedData):
     trace: ScanTrace | None = None
 
 
+#: the settings a saved model may hold one by one -> their :class:`ClosureConfig` field
+_FLAT_CLOSURE_SETTINGS = {"closure_neighbors": "neighbors", "min_common_aps": "min_common_aps",
+                          "closure_quantile": "quantile", "closure_sd": "sd", "loss": "loss",
+                          "within_walk_gap_s": "within_walk_gap_s", "closure_scope": "scope"}
+
+
 class GraphSLAM(LatentModel):
     """Pose-graph WiFi-SLAM baseline (Huang et al. 2011; module docstring): every walk's PDR
     track, up to a pose, a step factor and a drift, joined to the others by robust WiFi loop
@@ -76,20 +81,11 @@ class GraphSLAM(LatentModel):
 
     Parameters
     ----------
-    closure_neighbors : a closure joins mutual ``closure_neighbors``-nearest neighbours (per pair
-        of walks) in signal space
-    min_common_aps : APs both scans of a closure must have heard
-    closure_quantile : keep the candidate closures with a similarity at least this quantile of all
-        candidates' (0 keeps every mutual neighbour pair)
-    closure_sd : metres; a closure's distance is divided by it (and the robust loss acts at ~1)
-    loss : ``scipy.optimize.least_squares`` loss: "cauchy" (default), "soft_l1", "huber",
-        "arctan" or "linear"
+    closures : a :class:`~wifislam.walks.closures.ClosureConfig` (or a dict of its fields): how
+        the WiFi loop closures are found (mutual nearest neighbours in signal space) and trusted
+        (their sd in metres and robust loss)
     step_scale : fit a step-length factor per walk (prior at 1, sd 10 %)
     heading_drift : fit a heading drift per walk (rad/s; bends the walk slightly)
-    within_walk_gap_s : also close loops within a walk between scans at least this many seconds
-        apart (None: only between walks)
-    closure_scope : "global" (mutual neighbours among all the scans a scan may close with) or
-        "walk_pairs" (mutual neighbours per pair of walks; :func:`wifi_closures`)
     init : "path_loss" (default: the WiFi-similarity placement of the PDR tracks, then each walk
         moved rigidly by a path-loss model, :func:`wifislam.walks.placement.place_walks_for_fit`),
         "place_walks" (the similarity placement alone) or an (n, 2) array of starting positions
@@ -130,22 +126,13 @@ class GraphSLAM(LatentModel):
         """True: the map is the walks' PDR, in metres."""
         return True
 
-    def __init__(self, closure_neighbors: int = 2, min_common_aps: int = 3,
-                 closure_quantile: float = 0.0, closure_sd: float = CLOSURE_SD, loss: str = "cauchy",
-                 step_scale: bool = True, heading_drift: bool = True,
-                 within_walk_gap_s: float | None = None, closure_scope: str = "global",
-                 init="path_loss", odometry_noise: float | None = ODOMETRY_NOISE,
+    def __init__(self, closures: ClosureConfig = ClosureConfig(),
+                 step_scale: bool = True, heading_drift: bool = True, init="path_loss", odometry_noise: float | None = ODOMETRY_NOISE,
                  n_neighbors: int = 3, localize_pdr: bool = True, max_iter: int = 100,
                  preprocessing="uw-classic", min_ap_scans: int = 1, floor_plan=None):
-        self.closure_neighbors = closure_neighbors
-        self.min_common_aps = min_common_aps
-        self.closure_quantile = closure_quantile
-        self.closure_sd = closure_sd
-        self.loss = loss
+        self.closures = closures
         self.step_scale = step_scale
         self.heading_drift = heading_drift
-        self.within_walk_gap_s = within_walk_gap_s
-        self.closure_scope = closure_scope
         self.init = init
         self.odometry_noise = odometry_noise
         self.n_neighbors = n_neighbors
@@ -156,25 +143,30 @@ class GraphSLAM(LatentModel):
         self.floor_plan = floor_plan
 
     # ------------------------------------------------------------------ settings
+    @property
+    def closure_config(self) -> ClosureConfig:
+        """``closures`` as a :class:`~wifislam.walks.closures.ClosureConfig`."""
+        if isinstance(self.closures, dict):
+            try:
+                return ClosureConfig(**self.closures)
+            except TypeError as e:
+                raise WifiSlamError(f"closures: {e}; the fields are "
+                                    f"{', '.join(f.name for f in dataclasses.fields(ClosureConfig))}"
+                                    ) from None
+        if not isinstance(self.closures, ClosureConfig):
+            raise WifiSlamError(f"closures must be a ClosureConfig or a dict of its fields, got "
+                                f"{type(self.closures).__name__}")
+        return self.closures
+
     def _validate_params(self):
         super()._validate_params()
-        for name in ("closure_neighbors", "n_neighbors", "max_iter"):
+        self.closure_config.validate()
+        for name in ("n_neighbors", "max_iter"):
             if int(getattr(self, name)) < 1:
                 raise WifiSlamError(f"{name} must be >= 1, got {getattr(self, name)}")
-        for name, ok, need in (
-                ("min_common_aps", int(self.min_common_aps) >= 0, ">= 0"),
-                ("closure_quantile", 0.0 <= float(self.closure_quantile) < 1.0, "in [0, 1)"),
-                ("closure_sd", float(self.closure_sd) > 0, "positive"),
-                ("within_walk_gap_s", self.within_walk_gap_s is None
-                 or float(self.within_walk_gap_s) > 0, "positive or None"),
-                ("odometry_noise", self.odometry_noise is None or float(self.odometry_noise) > 0,
-                 "positive or None")):
-            if not ok:
-                raise WifiSlamError(f"{name} must be {need}, got {getattr(self, name)}")
-        for name, options in (("loss", LOSSES), ("closure_scope", ("global", "walk_pairs"))):
-            if getattr(self, name) not in options:
-                raise WifiSlamError(f"unknown {name} '{getattr(self, name)}'; choose one of "
-                                    f"{', '.join(options)}")
+        if not (self.odometry_noise is None or float(self.odometry_noise) > 0):
+            raise WifiSlamError(f"odometry_noise must be positive or None, got "
+                                f"{self.odometry_noise}")
         if isinstance(self.init, str) and self.init not in PLACEMENTS:
             raise WifiSlamError(f"init must be one of {', '.join(PLACEMENTS)} or an (n, 2) array,"
                                 f" got '{self.init}'")
@@ -230,31 +222,24 @@ class GraphSLAM(LatentModel):
                 raise WifiSlamError(f"init: expected a finite ({n}, 2) array of starting "
                                     f"positions, got shape {X0.shape}")
             start = start_from_positions(odo, X0, anchor)
+        closures = self.closure_config
         with stage("WiFi loop closures"):
-            pairs, sim = wifi_closures(rssi, seg, trace.times,
-                                       neighbors=int(self.closure_neighbors),
-                                       min_common_aps=int(self.min_common_aps),
-                                       quantile=float(self.closure_quantile),
-                                       within_walk_gap_s=self.within_walk_gap_s,
-                                       scope=self.closure_scope)
+            pairs, sim = closures.find(rssi, seg, trace.times)
+        solver = {"closure_sd": float(closures.sd), "step_scale": self.step_scale,
+                  "heading_drift": self.heading_drift, "loss": closures.loss,
+                  "odometry_noise": self.odometry_noise, "max_iter": int(self.max_iter)}
         with stage(f"solving the pose graph ({len(pairs)} closures)"):
-            sol = solve_walk_graph(odo, pairs, anchor, start, closure_sd=float(self.closure_sd),
-                                   step_scale=self.step_scale, heading_drift=self.heading_drift,
-                                   loss=self.loss, odometry_noise=self.odometry_noise,
-                                   max_iter=int(self.max_iter))
+            sol = solve_walk_graph(odo, pairs, anchor, start, **solver)
         if self.floor_plan is not None:
             with stage("putting the map on the floor plan"):
-                sol, odo, reg = solve_on_plan(
-                    odo, pairs, anchor, sol, self.floor_plan, closure_sd=float(self.closure_sd),
-                    step_scale=self.step_scale, heading_drift=self.heading_drift, loss=self.loss,
-                    odometry_noise=self.odometry_noise, max_iter=int(self.max_iter))
+                sol, odo, reg = solve_on_plan(odo, pairs, anchor, sol, self.floor_plan, **solver)
             self.placement_ = (f"{getattr(self, 'placement_', '') or ''}; put on the floor plan "
                                f"(rotated {math.degrees(reg.angle):.0f} deg, scale "
                                f"{reg.scale:.3f})").lstrip("; ")
         graph, table, X, history = sol.graph, sol.table, sol.positions, sol.history
         n_eval, converged, message = sol.n_evaluations, sol.converged, sol.message
         dist = graph.closure_distances(X)
-        accepted = dist <= ACCEPT_SDS * float(self.closure_sd)
+        accepted = dist <= ACCEPT_SDS * float(closures.sd)
         comp = walk_components(pairs, accepted, seg)
         self.heading_offset_ = table[:, 0].copy()
         self.translation_ = table[:, 1:3].copy()
@@ -269,7 +254,7 @@ class GraphSLAM(LatentModel):
         self.walk_component_ = comp
         self.joined_ = comp == 0
         self.latent_mean_ = X
-        self.latent_var_ = np.full_like(X, float(self.closure_sd) ** 2)
+        self.latent_var_ = np.full_like(X, float(closures.sd) ** 2)
         self.relevance_ = np.ones(2)
         self.objective_ = history[-1]  # the last stage's negative cost
         self.fit_result_ = FitResult(
@@ -283,8 +268,23 @@ class GraphSLAM(LatentModel):
             return "floor plan"
         return super().frame_source_
 
+    @classmethod
+    def _settings_from_json(cls, settings: dict) -> dict:
+        """As :meth:`.base.LatentModel._settings_from_json`, ``closures`` as a
+        :class:`~wifislam.walks.closures.ClosureConfig`; a model saved with the closure settings
+        one by one (:data:`_FLAT_CLOSURE_SETTINGS`) reads them into it."""
+        out = super()._settings_from_json(settings)
+        flat = {field: out.pop(name) for name, field in _FLAT_CLOSURE_SETTINGS.items()
+                if name in out}
+        closures = out.get("closures")
+        closures = {**(dataclasses.asdict(closures) if isinstance(closures, ClosureConfig)
+                       else dict(closures or {})), **flat}
+        out["closures"] = ClosureConfig(**closures)
+        return out
+
     def settings_json(self) -> dict:
         out = super().settings_json()
+        out["closures"] = dataclasses.asdict(self.closure_config)
         plan = out.get("floor_plan")
         if plan is not None and not isinstance(plan, str):  # a path, or a FloorPlan's file
             out["floor_plan"] = str(getattr(plan, "source", None) or plan)
@@ -316,7 +316,7 @@ class GraphSLAM(LatentModel):
                             float(np.mean(np.cos(self.heading_offset_))))
         return place_walk_tracks(pdr_at_scans(trace), mean, var,
                                  ~np.asarray(data.no_overlap, bool), data.segment,
-                                 sd=float(self.closure_sd), loss=self.loss,
+                                 sd=float(self.closure_config.sd), loss=self.closure_config.loss,
                                  scale=float(np.median(self.step_scale_)), theta0=theta0)
 
     def _wifi_placement(self, data: PreparedData) -> tuple[np.ndarray, np.ndarray]:

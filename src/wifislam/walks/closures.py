@@ -9,18 +9,71 @@ joined by accepted closures form connected components (:func:`walk_components`).
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 
 from ..errors import WifiSlamError
+from .factors import LOSSES
 from .similarity import levelled_dbm, signal_similarity, signal_weights, weighted_jaccard
 
-__all__ = ["levelled_dbm", "wifi_closures", "walk_components", "ACCEPT_SDS",
-           "CLOSURE_SD"]
+__all__ = ["ClosureConfig", "levelled_dbm", "wifi_closures", "walk_components", "ACCEPT_SDS",
+           "CLOSURE_SD", "SCOPES"]
 
 #: a closure's scans are trusted to this distance, m (the pose graph's default ``closure_sd``)
 CLOSURE_SD = 2.0
 #: a closure is accepted when its scans are (or end up) at most this many closure_sd apart
 ACCEPT_SDS = 2.0
+#: :func:`wifi_closures`' scopes
+SCOPES = ("global", "walk_pairs")
+
+
+@dataclasses.dataclass(frozen=True)
+class ClosureConfig:
+    """How the pose graph finds its WiFi loop closures and how far it trusts them.
+
+    neighbors : a closure joins mutual ``neighbors``-nearest neighbours in signal space
+    min_common_aps : APs both scans of a closure must have heard
+    quantile : keep the candidates with a similarity at least this quantile of all candidates'
+        (0 keeps every mutual neighbour pair)
+    within_walk_gap_s : also close loops within a walk between scans at least this many seconds
+        apart (None: only between walks)
+    scope : "global" or "walk_pairs" (:data:`SCOPES`; :func:`wifi_closures`)
+    sd : metres; a closure's distance is divided by it (the robust loss acts at ~1), and a
+        closure is accepted when its scans end up at most :data:`ACCEPT_SDS` of it apart
+    loss : the closures' robust loss (:data:`wifislam.walks.factors.LOSSES`; "cauchy" default)
+    """
+
+    neighbors: int = 2
+    min_common_aps: int = 3
+    quantile: float = 0.0
+    within_walk_gap_s: float | None = None
+    scope: str = "global"
+    sd: float = CLOSURE_SD
+    loss: str = "cauchy"
+
+    def validate(self, name: str = "closures") -> None:
+        """Raise :class:`~wifislam.errors.WifiSlamError` for a bad field (named ``name.field``)."""
+        for field, ok, need in (
+                ("neighbors", int(self.neighbors) >= 1, ">= 1"),
+                ("min_common_aps", int(self.min_common_aps) >= 0, ">= 0"),
+                ("quantile", 0.0 <= float(self.quantile) < 1.0, "in [0, 1)"),
+                ("sd", float(self.sd) > 0, "positive"),
+                ("within_walk_gap_s", self.within_walk_gap_s is None
+                 or float(self.within_walk_gap_s) > 0, "positive or None")):
+            if not ok:
+                raise WifiSlamError(f"{name}.{field} must be {need}, got {getattr(self, field)}")
+        for field, options in (("loss", LOSSES), ("scope", SCOPES)):
+            if getattr(self, field) not in options:
+                raise WifiSlamError(f"unknown {name}.{field} '{getattr(self, field)}'; choose one "
+                                    f"of {', '.join(options)}")
+
+    def find(self, rssi, segment, times=None):
+        """:func:`wifi_closures` with these settings: (pairs (m, 2), similarity (m,))."""
+        return wifi_closures(rssi, segment, times, neighbors=int(self.neighbors),
+                             min_common_aps=int(self.min_common_aps),
+                             quantile=float(self.quantile),
+                             within_walk_gap_s=self.within_walk_gap_s, scope=self.scope)
 
 
 def _mutual_top(S, k):
@@ -63,7 +116,7 @@ def wifi_closures(rssi, segment, times=None, *, neighbors: int = 2, min_common_a
     The candidates with a similarity at least the ``quantile`` of all candidates' are returned:
     (pairs (m, 2) int, similarity (m,)), pairs with ``i < j``, sorted.
     """
-    if scope not in ("global", "walk_pairs"):
+    if scope not in SCOPES:
         raise WifiSlamError(f"closure scope must be 'global' or 'walk_pairs', got '{scope}'")
     if within_walk_gap_s is not None and times is None:
         raise WifiSlamError("within-walk closures need the scan times")
