@@ -7,7 +7,7 @@ import pytest
 
 from wifislam.data import load
 from wifislam.data.simulator import simulate
-from wifislam.errors import ModelFileError
+from wifislam.errors import ModelFileError, WifiSlamError
 from wifislam.models.dglvm import DGLVM
 from wifislam.models.persistence import SCHEMA_VERSION, load_model, model_paths, save_model
 
@@ -215,3 +215,15 @@ def test_object_member_declared_is_refused(saved, tmp_path):
     _rewrite_npz(d, latent_mean=np.array([{"a": 1}], dtype=object))
     with pytest.raises(ModelFileError, match="latent_mean.*object"):
         load_model(d)
+
+
+def test_a_model_saved_with_the_retired_starting_values_loads_or_says_why():
+    """init_variance, init_snr, init_timescale and diversity_jitter are constants now: a
+    model.json holding them at those values reads without them; another value is refused by
+    name (the fit it describes cannot be reproduced)."""
+    from wifislam.models.dglvm import RETIRED_SETTINGS
+
+    saved = {"latent_dim": 2, **RETIRED_SETTINGS}
+    assert DGLVM._settings_from_json(saved) == {"latent_dim": 2}
+    with pytest.raises(WifiSlamError, match="saved with init_snr=50.0.*now fixed at 100.0"):
+        DGLVM._settings_from_json({**saved, "init_snr": 50.0})
