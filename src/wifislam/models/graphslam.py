@@ -83,7 +83,7 @@ class GraphSLAM(LatentModel):
     ----------
     closures : a :class:`~wifislam.walks.closures.ClosureConfig` (or a dict of its fields): how
         the WiFi loop closures are found (mutual nearest neighbours in signal space) and trusted
-        (their sd in metres and robust loss)
+        (their sd in metres and robust loss); None: its defaults
     step_scale : fit a step-length factor per walk (prior at 1, sd 10 %)
     heading_drift : fit a heading drift per walk (rad/s; bends the walk slightly)
     init : "path_loss" (default: the WiFi-similarity placement of the PDR tracks, then each walk
@@ -126,7 +126,7 @@ class GraphSLAM(LatentModel):
         """True: the map is the walks' PDR, in metres."""
         return True
 
-    def __init__(self, closures: ClosureConfig = ClosureConfig(),
+    def __init__(self, closures: ClosureConfig | dict | None = None,
                  step_scale: bool = True, heading_drift: bool = True, init="path_loss", odometry_noise: float | None = ODOMETRY_NOISE,
                  n_neighbors: int = 3, localize_pdr: bool = True, max_iter: int = 100,
                  preprocessing="uw-classic", min_ap_scans: int = 1, floor_plan=None):
@@ -146,6 +146,8 @@ class GraphSLAM(LatentModel):
     @property
     def closure_config(self) -> ClosureConfig:
         """``closures`` as a :class:`~wifislam.walks.closures.ClosureConfig`."""
+        if self.closures is None:
+            return ClosureConfig()
         if isinstance(self.closures, dict):
             try:
                 return ClosureConfig(**self.closures)
@@ -277,6 +279,9 @@ class GraphSLAM(LatentModel):
         flat = {field: out.pop(name) for name, field in _FLAT_CLOSURE_SETTINGS.items()
                 if name in out}
         closures = out.get("closures")
+        if closures is None and not flat:  # the defaults
+            out["closures"] = None
+            return out
         closures = {**(dataclasses.asdict(closures) if isinstance(closures, ClosureConfig)
                        else dict(closures or {})), **flat}
         out["closures"] = ClosureConfig(**closures)
@@ -284,7 +289,8 @@ class GraphSLAM(LatentModel):
 
     def settings_json(self) -> dict:
         out = super().settings_json()
-        out["closures"] = dataclasses.asdict(self.closure_config)
+        if self.closures is not None:
+            out["closures"] = dataclasses.asdict(self.closure_config)
         plan = out.get("floor_plan")
         if plan is not None and not isinstance(plan, str):  # a path, or a FloorPlan's file
             out["floor_plan"] = str(getattr(plan, "source", None) or plan)
