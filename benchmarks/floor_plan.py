@@ -27,8 +27,9 @@ seconds. The registered map is written to ``RUN/latent_plan.csv`` (same columns 
 90 degrees) bounds the rotation searched about the map's own frame, the magnetic one of the
 rotation vector (``register_to_plan``'s ``max_rotation_deg``); ``180`` searches all.
 
-``--on-plan`` (graphslam): the fit with the plan, ``wifislam fit FOLDER --method graphslam
---floor-plan geojson_map.json``: the map registered as above, then both stages of the walk graph
+``--on-plan``: the fit with the plan, ``wifislam fit FOLDER [--method graphslam]
+--floor-plan geojson_map.json`` (the DGLVM: as graphslam's start, then its fit with the
+walkable-space term :class:`wifislam.models.gp.Walkable`): the map registered as above, then both stages of the walk graph
 solved again with a walkable-space factor on every scan (:class:`wifislam.walks.factors.Walkable`,
 ``d / sqrt(d^2 + 3^2)`` of its distance ``d`` to walkable space) in place of the gauge
 (:func:`wifislam.walks.graph.solve_on_plan`); its ``latent.csv`` is in the plan's frame, scored
@@ -40,6 +41,7 @@ machine, the default DGLVM ~4 min)::
     /work/venv/bin/python benchmarks/floor_plan.py --method graphslam --runs /tmp/fp_runs
     /work/venv/bin/python benchmarks/floor_plan.py --method dglvm --floors F1,F2
     /work/venv/bin/python benchmarks/floor_plan.py --on-plan --runs /tmp/fp_runs
+    /work/venv/bin/python benchmarks/floor_plan.py --on-plan --method dglvm --floors F1,F2
 
 Measured: ``benchmarks/README.md``, "floor_plan.py".
 """
@@ -192,19 +194,21 @@ def register_run(sr, floor: str, run: Path, method: str, max_rotation=None,
     return out
 
 
-# -- the fit on the plan: ``wifislam fit --method graphslam --floor-plan PLAN`` -------------
+# -- the fit on the plan: ``wifislam fit [--method graphslam] --floor-plan PLAN`` -----------
 
-def plan_fit(sr, floor: str, run: Path) -> dict:
-    """The graphslam fit with the floor plan (the command line's ``--floor-plan``: the map
+def plan_fit(sr, floor: str, run: Path, method: str = "graphslam") -> dict:
+    """The fit of ``method`` with the floor plan (the command line's ``--floor-plan``: the map
     registered onto the plan, then the walk graph solved again with every scan held to the
-    walkable space, :func:`wifislam.walks.graph.solve_on_plan`), scored with no alignment."""
+    walkable space, :func:`wifislam.walks.graph.solve_on_plan`; the DGLVM then fits from there
+    with the walkable-space term :class:`wifislam.models.gp.Walkable`), scored with no
+    alignment."""
     folder = DATA / FLOORS[floor]
     plan_file = folder / "geojson_map.json"
-    fit_s = fit_cli(folder / "imu_wifi", run, "graphslam", ["--floor-plan", str(plan_file)])
+    fit_s = fit_cli(folder / "imu_wifi", run, method, ["--floor-plan", str(plan_file)])
     plan = read_floor_plan(plan_file)
     _, names, times, X = read_latent(run / "latent.csv")
     G = truth_at(sr, folder / "imu_wifi", names, times)
-    return {"floor": floor, "method": "graphslam --floor-plan", **scores(sr, X, G),
+    return {"floor": floor, "method": f"{method} --floor-plan", **scores(sr, X, G),
             "walk": float(plan.walkable(X).mean()), "fit_s": fit_s}
 
 
@@ -221,7 +225,7 @@ def main(argv=None):
     ap.add_argument("--runs", default="/tmp/wifislam_floor_plan_runs",
                     help="folder of the fits' run folders (METHOD_FLOOR), reused when there")
     ap.add_argument("--on-plan", action="store_true",
-                    help="fit graphslam with --floor-plan (the map held to the plan's walkable "
+                    help="fit --method with --floor-plan (the map held to the plan's walkable "
                          "space) instead of registering the default fits")
     ap.add_argument("--scorer", default=None,
                     help="score_raw.py (default: ../shared/tools/score_raw.py)")
@@ -255,7 +259,7 @@ def main(argv=None):
         print(f"{'floor':6} {'sim':>6} {'rigid':>6} {'abs':>6} {'nil':>6} {'walk':>5} "
               f"{'fit_s':>6}")
         for floor in floors:
-            r = plan_fit(sr, floor, Path(args.runs) / f"graphslam_plan_{floor}")
+            r = plan_fit(sr, floor, Path(args.runs) / f"{args.method}_plan_{floor}", args.method)
             out.append(r)
             print(f"{floor:6} {fmt(r['sim']):>6} {fmt(r['rigid']):>6} {fmt(r['abs']):>6} "
                   f"{fmt(r['nil']):>6} {fmt(r['walk']):>5} {fmt(r['fit_s'], 0):>6}", flush=True)

@@ -243,5 +243,8 @@ def test_floor_plan_errors_come_before_the_fit(sim_csv, tmp_path, capsys):
                      "--out", tmp_path / "b")
     assert rc != 0 and "plan.json" in err and "Traceback" not in err
     rc, _, err = run(capsys, "fit", sim_csv, "--floor-plan", bad, "--out", tmp_path / "c")
-    assert rc != 0 and "--floor-plan does not apply to --method dglvm" in err
+    assert rc != 0 and "plan.json" in err and "Traceback" not in err  # the DGLVM's too
+    rc, _, err = run(capsys, "fit", sim_csv, "--floor-plan", bad, "--method", "isomap",
+                     "--out", tmp_path / "d")
+    assert rc != 0 and "--floor-plan does not apply to --method isomap" in err
     assert not (tmp_path / "a").exists() or not any((tmp_path / "a").iterdir())

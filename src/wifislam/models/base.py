@@ -111,6 +111,9 @@ class LatentModel(BaseEstimator):
             out["preprocessing"] = _preprocessing(out["preprocessing"]).to_dict()
         if "init" in out and not isinstance(out["init"], str):  # an array of starting points
             out["init"] = np.asarray(out["init"], dtype=float).tolist()
+        plan = out.get("floor_plan")
+        if plan is not None and not isinstance(plan, str):  # a path, or a FloorPlan's file
+            out["floor_plan"] = str(getattr(plan, "source", None) or plan)
         return out
 
     @classmethod
@@ -399,7 +402,10 @@ class LatentModel(BaseEstimator):
     @property
     def frame_source_(self) -> str | None:
         """What put the map in the building's frame ("anchors": known positions given to
-        ``fit``; a model may have others), or None."""
+        ``fit``; "floor plan": a model fitted on a ``floor_plan``, in the plan's frame), or
+        None."""
+        if getattr(self, "floor_plan", None) is not None and hasattr(self, "latent_mean_"):
+            return "floor plan"
         odo = getattr(self, "odometry_", None)
         return "anchors" if odo is not None and odo.n_anchors else None
 

@@ -48,6 +48,7 @@ class BayesianGPLVM(DGLVM):
         closure_weight: float = 1.0,
         solver: str = "auto",
         batch_size: int | None = None,
+        floor_plan=None,
     ):
         settings = dict(locals())
         settings.pop("self")

@@ -35,6 +35,7 @@ import numpy as np
 from .._jax import jax, jnp
 from ..data.trace import ScanTrace
 from ..errors import WifiSlamError
+from ..walks.floor_plan import WALKABLE_CAP_M, WALKABLE_WEIGHT
 from ..walks.odometry import Odometry
 from . import dglvm_fitting as fitting
 from . import dglvm_odometry as odo_fit
@@ -107,6 +108,10 @@ class DGLVM(GPLatentModel):
         independent of n: :mod:`.fit.svi`) or "auto": "svi" from
         :data:`.fit.svi.AUTO_SVI_MIN_SCANS` scans unless back constraints are on
     batch_size : scans per "svi" minibatch (None: :data:`.fit.svi.DEFAULT_BATCH_SIZE`)
+    floor_plan : with odometry, the floor's plan (a GeoJSON file or a
+        :class:`~wifislam.walks.floor_plan.FloorPlan`), or None: the placed walks are put on
+        it (:func:`.dglvm_odometry.walks_on_plan`) and the objective holds every scan to its
+        walkable space (:class:`.gp.Walkable`), so the map comes out in the plan's frame
 
     With odometry, ``heading_offset_`` (rad), ``step_scale_``, ``heading_drift_`` (rad/s), one per
     walk, ``signal_offset_`` (walks, APs) and ``odometry_`` are set; without, None. ``transform`` of
@@ -152,6 +157,7 @@ class DGLVM(GPLatentModel):
         closure_weight: float = 1.0,
         solver: str = "auto",
         batch_size: int | None = None,
+        floor_plan=None,
     ):
         settings = dict(locals())  # scikit-learn's contract: each setting an attribute, as given
         settings.pop("self")
@@ -240,7 +246,7 @@ class DGLVM(GPLatentModel):
         return prep is not None and prep.method == "censored"
 
     def build_objective(self, *, odometry=None, blocks=None, fixed_timescale=None,
-                        censored: bool = False, n_aps: int = 0) -> gp.Objective:
+                        censored: bool = False, n_aps: int = 0, plan=None) -> gp.Objective:
         """The objective this model fits (DGLVM paper eq. 6): where its settings become terms.
 
         * likelihood: where ``censored`` (preprocessing "censored" and readings not heard),
@@ -249,11 +255,12 @@ class DGLVM(GPLatentModel):
           the dense bound); else :class:`.gp.Gaussian`; with ``odometry``, each walk's signal
           offsets are taken out of its readings;
         * latent prior: :class:`.gp.Odometry` with ``odometry`` (its frame fixed by two or more
-          anchors), else :class:`.gp.Dynamics` (``dynamics``; ``fixed_timescale`` (q,) or None),
+          anchors or a ``plan``), else :class:`.gp.Dynamics` (``dynamics``; ``fixed_timescale`` (q,) or None),
           else :class:`.gp.StandardNormal`;
         * penalties: :class:`.gp.Diversity` (``diversity`` > 0; ``blocks`` (k, b) or None:
           exact), :class:`.gp.Motion` (``motion_prior``, reported at 0 too) and, with
-          ``odometry`` that has closures and ``closure_weight`` > 0, :class:`.gp.Closures`.
+          ``odometry`` that has closures and ``closure_weight`` > 0, :class:`.gp.Closures`;
+          with a ``plan`` (a :class:`~wifislam.walks.floor_plan.FloorPlan`), :class:`.gp.Walkable`.
 
         odometry : the fit's :class:`wifislam.walks.odometry.Odometry` (with its closures), or None
 
@@ -268,7 +275,7 @@ class DGLVM(GPLatentModel):
             likelihood = (gp.Censored if censored else gp.Gaussian)(jitter, walk_offsets)
         if odometry is not None:
             fixed = odometry.n_anchors >= 2  # the map is in the building's frame
-            prior = gp.Odometry(centre_scale=not fixed, free_rotation=fixed)
+            prior = gp.Odometry(centre_scale=not fixed, free_rotation=fixed or plan is not None)
         elif self._dynamics_on:
             prior = gp.Dynamics(fixed_timescale)
         else:
@@ -281,6 +288,8 @@ class DGLVM(GPLatentModel):
         closures = None if odometry is None else gp.Closures.of(odometry, self.closure_weight)
         if closures is not None:
             penalties.append(closures)
+        if plan is not None:
+            penalties.append(gp.Walkable.of(plan, WALKABLE_CAP_M, WALKABLE_WEIGHT))
         return gp.Objective(likelihood, prior, tuple(penalties))
 
     # ------------------------------------------------------------------ prediction

@@ -59,7 +59,8 @@ def fit_once(model, prep, seed, K_bc, budget, hooks: dict, resume=None, odo=None
                  else jnp.full(int(model.latent_dim), float(model.dynamics_timescale)))
     objective = model.build_objective(
         odometry=odo, blocks=blocks, fixed_timescale=fixed_tau,
-        censored=model._censored and bool(np.isnan(prep.Y).any()), n_aps=p)
+        censored=model._censored and bool(np.isnan(prep.Y).any()), n_aps=p,
+        plan=getattr(model, "floor_plan_", None))
     if model._solver_for(n) == "svi":
         small = setup.latent_data(model, prep, odo)
         res = fit_svi(model, prep, small, odo, heard, seed, budget, hooks, resume, X_odo,

@@ -19,13 +19,16 @@ this module holds the estimator's side of it:
 from __future__ import annotations
 
 import dataclasses
+import math
 
 import numpy as np
 
 from ..data.trace import ScanTrace
 from ..errors import WifiSlamError
 from ..walks.closures import wifi_closures
-from ..walks.graph import refine_placement
+from ..walks.floor_plan import as_floor_plan
+from ..walks.graph import (onto_plan, reference_walk, refine_placement, solve_walk_graph,
+                           start_table)
 from ..walks.odometry import HEADING_OFFSET_SD, Odometry
 from ..walks.prepare import prepare_walks
 from . import odometry as odo_prior
@@ -33,7 +36,7 @@ from .prepared import PreparedData
 from .stages import stage
 
 __all__ = ["OdometryData", "training_odometry", "with_wifi_closures", "starting_walks",
-           "place_walks", "describe_terms", "fixed_offsets", "fitted_walks", "save_arrays",
+           "place_walks", "walks_on_plan", "describe_terms", "fixed_offsets", "fitted_walks", "save_arrays",
            "load_attributes", "WALK_ARRAYS"]
 
 #: the fitted per-walk attributes (each ``name + "_"``, one value per walk; signal offsets per
@@ -104,21 +107,46 @@ def starting_walks(rssi, odo: Odometry, placement: str, init, *, resume=None,
 
 def place_walks(model, trace: ScanTrace, odo: Odometry, resume):
     """``(odo with its WiFi closures, (means, heading offsets))``: where the walks of ``model``'s
-    fit of ``trace`` start (:func:`with_wifi_closures`, :func:`starting_walks`); sets
-    ``model.placement_``."""
+    fit of ``trace`` start (:func:`with_wifi_closures`, :func:`starting_walks`; with a floor plan
+    then :func:`walks_on_plan`, the odometry scaled to the plan); sets ``model.placement_`` (and
+    with a plan ``model.floor_plan_``, the :class:`~wifislam.walks.floor_plan.FloorPlan`)."""
     rssi = trace.select_aps(model.ap_ids_).rssi
+    plan = None if model.floor_plan is None else as_floor_plan(model.floor_plan)
+    if plan is not None and odo.n_anchors:
+        raise WifiSlamError("anchors and a floor plan each fix the map's frame: give one of them")
     with stage("WiFi loop closures between the walks"):
         odo = with_wifi_closures(rssi, odo, model.closure_weight)
     with stage("placing the walks (similarity vote, then radio model or pose graph)"):
-        X, heading, summary = starting_walks(
-            rssi, odo, model.odometry_placement, model.init, resume=resume,
-            n_restarts=model.n_restarts)
+        X, heading, summary = starting_walks(  # on a plan placed again: the same registration
+            rssi, odo, model.odometry_placement, model.init,
+            resume=resume if plan is None else None, n_restarts=model.n_restarts)
+    if plan is not None:
+        with stage("putting the walks on the floor plan"):
+            odo, X, heading, note = walks_on_plan(odo, X, heading, plan)
+        summary = note if summary is None else f"{summary}; {note}"
+        model.floor_plan_ = plan
     if summary is not None:
         model.placement_ = summary
     if isinstance(model.init, str):
         model.placement_ += describe_terms(odo, model.closure_weight,
                                            model.preprocessing_.method, model._censored)
     return odo, (X, heading)
+
+
+def walks_on_plan(odo: Odometry, X, heading, plan):
+    """Placed walks (means ``X`` (n, 2) in metres, heading offsets (W,)) put onto a floor plan
+    (:func:`wifislam.walks.graph.onto_plan`: registered to its walkable space), then the walk
+    graph of the closures solved again there with every scan held to walkable space (as
+    ``graphslam --floor-plan`` does). Returns ``(odometry scaled to the plan, means, heading
+    offsets, summary)``."""
+    seg = np.asarray(odo.segment)
+    table = start_table(X, dict(enumerate(np.asarray(heading, float))), seg)
+    odo, table, walkable, reg = onto_plan(odo, X, table, plan)
+    pairs = odo.closures if odo.closures is not None else np.zeros((0, 2), np.int64)
+    sol = solve_walk_graph(odo, pairs, reference_walk(seg), table, walkable=walkable)
+    return (odo, sol.positions, np.asarray(sol.table[:, 0], float),
+            f"put on the floor plan (rotated {math.degrees(reg.angle):.0f} deg, scale "
+            f"{reg.scale:.3f})")
 
 
 def describe_terms(odo: Odometry, closure_weight: float, method: str, censored: bool) -> str:

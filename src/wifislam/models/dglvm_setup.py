@@ -66,6 +66,9 @@ def validate(model) -> None:
     if model.odometry and int(model.latent_dim) != 2:
         raise WifiSlamError(f"odometry needs latent_dim=2 (the latent space is the floor in "
                             f"metres), got latent_dim={model.latent_dim}")
+    if model.floor_plan is not None and not model.odometry:
+        raise WifiSlamError("a floor plan needs the odometry model (a map in metres): "
+                            "odometry=True, on walks with inertial streams")
     if not float(model.closure_weight) >= 0:
         raise WifiSlamError(f"closure_weight must be >= 0, got {model.closure_weight}")
     if not float(model.odometry_noise) > 0:

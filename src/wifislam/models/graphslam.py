@@ -263,13 +263,6 @@ class GraphSLAM(LatentModel):
             params={}, objective_history=history, n_iter=n_eval,
             wall_time=time.perf_counter() - start_clock, converged=converged, message=message)
 
-    @property
-    def frame_source_(self) -> str | None:
-        """"floor plan" for a map fitted on one (in the plan's frame), else as the base's."""
-        if self.floor_plan is not None and hasattr(self, "latent_mean_"):
-            return "floor plan"
-        return super().frame_source_
-
     @classmethod
     def _settings_from_json(cls, settings: dict) -> dict:
         """As :meth:`.base.LatentModel._settings_from_json`, ``closures`` as a
@@ -291,9 +284,6 @@ class GraphSLAM(LatentModel):
         out = super().settings_json()
         if self.closures is not None:
             out["closures"] = dataclasses.asdict(self.closure_config)
-        plan = out.get("floor_plan")
-        if plan is not None and not isinstance(plan, str):  # a path, or a FloorPlan's file
-            out["floor_plan"] = str(getattr(plan, "source", None) or plan)
         return out
 
     # ------------------------------------------------------------------ new scans

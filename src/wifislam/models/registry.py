@@ -89,7 +89,7 @@ _RECOMMENDED_GP = {"latent_dim": 2, "motion_prior": 1.0}
 #: what fixes a Bayesian GPLVM's parameters: their shapes (q, m, APs kept, odometry's per-walk
 #: parameters) and what they mean (priors, preprocessing)
 _GP_RESUME = ("latent_dim", "num_inducing", "back_constraints", "dynamics", "dynamics_timescale",
-              "diversity", "preprocessing", "min_ap_scans", "odometry")
+              "diversity", "preprocessing", "min_ap_scans", "odometry", "floor_plan")
 
 #: Every method, in the order the CLI lists them.
 METHODS: dict[str, MethodInfo] = {m.name: m for m in (

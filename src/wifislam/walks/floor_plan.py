@@ -188,6 +188,13 @@ class FloorPlan:
             self._cache["raster"] = (origin, mask, dist)
         return self._cache["raster"]
 
+    def distance_raster(self):
+        """(origin (2,), distance (ny, nx) metres): each raster cell centre's distance to the
+        nearest walkable cell centre (0 on walkable space), the cells as :meth:`walkable_mask`'s;
+        what :meth:`distance` interpolates."""
+        origin, _, dist = self._raster()
+        return origin.copy(), dist.copy()
+
     def walkable_mask(self):
         """(origin (2,), mask (ny, nx) bool): the raster of walkable space; cell (i, j) has its
         centre at ``origin + ((j + 0.5) resolution, (i + 0.5) resolution)`` metres."""

@@ -41,7 +41,8 @@ from .factors import Between, ParameterPrior, Prior, Walkable, stack
 from .pose_graph import GAUGE_SD, relax_walks
 
 __all__ = ["WalkGraph", "WalkGraphSolution", "solve_walk_graph", "refine_placement",
-           "reference_walk", "start_table", "start_from_positions", "solve_on_plan", "track_points", "ODOMETRY_NOISE",
+           "reference_walk", "start_table", "start_from_positions", "onto_plan", "solve_on_plan",
+           "track_points", "ODOMETRY_NOISE",
            "FTOL", "PLAN_MAX_ROTATION_DEG"]
 
 #: the default ``odometry_noise``: the flexible walks' odometry edges have the PDR's own
@@ -356,29 +357,44 @@ def track_points(X, segment) -> np.ndarray:
     return np.concatenate(out)
 
 
-def solve_on_plan(odo: Odometry, pairs, anchor: int, solution: WalkGraphSolution, plan, *,
-                  max_rotation_deg: float = PLAN_MAX_ROTATION_DEG, **solver):
-    """A solved walk graph put onto a floor plan (a :class:`~.floor_plan.FloorPlan` or its
-    file, the user's): its map registered to the plan's walkable space
-    (:func:`~.plan_registration.register_to_plan`: a rotation within ``max_rotation_deg`` of the
-    map's own (magnetic) frame, a translation and a scale, no mirror), then the graph solved
-    again from there with a :class:`.factors.Walkable` factor on every scan (weight
-    :data:`~.floor_plan.WALKABLE_WEIGHT`, cap :data:`~.floor_plan.WALKABLE_CAP_M`) in place of
-    the gauge. ``solver``: :func:`solve_walk_graph`'s settings.
+def onto_plan(odo: Odometry, positions, table, plan, *,
+              max_rotation_deg: float = PLAN_MAX_ROTATION_DEG):
+    """A map put onto a floor plan (a :class:`~.floor_plan.FloorPlan` or its file, the
+    user's): ``positions`` (n, 2) of the walks of ``odo`` with their poses ``table`` (W, 5)
+    registered to the plan's walkable space (:func:`~.plan_registration.register_to_plan`: a
+    rotation within ``max_rotation_deg`` of the map's own (magnetic) frame, a translation and a
+    scale, no mirror).
 
-    Returns ``(solution, odometry, registration)``: the map in the plan's frame, the odometry
-    scaled by the registration's scale, the :class:`~.plan_registration.PlanRegistration`.
+    Returns ``(odometry, table, walkable, registration)``: the odometry scaled by the
+    registration's scale, the poses in the plan's frame, the :class:`.factors.Walkable` factor
+    of every scan (weight :data:`~.floor_plan.WALKABLE_WEIGHT`, cap
+    :data:`~.floor_plan.WALKABLE_CAP_M`) and the
+    :class:`~.plan_registration.PlanRegistration`.
     """
     from .floor_plan import WALKABLE_CAP_M, WALKABLE_WEIGHT, as_floor_plan
     from .plan_registration import register_to_plan
 
     plan = as_floor_plan(plan)
-    reg = register_to_plan(track_points(solution.positions, odo.segment), plan,
+    reg = register_to_plan(track_points(positions, odo.segment), plan,
                            max_rotation_deg=max_rotation_deg)
     odo = dataclasses.replace(odo, displacements=np.asarray(odo.displacements) * reg.scale,
                               variances=np.asarray(odo.variances) * reg.scale**2)
-    table = np.array(solution.table, dtype=float)
+    table = np.array(table, dtype=float)
     table[:, 0] += reg.angle
     table[:, 1:3] = reg.apply(table[:, 1:3])
     walkable = Walkable(np.arange(odo.n_scans), plan, WALKABLE_CAP_M, WALKABLE_WEIGHT)
+    return odo, table, walkable, reg
+
+
+def solve_on_plan(odo: Odometry, pairs, anchor: int, solution: WalkGraphSolution, plan, *,
+                  max_rotation_deg: float = PLAN_MAX_ROTATION_DEG, **solver):
+    """A solved walk graph put onto a floor plan (:func:`onto_plan`), then solved again from
+    there with the plan's :class:`.factors.Walkable` factor on every scan in place of the
+    gauge. ``solver``: :func:`solve_walk_graph`'s settings.
+
+    Returns ``(solution, odometry, registration)``: the map in the plan's frame, the odometry
+    scaled by the registration's scale, the :class:`~.plan_registration.PlanRegistration`.
+    """
+    odo, table, walkable, reg = onto_plan(odo, solution.positions, solution.table, plan,
+                                          max_rotation_deg=max_rotation_deg)
     return solve_walk_graph(odo, pairs, anchor, table, walkable=walkable, **solver), odo, reg

@@ -188,9 +188,10 @@ FIT_SETTINGS: tuple[FitSetting, ...] = (
                "a few known positions (trace,time,x,y; metres in the building's frame) that put "
                "the odometry map (or graphslam's) in building coordinates", metavar="FILE.csv"),
     FitSetting("floor_plan", "--floor-plan", str,
-               "graphslam: the floor's plan (GeoJSON; ILC's geojson_map.json, with its "
-               "floor_info.json beside it): the map is registered onto its walkable space and "
-               "held to it, in the plan's frame", model_key="floor_plan", metavar="FILE"),
+               "the floor's plan (GeoJSON; ILC's geojson_map.json, with its floor_info.json "
+               "beside it), for graphslam and the odometry model: the map is registered onto its "
+               "walkable space and held to it, in the plan's frame", model_key="floor_plan",
+               metavar="FILE"),
     FitSetting("checkpoint_every", "--checkpoint-every", float_above(0.0, True),
                "save the fit's state into DIR this often, so that --resume continues it after a "
                "kill (SIGKILL, the OOM killer); default 60, 0 = only when interrupted (Ctrl-C, "

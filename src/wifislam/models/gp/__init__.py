@@ -9,7 +9,8 @@
 * :mod:`.latent_priors`: :class:`StandardNormal`, :class:`Dynamics`, :class:`Odometry`,
   :class:`DiagonalNormal`;
 * :mod:`.penalties`: :class:`Diversity`, :class:`Motion`, :class:`Closures` (on a minibatch
-  :class:`MinibatchClosures`);
+  :class:`MinibatchClosures`); :mod:`.walkable`: :class:`Walkable` (a floor plan's walkable
+  space);
 * :mod:`.terms`: the base :class:`Term` and the :func:`term` decorator (frozen dataclass + JAX
   pytree: arrays and weights as leaves, configuration as static aux data);
 * :mod:`.parameters`: :data:`.parameters.PARAMS` (how each parameter is optimised) and
@@ -41,8 +42,9 @@ from .objective import Objective, negative_objective
 from .parameters import unpack
 from .penalties import Closures, Diversity, MinibatchClosures, Motion
 from .terms import Term, static, term
+from .walkable import Walkable
 
 __all__ = ["Objective", "negative_objective", "unpack", "Term", "term", "static",
            "Gaussian", "Censored", "CensoredAugmented", "Predictive",
            "StandardNormal", "Dynamics", "Odometry", "DiagonalNormal",
-           "Diversity", "Motion", "Closures", "MinibatchClosures"]
+           "Diversity", "Motion", "Closures", "MinibatchClosures", "Walkable"]
