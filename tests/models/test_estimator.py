@@ -164,8 +164,12 @@ def test_bayesian_gplvm_defaults():
     p = BayesianGPLVM().get_params()
     assert p["diversity"] == 0.0 and p["dynamics"] is False
     assert set(p) == set(DGLVM().get_params())
-    assert list(inspect.signature(BayesianGPLVM).parameters)[:4] == [
-        "latent_dim", "num_inducing", "dynamics", "diversity"]
+    sig = inspect.signature(BayesianGPLVM).parameters  # the DGLVM's, its own defaults
+    assert list(sig) == list(inspect.signature(DGLVM).parameters)
+    assert all(q.kind is inspect.Parameter.KEYWORD_ONLY for q in sig.values())
+    assert sig["dynamics"].default is False and sig["diversity"].default == 0.0
+    with pytest.raises(TypeError, match="unexpected setting"):
+        BayesianGPLVM(diversty=0.1)
 
 
 @pytest.mark.parametrize("method", LATENT)

@@ -7,6 +7,8 @@ dynamics prior.
 
 from __future__ import annotations
 
+import inspect
+
 from .dglvm import DGLVM
 
 __all__ = ["BayesianGPLVM"]
@@ -15,42 +17,30 @@ __all__ = ["BayesianGPLVM"]
 class BayesianGPLVM(DGLVM):
     """The Bayesian GPLVM: :class:`.dglvm.DGLVM` with ``diversity = 0``.
 
-    Same parameters as :class:`.dglvm.DGLVM`; by default without the dynamics prior
-    (``dynamics=True`` gives the dynamical variant). The signature is written out because
-    scikit-learn reads an estimator's settings from its constructor's.
+    The parameters of :class:`.dglvm.DGLVM`, as keywords, with the defaults of
+    :data:`DEFAULTS` (``dynamics=True`` gives the dynamical variant). The constructor's
+    signature is the DGLVM's with those defaults (scikit-learn reads an estimator's settings
+    from it).
     """
 
     method = "bgplvm"
+    #: the defaults that differ from the DGLVM's
+    DEFAULTS = {"dynamics": False, "diversity": 0.0}
 
-    def __init__(
-        self,
-        latent_dim: int = 10,
-        num_inducing: int = 50,
-        dynamics: bool = False,
-        diversity: float = 0.0,
-        dynamics_timescale: float | None = None,
-        back_constraints: bool = False,
-        init: str = "pca",
-        init_noise_iters: int = 100,
-        preprocessing="auto",
-        jitter: float = 1e-6,
-        diversity_block_size: int | None = None,
-        max_iter: int = 1000,
-        time_budget: float | None = None,
-        tol: float = 1e-9,
-        n_restarts: int = 1,
-        seed: int = 0,
-        min_ap_scans: int = 1,
-        motion_prior: float = 0.0,
-        odometry: bool = False,
-        odometry_noise: float = 0.1,
-        odometry_placement: str = "pose_graph",
-        closure_weight: float = 1.0,
-        solver: str = "auto",
-        batch_size: int | None = None,
-        floor_plan=None,
-    ):
-        settings = dict(locals())
-        settings.pop("self")
-        settings.pop("__class__", None)  # the cell of super()
-        super().__init__(**settings)
+    def __init__(self, **settings):
+        unknown = sorted(set(settings) - set(inspect.signature(DGLVM.__init__).parameters))
+        if unknown:
+            raise TypeError(f"BayesianGPLVM got unexpected setting(s) {', '.join(unknown)}")
+        super().__init__(**{**self.DEFAULTS, **settings})
+
+
+def _keyword_signature(init, defaults: dict) -> inspect.Signature:
+    """``init``'s signature with its settings keyword-only and ``defaults`` in place."""
+    sig = inspect.signature(init)
+    return sig.replace(parameters=[
+        p if p.name == "self" else p.replace(default=defaults.get(p.name, p.default),
+                                             kind=inspect.Parameter.KEYWORD_ONLY)
+        for p in sig.parameters.values()])
+
+
+BayesianGPLVM.__init__.__signature__ = _keyword_signature(DGLVM.__init__, BayesianGPLVM.DEFAULTS)
