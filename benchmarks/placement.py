@@ -77,6 +77,8 @@ def main(argv=None) -> int:
                     help="the path-loss model's start: the one-at-a-time vote, or the walk "
                          "pairs' spanning tree (the default of place_walks_for_fit where it "
                          "does not join every walk)")
+    ap.add_argument("--top-matches", type=int, default=None,
+                    help="pair_poses' top_matches for the tree (default: every candidate votes)")
     args = ap.parse_args(argv)
     if args.max_misses:
         import wifislam.walks.path_loss as path_loss
@@ -94,7 +96,8 @@ def main(argv=None) -> int:
         X0 = place_walks(trace.rssi, tracks, seg)
         vote = absolute_trajectory_error(X0[ok], T[ok], allow_reflection=False)["rmse"] / nil
         groups = int(walk_groups(trace.rssi, X0, seg).max()) + 1
-        Xt = spanning_tree_start(tracks, seg, pair_poses(trace.rssi, tracks, seg))[0]
+        Xt = spanning_tree_start(tracks, seg, pair_poses(trace.rssi, tracks, seg,
+                                                         top_matches=args.top_matches))[0]
         tree = absolute_trajectory_error(Xt[ok], T[ok], allow_reflection=False)["rmse"] / nil
         if groups == 1:
             print(f"{name:8s} {trace.n_segments:5d} {nil:5.1f}  {vote:5.2f}  {tree:5.2f}  (one "

@@ -20,7 +20,11 @@ Measured on the ILC floors (ATE after a similarity, no mirror, over the no-infor
 0.79, F4 0.607 / 0.610, F5 0.637 / 0.748, in a fifth of the vote's time on F1 (~12 s against
 ~60 s). A robust synchronisation of all the pairs' poses (rotations and translations, Cauchy
 loss) from the tree was worse (F2 0.94, F1 0.89): nine in ten pairs' votes are false (their
-poses put the walks tens of metres from their true relative place).
+poses put the walks tens of metres from their true relative place). Nor did a narrower rotation
+window (the PDR headings are absolute to ~10 degrees, but the false votes are false translations,
+look-alike places), device-robust similarities or other edge weights; ``top_matches`` (each
+scan's best candidates over the floor only) is an option, not the default (``docs/decisions.md``,
+"The start of phone fits").
 """
 
 from __future__ import annotations
@@ -39,6 +43,10 @@ __all__ = ["pair_poses", "spanning_tree_start"]
 _MIN_SCORE = 1e-9
 #: proposals x rotations above which one pair's vote runs rotation by rotation (memory)
 _VECTOR_LIMIT = 2_000_000
+#: the default ``top_matches`` of :func:`pair_poses`: None, every scan's candidates of every
+#: other walk vote (each scan's K best over the floor only, with K = 20, was measured and not
+#: kept: ``docs/decisions.md``, "The start of phone fits")
+TOP_MATCHES: int | None = None
 
 
 def _rot(phi: float) -> np.ndarray:
@@ -72,11 +80,24 @@ def _vote_pair(Pi, Pj, w, grid, prior, radius):
     return float(score[g, b]), float(grid[g]), t
 
 
+def _keep_top(weight, k: int) -> np.ndarray:
+    """``weight`` (n, K) with all but each row's ``k`` largest entries set to 0 (ties: the
+    first, as a stable sort orders them)."""
+    if k < 1:
+        raise WifiSlamError(f"pair_poses: top_matches must be at least 1, got {k}")
+    if k >= weight.shape[1]:
+        return weight
+    order = np.argsort(-weight, axis=1, kind="stable")
+    keep = np.zeros(weight.shape, dtype=bool)
+    np.put_along_axis(keep, order[:, :k], True, axis=1)
+    return np.where(keep, weight, 0.0)
+
+
 def pair_poses(rssi, tracks, segment, *, radius: float = 3.0, neighbours: int = 2,
                quantile: float = 0.5, max_rotation: float = math.radians(90.0),
                rotation_step: float = math.radians(5.0),
                rotation_sd: float = HEADING_OFFSET_SD, min_matches: int = 3,
-               candidates=None) -> dict:
+               candidates=None, top_matches: int | None = TOP_MATCHES) -> dict:
     """The relative pose of every pair of walks that has at least ``min_matches`` weighted
     matches (module docstring).
 
@@ -84,6 +105,9 @@ def pair_poses(rssi, tracks, segment, *, radius: float = 3.0, neighbours: int = 
     frame (:meth:`.odometry.Odometry.positions`); segment : (n,) walk ids 0 .. W - 1. The other
     parameters are :func:`.vote.place_walks`'; ``candidates``: their
     :func:`.similarity.weighted_candidates` of ``rssi``, when the caller has them already.
+    ``top_matches``: keep only each scan's ``top_matches`` candidates of largest weight over all
+    the other walks (None: all of them), so that a pair of walks votes only with matches that
+    are among its scans' best on the whole floor.
 
     A pair whose vote is ~0 (:data:`_MIN_SCORE`: matches of rounding-residue weight) has no pose.
     Returns ``{"a", "b"}`` (m,) walk ids (a < b), ``"rotation"`` (m,) radians and
@@ -97,6 +121,8 @@ def pair_poses(rssi, tracks, segment, *, radius: float = 3.0, neighbours: int = 
     W = int(seg.max()) + 1 if seg.size else 0
     index, weight = (weighted_candidates(rssi, seg, neighbours, quantile)
                      if candidates is None else candidates)
+    if top_matches is not None:
+        weight = _keep_top(weight, int(top_matches))
     i = np.repeat(np.arange(seg.size), index.shape[1])
     keep = weight.ravel() > 0
     i, j, w = i[keep], index.ravel()[keep], weight.ravel()[keep]
