@@ -93,3 +93,36 @@ def test_a_floor_plan_needs_the_odometry_model_and_no_anchors(walks):
     with pytest.raises(WifiSlamError, match="anchors and a floor plan"):
         DGLVM(latent_dim=2, odometry=True, max_iter=2, floor_plan=plan).fit(
             walks, anchors=Anchors((walks.segment_names[0],), walks.times[:1], np.zeros((1, 2))))
+
+
+def test_a_plan_fit_saves_its_frame_and_a_plan_in_memory_is_refused_by_name(walks, tmp_path):
+    """The map's frame is what the fit did (``plan_registration_``, saved with the model), not
+    the setting; the settings record the plan's file as an absolute path, and a plan built in
+    memory (no file) is refused with a clear error when the model is saved."""
+    import dataclasses as dc
+
+    from wifislam.models.persistence import load_model
+
+    settings = dict(latent_dim=2, num_inducing=10, max_iter=5, seed=0, odometry=True)
+    memory = corridor_plan(np.asarray(walks.positions))
+    with pytest.raises(WifiSlamError, match="built in memory cannot be recorded"):
+        DGLVM(**settings, floor_plan=memory).fit(walks).save(tmp_path / "m")
+    (tmp_path / "plan.json").write_text("{}")
+    filed = dc.replace(memory, source=str(tmp_path / "plan.json"))
+    model = DGLVM(**settings, floor_plan=filed).fit(walks)
+    assert set(model.plan_registration_) == {"angle", "scale"}
+    model.save(tmp_path / "run")
+    loaded = load_model(tmp_path / "run")
+    assert loaded.floor_plan == str((tmp_path / "plan.json").resolve())
+    assert loaded.frame_source_ == "floor plan" and loaded.plan_registration_ == \
+        model.plan_registration_
+    assert np.array_equal(loaded.transform(walks)[0], model.transform(walks)[0])
+    unfitted_plan = DGLVM(**settings).fit(walks).set_params(floor_plan=filed)
+    assert unfitted_plan.frame_source_ is None  # the setting alone does not move the map
+
+
+def test_a_bad_floor_plan_setting_is_refused_before_the_fit(walks):
+    with pytest.raises(WifiSlamError, match="floor_plan must be a GeoJSON file's path"):
+        DGLVM(latent_dim=2, odometry=True, floor_plan=3).fit(walks)
+    with pytest.raises(WifiSlamError, match="floor_plan: no such file or folder"):
+        DGLVM(latent_dim=2, odometry=True, floor_plan="/no/such/plan.json").fit(walks)

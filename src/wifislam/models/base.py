@@ -111,9 +111,10 @@ class LatentModel(BaseEstimator):
             out["preprocessing"] = _preprocessing(out["preprocessing"]).to_dict()
         if "init" in out and not isinstance(out["init"], str):  # an array of starting points
             out["init"] = np.asarray(out["init"], dtype=float).tolist()
-        plan = out.get("floor_plan")
-        if plan is not None and not isinstance(plan, str):  # a path, or a FloorPlan's file
-            out["floor_plan"] = str(getattr(plan, "source", None) or plan)
+        if out.get("floor_plan") is not None:
+            from ..walks.floor_plan import plan_path
+
+            out["floor_plan"] = plan_path(out["floor_plan"])
         return out
 
     @classmethod
@@ -305,6 +306,7 @@ class LatentModel(BaseEstimator):
             "train_name": self.train_name_,
             "train_segment_names": list(self.train_segment_names_),
             "degenerate": getattr(self, "degenerate_", None),
+            "plan_registration": getattr(self, "plan_registration_", None),
             "fit": {
                 "objective_history": [float(v) for v in fr.objective_history],
                 "n_iter": int(fr.n_iter),
@@ -327,6 +329,8 @@ class LatentModel(BaseEstimator):
         model.train_name_ = meta.get("train_name", "")
         model.train_segment_names_ = list(meta.get("train_segment_names", []))
         model.degenerate_ = meta.get("degenerate")
+        if meta.get("plan_registration") is not None:
+            model.plan_registration_ = dict(meta["plan_registration"])
         model.latent_mean_ = np.asarray(arrays["latent_mean"], float)
         model.latent_var_ = np.asarray(arrays["latent_var"], float)
         model.relevance_ = np.asarray(arrays["relevance"], float)
@@ -402,9 +406,9 @@ class LatentModel(BaseEstimator):
     @property
     def frame_source_(self) -> str | None:
         """What put the map in the building's frame ("anchors": known positions given to
-        ``fit``; "floor plan": a model fitted on a ``floor_plan``, in the plan's frame), or
-        None."""
-        if getattr(self, "floor_plan", None) is not None and hasattr(self, "latent_mean_"):
+        ``fit``; "floor plan": the fit registered it onto a floor plan, :attr:`plan_registration_`),
+        or None."""
+        if getattr(self, "plan_registration_", None) is not None:
             return "floor plan"
         odo = getattr(self, "odometry_", None)
         return "anchors" if odo is not None and odo.n_anchors else None

@@ -255,7 +255,8 @@ class DGLVM(GPLatentModel):
           the dense bound); else :class:`.gp.Gaussian`; with ``odometry``, each walk's signal
           offsets are taken out of its readings;
         * latent prior: :class:`.gp.Odometry` with ``odometry`` (its frame fixed by two or more
-          anchors or a ``plan``), else :class:`.gp.Dynamics` (``dynamics``; ``fixed_timescale`` (q,) or None),
+          anchors, or its rotation and translation by a ``plan``, its scale the plan
+          registration's), else :class:`.gp.Dynamics` (``dynamics``; ``fixed_timescale`` (q,) or None),
           else :class:`.gp.StandardNormal`;
         * penalties: :class:`.gp.Diversity` (``diversity`` > 0; ``blocks`` (k, b) or None:
           exact), :class:`.gp.Motion` (``motion_prior``, reported at 0 too) and, with
@@ -360,3 +361,13 @@ class DGLVM(GPLatentModel):
         self._check_fitted()
         return self._infer(self._prepare(trace), joint=joint)
 
+
+
+def __getattr__(name):
+    """``wifislam.models.dglvm.BayesianGPLVM``, where it was defined before
+    :mod:`.bgplvm`."""
+    if name == "BayesianGPLVM":
+        from .bgplvm import BayesianGPLVM
+
+        return BayesianGPLVM
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

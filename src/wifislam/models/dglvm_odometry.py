@@ -28,7 +28,7 @@ from ..errors import WifiSlamError
 from ..walks.closures import wifi_closures
 from ..walks.floor_plan import as_floor_plan
 from ..walks.graph import (onto_plan, reference_walk, refine_placement, solve_walk_graph,
-                           start_table)
+                           start_from_positions)
 from ..walks.odometry import HEADING_OFFSET_SD, Odometry
 from ..walks.prepare import prepare_walks
 from . import odometry as odo_prior
@@ -122,9 +122,12 @@ def place_walks(model, trace: ScanTrace, odo: Odometry, resume):
             resume=resume if plan is None else None, n_restarts=model.n_restarts)
     if plan is not None:
         with stage("putting the walks on the floor plan"):
-            odo, X, heading, note = walks_on_plan(odo, X, heading, plan)
+            odo, X, heading, reg = walks_on_plan(odo, X, plan)
+        note = (f"put on the floor plan (rotated {math.degrees(reg.angle):.0f} deg, scale "
+                f"{reg.scale:.3f}; the walkable space a term of the objective)")
         summary = note if summary is None else f"{summary}; {note}"
         model.floor_plan_ = plan
+        model.plan_registration_ = {"angle": float(reg.angle), "scale": float(reg.scale)}
     if summary is not None:
         model.placement_ = summary
     if isinstance(model.init, str):
@@ -133,20 +136,19 @@ def place_walks(model, trace: ScanTrace, odo: Odometry, resume):
     return odo, (X, heading)
 
 
-def walks_on_plan(odo: Odometry, X, heading, plan):
-    """Placed walks (means ``X`` (n, 2) in metres, heading offsets (W,)) put onto a floor plan
+def walks_on_plan(odo: Odometry, X, plan):
+    """Placed walks (means ``X`` (n, 2) in metres: each walk's PDR track rigidly fitted to them,
+    :func:`wifislam.walks.graph.start_from_positions`) put onto a floor plan
     (:func:`wifislam.walks.graph.onto_plan`: registered to its walkable space), then the walk
     graph of the closures solved again there with every scan held to walkable space (as
     ``graphslam --floor-plan`` does). Returns ``(odometry scaled to the plan, means, heading
-    offsets, summary)``."""
-    seg = np.asarray(odo.segment)
-    table = start_table(X, dict(enumerate(np.asarray(heading, float))), seg)
+    offsets (W,), the registration)``."""
+    anchor = reference_walk(np.asarray(odo.segment))
+    table = start_from_positions(odo, X, anchor)
     odo, table, walkable, reg = onto_plan(odo, X, table, plan)
     pairs = odo.closures if odo.closures is not None else np.zeros((0, 2), np.int64)
-    sol = solve_walk_graph(odo, pairs, reference_walk(seg), table, walkable=walkable)
-    return (odo, sol.positions, np.asarray(sol.table[:, 0], float),
-            f"put on the floor plan (rotated {math.degrees(reg.angle):.0f} deg, scale "
-            f"{reg.scale:.3f})")
+    sol = solve_walk_graph(odo, pairs, anchor, table, walkable=walkable)
+    return odo, sol.positions, np.asarray(sol.table[:, 0], float), reg
 
 
 def describe_terms(odo: Odometry, closure_weight: float, method: str, censored: bool) -> str:

@@ -21,6 +21,7 @@ import numpy as np
 from .._jax import jnp
 from ..errors import WifiSlamError
 from ..walks.odometry import HEADING_OFFSET_SD
+from ..walks.floor_plan import check_floor_plan
 from ..walks.placement import PLACEMENTS
 from . import odometry as odo_prior
 from .prepared import PreparedData
@@ -66,9 +67,11 @@ def validate(model) -> None:
     if model.odometry and int(model.latent_dim) != 2:
         raise WifiSlamError(f"odometry needs latent_dim=2 (the latent space is the floor in "
                             f"metres), got latent_dim={model.latent_dim}")
+    check_floor_plan(model.floor_plan)
     if model.floor_plan is not None and not model.odometry:
         raise WifiSlamError("a floor plan needs the odometry model (a map in metres): "
-                            "odometry=True, on walks with inertial streams")
+                            "odometry=True and latent_dim=2 (on the command line --odometry "
+                            "auto or pdr, on walks with inertial streams)")
     if not float(model.closure_weight) >= 0:
         raise WifiSlamError(f"closure_weight must be >= 0, got {model.closure_weight}")
     if not float(model.odometry_noise) > 0:

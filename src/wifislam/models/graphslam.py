@@ -43,6 +43,7 @@ import numpy as np
 from ..data.trace import ScanTrace
 from ..errors import WifiSlamError
 from ..walks.closures import ACCEPT_SDS, ClosureConfig, walk_components
+from ..walks.floor_plan import check_floor_plan
 from ..walks.graph import (ODOMETRY_NOISE, reference_walk, solve_on_plan, solve_walk_graph,
                            start_from_positions, start_table)
 from ..walks.odometry import Odometry
@@ -163,6 +164,7 @@ class GraphSLAM(LatentModel):
     def _validate_params(self):
         super()._validate_params()
         self.closure_config.validate()
+        check_floor_plan(self.floor_plan)
         for name in ("n_neighbors", "max_iter"):
             if int(getattr(self, name)) < 1:
                 raise WifiSlamError(f"{name} must be >= 1, got {getattr(self, name)}")
@@ -235,6 +237,7 @@ class GraphSLAM(LatentModel):
         if self.floor_plan is not None:
             with stage("putting the map on the floor plan"):
                 sol, odo, reg = solve_on_plan(odo, pairs, anchor, sol, self.floor_plan, **solver)
+            self.plan_registration_ = {"angle": float(reg.angle), "scale": float(reg.scale)}
             self.placement_ = (f"{getattr(self, 'placement_', '') or ''}; put on the floor plan "
                                f"(rotated {math.degrees(reg.angle):.0f} deg, scale "
                                f"{reg.scale:.3f})").lstrip("; ")

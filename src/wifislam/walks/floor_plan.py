@@ -33,6 +33,7 @@ from __future__ import annotations
 
 import json
 import math
+import os
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -40,7 +41,7 @@ import numpy as np
 
 from ..errors import DataFormatError, WifiSlamError
 
-__all__ = ["FloorPlan", "read_floor_plan", "as_floor_plan", "points_in_polygon", "EARTH_RADIUS_M",
+__all__ = ["FloorPlan", "read_floor_plan", "as_floor_plan", "check_floor_plan", "plan_path", "points_in_polygon", "EARTH_RADIUS_M",
            "WALKABLE_WEIGHT", "WALKABLE_CAP_M"]
 
 #: WGS-84 equatorial radius (metres) of the local projection of :func:`read_floor_plan`
@@ -435,6 +436,29 @@ def read_floor_plan(path, floor_info=None, *, resolution: float = 0.5) -> FloorP
     obstacles = tuple(tuple(to_m(r) for r in rings)
                       for k, polys in feats if k != outline_k for rings in polys)
     return FloorPlan(floor, obstacles, float(width), float(height), float(resolution), str(path))
+
+
+def check_floor_plan(plan, name: str = "floor_plan") -> None:
+    """Raise :class:`~wifislam.errors.WifiSlamError` unless ``plan`` is None, a
+    :class:`FloorPlan` or the path of a file or folder that exists (read later)."""
+    if plan is None or isinstance(plan, FloorPlan):
+        return
+    if not isinstance(plan, (str, os.PathLike)):
+        raise WifiSlamError(f"{name} must be a GeoJSON file's path or a FloorPlan, got "
+                            f"{type(plan).__name__}")
+    if not Path(plan).exists():
+        raise WifiSlamError(f"{name}: no such file or folder: {plan}")
+
+
+def plan_path(plan) -> str:
+    """The absolute path of ``plan`` (a path, or a :class:`FloorPlan` read from a file), as a
+    model's settings record it; a plan built in memory has none and cannot be recorded."""
+    source = getattr(plan, "source", None) if isinstance(plan, FloorPlan) else plan
+    if source is None:
+        raise WifiSlamError("floor_plan: a FloorPlan built in memory cannot be recorded in "
+                            "model.json or fit.json; read it from its GeoJSON file "
+                            "(wifislam.walks.floor_plan.read_floor_plan)")
+    return str(Path(source).resolve())
 
 
 def as_floor_plan(plan) -> FloorPlan:

@@ -64,7 +64,8 @@ class FitOptions:
     odometry: str = "auto"
     #: an anchors CSV (``trace,time,x,y``: :mod:`wifislam.data.anchors`), or None
     anchors: str | None = None
-    #: graphslam: a floor plan (GeoJSON, :func:`wifislam.walks.floor_plan.read_floor_plan`)
+    #: graphslam and the odometry DGLVM: a floor plan (GeoJSON,
+    #: :func:`wifislam.walks.floor_plan.read_floor_plan`)
     floor_plan: str | None = None
     #: seconds between checkpoints of a running fit (for ``--resume`` after a kill); 0 = only
     #: when interrupted (SIGINT, SIGTERM)

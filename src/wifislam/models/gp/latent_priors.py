@@ -63,8 +63,8 @@ class Odometry(Term):
 
     centre_scale : centre the log step factors on 0 (the map's scale is the PDR's; False with
         two or more anchors, and for new walks placed on a fitted map)
-    free_rotation : centre the heading offsets' prior on their mean (two or more anchors: the
-        map is in the building's frame, turned any way from magnetic north)
+    free_rotation : centre the heading offsets' prior on their mean (two or more anchors, or a
+        floor plan: the map is in the building's frame, turned any way from magnetic north)
 
     Reads ``data["odometry"]`` (:func:`..odometry.odometry_arrays`: ``d``, ``v``, ``prev``,
     ``step``, ``walk``, ``tau``, optional anchors). ``terms`` -> ``{"kl", "odometry_prior"}``.
