@@ -278,9 +278,9 @@ class GraphSLAM(LatentModel):
         if closures is None and not flat:  # the defaults
             out["closures"] = None
             return out
-        closures = {**(dataclasses.asdict(closures) if isinstance(closures, ClosureConfig)
-                       else dict(closures or {})), **flat}
-        out["closures"] = ClosureConfig(**closures)
+        out["closures"] = {**(dataclasses.asdict(closures) if isinstance(closures, ClosureConfig)
+                              else dict(closures or {})), **flat}
+        out["closures"] = cls(closures=out["closures"]).closure_config  # its clear errors
         return out
 
     def settings_json(self) -> dict:
