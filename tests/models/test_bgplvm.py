@@ -259,3 +259,13 @@ def test_motion_prior_straightens_the_walk(walk, dglvm, tmp_path):
     assert np.abs(again.transform(walk[1])[0] - joint).max() > 1e-3
     with pytest.raises(WifiSlamError, match="motion_prior"):
         DGLVM(latent_dim=2, motion_prior=-1.0).fit(walk[0])
+
+
+def test_the_bayesian_gplvm_still_resolves_from_the_dglvm_module():
+    """``wifislam.models.dglvm.BayesianGPLVM``, its place before :mod:`wifislam.models.bgplvm`,
+    is the same class; another missing name is still an AttributeError."""
+    import wifislam.models.dglvm as dglvm_module
+
+    assert dglvm_module.BayesianGPLVM is BayesianGPLVM
+    with pytest.raises(AttributeError, match="no attribute 'Nothing'"):
+        dglvm_module.Nothing  # noqa: B018
