@@ -323,6 +323,11 @@ def save_checkpoint(out: Path, progress, settings: dict, n_scans: int,
     return out / "checkpoint.npz"
 
 
+#: settings a checkpoint of an older wifislam does not record, with the value it was made with
+#: (``floor_plan``: those versions had no plan)
+SETTINGS_ADDED_LATER = {"floor_plan": None}
+
+
 def load_checkpoint(out: Path, settings: dict, n_scans: int, ap_ids=None,
                     method: str | None = None, data_hash: str | None = None):
     """The :class:`~wifislam.models.fit.records.FitProgress` saved by :func:`save_checkpoint`, after
@@ -368,8 +373,11 @@ def load_checkpoint(out: Path, settings: dict, n_scans: int, ap_ids=None,
 
     must_agree = METHODS[method].resume_settings if method in METHODS else ()
     for k in must_agree:
-        if k in info["settings"] and info["settings"].get(k) != settings.get(k):
-            raise WifiSlamError(f"{meta}: checkpoint made with {k}={info['settings'].get(k)!r}, "
+        if k not in info["settings"] and k not in SETTINGS_ADDED_LATER:
+            continue
+        saved = info["settings"].get(k, SETTINGS_ADDED_LATER.get(k))
+        if saved != settings.get(k):
+            raise WifiSlamError(f"{meta}: checkpoint made with {k}={saved!r}, "
                                 f"now {settings.get(k)!r}; resume with the same settings")
     history = params.pop("__history__", None)
     bad = [k for k, v in params.items() if not np.isfinite(v).all()]
