@@ -6,7 +6,8 @@ this module holds the estimator's side of it:
 * :func:`training_odometry`: the dead reckoning of the training walks (or the odometry given to
   :meth:`.dglvm.DGLVM.fit_with_odometry`), with the anchors;
 * :func:`with_wifi_closures`: the WiFi loop closures between the walks
-  (:func:`wifislam.walks.closures.wifi_closures`) that :class:`.gp.Closures` scores;
+  (:meth:`wifislam.walks.closures.ClosureConfig.find`, the pose graph's defaults) that
+  :class:`.gp.Closures` scores;
 * :func:`starting_walks`: the latent means (metres) and heading offsets a fit starts from;
 * :func:`place_walks`: both for a model's fit (the closures, then the placement);
 * :func:`describe_terms`: the summary line's part about the closures and "not heard";
@@ -25,7 +26,7 @@ import numpy as np
 
 from ..data.trace import ScanTrace
 from ..errors import WifiSlamError
-from ..walks.closures import wifi_closures
+from ..walks.closures import ClosureConfig
 from ..walks.floor_plan import as_floor_plan
 from ..walks.graph import (onto_plan, reference_walk, refine_placement, solve_walk_graph,
                            start_from_positions)
@@ -71,7 +72,7 @@ def with_wifi_closures(rssi, odo: Odometry, closure_weight: float) -> Odometry:
     readings ``rssi`` (n, p) when ``closure_weight`` > 0 and there are two or more walks."""
     if not float(closure_weight) > 0 or odo.n_walks < 2:
         return odo
-    pairs, _ = wifi_closures(rssi, odo.segment)
+    pairs, _ = ClosureConfig().find(rssi, odo.segment)
     return odo.with_closures(pairs)
 
 

@@ -9,7 +9,8 @@ with similar signals, solved by robust least squares. The pieces are the walks l
 * the starting map (``init``; :func:`wifislam.walks.prepare.prepare_walks`, the DGLVM's own
   start): the similarity vote, then every walk moved rigidly by a path-loss model;
 * the WiFi loop closures: mutual nearest neighbours in the levelled weighted-Jaccard similarity
-  (:func:`wifislam.walks.closures.wifi_closures`);
+  (:meth:`wifislam.walks.closures.ClosureConfig.find`: 2 neighbours, 3 where the walks repeat
+  one route);
 * the walk graph (:mod:`wifislam.walks.graph`): every walk's track up to a rotation, translation,
   step factor and heading drift, with robust closures, anchors and priors written as factors
   (:mod:`wifislam.walks.factors`); then every scan its own pose, tied to the previous scan of its

@@ -4,7 +4,9 @@ The closures of the pose-graph baseline (:mod:`wifislam.models.graphslam`, Huang
 starting placement of phone walks (:mod:`.placement`): two scans are a closure when each is
 among the other's most similar scans (:func:`wifi_closures`), after every walk's readings are
 levelled to a common median (:func:`levelled_dbm`: phone models differ by a constant). The walks
-joined by accepted closures form connected components (:func:`walk_components`).
+joined by accepted closures form connected components (:func:`walk_components`). Where the walks
+repeat one route (:func:`repeats_one_route`), a scan's true partners are one per other walk, and
+the closures take more neighbours (:attr:`ClosureConfig.route_neighbors`).
 """
 
 from __future__ import annotations
@@ -17,8 +19,8 @@ from ..errors import WifiSlamError
 from .factors import LOSSES
 from .similarity import levelled_dbm, signal_similarity, signal_weights, weighted_jaccard
 
-__all__ = ["ClosureConfig", "levelled_dbm", "wifi_closures", "walk_components", "ACCEPT_SDS",
-           "CLOSURE_SD", "SCOPES"]
+__all__ = ["ClosureConfig", "levelled_dbm", "wifi_closures", "walk_components",
+           "repeats_one_route", "ACCEPT_SDS", "CLOSURE_SD", "SCOPES"]
 
 #: a closure's scans are trusted to this distance, m (the pose graph's default ``closure_sd``)
 CLOSURE_SD = 2.0
@@ -42,6 +44,10 @@ class ClosureConfig:
     sd : metres; a closure's distance is divided by it (the robust loss acts at ~1), and a
         closure is accepted when its scans end up at most :data:`ACCEPT_SDS` of it apart
     loss : the closures' robust loss (:data:`wifislam.walks.factors.LOSSES`; "cauchy" default)
+    route_neighbors : where the closures of ``neighbors`` show walks that repeat one route (three
+        or more walks, every pair of them closed: :func:`repeats_one_route`; global scope only),
+        they are found again with this many neighbours (more than ``neighbors``; None: never).
+        Chosen on the IPIN 2023 development routes (4 walks each, ``docs/decisions.md``).
     """
 
     neighbors: int = 2
@@ -51,6 +57,7 @@ class ClosureConfig:
     scope: str = "global"
     sd: float = CLOSURE_SD
     loss: str = "cauchy"
+    route_neighbors: int | None = 3
 
     def validate(self, name: str = "closures") -> None:
         """Raise :class:`~wifislam.errors.WifiSlamError` for a bad field (named ``name.field``)."""
@@ -60,7 +67,9 @@ class ClosureConfig:
                 ("quantile", 0.0 <= float(self.quantile) < 1.0, "in [0, 1)"),
                 ("sd", float(self.sd) > 0, "positive"),
                 ("within_walk_gap_s", self.within_walk_gap_s is None
-                 or float(self.within_walk_gap_s) > 0, "positive or None")):
+                 or float(self.within_walk_gap_s) > 0, "positive or None"),
+                ("route_neighbors", self.route_neighbors is None
+                 or int(self.route_neighbors) >= 1, ">= 1 or None")):
             if not ok:
                 raise WifiSlamError(f"{name}.{field} must be {need}, got {getattr(self, field)}")
         for field, options in (("loss", LOSSES), ("scope", SCOPES)):
@@ -69,11 +78,34 @@ class ClosureConfig:
                                     f"of {', '.join(options)}")
 
     def find(self, rssi, segment, times=None):
-        """:func:`wifi_closures` with these settings: (pairs (m, 2), similarity (m,))."""
-        return wifi_closures(rssi, segment, times, neighbors=int(self.neighbors),
-                             min_common_aps=int(self.min_common_aps),
-                             quantile=float(self.quantile),
-                             within_walk_gap_s=self.within_walk_gap_s, scope=self.scope)
+        """:func:`wifi_closures` with these settings: (pairs (m, 2), similarity (m,)); with
+        ``route_neighbors`` neighbours where those of ``neighbors`` show walks that repeat one
+        route."""
+        settings = {"min_common_aps": int(self.min_common_aps), "quantile": float(self.quantile),
+                    "within_walk_gap_s": self.within_walk_gap_s, "scope": self.scope}
+        pairs, sim = wifi_closures(rssi, segment, times, neighbors=int(self.neighbors),
+                                   **settings)
+        if (self.route_neighbors is not None and int(self.route_neighbors) > int(self.neighbors)
+                and self.scope == "global" and repeats_one_route(pairs, segment)):
+            pairs, sim = wifi_closures(rssi, segment, times,
+                                       neighbors=int(self.route_neighbors), **settings)
+        return pairs, sim
+
+
+def repeats_one_route(pairs, segment) -> bool:
+    """True when the closures ``pairs`` (m, 2) of the scans of walks ``segment`` (n,) join
+    every pair of three or more walks: walks that repeat one route (on a floor of many short
+    walks most pairs share no place, and so no closure)."""
+    seg = np.asarray(segment).reshape(-1)
+    walks = np.unique(seg)
+    if walks.size < 3:
+        return False
+    P = np.asarray(pairs, np.int64).reshape(-1, 2)
+    a, b = np.searchsorted(walks, seg[P[:, 0]]), np.searchsorted(walks, seg[P[:, 1]])
+    closed = np.zeros((walks.size, walks.size), dtype=bool)
+    closed[a, b] = closed[b, a] = True
+    np.fill_diagonal(closed, True)
+    return bool(closed.all())
 
 
 def _mutual_top(S, k):
