@@ -16,12 +16,14 @@ rigid transform, ``sim`` after the best similarity transform, the no-information
 ``--method graphslam`` measures the pose-graph baseline (:class:`wifislam.models.graphslam.GraphSLAM`,
 default settings; its anchors are plain residuals of sd 1 m, as the DGLVM's) the same way instead
 of the DGLVM; ``--max-iter`` and ``--seed`` do not apply to it (a deterministic fit of ~1 s per
-IPIN route). Measured (IPIN 2023, median over the 7 routes, flexible walks): 1.30 m after the best
-rigid alignment with no anchor; **1.72 m with 2 anchors and 1.32 m with 5, with no alignment at
-all** (with rigid walks and free step factors 1.79 / 2.05 / 1.39 m; before the PDR's cadence term
-2.16 / 2.46 / 1.81 m). The DGLVM (default, censored readings): 1.36 / 1.91 / 1.69 m; on
-ILC F4 / F5 25.7 / 30.8 m rigid with none, 33.3 / 34.9 m with 2 anchors and 29.4 / 31.0 m with
-5, no alignment.
+IPIN route). Measured (IPIN 2023, median over the 7 routes, flexible walks, the repeated routes'
+3-neighbour closures, step factors held at geometric mean 1): 1.03 m after the best rigid
+alignment with no anchor; **1.63 m with 2 anchors and 1.22 m with 5, with no alignment at all**
+(before: 1.30 / 1.72 / 1.32 m; with rigid walks and free step factors 1.79 / 2.05 / 1.39 m;
+before the PDR's cadence term 2.16 / 2.46 / 1.81 m); ILC F4 / F5 with 2 and 5 anchors 27.3 /
+26.3 m and 31.3 / 26.0 m. The DGLVM (default): 1.18 / **1.63 / 1.39 m** (before the 3-neighbour
+closures 1.23 / 1.79 / 1.47 m); on ILC F4 / F5 25.7 / 30.8 m rigid with none, 33.3 / 34.9 m with
+2 anchors and 29.4 / 31.0 m with 5, no alignment.
 
 Run from the repository root (~15 min on one core for everything)::
 

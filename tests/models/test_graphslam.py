@@ -262,11 +262,12 @@ def test_anchors_put_the_map_in_the_building_frame(walks, fitted):
         assert err < 2.5 * rigid0 and err < 0.12 * nil(T), (err, rigid0)
         assert ate(model.latent_mean_, T, scale=False) < 1.5 * rigid0  # the shape is kept
     assert absolute(three.latent_mean_, T) <= absolute(two.latent_mean_, T) + 0.2
-    # one anchor leaves the scale to the PDR (geometric mean of the step factors 1); two or
-    # more give it, and the factors are free
+    # anchors or not, the map keeps the PDR's scale (geometric mean of the step factors 1): the
+    # anchors place and turn it, and the closures cannot shrink the walks
     geo = lambda m: float(np.exp(np.mean(np.log(m.step_scale_))))  # noqa: E731
-    assert geo(one) == pytest.approx(1.0, abs=1e-9)
-    assert abs(geo(two) - 1.0) > 1e-6 and abs(geo(three) - 1.0) > 1e-6
+    for model in (one, two, three):
+        assert geo(model) == pytest.approx(1.0, abs=1e-9)
+    assert np.ptp(two.step_scale_) > 1e-3  # the walks' factors still differ
 
 
 def test_anchors_jacobian_and_gauge():

@@ -7,8 +7,8 @@ are placed at::
     x_i = t_w + s_w sum_{k <= i, k in w} R(theta_w + omega_w tau_k) d_k
 
 with ``theta_w`` its rotation, ``t_w`` its translation (its first scan), ``s_w`` its step factor
-(``log s_w = r_w - mean_v r_v``, prior ``r_w ~ N(0, STEP_SCALE_SD^2)``; free when two or more
-anchors give the scale) and ``omega_w`` a heading drift (rad/s, prior ``N(0,
+(``log s_w = r_w - mean_v r_v``, prior ``r_w ~ N(0, STEP_SCALE_SD^2)``: the map has the PDR's
+scale, anchors or not) and ``omega_w`` a heading drift (rad/s, prior ``N(0,
 HEADING_DRIFT_SD^2)``, ``tau_k`` seconds from the walk's midpoint). Factors, each a residual with
 its noise model:
 
@@ -97,9 +97,10 @@ class WalkGraph:
         # the gauge prior on the reference walk's (rotation, tx, ty): one anchor fixes the
         # translation, two the rotation too
         self.gauge = np.array([k < 2, k < 1, k < 1]) & (walkable is None)
-        # the step factors' geometric mean is 1 (the map has the PDR's scale) unless two or more
-        # anchors give the scale
-        self.centre = bool(step_scale) and k < 2
+        # the step factors' geometric mean is 1 (the map has the PDR's scale), with anchors too:
+        # left free, the closures (whose scans are in truth a metre or two apart) shrink the
+        # walks (docs/decisions.md, "Pose graph (graphslam)")
+        self.centre = bool(step_scale)
 
     # parameter vector <-> (W, 5) table
     def pack(self, table):
