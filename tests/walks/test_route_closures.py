@@ -55,3 +55,17 @@ def test_walks_that_share_no_place_keep_neighbors():
 def test_route_neighbors_is_validated():
     with pytest.raises(WifiSlamError, match="closures.route_neighbors"):
         ClosureConfig(route_neighbors=0).validate()
+
+
+def test_the_closures_say_how_they_were_found():
+    rssi, seg = _route(4, np.random.default_rng(1))
+    config = ClosureConfig()
+    pairs, _ = config.find(rssi, seg)
+    assert config.neighbors_of(pairs, seg) == 3
+    assert config.describe(pairs, seg) == (f"{len(pairs):,} closures (3 neighbours: the walks "
+                                           "repeat one route)")
+    two = ClosureConfig(route_neighbors=None)
+    assert two.neighbors_of(pairs, seg) == 2 and two.describe(pairs, seg).endswith(" closures")
+    apart = wifi_closures(rssi, seg, neighbors=2)[0]
+    apart = apart[(seg[apart[:, 0]] + seg[apart[:, 1]]) != 1]  # walks 0 and 1 never closed
+    assert config.neighbors_of(apart, seg) == 2

@@ -157,8 +157,9 @@ def describe_terms(odo: Odometry, closure_weight: float, method: str, censored: 
     (preprocessing ``method``; ``censored``: it is read as a censored reading)."""
     out = ""
     if odo.closures is not None:
-        out += (f"; {len(odo.closures):,} WiFi loop closures in the objective "
-                f"(closure_weight {closure_weight:g})")
+        out += (f"; WiFi loop closures in the objective: "
+                f"{ClosureConfig().describe(odo.closures, odo.segment)}, closure_weight "
+                f"{closure_weight:g}")
     if method == "missing":
         out += "; an AP not heard is a missing value (preprocessing 'missing')"
     elif censored:

@@ -233,7 +233,7 @@ class GraphSLAM(LatentModel):
         solver = {"closure_sd": float(closures.sd), "step_scale": self.step_scale,
                   "heading_drift": self.heading_drift, "loss": closures.loss,
                   "odometry_noise": self.odometry_noise, "max_iter": int(self.max_iter)}
-        with stage(f"solving the pose graph ({len(pairs)} closures)"):
+        with stage(f"solving the pose graph of {closures.describe(pairs, seg)}"):
             sol = solve_walk_graph(odo, pairs, anchor, start, **solver)
         if self.floor_plan is not None:
             with stage("putting the map on the floor plan"):

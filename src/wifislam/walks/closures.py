@@ -85,11 +85,27 @@ class ClosureConfig:
                     "within_walk_gap_s": self.within_walk_gap_s, "scope": self.scope}
         pairs, sim = wifi_closures(rssi, segment, times, neighbors=int(self.neighbors),
                                    **settings)
-        if (self.route_neighbors is not None and int(self.route_neighbors) > int(self.neighbors)
-                and self.scope == "global" and repeats_one_route(pairs, segment)):
+        if self.neighbors_of(pairs, segment) > int(self.neighbors):
             pairs, sim = wifi_closures(rssi, segment, times,
                                        neighbors=int(self.route_neighbors), **settings)
         return pairs, sim
+
+    def neighbors_of(self, pairs, segment) -> int:
+        """The neighbours of closures ``pairs`` (m, 2) of the walks ``segment`` (n,) found by
+        :meth:`find` (or of ``neighbors``): ``route_neighbors`` where they join walks that repeat
+        one route (more neighbours only add closures, so the test holds for either), else
+        ``neighbors``."""
+        route = (self.route_neighbors is not None
+                 and int(self.route_neighbors) > int(self.neighbors)
+                 and self.scope == "global" and repeats_one_route(pairs, segment))
+        return int(self.route_neighbors) if route else int(self.neighbors)
+
+    def describe(self, pairs, segment) -> str:
+        """"124 closures" or, on a repeated route, "202 closures (3 neighbours: the walks repeat
+        one route)": the closures :meth:`find` gave, for the user."""
+        k = self.neighbors_of(pairs, segment)
+        route = f" ({k} neighbours: the walks repeat one route)" if k > int(self.neighbors) else ""
+        return f"{len(pairs):,} closures{route}"
 
 
 def repeats_one_route(pairs, segment) -> bool:
