@@ -24,7 +24,8 @@ def _route(walks, rng, n=40, p=25):
     """``walks`` walks along one corridor past the same APs: every walk hears every place."""
     x = np.tile(np.linspace(0, 60, n), walks) + rng.normal(0, 0.5, n * walks)
     ap = np.linspace(0, 60, p)
-    rssi = -40 - 25 * np.log10(1 + np.abs(x[:, None] - ap[None, :])) + rng.normal(0, 2, (n * walks, p))
+    rssi = (-40 - 25 * np.log10(1 + np.abs(x[:, None] - ap[None, :]))
+            + rng.normal(0, 2, (n * walks, p)))
     return np.where(rssi > -80, np.round(rssi), np.nan), np.repeat(np.arange(walks), n)
 
 
