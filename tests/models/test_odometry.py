@@ -321,7 +321,7 @@ def test_without_odometry_nothing_changes(wifi_only):
     assert wifi_only.params_["lengthscales"].shape == (2,)
     for cls in (DGLVM, BayesianGPLVM):
         sig = inspect.signature(cls.__init__).parameters
-        assert sig["odometry"].default is False and sig["odometry_noise"].default == 0.1
+        assert sig["odometry"].default is False and sig["odometry_noise"].default == 0.03
 
 
 def test_odometry_settings_and_data_errors(floor):
