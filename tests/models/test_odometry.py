@@ -322,6 +322,8 @@ def test_without_odometry_nothing_changes(wifi_only):
     for cls in (DGLVM, BayesianGPLVM):
         sig = inspect.signature(cls.__init__).parameters
         assert sig["odometry"].default is False and sig["odometry_noise"].default == 0.03
+        # chosen together on the development data (docs/decisions.md)
+        assert sig["closure_weight"].default == 10.0
 
 
 def test_odometry_settings_and_data_errors(floor):

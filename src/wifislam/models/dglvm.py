@@ -98,7 +98,9 @@ class DGLVM(GPLatentModel):
     odometry_noise : multiplier of the PDR displacement variances
         (:func:`wifislam.walks.pdr.displacements_at`)
     closure_weight : weight of the WiFi loop closures' robust likelihood (:class:`.gp.Closures`;
-        per batch with "svi", :class:`.gp.MinibatchClosures`); 0 = none
+        per batch with "svi", :class:`.gp.MinibatchClosures`); 0 = none. The defaults of this and
+        ``odometry_noise`` (10, 0.03) were chosen together on the IPIN 2023 development routes,
+        the ILC floors and the simulated phone floors (``docs/decisions.md``)
     odometry_placement : how the walks are placed before the fit
         (:func:`wifislam.walks.placement.place_walks_for_fit`): "pose_graph" (default: the
         WiFi-similarity vote, then the pose graph of the closures where the vote joined every
