@@ -278,7 +278,8 @@ class DGLVM(GPLatentModel):
             likelihood = (gp.Censored if censored else gp.Gaussian)(jitter, walk_offsets)
         if odometry is not None:
             fixed = odometry.n_anchors >= 2  # the map is in the building's frame
-            prior = gp.Odometry(centre_scale=not fixed, free_rotation=fixed or plan is not None)
+            # the map keeps the PDR's scale, anchors or not (docs/decisions.md)
+            prior = gp.Odometry(centre_scale=True, free_rotation=fixed or plan is not None)
         elif self._dynamics_on:
             prior = gp.Dynamics(fixed_timescale)
         else:

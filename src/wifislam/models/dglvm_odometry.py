@@ -186,7 +186,7 @@ def fitted_walks(P: dict, odo: Odometry | None) -> dict:
     signal offsets (W, p); all None without odometry."""
     if odo is None:
         return {name + "_": None for name in WALK_ARRAYS}
-    walk = odo_prior.walk_parameters(P, centre_scale=odo.n_anchors < 2)
+    walk = odo_prior.walk_parameters(P, centre_scale=True)
     return {"heading_offset_": np.asarray(walk["heading_offset"]),
             "step_scale_": np.asarray(walk["step_scale"]),
             "heading_drift_": np.asarray(walk["heading_drift"]),

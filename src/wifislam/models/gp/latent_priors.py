@@ -61,8 +61,8 @@ class Odometry(Term):
     """The odometry prior (:mod:`..odometry`): KL against each walk's dead-reckoning random walk
     and the prior of the walks' heading offsets, step factors and drifts.
 
-    centre_scale : centre the log step factors on 0 (the map's scale is the PDR's; False with
-        two or more anchors, and for new walks placed on a fitted map)
+    centre_scale : centre the log step factors on 0 (the map's scale is the PDR's, anchors or
+        not; False for new walks placed on a fitted map, whose scale the map fixes)
     free_rotation : centre the heading offsets' prior on their mean (two or more anchors, or a
         floor plan: the map is in the building's frame, turned any way from magnetic north)
 
