@@ -438,6 +438,8 @@ def test_anchors_put_the_map_in_the_building_frame(floor, fitted):
     # the pose-graph placement, 5+ m before)
     assert absolute(model.latent_mean_) < 2.0 < 4.0 < absolute(fitted.latent_mean_)
     assert model.odometry_.n_anchors == 3
+    # the anchors set the frame, not the scale: the step factors' geometric mean stays 1
+    assert np.exp(np.mean(np.log(model.step_scale_))) == pytest.approx(1.0, abs=1e-9)
     with pytest.raises(WifiSlamError, match="odometry=True"):
         DGLVM(latent_dim=2).fit(tr, anchors=_anchors_at(tr, rows))
 
