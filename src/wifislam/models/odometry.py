@@ -164,8 +164,8 @@ def frame_fixed(arrays: dict | None) -> bool:
     """Whether anchors fix the map's frame: two or more of them (:func:`odometry_arrays`). Then
     the map's rotation is the anchors', not magnetic north's: the heading offsets' prior is
     centred on their mean (:func:`neg_log_walk_prior`). Its scale stays the PDR's (the step
-    factors centred, :func:`walk_parameters`: with the scale free, two anchors 1 m apart in
-    their residuals set it worse than the PDR does; ``docs/decisions.md``)."""
+    factors centred, :func:`walk_parameters`: two anchors, each held to about 1 m, set a
+    scale worse than the PDR's own; ``docs/decisions.md``)."""
     return arrays is not None and "anchor_index" in arrays and arrays["anchor_index"].shape[0] >= 2
 
 
