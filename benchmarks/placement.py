@@ -13,17 +13,19 @@ re-placed by the vote against all the others (:func:`wifislam.walks.vote.replace
 step of ``place_walks_for_fit``). No label is used by any placement.
 
 Measured on this repository's 2-core CPU (under load; the seconds are the path-loss model and
-the re-placement together). ``--start tree`` (the default; ratios of nil)::
+the re-placement together). ``--start tree`` (the default; ratios of nil), with each walk's
+reading offset in the radio model (``path_loss.OFFSET_SD`` = 6 dB; ``--offset-sd 1e-6`` without,
+the numbers before it in brackets)::
 
-    data    walks  nil    vote   tree   path-loss  re-placed (the start of a fit now)
-    F4      26     68.4   0.61   0.605  0.371      0.363
-    F5      42     59.5   0.75   0.621  0.520      0.428
-    F1      104    60.5   0.42   0.325  0.178      0.174
-    F2      96     56.6   0.79   0.598  0.490      0.507
+    data    walks  nil    vote   tree   path-loss      re-placed (the start of a fit now)  s
+    F4      26     68.4   0.61   0.605  0.32 (0.371)   0.29 (0.363)                        30
+    F5      42     59.5   0.75   0.621  0.42 (0.520)   0.39 (0.428)                        45
+    F1      104    60.5   0.42   0.325  0.16 (0.178)   0.16 (0.174)                        84
+    F2      96     56.6   0.79   0.598  0.49 (0.490)   0.51 (0.507)                        77
     IPIN    7 x 4  6.6-16.6  unchanged: every route is one group (the vote stands)
 
 ``--start vote`` (the path-loss model from the one-at-a-time vote, the start before the walk
-pairs' tree)::
+pairs' tree; measured before the walk offsets)::
 
     data    walks  nil    vote ratio  path-loss ratio  rigid   scale  groups  exponent  s
     F4      26     68.4   0.61        0.39             27.0    1.03   13       1.7       ~60
@@ -38,6 +40,7 @@ Run from the repository root::
     /work/venv/bin/python benchmarks/placement.py --datasets F1 F2 --max-misses 2000000
     /work/venv/bin/python benchmarks/placement.py --datasets F1 F2 F4 F5 --start vote  # before
     /work/venv/bin/python benchmarks/placement.py --datasets F1 F2 F4 F5 --evaluations 100
+    /work/venv/bin/python benchmarks/placement.py --datasets F1 F2 F4 F5 --offset-sd 1e-6  # no offsets
 """
 
 from __future__ import annotations
@@ -77,6 +80,9 @@ def main(argv=None) -> int:
                     help="the path-loss model's start: the one-at-a-time vote, or the walk "
                          "pairs' spanning tree (the default of place_walks_for_fit where it "
                          "does not join every walk)")
+    ap.add_argument("--offset-sd", type=float, default=None,
+                    help="the path-loss model's walk-offset prior sd, dB (default "
+                         "path_loss.OFFSET_SD; 1e-6 holds the offsets at 0, the model before)")
     ap.add_argument("--top-matches", type=int, default=None,
                     help="pair_poses' top_matches for the tree (default: every candidate votes)")
     args = ap.parse_args(argv)
@@ -105,6 +111,8 @@ def main(argv=None) -> int:
             continue
         t0 = time.perf_counter()
         more = {} if args.evaluations is None else {"max_iter": int(args.evaluations)}
+        if args.offset_sd is not None:
+            more["offset_sd"] = float(args.offset_sd)
         fit = place_by_path_loss(levelled_dbm(trace.rssi, seg)[0],
                                  X0 if args.start == "vote" else Xt, seg, **more)
         pl = absolute_trajectory_error(fit.positions[ok], T[ok],

@@ -24,7 +24,8 @@ def test_jacobian_matches_finite_differences():
     R[rng.uniform(size=(n, p)) < 0.4] = np.nan
     prob = _Problem(R, X0, seg, 0, 3.0, 2.0, 1.0, 5.0, 0.2, 50.0, np.nonzero(np.isnan(R)))
     z = np.concatenate([rng.normal(size=3) * 0.1, (prob.c0 + rng.normal(size=(3, 2))).ravel(),
-                        rng.normal(size=2 * p) * 5, rng.uniform(-40, -20, p), rng.uniform(2, 4, p)])
+                        rng.normal(size=2 * p) * 5, rng.uniform(-40, -20, p), rng.uniform(2, 4, p),
+                        rng.normal(size=3) * 4])
     J = prob.jacobian(z).toarray()
     eps = 1e-6
     num = np.stack([(prob.residuals(z + eps * e) - prob.residuals(z - eps * e)) / (2 * eps)
@@ -55,6 +56,24 @@ def test_misplaced_walks_are_moved_back():
     assert fit.ap_positions.shape == (fit.ap_columns.size, 2)
     # deterministic
     np.testing.assert_array_equal(place_by_path_loss(tr.rssi, X0, seg).positions, fit.positions)
+
+
+def test_walk_offsets_take_up_a_phone_gain():
+    """A walk whose phone reads 8 dB louder than the others' (the readings not levelled) gets
+    an offset ~8 dB above theirs, and is placed no worse than without the gain."""
+    tr = simulate(seed=2, laps=1.0, n_traces=4, speed=1.0, concatenate=True)
+    T, seg = np.asarray(tr.positions), np.asarray(tr.segment)
+    ref = np.bincount(seg).argmax()
+    loud = (ref + 1) % 4
+    X0 = T + np.where(seg[:, None] == ref, 0.0, 8.0)
+    R = np.asarray(tr.rssi, float) + np.where(seg[:, None] == loud, 8.0, 0.0)
+    fit = place_by_path_loss(R, X0, seg)
+    others = np.delete(fit.walk_offset, loud)
+    assert fit.walk_offset.shape == (4,)
+    assert abs(fit.walk_offset[loud] - others.mean() - 8.0) < 2.5
+    assert np.ptp(others) < 2.5
+    plain = place_by_path_loss(tr.rssi, X0, seg)
+    assert _ate(fit.positions, T) < 1.5 * _ate(plain.positions, T) + 0.5
 
 
 def test_one_walk_or_no_shared_ap_is_left_as_it_is():

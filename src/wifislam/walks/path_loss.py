@@ -3,14 +3,20 @@
 A floor's walks, each a dead-reckoned track placed roughly by WiFi similarity
 (:func:`.vote.place_walks`), are moved as rigid bodies (a rotation about the walk's centroid
 and a translation) so that one radio model explains every reading. Each access point ``j`` has an
-unknown position ``a_j``, power ``P_j`` and path-loss exponent ``n_j``; a scan at ``x_i`` hears
-it at::
+unknown position ``a_j``, power ``P_j`` and path-loss exponent ``n_j``, and each walk ``w`` an
+unknown reading offset ``b_w`` (its phone's gain, dB); scan ``i`` of walk ``w`` at ``x_i`` hears
+``j`` at::
 
-    r_ij = P_j - 10 n_j log10(|x_i - a_j|^2 + h^2) / 2 + e_ij
+    r_ij = P_j + b_w - 10 n_j log10(|x_i - a_j|^2 + h^2) / 2 + e_ij
 
 the log-distance path-loss model (T. S. Rappaport, *Wireless Communications*, 2nd ed., 2002,
 section 4.9; indoor exponents ~1.6-3.5), with ``h`` the height difference of phone and AP, so
-that a scan under an AP does not hear it at infinite power. The exponents have a prior
+that a scan under an AP does not hear it at infinite power. The offsets have a prior
+``N(0, OFFSET_SD^2)``: the readings come levelled walk by walk (each walk's median heard reading
+moved to the floor's), which takes out a phone's gain but also a walk's share of loud places;
+the offsets take up the difference (phones differ in gain by several dB: J. Park, D. Curtis,
+S. Teller and J. Ledlie, "Implications of device diversity for organic localization", INFOCOM
+2011). The exponents have a prior
 ``N(exponent, EXPONENT_SD^2)``; the data determine them, because the walks' lengths are fixed
 by their PDR (one exponent for all APs left the ILC F5 map 1.6x too large, rigid ATE 43 m
 against 30 m with one per AP; the similarity ATE was the same). Solving for the AP parameters and
@@ -45,12 +51,13 @@ import math
 
 import numpy as np
 from scipy import sparse
+from scipy.special import expit
 
 from ..errors import WifiSlamError
 from .odometry import HEADING_OFFSET_SD
 
 __all__ = ["PathLossPlacement", "place_by_path_loss", "EXPONENT", "HEIGHT_M", "NOISE_DB",
-           "MISS_WEIGHT"]
+           "MISS_WEIGHT", "OFFSET_SD"]
 
 #: path-loss exponent n
 EXPONENT = 3.0
@@ -63,6 +70,10 @@ MISS_WEIGHT = 1.0
 #: sd of the prior on each AP's exponent about EXPONENT (the data fit them: the PDR fixes the
 #: walks' lengths)
 EXPONENT_SD = 1.0
+#: sd of the prior on each walk's reading offset about 0, dB (phones differ by a constant, ~6 dB
+#: between the two IPIN 2023 phone models; the readings come levelled by walk, so the offset
+#: takes up what the levelling got wrong). Chosen on ILC F1, F2, F4 and F5 (docs/decisions.md)
+OFFSET_SD = 6.0
 _MISS_SOFTNESS_DB = 3.0
 _GAUGE_SD = 1e-3  # the reference walk's rotation (rad) and centroid (m) about the start
 #: a missed reading enters a round of the solver when predicted above tau minus this, dB
@@ -90,7 +101,8 @@ class PathLossPlacement:
     positions : (n, 2) the scans, metres; rotation : (W,) each walk's rotation (rad) about its
     centroid relative to the start; ap_positions : (A, 2), ap_power : (A,) dBm and ap_exponent :
     (A,) of the APs used (``ap_columns``: their columns of ``rssi``); exponent : the median of
-    ``ap_exponent``; cost : the final cost; n_evaluations.
+    ``ap_exponent``; cost : the final cost; n_evaluations; walk_offset : (W,) each walk's
+    reading offset ``b_w``, dB (on top of the levelling of the readings passed in).
     """
 
     positions: np.ndarray
@@ -102,15 +114,17 @@ class PathLossPlacement:
     exponent: float
     cost: float
     n_evaluations: int
+    walk_offset: np.ndarray
 
 
 class _Problem:
     """Residuals and their sparse Jacobian; unknowns ``[theta (W), c (W, 2), a (A, 2), P (A),
-    n (A)]`` (``n`` the APs' path-loss exponents, with a prior about ``exponent``); ``misses``:
-    the (scan, AP) index arrays of the missed readings scored."""
+    n (A), b (W)]`` (``n`` the APs' path-loss exponents, with a prior about ``exponent``; ``b``
+    the walks' reading offsets, dB, prior sd ``offset_sd`` about 0); ``misses``: the (scan,
+    AP) index arrays of the missed readings scored."""
 
     def __init__(self, R, X0, seg, ref, exponent, height, miss_weight, miss_margin_db,
-                 rotation_sd, start_sd, misses):
+                 rotation_sd, start_sd, misses, offset_sd=OFFSET_SD):
         self.seg, self.W, self.A = seg, int(seg.max()) + 1, R.shape[1]
         counts = np.bincount(seg, minlength=self.W).astype(float)
         self.c0 = (np.stack([np.bincount(seg, X0[:, k], self.W) for k in (0, 1)], 1)
@@ -125,6 +139,7 @@ class _Problem:
         self.h2 = height * height
         self.miss_weight = miss_weight
         self.ref, self.rotation_sd, self.start_sd = ref, rotation_sd, start_sd
+        self.offset_sd = offset_sd
         # the Jacobian's sparsity is fixed for a round: its column indices are built once, and
         # so are the readings' walks and track points
         self._indices = np.concatenate([self._columns(self.hi, self.hj).ravel(),
@@ -139,7 +154,7 @@ class _Problem:
     def split(self, z):
         W, A = self.W, self.A
         return (z[:W], z[W:3 * W].reshape(W, 2), z[3 * W:3 * W + 2 * A].reshape(A, 2),
-                z[3 * W + 2 * A:3 * W + 3 * A], z[3 * W + 3 * A:])
+                z[3 * W + 2 * A:3 * W + 3 * A], z[3 * W + 3 * A:3 * W + 4 * A], z[3 * W + 4 * A:])
 
     def positions(self, theta, c):
         cos, sin = np.cos(theta)[self.seg], np.sin(theta)[self.seg]
@@ -150,38 +165,39 @@ class _Problem:
     def active_misses(self, z, below_db: float):
         """The (scan, AP) pairs not heard whose prediction at ``z`` is above ``tau - below_db``
         (the others' hinge and gradient are ~0), computed AP by AP."""
-        theta, c, a, P, n = self.split(z)
+        theta, c, a, P, n, b = self.split(z)
         X = self.positions(theta, c)
         heard = np.zeros((X.shape[0], self.A), dtype=bool)
         heard[self.hi, self.hj] = True
+        gain = b[self.seg]
         rows, cols = [], []
         for j in range(self.A):
             s = np.sum((X - a[j]) ** 2, 1) + self.h2
-            i = np.flatnonzero((P[j] - _K_PER_N * n[j] * np.log(s) > self.tau - below_db)
+            i = np.flatnonzero((P[j] + gain - _K_PER_N * n[j] * np.log(s) > self.tau - below_db)
                                & ~heard[:, j])
             rows.append(i)
             cols.append(np.full(i.size, j, dtype=np.int64))
         return np.concatenate(rows), np.concatenate(cols)
 
-    def _pred(self, X, a, P, n, i, j):
+    def _pred(self, X, a, P, n, b, i, j):
         d = X[i] - a[j]
         s = np.sum(d * d, 1) + self.h2
-        return P[j] - _K_PER_N * n[j] * np.log(s), d, s
+        return P[j] + b[self.seg[i]] - _K_PER_N * n[j] * np.log(s), d, s
 
     def _predictions(self, z):
         """``(X, {"heard": _pred of the heard readings, "missed": of the missed ones})`` at
         ``z``, kept for the next call at the same ``z``."""
         if self._last is not None and np.array_equal(self._last[0], z):
             return self._last[1], self._last[2]
-        theta, c, a, P, n = self.split(z)
+        theta, c, a, P, n, b = self.split(z)
         X = self.positions(theta, c)
-        preds = {"heard": self._pred(X, a, P, n, self.hi, self.hj),
-                 "missed": self._pred(X, a, P, n, self.mi, self.mj)}
+        preds = {"heard": self._pred(X, a, P, n, b, self.hi, self.hj),
+                 "missed": self._pred(X, a, P, n, b, self.mi, self.mj)}
         self._last = (np.array(z, copy=True), X, preds)
         return X, preds
 
     def residuals(self, z):
-        theta, c, a, P, n = self.split(z)
+        theta, c, a, P, n, b = self.split(z)
         _, preds = self._predictions(z)
         heard = preds["heard"][0] - self.r
         pm = preds["missed"][0]
@@ -190,23 +206,23 @@ class _Problem:
         prior = np.concatenate([theta / self.rotation_sd, ((c - self.c0) / self.start_sd).ravel(),
                                 [theta[self.ref] / _GAUGE_SD],
                                 (c[self.ref] - self.c0[self.ref]) / _GAUGE_SD,
-                                (n - self.n0) / EXPONENT_SD])
+                                (n - self.n0) / EXPONENT_SD, b / self.offset_sd])
         return np.concatenate([heard, miss, prior])
 
     def _columns(self, i, j):
-        """(m, 7) the unknowns a reading (i, j) depends on: its walk's theta and c, its AP's a,
-        P and n."""
+        """(m, 8) the unknowns a reading (i, j) depends on: its walk's theta and c, its AP's a,
+        P and n, its walk's offset b."""
         w, W, A = self.seg[i], self.W, self.A
         return np.stack([w, W + 2 * w, W + 2 * w + 1, 3 * W + 2 * j, 3 * W + 2 * j + 1,
-                         3 * W + 2 * A + j, 3 * W + 3 * A + j], 1)
+                         3 * W + 2 * A + j, 3 * W + 3 * A + j, 3 * W + 4 * A + w], 1)
 
     def _prior_columns(self):
         W, A = self.W, self.A
         return np.concatenate([np.arange(3 * W), [self.ref, W + 2 * self.ref, W + 2 * self.ref + 1],
-                               3 * W + 3 * A + np.arange(A)])
+                               3 * W + 3 * A + np.arange(A), 3 * W + 4 * A + np.arange(W)])
 
     def _block(self, theta, n, j, kind, predicted, scale, out):
-        """Jacobian entries (into ``out`` (m, 7), in :meth:`_columns`' order) of the readings
+        """Jacobian entries (into ``out`` (m, 8), in :meth:`_columns`' order) of the readings
         ``kind`` ("heard" or "missed", APs ``j``) with their :meth:`_pred` ``predicted``, whose
         d(residual)/d(prediction) is ``scale``."""
         pred, d, s = predicted
@@ -221,33 +237,36 @@ class _Problem:
         out[:, 3], out[:, 4] = -g[:, 0], -g[:, 1]
         out[:, 5] = f
         out[:, 6] = -f * _K_PER_N * np.log(s)
+        out[:, 7] = f
 
     def jacobian(self, z):
-        theta, c, a, P, n = self.split(z)
+        theta, c, a, P, n, b = self.split(z)
         _, preds = self._predictions(z)
         m1, m2, W, A = self.hi.size, self.mi.size, self.W, self.A
         m = m1 + m2
-        data = np.empty(7 * m + 3 * W + 3 + A)
-        rows = data[:7 * m].reshape(m, 7)
+        data = np.empty(8 * m + 4 * W + 3 + A)
+        rows = data[:8 * m].reshape(m, 8)
         self._block(theta, n, self.hj, "heard", preds["heard"], np.ones_like, rows[:m1])
 
         def hinge(pred):
-            return self.miss_weight / (1.0 + np.exp(-(pred - self.tau) / _MISS_SOFTNESS_DB))
+            return self.miss_weight * expit((pred - self.tau) / _MISS_SOFTNESS_DB)
 
         self._block(theta, n, self.mj, "missed", preds["missed"], hinge, rows[m1:])
-        data[7 * m:] = np.concatenate([np.full(W, 1.0 / self.rotation_sd),
+        data[8 * m:] = np.concatenate([np.full(W, 1.0 / self.rotation_sd),
                                        np.full(2 * W, 1.0 / self.start_sd),
-                                       np.full(3, 1.0 / _GAUGE_SD), np.full(A, 1.0 / EXPONENT_SD)])
-        # the readings' rows have 7 entries each, the priors' one: CSR built directly
-        indptr = np.concatenate([7 * np.arange(m + 1), 7 * m + 1 + np.arange(3 * W + 3 + A)])
+                                       np.full(3, 1.0 / _GAUGE_SD), np.full(A, 1.0 / EXPONENT_SD),
+                                       np.full(W, 1.0 / self.offset_sd)])
+        # the readings' rows have 8 entries each, the priors' one: CSR built directly
+        indptr = np.concatenate([8 * np.arange(m + 1), 8 * m + 1 + np.arange(4 * W + 3 + A)])
         return sparse.csr_matrix((data, self._indices, indptr),
-                                 shape=(m + 3 * W + 3 + A, 3 * W + 4 * A))
+                                 shape=(m + 4 * W + 3 + A, 4 * W + 4 * A))
 
 
 def place_by_path_loss(rssi, X0, segment, *, exponent: float = EXPONENT,
                        height: float = HEIGHT_M, noise_db: float = NOISE_DB,
                        miss_weight: float = MISS_WEIGHT, miss_margin_db: float = 5.0,
                        rotation_sd: float = HEADING_OFFSET_SD, start_sd: float = 50.0,
+                       offset_sd: float = OFFSET_SD,
                        anchor: int | None = None, min_scans: int = 3,
                        max_iter: int = MAX_EVALUATIONS, steps=None) -> PathLossPlacement:
     """Move each walk of ``X0`` rigidly so that one path-loss model explains all the readings.
@@ -264,6 +283,9 @@ def place_by_path_loss(rssi, X0, segment, *, exponent: float = EXPONENT,
         The radio model and its cost (module docstring).
     rotation_sd, start_sd : float
         Priors of each walk's rotation (rad) and centroid (m) about the start.
+    offset_sd : float
+        Prior sd of each walk's reading offset ``b_w`` about 0, dB (a tiny value, e.g. 1e-6,
+        holds every offset at 0).
     anchor : int, optional
         The walk held fixed (default: the one with the most scans).
     min_scans : int
@@ -295,19 +317,20 @@ def place_by_path_loss(rssi, X0, segment, *, exponent: float = EXPONENT,
     use = np.flatnonzero((heard.sum(0) >= min_scans) & (walks_heard.sum(0) >= 2))
     if W < 2 or use.size == 0:
         return PathLossPlacement(X0.copy(), np.zeros(W), np.zeros((0, 2)), np.zeros(0),
-                                 np.zeros(0), use, float(exponent), 0.0, 0)
+                                 np.zeros(0), use, float(exponent), 0.0, 0, np.zeros(W))
     R = R[:, use]
     ref = int(np.argmax(np.bincount(seg, minlength=W))) if anchor is None else int(anchor)
     none = (np.zeros(0, np.int64), np.zeros(0, np.int64))
     prob = _Problem(R, X0, seg, ref, float(exponent), float(height), float(miss_weight),
-                    float(miss_margin_db), float(rotation_sd), float(start_sd), none)
+                    float(miss_margin_db), float(rotation_sd), float(start_sd), none,
+                    float(offset_sd))
     # APs start at the power-weighted centroid of the scans that hear them, with the power that
     # explains their loudest reading a few metres away
     w8 = np.where(np.isfinite(R), 10.0 ** ((R - np.nanmax(R, 0)) / 10.0), 0.0)
     a0 = (w8.T @ X0) / w8.sum(0)[:, None]
     p0 = np.nanmax(R, 0) + _K_PER_N * float(exponent) * math.log(9.0 + prob.h2)
     z = np.concatenate([np.zeros(W), prob.c0.ravel(), a0.ravel(), p0,
-                        np.full(R.shape[1], float(exponent))])
+                        np.full(R.shape[1], float(exponent)), np.zeros(W)])
     # the missed readings that matter are those the model predicts loud: solve in rounds of
     # ROUND_EVALS evaluations, each on the misses predicted above tau - ACTIVE_BELOW_DB at its
     # start (below that a miss's hinge is < 0.02 dB with a gradient < 0.007; ILC F4: 57 % of the
@@ -326,7 +349,8 @@ def place_by_path_loss(rssi, X0, segment, *, exponent: float = EXPONENT,
             weight *= math.sqrt(misses[0].size / MAX_MISSES)
             misses = (misses[0][keep], misses[1][keep])
         prob = _Problem(R, X0, seg, ref, float(exponent), float(height), weight,
-                        float(miss_margin_db), float(rotation_sd), float(start_sd), misses)
+                        float(miss_margin_db), float(rotation_sd), float(start_sd), misses,
+                        float(offset_sd))
         res = least_squares(prob.residuals, z, jac=prob.jacobian, method="trf", loss="soft_l1",
                             f_scale=float(noise_db), x_scale="jac", tr_solver="lsmr",
                             max_nfev=min(ROUND_EVALS, int(max_iter) - used))
@@ -336,9 +360,9 @@ def place_by_path_loss(rssi, X0, segment, *, exponent: float = EXPONENT,
         finished = bool(res.status > 0 and step < 1e-3)  # converged on this set, walks at rest
         if steps is not None:
             steps.record("path_loss", z=z, used=used, cost=cost, finished=finished)
-    theta, c, a, P, n = prob.split(z)
+    theta, c, a, P, n, b = prob.split(z)
     if not np.isfinite(z).all():
         raise WifiSlamError("place_by_path_loss: the solver returned non-finite values")
     return PathLossPlacement(prob.positions(theta, c), theta.copy(), a.copy(), P.copy(),
-                             n.copy(), use, float(np.median(n)), cost, used)
+                             n.copy(), use, float(np.median(n)), cost, used, b.copy())
 
