@@ -238,8 +238,11 @@ def simulated(args) -> list[dict]:
             for seed in (0, 1, 2):
                 tr = phone_walks(spec, seed, n_walks, laps, radio,
                                  sensitivity_dbm=args.sensitivity)
+                settings = json.loads(args.settings)
+                if args.odometry_noise is not None:  # as on the real data sets
+                    settings.setdefault("odometry_noise", args.odometry_noise)
                 m = make_model("dglvm", "recommended", odometry=True, max_iter=args.max_iter,
-                               seed=args.seed, **json.loads(args.settings)).fit(tr)
+                               seed=args.seed, **settings).fit(tr)
                 errs.append(ate(m.latent_mean_, tr.positions)[0])
         rows.append({"scenario": scenario, "ate_sim": float(np.median(errs)), "floors": errs})
         print(f"{scenario:9s} median ATE sim {np.median(errs):.2f} m over {len(errs)} floors "

@@ -321,7 +321,7 @@ def test_without_odometry_nothing_changes(wifi_only):
     assert wifi_only.params_["lengthscales"].shape == (2,)
     for cls in (DGLVM, BayesianGPLVM):
         sig = inspect.signature(cls.__init__).parameters
-        assert sig["odometry"].default is False and sig["odometry_noise"].default == 0.03
+        assert sig["odometry"].default is False and sig["odometry_noise"].default == 0.05
         # chosen together on the development data (docs/decisions.md)
         assert sig["closure_weight"].default == 10.0
 

@@ -99,7 +99,7 @@ class DGLVM(GPLatentModel):
         (:func:`wifislam.walks.pdr.displacements_at`)
     closure_weight : weight of the WiFi loop closures' robust likelihood (:class:`.gp.Closures`;
         per batch with "svi", :class:`.gp.MinibatchClosures`); 0 = none. The defaults of this and
-        ``odometry_noise`` (10, 0.03) were chosen together on the IPIN 2023 development routes,
+        ``odometry_noise`` (10, 0.05) were chosen together on the IPIN 2023 development routes,
         the ILC floors and the simulated phone floors (``docs/decisions.md``)
     odometry_placement : how the walks are placed before the fit
         (:func:`wifislam.walks.placement.place_walks_for_fit`): "pose_graph" (default: the
@@ -154,7 +154,7 @@ class DGLVM(GPLatentModel):
         min_ap_scans: int = 1,
         motion_prior: float = 0.0,
         odometry: bool = False,
-        odometry_noise: float = 0.03,
+        odometry_noise: float = 0.05,
         odometry_placement: str = "pose_graph",
         closure_weight: float = 10.0,
         solver: str = "auto",

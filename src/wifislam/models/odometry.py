@@ -18,7 +18,7 @@ on the latent positions is a random walk driven by those displacements::
   their geometric mean is 1, the map's scale is the PDR's (the WiFi bound cannot tell a map from
   a scaled copy with scaled length scales; with a free mean the maps shrank to ~0.5 of their size
   on IPIN 2023: deformations cost less in a smaller map);
-* ``v_i = odometry_noise * var_i`` (a model setting, default 0.03: the PDR noise model's heading
+* ``v_i = odometry_noise * var_i`` (a model setting, default 0.05: the PDR noise model's heading
   error was fitted with each walk only rigidly aligned, so it holds the slowly varying heading
   error that ``theta_w`` and ``omega_w`` now take; chosen with ``closure_weight`` on the IPIN
   2023 development routes, the ILC floors and the simulated floors, ``docs/decisions.md``), at
