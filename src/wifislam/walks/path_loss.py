@@ -309,6 +309,8 @@ def place_by_path_loss(rssi, X0, segment, *, exponent: float = EXPONENT,
     if X0.shape != (n, 2) or seg.shape != (n,) or not np.isfinite(X0).all():
         raise WifiSlamError(f"place_by_path_loss: expected finite X0 ({n}, 2) and segment ({n},),"
                             f" got {X0.shape} and {seg.shape}")
+    if not offset_sd > 0:
+        raise WifiSlamError(f"place_by_path_loss: offset_sd must be > 0 dB, got {offset_sd!r}")
     W = int(seg.max()) + 1 if n else 0
     heard = np.isfinite(R)
     walks_heard = np.zeros((W, R.shape[1]), dtype=bool)
