@@ -54,10 +54,9 @@ from scipy import sparse
 from scipy.special import expit
 
 from ..errors import WifiSlamError
-from .odometry import HEADING_OFFSET_SD
 
 __all__ = ["PathLossPlacement", "place_by_path_loss", "EXPONENT", "HEIGHT_M", "NOISE_DB",
-           "MISS_WEIGHT", "OFFSET_SD"]
+           "MISS_WEIGHT", "OFFSET_SD", "ROTATION_SD"]
 
 #: path-loss exponent n
 EXPONENT = 3.0
@@ -80,10 +79,17 @@ _GAUGE_SD = 1e-3  # the reference walk's rotation (rad) and centroid (m) about t
 ACTIVE_BELOW_DB = 15.0
 #: function evaluations per round
 ROUND_EVALS = 25
-#: function evaluations in all (three rounds). Chosen on ILC F1, F2, F4 and F5 (starting maps
-#: after the re-placement, of nil, 75 against 100 evaluations: 0.172 / 0.174, 0.511 / 0.507,
-#: 0.362 / 0.363, 0.429 / 0.428), a quarter less time (``docs/decisions.md``)
-MAX_EVALUATIONS = 75
+#: sd of the prior on each walk's rotation about the start, rad (~9 degrees). The PDR tracks'
+#: headings come from the phone's orientation sensor, in one north-referenced frame, so a walk
+#: needs turning by a few degrees only; with a looser prior (0.5 rad, the heading-offset prior of
+#: the odometry) the model turns ILC F5's walks a median 24 degrees (p90 100) to explain its
+#: readings. Chosen on ILC F1, F2, F4 and F5 with :data:`MAX_EVALUATIONS` (docs/decisions.md)
+ROTATION_SD = 0.15
+#: function evaluations in all (rounds of ROUND_EVALS). Chosen on ILC F1, F2, F4 and F5 with
+#: :data:`ROTATION_SD` (starting maps after the re-placement, of nil, 60 against 75 evaluations:
+#: F1 0.160 / 0.159, F2 0.529 / 0.508, F4 0.287 / 0.286, F5 0.356 / 0.352), F1's stage 78 s
+#: against 92 s (``docs/decisions.md``)
+MAX_EVALUATIONS = 60
 #: at most this many missed readings per round (a fixed random subset beyond, weighted up so
 #: that their cost is the same in expectation): memory ~60 bytes each in the Jacobian. Chosen on
 #: ILC F1, F2 and F5 (``benchmarks/placement.py --max-misses N``; ATE / no-information, seconds
@@ -265,7 +271,7 @@ class _Problem:
 def place_by_path_loss(rssi, X0, segment, *, exponent: float = EXPONENT,
                        height: float = HEIGHT_M, noise_db: float = NOISE_DB,
                        miss_weight: float = MISS_WEIGHT, miss_margin_db: float = 5.0,
-                       rotation_sd: float = HEADING_OFFSET_SD, start_sd: float = 50.0,
+                       rotation_sd: float = ROTATION_SD, start_sd: float = 50.0,
                        offset_sd: float = OFFSET_SD,
                        anchor: int | None = None, min_scans: int = 3,
                        max_iter: int = MAX_EVALUATIONS, steps=None) -> PathLossPlacement:
@@ -282,7 +288,8 @@ def place_by_path_loss(rssi, X0, segment, *, exponent: float = EXPONENT,
     exponent, height, noise_db, miss_weight, miss_margin_db
         The radio model and its cost (module docstring).
     rotation_sd, start_sd : float
-        Priors of each walk's rotation (rad) and centroid (m) about the start.
+        Priors of each walk's rotation (rad, :data:`ROTATION_SD`) and centroid (m) about the
+        start.
     offset_sd : float
         Prior sd of each walk's reading offset ``b_w`` about 0, dB (a tiny value, e.g. 1e-6,
         holds every offset at 0).
