@@ -15,7 +15,8 @@ step of ``place_walks_for_fit``). No label is used by any placement.
 Measured on this repository's 2-core CPU (under load; the seconds are the path-loss model and
 the re-placement together). ``--start tree`` (the default; ratios of nil), with each walk's
 reading offset in the radio model (``path_loss.OFFSET_SD`` = 6 dB; ``--offset-sd 1e-6`` without,
-the numbers before it in brackets)::
+the numbers before it in brackets; ``--rotation-sd 0.15 --evaluations 60``: the re-placed F1
+0.160, F2 0.529, F4 0.287, F5 0.356, F1 78 s against 83 s alone, not kept: README of benchmarks)::
 
     data    walks  nil    vote   tree   path-loss      re-placed (the start of a fit now)  s
     F4      26     68.4   0.61   0.605  0.32 (0.371)   0.29 (0.363)                        30
@@ -41,6 +42,7 @@ Run from the repository root::
     /work/venv/bin/python benchmarks/placement.py --datasets F1 F2 F4 F5 --start vote  # before
     /work/venv/bin/python benchmarks/placement.py --datasets F1 F2 F4 F5 --evaluations 100
     /work/venv/bin/python benchmarks/placement.py --datasets F1 F2 F4 F5 --offset-sd 1e-6  # no offsets
+    /work/venv/bin/python benchmarks/placement.py --datasets F1 F2 F4 F5 --rotation-sd 0.15 --evaluations 60
 """
 
 from __future__ import annotations
@@ -80,6 +82,8 @@ def main(argv=None) -> int:
                     help="the path-loss model's start: the one-at-a-time vote, or the walk "
                          "pairs' spanning tree (the default of place_walks_for_fit where it "
                          "does not join every walk)")
+    ap.add_argument("--rotation-sd", type=float, default=None,
+                    help="the walks' rotation prior, rad (default path_loss.ROTATION_SD)")
     ap.add_argument("--offset-sd", type=float, default=None,
                     help="the path-loss model's walk-offset prior sd, dB (default "
                          "path_loss.OFFSET_SD; 1e-6 holds the offsets at 0, the model before)")
@@ -113,6 +117,8 @@ def main(argv=None) -> int:
         more = {} if args.evaluations is None else {"max_iter": int(args.evaluations)}
         if args.offset_sd is not None:
             more["offset_sd"] = float(args.offset_sd)
+        if args.rotation_sd is not None:
+            more["rotation_sd"] = float(args.rotation_sd)
         fit = place_by_path_loss(levelled_dbm(trace.rssi, seg)[0],
                                  X0 if args.start == "vote" else Xt, seg, **more)
         pl = absolute_trajectory_error(fit.positions[ok], T[ok],

@@ -54,6 +54,7 @@ from scipy import sparse
 from scipy.special import expit
 
 from ..errors import WifiSlamError
+from .odometry import HEADING_OFFSET_SD
 
 __all__ = ["PathLossPlacement", "place_by_path_loss", "EXPONENT", "HEIGHT_M", "NOISE_DB",
            "MISS_WEIGHT", "OFFSET_SD", "ROTATION_SD"]
@@ -79,17 +80,16 @@ _GAUGE_SD = 1e-3  # the reference walk's rotation (rad) and centroid (m) about t
 ACTIVE_BELOW_DB = 15.0
 #: function evaluations per round
 ROUND_EVALS = 25
-#: sd of the prior on each walk's rotation about the start, rad (~9 degrees). The PDR tracks'
-#: headings come from the phone's orientation sensor, in one north-referenced frame, so a walk
-#: needs turning by a few degrees only; with a looser prior (0.5 rad, the heading-offset prior of
-#: the odometry) the model turns ILC F5's walks a median 24 degrees (p90 100) to explain its
-#: readings. Chosen on ILC F1, F2, F4 and F5 with :data:`MAX_EVALUATIONS` (docs/decisions.md)
-ROTATION_SD = 0.15
-#: function evaluations in all (rounds of ROUND_EVALS). Chosen on ILC F1, F2, F4 and F5 with
-#: :data:`ROTATION_SD` (starting maps after the re-placement, of nil, 60 against 75 evaluations:
-#: F1 0.160 / 0.159, F2 0.529 / 0.508, F4 0.287 / 0.286, F5 0.356 / 0.352), F1's stage 78 s
-#: against 92 s (``docs/decisions.md``)
-MAX_EVALUATIONS = 60
+#: sd of the prior on each walk's rotation about the start, rad: the odometry's heading-offset
+#: prior. The PDR headings share one north-referenced frame, and a tighter prior (0.15-0.3) keeps
+#: ILC F5's walks nearer it (0.5 turns them a median 24 degrees, p90 100) with F5's start 0.39 ->
+#: 0.35-0.37 of nil, but F1's fit on its floor plan came out 9.3-11.8 m off against 7.7-7.8 m
+#: (``docs/decisions.md``): kept at 0.5
+ROTATION_SD = HEADING_OFFSET_SD
+#: function evaluations in all (three rounds). Chosen on ILC F1, F2, F4 and F5 (starting maps
+#: after the re-placement, of nil, 75 against 100 evaluations: 0.172 / 0.174, 0.511 / 0.507,
+#: 0.362 / 0.363, 0.429 / 0.428), a quarter less time (``docs/decisions.md``)
+MAX_EVALUATIONS = 75
 #: at most this many missed readings per round (a fixed random subset beyond, weighted up so
 #: that their cost is the same in expectation): memory ~60 bytes each in the Jacobian. Chosen on
 #: ILC F1, F2 and F5 (``benchmarks/placement.py --max-misses N``; ATE / no-information, seconds
