@@ -81,10 +81,7 @@ ACTIVE_BELOW_DB = 15.0
 #: function evaluations per round
 ROUND_EVALS = 25
 #: sd of the prior on each walk's rotation about the start, rad: the odometry's heading-offset
-#: prior. The PDR headings share one north-referenced frame, and a tighter prior (0.15-0.3) keeps
-#: ILC F5's walks nearer it (0.5 turns them a median 24 degrees, p90 100) with F5's start 0.39 ->
-#: 0.35-0.37 of nil, but F1's fit on its floor plan came out 9.3-11.8 m off against 7.7-7.8 m
-#: (``docs/decisions.md``): kept at 0.5
+#: prior (tighter ones, 0.15-0.3, were measured and not kept: ``docs/decisions.md``)
 ROTATION_SD = HEADING_OFFSET_SD
 #: function evaluations in all (three rounds). Chosen on ILC F1, F2, F4 and F5 (starting maps
 #: after the re-placement, of nil, 75 against 100 evaluations: 0.172 / 0.174, 0.511 / 0.507,
