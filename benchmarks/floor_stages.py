@@ -17,10 +17,17 @@ mirror) over the no-information level (the RMS distance of the truth from its ce
 * the closures' precision: the share of the WiFi closures the fit accepted whose two scans are
   within 5 m in truth, and the fit's joined walks.
 
+``--path-loss``: instead, the path-loss model (:func:`wifislam.walks.path_loss.place_by_path_loss`,
+the defaults) from the oracle start against the default placement (the walk pairs' start, the
+path-loss model, the re-placement: :func:`wifislam.walks.placement.place_walks_for_fit`): each
+map's ratio and the model's final cost (0.5 x the robust sum of squares; lower: the model prefers
+that map). A lower cost from the oracle says the default loses in the search, not the objective.
+
 A diagnostic, not a method: the oracle uses the labels. Run from the repository root::
 
     /work/venv/bin/python benchmarks/floor_stages.py                  # F1 F2 F4 F5 (~20 min)
     /work/venv/bin/python benchmarks/floor_stages.py --datasets F2
+    /work/venv/bin/python benchmarks/floor_stages.py --datasets F2 F5 --path-loss  # ~6 min
 """
 
 from __future__ import annotations
@@ -42,7 +49,10 @@ from odometry_maps import load_datasets  # noqa: E402
 from wifislam.evaluation.metrics import absolute_trajectory_error, umeyama  # noqa: E402
 from wifislam.walks.odometry import Odometry  # noqa: E402
 from wifislam.walks.vote import place_walks  # noqa: E402
-from wifislam.walks.placement import place_walks_for_fit
+from wifislam.walks.path_loss import place_by_path_loss  # noqa: E402
+from wifislam.walks.placement import place_walks_for_fit  # noqa: E402
+from wifislam.walks.similarity import levelled_dbm  # noqa: E402
+from wifislam.walks.steps import Steps  # noqa: E402
 from wifislam.models.registry import make_model  # noqa: E402
 
 
@@ -63,7 +73,11 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--datasets", nargs="+", default=["F1", "F2", "F4", "F5"],
                     choices=["F1", "F2", "F4", "F5"])
+    ap.add_argument("--path-loss", action="store_true",
+                    help="the path-loss model from the oracle start against the default placement")
     args = ap.parse_args(argv)
+    if args.path_loss:
+        return path_loss_from_oracle(args.datasets)
     print("floor  walks  nil m  oracle  vote   start  fit    fit@oracle  closures ok  joined  s")
     for name, trace in load_datasets(args.datasets).items():
         T = np.asarray(trace.positions, float)
@@ -92,6 +106,35 @@ def main(argv=None) -> int:
               f"{ratio(at_oracle.latent_mean_):10.2f}  {precision:6.2f} of "
               f"{int(accepted.sum()):4d}  {joined:3d}/{trace.n_segments:<3d} {seconds:4.0f}",
               flush=True)
+    return 0
+
+
+def path_loss_from_oracle(datasets) -> int:
+    """Print, per floor, the default placement's start, its path-loss map's cost and its final
+    map, and the path-loss model from the oracle start: its map and cost."""
+    print("floor  oracle  start  default (cost)        path-loss from oracle (cost)   s")
+    for name, trace in load_datasets(datasets).items():
+        T = np.asarray(trace.positions, float)
+        ok = np.isfinite(T).all(1)
+        nil = float(np.sqrt(np.mean(np.sum((T[ok] - T[ok].mean(0)) ** 2, 1))))
+        seg = np.asarray(trace.segment)
+
+        def ratio(X):
+            return absolute_trajectory_error(X[ok], T[ok], allow_reflection=False)["rmse"] / nil
+
+        tracks = Odometry.from_trace(trace).positions()
+        oracle = oracle_start(tracks, T, seg)
+        t0 = time.perf_counter()
+        steps = Steps()
+        X = place_walks_for_fit(trace.rssi, tracks, seg, steps=steps)[0]
+        if steps.get("path_loss") is None:
+            print(f"{name:5s}  the vote joined every walk: no path-loss model", flush=True)
+            continue
+        fit = place_by_path_loss(levelled_dbm(trace.rssi, seg)[0], oracle, seg)
+        print(f"{name:5s}  {ratio(oracle):6.3f}  {ratio(steps.get('start')['X']):5.3f}  "
+              f"{ratio(X):5.3f} ({float(steps.get('path_loss')['cost']):12.0f})  "
+              f"{ratio(fit.positions):5.3f} ({fit.cost:12.0f})          "
+              f"{time.perf_counter() - t0:4.0f}", flush=True)
     return 0
 
 
