@@ -69,6 +69,21 @@ def oracle_start(tracks, truth, seg) -> np.ndarray:
     return X
 
 
+def _floor(trace):
+    """``(truth (n, 2), nil m, segment (n,), ratio(X), PDR tracks (n, 2), oracle start (n, 2))``
+    of a floor; ``ratio(X)``: the ATE of map ``X`` after a similarity (no mirror) over nil."""
+    T = np.asarray(trace.positions, float)
+    ok = np.isfinite(T).all(1)
+    nil = float(np.sqrt(np.mean(np.sum((T[ok] - T[ok].mean(0)) ** 2, 1))))
+    seg = np.asarray(trace.segment)
+
+    def ratio(X):
+        return absolute_trajectory_error(X[ok], T[ok], allow_reflection=False)["rmse"] / nil
+
+    tracks = Odometry.from_trace(trace).positions()
+    return T, nil, seg, ratio, tracks, oracle_start(tracks, T, seg)
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--datasets", nargs="+", default=["F1", "F2", "F4", "F5"],
@@ -80,16 +95,7 @@ def main(argv=None) -> int:
         return path_loss_from_oracle(args.datasets)
     print("floor  walks  nil m  oracle  vote   start  fit    fit@oracle  closures ok  joined  s")
     for name, trace in load_datasets(args.datasets).items():
-        T = np.asarray(trace.positions, float)
-        ok = np.isfinite(T).all(1)
-        nil = float(np.sqrt(np.mean(np.sum((T[ok] - T[ok].mean(0)) ** 2, 1))))
-        seg = np.asarray(trace.segment)
-
-        def ratio(X):
-            return absolute_trajectory_error(X[ok], T[ok], allow_reflection=False)["rmse"] / nil
-
-        tracks = Odometry.from_trace(trace).positions()
-        oracle = oracle_start(tracks, T, seg)
+        T, nil, seg, ratio, tracks, oracle = _floor(trace)
         vote = place_walks(trace.rssi, tracks, seg)
         start = place_walks_for_fit(trace.rssi, tracks, seg)[0]
         t0 = time.perf_counter()
@@ -114,16 +120,7 @@ def path_loss_from_oracle(datasets) -> int:
     map, and the path-loss model from the oracle start: its map and cost."""
     print("floor  oracle  start  default (cost)        path-loss from oracle (cost)   s")
     for name, trace in load_datasets(datasets).items():
-        T = np.asarray(trace.positions, float)
-        ok = np.isfinite(T).all(1)
-        nil = float(np.sqrt(np.mean(np.sum((T[ok] - T[ok].mean(0)) ** 2, 1))))
-        seg = np.asarray(trace.segment)
-
-        def ratio(X):
-            return absolute_trajectory_error(X[ok], T[ok], allow_reflection=False)["rmse"] / nil
-
-        tracks = Odometry.from_trace(trace).positions()
-        oracle = oracle_start(tracks, T, seg)
+        _, _, seg, ratio, tracks, oracle = _floor(trace)
         t0 = time.perf_counter()
         steps = Steps()
         X = place_walks_for_fit(trace.rssi, tracks, seg, steps=steps)[0]
