@@ -12,8 +12,7 @@ The layer between the data (:mod:`wifislam.data`: traces and inertial streams) a
 * :mod:`.vote`: a walk's PDR track placed onto others by a kernel vote over its matches;
 * :mod:`.pairs`: every walk pair's relative pose by that vote, and their maximum spanning tree;
 * :mod:`.path_loss`: walks moved rigidly so that one log-distance path-loss model explains
-  every reading (solved by :mod:`.schur_lm`: Levenberg-Marquardt with the APs eliminated by the
-  Schur complement);
+  every reading;
 * :mod:`.placement`: the starting map of a phone fit (the steps above in order);
 * :mod:`.steps`: what a placement has done so far, kept so that an interrupted one resumes;
 * :mod:`.factors`: the graph's factors (priors, odometry edges, robust closures) with their noise

@@ -35,9 +35,8 @@ is ~0 where the AP is predicted below the detection level.
 Cost: the heard readings' residuals are robust (``soft_l1`` with ``noise_db``: shadowing is
 heavy-tailed), the walks' poses have priors (rotation sd ``rotation_sd`` about the start, centroid
 sd ``start_sd`` m about the start; the walk with the most scans, or ``anchor``, is held at its
-start: the gauge). Solved by Levenberg-Marquardt with the APs eliminated by the Schur complement
-(:func:`.schur_lm.solve`: the walks are few, the APs many and each AP's unknowns are tied only to
-the walks that hear it, bundle adjustment's structure; Jacobian in closed form). APs heard in fewer than ``min_scans`` scans or by a single walk say nothing
+start: the gauge). Solved by :func:`scipy.optimize.least_squares` (trust region, sparse Jacobian
+in closed form, LSMR). APs heard in fewer than ``min_scans`` scans or by a single walk say nothing
 about where walks are relative to each other and are left out.
 
 ``exponent``, ``h`` and the weights are physical settings, not fitted to any floor
@@ -56,7 +55,6 @@ from scipy.special import expit
 
 from ..errors import WifiSlamError
 from .odometry import HEADING_OFFSET_SD
-from .schur_lm import BlockStructure, solve
 
 __all__ = ["PathLossPlacement", "place_by_path_loss", "EXPONENT", "HEIGHT_M", "NOISE_DB",
            "MISS_WEIGHT", "OFFSET_SD", "ROTATION_SD"]
@@ -85,10 +83,10 @@ ROUND_EVALS = 25
 #: sd of the prior on each walk's rotation about the start, rad: the odometry's heading-offset
 #: prior (tighter ones, 0.15-0.3, were measured and not kept: ``docs/decisions.md``)
 ROTATION_SD = HEADING_OFFSET_SD
-#: function evaluations in all (two rounds). Chosen on ILC F1, F2, F4 and F5: the
-#: Levenberg-Marquardt solver's maps after 40 evaluations are those after 60 and 75 to 0.002 of
-#: nil (``docs/decisions.md``)
-MAX_EVALUATIONS = 40
+#: function evaluations in all (three rounds). Chosen on ILC F1, F2, F4 and F5 (starting maps
+#: after the re-placement, of nil, 75 against 100 evaluations: 0.172 / 0.174, 0.511 / 0.507,
+#: 0.362 / 0.363, 0.429 / 0.428), a quarter less time (``docs/decisions.md``)
+MAX_EVALUATIONS = 75
 #: at most this many missed readings per round (a fixed random subset beyond, weighted up so
 #: that their cost is the same in expectation): memory ~60 bytes each in the Jacobian. Chosen on
 #: ILC F1, F2 and F5 (``benchmarks/placement.py --max-misses N``; ATE / no-information, seconds
@@ -215,11 +213,11 @@ class _Problem:
         return np.concatenate([heard, miss, prior])
 
     def _columns(self, i, j):
-        """(m, 8) the unknowns a reading (i, j) depends on: its walk's theta, c and offset b,
-        then its AP's a, P and n (:meth:`structure`'s pose and landmark blocks)."""
+        """(m, 8) the unknowns a reading (i, j) depends on: its walk's theta and c, its AP's a,
+        P and n, its walk's offset b."""
         w, W, A = self.seg[i], self.W, self.A
-        return np.stack([w, W + 2 * w, W + 2 * w + 1, 3 * W + 4 * A + w, 3 * W + 2 * j,
-                         3 * W + 2 * j + 1, 3 * W + 2 * A + j, 3 * W + 3 * A + j], 1)
+        return np.stack([w, W + 2 * w, W + 2 * w + 1, 3 * W + 2 * j, 3 * W + 2 * j + 1,
+                         3 * W + 2 * A + j, 3 * W + 3 * A + j, 3 * W + 4 * A + w], 1)
 
     def _prior_columns(self):
         W, A = self.W, self.A
@@ -239,56 +237,32 @@ class _Problem:
         out[:, 0] = g[:, 0] * (-sin * q[:, 0] - cos * q[:, 1]) + g[:, 1] * (cos * q[:, 0]
                                                                             - sin * q[:, 1])
         out[:, 1], out[:, 2] = g[:, 0], g[:, 1]
-        out[:, 3] = f
-        out[:, 4], out[:, 5] = -g[:, 0], -g[:, 1]
-        out[:, 6] = f
-        out[:, 7] = -f * _K_PER_N * np.log(s)
+        out[:, 3], out[:, 4] = -g[:, 0], -g[:, 1]
+        out[:, 5] = f
+        out[:, 6] = -f * _K_PER_N * np.log(s)
+        out[:, 7] = f
 
-    def _entries(self, z):
-        """The Jacobian's entries at ``z``: the readings' (m, 8), in :meth:`_columns`' order,
-        and the priors' (one each, in :meth:`_prior_columns`' order)."""
+    def jacobian(self, z):
         theta, c, a, P, n, b = self.split(z)
         _, preds = self._predictions(z)
         m1, m2, W, A = self.hi.size, self.mi.size, self.W, self.A
-        rows = np.empty((m1 + m2, 8))
+        m = m1 + m2
+        data = np.empty(8 * m + 4 * W + 3 + A)
+        rows = data[:8 * m].reshape(m, 8)
         self._block(theta, n, self.hj, "heard", preds["heard"], np.ones_like, rows[:m1])
 
         def hinge(pred):
             return self.miss_weight * expit((pred - self.tau) / _MISS_SOFTNESS_DB)
 
         self._block(theta, n, self.mj, "missed", preds["missed"], hinge, rows[m1:])
-        prior = np.concatenate([np.full(W, 1.0 / self.rotation_sd),
-                                np.full(2 * W, 1.0 / self.start_sd),
-                                np.full(3, 1.0 / _GAUGE_SD), np.full(A, 1.0 / EXPONENT_SD),
-                                np.full(W, 1.0 / self.offset_sd)])
-        return rows, prior
-
-    def jacobian(self, z):
-        """The sparse Jacobian of :meth:`residuals` at ``z``."""
-        rows, prior = self._entries(z)
-        m, W, A = rows.shape[0], self.W, self.A
+        data[8 * m:] = np.concatenate([np.full(W, 1.0 / self.rotation_sd),
+                                       np.full(2 * W, 1.0 / self.start_sd),
+                                       np.full(3, 1.0 / _GAUGE_SD), np.full(A, 1.0 / EXPONENT_SD),
+                                       np.full(W, 1.0 / self.offset_sd)])
         # the readings' rows have 8 entries each, the priors' one: CSR built directly
         indptr = np.concatenate([8 * np.arange(m + 1), 8 * m + 1 + np.arange(4 * W + 3 + A)])
-        return sparse.csr_matrix((np.concatenate([rows.ravel(), prior]), self._indices, indptr),
+        return sparse.csr_matrix((data, self._indices, indptr),
                                  shape=(m + 4 * W + 3 + A, 4 * W + 4 * A))
-
-    def structure(self) -> BlockStructure:
-        """The problem as poses (each walk's ``theta, c, b``) and landmarks (each AP's ``a, P,
-        n``) for :func:`.schur_lm.solve`."""
-        W, A = self.W, self.A
-        w, j = np.arange(W), np.arange(A)
-        return BlockStructure(
-            pose_cols=np.stack([w, W + 2 * w, W + 2 * w + 1, 3 * W + 4 * A + w], 1),
-            landmark_cols=np.stack([3 * W + 2 * j, 3 * W + 2 * j + 1, 3 * W + 2 * A + j,
-                                    3 * W + 3 * A + j], 1),
-            row_pose=np.concatenate([self.seg[self.hi], self.seg[self.mi]]),
-            row_landmark=np.concatenate([self.hj, self.mj]),
-            prior_cols=self._prior_columns())
-
-    def block_jacobian(self, z):
-        """:meth:`jacobian` at ``z`` as :func:`.schur_lm.solve` takes it: the readings' entries
-        (m, 8) for their walk's ``theta, c, b`` then their AP's ``a, P, n``, and the priors'."""
-        return self._entries(z)
 
 
 def place_by_path_loss(rssi, X0, segment, *, exponent: float = EXPONENT,
@@ -330,6 +304,8 @@ def place_by_path_loss(rssi, X0, segment, *, exponent: float = EXPONENT,
     -------
     PathLossPlacement
     """
+    from scipy.optimize import least_squares
+
     R = np.asarray(rssi, dtype=np.float64)
     X0 = np.asarray(X0, dtype=np.float64)
     seg = np.asarray(segment).reshape(-1).astype(np.int64)
@@ -381,12 +357,13 @@ def place_by_path_loss(rssi, X0, segment, *, exponent: float = EXPONENT,
         prob = _Problem(R, X0, seg, ref, float(exponent), float(height), weight,
                         float(miss_margin_db), float(rotation_sd), float(start_sd), misses,
                         float(offset_sd))
-        res = solve(prob.residuals, prob.block_jacobian, z, prob.structure(),
-                    f_scale=float(noise_db), max_nfev=min(ROUND_EVALS, int(max_iter) - used))
+        res = least_squares(prob.residuals, z, jac=prob.jacobian, method="trf", loss="soft_l1",
+                            f_scale=float(noise_db), x_scale="jac", tr_solver="lsmr",
+                            max_nfev=min(ROUND_EVALS, int(max_iter) - used))
         used += int(res.nfev)
         step = float(np.max(np.abs(res.x[:3 * W] - z[:3 * W]))) if W else 0.0
         z, cost = res.x, float(res.cost)
-        finished = bool(res.converged and step < 1e-3)  # converged on this set, walks at rest
+        finished = bool(res.status > 0 and step < 1e-3)  # converged on this set, walks at rest
         if steps is not None:
             steps.record("path_loss", z=z, used=used, cost=cost, finished=finished)
     theta, c, a, P, n, b = prob.split(z)
