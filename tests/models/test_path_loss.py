@@ -87,9 +87,10 @@ def test_one_walk_or_no_shared_ap_is_left_as_it_is():
 def test_bad_shapes():
     with pytest.raises(WifiSlamError, match="X0"):
         place_by_path_loss(np.zeros((5, 2)) - 50.0, np.zeros((4, 2)), np.zeros(5, int))
-    with pytest.raises(WifiSlamError, match="offset_sd"):
-        place_by_path_loss(np.zeros((4, 2)) - 50.0, np.zeros((4, 2)), np.zeros(4, int),
-                           offset_sd=0.0)
+    for name in ("offset_sd", "rotation_sd", "start_sd"):
+        with pytest.raises(WifiSlamError, match=name):
+            place_by_path_loss(np.zeros((4, 2)) - 50.0, np.zeros((4, 2)), np.zeros(4, int),
+                               **{name: 0.0})
 
 
 # ----------------------------------------------------------------------------- placement

@@ -83,15 +83,12 @@ ROUND_EVALS = 25
 #: sd of the prior on each walk's rotation about the start, rad: the odometry's heading-offset
 #: prior (tighter ones, 0.15-0.3, were measured and not kept: ``docs/decisions.md``)
 ROTATION_SD = HEADING_OFFSET_SD
-#: function evaluations in all (three rounds). Chosen on ILC F1, F2, F4 and F5 (starting maps
-#: after the re-placement, of nil, 75 against 100 evaluations: 0.172 / 0.174, 0.511 / 0.507,
-#: 0.362 / 0.363, 0.429 / 0.428), a quarter less time (``docs/decisions.md``)
+#: function evaluations in all (three rounds of ROUND_EVALS). Chosen on ILC F1, F2, F4 and F5
+#: (``docs/decisions.md``, "The path-loss model's evaluations")
 MAX_EVALUATIONS = 75
 #: at most this many missed readings per round (a fixed random subset beyond, weighted up so
 #: that their cost is the same in expectation): memory ~60 bytes each in the Jacobian. Chosen on
-#: ILC F1, F2 and F5 (``benchmarks/placement.py --max-misses N``; ATE / no-information, seconds
-#: on 2 cores): 2 million: F1 0.24 in 169 s, F2 0.684, F5 0.48; **1 million**: F1 0.24 in 105 s,
-#: F2 0.69, F5 0.48; 500,000: F1 0.249, F2 0.674, F5 0.51 (F4 has fewer active misses)
+#: ILC F1, F2 and F5 (``docs/decisions.md``, "The path-loss model's missed readings")
 MAX_MISSES = 1_000_000
 _LN10 = math.log(10.0)
 _K_PER_N = 10.0 / (2.0 * _LN10)  # r = P - n _K_PER_N ln(d^2 + h^2)
@@ -313,8 +310,10 @@ def place_by_path_loss(rssi, X0, segment, *, exponent: float = EXPONENT,
     if X0.shape != (n, 2) or seg.shape != (n,) or not np.isfinite(X0).all():
         raise WifiSlamError(f"place_by_path_loss: expected finite X0 ({n}, 2) and segment ({n},),"
                             f" got {X0.shape} and {seg.shape}")
-    if not offset_sd > 0:
-        raise WifiSlamError(f"place_by_path_loss: offset_sd must be > 0 dB, got {offset_sd!r}")
+    for name, value, unit in (("offset_sd", offset_sd, "dB"), ("rotation_sd", rotation_sd, "rad"),
+                              ("start_sd", start_sd, "m")):
+        if not value > 0:
+            raise WifiSlamError(f"place_by_path_loss: {name} must be > 0 {unit}, got {value!r}")
     W = int(seg.max()) + 1 if n else 0
     heard = np.isfinite(R)
     walks_heard = np.zeros((W, R.shape[1]), dtype=bool)
