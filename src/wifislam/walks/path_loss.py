@@ -141,12 +141,15 @@ class _Problem:
         self.ref, self.rotation_sd, self.start_sd = ref, rotation_sd, start_sd
         self.offset_sd = offset_sd
         # the Jacobian's sparsity is fixed for a round: its column indices are built once, and
-        # so are the readings' walks and track points
+        # so are the readings' scans, APs, walks and track points (the heard readings first,
+        # then the missed ones: one pass of elementwise work over both)
         self._indices = np.concatenate([self._columns(self.hi, self.hj).ravel(),
                                         self._columns(self.mi, self.mj).ravel(),
                                         self._prior_columns()])
-        self._rows = {"heard": (self.seg[self.hi], self.Q[self.hi]),
-                      "missed": (self.seg[self.mi], self.Q[self.mi])}
+        self._i = np.concatenate([self.hi, self.mi])
+        self._j = np.concatenate([self.hj, self.mj])
+        self._w = self.seg[self._i]
+        self._q0, self._q1 = self.Q[self._i, 0], self.Q[self._i, 1]
         # the predictions at the last z of residuals(), for jacobian() at the same z (the
         # solver asks for both at every accepted point)
         self._last = None
@@ -179,28 +182,28 @@ class _Problem:
             cols.append(np.full(i.size, j, dtype=np.int64))
         return np.concatenate(rows), np.concatenate(cols)
 
-    def _pred(self, X, a, P, n, b, i, j):
-        d = X[i] - a[j]
-        s = np.sum(d * d, 1) + self.h2
-        return P[j] + b[self.seg[i]] - _K_PER_N * n[j] * np.log(s), d, s
-
     def _predictions(self, z):
-        """``(X, {"heard": _pred of the heard readings, "missed": of the missed ones})`` at
-        ``z``, kept for the next call at the same ``z``."""
+        """``(pred, d0, d1, s, log s)`` of every reading scored (the heard ones, then the missed
+        ones) at ``z``: the predicted reading, the scan's offset from its AP and ``s = |d|^2 +
+        h^2``; kept for the next call at the same ``z``."""
         if self._last is not None and np.array_equal(self._last[0], z):
-            return self._last[1], self._last[2]
+            return self._last[1]
         theta, c, a, P, n, b = self.split(z)
         X = self.positions(theta, c)
-        preds = {"heard": self._pred(X, a, P, n, b, self.hi, self.hj),
-                 "missed": self._pred(X, a, P, n, b, self.mi, self.mj)}
-        self._last = (np.array(z, copy=True), X, preds)
-        return X, preds
+        i, j = self._i, self._j
+        d0 = X[:, 0][i] - a[:, 0][j]
+        d1 = X[:, 1][i] - a[:, 1][j]
+        s = d0 * d0 + d1 * d1 + self.h2
+        log_s = np.log(s)
+        pred = P[j] + b[self._w] - _K_PER_N * n[j] * log_s
+        self._last = (np.array(z, copy=True), (pred, d0, d1, s, log_s))
+        return self._last[1]
 
     def residuals(self, z):
         theta, c, a, P, n, b = self.split(z)
-        _, preds = self._predictions(z)
-        heard = preds["heard"][0] - self.r
-        pm = preds["missed"][0]
+        pred = self._predictions(z)[0]
+        heard = pred[:self.hi.size] - self.r
+        pm = pred[self.hi.size:]
         miss = self.miss_weight * _MISS_SOFTNESS_DB * np.logaddexp(0.0, (pm - self.tau)
                                                                    / _MISS_SOFTNESS_DB)
         prior = np.concatenate([theta / self.rotation_sd, ((c - self.c0) / self.start_sd).ravel(),
@@ -221,37 +224,25 @@ class _Problem:
         return np.concatenate([np.arange(3 * W), [self.ref, W + 2 * self.ref, W + 2 * self.ref + 1],
                                3 * W + 3 * A + np.arange(A), 3 * W + 4 * A + np.arange(W)])
 
-    def _block(self, theta, n, j, kind, predicted, scale, out):
-        """Jacobian entries (into ``out`` (m, 8), in :meth:`_columns`' order) of the readings
-        ``kind`` ("heard" or "missed", APs ``j``) with their :meth:`_pred` ``predicted``, whose
-        d(residual)/d(prediction) is ``scale``."""
-        pred, d, s = predicted
-        f = scale(pred)
-        g = (f * -2.0 * _K_PER_N * n[j] / s)[:, None] * d  # d residual / d x_i
-        w, q = self._rows[kind]
-        cos, sin = np.cos(theta)[w], np.sin(theta)[w]
-        # d residual / d theta = g . dx/dtheta, dx/dtheta = (-sin q0 - cos q1, cos q0 - sin q1)
-        out[:, 0] = g[:, 0] * (-sin * q[:, 0] - cos * q[:, 1]) + g[:, 1] * (cos * q[:, 0]
-                                                                            - sin * q[:, 1])
-        out[:, 1], out[:, 2] = g[:, 0], g[:, 1]
-        out[:, 3], out[:, 4] = -g[:, 0], -g[:, 1]
-        out[:, 5] = f
-        out[:, 6] = -f * _K_PER_N * np.log(s)
-        out[:, 7] = f
-
     def jacobian(self, z):
         theta, c, a, P, n, b = self.split(z)
-        _, preds = self._predictions(z)
+        pred, d0, d1, s, log_s = self._predictions(z)
         m1, m2, W, A = self.hi.size, self.mi.size, self.W, self.A
         m = m1 + m2
+        # f: d(residual) / d(prediction), 1 for a heard reading, the hinge's slope for a miss
+        f = np.empty(m)
+        f[:m1] = 1.0
+        f[m1:] = self.miss_weight * expit((pred[m1:] - self.tau) / _MISS_SOFTNESS_DB)
+        k = f * -2.0 * _K_PER_N * n[self._j] / s
+        g0, g1 = k * d0, k * d1  # d residual / d x_i
+        cos, sin = np.cos(theta)[self._w], np.sin(theta)[self._w]
+        q0, q1 = self._q0, self._q1
         data = np.empty(8 * m + 4 * W + 3 + A)
-        rows = data[:8 * m].reshape(m, 8)
-        self._block(theta, n, self.hj, "heard", preds["heard"], np.ones_like, rows[:m1])
-
-        def hinge(pred):
-            return self.miss_weight * expit((pred - self.tau) / _MISS_SOFTNESS_DB)
-
-        self._block(theta, n, self.mj, "missed", preds["missed"], hinge, rows[m1:])
+        # each reading's row: its walk's theta and c, its AP's a, P and n, its walk's offset b
+        # (:meth:`_columns`); d residual / d theta = g . dx/dtheta, dx/dtheta = (-sin q0 - cos
+        # q1, cos q0 - sin q1)
+        np.stack([g0 * (-sin * q0 - cos * q1) + g1 * (cos * q0 - sin * q1), g0, g1, -g0, -g1, f,
+                  -f * _K_PER_N * log_s, f], 1, out=data[:8 * m].reshape(m, 8))
         data[8 * m:] = np.concatenate([np.full(W, 1.0 / self.rotation_sd),
                                        np.full(2 * W, 1.0 / self.start_sd),
                                        np.full(3, 1.0 / _GAUGE_SD), np.full(A, 1.0 / EXPONENT_SD),
