@@ -53,6 +53,7 @@ import numpy as np
 from scipy import sparse
 from scipy.special import expit
 
+from .._parts import in_parts
 from ..errors import WifiSlamError
 from .odometry import HEADING_OFFSET_SD
 
@@ -90,6 +91,7 @@ MAX_EVALUATIONS = 75
 #: that their cost is the same in expectation): memory ~60 bytes each in the Jacobian. Chosen on
 #: ILC F1, F2 and F5 (``docs/decisions.md``, "The path-loss model's missed readings")
 MAX_MISSES = 1_000_000
+_SPLIT_ROWS = 20_000  # readings from which their elementwise work is split over two threads
 _LN10 = math.log(10.0)
 _K_PER_N = 10.0 / (2.0 * _LN10)  # r = P - n _K_PER_N ln(d^2 + h^2)
 
@@ -190,13 +192,19 @@ class _Problem:
             return self._last[1]
         theta, c, a, P, n, b = self.split(z)
         X = self.positions(theta, c)
-        i, j = self._i, self._j
-        d0 = X[:, 0][i] - a[:, 0][j]
-        d1 = X[:, 1][i] - a[:, 1][j]
-        s = d0 * d0 + d1 * d1 + self.h2
-        log_s = np.log(s)
-        pred = P[j] + b[self._w] - _K_PER_N * n[j] * log_s
-        self._last = (np.array(z, copy=True), (pred, d0, d1, s, log_s))
+        out = np.empty((5, self._i.size))
+
+        def rows(r):
+            i, j = self._i[r], self._j[r]
+            pred, d0, d1, s, log_s = out[:, r]
+            np.subtract(X[:, 0][i], a[:, 0][j], out=d0)
+            np.subtract(X[:, 1][i], a[:, 1][j], out=d1)
+            np.add(d0 * d0 + d1 * d1, self.h2, out=s)
+            np.log(s, out=log_s)
+            np.subtract(P[j] + b[self._w[r]], _K_PER_N * n[j] * log_s, out=pred)
+
+        in_parts(rows, self._i.size, split=self._i.size >= _SPLIT_ROWS)
+        self._last = (np.array(z, copy=True), tuple(out))
         return self._last[1]
 
     def residuals(self, z):
@@ -233,16 +241,22 @@ class _Problem:
         f = np.empty(m)
         f[:m1] = 1.0
         f[m1:] = self.miss_weight * expit((pred[m1:] - self.tau) / _MISS_SOFTNESS_DB)
-        k = f * -2.0 * _K_PER_N * n[self._j] / s
-        g0, g1 = k * d0, k * d1  # d residual / d x_i
-        cos, sin = np.cos(theta)[self._w], np.sin(theta)[self._w]
-        q0, q1 = self._q0, self._q1
+        cos, sin = np.cos(theta), np.sin(theta)
         data = np.empty(8 * m + 4 * W + 3 + A)
-        # each reading's row: its walk's theta and c, its AP's a, P and n, its walk's offset b
-        # (:meth:`_columns`); d residual / d theta = g . dx/dtheta, dx/dtheta = (-sin q0 - cos
-        # q1, cos q0 - sin q1)
-        np.stack([g0 * (-sin * q0 - cos * q1) + g1 * (cos * q0 - sin * q1), g0, g1, -g0, -g1, f,
-                  -f * _K_PER_N * log_s, f], 1, out=data[:8 * m].reshape(m, 8))
+        block = data[:8 * m].reshape(m, 8)
+
+        def rows(r):
+            # each reading's row: its walk's theta and c, its AP's a, P and n, its walk's
+            # offset b (:meth:`_columns`); g = d residual / d x_i, and d residual / d theta =
+            # g . dx/dtheta, dx/dtheta = (-sin q0 - cos q1, cos q0 - sin q1)
+            fr, w, q0, q1 = f[r], self._w[r], self._q0[r], self._q1[r]
+            k = fr * -2.0 * _K_PER_N * n[self._j[r]] / s[r]
+            g0, g1 = k * d0[r], k * d1[r]
+            cw, sw = cos[w], sin[w]
+            np.stack([g0 * (-sw * q0 - cw * q1) + g1 * (cw * q0 - sw * q1), g0, g1, -g0, -g1, fr,
+                      -fr * _K_PER_N * log_s[r], fr], 1, out=block[r])
+
+        in_parts(rows, m, split=m >= _SPLIT_ROWS)
         data[8 * m:] = np.concatenate([np.full(W, 1.0 / self.rotation_sd),
                                        np.full(2 * W, 1.0 / self.start_sd),
                                        np.full(3, 1.0 / _GAUGE_SD), np.full(A, 1.0 / EXPONENT_SD),

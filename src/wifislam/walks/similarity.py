@@ -9,6 +9,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from .._parts import in_parts
+
 __all__ = ["signal_similarity", "signal_weights", "weighted_jaccard", "weighted_candidates",
            "levelled_dbm"]
 
@@ -38,7 +40,13 @@ def weighted_jaccard(A, B) -> np.ndarray:
     (nb, p) -> (na, nb)."""
     from scipy.spatial.distance import cdist
 
-    l1 = cdist(A, B, "cityblock")
+    A, B = np.asarray(A, float), np.asarray(B, float)
+    l1 = np.empty((A.shape[0], B.shape[0]))
+
+    def rows(r):
+        l1[r] = cdist(A[r], B, "cityblock")
+
+    in_parts(rows, A.shape[0], split=A.shape[0] * B.shape[0] * A.shape[1] >= 1e7)
     tot = A.sum(1)[:, None] + B.sum(1)[None, :]
     with np.errstate(invalid="ignore", divide="ignore"):
         sim = (tot - l1) / (tot + l1)
