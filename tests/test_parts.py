@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 from scipy.spatial.distance import cdist
 
-from wifislam._parts import PARTS, in_parts
+from wifislam._parts import PARTS, in_parts, one_thread
 from wifislam.walks.similarity import weighted_jaccard
 
 
@@ -22,6 +22,13 @@ def test_every_row_once_in_order():
     calls.clear()
     in_parts(calls.append, 10)
     assert len(calls) == PARTS and calls[0].start == 0 and calls[-1].stop == 10
+    calls.clear()
+    with one_thread():  # fit-many's workers: one core each
+        in_parts(calls.append, 10)
+    assert calls == [slice(0, 10)]
+    calls.clear()
+    in_parts(calls.append, 10)
+    assert len(calls) == PARTS
 
 
 def test_an_error_in_a_part_is_raised():

@@ -44,8 +44,8 @@ workers) and serves no HTTP (no dashboard, no routes; the HTTP servers Dask star
 A ``scheduler`` address is checked (:func:`check_scheduler_address`) and probed before Dask
 connects, so that an endpoint that is not a Dask scheduler is a clear error; ``security``
 (:func:`scheduler_security`) gives its TLS credentials. Each task sets up JAX itself (float64,
-one XLA thread unless ``XLA_FLAGS`` says otherwise) and runs with BLAS limited to one thread, so
-W workers use W cores.
+one XLA thread unless ``XLA_FLAGS`` says otherwise) and runs with BLAS limited to one thread
+(and :func:`wifislam._parts.in_parts` in one), so W workers use W cores.
 """
 
 from __future__ import annotations
@@ -403,6 +403,7 @@ def fit_floor(spec: FloorSpec, out_root: str) -> FloorResult:
     from threadpoolctl import threadpool_limits
 
     from .. import _jax  # noqa: F401  (float64 and one XLA thread, before any JAX array)
+    from .._parts import one_thread
     from .fit_one import fit_run
 
     start = time.perf_counter()
@@ -411,7 +412,7 @@ def fit_floor(spec: FloorSpec, out_root: str) -> FloorResult:
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
         try:
-            with threadpool_limits(1):
+            with threadpool_limits(1), one_thread():
                 _, summary = fit_run(options, report=True)
             _write_settings(out, spec.options)
         except Exception as exc:  # reported, and the other floors go on
