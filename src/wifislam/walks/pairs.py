@@ -33,6 +33,7 @@ import math
 
 import numpy as np
 
+from .._parts import in_parts
 from ..errors import WifiSlamError
 from .odometry import HEADING_OFFSET_SD
 from .similarity import weighted_candidates
@@ -137,10 +138,16 @@ def pair_poses(rssi, tracks, segment, *, radius: float = 3.0, neighbours: int = 
     grid = rotation_step * np.arange(-k_rot, k_rot + 1)
     prior = np.exp(-0.5 * (grid / float(rotation_sd)) ** 2)
     out = {"a": [], "b": [], "rotation": [], "translation": [], "score": [], "matches": []}
-    for s, e in zip(starts, ends):
-        if e - s < min_matches:
-            continue
-        score, phi, t = _vote_pair(P[i[s:e]], P[j[s:e]], w[s:e], grid, prior, float(radius))
+    spans = [(s, e) for s, e in zip(starts, ends) if e - s >= min_matches]
+    votes = [None] * len(spans)
+
+    def vote(r):  # each pair's vote alone: two threads give the same votes
+        for k in range(r.start, r.stop):
+            s, e = spans[k]
+            votes[k] = _vote_pair(P[i[s:e]], P[j[s:e]], w[s:e], grid, prior, float(radius))
+
+    in_parts(vote, len(spans), split=len(spans) >= 64)
+    for (s, e), (score, phi, t) in zip(spans, votes):
         if score <= _MIN_SCORE:
             continue
         for name, value in (("a", key[s] // W), ("b", key[s] % W), ("rotation", phi),
