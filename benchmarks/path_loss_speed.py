@@ -20,7 +20,6 @@ Measured numbers: ``benchmarks/README.md``, "path_loss_speed.py".
 from __future__ import annotations
 
 import argparse
-import math
 import sys
 import time
 from pathlib import Path
@@ -38,30 +37,21 @@ from wifislam.walks.similarity import levelled_dbm  # noqa: E402
 
 
 def problem(trace):
-    """(the model's problem with its active misses, z at the start, levelled rssi, start, seg)."""
+    """(the model's problem of its first round with misses, z at the start, rssi, start, seg),
+    built as :func:`~wifislam.walks.path_loss.place_by_path_loss` builds them."""
     seg = np.asarray(trace.segment).reshape(-1)
     X0 = Odometry.from_trace(trace).positions()
     R = levelled_dbm(trace.rssi, seg)[0]
     W = int(seg.max()) + 1
-    heard = np.isfinite(R)
-    walks_heard = np.stack([heard[seg == w].any(0) for w in range(W)])
-    use = np.flatnonzero((heard.sum(0) >= 3) & (walks_heard.sum(0) >= 2))
-    R = R[:, use]
+    R = R[:, PL._used_aps(R, seg, W, 3)]
     ref = int(np.argmax(np.bincount(seg, minlength=W)))
     none = (np.zeros(0, np.int64), np.zeros(0, np.int64))
-    args = (R, X0, seg, ref, PL.EXPONENT, PL.HEIGHT_M, PL.MISS_WEIGHT, 5.0, PL.ROTATION_SD, 50.0)
-    prob = PL._Problem(*args, none, PL.OFFSET_SD)
-    w8 = np.where(np.isfinite(R), 10.0 ** ((R - np.nanmax(R, 0)) / 10.0), 0.0)
-    a0 = (w8.T @ X0) / w8.sum(0)[:, None]
-    p0 = np.nanmax(R, 0) + PL._K_PER_N * PL.EXPONENT * math.log(9.0 + prob.h2)
-    z = np.concatenate([np.zeros(W), prob.c0.ravel(), a0.ravel(), p0,
-                        np.full(R.shape[1], PL.EXPONENT), np.zeros(W)])
-    misses = prob.active_misses(z, PL.ACTIVE_BELOW_DB)
-    if misses[0].size > PL.MAX_MISSES:
-        keep = np.sort(np.random.default_rng(0).choice(misses[0].size, PL.MAX_MISSES,
-                                                       replace=False))
-        misses = (misses[0][keep], misses[1][keep])
-    return PL._Problem(*args, misses, PL.OFFSET_SD), z, trace.rssi, X0, seg
+    args = (R, X0, seg, ref, PL.EXPONENT, PL.HEIGHT_M)
+    rest = (5.0, PL.ROTATION_SD, 50.0)
+    prob = PL._Problem(*args, PL.MISS_WEIGHT, *rest, none, PL.OFFSET_SD)
+    z = PL._start(prob, R, X0, PL.EXPONENT)
+    misses, weight = PL._round_misses(prob, z, PL.MISS_WEIGHT)
+    return PL._Problem(*args, weight, *rest, misses, PL.OFFSET_SD), z, trace.rssi, X0, seg
 
 
 def evaluate(prob, z):

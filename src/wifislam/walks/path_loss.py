@@ -320,11 +320,7 @@ def place_by_path_loss(rssi, X0, segment, *, exponent: float = EXPONENT,
         if not value > 0:
             raise WifiSlamError(f"place_by_path_loss: {name} must be > 0 {unit}, got {value!r}")
     W = int(seg.max()) + 1 if n else 0
-    heard = np.isfinite(R)
-    walks_heard = np.zeros((W, R.shape[1]), dtype=bool)
-    for w in range(W):
-        walks_heard[w] = heard[seg == w].any(0)
-    use = np.flatnonzero((heard.sum(0) >= min_scans) & (walks_heard.sum(0) >= 2))
+    use = _used_aps(R, seg, W, min_scans)
     if W < 2 or use.size == 0:
         return PathLossPlacement(X0.copy(), np.zeros(W), np.zeros((0, 2)), np.zeros(0),
                                  np.zeros(0), use, float(exponent), 0.0, 0, np.zeros(W))
@@ -334,13 +330,7 @@ def place_by_path_loss(rssi, X0, segment, *, exponent: float = EXPONENT,
     prob = _Problem(R, X0, seg, ref, float(exponent), float(height), float(miss_weight),
                     float(miss_margin_db), float(rotation_sd), float(start_sd), none,
                     float(offset_sd))
-    # APs start at the power-weighted centroid of the scans that hear them, with the power that
-    # explains their loudest reading a few metres away
-    w8 = np.where(np.isfinite(R), 10.0 ** ((R - np.nanmax(R, 0)) / 10.0), 0.0)
-    a0 = (w8.T @ X0) / w8.sum(0)[:, None]
-    p0 = np.nanmax(R, 0) + _K_PER_N * float(exponent) * math.log(9.0 + prob.h2)
-    z = np.concatenate([np.zeros(W), prob.c0.ravel(), a0.ravel(), p0,
-                        np.full(R.shape[1], float(exponent)), np.zeros(W)])
+    z = _start(prob, R, X0, float(exponent))
     # the missed readings that matter are those the model predicts loud: solve in rounds of
     # ROUND_EVALS evaluations, each on the misses predicted above tau - ACTIVE_BELOW_DB at its
     # start (below that a miss's hinge is < 0.02 dB with a gradient < 0.007; ILC F4: 57 % of the
@@ -351,13 +341,7 @@ def place_by_path_loss(rssi, X0, segment, *, exponent: float = EXPONENT,
         z, used, cost, finished = (saved["z"].copy(), int(saved["used"]), float(saved["cost"]),
                                    bool(saved["finished"]))
     while used < int(max_iter) and not finished:
-        misses = prob.active_misses(z, ACTIVE_BELOW_DB) if miss_weight > 0 else none
-        weight = float(miss_weight)
-        if misses[0].size > MAX_MISSES:  # a fixed random subset, weighted up to the same cost
-            keep = np.sort(np.random.default_rng(0).choice(misses[0].size, MAX_MISSES,
-                                                           replace=False))
-            weight *= math.sqrt(misses[0].size / MAX_MISSES)
-            misses = (misses[0][keep], misses[1][keep])
+        misses, weight = _round_misses(prob, z, float(miss_weight))
         prob = _Problem(R, X0, seg, ref, float(exponent), float(height), weight,
                         float(miss_margin_db), float(rotation_sd), float(start_sd), misses,
                         float(offset_sd))
@@ -376,3 +360,39 @@ def place_by_path_loss(rssi, X0, segment, *, exponent: float = EXPONENT,
     return PathLossPlacement(prob.positions(theta, c), theta.copy(), a.copy(), P.copy(),
                              n.copy(), use, float(np.median(n)), cost, used, b.copy())
 
+
+def _used_aps(R, seg, W: int, min_scans: int) -> np.ndarray:
+    """The columns of ``R`` (n, p) the model uses: APs heard in at least ``min_scans`` scans, by at
+    least two of the ``W`` walks (``seg`` (n,))."""
+    heard = np.isfinite(R)
+    walks_heard = np.zeros((W, R.shape[1]), dtype=bool)
+    for w in range(W):
+        walks_heard[w] = heard[seg == w].any(0)
+    return np.flatnonzero((heard.sum(0) >= min_scans) & (walks_heard.sum(0) >= 2))
+
+
+def _start(prob: _Problem, R, X0, exponent: float) -> np.ndarray:
+    """The unknowns at the start: every walk where ``X0`` has it, each AP at the power-weighted
+    centroid of the scans that hear it, with the power that explains its loudest reading a few
+    metres away, the exponents at ``exponent``, the offsets at 0."""
+    W = prob.W
+    w8 = np.where(np.isfinite(R), 10.0 ** ((R - np.nanmax(R, 0)) / 10.0), 0.0)
+    a0 = (w8.T @ X0) / w8.sum(0)[:, None]
+    p0 = np.nanmax(R, 0) + _K_PER_N * exponent * math.log(9.0 + prob.h2)
+    return np.concatenate([np.zeros(W), prob.c0.ravel(), a0.ravel(), p0,
+                           np.full(R.shape[1], exponent), np.zeros(W)])
+
+
+def _round_misses(prob: _Problem, z, miss_weight: float):
+    """``((scan, AP) index arrays, weight)`` of the missed readings a round scores: those active
+    at ``z`` (none when ``miss_weight`` is 0), at most :data:`MAX_MISSES` (a fixed random subset
+    beyond, its weight raised to the same cost in expectation)."""
+    if not miss_weight > 0:
+        return (np.zeros(0, np.int64), np.zeros(0, np.int64)), miss_weight
+    misses = prob.active_misses(z, ACTIVE_BELOW_DB)
+    if misses[0].size > MAX_MISSES:
+        keep = np.sort(np.random.default_rng(0).choice(misses[0].size, MAX_MISSES,
+                                                       replace=False))
+        miss_weight *= math.sqrt(misses[0].size / MAX_MISSES)
+        misses = (misses[0][keep], misses[1][keep])
+    return misses, miss_weight
