@@ -43,6 +43,13 @@ Run from the repository root::
     /work/venv/bin/python benchmarks/placement.py --datasets F1 F2 F4 F5 --evaluations 100
     /work/venv/bin/python benchmarks/placement.py --datasets F1 F2 F4 F5 --offset-sd 1e-6  # no offsets
     /work/venv/bin/python benchmarks/placement.py --datasets F1 F2 F4 F5 --rotation-sd 0.15 --evaluations 60
+    /work/venv/bin/python benchmarks/placement.py --datasets F4 F5 F1 F2 --drop-walks 3  # noise band
+
+``--drop-walks K``: each floor placed K more times, each time with one walk left out (drawn by
+``--seed``; never the walk with the most scans), and each such start scored against the full
+start over the same scans: how far a one-walk change to the input moves the start, the noise
+band against which a change to the method is read (measured: ``benchmarks/README.md``,
+"placement.py").
 """
 
 from __future__ import annotations
@@ -70,6 +77,58 @@ from wifislam.walks.similarity import levelled_dbm, weighted_candidates  # noqa:
 from wifislam.walks.vote import place_walks, replace_walks  # noqa: E402
 
 
+def _place(rssi, tracks, seg, args):
+    """The starts of one set of walks: ``(vote X0, tree Xt, groups, path-loss fit or None,
+    re-placed X or None, seconds of the path-loss model and the re-placement)``."""
+    X0 = place_walks(rssi, tracks, seg)
+    groups = int(walk_groups(rssi, X0, seg).max()) + 1
+    Xt = spanning_tree_start(tracks, seg, pair_poses(rssi, tracks, seg,
+                                                     top_matches=args.top_matches))[0]
+    if groups == 1:
+        return X0, Xt, groups, None, None, 0.0
+    t0 = time.perf_counter()
+    more = {} if args.evaluations is None else {"max_iter": int(args.evaluations)}
+    if args.offset_sd is not None:
+        more["offset_sd"] = float(args.offset_sd)
+    if args.rotation_sd is not None:
+        more["rotation_sd"] = float(args.rotation_sd)
+    fit = place_by_path_loss(levelled_dbm(rssi, seg)[0], X0 if args.start == "vote" else Xt,
+                             seg, **more)
+    X, _ = replace_walks(fit.positions, tracks, seg, weighted_candidates(rssi, seg))
+    return X0, Xt, groups, fit, X, time.perf_counter() - t0
+
+
+def _ratio(X, T, ok, nil) -> float:
+    return absolute_trajectory_error(X[ok], T[ok], allow_reflection=False)["rmse"] / nil
+
+
+def _drop_walks(name, trace, tracks, X_full, nil, args) -> None:
+    """The start again with one walk left out, ``args.drop_walks`` times (walks drawn with
+    ``args.seed``; never the walk with the most scans, the gauge): each left-out map's ratio
+    against the full map's over the same scans. Their spread is the noise band of a one-floor
+    comparison: a change to the start moves it about as much as leaving out one walk does."""
+    T = trace.positions
+    seg = np.asarray(trace.segment)
+    walks, counts = np.unique(seg, return_counts=True)
+    choices = walks[walks != walks[np.argmax(counts)]]
+    rng = np.random.default_rng(args.seed)
+    diffs = []
+    for w in rng.choice(choices, size=min(args.drop_walks, choices.size), replace=False):
+        rows = np.flatnonzero(seg != w)
+        _, sub = np.unique(seg[rows], return_inverse=True)
+        X = _place(trace.rssi[rows], tracks[rows], sub, args)[4]
+        ok = np.isfinite(T[rows]).all(axis=1)
+        if X is None:
+            continue
+        mine, full = _ratio(X, T[rows], ok, nil), _ratio(X_full[rows], T[rows], ok, nil)
+        diffs.append(mine - full)
+        print(f"{name:8s} without walk {int(w):3d}: re-placed {mine:5.3f} (the full start on the "
+              f"same scans {full:5.3f}, {mine - full:+.3f})")
+    if diffs:
+        print(f"{name:8s} leaving out one walk moves the start by {min(diffs):+.3f} to "
+              f"{max(diffs):+.3f} of nil (median {np.median(diffs):+.3f}, {len(diffs)} walks)")
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--datasets", nargs="+", default=["F4", "F5", "IPIN"],
@@ -89,6 +148,10 @@ def main(argv=None) -> int:
                          "path_loss.OFFSET_SD; 1e-6 holds the offsets at 0, the model before)")
     ap.add_argument("--top-matches", type=int, default=None,
                     help="pair_poses' top_matches for the tree (default: every candidate votes)")
+    ap.add_argument("--drop-walks", type=int, default=0,
+                    help="also place each floor this many times with one walk left out: the "
+                         "noise band of a one-floor comparison")
+    ap.add_argument("--seed", type=int, default=0, help="which walks --drop-walks leaves out")
     args = ap.parse_args(argv)
     if args.max_misses:
         import wifislam.walks.path_loss as path_loss
@@ -103,35 +166,21 @@ def main(argv=None) -> int:
         nil = float(np.sqrt(np.mean(np.sum((T[ok] - T[ok].mean(0)) ** 2, axis=1))))
         seg = np.asarray(trace.segment)
         tracks = Odometry.from_trace(trace).positions()
-        X0 = place_walks(trace.rssi, tracks, seg)
-        vote = absolute_trajectory_error(X0[ok], T[ok], allow_reflection=False)["rmse"] / nil
-        groups = int(walk_groups(trace.rssi, X0, seg).max()) + 1
-        Xt = spanning_tree_start(tracks, seg, pair_poses(trace.rssi, tracks, seg,
-                                                         top_matches=args.top_matches))[0]
-        tree = absolute_trajectory_error(Xt[ok], T[ok], allow_reflection=False)["rmse"] / nil
+        X0, Xt, groups, fit, X, seconds = _place(trace.rssi, tracks, seg, args)
+        vote, tree = _ratio(X0, T, ok, nil), _ratio(Xt, T, ok, nil)
         if groups == 1:
             print(f"{name:8s} {trace.n_segments:5d} {nil:5.1f}  {vote:5.2f}  {tree:5.2f}  (one "
                   f"group: the vote stands)")
             continue
-        t0 = time.perf_counter()
-        more = {} if args.evaluations is None else {"max_iter": int(args.evaluations)}
-        if args.offset_sd is not None:
-            more["offset_sd"] = float(args.offset_sd)
-        if args.rotation_sd is not None:
-            more["rotation_sd"] = float(args.rotation_sd)
-        fit = place_by_path_loss(levelled_dbm(trace.rssi, seg)[0],
-                                 X0 if args.start == "vote" else Xt, seg, **more)
-        pl = absolute_trajectory_error(fit.positions[ok], T[ok],
-                                       allow_reflection=False)["rmse"] / nil
-        X, _ = replace_walks(fit.positions, tracks, seg, weighted_candidates(trace.rssi, seg))
-        seconds = time.perf_counter() - t0
-        sim = absolute_trajectory_error(X[ok], T[ok], allow_reflection=False)["rmse"]
+        pl = _ratio(fit.positions, T, ok, nil)
         rigid = absolute_trajectory_error(X[ok], T[ok], allow_reflection=False,
                                           with_scale=False)["rmse"]
         scale = umeyama(X[ok], T[ok], with_scale=True, allow_reflection=False).scale
         print(f"{name:8s} {trace.n_segments:5d} {nil:5.1f}  {vote:5.2f}  {tree:5.2f}  "
-              f"{pl:9.2f}  {sim / nil:9.2f}  "
+              f"{pl:9.2f}  {_ratio(X, T, ok, nil):9.2f}  "
               f"{rigid:7.1f}  {scale:5.2f}  {groups:6d}  {fit.exponent:8.2f}  {seconds:4.0f}")
+        if args.drop_walks:
+            _drop_walks(name, trace, tracks, X, nil, args)
     print(f"total {time.perf_counter() - t_all:.0f} s")
     return 0
 
