@@ -117,9 +117,9 @@ def _drop_walks(name, trace, tracks, X_full, nil, args) -> None:
         rows = np.flatnonzero(seg != w)
         _, sub = np.unique(seg[rows], return_inverse=True)
         X = _place(trace.rssi[rows], tracks[rows], sub, args)[4]
-        ok = np.isfinite(T[rows]).all(axis=1)
-        if X is None:
+        if X is None:  # the vote joined every walk: no path-loss start to compare
             continue
+        ok = np.isfinite(T[rows]).all(axis=1)
         mine, full = _ratio(X, T[rows], ok, nil), _ratio(X_full[rows], T[rows], ok, nil)
         diffs.append(mine - full)
         print(f"{name:8s} without walk {int(w):3d}: re-placed {mine:5.3f} (the full start on the "
