@@ -186,6 +186,7 @@ def test_the_fit_says_which_walks_it_joined(method, route, tmp_path, capsys):
     joined = [r["walk"] for r in rows if r["joined"] == "1"]
     assert fit["walks_joined"] == len(joined) >= 1
     assert sorted(fit["walks_not_joined"]) == sorted(r["walk"] for r in rows if r["joined"] == "0")
+    assert fit["walks_not_placed"] == [r["walk"] for r in rows if r["placed"] == "0"] == []
     assert f"{len(joined)} of 2 walks joined into one map" in text
     assert all(float(r["shape_ate_m"]) < 10 for r in rows)  # each walk's own shape
 

@@ -70,6 +70,22 @@ def test_phone_run_puts_the_rigid_and_anchored_ate_first(tmp_path):
     assert "The map of the training scans in metres" in page  # trajectory.png's caption
 
 
+def test_phone_run_says_which_walks_it_joined_and_could_not_place(tmp_path):
+    run, _ = make_phone_run(tmp_path / "phone")
+    fit = json.loads((run / "fit.json").read_text())
+    fit.update(walks=5, walks_joined=2, walks_not_joined=["w3", "w4", EVIL],
+               walks_not_placed=[EVIL])
+    (run / "fit.json").write_text(json.dumps(fit))
+    page = write_report(run).read_text(encoding="utf-8")
+    assert ("Walks: 2 of 5 joined into one map by WiFi closures the map agrees with; 2 placed "
+            "by their radio model alone (their place a guess); 1 not placed") in page
+    assert "&lt;em&gt;x" in page and EVIL not in page
+    fit.update(walks_not_joined=[], walks_not_placed=[], walks_joined=5)
+    (run / "fit.json").write_text(json.dumps(fit))
+    page = write_report(run).read_text(encoding="utf-8")
+    assert "Walks: 5 of 5 joined into one map" in page and "not placed" not in page
+
+
 def test_phone_run_says_how_the_fit_ended_as_the_cli_does(tmp_path):
     run, summary = make_phone_run(tmp_path / "phone")
     page = write_report(run).read_text(encoding="utf-8")

@@ -153,6 +153,11 @@ def _stage_printer(args, progress, running: list | None = None):
     return said
 
 
+def _few(names, k: int = 4) -> str:
+    """The first ``k`` of ``names``, then " ..." when there are more."""
+    return ", ".join(names[:k]) + (" ..." if len(names) > k else "")
+
+
 def _report_fit(args, job, summary) -> int:
     """The lines ``fit`` prints after a fit."""
     model, out = job.model, job.out
@@ -166,11 +171,19 @@ def _report_fit(args, job, summary) -> int:
     say(args, f"{summary.iterations} {unit} in {summary.wall_time_s:.1f} s, "
                f"{summary.stop_note()}")
     if summary.walks_joined is not None:  # a map in metres of several walks
-        missing = summary.walks_not_joined or []
-        shown = ", ".join(missing[:4]) + (" ..." if len(missing) > 4 else "")
+        lost = summary.walks_not_placed or []
+        alone = [w for w in summary.walks_not_joined or [] if w not in set(lost)]
         say(args, f"{summary.walks_joined} of {summary.walks} walks joined into one map by WiFi "
-                   "closures the map agrees with" + (f"; not joined (placed by their radio "
-                   f"model alone, their place a guess): {shown} (walks.csv)" if missing else ""))
+                   "closures the map agrees with" + (f"; {len(alone)} not joined, placed by "
+                   f"their radio model alone (their place a guess): {_few(alone)} (walks.csv)"
+                   if alone else ""))
+        if lost:
+            from ..evaluation.diagnosis import SHARED_APS, STRONG_DBM
+
+            say(args, f"{len(lost)} of {summary.walks} walks not placed: they share fewer than "
+                       f"{SHARED_APS} APs heard at {STRONG_DBM:g} dBm or louder with the map's "
+                       "walks, so no strong reading ties them to it (drawn grey; latent.csv has "
+                       f"the radio model's guess): {_few(lost)}")
     if summary.degenerate:  # said as a warning too; here beside the stop note it qualifies
         say(args, f"degenerate map: {summary.degenerate}")
     if summary.objective is not None:

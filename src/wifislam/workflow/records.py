@@ -110,10 +110,12 @@ class FitSummary(Record):
     ate_absolute_m: dict | None = None
     #: ``{"file", "count"}`` of the anchors the fit used
     anchors: dict | None = None
-    #: walks joined into the main map by closures the map agrees with, and the names of those
-    #: not joined (a map in metres of several walks; :mod:`~wifislam.evaluation.diagnosis`)
+    #: walks joined into the main map by closures the map agrees with, the names of those
+    #: not joined, and of those not placed at all (sharing no strong AP with the map) (a map
+    #: in metres of several walks; :mod:`~wifislam.evaluation.diagnosis`)
     walks_joined: int | None = None
     walks_not_joined: list | None = None
+    walks_not_placed: list | None = None
     #: why the fitted map is degenerate (every scan in one spot), or None
     #: (:func:`~wifislam.models.base.map_collapse`)
     degenerate: str | None = None

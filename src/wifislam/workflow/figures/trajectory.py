@@ -34,6 +34,9 @@ _TRUTH_LABEL = "ground truth (dashed, the walk's colour lighter)"
 #: A walk's truth is wider than its estimate, which is drawn over it: both stay visible where
 #: they agree.
 _TRUTH_LW = 2.4
+#: how a walk is drawn apart in the map panel: not joined to the map (dotted, its colour) or
+#: not placed at all (dotted, grey)
+_UNJOINED, _UNPLACED = "unjoined", "unplaced"
 
 # --------------------------------------------------------------------------- wifislam fit
 
@@ -96,6 +99,7 @@ def plot_trajectory(
     map_label: str = "latent trajectory",
     alignment: str = "after similarity alignment",
     unjoined=(),
+    unplaced=(),
     floor=None,
     plan=None,
 ) -> Figure:
@@ -139,6 +143,10 @@ def plot_trajectory(
         Walks (values of ``segment``) the fit could not join to the map
         (:mod:`~wifislam.evaluation.diagnosis`): drawn dotted and thin in the map panel, so that
         they do not read as placed, and named in the legend.
+    unplaced : collection of int
+        Walks (values of ``segment``) the fit could not place at all (they share no strong AP
+        with the map, :func:`~wifislam.evaluation.diagnosis.radio_groups`): drawn dotted and
+        grey, not in their colour, and named in the legend apart from ``unjoined``.
     anchors : (index (k,) int array, xy (k, 2) array), optional
         Known positions the fit was given (``odometry_.anchor_index``, ``anchor_xy``): row
         ``index[i]`` of ``latent_2d`` was anchored at ``xy[i]`` (the map's frame, which is then
@@ -158,6 +166,7 @@ def plot_trajectory(
     """
     z, t, time_label, truth, aligned, seg, anchor = _trajectory_inputs(
         latent_2d, times, truth, aligned, segment, axis_labels, anchors)
+    apart = {int(w): _UNJOINED for w in unjoined} | {int(w): _UNPLACED for w in unplaced}
     keep = _finite_rows(z, t)
     if not np.any(keep):
         raise FigureInputError("latent_2d has no finite rows")
@@ -170,13 +179,13 @@ def plot_trajectory(
             both, al_all = _aligned_rows(z, truth, aligned)
         fig, axes, handles, errors = _trajectory_by_floor(
             z, t, time_label, truth, al_all, both, seg, key, floor, floors, keep, axis_labels,
-            map_label, anchor, unjoined)
+            map_label, anchor, apart)
         return _finish_trajectory(fig, axes, handles, key, errors, anchor, title, ate, alignment)
 
     fig, axes = _new_figure(1 if truth is None else 2, width=4.6 if truth is None else 8.8,
                             height=4.6)  # fmt: skip
     # legend below the panels: lines, markers; the walks have their own key
-    handles = _draw_map_panel(fig, axes[0], z, t, time_label, keep, seg, key, unjoined, plan)
+    handles = _draw_map_panel(fig, axes[0], z, t, time_label, keep, seg, key, apart, plan)
     if anchor is not None:
         _draw_anchors(axes[0], anchor[1], z[anchor[0]])
     _labels(axes[0], map_label, *axis_labels)
@@ -208,26 +217,35 @@ def _trajectory_inputs(latent_2d, times, truth, aligned, segment, axis_labels, a
     return z, t, time_label, truth, aligned, seg, _anchor_arrays(anchors, n)
 
 
-def _draw_walk_stretch(ax, xy: np.ndarray, color, unjoined: bool, many: bool) -> None:
+def _draw_walk_stretch(ax, xy: np.ndarray, color, apart: str | None, many: bool) -> None:
     """One stretch ``xy`` (m, 2) of a walk in the map panel: points and a line with start and
-    end markers, or (a walk not joined to the map, its place a guess) a thin dotted line."""
-    if unjoined:
-        _draw_path(ax, xy, color, None, lw=0.7, ls=":", ends=False, zorder=1)
+    end markers, or (a walk not joined to the map, its place a guess: ``apart`` is
+    ``_UNJOINED``) a thin dotted line, grey where the walk is not placed at all (``_UNPLACED``)."""
+    if apart is not None:
+        _draw_path(ax, xy, _LINE_GREY if apart == _UNPLACED else color, None, lw=0.7, ls=":",
+                   ends=False, zorder=1)
         return
     ax.scatter(xy[:, 0], xy[:, 1], color=color, s=7, lw=0, zorder=2)
     _draw_path(ax, xy, color, None, lw=0.9, ms=4 if many else 5)
 
 
-def _unjoined_handles(apart: set, key) -> list:
-    """The legend entry of the walks ``apart`` that the fit could not join (none drawn: [])."""
-    placed = apart & set(key.ids)
-    if not placed:
-        return []
-    return [_line_handle(f"not joined to the map ({len(placed)} walks, dotted): placed alone",
-                         color=_LINE_GREY, lw=0.7, ls=":")]  # fmt: skip
+def _unjoined_handles(apart: dict, key) -> list:
+    """The legend entries of the walks ``apart`` (walk -> ``_UNJOINED`` or ``_UNPLACED``) that
+    the fit could not join or not place (none drawn: [])."""
+    drawn = set(key.ids)
+    alone = sum(1 for w, how in apart.items() if w in drawn and how == _UNJOINED)
+    lost = sum(1 for w, how in apart.items() if w in drawn and how == _UNPLACED)
+    handles = []
+    if alone:
+        handles.append(_line_handle(f"not joined to the map ({alone} walks, dotted): placed "
+                                    "alone", color="0.35", lw=0.7, ls=":"))
+    if lost:
+        handles.append(_line_handle(f"not placed ({lost} walks, grey dotted): no strong AP "
+                                    "shared with the map", color=_LINE_GREY, lw=0.7, ls=":"))
+    return handles
 
 
-def _draw_map_panel(fig, ax, z, t, time_label, keep, seg, key, unjoined, plan) -> list:
+def _draw_map_panel(fig, ax, z, t, time_label, keep, seg, key, apart, plan) -> list:
     """The map panel of one frame: the plan's rings under the finite rows ``keep`` (n,) of
     ``z`` (n, 2), one walk coloured by time ``t`` (n,) with a colour bar, or one line per walk
     of ``key``; returns its legend handles."""
@@ -239,9 +257,8 @@ def _draw_map_panel(fig, ax, z, t, time_label, keep, seg, key, unjoined, plan) -
         return []
     zk = z[keep]
     paths = [zk[seg[keep] == w] for w in key.ids]
-    apart = {int(w) for w in unjoined}
     for w, xy, color in zip(key.ids, paths, key.colors):
-        _draw_walk_stretch(ax, xy, color, w in apart, key.many)
+        _draw_walk_stretch(ax, xy, color, apart.get(w), key.many)
     handles = _unjoined_handles(apart, key)
     if key.many:
         key.number_walks(ax, paths)
@@ -334,14 +351,14 @@ def _unknown_floor_handle(count: int) -> Line2D:
 
 
 def _trajectory_by_floor(z, t, time_label, truth, al_all, both, seg, key, floor, floors, keep,
-                         axis_labels, map_label, anchor, unjoined):
+                         axis_labels, map_label, anchor, apart):
     """The panels of :func:`plot_trajectory` split by floor: (figure, axes, legend handles,
     each walk's rmse in the aligned panels or None)."""
     n_rows = 1 if truth is None else 2
     fig, grid = _new_grid(n_rows, len(floors), width=4.3 * len(floors) + 0.6,
                           height=4.2 * n_rows + 0.6)
     handles = _floor_map_row(fig, grid[0], z, t, time_label, keep, seg, key, floor, floors,
-                             anchor, unjoined, map_label, axis_labels)  # fmt: skip
+                             anchor, apart, map_label, axis_labels)  # fmt: skip
     errors = None
     if truth is not None:
         errors = _floor_aligned_row(grid[1], truth, al_all, both, seg, key, floor, floors,
@@ -384,10 +401,9 @@ def _draw_time_runs(ax, z: np.ndarray, t: np.ndarray, rows: np.ndarray, norm):
 
 
 def _floor_map_row(fig, axes, z, t, time_label, keep, seg, key, floor, floors, anchor,
-                   unjoined, map_label, axis_labels) -> list:
+                   apart, map_label, axis_labels) -> list:
     """The map panels of :func:`_trajectory_by_floor`, one per floor of ``floors`` (on
     ``axes``), sharing their limits; returns their legend handles."""
-    apart = {int(w) for w in unjoined}
     norm = Normalize(float(np.min(t[keep])), float(np.max(t[keep])))
     sc = None
     for ax, f in zip(axes, floors):
@@ -398,7 +414,7 @@ def _floor_map_row(fig, axes, z, t, time_label, keep, seg, key, floor, floors, a
             runs_of = _runs_by_walk(rows, seg, key)
             for k, (w, runs) in enumerate(zip(key.ids, runs_of)):
                 for r in runs:
-                    _draw_walk_stretch(ax, z[r], key.colors[k], w in apart, key.many)
+                    _draw_walk_stretch(ax, z[r], key.colors[k], apart.get(w), key.many)
             if key.many:
                 key.number_walks(ax, _run_starts(z, runs_of))
         _draw_floor_anchors(ax, anchor, floor, f, z)

@@ -104,6 +104,11 @@ class FitInfo:
     ate_absolute: Mapping | None  # ... and with no alignment, when anchors placed it
     anchors: Mapping | None  # {"file", "count"} of the anchors the fit used
     stop_note: str | None  # how the fit ended, in wifislam fit's words (FitSummary.stop_note)
+    #: a map in metres of several walks: how many were joined, and the names of those not
+    #: joined and not placed (:mod:`wifislam.evaluation.diagnosis`); None where not recorded
+    walks_joined: Any = None
+    walks_not_joined: list | None = None
+    walks_not_placed: list | None = None
 
 
 def read_fit(model: Mapping | None, fit: Any) -> FitInfo:
@@ -145,7 +150,15 @@ def read_fit(model: Mapping | None, fit: Any) -> FitInfo:
         ate_absolute=_mapping(summary.ate_absolute_m),
         anchors=_mapping(summary.anchors),
         stop_note=ended.stop_note() if ended.converged is not None else None,
+        walks_joined=summary.walks_joined,
+        walks_not_joined=_names(summary.walks_not_joined),
+        walks_not_placed=_names(summary.walks_not_placed),
     )
+
+
+def _names(value: Any) -> list | None:
+    """A list of walk names as strings, or None (absent or not a list)."""
+    return [str(v) for v in value] if isinstance(value, list) else None
 
 
 def _without_flags(text: Any) -> Any:

@@ -247,6 +247,24 @@ def _in_metres(info: FitInfo) -> bool:
     return info.latent_units == "m"
 
 
+def _walks_note(info: FitInfo) -> str:
+    """Which walks the fit joined into one map and which it could not place (fit.json's
+    ``walks_joined``, ``walks_not_joined``, ``walks_not_placed``); "" where not recorded."""
+    if not _is_number(info.walks_joined) or not _is_number(info.walks):
+        return ""
+    alone = len(info.walks_not_joined or [])
+    lost = info.walks_not_placed or []
+    text = (f"Walks: {_num(info.walks_joined)} of {_num(info.walks)} joined into one map by "
+            "WiFi closures the map agrees with")
+    if alone:
+        text += f"; {alone - len(lost)} placed by their radio model alone (their place a guess)"
+    if lost:
+        shown = ", ".join(lost[:6]) + (" ..." if len(lost) > 6 else "")
+        text += (f"; {len(lost)} not placed (they share no strong AP with the map's walks; "
+                 f"drawn grey): {shown}")
+    return _note(text + ". Per walk: walks.csv.")
+
+
 def _training_ate(info: FitInfo) -> str:
     """The training map's ATE table. A map in metres: after the best rigid transform first
     (its headline), then with no alignment (anchors, a floor plan), then after a similarity; a map in latent
@@ -271,7 +289,7 @@ def _training_ate(info: FitInfo) -> str:
         if _is_number(count):
             text += f". Anchors: {_num(count)}" + (f" from {file}" if file else "")
         return ("<h3>Training trajectory (ATE of the map in metres, m)</h3>"
-                + _table(headers, rows, "num") + _note(text + "."))
+                + _table(headers, rows, "num") + _note(text + ".") + _walks_note(info))
     rows = [_ate_row(t, a) for t, a in (("latent map", info.ate),
                                          ("metric map", info.ate_metric)) if a]
     if not rows:
