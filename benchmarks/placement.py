@@ -68,6 +68,7 @@ import numpy as np  # noqa: E402
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from odometry_maps import load_datasets  # noqa: E402
 
+from wifislam.evaluation.diagnosis import radio_groups  # noqa: E402
 from wifislam.evaluation.metrics import absolute_trajectory_error, umeyama  # noqa: E402
 from wifislam.walks.odometry import Odometry  # noqa: E402
 from wifislam.walks.pairs import pair_poses, spanning_tree_start  # noqa: E402
@@ -102,31 +103,50 @@ def _ratio(X, T, ok, nil) -> float:
     return absolute_trajectory_error(X[ok], T[ok], allow_reflection=False)["rmse"] / nil
 
 
+def _without(name, trace, tracks, X_full, nil, args, left_out) -> float | None:
+    """The start again without the walks ``left_out``, scored against the full start ``X_full``
+    over the same scans: its ratio minus the full start's (printed), or None where the vote
+    joins the other walks (no path-loss start to compare)."""
+    T = trace.positions
+    seg = np.asarray(trace.segment)
+    rows = np.flatnonzero(~np.isin(seg, left_out))
+    _, sub = np.unique(seg[rows], return_inverse=True)
+    X = _place(trace.rssi[rows], tracks[rows], sub, args)[4]
+    if X is None:
+        return None
+    ok = np.isfinite(T[rows]).all(axis=1)
+    mine, full = _ratio(X, T[rows], ok, nil), _ratio(X_full[rows], T[rows], ok, nil)
+    print(f"{name:8s} without walk(s) {', '.join(str(int(w)) for w in left_out)}: re-placed "
+          f"{mine:5.3f} (the full start on the same scans {full:5.3f}, {mine - full:+.3f})")
+    return mine - full
+
+
 def _drop_walks(name, trace, tracks, X_full, nil, args) -> None:
     """The start again with one walk left out, ``args.drop_walks`` times (walks drawn with
     ``args.seed``; never the walk with the most scans, the gauge): each left-out map's ratio
     against the full map's over the same scans. Their spread is the noise band of a one-floor
     comparison: a change to the start moves it about as much as leaving out one walk does."""
-    T = trace.positions
     seg = np.asarray(trace.segment)
     walks, counts = np.unique(seg, return_counts=True)
     choices = walks[walks != walks[np.argmax(counts)]]
     rng = np.random.default_rng(args.seed)
-    diffs = []
-    for w in rng.choice(choices, size=min(args.drop_walks, choices.size), replace=False):
-        rows = np.flatnonzero(seg != w)
-        _, sub = np.unique(seg[rows], return_inverse=True)
-        X = _place(trace.rssi[rows], tracks[rows], sub, args)[4]
-        if X is None:  # the vote joined every walk: no path-loss start to compare
-            continue
-        ok = np.isfinite(T[rows]).all(axis=1)
-        mine, full = _ratio(X, T[rows], ok, nil), _ratio(X_full[rows], T[rows], ok, nil)
-        diffs.append(mine - full)
-        print(f"{name:8s} without walk {int(w):3d}: re-placed {mine:5.3f} (the full start on the "
-              f"same scans {full:5.3f}, {mine - full:+.3f})")
+    diffs = [_without(name, trace, tracks, X_full, nil, args, [w])
+             for w in rng.choice(choices, size=min(args.drop_walks, choices.size), replace=False)]
+    diffs = [d for d in diffs if d is not None]
     if diffs:
         print(f"{name:8s} leaving out one walk moves the start by {min(diffs):+.3f} to "
               f"{max(diffs):+.3f} of nil (median {np.median(diffs):+.3f}, {len(diffs)} walks)")
+
+
+def _drop_apart(name, trace, tracks, X_full, nil, args) -> None:
+    """The start again without the walks outside the floor's radio group
+    (:func:`wifislam.evaluation.diagnosis.radio_groups`: the walks the fit says it cannot
+    place), against the full start over the same scans."""
+    apart = np.flatnonzero(radio_groups(trace.rssi, trace.segment) != 0)
+    if not apart.size:
+        print(f"{name:8s} every walk in one radio group: nothing to leave out")
+        return
+    _without(name, trace, tracks, X_full, nil, args, apart)
 
 
 def main(argv=None) -> int:
@@ -152,6 +172,9 @@ def main(argv=None) -> int:
                     help="also place each floor this many times with one walk left out: the "
                          "noise band of a one-floor comparison")
     ap.add_argument("--seed", type=int, default=0, help="which walks --drop-walks leaves out")
+    ap.add_argument("--drop-apart", action="store_true",
+                    help="also place each floor without the walks outside its radio group "
+                         "(those the fit says it cannot place)")
     args = ap.parse_args(argv)
     if args.max_misses:
         import wifislam.walks.path_loss as path_loss
@@ -181,6 +204,8 @@ def main(argv=None) -> int:
               f"{rigid:7.1f}  {scale:5.2f}  {groups:6d}  {fit.exponent:8.2f}  {seconds:4.0f}")
         if args.drop_walks:
             _drop_walks(name, trace, tracks, X, nil, args)
+        if args.drop_apart:
+            _drop_apart(name, trace, tracks, X, nil, args)
     print(f"total {time.perf_counter() - t_all:.0f} s")
     return 0
 

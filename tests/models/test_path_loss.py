@@ -234,3 +234,35 @@ def test_bad_placement_settings_are_named():
         DGLVM(latent_dim=2, odometry=True, odometry_placement="nearest").fit(tr)
     with pytest.raises(WifiSlamError, match="init must be one of path_loss, place_walks"):
         GraphSLAM(init="nearest").fit(tr)
+
+
+def test_walks_that_share_no_strong_ap_are_left_out_of_the_radio_model(monkeypatch):
+    """The noisy-mall floor with one walk heard only weakly (every reading at most -80 dBm): it
+    shares no strong AP with the others (:mod:`wifislam.walks.radio_links`), so the path-loss
+    model places the other five without it, and the phrase says so."""
+    import wifislam.walks.placement as placement
+    from wifislam.data.simulator.floor import make_floor
+    from wifislam.walks.odometry import Odometry
+    from wifislam.walks.radio_links import radio_groups
+
+    floor = make_floor(layout="grid", width=120.0, height=80.0, grid_shape=(4, 3), n_aps=150)
+    tr = simulate(floor, seed=0, laps=0.03, n_traces=6, concatenate=True, imu=True, speed=1.0,
+                  shadowing_std=10.0, shadowing_length=6.0, noise_std=6.0)
+    seg = np.asarray(tr.segment)
+    rssi = np.array(tr.rssi, dtype=float)
+    rssi[seg == 2] = np.minimum(rssi[seg == 2], -80.0)
+    assert np.flatnonzero(radio_groups(rssi, seg) != 0).tolist() == [2]
+    tracks = Odometry.from_trace(tr).positions()
+    given = []
+    real = placement.place_by_path_loss
+
+    def spy(levelled, X, segment, **kw):
+        given.append((np.asarray(segment).copy(), np.asarray(X).copy()))
+        return real(levelled, X, segment, **kw)
+
+    monkeypatch.setattr(placement, "place_by_path_loss", spy)
+    X, angles, how = placement.place_walks_for_fit(rssi, tracks, seg)
+    assert "1 walk that shares no strong AP with the others left at the start" in how
+    (sub, X_in), = given
+    assert sub.size == int(np.sum(seg != 2)) and sub.max() == 4  # five walks, renumbered
+    assert np.isfinite(X).all() and len(angles) == 6

@@ -10,18 +10,13 @@ so (``fit.json``, ``walks.csv``, the figure), not drawn as if placed. The pose g
 from the closures of its objective and the fitted map. A WiFi-only latent map has no such
 notion (every scan is in one latent space): :func:`walk_diagnosis` returns None for it.
 
-A walk that is not joined is still **placed** when it shares the radio with the map: the walks
-are linked where two of them share at least ``SHARED_APS`` APs that each hears at ``STRONG_DBM``
-or louder (:func:`radio_groups`), and a walk is placed when it is joined or in the linked group of
-the joined walks; there its radio model (the path-loss start, the DGLVM's signal maps) has
-readings of the map's own APs to place it by. A walk outside that group hears the map's APs
-weakly or not at all: it is **not placed** (its row in ``latent.csv`` is the radio model's
-extrapolation, tens of metres off where measured), and it is said so and drawn apart. The
-thresholds were chosen on the ILC floors (site 1 F1, F2, site 2 F4, F5): at -75 dBm and 3 APs
-F1 and F4 are one group, F2's first session (four walks recorded hours before the rest, in a
-corner whose loud APs no other walk hears loudly, mapped ~100 m off by the default fit) and one
-4-scan walk fall outside, as do five short F5 walks (``docs/decisions.md``, "Where the dense
-floors lose").
+A walk that is not joined is still **placed** when it shares the radio with the map
+(:func:`~wifislam.walks.radio_links.radio_groups`: walks linked where they share at least
+``SHARED_APS`` APs that each hears at ``STRONG_DBM`` or louder), i.e. when it is joined or in the
+linked group of the joined walks; there its radio model (the path-loss start, the DGLVM's signal
+maps) has readings of the map's own APs to place it by. A walk outside that group hears the
+map's APs weakly or not at all: it is **not placed** (its row in ``latent.csv`` is the radio
+model's extrapolation, tens of metres off where measured), and it is said so and drawn apart.
 """
 
 from __future__ import annotations
@@ -30,11 +25,9 @@ import dataclasses
 
 import numpy as np
 
-__all__ = ["WalkDiagnosis", "walk_diagnosis", "radio_groups", "STRONG_DBM", "SHARED_APS"]
+from ..walks.radio_links import SHARED_APS, STRONG_DBM, radio_groups
 
-#: a radio link between two walks: at least SHARED_APS APs that each of them hears at
-#: STRONG_DBM (dBm) or louder in some scan
-STRONG_DBM, SHARED_APS = -75.0, 3
+__all__ = ["WalkDiagnosis", "walk_diagnosis", "radio_groups", "STRONG_DBM", "SHARED_APS"]
 
 
 @dataclasses.dataclass(frozen=True)
@@ -63,29 +56,6 @@ class WalkDiagnosis:
     @property
     def not_placed(self) -> list[str]:
         return [n for n, p in zip(self.names, self.placed) if not p]
-
-
-def radio_groups(rssi, segment, strong_dbm: float = STRONG_DBM,
-                 shared: int = SHARED_APS) -> np.ndarray:
-    """(W,) the group of every walk in the graph that links two walks sharing at least
-    ``shared`` APs that each of them hears at ``strong_dbm`` or louder (``rssi`` (n, p) dBm, NaN
-    = not heard; ``segment`` (n,) walk ids 0 .. W - 1). 0 = the group with the most scans, then
-    by decreasing scans."""
-    from scipy.sparse.csgraph import connected_components
-
-    seg = np.asarray(segment).reshape(-1)
-    W = int(seg.max()) + 1
-    loud = np.nan_to_num(np.asarray(rssi, float), nan=-np.inf) >= strong_dbm
-    heard = np.zeros((W, loud.shape[1]), bool)
-    np.logical_or.at(heard, seg, loud)  # (W, p): the walk hears the AP loud somewhere
-    shares = heard.astype(np.float64) @ heard.T.astype(np.float64)  # (W, W) APs both hear loud
-    links = shares >= shared
-    _, label = connected_components(links, directed=False)
-    scans = np.bincount(label[seg], minlength=label.max() + 1)
-    order = sorted(range(scans.size), key=lambda g: (-scans[g], g))
-    rank = np.empty(scans.size, np.int64)
-    rank[order] = np.arange(scans.size)
-    return rank[label]
 
 
 def _placed(group: np.ndarray, radio: np.ndarray, scans: np.ndarray) -> np.ndarray:
