@@ -8,7 +8,8 @@ import warnings
 import numpy as np
 import pytest
 
-from wifislam.evaluation.diagnosis import SHARED_APS, STRONG_DBM, WalkDiagnosis, _placed, radio_groups
+from wifislam.evaluation.diagnosis import SHARED_APS, STRONG_DBM, WalkDiagnosis, radio_groups
+from wifislam.walks.radio_links import main_radio_group
 
 
 def three_walks(loud_shared: int):
@@ -36,17 +37,27 @@ def test_walks_sharing_too_few_loud_aps_are_a_group_apart():
     assert radio_groups(rssi, seg, strong_dbm=-100.0, shared=1).tolist() == [0, 0, 1]
 
 
-def test_a_walk_is_placed_when_joined_or_linked_to_the_joined_walks():
-    scans = np.array([10, 8, 12])
-    radio = np.array([0, 0, 1])
-    assert _placed(np.array([0, 1, 2]), radio, scans).tolist() == [True, True, False]
-    # joined walks are placed even outside every radio link; the linked group is the joined
-    # walks' own, not the one with most scans
-    assert _placed(np.array([1, 2, 0]), radio, scans).tolist() == [False, False, True]
-    assert _placed(np.array([0, 0, 0]), radio, scans).tolist() == [True, True, True]
-    d = WalkDiagnosis(("a", "b", "c"), scans, np.array([0, 1, 2]), np.array([True, True, False]))
+def test_the_main_group_is_the_one_of_the_walks_asked_about_unless_it_is_small():
+    rssi, seg = three_walks(SHARED_APS - 1)
+    assert main_radio_group(rssi, seg).tolist() == [True, True, False]
+    # the group holding the most scans of the joined walks, not of every walk
+    assert main_radio_group(rssi, seg, among=[False, False, True]).tolist() == [True, True, True]
+    rssi[18:] += 0.0
+    seg2 = np.r_[seg[:18], np.full(12, 2)]
+    seg2[10:18] = 1
+    # walk 2 alone holds 12 of 30 scans: below half, so the groups say nothing
+    assert main_radio_group(rssi, seg2, among=[False, False, True]).all()
+    # every walk apart from every other (a phone that reads everything weakly): all linked
+    weak = np.minimum(rssi, STRONG_DBM - 1.0)
+    assert radio_groups(weak, seg).tolist() == [1, 2, 0]
+    assert main_radio_group(weak, seg).all()
+
+
+def test_walk_diagnosis_names_the_walks_not_placed():
+    d = WalkDiagnosis(("a", "b", "c"), np.array([10, 8, 12]), np.array([0, 1, 2]),
+                      np.array([True, True, False]))
     assert d.not_joined == ["b", "c"] and d.not_placed == ["c"]
-    assert WalkDiagnosis(("a",), scans[:1], np.array([0])).not_placed == []
+    assert WalkDiagnosis(("a",), np.array([10]), np.array([0])).not_placed == []
 
 
 @pytest.mark.realdata

@@ -266,3 +266,24 @@ def test_walks_that_share_no_strong_ap_are_left_out_of_the_radio_model(monkeypat
     (sub, X_in), = given
     assert sub.size == int(np.sum(seg != 2)) and sub.max() == 4  # five walks, renumbered
     assert np.isfinite(X).all() and len(angles) == 6
+
+
+def test_a_floor_read_weakly_keeps_every_walk_in_the_radio_model(monkeypatch):
+    """Every reading at most -80 dBm (a phone that reads low): no walk shares a strong AP with
+    another, the groups say nothing (:data:`wifislam.walks.radio_links.MIN_SHARE`), and every
+    walk stays in the path-loss model."""
+    import wifislam.walks.placement as placement
+    from wifislam.data.simulator.floor import make_floor
+    from wifislam.walks.odometry import Odometry
+
+    floor = make_floor(layout="grid", width=120.0, height=80.0, grid_shape=(4, 3), n_aps=150)
+    tr = simulate(floor, seed=0, laps=0.03, n_traces=6, concatenate=True, imu=True, speed=1.0,
+                  shadowing_std=10.0, shadowing_length=6.0, noise_std=6.0)
+    seg = np.asarray(tr.segment)
+    rssi = np.minimum(np.asarray(tr.rssi, float) - 25.0, -80.0)
+    given = []
+    real = placement.place_by_path_loss
+    monkeypatch.setattr(placement, "place_by_path_loss",
+                        lambda lv, X, s, **kw: given.append(np.asarray(s)) or real(lv, X, s, **kw))
+    _, _, how = placement.place_walks_for_fit(rssi, Odometry.from_trace(tr).positions(), seg)
+    assert len(given) == 1 and given[0].size == seg.size and "left at the start" not in how

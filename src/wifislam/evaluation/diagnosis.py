@@ -13,7 +13,8 @@ notion (every scan is in one latent space): :func:`walk_diagnosis` returns None 
 A walk that is not joined is still **placed** when it shares the radio with the map
 (:func:`~wifislam.walks.radio_links.radio_groups`: walks linked where they share at least
 ``SHARED_APS`` APs that each hears at ``STRONG_DBM`` or louder), i.e. when it is joined or in the
-linked group of the joined walks; there its radio model (the path-loss start, the DGLVM's signal
+linked group of the joined walks (:func:`~wifislam.walks.radio_links.main_radio_group`: every
+walk, where that group holds less than half of the scans); there its radio model (the path-loss start, the DGLVM's signal
 maps) has readings of the map's own APs to place it by. A walk outside that group hears the
 map's APs weakly or not at all: it is **not placed** (its row in ``latent.csv`` is the radio
 model's extrapolation, tens of metres off where measured), and it is said so and drawn apart.
@@ -25,7 +26,7 @@ import dataclasses
 
 import numpy as np
 
-from ..walks.radio_links import SHARED_APS, STRONG_DBM, radio_groups
+from ..walks.radio_links import SHARED_APS, STRONG_DBM, main_radio_group, radio_groups
 
 __all__ = ["WalkDiagnosis", "walk_diagnosis", "radio_groups", "STRONG_DBM", "SHARED_APS"]
 
@@ -58,15 +59,6 @@ class WalkDiagnosis:
         return [n for n, p in zip(self.names, self.placed) if not p]
 
 
-def _placed(group: np.ndarray, radio: np.ndarray, scans: np.ndarray) -> np.ndarray:
-    """(W,) joined (group 0) or in the radio group holding most of the joined walks' scans."""
-    joined = group == 0
-    if not joined.any():
-        return radio == 0
-    main = int(np.argmax(np.bincount(radio[joined], weights=scans[joined])))
-    return joined | (radio == main)
-
-
 def walk_diagnosis(model, trace) -> WalkDiagnosis | None:
     """The groups of the walks of ``trace`` (the fitted trace) in ``model``'s map in metres, or
     None (one walk, or a map that is not in metres)."""
@@ -92,5 +84,5 @@ def walk_diagnosis(model, trace) -> WalkDiagnosis | None:
     names = tuple(trace.segment_names[w] if w < len(trace.segment_names) else str(w)
                   for w in range(W))
     scans = np.bincount(seg, minlength=W)
-    placed = _placed(group, radio_groups(trace.rssi, seg), scans)
+    placed = (group == 0) | main_radio_group(trace.rssi, seg, among=group == 0)
     return WalkDiagnosis(names, scans, group, placed)

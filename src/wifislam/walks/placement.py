@@ -18,7 +18,7 @@ rotated and translated into one frame. Two steps and a refinement
    vote has already joined every walk into one map, it is kept as it is. Joined: the walks are
    one connected component of the WiFi closures (:func:`.closures.wifi_closures`) whose scans
    the vote put at most ``ACCEPT_SDS x CLOSURE_SD`` = 4 m apart (:func:`walk_groups`). Walks
-   that share no strong AP with the reference walk's radio group (:mod:`.radio_links`) are left
+   that share no strong AP with the floor's main radio group (:mod:`.radio_links`) are left
    out of the model and stay at their vote's place: they cannot shape the group's APs. A caller
    may refine a vote that joined every walk (``refine_joined``): the DGLVM's default placement
    ("pose_graph") solves the pose graph of the WiFi closures from it there
@@ -40,7 +40,7 @@ from ..errors import WifiSlamError
 from .closures import ACCEPT_SDS, CLOSURE_SD, walk_components, wifi_closures
 from .pairs import pair_poses, spanning_tree_start
 from .path_loss import place_by_path_loss
-from .radio_links import radio_groups
+from .radio_links import main_radio_group
 from .similarity import levelled_dbm, weighted_candidates
 from .vote import place_walks_with_rotations, replace_walks
 
@@ -117,21 +117,20 @@ def place_walks_for_fit(rssi, tracks, segment, placement: str = "path_loss", anc
 
 
 def _path_loss_of_linked(rssi, X, seg, anchor, steps):
-    """The path-loss model of the walks in the radio group of the reference walk (``anchor``,
-    default the walk with the most scans; :func:`.radio_links.radio_groups`), the other walks
-    kept where ``X`` has them: they hear the group's APs weakly or not at all, so they cannot
-    place it and it cannot place them. ``(fit, X (n, 2), number of walks left out)``."""
+    """The path-loss model of the walks in the floor's main radio group
+    (:func:`.radio_links.main_radio_group`), the other walks kept where ``X`` has them: they hear
+    the group's APs weakly or not at all, so they cannot place it and it cannot place them.
+    ``anchor`` stays where it is (held in the model, or left out with them). ``(fit, X (n, 2),
+    number of walks left out)``."""
     W = int(seg.max()) + 1
-    ref = int(np.argmax(np.bincount(seg, minlength=W))) if anchor is None else int(anchor)
-    group = radio_groups(rssi, seg)
-    linked = group[seg] == group[ref]
+    linked = main_radio_group(rssi, seg)[seg]
     levelled = levelled_dbm(rssi, seg)[0]
     if linked.all():
         fit = place_by_path_loss(levelled, X, seg, anchor=anchor, steps=steps)
         return fit, fit.positions, 0
     walks, sub = np.unique(seg[linked], return_inverse=True)
-    fit = place_by_path_loss(levelled[linked], X[linked], sub,
-                             anchor=int(np.searchsorted(walks, ref)), steps=steps)
+    held = None if anchor is None or anchor not in walks else int(np.searchsorted(walks, anchor))
+    fit = place_by_path_loss(levelled[linked], X[linked], sub, anchor=held, steps=steps)
     X = np.array(X, dtype=float, copy=True)
     X[linked] = fit.positions
     return fit, X, W - walks.size

@@ -1,10 +1,11 @@
 """Which walks of a floor share the radio: the walks linked where two of them share at least
 ``SHARED_APS`` APs that each hears at ``STRONG_DBM`` dBm or louder in some scan.
 
-A walk outside the group of the map's walks hears their APs weakly or not at all: no strong
-reading ties it to them, so it cannot shape their map (the start leaves it out of the path-loss
-model, :func:`.placement.place_walks_for_fit`) and the fit cannot place it (it says so,
-:mod:`wifislam.evaluation.diagnosis`). The thresholds were chosen on the ILC floors (site 1 F1,
+A walk outside the group of the map's walks (:func:`main_radio_group`) hears their APs weakly
+or not at all: no strong reading ties it to them, so it cannot shape their map (the start leaves
+it out of the path-loss model, :func:`.placement.place_walks_for_fit`) and the fit cannot place
+it (it says so, :mod:`wifislam.evaluation.diagnosis`). Where the main group holds less than
+half of the floor's scans the groups say nothing (every walk counts as linked). The thresholds were chosen on the ILC floors (site 1 F1,
 F2, site 2 F4, F5): at -75 dBm and 3 APs F1 and F4 are one group, F2's first session (four walks
 recorded hours before the rest, in a corner whose loud APs no other walk hears loudly, mapped
 ~100 m off by the default fit) and one 4-scan walk fall outside, as do four short F5 walks
@@ -16,11 +17,15 @@ from __future__ import annotations
 import numpy as np
 from scipy.sparse.csgraph import connected_components
 
-__all__ = ["radio_groups", "STRONG_DBM", "SHARED_APS"]
+__all__ = ["radio_groups", "main_radio_group", "STRONG_DBM", "SHARED_APS", "MIN_SHARE"]
 
 #: a radio link between two walks: at least SHARED_APS APs that each of them hears at
 #: STRONG_DBM (dBm) or louder in some scan
 STRONG_DBM, SHARED_APS = -75.0, 3
+#: the main group must hold at least this share of the floor's scans for the walks outside it
+#: to count as apart; below it (a phone that reads every AP weakly, a floor of walks that share
+#: little) the groups say nothing and every walk counts as linked
+MIN_SHARE = 0.5
 
 
 def radio_groups(rssi, segment, strong_dbm: float = STRONG_DBM,
@@ -42,3 +47,20 @@ def radio_groups(rssi, segment, strong_dbm: float = STRONG_DBM,
     rank = np.empty(scans.size, np.int64)
     rank[order] = np.arange(scans.size)
     return rank[label]
+
+
+def main_radio_group(rssi, segment, among=None) -> np.ndarray:
+    """(W,) bool: the walks of the radio group (:func:`radio_groups`) that holds the most scans
+    of the walks ``among`` ((W,) bool, default every walk), or every walk where that group holds
+    less than ``MIN_SHARE`` of all the scans."""
+    seg = np.asarray(segment).reshape(-1)
+    group = radio_groups(rssi, seg)
+    scans = np.bincount(seg, minlength=group.size)
+    among = np.ones(group.size, bool) if among is None else np.asarray(among, bool)
+    if not among.any():
+        among = np.ones(group.size, bool)
+    main = int(np.argmax(np.bincount(group[among], weights=scans[among])))
+    linked = group == main
+    if scans[linked].sum() < MIN_SHARE * scans.sum():
+        return np.ones(group.size, bool)
+    return linked
