@@ -10,14 +10,14 @@ so (``fit.json``, ``walks.csv``, the figure), not drawn as if placed. The pose g
 from the closures of its objective and the fitted map. A WiFi-only latent map has no such
 notion (every scan is in one latent space): :func:`walk_diagnosis` returns None for it.
 
-A walk that is not joined is still **placed** when it shares the radio with the map
-(:func:`~wifislam.walks.radio_links.radio_groups`: walks linked where they share at least
-``SHARED_APS`` APs that each hears at ``STRONG_DBM`` or louder), i.e. when it is joined or in the
-linked group of the joined walks (:func:`~wifislam.walks.radio_links.main_radio_group`: every
-walk, where that group holds less than half of the scans); there its radio model (the path-loss start, the DGLVM's signal
-maps) has readings of the map's own APs to place it by. A walk outside that group hears the
-map's APs weakly or not at all: it is **not placed** (its row in ``latent.csv`` is the radio
-model's extrapolation, tens of metres off where measured), and it is said so and drawn apart.
+A walk is **placed** when it is joined or shares the radio with the joined walks: it is in the
+radio group that holds most of their scans (:func:`~wifislam.walks.radio_links.main_radio_group`;
+walks are linked where they share at least ``SHARED_APS`` APs that each hears at ``STRONG_DBM``
+or louder, and every walk counts as linked where that group holds less than half of the scans).
+Its radio model (the path-loss start, the DGLVM's signal maps) then has readings of the map's own
+APs to place it by. A walk outside that group hears the map's APs weakly or not at all: it is
+**not placed** (its row in ``latent.csv`` is the radio model's extrapolation, tens of metres off
+where measured), and it is said so and drawn apart.
 """
 
 from __future__ import annotations
