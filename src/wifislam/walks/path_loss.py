@@ -91,6 +91,8 @@ MAX_EVALUATIONS = 75
 #: that their cost is the same in expectation): memory ~60 bytes each in the Jacobian. Chosen on
 #: ILC F1, F2 and F5 (``docs/decisions.md``, "The path-loss model's missed readings")
 MAX_MISSES = 1_000_000
+#: at most this many scans of a body score its poses in :func:`search_on_model` (its time)
+SEARCH_SCANS = 40
 _SPLIT_ROWS = 20_000  # readings from which their elementwise work is split over two threads
 _LN10 = math.log(10.0)
 _K_PER_N = 10.0 / (2.0 * _LN10)  # r = P - n _K_PER_N ln(d^2 + h^2)
@@ -396,3 +398,49 @@ def _round_misses(prob: _Problem, z, miss_weight: float):
         miss_weight *= math.sqrt(misses[0].size / MAX_MISSES)
         misses = (misses[0][keep], misses[1][keep])
     return misses, miss_weight
+
+
+def search_on_model(fit: PathLossPlacement, rssi, Y, *, tau: float, noise_db: float = NOISE_DB,
+                    miss_weight: float = MISS_WEIGHT, height: float = HEIGHT_M,
+                    margin: float = 20.0, step: float = 4.0) -> np.ndarray:
+    """The translation (2,) that puts the rigid body ``Y`` (m, 2) (scans of walks the model did
+    not fit, their shape as given) where the fitted radio model ``fit`` explains its readings
+    ``rssi`` (m, p; levelled as the model's were, NaN = not heard) best: a grid search of step
+    ``step`` m over the extent of the model's scans widened by ``margin`` m, then 1 m about the
+    best.
+    The cost is the model's (the heard readings' ``soft_l1`` at ``noise_db``, the missed ones'
+    hinge above ``tau``), with the body's own reading offset (the median residual), on at most
+    ``SEARCH_SCANS`` of its scans (evenly spaced)."""
+    Y = np.asarray(Y, float)
+    R = np.asarray(rssi, float)[:, fit.ap_columns]
+    if Y.shape[0] > SEARCH_SCANS:  # evenly spaced scans of the body: the cost's time bounded
+        pick = np.linspace(0, Y.shape[0] - 1, SEARCH_SCANS).round().astype(int)
+        Y, R = Y[pick], R[pick]
+    a, P, n = fit.ap_positions, fit.ap_power, fit.ap_exponent
+    h2, f2 = height * height, noise_db * noise_db
+    lo = fit.positions.min(0) - margin - Y.mean(0)
+    hi = fit.positions.max(0) + margin - Y.mean(0)
+    # an AP the body does not hear and that the model puts below tau - ACTIVE_BELOW_DB wherever
+    # the body may go costs nothing (as the solver's inactive misses): left out of the search
+    box_lo, box_hi = Y.min(0) + lo - step, Y.max(0) + hi + step
+    near = np.sum((a - np.clip(a, box_lo, box_hi)) ** 2, axis=1) + h2
+    keep = np.isfinite(R).any(0) | (P - _K_PER_N * n * np.log(near) > tau - ACTIVE_BELOW_DB)
+    R, a, P, n = R[:, keep], a[keep], P[keep], n[keep]
+    heard = np.isfinite(R)
+
+    def cost(t):
+        d2 = np.sum((Y[:, None, :] + t - a[None]) ** 2, axis=-1) + h2
+        pred = P[None] - _K_PER_N * n[None] * np.log(d2)
+        e = np.where(heard, pred - np.nan_to_num(R), 0.0)
+        b = -float(np.median(e[heard])) if heard.any() else 0.0
+        e = np.where(heard, e + b, 0.0)
+        m = np.where(heard, 0.0, miss_weight * _MISS_SOFTNESS_DB
+                     * np.logaddexp(0.0, (pred + b - tau) / _MISS_SOFTNESS_DB))
+        return float(np.sum(np.sqrt(1.0 + (e * e + m * m) / f2) - 1.0))
+
+    grid = [np.array([x, y]) for x in np.arange(lo[0], hi[0] + step, step)
+            for y in np.arange(lo[1], hi[1] + step, step)]
+    best = min(grid, key=cost)
+    fine = [best + np.array([dx, dy]) for dx in np.arange(-step, step + 1.0, 1.0)
+            for dy in np.arange(-step, step + 1.0, 1.0)]
+    return min(fine, key=cost)

@@ -39,8 +39,8 @@ import numpy as np
 from ..errors import WifiSlamError
 from .closures import ACCEPT_SDS, CLOSURE_SD, walk_components, wifi_closures
 from .pairs import pair_poses, spanning_tree_start
-from .path_loss import place_by_path_loss
-from .radio_links import main_radio_group
+from .path_loss import place_by_path_loss, search_on_model
+from .radio_links import main_radio_group, radio_groups
 from .similarity import levelled_dbm, weighted_candidates
 from .vote import place_walks_with_rotations, replace_walks
 
@@ -133,6 +133,13 @@ def _path_loss_of_linked(rssi, X, seg, anchor, steps):
     fit = place_by_path_loss(levelled[linked], X[linked], sub, anchor=held, steps=steps)
     X = np.array(X, dtype=float, copy=True)
     X[linked] = fit.positions
+    if fit.ap_columns.size:  # each group of the walks apart, as one body, on the fitted model
+        used = levelled[linked][:, fit.ap_columns]
+        tau = float(np.percentile(used[np.isfinite(used)], 2.0)) + 5.0
+        group = radio_groups(rssi, seg)
+        for g in np.unique(group[seg[~linked]]):
+            rows = np.flatnonzero(~linked & (group[seg] == g))
+            X[rows] += search_on_model(fit, levelled[rows], X[rows], tau=tau)
     return fit, X, W - walks.size
 
 
