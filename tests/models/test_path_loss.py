@@ -287,3 +287,22 @@ def test_a_floor_read_weakly_keeps_every_walk_in_the_radio_model(monkeypatch):
                         lambda lv, X, s, **kw: given.append(np.asarray(s)) or real(lv, X, s, **kw))
     _, _, how = placement.place_walks_for_fit(rssi, Odometry.from_trace(tr).positions(), seg)
     assert len(given) == 1 and given[0].size == seg.size and "left at the start" not in how
+
+
+def test_a_walk_left_out_is_found_on_the_fitted_model():
+    """The radio model fitted on three walks at their truth; the fourth, its true shape moved
+    40 m away, is searched as one body on that model and lands near its true place."""
+    from wifislam.walks.path_loss import search_on_model
+
+    tr = simulate(seed=2, laps=1.0, n_traces=4, speed=1.0, concatenate=True)
+    T, seg = np.asarray(tr.positions), np.asarray(tr.segment)
+    rssi = np.asarray(tr.rssi, float)
+    fitted = seg != 3
+    fit = place_by_path_loss(rssi[fitted], T[fitted], seg[fitted], start_sd=1e-3,
+                             rotation_sd=1e-3)
+    used = rssi[fitted][:, fit.ap_columns]
+    tau = float(np.percentile(used[np.isfinite(used)], 2.0)) + 5.0
+    Y = T[seg == 3] + np.array([40.0, -25.0])
+    t = search_on_model(fit, rssi[seg == 3], Y, tau=tau)
+    assert np.linalg.norm(Y.mean(0) + t - T[seg == 3].mean(0)) < 3.0
+    assert np.linalg.norm(Y.mean(0) - T[seg == 3].mean(0)) > 40.0
