@@ -262,7 +262,7 @@ def test_walks_that_share_no_strong_ap_are_left_out_of_the_radio_model(monkeypat
 
     monkeypatch.setattr(placement, "place_by_path_loss", spy)
     X, angles, how = placement.place_walks_for_fit(rssi, tracks, seg)
-    assert "1 walk that shares no strong AP with the others left at the start" in how
+    assert "1 walk that shares no strong AP with the others left out of it, then searched" in how
     (sub, X_in), = given
     assert sub.size == int(np.sum(seg != 2)) and sub.max() == 4  # five walks, renumbered
     assert np.isfinite(X).all() and len(angles) == 6
@@ -286,7 +286,7 @@ def test_a_floor_read_weakly_keeps_every_walk_in_the_radio_model(monkeypatch):
     monkeypatch.setattr(placement, "place_by_path_loss",
                         lambda lv, X, s, **kw: given.append(np.asarray(s)) or real(lv, X, s, **kw))
     _, _, how = placement.place_walks_for_fit(rssi, Odometry.from_trace(tr).positions(), seg)
-    assert len(given) == 1 and given[0].size == seg.size and "left at the start" not in how
+    assert len(given) == 1 and given[0].size == seg.size and "left out of it" not in how
 
 
 def test_a_walk_left_out_is_found_on_the_fitted_model():

@@ -19,7 +19,8 @@ rotated and translated into one frame. Two steps and a refinement
    one connected component of the WiFi closures (:func:`.closures.wifi_closures`) whose scans
    the vote put at most ``ACCEPT_SDS x CLOSURE_SD`` = 4 m apart (:func:`walk_groups`). Walks
    that share no strong AP with the floor's main radio group (:mod:`.radio_links`) are left
-   out of the model and stay at their vote's place: they cannot shape the group's APs. A caller
+   out of the model (they cannot shape the group's APs), then each group of them is searched
+   as one body on the fitted model (:func:`.path_loss.search_on_model`). A caller
    may refine a vote that joined every walk (``refine_joined``): the DGLVM's default placement
    ("pose_graph") solves the pose graph of the WiFi closures from it there
    (:func:`.graph.refine_placement`).
@@ -110,7 +111,7 @@ def place_walks_for_fit(rssi, tracks, segment, placement: str = "path_loss", anc
     fit, X, apart = _path_loss_of_linked(rssi, X, seg, anchor, steps)
     X, angles = replace_walks(X, tracks, seg, candidates, anchor=anchor)
     left = (f"; {apart} walk{'s' if apart != 1 else ''} that share{'s' if apart == 1 else ''} "
-            "no strong AP with the others left at the start" if apart else "")
+            "no strong AP with the others left out of it, then searched on it" if apart else "")
     return (X, angles, f"{how}, then a path-loss model ({fit.ap_columns.size} APs, "
             f"{fit.n_evaluations} evaluations{left}), then every walk re-placed by WiFi "
             "similarity")
@@ -118,10 +119,11 @@ def place_walks_for_fit(rssi, tracks, segment, placement: str = "path_loss", anc
 
 def _path_loss_of_linked(rssi, X, seg, anchor, steps):
     """The path-loss model of the walks in the floor's main radio group
-    (:func:`.radio_links.main_radio_group`), the other walks kept where ``X`` has them: they hear
-    the group's APs weakly or not at all, so they cannot place it and it cannot place them.
-    ``anchor`` stays where it is (held in the model, or left out with them). ``(fit, X (n, 2),
-    number of walks left out)``."""
+    (:func:`.radio_links.main_radio_group`): the other walks hear the group's APs weakly or not
+    at all, so they cannot shape it; each group of them (:func:`.radio_links.radio_groups`) is
+    then moved, as one body with its shape in ``X``, to where the fitted model explains its
+    readings best (:func:`.path_loss.search_on_model`). ``anchor`` is held in the model (when
+    in the main group). ``(fit, X (n, 2), number of walks left out)``."""
     W = int(seg.max()) + 1
     linked = main_radio_group(rssi, seg)[seg]
     levelled = levelled_dbm(rssi, seg)[0]

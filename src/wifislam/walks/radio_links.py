@@ -3,9 +3,10 @@
 
 A walk outside the group of the map's walks (:func:`main_radio_group`) hears their APs weakly
 or not at all: no strong reading ties it to them, so it cannot shape their map (the start leaves
-it out of the path-loss model, :func:`.placement.place_walks_for_fit`) and the fit cannot place
-it (it says so, :mod:`wifislam.evaluation.diagnosis`). Where the main group holds less than
-half of the floor's scans the groups say nothing (every walk counts as linked).
+it out of the path-loss model and searches it on the fitted one afterwards,
+:func:`.placement.place_walks_for_fit`), and the fit does not count it as placed (it says so,
+:mod:`wifislam.evaluation.diagnosis`). Where the main group holds less than half of the floor's
+scans the groups say nothing (every walk counts as linked).
 
 The thresholds were chosen on the ILC floors (site 1 F1, F2, site 2 F4, F5): at -75 dBm and 3
 APs F1 and F4 are one group, F2's first session (four walks recorded hours before the rest, in
