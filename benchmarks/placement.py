@@ -46,8 +46,8 @@ Run from the repository root::
     /work/venv/bin/python benchmarks/placement.py --datasets F4 F5 F1 F2 --drop-walks 3  # noise band
 
 The pipeline here keeps every walk in the path-loss model; the package's start leaves out the
-walks that share no strong AP with the reference walk's radio group (since 2026-12-25;
-:func:`wifislam.walks.placement.place_walks_for_fit`). ``--drop-apart`` measures that: each floor
+walks that share no strong AP with the floor's main radio group and searches them on the
+fitted model afterwards (since 2026-12-25; :func:`wifislam.walks.placement.place_walks_for_fit`). ``--drop-apart`` measures that: each floor
 placed again without those walks, scored against the full start over the same scans.
 
 ``--drop-walks K``: each floor placed K more times, each time with one walk left out (drawn by
