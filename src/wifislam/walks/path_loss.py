@@ -410,7 +410,9 @@ def search_on_model(fit: PathLossPlacement, rssi, Y, *, tau: float, noise_db: fl
     best.
     The cost is the model's (the heard readings' ``soft_l1`` at ``noise_db``, the missed ones'
     hinge above ``tau``), with the body's own reading offset (the median residual), on at most
-    ``SEARCH_SCANS`` of its scans (evenly spaced)."""
+    ``SEARCH_SCANS`` of its scans (evenly spaced). ``margin`` is a prior, not a search detail:
+    a body that hears the model's APs only weakly is pushed away from them as far as the box
+    allows (ILC F2's radio-apart session lands at its corner; ``docs/decisions.md``)."""
     Y = np.asarray(Y, float)
     R = np.asarray(rssi, float)[:, fit.ap_columns]
     if Y.shape[0] > SEARCH_SCANS:  # evenly spaced scans of the body: the cost's time bounded
