@@ -301,8 +301,8 @@ def test_a_walk_left_out_is_found_on_the_fitted_model():
     fit = place_by_path_loss(rssi[fitted], T[fitted], seg[fitted], start_sd=1e-3,
                              rotation_sd=1e-3)
     used = rssi[fitted][:, fit.ap_columns]
-    tau = float(np.percentile(used[np.isfinite(used)], 2.0)) + 5.0
+    assert fit.tau == pytest.approx(float(np.percentile(used[np.isfinite(used)], 2.0)) + 5.0)
     Y = T[seg == 3] + np.array([40.0, -25.0])
-    t = search_on_model(fit, rssi[seg == 3], Y, tau=tau)
+    t = search_on_model(fit, rssi[seg == 3], Y)
     assert np.linalg.norm(Y.mean(0) + t - T[seg == 3].mean(0)) < 3.0
     assert np.linalg.norm(Y.mean(0) - T[seg == 3].mean(0)) > 40.0

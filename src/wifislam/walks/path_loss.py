@@ -106,7 +106,8 @@ class PathLossPlacement:
     centroid relative to the start; ap_positions : (A, 2), ap_power : (A,) dBm and ap_exponent :
     (A,) of the APs used (``ap_columns``: their columns of ``rssi``); exponent : the median of
     ``ap_exponent``; cost : the final cost; n_evaluations; walk_offset : (W,) each walk's
-    reading offset ``b_w``, dB (on top of the levelling of the readings passed in).
+    reading offset ``b_w``, dB (on top of the levelling of the readings passed in); tau : the
+    detection level of the missed readings' hinge, dB (NaN where no model was fitted).
     """
 
     positions: np.ndarray
@@ -119,6 +120,7 @@ class PathLossPlacement:
     cost: float
     n_evaluations: int
     walk_offset: np.ndarray
+    tau: float = float("nan")
 
 
 class _Problem:
@@ -360,7 +362,7 @@ def place_by_path_loss(rssi, X0, segment, *, exponent: float = EXPONENT,
     if not np.isfinite(z).all():
         raise WifiSlamError("place_by_path_loss: the solver returned non-finite values")
     return PathLossPlacement(prob.positions(theta, c), theta.copy(), a.copy(), P.copy(),
-                             n.copy(), use, float(np.median(n)), cost, used, b.copy())
+                             n.copy(), use, float(np.median(n)), cost, used, b.copy(), prob.tau)
 
 
 def _used_aps(R, seg, W: int, min_scans: int) -> np.ndarray:
@@ -400,7 +402,7 @@ def _round_misses(prob: _Problem, z, miss_weight: float):
     return misses, miss_weight
 
 
-def search_on_model(fit: PathLossPlacement, rssi, Y, *, tau: float, noise_db: float = NOISE_DB,
+def search_on_model(fit: PathLossPlacement, rssi, Y, *, noise_db: float = NOISE_DB,
                     miss_weight: float = MISS_WEIGHT, height: float = HEIGHT_M,
                     margin: float = 20.0, step: float = 4.0) -> np.ndarray:
     """The translation (2,) that puts the rigid body ``Y`` (m, 2) (scans of walks the model did
@@ -409,7 +411,7 @@ def search_on_model(fit: PathLossPlacement, rssi, Y, *, tau: float, noise_db: fl
     ``step`` m over the extent of the model's scans widened by ``margin`` m, then 1 m about the
     best.
     The cost is the model's (the heard readings' ``soft_l1`` at ``noise_db``, the missed ones'
-    hinge above ``tau``), with the body's own reading offset (the median residual), on at most
+    hinge above the fit's ``tau``), with the body's own reading offset (the median residual), on at most
     ``SEARCH_SCANS`` of its scans (evenly spaced). ``margin`` is a prior, not a search detail:
     a body that hears the model's APs only weakly is pushed away from them as far as the box
     allows (ILC F2's radio-apart session lands at its corner; ``docs/decisions.md``)."""
@@ -418,7 +420,7 @@ def search_on_model(fit: PathLossPlacement, rssi, Y, *, tau: float, noise_db: fl
     if Y.shape[0] > SEARCH_SCANS:  # evenly spaced scans of the body: the cost's time bounded
         pick = np.linspace(0, Y.shape[0] - 1, SEARCH_SCANS).round().astype(int)
         Y, R = Y[pick], R[pick]
-    a, P, n = fit.ap_positions, fit.ap_power, fit.ap_exponent
+    a, P, n, tau = fit.ap_positions, fit.ap_power, fit.ap_exponent, fit.tau
     h2, f2 = height * height, noise_db * noise_db
     lo = fit.positions.min(0) - margin - Y.mean(0)
     hi = fit.positions.max(0) + margin - Y.mean(0)

@@ -136,12 +136,10 @@ def _path_loss_of_linked(rssi, X, seg, anchor, steps):
     X = np.array(X, dtype=float, copy=True)
     X[linked] = fit.positions
     if fit.ap_columns.size:  # each group of the walks apart, as one body, on the fitted model
-        used = levelled[linked][:, fit.ap_columns]
-        tau = float(np.percentile(used[np.isfinite(used)], 2.0)) + 5.0
         group = radio_groups(rssi, seg)
         for g in np.unique(group[seg[~linked]]):
             rows = np.flatnonzero(~linked & (group[seg] == g))
-            X[rows] += search_on_model(fit, levelled[rows], X[rows], tau=tau)
+            X[rows] += search_on_model(fit, levelled[rows], X[rows])
     return fit, X, W - walks.size
 
 
