@@ -125,7 +125,8 @@ def _path_loss_of_linked(rssi, X, seg, anchor, steps):
     readings best (:func:`.path_loss.search_on_model`). ``anchor`` is held in the model (when
     in the main group). ``(fit, X (n, 2), number of walks left out)``."""
     W = int(seg.max()) + 1
-    linked = main_radio_group(rssi, seg)[seg]
+    group = radio_groups(rssi, seg)
+    linked = main_radio_group(rssi, seg, group=group)[seg]
     levelled = levelled_dbm(rssi, seg)[0]
     if linked.all():
         fit = place_by_path_loss(levelled, X, seg, anchor=anchor, steps=steps)
@@ -136,7 +137,6 @@ def _path_loss_of_linked(rssi, X, seg, anchor, steps):
     X = np.array(X, dtype=float, copy=True)
     X[linked] = fit.positions
     if fit.ap_columns.size:  # each group of the walks apart, as one body, on the fitted model
-        group = radio_groups(rssi, seg)
         for g in np.unique(group[seg[~linked]]):
             rows = np.flatnonzero(~linked & (group[seg] == g))
             X[rows] += search_on_model(fit, levelled[rows], X[rows])

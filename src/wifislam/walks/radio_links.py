@@ -52,12 +52,12 @@ def radio_groups(rssi, segment, strong_dbm: float = STRONG_DBM,
     return rank[label]
 
 
-def main_radio_group(rssi, segment, among=None) -> np.ndarray:
-    """(W,) bool: the walks of the radio group (:func:`radio_groups`) that holds the most scans
-    of the walks ``among`` ((W,) bool, default every walk), or every walk where that group holds
-    less than ``MIN_SHARE`` of all the scans."""
+def main_radio_group(rssi, segment, among=None, group=None) -> np.ndarray:
+    """(W,) bool: the walks of the radio group (:func:`radio_groups`, or ``group`` when the
+    caller has it) that holds the most scans of the walks ``among`` ((W,) bool, default every
+    walk), or every walk where that group holds less than ``MIN_SHARE`` of all the scans."""
     seg = np.asarray(segment).reshape(-1)
-    group = radio_groups(rssi, seg)
+    group = radio_groups(rssi, seg) if group is None else np.asarray(group)
     scans = np.bincount(seg, minlength=group.size)
     among = np.ones(group.size, bool) if among is None else np.asarray(among, bool)
     if not among.any():

@@ -229,7 +229,7 @@ def _draw_walk_stretch(ax, xy: np.ndarray, color, apart: str | None, many: bool)
     _draw_path(ax, xy, color, None, lw=0.9, ms=4 if many else 5)
 
 
-def _unjoined_handles(apart: dict, key) -> list:
+def _apart_handles(apart: dict, key) -> list:
     """The legend entries of the walks ``apart`` (walk -> ``_UNJOINED`` or ``_UNPLACED``) that
     the fit could not join or not place (none drawn: [])."""
     drawn = set(key.ids)
@@ -259,7 +259,7 @@ def _draw_map_panel(fig, ax, z, t, time_label, keep, seg, key, apart, plan) -> l
     paths = [zk[seg[keep] == w] for w in key.ids]
     for w, xy, color in zip(key.ids, paths, key.colors):
         _draw_walk_stretch(ax, xy, color, apart.get(w), key.many)
-    handles = _unjoined_handles(apart, key)
+    handles = _apart_handles(apart, key)
     if key.many:
         key.number_walks(ax, paths)
     ax.set_aspect("equal", adjustable="datalim")
@@ -424,7 +424,7 @@ def _floor_map_row(fig, axes, z, t, time_label, keep, seg, key, floor, floors, a
     if key.n == 1 and sc is not None:
         _colorbar(fig, sc, list(axes), time_label)
         return []
-    return _unjoined_handles(apart, key)
+    return _apart_handles(apart, key)
 
 
 def _floor_aligned_row(axes, truth, al_all, both, seg, key, floor, floors, anchor):

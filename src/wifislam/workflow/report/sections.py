@@ -252,12 +252,12 @@ def _walks_note(info: FitInfo) -> str:
     ``walks_joined``, ``walks_not_joined``, ``walks_not_placed``); "" where not recorded."""
     if not _is_number(info.walks_joined) or not _is_number(info.walks):
         return ""
-    alone = len(info.walks_not_joined or [])
     lost = info.walks_not_placed or []
+    alone = len(set(info.walks_not_joined or []) - set(lost))
     text = (f"Walks: {_num(info.walks_joined)} of {_num(info.walks)} joined into one map by "
             "WiFi closures the map agrees with")
     if alone:
-        text += f"; {alone - len(lost)} placed by their radio model alone (their place a guess)"
+        text += f"; {alone} placed by their radio model alone (their place a guess)"
     if lost:
         shown = ", ".join(lost[:6]) + (" ..." if len(lost) > 6 else "")
         text += (f"; {len(lost)} not placed (they share no strong AP with the map's walks; "
