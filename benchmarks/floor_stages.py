@@ -23,11 +23,19 @@ path-loss model, the re-placement: :func:`wifislam.walks.placement.place_walks_f
 map's ratio and the model's final cost (0.5 x the robust sum of squares; lower: the model prefers
 that map). A lower cost from the oracle says the default loses in the search, not the objective.
 
+``--dglvm``: the same question for the DGLVM with odometry (``make_model("dglvm",
+"recommended", odometry=True)``): its fit from its own start (the package's placement) and from
+the **truth start** (:func:`odometry_diagnosis.truth_start`: every walk's PDR track rigidly on
+its truth, the floor turned into the PDR's magnetic frame), each map's ratio, rigid ATE and the
+objective it ends at (the ELBO; higher: the model prefers that map). A truth start that stays
+near the oracle at a higher ELBO says the objective holds the right map and the start loses.
+
 A diagnostic, not a method: the oracle uses the labels. Run from the repository root::
 
     /work/venv/bin/python benchmarks/floor_stages.py                  # F1 F2 F4 F5 (~20 min)
     /work/venv/bin/python benchmarks/floor_stages.py --datasets F2
     /work/venv/bin/python benchmarks/floor_stages.py --datasets F2 F5 --path-loss  # ~6 min
+    /work/venv/bin/python benchmarks/floor_stages.py --datasets F4 F5 --dglvm      # ~4 min
 """
 
 from __future__ import annotations
@@ -90,9 +98,13 @@ def main(argv=None) -> int:
                     choices=["F1", "F2", "F4", "F5"])
     ap.add_argument("--path-loss", action="store_true",
                     help="the path-loss model from the oracle start against the default placement")
+    ap.add_argument("--dglvm", action="store_true",
+                    help="the DGLVM with odometry from its own start and from the truth start")
     args = ap.parse_args(argv)
     if args.path_loss:
         return path_loss_from_oracle(args.datasets)
+    if args.dglvm:
+        return dglvm_from_truth(args.datasets)
     print("floor  walks  nil m  oracle  vote   start  fit    fit@oracle  closures ok  joined  s")
     for name, trace in load_datasets(args.datasets).items():
         T, nil, seg, ratio, tracks, oracle = _floor(trace)
@@ -132,6 +144,27 @@ def path_loss_from_oracle(datasets) -> int:
               f"{ratio(X):5.3f} ({float(steps.get('path_loss')['cost']):12.0f})  "
               f"{ratio(fit.positions):5.3f} ({fit.cost:12.0f})          "
               f"{time.perf_counter() - t0:4.0f}", flush=True)
+    return 0
+
+
+def dglvm_from_truth(datasets) -> int:
+    """Print, per floor, the DGLVM with odometry (the defaults) from its own start and from the
+    truth start: ratio, rigid ATE (m), ELBO and seconds of each."""
+    from odometry_diagnosis import truth_start
+
+    print("floor  start  ratio  rigid m  ELBO           s")
+    for name, trace in load_datasets(datasets).items():
+        T, _, _, ratio, _, _ = _floor(trace)
+        ok = np.isfinite(T).all(1)
+        for start in ("own", "truth"):
+            extra = {"init": truth_start(trace)} if start == "truth" else {}
+            t0 = time.perf_counter()
+            m = make_model("dglvm", "recommended", odometry=True, **extra).fit(trace)
+            X = m.latent_mean_
+            rigid = absolute_trajectory_error(X[ok], T[ok], allow_reflection=False,
+                                              with_scale=False)["rmse"]
+            print(f"{name:5s}  {start:5s}  {ratio(X):5.3f}  {rigid:7.1f}  {m.elbo_:13.1f}  "
+                  f"{time.perf_counter() - t0:4.0f}", flush=True)
     return 0
 
 
