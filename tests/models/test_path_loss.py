@@ -260,12 +260,28 @@ def test_walks_that_share_no_strong_ap_are_left_out_of_the_radio_model(monkeypat
         given.append((np.asarray(segment).copy(), np.asarray(X).copy()))
         return real(levelled, X, segment, **kw)
 
+    searched, replaced = [], []
+    real_search, real_replace = placement.search_on_model, placement.replace_walks
+
+    def search_spy(fit, levelled, Y, **kw):
+        searched.append((np.asarray(Y).copy(), real_search(fit, levelled, Y, **kw)))
+        return searched[-1][1]
+
     monkeypatch.setattr(placement, "place_by_path_loss", spy)
+    monkeypatch.setattr(placement, "search_on_model", search_spy)
+    monkeypatch.setattr(placement, "replace_walks",
+                        lambda X, *a, **k: replaced.append(np.array(X)) or real_replace(X, *a, **k))
     X, angles, how = placement.place_walks_for_fit(rssi, tracks, seg)
     assert "1 walk that shares no strong AP with the others left out of it, then searched" in how
     (sub, X_in), = given
     assert sub.size == int(np.sum(seg != 2)) and sub.max() == 4  # five walks, renumbered
     assert np.isfinite(X).all() and len(angles) == 6
+    # the walk apart, searched as one body on the fitted model, is re-placed from where the
+    # search put it (its start moved by the search's translation)
+    (Y, t), = searched
+    assert Y.shape[0] == int(np.sum(seg == 2)) and np.linalg.norm(t) > 0
+    (X_re,) = replaced
+    np.testing.assert_allclose(X_re[seg == 2], Y + t)
 
 
 def test_a_floor_read_weakly_keeps_every_walk_in_the_radio_model(monkeypatch):
