@@ -28,7 +28,8 @@ that map). A lower cost from the oracle says the default loses in the search, no
 the **truth start** (:func:`odometry_diagnosis.truth_start`: every walk's PDR track rigidly on
 its truth, the floor turned into the PDR's magnetic frame), each map's ratio, rigid ATE and the
 objective it ends at (the ELBO; higher: the model prefers that map). A truth start that stays
-near the oracle at a higher ELBO says the objective holds the right map and the start loses.
+near the oracle says the objective holds a right map and the start loses; the ELBO ranks these
+two fits only (other wrong maps can score higher than the truth's: ``benchmarks/README.md``).
 
 A diagnostic, not a method: the oracle uses the labels. Run from the repository root::
 
