@@ -187,6 +187,8 @@ def test_the_fit_says_which_walks_it_joined(method, route, tmp_path, capsys):
     assert fit["walks_joined"] == len(joined) >= 1
     assert sorted(fit["walks_not_joined"]) == sorted(r["walk"] for r in rows if r["joined"] == "0")
     assert fit["walks_not_placed"] == [r["walk"] for r in rows if r["placed"] == "0"] == []
+    assert fit["walks_placed_alone"] == [r["walk"] for r in rows if r["joined"] == r["tied"] == "0"]
+    assert all(r["tied"] == "1" for r in rows if r["joined"] == "1")
     assert f"{len(joined)} of 2 walks joined into one map" in text
     assert all(float(r["shape_ate_m"]) < 10 for r in rows)  # each walk's own shape
 

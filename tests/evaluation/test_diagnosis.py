@@ -77,3 +77,21 @@ def test_the_dense_floors_walks_outside_the_radio_group(shared_data, floor, apar
         trace = concatenate(load_many([shared_data / floor / "imu_wifi"], skipped=[]))
     group = radio_groups(trace.rssi, trace.segment)
     assert [trace.segment_names[w] for w in np.flatnonzero(group != 0)] == apart
+
+
+def test_a_walk_tied_to_another_walk_is_not_placed_alone():
+    """Walks 0-1 joined, 2-3 tied to each other by an accepted closure but not to the map, 4
+    with only a rejected closure: placed by the radio model alone."""
+    from wifislam.evaluation.diagnosis import tied_walks
+
+    seg = np.repeat(np.arange(5), 3)
+    pairs = np.array([[0, 3], [6, 9], [12, 1], [1, 2]])  # walk pairs 0-1, 2-3, 4-0, 0-0
+    accepted = np.array([True, True, False, True])
+    tied = tied_walks(pairs, accepted, seg, 5)
+    assert tied.tolist() == [True, True, True, True, False]
+    assert not tied_walks(np.array([[1, 2]]), np.array([True]), seg, 5).any()  # within a walk
+    assert not tied_walks(None, None, seg, 5).any()
+    d = WalkDiagnosis(tuple("abcde"), np.full(5, 3), np.array([0, 0, 1, 1, 2]), None, tied)
+    assert d.placed_alone == ["e"] and d.not_joined == ["c", "d", "e"]
+    # not given: only the joined walks count as tied
+    assert WalkDiagnosis(tuple("ab"), np.array([3, 3]), np.array([0, 1])).placed_alone == ["b"]

@@ -453,19 +453,19 @@ def test_trajectory_many_walks_use_a_walk_colour_bar(tmp_path):
     save(fig, tmp_path, "walks26.png")
 
 
-def test_trajectory_draws_walks_not_joined_and_not_placed_apart(tmp_path, loop):
-    """A walk not joined is dotted in its colour, one not placed dotted and grey; the legend
-    counts each kind."""
+def test_trajectory_draws_walks_placed_alone_and_not_placed_apart(tmp_path, loop):
+    """A walk placed by the radio model alone is dotted in its colour, one not placed dotted
+    and grey; the legend counts each kind."""
     truth, times, latent, _ = loop
     seg = walks_of(len(truth), 4)
     fig = F.plot_trajectory(latent, times, truth, segment=seg, segment_names=list("abcd"),
-                            unjoined=[1, 2, 3], unplaced=[3])
+                            alone=[1, 2, 3], unplaced=[3])
     dotted = [ln for ln in fig.axes[0].get_lines() if ln.get_linestyle() == ":"]
     assert len(solid_lines(fig.axes[0])) == 1 and len(dotted) == 3
     grey = [ln for ln in dotted if ln.get_color() == "0.6"]
     assert len(grey) == 1 and np.allclose(grey[0].get_xydata(), latent[seg == 3])
     texts = legend_texts(fig)
-    assert any(t.startswith("not joined to the map (2 walks") for t in texts)
+    assert any(t.startswith("placed by the radio model alone (2 walks") for t in texts)
     assert any(t.startswith("not placed (1 walks") for t in texts)
     save(fig, tmp_path, "apart.png")
 

@@ -73,14 +73,17 @@ def test_phone_run_puts_the_rigid_and_anchored_ate_first(tmp_path):
 def test_phone_run_says_which_walks_it_joined_and_could_not_place(tmp_path):
     run, _ = make_phone_run(tmp_path / "phone")
     fit = json.loads((run / "fit.json").read_text())
-    fit.update(walks=5, walks_joined=2, walks_not_joined=["w3", "w4", EVIL],
-               walks_not_placed=[EVIL])
+    fit.update(walks=6, walks_joined=2, walks_not_joined=["w3", "w4", "w5", EVIL],
+               walks_not_placed=[EVIL], walks_placed_alone=["w5"])
     (run / "fit.json").write_text(json.dumps(fit))
     page = write_report(run).read_text(encoding="utf-8")
-    assert ("Walks: 2 of 5 joined into one map by WiFi closures the map agrees with; 2 placed "
-            "by their radio model alone (their place a guess); 1 not placed") in page
+    assert ("Walks: 2 of 6 joined into one map by WiFi closures the map agrees with; 2 more tied "
+            "to other walks by such closures, their groups placed by the radio model; 1 placed "
+            "by the radio model alone, no closure the map agrees with (their place the least "
+            "sure); 1 not placed") in page
     assert "&lt;em&gt;x" in page and EVIL not in page
-    fit.update(walks_not_joined=[], walks_not_placed=[], walks_joined=5)
+    fit.update(walks=5, walks_not_joined=[], walks_not_placed=[], walks_placed_alone=[],
+               walks_joined=5)
     (run / "fit.json").write_text(json.dumps(fit))
     page = write_report(run).read_text(encoding="utf-8")
     assert "Walks: 5 of 5 joined into one map" in page and "not placed" not in page

@@ -172,11 +172,15 @@ def _report_fit(args, job, summary) -> int:
                f"{summary.stop_note()}")
     if summary.walks_joined is not None:  # a map in metres of several walks
         lost = summary.walks_not_placed or []
-        alone = [w for w in summary.walks_not_joined or [] if w not in set(lost)]
+        alone = summary.walks_placed_alone or []
+        tied = len(summary.walks_not_joined or []) - len(lost) - len(alone)
         say(args, f"{summary.walks_joined} of {summary.walks} walks joined into one map by WiFi "
-                   "closures the map agrees with" + (f"; {len(alone)} not joined, placed by "
-                   f"their radio model alone (their place a guess): {_few(alone)} (walks.csv)"
-                   if alone else ""))
+                   "closures the map agrees with"
+                   + (f"; {tied} more tied to other walks by such closures, their groups "
+                      "placed by the radio model" if tied > 0 else "")
+                   + (f"; {len(alone)} placed by the radio model alone, no closure the map "
+                      f"agrees with (their place the least sure): {_few(alone)} (walks.csv)"
+                      if alone else ""))
         if lost:
             from ..evaluation.diagnosis import SHARED_APS, STRONG_DBM
 

@@ -116,21 +116,24 @@ def write_localization_csv(path, model, trace: ScanTrace, loc) -> None:
 
 
 def write_walks_csv(path, diagnosis: WalkDiagnosis, model, trace: ScanTrace) -> None:
-    """``walks.csv``: ``walk,scans,group,joined,placed[,shape_ate_m]`` (``diagnosis``:
+    """``walks.csv``: ``walk,scans,group,joined,tied,placed[,shape_ate_m]`` (``diagnosis``:
     :func:`~wifislam.evaluation.diagnosis.walk_diagnosis` of ``model`` on its fitted ``trace``;
-    ``placed`` 0: the walk shares no strong AP with the map, its place a guess; ``shape_ate_m``:
+    ``tied`` 1: a closure the map agrees with ties the walk to another walk (placed 1, joined 0
+    and tied 0: placed by the radio model alone); ``placed`` 0: the walk shares no strong AP
+    with the map, its place a guess; ``shape_ate_m``:
     the walk's own rigid ATE against its ground truth, when the trace has it: its shape, not its
     place)."""
     seg = np.asarray(trace.segment).reshape(-1)
     X = np.asarray(model.latent_mean_[:, :2], float)
     truth = None if trace.positions is None else np.asarray(trace.positions, float)
-    cols = (["walk", "scans", "group", "joined", "placed"]
+    cols = (["walk", "scans", "group", "joined", "tied", "placed"]
             + (["shape_ate_m"] if truth is not None else []))
     buf = io.StringIO()
     buf.write(",".join(cols) + "\n")
     for w, name in enumerate(diagnosis.names):
         row = [name, str(int(diagnosis.scans[w])), str(int(diagnosis.group[w])),
-               "1" if diagnosis.joined[w] else "0", "1" if diagnosis.placed[w] else "0"]
+               "1" if diagnosis.joined[w] else "0", "1" if diagnosis.tied[w] else "0",
+               "1" if diagnosis.placed[w] else "0"]
         if truth is not None:
             k = (seg == w) & np.isfinite(truth).all(1)
             ate = (absolute_trajectory_error(X[k], truth[k], allow_reflection=False,
@@ -184,6 +187,7 @@ def write_fit_outputs(out: Path, model, trace: ScanTrace, extra: dict | None = N
         "walks_joined": None if joined is None else int(joined.joined.sum()),
         "walks_not_joined": None if joined is None else joined.not_joined,
         "walks_not_placed": None if joined is None else joined.not_placed,
+        "walks_placed_alone": None if joined is None else joined.placed_alone,
         **(extra or {}),
     })
     summary.write(out / FitSummary.FILE)
@@ -271,8 +275,8 @@ def draw_fit_figures(out: Path, model, trace: ScanTrace, summary: FitSummary,
                                   segment_names=list(trace.segment_names),
                                   axis_labels=axis_labels(model), ate=ate, anchors=anchors,
                                   floor=getattr(trace, "floor", None), plan=_plan_rings(model),
-                                  unjoined=() if diagnosis is None else
-                                  np.flatnonzero(~diagnosis.joined).tolist(),
+                                  alone=() if diagnosis is None else
+                                  np.flatnonzero(diagnosis.alone).tolist(),
                                   unplaced=() if diagnosis is None else
                                   np.flatnonzero(~diagnosis.placed).tolist(),
                                   **(dict(map_label="map (metres)",

@@ -111,11 +111,13 @@ class FitSummary(Record):
     #: ``{"file", "count"}`` of the anchors the fit used
     anchors: dict | None = None
     #: walks joined into the main map by closures the map agrees with, the names of those
-    #: not joined, and of those not placed at all (sharing no strong AP with the map) (a map
-    #: in metres of several walks; :mod:`~wifislam.evaluation.diagnosis`)
+    #: not joined, of those not placed at all (sharing no strong AP with the map) and of those
+    #: placed by the radio model alone (no closure the map agrees with ties them to another
+    #: walk) (a map in metres of several walks; :mod:`~wifislam.evaluation.diagnosis`)
     walks_joined: int | None = None
     walks_not_joined: list | None = None
     walks_not_placed: list | None = None
+    walks_placed_alone: list | None = None
     #: why the fitted map is degenerate (every scan in one spot), or None
     #: (:func:`~wifislam.models.base.map_collapse`)
     degenerate: str | None = None

@@ -34,9 +34,9 @@ _TRUTH_LABEL = "ground truth (dashed, the walk's colour lighter)"
 #: A walk's truth is wider than its estimate, which is drawn over it: both stay visible where
 #: they agree.
 _TRUTH_LW = 2.4
-#: how a walk is drawn apart in the map panel: not joined to the map (dotted, its colour) or
-#: not placed at all (dotted, grey)
-_UNJOINED, _UNPLACED = "unjoined", "unplaced"
+#: how a walk is drawn apart in the map panel: placed by the radio model alone (dotted, its
+#: colour) or not placed at all (dotted, grey)
+_ALONE, _UNPLACED = "alone", "unplaced"
 
 # --------------------------------------------------------------------------- wifislam fit
 
@@ -98,7 +98,7 @@ def plot_trajectory(
     anchors=None,
     map_label: str = "latent trajectory",
     alignment: str = "after similarity alignment",
-    unjoined=(),
+    alone=(),
     unplaced=(),
     floor=None,
     plan=None,
@@ -139,14 +139,15 @@ def plot_trajectory(
     alignment : str
         How ``aligned`` was aligned, said after the ATE in the title ("after similarity
         alignment"; a map in metres: "after the best rigid transform, no mirror").
-    unjoined : collection of int
-        Walks (values of ``segment``) the fit could not join to the map
-        (:mod:`~wifislam.evaluation.diagnosis`): drawn dotted and thin in the map panel, so that
-        they do not read as placed, and named in the legend.
+    alone : collection of int
+        Walks (values of ``segment``) the fit placed by its radio model alone, with no closure
+        the map agrees with to any other walk (:mod:`~wifislam.evaluation.diagnosis`): drawn
+        dotted and thin in the map panel, so that they do not read as joined, and named in the
+        legend.
     unplaced : collection of int
         Walks (values of ``segment``) the fit could not place at all (they share no strong AP
         with the map, :func:`~wifislam.evaluation.diagnosis.radio_groups`): drawn dotted and
-        grey, not in their colour, and named in the legend apart from ``unjoined``.
+        grey, not in their colour, and named in the legend apart from ``alone``.
     anchors : (index (k,) int array, xy (k, 2) array), optional
         Known positions the fit was given (``odometry_.anchor_index``, ``anchor_xy``): row
         ``index[i]`` of ``latent_2d`` was anchored at ``xy[i]`` (the map's frame, which is then
@@ -166,7 +167,7 @@ def plot_trajectory(
     """
     z, t, time_label, truth, aligned, seg, anchor = _trajectory_inputs(
         latent_2d, times, truth, aligned, segment, axis_labels, anchors)
-    apart = {int(w): _UNJOINED for w in unjoined} | {int(w): _UNPLACED for w in unplaced}
+    apart = {int(w): _ALONE for w in alone} | {int(w): _UNPLACED for w in unplaced}
     keep = _finite_rows(z, t)
     if not np.any(keep):
         raise FigureInputError("latent_2d has no finite rows")
@@ -219,8 +220,8 @@ def _trajectory_inputs(latent_2d, times, truth, aligned, segment, axis_labels, a
 
 def _draw_walk_stretch(ax, xy: np.ndarray, color, apart: str | None, many: bool) -> None:
     """One stretch ``xy`` (m, 2) of a walk in the map panel: points and a line with start and
-    end markers, or (a walk not joined to the map, its place a guess: ``apart`` is
-    ``_UNJOINED``) a thin dotted line, grey where the walk is not placed at all (``_UNPLACED``)."""
+    end markers, or (a walk placed by the radio model alone: ``apart`` is ``_ALONE``) a thin
+    dotted line, grey where the walk is not placed at all (``_UNPLACED``)."""
     if apart is not None:
         _draw_path(ax, xy, _LINE_GREY if apart == _UNPLACED else color, None, lw=0.7, ls=":",
                    ends=False, zorder=1)
@@ -230,15 +231,16 @@ def _draw_walk_stretch(ax, xy: np.ndarray, color, apart: str | None, many: bool)
 
 
 def _apart_handles(apart: dict, key) -> list:
-    """The legend entries of the walks ``apart`` (walk -> ``_UNJOINED`` or ``_UNPLACED``) that
-    the fit could not join or not place (none drawn: [])."""
+    """The legend entries of the walks ``apart`` (walk -> ``_ALONE`` or ``_UNPLACED``) that
+    the fit placed by the radio model alone or could not place (none drawn: [])."""
     drawn = set(key.ids)
-    alone = sum(1 for w, how in apart.items() if w in drawn and how == _UNJOINED)
+    alone = sum(1 for w, how in apart.items() if w in drawn and how == _ALONE)
     lost = sum(1 for w, how in apart.items() if w in drawn and how == _UNPLACED)
     handles = []
     if alone:
-        handles.append(_line_handle(f"not joined to the map ({alone} walks, dotted): placed "
-                                    "alone", color="0.35", lw=0.7, ls=":"))
+        handles.append(_line_handle(f"placed by the radio model alone ({alone} walks, "
+                                    "dotted): no closure the map agrees with", color="0.35",
+                                    lw=0.7, ls=":"))
     if lost:
         handles.append(_line_handle(f"not placed ({lost} walks, grey dotted): no strong AP "
                                     "shared with the map", color=_LINE_GREY, lw=0.7, ls=":"))

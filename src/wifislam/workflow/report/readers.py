@@ -109,6 +109,7 @@ class FitInfo:
     walks_joined: Any = None
     walks_not_joined: list | None = None
     walks_not_placed: list | None = None
+    walks_placed_alone: list | None = None
 
 
 def read_fit(model: Mapping | None, fit: Any) -> FitInfo:
@@ -153,6 +154,7 @@ def read_fit(model: Mapping | None, fit: Any) -> FitInfo:
         walks_joined=summary.walks_joined,
         walks_not_joined=_names(summary.walks_not_joined),
         walks_not_placed=_names(summary.walks_not_placed),
+        walks_placed_alone=_names(summary.walks_placed_alone),
     )
 
 

@@ -249,15 +249,21 @@ def _in_metres(info: FitInfo) -> bool:
 
 def _walks_note(info: FitInfo) -> str:
     """Which walks the fit joined into one map and which it could not place (fit.json's
-    ``walks_joined``, ``walks_not_joined``, ``walks_not_placed``); "" where not recorded."""
+    ``walks_joined``, ``walks_not_joined``, ``walks_not_placed``, ``walks_placed_alone``); ""
+    where not recorded."""
     if not _is_number(info.walks_joined) or not _is_number(info.walks):
         return ""
     lost = info.walks_not_placed or []
-    alone = len(set(info.walks_not_joined or []) - set(lost))
+    alone = len(info.walks_placed_alone or [])
+    tied = len(set(info.walks_not_joined or []) - set(lost)) - alone
     text = (f"Walks: {_num(info.walks_joined)} of {_num(info.walks)} joined into one map by "
             "WiFi closures the map agrees with")
+    if tied > 0:
+        text += (f"; {tied} more tied to other walks by such closures, their groups placed by "
+                 "the radio model")
     if alone:
-        text += f"; {alone} placed by their radio model alone (their place a guess)"
+        text += (f"; {alone} placed by the radio model alone, no closure the map agrees with "
+                 "(their place the least sure)")
     if lost:
         shown = ", ".join(lost[:6]) + (" ..." if len(lost) > 6 else "")
         text += (f"; {len(lost)} not placed (they share no strong AP with the map's walks; "
