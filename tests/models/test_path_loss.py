@@ -322,3 +322,9 @@ def test_a_walk_left_out_is_found_on_the_fitted_model():
     t = search_on_model(fit, rssi[seg == 3], Y)
     assert np.linalg.norm(Y.mean(0) + t - T[seg == 3].mean(0)) < 3.0
     assert np.linalg.norm(Y.mean(0) - T[seg == 3].mean(0)) > 40.0
+    # with its costs: the same translation, its cost well below the cost where the body was
+    t2, best, here = search_on_model(fit, rssi[seg == 3], Y, with_costs=True)
+    assert np.array_equal(t2, t) and 0 <= best < 0.5 * here
+    t0, best0, here0 = search_on_model(fit, rssi[seg == 3], T[seg == 3], with_costs=True)
+    # at its true place it stays about where it is (the grid need not hold the place itself)
+    assert np.linalg.norm(t0) < 3.0 and abs(best0 - here0) < 0.05 * here0

@@ -404,7 +404,7 @@ def _round_misses(prob: _Problem, z, miss_weight: float):
 
 def search_on_model(fit: PathLossPlacement, rssi, Y, *, noise_db: float = NOISE_DB,
                     miss_weight: float = MISS_WEIGHT, height: float = HEIGHT_M,
-                    margin: float = 20.0, step: float = 4.0) -> np.ndarray:
+                    margin: float = 20.0, step: float = 4.0, with_costs: bool = False):
     """The translation (2,) that puts the rigid body ``Y`` (m, 2) (scans of walks the model did
     not fit, their shape as given) where the fitted radio model ``fit`` explains its readings
     ``rssi`` (m, p; levelled as the model's were, NaN = not heard) best: a grid search of step
@@ -414,7 +414,9 @@ def search_on_model(fit: PathLossPlacement, rssi, Y, *, noise_db: float = NOISE_
     hinge above the fit's ``tau``), with the body's own reading offset (the median residual), on at most
     ``SEARCH_SCANS`` of its scans (evenly spaced). ``margin`` is a prior, not a search detail:
     a body that hears the model's APs only weakly is pushed away from them as far as the box
-    allows (ILC F2's radio-apart session lands at its corner; ``docs/decisions.md``)."""
+    allows (ILC F2's radio-apart session lands at its corner; ``docs/decisions.md``).
+    ``with_costs``: return ``(translation, its cost, the cost where the body is)`` instead (the
+    grid need not hold the body's own place, so the first cost may be the higher)."""
     Y = np.asarray(Y, float)
     R = np.asarray(rssi, float)[:, fit.ap_columns]
     if Y.shape[0] > SEARCH_SCANS:  # evenly spaced scans of the body: the cost's time bounded
@@ -447,4 +449,5 @@ def search_on_model(fit: PathLossPlacement, rssi, Y, *, noise_db: float = NOISE_
     best = min(grid, key=cost)
     fine = [best + np.array([dx, dy]) for dx in np.arange(-step, step + 1.0, 1.0)
             for dy in np.arange(-step, step + 1.0, 1.0)]
-    return min(fine, key=cost)
+    t = min(fine, key=cost)
+    return (t, cost(t), cost(np.zeros(2))) if with_costs else t
