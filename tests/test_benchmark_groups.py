@@ -1,0 +1,48 @@
+"""benchmarks/group_replacement.py: the closure groups' share of a map's error, and a group
+re-placed on the radio model of the other walks."""
+
+import importlib.util
+from pathlib import Path
+
+import numpy as np
+
+_PATH = Path(__file__).resolve().parents[1] / "benchmarks" / "group_replacement.py"
+
+
+def _module():
+    spec = importlib.util.spec_from_file_location("group_replacement", _PATH)
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+def test_a_group_moved_rigidly_is_all_offset():
+    gr = _module()
+    rng = np.random.default_rng(0)
+    T = rng.uniform(0, 50, size=(60, 2))
+    group = np.repeat([0, 1, 2], 20)
+    X = T.copy()
+    X[group == 2] += [15.0, -5.0]
+    # the best similarity takes up part of the shift, as a rotation and scale of every group
+    assert gr.offset_share(X, T, group) > 0.8
+    assert gr.ratio(T, T) < 1e-12 and gr.ratio(X, T) > 0.05
+    X = T + rng.normal(0, 1.0, size=T.shape)  # noise only: the groups' offsets are small
+    assert gr.offset_share(X, T, group) < 0.2
+
+
+def test_a_walk_displaced_is_moved_back_and_a_high_gate_moves_nothing():
+    from wifislam.data.simulator import simulate
+
+    gr = _module()
+    tr = simulate(seed=2, laps=1.0, n_traces=4, speed=1.0, concatenate=True)
+    T, seg = np.asarray(tr.positions), np.asarray(tr.segment)
+    rssi = np.asarray(tr.rssi, float)
+    X = T.copy()
+    X[seg == 3] += [40.0, -25.0]
+    group = seg.copy()  # each walk its own group; walk 0 the largest or as large
+    group[seg == 0] = 0
+    Y, moved, tried = gr.replace_groups(rssi, seg, X, group, folds=1, gate=0.99)
+    assert moved == 0 and np.array_equal(Y, X) and tried == 3
+    Y, moved, _ = gr.replace_groups(rssi, seg, X, group, folds=3, gate=0.0)
+    err = np.linalg.norm(Y[seg == 3].mean(0) - T[seg == 3].mean(0))
+    assert moved >= 1 and err < 5.0
