@@ -35,6 +35,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 import floor_plan as fp  # noqa: E402
+from isolated_walks import add_run_arguments  # noqa: E402
 
 from wifislam.evaluation.metrics import umeyama  # noqa: E402
 from wifislam.walks.closures import ACCEPT_SDS, CLOSURE_SD, walk_components, wifi_closures  # noqa: E402
@@ -117,10 +118,7 @@ def offset_share(X, T, group) -> float:
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    ap.add_argument("--floors", default="F1,F2,F4,F5")
-    ap.add_argument("--method", default="dglvm", choices=["dglvm", "graphslam"])
-    ap.add_argument("--runs", default="/tmp/wifislam_isolated_runs",
-                    help="folder of the fits' run folders (METHOD_FLOOR), reused when there")
+    add_run_arguments(ap)
     ap.add_argument("--folds", type=int, default=3)
     ap.add_argument("--gate", type=float, default=0.14)
     args = ap.parse_args(argv)

@@ -114,12 +114,17 @@ def succession(sr, floor: str) -> list:
             for a, b in zip(walks[:-1], walks[1:]) if b[0] >= a[1]]
 
 
-def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+def add_run_arguments(ap) -> None:
+    """``--floors``, ``--method`` and ``--runs`` (the default fits' run folders, METHOD_FLOOR)."""
     ap.add_argument("--floors", default="F1,F2,F4,F5")
     ap.add_argument("--method", default="dglvm", choices=["dglvm", "graphslam"])
     ap.add_argument("--runs", default="/tmp/wifislam_isolated_runs",
                     help="folder of the fits' run folders (METHOD_FLOOR), reused when there")
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    add_run_arguments(ap)
     ap.add_argument("--radius", type=float, default=5.0)
     ap.add_argument("--succession", action="store_true",
                     help="the gaps between consecutive walks and the distance walked in them")

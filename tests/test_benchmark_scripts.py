@@ -1,23 +1,37 @@
-"""benchmarks/group_replacement.py: the closure groups' share of a map's error, and a group
-re-placed on the radio model of the other walks."""
+"""Benchmark scripts' own logic: benchmarks/isolated_walks.py's grouping (the walks that share no
+place with the main group) and benchmarks/group_replacement.py's closure groups (their share of a
+map's error, a group re-placed on the radio model of the other walks)."""
 
 import importlib.util
 from pathlib import Path
 
 import numpy as np
 
-_PATH = Path(__file__).resolve().parents[1] / "benchmarks" / "group_replacement.py"
+_DIR = Path(__file__).resolve().parents[1] / "benchmarks"
 
 
-def _module():
-    spec = importlib.util.spec_from_file_location("group_replacement", _PATH)
+def _module(name: str):
+    spec = importlib.util.spec_from_file_location(name, _DIR / f"{name}.py")
     mod = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(mod)
     return mod
 
 
+def test_walks_outside_the_main_group():
+    iw = _module("isolated_walks")
+    line = np.c_[np.arange(10.0), np.zeros(10)]
+    G = np.concatenate([line, line + [0.0, 2.0],  # a and b walk side by side
+                        line + [100.0, 0.0],  # c alone, far off
+                        np.full((2, 2), np.nan)])  # scans without truth
+    names = ["a"] * 10 + ["b"] * 10 + ["c"] * 10 + ["a", "c"]
+    rows = iw.walk_rows(names)
+    assert sorted(rows) == ["a", "b", "c"] and rows["a"].size == 11
+    assert iw.isolated(G, rows, radius=5.0) == {"c"}
+    assert iw.isolated(G, rows, radius=200.0) == set()
+
+
 def test_a_group_moved_rigidly_is_all_offset():
-    gr = _module()
+    gr = _module("group_replacement")
     rng = np.random.default_rng(0)
     T = rng.uniform(0, 50, size=(60, 2))
     group = np.repeat([0, 1, 2], 20)
@@ -33,7 +47,7 @@ def test_a_group_moved_rigidly_is_all_offset():
 def test_a_walk_displaced_is_moved_back_and_a_high_gate_moves_nothing():
     from wifislam.data.simulator import simulate
 
-    gr = _module()
+    gr = _module("group_replacement")
     tr = simulate(seed=2, laps=1.0, n_traces=4, speed=1.0, concatenate=True)
     T, seg = np.asarray(tr.positions), np.asarray(tr.segment)
     rssi = np.asarray(tr.rssi, float)
