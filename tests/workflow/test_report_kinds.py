@@ -82,6 +82,11 @@ def test_phone_run_says_which_walks_it_joined_and_could_not_place(tmp_path):
             "by the radio model alone, no closure the map agrees with (their place the least "
             "sure); 1 not placed") in page
     assert "&lt;em&gt;x" in page and EVIL not in page
+    del fit["walks_placed_alone"]  # a run written before the tied walks were told apart
+    (run / "fit.json").write_text(json.dumps(fit))
+    page = write_report(run).read_text(encoding="utf-8")
+    assert "joined into one map by WiFi closures the map agrees with; 3 not joined, placed by " \
+           "the radio model; 1 not placed" in page
     fit.update(walks=5, walks_not_joined=[], walks_not_placed=[], walks_placed_alone=[],
                walks_joined=5)
     (run / "fit.json").write_text(json.dumps(fit))

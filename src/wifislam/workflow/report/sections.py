@@ -258,7 +258,9 @@ def _walks_note(info: FitInfo) -> str:
     tied = len(set(info.walks_not_joined or []) - set(lost)) - alone
     text = (f"Walks: {_num(info.walks_joined)} of {_num(info.walks)} joined into one map by "
             "WiFi closures the map agrees with")
-    if tied > 0:
+    if info.walks_placed_alone is None and tied > 0:  # a run written before the tied walks
+        text += f"; {tied} not joined, placed by the radio model"
+    elif tied > 0:
         text += (f"; {tied} more tied to other walks by such closures, their groups placed by "
                  "the radio model")
     if alone:
