@@ -262,21 +262,25 @@ def test_summary_md_escapes_html_and_markdown_from_names_and_data(tmp_path):
 
 
 def test_summary_counts_the_walks_joined_and_not_placed(tmp_path):
-    """A floor of phone walks: summary.csv says how many walks its map joined and how many the
-    fit could not place (fit.json's walks_joined, walks_not_placed); other floors leave it
-    empty."""
+    """A floor of phone walks: summary.csv says how many walks its map joined, how many it
+    placed by the radio model alone and how many the fit could not place (fit.json's
+    walks_joined, walks_placed_alone, walks_not_placed); other floors leave it empty."""
     from wifislam.workflow.fit_many import FloorResult, write_summary
     from wifislam.workflow.records import FitSummary
 
     phone = FloorResult.from_summary("mall", "done", FitSummary(
-        walks=96, walks_joined=14, walks_not_joined=["a", "b"], walks_not_placed=["b"]))
-    assert (phone.walks_joined, phone.walks_not_placed) == (14, 1)
+        walks=96, walks_joined=14, walks_not_joined=["a", "b", "c"], walks_not_placed=["b"],
+        walks_placed_alone=["a", "c"]))
+    assert (phone.walks_joined, phone.walks_placed_alone, phone.walks_not_placed) == (14, 2, 1)
     write_summary(tmp_path, [phone, FloorResult.from_summary("uw", "done", FitSummary(walks=1))])
     with open(tmp_path / "summary.csv", newline="") as fh:
         rows = {r["name"]: r for r in csv.DictReader(fh)}
-    assert (rows["mall"]["walks_joined"], rows["mall"]["walks_not_placed"]) == ("14", "1")
+    mall = rows["mall"]
+    assert (mall["walks_joined"], mall["walks_placed_alone"], mall["walks_not_placed"]) == (
+        "14", "2", "1")
     assert rows["uw"]["walks_joined"] == rows["uw"]["walks_not_placed"] == ""
-    assert "| joined | not placed |" in (tmp_path / "summary.md").read_text()
+    assert rows["uw"]["walks_placed_alone"] == ""
+    assert "| joined | placed alone | not placed |" in (tmp_path / "summary.md").read_text()
 
 
 # ----------------------------------------------------------------------------- changed settings

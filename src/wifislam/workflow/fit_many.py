@@ -254,9 +254,11 @@ class FloorResult:
     #: RMSE of the training map's ATE after similarity alignment (None without ground truth)
     map_ate_m: float | None = None
     map_ate_metric_m: float | None = None
-    #: a map in metres of several walks: the walks joined into one map, and how many the fit
-    #: could not place (:mod:`wifislam.evaluation.diagnosis`); None otherwise
+    #: a map in metres of several walks: the walks joined into one map, how many it placed by
+    #: the radio model alone and how many the fit could not place
+    #: (:mod:`wifislam.evaluation.diagnosis`); None otherwise
     walks_joined: int | None = None
+    walks_placed_alone: int | None = None
     walks_not_placed: int | None = None
     error: str | None = None
     warnings: tuple = ()
@@ -274,6 +276,8 @@ class FloorResult:
                    fit_time_s=summary.wall_time_s, objective=summary.objective,
                    map_ate_m=rmse(summary.ate_m), map_ate_metric_m=rmse(summary.ate_metric_m),
                    walks_joined=summary.walks_joined,
+                   walks_placed_alone=(len(summary.walks_placed_alone)
+                                       if isinstance(summary.walks_placed_alone, list) else None),
                    walks_not_placed=(len(summary.walks_not_placed)
                                      if isinstance(summary.walks_not_placed, list) else None),
                    **kw)
@@ -751,7 +755,7 @@ def _run_tasks(client, pending: Sequence[FloorSpec], root: str, finished) -> Non
 #: (column, header in summary.md / index.html) of the summary table
 SUMMARY_COLUMNS = (("name", "floor"), ("status", "status"), ("scans", "scans"), ("aps", "APs"),
                    ("walks", "walks"), ("walks_joined", "joined"),
-                   ("walks_not_placed", "not placed"), ("iterations", "iterations"),
+                   ("walks_placed_alone", "placed alone"), ("walks_not_placed", "not placed"), ("iterations", "iterations"),
                    ("fit_time_s", "fit s"), ("wall_time_s", "wall s"),
                    ("objective", "objective"), ("map_ate_m", "map ATE m"),
                    ("map_ate_metric_m", "map ATE m (metric)"), ("error", "error"))
