@@ -37,7 +37,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 import floor_plan as fp  # noqa: E402
 from isolated_walks import add_run_arguments  # noqa: E402
 
-from wifislam.evaluation.metrics import umeyama  # noqa: E402
+from wifislam.evaluation.metrics import absolute_trajectory_error  # noqa: E402
 from wifislam.walks.closures import ACCEPT_SDS, CLOSURE_SD, walk_components, wifi_closures  # noqa: E402
 from wifislam.walks.path_loss import place_by_path_loss, search_on_model  # noqa: E402
 from wifislam.walks.radio_links import main_radio_group  # noqa: E402
@@ -97,21 +97,24 @@ def replace_groups(rssi, seg, X, group, folds: int, gate: float):
     return X, moved, len(order) - 1
 
 
-def ratio(X, T) -> float:
+def _ate(X, T) -> dict:
+    """:func:`~wifislam.evaluation.metrics.absolute_trajectory_error` (similarity, no mirror) of
+    the rows with truth, and those rows (n,) bool."""
     ok = np.isfinite(T).all(1)
-    nil = float(np.sqrt(np.mean(np.sum((T[ok] - T[ok].mean(0)) ** 2, 1))))
-    S = umeyama(X[ok], T[ok], with_scale=True, allow_reflection=False)
-    E = X[ok] @ (S.scale * S.rotation).T + S.translation - T[ok]
-    return float(np.sqrt(np.mean(np.sum(E**2, 1)))) / nil
+    return absolute_trajectory_error(X[ok], T[ok], allow_reflection=False), ok
+
+
+def ratio(X, T) -> float:
+    """The map's ATE after its best similarity (no mirror) over the no-information level."""
+    ate, ok = _ate(X, T)
+    return ate["rmse"] / float(np.sqrt(np.mean(np.sum((T[ok] - T[ok].mean(0)) ** 2, 1))))
 
 
 def offset_share(X, T, group) -> float:
     """The share of the map's squared error (after its best similarity) that is the groups'
     mean offsets."""
-    ok = np.isfinite(T).all(1)
-    S = umeyama(X[ok], T[ok], with_scale=True, allow_reflection=False)
-    E = X[ok] @ (S.scale * S.rotation).T + S.translation - T[ok]
-    g = group[ok]
+    ate, ok = _ate(X, T)
+    E, g = ate["aligned"] - T[ok], group[ok]
     mean = np.stack([np.bincount(g, E[:, k]) / np.maximum(np.bincount(g), 1) for k in (0, 1)], 1)
     return float(np.sum(mean[g] ** 2) / np.sum(E**2))
 
