@@ -467,6 +467,13 @@ def test_trajectory_draws_walks_placed_alone_and_not_placed_apart(tmp_path, loop
     texts = legend_texts(fig)
     assert any(t.startswith("placed by the radio model alone (2 walks") for t in texts)
     assert any(t.startswith("not placed (1 walks") for t in texts)
+    # the aligned panel: the same walks' estimates dotted (the unplaced one grey), every truth
+    # dashed, the placed walk's estimate solid
+    al = fig.axes[1]
+    dotted = [ln for ln in al.get_lines() if ln.get_linestyle() == ":"]
+    assert len(dotted) == 3 and sum(ln.get_color() == "0.6" for ln in dotted) == 1
+    assert len([ln for ln in al.get_lines() if ln.get_linestyle() == "--"]) == 4
+    assert len(solid_lines(al)) == 1
     save(fig, tmp_path, "apart.png")
 
 

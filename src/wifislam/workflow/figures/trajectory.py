@@ -34,7 +34,7 @@ _TRUTH_LABEL = "ground truth (dashed, the walk's colour lighter)"
 #: A walk's truth is wider than its estimate, which is drawn over it: both stay visible where
 #: they agree.
 _TRUTH_LW = 2.4
-#: how a walk is drawn apart in the map panel: placed by the radio model alone (dotted, its
+#: how a walk is drawn apart in the map and aligned panels: placed by the radio model alone (dotted, its
 #: colour) or not placed at all (dotted, grey)
 _ALONE, _UNPLACED = "alone", "unplaced"
 
@@ -142,8 +142,8 @@ def plot_trajectory(
     alone : collection of int
         Walks (values of ``segment``) the fit placed by its radio model alone, with no closure
         the map agrees with to any other walk (:mod:`~wifislam.evaluation.diagnosis`): drawn
-        dotted and thin in the map panel, so that they do not read as joined, and named in the
-        legend.
+        dotted and thin in the map panel and in the aligned panel (their truth as every
+        walk's), so that they do not read as joined, and named in the legend.
     unplaced : collection of int
         Walks (values of ``segment``) the fit could not place at all (they share no strong AP
         with the map, :func:`~wifislam.evaluation.diagnosis.radio_groups`): drawn dotted and
@@ -193,7 +193,7 @@ def plot_trajectory(
     errors = None
     if truth is not None:
         both, al_all = _aligned_rows(z, truth, aligned)
-        errors = _draw_aligned_panel(axes[1], truth, al_all, both, seg, key, anchor)
+        errors = _draw_aligned_panel(axes[1], truth, al_all, both, seg, key, anchor, apart)
         handles += _aligned_handles(key, map_label)
     return _finish_trajectory(fig, axes, handles, key, errors, anchor, title, ate, alignment)
 
@@ -268,15 +268,21 @@ def _draw_map_panel(fig, ax, z, t, time_label, keep, seg, key, apart, plan) -> l
     return handles
 
 
-def _draw_truth_stretch(ax, tr: np.ndarray, al: np.ndarray, key, k: int) -> None:
+def _draw_truth_stretch(ax, tr: np.ndarray, al: np.ndarray, key, k: int,
+                        apart: str | None = None) -> None:
     """One stretch of walk ``k``: its truth ``tr`` and its aligned estimate ``al`` ((m, 2)
     metres, the same scans). One walk: truth black, estimate blue; several: the truth dashed
-    and wide in the walk's colour lighter, the estimate over it in the walk's colour."""
+    and wide in the walk's colour lighter, the estimate over it in the walk's colour, or drawn
+    apart as in the map panel (``apart``: :func:`_draw_walk_stretch`)."""
     if key.n == 1:
         _draw_path(ax, tr, _TRUTH_COLOR, None, lw=1.0, ms=4)
         _draw_path(ax, al, "tab:blue", None, lw=1.3)
         return
     _draw_path(ax, tr, key.truth_color(k), None, lw=_TRUTH_LW, ls="--", ends=False, zorder=2)
+    if apart is not None:
+        _draw_path(ax, al, _LINE_GREY if apart == _UNPLACED else key.colors[k], None, lw=0.7,
+                   ls=":", ends=False, zorder=3)
+        return
     _draw_path(ax, al, key.colors[k], None, lw=1.1, ms=4 if key.many else 5)
 
 
@@ -297,9 +303,10 @@ def _aligned_handles(key, map_label: str) -> list:
                          lw=1.3)]  # fmt: skip
 
 
-def _draw_aligned_panel(ax, truth, al_all, both, seg, key, anchor):
+def _draw_aligned_panel(ax, truth, al_all, both, seg, key, anchor, apart):
     """The aligned panel of one frame: each walk's truth and aligned estimate (n, 2) over the
-    rows ``both``, the anchors; returns each walk's rmse (m, (key.n,)), None for one walk."""
+    rows ``both`` (the walks ``apart`` drawn apart), the anchors; returns each walk's rmse (m,
+    (key.n,)), None for one walk."""
     errors = None
     if key.n == 1:
         _draw_truth_stretch(ax, truth[both], al_all[both], key, 0)
@@ -308,7 +315,7 @@ def _draw_aligned_panel(ax, truth, al_all, both, seg, key, anchor):
         for k, w in enumerate(key.ids):
             rows = both & (seg == w)
             paths.append(al_all[rows])
-            _draw_truth_stretch(ax, truth[rows], al_all[rows], key, k)
+            _draw_truth_stretch(ax, truth[rows], al_all[rows], key, k, apart.get(w))
         if key.many:
             key.number_walks(ax, paths)
         errors = _walk_errors(truth, al_all, both, seg, key)
@@ -364,7 +371,7 @@ def _trajectory_by_floor(z, t, time_label, truth, al_all, both, seg, key, floor,
     errors = None
     if truth is not None:
         errors = _floor_aligned_row(grid[1], truth, al_all, both, seg, key, floor, floors,
-                                    anchor)  # fmt: skip
+                                    anchor, apart)  # fmt: skip
         handles += _aligned_handles(key, map_label)
     unknown = int(np.sum(keep & np.isnan(floor)))
     if unknown:
@@ -429,15 +436,16 @@ def _floor_map_row(fig, axes, z, t, time_label, keep, seg, key, floor, floors, a
     return _apart_handles(apart, key)
 
 
-def _floor_aligned_row(axes, truth, al_all, both, seg, key, floor, floors, anchor):
-    """The aligned panels of :func:`_trajectory_by_floor`, one per floor (on ``axes``),
-    sharing their limits; returns each walk's rmse (m, all floors), None for one walk."""
+def _floor_aligned_row(axes, truth, al_all, both, seg, key, floor, floors, anchor, apart):
+    """The aligned panels of :func:`_trajectory_by_floor`, one per floor (on ``axes``; the
+    walks ``apart`` drawn apart), sharing their limits; returns each walk's rmse (m, all
+    floors), None for one walk."""
     errors = _walk_errors(truth, al_all, both, seg, key) if key.n > 1 else None
     for ax, f in zip(axes, floors):
         runs_of = _runs_by_walk(both & (floor == f), seg, key)
-        for k, runs in enumerate(runs_of):
+        for k, (w, runs) in enumerate(zip(key.ids, runs_of)):
             for r in runs:
-                _draw_truth_stretch(ax, truth[r], al_all[r], key, k)
+                _draw_truth_stretch(ax, truth[r], al_all[r], key, k, apart.get(w))
         if key.many:
             key.number_walks(ax, _run_starts(al_all, runs_of))
         _draw_floor_anchors(ax, anchor, floor, f, al_all)
