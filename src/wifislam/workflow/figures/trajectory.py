@@ -34,8 +34,8 @@ _TRUTH_LABEL = "ground truth (dashed, the walk's colour lighter)"
 #: A walk's truth is wider than its estimate, which is drawn over it: both stay visible where
 #: they agree.
 _TRUTH_LW = 2.4
-#: how a walk is drawn apart in the map and aligned panels: placed by the radio model alone (dotted, its
-#: colour) or not placed at all (dotted, grey)
+#: how a walk is drawn apart in the map and aligned panels: placed by the radio model alone
+#: (dotted, its colour) or not placed at all (dotted, grey)
 _ALONE, _UNPLACED = "alone", "unplaced"
 
 # --------------------------------------------------------------------------- wifislam fit
@@ -223,11 +223,17 @@ def _draw_walk_stretch(ax, xy: np.ndarray, color, apart: str | None, many: bool)
     end markers, or (a walk placed by the radio model alone: ``apart`` is ``_ALONE``) a thin
     dotted line, grey where the walk is not placed at all (``_UNPLACED``)."""
     if apart is not None:
-        _draw_path(ax, xy, _LINE_GREY if apart == _UNPLACED else color, None, lw=0.7, ls=":",
-                   ends=False, zorder=1)
+        _draw_apart(ax, xy, color, apart, zorder=1)
         return
     ax.scatter(xy[:, 0], xy[:, 1], color=color, s=7, lw=0, zorder=2)
     _draw_path(ax, xy, color, None, lw=0.9, ms=4 if many else 5)
+
+
+def _draw_apart(ax, xy: np.ndarray, color, apart: str, zorder: int) -> None:
+    """A walk drawn apart (``apart``: ``_ALONE`` or ``_UNPLACED``): a thin dotted line through
+    ``xy`` (m, 2) in ``color``, grey where the walk is not placed; no end markers."""
+    _draw_path(ax, xy, _LINE_GREY if apart == _UNPLACED else color, None, lw=0.7, ls=":",
+               ends=False, zorder=zorder)
 
 
 def _apart_handles(apart: dict, key) -> list:
@@ -273,15 +279,14 @@ def _draw_truth_stretch(ax, tr: np.ndarray, al: np.ndarray, key, k: int,
     """One stretch of walk ``k``: its truth ``tr`` and its aligned estimate ``al`` ((m, 2)
     metres, the same scans). One walk: truth black, estimate blue; several: the truth dashed
     and wide in the walk's colour lighter, the estimate over it in the walk's colour, or drawn
-    apart as in the map panel (``apart``: :func:`_draw_walk_stretch`)."""
+    apart as in the map panel (``apart``: :func:`_draw_apart`)."""
     if key.n == 1:
         _draw_path(ax, tr, _TRUTH_COLOR, None, lw=1.0, ms=4)
         _draw_path(ax, al, "tab:blue", None, lw=1.3)
         return
     _draw_path(ax, tr, key.truth_color(k), None, lw=_TRUTH_LW, ls="--", ends=False, zorder=2)
     if apart is not None:
-        _draw_path(ax, al, _LINE_GREY if apart == _UNPLACED else key.colors[k], None, lw=0.7,
-                   ls=":", ends=False, zorder=3)
+        _draw_apart(ax, al, key.colors[k], apart, zorder=3)
         return
     _draw_path(ax, al, key.colors[k], None, lw=1.1, ms=4 if key.many else 5)
 
