@@ -1,6 +1,7 @@
 """Benchmark scripts' own logic: benchmarks/isolated_walks.py's grouping (the walks that share no
-place with the main group) and benchmarks/group_replacement.py's closure groups (their share of a
-map's error, a group re-placed on the radio model of the other walks)."""
+place with the main group), benchmarks/group_replacement.py's closure groups (their share of a
+map's error, a group re-placed on the radio model of the other walks) and
+benchmarks/path_loss_again.py's solve of the path-loss model from a map."""
 
 import importlib.util
 from pathlib import Path
@@ -60,3 +61,22 @@ def test_a_walk_displaced_is_moved_back_and_a_high_gate_moves_nothing():
     Y, moved, _ = gr.replace_groups(rssi, seg, X, group, folds=3, gate=0.0)
     err = np.linalg.norm(Y[seg == 3].mean(0) - T[seg == 3].mean(0))
     assert moved >= 1 and err < 5.0
+
+
+def test_the_path_loss_model_solved_again_from_a_map():
+    """benchmarks/path_loss_again.py: from a map near the truth, the solve moves the walks
+    rigidly (their shapes kept), lowers the cost below the map's held as it is, and stays near
+    the truth."""
+    from wifislam.data.simulator import simulate
+
+    pa = _module("path_loss_again")
+    tr = simulate(seed=2, laps=1.0, n_traces=4, speed=1.0, concatenate=True)
+    T, seg = np.asarray(tr.positions), np.asarray(tr.segment)
+    rng = np.random.default_rng(0)
+    X = T + rng.normal(0, 2.0, size=(seg.max() + 1, 2))[seg]  # each walk shifted a little
+    Y, cost, held = pa.resolve(np.asarray(tr.rssi, float), seg, X)
+    assert Y.shape == X.shape and np.isfinite(Y).all() and cost < held
+    for w in range(seg.max() + 1):  # rigid: each walk's distances between its scans kept
+        a, b = X[seg == w], Y[seg == w]
+        assert np.allclose(np.linalg.norm(a - a[0], axis=1), np.linalg.norm(b - b[0], axis=1))
+    assert np.sqrt(np.mean(np.sum((Y - T) ** 2, 1))) < 10.0
