@@ -9,15 +9,14 @@ rigidly about its fitted shape; the others where the fit has them) and prints
 
 * ``ATE/nil``: the fit's map, after its best similarity (no mirror), over the no-information
   level; ``held``: the model's cost with every walk held where the fit has them;
-* ``again``: the map after the solve, and ``cost`` its cost (the start's own solve reached F1
-  9,611,170, F2 7,921,920, F4 1,265,262, F5 1,835,761 on the machine of
-  ``docs/decisions.md``).
+* ``again``: the map after the solve, and ``cost`` its cost (to set beside the cost the
+  start's own solve reached, ``benchmarks/README.md``).
 
 The truth is used for scoring only. Run from the repository root::
 
     /work/venv/bin/python benchmarks/path_loss_again.py --runs /tmp/iso_runs
 
-Measured: ``docs/decisions.md``, "The lead: the DGLVM's map through the path-loss model again".
+Measured: ``benchmarks/README.md``, "path_loss_again.py"; ``docs/decisions.md``, "The lead".
 """
 
 from __future__ import annotations
