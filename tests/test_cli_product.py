@@ -397,6 +397,34 @@ def test_walks_that_share_no_ap_are_named(sim_csv, walks_dir, tmp_path, capsys):
     assert "share no access point" not in err
 
 
+def _ilc_walk(floor_name: str, t0: int) -> str:
+    """An ILC 2.0 file on the floor ``floor_name``: 8 scans of 3 APs, two waypoints."""
+    lines = ["#\tstartTime:%d" % t0, f"#\tSiteID:s\tSiteName:mall\tFloorId:f\tFloorName:{floor_name}",
+             f"{t0}\tTYPE_WAYPOINT\t0.0\t0.0", f"{t0 + 16000}\tTYPE_WAYPOINT\t16.0\t4.0"]
+    for k in range(8):
+        t = t0 + 2000 * k
+        for ap, level in (("aa:01", -50 - 3 * k), ("aa:02", -70 + 2 * k), ("aa:03", -60 - k % 3)):
+            lines.append(f"{t}\tTYPE_WIFI\t\t{ap}\t{level}\t2437\t{t - 100}")
+    return "\n".join(lines) + "\n"
+
+
+def test_walks_on_several_floors_are_said(tmp_path, capsys):
+    """Files of two floors fitted together: one 2-D map lays them over each other, said once
+    with each floor's walks; walks of one floor: no such warning."""
+    for name, floor, t0 in (("a.txt", "F1", 1_000_000), ("b.txt", "F1", 2_000_000),
+                            ("c.txt", "F2", 3_000_000)):
+        (tmp_path / name).write_text(_ilc_walk(floor, t0))
+    rc, _, err = run(capsys, "fit", tmp_path / "a.txt", tmp_path / "b.txt", tmp_path / "c.txt",
+                     "--method", "isomap", "--quiet", "--out", tmp_path / "both")
+    assert rc == 0, err
+    assert "the scans are on 2 floors (floor 1: 2 walks, floor 2: 1 walk)" in err
+    assert err.count("lays them over") == 1
+    rc, _, err = run(capsys, "fit", tmp_path / "a.txt", tmp_path / "b.txt", "--method", "isomap",
+                     "--quiet", "--out", tmp_path / "one")
+    assert rc == 0, err
+    assert "floors (" not in err
+
+
 def test_a_collapsed_map_is_said_and_recorded(tmp_path, capsys):
     """One informative scan among identical ones: the map collapses, and fit says so."""
     path = tmp_path / "flat.csv"

@@ -239,6 +239,22 @@ def _warn_unconnected(trace) -> None:
                       "group (building, floor) apart")
 
 
+def _warn_floors(trace) -> None:
+    """Scans on several known floors (the files' floor fields): the map is 2-D, so a fit lays
+    the floors over each other; say so, with the walks of each floor."""
+    import numpy as np
+
+    floors = trace.floors
+    if len(floors) < 2:
+        return
+    seg = np.asarray(trace.segment)
+    walks = [np.unique(seg[trace.floor == f]).size for f in floors]
+    shown = ", ".join(f"floor {f}: {k} walk{'s' * (k != 1)}" for f, k in zip(floors, walks))
+    warnings.warn(f"the scans are on {len(floors)} floors ({shown}): the map is 2-D and lays "
+                  "them over each other; fit each floor apart (a folder or file list each; "
+                  "`wifislam fit-many` for a site)")
+
+
 # ----------------------------------------------------------------------------- the fit
 @dataclasses.dataclass
 class FitJob:
@@ -391,6 +407,7 @@ def _prepare_locked(opts, out: Path) -> FitJob:
     parts, desc, fit_split = fit_selection(traces, label, split)
     trace = join(parts, label)
     _warn_unconnected(trace)
+    _warn_floors(trace)
     from ..models.registry import METHODS, make_model
 
     if METHODS[opts.method].jax:  # the pose graph needs no JAX: its fit does not load it
