@@ -399,7 +399,8 @@ def test_walks_that_share_no_ap_are_named(sim_csv, walks_dir, tmp_path, capsys):
 
 def _ilc_walk(floor_name: str, t0: int) -> str:
     """An ILC 2.0 file on the floor ``floor_name``: 8 scans of 3 APs, two waypoints."""
-    lines = ["#\tstartTime:%d" % t0, f"#\tSiteID:s\tSiteName:mall\tFloorId:f\tFloorName:{floor_name}",
+    lines = [f"#\tstartTime:{t0}",
+             f"#\tSiteID:s\tSiteName:mall\tFloorId:f\tFloorName:{floor_name}",
              f"{t0}\tTYPE_WAYPOINT\t0.0\t0.0", f"{t0 + 16000}\tTYPE_WAYPOINT\t16.0\t4.0"]
     for k in range(8):
         t = t0 + 2000 * k
