@@ -58,6 +58,25 @@ def test_misplaced_walks_are_moved_back():
     np.testing.assert_array_equal(place_by_path_loss(tr.rssi, X0, seg).positions, fit.positions)
 
 
+def test_a_second_solve_starts_from_the_first_ones_aps():
+    """``radio=``: the APs and offsets of an earlier fit start the solve; from that fit's own
+    map it starts at that fit's cost (to the round's set of missed readings, chosen anew) and
+    stays there, where a solve from the APs' centroids starts far above; a fit of other APs is
+    refused by name."""
+    tr = simulate(seed=2, laps=1.0, n_traces=4, speed=1.0, concatenate=True)
+    T, seg = np.asarray(tr.positions), np.asarray(tr.segment)
+    X0 = T + np.array([[0.0, 0.0], [8.0, -6.0], [-7.0, 5.0], [6.0, 9.0]])[seg]
+    first = place_by_path_loss(tr.rssi, X0, seg, max_iter=25)
+    again = place_by_path_loss(tr.rssi, first.positions, seg, radio=first, max_iter=5)
+    cold = place_by_path_loss(tr.rssi, first.positions, seg, max_iter=5)
+    assert abs(again.cost - first.cost) < 1e-3 * first.cost and again.cost < 0.9 * cold.cost
+    assert _ate(again.positions, T) <= _ate(first.positions, T) + 0.01 < 0.1 * _ate(X0, T)
+    fewer = np.asarray(tr.rssi, dtype=float).copy()
+    fewer[:, first.ap_columns[0]] = np.nan  # an AP fewer: other unknowns
+    with pytest.raises(WifiSlamError, match="radio is a fit of other APs"):
+        place_by_path_loss(fewer, first.positions, seg, radio=first)
+
+
 def test_walk_offsets_take_up_a_phone_gain():
     """A walk whose phone reads 8 dB louder than the others' (the readings not levelled) gets
     an offset ~8 dB above theirs, and is placed no worse than without the gain."""
@@ -239,7 +258,7 @@ def test_bad_placement_settings_are_named():
 def test_walks_that_share_no_strong_ap_are_left_out_of_the_radio_model(monkeypatch):
     """The noisy-mall floor with one walk heard only weakly (every reading at most -80 dBm): it
     shares no strong AP with the others (:mod:`wifislam.walks.radio_links`), so the path-loss
-    model places the other five without it, and the phrase says so."""
+    model places the other five without it (both its solves), and the phrase says so."""
     import wifislam.walks.placement as placement
     from wifislam.data.simulator.floor import make_floor
     from wifislam.walks.odometry import Odometry
@@ -257,7 +276,7 @@ def test_walks_that_share_no_strong_ap_are_left_out_of_the_radio_model(monkeypat
     real = placement.place_by_path_loss
 
     def spy(levelled, X, segment, **kw):
-        given.append((np.asarray(segment).copy(), np.asarray(X).copy()))
+        given.append((np.asarray(segment).copy(), kw.get("radio") is not None))
         return real(levelled, X, segment, **kw)
 
     searched, replaced = [], []
@@ -273,21 +292,23 @@ def test_walks_that_share_no_strong_ap_are_left_out_of_the_radio_model(monkeypat
                         lambda X, *a, **k: replaced.append(np.array(X)) or real_replace(X, *a, **k))
     X, angles, how = placement.place_walks_for_fit(rssi, tracks, seg)
     assert "1 walk that shares no strong AP with the others left out of it, then searched" in how
-    (sub, X_in), = given
+    (sub, again_0), (sub_again, again_1) = given  # the model, then the model again
+    assert not again_0 and again_1 and np.array_equal(sub, sub_again)
     assert sub.size == int(np.sum(seg != 2)) and sub.max() == 4  # five walks, renumbered
     assert np.isfinite(X).all() and len(angles) == 6
     # the walk apart, searched as one body on the fitted model, is re-placed from where the
-    # search put it (its start moved by the search's translation)
+    # search put it (its start moved by the search's translation); searched after the first
+    # solve only
     (Y, t), = searched
     assert Y.shape[0] == int(np.sum(seg == 2)) and np.linalg.norm(t) > 0
-    (X_re,) = replaced
+    X_re, _ = replaced
     np.testing.assert_allclose(X_re[seg == 2], Y + t)
 
 
 def test_a_floor_read_weakly_keeps_every_walk_in_the_radio_model(monkeypatch):
     """Every reading at most -80 dBm (a phone that reads low): no walk shares a strong AP with
     another, the groups say nothing (:data:`wifislam.walks.radio_links.MIN_SHARE`), and every
-    walk stays in the path-loss model."""
+    walk stays in the path-loss model (both its solves)."""
     import wifislam.walks.placement as placement
     from wifislam.data.simulator.floor import make_floor
     from wifislam.walks.odometry import Odometry
@@ -302,7 +323,8 @@ def test_a_floor_read_weakly_keeps_every_walk_in_the_radio_model(monkeypatch):
     monkeypatch.setattr(placement, "place_by_path_loss",
                         lambda lv, X, s, **kw: given.append(np.asarray(s)) or real(lv, X, s, **kw))
     _, _, how = placement.place_walks_for_fit(rssi, Odometry.from_trace(tr).positions(), seg)
-    assert len(given) == 1 and given[0].size == seg.size and "left out of it" not in how
+    assert len(given) == 2 and all(s.size == seg.size for s in given)
+    assert "left out of it" not in how
 
 
 def test_a_walk_left_out_is_found_on_the_fitted_model():

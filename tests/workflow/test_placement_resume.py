@@ -42,22 +42,24 @@ def _interrupt_after(monkeypatch, step: str):
     monkeypatch.setattr(placement_file.PlacementFile, "_write", writing)
 
 
-@pytest.mark.parametrize("method,extra", [("graphslam", ["--quiet"]), ("dglvm", FAST)])
+@pytest.mark.parametrize("method,extra,step", [("graphslam", ["--quiet"], "path_loss"),
+                                               ("dglvm", FAST, "path_loss"),
+                                               ("graphslam", ["--quiet"], "path_loss_again")])
 def test_an_interrupted_placement_resumes_to_the_same_map(floor, tmp_path, capsys, monkeypatch,
-                                                          method, extra):
+                                                          method, extra, step):
     whole, cut = tmp_path / "whole", tmp_path / "cut"
     assert main(["fit", str(floor), "--method", method, "--out", str(whole), *extra]) == 0
     assert not (whole / "placement.npz").exists()  # the committed run replaces it
     capsys.readouterr()
 
     with monkeypatch.context() as m:
-        _interrupt_after(m, "path_loss")
+        _interrupt_after(m, step)
         rc = main(["fit", str(floor), "--method", method, "--out", str(cut), *extra])
     err = capsys.readouterr().err
     assert rc == 130
     assert "of the path-loss model's evaluations saved in" in err and "--resume" in err, err
     with np.load(cut / "placement.npz") as z:
-        assert int(z["path_loss/used"]) > 0 and "placed/X" not in z.files
+        assert int(z[f"{step}/used"]) > 0 and "placed/X" not in z.files
     assert not (cut / "model.json").exists()
 
     assert main(["fit", str(floor), "--method", method, "--out", str(cut), "--resume",

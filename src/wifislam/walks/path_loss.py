@@ -84,9 +84,13 @@ ROUND_EVALS = 25
 #: sd of the prior on each walk's rotation about the start, rad: the odometry's heading-offset
 #: prior (tighter ones, 0.15-0.3, were measured and not kept: ``docs/decisions.md``)
 ROTATION_SD = HEADING_OFFSET_SD
-#: function evaluations in all (three rounds of ROUND_EVALS). Chosen on ILC F1, F2, F4 and F5
-#: (``docs/decisions.md``, "The path-loss model's evaluations")
-MAX_EVALUATIONS = 75
+#: function evaluations in all (two rounds of ROUND_EVALS; the placement's first solve). Chosen
+#: on ILC F1, F2, F4 and F5 (``docs/decisions.md``, "The path-loss model solved twice")
+MAX_EVALUATIONS = 50
+#: function evaluations of the second solve (:func:`.placement.place_walks_for_fit`: the model
+#: solved again, from its first solve's APs, once every walk has been re-placed on it). Chosen on
+#: ILC F1, F2, F4 and F5 (``docs/decisions.md``, "The path-loss model solved twice")
+AGAIN_EVALUATIONS = 25
 #: at most this many missed readings per round (a fixed random subset beyond, weighted up so
 #: that their cost is the same in expectation): memory ~60 bytes each in the Jacobian. Chosen on
 #: ILC F1, F2 and F5 (``docs/decisions.md``, "The path-loss model's missed readings")
@@ -277,7 +281,8 @@ def place_by_path_loss(rssi, X0, segment, *, exponent: float = EXPONENT,
                        rotation_sd: float = ROTATION_SD, start_sd: float = 50.0,
                        offset_sd: float = OFFSET_SD,
                        anchor: int | None = None, min_scans: int = 3,
-                       max_iter: int = MAX_EVALUATIONS, steps=None) -> PathLossPlacement:
+                       max_iter: int = MAX_EVALUATIONS, steps=None, radio=None,
+                       step: str = "path_loss") -> PathLossPlacement:
     """Move each walk of ``X0`` rigidly so that one path-loss model explains all the readings.
 
     Parameters
@@ -303,8 +308,14 @@ def place_by_path_loss(rssi, X0, segment, *, exponent: float = EXPONENT,
     max_iter : int
         Function evaluations of the solver in all (:data:`MAX_EVALUATIONS`).
     steps : :class:`~.steps.Steps`, optional
-        Where the solver's state is recorded after each round (step ``"path_loss"``), and
-        resumed from when it holds one: the same result as an uninterrupted solve.
+        Where the solver's state is recorded after each round (step ``step``), and resumed
+        from when it holds one: the same result as an uninterrupted solve.
+    radio : PathLossPlacement, optional
+        An earlier fit of the same readings (the same ``ap_columns``) whose APs (positions,
+        powers, exponents) and walks' reading offsets start the solve, instead of each AP at
+        the centroid of its loudest scans; the walks start at ``X0`` as always.
+    step : str
+        The name of the solve's record in ``steps``.
 
     Returns
     -------
@@ -334,13 +345,18 @@ def place_by_path_loss(rssi, X0, segment, *, exponent: float = EXPONENT,
     prob = _Problem(R, X0, seg, ref, float(exponent), float(height), float(miss_weight),
                     float(miss_margin_db), float(rotation_sd), float(start_sd), none,
                     float(offset_sd))
-    z = _start(prob, R, X0, float(exponent))
+    if radio is not None and not (np.array_equal(radio.ap_columns, use)
+                                  and radio.walk_offset.shape == (W,)):
+        raise WifiSlamError("place_by_path_loss: radio is a fit of other APs or walks "
+                            f"({radio.ap_columns.size} APs, {radio.walk_offset.size} walks; "
+                            f"these readings: {use.size}, {W})")
+    z = _start(prob, R, X0, float(exponent), radio)
     # the missed readings that matter are those the model predicts loud: solve in rounds of
     # ROUND_EVALS evaluations, each on the misses predicted above tau - ACTIVE_BELOW_DB at its
     # start (below that a miss's hinge is < 0.02 dB with a gradient < 0.007; ILC F4: 57 % of the
     # misses are active, ATE 0.37 of nil as with all of them, in 2/3 of the time)
     used, cost, finished = 0, float("nan"), False
-    saved = steps.get("path_loss") if steps is not None else None
+    saved = steps.get(step) if steps is not None else None
     if saved is not None and saved["z"].shape == z.shape:
         z, used, cost, finished = (saved["z"].copy(), int(saved["used"]), float(saved["cost"]),
                                    bool(saved["finished"]))
@@ -357,7 +373,7 @@ def place_by_path_loss(rssi, X0, segment, *, exponent: float = EXPONENT,
         z, cost = res.x, float(res.cost)
         finished = bool(res.status > 0 and step < 1e-3)  # converged on this set, walks at rest
         if steps is not None:
-            steps.record("path_loss", z=z, used=used, cost=cost, finished=finished)
+            steps.record(step, z=z, used=used, cost=cost, finished=finished)
     theta, c, a, P, n, b = prob.split(z)
     if not np.isfinite(z).all():
         raise WifiSlamError("place_by_path_loss: the solver returned non-finite values")
@@ -375,11 +391,15 @@ def _used_aps(R, seg, W: int, min_scans: int) -> np.ndarray:
     return np.flatnonzero((heard.sum(0) >= min_scans) & (walks_heard.sum(0) >= 2))
 
 
-def _start(prob: _Problem, R, X0, exponent: float) -> np.ndarray:
+def _start(prob: _Problem, R, X0, exponent: float, radio=None) -> np.ndarray:
     """The unknowns at the start: every walk where ``X0`` has it, each AP at the power-weighted
     centroid of the scans that hear it, with the power that explains its loudest reading a few
-    metres away, the exponents at ``exponent``, the offsets at 0."""
+    metres away, the exponents at ``exponent``, the offsets at 0; or the APs and offsets of
+    ``radio`` (a :class:`PathLossPlacement` of the same APs and walks)."""
     W = prob.W
+    if radio is not None:
+        return np.concatenate([np.zeros(W), prob.c0.ravel(), radio.ap_positions.ravel(),
+                               radio.ap_power, radio.ap_exponent, radio.walk_offset])
     w8 = np.where(np.isfinite(R), 10.0 ** ((R - np.nanmax(R, 0)) / 10.0), 0.0)
     a0 = (w8.T @ X0) / w8.sum(0)[:, None]
     p0 = np.nanmax(R, 0) + _K_PER_N * exponent * math.log(9.0 + prob.h2)

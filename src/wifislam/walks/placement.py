@@ -29,6 +29,11 @@ rotated and translated into one frame. Two steps and a refinement
    strongest similarity matches (two sweeps). The radio model places walks to a few metres; the
    vote then snaps a walk onto the walks it shares places with, where it has such matches. Not
    done without the path-loss model (a vote that joined every walk is kept as it is).
+4. **Both again, once**: the path-loss model solved a second time from the re-placed map, its
+   APs and walk offsets starting where the first solve left them
+   (:data:`.path_loss.AGAIN_EVALUATIONS` evaluations), then every walk re-placed on it. The
+   vote's jumps and the solver's small steps alternate: each moves walks where the other
+   cannot.
 
 The measurements behind these choices: ``docs/decisions.md``, "The start of phone fits".
 """
@@ -40,7 +45,7 @@ import numpy as np
 from ..errors import WifiSlamError
 from .closures import ACCEPT_SDS, CLOSURE_SD, walk_components, wifi_closures
 from .pairs import pair_poses, spanning_tree_start
-from .path_loss import place_by_path_loss, search_on_model
+from .path_loss import AGAIN_EVALUATIONS, place_by_path_loss, search_on_model
 from .radio_links import main_radio_group, radio_groups
 from .similarity import levelled_dbm, weighted_candidates
 from .vote import place_walks_with_rotations, replace_walks
@@ -110,33 +115,42 @@ def place_walks_for_fit(rssi, tracks, segment, placement: str = "path_loss", anc
             steps.record("start", X=X, how=how)
     fit, X, apart = _path_loss_of_linked(rssi, X, seg, anchor, steps)
     X, angles = replace_walks(X, tracks, seg, candidates, anchor=anchor)
+    again, X, _ = _path_loss_of_linked(rssi, X, seg, anchor, steps, radio=fit)
+    X, angles = replace_walks(X, tracks, seg, candidates, anchor=anchor)
     left = (f"; {apart} walk{'s' if apart != 1 else ''} that share{'s' if apart == 1 else ''} "
             "no strong AP with the others left out of it, then searched on it" if apart else "")
     return (X, angles, f"{how}, then a path-loss model ({fit.ap_columns.size} APs, "
             f"{fit.n_evaluations} evaluations{left}), then every walk re-placed by WiFi "
-            "similarity")
+            f"similarity, then both again ({again.n_evaluations} evaluations from the model's "
+            "APs)")
 
 
-def _path_loss_of_linked(rssi, X, seg, anchor, steps):
+def _path_loss_of_linked(rssi, X, seg, anchor, steps, radio=None):
     """The path-loss model of the walks in the floor's main radio group
     (:func:`.radio_links.main_radio_group`): the other walks hear the group's APs weakly or not
     at all, so they cannot shape it; each group of them (:func:`.radio_links.radio_groups`) is
     then moved, as one body with its shape in ``X``, to where the fitted model explains its
     readings best (:func:`.path_loss.search_on_model`). ``anchor`` is held in the model (when
-    in the main group). ``(fit, X (n, 2), number of walks left out)``."""
+    in the main group). ``radio``: the first solve's fit, from whose APs the model is solved
+    again (:data:`.path_loss.AGAIN_EVALUATIONS` evaluations; step ``"path_loss_again"``); the
+    walks apart then stay where ``X`` has them (searched after the first solve, then
+    re-placed). ``(fit, X (n, 2), number of walks left out)``."""
+    settings = ({} if radio is None else
+                dict(radio=radio, max_iter=AGAIN_EVALUATIONS, step="path_loss_again"))
     W = int(seg.max()) + 1
     group = radio_groups(rssi, seg)
     linked = main_radio_group(rssi, seg, group=group)[seg]
     levelled = levelled_dbm(rssi, seg)[0]
     if linked.all():
-        fit = place_by_path_loss(levelled, X, seg, anchor=anchor, steps=steps)
+        fit = place_by_path_loss(levelled, X, seg, anchor=anchor, steps=steps, **settings)
         return fit, fit.positions, 0
     walks, sub = np.unique(seg[linked], return_inverse=True)
     held = None if anchor is None or anchor not in walks else int(np.searchsorted(walks, anchor))
-    fit = place_by_path_loss(levelled[linked], X[linked], sub, anchor=held, steps=steps)
+    fit = place_by_path_loss(levelled[linked], X[linked], sub, anchor=held, steps=steps,
+                             **settings)
     X = np.array(X, dtype=float, copy=True)
     X[linked] = fit.positions
-    if fit.ap_columns.size:  # each group of the walks apart, as one body, on the fitted model
+    if fit.ap_columns.size and radio is None:  # each group apart, as one body, on the model
         for g in np.unique(group[seg[~linked]]):
             rows = np.flatnonzero(~linked & (group[seg] == g))
             X[rows] += search_on_model(fit, levelled[rows], X[rows])

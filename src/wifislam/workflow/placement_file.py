@@ -54,8 +54,9 @@ class PlacementFile:
         """What was saved, for the user: "the walk-pair start and 50 of the path-loss model's
         evaluations"; "" when nothing was."""
         parts = [_STEP_WORDS[name] for name in ("placed", "start") if name in self.done][:1]
-        if "path_loss" in self.done and "placed" not in self.done:
-            used = int(self.done["path_loss"]["used"])
+        if "path_loss" in self.done and "placed" not in self.done:  # its solves, both
+            used = sum(int(self.done[step]["used"]) for step in ("path_loss", "path_loss_again")
+                       if step in self.done)
             parts.append(f"{used} of the path-loss model's evaluations")
         return " and ".join(parts)
 
