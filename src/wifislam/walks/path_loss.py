@@ -369,9 +369,9 @@ def place_by_path_loss(rssi, X0, segment, *, exponent: float = EXPONENT,
                             f_scale=float(noise_db), x_scale="jac", tr_solver="lsmr",
                             max_nfev=min(ROUND_EVALS, int(max_iter) - used))
         used += int(res.nfev)
-        step = float(np.max(np.abs(res.x[:3 * W] - z[:3 * W]))) if W else 0.0
+        moved = float(np.max(np.abs(res.x[:3 * W] - z[:3 * W]))) if W else 0.0
         z, cost = res.x, float(res.cost)
-        finished = bool(res.status > 0 and step < 1e-3)  # converged on this set, walks at rest
+        finished = bool(res.status > 0 and moved < 1e-3)  # converged on this set, walks at rest
         if steps is not None:
             steps.record(step, z=z, used=used, cost=cost, finished=finished)
     theta, c, a, P, n, b = prob.split(z)
