@@ -10,7 +10,9 @@ ATE after the best rigid transform, the similarity's scale (1: the map is in met
 number of walk groups the vote's closures form (1: the vote stands, nothing moves), the
 path-loss model's median exponent and the seconds taken; and the map after every walk is
 re-placed by the vote against all the others (:func:`wifislam.walks.vote.replace_walks`, the last
-step of ``place_walks_for_fit``). No label is used by any placement.
+step of ``place_walks_for_fit``), after the model's second solve and a second re-placement as
+``place_walks_for_fit`` does them (``--again 0``: one solve; the tables below were measured so,
+with 75 evaluations). No label is used by any placement.
 
 Measured on this repository's 2-core CPU (under load; the seconds are the path-loss model and
 the re-placement together). ``--start tree`` (the default; ratios of nil), with each walk's
@@ -77,7 +79,7 @@ from wifislam.evaluation.diagnosis import radio_groups  # noqa: E402
 from wifislam.evaluation.metrics import absolute_trajectory_error, umeyama  # noqa: E402
 from wifislam.walks.odometry import Odometry  # noqa: E402
 from wifislam.walks.pairs import pair_poses, spanning_tree_start  # noqa: E402
-from wifislam.walks.path_loss import place_by_path_loss  # noqa: E402
+from wifislam.walks.path_loss import AGAIN_EVALUATIONS, place_by_path_loss  # noqa: E402
 from wifislam.walks.placement import walk_groups  # noqa: E402
 from wifislam.walks.similarity import levelled_dbm, weighted_candidates  # noqa: E402
 from wifislam.walks.vote import place_walks, replace_walks  # noqa: E402
@@ -98,9 +100,13 @@ def _place(rssi, tracks, seg, args):
         more["offset_sd"] = float(args.offset_sd)
     if args.rotation_sd is not None:
         more["rotation_sd"] = float(args.rotation_sd)
-    fit = place_by_path_loss(levelled_dbm(rssi, seg)[0], X0 if args.start == "vote" else Xt,
-                             seg, **more)
-    X, _ = replace_walks(fit.positions, tracks, seg, weighted_candidates(rssi, seg))
+    levelled, candidates = levelled_dbm(rssi, seg)[0], weighted_candidates(rssi, seg)
+    fit = place_by_path_loss(levelled, X0 if args.start == "vote" else Xt, seg, **more)
+    X, _ = replace_walks(fit.positions, tracks, seg, candidates)
+    if args.again:  # both again, as place_walks_for_fit does: the model from its first APs
+        more["max_iter"] = int(args.again)
+        again = place_by_path_loss(levelled, X, seg, radio=fit, **more)
+        X, _ = replace_walks(again.positions, tracks, seg, candidates)
     return X0, Xt, groups, fit, X, time.perf_counter() - t0
 
 
@@ -162,6 +168,10 @@ def main(argv=None) -> int:
     ap.add_argument("--evaluations", type=int, default=None,
                     help="the path-loss model's function evaluations in all (default "
                          "path_loss.MAX_EVALUATIONS)")
+    ap.add_argument("--again", type=int, default=AGAIN_EVALUATIONS,
+                    help="evaluations of the model's second solve after the re-placement, "
+                         "then a second re-placement (default path_loss.AGAIN_EVALUATIONS, as "
+                         "place_walks_for_fit; 0: one solve, the start before 2026-12-25)")
     ap.add_argument("--start", choices=["vote", "tree"], default="tree",
                     help="the path-loss model's start: the one-at-a-time vote, or the walk "
                          "pairs' spanning tree (the default of place_walks_for_fit where it "
