@@ -2,7 +2,7 @@
 
 Every model of many phone walks (the DGLVM's odometry prior, :mod:`wifislam.models.odometry`;
 the pose graph, :mod:`wifislam.models.graphslam`) starts from each walk's dead-reckoned track
-rotated and translated into one frame. Two steps and a refinement
+rotated and translated into one frame, in four steps
 (:func:`place_walks_for_fit`):
 
 1. **The WiFi-similarity vote.** Every pair of walks gets its relative pose by a kernel vote
