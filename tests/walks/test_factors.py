@@ -106,3 +106,28 @@ def test_walkable_jacobian_matches_finite_differences():
     J = _dense(lin, X.size)
     assert np.abs(J - _numeric(f, X, X.shape)).max() <= 1e-5 * np.abs(J).max()
     assert Walkable(np.array([0]), plan).linearize(X).r == pytest.approx([0.0])
+
+
+def test_walk_graph_holds_each_walk_near_its_start_unless_anchors_place_it():
+    """Each walk's first scan has the prior N(start, PLACED_SD^2) (the placement is a
+    measurement); with anchors the broad START_SD (they place the walks). Its residual at a
+    walk moved by PLACED_SD is 1."""
+    from wifislam.data.simulator import simulate
+    from wifislam.walks import graph as walk_graph
+    from wifislam.walks.odometry import START_SD, Odometry
+
+    tr = simulate(seed=2, laps=0.3, n_traces=3, concatenate=True, imu=True, speed=1.0)
+    odo = Odometry.from_trace(tr)
+    start = walk_graph.start_from_positions(odo, np.asarray(tr.positions), 0)
+    none = np.zeros((0, 2), np.int64)
+    for graph_odo, sd in ((odo, walk_graph.PLACED_SD),
+                          (odo.with_anchors(np.array([0]), np.asarray(tr.positions)[:1]),
+                           START_SD)):
+        g = walk_graph.WalkGraph(graph_odo, none, 0, start, 2.0, True, True)
+        moved = start.copy()
+        moved[1, 1] += walk_graph.PLACED_SD
+        tx = g.parameter_factors()[1]  # the translations' x, about the start
+        assert tx.sd == sd
+        r = tx.linearize(g.pack(moved)).r
+        np.testing.assert_allclose(r, np.eye(3)[1] * walk_graph.PLACED_SD / sd, atol=1e-12)
+    assert walk_graph.PLACED_SD < START_SD

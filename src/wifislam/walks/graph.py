@@ -16,7 +16,9 @@ its noise model:
   (a robust :class:`.factors.Between`: the 2-vector whose square is ``rho(q)``);
 * **anchor** ``(i, a)``: ``(x_i - a) / ANCHOR_SD``, a plain square (anchors are few and chosen by
   the user: there is no redundancy a robust loss could use);
-* **priors**: ``(theta_w - theta_ref) / HEADING_OFFSET_SD``, ``(t_w - t_w^0) / START_SD``,
+* **priors**: ``(theta_w - theta_ref) / HEADING_OFFSET_SD``, ``(t_w - t_w^0) / PLACED_SD``
+  (``t_w^0`` where the start put the walk: the placement is a measurement too; with anchors
+  ``START_SD``, broad: they place the walks),
   ``r_w / STEP_SCALE_SD``, ``omega_w / HEADING_DRIFT_SD``;
 * **gauge**: the reference walk's rotation and translation about their start, sd
   :data:`~.pose_graph.GAUGE_SD` (dropped where one anchor fixes the translation, two the rotation).
@@ -42,9 +44,16 @@ from .pose_graph import GAUGE_SD, relax_walks
 
 __all__ = ["WalkGraph", "WalkGraphSolution", "solve_walk_graph", "refine_placement",
            "reference_walk", "start_table", "start_from_positions", "onto_plan", "solve_on_plan",
-           "track_points", "ODOMETRY_NOISE",
+           "track_points", "ODOMETRY_NOISE", "PLACED_SD",
            "FTOL", "PLAN_MAX_ROTATION_DEG"]
 
+#: prior sd (metres) of a walk's first scan about where the start put it (``t_w^0``): the start
+#: (the WiFi vote, the path-loss model) places each walk to about this, and the closures alone,
+#: many of them false between walks the start keeps apart, should not move it much further
+#: (chosen on ILC F1, F2, F4, F5 among 5, 10, 20 and 100 m: docs/decisions.md, "Pose graph").
+#: With anchors the broad ``START_SD`` instead: the start is moved onto them by one transform,
+#: and they place each walk (with 10 m, two anchors on a simulated floor gave 1.98 m against 1.39)
+PLACED_SD = 10.0
 #: the default ``odometry_noise``: the flexible walks' odometry edges have the PDR's own
 #: displacement variances (:func:`wifislam.walks.pdr.displacements_at`, chosen on ILC F4), unscaled
 ODOMETRY_NOISE = 1.0
@@ -167,7 +176,8 @@ class WalkGraph:
         k = int(self.free.sum())
         cols = {p: c for c, p in enumerate(np.flatnonzero(self.free))}  # parameter -> column
         walks, a = np.arange(self.W), self.anchor
-        sds = (HEADING_OFFSET_SD, START_SD, START_SD, STEP_SCALE_SD, HEADING_DRIFT_SD)
+        placed = START_SD if self.anchor_index.size else PLACED_SD
+        sds = (HEADING_OFFSET_SD, placed, placed, STEP_SCALE_SD, HEADING_DRIFT_SD)
         factors = []
         for p, c in cols.items():
             mean = self.start[:, p] if p in (1, 2) else 0.0
@@ -303,7 +313,7 @@ def refine_placement(odo: Odometry, X, angles: dict):
     :func:`solve_walk_graph` with its defaults: rigid walks with a step factor and a heading drift, then every scan its
     own pose), started at a placed map ``X`` (n, 2) with its rotations ``angles``: ``(X, angles,
     phrase)``. The DGLVM's default placement (``odometry_placement="pose_graph"``,
-    :func:`.placement.place_walks_for_fit`'s ``refine_joined``). Anchors are left out here (the
+    :func:`.placement.place_walks_for_fit`'s ``refine``). Anchors are left out here (the
     caller moves the start onto them afterwards, as it does the vote's)."""
     free = dataclasses.replace(odo, anchor_index=None, anchor_xy=None)
     sol = solve_walk_graph(free, odo.closures, reference_walk(odo.segment),
