@@ -139,10 +139,11 @@ def test_placement_keeps_a_vote_that_joined_every_walk():
         place_walks_for_fit(tr.rssi, T, seg, "nearest")
 
 
-def test_a_joined_vote_is_refined_by_the_pose_graph():
-    """The DGLVM's default placement ("pose_graph"): where the vote joined every walk, the pose
-    graph of the WiFi closures refines its map (closer to the truth here, each walk's heading
-    from the graph); where it did not, the refinement is not asked for."""
+def test_the_placement_is_refined_by_the_pose_graph():
+    """The DGLVM's default placement ("pose_graph"): the pose graph of the WiFi closures refines
+    the map the placement ends with, the vote's where it joined every walk (closer to the truth
+    here, each walk's heading from the graph), else the path-loss model's; the vote alone
+    ("place_walks") is not refined."""
     from wifislam.walks.graph import refine_placement
     from wifislam.walks.closures import wifi_closures
     from wifislam.walks.odometry import Odometry
@@ -162,7 +163,7 @@ def test_a_joined_vote_is_refined_by_the_pose_graph():
         return refine_placement(odo, X, angles)
 
     X, angles, how = place_walks_for_fit(tr.rssi, tracks, seg, closures=pairs,
-                                         refine_joined=refine)
+                                         refine=refine)
     assert calls == [1] and "joined every walk), then the pose graph of its" in how
     assert set(angles) == set(a_vote) and np.isfinite(X).all()
     assert _ate(X, T) < _ate(X_vote, T)
@@ -170,11 +171,15 @@ def test_a_joined_vote_is_refined_by_the_pose_graph():
     anchored = odo.with_anchors(np.array([0, 40]), T[[0, 40]])
     np.testing.assert_array_equal(refine_placement(anchored, X_vote, a_vote)[0],
                                   refine_placement(odo, X_vote, a_vote)[0])
-    # the vote alone ("place_walks") and an unjoined vote never refine
-    place_walks_for_fit(tr.rssi, tracks, seg, "place_walks", refine_joined=refine)
-    far = tracks + 300.0 * seg[:, None]
-    place_walks_for_fit(tr.rssi, far, seg, closures=np.zeros((0, 2), int), refine_joined=refine)
+    # the vote alone ("place_walks") is not refined; a vote that did not join every walk is,
+    # after the path-loss model
+    place_walks_for_fit(tr.rssi, tracks, seg, "place_walks", refine=refine)
     assert calls == [1]
+    far = tracks + 300.0 * seg[:, None]
+    _, _, how = place_walks_for_fit(tr.rssi, far, seg, closures=np.zeros((0, 2), int),
+                                    refine=refine)
+    assert calls == [1, 1]
+    assert how.index("both again") < how.index("then the pose graph of its")
 
 
 def test_the_odometry_fit_starts_from_the_pose_graph_by_default():

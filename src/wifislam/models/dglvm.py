@@ -103,8 +103,8 @@ class DGLVM(GPLatentModel):
         the ILC floors and the simulated phone floors (``docs/decisions.md``)
     odometry_placement : how the walks are placed before the fit
         (:func:`wifislam.walks.placement.place_walks_for_fit`): "pose_graph" (default: the
-        WiFi-similarity vote, then the pose graph of the closures where the vote joined every
-        walk, else a path-loss model), "path_loss" (without the pose graph) or "place_walks"
+        WiFi-similarity vote, a path-loss model where the vote did not join every walk, then
+        the pose graph of the closures), "path_loss" (without the pose graph) or "place_walks"
         (the vote alone)
     solver : "lbfgs" (collapsed bound, full batch), "svi" (minibatches, explicit q(U), memory
         independent of n: :mod:`.fit.svi`) or "auto": "svi" from

@@ -85,7 +85,7 @@ def starting_walks(rssi, odo: Odometry, placement: str, init, *, resume=None,
     * an ``init`` array (n, 2): as it is, offsets 0, no summary;
     * else the PDR tracks placed by :func:`wifislam.walks.prepare.prepare_walks` from the
       readings ``rssi`` (n, p) with ``placement`` ("pose_graph": "path_loss" refined by the pose
-      graph of the closures where the vote joined every walk), offsets the rotations found.
+      graph of the closures), offsets the rotations found.
     """
     if (resume is not None and int(n_restarts) <= 1
             and {"mu", "odo_heading"} <= set(resume.params)):
@@ -102,7 +102,7 @@ def starting_walks(rssi, odo: Odometry, placement: str, init, *, resume=None,
     setup = prepare_walks(
         rssi, odo, "path_loss" if placement == "pose_graph" else placement,
         closures=odo.closures,
-        refine_joined=(lambda X, a: refine_placement(odo, X, a)) if graph else None)
+        refine=(lambda X, a: refine_placement(odo, X, a)) if graph else None)
     return setup.start, setup.heading, setup.summary
 
 

@@ -36,7 +36,7 @@ __all__ = ["ODOMETRY_PLACEMENTS", "EXACT_LOGDET_MAX_N", "MISSING_MAX_APS", "INIT
            "latent_data", "diversity_blocks"]
 
 #: ``odometry_placement`` values: "pose_graph" (the default) is "path_loss" with the pose graph
-#: refining the vote's map where the vote joined every walk (:func:`wifislam.walks.graph.refine_placement`)
+#: of the closures refining the map it ends with (:func:`wifislam.walks.graph.refine_placement`)
 ODOMETRY_PLACEMENTS = ("pose_graph",) + PLACEMENTS
 
 #: above this many scans the diversity term uses the minibatch (block) estimate of log det R

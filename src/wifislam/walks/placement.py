@@ -20,10 +20,7 @@ rotated and translated into one frame, in four steps
    the vote put at most ``ACCEPT_SDS x CLOSURE_SD`` = 4 m apart (:func:`walk_groups`). Walks
    that share no strong AP with the floor's main radio group (:mod:`.radio_links`) are left
    out of the model (they cannot shape the group's APs), then each group of them is searched
-   as one body on the fitted model (:func:`.path_loss.search_on_model`). A caller
-   may refine a vote that joined every walk (``refine_joined``): the DGLVM's default placement
-   ("pose_graph") solves the pose graph of the WiFi closures from it there
-   (:func:`.graph.refine_placement`).
+   as one body on the fitted model (:func:`.path_loss.search_on_model`).
 3. **Every walk re-placed** after the path-loss model (:func:`.vote.replace_walks`): each walk
    in turn voted onto all the other walks where the radio model put them, by its scans'
    strongest similarity matches (two sweeps). The radio model places walks to a few metres; the
@@ -34,6 +31,11 @@ rotated and translated into one frame, in four steps
    (:data:`.path_loss.AGAIN_EVALUATIONS` evaluations), then every walk re-placed on it. The
    vote's jumps and the solver's small steps alternate: each moves walks where the other
    cannot.
+
+A caller may refine the map the steps end with (``refine``: after a vote that joined every
+walk, or after step 4): the DGLVM's default placement ("pose_graph") solves the pose graph of
+the WiFi closures from it (:func:`.graph.refine_placement`, each walk held to about
+:data:`.graph.PLACED_SD` of where the start put it).
 
 The measurements behind these choices: ``docs/decisions.md``, "The start of phone fits".
 """
@@ -75,7 +77,7 @@ def walk_groups(rssi, X, segment, accept_m: float = ACCEPT_SDS * CLOSURE_SD,
 
 
 def place_walks_for_fit(rssi, tracks, segment, placement: str = "path_loss", anchor=None,
-                        closures=None, refine_joined=None, steps=None):
+                        closures=None, refine=None, steps=None):
     """The starting map of a phone fit, each walk's rotation and what was done:
     ``(X (n, 2), {walk: angle}, how)``, ``how`` a phrase for the user ("by WiFi similarity and a
     path-loss model", ...).
@@ -85,9 +87,9 @@ def place_walks_for_fit(rssi, tracks, segment, placement: str = "path_loss", anc
     it is (default: the one with the most scans). ``placement``: "path_loss" (default) or
     "place_walks" (module docstring). ``closures``: the pairs of
     :func:`.closures.wifi_closures` (defaults) of ``rssi``, when the caller has them already.
-    ``refine_joined``: where the vote joined every walk (and ``placement`` is "path_loss"),
-    ``refine_joined(X, angles) -> (X, angles, phrase)`` refines its map (the DGLVM's
-    "pose_graph" placement: the pose graph of the closures, :func:`.graph.solve_walk_graph`).
+    ``refine``: with ``placement`` "path_loss", ``refine(X, angles) -> (X, angles, phrase)``
+    refines the map the steps end with (the DGLVM's "pose_graph" placement: the pose graph of
+    the closures, :func:`.graph.refine_placement`).
     ``steps``: a :class:`~.steps.Steps` that records the start before the path-loss model
     (``"start"``) and the model's rounds, and resumes from them.
     """
@@ -107,9 +109,9 @@ def place_walks_for_fit(rssi, tracks, segment, placement: str = "path_loss", anc
     if saved is not None:  # an interrupted placement got as far as the path-loss model
         X, how = saved["X"], str(saved["how"])
     else:
-        joined = _joined_by_vote(rssi, tracks, seg, anchor, closures, candidates, refine_joined)
+        joined = _joined_by_vote(rssi, tracks, seg, anchor, closures, candidates)
         if joined[3]:
-            return joined[:3]
+            return _refined(joined[:3], refine)
         X, _, how, _ = joined
         if steps is not None:
             steps.record("start", X=X, how=how)
@@ -119,10 +121,18 @@ def place_walks_for_fit(rssi, tracks, segment, placement: str = "path_loss", anc
     X, angles = replace_walks(X, tracks, seg, candidates, anchor=anchor)
     left = (f"; {apart} walk{'s' if apart != 1 else ''} that share{'s' if apart == 1 else ''} "
             "no strong AP with the others left out of it, then searched on it" if apart else "")
-    return (X, angles, f"{how}, then a path-loss model ({fit.ap_columns.size} APs, "
-            f"{fit.n_evaluations} evaluations{left}), then every walk re-placed by WiFi "
-            f"similarity, then both again ({again.n_evaluations} evaluations from the model's "
-            "APs)")
+    return _refined((X, angles, f"{how}, then a path-loss model ({fit.ap_columns.size} APs, "
+                     f"{fit.n_evaluations} evaluations{left}), then every walk re-placed by "
+                     f"WiFi similarity, then both again ({again.n_evaluations} evaluations from "
+                     "the model's APs)"), refine)
+
+
+def _refined(placed, refine):
+    """``placed`` = ``(X, angles, how)`` refined by ``refine`` (when given)."""
+    if refine is None:
+        return placed
+    X, angles, more = refine(*placed[:2])
+    return X, angles, f"{placed[2]}, then {more}"
 
 
 def _path_loss_of_linked(rssi, X, seg, anchor, steps, radio=None):
@@ -157,10 +167,10 @@ def _path_loss_of_linked(rssi, X, seg, anchor, steps, radio=None):
     return fit, X, W - walks.size
 
 
-def _joined_by_vote(rssi, tracks, seg, anchor, closures, candidates, refine_joined):
+def _joined_by_vote(rssi, tracks, seg, anchor, closures, candidates):
     """The walk-pairs' tree start, or the one-at-a-time vote where the tree joins every walk:
-    ``(X, angles, how, final)``, ``final`` True where the vote joined every walk (then refined
-    by ``refine_joined``, if given): the placement ends there."""
+    ``(X, angles, how, final)``, ``final`` True where the vote joined every walk: the placement
+    ends there."""
     if closures is None:  # once, for both joined-every-walk tests below
         closures, _ = wifi_closures(rssi, seg)
     poses = pair_poses(rssi, tracks, seg, candidates=candidates)
@@ -171,9 +181,5 @@ def _joined_by_vote(rssi, tracks, seg, anchor, closures, candidates, refine_join
                                                candidates=candidates)
         how = "by WiFi similarity"
         if walk_groups(rssi, X, seg, pairs=closures).max() == 0:  # the vote joined every walk
-            how = "by WiFi similarity (its closures joined every walk)"
-            if refine_joined is not None:
-                X, angles, more = refine_joined(X, angles)
-                how = f"{how}, then {more}"
-            return X, angles, how, True
+            return X, angles, "by WiFi similarity (its closures joined every walk)", True
     return X, angles, how, False

@@ -47,13 +47,13 @@ class WalkSetup:
 
 
 def prepare_walks(rssi, odo: Odometry, placement: str = "path_loss", *, anchor=None,
-                  closures=None, refine_joined=None) -> WalkSetup:
+                  closures=None, refine=None) -> WalkSetup:
     """The starting map of the walks of ``odo``.
 
     rssi : (n, p) dBm of the scans (NaN = not heard); odo : their odometry (``odo.segment``
     gives the walks, ``odo.positions()`` each walk's PDR track; its anchors, if any, fix the
     frame). ``placement``, ``anchor`` (the walk that stays put), ``closures`` (the WiFi
-    closures, when already computed) and ``refine_joined`` are
+    closures, when already computed) and ``refine`` are
     :func:`.placement.place_walks_for_fit`'s. Its steps are kept where the caller keeps them
     (:func:`.steps.keeping_steps`), and an interrupted placement resumes from them.
     """
@@ -61,7 +61,7 @@ def prepare_walks(rssi, odo: Odometry, placement: str = "path_loss", *, anchor=N
     tracks = odo.positions()
     steps = open_steps(placement_key(
         rssi, tracks, odo.segment, np.zeros((0, 2)) if closures is None else closures,
-        placement=placement, anchor=anchor, refine=refine_joined is not None))
+        placement=placement, anchor=anchor, refine=refine is not None))
     placed = steps.get("placed")
     if placed is not None:
         X, how = placed["X"], str(placed["how"])
@@ -69,7 +69,7 @@ def prepare_walks(rssi, odo: Odometry, placement: str = "path_loss", *, anchor=N
     else:
         X, angles, how = place_walks_for_fit(rssi, tracks, odo.segment, placement,
                                              anchor=anchor, closures=closures,
-                                             refine_joined=refine_joined, steps=steps)
+                                             refine=refine, steps=steps)
         steps.record("placed", X=X, how=how, walks=np.array(list(angles), np.int64),
                      angles=np.array(list(angles.values()), float))
     heading = np.zeros(odo.n_walks)
