@@ -87,9 +87,9 @@ def place_walks_for_fit(rssi, tracks, segment, placement: str = "path_loss", anc
     it is (default: the one with the most scans). ``placement``: "path_loss" (default) or
     "place_walks" (module docstring). ``closures``: the pairs of
     :func:`.closures.wifi_closures` (defaults) of ``rssi``, when the caller has them already.
-    ``refine``: with ``placement`` "path_loss", ``refine(X, angles) -> (X, angles, phrase)``
-    refines the map the steps end with (the DGLVM's "pose_graph" placement: the pose graph of
-    the closures, :func:`.graph.refine_placement`).
+    ``refine``: with ``placement`` "path_loss" (and at most :data:`PATH_LOSS_MAX_SCANS` scans),
+    ``refine(X, angles) -> (X, angles, phrase)`` refines the map the steps end with (the DGLVM's
+    "pose_graph" placement: the pose graph of the closures, :func:`.graph.refine_placement`).
     ``steps``: a :class:`~.steps.Steps` that records the start before the path-loss model
     (``"start"``) and the model's rounds, and resumes from them.
     """
