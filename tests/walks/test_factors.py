@@ -110,8 +110,8 @@ def test_walkable_jacobian_matches_finite_differences():
 
 def test_walk_graph_holds_each_walk_near_its_start_unless_anchors_place_it():
     """Each walk's first scan has the prior N(start, PLACED_SD^2) (the placement is a
-    measurement); with anchors the broad START_SD (they place the walks). Its residual at a
-    walk moved by PLACED_SD is 1."""
+    measurement); with anchors the broad START_SD (they place the walks). A walk moved by
+    PLACED_SD from its start has the residual 1 without anchors, PLACED_SD / START_SD with."""
     from wifislam.data.simulator import simulate
     from wifislam.walks import graph as walk_graph
     from wifislam.walks.odometry import START_SD, Odometry
